@@ -1,0 +1,298 @@
+"""One source of truth: the project YAML loaded into validated dataclasses.
+
+The file ``config/pantograph.yaml`` is written in the ROS 2 parameter-file
+format (``/**: ros__parameters: ...``) so that the very same file is passed to
+the nodes with ``--ros-args --params-file`` and read here by the core, the
+benchmarks and the experiment scripts. Nested mappings become dotted ROS
+parameter names (``geometry.a_m``), exactly as rcl's YAML parser flattens them.
+
+This module imports nothing from the rest of the package at import time (the
+section loaders of the controllers, trajectories and plant are imported
+lazily), so every other module may import it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+__all__ = [
+    "ConfigError",
+    "Geometry",
+    "LumpedMasses",
+    "TABLE1_MASSES",
+    "Rates",
+    "ActuatorLimits",
+    "find_share_file",
+    "read_parameter_file",
+    "flatten_parameters",
+    "require_positive",
+    "require_finite",
+    "require_vector3",
+    "mapping_to_dataclass",
+]
+
+PACKAGE_NAME = "pantograph_control"
+DEFAULT_CONFIG = "config/pantograph.yaml"
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, malformed or out of range.
+
+    The message names the offending key, what was found and what was expected.
+    """
+
+
+# ------------------------------------------------------------------ validation
+def require_finite(name: str, value: Any) -> float:
+    """Return ``value`` as a float or raise ConfigError if it is not a finite number."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be a number, got the boolean {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ConfigError(f"{name} must be finite, got {value!r}")
+    return number
+
+
+def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as a float, or raise ConfigError unless it is > 0 (>= 0)."""
+    number = require_finite(name, value)
+    if number < 0.0 or (number == 0.0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{name} must be {bound}, got {number!r}")
+    return number
+
+
+def require_vector3(name: str, value: Any, *, positive: bool = False) -> tuple[float, float, float]:
+    """Return a 3-tuple of finite floats (x, y, z axes), or raise ConfigError."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise ConfigError(f"{name} must be a list of 3 numbers (x, y, z), got {value!r}")
+    if len(value) != 3:
+        raise ConfigError(f"{name} must have 3 entries (x, y, z), got {len(value)}: {list(value)!r}")
+    check = require_positive if positive else require_finite
+    axes = "xyz"
+    return tuple(check(f"{name}[{axes[i]}]", v) for i, v in enumerate(value))  # type: ignore[return-value]
+
+
+def mapping_to_dataclass(cls, mapping: Mapping[str, Any], section: str):
+    """Build dataclass ``cls`` from ``mapping``; unknown keys are an error.
+
+    Missing keys take the dataclass defaults; each dataclass validates its own
+    values in ``__post_init__``.
+    """
+    if mapping is None:
+        mapping = {}
+    if not isinstance(mapping, Mapping):
+        raise ConfigError(f"section '{section}' must be a mapping, got {type(mapping).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(mapping) - known)
+    if unknown:
+        raise ConfigError(
+            f"unknown key(s) {unknown} in section '{section}'; expected some of {sorted(known)}"
+        )
+    return cls(**dict(mapping))
+
+
+# ---------------------------------------------------------------- dataclasses
+@dataclass(frozen=True)
+class Geometry:
+    """Link lengths and workspace margins (paper section 3, design notes).
+
+    Attributes
+    ----------
+    a_m : float
+        Short link length ``a = AC = BC = DF`` [m].
+    b_m : float
+        Long link length ``b = CD = BF = FE`` [m].
+    max_reach_ratio : float
+        Workspace limit ``|AB| <= max_reach_ratio * 2a`` [-], margin from the
+        stretched singularity at ``|AB| = 2a``.
+    min_plane_radius_m : float
+        Workspace limit ``sqrt(xa^2 + za^2) >= min_plane_radius_m`` [m], margin
+        from the undefined plane angle ``phi`` at ``xa = za = 0``.
+    """
+
+    a_m: float = 0.1
+    b_m: float = 0.475
+    max_reach_ratio: float = 0.95
+    min_plane_radius_m: float = 0.02
+
+    def __post_init__(self):
+        require_positive("geometry.a_m", self.a_m)
+        require_positive("geometry.b_m", self.b_m)
+        ratio = require_positive("geometry.max_reach_ratio", self.max_reach_ratio)
+        if ratio >= 1.0:
+            raise ConfigError(
+                f"geometry.max_reach_ratio must be < 1 (|AB| = 2a is singular), got {ratio!r}"
+            )
+        radius = require_positive("geometry.min_plane_radius_m", self.min_plane_radius_m)
+        if radius >= 2.0 * ratio * self.a_m:
+            raise ConfigError(
+                f"geometry.min_plane_radius_m = {radius} m leaves no workspace below the reach "
+                f"limit {2.0 * ratio * self.a_m} m"
+            )
+
+
+@dataclass(frozen=True)
+class LumpedMasses:
+    """The nominal plant's five point masses [kg] (paper section 5, Fig. 4, Table 1).
+
+    ``A`` moves in y and z with the horizontal slider, ``A1`` in y with the
+    vertical slider, ``B`` in x, ``D`` (the apex) and ``E`` (the end-effector,
+    payload excluded) in x, y and z.
+    """
+
+    A_kg: float
+    A1_kg: float
+    B_kg: float
+    D_kg: float
+    E_kg: float
+
+    def __post_init__(self):
+        for f in fields(self):
+            require_positive(f"masses.{f.name}", getattr(self, f.name), allow_zero=True)
+
+    @property
+    def total_kg(self) -> float:
+        """Sum of the five lumped masses [kg]."""
+        return self.A_kg + self.A1_kg + self.B_kg + self.D_kg + self.E_kg
+
+
+#: Table 1 of the paper: the preset the paper's nominal plant uses.
+TABLE1_MASSES = LumpedMasses(A_kg=2.6889, A1_kg=1.232, B_kg=1.4683, D_kg=5.2628, E_kg=2.886)
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Loop rates [Hz]. The physics rate is an integer multiple of the control rate."""
+
+    control_hz: float = 1000.0
+    physics_hz: float = 8000.0
+
+    def __post_init__(self):
+        control = require_positive("rates.control_hz", self.control_hz)
+        physics = require_positive("rates.physics_hz", self.physics_hz)
+        ratio = physics / control
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(
+                f"rates.physics_hz ({physics}) must be an integer multiple of rates.control_hz "
+                f"({control}); the ratio is {ratio}"
+            )
+
+    @property
+    def control_period_s(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.control_hz
+
+    @property
+    def physics_substeps(self) -> int:
+        """Physics steps per control period [-]."""
+        return int(round(self.physics_hz / self.control_hz))
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """Per-slider force saturation ``|f_i| <= force_limit_N[i]`` [N] (x, y, z)."""
+
+    force_limit_N: tuple[float, float, float] = (1500.0, 1500.0, 1500.0)
+
+    def __post_init__(self):
+        object.__setattr__(
+            self,
+            "force_limit_N",
+            require_vector3("actuators.force_limit_N", self.force_limit_N, positive=True),
+        )
+
+
+# ----------------------------------------------------------------- file access
+def _source_tree_root() -> Path:
+    return Path(__file__).resolve().parent.parent
+
+
+def find_share_file(relative: str) -> Path:
+    """Locate a data file of the package (``config/...``, ``urdf/...``, ``launch/...``).
+
+    Looked up, in order: ``$PANTOGRAPH_CONTROL_SHARE``, the ament index (a
+    colcon install), ``<prefix>/share/pantograph_control`` (a pip install) and
+    the source tree (a checkout or ``pip install -e``).
+
+    Raises
+    ------
+    FileNotFoundError
+        Listing every place that was searched.
+    """
+    candidates: list[Path] = []
+    env = os.environ.get("PANTOGRAPH_CONTROL_SHARE")
+    if env:
+        candidates.append(Path(env))
+    try:  # a colcon/ament install; absent on a plain checkout
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        try:
+            candidates.append(Path(get_package_share_directory(PACKAGE_NAME)))
+        except (PackageNotFoundError, ValueError, LookupError):
+            pass
+    except ImportError:
+        pass
+    candidates.append(Path(sys.prefix) / "share" / PACKAGE_NAME)
+    candidates.append(_source_tree_root())
+    for base in candidates:
+        path = base / relative
+        if path.is_file():
+            return path
+    searched = ", ".join(str(c / relative) for c in candidates)
+    raise FileNotFoundError(f"{relative} of {PACKAGE_NAME} not found; searched: {searched}")
+
+
+def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
+    """Read a ROS 2 parameter YAML file into one nested dict.
+
+    The ``/**`` (all nodes) section is read first; the section of ``node_name``
+    (if given and present) is merged over it, as ``--params-file`` does.
+    A plain mapping without ``ros__parameters`` is accepted too.
+    """
+    path = Path(path) if path is not None else find_share_file(DEFAULT_CONFIG)
+    try:
+        with open(path, encoding="utf-8") as stream:
+            document = yaml.safe_load(stream)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path} is not valid YAML: {exc}") from exc
+    if not isinstance(document, dict):
+        raise ConfigError(f"{path} must hold a mapping at the top level")
+    if not any(isinstance(v, dict) and "ros__parameters" in v for v in document.values()):
+        return document
+    merged: dict = {}
+    for key in ["/**", node_name, f"/{node_name}" if node_name else None]:
+        if key and key in document:
+            params = document[key].get("ros__parameters", {}) if isinstance(document[key], dict) else {}
+            _deep_merge(merged, params)
+    return merged
+
+
+def _deep_merge(target: dict, source: Mapping) -> None:
+    for key, value in source.items():
+        if isinstance(value, Mapping) and isinstance(target.get(key), dict):
+            _deep_merge(target[key], value)
+        else:
+            target[key] = dict(value) if isinstance(value, Mapping) else value
+
+
+def flatten_parameters(nested: Mapping, prefix: str = "") -> dict[str, Any]:
+    """Flatten a nested mapping to dotted ROS parameter names (``a.b.c``)."""
+    flat: dict[str, Any] = {}
+    for key, value in nested.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten_parameters(value, prefix=name + "."))
+        else:
+            flat[name] = value
+    return flat
