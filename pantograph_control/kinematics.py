@@ -1,6 +1,6 @@
 """Kinematics of the 3D translational pantograph (paper section 3).
 
-Frames and symbols follow the paper and ``docs/models.md``:
+Frames and symbols follow the paper and ``docs/nominal_plant.md``:
 
 * actuated joints ``p = (xa, ya, za)`` [m]: slider B at ``(xa, 0, 0)``, the
   vertical slider point ``A1 = (0, ya, 0)`` and the horizontal slider point

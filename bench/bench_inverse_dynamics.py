@@ -1,0 +1,103 @@
+"""Per-call cost of the nominal plant (paper section 5: "less than 0.04 ms" in Simulink).
+
+Times ``NominalPlant.inverse_dynamics`` (the FFOPID feed-forward hot path,
+with and without ``out=``, with list and ndarray inputs), ``mass_matrix``
+and ``forward_dynamics`` in CPython. Each figure is the per-call time of a
+batch of ``--inner`` calls, repeated ``--repeats`` times over states drawn
+inside the workspace; median and p99 over the batches are printed in us and
+written to ``bench/results/inverse_dynamics.json``.
+
+Run::
+
+    python bench/bench_inverse_dynamics.py [--repeats 2000] [--inner 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
+from pantograph_control.config import TABLE1_MASSES  # noqa: E402
+from pantograph_control.dynamics import NominalPlant  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "inverse_dynamics.json"
+
+
+def _states(plant: NominalPlant, count: int, seed: int = 1):
+    """Random (q, qd, qdd) inside the workspace: |q| up to 0.17 m, |qd| ~ 1 m/s, |qdd| ~ 20 m/s^2."""
+    rng = np.random.default_rng(seed)
+    states = []
+    while len(states) < count:
+        q = rng.uniform([0.02, -0.15, -0.15], [0.17, 0.15, 0.15])
+        if plant.kinematics.in_workspace(q):
+            states.append((q, rng.normal(0.0, 1.0, 3), rng.normal(0.0, 20.0, 3)))
+    return states
+
+
+def _time(fn, states, repeats: int, inner: int) -> dict:
+    per_call = np.empty(repeats)
+    n = len(states)
+    for k in range(repeats):
+        args = states[k % n]
+        start = time.perf_counter_ns()
+        for _ in range(inner):
+            fn(*args)
+        per_call[k] = (time.perf_counter_ns() - start) / inner / 1000.0
+    return {
+        "median_us": float(np.median(per_call)),
+        "p99_us": float(np.percentile(per_call, 99)),
+        "min_us": float(per_call.min()),
+        "batches": repeats,
+        "calls_per_batch": inner,
+    }
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=2000, help="timed batches per case")
+    parser.add_argument("--inner", type=int, default=20, help="calls per timed batch")
+    parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
+    args = parser.parse_args(argv)
+
+    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
+    arrays = _states(plant, 200)
+    lists = [tuple(v.tolist() for v in s) for s in arrays]
+    out = np.empty(3)
+    cases = {
+        "inverse_dynamics(list, out=buf)": (lambda q, qd, qdd: plant.inverse_dynamics(q, qd, qdd, out), lists),
+        "inverse_dynamics(list)": (plant.inverse_dynamics, lists),
+        "inverse_dynamics(ndarray)": (plant.inverse_dynamics, arrays),
+        "mass_matrix(ndarray)": (lambda q, qd, qdd: plant.mass_matrix(q), arrays),
+        "forward_dynamics(ndarray)": (lambda q, qd, qdd: plant.forward_dynamics(q, qd, qdd), arrays),
+    }
+    results = {}
+    for name, (fn, states) in cases.items():
+        _time(fn, states, max(args.repeats // 10, 1), args.inner)  # warm-up
+        results[name] = _time(fn, states, args.repeats, args.inner)
+        r = results[name]
+        print(f"{name:34s} median {r['median_us']:7.2f} us   p99 {r['p99_us']:7.2f} us")
+    report = {
+        "benchmark": "bench/bench_inverse_dynamics.py",
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+        "budget_us": 20.0,
+        "paper_simulink_us": 40.0,
+        "results": results,
+    }
+    if not args.no_write:
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {RESULTS}")
+    return report
+
+
+if __name__ == "__main__":
+    main()
