@@ -1,0 +1,611 @@
+"""In-process closed loop: controller + trajectory + plant, stepped at the control rate.
+
+This is the reproducible core of the paper's simulation study (section 7),
+without ROS: at every control sample ``t_k = k T`` (``T = 1 / rate_hz``)
+
+1. the plant is measured, ``(q_m, qd_m) = plant.measure()`` (possibly noisy);
+2. an optional estimator turns the measured positions into the state the
+   controller sees, ``(q_c, qd_c) = estimator.update(q_m)``; without one,
+   ``(q_c, qd_c) = (q_m, qd_m)``;
+3. the controller computes ``f_k = controller.update(t_k, q_c, qd_c, desired(t_k))``;
+4. the plant advances one period with ``f_k`` held constant (zero-order
+   hold, as a real drive holds its current set-point).
+
+The controller never sees the true state. The recorded true state and the
+tracking error are those at the sampling instants ``t_k``.
+
+Start of a run: the plant is put at rest exactly on the first desired point
+``trajectory.sample(t_0)``, the controller and the estimator are reset on the
+first *measurement* (so their integrators are cold: an IPID without a model
+must first build its gravity force through its integral action, which shows up
+in the start-window metrics). An optional ``settle_s`` pre-roll runs the loop
+on the held start point for ``settle_s`` seconds before ``t = 0``; it is
+recorded (``t < 0``) but excluded from the metrics.
+
+Run ``python -m pantograph_control.simulation --help`` for the command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import Callable, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from pantograph_control.config import ConfigError, require_positive
+from pantograph_control.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.trajectories import Setpoint
+
+__all__ = [
+    "PlantModel",
+    "NominalSimulatedPlant",
+    "RunMetrics",
+    "RunResult",
+    "compute_metrics",
+    "run_closed_loop",
+    "DEFAULT_START_WINDOW_S",
+    "main",
+]
+
+#: Default length of the start window whose errors are reported separately [s].
+DEFAULT_START_WINDOW_S = 0.1
+
+
+# ----------------------------------------------------------------- plants
+@runtime_checkable
+class PlantModel(Protocol):
+    """What the closed loop needs from a plant (the nominal model or PyBullet)."""
+
+    def reset(self, q, qd=None) -> None:
+        """Put the plant at slider positions ``q`` [m] with velocities ``qd`` [m/s] (default rest)."""
+
+    def step(self, force) -> None:
+        """Advance one control period with the slider forces ``force`` [N] held constant."""
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """Measured slider positions [m] and velocities [m/s] (possibly noisy)."""
+
+    def true_position(self) -> np.ndarray:
+        """True slider positions [m] (for evaluation only, never for the controller)."""
+
+
+class NominalSimulatedPlant:
+    """The nominal lumped-mass plant (paper section 5) integrated as a simulated robot.
+
+    The state ``x = (q, qd)`` follows ``qdd = forward_dynamics(q, qd, f)``
+    (``M_N(q) qdd + C_N qd + g_N = f``), integrated with the classical
+    fourth-order Runge-Kutta method at ``substeps`` equal steps per control
+    period, with the force held constant over the period (zero-order hold).
+
+    Parameters
+    ----------
+    plant : NominalPlant
+        Provides ``forward_dynamics(q, qd, f)`` [m/s^2]; its ``payload`` is
+        the simulated robot's payload.
+    rate_hz : float
+        Control rate [Hz]; :meth:`step` advances ``1 / rate_hz`` seconds.
+    substeps : int, optional
+        RK4 steps per control period (>= 1).
+    position_noise_std_m : float, optional
+        Standard deviation of the zero-mean Gaussian noise added to each
+        measured slider position [m]. The paper uses a variance of 1e-9 m^2,
+        i.e. ``sqrt(1e-9) = 3.16e-5`` m. Velocities are measured exactly.
+    seed : int or None, optional
+        Seed of the noise generator (same seed, same noise sequence).
+
+    Raises
+    ------
+    WorkspaceError
+        From :meth:`step`, if the integrated state leaves the workspace.
+    """
+
+    def __init__(self, plant, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
+        self.plant = plant
+        self.rate_hz = require_positive("rate_hz", rate_hz)
+        self.period_s = 1.0 / self.rate_hz
+        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
+            raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
+        self.substeps = int(substeps)
+        self.position_noise_std_m = require_positive(
+            "position_noise_std_m", position_noise_std_m, allow_zero=True
+        )
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._q = np.zeros(3)
+        self._qd = np.zeros(3)
+        self.time_s = 0.0
+
+    def reset(self, q, qd=None) -> None:
+        """Set the state (rest by default), restart the clock and the noise sequence."""
+        q = np.array(q, dtype=float)
+        self.plant.kinematics.check_workspace(q, "initial slider position")
+        self._q = q
+        self._qd = np.zeros(3) if qd is None else np.array(qd, dtype=float)
+        self._rng = np.random.default_rng(self._seed)
+        self.time_s = 0.0
+
+    def step(self, force) -> None:
+        """Advance one control period with ``force`` [N] held (RK4, ``substeps`` steps)."""
+        f = np.asarray(force, dtype=float)
+        accel = self.plant.forward_dynamics
+        h = self.period_s / self.substeps
+        q, qd = self._q, self._qd
+        for _ in range(self.substeps):
+            a1 = accel(q, qd, f)
+            q2, qd2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
+            a2 = accel(q2, qd2, f)
+            q3, qd3 = q + 0.5 * h * qd2, qd + 0.5 * h * a2
+            a3 = accel(q3, qd3, f)
+            q4, qd4 = q + h * qd3, qd + h * a3
+            a4 = accel(q4, qd4, f)
+            q = q + (h / 6.0) * (qd + 2.0 * qd2 + 2.0 * qd3 + qd4)
+            qd = qd + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        self._q, self._qd = q, qd
+        self.time_s += self.period_s
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """Slider positions with Gaussian noise [m] and exact velocities [m/s]."""
+        q = self._q.copy()
+        if self.position_noise_std_m > 0.0:
+            q += self._rng.normal(0.0, self.position_noise_std_m, 3)
+        return q, self._qd.copy()
+
+    def true_position(self) -> np.ndarray:
+        """True slider positions [m]."""
+        return self._q.copy()
+
+    def true_velocity(self) -> np.ndarray:
+        """True slider velocities [m/s]."""
+        return self._qd.copy()
+
+
+def _true_state(plant) -> tuple[np.ndarray, np.ndarray]:
+    """True (q, qd) of any plant: ``true_position``/``true_velocity`` or ``true_state()``."""
+    if hasattr(plant, "true_position"):
+        q = np.asarray(plant.true_position(), dtype=float)
+        qd = plant.true_velocity() if hasattr(plant, "true_velocity") else np.full(3, np.nan)
+        return q, np.asarray(qd, dtype=float)
+    state = plant.true_state()
+    return np.asarray(state[0], dtype=float), np.asarray(state[1], dtype=float)
+
+
+# ---------------------------------------------------------------- results
+@dataclass(frozen=True)
+class RunMetrics:
+    """Figures of merit of one run, over ``t >= 0`` (a settle pre-roll is excluded).
+
+    The end-effector error is ``e_E = E_des - E`` [m] at the sampling instants,
+    ``|e_E|`` its Euclidean norm.
+
+    Attributes
+    ----------
+    max_error_m, rms_error_m : float
+        ``max |e_E|`` and ``sqrt(mean |e_E|^2)`` over the whole run [m].
+    max_error_axis_m : numpy.ndarray, shape (3,)
+        ``max |e_E,i|`` per end-effector axis [m] (the paper's Table 3 reports
+        maxima of per-axis errors).
+    start_max_error_m, start_rms_error_m : float
+        The same over the start window ``0 <= t < start_window_s`` [m].
+    steady_max_error_m, steady_rms_error_m : float
+        The same over ``t >= start_window_s`` [m] (NaN if empty).
+    peak_force_N : numpy.ndarray, shape (3,)
+        ``max |f_i|`` per slider [N].
+    rms_force_rate_N_s : numpy.ndarray, shape (3,)
+        RMS of ``(f_i[k] - f_i[k-1]) / T`` per slider [N/s].
+    saturation_fraction : float
+        Share of samples at which at least one slider force is at its limit [-].
+    start_window_s : float
+        Length of the start window used [s].
+    wall_time_s : float
+        Wall-clock time of the loop [s].
+    """
+
+    max_error_m: float
+    rms_error_m: float
+    max_error_axis_m: np.ndarray
+    start_max_error_m: float
+    start_rms_error_m: float
+    steady_max_error_m: float
+    steady_rms_error_m: float
+    peak_force_N: np.ndarray
+    rms_force_rate_N_s: np.ndarray
+    saturation_fraction: float
+    start_window_s: float
+    wall_time_s: float
+
+    def summary(self) -> str:
+        """Multi-line human-readable summary (mm, N)."""
+        fmt = lambda v: np.array2string(np.asarray(v), precision=3, floatmode="fixed")  # noqa: E731
+        return "\n".join(
+            [
+                f"max |e_E|            {1e3 * self.max_error_m:.4f} mm (per axis {fmt(1e3 * self.max_error_axis_m)} mm)",
+                f"rms |e_E|            {1e3 * self.rms_error_m:.4f} mm",
+                f"start  [0, {self.start_window_s:g}) s   max {1e3 * self.start_max_error_m:.4f} mm, "
+                f"rms {1e3 * self.start_rms_error_m:.4f} mm",
+                f"steady               max {1e3 * self.steady_max_error_m:.4f} mm, "
+                f"rms {1e3 * self.steady_rms_error_m:.4f} mm",
+                f"peak |f|             {fmt(self.peak_force_N)} N",
+                f"rms df/dt            {fmt(self.rms_force_rate_N_s)} N/s",
+                f"in saturation        {100 * self.saturation_fraction:.2f} % of samples",
+                f"wall time            {self.wall_time_s:.3f} s",
+            ]
+        )
+
+
+def _max_rms(norms: np.ndarray) -> tuple[float, float]:
+    if norms.size == 0:
+        return math.nan, math.nan
+    return float(norms.max()), float(np.sqrt(np.mean(norms**2)))
+
+
+def compute_metrics(
+    t,
+    E,
+    E_des,
+    f,
+    period_s: float,
+    force_limit_N,
+    start_window_s: float = DEFAULT_START_WINDOW_S,
+    wall_time_s: float = math.nan,
+) -> RunMetrics:
+    """Metrics of :class:`RunMetrics` from time series.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times [s]; samples with ``t < 0`` (settle pre-roll) are ignored.
+    E, E_des : array_like, shape (n, 3)
+        True and desired end-effector positions [m].
+    f : array_like, shape (n, 3)
+        Applied slider forces [N].
+    period_s : float
+        Control period [s], for the force rate.
+    force_limit_N : float or 3 floats
+        Saturation limits [N]; ``|f_i| >= limit_i`` counts as saturated.
+    start_window_s : float, optional
+        Start window length [s].
+    wall_time_s : float, optional
+        Stored as is.
+    """
+    t = np.asarray(t, dtype=float)
+    keep = t >= 0.0
+    t = t[keep]
+    err = (np.asarray(E_des, dtype=float) - np.asarray(E, dtype=float))[keep]
+    f = np.asarray(f, dtype=float)[keep]
+    norms = np.linalg.norm(err, axis=1)
+    start = t < start_window_s
+    max_e, rms_e = _max_rms(norms)
+    s_max, s_rms = _max_rms(norms[start])
+    st_max, st_rms = _max_rms(norms[~start])
+    limit = np.broadcast_to(np.asarray(force_limit_N, dtype=float), (3,))
+    rate = np.diff(f, axis=0) / period_s
+    return RunMetrics(
+        max_error_m=max_e,
+        rms_error_m=rms_e,
+        max_error_axis_m=np.abs(err).max(axis=0) if err.size else np.full(3, math.nan),
+        start_max_error_m=s_max,
+        start_rms_error_m=s_rms,
+        steady_max_error_m=st_max,
+        steady_rms_error_m=st_rms,
+        peak_force_N=np.abs(f).max(axis=0) if f.size else np.full(3, math.nan),
+        rms_force_rate_N_s=np.sqrt(np.mean(rate**2, axis=0)) if rate.size else np.full(3, math.nan),
+        # A tiny relative tolerance: a clipped force equals its limit to the last bit.
+        saturation_fraction=float(np.mean(np.any(np.abs(f) >= limit * (1.0 - 1e-12), axis=1))) if f.size else math.nan,
+        start_window_s=float(start_window_s),
+        wall_time_s=float(wall_time_s),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    """Time series and metrics of one closed-loop run.
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (n,)
+        Sample times [s] (negative during a settle pre-roll).
+    q, qd : numpy.ndarray, shape (n, 3)
+        True slider positions [m] and velocities [m/s] at ``t``.
+    q_meas : numpy.ndarray, shape (n, 3)
+        Slider positions the controller saw [m] (measured or estimated).
+    q_des, qd_des : numpy.ndarray, shape (n, 3)
+        Desired slider positions [m] and velocities [m/s].
+    f : numpy.ndarray, shape (n, 3)
+        Forces applied over ``[t_k, t_k + T)`` [N].
+    E, E_des : numpy.ndarray, shape (n, 3)
+        True and desired end-effector positions [m].
+    metrics : RunMetrics
+    controller : str
+        Controller name.
+    trajectory : str
+        Trajectory name.
+    rate_hz : float
+        Control rate [Hz].
+    failure : str or None
+        Why the run stopped early (e.g. the plant left the workspace), or None.
+        The series end at the last good sample.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_meas: np.ndarray
+    q_des: np.ndarray
+    qd_des: np.ndarray
+    f: np.ndarray
+    E: np.ndarray
+    E_des: np.ndarray
+    metrics: RunMetrics
+    controller: str
+    trajectory: str
+    rate_hz: float
+    failure: str | None = None
+
+    @property
+    def error_ee_m(self) -> np.ndarray:
+        """End-effector tracking error ``E_des - E`` [m], shape (n, 3)."""
+        return self.E_des - self.E
+
+
+# ------------------------------------------------------------------ loop
+def run_closed_loop(
+    controller,
+    trajectory,
+    plant: PlantModel,
+    rate_hz: float,
+    duration_s: float | None = None,
+    estimator=None,
+    kinematics: PantographKinematics | None = None,
+    settle_s: float = 0.0,
+    progress: Callable[[int, int], None] | None = None,
+    start_window_s: float = DEFAULT_START_WINDOW_S,
+    force_limit_N: float | Sequence[float] | None = None,
+) -> RunResult:
+    """Run ``controller`` on ``plant`` along ``trajectory`` and measure how well it tracks.
+
+    Parameters
+    ----------
+    controller : Controller
+        ``reset(q, qd)`` and ``update(t, q, qd, desired) -> f`` [N].
+    trajectory : Trajectory
+        ``sample(t) -> Setpoint`` in slider space; ``end_time_s``.
+    plant : PlantModel
+        The simulated robot, stepping one control period per call.
+    rate_hz : float
+        Control rate [Hz]; must match the plant's own rate if it has one.
+    duration_s : float, optional
+        Simulated time after ``t = 0`` [s] (default: the trajectory's end time).
+    estimator : optional
+        ``reset(q, qd)`` and ``update(q_measured, acceleration_hint=None,
+        qd_measured=None) -> (q, qd)`` (:mod:`pantograph_control.estimation`);
+        it is given the measured velocity and, as the hint, the desired
+        acceleration of the previous sample. When given, the controller sees
+        its outputs instead of the measured state.
+    kinematics : PantographKinematics, optional
+        For end-effector positions and the start check (default: the trajectory's).
+    settle_s : float, optional
+        Pre-roll on the held start point before ``t = 0`` [s], excluded from the metrics.
+    progress : callable, optional
+        ``progress(k, n)`` called every 100 samples and at the end.
+    start_window_s : float, optional
+        Length of the start window reported separately in the metrics [s].
+    force_limit_N : float or 3 floats, optional
+        Saturation limits for the metrics (default: ``controller.force_limit_N``).
+
+    Returns
+    -------
+    RunResult
+
+    Raises
+    ------
+    WorkspaceError
+        If the trajectory's start point is outside the workspace.
+    ConfigError
+        For a non-positive rate or duration, or a rate mismatch with the plant.
+    """
+    rate_hz = require_positive("rate_hz", rate_hz)
+    period = 1.0 / rate_hz
+    plant_rate = getattr(plant, "rate_hz", None)
+    if plant_rate is None and getattr(plant, "control_period_s", None):
+        plant_rate = 1.0 / plant.control_period_s
+    if plant_rate is not None and abs(float(plant_rate) - rate_hz) > 1e-9 * rate_hz:
+        raise ConfigError(f"rate_hz = {rate_hz} Hz differs from the plant's control rate {plant_rate} Hz")
+    kinematics = kinematics if kinematics is not None else trajectory.kinematics
+    if duration_s is None:
+        duration_s = trajectory.end_time_s
+    duration_s = require_positive("duration_s", duration_s)
+    settle_s = require_positive("settle_s", settle_s, allow_zero=True)
+    if force_limit_N is None:
+        force_limit_N = getattr(controller, "force_limit_N", np.inf)
+
+    n_settle = int(round(settle_s * rate_hz))
+    n = n_settle + int(round(duration_s * rate_hz)) + 1  # samples t_0 = -settle_s ... t = duration_s
+    times = (np.arange(n) - n_settle) * period
+    q_des_all, qd_des_all, qdd_des_all = trajectory.sample_many(times)
+    start_q = q_des_all[0]
+    kinematics.check_workspace(start_q, f"start of trajectory '{trajectory.name}'")
+
+    mag = np.asarray(kinematics.magnification)
+    q_log = np.full((n, 3), np.nan)
+    qd_log = np.full((n, 3), np.nan)
+    qc_log = np.full((n, 3), np.nan)
+    f_log = np.full((n, 3), np.nan)
+
+    plant.reset(start_q, np.zeros(3))
+    q_m, qd_m = plant.measure()
+    if estimator is not None:
+        estimator.reset(q_m, qd_m)
+    controller.reset(q_m, qd_m)
+
+    failure = None
+    wall0 = time.perf_counter()
+    last = n
+    for k in range(n):
+        t_k = times[k]
+        if k > 0:
+            q_m, qd_m = plant.measure()
+        if estimator is not None:
+            # The desired acceleration over the last period is the best known input for a
+            # model-based estimator (no hint at the first sample: the estimator was just reset there).
+            hint = qdd_des_all[k - 1] if k > 0 else None
+            q_c, qd_c = estimator.update(q_m, acceleration_hint=hint, qd_measured=qd_m)
+        else:
+            q_c, qd_c = q_m, qd_m
+        desired = Setpoint(q_des_all[k], qd_des_all[k], qdd_des_all[k])
+        f = np.asarray(controller.update(t_k, q_c, qd_c, desired), dtype=float)
+        q_log[k], qd_log[k] = _true_state(plant)
+        qc_log[k] = q_c
+        f_log[k] = f
+        if k == n - 1:
+            break
+        try:
+            plant.step(f)
+        except (WorkspaceError, ValueError) as exc:  # the robot ran away: a result, not a crash
+            failure = f"plant failed at t = {t_k + period:.4f} s: {exc}"
+            last = k + 1
+            break
+        if progress is not None and k % 100 == 0:
+            progress(k, n)
+    wall = time.perf_counter() - wall0
+    if progress is not None:
+        progress(n, n)
+
+    sl = slice(0, last)
+    E = q_log[sl] * mag
+    E_des = q_des_all[sl] * mag
+    metrics = compute_metrics(
+        times[sl], E, E_des, f_log[sl], period, force_limit_N, start_window_s=start_window_s, wall_time_s=wall
+    )
+    return RunResult(
+        t=times[sl],
+        q=q_log[sl],
+        qd=qd_log[sl],
+        q_meas=qc_log[sl],
+        q_des=q_des_all[sl],
+        qd_des=qd_des_all[sl],
+        f=f_log[sl],
+        E=E,
+        E_des=E_des,
+        metrics=metrics,
+        controller=str(getattr(controller, "name", type(controller).__name__)),
+        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
+        rate_hz=rate_hz,
+        failure=failure,
+    )
+
+
+# ------------------------------------------------------------------- CLI
+def _parser() -> argparse.ArgumentParser:
+    from pantograph_control.trajectories import TRAJECTORY_NAMES
+
+    p = argparse.ArgumentParser(
+        prog="python -m pantograph_control.simulation",
+        description="Closed loop without ROS on the nominal or the PyBullet plant; prints the tracking metrics.",
+    )
+    p.add_argument("--controller", default=None, help="ipid, ffopid or nric (default: controller.type of the config)")
+    p.add_argument("--trajectory", default="sine_20", choices=list(TRAJECTORY_NAMES))
+    p.add_argument("--payload", type=float, default=None, help="payload of the simulated robot [kg] (default: payload_kg)")
+    p.add_argument(
+        "--model-payload",
+        type=float,
+        default=None,
+        help="payload assumed by the controller's nominal model [kg] (default: payload_kg of the config)",
+    )
+    p.add_argument(
+        "--plant",
+        default="nominal",
+        choices=["nominal", "pybullet"],
+        help="simulated robot: the nominal lumped-mass model (RK4) or the PyBullet multibody plant",
+    )
+    p.add_argument("--config", default=None, help="parameter YAML (default: the package's config/pantograph.yaml)")
+    p.add_argument("--noise-std", type=float, default=0.0, help="measured position noise std [m] (paper: 3.16e-5)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.add_argument(
+        "--estimator",
+        nargs="?",
+        const="config",
+        default=None,
+        metavar="TYPE",
+        help="feed the controller from a velocity estimator: measured, difference or kalman "
+        "(no TYPE: estimator.type of the config)",
+    )
+    p.add_argument("--settle", type=float, default=0.0, help="pre-roll on the start point [s]")
+    p.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: the trajectory's)")
+    p.add_argument("--substeps", type=int, default=None, help="RK4 steps per control period of the nominal plant (default: rates)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point: build everything from the config, run, print the metrics.
+
+    Returns 0 on success, 1 if the plant failed during the run, 2 for a
+    configuration error (printed to stderr).
+    """
+    from dataclasses import replace
+
+    from pantograph_control.controllers import make_controller
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.settings import load_settings
+    from pantograph_control.trajectories import make_trajectory
+
+    args = _parser().parse_args(argv)
+    plant = None
+    try:
+        settings = load_settings(args.config)
+        kinematics = PantographKinematics(settings.geometry)
+        rate = settings.rates.control_hz
+        model = NominalPlant.from_settings(settings)  # what the controller believes
+        if args.model_payload is not None:
+            model.payload = args.model_payload
+        truth = NominalPlant.from_settings(settings)  # what the simulated robot carries
+        truth.payload = settings.payload_kg if args.payload is None else args.payload
+        name = args.controller or settings.controller.type
+        controller = make_controller(name, settings.controller, model, rate, settings.actuators.force_limit_N)
+        trajectory = make_trajectory(args.trajectory, settings.trajectories, kinematics)
+        if args.plant == "nominal":
+            substeps = settings.rates.physics_substeps if args.substeps is None else args.substeps
+            plant = NominalSimulatedPlant(truth, rate, substeps, args.noise_std, seed=args.seed)
+            plant_text = f"nominal plant ({substeps} RK4 steps per period)"
+        else:
+            from pantograph_sim.plant import Plant, PlantSettings
+
+            plant_settings = replace(
+                settings.plant or PlantSettings(), noise_variance_m2=args.noise_std**2, noise_seed=args.seed
+            )
+            plant = Plant(settings, plant=plant_settings, payload_kg=truth.payload)
+            plant_text = f"PyBullet plant ({plant.substeps} physics steps per period)"
+        estimator = None
+        if args.estimator is not None:
+            from pantograph_control.estimation import make_estimator
+
+            est_settings = settings.estimator
+            if args.estimator != "config":
+                est_settings = replace(est_settings, type=args.estimator)
+            estimator = make_estimator(est_settings, rate)
+        result = run_closed_loop(
+            controller, trajectory, plant, rate, args.duration, estimator, kinematics, settle_s=args.settle
+        )
+    except (ConfigError, WorkspaceError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if plant is not None and hasattr(plant, "close"):
+            plant.close()
+    print(
+        f"{result.controller} on {result.trajectory}: {plant_text}, payload {truth.payload:g} kg "
+        f"(model {model.payload:g} kg), {rate:g} Hz, noise std {args.noise_std:g} m, "
+        f"estimator {getattr(estimator, 'name', 'none')}"
+    )
+    print(result.metrics.summary())
+    if result.failure:
+        print(f"FAILED: {result.failure}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
