@@ -1,0 +1,37 @@
+"""FFOPID, the paper's controller (eq. 41): nominal feed-forward plus IPID."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pantograph_control.controllers.base import TrackingController
+from pantograph_control.controllers.gains import IPIDGains
+
+__all__ = ["FFOPIDController"]
+
+
+class FFOPIDController(TrackingController):
+    """``u = ID_N(q_D, qd_D, qdd_D) + (K + I/gamma^2)(edot + Kp e + Ki int e)`` (eq. 41).
+
+    Parameters
+    ----------
+    gains : IPIDGains
+    plant : NominalPlant-like
+        Provides ``inverse_dynamics(q, qd, qdd) -> f`` [N] (eq. 32), evaluated
+        along the *desired* trajectory, never on measurements, so sensor noise
+        does not enter the feed-forward.
+    rate_hz, force_limit_N
+        See :class:`~pantograph_control.controllers.base.TrackingController`.
+    """
+
+    name = "ffopid"
+
+    def __init__(self, gains: IPIDGains, plant, rate_hz: float, force_limit_N):
+        self.plant = plant
+        super().__init__(gains, rate_hz, force_limit_N)
+
+    def _feedforward_and_error(self, q, qd, desired):
+        qD = np.asarray(desired.q_m, dtype=float)
+        qdD = np.asarray(desired.qd_m_s, dtype=float)
+        ff = np.array(self.plant.inverse_dynamics(qD, qdD, np.asarray(desired.qdd_m_s2, dtype=float)), dtype=float)
+        return ff, qD - q, qdD - qd

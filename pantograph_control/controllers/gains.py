@@ -1,0 +1,411 @@
+"""Gains of the IPID, FFOPID and NRIC controllers and the ``controller:`` YAML section.
+
+All gains are per axis of slider space ``(x, y, z)`` and diagonal, as in the
+paper's section 6 (Choi et al.'s conditions: ``K, Kp, Ki`` positive diagonal,
+``Kp^2 > 2 Ki`` and ``gamma > 0``).
+
+The IPID law shared by the three controllers (paper eq. 41, 45) is::
+
+    u = (K + I / gamma^2) (edot + Kp e + Ki int e)
+
+so ``Kd = K + 1/gamma^2`` [N s/m] is the effective "derivative" gain and the
+linearised closed loop of one axis of effective mass ``m`` [kg], with exact
+feed-forward, is (in the Laplace variable ``s`` acting on ``int e``)::
+
+    m s^3 + Kd s^2 + Kd Kp s + Kd Ki = 0.
+
+:func:`choi_gains` places its three roots; it is the one tuning procedure used
+for all three controllers (see ``docs/controllers.md``).
+
+Units
+-----
+``K`` [N s/m], ``gamma`` [sqrt(m/(N s))] (so that ``1/gamma^2`` is in N s/m),
+``Kp`` [1/s], ``Ki`` [1/s^2], ``k1`` [1/s], ``k2`` [1/s^2],
+``integral_limit_N`` [N].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from pantograph_control.config import (
+    ConfigError,
+    require_positive,
+    require_vector3,
+)
+
+__all__ = [
+    "CONTROLLER_NAMES",
+    "IPIDGains",
+    "NRICGains",
+    "ControllerSettings",
+    "choi_gains",
+    "closed_loop_poles",
+    "HOME_EFFECTIVE_MASS_KG",
+    "DEFAULT_SLIDING_POLE_RAD_S",
+    "DEFAULT_ERROR_POLE_RAD_S",
+    "DEFAULT_GAMMA",
+    "DEFAULT_NOMINAL_POLE_RAD_S",
+]
+
+#: Valid controller names, in the order of the paper's Table 3.
+CONTROLLER_NAMES = ("nric", "ipid", "ffopid")
+
+#: Slider-space effective masses [kg] (x, y, z) used for the default gains: the
+#: diagonal of ``M_N(q)`` of the Table 1 nominal plant, no payload, at the home
+#: pose ``p = (0.1487, 0.0031, 0.0) m`` of the trajectories (Table 2's start).
+#: (The apex D makes these about twice the constant 97/69/68 kg of eq. 29.)
+HOME_EFFECTIVE_MASS_KG = (190.6, 125.1, 87.4)
+
+#: Tuning used for the shipped defaults (docs/controllers.md, "Tuning").
+DEFAULT_SLIDING_POLE_RAD_S = 150.0
+DEFAULT_ERROR_POLE_RAD_S = 25.0
+DEFAULT_GAMMA = 0.05
+DEFAULT_NOMINAL_POLE_RAD_S = 25.0
+
+_AXES = "xyz"
+
+
+def _vector(key: str, value: Any) -> tuple[float, float, float]:
+    """Positive 3-vector; a bare number is rejected so that every axis is explicit."""
+    return require_vector3(key, value, positive=True)
+
+
+@dataclass(frozen=True)
+class IPIDGains:
+    """Gains of the inverse-optimal PID of Choi et al. (paper eq. 41-42).
+
+    Parameters
+    ----------
+    K : 3-tuple of float
+        Diagonal of ``K`` [N s/m], > 0 per axis.
+    Kp : 3-tuple of float
+        Diagonal of ``Kp`` [1/s], > 0 per axis.
+    Ki : 3-tuple of float
+        Diagonal of ``Ki`` [1/s^2], > 0 and ``Kp^2 > 2 Ki`` per axis
+        (Choi's condition 2, which makes the inverse-optimal ``Q`` of section 6
+        positive definite).
+    gamma : float
+        L2 gain ``gamma`` of the H-infinity index (eq. 37) [sqrt(m/(N s))], > 0.
+    integral_limit_N : float
+        Clamp of the integral action ``|Kd Ki int e| <= integral_limit_N`` per
+        axis [N], >= 0 (0 switches integral action off). Expressed as a force so
+        that it keeps its meaning when the gains are retuned.
+    key : str
+        Dotted YAML/ROS prefix used in error messages (not a gain).
+
+    Raises
+    ------
+    ConfigError
+        Naming the gain and axis, e.g. ``controller.ffopid.Kp[y]``.
+    """
+
+    K: tuple[float, float, float] = (37720.0, 24620.0, 17080.0)
+    Kp: tuple[float, float, float] = (40.625, 40.625, 40.625)
+    Ki: tuple[float, float, float] = (468.75, 468.75, 468.75)
+    gamma: float = DEFAULT_GAMMA
+    integral_limit_N: float = 1500.0
+    key: str = field(default="controller.ipid", repr=False, compare=False)
+
+    def __post_init__(self):
+        p = self.key
+        object.__setattr__(self, "K", _vector(f"{p}.K", self.K))
+        object.__setattr__(self, "Kp", _vector(f"{p}.Kp", self.Kp))
+        object.__setattr__(self, "Ki", _vector(f"{p}.Ki", self.Ki))
+        object.__setattr__(self, "gamma", require_positive(f"{p}.gamma", self.gamma))
+        object.__setattr__(
+            self,
+            "integral_limit_N",
+            require_positive(f"{p}.integral_limit_N", self.integral_limit_N, allow_zero=True),
+        )
+        for i, axis in enumerate(_AXES):
+            kp, ki = self.Kp[i], self.Ki[i]
+            if not kp * kp > 2.0 * ki:
+                raise ConfigError(
+                    f"{p}.Ki[{axis}] = {ki!r} violates Choi's condition Kp^2 > 2 Ki "
+                    f"(Kp[{axis}] = {kp!r}, so Ki[{axis}] must be < {kp * kp / 2.0!r})"
+                )
+
+    # Gains as arrays for the control law (computed once per gain change).
+    @property
+    def Kd(self) -> np.ndarray:
+        """Effective derivative gain ``K + 1/gamma^2`` per axis [N s/m]."""
+        return np.asarray(self.K, dtype=float) + 1.0 / self.gamma**2
+
+    @classmethod
+    def gain_names(cls) -> list[str]:
+        """Names of the YAML keys (every field except ``key``)."""
+        return [f.name for f in fields(cls) if f.name != "key"]
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Any] | None, section: str = "controller.ipid"):
+        """Build from a YAML mapping; unknown keys raise ConfigError naming the section."""
+        if mapping is None:
+            mapping = {}
+        if not isinstance(mapping, Mapping):
+            raise ConfigError(f"section '{section}' must be a mapping, got {type(mapping).__name__}")
+        known = cls.gain_names()
+        unknown = sorted(set(mapping) - set(known))
+        if unknown:
+            raise ConfigError(f"unknown key(s) {unknown} in section '{section}'; expected some of {known}")
+        return cls(**dict(mapping), key=section)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The YAML form (lists for vectors), inverse of :meth:`from_mapping`."""
+        out: dict[str, Any] = {}
+        for name in self.gain_names():
+            value = getattr(self, name)
+            out[name] = list(value) if isinstance(value, tuple) else value
+        return out
+
+
+@dataclass(frozen=True)
+class NRICGains(IPIDGains):
+    """IPID gains plus the internal computed-torque loop of NRIC (paper eq. 45).
+
+    Parameters
+    ----------
+    k1 : 3-tuple of float
+        Velocity gain of the internal loop ``qdd_N = qdd_D + k1 edot_DN + k2 e_DN``
+        [1/s], > 0 per axis.
+    k2 : 3-tuple of float
+        Position gain of the internal loop [1/s^2], > 0 per axis. With
+        ``k1, k2 > 0`` the continuous internal error ``e_DN`` obeys the Hurwitz
+        polynomial ``s^2 + k1 s + k2``; the discrete condition at the controller
+        rate is checked by :meth:`check_rate`.
+    """
+
+    k1: tuple[float, float, float] = (2.0 * DEFAULT_NOMINAL_POLE_RAD_S,) * 3
+    k2: tuple[float, float, float] = (DEFAULT_NOMINAL_POLE_RAD_S**2,) * 3
+    key: str = field(default="controller.nric", repr=False, compare=False)
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "k1", _vector(f"{self.key}.k1", self.k1))
+        object.__setattr__(self, "k2", _vector(f"{self.key}.k2", self.k2))
+
+    def check_rate(self, rate_hz: float) -> None:
+        """Check that the internal model's discrete loop is stable at ``rate_hz``.
+
+        The internal model is integrated exactly for an acceleration held over
+        each period (see :class:`~pantograph_control.controllers.nric.NRICController`).
+        The error ``e_DN`` then obeys ``x+ = A x`` with characteristic polynomial
+        ``z^2 - (2 - T k1 - T^2 k2/2) z + (1 - T k1 + T^2 k2/2)``, whose roots are
+        inside the unit circle iff (Jury) ``T k1 < 2`` and ``T k2 < 2 k1``.
+
+        Raises
+        ------
+        ConfigError
+            Naming ``k1[axis]`` or ``k2[axis]``.
+        """
+        T = 1.0 / require_positive("rate_hz", rate_hz)
+        for i, axis in enumerate(_AXES):
+            if not T * self.k1[i] < 2.0:
+                raise ConfigError(
+                    f"{self.key}.k1[{axis}] = {self.k1[i]!r} makes the internal model unstable at "
+                    f"{rate_hz} Hz: need k1 < 2 rate = {2.0 * rate_hz!r}"
+                )
+            if not T * self.k2[i] < 2.0 * self.k1[i]:
+                raise ConfigError(
+                    f"{self.key}.k2[{axis}] = {self.k2[i]!r} makes the internal model unstable at "
+                    f"{rate_hz} Hz: need k2 < 2 k1 rate = {2.0 * self.k1[i] * rate_hz!r}"
+                )
+
+
+def closed_loop_poles(mass_kg: float, Kd: float, Kp: float, Ki: float) -> np.ndarray:
+    """Roots of ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki`` [rad/s] (one axis, exact feed-forward).
+
+    This is the linearised continuous closed loop of ``m edd = -Kd (edot + Kp e + Ki int e)``.
+    """
+    return np.roots([mass_kg, Kd, Kd * Kp, Kd * Ki])
+
+
+def choi_gains(
+    mass_kg: Sequence[float] = HOME_EFFECTIVE_MASS_KG,
+    sliding_pole_rad_s: float = DEFAULT_SLIDING_POLE_RAD_S,
+    error_pole_rad_s: float = DEFAULT_ERROR_POLE_RAD_S,
+    gamma: float = DEFAULT_GAMMA,
+    *,
+    integral_limit_N: float = 1500.0,
+    nominal_pole_rad_s: float | None = None,
+    key: str = "controller.ipid",
+) -> IPIDGains | NRICGains:
+    """Tune the IPID part by placing the closed-loop poles (Choi et al.'s structure).
+
+    Per axis of effective mass ``m`` the closed loop ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki``
+    is given the roots ``-p`` (the fast "sliding variable" pole: ``s = edot + Kp e +
+    Ki int e`` decays at about ``Kd/m``) and a double root ``-w`` (the error
+    dynamics ``s^2 + Kp s + Ki`` that the sliding variable converges onto)::
+
+        (s + p)(s + w)^2  =>  Kd = m (p + 2w),
+                              Kp = w (2p + w) / (p + 2w),
+                              Ki = p w^2 / (p + 2w),
+                              K  = Kd - 1/gamma^2.
+
+    Choi's condition ``Kp^2 > 2 Ki`` then holds for every ``p, w > 0``
+    (``Kp^2 - 2 Ki = w^2 (2 p^2 + w^2) / (p + 2w)^2``).
+
+    Parameters
+    ----------
+    mass_kg : 3 floats
+        Effective slider masses [kg] (diagonal of ``M_N(q)``; default :data:`HOME_EFFECTIVE_MASS_KG`).
+    sliding_pole_rad_s : float
+        ``p`` [rad/s]; limited by the sampling rate and position noise (``p T << 1``).
+    error_pole_rad_s : float
+        ``w`` [rad/s], the tracking bandwidth; ``w < p``.
+    gamma : float
+        L2 gain [sqrt(m/(N s))]; ``1/gamma^2`` must be below ``Kd`` so that ``K > 0``.
+    integral_limit_N : float
+        Copied into the gains [N].
+    nominal_pole_rad_s : float, optional
+        If given, return :class:`NRICGains` with the internal loop critically damped
+        at this pole: ``k1 = 2 w_N``, ``k2 = w_N^2``.
+    key : str
+        Prefix for error messages.
+
+    Returns
+    -------
+    IPIDGains or NRICGains
+
+    Raises
+    ------
+    ConfigError
+        If a pole, mass or gamma is not positive, or ``1/gamma^2 >= Kd`` on an axis.
+    """
+    m = np.asarray(require_vector3("mass_kg", mass_kg, positive=True))
+    p = require_positive("sliding_pole_rad_s", sliding_pole_rad_s)
+    w = require_positive("error_pole_rad_s", error_pole_rad_s)
+    gamma = require_positive("gamma", gamma)
+    Kd = m * (p + 2.0 * w)
+    Kp = w * (2.0 * p + w) / (p + 2.0 * w)
+    Ki = p * w * w / (p + 2.0 * w)
+    K = Kd - 1.0 / gamma**2
+    for i, axis in enumerate(_AXES):
+        if K[i] <= 0.0:
+            raise ConfigError(
+                f"gamma = {gamma!r} gives 1/gamma^2 = {1.0 / gamma**2!r} N s/m >= Kd[{axis}] = "
+                f"{float(Kd[i])!r}; increase gamma or the poles"
+            )
+    common = dict(
+        K=tuple(float(k) for k in K),
+        Kp=(float(Kp),) * 3,
+        Ki=(float(Ki),) * 3,
+        gamma=gamma,
+        integral_limit_N=integral_limit_N,
+        key=key,
+    )
+    if nominal_pole_rad_s is None:
+        return IPIDGains(**common)
+    wn = require_positive("nominal_pole_rad_s", nominal_pole_rad_s)
+    return NRICGains(**common, k1=(2.0 * wn,) * 3, k2=(wn * wn,) * 3)
+
+
+_SECTION_CLASSES = {"ipid": IPIDGains, "ffopid": IPIDGains, "nric": NRICGains}
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """The ``controller:`` YAML section: the active controller and each one's gains.
+
+    Parameters
+    ----------
+    type : str
+        Active controller, one of ``'ipid'``, ``'ffopid'``, ``'nric'``.
+    ipid, ffopid : IPIDGains
+        Gains of the IPID and FFOPID controllers (tuned separately).
+    nric : NRICGains
+        Gains of the NRIC controller.
+    """
+
+    type: str = "ffopid"
+    ipid: IPIDGains = field(default_factory=lambda: IPIDGains(key="controller.ipid"))
+    ffopid: IPIDGains = field(default_factory=lambda: IPIDGains(key="controller.ffopid"))
+    nric: NRICGains = field(default_factory=lambda: NRICGains(key="controller.nric"))
+
+    def __post_init__(self):
+        if self.type not in CONTROLLER_NAMES:
+            raise ConfigError(
+                f"controller.type must be one of {list(CONTROLLER_NAMES)}, got {self.type!r}"
+            )
+        for name, cls in _SECTION_CLASSES.items():
+            value = getattr(self, name)
+            if not isinstance(value, cls):
+                raise ConfigError(
+                    f"controller.{name} must be {cls.__name__}, got {type(value).__name__}"
+                )
+
+    def gains(self, name: str | None = None) -> IPIDGains:
+        """Gains of controller ``name`` (default: the active ``type``)."""
+        name = self.type if name is None else name
+        if name not in CONTROLLER_NAMES:
+            raise ConfigError(f"unknown controller {name!r}; valid names are {list(CONTROLLER_NAMES)}")
+        return getattr(self, name)
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "ControllerSettings":
+        """Build from the ``controller:`` mapping; unknown keys raise ConfigError."""
+        if mapping is None:
+            mapping = {}
+        if not isinstance(mapping, Mapping):
+            raise ConfigError(f"section 'controller' must be a mapping, got {type(mapping).__name__}")
+        known = ["type", *_SECTION_CLASSES]
+        unknown = sorted(set(mapping) - set(known))
+        if unknown:
+            raise ConfigError(f"unknown key(s) {unknown} in section 'controller'; expected some of {known}")
+        kwargs: dict[str, Any] = {}
+        if "type" in mapping:
+            kwargs["type"] = mapping["type"]
+        for name, gains_cls in _SECTION_CLASSES.items():
+            kwargs[name] = gains_cls.from_mapping(mapping.get(name), section=f"controller.{name}")
+        return cls(**kwargs)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The YAML form, inverse of :meth:`from_mapping`."""
+        out: dict[str, Any] = {"type": self.type}
+        for name in _SECTION_CLASSES:
+            out[name] = getattr(self, name).to_mapping()
+        return out
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> "ControllerSettings":
+        """Validated copy with flat ROS parameter overrides applied.
+
+        Parameters
+        ----------
+        overrides : mapping
+            Dotted names relative to the section or absolute, e.g.
+            ``{'ffopid.Kp': [40.0, 40.0, 40.0], 'controller.type': 'nric'}``.
+
+        Returns
+        -------
+        ControllerSettings
+            A new instance; ``self`` is unchanged (validate here, commit later).
+
+        Raises
+        ------
+        ConfigError
+            For an unknown name or an invalid value, naming the key and axis.
+        """
+        nested = self.to_mapping()
+        for raw_name, value in overrides.items():
+            name = raw_name[len("controller."):] if raw_name.startswith("controller.") else raw_name
+            parts = name.split(".")
+            if parts == ["type"]:
+                nested["type"] = value
+                continue
+            if len(parts) != 2 or parts[0] not in _SECTION_CLASSES:
+                raise ConfigError(
+                    f"unknown controller parameter {raw_name!r}; expected 'type' or "
+                    f"'<{'|'.join(_SECTION_CLASSES)}>.<gain>'"
+                )
+            section, gain = parts
+            if gain not in _SECTION_CLASSES[section].gain_names():
+                raise ConfigError(
+                    f"unknown controller parameter {raw_name!r}; controller.{section} has "
+                    f"{_SECTION_CLASSES[section].gain_names()}"
+                )
+            # ROS delivers arrays as array.array or lists; keep tuples of plain floats.
+            nested[section][gain] = list(value) if not isinstance(value, (str, int, float)) else value
+        return ControllerSettings.from_mapping(nested)

@@ -1,0 +1,26 @@
+"""IPID of Choi et al. (paper section 6, eq. 42-43): PID only, no model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pantograph_control.controllers.base import TrackingController
+
+__all__ = ["IPIDController"]
+
+
+class IPIDController(TrackingController):
+    """Inverse-optimal PID ``u = (K + I/gamma^2)(edot + Kp e + Ki int e)``, ``e = q_D - q``.
+
+    Gravity (about 200 N static) is carried by the integral action alone, so
+    ``integral_limit_N`` must exceed the static forces. See
+    :class:`~pantograph_control.controllers.base.TrackingController` for
+    parameters and the discrete-time rules.
+    """
+
+    name = "ipid"
+
+    def _feedforward_and_error(self, q, qd, desired):
+        e = np.asarray(desired.q_m, dtype=float) - q
+        edot = np.asarray(desired.qd_m_s, dtype=float) - qd
+        return np.zeros(3), e, edot

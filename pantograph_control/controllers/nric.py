@@ -1,0 +1,119 @@
+"""NRIC of Kim et al. (paper eq. 44-45): internal nominal plant plus IPID on real-vs-nominal."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pantograph_control.controllers.base import TrackingController, _vec
+from pantograph_control.controllers.gains import NRICGains
+
+__all__ = ["NRICController"]
+
+
+class NRICController(TrackingController):
+    """Nonlinear robust internal-loop compensator (paper eq. 45).
+
+    An internal copy of the nominal plant, state ``(q_N, qd_N)``, is driven by
+    computed-torque control toward the desired trajectory::
+
+        a_k     = qdd_D + k1 (qd_D - qd_N) + k2 (q_D - q_N)
+        tau_N,k = M_N(q_N) a_k + C_N qd_N + g_N = ID_N(q_N, qd_N, a_k)
+
+    and the real plant is made to follow the internal one by the IPID term on
+    ``e_RN = q_N - q``::
+
+        u_k = tau_N,k + (K + I/gamma^2)(edot_RN + Kp e_RN + Ki int e_RN).
+
+    Internal model integration
+    --------------------------
+    Computed torque on the model itself cancels its dynamics exactly, so
+    ``qdd_N = M_N^{-1}(tau_N - bias) = a``; no forward-dynamics solve is
+    needed. Over each period the model's acceleration is the feedback part
+    ``b_k = k1 edot_DN,k + k2 e_DN,k`` held constant (zero-order hold, as the
+    force is held) plus ``qdd_D`` interpolated linearly between the samples
+    (first-order hold), and it is integrated exactly::
+
+        qd_N,k+1 = qd_N,k + T b_k + T (qdd_D,k + qdd_D,k+1) / 2
+        q_N,k+1  = q_N,k + T qd_N,k + T^2/2 b_k + T^2 (2 qdd_D,k + qdd_D,k+1) / 6
+
+    The step from ``k`` to ``k+1`` is taken at the start of update ``k+1``,
+    when ``qdd_D,k+1`` is known. Holding ``qdd_D`` instead would leave a
+    velocity error ``T^2/2`` jerk per step, i.e. ``e_DN = O(T)`` (2.4e-5 m
+    on the 20 rad/s test motion at 1 kHz); with the hold above, ``e_DN = O(T^2)``
+    when the model starts on the trajectory. The discrete ``e_DN`` loop is
+    ``x+ = (F - G [k2 k1]) x`` (``F, G`` of the double integrator), stable iff
+    ``T k1 < 2`` and ``T k2 < 2 k1`` (:meth:`NRICGains.check_rate`, checked on
+    construction and on every gain change).
+
+    :meth:`reset` and :meth:`handover` put the internal model on the measured
+    robot state (``e_RN = 0``); :meth:`set_internal_state` puts it anywhere,
+    e.g. on the desired trajectory, where NRIC coincides with FFOPID
+    (docs/controllers.md).
+    """
+
+    name = "nric"
+    gains_type = NRICGains
+
+    def __init__(self, gains: NRICGains, plant, rate_hz: float, force_limit_N):
+        self.plant = plant
+        self._qN = np.zeros(3)
+        self._qdN = np.zeros(3)
+        self._eDN = np.zeros(3)
+        self._pending = None
+        super().__init__(gains, rate_hz, force_limit_N)
+
+    def _check_gains(self, gains: NRICGains) -> None:
+        gains.check_rate(self.rate_hz)
+        self._k1 = np.asarray(gains.k1)
+        self._k2 = np.asarray(gains.k2)
+
+    def reset(self, q, qd=None) -> None:
+        """Clear history; internal model at the measured state ``(q, qd)`` (``qd`` default 0)."""
+        super().reset(q, qd)
+        self.set_internal_state(q, np.zeros(3) if qd is None else qd)
+
+    def set_internal_state(self, q_N, qd_N) -> None:
+        """Place the internal nominal model at ``q_N`` [m], ``qd_N`` [m/s] for the next update."""
+        self._qN = _vec(q_N, "q_N").copy()
+        self._qdN = _vec(qd_N, "qd_N").copy()
+        self._pending = None  # no step to take before the next output
+
+    def _begin_sample(self, desired) -> None:
+        if self._pending is None:
+            return
+        b, qdd0 = self._pending
+        qdd1 = np.asarray(desired.qdd_m_s2, dtype=float)
+        T = self.period_s
+        self._qN = self._qN + T * self._qdN + (0.5 * T * T) * b + (T * T / 6.0) * (2.0 * qdd0 + qdd1)
+        self._qdN = self._qdN + T * b + (0.5 * T) * (qdd0 + qdd1)
+        self._pending = None
+
+    def _feedforward_and_error(self, q, qd, desired):
+        qD = np.asarray(desired.q_m, dtype=float)
+        qdD = np.asarray(desired.qd_m_s, dtype=float)
+        qddD = np.asarray(desired.qdd_m_s2, dtype=float)
+        e_DN = qD - self._qN
+        b = self._k1 * (qdD - self._qdN) + self._k2 * e_DN
+        tau = np.array(self.plant.inverse_dynamics(self._qN, self._qdN, qddD + b), dtype=float)
+        # The model step is taken at the next update (_begin_sample); handover
+        # resets first, which drops it, so handover leaves the model in place.
+        self._pending = (b, qddD)
+        self._eDN = e_DN
+        return tau, self._qN - q, self._qdN - qd
+
+    def handover(self, force, t, q, qd, desired):
+        """Bumpless transfer with the internal model on the measured state ``(q, qd)``.
+
+        See :meth:`TrackingController.handover`; the model is not stepped, so
+        ``update(t, q, qd, desired)`` right after returns ``force``.
+        """
+        achieved = super().handover(force, t, q, qd, desired)
+        self._pending = None
+        return achieved
+
+    def _extra_state(self):
+        return {
+            "nominal_q_m": self._qN.copy(),
+            "nominal_qd_m_s": self._qdN.copy(),
+            "nominal_error_m": self._eDN.copy(),
+        }
