@@ -239,7 +239,7 @@ def find_share_file(relative: str) -> Path:
 
         try:
             candidates.append(Path(get_package_share_directory(PACKAGE_NAME)))
-        except (PackageNotFoundError, ValueError, LookupError):
+        except (PackageNotFoundError, ValueError, LookupError, OSError):  # OSError: AMENT_PREFIX_PATH unset
             pass
     except ImportError:
         pass
