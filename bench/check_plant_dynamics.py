@@ -1,0 +1,231 @@
+"""Independent check of the PyBullet plant's dynamics (docs/real_plant.md).
+
+An independent rigid-body model that shares no code with PyBullet nor with the
+URDF generator: every body's centre of mass and orientation is written from
+``PantographKinematics.points`` / ``angles`` (the mechanism's named points),
+their Jacobians taken by central finite differences in slider space, and the
+inertias re-derived from the YAML box dimensions. Then
+
+    M(q) = sum_i m_i Jv_i^T Jv_i + Jw_i^T I_i,world Jw_i,     g(q) = sum_i m_i 9.81 dy_i/dq,
+
+and for a given force ``f`` the slider acceleration at rest is
+``qdd = M^-1 (f - g)``. PyBullet's acceleration is measured from rest: the
+plant is held by g for a few physics steps (to warm-start the solver), then f
+is applied for ``steps`` physics steps (``qdd = delta qd / (steps dt)``). Printed: the relative disagreement per
+configuration and payload. Also used by ``test/test_plant.py``.
+
+Usage: python bench/check_plant_dynamics.py
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pantograph_control.config import Geometry, Rates  # noqa: E402
+from pantograph_control.kinematics import PantographKinematics  # noqa: E402
+
+G = 9.81
+
+
+def _box_inertia(mass, lx, ly, lz):
+    return np.diag([mass * (ly**2 + lz**2), mass * (lx**2 + lz**2), mass * (lx**2 + ly**2)]) / 12.0
+
+
+def _yaw(phi):
+    c, s = math.cos(phi), math.sin(phi)
+    # Rotation about the vertical y by phi: x -> (cos phi, 0, -sin phi) = h.
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _bar_frame(start, end, phi):
+    ex = (end - start) / np.linalg.norm(end - start)
+    ez = np.array([math.sin(phi), 0.0, math.cos(phi)])  # plane normal h x y
+    ey = np.cross(ez, ex)
+    return np.column_stack([ex, ey, ez])
+
+
+class IndependentModel:
+    """Rigid-body slider-space dynamics of the mechanism at rest (no PyBullet).
+
+    Parameters
+    ----------
+    geometry : Geometry
+    mechanism : MechanismSettings
+        Masses [kg] and box sizes [m].
+    payload_kg : float
+        Point mass at E [kg].
+    """
+
+    def __init__(self, geometry: Geometry, mechanism, payload_kg: float = 0.0):
+        self.kin = PantographKinematics(geometry)
+        self.m = mechanism
+        self.payload_kg = payload_kg
+        a, b = geometry.a_m, geometry.b_m
+        sy, sz = mechanism.bar_section_m
+        j = mechanism.joint_body_size_m
+        self.inertia = {
+            "slider_B": _box_inertia(mechanism.slider_x_kg, *mechanism.slider_x_size_m),
+            "slider_A1": _box_inertia(mechanism.slider_y_kg, *mechanism.slider_y_size_m),
+            "slider_A": _box_inertia(mechanism.slider_z_kg, *mechanism.slider_z_size_m),
+            "yoke_A": _box_inertia(mechanism.yoke_A_kg, *j),
+            "yoke_B": _box_inertia(mechanism.yoke_B_kg, *j),
+            "rocker_D": _box_inertia(mechanism.rocker_D_kg, *j),
+            "hinge_E": _box_inertia(mechanism.hinge_E_kg, *j),
+            "platform_E": _box_inertia(mechanism.platform_E_kg, *j),
+            "link_ACD": _box_inertia(mechanism.link_ACD_kg, a + b, sy, sz),
+            "link_DFE": _box_inertia(mechanism.link_DFE_kg, a + b, sy, sz),
+            "link_BC": _box_inertia(mechanism.link_BC_kg, a, sy, sz),
+            "link_BF": _box_inertia(mechanism.link_BF_kg, b, sy, sz),
+        }
+        self.mass = {
+            "slider_B": mechanism.slider_x_kg, "slider_A1": mechanism.slider_y_kg, "slider_A": mechanism.slider_z_kg,
+            "yoke_A": mechanism.yoke_A_kg, "yoke_B": mechanism.yoke_B_kg, "rocker_D": mechanism.rocker_D_kg,
+            "hinge_E": mechanism.hinge_E_kg, "platform_E": mechanism.platform_E_kg + payload_kg,
+            "link_ACD": mechanism.link_ACD_kg, "link_DFE": mechanism.link_DFE_kg,
+            "link_BC": mechanism.link_BC_kg, "link_BF": mechanism.link_BF_kg,
+        }
+
+    def poses(self, q) -> dict:
+        """{body: (centre of mass [m], rotation matrix)} at slider configuration q."""
+        P = self.kin.points(q)
+        phi = self.kin.angles(q)[2]
+        yaw = _yaw(phi)
+        eye = np.eye(3)
+        return {
+            "slider_B": (P.B, eye), "slider_A1": (P.A1, eye), "slider_A": (P.A, eye),
+            "yoke_B": (P.B, yaw), "yoke_A": (P.A, yaw), "rocker_D": (P.D, yaw), "hinge_E": (P.E, yaw),
+            "platform_E": (P.E, eye),
+            "link_ACD": (0.5 * (P.A + P.D), _bar_frame(P.A, P.D, phi)),
+            "link_DFE": (0.5 * (P.D + P.E), _bar_frame(P.D, P.E, phi)),
+            "link_BC": (0.5 * (P.B + P.C), _bar_frame(P.B, P.C, phi)),
+            "link_BF": (0.5 * (P.B + P.F), _bar_frame(P.B, P.F, phi)),
+        }
+
+    def potential_energy(self, q) -> float:
+        """Gravitational potential energy [J] (zero at y = 0)."""
+        return sum(self.mass[name] * G * com[1] for name, (com, _R) in self.poses(q).items())
+
+    def kinetic_energy(self, q, qd) -> float:
+        """Kinetic energy [J] at slider velocity qd [m/s]: qd^T M(q) qd / 2."""
+        M, _g = self.mass_matrix_and_gravity(q)
+        qd = np.asarray(qd, dtype=float)
+        return 0.5 * float(qd @ M @ qd)
+
+    def mass_matrix_and_gravity(self, q, h: float = 1e-6):
+        """(M(q) [kg], g(q) [N]): slider-space inertia and the force holding the plant at rest."""
+        q = np.asarray(q, dtype=float)
+        base = self.poses(q)
+        plus = [self.poses(q + h * e) for e in np.eye(3)]
+        minus = [self.poses(q - h * e) for e in np.eye(3)]
+        M = np.zeros((3, 3))
+        g = np.zeros(3)
+        for name, (_com, R) in base.items():
+            m = self.mass[name]
+            Jv = np.column_stack([(plus[k][name][0] - minus[k][name][0]) / (2 * h) for k in range(3)])
+            Jw = np.zeros((3, 3))
+            for k in range(3):
+                dR = (plus[k][name][1] - minus[k][name][1]) / (2 * h)
+                W = dR @ R.T  # skew(omega per unit slider velocity)
+                Jw[:, k] = (W[2, 1], W[0, 2], W[1, 0])
+            Iw = R @ self.inertia[name] @ R.T
+            M += m * Jv.T @ Jv + Jw.T @ Iw @ Jw
+            g += m * G * Jv[1]
+        return M, g
+
+
+def _raw_velocity(plant) -> np.ndarray:
+    # PyBullet's own slider velocities (the plant's true_state() is only updated by Plant.step).
+    return np.array([state[1] for state in plant._p.getJointStates(plant.body, plant._sliders)])
+
+
+def _push(plant, f, steps: int) -> None:
+    import pybullet
+
+    for _ in range(steps):
+        # Forces are cleared after every physics step: re-apply each time.
+        plant._p.setJointMotorControlArray(plant.body, plant._sliders, pybullet.TORQUE_CONTROL, forces=list(map(float, f)))
+        plant._p.stepSimulation()
+
+
+def pybullet_acceleration(plant, q, f, f_hold, steps: int = 8, warmup: int = 20) -> np.ndarray:
+    """Slider acceleration [m/s^2] PyBullet gives at rest at q under force f.
+
+    The plant is reset at q and held still by ``f_hold`` for ``warmup`` physics steps
+    (the constraint solver warm-starts from the previous step's impulses; right after
+    a reset it has none and its first steps lose a little impulse), then ``f`` is
+    applied for ``steps`` steps: ``qdd = (qd_end - qd_start) / (steps dt)``.
+    """
+    plant.reset(q)
+    _push(plant, f_hold, warmup)
+    start = _raw_velocity(plant)
+    _push(plant, f, steps)
+    return (_raw_velocity(plant) - start) / (steps * plant.physics_dt_s)
+
+
+def drift_under_gravity(plant, q, g, steps: int = 80) -> np.ndarray:
+    """Mean slider acceleration [m/s^2] over ``steps`` physics steps from rest under the holding force g."""
+    plant.reset(q)
+    _push(plant, g, steps)
+    return _raw_velocity(plant) / (steps * plant.physics_dt_s)
+
+
+def compare(configurations, payloads=(0.0, 4.0), accel=(1.0, 2.0, -1.5), physics_hz=2000.0, steps=8):
+    """Rows of (q, payload, qdd_expected, qdd_pybullet, relative error) for f = g + M a."""
+    from pantograph_sim.plant import Plant
+    from pantograph_sim.urdf import load_sections
+
+    geometry, mechanism = load_sections()
+    rows = []
+    with Plant(geometry=geometry, mechanism=mechanism, rates=Rates(1000.0, physics_hz)) as plant:
+        for payload in payloads:
+            plant.set_payload(payload)
+            model = IndependentModel(geometry, mechanism, payload)
+            for q in configurations:
+                M, g = model.mass_matrix_and_gravity(q)
+                a = np.asarray(accel, dtype=float)
+                f = g + M @ a
+                measured = pybullet_acceleration(plant, q, f, g, steps)
+                still = drift_under_gravity(plant, q, g)  # holding force: qdd should be ~0
+                rows.append({
+                    "q_m": list(map(float, q)), "payload_kg": payload,
+                    "M_kg": M.tolist(), "g_N": g.tolist(), "f_N": f.tolist(),
+                    "qdd_expected_m_s2": a.tolist(), "qdd_pybullet_m_s2": measured.tolist(),
+                    "relative_error": float(np.linalg.norm(measured - a) / np.linalg.norm(a)),
+                    "qdd_under_g_m_s2": still.tolist(),
+                })
+    return rows
+
+
+CONFIGURATIONS = (
+    (0.1487, 0.0031, 0.0),
+    (0.12, -0.04, 0.05),
+    (0.09, 0.06, -0.08),
+    (0.05, -0.1, 0.1),
+)
+
+
+def main() -> int:
+    rows = compare(CONFIGURATIONS)
+    print(f"{'q [m]':>26} {'payload':>7} {'qdd expected':>22} {'qdd PyBullet':>26} {'rel err':>8} {'|qdd| under g':>13}")
+    for r in rows:
+        q = ", ".join(f"{v:.4f}" for v in r["q_m"])
+        e = ", ".join(f"{v:.3f}" for v in r["qdd_expected_m_s2"])
+        m = ", ".join(f"{v:.4f}" for v in r["qdd_pybullet_m_s2"])
+        print(f"{q:>26} {r['payload_kg']:7.1f} {e:>22} {m:>26} {r['relative_error']:8.2e} {np.linalg.norm(r['qdd_under_g_m_s2']):13.2e}")
+    out = ROOT / "bench" / "results" / "plant_dynamics_check.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rows, indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,183 @@
+"""Convergence of the PyBullet plant with the physics rate (docs/real_plant.md).
+
+A PD controller on slider positions (with the lumped-model gravity as
+feed-forward, standing in for the project's controllers) tracks a 20 rad/s
+three-sine slider trajectory at the 1 kHz control rate, with the physics
+running at 1, 2, 4, 8, 16 steps per control period. Printed: maximum slider
+tracking error per axis [m], RMS force per axis [N], the loop-closure error,
+wall time, and the relative change of each figure when the physics rate is
+doubled. Writes bench/results/convergence_physics_rate.json.
+
+Usage: python bench/convergence_physics_rate.py [--payload 4.0] [--substeps 1 2 4 8 16]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pantograph_control.config import Rates  # noqa: E402
+from pantograph_sim.plant import PlantSettings, Plant  # noqa: E402
+from pantograph_sim.urdf import load_sections  # noqa: E402
+
+#: Slider-space reference: centre [m] (the trajectories' home), amplitudes [m] per
+#: component, components at 20, 10, 5 rad/s (the paper's "max frequency 20 rad/s").
+CENTER_M = np.array([0.1487, 0.0031, 0.0])
+AMPLITUDES_M = np.array([[0.006, 0.004, 0.003], [0.008, 0.006, 0.004], [0.012, 0.008, 0.004]])
+OMEGAS_RAD_S = np.array([20.0, 10.0, 5.0])
+RAMP_S = 0.25
+DURATION_S = 1.5
+
+KP_N_M = np.array([3.0e5, 3.0e5, 3.0e5])
+KD_N_S_M = np.array([6.0e3, 6.0e3, 6.0e3])
+
+
+def reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Desired slider position [m], velocity [m/s], acceleration [m/s^2] at t [s].
+
+    ``q = c + w(t) A sin(omega t)`` with a quintic ramp ``w`` from 0 to 1 over RAMP_S.
+    """
+    s = min(1.0, t / RAMP_S)
+    w = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    dw = (30.0 * s * s - 60.0 * s**3 + 30.0 * s**4) / RAMP_S if t < RAMP_S else 0.0
+    ddw = (60.0 * s - 180.0 * s * s + 120.0 * s**3) / RAMP_S**2 if t < RAMP_S else 0.0
+    sine = AMPLITUDES_M @ np.sin(OMEGAS_RAD_S * t)
+    dsine = AMPLITUDES_M @ (OMEGAS_RAD_S * np.cos(OMEGAS_RAD_S * t))
+    ddsine = AMPLITUDES_M @ (-OMEGAS_RAD_S**2 * np.sin(OMEGAS_RAD_S * t))
+    return CENTER_M + w * sine, w * dsine + dw * sine, w * ddsine + 2.0 * dw * dsine + ddw * sine
+
+
+def run(substeps: int, payload_kg: float, plant_settings: PlantSettings | None = None, feedforward: bool = True) -> dict:
+    """One tracking run; ``feedforward`` adds the nominal inverse dynamics along the reference (as FFOPID does)."""
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_sim.mechanism import lump_masses
+
+    geometry, mechanism = load_sections()
+    nominal = NominalPlant(lump_masses(mechanism, geometry), payload=payload_kg)
+    rates = Rates(control_hz=1000.0, physics_hz=1000.0 * substeps)
+    with Plant(geometry=geometry, mechanism=mechanism, rates=rates, plant=plant_settings, payload_kg=payload_kg) as plant:
+        plant.reset(CENTER_M)
+        steps = int(round(DURATION_S * 1000.0))
+        errors = np.zeros((steps, 3))
+        forces = np.zeros((steps, 3))
+        closure = 0.0
+        start = time.perf_counter()
+        for k in range(steps):
+            t = k * 1e-3
+            q, qd = plant.measure()
+            q_des, qd_des, qdd_des = reference(t)
+            model = nominal.inverse_dynamics(q_des, qd_des, qdd_des) if feedforward else nominal.gravity(q)
+            f = model + KP_N_M * (q_des - q) + KD_N_S_M * (qd_des - qd)
+            plant.step(f)
+            errors[k] = q_des - q
+            forces[k] = f
+            closure = max(closure, plant.closure_error_m())
+        wall = time.perf_counter() - start
+    return {
+        "substeps": substeps,
+        "physics_hz": 1000.0 * substeps,
+        "max_error_m": np.abs(errors).max(axis=0).tolist(),
+        "rms_force_N": np.sqrt((forces**2).mean(axis=0)).tolist(),
+        "max_closure_error_m": closure,
+        "wall_per_sim_s": wall / DURATION_S,
+    }
+
+
+def run_controller(substeps: int, payload_kg: float, controller: str = "ffopid", trajectory: str = "sine_20",
+                   correction: bool = True) -> dict:
+    """A closed-loop run of a project controller (``make_controller``) on the PyBullet plant.
+
+    The controller's nominal model assumes the payload of the config file (0 kg), as in the paper.
+    """
+    from dataclasses import replace
+
+    from pantograph_control.controllers import make_controller
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.settings import load_settings
+    from pantograph_control.simulation import run_closed_loop
+    from pantograph_control.trajectories import make_trajectory
+
+    settings = load_settings(ROOT / "config" / "pantograph.yaml")
+    rate = settings.rates.control_hz
+    settings = replace(settings, rates=Rates(control_hz=rate, physics_hz=rate * substeps),
+                       plant=replace(settings.plant or PlantSettings(), staggered_correction=correction))
+    kinematics = PantographKinematics(settings.geometry)
+    model = NominalPlant.from_settings(settings)
+    ctrl = make_controller(controller, settings.controller, model, rate, settings.actuators.force_limit_N)
+    traj = make_trajectory(trajectory, settings.trajectories, kinematics)
+    start = time.perf_counter()
+    with Plant(settings, payload_kg=payload_kg) as plant:
+        result = run_closed_loop(ctrl, traj, plant, rate, kinematics=kinematics)
+    wall = time.perf_counter() - start
+    if result.failure:
+        raise RuntimeError(result.failure)
+    m = result.metrics
+    f = np.asarray(result.f)
+    return {
+        "substeps": substeps,
+        "physics_hz": rate * substeps,
+        "max_error_m": np.asarray(m.max_error_axis_m).tolist(),
+        "max_ee_error_m": float(m.max_error_m),
+        "rms_force_N": np.sqrt((f**2).mean(axis=0)).tolist(),
+        "peak_force_N": np.asarray(m.peak_force_N).tolist(),
+        "max_closure_error_m": float("nan"),
+        "wall_per_sim_s": wall / float(result.t[-1] - result.t[0]),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--payload", type=float, nargs="+", default=[0.0, 4.0])
+    parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2, 4, 8, 16])
+    parser.add_argument("--no-feedforward", action="store_true", help="PD + gravity only")
+    parser.add_argument("--no-correction", action="store_true",
+                        help="plant.staggered_correction off (PyBullet's raw first-order hold)")
+    parser.add_argument("--controller", default=None, help="use a project controller (ffopid, ipid, nric) on the "
+                        "config's sine_20 trajectory instead of the built-in PD; errors are end-effector errors")
+    args = parser.parse_args(argv)
+    results = []
+    for payload in args.payload:
+        if args.controller:
+            rows = [run_controller(n, payload, args.controller, correction=not args.no_correction) for n in args.substeps]
+            label = f"{args.controller} (config gains, sine_20, E errors)"
+        else:
+            plant_settings = PlantSettings(staggered_correction=not args.no_correction)
+            rows = [run(n, payload, plant_settings, feedforward=not args.no_feedforward) for n in args.substeps]
+            label = "PD + gravity" if args.no_feedforward else "nominal feed-forward + PD"
+        print(f"\npayload {payload} kg: {label} tracking of a 20 rad/s three-sine slider trajectory, 1 kHz control")
+        print(f"{'steps/ms':>8} {'max|e| x,y,z [um]':>28} {'RMS f x,y,z [N]':>26} {'closure [m]':>12} {'wall/sim s':>10} {'max rel change vs 2x':>20}")
+        for i, row in enumerate(rows):
+            change = ""
+            if i + 1 < len(rows):
+                nxt = rows[i + 1]
+                rel_e = max(abs(a - b) / abs(b) for a, b in zip(row["max_error_m"], nxt["max_error_m"]))
+                rel_f = max(abs(a - b) / max(abs(b), 1.0) for a, b in zip(row["rms_force_N"], nxt["rms_force_N"]))
+                row["rel_change_error_vs_double"] = rel_e
+                row["rel_change_force_vs_double"] = rel_f
+                change = f"e {100 * rel_e:5.2f}% f {100 * rel_f:5.2f}%"
+            e = " ".join(f"{1e6 * v:8.2f}" for v in row["max_error_m"])
+            f = " ".join(f"{v:8.2f}" for v in row["rms_force_N"])
+            print(f"{row['substeps']:>8} {e:>28} {f:>26} {row['max_closure_error_m']:12.2e} {row['wall_per_sim_s']:10.3f} {change:>20}")
+            row["payload_kg"] = payload
+            results.append(row)
+    suffix = (f"_{args.controller}" if args.controller else "") + ("_uncorrected" if args.no_correction else "")
+    out = ROOT / "bench" / "results" / f"convergence_physics_rate{suffix}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"reference": {"omegas_rad_s": OMEGAS_RAD_S.tolist(), "amplitudes_m": AMPLITUDES_M.tolist(),
+                                             "kp_N_m": KP_N_M.tolist(), "kd_N_s_m": KD_N_S_M.tolist()},
+                               "runs": results}, indent=2))
+    print(f"\nwrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,139 @@
+"""Slider forces of the PyBullet plant against the nominal lumped plant (issue 3; docs/real_plant.md).
+
+The PyBullet plant tracks the config's ``sine_20`` trajectory (max 20 rad/s,
+the paper's Fig. 5 test) closely, driven by the nominal inverse dynamics along
+the reference plus a stiff PD. On the motion PyBullet actually made, the force
+each model needs is evaluated per control period ``[t_k, t_k+1]`` (force held):
+at the midpoint state, with the period's mean acceleration ``(qd_k+1 - qd_k)/T``:
+
+* ``nominal``: ``NominalPlant.inverse_dynamics`` (the controllers' model, Table 1
+  masses or ``nominal.mass_source``), with the payload it is told;
+* ``independent``: the rigid-body model of ``bench/check_plant_dynamics.py``
+  (every link's mass and inertia, no PyBullet), with Coriolis terms from
+  finite differences of M(q) (every 5th period, it is slow).
+
+Printed per payload and axis: RMS and peak force, RMS/peak difference
+PyBullet - nominal and PyBullet - independent. Writes
+bench/results/plant_vs_nominal.json.
+
+Usage: python bench/study_plant_vs_nominal.py [--payload 0.0 4.0] [--mass-source table1|mechanism]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pantograph_control.dynamics import NominalPlant  # noqa: E402
+from pantograph_control.kinematics import PantographKinematics  # noqa: E402
+from pantograph_control.settings import load_settings, nominal_masses_from  # noqa: E402
+from pantograph_control.trajectories import make_trajectory  # noqa: E402
+from pantograph_sim.plant import Plant  # noqa: E402
+
+KP_N_M, KD_N_S_M = 1.0e6, 2.0e4
+
+
+def _independent_model(geometry, mechanism, payload):
+    spec = importlib.util.spec_from_file_location("check_plant_dynamics", ROOT / "bench" / "check_plant_dynamics.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.IndependentModel(geometry, mechanism, payload)
+
+
+def independent_force(model, q, qd, qdd, h=1e-6):
+    """f = M qdd + (Mdot qd - 1/2 d(qd^T M qd)/dq) + g from the independent model [N]."""
+    M, g = model.mass_matrix_and_gravity(q)
+    Mdot = (model.mass_matrix_and_gravity(q + h * qd)[0] - model.mass_matrix_and_gravity(q - h * qd)[0]) / (2 * h)
+    grad = np.zeros(3)
+    for i, e in enumerate(np.eye(3)):
+        Mp = model.mass_matrix_and_gravity(q + h * e)[0]
+        Mm = model.mass_matrix_and_gravity(q - h * e)[0]
+        grad[i] = 0.5 * qd @ ((Mp - Mm) / (2 * h)) @ qd
+    return M @ qdd + Mdot @ qd - grad + g
+
+
+def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
+    settings = load_settings(ROOT / "config" / "pantograph.yaml")
+    masses = settings.nominal_masses
+    if mass_source is not None:
+        masses = nominal_masses_from({"mass_source": mass_source}, settings.geometry, settings.mechanism)
+    nominal = NominalPlant(masses, a=settings.geometry.a_m, b=settings.geometry.b_m, payload=payload_kg)
+    kinematics = PantographKinematics(settings.geometry)
+    trajectory = make_trajectory("sine_20", settings.trajectories, kinematics)
+    period = settings.rates.control_period_s
+    times = np.arange(0.0, trajectory.end_time_s + 0.5 * period, period)
+    q_des, qd_des, qdd_des = trajectory.sample_many(times)
+    n = len(times)
+    q = np.zeros((n, 3))
+    qd = np.zeros((n, 3))
+    f = np.zeros((n, 3))
+    with Plant(settings, payload_kg=payload_kg) as plant:
+        plant.reset(q_des[0])
+        for k in range(n):
+            q[k], qd[k] = plant.true_state()
+            if k == n - 1:
+                break
+            f[k] = nominal.inverse_dynamics(q_des[k], qd_des[k], qdd_des[k]) + KP_N_M * (q_des[k] - q[k]) + KD_N_S_M * (qd_des[k] - qd[k])
+            plant.step(f[k])
+        closure = plant.closure_error_m()
+    q_mid = 0.5 * (q[1:] + q[:-1])
+    qd_mid = 0.5 * (qd[1:] + qd[:-1])
+    qdd = (qd[1:] - qd[:-1]) / period
+    f_pyb = f[:-1]
+    f_nom = np.array([nominal.inverse_dynamics(a, b, c) for a, b, c in zip(q_mid, qd_mid, qdd)])
+    model = _independent_model(settings.geometry, settings.mechanism, payload_kg)
+    idx = np.arange(0, len(f_pyb), stride)
+    f_ind = np.array([independent_force(model, q_mid[i], qd_mid[i], qdd[i]) for i in idx])
+
+    def rms(x):
+        return np.sqrt(np.mean(x**2, axis=0))
+
+    return {
+        "payload_kg": payload_kg,
+        "nominal_masses_kg": {k: getattr(masses, k) for k in ("A_kg", "A1_kg", "B_kg", "D_kg", "E_kg")},
+        "samples": len(f_pyb),
+        "max_tracking_error_m": np.abs(q_des - q).max(axis=0).tolist(),
+        "rms_force_N": rms(f_pyb).tolist(),
+        "peak_force_N": np.abs(f_pyb).max(axis=0).tolist(),
+        "rms_diff_nominal_N": rms(f_pyb - f_nom).tolist(),
+        "peak_diff_nominal_N": np.abs(f_pyb - f_nom).max(axis=0).tolist(),
+        "rms_diff_independent_N": rms(f_pyb[idx] - f_ind).tolist(),
+        "peak_diff_independent_N": np.abs(f_pyb[idx] - f_ind).max(axis=0).tolist(),
+        "final_closure_error_m": closure,
+        "start_force_pybullet_N": f_pyb[0].tolist(),
+        "start_force_nominal_N": f_nom[0].tolist(),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--payload", type=float, nargs="+", default=[0.0, 4.0])
+    parser.add_argument("--mass-source", choices=["table1", "mechanism"], default=None,
+                        help="nominal masses (default: nominal.mass_source of the config)")
+    args = parser.parse_args(argv)
+    rows = [study(p, args.mass_source) for p in args.payload]
+    axes = "xyz"
+    for r in rows:
+        print(f"\npayload {r['payload_kg']} kg, sine_20 ({r['samples']} periods), nominal masses {r['nominal_masses_kg']}")
+        print(f"  max slider tracking error [um]: {', '.join(f'{1e6 * v:.1f}' for v in r['max_tracking_error_m'])}")
+        print(f"  {'axis':>4} {'RMS f':>9} {'peak f':>9} {'RMS d nom':>10} {'peak d nom':>10} {'RMS d ind':>10} {'peak d ind':>10}   [N]")
+        for i, a in enumerate(axes):
+            print(f"  {a:>4} {r['rms_force_N'][i]:9.2f} {r['peak_force_N'][i]:9.2f} {r['rms_diff_nominal_N'][i]:10.2f} "
+                  f"{r['peak_diff_nominal_N'][i]:10.2f} {r['rms_diff_independent_N'][i]:10.3f} {r['peak_diff_independent_N'][i]:10.3f}")
+    out = ROOT / "bench" / "results" / "plant_vs_nominal.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"mass_source": args.mass_source or "config", "runs": rows}, indent=2))
+    print(f"\nwrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
