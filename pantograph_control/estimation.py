@@ -10,9 +10,10 @@ actuator limit (docs/controllers.md). This module provides:
 * ``measured``: pass the plant's measured velocity through (no filtering);
 * ``difference``: backward differencing (the naive baseline, for comparison);
 * ``kalman``: a per-axis steady-state Kalman filter on the discrete
-  white-noise-acceleration model, optionally driven by a known acceleration
-  (the desired acceleration ``qdd_D``), which removes its lag on the
-  trajectory and leaves only the tracking-error dynamics to be filtered.
+  white-noise-acceleration model, optionally driven by a known acceleration:
+  the desired acceleration ``qdd_D`` (removes its lag on the trajectory and
+  leaves only the tracking-error dynamics to be filtered) or, with a model and
+  the applied force, the model's acceleration (removes the lag from the loop).
 
 Kalman model (per axis, period ``T``)
 ------------------------------------
@@ -31,6 +32,20 @@ Kalata's closed form (tracking index ``lam = s_a T^2 / sqrt(r)``)::
 Update: predict ``x- = F x + G a``, correct ``x = x- + L (z - q-)``. The
 filter is of type 2: a constant velocity is tracked without steady error, and
 a constant acceleration too when it is given as the hint.
+
+In the closed loop (docs/tuning.md)
+-----------------------------------
+The desired acceleration is exogenous: in the perturbation loop it predicts
+nothing, so the filter's lag sits inside the IPID velocity loop. With the old
+per-axis gains (fastest coupled mode of ``M^-1 Kd`` at 371 rad/s) the discrete
+loop had a spectral radius of 1.0116 (a 48 Hz oscillation growing at 11 1/s);
+:mod:`pantograph_control.tuning` now bounds the gains by the gain margin of the
+discrete loop *with* this filter. Alternatively, given a ``model``
+(:class:`~pantograph_control.dynamics.NominalPlant`) and the force applied over
+the last period (``update(..., applied_force_N=f)``), the prediction uses the
+model's acceleration ``forward_dynamics(q_hat, qd_hat, f)``: a model-based
+observer whose error dynamics, with an exact model, do not depend on the
+controller (separation principle), which removes the lag from the loop.
 """
 
 from __future__ import annotations
@@ -215,7 +230,11 @@ class KalmanVelocityEstimator:
     acceleration_noise_variance_m2_s4 : float
         ``s_a^2`` [m^2/s^4].
     use_acceleration_hint : bool
-        Use the ``acceleration_hint`` given to :meth:`update` in the prediction.
+        Predict with an acceleration: the model's for the applied force if
+        ``model`` is set and :meth:`update` gets ``applied_force_N``, otherwise the
+        ``acceleration_hint`` given to :meth:`update`.
+    model : NominalPlant, optional
+        ``forward_dynamics(q, qd, f) -> qdd``, for the model-based prediction.
 
     Attributes
     ----------
@@ -231,12 +250,16 @@ class KalmanVelocityEstimator:
         position_noise_variance_m2: float = 1e-9,
         acceleration_noise_variance_m2_s4: float = 10.0,
         use_acceleration_hint: bool = True,
+        model=None,
     ):
         self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
         self.gain, self.covariance = steady_state_gain(
             self.period_s, acceleration_noise_variance_m2_s4, position_noise_variance_m2
         )
         self.use_acceleration_hint = bool(use_acceleration_hint)
+        if model is not None and not hasattr(model, "forward_dynamics"):
+            raise ConfigError(f"the estimator's model needs forward_dynamics(q, qd, f), got {model!r}")
+        self.model = model
         self.reset(np.zeros(3))
 
     def reset(self, q, qd=None) -> None:
@@ -244,7 +267,7 @@ class KalmanVelocityEstimator:
         self._q = _vec(q, "q").copy()
         self._qd = np.zeros(3) if qd is None else _vec(qd, "qd").copy()
 
-    def update(self, q_measured, acceleration_hint=None, qd_measured=None):
+    def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
         """One predict-correct step.
 
         Parameters
@@ -253,8 +276,15 @@ class KalmanVelocityEstimator:
             Measured slider positions [m].
         acceleration_hint : 3 floats, optional
             Known acceleration over the last period [m/s^2] (e.g. ``qdd_D``).
+            Ignored when the acceleration comes from the model (below).
         qd_measured : ignored
             Accepted for a uniform interface.
+        applied_force_N : 3 floats, optional
+            Slider force held over the last period [N]. With a ``model`` (and
+            ``use_acceleration_hint``), the prediction uses the model's acceleration
+            ``model.forward_dynamics(q_hat, qd_hat, applied_force_N)`` from the
+            previous estimate: a model-based observer, whose error dynamics are
+            independent of the controller (separation; docs/tuning.md).
 
         Returns
         -------
@@ -264,8 +294,14 @@ class KalmanVelocityEstimator:
         T = self.period_s
         q_pred = self._q + T * self._qd
         qd_pred = self._qd
-        if self.use_acceleration_hint and acceleration_hint is not None:
-            a = _vec(acceleration_hint, "acceleration_hint")
+        a = None
+        if self.use_acceleration_hint:
+            if self.model is not None and applied_force_N is not None:
+                f = _vec(applied_force_N, "applied_force_N")
+                a = np.asarray(self.model.forward_dynamics(self._q, self._qd, f), dtype=float)
+            elif acceleration_hint is not None:
+                a = _vec(acceleration_hint, "acceleration_hint")
+        if a is not None:
             q_pred = q_pred + (0.5 * T * T) * a
             qd_pred = qd_pred + T * a
         innovation = z - q_pred
@@ -274,8 +310,13 @@ class KalmanVelocityEstimator:
         return self._q.copy(), self._qd.copy()
 
 
-def make_estimator(settings: EstimatorSettings, rate_hz: float):
-    """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz]."""
+def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
+    """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz].
+
+    ``model`` (a :class:`~pantograph_control.dynamics.NominalPlant`, optional) turns
+    the Kalman filter into a model-based observer when :meth:`KalmanVelocityEstimator.update`
+    is given ``applied_force_N``; the other types ignore it.
+    """
     if settings.type == "measured":
         return MeasuredVelocity()
     if settings.type == "difference":
@@ -286,5 +327,6 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float):
             settings.position_noise_variance_m2,
             settings.acceleration_noise_variance_m2_s4,
             settings.use_acceleration_hint,
+            model=model,
         )
     raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {settings.type!r}")  # pragma: no cover

@@ -159,3 +159,143 @@ def test_settings_validation_and_yaml():
         EstimatorSettings.from_mapping({"noise": 1.0})
     with pytest.raises(ConfigError, match=r"use_acceleration_hint must be true or false"):
         EstimatorSettings(use_acceleration_hint="yes")
+
+
+# ------------------------------------------------- the estimator inside the loop
+def _loop_settings():
+    from pantograph_control.settings import load_settings
+
+    return load_settings()
+
+
+def test_default_gains_with_the_default_kalman_filter_are_stable_in_closed_loop():
+    """Discrete linearised loop (coupled M(q), ZOH at 1 kHz, Kalman with the qdd_D hint, IPID law).
+
+    The old per-axis tuning (Kd_i = 200 M_ii at home) put the fastest coupled mode of M^-1 Kd at
+    371 rad/s, and the filter's lag made it unstable (spectral radius 1.0116: growth at 11.4 1/s,
+    oscillation at 303 rad/s, as in the simulated repro). The tuned defaults are stable with margin.
+    """
+    from pantograph_control.controllers import choi_gains
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.tuning import coupled_loop, spectral_radius
+
+    s = _loop_settings()
+    est = make_estimator(replace_type(s.estimator, "kalman"), s.rates.control_hz)
+    plant = NominalPlant.from_settings(s)
+    home, goal = [0.1487, 0.0031, 0.0], [0.95 / 5.75, 0.11 / 4.75, -0.1 / 4.75]
+    old = choi_gains((190.6, 125.1, 87.4), 150.0, 25.0, 0.05)
+    for q in (home, goal):
+        M = plant.mass_matrix(q)
+        for name in ("ipid", "ffopid", "nric"):
+            g = s.controller.gains(name)
+            rho = spectral_radius(coupled_loop(M, g.Kd, g.Kp, g.Ki, T, est.gain, "desired")[0])
+            assert rho < 0.99
+            for payload in (0.0, 4.0):  # a payload only slows the loop
+                plant.payload = payload
+                Mp = plant.mass_matrix(q)
+                assert spectral_radius(coupled_loop(Mp, g.Kd, g.Kp, g.Ki, T, est.gain, "desired")[0]) < 1.0
+            plant.payload = 0.0
+        A_old = coupled_loop(M, old.Kd, old.Kp, old.Ki, T, est.gain, "desired")[0]
+        assert spectral_radius(A_old) > 1.01  # the bug, reproduced by the linear analysis
+        # The model-based observer (prediction with the applied force) also fixes it.
+        assert spectral_radius(coupled_loop(M, old.Kd, old.Kp, old.Ki, T, est.gain, "model")[0]) < 0.99
+
+
+def replace_type(settings, type_):
+    from dataclasses import replace
+
+    return replace(settings, type=type_)
+
+
+@pytest.mark.parametrize("controller", ["ffopid", "ipid"])
+def test_kalman_in_the_loop_quintic_then_hold_with_noise_stays_unsaturated(controller):
+    """Quintic move (0.5 s) then 2.5 s hold, paper's noise, velocity from the default Kalman filter."""
+    from pantograph_control.controllers import make_controller
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.simulation import NominalSimulatedPlant, run_closed_loop
+    from pantograph_control.trajectories import make_trajectory
+
+    s = _loop_settings()
+    rate = s.rates.control_hz
+    kin = PantographKinematics(s.geometry)
+    model = NominalPlant.from_settings(s)
+    ctrl = make_controller(controller, s.controller, model, rate, s.actuators.force_limit_N)
+    est = make_estimator(replace_type(s.estimator, "kalman"), rate)
+    traj = make_trajectory("quintic", s.trajectories, kin)
+    plant = NominalSimulatedPlant(NominalPlant.from_settings(s), rate, 1, SIGMA, seed=3)
+    r = run_closed_loop(ctrl, traj, plant, rate, 3.0, est, kin)
+    assert r.failure is None
+    m = r.metrics
+    assert m.saturation_fraction == 0.0
+    assert np.all(m.peak_force_N < 0.5 * np.asarray(s.actuators.force_limit_N))
+    err = np.linalg.norm(r.error_ee_m, axis=1)
+    hold = r.t >= 1.5
+    # Bounded, and no growth during the hold: the last second is no worse than the second before.
+    assert m.max_error_m < (1e-3 if controller == "ffopid" else 4e-3)  # measured 0.62 / 2.7 mm
+    assert np.max(err[r.t >= 2.0]) < 1.5 * np.max(err[hold & (r.t < 2.0)]) + 1e-5
+    assert np.max(err[hold]) < 0.4e-3  # noise level on the hold (|E| ~ 5 x slider noise); was 2 mm
+
+
+def test_model_based_prediction_uses_the_applied_force():
+    """With a model and the applied force, the prediction is the model's acceleration."""
+    from pantograph_control.dynamics import NominalPlant
+
+    s = _loop_settings()
+    model = NominalPlant.from_settings(s)
+    est = make_estimator(EstimatorSettings(type="kalman"), RATE, model=model)
+    q0, v0 = np.array([0.1487, 0.0031, 0.0]), np.array([0.02, -0.01, 0.03])
+    f = np.array([300.0, -150.0, 50.0])
+    est.reset(q0, v0)
+    a = model.forward_dynamics(q0, v0, f)
+    q_pred = q0 + T * v0 + 0.5 * T * T * a
+    q_hat, qd_hat = est.update(q_pred, acceleration_hint=np.full(3, 99.0), applied_force_N=f)
+    np.testing.assert_allclose(q_hat, q_pred, atol=1e-15)  # no innovation: the hint was ignored
+    np.testing.assert_allclose(qd_hat, v0 + T * a, rtol=1e-12)
+    # Without the force it falls back to the hint, without the model it ignores the force.
+    est.reset(q0, v0)
+    _, qd_hint = est.update(q_pred, acceleration_hint=np.zeros(3))
+    assert not np.allclose(qd_hint, v0 + T * a)
+    plain = make_estimator(EstimatorSettings(type="kalman"), RATE)
+    plain.reset(q0, v0)
+    np.testing.assert_allclose(plain.update(q0 + T * v0, applied_force_N=f)[1], v0, atol=1e-12)
+    with pytest.raises(ConfigError, match="forward_dynamics"):
+        KalmanVelocityEstimator(RATE, model=object())
+
+
+def test_model_based_observer_keeps_the_old_fast_gains_stable():
+    """The old defaults (fastest mode 371 rad/s), FFOPID, exact nominal plant, 2 s hold after a quintic:
+    with the model-based prediction the loop stays unsaturated (with the qdd_D hint it saturated)."""
+    from pantograph_control.controllers import ControllerSettings, choi_gains, make_controller
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.simulation import NominalSimulatedPlant
+    from pantograph_control.trajectories import make_trajectory
+
+    s = _loop_settings()
+    old = choi_gains((190.6, 125.1, 87.4), 150.0, 25.0, 0.05, key="controller.ffopid")
+    cs = ControllerSettings(ffopid=old)
+    model = NominalPlant.from_settings(s)
+    kin = PantographKinematics(s.geometry)
+    traj = make_trajectory("quintic", s.trajectories, kin)
+    ctrl = make_controller("ffopid", cs, model, RATE, s.actuators.force_limit_N)
+    est = make_estimator(EstimatorSettings(type="kalman"), RATE, model=model)
+    plant = NominalSimulatedPlant(NominalPlant.from_settings(s), RATE, 1, SIGMA, seed=1)
+    d = traj.sample(0.0)
+    plant.reset(d.q_m)
+    q, qd = plant.measure()
+    est.reset(q, qd)
+    ctrl.reset(q, qd)
+    f_prev, peak, err = None, 0.0, []
+    for k in range(2000):
+        t = k * T
+        q, qd = plant.measure()
+        q_c, qd_c = est.update(q, applied_force_N=f_prev)
+        d = traj.sample(t)
+        f = ctrl.update(t, q_c, qd_c, d)
+        peak = max(peak, float(np.max(np.abs(f))))
+        err.append(np.max(np.abs(plant.true_position() - d.q_m)))
+        plant.step(f)
+        f_prev = f
+    assert peak < 0.6 * 1500.0
+    assert max(err[1000:]) < 5 * SIGMA  # noise level, no oscillation

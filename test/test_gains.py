@@ -122,7 +122,7 @@ def test_with_overrides_returns_a_validated_copy():
     new = base.with_overrides({"ffopid.Kp": [50.0, 45.0, 41.0], "controller.type": "nric", "nric.gamma": 0.1})
     assert new.ffopid.Kp == (50.0, 45.0, 41.0) and new.type == "nric" and new.nric.gamma == 0.1
     assert new.ipid == base.ipid  # per controller: ipid untouched
-    assert base.type == "ffopid" and base.ffopid.Kp == (40.625,) * 3  # original unchanged
+    assert base.type == "ffopid" and base.ffopid.Kp == choi_gains().Kp  # original unchanged
 
 
 def test_with_overrides_rejects_bad_values_and_names():

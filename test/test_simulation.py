@@ -122,11 +122,11 @@ def test_ffopid_tracks_20_rad_s_far_better_than_ipid_with_the_same_gains(kin):
 @pytest.mark.parametrize("name", ["ipid", "ffopid", "nric"])
 def test_every_controller_converges_on_a_quintic(kin, name):
     controller = make_controller(name, ControllerSettings(), NominalPlant(TABLE1_MASSES), RATE, LIMIT)
-    result = run_closed_loop(controller, _traj("quintic", kin), _plant(), RATE, duration_s=1.5)
+    result = run_closed_loop(controller, _traj("quintic", kin), _plant(), RATE, duration_s=2.0)
     err = np.linalg.norm(result.error_ee_m, axis=1)
     assert result.failure is None
-    assert result.metrics.max_error_m < 2e-3  # during the 0.5 s move (IPID measured 0.72 mm)
-    assert err[result.t >= 1.0].max() < 1e-6  # after 0.5 s at rest on the goal (measured <= 8e-8 m)
+    assert result.metrics.max_error_m < 3e-3  # during the 0.5 s move (IPID measured 2.06 mm with the tuned gains)
+    assert err[result.t >= 1.5].max() < 1e-6  # after 1 s at rest on the goal (error poles at w = 21 rad/s)
     np.testing.assert_allclose(result.E[-1], TrajectorySettings().quintic.goal_m, atol=1e-6)
 
 

@@ -15,7 +15,8 @@ feed-forward, is (in the Laplace variable ``s`` acting on ``int e``)::
     m s^3 + Kd s^2 + Kd Kp s + Kd Ki = 0.
 
 :func:`choi_gains` places its three roots; it is the one tuning procedure used
-for all three controllers (see ``docs/controllers.md``).
+for all three controllers, with the masses and poles chosen by
+:mod:`pantograph_control.tuning` (see ``docs/tuning.md``).
 
 Units
 -----
@@ -45,6 +46,7 @@ __all__ = [
     "choi_gains",
     "closed_loop_poles",
     "HOME_EFFECTIVE_MASS_KG",
+    "TUNED_EFFECTIVE_MASS_KG",
     "DEFAULT_SLIDING_POLE_RAD_S",
     "DEFAULT_ERROR_POLE_RAD_S",
     "DEFAULT_GAMMA",
@@ -60,11 +62,30 @@ CONTROLLER_NAMES = ("nric", "ipid", "ffopid")
 #: (The apex D makes these about twice the constant 97/69/68 kg of eq. 29.)
 HOME_EFFECTIVE_MASS_KG = (190.6, 125.1, 87.4)
 
-#: Tuning used for the shipped defaults (docs/controllers.md, "Tuning").
-DEFAULT_SLIDING_POLE_RAD_S = 150.0
-DEFAULT_ERROR_POLE_RAD_S = 25.0
+#: Effective masses [kg] of the shipped tuning (``python -m pantograph_control.tuning``,
+#: docs/tuning.md): ``m = max M_ii`` over the trajectories' poses divided by
+#: ``lam = max lambda_max(M^-1 diag(m))``, rounded down to 0.1 kg. With them the
+#: fastest *coupled* mode of the loop (eigenvalue of ``M^-1 Kd``) is at ``p + 2w``
+#: over the whole region; the diagonal masses alone would leave it 1.85x faster.
+TUNED_EFFECTIVE_MASS_KG = (102.3, 64.9, 41.8)
+
+#: Tuning used for the shipped defaults (docs/tuning.md): ``p`` is the active bound
+#: (sampling: gain margin 2 with the Kalman filter) of :func:`pantograph_control.tuning.tune` rounded down to 1 rad/s,
+#: ``w = p/6`` rounded down to 0.1 rad/s, NRIC's internal loop at ``w``.
+DEFAULT_SLIDING_POLE_RAD_S = 125.0
+DEFAULT_ERROR_POLE_RAD_S = 20.8
 DEFAULT_GAMMA = 0.05
-DEFAULT_NOMINAL_POLE_RAD_S = 25.0
+DEFAULT_NOMINAL_POLE_RAD_S = 20.8
+
+
+def _default_ipid_numbers():
+    """(K, Kp, Ki) of ``choi_gains()`` with the defaults above (same formulas)."""
+    p, w = DEFAULT_SLIDING_POLE_RAD_S, DEFAULT_ERROR_POLE_RAD_S
+    K = tuple(float(m * (p + 2.0 * w) - 1.0 / DEFAULT_GAMMA**2) for m in TUNED_EFFECTIVE_MASS_KG)
+    return K, (float(w * (2.0 * p + w) / (p + 2.0 * w)),) * 3, (float(p * w * w / (p + 2.0 * w)),) * 3
+
+
+_DEFAULT_K, _DEFAULT_KP, _DEFAULT_KI = _default_ipid_numbers()
 
 _AXES = "xyz"
 
@@ -103,9 +124,9 @@ class IPIDGains:
         Naming the gain and axis, e.g. ``controller.ffopid.Kp[y]``.
     """
 
-    K: tuple[float, float, float] = (37720.0, 24620.0, 17080.0)
-    Kp: tuple[float, float, float] = (40.625, 40.625, 40.625)
-    Ki: tuple[float, float, float] = (468.75, 468.75, 468.75)
+    K: tuple[float, float, float] = _DEFAULT_K
+    Kp: tuple[float, float, float] = _DEFAULT_KP
+    Ki: tuple[float, float, float] = _DEFAULT_KI
     gamma: float = DEFAULT_GAMMA
     integral_limit_N: float = 1500.0
     key: str = field(default="controller.ipid", repr=False, compare=False)
@@ -224,7 +245,7 @@ def closed_loop_poles(mass_kg: float, Kd: float, Kp: float, Ki: float) -> np.nda
 
 
 def choi_gains(
-    mass_kg: Sequence[float] = HOME_EFFECTIVE_MASS_KG,
+    mass_kg: Sequence[float] = TUNED_EFFECTIVE_MASS_KG,
     sliding_pole_rad_s: float = DEFAULT_SLIDING_POLE_RAD_S,
     error_pole_rad_s: float = DEFAULT_ERROR_POLE_RAD_S,
     gamma: float = DEFAULT_GAMMA,
@@ -251,7 +272,9 @@ def choi_gains(
     Parameters
     ----------
     mass_kg : 3 floats
-        Effective slider masses [kg] (diagonal of ``M_N(q)``; default :data:`HOME_EFFECTIVE_MASS_KG`).
+        Effective slider masses [kg] (default :data:`TUNED_EFFECTIVE_MASS_KG`, from
+        :func:`pantograph_control.tuning.effective_masses`; the diagonal of ``M_N(q)``
+        alone under-estimates the speed of the coupled loop).
     sliding_pole_rad_s : float
         ``p`` [rad/s]; limited by the sampling rate and position noise (``p T << 1``).
     error_pole_rad_s : float

@@ -1,0 +1,542 @@
+"""One documented tuning procedure for IPID, FFOPID and NRIC (docs/tuning.md).
+
+The three controllers share the IPID term ``u = Kd (edot + Kp e + Ki int e)``
+(``Kd = K + 1/gamma^2``); only their feed-forward differs, and along the
+trajectory the feed-forward does not depend on the measured state. The
+perturbation loop of all three is therefore the same: slider space,
+``M(q) dqdd = du`` (the full, coupled 3x3 nominal mass matrix), the force held
+over each period (zero-order hold), the velocity estimator, and the discrete
+IPID law of :mod:`pantograph_control.controllers.base` (trapezoidal integral).
+
+Coupling matters
+----------------
+``M(q)`` is far from diagonal (``M_xy`` of 80 kg against ``M_xx`` = 217 kg,
+``M_yy`` = 124 kg). With diagonal ``Kd`` and the same ``Kp, Ki`` on every axis
+the continuous closed loop ``M s^3 + Kd (s^2 + Kp s + Ki)`` splits into modes,
+one per eigenvalue ``mu`` of ``M^-1 Kd``, each with the scalar polynomial
+``s^3 + mu (s^2 + Kp s + Ki)``. Tuning each axis on ``M_ii`` alone (the old
+defaults) gives ``mu`` up to 371 rad/s, not the 200 rad/s intended: the
+fastest mode runs 1.85x faster than designed, and with a lagging velocity
+estimator in the loop it goes unstable (the Kalman bug of docs/tuning.md).
+The decoupling holds for the discrete loop too as long as the estimator is
+the same on every axis and does not use the plant model (the ``desired`` or
+no hint), so :func:`mode_loop_matrix` is the exact loop of one mode.
+
+Procedure (:func:`tune`)
+------------------------
+1. Poses: every trajectory of the ``trajectories:`` section sampled every
+   ``pose_step_s``; masses at zero payload (a payload adds
+   ``m_E J_E^T J_E >= 0`` to ``M``, which only slows every mode down).
+2. Shape ``m_i = max over poses of M_ii`` and scale
+   ``lam = max over poses of lambda_max(M^-1 diag(m))``; effective masses
+   ``m_eff = m / lam``. Then :func:`~pantograph_control.controllers.gains.choi_gains`
+   with ``m_eff`` puts the fastest mode of the whole region exactly at
+   ``(s + p)(s + w)^2``; all other modes are slower.
+3. ``w = p * error_to_sliding_ratio`` (Choi's separation of time scales),
+   ``gamma`` fixed, NRIC's internal loop at ``wN = w``.
+4. ``p`` is the largest value meeting every bound:
+
+   (b) sampling: the discrete loop of the fastest mode, with the estimator,
+       keeps a gain margin ``>= min_gain_margin`` (``Kd`` may be multiplied
+       by that factor before the spectral radius reaches 1);
+   (c) force limit: ``max |f_ff| + peak_factor * sigma_f <= force_limit`` per
+       axis, where ``f_ff`` is the inverse dynamics along every trajectory with
+       the largest payload (the force the actuators must deliver anyway) and
+       ``sigma_f`` the RMS force caused by the position noise;
+   (d) sensor noise: ``sigma_f <= noise_force_fraction * force_limit``.
+
+   ``sigma_f`` is the exact H2 norm (discrete Lyapunov sum) from white position
+   noise of the ``estimator.position_noise_variance_m2`` to each slider force,
+   through the coupled 3-axis discrete loop at the pose of the fastest mode.
+   Each bound is found by bisection; the smallest is active and is met with
+   equality.
+
+Run ``python -m pantograph_control.tuning`` for the report,
+``python -m pantograph_control.tuning --write-yaml`` for the ``controller:``
+section it implies (the shipped defaults).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from pantograph_control.config import require_positive
+from pantograph_control.controllers.gains import ControllerSettings, IPIDGains, choi_gains
+
+__all__ = [
+    "HINT_MODES",
+    "TuningOptions",
+    "TuningReport",
+    "mode_loop_matrix",
+    "coupled_loop",
+    "spectral_radius",
+    "gain_margin",
+    "noise_force_rms",
+    "effective_masses",
+    "tune",
+    "controller_section_yaml",
+    "main",
+]
+
+#: Estimator hint modes of the linear loop: ``'measured'`` (exact velocity, raw
+#: position), ``'desired'`` (Kalman, prediction with an exogenous acceleration:
+#: none in the perturbation loop), ``'model'`` (Kalman, prediction with the
+#: nominal model's acceleration for the applied force).
+HINT_MODES = ("measured", "desired", "model")
+
+
+# ------------------------------------------------------------ linear loops
+def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M_model=None):
+    """Discrete perturbation loop of the three axes: ``x+ = A x + B n``, ``u = C x + D n``.
+
+    State ``x_k = (q_k, v_k, qh_{k-1}, vh_{k-1}, I_{k-1})`` (3 each: plant position and
+    velocity after the previous force, the estimator's previous output, the
+    controller's integral of ``q_hat``); ``n_k`` is the position noise at sample ``k``.
+    At each sample: the estimator corrects with ``z_k = q_k + n_k``, the
+    controller outputs ``u_k = -Kd (vh_k + Kp qh_k + Ki I_k)`` with
+    ``I_k = I_{k-1} + T (qh_k + qh_{k-1}) / 2``, and the plant ``M qdd = u_k``
+    is integrated exactly over the period.
+
+    Parameters
+    ----------
+    M : (3, 3) array
+        Plant mass matrix [kg].
+    Kd : 3 floats
+        ``K + 1/gamma^2`` [N s/m].
+    Kp, Ki : float or 3 floats
+        [1/s], [1/s^2].
+    period_s : float
+        ``T`` [s].
+    estimator_gain : (alpha, beta/T), optional
+        Kalman gain ``L`` [-, 1/s]; None: measured velocity (``hint='measured'``).
+    hint : {'measured', 'desired', 'model'}
+        See :data:`HINT_MODES`.
+    M_model : (3, 3) array, optional
+        The estimator's model mass matrix for ``hint='model'`` (default ``M``).
+
+    Returns
+    -------
+    A (15, 15), B (15, 3), C (3, 15), D (3, 3) : ndarray
+    """
+    if hint not in HINT_MODES:
+        raise ValueError(f"hint must be one of {HINT_MODES}, got {hint!r}")
+    T = float(period_s)
+    M = np.asarray(M, dtype=float)
+    Minv = np.linalg.inv(M)
+    Mm_inv = Minv if M_model is None else np.linalg.inv(np.asarray(M_model, dtype=float))
+    Kd = np.broadcast_to(np.asarray(Kd, dtype=float), (3,))
+    Kp = np.broadcast_to(np.asarray(Kp, dtype=float), (3,))
+    Ki = np.broadcast_to(np.asarray(Ki, dtype=float), (3,))
+    if hint != "measured" and estimator_gain is None:
+        raise ValueError("a Kalman hint mode needs estimator_gain")
+    a, b = (0.0, 0.0) if estimator_gain is None else (float(estimator_gain[0]), float(estimator_gain[1]))
+
+    def step(x, n):
+        q, v, qh, vh, I = x[0:3], x[3:6], x[6:9], x[9:12], x[12:15]
+        z = q + n
+        if hint == "measured":
+            qn, vn = z, v
+        else:
+            acc = Mm_inv @ (-Kd * (vh + Kp * qh + Ki * I)) if hint == "model" else 0.0
+            qp = qh + T * vh + 0.5 * T * T * acc
+            vp = vh + T * acc
+            innovation = z - qp
+            qn, vn = qp + a * innovation, vp + b * innovation
+        In = I + 0.5 * T * (qn + qh)
+        u = -Kd * (vn + Kp * qn + Ki * In)
+        acc = Minv @ u
+        return np.concatenate([q + T * v + 0.5 * T * T * acc, v + T * acc, qn, vn, In]), u
+
+    zero_x, zero_n = np.zeros(15), np.zeros(3)
+    cols = [step(e, zero_n) for e in np.eye(15)]
+    A = np.column_stack([c[0] for c in cols])
+    C = np.column_stack([c[1] for c in cols])
+    cols = [step(zero_x, e) for e in np.eye(3)]
+    B = np.column_stack([c[0] for c in cols])
+    D = np.column_stack([c[1] for c in cols])
+    return A, B, C, D
+
+
+def mode_loop_matrix(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired"):
+    """Discrete loop of one mode ``dqdd = -mu (vh + Kp qh + Ki I)``, 5x5.
+
+    ``mu`` [rad/s] is an eigenvalue of ``M^-1 Kd`` (for one axis, ``Kd/m``);
+    the continuous loop of the mode is ``s^3 + mu (s^2 + Kp s + Ki)``. State as in
+    :func:`coupled_loop` for one axis. With a plant model in the estimator
+    (``hint='model'``) the model is taken exact.
+    """
+    A, _, _, _ = coupled_loop(np.eye(3), (mu_rad_s,) * 3, Kp, Ki, period_s, estimator_gain, hint)
+    idx = [0, 3, 6, 9, 12]
+    return A[np.ix_(idx, idx)]
+
+
+def spectral_radius(A) -> float:
+    """``max |eig(A)|`` (``< 1``: the discrete loop is asymptotically stable)."""
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def gain_margin(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired", *, k_max=1e3, rtol=1e-6):
+    """Largest factor ``k`` on ``Kd`` (i.e. on ``mu``) before the discrete mode loop goes unstable.
+
+    Found by bisection on ``spectral_radius(mode_loop_matrix(k mu, ...)) = 1`` over
+    ``0 < k <= k_max``, assuming a single stability boundary. Returns ``k_max`` if the loop is
+    still stable there; a result below 1 means the loop is unstable as designed.
+    """
+    def stable(k):
+        return spectral_radius(mode_loop_matrix(k * mu_rad_s, Kp, Ki, period_s, estimator_gain, hint)) < 1.0
+
+    if stable(k_max):
+        return float(k_max)
+    lo, hi = 0.0, k_max
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def noise_force_rms(A, B, C, D, noise_std_m) -> np.ndarray:
+    """RMS force per axis [N] for white position noise of std ``noise_std_m`` on every axis.
+
+    Exact steady-state H2 computation: ``P = sum_k A^k B B^T A^kT`` (doubling),
+    ``cov(u) = sigma^2 (C P C^T + D D^T)``. Requires a stable ``A``.
+    """
+    if spectral_radius(A) >= 1.0:
+        return np.full(C.shape[0], np.inf)
+    P = B @ B.T
+    Ak = A.copy()
+    for _ in range(60):  # P_{2n} = P_n + A^n P_n A^nT
+        P_new = P + Ak @ P @ Ak.T
+        Ak = Ak @ Ak
+        if np.max(np.abs(Ak)) < 1e-18:
+            P = P_new
+            break
+        P = P_new
+    cov = C @ P @ C.T + D @ D.T
+    return noise_std_m * np.sqrt(np.diag(cov))
+
+
+# -------------------------------------------------------------- procedure
+@dataclass(frozen=True)
+class TuningOptions:
+    """Design choices of the procedure (docs/tuning.md).
+
+    Parameters
+    ----------
+    error_to_sliding_ratio : float
+        ``w / p`` [-] (Choi's separation of the error dynamics from the sliding variable).
+    gamma : float
+        L2 gain [sqrt(m/(N s))]; ``1/gamma^2`` is part of ``Kd``.
+    min_gain_margin : float
+        Bound (b): required factor on ``Kd`` before the discrete loop goes unstable.
+    noise_force_fraction : float
+        Bound (d): RMS noise force <= this fraction of the force limit.
+    peak_factor : float
+        Bound (c): noise peaks counted as ``peak_factor`` RMS.
+    max_payload_kg : float
+        Payload of the force budget of bound (c) [kg].
+    pose_step_s : float
+        Sampling of the trajectories for poses and forces [s].
+    integral_limit_N : float
+        Copied into the gains [N].
+    p_max_rad_s : float
+        Upper end of the search [rad/s].
+    estimator_hint : {'desired', 'model'}
+        How the Kalman filter in the loop predicts: with the exogenous desired
+        acceleration (what ``simulation.py`` and the control node pass today) or with
+        the nominal model's acceleration for the applied force (model-based observer,
+        ``applied_force_N``; the filter's lag then leaves the control loop).
+    round_pole_rad_s, round_mass_kg : float
+        The design ``p`` is the active bound rounded *down* to a multiple of
+        ``round_pole_rad_s``, ``w = ratio p`` rounded down to a tenth of it, and
+        ``m_eff`` rounded down to ``round_mass_kg`` (0: no rounding), so that the
+        shipped numbers are short and every bound still holds.
+    """
+
+    error_to_sliding_ratio: float = 1.0 / 6.0
+    gamma: float = 0.05
+    min_gain_margin: float = 2.0
+    noise_force_fraction: float = 0.10
+    peak_factor: float = 3.0
+    max_payload_kg: float = 4.0
+    pose_step_s: float = 0.01
+    integral_limit_N: float = 1500.0
+    p_max_rad_s: float = 1000.0
+    estimator_hint: str = "desired"
+    round_pole_rad_s: float = 1.0
+    round_mass_kg: float = 0.1
+
+
+@dataclass(frozen=True)
+class TuningReport:
+    """Result of :func:`tune`: the gains, the bounds on ``p`` and which one is active.
+
+    Attributes
+    ----------
+    settings : ControllerSettings
+        Gains of the three controllers (same IPID part, NRIC ``wN = w``).
+    sliding_pole_rad_s, error_pole_rad_s : float
+        Design ``p`` and ``w`` [rad/s] (rounded down from the active bound).
+    effective_mass_kg : 3-tuple
+        ``m_eff`` [kg] given to ``choi_gains`` (rounded down).
+    exact_effective_mass_kg : 3-tuple
+        ``m / lam`` before rounding [kg].
+    mass_shape_kg : 3-tuple
+        ``max M_ii`` over the poses [kg].
+    mode_scale : float
+        ``lam = max lambda_max(M^-1 diag(m))`` [-].
+    worst_pose_m : 3-tuple
+        Pose of the fastest mode [m].
+    bounds_rad_s : dict
+        ``{'sampling': p_b, 'force': p_c, 'noise': p_d}`` [rad/s].
+    active : str
+        Name of the smallest bound.
+    gain_margin : float
+        Achieved gain margin of the fastest mode (bound b).
+    noise_force_rms_N : 3-tuple
+        RMS force per axis from position noise at the chosen ``p`` [N].
+    feedforward_peak_N : 3-tuple
+        ``max |f_ff|`` with ``max_payload_kg`` along the trajectories [N].
+    estimator_gain : 2-tuple
+        Kalman gain used for the bounds ``(alpha, beta/T)``.
+    """
+
+    settings: ControllerSettings
+    sliding_pole_rad_s: float
+    error_pole_rad_s: float
+    effective_mass_kg: tuple
+    exact_effective_mass_kg: tuple
+    mass_shape_kg: tuple
+    mode_scale: float
+    worst_pose_m: tuple
+    bounds_rad_s: dict
+    active: str
+    gain_margin: float
+    noise_force_rms_N: tuple
+    feedforward_peak_N: tuple
+    estimator_gain: tuple
+    options: TuningOptions = field(default_factory=TuningOptions)
+
+    def summary(self) -> str:
+        """Human-readable report."""
+        b = self.bounds_rad_s
+        g = self.settings.ffopid
+        lines = [
+            f"mass shape max M_ii       {np.round(self.mass_shape_kg, 1)} kg, mode scale lam = {self.mode_scale:.4f}",
+            f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = {np.round(self.worst_pose_m, 4)} m)",
+            f"bound (b) sampling        p <= {b['sampling']:.2f} rad/s (gain margin >= {self.options.min_gain_margin:g})",
+            f"bound (c) force limit     p <= {b['force']:.2f} rad/s (max|ff| {np.round(self.feedforward_peak_N, 0)} N"
+            f" + {self.options.peak_factor:g} sigma_f <= limit)",
+            f"bound (d) sensor noise    p <= {b['noise']:.2f} rad/s (sigma_f <= {self.options.noise_force_fraction:g} limit)",
+            f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, w = {self.error_pole_rad_s:.3f} rad/s",
+            f"gain margin achieved      {self.gain_margin:.3f}",
+            f"noise force RMS           {np.round(self.noise_force_rms_N, 1)} N",
+            f"estimator gain            alpha = {self.estimator_gain[0]:.4f}, beta/T = {self.estimator_gain[1]:.3f} 1/s",
+            f"gains K {np.round(g.K, 1)} N s/m, Kp {g.Kp[0]:.4f} 1/s, Ki {g.Ki[0]:.4f} 1/s^2, gamma {g.gamma:g}",
+            f"NRIC k1 {self.settings.nric.k1[0]:.4f} 1/s, k2 {self.settings.nric.k2[0]:.4f} 1/s^2",
+        ]
+        return "\n".join(lines)
+
+
+def _poses_and_forces(settings, step_s, payload_kg):
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.trajectories import TRAJECTORY_NAMES, make_trajectory
+
+    kin = PantographKinematics(settings.geometry)
+    plant = NominalPlant.from_settings(settings)
+    plant.payload = payload_kg
+    poses, ff = [], []
+    for name in TRAJECTORY_NAMES:
+        traj = make_trajectory(name, settings.trajectories, kin)
+        t = np.arange(0.0, traj.end_time_s + 1e-12, step_s)
+        q, qd, qdd = traj.sample_many(t)
+        poses.append(q)
+        ff.append(np.array([plant.inverse_dynamics(q[k], qd[k], qdd[k]) for k in range(len(t))]))
+    return np.concatenate(poses), np.abs(np.concatenate(ff)).max(axis=0)
+
+
+def effective_masses(mass_matrices) -> tuple[np.ndarray, float, int]:
+    """Step 2 of the procedure: ``(m_eff, lam, index of the worst matrix)``.
+
+    ``m = max_i M_ii`` over the matrices, ``lam = max lambda_max(M^-1 diag(m))``,
+    ``m_eff = m / lam``: with ``Kd = c m_eff``, ``max lambda(M^-1 Kd) = c`` exactly.
+    """
+    Ms = np.asarray(mass_matrices, dtype=float)
+    m = np.max(np.diagonal(Ms, axis1=1, axis2=2), axis=0)
+    lams = [np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(m))).real) for M in Ms]
+    i = int(np.argmax(lams))
+    return m / lams[i], float(lams[i]), i
+
+
+def _bisect(ok, lo, hi, rtol=1e-7):
+    """Largest x in [lo, hi] with ok(x), assuming ok is monotone (True below, False above)."""
+    if ok(hi):
+        return hi
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def tune(settings=None, options: TuningOptions | None = None, estimator_settings=None) -> TuningReport:
+    """Run the procedure of the module docstring on ``settings`` (default: the YAML).
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        From :func:`pantograph_control.settings.load_settings` (masses, geometry,
+        trajectories, rate, force limits, estimator).
+    options : TuningOptions, optional
+    estimator_settings : EstimatorSettings, optional
+        The velocity estimator in the loop for bounds (b)-(d); default
+        ``settings.estimator`` with ``type='kalman'`` (the noisy case is the one
+        whose velocity is estimated; bound (b) also checks measured velocity).
+
+    Returns
+    -------
+    TuningReport
+    """
+    from dataclasses import replace
+
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.estimation import steady_state_gain
+    from pantograph_control.settings import load_settings
+
+    settings = load_settings() if settings is None else settings
+    opt = TuningOptions() if options is None else options
+    est = settings.estimator if estimator_settings is None else estimator_settings
+    est = replace(est, type="kalman")
+    T = 1.0 / settings.rates.control_hz
+    L, _ = steady_state_gain(T, est.acceleration_noise_variance_m2_s4, est.position_noise_variance_m2)
+    sigma = math.sqrt(est.position_noise_variance_m2)
+    limit = np.broadcast_to(np.asarray(settings.actuators.force_limit_N, dtype=float), (3,))
+
+    poses, ff_peak = _poses_and_forces(settings, opt.pose_step_s, opt.max_payload_kg)
+    plant = NominalPlant.from_settings(settings)
+    plant.payload = 0.0
+    Ms = np.array([plant.mass_matrix(q) for q in poses])
+    m_eff, lam, worst = effective_masses(Ms)
+    M_worst = Ms[worst]
+    ratio = opt.error_to_sliding_ratio
+    exact_m_eff = m_eff
+    if opt.round_mass_kg > 0.0:
+        m_eff = np.floor(m_eff / opt.round_mass_kg + 1e-9) * opt.round_mass_kg
+        m_eff = np.round(m_eff, 10)
+
+    def gains_for(p, w=None):
+        w = ratio * p if w is None else w
+        return choi_gains(tuple(m_eff), p, w, opt.gamma, integral_limit_N=opt.integral_limit_N)
+
+    def margin(p, w=None):
+        g = gains_for(p, w)
+        mu = float(np.max(np.linalg.eigvals(np.linalg.solve(M_worst, np.diag(g.Kd))).real))
+        return min(
+            gain_margin(mu, g.Kp[0], g.Ki[0], T, L, opt.estimator_hint),
+            gain_margin(mu, g.Kp[0], g.Ki[0], T, None, "measured"),
+        )
+
+    def sigma_f(p, w=None):
+        g = gains_for(p, w)
+        return noise_force_rms(*coupled_loop(M_worst, g.Kd, g.Kp, g.Ki, T, L, opt.estimator_hint), sigma)
+
+    p_lo = 1.0
+    p_b = _bisect(lambda p: margin(p) >= opt.min_gain_margin, p_lo, opt.p_max_rad_s)
+    p_c = _bisect(lambda p: bool(np.all(ff_peak + opt.peak_factor * sigma_f(p) <= limit)), p_lo, opt.p_max_rad_s)
+    p_d = _bisect(lambda p: bool(np.all(sigma_f(p) <= opt.noise_force_fraction * limit)), p_lo, opt.p_max_rad_s)
+    bounds = {"sampling": p_b, "force": p_c, "noise": p_d}
+    active = min(bounds, key=bounds.get)
+    p = bounds[active]
+    w = ratio * p
+    if opt.round_pole_rad_s > 0.0:
+        r = opt.round_pole_rad_s
+        p = math.floor(p / r + 1e-9) * r
+        w = math.floor(10.0 * ratio * p / r + 1e-9) * r / 10.0
+    base = gains_for(p, w)
+    common = {k: getattr(base, k) for k in ("K", "Kp", "Ki", "gamma", "integral_limit_N")}
+    nric = choi_gains(tuple(m_eff), p, w, opt.gamma, integral_limit_N=opt.integral_limit_N,
+                      nominal_pole_rad_s=w, key="controller.nric")
+    cs = ControllerSettings(
+        type=settings.controller.type,
+        ipid=IPIDGains(**common, key="controller.ipid"),
+        ffopid=IPIDGains(**common, key="controller.ffopid"),
+        nric=nric,
+    )
+    nric.check_rate(settings.rates.control_hz)
+    return TuningReport(
+        settings=cs,
+        sliding_pole_rad_s=p,
+        error_pole_rad_s=w,
+        effective_mass_kg=tuple(float(x) for x in m_eff),
+        exact_effective_mass_kg=tuple(float(x) for x in exact_m_eff),
+        mass_shape_kg=tuple(float(x) for x in np.max(np.diagonal(Ms, axis1=1, axis2=2), axis=0)),
+        mode_scale=lam,
+        worst_pose_m=tuple(float(x) for x in poses[worst]),
+        bounds_rad_s=bounds,
+        active=active,
+        gain_margin=margin(p, w),
+        noise_force_rms_N=tuple(float(x) for x in sigma_f(p, w)),
+        feedforward_peak_N=tuple(float(x) for x in ff_peak),
+        estimator_gain=(float(L[0]), float(L[1])),
+        options=opt,
+    )
+
+
+def _fmt(x: float) -> str:
+    text = repr(float(x))  # full precision: the YAML reproduces choi_gains() bit for bit
+    return text if ("." in text or "e" in text) else text + ".0"
+
+
+def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
+    """The ``controller:`` section of config/pantograph.yaml for ``report`` (full float precision)."""
+    pad = " " * indent
+    cs = report.settings
+    vec = lambda v: "[" + ", ".join(_fmt(x) for x in v) + "]"  # noqa: E731
+    lines = [f"{pad}controller:", f'{pad}  type: "{cs.type}"            # active controller: "ipid", "ffopid" or "nric"']
+    for name in ("ipid", "ffopid", "nric"):
+        g = cs.gains(name)
+        lines += [
+            f"{pad}  {name}:",
+            f"{pad}    K: {vec(g.K)}",
+            f"{pad}    Kp: {vec(g.Kp)}",
+            f"{pad}    Ki: {vec(g.Ki)}",
+            f"{pad}    gamma: {_fmt(g.gamma)}",
+            f"{pad}    integral_limit_N: {_fmt(g.integral_limit_N)}",
+        ]
+        if name == "nric":
+            lines += [f"{pad}    k1: {vec(g.k1)}", f"{pad}    k2: {vec(g.k2)}"]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m pantograph_control.tuning [--config PATH] [--write-yaml] [--estimator-hint model]``."""
+    from dataclasses import replace
+
+    from pantograph_control.settings import load_settings
+
+    parser = argparse.ArgumentParser(prog="python -m pantograph_control.tuning", description=__doc__.split("\n")[0])
+    parser.add_argument("--config", default=None, help="parameter YAML (default: config/pantograph.yaml)")
+    parser.add_argument("--write-yaml", action="store_true", help="print the controller: section instead of the report")
+    parser.add_argument(
+        "--estimator-hint",
+        default="desired",
+        choices=["desired", "model"],
+        help="Kalman prediction in the loop: desired acceleration (today's loop) or model-based observer",
+    )
+    parser.add_argument("--noise-force-fraction", type=float, default=None, help="bound (d) fraction of the force limit")
+    args = parser.parse_args(argv)
+    options = TuningOptions(estimator_hint=args.estimator_hint)
+    if args.noise_force_fraction is not None:
+        options = replace(options, noise_force_fraction=args.noise_force_fraction)
+    report = tune(load_settings(args.config), options)
+    print(controller_section_yaml(report) if args.write_yaml else report.summary())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,196 @@
+"""The one tuning procedure for IPID, FFOPID and NRIC (pantograph_control/tuning.py)."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pantograph_control.config import read_parameter_file
+from pantograph_control.controllers import ControllerSettings, choi_gains, closed_loop_poles
+from pantograph_control.dynamics import NominalPlant
+from pantograph_control.estimation import steady_state_gain
+from pantograph_control.settings import load_settings
+from pantograph_control.tuning import (
+    TuningOptions,
+    controller_section_yaml,
+    coupled_loop,
+    effective_masses,
+    gain_margin,
+    mode_loop_matrix,
+    noise_force_rms,
+    spectral_radius,
+    tune,
+)
+
+SETTINGS = load_settings()
+T = 1.0 / SETTINGS.rates.control_hz
+SIGMA = math.sqrt(SETTINGS.estimator.position_noise_variance_m2)
+L_KALMAN, _ = steady_state_gain(
+    T, SETTINGS.estimator.acceleration_noise_variance_m2_s4, SETTINGS.estimator.position_noise_variance_m2
+)
+LIMIT = np.asarray(SETTINGS.actuators.force_limit_N, dtype=float)
+
+
+@pytest.fixture(scope="module")
+def report():
+    return tune(SETTINGS)
+
+
+@pytest.fixture(scope="module")
+def exact_report():
+    return tune(SETTINGS, TuningOptions(round_pole_rad_s=0.0, round_mass_kg=0.0))
+
+
+def worst_mass_matrix(rep):
+    return NominalPlant.from_settings(SETTINGS).mass_matrix(rep.worst_pose_m)
+
+
+# ------------------------------------------------------------ linear loops
+def test_noise_force_rms_of_a_first_order_system_is_the_closed_form():
+    """x+ = a x + n, u = x: var(u) = sigma^2 / (1 - a^2)."""
+    a = 0.9
+    rms = noise_force_rms(np.array([[a]]), np.array([[1.0]]), np.array([[1.0]]), np.array([[0.0]]), 2.0)
+    assert rms[0] == pytest.approx(2.0 / math.sqrt(1.0 - a * a), rel=1e-12)
+
+
+def test_discrete_mode_loop_tends_to_the_continuous_poles():
+    """With measured velocity, the non-zero eigenvalues are exp(s_i T) + O(T^2), s_i the roots of
+    s^3 + mu (s^2 + Kp s + Ki) (ZOH + trapezoidal integral)."""
+    p, w = 115.0, 19.1
+    g = choi_gains((1.0, 1.0, 1.0), p, w, gamma=10.0)
+    mu = p + 2.0 * w
+    for period in (1e-3, 1e-4):
+        z = np.linalg.eigvals(mode_loop_matrix(mu, g.Kp[0], g.Ki[0], period, None, "measured"))
+        s = np.log(z[np.abs(z) > 1e-9].astype(complex)) / period
+        np.testing.assert_allclose(np.poly(np.sort_complex(s)), np.poly([-p, -w, -w]), rtol=30 * mu * period)
+
+
+def test_coupled_loop_splits_into_the_modes_of_M_inv_Kd(report):
+    """Same Kp, Ki and estimator on every axis: eig(coupled) = union over the modes mu_j."""
+    M = worst_mass_matrix(report)
+    g = report.settings.ffopid
+    A, _, _, _ = coupled_loop(M, g.Kd, g.Kp, g.Ki, T, L_KALMAN, "desired")
+    mus = np.linalg.eigvals(np.linalg.solve(M, np.diag(g.Kd))).real
+    modes = np.concatenate([np.linalg.eigvals(mode_loop_matrix(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "desired")) for mu in mus])
+    np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(A))), np.sort(np.abs(modes)), atol=1e-9)
+
+
+def test_model_based_observer_separates_controller_and_estimator():
+    """hint='model' with an exact model: eig = eig(measured-velocity loop) U eig((I - L H) F)."""
+    g = choi_gains((190.6, 125.1, 87.4), 150.0, 25.0, 0.05)  # the old, too fast defaults
+    mu = 371.0  # their fastest coupled mode
+    z_model = np.linalg.eigvals(mode_loop_matrix(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "model"))
+    z_meas = np.linalg.eigvals(mode_loop_matrix(mu, g.Kp[0], g.Ki[0], T, None, "measured"))
+    F = np.array([[1.0, T], [0.0, 1.0]])
+    z_est = np.linalg.eigvals((np.eye(2) - np.outer(L_KALMAN, [1.0, 0.0])) @ F)
+    expected = np.concatenate([z_meas[np.abs(z_meas) > 1e-9], z_est])
+    np.testing.assert_allclose(np.sort(np.abs(z_model))[-5:], np.sort(np.abs(expected)), rtol=1e-7)
+    assert spectral_radius(mode_loop_matrix(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "desired")) > 1.0  # the bug
+
+
+def test_gain_margin_is_the_stability_boundary():
+    g = choi_gains((1.0, 1.0, 1.0), 115.0, 19.1, gamma=10.0)
+    mu = 115.0 + 2 * 19.1
+    k = gain_margin(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "desired")
+    assert 1.0 < k < 10.0
+    assert spectral_radius(mode_loop_matrix(k * (1 - 1e-4) * mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "desired")) < 1.0
+    assert spectral_radius(mode_loop_matrix(k * (1 + 1e-4) * mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "desired")) > 1.0
+
+
+# --------------------------------------------------------------- procedure
+def test_effective_masses_put_the_fastest_mode_at_the_design_speed():
+    plant = NominalPlant.from_settings(SETTINGS)
+    Ms = [plant.mass_matrix(q) for q in ([0.1487, 0.0031, 0.0], [0.16, 0.016, -0.014], [0.138, 0.016, 0.018])]
+    m_eff, lam, i = effective_masses(Ms)
+    mu = [np.linalg.eigvals(np.linalg.solve(M, np.diag(m_eff))).real.max() for M in Ms]
+    assert max(mu) == pytest.approx(1.0, rel=1e-12) and mu[i] == max(mu)
+    np.testing.assert_allclose(m_eff * lam, np.max([np.diag(M) for M in Ms], axis=0), rtol=1e-12)
+
+
+def test_fastest_mode_has_exactly_the_design_poles(exact_report):
+    """Unrounded: at the worst pose one mode is (s + p)(s + w)^2; every other mode and pose is slower."""
+    rep = exact_report
+    p, w = rep.sliding_pole_rad_s, rep.error_pole_rad_s
+    assert w == pytest.approx(p / 6.0, rel=1e-12)
+    g = rep.settings.ffopid
+    M = worst_mass_matrix(rep)
+    mus = np.linalg.eigvals(np.linalg.solve(M, np.diag(g.Kd))).real
+    assert mus.max() == pytest.approx(p + 2.0 * w, rel=1e-9)
+    # The mode mu behaves as one axis of mass 1 and gain mu: Choi's closed form.
+    np.testing.assert_allclose(np.poly(closed_loop_poles(1.0, mus.max(), g.Kp[0], g.Ki[0])), np.poly([-p, -w, -w]), rtol=1e-8)
+    # Every pose along the trajectories is no faster (home pose and the quintic goal here).
+    plant = NominalPlant.from_settings(SETTINGS)
+    for q in ([0.1487, 0.0031, 0.0], [0.95 / 5.75, 0.11 / 4.75, -0.1 / 4.75]):
+        assert np.linalg.eigvals(np.linalg.solve(plant.mass_matrix(q), np.diag(g.Kd))).real.max() <= p + 2 * w + 1e-9
+
+
+def test_each_bound_is_met_with_equality(report):
+    rep, opt = report, report.options
+    M = worst_mass_matrix(rep)
+    ff = np.asarray(rep.feedforward_peak_N)
+
+    def gains(p):
+        return choi_gains(rep.effective_mass_kg, p, opt.error_to_sliding_ratio * p, opt.gamma)
+
+    def sigma_f(p):
+        g = gains(p)
+        return noise_force_rms(*coupled_loop(M, g.Kd, g.Kp, g.Ki, T, L_KALMAN, "desired"), SIGMA)
+
+    def margin(p):
+        g = gains(p)
+        mu = np.linalg.eigvals(np.linalg.solve(M, np.diag(g.Kd))).real.max()
+        return min(gain_margin(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "desired"), gain_margin(mu, g.Kp[0], g.Ki[0], T, None, "measured"))
+
+    b = rep.bounds_rad_s
+    assert margin(b["sampling"]) == pytest.approx(opt.min_gain_margin, rel=1e-4)
+    assert np.max(sigma_f(b["noise"]) / (opt.noise_force_fraction * LIMIT)) == pytest.approx(1.0, rel=1e-5)
+    assert np.max((ff + opt.peak_factor * sigma_f(b["force"])) / LIMIT) == pytest.approx(1.0, rel=1e-5)
+    assert rep.active == min(b, key=b.get)
+    # The design is the active bound rounded down: every bound holds.
+    p = rep.sliding_pole_rad_s
+    assert b[rep.active] - opt.round_pole_rad_s < p <= b[rep.active]
+    assert rep.gain_margin >= opt.min_gain_margin
+    assert np.all(np.asarray(rep.noise_force_rms_N) <= opt.noise_force_fraction * LIMIT)
+    assert np.all(ff + opt.peak_factor * np.asarray(rep.noise_force_rms_N) <= LIMIT)
+
+
+def test_force_bound_uses_the_4kg_inverse_dynamics(report):
+    """The force budget is the largest |ID_N| with the 4 kg payload along the trajectories."""
+    ff = np.asarray(report.feedforward_peak_N)
+    assert np.all(ff > 800.0) and np.all(ff < LIMIT)  # sine_20 at 4 kg needs ~0.9-1.06 kN
+
+
+def test_same_rule_for_all_three_and_every_validation_passes(report):
+    cs = report.settings
+    for name in ("ipid", "ffopid", "nric"):
+        g = cs.gains(name)
+        assert g.K == cs.ffopid.K and g.Kp == cs.ffopid.Kp and g.Ki == cs.ffopid.Ki
+        assert all(kp * kp > 2.0 * ki for kp, ki in zip(g.Kp, g.Ki))  # Choi
+        assert all(k > 0.0 for k in g.K)
+    w = report.error_pole_rad_s
+    np.testing.assert_allclose(cs.nric.k1, (2.0 * w,) * 3)
+    np.testing.assert_allclose(cs.nric.k2, (w * w,) * 3)
+    cs.nric.check_rate(SETTINGS.rates.control_hz)
+    assert ControllerSettings.from_mapping(cs.to_mapping()) == cs
+
+
+def test_shipped_yaml_and_code_defaults_are_the_procedure_result(report, tmp_path):
+    text = "/**:\n  ros__parameters:\n" + controller_section_yaml(report)
+    path = tmp_path / "controller.yaml"
+    path.write_text(text)
+    generated = ControllerSettings.from_mapping(read_parameter_file(path)["controller"])
+    shipped = ControllerSettings.from_mapping(read_parameter_file("config/pantograph.yaml")["controller"])
+    assert generated == report.settings
+    assert shipped == report.settings
+    assert ControllerSettings() == report.settings  # gains.py defaults
+    ref = choi_gains()
+    assert ref.K == report.settings.ffopid.K and ref.Kp == report.settings.ffopid.Kp
+
+
+def test_a_noisier_sensor_lowers_the_gains():
+    noisy = replace(SETTINGS.estimator, position_noise_variance_m2=4.0 * SETTINGS.estimator.position_noise_variance_m2)
+    base = tune(SETTINGS)
+    rep = tune(SETTINGS, estimator_settings=noisy)
+    assert rep.bounds_rad_s["noise"] < base.bounds_rad_s["noise"]
+    assert rep.bounds_rad_s["sampling"] != base.bounds_rad_s["sampling"]  # the filter changed too
