@@ -1,0 +1,163 @@
+"""The experiment's plan, records, schema, tables and plots; and nodes == in-process on one case."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from pantograph_control import experiment as ex
+
+
+def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
+    """A run with known numbers: error 1e-4 m * (1 + controller index), constant force."""
+    t = np.arange(0, 0.5001, 1e-3)
+    scale = 1e-4 * (1 + ex.CONTROLLERS.index(case.controller)) * (1 + case.payload_kg / 4)
+    desired = np.column_stack([0.855 + 0.01 * np.sin(6 * t), -0.0145 + 0 * t, 0.02 * np.cos(6 * t)])
+    error = np.column_stack([scale * np.ones_like(t), 0 * t, 0 * t])
+    series = {"t_s": t, "ee_desired_m": desired, "ee_actual_m": desired - error,
+              "force_N": np.column_stack([-165 + 0 * t, -198 + 0 * t, 10 * np.sin(20 * t)]),
+              "q_m": (desired - error) / np.array([5.75, -4.75, -4.75])}
+    if case.trajectory == "quintic" and case.controller == "nric" and case.payload_kg == 4.0:
+        raise RuntimeError("synthetic failure")  # an exception must become an error record
+    record = ex._record_from_series(case, series, backend="synthetic", status="ok", message="",
+                                    gains={"K": [1.0, 2.0, 3.0]}, wall_time_s=0.01,
+                                    force_limit_N=(1500.0, 1500.0, 1500.0))
+    return ex.RunOutput(record, series)
+
+
+def test_plan_covers_the_study():
+    cases = ex.plan_cases()
+    ids = [c.run_id for c in cases]
+    assert len(ids) == len(set(ids)) == 3 * 5 * 2 + 3 * 2
+    for trajectory in ex.TABLE3_TRAJECTORIES + ("pick_and_place",):
+        for payload in (0.0, 4.0):
+            for controller in ex.CONTROLLERS:
+                assert ex.Case(controller, trajectory, payload).run_id in ids
+    assert "ffopid-sine_20-0kg-noise-kalman" in ids and "ffopid-sine_20-0kg-noise-plant" in ids
+    quick = ex.plan_cases(quick=True)
+    assert {c.velocity_source for c in quick} == {"plant", "kalman"}
+
+
+def test_paper_table_matches_design_notes():
+    table = ex.load_paper_table()
+    assert table["sine_20"][4.0] == {"nric": 0.0079, "ipid": 0.0033, "ffopid": 0.0020}
+    assert table["quintic"][0.0]["ffopid"] == pytest.approx(7.3e-4)
+    assert table["pick_and_place"][4.0]["ffopid"] == pytest.approx(1e-4)
+    assert ex.paper_value(table, ex.Case("ipid", "sine_2", 4.0)) == 0.0021
+    assert ex.paper_value(table, ex.Case("ffopid", "sine_20", 0.0, 1e-9, "kalman")) is None
+
+
+def test_run_write_and_validate(tmp_path):
+    cases = ex.plan_cases()
+    records = ex.run_cases(cases, runner=synthetic_runner, jobs=2, out_dir=tmp_path, progress=False,
+                           backend="synthetic")
+    assert [r.run_id for r in records] == [c.run_id for c in cases]  # order kept across processes
+    paths = ex.write_outputs(records, tmp_path, meta={"backend": "synthetic"})
+    document = json.loads(paths["results_json"].read_text())
+    ex.validate_results(document)
+    assert len(document["runs"]) == len(cases)
+    by_id = {r["run_id"]: r for r in document["runs"]}
+    r = by_id["ipid-sine_6-4kg"]
+    assert r["status"] == "ok"
+    assert r["max_ee_error_m"] == pytest.approx(2e-4 * 2)
+    assert r["rms_ee_error_m"] == pytest.approx(2e-4 * 2)
+    assert r["peak_force_N"][:2] == [165.0, 198.0]
+    assert r["paper_max_ee_error_m"] == 0.0020
+    assert r["transient"]["window_s"] == ex.TRANSIENT_S
+    assert by_id["nric-quintic-4kg"]["status"] == "error"
+    assert "synthetic failure" in by_id["nric-quintic-4kg"]["message"]
+    assert by_id["nric-quintic-4kg"]["max_ee_error_m"] is None  # NaN is not JSON
+
+    text = paths["results_md"].read_text()
+    # Table 3 side by side: paper and ours in one row, in mm.
+    row = next(line for line in text.splitlines() if line.startswith("| sine_6 | 4 kg"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[2:8] == ["4.800", "0.600", "2.000", "0.400", "0.660", "0.200"]
+    assert "nric-quintic-4kg: error" in text
+    for group in ("sine_2-0kg", "pick_and_place-4kg", "sine_20-0kg-noise-kalman", "sine_20-noise-compare"):
+        for name in ("ee_path.png", "joint_error.png", "forces.png"):
+            assert (tmp_path / "plots" / group / name).stat().st_size > 5000
+    assert (tmp_path / "table3.png").stat().st_size > 5000
+    assert (tmp_path / "series" / "ffopid-sine_2-0kg.npz").is_file()
+
+
+def test_validator_names_the_bad_field():
+    case = ex.Case("ffopid", "sine_2", 0.0)
+    good = synthetic_runner(case).record.as_dict()
+    ex.validate_record(good)
+    for change, field in [
+        (lambda d: d.pop("rms_ee_error_m"), "rms_ee_error_m"),
+        (lambda d: d.update(extra=1), "extra"),
+        (lambda d: d.update(peak_force_N=[1.0, 2.0]), "peak_force_N"),
+        (lambda d: d["chatter"].update(saturation_share=-0.1), "chatter.saturation_share"),
+        (lambda d: d.update(controller="pid"), "controller"),
+        (lambda d: d.update(noise=True), "noise"),
+        (lambda d: d.update(max_ee_error_m=None), "max_ee_error_m"),
+    ]:
+        bad = json.loads(json.dumps(good))
+        change(bad)
+        with pytest.raises(ex.SchemaError, match=field.split(".")[-1]):
+            ex.validate_record(bad)
+
+
+def test_in_process_run_of_the_real_plant():
+    pytest.importorskip("pybullet")
+    output = ex.simulate_case(ex.Case("ffopid", "pick_and_place", 4.0))
+    record = output.record.as_dict()
+    ex.validate_record(record)
+    assert record["backend"] == "in-process" and record["status"] == "ok"
+    t = output.series["t_s"]
+    e = np.linalg.norm(output.series["ee_desired_m"] - output.series["ee_actual_m"], axis=1)[t >= 0]
+    assert record["max_ee_error_m"] == pytest.approx(float(e.max()))
+    assert record["rms_ee_error_m"] == pytest.approx(math.sqrt(float(np.mean(e**2))))
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_through_nodes_gives_the_in_process_numbers(tmp_path):
+    """The same case through the three nodes in lockstep (recorded, read from the bag) and in-process."""
+    pytest.importorskip("rclpy")
+    pytest.importorskip("pybullet")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    case = ex.Case("ffopid", "quintic", 0.0)
+    # Domain: the suite's $ROS_DOMAIN_ID (conftest.py derives it from the pid).
+    nodes = ex.run_through_nodes(case, bag_dir=tmp_path / "bag", timeout_s=200.0)
+    local = ex.simulate_case(case)
+    assert nodes.record.status == "ok", nodes.record.message
+    assert (tmp_path / "bag" / "metadata.yaml").is_file() and (tmp_path / "bag" / "params.yaml").is_file()
+    np.testing.assert_allclose(nodes.series["t_s"], local.series["t_s"][local.series["t_s"] >= 0], atol=1e-12)
+    for key in ("max_ee_error_m", "rms_ee_error_m"):
+        assert getattr(nodes.record, key) == pytest.approx(getattr(local.record, key), rel=1e-9, abs=1e-12)
+    assert nodes.record.peak_force_N == pytest.approx(local.record.peak_force_N, rel=1e-9)
+
+
+def test_series_bag_reads_back_with_the_same_numbers(tmp_path):
+    """The demo's in-process fallback: a run written as the node topics, measured from the bag."""
+    pytest.importorskip("pybullet")
+    from pantograph_control.report import read_bag, series_metrics
+
+    output = ex.simulate_case(ex.Case("ffopid", "quintic", 4.0))
+    ex.write_series_bag(tmp_path / "bag", output.series)
+    metrics = series_metrics(read_bag(tmp_path / "bag", t0_ns=0), transient_s=ex.TRANSIENT_S)
+    assert metrics.max_ee_error_m == pytest.approx(output.record.max_ee_error_m, rel=1e-12)
+    assert metrics.rms_ee_error_m == pytest.approx(output.record.rms_ee_error_m, rel=1e-12)
+    assert metrics.peak_force_N == pytest.approx(output.record.peak_force_N, rel=1e-12)
+
+
+def test_demo_falls_back_to_in_process(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("pybullet")
+
+    def no_nodes(*args, **kwargs):
+        raise ImportError("no rclpy here")
+
+    monkeypatch.setattr(ex, "run_through_nodes", no_nodes)
+    assert ex.main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr()
+    assert "running in-process instead" in out.err
+    assert f"table:  {tmp_path / 'report' / 'report.md'}" in out.out
+    for name in ("ee_path.png", "joint_error.png", "forces.png", "report.md"):
+        assert (tmp_path / "report" / name).is_file()

@@ -1,0 +1,258 @@
+"""The recorder writes a standard rosbag2 that an independent reader (mcap + mcap_ros2) reads back.
+
+The publishers run in the test process in their own rclpy context; the recorder
+in another; the messages go over real DDS. Nothing here waits on a clock:
+the test waits (with a generous bound) for the recorder to have seen what was sent.
+The domain is the suite's (conftest.py: derived from the pid, or ``$ROS_DOMAIN_ID``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# The suite's own domain (conftest.py derives it from the pid), so concurrent runs never meet.
+DOMAIN = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
+
+
+def _wait(predicate, bound_s: float = 30.0) -> bool:
+    end = time.monotonic() + bound_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+@pytest.fixture
+def publisher_node():
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("test_publisher", context=context, namespace="/pantograph")
+    yield node
+    node.destroy_node()
+    context.try_shutdown()
+
+
+def _joint_state(i: int):
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    msg.header.stamp.sec = 100 + i
+    msg.header.stamp.nanosec = 1000 * i
+    msg.header.frame_id = "world"
+    msg.name = ["slider_x", "slider_y", "slider_z"]
+    msg.position = [0.1 + 1e-3 * i, -0.05 * i, 0.02]
+    msg.velocity = [0.0, 1.5 * i, -2.0]
+    msg.effort = [-165.0 + i, -198.0, 0.03 * i]
+    return msg
+
+
+def _point(i: int):
+    from geometry_msgs.msg import PointStamped
+
+    msg = PointStamped()
+    msg.header.stamp.sec = 100 + i
+    msg.header.frame_id = "world"
+    msg.point.x, msg.point.y, msg.point.z = 0.5 + i, -0.25, 1e-4 * i
+    return msg
+
+
+def _trajectory():
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    msg = JointTrajectory()
+    msg.header.stamp.sec = 7
+    msg.joint_names = ["slider_x", "slider_y", "slider_z"]
+    for k in range(3):
+        point = JointTrajectoryPoint()
+        point.positions = [0.1, 0.01 * k, 0.02]
+        point.velocities = [0.0, 0.1, 0.0]
+        point.accelerations = [0.0, 0.0, 1.0 * k]
+        point.time_from_start.nanosec = 1_000_000 * k
+        msg.points.append(point)
+    return msg
+
+
+@pytest.mark.ros
+def test_recorded_bag_reads_back_with_mcap(tmp_path, publisher_node):
+    from geometry_msgs.msg import PointStamped
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pantograph_control.recording import BagRecorder
+
+    node = publisher_node
+    reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    best_effort = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub_js = node.create_publisher(JointState, "joint_states", reliable)
+    pub_ee = node.create_publisher(PointStamped, "actual_end_effector", best_effort)
+    pub_traj = node.create_publisher(JointTrajectory, "trajectory", latched)
+    # The latched window goes out before the recorder exists: transient local must bring it.
+    pub_traj.publish(_trajectory())
+
+    params = tmp_path / "params.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    payload_kg: 4.0\n")
+    bag = tmp_path / "bag"
+    recorder = BagRecorder(bag, ["joint_states", "actual_end_effector", "trajectory"],
+                           params_file=params, domain_id=DOMAIN, stamp="header")
+    recorder.start()
+    try:
+        assert recorder.wait_for_topics(timeout_s=30.0), "recorder never subscribed to every topic"
+        # Wait until the publishers have matched the recorder's subscriptions, so nothing is lost.
+        assert _wait(lambda: pub_js.get_subscription_count() > 0 and pub_ee.get_subscription_count() > 0)
+        assert _wait(lambda: recorder.message_count("/pantograph/trajectory") == 1)
+        n = 20
+        for i in range(n):
+            pub_js.publish(_joint_state(i))
+            pub_ee.publish(_point(i))
+            time.sleep(0.002)  # best effort on localhost: pace it so no sample is overwritten
+        assert _wait(lambda: recorder.message_count("/pantograph/joint_states") == n)
+        assert _wait(lambda: recorder.message_count("/pantograph/actual_end_effector") == n)
+    finally:
+        stats = recorder.stop()
+    assert stats.message_counts["/pantograph/joint_states"] == n
+
+    # --- the bag directory: standard rosbag2 v9 layout plus the run's parameters
+    assert (bag / "metadata.yaml").is_file()
+    assert (bag / "params.yaml").read_text() == params.read_text()
+    import yaml
+
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in meta["topics_with_message_count"]}
+    assert qos["/pantograph/trajectory"][0]["durability"] == "transient_local"
+    assert qos["/pantograph/actual_end_effector"][0]["reliability"] == "best_effort"
+
+    # --- read back with the independent mcap reader
+    files = list(bag.glob("*.mcap"))
+    assert len(files) == 1
+    got: dict[str, list] = {}
+    log_times: dict[str, list] = {}
+    with open(files[0], "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            got.setdefault(channel.topic, []).append(decoded)
+            log_times.setdefault(channel.topic, []).append(message.log_time)
+
+    assert len(got["/pantograph/joint_states"]) == n
+    for i, msg in enumerate(got["/pantograph/joint_states"]):
+        want = _joint_state(i)
+        assert list(msg.name) == list(want.name)
+        assert list(msg.position) == list(want.position)
+        assert list(msg.velocity) == list(want.velocity)
+        assert list(msg.effort) == list(want.effort)
+        assert msg.header.frame_id == "world"
+        # stamp="header": the bag time is the header stamp
+        assert log_times["/pantograph/joint_states"][i] == (100 + i) * 10**9 + 1000 * i
+    for i, msg in enumerate(got["/pantograph/actual_end_effector"]):
+        assert (msg.point.x, msg.point.y, msg.point.z) == (0.5 + i, -0.25, 1e-4 * i)
+    (traj,) = got["/pantograph/trajectory"]
+    assert [list(p.accelerations) for p in traj.points] == [[0.0, 0.0, 1.0 * k] for k in range(3)]
+
+    # --- and rosbags' AnyReader (the report's reader) agrees
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as any_reader:
+        counts = {c.topic: c.msgcount for c in any_reader.connections}
+    assert counts["/pantograph/joint_states"] == n
+
+
+def test_header_stamp_is_read_from_cdr():
+    from rclpy.serialization import serialize_message
+
+    from pantograph_control.recording import header_stamp_ns
+
+    data = serialize_message(_joint_state(3))
+    assert header_stamp_ns(data) == 103 * 10**9 + 3000
+    assert header_stamp_ns(b"\x00") is None
+
+
+def test_recover_unclosed_bag(tmp_path):
+    """A bag whose writer never closed (SIGKILL) is rewritten from its complete chunks."""
+    from rclpy.serialization import serialize_message
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from pantograph_control.recording import recover_bag
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    writer = Writer(tmp_path / "broken", version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    conn = writer.add_connection("/pantograph/joint_states", "sensor_msgs/msg/JointState",
+                                 typestore=typestore)
+    for i in range(5):
+        writer.write(conn, i + 1, serialize_message(_joint_state(i)))
+    writer.storage.close_chunk()  # one complete chunk on disk, then "killed": no summary
+    writer.storage.bio.flush()
+    writer.write(conn, 99, serialize_message(_joint_state(9)))  # lost with the killed process
+    assert recover_bag(tmp_path / "broken", tmp_path / "fixed") == 5
+    with AnyReader([tmp_path / "fixed"]) as reader:
+        assert sum(c.msgcount for c in reader.connections) == 5
+    writer.storage.bio.close()
+
+
+@pytest.mark.ros
+def test_cli_closes_the_bag_on_sigterm(tmp_path):
+    """``pantograph_record`` in a subprocess, stopped by SIGTERM: a complete, readable bag."""
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+    from sensor_msgs.msg import JointState
+
+    import rclpy
+    import rclpy.duration
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    domain = DOMAIN
+    root = Path(__file__).resolve().parent.parent
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    bag = tmp_path / "bag"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "pantograph_control.recording", "-o", str(bag), "joint_states"],
+        env=env, stderr=subprocess.PIPE, text=True,
+    )
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("test_cli_publisher", context=context, namespace="/pantograph")
+    try:
+        assert "recording" in process.stderr.readline()  # started (blocks until it prints)
+        pub = node.create_publisher(JointState, "joint_states", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        assert _wait(lambda: pub.get_subscription_count() > 0), "the recorder never subscribed"
+        for i in range(5):
+            pub.publish(_joint_state(i))
+        # Reliable: once acknowledged, the recorder holds them (a bound, not a timing assertion).
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=30.0))
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        node.destroy_node()
+        context.try_shutdown()
+    assert process.returncode == 0, err
+    assert "closed" in err
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts == {"/pantograph/joint_states": 5}

@@ -1,0 +1,135 @@
+"""The report reads a synthetic bag, writes the plots and the right numbers, and refuses incomplete bags."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from pantograph_control.report import ReportError, compute_metrics, main, read_bag
+
+MAG = np.array([5.75, -4.75, -4.75])
+RATE_HZ = 1000.0
+N = 400
+
+
+def _synthetic_run(phase: float = 0.0):
+    """Known series: desired path, actual = desired - error, forces with a known step."""
+    t = np.arange(N) / RATE_HZ
+    desired = np.column_stack([0.855 + 0.01 * np.sin(2 * t), -0.0145 + 0.02 * np.sin(6 * t), 0.03 * np.cos(20 * t)])
+    error = np.column_stack([1e-3 * np.exp(-t / 0.02) + 1e-4 * np.sin(50 * t + phase),
+                             -2e-4 * np.cos(30 * t), 5e-5 * np.ones(N)])
+    actual = desired - error
+    force = np.column_stack([-165.0 + 10 * np.sin(5 * t), -198.0 + 0 * t, 0.03 + 1500.0 * (t > 0.35)])
+    return t, desired, actual, error, force
+
+
+def _write_bag(path, topics=("joint_states", "force_command", "desired_end_effector",
+                             "actual_end_effector", "tracking_error"), storage="mcap", phase=0.0):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    Header = ts.types["std_msgs/msg/Header"]
+    JointState = ts.types["sensor_msgs/msg/JointState"]
+    PointStamped = ts.types["geometry_msgs/msg/PointStamped"]
+    Point = ts.types["geometry_msgs/msg/Point"]
+    Vector3Stamped = ts.types["geometry_msgs/msg/Vector3Stamped"]
+    Vector3 = ts.types["geometry_msgs/msg/Vector3"]
+    t, desired, actual, error, force = _synthetic_run(phase)
+    names = ["slider_x", "slider_y", "slider_z"]
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        types = {"joint_states": JointState, "force_command": JointState, "desired_end_effector": PointStamped,
+                 "actual_end_effector": PointStamped, "tracking_error": Vector3Stamped}
+        conns = {k: writer.add_connection(f"/pantograph/{k}", types[k].__msgtype__, typestore=ts) for k in topics}
+        for i in range(N):
+            ns = 5 * 10**9 + int(round(t[i] * 1e9))  # the run starts at t = 5 s (sim time)
+            header = Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="world")
+            msgs = {
+                "joint_states": JointState(header=header, name=names, position=actual[i] / MAG,
+                                           velocity=np.zeros(3), effort=force[i]),
+                # Reversed joint order: the report must order by name.
+                "force_command": JointState(header=header, name=names[::-1], position=np.zeros(0),
+                                            velocity=np.zeros(0), effort=force[i][::-1].copy()),
+                "desired_end_effector": PointStamped(header=header, point=Point(*desired[i])),
+                "actual_end_effector": PointStamped(header=header, point=Point(*actual[i])),
+                "tracking_error": Vector3Stamped(header=header, vector=Vector3(*error[i])),
+            }
+            for k in topics:
+                writer.write(conns[k], ns + 1000, ts.serialize_cdr(msgs[k], types[k].__msgtype__))
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_report_numbers_and_files(tmp_path, storage):
+    bag = tmp_path / "ffopid"
+    _write_bag(bag, storage=storage)
+    out = tmp_path / "report"
+    assert main([str(bag), "--out", str(out), "--transient-s", "0.1"]) == 0
+    for name in ("ee_path.png", "joint_error.png", "forces.png"):
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    text = (out / "report.md").read_text()
+
+    # Independent expectation, by plain loops.
+    t, _, _, error, force = _synthetic_run()
+    norms = [math.sqrt(sum(c * c for c in row)) for row in error]
+    want_max = max(norms)
+    want_rms = math.sqrt(sum(v * v for v in norms) / len(norms))
+    want_steady_max = max(v for v, ti in zip(norms, t) if ti >= 0.1)
+    want_peak = [max(abs(row[i]) for row in force) for i in range(3)]
+    row = next(line for line in text.splitlines() if line.startswith("| ffopid"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert float(cells[1]) == pytest.approx(want_max, rel=2e-3)
+    assert float(cells[2]) == pytest.approx(want_rms, rel=2e-3)
+    assert float(cells[4]) == pytest.approx(want_steady_max, rel=2e-3)
+    peaks = [float(v) for v in cells[6].split("/")]
+    assert peaks == pytest.approx(want_peak, abs=0.06)
+    saturated = sum(1 for ti in t if ti > 0.35) / len(t)
+    assert float(cells[8]) == pytest.approx(100 * saturated, abs=0.06)
+
+    run = read_bag(bag)
+    assert run.t_s[0] == 0.0 and run.t_s[-1] == pytest.approx((N - 1) / RATE_HZ)
+    assert run.info["time_base"] == "header.stamp"
+    # slider-space error = q_des - q, computed two ways
+    q_des = run.ee_desired_m / MAG
+    np.testing.assert_allclose(run.joint_error_m, q_des - run.joint_q_m, atol=1e-12)
+
+
+def test_report_overlays_several_bags(tmp_path):
+    _write_bag(tmp_path / "ipid", phase=1.0)
+    _write_bag(tmp_path / "nric", phase=2.0)
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "ipid"), str(tmp_path / "nric"), "--out", str(out),
+                 "--labels", "IPID", "NRIC"]) == 0
+    text = (out / "report.md").read_text()
+    assert re.search(r"^\| IPID \|", text, re.M) and re.search(r"^\| NRIC \|", text, re.M)
+
+
+def test_report_refuses_bag_without_topics(tmp_path, capsys):
+    bag = tmp_path / "partial"
+    _write_bag(bag, topics=("joint_states", "desired_end_effector"))
+    with pytest.raises(ReportError) as info:
+        read_bag(bag)
+    message = str(info.value)
+    for topic in ("/pantograph/force_command", "/pantograph/actual_end_effector", "/pantograph/tracking_error"):
+        assert topic in message.split("the report needs")[0]
+    assert "/pantograph/joint_states (sensor_msgs/msg/JointState" in message  # what it found
+    assert main([str(bag), "--out", str(tmp_path / "o")]) == 2
+    assert "missing topic" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "report.md").exists()
+
+
+def test_metrics_chatter_and_split():
+    t = np.arange(5) * 0.1
+    e = np.array([[3e-3, 4e-3, 0], [0, 0, 1e-3], [0, 0, 2e-3], [0, 0, 0], [1e-3, 0, 0]])
+    f = np.array([[0, 0, 0], [10, 0, 0], [0, 0, 0], [10, 0, 1500], [0, 0, 0]], dtype=float)
+    m = compute_metrics(t, e, t, f, transient_s=0.15)
+    assert m.max_ee_error_m == pytest.approx(5e-3)
+    assert m.transient_max_ee_error_m == pytest.approx(5e-3)
+    assert m.steady_max_ee_error_m == pytest.approx(2e-3)
+    assert m.force_rate_rms_N_s[0] == pytest.approx(100.0)  # |df/dt| = 100 N/s at every step
+    assert m.saturation_share == pytest.approx(0.2)
