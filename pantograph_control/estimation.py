@@ -184,7 +184,7 @@ class MeasuredVelocity:
     def reset(self, q, qd=None) -> None:
         """Nothing to forget."""
 
-    def update(self, q_measured, acceleration_hint=None, qd_measured=None):
+    def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
         """Return ``(q_measured, qd_measured)``; ``qd_measured`` [m/s] is required."""
         if qd_measured is None:
             raise ValueError("estimator type 'measured' needs qd_measured (the plant's velocity)")
@@ -206,7 +206,7 @@ class FiniteDifference:
         self._qd = np.zeros(3) if qd is None else _vec(qd, "qd").copy()
         self._fresh = True
 
-    def update(self, q_measured, acceleration_hint=None, qd_measured=None):
+    def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
         """Return ``(q_measured, (q_measured - q_previous) / T)`` [m], [m/s]."""
         q = _vec(q_measured, "q_measured")
         if self._fresh:  # the first sample after reset has no previous one

@@ -460,8 +460,9 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     estimator = None
     if case.velocity_source == "kalman":
         est_settings = dataclasses.replace(settings.estimator or EstimatorSettings(), type="kalman")
-        # run_closed_loop gives it the desired acceleration as its hint, as the controller node does.
-        estimator = make_estimator(est_settings, rate)
+        # A model-based observer: it predicts with the nominal model and the force applied last
+        # (control_step.TrackingStep hands it over, in-process and in the controller node alike).
+        estimator = make_estimator(est_settings, rate, model=model)
     wall0 = time.perf_counter()
     with Plant(settings, plant=plant_settings, payload_kg=case.payload_kg) as plant:
         result = run_closed_loop(controller, trajectory, plant, rate, estimator=estimator,

@@ -37,6 +37,7 @@ from typing import Callable, Protocol, Sequence, runtime_checkable
 import numpy as np
 
 from pantograph_control.config import ConfigError, require_positive
+from pantograph_control.control_step import TrackingStep
 from pantograph_control.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.trajectories import Setpoint
 
@@ -437,9 +438,8 @@ def run_closed_loop(
 
     plant.reset(start_q, np.zeros(3))
     q_m, qd_m = plant.measure()
-    if estimator is not None:
-        estimator.reset(q_m, qd_m)
-    controller.reset(q_m, qd_m)
+    tick = TrackingStep(controller, estimator)
+    tick.reset(q_m, qd_m)
 
     failure = None
     wall0 = time.perf_counter()
@@ -448,15 +448,10 @@ def run_closed_loop(
         t_k = times[k]
         if k > 0:
             q_m, qd_m = plant.measure()
-        if estimator is not None:
-            # The desired acceleration over the last period is the best known input for a
-            # model-based estimator (no hint at the first sample: the estimator was just reset there).
-            hint = qdd_des_all[k - 1] if k > 0 else None
-            q_c, qd_c = estimator.update(q_m, acceleration_hint=hint, qd_measured=qd_m)
-        else:
-            q_c, qd_c = q_m, qd_m
         desired = Setpoint(q_des_all[k], qd_des_all[k], qdd_des_all[k])
-        f = np.asarray(controller.update(t_k, q_c, qd_c, desired), dtype=float)
+        # The same tick the controller node runs (control_step.TrackingStep).
+        result_k = tick.step(t_k, q_m, qd_m, desired)
+        f, q_c = result_k.force_N, result_k.q_used_m
         q_log[k], qd_log[k] = _true_state(plant)
         qc_log[k] = q_c
         f_log[k] = f
@@ -585,7 +580,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             est_settings = settings.estimator
             if args.estimator != "config":
                 est_settings = replace(est_settings, type=args.estimator)
-            estimator = make_estimator(est_settings, rate)
+            estimator = make_estimator(est_settings, rate, model=model)
         result = run_closed_loop(
             controller, trajectory, plant, rate, args.duration, estimator, kinematics, settle_s=args.settle
         )

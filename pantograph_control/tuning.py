@@ -267,7 +267,7 @@ class TuningOptions:
     pose_step_s: float = 0.01
     integral_limit_N: float = 1500.0
     p_max_rad_s: float = 1000.0
-    estimator_hint: str = "desired"
+    estimator_hint: str = "model"
     round_pole_rad_s: float = 1.0
     round_mass_kg: float = 0.1
 
@@ -524,9 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--write-yaml", action="store_true", help="print the controller: section instead of the report")
     parser.add_argument(
         "--estimator-hint",
-        default="desired",
+        default="model",
         choices=["desired", "model"],
-        help="Kalman prediction in the loop: desired acceleration (today's loop) or model-based observer",
+        help="Kalman prediction in the loop: model-based observer (what control_step.TrackingStep "
+        "feeds it: the force applied last) or the desired acceleration",
     )
     parser.add_argument("--noise-force-fraction", type=float, default=None, help="bound (d) fraction of the force limit")
     args = parser.parse_args(argv)

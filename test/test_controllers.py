@@ -1,5 +1,7 @@
 """IPID, FFOPID and NRIC (pantograph_control/controllers) against closed-form answers."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -113,7 +115,8 @@ def test_first_two_samples_follow_the_trapezoidal_law():
 
 def test_trapezoidal_integral_of_a_ramp_is_exact():
     """int_0^t c s ds = c t^2 / 2 exactly for the trapezoidal rule (e_0 = 0)."""
-    ctrl = IPIDController(SETTINGS.ipid, RATE, 1e9)
+    unclamped = dataclasses.replace(SETTINGS.ipid, integral_limit_N=1e12)  # the clamp is tested apart
+    ctrl = IPIDController(unclamped, RATE, 1e9)
     c = np.array([1e-3, -2e-3, 5e-4])  # error rate [m/s]
     n = 300
     for k in range(n):

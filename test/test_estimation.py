@@ -173,7 +173,9 @@ def test_default_gains_with_the_default_kalman_filter_are_stable_in_closed_loop(
 
     The old per-axis tuning (Kd_i = 200 M_ii at home) put the fastest coupled mode of M^-1 Kd at
     371 rad/s, and the filter's lag made it unstable (spectral radius 1.0116: growth at 11.4 1/s,
-    oscillation at 303 rad/s, as in the simulated repro). The tuned defaults are stable with margin.
+    oscillation at 303 rad/s, as in the simulated repro). The loop now feeds the filter the force it
+    applied (control_step.TrackingStep, a model-based observer), and the tuned defaults are stable
+    with margin in that loop.
     """
     from pantograph_control.controllers import choi_gains
     from pantograph_control.dynamics import NominalPlant
@@ -188,12 +190,12 @@ def test_default_gains_with_the_default_kalman_filter_are_stable_in_closed_loop(
         M = plant.mass_matrix(q)
         for name in ("ipid", "ffopid", "nric"):
             g = s.controller.gains(name)
-            rho = spectral_radius(coupled_loop(M, g.Kd, g.Kp, g.Ki, T, est.gain, "desired")[0])
+            rho = spectral_radius(coupled_loop(M, g.Kd, g.Kp, g.Ki, T, est.gain, "model")[0])
             assert rho < 0.99
             for payload in (0.0, 4.0):  # a payload only slows the loop
                 plant.payload = payload
                 Mp = plant.mass_matrix(q)
-                assert spectral_radius(coupled_loop(Mp, g.Kd, g.Kp, g.Ki, T, est.gain, "desired")[0]) < 1.0
+                assert spectral_radius(coupled_loop(Mp, g.Kd, g.Kp, g.Ki, T, est.gain, "model")[0]) < 1.0
             plant.payload = 0.0
         A_old = coupled_loop(M, old.Kd, old.Kp, old.Ki, T, est.gain, "desired")[0]
         assert spectral_radius(A_old) > 1.01  # the bug, reproduced by the linear analysis
@@ -221,7 +223,7 @@ def test_kalman_in_the_loop_quintic_then_hold_with_noise_stays_unsaturated(contr
     kin = PantographKinematics(s.geometry)
     model = NominalPlant.from_settings(s)
     ctrl = make_controller(controller, s.controller, model, rate, s.actuators.force_limit_N)
-    est = make_estimator(replace_type(s.estimator, "kalman"), rate)
+    est = make_estimator(replace_type(s.estimator, "kalman"), rate, model=model)  # as the loop builds it
     traj = make_trajectory("quintic", s.trajectories, kin)
     plant = NominalSimulatedPlant(NominalPlant.from_settings(s), rate, 1, SIGMA, seed=3)
     r = run_closed_loop(ctrl, traj, plant, rate, 3.0, est, kin)

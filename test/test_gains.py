@@ -119,16 +119,17 @@ def test_mapping_round_trip():
 
 def test_with_overrides_returns_a_validated_copy():
     base = ControllerSettings()
-    new = base.with_overrides({"ffopid.Kp": [50.0, 45.0, 41.0], "controller.type": "nric", "nric.gamma": 0.1})
-    assert new.ffopid.Kp == (50.0, 45.0, 41.0) and new.type == "nric" and new.nric.gamma == 0.1
+    new = base.with_overrides({"ffopid.Kp": [80.0, 75.0, 70.0], "controller.type": "nric", "nric.gamma": 0.1})
+    assert new.ffopid.Kp == (80.0, 75.0, 70.0) and new.type == "nric" and new.nric.gamma == 0.1
     assert new.ipid == base.ipid  # per controller: ipid untouched
     assert base.type == "ffopid" and base.ffopid.Kp == choi_gains().Kp  # original unchanged
 
 
 def test_with_overrides_rejects_bad_values_and_names():
     base = ControllerSettings()
-    with pytest.raises(ConfigError, match=r"controller\.ffopid\.Ki\[y\] = 1000\.0 violates"):
-        base.with_overrides({"ffopid.Ki": [400.0, 1000.0, 400.0]})
+    too_large = base.ffopid.Kp[1] ** 2 / 2.0 + 1.0  # just past Choi's condition on y
+    with pytest.raises(ConfigError, match=rf"controller\.ffopid\.Ki\[y\] = {too_large!r} violates"):
+        base.with_overrides({"ffopid.Ki": [400.0, too_large, 400.0]})
     with pytest.raises(ConfigError, match=r"unknown controller parameter 'ffopid\.k1'"):
         base.with_overrides({"ffopid.k1": [1.0, 1.0, 1.0]})
     with pytest.raises(ConfigError, match=r"unknown controller parameter 'pid\.Kp'"):

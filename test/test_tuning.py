@@ -135,12 +135,12 @@ def test_each_bound_is_met_with_equality(report):
 
     def sigma_f(p):
         g = gains(p)
-        return noise_force_rms(*coupled_loop(M, g.Kd, g.Kp, g.Ki, T, L_KALMAN, "desired"), SIGMA)
+        return noise_force_rms(*coupled_loop(M, g.Kd, g.Kp, g.Ki, T, L_KALMAN, opt.estimator_hint), SIGMA)
 
     def margin(p):
         g = gains(p)
         mu = np.linalg.eigvals(np.linalg.solve(M, np.diag(g.Kd))).real.max()
-        return min(gain_margin(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "desired"), gain_margin(mu, g.Kp[0], g.Ki[0], T, None, "measured"))
+        return min(gain_margin(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, opt.estimator_hint), gain_margin(mu, g.Kp[0], g.Ki[0], T, None, "measured"))
 
     b = rep.bounds_rad_s
     assert margin(b["sampling"]) == pytest.approx(opt.min_gain_margin, rel=1e-4)
@@ -193,4 +193,9 @@ def test_a_noisier_sensor_lowers_the_gains():
     base = tune(SETTINGS)
     rep = tune(SETTINGS, estimator_settings=noisy)
     assert rep.bounds_rad_s["noise"] < base.bounds_rad_s["noise"]
-    assert rep.bounds_rad_s["sampling"] != base.bounds_rad_s["sampling"]  # the filter changed too
+    # With the model-based observer (the shipped loop) the filter does not move the sampling bound:
+    # with an exact model, estimation and control separate. With the desired-acceleration hint it does.
+    assert rep.bounds_rad_s["sampling"] == base.bounds_rad_s["sampling"]
+    desired = TuningOptions(estimator_hint="desired")
+    assert (tune(SETTINGS, desired, estimator_settings=noisy).bounds_rad_s["sampling"]
+            != tune(SETTINGS, desired).bounds_rad_s["sampling"])

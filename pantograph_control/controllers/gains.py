@@ -70,12 +70,13 @@ HOME_EFFECTIVE_MASS_KG = (190.6, 125.1, 87.4)
 TUNED_EFFECTIVE_MASS_KG = (102.3, 64.9, 41.8)
 
 #: Tuning used for the shipped defaults (docs/tuning.md): ``p`` is the active bound
-#: (sampling: gain margin 2 with the Kalman filter) of :func:`pantograph_control.tuning.tune` rounded down to 1 rad/s,
+#: (sensor noise: force-noise RMS <= 10 % of the limit, with the model-based velocity
+#: observer in the loop) of :func:`pantograph_control.tuning.tune` rounded down to 1 rad/s,
 #: ``w = p/6`` rounded down to 0.1 rad/s, NRIC's internal loop at ``w``.
-DEFAULT_SLIDING_POLE_RAD_S = 125.0
-DEFAULT_ERROR_POLE_RAD_S = 20.8
+DEFAULT_SLIDING_POLE_RAD_S = 253.0
+DEFAULT_ERROR_POLE_RAD_S = 42.1
 DEFAULT_GAMMA = 0.05
-DEFAULT_NOMINAL_POLE_RAD_S = 20.8
+DEFAULT_NOMINAL_POLE_RAD_S = 42.1
 
 
 def _default_ipid_numbers():

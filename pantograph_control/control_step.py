@@ -1,0 +1,99 @@
+"""One control tick, shared by the in-process loop and the controller node.
+
+``measurement -> velocity estimator -> controller -> force``. The in-process
+loop (:func:`pantograph_control.simulation.run_closed_loop`) and the controller
+node (:class:`pantograph_control.nodes.control_loop.ControlLoop`) both call
+:meth:`TrackingStep.step`, so that a lockstep run through the nodes computes
+bit for bit the same forces as the in-process run of the same case.
+
+The estimator is told the force that was actually applied over the last
+period (the controller's previous output, already saturated) and the desired
+acceleration of the previous tick: a model-based estimator predicts with the
+first, a plain Kalman filter with the second (see :mod:`pantograph_control.estimation`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["StepResult", "TrackingStep"]
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one tick produced.
+
+    Attributes
+    ----------
+    force_N : numpy.ndarray, shape (3,)
+        Slider force command [N] (saturated by the controller).
+    q_used_m : numpy.ndarray, shape (3,)
+        Slider positions the controller used [m] (filtered if an estimator runs).
+    qd_used_m_s : numpy.ndarray, shape (3,)
+        Slider velocities the controller used [m/s] (estimated or measured).
+    """
+
+    force_N: np.ndarray
+    q_used_m: np.ndarray
+    qd_used_m_s: np.ndarray
+
+
+class TrackingStep:
+    """A controller with its optional velocity estimator, advanced one tick at a time.
+
+    Parameters
+    ----------
+    controller : Controller
+        Any of :func:`pantograph_control.controllers.make_controller`'s controllers.
+    estimator : optional
+        A velocity estimator from :func:`pantograph_control.estimation.make_estimator`;
+        ``None`` passes the measured velocity through.
+    """
+
+    def __init__(self, controller, estimator=None):
+        self.controller = controller
+        self.estimator = estimator
+        self._last_force = None
+        self._last_desired_qdd = None
+
+    def reset(self, q_m, qd_m=None) -> None:
+        """Start cold from the measured state: estimator and controller reset, no force history."""
+        if self.estimator is not None:
+            self.estimator.reset(q_m, qd_m)
+        self.controller.reset(q_m, qd_m)
+        self._last_force = None
+        self._last_desired_qdd = None
+
+    def replace_controller(self, controller) -> None:
+        """Swap the controller (the caller performs the bumpless hand-over); the estimator runs on."""
+        self.controller = controller
+
+    @property
+    def last_force_N(self):
+        """The force of the last tick [N], or None before the first one."""
+        return self._last_force
+
+    def estimate(self, q_m, qd_m):
+        """The state the controller should use this tick: (q [m], qd [m/s])."""
+        if self.estimator is None:
+            return np.asarray(q_m, dtype=float), np.asarray(qd_m, dtype=float)
+        return self.estimator.update(
+            q_m,
+            acceleration_hint=self._last_desired_qdd,
+            qd_measured=qd_m,
+            applied_force_N=self._last_force,
+        )
+
+    def step(self, t_s: float, q_m, qd_m, desired) -> StepResult:
+        """Advance one tick at time ``t_s`` [s] toward ``desired`` (a Setpoint)."""
+        q_used, qd_used = self.estimate(q_m, qd_m)
+        force = np.asarray(self.controller.update(t_s, q_used, qd_used, desired), dtype=float)
+        self.record_applied(force, desired)
+        return StepResult(force, np.asarray(q_used, dtype=float), np.asarray(qd_used, dtype=float))
+
+    def record_applied(self, force, desired) -> None:
+        """Remember what was applied this tick (for the estimator's next prediction)."""
+        self._last_force = np.array(force, dtype=float)
+        self._last_desired_qdd = np.array(desired.qdd_m_s2, dtype=float)
