@@ -74,3 +74,19 @@ def config_file(repo_root: Path) -> Path:
 def python_exe() -> str:
     """The interpreter running the tests (the .venv one under `make test`), for subprocesses."""
     return sys.executable
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """In CI (``CI=true``) a skipped test is a failure.
+
+    Skips exist for a developer's partial set-up (no colcon, an unsourced apt ROS). CI runs on
+    a fresh machine where the project's own files must have installed everything, so a skip
+    there means a missing install step, which must not pass silently.
+    """
+    outcome = yield
+    report = outcome.get_result()
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes") and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"skipped in CI, where every dependency must be installed by the project's files: {reason}"
