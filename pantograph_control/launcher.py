@@ -1,0 +1,288 @@
+"""``pantograph_launch``: start the plant, controller and trajectory nodes as processes.
+
+A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` that
+works from a plain virtual environment (no ``launch``/``launch_ros``, no
+sourced workspace, no entry points needed): each node is started with
+``python -m <module> --ros-args --params-file <yaml> ...``, its output is
+prefixed with the node's name, and all three are shut down cleanly on Ctrl-C,
+on SIGTERM, when one of them exits, or after ``--duration`` seconds.
+
+Clean shutdown: each child runs in its own session (so a terminal's Ctrl-C
+reaches only this launcher, which then stops the children in order) and gets
+SIGINT on its pid (the node finishes its current callback, leaves its spin
+loop, destroys itself and shuts rclpy down; see
+``pantograph_control.nodes.runtime.run_node``); a child still alive
+after ``--grace`` seconds gets SIGTERM, then SIGKILL, on its whole process
+group.
+
+Example::
+
+    pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import IO, Sequence
+
+__all__ = ["NODE_MODULES", "node_command", "ManagedProcess", "stop_all", "main"]
+
+#: The three nodes, by short name: the module run with ``python -m``.
+NODE_MODULES = {
+    "plant": "pantograph_sim.nodes.plant_node",
+    "controller": "pantograph_control.nodes.controller_node",
+    "trajectory": "pantograph_control.nodes.trajectory_node",
+}
+
+
+def node_command(
+    name: str,
+    params_file: str | os.PathLike | None = None,
+    parameters: dict | None = None,
+    namespace: str | None = None,
+    python: str = sys.executable,
+) -> list[str]:
+    """Command line of one node: ``python -m <module> --ros-args ...``.
+
+    Parameters
+    ----------
+    name : str
+        ``"plant"``, ``"controller"`` or ``"trajectory"``.
+    params_file : path, optional
+        ROS parameter YAML given with ``--params-file``.
+    parameters : dict, optional
+        Extra ``-p name:=value`` overrides (applied after the file).
+    namespace : str, optional
+        Node namespace (``-r __ns:=/<namespace>``); default: the nodes' own (``/pantograph``).
+    """
+    command = [python, "-m", NODE_MODULES[name], "--ros-args"]
+    if params_file is not None:
+        command += ["--params-file", str(params_file)]
+    for key, value in (parameters or {}).items():
+        if isinstance(value, bool):
+            value = "true" if value else "false"
+        command += ["-p", f"{key}:={value}"]
+    if namespace:
+        command += ["-r", f"__ns:=/{namespace.strip('/')}"]
+    return command
+
+
+class ManagedProcess:
+    """One child process in its own session, with prefixed output and a staged stop.
+
+    Parameters
+    ----------
+    name : str
+        Prefix of its output lines.
+    command : list of str
+    env : dict, optional
+        Environment (default: this process's).
+    output : file, optional
+        Where prefixed lines go (default ``sys.stdout``); None to discard.
+    log_path : path, optional
+        Also append the raw output to this file.
+    """
+
+    def __init__(self, name: str, command: Sequence[str], env: dict | None = None,
+                 output: IO | None = sys.stdout, log_path: str | os.PathLike | None = None):
+        self.name = name
+        self.command = list(command)
+        self.lines: list[str] = []
+        self._output = output
+        self._log = open(log_path, "a", encoding="utf-8") if log_path else None
+        self.process = subprocess.Popen(
+            self.command,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            # Own session: Ctrl-C in a terminal goes to the launcher only, which stops the
+            # children in order; and the whole group can be killed as a last resort.
+            start_new_session=True,
+            # A non-interactive shell starts background jobs with SIGINT ignored, and an ignored
+            # disposition survives exec: restore the default so SIGINT stops the node cleanly.
+            preexec_fn=_default_sigint,
+        )
+        self.pgid = self.process.pid  # a new session's leader: pgid == pid
+        self._reader = threading.Thread(target=self._pump, name=f"{name}-output", daemon=True)
+        self._reader.start()
+
+    def _pump(self) -> None:
+        for line in self.process.stdout:
+            line = line.rstrip("\n")
+            self.lines.append(line)
+            if len(self.lines) > 5000:
+                del self.lines[:2500]
+            if self._log is not None:
+                self._log.write(line + "\n")
+                self._log.flush()
+            if self._output is not None:
+                print(f"[{self.name}] {line}", file=self._output, flush=True)
+
+    @property
+    def pid(self) -> int:
+        """Process id."""
+        return self.process.pid
+
+    def poll(self) -> int | None:
+        """Exit code, or None while running."""
+        return self.process.poll()
+
+    def interrupt(self) -> None:
+        """Send SIGINT to the process itself (not its group): the node shuts down cleanly."""
+        if self.process.poll() is None:
+            try:
+                os.kill(self.process.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+
+    def _signal_group(self, sig: int) -> None:
+        try:
+            os.killpg(self.pgid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def wait(self, timeout: float | None = None) -> int | None:
+        """Wait for the exit; None on timeout."""
+        try:
+            return self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, grace_s: float = 5.0) -> int:
+        """SIGINT, then SIGTERM and SIGKILL to the group after ``grace_s`` each; returns the exit code."""
+        self.interrupt()
+        code = self.wait(grace_s)
+        if code is None:
+            self._signal_group(signal.SIGTERM)
+            code = self.wait(grace_s)
+        if code is None:
+            self._signal_group(signal.SIGKILL)
+            code = self.wait(grace_s)
+        # Children the node may have started stay in its group: clear them too.
+        self._signal_group(signal.SIGKILL)
+        self._reader.join(timeout=1.0)
+        if self.process.stdout is not None:
+            self.process.stdout.close()
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        return code if code is not None else -signal.SIGKILL
+
+    def group_alive(self) -> bool:
+        """True if any process of its group still exists."""
+        try:
+            os.killpg(self.pgid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def stop_all(processes: Sequence[ManagedProcess], grace_s: float = 5.0) -> dict[str, int]:
+    """Stop every process: SIGINT to all first (so they stop together), then escalate per process."""
+    for p in processes:
+        p.interrupt()
+    deadline = time.monotonic() + grace_s
+    for p in processes:
+        p.wait(max(0.0, deadline - time.monotonic()))
+    return {p.name: p.stop(grace_s) for p in processes}
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pantograph_launch",
+        description="Start the plant, controller and trajectory nodes (as `ros2 launch` would) "
+                    "and stop them cleanly on Ctrl-C or after --duration.",
+    )
+    parser.add_argument("--params-file", default=None,
+                        help="ROS parameter YAML (default: the package's config/pantograph.yaml)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="stop after this many seconds of wall time (default: run until Ctrl-C)")
+    parser.add_argument("--clock-mode", choices=("realtime", "lockstep"), default=None,
+                        help="clock mode of all three nodes (default: the file's or 'realtime')")
+    parser.add_argument("--controller", default=None, help="controller.type: ffopid, ipid or nric")
+    parser.add_argument("--trajectory", default=None,
+                        help="trajectory.name: quintic, sine_2, sine_6, sine_20, pick_and_place")
+    parser.add_argument("--namespace", default=None, help="namespace of the nodes (default: pantograph)")
+    parser.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT, SIGTERM and SIGKILL")
+    parser.add_argument("--log-dir", default=None, help="also write each node's raw output to <dir>/<node>.log")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pantograph_launch``; returns the worst exit code of the nodes."""
+    args = _parser().parse_args(argv)
+    from pantograph_control.config import find_share_file
+
+    params_file = Path(args.params_file) if args.params_file else find_share_file("config/pantograph.yaml")
+    if not params_file.is_file():
+        print(f"pantograph_launch: no such parameter file: {params_file}", file=sys.stderr)
+        return 2
+    common = {}
+    if args.clock_mode:
+        common["clock_mode"] = args.clock_mode
+    per_node = {"plant": dict(common), "controller": dict(common), "trajectory": dict(common)}
+    if args.controller:
+        per_node["controller"]["controller.type"] = args.controller
+    if args.trajectory:
+        per_node["trajectory"]["trajectory.name"] = args.trajectory
+        per_node["plant"]["trajectory.name"] = args.trajectory  # the plant starts at its start point
+
+    env = dict(os.environ)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    # Make the package importable by `python -m` from a source checkout too.
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+
+    # A terminal's Ctrl-C raises KeyboardInterrupt here, even if our parent ignored SIGINT;
+    # SIGTERM (e.g. from a supervisor) is handled the same way.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+
+    processes: list[ManagedProcess] = []
+    reason = "a node exited"
+    try:
+        for name in ("plant", "controller", "trajectory"):
+            log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
+            if log is not None:
+                log.parent.mkdir(parents=True, exist_ok=True)
+            command = node_command(name, params_file, per_node[name], args.namespace)
+            processes.append(ManagedProcess(name, command, env=env, log_path=log))
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        while True:
+            if any(p.poll() is not None for p in processes):
+                break
+            if deadline is not None and time.monotonic() >= deadline:
+                reason = f"duration of {args.duration} s elapsed"
+                break
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        reason = "interrupted"
+    finally:
+        # Ignore further Ctrl-C while stopping, so the shutdown itself is not cut short.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        codes = stop_all(processes, args.grace)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    summary = ", ".join(f"{name}: {code}" for name, code in codes.items())
+    print(f"[pantograph_launch] stopped ({reason}); exit codes {summary}", flush=True)
+    # SIGINT-terminated nodes that shut down cleanly exit 0; anything else is reported.
+    return max((abs(code) for code in codes.values()), default=0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,288 @@
+"""The controller node's loop as a plain class (no ROS imports).
+
+Following ``pendulum_control``, the node only wires messages and timers to
+:class:`ControlLoop`; the loop itself calls the core (controllers,
+kinematics) and can be driven from a test without any middleware.
+
+Configuration changes arrive as a complete, already validated
+:class:`ControllerConfig` (built by :func:`build_controller_config` in the
+parameter callback) and take effect at the *next* tick, where the new
+controller takes over with the core's bumpless ``handover``: its integrator is
+set so that it continues from the force applied last.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from pantograph_control.config import (
+    ActuatorLimits,
+    ConfigError,
+    Geometry,
+    Rates,
+    mapping_to_dataclass,
+    require_positive,
+)
+from pantograph_control.kinematics import PantographKinematics
+from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow
+
+__all__ = [
+    "ControllerConfig",
+    "build_controller_config",
+    "control_period_ns",
+    "StepOutput",
+    "ControlLoop",
+]
+
+
+def control_period_ns(control_hz: float) -> int:
+    """Control period in whole nanoseconds; refuses rates that do not divide 1 s exactly."""
+    period = 1e9 / control_hz
+    if abs(period - round(period)) > 1e-6:
+        raise ConfigError(
+            f"rates.control_hz = {control_hz} Hz gives a period of {period} ns; the nodes need a "
+            "whole number of nanoseconds (e.g. 500, 1000, 2000 Hz)"
+        )
+    return int(round(period))
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """A complete, validated configuration of the controller node.
+
+    Attributes
+    ----------
+    controller_settings : ControllerSettings
+        The ``controller`` section (active type and every controller's gains).
+    controller : TrackingController
+        A fresh controller built from it (not yet running).
+    payload_kg : float
+        Payload assumed by the nominal model [kg].
+    geometry : Geometry
+    rates : Rates
+    force_limit_N : tuple of 3 floats
+        Actuator saturation [N].
+    period_ns : int
+        Control period [ns].
+    state_timeout_s : float
+        Age [s] beyond which a joint state is stale (real time).
+    estimator_settings : EstimatorSettings
+        The ``estimator`` section (velocity estimation from measured positions).
+    """
+
+    controller_settings: Any
+    controller: Any
+    payload_kg: float
+    geometry: Geometry
+    rates: Rates
+    force_limit_N: tuple
+    period_ns: int
+    state_timeout_s: float
+    estimator_settings: Any = None
+
+    @property
+    def name(self) -> str:
+        """Name of the active controller."""
+        return self.controller_settings.type
+
+    def same_controller(self, other: "ControllerConfig") -> bool:
+        """True if ``other`` runs the same law with the same gains and model."""
+        return (
+            self.controller_settings == other.controller_settings
+            and self.payload_kg == other.payload_kg
+            and self.force_limit_N == other.force_limit_N
+        )
+
+
+def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
+    """Build and validate a :class:`ControllerConfig` from the nested parameters.
+
+    Raises
+    ------
+    ConfigError
+        With the core's reason (unknown controller, negative gain,
+        ``Kp^2 <= 2 Ki``, wrong array length, non-finite value, ...).
+    """
+    from pantograph_control.controllers import ControllerSettings, make_controller
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.estimation import EstimatorSettings, make_estimator
+    from pantograph_control.settings import MAX_PAYLOAD_KG, nominal_masses_from
+
+    geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
+    rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
+    actuators = mapping_to_dataclass(ActuatorLimits, document.get("actuators", {}), "actuators")
+    payload = require_positive("payload_kg", document.get("payload_kg", 0.0), allow_zero=True)
+    if payload > MAX_PAYLOAD_KG:
+        raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+    masses = nominal_masses_from(document.get("nominal", {}), geometry, None)
+    settings = ControllerSettings.from_mapping(document.get("controller", {}))
+    plant = NominalPlant(
+        masses, a=geometry.a_m, b=geometry.b_m, payload=payload,
+        max_reach_ratio=geometry.max_reach_ratio, min_plane_radius_m=geometry.min_plane_radius_m,
+    )
+    controller = make_controller(settings.type, settings, plant, rates.control_hz, actuators.force_limit_N)
+    estimator_settings = EstimatorSettings.from_mapping(document.get("estimator", {}))
+    make_estimator(estimator_settings, rates.control_hz)  # validates it at this rate
+    return ControllerConfig(
+        controller_settings=settings,
+        controller=controller,
+        payload_kg=payload,
+        geometry=geometry,
+        rates=rates,
+        force_limit_N=tuple(actuators.force_limit_N),
+        period_ns=control_period_ns(rates.control_hz),
+        state_timeout_s=require_positive("state_timeout_s", document.get("state_timeout_s", 0.05)),
+        estimator_settings=estimator_settings,
+    )
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What one tick produced.
+
+    Attributes
+    ----------
+    force_N : ndarray (3,)
+        Command [N].
+    desired : Setpoint
+        Setpoint used [m, m/s, m/s^2].
+    E_desired_m, E_m, error_m : ndarray (3,)
+        Desired and actual end-effector position and ``E_des - E`` [m].
+    saturated : bool
+        Some axis hit the force limit.
+    holding : bool
+        No setpoint covered the tick; the last one was held at rest.
+    """
+
+    force_N: np.ndarray
+    desired: Any
+    E_desired_m: np.ndarray
+    E_m: np.ndarray
+    error_m: np.ndarray
+    saturated: bool
+    holding: bool
+
+
+class ControlLoop:
+    """Setpoint buffer + controller + bumpless reconfiguration.
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        Initial configuration.
+    hold_when_uncovered : bool
+        What to do on a tick that no setpoint covers (after at least one was
+        received): True holds the last setpoint at rest (real time); False
+        returns None so the caller waits (lockstep).
+    """
+
+    def __init__(self, config: ControllerConfig, hold_when_uncovered: bool = True):
+        from pantograph_control.trajectories import Setpoint
+
+        self._Setpoint = Setpoint
+        self.config = config
+        self.controller = config.controller
+        self.kinematics = PantographKinematics(config.geometry)
+        # Interpolate only between neighbouring grid points a few periods apart at most.
+        self.setpoints = SetpointBuffer(max_gap_ns=4 * config.period_ns)
+        self.hold_when_uncovered = hold_when_uncovered
+        self._pending: ControllerConfig | None = None
+        self._last_force: np.ndarray | None = None
+        self._needs_reset = True
+        self._held: Any = None
+        self._hint = None
+        self.switches = 0
+        from pantograph_control.estimation import make_estimator
+
+        self.estimator = make_estimator(config.estimator_settings, config.rates.control_hz)
+
+    # -- inputs
+    def add_window(self, window: SetpointWindow) -> None:
+        """Merge a setpoint window from the trajectory node."""
+        self.setpoints.add(window)
+
+    def reconfigure(self, config: ControllerConfig) -> None:
+        """Use ``config`` from the next tick on (bumpless if the law changes)."""
+        self._pending = config
+
+    def suspend(self) -> None:
+        """Stop: the next tick starts the controller afresh (no wind-up across a gap)."""
+        self._needs_reset = True
+        self._last_force = None
+
+    @property
+    def last_force_N(self):
+        """Force of the last tick [N], or None."""
+        return None if self._last_force is None else self._last_force.copy()
+
+    # -- one tick
+    def desired_at(self, t_ns: int):
+        """Setpoint at ``t_ns`` as a core ``Setpoint``, with the holding rule; None if none.
+
+        Returns
+        -------
+        tuple
+            ``(setpoint or None, holding)``.
+        """
+        sample = self.setpoints.sample(t_ns)
+        if sample is not None:
+            self.setpoints.prune(t_ns)
+            return self._Setpoint(*sample), False
+        end = self.setpoints.end_ns
+        if self.hold_when_uncovered and end is not None and t_ns > end:
+            if self._held is None or self._held[0] != end:
+                q, _, _ = self.setpoints.sample(end)
+                self._held = (end, self._Setpoint(q, np.zeros(3), np.zeros(3)))
+            return self._held[1], True
+        return None, False
+
+    def step(self, t_ns: int, q, qd) -> StepOutput | None:
+        """Compute the command for the tick at ``t_ns`` from measured ``q`` [m], ``qd`` [m/s].
+
+        Returns None (and changes nothing) when no setpoint is available.
+        """
+        desired, holding = self.desired_at(t_ns)
+        if desired is None:
+            return None
+        t = t_ns * 1e-9
+        first = self._needs_reset
+        if first:
+            self.estimator.reset(q, qd)
+            self._hint = None  # no acceleration hint on the first sample after a reset
+        # As simulation.run_closed_loop: the estimator gets the measured velocity and, as the
+        # hint, the desired acceleration of the previous sample; the controller sees its output.
+        q_used, qd_used = self.estimator.update(q, acceleration_hint=self._hint, qd_measured=qd)
+        self._hint = desired.qdd_m_s2
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            if not self.config.same_controller(pending):
+                new = pending.controller
+                if self._last_force is not None and not first:
+                    # Bumpless: the new law continues from the force applied last.
+                    new.handover(self._last_force, t, q_used, qd_used, desired)
+                else:
+                    first = True
+                self.controller = new
+                self.switches += 1
+            self.config = pending
+        if first:
+            self.controller.reset(q, qd)
+            self._needs_reset = False
+        force = self.controller.update(t, q_used, qd_used, desired)
+        self._last_force = force
+        E = self.kinematics.forward(np.asarray(q, dtype=float))
+        E_des = self.kinematics.forward(desired.q_m)
+        # The core clips at the limit, so reaching it means the command saturated.
+        saturated = bool(np.any(np.abs(force) >= np.asarray(self.config.force_limit_N)))
+        return StepOutput(
+            force_N=force,
+            desired=desired,
+            E_desired_m=E_des,
+            E_m=E,
+            error_m=E_des - E,
+            saturated=saturated,
+            holding=holding,
+        )

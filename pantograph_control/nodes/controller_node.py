@@ -1,0 +1,202 @@
+"""The controller node: runs the selected controller on the measured joint states.
+
+Topics (namespace ``/pantograph`` by default, see docs/ros_interface.md):
+subscribes ``joint_states`` and ``trajectory``; publishes ``force_command``,
+``desired_end_effector``, ``actual_end_effector``, ``tracking_error`` and
+``/diagnostics``.
+
+Clock modes:
+
+* ``realtime``: a wall-clock timer at ``rates.control_hz`` takes the newest
+  joint state and the setpoint of the tick's own time and publishes one
+  command (stamped with the state's stamp, so the plant can tell stale
+  commands and measure the loop latency). A stale state (older than
+  ``state_timeout_s``) stops the commanding without integrator wind-up.
+* ``lockstep``: one command per received joint state, computed with the
+  setpoint of the state's time and stamped with it. A state no setpoint covers
+  yet is kept until the trajectory window arrives. A repeated state (the plant
+  re-sends when a command was lost at start-up) is answered with the cached
+  command, so the run stays deterministic.
+
+Run: ``ros2 run pantograph_control controller_node --ros-args --params-file config/pantograph.yaml``
+or ``python -m pantograph_control.nodes.controller_node --ros-args ...``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from diagnostic_msgs.msg import DiagnosticArray
+
+from pantograph_control.nodes import conversions as cv
+from pantograph_control.nodes.control_loop import ControlLoop, build_controller_config
+from pantograph_control.nodes.diagnostics import PeriodMonitor, status_array
+from pantograph_control.nodes.parameters import ParameterManager, schema_for
+from pantograph_control.nodes.runtime import run_node
+from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
+
+__all__ = ["ControllerNode", "main"]
+
+DEFAULT_NAMESPACE = "pantograph"
+
+
+class ControllerNode(Node):
+    """ROS shell around :class:`~pantograph_control.nodes.control_loop.ControlLoop`.
+
+    Parameters
+    ----------
+    defaults : dict, optional
+        Nested parameter defaults (default: the package's YAML).
+    **kwargs
+        Passed to ``rclpy.node.Node`` (``namespace``, ``parameter_overrides``,
+        ``context``, ...).
+    """
+
+    def __init__(self, defaults=None, **kwargs):
+        kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        super().__init__("controller_node", **kwargs)
+        self.params = ParameterManager(
+            self, schema_for("controller_node", defaults), build_controller_config, self._commit
+        )
+        config = self.params.snapshot
+        self.clock_mode = self.get_parameter("clock_mode").value
+        if self.clock_mode not in CLOCK_MODES:
+            raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
+        self.lockstep = self.clock_mode == "lockstep"
+        self.loop = ControlLoop(config, hold_when_uncovered=not self.lockstep)
+        self.period_ns = config.period_ns
+        qos = topic_qos(self.clock_mode)
+
+        self.pub_force = self.create_publisher(JointState, "force_command", qos.force_command)
+        self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
+        self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
+        self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
+        self.create_subscription(JointState, "joint_states", self._on_state, qos.joint_states)
+        self.create_subscription(JointTrajectory, "trajectory", self._on_trajectory, qos.trajectory)
+
+        # Latest state (real time) or the state waiting for a setpoint (lockstep).
+        self._state = None  # (stamp_ns, q, qd, arrival wall ns)
+        self._last_answer = None  # lockstep: (stamp_ns, force message) for a repeated state
+        self.counters = dict(commands=0, rejected_states=0, rejected_windows=0, stale_ticks=0,
+                             no_setpoint_ticks=0, saturated_ticks=0, holding_ticks=0, repeats=0)
+        self.status = "waiting for joint states"
+        self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
+        self.monitor = PeriodMonitor(self.period_ns)
+        if not self.lockstep:
+            # The control tick: wall-clock timer at the control rate.
+            self.timer = self.create_timer(self.period_ns * 1e-9, self._on_tick)
+        self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics,
+                          clock=self._wall)
+        self.get_logger().info(
+            f"controller '{config.name}' at {config.rates.control_hz} Hz, clock_mode={self.clock_mode}"
+        )
+
+    # -- parameters
+    def _commit(self, config, names) -> None:
+        """Hand a validated configuration to the loop; it takes effect at the next tick."""
+        self.loop.reconfigure(config)
+        self.get_logger().info(f"parameters {names} accepted; controller '{config.name}' from the next tick")
+
+    # -- inputs
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            self.loop.add_window(cv.msg_to_window(msg))
+        except cv.ConversionError as exc:
+            self.counters["rejected_windows"] += 1
+            self.get_logger().warning(f"refused trajectory window: {exc}", throttle_duration_sec=1.0)
+            return
+        if self.lockstep and self._state is not None:
+            self._lockstep_answer()
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            stamp_ns, q, qd = cv.parse_joint_state(msg)
+        except cv.ConversionError as exc:
+            self.counters["rejected_states"] += 1
+            self.get_logger().warning(f"refused joint state: {exc}", throttle_duration_sec=1.0)
+            return
+        if not self.lockstep:
+            self._state = (stamp_ns, q, qd, self._wall.now().nanoseconds)
+            return
+        if self._last_answer is not None and stamp_ns <= self._last_answer[0]:
+            # The plant re-sent a state we already answered: repeat the answer, compute nothing.
+            if stamp_ns == self._last_answer[0]:
+                self.counters["repeats"] += 1
+                self.pub_force.publish(self._last_answer[1])
+            return
+        self._state = (stamp_ns, q, qd, 0)
+        self._lockstep_answer()
+
+    # -- ticks
+    def _lockstep_answer(self) -> None:
+        stamp_ns, q, qd, _ = self._state
+        out = self.loop.step(stamp_ns, q, qd)
+        if out is None:
+            self.status = "waiting for a setpoint covering the state's time"
+            return  # answered when the window arrives (_on_trajectory)
+        self._state = None
+        msg = self._publish(stamp_ns, stamp_ns, out)
+        self._last_answer = (stamp_ns, msg)
+
+    def _on_tick(self) -> None:
+        now_wall = self._wall.now().nanoseconds
+        self.monitor.tick(now_wall)
+        state = self._state
+        if state is None:
+            self.status = "waiting for joint states"
+            return
+        stamp_ns, q, qd, arrived = state
+        if (now_wall - arrived) * 1e-9 > self.loop.config.state_timeout_s:
+            # Stale state: stop commanding (the plant's watchdog brakes) and restart fresh later.
+            if self.status != "joint states stale":
+                self.get_logger().warning("joint states stale: commanding stopped")
+            self.status = "joint states stale"
+            self.counters["stale_ticks"] += 1
+            self.loop.suspend()
+            return
+        tick_ns = self.get_clock().now().nanoseconds
+        out = self.loop.step(tick_ns, q, qd)
+        if out is None:
+            self.status = "waiting for a trajectory"
+            self.counters["no_setpoint_ticks"] += 1
+            return
+        self._publish(stamp_ns, tick_ns, out)
+
+    def _publish(self, command_stamp_ns: int, tick_ns: int, out):
+        self.status = "holding the last setpoint" if out.holding else "tracking"
+        self.counters["commands"] += 1
+        self.counters["saturated_ticks"] += int(out.saturated)
+        self.counters["holding_ticks"] += int(out.holding)
+        msg = cv.force_command_msg(command_stamp_ns, out.force_N)
+        self.pub_force.publish(msg)
+        self.pub_desired.publish(cv.point_msg(tick_ns, out.E_desired_m))
+        self.pub_actual.publish(cv.point_msg(tick_ns, out.E_m))
+        self.pub_error.publish(cv.vector_msg(tick_ns, out.error_m))
+        return msg
+
+    def _publish_diagnostics(self) -> None:
+        now = self._wall.now().nanoseconds
+        values = {"controller": self.loop.config.name, "clock_mode": self.clock_mode,
+                  "state": self.status, "switches": self.loop.switches}
+        if not self.lockstep:
+            values.update(self.monitor.report(now))
+        values.update(self.counters)
+        level = "OK" if self.status in ("tracking", "holding the last setpoint") else "WARN"
+        self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
+                                           f"{self.get_namespace().strip('/')}/controller_node".strip("/"),
+                                           "pantograph", level, self.status, values))
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run pantograph_control controller_node``."""
+    return run_node(ControllerNode, "controller_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,213 @@
+"""Message <-> numpy conversions of the pantograph topics.
+
+Pure functions: no node, no clock. Times are carried as integer nanoseconds
+(``int``) so that a tick of the control grid is compared exactly, never as a
+float.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from pantograph_control.nodes.setpoints import SetpointWindow
+
+__all__ = [
+    "JOINT_NAMES",
+    "WORLD_FRAME",
+    "ConversionError",
+    "time_to_ns",
+    "ns_to_time",
+    "joint_state_msg",
+    "parse_joint_state",
+    "force_command_msg",
+    "parse_force_command",
+    "point_msg",
+    "vector_msg",
+    "window_to_msg",
+    "msg_to_window",
+]
+
+#: Slider joint names, in the order of the x, y, z axes of slider space.
+JOINT_NAMES = ("slider_x", "slider_y", "slider_z")
+#: Frame of every end-effector point.
+WORLD_FRAME = "world"
+
+
+class ConversionError(ValueError):
+    """A message does not have the expected names, sizes or finite values."""
+
+
+def time_to_ns(stamp: Time) -> int:
+    """Return ``builtin_interfaces/Time`` as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_time(ns: int) -> Time:
+    """Return integer nanoseconds as ``builtin_interfaces/Time`` (``ns >= 0``)."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _ns_to_duration(ns: int) -> Duration:
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Duration(sec=sec, nanosec=nanosec)
+
+
+def _duration_to_ns(duration: Duration) -> int:
+    return int(duration.sec) * 1_000_000_000 + int(duration.nanosec)
+
+
+def _vector3(values, what: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.shape != (3,):
+        raise ConversionError(f"{what} must have 3 entries (x, y, z), got {array.size}")
+    if not np.all(np.isfinite(array)):
+        raise ConversionError(f"{what} must be finite, got {array.tolist()}")
+    return array
+
+
+def _check_names(names: Sequence[str], what: str) -> None:
+    if tuple(names) != JOINT_NAMES:
+        raise ConversionError(f"{what} names must be {list(JOINT_NAMES)}, got {list(names)}")
+
+
+def joint_state_msg(stamp_ns: int, q, qd, effort) -> JointState:
+    """Build the plant's ``joint_states`` message.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        Time of the measurement [ns].
+    q, qd, effort : array_like, shape (3,)
+        Slider positions [m], velocities [m/s] and applied forces [N].
+    """
+    msg = JointState()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.name = list(JOINT_NAMES)
+    msg.position = [float(v) for v in q]
+    msg.velocity = [float(v) for v in qd]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def parse_joint_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
+    """Return ``(stamp_ns, q [m], qd [m/s])`` of a ``joint_states`` message.
+
+    Raises
+    ------
+    ConversionError
+        If the names are not ``slider_x/y/z`` in order, or a field is missing
+        or not finite.
+    """
+    _check_names(msg.name, "joint_states")
+    return (
+        time_to_ns(msg.header.stamp),
+        _vector3(msg.position, "joint_states.position"),
+        _vector3(msg.velocity, "joint_states.velocity"),
+    )
+
+
+def force_command_msg(stamp_ns: int, force) -> JointState:
+    """Build a ``force_command`` message (names + ``effort`` [N], stamped)."""
+    msg = JointState()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.name = list(JOINT_NAMES)
+    msg.effort = [float(v) for v in force]
+    return msg
+
+
+def parse_force_command(msg: JointState) -> tuple[int, np.ndarray]:
+    """Return ``(stamp_ns, f [N])`` of a ``force_command`` message.
+
+    Raises
+    ------
+    ConversionError
+        If the names are wrong or the effort is not 3 finite numbers.
+    """
+    _check_names(msg.name, "force_command")
+    return time_to_ns(msg.header.stamp), _vector3(msg.effort, "force_command.effort")
+
+
+def point_msg(stamp_ns: int, point) -> PointStamped:
+    """Build a ``PointStamped`` in the ``world`` frame from a 3-vector [m]."""
+    msg = PointStamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.point.x, msg.point.y, msg.point.z = (float(v) for v in point)
+    return msg
+
+
+def vector_msg(stamp_ns: int, vector) -> Vector3Stamped:
+    """Build a ``Vector3Stamped`` in the ``world`` frame from a 3-vector [m]."""
+    msg = Vector3Stamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in vector)
+    return msg
+
+
+def window_to_msg(window: SetpointWindow) -> JointTrajectory:
+    """Build the ``trajectory`` message of a setpoint window.
+
+    ``header.stamp`` is the time of the first point; each point's
+    ``time_from_start`` is its offset from it, in whole nanoseconds.
+    """
+    msg = JointTrajectory()
+    start = int(window.times_ns[0])
+    msg.header.stamp = ns_to_time(start)
+    msg.header.frame_id = WORLD_FRAME
+    msg.joint_names = list(JOINT_NAMES)
+    # Bulk conversion (tolist once per field): this runs at the window rate with ~200 points.
+    offsets = (window.times_ns - start).tolist()
+    q, qd, qdd = window.q.tolist(), window.qd.tolist(), window.qdd.tolist()
+    points = []
+    for k, offset in enumerate(offsets):
+        sec, nanosec = divmod(offset, 1_000_000_000)
+        points.append(JointTrajectoryPoint(
+            positions=q[k], velocities=qd[k], accelerations=qdd[k],
+            time_from_start=Duration(sec=sec, nanosec=nanosec)))
+    msg.points = points
+    return msg
+
+
+def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
+    """Parse a ``trajectory`` message into a :class:`SetpointWindow`.
+
+    Raises
+    ------
+    ConversionError
+        If names are wrong, a point lacks positions, velocities or
+        accelerations (or has the wrong number), a value is not finite, or the
+        times are not strictly increasing.
+    """
+    _check_names(msg.joint_names, "trajectory")
+    points = msg.points
+    if not points:
+        raise ConversionError("trajectory has no points")
+    start = time_to_ns(msg.header.stamp)
+    times = np.fromiter(
+        (start + _duration_to_ns(p.time_from_start) for p in points), dtype=np.int64, count=len(points)
+    )
+    fields = {}
+    for name in ("positions", "velocities", "accelerations"):
+        rows = [getattr(p, name) for p in points]
+        if any(len(row) != 3 for row in rows):
+            bad = next(k for k, row in enumerate(rows) if len(row) != 3)
+            raise ConversionError(
+                f"trajectory.points[{bad}].{name} must have 3 entries (x, y, z), got {len(rows[bad])}"
+            )
+        array = np.array(rows, dtype=float)
+        if not np.all(np.isfinite(array)):
+            bad = int(np.argwhere(~np.isfinite(array))[0][0])
+            raise ConversionError(f"trajectory.points[{bad}].{name} must be finite")
+        fields[name] = array
+    try:
+        return SetpointWindow(times, fields["positions"], fields["velocities"], fields["accelerations"])
+    except ValueError as exc:
+        raise ConversionError(f"trajectory: {exc}") from None

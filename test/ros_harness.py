@@ -1,0 +1,150 @@
+"""Process and domain fixtures for tests that start the nodes (reused by other tests).
+
+Use from a test module::
+
+    from ros_harness import *  # noqa: F401,F403  (fixtures: ros_domain, ros_context, node_processes)
+
+Isolation
+---------
+``ros_domain`` gives each pytest run its own ``ROS_DOMAIN_ID`` (conftest.py
+derives it from the pid unless ``ROS_DOMAIN_ID`` was exported; export
+``PANTOGRAPH_TEST_DOMAIN_ID`` to force one) and limits discovery to this host
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; the deprecated
+``ROS_LOCALHOST_ONLY`` is removed). Children inherit both.
+
+Processes
+---------
+``node_processes`` starts nodes with ``python -m <module> --ros-args ...``
+(:func:`pantograph_control.launcher.node_command`), each in its own session.
+Its finalizer stops them as the launcher does (SIGINT to the pid, then
+SIGTERM/SIGKILL to the group after a grace period) and then checks that no
+process of any group is left; a leftover fails the test.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+if str(REPO_ROOT) not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT))
+
+from pantograph_control.launcher import ManagedProcess, node_command, stop_all  # noqa: E402
+
+__all__ = [
+    "domain_id",
+    "ros_environment",
+    "ros_domain",
+    "ros_context",
+    "node_processes",
+    "NodeProcesses",
+    "spin_until",
+]
+
+
+def domain_id() -> int:
+    """This run's domain id: ``PANTOGRAPH_TEST_DOMAIN_ID``, else ``ROS_DOMAIN_ID``, else from the pid (0-101)."""
+    forced = os.environ.get("PANTOGRAPH_TEST_DOMAIN_ID")
+    if forced:
+        return int(forced)
+    if os.environ.get("ROS_DOMAIN_ID"):
+        return int(os.environ["ROS_DOMAIN_ID"])
+    return 1 + os.getpid() % 101
+
+
+def ros_environment(domain: int | None = None) -> dict:
+    """Environment for a node process: isolated domain, localhost discovery, importable package."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id() if domain is None else domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; it would warn in every node
+    env["PYTHONUNBUFFERED"] = "1"
+    env["PYTHONPATH"] = str(REPO_ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+@pytest.fixture(scope="session")
+def ros_domain() -> int:
+    """Set this process's ROS environment (before rclpy.init) and return the domain id."""
+    domain = domain_id()
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    return domain
+
+
+@pytest.fixture
+def ros_context(ros_domain):
+    """A fresh rclpy context for an in-process test; shut down afterwards."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor, predicate, timeout_s: float, step_s: float = 0.01) -> bool:
+    """Spin ``executor`` until ``predicate()`` is true or ``timeout_s`` of wall time passed.
+
+    Used to *wait* for an event, never to assert on timing.
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=step_s)
+    return bool(predicate())
+
+
+class NodeProcesses:
+    """Starts node processes for one test and stops all of them at the end."""
+
+    def __init__(self, domain: int, log_dir: Path):
+        self.domain = domain
+        self.log_dir = log_dir
+        self.processes: list[ManagedProcess] = []
+        self.exit_codes: dict[str, int] = {}
+
+    def start(self, name: str, params_file=None, parameters: dict | None = None,
+              namespace: str | None = None) -> ManagedProcess:
+        """Start node ``name`` (``plant``, ``controller``, ``trajectory``); output is logged, not printed."""
+        command = node_command(name, params_file, parameters, namespace)
+        process = ManagedProcess(name, command, env=ros_environment(self.domain), output=None,
+                                 log_path=self.log_dir / f"{name}.log")
+        self.processes.append(process)
+        return process
+
+    def output(self, name: str) -> str:
+        """Everything node ``name`` printed so far."""
+        return "\n".join(line for p in self.processes if p.name == name for line in p.lines)
+
+    def stop(self, grace_s: float = 5.0) -> dict[str, int]:
+        """Stop every process (SIGINT, then escalate) and return their exit codes."""
+        running = [p for p in self.processes if p.name not in self.exit_codes]
+        self.exit_codes.update(stop_all(running, grace_s))
+        return dict(self.exit_codes)
+
+    def leftovers(self) -> list[str]:
+        """Processes (by group) still alive."""
+        return [f"{p.name} (pgid {p.pgid})" for p in self.processes if p.group_alive()]
+
+
+@pytest.fixture
+def node_processes(ros_domain, tmp_path):
+    """Factory of node processes; all are stopped, and checked gone, after the test."""
+    group = NodeProcesses(ros_domain, tmp_path)
+    try:
+        yield group
+    finally:
+        group.stop()
+        left = group.leftovers()
+        assert not left, f"processes left behind: {left}"

@@ -1,0 +1,283 @@
+"""Node shells in one process: conversions, setpoint interpolation, schema, lockstep stepping.
+
+No timed assertions: waiting uses ``spin_until`` with generous limits; what is
+asserted is content (values, counts), never latency.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import py_compile
+
+import numpy as np
+import pytest
+
+from ros_harness import *  # noqa: F401,F403
+from ros_harness import REPO_ROOT, spin_until
+
+pytestmark = pytest.mark.ros
+
+
+# ------------------------------------------------------------------ conversions
+def test_joint_state_round_trip_and_refusals():
+    from pantograph_control.nodes import conversions as cv
+
+    msg = cv.joint_state_msg(1_234_567_890_123, [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
+    stamp, q, qd = cv.parse_joint_state(msg)
+    assert stamp == 1_234_567_890_123
+    assert q.tolist() == [0.1, 0.2, 0.3] and qd.tolist() == [1.0, 2.0, 3.0]
+    assert list(msg.effort) == [4.0, 5.0, 6.0]
+
+    command = cv.force_command_msg(42, [1.5, -2.5, 0.0])
+    assert cv.parse_force_command(command) == (42, pytest.approx(np.array([1.5, -2.5, 0.0])))
+    for names, effort, reason in [
+        (["slider_y", "slider_x", "slider_z"], [0.0, 0.0, 0.0], "names"),
+        (["slider_x", "slider_y", "slider_z"], [0.0, 0.0], "3 entries"),
+        (["slider_x", "slider_y", "slider_z"], [0.0, float("nan"), 0.0], "finite"),
+    ]:
+        command.name, command.effort = names, effort
+        with pytest.raises(cv.ConversionError, match=reason):
+            cv.parse_force_command(command)
+
+
+def test_window_round_trip_is_exact():
+    from pantograph_control.nodes import conversions as cv
+    from pantograph_control.nodes.setpoints import SetpointWindow
+
+    rng = np.random.default_rng(1)
+    times = 5_000_000_000 + np.arange(11) * 1_000_000
+    window = SetpointWindow(times, rng.normal(size=(11, 3)), rng.normal(size=(11, 3)), rng.normal(size=(11, 3)))
+    back = cv.msg_to_window(cv.window_to_msg(window))
+    assert np.array_equal(back.times_ns, window.times_ns)
+    for name in ("q", "qd", "qdd"):
+        assert np.array_equal(getattr(back, name), getattr(window, name))
+
+
+# ---------------------------------------------------------------- setpoints
+def _quintic(t):
+    c = np.array([[0.1, -0.2, 0.3], [0.5, 0.1, -0.4], [-1.0, 2.0, 0.5], [3.0, -1.0, 2.0], [-2.0, 0.5, 1.0], [1.5, 0.2, -0.7]])
+    q = sum(c[i] * t**i for i in range(6))
+    qd = sum(i * c[i] * t ** (i - 1) for i in range(1, 6))
+    qdd = sum(i * (i - 1) * c[i] * t ** (i - 2) for i in range(2, 6))
+    return q, qd, qdd
+
+
+def test_buffer_is_exact_on_samples_and_for_quintic_polynomials():
+    from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow
+
+    period = 1_000_000
+    times = np.arange(0, 21) * period
+    samples = [_quintic(t * 1e-9) for t in times]
+    window = SetpointWindow(times, *[np.array([s[i] for s in samples]) for i in range(3)])
+    buffer = SetpointBuffer(max_gap_ns=4 * period)
+    buffer.add(window)
+    # On a sample time: the sample itself, bit for bit.
+    q, qd, qdd = buffer.sample(7 * period)
+    assert np.array_equal(q, window.q[7]) and np.array_equal(qdd, window.qdd[7])
+    # Between samples: the quintic Hermite reproduces a degree-5 polynomial.
+    for t_ns in (int(7.3 * period), int(12.77 * period), 19 * period + 999_999):
+        expected = _quintic(t_ns * 1e-9)
+        got = buffer.sample(t_ns)
+        for g, e in zip(got, expected):
+            np.testing.assert_allclose(g, e, rtol=1e-9, atol=1e-9)
+    assert buffer.sample(-1) is None and buffer.sample(20 * period + 1) is None
+
+
+def test_buffer_newer_window_supersedes_and_gaps_are_not_bridged():
+    from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow
+
+    z = np.zeros((3, 3))
+    buffer = SetpointBuffer(max_gap_ns=10)
+    buffer.add(SetpointWindow([0, 10, 20], z, z, z))
+    buffer.add(SetpointWindow([10, 20, 30], z + 1.0, z, z))
+    assert buffer.sample(0)[0].tolist() == [0.0, 0.0, 0.0]
+    assert buffer.sample(20)[0].tolist() == [1.0, 1.0, 1.0]
+    buffer.add(SetpointWindow([100, 110], z[:2] + 2.0, z[:2], z[:2]))
+    assert not buffer.covers(60)  # 30 -> 100 is a gap, not interpolated
+    assert buffer.covers(105)
+
+
+def test_control_loop_holds_or_waits_without_setpoints():
+    from pantograph_control.nodes.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.nodes.parameters import load_defaults
+    from pantograph_control.nodes.setpoints import SetpointWindow
+
+    document = load_defaults()
+    q0 = np.array([0.1487, 0.0031, 0.0])
+    window = SetpointWindow([0, 1_000_000], np.array([q0, q0]), np.zeros((2, 3)), np.zeros((2, 3)))
+    for hold in (True, False):
+        loop = ControlLoop(build_controller_config(document), hold_when_uncovered=hold)
+        assert loop.step(0, q0, np.zeros(3)) is None  # nothing received yet: no command
+        loop.add_window(window)
+        assert loop.step(1_000_000, q0, np.zeros(3)) is not None
+        late = loop.step(5_000_000, q0, np.zeros(3))
+        assert (late is not None and late.holding) if hold else late is None
+
+
+# ---------------------------------------------------------------- parameters
+def test_schema_declares_every_yaml_key_with_description_and_unit():
+    from pantograph_control.config import flatten_parameters
+    from pantograph_control.nodes.parameters import NODE_SECTIONS, load_defaults, schema_for
+
+    document = load_defaults()
+    for kind, sections in NODE_SECTIONS.items():
+        specs = {spec.name: spec for spec in schema_for(kind, document)}
+        for section in sections:
+            if section not in document:
+                continue
+            value = document[section]
+            names = flatten_parameters({section: value}) if isinstance(value, dict) else {section: value}
+            for name, default in names.items():
+                if isinstance(default, list) and not default:
+                    continue
+                assert name in specs, f"{kind} does not declare {name}"
+        for spec in specs.values():
+            assert spec.description
+        assert specs["clock_mode"].read_only
+        assert specs["geometry.a_m"].read_only and specs["rates.control_hz"].read_only
+    controller = {spec.name: spec for spec in schema_for("controller_node", document)}
+    assert not controller["controller.ffopid.K"].read_only
+    assert "N s/m" in controller["controller.ffopid.K"].description
+    plant = {spec.name: spec for spec in schema_for("plant_node", document)}
+    assert not plant["payload_kg"].read_only and plant["payload_kg"].range == (0.0, 4.0)
+
+
+# ------------------------------------------------------------- lockstep, one process
+def _lockstep_nodes(context, overrides=()):
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.nodes.controller_node import ControllerNode
+    from pantograph_control.nodes.trajectory_node import TrajectoryNode
+    from pantograph_sim.nodes.plant_node import PlantNode
+
+    params = [Parameter("clock_mode", value="lockstep"), *overrides]
+    nodes = [PlantNode(parameter_overrides=params, context=context),
+             ControllerNode(parameter_overrides=params, context=context),
+             TrajectoryNode(parameter_overrides=params, context=context)]
+    executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    return nodes, executor
+
+
+@pytest.mark.parametrize(
+    "controller_name, trajectory_name, noise_m2, estimator",
+    [("ffopid", "sine_20", 0.0, "measured"), ("nric", "quintic", 1e-9, "kalman"), ("ipid", "pick_and_place", 0.0, "difference")],
+)
+def test_lockstep_in_one_process_equals_run_closed_loop(ros_context, controller_name, trajectory_name,
+                                                        noise_m2, estimator):
+    import dataclasses
+
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pantograph_control.controllers import make_controller
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.estimation import make_estimator
+    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.nodes.conversions import time_to_ns
+    from pantograph_control.nodes.qos import topic_qos
+    from pantograph_control.settings import load_settings
+    from pantograph_control.simulation import run_closed_loop
+    from pantograph_control.trajectories import make_trajectory
+    from pantograph_sim.plant import Plant
+
+    n = 200
+    settings = load_settings()
+    settings = dataclasses.replace(
+        settings,
+        plant=dataclasses.replace(settings.plant, noise_variance_m2=noise_m2),
+        estimator=dataclasses.replace(settings.estimator, type=estimator),
+    )
+    rate = settings.rates.control_hz
+    trajectory = make_trajectory(trajectory_name, settings.trajectories, PantographKinematics(settings.geometry))
+    controller = make_controller(controller_name, settings.controller, NominalPlant.from_settings(settings), rate,
+                                 settings.actuators.force_limit_N)
+    with Plant(settings) as plant:
+        reference = run_closed_loop(controller, trajectory, plant, rate, duration_s=(n - 1) / rate,
+                                    estimator=make_estimator(settings.estimator, rate))
+
+    recorder = rclpy.create_node("recorder", namespace="pantograph", context=ros_context)
+    forces = {}
+    recorder.create_subscription(JointState, "force_command",
+                                 lambda m: forces.setdefault(time_to_ns(m.header.stamp), np.array(m.effort)),
+                                 topic_qos("lockstep").force_command)
+    overrides = [Parameter("controller.type", value=controller_name),
+                 Parameter("trajectory.name", value=trajectory_name),
+                 Parameter("plant.noise_variance_m2", value=noise_m2),
+                 Parameter("estimator.type", value=estimator)]
+    nodes, executor = _lockstep_nodes(ros_context, overrides)
+    executor.add_node(recorder)
+    try:
+        assert spin_until(executor, lambda: len(forces) >= n, 120.0), f"{len(forces)} commands"
+        plant_node = nodes[0]
+        assert plant_node.failure is None
+        assert plant_node.counters["refused_names"] == plant_node.counters["refused_size"] == 0
+    finally:
+        for node in [*nodes, recorder]:
+            node.destroy_node()
+    stamps = sorted(forces)[:n]
+    assert stamps == [k * 1_000_000 for k in range(n)]
+    got = np.array([forces[s] for s in stamps])
+    np.testing.assert_array_equal(got, reference.f[:n])  # bit for bit
+
+
+def test_plant_node_refuses_bad_commands_and_counts_them(ros_context):
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from pantograph_control.nodes import conversions as cv
+    from pantograph_control.nodes.qos import topic_qos
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from pantograph_sim.nodes.plant_node import PlantNode
+
+    plant = PlantNode(parameter_overrides=[Parameter("clock_mode", value="lockstep")], context=ros_context)
+    sender = rclpy.create_node("sender", namespace="pantograph", context=ros_context)
+    pub = sender.create_publisher(JointState, "force_command", topic_qos("lockstep").force_command)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(plant)
+    executor.add_node(sender)
+    try:
+        assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 10.0)
+        bad_names = cv.force_command_msg(0, [0.0, 0.0, 0.0])
+        bad_names.name = ["x", "y", "z"]
+        bad_size = cv.force_command_msg(0, [0.0, 0.0, 0.0])
+        bad_size.effort = [1.0]
+        future = cv.force_command_msg(5_000_000, [0.0, 0.0, 0.0])
+        for msg in (bad_names, bad_size, future):
+            pub.publish(msg)
+        counters = plant.counters
+        assert spin_until(executor, lambda: counters["refused_names"] + counters["refused_size"]
+                          + counters["refused_future"] >= 3, 10.0), counters
+        assert plant.steps == 0  # none of them advanced the plant
+        pub.publish(cv.force_command_msg(0, [-165.0, -198.0, 0.0]))
+        assert spin_until(executor, lambda: plant.steps == 1, 10.0)
+        assert "names" in plant.last_refusal or "ahead" in plant.last_refusal
+    finally:
+        plant.destroy_node()
+        sender.destroy_node()
+
+
+# ------------------------------------------------------------------- launching
+def test_launch_file_compiles_and_builds_a_description():
+    path = REPO_ROOT / "launch" / "pantograph.launch.py"
+    py_compile.compile(str(path), doraise=True)
+    if importlib.util.find_spec("launch_ros") is None:
+        pytest.skip("launch_ros not installed (pip venv): only compiled")
+    spec = importlib.util.spec_from_file_location("pantograph_launch_file", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    description = module.generate_launch_description()
+    assert description.entities
+
+
+def test_launcher_command_lines():
+    from pantograph_control.launcher import node_command
+
+    command = node_command("controller", "/tmp/p.yaml", {"controller.type": "nric", "clock_mode": "lockstep"})
+    assert command[1:3] == ["-m", "pantograph_control.nodes.controller_node"]
+    assert command[3:6] == ["--ros-args", "--params-file", "/tmp/p.yaml"]
+    assert "controller.type:=nric" in command and "clock_mode:=lockstep" in command

@@ -1,0 +1,221 @@
+"""Run-time parameters of the controller node, through the SetParameters service.
+
+The service is what ``ros2 param set`` calls. The controller node runs in the
+test process (lockstep mode, so every joint state the test publishes gets
+exactly one command and nothing depends on timing). Its commands are compared
+with a reference :class:`ControlLoop` fed the same inputs: a refused change
+must leave the commands identical to the untouched reference, an accepted one
+must make them equal to a reference reconfigured at the same tick.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ros_harness import *  # noqa: F401,F403
+from ros_harness import spin_until
+
+pytestmark = pytest.mark.ros
+
+NODE = "/pantograph/controller_node"
+
+
+class Rig:
+    """Controller node + a driver node that plays the plant and the trajectory node."""
+
+    def __init__(self, context):
+        import rclpy
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+
+        from pantograph_control.nodes import conversions as cv
+        from pantograph_control.nodes.control_loop import ControlLoop, build_controller_config
+        from pantograph_control.nodes.controller_node import ControllerNode
+        from pantograph_control.nodes.qos import topic_qos
+        from pantograph_control.nodes.trajectory_node import build_trajectory_config, window_at
+        from pantograph_control.nodes.parameters import load_defaults
+
+        self.cv = cv
+        self.build = build_controller_config
+        self.defaults = load_defaults()
+        lockstep = [Parameter("clock_mode", value="lockstep")]
+        self.node = ControllerNode(parameter_overrides=lockstep, context=context)
+        self.driver = rclpy.create_node("driver", namespace="pantograph", context=context)
+        qos = topic_qos("lockstep")
+        self.pub_state = self.driver.create_publisher(JointState, "joint_states", qos.joint_states)
+        self.pub_traj = self.driver.create_publisher(JointTrajectory, "trajectory", qos.trajectory)
+        self.commands: dict[int, np.ndarray] = {}
+        self.driver.create_subscription(
+            JointState, "force_command",
+            lambda m: self.commands.setdefault(cv.time_to_ns(m.header.stamp), np.array(m.effort)),
+            qos.force_command)
+        self.client = self.driver.create_client(SetParameters, f"{NODE}/set_parameters")
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.driver)
+
+        document = dict(self.defaults)
+        document["trajectory"] = {"name": "sine_20", "window_s": 1.0}
+        traj_config = build_trajectory_config(document)
+        self.window = window_at(traj_config, 0, 0)
+        # A reference loop with its own controller, built from the node's current parameters.
+        self.reference = ControlLoop(build_controller_config(self._document()), hold_when_uncovered=False)
+        self.reference.add_window(self.window)
+        self.k = 0
+        self.q = self.window.q[0].copy()
+        assert spin_until(self.executor, lambda: self.pub_traj.get_subscription_count() > 0
+                          and self.pub_state.get_subscription_count() > 0, 10.0)
+        self.pub_traj.publish(cv.window_to_msg(self.window))
+
+    def _document(self, changes=None):
+        document = self.node.params.document()
+        if changes:
+            document = self.node.params.document(changes)
+        return document
+
+    def tick(self) -> tuple[np.ndarray, np.ndarray]:
+        """One lockstep exchange; returns (node command, reference command)."""
+        t_ns = self.k * 1_000_000
+        # A plausible measured state near the setpoint (its exact value does not matter).
+        q = self.window.q[self.k] + 1e-4 * np.array([1.0, -1.0, 0.5])
+        qd = self.window.qd[self.k]
+        self.pub_state.publish(self.cv.joint_state_msg(t_ns, q, qd, np.zeros(3)))
+        assert spin_until(self.executor, lambda: t_ns in self.commands, 10.0), f"no command for tick {self.k}"
+        expected = self.reference.step(t_ns, q, qd).force_N
+        self.k += 1
+        return self.commands[t_ns], expected
+
+    def set(self, name, value):
+        """Call SetParameters (as `ros2 param set` does); returns the SetParametersResult."""
+        from rclpy.parameter import Parameter
+
+        request = self.client.srv_type.Request()
+        request.parameters = [Parameter(name, value=value).to_parameter_msg()]
+        assert self.client.wait_for_service(timeout_sec=10.0)
+        future = self.client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert future.done(), "SetParameters did not answer"
+        return future.result().results[0]
+
+    def close(self):
+        self.node.destroy_node()
+        self.driver.destroy_node()
+
+
+@pytest.fixture
+def rig(ros_context):
+    rig = Rig(ros_context)
+    try:
+        yield rig
+    finally:
+        rig.close()
+
+
+def invalid_cases(node):
+    """The refused cases, built from the node's current gains (whatever the YAML holds)."""
+    kp = list(node.get_parameter("controller.ffopid.Kp").value)
+    k = list(node.get_parameter("controller.ffopid.K").value)
+    return [
+        ("negative gain", "controller.ffopid.K", [-1.0, *k[1:]], "must be > 0"),
+        ("Kp^2 <= 2 Ki", "controller.ffopid.Ki", [kp[0] ** 2 / 2.0, kp[1] ** 2 / 4.0, kp[2] ** 2 / 4.0],
+         "Kp^2 > 2 Ki"),
+        ("unknown controller", "controller.type", "pid", "must be one of"),
+        ("wrong array length", "controller.ffopid.Kp", kp[:2], "3 entries"),
+        ("NaN", "controller.ffopid.gamma", math.nan, "finite"),
+        ("read-only geometry", "geometry.a_m", 0.2, "read-only"),
+    ]
+
+
+def test_invalid_changes_are_refused_with_a_reason_and_the_loop_runs_unchanged(rig):
+    INVALID = invalid_cases(rig.node)
+    for _ in range(5):
+        got, expected = rig.tick()
+        np.testing.assert_array_equal(got, expected)
+    before = {name: rig.node.get_parameter(name).value for _, name, _, _ in INVALID}
+    for label, name, value, reason in INVALID:
+        result = rig.set(name, value)
+        assert not result.successful, label
+        assert reason in result.reason, (label, result.reason)
+        # The loop keeps running and is untouched: the next command equals the reference's.
+        got, expected = rig.tick()
+        np.testing.assert_array_equal(got, expected, err_msg=label)
+    for _, name, _, _ in INVALID:
+        after = rig.node.get_parameter(name).value
+        assert np.array_equal(np.asarray(after, dtype=object), np.asarray(before[name], dtype=object)), name
+
+
+def test_valid_gain_change_takes_effect_at_the_next_tick(rig):
+    for _ in range(5):
+        rig.tick()
+    # A larger Kp keeps Choi's condition Kp^2 > 2 Ki whatever the current gains are.
+    new_kp = [1.2 * v for v in rig.node.get_parameter("controller.ffopid.Kp").value]
+    result = rig.set("controller.ffopid.Kp", new_kp)
+    assert result.successful, result.reason
+    assert list(rig.node.get_parameter("controller.ffopid.Kp").value) == pytest.approx(new_kp, rel=0, abs=0)
+    untouched = rig.reference  # what the old gains would give
+    import copy
+
+    shadow = copy.deepcopy(untouched)
+    rig.reference.reconfigure(rig.build(rig.node.params.document()))
+    # Next tick: the node equals the reconfigured reference (bumpless handover), and differs
+    # from what the old gains would have commanded over the following ticks.
+    diverged = False
+    for _ in range(20):
+        t_ns = rig.k * 1_000_000
+        got, expected = rig.tick()
+        np.testing.assert_array_equal(got, expected)
+        q = rig.window.q[rig.k - 1] + 1e-4 * np.array([1.0, -1.0, 0.5])
+        old = shadow.step(t_ns, q, rig.window.qd[rig.k - 1]).force_N
+        diverged |= not np.allclose(old, got, rtol=0, atol=1e-9)
+    assert diverged, "the new gain had no effect"
+    assert rig.node.loop.switches == 1
+
+
+def test_controller_switch_is_bumpless(rig):
+    for _ in range(10):
+        last, _ = rig.tick()
+    result = rig.set("controller.type", "ipid")
+    assert result.successful, result.reason
+    got, _ = rig.tick()
+    # Handover: the new law continues from the force applied last; the step is the ordinary
+    # one-sample change, far from the feed-forward's size (about 200 N here).
+    assert np.abs(got - last).max() < 20.0, (got, last)
+    assert rig.node.loop.config.name == "ipid"
+
+
+def test_plant_payload_is_settable_and_range_checked(ros_context):
+    from rclpy.parameter import Parameter
+
+    from pantograph_sim.nodes.plant_node import PlantNode
+
+    node = PlantNode(parameter_overrides=[Parameter("clock_mode", value="lockstep")], context=ros_context)
+    try:
+        result = node.set_parameters([Parameter("payload_kg", value=4.0)])[0]
+        assert result.successful, result.reason
+        assert node.plant.payload_kg == 4.0
+        for value in (5.0, -1.0):
+            result = node.set_parameters([Parameter("payload_kg", value=value)])[0]
+            assert not result.successful and result.reason
+        assert node.plant.payload_kg == 4.0
+        result = node.set_parameters([Parameter("rates.physics_hz", value=4000.0)])[0]
+        assert not result.successful and "read-only" in result.reason
+    finally:
+        node.destroy_node()
+
+
+def test_trajectory_outside_the_workspace_is_refused_with_the_reason():
+    from pantograph_control.kinematics import WorkspaceError
+    from pantograph_control.nodes.parameters import load_defaults
+    from pantograph_control.nodes.trajectory_node import build_trajectory_config
+
+    document = load_defaults()
+    document["trajectory"] = {"name": "sine_20"}
+    document["trajectories"]["sine_20"]["amplitude_x_m"] = [0.5, 0.3, 0.2]
+    with pytest.raises(WorkspaceError, match="leaves the workspace"):
+        build_trajectory_config(document)
