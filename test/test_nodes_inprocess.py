@@ -193,11 +193,11 @@ def test_lockstep_in_one_process_equals_run_closed_loop(ros_context, controller_
     )
     rate = settings.rates.control_hz
     trajectory = make_trajectory(trajectory_name, settings.trajectories, PantographKinematics(settings.geometry))
-    controller = make_controller(controller_name, settings.controller, NominalPlant.from_settings(settings), rate,
-                                 settings.actuators.force_limit_N)
+    model = NominalPlant.from_settings(settings)
+    controller = make_controller(controller_name, settings.controller, model, rate, settings.actuators.force_limit_N)
     with Plant(settings) as plant:
         reference = run_closed_loop(controller, trajectory, plant, rate, duration_s=(n - 1) / rate,
-                                    estimator=make_estimator(settings.estimator, rate))
+                                    estimator=make_estimator(settings.estimator, rate, model=model))
 
     recorder = rclpy.create_node("recorder", namespace="pantograph", context=ros_context)
     forces = {}

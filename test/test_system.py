@@ -89,11 +89,11 @@ def _in_process_reference(config_file, n_samples):
     s = load_settings(config_file)
     rate = s.rates.control_hz
     trajectory = make_trajectory("sine_20", s.trajectories, PantographKinematics(s.geometry))
-    controller = make_controller("ffopid", s.controller, NominalPlant.from_settings(s), rate,
-                                 s.actuators.force_limit_N)
+    model = NominalPlant.from_settings(s)
+    controller = make_controller("ffopid", s.controller, model, rate, s.actuators.force_limit_N)
     with Plant(s) as plant:
         return run_closed_loop(controller, trajectory, plant, rate, duration_s=(n_samples - 1) / rate,
-                               estimator=make_estimator(s.estimator, rate))
+                               estimator=make_estimator(s.estimator, rate, model=model))
 
 
 def test_lockstep_multiprocess_equals_in_process(node_processes, ros_context, config_file, tmp_path):

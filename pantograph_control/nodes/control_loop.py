@@ -26,6 +26,7 @@ from pantograph_control.config import (
     mapping_to_dataclass,
     require_positive,
 )
+from pantograph_control.control_step import TrackingStep
 from pantograph_control.kinematics import PantographKinematics
 from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow
 
@@ -71,6 +72,8 @@ class ControllerConfig:
         Age [s] beyond which a joint state is stale (real time).
     estimator_settings : EstimatorSettings
         The ``estimator`` section (velocity estimation from measured positions).
+    model : NominalPlant
+        The nominal plant the controller uses; the velocity observer predicts with it.
     """
 
     controller_settings: Any
@@ -82,6 +85,7 @@ class ControllerConfig:
     period_ns: int
     state_timeout_s: float
     estimator_settings: Any = None
+    model: Any = None
 
     @property
     def name(self) -> str:
@@ -125,7 +129,7 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
     )
     controller = make_controller(settings.type, settings, plant, rates.control_hz, actuators.force_limit_N)
     estimator_settings = EstimatorSettings.from_mapping(document.get("estimator", {}))
-    make_estimator(estimator_settings, rates.control_hz)  # validates it at this rate
+    make_estimator(estimator_settings, rates.control_hz, model=plant)  # validates it at this rate
     return ControllerConfig(
         controller_settings=settings,
         controller=controller,
@@ -136,6 +140,7 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
         period_ns=control_period_ns(rates.control_hz),
         state_timeout_s=require_positive("state_timeout_s", document.get("state_timeout_s", 0.05)),
         estimator_settings=estimator_settings,
+        model=plant,
     )
 
 
@@ -184,20 +189,26 @@ class ControlLoop:
 
         self._Setpoint = Setpoint
         self.config = config
-        self.controller = config.controller
         self.kinematics = PantographKinematics(config.geometry)
         # Interpolate only between neighbouring grid points a few periods apart at most.
         self.setpoints = SetpointBuffer(max_gap_ns=4 * config.period_ns)
         self.hold_when_uncovered = hold_when_uncovered
         self._pending: ControllerConfig | None = None
-        self._last_force: np.ndarray | None = None
         self._needs_reset = True
         self._held: Any = None
-        self._hint = None
         self.switches = 0
         from pantograph_control.estimation import make_estimator
 
-        self.estimator = make_estimator(config.estimator_settings, config.rates.control_hz)
+        # The very tick simulation.run_closed_loop runs, so lockstep runs match in-process ones.
+        self.tick = TrackingStep(
+            config.controller,
+            make_estimator(config.estimator_settings, config.rates.control_hz, model=config.model),
+        )
+
+    @property
+    def controller(self):
+        """The controller running now."""
+        return self.tick.controller
 
     # -- inputs
     def add_window(self, window: SetpointWindow) -> None:
@@ -211,12 +222,27 @@ class ControlLoop:
     def suspend(self) -> None:
         """Stop: the next tick starts the controller afresh (no wind-up across a gap)."""
         self._needs_reset = True
-        self._last_force = None
 
     @property
     def last_force_N(self):
-        """Force of the last tick [N], or None."""
-        return None if self._last_force is None else self._last_force.copy()
+        """Force of the last tick [N], or None (none yet, or suspended since)."""
+        force = self.tick.last_force_N
+        return None if force is None or self._needs_reset else force.copy()
+
+    def _apply_pending(self, handover_at) -> None:
+        """Swap in a pending configuration; bumpless (``handover_at = (t, q, qd, desired)``) if running."""
+        if self._pending is None:
+            return
+        pending, self._pending = self._pending, None
+        if not self.config.same_controller(pending):
+            new = pending.controller
+            last = self.tick.last_force_N
+            if handover_at is not None and last is not None:
+                # Bumpless: the new law continues from the force applied last.
+                new.handover(last, *handover_at)
+            self.tick.replace_controller(new)
+            self.switches += 1
+        self.config = pending
 
     # -- one tick
     def desired_at(self, t_ns: int):
@@ -250,29 +276,15 @@ class ControlLoop:
         t = t_ns * 1e-9
         first = self._needs_reset
         if first:
-            self.estimator.reset(q, qd)
-            self._hint = None  # no acceleration hint on the first sample after a reset
-        # As simulation.run_closed_loop: the estimator gets the measured velocity and, as the
-        # hint, the desired acceleration of the previous sample; the controller sees its output.
-        q_used, qd_used = self.estimator.update(q, acceleration_hint=self._hint, qd_measured=qd)
-        self._hint = desired.qdd_m_s2
-        if self._pending is not None:
-            pending, self._pending = self._pending, None
-            if not self.config.same_controller(pending):
-                new = pending.controller
-                if self._last_force is not None and not first:
-                    # Bumpless: the new law continues from the force applied last.
-                    new.handover(self._last_force, t, q_used, qd_used, desired)
-                else:
-                    first = True
-                self.controller = new
-                self.switches += 1
-            self.config = pending
-        if first:
-            self.controller.reset(q, qd)
+            # Cold start (first tick, or after a suspension): switch first, then reset everything.
+            self._apply_pending(None)
+            self.tick.reset(q, qd)
             self._needs_reset = False
-        force = self.controller.update(t, q_used, qd_used, desired)
-        self._last_force = force
+        q_used, qd_used = self.tick.estimate(q, qd)
+        if not first:
+            self._apply_pending((t, q_used, qd_used, desired))
+        force = np.asarray(self.tick.controller.update(t, q_used, qd_used, desired), dtype=float)
+        self.tick.record_applied(force, desired)
         E = self.kinematics.forward(np.asarray(q, dtype=float))
         E_des = self.kinematics.forward(desired.q_m)
         # The core clips at the limit, so reaching it means the command saturated.
