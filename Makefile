@@ -1,6 +1,6 @@
 # pantograph_control: set-up, tests, demo. Non-interactive (works with CI=true and no stdin).
 #
-#   make demo          the main job (DEMO below; repoint with `make demo DEMO='...'`)
+#   make demo          the main job: the nodes on one case, recorded and reported (DEMO below)
 #   make test          create/reuse .venv (Python 3.11), install everything pinned, run the suite
 #   make bench         run every bench/bench_*.py
 #   make colcon-check  build the package with colcon into .colcon-check/ (as a ROS install would)
@@ -33,8 +33,9 @@ PYTHON := $(shell for c in python3.11 python3 $(wildcard $(HOME)/.pyenv/versions
                command -v "$$c" || echo "$$c"; break; fi; done)
 endif
 
-# The main job. For now the in-process closed loop; later the full node demo.
-DEMO ?= $(VPY) -m pantograph_control.simulation
+# The main job: the three nodes (plant, controller, trajectory) in lockstep over DDS running
+# FFOPID on one representative case, recorded to a rosbag2 (MCAP) and turned into plots and a table.
+DEMO ?= $(VPY) -m pantograph_control.experiment demo --out out/demo
 PYTEST_ARGS ?=
 BENCH_ARGS ?=
 
