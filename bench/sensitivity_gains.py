@@ -1,0 +1,200 @@
+"""Sensitivity of the tracking error to the gain level, and the noise case (docs/tuning.md).
+
+Sensitivity table: max end-effector error on ``sine_20`` (start on the trajectory,
+1 kHz, no noise, measured velocity), payload 0 and 4 kg on the robot and unknown
+to the controllers' model, for the shipped design and its poles scaled by
+``s`` = 0.5 / 1 / 2: ``choi_gains(TUNED_EFFECTIVE_MASS_KG, s p, s w, gamma)``
+(NRIC's internal loop at ``s w``), i.e. ``Kd`` x s, ``Kp`` x s, ``Ki`` x s^2.
+Plants: the nominal lumped model (RK4, ``rates.physics_substeps``) and the
+PyBullet mechanism ``pantograph_sim.plant.Plant``. Per scale the linear figures
+of the tuning procedure are also given: the gain margin of bound (b) with the
+model-based observer and with the old desired-acceleration hint, and the RMS
+noise force of bound (d) (model-based observer in the loop).
+
+Noise case: FFOPID and IPID, ``sine_20``, 4 kg unmodelled, position noise
+``sigma = sqrt(estimator.position_noise_variance_m2)`` on the nominal plant,
+velocity from the true plant velocity (``measured``), backward differencing
+(``difference``) or the Kalman model-based observer (``kalman``, built as every
+loop builds it: ``make_estimator(settings, rate, model=NominalPlant)``, fed the
+applied force by ``control_step.TrackingStep``): max error, share of samples
+with an actuator at its limit, RMS df/dt.
+
+All runs go through ``pantograph_control.simulation.run_closed_loop``.
+Writes bench/results/sensitivity_gains.json.
+
+Usage: python bench/sensitivity_gains.py [--plants nominal pybullet] [--no-noise]
+       [--noise-scales 1 2] [--out PATH]
+(about 20 s on one core: 6 s nominal, 10 s PyBullet, 2 s per noise scale)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pantograph_control.controllers import ControllerSettings, choi_gains, make_controller  # noqa: E402
+from pantograph_control.controllers.gains import (  # noqa: E402
+    DEFAULT_ERROR_POLE_RAD_S,
+    DEFAULT_GAMMA,
+    DEFAULT_SLIDING_POLE_RAD_S,
+    TUNED_EFFECTIVE_MASS_KG,
+)
+from pantograph_control.dynamics import NominalPlant  # noqa: E402
+from pantograph_control.estimation import make_estimator, steady_state_gain  # noqa: E402
+from pantograph_control.kinematics import PantographKinematics  # noqa: E402
+from pantograph_control.settings import load_settings  # noqa: E402
+from pantograph_control.simulation import NominalSimulatedPlant, run_closed_loop  # noqa: E402
+from pantograph_control.trajectories import make_trajectory  # noqa: E402
+from pantograph_control.tuning import coupled_loop, gain_margin, noise_force_rms, tune  # noqa: E402
+
+SCALES = (0.5, 1.0, 2.0)
+CONTROLLERS = ("nric", "ipid", "ffopid")
+PAYLOADS = (0.0, 4.0)
+TRAJECTORY = "sine_20"
+
+
+def gains_at(scale: float) -> ControllerSettings:
+    p, w = scale * DEFAULT_SLIDING_POLE_RAD_S, scale * DEFAULT_ERROR_POLE_RAD_S
+    common = lambda key: choi_gains(TUNED_EFFECTIVE_MASS_KG, p, w, DEFAULT_GAMMA, key=key)  # noqa: E731
+    return ControllerSettings(
+        ipid=common("controller.ipid"),
+        ffopid=common("controller.ffopid"),
+        nric=choi_gains(TUNED_EFFECTIVE_MASS_KG, p, w, DEFAULT_GAMMA, nominal_pole_rad_s=w, key="controller.nric"),
+    )
+
+
+def linear_figures(s, cs: ControllerSettings, M_worst) -> dict:
+    T = 1.0 / s.rates.control_hz
+    L, _ = steady_state_gain(T, s.estimator.acceleration_noise_variance_m2_s4, s.estimator.position_noise_variance_m2)
+    g = cs.ffopid
+    mu = float(np.linalg.eigvals(np.linalg.solve(M_worst, np.diag(g.Kd))).real.max())
+    sigma = math.sqrt(s.estimator.position_noise_variance_m2)
+    out = {"fastest_mode_rad_s": mu}
+    for hint in ("model", "desired", "measured"):
+        out[f"gain_margin_{hint}"] = gain_margin(mu, g.Kp[0], g.Ki[0], T, None if hint == "measured" else L, hint)
+    sf = noise_force_rms(*coupled_loop(M_worst, g.Kd, g.Kp, g.Ki, T, L, "model"), sigma)
+    out["noise_force_rms_N"] = [float(x) for x in sf]
+    return out
+
+
+def make_plant(which: str, s, payload: float, noise_std: float = 0.0, seed: int = 0):
+    rate = s.rates.control_hz
+    if which == "nominal":
+        truth = NominalPlant.from_settings(s)
+        truth.payload = payload
+        return NominalSimulatedPlant(truth, rate, s.rates.physics_substeps, noise_std, seed=seed)
+    from pantograph_sim.plant import Plant, PlantSettings
+
+    ps = replace(s.plant or PlantSettings(), noise_variance_m2=noise_std**2, noise_seed=seed)
+    return Plant(s, plant=ps, payload_kg=payload)
+
+
+def run(s, cs, controller: str, plant_name: str, payload: float, estimator_type=None, noise_std=0.0) -> dict:
+    rate = s.rates.control_hz
+    kin = PantographKinematics(s.geometry)
+    traj = make_trajectory(TRAJECTORY, s.trajectories, kin)
+    model = NominalPlant.from_settings(s)
+    model.payload = 0.0  # the payload is unknown to the controllers (and to the observer)
+    ctrl = make_controller(controller, cs, model, rate, s.actuators.force_limit_N)
+    est = None
+    if estimator_type is not None:
+        est = make_estimator(replace(s.estimator, type=estimator_type), rate, model=model)
+    plant = make_plant(plant_name, s, payload, noise_std)
+    try:
+        r = run_closed_loop(ctrl, traj, plant, rate, None, est, kin)
+    finally:
+        getattr(plant, "close", lambda: None)()
+    m = r.metrics
+    return {
+        "controller": controller,
+        "plant": plant_name,
+        "payload_kg": payload,
+        "estimator": estimator_type or "none (true velocity)",
+        "max_error_mm": 1e3 * m.max_error_m,
+        "saturation_fraction": m.saturation_fraction,
+        "peak_force_N": [float(x) for x in m.peak_force_N],
+        "rms_force_rate_N_s": [float(x) for x in m.rms_force_rate_N_s],
+        "failure": r.failure,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--plants", nargs="+", default=["nominal", "pybullet"], choices=["nominal", "pybullet"])
+    ap.add_argument("--no-noise", action="store_true", help="skip the noise-case table")
+    ap.add_argument("--noise-scales", nargs="+", type=float, default=[1.0, 2.0], help="pole scales of the noise case")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "sensitivity_gains.json"))
+    args = ap.parse_args(argv)
+
+    s = load_settings()
+    rep = tune(s)
+    assert abs(rep.sliding_pole_rad_s - DEFAULT_SLIDING_POLE_RAD_S) < 1e-9, "code defaults differ from tune()"
+    M_worst = NominalPlant.from_settings(s).mass_matrix(rep.worst_pose_m)
+    t0 = time.perf_counter()
+    results = {
+        "trajectory": TRAJECTORY,
+        "rate_hz": s.rates.control_hz,
+        "design": {
+            "sliding_pole_rad_s": DEFAULT_SLIDING_POLE_RAD_S,
+            "error_pole_rad_s": DEFAULT_ERROR_POLE_RAD_S,
+            "gamma": DEFAULT_GAMMA,
+            "effective_mass_kg": list(TUNED_EFFECTIVE_MASS_KG),
+            "worst_pose_m": list(rep.worst_pose_m),
+        },
+        "sensitivity": [],
+        "noise": [],
+    }
+    for scale in SCALES:
+        cs = gains_at(scale)
+        lin = linear_figures(s, cs, M_worst)
+        row = {"scale": scale, "p_rad_s": scale * DEFAULT_SLIDING_POLE_RAD_S, "w_rad_s": scale * DEFAULT_ERROR_POLE_RAD_S,
+               **lin, "runs": []}
+        print(f"x{scale:g}: p = {row['p_rad_s']:.1f} rad/s, fastest mode {lin['fastest_mode_rad_s']:.1f} rad/s, "
+              f"GM model {lin['gain_margin_model']:.2f} / desired {lin['gain_margin_desired']:.2f} / "
+              f"measured {lin['gain_margin_measured']:.2f}, sigma_f {np.round(lin['noise_force_rms_N']).tolist()} N",
+              flush=True)
+        for plant_name in args.plants:
+            cells = []
+            for payload in PAYLOADS:
+                for name in CONTROLLERS:
+                    r = run(s, cs, name, plant_name, payload)
+                    row["runs"].append(r)
+                    flag = f" FAILED: {r['failure']}" if r["failure"] else ""
+                    cells.append(f"{name}@{payload:g}kg {r['max_error_mm']:.4g} mm"
+                                 f" sat {100 * r['saturation_fraction']:.1f}%{flag}")
+            print(f"  {plant_name}: " + " | ".join(cells), flush=True)
+        results["sensitivity"].append(row)
+
+    if not args.no_noise:
+        sigma = math.sqrt(s.estimator.position_noise_variance_m2)
+        for scale in args.noise_scales:
+            cs = gains_at(scale)
+            for name in ("ffopid", "ipid"):
+                for est in (None, "difference", "kalman"):
+                    r = run(s, cs, name, "nominal", 4.0, est, sigma)
+                    r.update(scale=scale, noise_std_m=sigma)
+                    results["noise"].append(r)
+                    print(f"noise x{scale:g} {name} {r['estimator']}: {r['max_error_mm']:.4g} mm, "
+                          f"sat {100 * r['saturation_fraction']:.1f} %, rms df/dt "
+                          f"{np.round(np.array(r['rms_force_rate_N_s']) / 1e3).astype(int).tolist()} kN/s"
+                          f"{' FAILED: ' + r['failure'] if r['failure'] else ''}", flush=True)
+    results["wall_time_s"] = time.perf_counter() - t0
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {out} ({results['wall_time_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
