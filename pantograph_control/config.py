@@ -20,6 +20,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
 import yaml
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "require_finite",
     "require_vector3",
     "mapping_to_dataclass",
+    "finite_vector3",
 ]
 
 PACKAGE_NAME = "pantograph_control"
@@ -70,6 +72,18 @@ def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> floa
         bound = ">= 0" if allow_zero else "> 0"
         raise ConfigError(f"{name} must be {bound}, got {number!r}")
     return number
+
+
+def finite_vector3(value: Any, name: str) -> np.ndarray:
+    """Return ``value`` as a float array of shape (3,), or raise ValueError unless it is 3 finite numbers.
+
+    For run-time inputs (states, forces) in the hot paths; configuration values use
+    :func:`require_vector3`, which raises :class:`ConfigError` naming the key.
+    """
+    array = np.asarray(value, dtype=float)
+    if array.shape != (3,) or not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
+    return array
 
 
 def require_vector3(name: str, value: Any, *, positive: bool = False) -> tuple[float, float, float]:

@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pantograph_control.config import ConfigError, mapping_to_dataclass, require_positive
+from pantograph_control.config import ConfigError, finite_vector3, mapping_to_dataclass, require_positive
 
 __all__ = [
     "ESTIMATOR_TYPES",
@@ -169,13 +169,6 @@ def steady_state_gain(
     raise RuntimeError("Riccati iteration did not converge")  # pragma: no cover
 
 
-def _vec(value, name: str) -> np.ndarray:
-    array = np.asarray(value, dtype=float)
-    if array.shape != (3,) or not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
-    return array
-
-
 class MeasuredVelocity:
     """Pass-through: positions as measured, velocity as measured by the plant."""
 
@@ -188,7 +181,7 @@ class MeasuredVelocity:
         """Return ``(q_measured, qd_measured)``; ``qd_measured`` [m/s] is required."""
         if qd_measured is None:
             raise ValueError("estimator type 'measured' needs qd_measured (the plant's velocity)")
-        return _vec(q_measured, "q_measured").copy(), _vec(qd_measured, "qd_measured").copy()
+        return finite_vector3(q_measured, "q_measured").copy(), finite_vector3(qd_measured, "qd_measured").copy()
 
 
 class FiniteDifference:
@@ -202,13 +195,13 @@ class FiniteDifference:
 
     def reset(self, q, qd=None) -> None:
         """Restart at position ``q`` [m] (velocity ``qd`` or zero until the next sample)."""
-        self._q = _vec(q, "q").copy()
-        self._qd = np.zeros(3) if qd is None else _vec(qd, "qd").copy()
+        self._q = finite_vector3(q, "q").copy()
+        self._qd = np.zeros(3) if qd is None else finite_vector3(qd, "qd").copy()
         self._fresh = True
 
     def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
         """Return ``(q_measured, (q_measured - q_previous) / T)`` [m], [m/s]."""
-        q = _vec(q_measured, "q_measured")
+        q = finite_vector3(q_measured, "q_measured")
         if self._fresh:  # the first sample after reset has no previous one
             self._fresh = False
             qd = self._qd.copy()
@@ -264,8 +257,8 @@ class KalmanVelocityEstimator:
 
     def reset(self, q, qd=None) -> None:
         """Restart the filter at position ``q`` [m] and velocity ``qd`` [m/s] (default 0)."""
-        self._q = _vec(q, "q").copy()
-        self._qd = np.zeros(3) if qd is None else _vec(qd, "qd").copy()
+        self._q = finite_vector3(q, "q").copy()
+        self._qd = np.zeros(3) if qd is None else finite_vector3(qd, "qd").copy()
 
     def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
         """One predict-correct step.
@@ -290,17 +283,17 @@ class KalmanVelocityEstimator:
         -------
         (q_filtered [m], qd_estimate [m/s]) : tuple of ndarray (3,)
         """
-        z = _vec(q_measured, "q_measured")
+        z = finite_vector3(q_measured, "q_measured")
         T = self.period_s
         q_pred = self._q + T * self._qd
         qd_pred = self._qd
         a = None
         if self.use_acceleration_hint:
             if self.model is not None and applied_force_N is not None:
-                f = _vec(applied_force_N, "applied_force_N")
+                f = finite_vector3(applied_force_N, "applied_force_N")
                 a = np.asarray(self.model.forward_dynamics(self._q, self._qd, f), dtype=float)
             elif acceleration_hint is not None:
-                a = _vec(acceleration_hint, "acceleration_hint")
+                a = finite_vector3(acceleration_hint, "acceleration_hint")
         if a is not None:
             q_pred = q_pred + (0.5 * T * T) * a
             qd_pred = qd_pred + T * a

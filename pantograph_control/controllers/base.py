@@ -35,7 +35,7 @@ from typing import Any, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from pantograph_control.config import ConfigError, require_positive, require_vector3
+from pantograph_control.config import ConfigError, finite_vector3, require_positive, require_vector3
 from pantograph_control.controllers.gains import IPIDGains
 
 __all__ = ["Controller", "ControllerState", "TrackingController"]
@@ -105,13 +105,6 @@ class ControllerState:
     nominal_q_m: np.ndarray | None = None
     nominal_qd_m_s: np.ndarray | None = None
     nominal_error_m: np.ndarray | None = None
-
-
-def _vec(value, name: str) -> np.ndarray:
-    array = np.asarray(value, dtype=float)
-    if array.shape != (3,) or not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
-    return array
 
 
 class TrackingController:
@@ -260,8 +253,8 @@ class TrackingController:
         If :meth:`reset` was never called, the first update calls
         ``reset(q, qd)`` itself.
         """
-        q = _vec(q, "q")
-        qd = _vec(qd, "qd")
+        q = finite_vector3(q, "q")
+        qd = finite_vector3(qd, "qd")
         if self._fresh:
             self.reset(q, qd)
         self._begin_sample(desired)
@@ -329,9 +322,9 @@ class TrackingController:
             unless reaching it needs an integral beyond ``integral_limit_N`` or a
             force beyond the actuator limit (then the nearest reachable value).
         """
-        force = _vec(force, "force")
-        q = _vec(q, "q")
-        qd = _vec(qd, "qd")
+        force = finite_vector3(force, "force")
+        q = finite_vector3(q, "q")
+        qd = finite_vector3(qd, "qd")
         self.reset(q, qd)
         self._prepare_handover(q, qd, desired)
         ff, e, edot = self._feedforward_and_error(q, qd, desired)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.controllers.base import TrackingController, _vec
+from pantograph_control.config import finite_vector3
+from pantograph_control.controllers.base import TrackingController
 from pantograph_control.controllers.gains import NRICGains
 
 __all__ = ["NRICController"]
@@ -74,8 +75,8 @@ class NRICController(TrackingController):
 
     def set_internal_state(self, q_N, qd_N) -> None:
         """Place the internal nominal model at ``q_N`` [m], ``qd_N`` [m/s] for the next update."""
-        self._qN = _vec(q_N, "q_N").copy()
-        self._qdN = _vec(qd_N, "qd_N").copy()
+        self._qN = finite_vector3(q_N, "q_N").copy()
+        self._qdN = finite_vector3(qd_N, "qd_N").copy()
         self._pending = None  # no step to take before the next output
 
     def _begin_sample(self, desired) -> None:
