@@ -427,37 +427,32 @@ def plot_runs(runs: Sequence[RunSeries], out_dir, *, title: str = "") -> dict[st
     fig.savefig(paths["ee_path"], dpi=110)
     plt.close(fig)
 
-    # Slider-space error per axis (Figs. 8, 13, 21).
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
-    for run in runs:
-        err = run.joint_error_m
-        for i, ax in enumerate(axes):
-            ax.plot(run.t_s, err[:, i] * 1e3, lw=0.9, label=run.label)
-    for i, ax in enumerate(axes):
-        ax.set_ylabel(f"e_{AXES[i]}a [mm]"), ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"Joint-space (slider) tracking error q_des - q{suffix}")
-    fig.tight_layout()
-    paths["joint_error"] = out / "joint_error.png"
-    fig.savefig(paths["joint_error"], dpi=110)
-    plt.close(fig)
-
-    # Actuator forces (Figs. 10, 15, 23).
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
-    for run in runs:
-        for i, ax in enumerate(axes):
-            ax.plot(run.force_t_s, run.force_N[:, i], lw=0.9, label=run.label)
-    for i, ax in enumerate(axes):
-        ax.set_ylabel(f"f_{AXES[i]} [N]"), ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"Actuator forces{suffix}")
-    fig.tight_layout()
-    paths["forces"] = out / "forces.png"
-    fig.savefig(paths["forces"], dpi=110)
-    plt.close(fig)
+    # Slider-space error per axis (Figs. 8, 13, 21) and actuator forces (Figs. 10, 15, 23).
+    paths["joint_error"] = _plot_per_axis(
+        plt, runs, lambda run: (run.t_s, run.joint_error_m * 1e3), "e_{axis}a [mm]",
+        f"Joint-space (slider) tracking error q_des - q{suffix}", out / "joint_error.png")
+    paths["forces"] = _plot_per_axis(
+        plt, runs, lambda run: (run.force_t_s, run.force_N), "f_{axis} [N]",
+        f"Actuator forces{suffix}", out / "forces.png")
     return paths
+
+
+def _plot_per_axis(plt, runs, series, ylabel: str, title: str, path: Path) -> Path:
+    """One subplot per slider axis, one line per run; ``series(run) -> (t [s], values (n, 3))``."""
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    for run in runs:
+        t, values = series(run)
+        for i, ax in enumerate(axes):
+            ax.plot(t, values[:, i], lw=0.9, label=run.label)
+    for i, ax in enumerate(axes):
+        ax.set_ylabel(ylabel.format(axis=AXES[i])), ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(fontsize=8, loc="upper right")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 # ------------------------------------------------------------------- markdown
