@@ -855,9 +855,9 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
               "force_N": force, "q_m": np.column_stack([np.interp(t, run.joint_t_s, run.joint_q_m[:, i]) for i in range(3)])}
     if not failure and len(t) and t[0] > 0.5 / settings.rates.control_hz:
         failure = f"the bag starts at t = {t[0]:.4f} s (first samples not recorded)"
-    if case.noise_variance_m2 > 0:
-        # The nodes publish no true state: E is the controller's measured (noisy) end-effector,
-        # so the error includes the magnified measurement noise (in-process uses the true E).
+    if case.noise_variance_m2 > 0 and not run.info.get("error_against", "").startswith("plant"):
+        # Without the plant's end_effector topic in the bag, E is the controller's measured (noisy)
+        # end-effector, so the error includes the magnified measurement noise (in-process uses the true E).
         notes.append("error against the measured (noisy) end-effector position")
     note = "; ".join(notes)
     record = _record_from_series(

@@ -67,6 +67,11 @@ REQUIRED_TOPICS = (
     "tracking_error",
 )
 
+#: Optional: the plant's simulated (true) end-effector. When a bag has it, the error is
+#: measured against it, as the in-process runs measure against the true state; otherwise
+#: against the controller's ``actual_end_effector`` (from the measured, possibly noisy, sliders).
+TRUE_END_EFFECTOR_TOPIC = "end_effector"
+
 AXES = "xyz"
 DEFAULT_TRANSIENT_S = 0.1
 DEFAULT_FORCE_LIMIT_N = (1500.0, 1500.0, 1500.0)
@@ -286,14 +291,17 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
                 f"{bag}: missing topic(s) {', '.join(missing)} (absent or empty); "
                 f"the report needs {', '.join(wanted.values())}; the bag holds: {listing}"
             )
+        true_topic = _resolve(namespace, TRUE_END_EFFECTOR_TOPIC)
+        if counts.get(true_topic, 0):
+            wanted[TRUE_END_EFFECTOR_TOPIC] = true_topic
         topic_of = {v: k for k, v in wanted.items()}
-        data: dict[str, list] = {k: [] for k in REQUIRED_TOPICS}
+        data: dict[str, list] = {k: [] for k in wanted}
         connections = [c for c in reader.connections if c.topic in topic_of]
         for connection, log_ns, raw in reader.messages(connections=connections):
             key = topic_of[connection.topic]
             msg = reader.deserialize(raw, connection.msgtype)
             stamp = _stamp_ns(msg)
-            if key in ("desired_end_effector", "actual_end_effector"):
+            if key in ("desired_end_effector", "actual_end_effector", TRUE_END_EFFECTOR_TOPIC):
                 value = (msg.point.x, msg.point.y, msg.point.z)
             elif key == "tracking_error":
                 value = (msg.vector.x, msg.vector.y, msg.vector.z)
@@ -323,6 +331,12 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
     # Desired/actual are published with the error at the same stamps; align on the error's times.
     des_i = _align(t_err, t_des, des)
     act_i = _align(t_err, t_act, act)
+    error_against = "controller actual_end_effector (measured sliders)"
+    if TRUE_END_EFFECTOR_TOPIC in data:
+        t_true, true_ee = arrays(TRUE_END_EFFECTOR_TOPIC)
+        act_i = _align(t_err, t_true, true_ee)
+        err = des_i - act_i
+        error_against = f"plant {TRUE_END_EFFECTOR_TOPIC} (simulated, noise-free)"
 
     parameters = _bag_parameters(bag)
     try:
@@ -346,6 +360,7 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
         joint_q_m=q,
         info={"bag": str(bag), "message_counts": {k: len(v) for k, v in data.items()},
               "time_base": "header.stamp" if use_header else "bag receive time",
+              "error_against": error_against,
               "payload_kg": parameters.get("payload_kg")},
     )
 
