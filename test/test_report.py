@@ -27,7 +27,8 @@ def _synthetic_run(phase: float = 0.0):
 
 
 def _write_bag(path, topics=("joint_states", "force_command", "desired_end_effector",
-                             "actual_end_effector", "tracking_error"), storage="mcap", phase=0.0):
+                             "actual_end_effector", "tracking_error"), storage="mcap", phase=0.0,
+               true_offset_m=None):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -44,7 +45,10 @@ def _write_bag(path, topics=("joint_states", "force_command", "desired_end_effec
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         types = {"joint_states": JointState, "force_command": JointState, "desired_end_effector": PointStamped,
-                 "actual_end_effector": PointStamped, "tracking_error": Vector3Stamped}
+                 "actual_end_effector": PointStamped, "tracking_error": Vector3Stamped,
+                 "end_effector": PointStamped}
+        if true_offset_m is not None:  # the plant's true E: the measured one minus a known offset
+            topics = (*topics, "end_effector")
         conns = {k: writer.add_connection(f"/pantograph/{k}", types[k].__msgtype__, typestore=ts) for k in topics}
         for i in range(N):
             ns = 5 * 10**9 + int(round(t[i] * 1e9))  # the run starts at t = 5 s (sim time)
@@ -58,6 +62,8 @@ def _write_bag(path, topics=("joint_states", "force_command", "desired_end_effec
                 "desired_end_effector": PointStamped(header=header, point=Point(*desired[i])),
                 "actual_end_effector": PointStamped(header=header, point=Point(*actual[i])),
                 "tracking_error": Vector3Stamped(header=header, vector=Vector3(*error[i])),
+                "end_effector": PointStamped(
+                    header=header, point=Point(*(actual[i] - (0.0 if true_offset_m is None else true_offset_m)))),
             }
             for k in topics:
                 writer.write(conns[k], ns + 1000, ts.serialize_cdr(msgs[k], types[k].__msgtype__))
@@ -133,3 +139,17 @@ def test_metrics_chatter_and_split():
     assert m.steady_max_ee_error_m == pytest.approx(2e-3)
     assert m.force_rate_rms_N_s[0] == pytest.approx(100.0)  # |df/dt| = 100 N/s at every step
     assert m.saturation_share == pytest.approx(0.2)
+
+
+def test_error_is_measured_against_the_plants_true_end_effector_when_recorded(tmp_path):
+    """With noise, the controller's actual_end_effector is noisy; the plant's end_effector is the truth."""
+    offset = np.array([2e-3, 0.0, 0.0])  # the measured E is off the true one by 2 mm in x
+    _write_bag(tmp_path / "with_truth", true_offset_m=offset)
+    _write_bag(tmp_path / "without")
+    truth = read_bag(tmp_path / "with_truth")
+    plain = read_bag(tmp_path / "without")
+    _, desired, actual, error, _ = _synthetic_run()
+    np.testing.assert_allclose(plain.ee_error_m, error, atol=1e-15)
+    np.testing.assert_allclose(truth.ee_actual_m, actual - offset, atol=1e-15)
+    np.testing.assert_allclose(truth.ee_error_m, error + offset, atol=1e-12)
+    assert truth.info["error_against"].startswith("plant") and not plain.info["error_against"].startswith("plant")
