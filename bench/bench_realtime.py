@@ -1,26 +1,43 @@
-"""Real-time mode at 1 kHz: loop period and state-to-command latency, against a plain rclpy timer.
+"""Real-time mode at 1 kHz: loop period, state-to-command latency and tracking, against two baselines.
 
 Run (from the repository root, venv active)::
 
     python bench/bench_realtime.py --duration 10
 
-1. Baseline: a plain rclpy timer at the control rate in this process
-   (SingleThreadedExecutor), ``--baseline`` seconds; its callback records
-   ``time.perf_counter_ns()``.
-2. The three nodes in ``clock_mode: realtime`` as separate processes (as
-   ``pantograph_launch`` starts them), ``--duration`` seconds. This process
-   subscribes to ``tracking_error`` (stamped with the controller tick's ROS
-   time, so consecutive stamps give the controller's loop period) and to
-   ``force_command`` (stamped with the joint state it answers, so
-   ``arrival - stamp`` is the state-to-command latency seen here: plant ->
-   controller tick -> command -> this process). The nodes' own diagnostics
-   (loop rate, overruns, latency at the plant) are recorded too.
+All in one run, so that every figure sees the same machine load:
 
-Missed ticks: an interval ``dt > 1.5 T`` counts ``round(dt / T) - 1`` missed ticks
-(for the node loop, a ``tracking_error`` sample lost on the way, best effort,
-also counts as missed: an upper bound).
-Writes ``bench/results/realtime.json``. Figures depend on the machine's load;
-the JSON records the load average and the CPU count.
+1. Baseline timer: a plain rclpy timer at the control rate in this process
+   (SingleThreadedExecutor), ``--baseline`` seconds.
+2. Baseline ping-pong: this process publishes a stamped ``JointState`` (reliable,
+   depth 1), an echo process answers it; round trip and one way (half of it).
+3. The three nodes in ``clock_mode: realtime`` as separate processes (as
+   ``pantograph_launch`` starts them), ``--duration`` seconds from the start of the
+   motion, once per variant (``--variants``):
+
+   * ``before``: the earlier design (SingleThreadedExecutor, controller computes on its
+     own 1 kHz timer, 4 messages per tick, the lockstep gains of config/pantograph.yaml);
+   * ``state``: SingleThreadedExecutor, commands computed at each state's arrival,
+     monitoring decimated 10x, lockstep gains;
+   * ``realtime_single``: config/realtime.yaml (``state`` with the delay-robust gains),
+     SingleThreadedExecutor;
+   * ``realtime``: config/realtime.yaml with the default executor (``auto``: the
+     EventsExecutor in real time), i.e. what ships;
+   * ``realtime_fifo`` (opt-in, root only, not in the default list): as ``realtime`` with
+     ``PANTOGRAPH_SCHED_FIFO=10`` in the nodes.
+
+   This process (EventsExecutor) subscribes to ``force_command`` (stamped with the joint state it
+   answers): the stamps give the loop period and the states never answered
+   (missed ticks: a gap of ``n T`` between answered states counts ``n - 1``), the
+   arrival times here give the state-to-command latency (plant publish ->
+   controller -> command -> this process); to ``joint_states`` (state stamp ->
+   arrival here: the plant's publishing lateness + one DDS hop) and to
+   ``tracking_error``. The nodes' own diagnostics give the hops they see:
+   controller ``state_to_command_p50_ms`` (state stamp -> command published),
+   plant ``latency_p50_ms`` (state stamp -> command received at the plant; the
+   plant applies it at its next tick, at most one period later).
+
+Writes ``bench/results/realtime.json`` (with the load average and CPU count).
+Figures depend on the machine's load.
 """
 
 from __future__ import annotations
@@ -28,7 +45,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -38,21 +57,87 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "test"))
 
+SINGLE = {"PANTOGRAPH_EXECUTOR": "single"}
+VARIANTS = {
+    "before": {"realtime.trigger": "timer", "monitor_decimation": 1, "_env": SINGLE},
+    "state": {"realtime.trigger": "state", "monitor_decimation": 10, "_env": SINGLE},
+    "realtime_single": {"_gains": "config/realtime.yaml", "_env": SINGLE},
+    "realtime": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"}},
+    "realtime_fifo": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}},
+}
 
-def _stats_ms(values_ns, period_ns=None) -> dict:
+ECHO = r"""
+import sys, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = rclpy.create_node("bench_echo")
+qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+pub = node.create_publisher(JointState, "bench_pong", qos)
+node.create_subscription(JointState, "bench_ping", pub.publish, qos)
+print("ready", flush=True)
+try:
+    while rclpy.ok():
+        rclpy.spin_once(node, timeout_sec=0.1)
+except KeyboardInterrupt:
+    pass
+"""
+
+
+def _stats_ms(values_ns) -> dict:
     v = np.asarray(values_ns, dtype=float)
     if v.size == 0:
         return {"n": 0}
-    out = {
+    return {
         "n": int(v.size),
         "median_ms": round(float(np.median(v)) * 1e-6, 4),
         "p99_ms": round(float(np.percentile(v, 99)) * 1e-6, 4),
         "max_ms": round(float(v.max()) * 1e-6, 4),
     }
-    if period_ns is not None:
+
+
+def _period_stats(intervals_ns, period_ns) -> dict:
+    out = _stats_ms(intervals_ns)
+    v = np.asarray(intervals_ns, dtype=float)
+    if v.size:
         late = v[v > 1.5 * period_ns]
         out["missed_ticks"] = int(np.sum(np.round(late / period_ns) - 1))
         out["missed_fraction"] = round(out["missed_ticks"] / (out["missed_ticks"] + v.size), 4)
+    return out
+
+
+def executor_overhead(duration_s: float = 2.0) -> dict:
+    """CPU per tick of an empty 1 kHz timer (3 subscriptions, parameter services on/off) per executor."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import JointState
+
+    out = {}
+    for kind in ("single", "events"):
+        for services in (True, False):
+            context = Context()
+            rclpy.init(context=context)
+            node = rclpy.create_node("overhead", context=context, start_parameter_services=services)
+            ticks = [0]
+            node.create_timer(0.001, lambda: ticks.__setitem__(0, ticks[0] + 1))
+            for i in range(3):
+                node.create_subscription(JointState, f"overhead_{i}", lambda m: None, 1)
+            executor = EventsExecutor(context=context) if kind == "events" else SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            c0, end = os.times(), time.monotonic() + duration_s
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            c1 = os.times()
+            cpu = c1.user + c1.system - c0.user - c0.system
+            out[f"{kind}, parameter services {'on' if services else 'off'}"] = {
+                "ticks_per_s": round(ticks[0] / duration_s, 1),
+                "cpu_us_per_tick": round(1e6 * cpu / max(ticks[0], 1), 1),
+                "cpu_fraction_of_a_core": round(cpu / duration_s, 3)}
+            node.destroy_node()
+            executor.shutdown(timeout_sec=1.0)
+            rclpy.try_shutdown(context=context)
     return out
 
 
@@ -74,16 +159,89 @@ def baseline_timer(rate_hz: float, duration_s: float) -> dict:
         executor.spin_once(timeout_sec=0.1)
     node.destroy_node()
     rclpy.try_shutdown(context=context)
-    return _stats_ms(np.diff(stamps), int(round(1e9 / rate_hz)))
+    return _period_stats(np.diff(stamps), int(round(1e9 / rate_hz)))
 
 
-def realtime_system(duration_s: float, config: Path, trajectory: str, controller: str) -> dict:
+def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0) -> dict:
+    """Round trip of a JointState to an echo process and back (reliable, depth 1)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from ros_harness import ros_environment
+
+    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=ros_environment(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("bench_ping", context=context)
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(JointState, "bench_ping", qos)
+    rtt: list[int] = []
+    sent: dict[int, int] = {}
+
+    def on_pong(msg):
+        k = msg.header.stamp.nanosec
+        if k in sent:
+            rtt.append(time.perf_counter_ns() - sent.pop(k))
+
+    node.create_subscription(JointState, "bench_pong", on_pong, qos)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        echo.stdout.readline()
+        deadline = time.monotonic() + 20.0
+        while (pub.get_subscription_count() == 0 or node.count_publishers("bench_pong") == 0) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        k = 0
+        while len(rtt) < 5 and time.monotonic() < deadline:  # warm up until the echo is matched both ways
+            k += 1
+            msg = JointState()
+            msg.header.stamp.nanosec = k
+            sent[k] = time.perf_counter_ns()
+            pub.publish(msg)
+            executor.spin_once(timeout_sec=0.05)
+        rtt.clear()
+        for _ in range(n):
+            k += 1
+            msg = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0])
+            msg.header.stamp.nanosec = k
+            sent.clear()
+            sent[k] = time.perf_counter_ns()
+            pub.publish(msg)
+            end = time.monotonic() + 0.05
+            while k in sent and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
+            time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        echo.terminate()
+        try:
+            echo.wait(5)
+        except subprocess.TimeoutExpired:
+            echo.kill()
+    return {"round_trip": _stats_ms(rtt), "one_way_estimate": _stats_ms(np.asarray(rtt) / 2.0), "sent": n,
+            "answered": len(rtt)}
+
+
+def overlay_parameters(path: Path) -> dict:
+    """The flattened ``-p`` overrides of a parameter overlay such as config/realtime.yaml."""
+    from pantograph_control.tuning import overlay_parameters as flatten
+
+    return flatten(path)
+
+
+def realtime_system(duration_s: float, config: Path, trajectory: str, controller: str, variant: dict) -> dict:
     """Run the three nodes in real time and measure what the bench process sees."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
     from pantograph_control.nodes.conversions import time_to_ns
@@ -94,69 +252,101 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node("bench", namespace="pantograph", context=context)
-    ticks: list[int] = []
-    errors: list[list[float]] = []
-    latency: list[int] = []
+    commands: list[tuple[int, int]] = []  # (state stamp, arrival here) [ns, ROS time]
+    states: list[int] = []  # arrival - stamp [ns]
+    errors: list[tuple[int, list[float]]] = []
     diagnostics: dict = {}
     clock = node.get_clock()
 
-    def on_error(msg):
-        ticks.append(time_to_ns(msg.header.stamp))
-        errors.append([msg.vector.x, msg.vector.y, msg.vector.z])
-
     def on_command(msg):
-        latency.append(clock.now().nanoseconds - time_to_ns(msg.header.stamp))
+        commands.append((time_to_ns(msg.header.stamp), clock.now().nanoseconds))
+
+    def on_state(msg):
+        states.append(clock.now().nanoseconds - time_to_ns(msg.header.stamp))
+
+    def on_error(msg):
+        errors.append((time_to_ns(msg.header.stamp), [msg.vector.x, msg.vector.y, msg.vector.z]))
 
     def on_diag(msg):
         for status in msg.status:
             diagnostics[status.name] = {kv.key: kv.value for kv in status.values} | {"message": status.message}
 
     # Deeper history than the nodes' depth 1: the bench must not drop samples it measures.
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    node.create_subscription(Vector3Stamped, "tracking_error", on_error,
-                             QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
     node.create_subscription(JointState, "force_command", on_command,
                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(JointState, "joint_states", on_state,
+                             QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+    node.create_subscription(Vector3Stamped, "tracking_error", on_error,
+                             QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, qos.diagnostics)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    # The events executor: this process takes two 1 kHz streams, and the SingleThreadedExecutor's
+    # overhead (executor_overhead) would take CPU from the nodes it measures.
+    from rclpy.experimental import EventsExecutor
 
-    import tempfile
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
 
     log_dir = Path(tempfile.mkdtemp(prefix="bench_realtime_"))  # the nodes' output, if needed
     group = NodeProcesses(domain_id(), log_dir)
     common = {"clock_mode": "realtime", "trajectory.name": trajectory}
+    ctrl = {k: v for k, v in variant.items() if not k.startswith("_")} | {"controller.type": controller}
+    if "_gains" in variant:
+        ctrl |= overlay_parameters(ROOT / variant["_gains"])
+    start_delay_s = 1.0
+    saved_env = {k: os.environ.get(k) for k in variant.get("_env", {})}
+    os.environ.update(variant.get("_env", {}))
     try:
         group.start("plant", config, common)
-        group.start("controller", config, common | {"controller.type": controller})
-        group.start("trajectory", config, common)
-        # Wait for the loop to close, then measure for duration_s.
+        group.start("controller", config, common | ctrl)
+        group.start("trajectory", config, common | {"trajectory.start_delay_s": start_delay_s})
+        # Wait for the loop to close, then for the start of the motion; measure for duration_s.
         deadline = time.monotonic() + 60.0
-        while not ticks and time.monotonic() < deadline:
+        while not commands and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        warmup = len(ticks)
-        del ticks[:], errors[:], latency[:]
+        end = time.monotonic() + start_delay_s + 0.5
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        warmup = len(commands)
+        del commands[:], states[:], errors[:]
         end = time.monotonic() + duration_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        measured = list(commands), list(states), list(errors)
         # One more diagnostics round from each node.
         end = time.monotonic() + 1.5
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
     finally:
+        for k, v in saved_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
         codes = group.stop()
+        executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+    commands, states, errors = measured
     period_ns = 1_000_000
-    ordered = np.sort(np.asarray(ticks, dtype=np.int64))
-    err = np.abs(np.asarray(errors)) if errors else np.zeros((0, 3))
+    stamps = np.array(sorted({s for s, _ in commands}), dtype=np.int64)
+    arrivals = np.array([a for _, a in commands], dtype=np.int64)
+    err = np.abs(np.array([e for _, e in errors])) if errors else np.zeros((0, 3))
+    plant = diagnostics.get("pantograph/plant_node", {})
+    ctrl_diag = diagnostics.get("pantograph/controller_node", {})
     return {
-        "controller_period": _stats_ms(np.diff(ordered), period_ns),
-        "state_to_command_latency": _stats_ms(latency),
-        "max_abs_tracking_error_m": float(err.max()) if err.size else None,
-        "samples_received": len(ticks),
-        "warmup_samples": warmup,
+        "variant": variant,
+        "controller_period_from_command_stamps": _period_stats(np.diff(stamps), period_ns),
+        "command_arrival_interval_here": _stats_ms(np.diff(arrivals)),
+        "state_to_command_latency_here": _stats_ms([a - s for s, a in commands]),
+        "state_stamp_to_arrival_here": _stats_ms(states),
+        "controller_state_to_command_p50_ms": ctrl_diag.get("state_to_command_p50_ms"),
+        "plant_latency_p50_ms": plant.get("latency_p50_ms"),
+        "max_abs_tracking_error_m": round(float(err.max()), 6) if err.size else None,
+        "tracking_error_samples": len(errors),
+        "plant_message": plant.get("message"),
+        "plant_stopped": str(plant.get("message", "")).startswith("stopped"),
+        "commands_received": len(commands),
+        "warmup_commands": warmup,
         "node_diagnostics_at_end": diagnostics,
         "exit_codes": codes,
         "leftover_processes": group.leftovers(),
@@ -164,14 +354,88 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     }
 
 
+def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), duration_s: float = 2.0) -> dict:
+    """In process (PyBullet plant, no middleware): max end-effector error of FFOPID along
+    ``trajectory`` with the force applied ``extra`` periods late, for the lockstep gains
+    (config/pantograph.yaml) and the real-time gains (config/realtime.yaml). A loop delay
+    ``d = 1 + extra`` in the terms of pantograph_control.tuning.
+    """
+    from collections import deque
+
+    from pantograph_control.config import read_parameter_file
+    from pantograph_control.controllers import ControllerSettings, make_controller
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.estimation import make_estimator
+    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.settings import load_settings
+    from pantograph_control.simulation import run_closed_loop
+    from pantograph_control.trajectories import make_trajectory
+    from pantograph_sim.plant import Plant
+
+    class Delayed:
+        """The plant receives each force ``extra`` periods after it was computed."""
+
+        def __init__(self, plant, extra):
+            self._plant, self._extra, self._queue = plant, extra, deque()
+
+        def __getattr__(self, name):
+            return getattr(self._plant, name)
+
+        def reset(self, *args, **kwargs):
+            self._queue.clear()
+            return self._plant.reset(*args, **kwargs)
+
+        def step(self, force):
+            self._queue.append(np.array(force, dtype=float))
+            if len(self._queue) > self._extra + 1:
+                self._queue.popleft()
+            return self._plant.step(self._queue[0])  # until the queue fills: the first force
+
+    s = load_settings()
+    rate = s.rates.control_hz
+    overlay = read_parameter_file(ROOT / "config" / "realtime.yaml")
+    gains = {"lockstep gains (d = 1)": s.controller,
+             f"real-time gains (d = {overlay['realtime']['design_delay_periods']})":
+                 ControllerSettings.from_mapping(overlay["controller"])}
+    out: dict = {"trajectory": trajectory, "duration_s": duration_s, "max_abs_error_m": {}}
+    for name, cs in gains.items():
+        row = {}
+        for extra in extra_delays:
+            traj = make_trajectory(trajectory, s.trajectories, PantographKinematics(s.geometry))
+            model = NominalPlant.from_settings(s)
+            controller = make_controller("ffopid", cs, model, rate, s.actuators.force_limit_N)
+            with Plant(s) as plant:
+                try:
+                    r = run_closed_loop(controller, traj, Delayed(plant, extra), rate, duration_s=duration_s,
+                                        estimator=make_estimator(s.estimator, rate, model=model))
+                    row[f"d={1 + extra}"] = float(np.abs(r.error_ee_m).max())
+                except Exception as exc:  # diverged: left the workspace
+                    row[f"d={1 + extra}"] = f"failed: {str(exc)[:80]}"
+        out["max_abs_error_m"][name] = row
+        print(name, {k: (f"{v:.2e}" if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
+    return out
+
+
+def summary_line(name: str, r: dict) -> str:
+    p = r["controller_period_from_command_stamps"]
+    lat = r["state_to_command_latency_here"]
+    return (f"{name:9s} period med {p.get('median_ms')} p99 {p.get('p99_ms')} max {p.get('max_ms')} ms, "
+            f"missed {100 * p.get('missed_fraction', float('nan')):.1f} %; latency med {lat.get('median_ms')} "
+            f"p99 {lat.get('p99_ms')} max {lat.get('max_ms')} ms; plant latency p50 {r['plant_latency_p50_ms']} ms; "
+            f"max |error| {r['max_abs_tracking_error_m']} m; plant: {r['plant_message']}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--duration", type=float, default=10.0, help="measurement of the node loop [s]")
+    parser.add_argument("--duration", type=float, default=10.0, help="measurement of each node run [s]")
     parser.add_argument("--baseline", type=float, default=5.0, help="plain timer measurement [s]")
+    parser.add_argument("--variants", default="before,state,realtime_single,realtime", help=f"comma list of {list(VARIANTS)}")
     parser.add_argument("--trajectory", default="sine_2")
     parser.add_argument("--controller", default="ffopid")
     parser.add_argument("--config", type=Path, default=ROOT / "config" / "pantograph.yaml")
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "realtime.json")
+    parser.add_argument("--delay-study", action="store_true",
+                        help="also the in-process loop with an artificial delay (about 1 min)")
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -181,15 +445,23 @@ def main(argv=None) -> int:
         "load_average_before": os.getloadavg(),
         "rate_hz": 1000.0,
         "baseline_plain_timer_period": baseline_timer(1000.0, args.baseline),
+        "baseline_ping_pong": baseline_ping_pong(),
+        "executor_overhead": executor_overhead(),
+        "runs": {},
     }
-    result["realtime_nodes"] = realtime_system(args.duration, args.config, args.trajectory, args.controller)
+    print("plain timer", result["baseline_plain_timer_period"], flush=True)
+    print("ping-pong", result["baseline_ping_pong"]["round_trip"], flush=True)
+    print("executor overhead", result["executor_overhead"], flush=True)
+    for name in args.variants.split(","):
+        run = realtime_system(args.duration, args.config, args.trajectory, args.controller, VARIANTS[name])
+        run["load_average_after"] = os.getloadavg()
+        result["runs"][name] = run
+        print(summary_line(name, run), flush=True)
+    if args.delay_study:
+        result["inprocess_delay_study"] = inprocess_delay_study(args.trajectory)
     result["load_average_after"] = os.getloadavg()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
-    summary = {k: result[k] for k in ("baseline_plain_timer_period",)}
-    summary["controller_period"] = result["realtime_nodes"]["controller_period"]
-    summary["state_to_command_latency"] = result["realtime_nodes"]["state_to_command_latency"]
-    print(json.dumps(summary, indent=2))
     print(f"written {args.out}")
     return 0
 

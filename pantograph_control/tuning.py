@@ -54,6 +54,14 @@ Procedure (:func:`tune`)
 Run ``python -m pantograph_control.tuning`` for the report,
 ``python -m pantograph_control.tuning --write-yaml`` for the ``controller:``
 section it implies (the shipped defaults).
+
+Loop delay
+----------
+``TuningOptions.loop_delay_periods`` (``--loop-delay-periods d``) analyses bounds
+(b)-(d) on the loop whose force reaches the plant ``d - 1`` periods after its
+sample (:func:`coupled_loop`); ``d = 1`` is the lockstep loop of the shipped
+gains, real time on a loaded machine needs more (``config/realtime.yaml``,
+``d = 8``; docs/tuning.md, "Real time: a loop with delay").
 """
 
 from __future__ import annotations
@@ -81,6 +89,7 @@ __all__ = [
     "effective_masses",
     "tune",
     "controller_section_yaml",
+    "overlay_parameters",
     "main",
 ]
 
@@ -92,7 +101,8 @@ HINT_MODES = ("measured", "desired", "model")
 
 
 # ------------------------------------------------------------ linear loops
-def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M_model=None):
+def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M_model=None,
+                 delay_periods=1):
     """Discrete perturbation loop of the three axes: ``x+ = A x + B n``, ``u = C x + D n``.
 
     State ``x_k = (q_k, v_k, qh_{k-1}, vh_{k-1}, I_{k-1})`` (3 each: plant position and
@@ -119,10 +129,20 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
         See :data:`HINT_MODES`.
     M_model : (3, 3) array, optional
         The estimator's model mass matrix for ``hint='model'`` (default ``M``).
+    delay_periods : int
+        Loop delay ``d >= 1`` [control periods]: the force computed from sample ``k`` is
+        applied over ``[t_{k+d-1}, t_{k+d}]``. ``d = 1`` is the lockstep loop (the force acts
+        over the period that follows its sample: the zero-order hold only); each further
+        period of transport/scheduling latency adds one. The extra ``d - 1`` forces in
+        flight are states (3 each, newest first) after the 15 above. The observer
+        (``hint='model'``) still predicts with the controller's own previous output, as
+        :class:`~pantograph_control.control_step.TrackingStep` does: with ``d > 1`` that is
+        not the force the plant received over the last period.
 
     Returns
     -------
-    A (15, 15), B (15, 3), C (3, 15), D (3, 3) : ndarray
+    A (n, n), B (n, 3), C (3, n), D (3, 3) : ndarray
+        ``n = 15 + 3 (d - 1)``.
     """
     if hint not in HINT_MODES:
         raise ValueError(f"hint must be one of {HINT_MODES}, got {hint!r}")
@@ -135,6 +155,10 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
     Ki = np.broadcast_to(np.asarray(Ki, dtype=float), (3,))
     if hint != "measured" and estimator_gain is None:
         raise ValueError("a Kalman hint mode needs estimator_gain")
+    d = int(delay_periods)
+    if d != delay_periods or d < 1:
+        raise ValueError(f"delay_periods must be an integer >= 1, got {delay_periods!r}")
+    n_state = 15 + 3 * (d - 1)
     a, b = (0.0, 0.0) if estimator_gain is None else (float(estimator_gain[0]), float(estimator_gain[1]))
 
     def step(x, n):
@@ -150,11 +174,16 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
             qn, vn = qp + a * innovation, vp + b * innovation
         In = I + 0.5 * T * (qn + qh)
         u = -Kd * (vn + Kp * qn + Ki * In)
-        acc = Minv @ u
-        return np.concatenate([q + T * v + 0.5 * T * T * acc, v + T * acc, qn, vn, In]), u
+        if d == 1:
+            acc = Minv @ u
+            return np.concatenate([q + T * v + 0.5 * T * T * acc, v + T * acc, qn, vn, In]), u
+        in_flight = x[15:]  # u_{k-1}, ..., u_{k-d+1}
+        acc = Minv @ in_flight[-3:]  # the oldest force reaches the plant now
+        return np.concatenate([q + T * v + 0.5 * T * T * acc, v + T * acc, qn, vn, In, u,
+                               in_flight[:-3]]), u
 
-    zero_x, zero_n = np.zeros(15), np.zeros(3)
-    cols = [step(e, zero_n) for e in np.eye(15)]
+    zero_x, zero_n = np.zeros(n_state), np.zeros(3)
+    cols = [step(e, zero_n) for e in np.eye(n_state)]
     A = np.column_stack([c[0] for c in cols])
     C = np.column_stack([c[1] for c in cols])
     cols = [step(zero_x, e) for e in np.eye(3)]
@@ -163,16 +192,17 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
     return A, B, C, D
 
 
-def mode_loop_matrix(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired"):
-    """Discrete loop of one mode ``dqdd = -mu (vh + Kp qh + Ki I)``, 5x5.
+def mode_loop_matrix(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired", delay_periods=1):
+    """Discrete loop of one mode ``dqdd = -mu (vh + Kp qh + Ki I)``, 5x5 (``4 + d`` square with a delay ``d``).
 
     ``mu`` [rad/s] is an eigenvalue of ``M^-1 Kd`` (for one axis, ``Kd/m``);
     the continuous loop of the mode is ``s^3 + mu (s^2 + Kp s + Ki)``. State as in
     :func:`coupled_loop` for one axis. With a plant model in the estimator
     (``hint='model'``) the model is taken exact.
     """
-    A, _, _, _ = coupled_loop(np.eye(3), (mu_rad_s,) * 3, Kp, Ki, period_s, estimator_gain, hint)
-    idx = [0, 3, 6, 9, 12]
+    A, _, _, _ = coupled_loop(np.eye(3), (mu_rad_s,) * 3, Kp, Ki, period_s, estimator_gain, hint,
+                              delay_periods=delay_periods)
+    idx = list(range(0, A.shape[0], 3))
     return A[np.ix_(idx, idx)]
 
 
@@ -181,7 +211,8 @@ def spectral_radius(A) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
-def gain_margin(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired", *, k_max=1e3, rtol=1e-6):
+def gain_margin(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired", *, k_max=1e3, rtol=1e-6,
+                delay_periods=1):
     """Largest factor ``k`` on ``Kd`` (i.e. on ``mu``) before the discrete mode loop goes unstable.
 
     Found by bisection on ``spectral_radius(mode_loop_matrix(k mu, ...)) = 1`` over
@@ -189,7 +220,8 @@ def gain_margin(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired",
     still stable there; a result below 1 means the loop is unstable as designed.
     """
     def stable(k):
-        return spectral_radius(mode_loop_matrix(k * mu_rad_s, Kp, Ki, period_s, estimator_gain, hint)) < 1.0
+        return spectral_radius(mode_loop_matrix(k * mu_rad_s, Kp, Ki, period_s, estimator_gain, hint,
+                                                delay_periods)) < 1.0
 
     if stable(k_max):
         return float(k_max)
@@ -251,6 +283,10 @@ class TuningOptions:
         acceleration (what ``simulation.py`` and the control node pass today) or with
         the nominal model's acceleration for the applied force (model-based observer,
         ``applied_force_N``; the filter's lag then leaves the control loop).
+    loop_delay_periods : int
+        Loop delay ``d`` of bounds (b)-(d) [control periods], see :func:`coupled_loop`:
+        1 = lockstep / low latency (the shipped ``config/pantograph.yaml``); real time on a
+        loaded machine adds the state-to-command latency (``config/realtime.yaml``).
     round_pole_rad_s, round_mass_kg : float
         The design ``p`` is the active bound rounded *down* to a multiple of
         ``round_pole_rad_s``, ``w = ratio p`` rounded down to a tenth of it, and
@@ -268,6 +304,7 @@ class TuningOptions:
     integral_limit_N: float = 1500.0
     p_max_rad_s: float = 1000.0
     estimator_hint: str = "model"
+    loop_delay_periods: int = 1
     round_pole_rad_s: float = 1.0
     round_mass_kg: float = 0.1
 
@@ -329,7 +366,8 @@ class TuningReport:
         lines = [
             f"mass shape max M_ii       {np.round(self.mass_shape_kg, 1)} kg, mode scale lam = {self.mode_scale:.4f}",
             f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = {np.round(self.worst_pose_m, 4)} m)",
-            f"bound (b) sampling        p <= {b['sampling']:.2f} rad/s (gain margin >= {self.options.min_gain_margin:g})",
+            f"bound (b) sampling        p <= {b['sampling']:.2f} rad/s (gain margin >= {self.options.min_gain_margin:g}"
+            f" with a loop delay of {self.options.loop_delay_periods} period(s))",
             f"bound (c) force limit     p <= {b['force']:.2f} rad/s (max|ff| {np.round(self.feedforward_peak_N, 0)} N"
             f" + {self.options.peak_factor:g} sigma_f <= limit)",
             f"bound (d) sensor noise    p <= {b['noise']:.2f} rad/s (sigma_f <= {self.options.noise_force_fraction:g} limit)",
@@ -436,14 +474,16 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     def margin(p, w=None):
         g = gains_for(p, w)
         mu = float(np.max(np.linalg.eigvals(np.linalg.solve(M_worst, np.diag(g.Kd))).real))
+        d = opt.loop_delay_periods
         return min(
-            gain_margin(mu, g.Kp[0], g.Ki[0], T, L, opt.estimator_hint),
-            gain_margin(mu, g.Kp[0], g.Ki[0], T, None, "measured"),
+            gain_margin(mu, g.Kp[0], g.Ki[0], T, L, opt.estimator_hint, delay_periods=d),
+            gain_margin(mu, g.Kp[0], g.Ki[0], T, None, "measured", delay_periods=d),
         )
 
     def sigma_f(p, w=None):
         g = gains_for(p, w)
-        return noise_force_rms(*coupled_loop(M_worst, g.Kd, g.Kp, g.Ki, T, L, opt.estimator_hint), sigma)
+        return noise_force_rms(*coupled_loop(M_worst, g.Kd, g.Kp, g.Ki, T, L, opt.estimator_hint,
+                                             delay_periods=opt.loop_delay_periods), sigma)
 
     p_lo = 1.0
     p_b = _bisect(lambda p: margin(p) >= opt.min_gain_margin, p_lo, opt.p_max_rad_s)
@@ -513,6 +553,28 @@ def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
     return "\n".join(lines)
 
 
+def overlay_parameters(path) -> dict:
+    """The parameters of a ROS parameter overlay (e.g. ``config/realtime.yaml``) as flat ``-p`` overrides.
+
+    ``{dotted name: value}``; lists are written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML).
+    """
+    from pantograph_control.config import read_parameter_file
+
+    flat: dict = {}
+
+    def walk(prefix, node):
+        for key, value in node.items():
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if isinstance(value, dict):
+                walk(name, value)
+            elif isinstance(value, (list, tuple)):
+                flat[name] = "[" + ", ".join(_fmt(x) if isinstance(x, float) else str(x) for x in value) + "]"
+            else:
+                flat[name] = _fmt(value) if isinstance(value, float) else value
+    walk("", read_parameter_file(path))
+    return flat
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tuning [--config PATH] [--write-yaml] [--estimator-hint model]``."""
     from dataclasses import replace
@@ -530,8 +592,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "feeds it: the force applied last) or the desired acceleration",
     )
     parser.add_argument("--noise-force-fraction", type=float, default=None, help="bound (d) fraction of the force limit")
+    parser.add_argument(
+        "--loop-delay-periods", type=int, default=1,
+        help="loop delay d [control periods] of bounds (b)-(d): 1 = lockstep/low latency (the shipped "
+        "config/pantograph.yaml); real time: 1 + the state-to-command latency in periods (config/realtime.yaml)",
+    )
     args = parser.parse_args(argv)
-    options = TuningOptions(estimator_hint=args.estimator_hint)
+    options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=args.loop_delay_periods)
     if args.noise_force_fraction is not None:
         options = replace(options, noise_force_fraction=args.noise_force_fraction)
     report = tune(load_settings(args.config), options)

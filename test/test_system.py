@@ -6,8 +6,9 @@
   setpoints on the grid are passed unchanged as float64, the plant is stepped
   by the same sequence of forces, and the estimator/controller see the same
   inputs in the same order);
-* real time: the nodes come up at 1 kHz, the loop closes and the end-effector
-  tracks (loose bound: wall-clock jitter on a shared machine).
+* real time: with the delay-robust gains of config/realtime.yaml the nodes come up,
+  the loop closes, the plant stays in the workspace and the end-effector tracks
+  (bounds chosen for a loaded 2-core machine; never skipped).
 
 Runs are short (0.5 s of simulated time, a few seconds of wall time).
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import os
+import time
 
 import numpy as np
 import pytest
@@ -139,54 +141,94 @@ def test_lockstep_multiprocess_equals_in_process(node_processes, ros_context, co
     assert np.abs(errors).max() < 2e-3
 
 
-def test_realtime_loop_closes_and_tracks(node_processes, ros_context, config_file):
+#: Real time: the loop must answer at least this many states per second of wall time. A
+#: conservative floor for a loaded 2-core CI machine (unloaded: about 1000/s; measured under
+#: heavy load from other jobs: 130-400/s, see docs/ros_interface.md, "Real time").
+REALTIME_MIN_COMMAND_RATE_HZ = 50.0
+#: Real time, delay-robust gains (config/realtime.yaml): bound on the max end-effector error
+#: along sine_2 [m]. In process the same gains give 0.27-0.34 mm with 5 to 10 periods of delay
+#: (docs/tuning.md); the bound leaves room for stalls of tens of ms (catch-up steps) on a
+#: loaded machine.
+REALTIME_ERROR_BOUND_M = 0.005
+#: A degraded loop (holding brake engaged during the motion) must still stay near the trajectory [m].
+REALTIME_DEGRADED_BOUND_M = 0.03
+
+
+def test_realtime_loop_closes_tracks_and_stays_safe(node_processes, ros_context, config_file, repo_root):
+    """Real time with the delay-robust gains of config/realtime.yaml: no skip, whatever the load.
+
+    Asserted always: the three processes come up and exit cleanly (the fixture checks none is
+    left); the loop closes (commands answering the plant's states reach the plant, at a rate
+    above REALTIME_MIN_COMMAND_RATE_HZ); the plant never diverges (it stays in the workspace);
+    tracking within REALTIME_ERROR_BOUND_M. If the machine stalled the loop long enough to
+    engage the plant's holding brake during the motion (a hard stop: the error then grows with
+    the trajectory's speed), the tracking bound is REALTIME_DEGRADED_BOUND_M and the stall must
+    be reported (brake engagements in the plant's diagnostics).
+    """
+    from pantograph_control.tuning import overlay_parameters
+
     recorder = _recorder(ros_context, "realtime")
     executor = _executor(ros_context, recorder)
-    # The slow trajectory: on a loaded machine the loop rate drops below 1 kHz and the
-    # latency grows to several ms, which a 20 rad/s trajectory turns into centimetres.
     common = {"clock_mode": "realtime", "trajectory.name": "sine_2"}
+    overlay = overlay_parameters(repo_root / "config" / "realtime.yaml")
+    assert overlay["realtime.trigger"] == "state" and int(overlay["realtime.design_delay_periods"]) > 1
+    motion_s = 3.0
     try:
         # Plant and controller first; the trajectory once the controller sees the plant's
         # states (it then commands the held start point), so the loop closes at rest and the
         # motion starts start_delay_s after the controller subscribed to the trajectory.
         node_processes.start("plant", config_file, common)
-        node_processes.start("controller", config_file, common | {"controller.type": "ffopid"})
-        assert spin_until(executor, lambda: recorder.sub_errors.get_publisher_count() > 0, 30.0)
-        spin_until(executor, lambda: recorder.diagnostics.get("pantograph/controller_node", {}).get("_message")
-                   == "waiting for a trajectory", 30.0)
+        node_processes.start("controller", config_file, common | overlay | {"controller.type": "ffopid"})
+        assert spin_until(executor, lambda: recorder.sub_errors.get_publisher_count() > 0
+                          and recorder.sub_forces.get_publisher_count() > 0, 30.0), \
+            node_processes.output("controller")
+        assert spin_until(executor, lambda: recorder.diagnostics.get("pantograph/controller_node", {})
+                          .get("state") == "waiting for a trajectory", 30.0), \
+            (recorder.diagnostics, node_processes.output("controller"))
         node_processes.start("trajectory", config_file, common | {"trajectory.start_delay_s": 1.0})
-        # The loop closes: commands computed from the plant's states come back. (On an overloaded
-        # machine the real-time loop may diverge after a while; the plant then reports it.)
-        def plant_stopped():
-            return recorder.diagnostics.get("pantograph/plant_node", {}).get("_message", "").startswith("stopped")
-
-        spin_until(executor, lambda: len(recorder.errors) >= 300 or plant_stopped(), 60.0)
-        done = len(recorder.errors) >= 50
-        assert done, (f"{len(recorder.errors)} samples; diagnostics {recorder.diagnostics}; controller output:\n"
-                      f"{node_processes.output('controller')}\nplant output:\n{node_processes.output('plant')}")
-        spin_until(executor, lambda: len(recorder.errors) >= 1000 or plant_stopped(), 3.0)
-        spin_until(executor, lambda: {"pantograph/plant_node", "pantograph/controller_node"} <= set(recorder.diagnostics), 5.0)
-        spin_until(executor, lambda: False, 1.1)  # one more diagnostics round
+        # The loop closes: commands computed from the plant's states come back.
+        assert spin_until(executor, lambda: len(recorder.forces) >= 20, 30.0), \
+            (recorder.diagnostics, node_processes.output("controller"), node_processes.output("plant"))
+        # The motion starts 1 s after the trajectory node matched the controller; measure from then.
+        assert spin_until(executor, lambda: recorder.diagnostics.get("pantograph/controller_node", {})
+                          .get("state") == "tracking", 30.0), recorder.diagnostics
+        spin_until(executor, lambda: False, 1.5)
+        brakes_before = int(recorder.diagnostics.get("pantograph/plant_node", {}).get("brake_engagements", 0))
+        t0 = time.monotonic()
+        n0 = len(recorder.forces)
+        first_stamp = max(recorder.forces)
+        spin_until(executor, lambda: False, motion_s)
+        rate_hz = (len(recorder.forces) - n0) / (time.monotonic() - t0)
+        spin_until(executor, lambda: False, 1.2)  # one more diagnostics round
     finally:
         recorder.destroy_node()
     codes = node_processes.stop()
     _check_clean_exit(node_processes, codes)
     plant = recorder.diagnostics.get("pantograph/plant_node", {})
     controller = recorder.diagnostics.get("pantograph/controller_node", {})
-    assert int(plant.get("commands", 0)) > 0, plant
+    stamps = sorted(s for s in recorder.errors if s >= first_stamp)
+    errors = np.array([recorder.errors[s] for s in stamps])
+    worst = float(np.abs(errors).max()) if errors.size else float("inf")
+    brakes = int(plant.get("brake_engagements", 0)) - brakes_before
+    print(f"real time, sine_2, gains for a delay of {overlay['realtime.design_delay_periods']} periods: "
+          f"{len(errors)} error samples over {motion_s} s, max |error| {worst:.2e} m; commands {rate_hz:.0f}/s "
+          f"at the recorder; controller {controller.get('loop_rate_hz')} commands/s, states answered "
+          f"{controller.get('states_answered_fraction')}, state-to-command p50 "
+          f"{controller.get('state_to_command_p50_ms')} ms (controller) {plant.get('latency_p50_ms')} ms (plant); "
+          f"brake engagements during the motion {brakes}; degraded: {controller.get('degraded')}; "
+          f"plant: {plant.get('_message')}; load {os.getloadavg()}")
+    assert not plant.get("_message", "").startswith("stopped"), plant  # diverged: left the workspace
     assert plant.get("refused_names") == "0" and plant.get("refused_size") == "0", plant
-    errors = np.array([recorder.errors[s] for s in sorted(recorder.errors)])
-    worst = float(np.abs(errors[-200:]).max())
-    rate = float(controller.get("loop_rate_hz", "0"))
-    latency = float(plant.get("latency_p50_ms", "inf"))
-    print(f"real time, sine_2: {len(errors)} samples, max |error| (last 200) {worst:.2e} m, controller "
-          f"{rate} Hz, state-to-command latency p50 {latency} ms at the plant")
-    # Tracking is asserted only when the machine let the loop keep its rate: with a few ms of
-    # latency the 1 kHz gains lose stability margin (docs/ros_interface.md, "Real time").
-    if rate < 950.0 or latency > 2.0 or plant.get("_message", "").startswith("stopped"):
-        pytest.skip(f"machine too loaded for 1 kHz real time (controller {rate} Hz, latency p50 "
-                    f"{latency} ms, plant: {plant.get('_message')}); loop closure checked, tracking not")
-    assert worst < 0.01
+    assert int(plant.get("commands", 0)) > 0, plant
+    assert rate_hz > REALTIME_MIN_COMMAND_RATE_HZ, (rate_hz, controller, plant)
+    assert errors.shape[0] >= 0.5 * motion_s * REALTIME_MIN_COMMAND_RATE_HZ / int(overlay["monitor_decimation"])
+    assert controller.get("degraded") is not None, controller  # the controller reports its loop's health
+    if brakes == 0:
+        assert worst < REALTIME_ERROR_BOUND_M, (worst, controller, plant)
+    else:
+        # The machine stalled the loop past command_timeout_s: the plant braked (reported), no divergence.
+        # (brakes > 0 is read from the plant's diagnostics: the stall was reported.)
+        assert worst < REALTIME_DEGRADED_BOUND_M, (worst, controller, plant)
 
 
 def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, python_exe, tmp_path):

@@ -199,3 +199,82 @@ def test_a_noisier_sensor_lowers_the_gains():
     desired = TuningOptions(estimator_hint="desired")
     assert (tune(SETTINGS, desired, estimator_settings=noisy).bounds_rad_s["sampling"]
             != tune(SETTINGS, desired).bounds_rad_s["sampling"])
+
+
+# ------------------------------------------------------------ loop delay (real time)
+def test_delay_of_one_period_is_the_lockstep_loop(report):
+    """d = 1 is the loop the shipped gains were tuned for: same matrices, same procedure result."""
+    M = worst_mass_matrix(report)
+    g = report.settings.ffopid
+    for hint, gain in (("model", L_KALMAN), ("measured", None)):
+        plain = coupled_loop(M, g.Kd, g.Kp, g.Ki, T, gain, hint)
+        delayed = coupled_loop(M, g.Kd, g.Kp, g.Ki, T, gain, hint, delay_periods=1)
+        for a, b in zip(plain, delayed):
+            np.testing.assert_array_equal(a, b)
+    assert tune(SETTINGS, TuningOptions(loop_delay_periods=1)).settings == report.settings
+
+
+def test_delayed_loop_applies_the_force_d_minus_1_periods_later():
+    """One axis, unit mass, measured velocity: an impulse of position error moves the plant only
+    once the force computed from it reaches the plant, d - 1 periods after the sample."""
+    g = choi_gains((1.0, 1.0, 1.0), 100.0, 16.0, gamma=10.0)
+    for d in (1, 2, 4):
+        A, _, _, _ = coupled_loop(np.eye(3), g.Kd, g.Kp, g.Ki, T, None, "measured", delay_periods=d)
+        assert A.shape == (15 + 3 * (d - 1),) * 2
+        x = np.zeros(A.shape[0])
+        x[0] = 1e-3  # position error on x at sample 0
+        velocities = []
+        for _ in range(d + 1):
+            x = A @ x
+            velocities.append(x[3])
+        # The first d - 1 periods coast at zero velocity; then the force acts.
+        assert all(v == 0.0 for v in velocities[: d - 1]), (d, velocities)
+        assert velocities[d - 1] < 0.0
+
+
+def test_delay_lowers_the_sampling_bound_and_the_delay_gains_keep_their_margin():
+    reports = {d: tune(SETTINGS, TuningOptions(loop_delay_periods=d)) for d in (1, 3, 8)}
+    sampling = [reports[d].bounds_rad_s["sampling"] for d in (1, 3, 8)]
+    assert sampling[0] > sampling[1] > sampling[2]
+    assert reports[8].active == "sampling"
+    assert reports[8].gain_margin >= 2.0
+    # The lockstep gains have no such margin with 8 periods of delay (they go unstable).
+    rep1, rep8 = reports[1], reports[8]
+    M = worst_mass_matrix(rep1)
+    g1 = rep1.settings.ffopid
+    mu = float(np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(g1.Kd))).real))
+    assert gain_margin(mu, g1.Kp[0], g1.Ki[0], T, L_KALMAN, "model", delay_periods=8) < 1.0
+    g8 = rep8.settings.ffopid
+    A, _, _, _ = coupled_loop(M, g8.Kd, g8.Kp, g8.Ki, T, L_KALMAN, "model", delay_periods=8)
+    assert spectral_radius(A) < 1.0
+
+
+def test_shipped_realtime_overlay_is_the_procedure_result_for_its_delay():
+    """config/realtime.yaml: the controller gains of --loop-delay-periods d, d = realtime.design_delay_periods."""
+    overlay = read_parameter_file("config/realtime.yaml")
+    d = int(overlay["realtime"]["design_delay_periods"])
+    assert d > 1 and overlay["realtime"]["trigger"] == "state"
+    expected = tune(SETTINGS, TuningOptions(loop_delay_periods=d)).settings
+    shipped = ControllerSettings.from_mapping(overlay["controller"])  # type from the default file
+    for name in ("ipid", "ffopid", "nric"):
+        assert shipped.gains(name) == expected.gains(name), name
+
+
+def test_overlay_parameters_flatten_to_ros_overrides():
+    from pantograph_control.tuning import overlay_parameters
+
+    flat = overlay_parameters("config/realtime.yaml")
+    assert flat["realtime.trigger"] == "state"
+    assert flat["controller.ffopid.K"].startswith("[") and flat["controller.ffopid.K"].endswith("]")
+    values = [float(x) for x in flat["controller.ffopid.K"].strip("[]").split(",")]
+    overlay = read_parameter_file("config/realtime.yaml")
+    assert values == overlay["controller"]["ffopid"]["K"]
+
+
+def test_command_line_prints_the_delay_section(capsys):
+    from pantograph_control.tuning import main
+
+    assert main(["--loop-delay-periods", "8", "--write-yaml"]) == 0
+    out = capsys.readouterr().out
+    overlay = read_parameter_file("config/realtime.yaml")
+    assert repr(overlay["controller"]["ffopid"]["K"][0]) in out

@@ -7,11 +7,18 @@ subscribes ``joint_states`` and ``trajectory``; publishes ``force_command``,
 
 Clock modes:
 
-* ``realtime``: a wall-clock timer at ``rates.control_hz`` takes the newest
-  joint state and the setpoint of the tick's own time and publishes one
-  command (stamped with the state's stamp, so the plant can tell stale
-  commands and measure the loop latency). A stale state (older than
-  ``state_timeout_s``) stops the commanding without integrator wind-up.
+* ``realtime``: ``realtime.trigger`` chooses when a command is computed.
+  ``state`` (default): each joint state is answered at its arrival, with the
+  setpoint of the state's own time (as in lockstep); a wall-clock watchdog
+  timer (``realtime.watchdog_period_s``) only checks for stale states. This
+  removes the timer-phase wait (up to one period) and one executor wake-up
+  per period. ``timer``: a wall-clock timer at ``rates.control_hz`` takes the
+  newest joint state and the setpoint of the tick's own time (the earlier
+  design). Either way the command is stamped with the state's stamp, so the
+  plant can tell stale commands and measure the loop latency, and a stale
+  state (older than ``state_timeout_s``) stops the commanding without
+  integrator wind-up. ``monitor_decimation`` publishes the monitoring topics
+  (desired/actual end effector, tracking error) every N-th command only.
 * ``lockstep``: one command per received joint state, computed with the
   setpoint of the state's time and stamped with it. A state no setpoint covers
   yet is kept until the trajectory window arrives. A repeated state (the plant
@@ -35,7 +42,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.control_loop import ControlLoop, build_controller_config
-from pantograph_control.nodes.diagnostics import PeriodMonitor, status_array
+from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, StampGapMonitor, status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
@@ -43,6 +50,22 @@ from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
 __all__ = ["ControllerNode", "main"]
 
 DEFAULT_NAMESPACE = "pantograph"
+
+#: Real time: when a command is computed (parameter ``realtime.trigger``).
+REALTIME_TRIGGERS = ("state", "timer")
+
+
+def _declare_node_local(node, name, default, description, read_only=True, int_range=None, float_range=None):
+    """Declare a controller-only parameter that the shared schema (nodes/parameters.py) does not hold."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if int_range is not None:
+        descriptor.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
+    if float_range is not None:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
+                                                              to_value=float(float_range[1]), step=0.0)]
+    return node.declare_parameter(name, default, descriptor).value
 
 
 class ControllerNode(Node):
@@ -70,6 +93,28 @@ class ControllerNode(Node):
         self.lockstep = self.clock_mode == "lockstep"
         self.loop = ControlLoop(config, hold_when_uncovered=not self.lockstep)
         self.period_ns = config.period_ns
+        self.trigger = _declare_node_local(
+            self, "realtime.trigger", "state",
+            "Real time only: 'state' answers each joint state at its arrival (setpoint of the state's "
+            "time; a watchdog timer checks for stale states); 'timer' computes on a wall-clock timer at "
+            "the control rate from the newest state (setpoint of the tick's time).")
+        if self.trigger not in REALTIME_TRIGGERS:
+            raise ValueError(f"realtime.trigger must be one of {REALTIME_TRIGGERS}, got {self.trigger!r}")
+        watchdog_s = _declare_node_local(
+            self, "realtime.watchdog_period_s", 0.005,
+            "Real time, trigger 'state': period of the stale-state watchdog [s].", float_range=(0.0005, 1.0))
+        self.monitor_decimation = _declare_node_local(
+            self, "monitor_decimation", 1,
+            "Publish desired_end_effector, actual_end_effector and tracking_error with every N-th "
+            "command only [-] (1: every command; lockstep runs use 1 so that runs compare sample by sample).",
+            int_range=(1, 1000))
+        self.design_delay_periods = _declare_node_local(
+            self, "realtime.design_delay_periods", 1,
+            "Real time: the loop delay [control periods] the gains were designed for "
+            "(python -m pantograph_control.tuning --loop-delay-periods d); diagnostics report the "
+            "loop as degraded when the median state-to-command latency exceeds max(d - 1, 1) periods.",
+            int_range=(1, 1000))
+        self._monitor_count = 0
         qos = topic_qos(self.clock_mode)
 
         self.pub_force = self.create_publisher(JointState, "force_command", qos.force_command)
@@ -87,14 +132,21 @@ class ControllerNode(Node):
                              no_setpoint_ticks=0, saturated_ticks=0, holding_ticks=0, repeats=0)
         self.status = "waiting for joint states"
         self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
-        self.monitor = PeriodMonitor(self.period_ns)
+        self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
+        self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
+        self.state_age = LatencyMonitor()  # real time: state stamp -> command published [ns]
         if not self.lockstep:
-            # The control tick: wall-clock timer at the control rate.
-            self.timer = self.create_timer(self.period_ns * 1e-9, self._on_tick)
+            if self.trigger == "timer":
+                # The control tick: wall-clock timer at the control rate.
+                self.timer = self.create_timer(self.period_ns * 1e-9, self._on_tick)
+            else:
+                # Commands are computed at each state's arrival; this only watches for stale states.
+                self.timer = self.create_timer(watchdog_s, self._on_watchdog, clock=self._wall)
         self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics,
                           clock=self._wall)
         self.get_logger().info(
             f"controller '{config.name}' at {config.rates.control_hz} Hz, clock_mode={self.clock_mode}"
+            + ("" if self.lockstep else f", trigger={self.trigger}, design delay {self.design_delay_periods} period(s)")
         )
 
     # -- parameters
@@ -107,7 +159,7 @@ class ControllerNode(Node):
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
             self.loop.add_window(cv.msg_to_window(msg))
-        except cv.ConversionError as exc:
+        except ValueError as exc:  # cv.ConversionError, control_loop.SetpointRefused (outside the workspace)
             self.counters["rejected_windows"] += 1
             self.get_logger().warning(f"refused trajectory window: {exc}", throttle_duration_sec=1.0)
             return
@@ -122,7 +174,11 @@ class ControllerNode(Node):
             self.get_logger().warning(f"refused joint state: {exc}", throttle_duration_sec=1.0)
             return
         if not self.lockstep:
-            self._state = (stamp_ns, q, qd, self._wall.now().nanoseconds)
+            arrived = self._wall.now().nanoseconds
+            self._state = (stamp_ns, q, qd, arrived)
+            self.loop.plant_braked = cv.plant_braked(msg)  # braked robot: restart from it (docs/reliability.md)
+            if self.trigger == "state":
+                self._realtime_answer(arrived)
             return
         if self._last_answer is not None and stamp_ns <= self._last_answer[0]:
             # The plant re-sent a state we already answered: repeat the answer, compute nothing.
@@ -144,29 +200,55 @@ class ControllerNode(Node):
         msg = self._publish(stamp_ns, stamp_ns, out)
         self._last_answer = (stamp_ns, msg)
 
-    def _on_tick(self) -> None:
-        now_wall = self._wall.now().nanoseconds
-        self.monitor.tick(now_wall)
+    def _stale(self, now_wall: int) -> bool:
+        """True (and commanding suspended) if the newest state is older than ``state_timeout_s``."""
         state = self._state
         if state is None:
             self.status = "waiting for joint states"
-            return
-        stamp_ns, q, qd, arrived = state
-        if (now_wall - arrived) * 1e-9 > self.loop.config.state_timeout_s:
+            return True
+        if now_wall - state[3] > self.loop.config.state_timeout_s * 1e9:
             # Stale state: stop commanding (the plant's watchdog brakes) and restart fresh later.
             if self.status != "joint states stale":
                 self.get_logger().warning("joint states stale: commanding stopped")
             self.status = "joint states stale"
             self.counters["stale_ticks"] += 1
             self.loop.suspend()
+            return True
+        return False
+
+    def _realtime_answer(self, now_wall: int) -> None:
+        """Trigger 'state': answer the state that just arrived, with the setpoint of its time."""
+        stamp_ns, q, qd, _ = self._state
+        if self.state_gaps.seen(stamp_ns):
+            return  # not newer than the last state answered (reordered or repeated): nothing to do
+        self.monitor.tick(now_wall)
+        out = self.loop.step(stamp_ns, q, qd)
+        if out is None:
+            self.status = self.loop.idle_reason()  # e.g. "waiting for a trajectory"
+            self.counters["no_setpoint_ticks"] += 1
             return
+        self._publish(stamp_ns, stamp_ns, out)
+        self.state_age.add(self.get_clock().now().nanoseconds - stamp_ns)
+
+    def _on_watchdog(self) -> None:
+        """Trigger 'state': the watchdog only detects stale (or missing) joint states."""
+        self._stale(self._wall.now().nanoseconds)
+
+    def _on_tick(self) -> None:
+        now_wall = self._wall.now().nanoseconds
+        self.monitor.tick(now_wall)
+        if self._stale(now_wall):
+            return
+        stamp_ns, q, qd, _ = self._state
+        self.state_gaps.seen(stamp_ns)
         tick_ns = self.get_clock().now().nanoseconds
         out = self.loop.step(tick_ns, q, qd)
         if out is None:
-            self.status = "waiting for a trajectory"
+            self.status = self.loop.idle_reason()  # e.g. "waiting for a trajectory"
             self.counters["no_setpoint_ticks"] += 1
             return
         self._publish(stamp_ns, tick_ns, out)
+        self.state_age.add(self.get_clock().now().nanoseconds - stamp_ns)
 
     def _publish(self, command_stamp_ns: int, tick_ns: int, out):
         self.status = "holding the last setpoint" if out.holding else "tracking"
@@ -174,23 +256,55 @@ class ControllerNode(Node):
         self.counters["saturated_ticks"] += int(out.saturated)
         self.counters["holding_ticks"] += int(out.holding)
         msg = cv.force_command_msg(command_stamp_ns, out.force_N)
-        self.pub_force.publish(msg)
-        self.pub_desired.publish(cv.point_msg(tick_ns, out.E_desired_m))
-        self.pub_actual.publish(cv.point_msg(tick_ns, out.E_m))
-        self.pub_error.publish(cv.vector_msg(tick_ns, out.error_m))
+        self.pub_force.publish(msg)  # first: the monitoring messages must not delay the command
+        self._monitor_count += 1
+        if self._monitor_count >= self.monitor_decimation:
+            self._monitor_count = 0
+            self.pub_desired.publish(cv.point_msg(tick_ns, out.E_desired_m))
+            self.pub_actual.publish(cv.point_msg(tick_ns, out.E_m))
+            self.pub_error.publish(cv.vector_msg(tick_ns, out.error_m))
         return msg
 
     def _publish_diagnostics(self) -> None:
         now = self._wall.now().nanoseconds
         values = {"controller": self.loop.config.name, "clock_mode": self.clock_mode,
                   "state": self.status, "switches": self.loop.switches}
-        if not self.lockstep:
-            values.update(self.monitor.report(now))
-        values.update(self.counters)
         level = "OK" if self.status in ("tracking", "holding the last setpoint") else "WARN"
+        if not self.lockstep:
+            values["trigger"] = self.trigger
+            values["design_delay_periods"] = self.design_delay_periods
+            values.update(self.monitor.report(now))
+            values.update(self.state_gaps.report())
+            values.update(self.state_age.report("state_to_command"))
+            degraded = self.degraded_reason(values)
+            values["degraded"] = degraded or "no"
+            if degraded and level == "OK":
+                level = "WARN"
+        values.update(self.counters)
+        values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal
+        message = self.status
+        if values.get("degraded", "no") != "no":
+            message += f"; degraded loop: {values['degraded']}"
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
                                            f"{self.get_namespace().strip('/')}/controller_node".strip("/"),
-                                           "pantograph", level, self.status, values))
+                                           "pantograph", level, message, values))
+
+    def degraded_reason(self, values) -> str:
+        """Why the real-time loop is degraded over the last report window ('' if it is not).
+
+        Degraded: fewer than 90 % of the plant's states answered, or a median
+        state-to-command latency above ``max(d - 1, 1)`` control periods, ``d`` =
+        ``realtime.design_delay_periods`` (the plant applies a command at its next
+        tick, one more period; see docs/tuning.md, real time).
+        """
+        reasons = []
+        answered = values.get("states_answered_fraction")
+        if answered is not None and answered < 0.9:
+            reasons.append(f"{100 * answered:.0f} % of the states answered")
+        p50 = values.get("state_to_command_p50_ms")
+        if p50 is not None and p50 > max(self.design_delay_periods - 1, 1) * 1e-6 * self.period_ns:
+            reasons.append(f"state-to-command latency p50 {p50:.2f} ms")
+        return ", ".join(reasons)
 
 
 def main(args=None) -> int:

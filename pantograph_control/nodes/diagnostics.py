@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from typing import Mapping
 
+import numpy as np
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-__all__ = ["LEVELS", "status_array", "PeriodMonitor"]
+__all__ = ["LEVELS", "status_array", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor"]
 
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR,
           "STALE": DiagnosticStatus.STALE}
@@ -71,4 +73,82 @@ class PeriodMonitor:
         self.overruns = 0
         self.max_interval_ns = 0
         self._window_start = now_ns
+        return out
+
+
+class LatencyMonitor:
+    """Median and maximum of a latency [ns] between two reports (a bounded sample window).
+
+    Parameters
+    ----------
+    capacity : int
+        At most this many samples are kept per window (the newest ones).
+    """
+
+    def __init__(self, capacity: int = 5000):
+        self.capacity = int(capacity)
+        self._values: list[int] = []
+
+    def add(self, value_ns: int) -> None:
+        """Record one latency [ns]."""
+        values = self._values
+        values.append(value_ns)
+        if len(values) > 2 * self.capacity:
+            del values[: self.capacity]
+
+    def report(self, prefix: str) -> dict:
+        """``{prefix}_p50_ms``, ``{prefix}_p99_ms``, ``{prefix}_max_ms`` [ms] since the last report; resets."""
+        if not self._values:
+            return {}
+        v = np.asarray(self._values[-self.capacity:], dtype=float) * 1e-6
+        self._values = []
+        return {f"{prefix}_p50_ms": round(float(np.median(v)), 3),
+                f"{prefix}_p99_ms": round(float(np.percentile(v, 99)), 3),
+                f"{prefix}_max_ms": round(float(v.max()), 3)}
+
+
+class StampGapMonitor:
+    """Counts the states answered and those skipped, from the stamps of the states answered.
+
+    The plant stamps its states on the control grid (``epoch + k T``), so a jump of
+    ``n T`` between two answered stamps means ``n - 1`` states were never answered
+    (lost on the way, overwritten in a depth-1 queue, or published only once after a
+    catch-up of several periods).
+
+    Parameters
+    ----------
+    period_ns : int
+        Control period [ns].
+    """
+
+    def __init__(self, period_ns: int):
+        self.period_ns = int(period_ns)
+        self.last_ns: int | None = None
+        self.answered = 0
+        self.skipped = 0
+        self.skipped_total = 0
+
+    def seen(self, stamp_ns: int) -> bool:
+        """Record a state about to be answered; True if it is not newer than the last one (ignore it)."""
+        last = self.last_ns
+        if last is not None:
+            if stamp_ns <= last:
+                return True
+            gap = (stamp_ns - last + self.period_ns // 2) // self.period_ns - 1
+            if gap > 0:
+                self.skipped += gap
+                self.skipped_total += gap
+        self.last_ns = stamp_ns
+        self.answered += 1
+        return False
+
+    def report(self) -> dict:
+        """States answered/skipped since the last report and the fraction answered; resets the window."""
+        total = self.answered + self.skipped
+        out = {"states_answered": self.answered, "states_skipped": self.skipped,
+               "states_skipped_total": self.skipped_total}
+        if total:
+            out["states_answered_fraction"] = round(self.answered / total, 4)
+        self.answered = 0
+        self.skipped = 0
         return out

@@ -11,18 +11,40 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-__all__ = ["run_node"]
+__all__ = ["run_node", "apply_process_priority"]
 
 
-def _executor():
-    """The executor of a node process.
+#: Executor choice (``PANTOGRAPH_EXECUTOR``): ``auto`` (default) = ``events`` for a node in
+#: real time, ``single`` in lockstep.
+EXECUTORS = ("auto", "single", "events")
 
-    ``SingleThreadedExecutor`` by default. ``PANTOGRAPH_EXECUTOR=events``
-    selects ``rclpy.experimental.EventsExecutor`` (less jitter at 1 kHz), but
-    in rclpy 7.1.6 it occasionally raised a pybind11 conversion error at
-    shutdown here, and it did not lower the nodes' CPU load, so it is opt-in.
+
+def _executor(node=None):
+    """The executor of a node process, chosen by ``PANTOGRAPH_EXECUTOR`` (default ``auto``).
+
+    ``single``: ``SingleThreadedExecutor``. ``events``: ``rclpy.experimental.EventsExecutor``.
+    ``auto``: the events executor for a node in ``clock_mode: realtime``, the single-threaded
+    one otherwise (lockstep: every run so far was made with it).
+
+    Why: the SingleThreadedExecutor rebuilds its wait set in Python on every ``spin_once``.
+    Measured here (rclpy 7.1.6, one node, a 1 kHz timer doing nothing, 3 subscriptions, the
+    parameter services): 360-380 us of CPU per tick, 30 % of a core, against 110 us (10 %)
+    with the EventsExecutor; the parameter services account for only about 20 us of it. At
+    1 kHz on a 2-core machine shared by three node processes this overhead, not the control
+    computation (about 80 us), is what starves the loop. The spin loop of :func:`run_node`
+    uses ``spin_once`` with a timeout, so a stop request is seen even though the events
+    executor would spin forever after a shutdown from another thread. (An earlier note said the
+    events executor occasionally raised a pybind11 conversion error at shutdown in rclpy 7.1.6;
+    it was not seen in the 20-odd real-time runs of 2026-12-14, which all exited 0. Should it
+    come back: ``PANTOGRAPH_EXECUTOR=single``.)
     """
-    if os.environ.get("PANTOGRAPH_EXECUTOR", "single") == "events":
+    choice = os.environ.get("PANTOGRAPH_EXECUTOR", "auto").strip() or "auto"
+    if choice not in EXECUTORS:
+        print(f"PANTOGRAPH_EXECUTOR={choice!r} is not one of {EXECUTORS}; using 'auto'", file=sys.stderr)
+        choice = "auto"
+    if choice == "auto":
+        choice = "events" if getattr(node, "clock_mode", None) == "realtime" else "single"
+    if choice == "events":
         try:
             from rclpy.experimental import EventsExecutor
 
@@ -30,6 +52,47 @@ def _executor():
         except ImportError:  # older rclpy
             pass
     return SingleThreadedExecutor()
+
+
+def apply_process_priority(name: str) -> list[str]:
+    """Opt-in real-time scheduling of this node process, from the environment.
+
+    ``PANTOGRAPH_SCHED_FIFO=<1..99>``: ``SCHED_FIFO`` at that priority (needs root or
+    ``CAP_SYS_NICE``). **Warning**: a SCHED_FIFO process that does not block starves
+    every normal process on its core (the kernel's RT throttling,
+    ``/proc/sys/kernel/sched_rt_runtime_us``, leaves them 5 %); the nodes block between
+    callbacks, but a bug or a diverging loop could take a core. Never in CI.
+    ``PANTOGRAPH_NICE=<n>``: ``os.nice(n)`` (negative: higher priority, needs root).
+    ``PANTOGRAPH_CPU=<i>[,<j>...]``: pin the process to these CPUs.
+    On Linux these apply to the calling (main, executor) thread and the threads it starts
+    later; the middleware threads created with the node keep the default policy.
+    Nothing is changed when the variables are unset (the default). Returns what was
+    applied, for the node's log; a refused request is reported and otherwise ignored.
+    """
+    done = []
+    cpus = os.environ.get("PANTOGRAPH_CPU", "").strip()
+    if cpus:
+        try:
+            os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
+            done.append(f"cpu affinity {sorted(os.sched_getaffinity(0))}")
+        except (OSError, ValueError) as exc:
+            done.append(f"PANTOGRAPH_CPU={cpus!r} refused: {exc}")
+    nice = os.environ.get("PANTOGRAPH_NICE", "").strip()
+    if nice:
+        try:
+            done.append(f"nice {os.nice(int(nice))}")
+        except (OSError, ValueError) as exc:
+            done.append(f"PANTOGRAPH_NICE={nice!r} refused: {exc}")
+    fifo = os.environ.get("PANTOGRAPH_SCHED_FIFO", "").strip()
+    if fifo:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(fifo)))
+            done.append(f"SCHED_FIFO priority {int(fifo)} (opt-in; a busy loop would starve its core)")
+        except (OSError, ValueError, AttributeError) as exc:
+            done.append(f"PANTOGRAPH_SCHED_FIFO={fifo!r} refused: {exc}")
+    for line in done:
+        print(f"{name}: {line}", file=sys.stderr, flush=True)
+    return done
 
 
 def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> int:
@@ -65,7 +128,8 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> 
         except ValueError as exc:  # ConfigError, WorkspaceError: say why and exit non-zero
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             return 1
-        executor = _executor()
+        apply_process_priority(name)
+        executor = _executor(node)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)

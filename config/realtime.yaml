@@ -1,0 +1,36 @@
+# Real-time overlay: delay-robust gains and the controller's real-time options.
+# Use after config/pantograph.yaml (a second --params-file; later files win), e.g.
+#   python -m pantograph_control.nodes.controller_node --ros-args --params-file config/pantograph.yaml \
+#       --params-file config/realtime.yaml
+# The controller: section is the tuning procedure for a loop delay of 8 control periods
+# (docs/tuning.md, "Real time: a loop with delay"), printed by
+#   python -m pantograph_control.tuning --loop-delay-periods 8 --write-yaml
+# (the active controller type is left to config/pantograph.yaml). The lockstep / low-latency
+# gains (loop delay 1) stay in config/pantograph.yaml.
+/**:
+  ros__parameters:
+    realtime:
+      trigger: "state"           # answer each joint state at its arrival
+      design_delay_periods: 8   # the loop delay these gains were designed for [periods]
+    monitor_decimation: 10       # desired/actual end effector and tracking error at 100 Hz
+    controller:
+      ipid:
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
+        gamma: 0.05
+        integral_limit_N: 1500.0
+      ffopid:
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
+        gamma: 0.05
+        integral_limit_N: 1500.0
+      nric:
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
+        gamma: 0.05
+        integral_limit_N: 1500.0
+        k1: [24.2, 24.2, 24.2]
+        k2: [146.41, 146.41, 146.41]
