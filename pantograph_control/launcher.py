@@ -55,16 +55,17 @@ def node_command(
     ----------
     name : str
         ``"plant"``, ``"controller"`` or ``"trajectory"``.
-    params_file : path, optional
-        ROS parameter YAML given with ``--params-file``.
+    params_file : path or sequence of paths, optional
+        ROS parameter YAML file(s), each given with ``--params-file`` (later files win).
     parameters : dict, optional
         Extra ``-p name:=value`` overrides (applied after the file).
     namespace : str, optional
         Node namespace (``-r __ns:=/<namespace>``); default: the nodes' own (``/pantograph``).
     """
     command = [python, "-m", NODE_MODULES[name], "--ros-args"]
-    if params_file is not None:
-        command += ["--params-file", str(params_file)]
+    files = [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else params_file
+    for path in files:
+        command += ["--params-file", str(path)]
     for key, value in (parameters or {}).items():
         if isinstance(value, bool):
             value = "true" if value else "false"
@@ -209,8 +210,12 @@ def _parser() -> argparse.ArgumentParser:
         description="Start the plant, controller and trajectory nodes (as `ros2 launch` would) "
                     "and stop them cleanly on Ctrl-C or after --duration.",
     )
-    parser.add_argument("--params-file", default=None,
-                        help="ROS parameter YAML (default: the package's config/pantograph.yaml)")
+    parser.add_argument("--params-file", action="append", default=None,
+                        help="ROS parameter YAML (default: the package's config/pantograph.yaml); "
+                             "repeat to layer files, later ones win")
+    parser.add_argument("--no-realtime-gains", action="store_true",
+                        help="in real time, do not add config/realtime.yaml (delay-robust gains, "
+                             "docs/tuning.md) after the parameter files")
     parser.add_argument("--duration", type=float, default=None,
                         help="stop after this many seconds of wall time (default: run until Ctrl-C)")
     parser.add_argument("--clock-mode", choices=("realtime", "lockstep"), default=None,
@@ -229,10 +234,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from pantograph_control.config import find_share_file
 
-    params_file = Path(args.params_file) if args.params_file else find_share_file("config/pantograph.yaml")
-    if not params_file.is_file():
-        print(f"pantograph_launch: no such parameter file: {params_file}", file=sys.stderr)
+    from pantograph_control.config import ConfigError, read_parameter_file
+
+    params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
+    for path in params_files:
+        if not path.is_file():
+            print(f"pantograph_launch: no such parameter file: {path}", file=sys.stderr)
+            return 2
+    try:
+        file_clock_mode = read_parameter_file(params_files[0]).get("clock_mode", "realtime")
+    except ConfigError as exc:
+        print(f"pantograph_launch: {exc}", file=sys.stderr)
         return 2
+    clock_mode = args.clock_mode or file_clock_mode
+    if clock_mode == "realtime" and not args.no_realtime_gains:
+        # The shipped gains assume a one-period loop delay (lockstep); real time over DDS on a
+        # shared machine sees several periods, so layer the gains designed for that delay.
+        params_files.append(find_share_file("config/realtime.yaml"))
+        print(f"pantograph_launch: real time: adding {params_files[-1]} (--no-realtime-gains to keep the file's gains)")
     common = {}
     if args.clock_mode:
         common["clock_mode"] = args.clock_mode
@@ -261,7 +280,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
             if log is not None:
                 log.parent.mkdir(parents=True, exist_ok=True)
-            command = node_command(name, params_file, per_node[name], args.namespace)
+            command = node_command(name, params_files, per_node[name], args.namespace)
             processes.append(ManagedProcess(name, command, env=env, log_path=log))
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while True:

@@ -324,7 +324,8 @@ def test_launch_file_declares_the_three_nodes_with_one_parameter_file():
     module = _load_launch_file(_launch_stand_ins())
     entities = module.generate_launch_description().args[0]
     declared = {e.args[0]: e.kwargs["default_value"] for e in entities if type(e).__name__ == "DeclareLaunchArgument"}
-    assert set(declared) == {"params_file", "namespace", "clock_mode", "controller", "trajectory"}
+    assert set(declared) == {"params_file", "namespace", "clock_mode", "controller", "trajectory",
+                             "realtime_gains", "realtime_params_file"}
     (opaque,) = [e for e in entities if type(e).__name__ == "OpaqueFunction"]
     context = {**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep", "controller": "nric"}
     nodes = opaque.kwargs["function"](context)
@@ -338,9 +339,12 @@ def test_launch_file_declares_the_three_nodes_with_one_parameter_file():
         assert kw["parameters"][1]["clock_mode"] == "lockstep"  # then only the overrides given
     assert nodes[1].kwargs["parameters"][1]["controller.type"] == "nric"
     assert "controller.type" not in nodes[0].kwargs["parameters"][1]
-    # Nothing given: each node gets the file alone.
-    bare = opaque.kwargs["function"]({**declared, "params_file": "/tmp/p.yaml"})
-    assert all(n.kwargs["parameters"] == ["/tmp/p.yaml"] for n in bare)
+    # Nothing given (the package file: real time by default): the file, then the real-time gains.
+    main_file = str(REPO_ROOT / "config" / "pantograph.yaml")
+    bare = opaque.kwargs["function"]({**declared, "params_file": main_file, "realtime_params_file": "/tmp/rt.yaml"})
+    assert all(n.kwargs["parameters"] == [main_file, "/tmp/rt.yaml"] for n in bare)
+    plain = opaque.kwargs["function"]({**declared, "params_file": main_file, "realtime_gains": "false"})
+    assert all(n.kwargs["parameters"] == [main_file] for n in plain)
 
 
 def test_launcher_command_lines():
@@ -350,3 +354,36 @@ def test_launcher_command_lines():
     assert command[1:3] == ["-m", "pantograph_control.nodes.controller_node"]
     assert command[3:6] == ["--ros-args", "--params-file", "/tmp/p.yaml"]
     assert "controller.type:=nric" in command and "clock_mode:=lockstep" in command
+
+
+@pytest.mark.parametrize(
+    "argv, realtime_layer",
+    [
+        (["--duration", "0"], True),  # the nodes' default clock: real time
+        (["--clock-mode", "realtime", "--duration", "0"], True),
+        (["--clock-mode", "realtime", "--no-realtime-gains", "--duration", "0"], False),
+        (["--clock-mode", "lockstep", "--duration", "0"], False),
+    ],
+)
+def test_launcher_layers_the_realtime_gains_in_real_time_only(monkeypatch, argv, realtime_layer):
+    """Real time gets config/realtime.yaml after the main file (delay-robust gains), lockstep does not."""
+    import pantograph_control.launcher as launcher
+
+    started = []
+
+    class NotStarted:  # records the command instead of starting a node
+        def __init__(self, name, command, env=None, log_path=None):
+            started.append((name, list(command)))
+
+        def poll(self):
+            return 0
+
+    monkeypatch.setattr(launcher, "ManagedProcess", NotStarted)
+    monkeypatch.setattr(launcher, "stop_all", lambda processes, grace_s=5.0: {name: 0 for name, _ in started})
+    main_file = REPO_ROOT / "config" / "pantograph.yaml"
+    assert launcher.main(["--params-file", str(main_file), *argv]) == 0
+    assert [name for name, _ in started] == ["plant", "controller", "trajectory"]
+    for _, command in started:
+        files = [command[i + 1] for i, word in enumerate(command) if word == "--params-file"]
+        assert files[0] == str(main_file)
+        assert (files[1:] == [str(REPO_ROOT / "config" / "realtime.yaml")]) if realtime_layer else files == [str(main_file)]
