@@ -126,6 +126,11 @@ class PlantSettings:
         [m^2] (the paper uses 1e-9; 0 disables it).
     noise_seed : int
         Seed of the noise generator; it is re-seeded at every :meth:`Plant.reset`.
+    brake_force_N : float
+        Largest force [N] the holding brake (:meth:`Plant.engage_brake`) exerts on each
+        slider. It must exceed the holding force against gravity with the full payload
+        (about 530 N on the y slider over the workspace with 4 kg); the default also stops
+        a slider moving at 1 m/s within a few millimetres.
     staggered_correction : bool
         Make the zero-order hold second order in the physics step: the first
         physics step of a period gets the mean of the previous and the new force,
@@ -144,6 +149,7 @@ class PlantSettings:
     noise_variance_m2: float = 0.0
     noise_seed: int = 0
     staggered_correction: bool = True
+    brake_force_N: float = 2000.0
 
     def __post_init__(self):
         if not isinstance(self.staggered_correction, bool):
@@ -158,6 +164,7 @@ class PlantSettings:
         require_positive("plant.solver_residual_threshold", self.solver_residual_threshold)
         require_positive("plant.max_closure_error_m", self.max_closure_error_m)
         require_positive("plant.noise_variance_m2", self.noise_variance_m2, allow_zero=True)
+        require_positive("plant.brake_force_N", self.brake_force_N)
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "PlantSettings":
@@ -279,6 +286,8 @@ class Plant:
         self._noise_std_m = math.sqrt(self.settings.noise_variance_m2)
         self.time_s = 0.0
         self.last_force_N = np.zeros(3)
+        self._brake_limit_N: float | None = None  # holding brake: None = released
+        self.brake_force_applied_N = np.zeros(3)
         self._payload_kg = 0.0
         self.set_payload(payload_kg)
         self.reset(self._home())
@@ -432,13 +441,51 @@ class Plant:
         self._p.changeDynamics(self.body, self._platform, mass=self.mechanism.platform_E_kg + kg)
         self._payload_kg = kg
 
+    # ------------------------------------------------------------------ brake
+    @property
+    def braked(self) -> bool:
+        """True while the holding brake is engaged (:meth:`engage_brake`)."""
+        return self._brake_limit_N is not None
+
+    def engage_brake(self, max_force_N: float | None = None) -> None:
+        """Engage the holding brake: the drives are off and every slider is braked to rest.
+
+        Each slider gets a PyBullet velocity motor with target velocity 0 and at most
+        ``max_force_N`` [N] (default ``plant.brake_force_N``): a moving slider is
+        decelerated by a bounded force (it stops over a distance, like a real brake,
+        not instantly), a slider at rest is held against gravity (the y axis would
+        otherwise fall). Unlike :meth:`reset`, time keeps running and nothing is
+        re-placed: :meth:`step` advances as usual, with no drive force. Engaging an
+        engaged brake only changes its force limit.
+        """
+        limit = self.settings.brake_force_N if max_force_N is None else require_positive(
+            "brake max_force_N", max_force_N)
+        self._p.setJointMotorControlArray(self.body, self._sliders, pybullet.VELOCITY_CONTROL,
+                                          targetVelocities=[0.0] * 3, forces=[limit] * 3)
+        self._brake_limit_N = float(limit)
+
+    def release_brake(self) -> None:
+        """Release the holding brake (idempotent): the next :meth:`step` drives with its force again.
+
+        The first physics step after a release takes the new force whole (the brake,
+        not the drive, held the sliders over the last period).
+        """
+        if self._brake_limit_N is None:
+            return
+        self._p.setJointMotorControlArray(self.body, self._sliders, pybullet.VELOCITY_CONTROL,
+                                          forces=[0.0] * 3)
+        self._brake_limit_N = None
+        self._previous_force = None
+        self.brake_force_applied_N = np.zeros(3)
+
     # ------------------------------------------------------------------ state
     def reset(self, q, qd=None) -> None:
         """Put the mechanism at slider positions ``q`` [m] and velocities ``qd`` [m/s].
 
         Every tree joint is set consistently (:func:`joint_positions`; passive
         joint rates by central differences along ``qd``), so the loops start
-        closed. Time restarts at 0 and the noise generator is re-seeded.
+        closed. Time restarts at 0 and the noise generator is re-seeded. The holding
+        brake keeps its state (engaged or released).
 
         Raises
         ------
@@ -467,8 +514,12 @@ class Plant:
         self._rng = np.random.default_rng(self.settings.noise_seed)
         self._diverged: str | None = None
 
-    def step(self, force) -> None:
+    def step(self, force=None) -> None:
         """Advance one control period holding the slider forces ``force`` [N] (x, y, z).
+
+        While the holding brake is engaged the drives are off: ``force`` must be None or
+        zero (``last_force_N`` is then zero; the brake's force is in
+        ``brake_force_applied_N``). ``force=None`` means zero.
 
         Raises
         ------
@@ -477,13 +528,19 @@ class Plant:
             ``plant.max_closure_error_m`` or the sliders leave the workspace.
             The plant then refuses to step until :meth:`reset`.
         ValueError
-            If ``force`` is not 3 finite numbers.
+            If ``force`` is not 3 finite numbers, or is not zero while the brake is engaged.
         """
         if self._diverged is not None:
             raise PlantDivergedError(f"plant diverged earlier ({self._diverged}); call reset() first")
-        force = np.array(force, dtype=float)  # a copy: the caller may reuse its array
+        force = np.zeros(3) if force is None else np.array(force, dtype=float)  # a copy
         if force.shape != (3,) or not np.all(np.isfinite(force)):
             raise ValueError(f"force must be 3 finite numbers [N], got {force!r}")
+        if self._brake_limit_N is not None:
+            if np.any(force != 0.0):
+                raise ValueError(f"the holding brake is engaged: no drive force, got {force.tolist()} N "
+                                 "(release_brake() first)")
+            self._step_braked()
+            return
         p = self._p
         n = self.substeps
         first = force
@@ -513,6 +570,27 @@ class Plant:
         self._previous_force = force
         self.time_s += self.control_period_s
         self.last_force_N = force.copy()
+        self._check(np.array([st[0] for st in states]), self._velocity)
+
+    def _step_braked(self) -> None:
+        """One control period with the drives off and the brake's velocity motors on."""
+        p = self._p
+        sliders = self._sliders
+        v_before = self._raw_velocity
+        for i in range(self.substeps):
+            p.stepSimulation()
+            if i == self.substeps - 2:
+                v_before = np.array([st[1] for st in p.getJointStates(self.body, sliders)])
+        states = p.getJointStates(self.body, sliders)
+        self._raw_velocity = np.array([st[1] for st in states])
+        if self.settings.staggered_correction:
+            self._velocity = self._raw_velocity + 0.5 * (self._raw_velocity - v_before)
+        else:
+            self._velocity = self._raw_velocity
+        self._previous_force = None
+        self.time_s += self.control_period_s
+        self.last_force_N = np.zeros(3)
+        self.brake_force_applied_N = np.array([st[3] for st in states])
         self._check(np.array([st[0] for st in states]), self._velocity)
 
     def _check(self, q: np.ndarray, qd: np.ndarray) -> None:

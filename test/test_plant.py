@@ -357,3 +357,70 @@ def test_constructs_from_project_settings():
 def test_plant_config_errors(mapping, key):
     with pytest.raises(ConfigError, match=key):
         PlantSettings.from_mapping(mapping)
+
+
+# ---------------------------------------------------------------- holding brake
+def test_brake_holds_the_sliders_against_gravity_and_time_keeps_running(plant):
+    plant.reset(HOME)
+    plant.step(lumped_gravity(HOME))
+    t0 = plant.time_s
+    plant.engage_brake()
+    assert plant.braked
+    for _ in range(500):
+        plant.step()  # no drive force: zero force alone would let y fall (checked below)
+    q, qd = plant.true_state()
+    assert plant.time_s == pytest.approx(t0 + 0.5)  # not restarted, unlike reset()
+    np.testing.assert_allclose(q, HOME, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(qd, 0.0, rtol=0, atol=1e-6)
+    assert np.array_equal(plant.last_force_N, np.zeros(3))
+    # The brake carries the weight (the holding force on y is negative here, as gravity(q)),
+    # within its bound.
+    assert plant.brake_force_applied_N[1] < -50.0
+    assert np.all(np.abs(plant.brake_force_applied_N) <= plant.settings.brake_force_N + 1e-6)
+    with pytest.raises(ValueError, match="brake"):
+        plant.step([10.0, 0.0, 0.0])  # no drive force while braked
+    plant.release_brake()
+    assert not plant.braked
+    for _ in range(50):
+        plant.step([0.0, 0.0, 0.0])
+    # Released, zero force: the platform falls (E_y = -(b/a) ya, so the y slider rises).
+    assert plant.true_state()[0][1] > HOME[1] + 1e-3
+
+
+def test_brake_stops_a_moving_slider_with_a_bounded_force(plant):
+    v0 = 0.5
+    plant.reset(HOME, [0.0, v0, 0.0])
+    plant.engage_brake(max_force_N=1000.0)
+    start = plant.true_state()[0]
+    for k in range(200):
+        plant.step()
+        q, qd = plant.true_state()
+        if np.abs(qd).max() < 1e-5:
+            break
+    else:
+        pytest.fail(f"not stopped after 200 periods: qd = {qd}")
+    travel = abs(q[1] - start[1])
+    # Bounded force: an effective mass of at least the y slider's own needs a stopping distance
+    # of at least m v^2 / (2 (F + m g)) (gravity helps), and a stiff brake stops it within cm.
+    m = plant.mechanism.slider_y_kg
+    assert m * v0**2 / (2.0 * (1000.0 + m * G)) < travel < 0.03, travel
+    assert k >= 2  # not an instantaneous clamp
+    for _ in range(200):
+        plant.step()
+    np.testing.assert_allclose(plant.true_state()[0], q, rtol=0, atol=1e-6)  # then held
+    plant.release_brake()
+
+
+def test_brake_release_resumes_ordinary_stepping(plant):
+    plant.reset(HOME)
+    plant.engage_brake()
+    for _ in range(10):
+        plant.step()
+    plant.release_brake()
+    f = lumped_gravity(HOME)
+    _hold(plant, HOME, f, 300)
+    np.testing.assert_allclose(plant.true_state()[0], HOME, rtol=0, atol=1e-5)
+    assert not np.array_equal(plant.last_force_N, np.zeros(3))
+    with pytest.raises(ValueError):
+        plant.engage_brake(max_force_N=-1.0)
+    assert not plant.braked

@@ -9,6 +9,17 @@ Configuration changes arrive as a complete, already validated
 parameter callback) and take effect at the *next* tick, where the new
 controller takes over with the core's bumpless ``handover``: its integrator is
 set so that it continues from the force applied last.
+
+Safety (docs/reliability.md): a setpoint window with a point outside the
+workspace (past the singularity margins) is refused whole
+(:class:`SetpointRefused`, the buffer is untouched), and a tick whose setpoint
+is outside it anyway holds the last valid setpoint at rest, so the model never
+sees a point where the mechanism's angles are undefined. When the setpoint and
+the robot disagree (a cold start away from the trajectory, e.g. a restarted
+controller, or a restarted trajectory whose new window does not continue the
+old one) the loop *rejoins*: the setpoint starts at the robot's state (or the
+last setpoint issued) and a quintic offset brings it onto the trajectory over
+at most :data:`REJOIN_TIME_S`, so neither the robot nor the force jumps.
 """
 
 from __future__ import annotations
@@ -28,15 +39,50 @@ from pantograph_control.config import (
 )
 from pantograph_control.control_step import TrackingStep
 from pantograph_control.kinematics import PantographKinematics
-from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow
+from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow, quintic_hermite
+
+#: Rejoin: longest time [s] over which a setpoint that disagrees with the robot is blended onto the trajectory.
+REJOIN_TIME_S = 0.5
+#: Rejoin: a position disagreement above this [m] (per axis) triggers it (well above sensor noise).
+REJOIN_THRESHOLD_M = 1.0e-3
+#: Rejoin: the blend of a velocity difference dv lasts at most this / |dv| [m], so it overshoots by < ~20 % of it.
+REJOIN_VELOCITY_BUDGET_M = 0.01
+#: Rejoin: shortest blend [s].
+REJOIN_MIN_TIME_S = 0.02
+#: Braked plant: the loop answers braked states this long [s] (without a suspension) before it commands, i.e.
+#: before it asks the plant to release the brake, so a controller that just (re)started, or whose states were
+#: stale, releases the robot only once it keeps up with the plant.
+RELEASE_WARMUP_S = 0.2
 
 __all__ = [
+    "REJOIN_TIME_S",
+    "SetpointRefused",
+    "window_violation",
     "ControllerConfig",
     "build_controller_config",
     "control_period_ns",
     "StepOutput",
     "ControlLoop",
 ]
+
+
+class SetpointRefused(ValueError):
+    """A setpoint window the controller must not follow (the reason is the message)."""
+
+
+def window_violation(kinematics: PantographKinematics, window: SetpointWindow) -> str | None:
+    """Why ``window`` has a point outside the workspace, or None (vectorised ``workspace_violation``)."""
+    q = window.q
+    g = kinematics.geometry
+    ok = np.all(np.isfinite(q), axis=1)
+    ok &= np.sqrt(np.sum(q * q, axis=1)) <= g.max_reach_ratio * 2.0 * g.a_m
+    ok &= q[:, 0] > 0.0
+    ok &= np.sqrt(q[:, 0] ** 2 + q[:, 2] ** 2) >= g.min_plane_radius_m
+    if np.all(ok):
+        return None
+    k = int(np.argmin(ok))
+    reason = kinematics.workspace_violation(q[k]) or "outside the workspace"
+    return f"setpoint {k} of the window (t = {int(window.times_ns[k])} ns, q = {q[k].tolist()} m): {reason}"
 
 
 def control_period_ns(control_hz: float) -> int:
@@ -197,6 +243,20 @@ class ControlLoop:
         self._needs_reset = True
         self._held: Any = None
         self.switches = 0
+        self.refused_windows = 0
+        self.clamped_ticks = 0  # ticks whose setpoint was outside the workspace (last valid one held)
+        self.rejoins = 0
+        self.last_refusal = ""
+        self._last_desired: Any = None  # the setpoint issued last
+        self._rejoin_pending = False  # a new window does not continue the setpoints issued so far
+        self._blend: Any = None  # (t0_ns, duration_s, dq, dqd, dqdd): offset decaying to zero
+        #: Set by the node from each real-time joint state: the plant's holding brake is engaged.
+        #: Every tick is then a cold start at the braked robot (the command is the holding force,
+        #: nothing integrates), so that at the release the setpoint starts where the robot is.
+        self.plant_braked = False
+        self._was_braked = False
+        self._braked_since_ns: int | None = None  # first braked tick since the last suspension
+        self._idle_reason = "waiting for a trajectory"
         from pantograph_control.estimation import make_estimator
 
         # The very tick simulation.run_closed_loop runs, so lockstep runs match in-process ones.
@@ -212,7 +272,27 @@ class ControlLoop:
 
     # -- inputs
     def add_window(self, window: SetpointWindow) -> None:
-        """Merge a setpoint window from the trajectory node."""
+        """Merge a setpoint window from the trajectory node.
+
+        Raises
+        ------
+        SetpointRefused
+            If a point is outside the workspace; nothing is merged.
+        """
+        reason = window_violation(self.kinematics, window)
+        if reason is not None:
+            self.refused_windows += 1
+            self.last_refusal = reason
+            raise SetpointRefused(reason)
+        if self._last_desired is not None:
+            # Does it continue what was being followed? (Same trajectory: bit-identical samples.)
+            before = self.setpoints.sample(window.start_ns)
+            end = self.setpoints.end_ns
+            if before is None and end is not None and window.start_ns > end:
+                before = self.setpoints.sample(end)  # after the buffer's end: its last point is held
+            reference = None if before is None else before[0]
+            if reference is not None and np.max(np.abs(window.q[0] - reference)) > REJOIN_THRESHOLD_M:
+                self._rejoin_pending = True
         self.setpoints.add(window)
 
     def reconfigure(self, config: ControllerConfig) -> None:
@@ -222,6 +302,42 @@ class ControlLoop:
     def suspend(self) -> None:
         """Stop: the next tick starts the controller afresh (no wind-up across a gap)."""
         self._needs_reset = True
+        self._blend = None
+        self._braked_since_ns = None
+
+    def _start_blend(self, t_ns: int, start, raw, count: bool = True) -> None:
+        """Rejoin: from ``start = (q, qd, qdd)`` at ``t_ns`` onto the setpoint ``raw`` (a Setpoint)."""
+        if count:
+            self.rejoins += 1
+        dq = np.asarray(start[0], dtype=float) - raw.q_m
+        dqd = np.asarray(start[1], dtype=float) - raw.qd_m_s
+        dqdd = np.asarray(start[2], dtype=float) - raw.qdd_m_s2
+        dv = float(np.max(np.abs(dqd)))
+        duration = REJOIN_TIME_S if dv == 0.0 else min(REJOIN_TIME_S, max(REJOIN_MIN_TIME_S,
+                                                                           REJOIN_VELOCITY_BUDGET_M / dv))
+        self._blend = (int(t_ns), duration, dq, dqd, dqdd)
+
+    def _blended(self, t_ns: int, raw):
+        """The setpoint with the rejoin offset applied (``raw`` once it has decayed)."""
+        t0, duration, dq, dqd, dqdd = self._blend
+        s = (t_ns - t0) * 1e-9 / duration
+        if s >= 1.0:
+            self._blend = None
+            return raw
+        zero = np.zeros(3)
+        oq, oqd, oqdd = quintic_hermite(duration, max(s, 0.0), dq, dqd, dqdd, zero, zero, zero)
+        return self._Setpoint(raw.q_m + oq, raw.qd_m_s + oqd, raw.qdd_m_s2 + oqdd)
+
+    def idle_reason(self) -> str:
+        """Why the last :meth:`step` returned None (for the node's status)."""
+        return self._idle_reason
+
+    def safety_report(self) -> dict:
+        """Counters of refused or clamped setpoints and rejoins, for the node's diagnostics."""
+        return {"refused_windows_workspace": self.refused_windows, "clamped_ticks": self.clamped_ticks,
+                "rejoins": self.rejoins, "rejoining": self._blend is not None,
+                "plant_braked": self.plant_braked,
+                "last_setpoint_refusal": self.last_refusal}
 
     @property
     def last_force_N(self):
@@ -272,14 +388,51 @@ class ControlLoop:
         """
         desired, holding = self.desired_at(t_ns)
         if desired is None:
+            self._idle_reason = "waiting for a trajectory"
             return None
         t = t_ns * 1e-9
-        first = self._needs_reset
+        braked = self.plant_braked
+        if not braked:
+            self._braked_since_ns = None
+        else:
+            if self._braked_since_ns is None:
+                self._braked_since_ns = int(t_ns)
+            if t_ns - self._braked_since_ns < RELEASE_WARMUP_S * 1e9:
+                # Not yet: no command, so the plant keeps its brake until this loop keeps up.
+                self._idle_reason = "plant braked: warming up before asking for the release"
+                self._needs_reset = True
+                return None
+        previously_braked, self._was_braked = self._was_braked, braked
+        first = self._needs_reset or braked
         if first:
             # Cold start (first tick, or after a suspension): switch first, then reset everything.
             self._apply_pending(None)
             self.tick.reset(q, qd)
             self._needs_reset = False
+            self._rejoin_pending = False
+            had_blend, self._blend = self._blend is not None, None
+            if np.max(np.abs(np.asarray(q, dtype=float) - desired.q_m)) > REJOIN_THRESHOLD_M:
+                # Away from the trajectory (restarted controller, resumed states): start where
+                # the robot is, at its velocity, and blend onto the trajectory.
+                self._start_blend(t_ns, (q, qd, np.zeros(3)), desired,
+                                  count=not (previously_braked and had_blend))
+        elif self._rejoin_pending and self._last_desired is not None:
+            # The new window does not continue the old one: start from the setpoint issued last.
+            self._rejoin_pending = False
+            last = self._last_desired
+            self._start_blend(t_ns, (last.q_m, last.qd_m_s, last.qdd_m_s2), desired)
+        if self._blend is not None:
+            desired = self._blended(t_ns, desired)
+        violation = self.kinematics.workspace_violation(desired.q_m)
+        if violation is not None:
+            # Never hand the model a point past the singularity margins: hold the last valid one.
+            self.clamped_ticks += 1
+            self.last_refusal = f"setpoint at t = {t_ns} ns: {violation}"
+            if self._last_desired is None:
+                return None
+            last = self._last_desired
+            desired = self._Setpoint(last.q_m, np.zeros(3), np.zeros(3))
+        self._last_desired = desired
         q_used, qd_used = self.tick.estimate(q, qd)
         if not first:
             self._apply_pending((t, q_used, qd_used, desired))

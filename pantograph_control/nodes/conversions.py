@@ -25,6 +25,7 @@ __all__ = [
     "ns_to_time",
     "joint_state_msg",
     "parse_joint_state",
+    "plant_braked",
     "force_command_msg",
     "parse_force_command",
     "point_msg",
@@ -40,7 +41,15 @@ WORLD_FRAME = "world"
 
 
 class ConversionError(ValueError):
-    """A message does not have the expected names, sizes or finite values."""
+    """A message does not have the expected names, sizes or finite values.
+
+    ``kind`` says which check failed: ``"names"``, ``"size"``, ``"nonfinite"`` or
+    ``"other"`` (receivers count refusals by kind).
+    """
+
+    def __init__(self, message: str, kind: str = "other"):
+        super().__init__(message)
+        self.kind = kind
 
 
 def time_to_ns(stamp: Time) -> int:
@@ -66,15 +75,18 @@ def _duration_to_ns(duration: Duration) -> int:
 def _vector3(values, what: str) -> np.ndarray:
     array = np.asarray(values, dtype=float)
     if array.shape != (3,):
-        raise ConversionError(f"{what} must have 3 entries (x, y, z), got {array.size}")
+        raise ConversionError(f"{what} must have 3 entries (x, y, z), got {array.size}", "size")
     if not np.all(np.isfinite(array)):
-        raise ConversionError(f"{what} must be finite, got {array.tolist()}")
+        raise ConversionError(f"{what} must be finite, got {array.tolist()}", "nonfinite")
     return array
 
 
 def _check_names(names: Sequence[str], what: str) -> None:
     if tuple(names) != JOINT_NAMES:
-        raise ConversionError(f"{what} names must be {list(JOINT_NAMES)}, got {list(names)}")
+        # Reordered names are refused too, not reordered: the one producer (the controller)
+        # always sends this order, so another order means a wrong producer (docs/reliability.md).
+        raise ConversionError(f"{what} names must be {list(JOINT_NAMES)} in this order, got {list(names)}",
+                              "names")
 
 
 def joint_state_msg(stamp_ns: int, q, qd, effort) -> JointState:
@@ -111,6 +123,17 @@ def parse_joint_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
         _vector3(msg.position, "joint_states.position"),
         _vector3(msg.velocity, "joint_states.velocity"),
     )
+
+
+def plant_braked(msg: JointState) -> bool:
+    """True if a ``joint_states`` message says the plant's holding brake is engaged.
+
+    While the brake holds the sliders the drives are off, so the plant publishes an
+    applied effort of exactly zero on all three sliders (with gravity along -y, no
+    force that holds or moves the robot is exactly zero on every axis).
+    """
+    effort = msg.effort
+    return len(effort) == 3 and effort[0] == 0.0 and effort[1] == 0.0 and effort[2] == 0.0
 
 
 def force_command_msg(stamp_ns: int, force) -> JointState:

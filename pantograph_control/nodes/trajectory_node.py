@@ -19,7 +19,11 @@ grid point ``k`` is exactly the ``t_k`` of ``simulation.run_closed_loop``.
 Before ``trajectories.start_time_s`` and after the motion the trajectory
 holds its start and end point at rest (the core's convention), so the stream
 never ends. A trajectory outside the workspace is refused at start-up with the
-core's reason.
+core's reason (the node exits with status 1 and publishes nothing); every
+window is checked again before it is published (a window with a non-finite
+point or one past the singularity margins is not published: logged, counted
+in diagnostics ``refused_windows``, status ERROR), so the controller is never
+handed such a point (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ class TrajectoryConfig:
     window_points: int
     publish_hz: float
     start_delay_s: float
+    kinematics: Any = None
 
 
 def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
@@ -87,7 +92,7 @@ def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
             f"(2 / trajectory.publish_hz = {2.0 / publish_hz} s), or the controller runs dry"
         )
     return TrajectoryConfig(trajectory, rates, period_ns, points, publish_hz,
-                            float(node.get("start_delay_s", 1.0)))
+                            float(node.get("start_delay_s", 1.0)), PantographKinematics(geometry))
 
 
 def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> SetpointWindow:
@@ -127,6 +132,8 @@ class TrajectoryNode(Node):
         self.pub = self.create_publisher(JointTrajectory, "trajectory", qos.trajectory)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self.windows = 0
+        self.refused_windows = 0
+        self.last_refusal = ""
         self._last_first_ns: int | None = None
         if self.clock_mode == "lockstep":
             self.epoch_ns = 0
@@ -150,6 +157,15 @@ class TrajectoryNode(Node):
 
     def _publish_window(self, first_index: int) -> None:
         window = window_at(self.config, first_index, self.epoch_ns)
+        if self.config.kinematics is not None:
+            from pantograph_control.nodes.control_loop import window_violation
+
+            reason = window_violation(self.config.kinematics, window)
+            if reason is not None:
+                self.refused_windows += 1
+                self.last_refusal = reason
+                self.get_logger().error(f"window not published: {reason}", throttle_duration_sec=1.0)
+                return
         self.pub.publish(cv.window_to_msg(window))
         self._last_first_ns = window.start_ns
         self.windows += 1
@@ -178,10 +194,13 @@ class TrajectoryNode(Node):
         traj = self.config.trajectory
         values = {"trajectory": traj.name, "clock_mode": self.clock_mode, "windows": self.windows,
                   "window_points": self.config.window_points,
-                  "epoch_ns": "waiting for a subscriber" if self.epoch_ns is None else self.epoch_ns}
+                  "epoch_ns": "waiting for a subscriber" if self.epoch_ns is None else self.epoch_ns,
+                  "refused_windows": self.refused_windows, "last_refusal": self.last_refusal}
+        level, message = ("ERROR", f"refusing windows: {self.last_refusal}") if self.refused_windows else (
+            "OK", f"streaming {traj.name}")
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
                                            f"{self.get_namespace().strip('/')}/trajectory_node".strip("/"),
-                                           "pantograph", "OK", f"streaming {traj.name}", values))
+                                           "pantograph", level, message, values))
 
 
 def main(args=None) -> int:

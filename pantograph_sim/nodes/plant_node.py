@@ -12,9 +12,11 @@ Clock modes:
 * ``realtime``: a wall-clock timer at ``rates.control_hz`` steps the plant one
   control period (``physics_hz / control_hz`` physics steps) with the newest
   valid command held. Watchdog: with no valid command for ``command_timeout_s``
-  the holding brake engages (the sliders are clamped where they are, as a
-  drive's holding brake does; zero force would let y fall under gravity) and
-  releases at the next valid command.
+  the holding brake engages (:meth:`Plant.engage_brake`: drives off, every slider
+  braked to rest by a velocity motor of bounded force ``plant.brake_force_N``;
+  zero force would let y fall under gravity; simulated time keeps running) and
+  releases only at a valid command that answers a state published after it
+  engaged (the controller has seen the braked robot and asks to move it).
 * ``lockstep``: the plant advances exactly one control period per command that
   answers the current state (its stamp equals the state's), then publishes
   ``/clock`` and the new state. Nothing depends on wall-clock time, so a run is
@@ -24,8 +26,12 @@ Clock modes:
 
 Refused commands (logged with the reason, counted in diagnostics): wrong or
 reordered joint names, wrong effort size, non-finite values, stale stamps
-(older than ``command_timeout_s`` in real time; not the current state's stamp
-in lockstep).
+(older than ``command_timeout_s``, older than the command in use, or from
+before the brake engaged, in real time), future stamps (answering a state not
+published yet). In lockstep only an answer to the current state advances the
+plant; older stamps are repeats (counted, ignored). A simulation that diverges
+stops the plant for good (diagnostics ERROR with the reason; nothing more is
+published on ``joint_states``). See docs/reliability.md.
 """
 
 from __future__ import annotations
@@ -151,15 +157,19 @@ class PlantNode(Node):
         self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
 
         self.steps = 0  # control periods simulated
-        self.counters = dict(commands=0, refused_names=0, refused_size=0, refused_stale=0,
-                             refused_future=0, brake_engagements=0, resends=0, catch_up_steps=0,
-                             dropped_steps=0)
+        self.counters = dict(commands=0, refused_names=0, refused_size=0, refused_nonfinite=0,
+                             refused_stale=0, refused_future=0, ignored_repeats=0, brake_engagements=0,
+                             brake_releases=0, resends=0, catch_up_steps=0, dropped_steps=0)
         self.last_refusal = ""
+        self.last_reasons: dict[str, str] = {}  # counter -> reason of its last refusal
         self.failure: str | None = None
         self._command: np.ndarray | None = None  # newest valid command (real time)
         self._command_wall_ns = 0
         self.braking = False
-        self._brake_q: np.ndarray | None = None
+        self._brake_stamp_ns = -1  # stamp of the first state published with the brake engaged
+        self._brake_engaged_sim_s: float | None = None
+        self._state_stamp_ns: int | None = None  # newest state published
+        self._command_stamp_ns = -1  # stamp of the command in use (real time)
         self.latency_ns: list[int] = []  # real time: state stamp -> command arrival [ns]
         self.monitor = PeriodMonitor(self.period_ns)
 
@@ -209,6 +219,7 @@ class PlantNode(Node):
     def _refuse(self, counter: str, reason: str) -> None:
         self.counters[counter] += 1
         self.last_refusal = reason
+        self.last_reasons[counter] = reason
         self.get_logger().warning(f"refused force command: {reason}", throttle_duration_sec=1.0)
 
     # -- inputs
@@ -216,16 +227,19 @@ class PlantNode(Node):
         try:
             stamp_ns, force = cv.parse_force_command(msg)
         except cv.ConversionError as exc:
-            self._refuse("refused_names" if "names" in str(exc) else "refused_size", str(exc))
+            self._refuse({"names": "refused_names", "nonfinite": "refused_nonfinite"}.get(exc.kind, "refused_size"),
+                         str(exc))
             return
         if self.failure is not None:
             return
+        if self._state_stamp_ns is None or stamp_ns > self._state_stamp_ns:
+            self._refuse("refused_future", f"stamp {stamp_ns} ns is ahead of the newest state "
+                                           f"{self._state_stamp_ns} ns (answers a state never published)")
+            return
         if self.lockstep:
             if stamp_ns != self._state_stamp_ns:
-                # An answer to an older state (a repeat) or to one never sent: not this step's.
-                if stamp_ns > self._state_stamp_ns:
-                    self._refuse("refused_future",
-                                 f"stamp {stamp_ns} ns is ahead of the state {self._state_stamp_ns} ns")
+                # An answer to an older state: a repeat (or a flood), not this step's.
+                self.counters["ignored_repeats"] += 1
                 return
             self.counters["commands"] += 1
             self._step(force)
@@ -237,6 +251,15 @@ class PlantNode(Node):
         if age_s > self.config.command_timeout_s:
             self._refuse("refused_stale", f"command is {age_s * 1e3:.1f} ms old (> command_timeout_s)")
             return
+        if stamp_ns < self._command_stamp_ns:
+            self._refuse("refused_stale", f"stamp {stamp_ns} ns is older than the command in use "
+                                          f"({self._command_stamp_ns} ns)")
+            return
+        if self.braking and stamp_ns < self._brake_stamp_ns:
+            self._refuse("refused_stale", f"stamp {stamp_ns} ns answers a state from before the brake "
+                                          f"engaged ({self._brake_stamp_ns} ns)")
+            return
+        self._command_stamp_ns = stamp_ns
         self.counters["commands"] += 1
         self.latency_ns.append(now_ns - stamp_ns)
         if len(self.latency_ns) > 100000:
@@ -252,6 +275,7 @@ class PlantNode(Node):
         except (PlantDivergedError, ValueError) as exc:
             self.failure = str(exc)
             self.get_logger().error(f"plant stopped: {exc}")
+            self._publish_diagnostics()  # say so now, not at the next report
             return
         self.steps += 1
 
@@ -273,24 +297,28 @@ class PlantNode(Node):
             self._epoch_ros_ns += int(due - MAX_CATCH_UP_STEPS) * self.period_ns
             due = MAX_CATCH_UP_STEPS
         fresh = self._command is not None and (now_wall - self._command_wall_ns) * 1e-9 <= self.config.command_timeout_s
-        if fresh:
+        engaged = False
+        if fresh and self.braking:
             self.braking = False
-        elif not self.braking:
-            self.braking = True
-            self._brake_q = self.plant.true_state()[0]
+            self.plant.release_brake()
+            self.counters["brake_releases"] += 1
+            self.get_logger().info("fresh force commands: holding brake released")
+        elif not fresh and not self.braking:
+            engaged = self.braking = True
+            self.plant.engage_brake()  # drives off, sliders braked to rest; time runs on
+            self._command = None  # only a command answering a braked state releases it
+            self._brake_engaged_sim_s = self._sim_ns() * 1e-9
             self.counters["brake_engagements"] += 1
             self.get_logger().warning("no valid force command: holding brake engaged")
         for _ in range(int(due)):
-            if self.braking:
-                # Holding brake: the sliders are clamped at the position where it engaged.
-                self.plant.reset(self._brake_q)
-                self.steps += 1
-            else:
-                self._step(self._command)
+            self._step(None if self.braking else self._command)
             if self.failure is not None:
                 return
         self.counters["catch_up_steps"] += int(due) - 1
         self._publish_state(self._epoch_ros_ns + self._sim_ns())
+        if engaged:
+            self._brake_stamp_ns = self._state_stamp_ns
+            self._publish_diagnostics()  # the transition is reported at once
 
     def _resend(self) -> None:
         # Lockstep start-up: a command may have been lost before discovery completed.
@@ -304,6 +332,9 @@ class PlantNode(Node):
     def _publish_diagnostics(self) -> None:
         values = {"clock_mode": self.clock_mode, "sim_time_s": f"{self._sim_ns() * 1e-9:.3f}",
                   "payload_kg": self.plant.payload_kg, "braking": self.braking,
+                  "brake_engaged_at_s": ("" if self._brake_engaged_sim_s is None
+                                         else f"{self._brake_engaged_sim_s:.3f}"),
+                  "brake_force_N": [round(float(v), 1) for v in self.plant.brake_force_applied_N],
                   "closure_error_m": f"{self.plant.closure_error_m():.2e}", "last_refusal": self.last_refusal}
         if not self.lockstep:
             values.update(self.monitor.report(self._wall.now().nanoseconds))
@@ -312,6 +343,7 @@ class PlantNode(Node):
                 values["latency_p50_ms"] = f"{np.median(recent):.3f}"
                 values["latency_max_ms"] = f"{recent.max():.3f}"
         values.update(self.counters)
+        values.update({f"reason_{name}": reason for name, reason in self.last_reasons.items()})
         if self.failure is not None:
             level, message = "ERROR", f"stopped: {self.failure}"
         elif self.braking:
