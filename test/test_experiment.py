@@ -130,9 +130,14 @@ def test_through_nodes_gives_the_in_process_numbers(tmp_path):
     assert nodes.record.status == "ok", nodes.record.message
     assert (tmp_path / "bag" / "metadata.yaml").is_file() and (tmp_path / "bag" / "params.yaml").is_file()
     np.testing.assert_allclose(nodes.series["t_s"], local.series["t_s"][local.series["t_s"] >= 0], atol=1e-12)
+    # The forces are the same to the bit (the same tick on the same states, test_system.py checks each
+    # sample). The error differs only in where E is read: the bag's error is taken against the plant's
+    # simulated end-effector link (/pantograph/end_effector, the truth also under noise), the in-process
+    # one against forward(q_true); the two differ by the PyBullet chain's compliance (4e-8 m on this quintic,
+    # at most 9e-7 m along the 20 rad/s sine: test_plant_tracking.py).
     for key in ("max_ee_error_m", "rms_ee_error_m"):
-        assert getattr(nodes.record, key) == pytest.approx(getattr(local.record, key), rel=1e-9, abs=1e-12)
-    assert nodes.record.peak_force_N == pytest.approx(local.record.peak_force_N, rel=1e-9)
+        assert getattr(nodes.record, key) == pytest.approx(getattr(local.record, key), rel=0, abs=1e-7)
+    assert nodes.record.peak_force_N == pytest.approx(local.record.peak_force_N, rel=1e-12)
 
 
 def test_series_bag_reads_back_with_the_same_numbers(tmp_path):
