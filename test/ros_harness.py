@@ -37,6 +37,7 @@ if str(REPO_ROOT) not in sys.path:
 from pantograph_control.launcher import ManagedProcess, node_command, stop_all  # noqa: E402
 
 __all__ = [
+    "in_process_reference",
     "domain_id",
     "ros_environment",
     "ros_domain",
@@ -90,6 +91,30 @@ def ros_context(ros_domain):
         yield context
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def in_process_reference(config_file, n_samples: int, controller: str = "ffopid", trajectory: str = "sine_20"):
+    """The in-process closed loop (``simulation.run_closed_loop`` on the PyBullet plant) of one case.
+
+    What a lockstep run of the three nodes with ``config_file`` must reproduce; returns the RunResult.
+    """
+    from pantograph_control.controllers import make_controller
+    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.estimation import make_estimator
+    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.settings import load_settings
+    from pantograph_control.simulation import run_closed_loop
+    from pantograph_control.trajectories import make_trajectory
+    from pantograph_sim.plant import Plant
+
+    s = load_settings(config_file)
+    rate = s.rates.control_hz
+    path = make_trajectory(trajectory, s.trajectories, PantographKinematics(s.geometry))
+    model = NominalPlant.from_settings(s)
+    law = make_controller(controller, s.controller, model, rate, s.actuators.force_limit_N)
+    with Plant(s) as plant:
+        return run_closed_loop(law, path, plant, rate, duration_s=(n_samples - 1) / rate,
+                               estimator=make_estimator(s.estimator, rate, model=model))
 
 
 def spin_until(executor, predicate, timeout_s: float, step_s: float = 0.01) -> bool:

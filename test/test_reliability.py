@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 
 from ros_harness import *  # noqa: F401,F403
-from ros_harness import spin_until
+from ros_harness import in_process_reference, spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -398,26 +398,6 @@ def test_trajectory_node_refuses_a_trajectory_outside_the_workspace(node_process
 
 
 # ------------------------------------------------------------------------ parameters
-def _reference_forces(config_file, n):
-    from pantograph_control.controllers import make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.estimation import make_estimator
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.settings import load_settings
-    from pantograph_control.simulation import run_closed_loop
-    from pantograph_control.trajectories import make_trajectory
-    from pantograph_sim.plant import Plant
-
-    s = load_settings(config_file)
-    rate = s.rates.control_hz
-    trajectory = make_trajectory("sine_20", s.trajectories, PantographKinematics(s.geometry))
-    model = NominalPlant.from_settings(s)
-    controller = make_controller("ffopid", s.controller, model, rate, s.actuators.force_limit_N)
-    with Plant(s) as plant:
-        return run_closed_loop(controller, trajectory, plant, rate, duration_s=(n - 1) / rate,
-                               estimator=make_estimator(s.estimator, rate, model=model)).f
-
-
 def test_parameters_through_the_service_refused_unchanged_and_switch_bumpless(node_processes, probe_factory,
                                                                               config_file, tmp_path):
     from rcl_interfaces.srv import GetParameters, SetParameters
@@ -485,7 +465,7 @@ def test_parameters_through_the_service_refused_unchanged_and_switch_bumpless(no
     n = switch_after + 300
     assert probe.spin_until(lambda: len(probe.commands) >= n, 60.0)
     _clean_exit(node_processes)
-    reference = _reference_forces(snapshot, n)
+    reference = in_process_reference(snapshot, n).f
     stamps = sorted(probe.commands)[:n]
     assert stamps == [i * PERIOD_NS for i in range(n)], "every command of the run must have been recorded"
     forces = np.array([probe.commands[s] for s in stamps])

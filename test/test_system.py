@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from ros_harness import *  # noqa: F401,F403
-from ros_harness import spin_until
+from ros_harness import in_process_reference, spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -78,26 +78,6 @@ def _executor(context, node):
     return executor
 
 
-def _in_process_reference(config_file, n_samples):
-    from pantograph_control.controllers import make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.estimation import make_estimator
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.settings import load_settings
-    from pantograph_control.simulation import run_closed_loop
-    from pantograph_control.trajectories import make_trajectory
-    from pantograph_sim.plant import Plant
-
-    s = load_settings(config_file)
-    rate = s.rates.control_hz
-    trajectory = make_trajectory("sine_20", s.trajectories, PantographKinematics(s.geometry))
-    model = NominalPlant.from_settings(s)
-    controller = make_controller("ffopid", s.controller, model, rate, s.actuators.force_limit_N)
-    with Plant(s) as plant:
-        return run_closed_loop(controller, trajectory, plant, rate, duration_s=(n_samples - 1) / rate,
-                               estimator=make_estimator(s.estimator, rate, model=model))
-
-
 def test_lockstep_multiprocess_equals_in_process(node_processes, ros_context, config_file, tmp_path):
     # One snapshot of the YAML for the nodes and the reference (the file may be edited meanwhile).
     snapshot = tmp_path / "pantograph.yaml"
@@ -125,7 +105,7 @@ def test_lockstep_multiprocess_equals_in_process(node_processes, ros_context, co
     codes = node_processes.stop()
     _check_clean_exit(node_processes, codes)
 
-    reference = _in_process_reference(config_file, N_SAMPLES)
+    reference = in_process_reference(config_file, N_SAMPLES)
     # tracking_error is transient local in lockstep: every sample arrives, even the first ones.
     stamps = sorted(recorder.errors)[:N_SAMPLES]
     assert stamps == [k * 1_000_000 for k in range(N_SAMPLES)], "lockstep samples must be t_k = k T, none missing"
