@@ -1,6 +1,7 @@
 # pantograph_control: set-up, tests, demo. Non-interactive (works with CI=true and no stdin).
 #
 #   make demo          the main job: the nodes on one case, recorded and reported (DEMO below)
+#   make study         the whole study (STUDY_ARGS=--through-nodes: through the nodes)
 #   make test          create/reuse .venv (Python 3.11), install everything pinned, run the suite
 #   make bench         run every bench/bench_*.py
 #   make colcon-check  build the package with colcon into .colcon-check/ (as a ROS install would)
@@ -39,7 +40,7 @@ DEMO ?= $(VPY) -m pantograph_control.experiment demo --out out/demo
 PYTEST_ARGS ?=
 BENCH_ARGS ?=
 
-.PHONY: help venv test demo bench colcon-check lock clean distclean
+.PHONY: help venv test demo study bench colcon-check lock clean distclean
 
 help:
 	@sed -n '2,12p' $(ROOT)/Makefile | sed 's/^# \{0,1\}//'
@@ -80,6 +81,11 @@ test: $(STAMP)
 
 demo: $(STAMP)
 	cd "$(ROOT)" && $(DEMO)
+
+# The whole study (Table 3 and more), in-process on all cores: results/study/results.md, results.json, plots.
+# Add STUDY_ARGS=--through-nodes to run every case through the three nodes in lockstep instead.
+study: $(STAMP)
+	cd "$(ROOT)" && $(VPY) -m pantograph_control.experiment --out results/study $(STUDY_ARGS)
 
 bench: $(STAMP)
 	@cd "$(ROOT)"; shopt -s nullglob; scripts=(bench/bench_*.py); \

@@ -680,6 +680,11 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
         "`pantograph_control/data/paper_table3.yaml`; the pick-and-place paper number is FFOPID at 4 kg.", "",
         table3_markdown(records),
         "![table3](table3.png)" if plots else "", "",
+        "## Gains used", "",
+        "Every controller tuned by the same procedure (`python -m pantograph_control.tuning`, docs/tuning.md); "
+        "errors scale steeply with the gains (about as the inverse square of the pole scale), so compare "
+        "controllers only at these gains.", "",
+        gains_markdown(records), "",
         "## Every run", "",
         f"Transient: the first {TRANSIENT_S:g} s; steady: the rest. Chatter: RMS of df/dt per axis and "
         "the share of samples with any axis at its force limit. Each run starts: " + START_DESCRIPTION + ".", "",
@@ -694,6 +699,29 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
                f"[path](plots/{g}/ee_path.png)" for g in figures]
     paths["results_md"].write_text("\n".join(md) + "\n", encoding="utf-8")
     return paths
+
+
+def gains_markdown(records: Sequence[RunRecord]) -> str:
+    """Markdown table of the gains each controller ran with (per axis x / y / z)."""
+    used: dict[str, dict] = {}
+    for record in records:
+        used.setdefault(record.controller, record.gains)
+    keys = sorted({key for gains in used.values() for key in gains}, key=lambda k: (k not in _GAIN_ORDER, _GAIN_ORDER.get(k, 0), k))
+    lines = ["| controller | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for controller, gains in sorted(used.items()):
+        cells = []
+        for key in keys:
+            value = gains.get(key, "-")
+            if isinstance(value, (list, tuple)):
+                value = " / ".join(f"{v:.6g}" for v in value)
+            elif isinstance(value, float):
+                value = f"{value:.6g}"
+            cells.append(str(value))
+        lines.append(f"| {controller} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+_GAIN_ORDER = {"K": 0, "Kp": 1, "Ki": 2, "gamma": 3, "k1": 4, "k2": 5, "integral_limit_N": 6}
 
 
 # -------------------------------------------------------------- through nodes

@@ -78,6 +78,11 @@ def test_run_write_and_validate(tmp_path):
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[2:8] == ["4.800", "0.600", "2.000", "0.400", "0.660", "0.200"]
     assert "nric-quintic-4kg: error" in text
+    # The gains beside the ranking: one row per controller with the values the runs used.
+    gains_rows = {line.split("|")[1].strip(): line for line in text.split("## Gains used")[1].split("## Every run")[0]
+                  .splitlines() if line.startswith("| ") and not line.startswith("| controller")}
+    assert set(gains_rows) == {"ffopid", "ipid", "nric"}
+    assert "| K |" in text and "| nric | 1 / 2 / 3 |" in gains_rows["nric"]  # the synthetic runs' K
     for group in ("sine_2-0kg", "pick_and_place-4kg", "sine_20-0kg-noise-kalman", "sine_20-noise-compare"):
         for name in ("ee_path.png", "joint_error.png", "forces.png"):
             assert (tmp_path / "plots" / group / name).stat().st_size > 5000
