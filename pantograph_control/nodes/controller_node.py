@@ -55,19 +55,6 @@ DEFAULT_NAMESPACE = "pantograph"
 REALTIME_TRIGGERS = ("state", "timer")
 
 
-def _declare_node_local(node, name, default, description, read_only=True, int_range=None, float_range=None):
-    """Declare a controller-only parameter that the shared schema (nodes/parameters.py) does not hold."""
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if int_range is not None:
-        descriptor.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
-    if float_range is not None:
-        descriptor.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
-                                                              to_value=float(float_range[1]), step=0.0)]
-    return node.declare_parameter(name, default, descriptor).value
-
-
 class ControllerNode(Node):
     """ROS shell around :class:`~pantograph_control.nodes.control_loop.ControlLoop`.
 
@@ -93,27 +80,13 @@ class ControllerNode(Node):
         self.lockstep = self.clock_mode == "lockstep"
         self.loop = ControlLoop(config, hold_when_uncovered=not self.lockstep)
         self.period_ns = config.period_ns
-        self.trigger = _declare_node_local(
-            self, "realtime.trigger", "state",
-            "Real time only: 'state' answers each joint state at its arrival (setpoint of the state's "
-            "time; a watchdog timer checks for stale states); 'timer' computes on a wall-clock timer at "
-            "the control rate from the newest state (setpoint of the tick's time).")
+        # Node-level parameters of the shared schema (nodes/parameters.py, NODE_PARAMETERS).
+        self.trigger = self.get_parameter("realtime.trigger").value
         if self.trigger not in REALTIME_TRIGGERS:
             raise ValueError(f"realtime.trigger must be one of {REALTIME_TRIGGERS}, got {self.trigger!r}")
-        watchdog_s = _declare_node_local(
-            self, "realtime.watchdog_period_s", 0.005,
-            "Real time, trigger 'state': period of the stale-state watchdog [s].", float_range=(0.0005, 1.0))
-        self.monitor_decimation = _declare_node_local(
-            self, "monitor_decimation", 1,
-            "Publish desired_end_effector, actual_end_effector and tracking_error with every N-th "
-            "command only [-] (1: every command; lockstep runs use 1 so that runs compare sample by sample).",
-            int_range=(1, 1000))
-        self.design_delay_periods = _declare_node_local(
-            self, "realtime.design_delay_periods", 1,
-            "Real time: the loop delay [control periods] the gains were designed for "
-            "(python -m pantograph_control.tuning --loop-delay-periods d); diagnostics report the "
-            "loop as degraded when the median state-to-command latency exceeds max(d - 1, 1) periods.",
-            int_range=(1, 1000))
+        watchdog_s = self.get_parameter("realtime.watchdog_period_s").value
+        self.monitor_decimation = self.get_parameter("monitor_decimation").value
+        self.design_delay_periods = self.get_parameter("realtime.design_delay_periods").value
         self._monitor_count = 0
         qos = topic_qos(self.clock_mode)
 

@@ -153,6 +153,31 @@ NODE_PARAMETERS: dict[str, list[ParameterSpec]] = {
             "published, integrators are frozen) until fresh states arrive.",
             range=(0.001, 10.0),
         ),
+        ParameterSpec(
+            "realtime.trigger", "state",
+            "Real time only: 'state' answers each joint state at its arrival (setpoint of the state's "
+            "time; a watchdog timer checks for stale states); 'timer' computes on a wall-clock timer at "
+            "the control rate from the newest state (setpoint of the tick's time).",
+            read_only=True,
+        ),
+        ParameterSpec(
+            "realtime.watchdog_period_s", 0.005,
+            "Real time, trigger 'state': period of the stale-state watchdog [s].",
+            read_only=True, range=(0.0005, 1.0),
+        ),
+        ParameterSpec(
+            "monitor_decimation", 1,
+            "Publish desired_end_effector, actual_end_effector and tracking_error with every N-th "
+            "command only [-] (1: every command; lockstep runs use 1 so that runs compare sample by sample).",
+            read_only=True, range=(1, 1000),
+        ),
+        ParameterSpec(
+            "realtime.design_delay_periods", 1,
+            "Real time: the loop delay [control periods] the gains were designed for "
+            "(python -m pantograph_control.tuning --loop-delay-periods d); diagnostics report the "
+            "loop as degraded when the median state-to-command latency exceeds max(d - 1, 1) periods.",
+            read_only=True, range=(1, 1000),
+        ),
     ],
     "trajectory_node": [
         ParameterSpec(
