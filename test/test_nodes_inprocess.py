@@ -43,7 +43,7 @@ def test_joint_state_round_trip_and_refusals():
 
 def test_window_round_trip_is_exact():
     from pantograph_control.nodes import conversions as cv
-    from pantograph_control.nodes.setpoints import SetpointWindow
+    from pantograph_control.setpoints import SetpointWindow
 
     rng = np.random.default_rng(1)
     times = 5_000_000_000 + np.arange(11) * 1_000_000
@@ -64,7 +64,7 @@ def _quintic(t):
 
 
 def test_buffer_is_exact_on_samples_and_for_quintic_polynomials():
-    from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow
+    from pantograph_control.setpoints import SetpointBuffer, SetpointWindow
 
     period = 1_000_000
     times = np.arange(0, 21) * period
@@ -85,7 +85,7 @@ def test_buffer_is_exact_on_samples_and_for_quintic_polynomials():
 
 
 def test_buffer_newer_window_supersedes_and_gaps_are_not_bridged():
-    from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow
+    from pantograph_control.setpoints import SetpointBuffer, SetpointWindow
 
     z = np.zeros((3, 3))
     buffer = SetpointBuffer(max_gap_ns=10)
@@ -101,7 +101,7 @@ def test_buffer_newer_window_supersedes_and_gaps_are_not_bridged():
 def test_control_loop_holds_or_waits_without_setpoints():
     from pantograph_control.nodes.control_loop import ControlLoop, build_controller_config
     from pantograph_control.nodes.parameters import load_defaults
-    from pantograph_control.nodes.setpoints import SetpointWindow
+    from pantograph_control.setpoints import SetpointWindow
 
     document = load_defaults()
     q0 = np.array([0.1487, 0.0031, 0.0])

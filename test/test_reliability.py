@@ -174,7 +174,7 @@ def test_control_loop_refuses_setpoints_outside_the_workspace_and_rejoins_withou
     """No ROS: the loop's guards, fed windows a faulty trajectory node could send."""
     from pantograph_control.nodes.control_loop import REJOIN_TIME_S, ControlLoop, SetpointRefused, build_controller_config
     from pantograph_control.nodes.parameters import load_defaults
-    from pantograph_control.nodes.setpoints import SetpointWindow
+    from pantograph_control.setpoints import SetpointWindow
 
     document = load_defaults()
     loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)

@@ -39,7 +39,7 @@ from pantograph_control.config import (
 )
 from pantograph_control.control_step import TrackingStep
 from pantograph_control.kinematics import PantographKinematics
-from pantograph_control.nodes.setpoints import SetpointBuffer, SetpointWindow, quintic_hermite
+from pantograph_control.setpoints import SetpointBlend, SetpointBuffer, SetpointWindow
 
 #: Rejoin: longest time [s] over which a setpoint that disagrees with the robot is blended onto the trajectory.
 REJOIN_TIME_S = 0.5
@@ -249,7 +249,7 @@ class ControlLoop:
         self.last_refusal = ""
         self._last_desired: Any = None  # the setpoint issued last
         self._rejoin_pending = False  # a new window does not continue the setpoints issued so far
-        self._blend: Any = None  # (t0_ns, duration_s, dq, dqd, dqdd): offset decaying to zero
+        self._blend: SetpointBlend | None = None  # rejoin offset decaying to zero
         #: Set by the node from each real-time joint state: the plant's holding brake is engaged.
         #: Every tick is then a cold start at the braked robot (the command is the holding force,
         #: nothing integrates), so that at the release the setpoint starts where the robot is.
@@ -309,24 +309,14 @@ class ControlLoop:
         """Rejoin: from ``start = (q, qd, qdd)`` at ``t_ns`` onto the setpoint ``raw`` (a Setpoint)."""
         if count:
             self.rejoins += 1
-        dq = np.asarray(start[0], dtype=float) - raw.q_m
-        dqd = np.asarray(start[1], dtype=float) - raw.qd_m_s
-        dqdd = np.asarray(start[2], dtype=float) - raw.qdd_m_s2
-        dv = float(np.max(np.abs(dqd)))
-        duration = REJOIN_TIME_S if dv == 0.0 else min(REJOIN_TIME_S, max(REJOIN_MIN_TIME_S,
-                                                                           REJOIN_VELOCITY_BUDGET_M / dv))
-        self._blend = (int(t_ns), duration, dq, dqd, dqdd)
+        self._blend = SetpointBlend(t_ns, start, raw, REJOIN_TIME_S, REJOIN_MIN_TIME_S, REJOIN_VELOCITY_BUDGET_M)
 
     def _blended(self, t_ns: int, raw):
         """The setpoint with the rejoin offset applied (``raw`` once it has decayed)."""
-        t0, duration, dq, dqd, dqdd = self._blend
-        s = (t_ns - t0) * 1e-9 / duration
-        if s >= 1.0:
+        if self._blend.finished(t_ns):
             self._blend = None
             return raw
-        zero = np.zeros(3)
-        oq, oqd, oqdd = quintic_hermite(duration, max(s, 0.0), dq, dqd, dqdd, zero, zero, zero)
-        return self._Setpoint(raw.q_m + oq, raw.qd_m_s + oqd, raw.qdd_m_s2 + oqdd)
+        return self._blend.apply(t_ns, raw)
 
     def idle_reason(self) -> str:
         """Why the last :meth:`step` returned None (for the node's status)."""

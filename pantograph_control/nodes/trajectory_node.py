@@ -46,7 +46,7 @@ from pantograph_control.nodes.diagnostics import status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
-from pantograph_control.nodes.setpoints import SetpointWindow
+from pantograph_control.setpoints import SetpointWindow
 
 __all__ = ["TrajectoryConfig", "build_trajectory_config", "window_at", "TrajectoryNode", "main"]
 

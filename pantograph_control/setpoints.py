@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SetpointWindow", "SetpointBuffer", "quintic_hermite"]
+__all__ = ["SetpointWindow", "SetpointBuffer", "SetpointBlend", "quintic_hermite"]
 
 
 @dataclass(frozen=True)
@@ -181,3 +181,51 @@ class SetpointBuffer:
             self._q[i], self._qd[i], self._qdd[i],
             self._q[i + 1], self._qd[i + 1], self._qdd[i + 1],
         )
+
+
+class SetpointBlend:
+    """An offset from a trajectory that decays to zero along a quintic: rejoining without a jump.
+
+    At ``t0_ns`` the blended setpoint equals ``start = (q, qd, qdd)`` (for example where the
+    robot is, or the setpoint issued last); the offset from the trajectory's own setpoint then
+    follows the quintic Hermite from ``start - target`` to zero in position, velocity and
+    acceleration over ``duration_s``, after which the trajectory is followed unchanged.
+
+    Parameters
+    ----------
+    t0_ns : int
+        Start of the blend [ns].
+    start : tuple of three arrays
+        Position [m], velocity [m/s], acceleration [m/s^2] to start from.
+    target : Setpoint
+        The trajectory's setpoint at ``t0_ns``.
+    max_time_s, min_time_s : float
+        Bounds of the blend duration [s].
+    velocity_budget_m : float
+        The blend of a velocity difference ``dv`` lasts at most ``velocity_budget_m / |dv|``,
+        so that its overshoot stays a fraction of that distance [m].
+    """
+
+    def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
+                 velocity_budget_m: float):
+        self.t0_ns = int(t0_ns)
+        self.dq = np.asarray(start[0], dtype=float) - target.q_m
+        self.dqd = np.asarray(start[1], dtype=float) - target.qd_m_s
+        self.dqdd = np.asarray(start[2], dtype=float) - target.qdd_m_s2
+        dv = float(np.max(np.abs(self.dqd)))
+        self.duration_s = max_time_s if dv == 0.0 else min(max_time_s, max(min_time_s, velocity_budget_m / dv))
+
+    def finished(self, t_ns: int) -> bool:
+        """True once the offset has decayed (from ``t0 + duration`` on)."""
+        return (t_ns - self.t0_ns) * 1e-9 >= self.duration_s
+
+    def apply(self, t_ns: int, target):
+        """The trajectory's setpoint ``target`` at ``t_ns`` with the decaying offset added."""
+        from pantograph_control.trajectories import Setpoint
+
+        if self.finished(t_ns):
+            return target
+        s = max((t_ns - self.t0_ns) * 1e-9 / self.duration_s, 0.0)
+        zero = np.zeros(3)
+        oq, oqd, oqdd = quintic_hermite(self.duration_s, s, self.dq, self.dqd, self.dqdd, zero, zero, zero)
+        return Setpoint(target.q_m + oq, target.qd_m_s + oqd, target.qdd_m_s2 + oqdd)

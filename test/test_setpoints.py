@@ -1,0 +1,44 @@
+"""The rejoin blend: starts exactly at the given state, ends exactly on the trajectory, smoothly."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pantograph_control.setpoints import SetpointBlend
+from pantograph_control.trajectories import Setpoint
+
+MS = 1_000_000  # ns
+
+
+def _target(t_s: float) -> Setpoint:
+    """A moving trajectory (slider space): a ramp with constant velocity."""
+    v = np.array([0.01, -0.02, 0.005])
+    return Setpoint(np.array([0.14, 0.0, 0.0]) + v * t_s, v, np.zeros(3))
+
+
+def test_blend_starts_at_the_state_and_ends_on_the_trajectory():
+    start = (np.array([0.141, 0.002, -0.001]), np.zeros(3), np.zeros(3))  # robot at rest, 1-2 mm off
+    blend = SetpointBlend(0, start, _target(0.0), max_time_s=0.5, min_time_s=0.02, velocity_budget_m=0.01)
+    first = blend.apply(0, _target(0.0))
+    for got, want in zip((first.q_m, first.qd_m_s, first.qdd_m_s2), start):
+        np.testing.assert_allclose(got, want, atol=1e-15)
+    # Duration: the velocity difference 0.02 m/s gives 0.01 / 0.02 = 0.5 s (capped at max_time_s).
+    assert blend.duration_s == 0.5
+    end_ns = int(blend.duration_s * 1e9)
+    assert blend.finished(end_ns) and not blend.finished(end_ns - MS)
+    at_end = blend.apply(end_ns, _target(0.5))
+    np.testing.assert_array_equal(at_end.q_m, _target(0.5).q_m)
+    # Continuous: position and velocity change little per 1 ms tick, and the offset shrinks monotonically in norm.
+    previous, offsets = first, []
+    for k in range(1, 500):
+        s = blend.apply(k * MS, _target(k * 1e-3))
+        assert np.max(np.abs(s.q_m - previous.q_m)) < 1e-4 and np.max(np.abs(s.qd_m_s - previous.qd_m_s)) < 1e-3
+        offsets.append(np.linalg.norm(s.q_m - _target(k * 1e-3).q_m))
+        previous = s
+    assert offsets[-1] < 1e-6 < offsets[0]
+
+
+def test_blend_duration_shrinks_with_a_large_velocity_difference():
+    start = (np.array([0.14, 0.0, 0.0]), np.array([0.5, 0.0, 0.0]), np.zeros(3))  # moving 0.5 m/s off
+    blend = SetpointBlend(0, start, _target(0.0), max_time_s=0.5, min_time_s=0.02, velocity_budget_m=0.01)
+    assert blend.duration_s == max(0.02, 0.01 / (0.5 - 0.01))
