@@ -542,7 +542,6 @@ class Plant:
             self._step_braked()
             return
         p = self._p
-        n = self.substeps
         first = force
         if self.settings.staggered_correction and self._previous_force is not None:
             # PyBullet integrates semi-implicitly (kick v with the force at x_k, then drift x):
@@ -550,12 +549,39 @@ class Plant:
             # side of it. Giving that kick the mean of the old and new force puts the force
             # change exactly at the control instant (second order in the physics step).
             first = 0.5 * (self._previous_force + force)
-        sliders = self._sliders
-        v_before = self._raw_velocity
         held, first = force.tolist(), first.tolist()
-        for i in range(n):
+
+        def apply_drive_forces(i):
             # TORQUE_CONTROL forces are cleared after each stepSimulation: re-apply every substep.
-            p.setJointMotorControlArray(self.body, sliders, pybullet.TORQUE_CONTROL, forces=first if i == 0 else held)
+            p.setJointMotorControlArray(self.body, self._sliders, pybullet.TORQUE_CONTROL,
+                                        forces=first if i == 0 else held)
+
+        states = self._advance_one_period(apply_drive_forces)
+        self._previous_force = force
+        self.last_force_N = force.copy()
+        self._check(np.array([st[0] for st in states]), self._velocity)
+
+    def _step_braked(self) -> None:
+        """One control period with the drives off and the brake's velocity motors on."""
+        states = self._advance_one_period(None)
+        self._previous_force = None
+        self.last_force_N = np.zeros(3)
+        self.brake_force_applied_N = np.array([st[3] for st in states])
+        self._check(np.array([st[0] for st in states]), self._velocity)
+
+    def _advance_one_period(self, before_each_substep):
+        """Run the physics substeps of one control period; returns the sliders' joint states.
+
+        ``before_each_substep(i)`` (or None) runs before substep ``i``. Updates the
+        reported velocity (with the half-step correction) and the plant's time.
+        """
+        p = self._p
+        sliders = self._sliders
+        n = self.substeps
+        v_before = self._raw_velocity
+        for i in range(n):
+            if before_each_substep is not None:
+                before_each_substep(i)
             p.stepSimulation()
             if i == n - 2:
                 v_before = np.array([st[1] for st in p.getJointStates(self.body, sliders)])
@@ -567,31 +593,8 @@ class Plant:
             self._velocity = self._raw_velocity + 0.5 * (self._raw_velocity - v_before)
         else:
             self._velocity = self._raw_velocity
-        self._previous_force = force
         self.time_s += self.control_period_s
-        self.last_force_N = force.copy()
-        self._check(np.array([st[0] for st in states]), self._velocity)
-
-    def _step_braked(self) -> None:
-        """One control period with the drives off and the brake's velocity motors on."""
-        p = self._p
-        sliders = self._sliders
-        v_before = self._raw_velocity
-        for i in range(self.substeps):
-            p.stepSimulation()
-            if i == self.substeps - 2:
-                v_before = np.array([st[1] for st in p.getJointStates(self.body, sliders)])
-        states = p.getJointStates(self.body, sliders)
-        self._raw_velocity = np.array([st[1] for st in states])
-        if self.settings.staggered_correction:
-            self._velocity = self._raw_velocity + 0.5 * (self._raw_velocity - v_before)
-        else:
-            self._velocity = self._raw_velocity
-        self._previous_force = None
-        self.time_s += self.control_period_s
-        self.last_force_N = np.zeros(3)
-        self.brake_force_applied_N = np.array([st[3] for st in states])
-        self._check(np.array([st[0] for st in states]), self._velocity)
+        return states
 
     def _check(self, q: np.ndarray, qd: np.ndarray) -> None:
         reason = None

@@ -546,8 +546,10 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     print(report["stall"])
     assert int(probe.diag("controller_node").get("stale_ticks", "0")) > 0 or stale_seen
     # No wind-up: the first command is the holding force (the controller restarted where the robot
-    # is), far from what 0.3 s of integrated error would add (it would saturate at 1500 N).
-    assert wind_up < 150.0, (wind_up, resumed[:5], holding, [(st[1] - t_stop, st[2], st[3], st[4]) for st in probe.states
+    # is) plus the damping of the velocity the robot had when the plant froze (Kd qd: about
+    # 9.5 kN s/m x 0.015 m/s = 140 N with the real-time gains; measured 1-155 N), far from what 0.3 s
+    # of integrated error would add (it would saturate at 1500 N).
+    assert wind_up < 400.0, (wind_up, resumed[:5], holding, [(st[1] - t_stop, st[2], st[3], st[4]) for st in probe.states
                                                             if st[1] >= first_resumed - 2 * PERIOD_NS][:5],
                              [(t - t_stop, v.get("state"), v.get("rejoins")) for t, n, v in probe.diag_log
                               if n == "pantograph/controller_node" and t > t_stop - 200_000_000],
@@ -610,10 +612,15 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     rows, speed = _speeds(probe.states, t_rest)
     stop_rows, stop_speed = _speeds(probe.states, t_kill)
     stop_force = float(np.abs(np.array([st[4] for st in stop_rows])).max())
-    report["kill trajectory"] = (f"controller held the last setpoint: robot at rest (|qd| < {speed:.1e} m/s) "
-                                 f"{(t_rest - t_kill) * 1e-9:.2f} s after SIGKILL, peak speed {stop_speed:.3f} m/s, "
-                                 f"peak |f| {stop_force:.0f} N, no brake")
-    assert rows and speed < 2e-3 and probe.diag("plant_node")["braking"] == "False", (report, probe.diag("plant_node"))
+    drift = float(np.abs(np.array([st[2] for st in rows]) - rows[0][2]).max()) if rows else float("nan")
+    report["kill trajectory"] = (f"controller held the last setpoint: robot at rest (|qd| < {speed:.1e} m/s, "
+                                 f"drift {drift * 1e3:.2f} mm over 0.1 s) {(t_rest - t_kill) * 1e-9:.2f} s after "
+                                 f"SIGKILL, peak speed {stop_speed:.3f} m/s, peak |f| {stop_force:.0f} N, no brake")
+    # It stays where it is held. The real-time gains settle slowly (w = 12 rad/s), so after it first comes to
+    # rest a few mm/s of residual motion can remain on a loaded machine (measured up to 5.4e-3 m/s); a robot
+    # still following the trajectory would move several mm in 0.1 s.
+    assert rows and drift < 5e-4 and speed < 1e-2 and probe.diag("plant_node")["braking"] == "False", (
+        report, probe.diag("plant_node"))
     assert stop_force < 1500.0
     q_held = rows[-1][2]
     rejoins = int(probe.diag("controller_node").get("rejoins", "0"))
