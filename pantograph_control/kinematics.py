@@ -119,6 +119,30 @@ class PantographKinematics:
             )
         return None
 
+    def first_violation(self, points) -> tuple[int, str] | None:
+        """The first of many slider positions outside the workspace, or None if all are inside.
+
+        ``points`` is an (n, 3) array [m]. Screened in one vectorised pass with the same limits
+        and the same operation order as :meth:`workspace_violation`, which words the reason.
+
+        Returns
+        -------
+        tuple or None
+            ``(index, reason)`` of the first point outside.
+        """
+        q = np.asarray(points, dtype=float).reshape(-1, 3)
+        xa, ya, za = q[:, 0], q[:, 1], q[:, 2]
+        g = self.geometry
+        with np.errstate(invalid="ignore"):
+            inside = np.all(np.isfinite(q), axis=1)
+            inside &= np.sqrt(xa * xa + ya * ya + za * za) <= g.max_reach_ratio * 2.0 * g.a_m
+            inside &= xa > 0.0
+            inside &= np.sqrt(xa * xa + za * za) >= g.min_plane_radius_m
+        if np.all(inside):
+            return None
+        k = int(np.argmin(inside))
+        return k, self.workspace_violation(q[k]) or "outside the workspace"
+
     def check_workspace(self, p, name: str = "slider position") -> np.ndarray:
         """Return ``p`` as an array, or raise :class:`WorkspaceError` naming the limit."""
         p = _as_vector3(p, name)

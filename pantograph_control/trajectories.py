@@ -540,14 +540,14 @@ class Trajectory(abc.ABC):
         tau = np.linspace(0.0, self.duration_s, n + 1)
         E, _, _ = self._motion(tau)
         p = E / self._magnification
-        for ti, Ei, pi in zip(tau, E, p):
-            reason = self.kinematics.workspace_violation(pi)
-            if reason is not None:
-                raise WorkspaceError(
-                    f"trajectory '{self.name}' leaves the workspace at t = {ti + self.start_time_s:.3f} s "
-                    f"(E = {np.round(Ei, 6).tolist()} m, slider p = {np.round(pi, 6).tolist()} m): "
-                    f"{reason}; change the points or amplitudes in '{key}'"
-                )
+        found = self.kinematics.first_violation(p)
+        if found is not None:
+            k, reason = found
+            raise WorkspaceError(
+                f"trajectory '{self.name}' leaves the workspace at t = {tau[k] + self.start_time_s:.3f} s "
+                f"(E = {np.round(E[k], 6).tolist()} m, slider p = {np.round(p[k], 6).tolist()} m): "
+                f"{reason}; change the points or amplitudes in '{key}'"
+            )
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, duration_s={self.duration_s}, start_time_s={self.start_time_s})"

@@ -251,3 +251,18 @@ def test_table2_forces_fit_the_chosen_mode(q):
     """
     np.testing.assert_allclose(_gravity(q), TABLE2[q], atol=5e-3)
     assert np.max(np.abs(_gravity(q, mirror=True) - TABLE2[q])) > 50.0
+
+
+def test_first_violation_agrees_with_the_pointwise_check():
+    """The vectorised screen finds the same first point, with the same reason, as workspace_violation."""
+    kin = PantographKinematics(Geometry())
+    rng = np.random.default_rng(7)
+    points = rng.uniform([-0.02, -0.2, -0.2], [0.2, 0.2, 0.2], size=(4000, 3))
+    g = kin.geometry
+    limit = g.max_reach_ratio * 2.0 * g.a_m
+    on_limits = np.array([[limit, 0.0, 0.0], [g.min_plane_radius_m, 0.0, 0.0], [0.0, 0.1, 0.05], [np.nan, 0.0, 0.1]])
+    for batch in (points, on_limits, points[[kin.in_workspace(p) for p in points]]):
+        reasons = [kin.workspace_violation(p) for p in batch]
+        expected = next(((k, r) for k, r in enumerate(reasons) if r is not None), None)
+        assert kin.first_violation(batch) == expected
+    assert kin.first_violation(points[[kin.in_workspace(p) for p in points]]) is None

@@ -71,18 +71,12 @@ class SetpointRefused(ValueError):
 
 
 def window_violation(kinematics: PantographKinematics, window: SetpointWindow) -> str | None:
-    """Why ``window`` has a point outside the workspace, or None (vectorised ``workspace_violation``)."""
-    q = window.q
-    g = kinematics.geometry
-    ok = np.all(np.isfinite(q), axis=1)
-    ok &= np.sqrt(np.sum(q * q, axis=1)) <= g.max_reach_ratio * 2.0 * g.a_m
-    ok &= q[:, 0] > 0.0
-    ok &= np.sqrt(q[:, 0] ** 2 + q[:, 2] ** 2) >= g.min_plane_radius_m
-    if np.all(ok):
+    """Why ``window`` has a point outside the workspace, or None."""
+    found = kinematics.first_violation(window.q)
+    if found is None:
         return None
-    k = int(np.argmin(ok))
-    reason = kinematics.workspace_violation(q[k]) or "outside the workspace"
-    return f"setpoint {k} of the window (t = {int(window.times_ns[k])} ns, q = {q[k].tolist()} m): {reason}"
+    k, reason = found
+    return f"setpoint {k} of the window (t = {int(window.times_ns[k])} ns, q = {window.q[k].tolist()} m): {reason}"
 
 
 def control_period_ns(control_hz: float) -> int:
