@@ -36,7 +36,7 @@ endif
 
 # The main job: the three nodes (plant, controller, trajectory) in lockstep over DDS running
 # FFOPID on one representative case, recorded to a rosbag2 (MCAP) and turned into plots and a table.
-DEMO ?= $(VPY) -m pantograph_control.experiment demo --out out/demo
+DEMO ?= $(VPY) -m pantograph_control.tools.experiment demo --out out/demo
 PYTEST_ARGS ?=
 BENCH_ARGS ?=
 
@@ -85,7 +85,7 @@ demo: $(STAMP)
 # The whole study (Table 3 and more), in-process on all cores: results/study/results.md, results.json, plots.
 # Add STUDY_ARGS=--through-nodes to run every case through the three nodes in lockstep instead.
 study: $(STAMP)
-	cd "$(ROOT)" && $(VPY) -m pantograph_control.experiment --out results/study $(STUDY_ARGS)
+	cd "$(ROOT)" && $(VPY) -m pantograph_control.tools.experiment --out results/study $(STUDY_ARGS)
 
 bench: $(STAMP)
 	@cd "$(ROOT)"; shopt -s nullglob; scripts=(bench/bench_*.py); \

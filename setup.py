@@ -57,13 +57,13 @@ setup(
     zip_safe=False,
     entry_points={
         "console_scripts": [
-            "plant_node = pantograph_sim.nodes.plant_node:main",
+            "plant_node = pantograph_control.nodes.plant_node:main",
             "controller_node = pantograph_control.nodes.controller_node:main",
             "trajectory_node = pantograph_control.nodes.trajectory_node:main",
-            "pantograph_launch = pantograph_control.launcher:main",
-            "pantograph_record = pantograph_control.recording:main",
-            "pantograph_report = pantograph_control.report:main",
-            "pantograph_experiment = pantograph_control.experiment:main",
+            "pantograph_launch = pantograph_control.tools.launcher:main",
+            "pantograph_record = pantograph_control.tools.recording:main",
+            "pantograph_report = pantograph_control.tools.report:main",
+            "pantograph_experiment = pantograph_control.tools.experiment:main",
         ],
     },
 )

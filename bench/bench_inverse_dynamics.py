@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
-from pantograph_control.config import TABLE1_MASSES  # noqa: E402
-from pantograph_control.dynamics import NominalPlant  # noqa: E402
+from pantograph_control.core.config import TABLE1_MASSES  # noqa: E402
+from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "inverse_dynamics.json"
 

@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.config import Rates  # noqa: E402
+from pantograph_control.core.config import Rates  # noqa: E402
 from pantograph_sim.plant import Plant  # noqa: E402
 from pantograph_sim.urdf import load_sections  # noqa: E402
 

@@ -230,7 +230,7 @@ def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0) -> dict:
 
 def overlay_parameters(path: Path) -> dict:
     """The flattened ``-p`` overrides of a parameter overlay such as config/realtime.yaml."""
-    from pantograph_control.tuning import overlay_parameters as flatten
+    from pantograph_control.tools.tuning import overlay_parameters as flatten
 
     return flatten(path)
 
@@ -358,18 +358,18 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
     """In process (PyBullet plant, no middleware): max end-effector error of FFOPID along
     ``trajectory`` with the force applied ``extra`` periods late, for the lockstep gains
     (config/pantograph.yaml) and the real-time gains (config/realtime.yaml). A loop delay
-    ``d = 1 + extra`` in the terms of pantograph_control.tuning.
+    ``d = 1 + extra`` in the terms of pantograph_control.tools.tuning.
     """
     from collections import deque
 
-    from pantograph_control.config import read_parameter_file
-    from pantograph_control.controllers import ControllerSettings, make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.estimation import make_estimator
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.settings import load_settings
-    from pantograph_control.simulation import run_closed_loop
-    from pantograph_control.trajectories import make_trajectory
+    from pantograph_control.core.config import read_parameter_file
+    from pantograph_control.core.controllers import ControllerSettings, make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.estimation import make_estimator
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
     class Delayed:

@@ -24,7 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.config import Rates  # noqa: E402
+from pantograph_control.core.config import Rates  # noqa: E402
 from pantograph_sim.plant import PlantSettings, Plant  # noqa: E402
 from pantograph_sim.urdf import load_sections  # noqa: E402
 
@@ -57,8 +57,8 @@ def reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def run(substeps: int, payload_kg: float, plant_settings: PlantSettings | None = None, feedforward: bool = True) -> dict:
     """One tracking run; ``feedforward`` adds the nominal inverse dynamics along the reference (as FFOPID does)."""
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_sim.mechanism import lump_masses
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.mechanism import lump_masses
 
     geometry, mechanism = load_sections()
     nominal = NominalPlant(lump_masses(mechanism, geometry), payload=payload_kg)
@@ -99,12 +99,12 @@ def run_controller(substeps: int, payload_kg: float, controller: str = "ffopid",
     """
     from dataclasses import replace
 
-    from pantograph_control.controllers import make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.settings import load_settings
-    from pantograph_control.simulation import run_closed_loop
-    from pantograph_control.trajectories import make_trajectory
+    from pantograph_control.core.controllers import make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.trajectories import make_trajectory
 
     settings = load_settings(ROOT / "config" / "pantograph.yaml")
     rate = settings.rates.control_hz

@@ -19,7 +19,7 @@ loop builds it: ``make_estimator(settings, rate, model=NominalPlant)``, fed the
 applied force by ``control_step.TrackingStep``): max error, share of samples
 with an actuator at its limit, RMS df/dt.
 
-All runs go through ``pantograph_control.simulation.run_closed_loop``.
+All runs go through ``pantograph_control.core.closed_loop.run_closed_loop``.
 Writes bench/results/sensitivity_gains.json.
 
 Usage: python bench/sensitivity_gains.py [--plants nominal pybullet] [--no-noise]
@@ -42,20 +42,20 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.controllers import ControllerSettings, choi_gains, make_controller  # noqa: E402
-from pantograph_control.controllers.gains import (  # noqa: E402
+from pantograph_control.core.controllers import ControllerSettings, choi_gains, make_controller  # noqa: E402
+from pantograph_control.core.controllers.gains import (  # noqa: E402
     DEFAULT_ERROR_POLE_RAD_S,
     DEFAULT_GAMMA,
     DEFAULT_SLIDING_POLE_RAD_S,
     TUNED_EFFECTIVE_MASS_KG,
 )
-from pantograph_control.dynamics import NominalPlant  # noqa: E402
-from pantograph_control.estimation import make_estimator, steady_state_gain  # noqa: E402
-from pantograph_control.kinematics import PantographKinematics  # noqa: E402
-from pantograph_control.settings import load_settings  # noqa: E402
-from pantograph_control.simulation import NominalSimulatedPlant, run_closed_loop  # noqa: E402
-from pantograph_control.trajectories import make_trajectory  # noqa: E402
-from pantograph_control.tuning import coupled_loop, gain_margin, noise_force_rms, tune  # noqa: E402
+from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
+from pantograph_control.core.estimation import make_estimator, steady_state_gain  # noqa: E402
+from pantograph_control.core.kinematics import PantographKinematics  # noqa: E402
+from pantograph_control.core.settings import load_settings  # noqa: E402
+from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop  # noqa: E402
+from pantograph_control.core.trajectories import make_trajectory  # noqa: E402
+from pantograph_control.tools.tuning import coupled_loop, gain_margin, noise_force_rms, tune  # noqa: E402
 
 SCALES = (0.5, 1.0, 2.0)
 CONTROLLERS = ("nric", "ipid", "ffopid")

@@ -32,10 +32,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.dynamics import NominalPlant  # noqa: E402
-from pantograph_control.kinematics import PantographKinematics  # noqa: E402
-from pantograph_control.settings import load_settings, nominal_masses_from  # noqa: E402
-from pantograph_control.trajectories import make_trajectory  # noqa: E402
+from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
+from pantograph_control.core.kinematics import PantographKinematics  # noqa: E402
+from pantograph_control.core.settings import load_settings, nominal_masses_from  # noqa: E402
+from pantograph_control.core.trajectories import make_trajectory  # noqa: E402
 from pantograph_sim.plant import Plant  # noqa: E402
 
 KP_N_M, KD_N_S_M = 1.0e6, 2.0e4

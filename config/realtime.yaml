@@ -4,7 +4,7 @@
 #       --params-file config/realtime.yaml
 # The controller: section is the tuning procedure for a loop delay of 8 control periods
 # (docs/tuning.md, "Real time: a loop with delay"), printed by
-#   python -m pantograph_control.tuning --loop-delay-periods 8 --write-yaml
+#   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --write-yaml
 # (the active controller type is left to config/pantograph.yaml). The lockstep / low-latency
 # gains (loop delay 1) stay in config/pantograph.yaml.
 /**:

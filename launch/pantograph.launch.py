@@ -11,7 +11,7 @@ Every node gets the same ``params_file`` (default: the installed
 override the file only when given (empty = keep the file's value). In real time
 ``config/realtime.yaml`` (gains designed for the loop delay of a real-time run
 over DDS, docs/tuning.md) is layered after it unless ``realtime_gains:=false``.
-Without a ROS install, ``pantograph_launch`` (pantograph_control/launcher.py)
+Without a ROS install, ``pantograph_launch`` (pantograph_control/tools/launcher.py)
 starts the same three nodes from a virtual environment.
 """
 
@@ -65,7 +65,7 @@ def _nodes(context, *args, **kwargs):
 
 def _file_clock_mode(params_file):
     """The ``clock_mode`` a parameter file sets (``realtime``, the nodes' default, if none)."""
-    from pantograph_control.config import read_parameter_file
+    from pantograph_control.core.config import read_parameter_file
 
     return read_parameter_file(params_file).get("clock_mode", "realtime")
 

@@ -43,7 +43,9 @@ from typing import Any, Mapping
 import numpy as np
 import pybullet
 
-from pantograph_control.config import (
+from pantograph_control.core.config import (
+    GRAVITY_M_S2,
+    MAX_PAYLOAD_KG,
     ConfigError,
     Geometry,
     Rates,
@@ -51,17 +53,12 @@ from pantograph_control.config import (
     require_finite,
     require_positive,
 )
-from pantograph_control.kinematics import PantographKinematics
-from pantograph_sim.mechanism import MechanismSettings, body_inertias
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.mechanism import MechanismSettings, PlantSettings, body_inertias
 from pantograph_sim.urdf import JOINTS, SLIDER_JOINTS, generate_urdf
 
 __all__ = ["PlantSettings", "Plant", "PlantDivergedError", "joint_positions", "GRAVITY_M_S2"]
 
-#: Gravity magnitude [m/s^2], acting along -y.
-GRAVITY_M_S2 = 9.81
-
-#: Largest payload the paper rates the manipulator for [kg].
-MAX_PAYLOAD_KG = 4.0
 
 
 class PlantDivergedError(ValueError):
@@ -89,87 +86,6 @@ class _Client:
             attribute = functools.partial(attribute, physicsClientId=self.id)
             setattr(self, name, attribute)  # cache: __getattr__ runs once per name
         return attribute
-
-
-def _require_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-@dataclass(frozen=True)
-class PlantSettings:
-    """Solver and measurement settings of the PyBullet plant (YAML section ``plant:``).
-
-    Attributes
-    ----------
-    solver_iterations : int
-        PyBullet ``numSolverIterations`` (outer iterations) [-].
-    inner_iterations : int
-        PyBullet ``numNonContactInnerIterations`` [-].
-    solver_residual_threshold : float
-        PyBullet ``solverResidualThreshold``: the solver stops iterating below
-        this residual. PyBullet's 1e-7 stops too early for this mechanism (a
-        1 % impulse loss on force steps at 2 kHz, a 7e-5 m/s velocity limit
-        cycle at 8 kHz with 4 kg); 1e-9 removes both.
-    erp : float
-        Error-reduction parameter of every loop-closure constraint, in (0, 1] [-].
-    constraint_max_force_N : float
-        ``maxForce`` of every closure constraint [N] (or [N m] for gears); far
-        above any force the mechanism needs, so that it never saturates.
-    max_closure_error_m : float
-        A run whose loop-closure error exceeds this is declared diverged [m].
-    noise_variance_m2 : float
-        Variance of the Gaussian noise added to measured slider positions
-        [m^2] (the paper uses 1e-9; 0 disables it).
-    noise_seed : int
-        Seed of the noise generator; it is re-seeded at every :meth:`Plant.reset`.
-    brake_force_N : float
-        Largest force [N] the holding brake (:meth:`Plant.engage_brake`) exerts on each
-        slider. It must exceed the holding force against gravity with the full payload
-        (about 530 N on the y slider over the workspace with 4 kg); the default also stops
-        a slider moving at 1 m/s within a few millimetres.
-    staggered_correction : bool
-        Make the zero-order hold second order in the physics step: the first
-        physics step of a period gets the mean of the previous and the new force,
-        and reported velocities are extrapolated half a physics step to the
-        control instant (PyBullet's semi-implicit Euler is a leapfrog whose
-        velocities lag by half a step). Without it, errors move by ~O(dt):
-        see ``docs/real_plant.md``.
-    """
-
-    solver_iterations: int = 50
-    inner_iterations: int = 5
-    solver_residual_threshold: float = 1.0e-9
-    erp: float = 0.9
-    constraint_max_force_N: float = 1.0e7
-    max_closure_error_m: float = 1.0e-4
-    noise_variance_m2: float = 0.0
-    noise_seed: int = 0
-    staggered_correction: bool = True
-    brake_force_N: float = 2000.0
-
-    def __post_init__(self):
-        if not isinstance(self.staggered_correction, bool):
-            raise ConfigError(f"plant.staggered_correction must be true or false, got {self.staggered_correction!r}")
-        _require_int("plant.solver_iterations", self.solver_iterations, 1)
-        _require_int("plant.inner_iterations", self.inner_iterations, 1)
-        _require_int("plant.noise_seed", self.noise_seed, 0)
-        erp = require_positive("plant.erp", self.erp)
-        if erp > 1.0:
-            raise ConfigError(f"plant.erp must be in (0, 1], got {erp!r}")
-        require_positive("plant.constraint_max_force_N", self.constraint_max_force_N)
-        require_positive("plant.solver_residual_threshold", self.solver_residual_threshold)
-        require_positive("plant.max_closure_error_m", self.max_closure_error_m)
-        require_positive("plant.noise_variance_m2", self.noise_variance_m2, allow_zero=True)
-        require_positive("plant.brake_force_N", self.brake_force_N)
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "PlantSettings":
-        """Build from the YAML section ``plant:``; unknown keys raise ConfigError."""
-        return mapping_to_dataclass(cls, mapping, "plant")
 
 
 def _wrap(angle: float) -> float:
@@ -230,7 +146,7 @@ class Plant:
 
     Parameters
     ----------
-    settings : pantograph_control.settings.Settings, optional
+    settings : pantograph_control.core.settings.Settings, optional
         The project settings; its ``geometry``, ``mechanism``, ``plant``,
         ``rates`` and ``payload_kg`` are used unless given explicitly below.
     geometry, mechanism, plant, rates : optional
@@ -489,7 +405,7 @@ class Plant:
 
         Raises
         ------
-        pantograph_control.kinematics.WorkspaceError
+        pantograph_control.core.kinematics.WorkspaceError
             If ``q`` is outside the workspace.
         """
         q = self.kinematics.check_workspace(q, "reset position")

@@ -3,7 +3,7 @@
 ``python -m pantograph_sim.urdf [--config FILE] [--output FILE]`` writes
 ``urdf/pantograph.urdf`` (committed; ``test/test_mechanism.py`` checks it
 equals a fresh generation). Geometry comes from ``geometry:``, masses and
-inertias from ``mechanism:`` (see :mod:`pantograph_sim.mechanism`).
+inertias from ``mechanism:`` (see :mod:`pantograph_control.core.mechanism`).
 
 URDF can only describe a tree. The tree (world y axis up; every revolute is
 ``continuous``, i.e. unlimited)::
@@ -28,8 +28,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pantograph_control.config import Geometry, find_share_file, mapping_to_dataclass, read_parameter_file
-from pantograph_sim.mechanism import BODY_NAMES, MechanismSettings, body_inertias
+from pantograph_control.core.config import Geometry, find_share_file, mapping_to_dataclass, read_parameter_file
+from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias
 
 __all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "load_sections", "main"]
 

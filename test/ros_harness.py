@@ -15,7 +15,7 @@ derives it from the pid unless ``ROS_DOMAIN_ID`` was exported; export
 Processes
 ---------
 ``node_processes`` starts nodes with ``python -m <module> --ros-args ...``
-(:func:`pantograph_control.launcher.node_command`), each in its own session.
+(:func:`pantograph_control.tools.launcher.node_command`), each in its own session.
 Its finalizer stops them as the launcher does (SIGINT to the pid, then
 SIGTERM/SIGKILL to the group after a grace period) and then checks that no
 process of any group is left; a leftover fails the test.
@@ -34,7 +34,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from pantograph_control.launcher import ManagedProcess, node_command, stop_all  # noqa: E402
+from pantograph_control.tools.launcher import ManagedProcess, node_command, stop_all  # noqa: E402
 
 __all__ = [
     "in_process_reference",
@@ -98,13 +98,13 @@ def in_process_reference(config_file, n_samples: int, controller: str = "ffopid"
 
     What a lockstep run of the three nodes with ``config_file`` must reproduce; returns the RunResult.
     """
-    from pantograph_control.controllers import make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.estimation import make_estimator
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.settings import load_settings
-    from pantograph_control.simulation import run_closed_loop
-    from pantograph_control.trajectories import make_trajectory
+    from pantograph_control.core.controllers import make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.estimation import make_estimator
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
     s = load_settings(config_file)

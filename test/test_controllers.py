@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pantograph_control.config import TABLE1_MASSES
-from pantograph_control.controllers import (
+from pantograph_control.core.config import TABLE1_MASSES
+from pantograph_control.core.controllers import (
     ControllerSettings,
     FFOPIDController,
     IPIDController,
@@ -15,8 +15,8 @@ from pantograph_control.controllers import (
     choi_gains,
     make_controller,
 )
-from pantograph_control.dynamics import NominalPlant
-from pantograph_control.trajectories import Setpoint
+from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.trajectories import Setpoint
 
 RATE = 1000.0
 T = 1.0 / RATE

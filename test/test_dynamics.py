@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.config import TABLE1_MASSES, ConfigError, Geometry, LumpedMasses
-from pantograph_control.dynamics import GRAVITY_M_S2, NominalPlant
-from pantograph_control.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.config import TABLE1_MASSES, ConfigError, Geometry, LumpedMasses
+from pantograph_control.core.dynamics import GRAVITY_M_S2, NominalPlant
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 A_M, B_M = 0.1, 0.475
 RATIO = B_M / A_M

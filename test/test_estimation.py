@@ -1,10 +1,10 @@
-"""Velocity estimation from noisy slider positions (pantograph_control/estimation.py)."""
+"""Velocity estimation from noisy slider positions (pantograph_control/core/estimation.py)."""
 
 import numpy as np
 import pytest
 
-from pantograph_control.config import ConfigError, read_parameter_file
-from pantograph_control.estimation import (
+from pantograph_control.core.config import ConfigError, read_parameter_file
+from pantograph_control.core.estimation import (
     EstimatorSettings,
     FiniteDifference,
     KalmanVelocityEstimator,
@@ -163,7 +163,7 @@ def test_settings_validation_and_yaml():
 
 # ------------------------------------------------- the estimator inside the loop
 def _loop_settings():
-    from pantograph_control.settings import load_settings
+    from pantograph_control.core.settings import load_settings
 
     return load_settings()
 
@@ -177,9 +177,9 @@ def test_default_gains_with_the_default_kalman_filter_are_stable_in_closed_loop(
     applied (control_step.TrackingStep, a model-based observer), and the tuned defaults are stable
     with margin in that loop.
     """
-    from pantograph_control.controllers import choi_gains
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.tuning import coupled_loop, spectral_radius
+    from pantograph_control.core.controllers import choi_gains
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.tools.tuning import coupled_loop, spectral_radius
 
     s = _loop_settings()
     est = make_estimator(replace_type(s.estimator, "kalman"), s.rates.control_hz)
@@ -212,11 +212,11 @@ def replace_type(settings, type_):
 @pytest.mark.parametrize("controller", ["ffopid", "ipid"])
 def test_kalman_in_the_loop_quintic_then_hold_with_noise_stays_unsaturated(controller):
     """Quintic move (0.5 s) then 2.5 s hold, paper's noise, velocity from the default Kalman filter."""
-    from pantograph_control.controllers import make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.simulation import NominalSimulatedPlant, run_closed_loop
-    from pantograph_control.trajectories import make_trajectory
+    from pantograph_control.core.controllers import make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
+    from pantograph_control.core.trajectories import make_trajectory
 
     s = _loop_settings()
     rate = s.rates.control_hz
@@ -241,7 +241,7 @@ def test_kalman_in_the_loop_quintic_then_hold_with_noise_stays_unsaturated(contr
 
 def test_model_based_prediction_uses_the_applied_force():
     """With a model and the applied force, the prediction is the model's acceleration."""
-    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalPlant
 
     s = _loop_settings()
     model = NominalPlant.from_settings(s)
@@ -268,11 +268,11 @@ def test_model_based_prediction_uses_the_applied_force():
 def test_model_based_observer_keeps_the_old_fast_gains_stable():
     """The old defaults (fastest mode 371 rad/s), FFOPID, exact nominal plant, 2 s hold after a quintic:
     with the model-based prediction the loop stays unsaturated (with the qdd_D hint it saturated)."""
-    from pantograph_control.controllers import ControllerSettings, choi_gains, make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.simulation import NominalSimulatedPlant
-    from pantograph_control.trajectories import make_trajectory
+    from pantograph_control.core.controllers import ControllerSettings, choi_gains, make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.closed_loop import NominalSimulatedPlant
+    from pantograph_control.core.trajectories import make_trajectory
 
     s = _loop_settings()
     old = choi_gains((190.6, 125.1, 87.4), 150.0, 25.0, 0.05, key="controller.ffopid")

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pantograph_control.config import TABLE1_MASSES, ConfigError, read_parameter_file
-from pantograph_control.controllers import (
+from pantograph_control.core.config import TABLE1_MASSES, ConfigError, read_parameter_file
+from pantograph_control.core.controllers import (
     CONTROLLER_NAMES,
     ControllerSettings,
     IPIDGains,
@@ -13,11 +13,11 @@ from pantograph_control.controllers import (
     closed_loop_poles,
     make_controller,
 )
-from pantograph_control.controllers.gains import (
+from pantograph_control.core.controllers.gains import (
     DEFAULT_NOMINAL_POLE_RAD_S,
     HOME_EFFECTIVE_MASS_KG,
 )
-from pantograph_control.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalPlant
 
 HOME_P = (0.1487, 0.0031, 0.0)  # trajectories' home pose, Table 2's start
 

@@ -1,4 +1,4 @@
-"""Tests of ``pantograph_control.kinematics`` (paper section 3, eq. 1-15).
+"""Tests of ``pantograph_control.core.kinematics`` (paper section 3, eq. 1-15).
 
 References are the design constraints themselves (link lengths, collinear
 links, the parallelogram), the loop-closure equations (eq. 13-15), the
@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.config import TABLE1_MASSES, Geometry
-from pantograph_control.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.config import TABLE1_MASSES, Geometry
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 A_M, B_M = 0.1, 0.475
 KIN = PantographKinematics(Geometry(a_m=A_M, b_m=B_M))

@@ -1,10 +1,16 @@
-"""Core and shell (docs/architecture.md): the math core and the PyBullet plant import no ROS.
+"""The four tiers of docs/architecture.md, one folder each, checked on every import.
+
+========  ==============================  ==========================================
+tier      folder                          may import (besides the standard library)
+========  ==============================  ==========================================
+core      ``pantograph_control/core/``    core; numpy, PyYAML
+sim       ``pantograph_sim/``             core, sim; PyBullet
+shell     ``pantograph_control/nodes/``   core, sim, shell; rclpy and ROS messages
+tools     ``pantograph_control/tools/``   everything
+========  ==============================  ==========================================
 
 Parsed with ast (not grep), so comments and strings do not count and lazy imports inside
-functions do. Allowed to import ROS: the ``nodes/`` packages, ``pantograph_control/launcher.py``
-and ``pantograph_control/recording.py``. Everything else (config, settings, kinematics,
-dynamics, estimation, trajectories, simulation, controllers/, report, experiment,
-pantograph_sim/{mechanism,urdf,plant}, ...) must stay importable without rclpy.
+functions do. There are no exceptions: a module that needs a higher tier belongs there.
 """
 
 from __future__ import annotations
@@ -18,14 +24,47 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("pantograph_control", "pantograph_sim")
-SHELL_MODULES = {Path("pantograph_control/launcher.py"), Path("pantograph_control/recording.py")}
+TIERS = ("core", "sim", "shell", "tools")
 
 # rclpy, any message/service/interface package, launch, and the rosidl runtime.
-FORBIDDEN = re.compile(
+ROS = re.compile(
     r"^(rclpy|rcl|launch|launch_ros|launch_testing|launch_testing_ros|rosidl_runtime_py|rosidl_.*"
-    r"|[a-z0-9_]+_(msgs|srvs|interfaces))$"
+    r"|rosgraph_msgs|[a-z0-9_]+_(msgs|srvs|interfaces))$"
 )
+#: Third-party packages that belong to one tier and above (the rest, numpy and yaml, are free).
+THIRD_PARTY_TIER = {"pybullet": "sim", "matplotlib": "tools", "rosbags": "tools", "mcap": "tools",
+                    "mcap_ros2": "tools", "dask": "tools", "distributed": "tools", "tqdm": "tools"}
 NODE_BASES = {"Node", "LifecycleNode"}
+
+
+def tier_of_file(rel: Path) -> str:
+    """The tier of a package file, from its folder alone."""
+    parts = rel.parts
+    if parts[0] == "pantograph_sim":
+        return "sim"
+    if len(parts) > 2 and parts[1] in ("core", "data"):
+        return "core"
+    if len(parts) > 2 and parts[1] == "nodes":
+        return "shell"
+    if len(parts) > 2 and parts[1] == "tools":
+        return "tools"
+    if rel == Path("pantograph_control/__init__.py"):
+        return "core"
+    raise AssertionError(f"{rel} is in no tier: put it under core/, nodes/ or tools/ (docs/architecture.md)")
+
+
+def tier_of_import(module: str) -> str | None:
+    """The tier an imported module belongs to, or None for the standard library, numpy and yaml."""
+    parts = module.split(".")
+    if parts[0] == "pantograph_sim":
+        return "sim"
+    if parts[0] == "pantograph_control":
+        if len(parts) == 1 or parts[1] in ("core", "data"):
+            return "core"
+        return {"nodes": "shell", "tools": "tools"}.get(parts[1], "unknown")
+    if ROS.match(parts[0]):
+        return "shell"
+    return THIRD_PARTY_TIER.get(parts[0])
 
 
 def _python_files() -> list[Path]:
@@ -37,63 +76,75 @@ def _python_files() -> list[Path]:
     return files
 
 
-def _in_nodes(rel: Path) -> bool:
-    return "nodes" in rel.parts[:-1]
-
-
-def _is_core(rel: Path) -> bool:
-    return not _in_nodes(rel) and rel not in SHELL_MODULES
-
-
-def _imported_roots(tree: ast.AST):
-    """(top-level module name, line) of every import, including importlib.import_module('x')."""
+def _imports(tree: ast.AST, rel: Path):
+    """(absolute module name, line) of every import, including importlib.import_module('x')."""
+    package = ".".join(rel.with_suffix("").parts[:-1])
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
-                yield alias.name.split(".")[0], node.lineno
+                yield alias.name, node.lineno
         elif isinstance(node, ast.ImportFrom):
-            if node.level == 0 and node.module:
-                yield node.module.split(".")[0], node.lineno
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                yield ".".join(base + ([node.module] if node.module else [])), node.lineno
+            elif node.module:
+                if node.module in ("pantograph_control",):  # from pantograph_control import nodes
+                    for alias in node.names:
+                        yield f"{node.module}.{alias.name}", node.lineno
+                else:
+                    yield node.module, node.lineno
         elif isinstance(node, ast.Call):
             func = node.func
             name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", None)
             if name in {"import_module", "__import__"} and node.args:
                 first = node.args[0]
                 if isinstance(first, ast.Constant) and isinstance(first.value, str):
-                    yield first.value.split(".")[0], node.lineno
+                    yield first.value, node.lineno
 
 
 def _parse(rel: Path) -> ast.AST:
     return ast.parse((ROOT / rel).read_text(encoding="utf-8"), filename=str(rel))
 
 
-CORE_FILES = [rel for rel in _python_files() if _is_core(rel)]
+FILES = _python_files()
 
 
-def test_there_is_a_core_to_check():
-    names = {rel.as_posix() for rel in CORE_FILES}
-    for expected in ("pantograph_control/config.py", "pantograph_control/kinematics.py"):
-        assert expected in names
+def test_every_module_is_in_a_tier_and_every_tier_has_modules():
+    tiers = {tier_of_file(rel) for rel in FILES}
+    assert tiers == set(TIERS)
 
 
-@pytest.mark.parametrize("rel", CORE_FILES, ids=[rel.as_posix() for rel in CORE_FILES])
-def test_core_module_imports_no_ros(rel: Path):
-    offending = [
-        f"{rel}:{line}: imports {name}"
-        for name, line in _imported_roots(_parse(rel))
-        if FORBIDDEN.match(name)
-    ]
+def test_tier_rules_catch_what_they_should():
+    """The classifier itself: a core import of rclpy, PyBullet or a tool is above core."""
+    rank = TIERS.index
+    assert rank(tier_of_import("rclpy.node")) > rank("core")
+    assert rank(tier_of_import("sensor_msgs.msg")) > rank("sim")
+    assert rank(tier_of_import("pybullet")) > rank("core")
+    assert rank(tier_of_import("pantograph_control.tools.report")) > rank("shell")
+    assert rank(tier_of_import("pantograph_control.nodes.qos")) > rank("sim")
+    assert tier_of_import("numpy") is None and tier_of_import("math") is None
+    assert tier_of_import("pantograph_control.core.kinematics") == "core"
+
+
+@pytest.mark.parametrize("rel", FILES, ids=[rel.as_posix() for rel in FILES])
+def test_module_imports_nothing_from_a_tier_above_its_own(rel: Path):
+    own = TIERS.index(tier_of_file(rel))
+    offending = []
+    for module, line in _imports(_parse(rel), rel):
+        tier = tier_of_import(module)
+        if tier == "unknown" or (tier is not None and TIERS.index(tier) > own):
+            offending.append(f"{rel}:{line}: imports {module} ({tier} tier)")
     assert not offending, (
-        "core modules must not import rclpy or message packages (move the code to a nodes/ "
-        "package, see docs/architecture.md):\n" + "\n".join(offending)
+        f"a {tier_of_file(rel)}-tier module imports from a tier above its own "
+        "(move the code up, or the dependency down; docs/architecture.md):\n" + "\n".join(offending)
     )
 
 
-def test_node_classes_live_in_nodes_packages():
-    """A class deriving from rclpy's Node is defined only under a nodes/ package."""
+def test_node_classes_live_in_the_shell():
+    """A class deriving from rclpy's Node is defined only under pantograph_control/nodes/."""
     offending = []
-    for rel in _python_files():
-        if _in_nodes(rel):
+    for rel in FILES:
+        if tier_of_file(rel) == "shell":
             continue
         for node in ast.walk(_parse(rel)):
             if isinstance(node, ast.ClassDef):
@@ -104,17 +155,14 @@ def test_node_classes_live_in_nodes_packages():
     assert not offending, "ROS node classes outside nodes/:\n" + "\n".join(offending)
 
 
-def test_node_files_live_in_nodes_packages():
-    misplaced = [rel.as_posix() for rel in _python_files() if rel.stem.endswith("_node") and not _in_nodes(rel)]
-    assert not misplaced, f"*_node.py modules outside a nodes/ package: {misplaced}"
+def test_node_files_live_in_the_shell():
+    misplaced = [rel.as_posix() for rel in FILES if rel.stem.endswith("_node") and tier_of_file(rel) != "shell"]
+    assert not misplaced, f"*_node.py modules outside pantograph_control/nodes/: {misplaced}"
 
 
-def test_nodes_directories_are_packages():
-    for package in PACKAGES:
-        nodes = ROOT / package / "nodes"
-        if nodes.is_dir():
-            assert (nodes / "__init__.py").is_file(), f"{nodes} needs an __init__.py (find_packages)"
-    assert (ROOT / "pantograph_control" / "nodes" / "__init__.py").is_file()
+def test_tier_folders_are_packages():
+    for folder in ("pantograph_control/core", "pantograph_control/nodes", "pantograph_control/tools", "pantograph_sim"):
+        assert (ROOT / folder / "__init__.py").is_file(), f"{folder} needs an __init__.py (find_packages)"
 
 
 def _console_scripts() -> dict[str, str]:
@@ -128,13 +176,13 @@ def _console_scripts() -> dict[str, str]:
     raise AssertionError("no console_scripts in setup.py")
 
 
-def test_node_executables_point_into_nodes_packages():
+def test_node_executables_point_into_the_shell():
     scripts = _console_scripts()
     nodes = {name: target for name, target in scripts.items() if name.endswith("_node")}
-    assert set(nodes) == {"plant_node", "controller_node", "trajectory_node"}
+    assert {"plant_node", "controller_node", "trajectory_node"} <= set(nodes)
     for name, target in nodes.items():
         module = target.split(":")[0]
-        assert ".nodes." in f".{module}.", f"{name} = {target}: a node's module belongs in a nodes/ package"
+        assert module.startswith("pantograph_control.nodes."), f"{name} = {target}: a node's module belongs in nodes/"
 
 
 def test_setup_cfg_installs_scripts_where_ros2_run_looks():

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from pantograph_control.config import TABLE1_MASSES, ConfigError, Geometry
-from pantograph_sim.mechanism import BODY_NAMES, MechanismSettings, body_inertias, lump_masses
+from pantograph_control.core.config import TABLE1_MASSES, ConfigError, Geometry
+from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias, lump_masses
 from pantograph_sim.urdf import JOINTS, generate_urdf, load_sections
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -43,7 +43,7 @@ def test_joint_state_round_trip_and_refusals():
 
 def test_window_round_trip_is_exact():
     from pantograph_control.nodes import conversions as cv
-    from pantograph_control.setpoints import SetpointWindow
+    from pantograph_control.core.setpoints import SetpointWindow
 
     rng = np.random.default_rng(1)
     times = 5_000_000_000 + np.arange(11) * 1_000_000
@@ -64,7 +64,7 @@ def _quintic(t):
 
 
 def test_buffer_is_exact_on_samples_and_for_quintic_polynomials():
-    from pantograph_control.setpoints import SetpointBuffer, SetpointWindow
+    from pantograph_control.core.setpoints import SetpointBuffer, SetpointWindow
 
     period = 1_000_000
     times = np.arange(0, 21) * period
@@ -85,7 +85,7 @@ def test_buffer_is_exact_on_samples_and_for_quintic_polynomials():
 
 
 def test_buffer_newer_window_supersedes_and_gaps_are_not_bridged():
-    from pantograph_control.setpoints import SetpointBuffer, SetpointWindow
+    from pantograph_control.core.setpoints import SetpointBuffer, SetpointWindow
 
     z = np.zeros((3, 3))
     buffer = SetpointBuffer(max_gap_ns=10)
@@ -99,9 +99,9 @@ def test_buffer_newer_window_supersedes_and_gaps_are_not_bridged():
 
 
 def test_control_loop_holds_or_waits_without_setpoints():
-    from pantograph_control.nodes.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.nodes.parameters import load_defaults
-    from pantograph_control.setpoints import SetpointWindow
+    from pantograph_control.core.setpoints import SetpointWindow
 
     document = load_defaults()
     q0 = np.array([0.1487, 0.0031, 0.0])
@@ -117,7 +117,7 @@ def test_control_loop_holds_or_waits_without_setpoints():
 
 # ---------------------------------------------------------------- parameters
 def test_schema_declares_every_yaml_key_with_description_and_unit():
-    from pantograph_control.config import flatten_parameters
+    from pantograph_control.core.config import flatten_parameters
     from pantograph_control.nodes.parameters import NODE_SECTIONS, load_defaults, schema_for
 
     document = load_defaults()
@@ -150,7 +150,7 @@ def _lockstep_nodes(context, overrides=()):
 
     from pantograph_control.nodes.controller_node import ControllerNode
     from pantograph_control.nodes.trajectory_node import TrajectoryNode
-    from pantograph_sim.nodes.plant_node import PlantNode
+    from pantograph_control.nodes.plant_node import PlantNode
 
     params = [Parameter("clock_mode", value="lockstep"), *overrides]
     nodes = [PlantNode(parameter_overrides=params, context=context),
@@ -174,15 +174,15 @@ def test_lockstep_in_one_process_equals_run_closed_loop(ros_context, controller_
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
-    from pantograph_control.controllers import make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.estimation import make_estimator
-    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.core.controllers import make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.estimation import make_estimator
+    from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.nodes.conversions import time_to_ns
     from pantograph_control.nodes.qos import topic_qos
-    from pantograph_control.settings import load_settings
-    from pantograph_control.simulation import run_closed_loop
-    from pantograph_control.trajectories import make_trajectory
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
     n = 200
@@ -233,7 +233,7 @@ def test_plant_node_refuses_bad_commands_and_counts_them(ros_context):
     from pantograph_control.nodes.qos import topic_qos
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from pantograph_sim.nodes.plant_node import PlantNode
+    from pantograph_control.nodes.plant_node import PlantNode
 
     plant = PlantNode(parameter_overrides=[Parameter("clock_mode", value="lockstep")], context=ros_context)
     sender = rclpy.create_node("sender", namespace="pantograph", context=ros_context)
@@ -348,7 +348,7 @@ def test_launch_file_declares_the_three_nodes_with_one_parameter_file():
 
 
 def test_launcher_command_lines():
-    from pantograph_control.launcher import node_command
+    from pantograph_control.tools.launcher import node_command
 
     command = node_command("controller", "/tmp/p.yaml", {"controller.type": "nric", "clock_mode": "lockstep"})
     assert command[1:3] == ["-m", "pantograph_control.nodes.controller_node"]
@@ -367,7 +367,7 @@ def test_launcher_command_lines():
 )
 def test_launcher_layers_the_realtime_gains_in_real_time_only(monkeypatch, argv, realtime_layer):
     """Real time gets config/realtime.yaml after the main file (delay-robust gains), lockstep does not."""
-    import pantograph_control.launcher as launcher
+    import pantograph_control.tools.launcher as launcher
 
     started = []
 

@@ -29,20 +29,21 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = "pantograph_control"
 EXPECTED_SCRIPTS = {
-    "plant_node": "pantograph_sim.nodes.plant_node:main",
+    "plant_node": "pantograph_control.nodes.plant_node:main",
     "controller_node": "pantograph_control.nodes.controller_node:main",
     "trajectory_node": "pantograph_control.nodes.trajectory_node:main",
-    "pantograph_launch": "pantograph_control.launcher:main",
-    "pantograph_record": "pantograph_control.recording:main",
-    "pantograph_report": "pantograph_control.report:main",
-    "pantograph_experiment": "pantograph_control.experiment:main",
+    "pantograph_launch": "pantograph_control.tools.launcher:main",
+    "pantograph_record": "pantograph_control.tools.recording:main",
+    "pantograph_report": "pantograph_control.tools.report:main",
+    "pantograph_experiment": "pantograph_control.tools.experiment:main",
 }
 EXPECTED_PACKAGES = {
     "pantograph_control",
-    "pantograph_control.controllers",
+    "pantograph_control.core",
+    "pantograph_control.core.controllers",
     "pantograph_control.nodes",
+    "pantograph_control.tools",
     "pantograph_sim",
-    "pantograph_sim.nodes",
 }
 # Copied into the temporary colcon workspace (what a user's src/pantograph_control holds).
 SOURCE_ITEMS = ("package.xml", "setup.py", "setup.cfg", "resource", "pantograph_control",
@@ -235,7 +236,7 @@ def test_sourced_install_finds_its_share_through_the_ament_index(colcon_build: C
     env.pop("PYTHONPATH", None)
     code = (
         "import pantograph_control, ament_index_python.packages as a\n"
-        "from pantograph_control.config import find_share_file\n"
+        "from pantograph_control.core.config import find_share_file\n"
         "print(a.get_package_share_directory('pantograph_control'))\n"
         "print(find_share_file('config/pantograph.yaml'))\n"
         "print(pantograph_control.__file__)\n"
@@ -270,7 +271,7 @@ def test_find_share_file_without_any_ros_environment(tmp_path):
     """pip ROS wheels, nothing sourced: no AMENT_PREFIX_PATH; the source tree is found."""
     env = {k: v for k, v in os.environ.items() if k not in {"AMENT_PREFIX_PATH", "PANTOGRAPH_CONTROL_SHARE"}}
     env["PYTHONPATH"] = str(ROOT)
-    code = "from pantograph_control.config import find_share_file; print(find_share_file('config/pantograph.yaml'))"
+    code = "from pantograph_control.core.config import find_share_file; print(find_share_file('config/pantograph.yaml'))"
     out = _run([sys.executable, "-c", code], tmp_path, env).strip().splitlines()
     assert Path(out[-1]).resolve() == (ROOT / "config" / "pantograph.yaml").resolve()
 

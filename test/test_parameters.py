@@ -35,7 +35,7 @@ class Rig:
         from trajectory_msgs.msg import JointTrajectory
 
         from pantograph_control.nodes import conversions as cv
-        from pantograph_control.nodes.control_loop import ControlLoop, build_controller_config
+        from pantograph_control.core.control_loop import ControlLoop, build_controller_config
         from pantograph_control.nodes.controller_node import ControllerNode
         from pantograph_control.nodes.qos import topic_qos
         from pantograph_control.nodes.trajectory_node import build_trajectory_config, window_at
@@ -192,7 +192,7 @@ def test_controller_switch_is_bumpless(rig):
 def test_plant_payload_is_settable_and_range_checked(ros_context):
     from rclpy.parameter import Parameter
 
-    from pantograph_sim.nodes.plant_node import PlantNode
+    from pantograph_control.nodes.plant_node import PlantNode
 
     node = PlantNode(parameter_overrides=[Parameter("clock_mode", value="lockstep")], context=ros_context)
     try:
@@ -210,7 +210,7 @@ def test_plant_payload_is_settable_and_range_checked(ros_context):
 
 
 def test_trajectory_outside_the_workspace_is_refused_with_the_reason():
-    from pantograph_control.kinematics import WorkspaceError
+    from pantograph_control.core.kinematics import WorkspaceError
     from pantograph_control.nodes.parameters import load_defaults
     from pantograph_control.nodes.trajectory_node import build_trajectory_config
 

@@ -22,9 +22,9 @@ import numpy as np
 import pybullet
 import pytest
 
-from pantograph_control.config import ConfigError, Geometry, Rates
-from pantograph_control.kinematics import PantographKinematics, WorkspaceError
-from pantograph_sim.mechanism import MechanismSettings, lump_masses
+from pantograph_control.core.config import ConfigError, Geometry, Rates
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.mechanism import MechanismSettings, lump_masses
 from pantograph_sim.plant import Plant, PlantDivergedError, PlantSettings, joint_positions
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,7 +41,7 @@ def _load_check():
 
 def lumped_gravity(q, payload_kg=0.0):
     """Holding force [N] of the five-point lumped model, written out independently."""
-    from pantograph_control.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalPlant
 
     return NominalPlant(lump_masses(MechanismSettings(), Geometry()), payload=payload_kg).gravity(q)
 
@@ -318,7 +318,7 @@ def test_bad_inputs(plant):
 
 # ---------------------------------------------------------------- configuration
 def test_constructs_from_project_settings():
-    from pantograph_control.settings import load_settings
+    from pantograph_control.core.settings import load_settings
 
     settings = load_settings(ROOT / "config" / "pantograph.yaml")
     with Plant(settings) as p:

@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pantograph_control.controllers import make_controller
-from pantograph_control.dynamics import NominalPlant
-from pantograph_control.kinematics import PantographKinematics
-from pantograph_control.settings import load_settings
-from pantograph_control.trajectories import make_trajectory
+from pantograph_control.core.controllers import make_controller
+from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.settings import load_settings
+from pantograph_control.core.trajectories import make_trajectory
 from pantograph_sim.plant import Plant
 
 TOLERANCE_M = 1e-5  # 0.01 mm

@@ -91,7 +91,7 @@ def test_recorded_bag_reads_back_with_mcap(tmp_path, publisher_node):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
-    from pantograph_control.recording import BagRecorder
+    from pantograph_control.tools.recording import BagRecorder
 
     node = publisher_node
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -175,7 +175,7 @@ def test_recorded_bag_reads_back_with_mcap(tmp_path, publisher_node):
 def test_header_stamp_is_read_from_cdr():
     from rclpy.serialization import serialize_message
 
-    from pantograph_control.recording import header_stamp_ns
+    from pantograph_control.tools.recording import header_stamp_ns
 
     data = serialize_message(_joint_state(3))
     assert header_stamp_ns(data) == 103 * 10**9 + 3000
@@ -189,7 +189,7 @@ def test_recover_unclosed_bag(tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from pantograph_control.recording import recover_bag
+    from pantograph_control.tools.recording import recover_bag
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     writer = Writer(tmp_path / "broken", version=9, storage_plugin=StoragePlugin.MCAP)
@@ -229,7 +229,7 @@ def test_cli_closes_the_bag_on_sigterm(tmp_path):
                PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     bag = tmp_path / "bag"
     process = subprocess.Popen(
-        [sys.executable, "-m", "pantograph_control.recording", "-o", str(bag), "joint_states"],
+        [sys.executable, "-m", "pantograph_control.tools.recording", "-o", str(bag), "joint_states"],
         env=env, stderr=subprocess.PIPE, text=True,
     )
     context = rclpy.Context()

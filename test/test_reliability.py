@@ -149,9 +149,9 @@ def probe_factory(ros_context):
 
 def _gravity(q):
     """The real plant's holding force (the lumped model of its own links: exact, test_plant.py)."""
-    from pantograph_control.config import Geometry
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_sim.mechanism import MechanismSettings, lump_masses
+    from pantograph_control.core.config import Geometry
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.mechanism import MechanismSettings, lump_masses
 
     return NominalPlant(lump_masses(MechanismSettings(), Geometry())).gravity(np.asarray(q, dtype=float))
 
@@ -172,9 +172,9 @@ def _clean_exit(node_processes):
 # ------------------------------------------------------------------- in-process loop
 def test_control_loop_refuses_setpoints_outside_the_workspace_and_rejoins_without_a_jump():
     """No ROS: the loop's guards, fed windows a faulty trajectory node could send."""
-    from pantograph_control.nodes.control_loop import REJOIN_TIME_S, ControlLoop, SetpointRefused, build_controller_config
+    from pantograph_control.core.control_loop import REJOIN_TIME_S, ControlLoop, SetpointRefused, build_controller_config
     from pantograph_control.nodes.parameters import load_defaults
-    from pantograph_control.setpoints import SetpointWindow
+    from pantograph_control.core.setpoints import SetpointWindow
 
     document = load_defaults()
     loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
@@ -286,8 +286,8 @@ def test_lockstep_plant_refuses_bad_commands_and_stops_a_diverging_simulation(no
     probe.command(stopped_at, hold)  # a valid command no longer moves it
     probe.spin_for(0.5)
     assert probe.last_stamp() == stopped_at
-    from pantograph_control.config import Geometry
-    from pantograph_control.kinematics import PantographKinematics
+    from pantograph_control.core.config import Geometry
+    from pantograph_control.core.kinematics import PantographKinematics
 
     kinematics = PantographKinematics(Geometry())
     for _, s, q, qd, f in probe.states:  # nothing published was garbage
@@ -492,7 +492,7 @@ def _speeds(states, t0_ns, t1_ns=None):
 @pytest.mark.timeout(180)
 def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_processes, probe_factory, config_file,
                                                                      repo_root):
-    from pantograph_control.tuning import overlay_parameters
+    from pantograph_control.tools.tuning import overlay_parameters
 
     probe = probe_factory("realtime", record_commands=True, record_errors=True)
     common = {"clock_mode": "realtime", "trajectory.name": "sine_2"} | DIAG

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from pantograph_control.report import ReportError, compute_metrics, main, read_bag
+from pantograph_control.tools.report import ReportError, compute_metrics, main, read_bag
 
 MAG = np.array([5.75, -4.75, -4.75])
 RATE_HZ = 1000.0

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.setpoints import SetpointBlend
-from pantograph_control.trajectories import Setpoint
+from pantograph_control.core.setpoints import SetpointBlend
+from pantograph_control.core.trajectories import Setpoint
 
 MS = 1_000_000  # ns
 

@@ -1,4 +1,4 @@
-"""Tests of the in-process closed loop (pantograph_control.simulation).
+"""Tests of the in-process closed loop (pantograph_control.core.closed_loop).
 
 Runs use the exact nominal model as the plant, one RK4 step per 1 ms period
 (test_substeps_do_not_change_the_result shows that more steps change nothing
@@ -12,23 +12,23 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.config import TABLE1_MASSES, ConfigError, Geometry, LumpedMasses
-from pantograph_control.controllers import (
+from pantograph_control.core.config import TABLE1_MASSES, ConfigError, Geometry, LumpedMasses
+from pantograph_control.core.controllers import (
     ControllerSettings,
     FFOPIDController,
     IPIDController,
     make_controller,
 )
-from pantograph_control.dynamics import NominalPlant
-from pantograph_control.kinematics import PantographKinematics, WorkspaceError
-from pantograph_control.simulation import (
+from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.closed_loop import (
     NominalSimulatedPlant,
     PlantModel,
     compute_metrics,
-    main,
     run_closed_loop,
 )
-from pantograph_control.trajectories import Setpoint, TrajectorySettings, make_trajectory
+from pantograph_control.core.trajectories import Setpoint, TrajectorySettings, make_trajectory
+from pantograph_control.tools.simulate import main
 
 RATE = 1000.0
 LIMIT = 1500.0
@@ -231,7 +231,7 @@ def test_rate_mismatch_is_refused(kin):
 
 
 def test_estimator_is_used_when_given(kin):
-    from pantograph_control.estimation import FiniteDifference
+    from pantograph_control.core.estimation import FiniteDifference
 
     controller = make_controller("ffopid", ControllerSettings(), NominalPlant(TABLE1_MASSES), RATE, LIMIT)
     result = run_closed_loop(

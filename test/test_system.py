@@ -145,7 +145,7 @@ def test_realtime_loop_closes_tracks_and_stays_safe(node_processes, ros_context,
     the trajectory's speed), the tracking bound is REALTIME_DEGRADED_BOUND_M and the stall must
     be reported (brake engagements in the plant's diagnostics).
     """
-    from pantograph_control.tuning import overlay_parameters
+    from pantograph_control.tools.tuning import overlay_parameters
 
     recorder = _recorder(ros_context, "realtime")
     executor = _executor(ros_context, recorder)
@@ -217,7 +217,7 @@ def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, pytho
     from ros_harness import ros_environment
 
     process = subprocess.Popen(
-        [python_exe, "-m", "pantograph_control.launcher", "--params-file", str(config_file),
+        [python_exe, "-m", "pantograph_control.tools.launcher", "--params-file", str(config_file),
          "--clock-mode", "lockstep", "--duration", "4", "--log-dir", str(tmp_path)],
         env=ros_environment(ros_domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         start_new_session=True)

@@ -1,4 +1,4 @@
-"""Tests of pantograph_control.trajectories against closed-form and independent answers."""
+"""Tests of pantograph_control.core.trajectories against closed-form and independent answers."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.config import ConfigError, Geometry, read_parameter_file
-from pantograph_control.kinematics import PantographKinematics, WorkspaceError
-from pantograph_control.trajectories import (
+from pantograph_control.core.config import ConfigError, Geometry, read_parameter_file
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.trajectories import (
     TRAJECTORY_NAMES,
     MultiSineSettings,
     PickAndPlaceSettings,

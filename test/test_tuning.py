@@ -1,4 +1,4 @@
-"""The one tuning procedure for IPID, FFOPID and NRIC (pantograph_control/tuning.py)."""
+"""The one tuning procedure for IPID, FFOPID and NRIC (pantograph_control/tools/tuning.py)."""
 
 import math
 from dataclasses import replace
@@ -6,12 +6,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pantograph_control.config import read_parameter_file
-from pantograph_control.controllers import ControllerSettings, choi_gains, closed_loop_poles
-from pantograph_control.dynamics import NominalPlant
-from pantograph_control.estimation import steady_state_gain
-from pantograph_control.settings import load_settings
-from pantograph_control.tuning import (
+from pantograph_control.core.config import read_parameter_file
+from pantograph_control.core.controllers import ControllerSettings, choi_gains, closed_loop_poles
+from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.estimation import steady_state_gain
+from pantograph_control.core.settings import load_settings
+from pantograph_control.tools.tuning import (
     TuningOptions,
     controller_section_yaml,
     coupled_loop,
@@ -261,7 +261,7 @@ def test_shipped_realtime_overlay_is_the_procedure_result_for_its_delay():
 
 
 def test_overlay_parameters_flatten_to_ros_overrides():
-    from pantograph_control.tuning import overlay_parameters
+    from pantograph_control.tools.tuning import overlay_parameters
 
     flat = overlay_parameters("config/realtime.yaml")
     assert flat["realtime.trigger"] == "state"
@@ -272,7 +272,7 @@ def test_overlay_parameters_flatten_to_ros_overrides():
 
 
 def test_command_line_prints_the_delay_section(capsys):
-    from pantograph_control.tuning import main
+    from pantograph_control.tools.tuning import main
 
     assert main(["--loop-delay-periods", "8", "--write-yaml"]) == 0
     out = capsys.readouterr().out

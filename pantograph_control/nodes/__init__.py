@@ -1,6 +1,5 @@
-"""ROS 2 shells of the controller and trajectory generator.
+"""The ROS shell: the plant, controller and trajectory nodes and their shared ROS helpers.
 
-The modules here convert messages, keep time and handle parameters; all the
-control, trajectory and physics math lives in the core modules. The plant
-node lives in :mod:`pantograph_sim.nodes`.
+A node converts messages, keeps time and handles parameters; the logic it runs lives in
+``pantograph_control.core`` (control, trajectories) and ``pantograph_sim`` (the plant).
 """

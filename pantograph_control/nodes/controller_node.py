@@ -41,7 +41,7 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from diagnostic_msgs.msg import DiagnosticArray
 
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.control_loop import ControlLoop, build_controller_config
+from pantograph_control.core.control_loop import ControlLoop, build_controller_config
 from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, StampGapMonitor, status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
@@ -56,7 +56,7 @@ REALTIME_TRIGGERS = ("state", "timer")
 
 
 class ControllerNode(Node):
-    """ROS shell around :class:`~pantograph_control.nodes.control_loop.ControlLoop`.
+    """ROS shell around :class:`~pantograph_control.core.control_loop.ControlLoop`.
 
     Parameters
     ----------

@@ -15,7 +15,7 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pantograph_control.setpoints import SetpointWindow
+from pantograph_control.core.setpoints import SetpointWindow
 
 __all__ = [
     "JOINT_NAMES",

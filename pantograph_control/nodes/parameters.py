@@ -44,7 +44,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.parameter import Parameter
 
-from pantograph_control.config import (
+from pantograph_control.core.config import (
     ConfigError,
     find_share_file,
     flatten_parameters,
@@ -174,7 +174,7 @@ NODE_PARAMETERS: dict[str, list[ParameterSpec]] = {
         ParameterSpec(
             "realtime.design_delay_periods", 1,
             "Real time: the loop delay [control periods] the gains were designed for "
-            "(python -m pantograph_control.tuning --loop-delay-periods d); diagnostics report the "
+            "(python -m pantograph_control.tools.tuning --loop-delay-periods d); diagnostics report the "
             "loop as degraded when the median state-to-command latency exceeds max(d - 1, 1) periods.",
             read_only=True, range=(1, 1000),
         ),
@@ -289,19 +289,19 @@ def _section_defaults(section: str) -> Mapping | None:
     """Defaults of a section the YAML does not hold, from the owning dataclass."""
     try:
         if section == "controller":
-            from pantograph_control.controllers.gains import ControllerSettings
+            from pantograph_control.core.controllers.gains import ControllerSettings
 
             return ControllerSettings().to_mapping()
         if section == "trajectories":
-            from pantograph_control.trajectories import TrajectorySettings
+            from pantograph_control.core.trajectories import TrajectorySettings
 
             return _dataclass_mapping(TrajectorySettings())
         if section == "estimator":
-            from pantograph_control.estimation import EstimatorSettings
+            from pantograph_control.core.estimation import EstimatorSettings
 
             return _dataclass_mapping(EstimatorSettings())
         if section == "plant":
-            from pantograph_sim.plant import PlantSettings
+            from pantograph_control.core.mechanism import PlantSettings
 
             return _dataclass_mapping(PlantSettings())
     except (ImportError, TypeError):

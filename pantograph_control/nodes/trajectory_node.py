@@ -39,14 +39,14 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
 
-from pantograph_control.config import ConfigError, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.config import ConfigError, Geometry, Rates, mapping_to_dataclass
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.control_loop import control_period_ns
+from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.nodes.diagnostics import status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
-from pantograph_control.setpoints import SetpointWindow
+from pantograph_control.core.setpoints import SetpointWindow
 
 __all__ = ["TrajectoryConfig", "build_trajectory_config", "window_at", "TrajectoryNode", "main"]
 
@@ -74,8 +74,8 @@ def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
     ConfigError, WorkspaceError
         With the core's reason.
     """
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.trajectories import TrajectorySettings, make_trajectory
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.trajectories import TrajectorySettings, make_trajectory
 
     geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
     rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
@@ -158,7 +158,7 @@ class TrajectoryNode(Node):
     def _publish_window(self, first_index: int) -> None:
         window = window_at(self.config, first_index, self.epoch_ns)
         if self.config.kinematics is not None:
-            from pantograph_control.nodes.control_loop import window_violation
+            from pantograph_control.core.control_loop import window_violation
 
             reason = window_violation(self.config.kinematics, window)
             if reason is not None:

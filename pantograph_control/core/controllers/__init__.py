@@ -14,10 +14,10 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from pantograph_control.config import ConfigError
-from pantograph_control.controllers.base import Controller, ControllerState, TrackingController
-from pantograph_control.controllers.ffopid import FFOPIDController
-from pantograph_control.controllers.gains import (
+from pantograph_control.core.config import ConfigError
+from pantograph_control.core.controllers.base import Controller, ControllerState, TrackingController
+from pantograph_control.core.controllers.ffopid import FFOPIDController
+from pantograph_control.core.controllers.gains import (
     CONTROLLER_NAMES,
     ControllerSettings,
     IPIDGains,
@@ -25,8 +25,8 @@ from pantograph_control.controllers.gains import (
     choi_gains,
     closed_loop_poles,
 )
-from pantograph_control.controllers.ipid import IPIDController
-from pantograph_control.controllers.nric import NRICController
+from pantograph_control.core.controllers.ipid import IPIDController
+from pantograph_control.core.controllers.nric import NRICController
 
 __all__ = [
     "CONTROLLER_NAMES",

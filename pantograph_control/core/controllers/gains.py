@@ -16,7 +16,7 @@ feed-forward, is (in the Laplace variable ``s`` acting on ``int e``)::
 
 :func:`choi_gains` places its three roots; it is the one tuning procedure used
 for all three controllers, with the masses and poles chosen by
-:mod:`pantograph_control.tuning` (see ``docs/tuning.md``).
+:mod:`pantograph_control.tools.tuning` (see ``docs/tuning.md``).
 
 Units
 -----
@@ -32,7 +32,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from pantograph_control.config import (
+from pantograph_control.core.config import (
     ConfigError,
     require_positive,
     require_vector3,
@@ -62,7 +62,7 @@ CONTROLLER_NAMES = ("nric", "ipid", "ffopid")
 #: (The apex D makes these about twice the constant 97/69/68 kg of eq. 29.)
 HOME_EFFECTIVE_MASS_KG = (190.6, 125.1, 87.4)
 
-#: Effective masses [kg] of the shipped tuning (``python -m pantograph_control.tuning``,
+#: Effective masses [kg] of the shipped tuning (``python -m pantograph_control.tools.tuning``,
 #: docs/tuning.md): ``m = max M_ii`` over the trajectories' poses divided by
 #: ``lam = max lambda_max(M^-1 diag(m))``, rounded down to 0.1 kg. With them the
 #: fastest *coupled* mode of the loop (eigenvalue of ``M^-1 Kd``) is at ``p + 2w``
@@ -71,7 +71,7 @@ TUNED_EFFECTIVE_MASS_KG = (102.3, 64.9, 41.8)
 
 #: Tuning used for the shipped defaults (docs/tuning.md): ``p`` is the active bound
 #: (sensor noise: force-noise RMS <= 10 % of the limit, with the model-based velocity
-#: observer in the loop) of :func:`pantograph_control.tuning.tune` rounded down to 1 rad/s,
+#: observer in the loop) of :func:`pantograph_control.tools.tuning.tune` rounded down to 1 rad/s,
 #: ``w = p/6`` rounded down to 0.1 rad/s, NRIC's internal loop at ``w``.
 DEFAULT_SLIDING_POLE_RAD_S = 253.0
 DEFAULT_ERROR_POLE_RAD_S = 42.1
@@ -213,7 +213,7 @@ class NRICGains(IPIDGains):
         """Check that the internal model's discrete loop is stable at ``rate_hz``.
 
         The internal model is integrated exactly for an acceleration held over
-        each period (see :class:`~pantograph_control.controllers.nric.NRICController`).
+        each period (see :class:`~pantograph_control.core.controllers.nric.NRICController`).
         The error ``e_DN`` then obeys ``x+ = A x`` with characteristic polynomial
         ``z^2 - (2 - T k1 - T^2 k2/2) z + (1 - T k1 + T^2 k2/2)``, whose roots are
         inside the unit circle iff (Jury) ``T k1 < 2`` and ``T k2 < 2 k1``.
@@ -274,7 +274,7 @@ def choi_gains(
     ----------
     mass_kg : 3 floats
         Effective slider masses [kg] (default :data:`TUNED_EFFECTIVE_MASS_KG`, from
-        :func:`pantograph_control.tuning.effective_masses`; the diagonal of ``M_N(q)``
+        :func:`pantograph_control.tools.tuning.effective_masses`; the diagonal of ``M_N(q)``
         alone under-estimates the speed of the coupled loop).
     sliding_pole_rad_s : float
         ``p`` [rad/s]; limited by the sampling rate and position noise (``p T << 1``).

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.config import finite_vector3
-from pantograph_control.controllers.base import TrackingController
-from pantograph_control.controllers.gains import NRICGains
+from pantograph_control.core.config import finite_vector3
+from pantograph_control.core.controllers.base import TrackingController
+from pantograph_control.core.controllers.gains import NRICGains
 
 __all__ = ["NRICController"]
 

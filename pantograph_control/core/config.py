@@ -24,6 +24,9 @@ import numpy as np
 import yaml
 
 __all__ = [
+    "GRAVITY_M_S2",
+    "MAX_PAYLOAD_KG",
+    "require_int",
     "ConfigError",
     "Geometry",
     "LumpedMasses",
@@ -39,6 +42,12 @@ __all__ = [
     "mapping_to_dataclass",
     "finite_vector3",
 ]
+
+#: Gravity magnitude [m/s^2], acting along -y.
+GRAVITY_M_S2 = 9.81
+
+#: Largest payload the paper rates the manipulator for [kg] (the one definition).
+MAX_PAYLOAD_KG = 4.0
 
 PACKAGE_NAME = "pantograph_control"
 DEFAULT_CONFIG = "config/pantograph.yaml"
@@ -95,6 +104,14 @@ def require_vector3(name: str, value: Any, *, positive: bool = False) -> tuple[f
     check = require_positive if positive else require_finite
     axes = "xyz"
     return tuple(check(f"{name}[{axes[i]}]", v) for i, v in enumerate(value))  # type: ignore[return-value]
+
+
+def require_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
 def mapping_to_dataclass(cls, mapping: Mapping[str, Any], section: str):
@@ -229,7 +246,7 @@ class ActuatorLimits:
 
 # ----------------------------------------------------------------- file access
 def _source_tree_root() -> Path:
-    return Path(__file__).resolve().parent.parent
+    return Path(__file__).resolve().parents[2]
 
 
 def find_share_file(relative: str) -> Path:

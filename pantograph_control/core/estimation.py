@@ -39,9 +39,9 @@ The desired acceleration is exogenous: in the perturbation loop it predicts
 nothing, so the filter's lag sits inside the IPID velocity loop. With the old
 per-axis gains (fastest coupled mode of ``M^-1 Kd`` at 371 rad/s) the discrete
 loop had a spectral radius of 1.0116 (a 48 Hz oscillation growing at 11 1/s);
-:mod:`pantograph_control.tuning` now bounds the gains by the gain margin of the
+:mod:`pantograph_control.tools.tuning` now bounds the gains by the gain margin of the
 discrete loop *with* this filter. Alternatively, given a ``model``
-(:class:`~pantograph_control.dynamics.NominalPlant`) and the force applied over
+(:class:`~pantograph_control.core.dynamics.NominalPlant`) and the force applied over
 the last period (``update(..., applied_force_N=f)``), the prediction uses the
 model's acceleration ``forward_dynamics(q_hat, qd_hat, f)``: a model-based
 observer whose error dynamics, with an exact model, do not depend on the
@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pantograph_control.config import ConfigError, finite_vector3, mapping_to_dataclass, require_positive
+from pantograph_control.core.config import ConfigError, finite_vector3, mapping_to_dataclass, require_positive
 
 __all__ = [
     "ESTIMATOR_TYPES",
@@ -306,7 +306,7 @@ class KalmanVelocityEstimator:
 def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
     """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz].
 
-    ``model`` (a :class:`~pantograph_control.dynamics.NominalPlant`, optional) turns
+    ``model`` (a :class:`~pantograph_control.core.dynamics.NominalPlant`, optional) turns
     the Kalman filter into a model-based observer when :meth:`KalmanVelocityEstimator.update`
     is given ``applied_force_N``; the other types ignore it.
     """

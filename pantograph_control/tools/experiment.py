@@ -35,14 +35,14 @@ The controllers' nominal model assumes the payload of the config file
 as in the paper. Every controller uses its own gains from the same file
 (``controller.<name>``), recorded in each result.
 
-In-process (default) a run is :func:`pantograph_control.simulation.run_closed_loop`
+In-process (default) a run is :func:`pantograph_control.core.closed_loop.run_closed_loop`
 on the PyBullet plant (:class:`pantograph_sim.plant.Plant`), runs spread over
 ``--jobs`` processes. ``--through-nodes`` runs each case through the three
-ROS nodes in lockstep (:mod:`pantograph_control.launcher`), records a bag and
+ROS nodes in lockstep (:mod:`pantograph_control.tools.launcher`), records a bag and
 measures it with the report's reader: the same definitions, so both paths
 must give the same numbers (rclpy is imported only on that path).
 
-``python -m pantograph_control.experiment demo --out DIR`` is the short demo:
+``python -m pantograph_control.tools.experiment demo --out DIR`` is the short demo:
 one representative case with FFOPID through the nodes (in-process if the nodes
 are not available), recorded to a bag, reported, in well under two minutes.
 """
@@ -63,7 +63,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from pantograph_control.report import RunSeries, compute_metrics
+from pantograph_control.tools.report import RunSeries, compute_metrics
 
 __all__ = [
     "CONTROLLERS",
@@ -426,7 +426,7 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
 
 
 def _case_settings(config_path):
-    from pantograph_control.settings import load_settings
+    from pantograph_control.core.settings import load_settings
 
     return load_settings(config_path)
 
@@ -440,12 +440,12 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     config_path : path, optional
         Parameter YAML (default: the package's ``config/pantograph.yaml``).
     """
-    from pantograph_control.controllers import make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.estimation import EstimatorSettings, make_estimator
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.simulation import run_closed_loop
-    from pantograph_control.trajectories import make_trajectory
+    from pantograph_control.core.controllers import make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.estimation import EstimatorSettings, make_estimator
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant, PlantSettings
 
     settings = _case_settings(config_path)
@@ -604,7 +604,7 @@ def _series_of(record: RunRecord, out_dir: Path, force_limit_N) -> RunSeries | N
 
 def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
     """Grouped bars of max end-effector error, ours (solid) vs the paper (hatched), log scale."""
-    from pantograph_control.report import _pyplot
+    from pantograph_control.tools.report import _pyplot
 
     plt = _pyplot()
     table = load_paper_table()
@@ -642,7 +642,7 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
 def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, plots: bool = True,
                   meta: dict | None = None) -> dict[str, Path]:
     """Write ``results.json`` (validated), ``results.md`` and the plots; return their paths."""
-    from pantograph_control.report import plot_runs
+    from pantograph_control.tools.report import plot_runs
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -681,7 +681,7 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
         table3_markdown(records),
         "![table3](table3.png)" if plots else "", "",
         "## Gains used", "",
-        "Every controller tuned by the same procedure (`python -m pantograph_control.tuning`, docs/tuning.md); "
+        "Every controller tuned by the same procedure (`python -m pantograph_control.tools.tuning`, docs/tuning.md); "
         "errors scale steeply with the gains (about as the inverse square of the pole scale), so compare "
         "controllers only at these gains.", "",
         gains_markdown(records), "",
@@ -778,12 +778,12 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     import shutil
     import tempfile
 
-    from pantograph_control.config import DEFAULT_CONFIG, find_share_file
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.launcher import ManagedProcess, node_command, stop_all
-    from pantograph_control.recording import ARCHITECTURE_TOPICS, BagRecorder, architecture_subscriptions
-    from pantograph_control.report import read_bag
-    from pantograph_control.trajectories import make_trajectory
+    from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.tools.launcher import ManagedProcess, node_command, stop_all
+    from pantograph_control.tools.recording import ARCHITECTURE_TOPICS, BagRecorder, architecture_subscriptions
+    from pantograph_control.tools.report import read_bag
+    from pantograph_control.core.trajectories import make_trajectory
 
     settings = _case_settings(config_path)
     params_file = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
@@ -804,7 +804,7 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     known = architecture_subscriptions("lockstep")
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    root = str(Path(__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     parameters = node_parameters(case)
     # Receive time as bag time (as ros2 bag record); the report reads the header stamps (sim time).
@@ -919,7 +919,7 @@ def run_demo(out_dir, config_path=None) -> int:
         how = "in-process (PyBullet plant), written to a bag of the node topics"
     records = [output.record]
     records[0].paper_max_ee_error_m = paper_value(load_paper_table(), DEMO_CASE)
-    from pantograph_control.report import main as report_main
+    from pantograph_control.tools.report import main as report_main
 
     status = report_main([str(out / "bag"), "--out", str(out / "report"), "--labels", DEMO_CASE.controller,
                           "--title", DEMO_CASE.run_id, "--end-s", f"{records[0].duration_s:.6f}"])
@@ -953,7 +953,7 @@ def write_series_bag(bag, series: dict, config_path=None) -> None:
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from pantograph_control.config import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     T = ts.types

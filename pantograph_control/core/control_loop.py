@@ -29,7 +29,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.config import (
+from pantograph_control.core.config import (
     ActuatorLimits,
     ConfigError,
     Geometry,
@@ -37,9 +37,9 @@ from pantograph_control.config import (
     mapping_to_dataclass,
     require_positive,
 )
-from pantograph_control.control_step import TrackingStep
-from pantograph_control.kinematics import PantographKinematics
-from pantograph_control.setpoints import SetpointBlend, SetpointBuffer, SetpointWindow
+from pantograph_control.core.control_step import TrackingStep
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.setpoints import SetpointBlend, SetpointBuffer, SetpointWindow
 
 #: Rejoin: longest time [s] over which a setpoint that disagrees with the robot is blended onto the trajectory.
 REJOIN_TIME_S = 0.5
@@ -150,10 +150,11 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
         With the core's reason (unknown controller, negative gain,
         ``Kp^2 <= 2 Ki``, wrong array length, non-finite value, ...).
     """
-    from pantograph_control.controllers import ControllerSettings, make_controller
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.estimation import EstimatorSettings, make_estimator
-    from pantograph_control.settings import MAX_PAYLOAD_KG, nominal_masses_from
+    from pantograph_control.core.controllers import ControllerSettings, make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.estimation import EstimatorSettings, make_estimator
+    from pantograph_control.core.config import MAX_PAYLOAD_KG
+    from pantograph_control.core.settings import nominal_masses_from
 
     geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
     rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
@@ -225,7 +226,7 @@ class ControlLoop:
     """
 
     def __init__(self, config: ControllerConfig, hold_when_uncovered: bool = True):
-        from pantograph_control.trajectories import Setpoint
+        from pantograph_control.core.trajectories import Setpoint
 
         self._Setpoint = Setpoint
         self.config = config
@@ -251,7 +252,7 @@ class ControlLoop:
         self._was_braked = False
         self._braked_since_ns: int | None = None  # first braked tick since the last suspension
         self._idle_reason = "waiting for a trajectory"
-        from pantograph_control.estimation import make_estimator
+        from pantograph_control.core.estimation import make_estimator
 
         # The very tick simulation.run_closed_loop runs, so lockstep runs match in-process ones.
         self.tick = TrackingStep(

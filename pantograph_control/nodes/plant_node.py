@@ -48,9 +48,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from pantograph_control.config import ConfigError, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.config import ConfigError, Geometry, Rates, mapping_to_dataclass
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.control_loop import control_period_ns
+from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.nodes.diagnostics import PeriodMonitor, status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
@@ -90,10 +90,11 @@ def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
     ConfigError, WorkspaceError
         With the core's reason.
     """
-    from pantograph_control.config import require_positive
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_sim.mechanism import MechanismSettings
-    from pantograph_sim.plant import MAX_PAYLOAD_KG, PlantSettings
+    from pantograph_control.core.config import require_positive
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.mechanism import MechanismSettings
+    from pantograph_control.core.config import MAX_PAYLOAD_KG
+    from pantograph_control.core.mechanism import PlantSettings
 
     geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
     rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
@@ -107,7 +108,7 @@ def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
     if initial.shape != (3,):
         raise ConfigError(f"initial_position_m must have 3 entries (x, y, z), got {initial.tolist()}")
     if not np.any(initial):
-        from pantograph_control.trajectories import TrajectorySettings, make_trajectory
+        from pantograph_control.core.trajectories import TrajectorySettings, make_trajectory
 
         name = document.get("trajectory", {}).get("name", "sine_20")
         settings = TrajectorySettings.from_mapping(document.get("trajectories", {}))

@@ -221,7 +221,7 @@ class SetpointBlend:
 
     def apply(self, t_ns: int, target):
         """The trajectory's setpoint ``target`` at ``t_ns`` with the decaying offset added."""
-        from pantograph_control.trajectories import Setpoint
+        from pantograph_control.core.trajectories import Setpoint
 
         if self.finished(t_ns):
             return target

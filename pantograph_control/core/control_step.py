@@ -1,15 +1,15 @@
 """One control tick, shared by the in-process loop and the controller node.
 
 ``measurement -> velocity estimator -> controller -> force``. The in-process
-loop (:func:`pantograph_control.simulation.run_closed_loop`) and the controller
-node (:class:`pantograph_control.nodes.control_loop.ControlLoop`) both call
+loop (:func:`pantograph_control.core.closed_loop.run_closed_loop`) and the controller
+node (:class:`pantograph_control.core.control_loop.ControlLoop`) both call
 :meth:`TrackingStep.step`, so that a lockstep run through the nodes computes
 bit for bit the same forces as the in-process run of the same case.
 
 The estimator is told the force that was actually applied over the last
 period (the controller's previous output, already saturated) and the desired
 acceleration of the previous tick: a model-based estimator predicts with the
-first, a plain Kalman filter with the second (see :mod:`pantograph_control.estimation`).
+first, a plain Kalman filter with the second (see :mod:`pantograph_control.core.estimation`).
 """
 
 from __future__ import annotations
@@ -46,9 +46,9 @@ class TrackingStep:
     Parameters
     ----------
     controller : Controller
-        Any of :func:`pantograph_control.controllers.make_controller`'s controllers.
+        Any of :func:`pantograph_control.core.controllers.make_controller`'s controllers.
     estimator : optional
-        A velocity estimator from :func:`pantograph_control.estimation.make_estimator`;
+        A velocity estimator from :func:`pantograph_control.core.estimation.make_estimator`;
         ``None`` passes the measured velocity through.
     """
 

@@ -15,7 +15,7 @@ Discrete-time rules (documented in docs/controllers.md)
 -------------------------------------------------------
 * ``edot`` is formed from velocities (``qd_D - qd``), never by differencing
   positions; when only positions are measured, feed an estimated ``qd`` from
-  :mod:`pantograph_control.estimation`.
+  :mod:`pantograph_control.core.estimation`.
 * Integral, trapezoidal: ``I_k = I_{k-1} + T (e_k + e_{k-1}) / 2``, the
   integral up to and including the current sample (so the output reacts to
   ``e_k`` without delay). After :meth:`TrackingController.reset`, ``I_{-1} = 0``
@@ -35,8 +35,8 @@ from typing import Any, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from pantograph_control.config import ConfigError, finite_vector3, require_positive, require_vector3
-from pantograph_control.controllers.gains import IPIDGains
+from pantograph_control.core.config import ConfigError, finite_vector3, require_positive, require_vector3
+from pantograph_control.core.controllers.gains import IPIDGains
 
 __all__ = ["Controller", "ControllerState", "TrackingController"]
 
@@ -113,7 +113,7 @@ class TrackingController:
     Parameters
     ----------
     gains : IPIDGains
-        Validated gains (see :mod:`pantograph_control.controllers.gains`).
+        Validated gains (see :mod:`pantograph_control.core.controllers.gains`).
     rate_hz : float
         Controller rate [Hz], > 0; the period ``T = 1/rate_hz`` is used by the
         integral (and by NRIC's internal model).

@@ -13,7 +13,8 @@ import os
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from pantograph_control.config import (
+from pantograph_control.core.config import (
+    MAX_PAYLOAD_KG,
     ActuatorLimits,
     ConfigError,
     Geometry,
@@ -27,8 +28,6 @@ from pantograph_control.config import (
 
 __all__ = ["Settings", "load_settings", "nominal_masses_from"]
 
-#: Largest payload the paper rates the manipulator for [kg].
-MAX_PAYLOAD_KG = 4.0
 
 
 def _section(document: Mapping, name: str) -> Mapping:
@@ -45,7 +44,7 @@ def nominal_masses_from(nominal: Mapping, geometry: Geometry, mechanism=None) ->
 
     ``mass_source: table1`` uses the paper's Table 1 (or ``nominal.table1``
     overrides); ``mass_source: mechanism`` lumps the real plant's link masses
-    with the paper's section-5 rule (``pantograph_sim.mechanism.lump_masses``).
+    with the paper's section-5 rule (``pantograph_control.core.mechanism.lump_masses``).
     """
     source = nominal.get("mass_source", "table1")
     if source == "table1":
@@ -56,7 +55,7 @@ def nominal_masses_from(nominal: Mapping, geometry: Geometry, mechanism=None) ->
     if source == "mechanism":
         if mechanism is None:
             raise ConfigError("nominal.mass_source is 'mechanism' but the file has no 'mechanism' section")
-        from pantograph_sim.mechanism import lump_masses
+        from pantograph_control.core.mechanism import lump_masses
 
         return lump_masses(mechanism, geometry)
     raise ConfigError(f"nominal.mass_source must be 'table1' or 'mechanism', got {source!r}")
@@ -71,10 +70,10 @@ class Settings:
     payload_kg: float
     rates: Rates
     actuators: ActuatorLimits
-    controller: Any  # pantograph_control.controllers.gains.ControllerSettings
-    estimator: Any  # pantograph_control.estimation.EstimatorSettings
-    trajectories: Any  # pantograph_control.trajectories.TrajectorySettings
-    mechanism: Any  # pantograph_sim.mechanism.MechanismSettings, or None
+    controller: Any  # pantograph_control.core.controllers.gains.ControllerSettings
+    estimator: Any  # pantograph_control.core.estimation.EstimatorSettings
+    trajectories: Any  # pantograph_control.core.trajectories.TrajectorySettings
+    mechanism: Any  # pantograph_control.core.mechanism.MechanismSettings, or None
     plant: Any  # pantograph_sim.plant.PlantSettings, or None
     source: str  # the file it came from
 
@@ -86,9 +85,9 @@ class Settings:
 
 def load_settings(path: str | os.PathLike | None = None, node_name: str | None = None) -> Settings:
     """Load and validate the project YAML (default: the package's ``config/pantograph.yaml``)."""
-    from pantograph_control.controllers.gains import ControllerSettings
-    from pantograph_control.estimation import EstimatorSettings
-    from pantograph_control.trajectories import TrajectorySettings
+    from pantograph_control.core.controllers.gains import ControllerSettings
+    from pantograph_control.core.estimation import EstimatorSettings
+    from pantograph_control.core.trajectories import TrajectorySettings
 
     document = read_parameter_file(path, node_name=node_name)
     geometry = mapping_to_dataclass(Geometry, _section(document, "geometry"), "geometry")
@@ -96,11 +95,11 @@ def load_settings(path: str | os.PathLike | None = None, node_name: str | None =
     mechanism = None
     plant = None
     if "mechanism" in document:
-        from pantograph_sim.mechanism import MechanismSettings
+        from pantograph_control.core.mechanism import MechanismSettings
 
         mechanism = MechanismSettings.from_mapping(_section(document, "mechanism"))
     if "plant" in document:
-        from pantograph_sim.plant import PlantSettings
+        from pantograph_control.core.mechanism import PlantSettings
 
         plant = PlantSettings.from_mapping(_section(document, "plant"))
 

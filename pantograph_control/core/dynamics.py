@@ -23,7 +23,7 @@ four points are linear in ``q``:
 
 The apex, in closed form (``kappa = (a+b)/a``, ``L = |p|``,
 ``r = sqrt(xa^2 + za^2)``, ``w = sqrt(a^2 - L^2/4)``, elbow above AB as in
-:mod:`pantograph_control.kinematics`), is ``D = A + kappa (d/2 + w n)`` with
+:mod:`pantograph_control.core.kinematics`), is ``D = A + kappa (d/2 + w n)`` with
 ``d = B - A = (xa, -ya, -za)`` and ``n = (ya xa / r, r, -ya za / r) / L`` the
 upward unit normal of ``d`` in the pantograph plane::
 
@@ -49,18 +49,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.config import ConfigError, Geometry, LumpedMasses, require_positive
-from pantograph_control.kinematics import PantographKinematics
-from pantograph_control.settings import MAX_PAYLOAD_KG
+from pantograph_control.core.config import GRAVITY_M_S2, ConfigError, Geometry, LumpedMasses, require_positive
+from pantograph_control.core.kinematics import PantographKinematics
 
-__all__ = ["GRAVITY_M_S2", "PAPER_MAX_PAYLOAD_KG", "NominalPlant"]
-
-#: Magnitude of gravity [m/s^2]; gravity acts along -y (appendix A: g = [0, -9.81, 0]).
-GRAVITY_M_S2 = 9.81
-
-#: The largest payload the paper tests (section 7) [kg]. Larger payloads are
-#: accepted by :attr:`NominalPlant.payload`; they are simply outside the study.
-PAPER_MAX_PAYLOAD_KG = MAX_PAYLOAD_KG
+__all__ = ["GRAVITY_M_S2", "NominalPlant"]
 
 _MASS_KEYS = ("A", "A1", "B", "D", "E")
 
@@ -188,17 +180,17 @@ class NominalPlant:
     Parameters
     ----------
     masses : LumpedMasses or mapping
-        The five lumped masses [kg]: a :class:`~pantograph_control.config.LumpedMasses`
+        The five lumped masses [kg]: a :class:`~pantograph_control.core.config.LumpedMasses`
         or a mapping with the keys ``'A', 'A1', 'B', 'D', 'E'`` (``'A_kg'``, ...
         also accepted), each finite and >= 0. Table 1 of the paper is
-        :data:`pantograph_control.config.TABLE1_MASSES`. ``E`` excludes the payload.
+        :data:`pantograph_control.core.config.TABLE1_MASSES`. ``E`` excludes the payload.
     a, b : float, optional
         Link lengths ``a = AC = BC = DF`` and ``b = CD = BF = FE`` [m]
         (defaults 0.1 and 0.475, the paper's values).
     payload : float, optional
         Payload lumped at E [kg], >= 0; settable later through :attr:`payload`.
     max_reach_ratio, min_plane_radius_m : float, optional
-        Workspace margins, as in :class:`~pantograph_control.config.Geometry`.
+        Workspace margins, as in :class:`~pantograph_control.core.config.Geometry`.
 
     Raises
     ------
@@ -208,15 +200,15 @@ class NominalPlant:
     Notes
     -----
     Every method takes slider positions ``q = (xa, ya, za)`` [m] inside the
-    workspace of :class:`~pantograph_control.kinematics.PantographKinematics`
-    and raises :class:`~pantograph_control.kinematics.WorkspaceError` (naming
+    workspace of :class:`~pantograph_control.core.kinematics.PantographKinematics`
+    and raises :class:`~pantograph_control.core.kinematics.WorkspaceError` (naming
     the limit) otherwise. Velocities [m/s], accelerations [m/s^2] and forces
     [N] must be finite 3-vectors; anything else raises ``ValueError``.
     No method returns NaN.
 
     Examples
     --------
-    >>> from pantograph_control.config import TABLE1_MASSES
+    >>> from pantograph_control.core.config import TABLE1_MASSES
     >>> plant = NominalPlant(TABLE1_MASSES)
     >>> f = plant.inverse_dynamics([0.12, 0.0, 0.03], [0, 0, 0], [0, 0, 0])
     >>> bool(np.allclose(f, plant.gravity([0.12, 0.0, 0.03])))
@@ -251,7 +243,7 @@ class NominalPlant:
 
     @classmethod
     def from_settings(cls, settings) -> "NominalPlant":
-        """Build the plant from a :class:`pantograph_control.settings.Settings`.
+        """Build the plant from a :class:`pantograph_control.core.settings.Settings`.
 
         Uses ``settings.geometry`` (lengths and margins), ``settings.nominal_masses``
         and ``settings.payload_kg``.
@@ -272,7 +264,7 @@ class NominalPlant:
         """Payload lumped at the end-effector E [kg].
 
         Any finite value >= 0 is accepted; the paper studies 0 and 4 kg
-        (:data:`PAPER_MAX_PAYLOAD_KG`). Setting it updates the constant mass and
+        (:data:`pantograph_control.core.config.MAX_PAYLOAD_KG`). Setting it updates the constant mass and
         gravity terms; it adds ``payload * (1 + b/a)^2``, ``payload * (b/a)^2``,
         ``payload * (b/a)^2`` to the diagonal of ``M`` and
         ``-9.81 * payload * b/a`` N to the y gravity force.

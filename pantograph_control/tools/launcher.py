@@ -36,7 +36,7 @@ __all__ = ["NODE_MODULES", "node_command", "ManagedProcess", "stop_all", "main"]
 
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {
-    "plant": "pantograph_sim.nodes.plant_node",
+    "plant": "pantograph_control.nodes.plant_node",
     "controller": "pantograph_control.nodes.controller_node",
     "trajectory": "pantograph_control.nodes.trajectory_node",
 }
@@ -232,9 +232,9 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pantograph_launch``; returns the worst exit code of the nodes."""
     args = _parser().parse_args(argv)
-    from pantograph_control.config import find_share_file
+    from pantograph_control.core.config import find_share_file
 
-    from pantograph_control.config import ConfigError, read_parameter_file
+    from pantograph_control.core.config import ConfigError, read_parameter_file
 
     params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
     for path in params_files:
@@ -265,7 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
     # Make the package importable by `python -m` from a source checkout too.
-    root = str(Path(__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
 
     # A terminal's Ctrl-C raises KeyboardInterrupt here, even if our parent ignored SIGINT;

@@ -13,7 +13,7 @@
 
 Several bags (one per controller, say) are drawn on the same axes.
 
-Definitions (shared with :mod:`pantograph_control.experiment`, so that a run
+Definitions (shared with :mod:`pantograph_control.tools.experiment`, so that a run
 in-process and a run through the nodes are measured the same way):
 
 * end-effector error ``e(t) = E_des - E`` [m] (``tracking_error``); *max error*
@@ -233,7 +233,7 @@ def _stamp_ns(msg) -> int:
 
 def _bag_parameters(bag: Path) -> dict:
     """The run's parameters saved beside the bag by the recorder (params.yaml), if any."""
-    from pantograph_control.config import read_parameter_file
+    from pantograph_control.core.config import read_parameter_file
 
     params = bag / "params.yaml" if bag.is_dir() else None
     if params is not None and params.is_file():
@@ -268,7 +268,7 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
     """
     from rosbags.highlevel import AnyReader
 
-    from pantograph_control.config import ActuatorLimits, Geometry, mapping_to_dataclass
+    from pantograph_control.core.config import ActuatorLimits, Geometry, mapping_to_dataclass
 
     bag = Path(bag)
     if not bag.exists():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.controllers.base import TrackingController
+from pantograph_control.core.controllers.base import TrackingController
 
 __all__ = ["IPIDController"]
 
@@ -14,7 +14,7 @@ class IPIDController(TrackingController):
 
     Gravity (about 200 N static) is carried by the integral action alone, so
     ``integral_limit_N`` must exceed the static forces. See
-    :class:`~pantograph_control.controllers.base.TrackingController` for
+    :class:`~pantograph_control.core.controllers.base.TrackingController` for
     parameters and the discrete-time rules.
     """
 

@@ -28,7 +28,7 @@ differentiable. ``repetitions`` strokes of the point-to-point trajectories
 run back and forth (odd strokes go forward, even strokes retrace the path).
 
 Every trajectory is checked against the workspace at construction (sampled
-every millisecond) and refused with a :class:`~pantograph_control.kinematics.WorkspaceError`
+every millisecond) and refused with a :class:`~pantograph_control.core.kinematics.WorkspaceError`
 naming the first time and the limit crossed.
 
 See ``docs/trajectories.md`` for the chosen points, amplitudes and shapes.
@@ -43,13 +43,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.config import (
+from pantograph_control.core.config import (
     ConfigError,
     require_finite,
     require_positive,
     require_vector3,
 )
-from pantograph_control.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 __all__ = [
     "Setpoint",

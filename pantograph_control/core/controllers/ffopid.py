@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.controllers.base import TrackingController
-from pantograph_control.controllers.gains import IPIDGains
+from pantograph_control.core.controllers.base import TrackingController
+from pantograph_control.core.controllers.gains import IPIDGains
 
 __all__ = ["FFOPIDController"]
 
@@ -21,7 +21,7 @@ class FFOPIDController(TrackingController):
         along the *desired* trajectory, never on measurements, so sensor noise
         does not enter the feed-forward.
     rate_hz, force_limit_N
-        See :class:`~pantograph_control.controllers.base.TrackingController`.
+        See :class:`~pantograph_control.core.controllers.base.TrackingController`.
     """
 
     name = "ffopid"

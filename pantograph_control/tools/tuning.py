@@ -6,7 +6,7 @@ trajectory the feed-forward does not depend on the measured state. The
 perturbation loop of all three is therefore the same: slider space,
 ``M(q) dqdd = du`` (the full, coupled 3x3 nominal mass matrix), the force held
 over each period (zero-order hold), the velocity estimator, and the discrete
-IPID law of :mod:`pantograph_control.controllers.base` (trapezoidal integral).
+IPID law of :mod:`pantograph_control.core.controllers.base` (trapezoidal integral).
 
 Coupling matters
 ----------------
@@ -29,7 +29,7 @@ Procedure (:func:`tune`)
    ``m_E J_E^T J_E >= 0`` to ``M``, which only slows every mode down).
 2. Shape ``m_i = max over poses of M_ii`` and scale
    ``lam = max over poses of lambda_max(M^-1 diag(m))``; effective masses
-   ``m_eff = m / lam``. Then :func:`~pantograph_control.controllers.gains.choi_gains`
+   ``m_eff = m / lam``. Then :func:`~pantograph_control.core.controllers.gains.choi_gains`
    with ``m_eff`` puts the fastest mode of the whole region exactly at
    ``(s + p)(s + w)^2``; all other modes are slower.
 3. ``w = p * error_to_sliding_ratio`` (Choi's separation of time scales),
@@ -51,8 +51,8 @@ Procedure (:func:`tune`)
    Each bound is found by bisection; the smallest is active and is met with
    equality.
 
-Run ``python -m pantograph_control.tuning`` for the report,
-``python -m pantograph_control.tuning --write-yaml`` for the ``controller:``
+Run ``python -m pantograph_control.tools.tuning`` for the report,
+``python -m pantograph_control.tools.tuning --write-yaml`` for the ``controller:``
 section it implies (the shipped defaults).
 
 Loop delay
@@ -74,8 +74,8 @@ from typing import Sequence
 
 import numpy as np
 
-from pantograph_control.config import require_positive
-from pantograph_control.controllers.gains import ControllerSettings, IPIDGains, choi_gains
+from pantograph_control.core.config import require_positive
+from pantograph_control.core.controllers.gains import ControllerSettings, IPIDGains, choi_gains
 
 __all__ = [
     "HINT_MODES",
@@ -136,7 +136,7 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
         period of transport/scheduling latency adds one. The extra ``d - 1`` forces in
         flight are states (3 each, newest first) after the 15 above. The observer
         (``hint='model'``) still predicts with the controller's own previous output, as
-        :class:`~pantograph_control.control_step.TrackingStep` does: with ``d > 1`` that is
+        :class:`~pantograph_control.core.control_step.TrackingStep` does: with ``d > 1`` that is
         not the force the plant received over the last period.
 
     Returns
@@ -382,9 +382,9 @@ class TuningReport:
 
 
 def _poses_and_forces(settings, step_s, payload_kg):
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.kinematics import PantographKinematics
-    from pantograph_control.trajectories import TRAJECTORY_NAMES, make_trajectory
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.trajectories import TRAJECTORY_NAMES, make_trajectory
 
     kin = PantographKinematics(settings.geometry)
     plant = NominalPlant.from_settings(settings)
@@ -428,7 +428,7 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     Parameters
     ----------
     settings : Settings, optional
-        From :func:`pantograph_control.settings.load_settings` (masses, geometry,
+        From :func:`pantograph_control.core.settings.load_settings` (masses, geometry,
         trajectories, rate, force limits, estimator).
     options : TuningOptions, optional
     estimator_settings : EstimatorSettings, optional
@@ -442,9 +442,9 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     """
     from dataclasses import replace
 
-    from pantograph_control.dynamics import NominalPlant
-    from pantograph_control.estimation import steady_state_gain
-    from pantograph_control.settings import load_settings
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.estimation import steady_state_gain
+    from pantograph_control.core.settings import load_settings
 
     settings = load_settings() if settings is None else settings
     opt = TuningOptions() if options is None else options
@@ -558,7 +558,7 @@ def overlay_parameters(path) -> dict:
 
     ``{dotted name: value}``; lists are written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML).
     """
-    from pantograph_control.config import read_parameter_file
+    from pantograph_control.core.config import read_parameter_file
 
     flat: dict = {}
 
@@ -576,12 +576,12 @@ def overlay_parameters(path) -> dict:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m pantograph_control.tuning [--config PATH] [--write-yaml] [--estimator-hint model]``."""
+    """``python -m pantograph_control.tools.tuning [--config PATH] [--write-yaml] [--estimator-hint model]``."""
     from dataclasses import replace
 
-    from pantograph_control.settings import load_settings
+    from pantograph_control.core.settings import load_settings
 
-    parser = argparse.ArgumentParser(prog="python -m pantograph_control.tuning", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m pantograph_control.tools.tuning", description=__doc__.split("\n")[0])
     parser.add_argument("--config", default=None, help="parameter YAML (default: config/pantograph.yaml)")
     parser.add_argument("--write-yaml", action="store_true", help="print the controller: section instead of the report")
     parser.add_argument(

@@ -1,0 +1,1 @@
+"""Tools: the study, tuning, report, recording, launcher and the simulation command line."""

@@ -1,0 +1,126 @@
+"""Command line for the in-process closed loop (no ROS): nominal or PyBullet plant, prints the metrics.
+
+``python -m pantograph_control.tools.simulate --controller ffopid --trajectory sine_20 --plant pybullet``
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Sequence
+
+from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
+from pantograph_control.core.config import ConfigError
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+
+
+def _parser() -> argparse.ArgumentParser:
+    from pantograph_control.core.trajectories import TRAJECTORY_NAMES
+
+    p = argparse.ArgumentParser(
+        prog="python -m pantograph_control.tools.simulate",
+        description="Closed loop without ROS on the nominal or the PyBullet plant; prints the tracking metrics.",
+    )
+    p.add_argument("--controller", default=None, help="ipid, ffopid or nric (default: controller.type of the config)")
+    p.add_argument("--trajectory", default="sine_20", choices=list(TRAJECTORY_NAMES))
+    p.add_argument("--payload", type=float, default=None, help="payload of the simulated robot [kg] (default: payload_kg)")
+    p.add_argument(
+        "--model-payload",
+        type=float,
+        default=None,
+        help="payload assumed by the controller's nominal model [kg] (default: payload_kg of the config)",
+    )
+    p.add_argument(
+        "--plant",
+        default="nominal",
+        choices=["nominal", "pybullet"],
+        help="simulated robot: the nominal lumped-mass model (RK4) or the PyBullet multibody plant",
+    )
+    p.add_argument("--config", default=None, help="parameter YAML (default: the package's config/pantograph.yaml)")
+    p.add_argument("--noise-std", type=float, default=0.0, help="measured position noise std [m] (paper: 3.16e-5)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.add_argument(
+        "--estimator",
+        nargs="?",
+        const="config",
+        default=None,
+        metavar="TYPE",
+        help="feed the controller from a velocity estimator: measured, difference or kalman "
+        "(no TYPE: estimator.type of the config)",
+    )
+    p.add_argument("--settle", type=float, default=0.0, help="pre-roll on the start point [s]")
+    p.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: the trajectory's)")
+    p.add_argument("--substeps", type=int, default=None, help="RK4 steps per control period of the nominal plant (default: rates)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point: build everything from the config, run, print the metrics.
+
+    Returns 0 on success, 1 if the plant failed during the run, 2 for a
+    configuration error (printed to stderr).
+    """
+    from dataclasses import replace
+
+    from pantograph_control.core.controllers import make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.trajectories import make_trajectory
+
+    args = _parser().parse_args(argv)
+    plant = None
+    try:
+        settings = load_settings(args.config)
+        kinematics = PantographKinematics(settings.geometry)
+        rate = settings.rates.control_hz
+        model = NominalPlant.from_settings(settings)  # what the controller believes
+        if args.model_payload is not None:
+            model.payload = args.model_payload
+        truth = NominalPlant.from_settings(settings)  # what the simulated robot carries
+        truth.payload = settings.payload_kg if args.payload is None else args.payload
+        name = args.controller or settings.controller.type
+        controller = make_controller(name, settings.controller, model, rate, settings.actuators.force_limit_N)
+        trajectory = make_trajectory(args.trajectory, settings.trajectories, kinematics)
+        if args.plant == "nominal":
+            substeps = settings.rates.physics_substeps if args.substeps is None else args.substeps
+            plant = NominalSimulatedPlant(truth, rate, substeps, args.noise_std, seed=args.seed)
+            plant_text = f"nominal plant ({substeps} RK4 steps per period)"
+        else:
+            from pantograph_sim.plant import Plant, PlantSettings
+
+            plant_settings = replace(
+                settings.plant or PlantSettings(), noise_variance_m2=args.noise_std**2, noise_seed=args.seed
+            )
+            plant = Plant(settings, plant=plant_settings, payload_kg=truth.payload)
+            plant_text = f"PyBullet plant ({plant.substeps} physics steps per period)"
+        estimator = None
+        if args.estimator is not None:
+            from pantograph_control.core.estimation import make_estimator
+
+            est_settings = settings.estimator
+            if args.estimator != "config":
+                est_settings = replace(est_settings, type=args.estimator)
+            estimator = make_estimator(est_settings, rate, model=model)
+        result = run_closed_loop(
+            controller, trajectory, plant, rate, args.duration, estimator, kinematics, settle_s=args.settle
+        )
+    except (ConfigError, WorkspaceError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if plant is not None and hasattr(plant, "close"):
+            plant.close()
+    print(
+        f"{result.controller} on {result.trajectory}: {plant_text}, payload {truth.payload:g} kg "
+        f"(model {model.payload:g} kg), {rate:g} Hz, noise std {args.noise_std:g} m, "
+        f"estimator {getattr(estimator, 'name', 'none')}"
+    )
+    print(result.metrics.summary())
+    if result.failure:
+        print(f"FAILED: {result.failure}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,45 @@
+"""The in-process study gives the numbers of the committed snapshot, run for run.
+
+``test/snapshots/study_results.json`` holds the metrics of ``make study`` at the shipped gains.
+A refactoring must leave every one of them unchanged (exactly: the loop is deterministic).
+Only a change that moves the numbers on purpose updates the snapshot, and says so.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from pantograph_control.tools import experiment as ex
+
+SNAPSHOT = Path(__file__).resolve().parent / "snapshots" / "study_results.json"
+COMPARED = ("status", "max_ee_error_m", "rms_ee_error_m", "max_ee_error_axis_m", "peak_force_N",
+            "transient", "steady", "chatter", "gains", "paper_max_ee_error_m", "duration_s")
+
+
+@pytest.fixture(scope="module")
+def snapshot() -> dict[str, dict]:
+    return {run["run_id"]: run for run in json.loads(SNAPSHOT.read_text())["runs"]}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> dict[str, dict]:
+    records = ex.run_cases(ex.plan_cases(), jobs=2, progress=False)
+    out = tmp_path_factory.mktemp("study")
+    ex.write_outputs(records, out, plots=False, meta={"backend": "in-process"})
+    return {run["run_id"]: run for run in json.loads((out / "results.json").read_text())["runs"]}
+
+
+@pytest.mark.slow
+def test_the_study_plans_the_snapshot_runs(snapshot, study):
+    assert sorted(study) == sorted(snapshot)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", COMPARED)
+def test_every_run_equals_the_snapshot(snapshot, study, key):
+    changed = {run_id: (snapshot[run_id].get(key), run.get(key))
+               for run_id, run in study.items() if run.get(key) != snapshot[run_id].get(key)}
+    assert not changed, f"{key} moved from the snapshot in {len(changed)} runs: {dict(list(changed.items())[:3])}"
