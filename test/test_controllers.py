@@ -110,7 +110,7 @@ def test_first_two_samples_follow_the_trapezoidal_law():
     u1 = ctrl.update(T, HOME - e1, v, rest())
     I1 = T * e0 + 0.5 * T * (e0 + e1)
     np.testing.assert_allclose(u1, Kd * (-v + Kp * e1 + Ki * I1), rtol=1e-12)
-    np.testing.assert_allclose(ctrl.state().integral_m_s, I1, rtol=1e-12)
+    np.testing.assert_allclose(ctrl._integral, I1, rtol=1e-12)
 
 
 def test_trapezoidal_integral_of_a_ramp_is_exact():
@@ -121,7 +121,7 @@ def test_trapezoidal_integral_of_a_ramp_is_exact():
     n = 300
     for k in range(n):
         ctrl.update(k * T, HOME - c * k * T, np.zeros(3), rest())
-    np.testing.assert_allclose(ctrl.state().integral_m_s, c * ((n - 1) * T) ** 2 / 2, rtol=1e-10)
+    np.testing.assert_allclose(ctrl._integral, c * ((n - 1) * T) ** 2 / 2, rtol=1e-10)
 
 
 def test_ffopid_on_the_trajectory_outputs_the_nominal_inverse_dynamics():
@@ -137,7 +137,7 @@ def test_saturation_clips_each_actuator_and_flags_it():
     e = np.array([0.01, -0.01, 1e-6])  # Kd Kp e >> limits on x and y, tiny on z
     u = ctrl.update(0.0, HOME - e, np.zeros(3), rest())
     assert u[0] == 1500.0 and u[1] == -1000.0 and abs(u[2]) < 500.0
-    np.testing.assert_array_equal(ctrl.state().saturated, [True, True, False])
+    np.testing.assert_array_equal(ctrl._saturated, [True, True, False])
 
 
 def test_conditional_integration_stops_windup_while_saturated():
@@ -146,7 +146,7 @@ def test_conditional_integration_stops_windup_while_saturated():
     for k in range(100):
         u = ctrl.update(k * T, HOME - e, np.zeros(3), rest())
     assert u[0] == LIMIT
-    assert ctrl.state().integral_m_s[0] == 0.0 and ctrl.state().integration_held[0]
+    assert ctrl._integral[0] == 0.0 and ctrl._held[0]
     # Reverse the error: the output leaves saturation at once (no wound-up integral to unwind).
     u = ctrl.update(100 * T, HOME + 1e-4 * np.array([1.0, 0, 0]), np.zeros(3), rest())
     Kd = SETTINGS.ipid.Kd[0]
@@ -159,12 +159,11 @@ def test_integral_is_clamped_as_a_force():
     e = np.array([1e-3, -1e-3, 0.0])
     for k in range(500):
         ctrl.update(k * T, HOME - e, np.zeros(3), rest())
-    s = ctrl.state()
-    np.testing.assert_allclose(s.integral_force_N, [100.0, -100.0, 0.0], rtol=1e-12)
-    np.testing.assert_array_equal(s.integration_held, [True, True, False])
+    np.testing.assert_allclose(ctrl._KdKi * ctrl._integral, [100.0, -100.0, 0.0], rtol=1e-12)
+    np.testing.assert_array_equal(ctrl._held, [True, True, False])
     off = IPIDController(IPIDGains(**{**SETTINGS.ipid.to_mapping(), "integral_limit_N": 0.0}), RATE, 1e9)
     off.update(0.0, HOME - e, np.zeros(3), rest())
-    np.testing.assert_array_equal(off.state().integral_m_s, np.zeros(3))
+    np.testing.assert_array_equal(off._integral, np.zeros(3))
 
 
 def test_update_rejects_bad_measurements():
@@ -284,7 +283,7 @@ def _open_loop_outputs(rate, offset=np.zeros(3), matched=True, duration=0.3):
         q = d.q_m + wobble + offset * np.exp(-30.0 * t)
         qd = d.qd_m_s + 7.0 * 2e-4 * np.cos(7.0 * t + np.array([0.0, 1.0, 2.0])) - 30.0 * offset * np.exp(-30.0 * t)
         un.append(nric.update(t, q, qd, d))
-        edn.append(nric.state().nominal_error_m)
+        edn.append(d.q_m - nric._qN)  # e_DN of this sample (the model steps at the next)
         uf.append(ffopid.update(t, q, qd, d))
     return np.array(un), np.array(uf), np.array(edn)
 
@@ -361,12 +360,9 @@ def test_nric_reset_puts_the_internal_model_on_the_measured_state():
     ctrl.reset(q, qd)
     d = rest()
     u = ctrl.update(0.0, q, qd, d)
-    s = ctrl.state()
-    np.testing.assert_array_equal(s.error_m, np.zeros(3))  # e_RN = 0
     a = SETTINGS.nric.k1[0] * (0 - qd) + SETTINGS.nric.k2[0] * (HOME - q)
     np.testing.assert_allclose(u, PLANT.inverse_dynamics(q, qd, a), rtol=1e-12)
-    np.testing.assert_array_equal(s.nominal_q_m, q)  # the step is taken at the next update
+    np.testing.assert_array_equal(ctrl._qN, q)  # e_RN = 0; the step is taken at the next update
     ctrl.update(T, q, qd, d)  # desired at rest: qdd_D = 0 at both ends of the step
-    s = ctrl.state()
-    np.testing.assert_allclose(s.nominal_q_m, q + T * qd + 0.5 * T * T * a, rtol=1e-12)
-    np.testing.assert_allclose(s.nominal_qd_m_s, qd + T * a, rtol=1e-12)
+    np.testing.assert_allclose(ctrl._qN, q + T * qd + 0.5 * T * T * a, rtol=1e-12)
+    np.testing.assert_allclose(ctrl._qdN, qd + T * a, rtol=1e-12)

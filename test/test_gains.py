@@ -5,7 +5,7 @@ import pytest
 
 from pantograph_control.core.config import TABLE1_MASSES, ConfigError, read_parameter_file
 from pantograph_control.core.controllers import (
-    CONTROLLER_NAMES,
+    CONTROLLERS,
     ControllerSettings,
     IPIDGains,
     NRICGains,
@@ -108,7 +108,7 @@ def test_unknown_keys_and_type_are_rejected():
         ControllerSettings.from_mapping({"gains": {}})
     with pytest.raises(ConfigError, match=r"unknown key\(s\) \['Kd'\] in section 'controller\.ipid'"):
         ControllerSettings.from_mapping({"ipid": {"Kd": [1.0, 1.0, 1.0]}})
-    with pytest.raises(ConfigError, match=r"controller\.type must be one of \['nric', 'ipid', 'ffopid'\]"):
+    with pytest.raises(ConfigError, match=r"controller\.type must be one of \['ipid', 'ffopid', 'nric'\]"):
         ControllerSettings.from_mapping({"type": "pid"})
 
 
@@ -117,23 +117,24 @@ def test_mapping_round_trip():
     assert ControllerSettings.from_mapping(settings.to_mapping()) == settings
 
 
-def test_with_overrides_returns_a_validated_copy():
-    base = ControllerSettings()
-    new = base.with_overrides({"ffopid.Kp": [80.0, 75.0, 70.0], "controller.type": "nric", "nric.gamma": 0.1})
-    assert new.ffopid.Kp == (80.0, 75.0, 70.0) and new.type == "nric" and new.nric.gamma == 0.1
-    assert new.ipid == base.ipid  # per controller: ipid untouched
-    assert base.type == "ffopid" and base.ffopid.Kp == choi_gains().Kp  # original unchanged
+def test_settings_hold_one_section_per_registered_controller():
+    settings = ControllerSettings(type="nric", nric=NRICGains(k1=(10.0,) * 3, key="controller.nric"))
+    assert list(settings.sections) == list(CONTROLLERS) == ["ipid", "ffopid", "nric"]
+    assert settings.nric.k1 == (10.0,) * 3 and settings.ipid == IPIDGains()  # the rest: defaults
+    with pytest.raises(ConfigError, match=r"controller\.nric must be NRICGains, got IPIDGains"):
+        ControllerSettings(nric=IPIDGains())
+    with pytest.raises(ConfigError, match=r"unknown controller section\(s\) \['pid'\]"):
+        ControllerSettings(pid=IPIDGains())
+    with pytest.raises(AttributeError):
+        settings.type = "ipid"
 
 
-def test_with_overrides_rejects_bad_values_and_names():
-    base = ControllerSettings()
-    too_large = base.ffopid.Kp[1] ** 2 / 2.0 + 1.0  # just past Choi's condition on y
-    with pytest.raises(ConfigError, match=rf"controller\.ffopid\.Ki\[y\] = {too_large!r} violates"):
-        base.with_overrides({"ffopid.Ki": [400.0, too_large, 400.0]})
-    with pytest.raises(ConfigError, match=r"unknown controller parameter 'ffopid\.k1'"):
-        base.with_overrides({"ffopid.k1": [1.0, 1.0, 1.0]})
-    with pytest.raises(ConfigError, match=r"unknown controller parameter 'pid\.Kp'"):
-        base.with_overrides({"pid.Kp": [1.0, 1.0, 1.0]})
+def test_from_poles_is_choi_gains_per_controller():
+    """The tuning asks each gains class for its gains from the poles: NRIC adds k1 = 2w, k2 = w^2."""
+    ipid = IPIDGains.from_poles((100.0, 60.0, 40.0), 250.0, 40.0, 0.05, key="controller.ffopid")
+    assert ipid == choi_gains((100.0, 60.0, 40.0), 250.0, 40.0, 0.05) and type(ipid) is IPIDGains
+    nric = NRICGains.from_poles((100.0, 60.0, 40.0), 250.0, 40.0, 0.05)
+    assert nric.K == ipid.K and nric.k1 == (80.0,) * 3 and nric.k2 == (1600.0,) * 3
 
 
 # ------------------------------------------------- NRIC discrete stability
@@ -161,16 +162,16 @@ def test_nric_rate_condition_matches_the_eigenvalues(k1, k2):
 
 def test_make_controller_checks_name_plant_and_rate():
     settings = ControllerSettings()
-    with pytest.raises(ConfigError, match=r"unknown controller 'pid'; valid names are \['nric', 'ipid', 'ffopid'\]"):
+    with pytest.raises(ConfigError, match=r"unknown controller 'pid'; valid names are \['ipid', 'ffopid', 'nric'\]"):
         make_controller("pid", settings, None, 1000.0, 1500.0)
     with pytest.raises(ConfigError, match=r"'ffopid' needs a nominal plant"):
         make_controller("ffopid", settings, None, 1000.0, 1500.0)
-    fast = settings.with_overrides({"nric.k1": [300.0, 300.0, 300.0]})
+    fast = ControllerSettings(nric=NRICGains(k1=(300.0,) * 3))
     with pytest.raises(ConfigError, match=r"controller\.nric\.k1\[x\] = 300\.0.*at 100\.0 Hz"):
         make_controller("nric", fast, NominalPlant(TABLE1_MASSES), 100.0, 1500.0)
     assert make_controller(None, settings, NominalPlant(TABLE1_MASSES), 1000.0, 1500.0).name == "ffopid"
     assert make_controller("ipid", settings, None, 1000.0, 1500.0).name == "ipid"
-    assert {make_controller(n, settings, NominalPlant(TABLE1_MASSES), 1000.0, 1500.0).name for n in CONTROLLER_NAMES} == set(CONTROLLER_NAMES)
+    assert {make_controller(n, settings, NominalPlant(TABLE1_MASSES), 1000.0, 1500.0).name for n in CONTROLLERS} == set(CONTROLLERS)
 
 
 def test_gains_type_is_checked_at_run_time():

@@ -1,13 +1,9 @@
-"""Trajectory-tracking controllers in slider space (paper section 6).
+"""Trajectory-tracking controllers in slider space (paper section 6, docs/controllers.md).
 
-``make_controller(name, settings, plant, rate_hz, force_limit_N)`` builds one of
-
-* ``'ipid'``: Choi et al.'s inverse-optimal PID (eq. 42),
-* ``'ffopid'``: the paper's nominal feed-forward plus IPID (eq. 41),
-* ``'nric'``: Kim et al.'s internal nominal model plus IPID (eq. 45).
-
-All share the IPID core of :mod:`.base`; gains and the ``controller:`` YAML
-section live in :mod:`.gains`. See docs/controllers.md.
+Each controller module registers its class in :data:`CONTROLLERS` (``ipid``: Choi et al.'s
+inverse-optimal PID, eq. 42; ``ffopid``: nominal feed-forward plus IPID, eq. 41; ``nric``:
+Kim et al.'s internal nominal model plus IPID, eq. 45). :func:`make_controller` builds any
+registered one from its ``controller.<name>`` gains.
 """
 
 from __future__ import annotations
@@ -15,24 +11,26 @@ from __future__ import annotations
 from typing import Sequence
 
 from pantograph_control.core.config import ConfigError
-from pantograph_control.core.controllers.base import Controller, ControllerState, TrackingController
-from pantograph_control.core.controllers.ffopid import FFOPIDController
+from pantograph_control.core.controllers.base import Controller, TrackingController
 from pantograph_control.core.controllers.gains import (
-    CONTROLLER_NAMES,
     ControllerSettings,
     IPIDGains,
     NRICGains,
     choi_gains,
     closed_loop_poles,
 )
-from pantograph_control.core.controllers.ipid import IPIDController
-from pantograph_control.core.controllers.nric import NRICController
+from pantograph_control.core.controllers.registry import CONTROLLERS, ControllerEntry, register_controller
+
+# Built-in controllers, registered on import in the order of the YAML sections.
+from pantograph_control.core.controllers.ipid import IPIDController  # noqa: E402  (isort: skip)
+from pantograph_control.core.controllers.ffopid import FFOPIDController  # noqa: E402  (isort: skip)
+from pantograph_control.core.controllers.nric import NRICController  # noqa: E402  (isort: skip)
 
 __all__ = [
-    "CONTROLLER_NAMES",
+    "CONTROLLERS",
     "Controller",
+    "ControllerEntry",
     "ControllerSettings",
-    "ControllerState",
     "FFOPIDController",
     "IPIDController",
     "IPIDGains",
@@ -42,9 +40,8 @@ __all__ = [
     "choi_gains",
     "closed_loop_poles",
     "make_controller",
+    "register_controller",
 ]
-
-_CLASSES = {"ipid": IPIDController, "ffopid": FFOPIDController, "nric": NRICController}
 
 
 def make_controller(
@@ -54,15 +51,15 @@ def make_controller(
     rate_hz: float,
     force_limit_N: float | Sequence[float],
 ) -> TrackingController:
-    """Build controller ``name`` with its own gains from ``controller_settings``.
+    """Build registered controller ``name`` with its own gains from ``controller_settings``.
 
     Parameters
     ----------
-    name : {'ipid', 'ffopid', 'nric'} or None
-        None selects ``controller_settings.type``.
+    name : str or None
+        A name of :data:`CONTROLLERS`; None selects ``controller_settings.type``.
     controller_settings : ControllerSettings
     plant : NominalPlant-like
-        ``inverse_dynamics(q, qd, qdd)``; not used by IPID (may be None there).
+        ``inverse_dynamics(q, qd, qdd)``; ignored by a controller without a model (IPID).
     rate_hz : float
         Controller rate [Hz] (``settings.rates.control_hz``).
     force_limit_N : float or 3 floats
@@ -76,11 +73,10 @@ def make_controller(
     """
     if name is None:
         name = controller_settings.type
-    if name not in _CLASSES:
-        raise ConfigError(f"unknown controller {name!r}; valid names are {list(CONTROLLER_NAMES)}")
+    cls = CONTROLLERS.entry(name).controller_class
     gains = controller_settings.gains(name)
-    if name == "ipid":
-        return IPIDController(gains, rate_hz, force_limit_N)
+    if not cls.needs_model:
+        return cls(gains, rate_hz, force_limit_N)
     if plant is None or not hasattr(plant, "inverse_dynamics"):
         raise ConfigError(f"controller {name!r} needs a nominal plant with inverse_dynamics(), got {plant!r}")
-    return _CLASSES[name](gains, plant, rate_hz, force_limit_N)
+    return cls(gains, plant, rate_hz, force_limit_N)

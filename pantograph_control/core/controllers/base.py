@@ -30,15 +30,14 @@ Discrete-time rules (documented in docs/controllers.md)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Protocol, Sequence, runtime_checkable
+from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
 from pantograph_control.core.config import ConfigError, finite_vector3, require_positive, require_vector3
 from pantograph_control.core.controllers.gains import IPIDGains
 
-__all__ = ["Controller", "ControllerState", "TrackingController"]
+__all__ = ["Controller", "TrackingController"]
 
 
 @runtime_checkable
@@ -57,56 +56,6 @@ class Controller(Protocol):
         """Set the state so that ``update(t, q, qd, desired)`` returns ``force`` [N]."""
 
 
-@dataclass(frozen=True)
-class ControllerState:
-    """Snapshot of a controller for diagnostics (copies; safe to keep).
-
-    Attributes
-    ----------
-    name : str
-        Controller name.
-    t_s : float
-        Time of the last update [s] (NaN before the first).
-    error_m : ndarray (3,)
-        Error used by the IPID term [m] (``e`` or ``e_RN`` for NRIC).
-    error_rate_m_s : ndarray (3,)
-        Its derivative [m/s].
-    integral_m_s : ndarray (3,)
-        Integrator ``int e dt`` [m s].
-    integral_force_N : ndarray (3,)
-        Integral action ``Kd Ki int e`` [N].
-    feedforward_N : ndarray (3,)
-        Feed-forward part [N] (zeros for IPID).
-    unsaturated_N : ndarray (3,)
-        Output before saturation [N].
-    output_N : ndarray (3,)
-        Output sent to the actuators [N].
-    saturated : ndarray of bool (3,)
-        Axes clipped to the force limit at the last update.
-    integration_held : ndarray of bool (3,)
-        Axes whose integral increment was dropped (conditional integration) or clamped.
-    nominal_q_m, nominal_qd_m_s : ndarray (3,) or None
-        NRIC internal model state (q_N, qd_N) [m], [m/s] at the last update.
-    nominal_error_m : ndarray (3,) or None
-        NRIC ``e_DN = q_D - q_N`` at the last update [m].
-    """
-
-    name: str
-    t_s: float
-    error_m: np.ndarray
-    error_rate_m_s: np.ndarray
-    integral_m_s: np.ndarray
-    integral_force_N: np.ndarray
-    feedforward_N: np.ndarray
-    unsaturated_N: np.ndarray
-    output_N: np.ndarray
-    saturated: np.ndarray
-    integration_held: np.ndarray
-    nominal_q_m: np.ndarray | None = None
-    nominal_qd_m_s: np.ndarray | None = None
-    nominal_error_m: np.ndarray | None = None
-
-
 class TrackingController:
     """Base class: the IPID core plus feed-forward supplied by a subclass.
 
@@ -123,11 +72,16 @@ class TrackingController:
     Notes
     -----
     Subclasses implement :meth:`_feedforward_and_error` (and may extend
-    :meth:`reset`, :meth:`_begin_sample`, :meth:`_prepare_handover`).
+    :meth:`reset`, :meth:`_begin_sample`), set :attr:`needs_model` and are
+    registered with :func:`~pantograph_control.core.controllers.registry.register_controller`,
+    which sets ``name`` and ``gains_type``.
     """
 
     name = "base"
     gains_type: type = IPIDGains
+    #: Whether the constructor takes the nominal plant: ``cls(gains, plant, rate_hz, force_limit_N)``
+    #: if True, ``cls(gains, rate_hz, force_limit_N)`` if False.
+    needs_model: bool = True
 
     def __init__(self, gains: IPIDGains, rate_hz: float, force_limit_N: float | Sequence[float]):
         self.rate_hz = require_positive("rate_hz", rate_hz)
@@ -154,16 +108,13 @@ class TrackingController:
             raise ConfigError(
                 f"{self.name} needs {self.gains_type.__name__}, got {type(gains).__name__}"
             )
-        self._check_gains(gains)
+        gains.check_rate(self.rate_hz)
         self.gains = gains
         self._Kd = gains.Kd
         self._Kp = np.asarray(gains.Kp)
         self._Ki = np.asarray(gains.Ki)
         self._KdKi = self._Kd * self._Ki
         self._integral_max = gains.integral_limit_N / self._KdKi  # [m s]
-
-    def _check_gains(self, gains) -> None:  # hook for rate-dependent conditions
-        pass
 
     # --------------------------------------------------------------- state
     def reset(self, q, qd=None) -> None:
@@ -182,41 +133,10 @@ class TrackingController:
         ``I_0 = T e_0``: a rectangle for the first sample, trapezoids afterwards.
         """
         self._fresh = False
-        self._integral = np.zeros(3)
+        self._integral = np.zeros(3)  # int e dt [m s]
         self._e_prev: np.ndarray | None = None
-        self._t = float("nan")
-        self._e = np.zeros(3)
-        self._edot = np.zeros(3)
-        self._ff = np.zeros(3)
-        self._u_raw = np.zeros(3)
-        self._u = np.zeros(3)
-        self._saturated = np.zeros(3, dtype=bool)
-        self._held = np.zeros(3, dtype=bool)
-
-    def state(self) -> ControllerState:
-        """Diagnostics snapshot (:class:`ControllerState`)."""
-        return ControllerState(
-            name=self.name,
-            t_s=self._t,
-            error_m=self._e.copy(),
-            error_rate_m_s=self._edot.copy(),
-            integral_m_s=self._integral.copy(),
-            integral_force_N=self._KdKi * self._integral,
-            feedforward_N=self._ff.copy(),
-            unsaturated_N=self._u_raw.copy(),
-            output_N=self._u.copy(),
-            saturated=self._saturated.copy(),
-            integration_held=self._held.copy(),
-            **self._extra_state(),
-        )
-
-    def _extra_state(self) -> dict[str, Any]:
-        return {}
-
-    @property
-    def last_output_N(self) -> np.ndarray:
-        """Force returned by the last update [N] (a copy)."""
-        return self._u.copy()
+        self._saturated = np.zeros(3, dtype=bool)  # axes clipped at the last sample
+        self._held = np.zeros(3, dtype=bool)  # axes whose increment was dropped or clamped
 
     # ------------------------------------------------------------ control
     def _feedforward_and_error(self, q, qd, desired):
@@ -259,9 +179,7 @@ class TrackingController:
             self.reset(q, qd)
         self._begin_sample(desired)
         ff, e, edot = self._feedforward_and_error(q, qd, desired)
-        u = self._ipid(ff, e, edot)
-        self._t = float(t)
-        return u
+        return self._ipid(ff, e, edot)
 
     def _ipid(self, ff: np.ndarray, e: np.ndarray, edot: np.ndarray) -> np.ndarray:
         """The IPID core with anti-windup and saturation (module docstring)."""
@@ -283,8 +201,159 @@ class TrackingController:
         u_raw = pd + self._KdKi * clamped
         u = np.clip(u_raw, -self.force_limit_N, self.force_limit_N)
         self._saturated = u != u_raw
-        self._e, self._edot, self._ff, self._u_raw, self._u = e, edot, ff, u_raw, u
-        return u.copy()
+        return u
+
+    # ----------------------------------------------------------- handover
+    def handover(self, force, t: float, q, qd, desired) -> np.ndarray:
+        """Set the state so that ``update(t, q, qd, desired)`` returns ``force`` [N]."""
+
+
+class TrackingController:
+    """Base class: the IPID core plus feed-forward supplied by a subclass.
+
+    Parameters
+    ----------
+    gains : IPIDGains
+        Validated gains (see :mod:`pantograph_control.core.controllers.gains`).
+    rate_hz : float
+        Controller rate [Hz], > 0; the period ``T = 1/rate_hz`` is used by the
+        integral (and by NRIC's internal model).
+    force_limit_N : float or 3 floats
+        Per-actuator saturation [N], > 0.
+
+    Notes
+    -----
+    Subclasses implement :meth:`_feedforward_and_error` (and may extend
+    :meth:`reset`, :meth:`_begin_sample`), set :attr:`needs_model` and are
+    registered with :func:`~pantograph_control.core.controllers.registry.register_controller`,
+    which sets ``name`` and ``gains_type``.
+    """
+
+    name = "base"
+    gains_type: type = IPIDGains
+    #: Whether the constructor takes the nominal plant: ``cls(gains, plant, rate_hz, force_limit_N)``
+    #: if True, ``cls(gains, rate_hz, force_limit_N)`` if False.
+    needs_model: bool = True
+
+    def __init__(self, gains: IPIDGains, rate_hz: float, force_limit_N: float | Sequence[float]):
+        self.rate_hz = require_positive("rate_hz", rate_hz)
+        self.period_s = 1.0 / self.rate_hz
+        if np.ndim(force_limit_N) == 0:
+            force_limit_N = (force_limit_N,) * 3
+        self.force_limit_N = np.asarray(
+            require_vector3("actuators.force_limit_N", force_limit_N, positive=True)
+        )
+        self.set_gains(gains)
+        self.reset(np.zeros(3))
+        # Until reset() is called, the first update resets to its measured state.
+        self._fresh = True
+
+    # -------------------------------------------------------------- gains
+    def set_gains(self, gains: IPIDGains) -> None:
+        """Swap gains at run time (keeps the integrator value ``I``).
+
+        For a bumpless gain change, call :meth:`handover` with the force last
+        applied right after this (the node does so): changing ``Kd`` or ``Ki``
+        with the same ``I`` would otherwise step the output.
+        """
+        if not isinstance(gains, self.gains_type):
+            raise ConfigError(
+                f"{self.name} needs {self.gains_type.__name__}, got {type(gains).__name__}"
+            )
+        gains.check_rate(self.rate_hz)
+        self.gains = gains
+        self._Kd = gains.Kd
+        self._Kp = np.asarray(gains.Kp)
+        self._Ki = np.asarray(gains.Ki)
+        self._KdKi = self._Kd * self._Ki
+        self._integral_max = gains.integral_limit_N / self._KdKi  # [m s]
+
+    # --------------------------------------------------------------- state
+    def reset(self, q, qd=None) -> None:
+        """Clear the integrator and history.
+
+        Parameters
+        ----------
+        q : 3 floats
+            Measured slider positions [m] (used by NRIC's internal model).
+        qd : 3 floats, optional
+            Measured slider velocities [m/s] (default zero).
+
+        Notes
+        -----
+        After a reset, the first update integrates with ``e_{-1} = e_0``, i.e.
+        ``I_0 = T e_0``: a rectangle for the first sample, trapezoids afterwards.
+        """
+        self._fresh = False
+        self._integral = np.zeros(3)  # int e dt [m s]
+        self._e_prev: np.ndarray | None = None
+        self._saturated = np.zeros(3, dtype=bool)  # axes clipped at the last sample
+        self._held = np.zeros(3, dtype=bool)  # axes whose increment was dropped or clamped
+
+    # ------------------------------------------------------------ control
+    def _feedforward_and_error(self, q, qd, desired):
+        """Return ``(ff [N], e [m], edot [m/s])`` for this sample.
+
+        Must not change the controller's state except to stash what the next
+        :meth:`_begin_sample` needs (NRIC's model step), so that :meth:`handover`
+        can call it too.
+        """
+        raise NotImplementedError
+
+    def _begin_sample(self, desired) -> None:
+        """Hook called once per update before the output is computed (NRIC's model step)."""
+
+    def update(self, t: float, q, qd, desired) -> np.ndarray:
+        """Slider forces for one control sample.
+
+        Parameters
+        ----------
+        t : float
+            Sample time [s] (diagnostics only; the nominal period is integrated).
+        q, qd : 3 floats
+            Measured (or estimated) slider positions [m] and velocities [m/s].
+        desired : Setpoint-like
+            Object with ``q_m``, ``qd_m_s``, ``qdd_m_s2`` (3 each) in slider space.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Saturated forces along +x, +y, +z [N] (a new array).
+
+        Notes
+        -----
+        If :meth:`reset` was never called, the first update calls
+        ``reset(q, qd)`` itself.
+        """
+        q = finite_vector3(q, "q")
+        qd = finite_vector3(qd, "qd")
+        if self._fresh:
+            self.reset(q, qd)
+        self._begin_sample(desired)
+        ff, e, edot = self._feedforward_and_error(q, qd, desired)
+        return self._ipid(ff, e, edot)
+
+    def _ipid(self, ff: np.ndarray, e: np.ndarray, edot: np.ndarray) -> np.ndarray:
+        """The IPID core with anti-windup and saturation (module docstring)."""
+        T = self.period_s
+        e_prev = e if self._e_prev is None else self._e_prev
+        increment = 0.5 * T * (e + e_prev)  # trapezoidal rule
+        pd = ff + self._Kd * (edot + self._Kp * e)
+        tentative = self._integral + increment
+        u_try = pd + self._KdKi * tentative
+        # Conditional integration: drop the increment on axes where it pushes
+        # the output further beyond the limit (it would only wind up).
+        over = np.abs(u_try) > self.force_limit_N
+        hold = over & (np.sign(increment) == np.sign(u_try)) & (increment != 0.0)
+        integral = np.where(hold, self._integral, tentative)
+        clamped = np.clip(integral, -self._integral_max, self._integral_max)
+        self._held = hold | (clamped != integral)
+        self._integral = clamped
+        self._e_prev = e
+        u_raw = pd + self._KdKi * clamped
+        u = np.clip(u_raw, -self.force_limit_N, self.force_limit_N)
+        self._saturated = u != u_raw
+        return u
 
     # ----------------------------------------------------------- handover
     def _prepare_handover(self, q, qd, desired) -> None:
@@ -326,7 +395,6 @@ class TrackingController:
         q = finite_vector3(q, "q")
         qd = finite_vector3(qd, "qd")
         self.reset(q, qd)
-        self._prepare_handover(q, qd, desired)
         ff, e, edot = self._feedforward_and_error(q, qd, desired)
         target = np.clip(force, -self.force_limit_N, self.force_limit_N)
         integral = (target - ff - self._Kd * (edot + self._Kp * e)) / self._KdKi
@@ -335,6 +403,4 @@ class TrackingController:
         self._integral = integral - self.period_s * e
         self._e_prev = e
         achieved = ff + self._Kd * (edot + self._Kp * e) + self._KdKi * integral
-        self._u = np.clip(achieved, -self.force_limit_N, self.force_limit_N)
-        self._t = float(t)
-        return self._u.copy()
+        return np.clip(achieved, -self.force_limit_N, self.force_limit_N)

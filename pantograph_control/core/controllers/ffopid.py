@@ -6,10 +6,12 @@ import numpy as np
 
 from pantograph_control.core.controllers.base import TrackingController
 from pantograph_control.core.controllers.gains import IPIDGains
+from pantograph_control.core.controllers.registry import register_controller
 
 __all__ = ["FFOPIDController"]
 
 
+@register_controller("ffopid", IPIDGains)
 class FFOPIDController(TrackingController):
     """``u = ID_N(q_D, qd_D, qdd_D) + (K + I/gamma^2)(edot + Kp e + Ki int e)`` (eq. 41).
 
@@ -23,8 +25,6 @@ class FFOPIDController(TrackingController):
     rate_hz, force_limit_N
         See :class:`~pantograph_control.core.controllers.base.TrackingController`.
     """
-
-    name = "ffopid"
 
     def __init__(self, gains: IPIDGains, plant, rate_hz: float, force_limit_N):
         self.plant = plant

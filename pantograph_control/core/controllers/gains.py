@@ -28,6 +28,7 @@ Units
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -39,7 +40,6 @@ from pantograph_control.core.config import (
 )
 
 __all__ = [
-    "CONTROLLER_NAMES",
     "IPIDGains",
     "NRICGains",
     "ControllerSettings",
@@ -52,9 +52,6 @@ __all__ = [
     "DEFAULT_GAMMA",
     "DEFAULT_NOMINAL_POLE_RAD_S",
 ]
-
-#: Valid controller names, in the order of the paper's Table 3.
-CONTROLLER_NAMES = ("nric", "ipid", "ffopid")
 
 #: Slider-space effective masses [kg] (x, y, z) used for the default gains: the
 #: diagonal of ``M_N(q)`` of the Table 1 nominal plant, no payload, at the home
@@ -183,6 +180,21 @@ class IPIDGains:
             out[name] = list(value) if isinstance(value, tuple) else value
         return out
 
+    @classmethod
+    def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
+                   integral_limit_N: float = 1500.0, key: str = "controller.ipid"):
+        """The tuning's gains for this controller: the IPID part placed by :func:`choi_gains`.
+
+        A subclass with more gains overrides this to derive them from the same poles
+        (:meth:`NRICGains.from_poles`); the tuning calls it for every registered controller.
+        """
+        base = choi_gains(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma,
+                          integral_limit_N=integral_limit_N, key=key)
+        return cls(**{name: getattr(base, name) for name in IPIDGains.gain_names()}, key=key)
+
+    def check_rate(self, rate_hz: float) -> None:
+        """Conditions that depend on the controller rate [Hz] (none for the IPID part)."""
+
 
 @dataclass(frozen=True)
 class NRICGains(IPIDGains):
@@ -208,6 +220,16 @@ class NRICGains(IPIDGains):
         super().__post_init__()
         object.__setattr__(self, "k1", _vector(f"{self.key}.k1", self.k1))
         object.__setattr__(self, "k2", _vector(f"{self.key}.k2", self.k2))
+
+    @classmethod
+    def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
+                   integral_limit_N: float = 1500.0, key: str = "controller.nric"):
+        """IPID part as :meth:`IPIDGains.from_poles`, internal loop critically damped at the error pole.
+
+        ``k1 = 2 w``, ``k2 = w^2`` (docs/tuning.md, step 3: ``w_N = w``).
+        """
+        return choi_gains(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma,
+                          integral_limit_N=integral_limit_N, nominal_pole_rad_s=error_pole_rad_s, key=key)
 
     def check_rate(self, rate_hz: float) -> None:
         """Check that the internal model's discrete loop is stable at ``rate_hz``.
@@ -327,109 +349,101 @@ def choi_gains(
     return NRICGains(**common, k1=(2.0 * wn,) * 3, k2=(wn * wn,) * 3)
 
 
-_SECTION_CLASSES = {"ipid": IPIDGains, "ffopid": IPIDGains, "nric": NRICGains}
-
-
-@dataclass(frozen=True)
 class ControllerSettings:
-    """The ``controller:`` YAML section: the active controller and each one's gains.
+    """The ``controller:`` YAML section: the active controller and each registered one's gains.
+
+    One section ``controller.<name>`` per entry of
+    :data:`~pantograph_control.core.controllers.registry.CONTROLLERS`, validated by its gains
+    class; a section not given gets that class's defaults. Sections read as attributes
+    (``settings.ffopid``) or with :meth:`gains`.
 
     Parameters
     ----------
     type : str
-        Active controller, one of ``'ipid'``, ``'ffopid'``, ``'nric'``.
-    ipid, ffopid : IPIDGains
-        Gains of the IPID and FFOPID controllers (tuned separately).
-    nric : NRICGains
-        Gains of the NRIC controller.
+        Active controller, a registered name.
+    **sections : gains
+        ``name=gains`` for some registered controllers (instances of their gains class).
     """
 
-    type: str = "ffopid"
-    ipid: IPIDGains = field(default_factory=lambda: IPIDGains(key="controller.ipid"))
-    ffopid: IPIDGains = field(default_factory=lambda: IPIDGains(key="controller.ffopid"))
-    nric: NRICGains = field(default_factory=lambda: NRICGains(key="controller.nric"))
+    __slots__ = ("type", "sections")
 
-    def __post_init__(self):
-        if self.type not in CONTROLLER_NAMES:
-            raise ConfigError(
-                f"controller.type must be one of {list(CONTROLLER_NAMES)}, got {self.type!r}"
-            )
-        for name, cls in _SECTION_CLASSES.items():
-            value = getattr(self, name)
-            if not isinstance(value, cls):
+    def __init__(self, type: str = "ffopid", **sections: IPIDGains):
+        from pantograph_control.core.controllers.registry import CONTROLLERS
+
+        unknown = sorted(set(sections) - set(CONTROLLERS))
+        if unknown:
+            raise ConfigError(f"unknown controller section(s) {unknown}; registered: {list(CONTROLLERS)}")
+        if type not in CONTROLLERS:
+            raise ConfigError(f"controller.type must be one of {list(CONTROLLERS)}, got {type!r}")
+        full = {}
+        for name, entry in CONTROLLERS.items():
+            value = sections.get(name)
+            if value is None:
+                value = entry.gains_class(key=f"controller.{name}")
+            if not isinstance(value, entry.gains_class):
                 raise ConfigError(
-                    f"controller.{name} must be {cls.__name__}, got {type(value).__name__}"
+                    f"controller.{name} must be {entry.gains_class.__name__}, got {value.__class__.__name__}"
                 )
+            full[name] = value
+        object.__setattr__(self, "type", type)
+        object.__setattr__(self, "sections", MappingProxyType(full))
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"ControllerSettings is immutable (tried to set {name!r})")
+
+    def __repr__(self) -> str:
+        return f"ControllerSettings(type={self.type!r}, {', '.join(f'{k}={v!r}' for k, v in self.sections.items())})"
+
+    def __getattr__(self, name: str):
+        if name.startswith("_") or name in self.__slots__:
+            raise AttributeError(name)
+        try:
+            return self.sections[name]
+        except KeyError:
+            raise AttributeError(f"ControllerSettings has no controller section {name!r}") from None
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, ControllerSettings):
+            return NotImplemented
+        return self.type == other.type and dict(self.sections) == dict(other.sections)
+
+    def __hash__(self) -> int:
+        return hash((self.type, tuple(self.sections.items())))
+
+    def __reduce__(self):
+        return (_controller_settings, (self.type, dict(self.sections)))
 
     def gains(self, name: str | None = None) -> IPIDGains:
         """Gains of controller ``name`` (default: the active ``type``)."""
         name = self.type if name is None else name
-        if name not in CONTROLLER_NAMES:
-            raise ConfigError(f"unknown controller {name!r}; valid names are {list(CONTROLLER_NAMES)}")
-        return getattr(self, name)
+        if name not in self.sections:
+            raise ConfigError(f"unknown controller {name!r}; valid names are {list(self.sections)}")
+        return self.sections[name]
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "ControllerSettings":
         """Build from the ``controller:`` mapping; unknown keys raise ConfigError."""
+        from pantograph_control.core.controllers.registry import CONTROLLERS
+
         if mapping is None:
             mapping = {}
         if not isinstance(mapping, Mapping):
             raise ConfigError(f"section 'controller' must be a mapping, got {type(mapping).__name__}")
-        known = ["type", *_SECTION_CLASSES]
+        known = ["type", *CONTROLLERS]
         unknown = sorted(set(mapping) - set(known))
         if unknown:
             raise ConfigError(f"unknown key(s) {unknown} in section 'controller'; expected some of {known}")
-        kwargs: dict[str, Any] = {}
-        if "type" in mapping:
-            kwargs["type"] = mapping["type"]
-        for name, gains_cls in _SECTION_CLASSES.items():
-            kwargs[name] = gains_cls.from_mapping(mapping.get(name), section=f"controller.{name}")
-        return cls(**kwargs)
+        sections = {
+            name: entry.gains_class.from_mapping(mapping.get(name), section=f"controller.{name}")
+            for name, entry in CONTROLLERS.items()
+        }
+        return cls(mapping.get("type", "ffopid"), **sections)
 
     def to_mapping(self) -> dict[str, Any]:
         """The YAML form, inverse of :meth:`from_mapping`."""
-        out: dict[str, Any] = {"type": self.type}
-        for name in _SECTION_CLASSES:
-            out[name] = getattr(self, name).to_mapping()
-        return out
+        return {"type": self.type, **{name: gains.to_mapping() for name, gains in self.sections.items()}}
 
-    def with_overrides(self, overrides: Mapping[str, Any]) -> "ControllerSettings":
-        """Validated copy with flat ROS parameter overrides applied.
 
-        Parameters
-        ----------
-        overrides : mapping
-            Dotted names relative to the section or absolute, e.g.
-            ``{'ffopid.Kp': [40.0, 40.0, 40.0], 'controller.type': 'nric'}``.
-
-        Returns
-        -------
-        ControllerSettings
-            A new instance; ``self`` is unchanged (validate here, commit later).
-
-        Raises
-        ------
-        ConfigError
-            For an unknown name or an invalid value, naming the key and axis.
-        """
-        nested = self.to_mapping()
-        for raw_name, value in overrides.items():
-            name = raw_name[len("controller."):] if raw_name.startswith("controller.") else raw_name
-            parts = name.split(".")
-            if parts == ["type"]:
-                nested["type"] = value
-                continue
-            if len(parts) != 2 or parts[0] not in _SECTION_CLASSES:
-                raise ConfigError(
-                    f"unknown controller parameter {raw_name!r}; expected 'type' or "
-                    f"'<{'|'.join(_SECTION_CLASSES)}>.<gain>'"
-                )
-            section, gain = parts
-            if gain not in _SECTION_CLASSES[section].gain_names():
-                raise ConfigError(
-                    f"unknown controller parameter {raw_name!r}; controller.{section} has "
-                    f"{_SECTION_CLASSES[section].gain_names()}"
-                )
-            # ROS delivers arrays as array.array or lists; keep tuples of plain floats.
-            nested[section][gain] = list(value) if not isinstance(value, (str, int, float)) else value
-        return ControllerSettings.from_mapping(nested)
+def _controller_settings(type_: str, sections: dict) -> ControllerSettings:
+    """Unpickling helper (a settings object crosses process boundaries in the study)."""
+    return ControllerSettings(type_, **sections)

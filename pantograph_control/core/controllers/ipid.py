@@ -5,10 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from pantograph_control.core.controllers.base import TrackingController
+from pantograph_control.core.controllers.gains import IPIDGains
+from pantograph_control.core.controllers.registry import register_controller
 
 __all__ = ["IPIDController"]
 
 
+@register_controller("ipid", IPIDGains)
 class IPIDController(TrackingController):
     """Inverse-optimal PID ``u = (K + I/gamma^2)(edot + Kp e + Ki int e)``, ``e = q_D - q``.
 
@@ -18,7 +21,7 @@ class IPIDController(TrackingController):
     parameters and the discrete-time rules.
     """
 
-    name = "ipid"
+    needs_model = False
 
     def _feedforward_and_error(self, q, qd, desired):
         e = np.asarray(desired.q_m, dtype=float) - q

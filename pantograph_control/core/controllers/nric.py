@@ -7,10 +7,12 @@ import numpy as np
 from pantograph_control.core.config import finite_vector3
 from pantograph_control.core.controllers.base import TrackingController
 from pantograph_control.core.controllers.gains import NRICGains
+from pantograph_control.core.controllers.registry import register_controller
 
 __all__ = ["NRICController"]
 
 
+@register_controller("nric", NRICGains)
 class NRICController(TrackingController):
     """Nonlinear robust internal-loop compensator (paper eq. 45).
 
@@ -52,19 +54,16 @@ class NRICController(TrackingController):
     (docs/controllers.md).
     """
 
-    name = "nric"
-    gains_type = NRICGains
-
     def __init__(self, gains: NRICGains, plant, rate_hz: float, force_limit_N):
         self.plant = plant
         self._qN = np.zeros(3)
         self._qdN = np.zeros(3)
-        self._eDN = np.zeros(3)
         self._pending = None
         super().__init__(gains, rate_hz, force_limit_N)
 
-    def _check_gains(self, gains: NRICGains) -> None:
-        gains.check_rate(self.rate_hz)
+    def set_gains(self, gains: NRICGains) -> None:
+        """As :meth:`TrackingController.set_gains`, plus the internal loop's ``k1, k2``."""
+        super().set_gains(gains)
         self._k1 = np.asarray(gains.k1)
         self._k2 = np.asarray(gains.k2)
 
@@ -99,7 +98,6 @@ class NRICController(TrackingController):
         # The model step is taken at the next update (_begin_sample); handover
         # resets first, which drops it, so handover leaves the model in place.
         self._pending = (b, qddD)
-        self._eDN = e_DN
         return tau, self._qN - q, self._qdN - qd
 
     def handover(self, force, t, q, qd, desired):
@@ -111,10 +109,3 @@ class NRICController(TrackingController):
         achieved = super().handover(force, t, q, qd, desired)
         self._pending = None
         return achieved
-
-    def _extra_state(self):
-        return {
-            "nominal_q_m": self._qN.copy(),
-            "nominal_qd_m_s": self._qdN.copy(),
-            "nominal_error_m": self._eDN.copy(),
-        }

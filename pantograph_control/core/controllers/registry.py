@@ -1,0 +1,54 @@
+"""The controller registry: ``CONTROLLERS[name] = (controller class, gains class)``.
+
+A controller module registers its class with :func:`register_controller`; the
+``controller.<name>`` YAML section is validated by the gains class. Importing
+:mod:`pantograph_control.core.controllers` registers the built-in ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pantograph_control.core.registry import Registry
+
+__all__ = ["CONTROLLERS", "ControllerEntry", "register_controller"]
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    """One registered controller.
+
+    Attributes
+    ----------
+    name : str
+        ``controller.type`` value and YAML section name.
+    controller_class : type
+        A :class:`~pantograph_control.core.controllers.base.TrackingController` subclass;
+        ``controller_class.needs_model`` says whether it takes the nominal plant.
+    gains_class : type
+        Settings class of ``controller.<name>`` (an ``IPIDGains`` subclass: ``from_mapping``,
+        ``to_mapping``, ``from_poles`` for the tuning, ``check_rate``).
+    """
+
+    name: str
+    controller_class: type
+    gains_class: type
+
+
+#: Every controller, in registration order (the order of the YAML sections).
+CONTROLLERS: Registry[ControllerEntry] = Registry("controller")
+
+
+def register_controller(name: str, gains_class: type):
+    """Class decorator: register a controller as ``name`` with its gains class.
+
+    Sets ``cls.name`` and ``cls.gains_type`` so that they are stated once, here.
+    """
+
+    def decorator(cls):
+        cls.name = name
+        cls.gains_type = gains_class
+        CONTROLLERS.add(name, ControllerEntry(name, cls, gains_class))
+        return cls
+
+    return decorator
