@@ -10,7 +10,7 @@ import pytest
 from pantograph_control.core.config import ConfigError, Geometry, read_parameter_file
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.trajectories import (
-    TRAJECTORY_NAMES,
+    TRAJECTORIES,
     MultiSineSettings,
     PickAndPlaceSettings,
     QuinticSettings,
@@ -32,7 +32,7 @@ def settings():
 
 
 def _all(kin, settings):
-    return {name: make_trajectory(name, settings, kin) for name in TRAJECTORY_NAMES}
+    return {name: make_trajectory(name, settings, kin) for name in list(TRAJECTORIES)}
 
 
 # ------------------------------------------------------------------ settings
@@ -64,7 +64,7 @@ def test_partial_subsection_keeps_that_trajectorys_preset():
 
 
 def test_unknown_name_lists_valid_names(kin, settings):
-    with pytest.raises(ConfigError, match="expected one of \\['quintic', 'sine_2'"):
+    with pytest.raises(ConfigError, match="unknown trajectory 'circle'; valid names are \\['quintic', 'sine_2'"):
         make_trajectory("circle", settings, kin)
 
 
@@ -88,7 +88,7 @@ def test_setpoint_arrays_are_read_only(kin, settings):
 
 
 # ------------------------------------------------------------- derivatives
-@pytest.mark.parametrize("name", TRAJECTORY_NAMES)
+@pytest.mark.parametrize("name", list(TRAJECTORIES))
 def test_derivatives_match_central_differences(kin, settings, name):
     """Independent check: central differences of the analytic position and velocity."""
     traj = make_trajectory(name, settings, kin)

@@ -15,14 +15,16 @@ from pantograph_control.core.kinematics import PantographKinematics, WorkspaceEr
 
 
 def _parser() -> argparse.ArgumentParser:
-    from pantograph_control.core.trajectories import TRAJECTORY_NAMES
+    from pantograph_control.core.controllers import CONTROLLERS
+    from pantograph_control.core.trajectories import TRAJECTORIES
 
     p = argparse.ArgumentParser(
         prog="python -m pantograph_control.tools.simulate",
         description="Closed loop without ROS on the nominal or the PyBullet plant; prints the tracking metrics.",
     )
-    p.add_argument("--controller", default=None, help="ipid, ffopid or nric (default: controller.type of the config)")
-    p.add_argument("--trajectory", default="sine_20", choices=list(TRAJECTORY_NAMES))
+    p.add_argument("--controller", default=None,
+                   help=f"{', '.join(CONTROLLERS)} (default: controller.type of the config)")
+    p.add_argument("--trajectory", default="sine_20", choices=list(TRAJECTORIES))
     p.add_argument("--payload", type=float, default=None, help="payload of the simulated robot [kg] (default: payload_kg)")
     p.add_argument(
         "--model-payload",

@@ -74,8 +74,8 @@ from typing import Sequence
 
 import numpy as np
 
-from pantograph_control.core.config import require_positive
-from pantograph_control.core.controllers.gains import ControllerSettings, IPIDGains, choi_gains
+from pantograph_control.core.config import MAX_PAYLOAD_KG
+from pantograph_control.core.controllers import CONTROLLERS, ControllerSettings, IPIDGains, choi_gains
 
 __all__ = [
     "HINT_MODES",
@@ -299,7 +299,7 @@ class TuningOptions:
     min_gain_margin: float = 2.0
     noise_force_fraction: float = 0.10
     peak_factor: float = 3.0
-    max_payload_kg: float = 4.0
+    max_payload_kg: float = MAX_PAYLOAD_KG
     pose_step_s: float = 0.01
     integral_limit_N: float = 1500.0
     p_max_rad_s: float = 1000.0
@@ -362,7 +362,7 @@ class TuningReport:
     def summary(self) -> str:
         """Human-readable report."""
         b = self.bounds_rad_s
-        g = self.settings.ffopid
+        g = next(iter(self.settings.sections.values()))  # the IPID part is the same for every controller
         lines = [
             f"mass shape max M_ii       {np.round(self.mass_shape_kg, 1)} kg, mode scale lam = {self.mode_scale:.4f}",
             f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = {np.round(self.worst_pose_m, 4)} m)",
@@ -376,21 +376,25 @@ class TuningReport:
             f"noise force RMS           {np.round(self.noise_force_rms_N, 1)} N",
             f"estimator gain            alpha = {self.estimator_gain[0]:.4f}, beta/T = {self.estimator_gain[1]:.3f} 1/s",
             f"gains K {np.round(g.K, 1)} N s/m, Kp {g.Kp[0]:.4f} 1/s, Ki {g.Ki[0]:.4f} 1/s^2, gamma {g.gamma:g}",
-            f"NRIC k1 {self.settings.nric.k1[0]:.4f} 1/s, k2 {self.settings.nric.k2[0]:.4f} 1/s^2",
         ]
+        shared = set(IPIDGains.gain_names())
+        for name, gains in self.settings.sections.items():
+            extra = [k for k in gains.gain_names() if k not in shared]
+            if extra:  # e.g. NRIC's internal loop
+                lines.append(f"{name.upper()} " + ", ".join(f"{k} {np.round(getattr(gains, k), 4)}" for k in extra))
         return "\n".join(lines)
 
 
 def _poses_and_forces(settings, step_s, payload_kg):
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.trajectories import TRAJECTORY_NAMES, make_trajectory
+    from pantograph_control.core.trajectories import TRAJECTORIES, make_trajectory
 
     kin = PantographKinematics(settings.geometry)
     plant = NominalPlant.from_settings(settings)
     plant.payload = payload_kg
     poses, ff = [], []
-    for name in TRAJECTORY_NAMES:
+    for name in TRAJECTORIES:
         traj = make_trajectory(name, settings.trajectories, kin)
         t = np.arange(0.0, traj.end_time_s + 1e-12, step_s)
         q, qd, qdd = traj.sample_many(t)
@@ -497,17 +501,13 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
         r = opt.round_pole_rad_s
         p = math.floor(p / r + 1e-9) * r
         w = math.floor(10.0 * ratio * p / r + 1e-9) * r / 10.0
-    base = gains_for(p, w)
-    common = {k: getattr(base, k) for k in ("K", "Kp", "Ki", "gamma", "integral_limit_N")}
-    nric = choi_gains(tuple(m_eff), p, w, opt.gamma, integral_limit_N=opt.integral_limit_N,
-                      nominal_pole_rad_s=w, key="controller.nric")
-    cs = ControllerSettings(
-        type=settings.controller.type,
-        ipid=IPIDGains(**common, key="controller.ipid"),
-        ffopid=IPIDGains(**common, key="controller.ffopid"),
-        nric=nric,
-    )
-    nric.check_rate(settings.rates.control_hz)
+    # Every registered controller's gains class derives its gains from the same poles.
+    sections = {name: entry.gains_class.from_poles(tuple(m_eff), p, w, opt.gamma,
+                                                   integral_limit_N=opt.integral_limit_N, key=f"controller.{name}")
+                for name, entry in CONTROLLERS.items()}
+    for gains in sections.values():
+        gains.check_rate(settings.rates.control_hz)
+    cs = ControllerSettings(settings.controller.type, **sections)
     return TuningReport(
         settings=cs,
         sliding_pole_rad_s=p,
@@ -537,19 +537,13 @@ def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
     pad = " " * indent
     cs = report.settings
     vec = lambda v: "[" + ", ".join(_fmt(x) for x in v) + "]"  # noqa: E731
-    lines = [f"{pad}controller:", f'{pad}  type: "{cs.type}"            # active controller: "ipid", "ffopid" or "nric"']
-    for name in ("ipid", "ffopid", "nric"):
-        g = cs.gains(name)
-        lines += [
-            f"{pad}  {name}:",
-            f"{pad}    K: {vec(g.K)}",
-            f"{pad}    Kp: {vec(g.Kp)}",
-            f"{pad}    Ki: {vec(g.Ki)}",
-            f"{pad}    gamma: {_fmt(g.gamma)}",
-            f"{pad}    integral_limit_N: {_fmt(g.integral_limit_N)}",
-        ]
-        if name == "nric":
-            lines += [f"{pad}    k1: {vec(g.k1)}", f"{pad}    k2: {vec(g.k2)}"]
+    quoted = [f'"{name}"' for name in cs.sections]
+    names = " or ".join(filter(None, (", ".join(quoted[:-1]), quoted[-1])))
+    lines = [f"{pad}controller:", f'{pad}  type: "{cs.type}"            # active controller: {names}']
+    for name, gains in cs.sections.items():
+        lines.append(f"{pad}  {name}:")
+        for key, value in gains.to_mapping().items():
+            lines.append(f"{pad}    {key}: {vec(value) if isinstance(value, list) else _fmt(value)}")
     return "\n".join(lines)
 
 

@@ -28,7 +28,6 @@ Units
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
-from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -38,6 +37,8 @@ from pantograph_control.core.config import (
     require_positive,
     require_vector3,
 )
+from pantograph_control.core.controllers.registry import CONTROLLERS
+from pantograph_control.core.registry import RegistrySections
 
 __all__ = [
     "IPIDGains",
@@ -349,7 +350,7 @@ def choi_gains(
     return NRICGains(**common, k1=(2.0 * wn,) * 3, k2=(wn * wn,) * 3)
 
 
-class ControllerSettings:
+class ControllerSettings(RegistrySections):
     """The ``controller:`` YAML section: the active controller and each registered one's gains.
 
     One section ``controller.<name>`` per entry of
@@ -365,11 +366,10 @@ class ControllerSettings:
         ``name=gains`` for some registered controllers (instances of their gains class).
     """
 
-    __slots__ = ("type", "sections")
+    __slots__ = ("type",)
+    scalars = ("type",)
 
     def __init__(self, type: str = "ffopid", **sections: IPIDGains):
-        from pantograph_control.core.controllers.registry import CONTROLLERS
-
         unknown = sorted(set(sections) - set(CONTROLLERS))
         if unknown:
             raise ConfigError(f"unknown controller section(s) {unknown}; registered: {list(CONTROLLERS)}")
@@ -385,33 +385,7 @@ class ControllerSettings:
                     f"controller.{name} must be {entry.gains_class.__name__}, got {value.__class__.__name__}"
                 )
             full[name] = value
-        object.__setattr__(self, "type", type)
-        object.__setattr__(self, "sections", MappingProxyType(full))
-
-    def __setattr__(self, name, value):
-        raise AttributeError(f"ControllerSettings is immutable (tried to set {name!r})")
-
-    def __repr__(self) -> str:
-        return f"ControllerSettings(type={self.type!r}, {', '.join(f'{k}={v!r}' for k, v in self.sections.items())})"
-
-    def __getattr__(self, name: str):
-        if name.startswith("_") or name in self.__slots__:
-            raise AttributeError(name)
-        try:
-            return self.sections[name]
-        except KeyError:
-            raise AttributeError(f"ControllerSettings has no controller section {name!r}") from None
-
-    def __eq__(self, other) -> bool:
-        if not isinstance(other, ControllerSettings):
-            return NotImplemented
-        return self.type == other.type and dict(self.sections) == dict(other.sections)
-
-    def __hash__(self) -> int:
-        return hash((self.type, tuple(self.sections.items())))
-
-    def __reduce__(self):
-        return (_controller_settings, (self.type, dict(self.sections)))
+        self._freeze({"type": type}, full)
 
     def gains(self, name: str | None = None) -> IPIDGains:
         """Gains of controller ``name`` (default: the active ``type``)."""
@@ -423,8 +397,6 @@ class ControllerSettings:
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "ControllerSettings":
         """Build from the ``controller:`` mapping; unknown keys raise ConfigError."""
-        from pantograph_control.core.controllers.registry import CONTROLLERS
-
         if mapping is None:
             mapping = {}
         if not isinstance(mapping, Mapping):
@@ -442,8 +414,3 @@ class ControllerSettings:
     def to_mapping(self) -> dict[str, Any]:
         """The YAML form, inverse of :meth:`from_mapping`."""
         return {"type": self.type, **{name: gains.to_mapping() for name, gains in self.sections.items()}}
-
-
-def _controller_settings(type_: str, sections: dict) -> ControllerSettings:
-    """Unpickling helper (a settings object crosses process boundaries in the study)."""
-    return ControllerSettings(type_, **sections)

@@ -1,0 +1,82 @@
+"""Reference trajectories of the paper's simulation study (section 7, docs/trajectories.md).
+
+Each trajectory module registers its class in :data:`TRAJECTORIES`: ``quintic`` (eq. 46-47),
+``sine_2``, ``sine_6``, ``sine_20`` (three sinusoids under a ramp envelope) and
+``pick_and_place`` (the 25 x 305 mm cycle). :func:`make_trajectory` builds any registered
+one from its ``trajectories.<name>`` settings.
+"""
+
+from __future__ import annotations
+
+from pantograph_control.core.config import require_positive
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.trajectories.base import (
+    WORKSPACE_CHECK_STEP_S,
+    BackAndForthTrajectory,
+    EndEffectorSetpoint,
+    Setpoint,
+    Trajectory,
+    quintic_blend,
+)
+from pantograph_control.core.trajectories.registry import TRAJECTORIES, TrajectoryEntry, register_trajectory
+
+# Built-in trajectories, registered on import in the order of the YAML sections.
+from pantograph_control.core.trajectories.quintic import QuinticSettings, QuinticTrajectory  # noqa: E402  (isort: skip)
+from pantograph_control.core.trajectories.multisine import MultiSineSettings, MultiSineTrajectory  # noqa: E402  (isort: skip)
+from pantograph_control.core.trajectories.pick_and_place import (  # noqa: E402  (isort: skip)
+    PickAndPlaceSettings,
+    PickAndPlaceTrajectory,
+)
+from pantograph_control.core.trajectories.settings import TrajectorySettings  # noqa: E402  (isort: skip)
+
+__all__ = [
+    "Setpoint",
+    "EndEffectorSetpoint",
+    "QuinticSettings",
+    "MultiSineSettings",
+    "PickAndPlaceSettings",
+    "TrajectorySettings",
+    "Trajectory",
+    "BackAndForthTrajectory",
+    "QuinticTrajectory",
+    "MultiSineTrajectory",
+    "PickAndPlaceTrajectory",
+    "TRAJECTORIES",
+    "TrajectoryEntry",
+    "WORKSPACE_CHECK_STEP_S",
+    "make_trajectory",
+    "quintic_blend",
+    "register_trajectory",
+]
+
+
+def make_trajectory(
+    name: str,
+    trajectory_settings: TrajectorySettings,
+    kinematics: PantographKinematics,
+    start_time_s: float | None = None,
+) -> Trajectory:
+    """Build registered trajectory ``name`` from its settings.
+
+    Parameters
+    ----------
+    name : str
+        A name of :data:`TRAJECTORIES`.
+    trajectory_settings : TrajectorySettings
+        The validated ``trajectories`` section.
+    kinematics : PantographKinematics
+        For the slider map and the workspace check.
+    start_time_s : float, optional
+        Overrides ``trajectory_settings.start_time_s`` [s].
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name (the message lists the valid ones).
+    WorkspaceError
+        If the trajectory leaves the workspace.
+    """
+    entry = TRAJECTORIES.entry(name)
+    start = trajectory_settings.start_time_s if start_time_s is None else start_time_s
+    start = require_positive("start_time_s", start, allow_zero=True)
+    return entry.trajectory_class(trajectory_settings.sections[name], kinematics, start, name)

@@ -1,0 +1,313 @@
+"""What every trajectory shares: setpoints, the quintic time law, the base class.
+
+A trajectory is defined in end-effector space ``E = (qx, qy, qz)`` [m] with
+analytic derivatives and sampled in slider space through the linear map of
+eq. (9)-(10), ``p = E / magnification``. Before its ``start_time_s`` it holds
+its start point at rest, after its end its end point (all are rest-to-rest).
+Construction checks the whole motion against the workspace (docs/trajectories.md).
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any, Mapping
+
+import numpy as np
+
+from pantograph_control.core.config import ConfigError
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+
+__all__ = [
+    "Setpoint",
+    "EndEffectorSetpoint",
+    "Trajectory",
+    "BackAndForthTrajectory",
+    "quintic_blend",
+    "blend_in_time",
+    "require_repetitions",
+    "build_section",
+    "section_mapping",
+    "WORKSPACE_CHECK_STEP_S",
+]
+
+#: Sampling step of the construction-time workspace check [s].
+WORKSPACE_CHECK_STEP_S = 1e-3
+
+
+# ------------------------------------------------------------------ setpoints
+def _frozen_vector3(value, name: str) -> np.ndarray:
+    vector = np.array(value, dtype=float)  # a copy, so the caller cannot mutate it afterwards
+    if vector.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got {vector.shape}")
+    vector.setflags(write=False)
+    return vector
+
+
+@dataclass(frozen=True, eq=False)
+class Setpoint:
+    """Desired slider-space state at one instant.
+
+    Attributes
+    ----------
+    q_m : numpy.ndarray, shape (3,)
+        Slider positions ``(xa, ya, za)`` [m].
+    qd_m_s : numpy.ndarray, shape (3,)
+        Slider velocities [m/s].
+    qdd_m_s2 : numpy.ndarray, shape (3,)
+        Slider accelerations [m/s^2].
+
+    The arrays are read-only copies.
+    """
+
+    q_m: np.ndarray
+    qd_m_s: np.ndarray
+    qdd_m_s2: np.ndarray
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _frozen_vector3(getattr(self, f.name), f.name))
+
+
+@dataclass(frozen=True, eq=False)
+class EndEffectorSetpoint:
+    """Desired end-effector state at one instant.
+
+    Attributes
+    ----------
+    E_m : numpy.ndarray, shape (3,)
+        End-effector position ``(qx, qy, qz)`` [m].
+    Ed_m_s : numpy.ndarray, shape (3,)
+        End-effector velocity [m/s].
+    Edd_m_s2 : numpy.ndarray, shape (3,)
+        End-effector acceleration [m/s^2].
+    """
+
+    E_m: np.ndarray
+    Ed_m_s: np.ndarray
+    Edd_m_s2: np.ndarray
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _frozen_vector3(getattr(self, f.name), f.name))
+
+
+# ------------------------------------------------------------- time laws
+def quintic_blend(u):
+    """Quintic rest-to-rest time law ``s(u) = 10u^3 - 15u^4 + 6u^5`` and its derivatives.
+
+    This is eq. (46) with its six coefficients fixed by ``s(0) = 0``,
+    ``s(1) = 1`` and zero first and second derivatives at both ends; its
+    third derivative (eq. 47) is the quadratic ``60 - 360u + 360u^2``.
+
+    Parameters
+    ----------
+    u : float or numpy.ndarray
+        Normalised time [-]; values outside ``[0, 1]`` are clipped, so the
+        law holds 0 before and 1 after the blend (at rest).
+
+    Returns
+    -------
+    s, ds_du, d2s_du2 : numpy.ndarray
+        Position [-] and its first and second derivatives with respect to
+        ``u``. Divide by the blend time ``T`` (``T^2``) for time derivatives.
+    """
+    u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+    u2 = u * u
+    s = u2 * u * (10.0 + u * (-15.0 + 6.0 * u))
+    ds = 30.0 * u2 * (1.0 - u) ** 2
+    d2s = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+    return s, ds, d2s
+
+
+def blend_in_time(t, t0: float, T: float):
+    """Quintic blend from 0 to 1 over ``[t0, t0 + T]`` with time derivatives [1, 1/s, 1/s^2]."""
+    s, ds, d2s = quintic_blend((np.asarray(t, dtype=float) - t0) / T)
+    return s, ds / T, d2s / (T * T)
+
+
+# ------------------------------------------------------------------ settings
+def build_section(default, mapping: Mapping | None, key: str):
+    """Dataclass ``default`` with the entries of ``mapping`` replaced; unknown keys are an error.
+
+    Missing keys keep the values of ``default`` (the preset of that named
+    trajectory), and ``key`` (the dotted YAML path) is used in error messages.
+    """
+    if mapping is None:
+        mapping = {}
+    if not isinstance(mapping, Mapping):
+        raise ConfigError(f"section '{key}' must be a mapping, got {type(mapping).__name__}")
+    known = {f.name for f in fields(default) if f.name != "key"}
+    unknown = sorted(set(mapping) - known)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {unknown} in section '{key}'; expected some of {sorted(known)}")
+    return replace(default, key=key, **dict(mapping))
+
+
+def require_repetitions(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or value < 1:
+        raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def section_mapping(section) -> dict[str, Any]:
+    """The YAML form of a trajectory settings dataclass (lists for vectors, no ``key``)."""
+    return {f.name: list(getattr(section, f.name)) if isinstance(getattr(section, f.name), tuple)
+            else getattr(section, f.name) for f in fields(section) if f.name != "key"}
+
+
+# ---------------------------------------------------------------- trajectories
+class Trajectory(abc.ABC):
+    """A reference trajectory in end-effector space, sampled in slider space.
+
+    Subclasses implement :meth:`_motion`, the end-effector motion over local
+    time ``tau`` in ``[0, duration_s]``, and call ``super().__init__`` last:
+    it checks the whole trajectory against the workspace.
+
+    Parameters
+    ----------
+    name : str
+        Trajectory name (e.g. ``"sine_20"``).
+    kinematics : PantographKinematics
+        Maps end-effector to slider space and checks the workspace.
+    duration_s : float
+        Duration of the motion [s].
+    start_time_s : float, optional
+        Global time at which the motion begins [s].
+    settings_key : str, optional
+        YAML key named in workspace errors.
+
+    Raises
+    ------
+    WorkspaceError
+        If any sample (every 1 ms, plus both ends) leaves the workspace.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        kinematics: PantographKinematics,
+        duration_s: float,
+        start_time_s: float = 0.0,
+        settings_key: str | None = None,
+    ):
+        self.name = name
+        self.kinematics = kinematics
+        self.duration_s = float(duration_s)
+        self.start_time_s = float(start_time_s)
+        self._magnification = np.asarray(kinematics.magnification, dtype=float)
+        self._check_workspace(settings_key or f"trajectories.{name}")
+        E0, _, _ = self._motion(np.array([0.0]))
+        E1, _, _ = self._motion(np.array([self.duration_s]))
+        self._E_start = E0[0].copy()
+        self._E_end = E1[0].copy()
+
+    # -- to implement
+    @abc.abstractmethod
+    def _motion(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """End-effector ``(E, Ed, Edd)``, each of shape (n, 3), at local times ``tau`` in [0, duration_s]."""
+
+    # -- public API
+    @property
+    def end_time_s(self) -> float:
+        """Global time at which the motion ends [s]."""
+        return self.start_time_s + self.duration_s
+
+    @property
+    def start_ee(self) -> EndEffectorSetpoint:
+        """The start point in end-effector space, at rest."""
+        return EndEffectorSetpoint(self._E_start, np.zeros(3), np.zeros(3))
+
+    @property
+    def start(self) -> Setpoint:
+        """The start point in slider space, at rest (where a run begins)."""
+        return Setpoint(self._E_start / self._magnification, np.zeros(3), np.zeros(3))
+
+    def sample_ee_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """End-effector position [m], velocity [m/s], acceleration [m/s^2] at global times ``t``.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Global times [s].
+
+        Returns
+        -------
+        E, Ed, Edd : numpy.ndarray, shape (n, 3)
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        tau = t - self.start_time_s
+        inside = (tau >= 0.0) & (tau <= self.duration_s)
+        E = np.empty((t.size, 3))
+        Ed = np.zeros((t.size, 3))
+        Edd = np.zeros((t.size, 3))
+        # Outside the motion the trajectory rests at its start or end point; both are rest states.
+        E[tau < 0.0] = self._E_start
+        E[tau > self.duration_s] = self._E_end
+        if np.any(inside):
+            E[inside], Ed[inside], Edd[inside] = self._motion(tau[inside])
+        return E, Ed, Edd
+
+    def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Slider position [m], velocity [m/s], acceleration [m/s^2] at global times ``t``, shape (n, 3) each."""
+        E, Ed, Edd = self.sample_ee_many(t)
+        m = self._magnification
+        return E / m, Ed / m, Edd / m
+
+    def sample_ee(self, t: float) -> EndEffectorSetpoint:
+        """Desired end-effector state at global time ``t`` [s]."""
+        E, Ed, Edd = self.sample_ee_many([t])
+        return EndEffectorSetpoint(E[0], Ed[0], Edd[0])
+
+    def sample(self, t: float) -> Setpoint:
+        """Desired slider-space state at global time ``t`` [s] (``p = inverse(E)``, eq. 9-10)."""
+        E, Ed, Edd = self.sample_ee_many([t])
+        m = self._magnification
+        return Setpoint(E[0] / m, Ed[0] / m, Edd[0] / m)
+
+    # -- internals
+    def _check_workspace(self, key: str) -> None:
+        n = int(math.ceil(self.duration_s / WORKSPACE_CHECK_STEP_S))
+        tau = np.linspace(0.0, self.duration_s, n + 1)
+        E, _, _ = self._motion(tau)
+        p = E / self._magnification
+        found = self.kinematics.first_violation(p)
+        if found is not None:
+            k, reason = found
+            raise WorkspaceError(
+                f"trajectory '{self.name}' leaves the workspace at t = {tau[k] + self.start_time_s:.3f} s "
+                f"(E = {np.round(E[k], 6).tolist()} m, slider p = {np.round(p[k], 6).tolist()} m): "
+                f"{reason}; change the points or amplitudes in '{key}'"
+            )
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, duration_s={self.duration_s}, start_time_s={self.start_time_s})"
+
+
+class BackAndForthTrajectory(Trajectory):
+    """Repeated rest-to-rest strokes; even-numbered strokes retrace the path backwards in time.
+
+    Subclasses implement :meth:`_stroke` for one forward stroke of length
+    ``stroke_s``. The backward stroke is ``E(T - tau)`` with velocity
+    ``-Ed(T - tau)`` and acceleration ``Edd(T - tau)``.
+    """
+
+    def __init__(self, name, kinematics, stroke_s, repetitions, start_time_s, settings_key):
+        self.stroke_s = float(stroke_s)
+        self.repetitions = int(repetitions)
+        super().__init__(name, kinematics, self.stroke_s * self.repetitions, start_time_s, settings_key)
+
+    @abc.abstractmethod
+    def _stroke(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One forward stroke: ``(E, Ed, Edd)`` of shape (n, 3) at ``tau`` in [0, stroke_s]."""
+
+    def _motion(self, tau):
+        T = self.stroke_s
+        index = np.minimum(np.floor(tau / T), self.repetitions - 1)
+        local = tau - index * T
+        backward = (index % 2) == 1
+        local = np.where(backward, T - local, local)
+        E, Ed, Edd = self._stroke(local)
+        Ed = np.where(backward[:, None], -Ed, Ed)
+        return E, Ed, Edd

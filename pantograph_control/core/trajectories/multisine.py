@@ -1,0 +1,134 @@
+"""Three sinusoids per axis under a quintic ramp envelope: ``sine_2``, ``sine_6``, ``sine_20``.
+
+One settings class and one trajectory class, registered three times with the
+paper's presets (highest frequency 2, 6 and 20 rad/s; docs/trajectories.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pantograph_control.core.config import ConfigError, require_finite, require_positive, require_vector3
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.trajectories.base import Trajectory, blend_in_time
+from pantograph_control.core.trajectories.registry import register_trajectory
+
+__all__ = ["MultiSineSettings", "MultiSineTrajectory"]
+
+
+@dataclass(frozen=True)
+class MultiSineSettings:
+    """Sum of three sinusoids per axis under a quintic ramp envelope.
+
+    Per axis ``i``: ``E_i(t) = c_i + w(t) * sum_k A_ik sin(omega_k t)`` with
+    ``omega_k = max_frequency_rad_s * frequency_ratios[k]``.
+
+    Attributes
+    ----------
+    max_frequency_rad_s : float
+        Highest frequency of the three components [rad/s] (2, 6 or 20).
+    frequency_ratios : tuple of 3 float
+        ``omega_k / omega_max`` [-]; all in ``(0, 1]`` and the largest exactly 1.
+    center_m : tuple of 3 float
+        End-effector center point (x, y, z) [m]; start and end point.
+    amplitude_x_m, amplitude_y_m, amplitude_z_m : tuple of 3 float
+        End-effector amplitudes of the three components on each axis [m]
+        (flat per-axis lists, as ROS parameters cannot nest lists).
+    ramp_s : float
+        Duration of the quintic envelope ramps up (at the start) and down
+        (at the end) [s].
+    duration_s : float
+        Total duration including both ramps [s]; at least ``2 * ramp_s``.
+    """
+
+    max_frequency_rad_s: float = 20.0
+    frequency_ratios: tuple[float, float, float] = (1.0, 0.5, 0.25)
+    center_m: tuple[float, float, float] = (0.855, -0.0145, 0.0)
+    amplitude_x_m: tuple[float, float, float] = (0.03, 0.03, 0.02)
+    amplitude_y_m: tuple[float, float, float] = (0.03, 0.03, 0.02)
+    amplitude_z_m: tuple[float, float, float] = (0.04, 0.04, 0.03)
+    ramp_s: float = 0.25
+    duration_s: float = 2.0
+    key: str = field(default="trajectories.sine", repr=False, compare=False)
+
+    def __post_init__(self):
+        k = self.key
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        set_("max_frequency_rad_s", require_positive(f"{k}.max_frequency_rad_s", self.max_frequency_rad_s))
+        ratios = require_vector3(f"{k}.frequency_ratios", self.frequency_ratios, positive=True)
+        if max(ratios) != 1.0 or any(r > 1.0 for r in ratios):
+            raise ConfigError(
+                f"{k}.frequency_ratios must lie in (0, 1] with the largest equal to 1.0 (so that "
+                f"max_frequency_rad_s is the highest frequency), got {list(ratios)}"
+            )
+        set_("frequency_ratios", ratios)
+        set_("center_m", require_vector3(f"{k}.center_m", self.center_m))
+        for axis in "xyz":
+            name = f"amplitude_{axis}_m"
+            set_(name, require_vector3(f"{k}.{name}", getattr(self, name)))
+        ramp = require_positive(f"{k}.ramp_s", self.ramp_s)
+        duration = require_positive(f"{k}.duration_s", self.duration_s)
+        if duration < 2.0 * ramp:
+            raise ConfigError(
+                f"{k}.duration_s = {duration} s must be >= 2 * ramp_s = {2.0 * ramp} s "
+                "(one ramp up and one ramp down)"
+            )
+        set_("ramp_s", ramp)
+        set_("duration_s", duration)
+
+    @property
+    def frequencies_rad_s(self) -> np.ndarray:
+        """The three component frequencies ``omega_k`` [rad/s]."""
+        return self.max_frequency_rad_s * np.asarray(self.frequency_ratios)
+
+    @property
+    def amplitudes_m(self) -> np.ndarray:
+        """Amplitude matrix ``A[i, k]`` [m]: axis ``i`` (x, y, z), component ``k``."""
+        return np.array([self.amplitude_x_m, self.amplitude_y_m, self.amplitude_z_m])
+
+
+class MultiSineTrajectory(Trajectory):
+    """Three sinusoids per axis under a smooth ramp envelope.
+
+    ``E(t) = c + w(t) S(t)`` with ``S_i(t) = sum_k A_ik sin(omega_k t)`` and
+    the envelope ``w(t) = s(t / T_r) - s((t - T + T_r) / T_r)`` (quintic ramp
+    up over ``[0, T_r]``, ramp down over ``[T - T_r, T]``). The derivatives
+    follow from the product rule: ``Ed = w' S + w S'`` and
+    ``Edd = w'' S + 2 w' S' + w S''``. Since ``w = w' = w'' = 0`` at both ends
+    (and ``S(0) = 0``), the motion starts and ends at the center at rest
+    with zero acceleration; between the ramps it is the pure sum of sines.
+    """
+
+    def __init__(self, settings: MultiSineSettings, kinematics: PantographKinematics, start_time_s=0.0, name="sine"):
+        self.settings = settings
+        self._center = np.asarray(settings.center_m, dtype=float)
+        self._omega = settings.frequencies_rad_s
+        self._A = settings.amplitudes_m  # (3 axes, 3 components)
+        super().__init__(name, kinematics, settings.duration_s, start_time_s, settings.key)
+
+    def _envelope(self, tau):
+        T, Tr = self.settings.duration_s, self.settings.ramp_s
+        up, upd, updd = blend_in_time(tau, 0.0, Tr)
+        down, downd, downdd = blend_in_time(tau, T - Tr, Tr)
+        return up - down, upd - downd, updd - downdd
+
+    def _motion(self, tau):
+        phase = np.outer(tau, self._omega)  # (n, k)
+        sin, cos = np.sin(phase), np.cos(phase)
+        S = sin @ self._A.T  # (n, axes)
+        Sd = (cos * self._omega) @ self._A.T
+        Sdd = -(sin * self._omega**2) @ self._A.T
+        w, wd, wdd = (x[:, None] for x in self._envelope(tau))
+        E = self._center + w * S
+        Ed = wd * S + w * Sd
+        Edd = wdd * S + 2.0 * wd * Sd + w * Sdd
+        return E, Ed, Edd
+
+
+# The paper's presets: (name, highest frequency [rad/s], duration [s], ramp [s]).
+for _name, _omega, _duration, _ramp in (("sine_2", 2.0, 4.5, 0.5), ("sine_6", 6.0, 3.0, 0.5),
+                                        ("sine_20", 20.0, 2.0, 0.25)):
+    register_trajectory(_name, MultiSineSettings, max_frequency_rad_s=_omega, duration_s=_duration,
+                        ramp_s=_ramp)(MultiSineTrajectory)

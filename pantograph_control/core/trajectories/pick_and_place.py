@@ -1,0 +1,123 @@
+"""Standard 25 x 305 mm pick-and-place cycle in the yz plane, YAML section ``trajectories.pick_and_place``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pantograph_control.core.config import ConfigError, require_finite, require_positive, require_vector3
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.trajectories.base import BackAndForthTrajectory, blend_in_time, require_repetitions
+from pantograph_control.core.trajectories.registry import register_trajectory
+
+__all__ = ["PickAndPlaceSettings", "PickAndPlaceTrajectory"]
+
+
+@dataclass(frozen=True)
+class PickAndPlaceSettings:
+    """Standard pick-and-place cycle in the yz plane, section ``trajectories.pick_and_place``.
+
+    One stroke: lift ``lift_m`` along +y, move ``stroke_m`` along z, lower
+    ``lift_m`` back, in ``duration_s``. The lift is a quintic blend over
+    ``[0, vertical_time_s]``, the lowering one over
+    ``[duration_s - vertical_time_s, duration_s]``, and the horizontal move
+    a quintic blend over ``[horizontal_start_s, duration_s - horizontal_start_s]``.
+    With ``horizontal_start_s < vertical_time_s`` they overlap, which rounds
+    the two corners.
+
+    Attributes
+    ----------
+    start_m : tuple of 3 float
+        End-effector pick point (x, y, z) [m].
+    lift_m : float
+        Height of the lift along +y [m] (standard cycle: 0.025).
+    stroke_m : float
+        Signed horizontal travel along z [m] (standard cycle: 0.305).
+    duration_s : float
+        Duration of one stroke [s] (the paper: 0.5).
+    vertical_time_s : float
+        Duration of the lift and of the lowering [s], <= duration_s / 2.
+    horizontal_start_s : float
+        Time after the stroke start at which the horizontal move begins [s],
+        in ``[0, duration_s / 2)``.
+    repetitions : int
+        Number of strokes; even strokes retrace the path back to the start.
+    """
+
+    start_m: tuple[float, float, float] = (0.855, -0.0145, -0.1525)
+    lift_m: float = 0.025
+    stroke_m: float = 0.305
+    duration_s: float = 0.5
+    vertical_time_s: float = 0.15
+    horizontal_start_s: float = 0.05
+    repetitions: int = 1
+    key: str = field(default="trajectories.pick_and_place", repr=False, compare=False)
+
+    def __post_init__(self):
+        k = self.key
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        set_("start_m", require_vector3(f"{k}.start_m", self.start_m))
+        set_("lift_m", require_positive(f"{k}.lift_m", self.lift_m))
+        stroke = require_finite(f"{k}.stroke_m", self.stroke_m)
+        if stroke == 0.0:
+            raise ConfigError(f"{k}.stroke_m must be nonzero, got {stroke!r}")
+        set_("stroke_m", stroke)
+        duration = require_positive(f"{k}.duration_s", self.duration_s)
+        set_("duration_s", duration)
+        vertical = require_positive(f"{k}.vertical_time_s", self.vertical_time_s)
+        if vertical > 0.5 * duration:
+            raise ConfigError(
+                f"{k}.vertical_time_s must be <= duration_s / 2 = {0.5 * duration} s, got {vertical}"
+            )
+        set_("vertical_time_s", vertical)
+        h_start = require_positive(f"{k}.horizontal_start_s", self.horizontal_start_s, allow_zero=True)
+        if h_start >= 0.5 * duration:
+            raise ConfigError(
+                f"{k}.horizontal_start_s must be < duration_s / 2 = {0.5 * duration} s, got {h_start}"
+            )
+        set_("horizontal_start_s", h_start)
+        set_("repetitions", require_repetitions(f"{k}.repetitions", self.repetitions))
+
+
+@register_trajectory("pick_and_place", PickAndPlaceSettings)
+class PickAndPlaceTrajectory(BackAndForthTrajectory):
+    """Standard pick-and-place stroke in the yz plane with overlapping quintic blends.
+
+    Relative to the pick point ``E0`` (x is constant):
+
+    ``y(tau) = h [s(tau / T_v) - s((tau - T + T_v) / T_v)]`` (lift, hold, lower) and
+    ``z(tau) = L s((tau - t_h) / (T - 2 t_h))`` (across),
+
+    with ``h = lift_m``, ``L = stroke_m``, ``T_v = vertical_time_s``,
+    ``t_h = horizontal_start_s`` and the quintic law ``s`` of
+    :func:`quintic_blend`. Each component is a chain of rest-to-rest
+    quintics, so velocity and acceleration are continuous everywhere; with
+    ``t_h < T_v`` the horizontal move begins during the lift and ends during
+    the lowering, rounding the corners of the 25 x 305 mm rectangle.
+    """
+
+    def __init__(
+        self, settings: PickAndPlaceSettings, kinematics: PantographKinematics, start_time_s=0.0, name="pick_and_place"
+    ):
+        self.settings = settings
+        self._E0 = np.asarray(settings.start_m, dtype=float)
+        super().__init__(name, kinematics, settings.duration_s, settings.repetitions, start_time_s, settings.key)
+
+    def _stroke(self, tau):
+        st = self.settings
+        T, Tv, th = st.duration_s, st.vertical_time_s, st.horizontal_start_s
+        up, upd, updd = blend_in_time(tau, 0.0, Tv)
+        down, downd, downdd = blend_in_time(tau, T - Tv, Tv)
+        across, acrossd, acrossdd = blend_in_time(tau, th, T - 2.0 * th)
+        n = tau.size
+        E = np.tile(self._E0, (n, 1))
+        Ed = np.zeros((n, 3))
+        Edd = np.zeros((n, 3))
+        E[:, 1] += st.lift_m * (up - down)
+        Ed[:, 1] = st.lift_m * (upd - downd)
+        Edd[:, 1] = st.lift_m * (updd - downdd)
+        E[:, 2] += st.stroke_m * across
+        Ed[:, 2] = st.stroke_m * acrossd
+        Edd[:, 2] = st.stroke_m * acrossdd
+        return E, Ed, Edd

@@ -1,0 +1,63 @@
+"""Rest-to-rest quintic point-to-point move (paper eq. 46-47), YAML section ``trajectories.quintic``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pantograph_control.core.config import ConfigError, require_finite, require_positive, require_vector3
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.trajectories.base import BackAndForthTrajectory, blend_in_time, require_repetitions
+from pantograph_control.core.trajectories.registry import register_trajectory
+
+__all__ = ["QuinticSettings", "QuinticTrajectory"]
+
+
+@dataclass(frozen=True)
+class QuinticSettings:
+    """Quintic point-to-point move (eq. 46-47), section ``trajectories.quintic``.
+
+    Attributes
+    ----------
+    start_m, goal_m : tuple of 3 float
+        End-effector start and goal points (x, y, z) [m].
+    duration_s : float
+        Duration of one stroke [s] (the paper: 0.5 s).
+    repetitions : int
+        Number of strokes; they alternate start->goal, goal->start, ...
+    """
+
+    start_m: tuple[float, float, float] = (0.855, -0.0145, 0.0)
+    goal_m: tuple[float, float, float] = (0.95, -0.11, 0.1)
+    duration_s: float = 0.5
+    repetitions: int = 1
+    key: str = field(default="trajectories.quintic", repr=False, compare=False)
+
+    def __post_init__(self):
+        k = self.key
+        object.__setattr__(self, "start_m", require_vector3(f"{k}.start_m", self.start_m))
+        object.__setattr__(self, "goal_m", require_vector3(f"{k}.goal_m", self.goal_m))
+        object.__setattr__(self, "duration_s", require_positive(f"{k}.duration_s", self.duration_s))
+        object.__setattr__(self, "repetitions", require_repetitions(f"{k}.repetitions", self.repetitions))
+
+
+@register_trajectory("quintic", QuinticSettings)
+class QuinticTrajectory(BackAndForthTrajectory):
+    """Rest-to-rest quintic move between two end-effector points (eq. 46-47).
+
+    ``E(tau) = E0 + (E1 - E0) s(tau / T)`` with the quintic law of
+    :func:`quintic_blend`: zero velocity and acceleration at both ends, and
+    a peak speed of ``1.875 |E1 - E0| / T`` at mid-stroke.
+    """
+
+    def __init__(self, settings: QuinticSettings, kinematics: PantographKinematics, start_time_s=0.0, name="quintic"):
+        self.settings = settings
+        self._E0 = np.asarray(settings.start_m, dtype=float)
+        self._delta = np.asarray(settings.goal_m, dtype=float) - self._E0
+        super().__init__(name, kinematics, settings.duration_s, settings.repetitions, start_time_s, settings.key)
+
+    def _stroke(self, tau):
+        s, sd, sdd = blend_in_time(tau, 0.0, self.stroke_s)
+        d = self._delta
+        return self._E0 + s[:, None] * d, sd[:, None] * d, sdd[:, None] * d

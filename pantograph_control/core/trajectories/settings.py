@@ -1,0 +1,70 @@
+"""The ``trajectories:`` YAML section: the common start time and one subsection per registered trajectory."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from pantograph_control.core.config import ConfigError, require_positive
+from pantograph_control.core.registry import RegistrySections
+from pantograph_control.core.trajectories.base import build_section, section_mapping
+from pantograph_control.core.trajectories.registry import TRAJECTORIES
+
+__all__ = ["TrajectorySettings"]
+
+
+class TrajectorySettings(RegistrySections):
+    """YAML section ``trajectories``: one subsection per entry of :data:`TRAJECTORIES`.
+
+    Parameters
+    ----------
+    start_time_s : float
+        Global time at which every trajectory's motion begins [s]; the start
+        point is held at rest before it.
+    **sections : settings
+        ``name=settings`` for some registered trajectories; the others get their preset.
+    """
+
+    __slots__ = ("start_time_s",)
+    scalars = ("start_time_s",)
+
+    def __init__(self, start_time_s: float = 0.0, **sections):
+        unknown = sorted(set(sections) - set(TRAJECTORIES))
+        if unknown:
+            raise ConfigError(f"unknown trajectory section(s) {unknown}; registered: {list(TRAJECTORIES)}")
+        start = require_positive("trajectories.start_time_s", start_time_s, allow_zero=True)
+        full = {}
+        for name, entry in TRAJECTORIES.items():
+            value = sections.get(name)
+            if value is None:
+                value = entry.default_settings()
+            if not isinstance(value, entry.settings_class):
+                raise ConfigError(
+                    f"trajectories.{name} must be a {entry.settings_class.__name__}, got {type(value).__name__}"
+                )
+            full[name] = value
+        self._freeze({"start_time_s": start}, full)
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping | None) -> "TrajectorySettings":
+        """Build from the ``trajectories`` YAML mapping; unknown keys are an error.
+
+        A missing subsection or key keeps the preset of that trajectory.
+        """
+        if mapping is None:
+            mapping = {}
+        if not isinstance(mapping, Mapping):
+            raise ConfigError(f"section 'trajectories' must be a mapping, got {type(mapping).__name__}")
+        known = {"start_time_s", *TRAJECTORIES}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise ConfigError(
+                f"unknown key(s) {unknown} in section 'trajectories'; expected some of {sorted(known)}"
+            )
+        sections = {name: build_section(entry.default_settings(), mapping.get(name), f"trajectories.{name}")
+                    for name, entry in TRAJECTORIES.items()}
+        return cls(mapping.get("start_time_s", 0.0), **sections)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The YAML form, inverse of :meth:`from_mapping`."""
+        return {"start_time_s": self.start_time_s,
+                **{name: section_mapping(section) for name, section in self.sections.items()}}
