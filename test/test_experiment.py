@@ -9,13 +9,18 @@ import os
 import numpy as np
 import pytest
 
-from pantograph_control.tools import experiment as ex
+from pantograph_control.core.controllers import CONTROLLERS
+from pantograph_control.tools import study as ex
+from pantograph_control.tools.study import demo, runners
+
+#: Error scale of the synthetic runs per controller (1e-4 m times this).
+SCALE = {"ffopid": 1, "ipid": 2, "nric": 3}
 
 
 def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
     """A run with known numbers: error 1e-4 m * (1 + controller index), constant force."""
     t = np.arange(0, 0.5001, 1e-3)
-    scale = 1e-4 * (1 + ex.CONTROLLERS.index(case.controller)) * (1 + case.payload_kg / 4)
+    scale = 1e-4 * SCALE[case.controller] * (1 + case.payload_kg / 4)
     desired = np.column_stack([0.855 + 0.01 * np.sin(6 * t), -0.0145 + 0 * t, 0.02 * np.cos(6 * t)])
     error = np.column_stack([scale * np.ones_like(t), 0 * t, 0 * t])
     series = {"t_s": t, "ee_desired_m": desired, "ee_actual_m": desired - error,
@@ -23,7 +28,7 @@ def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
               "q_m": (desired - error) / np.array([5.75, -4.75, -4.75])}
     if case.trajectory == "quintic" and case.controller == "nric" and case.payload_kg == 4.0:
         raise RuntimeError("synthetic failure")  # an exception must become an error record
-    record = ex._record_from_series(case, series, backend="synthetic", status="ok", message="",
+    record = runners._record_from_series(case, series, backend="synthetic", status="ok", message="",
                                     gains={"K": [1.0, 2.0, 3.0]}, wall_time_s=0.01,
                                     force_limit_N=(1500.0, 1500.0, 1500.0))
     return ex.RunOutput(record, series)
@@ -35,7 +40,7 @@ def test_plan_covers_the_study():
     assert len(ids) == len(set(ids)) == 3 * 5 * 2 + 3 * 2
     for trajectory in ex.TABLE3_TRAJECTORIES + ("pick_and_place",):
         for payload in (0.0, 4.0):
-            for controller in ex.CONTROLLERS:
+            for controller in CONTROLLERS:
                 assert ex.Case(controller, trajectory, payload).run_id in ids
     assert "ffopid-sine_20-0kg-noise-kalman" in ids and "ffopid-sine_20-0kg-noise-plant" in ids
     quick = ex.plan_cases(quick=True)
@@ -164,7 +169,7 @@ def test_demo_falls_back_to_in_process(tmp_path, monkeypatch, capsys):
     def no_nodes(*args, **kwargs):
         raise ImportError("no rclpy here")
 
-    monkeypatch.setattr(ex, "run_through_nodes", no_nodes)
+    monkeypatch.setattr(demo, "run_through_nodes", no_nodes)
     assert ex.main(["demo", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr()
     assert "running in-process instead" in out.err

@@ -1,0 +1,79 @@
+"""The paper's simulation study (section 7, Table 3) and the demo; docs/reproducing.md says how to run them.
+
+Every registered controller runs the Table 3 trajectories and ``pick_and_place`` at 0 and 4 kg,
+plus the noise case (``sine_20`` with noisy positions, velocity from the plant or the Kalman
+estimator); each run is in-process on the PyBullet plant or through the three nodes in lockstep,
+measured with the report's definitions.
+
+Modules: :mod:`.plan` (the cases, the paper's numbers), :mod:`.schema` (the ``results.json``
+record), :mod:`.runners` (in-process and through the nodes), :mod:`.outputs` (JSON, Markdown,
+plots), :mod:`.demo` (one case, recorded and reported), :mod:`.cli` (``pantograph_experiment``).
+"""
+
+from pantograph_control.tools.study.cli import main
+from pantograph_control.tools.study.demo import DEMO_CASE, run_demo, write_series_bag
+from pantograph_control.tools.study.outputs import gains_markdown, plot_table3, runs_markdown, table3_markdown, write_outputs
+from pantograph_control.tools.study.plan import (
+    NOISE_VARIANCE_M2,
+    PAPER_CONTROLLER,
+    PAYLOADS_KG,
+    START_DESCRIPTION,
+    TABLE3_TRAJECTORIES,
+    TRANSIENT_S,
+    VELOCITY_SOURCES,
+    Case,
+    load_paper_table,
+    paper_value,
+    plan_cases,
+)
+from pantograph_control.tools.study.runners import (
+    RunOutput,
+    error_record,
+    node_parameters,
+    run_cases,
+    run_through_nodes,
+    simulate_case,
+)
+from pantograph_control.tools.study.schema import (
+    BACKENDS,
+    SCHEMA_VERSION,
+    RunRecord,
+    SchemaError,
+    validate_record,
+    validate_results,
+)
+
+__all__ = [
+    "BACKENDS",
+    "DEMO_CASE",
+    "NOISE_VARIANCE_M2",
+    "PAPER_CONTROLLER",
+    "PAYLOADS_KG",
+    "SCHEMA_VERSION",
+    "START_DESCRIPTION",
+    "TABLE3_TRAJECTORIES",
+    "TRANSIENT_S",
+    "VELOCITY_SOURCES",
+    "Case",
+    "RunOutput",
+    "RunRecord",
+    "SchemaError",
+    "error_record",
+    "gains_markdown",
+    "load_paper_table",
+    "main",
+    "node_parameters",
+    "paper_value",
+    "plan_cases",
+    "plot_table3",
+    "run_cases",
+    "run_demo",
+    "run_through_nodes",
+    "runs_markdown",
+    "simulate_case",
+    "table3_markdown",
+    "validate_record",
+    "validate_results",
+    "write_outputs",
+    "write_series_bag",
+]

@@ -1,0 +1,62 @@
+"""``pantograph_experiment``: the study (or the demo) from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+from typing import Sequence
+
+from pantograph_control.core.controllers import CONTROLLERS
+from pantograph_control.tools.study.demo import run_demo
+from pantograph_control.tools.study.outputs import write_outputs
+from pantograph_control.tools.study.plan import plan_cases
+from pantograph_control.tools.study.runners import nodes_runner, run_cases, simulate_case
+
+__all__ = ["main"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``pantograph_experiment``: the paper's study, tabulated beside Table 3 and plotted."""
+    parser = argparse.ArgumentParser(
+        prog="pantograph_experiment", description=main.__doc__,
+        epilog=f"Every registered controller runs every case: {', '.join(CONTROLLERS)}.")
+    parser.add_argument("mode", nargs="?", choices=("run", "demo"), default="run",
+                        help="run: the study (default); demo: one case through the nodes, recorded and reported")
+    parser.add_argument("--out", default=None,
+                        help="output directory (default: results/experiment, or out/demo for the demo)")
+    parser.add_argument("--config", help="parameter YAML (default: the package's config/pantograph.yaml)")
+    parser.add_argument("--through-nodes", action="store_true", help="run each case through the ROS nodes in lockstep")
+    parser.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
+    parser.add_argument("--quick", action="store_true", help="a small subset of the runs")
+    parser.add_argument("--only", nargs="*", help="run ids (or substrings) to keep")
+    parser.add_argument("--no-plots", action="store_true")
+    args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = "out/demo" if args.mode == "demo" else "results/experiment"
+    if args.mode == "demo":
+        return run_demo(args.out, args.config)
+
+    cases = plan_cases(quick=args.quick)
+    if args.only:
+        cases = [c for c in cases if any(s in c.run_id for s in args.only)]
+        if not cases:
+            parser.error(f"--only {args.only} matches no run")
+    backend = "nodes" if args.through_nodes else "in-process"
+    runner = nodes_runner if args.through_nodes else simulate_case
+    jobs = 1 if args.through_nodes else args.jobs
+    started = time.time()
+    records = run_cases(cases, runner=runner, config_path=args.config, jobs=jobs, out_dir=args.out,
+                        backend=backend)
+    meta = {"backend": backend, "runs": len(records), "quick": args.quick,
+            "config": args.config or "package default", "wall_time_s": round(time.time() - started, 1),
+            "jobs": jobs or os.cpu_count()}
+    paths = write_outputs(records, args.out, config_path=args.config, plots=not args.no_plots, meta=meta)
+    bad = [r for r in records if r.status != "ok"]
+    print(f"{len(records)} runs ({len(bad)} not ok) in {meta['wall_time_s']} s")
+    print(f"table:   {paths['results_md']}")
+    print(f"records: {paths['results_json']}")
+    if "table3_png" in paths:
+        print(f"plots:   {Path(args.out) / 'plots'}/<case>/*.png and {paths['table3_png']}")
+    return 0

@@ -1,0 +1,114 @@
+"""The short demo: one representative case through the nodes, recorded to a bag and reported."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pantograph_control.tools.study.outputs import mm as _mm
+from pantograph_control.tools.study.plan import PAPER_CONTROLLER, Case, load_paper_table, paper_value
+from pantograph_control.tools.study.runners import RunOutput, run_through_nodes, simulate_case
+
+__all__ = ["DEMO_CASE", "run_demo", "write_series_bag"]
+
+DEMO_CASE = Case(PAPER_CONTROLLER, "sine_20", 4.0)
+
+
+def run_demo(out_dir, config_path=None) -> int:
+    """One representative case (FFOPID, sine_20, 4 kg): run, record, report; print where things are."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"demo: {DEMO_CASE.run_id}, output in {out}", file=sys.stderr)
+    try:
+        print("demo: starting the recorder, then the plant, controller and trajectory nodes (lockstep)",
+              file=sys.stderr)
+        output = run_through_nodes(DEMO_CASE, config_path, bag_dir=out / "bag", progress=True)
+        if output.record.status != "ok":
+            print(f"demo: the run through the nodes did not complete: {output.record.message}", file=sys.stderr)
+        how = "through the nodes in lockstep"
+    except Exception as exc:  # noqa: BLE001 - a demo shows something rather than nothing
+        # No rclpy, or the nodes failed: the same case in-process, written as the node topics.
+        print(f"demo: the run through the nodes failed ({exc}); running in-process instead", file=sys.stderr)
+        output = _demo_in_process(out, config_path)
+        how = "in-process (PyBullet plant), written to a bag of the node topics"
+    records = [output.record]
+    records[0].paper_max_ee_error_m = paper_value(load_paper_table(), DEMO_CASE)
+    from pantograph_control.tools.report import main as report_main
+
+    status = report_main([str(out / "bag"), "--out", str(out / "report"), "--labels", DEMO_CASE.controller,
+                          "--title", DEMO_CASE.run_id, "--end-s", f"{records[0].duration_s:.6f}"])
+    if status:
+        return status
+    r = records[0]
+    print(f"\n{r.run_id} ({how}): max |e| = {_mm(r.max_ee_error_m)} mm "
+          f"(paper: {_mm(r.paper_max_ee_error_m)} mm), RMS {_mm(r.rms_ee_error_m)} mm, "
+          f"peak force {' / '.join(f'{v:.0f}' for v in r.peak_force_N)} N")
+    print(f"bag:    {out / 'bag'}")
+    print(f"table:  {out / 'report' / 'report.md'}")
+    print(f"plots:  {out / 'report'}/ee_path.png, joint_error.png, forces.png")
+    return 0
+
+
+def _demo_in_process(out: Path, config_path) -> RunOutput:
+    """The demo case in-process, its series written to a bag of the node topics (no DDS needed)."""
+    output = simulate_case(DEMO_CASE, config_path)
+    write_series_bag(out / "bag", output.series, config_path)
+    return output
+
+
+def write_series_bag(bag, series: dict, config_path=None) -> None:
+    """Write a run's time series as the node topics would carry them (rosbag2, MCAP).
+
+    Stamps are the simulated times (as header.stamp and bag time), so the
+    report reads it exactly as a bag recorded from the nodes in lockstep.
+    """
+    import shutil
+
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    names = ["slider_x", "slider_y", "slider_z"]
+    t = np.asarray(series["t_s"])
+    keep = t >= 0
+    E_des, E = np.asarray(series["ee_desired_m"])[keep], np.asarray(series["ee_actual_m"])[keep]
+    f, q = np.asarray(series["force_N"])[keep], np.asarray(series["q_m"])[keep]
+    t = t[keep]
+    bag = Path(bag)
+    if bag.exists():
+        shutil.rmtree(bag)
+    kinds = {
+        "joint_states": "sensor_msgs/msg/JointState",
+        "force_command": "sensor_msgs/msg/JointState",
+        "desired_end_effector": "geometry_msgs/msg/PointStamped",
+        "actual_end_effector": "geometry_msgs/msg/PointStamped",
+        "tracking_error": "geometry_msgs/msg/Vector3Stamped",
+    }
+    empty = np.zeros(0)
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {k: writer.add_connection(f"/pantograph/{k}", v, typestore=ts) for k, v in kinds.items()}
+        for i in range(len(t)):
+            ns = int(round(t[i] * 1e9))
+            header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+                                              frame_id="world")
+            msgs = {
+                "joint_states": T["sensor_msgs/msg/JointState"](header=header, name=names, position=q[i],
+                                                                 velocity=empty, effort=f[i]),
+                "force_command": T["sensor_msgs/msg/JointState"](header=header, name=names, position=empty,
+                                                                  velocity=empty, effort=f[i]),
+                "desired_end_effector": T["geometry_msgs/msg/PointStamped"](
+                    header=header, point=T["geometry_msgs/msg/Point"](*E_des[i])),
+                "actual_end_effector": T["geometry_msgs/msg/PointStamped"](
+                    header=header, point=T["geometry_msgs/msg/Point"](*E[i])),
+                "tracking_error": T["geometry_msgs/msg/Vector3Stamped"](
+                    header=header, vector=T["geometry_msgs/msg/Vector3"](*(E_des[i] - E[i]))),
+            }
+            for k, v in kinds.items():
+                writer.write(conns[k], ns, ts.serialize_cdr(msgs[k], v))
+    params = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
+    shutil.copyfile(params, bag / "params.yaml")

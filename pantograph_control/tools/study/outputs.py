@@ -1,0 +1,222 @@
+"""The study's outputs: ``results.json``, ``results.md`` (beside the paper's Table 3) and the plots."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from pantograph_control.core.config import ActuatorLimits
+from pantograph_control.tools.report import RunSeries
+from pantograph_control.tools.study.plan import (
+    PAYLOADS_KG,
+    START_DESCRIPTION,
+    TABLE3_TRAJECTORIES,
+    TRANSIENT_S,
+    load_paper_table,
+    paper_order,
+)
+from pantograph_control.tools.study.runners import _case_settings
+from pantograph_control.tools.study.schema import SCHEMA_VERSION, RunRecord, json_safe, validate_results
+
+__all__ = ["table3_markdown", "runs_markdown", "gains_markdown", "plot_table3", "write_outputs", "mm"]
+
+#: Bar colours of the controllers, in :func:`paper_order`.
+_COLORS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
+
+
+def mm(value) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{1e3 * value:.3f}"
+
+
+def table3_markdown(records: Sequence[RunRecord]) -> str:
+    """Our max end-effector error beside the paper's Table 3 [mm], noiseless runs."""
+    by_key = {(r.trajectory, r.payload_kg, r.controller): r for r in records if not r.noise}
+    table = load_paper_table()
+    controllers = paper_order(table)
+    lines = [
+        "| trajectory | payload | " + " | ".join(f"{c.upper()} paper | {c.upper()} ours" for c in controllers) + " |",
+        "|---|---|" + "---|---|" * len(controllers),
+    ]
+    trajectories = [t for t in TABLE3_TRAJECTORIES + ("pick_and_place",)
+                    if any(k[0] == t for k in by_key)]
+    for trajectory in trajectories:
+        for payload in PAYLOADS_KG:
+            if not any((trajectory, payload, c) in by_key for c in controllers):
+                continue
+            cells = []
+            for controller in controllers:
+                paper = table.get(trajectory, {}).get(payload, {}).get(controller)
+                ours = by_key.get((trajectory, payload, controller))
+                mark = "" if ours is None or ours.status == "ok" else f" ({ours.status})"
+                cells += [mm(paper), (mm(ours.max_ee_error_m) + mark) if ours else "-"]
+            lines.append(f"| {trajectory} | {payload:g} kg | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def runs_markdown(records: Sequence[RunRecord]) -> str:
+    """Every run: errors, split, forces, chatter."""
+    lines = [
+        "| run | status | max \\|e\\| [mm] | max per axis x/y/z [mm] | RMS [mm] | transient max [mm] "
+        "| steady max [mm] | steady RMS [mm] | peak f x/y/z [N] | RMS df/dt x/y/z [kN/s] | saturated [%] | wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in records:
+        rate = r.chatter["force_rate_rms_N_s"]
+        sat = r.chatter["saturation_share"]
+        lines.append(
+            f"| {r.run_id} | {r.status} | {mm(r.max_ee_error_m)} "
+            f"| {' / '.join(mm(v) for v in r.max_ee_error_axis_m)} | {mm(r.rms_ee_error_m)} "
+            f"| {mm(r.transient['max_ee_error_m'])} | {mm(r.steady['max_ee_error_m'])} "
+            f"| {mm(r.steady['rms_ee_error_m'])} "
+            f"| {' / '.join('-' if not _finite(v) else f'{v:.0f}' for v in r.peak_force_N)} "
+            f"| {' / '.join('-' if not _finite(v) else f'{v / 1e3:.1f}' for v in rate)} "
+            f"| {'-' if not _finite(sat) else f'{100 * sat:.1f}'} "
+            f"| {'-' if not _finite(r.wall_time_s) else f'{r.wall_time_s:.1f}'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _finite(value) -> bool:
+    return value is not None and isinstance(value, (int, float)) and math.isfinite(value)
+
+
+def _series_of(record: RunRecord, out_dir: Path, force_limit_N) -> RunSeries | None:
+    path = out_dir / "series" / f"{record.run_id}.npz"
+    if not path.is_file():
+        return None
+    data = np.load(path)
+    t = data["t_s"]
+    keep = t >= 0
+    des, act = data["ee_desired_m"][keep], data["ee_actual_m"][keep]
+    return RunSeries(label=record.controller if not record.noise else f"{record.controller} ({record.velocity_source})",
+                     t_s=t[keep], ee_desired_m=des, ee_actual_m=act, ee_error_m=des - act,
+                     force_t_s=t[keep], force_N=data["force_N"][keep], force_limit_N=tuple(force_limit_N))
+
+
+def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
+    """Grouped bars of max end-effector error, ours (solid) vs the paper (hatched), log scale."""
+    from pantograph_control.tools.report import _pyplot
+
+    plt = _pyplot()
+    table = load_paper_table()
+    groups = [(t, p) for t in TABLE3_TRAJECTORIES + ("pick_and_place",) for p in PAYLOADS_KG
+              if any(r.trajectory == t and r.payload_kg == p and not r.noise for r in records)]
+    if not groups:
+        return
+    fig, ax = plt.subplots(figsize=(max(8, 1.3 * len(groups)), 4.5))
+    width = 0.13
+    controllers = paper_order(table)
+    for j, controller in enumerate(controllers):
+        color = _COLORS[j % len(_COLORS)]
+        ours = []
+        paper = []
+        for trajectory, payload in groups:
+            match = [r for r in records if (r.trajectory, r.payload_kg, r.controller) == (trajectory, payload, controller)
+                     and not r.noise]
+            ours.append(match[0].max_ee_error_m if match and _finite(match[0].max_ee_error_m) else np.nan)
+            paper.append(table.get(trajectory, {}).get(payload, {}).get(controller, np.nan))
+        x = np.arange(len(groups)) + (j - (len(controllers) - 1) / 2) * 2 * width
+        ax.bar(x - width / 2, np.array(ours) * 1e3, width, color=color, label=f"{controller} ours")
+        ax.bar(x + width / 2, np.array(paper, dtype=float) * 1e3, width, color="white",
+               edgecolor=color, hatch="///", label=f"{controller} paper")
+    ax.set_xticks(np.arange(len(groups)))
+    ax.set_xticklabels([f"{t}\n{p:g} kg" for t, p in groups], fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("max |E_des - E| [mm]")
+    ax.set_title("Maximum end-effector tracking error: this reproduction vs the paper's Table 3")
+    ax.grid(True, axis="y", alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, plots: bool = True,
+                  meta: dict | None = None) -> dict[str, Path]:
+    """Write ``results.json`` (validated), ``results.md`` and the plots; return their paths."""
+    from pantograph_control.tools.report import plot_runs
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    document = {"schema_version": SCHEMA_VERSION, "meta": json_safe(meta or {}),
+                "runs": [r.as_dict() for r in records]}
+    validate_results(document)
+    paths = {"results_json": out / "results.json", "results_md": out / "results.md"}
+    paths["results_json"].write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+
+    figures: list[str] = []
+    if plots:
+        try:
+            limits = _case_settings(config_path).actuators.force_limit_N
+        except Exception:
+            limits = ActuatorLimits().force_limit_N
+        groups: dict[str, list[RunRecord]] = {}
+        for r in records:
+            groups.setdefault(r.run_id.split("-", 1)[1], []).append(r)
+        if any(r.noise for r in records):  # the noise pair side by side, per controller
+            groups["sine_20-noise-compare"] = [r for r in records if r.noise]
+        for group, members in groups.items():
+            runs = [s for s in (_series_of(r, out, limits) for r in members) if s is not None]
+            if runs:
+                plot_runs(runs, out / "plots" / group, title=group)
+                figures.append(group)
+        plot_table3(records, out / "table3.png")
+        paths["table3_png"] = out / "table3.png"
+
+    md = ["# Pantograph study: reproduction of the paper's section 7", ""]
+    if meta:
+        md += [f"- {k}: {v}" for k, v in meta.items()] + [""]
+    md += [
+        "## Maximum end-effector error [mm], beside the paper's Table 3", "",
+        "max over the run of |E_des - E| (Euclidean norm). Paper numbers from "
+        "`pantograph_control/data/paper_table3.yaml`; the pick-and-place paper number is FFOPID at 4 kg.", "",
+        table3_markdown(records),
+        "![table3](table3.png)" if plots else "", "",
+        "## Gains used", "",
+        "Every controller tuned by the same procedure (`python -m pantograph_control.tools.tuning`, docs/tuning.md); "
+        "errors scale steeply with the gains (about as the inverse square of the pole scale), so compare "
+        "controllers only at these gains.", "",
+        gains_markdown(records), "",
+        "## Every run", "",
+        f"Transient: the first {TRANSIENT_S:g} s; steady: the rest. Chatter: RMS of df/dt per axis and "
+        "the share of samples with any axis at its force limit. Each run starts: " + START_DESCRIPTION + ".", "",
+        runs_markdown(records),
+    ]
+    failed = [r for r in records if r.status != "ok"]
+    if failed:
+        md += ["## Failed runs", ""] + [f"- {r.run_id}: {r.status}: {r.message}" for r in failed] + [""]
+    if figures:
+        md += ["## Figures (per case: ee_path.png, joint_error.png, forces.png)", ""]
+        md += [f"- [{g}](plots/{g}/joint_error.png), [forces](plots/{g}/forces.png), "
+               f"[path](plots/{g}/ee_path.png)" for g in figures]
+    paths["results_md"].write_text("\n".join(md) + "\n", encoding="utf-8")
+    return paths
+
+
+def gains_markdown(records: Sequence[RunRecord]) -> str:
+    """Markdown table of the gains each controller ran with (per axis x / y / z)."""
+    used: dict[str, dict] = {}
+    for record in records:
+        used.setdefault(record.controller, record.gains)
+    keys = sorted({key for gains in used.values() for key in gains}, key=lambda k: (k not in _GAIN_ORDER, _GAIN_ORDER.get(k, 0), k))
+    lines = ["| controller | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for controller, gains in sorted(used.items()):
+        cells = []
+        for key in keys:
+            value = gains.get(key, "-")
+            if isinstance(value, (list, tuple)):
+                value = " / ".join(f"{v:.6g}" for v in value)
+            elif isinstance(value, float):
+                value = f"{value:.6g}"
+            cells.append(str(value))
+        lines.append(f"| {controller} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+_GAIN_ORDER = {"K": 0, "Kp": 1, "Ki": 2, "gamma": 3, "k1": 4, "k2": 5, "integral_limit_N": 6}

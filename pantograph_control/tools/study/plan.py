@@ -1,0 +1,128 @@
+"""The study's plan: which runs (:class:`Case`), and the paper's numbers to compare with."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pantograph_control.core.controllers import CONTROLLERS
+
+__all__ = [
+    "TABLE3_TRAJECTORIES",
+    "PAYLOADS_KG",
+    "NOISE_VARIANCE_M2",
+    "VELOCITY_SOURCES",
+    "TRANSIENT_S",
+    "START_DESCRIPTION",
+    "Case",
+    "plan_cases",
+    "load_paper_table",
+    "paper_value",
+    "paper_order",
+]
+
+#: The paper's Table 3 trajectories; the study adds ``pick_and_place`` (section 7, Fig. 25).
+TABLE3_TRAJECTORIES = ("sine_2", "sine_6", "sine_20", "quintic")
+PAYLOADS_KG = (0.0, 4.0)
+NOISE_VARIANCE_M2 = 1.0e-9
+VELOCITY_SOURCES = ("plant", "kalman")
+#: Start transient reported apart [s] (the simulation's start window).
+TRANSIENT_S = 0.1
+#: The controller of the paper's single-controller cases (pick-and-place, noise, demo).
+PAPER_CONTROLLER = "ffopid"
+
+START_DESCRIPTION = (
+    "plant at rest on the trajectory's first point; controller and estimator reset on the first "
+    "measurement (cold integrators); start point held until trajectories.start_time_s"
+)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of the study.
+
+    Attributes
+    ----------
+    controller : str
+        A registered controller name.
+    trajectory : str
+        A trajectory name of ``config/pantograph.yaml``.
+    payload_kg : float
+        Real payload at E [kg] (the controller's model does not know it).
+    noise_variance_m2 : float
+        Variance of the Gaussian noise on the measured slider positions [m^2].
+    velocity_source : str
+        ``plant``: the controller sees the plant's velocity; ``kalman``: the
+        velocity estimated from the (noisy) positions by the core's estimator.
+    """
+
+    controller: str
+    trajectory: str
+    payload_kg: float
+    noise_variance_m2: float = 0.0
+    velocity_source: str = "plant"
+
+    @property
+    def run_id(self) -> str:
+        """File-name-safe unique name, e.g. ``ffopid-sine_20-0kg-noise-kalman``."""
+        name = f"{self.controller}-{self.trajectory}-{self.payload_kg:g}kg"
+        if self.noise_variance_m2 > 0:
+            name += "-noise"
+        if self.noise_variance_m2 > 0 or self.velocity_source != "plant":
+            name += f"-{self.velocity_source}"
+        return name
+
+    @property
+    def group(self) -> str:
+        """The case without the controller: the runs overlaid on one set of plots."""
+        return self.run_id.split("-", 1)[1]
+
+
+def plan_cases(quick: bool = False) -> list[Case]:
+    """Every run of the study (``quick``: a small subset with the same kinds of runs).
+
+    Every registered controller runs every case. The quick subset: every controller on
+    ``sine_20`` and ``quintic`` at 0 kg, FFOPID on ``pick_and_place`` at 4 kg and FFOPID's
+    noise pair.
+    """
+    cases: list[Case] = []
+    if quick:
+        for trajectory in ("sine_20", "quintic"):
+            cases += [Case(c, trajectory, 0.0) for c in CONTROLLERS]
+        cases.append(Case(PAPER_CONTROLLER, "pick_and_place", 4.0))
+        cases += [Case(PAPER_CONTROLLER, "sine_20", 0.0, NOISE_VARIANCE_M2, v) for v in VELOCITY_SOURCES]
+        return cases
+    for trajectory in TABLE3_TRAJECTORIES + ("pick_and_place",):
+        for payload in PAYLOADS_KG:
+            cases += [Case(c, trajectory, payload) for c in CONTROLLERS]
+    for source in VELOCITY_SOURCES:
+        cases += [Case(c, "sine_20", 0.0, NOISE_VARIANCE_M2, source) for c in CONTROLLERS]
+    return cases
+
+
+def load_paper_table() -> dict:
+    """The paper's Table 3 (and pick-and-place) from the package data: ``{traj: {payload: {ctrl: m}}}``."""
+    from importlib import resources
+
+    import yaml
+
+    text = resources.files("pantograph_control.data").joinpath("paper_table3.yaml").read_text("utf-8")
+    document = yaml.safe_load(text)
+    table = {}
+    for trajectory, by_payload in document["max_ee_error_m"].items():
+        table[trajectory] = {float(p): dict(v) for p, v in by_payload.items()}
+    return table
+
+
+def paper_value(table: dict, case: Case) -> float | None:
+    """Table 3's number for ``case`` (noiseless only), or None."""
+    if case.noise_variance_m2 > 0:
+        return None
+    value = table.get(case.trajectory, {}).get(float(case.payload_kg), {}).get(case.controller)
+    return None if value is None else float(value)
+
+
+def paper_order(table: dict) -> list[str]:
+    """Registered controllers in the order of the paper's table columns, the others after them."""
+    seen = [c for by_payload in table.values() for row in by_payload.values() for c in row]
+    ordered = [c for c in dict.fromkeys(seen) if c in CONTROLLERS]
+    return ordered + [c for c in CONTROLLERS if c not in ordered]

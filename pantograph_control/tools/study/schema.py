@@ -1,0 +1,194 @@
+"""The ``results.json`` record (:class:`RunRecord`) and its validator (docs/reproducing.md)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pantograph_control.core.controllers import CONTROLLERS
+from pantograph_control.tools.study.plan import VELOCITY_SOURCES
+
+__all__ = ["SCHEMA_VERSION", "BACKENDS", "SchemaError", "RunRecord", "validate_record", "validate_results",
+           "json_safe"]
+
+SCHEMA_VERSION = 1
+BACKENDS = ("in-process", "nodes", "synthetic")
+
+
+class SchemaError(ValueError):
+    """A results record does not match :class:`RunRecord`; the message names the field."""
+
+
+@dataclass
+class RunRecord:
+    """One record of ``results.json``; every field carries its unit in its name.
+
+    Attributes
+    ----------
+    run_id, controller, trajectory : str
+    payload_kg : float
+        Real payload [kg].
+    noise : bool
+        Whether measured positions were noisy.
+    noise_variance_m2 : float
+        Their noise variance [m^2] (0 without noise).
+    velocity_source : str
+        ``plant`` or ``kalman`` (see :class:`Case`).
+    backend : str
+        ``in-process``, ``nodes`` (or ``synthetic`` in tests).
+    status : str
+        ``ok``; ``failed`` (the plant left the workspace or diverged: metrics
+        cover the samples up to then); ``error`` (no metrics; see ``message``).
+    message : str
+        Why a run failed, else empty.
+    max_ee_error_m, rms_ee_error_m : float
+        ``max_t |E_des - E|`` and its RMS over ``t >= 0`` [m].
+    max_ee_error_axis_m : list of 3 floats
+        Per-axis maximum of ``|E_des - E|`` [m].
+    peak_force_N : list of 3 floats
+        ``max_t |f_i|`` [N].
+    transient : dict
+        ``{"window_s", "max_ee_error_m"}``: the first ``window_s`` seconds.
+    steady : dict
+        ``{"max_ee_error_m", "rms_ee_error_m"}``: after the transient.
+    chatter : dict
+        ``{"force_rate_rms_N_s": [3], "saturation_share": float}``.
+    start : str
+        How the run starts.
+    gains : dict
+        The controller's gains, as in the YAML file.
+    paper_max_ee_error_m : float or None
+        Table 3's number for this case, if the paper gives one [m].
+    duration_s, wall_time_s : float
+        Simulated [s] and wall-clock [s] time of the run.
+    schema_version : int
+    """
+
+    run_id: str
+    controller: str
+    trajectory: str
+    payload_kg: float
+    noise: bool
+    noise_variance_m2: float
+    velocity_source: str
+    backend: str
+    status: str
+    message: str
+    max_ee_error_m: float
+    rms_ee_error_m: float
+    max_ee_error_axis_m: list
+    peak_force_N: list
+    transient: dict
+    steady: dict
+    chatter: dict
+    start: str
+    gains: dict
+    paper_max_ee_error_m: float | None
+    duration_s: float
+    wall_time_s: float
+    schema_version: int = SCHEMA_VERSION
+
+    def as_dict(self) -> dict:
+        """JSON-able dict (NaN becomes None, as JSON has no NaN)."""
+        return json_safe(dataclasses.asdict(self))
+
+
+def json_safe(value):
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return None if not math.isfinite(float(value)) else float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+_NUMBER = (int, float)
+_SUBFIELDS = {
+    "transient": {"window_s": "number", "max_ee_error_m": "metric"},
+    "steady": {"max_ee_error_m": "metric", "rms_ee_error_m": "metric"},
+    "chatter": {"force_rate_rms_N_s": "vector", "saturation_share": "metric"},
+}
+
+
+def _check(name: str, value, kind: str, status: str) -> None:
+    if kind == "number":
+        if isinstance(value, bool) or not isinstance(value, _NUMBER):
+            raise SchemaError(f"{name} must be a number, got {value!r}")
+    elif kind == "metric":  # None only when the run produced no samples
+        if value is None and status == "error":
+            return
+        if isinstance(value, bool) or not isinstance(value, _NUMBER) or value < 0:
+            raise SchemaError(f"{name} must be a number >= 0, got {value!r}")
+    elif kind == "vector":
+        if not isinstance(value, list) or len(value) != 3:
+            raise SchemaError(f"{name} must be a list of 3 numbers (x, y, z), got {value!r}")
+        for i, v in enumerate(value):
+            _check(f"{name}[{'xyz'[i]}]", v, "metric", status)
+
+
+def validate_record(record: dict) -> None:
+    """Check one ``results.json`` record against :class:`RunRecord`.
+
+    Raises
+    ------
+    SchemaError
+        Naming the first field that is missing, unknown or of the wrong type/range.
+    """
+    if not isinstance(record, dict):
+        raise SchemaError(f"a record must be an object, got {type(record).__name__}")
+    expected = {f.name for f in dataclasses.fields(RunRecord)}
+    missing = sorted(expected - set(record))
+    unknown = sorted(set(record) - expected)
+    if missing:
+        raise SchemaError(f"record {record.get('run_id', '?')}: missing field(s) {missing}")
+    if unknown:
+        raise SchemaError(f"record {record.get('run_id')}: unknown field(s) {unknown}")
+    status = record["status"]
+    if status not in ("ok", "failed", "error"):
+        raise SchemaError(f"status must be ok, failed or error, got {status!r}")
+    for name in ("run_id", "controller", "trajectory", "velocity_source", "backend", "message", "start"):
+        if not isinstance(record[name], str):
+            raise SchemaError(f"{name} must be a string, got {record[name]!r}")
+    if record["controller"] not in CONTROLLERS:
+        raise SchemaError(f"controller must be one of {list(CONTROLLERS)}, got {record['controller']!r}")
+    if record["velocity_source"] not in VELOCITY_SOURCES:
+        raise SchemaError(f"velocity_source must be one of {VELOCITY_SOURCES}, got {record['velocity_source']!r}")
+    if record["backend"] not in BACKENDS:
+        raise SchemaError(f"backend must be one of {BACKENDS}, got {record['backend']!r}")
+    if not isinstance(record["noise"], bool):
+        raise SchemaError(f"noise must be true or false, got {record['noise']!r}")
+    _check("payload_kg", record["payload_kg"], "metric", "ok")
+    _check("noise_variance_m2", record["noise_variance_m2"], "metric", "ok")
+    if record["noise"] != (record["noise_variance_m2"] > 0):
+        raise SchemaError("noise must be true exactly when noise_variance_m2 > 0")
+    for name in ("max_ee_error_m", "rms_ee_error_m", "duration_s", "wall_time_s"):
+        _check(name, record[name], "metric", status)
+    for name in ("max_ee_error_axis_m", "peak_force_N"):
+        _check(name, record[name], "vector", status)
+    for name, sub in _SUBFIELDS.items():
+        value = record[name]
+        if not isinstance(value, dict) or set(value) != set(sub):
+            raise SchemaError(f"{name} must be an object with exactly {sorted(sub)}, got {value!r}")
+        for key, kind in sub.items():
+            _check(f"{name}.{key}", value[key], kind, status)
+    if not isinstance(record["gains"], dict):
+        raise SchemaError(f"gains must be an object, got {record['gains']!r}")
+    paper = record["paper_max_ee_error_m"]
+    if paper is not None:
+        _check("paper_max_ee_error_m", paper, "metric", "ok")
+    if record["schema_version"] != SCHEMA_VERSION:
+        raise SchemaError(f"schema_version must be {SCHEMA_VERSION}, got {record['schema_version']!r}")
+
+
+def validate_results(document: dict) -> None:
+    """Check a whole ``results.json`` document (``{"schema_version", "runs": [...], ...}``)."""
+    if not isinstance(document, dict) or not isinstance(document.get("runs"), list):
+        raise SchemaError("results.json must be an object with a list 'runs'")
+    for record in document["runs"]:
+        validate_record(record)
