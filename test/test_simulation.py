@@ -231,13 +231,22 @@ def test_rate_mismatch_is_refused(kin):
 
 
 def test_estimator_is_used_when_given(kin):
+    """The controller sees the estimator's state: an estimator that reports x 1 mm too far
+    makes the loop settle 1 mm short on x (ignored, the loop would settle on the trajectory)."""
     from pantograph_control.core.estimation import FiniteDifference
 
+    offset = np.array([1e-3, 0.0, 0.0])
+
+    class Biased(FiniteDifference):
+        def update(self, q_measured, **kwargs):
+            q, qd = super().update(q_measured, **kwargs)
+            return q + offset, qd
+
     controller = make_controller("ffopid", ControllerSettings(), NominalPlant(TABLE1_MASSES), RATE, LIMIT)
-    result = run_closed_loop(
-        controller, _traj("quintic", kin), _plant(), RATE, duration_s=0.6, estimator=FiniteDifference(RATE)
-    )
-    assert result.failure is None and result.metrics.max_error_m < 1e-3
+    result = run_closed_loop(controller, _traj("quintic", kin), _plant(), RATE, duration_s=1.0, estimator=Biased(RATE))
+    assert result.failure is None
+    np.testing.assert_allclose(result.q_meas - result.q, np.tile(offset, (len(result.t), 1)), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(result.q[-1], result.q_des[-1] - offset, rtol=0, atol=1e-9)
 
 
 # ---------------------------------------------------------------- metrics
