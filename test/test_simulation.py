@@ -23,7 +23,6 @@ from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.closed_loop import (
     NominalSimulatedPlant,
-    PlantModel,
     compute_metrics,
     run_closed_loop,
 )
@@ -49,10 +48,7 @@ def _traj(name, kin, **overrides):
 
 
 # ------------------------------------------------------------------ plant
-def test_nominal_plant_satisfies_the_protocol():
-    assert isinstance(_plant(), PlantModel)
-
-
+# The Plant protocol's behaviour, on this plant and the PyBullet one: test_plant_protocol.py.
 def test_step_matches_constant_acceleration_closed_form():
     """Without the apex mass the plant is M = diag(m0), constant gravity: q = q0 + qd0 T + (f - g) T^2 / (2 m0)."""
     masses = LumpedMasses(A_kg=2.0, A1_kg=1.0, B_kg=1.5, D_kg=0.0, E_kg=3.0)

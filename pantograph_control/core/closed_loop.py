@@ -32,16 +32,18 @@ import math
 import sys
 import time
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence, runtime_checkable
+from typing import Callable, Sequence
 
 import numpy as np
 
 from pantograph_control.core.config import ConfigError, require_positive
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.plant_protocol import Plant
 from pantograph_control.core.trajectories import Setpoint
 
 __all__ = [
+    "Plant",
     "PlantModel",
     "NominalSimulatedPlant",
     "RunMetrics",
@@ -57,21 +59,8 @@ DEFAULT_START_WINDOW_S = 0.1
 
 
 # ----------------------------------------------------------------- plants
-@runtime_checkable
-class PlantModel(Protocol):
-    """What the closed loop needs from a plant (the nominal model or PyBullet)."""
-
-    def reset(self, q, qd=None) -> None:
-        """Put the plant at slider positions ``q`` [m] with velocities ``qd`` [m/s] (default rest)."""
-
-    def step(self, force) -> None:
-        """Advance one control period with the slider forces ``force`` [N] held constant."""
-
-    def measure(self) -> tuple[np.ndarray, np.ndarray]:
-        """Measured slider positions [m] and velocities [m/s] (possibly noisy)."""
-
-    def true_position(self) -> np.ndarray:
-        """True slider positions [m] (for evaluation only, never for the controller)."""
+#: Former name of the :class:`~pantograph_control.core.plant_protocol.Plant` protocol.
+PlantModel = Plant
 
 
 class NominalSimulatedPlant:
@@ -155,6 +144,10 @@ class NominalSimulatedPlant:
             q += self._rng.normal(0.0, self.position_noise_std_m, 3)
         return q, self._qd.copy()
 
+    def true_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """True slider positions [m] and velocities [m/s]."""
+        return self._q.copy(), self._qd.copy()
+
     def true_position(self) -> np.ndarray:
         """True slider positions [m]."""
         return self._q.copy()
@@ -163,15 +156,9 @@ class NominalSimulatedPlant:
         """True slider velocities [m/s]."""
         return self._qd.copy()
 
-
-def _true_state(plant) -> tuple[np.ndarray, np.ndarray]:
-    """True (q, qd) of any plant: ``true_position``/``true_velocity`` or ``true_state()``."""
-    if hasattr(plant, "true_position"):
-        q = np.asarray(plant.true_position(), dtype=float)
-        qd = plant.true_velocity() if hasattr(plant, "true_velocity") else np.full(3, np.nan)
-        return q, np.asarray(qd, dtype=float)
-    state = plant.true_state()
-    return np.asarray(state[0], dtype=float), np.asarray(state[1], dtype=float)
+    def end_effector(self) -> np.ndarray:
+        """True end-effector position [m] (eq. 9-10 from the true slider positions)."""
+        return np.asarray(self.plant.kinematics.forward(self._q), dtype=float)
 
 
 # ---------------------------------------------------------------- results
@@ -356,7 +343,7 @@ class RunResult:
 def run_closed_loop(
     controller,
     trajectory,
-    plant: PlantModel,
+    plant: Plant,
     rate_hz: float,
     duration_s: float | None = None,
     estimator=None,
@@ -374,7 +361,7 @@ def run_closed_loop(
         ``reset(q, qd)`` and ``update(t, q, qd, desired) -> f`` [N].
     trajectory : Trajectory
         ``sample(t) -> Setpoint`` in slider space; ``end_time_s``.
-    plant : PlantModel
+    plant : Plant
         The simulated robot, stepping one control period per call.
     rate_hz : float
         Control rate [Hz]; must match the plant's own rate if it has one.
@@ -452,7 +439,7 @@ def run_closed_loop(
         # The same tick the controller node runs (control_step.TrackingStep).
         result_k = tick.step(t_k, q_m, qd_m, desired)
         f, q_c = result_k.force_N, result_k.q_used_m
-        q_log[k], qd_log[k] = _true_state(plant)
+        q_log[k], qd_log[k] = plant.true_state()
         qc_log[k] = q_c
         f_log[k] = f
         if k == n - 1:
