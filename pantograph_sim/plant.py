@@ -45,12 +45,11 @@ import pybullet
 
 from pantograph_control.core.config import (
     GRAVITY_M_S2,
-    MAX_PAYLOAD_KG,
     ConfigError,
     Geometry,
     Rates,
     mapping_to_dataclass,
-    require_finite,
+    require_payload_kg,
     require_positive,
 )
 from pantograph_control.core.kinematics import PantographKinematics
@@ -351,9 +350,7 @@ class Plant:
         The payload is a point mass at the platform's centre of mass (E), so
         only the platform's mass changes, not its inertia.
         """
-        kg = require_finite("payload_kg", kg)
-        if not 0.0 <= kg <= MAX_PAYLOAD_KG:
-            raise ValueError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {kg}")
+        kg = require_payload_kg(kg)
         self._p.changeDynamics(self.body, self._platform, mass=self.mechanism.platform_E_kg + kg)
         self._payload_kg = kg
 

@@ -27,6 +27,7 @@ __all__ = [
     "GRAVITY_M_S2",
     "MAX_PAYLOAD_KG",
     "require_int",
+    "require_payload_kg",
     "ConfigError",
     "Geometry",
     "LumpedMasses",
@@ -104,6 +105,14 @@ def require_vector3(name: str, value: Any, *, positive: bool = False) -> tuple[f
     check = require_positive if positive else require_finite
     axes = "xyz"
     return tuple(check(f"{name}[{axes[i]}]", v) for i, v in enumerate(value))  # type: ignore[return-value]
+
+
+def require_payload_kg(value: Any, name: str = "payload_kg") -> float:
+    """Return ``value`` as a payload [kg] in ``[0, MAX_PAYLOAD_KG]``, or raise ConfigError (the one check)."""
+    payload = require_positive(name, value, allow_zero=True)
+    if payload > MAX_PAYLOAD_KG:
+        raise ConfigError(f"{name} must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+    return payload
 
 
 def require_int(name: str, value: Any, minimum: int) -> int:

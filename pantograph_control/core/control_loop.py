@@ -153,15 +153,13 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
     from pantograph_control.core.controllers import ControllerSettings, make_controller
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.estimation import EstimatorSettings, make_estimator
-    from pantograph_control.core.config import MAX_PAYLOAD_KG
+    from pantograph_control.core.config import require_payload_kg
     from pantograph_control.core.settings import nominal_masses_from
 
     geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
     rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
     actuators = mapping_to_dataclass(ActuatorLimits, document.get("actuators", {}), "actuators")
-    payload = require_positive("payload_kg", document.get("payload_kg", 0.0), allow_zero=True)
-    if payload > MAX_PAYLOAD_KG:
-        raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+    payload = require_payload_kg(document.get("payload_kg", 0.0))
     masses = nominal_masses_from(document.get("nominal", {}), geometry, None)
     settings = ControllerSettings.from_mapping(document.get("controller", {}))
     plant = NominalPlant(

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from pantograph_control.core.config import (
-    MAX_PAYLOAD_KG,
     ActuatorLimits,
     ConfigError,
     Geometry,
@@ -23,7 +22,7 @@ from pantograph_control.core.config import (
     TABLE1_MASSES,
     mapping_to_dataclass,
     read_parameter_file,
-    require_positive,
+    require_payload_kg,
 )
 
 __all__ = ["Settings", "load_settings", "nominal_masses_from"]
@@ -78,9 +77,7 @@ class Settings:
     source: str  # the file it came from
 
     def __post_init__(self):
-        payload = require_positive("payload_kg", self.payload_kg, allow_zero=True)
-        if payload > MAX_PAYLOAD_KG:
-            raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+        require_payload_kg(self.payload_kg)
 
 
 def load_settings(path: str | os.PathLike | None = None, node_name: str | None = None) -> Settings:

@@ -93,16 +93,14 @@ def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
     from pantograph_control.core.config import require_positive
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.mechanism import MechanismSettings
-    from pantograph_control.core.config import MAX_PAYLOAD_KG
+    from pantograph_control.core.config import require_payload_kg
     from pantograph_control.core.mechanism import PlantSettings
 
     geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
     rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
     mechanism = MechanismSettings.from_mapping(document.get("mechanism", {}))
     plant = PlantSettings.from_mapping(document.get("plant", {}))
-    payload = require_positive("payload_kg", document.get("payload_kg", 0.0), allow_zero=True)
-    if payload > MAX_PAYLOAD_KG:
-        raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+    payload = require_payload_kg(document.get("payload_kg", 0.0))
     kinematics = PantographKinematics(geometry)
     initial = np.asarray(document.get("initial_position_m", [0.0, 0.0, 0.0]), dtype=float)
     if initial.shape != (3,):

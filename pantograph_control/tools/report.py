@@ -45,6 +45,8 @@ from typing import Sequence
 
 import numpy as np
 
+from pantograph_control.core.config import ActuatorLimits
+
 __all__ = [
     "REQUIRED_TOPICS",
     "ReportError",
@@ -74,7 +76,7 @@ TRUE_END_EFFECTOR_TOPIC = "end_effector"
 
 AXES = "xyz"
 DEFAULT_TRANSIENT_S = 0.1
-DEFAULT_FORCE_LIMIT_N = (1500.0, 1500.0, 1500.0)
+DEFAULT_FORCE_LIMIT_N = ActuatorLimits().force_limit_N  # the one default: core/config.py
 
 
 class ReportError(ValueError):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pantograph_control.core.config import MAX_PAYLOAD_KG
 from pantograph_control.core.controllers import CONTROLLERS
 
 __all__ = [
@@ -22,7 +23,7 @@ __all__ = [
 
 #: The paper's Table 3 trajectories; the study adds ``pick_and_place`` (section 7, Fig. 25).
 TABLE3_TRAJECTORIES = ("sine_2", "sine_6", "sine_20", "quintic")
-PAYLOADS_KG = (0.0, 4.0)
+PAYLOADS_KG = (0.0, MAX_PAYLOAD_KG)
 NOISE_VARIANCE_M2 = 1.0e-9
 VELOCITY_SOURCES = ("plant", "kalman")
 #: Start transient reported apart [s] (the simulation's start window).
