@@ -63,11 +63,6 @@ def ns_to_time(ns: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-def _ns_to_duration(ns: int) -> Duration:
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
-    return Duration(sec=sec, nanosec=nanosec)
-
-
 def _duration_to_ns(duration: Duration) -> int:
     return int(duration.sec) * 1_000_000_000 + int(duration.nanosec)
 
