@@ -237,3 +237,20 @@ def test_toy_trajectory_is_one_module_plus_its_yaml_section(line):
     plant = NominalSimulatedPlant(NominalPlant.from_settings(base), base.rates.control_hz, 1)
     result = run_closed_loop(controller, trajectory, plant, base.rates.control_hz)
     assert result.failure is None and result.trajectory == "line" and result.metrics.max_error_m < 1e-3
+
+
+def test_a_new_module_in_the_package_folder_is_imported(tmp_path, monkeypatch):
+    """How a new file registers without an import line anywhere: the package imports its folder."""
+    from pantograph_control.core.registry import Registry, import_submodules
+
+    package = tmp_path / "plugins"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "newcomer.py").write_text("from plugins_registry import FOUND\nFOUND.add('newcomer', object())\n")
+    found = Registry("plugin")
+    module = type(pytest)("plugins_registry")
+    module.FOUND = found
+    monkeypatch.setitem(__import__("sys").modules, "plugins_registry", module)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import_submodules("plugins", [str(package)])
+    assert found.names() == ("newcomer",)

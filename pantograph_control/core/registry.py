@@ -9,12 +9,14 @@ trajectory is one new module plus its YAML section (docs/architecture.md).
 
 from __future__ import annotations
 
+import importlib
+import pkgutil
 from types import MappingProxyType
 from typing import Generic, Iterator, TypeVar
 
 from pantograph_control.core.config import ConfigError
 
-__all__ = ["Registry", "RegistrySections"]
+__all__ = ["Registry", "RegistrySections", "import_submodules"]
 
 E = TypeVar("E")
 
@@ -77,6 +79,12 @@ class Registry(Generic[E]):
 
     def __repr__(self) -> str:
         return f"Registry({self.kind!r}, {list(self._entries)})"
+
+
+def import_submodules(package_name: str, package_path) -> None:
+    """Import every module of a package, so that a new module there registers itself on import."""
+    for info in pkgutil.iter_modules(package_path):
+        importlib.import_module(f"{package_name}.{info.name}")
 
 
 def _rebuild(cls, scalars: dict, sections: dict):

@@ -20,11 +20,15 @@ from pantograph_control.core.controllers.gains import (
     closed_loop_poles,
 )
 from pantograph_control.core.controllers.registry import CONTROLLERS, ControllerEntry, register_controller
+from pantograph_control.core.registry import import_submodules
 
-# Built-in controllers, registered on import in the order of the YAML sections.
+# The built-in controllers register in the order of the YAML sections; any other module of this
+# package (a new controller) registers when it is imported just after.
 from pantograph_control.core.controllers.ipid import IPIDController  # noqa: E402  (isort: skip)
 from pantograph_control.core.controllers.ffopid import FFOPIDController  # noqa: E402  (isort: skip)
 from pantograph_control.core.controllers.nric import NRICController  # noqa: E402  (isort: skip)
+
+import_submodules(__name__, __path__)
 
 __all__ = [
     "CONTROLLERS",
