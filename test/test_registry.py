@@ -9,6 +9,8 @@ runs through the settings, the builder and the loop. Both are registered only fo
 from __future__ import annotations
 
 import logging
+import sys
+import types
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -248,9 +250,9 @@ def test_a_new_module_in_the_package_folder_is_imported(tmp_path, monkeypatch):
     (package / "__init__.py").write_text("")
     (package / "newcomer.py").write_text("from plugins_registry import FOUND\nFOUND.add('newcomer', object())\n")
     found = Registry("plugin")
-    module = type(pytest)("plugins_registry")
+    module = types.ModuleType("plugins_registry")
     module.FOUND = found
-    monkeypatch.setitem(__import__("sys").modules, "plugins_registry", module)
+    monkeypatch.setitem(sys.modules, "plugins_registry", module)
     monkeypatch.syspath_prepend(str(tmp_path))
     import_submodules("plugins", [str(package)])
     assert found.names() == ("newcomer",)
