@@ -1,46 +1,15 @@
-"""The nominal plant: five lumped masses at A, A1, B, D, E (paper section 5).
+"""The nominal plant: five lumped masses at A, A1, B, D, E (paper section 5, Fig. 4, Table 1).
 
-The paper replaces the full multibody model of the pantograph (section 4) by
-five point masses (Fig. 4, Table 1): ``A = (0, ya, za)`` on the horizontal
-slider, ``A1 = (0, ya, 0)`` on the vertical slider, ``B = (xa, 0, 0)`` on the
-x slider, the apex ``D`` and the end-effector ``E`` (payload included). It
-derives the slider forces with Euler-Lagrange of the first type over the
-redundant coordinates ``(xD, yD, zD, xa, ya, za)`` (eq. 22-27). Eliminating
-the multipliers of that derivation gives, for point masses, the exact form
+For point masses the slider forces are ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` with
+``J_i = dp_i/dq`` and ``g = (0, -9.81, 0) m/s^2`` (eq. 18-27; the printed eq. 28-30 serve only as
+checks, ``test/test_dynamics.py``). Only the apex D moves nonlinearly; the hot path
+:meth:`NominalPlant.inverse_dynamics` evaluates its Jacobian terms in closed form in scalar
+``math``. The derivation is in ``docs/nominal_plant.md``.
 
-.. math::
-
-    f = \\sum_i m_i J_i^T (J_i \\ddot q + \\dot J_i \\dot q - g),
-    \\qquad J_i = \\partial p_i / \\partial q,\\; g = (0, -9.81, 0)\\ \\mathrm{m/s^2},
-
-which is what this module evaluates (the printed eq. 28-30 are garbled by OCR
-and are not used; their constants 96.89, 69.04, 67.81 and 96.03 are checked in
-``test/test_dynamics.py``). Only the apex ``D`` moves nonlinearly; the other
-four points are linear in ``q``:
-
-* ``J_A = diag(0, 1, 1)``, ``J_A1 = diag(0, 1, 0)``, ``J_B = diag(1, 0, 0)``;
-* ``J_E = diag(1 + b/a, -b/a, -b/a)`` (eq. 9-10).
-
-The apex, in closed form (``kappa = (a+b)/a``, ``L = |p|``,
-``r = sqrt(xa^2 + za^2)``, ``w = sqrt(a^2 - L^2/4)``, elbow above AB as in
-:mod:`pantograph_control.core.kinematics`), is ``D = A + kappa (d/2 + w n)`` with
-``d = B - A = (xa, -ya, -za)`` and ``n = (ya xa / r, r, -ya za / r) / L`` the
-upward unit normal of ``d`` in the pantograph plane::
-
-    Dx = kappa (xa/2 + w ya xa / (r L))
-    Dy = ya + kappa (-ya/2 + w r / L)
-    Dz = za + kappa (-za/2 - w ya za / (r L))
-
-(eq. 22a-c written without the angles). The hot path
-:meth:`NominalPlant.inverse_dynamics` evaluates ``D``'s Jacobian and
-``Jdot_D qd`` in scalar ``math`` through the auxiliary ``t = w / (L r)``
-(``t^2 = (a^2 - L^2/4) / (L^2 r^2)``), with hand-written forward-mode
-derivatives: gradients for ``J_D`` and a second-order Taylor jet along ``qd``
-for ``Jdot_D qd``. See ``docs/nominal_plant.md`` for the derivation.
-
-Sign convention: ``f`` are the slider forces along +x, +y, +z [N] and
-``gravity(q)`` is the force that holds the plant at rest.
+Sign convention: ``f`` are the slider forces along +x, +y, +z [N] and ``gravity(q)`` is the
+force that holds the plant at rest.
 """
+
 
 from __future__ import annotations
 

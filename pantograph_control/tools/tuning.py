@@ -1,68 +1,21 @@
-"""One documented tuning procedure for IPID, FFOPID and NRIC (docs/tuning.md).
+"""One documented tuning procedure for every registered controller (docs/tuning.md).
 
-The three controllers share the IPID term ``u = Kd (edot + Kp e + Ki int e)``
-(``Kd = K + 1/gamma^2``); only their feed-forward differs, and along the
-trajectory the feed-forward does not depend on the measured state. The
-perturbation loop of all three is therefore the same: slider space,
-``M(q) dqdd = du`` (the full, coupled 3x3 nominal mass matrix), the force held
-over each period (zero-order hold), the velocity estimator, and the discrete
-IPID law of :mod:`pantograph_control.core.controllers.base` (trapezoidal integral).
+The controllers share the IPID term ``u = Kd (edot + Kp e + Ki int e)`` (``Kd = K + 1/gamma^2``)
+and differ in a feed-forward that does not depend on the measured state, so they share one
+perturbation loop: the coupled 3x3 nominal mass matrix, the force held over each period, the
+velocity estimator and the discrete IPID law (:func:`coupled_loop`). :func:`tune` places the
+fastest coupled mode of the whole region at ``(s + p)(s + w)^2`` through effective masses
+(:func:`effective_masses`), takes ``w = p * error_to_sliding_ratio`` and the largest ``p`` that
+meets three bounds: (b) sampling (gain margin of the discrete loop), (c) force limit (feed-forward
+peak with the largest payload plus noise peaks) and (d) sensor noise (RMS force from position noise,
+exact H2 norm). Each registered gains class then derives its gains from ``p, w``
+(``IPIDGains.from_poles``; NRIC adds its internal loop at ``w``).
 
-Coupling matters
-----------------
-``M(q)`` is far from diagonal (``M_xy`` of 80 kg against ``M_xx`` = 217 kg,
-``M_yy`` = 124 kg). With diagonal ``Kd`` and the same ``Kp, Ki`` on every axis
-the continuous closed loop ``M s^3 + Kd (s^2 + Kp s + Ki)`` splits into modes,
-one per eigenvalue ``mu`` of ``M^-1 Kd``, each with the scalar polynomial
-``s^3 + mu (s^2 + Kp s + Ki)``. Tuning each axis on ``M_ii`` alone (the old
-defaults) gives ``mu`` up to 371 rad/s, not the 200 rad/s intended: the
-fastest mode runs 1.85x faster than designed, and with a lagging velocity
-estimator in the loop it goes unstable (the Kalman bug of docs/tuning.md).
-The decoupling holds for the discrete loop too as long as the estimator is
-the same on every axis and does not use the plant model (the ``desired`` or
-no hint), so :func:`mode_loop_matrix` is the exact loop of one mode.
-
-Procedure (:func:`tune`)
-------------------------
-1. Poses: every trajectory of the ``trajectories:`` section sampled every
-   ``pose_step_s``; masses at zero payload (a payload adds
-   ``m_E J_E^T J_E >= 0`` to ``M``, which only slows every mode down).
-2. Shape ``m_i = max over poses of M_ii`` and scale
-   ``lam = max over poses of lambda_max(M^-1 diag(m))``; effective masses
-   ``m_eff = m / lam``. Then :func:`~pantograph_control.core.controllers.gains.choi_gains`
-   with ``m_eff`` puts the fastest mode of the whole region exactly at
-   ``(s + p)(s + w)^2``; all other modes are slower.
-3. ``w = p * error_to_sliding_ratio`` (Choi's separation of time scales),
-   ``gamma`` fixed, NRIC's internal loop at ``wN = w``.
-4. ``p`` is the largest value meeting every bound:
-
-   (b) sampling: the discrete loop of the fastest mode, with the estimator,
-       keeps a gain margin ``>= min_gain_margin`` (``Kd`` may be multiplied
-       by that factor before the spectral radius reaches 1);
-   (c) force limit: ``max |f_ff| + peak_factor * sigma_f <= force_limit`` per
-       axis, where ``f_ff`` is the inverse dynamics along every trajectory with
-       the largest payload (the force the actuators must deliver anyway) and
-       ``sigma_f`` the RMS force caused by the position noise;
-   (d) sensor noise: ``sigma_f <= noise_force_fraction * force_limit``.
-
-   ``sigma_f`` is the exact H2 norm (discrete Lyapunov sum) from white position
-   noise of the ``estimator.position_noise_variance_m2`` to each slider force,
-   through the coupled 3-axis discrete loop at the pose of the fastest mode.
-   Each bound is found by bisection; the smallest is active and is met with
-   equality.
-
-Run ``python -m pantograph_control.tools.tuning`` for the report,
-``python -m pantograph_control.tools.tuning --write-yaml`` for the ``controller:``
-section it implies (the shipped defaults).
-
-Loop delay
-----------
-``TuningOptions.loop_delay_periods`` (``--loop-delay-periods d``) analyses bounds
-(b)-(d) on the loop whose force reaches the plant ``d - 1`` periods after its
-sample (:func:`coupled_loop`); ``d = 1`` is the lockstep loop of the shipped
-gains, real time on a loaded machine needs more (``config/realtime.yaml``,
-``d = 8``; docs/tuning.md, "Real time: a loop with delay").
+``python -m pantograph_control.tools.tuning`` prints the report, ``--write-yaml`` the
+``controller:`` section it implies (the shipped defaults), ``--loop-delay-periods d`` the gains
+for a loop with ``d - 1`` periods of latency (``config/realtime.yaml``).
 """
+
 
 from __future__ import annotations
 
@@ -280,9 +233,8 @@ class TuningOptions:
         Upper end of the search [rad/s].
     estimator_hint : {'desired', 'model'}
         How the Kalman filter in the loop predicts: with the exogenous desired
-        acceleration (what ``simulation.py`` and the control node pass today) or with
-        the nominal model's acceleration for the applied force (model-based observer,
-        ``applied_force_N``; the filter's lag then leaves the control loop).
+        acceleration, or with the nominal model's acceleration for the applied force
+        (the model-based observer of the shipped loop; its lag then leaves the control loop).
     loop_delay_periods : int
         Loop delay ``d`` of bounds (b)-(d) [control periods], see :func:`coupled_loop`:
         1 = lockstep / low latency (the shipped ``config/pantograph.yaml``); real time on a

@@ -1,32 +1,16 @@
-"""The IPID core shared by IPID, FFOPID and NRIC, and the controller interface.
+"""The IPID core shared by every controller, and the controller interface.
 
-Every controller of this package computes, at each control sample ``k``
-(period ``T = 1/rate_hz``)::
+At each control sample ``k`` (period ``T = 1/rate_hz``) a controller computes::
 
     f_k = sat( ff_k + Kd (edot_k + Kp e_k + Ki I_k) ),   Kd = K + 1/gamma^2
 
-where ``ff`` is the controller's feed-forward (0 for IPID, ``ID_N(q_D, qd_D, qdd_D)``
-for FFOPID, the internal computed torque for NRIC) and ``(e, edot)`` is its
-tracking error (``q_D - q`` for IPID and FFOPID, ``q_N - q`` for NRIC). Only
-the feed-forward and the error differ, so the three share
-:class:`TrackingController` and its :meth:`TrackingController._ipid` core.
-
-Discrete-time rules (documented in docs/controllers.md)
--------------------------------------------------------
-* ``edot`` is formed from velocities (``qd_D - qd``), never by differencing
-  positions; when only positions are measured, feed an estimated ``qd`` from
-  :mod:`pantograph_control.core.estimation`.
-* Integral, trapezoidal: ``I_k = I_{k-1} + T (e_k + e_{k-1}) / 2``, the
-  integral up to and including the current sample (so the output reacts to
-  ``e_k`` without delay). After :meth:`TrackingController.reset`, ``I_{-1} = 0``
-  and ``e_{-1} = e_0``, i.e. ``I_0 = T e_0``.
-* Anti-windup, per axis: (1) conditional integration: if, with the new
-  increment, the output would exceed the force limit in the direction the
-  increment pushes, the increment is dropped for that axis at this sample;
-  (2) clamp ``|Kd Ki I| <= integral_limit_N``.
-* Saturation per actuator: ``|f_i| <= force_limit_N[i]``.
-* The period used is the nominal ``T``; the sample time ``t`` does not enter the law.
+where only the feed-forward ``ff`` and the tracking error ``(e, edot)`` differ between
+controllers (paper eq. 41-45), so they share :class:`TrackingController` and its
+:meth:`TrackingController._ipid` core. The discrete-time rules (velocity errors from velocities,
+trapezoidal integral, conditional integration and clamp, per-actuator saturation, nominal
+period) are in docs/controllers.md.
 """
+
 
 from __future__ import annotations
 

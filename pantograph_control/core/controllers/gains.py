@@ -1,29 +1,16 @@
-"""Gains of the IPID, FFOPID and NRIC controllers and the ``controller:`` YAML section.
+"""Controller gains and the ``controller:`` YAML section.
 
-All gains are per axis of slider space ``(x, y, z)`` and diagonal, as in the
-paper's section 6 (Choi et al.'s conditions: ``K, Kp, Ki`` positive diagonal,
-``Kp^2 > 2 Ki`` and ``gamma > 0``).
+All gains are per axis of slider space ``(x, y, z)`` and diagonal (paper section 6; Choi et al.'s
+conditions ``K, Kp, Ki > 0``, ``Kp^2 > 2 Ki``, ``gamma > 0``). The IPID law
+``u = (K + I/gamma^2)(edot + Kp e + Ki int e)`` gives, per axis of effective mass ``m`` with exact
+feed-forward, the closed loop ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki`` (``Kd = K + 1/gamma^2``), whose
+roots :func:`choi_gains` places; :mod:`pantograph_control.tools.tuning` chooses the masses and poles
+(docs/tuning.md).
 
-The IPID law shared by the three controllers (paper eq. 41, 45) is::
-
-    u = (K + I / gamma^2) (edot + Kp e + Ki int e)
-
-so ``Kd = K + 1/gamma^2`` [N s/m] is the effective "derivative" gain and the
-linearised closed loop of one axis of effective mass ``m`` [kg], with exact
-feed-forward, is (in the Laplace variable ``s`` acting on ``int e``)::
-
-    m s^3 + Kd s^2 + Kd Kp s + Kd Ki = 0.
-
-:func:`choi_gains` places its three roots; it is the one tuning procedure used
-for all three controllers, with the masses and poles chosen by
-:mod:`pantograph_control.tools.tuning` (see ``docs/tuning.md``).
-
-Units
------
-``K`` [N s/m], ``gamma`` [sqrt(m/(N s))] (so that ``1/gamma^2`` is in N s/m),
-``Kp`` [1/s], ``Ki`` [1/s^2], ``k1`` [1/s], ``k2`` [1/s^2],
-``integral_limit_N`` [N].
+Units: ``K`` [N s/m], ``gamma`` [sqrt(m/(N s))], ``Kp`` [1/s], ``Ki`` [1/s^2], ``k1`` [1/s],
+``k2`` [1/s^2], ``integral_limit_N`` [N].
 """
+
 
 from __future__ import annotations
 
@@ -57,7 +44,6 @@ __all__ = [
 #: Slider-space effective masses [kg] (x, y, z) used for the default gains: the
 #: diagonal of ``M_N(q)`` of the Table 1 nominal plant, no payload, at the home
 #: pose ``p = (0.1487, 0.0031, 0.0) m`` of the trajectories (Table 2's start).
-#: (The apex D makes these about twice the constant 97/69/68 kg of eq. 29.)
 HOME_EFFECTIVE_MASS_KG = (190.6, 125.1, 87.4)
 
 #: Effective masses [kg] of the shipped tuning (``python -m pantograph_control.tools.tuning``,

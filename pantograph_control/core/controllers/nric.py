@@ -40,13 +40,10 @@ class NRICController(TrackingController):
         q_N,k+1  = q_N,k + T qd_N,k + T^2/2 b_k + T^2 (2 qdd_D,k + qdd_D,k+1) / 6
 
     The step from ``k`` to ``k+1`` is taken at the start of update ``k+1``,
-    when ``qdd_D,k+1`` is known. Holding ``qdd_D`` instead would leave a
-    velocity error ``T^2/2`` jerk per step, i.e. ``e_DN = O(T)`` (2.4e-5 m
-    on the 20 rad/s test motion at 1 kHz); with the hold above, ``e_DN = O(T^2)``
-    when the model starts on the trajectory. The discrete ``e_DN`` loop is
-    ``x+ = (F - G [k2 k1]) x`` (``F, G`` of the double integrator), stable iff
-    ``T k1 < 2`` and ``T k2 < 2 k1`` (:meth:`NRICGains.check_rate`, checked on
-    construction and on every gain change).
+    when ``qdd_D,k+1`` is known; the first-order hold keeps ``e_DN = O(T^2)``
+    when the model starts on the trajectory (docs/controllers.md). The discrete
+    ``e_DN`` loop is stable iff ``T k1 < 2`` and ``T k2 < 2 k1``
+    (:meth:`NRICGains.check_rate`, checked on every gain change).
 
     :meth:`reset` and :meth:`handover` put the internal model on the measured
     robot state (``e_RN = 0``); :meth:`set_internal_state` puts it anywhere,
