@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, require_finite, require_positive, require_vector3
+from pantograph_control.core.config import ConfigError, require_positive, require_vector3
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.trajectories.base import Trajectory, blend_in_time
 from pantograph_control.core.trajectories.registry import register_trajectory

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, require_finite, require_positive, require_vector3
+from pantograph_control.core.config import require_positive, require_vector3
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.trajectories.base import BackAndForthTrajectory, blend_in_time, require_repetitions
 from pantograph_control.core.trajectories.registry import register_trajectory
