@@ -114,10 +114,10 @@ def test_toy_controller_runs_in_the_in_process_loop(toy_config):
 
 
 def test_toy_controller_is_tuned_with_the_others(toy_config):
-    from pantograph_control.tools.tuning import controller_section_yaml, tune
+    from pantograph_control.tools.tuning import TuningOptions, controller_section_yaml, tune
 
     settings = load_settings(toy_config[0])
-    report = tune(settings)
+    report = tune(settings, TuningOptions(pose_step_s=0.05))  # coarse poses: the same rule, faster
     toy_gains, ffopid_gains = report.settings.toy, report.settings.ffopid
     assert isinstance(toy_gains, ToyGains)
     assert (toy_gains.K, toy_gains.Kp, toy_gains.Ki) == (ffopid_gains.K, ffopid_gains.Kp, ffopid_gains.Ki)
