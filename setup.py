@@ -60,6 +60,7 @@ setup(
             "plant_node = pantograph_control.nodes.plant_node:main",
             "controller_node = pantograph_control.nodes.controller_node:main",
             "trajectory_node = pantograph_control.nodes.trajectory_node:main",
+            "pantograph_composed = pantograph_control.nodes.composed:main",
             "pantograph_launch = pantograph_control.tools.launcher:main",
             "pantograph_record = pantograph_control.tools.recording:main",
             "pantograph_report = pantograph_control.tools.report:main",

@@ -6,13 +6,20 @@ Usage::
     ros2 launch pantograph_control pantograph.launch.py clock_mode:=lockstep controller:=nric trajectory:=quintic
     ros2 launch pantograph_control pantograph.launch.py params_file:=/path/to/my.yaml
 
+    ros2 launch pantograph_control pantograph.launch.py composed:=true namespace:=arm2
+
 Every node gets the same ``params_file`` (default: the installed
 ``config/pantograph.yaml``). ``clock_mode``, ``controller`` and ``trajectory``
 override the file only when given (empty = keep the file's value). In real time
 ``config/realtime.yaml`` (gains designed for the loop delay of a real-time run
 over DDS, docs/tuning.md) is layered after it unless ``realtime_gains:=false``.
-Without a ROS install, ``pantograph_launch`` (pantograph_control/tools/launcher.py)
-starts the same three nodes from a virtual environment.
+In lockstep the controller and trajectory nodes get ``use_sim_time: true`` (the
+plant's ``/clock``; the plant itself is the clock source). A ``namespace`` also
+remaps ``/clock`` and ``/diagnostics`` into it, so instances in different
+namespaces share a domain. ``composed:=true`` runs the three nodes in one
+process (``pantograph_composed``) with the same names, topics and parameters.
+The rules are those of ``pantograph_launch`` (pantograph_control/tools/launcher.py),
+which starts the same nodes from a virtual environment without a ROS install.
 """
 
 from launch import LaunchDescription
@@ -23,44 +30,42 @@ from launch_ros.substitutions import FindPackageShare
 
 
 def _nodes(context, *args, **kwargs):
-    """Build the three nodes once the arguments are known, adding only the given overrides."""
+    """Build the nodes (or the composed process) once the arguments are known."""
+    import os
+    import tempfile
+
+    from pantograph_control.tools.launcher import (
+        NODE_NAMES, instance_remappings, node_overrides, write_node_overrides)
+
     params_file = LaunchConfiguration("params_file").perform(context)
-    namespace = LaunchConfiguration("namespace").perform(context)
+    namespace = LaunchConfiguration("namespace").perform(context).strip("/")
     clock_mode = LaunchConfiguration("clock_mode").perform(context)
-    controller = LaunchConfiguration("controller").perform(context)
-    trajectory = LaunchConfiguration("trajectory").perform(context)
     files = [params_file]
     effective_clock = clock_mode or _file_clock_mode(params_file)
     if effective_clock == "realtime" and LaunchConfiguration("realtime_gains").perform(context).lower() == "true":
         files.append(LaunchConfiguration("realtime_params_file").perform(context))
-
-    common = {"clock_mode": clock_mode} if clock_mode else {}
-    plant = dict(common)
-    control = dict(common)
-    stream = dict(common)
-    if controller:
-        control["controller.type"] = controller
-    if trajectory:
-        stream["trajectory.name"] = trajectory
-        plant["trajectory.name"] = trajectory  # the plant starts at the trajectory's start point
-
-    def node(executable, overrides):
-        return Node(
-            package="pantograph_control",
-            executable=executable,
-            name=executable,
-            namespace=namespace,
-            # The file(s) first, then the overrides (later entries win).
-            parameters=[*files, overrides] if overrides else list(files),
-            output="screen",
-            emulate_tty=True,
-        )
-
-    return [
-        node("plant_node", plant),
-        node("controller_node", control),
-        node("trajectory_node", stream),
-    ]
+    overrides = node_overrides(effective_clock, clock_mode_override=clock_mode,
+                               controller=LaunchConfiguration("controller").perform(context),
+                               trajectory=LaunchConfiguration("trajectory").perform(context))
+    common = dict(
+        package="pantograph_control",
+        # Empty: the nodes' own namespace (/pantograph), with /clock and /diagnostics global.
+        namespace=namespace or None,
+        remappings=instance_remappings(namespace),
+        output="screen",
+        emulate_tty=True,
+    )
+    if LaunchConfiguration("composed").perform(context).lower() == "true":
+        # One process, three nodes: node-specific overrides go in a file keyed by node name
+        # (a dict here would reach all three). No `name`: it would rename every node.
+        handle, overrides_file = tempfile.mkstemp(prefix="pantograph_overrides_", suffix=".yaml")
+        os.close(handle)
+        write_node_overrides(overrides_file, overrides)
+        return [Node(executable="pantograph_composed", parameters=[*files, overrides_file], **common)]
+    # The file(s) first, then the overrides (later entries win).
+    return [Node(executable=NODE_NAMES[name], name=NODE_NAMES[name],
+                 parameters=[*files, overrides[name]] if overrides[name] else list(files), **common)
+            for name in ("plant", "controller", "trajectory")]
 
 
 def _file_clock_mode(params_file):
@@ -77,7 +82,11 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("params_file", default_value=default_params,
                               description="ROS parameter YAML given to all three nodes"),
-        DeclareLaunchArgument("namespace", default_value="pantograph", description="namespace of the nodes"),
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="namespace of the nodes and of their /clock and /diagnostics "
+                                          "(empty: pantograph, with /clock and /diagnostics global)"),
+        DeclareLaunchArgument("composed", default_value="false",
+                              description="true: the three nodes in one process on one executor (pantograph_composed)"),
         DeclareLaunchArgument("clock_mode", default_value="",
                               description="realtime or lockstep (empty: the file's value, else realtime)"),
         DeclareLaunchArgument("controller", default_value="",

@@ -148,6 +148,14 @@ class NodeProcesses:
         self.processes.append(process)
         return process
 
+    def start_launcher(self, name: str, *argv: str) -> ManagedProcess:
+        """Start ``pantograph_launch <argv>`` as ``name``; it stops its nodes when stopped itself."""
+        command = [sys.executable, "-m", "pantograph_control.tools.launcher", *argv]
+        process = ManagedProcess(name, command, env=ros_environment(self.domain), output=None,
+                                 log_path=self.log_dir / f"{name}.log")
+        self.processes.append(process)
+        return process
+
     def output(self, name: str) -> str:
         """Everything node ``name`` printed so far."""
         return "\n".join(line for p in self.processes if p.name == name for line in p.lines)

@@ -6,15 +6,11 @@ asserted is content (values, counts), never latency.
 
 from __future__ import annotations
 
-import importlib.util
-import py_compile
-import sys
-
 import numpy as np
 import pytest
 
 from ros_harness import *  # noqa: F401,F403
-from ros_harness import REPO_ROOT, spin_until
+from ros_harness import spin_until
 
 pytestmark = pytest.mark.ros
 
@@ -260,130 +256,3 @@ def test_plant_node_refuses_bad_commands_and_counts_them(ros_context):
     finally:
         plant.destroy_node()
         sender.destroy_node()
-
-
-# ------------------------------------------------------------------- launching
-def _load_launch_file(modules: dict):
-    """Execute launch/pantograph.launch.py with ``modules`` standing in for launch/launch_ros."""
-    path = REPO_ROOT / "launch" / "pantograph.launch.py"
-    saved = {name: sys.modules.get(name) for name in modules}
-    sys.modules.update(modules)
-    try:
-        spec = importlib.util.spec_from_file_location("pantograph_launch_file", path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        return module
-    finally:
-        for name, old in saved.items():
-            if old is None:
-                sys.modules.pop(name, None)
-            else:
-                sys.modules[name] = old
-
-
-def _launch_stand_ins():
-    """Minimal launch / launch_ros stand-ins that record what the launch file declares.
-
-    PyPI has no ROS launch wheels, so in the pip set-up the launch file runs against these:
-    they check what it builds (nodes, executables, parameters, arguments), not ros2 launch itself.
-    """
-    import types
-
-    class Recorder:
-        def __init__(self, *args, **kwargs):
-            self.args, self.kwargs = args, kwargs
-
-    class LaunchConfiguration(Recorder):
-        def perform(self, context):
-            return context[self.args[0]]
-
-    launch = types.ModuleType("launch")
-    launch.LaunchDescription = type("LaunchDescription", (Recorder,), {})
-    actions = types.ModuleType("launch.actions")
-    actions.DeclareLaunchArgument = type("DeclareLaunchArgument", (Recorder,), {})
-    actions.OpaqueFunction = type("OpaqueFunction", (Recorder,), {})
-    substitutions = types.ModuleType("launch.substitutions")
-    substitutions.LaunchConfiguration = LaunchConfiguration
-    substitutions.PathJoinSubstitution = type("PathJoinSubstitution", (Recorder,), {})
-    launch_ros = types.ModuleType("launch_ros")
-    ros_actions = types.ModuleType("launch_ros.actions")
-    ros_actions.Node = type("Node", (Recorder,), {})
-    ros_substitutions = types.ModuleType("launch_ros.substitutions")
-    ros_substitutions.FindPackageShare = type("FindPackageShare", (Recorder,), {})
-    return {"launch": launch, "launch.actions": actions, "launch.substitutions": substitutions,
-            "launch_ros": launch_ros, "launch_ros.actions": ros_actions, "launch_ros.substitutions": ros_substitutions}
-
-
-def test_launch_file_declares_the_three_nodes_with_one_parameter_file():
-    path = REPO_ROOT / "launch" / "pantograph.launch.py"
-    py_compile.compile(str(path), doraise=True)
-    if importlib.util.find_spec("launch_ros") is not None:  # a ROS install: the real API
-        description = _load_launch_file({}).generate_launch_description()
-        assert description.entities
-        return
-    module = _load_launch_file(_launch_stand_ins())
-    entities = module.generate_launch_description().args[0]
-    declared = {e.args[0]: e.kwargs["default_value"] for e in entities if type(e).__name__ == "DeclareLaunchArgument"}
-    assert set(declared) == {"params_file", "namespace", "clock_mode", "controller", "trajectory",
-                             "realtime_gains", "realtime_params_file"}
-    (opaque,) = [e for e in entities if type(e).__name__ == "OpaqueFunction"]
-    context = {**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep", "controller": "nric"}
-    nodes = opaque.kwargs["function"](context)
-    executables = [n.kwargs["executable"] for n in nodes]
-    assert executables == ["plant_node", "controller_node", "trajectory_node"]
-    entry_points = (REPO_ROOT / "setup.py").read_text()
-    for n in nodes:
-        kw = n.kwargs
-        assert kw["package"] == "pantograph_control" and f"{kw['executable']} = " in entry_points
-        assert kw["namespace"] == "pantograph" and kw["parameters"][0] == "/tmp/p.yaml"  # the file first
-        assert kw["parameters"][1]["clock_mode"] == "lockstep"  # then only the overrides given
-    assert nodes[1].kwargs["parameters"][1]["controller.type"] == "nric"
-    assert "controller.type" not in nodes[0].kwargs["parameters"][1]
-    # Nothing given (the package file: real time by default): the file, then the real-time gains.
-    main_file = str(REPO_ROOT / "config" / "pantograph.yaml")
-    bare = opaque.kwargs["function"]({**declared, "params_file": main_file, "realtime_params_file": "/tmp/rt.yaml"})
-    assert all(n.kwargs["parameters"] == [main_file, "/tmp/rt.yaml"] for n in bare)
-    plain = opaque.kwargs["function"]({**declared, "params_file": main_file, "realtime_gains": "false"})
-    assert all(n.kwargs["parameters"] == [main_file] for n in plain)
-
-
-def test_launcher_command_lines():
-    from pantograph_control.tools.launcher import node_command
-
-    command = node_command("controller", "/tmp/p.yaml", {"controller.type": "nric", "clock_mode": "lockstep"})
-    assert command[1:3] == ["-m", "pantograph_control.nodes.controller_node"]
-    assert command[3:6] == ["--ros-args", "--params-file", "/tmp/p.yaml"]
-    assert "controller.type:=nric" in command and "clock_mode:=lockstep" in command
-
-
-@pytest.mark.parametrize(
-    "argv, realtime_layer",
-    [
-        (["--duration", "0"], True),  # the nodes' default clock: real time
-        (["--clock-mode", "realtime", "--duration", "0"], True),
-        (["--clock-mode", "realtime", "--no-realtime-gains", "--duration", "0"], False),
-        (["--clock-mode", "lockstep", "--duration", "0"], False),
-    ],
-)
-def test_launcher_layers_the_realtime_gains_in_real_time_only(monkeypatch, argv, realtime_layer):
-    """Real time gets config/realtime.yaml after the main file (delay-robust gains), lockstep does not."""
-    import pantograph_control.tools.launcher as launcher
-
-    started = []
-
-    class NotStarted:  # records the command instead of starting a node
-        def __init__(self, name, command, env=None, log_path=None):
-            started.append((name, list(command)))
-
-        def poll(self):
-            return 0
-
-    monkeypatch.setattr(launcher, "ManagedProcess", NotStarted)
-    monkeypatch.setattr(launcher, "stop_all", lambda processes, grace_s=5.0: {name: 0 for name, _ in started})
-    main_file = REPO_ROOT / "config" / "pantograph.yaml"
-    assert launcher.main(["--params-file", str(main_file), *argv]) == 0
-    assert [name for name, _ in started] == ["plant", "controller", "trajectory"]
-    for _, command in started:
-        files = [command[i + 1] for i, word in enumerate(command) if word == "--params-file"]
-        assert files[0] == str(main_file)
-        assert (files[1:] == [str(REPO_ROOT / "config" / "realtime.yaml")]) if realtime_layer else files == [str(main_file)]

@@ -30,8 +30,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 N_SAMPLES = 500  # 0.5 s at 1 kHz
 
 
-def _recorder(context, clock_mode):
-    """A node recording force commands and tracking errors by stamp, plus diagnostics."""
+def _recorder(context, clock_mode, namespace="pantograph", diagnostics="/diagnostics"):
+    """A node recording force commands and tracking errors by stamp, plus diagnostics (and their stamps)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
@@ -44,8 +44,8 @@ def _recorder(context, clock_mode):
     # Our own history is deep, so a slow test process never overwrites unread commands.
     deep = copy.copy(qos.force_command)
     deep.depth = 2000
-    node = rclpy.create_node("recorder", namespace="pantograph", context=context)
-    node.forces, node.errors, node.diagnostics = {}, {}, {}
+    node = rclpy.create_node("recorder", namespace=namespace, context=context)
+    node.forces, node.errors, node.diagnostics, node.diagnostics_stamps_ns = {}, {}, {}, {}
     node.sub_forces = node.create_subscription(
         JointState, "force_command",
         lambda m: node.forces.setdefault(time_to_ns(m.header.stamp), np.array(m.effort)), deep)
@@ -57,8 +57,9 @@ def _recorder(context, clock_mode):
     def on_diag(msg):
         for status in msg.status:
             node.diagnostics[status.name] = {kv.key: kv.value for kv in status.values} | {"_message": status.message}
+            node.diagnostics_stamps_ns.setdefault(status.name, []).append(time_to_ns(msg.header.stamp))
 
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, qos.diagnostics)
+    node.create_subscription(DiagnosticArray, diagnostics, on_diag, qos.diagnostics)
     return node
 
 
@@ -231,3 +232,112 @@ def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, pytho
     assert "exit codes plant: 0, controller: 0, trajectory: 0" in out
     for name in ("plant", "controller", "trajectory"):
         assert (tmp_path / f"{name}.log").is_file()
+
+
+# ------------------------------------------------------------------ deployments
+def _executor_of(context, nodes):
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    return executor
+
+
+#: Side by side: the in-process reference covers this many samples (5 s) for the force comparison.
+N_REFERENCE = 5000
+#: ... and at least this many commands of each instance are compared with it.
+N_FORCES_COMPARED = 300
+
+
+def test_two_namespaced_lockstep_instances_side_by_side_equal_one_alone(node_processes, ros_context, config_file,
+                                                                         tmp_path):
+    """Two lockstep instances in one domain, three processes (arm1) and composed (arm2).
+
+    Each gives the in-process loop's forces and errors bit for bit (so each equals one run
+    alone, and the composed layout equals the three-process one); each keeps its /clock and
+    /diagnostics in its namespace (nothing on the global ones); the diagnostics carry
+    simulated time (the controller and trajectory on use_sim_time, the plant its own).
+    """
+    snapshot = tmp_path / "pantograph.yaml"
+    snapshot.write_bytes(config_file.read_bytes())
+    instances = {"arm1": [], "arm2": ["--composed"]}
+    recorders = {ns: _recorder(ros_context, "lockstep", ns, "diagnostics") for ns in instances}
+    executor = _executor_of(ros_context, recorders.values())
+    probe = recorders["arm1"]
+    expected_diagnostics = {f"{ns}/{node}" for ns in instances for node in ("plant_node", "controller_node",
+                                                                              "trajectory_node")}
+
+    def forces_seen(recorder):
+        return sum(1 for stamp in recorder.forces if stamp < N_REFERENCE * 1_000_000)
+
+    def finished():
+        return all(len(r.errors) >= N_SAMPLES and forces_seen(r) >= N_FORCES_COMPARED
+                   for r in recorders.values()) and all(
+            name in r.diagnostics_stamps_ns for r in recorders.values() for name in expected_diagnostics
+            if name.startswith(r.get_namespace().strip("/")))
+    try:
+        for ns, extra in instances.items():
+            node_processes.start_launcher(ns, "--params-file", str(snapshot), "--clock-mode", "lockstep",
+                                          "--namespace", ns, "--controller", "ffopid", "--trajectory", "sine_20",
+                                          *extra)
+        done = spin_until(executor, finished, 180.0)
+        global_publishers = {topic: probe.count_publishers(topic) for topic in ("/clock", "/diagnostics")}
+        namespaced_clocks = {ns: probe.count_publishers(f"/{ns}/clock") for ns in instances}
+        assert done, ({ns: (len(r.errors), forces_seen(r), sorted(r.diagnostics_stamps_ns))
+                       for ns, r in recorders.items()}, node_processes.output("arm1"), node_processes.output("arm2"))
+    finally:
+        for recorder in recorders.values():
+            recorder.destroy_node()
+    codes = node_processes.stop()
+    _check_clean_exit(node_processes, codes)
+    assert global_publishers == {"/clock": 0, "/diagnostics": 0}, global_publishers
+    assert namespaced_clocks == {"arm1": 1, "arm2": 1}, namespaced_clocks
+
+    reference = in_process_reference(snapshot, N_REFERENCE)
+    grid = [k * 1_000_000 for k in range(N_SAMPLES)]
+    for ns, recorder in recorders.items():
+        assert sorted(recorder.errors)[:N_SAMPLES] == grid, ns
+        errors = np.array([recorder.errors[s] for s in grid])
+        np.testing.assert_array_equal(errors, reference.error_ee_m[:N_SAMPLES], err_msg=ns)
+        # force_command is volatile: the commands sent before the recorder was matched are not
+        # heard (the composed loop is fast), so compare those that were, all on the grid.
+        got = [k for k in range(N_REFERENCE) if k * 1_000_000 in recorder.forces]
+        assert len(got) >= N_FORCES_COMPARED, (ns, len(got))
+        np.testing.assert_array_equal(np.array([recorder.forces[k * 1_000_000] for k in got]), reference.f[got],
+                                      err_msg=ns)
+        # Simulated time (a few seconds at most), not wall time (about 1.8e9 s since 1970).
+        for name, stamps in recorder.diagnostics_stamps_ns.items():
+            assert max(stamps) < 600e9, (ns, name, stamps)
+    common = sorted(set(recorders["arm1"].forces) & set(recorders["arm2"].forces))
+    assert common, "the two instances' commands share no stamp"
+    np.testing.assert_array_equal(np.array([recorders["arm1"].forces[s] for s in common]),
+                                  np.array([recorders["arm2"].forces[s] for s in common]))
+
+
+def test_composed_realtime_run_answers_commands(node_processes, ros_context, config_file):
+    """``pantograph_launch --composed`` in real time: one process, the loop closes and tracks."""
+    recorder = _recorder(ros_context, "realtime")
+    executor = _executor_of(ros_context, [recorder])
+    try:
+        launcher = node_processes.start_launcher("composed", "--params-file", str(config_file), "--composed",
+                                                 "--clock-mode", "realtime", "--trajectory", "sine_2")
+        assert spin_until(executor, lambda: recorder.diagnostics.get("pantograph/controller_node", {})
+                          .get("state") == "tracking", 60.0), (recorder.diagnostics, launcher.lines[-30:])
+        n0 = len(recorder.forces)
+        t0 = time.monotonic()
+        spin_until(executor, lambda: False, 2.0)
+        rate_hz = (len(recorder.forces) - n0) / (time.monotonic() - t0)
+        spin_until(executor, lambda: False, 1.2)  # one more diagnostics round
+        names = set(recorder.get_node_names_and_namespaces())
+    finally:
+        recorder.destroy_node()
+    codes = node_processes.stop()
+    _check_clean_exit(node_processes, codes)
+    # One process, the three nodes under their usual names.
+    assert {("plant_node", "/pantograph"), ("controller_node", "/pantograph"),
+            ("trajectory_node", "/pantograph")} <= names, names
+    assert "composed" in "\n".join(launcher.lines) and "[plant]" not in "\n".join(launcher.lines)
+    plant = recorder.diagnostics.get("pantograph/plant_node", {})
+    assert int(plant.get("commands", 0)) > 0 and not plant.get("_message", "").startswith("stopped"), plant
+    assert rate_hz > REALTIME_MIN_COMMAND_RATE_HZ, (rate_hz, recorder.diagnostics)

@@ -351,8 +351,9 @@ class PlantNode(Node):
             level, message = "WARN", "holding brake engaged (no valid force command)"
         else:
             level, message = "OK", "running"
-        self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
-                                           f"{self.get_namespace().strip('/')}/plant_node".strip("/"),
+        # Lockstep: stamped with the simulated time this node is the clock source of (no use_sim_time).
+        stamp = cv.ns_to_time(self._sim_ns()) if self.lockstep else self.get_clock().now().to_msg()
+        self.pub_diag.publish(status_array(stamp, f"{self.get_namespace().strip('/')}/plant_node".strip("/"),
                                            "pantograph", level, message, values))
 
     def destroy_node(self):

@@ -6,12 +6,12 @@ import os
 import signal
 import sys
 import threading
-from typing import Callable
+from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-__all__ = ["run_node", "apply_process_priority"]
+__all__ = ["run_node", "run_nodes", "apply_process_priority"]
 
 
 #: Executor choice (``PANTOGRAPH_EXECUTOR``): ``auto`` (default) = ``events`` for a node in
@@ -99,7 +99,7 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> 
     """Create the node with ``factory`` and spin it until SIGINT/SIGTERM or shutdown.
 
     Returns 0 after a clean shutdown and 1 if the configuration was refused
-    (the reason goes to stderr).
+    (the reason goes to stderr). One node per process; :func:`run_nodes` for several.
 
     Shutdown is synchronous: rclpy's own signal handlers are disabled
     (``SignalHandlerOptions.NO``); SIGINT and SIGTERM only set a flag, which
@@ -108,6 +108,19 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> 
     no callback running. (With rclpy's asynchronous handler, a context shut
     down while a 1 kHz callback was publishing occasionally ended the process
     with a pybind11 conversion error or a segfault instead of exit code 0.)
+    """
+    return run_nodes([factory], name, args)
+
+
+def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, args=None) -> int:
+    """Create the nodes in order and spin them all on one executor (a composed process).
+
+    rclpy's counterpart of a component container: the nodes keep their names, topics,
+    parameters and services, but share one process, one executor thread and one
+    middleware participant, so a message between them costs no process switch. The
+    executor is chosen as for one node, from their common ``clock_mode`` (nodes that
+    disagree are refused: one executor serves one clock mode). Same shutdown and exit
+    codes as :func:`run_node`.
     """
     from rclpy.signals import SignalHandlerOptions
 
@@ -120,17 +133,23 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> 
     # Also when a non-interactive shell started us with SIGINT ignored: a node must stop on it.
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
-    node = None
+    nodes = []
     executor = None
     try:
         try:
-            node = factory()
+            for factory in factories:
+                nodes.append(factory())
+            modes = {getattr(node, "clock_mode", None) for node in nodes}
+            if len(modes) > 1:
+                raise ValueError(f"clock_mode must be the same on all nodes of one process, got "
+                                 f"{ {node.get_name(): getattr(node, 'clock_mode', None) for node in nodes} }")
         except ValueError as exc:  # ConfigError, WorkspaceError: say why and exit non-zero
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             return 1
         apply_process_priority(name)
-        executor = _executor(node)
-        executor.add_node(node)
+        executor = _executor(nodes[0])
+        for node in nodes:
+            executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -138,7 +157,7 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> 
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -15,9 +15,23 @@ loop, destroys itself and shuts rclpy down; see
 after ``--grace`` seconds gets SIGTERM, then SIGKILL, on its whole process
 group.
 
+Layouts: three processes, one node each (the default), or ``--composed``: one
+process (``pantograph_composed``, :mod:`pantograph_control.nodes.composed`) with
+the three nodes on one executor, under the same names, topics, parameters and
+services.
+
+Time and namespaces: in lockstep the controller and trajectory nodes get
+``use_sim_time: true`` and run on the plant's ``/clock``; the plant keeps
+``use_sim_time: false`` (it is the clock source, it stamps its own simulated
+time). ``--namespace <ns>`` also remaps ``/clock`` and ``/diagnostics`` to
+``/<ns>/clock`` and ``/<ns>/diagnostics``, so instances in different namespaces
+share one domain without sharing a clock. The same rules serve
+``launch/pantograph.launch.py`` (:func:`node_overrides`, :func:`instance_remappings`).
+
 Example::
 
     pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
+    pantograph_launch --composed --namespace arm2
 """
 
 from __future__ import annotations
@@ -27,12 +41,15 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import IO, Sequence
+from typing import IO, Mapping, Sequence
 
-__all__ = ["NODE_MODULES", "node_command", "ManagedProcess", "stop_all", "main"]
+__all__ = ["NODE_MODULES", "NODE_NAMES", "COMPOSED_MODULE", "SIM_TIME_NODES", "GLOBAL_TOPICS",
+           "node_overrides", "instance_remappings", "write_node_overrides", "node_command",
+           "composed_command", "ManagedProcess", "stop_all", "main"]
 
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {
@@ -40,6 +57,87 @@ NODE_MODULES = {
     "controller": "pantograph_control.nodes.controller_node",
     "trajectory": "pantograph_control.nodes.trajectory_node",
 }
+#: ROS node name of each node (what ``ros2 node list`` shows, and the key of node-specific parameters).
+NODE_NAMES = {"plant": "plant_node", "controller": "controller_node", "trajectory": "trajectory_node"}
+#: The composed deployment: the three nodes in one process (``pantograph_composed``).
+COMPOSED_MODULE = "pantograph_control.nodes.composed"
+#: Nodes that run on the plant's ``/clock`` in lockstep (``use_sim_time: true``). Not the plant:
+#: it publishes ``/clock`` and stamps its own simulated time, so it must not take time from it.
+SIM_TIME_NODES = ("controller", "trajectory")
+#: Absolute topics of the nodes that a namespaced instance remaps into its namespace.
+GLOBAL_TOPICS = ("/clock", "/diagnostics")
+
+
+def node_overrides(clock_mode: str, *, clock_mode_override: str | None = None, controller: str | None = None,
+                   trajectory: str | None = None) -> dict[str, dict]:
+    """Parameter overrides of each node, applied after the parameter files.
+
+    Parameters
+    ----------
+    clock_mode : str
+        The clock mode the nodes will run in (the override, else the file's):
+        ``"lockstep"`` adds ``use_sim_time: true`` to :data:`SIM_TIME_NODES`.
+    clock_mode_override, controller, trajectory : str, optional
+        ``clock_mode`` of all nodes, ``controller.type`` (controller), ``trajectory.name``
+        (trajectory and plant: the plant starts at the trajectory's start point); only
+        what is given is overridden.
+
+    Returns
+    -------
+    dict
+        ``{"plant": {...}, "controller": {...}, "trajectory": {...}}``.
+    """
+    common = {"clock_mode": clock_mode_override} if clock_mode_override else {}
+    overrides = {name: dict(common) for name in NODE_MODULES}
+    if controller:
+        overrides["controller"]["controller.type"] = controller
+    if trajectory:
+        overrides["trajectory"]["trajectory.name"] = trajectory
+        overrides["plant"]["trajectory.name"] = trajectory
+    if clock_mode == "lockstep":
+        for name in SIM_TIME_NODES:
+            overrides[name]["use_sim_time"] = True
+    return overrides
+
+
+def instance_remappings(namespace: str | None) -> list[tuple[str, str]]:
+    """``(from, to)`` remappings that put :data:`GLOBAL_TOPICS` inside ``namespace`` (none if not given)."""
+    if not namespace or not namespace.strip("/"):
+        return []
+    prefix = "/" + namespace.strip("/")
+    return [(topic, prefix + topic) for topic in GLOBAL_TOPICS]
+
+
+def write_node_overrides(path: str | os.PathLike, overrides: Mapping[str, Mapping[str, object]]) -> Path:
+    """Write per-node overrides as a ROS parameter file keyed by node name (``/**/plant_node:``).
+
+    How one process with several nodes (the composed deployment) gets parameters for one node
+    only: ``-p`` on its command line would reach all of them. Returns ``path``.
+    """
+    import yaml
+
+    document = {f"/**/{NODE_NAMES[name]}": {"ros__parameters": dict(values)}
+                for name, values in overrides.items() if values}
+    path = Path(path)
+    path.write_text(yaml.safe_dump(document, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | None) -> list[str]:
+    """``--ros-args`` of a node process: parameter files, ``-p`` overrides, namespace and remappings."""
+    arguments = ["--ros-args"]
+    files = [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else params_file
+    for path in files:
+        arguments += ["--params-file", str(path)]
+    for key, value in (parameters or {}).items():
+        if isinstance(value, bool):
+            value = "true" if value else "false"
+        arguments += ["-p", f"{key}:={value}"]
+    if namespace and namespace.strip("/"):
+        arguments += ["-r", f"__ns:=/{namespace.strip('/')}"]
+    for source, target in instance_remappings(namespace):
+        arguments += ["-r", f"{source}:={target}"]
+    return arguments
 
 
 def node_command(
@@ -60,19 +158,27 @@ def node_command(
     parameters : dict, optional
         Extra ``-p name:=value`` overrides (applied after the file).
     namespace : str, optional
-        Node namespace (``-r __ns:=/<namespace>``); default: the nodes' own (``/pantograph``).
+        Node namespace (``-r __ns:=/<namespace>``, and :func:`instance_remappings`);
+        default: the nodes' own (``/pantograph``) with ``/clock`` and ``/diagnostics`` global.
     """
-    command = [python, "-m", NODE_MODULES[name], "--ros-args"]
-    files = [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else params_file
-    for path in files:
-        command += ["--params-file", str(path)]
-    for key, value in (parameters or {}).items():
-        if isinstance(value, bool):
-            value = "true" if value else "false"
-        command += ["-p", f"{key}:={value}"]
-    if namespace:
-        command += ["-r", f"__ns:=/{namespace.strip('/')}"]
-    return command
+    return [python, "-m", NODE_MODULES[name], *_ros_arguments(params_file, parameters, namespace)]
+
+
+def composed_command(
+    params_file: str | os.PathLike | Sequence | None = None,
+    overrides_file: str | os.PathLike | None = None,
+    namespace: str | None = None,
+    python: str = sys.executable,
+) -> list[str]:
+    """Command line of the composed deployment: the three nodes in one process.
+
+    ``overrides_file`` (from :func:`write_node_overrides`) comes after the parameter files,
+    so its node-specific values win; ``namespace`` as in :func:`node_command`.
+    """
+    files = [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else list(params_file)
+    if overrides_file is not None:
+        files.append(overrides_file)
+    return [python, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
 
 
 class ManagedProcess:
@@ -223,7 +329,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--controller", default=None, help="controller.type: ffopid, ipid or nric")
     parser.add_argument("--trajectory", default=None,
                         help="trajectory.name: quintic, sine_2, sine_6, sine_20, pick_and_place")
-    parser.add_argument("--namespace", default=None, help="namespace of the nodes (default: pantograph)")
+    parser.add_argument("--namespace", default=None,
+                        help="namespace of the nodes, also of their /clock and /diagnostics "
+                             "(default: pantograph, with /clock and /diagnostics global)")
+    parser.add_argument("--composed", action="store_true",
+                        help="run the three nodes in one process on one executor (pantograph_composed) "
+                             "instead of one process each")
     parser.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT, SIGTERM and SIGKILL")
     parser.add_argument("--log-dir", default=None, help="also write each node's raw output to <dir>/<node>.log")
     return parser
@@ -252,16 +363,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # shared machine sees several periods, so layer the gains designed for that delay.
         params_files.append(find_share_file("config/realtime.yaml"))
         print(f"pantograph_launch: real time: adding {params_files[-1]} (--no-realtime-gains to keep the file's gains)")
-    common = {}
-    if args.clock_mode:
-        common["clock_mode"] = args.clock_mode
-    per_node = {"plant": dict(common), "controller": dict(common), "trajectory": dict(common)}
-    if args.controller:
-        per_node["controller"]["controller.type"] = args.controller
-    if args.trajectory:
-        per_node["trajectory"]["trajectory.name"] = args.trajectory
-        per_node["plant"]["trajectory.name"] = args.trajectory  # the plant starts at its start point
-
+    per_node = node_overrides(clock_mode, clock_mode_override=args.clock_mode, controller=args.controller,
+                              trajectory=args.trajectory)
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
     # Make the package importable by `python -m` from a source checkout too.
@@ -275,12 +378,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     processes: list[ManagedProcess] = []
     reason = "a node exited"
+    scratch = tempfile.TemporaryDirectory(prefix="pantograph_launch_")
+    if args.composed:
+        overrides = write_node_overrides(Path(scratch.name) / "node_overrides.yaml", per_node)
+        commands = {"composed": composed_command(params_files, overrides, args.namespace)}
+    else:
+        commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
     try:
-        for name in ("plant", "controller", "trajectory"):
+        for name, command in commands.items():
             log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
             if log is not None:
                 log.parent.mkdir(parents=True, exist_ok=True)
-            command = node_command(name, params_files, per_node[name], args.namespace)
             processes.append(ManagedProcess(name, command, env=env, log_path=log))
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while True:
@@ -297,6 +405,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         codes = stop_all(processes, args.grace)
         signal.signal(signal.SIGINT, signal.default_int_handler)
+        scratch.cleanup()
     summary = ", ".join(f"{name}: {code}" for name, code in codes.items())
     print(f"[pantograph_launch] stopped ({reason}); exit codes {summary}", flush=True)
     # SIGINT-terminated nodes that shut down cleanly exit 0; anything else is reported.

@@ -1,0 +1,45 @@
+"""``pantograph_composed``: the plant, controller and trajectory nodes in one process.
+
+rclpy's counterpart of a C++ component container (ros2_control closes its
+read / update / write loop inside one process for the same reason): the three
+nodes of :mod:`~pantograph_control.nodes.plant_node`,
+:mod:`~pantograph_control.nodes.controller_node` and
+:mod:`~pantograph_control.nodes.trajectory_node`, unchanged, spun by one
+executor (:func:`~pantograph_control.nodes.runtime.run_nodes`; the
+EventsExecutor in real time). Node names, topics, parameters and services are
+those of the three-process layout, so ``ros2 node list``, ``ros2 param set`` and
+``ros2 bag record`` work unchanged; a state and its command no longer cross a
+process boundary.
+
+The command-line arguments reach all three nodes: ``--params-file`` sections
+keyed ``/**`` apply to each, sections keyed by node name (``/**/controller_node:``)
+to that node only (``pantograph_launch --composed`` writes its per-node overrides
+so, e.g. ``use_sim_time: true`` for the controller and trajectory in lockstep).
+
+Run: ``ros2 run pantograph_control pantograph_composed --ros-args --params-file config/pantograph.yaml``,
+``pantograph_launch --composed`` or ``ros2 launch pantograph_control pantograph.launch.py composed:=true``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from pantograph_control.nodes.controller_node import ControllerNode
+from pantograph_control.nodes.plant_node import PlantNode
+from pantograph_control.nodes.runtime import run_nodes
+from pantograph_control.nodes.trajectory_node import TrajectoryNode
+
+__all__ = ["COMPOSED_NODES", "main"]
+
+#: Creation order: the controller and the trajectory first, so their subscriptions exist when
+#: the plant publishes its first state (in lockstep the plant starts the exchange at creation).
+COMPOSED_NODES = (ControllerNode, TrajectoryNode, PlantNode)
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run pantograph_control pantograph_composed``."""
+    return run_nodes(COMPOSED_NODES, "pantograph_composed", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

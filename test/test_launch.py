@@ -1,0 +1,259 @@
+"""What the launchers start: launch/pantograph.launch.py and ``pantograph_launch``, without starting it.
+
+PyPI has no ROS launch wheels, so in the pip set-up the launch file runs against
+minimal stand-ins of ``launch`` / ``launch_ros`` that record what it declares
+(nodes, executables, parameters, remappings, arguments); on a ROS install the real
+API builds it. The pip launcher is run with its process class replaced by a
+recorder. Both must apply the same rules (``pantograph_control.tools.launcher``):
+the parameter files, then the overrides; in lockstep ``use_sim_time`` on the
+controller and trajectory only; a namespace remaps ``/clock`` and ``/diagnostics``
+into it; ``composed`` runs one process with node-specific overrides.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import py_compile
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ros_harness import ros_domain  # noqa: F401  (fixture)
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+LAUNCH_FILE = REPO_ROOT / "launch" / "pantograph.launch.py"
+
+
+def _load_launch_file(modules: dict):
+    """Execute launch/pantograph.launch.py with ``modules`` standing in for launch/launch_ros."""
+    saved = {name: sys.modules.get(name) for name in modules}
+    sys.modules.update(modules)
+    try:
+        spec = importlib.util.spec_from_file_location("pantograph_launch_file", LAUNCH_FILE)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    finally:
+        for name, old in saved.items():
+            if old is None:
+                sys.modules.pop(name, None)
+            else:
+                sys.modules[name] = old
+
+
+def _launch_stand_ins():
+    """Minimal launch / launch_ros stand-ins that record what the launch file declares.
+
+    They check what it builds (nodes, executables, parameters, arguments), not ros2 launch itself.
+    """
+
+    class Recorder:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    class LaunchConfiguration(Recorder):
+        def perform(self, context):
+            return context[self.args[0]]
+
+    launch = types.ModuleType("launch")
+    launch.LaunchDescription = type("LaunchDescription", (Recorder,), {})
+    actions = types.ModuleType("launch.actions")
+    actions.DeclareLaunchArgument = type("DeclareLaunchArgument", (Recorder,), {})
+    actions.OpaqueFunction = type("OpaqueFunction", (Recorder,), {})
+    substitutions = types.ModuleType("launch.substitutions")
+    substitutions.LaunchConfiguration = LaunchConfiguration
+    substitutions.PathJoinSubstitution = type("PathJoinSubstitution", (Recorder,), {})
+    launch_ros = types.ModuleType("launch_ros")
+    ros_actions = types.ModuleType("launch_ros.actions")
+    ros_actions.Node = type("Node", (Recorder,), {})
+    ros_substitutions = types.ModuleType("launch_ros.substitutions")
+    ros_substitutions.FindPackageShare = type("FindPackageShare", (Recorder,), {})
+    return {"launch": launch, "launch.actions": actions, "launch.substitutions": substitutions,
+            "launch_ros": launch_ros, "launch_ros.actions": ros_actions, "launch_ros.substitutions": ros_substitutions}
+
+
+@pytest.fixture(scope="module")
+def launch_file():
+    """``(declared arguments with their defaults, the function building the nodes)`` of the launch file."""
+    py_compile.compile(str(LAUNCH_FILE), doraise=True)
+    if importlib.util.find_spec("launch_ros") is not None:  # a ROS install: the real API
+        description = _load_launch_file({}).generate_launch_description()
+        assert description.entities
+        pytest.skip("launch_ros is installed: the stand-in checks do not apply (ros2 launch is used)")
+    module = _load_launch_file(_launch_stand_ins())
+    entities = module.generate_launch_description().args[0]
+    declared = {e.args[0]: e.kwargs["default_value"] for e in entities if type(e).__name__ == "DeclareLaunchArgument"}
+    (opaque,) = [e for e in entities if type(e).__name__ == "OpaqueFunction"]
+    return declared, opaque.kwargs["function"]
+
+
+def test_launch_file_declares_the_three_nodes_with_one_parameter_file(launch_file):
+    declared, build = launch_file
+    assert set(declared) == {"params_file", "namespace", "clock_mode", "controller", "trajectory",
+                             "realtime_gains", "realtime_params_file", "composed"}
+    assert declared["composed"] == "false" and declared["namespace"] == ""
+    nodes = build({**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep", "controller": "nric"})
+    executables = [n.kwargs["executable"] for n in nodes]
+    assert executables == ["plant_node", "controller_node", "trajectory_node"]
+    entry_points = (REPO_ROOT / "setup.py").read_text()
+    for n in nodes:
+        kw = n.kwargs
+        assert kw["package"] == "pantograph_control" and f"{kw['executable']} = " in entry_points
+        assert kw["name"] == kw["executable"]
+        # No namespace given: the nodes' own (/pantograph); /clock and /diagnostics stay global.
+        assert kw["namespace"] is None and kw["remappings"] == []
+        assert kw["parameters"][0] == "/tmp/p.yaml"  # the file first
+        assert kw["parameters"][1]["clock_mode"] == "lockstep"  # then only the overrides given
+    plant, controller, trajectory = (n.kwargs["parameters"][1] for n in nodes)
+    assert controller["controller.type"] == "nric" and "controller.type" not in plant
+    # Lockstep: the controller and trajectory on the plant's /clock; the plant is the clock source.
+    assert controller["use_sim_time"] is True and trajectory["use_sim_time"] is True
+    assert "use_sim_time" not in plant
+    # Nothing given (the package file: real time by default): the file, then the real-time gains.
+    main_file = str(REPO_ROOT / "config" / "pantograph.yaml")
+    bare = build({**declared, "params_file": main_file, "realtime_params_file": "/tmp/rt.yaml"})
+    assert all(n.kwargs["parameters"] == [main_file, "/tmp/rt.yaml"] for n in bare)
+    plain = build({**declared, "params_file": main_file, "realtime_gains": "false"})
+    assert all(n.kwargs["parameters"] == [main_file] for n in plain)
+
+
+def test_launch_file_namespace_takes_clock_and_diagnostics_along(launch_file):
+    declared, build = launch_file
+    nodes = build({**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep", "namespace": "/arm2/"})
+    for n in nodes:
+        assert n.kwargs["namespace"] == "arm2"
+        assert n.kwargs["remappings"] == [("/clock", "/arm2/clock"), ("/diagnostics", "/arm2/diagnostics")]
+
+
+def test_launch_file_composed_is_one_process_with_node_specific_overrides(launch_file):
+    declared, build = launch_file
+    (node,) = build({**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep", "controller": "ipid",
+                     "trajectory": "quintic", "composed": "true", "namespace": "arm3"})
+    kw = node.kwargs
+    assert kw["executable"] == "pantograph_composed" and "pantograph_composed = " in (REPO_ROOT / "setup.py").read_text()
+    assert "name" not in kw, "a name would rename all three nodes of the process"
+    assert kw["remappings"] == [("/clock", "/arm3/clock"), ("/diagnostics", "/arm3/diagnostics")]
+    assert kw["parameters"][0] == "/tmp/p.yaml"
+    overrides_file = Path(kw["parameters"][-1])
+    try:
+        overrides = yaml.safe_load(overrides_file.read_text())
+    finally:
+        overrides_file.unlink()
+    assert overrides == {
+        "/**/plant_node": {"ros__parameters": {"clock_mode": "lockstep", "trajectory.name": "quintic"}},
+        "/**/controller_node": {"ros__parameters": {"clock_mode": "lockstep", "controller.type": "ipid",
+                                                    "use_sim_time": True}},
+        "/**/trajectory_node": {"ros__parameters": {"clock_mode": "lockstep", "trajectory.name": "quintic",
+                                                    "use_sim_time": True}},
+    }
+
+
+# ------------------------------------------------------------------ pantograph_launch
+def test_launcher_command_lines():
+    from pantograph_control.tools.launcher import node_command
+
+    command = node_command("controller", "/tmp/p.yaml", {"controller.type": "nric", "clock_mode": "lockstep"})
+    assert command[1:3] == ["-m", "pantograph_control.nodes.controller_node"]
+    assert command[3:6] == ["--ros-args", "--params-file", "/tmp/p.yaml"]
+    assert "controller.type:=nric" in command and "clock_mode:=lockstep" in command
+    assert "-r" not in command  # no namespace: the nodes' own, /clock and /diagnostics global
+    command = node_command("plant", "/tmp/p.yaml", {"use_sim_time": False}, namespace="arm2")
+    assert "use_sim_time:=false" in command
+    remaps = [command[i + 1] for i, word in enumerate(command) if word == "-r"]
+    assert remaps == ["__ns:=/arm2", "/clock:=/arm2/clock", "/diagnostics:=/arm2/diagnostics"]
+
+
+def _run_launcher(monkeypatch, argv):
+    """``pantograph_launch <argv>`` with nothing started: ``[(name, command, overrides file content)]``."""
+    import pantograph_control.tools.launcher as launcher
+
+    started = []
+
+    class NotStarted:  # records the command (and the overrides file, deleted at the end) instead
+        def __init__(self, name, command, env=None, log_path=None):
+            files = [command[i + 1] for i, word in enumerate(command) if word == "--params-file"]
+            overrides = [yaml.safe_load(Path(f).read_text()) for f in files if "pantograph_launch_" in f]
+            started.append((name, list(command), overrides[0] if overrides else None))
+
+        def poll(self):
+            return 0
+
+    monkeypatch.setattr(launcher, "ManagedProcess", NotStarted)
+    monkeypatch.setattr(launcher, "stop_all", lambda processes, grace_s=5.0: {s[0]: 0 for s in started})
+    assert launcher.main(argv) == 0
+    return started
+
+
+def _files(command):
+    return [command[i + 1] for i, word in enumerate(command) if word == "--params-file"]
+
+
+@pytest.mark.parametrize(
+    "argv, realtime_layer",
+    [
+        (["--duration", "0"], True),  # the nodes' default clock: real time
+        (["--clock-mode", "realtime", "--duration", "0"], True),
+        (["--clock-mode", "realtime", "--no-realtime-gains", "--duration", "0"], False),
+        (["--clock-mode", "lockstep", "--duration", "0"], False),
+    ],
+)
+def test_launcher_layers_the_realtime_gains_in_real_time_only(monkeypatch, argv, realtime_layer):
+    """Real time gets config/realtime.yaml after the main file (delay-robust gains), lockstep does not.
+
+    The layer is the installed package's copy (``find_share_file``): the source tree's under
+    ``make test``, the share directory's under ``colcon test``.
+    """
+    from pantograph_control.core.config import find_share_file
+
+    main_file = REPO_ROOT / "config" / "pantograph.yaml"
+    started = _run_launcher(monkeypatch, ["--params-file", str(main_file), *argv])
+    assert [name for name, _, _ in started] == ["plant", "controller", "trajectory"]
+    realtime_file = str(find_share_file("config/realtime.yaml"))
+    for name, command, _ in started:
+        files = _files(command)
+        assert files == ([str(main_file), realtime_file] if realtime_layer else [str(main_file)])
+        sim_time = "use_sim_time:=true" in command
+        assert sim_time == ("lockstep" in argv and name != "plant"), (name, command)
+
+
+def test_launcher_composed_runs_one_process_with_node_specific_overrides(monkeypatch):
+    main_file = REPO_ROOT / "config" / "pantograph.yaml"
+    started = _run_launcher(monkeypatch, ["--params-file", str(main_file), "--composed", "--clock-mode", "lockstep",
+                                          "--controller", "nric", "--namespace", "arm4", "--duration", "0"])
+    ((name, command, overrides),) = started
+    assert name == "composed" and command[1:3] == ["-m", "pantograph_control.nodes.composed"]
+    files = _files(command)
+    assert files[0] == str(main_file) and len(files) == 2  # lockstep: no real-time layer; overrides last
+    assert "-p" not in command, "-p would reach all three nodes of the process"
+    assert "/clock:=/arm4/clock" in command and "/diagnostics:=/arm4/diagnostics" in command
+    assert overrides["/**/controller_node"]["ros__parameters"] == {
+        "clock_mode": "lockstep", "controller.type": "nric", "use_sim_time": True}
+    assert overrides["/**/plant_node"]["ros__parameters"] == {"clock_mode": "lockstep"}
+    assert overrides["/**/trajectory_node"]["ros__parameters"]["use_sim_time"] is True
+
+
+@pytest.mark.ros
+def test_node_specific_overrides_reach_only_their_node(tmp_path, ros_domain):
+    """The overrides file as rcl reads it: a ``/**/<node>`` section sets that node only, after ``/**``."""
+    import rclpy
+    from rclpy.context import Context
+
+    from pantograph_control.tools.launcher import write_node_overrides
+
+    base = tmp_path / "base.yaml"
+    base.write_text("/**:\n  ros__parameters:\n    use_sim_time: false\n")
+    overrides = write_node_overrides(tmp_path / "overrides.yaml", {"plant": {}, "controller": {"use_sim_time": True}})
+    context = Context()
+    rclpy.init(context=context, args=["--ros-args", "--params-file", str(base), "--params-file", str(overrides)])
+    try:
+        nodes = {name: rclpy.create_node(name, namespace="pantograph", context=context)
+                 for name in ("plant_node", "controller_node")}
+        assert nodes["controller_node"].get_parameter("use_sim_time").value is True
+        assert nodes["plant_node"].get_parameter("use_sim_time").value is False
+        for node in nodes.values():
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
