@@ -5,6 +5,7 @@
 #   make test          create/reuse .venv (Python 3.11), install everything pinned, run the suite
 #   make bench         run every bench/bench_*.py
 #   make colcon-check  build the package with colcon into .colcon-check/ (as a ROS install would)
+#   make colcon-test   colcon-check, then `colcon test` of the install-dependent tests (part of `make test`)
 #   make lock          regenerate requirements/constraints.txt from a scratch venv
 #   make clean         remove build products and caches (keeps .venv; `make distclean` removes it)
 #
@@ -40,10 +41,10 @@ DEMO ?= $(VPY) -m pantograph_control.tools.experiment demo --out out/demo
 PYTEST_ARGS ?=
 BENCH_ARGS ?=
 
-.PHONY: help venv test demo study bench colcon-check lock clean distclean
+.PHONY: help venv test demo study bench colcon-check colcon-test lock clean distclean
 
 help:
-	@sed -n '2,12p' $(ROOT)/Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,13p' $(ROOT)/Makefile | sed 's/^# \{0,1\}//'
 
 # ---------------------------------------------------------------------------------- venv
 $(VPY):
@@ -76,8 +77,11 @@ venv: $(STAMP)
 
 # ---------------------------------------------------------------------------------- jobs
 # pytest's own exit status is make's: "no tests collected" (5) fails the target too.
+# Then the same package built and tested by colcon (COLCON_TEST=0 skips that part).
+COLCON_TEST ?= 1
 test: $(STAMP)
 	cd "$(ROOT)" && "$(VPY)" -m pytest $(PYTEST_ARGS)
+	@if [ "$(COLCON_TEST)" != 0 ]; then $(MAKE) --no-print-directory colcon-test; fi
 
 demo: $(STAMP)
 	cd "$(ROOT)" && $(DEMO)
@@ -95,7 +99,7 @@ bench: $(STAMP)
 # A colcon build against the pip ROS wheels, in a throw-away workspace that colcon itself
 # will never crawl (COLCON_IGNORE at its top). test/test_packaging.py does the same in tmp.
 COLCON_WS := $(ROOT)/.colcon-check
-COLCON_SRC := package.xml setup.py setup.cfg resource pantograph_control pantograph_sim config urdf launch
+COLCON_SRC := package.xml setup.py setup.cfg resource pantograph_control pantograph_sim config urdf launch test pytest.ini
 colcon-check: $(STAMP)
 	rm -rf "$(COLCON_WS)"
 	mkdir -p "$(COLCON_WS)/src/pantograph_control"
@@ -108,6 +112,18 @@ colcon-check: $(STAMP)
 	    --build-base build --install-base install --event-handlers console_direct-
 	@echo "==> executables:"; ls "$(COLCON_WS)/install/pantograph_control/lib/pantograph_control"
 	@echo "==> share:"; cd "$(COLCON_WS)/install/pantograph_control/share" && find pantograph_control ament_index -type f | sort
+
+# `colcon test` as docs/install.md gives it, on the colcon-check build, then `colcon test-result`
+# (colcon test itself exits 0 on test failures). Only the tests marked `install` (pytest.ini):
+# the rest of the suite does not depend on where the package is installed and has just run
+# under `make test`; running all of it again would double its time.
+COLCON_TEST_MARK := install
+colcon-test: colcon-check
+	cd "$(COLCON_WS)" && export AMENT_PREFIX_PATH="$(VENV)" && \
+	  "$(VENV)/bin/colcon" --log-base log test --base-paths src --build-base build --install-base install \
+	    --packages-select pantograph_control --event-handlers console_direct+ \
+	    --pytest-args -m "$(COLCON_TEST_MARK)" && \
+	  "$(VENV)/bin/colcon" --log-base log test-result --test-result-base build --verbose
 
 # ---------------------------------------------------------------------------------- lock
 LOCK_VENV := $(ROOT)/.lock-venv

@@ -23,6 +23,9 @@ import yaml
 
 from ros_harness import ros_domain  # noqa: F401  (fixture)
 
+# Every check here reads the installed package's files and helpers: run again under colcon test.
+pytestmark = pytest.mark.install
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = REPO_ROOT / "launch" / "pantograph.launch.py"
 

@@ -251,23 +251,41 @@ def test_sourced_install_finds_its_share_through_the_ament_index(colcon_build: C
     assert expected_home in module.parents, f"imported {module}, expected under {expected_home}"
 
 
-def test_pip_editable_install_has_the_console_scripts():
-    """Under `make test` the package is pip-installed (editable) with its scripts in bin/."""
+def _script_dirs(dist) -> list[Path]:
+    """Where the console scripts of an installed distribution go.
+
+    ``<prefix>/bin`` for pip (the venv's, editable or not); ``<prefix>/lib/pantograph_control``
+    for colcon (setup.cfg's script_dir, where ``ros2 run`` looks), ``<prefix>`` being three levels
+    above the ``lib/python3.X/site-packages`` that holds the distribution's metadata, or an
+    ``AMENT_PREFIX_PATH`` entry of the package (a symlink install keeps its metadata in build/).
+    """
+    prefixes = [Path(sys.prefix), Path(str(dist.locate_file(""))).resolve().parents[2]]
+    prefixes += [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p.endswith(PACKAGE)]
+    return [d for prefix in prefixes for d in (prefix / "bin", prefix / "lib" / PACKAGE) if d.is_dir()]
+
+
+@pytest.mark.install
+def test_installed_distribution_has_the_console_scripts():
+    """The installed package (pip editable under `make test`, colcon's under `colcon test`) has its scripts."""
+    import json
     from importlib import metadata
 
     try:
         dist = metadata.distribution(PACKAGE)
     except metadata.PackageNotFoundError:
-        pytest.skip("pantograph_control is not pip-installed here (colcon or bare checkout)")
+        pytest.skip("pantograph_control is not installed here (a bare checkout)")
+    url = json.loads(dist.read_text("direct_url.json") or "{}").get("url", "")
+    if url.startswith("file://") and Path(url[len("file://"):]).resolve() != ROOT.resolve():
+        pytest.skip(f"pip-installed from another checkout ({url}), not from {ROOT}: `make venv` reinstalls")
     scripts = {ep.name: ep.value for ep in dist.entry_points if ep.group == "console_scripts"}
     assert scripts == EXPECTED_SCRIPTS
-    bindir = Path(sys.prefix) / "bin"
-    if sys.prefix != sys.base_prefix and (bindir / "python").exists():
-        missing = [name for name in EXPECTED_SCRIPTS if not (bindir / name).is_file()]
-        assert not missing, f"not in {bindir}: {missing}"
+    folders = _script_dirs(dist)
+    complete = [d for d in folders if all((d / name).is_file() for name in EXPECTED_SCRIPTS)]
+    assert complete, f"no folder holds all of {sorted(EXPECTED_SCRIPTS)}; looked in {folders}"
 
 
 # ------------------------------------------------------------------------ pip install
+@pytest.mark.install
 def test_find_share_file_without_any_ros_environment(tmp_path):
     """pip ROS wheels, nothing sourced: no AMENT_PREFIX_PATH; the source tree is found."""
     env = {k: v for k, v in os.environ.items() if k not in {"AMENT_PREFIX_PATH", "PANTOGRAPH_CONTROL_SHARE"}}
@@ -277,6 +295,7 @@ def test_find_share_file_without_any_ros_environment(tmp_path):
     assert Path(out[-1]).resolve() == (ROOT / "config" / "pantograph.yaml").resolve()
 
 
+@pytest.mark.install
 @pytest.mark.parametrize("name", sorted(EXPECTED_SCRIPTS))
 def test_console_script_target_is_importable(name: str):
     module_name, func = EXPECTED_SCRIPTS[name].split(":")
