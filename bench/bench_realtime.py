@@ -22,8 +22,17 @@ All in one run, so that every figure sees the same machine load:
      SingleThreadedExecutor;
    * ``realtime``: config/realtime.yaml with the default executor (``auto``: the
      EventsExecutor in real time), i.e. what ships;
+   * ``composed``: as ``realtime``, the three nodes in one process on one EventsExecutor
+     (``pantograph_composed``, as ``pantograph_launch --composed`` starts it);
    * ``realtime_fifo`` (opt-in, root only, not in the default list): as ``realtime`` with
      ``PANTOGRAPH_SCHED_FIFO=10`` in the nodes.
+
+``--hog N`` runs N busy loops (one process each, normal priority) beside everything
+above, baselines included, and reports the same figures; after each node run's
+measurement the hogs are stopped and the run goes on for ``--recovery`` seconds:
+``recovery_after_hog`` says when the commands came back at the control rate
+(``resumed_after_s``) and whether the plant's holding brake was still engaged.
+``--profile`` adds ``hot_path_profile``: each hop of the loop timed in this process.
 
    This process (EventsExecutor) subscribes to ``force_command`` (stamped with the joint state it
    answers): the stamps give the loop period and the states never answered
@@ -63,8 +72,36 @@ VARIANTS = {
     "state": {"realtime.trigger": "state", "monitor_decimation": 10, "_env": SINGLE},
     "realtime_single": {"_gains": "config/realtime.yaml", "_env": SINGLE},
     "realtime": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"}},
+    "composed": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"}, "_composed": True},
     "realtime_fifo": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}},
 }
+
+#: A busy loop for ``--hog``: pure CPU, no I/O, the normal scheduling class.
+HOG = "while True:\n    pass\n"
+
+
+class Hogs:
+    """``n`` busy-loop processes, started at once and stopped by :meth:`stop` (also on exit)."""
+
+    def __init__(self, n: int):
+        self.processes = [subprocess.Popen([sys.executable, "-c", HOG], start_new_session=True)
+                          for _ in range(n)]
+        self.stopped_at: float | None = None if self.processes else time.monotonic()
+
+    def stop(self) -> None:
+        """Kill the hogs (once) and note when, on ``time.monotonic()``."""
+        for process in self.processes:
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+        if self.stopped_at is None:
+            self.stopped_at = time.monotonic()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
 
 ECHO = r"""
 import sys, rclpy
@@ -235,8 +272,25 @@ def overlay_parameters(path: Path) -> dict:
     return flatten(path)
 
 
-def realtime_system(duration_s: float, config: Path, trajectory: str, controller: str, variant: dict) -> dict:
-    """Run the three nodes in real time and measure what the bench process sees."""
+def _recovery(arrivals_ns, stop_ns: int, period_ns: int, window_s: float = 0.1) -> dict:
+    """When the commands came back at the control rate after the hogs stopped at ``stop_ns``.
+
+    ``resumed_after_s``: start of the first ``window_s`` window after ``stop_ns`` holding at
+    least 90 % of the commands of the control rate, relative to ``stop_ns`` (None: never).
+    """
+    t = np.sort(np.asarray(arrivals_ns, dtype=np.int64))
+    t = t[t >= stop_ns]
+    window_ns = int(window_s * 1e9)
+    need = 0.9 * window_ns / period_ns
+    for i in range(t.size):
+        if np.searchsorted(t, t[i] + window_ns) - i >= need:
+            return {"resumed_after_s": round((t[i] - stop_ns) * 1e-9, 4), "window_s": window_s}
+    return {"resumed_after_s": None, "window_s": window_s}
+
+
+def realtime_system(duration_s: float, config: Path, trajectory: str, controller: str, variant: dict,
+                    hog: int = 0, recovery_s: float = 2.0) -> dict:
+    """Run the three nodes in real time (``hog`` busy loops beside them) and measure what the bench sees."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
@@ -290,15 +344,24 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     group = NodeProcesses(domain_id(), log_dir)
     common = {"clock_mode": "realtime", "trajectory.name": trajectory}
     ctrl = {k: v for k, v in variant.items() if not k.startswith("_")} | {"controller.type": controller}
-    if "_gains" in variant:
+    params_files = [config]
+    if "_gains" in variant and variant.get("_composed"):
+        params_files.append(ROOT / variant["_gains"])  # layered after the file, as pantograph_launch does
+    elif "_gains" in variant:
         ctrl |= overlay_parameters(ROOT / variant["_gains"])
     start_delay_s = 1.0
     saved_env = {k: os.environ.get(k) for k in variant.get("_env", {})}
     os.environ.update(variant.get("_env", {}))
+    hogs = Hogs(hog)
+    recovery = None
     try:
-        group.start("plant", config, common)
-        group.start("controller", config, common | ctrl)
-        group.start("trajectory", config, common | {"trajectory.start_delay_s": start_delay_s})
+        per_node = {"plant": common, "controller": common | ctrl,
+                    "trajectory": common | {"trajectory.start_delay_s": start_delay_s}}
+        if variant.get("_composed"):
+            group.start_composed(params_files, per_node)
+        else:
+            for name, parameters in per_node.items():
+                group.start(name, config, parameters)
         # Wait for the loop to close, then for the start of the motion; measure for duration_s.
         deadline = time.monotonic() + 60.0
         while not commands and time.monotonic() < deadline:
@@ -312,11 +375,23 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         measured = list(commands), list(states), list(errors)
+        if hog:
+            hogs.stop()
+            stop_ns = clock.now().nanoseconds
+            end = time.monotonic() + recovery_s
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            recovery = _recovery([a for _, a in commands[len(measured[0]):]], stop_ns, 1_000_000)
         # One more diagnostics round from each node.
         end = time.monotonic() + 1.5
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        if recovery is not None:
+            plant_now = diagnostics.get("pantograph/plant_node", {})
+            recovery |= {"braking_at_end": plant_now.get("braking"),
+                         "brake_engagements": plant_now.get("brake_engagements")}
     finally:
+        hogs.stop()
         for k, v in saved_env.items():
             if v is None:
                 os.environ.pop(k, None)
@@ -347,11 +422,103 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         "plant_stopped": str(plant.get("message", "")).startswith("stopped"),
         "commands_received": len(commands),
         "warmup_commands": warmup,
+        "hog": hog,
+        "recovery_after_hog": recovery,
         "node_diagnostics_at_end": diagnostics,
         "exit_codes": codes,
         "leftover_processes": group.leftovers(),
         "node_logs": str(log_dir),
     }
+
+
+def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "sine_2") -> dict:
+    """Each hop of the real-time loop, timed inside one process (the composed layout).
+
+    The plant, controller and trajectory nodes run in this process on one EventsExecutor in
+    real time (config + config/realtime.yaml), with timing wrappers around, per tick: the plant's
+    timer callback and its plant step (``physics_hz / control_hz`` physics steps), the state
+    message build, the state publish, the executor wake-up (state published -> controller
+    callback entered), the controller tick (``ControlLoop.step``), the command publish (message
+    build included), the executor wake-up back (command published -> plant callback entered)
+    and the command apply (the plant's callback). Median and p99 [us]; the wrappers add about
+    1 us each. The sum of the medians is the loop's own cost; the rest of a 1 ms period is
+    idle time, or the other processes of the machine.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+
+    import pantograph_control.nodes.conversions as cv
+    from pantograph_control.core.control_loop import ControlLoop
+    from pantograph_control.nodes.controller_node import ControllerNode
+    from pantograph_control.nodes.plant_node import PlantNode
+    from pantograph_control.nodes.trajectory_node import TrajectoryNode
+    from pantograph_sim.plant import Plant
+
+    samples: dict[str, list[int]] = {}
+    marks: dict[str, int] = {}
+    clock = time.perf_counter_ns
+
+    def timed(hop, function, mark_end=None, since=None):
+        def wrapper(*args, **kwargs):
+            start = clock()
+            if since is not None and since in marks:
+                samples.setdefault(f"executor wake-up ({since} -> callback)", []).append(start - marks.pop(since))
+            try:
+                return function(*args, **kwargs)
+            finally:
+                end = clock()
+                samples.setdefault(hop, []).append(end - start)
+                if mark_end is not None:
+                    marks[mark_end] = end
+        return wrapper
+
+    patched = [(PlantNode, "_on_tick"), (PlantNode, "_on_command"), (ControllerNode, "_on_state"),
+               (ControlLoop, "step"), (Plant, "step"), (cv, "joint_state_msg"), (cv, "force_command_msg")]
+    saved = [(owner, name, getattr(owner, name)) for owner, name in patched]
+    PlantNode._on_tick = timed("plant tick (timer callback, all of it)", PlantNode._on_tick)
+    PlantNode._on_command = timed("command apply (plant callback)", PlantNode._on_command, since="command published")
+    ControllerNode._on_state = timed("controller callback (all of it)", ControllerNode._on_state,
+                                     since="state published")
+    ControlLoop.step = timed("controller tick (ControlLoop.step)", ControlLoop.step)
+    Plant.step = timed("plant step (one control period of physics)", Plant.step)
+    cv.joint_state_msg = timed("state message build", cv.joint_state_msg)
+    cv.force_command_msg = timed("command message build", cv.force_command_msg)
+    context = Context()
+    args = ["--ros-args", "--params-file", str(config), "--params-file", str(ROOT / "config" / "realtime.yaml"),
+            "-p", "clock_mode:=realtime", "-p", f"trajectory.name:={trajectory}"]
+    rclpy.init(context=context, args=args)
+    nodes = []
+    try:
+        nodes = [factory(context=context, namespace="bench_profile")
+                 for factory in (ControllerNode, TrajectoryNode, PlantNode)]
+        controller, _, plant = nodes
+        plant.pub_state.publish = timed("state publish", plant.pub_state.publish, mark_end="state published")
+        controller.pub_force.publish = timed("command publish", controller.pub_force.publish,
+                                             mark_end="command published")
+        executor = EventsExecutor(context=context)
+        for node in nodes:
+            executor.add_node(node)
+        end = time.monotonic() + 1.0 + duration_s  # the trajectory starts start_delay_s (1 s) in
+        warm = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+            if warm is not None and time.monotonic() > warm:
+                samples.clear()
+                warm = None
+        cpu = os.times()
+        executor.shutdown(timeout_sec=1.0)
+    finally:
+        for owner, name, original in saved:
+            setattr(owner, name, original)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    hops = {hop: {"n": len(v), "median_us": round(float(np.median(v)) * 1e-3, 1),
+                  "p99_us": round(float(np.percentile(v, 99)) * 1e-3, 1)}
+            for hop, v in samples.items() if v}
+    return {"duration_s": duration_s, "trajectory": trajectory, "hops": hops,
+            "process_cpu_s": round(cpu.user + cpu.system, 2)}
 
 
 def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), duration_s: float = 2.0) -> dict:
@@ -422,14 +589,21 @@ def summary_line(name: str, r: dict) -> str:
     return (f"{name:9s} period med {p.get('median_ms')} p99 {p.get('p99_ms')} max {p.get('max_ms')} ms, "
             f"missed {100 * p.get('missed_fraction', float('nan')):.1f} %; latency med {lat.get('median_ms')} "
             f"p99 {lat.get('p99_ms')} max {lat.get('max_ms')} ms; plant latency p50 {r['plant_latency_p50_ms']} ms; "
-            f"max |error| {r['max_abs_tracking_error_m']} m; plant: {r['plant_message']}")
+            f"max |error| {r['max_abs_tracking_error_m']} m; plant: {r['plant_message']}"
+            + (f"; after the hogs: {r['recovery_after_hog']}" if r.get("recovery_after_hog") else ""))
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=10.0, help="measurement of each node run [s]")
     parser.add_argument("--baseline", type=float, default=5.0, help="plain timer measurement [s]")
-    parser.add_argument("--variants", default="before,state,realtime_single,realtime", help=f"comma list of {list(VARIANTS)}")
+    parser.add_argument("--variants", default="before,state,realtime_single,realtime,composed",
+                        help=f"comma list of {list(VARIANTS)}")
+    parser.add_argument("--hog", type=int, default=0, metavar="N",
+                        help="run N busy loops beside the baselines and the nodes (load), then measure the recovery")
+    parser.add_argument("--recovery", type=float, default=2.0,
+                        help="with --hog: seconds measured after the hogs stop")
+    parser.add_argument("--profile", action="store_true", help="also time each hop of the loop in this process")
     parser.add_argument("--trajectory", default="sine_2")
     parser.add_argument("--controller", default="ffopid")
     parser.add_argument("--config", type=Path, default=ROOT / "config" / "pantograph.yaml")
@@ -439,21 +613,37 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    unknown = [name for name in args.variants.split(",") if name not in VARIANTS]
+    if unknown:
+        parser.error(f"unknown variant(s) {unknown}; expected a comma list of {list(VARIANTS)}")
+    if args.hog < 0:
+        parser.error(f"--hog must be >= 0 busy loops, got {args.hog}")
     result = {
         "command": "python bench/bench_realtime.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "cpu_count": os.cpu_count(),
         "load_average_before": os.getloadavg(),
         "rate_hz": 1000.0,
-        "baseline_plain_timer_period": baseline_timer(1000.0, args.baseline),
-        "baseline_ping_pong": baseline_ping_pong(),
-        "executor_overhead": executor_overhead(),
-        "runs": {},
+        "hog": args.hog,
     }
+    with Hogs(args.hog):  # the baselines under the same load as the nodes
+        result |= {
+            "baseline_plain_timer_period": baseline_timer(1000.0, args.baseline),
+            "baseline_ping_pong": baseline_ping_pong(),
+            "executor_overhead": executor_overhead(),
+        }
+        if args.profile:
+            result["hot_path_profile"] = hot_path_profile(args.config)
+    result["runs"] = {}
     print("plain timer", result["baseline_plain_timer_period"], flush=True)
     print("ping-pong", result["baseline_ping_pong"]["round_trip"], flush=True)
     print("executor overhead", result["executor_overhead"], flush=True)
+    if args.profile:
+        print("hot path [us per tick, median / p99]:", {k: (v["median_us"], v["p99_us"])
+                                                        for k, v in result["hot_path_profile"]["hops"].items()},
+              flush=True)
     for name in args.variants.split(","):
-        run = realtime_system(args.duration, args.config, args.trajectory, args.controller, VARIANTS[name])
+        run = realtime_system(args.duration, args.config, args.trajectory, args.controller, VARIANTS[name],
+                              hog=args.hog, recovery_s=args.recovery)
         run["load_average_after"] = os.getloadavg()
         result["runs"][name] = run
         print(summary_line(name, run), flush=True)

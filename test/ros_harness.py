@@ -142,7 +142,10 @@ class NodeProcesses:
     def start(self, name: str, params_file=None, parameters: dict | None = None,
               namespace: str | None = None) -> ManagedProcess:
         """Start node ``name`` (``plant``, ``controller``, ``trajectory``); output is logged, not printed."""
-        command = node_command(name, params_file, parameters, namespace)
+        return self.start_command(name, node_command(name, params_file, parameters, namespace))
+
+    def start_command(self, name: str, command: list[str]) -> ManagedProcess:
+        """Start any command as ``name`` in this test's domain; output is logged, not printed."""
         process = ManagedProcess(name, command, env=ros_environment(self.domain), output=None,
                                  log_path=self.log_dir / f"{name}.log")
         self.processes.append(process)
@@ -150,11 +153,15 @@ class NodeProcesses:
 
     def start_launcher(self, name: str, *argv: str) -> ManagedProcess:
         """Start ``pantograph_launch <argv>`` as ``name``; it stops its nodes when stopped itself."""
-        command = [sys.executable, "-m", "pantograph_control.tools.launcher", *argv]
-        process = ManagedProcess(name, command, env=ros_environment(self.domain), output=None,
-                                 log_path=self.log_dir / f"{name}.log")
-        self.processes.append(process)
-        return process
+        return self.start_command(name, [sys.executable, "-m", "pantograph_control.tools.launcher", *argv])
+
+    def start_composed(self, params_file=None, overrides: dict | None = None,
+                       namespace: str | None = None) -> ManagedProcess:
+        """Start the three nodes in one process (``composed``), ``overrides`` per node (``{"plant": {...}}``)."""
+        from pantograph_control.tools.launcher import composed_command, write_node_overrides
+
+        overrides_file = write_node_overrides(self.log_dir / "composed_overrides.yaml", overrides) if overrides else None
+        return self.start_command("composed", composed_command(params_file, overrides_file, namespace))
 
     def output(self, name: str) -> str:
         """Everything node ``name`` printed so far."""
