@@ -25,7 +25,9 @@ All in one run, so that every figure sees the same machine load:
    * ``composed``: as ``realtime``, the three nodes in one process on one EventsExecutor
      (``pantograph_composed``, as ``pantograph_launch --composed`` starts it);
    * ``realtime_fifo`` (opt-in, root only, not in the default list): as ``realtime`` with
-     ``PANTOGRAPH_SCHED_FIFO=10`` in the nodes.
+     ``PANTOGRAPH_SCHED_FIFO=10`` in the nodes; ``composed_fifo`` the same for ``composed``,
+     ``composed_cpu1`` (opt-in) ``composed`` with its executor thread pinned to CPU 1
+     (``PANTOGRAPH_CPU=1``).
 
 ``--hog N`` runs N busy loops (one process each, normal priority) beside everything
 above, baselines included, and reports the same figures; after each node run's
@@ -74,6 +76,8 @@ VARIANTS = {
     "realtime": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"}},
     "composed": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"}, "_composed": True},
     "realtime_fifo": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}},
+    "composed_cpu1": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_CPU": "1"}, "_composed": True},
+    "composed_fifo": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}, "_composed": True},
 }
 
 #: A busy loop for ``--hog``: pure CPU, no I/O, the normal scheduling class.
@@ -440,7 +444,8 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     message build, the state publish, the executor wake-up (state published -> controller
     callback entered), the controller tick (``ControlLoop.step``), the command publish (message
     build included), the executor wake-up back (command published -> plant callback entered)
-    and the command apply (the plant's callback). Median and p99 [us]; the wrappers add about
+    and the command apply (the plant's callback); also the trajectory node's window callback,
+    which shares the thread. Median and p99 [us]; the wrappers add about
     1 us each. The sum of the medians is the loop's own cost; the rest of a 1 ms period is
     idle time, or the other processes of the machine.
     """
@@ -474,7 +479,8 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
         return wrapper
 
     patched = [(PlantNode, "_on_tick"), (PlantNode, "_on_command"), (ControllerNode, "_on_state"),
-               (ControlLoop, "step"), (Plant, "step"), (cv, "joint_state_msg"), (cv, "force_command_msg")]
+               (ControlLoop, "step"), (Plant, "step"), (cv, "joint_state_msg"), (cv, "force_command_msg"),
+               (TrajectoryNode, "_on_timer")]
     saved = [(owner, name, getattr(owner, name)) for owner, name in patched]
     PlantNode._on_tick = timed("plant tick (timer callback, all of it)", PlantNode._on_tick)
     PlantNode._on_command = timed("command apply (plant callback)", PlantNode._on_command, since="command published")
@@ -484,6 +490,8 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     Plant.step = timed("plant step (one control period of physics)", Plant.step)
     cv.joint_state_msg = timed("state message build", cv.joint_state_msg)
     cv.force_command_msg = timed("command message build", cv.force_command_msg)
+    # Not on the loop's path, but on its thread in one process: a window every 1 / publish_hz.
+    TrajectoryNode._on_timer = timed("trajectory window (timer callback, 20 Hz)", TrajectoryNode._on_timer)
     context = Context()
     args = ["--ros-args", "--params-file", str(config), "--params-file", str(ROOT / "config" / "realtime.yaml"),
             "-p", "clock_mode:=realtime", "-p", f"trajectory.name:={trajectory}"]
