@@ -63,12 +63,15 @@ __all__ = [
     "MeasuredVelocity",
     "FiniteDifference",
     "KalmanVelocityEstimator",
+    "DisturbanceObserver",
+    "riccati_gain",
     "steady_state_gain",
+    "disturbance_gain",
     "kalata_gains",
     "make_estimator",
 ]
 
-ESTIMATOR_TYPES = ("measured", "difference", "kalman")
+ESTIMATOR_TYPES = ("measured", "difference", "kalman", "kalman_disturbance")
 
 
 @dataclass(frozen=True)
@@ -78,7 +81,8 @@ class EstimatorSettings:
     Parameters
     ----------
     type : str
-        ``'measured'`` (use the plant's velocity), ``'difference'`` or ``'kalman'``.
+        ``'measured'`` (use the plant's velocity), ``'difference'``, ``'kalman'`` or
+        ``'kalman_disturbance'`` (:class:`DisturbanceObserver`).
     position_noise_variance_m2 : float
         Variance ``r`` of the position measurement noise [m^2], > 0 (paper: 1e-9).
     acceleration_noise_variance_m2_s4 : float
@@ -87,12 +91,16 @@ class EstimatorSettings:
     use_acceleration_hint : bool
         Feed the acceleration given to :meth:`update` (the desired acceleration)
         into the prediction.
+    disturbance_noise_variance_m2_s4 : float
+        ``kalman_disturbance`` only: variance ``s_d^2`` of the disturbance
+        acceleration's change per sample [m^2/s^4], > 0.
     """
 
     type: str = "measured"
     position_noise_variance_m2: float = 1e-9
     acceleration_noise_variance_m2_s4: float = 10.0
     use_acceleration_hint: bool = True
+    disturbance_noise_variance_m2_s4: float = 1.0
 
     def __post_init__(self):
         if self.type not in ESTIMATOR_TYPES:
@@ -100,6 +108,9 @@ class EstimatorSettings:
         require_positive("estimator.position_noise_variance_m2", self.position_noise_variance_m2)
         require_positive(
             "estimator.acceleration_noise_variance_m2_s4", self.acceleration_noise_variance_m2_s4
+        )
+        require_positive(
+            "estimator.disturbance_noise_variance_m2_s4", self.disturbance_noise_variance_m2_s4
         )
         if not isinstance(self.use_acceleration_hint, bool):
             raise ConfigError(
@@ -136,6 +147,40 @@ def kalata_gains(period_s: float, acceleration_noise_variance: float, position_n
     return alpha, beta
 
 
+def riccati_gain(F, Q, position_noise_variance: float, P0, *, tol: float = 1e-13, max_iter: int = 200000):
+    """Steady-state gain of a Kalman filter that measures the first state, by iterating the Riccati recursion.
+
+    Parameters
+    ----------
+    F : ndarray, shape (n, n)
+        State transition over one period.
+    Q : ndarray, shape (n, n)
+        Process noise covariance per period.
+    position_noise_variance : float
+        Variance ``r`` of the measurement ``z = x[0] + v`` [m^2].
+    P0 : ndarray, shape (n, n)
+        Covariance to start the iteration from.
+
+    Returns
+    -------
+    L : ndarray, shape (n,)
+        Steady-state gain (correction ``x = x- + L (z - x-[0])``).
+    P : ndarray, shape (n, n)
+        Steady-state *a posteriori* covariance.
+    """
+    r = position_noise_variance
+    P = np.asarray(P0, dtype=float)
+    L = np.zeros(P.shape[0])
+    for _ in range(max_iter):
+        Pm = F @ P @ F.T + Q
+        L_new = Pm[:, 0] / (Pm[0, 0] + r)
+        P = Pm - np.outer(L_new, Pm[0, :])
+        if np.max(np.abs(L_new - L) / np.maximum(np.abs(L_new), 1e-300)) < tol:
+            return L_new, P
+        L = L_new
+    raise RuntimeError("Riccati iteration did not converge")  # pragma: no cover
+
+
 def steady_state_gain(
     period_s: float,
     acceleration_noise_variance: float,
@@ -144,7 +189,7 @@ def steady_state_gain(
     tol: float = 1e-13,
     max_iter: int = 200000,
 ):
-    """Steady-state Kalman gain ``L = (L_q [-], L_qd [1/s])`` by iterating the Riccati recursion.
+    """Steady-state Kalman gain ``L = (L_q [-], L_qd [1/s])`` of the white-noise-acceleration model.
 
     Returns
     -------
@@ -157,16 +202,36 @@ def steady_state_gain(
     G = np.array([[0.5 * T * T], [T]])
     Q = acceleration_noise_variance * (G @ G.T)
     r = position_noise_variance
-    P = np.diag([r, r / T**2])  # start: the differencing estimate's covariance
-    L = np.zeros(2)
-    for _ in range(max_iter):
-        Pm = F @ P @ F.T + Q
-        L_new = Pm[:, 0] / (Pm[0, 0] + r)
-        P = Pm - np.outer(L_new, Pm[0, :])
-        if np.max(np.abs(L_new - L) / np.maximum(np.abs(L_new), 1e-300)) < tol:
-            return L_new, P
-        L = L_new
-    raise RuntimeError("Riccati iteration did not converge")  # pragma: no cover
+    P0 = np.diag([r, r / T**2])  # start: the differencing estimate's covariance
+    return riccati_gain(F, Q, r, P0, tol=tol, max_iter=max_iter)
+
+
+def disturbance_gain(
+    period_s: float,
+    acceleration_noise_variance: float,
+    disturbance_noise_variance: float,
+    position_noise_variance: float,
+):
+    """Steady-state gain ``L = (L_q [-], L_qd [1/s], L_d [1/s^2])`` of the model with a disturbance state.
+
+    Per axis ``x = (q, qd, d)``, ``d`` the acceleration the model does not
+    explain (a random walk with increments of variance
+    ``disturbance_noise_variance`` [m^2/s^4] per period), plus white
+    acceleration noise of variance ``acceleration_noise_variance`` [m^2/s^4].
+
+    Returns
+    -------
+    L : ndarray, shape (3,)
+    P : ndarray, shape (3, 3)
+        Steady-state *a posteriori* covariance.
+    """
+    T = period_s
+    F = np.array([[1.0, T, 0.5 * T * T], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
+    G = np.array([[0.5 * T * T], [T], [0.0]])
+    Q = acceleration_noise_variance * (G @ G.T) + np.diag([0.0, 0.0, disturbance_noise_variance])
+    r = position_noise_variance
+    P0 = np.diag([r, r / T**2, r / T**4])
+    return riccati_gain(F, Q, r, P0)
 
 
 class MeasuredVelocity:
@@ -287,20 +352,97 @@ class KalmanVelocityEstimator:
         T = self.period_s
         q_pred = self._q + T * self._qd
         qd_pred = self._qd
-        a = None
-        if self.use_acceleration_hint:
-            if self.model is not None and applied_force_N is not None:
-                f = finite_vector3(applied_force_N, "applied_force_N")
-                a = np.asarray(self.model.forward_dynamics(self._q, self._qd, f), dtype=float)
-            elif acceleration_hint is not None:
-                a = finite_vector3(acceleration_hint, "acceleration_hint")
+        a = self._prediction_acceleration(acceleration_hint, applied_force_N)
         if a is not None:
             q_pred = q_pred + (0.5 * T * T) * a
             qd_pred = qd_pred + T * a
         innovation = z - q_pred
         self._q = q_pred + self.gain[0] * innovation
         self._qd = qd_pred + self.gain[1] * innovation
+        self._correct_extra_states(innovation)
         return self._q.copy(), self._qd.copy()
+
+    def _prediction_acceleration(self, acceleration_hint, applied_force_N):
+        """Acceleration to predict with over the last period [m/s^2], or None (see :meth:`update`)."""
+        if not self.use_acceleration_hint:
+            return None
+        if self.model is not None and applied_force_N is not None:
+            f = finite_vector3(applied_force_N, "applied_force_N")
+            return np.asarray(self.model.forward_dynamics(self._q, self._qd, f), dtype=float)
+        if acceleration_hint is not None:
+            return finite_vector3(acceleration_hint, "acceleration_hint")
+        return None
+
+    def _correct_extra_states(self, innovation) -> None:
+        """Hook: correct states beyond ``(q, qd)`` with the innovation [m]."""
+
+
+class DisturbanceObserver(KalmanVelocityEstimator):
+    """Model-based Kalman observer with a disturbance (bias) acceleration state per axis.
+
+    Per axis the state is ``x = (q, qd, d)``; ``d`` [m/s^2] is the acceleration
+    that the prediction (the model's ``forward_dynamics`` for the applied force,
+    or the acceleration hint) does not explain: the real plant's lighter mass
+    matrix, the unknown payload's weight and inertia, friction. It is a random
+    walk, so a constant model error leaves no steady bias in ``q`` or ``qd``
+    (the plain model-based filter has a velocity bias ``~ d / L_qd``)::
+
+        q_{k+1}  = q_k + T qd_k + T^2/2 (a_k + d_k + w_k)
+        qd_{k+1} = qd_k + T (a_k + d_k + w_k)
+        d_{k+1}  = d_k + v_k,   w_k ~ N(0, s_a^2),  v_k ~ N(0, s_d^2)
+
+    with the steady-state gain ``(L_q, L_qd, L_d)`` of :func:`disturbance_gain`.
+    The controller sees ``(q, qd)`` only, so ``d`` adds no force noise of its own.
+
+    Parameters
+    ----------
+    rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4, use_acceleration_hint, model
+        As in :class:`KalmanVelocityEstimator`.
+    disturbance_noise_variance_m2_s4 : float
+        ``s_d^2`` [m^2/s^4 per period], > 0. Larger: the disturbance is followed
+        faster, the velocity is noisier.
+
+    Attributes
+    ----------
+    gain : ndarray, shape (3,)
+        ``(L_q [-], L_qd [1/s], L_d [1/s^2])``, the same for the three axes.
+    """
+
+    name = "kalman_disturbance"
+
+    def __init__(
+        self,
+        rate_hz: float,
+        position_noise_variance_m2: float = 1e-9,
+        acceleration_noise_variance_m2_s4: float = 10.0,
+        use_acceleration_hint: bool = True,
+        model=None,
+        disturbance_noise_variance_m2_s4: float = 1.0,
+    ):
+        super().__init__(rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4,
+                         use_acceleration_hint, model)
+        require_positive("disturbance_noise_variance_m2_s4", disturbance_noise_variance_m2_s4)
+        self.gain, self.covariance = disturbance_gain(
+            self.period_s, acceleration_noise_variance_m2_s4, disturbance_noise_variance_m2_s4,
+            position_noise_variance_m2,
+        )
+
+    def reset(self, q, qd=None) -> None:
+        """Restart at ``q`` [m], ``qd`` [m/s] (default 0), with no disturbance."""
+        super().reset(q, qd)
+        self._d = np.zeros(3)
+
+    @property
+    def disturbance_m_s2(self) -> np.ndarray:
+        """Estimated unexplained acceleration per slider [m/s^2] (a copy)."""
+        return self._d.copy()
+
+    def _prediction_acceleration(self, acceleration_hint, applied_force_N):
+        a = super()._prediction_acceleration(acceleration_hint, applied_force_N)
+        return self._d if a is None else a + self._d
+
+    def _correct_extra_states(self, innovation) -> None:
+        self._d = self._d + self.gain[2] * innovation
 
 
 def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
@@ -321,5 +463,14 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
             settings.acceleration_noise_variance_m2_s4,
             settings.use_acceleration_hint,
             model=model,
+        )
+    if settings.type == "kalman_disturbance":
+        return DisturbanceObserver(
+            rate_hz,
+            settings.position_noise_variance_m2,
+            settings.acceleration_noise_variance_m2_s4,
+            settings.use_acceleration_hint,
+            model=model,
+            disturbance_noise_variance_m2_s4=settings.disturbance_noise_variance_m2_s4,
         )
     raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {settings.type!r}")  # pragma: no cover
