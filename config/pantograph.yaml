@@ -66,6 +66,7 @@
       position_noise_variance_m2: 1.0e-9        # the paper's noise case (sigma = 3.2e-5 m)
       acceleration_noise_variance_m2_s4: 10.0   # unmodelled acceleration per sample; larger = faster, noisier
       use_acceleration_hint: true               # predict with qdd_D: removes the lag on the trajectory
+      disturbance_rate_noise_variance_m2_s6: 300.0  # kalman_disturbance: change per sample of the model error's rate
 
     # ---- trajectories (paper section 7; docs/trajectories.md) --------------------------------
     # All points are end-effector positions E (x, y, z) [m]; the slider set-points are E / (5.75, -4.75, -4.75).

@@ -11,6 +11,7 @@ from pantograph_control.core.estimation import (
     KalmanVelocityEstimator,
     MeasuredVelocity,
     disturbance_gain,
+    disturbance_transition,
     kalata_gains,
     make_estimator,
     steady_state_gain,
@@ -161,8 +162,8 @@ def test_settings_validation_and_yaml():
         EstimatorSettings.from_mapping({"noise": 1.0})
     with pytest.raises(ConfigError, match=r"use_acceleration_hint must be true or false"):
         EstimatorSettings(use_acceleration_hint="yes")
-    with pytest.raises(ConfigError, match=r"estimator\.disturbance_noise_variance_m2_s4 must be > 0, got 0\.0"):
-        EstimatorSettings(disturbance_noise_variance_m2_s4=0.0)
+    with pytest.raises(ConfigError, match=r"estimator\.disturbance_rate_noise_variance_m2_s6 must be > 0, got 0\.0"):
+        EstimatorSettings(disturbance_rate_noise_variance_m2_s6=0.0)
 
 
 # ---------------------------------------------------- the disturbance observer
@@ -171,53 +172,60 @@ def _steady_error(gain, n_states, a):
 
     ``e+ = (I - L H)(F e + G a)`` with ``H = [1, 0, ...]``, so ``e = (I - (I - L H) F)^-1 (I - L H) G a``.
     """
-    F = np.array([[1.0, T, 0.5 * T * T], [0.0, 1.0, T], [0.0, 0.0, 1.0]])[:n_states, :n_states]
-    G = np.array([0.5 * T * T, T, 0.0])[:n_states]
+    F = disturbance_transition(T)[:n_states, :n_states]
+    G = np.array([0.5 * T * T, T, 0.0, 0.0])[:n_states]
     ImLH = np.eye(n_states) - np.outer(gain, np.eye(n_states)[0])
     return np.linalg.solve(np.eye(n_states) - ImLH @ F, ImLH @ G) * a
 
 
 def test_disturbance_gain_is_a_stable_fixed_point_of_the_riccati_recursion():
-    L, P = disturbance_gain(T, 10.0, 1.0, 1e-9)
-    F = np.array([[1.0, T, 0.5 * T * T], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
-    G = np.array([[0.5 * T * T], [T], [0.0]])
-    Pm = F @ P @ F.T + 10.0 * (G @ G.T) + np.diag([0.0, 0.0, 1.0])
+    L, P = disturbance_gain(T, 10.0, 300.0, 1e-9)
+    F = disturbance_transition(T)
+    np.testing.assert_allclose(F @ F, disturbance_transition(2 * T), rtol=1e-15)  # exact in T
+    G = np.array([[0.5 * T * T], [T], [0.0], [0.0]])
+    Pm = F @ P @ F.T + 10.0 * (G @ G.T) + np.diag([0.0, 0.0, 0.0, 300.0])
     np.testing.assert_allclose(L, Pm[:, 0] / (Pm[0, 0] + 1e-9), rtol=1e-10)
     np.testing.assert_allclose(P, Pm - np.outer(L, Pm[0]), rtol=1e-8, atol=1e-30)
-    A = (np.eye(3) - np.outer(L, [1.0, 0.0, 0.0])) @ F
+    A = (np.eye(4) - np.outer(L, np.eye(4)[0])) @ F
     assert np.max(np.abs(np.linalg.eigvals(A))) < 1.0
     assert np.all(L > 0)
 
 
-def test_a_constant_model_error_biases_the_plain_filter_but_not_the_disturbance_observer():
-    """The prediction misses a constant acceleration (as a too heavy model or an unknown payload does):
-    the plain filter keeps the closed-form velocity bias, the disturbance state absorbs it exactly."""
-    a = np.array([1.5, -2.0, 0.5])  # [m/s^2], true acceleration; the hint says 0
+@pytest.mark.parametrize("jerk", [0.0, 5.0])
+def test_a_model_error_biases_the_plain_filter_but_not_the_disturbance_observer(jerk):
+    """The prediction misses a constant acceleration (an unknown payload's weight), or a ramp (a too
+    heavy model on an accelerating move): the plain filter keeps the closed-form velocity bias, the
+    disturbance states absorb the error exactly."""
+    a0 = np.array([1.5, -2.0, 0.5])  # [m/s^2], true acceleration at t = 0; the hint says 0
+    j = jerk * np.array([1.0, 1.0, -1.0])  # [m/s^3]
     plain = KalmanVelocityEstimator(RATE, 1e-9, 10.0)
-    observer = DisturbanceObserver(RATE, 1e-9, 10.0, disturbance_noise_variance_m2_s4=1.0)
+    observer = DisturbanceObserver(RATE, 1e-9, 10.0, disturbance_rate_noise_variance_m2_s6=300.0)
     n = 3000
-    t = np.arange(n) * T
-    q = 0.5 * a * t[:, None] ** 2
+    t = np.arange(n)[:, None] * T
+    q, qd, qdd = 0.5 * a0 * t**2 + j * t**3 / 6.0, a0 * t + 0.5 * j * t**2, a0 + j * t
     for est in (plain, observer):
         est.reset(q[0], np.zeros(3))
         for k in range(1, n):
             q_hat, qd_hat = est.update(q[k], acceleration_hint=np.zeros(3))
-        bias = a * t[-1] - qd_hat
-        n_states = len(est.gain)
-        np.testing.assert_allclose(bias, _steady_error(est.gain, n_states, 1.0)[1] * a, rtol=1e-6, atol=1e-9)
-    assert np.all(np.abs(_steady_error(plain.gain, 2, 1.0)[1] * a) > 1e-3)  # > 1 mm/s: the loop's Kd makes it > 10 N
-    np.testing.assert_allclose(observer.disturbance_m_s2, a, rtol=1e-9)
-    np.testing.assert_allclose(qd_hat, a * t[-1], atol=1e-9)
+        bias = qd[-1] - qd_hat
+        if est is plain and jerk:
+            assert np.all(np.abs(bias) > np.abs(_steady_error(est.gain, 2, 1.0)[1] * a0))  # grows with the ramp
+        elif est is plain:
+            np.testing.assert_allclose(bias, _steady_error(est.gain, 2, 1.0)[1] * a0, rtol=1e-6)
+            assert np.all(np.abs(bias) > 1e-3)  # > 1 mm/s: the loop's Kd makes it > 10 N
+        else:
+            np.testing.assert_allclose(bias, 0.0, atol=1e-9)
+    np.testing.assert_allclose(observer.disturbance_m_s2, qdd[-1], rtol=1e-9)
 
 
 def test_disturbance_observer_is_built_from_the_settings_and_restarts_clean():
     from pantograph_control.core.dynamics import NominalPlant
 
     model = NominalPlant.from_settings(_loop_settings())
-    est = make_estimator(EstimatorSettings(type="kalman_disturbance", disturbance_noise_variance_m2_s4=2.0),
+    est = make_estimator(EstimatorSettings(type="kalman_disturbance", disturbance_rate_noise_variance_m2_s6=200.0),
                          RATE, model=model)
     assert isinstance(est, DisturbanceObserver) and est.model is model
-    np.testing.assert_allclose(est.gain, disturbance_gain(T, 10.0, 2.0, 1e-9)[0])
+    np.testing.assert_allclose(est.gain, disturbance_gain(T, 10.0, 200.0, 1e-9)[0])
     q0 = np.array([0.1487, 0.0031, 0.0])
     f = model.gravity(q0)
     est.reset(q0)

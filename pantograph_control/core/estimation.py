@@ -13,7 +13,11 @@ actuator limit (docs/controllers.md). This module provides:
   white-noise-acceleration model, optionally driven by a known acceleration:
   the desired acceleration ``qdd_D`` (removes its lag on the trajectory and
   leaves only the tracking-error dynamics to be filtered) or, with a model and
-  the applied force, the model's acceleration (removes the lag from the loop).
+  the applied force, the model's acceleration (removes the lag from the loop);
+* ``kalman_disturbance``: the model-based filter plus, per axis, a disturbance
+  acceleration and its rate (:class:`DisturbanceObserver`): the model's error
+  (the real plant's lighter mass matrix, an unknown payload) is estimated
+  instead of biasing the velocity.
 
 Kalman model (per axis, period ``T``)
 ------------------------------------
@@ -91,16 +95,16 @@ class EstimatorSettings:
     use_acceleration_hint : bool
         Feed the acceleration given to :meth:`update` (the desired acceleration)
         into the prediction.
-    disturbance_noise_variance_m2_s4 : float
-        ``kalman_disturbance`` only: variance ``s_d^2`` of the disturbance
-        acceleration's change per sample [m^2/s^4], > 0.
+    disturbance_rate_noise_variance_m2_s6 : float
+        ``kalman_disturbance`` only: variance ``s_dd^2`` of the change per sample
+        of the disturbance acceleration's rate [m^2/s^6], > 0.
     """
 
     type: str = "measured"
     position_noise_variance_m2: float = 1e-9
     acceleration_noise_variance_m2_s4: float = 10.0
     use_acceleration_hint: bool = True
-    disturbance_noise_variance_m2_s4: float = 1.0
+    disturbance_rate_noise_variance_m2_s6: float = 300.0
 
     def __post_init__(self):
         if self.type not in ESTIMATOR_TYPES:
@@ -110,7 +114,7 @@ class EstimatorSettings:
             "estimator.acceleration_noise_variance_m2_s4", self.acceleration_noise_variance_m2_s4
         )
         require_positive(
-            "estimator.disturbance_noise_variance_m2_s4", self.disturbance_noise_variance_m2_s4
+            "estimator.disturbance_rate_noise_variance_m2_s6", self.disturbance_rate_noise_variance_m2_s6
         )
         if not isinstance(self.use_acceleration_hint, bool):
             raise ConfigError(
@@ -209,29 +213,43 @@ def steady_state_gain(
 def disturbance_gain(
     period_s: float,
     acceleration_noise_variance: float,
-    disturbance_noise_variance: float,
+    disturbance_rate_noise_variance: float,
     position_noise_variance: float,
 ):
-    """Steady-state gain ``L = (L_q [-], L_qd [1/s], L_d [1/s^2])`` of the model with a disturbance state.
+    """Steady-state gain ``L = (L_q [-], L_qd [1/s], L_d [1/s^2], L_dd [1/s^3])`` of the disturbance model.
 
-    Per axis ``x = (q, qd, d)``, ``d`` the acceleration the model does not
-    explain (a random walk with increments of variance
-    ``disturbance_noise_variance`` [m^2/s^4] per period), plus white
-    acceleration noise of variance ``acceleration_noise_variance`` [m^2/s^4].
+    Per axis ``x = (q, qd, d, dd)``: ``d`` is the acceleration the model does not
+    explain, ``dd`` its rate, an integrated random walk (increments of ``dd`` of
+    variance ``disturbance_rate_noise_variance`` [m^2/s^6] per period), plus
+    white acceleration noise of variance ``acceleration_noise_variance``
+    [m^2/s^4] (see :class:`DisturbanceObserver`).
 
     Returns
     -------
-    L : ndarray, shape (3,)
-    P : ndarray, shape (3, 3)
+    L : ndarray, shape (4,)
+    P : ndarray, shape (4, 4)
         Steady-state *a posteriori* covariance.
     """
     T = period_s
-    F = np.array([[1.0, T, 0.5 * T * T], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
-    G = np.array([[0.5 * T * T], [T], [0.0]])
-    Q = acceleration_noise_variance * (G @ G.T) + np.diag([0.0, 0.0, disturbance_noise_variance])
+    F = disturbance_transition(T)
+    G = np.array([[0.5 * T * T], [T], [0.0], [0.0]])
+    Q = acceleration_noise_variance * (G @ G.T) + np.diag([0.0, 0.0, 0.0, disturbance_rate_noise_variance])
     r = position_noise_variance
-    P0 = np.diag([r, r / T**2, r / T**4])
+    P0 = np.diag([r, r / T**2, r / T**4, r / T**6])
     return riccati_gain(F, Q, r, P0)
+
+
+def disturbance_transition(period_s: float) -> np.ndarray:
+    """One period of ``x = (q, qd, d, dd)`` with ``d`` the unexplained acceleration and ``dd`` its rate."""
+    T = period_s
+    return np.array(
+        [
+            [1.0, T, 0.5 * T * T, T**3 / 6.0],
+            [0.0, 1.0, T, 0.5 * T * T],
+            [0.0, 0.0, 1.0, T],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
 
 
 class MeasuredVelocity:
@@ -359,7 +377,6 @@ class KalmanVelocityEstimator:
         innovation = z - q_pred
         self._q = q_pred + self.gain[0] * innovation
         self._qd = qd_pred + self.gain[1] * innovation
-        self._correct_extra_states(innovation)
         return self._q.copy(), self._qd.copy()
 
     def _prediction_acceleration(self, acceleration_hint, applied_force_N):
@@ -373,39 +390,38 @@ class KalmanVelocityEstimator:
             return finite_vector3(acceleration_hint, "acceleration_hint")
         return None
 
-    def _correct_extra_states(self, innovation) -> None:
-        """Hook: correct states beyond ``(q, qd)`` with the innovation [m]."""
-
 
 class DisturbanceObserver(KalmanVelocityEstimator):
-    """Model-based Kalman observer with a disturbance (bias) acceleration state per axis.
+    """Model-based Kalman observer with a disturbance acceleration and its rate per axis.
 
-    Per axis the state is ``x = (q, qd, d)``; ``d`` [m/s^2] is the acceleration
-    that the prediction (the model's ``forward_dynamics`` for the applied force,
-    or the acceleration hint) does not explain: the real plant's lighter mass
-    matrix, the unknown payload's weight and inertia, friction. It is a random
-    walk, so a constant model error leaves no steady bias in ``q`` or ``qd``
-    (the plain model-based filter has a velocity bias ``~ d / L_qd``)::
+    Per axis the state is ``x = (q, qd, d, dd)``; ``d`` [m/s^2] is the
+    acceleration that the prediction (the model's ``forward_dynamics`` for the
+    applied force, or the acceleration hint) does not explain: the real plant's
+    lighter mass matrix, the unknown payload's weight and inertia. Modelled as
+    an integrated random walk, ``d`` follows a model error that grows with the
+    motion's acceleration without lag for a ramp and leaves no steady bias in
+    ``q`` or ``qd`` for a constant one (the plain model-based filter has a
+    velocity bias ``~ d / L_qd``)::
 
-        q_{k+1}  = q_k + T qd_k + T^2/2 (a_k + d_k + w_k)
-        qd_{k+1} = qd_k + T (a_k + d_k + w_k)
-        d_{k+1}  = d_k + v_k,   w_k ~ N(0, s_a^2),  v_k ~ N(0, s_d^2)
+        x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k),   G = (T^2/2, T, 0, 0)
+        F = [[1, T, T^2/2, T^3/6], [0, 1, T, T^2/2], [0, 0, 1, T], [0, 0, 0, 1]]
+        w_k ~ N(0, s_a^2),  v_k ~ N(0, s_dd^2)
 
-    with the steady-state gain ``(L_q, L_qd, L_d)`` of :func:`disturbance_gain`.
-    The controller sees ``(q, qd)`` only, so ``d`` adds no force noise of its own.
+    with the steady-state gain ``L`` of :func:`disturbance_gain` and the
+    correction ``x = x- + L (z - q-)``. The controller sees ``(q, qd)`` only.
 
     Parameters
     ----------
     rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4, use_acceleration_hint, model
         As in :class:`KalmanVelocityEstimator`.
-    disturbance_noise_variance_m2_s4 : float
-        ``s_d^2`` [m^2/s^4 per period], > 0. Larger: the disturbance is followed
-        faster, the velocity is noisier.
+    disturbance_rate_noise_variance_m2_s6 : float
+        ``s_dd^2`` [m^2/s^6 per period], > 0. Larger: the disturbance is
+        followed faster, the velocity is noisier.
 
     Attributes
     ----------
-    gain : ndarray, shape (3,)
-        ``(L_q [-], L_qd [1/s], L_d [1/s^2])``, the same for the three axes.
+    gain : ndarray, shape (4,)
+        ``(L_q [-], L_qd [1/s], L_d [1/s^2], L_dd [1/s^3])``, the same for the three axes.
     """
 
     name = "kalman_disturbance"
@@ -417,32 +433,40 @@ class DisturbanceObserver(KalmanVelocityEstimator):
         acceleration_noise_variance_m2_s4: float = 10.0,
         use_acceleration_hint: bool = True,
         model=None,
-        disturbance_noise_variance_m2_s4: float = 1.0,
+        disturbance_rate_noise_variance_m2_s6: float = 300.0,
     ):
         super().__init__(rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4,
                          use_acceleration_hint, model)
-        require_positive("disturbance_noise_variance_m2_s4", disturbance_noise_variance_m2_s4)
+        require_positive("disturbance_rate_noise_variance_m2_s6", disturbance_rate_noise_variance_m2_s6)
         self.gain, self.covariance = disturbance_gain(
-            self.period_s, acceleration_noise_variance_m2_s4, disturbance_noise_variance_m2_s4,
+            self.period_s, acceleration_noise_variance_m2_s4, disturbance_rate_noise_variance_m2_s6,
             position_noise_variance_m2,
         )
+        self._F = disturbance_transition(self.period_s)
+        self._G = np.array([0.5 * self.period_s**2, self.period_s, 0.0, 0.0])
 
     def reset(self, q, qd=None) -> None:
         """Restart at ``q`` [m], ``qd`` [m/s] (default 0), with no disturbance."""
         super().reset(q, qd)
-        self._d = np.zeros(3)
+        self._x = np.zeros((4, 3))  # rows q, qd, d, dd; columns the axes
+        self._x[0], self._x[1] = self._q, self._qd
 
     @property
     def disturbance_m_s2(self) -> np.ndarray:
         """Estimated unexplained acceleration per slider [m/s^2] (a copy)."""
-        return self._d.copy()
+        return self._x[2].copy()
 
-    def _prediction_acceleration(self, acceleration_hint, applied_force_N):
-        a = super()._prediction_acceleration(acceleration_hint, applied_force_N)
-        return self._d if a is None else a + self._d
-
-    def _correct_extra_states(self, innovation) -> None:
-        self._d = self._d + self.gain[2] * innovation
+    def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
+        """One predict-correct step; arguments and result as in :meth:`KalmanVelocityEstimator.update`."""
+        z = finite_vector3(q_measured, "q_measured")
+        a = self._prediction_acceleration(acceleration_hint, applied_force_N)
+        x = self._F @ self._x
+        if a is not None:
+            x += np.outer(self._G, a)
+        x += np.outer(self.gain, z - x[0])
+        self._x = x
+        self._q, self._qd = x[0].copy(), x[1].copy()  # the model's acceleration is taken at these
+        return self._q.copy(), self._qd.copy()
 
 
 def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
@@ -471,6 +495,6 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
             settings.acceleration_noise_variance_m2_s4,
             settings.use_acceleration_hint,
             model=model,
-            disturbance_noise_variance_m2_s4=settings.disturbance_noise_variance_m2_s4,
+            disturbance_rate_noise_variance_m2_s6=settings.disturbance_rate_noise_variance_m2_s6,
         )
     raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {settings.type!r}")  # pragma: no cover
