@@ -329,6 +329,9 @@ class RunResult:
     failure : str or None
         Why the run stopped early (e.g. the plant left the workspace), or None.
         The series end at the last good sample.
+    payload_estimate_kg : numpy.ndarray, shape (n, 2), or None
+        With a payload estimator: its estimate and the payload in the
+        controller's model at ``t`` [kg].
     """
 
     t: np.ndarray
@@ -345,6 +348,7 @@ class RunResult:
     trajectory: str
     rate_hz: float
     failure: str | None = None
+    payload_estimate_kg: np.ndarray | None = None
 
     @property
     def error_ee_m(self) -> np.ndarray:
@@ -365,6 +369,7 @@ def run_closed_loop(
     progress: Callable[[int, int], None] | None = None,
     start_window_s: float = DEFAULT_START_WINDOW_S,
     force_limit_N: float | Sequence[float] | None = None,
+    payload_estimator=None,
 ) -> RunResult:
     """Run ``controller`` on ``plant`` along ``trajectory`` and measure how well it tracks.
 
@@ -396,6 +401,10 @@ def run_closed_loop(
         Length of the start window reported separately in the metrics [s].
     force_limit_N : float or 3 floats, optional
         Saturation limits for the metrics (default: ``controller.force_limit_N``).
+    payload_estimator : PayloadEstimator, optional
+        Sets the payload of the controller's model every sample
+        (:mod:`pantograph_control.core.payload_estimation`); its estimate is
+        recorded in :attr:`RunResult.payload_estimate_kg`.
 
     Returns
     -------
@@ -438,7 +447,8 @@ def run_closed_loop(
 
     plant.reset(start_q, np.zeros(3))
     q_m, qd_m = plant.measure()
-    tick = TrackingStep(controller, estimator)
+    tick = TrackingStep(controller, estimator, payload_estimator)
+    payload_log = None if payload_estimator is None else np.full((n, 2), np.nan)
     tick.reset(q_m, qd_m)
 
     failure = None
@@ -455,6 +465,8 @@ def run_closed_loop(
         q_log[k], qd_log[k] = _true_state(plant)
         qc_log[k] = q_c
         f_log[k] = f
+        if payload_log is not None:
+            payload_log[k] = payload_estimator.estimate_kg, payload_estimator.applied_kg
         if k == n - 1:
             break
         try:
@@ -490,4 +502,5 @@ def run_closed_loop(
         trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
         rate_hz=rate_hz,
         failure=failure,
+        payload_estimate_kg=None if payload_log is None else payload_log[sl],
     )

@@ -50,11 +50,15 @@ class TrackingStep:
     estimator : optional
         A velocity estimator from :func:`pantograph_control.core.estimation.make_estimator`;
         ``None`` passes the measured velocity through.
+    payload_estimator : PayloadEstimator, optional
+        Updates the payload of the controller's nominal model before each
+        controller update (:mod:`pantograph_control.core.payload_estimation`).
     """
 
-    def __init__(self, controller, estimator=None):
+    def __init__(self, controller, estimator=None, payload_estimator=None):
         self.controller = controller
         self.estimator = estimator
+        self.payload_estimator = payload_estimator
         self._last_force = None
         self._last_desired_qdd = None
 
@@ -62,6 +66,8 @@ class TrackingStep:
         """Start cold from the measured state: estimator and controller reset, no force history."""
         if self.estimator is not None:
             self.estimator.reset(q_m, qd_m)
+        if self.payload_estimator is not None:
+            self.payload_estimator.reset()
         self.controller.reset(q_m, qd_m)
         self._last_force = None
         self._last_desired_qdd = None
@@ -89,6 +95,8 @@ class TrackingStep:
     def step(self, t_s: float, q_m, qd_m, desired) -> StepResult:
         """Advance one tick at time ``t_s`` [s] toward ``desired`` (a Setpoint)."""
         q_used, qd_used = self.estimate(q_m, qd_m)
+        if self.payload_estimator is not None:
+            self.payload_estimator.update(q_used, qd_used, self._last_force)
         force = np.asarray(self.controller.update(t_s, q_used, qd_used, desired), dtype=float)
         self.record_applied(force, desired)
         return StepResult(force, np.asarray(q_used, dtype=float), np.asarray(qd_used, dtype=float))

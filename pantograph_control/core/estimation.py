@@ -256,6 +256,8 @@ class MeasuredVelocity:
     """Pass-through: positions as measured, velocity as measured by the plant."""
 
     name = "measured"
+    #: Standard deviation of the noise on ``qd_k - qd_{k-1}`` [m/s]: the plant's velocity is exact.
+    velocity_increment_std_m_s = 0.0
 
     def reset(self, q, qd=None) -> None:
         """Nothing to forget."""
@@ -272,8 +274,10 @@ class FiniteDifference:
 
     name = "difference"
 
-    def __init__(self, rate_hz: float):
+    def __init__(self, rate_hz: float, position_noise_variance_m2: float = 1e-9):
         self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
+        # qd_k - qd_{k-1} = (n_k - 2 n_{k-1} + n_{k-2}) / T for position noise n: variance 6 r / T^2.
+        self.velocity_increment_std_m_s = math.sqrt(6.0 * position_noise_variance_m2) / self.period_s
         self.reset(np.zeros(3))
 
     def reset(self, q, qd=None) -> None:
@@ -336,7 +340,23 @@ class KalmanVelocityEstimator:
         if model is not None and not hasattr(model, "forward_dynamics"):
             raise ConfigError(f"the estimator's model needs forward_dynamics(q, qd, f), got {model!r}")
         self.model = model
+        self._position_noise_variance_m2 = position_noise_variance_m2
         self.reset(np.zeros(3))
+
+    @property
+    def velocity_increment_std_m_s(self) -> float:
+        """Standard deviation of the measurement noise's share of ``qd_k - qd_{k-1}`` [m/s].
+
+        In steady state the innovation ``z - q-`` has the variance
+        ``S = (F P F^T + Q)_00 + r`` and moves the velocity by ``L_qd`` times it:
+        ``L_qd sqrt(S)`` (what a consumer differencing the velocity sees,
+        e.g. :mod:`pantograph_control.core.payload_estimation`).
+        """
+        return float(self.gain[1] * math.sqrt(self._innovation_variance()))
+
+    def _innovation_variance(self) -> float:
+        # P = (I - L H) P-, so P-_00 = P_00 / (1 - L_q); S = P-_00 + r.
+        return float(self.covariance[0, 0] / (1.0 - self.gain[0]) + self._position_noise_variance_m2)
 
     def reset(self, q, qd=None) -> None:
         """Restart the filter at position ``q`` [m] and velocity ``qd`` [m/s] (default 0)."""
@@ -479,7 +499,7 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
     if settings.type == "measured":
         return MeasuredVelocity()
     if settings.type == "difference":
-        return FiniteDifference(rate_hz)
+        return FiniteDifference(rate_hz, settings.position_noise_variance_m2)
     if settings.type == "kalman":
         return KalmanVelocityEstimator(
             rate_hz,

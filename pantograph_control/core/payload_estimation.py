@@ -1,0 +1,455 @@
+"""Online payload estimation for the model-based controllers (the ``controller.payload_estimation`` section).
+
+FFOPID's feed-forward and NRIC's internal model use the nominal plant
+:class:`~pantograph_control.core.dynamics.NominalPlant`, whose payload at the
+end-effector E is a point mass. The payload enters the inverse dynamics
+linearly (paper eq. 16-20 with ``m_E -> m_E + m_p``)::
+
+    f = ID_N(q, qd, qdd; m_p) = ID_N(q, qd, qdd; 0) + m_p Y(qdd),
+    Y(qdd) = J_E^T (J_E qdd - g),  J_E = diag(1 + b/a, -b/a, -b/a)  [N/kg]
+
+(``J_E`` is constant, so ``Y`` has no velocity term). This module estimates
+``m_p`` from that regression, on line, from what any controller has: the slider
+positions and velocities it uses and the force applied over the last period.
+
+Why a regressor and not the integral action during holds: gravity alone
+(``Y_y = -9.81 b/a = -46.6 N/kg`` at every pose) makes ``m_p`` observable at
+every sample, at rest or moving, for any controller (IPID has no model, NRIC's
+integral acts on the real-vs-internal error); the integral action settles at
+the controller's own pace (about 1/42 s at the shipped gains), only during
+holds, and mixes the payload with every other model error.
+
+Regression (per control sample ``k``, period ``T``)
+--------------------------------------------------
+``a_k = (qd_k - qd_{k-1}) / T`` is the mean acceleration over the period in
+which ``f_{k-1}`` was held; the residual of the payload-free nominal model and
+the regressor are::
+
+    r_k = f_{k-1} - ID_N(q_{k-1}, qd_{k-1}, a_k; 0)         [N]
+    Phi_k = [ Y(a_k) | diag(a_k) ]                          [N/kg], shape (3, 4)
+    r_k = Phi_k theta + v_k,   theta = (m_p, dM_x, dM_y, dM_z)
+
+The nuisance masses ``dM_i`` [kg] take up the nominal model's diagonal inertia
+error (the real plant's mass matrix is 16-20 % lighter on its diagonal, the
+payload's own inertia being part of it): without them that error, which is as
+large as a 0.3-0.5 kg payload during the study's moves, would bias ``m_p``.
+The payload's inertia column is collinear with the ``dM`` columns, so ``m_p``
+is identified by gravity, which the inertia error cannot bias.
+``r`` and ``Phi`` both pass through the same first-order low-pass of bandwidth
+``lambda`` (``x_f += (1 - exp(-lambda T)) (x - x_f)``): the regression holds
+for the filtered signals too (``theta`` is constant), with the acceleration
+noise filtered out.
+
+``theta`` is a random walk estimated by a Kalman filter (recursive least
+squares with a bounded covariance)::
+
+    P-  = P + Q T,   S = Phi_f P- Phi_f^T + R,   K = P- Phi_f^T S^-1
+    theta = theta + K (r_f - Phi_f theta),   P = (I - K Phi_f) P-
+
+with ``Q = diag(q_m, q_dM, q_dM, q_dM)`` [kg^2/s] and ``R = sigma_r^2 I`` [N^2].
+The posterior standard deviation ``sqrt(P_00)`` is the reported uncertainty.
+Each variance is kept at or below its prior (no covariance wind-up when a
+direction is not excited, e.g. ``dM`` during a hold).
+
+Safety and bumpless update
+--------------------------
+* Projection: ``m_p`` is clipped to ``[0, MAX_PAYLOAD_KG]`` after each update.
+* Excitation: ``dM`` is only learnt while ``|a|`` is large enough
+  (``excitation_acceleration_m_s2``); ``m_p`` is always excited by gravity.
+* Convergence: ``converged`` when the payload's standard deviation is below
+  ``convergence_std_kg``.
+* Fallback: a non-finite estimate or covariance, a model error (pose outside
+  the workspace), or an unprojected estimate more than
+  ``divergence_margin_kg`` outside the range for ``divergence_time_s`` puts the
+  controller's model back on the nominal payload and stops estimating, with the
+  reason (:attr:`PayloadEstimator.fallback_reason`) until :meth:`reset`.
+* The payload given to the controller's model moves toward the estimate at most
+  ``max_rate_kg_s``: the feed-forward changes by at most
+  ``46.6 N/kg x max_rate_kg_s x T`` per sample, never by a step.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pantograph_control.core.config import (
+    GRAVITY_M_S2,
+    MAX_PAYLOAD_KG,
+    ConfigError,
+    finite_vector3,
+    mapping_to_dataclass,
+    require_positive,
+)
+
+__all__ = ["PayloadEstimationSettings", "PayloadEstimate", "PayloadEstimator", "CorrectedModel", "payload_regressor"]
+
+_STATUSES = ("off", "estimating", "converged", "fallback")
+
+
+@dataclass(frozen=True)
+class PayloadEstimationSettings:
+    """The ``controller.payload_estimation`` section.
+
+    Parameters
+    ----------
+    enabled : bool
+        Estimate the payload and give it to the controller's nominal model.
+    filter_bandwidth_rad_s : float
+        Bandwidth ``lambda`` of the low-pass on the residual and the regressor [rad/s], > 0.
+    residual_std_N : float
+        ``sigma_r``: standard deviation of the filtered residual not explained by
+        the regression [N], > 0. Smaller: faster, noisier estimate.
+    payload_process_noise_kg2_s : float
+        ``q_m``: how fast the payload may change, as a random walk [kg^2/s], > 0.
+    payload_prior_std_kg : float
+        Prior standard deviation of the payload around the nominal one [kg], > 0
+        (also its covariance bound).
+    inertia_correction : bool
+        Estimate the nuisance masses ``dM`` (otherwise the inertia error biases ``m_p``).
+    inertia_prior_std_kg : float
+        Prior standard deviation of each ``dM_i`` [kg], > 0 (also its bound).
+    inertia_process_noise_kg2_s : float
+        ``q_dM`` [kg^2/s], > 0.
+    inertia_feedforward : bool
+        Also give ``dM`` to the controller's model (a :class:`CorrectedModel`),
+        bounded to ``+-max_inertia_fraction`` of the nominal diagonal masses.
+    max_inertia_fraction : float
+        Bound on ``|dM_i| / M_N,ii`` at the first pose of a run [-], in (0, 1).
+    excitation_acceleration_m_s2 : float
+        ``dM_i`` is updated only while ``|a_f,i|`` exceeds this [m/s^2], >= 0.
+    max_rate_kg_s : float
+        Fastest change of the payload given to the controller's model [kg/s], > 0.
+    convergence_std_kg : float
+        ``converged`` below this payload standard deviation [kg], > 0.
+    divergence_margin_kg, divergence_time_s : float
+        Fallback when the unprojected estimate stays more than the margin [kg]
+        outside ``[0, MAX_PAYLOAD_KG]`` for this long [s]; both > 0.
+    """
+
+    enabled: bool = False
+    filter_bandwidth_rad_s: float = 100.0
+    residual_std_N: float = 20.0
+    payload_process_noise_kg2_s: float = 10.0
+    payload_prior_std_kg: float = MAX_PAYLOAD_KG
+    inertia_correction: bool = True
+    inertia_prior_std_kg: float = 20.0
+    inertia_process_noise_kg2_s: float = 1.0
+    inertia_feedforward: bool = True
+    max_inertia_fraction: float = 0.5
+    excitation_acceleration_m_s2: float = 0.05
+    max_rate_kg_s: float = 4000.0
+    convergence_std_kg: float = 0.1
+    divergence_margin_kg: float = 1.0
+    divergence_time_s: float = 0.2
+
+    def __post_init__(self):
+        for name in ("enabled", "inertia_correction", "inertia_feedforward"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(
+                    f"controller.payload_estimation.{name} must be true or false, got {getattr(self, name)!r}"
+                )
+        for name in ("filter_bandwidth_rad_s", "residual_std_N", "payload_process_noise_kg2_s",
+                     "payload_prior_std_kg", "inertia_prior_std_kg", "inertia_process_noise_kg2_s",
+                     "max_rate_kg_s", "convergence_std_kg", "divergence_margin_kg", "divergence_time_s"):
+            require_positive(f"controller.payload_estimation.{name}", getattr(self, name))
+        if not 0.0 < self.max_inertia_fraction < 1.0:
+            raise ConfigError("controller.payload_estimation.max_inertia_fraction must be in (0, 1), "
+                              f"got {self.max_inertia_fraction!r}")
+        require_positive("controller.payload_estimation.excitation_acceleration_m_s2",
+                         self.excitation_acceleration_m_s2, allow_zero=True)
+
+    @classmethod
+    def from_mapping(cls, mapping) -> "PayloadEstimationSettings":
+        """Build from the ``controller.payload_estimation`` mapping; unknown keys raise ConfigError."""
+        return mapping_to_dataclass(cls, mapping, "controller.payload_estimation")
+
+
+@dataclass(frozen=True)
+class PayloadEstimate:
+    """What the estimator knows after a sample (for topics and diagnostics).
+
+    Attributes
+    ----------
+    estimate_kg : float
+        Projected payload estimate ``m_p`` [kg].
+    std_kg : float
+        Its posterior standard deviation [kg].
+    applied_kg : float
+        Payload currently in the controller's model [kg] (rate-limited toward the estimate).
+    inertia_error_kg : numpy.ndarray, shape (3,)
+        Nuisance masses ``dM`` [kg] (zeros without ``inertia_correction``).
+    status : str
+        ``off``, ``estimating``, ``converged`` or ``fallback``.
+    reason : str
+        Why it fell back (empty otherwise).
+    """
+
+    estimate_kg: float
+    std_kg: float
+    applied_kg: float
+    inertia_error_kg: np.ndarray
+    status: str
+    reason: str = ""
+
+
+def payload_regressor(magnification, qdd) -> np.ndarray:
+    """``Y(qdd) = J_E^T (J_E qdd - g)`` [N/kg]: the slider forces per kilogram of payload at E.
+
+    Parameters
+    ----------
+    magnification : 3 floats
+        Diagonal of ``J_E = dE/dq`` [-] (``PantographKinematics.magnification``).
+    qdd : 3 floats
+        Slider accelerations [m/s^2].
+    """
+    J = np.asarray(magnification, dtype=float)
+    gravity = np.array([0.0, -GRAVITY_M_S2, 0.0])
+    return J * (J * np.asarray(qdd, dtype=float) - gravity)
+
+
+class PayloadEstimator:
+    """Estimates the payload at E and gives it, bumplessly, to a controller's nominal model.
+
+    Parameters
+    ----------
+    model : NominalPlant or CorrectedModel
+        The controller's model (FFOPID's feed-forward, NRIC's internal plant, a
+        model-based observer); its :attr:`~NominalPlant.payload` is what this
+        estimator sets (and, for a :class:`CorrectedModel` with
+        ``inertia_feedforward``, its ``inertia_error_kg``). Its payload at
+        construction is the nominal one, to which a fallback returns.
+    rate_hz : float
+        Control rate [Hz].
+    settings : PayloadEstimationSettings, optional
+    velocity_increment_std_m_s : float, optional
+        Noise on ``qd_k - qd_{k-1}`` of the velocity the controller uses [m/s]
+        (the velocity estimator's ``velocity_increment_std_m_s``; 0 for the
+        plant's velocity). It adds ``M_N,ii sigma / T`` of acceleration noise,
+        low-passed, to the residual's standard deviation per axis.
+
+    Notes
+    -----
+    Call :meth:`reset` at the start of a run and :meth:`update` once per sample,
+    before the controller's update, with the state the controller uses and the
+    force applied over the last period (:class:`~pantograph_control.core.control_step.TrackingStep`
+    does both).
+    """
+
+    def __init__(self, model, rate_hz: float, settings: PayloadEstimationSettings | None = None,
+                 velocity_increment_std_m_s: float = 0.0):
+        self.settings = settings if settings is not None else PayloadEstimationSettings()
+        if not hasattr(model, "payload") or not hasattr(model, "inverse_dynamics"):
+            raise ConfigError(f"payload estimation needs a NominalPlant-like model (payload, inverse_dynamics), got {model!r}")
+        self.model = model
+        self.nominal_payload_kg = float(model.payload)
+        # The residual is taken against the payload-free model, whatever the controller's model carries.
+        base = model.model if isinstance(model, CorrectedModel) else model
+        self._corrected = model if isinstance(model, CorrectedModel) and self.settings.inertia_feedforward else None
+        self._reference = copy.deepcopy(base)
+        self._reference.payload = 0.0
+        self._magnification = np.asarray(model.kinematics.magnification, dtype=float)
+        self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
+        s = self.settings
+        self._beta = 1.0 - math.exp(-s.filter_bandwidth_rad_s * self.period_s)
+        n = 4 if s.inertia_correction else 1
+        prior = [s.payload_prior_std_kg**2] + [s.inertia_prior_std_kg**2] * (n - 1)
+        self._P_max = np.array(prior)
+        self._Q = self.period_s * np.array([s.payload_process_noise_kg2_s] + [s.inertia_process_noise_kg2_s] * (n - 1))
+        self._velocity_increment_std = require_positive(
+            "velocity_increment_std_m_s", velocity_increment_std_m_s, allow_zero=True)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Start over at the nominal payload (clears a fallback); the model gets the nominal payload."""
+        self._theta = np.zeros(len(self._P_max))
+        self._theta[0] = self.nominal_payload_kg
+        self._P = np.diag(self._P_max)
+        self._previous = None  # (q, qd, force) of the last sample
+        self._r_f = None
+        self._phi_f = None
+        self._a_f = np.zeros(3)
+        self._outside_s = 0.0
+        self._fallback_reason = ""
+        self._applied = self.nominal_payload_kg
+        self.model.payload = self._applied
+        self._inertia_bound = None  # [kg], set on the first pose
+        if self._corrected is not None:
+            self._corrected.inertia_error_kg = np.zeros(3)
+
+    @property
+    def fallback_reason(self) -> str:
+        """Why the estimator fell back to the nominal payload; empty while it estimates."""
+        return self._fallback_reason
+
+    @property
+    def estimate_kg(self) -> float:
+        """Projected payload estimate [kg]."""
+        return float(self._theta[0])
+
+    @property
+    def applied_inertia_error_kg(self) -> np.ndarray:
+        """Inertia correction now in the controller's model [kg] (zeros without one)."""
+        return np.zeros(3) if self._corrected is None else self._corrected.inertia_error_kg.copy()
+
+    @property
+    def applied_kg(self) -> float:
+        """Payload now in the controller's model [kg]."""
+        return self._applied
+
+    def state(self) -> PayloadEstimate:
+        """Snapshot for topics and diagnostics (:class:`PayloadEstimate`)."""
+        std = math.sqrt(self._P[0, 0]) if math.isfinite(self._P[0, 0]) else math.nan
+        if self._fallback_reason:
+            status = "fallback"
+        elif not self.settings.enabled:
+            status = "off"
+        else:
+            status = "converged" if std < self.settings.convergence_std_kg else "estimating"
+        inertia = np.zeros(3) if len(self._theta) == 1 else self._theta[1:].copy()
+        return PayloadEstimate(self.estimate_kg, std, self._applied, inertia, status, self._fallback_reason)
+
+    # ----------------------------------------------------------------- update
+    def update(self, q, qd, applied_force_N) -> float:
+        """One sample: learn from the last period and return the payload now in the model [kg].
+
+        Parameters
+        ----------
+        q, qd : 3 floats
+            Slider positions [m] and velocities [m/s] the controller uses this sample.
+        applied_force_N : 3 floats or None
+            Force held over the last period [N] (None at the first sample of a run).
+        """
+        q = finite_vector3(q, "q")
+        qd = finite_vector3(qd, "qd")
+        if not self.settings.enabled or self._fallback_reason:  # back to the nominal payload, rate-limited
+            self._previous = (q, qd, None)
+            self._apply(self.nominal_payload_kg, np.zeros(3))
+            return self._applied
+        if self._inertia_bound is None:  # on the first pose of the run
+            masses = np.diag(self._reference.mass_matrix(q))
+            self._inertia_bound = self.settings.max_inertia_fraction * masses
+            # White acceleration noise of std sigma / T through the low-pass keeps beta / (2 - beta) of its variance.
+            b = self._beta
+            noise = masses * self._velocity_increment_std / self.period_s
+            self._R = np.diag(self.settings.residual_std_N**2 + noise**2 * b / (2.0 - b))
+        previous, self._previous = self._previous, (q, qd, None if applied_force_N is None
+                                                    else finite_vector3(applied_force_N, "applied_force_N"))
+        if previous is not None and self._previous[2] is not None:
+            try:
+                self._learn(previous[0], previous[1], qd, self._previous[2])
+            except (ValueError, ArithmeticError) as exc:  # WorkspaceError is a ValueError
+                self._fall_back(f"the nominal model failed: {exc}")
+                return self._applied
+        self._apply(self.estimate_kg, self._theta[1:] if len(self._theta) > 1 else np.zeros(3))
+        return self._applied
+
+    def _learn(self, q0, qd0, qd1, force) -> None:
+        """One filtered regression and Kalman update from the period [q0, qd0] -> qd1 under ``force``."""
+        T = self.period_s
+        a = (qd1 - qd0) / T
+        residual = force - np.asarray(self._reference.inverse_dynamics(q0, qd0, a), dtype=float)
+        phi = payload_regressor(self._magnification, a)[:, None]
+        if len(self._theta) > 1:
+            phi = np.hstack([phi, np.diag(a)])
+        if self._r_f is None:  # start the filters on the first sample (consistent: theta is constant)
+            self._r_f, self._phi_f, self._a_f = residual, phi, a
+        else:
+            b = self._beta
+            self._r_f = self._r_f + b * (residual - self._r_f)
+            self._phi_f = self._phi_f + b * (phi - self._phi_f)
+            self._a_f = self._a_f + b * (a - self._a_f)
+        H = self._phi_f.copy()
+        if H.shape[1] > 1:  # not excited: leave dM_i alone
+            H[:, 1:] *= np.abs(self._a_f) >= self.settings.excitation_acceleration_m_s2
+        P = self._P + np.diag(self._Q)
+        S = H @ P @ H.T + self._R
+        K = np.linalg.solve(S, H @ P).T
+        theta = self._theta + K @ (self._r_f - H @ self._theta)
+        P = P - K @ H @ P
+        P = 0.5 * (P + P.T)
+        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(P))):
+            self._fall_back(f"non-finite estimate {theta[0]!r} kg or covariance")
+            return
+        # Keep every variance at or below its prior: scale the rows and columns that exceed it.
+        scale = np.sqrt(np.minimum(1.0, self._P_max / np.maximum(np.diag(P), 1e-300)))
+        self._P = P * np.outer(scale, scale)
+        raw = float(theta[0])
+        margin = self.settings.divergence_margin_kg
+        outside = raw < -margin or raw > MAX_PAYLOAD_KG + margin
+        self._outside_s = self._outside_s + T if outside else 0.0
+        if self._outside_s >= self.settings.divergence_time_s:
+            self._fall_back(f"the estimate diverged: {raw:.3g} kg, more than {margin:g} kg outside "
+                            f"[0, {MAX_PAYLOAD_KG:g}] kg for {self._outside_s:.3g} s")
+            return
+        theta[0] = min(max(raw, 0.0), MAX_PAYLOAD_KG)  # projection
+        self._theta = theta
+
+    def _apply(self, target_kg: float, inertia_kg) -> None:
+        """Move the model's payload (and inertia correction) toward the targets at most ``max_rate_kg_s``."""
+        step = self.settings.max_rate_kg_s * self.period_s
+        self._applied = self._applied + min(max(target_kg - self._applied, -step), step)
+        self.model.payload = self._applied
+        if self._corrected is not None:
+            bound = np.zeros(3) if self._inertia_bound is None else self._inertia_bound
+            current = self._corrected.inertia_error_kg
+            target = np.clip(inertia_kg, -bound, bound)
+            self._corrected.inertia_error_kg = current + np.clip(target - current, -step, step)
+
+    def _fall_back(self, reason: str) -> None:
+        """Stop estimating; the model returns to the nominal payload at ``max_rate_kg_s``."""
+        self._fallback_reason = reason
+        self._theta = np.zeros(len(self._P_max))
+        self._theta[0] = self.nominal_payload_kg
+        self._P = np.diag(self._P_max)
+        self._apply(self.nominal_payload_kg, np.zeros(3))
+
+
+class CorrectedModel:
+    """The nominal model with the estimated diagonal inertia error added: ``M_N(q) + diag(dM)``.
+
+    Give it to a controller (as its ``plant``) and to a model-based observer
+    instead of the bare :class:`~pantograph_control.core.dynamics.NominalPlant`
+    when the estimator's ``inertia_feedforward`` is on. Everything else
+    (``payload``, ``kinematics``, ...) is the wrapped model's.
+
+    Parameters
+    ----------
+    model : NominalPlant
+    """
+
+    def __init__(self, model):
+        self.model = model
+        self.inertia_error_kg = np.zeros(3)
+
+    def __getattr__(self, name):
+        return getattr(self.model, name)
+
+    @property
+    def payload(self) -> float:
+        """The wrapped model's payload at E [kg] (settable)."""
+        return self.model.payload
+
+    @payload.setter
+    def payload(self, value: float) -> None:
+        self.model.payload = value
+
+    def inverse_dynamics(self, q, qd, qdd, out=None):
+        """``ID_N(q, qd, qdd) + dM qdd`` [N]."""
+        f = self.model.inverse_dynamics(q, qd, qdd, out)
+        f += self.inertia_error_kg * np.asarray(qdd, dtype=float)
+        return f
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """``M_N(q) + diag(dM)`` [kg]."""
+        return self.model.mass_matrix(q) + np.diag(self.inertia_error_kg)
+
+    def forward_dynamics(self, q, qd, f) -> np.ndarray:
+        """``(M_N + diag(dM))^-1 (f - C_N qd - g_N)`` [m/s^2]."""
+        if not self.inertia_error_kg.any():
+            return self.model.forward_dynamics(q, qd, f)
+        return np.linalg.solve(self.mass_matrix(q), finite_vector3(f, "slider force f") - self.model.bias(q, qd))
