@@ -54,6 +54,8 @@ direction is not excited, e.g. ``dM`` during a hold).
 Safety and bumpless update
 --------------------------
 * Projection: ``m_p`` is clipped to ``[0, MAX_PAYLOAD_KG]`` after each update.
+  An unprojected twin of the estimate (same gain) shows where the data would
+  take it, for the divergence check.
 * Excitation: ``dM`` is only learnt while ``|a|`` is large enough
   (``excitation_acceleration_m_s2``); ``m_p`` is always excited by gravity.
 * Convergence: ``converged`` when the payload's standard deviation is below
@@ -142,7 +144,7 @@ class PayloadEstimationSettings:
     max_inertia_fraction: float = 0.5
     excitation_acceleration_m_s2: float = 0.05
     max_rate_kg_s: float = 4000.0
-    convergence_std_kg: float = 0.1
+    convergence_std_kg: float = 0.3
     divergence_margin_kg: float = 1.0
     divergence_time_s: float = 0.2
 
@@ -268,6 +270,7 @@ class PayloadEstimator:
         """Start over at the nominal payload (clears a fallback); the model gets the nominal payload."""
         self._theta = np.zeros(len(self._P_max))
         self._theta[0] = self.nominal_payload_kg
+        self._theta_free = self._theta.copy()
         self._P = np.diag(self._P_max)
         self._previous = None  # (q, qd, force) of the last sample
         self._r_f = None
@@ -288,8 +291,17 @@ class PayloadEstimator:
 
     @property
     def estimate_kg(self) -> float:
-        """Projected payload estimate [kg]."""
+        """Payload estimate, projected onto ``[0, MAX_PAYLOAD_KG]`` [kg] (what the model is given)."""
         return float(self._theta[0])
+
+    @property
+    def unprojected_estimate_kg(self) -> float:
+        """The same filter's estimate without the projection [kg] (watched for divergence).
+
+        The gain and covariance do not depend on the estimate, so this twin
+        costs one more correction per sample.
+        """
+        return float(self._theta_free[0])
 
     @property
     def applied_inertia_error_kg(self) -> np.ndarray:
@@ -330,23 +342,29 @@ class PayloadEstimator:
             self._previous = (q, qd, None)
             self._apply(self.nominal_payload_kg, np.zeros(3))
             return self._applied
-        if self._inertia_bound is None:  # on the first pose of the run
-            masses = np.diag(self._reference.mass_matrix(q))
-            self._inertia_bound = self.settings.max_inertia_fraction * masses
-            # White acceleration noise of std sigma / T through the low-pass keeps beta / (2 - beta) of its variance.
-            b = self._beta
-            noise = masses * self._velocity_increment_std / self.period_s
-            self._R = np.diag(self.settings.residual_std_N**2 + noise**2 * b / (2.0 - b))
         previous, self._previous = self._previous, (q, qd, None if applied_force_N is None
                                                     else finite_vector3(applied_force_N, "applied_force_N"))
-        if previous is not None and self._previous[2] is not None:
-            try:
-                self._learn(previous[0], previous[1], qd, self._previous[2])
-            except (ValueError, ArithmeticError) as exc:  # WorkspaceError is a ValueError
-                self._fall_back(f"the nominal model failed: {exc}")
-                return self._applied
-        self._apply(self.estimate_kg, self._theta[1:] if len(self._theta) > 1 else np.zeros(3))
+        try:
+            if self._inertia_bound is None:  # on the first pose of the run
+                self._first_pose(q)
+            if previous is not None and self._previous[2] is not None:
+                with np.errstate(over="ignore", invalid="ignore"):  # a non-finite result is checked
+                    self._learn(previous[0], previous[1], qd, self._previous[2])
+        except (ValueError, ArithmeticError) as exc:  # WorkspaceError is a ValueError
+            self._fall_back(f"the nominal model failed: {exc}")
+            return self._applied
+        if not self._fallback_reason:
+            self._apply(self.estimate_kg, self._theta[1:] if len(self._theta) > 1 else np.zeros(3))
         return self._applied
+
+    def _first_pose(self, q) -> None:
+        """Inertia bounds and residual covariance from the nominal masses at the run's first pose."""
+        masses = np.diag(self._reference.mass_matrix(q))
+        self._inertia_bound = self.settings.max_inertia_fraction * masses
+        # White acceleration noise of std sigma / T through the low-pass keeps beta / (2 - beta) of its variance.
+        b = self._beta
+        noise = masses * self._velocity_increment_std / self.period_s
+        self._R = np.diag(self.settings.residual_std_N**2 + noise**2 * b / (2.0 - b))
 
     def _learn(self, q0, qd0, qd1, force) -> None:
         """One filtered regression and Kalman update from the period [q0, qd0] -> qd1 under ``force``."""
@@ -370,15 +388,16 @@ class PayloadEstimator:
         S = H @ P @ H.T + self._R
         K = np.linalg.solve(S, H @ P).T
         theta = self._theta + K @ (self._r_f - H @ self._theta)
+        free = self._theta_free + K @ (self._r_f - H @ self._theta_free)
         P = P - K @ H @ P
         P = 0.5 * (P + P.T)
-        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(P))):
+        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(free)) and np.all(np.isfinite(P))):
             self._fall_back(f"non-finite estimate {theta[0]!r} kg or covariance")
             return
         # Keep every variance at or below its prior: scale the rows and columns that exceed it.
         scale = np.sqrt(np.minimum(1.0, self._P_max / np.maximum(np.diag(P), 1e-300)))
         self._P = P * np.outer(scale, scale)
-        raw = float(theta[0])
+        raw = float(free[0])
         margin = self.settings.divergence_margin_kg
         outside = raw < -margin or raw > MAX_PAYLOAD_KG + margin
         self._outside_s = self._outside_s + T if outside else 0.0
@@ -386,8 +405,8 @@ class PayloadEstimator:
             self._fall_back(f"the estimate diverged: {raw:.3g} kg, more than {margin:g} kg outside "
                             f"[0, {MAX_PAYLOAD_KG:g}] kg for {self._outside_s:.3g} s")
             return
-        theta[0] = min(max(raw, 0.0), MAX_PAYLOAD_KG)  # projection
-        self._theta = theta
+        theta[0] = min(max(theta[0], 0.0), MAX_PAYLOAD_KG)  # projection
+        self._theta, self._theta_free = theta, free
 
     def _apply(self, target_kg: float, inertia_kg) -> None:
         """Move the model's payload (and inertia correction) toward the targets at most ``max_rate_kg_s``."""
@@ -405,6 +424,7 @@ class PayloadEstimator:
         self._fallback_reason = reason
         self._theta = np.zeros(len(self._P_max))
         self._theta[0] = self.nominal_payload_kg
+        self._theta_free = self._theta.copy()
         self._P = np.diag(self._P_max)
         self._apply(self.nominal_payload_kg, np.zeros(3))
 
