@@ -13,7 +13,11 @@ actuator limit (docs/controllers.md). This module provides:
   white-noise-acceleration model, optionally driven by a known acceleration:
   the desired acceleration ``qdd_D`` (removes its lag on the trajectory and
   leaves only the tracking-error dynamics to be filtered) or, with a model and
-  the applied force, the model's acceleration (removes the lag from the loop).
+  the applied force, the model's acceleration (removes the lag from the loop);
+* ``kalman_disturbance``: the model-based filter plus, per axis, a disturbance
+  acceleration and its rate (:class:`DisturbanceObserver`): the model's error
+  (the real plant's lighter mass matrix, an unknown payload) is estimated
+  instead of biasing the velocity.
 
 Kalman model (per axis, period ``T``)
 ------------------------------------
@@ -63,12 +67,15 @@ __all__ = [
     "MeasuredVelocity",
     "FiniteDifference",
     "KalmanVelocityEstimator",
+    "DisturbanceObserver",
+    "riccati_gain",
     "steady_state_gain",
+    "disturbance_gain",
     "kalata_gains",
     "make_estimator",
 ]
 
-ESTIMATOR_TYPES = ("measured", "difference", "kalman")
+ESTIMATOR_TYPES = ("measured", "difference", "kalman", "kalman_disturbance")
 
 
 @dataclass(frozen=True)
@@ -78,7 +85,8 @@ class EstimatorSettings:
     Parameters
     ----------
     type : str
-        ``'measured'`` (use the plant's velocity), ``'difference'`` or ``'kalman'``.
+        ``'measured'`` (use the plant's velocity), ``'difference'``, ``'kalman'`` or
+        ``'kalman_disturbance'`` (:class:`DisturbanceObserver`).
     position_noise_variance_m2 : float
         Variance ``r`` of the position measurement noise [m^2], > 0 (paper: 1e-9).
     acceleration_noise_variance_m2_s4 : float
@@ -87,12 +95,16 @@ class EstimatorSettings:
     use_acceleration_hint : bool
         Feed the acceleration given to :meth:`update` (the desired acceleration)
         into the prediction.
+    disturbance_rate_noise_variance_m2_s6 : float
+        ``kalman_disturbance`` only: variance ``s_dd^2`` of the change per sample
+        of the disturbance acceleration's rate [m^2/s^6], > 0.
     """
 
     type: str = "measured"
     position_noise_variance_m2: float = 1e-9
     acceleration_noise_variance_m2_s4: float = 10.0
     use_acceleration_hint: bool = True
+    disturbance_rate_noise_variance_m2_s6: float = 300.0
 
     def __post_init__(self):
         if self.type not in ESTIMATOR_TYPES:
@@ -100,6 +112,9 @@ class EstimatorSettings:
         require_positive("estimator.position_noise_variance_m2", self.position_noise_variance_m2)
         require_positive(
             "estimator.acceleration_noise_variance_m2_s4", self.acceleration_noise_variance_m2_s4
+        )
+        require_positive(
+            "estimator.disturbance_rate_noise_variance_m2_s6", self.disturbance_rate_noise_variance_m2_s6
         )
         if not isinstance(self.use_acceleration_hint, bool):
             raise ConfigError(
@@ -136,6 +151,40 @@ def kalata_gains(period_s: float, acceleration_noise_variance: float, position_n
     return alpha, beta
 
 
+def riccati_gain(F, Q, position_noise_variance: float, P0, *, tol: float = 1e-13, max_iter: int = 200000):
+    """Steady-state gain of a Kalman filter that measures the first state, by iterating the Riccati recursion.
+
+    Parameters
+    ----------
+    F : ndarray, shape (n, n)
+        State transition over one period.
+    Q : ndarray, shape (n, n)
+        Process noise covariance per period.
+    position_noise_variance : float
+        Variance ``r`` of the measurement ``z = x[0] + v`` [m^2].
+    P0 : ndarray, shape (n, n)
+        Covariance to start the iteration from.
+
+    Returns
+    -------
+    L : ndarray, shape (n,)
+        Steady-state gain (correction ``x = x- + L (z - x-[0])``).
+    P : ndarray, shape (n, n)
+        Steady-state *a posteriori* covariance.
+    """
+    r = position_noise_variance
+    P = np.asarray(P0, dtype=float)
+    L = np.zeros(P.shape[0])
+    for _ in range(max_iter):
+        Pm = F @ P @ F.T + Q
+        L_new = Pm[:, 0] / (Pm[0, 0] + r)
+        P = Pm - np.outer(L_new, Pm[0, :])
+        if np.max(np.abs(L_new - L) / np.maximum(np.abs(L_new), 1e-300)) < tol:
+            return L_new, P
+        L = L_new
+    raise RuntimeError("Riccati iteration did not converge")  # pragma: no cover
+
+
 def steady_state_gain(
     period_s: float,
     acceleration_noise_variance: float,
@@ -144,7 +193,7 @@ def steady_state_gain(
     tol: float = 1e-13,
     max_iter: int = 200000,
 ):
-    """Steady-state Kalman gain ``L = (L_q [-], L_qd [1/s])`` by iterating the Riccati recursion.
+    """Steady-state Kalman gain ``L = (L_q [-], L_qd [1/s])`` of the white-noise-acceleration model.
 
     Returns
     -------
@@ -157,22 +206,58 @@ def steady_state_gain(
     G = np.array([[0.5 * T * T], [T]])
     Q = acceleration_noise_variance * (G @ G.T)
     r = position_noise_variance
-    P = np.diag([r, r / T**2])  # start: the differencing estimate's covariance
-    L = np.zeros(2)
-    for _ in range(max_iter):
-        Pm = F @ P @ F.T + Q
-        L_new = Pm[:, 0] / (Pm[0, 0] + r)
-        P = Pm - np.outer(L_new, Pm[0, :])
-        if np.max(np.abs(L_new - L) / np.maximum(np.abs(L_new), 1e-300)) < tol:
-            return L_new, P
-        L = L_new
-    raise RuntimeError("Riccati iteration did not converge")  # pragma: no cover
+    P0 = np.diag([r, r / T**2])  # start: the differencing estimate's covariance
+    return riccati_gain(F, Q, r, P0, tol=tol, max_iter=max_iter)
+
+
+def disturbance_gain(
+    period_s: float,
+    acceleration_noise_variance: float,
+    disturbance_rate_noise_variance: float,
+    position_noise_variance: float,
+):
+    """Steady-state gain ``L = (L_q [-], L_qd [1/s], L_d [1/s^2], L_dd [1/s^3])`` of the disturbance model.
+
+    Per axis ``x = (q, qd, d, dd)``: ``d`` is the acceleration the model does not
+    explain, ``dd`` its rate, an integrated random walk (increments of ``dd`` of
+    variance ``disturbance_rate_noise_variance`` [m^2/s^6] per period), plus
+    white acceleration noise of variance ``acceleration_noise_variance``
+    [m^2/s^4] (see :class:`DisturbanceObserver`).
+
+    Returns
+    -------
+    L : ndarray, shape (4,)
+    P : ndarray, shape (4, 4)
+        Steady-state *a posteriori* covariance.
+    """
+    T = period_s
+    F = disturbance_transition(T)
+    G = np.array([[0.5 * T * T], [T], [0.0], [0.0]])
+    Q = acceleration_noise_variance * (G @ G.T) + np.diag([0.0, 0.0, 0.0, disturbance_rate_noise_variance])
+    r = position_noise_variance
+    P0 = np.diag([r, r / T**2, r / T**4, r / T**6])
+    return riccati_gain(F, Q, r, P0)
+
+
+def disturbance_transition(period_s: float) -> np.ndarray:
+    """One period of ``x = (q, qd, d, dd)`` with ``d`` the unexplained acceleration and ``dd`` its rate."""
+    T = period_s
+    return np.array(
+        [
+            [1.0, T, 0.5 * T * T, T**3 / 6.0],
+            [0.0, 1.0, T, 0.5 * T * T],
+            [0.0, 0.0, 1.0, T],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
 
 
 class MeasuredVelocity:
     """Pass-through: positions as measured, velocity as measured by the plant."""
 
     name = "measured"
+    #: Standard deviation of the noise on ``qd_k - qd_{k-1}`` [m/s]: the plant's velocity is exact.
+    velocity_increment_std_m_s = 0.0
 
     def reset(self, q, qd=None) -> None:
         """Nothing to forget."""
@@ -189,8 +274,10 @@ class FiniteDifference:
 
     name = "difference"
 
-    def __init__(self, rate_hz: float):
+    def __init__(self, rate_hz: float, position_noise_variance_m2: float = 1e-9):
         self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
+        # qd_k - qd_{k-1} = (n_k - 2 n_{k-1} + n_{k-2}) / T for position noise n: variance 6 r / T^2.
+        self.velocity_increment_std_m_s = math.sqrt(6.0 * position_noise_variance_m2) / self.period_s
         self.reset(np.zeros(3))
 
     def reset(self, q, qd=None) -> None:
@@ -253,7 +340,23 @@ class KalmanVelocityEstimator:
         if model is not None and not hasattr(model, "forward_dynamics"):
             raise ConfigError(f"the estimator's model needs forward_dynamics(q, qd, f), got {model!r}")
         self.model = model
+        self._position_noise_variance_m2 = position_noise_variance_m2
         self.reset(np.zeros(3))
+
+    @property
+    def velocity_increment_std_m_s(self) -> float:
+        """Standard deviation of the measurement noise's share of ``qd_k - qd_{k-1}`` [m/s].
+
+        In steady state the innovation ``z - q-`` has the variance
+        ``S = (F P F^T + Q)_00 + r`` and moves the velocity by ``L_qd`` times it:
+        ``L_qd sqrt(S)`` (what a consumer differencing the velocity sees,
+        e.g. :mod:`pantograph_control.core.payload_estimation`).
+        """
+        return float(self.gain[1] * math.sqrt(self._innovation_variance()))
+
+    def _innovation_variance(self) -> float:
+        # P = (I - L H) P-, so P-_00 = P_00 / (1 - L_q); S = P-_00 + r.
+        return float(self.covariance[0, 0] / (1.0 - self.gain[0]) + self._position_noise_variance_m2)
 
     def reset(self, q, qd=None) -> None:
         """Restart the filter at position ``q`` [m] and velocity ``qd`` [m/s] (default 0)."""
@@ -287,19 +390,102 @@ class KalmanVelocityEstimator:
         T = self.period_s
         q_pred = self._q + T * self._qd
         qd_pred = self._qd
-        a = None
-        if self.use_acceleration_hint:
-            if self.model is not None and applied_force_N is not None:
-                f = finite_vector3(applied_force_N, "applied_force_N")
-                a = np.asarray(self.model.forward_dynamics(self._q, self._qd, f), dtype=float)
-            elif acceleration_hint is not None:
-                a = finite_vector3(acceleration_hint, "acceleration_hint")
+        a = self._prediction_acceleration(acceleration_hint, applied_force_N)
         if a is not None:
             q_pred = q_pred + (0.5 * T * T) * a
             qd_pred = qd_pred + T * a
         innovation = z - q_pred
         self._q = q_pred + self.gain[0] * innovation
         self._qd = qd_pred + self.gain[1] * innovation
+        return self._q.copy(), self._qd.copy()
+
+    def _prediction_acceleration(self, acceleration_hint, applied_force_N):
+        """Acceleration to predict with over the last period [m/s^2], or None (see :meth:`update`)."""
+        if not self.use_acceleration_hint:
+            return None
+        if self.model is not None and applied_force_N is not None:
+            f = finite_vector3(applied_force_N, "applied_force_N")
+            return np.asarray(self.model.forward_dynamics(self._q, self._qd, f), dtype=float)
+        if acceleration_hint is not None:
+            return finite_vector3(acceleration_hint, "acceleration_hint")
+        return None
+
+
+class DisturbanceObserver(KalmanVelocityEstimator):
+    """Model-based Kalman observer with a disturbance acceleration and its rate per axis.
+
+    Per axis the state is ``x = (q, qd, d, dd)``; ``d`` [m/s^2] is the
+    acceleration that the prediction (the model's ``forward_dynamics`` for the
+    applied force, or the acceleration hint) does not explain: the real plant's
+    lighter mass matrix, the unknown payload's weight and inertia. Modelled as
+    an integrated random walk, ``d`` follows a model error that grows with the
+    motion's acceleration without lag for a ramp and leaves no steady bias in
+    ``q`` or ``qd`` for a constant one (the plain model-based filter has a
+    velocity bias ``~ d / L_qd``)::
+
+        x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k),   G = (T^2/2, T, 0, 0)
+        F = [[1, T, T^2/2, T^3/6], [0, 1, T, T^2/2], [0, 0, 1, T], [0, 0, 0, 1]]
+        w_k ~ N(0, s_a^2),  v_k ~ N(0, s_dd^2)
+
+    with the steady-state gain ``L`` of :func:`disturbance_gain` and the
+    correction ``x = x- + L (z - q-)``. The controller sees ``(q, qd)`` only.
+
+    Parameters
+    ----------
+    rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4, use_acceleration_hint, model
+        As in :class:`KalmanVelocityEstimator`.
+    disturbance_rate_noise_variance_m2_s6 : float
+        ``s_dd^2`` [m^2/s^6 per period], > 0. Larger: the disturbance is
+        followed faster, the velocity is noisier.
+
+    Attributes
+    ----------
+    gain : ndarray, shape (4,)
+        ``(L_q [-], L_qd [1/s], L_d [1/s^2], L_dd [1/s^3])``, the same for the three axes.
+    """
+
+    name = "kalman_disturbance"
+
+    def __init__(
+        self,
+        rate_hz: float,
+        position_noise_variance_m2: float = 1e-9,
+        acceleration_noise_variance_m2_s4: float = 10.0,
+        use_acceleration_hint: bool = True,
+        model=None,
+        disturbance_rate_noise_variance_m2_s6: float = 300.0,
+    ):
+        super().__init__(rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4,
+                         use_acceleration_hint, model)
+        require_positive("disturbance_rate_noise_variance_m2_s6", disturbance_rate_noise_variance_m2_s6)
+        self.gain, self.covariance = disturbance_gain(
+            self.period_s, acceleration_noise_variance_m2_s4, disturbance_rate_noise_variance_m2_s6,
+            position_noise_variance_m2,
+        )
+        self._F = disturbance_transition(self.period_s)
+        self._G = np.array([0.5 * self.period_s**2, self.period_s, 0.0, 0.0])
+
+    def reset(self, q, qd=None) -> None:
+        """Restart at ``q`` [m], ``qd`` [m/s] (default 0), with no disturbance."""
+        super().reset(q, qd)
+        self._x = np.zeros((4, 3))  # rows q, qd, d, dd; columns the axes
+        self._x[0], self._x[1] = self._q, self._qd
+
+    @property
+    def disturbance_m_s2(self) -> np.ndarray:
+        """Estimated unexplained acceleration per slider [m/s^2] (a copy)."""
+        return self._x[2].copy()
+
+    def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
+        """One predict-correct step; arguments and result as in :meth:`KalmanVelocityEstimator.update`."""
+        z = finite_vector3(q_measured, "q_measured")
+        a = self._prediction_acceleration(acceleration_hint, applied_force_N)
+        x = self._F @ self._x
+        if a is not None:
+            x += np.outer(self._G, a)
+        x += np.outer(self.gain, z - x[0])
+        self._x = x
+        self._q, self._qd = x[0].copy(), x[1].copy()  # the model's acceleration is taken at these
         return self._q.copy(), self._qd.copy()
 
 
@@ -313,7 +499,7 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
     if settings.type == "measured":
         return MeasuredVelocity()
     if settings.type == "difference":
-        return FiniteDifference(rate_hz)
+        return FiniteDifference(rate_hz, settings.position_noise_variance_m2)
     if settings.type == "kalman":
         return KalmanVelocityEstimator(
             rate_hz,
@@ -321,5 +507,14 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
             settings.acceleration_noise_variance_m2_s4,
             settings.use_acceleration_hint,
             model=model,
+        )
+    if settings.type == "kalman_disturbance":
+        return DisturbanceObserver(
+            rate_hz,
+            settings.position_noise_variance_m2,
+            settings.acceleration_noise_variance_m2_s4,
+            settings.use_acceleration_hint,
+            model=model,
+            disturbance_rate_noise_variance_m2_s6=settings.disturbance_rate_noise_variance_m2_s6,
         )
     raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {settings.type!r}")  # pragma: no cover
