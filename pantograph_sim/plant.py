@@ -57,8 +57,10 @@ from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.mechanism import MechanismSettings, PlantSettings, body_inertias
 from pantograph_sim.urdf import JOINTS, SLIDER_JOINTS, generate_urdf
 
-__all__ = ["PlantSettings", "Plant", "PlantDivergedError", "joint_positions", "GRAVITY_M_S2"]
+__all__ = ["PlantSettings", "Plant", "PlantDivergedError", "joint_positions", "flush_tiny", "GRAVITY_M_S2"]
 
+#: Reported values smaller than this in magnitude are reported as exactly 0.0.
+FLUSH_BELOW = 1e-300
 
 
 class PlantDivergedError(ValueError):
@@ -86,6 +88,17 @@ class _Client:
             attribute = functools.partial(attribute, physicsClientId=self.id)
             setattr(self, name, attribute)  # cache: __getattr__ runs once per name
         return attribute
+
+
+def flush_tiny(values) -> np.ndarray:
+    """A float copy of ``values`` with every entry below :data:`FLUSH_BELOW` in magnitude set to 0.0.
+
+    At rest the z slider and its force sit at ~1e-311 (subnormal numbers): far below
+    any measurement, slow to compute with and confusing to read in a bag.
+    """
+    array = np.array(values, dtype=float)
+    array[np.abs(array) < FLUSH_BELOW] = 0.0
+    return array
 
 
 def _wrap(angle: float) -> float:
@@ -474,7 +487,7 @@ class Plant:
 
         states = self._advance_one_period(apply_drive_forces)
         self._previous_force = force
-        self.last_force_N = force.copy()
+        self.last_force_N = flush_tiny(force)
         self._check(np.array([st[0] for st in states]), self._velocity)
 
     def _step_braked(self) -> None:
@@ -538,8 +551,7 @@ class Plant:
         physics step (see :meth:`step`); :meth:`joint_state` gives PyBullet's raw values.
         """
         states = self._p.getJointStates(self.body, self._sliders)
-        q = np.array([s[0] for s in states])
-        return q, self._velocity.copy()
+        return flush_tiny([s[0] for s in states]), flush_tiny(self._velocity)
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controller sees: slider positions [m] (+ Gaussian noise if enabled) and velocities [m/s].
@@ -587,7 +599,7 @@ class Plant:
 
     def end_effector(self) -> np.ndarray:
         """World position of E [m] (the platform's frame origin)."""
-        return self._link_frame(self._platform)[0]
+        return flush_tiny(self._link_frame(self._platform)[0])
 
     def end_effector_orientation(self) -> np.ndarray:
         """Orientation quaternion (x, y, z, w) of the platform; identity when the mechanism holds it."""

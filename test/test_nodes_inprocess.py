@@ -214,8 +214,8 @@ def test_lockstep_in_one_process_equals_run_closed_loop(ros_context, controller_
     try:
         assert spin_until(executor, lambda: len(forces) >= n, 120.0), f"{len(forces)} commands"
         plant_node = nodes[0]
-        assert plant_node.failure is None
-        assert plant_node.counters["refused_names"] == plant_node.counters["refused_size"] == 0
+        assert plant_node.loop.failure is None
+        assert plant_node.loop.counters["refused_names"] == plant_node.loop.counters["refused_size"] == 0
     finally:
         for node in [*nodes, recorder]:
             node.destroy_node()
@@ -250,13 +250,13 @@ def test_plant_node_refuses_bad_commands_and_counts_them(ros_context):
         future = cv.force_command_msg(5_000_000, [0.0, 0.0, 0.0])
         for msg in (bad_names, bad_size, future):
             pub.publish(msg)
-        counters = plant.counters
+        counters = plant.loop.counters
         assert spin_until(executor, lambda: counters["refused_names"] + counters["refused_size"]
                           + counters["refused_future"] >= 3, 10.0), counters
-        assert plant.steps == 0  # none of them advanced the plant
+        assert plant.loop.steps == 0  # none of them advanced the plant
         pub.publish(cv.force_command_msg(0, [-165.0, -198.0, 0.0]))
-        assert spin_until(executor, lambda: plant.steps == 1, 10.0)
-        assert "names" in plant.last_refusal or "ahead" in plant.last_refusal
+        assert spin_until(executor, lambda: plant.loop.steps == 1, 10.0)
+        assert "names" in plant.loop.last_refusal or "ahead" in plant.loop.last_refusal
     finally:
         plant.destroy_node()
         sender.destroy_node()

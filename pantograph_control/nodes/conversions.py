@@ -11,9 +11,11 @@ from typing import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import PointStamped, Vector3Stamped
+from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 from pantograph_control.core.setpoints import SetpointWindow
 
@@ -32,6 +34,8 @@ __all__ = [
     "vector_msg",
     "window_to_msg",
     "msg_to_window",
+    "mechanism_markers",
+    "fill_mechanism_markers",
 ]
 
 #: Slider joint names, in the order of the x, y, z axes of slider space.
@@ -234,3 +238,50 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
         return SetpointWindow(times, fields["positions"], fields["velocities"], fields["accelerations"])
     except ValueError as exc:
         raise ConversionError(f"trajectory: {exc}") from None
+
+
+#: The live view's markers: (namespace, type, scale [m], colour RGBA), in the order of fill_mechanism_markers.
+_MARKERS = (
+    ("links", Marker.LINE_LIST, (0.008, 0.0, 0.0), (0.6, 0.6, 0.65, 1.0)),
+    ("sliders", Marker.CUBE_LIST, (0.03, 0.03, 0.03), (0.2, 0.4, 0.9, 1.0)),
+    ("end_effector", Marker.SPHERE, (0.03, 0.03, 0.03), (0.9, 0.2, 0.2, 1.0)),
+    ("actual_path", Marker.LINE_STRIP, (0.004, 0.0, 0.0), (0.1, 0.8, 0.2, 1.0)),
+    ("desired_path", Marker.LINE_STRIP, (0.004, 0.0, 0.0), (1.0, 0.6, 0.0, 1.0)),
+)
+
+
+def mechanism_markers() -> MarkerArray:
+    """The live view's ``MarkerArray`` with everything but the points and stamps filled (built once)."""
+    markers = []
+    for index, (namespace, kind, scale, rgba) in enumerate(_MARKERS):
+        marker = Marker(ns=namespace, id=index, type=kind, action=Marker.ADD)
+        marker.header.frame_id = WORLD_FRAME
+        marker.pose.orientation.w = 1.0
+        marker.scale.x, marker.scale.y, marker.scale.z = scale
+        marker.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+        markers.append(marker)
+    return MarkerArray(markers=markers)
+
+
+def _points(rows) -> list[Point]:
+    return [Point(x=x, y=y, z=z) for x, y, z in rows.tolist()]
+
+
+def fill_mechanism_markers(msg: MarkerArray, stamp_ns: int, frame) -> MarkerArray:
+    """Put a :class:`pantograph_sim.live_view.MechanismFrame` into ``msg`` (from :func:`mechanism_markers`).
+
+    Links as a LINE_LIST, sliders as cubes, E as a sphere, the recent actual and
+    desired paths of E as LINE_STRIPs, all in ``world`` [m], stamped ``stamp_ns``.
+    """
+    stamp = ns_to_time(stamp_ns)
+    links, sliders, end_effector, actual, desired = msg.markers
+    for marker in msg.markers:
+        marker.header.stamp = stamp
+    links.points = _points(frame.segments)
+    sliders.points = _points(frame.sliders)
+    end_effector.pose.position.x, end_effector.pose.position.y, end_effector.pose.position.z = (
+        float(v) for v in frame.end_effector)
+    # A LINE_STRIP needs two points (RViz warns about one): an empty strip until there are two.
+    actual.points = _points(frame.actual_path) if len(frame.actual_path) > 1 else []
+    desired.points = _points(frame.desired_path) if len(frame.desired_path) > 1 else []
+    return msg

@@ -145,6 +145,13 @@ NODE_PARAMETERS: dict[str, list[ParameterSpec]] = {
             "state with its cached command, so the run stays deterministic).",
             read_only=True, range=(0.01, 10.0),
         ),
+        ParameterSpec(
+            "visualization.rate_hz", 30.0,
+            "Rate of the live view [Hz] on 'markers' (visualization_msgs/MarkerArray in frame world: links, "
+            "sliders, E and the last 2 s of the desired and actual E paths), on stamp time (simulated time "
+            "in lockstep); 0 disables it.",
+            read_only=True, range=(0.0, 1000.0),
+        ),
     ],
     "controller_node": [
         ParameterSpec(

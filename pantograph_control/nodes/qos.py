@@ -48,6 +48,8 @@ class TopicQoS:
     joint_states, end_effector, force_command, trajectory, monitor, diagnostics, clock : QoSProfile
         ``monitor`` is used for ``desired_end_effector``, ``actual_end_effector``
         and ``tracking_error``.
+    markers, view_input : QoSProfile
+        The plant's ``markers`` and its subscription to ``desired_end_effector``.
     """
 
     def __init__(self, clock_mode: str):
@@ -73,6 +75,10 @@ class TopicQoS:
         self.diagnostics = _profile(reliable=True, depth=10)
         # /clock in lockstep: reliable, every tick counts for the nodes using sim time.
         self.clock = _profile(reliable=True, depth=10)
+        # The plant's live view (markers, ~30 Hz): reliable as RViz and ros2 bag expect. Its input
+        # desired_end_effector is read best effort: the view never makes the controller wait.
+        self.markers = _profile(reliable=True, depth=10)
+        self.view_input = _profile(reliable=False, depth=10)
 
 
 def topic_qos(clock_mode: str) -> TopicQoS:

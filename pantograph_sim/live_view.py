@@ -1,0 +1,144 @@
+"""What the live view of the mechanism draws, as plain arrays (the plant node turns it into markers).
+
+:class:`MechanismView` gives, at a decimated rate, the link segments A-C-D,
+B-C, D-F-E and B-F, the slider carriages, the end-effector E (from
+:meth:`PantographKinematics.points`) and the recent desired and actual paths of
+E, all in the world frame [m]. It imports no rclpy: ``nodes/conversions.py``
+builds the ``visualization_msgs/MarkerArray``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+
+__all__ = ["LINK_SEGMENTS", "SLIDER_POINTS", "PathHistory", "MechanismFrame", "MechanismView"]
+
+#: The bars as point pairs: link A-C-D, link B-C, link D-F-E, link B-F.
+LINK_SEGMENTS = (("A", "C"), ("C", "D"), ("B", "C"), ("D", "F"), ("F", "E"), ("B", "F"))
+#: The slider carriages: A (y and z sliders), A1 (the y slider's foot at z = 0), B (x slider).
+SLIDER_POINTS = ("A", "A1", "B")
+
+
+class PathHistory:
+    """The newest ``duration_s`` of a path, one point per ``sample_period_s`` at most.
+
+    A fixed ring buffer: :meth:`add` costs one comparison when the sample is
+    skipped and one row copy when it is kept, whatever the rate it is called at.
+    """
+
+    def __init__(self, duration_s: float, sample_period_s: float):
+        if not (duration_s > 0.0 and sample_period_s > 0.0):
+            raise ValueError(f"duration_s and sample_period_s must be > 0 [s], got {duration_s}, {sample_period_s}")
+        self.duration_ns = int(round(duration_s * 1e9))
+        self.sample_period_ns = int(round(sample_period_s * 1e9))
+        capacity = int(math.ceil(duration_s / sample_period_s)) + 1
+        self._points = np.zeros((capacity, 3))
+        self._stamps = np.zeros(capacity, dtype=np.int64)
+        self._count = 0
+        self._next = 0  # row written next
+        self._next_stamp_ns: int | None = None
+
+    def add(self, stamp_ns: int, point) -> None:
+        """Record ``point`` [m] at ``stamp_ns`` if a sample period passed since the last kept one."""
+        if self._next_stamp_ns is not None and stamp_ns < self._next_stamp_ns:
+            if stamp_ns >= self._next_stamp_ns - self.sample_period_ns:
+                return
+            self.clear()  # time went backwards (a restarted run): start a new path
+        self._points[self._next] = point
+        self._stamps[self._next] = stamp_ns
+        self._next = (self._next + 1) % len(self._stamps)
+        self._count = min(self._count + 1, len(self._stamps))
+        self._next_stamp_ns = stamp_ns + self.sample_period_ns
+
+    def clear(self) -> None:
+        """Forget every point."""
+        self._count = 0
+        self._next = 0
+        self._next_stamp_ns = None
+
+    def points(self, now_ns: int) -> np.ndarray:
+        """The kept points of the last ``duration_s`` before ``now_ns``, oldest first, shape (n, 3) [m]."""
+        order = (np.arange(self._next - self._count, self._next)) % len(self._stamps)
+        keep = self._stamps[order] >= now_ns - self.duration_ns
+        return self._points[order[keep]]
+
+
+@dataclass(frozen=True)
+class MechanismFrame:
+    """One picture of the mechanism, world frame [m].
+
+    Attributes
+    ----------
+    segments : ndarray, shape (2 * len(LINK_SEGMENTS), 3)
+        Segment end points in pairs (a LINE_LIST).
+    sliders : ndarray, shape (len(SLIDER_POINTS), 3)
+        Slider carriages.
+    end_effector : ndarray, shape (3,)
+        E.
+    actual_path, desired_path : ndarray, shape (n, 3)
+        Recent E and desired E, oldest first.
+    """
+
+    segments: np.ndarray
+    sliders: np.ndarray
+    end_effector: np.ndarray
+    actual_path: np.ndarray
+    desired_path: np.ndarray
+
+
+class MechanismView:
+    """Decimated pictures of the mechanism and the recent paths of E.
+
+    Parameters
+    ----------
+    kinematics : PantographKinematics
+        Gives the mechanism's points from the slider positions.
+    rate_hz : float
+        Pictures per second of stamp time [Hz] (> 0).
+    history_s : float
+        Length of the drawn paths [s].
+    path_sample_s : float
+        Spacing of the path points [s].
+    """
+
+    def __init__(self, kinematics: PantographKinematics, rate_hz: float, history_s: float = 2.0,
+                 path_sample_s: float = 0.01):
+        if not rate_hz > 0.0:
+            raise ValueError(f"rate_hz must be > 0 [Hz], got {rate_hz}")
+        self.kinematics = kinematics
+        self.period_ns = int(round(1e9 / rate_hz))
+        self.actual = PathHistory(history_s, path_sample_s)
+        self.desired = PathHistory(history_s, path_sample_s)
+        self._next_ns: int | None = None
+
+    def add_desired(self, stamp_ns: int, point) -> None:
+        """Record a desired E [m] (from the controller's ``desired_end_effector``)."""
+        self.desired.add(stamp_ns, point)
+
+    def observe(self, stamp_ns: int, q_m, end_effector_m) -> MechanismFrame | None:
+        """Record the plant's E at ``stamp_ns``; a picture at slider positions ``q_m`` when one is due.
+
+        Pictures are due on a grid of ``1 / rate_hz`` in stamp time (simulated
+        time in lockstep, so a bag holds the same pictures on any machine). None
+        when none is due, or when ``q_m`` is outside the workspace (nothing to draw).
+        """
+        self.actual.add(stamp_ns, end_effector_m)
+        if self._next_ns is not None and self._next_ns - self.period_ns <= stamp_ns < self._next_ns:
+            return None
+        self._next_ns = (stamp_ns // self.period_ns + 1) * self.period_ns
+        try:
+            points = self.kinematics.points(q_m)
+        except WorkspaceError:
+            return None
+        return MechanismFrame(
+            segments=np.array([getattr(points, name) for pair in LINK_SEGMENTS for name in pair]),
+            sliders=np.array([getattr(points, name) for name in SLIDER_POINTS]),
+            end_effector=points.E.copy(),
+            actual_path=self.actual.points(stamp_ns),
+            desired_path=self.desired.points(stamp_ns),
+        )

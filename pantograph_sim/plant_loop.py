@@ -1,0 +1,378 @@
+"""The plant node's loop without ROS: command rules, holding-brake watchdog and the plant clock.
+
+:class:`PlantLoop` owns everything the plant node decides: which force commands
+are accepted (names, sizes, finite values, stamps), when the plant steps, the
+holding brake's state machine and the start point. Times are integer
+nanoseconds on a monotonic clock (``now_ns``), inputs are plain sequences, and
+each entry point returns a :class:`LoopOutput` saying what to publish, so a
+unit test drives it in milliseconds with a fake clock (``test/test_plant_loop.py``).
+The node only converts messages and reads the clock. The rules are stated in
+``docs/reliability.md``; the real-time clock in ``docs/ros_interface.md``.
+
+This module imports no rclpy and no PyBullet (the plant is passed in).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from pantograph_sim.urdf import SLIDER_JOINTS
+
+__all__ = [
+    "MAX_CATCH_UP_STEPS",
+    "CommandRefused",
+    "PlantSample",
+    "LoopOutput",
+    "NOTHING",
+    "check_force_command",
+    "resolve_start_point",
+    "PlantLoop",
+]
+
+#: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-].
+MAX_CATCH_UP_STEPS = 50
+
+class CommandRefused(ValueError):
+    """A force command was refused; ``counter`` names the diagnostics counter it is counted in."""
+
+    def __init__(self, message: str, counter: str):
+        super().__init__(message)
+        self.counter = counter
+
+
+def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.ndarray:
+    """The force [N] (x, y, z) of a command with joint ``names`` and ``effort``.
+
+    Reordered names are refused, not reordered: the one producer (the
+    controller) always sends ``slider_x, slider_y, slider_z``, so another order
+    means another producer (``docs/reliability.md``).
+
+    Raises
+    ------
+    CommandRefused
+        With counter ``refused_names``, ``refused_size`` or ``refused_nonfinite``.
+    """
+    if tuple(names) != SLIDER_JOINTS:
+        raise CommandRefused(f"force_command names must be {list(SLIDER_JOINTS)} in this order, "
+                             f"got {list(names)}", "refused_names")
+    force = np.array(effort, dtype=float)
+    if force.shape != (3,):
+        raise CommandRefused(f"force_command.effort must have 3 entries (x, y, z), got {force.size}",
+                             "refused_size")
+    if not np.all(np.isfinite(force)):
+        raise CommandRefused(f"force_command.effort must be finite, got {force.tolist()}", "refused_nonfinite")
+    return force
+
+
+def resolve_start_point(initial_position_m, trajectory_name: str, trajectory_settings, kinematics) -> np.ndarray:
+    """The plant's initial slider configuration [m]: ``initial_position_m``, or the trajectory's start.
+
+    All zeros means the desired point at t = 0 of trajectory ``trajectory_name``
+    (what the in-process loop starts from). This builds the trajectory, which
+    takes milliseconds to a quarter second for long ones: call it once at
+    start-up, never on the stepping path.
+
+    Raises
+    ------
+    pantograph_control.core.config.ConfigError
+        If ``initial_position_m`` does not have 3 entries.
+    pantograph_control.core.kinematics.WorkspaceError
+        If the point is outside the workspace.
+    """
+    from pantograph_control.core.config import ConfigError
+
+    initial = np.asarray(initial_position_m, dtype=float)
+    if initial.shape != (3,):
+        raise ConfigError(f"initial_position_m must have 3 entries (x, y, z), got {initial.tolist()}")
+    if not np.any(initial):
+        from pantograph_control.core.trajectories import make_trajectory
+
+        trajectory = make_trajectory(trajectory_name, trajectory_settings, kinematics)
+        initial = trajectory.sample_many([0.0])[0][0]  # as run_closed_loop: the desired point at t_0
+    return kinematics.check_workspace(initial, "initial_position_m")
+
+
+@dataclass(frozen=True)
+class PlantSample:
+    """One published plant state: stamp [ns], slider q [m], qd [m/s], applied effort [N], E [m]."""
+
+    stamp_ns: int
+    q_m: np.ndarray
+    qd_m_s: np.ndarray
+    effort_N: np.ndarray
+    end_effector_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class LoopOutput:
+    """What the node publishes after a call into :class:`PlantLoop`.
+
+    Attributes
+    ----------
+    state : PlantSample or None
+        A state to publish (``joint_states``, ``end_effector``; ``/clock`` in lockstep).
+    repeat : bool
+        ``state`` is the previous one again (lockstep resend): ``/clock`` and
+        ``joint_states`` only, nothing else is published twice.
+    report : bool
+        Publish the diagnostics now (the brake engaged or the plant stopped).
+    """
+
+    state: PlantSample | None = None
+    repeat: bool = False
+    report: bool = False
+
+
+#: Nothing to publish.
+NOTHING = LoopOutput()
+
+_COUNTERS = ("commands", "refused_names", "refused_size", "refused_nonfinite", "refused_stale", "refused_future",
+             "ignored_repeats", "brake_engagements", "brake_releases", "resends", "catch_up_steps",
+             "late_ticks", "dropped_steps", "backlog_drops")
+
+
+class _NoLogger:
+    """Stands for a logger when none is given: every message is dropped."""
+
+    def _drop(self, message: str, **kwargs) -> None:
+        return None
+
+    info = warning = error = _drop
+
+
+class PlantLoop:
+    """Command acceptance, holding brake, watchdog and clock of the plant, on integer nanoseconds.
+
+    Parameters
+    ----------
+    plant : pantograph_sim.plant.Plant or alike
+        Stepped with ``step(force or None)``; also ``measure``, ``end_effector``,
+        ``engage_brake``, ``release_brake``, ``set_payload``, ``payload_kg``,
+        ``last_force_N``, ``brake_force_applied_N``, ``closure_error_m``.
+    period_ns : int
+        Control period T [ns]: one ``plant.step`` each.
+    lockstep : bool
+        Lockstep: one step per command that answers the newest state. Real time:
+        step ``k`` is due at ``epoch + k T`` on the monotonic clock.
+    command_timeout_s : float
+        Real time: a command older than this [s], or none for this long, engages the brake.
+    resend_after_ns : int
+        Lockstep: publish the newest state again after this long without a new one [ns].
+    max_catch_up_steps : int
+        Real time: at most this many periods are stepped in one tick.
+    logger : optional
+        An rclpy-style logger (``info``/``warning``/``error(message, **kwargs)``); refusals
+        are logged with ``throttle_duration_sec=1.0``.
+
+    Notes
+    -----
+    Real-time clock: the number of steps due at ``now_ns`` is
+    ``(now_ns - epoch) // T - steps``, from the deadline, never from counted timer
+    periods, so the plant neither drifts nor loses a period to a late tick. A late
+    tick steps every missed period with the command held (zero-order hold, as a
+    drive holds its last set-point) and publishes one state; a backlog above
+    ``max_catch_up_steps`` is dropped (``dropped_steps``, ``backlog_drops``) and the
+    epoch moves by the dropped periods, so stamps stay on wall time.
+    """
+
+    def __init__(self, plant, period_ns: int, *, lockstep: bool, command_timeout_s: float,
+                 resend_after_ns: int = 200_000_000, max_catch_up_steps: int = MAX_CATCH_UP_STEPS,
+                 logger=None):
+        if int(period_ns) <= 0 or int(max_catch_up_steps) < 1:
+            raise ValueError(f"period_ns must be > 0 and max_catch_up_steps >= 1, got {period_ns}, "
+                             f"{max_catch_up_steps}")
+        self.plant = plant
+        self.period_ns = int(period_ns)
+        self.lockstep = bool(lockstep)
+        self.command_timeout_s = float(command_timeout_s)
+        self.resend_after_ns = int(resend_after_ns)
+        self.max_catch_up_steps = int(max_catch_up_steps)
+        self._logger = logger if logger is not None else _NoLogger()
+        self.steps = 0  # control periods simulated
+        self.counters = dict.fromkeys(_COUNTERS, 0)
+        self.last_refusal = ""
+        self.last_reasons: dict[str, str] = {}  # counter -> reason of its last refusal
+        self.failure: str | None = None
+        self.braking = False
+        self.brake_engaged_sim_s: float | None = None
+        self.state_stamp_ns: int | None = None  # newest state published
+        self.latency_ns: list[int] = []  # real time: state stamp -> command arrival [ns]
+        self._command: np.ndarray | None = None  # newest valid command (real time)
+        self._command_time_ns = 0  # monotonic time it was accepted
+        self._command_stamp_ns = -1  # stamp of the command in use (real time)
+        self._brake_stamp_ns = -1  # stamp of the first state published with the brake engaged
+        self._epoch_ns = 0  # monotonic time of step 0 (real time)
+        self._stamp_offset_ns = 0  # stamp time - monotonic time
+        self._last_output_ns = 0
+        self._last_sample: PlantSample | None = None
+
+    # ----------------------------------------------------------------- start
+    def start(self, now_ns: int, stamp_now_ns: int = 0) -> LoopOutput:
+        """Start the clock at monotonic ``now_ns``; ``stamp_now_ns`` is the stamp clock's time then.
+
+        Lockstep: returns the state at stamp 0. Real time: step ``k`` is due at
+        ``now_ns + k T`` and is stamped ``stamp_now_ns + k T``; the watchdog counts from now.
+        """
+        self._last_output_ns = now_ns
+        if self.lockstep:
+            return self._output(0, now_ns)
+        self._epoch_ns = int(now_ns)
+        self._stamp_offset_ns = int(stamp_now_ns) - int(now_ns)
+        self._command_time_ns = int(now_ns)
+        return NOTHING
+
+    def sim_time_ns(self) -> int:
+        """Simulated time [ns]: steps times the period."""
+        return self.steps * self.period_ns
+
+    # ---------------------------------------------------------------- inputs
+    def set_payload(self, payload_kg: float) -> None:
+        """Carry ``payload_kg`` [kg] from the next step on (a cheap mass change; call it between steps)."""
+        self.plant.set_payload(payload_kg)
+
+    def command(self, stamp_ns: int, names: Sequence[str], effort: Sequence[float], now_ns: int) -> LoopOutput:
+        """A force command arrived at monotonic ``now_ns``, stamped with the state it answers."""
+        try:
+            force = check_force_command(names, effort)
+        except CommandRefused as exc:
+            self._refuse(exc.counter, str(exc))
+            return NOTHING
+        if self.failure is not None:
+            return NOTHING
+        if self.state_stamp_ns is None or stamp_ns > self.state_stamp_ns:
+            self._refuse("refused_future", f"stamp {stamp_ns} ns is ahead of the newest state "
+                                           f"{self.state_stamp_ns} ns (answers a state never published)")
+            return NOTHING
+        if self.lockstep:
+            if stamp_ns != self.state_stamp_ns:
+                # An answer to an older state: a repeat (or a flood), not this step's.
+                self.counters["ignored_repeats"] += 1
+                return NOTHING
+            self.counters["commands"] += 1
+            if not self._step(force):
+                return LoopOutput(report=True)
+            return self._output(self.sim_time_ns(), now_ns)
+        stamp_now_ns = now_ns + self._stamp_offset_ns
+        age_s = (stamp_now_ns - stamp_ns) * 1e-9
+        if age_s > self.command_timeout_s:
+            self._refuse("refused_stale", f"command is {age_s * 1e3:.1f} ms old (> command_timeout_s)")
+            return NOTHING
+        if stamp_ns < self._command_stamp_ns:
+            self._refuse("refused_stale", f"stamp {stamp_ns} ns is older than the command in use "
+                                          f"({self._command_stamp_ns} ns)")
+            return NOTHING
+        if self.braking and stamp_ns < self._brake_stamp_ns:
+            self._refuse("refused_stale", f"stamp {stamp_ns} ns answers a state from before the brake "
+                                          f"engaged ({self._brake_stamp_ns} ns)")
+            return NOTHING
+        self._command_stamp_ns = stamp_ns
+        self.counters["commands"] += 1
+        self.latency_ns.append(stamp_now_ns - stamp_ns)
+        if len(self.latency_ns) > 100000:
+            del self.latency_ns[:50000]
+        self._command = force
+        self._command_time_ns = now_ns
+        return NOTHING
+
+    def tick(self, now_ns: int) -> LoopOutput:
+        """Real time: step every period due at monotonic ``now_ns`` (see the class notes)."""
+        if self.failure is not None:
+            return NOTHING
+        due = (now_ns - self._epoch_ns) // self.period_ns - self.steps
+        if due <= 0:
+            return NOTHING
+        if due > self.max_catch_up_steps:
+            # A stall this long is not worth replaying: drop the excess (counted), resync.
+            dropped = int(due - self.max_catch_up_steps)
+            self.counters["dropped_steps"] += dropped
+            self.counters["backlog_drops"] += 1
+            self._epoch_ns += dropped * self.period_ns
+            due = self.max_catch_up_steps
+        if due > 1:
+            self.counters["late_ticks"] += 1
+        fresh = self._command is not None and (now_ns - self._command_time_ns) * 1e-9 <= self.command_timeout_s
+        engaged = False
+        if fresh and self.braking:
+            self.braking = False
+            self.plant.release_brake()
+            self.counters["brake_releases"] += 1
+            self._logger.info("fresh force commands: holding brake released")
+        elif not fresh and not self.braking:
+            engaged = self.braking = True
+            self.plant.engage_brake()  # drives off, sliders braked to rest; time runs on
+            self._command = None  # only a command answering a braked state releases it
+            self.brake_engaged_sim_s = self.sim_time_ns() * 1e-9
+            self.counters["brake_engagements"] += 1
+            self._logger.warning("no valid force command: holding brake engaged")
+        for _ in range(int(due)):
+            if not self._step(None if self.braking else self._command):
+                return LoopOutput(report=True)
+        self.counters["catch_up_steps"] += int(due) - 1
+        out = self._output(self._epoch_ns + self._stamp_offset_ns + self.sim_time_ns(), now_ns)
+        if engaged:
+            self._brake_stamp_ns = self.state_stamp_ns
+            return LoopOutput(state=out.state, report=True)  # the transition is reported at once
+        return out
+
+    def resend(self, now_ns: int) -> LoopOutput:
+        """Lockstep: the newest state again if none went out for ``resend_after_ns`` (lost at discovery)."""
+        quiet_ns = now_ns - self._last_output_ns
+        if self.failure is None and self._last_sample is not None and quiet_ns > 0.9 * self.resend_after_ns:
+            self.counters["resends"] += 1
+            self._last_output_ns = now_ns
+            return LoopOutput(state=self._last_sample, repeat=True)
+        return NOTHING
+
+    # --------------------------------------------------------------- outputs
+    def status(self) -> tuple[str, str, dict[str, Any]]:
+        """``(level, message, values)`` of the plant's diagnostics (level OK, WARN or ERROR)."""
+        plant = self.plant
+        values: dict[str, Any] = {
+            "sim_time_s": f"{self.sim_time_ns() * 1e-9:.3f}", "payload_kg": plant.payload_kg,
+            "braking": self.braking,
+            "brake_engaged_at_s": "" if self.brake_engaged_sim_s is None else f"{self.brake_engaged_sim_s:.3f}",
+            "brake_force_N": [round(float(v), 1) for v in plant.brake_force_applied_N],
+            "closure_error_m": f"{plant.closure_error_m():.2e}", "last_refusal": self.last_refusal,
+        }
+        if self.latency_ns:
+            recent = np.asarray(self.latency_ns[-1000:]) * 1e-6
+            values["latency_p50_ms"] = f"{np.median(recent):.3f}"
+            values["latency_max_ms"] = f"{recent.max():.3f}"
+        values.update(self.counters)
+        values.update({f"reason_{name}": reason for name, reason in self.last_reasons.items()})
+        if self.failure is not None:
+            return "ERROR", f"stopped: {self.failure}", values
+        if self.braking:
+            return "WARN", "holding brake engaged (no valid force command)", values
+        return "OK", "running", values
+
+    # -------------------------------------------------------------- internal
+    def _refuse(self, counter: str, reason: str) -> None:
+        self.counters[counter] += 1
+        self.last_refusal = reason
+        self.last_reasons[counter] = reason
+        self._logger.warning(f"refused force command: {reason}", throttle_duration_sec=1.0)
+
+    def _step(self, force) -> bool:
+        """One control period; False (and ``failure`` set) if the simulation diverged."""
+        try:
+            self.plant.step(force)
+        except ValueError as exc:  # PlantDivergedError, or a force the plant cannot take
+            self.failure = str(exc)
+            self._logger.error(f"plant stopped: {exc}")
+            return False
+        self.steps += 1
+        return True
+
+    def _output(self, stamp_ns: int, now_ns: int) -> LoopOutput:
+        q, qd = self.plant.measure()
+        sample = PlantSample(stamp_ns=int(stamp_ns), q_m=q, qd_m_s=qd, effort_N=self.plant.last_force_N,
+                             end_effector_m=self.plant.end_effector())
+        self.state_stamp_ns = sample.stamp_ns
+        self._last_sample = sample
+        self._last_output_ns = now_ns
+        return LoopOutput(state=sample)
+
