@@ -424,3 +424,25 @@ def test_brake_release_resumes_ordinary_stepping(plant):
     with pytest.raises(ValueError):
         plant.engage_brake(max_force_N=-1.0)
     assert not plant.braked
+
+
+def test_flush_tiny_zeroes_subnormal_magnitudes_only():
+    from pantograph_sim.plant import flush_tiny
+
+    values = [1e-311, -4.9e-324, -1e-305, 1e-299, 0.5, 0.0]
+    assert flush_tiny(values).tolist() == [0.0, 0.0, 0.0, 1e-299, 0.5, 0.0]
+    assert values[0] == 1e-311  # a copy
+
+
+def test_reported_values_are_never_subnormal(plant):
+    """At rest on z = 0 the simulation holds ~1e-311 m: the plant reports exactly 0 instead."""
+    plant.reset([0.1487, 0.0031, 1e-311], [0.0, 0.0, 1e-311])
+    q, qd = plant.true_state()
+    assert q[2] == 0.0 and qd[2] == 0.0 and q[0] == 0.1487
+    assert plant.end_effector()[2] == 0.0
+    f_hold = lumped_gravity([0.1487, 0.0031, 0.0])
+    for _ in range(5):
+        plant.step(f_hold + np.array([0.0, 0.0, 1e-310]))
+        reported = np.concatenate([*plant.measure(), plant.last_force_N, plant.end_effector()])
+        assert np.all((reported == 0.0) | (np.abs(reported) >= 1e-300)), reported
+    assert plant.last_force_N[2] == 0.0
