@@ -9,6 +9,10 @@
 # gains (loop delay 1) stay in config/pantograph.yaml.
 /**:
   ros__parameters:
+    rates:
+      # Real time: one physics step per 1 ms control period, the cheapest converged rate (errors within
+      # 0.5 % of 2 kHz with the staggered correction; docs/real_plant.md). Lockstep keeps 2 kHz.
+      physics_hz: 1000.0
     realtime:
       trigger: "state"           # answer each joint state at its arrival
       design_delay_periods: 8   # the loop delay these gains were designed for [periods]

@@ -107,7 +107,7 @@ class MechanismView:
     """
 
     def __init__(self, kinematics: PantographKinematics, rate_hz: float, history_s: float = 2.0,
-                 path_sample_s: float = 0.01):
+                 path_sample_s: float = 0.02):
         if not rate_hz > 0.0:
             raise ValueError(f"rate_hz must be > 0 [Hz], got {rate_hz}")
         self.kinematics = kinematics

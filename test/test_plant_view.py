@@ -91,7 +91,7 @@ def test_marker_array_carries_the_frame_in_world():
     for k in range(40):
         view.add_desired(k * 10 * MS, [0.85, -0.01, 0.0])
         frame = view.observe(k * 10 * MS, Q, [0.86, -0.02, 0.01]) or frame
-    msg = cv.fill_mechanism_markers(cv.mechanism_markers(), 1_500_000_001, frame)
+    msg = cv.MechanismMarkers().fill(1_500_000_001, frame)
     kinds = {m.ns: m for m in msg.markers}
     assert set(kinds) == {"links", "sliders", "end_effector", "actual_path", "desired_path"}
     assert len({m.id for m in msg.markers}) == 5
@@ -109,12 +109,29 @@ def test_marker_array_carries_the_frame_in_world():
         np.testing.assert_array_equal([[p.x, p.y, p.z] for p in kinds[name].points], path)
 
 
+def test_a_second_picture_with_shorter_paths_reuses_the_message_without_stale_points():
+    from pantograph_control.nodes import conversions as cv
+
+    markers = cv.MechanismMarkers()
+    long_view, short_view = MechanismView(KINEMATICS, 30.0), MechanismView(KINEMATICS, 30.0)
+    for k in range(100):
+        long_frame = long_view.observe(k * 20 * MS, Q, [0.86 + 1e-4 * k, -0.02, 0.01]) or long_frame
+    short_frame = None
+    for k in range(5):
+        short_frame = short_view.observe(k * 20 * MS, Q, [0.7, -0.03, 0.02 * k]) or short_frame
+    markers.fill(0, long_frame)
+    msg = markers.fill(7, short_frame)
+    actual = next(m for m in msg.markers if m.ns == "actual_path")
+    np.testing.assert_array_equal([[p.x, p.y, p.z] for p in actual.points], short_frame.actual_path)
+    assert msg.markers[0].header.stamp.nanosec == 7
+
+
 def test_a_strip_with_one_point_is_sent_empty():
     from pantograph_control.nodes import conversions as cv
 
     view = MechanismView(KINEMATICS, 30.0)
     frame = view.observe(0, Q, [0.86, -0.02, 0.01])
-    msg = cv.fill_mechanism_markers(cv.mechanism_markers(), 0, frame)
+    msg = cv.MechanismMarkers().fill(0, frame)
     assert [len(m.points) for m in msg.markers if m.ns.endswith("_path")] == [0, 0]
 
 

@@ -34,8 +34,7 @@ __all__ = [
     "vector_msg",
     "window_to_msg",
     "msg_to_window",
-    "mechanism_markers",
-    "fill_mechanism_markers",
+    "MechanismMarkers",
 ]
 
 #: Slider joint names, in the order of the x, y, z axes of slider space.
@@ -240,7 +239,7 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
         raise ConversionError(f"trajectory: {exc}") from None
 
 
-#: The live view's markers: (namespace, type, scale [m], colour RGBA), in the order of fill_mechanism_markers.
+#: The live view's markers: (namespace, type, scale [m], colour RGBA), in the order of MechanismMarkers.fill.
 _MARKERS = (
     ("links", Marker.LINE_LIST, (0.008, 0.0, 0.0), (0.6, 0.6, 0.65, 1.0)),
     ("sliders", Marker.CUBE_LIST, (0.03, 0.03, 0.03), (0.2, 0.4, 0.9, 1.0)),
@@ -250,38 +249,49 @@ _MARKERS = (
 )
 
 
-def mechanism_markers() -> MarkerArray:
-    """The live view's ``MarkerArray`` with everything but the points and stamps filled (built once)."""
-    markers = []
-    for index, (namespace, kind, scale, rgba) in enumerate(_MARKERS):
-        marker = Marker(ns=namespace, id=index, type=kind, action=Marker.ADD)
-        marker.header.frame_id = WORLD_FRAME
-        marker.pose.orientation.w = 1.0
-        marker.scale.x, marker.scale.y, marker.scale.z = scale
-        marker.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-        markers.append(marker)
-    return MarkerArray(markers=markers)
+class MechanismMarkers:
+    """The live view's ``MarkerArray``, built once; :meth:`fill` puts a picture in it.
 
-
-def _points(rows) -> list[Point]:
-    return [Point(x=x, y=y, z=z) for x, y, z in rows.tolist()]
-
-
-def fill_mechanism_markers(msg: MarkerArray, stamp_ns: int, frame) -> MarkerArray:
-    """Put a :class:`pantograph_sim.live_view.MechanismFrame` into ``msg`` (from :func:`mechanism_markers`).
-
-    Links as a LINE_LIST, sliders as cubes, E as a sphere, the recent actual and
-    desired paths of E as LINE_STRIPs, all in ``world`` [m], stamped ``stamp_ns``.
+    Everything but the stamps and points is set here. The ``Point`` objects are
+    kept and overwritten (setting three floats costs a quarter of building a
+    ``Point``), so a picture costs little more than its serialization.
     """
-    stamp = ns_to_time(stamp_ns)
-    links, sliders, end_effector, actual, desired = msg.markers
-    for marker in msg.markers:
-        marker.header.stamp = stamp
-    links.points = _points(frame.segments)
-    sliders.points = _points(frame.sliders)
-    end_effector.pose.position.x, end_effector.pose.position.y, end_effector.pose.position.z = (
-        float(v) for v in frame.end_effector)
-    # A LINE_STRIP needs two points (RViz warns about one): an empty strip until there are two.
-    actual.points = _points(frame.actual_path) if len(frame.actual_path) > 1 else []
-    desired.points = _points(frame.desired_path) if len(frame.desired_path) > 1 else []
-    return msg
+
+    def __init__(self):
+        markers = []
+        for index, (namespace, kind, scale, rgba) in enumerate(_MARKERS):
+            marker = Marker(ns=namespace, id=index, type=kind, action=Marker.ADD)
+            marker.header.frame_id = WORLD_FRAME
+            marker.pose.orientation.w = 1.0
+            marker.scale.x, marker.scale.y, marker.scale.z = scale
+            marker.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+            markers.append(marker)
+        self.msg = MarkerArray(markers=markers)
+        self._pools: list[list[Point]] = [[] for _ in markers]
+
+    def _points(self, index: int, rows) -> list[Point]:
+        pool = self._pools[index]
+        values = rows.tolist()
+        pool.extend(Point() for _ in range(len(values) - len(pool)))
+        for point, (x, y, z) in zip(pool, values):
+            point.x, point.y, point.z = x, y, z
+        return pool[: len(values)]
+
+    def fill(self, stamp_ns: int, frame) -> MarkerArray:
+        """The message of a :class:`pantograph_sim.live_view.MechanismFrame`, stamped ``stamp_ns``.
+
+        Links as a LINE_LIST, sliders as cubes, E as a sphere, the recent actual and
+        desired paths of E as LINE_STRIPs, all in ``world`` [m].
+        """
+        stamp = ns_to_time(stamp_ns)
+        links, sliders, end_effector, actual, desired = self.msg.markers
+        for marker in self.msg.markers:
+            marker.header.stamp = stamp
+        links.points = self._points(0, frame.segments)
+        sliders.points = self._points(1, frame.sliders)
+        position = end_effector.pose.position
+        position.x, position.y, position.z = (float(v) for v in frame.end_effector)
+        # A LINE_STRIP needs two points (RViz warns about one): an empty strip until there are two.
+        actual.points = self._points(3, frame.actual_path) if len(frame.actual_path) > 1 else []
+        desired.points = self._points(4, frame.desired_path) if len(frame.desired_path) > 1 else []
+        return self.msg

@@ -122,7 +122,7 @@ class PlantNode(Node):
         self.view = MechanismView(self.plant.kinematics, rate_hz) if rate_hz > 0.0 else None
         if self.view is not None:
             self.pub_markers = self.create_publisher(MarkerArray, "markers", qos.markers)
-            self._markers = cv.mechanism_markers()
+            self._markers = cv.MechanismMarkers()
             self.create_subscription(PointStamped, "desired_end_effector", self._on_desired, qos.view_input)
         if self.lockstep:
             self.pub_clock = self.create_publisher(Clock, "/clock", qos.clock)
@@ -173,7 +173,7 @@ class PlantNode(Node):
             self.pub_ee.publish(cv.point_msg(s.stamp_ns, s.end_effector_m))
             frame = self.view.observe(s.stamp_ns, s.q_m, s.end_effector_m) if self.view is not None else None
             if frame is not None:
-                self.pub_markers.publish(cv.fill_mechanism_markers(self._markers, s.stamp_ns, frame))
+                self.pub_markers.publish(self._markers.fill(s.stamp_ns, frame))
         if out.report:
             self._publish_diagnostics()
 

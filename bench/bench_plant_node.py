@@ -1,0 +1,185 @@
+"""Cost of the plant node's stepping path, with and without the live view, and of a payload change.
+
+In one process, no DDS peers: a lockstep ``PlantNode`` is driven by calling its
+force-command callback with the answer to each state it published (what the
+executor does), so the figure is the node's own work per step: parse, the
+:class:`~pantograph_sim.plant_loop.PlantLoop` rules, ``Plant.step`` and building and
+publishing ``joint_states``, ``end_effector``, ``/clock`` and (30 Hz) ``markers``.
+The CPU time includes the bench's own PD (a few us) that makes the command.
+Cases run interleaved, best of ``--repeat`` by CPU time (the machine is shared).
+
+The payload change is ``set_parameters(payload_kg)`` on a node whose start point is
+the trajectory's (``initial_position_m`` all zeros), against the baseline in the same
+run: the same validation with the start point rebuilt from the trajectory (what every
+change did before the start point was computed once).
+
+Usage: python bench/bench_plant_node.py [--steps 3000] [--repeat 3]
+Writes bench/results/plant_node.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+HOLD_N = [-164.976, -199.040, 0.0]  # static holding force at the start point [N]
+KP_N_M, KD_N_S_M = 3.0e5, 6.0e3
+
+
+def _node(context, overrides):
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.nodes.plant_node import PlantNode
+
+    params = [Parameter("clock_mode", value="lockstep")]
+    params += [Parameter(name, value=value) for name, value in overrides.items()]
+    return PlantNode(parameter_overrides=params, context=context)
+
+
+def step_cost(context, rate_hz: float, steps: int) -> dict:
+    """Wall and CPU time per step [us] of the node's command callback, live view at ``rate_hz``."""
+    from pantograph_control.nodes import conversions as cv
+
+    node = _node(context, {"visualization.rate_hz": rate_hz, "trajectory.name": "sine_20"})
+    try:
+        hold, target = np.asarray(HOLD_N), node.config.initial_q_m
+        per_step = np.empty(steps)
+        cpu0 = time.process_time()
+        wall0 = time.perf_counter()
+        for k in range(steps):
+            q, qd = node.plant.true_state()  # a PD holds the start point (the controller's part)
+            force = hold + KP_N_M * (target - q) - KD_N_S_M * qd
+            msg = cv.force_command_msg(node.loop.state_stamp_ns, force)
+            t0 = time.perf_counter_ns()
+            node._on_command(msg)
+            per_step[k] = time.perf_counter_ns() - t0
+        wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
+        assert node.loop.steps == steps and node.loop.failure is None
+    finally:
+        node.destroy_node()
+    return {"visualization_rate_hz": rate_hz, "steps": steps, "cpu_us_per_step": 1e6 * cpu / steps,
+            "wall_us_per_step_mean": float(per_step.mean() * 1e-3),
+            "wall_us_per_step_p50": float(np.median(per_step) * 1e-3),
+            "wall_us_per_step_p99": float(np.percentile(per_step, 99) * 1e-3),
+            "wall_us_per_step_max": float(per_step.max() * 1e-3), "loop_wall_s": wall}
+
+
+def view_cost(context, steps: int = 6000) -> dict:
+    """CPU time [us] of the live view per 1 kHz state: E recorded each state, a picture at 30 Hz.
+
+    Pictures carry full 2 s paths (the first 2 s only fill them and are not timed).
+    """
+    node = _node(context, {"visualization.rate_hz": 30.0, "trajectory.name": "sine_20"})
+    try:
+        view, q = node.view, node.config.initial_q_m
+        path = np.array([0.855, -0.0145, 0.0]) + 0.03 * np.sin(np.arange(2000 + steps)[:, None] * [0.02, 0.01, 0.005])
+        picture_ns, pictures, points = [], 0, 0
+        cpu0 = 0.0
+        for k in range(2000 + steps):
+            if k == 2000:
+                cpu0, pictures = time.process_time(), 0
+            stamp = k * 1_000_000
+            if k % 10 == 0:
+                view.add_desired(stamp, path[k])
+            t0 = time.perf_counter_ns()
+            frame = view.observe(stamp, q, path[k])
+            if frame is not None:
+                node.pub_markers.publish(node._markers.fill(stamp, frame))
+                pictures += 1
+                points = len(frame.actual_path) + len(frame.desired_path) + len(frame.segments) + len(frame.sliders)
+                if k >= 2000:
+                    picture_ns.append(time.perf_counter_ns() - t0)
+        cpu = time.process_time() - cpu0
+    finally:
+        node.destroy_node()
+    return {"mean_cpu_us_per_1khz_state": 1e6 * cpu / steps, "pictures": pictures,
+            "picture_wall_us_p50": float(np.median(picture_ns) * 1e-3),
+            "picture_wall_us_max": float(np.max(picture_ns) * 1e-3), "points_per_picture": points}
+
+
+def payload_change_cost(context, trajectory: str, duration_s: float | None, changes: int = 5) -> dict:
+    """Time [ms] of a payload change in the node, and of the same validation rebuilding the start point."""
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.nodes.plant_node import build_plant_config
+
+    overrides = {"trajectory.name": trajectory, "visualization.rate_hz": 0.0}
+    if duration_s is not None:
+        overrides[f"trajectories.{trajectory}.duration_s"] = float(duration_s)
+    node = _node(context, overrides)
+    try:
+        node_ms, rebuild_ms = [], []
+        for k in range(changes):
+            t0 = time.perf_counter()
+            result = node.set_parameters([Parameter("payload_kg", value=float(1 + k % 3))])[0]
+            node_ms.append(1e3 * (time.perf_counter() - t0))
+            assert result.successful, result.reason
+            document = node.params.document({"payload_kg": 2.0})
+            t0 = time.perf_counter()
+            build_plant_config(document)  # initial_position_m all zeros: the trajectory is rebuilt
+            rebuild_ms.append(1e3 * (time.perf_counter() - t0))
+    finally:
+        node.destroy_node()
+    return {"trajectory": trajectory, "duration_s": duration_s, "set_parameters_ms": min(node_ms),
+            "set_parameters_ms_max": max(node_ms), "baseline_rebuilding_start_point_ms": min(rebuild_ms)}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=3000, help="steps per case (1 kHz: simulated ms)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest (CPU time) is kept")
+    args = parser.parse_args(argv)
+
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "99")))
+    try:
+        runs = {0.0: [], 30.0: []}
+        for _ in range(args.repeat):  # interleaved, so that a load change hits both cases alike
+            for rate in runs:
+                runs[rate].append(step_cost(context, rate, args.steps))
+        steps = [min(rows, key=lambda r: r["cpu_us_per_step"]) for rows in runs.values()]
+        payload = [payload_change_cost(context, "sine_20", None), payload_change_cost(context, "sine_6", 300.0)]
+        view = min((view_cost(context) for _ in range(args.repeat)), key=lambda r: r["mean_cpu_us_per_1khz_state"])
+    finally:
+        rclpy.shutdown(context=context)
+
+    load = os.getloadavg()[0]
+    print(f"load average (1 min): {load:.2f} on {os.cpu_count()} CPUs; best of {args.repeat} by CPU time")
+    print(f"{'view Hz':>8} {'CPU us/step':>12} {'wall p50':>9} {'wall p99':>9} {'wall max':>9}")
+    for r in steps:
+        print(f"{r['visualization_rate_hz']:8.0f} {r['cpu_us_per_step']:12.1f} {r['wall_us_per_step_p50']:9.1f} "
+              f"{r['wall_us_per_step_p99']:9.1f} {r['wall_us_per_step_max']:9.1f}")
+    difference = steps[1]["cpu_us_per_step"] - steps[0]["cpu_us_per_step"]
+    print(f"step cost with the view at 30 Hz minus without: {difference:+.1f} us of CPU per step")
+    print(f"live view alone: {view['mean_cpu_us_per_1khz_state']:.1f} us of CPU per 1 kHz state on average; one "
+          f"picture ({view['points_per_picture']} points) built and published in {view['picture_wall_us_p50']:.0f} us "
+          f"(p50), {view['picture_wall_us_max']:.0f} us (max), {view['pictures']} pictures")
+    print(f"{'trajectory':>12} {'set payload ms':>15} {'baseline (rebuild) ms':>22}")
+    for r in payload:
+        name = r["trajectory"] + ("" if r["duration_s"] is None else f" {r['duration_s']:.0f} s")
+        print(f"{name:>12} {r['set_parameters_ms']:15.2f} {r['baseline_rebuilding_start_point_ms']:22.2f}")
+    out = ROOT / "bench" / "results" / "plant_node.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"load_average_1min": load, "cpus": os.cpu_count(), "repeat": args.repeat,
+                               "step_cost": steps, "step_cost_difference_cpu_us": difference,
+                               "view_parts": view,
+                               "payload_change": payload}, indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
