@@ -2,7 +2,7 @@
 
 :class:`PlantLoop` owns everything the plant node decides: which force commands
 are accepted (names, sizes, finite values, stamps), when the plant steps, the
-holding brake's state machine and the start point. Times are integer
+holding brake's state machine, and (:func:`resolve_start_point`) where it starts. Times are integer
 nanoseconds on a monotonic clock (``now_ns``), inputs are plain sequences, and
 each entry point returns a :class:`LoopOutput` saying what to publish, so a
 unit test drives it in milliseconds with a fake clock (``test/test_plant_loop.py``).
@@ -34,6 +34,7 @@ __all__ = [
 
 #: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-].
 MAX_CATCH_UP_STEPS = 50
+
 
 class CommandRefused(ValueError):
     """A force command was refused; ``counter`` names the diagnostics counter it is counted in."""
