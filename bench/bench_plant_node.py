@@ -13,7 +13,12 @@ the trajectory's (``initial_position_m`` all zeros), against the baseline in the
 run: the same validation with the start point rebuilt from the trajectory (what every
 change did before the start point was computed once).
 
-Usage: python bench/bench_plant_node.py [--steps 3000] [--repeat 3]
+The real-time case runs the plant node alone on its timer (no controller, so braked)
+for ``--realtime-seconds`` at 1 and 2 kHz physics and compares the steps taken with
+the periods elapsed (``behind`` = elapsed - steps - dropped: 0 or 1 when the
+deadline clock holds), with the late-tick counters.
+
+Usage: python bench/bench_plant_node.py [--steps 3000] [--repeat 3] [--realtime-seconds 5]
 Writes bench/results/plant_node.json.
 """
 
@@ -134,10 +139,43 @@ def payload_change_cost(context, trajectory: str, duration_s: float | None, chan
             "set_parameters_ms_max": max(node_ms), "baseline_rebuilding_start_point_ms": min(rebuild_ms)}
 
 
+def realtime_clock(context, physics_hz: float, seconds: float) -> dict:
+    """The real-time plant alone (braked: no controller) for ``seconds``: does simulated time keep wall time?"""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.nodes.plant_node import PlantNode
+
+    node = PlantNode(parameter_overrides=[Parameter("clock_mode", value="realtime"),
+                                          Parameter("rates.physics_hz", value=physics_hz)], context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        start_ns = node.loop._epoch_ns
+        cpu0 = time.process_time()
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        cpu = time.process_time() - cpu0
+        elapsed_periods = (time.monotonic_ns() - start_ns) // node.config.period_ns
+        counters = dict(node.loop.counters)
+        steps = node.loop.steps
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+    dropped = counters["dropped_steps"]
+    return {"physics_hz": physics_hz, "seconds": seconds, "steps": steps, "elapsed_periods": int(elapsed_periods),
+            "behind_periods": int(elapsed_periods - steps - dropped), "late_ticks": counters["late_ticks"],
+            "catch_up_steps": counters["catch_up_steps"], "dropped_steps": dropped,
+            "backlog_drops": counters["backlog_drops"], "cpu_fraction": cpu / seconds}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="steps per case (1 kHz: simulated ms)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest (CPU time) is kept")
+    parser.add_argument("--realtime-seconds", type=float, default=5.0,
+                        help="wall time of each real-time clock run (1 and 2 kHz physics; 0: skip)")
     args = parser.parse_args(argv)
 
     import rclpy
@@ -153,6 +191,8 @@ def main(argv=None) -> int:
         steps = [min(rows, key=lambda r: r["cpu_us_per_step"]) for rows in runs.values()]
         payload = [payload_change_cost(context, "sine_20", None), payload_change_cost(context, "sine_6", 300.0)]
         view = min((view_cost(context) for _ in range(args.repeat)), key=lambda r: r["mean_cpu_us_per_1khz_state"])
+        clock = [realtime_clock(context, hz, args.realtime_seconds) for hz in (1000.0, 2000.0)] \
+            if args.realtime_seconds > 0 else []
     finally:
         rclpy.shutdown(context=context)
 
@@ -171,12 +211,19 @@ def main(argv=None) -> int:
     for r in payload:
         name = r["trajectory"] + ("" if r["duration_s"] is None else f" {r['duration_s']:.0f} s")
         print(f"{name:>12} {r['set_parameters_ms']:15.2f} {r['baseline_rebuilding_start_point_ms']:22.2f}")
+    if clock:
+        print(f"real time, plant alone (braked), {args.realtime_seconds:.0f} s: step k due at epoch + k T")
+        print(f"{'physics Hz':>10} {'steps':>6} {'periods':>8} {'behind':>7} {'late ticks':>10} {'catch-up':>9} "
+              f"{'dropped':>8} {'CPU':>5}")
+        for r in clock:
+            print(f"{r['physics_hz']:10.0f} {r['steps']:6d} {r['elapsed_periods']:8d} {r['behind_periods']:7d} "
+                  f"{r['late_ticks']:10d} {r['catch_up_steps']:9d} {r['dropped_steps']:8d} {r['cpu_fraction']:5.0%}")
     out = ROOT / "bench" / "results" / "plant_node.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"load_average_1min": load, "cpus": os.cpu_count(), "repeat": args.repeat,
                                "step_cost": steps, "step_cost_difference_cpu_us": difference,
                                "view_parts": view,
-                               "payload_change": payload}, indent=2))
+                               "payload_change": payload, "realtime_clock": clock}, indent=2))
     print(f"wrote {out}")
     return 0
 
