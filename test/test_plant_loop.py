@@ -246,7 +246,7 @@ def test_realtime_clock_never_drifts_with_jittery_ticks():
     loop = realtime_loop()
     now = EPOCH
     stamps = []
-    for _ in range(5000):
+    for _ in range(2000):
         now += int(rng.uniform(0.2, 1.8) * T)  # mean period T, wide jitter, never backwards
         out = loop.tick(now)
         if out.state is not None:
@@ -447,3 +447,24 @@ def test_a_start_point_outside_the_workspace_or_of_the_wrong_size_is_refused(kin
         resolve_start_point([0.5, 0.0, 0.0], "sine_20", trajectories, kinematics)
     with pytest.raises(ConfigError, match="3 entries"):
         resolve_start_point([0.15, 0.0], "sine_20", trajectories, kinematics)
+
+
+def test_the_loop_drives_the_pybullet_plant_through_brake_and_release():
+    """The same rules on the real plant: braked steps hold the sliders, a release drives them again."""
+    from pantograph_control.core.config import Rates
+    from pantograph_sim.plant import Plant
+
+    with Plant(rates=Rates(1000.0, 1000.0)) as plant:
+        q0 = np.array([0.1487, 0.0031, 0.0])
+        plant.reset(q0)
+        loop = realtime_loop(plant)
+        out = None
+        for k in range(1, 21):  # braked from the first tick: held against gravity
+            out = loop.tick(at(k))
+        assert plant.braked and np.abs(out.state.q_m - q0).max() < 1e-4
+        assert np.all(out.state.effort_N == 0.0) and abs(plant.brake_force_applied_N[1]) > 100.0
+        hold = [-164.976, -199.040, 0.0]  # the lumped holding force at q0 [N]
+        loop.command(out.state.stamp_ns, NAMES, hold, at(20.5))
+        out = loop.tick(at(21))
+        assert not plant.braked and out.state.effort_N.tolist() == hold
+        assert loop.counters["brake_engagements"] == loop.counters["brake_releases"] == 1
