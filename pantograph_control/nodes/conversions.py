@@ -11,9 +11,11 @@ from typing import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import PointStamped, Vector3Stamped
+from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 from pantograph_control.core.setpoints import SetpointWindow
 
@@ -32,6 +34,7 @@ __all__ = [
     "vector_msg",
     "window_to_msg",
     "msg_to_window",
+    "MechanismMarkers",
 ]
 
 #: Slider joint names, in the order of the x, y, z axes of slider space.
@@ -229,3 +232,61 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
         return SetpointWindow(times, fields["positions"], fields["velocities"], fields["accelerations"])
     except ValueError as exc:
         raise ConversionError(f"trajectory: {exc}") from None
+
+
+#: The live view's markers: (namespace, type, scale [m], colour RGBA), in the order of MechanismMarkers.fill.
+_MARKERS = (
+    ("links", Marker.LINE_LIST, (0.008, 0.0, 0.0), (0.6, 0.6, 0.65, 1.0)),
+    ("sliders", Marker.CUBE_LIST, (0.03, 0.03, 0.03), (0.2, 0.4, 0.9, 1.0)),
+    ("end_effector", Marker.SPHERE, (0.03, 0.03, 0.03), (0.9, 0.2, 0.2, 1.0)),
+    ("actual_path", Marker.LINE_STRIP, (0.004, 0.0, 0.0), (0.1, 0.8, 0.2, 1.0)),
+    ("desired_path", Marker.LINE_STRIP, (0.004, 0.0, 0.0), (1.0, 0.6, 0.0, 1.0)),
+)
+
+
+class MechanismMarkers:
+    """The live view's ``MarkerArray``, built once; :meth:`fill` puts a picture in it.
+
+    Everything but the stamps and points is set here. The ``Point`` objects are
+    kept and overwritten (setting three floats costs a quarter of building a
+    ``Point``), so a picture costs little more than its serialization.
+    """
+
+    def __init__(self):
+        markers = []
+        for index, (namespace, kind, scale, rgba) in enumerate(_MARKERS):
+            marker = Marker(ns=namespace, id=index, type=kind, action=Marker.ADD)
+            marker.header.frame_id = WORLD_FRAME
+            marker.pose.orientation.w = 1.0
+            marker.scale.x, marker.scale.y, marker.scale.z = scale
+            marker.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+            markers.append(marker)
+        self.msg = MarkerArray(markers=markers)
+        self._pools: list[list[Point]] = [[] for _ in markers]
+
+    def _points(self, index: int, rows) -> list[Point]:
+        pool = self._pools[index]
+        values = rows.tolist()
+        pool.extend(Point() for _ in range(len(values) - len(pool)))
+        for point, (x, y, z) in zip(pool, values):
+            point.x, point.y, point.z = x, y, z
+        return pool[: len(values)]
+
+    def fill(self, stamp_ns: int, frame) -> MarkerArray:
+        """The message of a :class:`pantograph_sim.live_view.MechanismFrame`, stamped ``stamp_ns``.
+
+        Links as a LINE_LIST, sliders as cubes, E as a sphere, the recent actual and
+        desired paths of E as LINE_STRIPs, all in ``world`` [m].
+        """
+        stamp = ns_to_time(stamp_ns)
+        links, sliders, end_effector, actual, desired = self.msg.markers
+        for marker in self.msg.markers:
+            marker.header.stamp = stamp
+        links.points = self._points(0, frame.segments)
+        sliders.points = self._points(1, frame.sliders)
+        position = end_effector.pose.position
+        position.x, position.y, position.z = (float(v) for v in frame.end_effector)
+        # A LINE_STRIP needs two points (RViz warns about one): an empty strip until there are two.
+        actual.points = self._points(3, frame.actual_path) if len(frame.actual_path) > 1 else []
+        desired.points = self._points(4, frame.desired_path) if len(frame.desired_path) > 1 else []
+        return self.msg
