@@ -149,3 +149,18 @@
       noise_variance_m2: 0.0        # measured-position noise; the paper's noisy case uses 1e-9 m^2
       noise_seed: 0                 # noise generator seed, re-seeded at every reset
       staggered_correction: true    # second-order force hold and velocity timing (docs/real_plant.md)
+
+    # ---- robustness study (pantograph_experiment robustness; docs/reproducing.md) ---------------
+    # One perturbed world per sample, run by every controller (paired). Each entry is a distribution:
+    # {distribution: "uniform", low, high} (float in [low, high)), {distribution: "integers", low, high}
+    # (both ends included) or {distribution: "choice", values: [...]}. The controllers' model keeps
+    # the nominal masses and payload_kg above: everything drawn here is unknown to them.
+    robustness:
+      link_mass_scale: {distribution: "uniform", low: 0.8, high: 1.2}      # factor on each mechanism.*_kg, drawn per link
+      payload_kg: {distribution: "uniform", low: 0.0, high: 4.0}           # real payload at E [kg]
+      noise_variance_m2: {distribution: "choice", values: [0.0, 1.0e-9]}   # measured-position noise [m^2]
+      delay_periods: {distribution: "integers", low: 0, high: 2}           # force applied d control periods late
+      trajectory: {distribution: "choice", values: ["quintic", "sine_2", "sine_6", "sine_20", "pick_and_place"]}
+      speed_scale: {distribution: "uniform", low: 0.5, high: 1.5}          # same path, duration / speed_scale
+      velocity_source: "kalman"   # "kalman": velocity estimated from the positions (model-based observer); "plant"
+      duration_scale: 1.0         # share of each trajectory run, (0, 1]; < 1 only for quick checks

@@ -1001,9 +1001,15 @@ def write_series_bag(bag, series: dict, config_path=None) -> None:
 # ------------------------------------------------------------------------ CLI
 def main(argv: Sequence[str] | None = None) -> int:
     """``pantograph_experiment``: the paper's study, tabulated beside Table 3 and plotted."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["robustness"]:  # the Monte-Carlo study has its own options (tools/robustness)
+        from pantograph_control.tools.robustness import main as robustness_main
+
+        return robustness_main(argv[1:])
     parser = argparse.ArgumentParser(prog="pantograph_experiment", description=main.__doc__)
     parser.add_argument("mode", nargs="?", choices=("run", "demo"), default="run",
-                        help="run: the study (default); demo: one case through the nodes, recorded and reported")
+                        help="run: the study (default); demo: one case through the nodes, recorded and reported "
+                             "(`pantograph_experiment robustness --help`: the Monte-Carlo robustness study)")
     parser.add_argument("--out", default=None,
                         help="output directory (default: results/experiment, or out/demo for the demo)")
     parser.add_argument("--config", help="parameter YAML (default: the package's config/pantograph.yaml)")

@@ -36,6 +36,7 @@ __all__ = [
     "SpeedScaledTrajectory",
     "DelayedForcePlant",
     "run_world",
+    "failed_record",
     "run_batch",
 ]
 
@@ -175,16 +176,16 @@ def _number(value) -> float | None:
 
 def run_world(spec: StudySpec, world: World, controller_name: str) -> dict:
     """Run ``controller_name`` on ``world``; one record (never raises: an exception is an ``error``)."""
-    record = {"sample": world.sample, "controller": controller_name, **world.parameters()}
     try:
         metrics, failure, duration_s = _simulate(spec, world, controller_name)
     except Exception as exc:  # noqa: BLE001 - one bad world must not lose the others
         reason = traceback.format_exception_only(type(exc), exc)[-1].strip()
-        status = "workspace_left" if "WorkspaceError" in reason else "error"
-        return {**record, "status": status, "reason": reason, "max_ee_error_m": None, "rms_ee_error_m": None,
-                "peak_force_N": None, "saturated_fraction": None, "duration_s": None}
+        return failed_record(world, controller_name, "workspace_left" if "WorkspaceError" in reason else "error",
+                             reason)
     return {
-        **record,
+        "sample": world.sample,
+        "controller": controller_name,
+        **world.parameters(),
         "status": _status_of(failure) if failure else "ok",
         "reason": failure or "",
         "max_ee_error_m": _number(metrics.max_error_m),
@@ -193,6 +194,13 @@ def run_world(spec: StudySpec, world: World, controller_name: str) -> dict:
         "saturated_fraction": _number(metrics.saturation_fraction),
         "duration_s": duration_s,
     }
+
+
+def failed_record(world: World, controller_name: str, status: str, reason: str) -> dict:
+    """The record of a run that produced no metrics (``status`` and ``reason`` say why)."""
+    return {"sample": world.sample, "controller": controller_name, **world.parameters(), "status": status,
+            "reason": reason, "max_ee_error_m": None, "rms_ee_error_m": None, "peak_force_N": None,
+            "saturated_fraction": None, "duration_s": None}
 
 
 def _simulate(spec: StudySpec, world: World, controller_name: str):

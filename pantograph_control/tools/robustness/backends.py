@@ -1,0 +1,209 @@
+"""Where the study's tasks run: a local process pool (the default) or a Dask distributed cluster.
+
+Both backends hand out a :class:`concurrent.futures.Executor` (the pool
+itself; ``distributed.Client.get_executor()`` for Dask), so the study has one
+code path, :func:`execute`: submit every batch, take results as they
+complete, hand each to the caller (which writes it to disk at once).
+
+What is not lost:
+
+* Dask: a worker that dies mid-task (host lost, process killed) has its tasks
+  rerun on the others by the scheduler; a task that kills
+  ``distributed.scheduler.allowed-failures`` workers comes back as an
+  exception, and its samples are recorded as ``error``.
+* Local pool: a killed worker process breaks the pool
+  (:class:`~concurrent.futures.process.BrokenProcessPool`); a new pool
+  takes over the batches without a result.
+* Ctrl-C: what is finished is already on disk; :func:`execute` cancels the rest.
+
+Bad input is caught before any task is submitted: an unreachable scheduler
+or a cluster without workers raises :class:`StudyError`.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import re
+from concurrent.futures.process import BrokenProcessPool
+from typing import Callable, Sequence
+
+__all__ = ["StudyError", "LocalPool", "DaskCluster", "make_backend", "execute", "batches_of"]
+
+#: New pools a study may start after a local worker process died, before it gives up.
+MAX_POOL_RESTARTS = 3
+
+
+class StudyError(ValueError):
+    """The study cannot run as asked (bad arguments, unreachable scheduler, ...); the message says why."""
+
+
+class LocalPool:
+    """Tasks on ``jobs`` local processes (nothing to start).
+
+    Parameters
+    ----------
+    jobs : int, optional
+        Worker processes (default: every core).
+    """
+
+    name = "local"
+
+    def __init__(self, jobs: int | None = None):
+        if jobs is None:
+            jobs = os.cpu_count() or 1
+        if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+            raise StudyError(f"--jobs must be an integer >= 1, got {jobs!r}")
+        self.jobs = jobs
+
+    def slots(self) -> int:
+        """Tasks that run at once."""
+        return self.jobs
+
+    def executor(self) -> cf.Executor:
+        """A fresh process pool."""
+        return cf.ProcessPoolExecutor(max_workers=self.jobs)
+
+    def describe(self) -> str:
+        return f"local process pool, {self.jobs} process(es)"
+
+    def close(self) -> None:
+        """Nothing to release (each pool is shut down by :func:`execute`)."""
+
+
+_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx)://[^:/\s]+(:\d+)?$")
+
+
+class DaskCluster:
+    """Tasks on a running Dask distributed cluster (``dask scheduler`` + ``dask worker``).
+
+    The connection is made, and at least one worker awaited, here: an
+    unreachable scheduler or an empty cluster is an error before any work.
+
+    Parameters
+    ----------
+    address : str
+        The scheduler, ``tcp://HOST:PORT``.
+    connect_timeout_s : float, optional
+        How long to try to reach the scheduler [s].
+    worker_timeout_s : float, optional
+        How long to wait for the first worker [s].
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str, connect_timeout_s: float = 10.0, worker_timeout_s: float = 30.0):
+        if not isinstance(address, str) or not _ADDRESS.match(address):
+            raise StudyError(f"--scheduler must be an address like tcp://HOST:PORT, got {address!r}")
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - installed by requirements/dev.txt
+            raise StudyError(f"--scheduler needs dask[distributed] (requirements/dev.txt): {exc}") from None
+        self.address = address
+        try:
+            self.client = Client(address, timeout=f"{connect_timeout_s}s", set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise StudyError(
+                f"cannot reach the Dask scheduler at {address} within {connect_timeout_s:g} s ({exc}); "
+                "start one with `dask scheduler --port PORT` and workers with `dask worker tcp://HOST:PORT`"
+            ) from None
+        try:
+            self.client.wait_for_workers(1, timeout=worker_timeout_s)
+        except (TimeoutError, OSError):
+            self.client.close()
+            raise StudyError(
+                f"the Dask scheduler at {address} has no worker after {worker_timeout_s:g} s; "
+                f"start some with `dask worker {address}`"
+            ) from None
+
+    def slots(self) -> int:
+        """Worker threads of the cluster now (tasks that run at once)."""
+        workers = self.client.scheduler_info(n_workers=-1)["workers"]
+        return max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
+
+    def executor(self) -> cf.Executor:
+        """An executor over the cluster (each task a fresh, impure submission)."""
+        return self.client.get_executor(pure=False)
+
+    def describe(self) -> str:
+        return f"Dask cluster at {self.address}, {self.slots()} worker thread(s)"
+
+    def close(self) -> None:
+        """Disconnect from the scheduler (the cluster keeps running)."""
+        self.client.close()
+
+
+def make_backend(scheduler: str | None, jobs: int | None):
+    """:class:`DaskCluster` for a scheduler address, else :class:`LocalPool`."""
+    if scheduler:
+        if jobs is not None:
+            raise StudyError("--jobs is for the local pool; a Dask cluster runs as many tasks as its workers have threads")
+        return DaskCluster(scheduler)
+    return LocalPool(jobs)
+
+
+def batches_of(samples: Sequence[int], batch_size: int) -> list[tuple[int, ...]]:
+    """``samples`` cut into consecutive tasks of ``batch_size`` samples (the last may be shorter)."""
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise StudyError(f"batch size must be an integer >= 1, got {batch_size!r}")
+    samples = list(samples)
+    return [tuple(samples[i:i + batch_size]) for i in range(0, len(samples), batch_size)]
+
+
+def execute(backend, task: Callable, args: tuple, batches: Sequence[tuple], on_result: Callable,
+            on_failure: Callable) -> None:
+    """Run ``task(*args, batch)`` for every batch on ``backend``; the one code path of both backends.
+
+    Parameters
+    ----------
+    backend : LocalPool or DaskCluster
+    task : callable
+        A module-level function (it is pickled by reference).
+    args : tuple
+        Its leading arguments, the same for every batch.
+    batches : sequence of tuples
+        One task each.
+    on_result : callable
+        ``on_result(batch, result)``, in this process, as each task completes.
+    on_failure : callable
+        ``on_failure(batch, reason)`` for a task that raised (its samples are then recorded as failed).
+
+    Raises
+    ------
+    StudyError
+        If local worker processes keep dying (more than :data:`MAX_POOL_RESTARTS` new pools).
+    KeyboardInterrupt
+        Passed on after the pending tasks were cancelled.
+    """
+    pending = list(batches)
+    restarts = 0
+    while pending:
+        executor = backend.executor()
+        broken = False
+        finished = False
+        try:
+            futures = {executor.submit(task, *args, batch): batch for batch in pending}
+            for future in cf.as_completed(futures):
+                batch = futures[future]
+                try:
+                    result = future.result()
+                except BrokenProcessPool:
+                    broken = True
+                    break
+                except Exception as exc:  # noqa: BLE001 - e.g. distributed's KilledWorker
+                    on_failure(batch, f"task failed on the {backend.name} backend: {type(exc).__name__}: {exc}")
+                else:
+                    on_result(batch, result)
+                pending.remove(batch)
+            finished = True
+        finally:
+            # After an interruption, do not wait for the tasks still running: cancel them.
+            if isinstance(executor, cf.ProcessPoolExecutor):
+                executor.shutdown(wait=finished, cancel_futures=True)
+            else:
+                executor.shutdown(wait=False)
+        if broken:
+            restarts += 1
+            if restarts > MAX_POOL_RESTARTS:
+                raise StudyError(f"local worker processes died {restarts} times; "
+                                 f"{sum(len(b) for b in pending)} sample(s) not run (--resume completes them)")

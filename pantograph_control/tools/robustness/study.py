@@ -1,0 +1,342 @@
+"""A robustness study on disk: plan, samples as they finish, resume, final outputs.
+
+The study directory ``DIR`` holds
+
+* ``study.json``: the plan (seed, samples, ``--only``, duration scale, controllers);
+* ``config.yaml``: a copy of the parameter file the study was started with;
+* ``samples.jsonl``: one line per finished sample (its records, one per
+  controller), appended and flushed by this process as each task completes:
+  an interrupted study keeps every finished sample, ``--resume DIR`` runs
+  only the others;
+* ``robustness.json``, ``robustness.md``, ``plots/``: written when every
+  sample is there (:mod:`.outputs`).
+
+Every world is a function of ``(seed, sample)`` (:func:`.sampling.draw_world`),
+and the final file is sorted and free of timings, so a resumed study ends
+with the same ``robustness.json`` as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+from pantograph_control.core.config import DEFAULT_CONFIG, ConfigError, find_share_file, read_parameter_file
+from pantograph_control.tools.robustness.backends import StudyError, batches_of, execute
+from pantograph_control.tools.robustness.outputs import markdown, write_json, write_plots
+from pantograph_control.tools.robustness.sampling import RobustnessSettings
+from pantograph_control.tools.robustness.tasks import StudySpec, failed_record, run_batch
+
+__all__ = ["StudyPlan", "SampleStore", "StudyRun", "load_spec", "run_study", "auto_batch_size"]
+
+STUDY_FILE = "study.json"
+CONFIG_FILE = "config.yaml"
+SAMPLES_FILE = "samples.jsonl"
+RESULT_FILE = "robustness.json"
+REPORT_FILE = "robustness.md"
+
+#: Largest automatic batch [samples per task]: a sample is a few seconds of work, so even one
+#: per task keeps the scheduling overhead far below 5 %; batching only trims the task count.
+MAX_AUTO_BATCH = 4
+
+
+@dataclass(frozen=True)
+class StudyPlan:
+    """What a study runs (``study.json``).
+
+    Attributes
+    ----------
+    seed : int
+    samples : int
+        Samples ``0 .. samples - 1`` (unless ``only``).
+    only : tuple of int or None
+        Just these sample indices (to rerun some worlds of a seed).
+    duration_scale : float or None
+        Overrides ``robustness.duration_scale`` when set.
+    controllers : tuple of str
+    """
+
+    seed: int
+    samples: int
+    only: tuple | None
+    duration_scale: float | None
+    controllers: tuple
+
+    def __post_init__(self):
+        for name, value, minimum in (("--seed", self.seed, 0), ("--samples", self.samples, 1)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise StudyError(f"{name} must be an integer >= {minimum}, got {value!r}")
+        if self.only is not None:
+            if not self.only or any(isinstance(k, bool) or not isinstance(k, int) or k < 0 for k in self.only):
+                raise StudyError(f"--only must list sample indices >= 0, got {self.only!r}")
+            object.__setattr__(self, "only", tuple(sorted(set(self.only))))
+        if self.duration_scale is not None and not (
+                isinstance(self.duration_scale, (int, float)) and 0.0 < self.duration_scale <= 1.0):
+            raise StudyError(f"--duration-scale must be in (0, 1], got {self.duration_scale!r}")
+        if not self.controllers:
+            raise StudyError("a study needs at least one controller")
+        object.__setattr__(self, "controllers", tuple(self.controllers))
+
+    def indices(self) -> list[int]:
+        """Every sample index of the study, in order."""
+        return list(self.only) if self.only is not None else list(range(self.samples))
+
+    def to_json(self) -> dict:
+        document = asdict(self)
+        document["only"] = list(self.only) if self.only is not None else None
+        document["controllers"] = list(self.controllers)
+        return document
+
+    @classmethod
+    def from_json(cls, document: dict) -> "StudyPlan":
+        only = document.get("only")
+        return cls(seed=document["seed"], samples=document["samples"], only=tuple(only) if only else None,
+                   duration_scale=document.get("duration_scale"), controllers=tuple(document["controllers"]))
+
+
+class SampleStore:
+    """The study directory: its plan, its config copy and the finished samples.
+
+    Parameters
+    ----------
+    directory : path
+    """
+
+    def __init__(self, directory):
+        self.directory = Path(directory)
+        self.samples_path = self.directory / SAMPLES_FILE
+
+    def exists(self) -> bool:
+        """Whether the directory already holds a study."""
+        return (self.directory / STUDY_FILE).is_file()
+
+    def create(self, plan: StudyPlan, config_path: Path) -> None:
+        """Start a new study: write the plan and copy the parameter file (refuses an existing study)."""
+        if self.exists():
+            raise StudyError(f"{self.directory} already holds a study; complete it with --resume {self.directory} "
+                             "or choose another --out")
+        self.directory.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(config_path, self.directory / CONFIG_FILE)
+        (self.directory / STUDY_FILE).write_text(json.dumps(plan.to_json(), indent=1) + "\n", encoding="utf-8")
+        self.samples_path.write_text("", encoding="utf-8")
+
+    def plan(self) -> StudyPlan:
+        """The plan of an existing study."""
+        if not self.exists():
+            raise StudyError(f"--resume {self.directory}: no {STUDY_FILE} there (not a robustness study directory)")
+        try:
+            return StudyPlan.from_json(json.loads((self.directory / STUDY_FILE).read_text(encoding="utf-8")))
+        except (ValueError, KeyError, TypeError) as exc:
+            raise StudyError(f"{self.directory / STUDY_FILE} is damaged ({exc}); start the study again") from None
+
+    @property
+    def config_path(self) -> Path:
+        return self.directory / CONFIG_FILE
+
+    def finished(self) -> dict[int, list]:
+        """``{sample: records}`` of every complete line; a torn last line (a crash mid-write) is dropped."""
+        done: dict[int, list] = {}
+        if not self.samples_path.is_file():
+            return done
+        text = self.samples_path.read_text(encoding="utf-8")
+        good = []
+        for line in text.splitlines(keepends=True):
+            try:
+                entry = json.loads(line)
+                done[int(entry["sample"])] = entry["records"]
+            except (ValueError, KeyError, TypeError):
+                continue
+            if line.endswith("\n"):
+                good.append(line)
+        if "".join(good) != text:  # rewrite without the torn line, so appends start on a fresh line
+            tmp = self.samples_path.with_suffix(".tmp")
+            tmp.write_text("".join(good), encoding="utf-8")
+            tmp.replace(self.samples_path)
+        return done
+
+    def append(self, sample: int, records: list) -> None:
+        """Add one finished sample, on disk before this returns."""
+        line = json.dumps({"sample": sample, "records": records}, allow_nan=False) + "\n"
+        with open(self.samples_path, "a", encoding="utf-8") as stream:
+            stream.write(line)
+            stream.flush()
+            os.fsync(stream.fileno())
+
+
+def load_spec(config_path, plan: StudyPlan) -> StudySpec:
+    """Read the settings and the ``robustness:`` section; every error here comes before any work."""
+    from pantograph_control.core.settings import load_settings
+
+    try:
+        settings = load_settings(config_path)
+        robustness = RobustnessSettings.from_mapping(read_parameter_file(config_path).get("robustness"))
+    except (ConfigError, FileNotFoundError) as exc:
+        raise StudyError(f"{config_path}: {exc}") from None
+    for name in plan.controllers:
+        settings.controller.gains(name)  # an unknown controller raises ConfigError naming the valid ones
+    scale = plan.duration_scale if plan.duration_scale is not None else robustness.duration_scale
+    return StudySpec(settings, robustness, plan.seed, plan.controllers, float(scale))
+
+
+def study_meta(spec: StudySpec, plan: StudyPlan, config_path) -> dict:
+    """``meta`` of robustness.json: what the study is, nothing about where it ran."""
+    import pantograph_control
+
+    settings = spec.settings
+    return {
+        "seed": spec.seed,
+        "samples": len(plan.indices()),
+        "only": list(plan.only) if plan.only is not None else None,
+        "controllers": list(spec.controllers),
+        "distributions": spec.robustness.distributions(),
+        "velocity_source": spec.robustness.velocity_source,
+        "duration_scale": spec.duration_scale,
+        "control_hz": settings.rates.control_hz,
+        "model_payload_kg": settings.payload_kg,
+        "gains": {name: settings.controller.gains(name).to_mapping() for name in spec.controllers},
+        "package_version": pantograph_control.__version__,
+        "config_sha256": hashlib.sha256(Path(config_path).read_bytes()).hexdigest(),
+    }
+
+
+def auto_batch_size(missing: int, slots: int) -> int:
+    """Samples per task: at least 4 tasks per slot (load balance, progress), at most :data:`MAX_AUTO_BATCH`."""
+    return max(1, min(MAX_AUTO_BATCH, missing // (4 * max(1, slots))))
+
+
+@dataclass
+class StudyRun:
+    """What one invocation did (for the CLI and the bench; none of it is in robustness.json).
+
+    Attributes
+    ----------
+    directory : Path
+    ran, total : int
+        Samples run now, samples in the study.
+    tasks : int
+    wall_s : float
+        Wall-clock time of the tasks [s].
+    compute_s : float
+        Sum of the tasks' own compute time [s]; ``1 - compute_s / (wall_s * slots)`` is the share
+        of the slots' time not spent computing (scheduling, transfer, idle tail).
+    slots : int
+    complete : bool
+        Whether every sample is there (and the outputs were written).
+    """
+
+    directory: Path
+    ran: int
+    total: int
+    tasks: int
+    wall_s: float
+    compute_s: float
+    slots: int
+    complete: bool
+
+
+def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=None, resume: bool = False,
+              batch_size: int | None = None, progress: bool = True, plots: bool = True) -> StudyRun:
+    """Run (or ``resume``) the study in ``directory`` on ``backend``, then write its outputs.
+
+    Parameters
+    ----------
+    directory : path
+    backend : LocalPool or DaskCluster
+    plan : StudyPlan
+        For a new study (ignored with ``resume``: the directory's plan is used).
+    config_path : path, optional
+        Parameter YAML of a new study (default: the package's).
+    resume : bool
+        Complete the study already in ``directory``.
+    batch_size : int, optional
+        Samples per task (default: :func:`auto_batch_size`).
+
+    Raises
+    ------
+    StudyError
+        Bad input, found before any work starts.
+    KeyboardInterrupt
+        After the finished samples are on disk.
+    """
+    from tqdm import tqdm
+
+    store = SampleStore(directory)
+    if resume:
+        if plan is not None or config_path is not None:
+            raise StudyError("--resume takes the plan and config of the study directory; give no --samples, "
+                             "--seed, --only, --duration-scale or --config with it")
+        plan = store.plan()
+        spec = load_spec(store.config_path, plan)
+    else:
+        if plan is None:
+            raise StudyError("a new study needs a plan (--samples and --seed)")
+        source = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
+        if store.exists():
+            raise StudyError(f"{store.directory} already holds a study; complete it with --resume "
+                             f"{store.directory} or choose another --out")
+        spec = load_spec(source, plan)
+        store.create(plan, source)
+    done = store.finished()
+    missing = [k for k in plan.indices() if k not in done]
+    slots = backend.slots()
+    size = batch_size if batch_size is not None else auto_batch_size(len(missing), slots)
+    batches = batches_of(missing, size)
+    compute = [0.0]
+    bar = tqdm(total=len(plan.indices()), initial=len(plan.indices()) - len(missing), unit="sample",
+               desc=f"robustness ({backend.name})", disable=not progress, file=sys.stderr, smoothing=0.1)
+
+    def on_result(batch, result) -> None:
+        for sample, records in result.samples:
+            store.append(sample, records)
+            done[sample] = records
+        compute[0] += result.compute_s
+        bar.update(len(batch))
+
+    def on_failure(batch, reason: str) -> None:
+        from pantograph_control.tools.robustness.sampling import draw_world
+
+        for sample in batch:
+            world = draw_world(spec.robustness, spec.seed, sample)
+            records = [failed_record(world, name, "error", reason) for name in spec.controllers]
+            store.append(sample, records)
+            done[sample] = records
+        bar.update(len(batch))
+
+    start = time.perf_counter()
+    try:
+        execute(backend, run_batch, (spec,), batches, on_result, on_failure)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - start
+    complete = all(k in done for k in plan.indices())
+    if complete:
+        write_outputs(store.directory, spec, plan, done, plots=plots)
+    return StudyRun(store.directory, len(missing), len(plan.indices()), len(batches), wall, compute[0], slots,
+                    complete)
+
+
+def write_outputs(directory: Path, spec: StudySpec, plan: StudyPlan, done: dict, plots: bool = True) -> dict:
+    """robustness.json, robustness.md and (``plots``) plots/ from the finished samples."""
+    directory = Path(directory)
+    meta = study_meta(spec, plan, directory / CONFIG_FILE)
+    records = [record for k in plan.indices() for record in done[k]]
+    write_json(directory / RESULT_FILE, meta, records)
+    if plots:
+        write_plots(records, spec.controllers, directory / "plots")
+    (directory / REPORT_FILE).write_text(markdown(meta, records, directory, plots=plots), encoding="utf-8")
+    return {"json": directory / RESULT_FILE, "md": directory / REPORT_FILE, "plots": directory / "plots"}
+
+
+def format_run(run: StudyRun) -> str:
+    """One line on what the run did, with its throughput."""
+    rate = run.ran / run.wall_s if run.wall_s > 0 else math.nan
+    return (f"{run.ran} of {run.total} samples run in {run.wall_s:.1f} s ({rate:.2f} samples/s, {run.tasks} tasks "
+            f"on {run.slots} slot(s))")
