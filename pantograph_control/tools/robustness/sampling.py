@@ -200,11 +200,9 @@ class RobustnessSettings:
             ("speed_scale", lambda v: require_positive("robustness.speed_scale", v)),
         ):
             dist = getattr(self, name)
-            if isinstance(dist, Mapping):
+            if not isinstance(dist, Distribution):  # the YAML mapping (its errors name the key)
                 dist = Distribution.from_mapping(dist, f"robustness.{name}")
                 object.__setattr__(self, name, dist)
-            elif not isinstance(dist, Distribution):
-                raise ConfigError(f"robustness.{name} must be a distribution mapping, got {dist!r}")
             expected_kind = {"delay_periods": ("integers", "choice"), "trajectory": ("choice",)}.get(name)
             if expected_kind and dist.distribution not in expected_kind:
                 raise ConfigError(
