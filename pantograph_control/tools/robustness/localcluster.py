@@ -1,0 +1,131 @@
+"""A real Dask cluster on this host, for the tests and the bench: ``dask scheduler`` + ``dask worker`` processes.
+
+Not a ``distributed.LocalCluster`` (in-process, shares this interpreter): these
+are the same command-line processes one starts on the hosts of a real
+cluster (docs/reproducing.md), each worker in its own process group so that
+it can be killed like a lost host, and every process stopped on exit.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+__all__ = ["LocalDaskProcesses"]
+
+#: The tree this copy of the package is imported from, put first on the workers' PYTHONPATH.
+PACKAGE_ROOT = Path(__file__).resolve().parents[3]
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class LocalDaskProcesses:
+    """``dask scheduler`` and ``workers`` ``dask worker`` processes on 127.0.0.1, as a context manager.
+
+    Parameters
+    ----------
+    workers : int
+        Worker processes (one thread each: one task at a time, like one core).
+    log_dir : path, optional
+        Where the processes' output goes (default: a temporary directory).
+    start_timeout_s : float
+        How long the scheduler and every worker may take to come up [s].
+
+    Attributes
+    ----------
+    address : str
+        ``tcp://127.0.0.1:PORT`` of the scheduler.
+    """
+
+    def __init__(self, workers: int = 2, log_dir=None, start_timeout_s: float = 90.0):
+        self.n_workers = workers
+        self.start_timeout_s = start_timeout_s
+        self._tmp = tempfile.TemporaryDirectory(prefix="pantograph_dask_")
+        self.log_dir = Path(log_dir) if log_dir is not None else Path(self._tmp.name)
+        self.port = _free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        self.scheduler: subprocess.Popen | None = None
+        self.workers: list[subprocess.Popen] = []
+        self.env = dict(os.environ)
+        self.env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PACKAGE_ROOT), os.environ.get("PYTHONPATH")) if p)
+
+    def _spawn(self, name: str, args: list[str]) -> subprocess.Popen:
+        log = open(self.log_dir / f"{name}.log", "wb")
+        try:
+            return subprocess.Popen([sys.executable, "-m", "dask", *args], stdout=log, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, env=self.env, start_new_session=True)
+        finally:
+            log.close()
+
+    def log(self, name: str) -> str:
+        """The output of ``scheduler`` or ``worker-<i>`` so far."""
+        path = self.log_dir / f"{name}.log"
+        return path.read_text(errors="replace") if path.is_file() else ""
+
+    def start(self) -> "LocalDaskProcesses":
+        """Start the scheduler, then the workers; return once every worker is connected."""
+        from distributed import Client
+
+        self.scheduler = self._spawn("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", str(self.port),
+                                                   "--no-dashboard"])
+        try:
+            for i in range(self.n_workers):
+                self.add_worker(i)
+            with Client(self.address, timeout=f"{self.start_timeout_s}s", set_as_default=False) as client:
+                client.wait_for_workers(self.n_workers, timeout=self.start_timeout_s)
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def add_worker(self, i: int) -> subprocess.Popen:
+        """Start worker ``i`` (``worker-<i>.log``)."""
+        worker = self._spawn(f"worker-{i}", [
+            "worker", self.address, "--nthreads", "1", "--no-dashboard", "--memory-limit", "0",
+            "--name", f"worker-{i}", "--local-directory", str(Path(self._tmp.name) / f"worker-{i}"),
+            "--death-timeout", "60"])
+        self.workers.append(worker)
+        return worker
+
+    def kill_worker(self, i: int) -> None:
+        """SIGKILL worker ``i`` and its nanny (its whole process group), as a lost host."""
+        worker = self.workers[i]
+        try:
+            os.killpg(worker.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        worker.wait(timeout=10)
+
+    def stop(self) -> None:
+        """Stop every process (SIGTERM to each group, SIGKILL after 10 s), remove the scratch space."""
+        processes = [p for p in self.workers + [self.scheduler] if p is not None]
+        for p in processes:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + 10.0
+        for p in processes:
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=10)
+        self._tmp.cleanup()
+
+    def __enter__(self) -> "LocalDaskProcesses":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
