@@ -1,0 +1,138 @@
+"""Throughput of the robustness study: local pool at 1 and 2 processes, Dask cluster at 1 and 2 workers.
+
+The same study (``--samples`` worlds of ``--seed``, every controller on each)
+runs four times in one invocation: on a local process pool of 1 and 2
+processes, and on a real Dask cluster on this host (``dask scheduler`` plus
+1, then 2, ``dask worker`` processes of one thread each). Printed and saved
+per configuration: samples/s, the scaling efficiency ``rate(2) / (2 rate(1))``,
+and the share of the slots' time not spent in the tasks
+(``1 - sum(task compute) / (wall * slots)``: scheduling, transfer, start-up
+and the idle tail). The per-task scheduling overhead alone is measured with
+no-op tasks and compared with the mean task time (the < 5 % target). The four
+robustness.json files must be identical.
+
+Writes bench/results/robustness.json. The machine is shared: the load average
+is printed and saved with the figures.
+
+Usage: python bench/bench_robustness.py [--samples 12] [--seed 0] [--duration-scale 1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pantograph_control.core.controllers import CONTROLLER_NAMES  # noqa: E402
+from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool  # noqa: E402
+from pantograph_control.tools.robustness.localcluster import LocalDaskProcesses  # noqa: E402
+from pantograph_control.tools.robustness.study import RESULT_FILE, StudyPlan, run_study  # noqa: E402
+
+NOOP_TASKS = 40
+
+
+def noop(batch):
+    """A task that does nothing: its round trip is the backend's scheduling overhead."""
+    return batch
+
+
+def _per_task_overhead_s(backend) -> float:
+    """Mean wall time per no-op task with one task in flight per slot [s]."""
+    executor = backend.executor()
+    try:
+        list(executor.map(noop, range(backend.slots())))  # warm up: pool start, imports
+        start = time.perf_counter()
+        for f in cf.as_completed([executor.submit(noop, k) for k in range(NOOP_TASKS)]):
+            f.result()
+        return (time.perf_counter() - start) * backend.slots() / NOOP_TASKS
+    finally:
+        executor.shutdown(wait=True)
+
+
+def _measure(label: str, backend, plan: StudyPlan, work: Path) -> tuple[dict, bytes]:
+    overhead = _per_task_overhead_s(backend)
+    out = work / label.replace(" ", "_")
+    run = run_study(out, backend, plan=plan, progress=False, plots=False)
+    assert run.complete
+    mean_task_s = run.compute_s / run.tasks
+    row = {
+        "backend": label, "slots": run.slots, "samples": run.ran, "tasks": run.tasks, "wall_s": run.wall_s,
+        "samples_per_s": run.ran / run.wall_s, "compute_s": run.compute_s,
+        "idle_share": 1.0 - run.compute_s / (run.wall_s * run.slots),
+        "per_task_overhead_s": overhead, "mean_task_s": mean_task_s,
+        "scheduling_overhead_share": overhead / mean_task_s,
+    }
+    print(f"{label:>16} {run.slots:5d} {row['samples_per_s']:11.3f} {run.wall_s:8.1f} {100 * row['idle_share']:8.1f} "
+          f"{1e3 * overhead:13.2f} {mean_task_s:11.2f} {100 * row['scheduling_overhead_share']:10.2f}", flush=True)
+    return row, (out / RESULT_FILE).read_bytes()
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=12)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--duration-scale", type=float, default=1.0)
+    args = parser.parse_args(argv)
+    plan = StudyPlan(seed=args.seed, samples=args.samples, only=None, duration_scale=args.duration_scale,
+                     controllers=tuple(CONTROLLER_NAMES))
+    load_before = os.getloadavg()[0]
+    print(f"load average (1 min): {load_before:.2f} on {os.cpu_count()} CPUs; {args.samples} samples x "
+          f"{len(CONTROLLER_NAMES)} controllers, seed {args.seed}, duration scale {args.duration_scale:g}")
+    print(f"{'backend':>16} {'slots':>5} {'samples/s':>11} {'wall s':>8} {'idle %':>8} {'ms/no-op task':>13} "
+          f"{'s/task':>11} {'sched. %':>10}")
+    rows, files = [], []
+    with tempfile.TemporaryDirectory(prefix="bench_robustness_") as tmp:
+        work = Path(tmp)
+        for jobs in (1, 2):
+            row, data = _measure(f"local pool {jobs}", LocalPool(jobs), plan, work)
+            rows.append(row)
+            files.append(data)
+        with LocalDaskProcesses(workers=1, log_dir=work) as cluster:
+            backend = DaskCluster(cluster.address)
+            try:
+                row, data = _measure("dask 1 worker", backend, plan, work)
+                rows.append(row)
+                files.append(data)
+                cluster.add_worker(1)
+                backend.client.wait_for_workers(2, timeout=90)
+                row, data = _measure("dask 2 workers", backend, plan, work)
+                rows.append(row)
+                files.append(data)
+            finally:
+                backend.close()
+    identical = all(f == files[0] for f in files)
+    efficiency = {
+        "local pool": rows[1]["samples_per_s"] / (2 * rows[0]["samples_per_s"]),
+        "dask": rows[3]["samples_per_s"] / (2 * rows[2]["samples_per_s"]),
+    }
+    per_core_s = rows[0]["wall_s"] / rows[0]["samples"]
+    print(f"scaling efficiency 1 -> 2: local pool {100 * efficiency['local pool']:.0f} %, "
+          f"dask {100 * efficiency['dask']:.0f} %")
+    print(f"one core: {per_core_s:.2f} s per sample -> a 10,000-sample study is {per_core_s * 1e4 / 3600:.1f} core-hours")
+    print(f"robustness.json identical on all four: {identical}")
+    load_after = os.getloadavg()[0]
+    out = ROOT / "bench" / "results" / "robustness.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count()},
+        "load_average_1min": {"before": load_before, "after": load_after},
+        "samples": args.samples, "seed": args.seed, "duration_scale": args.duration_scale,
+        "controllers": list(CONTROLLER_NAMES), "runs": rows, "scaling_efficiency": efficiency,
+        "core_s_per_sample": per_core_s, "core_hours_per_10000_samples": per_core_s * 1e4 / 3600,
+        "identical_results": identical}, indent=2) + "\n")
+    print(f"wrote {out}")
+    return 0 if identical else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
