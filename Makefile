@@ -87,6 +87,21 @@ demo: $(STAMP)
 study: $(STAMP)
 	cd "$(ROOT)" && $(VPY) -m pantograph_control.tools.experiment --out results/study $(STUDY_ARGS)
 
+# The robustness study (pantograph_experiment robustness, docs/reproducing.md): ~200 perturbed worlds,
+# every controller on each, on a local process pool -> results/robustness/robustness.md, .json, plots/.
+# Interrupted? `make robustness` again completes it (--resume); rm -rf results/robustness to start anew.
+# A Dask cluster: ROBUSTNESS_ARGS="--samples 10000 --seed 0 --scheduler tcp://HOST:8786".
+ROBUSTNESS_ARGS ?= --samples 200 --seed 0
+.PHONY: robustness
+robustness: $(STAMP)
+	@cd "$(ROOT)"; out=results/robustness; \
+	if [ -f "$$out/study.json" ]; then \
+	  echo "==> completing the study in $$out (rm -rf $$out to start a new one)"; \
+	  $(VPY) -m pantograph_control.tools.experiment robustness --resume "$$out"; \
+	else \
+	  $(VPY) -m pantograph_control.tools.experiment robustness --out "$$out" $(ROBUSTNESS_ARGS); \
+	fi
+
 bench: $(STAMP)
 	@cd "$(ROOT)"; shopt -s nullglob; scripts=(bench/bench_*.py); \
 	if [ $${#scripts[@]} -eq 0 ]; then echo "error: no bench/bench_*.py" >&2; exit 1; fi; \
