@@ -7,7 +7,8 @@ processes, and on a real Dask cluster on this host (``dask scheduler`` plus
 per configuration: samples/s, the scaling efficiency ``rate(2) / (2 rate(1))``,
 and the share of the slots' time not spent in the tasks
 (``1 - sum(task compute) / (wall * slots)``: scheduling, transfer, start-up
-and the idle tail). The per-task scheduling overhead alone is measured with
+and the idle tail), and the CPU time per sample, the cost on one core whatever
+the load. The per-task scheduling overhead alone is measured with
 no-op tasks and compared with the mean task time (the < 5 % target). The four
 robustness.json files must be identical.
 
@@ -66,13 +67,14 @@ def _measure(label: str, backend, plan: StudyPlan, work: Path) -> tuple[dict, by
     mean_task_s = run.compute_s / run.tasks
     row = {
         "backend": label, "slots": run.slots, "samples": run.ran, "tasks": run.tasks, "wall_s": run.wall_s,
-        "samples_per_s": run.ran / run.wall_s, "compute_s": run.compute_s,
+        "samples_per_s": run.ran / run.wall_s, "compute_s": run.compute_s, "cpu_s_per_sample": run.cpu_s / run.ran,
         "idle_share": 1.0 - run.compute_s / (run.wall_s * run.slots),
         "per_task_overhead_s": overhead, "mean_task_s": mean_task_s,
         "scheduling_overhead_share": overhead / mean_task_s,
     }
     print(f"{label:>16} {run.slots:5d} {row['samples_per_s']:11.3f} {run.wall_s:8.1f} {100 * row['idle_share']:8.1f} "
-          f"{1e3 * overhead:13.2f} {mean_task_s:11.2f} {100 * row['scheduling_overhead_share']:10.2f}", flush=True)
+          f"{1e3 * overhead:13.2f} {mean_task_s:11.2f} {100 * row['scheduling_overhead_share']:10.2f} "
+          f"{row['cpu_s_per_sample']:13.2f}", flush=True)
     return row, (out / RESULT_FILE).read_bytes()
 
 
@@ -88,7 +90,7 @@ def main(argv=None) -> int:
     print(f"load average (1 min): {load_before:.2f} on {os.cpu_count()} CPUs; {args.samples} samples x "
           f"{len(CONTROLLER_NAMES)} controllers, seed {args.seed}, duration scale {args.duration_scale:g}")
     print(f"{'backend':>16} {'slots':>5} {'samples/s':>11} {'wall s':>8} {'idle %':>8} {'ms/no-op task':>13} "
-          f"{'s/task':>11} {'sched. %':>10}")
+          f"{'s/task':>11} {'sched. %':>10} {'CPU s/sample':>13}")
     rows, files = [], []
     with tempfile.TemporaryDirectory(prefix="bench_robustness_") as tmp:
         work = Path(tmp)
@@ -114,10 +116,12 @@ def main(argv=None) -> int:
         "local pool": rows[1]["samples_per_s"] / (2 * rows[0]["samples_per_s"]),
         "dask": rows[3]["samples_per_s"] / (2 * rows[2]["samples_per_s"]),
     }
-    per_core_s = rows[0]["wall_s"] / rows[0]["samples"]
+    # The cost on one core: CPU time per sample of the 1-process pool (the load of others does not count).
+    per_core_s = rows[0]["cpu_s_per_sample"]
     print(f"scaling efficiency 1 -> 2: local pool {100 * efficiency['local pool']:.0f} %, "
           f"dask {100 * efficiency['dask']:.0f} %")
-    print(f"one core: {per_core_s:.2f} s per sample -> a 10,000-sample study is {per_core_s * 1e4 / 3600:.1f} core-hours")
+    print(f"one core: {per_core_s:.2f} CPU s per sample -> a 10,000-sample study is "
+          f"{per_core_s * 1e4 / 3600:.1f} core-hours")
     print(f"robustness.json identical on all four: {identical}")
     load_after = os.getloadavg()[0]
     out = ROOT / "bench" / "results" / "robustness.json"
@@ -128,7 +132,7 @@ def main(argv=None) -> int:
         "load_average_1min": {"before": load_before, "after": load_after},
         "samples": args.samples, "seed": args.seed, "duration_scale": args.duration_scale,
         "controllers": list(CONTROLLER_NAMES), "runs": rows, "scaling_efficiency": efficiency,
-        "core_s_per_sample": per_core_s, "core_hours_per_10000_samples": per_core_s * 1e4 / 3600,
+        "cpu_s_per_sample": per_core_s, "core_hours_per_10000_samples": per_core_s * 1e4 / 3600,
         "identical_results": identical}, indent=2) + "\n")
     print(f"wrote {out}")
     return 0 if identical else 1

@@ -49,6 +49,20 @@ def _wait_for_samples(path: Path, count: int, process: subprocess.Popen, timeout
     pytest.fail(f"fewer than {count} samples in {path} after {timeout_s} s")
 
 
+def _disturb_once_on_disk(study: subprocess.Popen, samples: Path, count: int, disturb) -> tuple[str, int]:
+    """Call ``disturb()`` once ``count`` samples are on disk, then let the study end; (its output, samples then)."""
+    try:
+        _wait_for_samples(samples, count, study)
+        disturb()
+        on_disk = len(samples.read_text().splitlines())
+        output, _ = study.communicate(timeout=180)
+    finally:
+        if study.poll() is None:
+            os.killpg(study.pid, signal.SIGKILL)
+            study.wait()
+    return output, on_disk
+
+
 @pytest.fixture(scope="module")
 def local_reference(tmp_path_factory) -> bytes:
     """robustness.json of the study on the local pool (2 processes)."""
@@ -75,15 +89,7 @@ def test_cluster_study_survives_a_killed_worker_and_equals_the_local_pool(tmp_pa
     out = tmp_path / "cluster"
     with LocalDaskProcesses(workers=2, log_dir=tmp_path) as cluster:
         study = _cli(out, "--scheduler", cluster.address)
-        try:
-            _wait_for_samples(out / SAMPLES_FILE, 1, study)
-            cluster.kill_worker(0)
-            killed_at = len((out / SAMPLES_FILE).read_text().splitlines())
-            output, _ = study.communicate(timeout=180)
-        finally:
-            if study.poll() is None:
-                os.killpg(study.pid, signal.SIGKILL)
-                study.wait()
+        output, killed_at = _disturb_once_on_disk(study, out / SAMPLES_FILE, 1, lambda: cluster.kill_worker(0))
         assert study.returncode == 0, output
         assert killed_at < SAMPLES, "the worker must die while the study still runs"
         assert "Remove worker" in cluster.log("scheduler") and "worker-0" in cluster.log("scheduler")
@@ -95,14 +101,8 @@ def test_cluster_study_survives_a_killed_worker_and_equals_the_local_pool(tmp_pa
 def test_an_interrupted_study_resumes_to_the_same_file(tmp_path, local_reference):
     out = tmp_path / "interrupted"
     study = _cli(out, "--jobs", "1")
-    try:
-        _wait_for_samples(out / SAMPLES_FILE, 2, study)
-        os.killpg(study.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's process group
-        output, _ = study.communicate(timeout=60)
-    finally:
-        if study.poll() is None:
-            os.killpg(study.pid, signal.SIGKILL)
-            study.wait()
+    # SIGINT to the process group: what Ctrl-C in a terminal sends
+    output, _ = _disturb_once_on_disk(study, out / SAMPLES_FILE, 2, lambda: os.killpg(study.pid, signal.SIGINT))
     assert study.returncode == 130, output
     assert "--resume" in output
     kept = len((out / SAMPLES_FILE).read_text().splitlines())

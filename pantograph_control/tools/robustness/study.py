@@ -225,8 +225,10 @@ class StudyRun:
     wall_s : float
         Wall-clock time of the tasks [s].
     compute_s : float
-        Sum of the tasks' own compute time [s]; ``1 - compute_s / (wall_s * slots)`` is the share
-        of the slots' time not spent computing (scheduling, transfer, idle tail).
+        Sum of the tasks' own wall time [s]; ``1 - compute_s / (wall_s * slots)`` is the share
+        of the slots' time not spent in tasks (scheduling, transfer, idle tail).
+    cpu_s : float
+        Sum of the tasks' CPU time [s] (the cost on one core, independent of the machine's load).
     slots : int
     complete : bool
         Whether every sample is there (and the outputs were written).
@@ -238,6 +240,7 @@ class StudyRun:
     tasks: int
     wall_s: float
     compute_s: float
+    cpu_s: float
     slots: int
     complete: bool
 
@@ -289,7 +292,7 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     slots = backend.slots()
     size = batch_size if batch_size is not None else auto_batch_size(len(missing), slots)
     batches = batches_of(missing, size)
-    compute = [0.0]
+    compute = [0.0, 0.0]
     bar = tqdm(total=len(plan.indices()), initial=len(plan.indices()) - len(missing), unit="sample",
                desc=f"robustness ({backend.name})", disable=not progress, file=sys.stderr, smoothing=0.1)
 
@@ -298,6 +301,7 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
             store.append(sample, records)
             done[sample] = records
         compute[0] += result.compute_s
+        compute[1] += result.cpu_s
         bar.update(len(batch))
 
     def on_failure(batch, reason: str) -> None:
@@ -319,8 +323,8 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     complete = all(k in done for k in plan.indices())
     if complete:
         write_outputs(store.directory, spec, plan, done, plots=plots)
-    return StudyRun(store.directory, len(missing), len(plan.indices()), len(batches), wall, compute[0], slots,
-                    complete)
+    return StudyRun(store.directory, len(missing), len(plan.indices()), len(batches), wall, compute[0], compute[1],
+                    slots, complete)
 
 
 def write_outputs(directory: Path, spec: StudySpec, plan: StudyPlan, done: dict, plots: bool = True) -> dict:

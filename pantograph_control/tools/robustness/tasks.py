@@ -159,10 +159,15 @@ class StudySpec:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """What a task returns: per sample, its records (one per controller); and its compute time [s]."""
+    """What a task returns: per sample, its records (one per controller); its wall and CPU time [s].
+
+    The CPU time is the task thread's own (``time.thread_time``): what the work costs on one
+    core, whatever else loads the machine.
+    """
 
     samples: tuple  # ((sample, [record, ...]), ...)
     compute_s: float
+    cpu_s: float
 
 
 def _status_of(failure: str) -> str:
@@ -241,9 +246,9 @@ def _simulate(spec: StudySpec, world: World, controller_name: str):
 
 def run_batch(spec: StudySpec, samples: Sequence[int]) -> BatchResult:
     """Run every controller of ``spec`` on each world of ``samples`` (a task of the study)."""
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     out = []
     for k in samples:
         world = draw_world(spec.robustness, spec.seed, int(k))
         out.append((int(k), [run_world(spec, world, name) for name in spec.controllers]))
-    return BatchResult(tuple(out), time.perf_counter() - start)
+    return BatchResult(tuple(out), time.perf_counter() - start, time.thread_time() - cpu_start)
