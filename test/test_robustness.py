@@ -9,6 +9,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import TRAJECTORY_NAMES, make_trajectory
 from pantograph_control.tools.robustness import cli
-from pantograph_control.tools.robustness.backends import DaskCluster, StudyError, batches_of, execute
+from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool, StudyError, batches_of, execute
 from pantograph_control.tools.robustness.outputs import markdown, summarize, worst_samples
 from pantograph_control.tools.robustness.sampling import (
     LINK_MASS_FIELDS,
@@ -229,6 +230,18 @@ def test_resume_runs_only_the_missing_samples_and_gives_the_same_file(tmp_path, 
     assert document["meta"]["seed"] == 4 and document["meta"]["distributions"]["payload_kg"]["high"] == 4.0
 
 
+@pytest.mark.timeout(60)
+def test_only_reruns_exactly_the_worlds_of_the_whole_study(tmp_path, config_file):
+    plan = _tiny_plan()
+    run_study(tmp_path / "whole", _InlineBackend(), plan=plan, config_path=config_file, progress=False, plots=False)
+    rerun = StudyPlan(seed=plan.seed, samples=3, only=(2, 1), duration_scale=plan.duration_scale,
+                      controllers=plan.controllers)
+    run_study(tmp_path / "rerun", _InlineBackend(), plan=rerun, config_path=config_file, progress=False, plots=False)
+    whole = json.loads((tmp_path / "whole" / RESULT_FILE).read_text())["samples"]
+    again = json.loads((tmp_path / "rerun" / RESULT_FILE).read_text())["samples"]
+    assert again == [r for r in whole if r["sample"] in (1, 2)]
+
+
 def test_an_existing_study_is_never_overwritten(tmp_path, config_file):
     run_study(tmp_path, _InlineBackend(), plan=_tiny_plan(samples=1), config_path=config_file, progress=False,
               plots=False)
@@ -250,6 +263,21 @@ def test_a_task_that_raises_is_recorded_for_each_of_its_samples():
             lambda b, reason: failed.append((b, reason)))
     assert sorted(seen) == [[0, 10], [40]]
     assert failed == [((2, 3), "task failed on the inline backend: RuntimeError: worker lost")]
+
+
+def _die_once(marker: str, batch):
+    """A task whose first call kills its worker process (as the kernel's OOM killer would)."""
+    if not os.path.exists(marker):
+        Path(marker).touch()
+        os._exit(1)
+    return list(batch)
+
+
+def test_a_killed_local_worker_process_loses_no_task(tmp_path):
+    seen = []
+    execute(LocalPool(1), _die_once, (str(tmp_path / "died"),), batches_of(range(4), 1),
+            lambda b, r: seen.append(r), lambda b, reason: pytest.fail(reason))
+    assert (tmp_path / "died").exists() and sorted(seen) == [[0], [1], [2], [3]]
 
 
 # --------------------------------------------------------------- bad input, CLI
