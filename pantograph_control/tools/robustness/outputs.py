@@ -181,6 +181,13 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
     from pantograph_control.tools.report import _pyplot
 
     plt = _pyplot()
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    def mm_ticks(axis) -> None:  # 0.1, 0.2, 0.5, 1, 2, 5 ... mm, plainly written
+        axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_minor_formatter(NullFormatter())
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     colors = {"nric": "tab:red", "ipid": "tab:blue", "ffopid": "tab:green"}
@@ -194,6 +201,7 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
         ax.step(1e3 * errors[finite], share[finite], where="post", label=name, color=colors.get(name))
     ax.axvline(1.0, color="gray", lw=0.8, ls="--")
     ax.set_xscale("log")
+    mm_ticks(ax.xaxis)
     ax.set_xlabel("max |E_des - E| [mm]")
     ax.set_ylabel("share of samples [-]")
     ax.set_title("Error CDF over the perturbed worlds (failed runs never reach the curve)")
@@ -221,6 +229,7 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
             ax.set_xticks(range(len(trajectories)))
             ax.set_xticklabels(trajectories, fontsize=8)
         ax.set_yscale("log")
+        mm_ticks(ax.yaxis)
         ax.set_xlabel(PLOTTED_PARAMETERS[name])
         ax.set_ylabel("max |e| [mm]")
         ax.grid(True, which="both", alpha=0.3)
