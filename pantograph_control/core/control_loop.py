@@ -49,13 +49,14 @@ REJOIN_THRESHOLD_M = 1.0e-3
 REJOIN_VELOCITY_BUDGET_M = 0.01
 #: Rejoin: shortest blend [s].
 REJOIN_MIN_TIME_S = 0.02
-#: Braked plant: the loop answers braked states this long [s] (without a suspension) before it commands, i.e.
-#: before it asks the plant to release the brake, so a controller that just (re)started, or whose states were
-#: stale, releases the robot only once it keeps up with the plant.
+#: Braked plant: the loop answers braked states, keeping up with them, for this long [s] of plant time before
+#: it commands, i.e. before it asks the plant to release the brake (:class:`ReleaseWarmup`), so a controller
+#: that just (re)started releases the robot only once it keeps up with the plant.
 RELEASE_WARMUP_S = 0.2
 
 __all__ = [
     "REJOIN_TIME_S",
+    "ReleaseWarmup",
     "SetpointRefused",
     "window_violation",
     "ControllerConfig",
@@ -64,6 +65,49 @@ __all__ = [
     "StepOutput",
     "ControlLoop",
 ]
+
+
+class ReleaseWarmup:
+    """When the loop may ask a braked plant for the release: once it has kept up with it for a while.
+
+    Progress is the plant time between consecutive braked states the loop answered at most
+    ``max_gap_ns`` apart (over such an interval it kept up). A longer gap, or a suspension for stale
+    states, pauses the count but does not restart it: on a loaded machine whose states come in
+    bursts with stale gaps more often than every ``duration_ns``, a restart would keep the robot
+    braked for as long as the load lasts. A state of the released plant starts the next warm-up
+    from zero.
+
+    Parameters
+    ----------
+    duration_ns : int
+        Plant time [ns] to keep up before the release (:data:`RELEASE_WARMUP_S`).
+    """
+
+    def __init__(self, duration_ns: int):
+        self.duration_ns = int(duration_ns)
+        self.reset()
+
+    def reset(self) -> None:
+        """The plant is released: the next brake needs a whole warm-up."""
+        self.progress_ns = 0
+        self._last_ns: int | None = None
+
+    def pause(self) -> None:
+        """A gap (stale states): the next braked state starts a new stretch, progress is kept."""
+        self._last_ns = None
+
+    @property
+    def done(self) -> bool:
+        """True once the loop kept up for ``duration_ns``."""
+        return self.progress_ns >= self.duration_ns
+
+    def braked_state(self, t_ns: int, max_gap_ns: int) -> bool:
+        """Count a braked state stamped ``t_ns`` [ns]; True if the release may be asked for."""
+        t_ns = int(t_ns)
+        if self._last_ns is not None and 0 < t_ns - self._last_ns <= max_gap_ns:
+            self.progress_ns += t_ns - self._last_ns
+        self._last_ns = t_ns
+        return self.done
 
 
 class SetpointRefused(ValueError):
@@ -114,6 +158,8 @@ class ControllerConfig:
         The ``estimator`` section (velocity estimation from measured positions).
     model : NominalPlant
         The nominal plant the controller uses; the velocity observer predicts with it.
+    estimator : velocity estimator
+        A fresh estimator built with ``model`` (:func:`~pantograph_control.core.composition.build_control_stack`).
     """
 
     controller_settings: Any
@@ -126,11 +172,19 @@ class ControllerConfig:
     state_timeout_s: float
     estimator_settings: Any = None
     model: Any = None
+    estimator: Any = None
 
     @property
     def name(self) -> str:
         """Name of the active controller."""
         return self.controller_settings.type
+
+    @property
+    def stack(self):
+        """The model, controller and estimator of this configuration, as one :class:`ControlStack`."""
+        from pantograph_control.core.composition import ControlStack
+
+        return ControlStack(self.model, self.controller, self.estimator)
 
     def same_controller(self, other: "ControllerConfig") -> bool:
         """True if ``other`` runs the same law with the same gains and model."""
@@ -140,48 +194,53 @@ class ControllerConfig:
             and self.force_limit_N == other.force_limit_N
         )
 
+    def same_estimator(self, other: "ControllerConfig") -> bool:
+        """True if ``other`` estimates the velocity the same way, with the same model."""
+        return self.estimator_settings == other.estimator_settings and self.payload_kg == other.payload_kg
+
 
 def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
     """Build and validate a :class:`ControllerConfig` from the nested parameters.
+
+    The model, controller and estimator come from the composition root
+    (:func:`~pantograph_control.core.composition.build_control_stack`), built together
+    here, in the parameter callback, never in the control tick.
 
     Raises
     ------
     ConfigError
         With the core's reason (unknown controller, negative gain,
-        ``Kp^2 <= 2 Ki``, wrong array length, non-finite value, ...).
+        ``Kp^2 <= 2 Ki``, wrong array length, non-finite value, payload out of range, ...).
     """
-    from pantograph_control.core.controllers import ControllerSettings, make_controller
-    from pantograph_control.core.dynamics import NominalPlant
-    from pantograph_control.core.estimation import EstimatorSettings, make_estimator
-    from pantograph_control.core.config import MAX_PAYLOAD_KG
-    from pantograph_control.core.settings import nominal_masses_from
+    from pantograph_control.core.composition import build_control_stack
+    from pantograph_control.core.controllers import ControllerSettings
+    from pantograph_control.core.estimation import EstimatorSettings
+    from pantograph_control.core.settings import Settings, nominal_masses_from
 
     geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
-    rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
-    actuators = mapping_to_dataclass(ActuatorLimits, document.get("actuators", {}), "actuators")
-    payload = require_positive("payload_kg", document.get("payload_kg", 0.0), allow_zero=True)
-    if payload > MAX_PAYLOAD_KG:
-        raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
-    masses = nominal_masses_from(document.get("nominal", {}), geometry, None)
-    settings = ControllerSettings.from_mapping(document.get("controller", {}))
-    plant = NominalPlant(
-        masses, a=geometry.a_m, b=geometry.b_m, payload=payload,
-        max_reach_ratio=geometry.max_reach_ratio, min_plane_radius_m=geometry.min_plane_radius_m,
-    )
-    controller = make_controller(settings.type, settings, plant, rates.control_hz, actuators.force_limit_N)
-    estimator_settings = EstimatorSettings.from_mapping(document.get("estimator", {}))
-    make_estimator(estimator_settings, rates.control_hz, model=plant)  # validates it at this rate
-    return ControllerConfig(
-        controller_settings=settings,
-        controller=controller,
-        payload_kg=payload,
+    settings = Settings(
         geometry=geometry,
-        rates=rates,
-        force_limit_N=tuple(actuators.force_limit_N),
-        period_ns=control_period_ns(rates.control_hz),
+        nominal_masses=nominal_masses_from(document.get("nominal", {}), geometry, None),
+        payload_kg=document.get("payload_kg", 0.0),
+        rates=mapping_to_dataclass(Rates, document.get("rates", {}), "rates"),
+        actuators=mapping_to_dataclass(ActuatorLimits, document.get("actuators", {}), "actuators"),
+        controller=ControllerSettings.from_mapping(document.get("controller", {})),
+        estimator=EstimatorSettings.from_mapping(document.get("estimator", {})),
+        trajectories=None, mechanism=None, plant=None, source="controller_node parameters",
+    )
+    stack = build_control_stack(settings)
+    return ControllerConfig(
+        controller_settings=settings.controller,
+        controller=stack.controller,
+        payload_kg=float(settings.payload_kg),
+        geometry=geometry,
+        rates=settings.rates,
+        force_limit_N=tuple(settings.actuators.force_limit_N),
+        period_ns=control_period_ns(settings.rates.control_hz),
         state_timeout_s=require_positive("state_timeout_s", document.get("state_timeout_s", 0.05)),
-        estimator_settings=estimator_settings,
-        model=plant,
+        estimator_settings=settings.estimator,
+        model=stack.model,
+        estimator=stack.estimator,
     )
 
 
@@ -250,15 +309,10 @@ class ControlLoop:
         #: nothing integrates), so that at the release the setpoint starts where the robot is.
         self.plant_braked = False
         self._was_braked = False
-        self._braked_since_ns: int | None = None  # first braked tick since the last suspension
+        self.warmup = ReleaseWarmup(int(RELEASE_WARMUP_S * 1e9))
         self._idle_reason = "waiting for a trajectory"
-        from pantograph_control.core.estimation import make_estimator
-
-        # The very tick simulation.run_closed_loop runs, so lockstep runs match in-process ones.
-        self.tick = TrackingStep(
-            config.controller,
-            make_estimator(config.estimator_settings, config.rates.control_hz, model=config.model),
-        )
+        # The very tick closed_loop.run_closed_loop runs, so lockstep runs match in-process ones.
+        self.tick = TrackingStep(config.controller, config.estimator)
 
     @property
     def controller(self):
@@ -298,7 +352,7 @@ class ControlLoop:
         """Stop: the next tick starts the controller afresh (no wind-up across a gap)."""
         self._needs_reset = True
         self._blend = None
-        self._braked_since_ns = None
+        self.warmup.pause()
 
     def _start_blend(self, t_ns: int, start, raw, count: bool = True) -> None:
         """Rejoin: from ``start = (q, qd, qdd)`` at ``t_ns`` onto the setpoint ``raw`` (a Setpoint)."""
@@ -331,10 +385,18 @@ class ControlLoop:
         return None if force is None or self._needs_reset else force.copy()
 
     def _apply_pending(self, handover_at) -> None:
-        """Swap in a pending configuration; bumpless (``handover_at = (t, q, qd, desired)``) if running."""
+        """Swap in the pending configuration's stack; bumpless (``handover_at = (t, q, qd, desired)``) if running.
+
+        Only references change here: the stack was built in the parameter callback
+        (:func:`build_controller_config`), so a tick with a change costs what a normal tick costs.
+        A part whose ingredients did not change keeps running (nothing to hand over).
+        """
         if self._pending is None:
             return
         pending, self._pending = self._pending, None
+        if not self.config.same_estimator(pending):
+            # The new estimator (new model) continues from the estimate of this tick.
+            self.tick.replace_estimator(pending.estimator, *(handover_at[1:3] if handover_at else ()))
         if not self.config.same_controller(pending):
             new = pending.controller
             last = self.tick.last_force_N
@@ -378,15 +440,12 @@ class ControlLoop:
         t = t_ns * 1e-9
         braked = self.plant_braked
         if not braked:
-            self._braked_since_ns = None
-        else:
-            if self._braked_since_ns is None:
-                self._braked_since_ns = int(t_ns)
-            if t_ns - self._braked_since_ns < RELEASE_WARMUP_S * 1e9:
-                # Not yet: no command, so the plant keeps its brake until this loop keeps up.
-                self._idle_reason = "plant braked: warming up before asking for the release"
-                self._needs_reset = True
-                return None
+            self.warmup.reset()
+        elif not self.warmup.braked_state(t_ns, int(self.config.state_timeout_s * 1e9)):
+            # Not yet: no command, so the plant keeps its brake until this loop keeps up.
+            self._idle_reason = "plant braked: warming up before asking for the release"
+            self._needs_reset = True
+            return None
         previously_braked, self._was_braked = self._was_braked, braked
         first = self._needs_reset or braked
         if first:

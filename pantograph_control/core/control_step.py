@@ -70,6 +70,15 @@ class TrackingStep:
         """Swap the controller (the caller performs the bumpless hand-over); the estimator runs on."""
         self.controller = controller
 
+    def replace_estimator(self, estimator, q_m=None, qd_m=None) -> None:
+        """Swap the estimator; it continues from the estimate ``(q_m [m], qd_m [m/s])`` if given.
+
+        Without an estimate (a cold start follows) the new estimator is used as built.
+        """
+        if estimator is not None and q_m is not None:
+            estimator.reset(q_m, qd_m)
+        self.estimator = estimator
+
     @property
     def last_force_N(self):
         """The force of the last tick [N], or None before the first one."""

@@ -3,30 +3,15 @@
 Topics (namespace ``/pantograph`` by default, see docs/ros_interface.md):
 subscribes ``joint_states`` and ``trajectory``; publishes ``force_command``,
 ``desired_end_effector``, ``actual_end_effector``, ``tracking_error`` and
-``/diagnostics``.
+``/diagnostics``. The answering rules (stale states, lockstep waits and repeats,
+status) are :class:`~pantograph_control.core.supervisor.ControllerSupervisor`'s; the
+loop is :class:`~pantograph_control.core.control_loop.ControlLoop`. Real time,
+``realtime.trigger``: ``state`` answers each joint state at its arrival with the
+setpoint of its stamp (a watchdog timer only checks for stale states); ``timer``
+answers the newest state at a wall-clock tick with the setpoint of the tick's time.
+Either way the command carries the state's stamp.
 
-Clock modes:
-
-* ``realtime``: ``realtime.trigger`` chooses when a command is computed.
-  ``state`` (default): each joint state is answered at its arrival, with the
-  setpoint of the state's own time (as in lockstep); a wall-clock watchdog
-  timer (``realtime.watchdog_period_s``) only checks for stale states. This
-  removes the timer-phase wait (up to one period) and one executor wake-up
-  per period. ``timer``: a wall-clock timer at ``rates.control_hz`` takes the
-  newest joint state and the setpoint of the tick's own time (the earlier
-  design). Either way the command is stamped with the state's stamp, so the
-  plant can tell stale commands and measure the loop latency, and a stale
-  state (older than ``state_timeout_s``) stops the commanding without
-  integrator wind-up. ``monitor_decimation`` publishes the monitoring topics
-  (desired/actual end effector, tracking error) every N-th command only.
-* ``lockstep``: one command per received joint state, computed with the
-  setpoint of the state's time and stamped with it. A state no setpoint covers
-  yet is kept until the trajectory window arrives. A repeated state (the plant
-  re-sends when a command was lost at start-up) is answered with the cached
-  command, so the run stays deterministic.
-
-Run: ``ros2 run pantograph_control controller_node --ros-args --params-file config/pantograph.yaml``
-or ``python -m pantograph_control.nodes.controller_node --ros-args ...``.
+Run: ``ros2 run pantograph_control controller_node --ros-args --params-file config/pantograph.yaml``.
 """
 
 from __future__ import annotations
@@ -42,6 +27,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, StampGapMonitor, status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
@@ -56,7 +42,7 @@ REALTIME_TRIGGERS = ("state", "timer")
 
 
 class ControllerNode(Node):
-    """ROS shell around :class:`~pantograph_control.core.control_loop.ControlLoop`.
+    """ROS shell around :class:`~pantograph_control.core.supervisor.ControllerSupervisor`.
 
     Parameters
     ----------
@@ -79,6 +65,7 @@ class ControllerNode(Node):
             raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
         self.lockstep = self.clock_mode == "lockstep"
         self.loop = ControlLoop(config, hold_when_uncovered=not self.lockstep)
+        self.supervisor = ControllerSupervisor(self.loop, self.lockstep, warn=self.get_logger().warning)
         self.period_ns = config.period_ns
         # Node-level parameters of the shared schema (nodes/parameters.py, NODE_PARAMETERS).
         self.trigger = self.get_parameter("realtime.trigger").value
@@ -88,6 +75,7 @@ class ControllerNode(Node):
         self.monitor_decimation = self.get_parameter("monitor_decimation").value
         self.design_delay_periods = self.get_parameter("realtime.design_delay_periods").value
         self._monitor_count = 0
+        self._last_msg = None  # lockstep: the command published last, repeated for a repeated state
         qos = topic_qos(self.clock_mode)
 
         self.pub_force = self.create_publisher(JointState, "force_command", qos.force_command)
@@ -98,12 +86,6 @@ class ControllerNode(Node):
         self.create_subscription(JointState, "joint_states", self._on_state, qos.joint_states)
         self.create_subscription(JointTrajectory, "trajectory", self._on_trajectory, qos.trajectory)
 
-        # Latest state (real time) or the state waiting for a setpoint (lockstep).
-        self._state = None  # (stamp_ns, q, qd, arrival wall ns)
-        self._last_answer = None  # lockstep: (stamp_ns, force message) for a repeated state
-        self.counters = dict(commands=0, rejected_states=0, rejected_windows=0, stale_ticks=0,
-                             no_setpoint_ticks=0, saturated_ticks=0, holding_ticks=0, repeats=0)
-        self.status = "waiting for joint states"
         self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
         self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
         self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
@@ -124,160 +106,86 @@ class ControllerNode(Node):
 
     # -- parameters
     def _commit(self, config, names) -> None:
-        """Hand a validated configuration to the loop; it takes effect at the next tick."""
+        """Hand a validated configuration (its stack built already) to the loop; swapped in at the next tick."""
         self.loop.reconfigure(config)
         self.get_logger().info(f"parameters {names} accepted; controller '{config.name}' from the next tick")
 
     # -- inputs
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
-            self.loop.add_window(cv.msg_to_window(msg))
+            self._send(self.supervisor.window(cv.msg_to_window(msg)))
         except ValueError as exc:  # cv.ConversionError, control_loop.SetpointRefused (outside the workspace)
-            self.counters["rejected_windows"] += 1
+            self.supervisor.counters["rejected_windows"] += 1
             self.get_logger().warning(f"refused trajectory window: {exc}", throttle_duration_sec=1.0)
-            return
-        if self.lockstep and self._state is not None:
-            self._lockstep_answer()
 
     def _on_state(self, msg: JointState) -> None:
         try:
             stamp_ns, q, qd = cv.parse_joint_state(msg)
         except cv.ConversionError as exc:
-            self.counters["rejected_states"] += 1
+            self.supervisor.refused_state()
             self.get_logger().warning(f"refused joint state: {exc}", throttle_duration_sec=1.0)
             return
-        if not self.lockstep:
-            arrived = self._wall.now().nanoseconds
-            self._state = (stamp_ns, q, qd, arrived)
-            self.loop.plant_braked = cv.plant_braked(msg)  # braked robot: restart from it (docs/reliability.md)
-            if self.trigger == "state":
-                self._realtime_answer(arrived)
+        if self.lockstep:
+            self._send(self.supervisor.lockstep_state(stamp_ns, q, qd))
             return
-        if self._last_answer is not None and stamp_ns <= self._last_answer[0]:
-            # The plant re-sent a state we already answered: repeat the answer, compute nothing.
-            if stamp_ns == self._last_answer[0]:
-                self.counters["repeats"] += 1
-                self.pub_force.publish(self._last_answer[1])
-            return
-        self._state = (stamp_ns, q, qd, 0)
-        self._lockstep_answer()
+        arrived = self._wall.now().nanoseconds
+        self.supervisor.realtime_state(stamp_ns, q, qd, arrived, cv.plant_braked(msg))
+        if self.trigger == "state" and not self.state_gaps.seen(stamp_ns):  # not older than the last answered
+            self.monitor.tick(arrived)
+            self._send(self.supervisor.answer_newest())
 
     # -- ticks
-    def _lockstep_answer(self) -> None:
-        stamp_ns, q, qd, _ = self._state
-        out = self.loop.step(stamp_ns, q, qd)
-        if out is None:
-            self.status = "waiting for a setpoint covering the state's time"
-            return  # answered when the window arrives (_on_trajectory)
-        self._state = None
-        msg = self._publish(stamp_ns, stamp_ns, out)
-        self._last_answer = (stamp_ns, msg)
-
-    def _stale(self, now_wall: int) -> bool:
-        """True (and commanding suspended) if the newest state is older than ``state_timeout_s``."""
-        state = self._state
-        if state is None:
-            self.status = "waiting for joint states"
-            return True
-        if now_wall - state[3] > self.loop.config.state_timeout_s * 1e9:
-            # Stale state: stop commanding (the plant's watchdog brakes) and restart fresh later.
-            if self.status != "joint states stale":
-                self.get_logger().warning("joint states stale: commanding stopped")
-            self.status = "joint states stale"
-            self.counters["stale_ticks"] += 1
-            self.loop.suspend()
-            return True
-        return False
-
-    def _realtime_answer(self, now_wall: int) -> None:
-        """Trigger 'state': answer the state that just arrived, with the setpoint of its time."""
-        stamp_ns, q, qd, _ = self._state
-        if self.state_gaps.seen(stamp_ns):
-            return  # not newer than the last state answered (reordered or repeated): nothing to do
-        self.monitor.tick(now_wall)
-        out = self.loop.step(stamp_ns, q, qd)
-        if out is None:
-            self.status = self.loop.idle_reason()  # e.g. "waiting for a trajectory"
-            self.counters["no_setpoint_ticks"] += 1
-            return
-        self._publish(stamp_ns, stamp_ns, out)
-        self.state_age.add(self.get_clock().now().nanoseconds - stamp_ns)
-
     def _on_watchdog(self) -> None:
         """Trigger 'state': the watchdog only detects stale (or missing) joint states."""
-        self._stale(self._wall.now().nanoseconds)
+        self.supervisor.stale(self._wall.now().nanoseconds)
 
     def _on_tick(self) -> None:
+        """Trigger 'timer': answer the newest state with the setpoint of the tick's time."""
         now_wall = self._wall.now().nanoseconds
         self.monitor.tick(now_wall)
-        if self._stale(now_wall):
-            return
-        stamp_ns, q, qd, _ = self._state
-        self.state_gaps.seen(stamp_ns)
-        tick_ns = self.get_clock().now().nanoseconds
-        out = self.loop.step(tick_ns, q, qd)
-        if out is None:
-            self.status = self.loop.idle_reason()  # e.g. "waiting for a trajectory"
-            self.counters["no_setpoint_ticks"] += 1
-            return
-        self._publish(stamp_ns, tick_ns, out)
-        self.state_age.add(self.get_clock().now().nanoseconds - stamp_ns)
+        if not self.supervisor.stale(now_wall):
+            self.state_gaps.seen(self.supervisor.newest_stamp_ns)
+            self._send(self.supervisor.answer_newest(self.get_clock().now().nanoseconds))
 
-    def _publish(self, command_stamp_ns: int, tick_ns: int, out):
-        self.status = "holding the last setpoint" if out.holding else "tracking"
-        self.counters["commands"] += 1
-        self.counters["saturated_ticks"] += int(out.saturated)
-        self.counters["holding_ticks"] += int(out.holding)
-        msg = cv.force_command_msg(command_stamp_ns, out.force_N)
+    def _send(self, answer) -> None:
+        """Publish an :class:`~pantograph_control.core.supervisor.Answer` (None: nothing to publish)."""
+        if answer is None:
+            return
+        if answer is REPEAT:
+            self.pub_force.publish(self._last_msg)
+            return
+        out = answer.output
+        msg = self._last_msg = cv.force_command_msg(answer.command_stamp_ns, out.force_N)
         self.pub_force.publish(msg)  # first: the monitoring messages must not delay the command
         self._monitor_count += 1
         if self._monitor_count >= self.monitor_decimation:
             self._monitor_count = 0
-            self.pub_desired.publish(cv.point_msg(tick_ns, out.E_desired_m))
-            self.pub_actual.publish(cv.point_msg(tick_ns, out.E_m))
-            self.pub_error.publish(cv.vector_msg(tick_ns, out.error_m))
-        return msg
+            self.pub_desired.publish(cv.point_msg(answer.tick_ns, out.E_desired_m))
+            self.pub_actual.publish(cv.point_msg(answer.tick_ns, out.E_m))
+            self.pub_error.publish(cv.vector_msg(answer.tick_ns, out.error_m))
+        if not self.lockstep:
+            self.state_age.add(self.get_clock().now().nanoseconds - answer.command_stamp_ns)
 
     def _publish_diagnostics(self) -> None:
-        now = self._wall.now().nanoseconds
+        status = self.supervisor.status
         values = {"controller": self.loop.config.name, "clock_mode": self.clock_mode,
-                  "state": self.status, "switches": self.loop.switches}
-        level = "OK" if self.status in ("tracking", "holding the last setpoint") else "WARN"
+                  "state": status, "switches": self.loop.switches}
+        level = "OK" if status in TRACKING_STATES else "WARN"
         if not self.lockstep:
-            values["trigger"] = self.trigger
-            values["design_delay_periods"] = self.design_delay_periods
-            values.update(self.monitor.report(now))
+            values.update(trigger=self.trigger, design_delay_periods=self.design_delay_periods)
+            values.update(self.monitor.report(self._wall.now().nanoseconds))
             values.update(self.state_gaps.report())
             values.update(self.state_age.report("state_to_command"))
-            degraded = self.degraded_reason(values)
-            values["degraded"] = degraded or "no"
-            if degraded and level == "OK":
-                level = "WARN"
-        values.update(self.counters)
+            values["degraded"] = degraded_reason(values, self.design_delay_periods, self.period_ns) or "no"
+            level = "WARN" if values["degraded"] != "no" else level
+        values.update(self.supervisor.counters)
         values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal
-        message = self.status
+        message = status
         if values.get("degraded", "no") != "no":
             message += f"; degraded loop: {values['degraded']}"
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
                                            f"{self.get_namespace().strip('/')}/controller_node".strip("/"),
                                            "pantograph", level, message, values))
-
-    def degraded_reason(self, values) -> str:
-        """Why the real-time loop is degraded over the last report window ('' if it is not).
-
-        Degraded: fewer than 90 % of the plant's states answered, or a median
-        state-to-command latency above ``max(d - 1, 1)`` control periods, ``d`` =
-        ``realtime.design_delay_periods`` (the plant applies a command at its next
-        tick, one more period; see docs/tuning.md, real time).
-        """
-        reasons = []
-        answered = values.get("states_answered_fraction")
-        if answered is not None and answered < 0.9:
-            reasons.append(f"{100 * answered:.0f} % of the states answered")
-        p50 = values.get("state_to_command_p50_ms")
-        if p50 is not None and p50 > max(self.design_delay_periods - 1, 1) * 1e-6 * self.period_ns:
-            reasons.append(f"state-to-command latency p50 {p50:.2f} ms")
-        return ", ".join(reasons)
 
 
 def main(args=None) -> int:

@@ -440,9 +440,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     config_path : path, optional
         Parameter YAML (default: the package's ``config/pantograph.yaml``).
     """
-    from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
-    from pantograph_control.core.estimation import EstimatorSettings, make_estimator
+    from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.trajectories import make_trajectory
@@ -451,21 +449,16 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     settings = _case_settings(config_path)
     rate = settings.rates.control_hz
     kinematics = PantographKinematics(settings.geometry)
-    model = NominalPlant.from_settings(settings)  # payload_kg of the file: the model's assumption
     limits = settings.actuators.force_limit_N
-    controller = make_controller(case.controller, settings.controller, model, rate, limits)
+    # The model assumes payload_kg of the file; "kalman": a model-based observer on the same model.
+    stack = build_control_stack(settings, controller_type=case.controller,
+                                use_estimator=case.velocity_source == "kalman", estimator_type="kalman")
     trajectory = make_trajectory(case.trajectory, settings.trajectories, kinematics)
     plant_settings = dataclasses.replace(settings.plant or PlantSettings(),
                                          noise_variance_m2=float(case.noise_variance_m2))
-    estimator = None
-    if case.velocity_source == "kalman":
-        est_settings = dataclasses.replace(settings.estimator or EstimatorSettings(), type="kalman")
-        # A model-based observer: it predicts with the nominal model and the force applied last
-        # (control_step.TrackingStep hands it over, in-process and in the controller node alike).
-        estimator = make_estimator(est_settings, rate, model=model)
     wall0 = time.perf_counter()
     with Plant(settings, plant=plant_settings, payload_kg=case.payload_kg) as plant:
-        result = run_closed_loop(controller, trajectory, plant, rate, estimator=estimator,
+        result = run_closed_loop(stack.controller, trajectory, plant, rate, estimator=stack.estimator,
                                  kinematics=kinematics, force_limit_N=limits)
     wall = time.perf_counter() - wall0
     series = {"t_s": result.t, "ee_desired_m": result.E_des, "ee_actual_m": result.E,

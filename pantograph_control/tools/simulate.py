@@ -62,7 +62,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     from dataclasses import replace
 
-    from pantograph_control.core.controllers import make_controller
+    from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.settings import load_settings
     from pantograph_control.core.trajectories import make_trajectory
@@ -73,13 +73,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = load_settings(args.config)
         kinematics = PantographKinematics(settings.geometry)
         rate = settings.rates.control_hz
-        model = NominalPlant.from_settings(settings)  # what the controller believes
-        if args.model_payload is not None:
-            model.payload = args.model_payload
+        # What the controller believes: model, controller and estimator from one builder.
+        stack = build_control_stack(settings, controller_type=args.controller,
+                                    use_estimator=args.estimator is not None,
+                                    estimator_type=None if args.estimator in (None, "config") else args.estimator,
+                                    model_payload_kg=args.model_payload)
+        model, estimator = stack.model, stack.estimator
         truth = NominalPlant.from_settings(settings)  # what the simulated robot carries
         truth.payload = settings.payload_kg if args.payload is None else args.payload
-        name = args.controller or settings.controller.type
-        controller = make_controller(name, settings.controller, model, rate, settings.actuators.force_limit_N)
         trajectory = make_trajectory(args.trajectory, settings.trajectories, kinematics)
         if args.plant == "nominal":
             substeps = settings.rates.physics_substeps if args.substeps is None else args.substeps
@@ -93,16 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
             plant = Plant(settings, plant=plant_settings, payload_kg=truth.payload)
             plant_text = f"PyBullet plant ({plant.substeps} physics steps per period)"
-        estimator = None
-        if args.estimator is not None:
-            from pantograph_control.core.estimation import make_estimator
-
-            est_settings = settings.estimator
-            if args.estimator != "config":
-                est_settings = replace(est_settings, type=args.estimator)
-            estimator = make_estimator(est_settings, rate, model=model)
         result = run_closed_loop(
-            controller, trajectory, plant, rate, args.duration, estimator, kinematics, settle_s=args.settle
+            stack.controller, trajectory, plant, rate, args.duration, estimator, kinematics, settle_s=args.settle
         )
     except (ConfigError, WorkspaceError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)

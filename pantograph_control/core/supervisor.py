@@ -1,0 +1,189 @@
+"""When the controller answers, and with what: the rules of the controller node, without ROS.
+
+:class:`ControllerSupervisor` sits between the node's callbacks and
+:class:`~pantograph_control.core.control_loop.ControlLoop`:
+
+* real time: the newest joint state is kept; a state older than
+  ``state_timeout_s`` (by its arrival, on the wall clock) stops the commanding and
+  suspends the loop, so nothing integrates on old data (docs/reliability.md);
+* lockstep: a state no setpoint covers yet waits for its window; a repeated state
+  (the plant re-sends when a command was lost at start-up) gets the cached answer;
+* the node's status text and counters, and :func:`degraded_reason`, the rule that
+  calls a real-time loop degraded.
+
+The node converts messages, keeps the clocks and publishes what it is handed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+__all__ = ["STALE", "TRACKING_STATES", "Answer", "ControllerSupervisor", "degraded_reason"]
+
+#: Status while the newest joint state is older than ``state_timeout_s``.
+STALE = "joint states stale"
+#: Statuses of a loop that commands normally.
+TRACKING_STATES = ("tracking", "holding the last setpoint")
+#: :meth:`ControllerSupervisor.lockstep_state` for a state already answered: publish the cached command again.
+REPEAT = "repeat"
+
+
+@dataclass(frozen=True)
+class Answer:
+    """A command to publish.
+
+    Attributes
+    ----------
+    command_stamp_ns : int
+        Stamp of the command: the stamp of the state it answers [ns].
+    tick_ns : int
+        Time of the setpoint used [ns] (stamp of the monitoring messages).
+    output : StepOutput
+        What the loop computed.
+    """
+
+    command_stamp_ns: int
+    tick_ns: int
+    output: Any
+
+
+def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
+    """Why the real-time loop is degraded over the last report window ('' if it is not).
+
+    Degraded: fewer than 90 % of the plant's states answered, or a median
+    state-to-command latency above ``max(d - 1, 1)`` control periods, ``d`` =
+    ``realtime.design_delay_periods`` (the plant applies a command at its next
+    tick, one more period; see docs/tuning.md, real time).
+
+    Parameters
+    ----------
+    values : mapping
+        Diagnostics with ``states_answered_fraction`` [-] and ``state_to_command_p50_ms`` [ms], if known.
+    design_delay_periods : int
+        ``d`` [control periods].
+    period_ns : int
+        Control period [ns].
+    """
+    reasons = []
+    answered = values.get("states_answered_fraction")
+    if answered is not None and answered < 0.9:
+        reasons.append(f"{100 * answered:.0f} % of the states answered")
+    p50 = values.get("state_to_command_p50_ms")
+    if p50 is not None and p50 > max(design_delay_periods - 1, 1) * 1e-6 * period_ns:
+        reasons.append(f"state-to-command latency p50 {p50:.2f} ms")
+    return ", ".join(reasons)
+
+
+class ControllerSupervisor:
+    """The controller node's answering rules around a :class:`ControlLoop`.
+
+    Parameters
+    ----------
+    loop : ControlLoop
+        The loop (``hold_when_uncovered`` False in lockstep, True in real time).
+    lockstep : bool
+        Lockstep rules (wait, repeat) instead of the real-time ones (stale states).
+    warn : callable, optional
+        ``warn(text)``, called once when the joint states become stale (the node's logger).
+
+    Attributes
+    ----------
+    status : str
+        What the loop is doing, for the diagnostics.
+    counters : dict
+        Commands, refusals and tick kinds since the start.
+    """
+
+    def __init__(self, loop, lockstep: bool, warn: Callable[[str], None] | None = None):
+        self.loop = loop
+        self.lockstep = lockstep
+        self._warn = warn or (lambda text: None)
+        self.status = "waiting for joint states"
+        self.counters = dict(commands=0, rejected_states=0, rejected_windows=0, stale_ticks=0,
+                             no_setpoint_ticks=0, saturated_ticks=0, holding_ticks=0, repeats=0)
+        self._state = None  # (stamp_ns, q, qd, arrival wall ns): newest (real time) or waiting (lockstep)
+        self._answered_ns: int | None = None  # lockstep: stamp of the state answered last
+
+    # -- inputs
+    def window(self, window) -> Answer | None:
+        """Merge a setpoint window; in lockstep, the answer to a state that waited for it.
+
+        Raises
+        ------
+        SetpointRefused
+            From the loop (a point outside the workspace); nothing is merged.
+        """
+        self.loop.add_window(window)
+        if self.lockstep and self._state is not None:
+            return self._lockstep_answer()
+        return None
+
+    def refused_state(self) -> None:
+        """Count a joint state the node could not convert."""
+        self.counters["rejected_states"] += 1
+
+    def realtime_state(self, stamp_ns: int, q, qd, arrival_ns: int, braked: bool) -> None:
+        """Keep the newest state (real time); ``braked``: the plant's holding brake is engaged."""
+        self._state = (stamp_ns, q, qd, arrival_ns)
+        self.loop.plant_braked = braked  # braked robot: restart from it (docs/reliability.md)
+
+    def lockstep_state(self, stamp_ns: int, q, qd):
+        """A lockstep state: its :class:`Answer`, :data:`REPEAT`, or None (waits, or an older state)."""
+        if self._answered_ns is not None and stamp_ns <= self._answered_ns:
+            if stamp_ns == self._answered_ns:
+                self.counters["repeats"] += 1
+                return REPEAT  # the plant re-sent a state already answered: compute nothing
+            return None
+        self._state = (stamp_ns, q, qd, 0)
+        return self._lockstep_answer()
+
+    # -- real-time ticks
+    @property
+    def newest_stamp_ns(self) -> int | None:
+        """Stamp of the newest state kept [ns], or None."""
+        return None if self._state is None else self._state[0]
+
+    def stale(self, now_wall_ns: int) -> bool:
+        """True (and commanding suspended) if there is no state, or the newest is older than ``state_timeout_s``."""
+        if self._state is None:
+            self.status = "waiting for joint states"
+            return True
+        if now_wall_ns - self._state[3] > self.loop.config.state_timeout_s * 1e9:
+            # Stale state: stop commanding (the plant's watchdog brakes) and restart fresh later.
+            if self.status != STALE:
+                self._warn(f"{STALE}: commanding stopped")
+            self.status = STALE
+            self.counters["stale_ticks"] += 1
+            self.loop.suspend()
+            return True
+        return False
+
+    def answer_newest(self, tick_ns: int | None = None) -> Answer | None:
+        """Answer the newest state with the setpoint of ``tick_ns`` (default: the state's own time)."""
+        stamp_ns, q, qd, _ = self._state
+        return self._answer(stamp_ns, stamp_ns if tick_ns is None else tick_ns, q, qd)
+
+    # -- internals
+    def _lockstep_answer(self) -> Answer | None:
+        stamp_ns, q, qd, _ = self._state
+        answer = self._answer(stamp_ns, stamp_ns, q, qd)
+        if answer is None:
+            self.status = "waiting for a setpoint covering the state's time"
+            return None  # answered when the window arrives
+        self._state = None
+        self._answered_ns = stamp_ns
+        return answer
+
+    def _answer(self, stamp_ns: int, tick_ns: int, q, qd) -> Answer | None:
+        out = self.loop.step(tick_ns, q, qd)
+        if out is None:
+            if not self.lockstep:
+                self.status = self.loop.idle_reason()  # e.g. "waiting for a trajectory"
+                self.counters["no_setpoint_ticks"] += 1
+            return None
+        self.status = TRACKING_STATES[1] if out.holding else TRACKING_STATES[0]
+        self.counters["commands"] += 1
+        self.counters["saturated_ticks"] += int(out.saturated)
+        self.counters["holding_ticks"] += int(out.holding)
+        return Answer(stamp_ns, tick_ns, out)
