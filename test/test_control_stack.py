@@ -1,0 +1,98 @@
+"""The composition root and the loop's stack swap: one model everywhere, rebuilt off the tick (no ROS)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from pantograph_control.core.composition import build_control_stack
+from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+from pantograph_control.core.settings import load_settings
+from pantograph_control.core.setpoints import SetpointWindow
+from pantograph_control.nodes.parameters import load_defaults
+
+PERIOD_NS = 1_000_000
+Q0 = np.array([0.1487, 0.0031, 0.0])
+
+
+def _document(controller: str, payload_kg: float = 0.0) -> dict:
+    document = copy.deepcopy(load_defaults())
+    document["controller"]["type"] = controller
+    document["estimator"]["type"] = "kalman"  # the model-based observer: it holds a model too
+    document["payload_kg"] = payload_kg
+    return document
+
+
+def _running_loop(controller: str, ticks: int = 50) -> ControlLoop:
+    loop = ControlLoop(build_controller_config(_document(controller)), hold_when_uncovered=True)
+    n = 1000
+    loop.add_window(SetpointWindow(np.arange(n) * PERIOD_NS, np.tile(Q0, (n, 1)), np.zeros((n, 3)),
+                                   np.zeros((n, 3))))
+    for k in range(ticks):
+        loop.step(k * PERIOD_NS, Q0, np.zeros(3))
+    return loop
+
+
+def _loop_models(loop: ControlLoop) -> list:
+    """Every nominal model the running loop holds: its config's, the controller's, the observer's."""
+    return [loop.config.model, loop.tick.controller.plant, loop.tick.estimator.model]
+
+
+def test_stack_parts_share_one_model_with_the_settings_payload():
+    settings = load_settings()
+    stack = build_control_stack(settings, controller_type="nric", estimator_type="kalman", model_payload_kg=2.5)
+    assert stack.controller.name == "nric" and stack.estimator.name == "kalman"
+    models = stack.models()
+    assert len(models) == 3 and all(model is stack.model for model in models)
+    assert stack.model.payload == 2.5
+    assert build_control_stack(settings, use_estimator=False).estimator is None
+    assert build_control_stack(settings).model.payload == settings.payload_kg
+
+
+@pytest.mark.parametrize("controller", ["ffopid", "nric"])
+def test_payload_change_at_run_time_reaches_every_model_in_the_loop(controller):
+    loop = _running_loop(controller)
+    assert [model.payload for model in _loop_models(loop)] == [0.0, 0.0, 0.0]
+    before = loop.step(50 * PERIOD_NS, Q0, np.zeros(3)).force_N
+    loop.reconfigure(build_controller_config(_document(controller, payload_kg=2.0)))
+    after = loop.step(51 * PERIOD_NS, Q0, np.zeros(3)).force_N
+    assert [model.payload for model in _loop_models(loop)] == [2.0, 2.0, 2.0]
+    # Bumpless: the new stack continues from the force applied last (the payload's weight then
+    # enters through the feed-forward / internal model over the following ticks).
+    assert np.abs(after - before).max() < 1.0, (before, after)
+
+
+def test_swapped_observer_continues_from_the_last_estimate():
+    loop = _running_loop("ffopid")
+    old = loop.tick.estimator
+    loop.reconfigure(build_controller_config(_document("ffopid", payload_kg=1.0)))
+    loop.step(50 * PERIOD_NS, Q0 + 1e-5, np.zeros(3))
+    new = loop.tick.estimator
+    assert new is not old
+    np.testing.assert_array_equal(new._q, old._q)
+    np.testing.assert_array_equal(new._qd, old._qd)
+
+
+def test_the_tick_that_swaps_the_stack_builds_nothing(monkeypatch):
+    """A parameter change costs the tick only reference swaps: every builder is out of reach of the tick."""
+    import pantograph_control.core.composition as composition
+    import pantograph_control.core.controllers as controllers
+    import pantograph_control.core.dynamics as dynamics
+    import pantograph_control.core.estimation as estimation
+
+    loop = _running_loop("nric")
+    pending = build_controller_config(_document("nric", payload_kg=3.0))  # the parameter callback's work
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the control tick must not build a model, controller or estimator")
+
+    monkeypatch.setattr(composition, "build_control_stack", forbidden)
+    monkeypatch.setattr(controllers, "make_controller", forbidden)
+    monkeypatch.setattr(estimation, "make_estimator", forbidden)
+    monkeypatch.setattr(dynamics.NominalPlant, "__init__", forbidden)
+    loop.reconfigure(pending)
+    assert loop.step(50 * PERIOD_NS, Q0, np.zeros(3)) is not None
+    assert loop.config is pending and loop.tick.controller is pending.controller
+    assert loop.tick.estimator is pending.estimator
