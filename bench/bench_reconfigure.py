@@ -1,0 +1,123 @@
+"""Cost of a control tick that swaps in a new configuration, against a normal tick, in one run.
+
+A parameter change (payload, gains, ``controller.type``, estimator) is built in the
+parameter callback (``build_controller_config``: model, controller and estimator from the
+composition root) and swapped in by :meth:`ControlLoop.step` at the next tick. This bench
+drives a running :class:`ControlLoop` (FFOPID or NRIC with the model-based Kalman observer,
+on a moving setpoint) and interleaves normal ticks with swap ticks, so both see the same
+machine load; it also times the build itself (the parameter callback's work, off the tick).
+Median and p99 per kind in us are printed and written to ``bench/results/reconfigure.json``.
+
+Run::
+
+    python bench/bench_reconfigure.py [--swaps 300] [--normal-per-swap 9]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
+from pantograph_control.core.control_loop import ControlLoop, build_controller_config  # noqa: E402
+from pantograph_control.core.setpoints import SetpointWindow  # noqa: E402
+from pantograph_control.nodes.parameters import load_defaults  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "reconfigure.json"
+PERIOD_NS = 1_000_000
+Q0 = np.array([0.1487, 0.0031, 0.0])
+
+#: Parameter changes, as (name, function of the nested document and the swap number).
+CHANGES = {
+    "payload_kg": lambda d, i: d.__setitem__("payload_kg", [0.0, 2.0][i % 2]),
+    "gains": lambda d, i: d["controller"]["ffopid"].__setitem__("gamma", [0.05, 0.06][i % 2]),
+    "controller.type": lambda d, i: d["controller"].__setitem__("type", ["nric", "ffopid"][i % 2]),
+    "estimator": lambda d, i: d["estimator"].__setitem__("acceleration_noise_variance_m2_s4", [10.0, 20.0][i % 2]),
+}
+
+
+def _document():
+    document = copy.deepcopy(load_defaults())
+    document["controller"]["type"] = "ffopid"
+    document["estimator"]["type"] = "kalman"
+    return document
+
+
+def _moving_window(n: int) -> SetpointWindow:
+    t = np.arange(n) * 1e-3
+    q = Q0 + 0.01 * np.sin(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
+    qd = 0.01 * 2 * np.pi * 0.5 * np.cos(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
+    qdd = -0.01 * (2 * np.pi * 0.5) ** 2 * np.sin(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
+    return SetpointWindow(np.arange(n) * PERIOD_NS, q, qd, qdd)
+
+
+def _stats(samples_s) -> dict:
+    us = np.asarray(samples_s) * 1e6
+    return {"median_us": round(float(np.median(us)), 2), "p99_us": round(float(np.percentile(us, 99)), 2),
+            "count": int(us.size)}
+
+
+def measure(change: str, swaps: int, normal_per_swap: int) -> dict:
+    """Normal-tick, swap-tick and build times for one kind of change."""
+    document = _document()
+    ticks = swaps * (normal_per_swap + 1) + 100
+    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
+    loop.add_window(_moving_window(ticks + 10))
+    normal, swap, build = [], [], []
+    k = 0
+    for _ in range(100):  # warm up (first calls, caches)
+        loop.step(k * PERIOD_NS, Q0, np.zeros(3))
+        k += 1
+    for i in range(swaps):
+        for _ in range(normal_per_swap):
+            t0 = time.perf_counter()
+            loop.step(k * PERIOD_NS, Q0, np.zeros(3))
+            normal.append(time.perf_counter() - t0)
+            k += 1
+        CHANGES[change](document, i)
+        t0 = time.perf_counter()
+        config = build_controller_config(document)  # the parameter callback's work
+        build.append(time.perf_counter() - t0)
+        loop.reconfigure(config)
+        t0 = time.perf_counter()
+        loop.step(k * PERIOD_NS, Q0, np.zeros(3))
+        swap.append(time.perf_counter() - t0)
+        k += 1
+        assert loop.config is config
+    result = {"normal_tick": _stats(normal), "swap_tick": _stats(swap), "build_in_callback": _stats(build)}
+    result["swap_over_normal_median"] = round(result["swap_tick"]["median_us"] / result["normal_tick"]["median_us"], 3)
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--swaps", type=int, default=300, help="swap ticks per kind of change")
+    parser.add_argument("--normal-per-swap", type=int, default=9, help="normal ticks between two swaps")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    results = {}
+    for change in CHANGES:
+        results[change] = measure(change, args.swaps, args.normal_per_swap)
+        r = results[change]
+        print(f"{change:16s} normal tick {r['normal_tick']['median_us']:7.1f} us (p99 {r['normal_tick']['p99_us']:7.1f}), "
+              f"swap tick {r['swap_tick']['median_us']:7.1f} us (p99 {r['swap_tick']['p99_us']:7.1f}), "
+              f"ratio {r['swap_over_normal_median']:.2f}; build in the callback {r['build_in_callback']['median_us']:8.1f} us")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({
+        "python": platform.python_version(), "machine": platform.machine(), "load_average": os.getloadavg(),
+        "swaps": args.swaps, "normal_per_swap": args.normal_per_swap, "results": results,
+    }, indent=2) + "\n")
+    print(f"written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

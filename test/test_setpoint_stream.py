@@ -1,0 +1,90 @@
+"""The trajectory node's window and epoch rules without ROS (core/setpoint_stream.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pantograph_control.core.control_loop import SetpointRefused
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.setpoint_stream import SetpointStream, TrajectoryConfig, build_trajectory_config
+from pantograph_control.nodes.parameters import load_defaults
+
+MS = 1_000_000  # ns
+
+
+def _config(**trajectory) -> TrajectoryConfig:
+    document = load_defaults()
+    document["trajectory"] = dict(document.get("trajectory", {}), name="sine_20", **trajectory)
+    return build_trajectory_config(document)
+
+
+def _geometry():
+    from pantograph_control.core.config import Geometry, mapping_to_dataclass
+
+    return mapping_to_dataclass(Geometry, load_defaults().get("geometry", {}), "geometry")
+
+
+def test_realtime_epoch_is_start_delay_after_the_subscription_on_a_whole_period():
+    config = _config(start_delay_s=1.0)
+    stream = SetpointStream(config, lockstep=False)
+    assert stream.epoch_ns is None
+    now = 1_234_567_890_123  # ns, not on the grid
+    stream.start(now)
+    assert stream.epoch_ns % config.period_ns == 0
+    assert now + 1_000_000_000 - config.period_ns < stream.epoch_ns <= now + 1_000_000_000
+    # The window due now starts at the grid point at or before now: the current tick is covered.
+    first = stream.realtime_index(now)
+    window = stream.window(first)
+    assert window.start_ns <= now < window.start_ns + config.period_ns
+    assert window.times_ns.shape == (config.window_points,)
+    np.testing.assert_array_equal(np.diff(window.times_ns), config.period_ns)
+    # Before t = 0 the trajectory holds its start point at rest.
+    np.testing.assert_array_equal(window.qd, 0.0)
+    assert stream.windows == 1
+
+
+def test_lockstep_window_at_start_and_whenever_the_clock_passes_the_middle_of_the_last():
+    config = _config()
+    stream = SetpointStream(config, lockstep=True)
+    assert stream.epoch_ns == 0 and stream.lockstep_index(0) == 0
+    stream.window(0)
+    half = (config.window_points - 1) * config.period_ns // 2
+    assert stream.lockstep_index(half - 1) is None
+    assert stream.lockstep_index(half) == half // config.period_ns
+    window = stream.window(stream.lockstep_index(half))
+    assert window.start_ns == half
+    # Grid point k is at t_k = k T of the in-process loop: the same floats as sampling it directly.
+    q, _, _ = config.trajectory.sample_many(np.arange(window.times_ns.shape[0]) * (1.0 / config.rates.control_hz)
+                                            + half * 1e-9)
+    np.testing.assert_allclose(window.q, q, rtol=0, atol=1e-15)
+
+
+def test_window_outside_the_workspace_is_refused_with_its_reason_and_counted():
+    good = _config()
+
+    class PastTheSingularity:
+        """A faulty trajectory: one point stretches the arms past |AB| = 0.95 * 2a."""
+
+        name = "faulty"
+
+        def sample_many(self, t):
+            q = np.tile([0.1487, 0.0031, 0.0], (len(t), 1))
+            q[len(t) // 2] = [0.195, 0.0031, 0.0]
+            return q, np.zeros_like(q), np.zeros_like(q)
+
+    config = TrajectoryConfig(PastTheSingularity(), good.rates, good.period_ns, good.window_points,
+                              good.publish_hz, good.start_delay_s, PantographKinematics(_geometry()))
+    stream = SetpointStream(config, lockstep=True)
+    with pytest.raises(SetpointRefused, match="stretched-singularity"):
+        stream.window(0)
+    assert (stream.windows, stream.refused_windows) == (0, 1)
+    level, message, values = stream.diagnostics()
+    assert level == "ERROR" and "stretched-singularity" in message and values["refused_windows"] == 1
+
+
+def test_window_must_outlast_two_publishing_periods():
+    from pantograph_control.core.config import ConfigError
+
+    with pytest.raises(ConfigError, match="two publishing periods"):
+        _config(window_s=0.1, publish_hz=20.0)
