@@ -36,8 +36,8 @@ def _running_loop(controller: str, ticks: int = 50) -> ControlLoop:
 
 
 def _loop_models(loop: ControlLoop) -> list:
-    """Every nominal model the running loop holds: its config's, the controller's, the observer's."""
-    return [loop.config.model, loop.tick.controller.plant, loop.tick.estimator.model]
+    """Every nominal model the running loop holds: its config's stack's, the running controller's and observer's."""
+    return loop.config.stack.models() + [loop.tick.controller.plant, loop.tick.estimator.model]
 
 
 def test_stack_parts_share_one_model_with_the_settings_payload():
@@ -54,11 +54,11 @@ def test_stack_parts_share_one_model_with_the_settings_payload():
 @pytest.mark.parametrize("controller", ["ffopid", "nric"])
 def test_payload_change_at_run_time_reaches_every_model_in_the_loop(controller):
     loop = _running_loop(controller)
-    assert [model.payload for model in _loop_models(loop)] == [0.0, 0.0, 0.0]
+    assert [model.payload for model in _loop_models(loop)] == [0.0] * 5
     before = loop.step(50 * PERIOD_NS, Q0, np.zeros(3)).force_N
     loop.reconfigure(build_controller_config(_document(controller, payload_kg=2.0)))
     after = loop.step(51 * PERIOD_NS, Q0, np.zeros(3)).force_N
-    assert [model.payload for model in _loop_models(loop)] == [2.0, 2.0, 2.0]
+    assert [model.payload for model in _loop_models(loop)] == [2.0] * 5
     # Bumpless: the new stack continues from the force applied last (the payload's weight then
     # enters through the feed-forward / internal model over the following ticks).
     assert np.abs(after - before).max() < 1.0, (before, after)
