@@ -5,10 +5,12 @@ Following ``pendulum_control``, the node only wires messages and timers to
 kinematics) and can be driven from a test without any middleware.
 
 Configuration changes arrive as a complete, already validated
-:class:`ControllerConfig` (built by :func:`build_controller_config` in the
-parameter callback) and take effect at the *next* tick, where the new
-controller takes over with the core's bumpless ``handover``: its integrator is
-set so that it continues from the force applied last.
+:class:`ControllerConfig` whose model, controller and estimator were built
+together (:mod:`pantograph_control.core.composition`) in the parameter
+callback, and take effect at the *next* tick, which only swaps references: the
+new controller takes over with the core's bumpless ``handover`` (its integrator
+is set so that it continues from the force applied last) and the new estimator
+continues from the last estimate.
 
 Safety (docs/reliability.md): a setpoint window with a point outside the
 workspace (past the singularity margins) is refused whole
