@@ -1,0 +1,74 @@
+"""Start the plant and controller nodes in real time and print their diagnostics once a second.
+
+A quick look at what a loaded machine does to the loop before any trajectory runs: the
+plant's loop rate, catch-up and dropped steps, brake, and the controller's status, states
+answered and stale ticks. This is how the warm-up lock-up under load was traced: at a load
+average of 6.5 the plant fell to about 10 ticks/s (each late tick replays up to 50 control
+periods and publishes one state), so the controller saw a state about every 100 ms, every
+gap stale (``states_answered_fraction`` 0.01).
+
+Run (from a checkout; ``--repo`` selects the code under test)::
+
+    python bench/probe_realtime_diagnostics.py [--repo .] [--duration 6] [--domain 32]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+KEYS = ("state", "loop_rate_hz", "states_answered_fraction", "stale_ticks", "no_setpoint_ticks",
+        "catch_up_steps", "dropped_steps", "braking", "commands")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repo", type=Path, default=Path(__file__).resolve().parent.parent)
+    parser.add_argument("--duration", type=float, default=6.0, help="how long to watch [s]")
+    parser.add_argument("--domain", type=int, default=32, help="ROS_DOMAIN_ID (localhost-only discovery)")
+    args = parser.parse_args(argv)
+    repo = args.repo.resolve()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=str(repo), PYTHONUNBUFFERED="1")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    params = ["--ros-args", "--params-file", str(repo / "config" / "pantograph.yaml"),
+              "-p", "clock_mode:=realtime", "-p", "trajectory.name:=sine_2"]
+    nodes = [["pantograph_control.nodes.plant_node"],
+             ["pantograph_control.nodes.controller_node", "--params-file", str(repo / "config" / "realtime.yaml")]]
+    procs = [subprocess.Popen([sys.executable, "-m", node[0]] + params + node[1:], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for node in nodes]
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    rclpy.init()
+    probe = rclpy.create_node("diagnostics_probe")
+
+    def show(msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            print(f"{time.monotonic():.2f} {status.name}: "
+                  + ", ".join(f"{k}={values[k]}" for k in KEYS if k in values), flush=True)
+
+    probe.create_subscription(DiagnosticArray, "/diagnostics", show, 10)
+    end = time.monotonic() + args.duration
+    try:
+        while time.monotonic() < end:
+            rclpy.spin_once(probe, timeout_sec=0.1)
+    finally:
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.wait(10)
+        probe.destroy_node()
+        rclpy.shutdown()
+    print(f"load average {os.getloadavg()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
