@@ -387,3 +387,40 @@ def test_launcher_layers_the_realtime_gains_in_real_time_only(monkeypatch, argv,
         files = [command[i + 1] for i, word in enumerate(command) if word == "--params-file"]
         assert files[0] == str(main_file)
         assert (files[1:] == [str(REPO_ROOT / "config" / "realtime.yaml")]) if realtime_layer else files == [str(main_file)]
+
+
+def test_realtime_controller_node_forwards_states_and_reports_stale_ones(ros_context):
+    """The real-time shell, callbacks called directly: each new state is answered with its own stamp,
+    a repeated one is not, and the watchdog turns an old state into 'joint states stale' in the diagnostics."""
+    import time
+    from types import SimpleNamespace
+
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.core.setpoints import SetpointWindow
+    from pantograph_control.nodes import conversions as cv
+    from pantograph_control.nodes.controller_node import ControllerNode
+
+    node = ControllerNode(parameter_overrides=[Parameter("clock_mode", value="realtime"),
+                                               Parameter("state_timeout_s", value=0.02)], context=ros_context)
+    try:
+        forces, diagnostics = [], []
+        node.pub_force = SimpleNamespace(publish=forces.append)
+        node.pub_diag = SimpleNamespace(publish=diagnostics.append)
+        q0 = np.array([0.1487, 0.0031, 0.0])
+        n = 100
+        node._on_trajectory(cv.window_to_msg(SetpointWindow(np.arange(n) * 1_000_000, np.tile(q0, (n, 1)),
+                                                            np.zeros((n, 3)), np.zeros((n, 3)))))
+        holding = np.array([-190.0, -180.0, 20.0])  # a driven plant's effort (not braked)
+        for stamp_ns in (0, 1_000_000, 1_000_000, 2_000_000):
+            node._on_state(cv.joint_state_msg(stamp_ns, q0, np.zeros(3), holding))
+        assert [cv.time_to_ns(m.header.stamp) for m in forces] == [0, 1_000_000, 2_000_000]
+        assert node.supervisor.status == "tracking" and node.supervisor.counters["commands"] == 3
+        time.sleep(0.03)
+        node._on_watchdog()
+        node._publish_diagnostics()
+        values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+        assert values["state"] == "joint states stale" and values["stale_ticks"] == "1"
+        assert values["commands"] == "3" and diagnostics[-1].status[0].level == b"\x01"  # WARN
+    finally:
+        node.destroy_node()
