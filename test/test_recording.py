@@ -36,7 +36,8 @@ def publisher_node():
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=DOMAIN, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("test_publisher", context=context, namespace="/pantograph")
+    node = rclpy.create_node("test_publisher", context=context, namespace="/pantograph",
+                           start_parameter_services=False)  # nobody spins it: it could not answer
     yield node
     node.destroy_node()
     context.try_shutdown()
@@ -234,7 +235,8 @@ def test_cli_closes_the_bag_on_sigterm(tmp_path):
     )
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("test_cli_publisher", context=context, namespace="/pantograph")
+    node = rclpy.create_node("test_cli_publisher", context=context, namespace="/pantograph",
+                             start_parameter_services=False)  # nobody spins it: it could not answer
     try:
         assert "recording" in process.stderr.readline()  # started (blocks until it prints)
         pub = node.create_publisher(JointState, "joint_states", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))

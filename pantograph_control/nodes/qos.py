@@ -8,9 +8,20 @@ and matches only reliable publishers with a reliable request) records them and
 a lost command cannot go unnoticed. The trajectory window is also *transient
 local* so a controller that starts late still receives the current window.
 
-Lockstep (``clock_mode: lockstep``): every topic is *reliable, depth 10*: a lost
-state or command would either stall the lockstep exchange or change the run,
-and the run must be deterministic.
+Lockstep (``clock_mode: lockstep``): every per-step topic is *reliable, keep all*:
+a lost state or command would either stall the lockstep exchange or change the
+run, and a lost sample in a recording would change its figures. A reliable
+*keep last* writer drops the oldest sample when its history is full even if a
+slow reader has not acknowledged it (depth 10 lost samples of a 1 kHz run to a
+loaded recorder); a *keep all* writer keeps every sample until each matched
+reader has acknowledged it. Its cost: the unacknowledged samples stay in the
+writer's memory, and once the DDS resource limit is reached (Fast DDS: 5000
+samples per writer) a write blocks (up to the reliability's max blocking time),
+so a recorder that lags far behind slows the lockstep run down instead of losing
+its samples. Nothing in the exchange waits for the recorder otherwise. The plant's
+``end_effector`` and the controller's monitoring streams are also *transient
+local* (the writer keeps its newest samples, 5000 with Fast DDS, for readers that
+join late), so a recorder matched after the first state still gets it.
 """
 
 from __future__ import annotations
@@ -19,16 +30,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 __all__ = ["CLOCK_MODES", "TopicQoS", "topic_qos"]
 
-#: Lockstep: samples of each monitoring topic kept for late-joining subscribers.
-MONITOR_HISTORY = 1000
-
 #: The two clock modes of the plant / controller / trajectory nodes.
 CLOCK_MODES = ("realtime", "lockstep")
 
 
-def _profile(reliable: bool, depth: int, transient_local: bool = False) -> QoSProfile:
+def _profile(reliable: bool, depth: int, transient_local: bool = False, keep_all: bool = False) -> QoSProfile:
+    """A profile; ``keep_all`` keeps every unacknowledged sample (``depth`` is then ignored by DDS)."""
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE,
@@ -55,24 +64,24 @@ class TopicQoS:
             raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {clock_mode!r}")
         lockstep = clock_mode == "lockstep"
         # State: best effort depth 1 in real time (only the newest sample matters);
-        # reliable in lockstep (each sample is one step of the exchange).
-        self.joint_states = _profile(reliable=lockstep, depth=10 if lockstep else 1)
+        # reliable keep-all in lockstep (each sample is one step of the exchange, and is recorded).
+        self.joint_states = _profile(reliable=lockstep, depth=10 if lockstep else 1, keep_all=lockstep)
         # Commands: reliable so they can be recorded and are never silently lost; depth 1 in
         # real time because the plant only ever applies the newest one.
-        self.force_command = _profile(reliable=True, depth=10 if lockstep else 1)
+        self.force_command = _profile(reliable=True, depth=10 if lockstep else 1, keep_all=lockstep)
         # Setpoint windows: reliable + transient local so a late-joining controller gets the
         # current window; depth 2 keeps the window being played and the next one.
         self.trajectory = _profile(reliable=True, depth=2, transient_local=True)
-        # Monitoring streams: best effort (plots, bags) in real time. In lockstep: reliable and
-        # transient local with a 1000-sample history, so a recorder (or a test) that joins while
-        # discovery is still going on receives the first samples too and can compare runs.
-        self.end_effector = _profile(reliable=lockstep, depth=10 if lockstep else 1)
-        self.monitor = _profile(reliable=lockstep, depth=MONITOR_HISTORY if lockstep else 10,
-                                transient_local=lockstep)
+        # Monitoring streams: best effort (plots, bags) in real time. In lockstep: reliable keep-all
+        # and transient local, so a recorder (or a test) that joins while discovery is still going
+        # on receives the first samples too (the plant's t = 0 state is published at once).
+        self.end_effector = _profile(reliable=lockstep, depth=10 if lockstep else 1,
+                                     transient_local=lockstep, keep_all=lockstep)
+        self.monitor = _profile(reliable=lockstep, depth=10, transient_local=lockstep, keep_all=lockstep)
         # Diagnostics at 1 Hz: reliable, as the diagnostic aggregator expects.
         self.diagnostics = _profile(reliable=True, depth=10)
-        # /clock in lockstep: reliable, every tick counts for the nodes using sim time.
-        self.clock = _profile(reliable=True, depth=10)
+        # /clock in lockstep: reliable keep-all, every tick counts for the nodes using sim time.
+        self.clock = _profile(reliable=True, depth=10, keep_all=True)
 
 
 def topic_qos(clock_mode: str) -> TopicQoS:
