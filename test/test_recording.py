@@ -258,3 +258,133 @@ def test_cli_closes_the_bag_on_sigterm(tmp_path):
     with AnyReader([bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts == {"/pantograph/joint_states": 5}
+
+
+def test_gap_counter_counts_missing_stamps_and_ignores_resends():
+    from pantograph_control.tools.recording import _GapCounter
+
+    gaps = _GapCounter(period_ns=1_000_000)
+    for k in (0, 1, 2, 2, 5, 5, 1, 6, 10):  # 3, 4 and 7, 8, 9 missing; 2, 5 re-sent; 1 late
+        gaps.add(k * 1_000_000)
+    assert gaps.lost == 5
+    assert gaps.newest_ns == 10_000_000
+
+
+def test_lockstep_topics_keep_every_unacknowledged_sample():
+    """A keep-last writer drops what a lagging recorder has not acknowledged; lockstep must keep all."""
+    from rclpy.qos import HistoryPolicy, ReliabilityPolicy
+
+    from pantograph_control.nodes.qos import topic_qos
+    from pantograph_control.tools.recording import CONTROL_RATE_TOPICS, architecture_subscriptions
+
+    known = architecture_subscriptions("lockstep")
+    for topic in CONTROL_RATE_TOPICS:
+        _, qos = known[topic]
+        assert qos.history == HistoryPolicy.KEEP_ALL and qos.reliability == ReliabilityPolicy.RELIABLE, topic
+    assert topic_qos("realtime").joint_states.history == HistoryPolicy.KEEP_LAST  # real time: newest only
+
+
+@pytest.mark.ros
+def test_sqlite3_bag_reads_back_with_plain_sqlite3_and_counts_lost_samples(tmp_path, publisher_node):
+    """``-s sqlite3``: the .db3 holds every message (plain sqlite3 + rosbags' CDR reader), a gap is counted."""
+    import json
+    import sqlite3
+
+    import rclpy.duration
+    import yaml
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosbags.typesys import Stores, get_typestore
+    from sensor_msgs.msg import JointState
+
+    from pantograph_control.tools.recording import BagRecorder
+
+    pub = publisher_node.create_publisher(JointState, "joint_states",
+                                          QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    bag = tmp_path / "bag"
+    recorder = BagRecorder(bag, ["joint_states"], storage="sqlite3", domain_id=DOMAIN, stamp="header",
+                           period_s=1.0)  # _joint_state(i) is stamped 100 + i s
+    recorder.start()
+    sent = [i for i in range(12) if i not in (4, 5, 9)]  # three samples "lost" on the way
+    try:
+        assert _wait(lambda: pub.get_subscription_count() > 0), "the recorder never subscribed"
+        for i in sent:
+            pub.publish(_joint_state(i))
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=30.0))
+        assert _wait(lambda: recorder.message_count("/pantograph/joint_states") == len(sent))
+    finally:
+        stats = recorder.stop()
+    assert stats.lost_counts == {"/pantograph/joint_states": 3}
+
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["storage_identifier"] == "sqlite3" and meta["ros_distro"] == "jazzy"
+    assert json.loads(meta["custom_data"]["pantograph.lost_messages"]) == {"/pantograph/joint_states": 3}
+    assert meta["custom_data"]["pantograph.lost_total"] == "3"
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    (db,) = bag.glob("*.db3")
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("SELECT ros_distro FROM schema").fetchone() == ("jazzy",)
+        ((topic_id, type_name),) = connection.execute(
+            "SELECT id, type FROM topics WHERE name = '/pantograph/joint_states'").fetchall()
+        rows = connection.execute("SELECT timestamp, data FROM messages WHERE topic_id = ? ORDER BY timestamp",
+                                  (topic_id,)).fetchall()
+    assert type_name == "sensor_msgs/msg/JointState"
+    assert len(rows) == len(sent)
+    for i, (timestamp, data) in zip(sent, rows):
+        msg = typestore.deserialize_cdr(data, type_name)
+        want = _joint_state(i)
+        assert timestamp == (100 + i) * 10**9 + 1000 * i
+        assert list(msg.name) == list(want.name)
+        assert msg.position.tolist() == list(want.position)
+        assert msg.effort.tolist() == list(want.effort)
+
+
+@pytest.mark.ros
+def test_effective_parameters_at_start_and_end_name_a_silent_node(tmp_path):
+    """A gain changed mid-run is in the end record and in ``changed``; a node that never answers is named."""
+    import threading
+
+    import rclpy
+    import yaml
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+
+    from pantograph_control.tools.recording import BagRecorder
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN, signal_handler_options=SignalHandlerOptions.NO)
+    controller = rclpy.create_node("controller_node", context=context, namespace="/pantograph")
+    controller.declare_parameter("controller.ffopid.Kp", [68.4, 68.4, 68.4])
+    controller.declare_parameter("payload_kg", 4.0)
+    silent = rclpy.create_node("silent_node", context=context, namespace="/pantograph")  # never spun
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(controller)
+    spinning = threading.Event()
+    spinning.set()
+    thread = threading.Thread(target=lambda: [executor.spin_once(timeout_sec=0.05) for _ in iter(spinning.is_set, False)])
+    thread.start()
+    bag = tmp_path / "bag"
+    recorder = BagRecorder(bag, ["joint_states"], domain_id=DOMAIN, parameter_timeout_s=0.5, parameter_attempts=2)
+    try:
+        recorder.start()
+        assert recorder.wait_for_parameters(["/pantograph/controller_node"], timeout_s=30.0)
+        controller.set_parameters([Parameter("controller.ffopid.Kp", value=[70.0, 68.4, 68.4])])
+        recorder.snapshot_parameters()
+    finally:
+        recorder.stop()
+        spinning.clear()
+        thread.join()
+        executor.shutdown()
+        controller.destroy_node()
+        silent.destroy_node()
+        context.try_shutdown()
+    record = yaml.safe_load((bag / "effective_parameters.yaml").read_text())
+    node = "/pantograph/controller_node"
+    assert record["at_start"][node]["controller.ffopid.Kp"] == [68.4, 68.4, 68.4]
+    assert record["at_end"][node]["controller.ffopid.Kp"] == [70.0, 68.4, 68.4]
+    assert record["at_end"][node]["payload_kg"] == 4.0
+    assert record["changed"] == {node: {"controller.ffopid.Kp": {"at_start": [68.4, 68.4, 68.4],
+                                                                  "at_end": [70.0, 68.4, 68.4]}}}
+    assert "no answer" in record["unanswered"]["/pantograph/silent_node"]
+    assert node not in record["unanswered"]
