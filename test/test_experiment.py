@@ -25,7 +25,7 @@ def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
         raise RuntimeError("synthetic failure")  # an exception must become an error record
     record = ex._record_from_series(case, series, backend="synthetic", status="ok", message="",
                                     gains={"K": [1.0, 2.0, 3.0]}, wall_time_s=0.01,
-                                    force_limit_N=(1500.0, 1500.0, 1500.0))
+                                    force_limit_N=(1500.0, 1500.0, 1500.0), period_s=float(t[1] - t[0]))
     return ex.RunOutput(record, series)
 
 
@@ -153,9 +153,9 @@ def test_series_bag_reads_back_with_the_same_numbers(tmp_path):
     output = ex.simulate_case(ex.Case("ffopid", "quintic", 4.0))
     ex.write_series_bag(tmp_path / "bag", output.series)
     metrics = series_metrics(read_bag(tmp_path / "bag", t0_ns=0), transient_s=ex.TRANSIENT_S)
-    assert metrics.max_ee_error_m == pytest.approx(output.record.max_ee_error_m, rel=1e-12)
-    assert metrics.rms_ee_error_m == pytest.approx(output.record.rms_ee_error_m, rel=1e-12)
-    assert metrics.peak_force_N == pytest.approx(output.record.peak_force_N, rel=1e-12)
+    assert metrics.max_error_m == pytest.approx(output.record.max_ee_error_m, rel=1e-12)
+    assert metrics.rms_error_m == pytest.approx(output.record.rms_ee_error_m, rel=1e-12)
+    assert metrics.peak_force_N.tolist() == pytest.approx(output.record.peak_force_N, rel=1e-12)
 
 
 def test_demo_falls_back_to_in_process(tmp_path, monkeypatch, capsys):

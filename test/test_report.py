@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from pantograph_control.tools.report import ReportError, compute_metrics, main, read_bag
+from pantograph_control.tools.report import ReportError, main, read_bag
 
 MAG = np.array([5.75, -4.75, -4.75])
 RATE_HZ = 1000.0
@@ -28,7 +28,8 @@ def _synthetic_run(phase: float = 0.0):
 
 def _write_bag(path, topics=("joint_states", "force_command", "desired_end_effector",
                              "actual_end_effector", "tracking_error"), storage="mcap", phase=0.0,
-               true_offset_m=None):
+               true_offset_m=None, drop=None, clock_mode=None):
+    """A bag of the synthetic run; ``drop={topic: indices}`` leaves samples out, ``clock_mode`` is noted."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -43,7 +44,10 @@ def _write_bag(path, topics=("joint_states", "force_command", "desired_end_effec
     t, desired, actual, error, force = _synthetic_run(phase)
     names = ["slider_x", "slider_y", "slider_z"]
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    drop = drop or {}
     with Writer(path, version=9, storage_plugin=plugin) as writer:
+        if clock_mode:
+            writer.set_custom_data("pantograph.clock_mode", clock_mode)
         types = {"joint_states": JointState, "force_command": JointState, "desired_end_effector": PointStamped,
                  "actual_end_effector": PointStamped, "tracking_error": Vector3Stamped,
                  "end_effector": PointStamped}
@@ -66,7 +70,8 @@ def _write_bag(path, topics=("joint_states", "force_command", "desired_end_effec
                     header=header, point=Point(*(actual[i] - (0.0 if true_offset_m is None else true_offset_m)))),
             }
             for k in topics:
-                writer.write(conns[k], ns + 1000, ts.serialize_cdr(msgs[k], types[k].__msgtype__))
+                if i not in drop.get(k, ()):
+                    writer.write(conns[k], ns + 1000, ts.serialize_cdr(msgs[k], types[k].__msgtype__))
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -129,16 +134,84 @@ def test_report_refuses_bag_without_topics(tmp_path, capsys):
     assert not (tmp_path / "o" / "report.md").exists()
 
 
-def test_metrics_chatter_and_split():
-    t = np.arange(5) * 0.1
-    e = np.array([[3e-3, 4e-3, 0], [0, 0, 1e-3], [0, 0, 2e-3], [0, 0, 0], [1e-3, 0, 0]])
-    f = np.array([[0, 0, 0], [10, 0, 0], [0, 0, 0], [10, 0, 1500], [0, 0, 0]], dtype=float)
-    m = compute_metrics(t, e, t, f, transient_s=0.15)
-    assert m.max_ee_error_m == pytest.approx(5e-3)
-    assert m.transient_max_ee_error_m == pytest.approx(5e-3)
-    assert m.steady_max_ee_error_m == pytest.approx(2e-3)
-    assert m.force_rate_rms_N_s[0] == pytest.approx(100.0)  # |df/dt| = 100 N/s at every step
-    assert m.saturation_share == pytest.approx(0.2)
+def test_lockstep_bag_with_a_gap_is_refused_with_the_reason(tmp_path, capsys):
+    bag = tmp_path / "lockstep"
+    _write_bag(bag, drop={"force_command": range(100, 105)}, clock_mode="lockstep")
+    with pytest.raises(ReportError) as info:
+        read_bag(bag)
+    message = str(info.value)
+    assert "/pantograph/force_command misses 5 of 400 samples" in message
+    assert "t = 0.1000 s" in message
+    assert main([str(bag), "--out", str(tmp_path / "o")]) == 2
+    assert "lockstep bag must hold every control period" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "report.md").exists()
+
+
+def test_gaps_are_left_out_and_flagged_never_interpolated(tmp_path):
+    """Real time (or --allow-gaps): the missing instants are dropped from every series and listed."""
+    bag = tmp_path / "realtime"
+    dropped = set(range(100, 105)) | {250}
+    _write_bag(bag, drop={"force_command": range(100, 105), "desired_end_effector": [250]})
+    run = read_bag(bag)
+    assert len(run.t_s) == N - len(dropped)
+    assert run.gaps_s == [(pytest.approx(0.100), pytest.approx(0.104)), (pytest.approx(0.250), pytest.approx(0.250))]
+    checks = {c.topic: c for c in run.checks}
+    assert checks["/pantograph/force_command"].missing == 5
+    assert checks["/pantograph/desired_end_effector"].missing == 1
+    assert checks["/pantograph/tracking_error"].missing == 0
+
+    # The metrics are over the recorded instants only, against an independent loop.
+    _, _, _, error, force = _synthetic_run()
+    kept = [i for i in range(N) if i not in dropped]
+    np.testing.assert_allclose(run.ee_error_m, error[kept], rtol=0, atol=1e-15)
+    assert np.array_equal(run.force_N, force[kept])
+    out = tmp_path / "report"
+    assert main([str(bag), "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| realtime |"))
+    assert "2 gaps, 6 samples missing" in row
+    assert "| realtime | /pantograph/force_command | 395 | 395 | 400 | 5 | 0.100-0.104 |" in text
+    norms = [math.sqrt(sum(c * c for c in error[i])) for i in kept]
+    assert float(row.split("|")[2]) == pytest.approx(max(norms), rel=2e-3)
+    # --allow-gaps reports a lockstep bag the same way.
+    _write_bag(tmp_path / "lockstep", drop={"force_command": range(100, 105)}, clock_mode="lockstep")
+    assert main([str(tmp_path / "lockstep"), "--out", str(tmp_path / "o2"), "--allow-gaps"]) == 0
+
+
+def test_plot_lines_break_at_a_gap():
+    from pantograph_control.tools.report import _broken
+
+    t = np.array([0.0, 0.001, 0.002, 0.005, 0.006])
+    v = np.arange(15.0).reshape(5, 3)
+    tb, vb = _broken(t, v, period_s=0.001)
+    assert np.isnan(tb[3]) and np.isnan(vb[3]).all() and len(tb) == 6
+    np.testing.assert_array_equal(vb[[0, 1, 2, 4, 5]], v)
+
+
+def test_magnification_follows_the_bags_geometry(tmp_path):
+    """The slider-space error uses the kinematics' Jacobian of the run's own link lengths."""
+    bag = tmp_path / "long_links"
+    _write_bag(bag)
+    a, b = 0.2, 0.9
+    (bag / "params.yaml").write_text(f"/**:\n  ros__parameters:\n    geometry:\n      a_m: {a}\n      b_m: {b}\n")
+    run = read_bag(bag)
+    np.testing.assert_allclose(run.magnification, [1 + b / a, -b / a, -b / a], rtol=1e-15)
+    np.testing.assert_allclose(run.joint_error_m * run.magnification, run.ee_error_m, rtol=1e-15)
+
+
+def test_animation_draws_the_mechanism_frames(tmp_path):
+    from PIL import Image
+
+    from pantograph_control.tools.report import animate_run
+
+    _write_bag(tmp_path / "bag")
+    path = animate_run(read_bag(tmp_path / "bag"), tmp_path / "run.gif", max_frames=8)
+    with Image.open(path) as gif:
+        assert gif.format == "GIF" and gif.n_frames == 8
+        first = np.asarray(gif.convert("RGB")).copy()
+        gif.seek(7)
+        last = np.asarray(gif.convert("RGB"))
+    assert (first != last).any()  # the mechanism moved
 
 
 def test_error_is_measured_against_the_plants_true_end_effector_when_recorded(tmp_path):

@@ -63,7 +63,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from pantograph_control.tools.report import RunSeries, compute_metrics
+from pantograph_control.core.closed_loop import compute_metrics
+from pantograph_control.tools.report import RunSeries
 
 __all__ = [
     "CONTROLLERS",
@@ -375,13 +376,16 @@ class RunOutput:
 
 
 def _record_from_series(case: Case, series: dict, *, backend: str, status: str, message: str,
-                        gains: dict, wall_time_s: float, force_limit_N) -> RunRecord:
-    """Measure the series with the report's definitions (shared by every backend)."""
+                        gains: dict, wall_time_s: float, force_limit_N, period_s: float) -> RunRecord:
+    """Measure the series with the core's definitions (shared by every backend and the report).
+
+    ``period_s`` is the control period [s] of the series' samples (the force rate's step).
+    """
     t = np.asarray(series["t_s"], dtype=float)
     keep = t >= 0.0  # a settle pre-roll (t < 0) is not part of the run
-    error = np.asarray(series["ee_desired_m"])[keep] - np.asarray(series["ee_actual_m"])[keep]
-    m = compute_metrics(t[keep], error, t[keep], np.asarray(series["force_N"])[keep],
-                        transient_s=TRANSIENT_S, force_limit_N=force_limit_N)
+    m = compute_metrics(t, series["ee_actual_m"], series["ee_desired_m"], series["force_N"], period_s,
+                        force_limit_N, start_window_s=TRANSIENT_S)
+    t = t[keep]
     return RunRecord(
         run_id=case.run_id,
         controller=case.controller,
@@ -393,17 +397,17 @@ def _record_from_series(case: Case, series: dict, *, backend: str, status: str, 
         backend=backend,
         status=status,
         message=message,
-        max_ee_error_m=m.max_ee_error_m,
-        rms_ee_error_m=m.rms_ee_error_m,
-        max_ee_error_axis_m=m.max_ee_error_axis_m,
-        peak_force_N=m.peak_force_N,
-        transient={"window_s": TRANSIENT_S, "max_ee_error_m": m.transient_max_ee_error_m},
-        steady={"max_ee_error_m": m.steady_max_ee_error_m, "rms_ee_error_m": m.steady_rms_ee_error_m},
-        chatter={"force_rate_rms_N_s": m.force_rate_rms_N_s, "saturation_share": m.saturation_share},
+        max_ee_error_m=m.max_error_m,
+        rms_ee_error_m=m.rms_error_m,
+        max_ee_error_axis_m=m.max_error_axis_m.tolist(),
+        peak_force_N=m.peak_force_N.tolist(),
+        transient={"window_s": TRANSIENT_S, "max_ee_error_m": m.start_max_error_m},
+        steady={"max_ee_error_m": m.steady_max_error_m, "rms_ee_error_m": m.steady_rms_error_m},
+        chatter={"force_rate_rms_N_s": m.rms_force_rate_N_s.tolist(), "saturation_share": m.saturation_fraction},
         start=START_DESCRIPTION,
         gains=gains,
         paper_max_ee_error_m=None,
-        duration_s=m.duration_s,
+        duration_s=float(t[-1] - t[0]),
         wall_time_s=float(wall_time_s),
     )
 
@@ -473,7 +477,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     record = _record_from_series(
         case, series, backend="in-process", status="failed" if result.failure else "ok",
         message=result.failure or "", gains=settings.controller.gains(case.controller).to_mapping(),
-        wall_time_s=wall, force_limit_N=limits,
+        wall_time_s=wall, force_limit_N=limits, period_s=settings.rates.control_period_s,
     )
     return RunOutput(record, series)
 
@@ -782,7 +786,7 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.tools.launcher import ManagedProcess, node_command, stop_all
     from pantograph_control.tools.recording import ARCHITECTURE_TOPICS, BagRecorder, architecture_subscriptions
-    from pantograph_control.tools.report import read_bag
+    from pantograph_control.tools.report import ReportError, read_bag
     from pantograph_control.core.trajectories import make_trajectory
 
     settings = _case_settings(config_path)
@@ -810,7 +814,7 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     # Receive time as bag time (as ros2 bag record); the report reads the header stamps (sim time).
     recorder = BagRecorder(bag, ARCHITECTURE_TOPICS, params_file=params_file, stamp="receive",
                            domain_id=domain_id, known_topics=known,
-                           custom_data={"pantograph.run_id": case.run_id})
+                           custom_data={"pantograph.run_id": case.run_id, "pantograph.clock_mode": "lockstep"})
     processes = []
     failure = ""
     wall0 = time.perf_counter()
@@ -863,24 +867,24 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
         recorder.stop()
     wall = time.perf_counter() - wall0
     try:
+        # A lockstep bag with a gap is refused: the run is then reported as failed, never patched up.
         run = read_bag(bag, label=case.controller, t0_ns=0)
+    except ReportError as exc:
+        raise RuntimeError(f"the bag of {case.run_id} is not a complete record: {exc}") from exc
     finally:
         if temporary:
             shutil.rmtree(work, ignore_errors=True)
     keep = run.t_s <= end_s + 1e-9
     t = run.t_s[keep]
-    f_keep = run.force_t_s <= end_s + 1e-9
     notes = []
-    force_t, unique = np.unique(run.force_t_s[f_keep], return_index=True)  # a repeated answer: once
-    force = run.force_N[f_keep][unique]
-    if not (len(force_t) == len(t) and np.allclose(force_t, t, rtol=0, atol=1e-12)):
-        notes.append(f"{len(t) - len(force_t)} force samples not recorded (interpolated)")
-        force = np.column_stack([np.interp(t, force_t, force[:, i]) for i in range(3)])
     expected = int(round(end_s * settings.rates.control_hz)) + 1
-    if not failure and len(np.unique(np.round(t * settings.rates.control_hz))) < expected:
+    if not failure and len(t) < expected:
         failure = f"{expected - len(t)} of {expected} tracking samples not recorded"
+    q_index = np.clip(np.searchsorted(run.joint_t_s, t), 0, max(len(run.joint_t_s) - 1, 0))
+    if not failure and not np.array_equal(run.joint_t_s[q_index], t):
+        failure = "joint_states lacks samples of the run"
     series = {"t_s": t, "ee_desired_m": run.ee_desired_m[keep], "ee_actual_m": run.ee_actual_m[keep],
-              "force_N": force, "q_m": np.column_stack([np.interp(t, run.joint_t_s, run.joint_q_m[:, i]) for i in range(3)])}
+              "force_N": run.force_N[keep], "q_m": run.joint_q_m[q_index]}
     if not failure and len(t) and t[0] > 0.5 / settings.rates.control_hz:
         failure = f"the bag starts at t = {t[0]:.4f} s (first samples not recorded)"
     if case.noise_variance_m2 > 0 and not run.info.get("error_against", "").startswith("plant"):
@@ -891,7 +895,7 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     record = _record_from_series(
         case, series, backend="nodes", status="failed" if failure else "ok", message="; ".join(m for m in (failure, note) if m),
         gains=settings.controller.gains(case.controller).to_mapping(), wall_time_s=wall,
-        force_limit_N=settings.actuators.force_limit_N,
+        force_limit_N=settings.actuators.force_limit_N, period_s=settings.rates.control_period_s,
     )
     return RunOutput(record, series)
 
