@@ -926,7 +926,7 @@ def run_demo(out_dir, config_path=None) -> int:
     from pantograph_control.tools.report import main as report_main
 
     status = report_main([str(out / "bag"), "--out", str(out / "report"), "--labels", DEMO_CASE.controller,
-                          "--title", DEMO_CASE.run_id, "--end-s", f"{records[0].duration_s:.6f}"])
+                          "--title", DEMO_CASE.run_id, "--end-s", f"{records[0].duration_s:.6f}", "--animation"])
     if status:
         return status
     r = records[0]
@@ -936,6 +936,7 @@ def run_demo(out_dir, config_path=None) -> int:
     print(f"bag:    {out / 'bag'}")
     print(f"table:  {out / 'report' / 'report.md'}")
     print(f"plots:  {out / 'report'}/ee_path.png, joint_error.png, forces.png")
+    print(f"movie:  {out / 'report' / 'animation.gif'} (the mechanism moving, no viewer needed)")
     return 0
 
 
@@ -954,10 +955,10 @@ def write_series_bag(bag, series: dict, config_path=None) -> None:
     """
     import shutil
 
-    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.tools.recording import bag_writer
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     T = ts.types
@@ -978,7 +979,7 @@ def write_series_bag(bag, series: dict, config_path=None) -> None:
         "tracking_error": "geometry_msgs/msg/Vector3Stamped",
     }
     empty = np.zeros(0)
-    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    with bag_writer(bag, "mcap") as writer:
         conns = {k: writer.add_connection(f"/pantograph/{k}", v, typestore=ts) for k, v in kinds.items()}
         for i in range(len(t)):
             ns = int(round(t[i] * 1e9))

@@ -565,13 +565,14 @@ def _plot_per_axis(plt, runs, series, ylabel: str, title: str, path: Path) -> Pa
     return path
 
 
-def animate_run(run: RunSeries, path, *, fps: int = 20, max_frames: int = 100) -> Path:
+def animate_run(run: RunSeries, path, *, max_frames: int = 40) -> Path:
     """A GIF of the mechanism moving along the recorded slider positions (matplotlib's PillowWriter).
 
     Each frame draws the links A-C-D, B-C, D-F-E, B-F and the sliders from
     :meth:`PantographKinematics.points` of the recorded ``joint_states``, and the
     desired and actual end-effector paths up to that instant. Frames are
-    decimated to at most ``max_frames`` so rendering stays cheap (a few seconds).
+    decimated to at most ``max_frames`` so rendering stays cheap (about 0.2 s a
+    frame on a loaded 2-core machine); the GIF plays at about the run's own speed.
     """
     from matplotlib.animation import FuncAnimation, PillowWriter
 
@@ -621,6 +622,8 @@ def animate_run(run: RunSeries, path, *, fps: int = 20, max_frames: int = 100) -
         return [*link_lines, desired_line, actual_line]
 
     path = Path(path)
+    duration_s = max(float(run.joint_t_s[frames[-1]] - run.joint_t_s[frames[0]]), 1e-9)
+    fps = int(np.clip(round(len(frames) / duration_s), 1, 25))
     FuncAnimation(fig, draw, frames=len(frames), blit=False).save(path, writer=PillowWriter(fps=fps), dpi=70)
     plt.close(fig)
     return path
