@@ -388,3 +388,42 @@ def test_effective_parameters_at_start_and_end_name_a_silent_node(tmp_path):
                                                                   "at_end": [70.0, 68.4, 68.4]}}}
     assert "no answer" in record["unanswered"]["/pantograph/silent_node"]
     assert node not in record["unanswered"]
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_demo_under_two_busy_loops_loses_nothing(tmp_path):
+    """``make demo`` with both cores busy: every lockstep sample is in the bag, the numbers are the in-process ones."""
+    pytest.importorskip("pybullet")
+    import json
+    import subprocess
+    import sys
+
+    import yaml
+
+    from pantograph_control.tools import experiment as ex
+    from pantograph_control.tools.report import read_bag, series_metrics, trim
+
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        assert ex.run_demo(tmp_path) == 0
+    finally:
+        for process in busy:
+            process.kill()
+            process.wait()
+    bag = tmp_path / "bag"
+    custom = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"]
+    # Through the nodes (the in-process fallback writes no recorder metadata), and nothing lost.
+    assert custom["pantograph.clock_mode"] == "lockstep" and custom["pantograph.run_id"] == ex.DEMO_CASE.run_id
+    assert custom["pantograph.lost_total"] == "0", custom["pantograph.lost_messages"]
+    local = ex.simulate_case(ex.DEMO_CASE)
+    end_s = local.record.duration_s
+    run = trim(read_bag(bag, t0_ns=0), end_s)  # refuses a lockstep bag with any gap
+    expected = int(round(end_s * 1000)) + 1
+    assert all(c.missing == 0 and c.off_grid == 0 for c in run.checks), [vars(c) for c in run.checks]
+    assert len(run.t_s) == expected and run.t_s[0] == 0.0
+    assert {c.topic for c in run.checks} >= {f"/pantograph/{t}" for t in
+                                             ("joint_states", "end_effector", "force_command", "tracking_error")}
+    assert series_metrics(run).max_error_m == pytest.approx(local.record.max_ee_error_m, rel=0, abs=1e-6)
+    assert json.loads(custom["pantograph.lost_messages"])["/pantograph/force_command"] == 0
+    assert (tmp_path / "report" / "animation.gif").stat().st_size > 10_000
