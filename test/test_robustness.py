@@ -18,7 +18,8 @@ import pytest
 from pantograph_control.core.config import ConfigError, read_parameter_file
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
-from pantograph_control.core.trajectories import TRAJECTORY_NAMES, make_trajectory
+from pantograph_control.core.trajectories import make_trajectory
+from pantograph_control.tools.robustness.sampling import TRAJECTORY_NAMES
 from pantograph_control.tools.robustness import cli
 from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool, StudyError, batches_of, execute
 from pantograph_control.tools.robustness.outputs import markdown, summarize, worst_samples

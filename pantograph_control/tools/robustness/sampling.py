@@ -33,7 +33,10 @@ from pantograph_control.core.config import (
     require_positive,
 )
 from pantograph_control.core.mechanism import MechanismSettings
-from pantograph_control.core.trajectories import TRAJECTORY_NAMES
+from pantograph_control.core.trajectories import TRAJECTORIES
+
+#: The paper's trajectories (every registered one).
+TRAJECTORY_NAMES = tuple(TRAJECTORIES)
 
 __all__ = [
     "DISTRIBUTIONS",
