@@ -308,7 +308,17 @@ def test_console_script_starts_what_it_names(name: str, monkeypatch, capsys):
             pytest.skip(f"{module_name} needs {missing}, not importable here")
         raise
     main = getattr(module, func)
-    if hasattr(module, "run_node"):
+    if hasattr(module, "run_nodes"):  # the composed deployment: its node classes in one process
+        from rclpy.node import Node
+
+        started = {}
+        monkeypatch.setattr(module, "run_nodes", lambda classes, name_, args: started.update(
+            classes=classes, name=name_, args=args) or 0)
+        assert main(["--ros-args"]) == 0
+        assert started["name"] == name and started["args"] == ["--ros-args"]
+        assert {cls.__name__ for cls in started["classes"]} == {"PlantNode", "ControllerNode", "TrajectoryNode"}
+        assert all(issubclass(cls, Node) for cls in started["classes"])
+    elif hasattr(module, "run_node"):
         from rclpy.node import Node
 
         started = {}
