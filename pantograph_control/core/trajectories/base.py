@@ -46,7 +46,16 @@ def _frozen_vector3(value, name: str) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class Setpoint:
+class _FrozenVectors3:
+    """Dataclass base whose every field becomes a read-only copy of shape (3,)."""
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _frozen_vector3(getattr(self, f.name), f.name))
+
+
+@dataclass(frozen=True, eq=False)
+class Setpoint(_FrozenVectors3):
     """Desired slider-space state at one instant.
 
     Attributes
@@ -65,13 +74,9 @@ class Setpoint:
     qd_m_s: np.ndarray
     qdd_m_s2: np.ndarray
 
-    def __post_init__(self):
-        for f in fields(self):
-            object.__setattr__(self, f.name, _frozen_vector3(getattr(self, f.name), f.name))
-
 
 @dataclass(frozen=True, eq=False)
-class EndEffectorSetpoint:
+class EndEffectorSetpoint(_FrozenVectors3):
     """Desired end-effector state at one instant.
 
     Attributes
@@ -87,10 +92,6 @@ class EndEffectorSetpoint:
     E_m: np.ndarray
     Ed_m_s: np.ndarray
     Edd_m_s2: np.ndarray
-
-    def __post_init__(self):
-        for f in fields(self):
-            object.__setattr__(self, f.name, _frozen_vector3(getattr(self, f.name), f.name))
 
 
 # ------------------------------------------------------------- time laws
