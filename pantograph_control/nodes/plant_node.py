@@ -79,10 +79,10 @@ def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
     payload = require_positive("payload_kg", document.get("payload_kg", 0.0), allow_zero=True)
     if payload > MAX_PAYLOAD_KG:
         raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+    kinematics = PantographKinematics(geometry)
     initial = resolve_start_point(document.get("initial_position_m", [0.0, 0.0, 0.0]),
                                   document.get("trajectory", {}).get("name", "sine_20"),
-                                  TrajectorySettings.from_mapping(document.get("trajectories", {})),
-                                  PantographKinematics(geometry))
+                                  TrajectorySettings.from_mapping(document.get("trajectories", {})), kinematics)
     return PlantConfig(
         geometry=geometry, rates=rates, mechanism=mechanism, plant=plant, payload_kg=payload,
         initial_q_m=initial, period_ns=control_period_ns(rates.control_hz),
