@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from pantograph_control.core.config import ConfigError, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.config import Geometry, Rates, mapping_to_dataclass
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.nodes.diagnostics import PeriodMonitor, status_array
@@ -77,10 +77,10 @@ def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
     mechanism = MechanismSettings.from_mapping(document.get("mechanism", {}))
     plant = PlantSettings.from_mapping(document.get("plant", {}))
     payload = require_payload_kg(document.get("payload_kg", 0.0))
+    kinematics = PantographKinematics(geometry)
     initial = resolve_start_point(document.get("initial_position_m", [0.0, 0.0, 0.0]),
                                   document.get("trajectory", {}).get("name", "sine_20"),
-                                  TrajectorySettings.from_mapping(document.get("trajectories", {})),
-                                  PantographKinematics(geometry))
+                                  TrajectorySettings.from_mapping(document.get("trajectories", {})), kinematics)
     return PlantConfig(
         geometry=geometry, rates=rates, mechanism=mechanism, plant=plant, payload_kg=payload,
         initial_q_m=initial, period_ns=control_period_ns(rates.control_hz),
