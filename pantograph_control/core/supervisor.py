@@ -123,6 +123,10 @@ class ControllerSupervisor:
         """Count a joint state the node could not convert."""
         self.counters["rejected_states"] += 1
 
+    def refused_window(self) -> None:
+        """Count a setpoint window refused (not convertible, or outside the workspace)."""
+        self.counters["rejected_windows"] += 1
+
     def realtime_state(self, stamp_ns: int, q, qd, arrival_ns: int, braked: bool) -> None:
         """Keep the newest state (real time); ``braked``: the plant's holding brake is engaged."""
         self._state = (stamp_ns, q, qd, arrival_ns)

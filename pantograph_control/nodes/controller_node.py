@@ -115,7 +115,7 @@ class ControllerNode(Node):
         try:
             self._send(self.supervisor.window(cv.msg_to_window(msg)))
         except ValueError as exc:  # cv.ConversionError, control_loop.SetpointRefused (outside the workspace)
-            self.supervisor.counters["rejected_windows"] += 1
+            self.supervisor.refused_window()
             self.get_logger().warning(f"refused trajectory window: {exc}", throttle_duration_sec=1.0)
 
     def _on_state(self, msg: JointState) -> None:
