@@ -411,6 +411,11 @@ def test_realtime_controller_node_forwards_states_and_reports_stale_ones(ros_con
         n = 100
         node._on_trajectory(cv.window_to_msg(SetpointWindow(np.arange(n) * 1_000_000, np.tile(q0, (n, 1)),
                                                             np.zeros((n, 3)), np.zeros((n, 3)))))
+        bad = np.tile(q0, (n, 1))
+        bad[50] = [0.195, 0.0031, 0.0]  # past the stretched singularity: the whole window is refused
+        node._on_trajectory(cv.window_to_msg(SetpointWindow(np.arange(n) * 1_000_000, bad, np.zeros((n, 3)),
+                                                            np.zeros((n, 3)))))
+        assert node.supervisor.counters["rejected_windows"] == 1
         holding = np.array([-190.0, -180.0, 20.0])  # a driven plant's effort (not braked)
         for stamp_ns in (0, 1_000_000, 1_000_000, 2_000_000):
             node._on_state(cv.joint_state_msg(stamp_ns, q0, np.zeros(3), holding))
