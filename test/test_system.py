@@ -316,20 +316,33 @@ def test_two_namespaced_lockstep_instances_side_by_side_equal_one_alone(node_pro
 
 
 def test_composed_realtime_run_answers_commands(node_processes, ros_context, config_file):
-    """``pantograph_launch --composed`` in real time: one process, the loop closes and tracks."""
+    """``pantograph_launch --composed`` in real time: one process, the loop closes and tracks.
+
+    Also: the three nodes are listed under their usual names, and a parameter is set on the
+    controller node through its parameter service (what ``ros2 param set`` does): a live switch.
+    """
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
     recorder = _recorder(ros_context, "realtime")
     executor = _executor_of(ros_context, [recorder])
+    controller_state = lambda: recorder.diagnostics.get("pantograph/controller_node", {})  # noqa: E731
     try:
         launcher = node_processes.start_launcher("composed", "--params-file", str(config_file), "--composed",
                                                  "--clock-mode", "realtime", "--trajectory", "sine_2")
-        assert spin_until(executor, lambda: recorder.diagnostics.get("pantograph/controller_node", {})
-                          .get("state") == "tracking", 60.0), (recorder.diagnostics, launcher.lines[-30:])
+        assert spin_until(executor, lambda: controller_state().get("state") == "tracking", 60.0), \
+            (recorder.diagnostics, launcher.lines[-30:])
         n0 = len(recorder.forces)
         t0 = time.monotonic()
         spin_until(executor, lambda: False, 2.0)
         rate_hz = (len(recorder.forces) - n0) / (time.monotonic() - t0)
-        spin_until(executor, lambda: False, 1.2)  # one more diagnostics round
         names = set(recorder.get_node_names_and_namespaces())
+        client = AsyncParameterClient(recorder, "/pantograph/controller_node")
+        assert client.wait_for_services(timeout_sec=30.0)
+        future = client.set_parameters([Parameter("controller.type", value="ipid")])
+        assert spin_until(executor, future.done, 30.0)
+        assert [r.successful for r in future.result().results] == [True], future.result()
+        assert spin_until(executor, lambda: controller_state().get("controller") == "ipid", 10.0), controller_state()
     finally:
         recorder.destroy_node()
     codes = node_processes.stop()
