@@ -81,7 +81,7 @@ venv: $(STAMP)
 COLCON_TEST ?= 1
 test: $(STAMP)
 	cd "$(ROOT)" && "$(VPY)" -m pytest $(PYTEST_ARGS)
-	@if [ "$(COLCON_TEST)" != 0 ]; then $(MAKE) --no-print-directory colcon-test; fi
+	@if [ "$(COLCON_TEST)" != 0 ]; then $(MAKE) -C "$(ROOT)" --no-print-directory colcon-test; fi
 
 demo: $(STAMP)
 	cd "$(ROOT)" && $(DEMO)
