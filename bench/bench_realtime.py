@@ -325,9 +325,16 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     def on_error(msg):
         errors.append((time_to_ns(msg.header.stamp), [msg.vector.x, msg.vector.y, msg.vector.z]))
 
+    windows: dict[str, list[float]] = {}  # per-report figures of the nodes during the measurement
+    measuring = [False]
+
     def on_diag(msg):
         for status in msg.status:
-            diagnostics[status.name] = {kv.key: kv.value for kv in status.values} | {"message": status.message}
+            values = {kv.key: kv.value for kv in status.values}
+            diagnostics[status.name] = values | {"message": status.message}
+            for key in ("state_to_command_p50_ms", "latency_p50_ms"):
+                if measuring[0] and key in values:
+                    windows.setdefault(f"{status.name.rsplit('/', 1)[-1]}.{key}", []).append(float(values[key]))
 
     # Deeper history than the nodes' depth 1: the bench must not drop samples it measures.
     node.create_subscription(JointState, "force_command", on_command,
@@ -375,9 +382,11 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
             executor.spin_once(timeout_sec=0.05)
         warmup = len(commands)
         del commands[:], states[:], errors[:]
+        measuring[0] = True
         end = time.monotonic() + duration_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        measuring[0] = False
         measured = list(commands), list(states), list(errors)
         if hog:
             hogs.stop()
@@ -419,6 +428,11 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         "state_to_command_latency_here": _stats_ms([a - s for s, a in commands]),
         "state_stamp_to_arrival_here": _stats_ms(states),
         "controller_state_to_command_p50_ms": ctrl_diag.get("state_to_command_p50_ms"),
+        # Median over the node's 1 s reports during the measurement (the key above: its last report).
+        "controller_state_to_command_p50_ms_over_run": _median_or_none(
+            windows.get("controller_node.state_to_command_p50_ms")),
+        "plant_latency_p50_ms_over_run": _median_or_none(windows.get("plant_node.latency_p50_ms")),
+        "design_delay_periods": ctrl_diag.get("design_delay_periods"),
         "plant_latency_p50_ms": plant.get("latency_p50_ms"),
         "max_abs_tracking_error_m": round(float(err.max()), 6) if err.size else None,
         "tracking_error_samples": len(errors),
@@ -591,6 +605,41 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
     return out
 
 
+def _median_or_none(values):
+    return round(float(np.median(values)), 3) if values else None
+
+
+#: Issue 10's targets on an idle machine: (figure, limit, unit) per variant; ratios to the baselines.
+TARGETS = {
+    "realtime": {"unanswered_fraction": 0.03, "state_to_command_p50_over_one_way": 2.0,
+                 "period_p99_over_timer_p99": 2.0},
+    "composed": {"unanswered_fraction": 0.01, "state_to_command_p50_ms": 0.3, "period_p99_over_timer_p99": 1.3},
+}
+#: Both variants: design delay [periods] and max error along sine_2 [m] (FFOPID, 0 kg).
+COMMON_TARGETS = {"design_delay_periods": 2, "max_abs_tracking_error_m": 5e-5}
+
+
+def target_figures(name: str, run: dict, result: dict) -> dict:
+    """The figures issue 10 sets targets for, their limits, and whether each is met (None: not measured)."""
+    period = run["controller_period_from_command_stamps"]
+    p50 = run["controller_state_to_command_p50_ms_over_run"]
+    one_way = result["baseline_ping_pong"]["one_way_estimate"].get("median_ms")
+    timer_p99 = result["baseline_plain_timer_period"].get("p99_ms")
+    figures = {
+        "unanswered_fraction": period.get("missed_fraction"),
+        "state_to_command_p50_ms": p50,
+        "state_to_command_p50_over_one_way": round(p50 / one_way, 2) if p50 and one_way else None,
+        "period_p99_over_timer_p99": (round(period["p99_ms"] / timer_p99, 2)
+                                      if period.get("p99_ms") and timer_p99 else None),
+        "design_delay_periods": None if run["design_delay_periods"] is None else int(run["design_delay_periods"]),
+        "max_abs_tracking_error_m": run["max_abs_tracking_error_m"],
+    }
+    limits = TARGETS.get(name, {}) | COMMON_TARGETS
+    return {key: {"value": figures[key], "limit": limit,
+                  "met": None if figures[key] is None else figures[key] <= limit}
+            for key, limit in limits.items()}
+
+
 def summary_line(name: str, r: dict) -> str:
     p = r["controller_period_from_command_stamps"]
     lat = r["state_to_command_latency_here"]
@@ -653,8 +702,11 @@ def main(argv=None) -> int:
         run = realtime_system(args.duration, args.config, args.trajectory, args.controller, VARIANTS[name],
                               hog=args.hog, recovery_s=args.recovery)
         run["load_average_after"] = os.getloadavg()
+        run["targets"] = target_figures(name, run, result)
         result["runs"][name] = run
         print(summary_line(name, run), flush=True)
+        print(f"{'':9s} targets: " + ", ".join(f"{k} {v['value']} (<= {v['limit']}: {v['met']})"
+                                              for k, v in run["targets"].items()), flush=True)
     if args.delay_study:
         result["inprocess_delay_study"] = inprocess_delay_study(args.trajectory)
     result["load_average_after"] = os.getloadavg()
