@@ -71,11 +71,12 @@ def _check_clean_exit(node_processes, codes):
     assert all(code == 0 for code in codes.values()), codes
 
 
-def _executor(context, node):
+def _executor(context, *nodes):
     from rclpy.executors import SingleThreadedExecutor
 
     executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    for node in nodes:
+        executor.add_node(node)
     return executor
 
 
@@ -235,15 +236,6 @@ def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, pytho
 
 
 # ------------------------------------------------------------------ deployments
-def _executor_of(context, nodes):
-    from rclpy.executors import SingleThreadedExecutor
-
-    executor = SingleThreadedExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    return executor
-
-
 #: Side by side: the in-process reference covers this many samples (5 s) for the force comparison.
 N_REFERENCE = 5000
 #: ... and at least this many commands of each instance are compared with it.
@@ -263,7 +255,7 @@ def test_two_namespaced_lockstep_instances_side_by_side_equal_one_alone(node_pro
     snapshot.write_bytes(config_file.read_bytes())
     instances = {"arm1": [], "arm2": ["--composed"]}
     recorders = {ns: _recorder(ros_context, "lockstep", ns, "diagnostics") for ns in instances}
-    executor = _executor_of(ros_context, recorders.values())
+    executor = _executor(ros_context, *recorders.values())
     probe = recorders["arm1"]
     expected_diagnostics = {f"{ns}/{node}" for ns in instances for node in ("plant_node", "controller_node",
                                                                               "trajectory_node")}
@@ -327,8 +319,11 @@ def test_composed_realtime_run_answers_commands(node_processes, ros_context, con
     from rclpy.parameter_client import AsyncParameterClient
 
     recorder = _recorder(ros_context, "realtime")
-    executor = _executor_of(ros_context, [recorder])
-    controller_state = lambda: recorder.diagnostics.get("pantograph/controller_node", {})  # noqa: E731
+    executor = _executor(ros_context, recorder)
+
+    def controller_state():
+        return recorder.diagnostics.get("pantograph/controller_node", {})
+
     try:
         launcher = node_processes.start_launcher("composed", "--params-file", str(config_file), "--composed",
                                                  "--clock-mode", "realtime", "--trajectory", "sine_2")
