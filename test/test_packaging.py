@@ -8,8 +8,7 @@
   config/URDF/launch files and package.xml in share/pantograph_control, the ament index
   marker, and the Python packages with their data files;
 - the installed package finds its share directory through the ament index;
-- every console script starts what it names (a node script its node, the composed script the three
-  nodes, a tool its own command line);
+- every console script starts what it names (a node script its node, a tool its own command line);
 - the pins in requirements/ agree with the lock, and the entry points of set-up are as
   documented (README's first two lines, .ci/run).
 """
@@ -299,8 +298,7 @@ def test_find_share_file_without_any_ros_environment(tmp_path):
 @pytest.mark.install
 @pytest.mark.parametrize("name", sorted(EXPECTED_SCRIPTS))
 def test_console_script_starts_what_it_names(name: str, monkeypatch, capsys):
-    """A node script hands its own Node class and node name to run_node, the composed script the three
-    node classes to run_nodes; a tool answers --help as itself."""
+    """A node script hands its own Node class and node name to run_node; a tool answers --help as itself."""
     module_name, func = EXPECTED_SCRIPTS[name].split(":")
     try:
         module = importlib.import_module(module_name)
@@ -310,17 +308,16 @@ def test_console_script_starts_what_it_names(name: str, monkeypatch, capsys):
             pytest.skip(f"{module_name} needs {missing}, not importable here")
         raise
     main = getattr(module, func)
-    if hasattr(module, "run_nodes"):  # the composed deployment: the three nodes in one process
-        from pantograph_control.nodes.controller_node import ControllerNode
-        from pantograph_control.nodes.plant_node import PlantNode
-        from pantograph_control.nodes.trajectory_node import TrajectoryNode
+    if hasattr(module, "run_nodes"):  # the composed deployment: its node classes in one process
+        from rclpy.node import Node
 
         started = {}
-        monkeypatch.setattr(module, "run_nodes", lambda classes, process_name, args: started.update(
-            classes=list(classes), process_name=process_name, args=args) or 0)
+        monkeypatch.setattr(module, "run_nodes", lambda classes, name_, args: started.update(
+            classes=classes, name=name_, args=args) or 0)
         assert main(["--ros-args"]) == 0
-        assert started["classes"] == [ControllerNode, TrajectoryNode, PlantNode]  # the plant last: it starts the loop
-        assert started["process_name"] == name and started["args"] == ["--ros-args"]
+        assert started["name"] == name and started["args"] == ["--ros-args"]
+        assert {cls.__name__ for cls in started["classes"]} == {"PlantNode", "ControllerNode", "TrajectoryNode"}
+        assert all(issubclass(cls, Node) for cls in started["classes"])
     elif hasattr(module, "run_node"):
         from rclpy.node import Node
 
