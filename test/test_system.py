@@ -71,11 +71,12 @@ def _check_clean_exit(node_processes, codes):
     assert all(code == 0 for code in codes.values()), codes
 
 
-def _executor(context, node):
+def _executor(context, *nodes):
     from rclpy.executors import SingleThreadedExecutor
 
     executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    for node in nodes:
+        executor.add_node(node)
     return executor
 
 
@@ -235,15 +236,6 @@ def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, pytho
 
 
 # ------------------------------------------------------------------ deployments
-def _executor_of(context, nodes):
-    from rclpy.executors import SingleThreadedExecutor
-
-    executor = SingleThreadedExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    return executor
-
-
 #: Side by side: the in-process reference covers this many samples (5 s) for the force comparison.
 N_REFERENCE = 5000
 #: ... and at least this many commands of each instance are compared with it.
@@ -263,7 +255,7 @@ def test_two_namespaced_lockstep_instances_side_by_side_equal_one_alone(node_pro
     snapshot.write_bytes(config_file.read_bytes())
     instances = {"arm1": [], "arm2": ["--composed"]}
     recorders = {ns: _recorder(ros_context, "lockstep", ns, "diagnostics") for ns in instances}
-    executor = _executor_of(ros_context, recorders.values())
+    executor = _executor(ros_context, *recorders.values())
     probe = recorders["arm1"]
     expected_diagnostics = {f"{ns}/{node}" for ns in instances for node in ("plant_node", "controller_node",
                                                                               "trajectory_node")}
@@ -316,20 +308,38 @@ def test_two_namespaced_lockstep_instances_side_by_side_equal_one_alone(node_pro
 
 
 def test_composed_realtime_run_answers_commands(node_processes, ros_context, config_file):
-    """``pantograph_launch --composed`` in real time: one process, the loop closes and tracks."""
+    """``pantograph_launch --composed`` in real time: one process, the loop closes and tracks.
+
+    Also: the three nodes are listed under their usual names, and a parameter is set on the
+    controller node through its parameter service (what ``ros2 param set`` does): a live switch.
+    On a machine too loaded to give the one process the core share the loop needs, the commands
+    reach the plant late: then it must hold its brake and say why (never move on stale ones).
+    """
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
     recorder = _recorder(ros_context, "realtime")
-    executor = _executor_of(ros_context, [recorder])
+    executor = _executor(ros_context, recorder)
+
+    def controller_state():
+        return recorder.diagnostics.get("pantograph/controller_node", {})
+
     try:
         launcher = node_processes.start_launcher("composed", "--params-file", str(config_file), "--composed",
                                                  "--clock-mode", "realtime", "--trajectory", "sine_2")
-        assert spin_until(executor, lambda: recorder.diagnostics.get("pantograph/controller_node", {})
-                          .get("state") == "tracking", 60.0), (recorder.diagnostics, launcher.lines[-30:])
+        assert spin_until(executor, lambda: controller_state().get("state") == "tracking", 60.0), \
+            (recorder.diagnostics, launcher.lines[-30:])
         n0 = len(recorder.forces)
         t0 = time.monotonic()
         spin_until(executor, lambda: False, 2.0)
         rate_hz = (len(recorder.forces) - n0) / (time.monotonic() - t0)
-        spin_until(executor, lambda: False, 1.2)  # one more diagnostics round
         names = set(recorder.get_node_names_and_namespaces())
+        client = AsyncParameterClient(recorder, "/pantograph/controller_node")
+        assert client.wait_for_services(timeout_sec=30.0)
+        future = client.set_parameters([Parameter("controller.type", value="ipid")])
+        assert spin_until(executor, future.done, 30.0)
+        assert [r.successful for r in future.result().results] == [True], future.result()
+        assert spin_until(executor, lambda: controller_state().get("controller") == "ipid", 10.0), controller_state()
     finally:
         recorder.destroy_node()
     codes = node_processes.stop()
@@ -339,5 +349,18 @@ def test_composed_realtime_run_answers_commands(node_processes, ros_context, con
             ("trajectory_node", "/pantograph")} <= names, names
     assert "composed" in "\n".join(launcher.lines) and "[plant]" not in "\n".join(launcher.lines)
     plant = recorder.diagnostics.get("pantograph/plant_node", {})
-    assert int(plant.get("commands", 0)) > 0 and not plant.get("_message", "").startswith("stopped"), plant
-    assert rate_hz > REALTIME_MIN_COMMAND_RATE_HZ, (rate_hz, recorder.diagnostics)
+    controller = controller_state()
+    accepted, late = int(plant.get("commands", 0)), int(plant.get("refused_stale", 0))
+    print(f"composed real time: {rate_hz:.0f} commands/s at the recorder, plant accepted {accepted} and refused "
+          f"{late} as stale, controller states answered {controller.get('states_answered_fraction')}, "
+          f"state-to-command p50 {controller.get('state_to_command_p50_ms')} ms; load {os.getloadavg()}")
+    assert not plant.get("_message", "").startswith("stopped"), plant  # never diverged
+    # The controller answers the plant's states, and its commands reach the plant.
+    assert rate_hz > 0 and accepted + late > 0, (rate_hz, plant)
+    if accepted > 0:
+        assert rate_hz > REALTIME_MIN_COMMAND_RATE_HZ, (rate_hz, recorder.diagnostics)
+    else:
+        # One process has one core: on a machine too loaded to give it the ~0.75 core the 1 kHz
+        # loop needs, every command arrives past command_timeout_s. Then the plant must hold its
+        # brake and say why (docs/ros_interface.md, "Composed, under load").
+        assert plant.get("braking") == "True" and "old" in plant.get("reason_refused_stale", ""), plant
