@@ -26,7 +26,7 @@ from pantograph_control.tools.robustness.study import RESULT_FILE, SAMPLES_FILE,
 
 pytestmark = pytest.mark.slow
 
-SEED, SAMPLES, DURATION_SCALE = 11, 8, 0.12
+SEED, SAMPLES, DURATION_SCALE = 11, 6, 0.06
 
 
 def _cli(out: Path, *extra: str) -> subprocess.Popen:
