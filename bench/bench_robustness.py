@@ -33,9 +33,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.core.controllers import CONTROLLER_NAMES  # noqa: E402
 from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool  # noqa: E402
 from pantograph_control.tools.robustness.localcluster import LocalDaskProcesses  # noqa: E402
+from pantograph_control.tools.robustness.sampling import controller_names  # noqa: E402
 from pantograph_control.tools.robustness.study import RESULT_FILE, StudyPlan, run_study  # noqa: E402
 
 NOOP_TASKS = 40
@@ -85,10 +85,10 @@ def main(argv=None) -> int:
     parser.add_argument("--duration-scale", type=float, default=1.0)
     args = parser.parse_args(argv)
     plan = StudyPlan(seed=args.seed, samples=args.samples, only=None, duration_scale=args.duration_scale,
-                     controllers=tuple(CONTROLLER_NAMES))
+                     controllers=controller_names())
     load_before = os.getloadavg()[0]
     print(f"load average (1 min): {load_before:.2f} on {os.cpu_count()} CPUs; {args.samples} samples x "
-          f"{len(CONTROLLER_NAMES)} controllers, seed {args.seed}, duration scale {args.duration_scale:g}")
+          f"{len(controller_names())} controllers, seed {args.seed}, duration scale {args.duration_scale:g}")
     print(f"{'backend':>16} {'slots':>5} {'samples/s':>11} {'wall s':>8} {'idle %':>8} {'ms/no-op task':>13} "
           f"{'s/task':>11} {'sched. %':>10} {'CPU s/sample':>13}")
     rows, files = [], []
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
                     "cpus": os.cpu_count()},
         "load_average_1min": {"before": load_before, "after": load_after},
         "samples": args.samples, "seed": args.seed, "duration_scale": args.duration_scale,
-        "controllers": list(CONTROLLER_NAMES), "runs": rows, "scaling_efficiency": efficiency,
+        "controllers": list(controller_names()), "runs": rows, "scaling_efficiency": efficiency,
         "cpu_s_per_sample": per_core_s, "core_hours_per_10000_samples": per_core_s * 1e4 / 3600,
         "identical_results": identical}, indent=2) + "\n")
     print(f"wrote {out}")

@@ -18,12 +18,13 @@ import pytest
 from pantograph_control.core.config import ConfigError, read_parameter_file
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
-from pantograph_control.core.trajectories import TRAJECTORY_NAMES, make_trajectory
+from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.tools.robustness import cli
 from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool, StudyError, batches_of, execute
 from pantograph_control.tools.robustness.outputs import markdown, summarize, worst_samples
 from pantograph_control.tools.robustness.sampling import (
     LINK_MASS_FIELDS,
+    PAPER_TRAJECTORIES,
     Distribution,
     RobustnessSettings,
     draw_world,
@@ -88,7 +89,7 @@ def test_a_world_depends_on_seed_and_index_only():
     world = later[0]
     assert set(world.link_mass_scale) == set(LINK_MASS_FIELDS) and len(LINK_MASS_FIELDS) == 12
     assert len(set(world.link_mass_scale.values())) == 12  # one draw per link
-    assert world.trajectory in TRAJECTORY_NAMES and 0.5 <= world.speed_scale < 1.5
+    assert world.trajectory in PAPER_TRAJECTORIES and 0.5 <= world.speed_scale < 1.5
     assert world.noise_variance_m2 in (0.0, 1e-9) and world.delay_periods in (0, 1, 2)
     json.dumps(world.parameters())  # JSON-able as recorded
 

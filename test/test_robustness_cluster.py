@@ -19,9 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from pantograph_control.core.controllers import CONTROLLER_NAMES
 from pantograph_control.tools.robustness.backends import LocalPool
 from pantograph_control.tools.robustness.localcluster import PACKAGE_ROOT, LocalDaskProcesses
+from pantograph_control.tools.robustness.sampling import controller_names
 from pantograph_control.tools.robustness.study import RESULT_FILE, SAMPLES_FILE, StudyPlan, run_study
 
 pytestmark = pytest.mark.slow
@@ -68,7 +68,7 @@ def local_reference(tmp_path_factory) -> bytes:
     """robustness.json of the study on the local pool (2 processes)."""
     out = tmp_path_factory.mktemp("local") / "study"
     plan = StudyPlan(seed=SEED, samples=SAMPLES, only=None, duration_scale=DURATION_SCALE,
-                     controllers=tuple(CONTROLLER_NAMES))
+                     controllers=controller_names())
     run = run_study(out, LocalPool(2), plan=plan, progress=False, plots=False, batch_size=1)
     assert run.complete and run.ran == SAMPLES
     return (out / RESULT_FILE).read_bytes()
@@ -78,7 +78,7 @@ def _assert_same_study(path: Path, reference: bytes) -> None:
     got = json.loads(path.read_text())
     want = json.loads(reference)
     assert [(r["sample"], r["controller"]) for r in got["samples"]] == [
-        (k, c) for k in range(SAMPLES) for c in CONTROLLER_NAMES], "every sample, once, in order"
+        (k, c) for k in range(SAMPLES) for c in controller_names()], "every sample, once, in order"
     for mine, theirs in zip(got["samples"], want["samples"]):
         assert mine == theirs, f"sample {mine['sample']} {mine['controller']} differs from the local pool's"
     assert path.read_bytes() == reference  # meta included, byte for byte

@@ -37,8 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run or resume a robustness study; 0 when complete, 2 on bad input, 130 when interrupted."""
-    from pantograph_control.core.controllers import CONTROLLER_NAMES
     from pantograph_control.tools.robustness.backends import StudyError, make_backend
+    from pantograph_control.tools.robustness.sampling import controller_names
     from pantograph_control.tools.robustness.study import StudyPlan, format_run, run_study
 
     parser = build_parser()
@@ -59,7 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.out is not None:
             samples = args.samples if args.samples is not None else max(args.only) + 1
             plan = StudyPlan(seed=args.seed, samples=samples, only=tuple(args.only) if args.only else None,
-                             duration_scale=args.duration_scale, controllers=tuple(CONTROLLER_NAMES))
+                             duration_scale=args.duration_scale, controllers=controller_names())
         if args.batch_size is not None and args.batch_size < 1:
             raise StudyError(f"--batch-size must be an integer >= 1, got {args.batch_size}")
         backend = make_backend(args.scheduler, args.jobs)

@@ -33,10 +33,12 @@ from pantograph_control.core.config import (
     require_positive,
 )
 from pantograph_control.core.mechanism import MechanismSettings
-from pantograph_control.core.trajectories import TRAJECTORY_NAMES
 
 __all__ = [
     "DISTRIBUTIONS",
+    "PAPER_TRAJECTORIES",
+    "controller_names",
+    "trajectory_names",
     "VELOCITY_SOURCES",
     "LINK_MASS_FIELDS",
     "Distribution",
@@ -44,6 +46,26 @@ __all__ = [
     "World",
     "draw_world",
 ]
+
+#: The paper's trajectories (section 7): what a sample chooses from by default.
+PAPER_TRAJECTORIES = ("quintic", "sine_2", "sine_6", "sine_20", "pick_and_place")
+
+
+def controller_names() -> tuple[str, ...]:
+    """Every controller the core offers, in its order (the names of its controller registry)."""
+    from pantograph_control.core import controllers
+
+    registry = getattr(controllers, "CONTROLLERS", None)
+    return tuple(registry) if registry is not None else tuple(controllers.CONTROLLER_NAMES)
+
+
+def trajectory_names() -> tuple[str, ...]:
+    """Every trajectory the core can build (the names of its trajectory registry)."""
+    from pantograph_control.core import trajectories
+
+    registry = getattr(trajectories, "TRAJECTORIES", None)
+    return tuple(registry) if registry is not None else tuple(trajectories.TRAJECTORY_NAMES)
+
 
 #: Distribution kinds of the ``robustness:`` section.
 DISTRIBUTIONS = ("uniform", "integers", "choice")
@@ -170,7 +192,7 @@ class RobustnessSettings:
         Loop delay [control periods], an integer >= 0: the force computed at
         ``t_k`` is applied over ``[t_{k+d}, t_{k+d+1})``.
     trajectory : Distribution
-        A ``choice`` of the paper's trajectories (``trajectories:`` names).
+        A ``choice`` of trajectory names (default: the paper's, :data:`PAPER_TRAJECTORIES`).
     speed_scale : Distribution
         Factor [-] on the trajectory's speed, > 0: the same path in
         ``duration / speed_scale`` seconds.
@@ -185,7 +207,7 @@ class RobustnessSettings:
     payload_kg: Distribution = _default("uniform", low=0.0, high=MAX_PAYLOAD_KG)
     noise_variance_m2: Distribution = _default("choice", values=(0.0, 1.0e-9))
     delay_periods: Distribution = _default("integers", low=0, high=2)
-    trajectory: Distribution = _default("choice", values=TRAJECTORY_NAMES)
+    trajectory: Distribution = _default("choice", values=PAPER_TRAJECTORIES)
     speed_scale: Distribution = _default("uniform", low=0.5, high=1.5)
     velocity_source: str = "kalman"
     duration_scale: float = 1.0
@@ -237,8 +259,9 @@ def _payload_check(value) -> None:
 
 
 def _trajectory_check(value) -> None:
-    if value not in TRAJECTORY_NAMES:
-        raise ConfigError(f"robustness.trajectory values must be among {list(TRAJECTORY_NAMES)}, got {value!r}")
+    known = trajectory_names()
+    if value not in known:
+        raise ConfigError(f"robustness.trajectory values must be among {list(known)}, got {value!r}")
 
 
 #: The order in which a world's parameters are drawn (changing it changes every world).
