@@ -23,10 +23,16 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from pantograph_control.core.schema import (
+    ConfigError,
+    check_fields,
+    param,
+    require_finite,
+)
+
 __all__ = [
     "GRAVITY_M_S2",
     "MAX_PAYLOAD_KG",
-    "require_int",
     "ConfigError",
     "Geometry",
     "LumpedMasses",
@@ -53,27 +59,7 @@ PACKAGE_NAME = "pantograph_control"
 DEFAULT_CONFIG = "config/pantograph.yaml"
 
 
-class ConfigError(ValueError):
-    """A configuration value is missing, malformed or out of range.
-
-    The message names the offending key, what was found and what was expected.
-    """
-
-
 # ------------------------------------------------------------------ validation
-def require_finite(name: str, value: Any) -> float:
-    """Return ``value`` as a float or raise ConfigError if it is not a finite number."""
-    if isinstance(value, bool):
-        raise ConfigError(f"{name} must be a number, got the boolean {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ConfigError(f"{name} must be finite, got {value!r}")
-    return number
-
-
 def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a float, or raise ConfigError unless it is > 0 (>= 0)."""
     number = require_finite(name, value)
@@ -104,14 +90,6 @@ def require_vector3(name: str, value: Any, *, positive: bool = False) -> tuple[f
     check = require_positive if positive else require_finite
     axes = "xyz"
     return tuple(check(f"{name}[{axes[i]}]", v) for i, v in enumerate(value))  # type: ignore[return-value]
-
-
-def require_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 def mapping_to_dataclass(cls, mapping: Mapping[str, Any], section: str):
@@ -152,20 +130,20 @@ class Geometry:
         from the undefined plane angle ``phi`` at ``xa = za = 0``.
     """
 
-    a_m: float = 0.1
-    b_m: float = 0.475
-    max_reach_ratio: float = 0.95
-    min_plane_radius_m: float = 0.02
+    a_m: float = param(0.1, unit="m", gt=0.0, le=10.0, description="Short link length a = AC = BC = DF.")
+    b_m: float = param(0.475, unit="m", gt=0.0, le=10.0, description="Long link length b = CD = BF = FE.")
+    max_reach_ratio: float = param(
+        0.95, unit="-", gt=0.0, lt=1.0,
+        description="Workspace limit |AB| <= ratio * 2a, margin from the stretched singularity at |AB| = 2a.",
+    )
+    min_plane_radius_m: float = param(
+        0.02, unit="m", gt=0.0, le=10.0, constraints="< 2 a max_reach_ratio",
+        description="Workspace limit sqrt(xa^2 + za^2) >= this, margin from the plane angle phi undefined at 0.",
+    )
 
     def __post_init__(self):
-        require_positive("geometry.a_m", self.a_m)
-        require_positive("geometry.b_m", self.b_m)
-        ratio = require_positive("geometry.max_reach_ratio", self.max_reach_ratio)
-        if ratio >= 1.0:
-            raise ConfigError(
-                f"geometry.max_reach_ratio must be < 1 (|AB| = 2a is singular), got {ratio!r}"
-            )
-        radius = require_positive("geometry.min_plane_radius_m", self.min_plane_radius_m)
+        check_fields(self, "geometry")
+        ratio, radius = self.max_reach_ratio, self.min_plane_radius_m
         if radius >= 2.0 * ratio * self.a_m:
             raise ConfigError(
                 f"geometry.min_plane_radius_m = {radius} m leaves no workspace below the reach "
@@ -182,15 +160,19 @@ class LumpedMasses:
     payload excluded) in x, y and z.
     """
 
-    A_kg: float
-    A1_kg: float
-    B_kg: float
-    D_kg: float
-    E_kg: float
+    A_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
+                        description="Nominal lumped mass at A (moves in y and z with the horizontal slider).")
+    A1_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
+                         description="Nominal lumped mass at A1 (moves in y with the vertical slider).")
+    B_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
+                        description="Nominal lumped mass at B (moves in x with the x slider).")
+    D_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
+                        description="Nominal lumped mass at the apex D (moves in x, y and z).")
+    E_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
+                        description="Nominal lumped mass at the end-effector E, payload excluded.")
 
     def __post_init__(self):
-        for f in fields(self):
-            require_positive(f"masses.{f.name}", getattr(self, f.name), allow_zero=True)
+        check_fields(self, "nominal.table1")
 
     @property
     def total_kg(self) -> float:
@@ -206,12 +188,18 @@ TABLE1_MASSES = LumpedMasses(A_kg=2.6889, A1_kg=1.232, B_kg=1.4683, D_kg=5.2628,
 class Rates:
     """Loop rates [Hz]. The physics rate is an integer multiple of the control rate."""
 
-    control_hz: float = 1000.0
-    physics_hz: float = 8000.0
+    control_hz: float = param(
+        1000.0, unit="Hz", gt=0.0, le=100000.0,
+        description="Control rate: controller tick and plant step in both clock modes.",
+    )
+    physics_hz: float = param(
+        8000.0, unit="Hz", gt=0.0, le=1000000.0, constraints="integer multiple of rates.control_hz",
+        description="Physics rate of the PyBullet plant.",
+    )
 
     def __post_init__(self):
-        control = require_positive("rates.control_hz", self.control_hz)
-        physics = require_positive("rates.physics_hz", self.physics_hz)
+        check_fields(self, "rates")
+        control, physics = self.control_hz, self.physics_hz
         ratio = physics / control
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ConfigError(
@@ -234,14 +222,13 @@ class Rates:
 class ActuatorLimits:
     """Per-slider force saturation ``|f_i| <= force_limit_N[i]`` [N] (x, y, z)."""
 
-    force_limit_N: tuple[float, float, float] = (1500.0, 1500.0, 1500.0)
+    force_limit_N: tuple[float, float, float] = param(
+        (1500.0, 1500.0, 1500.0), unit="N", gt=0.0, le=1.0e6,
+        description="Per-slider force saturation |f_i| <= limit (x, y, z).",
+    )
 
     def __post_init__(self):
-        object.__setattr__(
-            self,
-            "force_limit_N",
-            require_vector3("actuators.force_limit_N", self.force_limit_N, positive=True),
-        )
+        check_fields(self, "actuators")
 
 
 # ----------------------------------------------------------------- file access

@@ -29,14 +29,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import (
-    ActuatorLimits,
-    ConfigError,
-    Geometry,
-    Rates,
-    mapping_to_dataclass,
-    require_positive,
-)
+from pantograph_control.core.config import ConfigError, Geometry, Rates
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.setpoints import SetpointBlend, SetpointBuffer, SetpointWindow
@@ -150,37 +143,25 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
         With the core's reason (unknown controller, negative gain,
         ``Kp^2 <= 2 Ki``, wrong array length, non-finite value, ...).
     """
-    from pantograph_control.core.controllers import ControllerSettings, make_controller
+    from pantograph_control.core.controllers import make_controller
     from pantograph_control.core.dynamics import NominalPlant
-    from pantograph_control.core.estimation import EstimatorSettings, make_estimator
-    from pantograph_control.core.config import MAX_PAYLOAD_KG
-    from pantograph_control.core.settings import nominal_masses_from
+    from pantograph_control.core.estimation import make_estimator
+    from pantograph_control.core.settings import Settings
 
-    geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
-    rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
-    actuators = mapping_to_dataclass(ActuatorLimits, document.get("actuators", {}), "actuators")
-    payload = require_positive("payload_kg", document.get("payload_kg", 0.0), allow_zero=True)
-    if payload > MAX_PAYLOAD_KG:
-        raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
-    masses = nominal_masses_from(document.get("nominal", {}), geometry, None)
-    settings = ControllerSettings.from_mapping(document.get("controller", {}))
-    plant = NominalPlant(
-        masses, a=geometry.a_m, b=geometry.b_m, payload=payload,
-        max_reach_ratio=geometry.max_reach_ratio, min_plane_radius_m=geometry.min_plane_radius_m,
-    )
-    controller = make_controller(settings.type, settings, plant, rates.control_hz, actuators.force_limit_N)
-    estimator_settings = EstimatorSettings.from_mapping(document.get("estimator", {}))
-    make_estimator(estimator_settings, rates.control_hz, model=plant)  # validates it at this rate
+    s = Settings.from_document(document)
+    plant = NominalPlant.from_settings(s)
+    controller = make_controller(s.controller.type, s.controller, plant, s.rates.control_hz, s.actuators.force_limit_N)
+    make_estimator(s.estimator, s.rates.control_hz, model=plant)  # validates it at this rate
     return ControllerConfig(
-        controller_settings=settings,
+        controller_settings=s.controller,
         controller=controller,
-        payload_kg=payload,
-        geometry=geometry,
-        rates=rates,
-        force_limit_N=tuple(actuators.force_limit_N),
-        period_ns=control_period_ns(rates.control_hz),
-        state_timeout_s=require_positive("state_timeout_s", document.get("state_timeout_s", 0.05)),
-        estimator_settings=estimator_settings,
+        payload_kg=s.payload_kg,
+        geometry=s.geometry,
+        rates=s.rates,
+        force_limit_N=s.actuators.force_limit_N,
+        period_ns=control_period_ns(s.rates.control_hz),
+        state_timeout_s=s.state_timeout_s,
+        estimator_settings=s.estimator,
         model=plant,
     )
 

@@ -56,6 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pantograph_control.core.config import ConfigError, finite_vector3, mapping_to_dataclass, require_positive
+from pantograph_control.core.schema import check_fields, param
 
 __all__ = [
     "ESTIMATOR_TYPES",
@@ -89,22 +90,25 @@ class EstimatorSettings:
         into the prediction.
     """
 
-    type: str = "measured"
-    position_noise_variance_m2: float = 1e-9
-    acceleration_noise_variance_m2_s4: float = 10.0
-    use_acceleration_hint: bool = True
+    type: str = param(
+        "measured", choices=ESTIMATOR_TYPES,
+        description="Velocity source of the controller: the plant's measured velocity, a backward "
+                    "difference of the measured positions, or the model-based Kalman observer.",
+    )
+    position_noise_variance_m2: float = param(
+        1e-9, unit="m^2", gt=0.0, le=1.0,
+        description="Variance r of the position measurement noise (the paper's noisy case: 1e-9).",
+    )
+    acceleration_noise_variance_m2_s4: float = param(
+        10.0, unit="m^2/s^4", gt=0.0, le=1.0e12,
+        description="Variance of the unmodelled acceleration per sample; larger: faster, noisier filter.",
+    )
+    use_acceleration_hint: bool = param(
+        True, description="Predict with the desired acceleration qdd_D (removes the lag on the trajectory).",
+    )
 
     def __post_init__(self):
-        if self.type not in ESTIMATOR_TYPES:
-            raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {self.type!r}")
-        require_positive("estimator.position_noise_variance_m2", self.position_noise_variance_m2)
-        require_positive(
-            "estimator.acceleration_noise_variance_m2_s4", self.acceleration_noise_variance_m2_s4
-        )
-        if not isinstance(self.use_acceleration_hint, bool):
-            raise ConfigError(
-                f"estimator.use_acceleration_hint must be true or false, got {self.use_acceleration_hint!r}"
-            )
+        check_fields(self, "estimator")
 
     @classmethod
     def from_mapping(cls, mapping) -> "EstimatorSettings":

@@ -24,18 +24,11 @@ This module imports no rclpy and no messages.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, Mapping
 
-from pantograph_control.core.config import (
-    ConfigError,
-    Geometry,
-    LumpedMasses,
-    mapping_to_dataclass,
-    require_int,
-    require_positive,
-    require_vector3,
-)
+from pantograph_control.core.config import Geometry, LumpedMasses, mapping_to_dataclass
+from pantograph_control.core.schema import check_fields, param
 
 __all__ = ["MechanismSettings", "PlantSettings", "BodyInertia", "lump_masses", "body_inertias", "BODY_NAMES"]
 
@@ -87,37 +80,27 @@ class MechanismSettings:
         Box of the yokes, rocker, hinge and platform [m], centred on their point.
     """
 
-    slider_x_kg: float = 0.3683
-    slider_y_kg: float = 1.232
-    slider_z_kg: float = 0.42368
-    yoke_A_kg: float = 0.1
-    yoke_B_kg: float = 0.1
-    link_ACD_kg: float = 4.0
-    link_DFE_kg: float = 4.0
-    link_BC_kg: float = 0.4
-    link_BF_kg: float = 1.6
-    rocker_D_kg: float = 0.56715
-    hinge_E_kg: float = 0.1
-    platform_E_kg: float = 0.64687
-    slider_x_size_m: tuple = (0.1, 0.04, 0.08)
-    slider_y_size_m: tuple = (0.08, 0.1, 0.08)
-    slider_z_size_m: tuple = (0.06, 0.06, 0.1)
-    bar_section_m: tuple = (0.04, 0.03)
-    joint_body_size_m: tuple = (0.04, 0.04, 0.04)
+    slider_x_kg: float = param(0.3683, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the x slider, carries B.")
+    slider_y_kg: float = param(1.232, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the vertical slider, point A1.")
+    slider_z_kg: float = param(0.42368, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the horizontal z slider carried by the vertical one, point A.")
+    yoke_A_kg: float = param(0.1, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the vertical-axis (phi) yoke at A.")
+    yoke_B_kg: float = param(0.1, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the vertical-axis (phi) yoke at B.")
+    link_ACD_kg: float = param(4.0, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the bar A-C-D (length a + b), with the rods of the orientation parallelograms.")
+    link_DFE_kg: float = param(4.0, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the bar D-F-E (length a + b), with the rods of the orientation parallelograms.")
+    link_BC_kg: float = param(0.4, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the bar B-C (length a).")
+    link_BF_kg: float = param(1.6, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the bar B-F (length b).")
+    rocker_D_kg: float = param(0.56715, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the parallelogram crossbar at D.")
+    hinge_E_kg: float = param(0.1, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the in-plane hinge body at E.")
+    platform_E_kg: float = param(0.64687, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the end-effector platform, payload excluded.")
+    slider_x_size_m: tuple = param((0.1, 0.04, 0.08), unit="m", gt=0.0, le=10.0, description="Real plant: Box (x, y, z) of the x slider, centred on B, for its inertia.")
+    slider_y_size_m: tuple = param((0.08, 0.1, 0.08), unit="m", gt=0.0, le=10.0, description="Real plant: Box (x, y, z) of the vertical slider, centred on A1, for its inertia.")
+    slider_z_size_m: tuple = param((0.06, 0.06, 0.1), unit="m", gt=0.0, le=10.0, description="Real plant: Box (x, y, z) of the z slider, centred on A, for its inertia.")
+    bar_section_m: tuple = param((0.04, 0.03), unit="m", gt=0.0, le=10.0, description="Real plant: Cross-section of every bar: (in-plane, normal-to-plane) thickness.")
+    joint_body_size_m: tuple = param((0.04, 0.04, 0.04), unit="m", gt=0.0, le=10.0, description="Real plant: Box (x, y, z) of the yokes, rocker, hinge and platform.")
 
     def __post_init__(self):
-        for f in fields(self):
-            name = f"mechanism.{f.name}"
-            value = getattr(self, f.name)
-            if f.name.endswith("_kg"):
-                # Every body of a PyBullet multibody needs a positive mass.
-                require_positive(name, value)
-            elif f.name == "bar_section_m":
-                if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
-                    raise ConfigError(f"{name} must be 2 positive numbers (in-plane, normal) [m], got {value!r}")
-                object.__setattr__(self, f.name, tuple(require_positive(f"{name}[{i}]", v) for i, v in enumerate(value)))
-            else:
-                object.__setattr__(self, f.name, require_vector3(name, value, positive=True))
+        # Every body of a PyBullet multibody needs a positive mass (the bounds say > 0).
+        check_fields(self, "mechanism")
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "MechanismSettings":
@@ -270,31 +253,43 @@ class PlantSettings:
         see ``docs/real_plant.md``.
     """
 
-    solver_iterations: int = 50
-    inner_iterations: int = 5
-    solver_residual_threshold: float = 1.0e-9
-    erp: float = 0.9
-    constraint_max_force_N: float = 1.0e7
-    max_closure_error_m: float = 1.0e-4
-    noise_variance_m2: float = 0.0
-    noise_seed: int = 0
-    staggered_correction: bool = True
-    brake_force_N: float = 2000.0
+    solver_iterations: int = param(
+        50, unit="-", ge=1, le=10000, description="PyBullet numSolverIterations (outer solver iterations)."
+    )
+    inner_iterations: int = param(
+        5, unit="-", ge=1, le=10000, description="PyBullet numNonContactInnerIterations."
+    )
+    solver_residual_threshold: float = param(
+        1.0e-9, unit="-", gt=0.0, le=1.0,
+        description="PyBullet solverResidualThreshold; its default 1e-7 stops too early (docs/real_plant.md).",
+    )
+    erp: float = param(
+        0.9, unit="-", gt=0.0, le=1.0, description="Error-reduction parameter of the loop-closure constraints."
+    )
+    constraint_max_force_N: float = param(
+        1.0e7, unit="N", gt=0.0, le=1.0e12,
+        description="maxForce of every closure constraint (N m for gears), far above any force the mechanism needs.",
+    )
+    max_closure_error_m: float = param(
+        1.0e-4, unit="m", gt=0.0, le=1.0, description="A loop-closure gap above this declares the run diverged."
+    )
+    noise_variance_m2: float = param(
+        0.0, unit="m^2", ge=0.0, le=1.0,
+        description="Variance of the Gaussian noise on the measured slider positions (0: none; the paper: 1e-9).",
+    )
+    noise_seed: int = param(
+        0, unit="-", ge=0, le=2**31 - 1, description="Seed of the measurement noise, re-seeded at every reset."
+    )
+    staggered_correction: bool = param(
+        True, description="Second-order force hold and velocity timing of the physics step (docs/real_plant.md).",
+    )
+    brake_force_N: float = param(
+        2000.0, unit="N", gt=0.0, le=1.0e6,
+        description="Largest force of the holding brake on each slider (above the 4 kg holding force, about 530 N).",
+    )
 
     def __post_init__(self):
-        if not isinstance(self.staggered_correction, bool):
-            raise ConfigError(f"plant.staggered_correction must be true or false, got {self.staggered_correction!r}")
-        require_int("plant.solver_iterations", self.solver_iterations, 1)
-        require_int("plant.inner_iterations", self.inner_iterations, 1)
-        require_int("plant.noise_seed", self.noise_seed, 0)
-        erp = require_positive("plant.erp", self.erp)
-        if erp > 1.0:
-            raise ConfigError(f"plant.erp must be in (0, 1], got {erp!r}")
-        require_positive("plant.constraint_max_force_N", self.constraint_max_force_N)
-        require_positive("plant.solver_residual_threshold", self.solver_residual_threshold)
-        require_positive("plant.max_closure_error_m", self.max_closure_error_m)
-        require_positive("plant.noise_variance_m2", self.noise_variance_m2, allow_zero=True)
-        require_positive("plant.brake_force_N", self.brake_force_N)
+        check_fields(self, "plant")
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "PlantSettings":

@@ -1,17 +1,21 @@
-"""The whole project configuration, composed from its validated sections.
+"""The whole parameter document as one validated :class:`Settings`.
 
-``load_settings()`` reads ``config/pantograph.yaml`` (or any file in the same
-format) and returns a frozen :class:`Settings`. Each section is validated by
-the dataclass of the module that owns it, so an error names the section, the
-key and what was expected. Nodes build the same dataclasses from their ROS
-parameters, so a value means the same thing everywhere.
+One ``Settings`` serves the core and every node: :meth:`Settings.from_document`
+validates any nested parameter document (a whole YAML file, or the subset of
+parameters one node holds) against the schema of :mod:`pantograph_control.core.schema`,
+taking the schema's defaults for the missing keys; :func:`load_settings` is that
+applied to a file. Each section is validated by the dataclass that owns it, so an
+error names the key, the value and what was expected, and the node-level keys
+(clock mode, timeouts, real-time options, the streamed trajectory) are declared
+here with the node that reads them.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
-from typing import Any, Mapping
+from dataclasses import MISSING, dataclass, field, fields
+from functools import cached_property, lru_cache
+from typing import Any, Mapping, get_type_hints
 
 from pantograph_control.core.config import (
     MAX_PAYLOAD_KG,
@@ -23,96 +27,268 @@ from pantograph_control.core.config import (
     TABLE1_MASSES,
     mapping_to_dataclass,
     read_parameter_file,
-    require_positive,
 )
+from pantograph_control.core.controllers.gains import ControllerSettings
+from pantograph_control.core.estimation import EstimatorSettings
+from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
+from pantograph_control.core.schema import (
+    ALL_NODES,
+    CONTROLLER_NODE,
+    PLANT_NODE,
+    TRAJECTORY_NODE,
+    check_fields,
+    param,
+    section,
+)
+from pantograph_control.core.trajectories import TRAJECTORY_NAMES, TrajectorySettings
 
-__all__ = ["Settings", "load_settings", "nominal_masses_from"]
+__all__ = [
+    "CLOCK_MODES",
+    "REALTIME_TRIGGERS",
+    "NominalSettings",
+    "RealtimeSettings",
+    "TrajectoryStreamSettings",
+    "Settings",
+    "load_settings",
+    "nominal_masses_from",
+]
+
+#: Values of ``clock_mode``.
+CLOCK_MODES = ("realtime", "lockstep")
+#: Values of ``realtime.trigger``.
+REALTIME_TRIGGERS = ("state", "timer")
+#: Values of ``nominal.mass_source``.
+MASS_SOURCES = ("table1", "mechanism")
 
 
-
-def _section(document: Mapping, name: str) -> Mapping:
-    value = document.get(name, {})
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise ConfigError(f"section '{name}' must be a mapping, got {type(value).__name__}")
-    return value
+def _build(cls, mapping: Any, key: str):
+    """Section dataclass ``cls`` from its mapping: its own ``from_mapping`` if it has one."""
+    if hasattr(cls, "from_mapping"):
+        return cls.from_mapping(mapping)
+    return mapping_to_dataclass(cls, mapping, key)
 
 
-def nominal_masses_from(nominal: Mapping, geometry: Geometry, mechanism=None) -> LumpedMasses:
-    """Lumped masses for the nominal plant from the ``nominal`` section.
+@dataclass(frozen=True)
+class NominalSettings:
+    """The ``nominal:`` section: where the nominal plant's lumped masses come from (paper section 5)."""
 
-    ``mass_source: table1`` uses the paper's Table 1 (or ``nominal.table1``
-    overrides); ``mass_source: mechanism`` lumps the real plant's link masses
-    with the paper's section-5 rule (``pantograph_control.core.mechanism.lump_masses``).
+    mass_source: str = param(
+        "table1", choices=MASS_SOURCES,
+        description="Nominal masses: the paper's Table 1 (nominal.table1) or lumped from the real plant's "
+                    "links (mechanism.*) with the section-5 rule.",
+    )
+    table1: LumpedMasses = section(lambda: TABLE1_MASSES)
+
+    def __post_init__(self):
+        check_fields(self, "nominal")
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "NominalSettings":
+        """Build from the ``nominal:`` mapping; missing masses are Table 1's."""
+        mapping = dict(mapping or {})
+        unknown = sorted(set(mapping) - {"mass_source", "table1"})
+        if unknown:
+            raise ConfigError(f"unknown key(s) {unknown} in section 'nominal'; expected some of "
+                              "['mass_source', 'table1']")
+        table1 = {f.name: getattr(TABLE1_MASSES, f.name) for f in fields(LumpedMasses)}
+        table1.update(mapping.pop("table1", None) or {})
+        return cls(table1=mapping_to_dataclass(LumpedMasses, table1, "nominal.table1"), **mapping)
+
+
+def nominal_masses_from(nominal: NominalSettings | Mapping, geometry: Geometry, mechanism=None) -> LumpedMasses:
+    """Lumped masses of the nominal plant from the ``nominal`` section.
+
+    ``mass_source: table1`` uses ``nominal.table1`` (the paper's Table 1 unless
+    overridden); ``mass_source: mechanism`` lumps the real plant's link masses
+    with the paper's section-5 rule (:func:`pantograph_control.core.mechanism.lump_masses`).
     """
-    source = nominal.get("mass_source", "table1")
-    if source == "table1":
-        override = nominal.get("table1")
-        if override:
-            return mapping_to_dataclass(LumpedMasses, override, "nominal.table1")
-        return TABLE1_MASSES
-    if source == "mechanism":
-        if mechanism is None:
-            raise ConfigError("nominal.mass_source is 'mechanism' but the file has no 'mechanism' section")
-        from pantograph_control.core.mechanism import lump_masses
+    if not isinstance(nominal, NominalSettings):
+        nominal = NominalSettings.from_mapping(nominal)
+    if nominal.mass_source == "table1":
+        return nominal.table1
+    if mechanism is None:
+        raise ConfigError("nominal.mass_source is 'mechanism' but no 'mechanism' section was given")
+    from pantograph_control.core.mechanism import lump_masses
 
-        return lump_masses(mechanism, geometry)
-    raise ConfigError(f"nominal.mass_source must be 'table1' or 'mechanism', got {source!r}")
+    return lump_masses(mechanism, geometry)
+
+
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """The ``realtime:`` section: the controller node's options for wall-clock operation."""
+
+    trigger: str = param(
+        "state", choices=REALTIME_TRIGGERS,
+        description="Real time only: 'state' answers each joint state at its arrival (setpoint of the state's "
+                    "time; a watchdog timer checks for stale states); 'timer' computes on a wall-clock timer "
+                    "at the control rate from the newest state (setpoint of the tick's time).",
+    )
+    watchdog_period_s: float = param(
+        0.005, unit="s", ge=0.0005, le=1.0,
+        description="Real time, trigger 'state': period of the stale-state watchdog.",
+    )
+    design_delay_periods: int = param(
+        1, unit="control periods", ge=1, le=1000,
+        description="Real time: the loop delay the gains were designed for (tuning --loop-delay-periods d); "
+                    "diagnostics report the loop as degraded when the median state-to-command latency "
+                    "exceeds max(d - 1, 1) periods.",
+    )
+
+    def __post_init__(self):
+        check_fields(self, "realtime")
+
+
+@dataclass(frozen=True)
+class TrajectoryStreamSettings:
+    """The ``trajectory:`` section: which trajectory is streamed, and how."""
+
+    name: str = param(
+        "sine_20", choices=TRAJECTORY_NAMES, nodes=(PLANT_NODE, TRAJECTORY_NODE),
+        description="Trajectory to stream (its shape is in trajectories.<name>); the plant starts at its start "
+                    "point when initial_position_m is all zeros. Fixed at start-up.",
+    )
+    window_s: float = param(
+        0.2, unit="s", ge=0.01, le=10.0, read_only=False, constraints="> 2 / trajectory.publish_hz",
+        description="Look-ahead of each published setpoint window; points are on the control grid.",
+    )
+    publish_hz: float = param(
+        20.0, unit="Hz", ge=1.0, le=1000.0,
+        description="Real time: rate at which windows are published. Lockstep: a window is published "
+                    "whenever /clock passes the middle of the previous one.",
+    )
+    start_delay_s: float = param(
+        1.0, unit="s", ge=0.0, le=3600.0,
+        description="Real time only: the trajectory's t = 0 is this long after the first subscriber (the "
+                    "controller) is matched, on the ROS clock (lockstep: t = 0 is simulated time 0).",
+    )
+
+    def __post_init__(self):
+        check_fields(self, "trajectory")
+        if self.window_s <= 2.0 / self.publish_hz:
+            raise ConfigError(
+                f"trajectory.window_s = {self.window_s} s must exceed two publishing periods "
+                f"(2 / trajectory.publish_hz = {2.0 / self.publish_hz} s), or the controller runs dry"
+            )
+
+
+_ALL = ALL_NODES
+_PLANT = (PLANT_NODE,)
+_CONTROLLER = (CONTROLLER_NODE,)
 
 
 @dataclass(frozen=True)
 class Settings:
-    """Validated project configuration. Field units are in each section's docs."""
+    """The validated parameter document: every section, and the node-level keys.
 
-    geometry: Geometry
-    nominal_masses: LumpedMasses
-    payload_kg: float
-    rates: Rates
-    actuators: ActuatorLimits
-    controller: Any  # pantograph_control.core.controllers.gains.ControllerSettings
-    estimator: Any  # pantograph_control.core.estimation.EstimatorSettings
-    trajectories: Any  # pantograph_control.core.trajectories.TrajectorySettings
-    mechanism: Any  # pantograph_control.core.mechanism.MechanismSettings, or None
-    plant: Any  # pantograph_sim.plant.PlantSettings, or None
-    source: str  # the file it came from
+    Each field is one top-level key of ``config/pantograph.yaml`` (units in the
+    sections' docs). ``nodes`` in the schema says which node declares a key.
+    """
+
+    geometry: Geometry = section(Geometry, read_only=True, nodes=_ALL)
+    nominal: NominalSettings = section(NominalSettings, read_only=True, nodes=_CONTROLLER)
+    payload_kg: float = param(
+        0.0, unit="kg", ge=0.0, le=MAX_PAYLOAD_KG, read_only=False, nodes=(PLANT_NODE, CONTROLLER_NODE),
+        description="Payload at the end-effector. Plant node: the real payload; controller node: the payload "
+                    "the nominal model assumes. Settable at run time.",
+    )
+    rates: Rates = section(Rates, read_only=True, nodes=_ALL)
+    actuators: ActuatorLimits = section(ActuatorLimits, read_only=True, nodes=_CONTROLLER)
+    controller: ControllerSettings = section(ControllerSettings, read_only=False, nodes=_CONTROLLER)
+    estimator: EstimatorSettings = section(EstimatorSettings, read_only=True, nodes=_CONTROLLER)
+    # A new shape mid-stream would make the setpoints jump: trajectories are fixed at start-up.
+    trajectories: TrajectorySettings = section(TrajectorySettings, read_only=True,
+                                               nodes=(PLANT_NODE, TRAJECTORY_NODE))
+    # The controller holds the links too, so that nominal.mass_source 'mechanism' lumps the same bodies.
+    mechanism: MechanismSettings = section(MechanismSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
+    plant: PlantSettings = section(PlantSettings, read_only=True, nodes=_PLANT)
+    # ---- node-level keys
+    clock_mode: str = param(
+        "realtime", choices=CLOCK_MODES, read_only=True, nodes=_ALL,
+        description="'realtime': wall-clock timers at the control rate; 'lockstep': the plant publishes /clock "
+                    "and advances one control period per received command (deterministic, may run faster "
+                    "than real time). Same value on all three nodes.",
+    )
+    diagnostics_period_s: float = param(
+        1.0, unit="s", ge=0.1, le=60.0, read_only=True, nodes=_ALL, description="Period of the /diagnostics status.",
+    )
+    command_timeout_s: float = param(
+        0.05, unit="s", ge=0.001, le=10.0, read_only=False, nodes=_PLANT,
+        description="Real time only: a force command older than this (or none at all) engages the holding "
+                    "brake (sliders held where they are) until commands resume.",
+    )
+    initial_position_m: tuple = param(
+        (0.0, 0.0, 0.0), unit="m", ge=-1.0, le=1.0, read_only=True, nodes=_PLANT,
+        description="Initial slider positions (xa, ya, za); all zeros: the start point of trajectory "
+                    "trajectory.name (as the in-process loop does).",
+    )
+    lockstep_resend_s: float = param(
+        0.2, unit="s", ge=0.01, le=10.0, read_only=True, nodes=_PLANT,
+        description="Lockstep only: wall time after which the current state is published again if no command "
+                    "for it arrived (start-up discovery; the controller answers a repeated state with its "
+                    "cached command, so the run stays deterministic).",
+    )
+    state_timeout_s: float = param(
+        0.05, unit="s", ge=0.001, le=10.0, read_only=False, nodes=_CONTROLLER,
+        description="Real time only: joint states older than this stop the commanding (no force is published, "
+                    "integrators are frozen) until fresh states arrive.",
+    )
+    monitor_decimation: int = param(
+        1, unit="-", ge=1, le=1000, read_only=True, nodes=_CONTROLLER,
+        description="Publish desired_end_effector, actual_end_effector and tracking_error with every N-th "
+                    "command only (1: every command; lockstep runs use 1 so that runs compare sample by sample).",
+    )
+    realtime: RealtimeSettings = section(RealtimeSettings, read_only=True, nodes=_CONTROLLER)
+    trajectory: TrajectoryStreamSettings = section(TrajectoryStreamSettings, read_only=True,
+                                                   nodes=(TRAJECTORY_NODE,))
+    source: str = field(default="package default", compare=False)
 
     def __post_init__(self):
-        payload = require_positive("payload_kg", self.payload_kg, allow_zero=True)
-        if payload > MAX_PAYLOAD_KG:
-            raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+        check_fields(self)
+        for name, cls in _section_types().items():
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(f"section '{name}' must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+
+    @cached_property
+    def nominal_masses(self) -> LumpedMasses:
+        """Lumped masses of the nominal plant [kg] (``nominal.mass_source``)."""
+        return nominal_masses_from(self.nominal, self.geometry, self.mechanism)
+
+    @classmethod
+    def from_document(cls, document: Mapping[str, Any], source: str = "document") -> "Settings":
+        """Validate a nested parameter document; missing keys take the schema's defaults.
+
+        Keys the schema does not hold at the top level (``use_sim_time``, ``qos_overrides``)
+        belong to ROS and are ignored; an unknown key inside a section is an error.
+
+        Raises
+        ------
+        ConfigError
+            Naming the key, the value and what was expected.
+        """
+        if not isinstance(document, Mapping):
+            raise ConfigError(f"a parameter document must be a mapping, got {type(document).__name__}")
+        values: dict[str, Any] = {"source": source}
+        for f in fields(cls):
+            if f.name == "source" or f.name not in document:
+                continue
+            value = document[f.name]
+            section_type = _section_types().get(f.name)
+            if section_type is not None:
+                if value is not None and not isinstance(value, Mapping):
+                    raise ConfigError(f"section '{f.name}' must be a mapping, got {type(value).__name__}")
+                value = _build(section_type, value, f.name)
+            values[f.name] = value
+        return cls(**values)
+
+
+@lru_cache(maxsize=None)
+def _section_types() -> dict[str, type]:
+    """Section name -> its dataclass, from the annotations of :class:`Settings`."""
+    hints = get_type_hints(Settings)
+    return {f.name: hints[f.name] for f in fields(Settings) if f.default_factory is not MISSING}
 
 
 def load_settings(path: str | os.PathLike | None = None, node_name: str | None = None) -> Settings:
-    """Load and validate the project YAML (default: the package's ``config/pantograph.yaml``)."""
-    from pantograph_control.core.controllers.gains import ControllerSettings
-    from pantograph_control.core.estimation import EstimatorSettings
-    from pantograph_control.core.trajectories import TrajectorySettings
-
+    """Load and validate a parameter file (default: the package's ``config/pantograph.yaml``)."""
     document = read_parameter_file(path, node_name=node_name)
-    geometry = mapping_to_dataclass(Geometry, _section(document, "geometry"), "geometry")
-
-    mechanism = None
-    plant = None
-    if "mechanism" in document:
-        from pantograph_control.core.mechanism import MechanismSettings
-
-        mechanism = MechanismSettings.from_mapping(_section(document, "mechanism"))
-    if "plant" in document:
-        from pantograph_control.core.mechanism import PlantSettings
-
-        plant = PlantSettings.from_mapping(_section(document, "plant"))
-
-    return Settings(
-        geometry=geometry,
-        nominal_masses=nominal_masses_from(_section(document, "nominal"), geometry, mechanism),
-        payload_kg=document.get("payload_kg", 0.0),
-        rates=mapping_to_dataclass(Rates, _section(document, "rates"), "rates"),
-        actuators=mapping_to_dataclass(ActuatorLimits, _section(document, "actuators"), "actuators"),
-        controller=ControllerSettings.from_mapping(_section(document, "controller")),
-        estimator=EstimatorSettings.from_mapping(_section(document, "estimator")),
-        trajectories=TrajectorySettings.from_mapping(_section(document, "trajectories")),
-        mechanism=mechanism,
-        plant=plant,
-        source=str(path) if path is not None else "package default",
-    )
+    return Settings.from_document(document, source=str(path) if path is not None else "package default")

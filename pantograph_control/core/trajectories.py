@@ -45,11 +45,10 @@ import numpy as np
 
 from pantograph_control.core.config import (
     ConfigError,
-    require_finite,
     require_positive,
-    require_vector3,
 )
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.schema import check_fields, param, section
 
 __all__ = [
     "Setpoint",
@@ -180,10 +179,12 @@ def _build_section(default, mapping: Mapping | None, key: str):
     return replace(default, key=key, **dict(mapping))
 
 
-def _require_repetitions(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or value < 1:
-        raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
+#: Bounds shared by the trajectory keys: end-effector points [m], times [s], strokes [-].
+_POINT = dict(unit="m", ge=-2.0, le=2.0)
+_TIME = dict(unit="s", gt=0.0, le=3600.0)
+_REPETITIONS = dict(unit="-", ge=1, le=1000000,
+                    description="{owner}: number of strokes; they alternate forward and back (even strokes "
+                                "retrace the path to the start).")
 
 
 @dataclass(frozen=True)
@@ -200,18 +201,18 @@ class QuinticSettings:
         Number of strokes; they alternate start->goal, goal->start, ...
     """
 
-    start_m: tuple[float, float, float] = (0.855, -0.0145, 0.0)
-    goal_m: tuple[float, float, float] = (0.95, -0.11, 0.1)
-    duration_s: float = 0.5
-    repetitions: int = 1
+    start_m: tuple[float, float, float] = param(
+        (0.855, -0.0145, 0.0), **_POINT, description="{owner}: end-effector start point E (x, y, z)."
+    )
+    goal_m: tuple[float, float, float] = param(
+        (0.95, -0.11, 0.1), **_POINT, description="{owner}: end-effector goal point E (x, y, z)."
+    )
+    duration_s: float = param(0.5, **_TIME, description="{owner}: duration of one stroke (eq. 46-47).")
+    repetitions: int = param(1, **_REPETITIONS)
     key: str = field(default="trajectories.quintic", repr=False, compare=False)
 
     def __post_init__(self):
-        k = self.key
-        object.__setattr__(self, "start_m", require_vector3(f"{k}.start_m", self.start_m))
-        object.__setattr__(self, "goal_m", require_vector3(f"{k}.goal_m", self.goal_m))
-        object.__setattr__(self, "duration_s", require_positive(f"{k}.duration_s", self.duration_s))
-        object.__setattr__(self, "repetitions", _require_repetitions(f"{k}.repetitions", self.repetitions))
+        check_fields(self, self.key)
 
 
 @dataclass(frozen=True)
@@ -239,40 +240,50 @@ class MultiSineSettings:
         Total duration including both ramps [s]; at least ``2 * ramp_s``.
     """
 
-    max_frequency_rad_s: float = 20.0
-    frequency_ratios: tuple[float, float, float] = (1.0, 0.5, 0.25)
-    center_m: tuple[float, float, float] = (0.855, -0.0145, 0.0)
-    amplitude_x_m: tuple[float, float, float] = (0.03, 0.03, 0.02)
-    amplitude_y_m: tuple[float, float, float] = (0.03, 0.03, 0.02)
-    amplitude_z_m: tuple[float, float, float] = (0.04, 0.04, 0.03)
-    ramp_s: float = 0.25
-    duration_s: float = 2.0
+    max_frequency_rad_s: float = param(
+        20.0, unit="rad/s", gt=0.0, le=10000.0, description="{owner}: highest frequency omega of the three components."
+    )
+    frequency_ratios: tuple[float, float, float] = param(
+        (1.0, 0.5, 0.25), unit="-", gt=0.0, le=1.0, constraints="the largest equal to 1",
+        description="{owner}: component frequencies omega_k / omega.",
+    )
+    center_m: tuple[float, float, float] = param(
+        (0.855, -0.0145, 0.0), **_POINT, description="{owner}: end-effector center point E (x, y, z), start and end."
+    )
+    amplitude_x_m: tuple[float, float, float] = param(
+        (0.03, 0.03, 0.02), unit="m", ge=-1.0, le=1.0,
+        description="{owner}: end-effector x amplitudes of the three components.",
+    )
+    amplitude_y_m: tuple[float, float, float] = param(
+        (0.03, 0.03, 0.02), unit="m", ge=-1.0, le=1.0,
+        description="{owner}: end-effector y amplitudes of the three components.",
+    )
+    amplitude_z_m: tuple[float, float, float] = param(
+        (0.04, 0.04, 0.03), unit="m", ge=-1.0, le=1.0,
+        description="{owner}: end-effector z amplitudes of the three components.",
+    )
+    ramp_s: float = param(
+        0.25, **_TIME, description="{owner}: quintic envelope ramp, up at the start and down at the end."
+    )
+    duration_s: float = param(
+        2.0, **_TIME, constraints=">= 2 ramp_s", description="{owner}: total duration including both ramps."
+    )
     key: str = field(default="trajectories.sine", repr=False, compare=False)
 
     def __post_init__(self):
+        check_fields(self, self.key)
         k = self.key
-        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
-        set_("max_frequency_rad_s", require_positive(f"{k}.max_frequency_rad_s", self.max_frequency_rad_s))
-        ratios = require_vector3(f"{k}.frequency_ratios", self.frequency_ratios, positive=True)
-        if max(ratios) != 1.0 or any(r > 1.0 for r in ratios):
+        if max(self.frequency_ratios) != 1.0:
             raise ConfigError(
                 f"{k}.frequency_ratios must lie in (0, 1] with the largest equal to 1.0 (so that "
-                f"max_frequency_rad_s is the highest frequency), got {list(ratios)}"
+                f"max_frequency_rad_s is the highest frequency), got {list(self.frequency_ratios)}"
             )
-        set_("frequency_ratios", ratios)
-        set_("center_m", require_vector3(f"{k}.center_m", self.center_m))
-        for axis in "xyz":
-            name = f"amplitude_{axis}_m"
-            set_(name, require_vector3(f"{k}.{name}", getattr(self, name)))
-        ramp = require_positive(f"{k}.ramp_s", self.ramp_s)
-        duration = require_positive(f"{k}.duration_s", self.duration_s)
+        ramp, duration = self.ramp_s, self.duration_s
         if duration < 2.0 * ramp:
             raise ConfigError(
                 f"{k}.duration_s = {duration} s must be >= 2 * ramp_s = {2.0 * ramp} s "
                 "(one ramp up and one ramp down)"
             )
-        set_("ramp_s", ramp)
-        set_("duration_s", duration)
 
     @property
     def frequencies_rad_s(self) -> np.ndarray:
@@ -316,39 +327,40 @@ class PickAndPlaceSettings:
         Number of strokes; even strokes retrace the path back to the start.
     """
 
-    start_m: tuple[float, float, float] = (0.855, -0.0145, -0.1525)
-    lift_m: float = 0.025
-    stroke_m: float = 0.305
-    duration_s: float = 0.5
-    vertical_time_s: float = 0.15
-    horizontal_start_s: float = 0.05
-    repetitions: int = 1
+    start_m: tuple[float, float, float] = param(
+        (0.855, -0.0145, -0.1525), **_POINT, description="{owner}: end-effector pick point E (x, y, z)."
+    )
+    lift_m: float = param(0.025, unit="m", gt=0.0, le=1.0, description="{owner}: height of the lift along +y.")
+    stroke_m: float = param(
+        0.305, unit="m", ge=-2.0, le=2.0, constraints="nonzero",
+        description="{owner}: signed horizontal travel along z.",
+    )
+    duration_s: float = param(0.5, **_TIME, description="{owner}: duration of one stroke.")
+    vertical_time_s: float = param(
+        0.15, **_TIME, constraints="<= duration_s / 2",
+        description="{owner}: duration of the quintic lift and of the lowering.",
+    )
+    horizontal_start_s: float = param(
+        0.05, unit="s", ge=0.0, le=3600.0, constraints="< duration_s / 2",
+        description="{owner}: start of the quintic move across after the stroke start (overlap rounds the corners).",
+    )
+    repetitions: int = param(1, **_REPETITIONS)
     key: str = field(default="trajectories.pick_and_place", repr=False, compare=False)
 
     def __post_init__(self):
+        check_fields(self, self.key)
         k = self.key
-        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
-        set_("start_m", require_vector3(f"{k}.start_m", self.start_m))
-        set_("lift_m", require_positive(f"{k}.lift_m", self.lift_m))
-        stroke = require_finite(f"{k}.stroke_m", self.stroke_m)
-        if stroke == 0.0:
-            raise ConfigError(f"{k}.stroke_m must be nonzero, got {stroke!r}")
-        set_("stroke_m", stroke)
-        duration = require_positive(f"{k}.duration_s", self.duration_s)
-        set_("duration_s", duration)
-        vertical = require_positive(f"{k}.vertical_time_s", self.vertical_time_s)
+        if self.stroke_m == 0.0:
+            raise ConfigError(f"{k}.stroke_m must be nonzero, got {self.stroke_m!r}")
+        duration, vertical, h_start = self.duration_s, self.vertical_time_s, self.horizontal_start_s
         if vertical > 0.5 * duration:
             raise ConfigError(
                 f"{k}.vertical_time_s must be <= duration_s / 2 = {0.5 * duration} s, got {vertical}"
             )
-        set_("vertical_time_s", vertical)
-        h_start = require_positive(f"{k}.horizontal_start_s", self.horizontal_start_s, allow_zero=True)
         if h_start >= 0.5 * duration:
             raise ConfigError(
                 f"{k}.horizontal_start_s must be < duration_s / 2 = {0.5 * duration} s, got {h_start}"
             )
-        set_("horizontal_start_s", h_start)
-        set_("repetitions", _require_repetitions(f"{k}.repetitions", self.repetitions))
 
 
 def _default_sine(omega: float, duration: float, ramp: float, key: str) -> MultiSineSettings:
@@ -370,25 +382,18 @@ class TrajectorySettings:
     pick_and_place : PickAndPlaceSettings
     """
 
-    start_time_s: float = 0.0
-    quintic: QuinticSettings = field(default_factory=QuinticSettings)
-    sine_2: MultiSineSettings = field(
-        default_factory=lambda: _default_sine(2.0, 4.5, 0.5, "trajectories.sine_2")
+    start_time_s: float = param(
+        0.0, unit="s", ge=0.0, le=1.0e6,
+        description="Global time at which the motion begins; the start point is held at rest before it.",
     )
-    sine_6: MultiSineSettings = field(
-        default_factory=lambda: _default_sine(6.0, 3.0, 0.5, "trajectories.sine_6")
-    )
-    sine_20: MultiSineSettings = field(
-        default_factory=lambda: _default_sine(20.0, 2.0, 0.25, "trajectories.sine_20")
-    )
-    pick_and_place: PickAndPlaceSettings = field(default_factory=PickAndPlaceSettings)
+    quintic: QuinticSettings = section(QuinticSettings)
+    sine_2: MultiSineSettings = section(lambda: _default_sine(2.0, 4.5, 0.5, "trajectories.sine_2"))
+    sine_6: MultiSineSettings = section(lambda: _default_sine(6.0, 3.0, 0.5, "trajectories.sine_6"))
+    sine_20: MultiSineSettings = section(lambda: _default_sine(20.0, 2.0, 0.25, "trajectories.sine_20"))
+    pick_and_place: PickAndPlaceSettings = section(PickAndPlaceSettings)
 
     def __post_init__(self):
-        object.__setattr__(
-            self,
-            "start_time_s",
-            require_positive("trajectories.start_time_s", self.start_time_s, allow_zero=True),
-        )
+        check_fields(self, "trajectories")
         expected = {
             "quintic": QuinticSettings,
             "sine_2": MultiSineSettings,

@@ -48,7 +48,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from pantograph_control.core.config import ConfigError, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.config import Geometry, Rates
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.nodes.diagnostics import PeriodMonitor, status_array
@@ -90,35 +90,21 @@ def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
     ConfigError, WorkspaceError
         With the core's reason.
     """
-    from pantograph_control.core.config import require_positive
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.mechanism import MechanismSettings
-    from pantograph_control.core.config import MAX_PAYLOAD_KG
-    from pantograph_control.core.mechanism import PlantSettings
+    from pantograph_control.core.settings import Settings
+    from pantograph_control.core.trajectories import make_trajectory
 
-    geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
-    rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
-    mechanism = MechanismSettings.from_mapping(document.get("mechanism", {}))
-    plant = PlantSettings.from_mapping(document.get("plant", {}))
-    payload = require_positive("payload_kg", document.get("payload_kg", 0.0), allow_zero=True)
-    if payload > MAX_PAYLOAD_KG:
-        raise ConfigError(f"payload_kg must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
-    kinematics = PantographKinematics(geometry)
-    initial = np.asarray(document.get("initial_position_m", [0.0, 0.0, 0.0]), dtype=float)
-    if initial.shape != (3,):
-        raise ConfigError(f"initial_position_m must have 3 entries (x, y, z), got {initial.tolist()}")
+    s = Settings.from_document(document)
+    kinematics = PantographKinematics(s.geometry)
+    initial = np.asarray(s.initial_position_m, dtype=float)
     if not np.any(initial):
-        from pantograph_control.core.trajectories import TrajectorySettings, make_trajectory
-
-        name = document.get("trajectory", {}).get("name", "sine_20")
-        settings = TrajectorySettings.from_mapping(document.get("trajectories", {}))
-        trajectory = make_trajectory(name, settings, kinematics)
+        trajectory = make_trajectory(s.trajectory.name, s.trajectories, kinematics)
         initial = trajectory.sample_many([0.0])[0][0]  # as run_closed_loop: the desired point at t_0
     kinematics.check_workspace(initial, "initial_position_m")
     return PlantConfig(
-        geometry=geometry, rates=rates, mechanism=mechanism, plant=plant, payload_kg=payload,
-        initial_q_m=initial, period_ns=control_period_ns(rates.control_hz),
-        command_timeout_s=require_positive("command_timeout_s", document.get("command_timeout_s", 0.05)),
+        geometry=s.geometry, rates=s.rates, mechanism=s.mechanism, plant=s.plant, payload_kg=s.payload_kg,
+        initial_q_m=initial, period_ns=control_period_ns(s.rates.control_hz),
+        command_timeout_s=s.command_timeout_s,
     )
 
 

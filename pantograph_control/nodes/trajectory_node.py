@@ -39,7 +39,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
 
-from pantograph_control.core.config import ConfigError, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.config import Rates
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.nodes.diagnostics import status_array
@@ -75,24 +75,15 @@ def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
         With the core's reason.
     """
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.trajectories import TrajectorySettings, make_trajectory
+    from pantograph_control.core.settings import Settings
+    from pantograph_control.core.trajectories import make_trajectory
 
-    geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
-    rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
-    settings = TrajectorySettings.from_mapping(document.get("trajectories", {}))
-    node = document.get("trajectory", {})
-    trajectory = make_trajectory(node.get("name", "sine_20"), settings, PantographKinematics(geometry))
-    period_ns = control_period_ns(rates.control_hz)
-    window_s = float(node.get("window_s", 0.2))
-    publish_hz = float(node.get("publish_hz", 20.0))
-    points = int(round(window_s * rates.control_hz)) + 1
-    if window_s <= 2.0 / publish_hz:
-        raise ConfigError(
-            f"trajectory.window_s = {window_s} s must exceed two publishing periods "
-            f"(2 / trajectory.publish_hz = {2.0 / publish_hz} s), or the controller runs dry"
-        )
-    return TrajectoryConfig(trajectory, rates, period_ns, points, publish_hz,
-                            float(node.get("start_delay_s", 1.0)), PantographKinematics(geometry))
+    s = Settings.from_document(document)
+    kinematics = PantographKinematics(s.geometry)
+    trajectory = make_trajectory(s.trajectory.name, s.trajectories, kinematics)
+    points = int(round(s.trajectory.window_s * s.rates.control_hz)) + 1
+    return TrajectoryConfig(trajectory, s.rates, control_period_ns(s.rates.control_hz), points,
+                            s.trajectory.publish_hz, s.trajectory.start_delay_s, kinematics)
 
 
 def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> SetpointWindow:

@@ -37,6 +37,7 @@ from pantograph_control.core.config import (
     require_positive,
     require_vector3,
 )
+from pantograph_control.core.schema import check_fields, param, section
 
 __all__ = [
     "CONTROLLER_NAMES",
@@ -91,11 +92,6 @@ _DEFAULT_K, _DEFAULT_KP, _DEFAULT_KI = _default_ipid_numbers()
 _AXES = "xyz"
 
 
-def _vector(key: str, value: Any) -> tuple[float, float, float]:
-    """Positive 3-vector; a bare number is rejected so that every axis is explicit."""
-    return require_vector3(key, value, positive=True)
-
-
 @dataclass(frozen=True)
 class IPIDGains:
     """Gains of the inverse-optimal PID of Choi et al. (paper eq. 41-42).
@@ -125,24 +121,31 @@ class IPIDGains:
         Naming the gain and axis, e.g. ``controller.ffopid.Kp[y]``.
     """
 
-    K: tuple[float, float, float] = _DEFAULT_K
-    Kp: tuple[float, float, float] = _DEFAULT_KP
-    Ki: tuple[float, float, float] = _DEFAULT_KI
-    gamma: float = DEFAULT_GAMMA
-    integral_limit_N: float = 1500.0
+    K: tuple[float, float, float] = param(
+        _DEFAULT_K, unit="N s/m", gt=0.0, le=1.0e8,
+        description="{OWNER} gain K per axis (x, y, z); effective derivative gain Kd = K + 1/gamma^2 (eq. 41).",
+    )
+    Kp: tuple[float, float, float] = param(
+        _DEFAULT_KP, unit="1/s", gt=0.0, le=1.0e5, constraints="Kp^2 > 2 Ki per axis (Choi)",
+        description="{OWNER} proportional gain Kp per axis (x, y, z) of the sliding variable edot + Kp e + Ki int e.",
+    )
+    Ki: tuple[float, float, float] = param(
+        _DEFAULT_KI, unit="1/s^2", gt=0.0, le=1.0e9, constraints="Ki < Kp^2 / 2 per axis (Choi)",
+        description="{OWNER} integral gain Ki per axis (x, y, z) of the sliding variable.",
+    )
+    gamma: float = param(
+        DEFAULT_GAMMA, unit="sqrt(m/(N s))", gt=0.0, le=1.0e3,
+        description="{OWNER} L2 gain gamma of the H-infinity index (eq. 37); adds 1/gamma^2 to K.",
+    )
+    integral_limit_N: float = param(
+        1500.0, unit="N", ge=0.0, le=1.0e6,
+        description="{OWNER} clamp of the integral action |Kd Ki int e| per axis (0: no integral action).",
+    )
     key: str = field(default="controller.ipid", repr=False, compare=False)
 
     def __post_init__(self):
+        check_fields(self, self.key)
         p = self.key
-        object.__setattr__(self, "K", _vector(f"{p}.K", self.K))
-        object.__setattr__(self, "Kp", _vector(f"{p}.Kp", self.Kp))
-        object.__setattr__(self, "Ki", _vector(f"{p}.Ki", self.Ki))
-        object.__setattr__(self, "gamma", require_positive(f"{p}.gamma", self.gamma))
-        object.__setattr__(
-            self,
-            "integral_limit_N",
-            require_positive(f"{p}.integral_limit_N", self.integral_limit_N, allow_zero=True),
-        )
         for i, axis in enumerate(_AXES):
             kp, ki = self.Kp[i], self.Ki[i]
             if not kp * kp > 2.0 * ki:
@@ -200,14 +203,17 @@ class NRICGains(IPIDGains):
         rate is checked by :meth:`check_rate`.
     """
 
-    k1: tuple[float, float, float] = (2.0 * DEFAULT_NOMINAL_POLE_RAD_S,) * 3
-    k2: tuple[float, float, float] = (DEFAULT_NOMINAL_POLE_RAD_S**2,) * 3
+    k1: tuple[float, float, float] = param(
+        (2.0 * DEFAULT_NOMINAL_POLE_RAD_S,) * 3, unit="1/s", gt=0.0, le=1.0e5,
+        constraints="k1 < 2 rates.control_hz (discrete stability)",
+        description="{OWNER} internal loop velocity gain k1 per axis (x, y, z) (eq. 45).",
+    )
+    k2: tuple[float, float, float] = param(
+        (DEFAULT_NOMINAL_POLE_RAD_S**2,) * 3, unit="1/s^2", gt=0.0, le=1.0e9,
+        constraints="k2 < 2 k1 rates.control_hz (discrete stability)",
+        description="{OWNER} internal loop position gain k2 per axis (x, y, z) (eq. 45).",
+    )
     key: str = field(default="controller.nric", repr=False, compare=False)
-
-    def __post_init__(self):
-        super().__post_init__()
-        object.__setattr__(self, "k1", _vector(f"{self.key}.k1", self.k1))
-        object.__setattr__(self, "k2", _vector(f"{self.key}.k2", self.k2))
 
     def check_rate(self, rate_hz: float) -> None:
         """Check that the internal model's discrete loop is stable at ``rate_hz``.
@@ -344,16 +350,16 @@ class ControllerSettings:
         Gains of the NRIC controller.
     """
 
-    type: str = "ffopid"
-    ipid: IPIDGains = field(default_factory=lambda: IPIDGains(key="controller.ipid"))
-    ffopid: IPIDGains = field(default_factory=lambda: IPIDGains(key="controller.ffopid"))
-    nric: NRICGains = field(default_factory=lambda: NRICGains(key="controller.nric"))
+    type: str = param(
+        "ffopid", choices=CONTROLLER_NAMES,
+        description="Active controller. A change hands over bumplessly (integrators reset, no force jump).",
+    )
+    ipid: IPIDGains = section(lambda: IPIDGains(key="controller.ipid"))
+    ffopid: IPIDGains = section(lambda: IPIDGains(key="controller.ffopid"))
+    nric: NRICGains = section(lambda: NRICGains(key="controller.nric"))
 
     def __post_init__(self):
-        if self.type not in CONTROLLER_NAMES:
-            raise ConfigError(
-                f"controller.type must be one of {list(CONTROLLER_NAMES)}, got {self.type!r}"
-            )
+        check_fields(self, "controller")
         for name, cls in _SECTION_CLASSES.items():
             value = getattr(self, name)
             if not isinstance(value, cls):

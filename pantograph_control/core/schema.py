@@ -1,0 +1,353 @@
+"""One declarative parameter schema: dataclass field metadata, in the style of generate_parameter_library.
+
+Every section dataclass of the configuration declares its keys with :func:`param`
+(type from the default, unit, description, bounds, choices, read-only flag) and
+its sub-sections with :func:`section`. From that one declaration come
+
+- the validation of every value (:func:`check_fields`, called by each dataclass's
+  ``__post_init__`` before its cross-field rules), with errors naming the key, the
+  value and what was expected;
+- the list of flat parameters of a whole document (:func:`parameter_specs`), from
+  which the ROS shell makes its declarations and descriptors
+  (``pantograph_control.nodes.parameters``) and the tools the parameter tables of
+  ``docs/ros_interface.md`` (``python -m pantograph_control.tools.gen_docs``).
+
+The walk is generic: a new controller or trajectory whose settings dataclass uses
+:func:`param` joins the schema through the section that holds it, with no table to edit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass
+from typing import Any, Iterator, Mapping
+
+
+__all__ = [
+    "ConfigError",
+    "require_finite",
+    "PLANT_NODE",
+    "CONTROLLER_NODE",
+    "TRAJECTORY_NODE",
+    "ALL_NODES",
+    "ParamInfo",
+    "ParameterSpec",
+    "param",
+    "section",
+    "check_fields",
+    "parameter_specs",
+]
+
+PLANT_NODE = "plant_node"
+CONTROLLER_NODE = "controller_node"
+TRAJECTORY_NODE = "trajectory_node"
+#: The nodes, in the order of the generated documentation.
+ALL_NODES = (PLANT_NODE, CONTROLLER_NODE, TRAJECTORY_NODE)
+
+_PARAM = "pantograph.param"
+_SECTION = "pantograph.section"
+_KINDS = {bool: "bool", int: "int", float: "float", str: "str"}
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, malformed or out of range.
+
+    The message names the offending key, what was found and what was expected.
+    """
+
+
+def require_finite(name: str, value: Any) -> float:
+    """Return ``value`` as a float or raise ConfigError if it is not a finite number."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} must be a number, got the boolean {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ConfigError(f"{name} must be finite, got {value!r}")
+    return number
+
+
+def _number_text(value: float) -> str:
+    return f"{value:g}"
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    """What the schema says about one key (see :func:`param`)."""
+
+    kind: str  # 'bool', 'int', 'float', 'str' or 'float_array'
+    description: str
+    unit: str = ""
+    length: int | None = None  # entries of a 'float_array'
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    choices: tuple | None = None
+    read_only: bool | None = None  # None: as the enclosing section
+    nodes: tuple | None = None  # None: as the enclosing section
+    constraints: str = ""  # cross-field rules, for the descriptor's additional_constraints
+
+    @property
+    def low(self) -> float | None:
+        """Lower end of the inclusive range a ROS descriptor can carry (None for non-numbers)."""
+        return self.gt if self.gt is not None else self.ge
+
+    @property
+    def high(self) -> float | None:
+        """Upper end of the inclusive range a ROS descriptor can carry."""
+        return self.lt if self.lt is not None else self.le
+
+    def bounds_text(self) -> str:
+        """The bounds as a reader writes them, e.g. ``(0, 1e+08]`` (empty without bounds)."""
+        if self.low is None and self.high is None:
+            return ""
+        low = "-inf" if self.low is None else _number_text(self.low)
+        high = "inf" if self.high is None else _number_text(self.high)
+        return f"{'(' if self.gt is not None else '['}{low}, {high}{')' if self.lt is not None else ']'}"
+
+    # ------------------------------------------------------------- validation
+    def check(self, name: str, value: Any) -> Any:
+        """Return ``value`` normalised (floats, tuples), or raise ConfigError naming ``name``."""
+        if self.kind == "bool":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{name} must be true or false, got {value!r}")
+            return value
+        if self.kind == "str":
+            if not isinstance(value, str):
+                raise ConfigError(f"{name} must be a string, got {value!r}")
+            if self.choices is not None and value not in self.choices:
+                raise ConfigError(f"{name} must be one of {list(self.choices)}, got {value!r}")
+            return value
+        if self.kind == "int":
+            return self._check_int(name, value)
+        if self.kind == "float":
+            return self._check_bounds(name, require_finite(name, value))
+        return self._check_array(name, value)
+
+    def _check_int(self, name: str, value: Any) -> int:
+        integral = (
+            not isinstance(value, bool)
+            and isinstance(value, (int, float))
+            and math.isfinite(value)
+            and value == int(value)
+        ) or (hasattr(value, "dtype") and getattr(value.dtype, "kind", "") in "iu")
+        low, high = self.low, self.high
+        if not integral or (low is not None and value < low):
+            bound = f" >= {_number_text(low)}" if low is not None else ""
+            raise ConfigError(f"{name} must be an integer{bound}, got {value!r}")
+        if high is not None and value > high:
+            raise ConfigError(f"{name} must be an integer <= {_number_text(high)}, got {value!r}")
+        return int(value)
+
+    def _check_bounds(self, name: str, number: float) -> float:
+        if self.gt is not None and not number > self.gt:
+            raise ConfigError(f"{name} must be > {_number_text(self.gt)}, got {number!r}")
+        if self.ge is not None and not number >= self.ge:
+            raise ConfigError(f"{name} must be >= {_number_text(self.ge)}, got {number!r}")
+        if self.lt is not None and not number < self.lt:
+            raise ConfigError(f"{name} must be < {_number_text(self.lt)}, got {number!r}")
+        if self.le is not None and not number <= self.le:
+            raise ConfigError(f"{name} must be <= {_number_text(self.le)}, got {number!r}")
+        return number
+
+    def _check_array(self, name: str, value: Any) -> tuple:
+        n = self.length
+        axes = " (x, y, z)" if n == 3 else ""
+        if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+            raise ConfigError(f"{name} must be a list of {n} numbers{axes}, got {value!r}")
+        if len(value) != n:
+            raise ConfigError(f"{name} must have {n} entries{axes}, got {len(value)}: {list(value)!r}")
+        labels = "xyz" if n == 3 else [str(i) for i in range(n)]
+        return tuple(
+            self._check_bounds(f"{name}[{labels[i]}]", require_finite(f"{name}[{labels[i]}]", v))
+            for i, v in enumerate(value)
+        )
+
+
+def param(
+    default: Any = MISSING,
+    *,
+    description: str,
+    unit: str = "",
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    choices: tuple | None = None,
+    read_only: bool | None = None,
+    nodes: tuple | None = None,
+    constraints: str = "",
+    kind: str | None = None,
+    length: int | None = None,
+):
+    """A dataclass field that is one parameter of the schema.
+
+    Parameters
+    ----------
+    default : bool, int, float, str or tuple of float, optional
+        Default value; its type is the parameter's type (a tuple: an array of
+        doubles of that length). Without a default, give ``kind`` (and ``length``).
+    description : str
+        What it is and why, in a sentence or two; ``{owner}`` / ``{OWNER}`` stand for
+        the name of the section that holds it (``ffopid`` / ``FFOPID``).
+    unit : str
+        Unit of the value (of each entry of an array), ``-`` for a ratio, empty for
+        names and flags.
+    ge, gt, le, lt : float, optional
+        Bounds (per entry of an array): ``>= ge``, ``> gt``, ``<= le``, ``< lt``.
+    choices : tuple of str, optional
+        The valid values of a string.
+    read_only : bool, optional
+        Fixed once a node runs; default: as the enclosing :func:`section`.
+    nodes : tuple of str, optional
+        Nodes that declare it; default: as the enclosing section.
+    constraints : str
+        Cross-field rules the owning dataclass checks (for the descriptor and docs).
+    """
+    if kind is None:
+        if isinstance(default, (tuple, list)):
+            kind, length = "float_array", len(default)
+        else:
+            kind = _KINDS.get(type(default))
+        if kind is None:
+            raise TypeError(f"param(): give kind= for a default of type {type(default).__name__}")
+    if isinstance(default, list):
+        default = tuple(default)
+    info = ParamInfo(
+        kind=kind, description=description, unit=unit, length=length, ge=ge, gt=gt, le=le, lt=lt,
+        choices=None if choices is None else tuple(choices), read_only=read_only,
+        nodes=None if nodes is None else tuple(nodes), constraints=constraints,
+    )
+    return field(default=default, metadata={_PARAM: info})
+
+
+@dataclass(frozen=True)
+class SectionInfo:
+    """What the schema says about a sub-section (see :func:`section`)."""
+
+    description: str = ""
+    read_only: bool | None = None
+    nodes: tuple | None = None
+
+
+def section(default_factory, *, description: str = "", read_only: bool | None = None,
+            nodes: tuple | None = None):
+    """A dataclass field holding a sub-section (another schema dataclass).
+
+    ``read_only`` and ``nodes`` apply to every key inside unless a key says otherwise.
+    """
+    info = SectionInfo(description, read_only, None if nodes is None else tuple(nodes))
+    return field(default_factory=default_factory, metadata={_SECTION: info})
+
+
+def check_fields(obj: Any, prefix: str = "") -> None:
+    """Validate and normalise every :func:`param` field of the frozen dataclass ``obj``.
+
+    Called first in ``__post_init__``; the dataclass then checks its cross-field rules.
+    ``prefix`` is the dotted key of the section (``controller.ffopid``), named in errors.
+    """
+    for f in fields(obj):
+        info = f.metadata.get(_PARAM)
+        if info is not None:
+            name = f"{prefix}.{f.name}" if prefix else f.name
+            object.__setattr__(obj, f.name, info.check(name, getattr(obj, f.name)))
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One flat parameter of a document: dotted name, default and what the schema says.
+
+    Attributes
+    ----------
+    name : str
+        Dotted name (``controller.ffopid.K``).
+    default : bool, int, float, str or list of float
+        Default value (arrays as lists).
+    info : ParamInfo
+        Type, unit, bounds, choices.
+    description : str
+        ``info.description`` with the owning section filled in.
+    read_only : bool
+        Fixed once a node runs.
+    nodes : tuple of str
+        Nodes that declare it.
+    """
+
+    name: str
+    default: Any
+    info: ParamInfo
+    description: str
+    read_only: bool
+    nodes: tuple
+
+    @property
+    def range(self) -> tuple | None:
+        """``(low, high)`` of a number or of each entry of an array (None for other types)."""
+        if self.info.kind not in ("int", "float", "float_array"):
+            return None
+        return (self.info.low, self.info.high)
+
+    def full_description(self) -> str:
+        """Description with its unit, choices and rules: what ``ros2 param describe`` shows."""
+        text = self.description
+        if self.info.unit:
+            text = f"{text.rstrip('.')} [{self.info.unit}]."
+        if self.info.choices:
+            text += f" One of: {', '.join(self.info.choices)}."
+        return text
+
+    def constraints_text(self) -> str:
+        """Bounds and cross-field rules in words (the descriptor's ``additional_constraints``)."""
+        parts = []
+        bounds = self.info.bounds_text()
+        if bounds:
+            parts.append(("each entry in " if self.info.kind == "float_array" else "in ") + bounds)
+        if self.info.constraints:
+            parts.append(self.info.constraints)
+        return "; ".join(parts)
+
+    def check(self, value: Any) -> Any:
+        """The schema's check of one value of this parameter (raises ConfigError)."""
+        return self.info.check(self.name, value)
+
+
+def _plain(value: Any) -> Any:
+    return [_plain(v) for v in value] if isinstance(value, (tuple, list)) else value
+
+
+def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
+                    nodes: tuple = ALL_NODES) -> Iterator[ParameterSpec]:
+    """Every flat parameter of a validated settings object, its values as defaults.
+
+    Walks :func:`param` fields and recurses into :func:`section` fields, nested
+    dataclasses and mappings of dataclasses (a registry of settings), in field order.
+    """
+    owner = prefix.rsplit(".", 1)[-1]
+    items: list[tuple[str, Any, Any]]
+    if is_dataclass(document):
+        items = [(f.name, getattr(document, f.name), f.metadata) for f in fields(document)]
+    else:
+        items = [(str(k), v, {}) for k, v in document.items()]
+    for key, value, metadata in items:
+        name = f"{prefix}.{key}" if prefix else key
+        info = metadata.get(_PARAM)
+        if info is not None:
+            yield ParameterSpec(
+                name=name,
+                default=_plain(value),
+                info=info,
+                description=info.description.replace("{owner}", owner).replace("{OWNER}", owner.upper()),
+                read_only=read_only if info.read_only is None else info.read_only,
+                nodes=nodes if info.nodes is None else info.nodes,
+            )
+            continue
+        sub = metadata.get(_SECTION, SectionInfo())
+        if is_dataclass(value) or (isinstance(value, Mapping) and value and all(is_dataclass(v) for v in value.values())):
+            yield from parameter_specs(
+                value, name,
+                read_only=read_only if sub.read_only is None else sub.read_only,
+                nodes=nodes if sub.nodes is None else sub.nodes,
+            )
