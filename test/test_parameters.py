@@ -93,15 +93,23 @@ class Rig:
 
     def set(self, name, value):
         """Call SetParameters (as `ros2 param set` does); returns the SetParametersResult."""
+        return self.set_many([(name, value)])[0]
+
+    def set_many(self, pairs, atomically=False):
+        """One SetParameters request (`ros2 param load`), or SetParametersAtomically; the results."""
+        from rcl_interfaces.srv import SetParametersAtomically
         from rclpy.parameter import Parameter
 
-        request = self.client.srv_type.Request()
-        request.parameters = [Parameter(name, value=value).to_parameter_msg()]
-        assert self.client.wait_for_service(timeout_sec=10.0)
-        future = self.client.call_async(request)
+        client = self.client
+        if atomically:
+            client = self.driver.create_client(SetParametersAtomically, f"{NODE}/set_parameters_atomically")
+        request = client.srv_type.Request()
+        request.parameters = [Parameter(name, value=value).to_parameter_msg() for name, value in pairs]
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(request)
         self.executor.spin_until_future_complete(future, timeout_sec=10.0)
-        assert future.done(), "SetParameters did not answer"
-        return future.result().results[0]
+        assert future.done(), "the parameter service did not answer"
+        return [future.result().result] if atomically else list(future.result().results)
 
     def close(self):
         self.node.destroy_node()
@@ -127,7 +135,9 @@ def invalid_cases(node):
          "Kp^2 > 2 Ki"),
         ("unknown controller", "controller.type", "pid", "must be one of"),
         ("wrong array length", "controller.ffopid.Kp", kp[:2], "3 entries"),
-        ("NaN", "controller.ffopid.gamma", math.nan, "finite"),
+        ("NaN in an array", "controller.ffopid.Kp", [kp[0], math.nan, kp[2]], "Kp[y] must be finite"),
+        ("NaN", "controller.ffopid.gamma", math.nan, "out of range"),  # rclpy's range check
+        ("above the range of an array entry", "controller.ffopid.K", [*k[:2], 2.0e8], "K[z] must be <= 1e+08"),
         ("read-only geometry", "geometry.a_m", 0.2, "read-only"),
     ]
 
@@ -219,3 +229,60 @@ def test_trajectory_outside_the_workspace_is_refused_with_the_reason():
     document["trajectories"]["sine_20"]["amplitude_x_m"] = [0.5, 0.3, 0.2]
     with pytest.raises(WorkspaceError, match="leaves the workspace"):
         build_trajectory_config(document)
+
+
+def _gains(node):
+    return (np.array(node.get_parameter("controller.ffopid.Kp").value),
+            np.array(node.get_parameter("controller.ffopid.Ki").value))
+
+
+def test_a_file_listing_ki_before_kp_loads_whole(rig):
+    """`ros2 param load` sends one SetParameters request; its order must not half-apply a pair."""
+    rig.tick()
+    kp, ki = _gains(rig.node)
+    # Raised together: the new Ki violates Choi's condition Kp^2 > 2 Ki with the old Kp, not with the new one.
+    new_kp, new_ki = 2.0 * kp, 3.0 * ki
+    assert np.all(kp**2 < 2.0 * new_ki) and np.all(new_kp**2 > 2.0 * new_ki)
+    results = rig.set_many([("controller.ffopid.Ki", new_ki.tolist()), ("controller.ffopid.Kp", new_kp.tolist())])
+    assert [r.successful for r in results] == [True, True], [r.reason for r in results]
+    got_kp, got_ki = _gains(rig.node)
+    np.testing.assert_array_equal(got_kp, new_kp)
+    np.testing.assert_array_equal(got_ki, new_ki)
+    rig.tick()  # the loop runs the pair (every configuration on the way was valid)
+    gains = rig.node.loop.config.controller_settings.ffopid
+    assert gains.Kp == tuple(new_kp) and gains.Ki == tuple(new_ki)
+    # Lowered together, listed Kp first: the new Kp violates the condition with the old Ki.
+    low_kp, low_ki = 0.5 * new_kp, 0.1 * new_ki
+    assert np.all(low_kp**2 < 2.0 * new_ki) and np.all(low_kp**2 > 2.0 * low_ki)
+    results = rig.set_many([("controller.ffopid.Kp", low_kp.tolist()), ("controller.ffopid.Ki", low_ki.tolist())])
+    assert [r.successful for r in results] == [True, True], [r.reason for r in results]
+    np.testing.assert_array_equal(_gains(rig.node)[0], low_kp)
+
+
+def test_a_pair_no_order_can_apply_is_refused_with_the_rule_and_the_rest_applies(rig):
+    kp, ki = _gains(rig.node)
+    bad_ki = (kp**2).tolist()  # Kp^2 > 2 Ki fails with the old and with the new Kp
+    new_kp = (1.1 * kp).tolist()
+    results = rig.set_many([("controller.ffopid.Ki", bad_ki), ("controller.ffopid.Kp", new_kp)])
+    assert not results[0].successful and "Kp^2 > 2 Ki" in results[0].reason
+    assert results[1].successful, results[1].reason
+    got_kp, got_ki = _gains(rig.node)
+    np.testing.assert_array_equal(got_kp, new_kp)
+    np.testing.assert_array_equal(got_ki, ki)
+
+
+def test_set_parameters_atomically_checks_the_pending_pair(rig):
+    """SetParametersAtomically: the cross-field rule sees both pending values; all or nothing."""
+    kp, ki = _gains(rig.node)
+    new_kp, new_ki = 2.0 * kp, 3.0 * ki
+    alone = rig.set_many([("controller.ffopid.Ki", new_ki.tolist())], atomically=True)[0]
+    assert not alone.successful and "Kp^2 > 2 Ki" in alone.reason
+    pair = rig.set_many([("controller.ffopid.Ki", new_ki.tolist()), ("controller.ffopid.Kp", new_kp.tolist())],
+                        atomically=True)[0]
+    assert pair.successful, pair.reason
+    np.testing.assert_array_equal(_gains(rig.node)[1], new_ki)
+    # One bad entry refuses the whole set: nothing changes.
+    refused = rig.set_many([("controller.ffopid.Kp", (1.5 * kp).tolist()), ("controller.ffopid.gamma", -1.0)],
+                           atomically=True)[0]
+    assert not refused.successful
+    np.testing.assert_array_equal(_gains(rig.node)[0], new_kp)

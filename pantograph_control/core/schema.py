@@ -269,7 +269,8 @@ class ParameterSpec:
     info : ParamInfo
         Type, unit, bounds, choices.
     description : str
-        ``info.description`` with the owning section filled in.
+        ``info.description`` with the owning section filled in, its unit and its choices
+        (what ``ros2 param describe`` shows).
     read_only : bool
         Fixed once a node runs.
     nodes : tuple of str
@@ -290,15 +291,6 @@ class ParameterSpec:
             return None
         return (self.info.low, self.info.high)
 
-    def full_description(self) -> str:
-        """Description with its unit, choices and rules: what ``ros2 param describe`` shows."""
-        text = self.description
-        if self.info.unit:
-            text = f"{text.rstrip('.')} [{self.info.unit}]."
-        if self.info.choices:
-            text += f" One of: {', '.join(self.info.choices)}."
-        return text
-
     def constraints_text(self) -> str:
         """Bounds and cross-field rules in words (the descriptor's ``additional_constraints``)."""
         parts = []
@@ -312,6 +304,15 @@ class ParameterSpec:
     def check(self, value: Any) -> Any:
         """The schema's check of one value of this parameter (raises ConfigError)."""
         return self.info.check(self.name, value)
+
+
+def _description(info: ParamInfo, owner: str) -> str:
+    text = info.description.replace("{owner}", owner).replace("{OWNER}", owner.upper())
+    if info.unit:
+        text = f"{text.rstrip('.')} [{info.unit}]."
+    if info.choices:
+        text += f" One of: {', '.join(info.choices)}."
+    return text
 
 
 def _plain(value: Any) -> Any:
@@ -339,7 +340,7 @@ def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
                 name=name,
                 default=_plain(value),
                 info=info,
-                description=info.description.replace("{owner}", owner).replace("{OWNER}", owner.upper()),
+                description=_description(info, owner),
                 read_only=read_only if info.read_only is None else info.read_only,
                 nodes=nodes if info.nodes is None else info.nodes,
             )

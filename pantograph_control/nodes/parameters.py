@@ -96,7 +96,7 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     """The ``ParameterDescriptor`` of one parameter (range per entry for an array)."""
     result = ParameterDescriptor(
         name=spec.name,
-        description=spec.full_description(),
+        description=spec.description,
         additional_constraints=spec.constraints_text(),
         read_only=spec.read_only,
     )

@@ -138,7 +138,7 @@ class IPIDGains:
         description="{OWNER} L2 gain gamma of the H-infinity index (eq. 37); adds 1/gamma^2 to K.",
     )
     integral_limit_N: float = param(
-        1500.0, unit="N", ge=0.0, le=1.0e6,
+        1500.0, unit="N", ge=0.0, le=1.0e12,
         description="{OWNER} clamp of the integral action |Kd Ki int e| per axis (0: no integral action).",
     )
     key: str = field(default="controller.ipid", repr=False, compare=False)
