@@ -286,3 +286,32 @@ def test_set_parameters_atomically_checks_the_pending_pair(rig):
                            atomically=True)[0]
     assert not refused.successful
     np.testing.assert_array_equal(_gains(rig.node)[0], new_kp)
+
+
+def test_describe_shows_the_unit_and_a_range_on_every_number(rig):
+    """What `ros2 param describe` prints, through the DescribeParameters service."""
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import DescribeParameters, ListParameters
+
+    def call(srv, name, **fields):
+        client = rig.driver.create_client(srv, f"{NODE}/{name}")
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(srv.Request(**fields))
+        rig.executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert future.done()
+        return future.result()
+
+    names = [n for n in call(ListParameters, "list_parameters").result.names if n != "use_sim_time"]
+    assert "controller.ffopid.K" in names and "mechanism.link_ACD_kg" in names
+    numbers = {ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY,
+               ParameterType.PARAMETER_INTEGER}
+    described = call(DescribeParameters, "describe_parameters", names=names).descriptors
+    for d in described:
+        assert d.description and "see config" not in d.description, d.name
+        if d.type in numbers:
+            ranges = d.integer_range if d.type == ParameterType.PARAMETER_INTEGER else d.floating_point_range
+            assert len(ranges) == 1 and ranges[0].from_value < ranges[0].to_value, d.name
+    k = next(d for d in described if d.name == "controller.ffopid.K")
+    assert "FFOPID" in k.description and "[N s/m]" in k.description and not k.read_only
+    assert (k.floating_point_range[0].from_value, k.floating_point_range[0].to_value) == (0.0, 1.0e8)
+    assert "Kp^2 > 2 Ki" in next(d for d in described if d.name == "controller.ffopid.Kp").additional_constraints

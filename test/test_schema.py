@@ -1,0 +1,159 @@
+"""The one parameter schema: coverage of the YAML, descriptions and ranges, validation, generated docs."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from pantograph_control.core.config import ConfigError, flatten_parameters, read_parameter_file
+from pantograph_control.core.schema import ALL_NODES, check_fields, param, parameter_specs, section
+from pantograph_control.core.settings import Settings, load_settings
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = [ROOT / "config" / "pantograph.yaml", ROOT / "config" / "realtime.yaml"]
+
+
+@pytest.fixture(scope="module")
+def specs():
+    return {spec.name: spec for spec in parameter_specs(load_settings(CONFIGS[0]))}
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_every_key_of_the_shipped_files_is_in_the_schema_and_declared_by_a_node(path, specs):
+    for name in flatten_parameters(read_parameter_file(path)):
+        assert name in specs, f"{path.name}: {name} is not in the schema"
+        assert specs[name].nodes, name
+
+
+def test_every_parameter_has_a_real_description_and_every_number_a_finite_range_and_unit(specs):
+    assert len(specs) > 100
+    for spec in specs.values():
+        assert spec.nodes and set(spec.nodes) <= set(ALL_NODES), spec.name
+        assert len(spec.description) > 20 and "see config" not in spec.description, spec.name
+        if spec.info.kind in ("int", "float", "float_array"):
+            low, high = spec.range
+            assert low is not None and high is not None and math.isfinite(low) and math.isfinite(high), spec.name
+            assert low <= high, spec.name
+            assert spec.info.unit and f"[{spec.info.unit}]" in spec.description, spec.name
+            values = spec.default if isinstance(spec.default, list) else [spec.default]
+            assert all(low <= v <= high for v in values), f"{spec.name}: default {spec.default} outside {spec.range}"
+        if spec.info.kind == "str":
+            assert spec.info.choices and spec.default in spec.info.choices, spec.name
+
+
+def test_each_controller_section_names_its_own_controller(specs):
+    for name in ("ffopid", "ipid", "nric"):
+        assert specs[f"controller.{name}.K"].description.startswith(f"{name.upper()} gain K"), name
+        assert "N s/m" in specs[f"controller.{name}.K"].description
+    assert "Kp^2 > 2 Ki" in specs["controller.ffopid.Kp"].constraints_text()
+
+
+def test_read_only_and_settable_follow_the_sections(specs):
+    settable = {name for name, spec in specs.items() if not spec.read_only}
+    assert {"payload_kg", "controller.type", "controller.ffopid.Ki", "command_timeout_s", "state_timeout_s",
+            "trajectory.window_s"} <= settable
+    assert not settable & {"geometry.a_m", "rates.control_hz", "clock_mode", "plant.erp", "trajectory.name",
+                           "trajectories.sine_20.duration_s", "nominal.table1.A_kg", "realtime.trigger"}
+    assert all(name.startswith("controller.") for name in settable - {
+        "payload_kg", "command_timeout_s", "state_timeout_s", "trajectory.window_s"})
+
+
+def test_missing_keys_take_the_schema_defaults():
+    assert Settings.from_document({}) == Settings()
+    settings = Settings.from_document({"rates": {"control_hz": 500.0}, "controller": {"ffopid": {"gamma": 0.1}}})
+    assert settings.rates.control_hz == 500.0 and settings.rates.physics_hz == Settings().rates.physics_hz
+    assert settings.controller.ffopid.gamma == 0.1 and settings.controller.ffopid.K == Settings().controller.ffopid.K
+    assert Settings.from_document({"use_sim_time": True}) == Settings()  # ROS's own parameters pass
+
+
+@pytest.mark.parametrize("document, message", [
+    ({"controller": {"ffopid": {"K": [1.0, 2.0, 2.0e8]}}}, r"controller\.ffopid\.K\[z\] must be <= 1e\+08, got 200000000\.0"),
+    ({"controller": {"nric": {"k2": [-1.0, 2.0, 2.0]}}}, r"controller\.nric\.k2\[x\] must be > 0, got -1\.0"),
+    ({"payload_kg": 4.5}, r"payload_kg must be <= 4, got 4\.5"),
+    ({"geometry": {"a_m": "x"}}, r"geometry\.a_m must be a number, got 'x'"),
+    ({"geometry": {"max_reach_ratio": 1.0}}, r"geometry\.max_reach_ratio must be < 1, got 1\.0"),
+    ({"clock_mode": "fast"}, r"clock_mode must be one of \['realtime', 'lockstep'\], got 'fast'"),
+    ({"plant": {"staggered_correction": 1}}, r"plant\.staggered_correction must be true or false, got 1"),
+    ({"plant": {"solver_iterations": 2.5}}, r"plant\.solver_iterations must be an integer >= 1, got 2\.5"),
+    ({"monitor_decimation": 5000}, r"monitor_decimation must be an integer <= 1000, got 5000"),
+    ({"mechanism": {"bar_section_m": [0.04]}}, r"mechanism\.bar_section_m must have 2 entries, got 1"),
+    ({"nominal": {"table1": {"D_kg": -1.0}}}, r"nominal\.table1\.D_kg must be >= 0, got -1\.0"),
+    ({"realtime": {"trigger": "tick"}}, r"realtime\.trigger must be one of \['state', 'timer'\]"),
+    ({"trajectory": {"name": "circle"}}, r"trajectory\.name must be one of \['quintic'"),
+    ({"rates": []}, r"section 'rates' must be a mapping, got list"),
+])
+def test_validation_names_the_key_the_value_and_what_was_expected(document, message):
+    with pytest.raises(ConfigError, match=message):
+        Settings.from_document(document)
+
+
+@pytest.mark.parametrize("document, message", [
+    ({"controller": {"ipid": {"Ki": [5000.0, 1.0, 1.0]}}}, r"controller\.ipid\.Ki\[x\] = 5000\.0 violates Choi's condition"),
+    ({"rates": {"control_hz": 1000.0, "physics_hz": 1500.0}}, r"integer multiple of rates\.control_hz"),
+    ({"trajectory": {"window_s": 0.05, "publish_hz": 20.0}}, r"trajectory\.window_s = 0\.05 s must exceed two"),
+])
+def test_cross_field_rules_stay_with_the_owning_section(document, message):
+    with pytest.raises(ConfigError, match=message):
+        Settings.from_document(document)
+
+
+def test_node_configs_are_views_of_the_one_settings():
+    from pantograph_control.core.control_loop import build_controller_config
+    from pantograph_control.nodes.trajectory_node import build_trajectory_config
+
+    document = read_parameter_file(CONFIGS[0])
+    settings = Settings.from_document(document)
+    config = build_controller_config(document)
+    assert config.controller_settings == settings.controller and config.rates == settings.rates
+    assert config.state_timeout_s == settings.state_timeout_s == Settings().state_timeout_s
+    assert build_controller_config({**document, "state_timeout_s": 0.2}).state_timeout_s == 0.2
+    trajectory = build_trajectory_config({**document, "trajectory": {"window_s": 0.5}})
+    assert trajectory.window_points == round(0.5 * settings.rates.control_hz) + 1
+    assert trajectory.publish_hz == Settings().trajectory.publish_hz
+
+
+def test_a_new_settings_class_joins_the_schema_through_its_section():
+    """What a new controller brings: its settings dataclass with param() fields, nothing else."""
+
+    @dataclass(frozen=True)
+    class ToyGains:
+        k: tuple = param((1.0, 2.0, 3.0), unit="N/m", gt=0.0, le=100.0, description="{OWNER} stiffness per axis.")
+
+        def __post_init__(self):
+            check_fields(self, "controller.toy")
+
+    @dataclass(frozen=True)
+    class Holder:
+        toy: ToyGains = section(ToyGains, read_only=False, nodes=("controller_node",))
+
+    (spec,) = parameter_specs(Holder(), "controller")
+    assert spec.name == "controller.toy.k" and spec.default == [1.0, 2.0, 3.0] and spec.range == (0.0, 100.0)
+    assert spec.description == "TOY stiffness per axis [N/m]." and not spec.read_only
+    assert spec.nodes == ("controller_node",)
+    with pytest.raises(ConfigError, match=r"controller\.toy\.k\[y\] must be > 0, got 0\.0"):
+        ToyGains(k=(1.0, 0.0, 1.0))
+    assert ToyGains(k=[1, 2, 3]).k == (1.0, 2.0, 3.0)  # normalised to a tuple of floats
+
+
+def test_generated_parameter_docs_are_current():
+    from pantograph_control.tools.gen_docs import DOCS, render
+
+    text = DOCS.read_text(encoding="utf-8")
+    assert render(text, load_settings(CONFIGS[0])) == text, (
+        "docs/ros_interface.md is stale: run python -m pantograph_control.tools.gen_docs"
+    )
+    assert "| `controller.ffopid.K` | float array |" in text
+
+
+def test_generated_docs_follow_the_yaml_defaults():
+    from pantograph_control.tools.gen_docs import DOCS, render
+
+    document = read_parameter_file(CONFIGS[0])
+    document["payload_kg"] = 1.5
+    text = render(DOCS.read_text(encoding="utf-8"), Settings.from_document(document))
+    assert "| `payload_kg` | float | `1.5` |" in text
+    with pytest.raises(ValueError, match="no generated-parameters block"):
+        render("no markers here", Settings())
