@@ -6,6 +6,9 @@
 # parameter names (geometry.a_m). Write every float with a decimal point: ROS types a YAML 100 as an
 # integer and refuses to set it later as a double.
 # Units are in the key names (_m, _kg, _hz, _N, _s); gains are per axis (x, y, z) of slider space.
+# Every key's type, unit, bounds, description and read-only flag are in the one schema (param(...) on the
+# section dataclasses, pantograph_control/core/schema.py); the table of all keys is generated into
+# docs/ros_interface.md (python -m pantograph_control.tools.gen_docs). A key left out takes the schema's default.
 /**:
   ros__parameters:
     # ---- geometry (paper section 3; design notes) -------------------------------------------

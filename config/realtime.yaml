@@ -6,7 +6,7 @@
 # (docs/tuning.md, "Real time: a loop with delay"), printed by
 #   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --write-yaml
 # (the active controller type is left to config/pantograph.yaml). The lockstep / low-latency
-# gains (loop delay 1) stay in config/pantograph.yaml.
+# gains (loop delay 1) stay in config/pantograph.yaml. The keys, their units and bounds: docs/ros_interface.md.
 /**:
   ros__parameters:
     realtime:
