@@ -151,6 +151,10 @@ class Geometry:
             )
 
 
+def _lumped_mass(point: str):
+    return param(kind="float", unit="kg", ge=0.0, le=1000.0, description=f"Nominal lumped mass at {point}.")
+
+
 @dataclass(frozen=True)
 class LumpedMasses:
     """The nominal plant's five point masses [kg] (paper section 5, Fig. 4, Table 1).
@@ -160,16 +164,11 @@ class LumpedMasses:
     payload excluded) in x, y and z.
     """
 
-    A_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
-                        description="Nominal lumped mass at A (moves in y and z with the horizontal slider).")
-    A1_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
-                         description="Nominal lumped mass at A1 (moves in y with the vertical slider).")
-    B_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
-                        description="Nominal lumped mass at B (moves in x with the x slider).")
-    D_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
-                        description="Nominal lumped mass at the apex D (moves in x, y and z).")
-    E_kg: float = param(kind="float", unit="kg", ge=0.0, le=1000.0,
-                        description="Nominal lumped mass at the end-effector E, payload excluded.")
+    A_kg: float = _lumped_mass("A (moves in y and z with the horizontal slider)")
+    A1_kg: float = _lumped_mass("A1 (moves in y with the vertical slider)")
+    B_kg: float = _lumped_mass("B (moves in x with the x slider)")
+    D_kg: float = _lumped_mass("the apex D (moves in x, y and z)")
+    E_kg: float = _lumped_mass("the end-effector E, payload excluded")
 
     def __post_init__(self):
         check_fields(self, "nominal.table1")

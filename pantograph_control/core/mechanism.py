@@ -49,6 +49,14 @@ BODY_NAMES = (
 )
 
 
+def _body_mass(default: float, body: str):
+    return param(default, unit="kg", gt=0.0, le=1000.0, description=f"Real plant: mass of the {body}.")
+
+
+def _body_size(default: tuple, what: str):
+    return param(default, unit="m", gt=0.0, le=10.0, description=f"Real plant (inertias): {what}")
+
+
 @dataclass(frozen=True)
 class MechanismSettings:
     """Masses [kg] and box dimensions [m] of every body of the real plant.
@@ -80,23 +88,23 @@ class MechanismSettings:
         Box of the yokes, rocker, hinge and platform [m], centred on their point.
     """
 
-    slider_x_kg: float = param(0.3683, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the x slider, carries B.")
-    slider_y_kg: float = param(1.232, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the vertical slider, point A1.")
-    slider_z_kg: float = param(0.42368, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the horizontal z slider carried by the vertical one, point A.")
-    yoke_A_kg: float = param(0.1, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the vertical-axis (phi) yoke at A.")
-    yoke_B_kg: float = param(0.1, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the vertical-axis (phi) yoke at B.")
-    link_ACD_kg: float = param(4.0, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the bar A-C-D (length a + b), with the rods of the orientation parallelograms.")
-    link_DFE_kg: float = param(4.0, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the bar D-F-E (length a + b), with the rods of the orientation parallelograms.")
-    link_BC_kg: float = param(0.4, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the bar B-C (length a).")
-    link_BF_kg: float = param(1.6, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the bar B-F (length b).")
-    rocker_D_kg: float = param(0.56715, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the parallelogram crossbar at D.")
-    hinge_E_kg: float = param(0.1, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the in-plane hinge body at E.")
-    platform_E_kg: float = param(0.64687, unit="kg", gt=0.0, le=1000.0, description="Real plant: mass of the end-effector platform, payload excluded.")
-    slider_x_size_m: tuple = param((0.1, 0.04, 0.08), unit="m", gt=0.0, le=10.0, description="Real plant: Box (x, y, z) of the x slider, centred on B, for its inertia.")
-    slider_y_size_m: tuple = param((0.08, 0.1, 0.08), unit="m", gt=0.0, le=10.0, description="Real plant: Box (x, y, z) of the vertical slider, centred on A1, for its inertia.")
-    slider_z_size_m: tuple = param((0.06, 0.06, 0.1), unit="m", gt=0.0, le=10.0, description="Real plant: Box (x, y, z) of the z slider, centred on A, for its inertia.")
-    bar_section_m: tuple = param((0.04, 0.03), unit="m", gt=0.0, le=10.0, description="Real plant: Cross-section of every bar: (in-plane, normal-to-plane) thickness.")
-    joint_body_size_m: tuple = param((0.04, 0.04, 0.04), unit="m", gt=0.0, le=10.0, description="Real plant: Box (x, y, z) of the yokes, rocker, hinge and platform.")
+    slider_x_kg: float = _body_mass(0.3683, "x slider, carries B")
+    slider_y_kg: float = _body_mass(1.232, "vertical slider, point A1")
+    slider_z_kg: float = _body_mass(0.42368, "horizontal z slider carried by the vertical one, point A")
+    yoke_A_kg: float = _body_mass(0.1, "vertical-axis (phi) yoke at A")
+    yoke_B_kg: float = _body_mass(0.1, "vertical-axis (phi) yoke at B")
+    link_ACD_kg: float = _body_mass(4.0, "bar A-C-D (length a + b), with the rods of the orientation parallelograms")
+    link_DFE_kg: float = _body_mass(4.0, "bar D-F-E (length a + b), with the rods of the orientation parallelograms")
+    link_BC_kg: float = _body_mass(0.4, "bar B-C (length a)")
+    link_BF_kg: float = _body_mass(1.6, "bar B-F (length b)")
+    rocker_D_kg: float = _body_mass(0.56715, "parallelogram crossbar at D")
+    hinge_E_kg: float = _body_mass(0.1, "in-plane hinge body at E")
+    platform_E_kg: float = _body_mass(0.64687, "end-effector platform, payload excluded")
+    slider_x_size_m: tuple = _body_size((0.1, 0.04, 0.08), "box (x, y, z) of the x slider, centred on B.")
+    slider_y_size_m: tuple = _body_size((0.08, 0.1, 0.08), "box (x, y, z) of the vertical slider, centred on A1.")
+    slider_z_size_m: tuple = _body_size((0.06, 0.06, 0.1), "box (x, y, z) of the z slider, centred on A.")
+    bar_section_m: tuple = _body_size((0.04, 0.03), "cross-section of every bar (in-plane, normal-to-plane).")
+    joint_body_size_m: tuple = _body_size((0.04, 0.04, 0.04), "box (x, y, z) of the yokes, rocker, hinge, platform.")
 
     def __post_init__(self):
         # Every body of a PyBullet multibody needs a positive mass (the bounds say > 0).

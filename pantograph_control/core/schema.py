@@ -346,7 +346,8 @@ def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
             )
             continue
         sub = metadata.get(_SECTION, SectionInfo())
-        if is_dataclass(value) or (isinstance(value, Mapping) and value and all(is_dataclass(v) for v in value.values())):
+        registry = isinstance(value, Mapping) and value and all(is_dataclass(v) for v in value.values())
+        if is_dataclass(value) or registry:
             yield from parameter_specs(
                 value, name,
                 read_only=read_only if sub.read_only is None else sub.read_only,

@@ -245,8 +245,9 @@ class Settings:
     def __post_init__(self):
         check_fields(self)
         for name, cls in _section_types().items():
-            if not isinstance(getattr(self, name), cls):
-                raise ConfigError(f"section '{name}' must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+            value = getattr(self, name)
+            if not isinstance(value, cls):
+                raise ConfigError(f"section '{name}' must be a {cls.__name__}, got {type(value).__name__}")
 
     @cached_property
     def nominal_masses(self) -> LumpedMasses:
