@@ -46,13 +46,11 @@ from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, 
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
+from pantograph_control.core.settings import REALTIME_TRIGGERS
 
 __all__ = ["ControllerNode", "main"]
 
 DEFAULT_NAMESPACE = "pantograph"
-
-#: Real time: when a command is computed (parameter ``realtime.trigger``).
-REALTIME_TRIGGERS = ("state", "timer")
 
 
 class ControllerNode(Node):

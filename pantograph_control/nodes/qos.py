@@ -17,13 +17,12 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from pantograph_control.core.settings import CLOCK_MODES  # the schema's choices of clock_mode
+
 __all__ = ["CLOCK_MODES", "TopicQoS", "topic_qos"]
 
 #: Lockstep: samples of each monitoring topic kept for late-joining subscribers.
 MONITOR_HISTORY = 1000
-
-#: The two clock modes of the plant / controller / trajectory nodes.
-CLOCK_MODES = ("realtime", "lockstep")
 
 
 def _profile(reliable: bool, depth: int, transient_local: bool = False) -> QoSProfile:
