@@ -301,10 +301,6 @@ class ParameterSpec:
             parts.append(self.info.constraints)
         return "; ".join(parts)
 
-    def check(self, value: Any) -> Any:
-        """The schema's check of one value of this parameter (raises ConfigError)."""
-        return self.info.check(self.name, value)
-
 
 def _description(info: ParamInfo, owner: str) -> str:
     text = info.description.replace("{owner}", owner).replace("{OWNER}", owner.upper())

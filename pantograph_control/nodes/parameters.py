@@ -1,4 +1,4 @@
-"""The nodes' parameters from the one schema: declaration, descriptors, validation.
+"""The nodes' parameters from the one schema: declaration, descriptors, validate and commit.
 
 The parameters, their types, units, bounds and read-only flags are those of the
 schema (:mod:`pantograph_control.core.schema`, declared on the dataclasses of
@@ -11,10 +11,11 @@ and ``read_only``.
 
 Validate, then commit
 ---------------------
-:class:`ParameterManager` follows ``demo_nodes_py``: the on-set callback checks each
-new value with the schema, then builds the node's *complete* new configuration from
-the current values plus all the requested changes (one atomic set is checked as a
-whole, so Choi's condition sees the pending ``Kp`` and ``Ki`` together). A failure
+:class:`ParameterManager` follows ``demo_nodes_py``: the on-set callback builds the
+node's *complete* new configuration from the current values plus all the requested
+changes with the node's ``build_*_config`` (a view over ``Settings.from_document``,
+which checks every value with the schema, then the cross-field rules); one atomic set
+is checked as a whole, so Choi's condition sees the pending ``Kp`` and ``Ki`` together. A failure
 answers ``SetParametersResult(successful=False, reason=...)`` and leaves the loop
 untouched; on success the post-set callback hands the candidate to the node's
 ``commit`` function, which swaps it in with one reference assignment. The
@@ -208,9 +209,7 @@ class ParameterManager:
         if not changes:
             self._pending = None
             return SetParametersResult(successful=True)
-        try:
-            for name, value in changes.items():
-                self._specs[name].check(value)
+        try:  # the build validates every value with the schema, then the cross-field rules
             candidate = self._build(self.document(changes))
         except (ConfigError, ValueError, TypeError) as exc:
             reason = str(exc) or type(exc).__name__
