@@ -22,7 +22,6 @@ import math
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from typing import Any, Iterator, Mapping
 
-
 __all__ = [
     "ConfigError",
     "require_finite",
