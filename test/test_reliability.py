@@ -415,7 +415,8 @@ def test_parameters_through_the_service_refused_unchanged_and_switch_bumpless(no
         ("Kp^2 <= 2 Ki", "controller.ffopid.Ki", [kp[0] ** 2 / 2.0, kp[1] ** 2 / 4.0, kp[2] ** 2 / 4.0], "Kp^2 > 2 Ki"),
         ("unknown controller", "controller.type", "pid", "must be one of"),
         ("wrong array length", "controller.ffopid.Kp", kp[:2], "3 entries"),
-        ("NaN", "controller.ffopid.gamma", math.nan, "finite"),
+        ("NaN", "controller.ffopid.gamma", math.nan, "out of range"),  # rclpy's range check of a scalar
+        ("NaN in an array", "controller.ffopid.Kp", [kp[0], math.nan, kp[2]], "finite"),  # the schema's
         ("out of range", "state_timeout_s", 100.0, ""),
         ("read-only", "geometry.a_m", 0.2, "read-only"),
         ("wrong type", "controller.ffopid.gamma", "large", ""),
