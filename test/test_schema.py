@@ -138,6 +138,27 @@ def test_a_new_settings_class_joins_the_schema_through_its_section():
     assert ToyGains(k=[1, 2, 3]).k == (1.0, 2.0, 3.0)  # normalised to a tuple of floats
 
 
+def test_a_registry_section_is_walked_through_its_scalars_and_entries():
+    """A section holding one sub-section per registered entry (not a dataclass) joins the schema too."""
+
+    @dataclass(frozen=True)
+    class Entry:
+        gain: float = param(2.0, unit="1/s", gt=0.0, le=10.0, description="{OWNER} gain.")
+
+    class Registered:
+        scalars = ("type",)
+        scalar_fields = {"type": param("a", choices=("a", "b"), description="Active entry.")}
+
+        def __init__(self):
+            self.type = "b"
+            self.sections = {"a": Entry(), "b": Entry(3.0)}
+
+    specs = {spec.name: spec for spec in parameter_specs(Registered(), "things")}
+    assert list(specs) == ["things.type", "things.a.gain", "things.b.gain"]
+    assert specs["things.type"].default == "b" and specs["things.type"].info.choices == ("a", "b")
+    assert specs["things.b.gain"].default == 3.0 and specs["things.b.gain"].description == "B gain [1/s]."
+
+
 def test_generated_parameter_docs_are_current():
     from pantograph_control.tools.gen_docs import DOCS, render
 

@@ -314,20 +314,31 @@ def _plain(value: Any) -> Any:
     return [_plain(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
+def _items(document: Any) -> list[tuple[str, Any, Mapping]]:
+    """``(key, value, field metadata)`` of a settings object, in declaration order."""
+    if is_dataclass(document):
+        return [(f.name, getattr(document, f.name), f.metadata) for f in fields(document)]
+    sections = getattr(document, "sections", None)
+    if isinstance(sections, Mapping):  # a registry section
+        declared = getattr(type(document), "scalar_fields", {})
+        scalars = [(name, getattr(document, name), declared[name].metadata if name in declared else {})
+                   for name in getattr(document, "scalars", ())]
+        return scalars + [(str(k), v, {}) for k, v in sections.items()]
+    return [(str(k), v, {}) for k, v in document.items()]
+
+
 def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
                     nodes: tuple = ALL_NODES) -> Iterator[ParameterSpec]:
     """Every flat parameter of a validated settings object, its values as defaults.
 
     Walks :func:`param` fields and recurses into :func:`section` fields, nested
     dataclasses and mappings of dataclasses (a registry of settings), in field order.
+    A registry section that is not a dataclass (scalars plus one sub-section per
+    registered entry) is walked through its ``scalars`` names, declared by
+    :func:`param` in its class attribute ``scalar_fields``, then its ``sections`` mapping.
     """
     owner = prefix.rsplit(".", 1)[-1]
-    items: list[tuple[str, Any, Any]]
-    if is_dataclass(document):
-        items = [(f.name, getattr(document, f.name), f.metadata) for f in fields(document)]
-    else:
-        items = [(str(k), v, {}) for k, v in document.items()]
-    for key, value, metadata in items:
+    for key, value, metadata in _items(document):
         name = f"{prefix}.{key}" if prefix else key
         info = metadata.get(_PARAM)
         if info is not None:
@@ -342,7 +353,7 @@ def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
             continue
         sub = metadata.get(_SECTION, SectionInfo())
         registry = isinstance(value, Mapping) and value and all(is_dataclass(v) for v in value.values())
-        if is_dataclass(value) or registry:
+        if is_dataclass(value) or registry or isinstance(getattr(value, "sections", None), Mapping):
             yield from parameter_specs(
                 value, name,
                 read_only=read_only if sub.read_only is None else sub.read_only,
