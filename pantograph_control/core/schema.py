@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
+from functools import lru_cache
 from typing import Any, Iterator, Mapping
 
 __all__ = [
@@ -160,10 +161,11 @@ class ParamInfo:
         if len(value) != n:
             raise ConfigError(f"{name} must have {n} entries{axes}, got {len(value)}: {list(value)!r}")
         labels = "xyz" if n == 3 else [str(i) for i in range(n)]
-        return tuple(
-            self._check_bounds(f"{name}[{labels[i]}]", require_finite(f"{name}[{labels[i]}]", v))
-            for i, v in enumerate(value)
-        )
+        checked = []
+        for label, v in zip(labels, value):
+            entry = f"{name}[{label}]"
+            checked.append(self._check_bounds(entry, require_finite(entry, v)))
+        return tuple(checked)
 
 
 def param(
@@ -248,11 +250,15 @@ def check_fields(obj: Any, prefix: str = "") -> None:
     Called first in ``__post_init__``; the dataclass then checks its cross-field rules.
     ``prefix`` is the dotted key of the section (``controller.ffopid``), named in errors.
     """
-    for f in fields(obj):
-        info = f.metadata.get(_PARAM)
-        if info is not None:
-            name = f"{prefix}.{f.name}" if prefix else f.name
-            object.__setattr__(obj, f.name, info.check(name, getattr(obj, f.name)))
+    for key, info in _param_fields(type(obj)):
+        name = f"{prefix}.{key}" if prefix else key
+        object.__setattr__(obj, key, info.check(name, getattr(obj, key)))
+
+
+@lru_cache(maxsize=None)
+def _param_fields(cls) -> tuple[tuple[str, ParamInfo], ...]:
+    """The :func:`param` fields of a dataclass, once per class (validation runs on every parameter set)."""
+    return tuple((f.name, f.metadata[_PARAM]) for f in fields(cls) if _PARAM in f.metadata)
 
 
 @dataclass(frozen=True)

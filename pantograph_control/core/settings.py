@@ -270,10 +270,14 @@ class Settings:
             raise ConfigError(f"a parameter document must be a mapping, got {type(document).__name__}")
         values: dict[str, Any] = {"source": source}
         for f in fields(cls):
-            if f.name == "source" or f.name not in document:
+            section_type = _section_types().get(f.name)
+            if f.name == "source":
+                continue
+            if f.name not in document:
+                if section_type is not None:  # frozen, so the one default instance is shared
+                    values[f.name] = _default_sections()[f.name]
                 continue
             value = document[f.name]
-            section_type = _section_types().get(f.name)
             if section_type is not None:
                 if value is not None and not isinstance(value, Mapping):
                     raise ConfigError(f"section '{f.name}' must be a mapping, got {type(value).__name__}")
@@ -287,6 +291,12 @@ def _section_types() -> dict[str, type]:
     """Section name -> its dataclass, from the annotations of :class:`Settings`."""
     hints = get_type_hints(Settings)
     return {f.name: hints[f.name] for f in fields(Settings) if f.default_factory is not MISSING}
+
+
+@lru_cache(maxsize=None)
+def _default_sections() -> dict[str, Any]:
+    """Section name -> its default instance, built once."""
+    return {f.name: f.default_factory() for f in fields(Settings) if f.default_factory is not MISSING}
 
 
 def load_settings(path: str | os.PathLike | None = None, node_name: str | None = None) -> Settings:
