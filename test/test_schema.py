@@ -41,7 +41,7 @@ def test_every_parameter_has_a_real_description_and_every_number_a_finite_range_
             values = spec.default if isinstance(spec.default, list) else [spec.default]
             assert all(low <= v <= high for v in values), f"{spec.name}: default {spec.default} outside {spec.range}"
         if spec.info.kind == "str":
-            assert spec.info.choices and spec.default in spec.info.choices, spec.name
+            assert spec.info.options and spec.default in spec.info.options, spec.name
 
 
 def test_each_controller_section_names_its_own_controller(specs):
@@ -147,7 +147,8 @@ def test_a_registry_section_is_walked_through_its_scalars_and_entries():
 
     class Registered:
         scalars = ("type",)
-        scalar_fields = {"type": param("a", choices=("a", "b"), description="Active entry.")}
+        names = ["a", "b"]
+        scalar_fields = {"type": param("a", choices=lambda: Registered.names, description="Active entry.")}
 
         def __init__(self):
             self.type = "b"
@@ -155,7 +156,11 @@ def test_a_registry_section_is_walked_through_its_scalars_and_entries():
 
     specs = {spec.name: spec for spec in parameter_specs(Registered(), "things")}
     assert list(specs) == ["things.type", "things.a.gain", "things.b.gain"]
-    assert specs["things.type"].default == "b" and specs["things.type"].info.choices == ("a", "b")
+    assert specs["things.type"].default == "b" and specs["things.type"].info.options == ("a", "b")
+    Registered.names.append("c")  # registered later: valid from then on
+    assert specs["things.type"].info.check("things.type", "c") == "c"
+    with pytest.raises(ConfigError, match=r"things\.type must be one of \['a', 'b', 'c'\], got 'd'"):
+        specs["things.type"].info.check("things.type", "d")
     assert specs["things.b.gain"].default == 3.0 and specs["things.b.gain"].description == "B gain [1/s]."
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from functools import lru_cache
-from typing import Any, Iterator, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 __all__ = [
     "ConfigError",
@@ -85,10 +85,15 @@ class ParamInfo:
     gt: float | None = None
     le: float | None = None
     lt: float | None = None
-    choices: tuple | None = None
+    choices: tuple | Callable[[], tuple] | None = None  # a callable: the names of a registry, read when used
     read_only: bool | None = None  # None: as the enclosing section
     nodes: tuple | None = None  # None: as the enclosing section
     constraints: str = ""  # cross-field rules, for the descriptor's additional_constraints
+
+    @property
+    def options(self) -> tuple | None:
+        """The valid values of a string (a registry's names as they are now), or None."""
+        return tuple(self.choices()) if callable(self.choices) else self.choices
 
     @property
     def low(self) -> float | None:
@@ -118,8 +123,9 @@ class ParamInfo:
         if self.kind == "str":
             if not isinstance(value, str):
                 raise ConfigError(f"{name} must be a string, got {value!r}")
-            if self.choices is not None and value not in self.choices:
-                raise ConfigError(f"{name} must be one of {list(self.choices)}, got {value!r}")
+            options = self.options
+            if options is not None and value not in options:
+                raise ConfigError(f"{name} must be one of {list(options)}, got {value!r}")
             return value
         if self.kind == "int":
             return self._check_int(name, value)
@@ -177,7 +183,7 @@ def param(
     gt: float | None = None,
     le: float | None = None,
     lt: float | None = None,
-    choices: tuple | None = None,
+    choices: tuple | Callable[[], tuple] | None = None,
     read_only: bool | None = None,
     nodes: tuple | None = None,
     constraints: str = "",
@@ -199,8 +205,9 @@ def param(
         names and flags.
     ge, gt, le, lt : float, optional
         Bounds (per entry of an array): ``>= ge``, ``> gt``, ``<= le``, ``< lt``.
-    choices : tuple of str, optional
-        The valid values of a string.
+    choices : tuple of str or callable, optional
+        The valid values of a string, or a function returning them (``CONTROLLERS.names``,
+        so that an entry registered later is valid too).
     read_only : bool, optional
         Fixed once a node runs; default: as the enclosing :func:`section`.
     nodes : tuple of str, optional
@@ -219,7 +226,7 @@ def param(
         default = tuple(default)
     info = ParamInfo(
         kind=kind, description=description, unit=unit, length=length, ge=ge, gt=gt, le=le, lt=lt,
-        choices=None if choices is None else tuple(choices), read_only=read_only,
+        choices=choices if choices is None or callable(choices) else tuple(choices), read_only=read_only,
         nodes=None if nodes is None else tuple(nodes), constraints=constraints,
     )
     return field(default=default, metadata={_PARAM: info})
@@ -311,8 +318,8 @@ def _description(info: ParamInfo, owner: str) -> str:
     text = info.description.replace("{owner}", owner).replace("{OWNER}", owner.upper())
     if info.unit:
         text = f"{text.rstrip('.')} [{info.unit}]."
-    if info.choices:
-        text += f" One of: {', '.join(info.choices)}."
+    if info.options:
+        text += f" One of: {', '.join(info.options)}."
     return text
 
 
