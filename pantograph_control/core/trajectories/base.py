@@ -26,7 +26,9 @@ __all__ = [
     "BackAndForthTrajectory",
     "quintic_blend",
     "blend_in_time",
-    "require_repetitions",
+    "POINT_BOUNDS",
+    "TIME_BOUNDS",
+    "REPETITIONS",
     "build_section",
     "section_mapping",
     "WORKSPACE_CHECK_STEP_S",
@@ -145,10 +147,12 @@ def build_section(default, mapping: Mapping | None, key: str):
     return replace(default, key=key, **dict(mapping))
 
 
-def require_repetitions(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or value < 1:
-        raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
+#: Bounds shared by the trajectory keys: end-effector points [m], times [s], strokes [-].
+POINT_BOUNDS = dict(unit="m", ge=-2.0, le=2.0)
+TIME_BOUNDS = dict(unit="s", gt=0.0, le=3600.0)
+REPETITIONS = dict(unit="-", ge=1, le=1000000,
+                   description="{owner}: number of strokes; they alternate forward and back (even strokes "
+                               "retrace the path to the start).")
 
 
 def section_mapping(section) -> dict[str, Any]:

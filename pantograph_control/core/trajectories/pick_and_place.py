@@ -6,9 +6,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, require_finite, require_positive, require_vector3
+from pantograph_control.core.config import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.trajectories.base import BackAndForthTrajectory, blend_in_time, require_repetitions
+from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.trajectories.base import (
+    POINT_BOUNDS,
+    REPETITIONS,
+    TIME_BOUNDS,
+    BackAndForthTrajectory,
+    blend_in_time,
+)
 from pantograph_control.core.trajectories.registry import register_trajectory
 
 __all__ = ["PickAndPlaceSettings", "PickAndPlaceTrajectory"]
@@ -45,39 +52,40 @@ class PickAndPlaceSettings:
         Number of strokes; even strokes retrace the path back to the start.
     """
 
-    start_m: tuple[float, float, float] = (0.855, -0.0145, -0.1525)
-    lift_m: float = 0.025
-    stroke_m: float = 0.305
-    duration_s: float = 0.5
-    vertical_time_s: float = 0.15
-    horizontal_start_s: float = 0.05
-    repetitions: int = 1
+    start_m: tuple[float, float, float] = param(
+        (0.855, -0.0145, -0.1525), **POINT_BOUNDS, description="{owner}: end-effector pick point E (x, y, z)."
+    )
+    lift_m: float = param(0.025, unit="m", gt=0.0, le=1.0, description="{owner}: height of the lift along +y.")
+    stroke_m: float = param(
+        0.305, unit="m", ge=-2.0, le=2.0, constraints="nonzero",
+        description="{owner}: signed horizontal travel along z.",
+    )
+    duration_s: float = param(0.5, **TIME_BOUNDS, description="{owner}: duration of one stroke.")
+    vertical_time_s: float = param(
+        0.15, **TIME_BOUNDS, constraints="<= duration_s / 2",
+        description="{owner}: duration of the quintic lift and of the lowering.",
+    )
+    horizontal_start_s: float = param(
+        0.05, unit="s", ge=0.0, le=3600.0, constraints="< duration_s / 2",
+        description="{owner}: start of the quintic move across after the stroke start (overlap rounds the corners).",
+    )
+    repetitions: int = param(1, **REPETITIONS)
     key: str = field(default="trajectories.pick_and_place", repr=False, compare=False)
 
     def __post_init__(self):
+        check_fields(self, self.key)
         k = self.key
-        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
-        set_("start_m", require_vector3(f"{k}.start_m", self.start_m))
-        set_("lift_m", require_positive(f"{k}.lift_m", self.lift_m))
-        stroke = require_finite(f"{k}.stroke_m", self.stroke_m)
-        if stroke == 0.0:
-            raise ConfigError(f"{k}.stroke_m must be nonzero, got {stroke!r}")
-        set_("stroke_m", stroke)
-        duration = require_positive(f"{k}.duration_s", self.duration_s)
-        set_("duration_s", duration)
-        vertical = require_positive(f"{k}.vertical_time_s", self.vertical_time_s)
+        if self.stroke_m == 0.0:
+            raise ConfigError(f"{k}.stroke_m must be nonzero, got {self.stroke_m!r}")
+        duration, vertical, h_start = self.duration_s, self.vertical_time_s, self.horizontal_start_s
         if vertical > 0.5 * duration:
             raise ConfigError(
                 f"{k}.vertical_time_s must be <= duration_s / 2 = {0.5 * duration} s, got {vertical}"
             )
-        set_("vertical_time_s", vertical)
-        h_start = require_positive(f"{k}.horizontal_start_s", self.horizontal_start_s, allow_zero=True)
         if h_start >= 0.5 * duration:
             raise ConfigError(
                 f"{k}.horizontal_start_s must be < duration_s / 2 = {0.5 * duration} s, got {h_start}"
             )
-        set_("horizontal_start_s", h_start)
-        set_("repetitions", require_repetitions(f"{k}.repetitions", self.repetitions))
 
 
 @register_trajectory("pick_and_place", PickAndPlaceSettings)
