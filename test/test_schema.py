@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from pantograph_control.core.config import ConfigError, flatten_parameters, read_parameter_file
-from pantograph_control.core.schema import ALL_NODES, check_fields, param, parameter_specs, section
+from pantograph_control.core.schema import ALL_NODES, check_fields, param, parameter_specs, schema_info, section
 from pantograph_control.core.settings import Settings, load_settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -158,7 +158,7 @@ def test_a_registry_section_is_walked_through_its_scalars_and_entries():
     assert list(specs) == ["things.type", "things.a.gain", "things.b.gain"]
     assert specs["things.type"].default == "b" and specs["things.type"].info.options == ("a", "b")
     Registered.names.append("c")  # registered later: valid from then on
-    assert specs["things.type"].info.check("things.type", "c") == "c"
+    assert schema_info(Registered.scalar_fields["type"]).check("things.type", "c") == "c"
     with pytest.raises(ConfigError, match=r"things\.type must be one of \['a', 'b', 'c'\], got 'd'"):
         specs["things.type"].info.check("things.type", "d")
     assert specs["things.b.gain"].default == 3.0 and specs["things.b.gain"].description == "B gain [1/s]."

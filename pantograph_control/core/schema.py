@@ -35,6 +35,7 @@ __all__ = [
     "param",
     "section",
     "check_fields",
+    "schema_info",
     "parameter_specs",
 ]
 
@@ -260,6 +261,11 @@ def check_fields(obj: Any, prefix: str = "") -> None:
     for key, info in _param_fields(type(obj)):
         name = f"{prefix}.{key}" if prefix else key
         object.__setattr__(obj, key, info.check(name, getattr(obj, key)))
+
+
+def schema_info(declared) -> ParamInfo:
+    """The :class:`ParamInfo` of a :func:`param` field (e.g. of a registry section's ``scalar_fields``)."""
+    return declared.metadata[_PARAM]
 
 
 @lru_cache(maxsize=None)
