@@ -135,6 +135,13 @@ def test_a_new_settings_class_joins_the_schema_through_its_section():
     assert spec.nodes == ("controller_node",)
     with pytest.raises(ConfigError, match=r"controller\.toy\.k\[y\] must be > 0, got 0\.0"):
         ToyGains(k=(1.0, 0.0, 1.0))
+
+    @dataclass(frozen=True)
+    class Undeclared:
+        lead_s: float = 0.002
+
+    with pytest.raises(TypeError, match=r"controller\.lead_s = 0\.002 has no schema: declare it with param"):
+        list(parameter_specs(Undeclared(), "controller"))
     assert ToyGains(k=[1, 2, 3]).k == (1.0, 2.0, 3.0)  # normalised to a tuple of floats
 
 

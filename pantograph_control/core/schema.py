@@ -336,7 +336,8 @@ def _plain(value: Any) -> Any:
 def _items(document: Any) -> list[tuple[str, Any, Mapping]]:
     """``(key, value, field metadata)`` of a settings object, in declaration order."""
     if is_dataclass(document):
-        return [(f.name, getattr(document, f.name), f.metadata) for f in fields(document)]
+        # compare=False marks bookkeeping fields (the ``key`` of error messages, the source file), not keys
+        return [(f.name, getattr(document, f.name), f.metadata) for f in fields(document) if f.compare]
     sections = getattr(document, "sections", None)
     if isinstance(sections, Mapping):  # a registry section
         declared = getattr(type(document), "scalar_fields", {})
@@ -372,9 +373,11 @@ def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
             continue
         sub = metadata.get(_SECTION, SectionInfo())
         registry = isinstance(value, Mapping) and value and all(is_dataclass(v) for v in value.values())
-        if is_dataclass(value) or registry or isinstance(getattr(value, "sections", None), Mapping):
-            yield from parameter_specs(
-                value, name,
-                read_only=read_only if sub.read_only is None else sub.read_only,
-                nodes=nodes if sub.nodes is None else sub.nodes,
-            )
+        if not (is_dataclass(value) or registry or isinstance(getattr(value, "sections", None), Mapping)):
+            raise TypeError(f"{name} = {value!r} has no schema: declare it with param(...) "
+                            "(type, unit, description, bounds) in its settings class")
+        yield from parameter_specs(
+            value, name,
+            read_only=read_only if sub.read_only is None else sub.read_only,
+            nodes=nodes if sub.nodes is None else sub.nodes,
+        )
