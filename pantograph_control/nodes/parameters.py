@@ -175,7 +175,7 @@ class ParameterManager:
         self.snapshot = build(self.document())
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._commit_pending)
-        for service in node.services:
+        for service in getattr(node, "services", ()):  # a node started without parameter services has none
             if service.srv_type is SetParameters:
                 service.callback = self._set_parameters_in_any_order
 
