@@ -13,7 +13,7 @@ here with the node that reads them.
 from __future__ import annotations
 
 import os
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from functools import cached_property, lru_cache
 from typing import Any, Mapping, get_type_hints
 
@@ -274,8 +274,8 @@ class Settings:
             if f.name == "source":
                 continue
             if f.name not in document:
-                if section_type is not None:  # frozen, so the one default instance is shared
-                    values[f.name] = _default_sections()[f.name]
+                if section_type is not None:
+                    values[f.name] = _default_section(f.name)
                 continue
             value = document[f.name]
             if section_type is not None:
@@ -294,9 +294,20 @@ def _section_types() -> dict[str, type]:
 
 
 @lru_cache(maxsize=None)
-def _default_sections() -> dict[str, Any]:
-    """Section name -> its default instance, built once."""
-    return {f.name: f.default_factory() for f in fields(Settings) if f.default_factory is not MISSING}
+def _fixed_default(name: str):
+    return _section_factories()[name]()
+
+
+def _section_factories() -> dict[str, Any]:
+    return {f.name: f.default_factory for f in fields(Settings) if f.default_factory is not MISSING}
+
+
+def _default_section(name: str):
+    """Default instance of section ``name``: a frozen dataclass is built once and shared; a section
+    whose shape follows a registry (entries may register later) is built each time."""
+    if is_dataclass(_section_types()[name]):
+        return _fixed_default(name)
+    return _section_factories()[name]()
 
 
 def load_settings(path: str | os.PathLike | None = None, node_name: str | None = None) -> Settings:
