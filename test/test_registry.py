@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
-from pantograph_control.core.config import ConfigError, read_parameter_file, require_positive, require_vector3
+from pantograph_control.core.config import ConfigError, read_parameter_file
 from pantograph_control.core.controllers import (
     CONTROLLERS,
     IPIDGains,
@@ -28,6 +28,7 @@ from pantograph_control.core.controllers import (
 )
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.schema import check_fields, param
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import (
     TRAJECTORIES,
@@ -44,15 +45,10 @@ from pantograph_control.core.trajectories import (
 class ToyGains(IPIDGains):
     """IPID gains plus the share of the nominal feed-forward the toy applies [-], in [0, 1]."""
 
-    feedforward_share: float = 0.5
+    feedforward_share: float = param(
+        0.5, unit="-", ge=0.0, le=1.0, description="{OWNER} share of the nominal feed-forward applied."
+    )
     key: str = field(default="controller.toy", repr=False, compare=False)
-
-    def __post_init__(self):
-        super().__post_init__()
-        share = require_positive(f"{self.key}.feedforward_share", self.feedforward_share, allow_zero=True)
-        if share > 1.0:
-            raise ConfigError(f"{self.key}.feedforward_share must be in [0, 1], got {share!r}")
-        object.__setattr__(self, "feedforward_share", share)
 
 
 class ToyController(TrackingController):
@@ -179,7 +175,7 @@ def test_toy_controller_passes_the_controller_nodes_parameter_validation(toy_con
     assert host.set("controller.type", "toy").successful
     assert isinstance(committed[-1].controller, ToyController)
     refused = host.set("controller.toy.feedforward_share", 2.0)
-    assert not refused.successful and "controller.toy.feedforward_share must be in [0, 1]" in refused.reason
+    assert not refused.successful and "controller.toy.feedforward_share must be <= 1, got 2.0" in refused.reason
     assert host.set("controller.toy.feedforward_share", 0.25).successful
     assert committed[-1].controller.gains.feedforward_share == 0.25
     refused = host.set("controller.type", "pid")
@@ -191,15 +187,13 @@ def test_toy_controller_passes_the_controller_nodes_parameter_validation(toy_con
 class LineSettings:
     """A straight rest-to-rest move between two end-effector points [m] in ``duration_s`` [s]."""
 
-    start_m: tuple = (0.855, -0.0145, 0.0)
-    goal_m: tuple = (0.9, -0.03, 0.05)
-    duration_s: float = 0.4
+    start_m: tuple = param((0.855, -0.0145, 0.0), unit="m", ge=-2.0, le=2.0, description="{owner}: start point E.")
+    goal_m: tuple = param((0.9, -0.03, 0.05), unit="m", ge=-2.0, le=2.0, description="{owner}: goal point E.")
+    duration_s: float = param(0.4, unit="s", gt=0.0, le=60.0, description="{owner}: duration of the move.")
     key: str = field(default="trajectories.line", repr=False, compare=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "start_m", require_vector3(f"{self.key}.start_m", self.start_m))
-        object.__setattr__(self, "goal_m", require_vector3(f"{self.key}.goal_m", self.goal_m))
-        object.__setattr__(self, "duration_s", require_positive(f"{self.key}.duration_s", self.duration_s))
+        check_fields(self, self.key)
 
 
 class LineTrajectory(BackAndForthTrajectory):

@@ -31,14 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import (
-    ActuatorLimits,
-    ConfigError,
-    Geometry,
-    Rates,
-    mapping_to_dataclass,
-    require_positive,
-)
+from pantograph_control.core.config import ConfigError, Geometry, Rates
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.setpoints import SetpointBlend, SetpointBuffer, SetpointWindow
@@ -215,32 +208,20 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
         ``Kp^2 <= 2 Ki``, wrong array length, non-finite value, payload out of range, ...).
     """
     from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.controllers import ControllerSettings
-    from pantograph_control.core.estimation import EstimatorSettings
-    from pantograph_control.core.settings import Settings, nominal_masses_from
+    from pantograph_control.core.settings import Settings
 
-    geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
-    settings = Settings(
-        geometry=geometry,
-        nominal_masses=nominal_masses_from(document.get("nominal", {}), geometry, None),
-        payload_kg=document.get("payload_kg", 0.0),
-        rates=mapping_to_dataclass(Rates, document.get("rates", {}), "rates"),
-        actuators=mapping_to_dataclass(ActuatorLimits, document.get("actuators", {}), "actuators"),
-        controller=ControllerSettings.from_mapping(document.get("controller", {})),
-        estimator=EstimatorSettings.from_mapping(document.get("estimator", {})),
-        trajectories=None, mechanism=None, plant=None, source="controller_node parameters",
-    )
-    stack = build_control_stack(settings)
+    s = Settings.from_document(document, source="controller_node parameters")
+    stack = build_control_stack(s)
     return ControllerConfig(
-        controller_settings=settings.controller,
+        controller_settings=s.controller,
         controller=stack.controller,
-        payload_kg=float(settings.payload_kg),
-        geometry=geometry,
-        rates=settings.rates,
-        force_limit_N=tuple(settings.actuators.force_limit_N),
-        period_ns=control_period_ns(settings.rates.control_hz),
-        state_timeout_s=require_positive("state_timeout_s", document.get("state_timeout_s", 0.05)),
-        estimator_settings=settings.estimator,
+        payload_kg=float(s.payload_kg),
+        geometry=s.geometry,
+        rates=s.rates,
+        force_limit_N=tuple(s.actuators.force_limit_N),
+        period_ns=control_period_ns(s.rates.control_hz),
+        state_timeout_s=s.state_timeout_s,
+        estimator_settings=s.estimator,
         model=stack.model,
         estimator=stack.estimator,
     )

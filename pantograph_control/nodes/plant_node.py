@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from pantograph_control.core.config import Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.config import Geometry, Rates
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.nodes.diagnostics import PeriodMonitor, status_array
@@ -65,26 +65,16 @@ def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
     ConfigError, WorkspaceError
         With the core's reason.
     """
-    from pantograph_control.core.config import require_positive
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.mechanism import MechanismSettings
-    from pantograph_control.core.config import require_payload_kg
-    from pantograph_control.core.mechanism import PlantSettings
-    from pantograph_control.core.trajectories import TrajectorySettings
+    from pantograph_control.core.settings import Settings
 
-    geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
-    rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
-    mechanism = MechanismSettings.from_mapping(document.get("mechanism", {}))
-    plant = PlantSettings.from_mapping(document.get("plant", {}))
-    payload = require_payload_kg(document.get("payload_kg", 0.0))
-    kinematics = PantographKinematics(geometry)
-    initial = resolve_start_point(document.get("initial_position_m", [0.0, 0.0, 0.0]),
-                                  document.get("trajectory", {}).get("name", "sine_20"),
-                                  TrajectorySettings.from_mapping(document.get("trajectories", {})), kinematics)
+    s = Settings.from_document(document, source="plant_node parameters")
+    initial = resolve_start_point(s.initial_position_m, s.trajectory.name, s.trajectories,
+                                  PantographKinematics(s.geometry))
     return PlantConfig(
-        geometry=geometry, rates=rates, mechanism=mechanism, plant=plant, payload_kg=payload,
-        initial_q_m=initial, period_ns=control_period_ns(rates.control_hz),
-        command_timeout_s=require_positive("command_timeout_s", document.get("command_timeout_s", 0.05)),
+        geometry=s.geometry, rates=s.rates, mechanism=s.mechanism, plant=s.plant, payload_kg=s.payload_kg,
+        initial_q_m=initial, period_ns=control_period_ns(s.rates.control_hz),
+        command_timeout_s=s.command_timeout_s,
     )
 
 

@@ -10,9 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, require_positive, require_vector3
+from pantograph_control.core.config import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.trajectories.base import Trajectory, blend_in_time
+from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.trajectories.base import POINT_BOUNDS, TIME_BOUNDS, Trajectory, blend_in_time
 from pantograph_control.core.trajectories.registry import register_trajectory
 
 __all__ = ["MultiSineSettings", "MultiSineTrajectory"]
@@ -43,40 +44,50 @@ class MultiSineSettings:
         Total duration including both ramps [s]; at least ``2 * ramp_s``.
     """
 
-    max_frequency_rad_s: float = 20.0
-    frequency_ratios: tuple[float, float, float] = (1.0, 0.5, 0.25)
-    center_m: tuple[float, float, float] = (0.855, -0.0145, 0.0)
-    amplitude_x_m: tuple[float, float, float] = (0.03, 0.03, 0.02)
-    amplitude_y_m: tuple[float, float, float] = (0.03, 0.03, 0.02)
-    amplitude_z_m: tuple[float, float, float] = (0.04, 0.04, 0.03)
-    ramp_s: float = 0.25
-    duration_s: float = 2.0
+    max_frequency_rad_s: float = param(
+        20.0, unit="rad/s", gt=0.0, le=10000.0, description="{owner}: highest frequency omega of the three components."
+    )
+    frequency_ratios: tuple[float, float, float] = param(
+        (1.0, 0.5, 0.25), unit="-", gt=0.0, le=1.0, constraints="the largest equal to 1",
+        description="{owner}: component frequencies omega_k / omega.",
+    )
+    center_m: tuple[float, float, float] = param(
+        (0.855, -0.0145, 0.0), **POINT_BOUNDS, description="{owner}: end-effector center point E (x, y, z), start and end."
+    )
+    amplitude_x_m: tuple[float, float, float] = param(
+        (0.03, 0.03, 0.02), unit="m", ge=-1.0, le=1.0,
+        description="{owner}: end-effector x amplitudes of the three components.",
+    )
+    amplitude_y_m: tuple[float, float, float] = param(
+        (0.03, 0.03, 0.02), unit="m", ge=-1.0, le=1.0,
+        description="{owner}: end-effector y amplitudes of the three components.",
+    )
+    amplitude_z_m: tuple[float, float, float] = param(
+        (0.04, 0.04, 0.03), unit="m", ge=-1.0, le=1.0,
+        description="{owner}: end-effector z amplitudes of the three components.",
+    )
+    ramp_s: float = param(
+        0.25, **TIME_BOUNDS, description="{owner}: quintic envelope ramp, up at the start and down at the end."
+    )
+    duration_s: float = param(
+        2.0, **TIME_BOUNDS, constraints=">= 2 ramp_s", description="{owner}: total duration including both ramps."
+    )
     key: str = field(default="trajectories.sine", repr=False, compare=False)
 
     def __post_init__(self):
+        check_fields(self, self.key)
         k = self.key
-        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
-        set_("max_frequency_rad_s", require_positive(f"{k}.max_frequency_rad_s", self.max_frequency_rad_s))
-        ratios = require_vector3(f"{k}.frequency_ratios", self.frequency_ratios, positive=True)
-        if max(ratios) != 1.0 or any(r > 1.0 for r in ratios):
+        if max(self.frequency_ratios) != 1.0:
             raise ConfigError(
                 f"{k}.frequency_ratios must lie in (0, 1] with the largest equal to 1.0 (so that "
-                f"max_frequency_rad_s is the highest frequency), got {list(ratios)}"
+                f"max_frequency_rad_s is the highest frequency), got {list(self.frequency_ratios)}"
             )
-        set_("frequency_ratios", ratios)
-        set_("center_m", require_vector3(f"{k}.center_m", self.center_m))
-        for axis in "xyz":
-            name = f"amplitude_{axis}_m"
-            set_(name, require_vector3(f"{k}.{name}", getattr(self, name)))
-        ramp = require_positive(f"{k}.ramp_s", self.ramp_s)
-        duration = require_positive(f"{k}.duration_s", self.duration_s)
+        ramp, duration = self.ramp_s, self.duration_s
         if duration < 2.0 * ramp:
             raise ConfigError(
                 f"{k}.duration_s = {duration} s must be >= 2 * ramp_s = {2.0 * ramp} s "
                 "(one ramp up and one ramp down)"
             )
-        set_("ramp_s", ramp)
-        set_("duration_s", duration)
 
     @property
     def frequencies_rad_s(self) -> np.ndarray:

@@ -6,9 +6,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pantograph_control.core.config import require_positive, require_vector3
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.trajectories.base import BackAndForthTrajectory, blend_in_time, require_repetitions
+from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.trajectories.base import (
+    POINT_BOUNDS,
+    REPETITIONS,
+    TIME_BOUNDS,
+    BackAndForthTrajectory,
+    blend_in_time,
+)
 from pantograph_control.core.trajectories.registry import register_trajectory
 
 __all__ = ["QuinticSettings", "QuinticTrajectory"]
@@ -28,18 +34,18 @@ class QuinticSettings:
         Number of strokes; they alternate start->goal, goal->start, ...
     """
 
-    start_m: tuple[float, float, float] = (0.855, -0.0145, 0.0)
-    goal_m: tuple[float, float, float] = (0.95, -0.11, 0.1)
-    duration_s: float = 0.5
-    repetitions: int = 1
+    start_m: tuple[float, float, float] = param(
+        (0.855, -0.0145, 0.0), **POINT_BOUNDS, description="{owner}: end-effector start point E (x, y, z)."
+    )
+    goal_m: tuple[float, float, float] = param(
+        (0.95, -0.11, 0.1), **POINT_BOUNDS, description="{owner}: end-effector goal point E (x, y, z)."
+    )
+    duration_s: float = param(0.5, **TIME_BOUNDS, description="{owner}: duration of one stroke (eq. 46-47).")
+    repetitions: int = param(1, **REPETITIONS)
     key: str = field(default="trajectories.quintic", repr=False, compare=False)
 
     def __post_init__(self):
-        k = self.key
-        object.__setattr__(self, "start_m", require_vector3(f"{k}.start_m", self.start_m))
-        object.__setattr__(self, "goal_m", require_vector3(f"{k}.goal_m", self.goal_m))
-        object.__setattr__(self, "duration_s", require_positive(f"{k}.duration_s", self.duration_s))
-        object.__setattr__(self, "repetitions", require_repetitions(f"{k}.repetitions", self.repetitions))
+        check_fields(self, self.key)
 
 
 @register_trajectory("quintic", QuinticSettings)

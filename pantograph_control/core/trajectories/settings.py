@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from pantograph_control.core.config import ConfigError, require_positive
+from pantograph_control.core.config import ConfigError
 from pantograph_control.core.registry import RegistrySections
+from pantograph_control.core.schema import param, schema_info
 from pantograph_control.core.trajectories.base import build_section, section_mapping
 from pantograph_control.core.trajectories.registry import TRAJECTORIES
 
@@ -26,12 +27,19 @@ class TrajectorySettings(RegistrySections):
 
     __slots__ = ("start_time_s",)
     scalars = ("start_time_s",)
+    #: The schema of the scalar fields (the sections bring theirs).
+    scalar_fields = {
+        "start_time_s": param(
+            0.0, unit="s", ge=0.0, le=1.0e6,
+            description="Global time at which the motion begins; the start point is held at rest before it.",
+        )
+    }
 
     def __init__(self, start_time_s: float = 0.0, **sections):
         unknown = sorted(set(sections) - set(TRAJECTORIES))
         if unknown:
             raise ConfigError(f"unknown trajectory section(s) {unknown}; registered: {list(TRAJECTORIES)}")
-        start = require_positive("trajectories.start_time_s", start_time_s, allow_zero=True)
+        start = schema_info(self.scalar_fields["start_time_s"]).check("trajectories.start_time_s", start_time_s)
         full = {}
         for name, entry in TRAJECTORIES.items():
             value = sections.get(name)
