@@ -33,6 +33,7 @@ from pantograph_control.core.schema import (
 __all__ = [
     "GRAVITY_M_S2",
     "MAX_PAYLOAD_KG",
+    "require_int",
     "require_payload_kg",
     "ConfigError",
     "Geometry",
@@ -99,6 +100,13 @@ def require_payload_kg(value: Any, name: str = "payload_kg") -> float:
     if payload > MAX_PAYLOAD_KG:
         raise ConfigError(f"{name} must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
     return payload
+
+
+def require_int(name: str, value: Any, minimum: int) -> int:
+    """Return ``value`` as an int >= ``minimum``, or raise ConfigError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
 def mapping_to_dataclass(cls, mapping: Mapping[str, Any], section: str):
