@@ -32,7 +32,11 @@ def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
 def test_plan_covers_the_study():
     cases = ex.plan_cases()
     ids = [c.run_id for c in cases]
-    assert len(ids) == len(set(ids)) == 3 * 5 * 2 + 3 * 2
+    plain = 3 * 5 * 2 + 3 * 2 * 2  # Table 3 + pick-and-place; noise at 0 and 4 kg, two velocity sources
+    assert len(ids) == len(set(ids)) == plain + plain * 2 // 3  # + FFOPID and NRIC with payload estimation
+    assert {c.controller for c in cases if c.payload_estimation} == {"ffopid", "nric"}
+    assert "ffopid-pick_and_place-4kg-pe" in ids and "nric-sine_20-4kg-noise-kalman-pe" in ids
+    assert len(ex.plan_cases(payload_estimation=False)) == plain
     for trajectory in ex.TABLE3_TRAJECTORIES + ("pick_and_place",):
         for payload in (0.0, 4.0):
             for controller in ex.CONTROLLERS:

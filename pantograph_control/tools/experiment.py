@@ -114,6 +114,9 @@ class Case:
     velocity_source : str
         ``plant``: the controller sees the plant's velocity; ``kalman``: the
         velocity estimated from the (noisy) positions by the core's estimator.
+    payload_estimation : bool
+        The controller's model gets the online payload estimate
+        (:mod:`pantograph_control.core.payload_estimation`); run id ends in ``-pe``.
     """
 
     controller: str
@@ -121,6 +124,7 @@ class Case:
     payload_kg: float
     noise_variance_m2: float = 0.0
     velocity_source: str = "plant"
+    payload_estimation: bool = False
 
     @property
     def run_id(self) -> str:
@@ -130,6 +134,8 @@ class Case:
             name += "-noise"
         if self.noise_variance_m2 > 0 or self.velocity_source != "plant":
             name += f"-{self.velocity_source}"
+        if self.payload_estimation:
+            name += "-pe"
         return name
 
     @property
@@ -138,12 +144,27 @@ class Case:
         return self.run_id.split("-", 1)[1]
 
 
-def plan_cases(quick: bool = False) -> list[Case]:
+#: The controllers whose nominal model can use the payload estimate (IPID has none).
+MODEL_BASED_CONTROLLERS = ("ffopid", "nric")
+
+
+def plan_cases(quick: bool = False, payload_estimation: bool = True) -> list[Case]:
     """Every run of the study (``quick``: a small subset with the same kinds of runs).
 
     The quick subset: the three controllers on ``sine_20`` and ``quintic`` at
     0 kg, FFOPID on ``pick_and_place`` at 4 kg and FFOPID's noise pair.
+    With ``payload_estimation``, every run of a model-based controller is
+    repeated with the online payload estimate (``-pe``).
     """
+    cases = _plain_cases(quick)
+    if payload_estimation:
+        cases += [dataclasses.replace(c, payload_estimation=True) for c in cases
+                  if c.controller in MODEL_BASED_CONTROLLERS]
+    return cases
+
+
+def _plain_cases(quick: bool) -> list[Case]:
+    """The paper's controllers as printed (no payload estimation)."""
     cases: list[Case] = []
     if quick:
         for trajectory in ("sine_20", "quintic"):
@@ -155,7 +176,8 @@ def plan_cases(quick: bool = False) -> list[Case]:
         for payload in PAYLOADS_KG:
             cases += [Case(c, trajectory, payload) for c in CONTROLLERS]
     for source in VELOCITY_SOURCES:
-        cases += [Case(c, "sine_20", 0.0, NOISE_VARIANCE_M2, source) for c in CONTROLLERS]
+        for payload in PAYLOADS_KG:
+            cases += [Case(c, "sine_20", payload, NOISE_VARIANCE_M2, source) for c in CONTROLLERS]
     return cases
 
 
@@ -179,6 +201,8 @@ class RunRecord:
         Their noise variance [m^2] (0 without noise).
     velocity_source : str
         ``plant`` or ``kalman`` (see :class:`Case`).
+    payload_estimation : bool
+        Whether the controller's model used the online payload estimate.
     backend : str
         ``in-process``, ``nodes`` (or ``synthetic`` in tests).
     status : str
@@ -216,6 +240,7 @@ class RunRecord:
     noise: bool
     noise_variance_m2: float
     velocity_source: str
+    payload_estimation: bool
     backend: str
     status: str
     message: str
@@ -303,8 +328,9 @@ def validate_record(record: dict) -> None:
         raise SchemaError(f"velocity_source must be one of {VELOCITY_SOURCES}, got {record['velocity_source']!r}")
     if record["backend"] not in BACKENDS:
         raise SchemaError(f"backend must be one of {BACKENDS}, got {record['backend']!r}")
-    if not isinstance(record["noise"], bool):
-        raise SchemaError(f"noise must be true or false, got {record['noise']!r}")
+    for name in ("noise", "payload_estimation"):
+        if not isinstance(record[name], bool):
+            raise SchemaError(f"{name} must be true or false, got {record[name]!r}")
     _check("payload_kg", record["payload_kg"], "metric", "ok")
     _check("noise_variance_m2", record["noise_variance_m2"], "metric", "ok")
     if record["noise"] != (record["noise_variance_m2"] > 0):
@@ -390,6 +416,7 @@ def _record_from_series(case: Case, series: dict, *, backend: str, status: str, 
         noise=case.noise_variance_m2 > 0,
         noise_variance_m2=float(case.noise_variance_m2),
         velocity_source=case.velocity_source,
+        payload_estimation=case.payload_estimation,
         backend=backend,
         status=status,
         message=message,
@@ -415,7 +442,8 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
         run_id=case.run_id, controller=case.controller, trajectory=case.trajectory,
         payload_kg=float(case.payload_kg), noise=case.noise_variance_m2 > 0,
         noise_variance_m2=float(case.noise_variance_m2), velocity_source=case.velocity_source,
-        backend=backend, status="error", message=message, max_ee_error_m=math.nan,
+        payload_estimation=case.payload_estimation, backend=backend, status="error", message=message,
+        max_ee_error_m=math.nan,
         rms_ee_error_m=math.nan, max_ee_error_axis_m=nan3, peak_force_N=nan3,
         transient={"window_s": TRANSIENT_S, "max_ee_error_m": math.nan},
         steady={"max_ee_error_m": math.nan, "rms_ee_error_m": math.nan},
@@ -443,6 +471,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     from pantograph_control.core.controllers import make_controller
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.estimation import EstimatorSettings, make_estimator
+    from pantograph_control.core.payload_estimation import CorrectedModel, PayloadEstimationSettings, PayloadEstimator
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.trajectories import make_trajectory
@@ -452,6 +481,8 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     rate = settings.rates.control_hz
     kinematics = PantographKinematics(settings.geometry)
     model = NominalPlant.from_settings(settings)  # payload_kg of the file: the model's assumption
+    if case.payload_estimation:
+        model = CorrectedModel(model)  # the estimator updates its payload and inertia error
     limits = settings.actuators.force_limit_N
     controller = make_controller(case.controller, settings.controller, model, rate, limits)
     trajectory = make_trajectory(case.trajectory, settings.trajectories, kinematics)
@@ -459,17 +490,24 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
                                          noise_variance_m2=float(case.noise_variance_m2))
     estimator = None
     if case.velocity_source == "kalman":
-        est_settings = dataclasses.replace(settings.estimator or EstimatorSettings(), type="kalman")
+        est_settings = dataclasses.replace(settings.estimator or EstimatorSettings(), type="kalman_disturbance")
         # A model-based observer: it predicts with the nominal model and the force applied last
         # (control_step.TrackingStep hands it over, in-process and in the controller node alike).
         estimator = make_estimator(est_settings, rate, model=model)
+    payload_estimator = None
+    if case.payload_estimation:
+        payload_estimator = PayloadEstimator(model, rate, PayloadEstimationSettings(enabled=True),
+                                             getattr(estimator, "velocity_increment_std_m_s", 0.0))
     wall0 = time.perf_counter()
     with Plant(settings, plant=plant_settings, payload_kg=case.payload_kg) as plant:
         result = run_closed_loop(controller, trajectory, plant, rate, estimator=estimator,
-                                 kinematics=kinematics, force_limit_N=limits)
+                                 kinematics=kinematics, force_limit_N=limits,
+                                 payload_estimator=payload_estimator)
     wall = time.perf_counter() - wall0
     series = {"t_s": result.t, "ee_desired_m": result.E_des, "ee_actual_m": result.E,
               "force_N": result.f, "q_m": result.q, "q_des_m": result.q_des}
+    if result.payload_estimate_kg is not None:
+        series["payload_estimate_kg"] = result.payload_estimate_kg[:, 0]
     record = _record_from_series(
         case, series, backend="in-process", status="failed" if result.failure else "ok",
         message=result.failure or "", gains=settings.controller.gains(case.controller).to_mapping(),
@@ -540,11 +578,16 @@ def _mm(value) -> str:
 
 def table3_markdown(records: Sequence[RunRecord]) -> str:
     """Our max end-effector error beside the paper's Table 3 [mm], noiseless runs."""
-    by_key = {(r.trajectory, r.payload_kg, r.controller): r for r in records if not r.noise}
+    by_key = {(r.trajectory, r.payload_kg, r.controller): r for r in records
+              if not r.noise and not r.payload_estimation}
+    estimating = {(r.trajectory, r.payload_kg, r.controller): r for r in records
+                  if not r.noise and r.payload_estimation}
+    pe_columns = [c for c in ("nric", "ffopid") if any(k[2] == c for k in estimating)]
     table = load_paper_table()
     lines = [
-        "| trajectory | payload | " + " | ".join(f"{c.upper()} paper | {c.upper()} ours" for c in ("nric", "ipid", "ffopid")) + " |",
-        "|---|---|" + "---|---|" * 3,
+        "| trajectory | payload | " + " | ".join(f"{c.upper()} paper | {c.upper()} ours" for c in ("nric", "ipid", "ffopid"))
+        + "".join(f" | {c.upper()} ours + payload est." for c in pe_columns) + " |",
+        "|---|---|" + "---|---|" * 3 + "---|" * len(pe_columns),
     ]
     trajectories = [t for t in TABLE3_TRAJECTORIES + ("pick_and_place",)
                     if any(k[0] == t for k in by_key)]
@@ -558,6 +601,10 @@ def table3_markdown(records: Sequence[RunRecord]) -> str:
                 ours = by_key.get((trajectory, payload, controller))
                 mark = "" if ours is None or ours.status == "ok" else f" ({ours.status})"
                 cells += [_mm(paper), (_mm(ours.max_ee_error_m) + mark) if ours else "-"]
+            for controller in pe_columns:
+                ours = estimating.get((trajectory, payload, controller))
+                mark = "" if ours is None or ours.status == "ok" else f" ({ours.status})"
+                cells.append((_mm(ours.max_ee_error_m) + mark) if ours else "-")
             lines.append(f"| {trajectory} | {payload:g} kg | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -620,7 +667,7 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
         paper = []
         for trajectory, payload in groups:
             match = [r for r in records if (r.trajectory, r.payload_kg, r.controller) == (trajectory, payload, controller)
-                     and not r.noise]
+                     and not r.noise and not r.payload_estimation]
             ours.append(match[0].max_ee_error_m if match and _finite(match[0].max_ee_error_m) else np.nan)
             paper.append(table.get(trajectory, {}).get(payload, {}).get(controller, np.nan))
         x = np.arange(len(groups)) + (j - 1) * 2 * width
@@ -1018,7 +1065,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.mode == "demo":
         return run_demo(args.out, args.config)
 
-    cases = plan_cases(quick=args.quick)
+    # The controller node has no payload estimation yet: through the nodes, the plain variant only.
+    cases = plan_cases(quick=args.quick, payload_estimation=not args.through_nodes)
     if args.only:
         cases = [c for c in cases if any(s in c.run_id for s in args.only)]
         if not cases:
@@ -1043,6 +1091,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _nodes_runner(case: Case, config_path=None) -> RunOutput:
+    if case.payload_estimation:
+        raise ValueError(f"{case.run_id}: payload estimation runs in-process only (the controller node has none)")
     return run_through_nodes(case, config_path)
 
 
