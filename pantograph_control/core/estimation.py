@@ -341,6 +341,7 @@ class KalmanVelocityEstimator:
             raise ConfigError(f"the estimator's model needs forward_dynamics(q, qd, f), got {model!r}")
         self.model = model
         self._position_noise_variance_m2 = position_noise_variance_m2
+        self._acceleration_noise_variance_m2_s4 = acceleration_noise_variance_m2_s4
         self.reset(np.zeros(3))
 
     @property
@@ -446,21 +447,12 @@ class DisturbanceObserver(KalmanVelocityEstimator):
 
     name = "kalman_disturbance"
 
-    def __init__(
-        self,
-        rate_hz: float,
-        position_noise_variance_m2: float = 1e-9,
-        acceleration_noise_variance_m2_s4: float = 10.0,
-        use_acceleration_hint: bool = True,
-        model=None,
-        disturbance_rate_noise_variance_m2_s6: float = 300.0,
-    ):
-        super().__init__(rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4,
-                         use_acceleration_hint, model)
+    def __init__(self, rate_hz: float, *args, disturbance_rate_noise_variance_m2_s6: float = 300.0, **kwargs):
+        super().__init__(rate_hz, *args, **kwargs)
         require_positive("disturbance_rate_noise_variance_m2_s6", disturbance_rate_noise_variance_m2_s6)
         self.gain, self.covariance = disturbance_gain(
-            self.period_s, acceleration_noise_variance_m2_s4, disturbance_rate_noise_variance_m2_s6,
-            position_noise_variance_m2,
+            self.period_s, self._acceleration_noise_variance_m2_s4, disturbance_rate_noise_variance_m2_s6,
+            self._position_noise_variance_m2,
         )
         self._F = disturbance_transition(self.period_s)
         self._G = np.array([0.5 * self.period_s**2, self.period_s, 0.0, 0.0])
