@@ -383,3 +383,28 @@ def test_model_based_observer_keeps_the_old_fast_gains_stable():
         f_prev = f
     assert peak < 0.6 * 1500.0
     assert max(err[1000:]) < 5 * SIGMA  # noise level, no oscillation
+
+
+def test_in_the_loop_the_disturbance_observer_removes_the_unknown_payloads_bias():
+    """FFOPID on the nominal plant carrying 4 kg that its model (and the observer's) does not know, paper's
+    noise: with the disturbance states the error is that of the true velocity, not twice it."""
+    from pantograph_control.core.controllers import make_controller
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
+    from pantograph_control.core.trajectories import make_trajectory
+
+    s = _loop_settings()
+    kin = PantographKinematics(s.geometry)
+    traj = make_trajectory("sine_20", s.trajectories, kin)
+    error = {}
+    for type_ in ("measured", "kalman", "kalman_disturbance"):
+        model = NominalPlant.from_settings(s)
+        ctrl = make_controller("ffopid", s.controller, model, RATE, s.actuators.force_limit_N)
+        est = make_estimator(EstimatorSettings(type=type_), RATE, model=model)
+        plant = NominalSimulatedPlant(NominalPlant(s.nominal_masses, payload=4.0), RATE, 1, SIGMA, seed=2)
+        r = run_closed_loop(ctrl, traj, plant, RATE, 1.0, est, kin)
+        assert r.failure is None and r.metrics.saturation_fraction == 0.0
+        error[type_] = r.metrics.max_error_m
+    assert error["kalman"] > 1.5 * error["measured"]  # the biased observer
+    assert error["kalman_disturbance"] < 1.1 * error["measured"]

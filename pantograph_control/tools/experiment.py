@@ -686,6 +686,33 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
     plt.close(fig)
 
 
+def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Path) -> bool:
+    """The payload estimate over time of every FFOPID ``-pe`` run on pick-and-place and sine_20; False if none."""
+    from pantograph_control.tools.report import _pyplot
+
+    chosen = [r for r in records if r.payload_estimation and r.controller == "ffopid"
+              and r.trajectory in ("pick_and_place", "sine_20")
+              and (out_dir / "series" / f"{r.run_id}.npz").is_file()]
+    series = [(r, np.load(out_dir / "series" / f"{r.run_id}.npz")) for r in chosen]
+    series = [(r, d) for r, d in series if "payload_estimate_kg" in d]
+    if not series:
+        return False
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for record, data in series:
+        keep = data["t_s"] >= 0
+        line, = ax.plot(data["t_s"][keep], data["payload_estimate_kg"][keep], label=record.run_id, lw=1)
+        ax.axhline(record.payload_kg, color=line.get_color(), ls=":", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("payload estimate [kg] (dotted: true)")
+    ax.set_title("Online payload estimate (FFOPID, -pe runs)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
 def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, plots: bool = True,
                   meta: dict | None = None) -> dict[str, Path]:
     """Write ``results.json`` (validated), ``results.md`` and the plots; return their paths."""
@@ -717,6 +744,8 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
                 figures.append(group)
         plot_table3(records, out / "table3.png")
         paths["table3_png"] = out / "table3.png"
+        if plot_payload_estimates(records, out, out / "payload_estimate.png"):
+            paths["payload_estimate_png"] = out / "payload_estimate.png"
 
     md = ["# Pantograph study: reproduction of the paper's section 7", ""]
     if meta:
@@ -727,6 +756,8 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
         "`pantograph_control/data/paper_table3.yaml`; the pick-and-place paper number is FFOPID at 4 kg.", "",
         table3_markdown(records),
         "![table3](table3.png)" if plots else "", "",
+        "![payload estimate](payload_estimate.png)" if plots and any(r.payload_estimation for r in records) else "",
+        "",
         "## Gains used", "",
         "Every controller tuned by the same procedure (`python -m pantograph_control.tools.tuning`, docs/tuning.md); "
         "errors scale steeply with the gains (about as the inverse square of the pole scale), so compare "
