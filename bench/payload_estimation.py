@@ -1,0 +1,121 @@
+"""Online payload estimation on the PyBullet plant: convergence, a run-time payload change, cost per sample.
+
+Prints and saves ``bench/results/payload_estimation.json``:
+
+* pick-and-place at 4 kg, FFOPID, plain and with payload estimation: max end-effector error and the time
+  after which the estimate stays within 0.2 kg of the true payload (target: 0.5 s);
+* sine_2 at 0 kg with the plant's payload switched to 4 kg at t = 2 s (``Plant.set_payload``): the error after
+  the change, plain and estimating, and how long the estimate takes to come within 0.2 kg;
+* the cost of one ``PayloadEstimator.update`` and of one observer update, with the plain model-based
+  Kalman filter measured in the same run as the baseline.
+
+Run from the repository root: ``python bench/payload_estimation.py`` (about 10 s at idle).
+"""
+
+from __future__ import annotations
+
+import json
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+from pantograph_control.core.closed_loop import run_closed_loop
+from pantograph_control.core.controllers import make_controller
+from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.estimation import EstimatorSettings, make_estimator
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.payload_estimation import CorrectedModel, PayloadEstimationSettings, PayloadEstimator
+from pantograph_control.core.settings import load_settings
+from pantograph_control.core.trajectories import make_trajectory
+from pantograph_sim.plant import Plant
+
+RESULTS = Path(__file__).resolve().parent / "results" / "payload_estimation.json"
+TOLERANCE_KG = 0.2
+
+
+class PayloadSwitch:
+    """The PyBullet plant whose payload becomes ``payload_kg`` after ``at_step`` control periods."""
+
+    def __init__(self, plant: Plant, at_step: int, payload_kg: float):
+        self.plant, self.at_step, self.payload_kg, self._steps = plant, at_step, payload_kg, 0
+
+    def __getattr__(self, name):
+        return getattr(self.plant, name)
+
+    def reset(self, q, qd=None) -> None:
+        self._steps = 0
+        self.plant.reset(q, qd)
+
+    def step(self, force=None) -> None:
+        self._steps += 1
+        if self._steps == self.at_step:
+            self.plant.set_payload(self.payload_kg)
+        self.plant.step(force)
+
+
+def run(trajectory_name: str, payload_kg: float, estimate: bool, switch=None) -> dict:
+    """One FFOPID run; ``switch = (t_s, payload_kg)`` changes the plant's payload mid-run."""
+    s = load_settings()
+    rate = s.rates.control_hz
+    kin = PantographKinematics(s.geometry)
+    model = NominalPlant.from_settings(s)
+    estimator = None
+    if estimate:
+        model = CorrectedModel(model)
+        estimator = PayloadEstimator(model, rate, PayloadEstimationSettings(enabled=True))
+    controller = make_controller("ffopid", s.controller, model, rate, s.actuators.force_limit_N)
+    trajectory = make_trajectory(trajectory_name, s.trajectories, kin)
+    with Plant(s, payload_kg=payload_kg) as pybullet_plant:
+        plant = pybullet_plant if switch is None else PayloadSwitch(pybullet_plant, int(round(switch[0] * rate)),
+                                                                    switch[1])
+        r = run_closed_loop(controller, trajectory, plant, rate, kinematics=kin,
+                            force_limit_N=s.actuators.force_limit_N, payload_estimator=estimator)
+    error = np.linalg.norm(r.error_ee_m, axis=1)
+    t0, truth = (0.0, payload_kg) if switch is None else switch
+    after = r.t >= t0
+    out = {"max_error_mm": 1e3 * float(error[after].max()), "failure": r.failure}
+    if switch is not None:
+        out["max_error_before_mm"] = 1e3 * float(error[~after].max())
+        out["max_error_from_0.2s_after_mm"] = 1e3 * float(error[r.t >= t0 + 0.2].max())
+    if estimate:
+        estimate_kg = r.payload_estimate_kg[:, 0]
+        outside = np.nonzero(after & (np.abs(estimate_kg - truth) > TOLERANCE_KG))[0]
+        settle = 0.0 if outside.size == 0 else float(r.t[min(outside[-1] + 1, len(r.t) - 1)] - t0)
+        out.update({"estimate_within_0.2kg_after_s": settle, "final_estimate_kg": float(estimate_kg[-1])})
+    return out
+
+
+def cost_us() -> dict:
+    """Mean wall time of one update [us], payload estimator and observers, same process and pose."""
+    s = load_settings()
+    model = CorrectedModel(NominalPlant.from_settings(s))
+    q, qd, f = np.array([0.1487, 0.0031, 0.01]), np.array([0.01, 0.02, -0.01]), np.array([-160.0, -190.0, 1.0])
+    rng = np.random.default_rng(0)
+    pe = PayloadEstimator(model, 1000.0, PayloadEstimationSettings(enabled=True))
+    pe.update(q, qd, None)
+    n = 3000
+    figures = {"payload_estimator": timeit.timeit(lambda: pe.update(q, qd + rng.normal(0, 1e-3, 3), f), number=n)}
+    for type_ in ("kalman", "kalman_disturbance"):
+        observer = make_estimator(EstimatorSettings(type=type_), 1000.0, model=model)
+        observer.reset(q)
+        figures[type_] = timeit.timeit(lambda: observer.update(q, applied_force_N=f), number=n)
+    return {k: 1e6 * v / n for k, v in figures.items()}
+
+
+def main() -> dict:
+    results = {
+        "pick_and_place_4kg": {"plain": run("pick_and_place", 4.0, False), "estimating": run("pick_and_place", 4.0, True)},
+        "sine_2_switch_0_to_4kg_at_2s": {"plain": run("sine_2", 0.0, False, (2.0, 4.0)),
+                                         "estimating": run("sine_2", 0.0, True, (2.0, 4.0))},
+        "update_cost_us": cost_us(),
+    }
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    print(json.dumps(results, indent=2))
+    print(f"saved {RESULTS}")
+    return results
+
+
+if __name__ == "__main__":
+    main()
