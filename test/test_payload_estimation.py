@@ -100,6 +100,9 @@ def test_a_diverging_estimate_falls_back_to_the_nominal_payload_with_the_reason(
     assert "diverged" in est.fallback_reason and "[0, 4] kg" in est.fallback_reason
     state = est.state()
     assert state.status == "fallback" and state.reason == est.fallback_reason
+    values = state.diagnostic_values()
+    assert values["payload_estimation_status"] == "fallback" and "diverged" in values["payload_estimation_reason"]
+    assert values["payload_estimate_kg"] == "0.0000"
     assert est.estimate_kg == 0.0
     # The model goes back to the nominal 0 kg at the rate limit (0.1 kg per sample), not in one step.
     applied += [est.update(HOME, np.zeros(3), None) for _ in range(50)]

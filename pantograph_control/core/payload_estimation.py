@@ -197,6 +197,17 @@ class PayloadEstimate:
     status: str
     reason: str = ""
 
+    def diagnostic_values(self) -> dict[str, str]:
+        """Key-value strings for a diagnostics status (units in the keys)."""
+        return {
+            "payload_estimate_kg": f"{self.estimate_kg:.4f}",
+            "payload_std_kg": f"{self.std_kg:.4f}",
+            "payload_applied_kg": f"{self.applied_kg:.4f}",
+            "inertia_error_kg": " ".join(f"{v:.3f}" for v in self.inertia_error_kg),
+            "payload_estimation_status": self.status,
+            "payload_estimation_reason": self.reason,
+        }
+
 
 def payload_regressor(magnification, qdd) -> np.ndarray:
     """``Y(qdd) = J_E^T (J_E qdd - g)`` [N/kg]: the slider forces per kilogram of payload at E.
