@@ -105,7 +105,8 @@ def cost_us() -> dict:
 
 def main() -> dict:
     results = {
-        "pick_and_place_4kg": {"plain": run("pick_and_place", 4.0, False), "estimating": run("pick_and_place", 4.0, True)},
+        "pick_and_place_4kg": {"plain": run("pick_and_place", 4.0, False),
+                               "estimating": run("pick_and_place", 4.0, True)},
         "sine_2_switch_0_to_4kg_at_2s": {"plain": run("sine_2", 0.0, False, (2.0, 4.0)),
                                          "estimating": run("sine_2", 0.0, True, (2.0, 4.0))},
         "update_cost_us": cost_us(),

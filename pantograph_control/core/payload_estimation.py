@@ -256,7 +256,8 @@ class PayloadEstimator:
                  velocity_increment_std_m_s: float = 0.0):
         self.settings = settings if settings is not None else PayloadEstimationSettings()
         if not hasattr(model, "payload") or not hasattr(model, "inverse_dynamics"):
-            raise ConfigError(f"payload estimation needs a NominalPlant-like model (payload, inverse_dynamics), got {model!r}")
+            raise ConfigError("payload estimation needs a NominalPlant-like model (payload, inverse_dynamics), "
+                              f"got {model!r}")
         self.model = model
         self.nominal_payload_kg = float(model.payload)
         # The residual is taken against the payload-free model, whatever the controller's model carries.

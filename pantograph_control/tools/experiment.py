@@ -585,7 +585,8 @@ def table3_markdown(records: Sequence[RunRecord]) -> str:
     pe_columns = [c for c in ("nric", "ffopid") if any(k[2] == c for k in estimating)]
     table = load_paper_table()
     lines = [
-        "| trajectory | payload | " + " | ".join(f"{c.upper()} paper | {c.upper()} ours" for c in ("nric", "ipid", "ffopid"))
+        "| trajectory | payload | "
+        + " | ".join(f"{c.upper()} paper | {c.upper()} ours" for c in ("nric", "ipid", "ffopid"))
         + "".join(f" | {c.upper()} ours + payload est." for c in pe_columns) + " |",
         "|---|---|" + "---|---|" * 3 + "---|" * len(pe_columns),
     ]

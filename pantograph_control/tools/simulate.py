@@ -45,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
         const="config",
         default=None,
         metavar="TYPE",
-        help="feed the controller from a velocity estimator: measured, difference or kalman "
+        help="feed the controller from a velocity estimator: measured, difference, kalman or kalman_disturbance "
         "(no TYPE: estimator.type of the config)",
     )
     p.add_argument("--settle", type=float, default=0.0, help="pre-roll on the start point [s]")
