@@ -645,7 +645,8 @@ def _series_of(record: RunRecord, out_dir: Path, force_limit_N) -> RunSeries | N
     t = data["t_s"]
     keep = t >= 0
     des, act = data["ee_desired_m"][keep], data["ee_actual_m"][keep]
-    return RunSeries(label=record.controller if not record.noise else f"{record.controller} ({record.velocity_source})",
+    label = record.controller if not record.noise else f"{record.controller} ({record.velocity_source})"
+    return RunSeries(label=label + (" + payload est." if record.payload_estimation else ""),
                      t_s=t[keep], ee_desired_m=des, ee_actual_m=act, ee_error_m=des - act,
                      force_t_s=t[keep], force_N=data["force_N"][keep], force_limit_N=tuple(force_limit_N))
 
@@ -735,7 +736,8 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
             limits = (1500.0, 1500.0, 1500.0)
         groups: dict[str, list[RunRecord]] = {}
         for r in records:
-            groups.setdefault(r.run_id.split("-", 1)[1], []).append(r)
+            # A -pe run is drawn with its plain counterpart: same figures, one more line each.
+            groups.setdefault(r.run_id.split("-", 1)[1].removesuffix("-pe"), []).append(r)
         if any(r.noise for r in records):  # the noise pair side by side, per controller
             groups["sine_20-noise-compare"] = [r for r in records if r.noise]
         for group, members in groups.items():
