@@ -90,6 +90,8 @@ TABLE3_TRAJECTORIES = ("sine_2", "sine_6", "sine_20", "quintic")
 PAYLOADS_KG = (0.0, 4.0)
 NOISE_VARIANCE_M2 = 1.0e-9
 VELOCITY_SOURCES = ("plant", "kalman")
+#: The estimator behind the ``kalman`` velocity source, in-process and through the nodes alike.
+OBSERVER_TYPE = "kalman_disturbance"
 #: Start transient reported apart [s] (the simulation's start window).
 TRANSIENT_S = 0.1
 SCHEMA_VERSION = 1
@@ -490,7 +492,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
                                          noise_variance_m2=float(case.noise_variance_m2))
     estimator = None
     if case.velocity_source == "kalman":
-        est_settings = dataclasses.replace(settings.estimator or EstimatorSettings(), type="kalman_disturbance")
+        est_settings = dataclasses.replace(settings.estimator or EstimatorSettings(), type=OBSERVER_TYPE)
         # A model-based observer: it predicts with the nominal model and the force applied last
         # (control_step.TrackingStep hands it over, in-process and in the controller node alike).
         estimator = make_estimator(est_settings, rate, model=model)
@@ -821,7 +823,7 @@ def node_parameters(case: Case) -> dict[str, dict]:
         "plant": {**common, "trajectory.name": case.trajectory, "payload_kg": _ros_float(case.payload_kg),
                   "plant.noise_variance_m2": _ros_float(case.noise_variance_m2)},
         "controller": {**common, "controller.type": case.controller,
-                       "estimator.type": "kalman" if case.velocity_source == "kalman" else "measured"},
+                       "estimator.type": OBSERVER_TYPE if case.velocity_source == "kalman" else "measured"},
         "trajectory": {**common, "trajectory.name": case.trajectory},
     }
 
