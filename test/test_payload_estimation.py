@@ -177,3 +177,33 @@ def test_settings_validation_names_the_key():
         PayloadEstimationSettings.from_mapping({"gain": 1.0})
     with pytest.raises(ConfigError, match="NominalPlant-like"):
         PayloadEstimator(object(), RATE)
+
+
+def test_the_control_tick_updates_the_model_before_the_controller_with_the_force_applied_last():
+    from pantograph_control.core.control_step import TrackingStep
+    from pantograph_control.core.trajectories import Setpoint
+
+    model = NominalPlant(TABLE1_MASSES)
+    seen = []
+
+    class Controller:
+        def reset(self, q, qd=None):
+            pass
+
+        def update(self, t, q, qd, desired):
+            seen.append(("controller", model.payload))
+            return model.gravity(q) + 1.0
+
+    est = PayloadEstimator(model, RATE, ON)
+    original = est.update
+    est.update = lambda q, qd, f: (seen.append(("estimator", None if f is None else f.copy())), original(q, qd, f))[1]
+    tick = TrackingStep(Controller(), payload_estimator=est)
+    model.payload = 2.0
+    tick.reset(HOME, np.zeros(3))
+    assert model.payload == 0.0  # reset puts the model back on the nominal payload
+    desired = Setpoint(HOME, np.zeros(3), np.zeros(3))
+    f0 = tick.step(0.0, HOME, np.zeros(3), desired).force_N
+    tick.step(T, HOME, np.zeros(3), desired)
+    assert [s[0] for s in seen] == ["estimator", "controller"] * 2
+    assert seen[0][1] is None  # no force before the first tick
+    np.testing.assert_array_equal(seen[2][1], f0)  # then the force applied over the last period
