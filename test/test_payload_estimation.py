@@ -51,6 +51,7 @@ def test_at_rest_the_estimate_is_the_weight_and_the_model_carries_it(payload):
     state = est.state()
     assert state.status == "converged" and state.std_kg < ON.convergence_std_kg
     np.testing.assert_array_equal(state.inertia_error_kg, np.zeros(3))  # not excited at rest
+    assert not state.inertia_excited.any() and state.diagnostic_values()["inertia_excited_xyz"] == "000"
 
 
 def test_on_the_move_the_estimate_converges_to_the_payload_of_the_simulated_plant():

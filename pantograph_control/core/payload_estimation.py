@@ -74,7 +74,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -188,6 +188,9 @@ class PayloadEstimate:
         ``off``, ``estimating``, ``converged`` or ``fallback``.
     reason : str
         Why it fell back (empty otherwise).
+    inertia_excited : numpy.ndarray of bool, shape (3,)
+        Axes whose filtered acceleration excites ``dM_i`` now (the payload is
+        always excited by gravity).
     """
 
     estimate_kg: float
@@ -196,6 +199,7 @@ class PayloadEstimate:
     inertia_error_kg: np.ndarray
     status: str
     reason: str = ""
+    inertia_excited: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
 
     def diagnostic_values(self) -> dict[str, str]:
         """Key-value strings for a diagnostics status (units in the keys)."""
@@ -206,6 +210,7 @@ class PayloadEstimate:
             "inertia_error_kg": " ".join(f"{v:.3f}" for v in self.inertia_error_kg),
             "payload_estimation_status": self.status,
             "payload_estimation_reason": self.reason,
+            "inertia_excited_xyz": "".join("1" if e else "0" for e in self.inertia_excited),
         }
 
 
@@ -288,6 +293,7 @@ class PayloadEstimator:
         self._r_f = None
         self._phi_f = None
         self._a_f = np.zeros(3)
+        self._excited = np.zeros(3, dtype=bool)
         self._outside_s = 0.0
         self._fallback_reason = ""
         self._applied = self.nominal_payload_kg
@@ -335,7 +341,8 @@ class PayloadEstimator:
         else:
             status = "converged" if std < self.settings.convergence_std_kg else "estimating"
         inertia = np.zeros(3) if len(self._theta) == 1 else self._theta[1:].copy()
-        return PayloadEstimate(self.estimate_kg, std, self._applied, inertia, status, self._fallback_reason)
+        return PayloadEstimate(self.estimate_kg, std, self._applied, inertia, status, self._fallback_reason,
+                               self._excited.copy())
 
     # ----------------------------------------------------------------- update
     def update(self, q, qd, applied_force_N) -> float:
@@ -395,7 +402,8 @@ class PayloadEstimator:
             self._a_f = self._a_f + b * (a - self._a_f)
         H = self._phi_f.copy()
         if H.shape[1] > 1:  # not excited: leave dM_i alone
-            H[:, 1:] *= np.abs(self._a_f) >= self.settings.excitation_acceleration_m_s2
+            self._excited = np.abs(self._a_f) >= self.settings.excitation_acceleration_m_s2
+            H[:, 1:] *= self._excited
         P = self._P + np.diag(self._Q)
         S = H @ P @ H.T + self._R
         K = np.linalg.solve(S, H @ P).T
