@@ -741,7 +741,7 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
             # A -pe run is drawn with its plain counterpart: same figures, one more line each.
             groups.setdefault(r.run_id.split("-", 1)[1].removesuffix("-pe"), []).append(r)
         if any(r.noise for r in records):  # the noise pair side by side, per controller
-            groups["sine_20-noise-compare"] = [r for r in records if r.noise]
+            groups["sine_20-noise-compare"] = [r for r in records if r.noise and not r.payload_estimation]
         for group, members in groups.items():
             runs = [s for s in (_series_of(r, out, limits) for r in members) if s is not None]
             if runs:
