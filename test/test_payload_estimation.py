@@ -51,6 +51,7 @@ def test_at_rest_the_estimate_is_the_weight_and_the_model_carries_it(payload):
     state = est.state()
     assert state.status == "converged" and state.std_kg < ON.convergence_std_kg
     np.testing.assert_array_equal(state.inertia_error_kg, np.zeros(3))  # not excited at rest
+    assert not state.inertia_excited.any() and state.diagnostic_values()["inertia_excited_xyz"] == "000"
 
 
 def test_on_the_move_the_estimate_converges_to_the_payload_of_the_simulated_plant():
@@ -100,6 +101,9 @@ def test_a_diverging_estimate_falls_back_to_the_nominal_payload_with_the_reason(
     assert "diverged" in est.fallback_reason and "[0, 4] kg" in est.fallback_reason
     state = est.state()
     assert state.status == "fallback" and state.reason == est.fallback_reason
+    values = state.diagnostic_values()
+    assert values["payload_estimation_status"] == "fallback" and "diverged" in values["payload_estimation_reason"]
+    assert values["payload_estimate_kg"] == "0.0000"
     assert est.estimate_kg == 0.0
     # The model goes back to the nominal 0 kg at the rate limit (0.1 kg per sample), not in one step.
     applied += [est.update(HOME, np.zeros(3), None) for _ in range(50)]
@@ -174,3 +178,33 @@ def test_settings_validation_names_the_key():
         PayloadEstimationSettings.from_mapping({"gain": 1.0})
     with pytest.raises(ConfigError, match="NominalPlant-like"):
         PayloadEstimator(object(), RATE)
+
+
+def test_the_control_tick_updates_the_model_before_the_controller_with_the_force_applied_last():
+    from pantograph_control.core.control_step import TrackingStep
+    from pantograph_control.core.trajectories import Setpoint
+
+    model = NominalPlant(TABLE1_MASSES)
+    seen = []
+
+    class Controller:
+        def reset(self, q, qd=None):
+            pass
+
+        def update(self, t, q, qd, desired):
+            seen.append(("controller", model.payload))
+            return model.gravity(q) + 1.0
+
+    est = PayloadEstimator(model, RATE, ON)
+    original = est.update
+    est.update = lambda q, qd, f: (seen.append(("estimator", None if f is None else f.copy())), original(q, qd, f))[1]
+    tick = TrackingStep(Controller(), payload_estimator=est)
+    model.payload = 2.0
+    tick.reset(HOME, np.zeros(3))
+    assert model.payload == 0.0  # reset puts the model back on the nominal payload
+    desired = Setpoint(HOME, np.zeros(3), np.zeros(3))
+    f0 = tick.step(0.0, HOME, np.zeros(3), desired).force_N
+    tick.step(T, HOME, np.zeros(3), desired)
+    assert [s[0] for s in seen] == ["estimator", "controller"] * 2
+    assert seen[0][1] is None  # no force before the first tick
+    np.testing.assert_array_equal(seen[2][1], f0)  # then the force applied over the last period
