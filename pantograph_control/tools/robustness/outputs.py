@@ -35,6 +35,9 @@ PLOTTED_PARAMETERS = {
     "trajectory": "trajectory",
 }
 
+#: Parameters drawn from a few values: one column per value.
+CATEGORICAL = ("trajectory", "delay_periods", "noise_variance_m2")
+
 UNDER_M = 1e-3
 
 
@@ -214,20 +217,19 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
 
     names = list(PLOTTED_PARAMETERS)
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
-    trajectories = sorted({r["trajectory"] for r in records})
     for ax, name in zip(axes.flat, names):
+        # A parameter of a few values is plotted per value, the controllers side by side.
+        levels = sorted({_value(r, name) for r in records}) if name in CATEGORICAL else None
         for j, controller in enumerate(controllers):
             runs = [r for r in records if r["controller"] == controller and r["status"] == "ok"]
             x = [_value(r, name) for r in runs]
-            if name == "trajectory":
-                x = [trajectories.index(v) + 0.2 * (j - 1) for v in x]
-            elif name == "delay_periods":
-                x = [v + 0.1 * (j - 1) for v in x]
+            if levels is not None:
+                x = [levels.index(v) + 0.2 * (j - (len(controllers) - 1) / 2) for v in x]
             ax.scatter(x, [1e3 * _error(r) for r in runs], s=8, alpha=0.6, label=controller,
                        color=colors.get(controller))
-        if name == "trajectory":
-            ax.set_xticks(range(len(trajectories)))
-            ax.set_xticklabels(trajectories, fontsize=8)
+        if levels is not None:
+            ax.set_xticks(range(len(levels)))
+            ax.set_xticklabels([f"{v:g}" if isinstance(v, (int, float)) else str(v) for v in levels], fontsize=8)
         ax.set_yscale("log")
         mm_ticks(ax.yaxis)
         ax.set_xlabel(PLOTTED_PARAMETERS[name])
