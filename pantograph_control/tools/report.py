@@ -574,7 +574,7 @@ def animate_run(run: RunSeries, path, *, max_frames: int = 40) -> Path:
     decimated to at most ``max_frames`` so rendering stays cheap (about 0.2 s a
     frame on a loaded 2-core machine); the GIF plays at about the run's own speed.
     """
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import PillowWriter
 
     plt = _pyplot()
     if len(run.joint_t_s) == 0:
@@ -603,12 +603,13 @@ def animate_run(run: RunSeries, path, *, max_frames: int = 40) -> Path:
     ax.set_ylim(centre[1] - half, centre[1] + half)
     ax.set_zlim(centre[2] - half, centre[2] + half)
     ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+    ax.locator_params(nbins=4)  # fewer ticks: the 3D axes are most of each frame's rendering time
     link_lines = [ax.plot([], [], [], "o-", color="tab:blue", lw=2, ms=3)[0] for _ in links]
     desired_line, = ax.plot([], [], [], "k--", lw=1, label="desired E")
     actual_line, = ax.plot([], [], [], color="tab:red", lw=1.2, label="actual E")
     ax.legend(loc="upper left", fontsize=8)
 
-    def draw(i):
+    def draw(i) -> None:
         k, p = frames[i], points[i]
         shown = run.t_s <= run.joint_t_s[k] + 1e-12
         desired = _broken(run.t_s[shown], run.ee_desired_m[shown], run.period_s)[1]
@@ -619,12 +620,14 @@ def animate_run(run: RunSeries, path, *, max_frames: int = 40) -> Path:
             xyz = np.array([getattr(p, a), getattr(p, b)]).T if p is not None else np.full((3, 2), np.nan)
             line.set_data_3d(*xyz)
         ax.set_title(f"{run.label}: t = {run.joint_t_s[k]:.3f} s")
-        return [*link_lines, desired_line, actual_line]
 
     path = Path(path)
     duration_s = max(float(run.joint_t_s[frames[-1]] - run.joint_t_s[frames[0]]), 1e-9)
-    fps = int(np.clip(round(len(frames) / duration_s), 1, 25))
-    FuncAnimation(fig, draw, frames=len(frames), blit=False).save(path, writer=PillowWriter(fps=fps), dpi=70)
+    writer = PillowWriter(fps=int(np.clip(round(len(frames) / duration_s), 1, 25)))
+    with writer.saving(fig, path, dpi=70):
+        for i in range(len(frames)):  # one render per frame (FuncAnimation would draw each twice)
+            draw(i)
+            writer.grab_frame()
     plt.close(fig)
     return path
 
