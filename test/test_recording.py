@@ -268,6 +268,11 @@ def test_gap_counter_counts_missing_stamps_and_ignores_resends():
         gaps.add(k * 1_000_000)
     assert gaps.lost == 5
     assert gaps.newest_ns == 10_000_000
+    # A topic published every 10th period (monitor_decimation) is checked on its own 10-period grid.
+    decimated = _GapCounter(period_ns=1_000_000)
+    for k in (0, 10, 20, 50, 60):
+        decimated.add(k * 1_000_000)
+    assert decimated.lost == 2
 
 
 def test_lockstep_topics_keep_every_unacknowledged_sample():

@@ -178,6 +178,18 @@ def test_gaps_are_left_out_and_flagged_never_interpolated(tmp_path):
     assert main([str(tmp_path / "lockstep"), "--out", str(tmp_path / "o2"), "--allow-gaps"]) == 0
 
 
+def test_decimated_monitoring_topics_are_checked_on_their_own_period(tmp_path):
+    """``monitor_decimation: 10``: the monitors every 10th period are complete, not 90 % missing."""
+    off = [i for i in range(N) if i % 10]
+    bag = tmp_path / "decimated"
+    _write_bag(bag, drop={k: off for k in ("desired_end_effector", "actual_end_effector", "tracking_error")},
+               clock_mode="lockstep")
+    run = read_bag(bag)  # a lockstep bag: it would be refused if a sample were taken as missing
+    assert run.gaps_s == [] and all(c.missing == 0 for c in run.checks)
+    assert {c.topic: c.expected for c in run.checks}["/pantograph/tracking_error"] == N // 10
+    assert run.period_s == pytest.approx(0.01) and len(run.t_s) == N // 10
+
+
 def test_plot_lines_break_at_a_gap():
     from pantograph_control.tools.report import _broken
 

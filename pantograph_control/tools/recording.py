@@ -274,23 +274,49 @@ class RecorderStats:
         return sum(self.lost_counts.values())
 
 
+def own_period_ns(step_ns: int, control_period_ns: int) -> int:
+    """A stream's own period [ns]: its smallest stamp step as a whole number (>= 1) of control periods.
+
+    A topic published every ``n``-th control period (the controller's
+    ``monitor_decimation``) is checked against ``n`` periods, not one.
+    """
+    return max(1, round(step_ns / control_period_ns)) * control_period_ns
+
+
 class _GapCounter:
-    """Samples missing from a stream stamped every ``period_ns``: gaps between new stamps.
+    """Samples missing from a stream on its own period's grid, in O(1) memory.
 
     A stamp at or before the newest one seen (a re-sent state) is not a new
-    sample; ``round(gap / period) - 1`` samples are missing before a new one.
+    sample. The stream's period is its smallest step between new stamps, as a
+    whole number of control periods (:func:`own_period_ns`); what is missing
+    is the grid from the first to the newest stamp minus the samples received.
     """
 
     def __init__(self, period_ns: int):
         self.period_ns = int(period_ns)
+        self.first_ns: int | None = None
         self.newest_ns: int | None = None
-        self.lost = 0
+        self.samples = 0
+        self.step_ns: int | None = None
 
     def add(self, stamp_ns: int) -> None:
-        if self.newest_ns is not None and stamp_ns > self.newest_ns:
-            self.lost += max(0, round((stamp_ns - self.newest_ns) / self.period_ns) - 1)
-        if self.newest_ns is None or stamp_ns > self.newest_ns:
-            self.newest_ns = stamp_ns
+        if self.newest_ns is not None and stamp_ns <= self.newest_ns:
+            return
+        if self.newest_ns is None:
+            self.first_ns = stamp_ns
+        else:
+            step = stamp_ns - self.newest_ns
+            self.step_ns = step if self.step_ns is None else min(self.step_ns, step)
+        self.newest_ns = stamp_ns
+        self.samples += 1
+
+    @property
+    def lost(self) -> int:
+        """Grid points between the first and newest stamp that never arrived."""
+        if self.step_ns is None:
+            return 0
+        own = own_period_ns(self.step_ns, self.period_ns)
+        return max(0, round((self.newest_ns - self.first_ns) / own) + 1 - self.samples)
 
 
 class BagRecorder:

@@ -143,7 +143,8 @@ class RunSeries:
     joint_t_s, joint_q_m : ndarray
         Measured slider positions from ``joint_states`` (may be empty).
     period_s : float
-        Control period [s] the stamps were checked against.
+        Period [s] of the joined samples: the control period, or a multiple of it
+        when the monitoring topics are decimated (the force rate's step).
     gaps_s : list of (float, float)
         ``(start, end)`` [s] of every stretch with samples missing on some topic.
     checks : list of TopicCheck
@@ -250,27 +251,37 @@ def _clock_mode(facts: dict, counts: dict) -> str:
     return "lockstep" if counts.get("/clock", 0) else "realtime"
 
 
-def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int) -> tuple[list, list, int, int]:
-    """Check control-rate topics' stamps against the period over the run's common span.
+def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int) -> tuple[list, int, int]:
+    """Check control-rate topics' stamps against their period over the run's common span.
 
     The run spans from the first stamp of any checked topic to the earliest last
-    stamp (a recording stops each topic at a slightly different step). Returns
-    the :class:`TopicCheck` per topic, the merged gaps ``[(start_ns, end_ns)]``,
-    and the span's first and last stamps [ns].
+    stamp (a recording stops each topic at a slightly different step). A topic
+    published every control period is checked on the grid from the span's start;
+    one published every ``n``-th period (``monitor_decimation``) on its own grid of
+    ``n`` periods from its first stamp (:func:`~pantograph_control.tools.recording.own_period_ns`).
+    Returns the :class:`TopicCheck` per topic and the span's first and last stamps [ns].
     """
     start = min(int(s.min()) for s in stamps_by_topic.values())
     end = min(int(s.max()) for s in stamps_by_topic.values())
-    grid = np.arange(start, end + 1, period_ns, dtype=np.int64)
-    checks, missing_any = [], np.zeros(len(grid), bool)
+    checks = []
     for topic, stamps in stamps_by_topic.items():
         inside = stamps[(stamps >= start) & (stamps <= end)]
+        grid, off_grid = _grid(inside, start, end, period_ns)
         present = np.isin(grid, inside)
-        off_grid = int(np.count_nonzero((inside - start) % period_ns))
-        missing_any |= ~present
         checks.append(TopicCheck(topic=topic, messages=int(messages.get(topic, len(stamps))),
                                  samples=int(present.sum()), expected=len(grid),
                                  gaps_s=_runs(grid, ~present), off_grid=off_grid))
-    return checks, _runs(grid, missing_any), start, end
+    return checks, start, end
+
+
+def _grid(stamps: np.ndarray, start: int, end: int, period_ns: int) -> tuple[np.ndarray, int]:
+    """The grid [ns] a stream's ``stamps`` should fill over ``[start, end]``, and how many lie off it."""
+    from pantograph_control.tools.recording import own_period_ns
+
+    steps = np.diff(stamps)
+    own = own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
+    first = start if own == period_ns or len(stamps) == 0 else int(stamps[0])
+    return np.arange(first, end + 1, own, dtype=np.int64), int(np.count_nonzero((stamps - first) % own))
 
 
 def _runs(grid: np.ndarray, missing: np.ndarray) -> list:
@@ -372,11 +383,10 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
         actual_key = TRUE_END_EFFECTOR_TOPIC
         error_against = f"plant {TRUE_END_EFFECTOR_TOPIC} (simulated, noise-free)"
 
-    checks, gaps_ns = [], []
+    checks, gaps_ns, own_period_s = [], [], rates.control_period_s
     joined = ("desired_end_effector", actual_key, "force_command")
     if use_header:
-        checks, gaps_ns, first_ns, last_ns = check_stamps(
-            {wanted[k]: series[k][0] for k in series}, counts, period_ns)
+        checks, first_ns, last_ns = check_stamps({wanted[k]: series[k][0] for k in series}, counts, period_ns)
         if allow_gaps is None:
             allow_gaps = clock_mode != "lockstep"
         faulty = [c for c in checks if c.missing or c.off_grid]
@@ -394,6 +404,10 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
         for key in joined[1:]:
             common = np.intersect1d(common, series[key][0])
         common = common[(common >= first_ns) & (common <= last_ns)]
+        if len(common):  # the joined series' own grid (every n-th period when the monitors are decimated)
+            grid, _ = _grid(common, first_ns, last_ns, period_ns)
+            gaps_ns = _runs(grid, ~np.isin(grid, common))
+            own_period_s = float(grid[1] - grid[0]) * 1e-9 if len(grid) > 1 else own_period_s
     else:  # no header stamps: receive times cannot be joined exactly; the error topic's own samples
         common = series["tracking_error"][0]
     if len(common) == 0:
@@ -417,7 +431,7 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
         force_limit_N=tuple(limits.force_limit_N),
         joint_t_s=rel(t_q),
         joint_q_m=q,
-        period_s=rates.control_period_s,
+        period_s=own_period_s,
         gaps_s=[(float(rel(a)), float(rel(b))) for a, b in gaps_ns],
         checks=[TopicCheck(c.topic, c.messages, c.samples, c.expected,
                            [(float(rel(a)), float(rel(b))) for a, b in c.gaps_s], c.off_grid) for c in checks],
