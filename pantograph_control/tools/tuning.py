@@ -43,6 +43,12 @@ __all__ = [
     "tune",
     "controller_section_yaml",
     "overlay_parameters",
+    "DESIGN_LATENCY_STATISTIC",
+    "delay_periods_from_latency",
+    "measured_latency_s",
+    "delay_margin_periods",
+    "report_delay_margin",
+    "realtime_overlay_yaml",
     "main",
 ]
 
@@ -521,6 +527,104 @@ def overlay_parameters(path) -> dict:
     return flat
 
 
+# ------------------------------------------------------- real time: the measured delay
+#: Statistic of the bench's state-to-command latency the design delay is taken from: the
+#: median (p50), the delay the loop runs with on most ticks. Gains designed for ``d`` keep a
+#: gain margin of 2 at ``d`` and stay stable to a longer delay (:func:`delay_margin_periods`:
+#: 4 periods for ``d = 2``), which covers the ticks above the median. The p99 is not a delay
+#: the loop runs with but scheduler stalls (8-700 ms on the loaded 2-core machine), during which
+#: states go unanswered and the brake holds; gains for it track worse on every tick and still
+#: do not cover the stalls (docs/tuning.md, "Which d for real time").
+DESIGN_LATENCY_STATISTIC = "median_ms"
+
+
+def delay_periods_from_latency(latency_s: float, period_s: float) -> int:
+    """Loop delay ``d`` [control periods] of a state-to-command latency [s]: ``max(1, ceil(latency / T))``.
+
+    The real-time plant (pantograph_sim.plant_loop) steps ``[t_k, t_{k+1}]`` at its tick at
+    ``t_{k+1}`` with the newest command that arrived by then, and stamps the state ``t_{k+1}``.
+    A command answering the state stamped ``t_k`` that arrives ``latency`` after the stamp is
+    therefore applied over ``[t_{k+d-1}, t_{k+d}]`` with ``d = ceil(latency / T)``: a latency
+    below one period is the lockstep loop (``d = 1``, the zero-order hold only).
+    """
+    latency_s, period_s = float(latency_s), float(period_s)
+    if not (math.isfinite(latency_s) and latency_s >= 0.0) or not period_s > 0.0:
+        raise ValueError(f"expected a latency >= 0 s and a period > 0 s, got {latency_s!r} s, {period_s!r} s")
+    return max(1, math.ceil(latency_s / period_s - 1e-9))
+
+
+def measured_latency_s(bench_path, variant: str = "composed", statistic: str = DESIGN_LATENCY_STATISTIC) -> float:
+    """State-to-command latency [s] of ``variant`` in a bench_realtime.py result (``bench/results/realtime.json``).
+
+    Reads ``runs[variant].state_to_command_latency_here[statistic]`` (state stamp -> the command's
+    arrival at a subscriber beside the plant, i.e. at the plant; ``median_ms``, ``p99_ms`` or ``max_ms``).
+    """
+    import json
+
+    try:
+        with open(bench_path, encoding="utf-8") as stream:
+            runs = json.load(stream)["runs"]
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"{bench_path}: expected a bench/bench_realtime.py result with 'runs' ({exc})") from exc
+    if variant not in runs:
+        raise ValueError(f"{bench_path} has no run {variant!r}; it has {sorted(runs)}")
+    latency = runs[variant].get("state_to_command_latency_here", {})
+    if statistic not in latency:
+        raise ValueError(f"{bench_path}: run {variant!r} has no state_to_command_latency_here.{statistic} "
+                         f"(has {sorted(latency)}; the run answered no state?)")
+    return float(latency[statistic]) * 1e-3
+
+
+def delay_margin_periods(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired", *, d_max: int = 200) -> int:
+    """Largest constant loop delay ``d`` [control periods] at which the mode loop is still stable.
+
+    ``spectral_radius(mode_loop_matrix(..., delay_periods=d)) < 1`` for ``d = 1 .. result``
+    (0: unstable already in lockstep; ``d_max`` if stable up to it). For gains placed at
+    ``(s + p)(s + w)^2`` the fastest mode is ``mu = p + 2 w`` (``Kd = m_eff (p + 2w)``).
+    """
+    for d in range(1, int(d_max) + 1):
+        if spectral_radius(mode_loop_matrix(mu_rad_s, Kp, Ki, period_s, estimator_gain, hint, d)) >= 1.0:
+            return d - 1
+    return int(d_max)
+
+
+def report_delay_margin(report: TuningReport, period_s: float) -> int:
+    """:func:`delay_margin_periods` of the fastest mode of ``report``'s gains, with the observer and without."""
+    g = next(iter(report.settings.sections.values()))
+    mu = report.sliding_pole_rad_s + 2.0 * report.error_pole_rad_s
+    return min(delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, report.estimator_gain, report.options.estimator_hint),
+               delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, None, "measured"))
+
+
+def realtime_overlay_yaml(report: TuningReport, source: str) -> str:
+    """The whole of ``config/realtime.yaml`` for ``report`` (tuned with ``loop_delay_periods = d``).
+
+    ``source`` says where ``d`` came from (a comment line: the measurement and the command).
+    """
+    d = report.options.loop_delay_periods
+    section = controller_section_yaml(report).splitlines()
+    section = [line for line in section if not line.lstrip().startswith("type:")]  # the type stays the user's
+    return "\n".join([
+        "# Real-time overlay: the gains of the tuning procedure for the measured loop delay, and the",
+        "# controller's real-time options. Use after config/pantograph.yaml (a second --params-file; later",
+        "# files win). Generated, do not edit by hand (docs/tuning.md, \"Real time: a loop with delay\"):",
+        f"#   {source}",
+        "# The lockstep gains (loop delay 1) stay in config/pantograph.yaml.",
+        "/**:",
+        "  ros__parameters:",
+        "    rates:",
+        "      # Real time: one physics step per 1 ms control period, the cheapest converged rate (errors within",
+        "      # 0.5 % of 2 kHz with the staggered correction; docs/real_plant.md). Lockstep keeps 2 kHz.",
+        "      physics_hz: 1000.0",
+        "    realtime:",
+        "      trigger: \"state\"           # answer each joint state at its arrival",
+        f"      design_delay_periods: {d}   # the loop delay these gains were designed for [periods]",
+        "    monitor_decimation: 10       # desired/actual end effector and tracking error at 100 Hz",
+        *section,
+        "",
+    ])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tools.tuning [--config PATH] [--write-yaml] [--estimator-hint model]``."""
     from dataclasses import replace
@@ -543,13 +647,55 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="loop delay d [control periods] of bounds (b)-(d): 1 = lockstep/low latency (the shipped "
         "config/pantograph.yaml); real time: 1 + the state-to-command latency in periods (config/realtime.yaml)",
     )
+    _add_realtime_arguments(parser)
     args = parser.parse_args(argv)
-    options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=args.loop_delay_periods)
+    settings = load_settings(args.config)
+    delay, source = _loop_delay(args, parser, settings.rates.control_period_s)
+    options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=delay)
     if args.noise_force_fraction is not None:
         options = replace(options, noise_force_fraction=args.noise_force_fraction)
-    report = tune(load_settings(args.config), options)
+    report = tune(settings, options)
+    if args.write_overlay is not None:
+        with open(args.write_overlay, "w", encoding="utf-8") as stream:
+            stream.write(realtime_overlay_yaml(report, source))
+        print(f"written {args.write_overlay} (design delay {delay} period(s): {source})")
+        return 0
     print(controller_section_yaml(report) if args.write_yaml else report.summary())
+    if not args.write_yaml:
+        print(f"delay margin              stable up to a loop delay of "
+              f"{report_delay_margin(report, settings.rates.control_period_s)} period(s) ({source})")
     return 0
+
+
+def _add_realtime_arguments(parser: argparse.ArgumentParser) -> None:
+    """The command line's real-time options: the design delay from a bench result, the overlay."""
+    parser.add_argument("--delay-from", default=None, metavar="REALTIME_JSON",
+                        help="take the loop delay from a bench/bench_realtime.py result: "
+                        "d = max(1, ceil(latency / T)) of the run --delay-variant's --delay-statistic")
+    parser.add_argument("--delay-variant", default="composed", help="bench run to read (default: composed)")
+    parser.add_argument("--delay-statistic", default=DESIGN_LATENCY_STATISTIC,
+                        choices=["median_ms", "p99_ms", "max_ms"],
+                        help=f"state-to-command latency statistic (default {DESIGN_LATENCY_STATISTIC}: "
+                        "the delay of most ticks)")
+    parser.add_argument("--write-overlay", default=None, metavar="PATH",
+                        help="write the whole real-time overlay (config/realtime.yaml) for the delay")
+
+
+def _loop_delay(args, parser, period_s: float) -> tuple[int, str]:
+    """``(d, where it came from)`` for the command line: ``--delay-from`` or ``--loop-delay-periods``."""
+    if args.delay_from is None:
+        if args.loop_delay_periods < 1:
+            parser.error(f"--loop-delay-periods must be >= 1 (1 = lockstep), got {args.loop_delay_periods}")
+        return args.loop_delay_periods, (f"python -m pantograph_control.tools.tuning --loop-delay-periods "
+                                         f"{args.loop_delay_periods}")
+    try:
+        latency = measured_latency_s(args.delay_from, args.delay_variant, args.delay_statistic)
+    except ValueError as exc:
+        parser.error(str(exc))
+    d = delay_periods_from_latency(latency, period_s)
+    return d, (f"python -m pantograph_control.tools.tuning --delay-from {args.delay_from} --delay-variant "
+               f"{args.delay_variant} --delay-statistic {args.delay_statistic} "
+               f"(state -> command {args.delay_statistic[:-3]} {latency * 1e3:.3f} ms)")
 
 
 if __name__ == "__main__":

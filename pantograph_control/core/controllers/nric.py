@@ -39,7 +39,9 @@ class NRICController(TrackingController):
         qd_N,k+1 = qd_N,k + T b_k + T (qdd_D,k + qdd_D,k+1) / 2
         q_N,k+1  = q_N,k + T qd_N,k + T^2/2 b_k + T^2 (2 qdd_D,k + qdd_D,k+1) / 6
 
-    The step from ``k`` to ``k+1`` is taken at the start of update ``k+1``,
+    ``T`` is the time between the two samples in whole control periods (at least
+    one): in real time a state the loop did not answer is a period the model
+    still steps over. The step from ``k`` to ``k+1`` is taken at the start of update ``k+1``,
     when ``qdd_D,k+1`` is known; the first-order hold keeps ``e_DN = O(T^2)``
     when the model starts on the trajectory (docs/controllers.md). The discrete
     ``e_DN`` loop is stable iff ``T k1 < 2`` and ``T k2 < 2 k1``
@@ -56,6 +58,7 @@ class NRICController(TrackingController):
         self._qN = np.zeros(3)
         self._qdN = np.zeros(3)
         self._pending = None
+        self._sample_time_s = 0.0  # time of the sample being computed [s]
         super().__init__(gains, rate_hz, force_limit_N)
 
     def set_gains(self, gains: NRICGains) -> None:
@@ -75,12 +78,23 @@ class NRICController(TrackingController):
         self._qdN = finite_vector3(qd_N, "qd_N").copy()
         self._pending = None  # no step to take before the next output
 
+    def update(self, t: float, q, qd, desired) -> np.ndarray:
+        """As :meth:`TrackingController.update`; the internal model steps to the sample time ``t`` [s].
+
+        The model is stepped by the whole periods between the sample it was last stepped from and
+        ``t``, not by one period per call: in real time a state the loop did not answer (a missed
+        tick) would otherwise leave the model one period behind the trajectory each time
+        (docs/controllers.md, "NRIC in real time").
+        """
+        self._sample_time_s = float(t)
+        return super().update(t, q, qd, desired)
+
     def _begin_sample(self, desired) -> None:
         if self._pending is None:
             return
-        b, qdd0 = self._pending
+        b, qdd0, t0 = self._pending
         qdd1 = np.asarray(desired.qdd_m_s2, dtype=float)
-        T = self.period_s
+        T = self.period_s * max(1, round((self._sample_time_s - t0) / self.period_s))
         self._qN = self._qN + T * self._qdN + (0.5 * T * T) * b + (T * T / 6.0) * (2.0 * qdd0 + qdd1)
         self._qdN = self._qdN + T * b + (0.5 * T) * (qdd0 + qdd1)
         self._pending = None
@@ -94,7 +108,7 @@ class NRICController(TrackingController):
         tau = np.array(self.plant.inverse_dynamics(self._qN, self._qdN, qddD + b), dtype=float)
         # The model step is taken at the next update (_begin_sample); handover
         # resets first, which drops it, so handover leaves the model in place.
-        self._pending = (b, qddD)
+        self._pending = (b, qddD, self._sample_time_s)
         return tau, self._qN - q, self._qdN - qd
 
     def handover(self, force, t, q, qd, desired):

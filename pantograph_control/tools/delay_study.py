@@ -1,0 +1,247 @@
+"""In-process loop with an artificial delay: every controller's tracking with lockstep and real-time gains.
+
+The real-time loop applies the force computed from the state stamped ``t_k`` over
+``[t_{k+d-1}, t_{k+d}]`` (``d`` = loop delay in control periods, ``d = 1``: lockstep, the
+zero-order hold only; see :func:`pantograph_control.tools.tuning.coupled_loop` and
+:func:`pantograph_control.tools.tuning.delay_periods_from_latency`). :class:`DelayedPlant` reproduces
+that on the in-process PyBullet plant, so the effect of the delay on each controller is measured
+without the middleware and without the machine's load:
+
+``python -m pantograph_control.tools.delay_study --overlay config/realtime.yaml --out bench/results/delay_study.json``
+
+prints a markdown table (docs/controllers.md, "Real time: delay-aware gains") of the max end-effector
+error per controller, trajectory, payload, gains and delay.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+__all__ = ["DelayedPlant", "DelayRun", "overlay_controller_settings", "run_delayed", "run_with_unanswered_states", "delay_study",
+           "markdown_table", "main"]
+
+
+class DelayedPlant:
+    """A plant that receives each force ``delay_periods - 1`` control periods after it was computed.
+
+    ``step(force)`` applies the force given ``delay_periods - 1`` calls earlier (until the
+    queue is full: the first force, as a drive holds its first set-point); every other
+    attribute is the wrapped plant's.
+
+    Parameters
+    ----------
+    plant : Plant or alike
+        Stepped once per control period with ``step(force)``.
+    delay_periods : int
+        Loop delay ``d >= 1`` [control periods]; 1 passes every force through at once (lockstep).
+    """
+
+    def __init__(self, plant, delay_periods: int):
+        d = int(delay_periods)
+        if d != delay_periods or d < 1:
+            raise ValueError(f"delay_periods must be an integer >= 1 (1 = lockstep), got {delay_periods!r}")
+        self._plant, self.delay_periods, self._queue = plant, d, deque(maxlen=d)
+
+    def __getattr__(self, name):
+        return getattr(self._plant, name)
+
+    def reset(self, *args, **kwargs):
+        """Reset the wrapped plant and drop the forces in flight."""
+        self._queue.clear()
+        return self._plant.reset(*args, **kwargs)
+
+    def step(self, force):
+        """Queue ``force`` [N] and step the plant with the one computed ``d - 1`` periods ago."""
+        self._queue.append(np.array(force, dtype=float))
+        return self._plant.step(self._queue[0])
+
+
+@dataclass(frozen=True)
+class DelayRun:
+    """One delayed run: its case and its max end-effector error [m] (``nan`` and a reason if it failed)."""
+
+    controller: str
+    trajectory: str
+    payload_kg: float
+    gains: str
+    delay_periods: int
+    max_ee_error_m: float
+    failure: str = ""
+
+
+def overlay_controller_settings(path):
+    """The ``controller:`` section of a parameter overlay (e.g. config/realtime.yaml) as ControllerSettings.
+
+    Also returns the overlay's ``realtime.design_delay_periods`` (None when absent).
+    """
+    from pantograph_control.core.config import ConfigError, read_parameter_file
+    from pantograph_control.core.controllers import ControllerSettings
+
+    document = read_parameter_file(path)
+    if "controller" not in document:
+        raise ConfigError(f"{path} has no controller: section (expected the real-time gains overlay)")
+    design = document.get("realtime", {}).get("design_delay_periods")
+    return ControllerSettings.from_mapping(document["controller"]), design
+
+
+def run_delayed(settings, controller: str, trajectory: str, payload_kg: float, delay_periods: int,
+                duration_s: float | None = None) -> tuple[float, str]:
+    """Max end-effector error [m] of ``controller`` on the PyBullet plant with a loop delay ``d``.
+
+    The controller's gains and model come from ``settings`` (the model assumes ``settings.payload_kg``,
+    the plant carries ``payload_kg``); the velocity is the plant's (the study's ``velocity_source``).
+    Returns ``(max error, '')`` or ``(nan, reason)`` when the run failed (e.g. left the workspace).
+    """
+    from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.composition import build_control_stack
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.trajectories import make_trajectory
+    from pantograph_sim.plant import Plant
+
+    kinematics = PantographKinematics(settings.geometry)
+    stack = build_control_stack(settings, controller_type=controller, use_estimator=False)
+    path = make_trajectory(trajectory, settings.trajectories, kinematics)
+    try:
+        with Plant(settings, payload_kg=payload_kg) as plant:
+            result = run_closed_loop(stack.controller, path, DelayedPlant(plant, delay_periods),
+                                     settings.rates.control_hz, duration_s, kinematics=kinematics,
+                                     force_limit_N=settings.actuators.force_limit_N)
+    except Exception as exc:  # noqa: BLE001 - a diverging loop leaves the workspace: a result, not a crash
+        return math.nan, f"{type(exc).__name__}: {str(exc)[:120]}"
+    if result.failure:
+        return math.nan, result.failure[:120]
+    return float(result.metrics.max_error_m), ""
+
+
+def run_with_unanswered_states(settings, controller: str, trajectory: str, skip_every: int,
+                               duration_s: float | None = None, substeps: int = 2) -> float:
+    """Max end-effector error [m] when the controller answers no state at every ``skip_every``-th tick.
+
+    The real-time loop's missed ticks (``controller_period_from_command_stamps.missed_fraction`` of
+    bench_realtime.py): the nominal plant steps every period with the newest force held, the
+    controller is updated with ``t`` = the state's time at the other ticks (as the controller node
+    is, from the state's stamp), so one update in ``skip_every`` spans two periods.
+    """
+    from pantograph_control.core.closed_loop import NominalSimulatedPlant
+    from pantograph_control.core.composition import build_control_stack
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.trajectories import make_trajectory
+
+    if int(skip_every) < 2:
+        raise ValueError(f"skip_every must be an integer >= 2 (every n-th state unanswered), got {skip_every!r}")
+    kinematics = PantographKinematics(settings.geometry)
+    stack = build_control_stack(settings, controller_type=controller, use_estimator=False)
+    path = make_trajectory(trajectory, settings.trajectories, kinematics)
+    T = settings.rates.control_period_s
+    plant = NominalSimulatedPlant(NominalPlant.from_settings(settings), settings.rates.control_hz, substeps)
+    start = path.sample(0.0)
+    plant.reset(start.q_m)
+    stack.controller.reset(start.q_m, np.zeros(3))
+    n = int(round((path.end_time_s if duration_s is None else duration_s) / T))
+    force, worst = np.zeros(3), 0.0
+    for k in range(n):
+        t = k * T
+        desired = path.sample(t)
+        q, qd = plant.measure()
+        worst = max(worst, float(np.linalg.norm(kinematics.forward(desired.q_m) - kinematics.forward(q))))
+        if k % int(skip_every) != skip_every - 1:
+            force = stack.controller.update(t, q, qd, desired)
+        plant.step(force)
+    return worst
+
+
+def delay_study(settings, gain_sets: dict, controllers: Iterable[str], trajectories: Iterable[str],
+                payloads_kg: Iterable[float], delays: Iterable[int], duration_s: float | None = None,
+                progress=print) -> list[DelayRun]:
+    """Every combination of ``gain_sets`` ({label: ControllerSettings}), controller, trajectory, payload, delay."""
+    runs = []
+    for label, controller_settings in gain_sets.items():
+        s = replace(settings, controller=controller_settings)
+        for controller in controllers:
+            for trajectory in trajectories:
+                for payload in payloads_kg:
+                    for d in delays:
+                        error, failure = run_delayed(s, controller, trajectory, payload, d, duration_s)
+                        runs.append(DelayRun(controller, trajectory, float(payload), label, int(d), error, failure))
+                        if progress is not None:
+                            progress(f"{label:24s} {controller:6s} {trajectory:8s} {payload:g} kg d={d}: "
+                                     + (f"{error * 1e3:.4f} mm" if not failure else f"failed ({failure})"))
+    return runs
+
+
+def _cell(run: DelayRun) -> str:
+    if run.failure:
+        return "diverged" if "workspace" in run.failure.lower() or "unstable" in run.failure.lower() else "failed"
+    return f"{run.max_ee_error_m * 1e3:.3g}"
+
+
+def markdown_table(runs: Sequence[DelayRun]) -> str:
+    """Max end-effector error [mm]: one row per controller, trajectory, payload and gains, one column per ``d``."""
+    delays = sorted({r.delay_periods for r in runs})
+    rows: dict = {}
+    for r in runs:
+        rows.setdefault((r.controller, r.trajectory, r.payload_kg, r.gains), {})[r.delay_periods] = r
+    lines = ["| controller | trajectory | payload | gains | " + " | ".join(f"d = {d}" for d in delays) + " |",
+             "|---|---|---|---|" + "---|" * len(delays)]
+    for (controller, trajectory, payload, gains), by_d in rows.items():
+        cells = [_cell(by_d[d]) if d in by_d else "" for d in delays]
+        lines.append(f"| {controller.upper()} | {trajectory} | {payload:g} kg | {gains} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _int_list(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m pantograph_control.tools.delay_study [--overlay PATH] [--delays 1,2,3,9] [--out PATH]``."""
+    from pantograph_control.core.config import find_share_file
+    from pantograph_control.core.controllers import CONTROLLERS
+    from pantograph_control.core.settings import load_settings
+
+    parser = argparse.ArgumentParser(prog="python -m pantograph_control.tools.delay_study",
+                                     description=__doc__.split("\n")[0])
+    parser.add_argument("--config", default=None, help="parameter YAML with the lockstep gains (default: the package's)")
+    parser.add_argument("--overlay", default=None,
+                        help="overlay with the real-time gains (default: the package's config/realtime.yaml)")
+    parser.add_argument("--delays", default="1,2,3,9", help="loop delays d [periods], 1 = lockstep (comma list)")
+    parser.add_argument("--controllers", default=",".join(CONTROLLERS))
+    parser.add_argument("--trajectories", default="sine_2,sine_20")
+    parser.add_argument("--payloads", default="0,4", help="payloads the plant carries [kg] (the model assumes 0)")
+    parser.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: each trajectory's)")
+    parser.add_argument("--out", type=Path, default=None, help="write the runs as JSON here")
+    args = parser.parse_args(argv)
+    delays = _int_list(args.delays)
+    if not delays or min(delays) < 1:
+        parser.error(f"--delays must be integers >= 1 (1 = lockstep), got {args.delays!r}")
+    settings = load_settings(args.config)
+    overlay = args.overlay or find_share_file("config/realtime.yaml")
+    realtime, design = overlay_controller_settings(overlay)
+    gain_sets = {"lockstep (d = 1)": settings.controller, f"real time (d = {design})": realtime}
+    wall0 = time.perf_counter()
+    runs = delay_study(settings, gain_sets, args.controllers.split(","), args.trajectories.split(","),
+                       [float(x) for x in args.payloads.split(",")], delays, args.duration)
+    print(markdown_table(runs))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({
+            "command": "python -m pantograph_control.tools.delay_study " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "overlay": str(overlay), "design_delay_periods": design, "wall_time_s": round(time.perf_counter() - wall0, 1),
+            "runs": [r.__dict__ for r in runs]}, indent=2) + "\n")
+        print(f"written {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
