@@ -274,7 +274,8 @@ def test_overlay_parameters_flatten_to_ros_overrides():
 def test_command_line_prints_the_delay_section(capsys):
     from pantograph_control.tools.tuning import main
 
-    assert main(["--loop-delay-periods", "8", "--write-yaml"]) == 0
-    out = capsys.readouterr().out
     overlay = read_parameter_file("config/realtime.yaml")
+    d = overlay["realtime"]["design_delay_periods"]
+    assert main(["--loop-delay-periods", str(d), "--write-yaml"]) == 0
+    out = capsys.readouterr().out
     assert repr(overlay["controller"]["ffopid"]["K"][0]) in out

@@ -219,7 +219,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--controllers", default=",".join(CONTROLLERS))
     parser.add_argument("--trajectories", default="sine_2,sine_20")
     parser.add_argument("--payloads", default="0,4", help="payloads the plant carries [kg] (the model assumes 0)")
+    parser.add_argument("--tuned-for", default="", metavar="D,...",
+                        help="also the gains of the tuning procedure for these design delays (comma list)")
     parser.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: each trajectory's)")
+    parser.add_argument("--unanswered-every", type=int, default=None, metavar="N",
+                        help="instead: the nominal plant with every N-th state unanswered (no delay), "
+                        "payload 0 (run_with_unanswered_states)")
     parser.add_argument("--out", type=Path, default=None, help="write the runs as JSON here")
     args = parser.parse_args(argv)
     delays = _int_list(args.delays)
@@ -229,7 +234,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     overlay = args.overlay or find_share_file("config/realtime.yaml")
     realtime, design = overlay_controller_settings(overlay)
     gain_sets = {"lockstep (d = 1)": settings.controller, f"real time (d = {design})": realtime}
+    for d in _int_list(args.tuned_for):
+        from pantograph_control.tools.tuning import TuningOptions, tune
+
+        gain_sets[f"tuned for d = {d}"] = tune(settings, TuningOptions(loop_delay_periods=d)).settings
     wall0 = time.perf_counter()
+    if args.unanswered_every is not None:
+        for label, controller_settings in gain_sets.items():
+            for trajectory in args.trajectories.split(","):
+                row = {c: run_with_unanswered_states(replace(settings, controller=controller_settings), c, trajectory,
+                                                     args.unanswered_every, args.duration)
+                       for c in args.controllers.split(",")}
+                print(f"| {label} | {trajectory} | 1 in {args.unanswered_every} unanswered | "
+                      + " | ".join(f"{c.upper()} {e * 1e3:.3g} mm" for c, e in row.items()) + " |", flush=True)
+        return 0
     runs = delay_study(settings, gain_sets, args.controllers.split(","), args.trajectories.split(","),
                        [float(x) for x in args.payloads.split(",")], delays, args.duration)
     print(markdown_table(runs))

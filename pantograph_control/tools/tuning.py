@@ -607,9 +607,13 @@ def realtime_overlay_yaml(report: TuningReport, source: str) -> str:
     return "\n".join([
         "# Real-time overlay: the gains of the tuning procedure for the measured loop delay, and the",
         "# controller's real-time options. Use after config/pantograph.yaml (a second --params-file; later",
-        "# files win). Generated, do not edit by hand (docs/tuning.md, \"Real time: a loop with delay\"):",
-        f"#   {source}",
-        "# The lockstep gains (loop delay 1) stay in config/pantograph.yaml.",
+        "# files win), e.g.",
+        "#   python -m pantograph_control.nodes.controller_node --ros-args --params-file config/pantograph.yaml \\",
+        "#       --params-file config/realtime.yaml",
+        "# Generated, do not edit by hand (docs/tuning.md, \"Real time: a loop with delay\"), by",
+        "#   " + source.replace("  #", " --write-overlay config/realtime.yaml  #", 1)
+        + ("" if "  #" in source else " --write-overlay config/realtime.yaml"),
+        "# The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.",
         "/**:",
         "  ros__parameters:",
         "    rates:",
@@ -694,8 +698,8 @@ def _loop_delay(args, parser, period_s: float) -> tuple[int, str]:
         parser.error(str(exc))
     d = delay_periods_from_latency(latency, period_s)
     return d, (f"python -m pantograph_control.tools.tuning --delay-from {args.delay_from} --delay-variant "
-               f"{args.delay_variant} --delay-statistic {args.delay_statistic} "
-               f"(state -> command {args.delay_statistic[:-3]} {latency * 1e3:.3f} ms)")
+               f"{args.delay_variant} --delay-statistic {args.delay_statistic}  "
+               f"# state -> command {args.delay_statistic[:-3]} {latency * 1e3:.3f} ms")
 
 
 if __name__ == "__main__":

@@ -89,6 +89,11 @@ class NRICController(TrackingController):
         self._sample_time_s = float(t)
         return super().update(t, q, qd, desired)
 
+    @property
+    def internal_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The internal nominal model's ``(q_N [m], qd_N [m/s])`` (copies), as of the last model step."""
+        return self._qN.copy(), self._qdN.copy()
+
     def _begin_sample(self, desired) -> None:
         if self._pending is None:
             return
