@@ -74,10 +74,10 @@ def test_lockstep_state_waits_for_its_window_and_a_repeated_state_gets_the_cache
     ({}, 1, ""),
     ({"states_answered_fraction": 0.9, "state_to_command_p50_ms": 1.0}, 1, ""),
     ({"states_answered_fraction": 0.5}, 1, "50 % of the states answered"),
-    ({"state_to_command_p50_ms": 1.01}, 1, "state-to-command latency p50 1.01 ms"),  # bound max(1-1, 1) = 1 period
-    ({"state_to_command_p50_ms": 6.5}, 8, ""),  # bound 7 periods
-    ({"states_answered_fraction": 0.2, "state_to_command_p50_ms": 7.5}, 8,
-     "20 % of the states answered, state-to-command latency p50 7.50 ms"),
+    ({"state_to_command_p50_ms": 1.01}, 1, "state-to-command latency p50 1.01 ms"),  # bound d = 1 period
+    ({"state_to_command_p50_ms": 1.9}, 2, ""),  # bound 2 periods: a loop delay of 2 at most
+    ({"states_answered_fraction": 0.2, "state_to_command_p50_ms": 2.5}, 2,
+     "20 % of the states answered, state-to-command latency p50 2.50 ms"),
 ])
 def test_degraded_reason(values, design_delay, expected):
     assert degraded_reason(values, design_delay, MS) == expected

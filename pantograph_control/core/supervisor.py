@@ -52,9 +52,10 @@ def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
     """Why the real-time loop is degraded over the last report window ('' if it is not).
 
     Degraded: fewer than 90 % of the plant's states answered, or a median
-    state-to-command latency above ``max(d - 1, 1)`` control periods, ``d`` =
-    ``realtime.design_delay_periods`` (the plant applies a command at its next
-    tick, one more period; see docs/tuning.md, real time).
+    state-to-command latency above ``d`` control periods, ``d`` =
+    ``realtime.design_delay_periods`` (a command that reaches the plant within
+    ``d`` periods of its state's stamp acts with a loop delay of at most ``d``;
+    docs/tuning.md, real time).
 
     Parameters
     ----------
@@ -70,7 +71,7 @@ def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
     if answered is not None and answered < 0.9:
         reasons.append(f"{100 * answered:.0f} % of the states answered")
     p50 = values.get("state_to_command_p50_ms")
-    if p50 is not None and p50 > max(design_delay_periods - 1, 1) * 1e-6 * period_ns:
+    if p50 is not None and p50 > design_delay_periods * 1e-6 * period_ns:
         reasons.append(f"state-to-command latency p50 {p50:.2f} ms")
     return ", ".join(reasons)
 
