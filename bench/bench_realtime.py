@@ -535,7 +535,6 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
     (config/pantograph.yaml) and the real-time gains (config/realtime.yaml). A loop delay
     ``d = 1 + extra`` in the terms of pantograph_control.tools.tuning.
     """
-    from collections import deque
 
     from pantograph_control.core.config import read_parameter_file
     from pantograph_control.core.controllers import ControllerSettings, make_controller
@@ -547,24 +546,7 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
-    class Delayed:
-        """The plant receives each force ``extra`` periods after it was computed."""
-
-        def __init__(self, plant, extra):
-            self._plant, self._extra, self._queue = plant, extra, deque()
-
-        def __getattr__(self, name):
-            return getattr(self._plant, name)
-
-        def reset(self, *args, **kwargs):
-            self._queue.clear()
-            return self._plant.reset(*args, **kwargs)
-
-        def step(self, force):
-            self._queue.append(np.array(force, dtype=float))
-            if len(self._queue) > self._extra + 1:
-                self._queue.popleft()
-            return self._plant.step(self._queue[0])  # until the queue fills: the first force
+    from pantograph_control.tools.delay_study import DelayedPlant
 
     s = load_settings()
     rate = s.rates.control_hz
@@ -581,7 +563,7 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
             controller = make_controller("ffopid", cs, model, rate, s.actuators.force_limit_N)
             with Plant(s) as plant:
                 try:
-                    r = run_closed_loop(controller, traj, Delayed(plant, extra), rate, duration_s=duration_s,
+                    r = run_closed_loop(controller, traj, DelayedPlant(plant, 1 + extra), rate, duration_s=duration_s,
                                         estimator=make_estimator(s.estimator, rate, model=model))
                     row[f"d={1 + extra}"] = float(np.abs(r.error_ee_m).max())
                 except Exception as exc:  # diverged: left the workspace
