@@ -535,7 +535,6 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
     (config/pantograph.yaml) and the real-time gains (config/realtime.yaml). A loop delay
     ``d = 1 + extra`` in the terms of pantograph_control.tools.tuning.
     """
-
     from pantograph_control.core.config import read_parameter_file
     from pantograph_control.core.controllers import ControllerSettings, make_controller
     from pantograph_control.core.dynamics import NominalPlant
