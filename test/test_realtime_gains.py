@@ -198,3 +198,16 @@ def test_nric_tracks_as_ffopid_with_one_state_in_eight_unanswered():
     NRIC's error is FFOPID's, not the counted clock's millimetres."""
     errors = {c: run_with_unanswered_states(SETTINGS, c, "sine_2", 8, duration_s=0.6) for c in ("ffopid", "nric")}
     assert errors["nric"] <= 1.2 * errors["ffopid"] + 1e-7, errors
+
+
+def test_a_long_gap_steps_the_model_at_most_one_over_k1():
+    """A stall of 1000 periods without a reset: the model steps at most h = floor(1 / (T k1)) periods with
+    b held (h k1 <= 1, inside the discrete loop's h k1 < 2), never the whole gap."""
+    nric, q0 = _nric_and_start()
+    v = np.array([0.005, -0.003, 0.002])
+    nric.reset(q0, v)
+    nric.set_internal_state(q0, v)
+    nric.update(0.0, q0, v, _ramp(q0, v, 0.0))
+    nric.update(1000 * T, q0, v, _ramp(q0, v, 1000 * T))
+    h = math.floor(1.0 / (T * max(SETTINGS.controller.nric.k1))) * T
+    np.testing.assert_allclose(nric.internal_state[0], q0 + v * h, atol=1e-12)

@@ -40,8 +40,8 @@ class NRICController(TrackingController):
         q_N,k+1  = q_N,k + T qd_N,k + T^2/2 b_k + T^2 (2 qdd_D,k + qdd_D,k+1) / 6
 
     ``T`` is the time between the two samples in whole control periods (at least
-    one): in real time a state the loop did not answer is a period the model
-    still steps over. The step from ``k`` to ``k+1`` is taken at the start of update ``k+1``,
+    one, at most ``1 / (T_c k1)`` so that the held ``b`` keeps the step stable):
+    in real time a state the loop did not answer is a period the model still steps over. The step from ``k`` to ``k+1`` is taken at the start of update ``k+1``,
     when ``qdd_D,k+1`` is known; the first-order hold keeps ``e_DN = O(T^2)``
     when the model starts on the trajectory (docs/controllers.md). The discrete
     ``e_DN`` loop is stable iff ``T k1 < 2`` and ``T k2 < 2 k1``
@@ -66,6 +66,8 @@ class NRICController(TrackingController):
         super().set_gains(gains)
         self._k1 = np.asarray(gains.k1)
         self._k2 = np.asarray(gains.k2)
+        # Longest model step over unanswered states: h k1 <= 1, half the discrete loop's limit h k1 < 2.
+        self._max_step_periods = max(1, int(1.0 / (self.period_s * float(np.max(self._k1)))))
 
     def reset(self, q, qd=None) -> None:
         """Clear history; internal model at the measured state ``(q, qd)`` (``qd`` default 0)."""
@@ -99,7 +101,8 @@ class NRICController(TrackingController):
             return
         b, qdd0, t0 = self._pending
         qdd1 = np.asarray(desired.qdd_m_s2, dtype=float)
-        T = self.period_s * max(1, round((self._sample_time_s - t0) / self.period_s))
+        periods = round((self._sample_time_s - t0) / self.period_s)
+        T = self.period_s * min(max(1, periods), self._max_step_periods)
         self._qN = self._qN + T * self._qdN + (0.5 * T * T) * b + (T * T / 6.0) * (2.0 * qdd0 + qdd1)
         self._qdN = self._qdN + T * b + (0.5 * T) * (qdd0 + qdd1)
         self._pending = None
