@@ -4,7 +4,7 @@
 #   python -m pantograph_control.nodes.controller_node --ros-args --params-file config/pantograph.yaml \
 #       --params-file config/realtime.yaml
 # Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
-#   python -m pantograph_control.tools.tuning --loop-delay-periods 2 --write-overlay config/realtime.yaml
+#   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --write-overlay config/realtime.yaml
 # The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
 /**:
   ros__parameters:
@@ -14,26 +14,26 @@
       physics_hz: 1000.0
     realtime:
       trigger: "state"           # answer each joint state at its arrival
-      design_delay_periods: 2   # the loop delay these gains were designed for [periods]
+      design_delay_periods: 8   # the loop delay these gains were designed for [periods]
     monitor_decimation: 10       # desired/actual end effector and tracking error at 100 Hz
     controller:
       ipid:
-        K: [33829.58, 21315.540000000005, 13586.28]
-        Kp: [67.93436939629407, 67.93436939629407, 67.93436939629407]
-        Ki: [1310.6910938433948, 1310.6910938433948, 1310.6910938433948]
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
         gamma: 0.05
         integral_limit_N: 1500.0
       ffopid:
-        K: [33829.58, 21315.540000000005, 13586.28]
-        Kp: [67.93436939629407, 67.93436939629407, 67.93436939629407]
-        Ki: [1310.6910938433948, 1310.6910938433948, 1310.6910938433948]
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
         gamma: 0.05
         integral_limit_N: 1500.0
       nric:
-        K: [33829.58, 21315.540000000005, 13586.28]
-        Kp: [67.93436939629407, 67.93436939629407, 67.93436939629407]
-        Ki: [1310.6910938433948, 1310.6910938433948, 1310.6910938433948]
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
         gamma: 0.05
         integral_limit_N: 1500.0
-        k1: [83.6, 83.6, 83.6]
-        k2: [1747.2399999999998, 1747.2399999999998, 1747.2399999999998]
+        k1: [24.2, 24.2, 24.2]
+        k2: [146.41, 146.41, 146.41]

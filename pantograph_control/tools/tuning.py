@@ -659,6 +659,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.noise_force_fraction is not None:
         options = replace(options, noise_force_fraction=args.noise_force_fraction)
     report = tune(settings, options)
+    if args.delay_from is not None:
+        _warn_about_the_tail(args, report, settings.rates.control_period_s)
     if args.write_overlay is not None:
         with open(args.write_overlay, "w", encoding="utf-8") as stream:
             stream.write(realtime_overlay_yaml(report, source))
@@ -683,6 +685,24 @@ def _add_realtime_arguments(parser: argparse.ArgumentParser) -> None:
                         "the delay of most ticks)")
     parser.add_argument("--write-overlay", default=None, metavar="PATH",
                         help="write the whole real-time overlay (config/realtime.yaml) for the delay")
+
+
+def _warn_about_the_tail(args, report: TuningReport, period_s: float) -> None:
+    """Warn (stderr) when the run's p99 latency is a longer delay than the gains' delay margin.
+
+    The median sets the design delay of a loop near its limit; on a loaded machine the tail (stalls
+    shorter than ``command_timeout_s``, during which the plant holds the command) decides whether the
+    loop stays in the workspace (docs/tuning.md, "Which d for real time").
+    """
+    try:
+        tail = delay_periods_from_latency(measured_latency_s(args.delay_from, args.delay_variant, "p99_ms"), period_s)
+    except ValueError:
+        return
+    margin = report_delay_margin(report, period_s)
+    if tail > margin:
+        print(f"warning: the p99 state-to-command latency of {args.delay_from} [{args.delay_variant}] is a loop "
+              f"delay of {tail} periods, beyond these gains' delay margin of {margin}: under that load the loop "
+              f"can leave the workspace; choose a larger --loop-delay-periods", file=sys.stderr)
 
 
 def _loop_delay(args, parser, period_s: float) -> tuple[int, str]:
