@@ -13,7 +13,8 @@ exact H2 norm). Each registered gains class then derives its gains from ``p, w``
 
 ``python -m pantograph_control.tools.tuning`` prints the report, ``--write-yaml`` the
 ``controller:`` section it implies (the shipped defaults), ``--loop-delay-periods d`` the gains
-for a loop with ``d - 1`` periods of latency (``config/realtime.yaml``).
+for a loop delay of ``d`` periods, ``--delay-from`` a bench result takes ``d`` from the measured
+latency and ``--write-overlay`` writes the whole ``config/realtime.yaml`` (docs/tuning.md, real time).
 """
 
 
@@ -649,7 +650,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--loop-delay-periods", type=int, default=1,
         help="loop delay d [control periods] of bounds (b)-(d): 1 = lockstep/low latency (the shipped "
-        "config/pantograph.yaml); real time: 1 + the state-to-command latency in periods (config/realtime.yaml)",
+        "config/pantograph.yaml); real time: ceil(state-to-command latency / T) (config/realtime.yaml)",
     )
     _add_realtime_arguments(parser)
     args = parser.parse_args(argv)
