@@ -1,12 +1,11 @@
-# Real-time overlay: delay-robust gains and the controller's real-time options.
-# Use after config/pantograph.yaml (a second --params-file; later files win), e.g.
+# Real-time overlay: the gains of the tuning procedure for the measured loop delay, and the
+# controller's real-time options. Use after config/pantograph.yaml (a second --params-file; later
+# files win), e.g.
 #   python -m pantograph_control.nodes.controller_node --ros-args --params-file config/pantograph.yaml \
 #       --params-file config/realtime.yaml
-# The controller: section is the tuning procedure for a loop delay of 8 control periods
-# (docs/tuning.md, "Real time: a loop with delay"), printed by
-#   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --write-yaml
-# (the active controller type is left to config/pantograph.yaml). The lockstep / low-latency
-# gains (loop delay 1) stay in config/pantograph.yaml. The keys, their units and bounds: docs/ros_interface.md.
+# Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
+#   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --write-overlay config/realtime.yaml
+# The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml. The keys, their units and bounds: docs/ros_interface.md.
 /**:
   ros__parameters:
     rates:
