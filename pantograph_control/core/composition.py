@@ -4,7 +4,9 @@ Every closed loop (the in-process loop of ``tools/simulate.py``, the study's
 ``simulate_case`` and the controller node's :class:`~pantograph_control.core.control_loop.ControlLoop`)
 gets its model, controller and estimator from :func:`build_control_stack`, so the three
 always share one nominal model: the controller's feed-forward or internal model (eqs. 41, 45)
-and the model-based observer predict with the same masses and payload. On a parameter
+and the model-based observer predict with the same masses and payload. With payload
+estimation, that one model is a :class:`~pantograph_control.core.payload_estimation.CorrectedModel`
+whose payload and inertia error the stack's payload estimator updates. On a parameter
 change the whole stack is built again (off the control tick) and swapped in as a whole.
 """
 
@@ -29,16 +31,20 @@ class ControlStack:
     estimator : velocity estimator or None
         From :func:`pantograph_control.core.estimation.make_estimator`, predicting with
         ``model``; None passes the measured velocity through.
+    payload_estimator : PayloadEstimator or None
+        Sets ``model``'s payload on line (:mod:`pantograph_control.core.payload_estimation`);
+        None keeps the assumed payload.
     """
 
     model: Any
     controller: Any
     estimator: Any = None
+    payload_estimator: Any = None
 
     def models(self) -> list:
         """Every nominal model the stack's parts hold (the controller's and the estimator's included)."""
         found = [self.model]
-        for part in (self.controller, self.estimator):
+        for part in (self.controller, self.estimator, self.payload_estimator):
             for attribute in ("plant", "model"):
                 model = getattr(part, attribute, None)
                 if model is not None:
@@ -47,7 +53,8 @@ class ControlStack:
 
 
 def build_control_stack(settings, *, controller_type: str | None = None, use_estimator: bool = True,
-                        estimator_type: str | None = None, model_payload_kg: float | None = None) -> ControlStack:
+                        estimator_type: str | None = None, model_payload_kg: float | None = None,
+                        payload_estimation=None) -> ControlStack:
     """Build the nominal model, the controller and the estimator from ``settings``.
 
     Parameters
@@ -64,6 +71,9 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
         Estimator type instead of ``settings.estimator.type``.
     model_payload_kg : float, optional
         Payload the model assumes [kg] instead of ``settings.payload_kg``.
+    payload_estimation : PayloadEstimationSettings, optional
+        With ``enabled``: the model is wrapped in a ``CorrectedModel`` (before the controller
+        and the estimator get it) and a ``PayloadEstimator`` of these settings updates it.
 
     Raises
     ------
@@ -79,6 +89,11 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
     model = NominalPlant.from_settings(settings)
     if model_payload_kg is not None:
         model.payload = model_payload_kg
+    estimating = payload_estimation is not None and payload_estimation.enabled
+    if estimating:
+        from pantograph_control.core.payload_estimation import CorrectedModel
+
+        model = CorrectedModel(model)
     rate_hz = settings.rates.control_hz
     controller = make_controller(controller_type, settings.controller, model, rate_hz,
                                  settings.actuators.force_limit_N)
@@ -88,4 +103,11 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
         if estimator_type is not None:
             estimator_settings = replace(estimator_settings, type=estimator_type)
         estimator = make_estimator(estimator_settings, rate_hz, model=model)
-    return ControlStack(model, controller, estimator)
+    payload_estimator = None
+    if estimating:
+        from pantograph_control.core.payload_estimation import PayloadEstimator
+
+        # Its residual's noise includes that of the estimated velocity the controller uses.
+        payload_estimator = PayloadEstimator(model, rate_hz, payload_estimation,
+                                             getattr(estimator, "velocity_increment_std_m_s", 0.0))
+    return ControlStack(model, controller, estimator, payload_estimator)

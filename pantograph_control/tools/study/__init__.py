@@ -1,9 +1,10 @@
 """The paper's simulation study (section 7, Table 3) and the demo; docs/reproducing.md says how to run them.
 
 Every registered controller runs the Table 3 trajectories and ``pick_and_place`` at 0 and 4 kg,
-plus the noise case (``sine_20`` with noisy positions, velocity from the plant or the Kalman
-estimator); each run is in-process on the PyBullet plant or through the three nodes in lockstep,
-measured with the report's definitions.
+plus the noise case at 0 and 4 kg (``sine_20`` with noisy positions, velocity from the plant or
+the disturbance observer); every model-based controller runs it all again with the online
+payload estimate (``-pe`` runs, in-process only); each run is in-process on the PyBullet plant
+or through the three nodes in lockstep, measured with the report's definitions.
 
 Modules: :mod:`.plan` (the cases, the paper's numbers), :mod:`.schema` (the ``results.json``
 record), :mod:`.runners` (in-process and through the nodes), :mod:`.outputs` (JSON, Markdown,
@@ -12,9 +13,17 @@ plots), :mod:`.demo` (one case, recorded and reported), :mod:`.cli` (``pantograp
 
 from pantograph_control.tools.study.cli import main
 from pantograph_control.tools.study.demo import DEMO_CASE, run_demo, write_series_bag
-from pantograph_control.tools.study.outputs import gains_markdown, plot_table3, runs_markdown, table3_markdown, write_outputs
+from pantograph_control.tools.study.outputs import (
+    gains_markdown,
+    plot_payload_estimates,
+    plot_table3,
+    runs_markdown,
+    table3_markdown,
+    write_outputs,
+)
 from pantograph_control.tools.study.plan import (
     NOISE_VARIANCE_M2,
+    OBSERVER_TYPE,
     PAPER_CONTROLLER,
     PAYLOADS_KG,
     START_DESCRIPTION,
@@ -23,6 +32,7 @@ from pantograph_control.tools.study.plan import (
     VELOCITY_SOURCES,
     Case,
     load_paper_table,
+    model_based_controllers,
     paper_value,
     plan_cases,
 )
@@ -47,6 +57,7 @@ __all__ = [
     "BACKENDS",
     "DEMO_CASE",
     "NOISE_VARIANCE_M2",
+    "OBSERVER_TYPE",
     "PAPER_CONTROLLER",
     "PAYLOADS_KG",
     "SCHEMA_VERSION",
@@ -62,9 +73,11 @@ __all__ = [
     "gains_markdown",
     "load_paper_table",
     "main",
+    "model_based_controllers",
     "node_parameters",
     "paper_value",
     "plan_cases",
+    "plot_payload_estimates",
     "plot_table3",
     "run_cases",
     "run_demo",

@@ -45,7 +45,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.mode == "demo":
         return run_demo(args.out, args.config)
 
-    cases = plan_cases(quick=args.quick)
+    # The controller node has no payload estimation: through the nodes, the plain variant only.
+    cases = plan_cases(quick=args.quick, payload_estimation=not args.through_nodes)
     if args.only:
         cases = [c for c in cases if any(s in c.run_id for s in args.only)]
         if not cases:

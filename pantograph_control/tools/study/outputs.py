@@ -12,6 +12,7 @@ import numpy as np
 from pantograph_control.core.config import ActuatorLimits
 from pantograph_control.tools.report import RunSeries
 from pantograph_control.tools.study.plan import (
+    PAPER_CONTROLLER,
     PAYLOADS_KG,
     START_DESCRIPTION,
     TABLE3_TRAJECTORIES,
@@ -22,7 +23,8 @@ from pantograph_control.tools.study.plan import (
 from pantograph_control.tools.study.runners import _case_settings
 from pantograph_control.tools.study.schema import SCHEMA_VERSION, RunRecord, json_safe, validate_results
 
-__all__ = ["table3_markdown", "runs_markdown", "gains_markdown", "plot_table3", "write_outputs", "mm"]
+__all__ = ["table3_markdown", "runs_markdown", "gains_markdown", "plot_table3", "plot_payload_estimates",
+           "write_outputs", "mm"]
 
 #: Bar colours of the controllers, in :func:`paper_order`.
 _COLORS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
@@ -35,13 +37,22 @@ def mm(value) -> str:
 
 
 def table3_markdown(records: Sequence[RunRecord]) -> str:
-    """Our max end-effector error beside the paper's Table 3 [mm], noiseless runs."""
-    by_key = {(r.trajectory, r.payload_kg, r.controller): r for r in records if not r.noise}
+    """Our max end-effector error beside the paper's Table 3 [mm], noiseless runs.
+
+    The plain controllers beside the paper's, then a column per controller run with the
+    online payload estimate (``-pe``), if any.
+    """
+    by_key = {(r.trajectory, r.payload_kg, r.controller): r for r in records
+              if not r.noise and not r.payload_estimation}
+    estimating = {(r.trajectory, r.payload_kg, r.controller): r for r in records
+                  if not r.noise and r.payload_estimation}
     table = load_paper_table()
     controllers = paper_order(table)
+    pe_columns = [c for c in controllers if any(k[2] == c for k in estimating)]
     lines = [
-        "| trajectory | payload | " + " | ".join(f"{c.upper()} paper | {c.upper()} ours" for c in controllers) + " |",
-        "|---|---|" + "---|---|" * len(controllers),
+        "| trajectory | payload | " + " | ".join(f"{c.upper()} paper | {c.upper()} ours" for c in controllers)
+        + "".join(f" | {c.upper()} ours + payload est." for c in pe_columns) + " |",
+        "|---|---|" + "---|---|" * len(controllers) + "---|" * len(pe_columns),
     ]
     trajectories = [t for t in TABLE3_TRAJECTORIES + ("pick_and_place",)
                     if any(k[0] == t for k in by_key)]
@@ -52,11 +63,18 @@ def table3_markdown(records: Sequence[RunRecord]) -> str:
             cells = []
             for controller in controllers:
                 paper = table.get(trajectory, {}).get(payload, {}).get(controller)
-                ours = by_key.get((trajectory, payload, controller))
-                mark = "" if ours is None or ours.status == "ok" else f" ({ours.status})"
-                cells += [mm(paper), (mm(ours.max_ee_error_m) + mark) if ours else "-"]
+                cells += [mm(paper), _error_cell(by_key.get((trajectory, payload, controller)))]
+            cells += [_error_cell(estimating.get((trajectory, payload, c))) for c in pe_columns]
             lines.append(f"| {trajectory} | {payload:g} kg | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _error_cell(record: RunRecord | None) -> str:
+    """A run's max end-effector error [mm] for a table cell, its status if not ok; ``-`` if not run."""
+    if record is None:
+        return "-"
+    mark = "" if record.status == "ok" else f" ({record.status})"
+    return mm(record.max_ee_error_m) + mark
 
 
 def runs_markdown(records: Sequence[RunRecord]) -> str:
@@ -94,13 +112,14 @@ def _series_of(record: RunRecord, out_dir: Path, force_limit_N) -> RunSeries | N
     t = data["t_s"]
     keep = t >= 0
     des, act = data["ee_desired_m"][keep], data["ee_actual_m"][keep]
-    return RunSeries(label=record.controller if not record.noise else f"{record.controller} ({record.velocity_source})",
+    label = record.controller if not record.noise else f"{record.controller} ({record.velocity_source})"
+    return RunSeries(label=label + (" + payload est." if record.payload_estimation else ""),
                      t_s=t[keep], ee_desired_m=des, ee_actual_m=act, ee_error_m=des - act,
                      force_t_s=t[keep], force_N=data["force_N"][keep], force_limit_N=tuple(force_limit_N))
 
 
 def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
-    """Grouped bars of max end-effector error, ours (solid) vs the paper (hatched), log scale."""
+    """Grouped bars of max end-effector error, ours (solid) vs the paper (hatched), log scale (plain runs)."""
     from pantograph_control.tools.report import _pyplot
 
     plt = _pyplot()
@@ -118,7 +137,7 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
         paper = []
         for trajectory, payload in groups:
             match = [r for r in records if (r.trajectory, r.payload_kg, r.controller) == (trajectory, payload, controller)
-                     and not r.noise]
+                     and not r.noise and not r.payload_estimation]
             ours.append(match[0].max_ee_error_m if match and _finite(match[0].max_ee_error_m) else np.nan)
             paper.append(table.get(trajectory, {}).get(payload, {}).get(controller, np.nan))
         x = np.arange(len(groups)) + (j - (len(controllers) - 1) / 2) * 2 * width
@@ -135,6 +154,37 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Path) -> bool:
+    """The payload estimate over time of every FFOPID ``-pe`` run on pick-and-place and sine_20; False if none.
+
+    Reads the ``payload_estimate_kg`` series saved by :func:`run_cases` in ``out_dir/series``;
+    the true payload of each run is dotted in the same colour.
+    """
+    from pantograph_control.tools.report import _pyplot
+
+    chosen = [r for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER
+              and r.trajectory in ("pick_and_place", "sine_20")
+              and (out_dir / "series" / f"{r.run_id}.npz").is_file()]
+    series = [(r, np.load(out_dir / "series" / f"{r.run_id}.npz")) for r in chosen]
+    series = [(r, d) for r, d in series if "payload_estimate_kg" in d]
+    if not series:
+        return False
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for record, data in series:
+        keep = data["t_s"] >= 0
+        line, = ax.plot(data["t_s"][keep], data["payload_estimate_kg"][keep], label=record.run_id, lw=1)
+        ax.axhline(record.payload_kg, color=line.get_color(), ls=":", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("payload estimate [kg] (dotted: true)")
+    ax.set_title(f"Online payload estimate ({PAPER_CONTROLLER.upper()}, -pe runs)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
 
 
 def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, plots: bool = True,
@@ -158,9 +208,10 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
             limits = ActuatorLimits().force_limit_N
         groups: dict[str, list[RunRecord]] = {}
         for r in records:
-            groups.setdefault(r.run_id.split("-", 1)[1], []).append(r)
+            # A -pe run is drawn with its plain counterpart: same figures, one more line each.
+            groups.setdefault(r.run_id.split("-", 1)[1].removesuffix("-pe"), []).append(r)
         if any(r.noise for r in records):  # the noise pair side by side, per controller
-            groups["sine_20-noise-compare"] = [r for r in records if r.noise]
+            groups["sine_20-noise-compare"] = [r for r in records if r.noise and not r.payload_estimation]
         for group, members in groups.items():
             runs = [s for s in (_series_of(r, out, limits) for r in members) if s is not None]
             if runs:
@@ -168,6 +219,8 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
                 figures.append(group)
         plot_table3(records, out / "table3.png")
         paths["table3_png"] = out / "table3.png"
+        if plot_payload_estimates(records, out, out / "payload_estimate.png"):
+            paths["payload_estimate_png"] = out / "payload_estimate.png"
 
     md = ["# Pantograph study: reproduction of the paper's section 7", ""]
     if meta:
@@ -178,6 +231,7 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
         "`pantograph_control/data/paper_table3.yaml`; the pick-and-place paper number is FFOPID at 4 kg.", "",
         table3_markdown(records),
         "![table3](table3.png)" if plots else "", "",
+        "![payload estimate](payload_estimate.png)" if "payload_estimate_png" in paths else "", "",
         "## Gains used", "",
         "Every controller tuned by the same procedure (`python -m pantograph_control.tools.tuning`, docs/tuning.md); "
         "errors scale steeply with the gains (about as the inverse square of the pole scale), so compare "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from pantograph_control.core.config import MAX_PAYLOAD_KG
@@ -12,10 +13,12 @@ __all__ = [
     "PAYLOADS_KG",
     "NOISE_VARIANCE_M2",
     "VELOCITY_SOURCES",
+    "OBSERVER_TYPE",
     "TRANSIENT_S",
     "START_DESCRIPTION",
     "Case",
     "plan_cases",
+    "model_based_controllers",
     "load_paper_table",
     "paper_value",
     "paper_order",
@@ -26,6 +29,8 @@ TABLE3_TRAJECTORIES = ("sine_2", "sine_6", "sine_20", "quintic")
 PAYLOADS_KG = (0.0, MAX_PAYLOAD_KG)
 NOISE_VARIANCE_M2 = 1.0e-9
 VELOCITY_SOURCES = ("plant", "kalman")
+#: The estimator behind the ``kalman`` velocity source, in-process and through the nodes alike.
+OBSERVER_TYPE = "kalman_disturbance"
 #: Start transient reported apart [s] (the simulation's start window).
 TRANSIENT_S = 0.1
 #: The controller of the paper's single-controller cases (pick-and-place, noise, demo).
@@ -54,6 +59,9 @@ class Case:
     velocity_source : str
         ``plant``: the controller sees the plant's velocity; ``kalman``: the
         velocity estimated from the (noisy) positions by the core's estimator.
+    payload_estimation : bool
+        The controller's model gets the online payload estimate
+        (:mod:`pantograph_control.core.payload_estimation`); the run id ends in ``-pe``.
     """
 
     controller: str
@@ -61,6 +69,7 @@ class Case:
     payload_kg: float
     noise_variance_m2: float = 0.0
     velocity_source: str = "plant"
+    payload_estimation: bool = False
 
     @property
     def run_id(self) -> str:
@@ -70,6 +79,8 @@ class Case:
             name += "-noise"
         if self.noise_variance_m2 > 0 or self.velocity_source != "plant":
             name += f"-{self.velocity_source}"
+        if self.payload_estimation:
+            name += "-pe"
         return name
 
     @property
@@ -78,13 +89,28 @@ class Case:
         return self.run_id.split("-", 1)[1]
 
 
-def plan_cases(quick: bool = False) -> list[Case]:
+def model_based_controllers() -> list[str]:
+    """The registered controllers with a nominal model, which the payload estimate can correct."""
+    return [name for name in CONTROLLERS if CONTROLLERS.entry(name).controller_class.needs_model]
+
+
+def plan_cases(quick: bool = False, payload_estimation: bool = True) -> list[Case]:
     """Every run of the study (``quick``: a small subset with the same kinds of runs).
 
     Every registered controller runs every case. The quick subset: every controller on
     ``sine_20`` and ``quintic`` at 0 kg, FFOPID on ``pick_and_place`` at 4 kg and FFOPID's
-    noise pair.
+    noise pair. With ``payload_estimation``, every run of a model-based controller
+    (:func:`model_based_controllers`) is repeated with the online payload estimate (``-pe``).
     """
+    cases = _plain_cases(quick)
+    if payload_estimation:
+        model_based = model_based_controllers()
+        cases += [dataclasses.replace(c, payload_estimation=True) for c in cases if c.controller in model_based]
+    return cases
+
+
+def _plain_cases(quick: bool) -> list[Case]:
+    """The paper's controllers as printed (no payload estimation)."""
     cases: list[Case] = []
     if quick:
         for trajectory in ("sine_20", "quintic"):
@@ -96,7 +122,8 @@ def plan_cases(quick: bool = False) -> list[Case]:
         for payload in PAYLOADS_KG:
             cases += [Case(c, trajectory, payload) for c in CONTROLLERS]
     for source in VELOCITY_SOURCES:
-        cases += [Case(c, "sine_20", 0.0, NOISE_VARIANCE_M2, source) for c in CONTROLLERS]
+        for payload in PAYLOADS_KG:
+            cases += [Case(c, "sine_20", payload, NOISE_VARIANCE_M2, source) for c in CONTROLLERS]
     return cases
 
 

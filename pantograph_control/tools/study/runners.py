@@ -15,7 +15,14 @@ from typing import Callable, Sequence
 import numpy as np
 
 from pantograph_control.core.closed_loop import compute_metrics
-from pantograph_control.tools.study.plan import START_DESCRIPTION, TRANSIENT_S, Case, load_paper_table, paper_value
+from pantograph_control.tools.study.plan import (
+    OBSERVER_TYPE,
+    START_DESCRIPTION,
+    TRANSIENT_S,
+    Case,
+    load_paper_table,
+    paper_value,
+)
 from pantograph_control.tools.study.schema import RunRecord
 
 __all__ = ["RunOutput", "error_record", "simulate_case", "run_cases", "node_parameters",
@@ -49,6 +56,7 @@ def _record_from_series(case: Case, series: dict, *, backend: str, status: str, 
         noise=case.noise_variance_m2 > 0,
         noise_variance_m2=float(case.noise_variance_m2),
         velocity_source=case.velocity_source,
+        payload_estimation=case.payload_estimation,
         backend=backend,
         status=status,
         message=message,
@@ -74,7 +82,7 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
         run_id=case.run_id, controller=case.controller, trajectory=case.trajectory,
         payload_kg=float(case.payload_kg), noise=case.noise_variance_m2 > 0,
         noise_variance_m2=float(case.noise_variance_m2), velocity_source=case.velocity_source,
-        backend=backend, status="error", message=message, max_ee_error_m=math.nan,
+        payload_estimation=case.payload_estimation, backend=backend, status="error", message=message, max_ee_error_m=math.nan,
         rms_ee_error_m=math.nan, max_ee_error_axis_m=nan3, peak_force_N=nan3,
         transient={"window_s": TRANSIENT_S, "max_ee_error_m": math.nan},
         steady={"max_ee_error_m": math.nan, "rms_ee_error_m": math.nan},
@@ -102,6 +110,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.payload_estimation import PayloadEstimationSettings
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant, PlantSettings
 
@@ -109,19 +118,25 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     rate = settings.rates.control_hz
     kinematics = PantographKinematics(settings.geometry)
     limits = settings.actuators.force_limit_N
-    # The model assumes payload_kg of the file; "kalman": a model-based observer on the same model.
-    stack = build_control_stack(settings, controller_type=case.controller,
-                                use_estimator=case.velocity_source == "kalman", estimator_type="kalman")
+    # The model assumes payload_kg of the file; "kalman": a model-based observer on the same model;
+    # -pe: the payload estimator updates that model's payload and inertia error.
+    stack = build_control_stack(
+        settings, controller_type=case.controller, use_estimator=case.velocity_source == "kalman",
+        estimator_type=OBSERVER_TYPE,
+        payload_estimation=PayloadEstimationSettings(enabled=True) if case.payload_estimation else None)
     trajectory = make_trajectory(case.trajectory, settings.trajectories, kinematics)
     plant_settings = dataclasses.replace(settings.plant or PlantSettings(),
                                          noise_variance_m2=float(case.noise_variance_m2))
     wall0 = time.perf_counter()
     with Plant(settings, plant=plant_settings, payload_kg=case.payload_kg) as plant:
         result = run_closed_loop(stack.controller, trajectory, plant, rate, estimator=stack.estimator,
-                                 kinematics=kinematics, force_limit_N=limits)
+                                 kinematics=kinematics, force_limit_N=limits,
+                                 payload_estimator=stack.payload_estimator)
     wall = time.perf_counter() - wall0
     series = {"t_s": result.t, "ee_desired_m": result.E_des, "ee_actual_m": result.E,
               "force_N": result.f, "q_m": result.q, "q_des_m": result.q_des}
+    if result.payload_estimate_kg is not None:  # (estimate, applied to the model) [kg]: the estimate
+        series["payload_estimate_kg"] = result.payload_estimate_kg[:, 0]
     record = _record_from_series(
         case, series, backend="in-process", status="failed" if result.failure else "ok",
         message=result.failure or "", gains=settings.controller.gains(case.controller).to_mapping(),
@@ -199,7 +214,7 @@ def node_parameters(case: Case) -> dict[str, dict]:
         "plant": {**common, "trajectory.name": case.trajectory, "payload_kg": _ros_float(case.payload_kg),
                   "plant.noise_variance_m2": _ros_float(case.noise_variance_m2)},
         "controller": {**common, "controller.type": case.controller,
-                       "estimator.type": "kalman" if case.velocity_source == "kalman" else "measured"},
+                       "estimator.type": OBSERVER_TYPE if case.velocity_source == "kalman" else "measured"},
         "trajectory": {**common, "trajectory.name": case.trajectory},
     }
 
@@ -356,4 +371,7 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
 
 
 def nodes_runner(case: Case, config_path=None) -> RunOutput:
+    """:func:`run_through_nodes` for :func:`run_cases`; a ``-pe`` case is refused (the node has no estimator)."""
+    if case.payload_estimation:
+        raise ValueError(f"{case.run_id}: payload estimation runs in-process only (the controller node has none)")
     return run_through_nodes(case, config_path)

@@ -37,6 +37,8 @@ class RunRecord:
         Their noise variance [m^2] (0 without noise).
     velocity_source : str
         ``plant`` or ``kalman`` (see :class:`Case`).
+    payload_estimation : bool
+        Whether the controller's model used the online payload estimate (run id ``-pe``).
     backend : str
         ``in-process``, ``nodes`` (or ``synthetic`` in tests).
     status : str
@@ -74,6 +76,7 @@ class RunRecord:
     noise: bool
     noise_variance_m2: float
     velocity_source: str
+    payload_estimation: bool
     backend: str
     status: str
     message: str
@@ -161,8 +164,9 @@ def validate_record(record: dict) -> None:
         raise SchemaError(f"velocity_source must be one of {VELOCITY_SOURCES}, got {record['velocity_source']!r}")
     if record["backend"] not in BACKENDS:
         raise SchemaError(f"backend must be one of {BACKENDS}, got {record['backend']!r}")
-    if not isinstance(record["noise"], bool):
-        raise SchemaError(f"noise must be true or false, got {record['noise']!r}")
+    for name in ("noise", "payload_estimation"):
+        if not isinstance(record[name], bool):
+            raise SchemaError(f"{name} must be true or false, got {record[name]!r}")
     _check("payload_kg", record["payload_kg"], "metric", "ok")
     _check("noise_variance_m2", record["noise_variance_m2"], "metric", "ok")
     if record["noise"] != (record["noise_variance_m2"] > 0):
