@@ -51,6 +51,22 @@ def test_stack_parts_share_one_model_with_the_settings_payload():
     assert build_control_stack(settings).model.payload == settings.payload_kg
 
 
+def test_payload_estimator_updates_the_one_model_the_stack_shares():
+    from pantograph_control.core.payload_estimation import CorrectedModel, PayloadEstimationSettings
+
+    settings = load_settings()
+    stack = build_control_stack(settings, controller_type="ffopid", estimator_type="kalman_disturbance",
+                                payload_estimation=PayloadEstimationSettings(enabled=True))
+    assert isinstance(stack.model, CorrectedModel) and stack.payload_estimator.model is stack.model
+    models = stack.models()
+    assert len(models) == 4 and all(model is stack.model for model in models)
+    # The residual's noise includes the observer's velocity noise.
+    assert stack.payload_estimator._velocity_increment_std == stack.estimator.velocity_increment_std_m_s > 0
+    for off in (None, PayloadEstimationSettings(enabled=False)):
+        plain = build_control_stack(settings, controller_type="ffopid", payload_estimation=off)
+        assert plain.payload_estimator is None and not isinstance(plain.model, CorrectedModel)
+
+
 @pytest.mark.parametrize("controller", ["ffopid", "nric"])
 def test_payload_change_at_run_time_reaches_every_model_in_the_loop(controller):
     loop = _running_loop(controller)

@@ -18,14 +18,16 @@ SCALE = {"ffopid": 1, "ipid": 2, "nric": 3}
 
 
 def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
-    """A run with known numbers: error 1e-4 m * (1 + controller index), constant force."""
+    """A run with known numbers: error 1e-4 m * SCALE * (1 + payload / 4 kg), halved with payload estimation."""
     t = np.arange(0, 0.5001, 1e-3)
-    scale = 1e-4 * SCALE[case.controller] * (1 + case.payload_kg / 4)
+    scale = 1e-4 * SCALE[case.controller] * (1 + case.payload_kg / 4) * (0.5 if case.payload_estimation else 1.0)
     desired = np.column_stack([0.855 + 0.01 * np.sin(6 * t), -0.0145 + 0 * t, 0.02 * np.cos(6 * t)])
     error = np.column_stack([scale * np.ones_like(t), 0 * t, 0 * t])
     series = {"t_s": t, "ee_desired_m": desired, "ee_actual_m": desired - error,
               "force_N": np.column_stack([-165 + 0 * t, -198 + 0 * t, 10 * np.sin(20 * t)]),
               "q_m": (desired - error) / np.array([5.75, -4.75, -4.75])}
+    if case.payload_estimation:  # the estimate converging on the true payload
+        series["payload_estimate_kg"] = case.payload_kg * (1 - np.exp(-t / 0.05))
     if case.trajectory == "quintic" and case.controller == "nric" and case.payload_kg == 4.0:
         raise RuntimeError("synthetic failure")  # an exception must become an error record
     record = runners._record_from_series(case, series, backend="synthetic", status="ok", message="",
@@ -86,6 +88,13 @@ def test_run_write_and_validate(tmp_path):
     row = next(line for line in text.splitlines() if line.startswith("| sine_6 | 4 kg"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[2:8] == ["4.800", "0.600", "2.000", "0.400", "0.660", "0.200"]
+    # Beside them, the model-based controllers with the payload estimate (the -pe runs), in the paper's order.
+    header = next(line for line in text.splitlines() if line.startswith("| trajectory | payload"))
+    assert header.endswith("| NRIC ours + payload est. | FFOPID ours + payload est. |")
+    assert cells[8:] == ["0.300", "0.100"]
+    assert by_id["ffopid-sine_6-4kg-pe"]["payload_estimation"] is True
+    assert by_id["ffopid-sine_6-4kg"]["payload_estimation"] is False
+    assert (tmp_path / "payload_estimate.png").stat().st_size > 5000 and "(payload_estimate.png)" in text
     assert "nric-quintic-4kg: error" in text
     # The gains beside the ranking: one row per controller with the values the runs used.
     gains_rows = {line.split("|")[1].strip(): line for line in text.split("## Gains used")[1].split("## Every run")[0]
@@ -110,12 +119,21 @@ def test_validator_names_the_bad_field():
         (lambda d: d["chatter"].update(saturation_share=-0.1), "chatter.saturation_share"),
         (lambda d: d.update(controller="pid"), "controller"),
         (lambda d: d.update(noise=True), "noise"),
+        (lambda d: d.update(payload_estimation="yes"), "payload_estimation"),
         (lambda d: d.update(max_ee_error_m=None), "max_ee_error_m"),
     ]:
         bad = json.loads(json.dumps(good))
         change(bad)
         with pytest.raises(ex.SchemaError, match=field.split(".")[-1]):
             ex.validate_record(bad)
+
+
+def test_payload_estimation_runs_in_process_only():
+    """Through the nodes a -pe case is refused with the reason (the controller node has no estimator)."""
+    with pytest.raises(ValueError, match="in-process only"):
+        runners.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True))
+    assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman"))["controller"]["estimator.type"] \
+        == ex.OBSERVER_TYPE
 
 
 def test_in_process_run_of_the_real_plant():
