@@ -2,6 +2,7 @@
 #
 #   make demo          the main job: the nodes on one case, recorded and reported (DEMO below)
 #   make study         the whole study (STUDY_ARGS=--through-nodes: through the nodes)
+#   make study-check   every study run against the committed snapshot (make test checks a subset)
 #   make test          create/reuse .venv (Python 3.11), install everything pinned, run the suite
 #   make bench         run every bench/bench_*.py
 #   make colcon-check  build the package with colcon into .colcon-check/ (as a ROS install would)
@@ -41,10 +42,10 @@ DEMO ?= $(VPY) -m pantograph_control.tools.experiment demo --out out/demo
 PYTEST_ARGS ?=
 BENCH_ARGS ?=
 
-.PHONY: help venv test demo study bench colcon-check colcon-test lock clean distclean
+.PHONY: help venv test demo study study-check bench colcon-check colcon-test lock clean distclean
 
 help:
-	@sed -n '2,13p' $(ROOT)/Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,14p' $(ROOT)/Makefile | sed 's/^# \{0,1\}//'
 
 # ---------------------------------------------------------------------------------- venv
 $(VPY):
@@ -90,6 +91,10 @@ demo: $(STAMP)
 # Add STUDY_ARGS=--through-nodes to run every case through the three nodes in lockstep instead.
 study: $(STAMP)
 	cd "$(ROOT)" && $(VPY) -m pantograph_control.tools.experiment --out results/study $(STUDY_ARGS)
+
+# Every run of the study against test/snapshots/study_results.json (make test checks a subset).
+study-check: $(STAMP)
+	cd "$(ROOT)" && PANTOGRAPH_FULL_SNAPSHOT=1 "$(VPY)" -m pytest test/test_study_snapshot.py
 
 # The robustness study (pantograph_experiment robustness, docs/reproducing.md): ~200 perturbed worlds,
 # every controller on each, on a local process pool -> results/robustness/robustness.md, .json, plots/.
