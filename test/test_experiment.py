@@ -134,6 +134,9 @@ def test_payload_estimation_runs_in_process_only():
         runners.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True))
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman"))["controller"]["estimator.type"] \
         == ex.OBSERVER_TYPE
+    parameters = ex.node_parameters(ex.Case("ffopid", "sine_20", 4.0))
+    assert parameters["controller"]["use_sim_time"] is True and parameters["trajectory"]["use_sim_time"] is True
+    assert "use_sim_time" not in parameters["plant"]  # the plant is the clock source
 
 
 def test_in_process_run_of_the_real_plant():

@@ -206,9 +206,16 @@ def _ros_float(value: float) -> str:
 
 
 def node_parameters(case: Case) -> dict[str, dict]:
-    """The ``-p`` overrides of each node for ``case`` (everything else comes from the file)."""
+    """The ``-p`` overrides of each node for ``case`` (everything else comes from the file).
+
+    Lockstep, so the controller and the trajectory node run on the plant's ``/clock``
+    (``use_sim_time``, :func:`pantograph_control.tools.launcher.node_overrides`).
+    """
+    from pantograph_control.tools.launcher import node_overrides
+
     common = {"clock_mode": "lockstep"}
-    return {
+    sim_time = node_overrides("lockstep")
+    parameters = {
         # The plant carries the real payload and the measurement noise, and starts on the
         # trajectory's first point; the controller's model keeps the file's payload.
         "plant": {**common, "trajectory.name": case.trajectory, "payload_kg": _ros_float(case.payload_kg),
@@ -217,6 +224,7 @@ def node_parameters(case: Case) -> dict[str, dict]:
                        "estimator.type": OBSERVER_TYPE if case.velocity_source == "kalman" else "measured"},
         "trajectory": {**common, "trajectory.name": case.trajectory},
     }
+    return {name: {**sim_time.get(name, {}), **values} for name, values in parameters.items()}
 
 
 def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: int | None = None,
