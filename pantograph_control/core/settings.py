@@ -132,7 +132,7 @@ class RealtimeSettings:
         1, unit="control periods", ge=1, le=1000,
         description="Real time: the loop delay the gains were designed for (tuning --loop-delay-periods d); "
                     "diagnostics report the loop as degraded when the median state-to-command latency "
-                    "exceeds max(d - 1, 1) periods.",
+                    "exceeds d periods.",
     )
 
     def __post_init__(self):
