@@ -5,7 +5,7 @@
 #       --params-file config/realtime.yaml
 # Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
 #   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --write-overlay config/realtime.yaml
-# The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml. The keys, their units and bounds: docs/ros_interface.md.
+# The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
 /**:
   ros__parameters:
     rates:

@@ -3,6 +3,7 @@
 import json
 import math
 import shlex
+from pathlib import Path
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -90,7 +91,7 @@ def test_delay_margin_is_the_last_stable_delay():
 # ------------------------------------------------------------ the shipped overlay
 def test_shipped_overlay_is_regenerated_by_the_command_in_its_header(tmp_path):
     """config/realtime.yaml is exactly what the command written in its header writes."""
-    text = open(OVERLAY, encoding="utf-8").read()
+    text = Path(OVERLAY).read_text(encoding="utf-8")
     line = next(ln for ln in text.splitlines() if "tools.tuning" in ln and "--write-overlay" in ln)
     args = shlex.split(line.lstrip("# ").split("  #")[0])[3:]  # after "python -m pantograph_control.tools.tuning"
     i = args.index("--write-overlay")
