@@ -191,3 +191,17 @@ def test_generated_docs_follow_the_yaml_defaults():
     assert "| `payload_kg` | float | `1.5` |" in text
     with pytest.raises(ValueError, match="no generated-parameters block"):
         render("no markers here", Settings())
+
+
+def test_an_unknown_top_level_key_is_refused_with_the_known_ones(tmp_path):
+    """A typo (``paylaod_kg``) must not fall back to the default silently; ROS's keys and tool sections pass."""
+    from pantograph_control.core.config import ConfigError
+    from pantograph_control.core.settings import Settings
+    from pantograph_control.tools.launcher import main as launch
+
+    with pytest.raises(ConfigError, match=r"unknown top-level key\(s\) \['paylaod_kg'\].*'payload_kg'"):
+        Settings.from_document({"paylaod_kg": 1.0})
+    assert Settings.from_document({"use_sim_time": True, "robustness": {}, "payload_kg": 1.0}).payload_kg == 1.0
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("/**:\n  ros__parameters:\n    ratez: {control_hz: 500.0}\n")
+    assert launch(["--params-file", str(typo), "--duration", "1"]) == 2  # refused before any node starts

@@ -54,6 +54,10 @@ __all__ = [
     "nominal_masses_from",
 ]
 
+#: Top-level parameters that belong to ROS itself, not to the schema.
+ROS_KEYS = frozenset({"use_sim_time", "qos_overrides", "start_type_description_service"})
+#: Top-level sections of the YAML that configure a tool, not a node (validated by that tool).
+TOOL_SECTIONS = frozenset({"robustness"})
 #: Values of ``clock_mode``.
 CLOCK_MODES = ("realtime", "lockstep")
 #: Values of ``realtime.trigger``.
@@ -275,8 +279,9 @@ class Settings:
     def from_document(cls, document: Mapping[str, Any], source: str = "document") -> "Settings":
         """Validate a nested parameter document; missing keys take the schema's defaults.
 
-        Keys the schema does not hold at the top level (``use_sim_time``, ``qos_overrides``)
-        belong to ROS and are ignored; an unknown key inside a section is an error.
+        ROS's own top-level keys (:data:`ROS_KEYS`) and the tools' sections (:data:`TOOL_SECTIONS`,
+        validated by their tool) are passed over; any other unknown key, at the top or inside a
+        section, is an error (a typo must not fall back to a default silently).
 
         Raises
         ------
@@ -285,6 +290,11 @@ class Settings:
         """
         if not isinstance(document, Mapping):
             raise ConfigError(f"a parameter document must be a mapping, got {type(document).__name__}")
+        known = {f.name for f in fields(cls) if f.name != "source"}
+        unknown = sorted(str(key) for key in document if key not in known | ROS_KEYS | TOOL_SECTIONS)
+        if unknown:
+            raise ConfigError(f"unknown top-level key(s) {unknown} in {source}; expected some of {sorted(known)} "
+                              f"(or ROS's {sorted(ROS_KEYS)}, or a tool section {sorted(TOOL_SECTIONS)})")
         values: dict[str, Any] = {"source": source}
         for f in fields(cls):
             section_type = _section_types().get(f.name)
