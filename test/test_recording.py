@@ -432,3 +432,15 @@ def test_demo_under_two_busy_loops_loses_nothing(tmp_path):
     assert series_metrics(run).max_error_m == pytest.approx(local.record.max_ee_error_m, rel=0, abs=1e-6)
     assert json.loads(custom["pantograph.lost_messages"])["/pantograph/force_command"] == 0
     assert (tmp_path / "report" / "animation.gif").stat().st_size > 10_000
+
+
+def test_an_instance_in_its_own_namespace_is_recorded_with_its_clock_and_diagnostics():
+    """pantograph_launch --namespace arm2 remaps /clock and /diagnostics into /arm2: the recorder follows."""
+    from pantograph_control.tools.recording import architecture_subscriptions, instance_topics, resolve_topics
+
+    topics, known = instance_topics("/arm2", architecture_subscriptions("lockstep"))
+    assert {"/arm2/clock", "/arm2/diagnostics", "/arm2/joint_states"} <= set(resolve_topics(topics, "/arm2"))
+    assert not {"/clock", "/diagnostics"} & set(resolve_topics(topics, "/arm2"))
+    assert "clock" in known and "/clock" not in known
+    default, _ = instance_topics("/pantograph")
+    assert {"/clock", "/diagnostics"} <= set(resolve_topics(default))

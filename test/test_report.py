@@ -238,3 +238,12 @@ def test_error_is_measured_against_the_plants_true_end_effector_when_recorded(tm
     np.testing.assert_allclose(truth.ee_actual_m, actual - offset, atol=1e-15)
     np.testing.assert_allclose(truth.ee_error_m, error + offset, atol=1e-12)
     assert truth.info["error_against"].startswith("plant") and not plain.info["error_against"].startswith("plant")
+
+
+def test_a_bag_of_another_namespace_is_refused_with_the_namespace_to_use(tmp_path):
+    """The nodes ran in /pantograph, the reader was told /arm2: the error names --namespace /pantograph."""
+    bag = tmp_path / "bag"
+    _write_bag(bag)
+    with pytest.raises(ReportError, match=r"try --namespace /pantograph\)"):
+        read_bag(bag, namespace="/arm2")
+    assert read_bag(bag, namespace="/pantograph").t_s.size  # and that namespace reads

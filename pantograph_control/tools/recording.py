@@ -138,6 +138,18 @@ _STAMP_FIRST_TYPES = {
 }
 
 
+def instance_topics(namespace: str, known: dict | None = None) -> tuple[list[str], dict | None]:
+    """The architecture's topics (and ``known`` subscriptions) of the instance in ``namespace``.
+
+    As the launchers remap them: in the default ``/pantograph`` the clock and the diagnostics
+    are the global ``/clock`` and ``/diagnostics``; an instance in another namespace has them inside it.
+    """
+    if namespace.strip("/") == "pantograph":
+        return list(ARCHITECTURE_TOPICS), known
+    inside = lambda topic: topic.lstrip("/") if topic in ("/clock", "/diagnostics") else topic  # noqa: E731
+    return [inside(t) for t in ARCHITECTURE_TOPICS], ({inside(k): v for k, v in known.items()} if known else known)
+
+
 def resolve_topics(topics: Iterable[str], namespace: str = "/pantograph") -> list[str]:
     """Absolute topic names: relative names are put under ``namespace``."""
     namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
@@ -1006,7 +1018,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("-o", "--output", help="bag directory to create (default: pantograph_<time>)")
     parser.add_argument("topics", nargs="*", help="topics (default: every topic of docs/architecture.md)")
     parser.add_argument("-a", "--all", action="store_true", help="also record every discovered topic")
-    parser.add_argument("--namespace", default="/pantograph", help="namespace of relative topics")
+    parser.add_argument("--namespace", default="/pantograph",
+                        help="namespace of relative topics; another namespace than /pantograph also holds the "
+                             "instance's clock and diagnostics (as pantograph_launch --namespace remaps them)")
     parser.add_argument("--params-file", help="parameter file of the run, copied into the bag")
     parser.add_argument("-s", "--storage", choices=("mcap", "sqlite3"), default="mcap")
     parser.add_argument("--stamp", choices=("receive", "header"), default="receive",
@@ -1032,9 +1046,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     output = args.output or time.strftime("pantograph_%Y_%m_%d-%H_%M_%S")
     known = architecture_subscriptions(args.clock_mode) if args.clock_mode else None
+    topics = args.topics or None
+    if topics is None:
+        topics, known = instance_topics(args.namespace, known)
     recorder = BagRecorder(
         output,
-        args.topics or None,
+        topics,
         all_topics=args.all,
         namespace=args.namespace,
         params_file=args.params_file,

@@ -339,8 +339,12 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
         missing = [topic for topic in wanted.values() if counts.get(topic, 0) == 0]
         if missing:
             listing = ", ".join(f"{t} ({found[t]}, {counts[t]} msgs)" for t in sorted(found)) or "nothing"
+            # The namespace(s) under which the bag does hold the state topic: what --namespace should say.
+            suffix = "/" + REQUIRED_TOPICS[0]
+            others = sorted({t[: -len(suffix)] or "/" for t in found if t.endswith(suffix)} - {namespace})
+            hint = f" (recorded under another namespace? try --namespace {others[0]})" if others else ""
             raise ReportError(
-                f"{bag}: missing topic(s) {', '.join(missing)} (absent or empty); "
+                f"{bag}: missing topic(s) {', '.join(missing)} (absent or empty){hint}; "
                 f"the report needs {', '.join(wanted.values())}; the bag holds: {listing}"
             )
         true_topic = _resolve(namespace, TRUE_END_EFFECTOR_TOPIC)
@@ -735,7 +739,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("bags", nargs="+", help="bag directories (or .mcap/.db3 files)")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--labels", nargs="*", help="one label per bag (default: bag names)")
-    parser.add_argument("--namespace", default="/pantograph")
+    parser.add_argument("--namespace", default="/pantograph",
+                        help="namespace the nodes ran in, as given to the launcher (default: /pantograph)")
     parser.add_argument("--transient-s", type=float, default=DEFAULT_TRANSIENT_S,
                         help="length of the start transient [s] (default %(default)s)")
     parser.add_argument("--title", default="")
