@@ -23,7 +23,7 @@ which starts the same nodes from a virtual environment without a ROS install.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
@@ -54,6 +54,9 @@ def _nodes(context, *args, **kwargs):
         remappings=instance_remappings(namespace),
         output="screen",
         emulate_tty=True,
+        # A node that exits (a bad parameter, a crash) ends the launch, as pantograph_launch does:
+        # a plant without its controller would only sit braked.
+        on_exit=Shutdown(reason="a pantograph node exited"),
     )
     if LaunchConfiguration("composed").perform(context).lower() == "true":
         # One process, three nodes: node-specific overrides go in a file keyed by node name

@@ -66,6 +66,7 @@ def _launch_stand_ins():
     actions = types.ModuleType("launch.actions")
     actions.DeclareLaunchArgument = type("DeclareLaunchArgument", (Recorder,), {})
     actions.OpaqueFunction = type("OpaqueFunction", (Recorder,), {})
+    actions.Shutdown = type("Shutdown", (Recorder,), {})
     substitutions = types.ModuleType("launch.substitutions")
     substitutions.LaunchConfiguration = LaunchConfiguration
     substitutions.PathJoinSubstitution = type("PathJoinSubstitution", (Recorder,), {})
@@ -106,6 +107,7 @@ def test_launch_file_declares_the_three_nodes_with_one_parameter_file(launch_fil
         kw = n.kwargs
         assert kw["package"] == "pantograph_control" and f"{kw['executable']} = " in entry_points
         assert kw["name"] == kw["executable"]
+        assert type(kw["on_exit"]).__name__ == "Shutdown"  # one node exiting ends the launch
         # No namespace given: the nodes' own (/pantograph); /clock and /diagnostics stay global.
         assert kw["namespace"] is None and kw["remappings"] == []
         assert kw["parameters"][0] == "/tmp/p.yaml"  # the file first
