@@ -81,7 +81,7 @@ venv: $(STAMP)
 # Then the same package built and tested by colcon (COLCON_TEST=0 skips that part).
 COLCON_TEST ?= 1
 test: $(STAMP)
-	cd "$(ROOT)" && "$(VPY)" -m pytest $(PYTEST_ARGS)
+	cd "$(ROOT)" && timeout --signal=INT --kill-after=60 1500 "$(VPY)" -m pytest $(PYTEST_ARGS)
 	@if [ "$(COLCON_TEST)" != 0 ]; then $(MAKE) -C "$(ROOT)" --no-print-directory colcon-test; fi
 
 demo: $(STAMP)
@@ -140,7 +140,7 @@ colcon-check: $(STAMP)
 COLCON_TEST_MARK := install
 colcon-test: colcon-check
 	cd "$(COLCON_WS)" && export AMENT_PREFIX_PATH="$(VENV)" && \
-	  "$(VENV)/bin/colcon" --log-base log test --base-paths src --build-base build --install-base install \
+	  timeout --signal=INT --kill-after=60 600 "$(VENV)/bin/colcon" --log-base log test --base-paths src --build-base build --install-base install \
 	    --packages-select pantograph_control --event-handlers console_direct+ \
 	    --pytest-args -m "$(COLCON_TEST_MARK)" && \
 	  "$(VENV)/bin/colcon" --log-base log test-result --test-result-base build --verbose
