@@ -283,6 +283,8 @@ def test_cli_prints_the_metrics(capsys):
 
 def test_cli_reports_bad_names(capsys):
     assert main(["--controller", "pid", "--duration", "0.1"]) == 2
+    assert main(["--payload", "9", "--duration", "0.1"]) == 2  # above MAX_PAYLOAD_KG
+    assert main(["--model-payload", "-1", "--duration", "0.1"]) == 2
     assert "unknown controller 'pid'" in capsys.readouterr().err
 
 

@@ -10,7 +10,7 @@ import sys
 from typing import Sequence
 
 from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
-from pantograph_control.core.config import ConfigError
+from pantograph_control.core.config import ConfigError, require_payload_kg
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 
@@ -79,10 +79,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         stack = build_control_stack(settings, controller_type=args.controller,
                                     use_estimator=args.estimator is not None,
                                     estimator_type=None if args.estimator in (None, "config") else args.estimator,
-                                    model_payload_kg=args.model_payload)
+                                    model_payload_kg=None if args.model_payload is None
+                                    else require_payload_kg(args.model_payload, "--model-payload"))
         model, estimator = stack.model, stack.estimator
         truth = NominalPlant.from_settings(settings)  # what the simulated robot carries
-        truth.payload = settings.payload_kg if args.payload is None else args.payload
+        truth.payload = settings.payload_kg if args.payload is None else require_payload_kg(args.payload, "--payload")
         trajectory = make_trajectory(args.trajectory, settings.trajectories, kinematics)
         if args.plant == "nominal":
             substeps = settings.rates.physics_substeps if args.substeps is None else args.substeps
