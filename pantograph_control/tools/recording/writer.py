@@ -1,0 +1,92 @@
+"""The rosbags bag writer: MCAP or sqlite3, with the distro and the offered QoS in the metadata."""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from pathlib import Path
+
+
+#: The distro of the message definitions (the rosbags typestore used), written as rosbag2 does.
+ROS_DISTRO = "jazzy"
+
+
+def _message_class(type_name: str):
+    """The rclpy message class of ``pkg/msg/Name`` (imported from ``pkg.msg``)."""
+    package, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def _to_rosbags_qos(profile):
+    """rclpy QoSProfile -> rosbags Qos (for the metadata's offered_qos_profiles)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def duration(value) -> QosTime:
+        ns = int(getattr(value, "nanoseconds", 0))
+        # rclpy reports "infinite" as a huge value; rosbag2 writes 2147483647/4294967295 for it.
+        if ns >= 2**63 - 1 or ns < 0:
+            return QosTime(2147483647, 4294967295)
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    def enum(cls, value):
+        try:
+            return cls[value.name]
+        except KeyError:
+            return cls.UNKNOWN
+
+    return Qos(
+        history=enum(QosHistory, profile.history),
+        depth=int(profile.depth),
+        reliability=enum(QosReliability, profile.reliability),
+        durability=enum(QosDurability, profile.durability),
+        deadline=duration(profile.deadline),
+        lifespan=duration(profile.lifespan),
+        liveliness=enum(QosLiveliness, profile.liveliness),
+        liveliness_lease_duration=duration(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+def bag_writer(path, storage: str = "mcap"):
+    """A rosbags ``Writer`` (rosbag2 version 9) whose metadata names the ROS distro as rosbag2 does.
+
+    rosbags writes ``ros_distro: rosbags``; rosbag2 writes the distro of the
+    message definitions. The returned writer writes :data:`ROS_DISTRO` in
+    ``metadata.yaml``, in the metadata stored inside the bag and (sqlite3) in
+    the ``schema`` table.
+    """
+    from rosbags.rosbag2 import StoragePlugin
+
+    if storage not in ("mcap", "sqlite3"):
+        raise ValueError(f"storage must be 'mcap' or 'sqlite3', got {storage!r}")
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    return _bag_writer_class()(Path(path), version=9, storage_plugin=plugin)
+
+
+def _with_distro(text: str) -> str:
+    return text.replace("ros_distro: rosbags", f"ros_distro: {ROS_DISTRO}")
+
+
+@functools.lru_cache(maxsize=None)
+def _bag_writer_class():
+    """The Writer subclass, built on first use so that importing this module needs no rosbags."""
+    from rosbags.rosbag2 import Writer
+
+    class _BagWriter(Writer):
+        """rosbags' Writer that records :data:`ROS_DISTRO` instead of ``rosbags``."""
+
+        def close(self) -> None:
+            storage = self.storage
+            close_storage = storage.close
+
+            def close_with_distro(version, metadata):
+                cursor = getattr(storage, "cursor", None)
+                if cursor is not None:  # sqlite3: the schema table names the distro too
+                    cursor.execute("UPDATE schema SET ros_distro = ?", (ROS_DISTRO,))
+                close_storage(version, _with_distro(metadata))
+
+            storage.close = close_with_distro
+            super().close()
+            self.metapath.write_text(_with_distro(self.metapath.read_text("utf8")), "utf8")
+
+    return _BagWriter

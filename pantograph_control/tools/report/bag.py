@@ -1,0 +1,307 @@
+"""Reading a bag: samples joined on their header stamps, checked against the control period."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pantograph_control.core.config import ActuatorLimits, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.tools.report.series import (
+    REQUIRED_TOPICS,
+    TRUE_END_EFFECTOR_TOPIC,
+    ReportError,
+    RunSeries,
+    TopicCheck,
+)
+
+
+def _resolve(namespace: str, topic: str) -> str:
+    namespace = namespace.strip("/")
+    return f"/{namespace}/{topic}" if namespace else f"/{topic}"
+
+
+def _stamp_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def _bag_parameters(bag: Path) -> dict:
+    """The run's parameters saved beside the bag by the recorder (params.yaml), if any."""
+    from pantograph_control.core.config import read_parameter_file
+
+    params = bag / "params.yaml" if bag.is_dir() else None
+    if params is not None and params.is_file():
+        try:
+            return read_parameter_file(params)
+        except Exception:  # a report without the parameters is still a report
+            return {}
+    return {}
+
+
+def _bag_metadata(bag: Path) -> dict:
+    """``custom_data`` of the bag's metadata.yaml and what the recorder saved about the nodes."""
+    import yaml
+
+    facts = {"custom_data": {}, "plant_parameters": {}}
+    if not bag.is_dir():
+        return facts
+    try:
+        meta = yaml.safe_load((bag / "metadata.yaml").read_text(encoding="utf-8"))
+        facts["custom_data"] = meta["rosbag2_bagfile_information"].get("custom_data") or {}
+    except Exception:  # a bag written by another tool may lack it
+        pass
+    try:
+        effective = yaml.safe_load((bag / "effective_parameters.yaml").read_text(encoding="utf-8")) or {}
+        nodes = effective.get("at_start", {}) | effective.get("at_end", {})
+        facts["plant_parameters"] = next((v for k, v in nodes.items() if k.endswith("plant_node")), {})
+    except Exception:
+        pass
+    return facts
+
+
+def _clock_mode(facts: dict, counts: dict) -> str:
+    """``lockstep`` or ``realtime``: the recorder's note, else the plant's parameters, else /clock."""
+    custom = facts["custom_data"].get("pantograph.clock_mode")
+    if custom in ("lockstep", "realtime"):
+        return custom
+    plant = facts["plant_parameters"].get("clock_mode")
+    if plant in ("lockstep", "realtime"):
+        return plant
+    return "lockstep" if counts.get("/clock", 0) else "realtime"
+
+
+def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int) -> tuple[list, int, int]:
+    """Check control-rate topics' stamps against their period over the run's common span.
+
+    The run spans from the first stamp of any checked topic to the earliest last
+    stamp (a recording stops each topic at a slightly different step). A topic
+    published every control period is checked on the grid from the span's start;
+    one published every ``n``-th period (``monitor_decimation``) on its own grid of
+    ``n`` periods from its first stamp (:func:`~pantograph_control.tools.recording.own_period_ns`).
+    Returns the :class:`TopicCheck` per topic and the span's first and last stamps [ns].
+    """
+    start = min(int(s.min()) for s in stamps_by_topic.values())
+    end = min(int(s.max()) for s in stamps_by_topic.values())
+    checks = []
+    for topic, stamps in stamps_by_topic.items():
+        inside = stamps[(stamps >= start) & (stamps <= end)]
+        grid, off_grid = _grid(inside, start, end, period_ns)
+        present = np.isin(grid, inside)
+        checks.append(TopicCheck(topic=topic, messages=int(messages.get(topic, len(stamps))),
+                                 samples=int(present.sum()), expected=len(grid),
+                                 gaps_s=_runs(grid, ~present), off_grid=off_grid))
+    return checks, start, end
+
+
+def _grid(stamps: np.ndarray, start: int, end: int, period_ns: int) -> tuple[np.ndarray, int]:
+    """The grid [ns] a stream's ``stamps`` should fill over ``[start, end]``, and how many lie off it."""
+    from pantograph_control.tools.recording import own_period_ns
+
+    steps = np.diff(stamps)
+    own = own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
+    first = start if own == period_ns or len(stamps) == 0 else int(stamps[0])
+    return np.arange(first, end + 1, own, dtype=np.int64), int(np.count_nonzero((stamps - first) % own))
+
+
+def _runs(grid: np.ndarray, missing: np.ndarray) -> list:
+    """``[(first_ns, last_ns)]`` of each run of consecutive missing grid points."""
+    if not missing.any():
+        return []
+    edges = np.diff(np.concatenate([[0], missing.astype(np.int8), [0]]))
+    return [(int(grid[a]), int(grid[b - 1])) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
+
+
+def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
+             t0_ns: int | None = None, allow_gaps: bool | None = None) -> RunSeries:
+    """Read one bag into a :class:`RunSeries`, its stamps checked against the control period.
+
+    Parameters
+    ----------
+    bag : path
+        Bag directory (or storage file).
+    namespace : str
+        Namespace of the required topics.
+    label : str, optional
+        Run label (default: the bag's name).
+    t0_ns : int, optional
+        Time origin [ns] (default: the run's first sample). A run in lockstep
+        starts at simulated time 0: pass 0 to keep its own time axis.
+    allow_gaps : bool, optional
+        Accept samples missing from the control-period grid (they are left out
+        and flagged, never interpolated). Default: accepted in real time,
+        refused in lockstep, where every sample is published reliably and a gap
+        means the record is wrong.
+
+    Raises
+    ------
+    ReportError
+        If a required topic is missing (the message names the missing topics
+        and lists what the bag holds) or holds no messages, or if a lockstep bag
+        has gaps (the message names the topics, how many samples and where).
+    """
+    from rosbags.highlevel import AnyReader
+
+    bag = Path(bag)
+    if not bag.exists():
+        raise ReportError(f"{bag}: no such bag")
+    wanted = {name: _resolve(namespace, name) for name in REQUIRED_TOPICS}
+    try:
+        reader_cm = AnyReader([bag])
+        reader = reader_cm.__enter__()
+    except Exception as exc:
+        raise ReportError(f"{bag}: not a readable rosbag2/rosbag1 bag: {exc}") from exc
+    try:
+        found = {c.topic: c.msgtype for c in reader.connections}
+        counts: dict[str, int] = {}
+        for c in reader.connections:
+            counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+        missing = [topic for topic in wanted.values() if counts.get(topic, 0) == 0]
+        if missing:
+            listing = ", ".join(f"{t} ({found[t]}, {counts[t]} msgs)" for t in sorted(found)) or "nothing"
+            # The namespace(s) under which the bag does hold the state topic: what --namespace should say.
+            suffix = "/" + REQUIRED_TOPICS[0]
+            others = sorted({t[: -len(suffix)] or "/" for t in found if t.endswith(suffix)} - {namespace})
+            hint = f" (recorded under another namespace? try --namespace {others[0]})" if others else ""
+            raise ReportError(
+                f"{bag}: missing topic(s) {', '.join(missing)} (absent or empty){hint}; "
+                f"the report needs {', '.join(wanted.values())}; the bag holds: {listing}"
+            )
+        true_topic = _resolve(namespace, TRUE_END_EFFECTOR_TOPIC)
+        if counts.get(true_topic, 0):
+            wanted[TRUE_END_EFFECTOR_TOPIC] = true_topic
+        topic_of = {v: k for k, v in wanted.items()}
+        data: dict[str, list] = {k: [] for k in wanted}
+        connections = [c for c in reader.connections if c.topic in topic_of]
+        for connection, log_ns, raw in reader.messages(connections=connections):
+            key = topic_of[connection.topic]
+            msg = reader.deserialize(raw, connection.msgtype)
+            if key in ("desired_end_effector", "actual_end_effector", TRUE_END_EFFECTOR_TOPIC):
+                value = (msg.point.x, msg.point.y, msg.point.z)
+            elif key == "tracking_error":
+                value = (msg.vector.x, msg.vector.y, msg.vector.z)
+            elif key == "force_command":
+                value = _by_name(msg.name, msg.effort, "force_command effort")
+            else:
+                value = _by_name(msg.name, msg.position, "joint_states position")
+            data[key].append((_stamp_ns(msg), log_ns, value))
+    finally:
+        reader_cm.__exit__(None, None, None)
+
+    use_header = any(stamp != 0 for stamp, _, _ in data["tracking_error"])
+    index = 0 if use_header else 1
+    series = {key: _by_stamp(rows, index) for key, rows in data.items()}
+    parameters = _bag_parameters(bag)
+    facts = _bag_metadata(bag)
+    try:
+        geometry = mapping_to_dataclass(Geometry, parameters.get("geometry", {}), "geometry")
+        limits = mapping_to_dataclass(ActuatorLimits, parameters.get("actuators", {}), "actuators")
+        rates = mapping_to_dataclass(Rates, parameters.get("rates", {}), "rates")
+    except Exception:
+        geometry, limits, rates = Geometry(), ActuatorLimits(), Rates()
+    period_ns = int(round(rates.control_period_s * 1e9))
+    clock_mode = _clock_mode(facts, counts)
+    error_against = "controller actual_end_effector (measured sliders)"
+    actual_key = "actual_end_effector"
+    if TRUE_END_EFFECTOR_TOPIC in series:
+        actual_key = TRUE_END_EFFECTOR_TOPIC
+        error_against = f"plant {TRUE_END_EFFECTOR_TOPIC} (simulated, noise-free)"
+
+    checks, gaps_ns, own_period_s = [], [], rates.control_period_s
+    joined = ("desired_end_effector", actual_key, "force_command")
+    if use_header:
+        checks, first_ns, last_ns = check_stamps({wanted[k]: series[k][0] for k in series}, counts, period_ns)
+        if allow_gaps is None:
+            allow_gaps = clock_mode != "lockstep"
+        faulty = [c for c in checks if c.missing or c.off_grid]
+        if faulty and not allow_gaps:
+            raise ReportError(
+                f"{bag}: a lockstep bag must hold every control period, but "
+                + "; ".join(f"{c.topic} misses {c.missing} of {c.expected} samples"
+                            + (f" and has {c.off_grid} stamps off the {period_ns} ns grid" if c.off_grid else "")
+                            + (f" (first gap at t = {(c.gaps_s[0][0] - first_ns) * 1e-9:.4f} s)" if c.gaps_s else "")
+                            for c in faulty)
+                + ". The recording lost messages: record again (pantograph_record --clock-mode lockstep subscribes "
+                  "before the nodes start); --allow-gaps reports it anyway with the gaps flagged.")
+        # The run's samples: stamps present on every joined topic, inside the common span.
+        common = series[joined[0]][0]
+        for key in joined[1:]:
+            common = np.intersect1d(common, series[key][0])
+        common = common[(common >= first_ns) & (common <= last_ns)]
+        if len(common):  # the joined series' own grid (every n-th period when the monitors are decimated)
+            grid, _ = _grid(common, first_ns, last_ns, period_ns)
+            gaps_ns = _runs(grid, ~np.isin(grid, common))
+            own_period_s = float(grid[1] - grid[0]) * 1e-9 if len(grid) > 1 else own_period_s
+    else:  # no header stamps: receive times cannot be joined exactly; the error topic's own samples
+        common = series["tracking_error"][0]
+    if len(common) == 0:
+        raise ReportError(f"{bag}: no instant has a sample on every one of {', '.join(wanted[k] for k in joined)}")
+    desired = _at(series["desired_end_effector"], common)
+    actual = _at(series[actual_key], common)
+    force = _at(series["force_command"], common)
+    t0 = int(common[0]) if t0_ns is None else int(t0_ns)
+    rel = lambda ns: (np.asarray(ns, dtype=np.int64) - t0) * 1e-9  # noqa: E731
+    t_q, q = series["joint_states"]
+    lost_by_recorder = facts["custom_data"].get("pantograph.lost_total")
+    return RunSeries(
+        label=label or bag.name,
+        t_s=rel(common),
+        ee_desired_m=desired,
+        ee_actual_m=actual,
+        ee_error_m=desired - actual,
+        force_t_s=rel(common),
+        force_N=force,
+        geometry=geometry,
+        force_limit_N=tuple(limits.force_limit_N),
+        joint_t_s=rel(t_q),
+        joint_q_m=q,
+        period_s=own_period_s,
+        gaps_s=[(float(rel(a)), float(rel(b))) for a, b in gaps_ns],
+        checks=[TopicCheck(c.topic, c.messages, c.samples, c.expected,
+                           [(float(rel(a)), float(rel(b))) for a, b in c.gaps_s], c.off_grid) for c in checks],
+        info={"bag": str(bag), "message_counts": {k: len(v) for k, v in data.items()},
+              "time_base": "header.stamp" if use_header else "bag receive time",
+              "error_against": error_against, "clock_mode": clock_mode,
+              "lost_by_recorder": None if lost_by_recorder is None else int(lost_by_recorder),
+              "payload_kg": parameters.get("payload_kg")},
+    )
+
+
+def _by_stamp(rows: list, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """(sorted distinct stamps, values): a re-sent message (same stamp) counts once, its first copy."""
+    t = np.array([r[index] for r in rows], dtype=np.int64)
+    v = np.array([r[2] for r in rows], dtype=float).reshape(-1, 3)
+    t, first = np.unique(t, return_index=True)
+    return t, v[first]
+
+
+def _at(series: tuple[np.ndarray, np.ndarray], stamps: np.ndarray) -> np.ndarray:
+    """Values of a (stamps, values) series at ``stamps``, each of which it holds (no interpolation)."""
+    t, v = series
+    return v[np.searchsorted(t, stamps)]
+
+
+def trim(run: RunSeries, end_s: float) -> RunSeries:
+    """The run up to ``end_s`` [s] (a recording usually goes on after the trajectory's end)."""
+    import dataclasses
+
+    keep, q_keep = run.t_s <= end_s + 1e-9, run.joint_t_s <= end_s + 1e-9
+    return dataclasses.replace(
+        run, t_s=run.t_s[keep], ee_desired_m=run.ee_desired_m[keep], ee_actual_m=run.ee_actual_m[keep],
+        ee_error_m=run.ee_error_m[keep], force_t_s=run.force_t_s[keep], force_N=run.force_N[keep],
+        joint_t_s=run.joint_t_s[q_keep], joint_q_m=run.joint_q_m[q_keep],
+        gaps_s=[g for g in run.gaps_s if g[0] <= end_s + 1e-9],
+    )
+
+
+def _by_name(names, values, what: str):
+    """(x, y, z) ordered by joint name, so a publisher's ordering does not matter."""
+    values = list(values)
+    names = list(names)
+    if not names:
+        if len(values) != 3:
+            raise ReportError(f"{what}: expected 3 values, got {len(values)}")
+        return tuple(values)
+    try:
+        return tuple(values[names.index(n)] for n in ("slider_x", "slider_y", "slider_z"))
+    except (ValueError, IndexError) as exc:
+        raise ReportError(f"{what}: names {names} lack slider_x/y/z or values: {exc}") from None
