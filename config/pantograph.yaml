@@ -63,6 +63,22 @@
         integral_limit_N: 1500.0
         k1: [84.2, 84.2, 84.2]
         k2: [1772.41, 1772.41, 1772.41]
+      payload_estimation:       # on-line payload estimate for the model-based controllers (docs/controllers.md)
+        enabled: false          # true: the nominal model's payload follows the estimate (topic payload_estimate)
+        filter_bandwidth_rad_s: 100.0       # low-pass on residual and regressor
+        residual_std_N: 20.0                # unexplained residual; smaller = faster, noisier
+        payload_process_noise_kg2_s: 10.0   # random-walk rate of the payload
+        payload_prior_std_kg: 4.0           # prior std around the nominal payload (and its bound)
+        inertia_correction: true            # also estimate the diagonal inertia error dM
+        inertia_prior_std_kg: 20.0
+        inertia_process_noise_kg2_s: 1.0
+        inertia_feedforward: true           # give dM to the model too (bounded by max_inertia_fraction)
+        max_inertia_fraction: 0.5
+        excitation_acceleration_m_s2: 0.05  # dM learnt only above this filtered acceleration
+        max_rate_kg_s: 4000.0               # bumpless: fastest change of the payload in the model
+        convergence_std_kg: 0.3             # status 'converged' below this std
+        divergence_margin_kg: 1.0           # fallback to the nominal payload if the estimate leaves
+        divergence_time_s: 0.2              #   [0, 4] kg by more than the margin for this long
 
     estimator:
       type: "measured"

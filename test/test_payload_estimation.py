@@ -172,7 +172,7 @@ def test_settings_validation_names_the_key():
         PayloadEstimationSettings(enabled="yes")
     with pytest.raises(ConfigError, match=r"controller\.payload_estimation\.residual_std_N must be > 0"):
         PayloadEstimationSettings(residual_std_N=0.0)
-    with pytest.raises(ConfigError, match=r"max_inertia_fraction must be in \(0, 1\)"):
+    with pytest.raises(ConfigError, match=r"controller\.payload_estimation\.max_inertia_fraction must be < 1"):
         PayloadEstimationSettings(max_inertia_fraction=1.5)
     with pytest.raises(ConfigError, match=r"unknown key"):
         PayloadEstimationSettings.from_mapping({"gain": 1.0})

@@ -155,6 +155,8 @@ class ControllerConfig:
         The nominal plant the controller uses; the velocity observer predicts with it.
     estimator : velocity estimator
         A fresh estimator built with ``model`` (:func:`~pantograph_control.core.composition.build_control_stack`).
+    payload_estimator : PayloadEstimator or None
+        Sets ``model``'s payload on line (``controller.payload_estimation.enabled``), else None.
     """
 
     controller_settings: Any
@@ -168,6 +170,7 @@ class ControllerConfig:
     estimator_settings: Any = None
     model: Any = None
     estimator: Any = None
+    payload_estimator: Any = None
 
     @property
     def name(self) -> str:
@@ -179,7 +182,7 @@ class ControllerConfig:
         """The model, controller and estimator of this configuration, as one :class:`ControlStack`."""
         from pantograph_control.core.composition import ControlStack
 
-        return ControlStack(self.model, self.controller, self.estimator)
+        return ControlStack(self.model, self.controller, self.estimator, self.payload_estimator)
 
     def same_controller(self, other: "ControllerConfig") -> bool:
         """True if ``other`` runs the same law with the same gains and model."""
@@ -187,11 +190,19 @@ class ControllerConfig:
             self.controller_settings == other.controller_settings
             and self.payload_kg == other.payload_kg
             and self.force_limit_N == other.force_limit_N
+            # with payload estimation the controller's model belongs to its stack's payload estimator
+            and self.payload_estimator is None and other.payload_estimator is None
         )
 
     def same_estimator(self, other: "ControllerConfig") -> bool:
-        """True if ``other`` estimates the velocity the same way, with the same model."""
-        return self.estimator_settings == other.estimator_settings and self.payload_kg == other.payload_kg
+        """True if ``other`` estimates the velocity the same way, with the same model.
+
+        With payload estimation the model is the stack's own (its payload estimated on line):
+        the estimator is then always swapped with the stack, so it predicts with the model
+        the running payload estimator updates.
+        """
+        return (self.estimator_settings == other.estimator_settings and self.payload_kg == other.payload_kg
+                and self.payload_estimator is None and other.payload_estimator is None)
 
 
 def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
@@ -211,7 +222,7 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
     from pantograph_control.core.settings import Settings
 
     s = Settings.from_document(document, source="controller_node parameters")
-    stack = build_control_stack(s)
+    stack = build_control_stack(s, payload_estimation=s.controller.payload_estimation)
     return ControllerConfig(
         controller_settings=s.controller,
         controller=stack.controller,
@@ -224,6 +235,7 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
         estimator_settings=s.estimator,
         model=stack.model,
         estimator=stack.estimator,
+        payload_estimator=stack.payload_estimator,
     )
 
 
@@ -295,7 +307,7 @@ class ControlLoop:
         self.warmup = ReleaseWarmup(int(RELEASE_WARMUP_S * 1e9))
         self._idle_reason = "waiting for a trajectory"
         # The very tick closed_loop.run_closed_loop runs, so lockstep runs match in-process ones.
-        self.tick = TrackingStep(config.controller, config.estimator)
+        self.tick = TrackingStep(config.controller, config.estimator, config.payload_estimator)
 
     @property
     def controller(self):
@@ -361,6 +373,17 @@ class ControlLoop:
                 "plant_braked": self.plant_braked,
                 "last_setpoint_refusal": self.last_refusal}
 
+    def payload_estimate(self):
+        """The payload estimator's :class:`~pantograph_control.core.payload_estimation.PayloadEstimate`,
+        or None when ``controller.payload_estimation`` is off."""
+        estimator = self.tick.payload_estimator
+        return None if estimator is None else estimator.state()
+
+    def payload_report(self) -> dict:
+        """Diagnostics of the payload estimation: estimate, uncertainty, status and fallback reason."""
+        state = self.payload_estimate()
+        return {"payload_estimation_status": "off"} if state is None else state.diagnostic_values()
+
     @property
     def last_force_N(self):
         """Force of the last tick [N], or None (none yet, or suspended since)."""
@@ -380,6 +403,10 @@ class ControlLoop:
         if not self.config.same_estimator(pending):
             # The new estimator (new model) continues from the estimate of this tick.
             self.tick.replace_estimator(pending.estimator, *(handover_at[1:3] if handover_at else ()))
+        new_payload, old_payload = pending.payload_estimator, self.tick.payload_estimator
+        if new_payload is not None and old_payload is not None and handover_at is not None:
+            new_payload.continue_from(old_payload)  # the learnt payload survives the rebuilt stack
+        self.tick.payload_estimator = new_payload
         if not self.config.same_controller(pending):
             new = pending.controller
             last = self.tick.last_force_N
@@ -463,6 +490,8 @@ class ControlLoop:
         q_used, qd_used = self.tick.estimate(q, qd)
         if not first:
             self._apply_pending((t, q_used, qd_used, desired))
+        if self.tick.payload_estimator is not None:  # as TrackingStep.step: the model's payload first
+            self.tick.payload_estimator.update(q_used, qd_used, self.tick.last_force_N)
         force = np.asarray(self.tick.controller.update(t, q_used, qd_used, desired), dtype=float)
         self.tick.record_applied(force, desired)
         E = self.kinematics.forward(np.asarray(q, dtype=float))

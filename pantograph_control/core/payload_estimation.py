@@ -86,6 +86,7 @@ from pantograph_control.core.config import (
     mapping_to_dataclass,
     require_positive,
 )
+from pantograph_control.core.schema import check_fields, param
 
 __all__ = ["PayloadEstimationSettings", "PayloadEstimate", "PayloadEstimator", "CorrectedModel", "payload_regressor"]
 
@@ -132,37 +133,54 @@ class PayloadEstimationSettings:
         outside ``[0, MAX_PAYLOAD_KG]`` for this long [s]; both > 0.
     """
 
-    enabled: bool = False
-    filter_bandwidth_rad_s: float = 100.0
-    residual_std_N: float = 20.0
-    payload_process_noise_kg2_s: float = 10.0
-    payload_prior_std_kg: float = MAX_PAYLOAD_KG
-    inertia_correction: bool = True
-    inertia_prior_std_kg: float = 20.0
-    inertia_process_noise_kg2_s: float = 1.0
-    inertia_feedforward: bool = True
-    max_inertia_fraction: float = 0.5
-    excitation_acceleration_m_s2: float = 0.05
-    max_rate_kg_s: float = 4000.0
-    convergence_std_kg: float = 0.3
-    divergence_margin_kg: float = 1.0
-    divergence_time_s: float = 0.2
+    enabled: bool = param(
+        False, description="Estimate the payload at E on line and give it to the controller's nominal model "
+                           "(FFOPID's feed-forward, NRIC's internal model, the model-based observer).")
+    filter_bandwidth_rad_s: float = param(
+        100.0, unit="rad/s", gt=0.0, le=1.0e5,
+        description="Bandwidth lambda of the low-pass on the residual and the regressor.")
+    residual_std_N: float = param(
+        20.0, unit="N", gt=0.0, le=1.0e5,
+        description="sigma_r: standard deviation of the filtered residual the regression does not explain "
+                    "(smaller: faster, noisier estimate).")
+    payload_process_noise_kg2_s: float = param(
+        10.0, unit="kg^2/s", gt=0.0, le=1.0e6,
+        description="q_m: how fast the payload may change, as a random walk.")
+    payload_prior_std_kg: float = param(
+        MAX_PAYLOAD_KG, unit="kg", gt=0.0, le=1.0e3,
+        description="Prior standard deviation of the payload around the nominal one (also its covariance bound).")
+    inertia_correction: bool = param(
+        True, description="Also estimate the nuisance diagonal masses dM (otherwise the inertia error biases "
+                          "the payload estimate).")
+    inertia_prior_std_kg: float = param(
+        20.0, unit="kg", gt=0.0, le=1.0e3,
+        description="Prior standard deviation of each dM_i (also its covariance bound).")
+    inertia_process_noise_kg2_s: float = param(
+        1.0, unit="kg^2/s", gt=0.0, le=1.0e6, description="q_dM: random-walk rate of each dM_i.")
+    inertia_feedforward: bool = param(
+        True, description="Also give dM to the controller's model, bounded by max_inertia_fraction.")
+    max_inertia_fraction: float = param(
+        0.5, unit="-", gt=0.0, lt=1.0,
+        description="Bound on |dM_i| / M_N,ii (nominal diagonal mass at the run's first pose).")
+    excitation_acceleration_m_s2: float = param(
+        0.05, unit="m/s^2", ge=0.0, le=1.0e3,
+        description="dM_i is learnt only while the filtered slider acceleration |a_f,i| exceeds this "
+                    "(the payload is always excited by gravity).")
+    max_rate_kg_s: float = param(
+        4000.0, unit="kg/s", gt=0.0, le=1.0e6,
+        description="Fastest change of the payload given to the controller's model (bumpless update).")
+    convergence_std_kg: float = param(
+        0.3, unit="kg", gt=0.0, le=1.0e3,
+        description="Status 'converged' below this payload standard deviation.")
+    divergence_margin_kg: float = param(
+        1.0, unit="kg", gt=0.0, le=1.0e3,
+        description="Fallback to the nominal payload when the unprojected estimate stays more than this outside "
+                    "[0, max payload] for divergence_time_s.")
+    divergence_time_s: float = param(
+        0.2, unit="s", gt=0.0, le=60.0, description="See divergence_margin_kg.")
 
     def __post_init__(self):
-        for name in ("enabled", "inertia_correction", "inertia_feedforward"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(
-                    f"controller.payload_estimation.{name} must be true or false, got {getattr(self, name)!r}"
-                )
-        for name in ("filter_bandwidth_rad_s", "residual_std_N", "payload_process_noise_kg2_s",
-                     "payload_prior_std_kg", "inertia_prior_std_kg", "inertia_process_noise_kg2_s",
-                     "max_rate_kg_s", "convergence_std_kg", "divergence_margin_kg", "divergence_time_s"):
-            require_positive(f"controller.payload_estimation.{name}", getattr(self, name))
-        if not 0.0 < self.max_inertia_fraction < 1.0:
-            raise ConfigError("controller.payload_estimation.max_inertia_fraction must be in (0, 1), "
-                              f"got {self.max_inertia_fraction!r}")
-        require_positive("controller.payload_estimation.excitation_acceleration_m_s2",
-                         self.excitation_acceleration_m_s2, allow_zero=True)
+        check_fields(self, "controller.payload_estimation")
 
     @classmethod
     def from_mapping(cls, mapping) -> "PayloadEstimationSettings":
@@ -301,6 +319,30 @@ class PayloadEstimator:
         self._inertia_bound = None  # [kg], set on the first pose
         if self._corrected is not None:
             self._corrected.inertia_error_kg = np.zeros(3)
+
+    def continue_from(self, other: "PayloadEstimator") -> None:
+        """Take over ``other``'s estimate, covariance, filters and applied payload (a rebuilt stack).
+
+        The controller node builds a new stack (new model, new estimator) on every parameter
+        change; this carries the learnt payload over, so a gain change does not restart the
+        estimate from the nominal payload. Settings are this estimator's own; a fallback carries over.
+        """
+        if len(other._theta) != len(self._theta):  # inertia_correction changed: keep the payload only
+            self._theta[0] = other._theta[0]
+            self._theta_free[0] = other._theta_free[0]
+            self._P[0, 0] = min(other._P[0, 0], self._P_max[0])
+        else:
+            self._theta, self._theta_free, self._P = other._theta.copy(), other._theta_free.copy(), other._P.copy()
+            self._r_f, self._phi_f = other._r_f, other._phi_f
+        self._previous, self._a_f, self._excited = other._previous, other._a_f, other._excited
+        self._outside_s, self._fallback_reason = other._outside_s, other._fallback_reason
+        self._inertia_bound = other._inertia_bound
+        if self._inertia_bound is not None:
+            self._R = other._R
+        self._applied = other._applied
+        self.model.payload = self._applied
+        if self._corrected is not None:
+            self._corrected.inertia_error_kg = other.applied_inertia_error_kg
 
     @property
     def fallback_reason(self) -> str:

@@ -2,8 +2,8 @@
 
 Topics (namespace ``/pantograph`` by default, see docs/ros_interface.md):
 subscribes ``joint_states`` and ``trajectory``; publishes ``force_command``,
-``desired_end_effector``, ``actual_end_effector``, ``tracking_error`` and
-``/diagnostics``. The answering rules (stale states, lockstep waits and repeats,
+``desired_end_effector``, ``actual_end_effector``, ``tracking_error``, ``payload_estimate``
+(with ``controller.payload_estimation.enabled``) and ``/diagnostics``. The answering rules (stale states, lockstep waits and repeats,
 status) are :class:`~pantograph_control.core.supervisor.ControllerSupervisor`'s; the
 loop is :class:`~pantograph_control.core.control_loop.ControlLoop`. Real time,
 ``realtime.trigger``: ``state`` answers each joint state at its arrival with the
@@ -80,6 +80,7 @@ class ControllerNode(Node):
         self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
         self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
+        self.pub_payload = self.create_publisher(Vector3Stamped, "payload_estimate", qos.monitor)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self.create_subscription(JointState, "joint_states", self._on_state, qos.joint_states)
         self.create_subscription(JointTrajectory, "trajectory", self._on_trajectory, qos.trajectory)
@@ -161,6 +162,8 @@ class ControllerNode(Node):
             self.pub_desired.publish(cv.point_msg(answer.tick_ns, out.E_desired_m))
             self.pub_actual.publish(cv.point_msg(answer.tick_ns, out.E_m))
             self.pub_error.publish(cv.vector_msg(answer.tick_ns, out.error_m))
+            if (payload := self.loop.payload_estimate()) is not None:
+                self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
         if not self.lockstep:
             self.state_age.add(self.get_clock().now().nanoseconds - answer.command_stamp_ns)
 
@@ -178,6 +181,7 @@ class ControllerNode(Node):
             level = "WARN" if values["degraded"] != "no" else level
         values.update(self.supervisor.counters)
         values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal
+        values.update(self.loop.payload_report())  # estimate, uncertainty, status, fallback reason
         message = status
         if values.get("degraded", "no") != "no":
             message += f"; degraded loop: {values['degraded']}"

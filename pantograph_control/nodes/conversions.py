@@ -32,6 +32,7 @@ __all__ = [
     "parse_force_command",
     "point_msg",
     "vector_msg",
+    "payload_estimate_msg",
     "window_to_msg",
     "msg_to_window",
     "MechanismMarkers",
@@ -171,6 +172,15 @@ def vector_msg(stamp_ns: int, vector) -> Vector3Stamped:
     msg.header.frame_id = WORLD_FRAME
     msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in vector)
     return msg
+
+
+def payload_estimate_msg(stamp_ns: int, estimate) -> Vector3Stamped:
+    """``payload_estimate``: x = estimate [kg], y = its standard deviation [kg], z = payload in the model [kg].
+
+    ``estimate`` is a :class:`~pantograph_control.core.payload_estimation.PayloadEstimate`
+    (masses, so the ``world`` frame is nominal); the status and fallback reason are in the diagnostics.
+    """
+    return vector_msg(stamp_ns, (estimate.estimate_kg, estimate.std_kg, estimate.applied_kg))
 
 
 def window_to_msg(window: SetpointWindow) -> JointTrajectory:

@@ -14,7 +14,7 @@ Units: ``K`` [N s/m], ``gamma`` [sqrt(m/(N s))], ``Kp`` [1/s], ``Ki`` [1/s^2], `
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -26,7 +26,8 @@ from pantograph_control.core.config import (
 )
 from pantograph_control.core.controllers.registry import CONTROLLERS
 from pantograph_control.core.registry import RegistrySections
-from pantograph_control.core.schema import check_fields, param, schema_info
+from pantograph_control.core.payload_estimation import PayloadEstimationSettings
+from pantograph_control.core.schema import check_fields, param, schema_info, section
 
 __all__ = [
     "IPIDGains",
@@ -358,17 +359,19 @@ class ControllerSettings(RegistrySections):
         ``name=gains`` for some registered controllers (instances of their gains class).
     """
 
-    __slots__ = ("type",)
-    scalars = ("type",)
+    __slots__ = ("type", "payload_estimation")
+    scalars = ("type", "payload_estimation")
     #: The schema of the scalar fields (the sections bring theirs).
     scalar_fields = {
         "type": param(
             "ffopid", choices=CONTROLLERS.names,
             description="Active controller. A change hands over bumplessly (integrators reset, no force jump).",
-        )
+        ),
+        "payload_estimation": section(PayloadEstimationSettings),
     }
 
-    def __init__(self, type: str = "ffopid", **sections: IPIDGains):
+    def __init__(self, type: str = "ffopid", payload_estimation: PayloadEstimationSettings | None = None,
+                 **sections: IPIDGains):
         unknown = sorted(set(sections) - set(CONTROLLERS))
         if unknown:
             raise ConfigError(f"unknown controller section(s) {unknown}; registered: {list(CONTROLLERS)}")
@@ -383,7 +386,11 @@ class ControllerSettings(RegistrySections):
                     f"controller.{name} must be {entry.gains_class.__name__}, got {value.__class__.__name__}"
                 )
             full[name] = value
-        self._freeze({"type": type}, full)
+        payload_estimation = PayloadEstimationSettings() if payload_estimation is None else payload_estimation
+        if not isinstance(payload_estimation, PayloadEstimationSettings):
+            raise ConfigError("controller.payload_estimation must be PayloadEstimationSettings, "
+                              f"got {payload_estimation.__class__.__name__}")
+        self._freeze({"type": type, "payload_estimation": payload_estimation}, full)
 
     def gains(self, name: str | None = None) -> IPIDGains:
         """Gains of controller ``name`` (default: the active ``type``)."""
@@ -399,7 +406,7 @@ class ControllerSettings(RegistrySections):
             mapping = {}
         if not isinstance(mapping, Mapping):
             raise ConfigError(f"section 'controller' must be a mapping, got {type(mapping).__name__}")
-        known = ["type", *CONTROLLERS]
+        known = ["type", "payload_estimation", *CONTROLLERS]
         unknown = sorted(set(mapping) - set(known))
         if unknown:
             raise ConfigError(f"unknown key(s) {unknown} in section 'controller'; expected some of {known}")
@@ -407,8 +414,10 @@ class ControllerSettings(RegistrySections):
             name: entry.gains_class.from_mapping(mapping.get(name), section=f"controller.{name}")
             for name, entry in CONTROLLERS.items()
         }
-        return cls(mapping.get("type", "ffopid"), **sections)
+        estimation = PayloadEstimationSettings.from_mapping(mapping.get("payload_estimation") or {})
+        return cls(mapping.get("type", "ffopid"), estimation, **sections)
 
     def to_mapping(self) -> dict[str, Any]:
         """The YAML form, inverse of :meth:`from_mapping`."""
-        return {"type": self.type, **{name: gains.to_mapping() for name, gains in self.sections.items()}}
+        return {"type": self.type, "payload_estimation": asdict(self.payload_estimation),
+                **{name: gains.to_mapping() for name, gains in self.sections.items()}}
