@@ -140,7 +140,7 @@ def test_schema_declares_every_yaml_key_with_description_and_unit():
 
 
 # ------------------------------------------------------------- lockstep, one process
-def _lockstep_nodes(context, overrides=()):
+def _lockstep_nodes(context, overrides=(), plant_overrides=()):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
@@ -149,7 +149,7 @@ def _lockstep_nodes(context, overrides=()):
     from pantograph_control.nodes.plant_node import PlantNode
 
     params = [Parameter("clock_mode", value="lockstep"), *overrides]
-    nodes = [PlantNode(parameter_overrides=params, context=context),
+    nodes = [PlantNode(parameter_overrides=params + list(plant_overrides), context=context),
              ControllerNode(parameter_overrides=params, context=context),
              TrajectoryNode(parameter_overrides=params, context=context)]
     executor = SingleThreadedExecutor(context=context)
@@ -219,6 +219,70 @@ def test_lockstep_in_one_process_equals_run_closed_loop(ros_context, controller_
     assert stamps == [k * 1_000_000 for k in range(n)]
     got = np.array([forces[s] for s in stamps])
     np.testing.assert_array_equal(got, reference.f[:n])  # bit for bit
+
+
+def test_lockstep_with_payload_estimation_equals_run_closed_loop(ros_context):
+    """controller.payload_estimation.enabled, the plant carrying 4 kg the model does not know: the nodes'
+    forces and payload estimates are the in-process loop's (the study's ``-pe`` runs), bit for bit."""
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.composition import build_control_stack
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.payload_estimation import PayloadEstimationSettings
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.trajectories import make_trajectory
+    from pantograph_control.nodes.conversions import time_to_ns
+    from pantograph_control.nodes.qos import topic_qos
+    from pantograph_sim.plant import Plant
+
+    n, payload_kg = 200, 4.0
+    settings = load_settings()
+    rate = settings.rates.control_hz
+    trajectory = make_trajectory("pick_and_place", settings.trajectories, PantographKinematics(settings.geometry))
+    stack = build_control_stack(settings, controller_type="ffopid",
+                                payload_estimation=PayloadEstimationSettings(enabled=True))
+    estimates_in_process = []
+
+    class Recording:  # the stack's estimator, its estimate recorded after each update
+        def __getattr__(self, name):
+            return getattr(stack.payload_estimator, name)
+
+        def update(self, *args):
+            applied = stack.payload_estimator.update(*args)
+            estimates_in_process.append(stack.payload_estimator.estimate_kg)
+            return applied
+
+    with Plant(settings, payload_kg=payload_kg) as plant:
+        reference = run_closed_loop(stack.controller, trajectory, plant, rate, duration_s=(n - 1) / rate,
+                                    estimator=stack.estimator, payload_estimator=Recording())
+
+    recorder = rclpy.create_node("recorder", namespace="pantograph", context=ros_context)
+    forces, estimates = {}, {}
+    qos = topic_qos("lockstep")
+    recorder.create_subscription(JointState, "force_command",
+                                 lambda m: forces.setdefault(time_to_ns(m.header.stamp), np.array(m.effort)),
+                                 qos.force_command)
+    recorder.create_subscription(Vector3Stamped, "payload_estimate",
+                                 lambda m: estimates.setdefault(time_to_ns(m.header.stamp), m.vector.x), qos.monitor)
+    overrides = [Parameter("controller.type", value="ffopid"), Parameter("trajectory.name", value="pick_and_place"),
+                 Parameter("controller.payload_estimation.enabled", value=True)]
+    nodes, executor = _lockstep_nodes(ros_context, overrides, [Parameter("payload_kg", value=payload_kg)])
+    executor.add_node(recorder)
+    try:
+        assert spin_until(executor, lambda: len(forces) >= n and len(estimates) >= n, 120.0), len(forces)
+    finally:
+        for node in [*nodes, recorder]:
+            node.destroy_node()
+    stamps = sorted(forces)[:n]
+    assert stamps == [k * 1_000_000 for k in range(n)]
+    np.testing.assert_array_equal(np.array([forces[s] for s in stamps]), reference.f[:n])  # bit for bit
+    got = [estimates[s] for s in sorted(estimates)[:n]]
+    assert got == estimates_in_process[:n]
+    assert abs(got[-1] - payload_kg) < 0.2  # and it did learn the payload
 
 
 def test_plant_node_refuses_bad_commands_and_counts_them(ros_context):

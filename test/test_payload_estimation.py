@@ -208,3 +208,50 @@ def test_the_control_tick_updates_the_model_before_the_controller_with_the_force
     assert [s[0] for s in seen] == ["estimator", "controller"] * 2
     assert seen[0][1] is None  # no force before the first tick
     np.testing.assert_array_equal(seen[2][1], f0)  # then the force applied over the last period
+
+
+def _control_loop_at_rest(payload_kg: float, enabled: bool):
+    """A ControlLoop (the controller node's loop) holding HOME on the nominal plant carrying ``payload_kg``."""
+    from pantograph_control.core.closed_loop import NominalSimulatedPlant
+    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.setpoints import SetpointWindow
+
+    document = {"controller": {"type": "ffopid", "payload_estimation": {"enabled": enabled}},
+                "estimator": {"type": "kalman"}}
+    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=False)
+    n = 400
+    loop.add_window(SetpointWindow(np.arange(n, dtype=np.int64) * 1_000_000, np.tile(HOME, (n, 1)),
+                                   np.zeros((n, 3)), np.zeros((n, 3))))
+    plant = NominalSimulatedPlant(NominalPlant(TABLE1_MASSES, payload=payload_kg), RATE)
+    plant.reset(HOME)
+    return loop, plant, document
+
+
+def _ticks(loop, plant, ks):
+    for k in ks:
+        out = loop.step(k * 1_000_000, *plant.measure())
+        plant.step(out.force_N)
+
+
+def test_the_controller_loop_estimates_reports_and_keeps_the_estimate_across_a_gain_change():
+    from pantograph_control.core.control_loop import build_controller_config
+
+    loop, plant, document = _control_loop_at_rest(2.0, enabled=True)
+    _ticks(loop, plant, range(100))
+    state = loop.payload_estimate()
+    assert state.estimate_kg == pytest.approx(2.0, abs=0.05) and loop.config.model.payload == state.applied_kg
+    assert loop.payload_report() == state.diagnostic_values() and state.status in ("estimating", "converged")
+    # A gain change rebuilds the stack (new model, new estimator): the learnt payload carries over.
+    document["controller"]["ffopid"] = {"Kp": [80.0] * 3}
+    loop.reconfigure(build_controller_config(document))
+    _ticks(loop, plant, [100])
+    assert loop.switches == 1 and loop.tick.payload_estimator is loop.config.payload_estimator
+    assert loop.payload_estimate().estimate_kg == pytest.approx(2.0, abs=0.05)
+    assert loop.config.model.payload == pytest.approx(2.0, abs=0.05)  # the new controller's model carries it
+    # The model-based observer was swapped with the stack: it predicts with that same model.
+    assert loop.tick.estimator is loop.config.estimator and loop.tick.estimator.model is loop.config.model
+    # Switched off: no estimate, status 'off', and the model keeps the nominal payload.
+    off, plant_off, _ = _control_loop_at_rest(2.0, enabled=False)
+    _ticks(off, plant_off, range(20))
+    assert off.payload_estimate() is None and off.payload_report() == {"payload_estimation_status": "off"}
+    assert off.config.model.payload == 0.0

@@ -20,8 +20,8 @@ from pantograph_control.tools.launcher import node_command
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 #: Samples (1 kHz) before the payload change is asked for, and in the whole run.
-N_BEFORE = 300
-N_TOTAL = 1300
+N_BEFORE = 250
+N_TOTAL = 1050
 #: The estimate must be within this of the true payload at the end [kg] (issue 11's target).
 ESTIMATE_TOLERANCE_KG = 0.2
 #: The error is compared from this long after the change on [s] (the estimate's transient).
@@ -101,9 +101,11 @@ def test_payload_change_through_the_nodes_estimate_follows_and_tracking_recovers
     before = _after({s: v for s, v in estimates.items() if s < changed_pe}, 0)
     final = np.array(estimates[max(estimates)])
     settled = _after(estimates, changed_pe + int(0.5e9))[:, 0]
+    outside = [s for s in sorted(estimates) if abs(estimates[s][0] - NEW_PAYLOAD_KG) >= ESTIMATE_TOLERANCE_KG]
     print(f"payload estimate before the change: {before[-1, 0]:.3f} kg (std {before[-1, 1]:.3f}); "
           f"at the end: {final[0]:.3f} kg (std {final[1]:.3f}, in the model {final[2]:.3f}); "
-          f"0.5 s after the change: {settled.min():.3f}..{settled.max():.3f} kg")
+          f"0.5 s after the change: {settled.min():.3f}..{settled.max():.3f} kg; within "
+          f"{ESTIMATE_TOLERANCE_KG} kg for good {(outside[-1] - changed_pe) * 1e-9:.3f} s after the change")
     assert abs(before[-1, 0]) < ESTIMATE_TOLERANCE_KG  # the plant's payload is 0 kg until the change
     assert abs(final[0] - NEW_PAYLOAD_KG) < ESTIMATE_TOLERANCE_KG and abs(final[2] - NEW_PAYLOAD_KG) < ESTIMATE_TOLERANCE_KG
     assert np.all(np.abs(settled - NEW_PAYLOAD_KG) < ESTIMATE_TOLERANCE_KG)
