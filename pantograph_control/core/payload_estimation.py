@@ -95,42 +95,12 @@ _STATUSES = ("off", "estimating", "converged", "fallback")
 
 @dataclass(frozen=True)
 class PayloadEstimationSettings:
-    """The ``controller.payload_estimation`` section.
+    """The ``controller.payload_estimation`` section (off by default: nothing changes).
 
-    Parameters
-    ----------
-    enabled : bool
-        Estimate the payload and give it to the controller's nominal model.
-    filter_bandwidth_rad_s : float
-        Bandwidth ``lambda`` of the low-pass on the residual and the regressor [rad/s], > 0.
-    residual_std_N : float
-        ``sigma_r``: standard deviation of the filtered residual not explained by
-        the regression [N], > 0. Smaller: faster, noisier estimate.
-    payload_process_noise_kg2_s : float
-        ``q_m``: how fast the payload may change, as a random walk [kg^2/s], > 0.
-    payload_prior_std_kg : float
-        Prior standard deviation of the payload around the nominal one [kg], > 0
-        (also its covariance bound).
-    inertia_correction : bool
-        Estimate the nuisance masses ``dM`` (otherwise the inertia error biases ``m_p``).
-    inertia_prior_std_kg : float
-        Prior standard deviation of each ``dM_i`` [kg], > 0 (also its bound).
-    inertia_process_noise_kg2_s : float
-        ``q_dM`` [kg^2/s], > 0.
-    inertia_feedforward : bool
-        Also give ``dM`` to the controller's model (a :class:`CorrectedModel`),
-        bounded to ``+-max_inertia_fraction`` of the nominal diagonal masses.
-    max_inertia_fraction : float
-        Bound on ``|dM_i| / M_N,ii`` at the first pose of a run [-], in (0, 1).
-    excitation_acceleration_m_s2 : float
-        ``dM_i`` is updated only while ``|a_f,i|`` exceeds this [m/s^2], >= 0.
-    max_rate_kg_s : float
-        Fastest change of the payload given to the controller's model [kg/s], > 0.
-    convergence_std_kg : float
-        ``converged`` below this payload standard deviation [kg], > 0.
-    divergence_margin_kg, divergence_time_s : float
-        Fallback when the unprojected estimate stays more than the margin [kg]
-        outside ``[0, MAX_PAYLOAD_KG]`` for this long [s]; both > 0.
+    Each field is the parameter ``controller.payload_estimation.<field>`` of the controller
+    node; its unit, bounds and meaning are declared once, in its :func:`param` (the
+    generated tables of docs/ros_interface.md). The symbols (``lambda``, ``sigma_r``,
+    ``q_m``, ``q_dM``, ``dM``) are the module docstring's.
     """
 
     enabled: bool = param(
