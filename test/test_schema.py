@@ -23,8 +23,10 @@ def specs():
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
 def test_every_key_of_the_shipped_files_is_in_the_schema_and_declared_by_a_node(path, specs):
-    # ``robustness:`` configures a tool, not a node: tools/robustness validates it (test_robustness.py).
-    for name in flatten_parameters({k: v for k, v in read_parameter_file(path).items() if k != "robustness"}):
+    # A tool's section (``robustness:``) configures a tool, not a node: that tool validates it.
+    from pantograph_control.core.settings import TOOL_SECTIONS
+
+    for name in flatten_parameters({k: v for k, v in read_parameter_file(path).items() if k not in TOOL_SECTIONS}):
         assert name in specs, f"{path.name}: {name} is not in the schema"
         assert specs[name].nodes, name
 

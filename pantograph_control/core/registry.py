@@ -104,6 +104,27 @@ class RegistrySections:
     #: Names of the scalar fields (``type``, ``start_time_s``), in constructor order.
     scalars: tuple[str, ...] = ()
 
+    @staticmethod
+    def _fill_sections(registry: "Registry", given: dict, prefix: str, default, expected_class) -> dict:
+        """One subsection per entry of ``registry``, in registration order.
+
+        ``given`` holds some of them; a missing one is ``default(name, entry)``; each must be an
+        instance of ``expected_class(entry)``. Raises ConfigError for an unknown or mistyped section.
+        """
+        unknown = sorted(set(given) - set(registry))
+        if unknown:
+            raise ConfigError(f"unknown {registry.kind} section(s) {unknown}; registered: {list(registry)}")
+        full = {}
+        for name, entry in registry.items():
+            value = given.get(name)
+            if value is None:
+                value = default(name, entry)
+            cls = expected_class(entry)
+            if not isinstance(value, cls):
+                raise ConfigError(f"{prefix}.{name} must be {cls.__name__}, got {type(value).__name__}")
+            full[name] = value
+        return full
+
     def _freeze(self, scalars: dict, sections: dict) -> None:
         for name, value in scalars.items():
             object.__setattr__(self, name, value)

@@ -372,20 +372,10 @@ class ControllerSettings(RegistrySections):
 
     def __init__(self, type: str = "ffopid", payload_estimation: PayloadEstimationSettings | None = None,
                  **sections: IPIDGains):
-        unknown = sorted(set(sections) - set(CONTROLLERS))
-        if unknown:
-            raise ConfigError(f"unknown controller section(s) {unknown}; registered: {list(CONTROLLERS)}")
+        full = self._fill_sections(CONTROLLERS, sections, "controller",
+                                   lambda name, entry: entry.gains_class(key=f"controller.{name}"),
+                                   lambda entry: entry.gains_class)
         type = schema_info(self.scalar_fields["type"]).check("controller.type", type)
-        full = {}
-        for name, entry in CONTROLLERS.items():
-            value = sections.get(name)
-            if value is None:
-                value = entry.gains_class(key=f"controller.{name}")
-            if not isinstance(value, entry.gains_class):
-                raise ConfigError(
-                    f"controller.{name} must be {entry.gains_class.__name__}, got {value.__class__.__name__}"
-                )
-            full[name] = value
         payload_estimation = PayloadEstimationSettings() if payload_estimation is None else payload_estimation
         if not isinstance(payload_estimation, PayloadEstimationSettings):
             raise ConfigError("controller.payload_estimation must be PayloadEstimationSettings, "

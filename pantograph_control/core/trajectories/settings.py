@@ -36,20 +36,10 @@ class TrajectorySettings(RegistrySections):
     }
 
     def __init__(self, start_time_s: float = 0.0, **sections):
-        unknown = sorted(set(sections) - set(TRAJECTORIES))
-        if unknown:
-            raise ConfigError(f"unknown trajectory section(s) {unknown}; registered: {list(TRAJECTORIES)}")
+        full = self._fill_sections(TRAJECTORIES, sections, "trajectories",
+                                   lambda name, entry: entry.default_settings(),
+                                   lambda entry: entry.settings_class)
         start = schema_info(self.scalar_fields["start_time_s"]).check("trajectories.start_time_s", start_time_s)
-        full = {}
-        for name, entry in TRAJECTORIES.items():
-            value = sections.get(name)
-            if value is None:
-                value = entry.default_settings()
-            if not isinstance(value, entry.settings_class):
-                raise ConfigError(
-                    f"trajectories.{name} must be a {entry.settings_class.__name__}, got {type(value).__name__}"
-                )
-            full[name] = value
         self._freeze({"start_time_s": start}, full)
 
     @classmethod

@@ -40,7 +40,9 @@ def instance_topics(namespace: str, known: dict | None = None) -> tuple[list[str
     """
     if namespace.strip("/") == "pantograph":
         return list(ARCHITECTURE_TOPICS), known
-    inside = lambda topic: topic.lstrip("/") if topic in ("/clock", "/diagnostics") else topic  # noqa: E731
+    from pantograph_control.tools.launcher import GLOBAL_TOPICS  # the topics the launchers move into a namespace
+
+    inside = lambda topic: topic.lstrip("/") if topic in GLOBAL_TOPICS else topic  # noqa: E731
     return [inside(t) for t in ARCHITECTURE_TOPICS], ({inside(k): v for k, v in known.items()} if known else known)
 
 
