@@ -13,9 +13,10 @@ from pantograph_control.nodes.parameters import load_defaults
 MS = 1_000_000  # ns
 
 
-def _config(**trajectory) -> TrajectoryConfig:
+def _config(clock_mode_lockstep: bool = False, **trajectory) -> TrajectoryConfig:
     document = load_defaults()
-    document["trajectory"] = dict(document.get("trajectory", {}), name="sine_20", **trajectory)
+    document["trajectory"] = dict(document.get("trajectory", {}), **{"name": "sine_20", **trajectory})
+    document["clock_mode"] = "lockstep" if clock_mode_lockstep else "realtime"
     return build_trajectory_config(document)
 
 
@@ -38,14 +39,39 @@ def test_realtime_epoch_is_start_delay_after_the_subscription_on_a_whole_period(
     window = stream.window(first)
     assert window.start_ns <= now < window.start_ns + config.period_ns
     assert window.times_ns.shape == (config.window_points,)
-    np.testing.assert_array_equal(np.diff(window.times_ns), config.period_ns)
+    # Real time: a point every realtime_point_spacing_periods ticks, over window_s.
+    from pantograph_control.core.settings import Settings
+
+    assert config.point_spacing == Settings.from_document({}).trajectory.realtime_point_spacing_periods > 1
+    np.testing.assert_array_equal(np.diff(window.times_ns), config.point_spacing * config.period_ns)
+    assert window.end_ns - window.start_ns == round(0.2 * 1e9)
     # Before t = 0 the trajectory holds its start point at rest.
     np.testing.assert_array_equal(window.qd, 0.0)
     assert stream.windows == 1
 
 
+@pytest.mark.parametrize("name", ["sine_20", "sine_6", "quintic", "pick_and_place"])
+def test_realtime_points_interpolated_at_every_tick_equal_the_trajectory_to_a_nanometre(name):
+    """The controller's quintic Hermite between real-time points reproduces each tick's setpoint."""
+    from pantograph_control.core.setpoints import MAX_SETPOINT_SPACING_PERIODS, SetpointBuffer
+
+    config = _config(name=name)
+    stream = SetpointStream(config, lockstep=False)
+    stream.start(0)
+    buffer = SetpointBuffer(max_gap_ns=MAX_SETPOINT_SPACING_PERIODS * config.period_ns)
+    motion_s = config.trajectory.start_time_s + config.trajectory.duration_s
+    for first in range(0, int(motion_s * config.rates.control_hz), 50):
+        buffer.add(stream.window(first))
+    ticks = np.arange(int(motion_s * config.rates.control_hz))
+    q, qd, qdd = config.trajectory.sample_many(ticks * (1.0 / config.rates.control_hz))
+    got = np.array([buffer.sample(stream.epoch_ns + int(k) * config.period_ns) for k in ticks])
+    assert np.max(np.abs(got[:, 0] - q)) < 1e-9  # m
+    assert np.max(np.abs(got[:, 1] - qd)) < 1e-6  # m/s
+    assert np.max(np.abs(got[:, 2] - qdd)) < 1e-3  # m/s^2
+
+
 def test_lockstep_window_at_start_and_whenever_the_clock_passes_the_middle_of_the_last():
-    config = _config()
+    config = _config(clock_mode_lockstep=True)
     stream = SetpointStream(config, lockstep=True)
     assert stream.epoch_ns == 0 and stream.lockstep_index(0) == 0
     stream.window(0)

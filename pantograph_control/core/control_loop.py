@@ -34,7 +34,7 @@ import numpy as np
 from pantograph_control.core.config import ConfigError, Geometry, Rates
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.setpoints import SetpointBlend, SetpointBuffer, SetpointWindow
+from pantograph_control.core.setpoints import MAX_SETPOINT_SPACING_PERIODS, SetpointBlend, SetpointBuffer, SetpointWindow
 
 #: Rejoin: longest time [s] over which a setpoint that disagrees with the robot is blended onto the trajectory.
 REJOIN_TIME_S = 0.5
@@ -286,7 +286,7 @@ class ControlLoop:
         self.config = config
         self.kinematics = PantographKinematics(config.geometry)
         # Interpolate only between neighbouring grid points a few periods apart at most.
-        self.setpoints = SetpointBuffer(max_gap_ns=4 * config.period_ns)
+        self.setpoints = SetpointBuffer(max_gap_ns=MAX_SETPOINT_SPACING_PERIODS * config.period_ns)
         self.hold_when_uncovered = hold_when_uncovered
         self._pending: ControllerConfig | None = None
         self._needs_reset = True

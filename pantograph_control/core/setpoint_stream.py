@@ -2,7 +2,10 @@
 
 Each window holds slider-space points on the control grid (``rates.control_hz``),
 with positions, velocities and accelerations, covering ``trajectory.window_s``
-ahead. Grid point ``k`` is at the trajectory's global time ``t = k T``
+ahead: every grid point in lockstep, every ``trajectory.realtime_point_spacing_periods``-th
+in real time (the controller interpolates between them, exact to degree 5; a
+window of 41 points instead of 201 is what keeps its publishing and parsing,
+~1 ms each at 201 points, out of the 1 kHz loop's way). Grid point ``k`` is at the trajectory's global time ``t = k T``
 (``T = 1/control_hz``), exactly the ``t_k`` of ``closed_loop.run_closed_loop``,
 and is stamped ``epoch + k T``:
 
@@ -25,7 +28,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.config import Rates
 from pantograph_control.core.control_loop import SetpointRefused, control_period_ns, window_violation
 from pantograph_control.core.setpoints import SetpointWindow
 
@@ -51,6 +54,8 @@ class TrajectoryConfig:
         Real time: ``t = 0`` this long after a controller subscribed [s].
     kinematics : PantographKinematics, optional
         Workspace check of every window.
+    point_spacing : int
+        Control periods between two window points (1 in lockstep) [-].
     """
 
     trajectory: Any
@@ -60,10 +65,14 @@ class TrajectoryConfig:
     publish_hz: float
     start_delay_s: float
     kinematics: Any = None
+    point_spacing: int = 1
 
 
 def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
     """Build the trajectory (the core checks the workspace) and the window layout.
+
+    Real time: a point every ``trajectory.realtime_point_spacing_periods`` control
+    periods; lockstep (``clock_mode``): every period, the in-process loop's grid.
 
     Raises
     ------
@@ -71,33 +80,26 @@ def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
         With the core's reason.
     """
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.trajectories import TrajectorySettings, make_trajectory
+    from pantograph_control.core.settings import Settings
+    from pantograph_control.core.trajectories import make_trajectory
 
-    geometry = mapping_to_dataclass(Geometry, document.get("geometry", {}), "geometry")
-    rates = mapping_to_dataclass(Rates, document.get("rates", {}), "rates")
-    settings = TrajectorySettings.from_mapping(document.get("trajectories", {}))
-    node = document.get("trajectory", {})
-    trajectory = make_trajectory(node.get("name", "sine_20"), settings, PantographKinematics(geometry))
-    period_ns = control_period_ns(rates.control_hz)
-    window_s = float(node.get("window_s", 0.2))
-    publish_hz = float(node.get("publish_hz", 20.0))
-    points = int(round(window_s * rates.control_hz)) + 1
-    if window_s <= 2.0 / publish_hz:
-        raise ConfigError(
-            f"trajectory.window_s = {window_s} s must exceed two publishing periods "
-            f"(2 / trajectory.publish_hz = {2.0 / publish_hz} s), or the controller runs dry"
-        )
-    return TrajectoryConfig(trajectory, rates, period_ns, points, publish_hz,
-                            float(node.get("start_delay_s", 1.0)), PantographKinematics(geometry))
+    s = Settings.from_document(document, source="trajectory_node parameters")
+    kinematics = PantographKinematics(s.geometry)
+    trajectory = make_trajectory(s.trajectory.name, s.trajectories, kinematics)
+    period_ns = control_period_ns(s.rates.control_hz)
+    spacing = 1 if s.clock_mode == "lockstep" else s.trajectory.realtime_point_spacing_periods
+    intervals = int(round(s.trajectory.window_s * s.rates.control_hz / spacing))
+    return TrajectoryConfig(trajectory, s.rates, period_ns, intervals + 1, s.trajectory.publish_hz,
+                            s.trajectory.start_delay_s, kinematics, spacing)
 
 
 def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> SetpointWindow:
-    """The window of grid points ``first_index ...`` (``t_k = k T``), stamped from ``epoch_ns``.
+    """The window from grid point ``first_index`` (``t_k = k T``), a point every ``point_spacing`` ticks.
 
     Sampled with the core's vectorised ``sample_many`` at ``t_k = k * (1 / control_hz)``,
     the same floats as the in-process loop.
     """
-    k = np.arange(first_index, first_index + config.window_points)
+    k = first_index + config.point_spacing * np.arange(config.window_points)
     t = k * (1.0 / config.rates.control_hz)
     q, qd, qdd = config.trajectory.sample_many(t)
     return SetpointWindow(epoch_ns + k * config.period_ns, q, qd, qdd)
@@ -145,7 +147,7 @@ class SetpointStream:
 
     def lockstep_index(self, clock_ns: int) -> int | None:
         """First grid point of the window due at simulated time ``clock_ns``, or None (the last one still covers)."""
-        half = (self.config.window_points - 1) * self.config.period_ns // 2
+        half = (self.config.window_points - 1) * self.config.point_spacing * self.config.period_ns // 2
         if self._last_first_ns is None or clock_ns >= self._last_first_ns + half:
             return clock_ns // self.config.period_ns
         return None

@@ -19,7 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SetpointWindow", "SetpointBuffer", "SetpointBlend", "quintic_hermite"]
+__all__ = ["MAX_SETPOINT_SPACING_PERIODS", "SetpointWindow", "SetpointBuffer", "SetpointBlend", "quintic_hermite"]
+
+#: Widest spacing of two window points the controller interpolates across [control periods]; a wider
+#: hole (windows lost) is not covered. The trajectory node's real-time spacing is bounded by it.
+MAX_SETPOINT_SPACING_PERIODS = 20
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ from pantograph_control.core.schema import (
     param,
     section,
 )
+from pantograph_control.core.setpoints import MAX_SETPOINT_SPACING_PERIODS
 from pantograph_control.core.trajectories import TRAJECTORIES, TrajectorySettings
 
 __all__ = [
@@ -155,6 +156,13 @@ class TrajectoryStreamSettings:
     window_s: float = param(
         0.2, unit="s", ge=0.01, le=10.0, read_only=False, constraints="> 2 / trajectory.publish_hz",
         description="Look-ahead of each published setpoint window; points are on the control grid.",
+    )
+    realtime_point_spacing_periods: int = param(
+        5, unit="control periods", ge=1, le=MAX_SETPOINT_SPACING_PERIODS,
+        description="Real time: one window point every this many control periods; the controller "
+                    "interpolates between points with the quintic Hermite of their q, qd, qdd (exact to "
+                    "degree 5), so a window costs a fifth to publish and parse at 5. Lockstep: always 1, "
+                    "every tick on a point, bit for bit the in-process setpoints.",
     )
     publish_hz: float = param(
         20.0, unit="Hz", ge=1.0, le=1000.0,
