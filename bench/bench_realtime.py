@@ -453,13 +453,13 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     """Each hop of the real-time loop, timed inside one process (the composed layout).
 
     The plant, controller and trajectory nodes run in this process on one EventsExecutor in
-    real time (config + config/realtime.yaml), with timing wrappers around, per tick: the plant's
-    timer callback and its plant step (``physics_hz / control_hz`` physics steps), the state
-    message build, the state publish, the executor wake-up (state published -> controller
-    callback entered), the controller tick (``ControlLoop.step``), the command publish (message
-    build included), the executor wake-up back (command published -> plant callback entered)
-    and the command apply (the plant's callback); also the trajectory node's window callback,
-    which shares the thread. Median and p99 [us]; the wrappers add about
+    real time (config + config/realtime.yaml), the loop closed in the process as
+    ``pantograph_composed`` does, with timing wrappers around, per tick: the timer's
+    lateness after the plant's deadline, the plant's timer callback, its loop tick and
+    advance, the plant step (``physics_hz / control_hz`` physics steps), the state message
+    build and publish, the controller (state handed over -> command applied and published),
+    the controller tick (``ControlLoop.step``), the command build, apply and publish; also the
+    trajectory windows' publish and receive, which share the thread. Median and p99 [us]; the wrappers add about
     1 us each. The sum of the medians is the loop's own cost; the rest of a 1 ms period is
     idle time, or the other processes of the machine.
     """
@@ -469,10 +469,12 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
 
     import pantograph_control.nodes.conversions as cv
     from pantograph_control.core.control_loop import ControlLoop
+    from pantograph_control.nodes.composed import close_loop_in_process
     from pantograph_control.nodes.controller_node import ControllerNode
     from pantograph_control.nodes.plant_node import PlantNode
     from pantograph_control.nodes.trajectory_node import TrajectoryNode
     from pantograph_sim.plant import Plant
+    from pantograph_sim.plant_loop import PlantLoop
 
     samples: dict[str, list[int]] = {}
     marks: dict[str, int] = {}
@@ -492,20 +494,29 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
                     marks[mark_end] = end
         return wrapper
 
-    patched = [(PlantNode, "_on_tick"), (PlantNode, "_on_command"), (ControllerNode, "_on_state"),
+    patched = [(PlantNode, "_on_tick"), (PlantLoop, "tick"), (PlantLoop, "advance"), (ControllerNode, "on_plant_state"),
                (ControlLoop, "step"), (Plant, "step"), (cv, "joint_state_msg"), (cv, "force_command_msg"),
-               (TrajectoryNode, "_on_timer")]
+               (PlantNode, "apply_command"), (TrajectoryNode, "_on_timer"), (ControllerNode, "_on_trajectory")]
     saved = [(owner, name, getattr(owner, name)) for owner, name in patched]
-    PlantNode._on_tick = timed("plant tick (timer callback, all of it)", PlantNode._on_tick)
-    PlantNode._on_command = timed("command apply (plant callback)", PlantNode._on_command, since="command published")
-    ControllerNode._on_state = timed("controller callback (all of it)", ControllerNode._on_state,
-                                     since="state published")
+    on_tick = PlantNode._on_tick
+
+    def tick_with_lateness(node):
+        now = time.monotonic_ns()
+        samples.setdefault("timer lateness (deadline -> plant tick)", []).append(node.loop.lateness_ns(now))
+        return on_tick(node)
+
+    PlantNode._on_tick = timed("plant tick (timer callback, all of it)", tick_with_lateness)
+    PlantLoop.tick = timed("plant loop tick (catch-up steps, state)", PlantLoop.tick)
+    PlantLoop.advance = timed("plant advance (step with the answer)", PlantLoop.advance)
+    ControllerNode.on_plant_state = timed("controller (state handed over -> command out)", ControllerNode.on_plant_state)
     ControlLoop.step = timed("controller tick (ControlLoop.step)", ControlLoop.step)
     Plant.step = timed("plant step (one control period of physics)", Plant.step)
     cv.joint_state_msg = timed("state message build", cv.joint_state_msg)
     cv.force_command_msg = timed("command message build", cv.force_command_msg)
+    PlantNode.apply_command = timed("command apply (in process)", PlantNode.apply_command)
     # Not on the loop's path, but on its thread in one process: a window every 1 / publish_hz.
-    TrajectoryNode._on_timer = timed("trajectory window (timer callback, 20 Hz)", TrajectoryNode._on_timer)
+    TrajectoryNode._on_timer = timed("trajectory window publish (20 Hz)", TrajectoryNode._on_timer)
+    ControllerNode._on_trajectory = timed("trajectory window receive (20 Hz)", ControllerNode._on_trajectory)
     context = Context()
     args = ["--ros-args", "--params-file", str(config), "--params-file", str(ROOT / "config" / "realtime.yaml"),
             "-p", "clock_mode:=realtime", "-p", f"trajectory.name:={trajectory}"]
@@ -515,9 +526,10 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
         nodes = [factory(context=context, namespace="bench_profile")
                  for factory in (ControllerNode, TrajectoryNode, PlantNode)]
         controller, _, plant = nodes
-        plant.pub_state.publish = timed("state publish", plant.pub_state.publish, mark_end="state published")
-        controller.pub_force.publish = timed("command publish", controller.pub_force.publish,
-                                             mark_end="command published")
+        close_loop_in_process(nodes)  # as pantograph_composed
+        plant.pub_state.publish = timed("state publish", plant.pub_state.publish)
+        plant.pub_ee.publish = timed("end-effector publish", plant.pub_ee.publish)
+        controller.pub_force.publish = timed("command publish", controller.pub_force.publish)
         executor = EventsExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
@@ -531,10 +543,10 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
         cpu = os.times()
         executor.shutdown(timeout_sec=1.0)
     finally:
+        for node in reversed(nodes):  # the plant (its clock thread) first, as pantograph_composed
+            node.destroy_node()
         for owner, name, original in saved:
             setattr(owner, name, original)
-        for node in nodes:
-            node.destroy_node()
         rclpy.try_shutdown(context=context)
     hops = {hop: {"n": len(v), "median_us": round(float(np.median(v)) * 1e-3, 1),
                   "p99_us": round(float(np.percentile(v, 99)) * 1e-3, 1)}

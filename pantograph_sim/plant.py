@@ -459,7 +459,7 @@ class Plant:
         if self._diverged is not None:
             raise PlantDivergedError(f"plant diverged earlier ({self._diverged}); call reset() first")
         force = np.zeros(3) if force is None else np.array(force, dtype=float)  # a copy
-        if force.shape != (3,) or not np.all(np.isfinite(force)):
+        if force.shape != (3,) or not np.isfinite(force).all():
             raise ValueError(f"force must be 3 finite numbers [N], got {force!r}")
         if self._brake_limit_N is not None:
             if np.any(force != 0.0):
@@ -524,7 +524,7 @@ class Plant:
 
     def _check(self, q: np.ndarray, qd: np.ndarray) -> None:
         reason = None
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+        if not (np.isfinite(q).all() and np.isfinite(qd).all()):
             reason = f"non-finite slider state q={q.tolist()}, qd={qd.tolist()}"
         else:
             error = self.closure_error_m()

@@ -63,7 +63,7 @@ def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.nda
     if force.shape != (3,):
         raise CommandRefused(f"force_command.effort must have 3 entries (x, y, z), got {force.size}",
                              "refused_size")
-    if not np.all(np.isfinite(force)):
+    if not np.isfinite(force).all():
         raise CommandRefused(f"force_command.effort must be finite, got {force.tolist()}", "refused_nonfinite")
     return force
 
@@ -170,13 +170,18 @@ class PlantLoop:
 
     Notes
     -----
-    Real-time clock: the number of steps due at ``now_ns`` is
-    ``(now_ns - epoch) // T - steps``, from the deadline, never from counted timer
-    periods, so the plant neither drifts nor loses a period to a late tick. A late
-    tick steps every missed period with the command held (zero-order hold, as a
-    drive holds its last set-point) and publishes one state; a backlog above
-    ``max_catch_up_steps`` is dropped (``dropped_steps``, ``backlog_drops``) and the
-    epoch moves by the dropped periods, so stamps stay on wall time.
+    Real-time clock: the state due at ``now_ns`` is the one at deadline
+    ``(now_ns - epoch) // T``, counted from the epoch, never from timer periods, so
+    the plant neither drifts nor loses a period to a late tick. A tick integrates
+    every period up to that deadline with the newest command held (zero-order hold,
+    as a drive holds its last set-point) and publishes that one state: across
+    processes the period just ended is integrated at the tick, with the command
+    that arrived during it; with the loop closed in the process, :meth:`advance`
+    integrates it right after the controller answered, and the tick only publishes.
+    A late tick skips the states of the deadlines it missed (``late_ticks``,
+    ``catch_up_steps``); a backlog above ``max_catch_up_steps`` is dropped
+    (``dropped_steps``, ``backlog_drops``) and the epoch moves by the dropped
+    periods, so stamps stay on wall time.
     """
 
     def __init__(self, plant, period_ns: int, *, lockstep: bool, command_timeout_s: float,
@@ -209,6 +214,7 @@ class PlantLoop:
         self._stamp_offset_ns = 0  # stamp time - monotonic time
         self._last_output_ns = 0
         self._last_sample: PlantSample | None = None
+        self._published_steps = 0  # real time: steps integrated when the newest state was published
 
     # ----------------------------------------------------------------- start
     def start(self, now_ns: int, stamp_now_ns: int = 0) -> LoopOutput:
@@ -224,6 +230,14 @@ class PlantLoop:
         self._stamp_offset_ns = int(stamp_now_ns) - int(now_ns)
         self._command_time_ns = int(now_ns)
         return NOTHING
+
+    def next_deadline_ns(self) -> int:
+        """Real time: monotonic time [ns] of the first deadline whose state is not published yet."""
+        return self._epoch_ns + (self._published_steps + 1) * self.period_ns
+
+    def lateness_ns(self, now_ns: int) -> int:
+        """Real time: how long after the newest deadline monotonic ``now_ns`` is [ns] (0 <= it < T)."""
+        return int((now_ns - self._epoch_ns) % self.period_ns)
 
     def sim_time_ns(self) -> int:
         """Simulated time [ns]: steps times the period."""
@@ -279,44 +293,72 @@ class PlantLoop:
         return NOTHING
 
     def tick(self, now_ns: int) -> LoopOutput:
-        """Real time: step every period due at monotonic ``now_ns`` (see the class notes)."""
+        """Real time: the state at the newest deadline passed by monotonic ``now_ns`` (see the class notes).
+
+        Integrates the periods not yet integrated up to that deadline with the command held
+        (none after :meth:`advance`, one on time, more when late), then returns the state to publish.
+        """
         if self.failure is not None:
             return NOTHING
-        due = (now_ns - self._epoch_ns) // self.period_ns - self.steps
-        if due <= 0:
+        index = (now_ns - self._epoch_ns) // self.period_ns  # deadlines passed, in steps since the epoch
+        if index <= self._published_steps:
             return NOTHING
+        due = index - self.steps  # periods to integrate before the state at the deadline exists
         if due > self.max_catch_up_steps:
             # A stall this long is not worth replaying: drop the excess (counted), resync.
             dropped = int(due - self.max_catch_up_steps)
             self.counters["dropped_steps"] += dropped
             self.counters["backlog_drops"] += 1
             self._epoch_ns += dropped * self.period_ns
+            index -= dropped
             due = self.max_catch_up_steps
-        if due > 1:
+        missed = int(index - self._published_steps - 1)  # deadlines passed without a state published
+        if missed > 0:
             self.counters["late_ticks"] += 1
+            self.counters["catch_up_steps"] += missed
+        engaged = self._watchdog(now_ns)
+        for _ in range(int(due)):
+            if not self._step(None if self.braking else self._command):
+                return LoopOutput(report=True)
+        out = self._output(self._epoch_ns + self._stamp_offset_ns + self.sim_time_ns(), now_ns)
+        self._published_steps = self.steps
+        if engaged:
+            self._brake_stamp_ns = self.state_stamp_ns
+            return LoopOutput(state=out.state, report=True)  # the transition is reported at once
+        return out
+
+    def advance(self) -> LoopOutput:
+        """Real time, the loop closed in this process: integrate the period after the state just published.
+
+        Called once the in-process controller answered that state (``command`` in the same
+        tick), so its command acts from the state's deadline on: the discrete loop of lockstep
+        and of the in-process study (no period of delay), and the next :meth:`tick` publishes
+        at its deadline without stepping first. Without a state published since the last
+        call, nothing is integrated.
+        """
+        if self.failure is not None or self.lockstep or self.steps != self._published_steps:
+            return NOTHING
+        if not self._step(None if self.braking else self._command):
+            return LoopOutput(report=True)
+        return NOTHING
+
+    def _watchdog(self, now_ns: int) -> bool:
+        """Engage or release the holding brake from the newest command's age; True if it engaged now."""
         fresh = self._command is not None and (now_ns - self._command_time_ns) * 1e-9 <= self.command_timeout_s
-        engaged = False
         if fresh and self.braking:
             self.braking = False
             self.plant.release_brake()
             self.counters["brake_releases"] += 1
             self._logger.info("fresh force commands: holding brake released")
         elif not fresh and not self.braking:
-            engaged = self.braking = True
+            self.braking = True
             self.plant.engage_brake()  # drives off, sliders braked to rest; time runs on
             self._command = None  # only a command answering a braked state releases it
             self.brake_engaged_sim_s = self.sim_time_ns() * 1e-9
             self.counters["brake_engagements"] += 1
             self._logger.warning("no valid force command: holding brake engaged")
-        for _ in range(int(due)):
-            if not self._step(None if self.braking else self._command):
-                return LoopOutput(report=True)
-        self.counters["catch_up_steps"] += int(due) - 1
-        out = self._output(self._epoch_ns + self._stamp_offset_ns + self.sim_time_ns(), now_ns)
-        if engaged:
-            self._brake_stamp_ns = self.state_stamp_ns
-            return LoopOutput(state=out.state, report=True)  # the transition is reported at once
-        return out
+            return True
+        return False
 
     def resend(self, now_ns: int) -> LoopOutput:
         """Lockstep: the newest state again if none went out for ``resend_after_ns`` (lost at discovery)."""

@@ -312,10 +312,11 @@ def test_console_script_starts_what_it_names(name: str, monkeypatch, capsys):
         from rclpy.node import Node
 
         started = {}
-        monkeypatch.setattr(module, "run_nodes", lambda classes, name_, args: started.update(
-            classes=classes, name=name_, args=args) or 0)
+        monkeypatch.setattr(module, "run_nodes", lambda classes, name_, args, connect=None: started.update(
+            classes=classes, name=name_, args=args, connect=connect) or 0)
         assert main(["--ros-args"]) == 0
         assert started["name"] == name and started["args"] == ["--ros-args"]
+        assert started["connect"] is module.close_loop_in_process  # real time: the loop closed in the process
         assert {cls.__name__ for cls in started["classes"]} == {"PlantNode", "ControllerNode", "TrajectoryNode"}
         assert all(issubclass(cls, Node) for cls in started["classes"])
     elif hasattr(module, "run_node"):

@@ -78,7 +78,7 @@ def finite_vector3(value: Any, name: str) -> np.ndarray:
     :func:`require_vector3`, which raises :class:`ConfigError` naming the key.
     """
     array = np.asarray(value, dtype=float)
-    if array.shape != (3,) or not np.all(np.isfinite(array)):
+    if array.shape != (3,) or not np.isfinite(array).all():
         raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
     return array
 

@@ -67,7 +67,7 @@ def _as_vector3(value, name: str) -> np.ndarray:
     vector = np.asarray(value, dtype=float)
     if vector.shape != (3,):
         raise ValueError(f"{name} must be a 3-vector [m], got shape {vector.shape}")
-    if not np.all(np.isfinite(vector)):
+    if not np.isfinite(vector).all():
         raise WorkspaceError(f"{name} must be finite, got {vector.tolist()}")
     return vector
 

@@ -68,6 +68,42 @@ class SetpointWindow:
         return int(self.times_ns[-1])
 
 
+def _hermite_weights(h: float, s: float) -> np.ndarray:
+    """Weights (3, 6) of ``[p0, p1, v0, v1, a0, a1]`` giving ``(q, qd, qdd)`` at ``s`` (scalar arithmetic).
+
+    The quintic Hermite basis on [0, 1] for values and first and second derivatives
+    in ``s``, with the derivative data scaled by ``h`` and ``h^2`` and the outputs'
+    derivatives divided by them: 18 float products instead of ~30 small-array numpy
+    operations per call.
+    """
+    s2 = s * s
+    s3 = s2 * s
+    s4 = s3 * s
+    s5 = s4 * s
+    h2 = h * h
+    # Values of the six basis functions, then their first and second derivatives in s.
+    p1 = 10.0 * s3 - 15.0 * s4 + 6.0 * s5
+    v0 = s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5
+    v1 = -4.0 * s3 + 7.0 * s4 - 3.0 * s5
+    a0 = 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5
+    a1 = 0.5 * s3 - s4 + 0.5 * s5
+    dp1 = 30.0 * s2 - 60.0 * s3 + 30.0 * s4
+    dv0 = 1.0 - 18.0 * s2 + 32.0 * s3 - 15.0 * s4
+    dv1 = -12.0 * s2 + 28.0 * s3 - 15.0 * s4
+    da0 = s - 4.5 * s2 + 6.0 * s3 - 2.5 * s4
+    da1 = 1.5 * s2 - 4.0 * s3 + 2.5 * s4
+    ddp1 = 60.0 * s - 180.0 * s2 + 120.0 * s3
+    ddv0 = -36.0 * s + 96.0 * s2 - 60.0 * s3
+    ddv1 = -24.0 * s + 84.0 * s2 - 60.0 * s3
+    dda0 = 1.0 - 9.0 * s + 18.0 * s2 - 10.0 * s3
+    dda1 = 3.0 * s - 12.0 * s2 + 10.0 * s3
+    return np.array([
+        [1.0 - p1, p1, h * v0, h * v1, h2 * a0, h2 * a1],
+        [-dp1 / h, dp1 / h, dv0, dv1, h * da0, h * da1],
+        [-ddp1 / h2, ddp1 / h2, ddv0 / h, ddv1 / h, dda0, dda1],
+    ])
+
+
 def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
     """Quintic Hermite interpolation between two samples.
 
@@ -86,19 +122,8 @@ def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
         ``(q, qd, qdd)`` at ``s``; the interpolant matches all six end
         conditions, so any polynomial of degree <= 5 is reproduced exactly.
     """
-    h = h_s
-    h2 = h * h
-    dp = p1 - p0
-    c0 = p0
-    c1 = h * v0
-    c2 = 0.5 * h2 * a0
-    c3 = 10.0 * dp - 6.0 * h * v0 - 4.0 * h * v1 - 1.5 * h2 * a0 + 0.5 * h2 * a1
-    c4 = -15.0 * dp + 8.0 * h * v0 + 7.0 * h * v1 + 1.5 * h2 * a0 - h2 * a1
-    c5 = 6.0 * dp - 3.0 * h * v0 - 3.0 * h * v1 - 0.5 * h2 * a0 + 0.5 * h2 * a1
-    q = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
-    dq_ds = c1 + s * (2.0 * c2 + s * (3.0 * c3 + s * (4.0 * c4 + s * 5.0 * c5)))
-    d2q_ds2 = 2.0 * c2 + s * (6.0 * c3 + s * (12.0 * c4 + s * 20.0 * c5))
-    return q, dq_ds / h, d2q_ds2 / h2
+    q, qd, qdd = _hermite_weights(float(h_s), float(s)) @ np.array([p0, p1, v0, v1, a0, a1], dtype=float)
+    return q, qd, qdd
 
 
 class SetpointBuffer:
@@ -179,12 +204,9 @@ class SetpointBuffer:
             return self._q[i].copy(), self._qd[i].copy(), self._qdd[i].copy()
         t0 = int(self._t[i])
         h_ns = int(self._t[i + 1]) - t0
-        s = (int(t_ns) - t0) / h_ns
-        return quintic_hermite(
-            h_ns * 1e-9, s,
-            self._q[i], self._qd[i], self._qdd[i],
-            self._q[i + 1], self._qd[i + 1], self._qdd[i + 1],
-        )
+        ends = np.concatenate((self._q[i:i + 2], self._qd[i:i + 2], self._qdd[i:i + 2]))  # p0 p1 v0 v1 a0 a1
+        q, qd, qdd = _hermite_weights(h_ns * 1e-9, (int(t_ns) - t0) / h_ns) @ ends
+        return q, qd, qdd
 
 
 class SetpointBlend:

@@ -17,6 +17,7 @@ Run: ``ros2 run pantograph_control controller_node --ros-args --params-file conf
 from __future__ import annotations
 
 import sys
+import threading
 
 import rclpy
 from rclpy.node import Node
@@ -30,7 +31,7 @@ from pantograph_control.core.control_loop import ControlLoop, build_controller_c
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, StampGapMonitor, status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
-from pantograph_control.nodes.runtime import run_node
+from pantograph_control.nodes.runtime import locked, run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
 from pantograph_control.core.settings import REALTIME_TRIGGERS
 
@@ -82,7 +83,10 @@ class ControllerNode(Node):
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
         self.pub_payload = self.create_publisher(Vector3Stamped, "payload_estimate", qos.monitor)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
-        self.create_subscription(JointState, "joint_states", self._on_state, qos.joint_states)
+        self._state_subscription = self.create_subscription(JointState, "joint_states", self._on_state,
+                                                            qos.joint_states)
+        self._apply_command = None  # composed, real time: the plant's in-process command input
+        self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
         self.create_subscription(JointTrajectory, "trajectory", self._on_trajectory, qos.trajectory)
 
         self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
@@ -104,12 +108,14 @@ class ControllerNode(Node):
         )
 
     # -- parameters
+    @locked
     def _commit(self, config, names) -> None:
         """Hand a validated configuration (its stack built already) to the loop; swapped in at the next tick."""
         self.loop.reconfigure(config)
         self.get_logger().info(f"parameters {names} accepted; controller '{config.name}' from the next tick")
 
     # -- inputs
+    @locked
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
             self._send(self.supervisor.window(cv.msg_to_window(msg)))
@@ -117,6 +123,7 @@ class ControllerNode(Node):
             self.supervisor.refused_window()
             self.get_logger().warning(f"refused trajectory window: {exc}", throttle_duration_sec=1.0)
 
+    @locked
     def _on_state(self, msg: JointState) -> None:
         try:
             stamp_ns, q, qd = cv.parse_joint_state(msg)
@@ -127,17 +134,36 @@ class ControllerNode(Node):
         if self.lockstep:
             self._send(self.supervisor.lockstep_state(stamp_ns, q, qd))
             return
+        self.on_plant_state(stamp_ns, q, qd, cv.plant_braked(msg))
+
+    @locked
+    def on_plant_state(self, stamp_ns: int, q, qd, braked: bool) -> None:
+        """A real-time state [ns, m, m/s]: from ``joint_states``, or handed over in the process (composed)."""
         arrived = self._wall.now().nanoseconds
-        self.supervisor.realtime_state(stamp_ns, q, qd, arrived, cv.plant_braked(msg))
+        self.supervisor.realtime_state(stamp_ns, q, qd, arrived, braked)
         if self.trigger == "state" and not self.state_gaps.seen(stamp_ns):  # not older than the last answered
             self.monitor.tick(arrived)
             self._send(self.supervisor.answer_newest())
 
+    def hand_commands_to(self, apply_command, lock) -> None:
+        """Composed, real time: give each command to ``apply_command(stamp_ns, force_N)`` in the process.
+
+        ``lock``: the plant's, so the controller's own callbacks never interleave with a plant tick.
+        The states then come through :meth:`on_plant_state` only: the ``joint_states``
+        subscription is dropped (it would deliver the same states again, a DDS hop later).
+        The topics are still published, for recording and monitoring.
+        """
+        self._apply_command = apply_command
+        self.lock = lock
+        self.destroy_subscription(self._state_subscription)
+
     # -- ticks
+    @locked
     def _on_watchdog(self) -> None:
         """Trigger 'state': the watchdog only detects stale (or missing) joint states."""
         self.supervisor.stale(self._wall.now().nanoseconds)
 
+    @locked
     def _on_tick(self) -> None:
         """Trigger 'timer': answer the newest state with the setpoint of the tick's time."""
         now_wall = self._wall.now().nanoseconds
@@ -154,6 +180,8 @@ class ControllerNode(Node):
             self.pub_force.publish(self._last_msg)
             return
         out = answer.output
+        if self._apply_command is not None:
+            self._apply_command(answer.command_stamp_ns, out.force_N)
         msg = self._last_msg = cv.force_command_msg(answer.command_stamp_ns, out.force_N)
         self.pub_force.publish(msg)  # first: the monitoring messages must not delay the command
         self._monitor_count += 1
@@ -167,6 +195,7 @@ class ControllerNode(Node):
         if not self.lockstep:
             self.state_age.add(self.get_clock().now().nanoseconds - answer.command_stamp_ns)
 
+    @locked
     def _publish_diagnostics(self) -> None:
         status = self.supervisor.status
         values = {"controller": self.loop.config.name, "clock_mode": self.clock_mode,

@@ -28,6 +28,7 @@ __all__ = [
     "joint_state_msg",
     "parse_joint_state",
     "plant_braked",
+    "efforts_say_braked",
     "force_command_msg",
     "parse_force_command",
     "point_msg",
@@ -131,7 +132,11 @@ def plant_braked(msg: JointState) -> bool:
     applied effort of exactly zero on all three sliders (with gravity along -y, no
     force that holds or moves the robot is exactly zero on every axis).
     """
-    effort = msg.effort
+    return efforts_say_braked(msg.effort)
+
+
+def efforts_say_braked(effort) -> bool:
+    """:func:`plant_braked`'s rule on the applied efforts [N] themselves (all three exactly zero)."""
     return len(effort) == 3 and effort[0] == 0.0 and effort[1] == 0.0 and effort[2] == 0.0
 
 

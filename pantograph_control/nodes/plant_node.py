@@ -11,6 +11,7 @@ messages, reads the clocks and handles parameters (docs/reliability.md, docs/ros
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -27,9 +28,9 @@ from visualization_msgs.msg import MarkerArray
 from pantograph_control.core.config import Geometry, Rates
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
-from pantograph_control.nodes.diagnostics import PeriodMonitor, status_array
+from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
-from pantograph_control.nodes.runtime import run_node
+from pantograph_control.nodes.runtime import DeadlineThread, locked, run_node
 from pantograph_control.nodes.qos import topic_qos
 from pantograph_sim.live_view import MechanismView
 from pantograph_sim.plant_loop import LoopOutput, PlantLoop, resolve_start_point
@@ -101,10 +102,13 @@ class PlantNode(Node):
                               command_timeout_s=config.command_timeout_s, resend_after_ns=resend_ns,
                               logger=self.get_logger())
         self.monitor = PeriodMonitor(config.period_ns)
+        self.tick_lateness = LatencyMonitor()  # real time: deadline -> its tick running [ns]
         self.pub_state = self.create_publisher(JointState, "joint_states", qos.joint_states)
         self.pub_ee = self.create_publisher(PointStamped, "end_effector", qos.end_effector)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
-        self.create_subscription(JointState, "force_command", self._on_command, qos.force_command)
+        self._command_subscription = self.create_subscription(JointState, "force_command", self._on_command,
+                                                              qos.force_command)
+        self._state_listener = None  # composed, real time: the in-process controller's state input
         steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)  # time.monotonic_ns's clock
         rate_hz = self.get_parameter("visualization.rate_hz").value
         self.view = MechanismView(self.plant.kinematics, rate_hz) if rate_hz > 0.0 else None
@@ -115,9 +119,14 @@ class PlantNode(Node):
         if self.lockstep:
             self.pub_clock = self.create_publisher(Clock, "/clock", qos.clock)
         # Step 0's deadline is before the tick timer's start, so a tick on time steps exactly once.
+        self.lock = threading.RLock()  # real time: the clock thread's ticks against the executor's callbacks
         self._emit(self.loop.start(time.monotonic_ns(), self.get_clock().now().nanoseconds))
-        self.create_timer(*((resend_ns * 1e-9, self._on_resend) if self.lockstep else
-                            (config.period_ns * 1e-9, self._on_tick)), clock=steady)
+        self._clock_thread = None
+        if self.lockstep:
+            self.create_timer(resend_ns * 1e-9, self._on_resend, clock=steady)
+        else:  # the plant clock: its own thread, woken at each absolute deadline
+            self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock")
+            self._clock_thread.start()
         self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"plant at q = {np.round(config.initial_q_m, 5).tolist()} m, control "
                                f"{config.rates.control_hz} Hz, physics {config.rates.physics_hz} Hz, payload "
@@ -129,6 +138,7 @@ class PlantNode(Node):
             document["initial_position_m"] = self._start_point_m.tolist()  # no trajectory rebuild
         return build_plant_config(document)
 
+    @locked
     def _commit(self, config: PlantConfig, names) -> None:
         if config.payload_kg != self.config.payload_kg:
             self.loop.set_payload(config.payload_kg)  # callbacks are serialized: between two steps
@@ -137,17 +147,44 @@ class PlantNode(Node):
         self.get_logger().info(f"parameters {names} accepted (payload {config.payload_kg} kg)")
 
     # -- inputs
+    @locked
     def _on_command(self, msg: JointState) -> None:
         self._emit(self.loop.command(cv.time_to_ns(msg.header.stamp), msg.name, msg.effort, time.monotonic_ns()))
 
+    @locked
+    def apply_command(self, stamp_ns: int, force_N) -> None:
+        """A force command [ns, N] handed over in the process (composed, real time), ruled as from the topic."""
+        self._emit(self.loop.command(stamp_ns, cv.JOINT_NAMES, force_N, time.monotonic_ns()))
+
+    @locked
+    def hand_states_to(self, on_state) -> None:
+        """Composed, real time: close the loop in the process (read / update / write, as ros2_control).
+
+        Each state goes to ``on_state(stamp_ns, q_m, qd_m_s, braked)`` as soon as it is due;
+        the controller's answer comes back through :meth:`apply_command` within the tick, and
+        the period after the state is integrated with it (:meth:`PlantLoop.advance`), so the
+        loop has no period of delay, as in lockstep. The ``force_command`` subscription is
+        dropped (it would deliver this process's own commands again).
+        """
+        self._state_listener = on_state
+        self.destroy_subscription(self._command_subscription)
+
+    @locked
     def _on_desired(self, msg: PointStamped) -> None:
         self.view.add_desired(cv.time_to_ns(msg.header.stamp), (msg.point.x, msg.point.y, msg.point.z))
 
-    def _on_tick(self) -> None:
+    @locked
+    def _on_tick(self) -> bool:
+        """A deadline passed (clock thread): publish its state; False once the plant has stopped."""
         now_ns = time.monotonic_ns()
         self.monitor.tick(now_ns)
+        self.tick_lateness.add(self.loop.lateness_ns(now_ns))
         self._emit(self.loop.tick(now_ns))
+        if self._state_listener is not None:
+            self._emit(self.loop.advance())  # the in-process controller has answered: integrate with it
+        return self.loop.failure is None
 
+    @locked
     def _on_resend(self) -> None:
         self._emit(self.loop.resend(time.monotonic_ns()))
 
@@ -155,6 +192,8 @@ class PlantNode(Node):
         s = out.state
         if s is not None and self.lockstep:
             self.pub_clock.publish(Clock(clock=cv.ns_to_time(s.stamp_ns)))
+        if s is not None and self._state_listener is not None:
+            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, cv.efforts_say_braked(s.effort_N))
         if s is not None:
             self.pub_state.publish(cv.joint_state_msg(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
         if s is not None and not out.repeat:
@@ -165,9 +204,11 @@ class PlantNode(Node):
         if out.report:
             self._publish_diagnostics()
 
+    @locked
     def _publish_diagnostics(self) -> None:
         level, message, values = self.loop.status()
-        timing = {} if self.lockstep else self.monitor.report(time.monotonic_ns())
+        timing = {} if self.lockstep else {**self.monitor.report(time.monotonic_ns()),
+                                           **self.tick_lateness.report("tick_lateness")}
         values = {"clock_mode": self.clock_mode, **values, **timing}
         # Lockstep: stamped with the simulated time this node is the clock source of (no use_sim_time).
         stamp = cv.ns_to_time(self.loop.sim_time_ns()) if self.lockstep else self.get_clock().now().to_msg()
@@ -175,7 +216,9 @@ class PlantNode(Node):
                                            "pantograph", level, message, values))
 
     def destroy_node(self):
-        """Close the physics client too."""
+        """Stop the clock thread, then close the physics client too."""
+        if self._clock_thread is not None:
+            self._clock_thread.stop()
         self.plant.close()
         return super().destroy_node()
 

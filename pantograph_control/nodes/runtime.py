@@ -2,17 +2,26 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import sys
 import threading
+import time
+import traceback
 from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-__all__ = ["run_node", "run_nodes", "apply_process_priority"]
+__all__ = ["run_node", "run_nodes", "apply_process_priority", "locked", "DeadlineThread"]
 
+
+#: Real time: Python's GIL switch interval [s]. A thread waiting for the GIL waits this long before
+#: the holder is asked to drop it (CPython's default: 5 ms); the plant's clock thread must not wait
+#: five control periods behind an executor callback (a parameter change building a controller stack,
+#: a setpoint window), so a real-time process asks for a quarter of a 1 kHz period.
+REALTIME_SWITCH_INTERVAL_S = 0.00025
 
 #: Executor choice (``PANTOGRAPH_EXECUTOR``): ``auto`` (default) = ``events`` for a node in
 #: real time, ``single`` in lockstep.
@@ -52,6 +61,65 @@ def _executor(node=None):
         except ImportError:  # older rclpy
             pass
     return SingleThreadedExecutor()
+
+
+def locked(callback):
+    """Run a node method under the node's ``lock`` (a ``threading.RLock``).
+
+    The callbacks of a node whose loop runs on a :class:`DeadlineThread` take it, so an
+    executor callback (a command, a window, a parameter change, the diagnostics) never
+    interleaves with a tick; re-entrant, since a tick publishes diagnostics itself.
+    """
+    @functools.wraps(callback)
+    def wrapper(self, *args, **kwargs):
+        with self.lock:
+            return callback(self, *args, **kwargs)
+    return wrapper
+
+
+class DeadlineThread:
+    """Calls ``tick()`` at each deadline ``next_deadline_ns()`` (monotonic clock) on a thread of its own.
+
+    The plant's real-time clock: one sleep to an absolute deadline (``time.sleep``,
+    ``clock_nanosleep`` on Linux) and one thread wake-up per period, instead of the
+    executor's timer path (its timer thread wakes, queues an event, the executor thread
+    wakes: about 0.2 ms after the deadline here, measured in bench/bench_realtime.py).
+    The executor keeps serving topics, services and slower timers on its own thread.
+    A deadline already passed is served at once. ``tick()`` returning False, or
+    raising (the traceback goes to stderr and the process is asked to stop with
+    SIGTERM, as an exception in an executor callback would end it), ends the thread.
+    The opt-in scheduling of :func:`apply_process_priority` is applied to this thread as it starts.
+    """
+
+    def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str):
+        self._next_deadline_ns = next_deadline_ns
+        self._tick = tick
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        """Start ticking."""
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        """Stop after the tick in progress (if any) and wait for the thread."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout_s)
+
+    def _run(self) -> None:
+        apply_process_priority(self._thread.name)  # the real-time thread first (PANTOGRAPH_SCHED_FIFO, _CPU)
+        try:
+            while not self._stop.is_set():
+                delay_ns = self._next_deadline_ns() - time.monotonic_ns()
+                if delay_ns > 0:
+                    time.sleep(delay_ns * 1e-9)
+                if self._stop.is_set() or not self._tick():
+                    return
+        except Exception:  # noqa: BLE001 - reported, then the process stops as on a callback's exception
+            print(f"{self._thread.name}: tick failed, stopping the process:\n{traceback.format_exc()}",
+                  file=sys.stderr, flush=True)
+            os.kill(os.getpid(), signal.SIGTERM)
 
 
 def apply_process_priority(name: str) -> list[str]:
@@ -112,7 +180,8 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> 
     return run_nodes([factory], name, args)
 
 
-def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, args=None) -> int:
+def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, args=None,
+              connect: Callable[[list], None] | None = None) -> int:
     """Create the nodes in order and spin them all on one executor (a composed process).
 
     rclpy's counterpart of a component container: the nodes keep their names, topics,
@@ -120,7 +189,8 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     middleware participant, so a message between them costs no process switch. The
     executor is chosen as for one node, from their common ``clock_mode`` (nodes that
     disagree are refused: one executor serves one clock mode). Same shutdown and exit
-    codes as :func:`run_node`.
+    codes as :func:`run_node`. ``connect(nodes)``, if given, wires the created nodes to each
+    other before they spin.
     """
     from rclpy.signals import SignalHandlerOptions
 
@@ -143,10 +213,14 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
             if len(modes) > 1:
                 raise ValueError(f"clock_mode must be the same on all nodes of one process, got "
                                  f"{ {node.get_name(): getattr(node, 'clock_mode', None) for node in nodes} }")
+            if connect is not None:
+                connect(nodes)
         except ValueError as exc:  # ConfigError, WorkspaceError: say why and exit non-zero
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             return 1
         apply_process_priority(name)
+        if modes == {"realtime"}:
+            sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
         executor = _executor(nodes[0])
         for node in nodes:
             executor.add_node(node)
