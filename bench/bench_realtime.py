@@ -74,10 +74,11 @@ VARIANTS = {
     "state": {"realtime.trigger": "state", "monitor_decimation": 10, "_env": SINGLE},
     "realtime_single": {"_gains": "config/realtime.yaml", "_env": SINGLE},
     "realtime": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"}},
-    "composed": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"}, "_composed": True},
+    "composed": {"_gains": "config/realtime_composed.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"},
+                 "_composed": True},
     "realtime_fifo": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}},
-    "composed_cpu1": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_CPU": "1"}, "_composed": True},
-    "composed_fifo": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}, "_composed": True},
+    "composed_cpu1": {"_gains": "config/realtime_composed.yaml", "_env": {"PANTOGRAPH_CPU": "1"}, "_composed": True},
+    "composed_fifo": {"_gains": "config/realtime_composed.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}, "_composed": True},
 }
 
 #: A busy loop for ``--hog``: pure CPU, no I/O, the normal scheduling class.
@@ -495,8 +496,8 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
         return wrapper
 
     patched = [(PlantNode, "_on_tick"), (PlantLoop, "tick"), (PlantLoop, "advance"), (ControllerNode, "on_plant_state"),
-               (ControlLoop, "step"), (Plant, "step"), (cv, "joint_state_msg"), (cv, "force_command_msg"),
-               (PlantNode, "apply_command"), (TrajectoryNode, "_on_timer"), (ControllerNode, "_on_trajectory")]
+               (ControlLoop, "step"), (Plant, "step"), (cv.JointStateWriter, "state"), (cv.JointStateWriter, "command"),
+               (PlantNode, "apply_command"), (TrajectoryNode, "_on_timer"), (ControllerNode, "on_window")]
     saved = [(owner, name, getattr(owner, name)) for owner, name in patched]
     on_tick = PlantNode._on_tick
 
@@ -511,12 +512,12 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     ControllerNode.on_plant_state = timed("controller (state handed over -> command out)", ControllerNode.on_plant_state)
     ControlLoop.step = timed("controller tick (ControlLoop.step)", ControlLoop.step)
     Plant.step = timed("plant step (one control period of physics)", Plant.step)
-    cv.joint_state_msg = timed("state message build", cv.joint_state_msg)
-    cv.force_command_msg = timed("command message build", cv.force_command_msg)
+    cv.JointStateWriter.state = timed("state message build", cv.JointStateWriter.state)
+    cv.JointStateWriter.command = timed("command message build", cv.JointStateWriter.command)
     PlantNode.apply_command = timed("command apply (in process)", PlantNode.apply_command)
     # Not on the loop's path, but on its thread in one process: a window every 1 / publish_hz.
-    TrajectoryNode._on_timer = timed("trajectory window publish (20 Hz)", TrajectoryNode._on_timer)
-    ControllerNode._on_trajectory = timed("trajectory window receive (20 Hz)", ControllerNode._on_trajectory)
+    TrajectoryNode._on_timer = timed("trajectory window build and hand-over (20 Hz)", TrajectoryNode._on_timer)
+    ControllerNode.on_window = timed("trajectory window handed to the controller (20 Hz)", ControllerNode.on_window)
     context = Context()
     args = ["--ros-args", "--params-file", str(config), "--params-file", str(ROOT / "config" / "realtime.yaml"),
             "-p", "clock_mode:=realtime", "-p", f"trajectory.name:={trajectory}"]

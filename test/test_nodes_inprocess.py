@@ -37,6 +37,24 @@ def test_joint_state_round_trip_and_refusals():
             cv.parse_force_command(command)
 
 
+def test_reused_messages_serialise_as_newly_built_ones():
+    """JointStateWriter (one message refilled per tick) gives the bytes of a new message each time."""
+    from rclpy.serialization import serialize_message
+
+    from pantograph_control.nodes import conversions as cv
+
+    writer = cv.JointStateWriter()
+    for stamp, q, qd, effort in [(1_234_567_890_123, [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0]),
+                                 (7, np.array([-1e-3, 0.0, 5.0]), np.zeros(3), [0.0, 0.0, 0.0])]:
+        assert serialize_message(writer.state(stamp, q, qd, effort)) == \
+            serialize_message(cv.joint_state_msg(stamp, q, qd, effort))
+    command_writer = cv.JointStateWriter()
+    for stamp, force in [(42, [1.5, -2.5, 0.0]), (43, np.array([0.25, 1e6, -3.0]))]:
+        msg = command_writer.command(stamp, force)
+        assert serialize_message(msg) == serialize_message(cv.force_command_msg(stamp, force))
+        assert cv.parse_force_command(msg) == (stamp, pytest.approx(np.asarray(force, dtype=float)))
+
+
 def test_window_round_trip_is_exact():
     from pantograph_control.nodes import conversions as cv
     from pantograph_control.core.setpoints import SetpointWindow
@@ -338,7 +356,8 @@ def test_realtime_controller_node_forwards_states_and_reports_stale_ones(ros_con
                                                Parameter("state_timeout_s", value=0.02)], context=ros_context)
     try:
         forces, diagnostics = [], []
-        node.pub_force = SimpleNamespace(publish=forces.append)
+        # The node refills one message per command: keep each stamp as it is published.
+        node.pub_force = SimpleNamespace(publish=lambda msg: forces.append(cv.time_to_ns(msg.header.stamp)))
         node.pub_diag = SimpleNamespace(publish=diagnostics.append)
         q0 = np.array([0.1487, 0.0031, 0.0])
         n = 100
@@ -352,7 +371,7 @@ def test_realtime_controller_node_forwards_states_and_reports_stale_ones(ros_con
         holding = np.array([-190.0, -180.0, 20.0])  # a driven plant's effort (not braked)
         for stamp_ns in (0, 1_000_000, 1_000_000, 2_000_000):
             node._on_state(cv.joint_state_msg(stamp_ns, q0, np.zeros(3), holding))
-        assert [cv.time_to_ns(m.header.stamp) for m in forces] == [0, 1_000_000, 2_000_000]
+        assert forces == [0, 1_000_000, 2_000_000]
         assert node.supervisor.status == "tracking" and node.supervisor.counters["commands"] == 3
         time.sleep(0.03)
         node._on_watchdog()

@@ -334,6 +334,11 @@ def test_composed_realtime_run_answers_commands(node_processes, ros_context, con
         spin_until(executor, lambda: False, 2.0)
         rate_hz = (len(recorder.forces) - n0) / (time.monotonic() - t0)
         names = set(recorder.get_node_names_and_namespaces())
+        # The loop is closed inside the process: the plant takes no command from the topic and the
+        # controller no state from it (the recorder's is the one subscription), both still published.
+        loop_topics = {topic: (recorder.count_subscribers(f"/pantograph/{topic}"),
+                               recorder.count_publishers(f"/pantograph/{topic}"))
+                       for topic in ("force_command", "joint_states")}
         client = AsyncParameterClient(recorder, "/pantograph/controller_node")
         assert client.wait_for_services(timeout_sec=30.0)
         future = client.set_parameters([Parameter("controller.type", value="ipid")])
@@ -348,12 +353,15 @@ def test_composed_realtime_run_answers_commands(node_processes, ros_context, con
     assert {("plant_node", "/pantograph"), ("controller_node", "/pantograph"),
             ("trajectory_node", "/pantograph")} <= names, names
     assert "composed" in "\n".join(launcher.lines) and "[plant]" not in "\n".join(launcher.lines)
+    assert loop_topics == {"force_command": (1, 1), "joint_states": (0, 1)}, loop_topics
     plant = recorder.diagnostics.get("pantograph/plant_node", {})
     controller = controller_state()
     accepted, late = int(plant.get("commands", 0)), int(plant.get("refused_stale", 0))
     print(f"composed real time: {rate_hz:.0f} commands/s at the recorder, plant accepted {accepted} and refused "
           f"{late} as stale, controller states answered {controller.get('states_answered_fraction')}, "
-          f"state-to-command p50 {controller.get('state_to_command_p50_ms')} ms; load {os.getloadavg()}")
+          f"state-to-command p50 {controller.get('state_to_command_p50_ms')} ms (controller) "
+          f"{plant.get('latency_p50_ms')} ms (plant), tick lateness p50 {plant.get('tick_lateness_p50_ms')} ms; "
+          f"load {os.getloadavg()}")
     assert not plant.get("_message", "").startswith("stopped"), plant  # never diverged
     # The controller answers the plant's states, and its commands reach the plant.
     assert rate_hz > 0 and accepted + late > 0, (rate_hz, plant)

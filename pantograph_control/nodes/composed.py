@@ -14,10 +14,11 @@ In real time the loop is closed inside the process (:func:`close_loop_in_process
 as rclcpp's intra-process communication and ros2_control's read / update / write
 do: the plant hands each state to the controller at its deadline, the answer comes
 back within the same tick and acts from that deadline on (no period of delay, the
-discrete loop of lockstep), with no serialisation and no DDS hop. ``joint_states``
-and ``force_command`` are still published for recording and monitoring; the plant
-takes no commands from the topic then (an outside controller uses the three-process
-layout). Lockstep keeps the topics in the loop (its exchange is already one
+discrete loop of lockstep), with no serialisation and no DDS hop; the trajectory
+node hands its windows to the controller the same way. ``joint_states`` and
+``force_command`` are still published for recording and monitoring, ``trajectory``
+while someone subscribes to it; the plant takes no commands from the topic then (an
+outside controller uses the three-process layout). Lockstep keeps the topics in the loop (its exchange is already one
 command per state, paced by the controller).
 
 The command-line arguments reach all three nodes: ``--params-file`` sections
@@ -46,13 +47,19 @@ COMPOSED_NODES = (ControllerNode, TrajectoryNode, PlantNode)
 
 
 def close_loop_in_process(nodes) -> bool:
-    """Real time: wire the plant and controller of ``nodes`` to each other in the process; False in lockstep."""
+    """Real time: wire the nodes of ``nodes`` to each other in the process; False in lockstep.
+
+    States and commands go between the plant and the controller, windows from the trajectory
+    node to the controller, as calls within the process.
+    """
     controller = next(node for node in nodes if isinstance(node, ControllerNode))
     plant = next(node for node in nodes if isinstance(node, PlantNode))
+    trajectory = next(node for node in nodes if isinstance(node, TrajectoryNode))
     if plant.lockstep or controller.lockstep:
         return False
     controller.hand_commands_to(plant.apply_command, plant.lock)
     plant.hand_states_to(controller.on_plant_state)
+    trajectory.hand_windows_to(controller.on_window)
     return True
 
 

@@ -78,6 +78,7 @@ class ControllerNode(Node):
         qos = topic_qos(self.clock_mode)
 
         self.pub_force = self.create_publisher(JointState, "force_command", qos.force_command)
+        self._command_msg = cv.JointStateWriter()
         self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
         self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
@@ -87,7 +88,8 @@ class ControllerNode(Node):
                                                             qos.joint_states)
         self._apply_command = None  # composed, real time: the plant's in-process command input
         self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
-        self.create_subscription(JointTrajectory, "trajectory", self._on_trajectory, qos.trajectory)
+        self._trajectory_subscription = self.create_subscription(JointTrajectory, "trajectory",
+                                                                 self._on_trajectory, qos.trajectory)
 
         self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
         self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
@@ -115,13 +117,25 @@ class ControllerNode(Node):
         self.get_logger().info(f"parameters {names} accepted; controller '{config.name}' from the next tick")
 
     # -- inputs
-    @locked
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
-            self._send(self.supervisor.window(cv.msg_to_window(msg)))
-        except ValueError as exc:  # cv.ConversionError, control_loop.SetpointRefused (outside the workspace)
-            self.supervisor.refused_window()
-            self.get_logger().warning(f"refused trajectory window: {exc}", throttle_duration_sec=1.0)
+            window = cv.msg_to_window(msg)
+        except cv.ConversionError as exc:
+            self._refuse_window(exc)
+            return
+        self.on_window(window)
+
+    @locked
+    def on_window(self, window) -> None:
+        """A setpoint window: from ``trajectory``, or handed over in the process (composed)."""
+        try:
+            self._send(self.supervisor.window(window))
+        except ValueError as exc:  # control_loop.SetpointRefused (outside the workspace)
+            self._refuse_window(exc)
+
+    def _refuse_window(self, exc: ValueError) -> None:
+        self.supervisor.refused_window()
+        self.get_logger().warning(f"refused trajectory window: {exc}", throttle_duration_sec=1.0)
 
     @locked
     def _on_state(self, msg: JointState) -> None:
@@ -149,13 +163,15 @@ class ControllerNode(Node):
         """Composed, real time: give each command to ``apply_command(stamp_ns, force_N)`` in the process.
 
         ``lock``: the plant's, so the controller's own callbacks never interleave with a plant tick.
-        The states then come through :meth:`on_plant_state` only: the ``joint_states``
-        subscription is dropped (it would deliver the same states again, a DDS hop later).
-        The topics are still published, for recording and monitoring.
+        The states and windows then come through :meth:`on_plant_state` and :meth:`on_window`
+        only: the ``joint_states`` and ``trajectory`` subscriptions are dropped (they would
+        deliver the same again, a DDS hop later). The topics are still published, for
+        recording and monitoring.
         """
         self._apply_command = apply_command
         self.lock = lock
         self.destroy_subscription(self._state_subscription)
+        self.destroy_subscription(self._trajectory_subscription)
 
     # -- ticks
     @locked
@@ -182,8 +198,10 @@ class ControllerNode(Node):
         out = answer.output
         if self._apply_command is not None:
             self._apply_command(answer.command_stamp_ns, out.force_N)
-        msg = self._last_msg = cv.force_command_msg(answer.command_stamp_ns, out.force_N)
+        msg = self._last_msg = self._command_msg.command(answer.command_stamp_ns, out.force_N)
         self.pub_force.publish(msg)  # first: the monitoring messages must not delay the command
+        if not self.lockstep:
+            self.state_age.add(self.get_clock().now().nanoseconds - answer.command_stamp_ns)
         self._monitor_count += 1
         if self._monitor_count >= self.monitor_decimation:
             self._monitor_count = 0
@@ -192,8 +210,6 @@ class ControllerNode(Node):
             self.pub_error.publish(cv.vector_msg(answer.tick_ns, out.error_m))
             if (payload := self.loop.payload_estimate()) is not None:
                 self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
-        if not self.lockstep:
-            self.state_age.add(self.get_clock().now().nanoseconds - answer.command_stamp_ns)
 
     @locked
     def _publish_diagnostics(self) -> None:

@@ -7,6 +7,7 @@ float.
 
 from __future__ import annotations
 
+from array import array
 from typing import Sequence
 
 import numpy as np
@@ -30,6 +31,7 @@ __all__ = [
     "plant_braked",
     "efforts_say_braked",
     "force_command_msg",
+    "JointStateWriter",
     "parse_force_command",
     "point_msg",
     "vector_msg",
@@ -147,6 +149,40 @@ def force_command_msg(stamp_ns: int, force) -> JointState:
     msg.name = list(JOINT_NAMES)
     msg.effort = [float(v) for v in force]
     return msg
+
+
+class JointStateWriter:
+    """One ``joint_states`` / ``force_command`` message, refilled for each publication.
+
+    For the 1 kHz topics: the names are set once and the float fields are handed over as
+    ``array('d')`` (the generated setters' fast path, no per-element check), about half the
+    cost of building a new message (bench/bench_realtime.py). ``publish`` serialises at once,
+    so refilling afterwards is safe; the message stays the newest one written. One writer
+    per topic (a command leaves the fields of a state it does not set as they were).
+    """
+
+    def __init__(self):
+        self.msg = JointState()
+        self.msg.name = list(JOINT_NAMES)
+
+    def state(self, stamp_ns: int, q, qd, effort) -> JointState:
+        """The plant's state: as :func:`joint_state_msg`."""
+        msg = self._stamped(stamp_ns)
+        msg.position = array("d", np.asarray(q, dtype=float).tobytes())
+        msg.velocity = array("d", np.asarray(qd, dtype=float).tobytes())
+        msg.effort = array("d", np.asarray(effort, dtype=float).tobytes())
+        return msg
+
+    def command(self, stamp_ns: int, force) -> JointState:
+        """A force command: as :func:`force_command_msg`."""
+        msg = self._stamped(stamp_ns)
+        msg.effort = array("d", np.asarray(force, dtype=float).tobytes())
+        return msg
+
+    def _stamped(self, stamp_ns: int) -> JointState:
+        stamp = self.msg.header.stamp
+        stamp.sec, stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        return self.msg
 
 
 def parse_force_command(msg: JointState) -> tuple[int, np.ndarray]:

@@ -104,6 +104,7 @@ class PlantNode(Node):
         self.monitor = PeriodMonitor(config.period_ns)
         self.tick_lateness = LatencyMonitor()  # real time: deadline -> its tick running [ns]
         self.pub_state = self.create_publisher(JointState, "joint_states", qos.joint_states)
+        self._state_msg = cv.JointStateWriter()
         self.pub_ee = self.create_publisher(PointStamped, "end_effector", qos.end_effector)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self._command_subscription = self.create_subscription(JointState, "force_command", self._on_command,
@@ -125,7 +126,8 @@ class PlantNode(Node):
         if self.lockstep:
             self.create_timer(resend_ns * 1e-9, self._on_resend, clock=steady)
         else:  # the plant clock: its own thread, woken at each absolute deadline
-            self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock")
+            spin_ns = int(self.get_parameter("clock_spin_s").value * 1e9)
+            self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock", spin_ns)
             self._clock_thread.start()
         self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"plant at q = {np.round(config.initial_q_m, 5).tolist()} m, control "
@@ -195,7 +197,7 @@ class PlantNode(Node):
         if s is not None and self._state_listener is not None:
             self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, cv.efforts_say_braked(s.effort_N))
         if s is not None:
-            self.pub_state.publish(cv.joint_state_msg(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
+            self.pub_state.publish(self._state_msg.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
         if s is not None and not out.repeat:
             self.pub_ee.publish(cv.point_msg(s.stamp_ns, s.end_effector_m))
             frame = self.view.observe(s.stamp_ns, s.q_m, s.end_effector_m) if self.view is not None else None

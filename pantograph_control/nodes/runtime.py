@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import gc
 import os
 import signal
 import sys
@@ -85,14 +86,20 @@ class DeadlineThread:
     executor's timer path (its timer thread wakes, queues an event, the executor thread
     wakes: about 0.2 ms after the deadline here, measured in bench/bench_realtime.py).
     The executor keeps serving topics, services and slower timers on its own thread.
-    A deadline already passed is served at once. ``tick()`` returning False, or
+    A thread woken from a sleep runs about 0.1 ms after its deadline here (the kernel's
+    timer slack and the wake-up); with ``spin_ns`` the thread sleeps until that long before
+    the deadline and reads the clock until it is reached, which takes the wake-up out of
+    the state's lateness for at most ``spin_ns`` of CPU per period (a hybrid sleep, as
+    real-time loops do without a real-time kernel). A deadline already passed is served at once. ``tick()`` returning False, or
     raising (the traceback goes to stderr and the process is asked to stop with
     SIGTERM, as an exception in an executor callback would end it), ends the thread.
     The opt-in scheduling of :func:`apply_process_priority` is applied to this thread as it starts.
     """
 
-    def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str):
+    def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str,
+                 spin_ns: int = 0):
         self._next_deadline_ns = next_deadline_ns
+        self._spin_ns = int(spin_ns)
         self._tick = tick
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -111,9 +118,12 @@ class DeadlineThread:
         apply_process_priority(self._thread.name)  # the real-time thread first (PANTOGRAPH_SCHED_FIFO, _CPU)
         try:
             while not self._stop.is_set():
-                delay_ns = self._next_deadline_ns() - time.monotonic_ns()
+                deadline_ns = self._next_deadline_ns()
+                delay_ns = deadline_ns - time.monotonic_ns() - self._spin_ns
                 if delay_ns > 0:
                     time.sleep(delay_ns * 1e-9)
+                while time.monotonic_ns() < deadline_ns:  # the last spin_ns: wait on the clock itself
+                    pass
                 if self._stop.is_set() or not self._tick():
                     return
         except Exception:  # noqa: BLE001 - reported, then the process stops as on a callback's exception
@@ -221,6 +231,11 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
         apply_process_priority(name)
         if modes == {"realtime"}:
             sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
+            # The objects of start-up (rclpy, PyBullet, numpy, the trajectories) never become garbage:
+            # out of the collector's generations, a full collection no longer scans them (measured
+            # here: a 16 ms tick of the 1 kHz loop at each one, bench/bench_realtime.py --profile).
+            gc.collect()
+            gc.freeze()
         executor = _executor(nodes[0])
         for node in nodes:
             executor.add_node(node)

@@ -62,6 +62,7 @@ class TrajectoryNode(Node):
         if self.clock_mode not in CLOCK_MODES:
             raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
         self.stream = SetpointStream(self.params.snapshot, lockstep=self.clock_mode == "lockstep")
+        self._window_listener = None  # composed, real time: the in-process controller's window input
         qos = topic_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, "trajectory", qos.trajectory)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
@@ -88,19 +89,33 @@ class TrajectoryNode(Node):
         self.stream.reconfigure(config)
         self.get_logger().info(f"parameters {names} accepted; used from the next window")
 
+    def hand_windows_to(self, on_window) -> None:
+        """Composed, real time: give each window to ``on_window(window)`` in the process.
+
+        The ``trajectory`` topic is then published only while someone else subscribes to
+        it (a recorder): building and serialising a window message holds the GIL for a few
+        hundred microseconds, time the 1 kHz loop's thread would wait.
+        """
+        self._window_listener = on_window
+
     def _publish_window(self, first_index: int | None) -> None:
         if first_index is None:
             return
         try:
-            self.pub.publish(cv.window_to_msg(self.stream.window(first_index)))
+            window = self.stream.window(first_index)
         except SetpointRefused as exc:
             self.get_logger().error(f"window not published: {exc}", throttle_duration_sec=1.0)
+            return
+        if self._window_listener is not None:
+            self._window_listener(window)
+        if self._window_listener is None or self.pub.get_subscription_count() > 0:
+            self.pub.publish(cv.window_to_msg(window))
 
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
         if self.stream.epoch_ns is None:
-            if self.pub.get_subscription_count() == 0:
-                return  # t = 0 is fixed only once a controller subscribes
+            if self._window_listener is None and self.pub.get_subscription_count() == 0:
+                return  # t = 0 is fixed only once a controller subscribes (or is handed the windows)
             self.stream.start(now)
             self.get_logger().info(f"subscriber matched: trajectory t = 0 in {self.config.start_delay_s} s")
         self._publish_window(self.stream.realtime_index(now))

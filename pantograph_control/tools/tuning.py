@@ -49,6 +49,7 @@ __all__ = [
     "measured_latency_s",
     "delay_margin_periods",
     "report_delay_margin",
+    "OVERLAYS",
     "realtime_overlay_yaml",
     "main",
 ]
@@ -597,23 +598,38 @@ def report_delay_margin(report: TuningReport, period_s: float) -> int:
                delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, None, "measured"))
 
 
-def realtime_overlay_yaml(report: TuningReport, source: str) -> str:
-    """The whole of ``config/realtime.yaml`` for ``report`` (tuned with ``loop_delay_periods = d``).
+#: Real-time overlays by layout: ``--layout`` -> (the file, what it says of the loop's delay, a module it is for).
+OVERLAYS = {
+    "processes": ("config/realtime.yaml",
+                  "three processes: a command acts from the first plant tick after it arrived over DDS",
+                  "pantograph_control.nodes.controller_node"),
+    "composed": ("config/realtime_composed.yaml",
+                 "pantograph_composed: the loop closed in the process, each period integrated after the "
+                 "controller answered its state (one period, as lockstep)", "pantograph_control.nodes.composed"),
+}
+
+
+def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "processes") -> str:
+    """The whole real-time overlay of ``layout`` (:data:`OVERLAYS`) for ``report`` (tuned with ``d``).
 
     ``source`` says where ``d`` came from (a comment line: the measurement and the command).
     """
+    path, delay, module = OVERLAYS[layout]
     d = report.options.loop_delay_periods
     section = controller_section_yaml(report).splitlines()
     section = [line for line in section if not line.lstrip().startswith("type:")]  # the type stays the user's
+    write = f" --layout {layout} --write-overlay {path}"
+    import textwrap
+
     return "\n".join([
-        "# Real-time overlay: the gains of the tuning procedure for the measured loop delay, and the",
-        "# controller's real-time options. Use after config/pantograph.yaml (a second --params-file; later",
-        "# files win), e.g.",
-        "#   python -m pantograph_control.nodes.controller_node --ros-args --params-file config/pantograph.yaml \\",
-        "#       --params-file config/realtime.yaml",
+        *textwrap.wrap(f"Real-time overlay for {delay}. It holds the gains of the tuning procedure for that "
+                       "loop delay, and the controller's real-time options. Use after config/pantograph.yaml "
+                       "(a second --params-file; later files win), e.g.", 104,
+                       initial_indent="# ", subsequent_indent="# "),
+        f"#   python -m {module} --ros-args --params-file config/pantograph.yaml \\",
+        f"#       --params-file {path}",
         "# Generated, do not edit by hand (docs/tuning.md, \"Real time: a loop with delay\"), by",
-        "#   " + source.replace("  #", " --write-overlay config/realtime.yaml  #", 1)
-        + ("" if "  #" in source else " --write-overlay config/realtime.yaml"),
+        "#   " + (source.replace("  #", write + "  #", 1) if "  #" in source else source + write),
         "# The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.",
         "/**:",
         "  ros__parameters:",
@@ -664,7 +680,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _warn_about_the_tail(args, report, settings.rates.control_period_s)
     if args.write_overlay is not None:
         with open(args.write_overlay, "w", encoding="utf-8") as stream:
-            stream.write(realtime_overlay_yaml(report, source))
+            stream.write(realtime_overlay_yaml(report, source, args.layout))
         print(f"written {args.write_overlay} (design delay {delay} period(s): {source})")
         return 0
     print(controller_section_yaml(report) if args.write_yaml else report.summary())
@@ -685,7 +701,10 @@ def _add_realtime_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"state-to-command latency statistic (default {DESIGN_LATENCY_STATISTIC}: "
                         "the delay of most ticks)")
     parser.add_argument("--write-overlay", default=None, metavar="PATH",
-                        help="write the whole real-time overlay (config/realtime.yaml) for the delay")
+                        help="write the whole real-time overlay of --layout for the delay")
+    parser.add_argument("--layout", default="processes", choices=sorted(OVERLAYS),
+                        help="which deployment the overlay is for: " + "; ".join(
+                            f"{name}: {entry[0]}" for name, entry in OVERLAYS.items()))
 
 
 def _warn_about_the_tail(args, report: TuningReport, period_s: float) -> None:
