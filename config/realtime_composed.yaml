@@ -5,7 +5,7 @@
 #   python -m pantograph_control.nodes.composed --ros-args --params-file config/pantograph.yaml \
 #       --params-file config/realtime_composed.yaml
 # Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
-#   python -m pantograph_control.tools.tuning --loop-delay-periods 1 --layout composed --write-overlay config/realtime_composed.yaml
+#   python -m pantograph_control.tools.tuning --delay-from bench/results/realtime.json --delay-variant composed --delay-statistic median_ms --layout composed --write-overlay config/realtime_composed.yaml  # state -> command median 0.605 ms
 # The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
 /**:
   ros__parameters:
@@ -17,6 +17,7 @@
       trigger: "state"           # answer each joint state at its arrival
       design_delay_periods: 1   # the loop delay these gains were designed for [periods]
     monitor_decimation: 10       # desired/actual end effector and tracking error at 100 Hz
+    clock_spin_s: 0.00015        # the plant clock's hybrid sleep: one process, a core to spare
     controller:
       ipid:
         K: [34095.56, 21484.280000000002, 13694.96]

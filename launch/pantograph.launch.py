@@ -12,7 +12,8 @@ Every node gets the same ``params_file`` (default: the installed
 ``config/pantograph.yaml``). ``clock_mode``, ``controller`` and ``trajectory``
 override the file only when given (empty = keep the file's value). In real time
 ``config/realtime.yaml`` (gains designed for the loop delay of a real-time run
-over DDS, docs/tuning.md) is layered after it unless ``realtime_gains:=false``.
+over DDS, docs/tuning.md; composed: ``config/realtime_composed.yaml``, the loop
+closed in the process) is layered after it unless ``realtime_gains:=false``.
 In lockstep the controller and trajectory nodes get ``use_sim_time: true`` (the
 plant's ``/clock``; the plant itself is the clock source). A ``namespace`` also
 remaps ``/clock`` and ``/diagnostics`` into it, so instances in different
@@ -34,16 +35,20 @@ def _nodes(context, *args, **kwargs):
     import os
     import tempfile
 
+    from pantograph_control.core.config import find_share_file
     from pantograph_control.tools.launcher import (
-        NODE_NAMES, instance_remappings, node_overrides, write_node_overrides)
+        NODE_NAMES, instance_remappings, node_overrides, realtime_overlay, write_node_overrides)
 
     params_file = LaunchConfiguration("params_file").perform(context)
     namespace = LaunchConfiguration("namespace").perform(context).strip("/")
     clock_mode = LaunchConfiguration("clock_mode").perform(context)
     files = [params_file]
     effective_clock = clock_mode or _file_clock_mode(params_file)
+    composed = LaunchConfiguration("composed").perform(context).lower() == "true"
     if effective_clock == "realtime" and LaunchConfiguration("realtime_gains").perform(context).lower() == "true":
-        files.append(LaunchConfiguration("realtime_params_file").perform(context))
+        # Empty: the overlay of the layout (config/realtime.yaml, or realtime_composed.yaml composed).
+        files.append(LaunchConfiguration("realtime_params_file").perform(context)
+                     or str(find_share_file(realtime_overlay(composed))))
     overrides = node_overrides(effective_clock, clock_mode_override=clock_mode,
                                controller=LaunchConfiguration("controller").perform(context),
                                trajectory=LaunchConfiguration("trajectory").perform(context))
@@ -58,7 +63,7 @@ def _nodes(context, *args, **kwargs):
         # a plant without its controller would only sit braked.
         on_exit=Shutdown(reason="a pantograph node exited"),
     )
-    if LaunchConfiguration("composed").perform(context).lower() == "true":
+    if composed:
         # One process, three nodes: node-specific overrides go in a file keyed by node name
         # (a dict here would reach all three). No `name`: it would rename every node.
         handle, overrides_file = tempfile.mkstemp(prefix="pantograph_overrides_", suffix=".yaml")
@@ -81,7 +86,6 @@ def _file_clock_mode(params_file):
 def generate_launch_description():
     """The launch description: arguments, then the three nodes."""
     default_params = PathJoinSubstitution([FindPackageShare("pantograph_control"), "config", "pantograph.yaml"])
-    default_realtime = PathJoinSubstitution([FindPackageShare("pantograph_control"), "config", "realtime.yaml"])
     return LaunchDescription([
         DeclareLaunchArgument("params_file", default_value=default_params,
                               description="ROS parameter YAML given to all three nodes"),
@@ -96,8 +100,9 @@ def generate_launch_description():
                               description="controller.type: ffopid, ipid or nric (empty: the file's)"),
         DeclareLaunchArgument("realtime_gains", default_value="true",
                               description="in real time, layer realtime_params_file (delay-robust gains)"),
-        DeclareLaunchArgument("realtime_params_file", default_value=default_realtime,
-                              description="parameter YAML layered after params_file in real time"),
+        DeclareLaunchArgument("realtime_params_file", default_value="",
+                              description="parameter YAML layered after params_file in real time (empty: "
+                                          "config/realtime.yaml, composed: config/realtime_composed.yaml)"),
         DeclareLaunchArgument("trajectory", default_value="",
                               description="trajectory.name: quintic, sine_2, sine_6, sine_20, pick_and_place"),
         OpaqueFunction(function=_nodes),

@@ -236,8 +236,11 @@ class PlantLoop:
         return self._epoch_ns + (self._published_steps + 1) * self.period_ns
 
     def lateness_ns(self, now_ns: int) -> int:
-        """Real time: how long after the newest deadline monotonic ``now_ns`` is [ns] (0 <= it < T)."""
-        return int((now_ns - self._epoch_ns) % self.period_ns)
+        """Real time: how long after the first deadline whose state is not published monotonic ``now_ns`` is [ns].
+
+        At a tick: how late it is (a period or more: states were skipped); negative before the deadline.
+        """
+        return int(now_ns - self.next_deadline_ns())
 
     def sim_time_ns(self) -> int:
         """Simulated time [ns]: steps times the period."""

@@ -123,6 +123,13 @@ def test_launch_file_declares_the_three_nodes_with_one_parameter_file(launch_fil
     assert all(n.kwargs["parameters"] == [main_file, "/tmp/rt.yaml"] for n in bare)
     plain = build({**declared, "params_file": main_file, "realtime_gains": "false"})
     assert all(n.kwargs["parameters"] == [main_file] for n in plain)
+    # No overlay given: the layout's own, from the package (three processes: realtime.yaml).
+    from pantograph_control.core.config import find_share_file
+
+    default = build({**declared, "params_file": main_file})
+    assert all(n.kwargs["parameters"] == [main_file, str(find_share_file("config/realtime.yaml"))] for n in default)
+    (composed,) = build({**declared, "params_file": main_file, "composed": "true"})
+    assert composed.kwargs["parameters"][:2] == [main_file, str(find_share_file("config/realtime_composed.yaml"))]
 
 
 def test_launch_file_namespace_takes_clock_and_diagnostics_along(launch_file):
@@ -234,6 +241,12 @@ def test_launcher_composed_runs_one_process_with_node_specific_overrides(monkeyp
     assert files[0] == str(main_file) and len(files) == 2  # lockstep: no real-time layer; overrides last
     assert "-p" not in command, "-p would reach all three nodes of the process"
     assert "/clock:=/arm4/clock" in command and "/diagnostics:=/arm4/diagnostics" in command
+    # Real time: the composed layout's overlay (its loop closed in the process: delay 1 period).
+    from pantograph_control.core.config import find_share_file
+
+    ((_, realtime_command, _),) = _run_launcher(monkeypatch, ["--params-file", str(main_file), "--composed",
+                                                              "--duration", "0"])
+    assert _files(realtime_command)[:2] == [str(main_file), str(find_share_file("config/realtime_composed.yaml"))]
     assert overrides["/**/controller_node"]["ros__parameters"] == {
         "clock_mode": "lockstep", "controller.type": "nric", "use_sim_time": True}
     assert overrides["/**/plant_node"]["ros__parameters"] == {"clock_mode": "lockstep"}

@@ -281,6 +281,51 @@ def test_realtime_late_tick_steps_every_missed_period_with_the_command_held():
     assert loop.tick(at(10)).state.stamp_ns == STAMP_EPOCH + 10 * T and loop.steps == 10
 
 
+def test_loop_closed_in_the_process_acts_from_the_state_deadline_and_publishes_without_stepping():
+    """advance(): each period is integrated right after the answer to the state at its start (as lockstep)."""
+    plant = FakePlant()
+    loop = realtime_loop(plant)
+    out = loop.tick(at(1))  # the plant starts braked: this answer releases it at the next tick
+    loop.command(out.state.stamp_ns, NAMES, [0.5, 0.0, 0.0], at(1) + 200_000)
+    loop.advance()
+    assert plant.forces == [None, None]
+    forces = ([1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [3.0, 0.0, 0.0])
+    for k, force in enumerate(forces, start=2):
+        out = loop.tick(at(k))
+        assert out.state.stamp_ns == STAMP_EPOCH + k * T
+        assert loop.steps == k  # published without a step of its own after the first tick
+        loop.command(out.state.stamp_ns, NAMES, force, at(k) + 200_000)  # the in-process answer
+        loop.advance()
+        assert loop.steps == k + 1 and plant.forces[-1].tolist() == force  # x_{k+1} from the answer to x_k
+        loop.advance()  # no new state published: nothing more is integrated
+        assert loop.steps == k + 1
+    assert loop.latency_ns == [220_000] * 4  # on the stamp clock: answered 0.22 ms after each deadline
+    assert loop.counters["late_ticks"] == 0 and loop.counters["catch_up_steps"] == 0
+
+
+def test_closed_in_the_process_a_late_tick_skips_the_missed_states_and_holds_the_command():
+    plant = FakePlant()
+    loop = realtime_loop(plant)
+    for k in (1, 2):  # released at the second tick
+        out = loop.tick(at(k))
+        loop.command(out.state.stamp_ns, NAMES, [5.0, 5.0, 5.0], at(k + 0.2))
+        loop.advance()
+    assert loop.next_deadline_ns() == EPOCH + 3 * T
+    assert loop.lateness_ns(at(5.5)) == int(2.5 * T) + 20_000  # 2.5 periods after deadline 3
+    out = loop.tick(at(5.5))  # deadlines 3 and 4 missed: their periods integrated with the held command
+    assert out.state.stamp_ns == STAMP_EPOCH + 5 * T and loop.steps == 5
+    assert [f.tolist() for f in plant.forces[2:]] == [[5.0, 5.0, 5.0]] * 3
+    assert loop.counters["late_ticks"] == 1 and loop.counters["catch_up_steps"] == 2
+    assert loop.next_deadline_ns() == EPOCH + 6 * T
+
+
+def test_advance_does_nothing_in_lockstep():
+    plant = FakePlant()
+    loop = PlantLoop(plant, T, lockstep=True, command_timeout_s=TIMEOUT_S)
+    loop.start(EPOCH)
+    assert loop.advance() is NOTHING and plant.forces == []
+
+
 def test_realtime_backlog_above_the_limit_is_dropped_and_counted():
     plant = FakePlant()
     loop = realtime_loop(plant, max_catch_up_steps=20)

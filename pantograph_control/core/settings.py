@@ -245,10 +245,11 @@ class Settings:
                     "brake (sliders held where they are) until commands resume.",
     )
     clock_spin_s: float = param(
-        0.00015, unit="s", ge=0.0, le=0.0009, read_only=True, nodes=_PLANT,
+        0.0, unit="s", ge=0.0, le=0.0009, read_only=True, nodes=_PLANT,
         description="Real time only: the plant's clock thread sleeps until this long before each deadline, "
                     "then reads the clock until it is reached (a hybrid sleep: the ~0.1 ms wake-up leaves "
-                    "the state's lateness, for at most this much CPU per period; 0: sleep only).",
+                    "the state's lateness, for at most this much CPU per period; 0: sleep only). Worth it "
+                    "where a core is free for it: config/realtime_composed.yaml sets 0.00015.",
     )
     initial_position_m: tuple = param(
         (0.0, 0.0, 0.0), unit="m", ge=-1.0, le=1.0, read_only=True, nodes=_PLANT,

@@ -340,6 +340,11 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def realtime_overlay(composed: bool) -> str:
+    """The real-time overlay of a layout: its gains for the loop delay that layout measured (docs/tuning.md)."""
+    return "config/realtime_composed.yaml" if composed else "config/realtime.yaml"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pantograph_launch``; returns the worst exit code of the nodes."""
     args = _parser().parse_args(argv)
@@ -363,8 +368,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     clock_mode = args.clock_mode or file_clock_mode
     if clock_mode == "realtime" and not args.no_realtime_gains:
         # The shipped gains assume a one-period loop delay (lockstep); real time over DDS on a
-        # shared machine sees several periods, so layer the gains designed for that delay.
-        params_files.append(find_share_file("config/realtime.yaml"))
+        # shared machine sees several periods, so layer the gains designed for the layout's delay.
+        params_files.append(find_share_file(realtime_overlay(args.composed)))
         print(f"pantograph_launch: real time: adding {params_files[-1]} (--no-realtime-gains to keep the file's gains)")
     per_node = node_overrides(clock_mode, clock_mode_override=args.clock_mode, controller=args.controller,
                               trajectory=args.trajectory)

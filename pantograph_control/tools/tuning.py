@@ -641,6 +641,8 @@ def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "proc
         "      trigger: \"state\"           # answer each joint state at its arrival",
         f"      design_delay_periods: {d}   # the loop delay these gains were designed for [periods]",
         "    monitor_decimation: 10       # desired/actual end effector and tracking error at 100 Hz",
+        *(["    clock_spin_s: 0.00015        # the plant clock's hybrid sleep: one process, a core to spare"]
+          if layout == "composed" else []),
         *section,
         "",
     ])
