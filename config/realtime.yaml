@@ -4,7 +4,7 @@
 #   python -m pantograph_control.nodes.controller_node --ros-args --params-file config/pantograph.yaml \
 #       --params-file config/realtime.yaml
 # Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
-#   python -m pantograph_control.tools.tuning --delay-from bench/results/realtime.json --delay-variant realtime --delay-statistic median_ms --layout processes --write-overlay config/realtime.yaml  # state -> command median 2.033 ms
+#   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --layout processes --write-overlay config/realtime.yaml
 # The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
 /**:
   ros__parameters:
@@ -14,26 +14,26 @@
       physics_hz: 1000.0
     realtime:
       trigger: "state"           # answer each joint state at its arrival
-      design_delay_periods: 3   # the loop delay these gains were designed for [periods]
+      design_delay_periods: 8   # the loop delay these gains were designed for [periods]
     monitor_decimation: 10       # desired/actual end effector and tracking error at 100 Hz
     controller:
       ipid:
-        K: [29185.159999999996, 18369.08, 11688.56]
-        Kp: [58.681224066390044, 58.681224066390044, 58.681224066390044]
-        Ki: [977.8581258644539, 977.8581258644539, 977.8581258644539]
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
         gamma: 0.05
         integral_limit_N: 1500.0
       ffopid:
-        K: [29185.159999999996, 18369.08, 11688.56]
-        Kp: [58.681224066390044, 58.681224066390044, 58.681224066390044]
-        Ki: [977.8581258644539, 977.8581258644539, 977.8581258644539]
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
         gamma: 0.05
         integral_limit_N: 1500.0
       nric:
-        K: [29185.159999999996, 18369.08, 11688.56]
-        Kp: [58.681224066390044, 58.681224066390044, 58.681224066390044]
-        Ki: [977.8581258644539, 977.8581258644539, 977.8581258644539]
+        K: [9543.56, 5908.280000000001, 3662.96]
+        Kp: [19.68117283950617, 19.68117283950617, 19.68117283950617]
+        Ki: [109.95812757201644, 109.95812757201644, 109.95812757201644]
         gamma: 0.05
         integral_limit_N: 1500.0
-        k1: [72.2, 72.2, 72.2]
-        k2: [1303.21, 1303.21, 1303.21]
+        k1: [24.2, 24.2, 24.2]
+        k2: [146.41, 146.41, 146.41]
