@@ -98,8 +98,8 @@ class PantographKinematics:
         ``xa = za = 0`` (kept to ``sqrt(xa^2 + za^2) >= min_plane_radius_m``)
         and ``xa > 0`` (the side of the assembly mode).
         """
-        xa, ya, za = (float(v) for v in p)
-        if not all(math.isfinite(v) for v in (xa, ya, za)):
+        xa, ya, za = map(float, p)  # called several times per tick: no generator, no temporaries
+        if not (math.isfinite(xa) and math.isfinite(ya) and math.isfinite(za)):
             return f"slider position is not finite: {(xa, ya, za)}"
         g = self.geometry
         reach = math.sqrt(xa * xa + ya * ya + za * za)
