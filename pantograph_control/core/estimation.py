@@ -111,14 +111,14 @@ class EstimatorSettings:
         description="Variance r of the position measurement noise (the paper's noisy case: 1e-9).",
     )
     acceleration_noise_variance_m2_s4: float = param(
-        10.0, unit="m^2/s^4", gt=0.0, le=1.0e12,
+        1.0, unit="m^2/s^4", gt=0.0, le=1.0e12,
         description="Variance of the unmodelled acceleration per sample; larger: faster, noisier filter.",
     )
     use_acceleration_hint: bool = param(
         True, description="Predict with the desired acceleration qdd_D (removes the lag on the trajectory).",
     )
     disturbance_rate_noise_variance_m2_s6: float = param(
-        300.0, unit="m^2/s^6", gt=0.0, le=1.0e15,
+        30.0, unit="m^2/s^6", gt=0.0, le=1.0e15,
         description="kalman_disturbance only: variance of the change per sample of the disturbance "
                     "acceleration's rate; larger: the bias state follows faster.",
     )

@@ -12,7 +12,9 @@ exact H2 norm). Each registered gains class then derives its gains from ``p, w``
 (``IPIDGains.from_poles``; NRIC adds its internal loop at ``w``).
 
 ``python -m pantograph_control.tools.tuning`` prints the report, ``--write-yaml`` the
-``controller:`` section it implies (the shipped defaults), ``--loop-delay-periods d`` the gains
+``controller:`` section it implies (the shipped defaults: the noisy design, bound (d) through the
+disturbance observer), ``--noise-free`` the design for exact positions (bounds (c), (d) void) and
+``--write-noise-free-overlay`` its ``config/noise_free.yaml``, ``--loop-delay-periods d`` the gains
 for a loop delay of ``d`` periods, ``--delay-from`` a bench result takes ``d`` from the measured
 latency and ``--write-overlay`` writes the whole ``config/realtime.yaml`` (docs/tuning.md, real time).
 """
@@ -50,6 +52,8 @@ __all__ = [
     "delay_margin_periods",
     "report_delay_margin",
     "realtime_overlay_yaml",
+    "NOISE_FREE_COMMAND",
+    "noise_free_overlay_yaml",
     "main",
 ]
 
@@ -83,8 +87,12 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
         [1/s], [1/s^2].
     period_s : float
         ``T`` [s].
-    estimator_gain : (alpha, beta/T), optional
-        Kalman gain ``L`` [-, 1/s]; None: measured velocity (``hint='measured'``).
+    estimator_gain : (alpha, beta/T) or (L_q, L_qd, L_d, L_dd), optional
+        Steady-state gain ``L`` of the velocity estimator: 2 entries [-, 1/s], the Kalman
+        filter (``kalman``); 4 entries [-, 1/s, 1/s^2, 1/s^3], the disturbance observer
+        (``kalman_disturbance``, :class:`~pantograph_control.core.estimation.DisturbanceObserver`),
+        whose disturbance acceleration ``dh`` and its rate ``ddh`` are the last 6 states and
+        enter its prediction. None: measured velocity (``hint='measured'``).
     hint : {'measured', 'desired', 'model'}
         See :data:`HINT_MODES`.
     M_model : (3, 3) array, optional
@@ -102,7 +110,7 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
     Returns
     -------
     A (n, n), B (n, 3), C (3, n), D (3, 3) : ndarray
-        ``n = 15 + 3 (d - 1)``.
+        ``n = 15 + 3 (d - 1)``, plus 6 with the disturbance observer.
     """
     if hint not in HINT_MODES:
         raise ValueError(f"hint must be one of {HINT_MODES}, got {hint!r}")
@@ -118,29 +126,40 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
     d = int(delay_periods)
     if d != delay_periods or d < 1:
         raise ValueError(f"delay_periods must be an integer >= 1, got {delay_periods!r}")
-    n_state = 15 + 3 * (d - 1)
-    a, b = (0.0, 0.0) if estimator_gain is None else (float(estimator_gain[0]), float(estimator_gain[1]))
+    gain = np.zeros(4) if estimator_gain is None else np.asarray(estimator_gain, dtype=float)
+    if gain.shape not in ((2,), (4,)):
+        raise ValueError(f"estimator_gain needs 2 entries (kalman) or 4 (kalman_disturbance), got {estimator_gain!r}")
+    n_disturbance = 6 if gain.shape == (4,) and hint != "measured" else 0
+    n_state = 15 + 3 * (d - 1) + n_disturbance
+    n_delay_end = n_state - n_disturbance
 
     def step(x, n):
         q, v, qh, vh, I = x[0:3], x[3:6], x[6:9], x[9:12], x[12:15]
         z = q + n
+        disturbance = []
         if hint == "measured":
             qn, vn = z, v
         else:
             acc = Mm_inv @ (-Kd * (vh + Kp * qh + Ki * I)) if hint == "model" else 0.0
             qp = qh + T * vh + 0.5 * T * T * acc
             vp = vh + T * acc
+            if n_disturbance:  # DisturbanceObserver: x- = F (q, qd, d, dd) + G a
+                dh, ddh = x[n_delay_end:n_delay_end + 3], x[n_delay_end + 3:]
+                qp = qp + 0.5 * T * T * dh + T**3 / 6.0 * ddh
+                vp = vp + T * dh + 0.5 * T * T * ddh
             innovation = z - qp
-            qn, vn = qp + a * innovation, vp + b * innovation
+            qn, vn = qp + gain[0] * innovation, vp + gain[1] * innovation
+            if n_disturbance:
+                disturbance = [dh + T * ddh + gain[2] * innovation, ddh + gain[3] * innovation]
         In = I + 0.5 * T * (qn + qh)
         u = -Kd * (vn + Kp * qn + Ki * In)
         if d == 1:
             acc = Minv @ u
-            return np.concatenate([q + T * v + 0.5 * T * T * acc, v + T * acc, qn, vn, In]), u
-        in_flight = x[15:]  # u_{k-1}, ..., u_{k-d+1}
+            return np.concatenate([q + T * v + 0.5 * T * T * acc, v + T * acc, qn, vn, In, *disturbance]), u
+        in_flight = x[15:n_delay_end]  # u_{k-1}, ..., u_{k-d+1}
         acc = Minv @ in_flight[-3:]  # the oldest force reaches the plant now
         return np.concatenate([q + T * v + 0.5 * T * T * acc, v + T * acc, qn, vn, In, u,
-                               in_flight[:-3]]), u
+                               in_flight[:-3], *disturbance]), u
 
     zero_x, zero_n = np.zeros(n_state), np.zeros(3)
     cols = [step(e, zero_n) for e in np.eye(n_state)]
@@ -242,6 +261,15 @@ class TuningOptions:
         How the Kalman filter in the loop predicts: with the exogenous desired
         acceleration, or with the nominal model's acceleration for the applied force
         (the model-based observer of the shipped loop; its lag then leaves the control loop).
+    observer_type : {'kalman_disturbance', 'kalman'}
+        The velocity estimator of the noisy case in bounds (b)-(d), built by ``make_estimator``
+        from the ``estimator:`` settings: the disturbance observer the study's noise case runs
+        (``tools/study/plan.OBSERVER_TYPE``), or the plain Kalman filter.
+    position_noise : bool
+        True: the noisy design (the position noise of ``estimator.position_noise_variance_m2``
+        through the observer loop sets ``sigma_f``; ``config/noise.yaml``). False: the noise-free
+        design (exact positions, the plant's velocity: the paper's Table 3 cases): ``sigma_f = 0``,
+        so bound (c) is the feed-forward peak alone and bound (d) is void; ``config/pantograph.yaml``.
     loop_delay_periods : int
         Loop delay ``d`` of bounds (b)-(d) [control periods], see :func:`coupled_loop`:
         1 = lockstep / low latency (the shipped ``config/pantograph.yaml``); real time on a
@@ -263,6 +291,8 @@ class TuningOptions:
     integral_limit_N: float = 1500.0
     p_max_rad_s: float = 1000.0
     estimator_hint: str = "model"
+    observer_type: str = "kalman_disturbance"
+    position_noise: bool = True
     loop_delay_periods: int = 1
     round_pole_rad_s: float = 1.0
     round_mass_kg: float = 0.1
@@ -298,8 +328,9 @@ class TuningReport:
         RMS force per axis from position noise at the chosen ``p`` [N].
     feedforward_peak_N : 3-tuple
         ``max |f_ff|`` with ``max_payload_kg`` along the trajectories [N].
-    estimator_gain : 2-tuple
-        Kalman gain used for the bounds ``(alpha, beta/T)``.
+    estimator_gain : tuple
+        Steady-state gain of the observer used for the bounds: ``(alpha, beta/T)`` of
+        ``kalman``, ``(L_q, L_qd, L_d, L_dd)`` of ``kalman_disturbance``.
     """
 
     settings: ControllerSettings
@@ -330,10 +361,11 @@ class TuningReport:
             f"bound (c) force limit     p <= {b['force']:.2f} rad/s (max|ff| {np.round(self.feedforward_peak_N, 0)} N"
             f" + {self.options.peak_factor:g} sigma_f <= limit)",
             f"bound (d) sensor noise    p <= {b['noise']:.2f} rad/s (sigma_f <= {self.options.noise_force_fraction:g} limit)",
+            f"design                    {self._design()}",
             f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, w = {self.error_pole_rad_s:.3f} rad/s",
             f"gain margin achieved      {self.gain_margin:.3f}",
             f"noise force RMS           {np.round(self.noise_force_rms_N, 1)} N",
-            f"estimator gain            alpha = {self.estimator_gain[0]:.4f}, beta/T = {self.estimator_gain[1]:.3f} 1/s",
+            f"observer gain             {self.options.observer_type} L = {np.array2string(np.asarray(self.estimator_gain), precision=4)}",
             f"gains K {np.round(g.K, 1)} N s/m, Kp {g.Kp[0]:.4f} 1/s, Ki {g.Ki[0]:.4f} 1/s^2, gamma {g.gamma:g}",
         ]
         shared = set(IPIDGains.gain_names())
@@ -342,6 +374,13 @@ class TuningReport:
             if extra:  # e.g. NRIC's internal loop
                 lines.append(f"{name.upper()} " + ", ".join(f"{k} {np.round(getattr(gains, k), 4)}" for k in extra))
         return "\n".join(lines)
+
+    def _design(self) -> str:
+        """Which case the bounds were computed for (a bound at ``p_max_rad_s`` does not limit ``p``)."""
+        if not self.options.position_noise:
+            return (f"noise-free (exact positions, the plant's velocity: sigma_f = 0; bounds (c) and (d) "
+                    f"do not limit p up to {self.options.p_max_rad_s:g} rad/s)")
+        return f"noisy positions through the {self.options.observer_type} observer"
 
 
 def _poses_and_forces(settings, step_s, payload_kg):
@@ -406,16 +445,18 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     from dataclasses import replace
 
     from pantograph_control.core.dynamics import NominalPlant
-    from pantograph_control.core.estimation import steady_state_gain
+    from pantograph_control.core.estimation import make_estimator
     from pantograph_control.core.settings import load_settings
 
     settings = load_settings() if settings is None else settings
     opt = TuningOptions() if options is None else options
+    if opt.observer_type not in ("kalman", "kalman_disturbance"):
+        raise ValueError(f"observer_type must be 'kalman' or 'kalman_disturbance', got {opt.observer_type!r}")
     est = settings.estimator if estimator_settings is None else estimator_settings
-    est = replace(est, type="kalman")
+    est = replace(est, type=opt.observer_type)
     T = 1.0 / settings.rates.control_hz
-    L, _ = steady_state_gain(T, est.acceleration_noise_variance_m2_s4, est.position_noise_variance_m2)
-    sigma = math.sqrt(est.position_noise_variance_m2)
+    L = make_estimator(est, settings.rates.control_hz).gain
+    sigma = math.sqrt(est.position_noise_variance_m2) if opt.position_noise else 0.0
     limit = np.broadcast_to(np.asarray(settings.actuators.force_limit_N, dtype=float), (3,))
 
     poses, ff_peak = _poses_and_forces(settings, opt.pose_step_s, opt.max_payload_kg)
@@ -481,7 +522,7 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
         gain_margin=margin(p, w),
         noise_force_rms_N=tuple(float(x) for x in sigma_f(p, w)),
         feedforward_peak_N=tuple(float(x) for x in ff_peak),
-        estimator_gain=(float(L[0]), float(L[1])),
+        estimator_gain=tuple(float(x) for x in L),
         options=opt,
     )
 
@@ -630,6 +671,39 @@ def realtime_overlay_yaml(report: TuningReport, source: str) -> str:
     ])
 
 
+#: The command that writes ``config/noise_free.yaml`` (its header names it).
+NOISE_FREE_COMMAND = "python -m pantograph_control.tools.tuning --noise-free --write-noise-free-overlay config/noise_free.yaml"
+
+
+def noise_free_overlay_yaml(report: TuningReport) -> str:
+    """The whole of ``config/noise_free.yaml``: the gains of the noise-free design (``position_noise=False``).
+
+    Exact positions and the plant's velocity (the paper's Table 3 cases): no noise force, so bound (c) is
+    the feed-forward peak alone, bound (d) is void and the sampling bound (b) sets ``p``. The study runs
+    its noise-free rows with it; the noisy design stays in ``config/pantograph.yaml``.
+    """
+    if report.options.position_noise:
+        raise ValueError("noise_free_overlay_yaml needs the noise-free design: tune(..., TuningOptions(position_noise=False))")
+    b = report.bounds_rad_s
+    section = [line for line in controller_section_yaml(report).splitlines()
+               if not line.lstrip().startswith("type:")]  # the active controller stays the user's
+    return "\n".join([
+        "# Noise-free overlay: the gains of the tuning procedure for exact positions and the plant's velocity",
+        "# (the paper's Table 3 cases; the study's noise-free rows). Use after config/pantograph.yaml (a second",
+        "# --params-file; later files win). With position noise these gains saturate the actuators: the noisy",
+        "# design (bound (d) through the disturbance observer) stays in config/pantograph.yaml.",
+        f"# Bounds: (b) sampling p <= {b['sampling']:.1f} rad/s (active), (c) force and (d) noise void up to "
+        f"{report.options.p_max_rad_s:g} rad/s;",
+        f"# p = {report.sliding_pole_rad_s:g}, w = {report.error_pole_rad_s:g} rad/s. Generated, do not edit by hand "
+        "(docs/tuning.md), by",
+        "#   " + NOISE_FREE_COMMAND,
+        "/**:",
+        "  ros__parameters:",
+        *section,
+        "",
+    ])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tools.tuning [--config PATH] [--write-yaml] [--estimator-hint model]``."""
     from dataclasses import replace
@@ -647,6 +721,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "feeds it: the force applied last) or the desired acceleration",
     )
     parser.add_argument("--noise-force-fraction", type=float, default=None, help="bound (d) fraction of the force limit")
+    parser.add_argument("--observer", default="kalman_disturbance", choices=["kalman_disturbance", "kalman"],
+                        help="velocity estimator of bounds (b)-(d) (default: the disturbance observer of the noise case)")
+    parser.add_argument("--noise-free", action="store_true",
+                        help="the design for exact positions and the plant's velocity: bounds (c), (d) without noise")
+    parser.add_argument("--write-noise-free-overlay", default=None, metavar="PATH",
+                        help="write config/noise_free.yaml (implies --noise-free)")
     parser.add_argument(
         "--loop-delay-periods", type=int, default=1,
         help="loop delay d [control periods] of bounds (b)-(d): 1 = lockstep/low latency (the shipped "
@@ -656,10 +736,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     settings = load_settings(args.config)
     delay, source = _loop_delay(args, parser, settings.rates.control_period_s)
-    options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=delay)
+    noise_free = args.noise_free or args.write_noise_free_overlay is not None
+    options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=delay,
+                            observer_type=args.observer, position_noise=not noise_free)
     if args.noise_force_fraction is not None:
         options = replace(options, noise_force_fraction=args.noise_force_fraction)
     report = tune(settings, options)
+    if args.write_noise_free_overlay is not None:
+        with open(args.write_noise_free_overlay, "w", encoding="utf-8") as stream:
+            stream.write(noise_free_overlay_yaml(report))
+        print(f"written {args.write_noise_free_overlay} (noise-free design: p = {report.sliding_pole_rad_s:g} rad/s)")
+        return 0
     if args.delay_from is not None:
         _warn_about_the_tail(args, report, settings.rates.control_period_s)
     if args.write_overlay is not None:

@@ -56,13 +56,13 @@ HOME_EFFECTIVE_MASS_KG = (190.6, 125.1, 87.4)
 TUNED_EFFECTIVE_MASS_KG = (102.3, 64.9, 41.8)
 
 #: Tuning used for the shipped defaults (docs/tuning.md): ``p`` is the active bound
-#: (sensor noise: force-noise RMS <= 10 % of the limit, with the model-based velocity
+#: (sensor noise: force-noise RMS <= 10 % of the limit, with the disturbance
 #: observer in the loop) of :func:`pantograph_control.tools.tuning.tune` rounded down to 1 rad/s,
 #: ``w = p/6`` rounded down to 0.1 rad/s, NRIC's internal loop at ``w``.
-DEFAULT_SLIDING_POLE_RAD_S = 253.0
-DEFAULT_ERROR_POLE_RAD_S = 42.1
+DEFAULT_SLIDING_POLE_RAD_S = 315.0
+DEFAULT_ERROR_POLE_RAD_S = 52.5
 DEFAULT_GAMMA = 0.05
-DEFAULT_NOMINAL_POLE_RAD_S = 42.1
+DEFAULT_NOMINAL_POLE_RAD_S = 52.5
 
 
 def _default_ipid_numbers():

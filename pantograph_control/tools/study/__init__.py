@@ -3,8 +3,10 @@
 Every registered controller runs the Table 3 trajectories and ``pick_and_place`` at 0 and 4 kg,
 plus the noise case at 0 and 4 kg (``sine_20`` with noisy positions, velocity from the plant or
 the disturbance observer); every model-based controller runs it all again with the online
-payload estimate (``-pe`` runs, in-process only); each run is in-process on the PyBullet plant
-or through the three nodes in lockstep, measured with the report's definitions.
+payload estimate (``-pe`` runs), and FFOPID runs a run-time payload change (0 -> 4 kg, in-process);
+each run is in-process on the PyBullet plant or through the three nodes in lockstep, measured
+with the report's definitions. The noise-free rows run with the noise-free gains overlay
+(``config/noise_free.yaml``), the noise rows with the parameter file's (noisy) design.
 
 Modules: :mod:`.plan` (the cases, the paper's numbers), :mod:`.schema` (the ``results.json``
 record), :mod:`.runners` (in-process and through the nodes), :mod:`.outputs` (JSON, Markdown,

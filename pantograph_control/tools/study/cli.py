@@ -45,8 +45,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.mode == "demo":
         return run_demo(args.out, args.config)
 
-    # The controller node has no payload estimation: through the nodes, the plain variant only.
-    cases = plan_cases(quick=args.quick, payload_estimation=not args.through_nodes)
+    cases = plan_cases(quick=args.quick)
+    if args.through_nodes:  # the run-time payload change is in-process (its node test: test_payload_estimation_nodes)
+        cases = [c for c in cases if c.payload_change_s is None]
     if args.only:
         cases = [c for c in cases if any(s in c.run_id for s in args.only)]
         if not cases:

@@ -12,6 +12,7 @@ import numpy as np
 from pantograph_control.core.config import ActuatorLimits
 from pantograph_control.tools.report import RunSeries
 from pantograph_control.tools.study.plan import (
+    NOISE_FREE_GAINS,
     PAPER_CONTROLLER,
     PAYLOADS_KG,
     START_DESCRIPTION,
@@ -42,10 +43,9 @@ def table3_markdown(records: Sequence[RunRecord]) -> str:
     The plain controllers beside the paper's, then a column per controller run with the
     online payload estimate (``-pe``), if any.
     """
-    by_key = {(r.trajectory, r.payload_kg, r.controller): r for r in records
-              if not r.noise and not r.payload_estimation}
-    estimating = {(r.trajectory, r.payload_kg, r.controller): r for r in records
-                  if not r.noise and r.payload_estimation}
+    table3 = [r for r in records if not r.noise and r.payload_change is None]
+    by_key = {(r.trajectory, r.payload_kg, r.controller): r for r in table3 if not r.payload_estimation}
+    estimating = {(r.trajectory, r.payload_kg, r.controller): r for r in table3 if r.payload_estimation}
     table = load_paper_table()
     controllers = paper_order(table)
     pe_columns = [c for c in controllers if any(k[2] == c for k in estimating)]
@@ -80,15 +80,15 @@ def _error_cell(record: RunRecord | None) -> str:
 def runs_markdown(records: Sequence[RunRecord]) -> str:
     """Every run: errors, split, forces, chatter."""
     lines = [
-        "| run | status | max \\|e\\| [mm] | max per axis x/y/z [mm] | RMS [mm] | transient max [mm] "
+        "| run | gains | status | max \\|e\\| [mm] | max per axis x/y/z [mm] | RMS [mm] | transient max [mm] "
         "| steady max [mm] | steady RMS [mm] | peak f x/y/z [N] | RMS df/dt x/y/z [kN/s] | saturated [%] | wall [s] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in records:
         rate = r.chatter["force_rate_rms_N_s"]
         sat = r.chatter["saturation_share"]
         lines.append(
-            f"| {r.run_id} | {r.status} | {mm(r.max_ee_error_m)} "
+            f"| {r.run_id} | {_gains_label(r)} | {r.status} | {mm(r.max_ee_error_m)} "
             f"| {' / '.join(mm(v) for v in r.max_ee_error_axis_m)} | {mm(r.rms_ee_error_m)} "
             f"| {mm(r.transient['max_ee_error_m'])} | {mm(r.steady['max_ee_error_m'])} "
             f"| {mm(r.steady['rms_ee_error_m'])} "
@@ -98,6 +98,13 @@ def runs_markdown(records: Sequence[RunRecord]) -> str:
             f"| {'-' if not _finite(r.wall_time_s) else f'{r.wall_time_s:.1f}'} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _gains_label(record: RunRecord) -> str:
+    """Which design's gains a run used: ``noise-free`` (the overlay) or ``noisy`` (the parameter file's)."""
+    if not record.gains_file:
+        return "-"
+    return "noise-free" if NOISE_FREE_GAINS in record.gains_file else "noisy"
 
 
 def _finite(value) -> bool:
@@ -124,6 +131,7 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
 
     plt = _pyplot()
     table = load_paper_table()
+    records = [r for r in records if r.payload_change is None]
     groups = [(t, p) for t in TABLE3_TRAJECTORIES + ("pick_and_place",) for p in PAYLOADS_KG
               if any(r.trajectory == t and r.payload_kg == p and not r.noise for r in records)]
     if not groups:
@@ -157,30 +165,40 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
 
 
 def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Path) -> bool:
-    """The payload estimate over time of every FFOPID ``-pe`` run on pick-and-place and sine_20; False if none.
+    """The payload estimate over time of the FFOPID ``-pe`` runs; False if none.
 
-    Reads the ``payload_estimate_kg`` series saved by :func:`run_cases` in ``out_dir/series``;
-    the true payload of each run is dotted in the same colour.
+    Left: pick-and-place and sine_20 (constant payloads); right: the run-time payload change
+    (:data:`~pantograph_control.tools.study.plan.PAYLOAD_CHANGE`). Reads the ``payload_estimate_kg``
+    series saved by :func:`run_cases` in ``out_dir/series``; the true payload of each run is
+    dotted in the same colour.
     """
     from pantograph_control.tools.report import _pyplot
 
     chosen = [r for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER
-              and r.trajectory in ("pick_and_place", "sine_20")
+              and (r.trajectory in ("pick_and_place", "sine_20") or r.payload_change is not None)
               and (out_dir / "series" / f"{r.run_id}.npz").is_file()]
     series = [(r, np.load(out_dir / "series" / f"{r.run_id}.npz")) for r in chosen]
     series = [(r, d) for r, d in series if "payload_estimate_kg" in d]
     if not series:
         return False
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    changing = any(r.payload_change is not None for r, _ in series)
+    fig, axes = plt.subplots(1, 2 if changing else 1, figsize=(13 if changing else 8, 4.5), squeeze=False)
     for record, data in series:
+        ax = axes[0, -1] if record.payload_change is not None else axes[0, 0]
         keep = data["t_s"] >= 0
-        line, = ax.plot(data["t_s"][keep], data["payload_estimate_kg"][keep], label=record.run_id, lw=1)
-        ax.axhline(record.payload_kg, color=line.get_color(), ls=":", lw=0.8)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("payload estimate [kg] (dotted: true)")
-    ax.set_title(f"Online payload estimate ({PAPER_CONTROLLER.upper()}, -pe runs)")
-    ax.legend(fontsize=7)
+        t = data["t_s"][keep]
+        line, = ax.plot(t, data["payload_estimate_kg"][keep], label=record.run_id, lw=1)
+        change = record.payload_change or {"at_s": 0.0, "before_kg": record.payload_kg}
+        truth = np.where(t < change["at_s"], change["before_kg"], record.payload_kg)
+        ax.plot(t, truth, color=line.get_color(), ls=":", lw=0.8)
+    titles = ["constant payload", "run-time payload change"]
+    for ax, title in zip(axes[0], titles):
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("payload estimate [kg] (dotted: true)")
+        ax.set_title(f"Online payload estimate ({PAPER_CONTROLLER.upper()}, -pe): {title}", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -232,10 +250,16 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
         table3_markdown(records),
         "![table3](table3.png)" if plots else "", "",
         "![payload estimate](payload_estimate.png)" if "payload_estimate_png" in paths else "", "",
+        *_payload_change_markdown(records),
         "## Gains used", "",
-        "Every controller tuned by the same procedure (`python -m pantograph_control.tools.tuning`, docs/tuning.md); "
-        "errors scale steeply with the gains (about as the inverse square of the pole scale), so compare "
-        "controllers only at these gains.", "",
+        "Every controller tuned by the same procedure (`python -m pantograph_control.tools.tuning`, docs/tuning.md), "
+        "the same gains for all three in each row. The procedure gives two designs, and each row says which it "
+        "used (column *gains* below): **noise-free** (exact positions, the plant's velocity: the noise force is "
+        "zero, so the sampling bound (b) sets p; `config/noise_free.yaml`, used after the parameter file) for "
+        "the paper's Table 3 cases, pick-and-place and the payload change; **noisy** (position noise through "
+        "the disturbance observer: the noise bound (d) sets p; the parameter file's gains) for the noise case. "
+        "Errors scale steeply with the gains (faster than the inverse square of the pole scale), so compare "
+        "controllers only at the same gains.", "",
         gains_markdown(records), "",
         "## Every run", "",
         f"Transient: the first {TRANSIENT_S:g} s; steady: the rest. Chatter: RMS of df/dt per axis and "
@@ -253,14 +277,32 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
     return paths
 
 
+def _payload_change_markdown(records: Sequence[RunRecord]) -> list[str]:
+    """The run-time payload change runs (plain and ``-pe``), as lines of results.md; none if not run."""
+    changed = [r for r in records if r.payload_change is not None]
+    if not changed:
+        return []
+    first = changed[0]
+    lines = ["## Run-time payload change", "",
+             f"{first.trajectory}, the plant's payload {first.payload_change['before_kg']:g} -> {first.payload_kg:g} kg "
+             f"at t = {first.payload_change['at_s']:g} s, unknown to the controller's model; with `-pe` the online "
+             "estimate follows it (right of payload_estimate.png; per-run plots under Figures).", "",
+             "| run | gains | status | max \\|e\\| [mm] | steady max [mm] | peak f x/y/z [N] |", "|---|---|---|---|---|---|"]
+    for r in changed:
+        lines.append(f"| {r.run_id} | {_gains_label(r)} | {r.status} | {mm(r.max_ee_error_m)} | "
+                     f"{mm(r.steady['max_ee_error_m'])} | "
+                     f"{' / '.join('-' if not _finite(v) else f'{v:.0f}' for v in r.peak_force_N)} |")
+    return lines + [""]
+
+
 def gains_markdown(records: Sequence[RunRecord]) -> str:
-    """Markdown table of the gains each controller ran with (per axis x / y / z)."""
-    used: dict[str, dict] = {}
+    """Markdown table of the gains each controller ran with (per axis x / y / z), per design (gains file)."""
+    used: dict[tuple, dict] = {}
     for record in records:
-        used.setdefault(record.controller, record.gains)
+        used.setdefault((_gains_label(record), record.gains_file, record.controller), record.gains)
     keys = sorted({key for gains in used.values() for key in gains}, key=lambda k: (k not in _GAIN_ORDER, _GAIN_ORDER.get(k, 0), k))
-    lines = ["| controller | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-    for controller, gains in sorted(used.items()):
+    lines = ["| gains | file(s) | controller | " + " | ".join(keys) + " |", "|---" * (len(keys) + 3) + "|"]
+    for (label, source, controller), gains in sorted(used.items()):
         cells = []
         for key in keys:
             value = gains.get(key, "-")
@@ -269,7 +311,7 @@ def gains_markdown(records: Sequence[RunRecord]) -> str:
             elif isinstance(value, float):
                 value = f"{value:.6g}"
             cells.append(str(value))
-        lines.append(f"| {controller} | " + " | ".join(cells) + " |")
+        lines.append(f"| {label} | {source or '-'} | {controller} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

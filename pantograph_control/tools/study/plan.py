@@ -16,7 +16,10 @@ __all__ = [
     "OBSERVER_TYPE",
     "TRANSIENT_S",
     "START_DESCRIPTION",
+    "NOISE_FREE_GAINS",
+    "PAYLOAD_CHANGE",
     "Case",
+    "gains_file",
     "plan_cases",
     "model_based_controllers",
     "load_paper_table",
@@ -31,6 +34,14 @@ NOISE_VARIANCE_M2 = 1.0e-9
 VELOCITY_SOURCES = ("plant", "kalman")
 #: The estimator behind the ``kalman`` velocity source, in-process and through the nodes alike.
 OBSERVER_TYPE = "kalman_disturbance"
+#: The gains overlay of the noise-free rows (exact positions, the plant's velocity: the paper's Table 3
+#: cases and pick-and-place): the tuning procedure's noise-free design, bound (b) active
+#: (``python -m pantograph_control.tools.tuning --noise-free``). The noise rows run with the noisy design of
+#: the parameter file itself (bound (d) through the disturbance observer). docs/tuning.md says why two.
+NOISE_FREE_GAINS = "config/noise_free.yaml"
+#: The run-time payload change of the study: ``(trajectory, time [s], payload after [kg])``; the plant
+#: starts with no payload (bench/payload_estimation.py measures the same change).
+PAYLOAD_CHANGE = ("sine_2", 2.0, MAX_PAYLOAD_KG)
 #: Start transient reported apart [s] (the simulation's start window).
 TRANSIENT_S = 0.1
 #: The controller of the paper's single-controller cases (pick-and-place, noise, demo).
@@ -62,6 +73,9 @@ class Case:
     payload_estimation : bool
         The controller's model gets the online payload estimate
         (:mod:`pantograph_control.core.payload_estimation`); the run id ends in ``-pe``.
+    payload_change_s : float or None
+        If set, the plant starts with no payload and carries ``payload_kg`` from this time
+        [s] on (a run-time payload change, in-process only); run id ``...-0to4kg-at2s``.
     """
 
     controller: str
@@ -70,11 +84,15 @@ class Case:
     noise_variance_m2: float = 0.0
     velocity_source: str = "plant"
     payload_estimation: bool = False
+    payload_change_s: float | None = None
 
     @property
     def run_id(self) -> str:
         """File-name-safe unique name, e.g. ``ffopid-sine_20-0kg-noise-kalman``."""
-        name = f"{self.controller}-{self.trajectory}-{self.payload_kg:g}kg"
+        if self.payload_change_s is None:
+            name = f"{self.controller}-{self.trajectory}-{self.payload_kg:g}kg"
+        else:
+            name = f"{self.controller}-{self.trajectory}-0to{self.payload_kg:g}kg-at{self.payload_change_s:g}s"
         if self.noise_variance_m2 > 0:
             name += "-noise"
         if self.noise_variance_m2 > 0 or self.velocity_source != "plant":
@@ -89,6 +107,11 @@ class Case:
         return self.run_id.split("-", 1)[1]
 
 
+def gains_file(case: Case) -> str | None:
+    """The gains overlay ``case`` runs with (:data:`NOISE_FREE_GAINS` without noise), None: the parameter file's."""
+    return None if case.noise_variance_m2 > 0 else NOISE_FREE_GAINS
+
+
 def model_based_controllers() -> list[str]:
     """The registered controllers with a nominal model, which the payload estimate can correct."""
     return [name for name in CONTROLLERS if CONTROLLERS.entry(name).controller_class.needs_model]
@@ -100,12 +123,17 @@ def plan_cases(quick: bool = False, payload_estimation: bool = True) -> list[Cas
     Every registered controller runs every case. The quick subset: every controller on
     ``sine_20`` and ``quintic`` at 0 kg, FFOPID on ``pick_and_place`` at 4 kg and FFOPID's
     noise pair. With ``payload_estimation``, every run of a model-based controller
-    (:func:`model_based_controllers`) is repeated with the online payload estimate (``-pe``).
+    (:func:`model_based_controllers`) is repeated with the online payload estimate (``-pe``), and
+    the full study adds :data:`PAYLOAD_CHANGE` for the paper's controller, plain and ``-pe``.
     """
     cases = _plain_cases(quick)
     if payload_estimation:
         model_based = model_based_controllers()
         cases += [dataclasses.replace(c, payload_estimation=True) for c in cases if c.controller in model_based]
+        if not quick:
+            trajectory, at_s, payload_kg = PAYLOAD_CHANGE
+            cases += [Case(PAPER_CONTROLLER, trajectory, payload_kg, payload_estimation=pe, payload_change_s=at_s)
+                      for pe in (False, True)]
     return cases
 
 
@@ -142,8 +170,8 @@ def load_paper_table() -> dict:
 
 
 def paper_value(table: dict, case: Case) -> float | None:
-    """Table 3's number for ``case`` (noiseless only), or None."""
-    if case.noise_variance_m2 > 0:
+    """Table 3's number for ``case`` (noiseless, constant payload only), or None."""
+    if case.noise_variance_m2 > 0 or case.payload_change_s is not None:
         return None
     value = table.get(case.trajectory, {}).get(float(case.payload_kg), {}).get(case.controller)
     return None if value is None else float(value)

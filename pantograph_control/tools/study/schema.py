@@ -14,7 +14,7 @@ from pantograph_control.tools.study.plan import VELOCITY_SOURCES
 __all__ = ["SCHEMA_VERSION", "BACKENDS", "SchemaError", "RunRecord", "validate_record", "validate_results",
            "json_safe"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 BACKENDS = ("in-process", "nodes", "synthetic")
 
 
@@ -66,6 +66,11 @@ class RunRecord:
         Table 3's number for this case, if the paper gives one [m].
     duration_s, wall_time_s : float
         Simulated [s] and wall-clock [s] time of the run.
+    gains_file : str
+        Where ``gains`` came from: the parameter file, or it and a gains overlay
+        (``config/noise_free.yaml`` for the noise-free rows).
+    payload_change : dict or None
+        ``{"at_s", "before_kg"}`` of a run-time payload change (``payload_kg`` after it), else None.
     schema_version : int
     """
 
@@ -92,6 +97,8 @@ class RunRecord:
     paper_max_ee_error_m: float | None
     duration_s: float
     wall_time_s: float
+    gains_file: str = ""
+    payload_change: dict | None = None
     schema_version: int = SCHEMA_VERSION
 
     def as_dict(self) -> dict:
@@ -155,7 +162,8 @@ def validate_record(record: dict) -> None:
     status = record["status"]
     if status not in ("ok", "failed", "error"):
         raise SchemaError(f"status must be ok, failed or error, got {status!r}")
-    for name in ("run_id", "controller", "trajectory", "velocity_source", "backend", "message", "start"):
+    for name in ("run_id", "controller", "trajectory", "velocity_source", "backend", "message", "start",
+                 "gains_file"):
         if not isinstance(record[name], str):
             raise SchemaError(f"{name} must be a string, got {record[name]!r}")
     if record["controller"] not in CONTROLLERS:
@@ -183,6 +191,13 @@ def validate_record(record: dict) -> None:
             _check(f"{name}.{key}", value[key], kind, status)
     if not isinstance(record["gains"], dict):
         raise SchemaError(f"gains must be an object, got {record['gains']!r}")
+    change = record["payload_change"]
+    if change is not None:
+        if not isinstance(change, dict) or set(change) != {"at_s", "before_kg"}:
+            raise SchemaError(f"payload_change must be null or an object with exactly ['at_s', 'before_kg'], "
+                              f"got {change!r}")
+        for key in ("at_s", "before_kg"):
+            _check(f"payload_change.{key}", change[key], "metric", "ok")
     paper = record["paper_max_ee_error_m"]
     if paper is not None:
         _check("paper_max_ee_error_m", paper, "metric", "ok")
