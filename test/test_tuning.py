@@ -2,6 +2,7 @@
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import pytest
 from pantograph_control.core.config import read_parameter_file
 from pantograph_control.core.controllers import ControllerSettings, choi_gains, closed_loop_poles
 from pantograph_control.core.dynamics import NominalPlant
-from pantograph_control.core.estimation import steady_state_gain
+from pantograph_control.core.estimation import DisturbanceObserver, disturbance_transition, make_estimator, steady_state_gain
 from pantograph_control.core.settings import load_settings
 from pantograph_control.tools.tuning import (
     TuningOptions,
@@ -29,6 +30,7 @@ SIGMA = math.sqrt(SETTINGS.estimator.position_noise_variance_m2)
 L_KALMAN, _ = steady_state_gain(
     T, SETTINGS.estimator.acceleration_noise_variance_m2_s4, SETTINGS.estimator.position_noise_variance_m2
 )
+L_OBSERVER = make_estimator(replace(SETTINGS.estimator, type="kalman_disturbance"), SETTINGS.rates.control_hz).gain
 LIMIT = np.asarray(SETTINGS.actuators.force_limit_N, dtype=float)
 
 
@@ -89,6 +91,89 @@ def test_model_based_observer_separates_controller_and_estimator():
     assert spectral_radius(mode_loop_matrix(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, "desired")) > 1.0  # the bug
 
 
+class _LinearModel:
+    """``qdd = M^-1 f``: the perturbation loop's plant as the observer's model."""
+
+    def __init__(self, M):
+        self.Minv = np.linalg.inv(M)
+
+    def forward_dynamics(self, q, qd, f):
+        return self.Minv @ np.asarray(f, dtype=float)
+
+
+def test_disturbance_observer_loop_is_the_observer_stepped_in_a_linear_loop(report):
+    """coupled_loop with the 4-entry gain = DisturbanceObserver + the discrete IPID law on M qdd = u, sample for sample."""
+    M = worst_mass_matrix(report)
+    g = report.settings.ffopid
+    A, B, C, D = coupled_loop(M, g.Kd, g.Kp, g.Ki, T, L_OBSERVER, "model")
+    assert A.shape == (21, 21)
+    est = SETTINGS.estimator
+    observer = DisturbanceObserver(SETTINGS.rates.control_hz, est.position_noise_variance_m2,
+                                   est.acceleration_noise_variance_m2_s4, True, model=_LinearModel(M),
+                                   disturbance_rate_noise_variance_m2_s6=est.disturbance_rate_noise_variance_m2_s6)
+    observer.reset(np.zeros(3))
+    rng = np.random.default_rng(3)
+    q, v = np.array([2e-4, -1e-4, 3e-4]), np.zeros(3)
+    x = np.concatenate([q, v, np.zeros(15)])
+    qh_prev, integral, u = np.zeros(3), np.zeros(3), np.zeros(3)
+    Minv = np.linalg.inv(M)
+    for _ in range(300):
+        n = SIGMA * rng.standard_normal(3)
+        qh, vh = observer.update(q + n, applied_force_N=u)
+        integral = integral + 0.5 * T * (qh + qh_prev)
+        u = -g.Kd * (vh + g.Kp * qh + g.Ki * integral)
+        u_linear = C @ x + D @ n
+        np.testing.assert_allclose(u, u_linear, rtol=1e-9, atol=1e-9 * np.max(np.abs(u)))
+        x = A @ x + B @ n
+        acc = Minv @ u
+        q, v, qh_prev = q + T * v + 0.5 * T * T * acc, v + T * acc, qh
+        np.testing.assert_allclose(x[:6], np.concatenate([q, v]), rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(x[15:18], observer.disturbance_m_s2, rtol=1e-8, atol=1e-12)
+
+
+def test_model_based_disturbance_observer_separates_controller_and_estimator(report):
+    """With an exact model the disturbance observer's loop is the measured-velocity loop plus eig((I - L H) F)."""
+    g = report.settings.ffopid
+    mu = report.sliding_pole_rad_s + 2.0 * report.error_pole_rad_s
+    z_model = np.linalg.eigvals(mode_loop_matrix(mu, g.Kp[0], g.Ki[0], T, L_OBSERVER, "model"))
+    z_meas = np.linalg.eigvals(mode_loop_matrix(mu, g.Kp[0], g.Ki[0], T, None, "measured"))
+    F = disturbance_transition(T)
+    z_est = np.linalg.eigvals((np.eye(4) - np.outer(L_OBSERVER, [1.0, 0.0, 0.0, 0.0])) @ F)
+    expected = np.concatenate([z_meas[np.abs(z_meas) > 1e-9], z_est])
+    np.testing.assert_allclose(np.sort(np.abs(z_model))[-len(expected):], np.sort(np.abs(expected)), rtol=1e-6)
+
+
+def test_the_disturbance_observer_passes_more_noise_than_the_kalman_filter(report):
+    """Same settings: the bias states raise the velocity gain, so bound (d) is lower with them (docs/tuning.md)."""
+    kalman = tune(SETTINGS, TuningOptions(observer_type="kalman"))
+    assert report.options.observer_type == "kalman_disturbance"
+    assert report.bounds_rad_s["noise"] < kalman.bounds_rad_s["noise"]
+    assert report.bounds_rad_s["sampling"] == pytest.approx(kalman.bounds_rad_s["sampling"], rel=1e-6)  # separation
+
+
+def test_noise_free_design_is_set_by_the_sampling_bound_and_shipped_as_the_overlay(report, tmp_path):
+    """Exact positions: no noise force, bounds (c) and (d) do not limit p; config/noise_free.yaml is its output."""
+    from pantograph_control.tools.tuning import NOISE_FREE_COMMAND, main, noise_free_overlay_yaml
+
+    free = tune(SETTINGS, TuningOptions(position_noise=False))
+    assert free.active == "sampling"
+    assert free.bounds_rad_s["force"] == free.bounds_rad_s["noise"] == free.options.p_max_rad_s
+    assert free.bounds_rad_s["sampling"] == pytest.approx(report.bounds_rad_s["sampling"], rel=1e-9)
+    assert free.sliding_pole_rad_s > 2.0 * report.sliding_pole_rad_s
+    assert np.all(np.asarray(free.noise_force_rms_N) == 0.0)
+    text = noise_free_overlay_yaml(free)
+    assert NOISE_FREE_COMMAND in text
+    assert Path("config/noise_free.yaml").read_text(encoding="utf-8") == text
+    path = tmp_path / "noise_free.yaml"
+    assert main(["--write-noise-free-overlay", str(path)]) == 0
+    assert path.read_text(encoding="utf-8") == text
+    overlay = read_parameter_file(path)
+    assert set(overlay) == {"controller"} and "type" not in overlay["controller"]
+    assert ControllerSettings.from_mapping(overlay["controller"]) == free.settings
+    with pytest.raises(ValueError, match="noise-free design"):
+        noise_free_overlay_yaml(report)
+
+
 def test_gain_margin_is_the_stability_boundary():
     g = choi_gains((1.0, 1.0, 1.0), 115.0, 19.1, gamma=10.0)
     mu = 115.0 + 2 * 19.1
@@ -133,14 +218,17 @@ def test_each_bound_is_met_with_equality(report):
     def gains(p):
         return choi_gains(rep.effective_mass_kg, p, opt.error_to_sliding_ratio * p, opt.gamma)
 
+    L = np.asarray(rep.estimator_gain)
+    np.testing.assert_array_equal(L, L_OBSERVER)  # the disturbance observer of the noise case
+
     def sigma_f(p):
         g = gains(p)
-        return noise_force_rms(*coupled_loop(M, g.Kd, g.Kp, g.Ki, T, L_KALMAN, opt.estimator_hint), SIGMA)
+        return noise_force_rms(*coupled_loop(M, g.Kd, g.Kp, g.Ki, T, L, opt.estimator_hint), SIGMA)
 
     def margin(p):
         g = gains(p)
         mu = np.linalg.eigvals(np.linalg.solve(M, np.diag(g.Kd))).real.max()
-        return min(gain_margin(mu, g.Kp[0], g.Ki[0], T, L_KALMAN, opt.estimator_hint), gain_margin(mu, g.Kp[0], g.Ki[0], T, None, "measured"))
+        return min(gain_margin(mu, g.Kp[0], g.Ki[0], T, L, opt.estimator_hint), gain_margin(mu, g.Kp[0], g.Ki[0], T, None, "measured"))
 
     b = rep.bounds_rad_s
     assert margin(b["sampling"]) == pytest.approx(opt.min_gain_margin, rel=1e-4)

@@ -111,7 +111,7 @@ class EstimatorSettings:
         description="Variance r of the position measurement noise (the paper's noisy case: 1e-9).",
     )
     acceleration_noise_variance_m2_s4: float = param(
-        1.0, unit="m^2/s^4", gt=0.0, le=1.0e12,
+        2.0, unit="m^2/s^4", gt=0.0, le=1.0e12,
         description="Variance of the unmodelled acceleration per sample; larger: faster, noisier filter.",
     )
     use_acceleration_hint: bool = param(

@@ -331,6 +331,12 @@ class TuningReport:
     estimator_gain : tuple
         Steady-state gain of the observer used for the bounds: ``(alpha, beta/T)`` of
         ``kalman``, ``(L_q, L_qd, L_d, L_dd)`` of ``kalman_disturbance``.
+    payload_mismatch_radius : float
+        A check, not a bound: the largest spectral radius of the loop at the design gains over
+        the trajectories' poses with ``max_payload_kg`` on the plant and none in the observer's
+        model (``coupled_loop(..., M_model=M_0kg)``; the measured-velocity loop for the
+        noise-free design). Below 1: the unknown payload does not destabilise the loop, which
+        the separation of bound (b) does not show (it assumes an exact model).
     """
 
     settings: ControllerSettings
@@ -347,6 +353,7 @@ class TuningReport:
     noise_force_rms_N: tuple
     feedforward_peak_N: tuple
     estimator_gain: tuple
+    payload_mismatch_radius: float = math.nan
     options: TuningOptions = field(default_factory=TuningOptions)
 
     def summary(self) -> str:
@@ -364,6 +371,8 @@ class TuningReport:
             f"design                    {self._design()}",
             f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, w = {self.error_pole_rad_s:.3f} rad/s",
             f"gain margin achieved      {self.gain_margin:.3f}",
+            f"payload unknown to model  spectral radius {self.payload_mismatch_radius:.4f} (max over the poses, "
+            f"{self.options.max_payload_kg:g} kg on the plant, none in the model; < 1: stable)",
             f"noise force RMS           {np.round(self.noise_force_rms_N, 1)} N",
             f"observer gain             {self.options.observer_type} L = {np.array2string(np.asarray(self.estimator_gain), precision=4)}",
             f"gains K {np.round(g.K, 1)} N s/m, Kp {g.Kp[0]:.4f} 1/s, Ki {g.Ki[0]:.4f} 1/s^2, gamma {g.gamma:g}",
@@ -412,6 +421,10 @@ def effective_masses(mass_matrices) -> tuple[np.ndarray, float, int]:
     lams = [np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(m))).real) for M in Ms]
     i = int(np.argmax(lams))
     return m / lams[i], float(lams[i]), i
+
+
+#: Every how many poses of step 1 the payload-mismatch check looks (every 0.25 s of each trajectory).
+_MISMATCH_POSE_STRIDE = 25
 
 
 def _bisect(ok, lo, hi, rtol=1e-7):
@@ -508,6 +521,13 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     for gains in sections.values():
         gains.check_rate(settings.rates.control_hz)
     cs = ControllerSettings(settings.controller.type, **sections)
+    loaded = NominalPlant.from_settings(settings)
+    loaded.payload = opt.max_payload_kg
+    g = sections[settings.controller.type]
+    hint = opt.estimator_hint if opt.position_noise else "measured"
+    mismatch = max(spectral_radius(coupled_loop(loaded.mass_matrix(q), g.Kd, g.Kp, g.Ki, T, L, hint,
+                                                M_model=M, delay_periods=opt.loop_delay_periods)[0])
+                   for q, M in zip(poses[::_MISMATCH_POSE_STRIDE], Ms[::_MISMATCH_POSE_STRIDE]))
     return TuningReport(
         settings=cs,
         sliding_pole_rad_s=p,
@@ -523,6 +543,7 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
         noise_force_rms_N=tuple(float(x) for x in sigma_f(p, w)),
         feedforward_peak_N=tuple(float(x) for x in ff_peak),
         estimator_gain=tuple(float(x) for x in L),
+        payload_mismatch_radius=float(mismatch),
         options=opt,
     )
 

@@ -59,10 +59,10 @@ TUNED_EFFECTIVE_MASS_KG = (102.3, 64.9, 41.8)
 #: (sensor noise: force-noise RMS <= 10 % of the limit, with the disturbance
 #: observer in the loop) of :func:`pantograph_control.tools.tuning.tune` rounded down to 1 rad/s,
 #: ``w = p/6`` rounded down to 0.1 rad/s, NRIC's internal loop at ``w``.
-DEFAULT_SLIDING_POLE_RAD_S = 315.0
-DEFAULT_ERROR_POLE_RAD_S = 52.5
+DEFAULT_SLIDING_POLE_RAD_S = 288.0
+DEFAULT_ERROR_POLE_RAD_S = 48.0
 DEFAULT_GAMMA = 0.05
-DEFAULT_NOMINAL_POLE_RAD_S = 52.5
+DEFAULT_NOMINAL_POLE_RAD_S = 48.0
 
 
 def _default_ipid_numbers():
