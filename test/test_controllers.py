@@ -326,19 +326,22 @@ def test_nric_internal_error_decays_with_the_k1_k2_poles():
 def test_nric_starts_gently_from_an_offset_and_both_converge():
     """Exact model, robot at rest 1 mm off the trajectory: NRIC follows its internal model."""
     offset = np.array([1e-3, 1e-3, -1e-3])
-    d0 = sine(0.0)
+    # 80 % of sine()'s amplitude (0.08 m/s at the start): NRIC's first demand then stays under the limit
+    # at the tuned gains (at 0.1 m/s it is 1.6 kN on x, and both controllers start saturated).
+    traj = lambda t: sine(t, amp=(0.004, 0.0032, 0.0048))  # noqa: E731
+    d0 = traj(0.0)
     n = 500
-    qn, fn = run_closed_loop(make_controller("nric", SETTINGS, PLANT, RATE, LIMIT), PLANT, sine, d0.q_m + offset, np.zeros(3), n)
-    qf, ff = run_closed_loop(make_controller("ffopid", SETTINGS, PLANT, RATE, LIMIT), PLANT, sine, d0.q_m + offset, np.zeros(3), n)
-    q_des = np.array([sine(k * T).q_m for k in range(n)])
-    f_des = np.array([PLANT.inverse_dynamics(*(lambda s: (s.q_m, s.qd_m_s, s.qdd_m_s2))(sine(k * T))) for k in range(n)])
+    qn, fn = run_closed_loop(make_controller("nric", SETTINGS, PLANT, RATE, LIMIT), PLANT, traj, d0.q_m + offset, np.zeros(3), n)
+    qf, ff = run_closed_loop(make_controller("ffopid", SETTINGS, PLANT, RATE, LIMIT), PLANT, traj, d0.q_m + offset, np.zeros(3), n)
+    q_des = np.array([traj(k * T).q_m for k in range(n)])
+    f_des = np.array([PLANT.inverse_dynamics(*(lambda s: (s.q_m, s.qd_m_s, s.qdd_m_s2))(traj(k * T))) for k in range(n)])
     # NRIC: real plant = internal model, so e follows the k1, k2 closed form.
     w = np.sqrt(SETTINGS.nric.k2[0])
     t = np.arange(n) * T
     e0, edot0 = -offset, d0.qd_m_s
     expected = (e0 + np.outer(t, edot0 + w * e0)) * np.exp(-w * t)[:, None]
     np.testing.assert_allclose(q_des - qn, expected, atol=0.06 * np.max(np.abs(offset)))
-    # Gentler start. The sine starts at full speed (0.1 m/s) and the robot at rest:
+    # Gentler start. The sine starts at full speed (0.08 m/s) and the robot at rest:
     # FFOPID asks Kd (edot + Kp e) at once; NRIC asks only the internal model's
     # M_N(q0) (k1 edot_DN + k2 e_DN), so its peak force is the smaller one and it never saturates.
     assert np.max(np.abs(ff[:50])) > np.max(np.abs(fn))

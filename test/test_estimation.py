@@ -225,7 +225,7 @@ def test_disturbance_observer_is_built_from_the_settings_and_restarts_clean():
     est = make_estimator(EstimatorSettings(type="kalman_disturbance", disturbance_rate_noise_variance_m2_s6=200.0),
                          RATE, model=model)
     assert isinstance(est, DisturbanceObserver) and est.model is model
-    np.testing.assert_allclose(est.gain, disturbance_gain(T, 10.0, 200.0, 1e-9)[0])
+    np.testing.assert_allclose(est.gain, disturbance_gain(T, EstimatorSettings().acceleration_noise_variance_m2_s4, 200.0, 1e-9)[0])
     q0 = np.array([0.1487, 0.0031, 0.0])
     f = model.gravity(q0)
     est.reset(q0)
@@ -387,7 +387,8 @@ def test_model_based_observer_keeps_the_old_fast_gains_stable():
 
 def test_in_the_loop_the_disturbance_observer_removes_the_unknown_payloads_bias():
     """FFOPID on the nominal plant carrying 4 kg that its model (and the observer's) does not know, paper's
-    noise: with the disturbance states the error is that of the true velocity, not twice it."""
+    noise: with the disturbance states the error is close to that of the true velocity, not twice it (the
+    shipped observer is slow enough for the noise bound of the tuning, so 1.21x over this first second)."""
     from pantograph_control.core.controllers import make_controller
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.kinematics import PantographKinematics
@@ -407,4 +408,5 @@ def test_in_the_loop_the_disturbance_observer_removes_the_unknown_payloads_bias(
         assert r.failure is None and r.metrics.saturation_fraction == 0.0
         error[type_] = r.metrics.max_error_m
     assert error["kalman"] > 1.5 * error["measured"]  # the biased observer
-    assert error["kalman_disturbance"] < 1.1 * error["measured"]
+    assert error["kalman_disturbance"] < 1.25 * error["measured"]
+    assert error["kalman_disturbance"] < 0.5 * error["kalman"]

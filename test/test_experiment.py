@@ -32,7 +32,8 @@ def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
         raise RuntimeError("synthetic failure")  # an exception must become an error record
     record = runners._record_from_series(case, series, backend="synthetic", status="ok", message="",
                                     gains={"K": [1.0, 2.0, 3.0]}, wall_time_s=0.01,
-                                    force_limit_N=(1500.0, 1500.0, 1500.0), period_s=float(t[1] - t[0]))
+                                    force_limit_N=(1500.0, 1500.0, 1500.0), period_s=float(t[1] - t[0]),
+                                    gains_source=runners._gains_source(config_path, case))
     return ex.RunOutput(record, series)
 
 
@@ -40,7 +41,16 @@ def test_plan_covers_the_study():
     cases = ex.plan_cases()
     ids = [c.run_id for c in cases]
     plain = 3 * 5 * 2 + 3 * 2 * 2  # Table 3 + pick-and-place; noise at 0 and 4 kg, two velocity sources
-    assert len(ids) == len(set(ids)) == plain + plain * 2 // 3  # + FFOPID and NRIC with payload estimation
+    # + FFOPID and NRIC with payload estimation, + FFOPID's run-time payload change, plain and -pe
+    assert len(ids) == len(set(ids)) == plain + plain * 2 // 3 + 2
+    trajectory, at_s, payload_kg = ex.PAYLOAD_CHANGE
+    changes = [c for c in cases if c.payload_change_s is not None]
+    assert [c.run_id for c in changes] == [f"ffopid-{trajectory}-0to4kg-at2s", f"ffopid-{trajectory}-0to4kg-at2s-pe"]
+    assert all(c.payload_change_s == at_s and c.payload_kg == payload_kg for c in changes)
+    assert ex.paper_value(ex.load_paper_table(), changes[0]) is None  # not a Table 3 cell
+    # The gains each row runs with: the noise-free design's overlay without noise, the file's with it.
+    assert {ex.gains_file(c) for c in cases if c.noise_variance_m2 == 0} == {ex.NOISE_FREE_GAINS}
+    assert {ex.gains_file(c) for c in cases if c.noise_variance_m2 > 0} == {None}
     assert {c.controller for c in cases if c.payload_estimation} == {"ffopid", "nric"}
     assert "ffopid-pick_and_place-4kg-pe" in ids and "nric-sine_20-4kg-noise-kalman-pe" in ids
     assert len(ex.plan_cases(payload_estimation=False)) == plain
@@ -96,12 +106,27 @@ def test_run_write_and_validate(tmp_path):
     assert by_id["ffopid-sine_6-4kg"]["payload_estimation"] is False
     assert (tmp_path / "payload_estimate.png").stat().st_size > 5000 and "(payload_estimate.png)" in text
     assert "nric-quintic-4kg: error" in text
-    # The gains beside the ranking: one row per controller with the values the runs used.
-    gains_rows = {line.split("|")[1].strip(): line for line in text.split("## Gains used")[1].split("## Every run")[0]
-                  .splitlines() if line.startswith("| ") and not line.startswith("| controller")}
-    assert set(gains_rows) == {"ffopid", "ipid", "nric"}
-    assert "| K |" in text and "| nric | 1 / 2 / 3 |" in gains_rows["nric"]  # the synthetic runs' K
-    for group in ("sine_2-0kg", "pick_and_place-4kg", "sine_20-0kg-noise-kalman", "sine_20-noise-compare"):
+    # The gains beside the ranking: one row per design and controller with the values the runs used.
+    gains_rows = {tuple(cell.strip() for cell in line.split("|")[1:4]): line
+                  for line in text.split("## Gains used")[1].split("## Every run")[0].splitlines()
+                  if line.startswith("| ") and not line.startswith("| gains")}
+    assert set(gains_rows) == {(label, source, c) for c in CONTROLLERS for label, source in (
+        ("noise-free", "config/pantograph.yaml + config/noise_free.yaml"), ("noisy", "config/pantograph.yaml"))}
+    assert "| K |" in text and "| nric | 1 / 2 / 3 |" in gains_rows[("noisy", "config/pantograph.yaml", "nric")]
+    assert by_id["ipid-sine_6-4kg"]["gains_file"] == "config/pantograph.yaml + config/noise_free.yaml"
+    assert by_id["ipid-sine_20-4kg-noise-kalman"]["gains_file"] == "config/pantograph.yaml"
+    every_run = text.split("## Every run")[1]
+    assert "| ipid-sine_6-4kg | noise-free | ok |" in every_run
+    assert "| ipid-sine_20-4kg-noise-kalman | noisy | ok |" in every_run
+    # The run-time payload change: its own section, not a Table 3 row, and drawn with the estimates.
+    change = by_id["ffopid-sine_2-0to4kg-at2s-pe"]
+    assert change["payload_change"] == {"at_s": 2.0, "before_kg": 0.0} and change["paper_max_ee_error_m"] is None
+    assert by_id["ffopid-sine_2-4kg"]["payload_change"] is None
+    section = text.split("## Run-time payload change")[1].split("## Gains used")[0]
+    assert "| ffopid-sine_2-0to4kg-at2s-pe | noise-free | ok |" in section
+    assert len([line for line in text.splitlines() if line.startswith("| sine_2 | 4 kg")]) == 1
+    for group in ("sine_2-0kg", "pick_and_place-4kg", "sine_20-0kg-noise-kalman", "sine_20-noise-compare",
+                  "sine_2-0to4kg-at2s"):
         for name in ("ee_path.png", "joint_error.png", "forces.png"):
             assert (tmp_path / "plots" / group / name).stat().st_size > 5000
     assert (tmp_path / "table3.png").stat().st_size > 5000
@@ -121,6 +146,9 @@ def test_validator_names_the_bad_field():
         (lambda d: d.update(noise=True), "noise"),
         (lambda d: d.update(payload_estimation="yes"), "payload_estimation"),
         (lambda d: d.update(max_ee_error_m=None), "max_ee_error_m"),
+        (lambda d: d.update(gains_file=None), "gains_file"),
+        (lambda d: d.update(payload_change={"at_s": 2.0}), "payload_change"),
+        (lambda d: d.update(payload_change={"at_s": -1.0, "before_kg": 0.0}), "payload_change.at_s"),
     ]:
         bad = json.loads(json.dumps(good))
         change(bad)
@@ -128,10 +156,15 @@ def test_validator_names_the_bad_field():
             ex.validate_record(bad)
 
 
-def test_payload_estimation_runs_in_process_only():
-    """Through the nodes a -pe case is refused with the reason (the controller node has no estimator)."""
+def test_node_parameters_of_a_case():
+    """-pe switches the controller node's payload estimator on; a run-time payload change is refused through the
+    nodes with the reason (it is an in-process case; the nodes' own test changes the payload by parameter)."""
+    assert ex.node_parameters(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True))["controller"][
+        "controller.payload_estimation.enabled"] == "true"
+    assert ex.node_parameters(ex.Case("ffopid", "sine_2", 4.0))["controller"][
+        "controller.payload_estimation.enabled"] == "false"
     with pytest.raises(ValueError, match="in-process only"):
-        runners.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True))
+        runners.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True, payload_change_s=2.0))
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman"))["controller"]["estimator.type"] \
         == ex.OBSERVER_TYPE
     parameters = ex.node_parameters(ex.Case("ffopid", "sine_20", 4.0))

@@ -299,7 +299,8 @@ def gains_markdown(records: Sequence[RunRecord]) -> str:
     """Markdown table of the gains each controller ran with (per axis x / y / z), per design (gains file)."""
     used: dict[tuple, dict] = {}
     for record in records:
-        used.setdefault((_gains_label(record), record.gains_file, record.controller), record.gains)
+        if record.gains:  # an error record ran nothing
+            used.setdefault((_gains_label(record), record.gains_file, record.controller), record.gains)
     keys = sorted({key for gains in used.values() for key in gains}, key=lambda k: (k not in _GAIN_ORDER, _GAIN_ORDER.get(k, 0), k))
     lines = ["| gains | file(s) | controller | " + " | ".join(keys) + " |", "|---" * (len(keys) + 3) + "|"]
     for (label, source, controller), gains in sorted(used.items()):

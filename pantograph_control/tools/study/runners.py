@@ -334,6 +334,9 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     progress : bool
         Show a progress bar of the simulated time.
     """
+    if case.payload_change_s is not None:
+        raise ValueError(f"{case.run_id}: a run-time payload change runs in-process only "
+                         "(through the nodes: test/test_payload_estimation_nodes.py)")
     import shutil
     import tempfile
 
@@ -344,9 +347,6 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     from pantograph_control.tools.report import ReportError, read_bag
     from pantograph_control.core.trajectories import make_trajectory
 
-    if case.payload_change_s is not None:
-        raise ValueError(f"{case.run_id}: a run-time payload change runs in-process only "
-                         "(through the nodes: test/test_payload_estimation_nodes.py)")
     settings = _case_settings(config_path, case)
     params_file = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
     # The gains overlay of the case after the file (later files win), as in-process.
