@@ -186,12 +186,14 @@ def test_in_process_run_of_the_real_plant():
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_through_nodes_gives_the_in_process_numbers(tmp_path):
-    """The same case through the three nodes in lockstep (recorded, read from the bag) and in-process."""
+@pytest.mark.parametrize("case", [ex.Case("ffopid", "quintic", 0.0), ex.Case("ffopid", "quintic", 4.0, payload_estimation=True)],
+                         ids=lambda case: case.run_id)
+def test_through_nodes_gives_the_in_process_numbers(tmp_path, case):
+    """The same case through the three nodes in lockstep (recorded, read from the bag) and in-process: the plain
+    controller, and with the controller node's payload estimator (-pe); both at the noise-free gains overlay."""
     pytest.importorskip("rclpy")
     pytest.importorskip("pybullet")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    case = ex.Case("ffopid", "quintic", 0.0)
     # Domain: the suite's $ROS_DOMAIN_ID (conftest.py derives it from the pid).
     nodes = ex.run_through_nodes(case, bag_dir=tmp_path / "bag", timeout_s=200.0)
     local = ex.simulate_case(case)
@@ -206,6 +208,12 @@ def test_through_nodes_gives_the_in_process_numbers(tmp_path):
     for key in ("max_ee_error_m", "rms_ee_error_m"):
         assert getattr(nodes.record, key) == pytest.approx(getattr(local.record, key), rel=0, abs=1e-7)
     assert nodes.record.peak_force_N == pytest.approx(local.record.peak_force_N, rel=1e-12)
+    np.testing.assert_allclose(nodes.series["force_N"], local.series["force_N"][local.series["t_s"] >= 0],
+                               rtol=1e-12, atol=1e-9)
+    assert nodes.record.gains == local.record.gains and nodes.record.gains_file == local.record.gains_file
+    if case.payload_estimation:  # the estimate moved the forces: the plain run's differ
+        plain = ex.simulate_case(ex.Case("ffopid", "quintic", 4.0))
+        assert np.max(np.abs(plain.series["force_N"] - local.series["force_N"])) > 1.0
 
 
 def test_series_bag_reads_back_with_the_same_numbers(tmp_path):
