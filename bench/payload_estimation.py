@@ -28,30 +28,11 @@ from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.payload_estimation import CorrectedModel, PayloadEstimationSettings, PayloadEstimator
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import make_trajectory
+from pantograph_control.tools.study.runners import PayloadChange
 from pantograph_sim.plant import Plant
 
 RESULTS = Path(__file__).resolve().parent / "results" / "payload_estimation.json"
 TOLERANCE_KG = 0.2
-
-
-class PayloadSwitch:
-    """The PyBullet plant whose payload becomes ``payload_kg`` after ``at_step`` control periods."""
-
-    def __init__(self, plant: Plant, at_step: int, payload_kg: float):
-        self.plant, self.at_step, self.payload_kg, self._steps = plant, at_step, payload_kg, 0
-
-    def __getattr__(self, name):
-        return getattr(self.plant, name)
-
-    def reset(self, q, qd=None) -> None:
-        self._steps = 0
-        self.plant.reset(q, qd)
-
-    def step(self, force=None) -> None:
-        self._steps += 1
-        if self._steps == self.at_step:
-            self.plant.set_payload(self.payload_kg)
-        self.plant.step(force)
 
 
 def run(trajectory_name: str, payload_kg: float, estimate: bool, switch=None) -> dict:
@@ -67,7 +48,7 @@ def run(trajectory_name: str, payload_kg: float, estimate: bool, switch=None) ->
     controller = make_controller("ffopid", s.controller, model, rate, s.actuators.force_limit_N)
     trajectory = make_trajectory(trajectory_name, s.trajectories, kin)
     with Plant(s, payload_kg=payload_kg) as pybullet_plant:
-        plant = pybullet_plant if switch is None else PayloadSwitch(pybullet_plant, int(round(switch[0] * rate)),
+        plant = pybullet_plant if switch is None else PayloadChange(pybullet_plant, int(round(switch[0] * rate)),
                                                                     switch[1])
         r = run_closed_loop(controller, trajectory, plant, rate, kinematics=kin,
                             force_limit_N=s.actuators.force_limit_N, payload_estimator=estimator)

@@ -26,7 +26,7 @@ from pantograph_control.tools.study.plan import (
 )
 from pantograph_control.tools.study.schema import RunRecord
 
-__all__ = ["RunOutput", "error_record", "simulate_case", "run_cases", "node_parameters",
+__all__ = ["RunOutput", "PayloadChange", "error_record", "simulate_case", "run_cases", "node_parameters",
            "run_through_nodes", "nodes_runner"]
 
 
