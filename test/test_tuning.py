@@ -151,6 +151,22 @@ def test_the_disturbance_observer_passes_more_noise_than_the_kalman_filter(repor
     assert report.bounds_rad_s["sampling"] == pytest.approx(kalman.bounds_rad_s["sampling"], rel=1e-6)  # separation
 
 
+def test_the_shipped_observer_keeps_the_loop_stable_with_the_payload_unknown(report):
+    """The report's mismatch check: 4 kg on the plant, none in the observer's model. A slower observer (s_a^2 = 1)
+    allows a higher noise bound but fails it: why the shipped setting is s_a^2 = 2 (docs/tuning.md)."""
+    assert report.payload_mismatch_radius < 1.0
+    slower = replace(SETTINGS.estimator, acceleration_noise_variance_m2_s4=1.0)
+    fast = tune(SETTINGS, estimator_settings=slower)
+    assert fast.sliding_pole_rad_s > report.sliding_pole_rad_s and fast.payload_mismatch_radius > 1.0
+    # The check is the spectral radius of coupled_loop with the loaded plant and the unloaded model.
+    plant, loaded = NominalPlant.from_settings(SETTINGS), NominalPlant.from_settings(SETTINGS)
+    loaded.payload = report.options.max_payload_kg
+    q = report.worst_pose_m
+    g = report.settings.ffopid
+    A = coupled_loop(loaded.mass_matrix(q), g.Kd, g.Kp, g.Ki, T, L_OBSERVER, "model", M_model=plant.mass_matrix(q))[0]
+    assert spectral_radius(A) <= report.payload_mismatch_radius + 1e-12
+
+
 def test_noise_free_design_is_set_by_the_sampling_bound_and_shipped_as_the_overlay(report, tmp_path):
     """Exact positions: no noise force, bounds (c) and (d) do not limit p; config/noise_free.yaml is its output."""
     from pantograph_control.tools.tuning import NOISE_FREE_COMMAND, main, noise_free_overlay_yaml

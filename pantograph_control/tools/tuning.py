@@ -333,8 +333,8 @@ class TuningReport:
         ``kalman``, ``(L_q, L_qd, L_d, L_dd)`` of ``kalman_disturbance``.
     payload_mismatch_radius : float
         A check, not a bound: the largest spectral radius of the loop at the design gains over
-        the trajectories' poses with ``max_payload_kg`` on the plant and none in the observer's
-        model (``coupled_loop(..., M_model=M_0kg)``; the measured-velocity loop for the
+        the trajectories' poses (every 0.25 s, and the fastest mode's) with ``max_payload_kg`` on
+        the plant and none in the observer's model (``coupled_loop(..., M_model=M_0kg)``; the measured-velocity loop for the
         noise-free design). Below 1: the unknown payload does not destabilise the loop, which
         the separation of bound (b) does not show (it assumes an exact model).
     """
@@ -423,7 +423,8 @@ def effective_masses(mass_matrices) -> tuple[np.ndarray, float, int]:
     return m / lams[i], float(lams[i]), i
 
 
-#: Every how many poses of step 1 the payload-mismatch check looks (every 0.25 s of each trajectory).
+#: Every how many poses of step 1 the payload-mismatch check looks (every 0.25 s of each trajectory), and the
+#: fastest mode's pose.
 _MISMATCH_POSE_STRIDE = 25
 
 
@@ -525,9 +526,10 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     loaded.payload = opt.max_payload_kg
     g = sections[settings.controller.type]
     hint = opt.estimator_hint if opt.position_noise else "measured"
-    mismatch = max(spectral_radius(coupled_loop(loaded.mass_matrix(q), g.Kd, g.Kp, g.Ki, T, L, hint,
-                                                M_model=M, delay_periods=opt.loop_delay_periods)[0])
-                   for q, M in zip(poses[::_MISMATCH_POSE_STRIDE], Ms[::_MISMATCH_POSE_STRIDE]))
+    checked = sorted(set(range(0, len(poses), _MISMATCH_POSE_STRIDE)) | {worst})
+    mismatch = max(spectral_radius(coupled_loop(loaded.mass_matrix(poses[i]), g.Kd, g.Kp, g.Ki, T, L, hint,
+                                                M_model=Ms[i], delay_periods=opt.loop_delay_periods)[0])
+                   for i in checked)
     return TuningReport(
         settings=cs,
         sliding_pole_rad_s=p,
