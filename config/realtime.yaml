@@ -4,7 +4,7 @@
 #   python -m pantograph_control.nodes.controller_node --ros-args --params-file config/pantograph.yaml \
 #       --params-file config/realtime.yaml
 # Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
-#   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --layout processes --write-overlay config/realtime.yaml
+#   python -m pantograph_control.tools.tuning --loop-delay-periods 8 --observer kalman --layout processes --write-overlay config/realtime.yaml
 # The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
 /**:
   ros__parameters:

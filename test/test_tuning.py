@@ -354,11 +354,15 @@ def test_delay_lowers_the_sampling_bound_and_the_delay_gains_keep_their_margin()
 
 
 def test_shipped_realtime_overlay_is_the_procedure_result_for_its_delay():
-    """config/realtime.yaml: the controller gains of --loop-delay-periods d, d = realtime.design_delay_periods."""
+    """config/realtime.yaml: the controller gains of --loop-delay-periods d, d = realtime.design_delay_periods.
+
+    Designed with the plain Kalman filter (``--observer kalman``, in its header): the real-time nodes measure the
+    velocity, and with the disturbance observer's states and 8 periods of delay the loop no longer separates."""
     overlay = read_parameter_file("config/realtime.yaml")
     d = int(overlay["realtime"]["design_delay_periods"])
     assert d > 1 and overlay["realtime"]["trigger"] == "state"
-    expected = tune(SETTINGS, TuningOptions(loop_delay_periods=d)).settings
+    assert "--observer kalman" in Path("config/realtime.yaml").read_text(encoding="utf-8")
+    expected = tune(SETTINGS, TuningOptions(loop_delay_periods=d, observer_type="kalman")).settings
     shipped = ControllerSettings.from_mapping(overlay["controller"])  # type from the default file
     for name in ("ipid", "ffopid", "nric"):
         assert shipped.gains(name) == expected.gains(name), name
@@ -380,6 +384,6 @@ def test_command_line_prints_the_delay_section(capsys):
 
     overlay = read_parameter_file("config/realtime.yaml")
     d = overlay["realtime"]["design_delay_periods"]
-    assert main(["--loop-delay-periods", str(d), "--write-yaml"]) == 0
+    assert main(["--loop-delay-periods", str(d), "--observer", "kalman", "--write-yaml"]) == 0
     out = capsys.readouterr().out
     assert repr(overlay["controller"]["ffopid"]["K"][0]) in out

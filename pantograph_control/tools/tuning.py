@@ -777,6 +777,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     settings = load_settings(args.config)
     delay, source = _loop_delay(args, parser, settings.rates.control_period_s)
+    if args.observer != parser.get_default("observer"):  # the overlay's header must reproduce it
+        command, _, comment = source.partition("  #")
+        source = f"{command} --observer {args.observer}" + (f"  #{comment}" if comment else "")
     noise_free = args.noise_free or args.write_noise_free_overlay is not None
     options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=delay,
                             observer_type=args.observer, position_noise=not noise_free)
