@@ -5,7 +5,7 @@
 #   python -m pantograph_control.nodes.composed --ros-args --params-file config/pantograph.yaml \
 #       --params-file config/realtime_composed.yaml
 # Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
-#   python -m pantograph_control.tools.tuning --delay-from bench/results/realtime.json --delay-variant composed --delay-statistic median_ms --layout composed --write-overlay config/realtime_composed.yaml  # state -> command median 0.466 ms
+#   python -m pantograph_control.tools.tuning --delay-from bench/results/realtime.json --delay-variant composed --delay-statistic median_ms --layout composed --write-overlay config/realtime_composed.yaml  # state -> command median 0.393 ms
 # The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
 /**:
   ros__parameters:

@@ -94,7 +94,7 @@ class ControllerNode(Node):
         self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
         self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
         self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
-        self.state_age = LatencyMonitor()  # real time: state stamp -> command published [ns]
+        self.state_age = LatencyMonitor()  # real time: state stamp -> command out (published, or handed over) [ns]
         if not self.lockstep:
             if self.trigger == "timer":
                 # The control tick: wall-clock timer at the control rate.
@@ -196,12 +196,13 @@ class ControllerNode(Node):
             self.pub_force.publish(self._last_msg)
             return
         out = answer.output
-        if self._apply_command is not None:
+        if self._apply_command is not None:  # composed: the command reaches the plant here, the topic is a copy
             self._apply_command(answer.command_stamp_ns, out.force_N)
+            self._command_out(answer.command_stamp_ns)
         msg = self._last_msg = self._command_msg.command(answer.command_stamp_ns, out.force_N)
         self.pub_force.publish(msg)  # first: the monitoring messages must not delay the command
-        if not self.lockstep:
-            self.state_age.add(self.get_clock().now().nanoseconds - answer.command_stamp_ns)
+        if self._apply_command is None:
+            self._command_out(answer.command_stamp_ns)
         self._monitor_count += 1
         if self._monitor_count >= self.monitor_decimation:
             self._monitor_count = 0
@@ -210,6 +211,11 @@ class ControllerNode(Node):
             self.pub_error.publish(cv.vector_msg(answer.tick_ns, out.error_m))
             if (payload := self.loop.payload_estimate()) is not None:
                 self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
+
+    def _command_out(self, stamp_ns: int) -> None:
+        """Real time: the command left for the plant (handed over, or published): its state's age [ns]."""
+        if not self.lockstep:
+            self.state_age.add(self.get_clock().now().nanoseconds - stamp_ns)
 
     @locked
     def _publish_diagnostics(self) -> None:
