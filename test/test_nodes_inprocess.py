@@ -38,21 +38,29 @@ def test_joint_state_round_trip_and_refusals():
 
 
 def test_reused_messages_serialise_as_newly_built_ones():
-    """JointStateWriter (one message refilled per tick) gives the bytes of a new message each time."""
-    from rclpy.serialization import serialize_message
+    """JointStateWriter (one message refilled per tick) carries what a new message would, every time.
+
+    Compared after a round trip through CDR (serialised bytes hold uninitialised padding, so they are not
+    compared as bytes).
+    """
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
 
     from pantograph_control.nodes import conversions as cv
+
+    def wire(msg):
+        return deserialize_message(serialize_message(msg), JointState)
 
     writer = cv.JointStateWriter()
     for stamp, q, qd, effort in [(1_234_567_890_123, [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0]),
                                  (7, np.array([-1e-3, 0.0, 5.0]), np.zeros(3), [0.0, 0.0, 0.0])]:
-        assert serialize_message(writer.state(stamp, q, qd, effort)) == \
-            serialize_message(cv.joint_state_msg(stamp, q, qd, effort))
+        assert wire(writer.state(stamp, q, qd, effort)) == wire(cv.joint_state_msg(stamp, q, qd, effort))
     command_writer = cv.JointStateWriter()
     for stamp, force in [(42, [1.5, -2.5, 0.0]), (43, np.array([0.25, 1e6, -3.0]))]:
         msg = command_writer.command(stamp, force)
-        assert serialize_message(msg) == serialize_message(cv.force_command_msg(stamp, force))
+        assert wire(msg) == wire(cv.force_command_msg(stamp, force))
         assert cv.parse_force_command(msg) == (stamp, pytest.approx(np.asarray(force, dtype=float)))
+    assert wire(command_writer.command(44, [1.0, 2.0, 3.0])) != wire(cv.force_command_msg(44, [1.0, 2.0, 3.5]))
 
 
 def test_window_round_trip_is_exact():

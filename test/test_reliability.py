@@ -575,7 +575,9 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
                                  f"({(braked[0][1] - last_command_stamp) * 1e-6:.0f} ms after the stamp of the last "
                                  f"command seen), sliders at rest after "
                                  f"{t_stopped_s * 1e3:.0f} ms, then held within {np.abs(hold - hold[0]).max():.1e} m")
-    assert probe.diag("plant_node")["braking"] == "True"
+    # The plant's diagnostics say so too (the report published at the engagement, or the next periodic one).
+    assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "True", 2.0), (
+        probe.diag("plant_node"), node_processes.output("plant")[-2000:])
     assert t_brake_s < COMMAND_TIMEOUT_S + 0.2, t_brake_s
     assert np.abs(hold - hold[0]).max() < 1e-4  # y does not fall
     # Restart: the controller resumes from where the robot is (rejoin), without a jump.
