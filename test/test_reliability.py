@@ -397,6 +397,21 @@ def test_trajectory_node_refuses_a_trajectory_outside_the_workspace(node_process
     assert not windows
 
 
+def test_a_start_up_value_out_of_range_or_of_the_wrong_type_exits_1_with_one_line(node_processes, probe_factory,
+                                                                                  config_file):
+    """The ROS layer's own range and type checks of a -p value end the node as the core's do: status 1, the reason."""
+    probe_factory("realtime")
+    for value, reason in (("clock_spin_s:=0.5", "out of range Min: 0.0, Max: 0.0009, value: 0.5"),
+                          ("payload_kg:=4", "expecting type 'DOUBLE'")):
+        name, parameter = value.split(":=")[0], value.split(":=")[1]
+        process = node_processes.start("plant", config_file, {name: parameter})
+        process.wait(timeout=30.0)
+        output = node_processes.output("plant")
+        assert process.poll() == 1 and reason in output, output
+        assert "Traceback" not in output, output
+        node_processes.processes.remove(process)
+
+
 # ------------------------------------------------------------------------ parameters
 def test_parameters_through_the_service_refused_unchanged_and_switch_bumpless(node_processes, probe_factory,
                                                                               config_file, tmp_path):

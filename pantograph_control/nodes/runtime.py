@@ -13,6 +13,7 @@ import traceback
 from typing import Callable, Sequence
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 __all__ = ["run_node", "run_nodes", "apply_process_priority", "locked", "DeadlineThread"]
@@ -225,8 +226,8 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
                                  f"{ {node.get_name(): getattr(node, 'clock_mode', None) for node in nodes} }")
             if connect is not None:
                 connect(nodes)
-        except ValueError as exc:  # ConfigError, WorkspaceError: say why and exit non-zero
-            print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        except (ValueError, ParameterException) as exc:  # ConfigError, WorkspaceError, a value out of its range
+            print(f"{name}: {exc}", file=sys.stderr, flush=True)   # or of the wrong type: say why, exit non-zero
             return 1
         apply_process_priority(name)
         if modes == {"realtime"}:

@@ -320,8 +320,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="ROS parameter YAML (default: the package's config/pantograph.yaml); "
                              "repeat to layer files, later ones win")
     parser.add_argument("--no-realtime-gains", action="store_true",
-                        help="in real time, do not add config/realtime.yaml (delay-robust gains, "
-                             "docs/tuning.md) after the parameter files")
+                        help="in real time, do not add the layout's overlay (config/realtime.yaml, with --composed "
+                             "config/realtime_composed.yaml: gains for its loop delay, docs/tuning.md) after the "
+                             "parameter files")
     parser.add_argument("--duration", type=float, default=None,
                         help="stop after this many seconds of wall time (default: run until Ctrl-C)")
     parser.add_argument("--clock-mode", choices=("realtime", "lockstep"), default=None,
