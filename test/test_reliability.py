@@ -593,7 +593,12 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     # The plant's diagnostics say so too (the report published at the engagement, or the next periodic one).
     assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "True", 2.0), (
         probe.diag("plant_node"), node_processes.output("plant")[-2000:])
-    assert t_brake_s < COMMAND_TIMEOUT_S + 0.2, t_brake_s
+    around = sorted(st[1] for st in probe.states if t_kill - 100 * PERIOD_NS <= st[1] <= braked[0][1])
+    gap_ms = max(np.diff(around), default=0) * 1e-6  # the longest stretch without a state from the plant
+    unbraked_after = sum(1 for st in probe.states if t_kill < st[1] < braked[0][1])
+    assert t_brake_s < COMMAND_TIMEOUT_S + 0.2, (t_brake_s, f"longest gap between plant states {gap_ms:.1f} ms, "
+                                                 f"{unbraked_after} driven states after the kill",
+                                                 probe.diag("plant_node"))
     assert np.abs(hold - hold[0]).max() < 1e-4  # y does not fall
     # Restart: the controller resumes from where the robot is (rejoin), without a jump.
     q_braked = hold[-1]
