@@ -410,6 +410,7 @@ def test_a_start_up_value_out_of_range_or_of_the_wrong_type_exits_1_with_one_lin
         assert process.poll() == 1 and reason in output, output
         assert "Traceback" not in output, output
         node_processes.processes.remove(process)
+        process.stop(1.0)  # closes its log
 
 
 # ------------------------------------------------------------------------ parameters
