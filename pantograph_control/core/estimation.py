@@ -497,21 +497,14 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
         return MeasuredVelocity()
     if settings.type == "difference":
         return FiniteDifference(rate_hz, settings.position_noise_variance_m2)
+    # The two Kalman observers share their filter's settings; the disturbance one adds its bias state's.
+    filter_settings = (rate_hz, settings.position_noise_variance_m2, settings.acceleration_noise_variance_m2_s4,
+                       settings.use_acceleration_hint)
     if settings.type == "kalman":
-        return KalmanVelocityEstimator(
-            rate_hz,
-            settings.position_noise_variance_m2,
-            settings.acceleration_noise_variance_m2_s4,
-            settings.use_acceleration_hint,
-            model=model,
-        )
+        return KalmanVelocityEstimator(*filter_settings, model=model)
     if settings.type == "kalman_disturbance":
         return DisturbanceObserver(
-            rate_hz,
-            settings.position_noise_variance_m2,
-            settings.acceleration_noise_variance_m2_s4,
-            settings.use_acceleration_hint,
-            model=model,
+            *filter_settings, model=model,
             disturbance_rate_noise_variance_m2_s6=settings.disturbance_rate_noise_variance_m2_s6,
         )
     raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {settings.type!r}")  # pragma: no cover

@@ -777,9 +777,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     settings = load_settings(args.config)
     delay, source = _loop_delay(args, parser, settings.rates.control_period_s)
-    if args.observer != parser.get_default("observer"):  # the overlay's header must reproduce it
-        command, _, comment = source.partition("  #")
-        source = f"{command} --observer {args.observer}" + (f"  #{comment}" if comment else "")
     noise_free = args.noise_free or args.write_noise_free_overlay is not None
     options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=delay,
                             observer_type=args.observer, position_noise=not noise_free)
@@ -841,20 +838,25 @@ def _warn_about_the_tail(args, report: TuningReport, period_s: float) -> None:
 
 
 def _loop_delay(args, parser, period_s: float) -> tuple[int, str]:
-    """``(d, where it came from)`` for the command line: ``--delay-from`` or ``--loop-delay-periods``."""
+    """``(d, the command that reproduces it)``: ``--delay-from`` or ``--loop-delay-periods``, and a
+    non-default ``--observer`` (the overlay's header must give every option its gains depend on)."""
+    comment = ""
     if args.delay_from is None:
         if args.loop_delay_periods < 1:
             parser.error(f"--loop-delay-periods must be >= 1 (1 = lockstep), got {args.loop_delay_periods}")
-        return args.loop_delay_periods, (f"python -m pantograph_control.tools.tuning --loop-delay-periods "
-                                         f"{args.loop_delay_periods}")
-    try:
-        latency = measured_latency_s(args.delay_from, args.delay_variant, args.delay_statistic)
-    except ValueError as exc:
-        parser.error(str(exc))
-    d = delay_periods_from_latency(latency, period_s)
-    return d, (f"python -m pantograph_control.tools.tuning --delay-from {args.delay_from} --delay-variant "
-               f"{args.delay_variant} --delay-statistic {args.delay_statistic}  "
-               f"# state -> command {args.delay_statistic[:-3]} {latency * 1e3:.3f} ms")
+        d, options = args.loop_delay_periods, f"--loop-delay-periods {args.loop_delay_periods}"
+    else:
+        try:
+            latency = measured_latency_s(args.delay_from, args.delay_variant, args.delay_statistic)
+        except ValueError as exc:
+            parser.error(str(exc))
+        d = delay_periods_from_latency(latency, period_s)
+        options = (f"--delay-from {args.delay_from} --delay-variant {args.delay_variant} "
+                   f"--delay-statistic {args.delay_statistic}")
+        comment = f"  # state -> command {args.delay_statistic[:-3]} {latency * 1e3:.3f} ms"
+    if args.observer != parser.get_default("observer"):
+        options += f" --observer {args.observer}"
+    return d, f"python -m pantograph_control.tools.tuning {options}{comment}"
 
 
 if __name__ == "__main__":
