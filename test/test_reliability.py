@@ -527,8 +527,9 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
                       and d.get("braking") == "False", 30.0), probe.diag("plant_node")
     report = {}
 
-    def moving():
-        rows = probe.states[-50:]
+    def moving(states=50):
+        """The peak slider speed over the last ``states`` states seen [m/s]."""
+        rows = probe.states[-states:]
         return np.abs(np.array([st[3] for st in rows])).max() if rows else 0.0
 
     assert probe.spin_until(lambda: moving() > 0.01, 20.0), (probe.diag("controller_node"), probe.diag("plant_node"))
@@ -553,7 +554,10 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
                      f"{probe.diag('controller_node')}\n{probe.diag('plant_node')}\n"
                      f"{node_processes.output('controller')[-3000:]}")
     first_resumed = min(s for s in probe.commands if s > t_stop)
-    q_resume = next(st[2] for st in probe.states if st[1] == first_resumed)
+    # The state that command answers (or, should the probe have missed it, the one just before: 1 ms apart).
+    answered = [st for st in probe.states if first_resumed - 5 * PERIOD_NS <= st[1] <= first_resumed]
+    assert answered, f"the probe saw none of the states before the first resumed command ({first_resumed})"
+    q_resume = answered[-1][2]
     holding = _gravity(q_resume)
     wind_up = float(np.abs(np.array(resumed[0]) - holding).max())
     peak = float(np.abs(np.array(resumed)).max())
@@ -574,6 +578,14 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     assert peak < 1400.0, peak
 
     # 2. SIGKILL the controller mid-motion: the plant brakes within the watchdog time and holds.
+    #    "Within the watchdog time" is measured in the plant's own time (its state stamps): the last
+    #    state driven by the dead controller's force comes at most COMMAND_TIMEOUT_S (+0.2 s of margin)
+    #    after the kill. The wall-clock delay to the first braked state is reported, not asserted: a
+    #    subscriber killed inside Fast DDS's shared-memory port lock makes every writer to it wait 1 s
+    #    for the lock's timeout (the plant's clock thread caught in SharedMemManager::Port::try_push by
+    #    py-spy, 2026-12-15), and with the GIL held in rclpy's publish the whole plant process waits:
+    #    no period is integrated meanwhile, and the brake engages before the first one after it
+    #    (PlantLoop.tick checks the watchdog before stepping), so the robot is never driven longer.
     assert probe.spin_until(lambda: moving() > 0.01, 10.0), "the robot should be moving again"
     last_command_stamp = max(probe.commands)
     os.kill(controller.pid, signal.SIGKILL)
@@ -583,23 +595,27 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     probe.spin_for(1.0)
     braked = [st for st in probe.states if st[1] > t_kill and np.array_equal(st[4], np.zeros(3))]
     t_brake_s = (braked[0][1] - t_kill) * 1e-9
+    driven = [st for st in probe.states if st[1] > t_kill and not np.array_equal(st[4], np.zeros(3))]
+    t_driven_s = (driven[-1][1] - t_kill) * 1e-9 if driven else 0.0
     stopped = next((st for st in braked if np.abs(st[3]).max() < 1e-3), None)
     assert stopped is not None
     t_stopped_s = (stopped[1] - t_kill) * 1e-9
     hold = np.array([st[2] for st in braked if st[1] >= stopped[1]])
-    report["kill controller"] = (f"brake {t_brake_s * 1e3:.0f} ms after SIGKILL "
+    around = sorted(st[1] for st in probe.states if t_kill - 100 * PERIOD_NS <= st[1] <= braked[0][1])
+    gap_ms = max(np.diff(around), default=0) * 1e-6  # the longest stretch without a state from the plant
+    report["kill controller"] = (f"last driven state {t_driven_s * 1e3:.0f} ms after SIGKILL ({len(driven)} "
+                                 f"driven states), first braked state {t_brake_s * 1e3:.0f} ms after it "
                                  f"({(braked[0][1] - last_command_stamp) * 1e-6:.0f} ms after the stamp of the last "
-                                 f"command seen), sliders at rest after "
-                                 f"{t_stopped_s * 1e3:.0f} ms, then held within {np.abs(hold - hold[0]).max():.1e} m")
+                                 f"command seen; longest gap between plant states {gap_ms:.0f} ms), sliders at "
+                                 f"rest after {t_stopped_s * 1e3:.0f} ms, then held within "
+                                 f"{np.abs(hold - hold[0]).max():.1e} m")
+    print(report["kill controller"])
     # The plant's diagnostics say so too (the report published at the engagement, or the next periodic one).
     assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "True", 2.0), (
         probe.diag("plant_node"), node_processes.output("plant")[-2000:])
-    around = sorted(st[1] for st in probe.states if t_kill - 100 * PERIOD_NS <= st[1] <= braked[0][1])
-    gap_ms = max(np.diff(around), default=0) * 1e-6  # the longest stretch without a state from the plant
-    unbraked_after = sum(1 for st in probe.states if t_kill < st[1] < braked[0][1])
-    assert t_brake_s < COMMAND_TIMEOUT_S + 0.2, (t_brake_s, f"longest gap between plant states {gap_ms:.1f} ms, "
-                                                 f"{unbraked_after} driven states after the kill",
-                                                 probe.diag("plant_node"))
+    assert t_driven_s < COMMAND_TIMEOUT_S + 0.2, (report["kill controller"], probe.diag("plant_node"))
+    assert braked[0][1] > (driven[-1][1] if driven else t_kill)  # braked after the last driven state, for good
+    assert all(np.array_equal(st[4], np.zeros(3)) for st in probe.states if st[1] >= braked[0][1])
     assert np.abs(hold - hold[0]).max() < 1e-4  # y does not fall
     # Restart: the controller resumes from where the robot is (rejoin), without a jump.
     q_braked = hold[-1]
@@ -608,7 +624,13 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     t_restart = time.time_ns()
     node_processes.start("controller", config_file, controller_parameters)
     assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "False", 30.0), node_processes.output("controller")
-    released = next(st[1] for st in probe.states if st[1] > t_restart and not np.array_equal(st[4], np.zeros(3)))
+    # The diagnostics can arrive before the released state itself (published at once, on another topic).
+    def first_released():
+        return next((st[1] for st in probe.states if st[1] > t_restart and not np.array_equal(st[4], np.zeros(3))),
+                    None)
+
+    assert probe.spin_until(lambda: first_released() is not None, 5.0), "released, but no driven state arrived"
+    released = first_released()
     probe.spin_for(2.0)
     rows, peak_speed = _speeds(probe.states, released, released + 500 * PERIOD_NS)
     # The release request: the new controller's command answering the last braked state.
@@ -620,17 +642,34 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
                                     f"{np.round(_gravity(q_braked), 0).tolist()} N), peak |f| over 0.1 s "
                                     f"{np.abs(first).max():.0f} N, peak slider speed over 0.5 s "
                                     f"{peak_speed:.3f} m/s, moved {jump * 1e3:.2f} mm in the first 20 states")
-    assert np.abs(np.array(first)).max() < 1400.0  # no saturation at the hand-over
-    assert peak_speed < 0.25 and jump < 2e-3, report
+    print(report["restart controller"])
+    assert np.abs(np.array(first)).max() < 1400.0, np.round(first[:30], 0).tolist()  # no saturation at the hand-over
+    assert peak_speed < 0.25 and jump < 2e-3, (report, np.round(first[:40], 0).tolist(),
+                                               node_processes.output("controller")[-1500:],
+                                               [(t - t_restart, v.get("state"), v.get("rejoins"), v.get("rejoining"))
+                                                for t, n, v in probe.diag_log
+                                                if n == "pantograph/controller_node" and t > t_restart])
     errors = np.array([e for s, e in probe.errors if s > released + 1_000_000_000])
     assert errors.size and np.median(np.abs(errors).max(axis=1)) < 5e-3  # tracking again
 
     # 3. SIGKILL the trajectory node: the controller holds the last setpoint; the robot stops, no brake.
+    #    Unless the kill lands inside Fast DDS's shared-memory port lock (see part 2): then the controller's
+    #    middleware can stall for the lock's 1 s timeout, its states go stale and the plant brakes; the
+    #    controller must then have said so, and release the brake again by itself, holding the same point.
     assert probe.spin_until(lambda: moving() > 0.01, 10.0), "the robot should be moving again"
+    engagements = int(probe.diag("plant_node").get("brake_engagements", "0"))
     os.kill(trajectory.pid, signal.SIGKILL)
     t_kill = time.time_ns()
     assert _wait_diag(probe, "controller_node", lambda d: d.get("state") == "holding the last setpoint", 10.0)
-    assert probe.spin_until(lambda: moving() < 2e-3, 5.0), moving()  # comes to rest at the held setpoint
+    # Comes to rest at the held setpoint: slower than 2 mm/s over 0.3 s (over a shorter stretch, the turning
+    # point of the slow real-time gains' last swing could pass for rest).
+    assert probe.spin_until(lambda: moving(300) < 2e-3, 5.0), moving(300)
+    if int(probe.diag("plant_node").get("brake_engagements", "0")) > engagements:
+        stale = [v.get("state") for t, n, v in probe.diag_log if n == "pantograph/controller_node" and t > t_kill]
+        assert "joint states stale" in stale, ("the plant braked without the controller's states stopping", stale)
+        assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "False", 10.0), probe.diag("plant_node")
+        print("kill trajectory: the controller's states stalled (middleware), the plant braked and was released")
+        assert probe.spin_until(lambda: moving(300) < 2e-3, 5.0), moving(300)
     t_rest = probe.states[-1][1]
     assert probe.spin_until(lambda: probe.states[-1][1] > t_rest + 100 * PERIOD_NS, 5.0), probe.diag("plant_node")
     rows, speed = _speeds(probe.states, t_rest)
@@ -664,7 +703,12 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
                                     f"{np.abs(q_held - probe.states[-1][2]).max() * 1e3:.1f} mm from the robot now), "
                                     f"peak slider speed {peak_speed:.3f} m/s, "
                                     f"moved {jump * 1e3:.2f} mm in the first 20 states")
-    assert peak_speed < 0.25 and jump < 2e-3, report
+    print(report["restart trajectory"])
+    assert peak_speed < 0.25 and jump < 2e-3, (report["restart trajectory"], [
+        (round((t - t_restart) * 1e-9, 3), v.get("state"), v.get("rejoins"), v.get("plant_braked"))
+        for t, n, v in probe.diag_log if n == "pantograph/controller_node" and t > t_restart],
+        [(round((st[1] - t_restart) * 1e-9, 3), np.round(st[3], 3).tolist(), np.round(st[4], 0).tolist())
+         for st in rows if np.abs(st[3]).max() > 0.05][:15])
     assert probe.diag("plant_node").get("_level") != 2
     for key, text in report.items():
         print(f"{key}: {text}")
