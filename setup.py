@@ -48,7 +48,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [os.path.join("resource", PACKAGE)]),
         (SHARE, ["package.xml"]),
-        (os.path.join(SHARE, "config"), _files("config/*.yaml")),
+        (os.path.join(SHARE, "config"), _files("config/*.yaml") + _files("config/*.xml")),
         (os.path.join(SHARE, "urdf"), _files("urdf/*")),
         (os.path.join(SHARE, "launch"), _files("launch/*.py")),
     ],

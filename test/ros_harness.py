@@ -40,6 +40,9 @@ __all__ = [
     "in_process_reference",
     "domain_id",
     "ros_environment",
+    "transport_environment",
+    "udp_transport",
+    "UDP_LOCALHOST_PROFILE",
     "ros_domain",
     "ros_context",
     "node_processes",
@@ -58,11 +61,31 @@ def domain_id() -> int:
     return 1 + os.getpid() % 101
 
 
-def ros_environment(domain: int | None = None) -> dict:
-    """Environment for a node process: isolated domain, localhost discovery, importable package."""
+#: Fast DDS over UDP on 127.0.0.1 only, no shared memory (config/fastdds_udp_localhost.xml): for
+#: fault injection, where a process killed or stopped inside its shared-memory port's lock would stall
+#: its peers for up to 1 s (docs/reliability.md, "Transport").
+UDP_LOCALHOST_PROFILE = REPO_ROOT / "config" / "fastdds_udp_localhost.xml"
+
+TRANSPORTS = ("default", "udp")
+
+
+def transport_environment(transport: str) -> dict:
+    """The variables that select ``transport``: ``default`` (ROS's, shared memory and UDP, localhost
+    discovery) or ``udp`` (the UDP-only profile; its interface list keeps it on this host, and the
+    discovery range must not be LOCALHOST, for which rmw_fastrtps adds shared memory itself)."""
+    if transport not in TRANSPORTS:
+        raise ValueError(f"transport must be one of {TRANSPORTS}, got {transport!r}")
+    if transport == "udp":
+        return {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "FASTRTPS_DEFAULT_PROFILES_FILE": str(UDP_LOCALHOST_PROFILE)}
+    return {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
+def ros_environment(domain: int | None = None, transport: str = "default") -> dict:
+    """Environment for a node process: isolated domain, localhost-only traffic, importable package."""
     env = dict(os.environ)
+    env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     env["ROS_DOMAIN_ID"] = str(domain_id() if domain is None else domain)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.update(transport_environment(transport))
     env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; it would warn in every node
     env["PYTHONUNBUFFERED"] = "1"
     env["PYTHONPATH"] = str(REPO_ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -77,6 +100,17 @@ def ros_domain() -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     return domain
+
+
+@pytest.fixture
+def udp_transport(monkeypatch):
+    """This test's node processes and rclpy contexts talk UDP on 127.0.0.1 only (:data:`UDP_LOCALHOST_PROFILE`).
+
+    Request it before ``node_processes`` and any fixture that creates a context, so that both are made after it.
+    """
+    for name, value in transport_environment("udp").items():
+        monkeypatch.setenv(name, value)
+    return "udp"
 
 
 @pytest.fixture
@@ -133,9 +167,10 @@ def spin_until(executor, predicate, timeout_s: float, step_s: float = 0.01) -> b
 class NodeProcesses:
     """Starts node processes for one test and stops all of them at the end."""
 
-    def __init__(self, domain: int, log_dir: Path):
+    def __init__(self, domain: int, log_dir: Path, transport: str = "default"):
         self.domain = domain
         self.log_dir = log_dir
+        self.transport = transport  # of the processes started from now on (TRANSPORTS)
         self.processes: list[ManagedProcess] = []
         self.exit_codes: dict[str, int] = {}
 
@@ -146,7 +181,7 @@ class NodeProcesses:
 
     def start_command(self, name: str, command: list[str]) -> ManagedProcess:
         """Start any command as ``name`` in this test's domain; output is logged, not printed."""
-        process = ManagedProcess(name, command, env=ros_environment(self.domain), output=None,
+        process = ManagedProcess(name, command, env=ros_environment(self.domain, self.transport), output=None,
                                  log_path=self.log_dir / f"{name}.log")
         self.processes.append(process)
         return process
@@ -179,9 +214,9 @@ class NodeProcesses:
 
 
 @pytest.fixture
-def node_processes(ros_domain, tmp_path):
-    """Factory of node processes; all are stopped, and checked gone, after the test."""
-    group = NodeProcesses(ros_domain, tmp_path)
+def node_processes(ros_domain, tmp_path, request):
+    """Factory of node processes; all are stopped, and checked gone, after the test (UDP with ``udp_transport``)."""
+    group = NodeProcesses(ros_domain, tmp_path, "udp" if "udp_transport" in request.fixturenames else "default")
     try:
         yield group
     finally:

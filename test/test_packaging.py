@@ -199,7 +199,7 @@ def test_colcon_installs_share_files(colcon_build: ColconBuild):
     assert marker.is_file(), marker
     assert (share / "config" / "pantograph.yaml").is_file()
     assert (share / "urdf" / "pantograph.urdf").is_file(), "urdf/pantograph.urdf (generated, committed)"
-    for pattern in ("config/*.yaml", "urdf/*", "launch/*.py"):
+    for pattern in ("config/*.yaml", "config/*.xml", "urdf/*", "launch/*.py"):
         for source in sorted(ROOT.glob(pattern)):
             if source.is_file():
                 target = share / source.relative_to(ROOT)

@@ -28,6 +28,7 @@ import math
 import os
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -507,8 +508,11 @@ def _speeds(states, t0_ns, t1_ns=None):
 
 
 @pytest.mark.timeout(180)
-def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_processes, probe_factory, config_file,
-                                                                     repo_root):
+def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transport, node_processes, probe_factory,
+                                                                     config_file, repo_root):
+    """Fault injection over UDP (``udp_transport``): over Fast DDS's shared memory, a process killed or stopped
+    inside its port's lock stalls its peers for up to 1 s (docs/reliability.md, "Transport"), which made every
+    part of this test fail now and then (in 2 of 8 runs at idle) for the middleware's sake, not the package's."""
     from pantograph_control.tools.tuning import overlay_parameters
 
     probe = probe_factory("realtime", record_commands=True, record_errors=True)
@@ -520,6 +524,8 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     controller = node_processes.start("controller", config_file, controller_parameters)
     assert _wait_diag(probe, "controller_node", lambda d: d.get("_message", "").startswith("waiting for a trajectory"),
                       30.0), node_processes.output("controller")
+    for process in (plant, controller):  # the profile took effect: no shared-memory segment is mapped
+        assert "/dev/shm/fastrtps" not in Path(f"/proc/{process.pid}/maps").read_text(), process.name
     # A long sine_2 (30 s instead of 4.5 s), so that every fault below happens mid-motion.
     trajectory_parameters = common | {"trajectory.start_delay_s": 0.5, "trajectories.sine_2.duration_s": 30.0}
     trajectory = node_processes.start("trajectory", config_file, trajectory_parameters)
@@ -577,15 +583,9 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
                              node_processes.output("controller")[-2000:])
     assert peak < 1400.0, peak
 
-    # 2. SIGKILL the controller mid-motion: the plant brakes within the watchdog time and holds.
-    #    "Within the watchdog time" is measured in the plant's own time (its state stamps): the last
-    #    state driven by the dead controller's force comes at most COMMAND_TIMEOUT_S (+0.2 s of margin)
-    #    after the kill. The wall-clock delay to the first braked state is reported, not asserted: a
-    #    subscriber killed inside Fast DDS's shared-memory port lock makes every writer to it wait 1 s
-    #    for the lock's timeout (the plant's clock thread caught in SharedMemManager::Port::try_push by
-    #    py-spy, 2026-12-15), and with the GIL held in rclpy's publish the whole plant process waits:
-    #    no period is integrated meanwhile, and the brake engages before the first one after it
-    #    (PlantLoop.tick checks the watchdog before stepping), so the robot is never driven longer.
+    # 2. SIGKILL the controller mid-motion: the plant brakes within the watchdog time and holds, in the
+    #    plant's own time (the last state driven by the dead controller's force comes at most
+    #    COMMAND_TIMEOUT_S + 0.2 s after the kill) and on the wall clock (the first braked state as well).
     assert probe.spin_until(lambda: moving() > 0.01, 10.0), "the robot should be moving again"
     last_command_stamp = max(probe.commands)
     os.kill(controller.pid, signal.SIGKILL)
@@ -614,6 +614,7 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "True", 2.0), (
         probe.diag("plant_node"), node_processes.output("plant")[-2000:])
     assert t_driven_s < COMMAND_TIMEOUT_S + 0.2, (report["kill controller"], probe.diag("plant_node"))
+    assert t_brake_s < COMMAND_TIMEOUT_S + 0.2, (report["kill controller"], probe.diag("plant_node"))
     assert braked[0][1] > (driven[-1][1] if driven else t_kill)  # braked after the last driven state, for good
     assert all(np.array_equal(st[4], np.zeros(3)) for st in probe.states if st[1] >= braked[0][1])
     assert np.abs(hold - hold[0]).max() < 1e-4  # y does not fall
@@ -653,23 +654,13 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(node_proces
     assert errors.size and np.median(np.abs(errors).max(axis=1)) < 5e-3  # tracking again
 
     # 3. SIGKILL the trajectory node: the controller holds the last setpoint; the robot stops, no brake.
-    #    Unless the kill lands inside Fast DDS's shared-memory port lock (see part 2): then the controller's
-    #    middleware can stall for the lock's 1 s timeout, its states go stale and the plant brakes; the
-    #    controller must then have said so, and release the brake again by itself, holding the same point.
     assert probe.spin_until(lambda: moving() > 0.01, 10.0), "the robot should be moving again"
-    engagements = int(probe.diag("plant_node").get("brake_engagements", "0"))
     os.kill(trajectory.pid, signal.SIGKILL)
     t_kill = time.time_ns()
     assert _wait_diag(probe, "controller_node", lambda d: d.get("state") == "holding the last setpoint", 10.0)
     # Comes to rest at the held setpoint: slower than 2 mm/s over 0.3 s (over a shorter stretch, the turning
     # point of the slow real-time gains' last swing could pass for rest).
     assert probe.spin_until(lambda: moving(300) < 2e-3, 5.0), moving(300)
-    if int(probe.diag("plant_node").get("brake_engagements", "0")) > engagements:
-        stale = [v.get("state") for t, n, v in probe.diag_log if n == "pantograph/controller_node" and t > t_kill]
-        assert "joint states stale" in stale, ("the plant braked without the controller's states stopping", stale)
-        assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "False", 10.0), probe.diag("plant_node")
-        print("kill trajectory: the controller's states stalled (middleware), the plant braked and was released")
-        assert probe.spin_until(lambda: moving(300) < 2e-3, 5.0), moving(300)
     t_rest = probe.states[-1][1]
     assert probe.spin_until(lambda: probe.states[-1][1] > t_rest + 100 * PERIOD_NS, 5.0), probe.diag("plant_node")
     rows, speed = _speeds(probe.states, t_rest)

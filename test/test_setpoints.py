@@ -42,3 +42,25 @@ def test_blend_duration_shrinks_with_a_large_velocity_difference():
     start = (np.array([0.14, 0.0, 0.0]), np.array([0.5, 0.0, 0.0]), np.zeros(3))  # moving 0.5 m/s off
     blend = SetpointBlend(0, start, _target(0.0), max_time_s=0.5, min_time_s=0.02, velocity_budget_m=0.01)
     assert blend.duration_s == max(0.02, 0.01 / (0.5 - 0.01))
+
+
+def test_a_large_offset_is_blended_out_no_faster_than_the_speed_limit():
+    """57 mm off a slow trajectory: the velocity rule alone (0.01 m / 0.05 m/s = 0.2 s) would move the
+    setpoint at 15/8 x 57 mm / 0.2 s = 0.53 m/s; with the limit the blend lasts 15/8 x 57 mm / 0.05 m/s
+    and its offset's peak speed is the limit itself (a rest-to-rest quintic's peak, at mid-time)."""
+    v = np.array([0.05, 0.0, 0.0])
+    target = lambda t_s: Setpoint(np.array([0.14, 0.0, 0.0]) + v * t_s, v, np.zeros(3))  # noqa: E731
+    start = (np.array([0.14, 0.057, 0.0]), v.copy(), np.zeros(3))  # same velocity: only the offset differs
+    unlimited = SetpointBlend(0, start, target(0.0), max_time_s=0.5, min_time_s=0.02, velocity_budget_m=0.01)
+    assert unlimited.duration_s == 0.5  # no velocity difference: max_time_s
+    blend = SetpointBlend(0, start, target(0.0), max_time_s=0.5, min_time_s=0.02, velocity_budget_m=0.01,
+                          speed_limit_m_s=0.05)
+    assert blend.duration_s == 15.0 / 8.0 * 0.057 / 0.05  # 2.1 s
+    for b, peak in ((unlimited, 15.0 / 8.0 * 0.057 / 0.5), (blend, 0.05)):
+        n = int(b.duration_s * 1e3)
+        offset_speed = [abs(b.apply(k * MS, target(k * 1e-3)).qd_m_s[1]) for k in range(n)]
+        assert abs(max(offset_speed) - peak) < 1e-4 * peak, (max(offset_speed), peak)
+        np.testing.assert_allclose(b.apply(n * MS + MS, target(n * 1e-3 + 1e-3)).q_m, target(n * 1e-3 + 1e-3).q_m)
+    # A small offset keeps the velocity rule's duration (the limit only ever lengthens a blend).
+    small = (np.array([0.14, 0.005, 0.0]), v.copy(), np.zeros(3))
+    assert SetpointBlend(0, small, target(0.0), 0.5, 0.02, 0.01, speed_limit_m_s=0.05).duration_s == 0.5

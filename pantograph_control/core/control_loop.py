@@ -36,7 +36,8 @@ from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.setpoints import MAX_SETPOINT_SPACING_PERIODS, SetpointBlend, SetpointBuffer, SetpointWindow
 
-#: Rejoin: longest time [s] over which a setpoint that disagrees with the robot is blended onto the trajectory.
+#: Rejoin: time [s] over which a setpoint that disagrees with the robot is blended onto the trajectory (at
+#: most, from the velocity difference; a position disagreement above ~13 mm takes longer: REJOIN_SPEED_M_S).
 REJOIN_TIME_S = 0.5
 #: Rejoin: a position disagreement above this [m] (per axis) triggers it (well above sensor noise).
 REJOIN_THRESHOLD_M = 1.0e-3
@@ -44,6 +45,9 @@ REJOIN_THRESHOLD_M = 1.0e-3
 REJOIN_VELOCITY_BUDGET_M = 0.01
 #: Rejoin: shortest blend [s].
 REJOIN_MIN_TIME_S = 0.02
+#: Rejoin: the position disagreement is blended out no faster than this peak speed [m/s] (sine_2's own
+#: speed), so a large one takes longer than REJOIN_TIME_S (57 mm: 2.1 s) instead of moving the robot fast.
+REJOIN_SPEED_M_S = 0.05
 #: Braked plant: the loop answers braked states, keeping up with them, for this long [s] of plant time before
 #: it commands, i.e. before it asks the plant to release the brake (:class:`ReleaseWarmup`), so a controller
 #: that just (re)started releases the robot only once it keeps up with the plant.
@@ -353,7 +357,8 @@ class ControlLoop:
         """Rejoin: from ``start = (q, qd, qdd)`` at ``t_ns`` onto the setpoint ``raw`` (a Setpoint)."""
         if count:
             self.rejoins += 1
-        self._blend = SetpointBlend(t_ns, start, raw, REJOIN_TIME_S, REJOIN_MIN_TIME_S, REJOIN_VELOCITY_BUDGET_M)
+        self._blend = SetpointBlend(t_ns, start, raw, REJOIN_TIME_S, REJOIN_MIN_TIME_S, REJOIN_VELOCITY_BUDGET_M,
+                                    REJOIN_SPEED_M_S)
 
     def _blended(self, t_ns: int, raw):
         """The setpoint with the rejoin offset applied (``raw`` once it has decayed)."""

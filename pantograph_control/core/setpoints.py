@@ -226,20 +226,31 @@ class SetpointBlend:
     target : Setpoint
         The trajectory's setpoint at ``t0_ns``.
     max_time_s, min_time_s : float
-        Bounds of the blend duration [s].
+        Bounds of the blend duration set by the velocity difference [s].
     velocity_budget_m : float
         The blend of a velocity difference ``dv`` lasts at most ``velocity_budget_m / |dv|``,
         so that its overshoot stays a fraction of that distance [m].
+    speed_limit_m_s : float, optional
+        The position offset is blended out no faster than this [m/s]: the blend lasts at
+        least ``15/8 |dq| / speed_limit_m_s`` (a rest-to-rest quintic's peak speed is 15/8 of
+        its mean), longer than ``max_time_s`` for a large offset. Without it, a 57 mm offset
+        with the 0.05 m/s of a slow trajectory's start was blended out in 0.2 s and the robot
+        reached 1.8 m/s (the crash test's trajectory restart, docs/reliability.md).
     """
 
+    #: A rest-to-rest quintic's peak speed over its mean speed (15/8).
+    QUINTIC_PEAK_TO_MEAN_SPEED = 15.0 / 8.0
+
     def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
-                 velocity_budget_m: float):
+                 velocity_budget_m: float, speed_limit_m_s: float = np.inf):
         self.t0_ns = int(t0_ns)
         self.dq = np.asarray(start[0], dtype=float) - target.q_m
         self.dqd = np.asarray(start[1], dtype=float) - target.qd_m_s
         self.dqdd = np.asarray(start[2], dtype=float) - target.qdd_m_s2
         dv = float(np.max(np.abs(self.dqd)))
-        self.duration_s = max_time_s if dv == 0.0 else min(max_time_s, max(min_time_s, velocity_budget_m / dv))
+        by_velocity = max_time_s if dv == 0.0 else min(max_time_s, max(min_time_s, velocity_budget_m / dv))
+        by_offset = self.QUINTIC_PEAK_TO_MEAN_SPEED * float(np.max(np.abs(self.dq))) / speed_limit_m_s
+        self.duration_s = max(by_velocity, by_offset)
 
     def finished(self, t_ns: int) -> bool:
         """True once the offset has decayed (from ``t0 + duration`` on)."""

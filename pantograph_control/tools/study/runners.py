@@ -401,6 +401,7 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     plant_topics = ["/pantograph/joint_states", "/pantograph/end_effector", "/clock"]
     controller_topics = [f"/pantograph/{t}" for t in
                          ("force_command", "desired_end_effector", "actual_end_effector", "tracking_error")]
+    stamped_topics = [t for t in plant_topics + controller_topics if t != "/clock"]  # /clock has no header
     recorder.start()
     try:
         # Every publisher must be matched before the exchange starts: lockstep runs at once, and
@@ -412,8 +413,10 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
              "the plant's publishers"),
             ("controller", lambda: all(recorder.matched_publishers(t) > 0 for t in controller_topics),
              "the controller's publishers"),
-            ("trajectory", lambda: (recorder.latest_stamp_ns("/pantograph/tracking_error") or -1) >= end_ns,
-             f"tracking error up to t = {end_s:g} s"),
+            # Until the recorder itself has every stamped topic up to the end: the nodes stop next, and a
+            # recorder behind them (a loaded machine) would lose the messages still on their way to it.
+            ("trajectory", lambda: all((recorder.latest_stamp_ns(t) or -1) >= end_ns for t in stamped_topics),
+             f"every recorded topic up to t = {end_s:g} s"),
         ):
             command = node_command(name, params_files, parameters[name])
             processes.append(ManagedProcess(name, command, env=env, output=output))
