@@ -69,6 +69,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "test"))
 
 SINGLE = {"PANTOGRAPH_EXECUTOR": "single"}
+#: Fast DDS transport of the bench's processes (``--transport``): ``default`` or ``udp``.
+TRANSPORT = "default"
+
 VARIANTS = {
     "before": {"realtime.trigger": "timer", "monitor_decimation": 1, "_env": SINGLE},
     "state": {"realtime.trigger": "state", "monitor_decimation": 10, "_env": SINGLE},
@@ -214,7 +217,7 @@ def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0) -> dict:
 
     from ros_harness import ros_environment
 
-    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=ros_environment(), stdout=subprocess.PIPE,
+    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=ros_environment(transport=TRANSPORT), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     context = Context()
     rclpy.init(context=context)
@@ -353,7 +356,7 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     executor.add_node(node)
 
     log_dir = Path(tempfile.mkdtemp(prefix="bench_realtime_"))  # the nodes' output, if needed
-    group = NodeProcesses(domain_id(), log_dir)
+    group = NodeProcesses(domain_id(), log_dir, TRANSPORT)
     common = {"clock_mode": "realtime", "trajectory.name": trajectory}
     ctrl = {k: v for k, v in variant.items() if not k.startswith("_")} | {"controller.type": controller}
     params_files = [config]
@@ -661,9 +664,16 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "realtime.json")
     parser.add_argument("--delay-study", action="store_true",
                         help="also the in-process loop with an artificial delay (about 1 min)")
+    parser.add_argument("--transport", choices=("default", "udp"), default="default",
+                        help="Fast DDS transport of every process: ROS's default (shared memory and UDP) or "
+                             "config/fastdds_udp_localhost.xml (docs/reliability.md, 'Transport')")
     args = parser.parse_args(argv)
+    from ros_harness import transport_environment
+
+    global TRANSPORT
+    TRANSPORT = args.transport
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.update(transport_environment(TRANSPORT))  # this process's contexts too (before any is made)
     unknown = [name for name in args.variants.split(",") if name not in VARIANTS]
     if unknown:
         parser.error(f"unknown variant(s) {unknown}; expected a comma list of {list(VARIANTS)}")
@@ -671,6 +681,7 @@ def main(argv=None) -> int:
         parser.error(f"--hog must be >= 0 busy loops, got {args.hog}")
     result = {
         "command": "python bench/bench_realtime.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "transport": TRANSPORT,
         "cpu_count": os.cpu_count(),
         "load_average_before": os.getloadavg(),
         "rate_hz": 1000.0,

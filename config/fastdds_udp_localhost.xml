@@ -9,9 +9,10 @@
 
   Use (both variables: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps adds the shared-memory
   transport itself; this profile's interface list keeps discovery and data on this host):
-    export FASTRTPS_DEFAULT_PROFILES_FILE=<share>/pantograph_control/config/fastdds_udp_localhost.xml
+    export FASTRTPS_DEFAULT_PROFILES_FILE=<absolute path>/share/pantograph_control/config/fastdds_udp_localhost.xml
     export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
-  Every process that talks to the nodes over shared memory must use it too (or only UDP reaches them).
+  Nodes started with it have no shared-memory port; other processes (ros2 topic echo, a recorder) reach them
+  over UDP whether they use it or not.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

@@ -83,7 +83,6 @@ def transport_environment(transport: str) -> dict:
 def ros_environment(domain: int | None = None, transport: str = "default") -> dict:
     """Environment for a node process: isolated domain, localhost-only traffic, importable package."""
     env = dict(os.environ)
-    env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     env["ROS_DOMAIN_ID"] = str(domain_id() if domain is None else domain)
     env.update(transport_environment(transport))
     env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; it would warn in every node
@@ -104,9 +103,12 @@ def ros_domain() -> int:
 
 @pytest.fixture
 def udp_transport(monkeypatch):
-    """This test's node processes and rclpy contexts talk UDP on 127.0.0.1 only (:data:`UDP_LOCALHOST_PROFILE`).
+    """This test's node processes talk UDP on 127.0.0.1 only (:data:`UDP_LOCALHOST_PROFILE`), no shared memory.
 
-    Request it before ``node_processes`` and any fixture that creates a context, so that both are made after it.
+    The test process gets the same variables, so that a context it creates afterwards discovers them
+    (range SUBNET); Fast DDS reads the profile file only at its first participant in a process, so an
+    in-process context may keep the built-in transports, and reaches the nodes over UDP all the same
+    (they have no shared-memory port). Request it before any fixture that creates a context.
     """
     for name, value in transport_environment("udp").items():
         monkeypatch.setenv(name, value)

@@ -502,6 +502,18 @@ def test_parameters_through_the_service_refused_unchanged_and_switch_bumpless(no
 
 
 # ----------------------------------------------------------------- crashes, real time
+def _assert_no_shared_memory(*processes):
+    """The UDP profile took effect: no Fast DDS shared-memory segment is mapped by these node processes."""
+    for process in processes:
+        assert "/dev/shm/fastrtps" not in Path(f"/proc/{process.pid}/maps").read_text(), process.name
+
+
+def _controller_states(probe, since_ns):
+    """The controller's reported state and rejoins since ``since_ns``, for a failure message: [(s, state, rejoins)]."""
+    return [(round((t - since_ns) * 1e-9, 3), v.get("state"), v.get("rejoins")) for t, n, v in probe.diag_log
+            if n == "pantograph/controller_node" and t > since_ns]
+
+
 def _speeds(states, t0_ns, t1_ns=None):
     rows = [st for st in states if st[1] >= t0_ns and (t1_ns is None or st[1] <= t1_ns)]
     return rows, (np.abs(np.array([st[3] for st in rows])).max() if rows else float("nan"))
@@ -524,13 +536,13 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     controller = node_processes.start("controller", config_file, controller_parameters)
     assert _wait_diag(probe, "controller_node", lambda d: d.get("_message", "").startswith("waiting for a trajectory"),
                       30.0), node_processes.output("controller")
-    for process in (plant, controller):  # the profile took effect: no shared-memory segment is mapped
-        assert "/dev/shm/fastrtps" not in Path(f"/proc/{process.pid}/maps").read_text(), process.name
+    _assert_no_shared_memory(plant, controller)
     # A long sine_2 (30 s instead of 4.5 s), so that every fault below happens mid-motion.
     trajectory_parameters = common | {"trajectory.start_delay_s": 0.5, "trajectories.sine_2.duration_s": 30.0}
     trajectory = node_processes.start("trajectory", config_file, trajectory_parameters)
     assert _wait_diag(probe, "plant_node", lambda d: int(d.get("brake_releases", "0")) >= 1
                       and d.get("braking") == "False", 30.0), probe.diag("plant_node")
+    _assert_no_shared_memory(trajectory)  # up: its windows drive the robot
     report = {}
 
     def moving(states=50):
@@ -609,7 +621,6 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
                                  f"command seen; longest gap between plant states {gap_ms:.0f} ms), sliders at "
                                  f"rest after {t_stopped_s * 1e3:.0f} ms, then held within "
                                  f"{np.abs(hold - hold[0]).max():.1e} m")
-    print(report["kill controller"])
     # The plant's diagnostics say so too (the report published at the engagement, or the next periodic one).
     assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "True", 2.0), (
         probe.diag("plant_node"), node_processes.output("plant")[-2000:])
@@ -623,8 +634,9 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     node_processes.processes.remove(controller)
     controller.stop(1.0)
     t_restart = time.time_ns()
-    node_processes.start("controller", config_file, controller_parameters)
+    restarted = node_processes.start("controller", config_file, controller_parameters)
     assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "False", 30.0), node_processes.output("controller")
+    _assert_no_shared_memory(restarted)
     # The diagnostics can arrive before the released state itself (published at once, on another topic).
     def first_released():
         return next((st[1] for st in probe.states if st[1] > t_restart and not np.array_equal(st[4], np.zeros(3))),
@@ -643,13 +655,8 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
                                     f"{np.round(_gravity(q_braked), 0).tolist()} N), peak |f| over 0.1 s "
                                     f"{np.abs(first).max():.0f} N, peak slider speed over 0.5 s "
                                     f"{peak_speed:.3f} m/s, moved {jump * 1e3:.2f} mm in the first 20 states")
-    print(report["restart controller"])
-    assert np.abs(np.array(first)).max() < 1400.0, np.round(first[:30], 0).tolist()  # no saturation at the hand-over
-    assert peak_speed < 0.25 and jump < 2e-3, (report, np.round(first[:40], 0).tolist(),
-                                               node_processes.output("controller")[-1500:],
-                                               [(t - t_restart, v.get("state"), v.get("rejoins"), v.get("rejoining"))
-                                                for t, n, v in probe.diag_log
-                                                if n == "pantograph/controller_node" and t > t_restart])
+    assert np.abs(np.array(first)).max() < 1400.0, report["restart controller"]  # no saturation at the hand-over
+    assert peak_speed < 0.25 and jump < 2e-3, (report["restart controller"], _controller_states(probe, t_restart))
     errors = np.array([e for s, e in probe.errors if s > released + 1_000_000_000])
     assert errors.size and np.median(np.abs(errors).max(axis=1)) < 5e-3  # tracking again
 
@@ -681,12 +688,13 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     node_processes.processes.remove(trajectory)
     trajectory.stop(1.0)
     t_restart = time.time_ns()
-    node_processes.start("trajectory", config_file, trajectory_parameters)
+    restarted = node_processes.start("trajectory", config_file, trajectory_parameters)
     # The new window starts at the trajectory's start point: the controller rejoins from the held
     # setpoint (unless the robot happened to be held within REJOIN_THRESHOLD_M of it).
     _wait_diag(probe, "controller_node", lambda d: int(d.get("rejoins", "0")) > rejoins, 10.0)
     rejoined = int(probe.diag("controller_node").get("rejoins", "0")) - rejoins
     assert _wait_diag(probe, "controller_node", lambda d: d.get("state") == "tracking", 20.0), probe.diag("controller_node")
+    _assert_no_shared_memory(restarted)
     probe.spin_for(1.5)
     rows, peak_speed = _speeds(probe.states, t_restart)
     jump = float(np.abs(np.array([st[2] for st in rows[:20]]) - q_held).max())
@@ -694,12 +702,7 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
                                     f"{np.abs(q_held - probe.states[-1][2]).max() * 1e3:.1f} mm from the robot now), "
                                     f"peak slider speed {peak_speed:.3f} m/s, "
                                     f"moved {jump * 1e3:.2f} mm in the first 20 states")
-    print(report["restart trajectory"])
-    assert peak_speed < 0.25 and jump < 2e-3, (report["restart trajectory"], [
-        (round((t - t_restart) * 1e-9, 3), v.get("state"), v.get("rejoins"), v.get("plant_braked"))
-        for t, n, v in probe.diag_log if n == "pantograph/controller_node" and t > t_restart],
-        [(round((st[1] - t_restart) * 1e-9, 3), np.round(st[3], 3).tolist(), np.round(st[4], 0).tolist())
-         for st in rows if np.abs(st[3]).max() > 0.05][:15])
+    assert peak_speed < 0.25 and jump < 2e-3, (report["restart trajectory"], _controller_states(probe, t_restart))
     assert probe.diag("plant_node").get("_level") != 2
     for key, text in report.items():
         print(f"{key}: {text}")

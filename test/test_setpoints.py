@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pantograph_control.core.setpoints import SetpointBlend
 from pantograph_control.core.trajectories import Setpoint
@@ -64,3 +65,33 @@ def test_a_large_offset_is_blended_out_no_faster_than_the_speed_limit():
     # A small offset keeps the velocity rule's duration (the limit only ever lengthens a blend).
     small = (np.array([0.14, 0.005, 0.0]), v.copy(), np.zeros(3))
     assert SetpointBlend(0, small, target(0.0), 0.5, 0.02, 0.01, speed_limit_m_s=0.05).duration_s == 0.5
+
+
+def test_a_long_offset_blend_keeps_the_velocity_difference_on_its_own_short_blend():
+    """57 mm off, the held setpoint at rest and the trajectory at 0.05 m/s along x: the offset takes 2.1 s
+    (speed limit), but the 0.05 m/s velocity difference still decays over budget / |dv| = 0.2 s, so its
+    overshoot along x stays the fraction of the budget a 0.2 s quintic gives (~2 mm), as without the limit."""
+    v = np.array([0.05, 0.0, 0.0])
+    target = lambda t_s: Setpoint(np.array([0.14, 0.0, 0.0]) + v * t_s, v, np.zeros(3))  # noqa: E731
+    start = (np.array([0.14, 0.057, 0.0]), np.zeros(3), np.zeros(3))
+    short = SetpointBlend(0, start, target(0.0), 0.5, 0.02, 0.01)
+    blend = SetpointBlend(0, start, target(0.0), 0.5, 0.02, 0.01, speed_limit_m_s=0.05)
+    assert short.duration_s == short.velocity_duration_s == blend.velocity_duration_s == 0.01 / 0.05
+    assert blend.duration_s == 15.0 / 8.0 * 0.057 / 0.05
+    n = int(blend.duration_s * 1e3) + 2
+    x_offset = {b: [b.apply(k * MS, target(k * 1e-3)).q_m[0] - target(k * 1e-3).q_m[0] for k in range(n)]
+                for b in (short, blend)}
+    overshoot = max(np.abs(x_offset[blend]))
+    assert overshoot == pytest.approx(max(np.abs(x_offset[short])), abs=1e-12) and overshoot < 2.5e-3, overshoot
+    first = blend.apply(0, target(0.0))  # still starts exactly at the given state
+    for got, want in zip((first.q_m, first.qd_m_s, first.qdd_m_s2), start):
+        np.testing.assert_allclose(got, want, atol=1e-15)
+    y_speed = [abs(blend.apply(k * MS, target(k * 1e-3)).qd_m_s[1]) for k in range(n)]
+    assert max(y_speed) <= 0.05 * (1 + 1e-6)
+
+
+def test_a_speed_limit_that_is_not_a_positive_number_is_refused():
+    start = (np.array([0.14, 0.0, 0.0]), np.zeros(3), np.zeros(3))
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="speed_limit_m_s must be > 0"):
+            SetpointBlend(0, start, _target(0.0), 0.5, 0.02, 0.01, speed_limit_m_s=bad)

@@ -20,8 +20,9 @@ sees a point where the mechanism's angles are undefined. When the setpoint and
 the robot disagree (a cold start away from the trajectory, e.g. a restarted
 controller, or a restarted trajectory whose new window does not continue the
 old one) the loop *rejoins*: the setpoint starts at the robot's state (or the
-last setpoint issued) and a quintic offset brings it onto the trajectory over
-at most :data:`REJOIN_TIME_S`, so neither the robot nor the force jumps.
+last setpoint issued) and a quintic offset brings it onto the trajectory, over
+:data:`REJOIN_TIME_S` or less for a small disagreement and no faster than
+:data:`REJOIN_SPEED_M_S` for a large one, so neither the robot nor the force jumps.
 """
 
 from __future__ import annotations

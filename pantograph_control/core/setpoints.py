@@ -231,11 +231,17 @@ class SetpointBlend:
         The blend of a velocity difference ``dv`` lasts at most ``velocity_budget_m / |dv|``,
         so that its overshoot stays a fraction of that distance [m].
     speed_limit_m_s : float, optional
-        The position offset is blended out no faster than this [m/s]: the blend lasts at
-        least ``15/8 |dq| / speed_limit_m_s`` (a rest-to-rest quintic's peak speed is 15/8 of
-        its mean), longer than ``max_time_s`` for a large offset. Without it, a 57 mm offset
-        with the 0.05 m/s of a slow trajectory's start was blended out in 0.2 s and the robot
-        reached 1.8 m/s (the crash test's trajectory restart, docs/reliability.md).
+        The position offset is blended out no faster than this [m/s, > 0]: its part of the
+        blend lasts at least ``15/8 |dq| / speed_limit_m_s`` (a rest-to-rest quintic's peak
+        speed is 15/8 of its mean), longer than ``max_time_s`` for a large offset, while the
+        velocity and acceleration differences keep their own, shorter blend (their overshoot
+        would grow with the duration). Without it a 57 mm offset is blended out at 0.21 m/s
+        peak in 0.5 s, or 0.5 m/s in the 0.2 s of the velocity rule for a 0.05 m/s trajectory.
+
+    Raises
+    ------
+    ValueError
+        If ``speed_limit_m_s`` is not a positive number.
     """
 
     #: A rest-to-rest quintic's peak speed over its mean speed (15/8).
@@ -243,14 +249,19 @@ class SetpointBlend:
 
     def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
                  velocity_budget_m: float, speed_limit_m_s: float = np.inf):
+        if not speed_limit_m_s > 0.0:  # also NaN
+            raise ValueError(f"speed_limit_m_s must be > 0 [m/s], got {speed_limit_m_s!r}")
         self.t0_ns = int(t0_ns)
         self.dq = np.asarray(start[0], dtype=float) - target.q_m
         self.dqd = np.asarray(start[1], dtype=float) - target.qd_m_s
         self.dqdd = np.asarray(start[2], dtype=float) - target.qdd_m_s2
         dv = float(np.max(np.abs(self.dqd)))
-        by_velocity = max_time_s if dv == 0.0 else min(max_time_s, max(min_time_s, velocity_budget_m / dv))
+        #: How long the velocity and acceleration differences take to decay [s] (the velocity rule).
+        self.velocity_duration_s = (max_time_s if dv == 0.0 else
+                                    min(max_time_s, max(min_time_s, velocity_budget_m / dv)))
         by_offset = self.QUINTIC_PEAK_TO_MEAN_SPEED * float(np.max(np.abs(self.dq))) / speed_limit_m_s
-        self.duration_s = max(by_velocity, by_offset)
+        #: How long the whole blend lasts [s]: the position offset's part, at least the velocity rule's.
+        self.duration_s = max(self.velocity_duration_s, by_offset)
 
     def finished(self, t_ns: int) -> bool:
         """True once the offset has decayed (from ``t0 + duration`` on)."""
@@ -262,7 +273,16 @@ class SetpointBlend:
 
         if self.finished(t_ns):
             return target
-        s = max((t_ns - self.t0_ns) * 1e-9 / self.duration_s, 0.0)
+        elapsed_s = max((t_ns - self.t0_ns) * 1e-9, 0.0)
         zero = np.zeros(3)
-        oq, oqd, oqdd = quintic_hermite(self.duration_s, s, self.dq, self.dqd, self.dqdd, zero, zero, zero)
+        if self.duration_s == self.velocity_duration_s:  # one quintic for all three differences
+            oq, oqd, oqdd = quintic_hermite(self.duration_s, elapsed_s / self.duration_s,
+                                            self.dq, self.dqd, self.dqdd, zero, zero, zero)
+        else:  # the position offset over the longer time, the velocity and acceleration over their own
+            oq, oqd, oqdd = quintic_hermite(self.duration_s, elapsed_s / self.duration_s,
+                                            self.dq, zero, zero, zero, zero, zero)
+            if elapsed_s < self.velocity_duration_s:
+                vq, vqd, vqdd = quintic_hermite(self.velocity_duration_s, elapsed_s / self.velocity_duration_s,
+                                                zero, self.dqd, self.dqdd, zero, zero, zero)
+                oq, oqd, oqdd = oq + vq, oqd + vqd, oqdd + vqdd
         return Setpoint(target.q_m + oq, target.qd_m_s + oqd, target.qdd_m_s2 + oqdd)
