@@ -129,6 +129,26 @@ class Probe:
 
 
 @pytest.fixture
+def quiet_collector():
+    """No garbage-collector pass in this (test) process during the test: the observer must not compete with the loop.
+
+    Late in a full suite this process holds millions of objects, and a full collection costs it a core for a
+    noticeable time on a 2-core machine the node processes share. Start-up objects are frozen out, automatic
+    collection is off for the test (its allocations are freed by reference counting), then both are restored.
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()
+
+
+@pytest.fixture
 def probe_factory(ros_context):
     probes = []
 
@@ -508,6 +528,11 @@ def _assert_no_shared_memory(*processes):
         assert "/dev/shm/fastrtps" not in Path(f"/proc/{process.pid}/maps").read_text(), process.name
 
 
+def _controller_states_list(probe, since_ns):
+    """The controller's reported states since ``since_ns``, in order."""
+    return [v.get("state") for t, n, v in probe.diag_log if n == "pantograph/controller_node" and t > since_ns]
+
+
 def _controller_states(probe, since_ns):
     """The controller's reported state and rejoins since ``since_ns``, for a failure message: [(s, state, rejoins)]."""
     return [(round((t - since_ns) * 1e-9, 3), v.get("state"), v.get("rejoins")) for t, n, v in probe.diag_log
@@ -520,8 +545,8 @@ def _speeds(states, t0_ns, t1_ns=None):
 
 
 @pytest.mark.timeout(180)
-def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transport, node_processes, probe_factory,
-                                                                     config_file, repo_root):
+def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transport, quiet_collector, node_processes,
+                                                                     probe_factory, config_file, repo_root):
     """Fault injection over UDP (``udp_transport``): over Fast DDS's shared memory, a process killed or stopped
     inside its port's lock stalls its peers for up to 1 s (docs/reliability.md, "Transport"), which made every
     part of this test fail now and then (in 2 of 8 runs at idle) for the middleware's sake, not the package's."""
@@ -661,15 +686,35 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     assert errors.size and np.median(np.abs(errors).max(axis=1)) < 5e-3  # tracking again
 
     # 3. SIGKILL the trajectory node: the controller holds the last setpoint; the robot stops, no brake.
+    #    No brake from the kill itself, that is: on a shared 2-core machine (the full suite) the loop can
+    #    fall behind by more than the 50 ms watchdog now and then (seen once in ~20 runs, commands arriving
+    #    109 ms old), and the plant rightly brakes. That is accepted only with its evidence, commands refused
+    #    as stale (or the controller's own stale-state report), and the brake must be released again.
     assert probe.spin_until(lambda: moving() > 0.01, 10.0), "the robot should be moving again"
+    before = probe.diag("plant_node")
     os.kill(trajectory.pid, signal.SIGKILL)
     t_kill = time.time_ns()
     assert _wait_diag(probe, "controller_node", lambda d: d.get("state") == "holding the last setpoint", 10.0)
-    # Comes to rest at the held setpoint: slower than 2 mm/s over 0.3 s (over a shorter stretch, the turning
-    # point of the slow real-time gains' last swing could pass for rest).
-    assert probe.spin_until(lambda: moving(300) < 2e-3, 5.0), moving(300)
-    t_rest = probe.states[-1][1]
-    assert probe.spin_until(lambda: probe.states[-1][1] > t_rest + 100 * PERIOD_NS, 5.0), probe.diag("plant_node")
+
+    def rest_at_the_held_setpoint() -> int:
+        # Slower than 2 mm/s over 0.3 s (over a shorter stretch, the turning point of the slow real-time
+        # gains' last swing could pass for rest), then 0.1 s more of states; returns the stamp of rest.
+        assert probe.spin_until(lambda: moving(300) < 2e-3, 5.0), moving(300)
+        rest = probe.states[-1][1]
+        assert probe.spin_until(lambda: probe.states[-1][1] > rest + 100 * PERIOD_NS, 5.0), probe.diag("plant_node")
+        return rest
+
+    t_rest = rest_at_the_held_setpoint()
+    plant_now = probe.diag("plant_node")
+    if int(plant_now.get("brake_engagements", "0")) > int(before.get("brake_engagements", "0")):
+        late = int(plant_now.get("refused_stale", "0")) > int(before.get("refused_stale", "0"))
+        stale = "joint states stale" in _controller_states_list(probe, t_kill)
+        assert late or stale, ("the plant braked after the trajectory's kill without a late loop", plant_now,
+                               _controller_states(probe, t_kill))
+        assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "False", 10.0), probe.diag("plant_node")
+        report["late loop"] = (f"the plant braked once after the trajectory's kill: {plant_now.get('last_refusal')!r} "
+                               f"(controller stale: {stale}); released again")
+        t_rest = rest_at_the_held_setpoint()
     rows, speed = _speeds(probe.states, t_rest)
     stop_rows, stop_speed = _speeds(probe.states, t_kill)
     stop_force = float(np.abs(np.array([st[4] for st in stop_rows])).max())
