@@ -69,9 +69,6 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "test"))
 
 SINGLE = {"PANTOGRAPH_EXECUTOR": "single"}
-#: Fast DDS transport of the bench's processes (``--transport``): ``default`` or ``udp``.
-TRANSPORT = "default"
-
 VARIANTS = {
     "before": {"realtime.trigger": "timer", "monitor_decimation": 1, "_env": SINGLE},
     "state": {"realtime.trigger": "state", "monitor_decimation": 10, "_env": SINGLE},
@@ -207,8 +204,8 @@ def baseline_timer(rate_hz: float, duration_s: float) -> dict:
     return _period_stats(np.diff(stamps), int(round(1e9 / rate_hz)))
 
 
-def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0) -> dict:
-    """Round trip of a JointState to an echo process and back (reliable, depth 1)."""
+def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0, transport: str = "default") -> dict:
+    """Round trip of a JointState to an echo process and back (reliable, depth 1), over ``transport``."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -217,7 +214,7 @@ def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0) -> dict:
 
     from ros_harness import ros_environment
 
-    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=ros_environment(transport=TRANSPORT), stdout=subprocess.PIPE,
+    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=ros_environment(transport=transport), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     context = Context()
     rclpy.init(context=context)
@@ -297,8 +294,8 @@ def _recovery(arrivals_ns, stop_ns: int, period_ns: int, window_s: float = 0.1) 
 
 
 def realtime_system(duration_s: float, config: Path, trajectory: str, controller: str, variant: dict,
-                    hog: int = 0, recovery_s: float = 2.0) -> dict:
-    """Run the three nodes in real time (``hog`` busy loops beside them) and measure what the bench sees."""
+                    hog: int = 0, recovery_s: float = 2.0, transport: str = "default") -> dict:
+    """Run the three nodes in real time (``hog`` busy loops beside them, over ``transport``) and measure."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
@@ -356,7 +353,7 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     executor.add_node(node)
 
     log_dir = Path(tempfile.mkdtemp(prefix="bench_realtime_"))  # the nodes' output, if needed
-    group = NodeProcesses(domain_id(), log_dir, TRANSPORT)
+    group = NodeProcesses(domain_id(), log_dir, transport)
     common = {"clock_mode": "realtime", "trajectory.name": trajectory}
     ctrl = {k: v for k, v in variant.items() if not k.startswith("_")} | {"controller.type": controller}
     params_files = [config]
@@ -670,10 +667,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from ros_harness import transport_environment
 
-    global TRANSPORT
-    TRANSPORT = args.transport
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
-    os.environ.update(transport_environment(TRANSPORT))  # this process's contexts too (before any is made)
+    os.environ.update(transport_environment(args.transport))  # this process's contexts too (before any is made)
     unknown = [name for name in args.variants.split(",") if name not in VARIANTS]
     if unknown:
         parser.error(f"unknown variant(s) {unknown}; expected a comma list of {list(VARIANTS)}")
@@ -681,7 +676,7 @@ def main(argv=None) -> int:
         parser.error(f"--hog must be >= 0 busy loops, got {args.hog}")
     result = {
         "command": "python bench/bench_realtime.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "transport": TRANSPORT,
+        "transport": args.transport,
         "cpu_count": os.cpu_count(),
         "load_average_before": os.getloadavg(),
         "rate_hz": 1000.0,
@@ -690,7 +685,7 @@ def main(argv=None) -> int:
     with Hogs(args.hog):  # the baselines under the same load as the nodes
         result |= {
             "baseline_plain_timer_period": baseline_timer(1000.0, args.baseline),
-            "baseline_ping_pong": baseline_ping_pong(),
+            "baseline_ping_pong": baseline_ping_pong(transport=args.transport),
             "executor_overhead": executor_overhead(),
         }
         if args.profile:
@@ -705,7 +700,7 @@ def main(argv=None) -> int:
               flush=True)
     for name in args.variants.split(","):
         run = realtime_system(args.duration, args.config, args.trajectory, args.controller, VARIANTS[name],
-                              hog=args.hog, recovery_s=args.recovery)
+                              hog=args.hog, recovery_s=args.recovery, transport=args.transport)
         run["load_average_after"] = os.getloadavg()
         run["targets"] = target_figures(name, run, result)
         result["runs"][name] = run

@@ -321,7 +321,7 @@ class PlantLoop:
             self.counters["catch_up_steps"] += missed
         engaged = self._watchdog(now_ns)
         for _ in range(int(due)):
-            if not self._step(None if self.braking else self._command):
+            if not self._step_held():
                 return LoopOutput(report=True)
         out = self._output(self._epoch_ns + self._stamp_offset_ns + self.sim_time_ns(), now_ns)
         self._published_steps = self.steps
@@ -341,9 +341,11 @@ class PlantLoop:
         """
         if self.failure is not None or self.lockstep or self.steps != self._published_steps:
             return NOTHING
-        if not self._step(None if self.braking else self._command):
-            return LoopOutput(report=True)
-        return NOTHING
+        return NOTHING if self._step_held() else LoopOutput(report=True)
+
+    def _step_held(self) -> bool:
+        """Real time: one period with the command held (zero-order hold), or braked; False if it failed."""
+        return self._step(None if self.braking else self._command)
 
     def _watchdog(self, now_ns: int) -> bool:
         """Engage or release the holding brake from the newest command's age; True if it engaged now."""

@@ -96,7 +96,7 @@ def ros_domain() -> int:
     """Set this process's ROS environment (before rclpy.init) and return the domain id."""
     domain = domain_id()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.update(transport_environment("default"))
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     return domain
 

@@ -528,11 +528,6 @@ def _assert_no_shared_memory(*processes):
         assert "/dev/shm/fastrtps" not in Path(f"/proc/{process.pid}/maps").read_text(), process.name
 
 
-def _controller_states_list(probe, since_ns):
-    """The controller's reported states since ``since_ns``, in order."""
-    return [v.get("state") for t, n, v in probe.diag_log if n == "pantograph/controller_node" and t > since_ns]
-
-
 def _controller_states(probe, since_ns):
     """The controller's reported state and rejoins since ``since_ns``, for a failure message: [(s, state, rejoins)]."""
     return [(round((t - since_ns) * 1e-9, 3), v.get("state"), v.get("rejoins")) for t, n, v in probe.diag_log
@@ -708,7 +703,7 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     plant_now = probe.diag("plant_node")
     if int(plant_now.get("brake_engagements", "0")) > int(before.get("brake_engagements", "0")):
         late = int(plant_now.get("refused_stale", "0")) > int(before.get("refused_stale", "0"))
-        stale = "joint states stale" in _controller_states_list(probe, t_kill)
+        stale = "joint states stale" in [state for _, state, _ in _controller_states(probe, t_kill)]
         assert late or stale, ("the plant braked after the trajectory's kill without a late loop", plant_now,
                                _controller_states(probe, t_kill))
         assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "False", 10.0), probe.diag("plant_node")

@@ -275,14 +275,12 @@ class SetpointBlend:
             return target
         elapsed_s = max((t_ns - self.t0_ns) * 1e-9, 0.0)
         zero = np.zeros(3)
-        if self.duration_s == self.velocity_duration_s:  # one quintic for all three differences
-            oq, oqd, oqdd = quintic_hermite(self.duration_s, elapsed_s / self.duration_s,
-                                            self.dq, self.dqd, self.dqdd, zero, zero, zero)
-        else:  # the position offset over the longer time, the velocity and acceleration over their own
-            oq, oqd, oqdd = quintic_hermite(self.duration_s, elapsed_s / self.duration_s,
-                                            self.dq, zero, zero, zero, zero, zero)
-            if elapsed_s < self.velocity_duration_s:
-                vq, vqd, vqdd = quintic_hermite(self.velocity_duration_s, elapsed_s / self.velocity_duration_s,
-                                                zero, self.dqd, self.dqdd, zero, zero, zero)
-                oq, oqd, oqdd = oq + vq, oqd + vqd, oqdd + vqdd
+        # The quintic is linear in its end data: the position offset over the whole blend, plus the
+        # velocity and acceleration differences over their own (shorter or equal) time.
+        oq, oqd, oqdd = quintic_hermite(self.duration_s, elapsed_s / self.duration_s,
+                                        self.dq, zero, zero, zero, zero, zero)
+        if elapsed_s < self.velocity_duration_s:
+            vq, vqd, vqdd = quintic_hermite(self.velocity_duration_s, elapsed_s / self.velocity_duration_s,
+                                            zero, self.dqd, self.dqdd, zero, zero, zero)
+            oq, oqd, oqdd = oq + vq, oqd + vqd, oqdd + vqdd
         return Setpoint(target.q_m + oq, target.qd_m_s + oqd, target.qdd_m_s2 + oqdd)
