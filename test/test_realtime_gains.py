@@ -89,9 +89,12 @@ def test_delay_margin_is_the_last_stable_delay():
 
 
 # ------------------------------------------------------------ the shipped overlay
-@pytest.mark.parametrize("overlay", [OVERLAY, "config/realtime_composed.yaml"])
+@pytest.mark.parametrize("overlay", [OVERLAY, "config/realtime_composed.yaml", "config/realtime_500hz.yaml",
+                                     "config/realtime_250hz.yaml", "config/realtime_composed_500hz.yaml",
+                                     "config/realtime_composed_250hz.yaml"])
 def test_shipped_overlay_is_regenerated_by_the_command_in_its_header(tmp_path, overlay):
-    """config/realtime.yaml and config/realtime_composed.yaml are exactly what the command in their header writes."""
+    """Each real-time overlay (both layouts, 1000/500/250 Hz: pantograph_launch --check picks among them) is
+    exactly what the command in its header writes."""
     text = Path(overlay).read_text(encoding="utf-8")
     line = next(ln for ln in text.splitlines() if "tools.tuning" in ln and "--write-overlay" in ln)
     args = shlex.split(line.lstrip("# ").split("  #")[0])[3:]  # after "python -m pantograph_control.tools.tuning"

@@ -52,6 +52,7 @@ __all__ = [
     "delay_margin_periods",
     "report_delay_margin",
     "OVERLAYS",
+    "overlay_path",
     "realtime_overlay_yaml",
     "NOISE_FREE_COMMAND",
     "noise_free_overlay_yaml",
@@ -673,13 +674,33 @@ OVERLAYS = {
 }
 
 
-def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "processes") -> str:
+def overlay_path(layout: str, control_hz: float | None = None) -> str:
+    """The shipped overlay of ``layout`` at ``control_hz`` (None or 1000 Hz: :data:`OVERLAYS`; else ``_<rate>hz``)."""
+    path = OVERLAYS[layout][0]
+    if control_hz is None or control_hz == 1000.0:
+        return path
+    return path.replace(".yaml", f"_{control_hz:g}hz.yaml")
+
+
+def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "processes",
+                          control_hz: float | None = None) -> str:
     """The whole real-time overlay of ``layout`` (:data:`OVERLAYS`) for ``report`` (tuned with ``d``).
 
     ``source`` says where ``d`` came from (a comment line: the measurement and the command).
+    ``control_hz``: the control rate ``report`` was tuned for, written into the overlay (None: the
+    file's rate, 1 kHz, not written); the physics stays at 1 kHz, the cheapest converged rate.
     """
-    path, delay, module = OVERLAYS[layout]
+    _, delay, module = OVERLAYS[layout]
+    path = overlay_path(layout, control_hz)
     d = report.options.loop_delay_periods
+    if control_hz is None:
+        rates = ["      # Real time: one physics step per 1 ms control period, the cheapest converged rate (errors within",
+                 "      # 0.5 % of 2 kHz with the staggered correction; docs/real_plant.md). Lockstep keeps 2 kHz."]
+    else:
+        rates = [f"      control_hz: {control_hz!r}       # a lower rate for a machine that cannot hold 1 kHz "
+                 "(pantograph_launch --check)",
+                 f"      # Physics at 1 kHz, the cheapest converged rate ({1000.0 / control_hz:g} steps per control "
+                 "period; docs/real_plant.md)."]
     section = controller_section_yaml(report).splitlines()
     section = [line for line in section if not line.lstrip().startswith("type:")]  # the type stays the user's
     write = f" --layout {layout} --write-overlay {path}"
@@ -698,13 +719,12 @@ def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "proc
         "/**:",
         "  ros__parameters:",
         "    rates:",
-        "      # Real time: one physics step per 1 ms control period, the cheapest converged rate (errors within",
-        "      # 0.5 % of 2 kHz with the staggered correction; docs/real_plant.md). Lockstep keeps 2 kHz.",
+        *rates,
         "      physics_hz: 1000.0",
         "    realtime:",
         "      trigger: \"state\"           # answer each joint state at its arrival",
         f"      design_delay_periods: {d}   # the loop delay these gains were designed for [periods]",
-        "    monitor_decimation: 10       # desired/actual end effector and tracking error at 100 Hz",
+        f"    monitor_decimation: 10       # desired/actual end effector and tracking error at {(control_hz or 1000.0) / 10:g} Hz",
         *(["    clock_spin_s: 0.00015        # the plant clock's hybrid sleep: one process, a core to spare"]
           if layout == "composed" else []),
         *section,
@@ -776,6 +796,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     _add_realtime_arguments(parser)
     args = parser.parse_args(argv)
     settings = load_settings(args.config)
+    if args.control_hz is not None:
+        from pantograph_control.core.config import ConfigError, Rates
+
+        try:  # the physics rate must stay an integer multiple of the new control rate
+            settings = replace(settings, rates=Rates(control_hz=args.control_hz, physics_hz=settings.rates.physics_hz))
+        except ConfigError as exc:
+            parser.error(f"--control-hz {args.control_hz:g}: {exc}")
     delay, source = _loop_delay(args, parser, settings.rates.control_period_s)
     noise_free = args.noise_free or args.write_noise_free_overlay is not None
     options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=delay,
@@ -792,7 +819,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _warn_about_the_tail(args, report, settings.rates.control_period_s)
     if args.write_overlay is not None:
         with open(args.write_overlay, "w", encoding="utf-8") as stream:
-            stream.write(realtime_overlay_yaml(report, source, args.layout))
+            stream.write(realtime_overlay_yaml(report, source, args.layout, args.control_hz))
         print(f"written {args.write_overlay} (design delay {delay} period(s): {source})")
         return 0
     print(controller_section_yaml(report) if args.write_yaml else report.summary())
@@ -814,6 +841,9 @@ def _add_realtime_arguments(parser: argparse.ArgumentParser) -> None:
                         "the delay of most ticks)")
     parser.add_argument("--write-overlay", default=None, metavar="PATH",
                         help="write the whole real-time overlay of --layout for the delay")
+    parser.add_argument("--control-hz", type=float, default=None, metavar="HZ",
+                        help="design for this control rate instead of --config's rates.control_hz; with "
+                        "--write-overlay the overlay sets it (the lower-rate overlays of pantograph_launch --check)")
     parser.add_argument("--layout", default="processes", choices=sorted(OVERLAYS),
                         help="which deployment the overlay is for: " + "; ".join(
                             f"{name}: {entry[0]}" for name, entry in OVERLAYS.items()))
@@ -856,6 +886,8 @@ def _loop_delay(args, parser, period_s: float) -> tuple[int, str]:
         comment = f"  # state -> command {args.delay_statistic[:-3]} {latency * 1e3:.3f} ms"
     if args.observer != parser.get_default("observer"):
         options += f" --observer {args.observer}"
+    if args.control_hz is not None:
+        options += f" --control-hz {args.control_hz:g}"
     return d, f"python -m pantograph_control.tools.tuning {options}{comment}"
 
 

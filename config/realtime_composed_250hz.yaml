@@ -1,0 +1,41 @@
+# Real-time overlay for pantograph_composed: the loop closed in the process, each period integrated
+# after the controller answered its state (one period, as lockstep). It holds the gains of the tuning
+# procedure for that loop delay, and the controller's real-time options. Use after
+# config/pantograph.yaml (a second --params-file; later files win), e.g.
+#   python -m pantograph_control.nodes.composed --ros-args --params-file config/pantograph.yaml \
+#       --params-file config/realtime_composed_250hz.yaml
+# Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
+#   python -m pantograph_control.tools.tuning --loop-delay-periods 1 --control-hz 250 --layout composed --write-overlay config/realtime_composed_250hz.yaml
+# The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
+/**:
+  ros__parameters:
+    rates:
+      control_hz: 250.0       # a lower rate for a machine that cannot hold 1 kHz (pantograph_launch --check)
+      # Physics at 1 kHz, the cheapest converged rate (4 steps per control period; docs/real_plant.md).
+      physics_hz: 1000.0
+    realtime:
+      trigger: "state"           # answer each joint state at its arrival
+      design_delay_periods: 1   # the loop delay these gains were designed for [periods]
+    monitor_decimation: 10       # desired/actual end effector and tracking error at 25 Hz
+    clock_spin_s: 0.00015        # the plant clock's hybrid sleep: one process, a core to spare
+    controller:
+      ipid:
+        K: [21553.579999999998, 13527.54, 8570.279999999999]
+        Kp: [43.55936626281454, 43.55936626281454, 43.55936626281454]
+        Ki: [538.8473438956198, 538.8473438956198, 538.8473438956198]
+        gamma: 0.05
+        integral_limit_N: 1500.0
+      ffopid:
+        K: [21553.579999999998, 13527.54, 8570.279999999999]
+        Kp: [43.55936626281454, 43.55936626281454, 43.55936626281454]
+        Ki: [538.8473438956198, 538.8473438956198, 538.8473438956198]
+        gamma: 0.05
+        integral_limit_N: 1500.0
+      nric:
+        K: [21553.579999999998, 13527.54, 8570.279999999999]
+        Kp: [43.55936626281454, 43.55936626281454, 43.55936626281454]
+        Ki: [538.8473438956198, 538.8473438956198, 538.8473438956198]
+        gamma: 0.05
+        integral_limit_N: 1500.0
+        k1: [53.6, 53.6, 53.6]
+        k2: [718.24, 718.24, 718.24]
