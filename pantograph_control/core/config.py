@@ -43,6 +43,7 @@ __all__ = [
     "ActuatorLimits",
     "find_share_file",
     "read_parameter_file",
+    "read_parameter_files",
     "flatten_parameters",
     "require_positive",
     "require_finite",
@@ -309,6 +310,14 @@ def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | 
         if key and key in document:
             params = document[key].get("ros__parameters", {}) if isinstance(document[key], dict) else {}
             _deep_merge(merged, params)
+    return merged
+
+
+def read_parameter_files(paths, node_name: str | None = None) -> dict:
+    """Several parameter files layered in order, later ones winning key by key (as repeated ``--params-file``)."""
+    merged: dict = {}
+    for path in paths:
+        _deep_merge(merged, read_parameter_file(path, node_name=node_name))
     return merged
 
 

@@ -32,6 +32,7 @@ Example::
 
     pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
     pantograph_launch --composed --namespace arm2
+    pantograph_launch --check      # first, on a new machine: does 1 kHz hold here, and how to run
 """
 
 from __future__ import annotations
@@ -338,6 +339,11 @@ def _parser() -> argparse.ArgumentParser:
                              "instead of one process each")
     parser.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT, SIGTERM and SIGKILL")
     parser.add_argument("--log-dir", default=None, help="also write each node's raw output to <dir>/<node>.log")
+    parser.add_argument("--check", action="store_true",
+                        help="start no node: time this machine's real-time hot path per layout and rate (about 10 s), "
+                             "say whether 1 kHz holds and what to run (pantograph_control.tools.selfcheck); exit 0 "
+                             "if some layout holds 1 kHz, 1 if none does")
+    parser.add_argument("--check-seconds", type=float, default=10.0, help="with --check: about how long to time [s]")
     return parser
 
 
@@ -349,6 +355,10 @@ def realtime_overlay(composed: bool) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pantograph_launch``; returns the worst exit code of the nodes."""
     args = _parser().parse_args(argv)
+    if args.check:
+        from pantograph_control.tools.selfcheck import main as check
+
+        return check(["--check-seconds", str(args.check_seconds)])
     from pantograph_control.core.config import find_share_file
 
     from pantograph_control.core.config import ConfigError, read_parameter_file
