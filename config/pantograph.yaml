@@ -172,6 +172,11 @@
       noise_seed: 0                 # noise generator seed, re-seeded at every reset
       staggered_correction: true    # second-order force hold and velocity timing (docs/real_plant.md)
 
+    # ---- real time: scheduling of the loop thread (docs/ros_interface.md, "Real-time scheduling")
+    realtime:
+      thread_priority: 0        # 0: normal scheduling; 1..99: SCHED_FIFO (config/realtime_scheduling.yaml: 50)
+      lock_memory: false        # true: mlockall, no page faults on the loop (config/realtime_scheduling.yaml)
+
     # ---- robustness study (pantograph_experiment robustness; docs/reproducing.md) ---------------
     # One perturbed world per sample, run by every controller (paired). Each entry is a distribution:
     # {distribution: "uniform", low, high} (float in [low, high)), {distribution: "integers", low, high}

@@ -139,6 +139,21 @@ class RealtimeSettings:
                     "diagnostics report the loop as degraded when the median state-to-command latency "
                     "exceeds d periods.",
     )
+    thread_priority: int = param(
+        0, unit="-", ge=0, le=99, nodes=(PLANT_NODE, CONTROLLER_NODE),
+        description="Real time: scheduling of the process's loop thread (the plant's clock thread; a controller "
+                    "process alone: its executor thread), as ros2_control's thread_priority. 0: normal scheduling; "
+                    "1..99: SCHED_FIFO at that priority (root, CAP_SYS_NICE or an rtprio limit; refused, the node "
+                    "logs why and runs with normal scheduling). config/realtime_scheduling.yaml sets 50; off by "
+                    "default: a FIFO thread that falls behind takes its core from every normal process on it.",
+    )
+    lock_memory: bool = param(
+        False, nodes=(PLANT_NODE, CONTROLLER_NODE),
+        description="Real time: lock the process's memory (mlockall(MCL_CURRENT | MCL_FUTURE)): no page fault "
+                    "or swap-in on the loop. Needs root, CAP_IPC_LOCK or an unlimited memlock limit (a bounded "
+                    "limit is refused: a process that could not grow would fail later); refused, the node logs "
+                    "why and runs unlocked.",
+    )
 
     def __post_init__(self):
         check_fields(self, "realtime")

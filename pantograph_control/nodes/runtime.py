@@ -5,18 +5,21 @@ from __future__ import annotations
 import functools
 import gc
 import os
+import platform
 import signal
 import sys
 import threading
 import time
 import traceback
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-__all__ = ["run_node", "run_nodes", "apply_process_priority", "locked", "DeadlineThread"]
+__all__ = ["run_node", "run_nodes", "SchedulingRequest", "scheduling_request", "apply_scheduling", "lock_memory",
+           "set_fifo", "loop_threads", "locked", "DeadlineThread"]
 
 
 #: Real time: Python's GIL switch interval [s]. A thread waiting for the GIL waits this long before
@@ -94,7 +97,7 @@ class DeadlineThread:
     real-time loops do without a real-time kernel). A deadline already passed is served at once. ``tick()`` returning False, or
     raising (the traceback goes to stderr and the process is asked to stop with
     SIGTERM, as an exception in an executor callback would end it), ends the thread.
-    The opt-in scheduling of :func:`apply_process_priority` is applied to this thread as it starts.
+    The thread is the process's loop thread for :func:`apply_scheduling` (``realtime.thread_priority``).
     """
 
     def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str,
@@ -116,7 +119,7 @@ class DeadlineThread:
             self._thread.join(timeout_s)
 
     def _run(self) -> None:
-        apply_process_priority(self._thread.name)  # the real-time thread first (PANTOGRAPH_SCHED_FIFO, _CPU)
+        _LOOP_THREADS.append(self._thread)
         try:
             while not self._stop.is_set():
                 deadline_ns = self._next_deadline_ns()
@@ -131,47 +134,119 @@ class DeadlineThread:
             print(f"{self._thread.name}: tick failed, stopping the process:\n{traceback.format_exc()}",
                   file=sys.stderr, flush=True)
             os.kill(os.getpid(), signal.SIGTERM)
+        finally:
+            _LOOP_THREADS.remove(self._thread)
 
 
-def apply_process_priority(name: str) -> list[str]:
-    """Opt-in real-time scheduling of this node process, from the environment.
+#: The :class:`DeadlineThread` threads running in this process: its loop threads.
+_LOOP_THREADS: list[threading.Thread] = []
 
-    ``PANTOGRAPH_SCHED_FIFO=<1..99>``: ``SCHED_FIFO`` at that priority (needs root or
-    ``CAP_SYS_NICE``). **Warning**: a SCHED_FIFO process that does not block starves
-    every normal process on its core (the kernel's RT throttling,
-    ``/proc/sys/kernel/sched_rt_runtime_us``, leaves them 5 %); the nodes block between
-    callbacks, but a bug or a diverging loop could take a core. Never in CI.
-    ``PANTOGRAPH_NICE=<n>``: ``os.nice(n)`` (negative: higher priority, needs root).
-    ``PANTOGRAPH_CPU=<i>[,<j>...]``: pin the process to these CPUs.
-    On Linux these apply to the calling (main, executor) thread and the threads it starts
-    later; the middleware threads created with the node keep the default policy.
-    Nothing is changed when the variables are unset (the default). Returns what was
-    applied, for the node's log; a refused request is reported and otherwise ignored.
+#: ``mlockall`` flags of <sys/mman.h> where they are the generic ones (alpha, powerpc and sparc differ).
+MCL_CURRENT, MCL_FUTURE = 1, 2
+_GENERIC_MCL_MACHINES = ("x86_64", "amd64", "i386", "i686", "aarch64", "arm64", "armv7l", "armv6l", "riscv64")
+#: Capability bits of /proc/self/status ``CapEff`` (linux/capability.h).
+CAP_IPC_LOCK = 14
+
+
+def loop_threads() -> list[threading.Thread]:
+    """The loop threads of this process: its running :class:`DeadlineThread` threads."""
+    return list(_LOOP_THREADS)
+
+
+@dataclass(frozen=True)
+class SchedulingRequest:
+    """``realtime.thread_priority`` (0: normal, 1..99: SCHED_FIFO) and ``realtime.lock_memory`` of a process."""
+
+    thread_priority: int = 0
+    lock_memory: bool = False
+
+
+def scheduling_request(nodes) -> SchedulingRequest | None:
+    """The request of the nodes that declare ``realtime.thread_priority`` (None: no node does).
+
+    Raises
+    ------
+    ValueError
+        If they disagree: one process has one scheduling (a composed process with per-node overrides).
     """
-    done = []
-    cpus = os.environ.get("PANTOGRAPH_CPU", "").strip()
-    if cpus:
-        try:
-            os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
-            done.append(f"cpu affinity {sorted(os.sched_getaffinity(0))}")
-        except (OSError, ValueError) as exc:
-            done.append(f"PANTOGRAPH_CPU={cpus!r} refused: {exc}")
-    nice = os.environ.get("PANTOGRAPH_NICE", "").strip()
-    if nice:
-        try:
-            done.append(f"nice {os.nice(int(nice))}")
-        except (OSError, ValueError) as exc:
-            done.append(f"PANTOGRAPH_NICE={nice!r} refused: {exc}")
-    fifo = os.environ.get("PANTOGRAPH_SCHED_FIFO", "").strip()
-    if fifo:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(fifo)))
-            done.append(f"SCHED_FIFO priority {int(fifo)} (opt-in; a busy loop would starve its core)")
-        except (OSError, ValueError, AttributeError) as exc:
-            done.append(f"PANTOGRAPH_SCHED_FIFO={fifo!r} refused: {exc}")
-    for line in done:
-        print(f"{name}: {line}", file=sys.stderr, flush=True)
-    return done
+    values = {node.get_name(): (int(node.get_parameter("realtime.thread_priority").value),
+                                bool(node.get_parameter("realtime.lock_memory").value))
+              for node in nodes if node.has_parameter("realtime.thread_priority")}
+    if not values:
+        return None
+    if len(set(values.values())) > 1:
+        raise ValueError(f"realtime.thread_priority and realtime.lock_memory must be the same on all nodes of one "
+                         f"process, got {values}")
+    return SchedulingRequest(*next(iter(values.values())))
+
+
+def _effective_capability(bit: int) -> bool:
+    try:
+        with open("/proc/self/status", encoding="ascii") as stream:
+            line = next(ln for ln in stream if ln.startswith("CapEff:"))
+        return bool(int(line.split()[1], 16) >> bit & 1)
+    except (OSError, StopIteration, ValueError, IndexError):
+        return False
+
+
+def lock_memory() -> tuple[bool, str]:
+    """``mlockall(MCL_CURRENT | MCL_FUTURE)`` through ctypes; ``(locked, what to log)``.
+
+    Refused up front where a locked process could not grow later: a bounded ``RLIMIT_MEMLOCK``
+    without ``CAP_IPC_LOCK`` (with ``MCL_FUTURE`` every later allocation counts against it).
+    """
+    import ctypes
+    import resource
+
+    if not sys.platform.startswith("linux") or platform.machine().lower() not in _GENERIC_MCL_MACHINES:
+        return False, f"lock_memory refused: mlockall flags not known on {sys.platform} {platform.machine()}; running unlocked"
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if soft != resource.RLIM_INFINITY and not _effective_capability(CAP_IPC_LOCK):
+        return False, (f"lock_memory refused: RLIMIT_MEMLOCK is {soft} bytes and no CAP_IPC_LOCK (a locked process "
+                       "could not grow past it; set memlock unlimited); running unlocked")
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        return False, f"lock_memory refused: {os.strerror(ctypes.get_errno())}; running unlocked"
+    return True, "memory locked (mlockall MCL_CURRENT | MCL_FUTURE)"
+
+
+def set_fifo(thread: threading.Thread, priority: int) -> tuple[bool, str]:
+    """Give ``thread`` (running) SCHED_FIFO at ``priority`` (Linux: by its native id); ``(granted, what to log)``."""
+    try:
+        os.sched_setscheduler(thread.native_id, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError, TypeError) as exc:  # not permitted; no SCHED_FIFO or native ids here
+        reason = getattr(exc, "strerror", None) or str(exc)
+        return False, f"SCHED_FIFO {priority} refused for thread '{thread.name}': {reason}; running with normal scheduling"
+    return True, f"SCHED_FIFO {priority} granted to thread '{thread.name}'"
+
+
+def apply_scheduling(request: SchedulingRequest | None, clock_modes: set, log) -> list[str]:
+    """Apply ``request`` to this process: lock its memory, and SCHED_FIFO for its loop thread only.
+
+    The loop thread is the plant's clock (:func:`loop_threads`), or in a process without one (the
+    controller alone) the calling thread, which runs the executor: its callbacks answer the states.
+    Called after the executor is made, so the threads the middleware and the executor create keep
+    normal scheduling. Real time only: in lockstep nothing is applied. ``log(line, refused)`` reports
+    each outcome; a refusal changes nothing else. Returns the lines.
+    """
+    if request is None:
+        return []
+    lines: list[tuple[bool, str]] = []
+    if request.thread_priority == 0 and not request.lock_memory:
+        if clock_modes == {"realtime"}:
+            lines.append((True, "normal scheduling (realtime.thread_priority 0, realtime.lock_memory false; "
+                                "config/realtime_scheduling.yaml asks for SCHED_FIFO and locked memory)"))
+    elif clock_modes != {"realtime"}:
+        lines.append((True, "lockstep: realtime.thread_priority and realtime.lock_memory not applied (no deadline)"))
+    else:
+        if request.lock_memory:
+            lines.append(lock_memory())
+        if request.thread_priority > 0:
+            for thread in loop_threads() or [threading.current_thread()]:
+                lines.append(set_fifo(thread, request.thread_priority))
+    for ok, line in lines:
+        log(line, not ok)
+    return [line for _, line in lines]
 
 
 def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> int:
@@ -224,12 +299,12 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
             if len(modes) > 1:
                 raise ValueError(f"clock_mode must be the same on all nodes of one process, got "
                                  f"{ {node.get_name(): getattr(node, 'clock_mode', None) for node in nodes} }")
+            request = scheduling_request(nodes)
             if connect is not None:
                 connect(nodes)
         except (ValueError, ParameterException) as exc:  # ConfigError, WorkspaceError, a value out of its range
             print(f"{name}: {exc}", file=sys.stderr, flush=True)   # or of the wrong type: say why, exit non-zero
             return 1
-        apply_process_priority(name)
         if modes == {"realtime"}:
             sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
             # The objects of start-up (rclpy, PyBullet, numpy, the trajectories) never become garbage:
@@ -240,6 +315,8 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
         executor = _executor(nodes[0])
         for node in nodes:
             executor.add_node(node)
+        logger = nodes[0].get_logger()
+        apply_scheduling(request, modes, lambda line, refused: (logger.warning if refused else logger.info)(line))
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):

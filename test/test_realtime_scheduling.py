@@ -1,0 +1,117 @@
+"""realtime.thread_priority and realtime.lock_memory (nodes/runtime.py): one request per process, applied to
+its loop thread only, refusals said and survived."""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from pantograph_control.core.config import find_share_file
+from pantograph_control.nodes import runtime
+from pantograph_control.nodes.runtime import SchedulingRequest, apply_scheduling, scheduling_request, set_fifo
+
+
+class _Node:
+    def __init__(self, name, values=None):
+        self._name, self._values = name, values or {}
+
+    def get_name(self):
+        return self._name
+
+    def has_parameter(self, key):
+        return key in self._values
+
+    def get_parameter(self, key):
+        return type("P", (), {"value": self._values[key]})()
+
+
+def _scheduled(name, priority, lock):
+    return _Node(name, {"realtime.thread_priority": priority, "realtime.lock_memory": lock})
+
+
+def test_one_request_per_process_from_the_nodes_that_declare_it():
+    assert scheduling_request([_Node("trajectory_node")]) is None
+    request = scheduling_request([_scheduled("plant_node", 50, True), _Node("trajectory_node"),
+                                  _scheduled("controller_node", 50, True)])
+    assert request == SchedulingRequest(50, True)
+    with pytest.raises(ValueError, match="same on all nodes of one process"):
+        scheduling_request([_scheduled("plant_node", 50, True), _scheduled("controller_node", 0, True)])
+
+
+def test_normal_scheduling_and_lockstep_are_said_and_change_nothing(monkeypatch):
+    monkeypatch.setattr(runtime, "set_fifo", lambda *a: pytest.fail("no FIFO request expected"))
+    monkeypatch.setattr(runtime, "lock_memory", lambda: pytest.fail("no memory lock expected"))
+    logged = []
+    apply_scheduling(SchedulingRequest(0, False), {"realtime"}, lambda line, refused: logged.append((line, refused)))
+    apply_scheduling(SchedulingRequest(50, True), {"lockstep"}, lambda line, refused: logged.append((line, refused)))
+    assert [refused for _, refused in logged] == [False, False]
+    assert logged[0][0].startswith("normal scheduling") and logged[1][0].startswith("lockstep: ")
+    assert apply_scheduling(None, {"realtime"}, lambda *a: pytest.fail("nothing to say")) == []
+
+
+def test_the_loop_thread_gets_fifo_or_the_refusal_says_why():
+    """On a thread that only waits (a FIFO thread that waits takes no CPU), then ends."""
+    release = threading.Event()
+    thread = threading.Thread(target=release.wait, name="test loop")
+    thread.start()
+    try:
+        granted, line = set_fifo(thread, 10)
+        if granted:
+            assert line == "SCHED_FIFO 10 granted to thread 'test loop'"
+            assert os.sched_getscheduler(thread.native_id) == os.SCHED_FIFO
+        else:
+            assert re.fullmatch(r"SCHED_FIFO 10 refused for thread 'test loop': .+; running with normal scheduling", line)
+    finally:
+        release.set()
+        thread.join()
+
+
+def test_a_bounded_memlock_limit_or_an_unknown_platform_is_refused_before_mlockall(monkeypatch):
+    import resource
+
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (65536, 65536))
+    monkeypatch.setattr(runtime, "_effective_capability", lambda bit: False)
+    locked, line = runtime.lock_memory()
+    assert not locked and "RLIMIT_MEMLOCK is 65536 bytes" in line and line.endswith("running unlocked")
+    monkeypatch.setattr(runtime.platform, "machine", lambda: "sparc64")
+    locked, line = runtime.lock_memory()
+    assert not locked and "mlockall flags not known" in line
+
+
+def test_a_controller_process_logs_what_it_got_and_runs_on():
+    """The controller alone (no plant: its loop thread, the executor's, only waits) asks for SCHED_FIFO 50 and
+    locked memory; it logs the outcome of each, keeps running, and stops cleanly."""
+    command = [sys.executable, "-m", "pantograph_control.nodes.controller_node", "--ros-args",
+               "--params-file", str(find_share_file("config/pantograph.yaml")),
+               "--params-file", str(find_share_file("config/realtime_scheduling.yaml")),
+               "-p", "clock_mode:=realtime", "-r", f"__ns:=/scheduling_test_{os.getpid()}"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               start_new_session=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not any("SCHED_FIFO 50" in line for line in lines):
+            line = process.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+        assert process.poll() is None, "".join(lines)
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            code = process.wait(20)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            code = process.wait()
+        lines += process.stdout.readlines()
+        process.stdout.close()
+    text = "".join(lines)
+    assert re.search(r"memory locked \(mlockall|lock_memory refused: ", text), text
+    assert re.search(r"SCHED_FIFO 50 granted to thread 'MainThread'|SCHED_FIFO 50 refused for thread 'MainThread': "
+                     r".+; running with normal scheduling", text), text
+    assert code == 0, text
