@@ -24,10 +24,10 @@ All in one run, so that every figure sees the same machine load:
      EventsExecutor in real time), i.e. what ships;
    * ``composed``: as ``realtime``, the three nodes in one process on one EventsExecutor
      (``pantograph_composed``, as ``pantograph_launch --composed`` starts it);
-   * ``realtime_fifo`` (opt-in, root only, not in the default list): as ``realtime`` with
-     ``PANTOGRAPH_SCHED_FIFO=10`` in the nodes; ``composed_fifo`` the same for ``composed``,
-     ``composed_cpu1`` (opt-in) ``composed`` with its executor thread pinned to CPU 1
-     (``PANTOGRAPH_CPU=1``).
+   * ``realtime_fifo`` (opt-in, not in the default list): as ``realtime`` with
+     config/realtime_scheduling.yaml's ``realtime.thread_priority`` (SCHED_FIFO 50 for the loop thread)
+     and ``realtime.lock_memory`` in the plant and controller; ``composed_fifo`` the same for
+     ``composed`` (granted to root or an rtprio/memlock limit; each node logs what it got).
 
 ``--hog N`` runs N busy loops (one process each, normal priority) beside everything
 above, baselines included, and reports the same figures; after each node run's
@@ -35,6 +35,11 @@ measurement the hogs are stopped and the run goes on for ``--recovery`` seconds:
 ``recovery_after_hog`` says when the commands came back at the control rate
 (``resumed_after_s``) and whether the plant's holding brake was still engaged.
 ``--profile`` adds ``hot_path_profile``: each hop of the loop timed in this process.
+
+Machine-independent figures: ``nominal_id_call_us`` is the median thread-CPU time of one
+``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` call timed in this process at the start of
+the run (under ``--hog`` too); each run's ``cpu_per_tick`` gives every node process's CPU (all its
+threads, from /proc) over the measurement per control period, in us and in those ID calls.
 
    This process (EventsExecutor) subscribes to ``force_command`` (stamped with the joint state it
    answers): the stamps give the loop period and the states never answered
@@ -76,9 +81,9 @@ VARIANTS = {
     "realtime": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"}},
     "composed": {"_gains": "config/realtime_composed.yaml", "_env": {"PANTOGRAPH_EXECUTOR": "auto"},
                  "_composed": True},
-    "realtime_fifo": {"_gains": "config/realtime.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}},
-    "composed_cpu1": {"_gains": "config/realtime_composed.yaml", "_env": {"PANTOGRAPH_CPU": "1"}, "_composed": True},
-    "composed_fifo": {"_gains": "config/realtime_composed.yaml", "_env": {"PANTOGRAPH_SCHED_FIFO": "10"}, "_composed": True},
+    "realtime_fifo": {"_gains": "config/realtime.yaml", "_scheduling": "config/realtime_scheduling.yaml"},
+    "composed_fifo": {"_gains": "config/realtime_composed.yaml", "_scheduling": "config/realtime_scheduling.yaml",
+                      "_composed": True},
 }
 
 #: A busy loop for ``--hog``: pure CPU, no I/O, the normal scheduling class.
@@ -361,13 +366,18 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         params_files.append(ROOT / variant["_gains"])  # layered after the file, as pantograph_launch does
     elif "_gains" in variant:
         ctrl |= overlay_parameters(ROOT / variant["_gains"])
+    scheduling = {}  # realtime.thread_priority and lock_memory: the plant's and the controller's
+    if "_scheduling" in variant and variant.get("_composed"):
+        params_files.append(ROOT / variant["_scheduling"])
+    elif "_scheduling" in variant:
+        scheduling = overlay_parameters(ROOT / variant["_scheduling"])
     start_delay_s = 1.0
     saved_env = {k: os.environ.get(k) for k in variant.get("_env", {})}
     os.environ.update(variant.get("_env", {}))
     hogs = Hogs(hog)
     recovery = None
     try:
-        per_node = {"plant": common, "controller": common | ctrl,
+        per_node = {"plant": common | scheduling, "controller": common | ctrl | scheduling,
                     "trajectory": common | {"trajectory.start_delay_s": start_delay_s}}
         if variant.get("_composed"):
             group.start_composed(params_files, per_node)
@@ -384,9 +394,13 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         warmup = len(commands)
         del commands[:], states[:], errors[:]
         measuring[0] = True
-        end = time.monotonic() + duration_s
+        cpu_before, start = {p.name: _process_cpu_ns(p.pid) for p in group.processes}, time.monotonic()
+        end = start + duration_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        ticks = (time.monotonic() - start) * 1000.0  # control periods of the measurement
+        cpu_per_tick_us = {name: round((_process_cpu_ns(pid) - cpu_before[name]) * 1e-3 / ticks, 1)
+                           for name, pid in ((p.name, p.pid) for p in group.processes)}
         measuring[0] = False
         measured = list(commands), list(states), list(errors)
         if hog:
@@ -435,6 +449,7 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         "plant_latency_p50_ms_over_run": _median_or_none(windows.get("plant_node.latency_p50_ms")),
         "design_delay_periods": ctrl_diag.get("design_delay_periods"),
         "plant_latency_p50_ms": plant.get("latency_p50_ms"),
+        "cpu_per_tick_us": cpu_per_tick_us,
         "max_abs_tracking_error_m": round(float(err.max()), 6) if err.size else None,
         "tracking_error_samples": len(errors),
         "plant_message": plant.get("message"),
@@ -448,6 +463,13 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         "leftover_processes": group.leftovers(),
         "node_logs": str(log_dir),
     }
+
+
+def _process_cpu_ns(pid: int) -> int:
+    """CPU time of process ``pid`` so far, all its threads (user + system, /proc/<pid>/stat) [ns]."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as stream:
+        fields = stream.read().rsplit(")", 1)[1].split()
+    return int((int(fields[11]) + int(fields[12])) * 1e9 / os.sysconf("SC_CLK_TCK"))  # utime, stime
 
 
 def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "sine_2") -> dict:
@@ -682,7 +704,10 @@ def main(argv=None) -> int:
         "rate_hz": 1000.0,
         "hog": args.hog,
     }
+    from pantograph_control.tools.selfcheck import nominal_id_call_us
+
     with Hogs(args.hog):  # the baselines under the same load as the nodes
+        result["nominal_id_call_us"] = round(nominal_id_call_us(1.0), 3)
         result |= {
             "baseline_plain_timer_period": baseline_timer(1000.0, args.baseline),
             "baseline_ping_pong": baseline_ping_pong(transport=args.transport),
@@ -691,6 +716,8 @@ def main(argv=None) -> int:
         if args.profile:
             result["hot_path_profile"] = hot_path_profile(args.config)
     result["runs"] = {}
+    print(f"nominal ID call {result['nominal_id_call_us']} us (thread CPU, median; the unit of the ID-call figures)",
+          flush=True)
     print("plain timer", result["baseline_plain_timer_period"], flush=True)
     print("ping-pong", result["baseline_ping_pong"]["round_trip"], flush=True)
     print("executor overhead", result["executor_overhead"], flush=True)
@@ -703,8 +730,12 @@ def main(argv=None) -> int:
                               hog=args.hog, recovery_s=args.recovery, transport=args.transport)
         run["load_average_after"] = os.getloadavg()
         run["targets"] = target_figures(name, run, result)
+        run["cpu_per_tick_id_calls"] = {process: round(us / result["nominal_id_call_us"], 1)
+                                        for process, us in run["cpu_per_tick_us"].items()}
         result["runs"][name] = run
         print(summary_line(name, run), flush=True)
+        print(f"{'':9s} CPU per tick: " + ", ".join(f"{process} {us} us = {run['cpu_per_tick_id_calls'][process]} ID calls"
+                                                   for process, us in run["cpu_per_tick_us"].items()), flush=True)
         print(f"{'':9s} targets: " + ", ".join(f"{k} {v['value']} (<= {v['limit']}: {v['met']})"
                                               for k, v in run["targets"].items()), flush=True)
     if args.delay_study:
