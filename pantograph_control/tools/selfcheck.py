@@ -225,7 +225,8 @@ def _document(layout: str, rate_hz: float) -> dict:
 
 
 def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
-    """Run the composed loop's tick at ``rate_hz`` for about ``seconds`` of CPU, timing each part on the thread clock.
+    """Run the composed loop's tick at ``rate_hz`` for ``seconds`` of CPU (at most twice that of wall time), timing
+    each part on the thread clock.
 
     ``publishers``: :class:`_Publishers` (real rclpy publishers, no subscriber).
     """
@@ -254,7 +255,8 @@ def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
         k = 0
         next_window = 0
         wall0, cpu0 = time.perf_counter_ns(), clock()
-        while clock() - cpu0 < seconds * 1e9 or k < 20:
+        budget_ns = seconds * 1e9  # of CPU; on a loaded machine at most twice that of wall time
+        while (clock() - cpu0 < budget_ns and time.perf_counter_ns() - wall0 < 2 * budget_ns) or k < 20:
             if k >= next_window:  # the trajectory node's job, on another thread: not timed
                 loop.add_window(window_at(stream, k, 0))
                 next_window = k + span // 2
@@ -502,7 +504,7 @@ def measure(seconds: float = 10.0) -> Measurement:
     try:
         id_us = nominal_id_call_us(0.04 * seconds)
         publishers = _Publishers()
-        ticks = [time_ticks(rate, 0.2 * seconds, publishers) for rate in RATES_HZ]
+        ticks = [time_ticks(rate, 0.18 * seconds, publishers) for rate in RATES_HZ]
         publishers.close()
         publishers = None
         executor_us = executor_overhead_us(0.1 * seconds)
@@ -530,7 +532,7 @@ def format_report(m: Measurement, decision: Decision) -> str:
         f"(>= 2 CPUs, core share >= {MIN_CORE_SHARE:.0%}); budget on a good machine: composed <= "
         f"{BUDGET_FRACTION:.0%} of the period and <= {BUDGET_ID_CALLS:g} ID calls",
         "",
-        f"{'layout':22s} {'rate':>7s} {'cost p50 / p99 [us]':>21s} {'ID calls p99':>13s} {'% of period':>12s}  holds",
+        f"{'layout':22s} {'rate':>7s} {'cost p50 / p99 [us]':>21s} {'ID calls p99':>13s} {'p99 % of period':>16s}",
     ]
     candidates = {(c.layout, c.rate_hz): c for c in m.candidates()}
     for costs in m.ticks:
@@ -541,7 +543,7 @@ def format_report(m: Measurement, decision: Decision) -> str:
                 p50, p99 = float(np.median(v)) * 1e-3, float(np.percentile(v, 99)) * 1e-3
                 label = layout if name == layout else f"{layout}: {name}"
                 lines.append(f"{label:22s} {costs.rate_hz:5.0f} Hz {p50:9.0f} / {p99:9.0f} {p99 / m.id_call_us:13.0f} "
-                             f"{p99 * 1e-3 / c.period_ms:11.0%}")
+                             f"{p99 * 1e-3 / c.period_ms:15.0%}")
             holds, why = decision.verdicts[(layout, costs.rate_hz)]
             extra = "" if c.round_trip_ms is None else f"; round trip {c.round_trip_ms:.2f} ms"
             lines.append(f"{'':22s} {'':7s} -> {'yes' if holds else 'no'}: {why}{extra}")
