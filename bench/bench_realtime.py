@@ -217,6 +217,7 @@ def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0, transport: str = 
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
+    from pantograph_control.tools.selfcheck import ping
     from ros_harness import ros_environment
 
     echo = subprocess.Popen([sys.executable, "-c", ECHO], env=ros_environment(transport=transport), stdout=subprocess.PIPE,
@@ -254,14 +255,7 @@ def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0, transport: str = 
         rtt.clear()
         for _ in range(n):
             k += 1
-            msg = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0])
-            msg.header.stamp.nanosec = k
-            sent.clear()
-            sent[k] = time.perf_counter_ns()
-            pub.publish(msg)
-            end = time.monotonic() + 0.05
-            while k in sent and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.01)
+            ping(pub, JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0]), k, sent, executor)
             time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
     finally:
         node.destroy_node()

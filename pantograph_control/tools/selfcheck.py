@@ -53,7 +53,7 @@ import numpy as np
 
 __all__ = ["HOLD_FRACTION", "MIN_CORE_SHARE", "BUDGET_FRACTION", "BUDGET_ID_CALLS", "RATES_HZ", "LAYOUTS",
            "Candidate", "Decision", "Measurement", "decide", "nominal_id_call_us", "measure",
-           "format_report", "launch_command", "fifo_permitted", "main"]
+           "format_report", "launch_command", "fifo_permitted", "ping", "main"]
 
 #: A rate holds when the p99 of each loop thread's CPU per tick is below this fraction of the period.
 HOLD_FRACTION = 0.6
@@ -399,6 +399,18 @@ class _Echo:
                 self.process.wait()
 
 
+def ping(pub, msg, k: int, sent: dict, executor, timeout_s: float = 0.05) -> None:
+    """Publish ``msg`` stamped ``k`` (``sent[k]``: its send time) and spin ``executor`` until the pong's callback
+    took ``k`` out of ``sent``, or ``timeout_s`` passed."""
+    msg.header.stamp.nanosec = k
+    sent.clear()
+    sent[k] = time.perf_counter_ns()
+    pub.publish(msg)
+    wait = time.monotonic() + timeout_s
+    while k in sent and time.monotonic() < wait:
+        executor.spin_once(timeout_sec=0.01)
+
+
 def ping_pong_one_way_ms(echo: _Echo, seconds: float = 1.0, rate_hz: float = 1000.0) -> float | None:
     """Median one-way DDS latency [ms]: half the round trip of a JointState to the echo process and back.
 
@@ -434,13 +446,7 @@ def ping_pong_one_way_ms(echo: _Echo, seconds: float = 1.0, rate_hz: float = 100
         k, warm, end = 0, 5, None
         while time.monotonic() < deadline and (end is None or time.monotonic() < end):
             k += 1
-            msg.header.stamp.nanosec = k
-            sent.clear()
-            sent[k] = time.perf_counter_ns()
-            pub.publish(msg)
-            wait = time.monotonic() + 0.05
-            while k in sent and time.monotonic() < wait:
-                executor.spin_once(timeout_sec=0.01)
+            ping(pub, msg, k, sent, executor)
             if end is None and len(rtt) >= warm:  # matched both ways: measure from here
                 rtt.clear()
                 end = time.monotonic() + seconds
