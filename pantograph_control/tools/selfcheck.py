@@ -462,7 +462,7 @@ def ping_pong_one_way_ms(echo: _Echo, seconds: float = 1.0, rate_hz: float = 100
 class Measurement:
     """Everything :func:`measure` timed, in the same process and run."""
 
-    id_call_us: float
+    id_call_us: float  # median of the timings before and after each rate's ticks
     ticks: list  # TickCosts per rate
     executor_us: float
     one_way_ms: float | None
@@ -508,9 +508,12 @@ def measure(seconds: float = 10.0) -> Measurement:
     echo = _Echo()
     publishers = None
     try:
-        id_us = nominal_id_call_us(0.04 * seconds)
         publishers = _Publishers()
-        ticks = [time_ticks(rate, 0.18 * seconds, publishers) for rate in RATES_HZ]
+        id_us, ticks = [], []
+        for rate in RATES_HZ:  # the unit timed beside each rate's ticks: the CPU's clock may change meanwhile
+            id_us.append(nominal_id_call_us(0.015 * seconds))
+            ticks.append(time_ticks(rate, 0.18 * seconds, publishers))
+        id_us.append(nominal_id_call_us(0.015 * seconds))
         publishers.close()
         publishers = None
         executor_us = executor_overhead_us(0.1 * seconds)
@@ -521,7 +524,8 @@ def measure(seconds: float = 10.0) -> Measurement:
         echo.stop()
     wall = sum(t.wall_ns for t in ticks)
     share = sum(t.cpu_ns for t in ticks) / wall if wall else 0.0
-    return Measurement(id_us, ticks, executor_us, one_way, min(share, 1.0), os.cpu_count() or 1, os.getloadavg())
+    return Measurement(float(np.median(id_us)), ticks, executor_us, one_way, min(share, 1.0), os.cpu_count() or 1,
+                       os.getloadavg())
 
 
 # ------------------------------------------------------------ the report
