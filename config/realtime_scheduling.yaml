@@ -4,8 +4,8 @@
 #   pantograph_launch --composed --params-file config/pantograph.yaml --params-file config/realtime_scheduling.yaml
 # Needs root, CAP_SYS_NICE / CAP_IPC_LOCK, or an rtprio and memlock limit (docs/ros_interface.md,
 # "Real-time scheduling"); refused, each node says so in its log and runs with normal scheduling.
-# Not in config/pantograph.yaml, and never in tests or CI: a SCHED_FIFO thread that cannot keep up (or spins,
-# clock_spin_s) takes its core from every normal process on it.
+# Not in config/pantograph.yaml, so tests and CI run without it (one test gives it to an idle controller only):
+# a SCHED_FIFO thread that cannot keep up (or spins, clock_spin_s) takes its core from every normal process on it.
 /**:
   ros__parameters:
     realtime:
