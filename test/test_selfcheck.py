@@ -88,3 +88,14 @@ def test_the_real_check_prints_a_row_per_layout_and_rate_a_verdict_and_a_command
     assert verdict.startswith("1 kHz holds") == (result.returncode == 0)
     assert re.search(r"^run: pantograph_launch", out, re.M)
     assert re.search(r"^real-time scheduling: (permitted|not permitted)", out, re.M)
+
+
+def test_bad_check_or_rate_options_are_refused():
+    from pantograph_control.tools import launcher, tuning
+
+    with pytest.raises(SystemExit) as stop:
+        launcher.main(["--check", "--check-seconds", "0"])
+    assert stop.value.code == 2
+    with pytest.raises(SystemExit) as stop:  # 2 kHz physics is no integer multiple of 300 Hz
+        tuning.main(["--control-hz", "300", "--layout", "composed", "--write-overlay", os.devnull])
+    assert stop.value.code == 2
