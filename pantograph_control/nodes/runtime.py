@@ -110,6 +110,7 @@ class DeadlineThread:
 
     def start(self) -> None:
         """Start ticking."""
+        _LOOP_THREADS.append(self._thread)  # before it runs: apply_scheduling may look for it at once
         self._thread.start()
 
     def stop(self, timeout_s: float = 1.0) -> None:
@@ -119,7 +120,6 @@ class DeadlineThread:
             self._thread.join(timeout_s)
 
     def _run(self) -> None:
-        _LOOP_THREADS.append(self._thread)
         try:
             while not self._stop.is_set():
                 deadline_ns = self._next_deadline_ns()
