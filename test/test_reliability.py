@@ -39,6 +39,15 @@ from ros_harness import in_process_reference, spin_until
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 PERIOD_NS = 1_000_000
+#: The real-time rule tests run at the lowest rate the package ships gains for (config/realtime_250hz.yaml):
+#: what they assert (the brake, stale and future stamps, the restarts without a jump) does not depend on the
+#: rate, and 250 Hz holds on every machine of this kind, a 3.3x slower one or one beside four busy loops
+#: included, where 1 kHz across three processes does not (the loop then reports itself degraded and the plant
+#: holds braked: test_system.py asserts that). Figures at 1 kHz come from bench/bench_realtime.py.
+RT_OVERLAY = "realtime_250hz.yaml"
+RT_PERIOD_NS = 4_000_000
+#: After a release or a restart the robot moves less than 2 mm over this many states (20 ms).
+FIRST_STATES = 5
 COMMAND_TIMEOUT_S = 0.05
 DIAG = {"diagnostics_period_s": 0.1}
 #: Documented bound (docs/reliability.md): a controller switch changes the force of its tick by at
@@ -319,11 +328,24 @@ def test_lockstep_plant_refuses_bad_commands_and_stops_a_diverging_simulation(no
     _clean_exit(node_processes)
 
 
+def _realtime_overlay(repo_root):
+    """The parameters of config/RT_OVERLAY (rates and the gains designed for them), flat."""
+    from pantograph_control.tools.tuning import overlay_parameters
+
+    return overlay_parameters(repo_root / "config" / RT_OVERLAY)
+
+
+def _rates(overlay):
+    """The ``rates.*`` keys of ``overlay``: every node of a run must step at the same rate."""
+    return {key: value for key, value in overlay.items() if key.startswith("rates.")}
+
+
 def test_realtime_plant_brakes_without_commands_and_refuses_stale_or_future_ones(node_processes, probe_factory,
-                                                                                config_file):
+                                                                                config_file, repo_root):
     probe = probe_factory("realtime")
     node_processes.start("plant", config_file, {"clock_mode": "realtime", "trajectory.name": "sine_2",
-                                                "command_timeout_s": COMMAND_TIMEOUT_S} | DIAG)
+                                                "command_timeout_s": COMMAND_TIMEOUT_S}
+                         | _rates(_realtime_overlay(repo_root)) | DIAG)
     assert probe.spin_until(lambda: len(probe.states) > 50 and probe.diag("plant_node"), 30.0), node_processes.output("plant")
     # 1. No command since start-up: the brake holds the sliders (zero force would let y move).
     probe.spin_for(0.5)
@@ -346,8 +368,8 @@ def test_realtime_plant_brakes_without_commands_and_refuses_stale_or_future_ones
     assert _wait_diag(probe, "plant_node", lambda d: d.get("braking") == "False", 10.0), probe.diag("plant_node")
     # 3. Stale and future stamps are refused, in real time too; the robot keeps being held.
     for counter, stamp_of, reason in [
-        ("refused_stale", lambda s: s - 200 * PERIOD_NS, "ms old"),
-        ("refused_future", lambda s: s + 1000 * PERIOD_NS, "ahead"),
+        ("refused_stale", lambda s: s - 200_000_000, "ms old"),  # 0.2 s old
+        ("refused_future", lambda s: s + 1_000_000_000, "ahead"),  # 1 s ahead
     ]:
         # (force_command is depth 1 in real time: a bad command may be overwritten by the next valid
         # answer before the plant reads it, so send until one was counted.)
@@ -364,7 +386,7 @@ def test_realtime_plant_brakes_without_commands_and_refuses_stale_or_future_ones
         for _ in range(3):
             probe.command(stamp, [math.nan] * 3)
             probe.command(stamp, [1e4] * 4)
-            probe.command(stamp + 1000 * PERIOD_NS, [1e4] * 3)  # 1 s ahead: never a published state
+            probe.command(stamp + 1_000_000_000, [1e4] * 3)  # 1 s ahead: never a published state
         answer(stamp, q, qd)
         probe.command(stamp, [math.inf] * 3)
 
@@ -545,13 +567,11 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     """Fault injection over UDP (``udp_transport``): over Fast DDS's shared memory, a process killed or stopped
     inside its port's lock stalls its peers for up to 1 s (docs/reliability.md, "Transport"), which made every
     part of this test fail now and then (in 2 of 8 runs at idle) for the middleware's sake, not the package's."""
-    from pantograph_control.tools.tuning import overlay_parameters
-
     probe = probe_factory("realtime", record_commands=True, record_errors=True)
-    common = {"clock_mode": "realtime", "trajectory.name": "sine_2"} | DIAG
-    # The delay-robust real-time gains (config/realtime.yaml), as test_system.py's real-time case.
-    controller_parameters = common | overlay_parameters(repo_root / "config" / "realtime.yaml") | {
-        "controller.type": "ffopid"}
+    overlay = _realtime_overlay(repo_root)
+    common = {"clock_mode": "realtime", "trajectory.name": "sine_2"} | _rates(overlay) | DIAG
+    # The real-time gains for three processes at RT_OVERLAY's rate.
+    controller_parameters = common | overlay | {"controller.type": "ffopid"}
     plant = node_processes.start("plant", config_file, common | {"command_timeout_s": COMMAND_TIMEOUT_S})
     controller = node_processes.start("controller", config_file, controller_parameters)
     assert _wait_diag(probe, "controller_node", lambda d: d.get("_message", "").startswith("waiting for a trajectory"),
@@ -565,9 +585,9 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     _assert_no_shared_memory(trajectory)  # up: its windows drive the robot
     report = {}
 
-    def moving(states=50):
-        """The peak slider speed over the last ``states`` states seen [m/s]."""
-        rows = probe.states[-states:]
+    def moving(seconds=0.05):
+        """The peak slider speed over the states of the last ``seconds`` seen [m/s]."""
+        rows = probe.states[-max(1, round(seconds * 1e9 / RT_PERIOD_NS)):]
         return np.abs(np.array([st[3] for st in rows])).max() if rows else 0.0
 
     assert probe.spin_until(lambda: moving() > 0.01, 20.0), (probe.diag("controller_node"), probe.diag("plant_node"))
@@ -592,8 +612,8 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
                      f"{probe.diag('controller_node')}\n{probe.diag('plant_node')}\n"
                      f"{node_processes.output('controller')[-3000:]}")
     first_resumed = min(s for s in probe.commands if s > t_stop)
-    # The state that command answers (or, should the probe have missed it, the one just before: 1 ms apart).
-    answered = [st for st in probe.states if first_resumed - 5 * PERIOD_NS <= st[1] <= first_resumed]
+    # The state that command answers (or, should the probe have missed it, the one just before: a period apart).
+    answered = [st for st in probe.states if first_resumed - 5 * RT_PERIOD_NS <= st[1] <= first_resumed]
     assert answered, f"the probe saw none of the states before the first resumed command ({first_resumed})"
     q_resume = answered[-1][2]
     holding = _gravity(q_resume)
@@ -609,7 +629,7 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     # 9.5 kN s/m x 0.015 m/s = 140 N with the real-time gains; measured 1-155 N), far from what 0.3 s
     # of integrated error would add (it would saturate at 1500 N).
     assert wind_up < 400.0, (wind_up, resumed[:5], holding, [(st[1] - t_stop, st[2], st[3], st[4]) for st in probe.states
-                                                            if st[1] >= first_resumed - 2 * PERIOD_NS][:5],
+                                                            if st[1] >= first_resumed - 2 * RT_PERIOD_NS][:5],
                              [(t - t_stop, v.get("state"), v.get("rejoins")) for t, n, v in probe.diag_log
                               if n == "pantograph/controller_node" and t > t_stop - 200_000_000],
                              node_processes.output("controller")[-2000:])
@@ -633,7 +653,7 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     assert stopped is not None
     t_stopped_s = (stopped[1] - t_kill) * 1e-9
     hold = np.array([st[2] for st in braked if st[1] >= stopped[1]])
-    around = sorted(st[1] for st in probe.states if t_kill - 100 * PERIOD_NS <= st[1] <= braked[0][1])
+    around = sorted(st[1] for st in probe.states if t_kill - 100_000_000 <= st[1] <= braked[0][1])
     gap_ms = max(np.diff(around), default=0) * 1e-6  # the longest stretch without a state from the plant
     report["kill controller"] = (f"last driven state {t_driven_s * 1e3:.0f} ms after SIGKILL ({len(driven)} "
                                  f"driven states), first braked state {t_brake_s * 1e3:.0f} ms after it "
@@ -665,16 +685,16 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     assert probe.spin_until(lambda: first_released() is not None, 5.0), "released, but no driven state arrived"
     released = first_released()
     probe.spin_for(2.0)
-    rows, peak_speed = _speeds(probe.states, released, released + 500 * PERIOD_NS)
+    rows, peak_speed = _speeds(probe.states, released, released + 500_000_000)  # over 0.5 s
     # The release request: the new controller's command answering the last braked state.
     braked_stamps = {st[1] for st in probe.states if t_restart < st[1] < released and np.array_equal(st[4], np.zeros(3))}
     requests = [probe.commands[s] for s in sorted(probe.commands) if s in braked_stamps]
     first = (requests[-1:] + [probe.commands[s] for s in sorted(probe.commands) if s >= released])[:100]
-    jump = float(np.abs(np.array([st[2] for st in rows[:20]]) - q_braked).max())
+    jump = float(np.abs(np.array([st[2] for st in rows[:FIRST_STATES]]) - q_braked).max())
     report["restart controller"] = (f"release request {np.round(first[0], 0).tolist()} N (holding force "
                                     f"{np.round(_gravity(q_braked), 0).tolist()} N), peak |f| over 0.1 s "
                                     f"{np.abs(first).max():.0f} N, peak slider speed over 0.5 s "
-                                    f"{peak_speed:.3f} m/s, moved {jump * 1e3:.2f} mm in the first 20 states")
+                                    f"{peak_speed:.3f} m/s, moved {jump * 1e3:.2f} mm in the first {FIRST_STATES} states ({FIRST_STATES * RT_PERIOD_NS * 1e-6:.0f} ms)")
     assert np.abs(np.array(first)).max() < 1400.0, report["restart controller"]  # no saturation at the hand-over
     assert peak_speed < 0.25 and jump < 2e-3, (report["restart controller"], _controller_states(probe, t_restart))
     errors = np.array([e for s, e in probe.errors if s > released + 1_000_000_000])
@@ -694,9 +714,9 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     def rest_at_the_held_setpoint() -> int:
         # Slower than 2 mm/s over 0.3 s (over a shorter stretch, the turning point of the slow real-time
         # gains' last swing could pass for rest), then 0.1 s more of states; returns the stamp of rest.
-        assert probe.spin_until(lambda: moving(300) < 2e-3, 5.0), moving(300)
+        assert probe.spin_until(lambda: moving(0.3) < 2e-3, 5.0), moving(0.3)
         rest = probe.states[-1][1]
-        assert probe.spin_until(lambda: probe.states[-1][1] > rest + 100 * PERIOD_NS, 5.0), probe.diag("plant_node")
+        assert probe.spin_until(lambda: probe.states[-1][1] > rest + 100_000_000, 5.0), probe.diag("plant_node")
         return rest
 
     t_rest = rest_at_the_held_setpoint()
@@ -737,11 +757,11 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     _assert_no_shared_memory(restarted)
     probe.spin_for(1.5)
     rows, peak_speed = _speeds(probe.states, t_restart)
-    jump = float(np.abs(np.array([st[2] for st in rows[:20]]) - q_held).max())
+    jump = float(np.abs(np.array([st[2] for st in rows[:FIRST_STATES]]) - q_held).max())
     report["restart trajectory"] = (f"{rejoined} rejoin(s) onto the restarted trajectory (held setpoint "
                                     f"{np.abs(q_held - probe.states[-1][2]).max() * 1e3:.1f} mm from the robot now), "
                                     f"peak slider speed {peak_speed:.3f} m/s, "
-                                    f"moved {jump * 1e3:.2f} mm in the first 20 states")
+                                    f"moved {jump * 1e3:.2f} mm in the first {FIRST_STATES} states ({FIRST_STATES * RT_PERIOD_NS * 1e-6:.0f} ms)")
     assert peak_speed < 0.25 and jump < 2e-3, (report["restart trajectory"], _controller_states(probe, t_restart))
     assert probe.diag("plant_node").get("_level") != 2
     for key, text in report.items():
