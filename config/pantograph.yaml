@@ -172,6 +172,16 @@
       noise_seed: 0                 # noise generator seed, re-seeded at every reset
       staggered_correction: true    # second-order force hold and velocity timing (docs/real_plant.md)
 
+    # ---- real time: overload and the delay's gain schedule (docs/reliability.md, "Overload") ----
+    # The other realtime.* keys (trigger, design_delay_periods) come with the layout's overlay
+    # (config/realtime.yaml, config/realtime_composed.yaml).
+    realtime:
+      overload_overrun_fraction: 0.2     # > 20 % of the ticks over a period in 1 s: ERROR (idle: < 1 %)
+      overload_unanswered_fraction: 0.25 # > 25 % of the states unanswered in 1 s: ERROR (idle: 6-9 % in 3 processes)
+      overload_recovery_s: 3.0           # recovered after this long below both
+      gain_schedule: true                # gains of config/delay_schedule.yaml for the delay measured (real time only)
+      gain_schedule_hold_s: 5.0          # back to a smaller delay's gains after this long without the load
+
     # ---- robustness study (pantograph_experiment robustness; docs/reproducing.md) ---------------
     # One perturbed world per sample, run by every controller (paired). Each entry is a distribution:
     # {distribution: "uniform", low, high} (float in [low, high)), {distribution: "integers", low, high}

@@ -16,7 +16,9 @@ exact H2 norm). Each registered gains class then derives its gains from ``p, w``
 disturbance observer), ``--noise-free`` the design for exact positions (bounds (c), (d) void) and
 ``--write-noise-free-overlay`` its ``config/noise_free.yaml``, ``--loop-delay-periods d`` the gains
 for a loop delay of ``d`` periods, ``--delay-from`` a bench result takes ``d`` from the measured
-latency and ``--write-overlay`` writes the whole ``config/realtime.yaml`` (docs/tuning.md, real time).
+latency and ``--write-overlay`` writes the whole ``config/realtime.yaml`` (docs/tuning.md, real time);
+``--write-delay-schedule`` writes ``config/delay_schedule.yaml``, the designs for ``d = 1..8`` the
+controller node switches between when it measures a longer loop delay (docs/reliability.md, "Overload").
 """
 
 
@@ -55,6 +57,8 @@ __all__ = [
     "realtime_overlay_yaml",
     "NOISE_FREE_COMMAND",
     "noise_free_overlay_yaml",
+    "DELAY_SCHEDULE_COMMAND",
+    "delay_schedule_yaml",
     "main",
 ]
 
@@ -745,6 +749,35 @@ def noise_free_overlay_yaml(report: TuningReport) -> str:
     ])
 
 
+#: The command that writes ``config/delay_schedule.yaml`` (its header names it).
+DELAY_SCHEDULE_COMMAND = "python -m pantograph_control.tools.tuning --write-delay-schedule config/delay_schedule.yaml"
+
+
+def delay_schedule_yaml(reports: Sequence[TuningReport]) -> str:
+    """The whole of ``config/delay_schedule.yaml``: one entry per design delay of ``reports``.
+
+    Each entry holds the delay, the poles and the ``controller:`` gains of every controller (not
+    the active type, the user's); the controller node builds a control stack per entry at start-up.
+    Not a ROS parameter file: read by :func:`pantograph_control.core.gain_schedule.load_delay_schedule`.
+    """
+    lines = [
+        "# Gain schedule over the loop delay: for each d, the gains of the tuning procedure designed for a",
+        "# loop delay of d control periods (docs/tuning.md, \"Real time: a loop with delay\"), default",
+        "# options (the design of config/pantograph.yaml at d = 1). In real time the controller node switches",
+        "# bumplessly to the entry of the delay it measures (realtime.gain_schedule, docs/reliability.md,",
+        "# \"Overload\"). Not a ROS parameter file. Generated, do not edit by hand, by",
+        "#   " + DELAY_SCHEDULE_COMMAND,
+        "schedule:",
+    ]
+    for report in reports:
+        section = [line for line in controller_section_yaml(report, indent=4).splitlines()
+                   if not line.lstrip().startswith("type:")]
+        lines += [f"  - loop_delay_periods: {report.options.loop_delay_periods}",
+                  f"    poles_rad_s: [{_fmt(report.sliding_pole_rad_s)}, {_fmt(report.error_pole_rad_s)}]"
+                  f"  # (s + p)(s + w)^2, bound {report.active}", *section]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tools.tuning [--config PATH] [--write-yaml] [--estimator-hint model]``."""
     from dataclasses import replace
@@ -774,8 +807,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         "config/pantograph.yaml); real time: ceil(state-to-command latency / T) (config/realtime.yaml)",
     )
     _add_realtime_arguments(parser)
+    parser.add_argument("--write-delay-schedule", default=None, metavar="PATH",
+                        help="write the gain schedule over the loop delay (config/delay_schedule.yaml)")
+    parser.add_argument("--schedule-delays", default="1-8", metavar="A-B",
+                        help="design delays of --write-delay-schedule [periods] (default 1-8)")
     args = parser.parse_args(argv)
     settings = load_settings(args.config)
+    if args.write_delay_schedule is not None:
+        low, _, high = args.schedule_delays.partition("-")
+        try:
+            delays = range(int(low), int(high or low) + 1)
+        except ValueError:
+            parser.error(f"--schedule-delays must be A-B (integers), got {args.schedule_delays!r}")
+        if not delays or delays[0] < 1:
+            parser.error(f"--schedule-delays must be 1 <= A <= B, got {args.schedule_delays!r}")
+        reports = [tune(settings, TuningOptions(loop_delay_periods=d)) for d in delays]
+        with open(args.write_delay_schedule, "w", encoding="utf-8") as stream:
+            stream.write(delay_schedule_yaml(reports))
+        print(f"written {args.write_delay_schedule} (design delays {delays[0]}..{delays[-1]})")
+        return 0
     delay, source = _loop_delay(args, parser, settings.rates.control_period_s)
     noise_free = args.noise_free or args.write_noise_free_overlay is not None
     options = TuningOptions(estimator_hint=args.estimator_hint, loop_delay_periods=delay,

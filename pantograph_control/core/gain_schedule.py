@@ -1,0 +1,142 @@
+"""The gain schedule over the loop delay: gains designed for d = 1..8, switched to by the measured delay.
+
+``config/delay_schedule.yaml`` (written by ``python -m pantograph_control.tools.tuning
+--write-delay-schedule``) holds, for each design delay ``d``, the gains of the tuning procedure for
+a loop delay of ``d`` periods. :class:`DelayGainSchedule` builds one complete
+:class:`~pantograph_control.core.control_loop.ControllerConfig` per entry from the node's parameter
+document at start-up (and again after a parameter change, never in a tick), measures the loop
+delay of the answers (:class:`~pantograph_control.core.loop_health.LoopDelayMonitor`) and says
+which configuration to hand to :meth:`ControlLoop.reconfigure
+<pantograph_control.core.control_loop.ControlLoop.reconfigure>` (a reference; the loop's bumpless
+handover does the rest) when :class:`~pantograph_control.core.loop_health.GainScheduler` decides
+(docs/reliability.md, "Overload: loud and safe").
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from pantograph_control.core.config import ConfigError
+from pantograph_control.core.loop_health import GainScheduler, LoopDelayMonitor
+
+__all__ = ["DELAY_SCHEDULE_FILE", "load_delay_schedule", "scheduled_document", "DelayGainSchedule"]
+
+#: The package's schedule (share-relative path).
+DELAY_SCHEDULE_FILE = "config/delay_schedule.yaml"
+
+
+def load_delay_schedule(path=None) -> dict[int, dict]:
+    """``{d: controller gains mapping}`` of a schedule file (default: the package's).
+
+    Raises
+    ------
+    ConfigError
+        A missing file, no ``schedule:`` list, a delay that is not an integer >= 1 or repeats, an
+        entry without ``controller:``.
+    """
+    import yaml
+
+    from pantograph_control.core.config import find_share_file
+
+    path = Path(path) if path is not None else Path(find_share_file(DELAY_SCHEDULE_FILE))
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"gain schedule {path}: {exc}") from None
+    entries = document.get("schedule") if isinstance(document, Mapping) else None
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError(f"gain schedule {path}: expected a non-empty 'schedule:' list")
+    schedule: dict[int, dict] = {}
+    for k, entry in enumerate(entries):
+        d = entry.get("loop_delay_periods") if isinstance(entry, Mapping) else None
+        if isinstance(d, bool) or not isinstance(d, int) or d < 1 or d in schedule:
+            raise ConfigError(f"gain schedule {path}: entry {k} needs a new integer loop_delay_periods >= 1, got {d!r}")
+        if not isinstance(entry.get("controller"), Mapping):
+            raise ConfigError(f"gain schedule {path}: entry {k} (d = {d}) has no controller: gains")
+        schedule[d] = dict(entry["controller"])
+    return schedule
+
+
+def scheduled_document(document: Mapping[str, Any], gains: Mapping[str, Any]) -> dict:
+    """The node's parameter document with each controller's gains from a schedule entry.
+
+    The active type, the payload estimation and every other key stay the document's.
+    """
+    out = copy.deepcopy(dict(document))
+    controller = out.setdefault("controller", {})
+    for name, section in gains.items():
+        controller[name] = copy.deepcopy(dict(section))
+    return out
+
+
+class DelayGainSchedule:
+    """Prebuilt configurations per design delay, and the switch the measured delay calls for.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(document) -> ControllerConfig`` (the node's :func:`build_controller_config`).
+    document : mapping
+        The node's parameter document (its gains are those of ``base``).
+    schedule : mapping
+        ``{d: gains}`` (:func:`load_delay_schedule`).
+    base : int
+        ``realtime.design_delay_periods``: the delay the document's gains were designed for.
+    hold_s : float
+        ``realtime.gain_schedule_hold_s`` (hysteresis of the way back).
+    period_ns : int
+        Control period [ns].
+    max_gap_periods : int
+        Longest gap between answered states that still measures a delay [periods]
+        (the state timeout: a longer one is a restart).
+    """
+
+    def __init__(self, build: Callable[[Mapping], Any], document: Mapping, schedule: Mapping[int, Mapping],
+                 base: int, hold_s: float, period_ns: int, max_gap_periods: int = 50):
+        self._build = build
+        self._schedule = dict(schedule)
+        self.base = int(base)
+        self.delay = LoopDelayMonitor(period_ns, max_gap_periods)
+        self.scheduler = GainScheduler(self.base, self._schedule, hold_s)
+        self.configs: dict[int, Any] = {}
+        self.rebuild(document)
+
+    def rebuild(self, document: Mapping) -> None:
+        """Build every configuration from ``document`` (start-up, a parameter change); back to ``base``.
+
+        Outside the tick (about 0.7 ms a configuration here): the tick only swaps references.
+        """
+        configs = {self.base: self._build(copy.deepcopy(dict(document)))}
+        for d in self.scheduler.delays:
+            configs[d] = self._build(scheduled_document(document, self._schedule[d]))
+        self.configs = configs
+        self.scheduler.current = self.base
+
+    @property
+    def current(self) -> int:
+        """The design delay of the gains running [periods]."""
+        return self.scheduler.current
+
+    @property
+    def switches(self) -> int:
+        """Switches so far."""
+        return self.scheduler.switches
+
+    def answer(self, stamp_ns: int, acts_after_periods: int):
+        """Record an answer (:meth:`LoopDelayMonitor.answer`); ``(d, config)`` to switch to, or None."""
+        monitor = self.delay
+        updates = monitor.updates
+        d = monitor.answer(stamp_ns, acts_after_periods)
+        # The scheduler only when the 1 s window moved (every 100 ms) or an answer came late
+        # (only then can the recent median exceed the delay running): a few us on other ticks.
+        if monitor.updates == updates and (d is None or d <= self.scheduler.current):
+            return None
+        d = self.scheduler.update(stamp_ns, monitor.p90, monitor.recent_median())
+        return None if d is None else (d, self.configs[d])
+
+    def report(self) -> dict:
+        """Diagnostics: the delay measured, the design delay running and the switches."""
+        return {**self.delay.report(), "gain_schedule_delay_periods": self.current,
+                "gain_schedule_switches": self.switches}

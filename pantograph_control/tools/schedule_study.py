@@ -1,0 +1,131 @@
+"""In-process check of the delay's gain schedule: a loop delay that grows mid-run, with and without it.
+
+The controller node's own path, without the middleware: :class:`~pantograph_control.core.control_loop.ControlLoop`
+runs the configuration of ``config/pantograph.yaml``; a plant receives each force ``d(t) - 1`` periods
+after it was computed (:class:`VaryingDelayPlant`, :class:`~pantograph_control.tools.delay_study.DelayedPlant`
+with a delay that changes); with the schedule, every answer feeds
+:class:`~pantograph_control.core.gain_schedule.DelayGainSchedule` with ``n = d(t) - 1`` (what the node measures:
+every state answered, ``d = 1 + n``) and its switch goes through ``ControlLoop.reconfigure``, the
+bumpless handover of a parameter change. ``bench/bench_gain_schedule.py`` prints the figures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["VaryingDelayPlant", "ScheduleRun", "step_delay", "run_scheduled"]
+
+
+class VaryingDelayPlant:
+    """A plant stepped with the force computed ``delay(k) - 1`` periods before step ``k``.
+
+    Parameters
+    ----------
+    plant : plant
+        ``step(force)``, ``measure()``, ``reset(q, qd)``; other attributes are the wrapped plant's.
+    delay : callable
+        ``delay(k) -> d >= 1`` [control periods] at step ``k``.
+    """
+
+    def __init__(self, plant, delay: Callable[[int], int]):
+        self._plant, self._delay, self._forces, self.k = plant, delay, [], 0
+
+    def __getattr__(self, name):
+        return getattr(self._plant, name)
+
+    def step(self, force) -> None:
+        """Keep ``force`` [N]; step the plant with the one computed ``delay(k) - 1`` steps ago."""
+        self._forces.append(np.array(force, dtype=float))
+        k = self.k
+        self.k += 1
+        self._plant.step(self._forces[max(0, k - (int(self._delay(k)) - 1))])
+
+
+def step_delay(before: int, after: int, at_period: int) -> Callable[[int], int]:
+    """A delay of ``before`` periods until period ``at_period``, ``after`` from then on."""
+    return lambda k: before if k < at_period else after
+
+
+@dataclass(frozen=True)
+class ScheduleRun:
+    """One run: max end-effector error after the start [m] (inf if it diverged) and the switches ``(t [s], d)``."""
+
+    max_error_m: float
+    switches: list = field(default_factory=list)
+    failure: str = ""
+
+
+def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: bool = True,
+                  design_delay: int | None = None, trajectory: str = "sine_6", hold_s: float = 5.0,
+                  substeps: int = 2, skip_s: float = 0.05) -> ScheduleRun:
+    """Track ``trajectory`` on the nominal plant with the loop delay ``delay(k)``.
+
+    Parameters
+    ----------
+    delay : callable
+        ``delay(k)`` [control periods] at period ``k``.
+    duration_s : float
+        Simulated time [s].
+    schedule : bool
+        Run the gain schedule of ``config/delay_schedule.yaml`` (base: ``realtime.design_delay_periods``
+        of the package's file, 1).
+    design_delay : int, optional
+        Without the schedule: run the schedule's gains for this design delay all along (default: the
+        file's gains, d = 1).
+    hold_s : float
+        ``realtime.gain_schedule_hold_s``.
+    substeps : int
+        RK4 steps per period of the nominal plant.
+    skip_s : float
+        The first this long is left out of the max error (the cold start) [s].
+    """
+    from pantograph_control.core.closed_loop import NominalSimulatedPlant
+    from pantograph_control.core.config import find_share_file, read_parameter_file
+    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_document
+    from pantograph_control.core.setpoints import SetpointWindow
+    from pantograph_control.core.settings import Settings
+    from pantograph_control.core.trajectories import make_trajectory
+
+    document = read_parameter_file(find_share_file("config/pantograph.yaml"))
+    document.setdefault("trajectory", {})["name"] = trajectory
+    gains = load_delay_schedule()
+    if design_delay is not None and not schedule:
+        document = scheduled_document(document, gains[design_delay])
+    settings = Settings.from_document(document)
+    config = build_controller_config(document)
+    T_ns = config.period_ns
+    path = make_trajectory(trajectory, settings.trajectories, PantographKinematics(settings.geometry))
+    n = int(round(duration_s * 1e9 / T_ns))
+    times_ns = np.arange(n + 1, dtype=np.int64) * T_ns
+    q_d, qd_d, qdd_d = path.sample_many(times_ns * 1e-9)
+    loop = ControlLoop(config, hold_when_uncovered=True)
+    loop.add_window(SetpointWindow(times_ns, q_d, qd_d, qdd_d))
+    scheduled = (DelayGainSchedule(build_controller_config, document, gains, settings.realtime.design_delay_periods,
+                                   hold_s, T_ns) if schedule else None)
+    plant = NominalSimulatedPlant(NominalPlant.from_settings(settings), settings.rates.control_hz, substeps)
+    plant.reset(q_d[0])
+    delayed = VaryingDelayPlant(plant, delay)
+    worst, switches = 0.0, []
+    skip = int(round(skip_s * 1e9 / T_ns))
+    for k in range(n):
+        q, qd = plant.measure()
+        try:
+            out = loop.step(int(times_ns[k]), q, qd)
+            if scheduled is not None:
+                switch = scheduled.answer(int(times_ns[k]), int(delay(k)) - 1)
+                if switch is not None:
+                    switches.append((round(k * T_ns * 1e-9, 3), switch[0]))
+                    loop.reconfigure(switch[1])
+            if k >= skip:
+                worst = max(worst, float(np.linalg.norm(out.error_m)))
+            delayed.step(out.force_N)
+        except (ValueError, FloatingPointError) as exc:  # WorkspaceError: the loop ran away
+            return ScheduleRun(math.inf, switches, f"t = {k * T_ns * 1e-9:.3f} s: {type(exc).__name__}: {exc}"[:160])
+    return ScheduleRun(worst, switches)
