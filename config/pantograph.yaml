@@ -175,10 +175,11 @@
     # ---- real time: overload and the delay's gain schedule (docs/reliability.md, "Overload") ----
     # The other realtime.* keys (trigger, design_delay_periods) come with the layout's overlay
     # (config/realtime.yaml, config/realtime_composed.yaml).
+    overload:
+      overrun_fraction: 0.2     # > 20 % of the ticks over a period in 1 s: ERROR (idle: < 1 %)
+      unanswered_fraction: 0.25 # > 25 % of the states unanswered in 1 s: ERROR (idle: 6-9 % in 3 processes)
+      recovery_s: 3.0           # recovered after this long below both
     realtime:
-      overload_overrun_fraction: 0.2     # > 20 % of the ticks over a period in 1 s: ERROR (idle: < 1 %)
-      overload_unanswered_fraction: 0.25 # > 25 % of the states unanswered in 1 s: ERROR (idle: 6-9 % in 3 processes)
-      overload_recovery_s: 3.0           # recovered after this long below both
       gain_schedule: true                # gains of config/delay_schedule.yaml for the delay measured (real time only)
       gain_schedule_hold_s: 5.0          # back to a smaller delay's gains after this long without the load
 

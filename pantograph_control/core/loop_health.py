@@ -27,18 +27,28 @@ __all__ = [
     "OverloadMonitor",
     "OverloadEvent",
     "overload_message",
+    "overload_figures",
     "OVERLOAD_ADVICE",
     "LoopDelayMonitor",
     "GainScheduler",
     "MAX_SCHEDULED_DELAY",
+    "DEGRADED_EXIT_CODE",
+    "RUN_SUMMARY",
 ]
+
+#: Exit code of a node process (and of ``pantograph_launch``) whose loop was overloaded during the run
+#: (1: a configuration refused at start-up; 2: the launcher's own usage errors).
+DEGRADED_EXIT_CODE = 3
+#: Marker of a node's run-summary line on its output at the stop (``pantograph_launch`` collects them).
+RUN_SUMMARY = "run summary:"
 
 #: The 1 s windows are kept as this many buckets (the statistics move every 100 ms).
 BUCKETS = 10
-#: The gain schedule's way up also looks at the median delay of this many last answers: a delay that
-#: grows destabilises gains designed for a smaller one within a few tens of periods (d = 1 gains under
-#: a delay of 6: the error grows e-fold in about 13 periods), so it cannot wait for a 1 s statistic.
-RECENT_ANSWERS = 16
+#: The gain schedule's way up also looks at the median delay of this many last answers (three late
+#: answers in a row): a delay that grows destabilises gains designed for a smaller one within a few
+#: periods (d = 1 gains under a delay of 6: the error grows e-fold in about 13 periods, and the forces
+#: already in flight act for d - 1 more), so it cannot wait for a 1 s statistic (bench/bench_gain_schedule.py).
+RECENT_ANSWERS = 4
 #: Largest loop delay of the gain schedule [control periods] (config/delay_schedule.yaml).
 MAX_SCHEDULED_DELAY = 8
 #: What a user does about an overloaded loop (the ERROR line ends with it).
@@ -201,7 +211,7 @@ class OverloadMonitor:
     id_call_ns : float
         One nominal inverse-dynamics call [ns] (the events' cost in ID calls).
     overrun_fraction, unanswered_fraction : float
-        Thresholds in [0, 1] (``realtime.overload_overrun_fraction``, ``realtime.overload_unanswered_fraction``).
+        Thresholds in [0, 1] (``overload.overrun_fraction``, ``overload.unanswered_fraction``).
     recovery_s : float
         Time below both thresholds before the loop counts as recovered [s].
     window_ns : int
@@ -299,16 +309,20 @@ class OverloadMonitor:
         return out
 
 
-def overload_message(node: str, event: OverloadEvent, period_ns: int) -> str:
+def overload_figures(event: OverloadEvent, period_ns: int) -> str:
+    """The measured figures of an :class:`OverloadEvent`: cost per tick, rate held, overruns, unanswered states."""
+    return (f"tick {event.tick_cpu_us:g} us of CPU = {event.tick_id_calls:g} nominal ID calls "
+            f"({100.0 * event.tick_cpu_us * 1e3 / period_ns:.0f} % of the {period_ns * 1e-6:g} ms period), "
+            f"rate held {event.rate_hz:g} Hz of {1e9 / period_ns:g}, {100.0 * event.overrun_fraction:.0f} % of the "
+            f"ticks overran, {100.0 * event.unanswered_fraction:.0f} % of the states unanswered")
+
+
+def overload_message(event: OverloadEvent, period_ns: int) -> str:
     """The one log line of an :class:`OverloadEvent` (ERROR when overloaded, INFO at the recovery)."""
-    nominal_hz = 1e9 / period_ns
-    figures = (f"tick {event.tick_cpu_us:g} us of CPU = {event.tick_id_calls:g} nominal ID calls "
-               f"({100.0 * event.tick_cpu_us * 1e3 / period_ns:.0f} % of the {period_ns * 1e-6:g} ms period), "
-               f"rate held {event.rate_hz:g} Hz of {nominal_hz:g}, {100.0 * event.overrun_fraction:.0f} % of the "
-               f"ticks overran, {100.0 * event.unanswered_fraction:.0f} % of the states unanswered")
+    figures = overload_figures(event, period_ns)
     if event.overloaded:
-        return f"{node}: OVERLOADED, the loop cannot hold its rate: {figures}. What to do: {OVERLOAD_ADVICE}"
-    return f"{node}: recovered, the loop holds its rate again: {figures}"
+        return f"OVERLOADED, the loop cannot hold its rate: {figures}. What to do: {OVERLOAD_ADVICE}"
+    return f"recovered, the loop holds its rate again: {figures}"
 
 
 def _p90(counts: list) -> int | None:

@@ -48,6 +48,7 @@ __all__ = [
     "REALTIME_TRIGGERS",
     "NominalSettings",
     "RealtimeSettings",
+    "OverloadSettings",
     "TrajectoryStreamSettings",
     "VisualizationSettings",
     "Settings",
@@ -139,24 +140,6 @@ class RealtimeSettings:
                     "diagnostics report the loop as degraded when the median state-to-command latency "
                     "exceeds d periods.",
     )
-    overload_overrun_fraction: float = param(
-        0.2, unit="-", ge=0.0, le=1.0, nodes=(PLANT_NODE, CONTROLLER_NODE),
-        description="Real time: the loop is overloaded (diagnostics ERROR, one ERROR log line) when over the "
-                    "last second more than this share of its ticks overran (thread CPU or lateness above one "
-                    "period). 0.2: a loop that loses a period every fifth tick no longer holds its rate, while "
-                    "idle runs measure below 1 % (docs/reliability.md).",
-    )
-    overload_unanswered_fraction: float = param(
-        0.25, unit="-", ge=0.0, le=1.0, nodes=(CONTROLLER_NODE,),
-        description="Real time: the controller is overloaded when over the last second more than this share of "
-                    "the plant's states went unanswered. 0.25: above the idle three-process layout (6-9 %) and "
-                    "the composed one (< 1 %), below the collapsed runs of a loaded or slow machine (31-98 %).",
-    )
-    overload_recovery_s: float = param(
-        3.0, unit="s", ge=0.0, le=600.0, nodes=(PLANT_NODE, CONTROLLER_NODE),
-        description="Real time: an overloaded loop counts as recovered (INFO log line) after this long below "
-                    "both thresholds, so a load that comes and goes gives one ERROR line, not one a second.",
-    )
     gain_schedule: bool = param(
         True,
         description="Real time: switch bumplessly to the gains of config/delay_schedule.yaml for the loop delay "
@@ -172,6 +155,33 @@ class RealtimeSettings:
 
     def __post_init__(self):
         check_fields(self, "realtime")
+
+
+@dataclass(frozen=True)
+class OverloadSettings:
+    """The ``overload:`` section: when a real-time loop counts as overloaded (plant and controller nodes)."""
+
+    overrun_fraction: float = param(
+        0.2, unit="-", ge=0.0, le=1.0,
+        description="Real time: the loop is overloaded (diagnostics ERROR, one ERROR log line) when over the "
+                    "last second more than this share of its ticks overran (thread CPU or lateness above one "
+                    "period). 0.2: a loop that loses a period every fifth tick no longer holds its rate, while "
+                    "idle runs measure below 1 % (docs/reliability.md).",
+    )
+    unanswered_fraction: float = param(
+        0.25, unit="-", ge=0.0, le=1.0,
+        description="Real time, controller: overloaded when over the last second more than this share of the "
+                    "plant's states went unanswered. 0.25: above the idle three-process layout (6-9 %) and the "
+                    "composed one (< 1 %), below the collapsed runs of a loaded or slow machine (31-98 %).",
+    )
+    recovery_s: float = param(
+        3.0, unit="s", ge=0.0, le=600.0,
+        description="Real time: an overloaded loop counts as recovered (INFO log line) after this long below "
+                    "both thresholds, so a load that comes and goes gives one ERROR line, not one a second.",
+    )
+
+    def __post_init__(self):
+        check_fields(self, "overload")
 
 
 @dataclass(frozen=True)
@@ -303,6 +313,7 @@ class Settings:
                     "command only (1: every command; lockstep runs use 1 so that runs compare sample by sample).",
     )
     realtime: RealtimeSettings = section(RealtimeSettings, read_only=True, nodes=_CONTROLLER)
+    overload: OverloadSettings = section(OverloadSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
     trajectory: TrajectoryStreamSettings = section(TrajectoryStreamSettings, read_only=True,
                                                    nodes=(TRAJECTORY_NODE,))
     visualization: VisualizationSettings = section(VisualizationSettings, read_only=True, nodes=_PLANT)

@@ -11,11 +11,18 @@ setpoint of its stamp (a watchdog timer only checks for stale states); ``timer``
 answers the newest state at a wall-clock tick with the setpoint of the tick's time.
 Either way the command carries the state's stamp.
 
+Overload (real time, docs/reliability.md): the node times its ticks
+(:class:`~pantograph_control.nodes.diagnostics.LoopHealth`), says once at ERROR when it cannot
+hold its rate, and, with ``realtime.gain_schedule``, switches bumplessly to the gains of
+``config/delay_schedule.yaml`` for the loop delay it measures
+(:class:`~pantograph_control.core.gain_schedule.DelayGainSchedule`, stacks built at start-up).
+
 Run: ``ros2 run pantograph_control controller_node --ros-args --params-file config/pantograph.yaml``.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 
@@ -29,7 +36,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
-from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, StampGapMonitor, status_array
+from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, StampGapMonitor,
+                                                  status_array, timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import locked, run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
@@ -95,6 +103,18 @@ class ControllerNode(Node):
         self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
         self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
         self.state_age = LatencyMonitor()  # real time: state stamp -> command out (published, or handed over) [ns]
+        param = lambda name: self.get_parameter(name).value  # noqa: E731
+        self.health = LoopHealth(self.get_name(), self.get_logger(), self.period_ns,
+                                 None if self.lockstep else param("overload.overrun_fraction"),
+                                 param("overload.unanswered_fraction"), param("overload.recovery_s"))
+        self.schedule = None  # real time, realtime.gain_schedule: the gains per measured loop delay
+        if not self.lockstep and param("realtime.gain_schedule"):
+            from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
+
+            self.schedule = DelayGainSchedule(
+                build_controller_config, self.params.document(), load_delay_schedule(), self.design_delay_periods,
+                param("realtime.gain_schedule_hold_s"), self.period_ns,
+                max_gap_periods=max(1, int(config.state_timeout_s * 1e9) // self.period_ns))
         if not self.lockstep:
             if self.trigger == "timer":
                 # The control tick: wall-clock timer at the control rate.
@@ -112,8 +132,14 @@ class ControllerNode(Node):
     # -- parameters
     @locked
     def _commit(self, config, names) -> None:
-        """Hand a validated configuration (its stack built already) to the loop; swapped in at the next tick."""
+        """Hand a validated configuration (its stack built already) to the loop; swapped in at the next tick.
+
+        The gain schedule's stacks are rebuilt from the new values (here, not in a tick) and it
+        starts again from the file's design delay: the user's gains run until it measures more.
+        """
         self.loop.reconfigure(config)
+        if self.schedule is not None:
+            self.schedule.rebuild(self.params.document())
         self.get_logger().info(f"parameters {names} accepted; controller '{config.name}' from the next tick")
 
     # -- inputs
@@ -150,14 +176,22 @@ class ControllerNode(Node):
             return
         self.on_plant_state(stamp_ns, q, qd, cv.plant_braked(msg))
 
+    @timed_tick
     @locked
     def on_plant_state(self, stamp_ns: int, q, qd, braked: bool) -> None:
         """A real-time state [ns, m, m/s]: from ``joint_states``, or handed over in the process (composed)."""
         arrived = self._wall.now().nanoseconds
         self.supervisor.realtime_state(stamp_ns, q, qd, arrived, braked)
-        if self.trigger == "state" and not self.state_gaps.seen(stamp_ns):  # not older than the last answered
+        if self.trigger == "state" and self._new_state(stamp_ns):  # not older than the last answered
             self.monitor.tick(arrived)
             self._send(self.supervisor.answer_newest())
+
+    def _new_state(self, stamp_ns: int) -> bool:
+        """Count a state about to be answered, and the states skipped before it; False if it is not newer."""
+        if self.state_gaps.seen(stamp_ns):
+            return False
+        self.health.states(1, self.state_gaps.last_skipped)
+        return True
 
     def hand_commands_to(self, apply_command, lock) -> None:
         """Composed, real time: give each command to ``apply_command(stamp_ns, force_N)`` in the process.
@@ -179,13 +213,14 @@ class ControllerNode(Node):
         """Trigger 'state': the watchdog only detects stale (or missing) joint states."""
         self.supervisor.stale(self._wall.now().nanoseconds)
 
+    @timed_tick
     @locked
     def _on_tick(self) -> None:
         """Trigger 'timer': answer the newest state with the setpoint of the tick's time."""
         now_wall = self._wall.now().nanoseconds
         self.monitor.tick(now_wall)
         if not self.supervisor.stale(now_wall):
-            self.state_gaps.seen(self.supervisor.newest_stamp_ns)
+            self._new_state(self.supervisor.newest_stamp_ns)
             self._send(self.supervisor.answer_newest(self.get_clock().now().nanoseconds))
 
     def _send(self, answer) -> None:
@@ -213,9 +248,26 @@ class ControllerNode(Node):
                 self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
 
     def _command_out(self, stamp_ns: int) -> None:
-        """Real time: the command left for the plant (handed over, or published): its state's age [ns]."""
-        if not self.lockstep:
-            self.state_age.add(self.get_clock().now().nanoseconds - stamp_ns)
+        """Real time: the command left for the plant (handed over, or published): its state's age [ns].
+
+        With the gain schedule, the loop delay of this answer (``LoopDelayMonitor``): it acts in
+        the state's own period when handed over in the process (composed), else from the first
+        plant tick after it arrives, ``ceil(age / T)`` periods after the state's stamp.
+        """
+        if self.lockstep:
+            return
+        age_ns = self.get_clock().now().nanoseconds - stamp_ns
+        self.state_age.add(age_ns)
+        if self.schedule is None:
+            return
+        acts_after = 0 if self._apply_command is not None else max(1, math.ceil(age_ns / self.period_ns))
+        switch = self.schedule.answer(stamp_ns, acts_after)
+        if switch is not None:
+            d, config = switch
+            self.loop.reconfigure(config)  # prebuilt: a reference; the loop's handover makes it bumpless
+            log = self.get_logger().warning if d > self.design_delay_periods else self.get_logger().info
+            log(f"loop delay {d} periods measured: gains for d = {d}" + (
+                "" if d > self.design_delay_periods else " (the file's gains: the delay has gone)"))
 
     @locked
     def _publish_diagnostics(self) -> None:
@@ -230,15 +282,37 @@ class ControllerNode(Node):
             values.update(self.state_age.report("state_to_command"))
             values["degraded"] = degraded_reason(values, self.design_delay_periods, self.period_ns) or "no"
             level = "WARN" if values["degraded"] != "no" else level
+            if self.schedule is not None:
+                values.update(self.schedule.report())
+        values.update(self.health.report())
+        if self.health.overloaded:
+            level = "ERROR"
         values.update(self.supervisor.counters)
         values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal
         values.update(self.loop.payload_report())  # estimate, uncertainty, status, fallback reason
         message = status
-        if values.get("degraded", "no") != "no":
+        if self.health.overloaded:
+            message += f"; OVERLOADED: {self.health.last_error}"
+        elif values.get("degraded", "no") != "no":
             message += f"; degraded loop: {values['degraded']}"
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
                                            f"{self.get_namespace().strip('/')}/controller_node".strip("/"),
                                            "pantograph", level, message, values))
+
+    def run_summary(self) -> tuple[bool, str]:
+        """``(degraded during the run, one line)``: states answered, gain switches, overloads."""
+        gaps = self.state_gaps
+        total = gaps.answered_total + gaps.skipped_total
+        parts = [f"{self.supervisor.counters['commands']} commands"]
+        if not self.lockstep:
+            parts.append(f"{gaps.skipped_total} of {total} states unanswered"
+                         + (f" ({100.0 * gaps.skipped_total / total:.1f} %)" if total else ""))
+        if self.schedule is not None:
+            parts.append(f"gains switched {self.schedule.switches} time(s) (largest loop delay measured "
+                         f"{self.schedule.delay.max_d} periods)")
+        if self.health.summary():
+            parts.append(self.health.summary())
+        return self.health.episodes > 0, "; ".join(parts)
 
 
 def main(args=None) -> int:

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Mapping
+import functools
+import time
+from typing import Callable, Mapping
 
 import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-__all__ = ["LEVELS", "status_array", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor"]
+__all__ = ["LEVELS", "status_array", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor", "LoopHealth",
+           "timed_tick"]
 
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR,
           "STALE": DiagnosticStatus.STALE}
@@ -127,10 +130,13 @@ class StampGapMonitor:
         self.answered = 0
         self.skipped = 0
         self.skipped_total = 0
+        self.answered_total = 0
+        self.last_skipped = 0  # states skipped before the last one seen
 
     def seen(self, stamp_ns: int) -> bool:
         """Record a state about to be answered; True if it is not newer than the last one (ignore it)."""
         last = self.last_ns
+        self.last_skipped = 0
         if last is not None:
             if stamp_ns <= last:
                 return True
@@ -138,8 +144,10 @@ class StampGapMonitor:
             if gap > 0:
                 self.skipped += gap
                 self.skipped_total += gap
+                self.last_skipped = gap
         self.last_ns = stamp_ns
         self.answered += 1
+        self.answered_total += 1
         return False
 
     def report(self) -> dict:
@@ -152,3 +160,100 @@ class StampGapMonitor:
         self.answered = 0
         self.skipped = 0
         return out
+
+
+class LoopHealth:
+    """A node's per-tick CPU and, in real time, its overload verdict, logged once per change.
+
+    The ROS side of :class:`~pantograph_control.core.loop_health.TickCost` and
+    :class:`~pantograph_control.core.loop_health.OverloadMonitor`: the node calls :meth:`tick`
+    (through :func:`timed_tick`) and :meth:`states`; an overload is logged once at ERROR with
+    its figures and what to do, the recovery once at INFO (docs/reliability.md, "Overload").
+
+    Parameters
+    ----------
+    name : str
+        The node's name.
+    logger : rclpy logger
+        ``error`` and ``info`` are used.
+    period_ns : int
+        The loop's period [ns].
+    overrun_fraction : float or None
+        ``overload.overrun_fraction``; None: the cost only, no verdict (lockstep, or a
+        node without a rate to hold).
+    unanswered_fraction, recovery_s : float
+        ``overload.unanswered_fraction`` (1: states not counted), ``overload.recovery_s`` [s].
+    """
+
+    def __init__(self, name: str, logger, period_ns: int, overrun_fraction: float | None = None,
+                 unanswered_fraction: float = 1.0, recovery_s: float = 3.0):
+        from pantograph_control.core.loop_health import OverloadMonitor, TickCost, nominal_id_call_ns
+
+        id_call_ns = nominal_id_call_ns()
+        self.name = name
+        self._logger = logger
+        self.period_ns = int(period_ns)
+        self.cost = TickCost(period_ns, id_call_ns)
+        self.overload = None if overrun_fraction is None else OverloadMonitor(
+            period_ns, id_call_ns, overrun_fraction, unanswered_fraction, recovery_s)
+        self.lateness_ns = 0  # of the tick being timed (the node sets it)
+        self.last_error = ""  # the ERROR line of the last overload
+        self.last_figures = ""  # its figures
+
+    def tick(self, cpu_ns: int) -> None:
+        """One tick took ``cpu_ns`` of thread CPU [ns]."""
+        self.cost.add(cpu_ns)
+        if self.overload is not None:
+            self._log(self.overload.tick(time.monotonic_ns(), cpu_ns, self.lateness_ns))
+
+    def states(self, answered: int, unanswered: int) -> None:
+        """States answered and left unanswered since the last call."""
+        if self.overload is not None:
+            self._log(self.overload.states(time.monotonic_ns(), answered, unanswered))
+
+    def _log(self, event) -> None:
+        if event is None:
+            return
+        from pantograph_control.core.loop_health import overload_figures, overload_message
+
+        text = overload_message(event, self.period_ns)
+        if event.overloaded:
+            self.last_error, self.last_figures = text, overload_figures(event, self.period_ns)
+            self._logger.error(text)
+        else:
+            self._logger.info(text)
+
+    @property
+    def overloaded(self) -> bool:
+        """The loop is overloaded now."""
+        return self.overload is not None and self.overload.overloaded
+
+    @property
+    def episodes(self) -> int:
+        """Times the loop became overloaded during the run."""
+        return 0 if self.overload is None else self.overload.episodes
+
+    def report(self) -> dict:
+        """Diagnostics values: the tick cost since the last report and the overload verdict."""
+        return {**self.cost.report(), **({} if self.overload is None else self.overload.report())}
+
+    def summary(self) -> str:
+        """The overload part of the node's run summary."""
+        if self.overload is None:
+            return ""
+        if not self.episodes:
+            return "never overloaded"
+        return (f"OVERLOADED {self.episodes} time(s), {self.overload.overloaded_ns * 1e-9:.1f} s in all; "
+                f"last: {self.last_figures}")
+
+
+def timed_tick(method: Callable) -> Callable:
+    """Measure the thread CPU time of a node method (a tick) into the node's ``health`` (:class:`LoopHealth`)."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        start = time.thread_time_ns()
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            self.health.tick(time.thread_time_ns() - start)
+    return wrapper

@@ -28,7 +28,7 @@ from visualization_msgs.msg import MarkerArray
 from pantograph_control.core.config import Geometry, Rates
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
-from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, status_array
+from pantograph_control.nodes.diagnostics import LatencyMonitor, LoopHealth, PeriodMonitor, status_array, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import DeadlineThread, locked, run_node
 from pantograph_control.nodes.qos import topic_qos
@@ -103,6 +103,9 @@ class PlantNode(Node):
                               logger=self.get_logger())
         self.monitor = PeriodMonitor(config.period_ns)
         self.tick_lateness = LatencyMonitor()  # real time: deadline -> its tick running [ns]
+        self.health = LoopHealth(self.get_name(), self.get_logger(), config.period_ns,
+                                 None if self.lockstep else self.get_parameter("overload.overrun_fraction").value,
+                                 recovery_s=self.get_parameter("overload.recovery_s").value)
         self.pub_state = self.create_publisher(JointState, "joint_states", qos.joint_states)
         self._state_msg = cv.JointStateWriter()
         self.pub_ee = self.create_publisher(PointStamped, "end_effector", qos.end_effector)
@@ -175,12 +178,14 @@ class PlantNode(Node):
     def _on_desired(self, msg: PointStamped) -> None:
         self.view.add_desired(cv.time_to_ns(msg.header.stamp), (msg.point.x, msg.point.y, msg.point.z))
 
+    @timed_tick
     @locked
     def _on_tick(self) -> bool:
         """A deadline passed (clock thread): publish its state; False once the plant has stopped."""
         now_ns = time.monotonic_ns()
         self.monitor.tick(now_ns)
-        self.tick_lateness.add(self.loop.lateness_ns(now_ns))
+        self.health.lateness_ns = self.loop.lateness_ns(now_ns)
+        self.tick_lateness.add(self.health.lateness_ns)
         self._emit(self.loop.tick(now_ns))
         if self._state_listener is not None:
             self._emit(self.loop.advance())  # the in-process controller has answered: integrate with it
@@ -211,11 +216,22 @@ class PlantNode(Node):
         level, message, values = self.loop.status()
         timing = {} if self.lockstep else {**self.monitor.report(time.monotonic_ns()),
                                            **self.tick_lateness.report("tick_lateness")}
-        values = {"clock_mode": self.clock_mode, **values, **timing}
+        values = {"clock_mode": self.clock_mode, **values, **timing, **self.health.report()}
+        if self.health.overloaded:
+            level, message = "ERROR", f"{message}; OVERLOADED: {self.health.last_error}"
         # Lockstep: stamped with the simulated time this node is the clock source of (no use_sim_time).
         stamp = cv.ns_to_time(self.loop.sim_time_ns()) if self.lockstep else self.get_clock().now().to_msg()
         self.pub_diag.publish(status_array(stamp, f"{self.get_namespace().strip('/')}/plant_node".strip("/"),
                                            "pantograph", level, message, values))
+
+    def run_summary(self) -> tuple[bool, str]:
+        """``(degraded during the run, one line)``: simulated time, brake engagements, overloads."""
+        counters = self.loop.counters
+        parts = [f"{self.loop.sim_time_ns() * 1e-9:.1f} s simulated",
+                 f"brake engaged {counters['brake_engagements']} time(s), released {counters['brake_releases']}"]
+        if self.health.summary():
+            parts.append(self.health.summary())
+        return self.health.episodes > 0, "; ".join(parts)
 
     def destroy_node(self):
         """Stop the clock thread, then close the physics client too."""

@@ -177,8 +177,10 @@ def apply_process_priority(name: str) -> list[str]:
 def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> int:
     """Create the node with ``factory`` and spin it until SIGINT/SIGTERM or shutdown.
 
-    Returns 0 after a clean shutdown and 1 if the configuration was refused
-    (the reason goes to stderr). One node per process; :func:`run_nodes` for several.
+    Returns 0 after a clean shutdown, 1 if the configuration was refused
+    (the reason goes to stderr) and :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE`
+    (3) after a run whose loop was overloaded at some time (each node's ``run_summary()`` line
+    is printed at the stop). One node per process; :func:`run_nodes` for several.
 
     Shutdown is synchronous: rclpy's own signal handlers are disabled
     (``SignalHandlerOptions.NO``); SIGINT and SIGTERM only set a flag, which
@@ -206,6 +208,7 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     from rclpy.signals import SignalHandlerOptions
 
     stop = threading.Event()
+    code = 0
 
     def request_stop(signum, frame):
         stop.set()
@@ -245,9 +248,28 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if executor is not None:
+        if executor is not None:  # the nodes ran
+            code = _print_run_summaries(nodes)
             executor.shutdown(timeout_sec=1.0)
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
+
+
+def _print_run_summaries(nodes) -> int:
+    """Print each node's ``run_summary()`` line (stderr); DEGRADED_EXIT_CODE if one was degraded, else 0."""
+    from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, RUN_SUMMARY
+
+    degraded = False
+    for node in nodes:
+        summary = getattr(node, "run_summary", None)
+        if summary is None:
+            continue
+        try:
+            bad, text = summary()
+        except Exception as exc:  # noqa: BLE001 - a summary must not hide the shutdown
+            bad, text = False, f"(no summary: {type(exc).__name__}: {exc})"
+        degraded |= bad
+        print(f"{node.get_name()}: {RUN_SUMMARY} {text}", file=sys.stderr, flush=True)
+    return DEGRADED_EXIT_CODE if degraded else 0

@@ -31,7 +31,7 @@ from pantograph_control.core.setpoint_stream import (  # noqa: F401 - Trajectory
     window_at,
 )
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.diagnostics import status_array
+from pantograph_control.nodes.diagnostics import LoopHealth, status_array, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
@@ -63,6 +63,7 @@ class TrajectoryNode(Node):
             raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
         self.stream = SetpointStream(self.params.snapshot, lockstep=self.clock_mode == "lockstep")
         self._window_listener = None  # composed, real time: the in-process controller's window input
+        self.health = LoopHealth(self.get_name(), self.get_logger(), int(1e9 / self.stream.config.publish_hz))
         qos = topic_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, "trajectory", qos.trajectory)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
@@ -111,6 +112,7 @@ class TrajectoryNode(Node):
         if self._window_listener is None or self.pub.get_subscription_count() > 0:
             self.pub.publish(cv.window_to_msg(window))
 
+    @timed_tick
     def _on_timer(self) -> None:
         now = self.get_clock().now().nanoseconds
         if self.stream.epoch_ns is None:
@@ -120,12 +122,14 @@ class TrajectoryNode(Node):
             self.get_logger().info(f"subscriber matched: trajectory t = 0 in {self.config.start_delay_s} s")
         self._publish_window(self.stream.realtime_index(now))
 
+    @timed_tick
     def _on_clock(self, msg: Clock) -> None:
         self._publish_window(self.stream.lockstep_index(cv.time_to_ns(msg.clock)))
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self.stream.diagnostics()
         values["clock_mode"] = self.clock_mode
+        values.update(self.health.report())  # per window tick: CPU, in ID calls, share of the publishing period
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
                                            f"{self.get_namespace().strip('/')}/trajectory_node".strip("/"),
                                            "pantograph", level, message, values))

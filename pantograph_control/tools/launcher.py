@@ -28,6 +28,13 @@ time). ``--namespace <ns>`` also remaps ``/clock`` and ``/diagnostics`` to
 share one domain without sharing a clock. The same rules serve
 ``launch/pantograph.launch.py`` (:func:`node_overrides`, :func:`instance_remappings`).
 
+End of a run: each node prints a run summary line at its stop (states unanswered, brake
+engagements, gain switches, overloads); the launcher repeats them, says what ran and for how
+long, and ends with one line: ``run OK`` or ``DEGRADED run`` with the nodes' reason. A node
+process whose loop was overloaded during the run exits with
+:data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (3), and so does the launcher
+(a larger code of a failed node wins).
+
 Example::
 
     pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
@@ -49,7 +56,7 @@ from typing import IO, Mapping, Sequence
 
 __all__ = ["NODE_MODULES", "NODE_NAMES", "COMPOSED_MODULE", "SIM_TIME_NODES", "GLOBAL_TOPICS",
            "node_overrides", "instance_remappings", "write_node_overrides", "node_command",
-           "composed_command", "ManagedProcess", "stop_all", "main"]
+           "composed_command", "ManagedProcess", "stop_all", "run_report", "main"]
 
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {
@@ -310,6 +317,37 @@ def stop_all(processes: Sequence[ManagedProcess], grace_s: float = 5.0) -> dict[
     return {p.name: p.stop(grace_s) for p in processes}
 
 
+def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], what: str,
+               elapsed_s: float) -> tuple[list[str], int]:
+    """The launcher's closing lines and its exit code, from the nodes' exit codes and run summaries.
+
+    The last line says ``run OK`` or ``DEGRADED run`` (a node exited with DEGRADED_EXIT_CODE: its
+    loop was overloaded during the run), with the reason of the nodes' summaries.
+    """
+    from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, OVERLOAD_ADVICE, RUN_SUMMARY
+
+    lines = [f"[pantograph_launch] summary: {what}, {elapsed_s:.1f} s"]
+    reasons = []
+    for process in processes:
+        for line in process.lines:
+            if RUN_SUMMARY in line:
+                lines.append(f"[pantograph_launch]   {line.strip()}")
+                if "OVERLOADED" in line:
+                    node = line.split(RUN_SUMMARY, 1)[0].strip().rstrip(":")
+                    reasons.append(f"{node}: {line.split('last: ', 1)[-1].strip()}")
+    code = max((abs(c) for c in codes.values()), default=0)
+    degraded = [name for name, c in codes.items() if c == DEGRADED_EXIT_CODE]
+    if degraded:
+        because = "; ".join(reasons) or "see the nodes' diagnostics"
+        lines.append(f"[pantograph_launch] DEGRADED run (exit code {code}): {', '.join(degraded)} could not hold "
+                     f"the loop's rate: {because}. What to do: {OVERLOAD_ADVICE}")
+    elif code == 0:
+        lines.append("[pantograph_launch] run OK: every loop held its rate")
+    else:
+        lines.append(f"[pantograph_launch] FAILED run (exit code {code})")
+    return lines, code
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pantograph_launch",
@@ -387,6 +425,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     processes: list[ManagedProcess] = []
     reason = "a node exited"
+    started = time.monotonic()
     scratch = tempfile.TemporaryDirectory(prefix="pantograph_launch_")
     if args.composed:
         overrides = write_node_overrides(Path(scratch.name) / "node_overrides.yaml", per_node)
@@ -399,7 +438,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if log is not None:
                 log.parent.mkdir(parents=True, exist_ok=True)
             processes.append(ManagedProcess(name, command, env=env, log_path=log))
-        deadline = None if args.duration is None else time.monotonic() + args.duration
+        started = time.monotonic()
+        deadline = None if args.duration is None else started + args.duration
         while True:
             if any(p.poll() is not None for p in processes):
                 break
@@ -417,8 +457,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         scratch.cleanup()
     summary = ", ".join(f"{name}: {code}" for name, code in codes.items())
     print(f"[pantograph_launch] stopped ({reason}); exit codes {summary}", flush=True)
-    # SIGINT-terminated nodes that shut down cleanly exit 0; anything else is reported.
-    return max((abs(code) for code in codes.values()), default=0)
+    what = (f"{'composed (one process)' if args.composed else 'three processes'}, {clock_mode}, "
+            f"controller {args.controller or 'of the file'}, trajectory {args.trajectory or 'of the file'}")
+    lines, code = run_report(processes, codes, what, time.monotonic() - started)
+    print("\n".join(lines), flush=True)
+    # SIGINT-terminated nodes that shut down cleanly exit 0; a degraded run 3; anything else is reported.
+    return code
 
 
 if __name__ == "__main__":
