@@ -177,9 +177,11 @@ class OverloadEvent:
     overloaded : bool
         True: the loop became overloaded; False: it recovered.
     tick_cpu_us : float
-        Median thread CPU of a tick [us].
+        Mean thread CPU of a tick [us] (the load the loop puts on its core).
     tick_id_calls : float
         The same in nominal inverse-dynamics calls.
+    tick_cpu_p99_us : float
+        Its p99 [us].
     rate_hz : float
         Ticks per second held.
     overrun_fraction, unanswered_fraction : float
@@ -189,6 +191,7 @@ class OverloadEvent:
     overloaded: bool
     tick_cpu_us: float
     tick_id_calls: float
+    tick_cpu_p99_us: float
     rate_hz: float
     overrun_fraction: float
     unanswered_fraction: float
@@ -268,12 +271,13 @@ class OverloadMonitor:
         answered = sum(b[2] for b in buckets)
         unanswered = sum(b[3] for b in buckets)
         cpu = sorted(v for b in buckets for v in b[4])
-        median = cpu[len(cpu) // 2] if cpu else 0
+        mean = sum(cpu) / len(cpu) if cpu else 0.0
         window_s = BUCKETS * self._window.bucket_ns * 1e-9
         states = answered + unanswered
         self.last = OverloadEvent(
-            overloaded=self.overloaded, tick_cpu_us=round(median * 1e-3, 1),
-            tick_id_calls=round(median / self.id_call_ns, 1), rate_hz=round(ticks / window_s, 1),
+            overloaded=self.overloaded, tick_cpu_us=round(mean * 1e-3, 1),
+            tick_id_calls=round(mean / self.id_call_ns, 1),
+            tick_cpu_p99_us=round(_quantile(cpu, 0.99) * 1e-3, 1) if cpu else 0.0, rate_hz=round(ticks / window_s, 1),
             overrun_fraction=round(overruns / ticks, 3) if ticks else 0.0,
             unanswered_fraction=round(unanswered / states, 3) if states else 0.0)
         over = (ticks > 0 and overruns > self.overrun_fraction * ticks) or \
@@ -311,8 +315,9 @@ class OverloadMonitor:
 
 def overload_figures(event: OverloadEvent, period_ns: int) -> str:
     """The measured figures of an :class:`OverloadEvent`: cost per tick, rate held, overruns, unanswered states."""
-    return (f"tick {event.tick_cpu_us:g} us of CPU = {event.tick_id_calls:g} nominal ID calls "
-            f"({100.0 * event.tick_cpu_us * 1e3 / period_ns:.0f} % of the {period_ns * 1e-6:g} ms period), "
+    return (f"tick {event.tick_cpu_us:g} us of CPU on average = {event.tick_id_calls:g} nominal ID calls "
+            f"({100.0 * event.tick_cpu_us * 1e3 / period_ns:.0f} % of the {period_ns * 1e-6:g} ms period; p99 "
+            f"{event.tick_cpu_p99_us:g} us), "
             f"rate held {event.rate_hz:g} Hz of {1e9 / period_ns:g}, {100.0 * event.overrun_fraction:.0f} % of the "
             f"ticks overran, {100.0 * event.unanswered_fraction:.0f} % of the states unanswered")
 

@@ -1,0 +1,307 @@
+"""Overload: tick cost, the overload verdict, the measured loop delay and the delay's gain schedule (fake clocks)."""
+
+from pathlib import Path
+
+import pytest
+
+from pantograph_control.core.config import ConfigError, find_share_file
+from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_document
+from pantograph_control.core.loop_health import (
+    OVERLOAD_ADVICE,
+    GainScheduler,
+    LoopDelayMonitor,
+    OverloadMonitor,
+    TickCost,
+    nominal_id_call_ns,
+    overload_message,
+)
+
+MS = 1_000_000
+T = MS  # 1 kHz
+
+
+# ------------------------------------------------------------------ tick cost
+def test_tick_cost_reports_us_id_calls_and_share_of_the_period():
+    cost = TickCost(T, id_call_ns=5_000.0)
+    for cpu in [100_000] * 98 + [400_000, 900_000]:
+        cost.add(cpu)
+    r = cost.report()
+    assert r["tick_cpu_p50_us"] == 100.0 and r["tick_cpu_p50_id_calls"] == 20.0
+    assert r["tick_cpu_p99_us"] == 400.0 and r["tick_cpu_max_us"] == 900.0 and r["tick_cpu_max_id_calls"] == 180.0
+    assert r["tick_cpu_period_fraction"] == 0.1 and r["nominal_id_call_us"] == 5.0
+    assert "tick_cpu_p50_us" not in cost.report()  # reset by the report
+
+
+def test_the_nominal_id_call_is_timed_once_per_process():
+    first = nominal_id_call_ns()
+    assert 0.0 < first < 1e6 and nominal_id_call_ns() == first
+
+
+def test_bad_tick_cost_arguments_are_refused():
+    with pytest.raises(ValueError, match="positive"):
+        TickCost(0, 5_000.0)
+
+
+# ------------------------------------------------------------- overload verdict
+def _run(monitor, start_ns, seconds, cpu_ns=100_000, late_ns=0, skipped=0):
+    """Feed 1 kHz ticks (and one answered state each, ``skipped`` unanswered before it) for ``seconds``."""
+    events = []
+    for k in range(int(seconds * 1000)):
+        now = start_ns + k * T
+        for event in (monitor.tick(now, cpu_ns, late_ns), monitor.states(now, 1, skipped)):
+            if event is not None:
+                events.append((now, event))
+    return start_ns + int(seconds * 1000) * T, events
+
+
+def test_an_overload_is_said_once_within_a_second_and_its_recovery_once_after_the_hold():
+    monitor = OverloadMonitor(T, 5_000.0, overrun_fraction=0.2, unanswered_fraction=0.25, recovery_s=3.0)
+    now, events = _run(monitor, 0, 2.0)
+    assert events == [] and not monitor.overloaded
+    load_at = now
+    now, events = _run(monitor, now, 2.0, cpu_ns=1_500_000)  # every tick 1.5 ms of CPU
+    assert len(events) == 1, "one ERROR, not one per tick"
+    at, event = events[0]
+    assert event.overloaded and at - load_at <= 1.1e9
+    # at 0.2 s into the load: 70 % of the window at 0.1 ms, 30 % at 1.5 ms
+    assert event.tick_cpu_us == pytest.approx(520.0, abs=2.0) and event.tick_cpu_p99_us == 1500.0
+    assert event.tick_id_calls == pytest.approx(104.0, abs=0.5) and event.overrun_fraction > 0.2
+    gone_at = now
+    now, events = _run(monitor, now, 5.0)
+    assert len(events) == 1 and not events[0][1].overloaded
+    assert 3.0e9 <= events[0][0] - gone_at <= 4.1e9  # the hold after the load left the 1 s window
+    now, events = _run(monitor, now, 2.0, late_ns=2 * T)  # a relapse: late ticks
+    assert [e.overloaded for _, e in events] == [True] and monitor.episodes == 2
+
+
+def test_unanswered_states_overload_the_controller():
+    monitor = OverloadMonitor(T, 5_000.0, overrun_fraction=0.2, unanswered_fraction=0.25, recovery_s=3.0)
+    _, events = _run(monitor, 0, 3.0, skipped=1)  # one state in two unanswered
+    assert len(events) == 1 and events[0][1].unanswered_fraction == 0.5
+    assert monitor.report()["overloaded"] == "yes"
+
+
+def test_a_loop_that_stalls_outright_is_overloaded_at_its_next_tick():
+    monitor = OverloadMonitor(T, 5_000.0, 0.2, 0.25, 3.0)
+    now, _ = _run(monitor, 0, 1.5)
+    event = monitor.tick(now + 3_000 * MS, 100_000, lateness_ns=3_000 * MS)  # 3 s without a tick
+    event = event or monitor.tick(now + 3_100 * MS, 100_000, lateness_ns=2 * T)
+    assert event is not None and event.overloaded and event.rate_hz < 10
+
+
+def test_the_overload_line_gives_the_cost_the_rate_and_what_to_do():
+    monitor = OverloadMonitor(T, 5_000.0, 0.2, 0.25, 3.0)
+    _, events = _run(monitor, 0, 2.0, cpu_ns=1_200_000)
+    text = overload_message(events[0][1], T)
+    for part in (" us of CPU on average", " nominal ID calls", "p99 1200 us", "rate held", "Hz of 1000", "states unanswered",
+                 OVERLOAD_ADVICE, "--composed", "rates.control_hz"):
+        assert part in text
+    assert overload_message(monitor.last.__class__(**{**monitor.last.__dict__, "overloaded": False}), T).startswith(
+        "recovered")
+
+
+@pytest.mark.parametrize("kwargs", [dict(overrun_fraction=1.5), dict(unanswered_fraction=-0.1), dict(recovery_s=-1)])
+def test_bad_overload_thresholds_are_refused(kwargs):
+    arguments = dict(period_ns=T, id_call_ns=5_000.0, overrun_fraction=0.2, unanswered_fraction=0.25, recovery_s=3.0)
+    with pytest.raises(ValueError):
+        OverloadMonitor(**{**arguments, **kwargs})
+
+
+# -------------------------------------------------------------- the loop delay
+def test_the_loop_delay_is_the_gap_plus_the_periods_before_the_answer_acts():
+    monitor = LoopDelayMonitor(T)
+    assert monitor.answer(0, 0) is None  # the first answer has no previous one
+    assert monitor.answer(T, 0) == 1  # composed, every state answered: the lockstep loop
+    assert monitor.answer(4 * T, 0) == 3  # two states unanswered: the command of t = T drove 3 periods
+    assert monitor.answer(5 * T, 1) == 2  # three processes: acts from the next plant tick
+    assert monitor.answer(6 * T, 3) == 4
+    assert monitor.answer(200 * T, 0) is None  # a restart after a long gap measures nothing
+
+
+def test_the_p90_moves_every_100_ms_over_the_last_second():
+    monitor = LoopDelayMonitor(T)
+    for k in range(1500):
+        monitor.answer(k * T, 0 if k < 1200 else 3)  # d = 1, then 4 for 0.3 s
+    assert monitor.p90 == 4 and monitor.recent_median() == 4
+    assert monitor.report() == {"loop_delay_p90_periods": 4, "loop_delay_max_periods": 4}
+
+
+# ---------------------------------------------------------------- the scheduler
+def test_the_scheduler_goes_up_at_once_and_down_only_after_the_hold():
+    s = GainScheduler(base=1, delays=range(1, 9), recovery_s=5.0)
+    assert s.update(0, 1) is None
+    assert s.update(100 * MS, 1, 6) == 6  # the recent median alone takes it up
+    assert s.update(200 * MS, 9) == 8  # beyond the schedule: its largest delay
+    assert s.update(300 * MS, 3) is None and s.current == 8
+    assert s.update(3_000 * MS, 4) is None
+    assert s.update(5_299 * MS, 2) is None
+    assert s.update(5_300 * MS, 2) == 4  # 5 s below 8: down to the largest delay seen meanwhile
+    assert s.update(5_400 * MS, 1) is None and s.update(10_400 * MS, 1) == 1
+    assert s.switches == 4
+
+
+def test_the_scheduler_never_goes_below_the_files_design_delay():
+    s = GainScheduler(base=8, delays=range(1, 9), recovery_s=0.0)
+    assert s.delays == [] and s.update(0, 12) is None and s.update(MS, 1) is None and s.current == 8
+
+
+# ---------------------------------------------------------------- the schedule
+def _document():
+    from pantograph_control.core.config import read_parameter_file
+
+    return read_parameter_file(find_share_file("config/pantograph.yaml"))
+
+
+def test_the_shipped_schedule_has_a_design_for_each_delay_and_slower_gains_for_longer_ones():
+    schedule = load_delay_schedule()
+    assert sorted(schedule) == list(range(1, 9))
+    kp = [schedule[d]["ffopid"]["Kp"][0] for d in range(1, 9)]
+    assert kp == sorted(kp, reverse=True)
+    assert schedule[1]["ffopid"] == _document()["controller"]["ffopid"]  # d = 1: the file's own design
+
+
+def test_a_schedule_document_keeps_the_type_and_the_payload_estimation():
+    document = _document()
+    gains = load_delay_schedule()[4]
+    scheduled = scheduled_document(document, gains)
+    assert scheduled["controller"]["type"] == document["controller"]["type"]
+    assert scheduled["controller"]["payload_estimation"] == document["controller"]["payload_estimation"]
+    assert scheduled["controller"]["nric"] == gains["nric"] and document["controller"]["nric"] != gains["nric"]
+
+
+@pytest.mark.parametrize("text, match", [
+    ("other: 1\n", "non-empty 'schedule:'"),
+    ("schedule:\n  - loop_delay_periods: 0\n    controller: {}\n", "integer loop_delay_periods >= 1"),
+    ("schedule:\n  - loop_delay_periods: 2\n    controller: {}\n  - loop_delay_periods: 2\n    controller: {}\n",
+     "new integer"),
+    ("schedule:\n  - loop_delay_periods: 2\n", "no controller"),
+])
+def test_a_bad_schedule_file_is_refused_with_its_reason(tmp_path, text, match):
+    path = tmp_path / "schedule.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_delay_schedule(path)
+    with pytest.raises(ConfigError, match="gain schedule"):
+        load_delay_schedule(tmp_path / "missing.yaml")
+
+
+def test_the_prebuilt_configurations_are_handed_out_by_reference():
+    from pantograph_control.core.control_loop import build_controller_config
+
+    built = []
+
+    def build(document):
+        built.append(document)
+        return build_controller_config(document)
+
+    schedule = DelayGainSchedule(build, _document(), load_delay_schedule(), base=1, hold_s=5.0, period_ns=T)
+    assert sorted(schedule.configs) == list(range(1, 9)) and len(built) == 8
+    switch = None
+    for k in range(20):
+        switch = switch or schedule.answer(k * T, 0 if k < 10 else 5)  # the delay becomes 6
+    d, config = switch
+    assert d == 6 and config is schedule.configs[6] and len(built) == 8  # nothing built in a tick
+    assert config.controller_settings.gains("ffopid").Kp[0] < schedule.configs[1].controller_settings.gains("ffopid").Kp[0]
+    assert schedule.report()["gain_schedule_delay_periods"] == 6
+    schedule.rebuild(_document())  # a parameter change: rebuilt outside the tick, back to the file's gains
+    assert schedule.current == 1 and len(built) == 16
+
+
+# --------------------------------------------------- regenerating the schedule
+def test_the_shipped_schedule_is_regenerated_by_the_command_in_its_header(tmp_path):
+    """The header's command, for one of its delays (the whole file takes about a minute of CPU)."""
+    from pantograph_control.tools.tuning import DELAY_SCHEDULE_COMMAND, main
+
+    shipped = Path(find_share_file("config/delay_schedule.yaml")).read_text()
+    assert "#   " + DELAY_SCHEDULE_COMMAND in shipped
+    out = tmp_path / "schedule.yaml"
+    assert main(["--write-delay-schedule", str(out), "--schedule-delays", "2-2"]) == 0
+    header, _, entry = out.read_text().partition("schedule:\n")
+    assert shipped.startswith(header + "schedule:\n") and entry.startswith("  - loop_delay_periods: 2\n")
+    assert entry in shipped
+
+
+# -------------------------------------------- the closed loop with a growing delay
+@pytest.mark.parametrize("d", [6, 8])
+def test_with_the_schedule_a_growing_delay_tracks_within_1_5x_of_its_design_and_without_it_far_worse(d):
+    """The loop delay jumps from 1 to ``d`` at 0.3 s (sine_6, the nominal plant, ControlLoop's handover)."""
+    from pantograph_control.tools.schedule_study import run_scheduled, step_delay
+
+    delay = step_delay(1, d, 300)
+    designed = run_scheduled(delay, 0.6, schedule=False, design_delay=d).max_error_m
+    scheduled = run_scheduled(delay, 0.6)
+    lockstep_gains = run_scheduled(delay, 0.6, schedule=False).max_error_m
+    assert scheduled.switches and scheduled.switches[0][1] == d and scheduled.switches[0][0] <= 0.31
+    assert scheduled.max_error_m <= 1.5 * designed
+    assert lockstep_gains > 3.0 * designed
+
+
+# ------------------------------------------------------- the node's side, the launcher's end
+class _Logger:
+    def __init__(self):
+        self.lines = []
+
+    def error(self, text):
+        self.lines.append(("ERROR", text))
+
+    def info(self, text):
+        self.lines.append(("INFO", text))
+
+
+def test_a_node_logs_one_error_line_for_an_overload_and_reports_it(monkeypatch):
+    from pantograph_control.nodes import diagnostics
+
+    clock = {"now": 0}
+    monkeypatch.setattr(diagnostics.time, "monotonic_ns", lambda: clock["now"])
+    logger = _Logger()
+    health = diagnostics.LoopHealth("plant_node", logger, T, overrun_fraction=0.2, recovery_s=3.0)
+    for k in range(3000):
+        clock["now"] = k * T
+        health.lateness_ns = 2 * T if k >= 1000 else 0  # late from 1 s on
+        health.tick(50_000)
+    assert [level for level, _ in logger.lines] == ["ERROR"]
+    assert "OVERLOADED" in logger.lines[0][1] and OVERLOAD_ADVICE in logger.lines[0][1]
+    values = health.report()
+    assert values["overloaded"] == "yes" and values["tick_cpu_p50_us"] == 50.0 and health.overloaded
+    assert health.summary().startswith("OVERLOADED 1 time(s)") and "What to do" not in health.summary()
+    assert diagnostics.LoopHealth("trajectory_node", logger, 50 * MS).summary() == ""  # cost only
+
+
+def test_timed_tick_measures_the_thread_cpu_of_a_method():
+    from pantograph_control.nodes.diagnostics import timed_tick
+
+    class Node:
+        def __init__(self):
+            self.health = type("H", (), {"tick": lambda _, cpu: self.cpu.append(cpu)})()
+            self.cpu = []
+
+        @timed_tick
+        def work(self):
+            return sum(i * i for i in range(20000))
+
+    node = Node()
+    assert node.work() > 0 and len(node.cpu) == 1 and node.cpu[0] > 0
+
+
+class _Process:
+    def __init__(self, lines):
+        self.lines = lines
+
+
+def test_the_launcher_ends_a_degraded_run_with_exit_code_3_and_the_reason():
+    from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE
+    from pantograph_control.tools.launcher import run_report
+
+    degraded = _Process(["[INFO] start",
+                         "controller_node: run summary: 10 commands; OVERLOADED 1 time(s), 2.0 s in all; "
+                         "last: tick 900 us of CPU on average, rate held 12 Hz of 1000",
+                         "plant_node: run summary: 3.0 s simulated; brake engaged 1 time(s), released 0; never overloaded"])
+    lines, code = run_report([degraded], {"composed": DEGRADED_EXIT_CODE}, "composed", 8.0)
+    assert code == DEGRADED_EXIT_CODE == 3
+    assert lines[-1].startswith("[pantograph_launch] DEGRADED run (exit code 3): composed")
+    assert "controller_node: tick 900 us of CPU on average, rate held 12 Hz" in lines[-1] and OVERLOAD_ADVICE in lines[-1]
+    assert any("brake engaged 1 time(s)" in line for line in lines)
+    lines, code = run_report([_Process(["plant_node: run summary: never overloaded"])], {"plant": 0}, "x", 1.0)
+    assert code == 0 and lines[-1] == "[pantograph_launch] run OK: every loop held its rate"
+    lines, code = run_report([], {"plant": -9, "controller": DEGRADED_EXIT_CODE}, "x", 1.0)
+    assert code == 9 and "DEGRADED" in lines[-1]
