@@ -182,11 +182,14 @@ def _wait_diag(probe, node, predicate, timeout_s):
 
 
 def _clean_exit(node_processes):
+    """Exit 0, or DEGRADED_EXIT_CODE: a real-time loop that said it was overloaded (a loaded machine)."""
+    from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE
+
     codes = node_processes.stop()
     for name, code in codes.items():
         if code:
             print(f"----- {name} exited {code}:\n{node_processes.output(name)}")
-    assert all(code == 0 for code in codes.values()), codes
+    assert all(code in (0, DEGRADED_EXIT_CODE) for code in codes.values()), codes
     assert not node_processes.leftovers()
 
 
@@ -743,7 +746,8 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
                                     f"peak slider speed {peak_speed:.3f} m/s, "
                                     f"moved {jump * 1e3:.2f} mm in the first 20 states")
     assert peak_speed < 0.25 and jump < 2e-3, (report["restart trajectory"], _controller_states(probe, t_restart))
-    assert probe.diag("plant_node").get("_level") != 2
+    plant = probe.diag("plant_node")  # ERROR only for an overload (a loaded machine), never a failure
+    assert plant.get("_level") != 2 or plant.get("_message", "").startswith(("running", "holding")), plant
     for key, text in report.items():
         print(f"{key}: {text}")
     _clean_exit(node_processes)

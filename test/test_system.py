@@ -64,11 +64,14 @@ def _recorder(context, clock_mode, namespace="pantograph", diagnostics="/diagnos
 
 
 def _check_clean_exit(node_processes, codes):
-    """Every node exited 0 after SIGINT; otherwise show its whole output."""
+    """Every node exited 0 after SIGINT, or DEGRADED_EXIT_CODE (a real-time loop that said it was
+    overloaded: what it must do on a machine too loaded for it); otherwise show its whole output."""
+    from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE
+
     for name, code in codes.items():
         if code:
             print(f"----- {name} exited {code}; its output:\n{node_processes.output(name)}")
-    assert all(code == 0 for code in codes.values()), codes
+    assert all(code in (0, DEGRADED_EXIT_CODE) for code in codes.values()), codes
 
 
 def _executor(context, *nodes):

@@ -329,7 +329,7 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
     lines = [f"[pantograph_launch] summary: {what}, {elapsed_s:.1f} s"]
     reasons = []
     for process in processes:
-        for line in process.lines:
+        for line in getattr(process, "lines", ()):
             if RUN_SUMMARY in line:
                 lines.append(f"[pantograph_launch]   {line.strip()}")
                 if "OVERLOADED" in line:

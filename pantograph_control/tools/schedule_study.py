@@ -61,8 +61,8 @@ class ScheduleRun:
 
 def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: bool = True,
                   design_delay: int | None = None, trajectory: str = "sine_6", hold_s: float = 5.0,
-                  substeps: int = 2, skip_s: float = 0.05) -> ScheduleRun:
-    """Track ``trajectory`` on the nominal plant with the loop delay ``delay(k)``.
+                  substeps: int = 2, skip_s: float = 0.05, plant: str = "nominal") -> ScheduleRun:
+    """Track ``trajectory`` on the nominal (or PyBullet) plant with the loop delay ``delay(k)``.
 
     Parameters
     ----------
@@ -82,6 +82,9 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
         RK4 steps per period of the nominal plant.
     skip_s : float
         The first this long is left out of the max error (the cold start) [s].
+    plant : str
+        ``"nominal"`` (the lumped-mass model, RK4: fast) or ``"pybullet"`` (the closed-chain plant at
+        ``rates.physics_hz``).
     """
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.config import find_share_file, read_parameter_file
@@ -109,11 +112,24 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
     loop.add_window(SetpointWindow(times_ns, q_d, qd_d, qdd_d))
     scheduled = (DelayGainSchedule(build_controller_config, document, gains, settings.realtime.design_delay_periods,
                                    hold_s, T_ns) if schedule else None)
-    plant = NominalSimulatedPlant(NominalPlant.from_settings(settings), settings.rates.control_hz, substeps)
-    plant.reset(q_d[0])
+    if plant == "pybullet":
+        from pantograph_sim.plant import Plant
+
+        with Plant(settings) as bullet:
+            bullet.reset(q_d[0], np.zeros(3))
+            return _run(loop, bullet, delay, scheduled, times_ns, n, int(round(skip_s * 1e9 / T_ns)))
+    if plant != "nominal":
+        raise ValueError(f"plant must be 'nominal' or 'pybullet', got {plant!r}")
+    nominal = NominalSimulatedPlant(NominalPlant.from_settings(settings), settings.rates.control_hz, substeps)
+    nominal.reset(q_d[0])
+    return _run(loop, nominal, delay, scheduled, times_ns, n, int(round(skip_s * 1e9 / T_ns)))
+
+
+def _run(loop, plant, delay, scheduled, times_ns, n: int, skip: int) -> ScheduleRun:
+    """The ticks of :func:`run_scheduled`: measure, step the loop, feed the schedule, step the delayed plant."""
+    T_ns = int(times_ns[1] - times_ns[0])
     delayed = VaryingDelayPlant(plant, delay)
     worst, switches = 0.0, []
-    skip = int(round(skip_s * 1e9 / T_ns))
     for k in range(n):
         q, qd = plant.measure()
         try:
