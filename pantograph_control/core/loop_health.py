@@ -23,6 +23,7 @@ from functools import lru_cache
 
 __all__ = [
     "nominal_id_call_ns",
+    "SampleWindow",
     "TickCost",
     "OverloadMonitor",
     "OverloadEvent",
@@ -126,7 +127,33 @@ class _Window:
         return self._end - self.bucket_ns
 
 
-class TickCost:
+class SampleWindow:
+    """The newest samples since the last report, at most ``capacity`` of them (O(1) per sample).
+
+    Parameters
+    ----------
+    capacity : int
+        Samples kept per report (the newest).
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self._values: list = []
+
+    def add(self, value) -> None:
+        """Record one sample."""
+        values = self._values
+        values.append(value)
+        if len(values) > 2 * self.capacity:
+            del values[: self.capacity]
+
+    def take(self) -> list:
+        """The samples since the last call (the newest ``capacity``); starts a new window."""
+        values, self._values = self._values[-self.capacity:], []
+        return values
+
+
+class TickCost(SampleWindow):
     """Thread CPU time of a loop's ticks [ns], reported per window.
 
     Parameters
@@ -142,22 +169,13 @@ class TickCost:
     def __init__(self, period_ns: int, id_call_ns: float, capacity: int = 2000):
         if period_ns <= 0 or not id_call_ns > 0.0:
             raise ValueError(f"period_ns and id_call_ns must be positive, got {period_ns!r}, {id_call_ns!r}")
+        super().__init__(capacity)
         self.period_ns = int(period_ns)
         self.id_call_ns = float(id_call_ns)
-        self.capacity = int(capacity)
-        self._values: list[int] = []
-
-    def add(self, cpu_ns: int) -> None:
-        """Record one tick's thread CPU time [ns]."""
-        values = self._values
-        values.append(cpu_ns)
-        if len(values) > 2 * self.capacity:
-            del values[: self.capacity]
 
     def report(self, prefix: str = "tick_cpu") -> dict:
         """Median, p99 and max since the last report in us and ID calls, and the median's share of the period."""
-        values = sorted(self._values[-self.capacity:])
-        self._values = []
+        values = sorted(self.take())
         out = {"nominal_id_call_us": round(self.id_call_ns * 1e-3, 2)}
         if not values:
             return out

@@ -10,6 +10,8 @@ import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from pantograph_control.core.loop_health import SampleWindow
+
 __all__ = ["LEVELS", "status_array", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor", "LoopHealth",
            "timed_tick"]
 
@@ -79,7 +81,7 @@ class PeriodMonitor:
         return out
 
 
-class LatencyMonitor:
+class LatencyMonitor(SampleWindow):
     """Median and maximum of a latency [ns] between two reports (a bounded sample window).
 
     Parameters
@@ -89,22 +91,14 @@ class LatencyMonitor:
     """
 
     def __init__(self, capacity: int = 5000):
-        self.capacity = int(capacity)
-        self._values: list[int] = []
-
-    def add(self, value_ns: int) -> None:
-        """Record one latency [ns]."""
-        values = self._values
-        values.append(value_ns)
-        if len(values) > 2 * self.capacity:
-            del values[: self.capacity]
+        super().__init__(capacity)
 
     def report(self, prefix: str) -> dict:
         """``{prefix}_p50_ms``, ``{prefix}_p99_ms``, ``{prefix}_max_ms`` [ms] since the last report; resets."""
-        if not self._values:
+        values = self.take()
+        if not values:
             return {}
-        v = np.asarray(self._values[-self.capacity:], dtype=float) * 1e-6
-        self._values = []
+        v = np.asarray(values, dtype=float) * 1e-6
         return {f"{prefix}_p50_ms": round(float(np.median(v)), 3),
                 f"{prefix}_p99_ms": round(float(np.percentile(v, 99)), 3),
                 f"{prefix}_max_ms": round(float(v.max()), 3)}
