@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from ros_harness import ros_context, ros_domain  # noqa: F401 - fixtures of the node test below
 from pantograph_control.core.config import ConfigError, find_share_file
 from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_document
 from pantograph_control.core.loop_health import (
@@ -305,3 +306,40 @@ def test_the_launcher_ends_a_degraded_run_with_exit_code_3_and_the_reason():
     assert code == 0 and lines[-1] == "[pantograph_launch] run OK: every loop held its rate"
     lines, code = run_report([], {"plant": -9, "controller": DEGRADED_EXIT_CODE}, "x", 1.0)
     assert code == 9 and "DEGRADED" in lines[-1]
+
+
+def test_the_controller_node_switches_to_the_gains_for_the_delay_it_measures_and_reports_it(ros_context):
+    """Composed wiring, callbacks called directly: answers two periods apart (one state in two unanswered)
+    measure d = 2, the node hands the prebuilt d = 2 configuration to its loop, and its diagnostics say so."""
+    import threading
+    from types import SimpleNamespace
+
+    import numpy as np
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.core.setpoints import SetpointWindow
+    from pantograph_control.nodes.controller_node import ControllerNode
+
+    node = ControllerNode(parameter_overrides=[Parameter("clock_mode", value="realtime")], context=ros_context)
+    try:
+        applied, diagnostics, warnings = [], [], []
+        node.hand_commands_to(lambda stamp_ns, force: applied.append(stamp_ns), threading.RLock())
+        node.pub_diag = SimpleNamespace(publish=diagnostics.append)
+        node.get_logger().warning = warnings.append  # noqa: the node's logger, captured
+        q0 = np.array([0.1487, 0.0031, 0.0])
+        n = 200
+        node.on_window(SetpointWindow(np.arange(n) * T, np.tile(q0, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3))))
+        assert node.schedule is not None and node.schedule.current == 1
+        for k in range(0, 20, 2):
+            node.on_plant_state(k * T, q0, np.zeros(3), False)
+        assert len(applied) == 10 and node.schedule.current == 2 and node.schedule.switches == 1
+        assert node.loop._pending is node.schedule.configs[2] or node.loop.config is node.schedule.configs[2]
+        node._publish_diagnostics()
+        values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+        assert values["gain_schedule_delay_periods"] == "2" and values["gain_schedule_switches"] == "1"
+        assert float(values["tick_cpu_p50_us"]) > 0 and float(values["tick_cpu_p50_id_calls"]) > 0
+        assert values["overloaded"] == "no" and diagnostics[-1].status[0].level != b"\x02"
+        degraded, summary = node.run_summary()
+        assert not degraded and "9 of 19 states unanswered" in summary and "gains switched 1 time(s)" in summary
+    finally:
+        node.destroy_node()

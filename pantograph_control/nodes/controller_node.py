@@ -172,9 +172,14 @@ class ControllerNode(Node):
             self.get_logger().warning(f"refused joint state: {exc}", throttle_duration_sec=1.0)
             return
         if self.lockstep:
-            self._send(self.supervisor.lockstep_state(stamp_ns, q, qd))
+            self._lockstep_state(stamp_ns, q, qd)
             return
         self.on_plant_state(stamp_ns, q, qd, cv.plant_braked(msg))
+
+    @timed_tick
+    def _lockstep_state(self, stamp_ns: int, q, qd) -> None:
+        """Lockstep: answer a state (the tick of this mode)."""
+        self._send(self.supervisor.lockstep_state(stamp_ns, q, qd))
 
     @timed_tick
     @locked
