@@ -116,6 +116,7 @@ def test_the_loop_delay_is_the_gap_plus_the_periods_before_the_answer_acts():
     assert monitor.answer(4 * T, 0) == 3  # two states unanswered: the command of t = T drove 3 periods
     assert monitor.answer(5 * T, 1) == 2  # three processes: acts from the next plant tick
     assert monitor.answer(6 * T, 3) == 4
+    assert monitor.answer(5 * T, 0) is None and monitor.answer(7 * T, 0) == 1  # an older stamp changes nothing
     assert monitor.answer(200 * T, 0) is None  # a restart after a long gap measures nothing
 
 

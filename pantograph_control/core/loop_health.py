@@ -398,9 +398,12 @@ class LoopDelayMonitor:
 
     def answer(self, stamp_ns: int, acts_after_periods: int) -> int | None:
         """Record the answer to the state stamped ``stamp_ns``; returns its ``d`` (None: no sample)."""
-        last, self._last_stamp = self._last_stamp, stamp_ns
+        last = self._last_stamp
+        if last is not None and stamp_ns <= last:  # not newer than the last answer: nothing to measure
+            return None
+        self._last_stamp = stamp_ns
         self._roll(stamp_ns)
-        if last is None or stamp_ns <= last:
+        if last is None:
             return None
         gap = (stamp_ns - last + self.period_ns // 2) // self.period_ns
         if gap > self.max_gap_periods:
