@@ -313,8 +313,9 @@ class ControllerNode(Node):
             parts.append(f"{gaps.skipped_total} of {total} states unanswered"
                          + (f" ({100.0 * gaps.skipped_total / total:.1f} %)" if total else ""))
         if self.schedule is not None:
-            parts.append(f"gains switched {self.schedule.switches} time(s) (largest loop delay measured "
-                         f"{self.schedule.delay.max_d} periods)")
+            largest = self.schedule.delay.max_d
+            parts.append(f"gains switched {self.schedule.switches} time(s) ("
+                         + (f"largest loop delay measured {largest} periods)" if largest else "no loop delay measured)"))
         if self.health.summary():
             parts.append(self.health.summary())
         return self.health.episodes > 0, "; ".join(parts)
