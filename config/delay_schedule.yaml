@@ -4,6 +4,7 @@
 # bumplessly to the entry of the delay it measures (realtime.gain_schedule, docs/reliability.md,
 # "Overload"). Not a ROS parameter file. Generated, do not edit by hand, by
 #   python -m pantograph_control.tools.tuning --write-delay-schedule config/delay_schedule.yaml
+control_hz: 1000.0  # the rate the delays count periods of
 schedule:
   - loop_delay_periods: 1
     poles_rad_s: [288.0, 48.0]  # (s + p)(s + w)^2, bound noise

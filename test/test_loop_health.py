@@ -187,6 +187,13 @@ def test_a_bad_schedule_file_is_refused_with_its_reason(tmp_path, text, match):
         load_delay_schedule(tmp_path / "missing.yaml")
 
 
+def test_a_schedule_is_used_only_at_the_rate_it_was_designed_for():
+    # Its delays count periods: the 1 kHz designs at 250 Hz would run gains for a quarter of the delay.
+    assert sorted(load_delay_schedule(control_hz=1000.0)) == list(range(1, 9))
+    with pytest.raises(ConfigError, match="designed for control_hz 1000.0 Hz, the loop runs at 250 Hz"):
+        load_delay_schedule(control_hz=250.0)
+
+
 def test_the_prebuilt_configurations_are_handed_out_by_reference():
     from pantograph_control.core.control_loop import build_controller_config
 
@@ -342,5 +349,18 @@ def test_the_controller_node_switches_to_the_gains_for_the_delay_it_measures_and
         assert values["overloaded"] == "no" and diagnostics[-1].status[0].level != b"\x02"
         degraded, summary = node.run_summary()
         assert not degraded and "9 of 19 states unanswered" in summary and "gains switched 1 time(s)" in summary
+    finally:
+        node.destroy_node()
+
+
+def test_a_controller_at_a_rate_without_a_schedule_runs_without_one_and_says_why(ros_context):
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.nodes.controller_node import ControllerNode
+
+    node = ControllerNode(parameter_overrides=[Parameter("clock_mode", value="realtime"),
+                                               Parameter("rates.control_hz", value=250.0)], context=ros_context)
+    try:
+        assert node.schedule is None
     finally:
         node.destroy_node()

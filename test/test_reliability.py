@@ -190,15 +190,16 @@ def _wait_diag(probe, node, predicate, timeout_s):
     return probe.spin_until(lambda: predicate(probe.diag(node)), timeout_s)
 
 
-def _clean_exit(node_processes):
-    """Exit 0, or DEGRADED_EXIT_CODE: a real-time loop that said it was overloaded (a loaded machine)."""
+def _clean_exit(node_processes, realtime=False):
+    """Every node exited 0; in real time DEGRADED_EXIT_CODE too (a loop that said it was overloaded)."""
     from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE
 
     codes = node_processes.stop()
     for name, code in codes.items():
         if code:
             print(f"----- {name} exited {code}:\n{node_processes.output(name)}")
-    assert all(code in (0, DEGRADED_EXIT_CODE) for code in codes.values()), codes
+    allowed = (0, DEGRADED_EXIT_CODE) if realtime else (0,)
+    assert all(code in allowed for code in codes.values()), codes
     assert not node_processes.leftovers()
 
 
@@ -423,7 +424,7 @@ def test_realtime_plant_brakes_without_commands_and_refuses_stale_or_future_ones
     assert diag["braking"] == "True" and int(diag["brake_engagements"]) >= 2
     assert time_to_brake_s < COMMAND_TIMEOUT_S + 0.15, time_to_brake_s  # margin: a loaded machine
     assert np.abs(tail - q_brake).max() < 1e-4 and speed_after < 1e-3
-    _clean_exit(node_processes)
+    _clean_exit(node_processes, realtime=True)
 
 
 # ------------------------------------------------------------------------ setpoints
@@ -770,4 +771,4 @@ def test_realtime_stall_and_crashes_brake_then_resume_without_a_jump(udp_transpo
     assert plant.get("_level") != 2 or plant.get("_message", "").startswith(("running", "holding")), plant
     for key, text in report.items():
         print(f"{key}: {text}")
-    _clean_exit(node_processes)
+    _clean_exit(node_processes, realtime=True)

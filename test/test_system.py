@@ -63,15 +63,16 @@ def _recorder(context, clock_mode, namespace="pantograph", diagnostics="/diagnos
     return node
 
 
-def _check_clean_exit(node_processes, codes):
-    """Every node exited 0 after SIGINT, or DEGRADED_EXIT_CODE (a real-time loop that said it was
+def _check_clean_exit(node_processes, codes, realtime=False):
+    """Every node exited 0 after SIGINT; in real time DEGRADED_EXIT_CODE too (a loop that said it was
     overloaded: what it must do on a machine too loaded for it); otherwise show its whole output."""
     from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE
 
     for name, code in codes.items():
         if code:
             print(f"----- {name} exited {code}; its output:\n{node_processes.output(name)}")
-    assert all(code in (0, DEGRADED_EXIT_CODE) for code in codes.values()), codes
+    allowed = (0, DEGRADED_EXIT_CODE) if realtime else (0,)
+    assert all(code in allowed for code in codes.values()), codes
 
 
 def _executor(context, *nodes):
@@ -188,7 +189,7 @@ def test_realtime_loop_closes_tracks_and_stays_safe(node_processes, ros_context,
     finally:
         recorder.destroy_node()
     codes = node_processes.stop()
-    _check_clean_exit(node_processes, codes)
+    _check_clean_exit(node_processes, codes, realtime=True)
     plant = recorder.diagnostics.get("pantograph/plant_node", {})
     controller = recorder.diagnostics.get("pantograph/controller_node", {})
     stamps = sorted(s for s in recorder.errors if s >= first_stamp)
@@ -204,16 +205,26 @@ def test_realtime_loop_closes_tracks_and_stays_safe(node_processes, ros_context,
           f"plant: {plant.get('_message')}; load {os.getloadavg()}")
     assert not plant.get("_message", "").startswith("stopped"), plant  # diverged: left the workspace
     assert plant.get("refused_names") == "0" and plant.get("refused_size") == "0", plant
-    assert int(plant.get("commands", 0)) > 0, plant
-    assert rate_hz > REALTIME_MIN_COMMAND_RATE_HZ, (rate_hz, controller, plant)
-    assert errors.shape[0] >= 0.5 * motion_s * REALTIME_MIN_COMMAND_RATE_HZ / int(overlay["monitor_decimation"])
     assert controller.get("degraded") is not None, controller  # the controller reports its loop's health
-    if brakes == 0:
-        assert worst < REALTIME_ERROR_BOUND_M, (worst, controller, plant)
+    overloaded = {name: int(values.get("overload_episodes", 0)) > 0
+                  for name, values in (("plant", plant), ("controller", controller))}
+    if not any(overloaded.values()):
+        # It holds: the loop closes at a rate and tracks within the bound of the gains it runs.
+        assert int(plant.get("commands", 0)) > 0, plant
+        assert rate_hz > REALTIME_MIN_COMMAND_RATE_HZ, (rate_hz, controller, plant)
+        assert errors.shape[0] >= 0.5 * motion_s * REALTIME_MIN_COMMAND_RATE_HZ / int(overlay["monitor_decimation"])
+        bound = REALTIME_ERROR_BOUND_M if brakes == 0 else REALTIME_DEGRADED_BOUND_M
+        assert worst < bound, (worst, controller, plant)
     else:
-        # The machine stalled the loop past command_timeout_s: the plant braked (reported), no divergence.
-        # (brakes > 0 is read from the plant's diagnostics: the stall was reported.)
-        assert worst < REALTIME_DEGRADED_BOUND_M, (worst, controller, plant)
+        # It cannot hold on this machine (a slow or loaded one): it said so, loudly (ERROR diagnostics, exit
+        # code DEGRADED_EXIT_CODE of the node that was overloaded), and the robot stayed safe: what it did
+        # track stayed near the trajectory, and every state the plant published was braked or driven by a
+        # fresh command (the brake's rules are test_reliability.py's).
+        from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE
+
+        for name, was in overloaded.items():
+            assert not was or codes[name] == DEGRADED_EXIT_CODE, (name, codes, node_processes.output(name)[-2000:])
+        assert worst < REALTIME_DEGRADED_BOUND_M or errors.size == 0, (worst, controller, plant)
 
 
 def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, python_exe, tmp_path):
@@ -351,7 +362,7 @@ def test_composed_realtime_run_answers_commands(node_processes, ros_context, con
     finally:
         recorder.destroy_node()
     codes = node_processes.stop()
-    _check_clean_exit(node_processes, codes)
+    _check_clean_exit(node_processes, codes, realtime=True)
     # One process, the three nodes under their usual names.
     assert {("plant_node", "/pantograph"), ("controller_node", "/pantograph"),
             ("trajectory_node", "/pantograph")} <= names, names
@@ -368,7 +379,13 @@ def test_composed_realtime_run_answers_commands(node_processes, ros_context, con
     assert not plant.get("_message", "").startswith("stopped"), plant  # never diverged
     # The controller answers the plant's states, and its commands reach the plant.
     assert rate_hz > 0 and accepted + late > 0, (rate_hz, plant)
-    if accepted > 0:
+    if any(int(values.get("overload_episodes", 0)) > 0 for values in (plant, controller)):
+        # Overloaded (a slow or loaded machine): said on the console and in the exit code.
+        from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE
+
+        assert codes["composed"] == DEGRADED_EXIT_CODE, (codes, launcher.lines[-20:])
+        assert any("DEGRADED" in line for line in launcher.lines[-5:]), launcher.lines[-20:]
+    elif accepted > 0:
         assert rate_hz > REALTIME_MIN_COMMAND_RATE_HZ, (rate_hz, recorder.diagnostics)
     else:
         # One process has one core: on a machine too loaded to give it the ~0.75 core the 1 kHz

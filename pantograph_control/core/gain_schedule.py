@@ -27,14 +27,17 @@ __all__ = ["DELAY_SCHEDULE_FILE", "load_delay_schedule", "scheduled_document", "
 DELAY_SCHEDULE_FILE = "config/delay_schedule.yaml"
 
 
-def load_delay_schedule(path=None) -> dict[int, dict]:
+def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int, dict]:
     """``{d: controller gains mapping}`` of a schedule file (default: the package's).
+
+    A design delay counts control periods, so the gains hold only at the rate they were designed
+    for: with ``control_hz`` given, the file's ``control_hz`` must be that rate.
 
     Raises
     ------
     ConfigError
-        A missing file, no ``schedule:`` list, a delay that is not an integer >= 1 or repeats, an
-        entry without ``controller:``.
+        A missing file, a ``control_hz`` other than the one asked for, no ``schedule:`` list, a delay
+        that is not an integer >= 1 or repeats, an entry without ``controller:``.
     """
     import yaml
 
@@ -45,6 +48,10 @@ def load_delay_schedule(path=None) -> dict[int, dict]:
         document = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"gain schedule {path}: {exc}") from None
+    designed_hz = document.get("control_hz") if isinstance(document, Mapping) else None
+    if control_hz is not None and designed_hz != control_hz:
+        raise ConfigError(f"gain schedule {path} is designed for control_hz {designed_hz!r} Hz, the loop runs at "
+                          f"{control_hz:g} Hz (regenerate it with tuning --control-hz {control_hz:g})")
     entries = document.get("schedule") if isinstance(document, Mapping) else None
     if not isinstance(entries, list) or not entries:
         raise ConfigError(f"gain schedule {path}: expected a non-empty 'schedule:' list")

@@ -109,12 +109,18 @@ class ControllerNode(Node):
                                  param("overload.unanswered_fraction"), param("overload.recovery_s"))
         self.schedule = None  # real time, realtime.gain_schedule: the gains per measured loop delay
         if not self.lockstep and param("realtime.gain_schedule"):
+            from pantograph_control.core.config import ConfigError
             from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
 
-            self.schedule = DelayGainSchedule(
-                build_controller_config, self.params.document(), load_delay_schedule(), self.design_delay_periods,
-                param("realtime.gain_schedule_hold_s"), self.period_ns,
-                max_gap_periods=max(1, int(config.state_timeout_s * 1e9) // self.period_ns))
+            try:
+                gains = load_delay_schedule(control_hz=config.rates.control_hz)
+            except ConfigError as exc:  # e.g. a lower rate's overlay: no schedule designed for it
+                self.get_logger().warning(f"no gain schedule: {exc}")
+            else:
+                self.schedule = DelayGainSchedule(
+                    build_controller_config, self.params.document(), gains, self.design_delay_periods,
+                    param("realtime.gain_schedule_hold_s"), self.period_ns,
+                    max_gap_periods=max(1, int(config.state_timeout_s * 1e9) // self.period_ns))
         if not self.lockstep:
             if self.trigger == "timer":
                 # The control tick: wall-clock timer at the control rate.

@@ -773,7 +773,7 @@ def noise_free_overlay_yaml(report: TuningReport) -> str:
 DELAY_SCHEDULE_COMMAND = "python -m pantograph_control.tools.tuning --write-delay-schedule config/delay_schedule.yaml"
 
 
-def delay_schedule_yaml(reports: Sequence[TuningReport]) -> str:
+def delay_schedule_yaml(reports: Sequence[TuningReport], control_hz: float) -> str:
     """The whole of ``config/delay_schedule.yaml``: one entry per design delay of ``reports``.
 
     Each entry holds the delay, the poles and the ``controller:`` gains of every controller (not
@@ -787,6 +787,7 @@ def delay_schedule_yaml(reports: Sequence[TuningReport]) -> str:
         "# bumplessly to the entry of the delay it measures (realtime.gain_schedule, docs/reliability.md,",
         "# \"Overload\"). Not a ROS parameter file. Generated, do not edit by hand, by",
         "#   " + DELAY_SCHEDULE_COMMAND,
+        f"control_hz: {_fmt(control_hz)}  # the rate the delays count periods of",
         "schedule:",
     ]
     for report in reports:
@@ -850,7 +851,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"--schedule-delays must be 1 <= A <= B, got {args.schedule_delays!r}")
         reports = [tune(settings, TuningOptions(loop_delay_periods=d)) for d in delays]
         with open(args.write_delay_schedule, "w", encoding="utf-8") as stream:
-            stream.write(delay_schedule_yaml(reports))
+            stream.write(delay_schedule_yaml(reports, settings.rates.control_hz))
         print(f"written {args.write_delay_schedule} (design delays {delays[0]}..{delays[-1]})")
         return 0
     delay, source = _loop_delay(args, parser, settings.rates.control_period_s)
