@@ -135,6 +135,13 @@
         vertical_time_s: 0.15   # quintic lift over [0, 0.15] s and lowering over [0.35, 0.5] s
         horizontal_start_s: 0.05  # quintic move across over [0.05, 0.45] s: overlaps round the corners
         repetitions: 1          # strokes; even strokes retrace the path back to the pick point
+      commanded:                # trajectory.name commanded: hold here until a goal or waypoints arrive
+        start_m: [0.855, -0.0145, 0.0]
+
+    # ---- commanded motions (trajectory.name commanded; docs/ros_interface.md, "Commanding the arm") ----
+    motion:
+      max_speed_m_s: 0.5        # end-effector |Ed|; a 0.1 m goal takes 15/8 * 0.1 / 0.5 = 0.375 s
+      max_acceleration_m_s2: 5.0  # end-effector |Edd|
 
     # ---- real plant: bodies of the PyBullet mechanism (pantograph_control/core/mechanism.py) ----------
     # The paper gives no link masses; these are chosen so that its section-5 lumping rule

@@ -238,7 +238,7 @@ def test_pick_and_place_return_stroke(kin):
 # ---------------------------------------------------------------- workspace
 def test_default_trajectories_keep_a_reach_margin(kin, settings):
     for name, traj in _all(kin, settings).items():
-        q, _, _ = traj.sample_many(np.arange(0.0, traj.duration_s, 1e-3))
+        q, _, _ = traj.sample_many(np.arange(0.0, traj.duration_s + 1e-3, 1e-3))
         reach = np.linalg.norm(q, axis=1)
         assert reach.max() < 0.18, name  # limit 0.19 m
         assert q[:, 0].min() > 0.1, name

@@ -28,6 +28,7 @@ from pantograph_control.core.config import (
     mapping_to_dataclass,
     read_parameter_file,
 )
+from pantograph_control.core.commands import MotionSettings
 from pantograph_control.core.controllers.gains import ControllerSettings
 from pantograph_control.core.estimation import EstimatorSettings
 from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
@@ -276,6 +277,7 @@ class Settings:
     trajectory: TrajectoryStreamSettings = section(TrajectoryStreamSettings, read_only=True,
                                                    nodes=(TRAJECTORY_NODE,))
     visualization: VisualizationSettings = section(VisualizationSettings, read_only=True, nodes=_PLANT)
+    motion: MotionSettings = section(MotionSettings, read_only=True, nodes=(TRAJECTORY_NODE,))
     source: str = field(default="package default", compare=False)
 
     def __post_init__(self):

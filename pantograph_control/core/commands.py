@@ -1,0 +1,394 @@
+"""Commands for the arm: goals and waypoint trajectories checked and turned into a plan (no ROS imports).
+
+:class:`MotionCommander` follows joint_trajectory_controller's semantics on the
+:class:`~pantograph_control.core.trajectories.commanded.CommandedTrajectory` the trajectory
+node streams. Times are the stream's trajectory time ``t`` [s] (``t_k = k T``):
+
+* A command applies from ``S = max(now, stamp)`` (a zero stamp, or one up to
+  :data:`PAST_STAMP_TOLERANCE_S` old, means now); its points are at ``S + time_from_start``.
+  It replaces the rest of the current plan from ``S``: the new motion starts from the current
+  plan's position, velocity and acceleration at ``S``.
+* Waypoints (slider space, or end-effector space through the inverse kinematics) are
+  interpolated by :func:`~pantograph_control.core.motion_plan.segments_through`: quintic with
+  positions, velocities and accelerations, cubic with positions and velocities, a C2 spline
+  with positions only. The last point must be at rest. A first point at ``time_from_start`` 0
+  must be where the plan is at ``S`` (within :data:`START_TOLERANCE_M`); it is then dropped.
+* A goal is a minimum-jerk move to an end-effector point, as short as ``motion.max_speed_m_s``
+  and ``motion.max_acceleration_m_s2`` allow (from a moving state: lengthened until it fits).
+* No points: stop. At rest the arm holds where it is; moving, it brakes within the limits.
+
+Before it is accepted, the whole new motion is sampled every
+:data:`~pantograph_control.core.trajectories.base.WORKSPACE_CHECK_STEP_S` (and at every knot)
+against the workspace and singularity margins and the two limits (end-effector speed ``|Ed|``
+and acceleration ``|Edd|``). A refused command raises :class:`CommandRefused` with the reason
+(counted, kept as ``last_refusal``) and leaves the plan unchanged. Only the ``commanded``
+trajectory takes commands: while a paper trajectory runs, every command is refused.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.core.motion_plan import minimum_jerk_duration, quintic_hermite, segments_through
+from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.trajectories.base import WORKSPACE_CHECK_STEP_S
+from pantograph_control.core.trajectories.commanded import CommandedTrajectory
+
+__all__ = [
+    "MotionSettings",
+    "CommandRefused",
+    "MotionCommander",
+    "PAST_STAMP_TOLERANCE_S",
+    "START_TOLERANCE_M",
+    "COMMAND_KINDS",
+]
+
+#: A stamp at most this much older than now counts as now [s]; an older one is refused.
+PAST_STAMP_TOLERANCE_S = 0.1
+#: How far (end-effector distance) a first point at ``time_from_start`` 0 may be from the plan [m].
+START_TOLERANCE_M = 1e-3
+#: Relative slack of the limit checks (a minimum-jerk move at the limit peaks exactly at it).
+_LIMIT_SLACK = 1e-6
+#: Goal and stop from a moving state: each try lengthens the move by this factor, at most this often.
+_STRETCH, _STRETCH_TRIES = 1.25, 40
+#: Shortest braking or goal move [s].
+_MIN_MOVE_S = 0.01
+#: The kinds of accepted commands.
+COMMAND_KINDS = ("goal", "joint_trajectory", "cartesian_trajectory", "stop")
+
+
+@dataclass(frozen=True)
+class MotionSettings:
+    """The ``motion:`` section: limits of commanded motions (end-effector space)."""
+
+    max_speed_m_s: float = param(
+        0.5, unit="m/s", gt=0.0, le=10.0,
+        description="Commanded motions: end-effector speed limit |Ed|. A goal's minimum-jerk duration is the "
+                    "shortest within this and motion.max_acceleration_m_s2; waypoints faster are refused.",
+    )
+    max_acceleration_m_s2: float = param(
+        5.0, unit="m/s^2", gt=0.0, le=1000.0,
+        description="Commanded motions: end-effector acceleration limit |Edd| (goals, waypoints, braking).",
+    )
+
+    def __post_init__(self):
+        check_fields(self, "motion")
+
+
+class CommandRefused(ValueError):
+    """A command was not accepted; the message says why. The motion in progress continues."""
+
+
+def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
+    """``rows`` (one sequence per point, all of length 3 or all empty) as an (n, 3) array, or None if empty."""
+    lengths = {len(r) for r in rows}
+    if lengths <= {0}:
+        return None
+    if lengths != {3}:
+        raise CommandRefused(f"{what}: every point needs 3 values or none (JTC: all or no points), "
+                             f"got lengths {sorted(lengths)}")
+    values = np.asarray(rows, dtype=float).reshape(n, 3)
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad.size:
+        raise CommandRefused(f"{what} of point {int(bad[0])} not finite: {values[bad[0]].tolist()}")
+    return values
+
+
+class MotionCommander:
+    """Validates commands and splices them into the streamed trajectory's plan.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The streamed trajectory; commands are accepted only if it is a :class:`CommandedTrajectory`.
+    kinematics : PantographKinematics
+    limits : MotionSettings
+    joint_names : sequence of str
+        Slider names in the plan's order (the messages may list them in any order).
+
+    Attributes
+    ----------
+    accepted, refused : int
+        Commands accepted and refused.
+    last_refusal : str
+        Reason of the last refusal.
+    kind : str
+        Kind of the last accepted command (:data:`COMMAND_KINDS`), "" before the first.
+    start_s, end_s : float
+        When the current command's motion starts and ends [s].
+    """
+
+    def __init__(self, trajectory, kinematics: PantographKinematics, limits: MotionSettings,
+                 joint_names: Sequence[str]):
+        self.trajectory = trajectory
+        self.kinematics = kinematics
+        self.limits = limits
+        self.joint_names = tuple(joint_names)
+        self._m = np.asarray(kinematics.magnification, dtype=float)
+        self.accepted = 0
+        self.refused = 0
+        self.last_refusal = ""
+        self.kind = ""
+        self.start_s = self.end_s = 0.0
+
+    @property
+    def enabled(self) -> bool:
+        """True if the streamed trajectory takes commands."""
+        return isinstance(self.trajectory, CommandedTrajectory)
+
+    # ----------------------------------------------------------------- commands
+    def refuse(self, reason: str) -> CommandRefused:
+        """Count a refusal (also one found while converting a message) and return its exception."""
+        self.refused += 1
+        self.last_refusal = reason
+        return CommandRefused(reason)
+
+    def joint_trajectory(self, now_s: float, stamp_s: float | None, names: Sequence[str], times_s: Sequence[float],
+                         positions, velocities=None, accelerations=None) -> str:
+        """Follow slider-space waypoints (``names`` in any order); returns a summary of the accepted motion.
+
+        ``positions``, ``velocities``, ``accelerations``: one sequence per point in the order of
+        ``names`` (velocities and accelerations empty or omitted where not given).
+
+        Raises
+        ------
+        CommandRefused
+        """
+        return self._guard(self._joint_trajectory, now_s, stamp_s, names, times_s, positions, velocities,
+                           accelerations)
+
+    def cartesian_trajectory(self, now_s: float, stamp_s: float | None, times_s: Sequence[float], translations,
+                             velocities=None, accelerations=None) -> str:
+        """Follow end-effector waypoints [m] (velocities [m/s], accelerations [m/s^2] optional).
+
+        Raises
+        ------
+        CommandRefused
+        """
+        return self._guard(self._cartesian_trajectory, now_s, stamp_s, times_s, translations, velocities,
+                           accelerations)
+
+    def goal(self, now_s: float, stamp_s: float | None, E_m) -> str:
+        """Minimum-jerk move to end-effector point ``E_m`` [m] within the limits.
+
+        Raises
+        ------
+        CommandRefused
+        """
+        return self._guard(self._goal, now_s, stamp_s, E_m)
+
+    def stop(self, now_s: float) -> str:
+        """Empty command: hold where the plan is at rest, or brake to rest within the limits.
+
+        Raises
+        ------
+        CommandRefused
+            Only if braking would leave the workspace.
+        """
+        return self._guard(lambda now: self._stop(self._start(now, None)), now_s)
+
+    # ------------------------------------------------------------------- status
+    def status(self, t_s: float, actual_q=None, actual_t_s: float | None = None) -> dict:
+        """The motion's state at trajectory time ``t_s``: what the ``motion_state`` topic carries.
+
+        Keys: ``state`` (waiting, moving, holding, or why commands are refused), ``command`` (kind
+        of the last accepted one), ``goal_m`` (end-effector point the plan ends at rest at),
+        ``progress`` (0 to 1 over the command's motion), ``remaining_s``, ``start_s``, ``end_s``,
+        ``accepted``, ``refused``, ``last_refusal`` and, with the measured sliders ``actual_q``
+        of time ``actual_t_s``, ``error_m``: ``|E - E_plan|`` at that time.
+        """
+        values = {"accepted": self.accepted, "refused": self.refused, "last_refusal": self.last_refusal}
+        if not self.enabled:
+            return {"state": self._disabled_reason(), **values}
+        plan = self.trajectory.plan
+        span = self.end_s - self.start_s
+        progress = 1.0 if span <= 0.0 else min(1.0, max(0.0, (t_s - self.start_s) / span))
+        if not self.accepted:
+            state = "waiting for the first command"
+        else:
+            state = "moving" if t_s < plan.end_time_s else "holding"
+        values.update(state=state, command=self.kind, goal_m=(plan.rest * self._m).tolist(),
+                      progress=progress, remaining_s=max(0.0, self.end_s - t_s),
+                      start_s=self.start_s, end_s=self.end_s)
+        if actual_q is not None:
+            q_plan = plan.state(t_s if actual_t_s is None else actual_t_s)[0]
+            values["error_m"] = float(np.linalg.norm((np.asarray(actual_q, dtype=float) - q_plan) * self._m))
+        return values
+
+    # ---------------------------------------------------------------- internals
+    def _guard(self, command, *args) -> str:
+        try:
+            return command(*args)
+        except CommandRefused as exc:
+            raise self.refuse(str(exc)) from None
+
+    def _joint_trajectory(self, now_s, stamp_s, names, times_s, positions, velocities, accelerations) -> str:
+        n = len(times_s)
+        order = self._order(names) if n else [0, 1, 2]  # JTC's stop: no points, no names
+        q, qd, qdd = (None if r is None else r[:, order] for r in
+                      (_vector_rows(self._rows(x, n), what, n) for x, what in
+                       ((positions, "positions"), (velocities, "velocities"), (accelerations, "accelerations"))))
+        if n and q is None:
+            raise CommandRefused("every point needs positions")
+        return self._waypoints("joint_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
+
+    def _cartesian_trajectory(self, now_s, stamp_s, times_s, translations, velocities, accelerations) -> str:
+        n = len(times_s)
+        E, Ed, Edd = (_vector_rows(self._rows(x, n), what, n) for x, what in
+                      ((translations, "translations"), (velocities, "linear velocities"),
+                       (accelerations, "linear accelerations")))
+        if n and E is None:
+            raise CommandRefused("every point needs a translation")
+        q = None if E is None else self._inverse(E)
+        qd = None if Ed is None else Ed / self._m
+        qdd = None if Edd is None else Edd / self._m
+        return self._waypoints("cartesian_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
+
+    def _goal(self, now_s, stamp_s, E_m) -> str:
+        E = _vector_rows([list(np.asarray(E_m, dtype=float).reshape(-1))], "goal", 1)
+        S = self._start(now_s, stamp_s)
+        p1 = self._inverse(E)[0]
+        q0, v0, a0 = self.trajectory.plan.state(S)
+        distance = float(np.linalg.norm((p1 - q0) * self._m))
+        duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
+                                                          self.limits.max_acceleration_m_s2))
+        zero = np.zeros(3)
+        return self._fit("goal", S, duration, lambda h: quintic_hermite(q0, v0, a0, p1, zero, zero, h)[None])
+
+    def _stop(self, S: float) -> str:
+        q0, v0, a0 = self.trajectory.plan.state(S)
+        speed = float(np.linalg.norm(v0 * self._m))
+        if speed == 0.0 and not np.any(a0):
+            return self._accept("stop", S, [S], None)
+        duration = max(_MIN_MOVE_S, 2.0 * speed / self.limits.max_acceleration_m_s2)
+        zero = np.zeros(3)
+        return self._fit("stop", S, duration,
+                         lambda h: quintic_hermite(q0, v0, a0, q0 + 0.5 * h * v0, zero, zero, h)[None])
+
+    def _disabled_reason(self) -> str:
+        return (f"trajectory.name is '{self.trajectory.name}': commands are taken only with trajectory.name "
+                f"'commanded' (a paper trajectory is never preempted)")
+
+    def _start(self, now_s: float, stamp_s: float | None) -> float:
+        if not self.enabled:
+            raise CommandRefused(self._disabled_reason())
+        if stamp_s is None:
+            return float(now_s)
+        if not math.isfinite(stamp_s):
+            raise CommandRefused(f"header.stamp is not finite: {stamp_s}")
+        if stamp_s < now_s - PAST_STAMP_TOLERANCE_S:
+            raise CommandRefused(f"header.stamp is {now_s - stamp_s:.3f} s in the past (more than "
+                                 f"{PAST_STAMP_TOLERANCE_S} s); use a zero stamp to start now")
+        return max(float(now_s), float(stamp_s))
+
+    def _order(self, names: Sequence[str]) -> list[int]:
+        names = list(names)
+        unknown = sorted(set(names) - set(self.joint_names))
+        if unknown:
+            raise CommandRefused(f"unknown joint name(s) {unknown}; expected {list(self.joint_names)} in any order")
+        if len(names) != len(set(names)):
+            raise CommandRefused(f"repeated joint name(s) in {names}")
+        missing = [j for j in self.joint_names if j not in names]
+        if missing:
+            raise CommandRefused(f"missing joint name(s) {missing}; every one of {list(self.joint_names)} is needed")
+        return [names.index(j) for j in self.joint_names]
+
+    @staticmethod
+    def _rows(rows, n: int) -> list:
+        if rows is None:
+            return [[] for _ in range(n)]
+        rows = [list(r) for r in rows]
+        if len(rows) != n:
+            raise CommandRefused(f"{len(rows)} rows of values for {n} points")
+        return rows
+
+    def _inverse(self, E: np.ndarray) -> np.ndarray:
+        q = np.empty_like(E)
+        for i, point in enumerate(E):
+            try:
+                q[i] = self.kinematics.inverse(point)
+            except WorkspaceError as exc:
+                raise CommandRefused(f"point {i}: {exc}") from None
+        return q
+
+    def _waypoints(self, kind, now_s, stamp_s, times_s, q, qd, qdd) -> str:
+        times = np.asarray(list(times_s), dtype=float).reshape(-1)
+        if not np.isfinite(times).all():
+            raise CommandRefused(f"time_from_start not finite: {times.tolist()}")
+        S = self._start(now_s, stamp_s)
+        if not times.size:
+            return self._stop(S)
+        if times[0] < 0.0 or np.any(np.diff(times) <= 0.0):
+            raise CommandRefused(f"time_from_start must be >= 0 and strictly increasing, got {times.tolist()}")
+        if qdd is not None and qd is None:
+            raise CommandRefused("accelerations given without velocities")
+        for what, values in (("velocities", qd), ("accelerations", qdd)):
+            if values is not None and np.any(values[-1]):
+                raise CommandRefused(f"the last point must be at rest; its {what} are {values[-1].tolist()}")
+        q0, v0, a0 = self.trajectory.plan.state(S)
+        if times[0] == 0.0:
+            offset = float(np.linalg.norm((q[0] - q0) * self._m))
+            if offset > START_TOLERANCE_M:
+                raise CommandRefused(f"the first point, at time_from_start 0, is {offset * 1e3:.3f} mm from where "
+                                     f"the arm is commanded to be (more than {START_TOLERANCE_M * 1e3:g} mm)")
+            times, q = times[1:], q[1:]
+            qd = None if qd is None else qd[1:]
+            qdd = None if qdd is None else qdd[1:]
+            if not times.size:
+                return self._stop(S)
+        knots = np.concatenate([[S], S + times])
+        Q = np.vstack([q0, q])
+        V = None if qd is None else np.vstack([v0, qd])
+        A = None if qdd is None else np.vstack([a0, qdd])
+        segments = segments_through(knots, Q, V, A, start_velocity=v0, start_acceleration=a0)
+        reason = self._violation(S, knots, segments)
+        if reason is not None:
+            raise CommandRefused(reason)
+        return self._accept(kind, S, knots, segments)
+
+    def _fit(self, kind: str, S: float, duration: float, segment) -> str:
+        """Accept ``segment(h)`` over ``[S, S + h]``, lengthening ``h`` until it is within the limits."""
+        for _ in range(_STRETCH_TRIES):
+            knots = np.array([S, S + duration])
+            coefficients = segment(duration)
+            reason = self._violation(S, knots, coefficients)
+            if reason is None:
+                return self._accept(kind, S, knots, coefficients)
+            if "exceeds motion." not in reason:
+                break  # the workspace: a longer move does not help
+            duration *= _STRETCH
+        raise CommandRefused(reason)
+
+    def _violation(self, S: float, knots: np.ndarray, coefficients) -> str | None:
+        """Why the plan spliced with these segments breaks the workspace or a limit, or None."""
+        plan = self.trajectory.plan.spliced(S, knots, coefficients)
+        t = np.union1d(np.arange(S, knots[-1], WORKSPACE_CHECK_STEP_S), knots)
+        q, qd, qdd = plan.sample_many(t)
+        found = self.kinematics.first_violation(q)
+        if found is not None:
+            k, reason = found
+            return (f"the motion leaves the workspace {t[k] - S:.3f} s after its start (E = "
+                    f"{np.round(q[k] * self._m, 6).tolist()} m): {reason}")
+        for values, limit, name, unit in ((qd, self.limits.max_speed_m_s, "max_speed_m_s", "m/s"),
+                                          (qdd, self.limits.max_acceleration_m_s2, "max_acceleration_m_s2",
+                                           "m/s^2")):
+            norm = np.linalg.norm(values * self._m, axis=1)
+            k = int(np.argmax(norm))
+            if norm[k] > limit * (1.0 + _LIMIT_SLACK):
+                return (f"too fast: end-effector {'speed' if unit == 'm/s' else 'acceleration'} {norm[k]:.4g} {unit} "
+                        f"{t[k] - S:.3f} s after the start exceeds motion.{name} = {limit:g} {unit}")
+        return None
+
+    def _accept(self, kind: str, S: float, knots, coefficients) -> str:
+        self.trajectory.plan = self.trajectory.plan.spliced(S, knots, coefficients)
+        self.accepted += 1
+        self.kind = kind
+        self.start_s = S
+        self.end_s = max(S, self.trajectory.plan.end_time_s)
+        goal = np.round(self.trajectory.plan.rest * self._m, 6).tolist()
+        return f"{kind} accepted: from t = {S:.3f} s to {self.end_s:.3f} s, ending at rest at E = {goal} m"

@@ -1,0 +1,229 @@
+"""Piecewise-polynomial slider-space motion plans built from waypoints (no ROS imports).
+
+A :class:`Plan` is a list of polynomial segments of degree at most 5 in slider space,
+each with its own start time, plus the point it ends at rest. The builders follow
+joint_trajectory_controller's interpolation rules, from a start state ``(q0, qd0, qdd0)``
+through waypoints ``(t_i, q_i[, qd_i[, qdd_i]])``:
+
+* positions, velocities and accelerations: quintic Hermite segments;
+* positions and velocities: cubic Hermite segments (the acceleration jumps at the knots);
+* positions only: the clamped cubic spline (velocity ``qd0`` at the start, rest at the end,
+  second derivative continuous at the inner knots) whose first and last segments are
+  replaced by quintic Hermites that also match ``qdd0`` and end with zero acceleration, so
+  the whole plan is twice continuously differentiable, the start state and the rest at the
+  end included (the inner segments are the cubic spline's own).
+
+:func:`minimum_jerk_duration` gives the shortest rest-to-rest minimum-jerk move within a speed
+and an acceleration limit: the quintic law peaks at ``15/8`` of the mean speed and at
+``10 / sqrt(3)`` times ``distance / T^2`` in acceleration.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "MIN_JERK_PEAK_SPEED",
+    "MIN_JERK_PEAK_ACCELERATION",
+    "Plan",
+    "quintic_hermite",
+    "cubic_hermite",
+    "clamped_spline_knots",
+    "segments_through",
+    "minimum_jerk_duration",
+]
+
+#: Peak speed of the minimum-jerk (quintic) rest-to-rest law, in units of the mean speed [-].
+MIN_JERK_PEAK_SPEED = 15.0 / 8.0
+#: Peak acceleration of that law, in units of ``distance / duration^2`` [-].
+MIN_JERK_PEAK_ACCELERATION = 10.0 / math.sqrt(3.0)
+
+
+def quintic_hermite(q0, v0, a0, q1, v1, a1, h: float) -> np.ndarray:
+    """Coefficients ``c[0..5]`` (shape (6, n)) of the quintic through both end states over ``h`` [s].
+
+    The polynomial is ``sum c_k tau^k`` in the local time ``tau`` in ``[0, h]``.
+    """
+    q0, v0, a0, q1, v1, a1 = (np.asarray(x, dtype=float) for x in (q0, v0, a0, q1, v1, a1))
+    dq = q1 - q0
+    c3 = (20.0 * dq - (8.0 * v1 + 12.0 * v0) * h - (3.0 * a0 - a1) * h * h) / (2.0 * h**3)
+    c4 = (-30.0 * dq + (14.0 * v1 + 16.0 * v0) * h + (3.0 * a0 - 2.0 * a1) * h * h) / (2.0 * h**4)
+    c5 = (12.0 * dq - 6.0 * (v1 + v0) * h - (a0 - a1) * h * h) / (2.0 * h**5)
+    return np.stack([q0, v0, 0.5 * a0, c3, c4, c5])
+
+
+def cubic_hermite(q0, v0, q1, v1, h: float) -> np.ndarray:
+    """Coefficients (shape (6, n), the top two zero) of the cubic through both ends' positions and velocities."""
+    q0, v0, q1, v1 = (np.asarray(x, dtype=float) for x in (q0, v0, q1, v1))
+    dq = q1 - q0
+    c2 = (3.0 * dq / h - 2.0 * v0 - v1) / h
+    c3 = (-2.0 * dq / h + v0 + v1) / (h * h)
+    zero = np.zeros_like(q0)
+    return np.stack([q0, v0, c2, c3, zero, zero])
+
+
+def clamped_spline_knots(t, q, v_start, v_end) -> tuple[np.ndarray, np.ndarray]:
+    """Knot velocities and accelerations of the clamped cubic spline through ``(t_i, q_i)``.
+
+    Parameters
+    ----------
+    t : array_like, shape (n + 1,)
+        Strictly increasing knot times [s].
+    q : array_like, shape (n + 1, d)
+        Knot positions.
+    v_start, v_end : array_like, shape (d,)
+        Velocities imposed at the first and the last knot.
+
+    Returns
+    -------
+    v, a : numpy.ndarray, shape (n + 1, d)
+        Velocities and (continuous) accelerations at the knots.
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    n = t.size - 1
+    h = np.diff(t)
+    v = np.empty_like(q)
+    v[0], v[-1] = v_start, v_end
+    if n > 1:
+        # Second-derivative continuity at inner knot i: h_i v_{i-1} + 2 (h_{i-1} + h_i) v_i + h_{i-1} v_{i+1} = rhs.
+        system = np.zeros((n - 1, n - 1))
+        slope = np.diff(q, axis=0) / h[:, None]
+        rhs = 3.0 * (h[1:, None] * slope[:-1] + h[:-1, None] * slope[1:])
+        for row in range(n - 1):
+            system[row, row] = 2.0 * (h[row] + h[row + 1])
+            if row > 0:
+                system[row, row - 1] = h[row + 1]
+            if row < n - 2:
+                system[row, row + 1] = h[row]
+        rhs[0] -= h[1] * v[0]
+        rhs[-1] -= h[n - 2] * v[-1]
+        v[1:-1] = np.linalg.solve(system, rhs)
+    a = np.empty_like(q)
+    dq = np.diff(q, axis=0)
+    a[:-1] = (6.0 * dq / h[:, None] - 4.0 * v[:-1] - 2.0 * v[1:]) / h[:, None]
+    a[-1] = (-6.0 * dq[-1] / h[-1] + 2.0 * v[-2] + 4.0 * v[-1]) / h[-1]
+    return v, a
+
+
+def segments_through(t, q, v=None, a=None, start_velocity=None, start_acceleration=None) -> np.ndarray:
+    """Segment coefficients (shape (n, 6, d)) through knots ``0..n``, knot 0 the start state.
+
+    ``v`` and ``a`` (shape (n + 1, d)) hold the knots' velocities and accelerations when
+    given (row 0 the start state's); which of them are given picks the interpolation
+    (module docstring). Positions only: the spline starts with ``start_velocity`` and
+    ``start_acceleration`` (default zero) and ends at rest.
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    h = np.diff(t)
+    if v is not None and a is not None:
+        return np.stack([quintic_hermite(q[i], v[i], a[i], q[i + 1], v[i + 1], a[i + 1], h[i])
+                         for i in range(h.size)])
+    if v is not None:
+        return np.stack([cubic_hermite(q[i], v[i], q[i + 1], v[i + 1], h[i]) for i in range(h.size)])
+    zero = np.zeros(q.shape[1])
+    vk, ak = clamped_spline_knots(t, q, zero if start_velocity is None else start_velocity, zero)
+    ak[0] = 0.0 if start_acceleration is None else start_acceleration
+    ak[-1] = 0.0
+    out = np.stack([cubic_hermite(q[i], vk[i], q[i + 1], vk[i + 1], h[i]) for i in range(h.size)])
+    for i in {0, h.size - 1}:
+        out[i] = quintic_hermite(q[i], vk[i], ak[i], q[i + 1], vk[i + 1], ak[i + 1], h[i])
+    return out
+
+
+def minimum_jerk_duration(distance_m: float, max_speed_m_s: float, max_acceleration_m_s2: float) -> float:
+    """Shortest rest-to-rest minimum-jerk duration [s] over ``distance_m`` within both limits."""
+    d = abs(float(distance_m))
+    return max(MIN_JERK_PEAK_SPEED * d / max_speed_m_s, math.sqrt(MIN_JERK_PEAK_ACCELERATION * d / max_acceleration_m_s2))
+
+
+class Plan:
+    """A piecewise-polynomial motion: segments from their start times, then rest at its last point.
+
+    Parameters
+    ----------
+    starts : array_like, shape (n,)
+        Increasing segment start times [s].
+    durations : array_like, shape (n,)
+        Segment durations [s]; segment ``i`` must end at or before ``starts[i + 1]``.
+    coefficients : array_like, shape (n, 6, d)
+        Polynomial coefficients in each segment's local time.
+    rest : array_like, shape (d,)
+        Where the plan rests when it has no segment (ignored otherwise: it rests where its
+        last segment ends).
+
+    Between a segment's end and the next start, and after the last segment, the plan holds
+    the segment's end position at rest; before the first segment it is at the first segment's
+    start state.
+    """
+
+    def __init__(self, starts, durations, coefficients, rest):
+        self.starts = np.asarray(starts, dtype=float).reshape(-1)
+        self.durations = np.asarray(durations, dtype=float).reshape(-1)
+        self._rest = np.asarray(rest, dtype=float).copy()
+        self.coefficients = np.asarray(coefficients, dtype=float).reshape(self.starts.size, 6, self._rest.size)
+
+    @classmethod
+    def hold(cls, q) -> "Plan":
+        """A plan at rest at ``q`` for ever."""
+        q = np.asarray(q, dtype=float)
+        return cls(np.zeros(0), np.zeros(0), np.zeros((0, 6, q.size)), q)
+
+    @property
+    def end_time_s(self) -> float:
+        """When the last segment ends [s] (``-inf`` for a plan that only holds)."""
+        return float(self.starts[-1] + self.durations[-1]) if self.starts.size else -math.inf
+
+    @property
+    def rest(self) -> np.ndarray:
+        """The position the plan ends at rest at."""
+        if not self.starts.size:
+            return self._rest.copy()
+        return self.sample_many([self.end_time_s])[0][0]
+
+    def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration, shape (m, d) each, at times ``t`` [s]."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        d = self._rest.size
+        if not self.starts.size:
+            return np.tile(self._rest, (t.size, 1)), np.zeros((t.size, d)), np.zeros((t.size, d))
+        k = np.clip(np.searchsorted(self.starts, t, side="right") - 1, 0, self.starts.size - 1)
+        tau = np.clip(t - self.starts[k], 0.0, None)
+        after = tau > self.durations[k]
+        tau = np.minimum(tau, self.durations[k])[:, None]
+        c = self.coefficients[k]
+        q = c[:, 0] + tau * (c[:, 1] + tau * (c[:, 2] + tau * (c[:, 3] + tau * (c[:, 4] + tau * c[:, 5]))))
+        qd = c[:, 1] + tau * (2.0 * c[:, 2] + tau * (3.0 * c[:, 3] + tau * (4.0 * c[:, 4] + tau * 5.0 * c[:, 5])))
+        qdd = 2.0 * c[:, 2] + tau * (6.0 * c[:, 3] + tau * (12.0 * c[:, 4] + tau * 20.0 * c[:, 5]))
+        qd[after] = 0.0
+        qdd[after] = 0.0
+        return q, qd, qdd
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, qd, qdd)`` at one time ``t`` [s], shape (d,) each."""
+        q, qd, qdd = self.sample_many([t])
+        return q[0], qd[0], qdd[0]
+
+    def spliced(self, t_s: float, knots_t, coefficients, keep_s: float = 1.0) -> "Plan":
+        """This plan until ``t_s``, then segments starting at ``knots_t[:-1]`` (the first at ``t_s``).
+
+        The segment running at ``t_s`` is cut there; segments that ended more than ``keep_s``
+        before ``t_s`` are dropped (no window reaches back that far). With no new segment the
+        plan holds its state at ``t_s`` (which must then be at rest).
+        """
+        knots_t = np.asarray(knots_t, dtype=float)
+        ends = self.starts + self.durations
+        keep = (self.starts < t_s) & (ends >= t_s - keep_s)
+        starts = self.starts[keep]
+        durations = np.minimum(self.durations[keep], t_s - starts)
+        old = self.coefficients[keep]
+        rest = self.state(t_s)[0]
+        if coefficients is None or not len(coefficients):
+            if not starts.size:
+                return Plan.hold(rest)
+            return Plan(starts, durations, old, rest)
+        return Plan(np.concatenate([starts, knots_t[:-1]]), np.concatenate([durations, np.diff(knots_t)]),
+                    np.concatenate([old, np.asarray(coefficients, dtype=float)]), rest)

@@ -1,0 +1,72 @@
+"""The commanded trajectory: holds its start point until a command replaces its plan (``trajectories.commanded``).
+
+With ``trajectory.name: commanded`` the trajectory node streams this trajectory; what it
+holds is a :class:`~pantograph_control.core.motion_plan.Plan` that
+:class:`~pantograph_control.core.commands.MotionCommander` replaces when a goal or waypoints
+are accepted (docs/ros_interface.md, "Commanding the arm").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.motion_plan import Plan
+from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.trajectories.base import POINT_BOUNDS, Trajectory
+from pantograph_control.core.trajectories.registry import register_trajectory
+
+__all__ = ["CommandedSettings", "CommandedTrajectory"]
+
+
+@dataclass(frozen=True)
+class CommandedSettings:
+    """Section ``trajectories.commanded``.
+
+    Attributes
+    ----------
+    start_m : tuple of 3 float
+        End-effector point (x, y, z) held until the first command [m].
+    """
+
+    start_m: tuple[float, float, float] = param(
+        (0.855, -0.0145, 0.0), **POINT_BOUNDS,
+        description="{owner}: end-effector point E (x, y, z) held at rest until the first command arrives.",
+    )
+    key: str = field(default="trajectories.commanded", repr=False, compare=False)
+
+    def __post_init__(self):
+        check_fields(self, self.key)
+
+
+@register_trajectory("commanded", CommandedSettings)
+class CommandedTrajectory(Trajectory):
+    """A trajectory whose slider-space :attr:`plan` is replaced at run time.
+
+    It starts holding ``start_m`` at rest; ``duration_s`` is 0 (its motion is not known in
+    advance). Sampling evaluates the current plan, so a window built after a replacement
+    holds the new motion.
+    """
+
+    def __init__(self, settings: CommandedSettings, kinematics: PantographKinematics, start_time_s=0.0,
+                 name="commanded"):
+        self.settings = settings
+        self._E_hold = np.asarray(settings.start_m, dtype=float)
+        super().__init__(name, kinematics, 0.0, start_time_s, settings.key)
+        self.plan = Plan.hold(self._E_hold / self._magnification)
+
+    def _motion(self, tau):
+        n = np.asarray(tau).size
+        return np.tile(self._E_hold, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3))
+
+    def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Slider position [m], velocity [m/s], acceleration [m/s^2] of the current plan at times ``t``."""
+        return self.plan.sample_many(t)
+
+    def sample_ee_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """End-effector position [m], velocity [m/s], acceleration [m/s^2] of the current plan at times ``t``."""
+        m = self._magnification
+        q, qd, qdd = self.plan.sample_many(t)
+        return q * m, qd * m, qdd * m
