@@ -31,6 +31,7 @@ from pantograph_control.core.setpoint_stream import (  # noqa: F401 - Trajectory
     window_at,
 )
 from pantograph_control.nodes import conversions as cv
+from pantograph_control.nodes.commands import CommandInterface
 from pantograph_control.nodes.diagnostics import status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
@@ -63,6 +64,7 @@ class TrajectoryNode(Node):
             raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
         self.stream = SetpointStream(self.params.snapshot, lockstep=self.clock_mode == "lockstep")
         self._window_listener = None  # composed, real time: the in-process controller's window input
+        self._clock_ns = 0  # lockstep: the newest /clock
         qos = topic_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, "trajectory", qos.trajectory)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
@@ -72,6 +74,7 @@ class TrajectoryNode(Node):
         else:
             self.create_timer(1.0 / self.stream.config.publish_hz, self._on_timer)
         self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics)
+        self.commands = CommandInterface(self)  # joint_trajectory, goal, cartesian_trajectory; motion_state
         config = self.stream.config
         self.get_logger().info(
             f"streaming '{config.trajectory.name}' ({config.trajectory.duration_s} s of motion from "
@@ -86,6 +89,7 @@ class TrajectoryNode(Node):
 
     def _commit(self, config: TrajectoryConfig, names) -> None:
         # Settable parameters (window length, trajectory shapes) apply from the next window.
+        self.commands.reconfigured(config)
         self.stream.reconfigure(config)
         self.get_logger().info(f"parameters {names} accepted; used from the next window")
 
@@ -121,11 +125,22 @@ class TrajectoryNode(Node):
         self._publish_window(self.stream.realtime_index(now))
 
     def _on_clock(self, msg: Clock) -> None:
-        self._publish_window(self.stream.lockstep_index(cv.time_to_ns(msg.clock)))
+        self._clock_ns = cv.time_to_ns(msg.clock)
+        self._publish_window(self.stream.lockstep_index(self._clock_ns))
+
+    def now_ns(self) -> int:
+        """Now on the stream's clock [ns]: the newest ``/clock`` in lockstep, the ROS clock in real time."""
+        return self._clock_ns if self.clock_mode == "lockstep" else self.get_clock().now().nanoseconds
+
+    def publish_window_now(self) -> None:
+        """Publish the window from the current grid point at once (an accepted command changed the plan)."""
+        if self.stream.epoch_ns is not None:
+            self._publish_window((self.now_ns() - self.stream.epoch_ns) // self.config.period_ns)
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self.stream.diagnostics()
         values["clock_mode"] = self.clock_mode
+        values.update(self.commands.diagnostic_values())
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
                                            f"{self.get_namespace().strip('/')}/trajectory_node".strip("/"),
                                            "pantograph", level, message, values))

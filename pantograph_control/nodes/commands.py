@@ -1,0 +1,184 @@
+"""The trajectory node's command inputs and ``motion_state`` output (docs/ros_interface.md, "Commanding the arm").
+
+Subscribes, in the node's namespace:
+
+* ``joint_trajectory`` (``trajectory_msgs/JointTrajectory``): slider-space waypoints,
+  ``joint_names`` in any order, as joint_trajectory_controller's ``~/joint_trajectory``;
+  no points: stop;
+* ``goal`` (``geometry_msgs/PointStamped``, frame ``world`` or empty): a minimum-jerk move of
+  the end-effector within ``motion.*``;
+* ``cartesian_trajectory`` (``trajectory_msgs/MultiDOFJointTrajectory``): end-effector
+  waypoints, one transform per point, translations only.
+
+Each message is converted here and handed to the core's
+:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed
+at once (a window from the current grid point), a refused one gets one WARN line with the
+reason, is counted and kept in the node's diagnostics, and leaves the motion unchanged.
+``motion_state`` (``diagnostic_msgs/DiagnosticArray``, one status) reports the motion at
+:data:`MOTION_STATE_HZ` on the node's clock.
+"""
+
+from __future__ import annotations
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
+
+from pantograph_control.core.commands import CommandRefused, MotionCommander
+from pantograph_control.core.settings import Settings
+from pantograph_control.nodes import conversions as cv
+from pantograph_control.nodes.diagnostics import status_array
+
+__all__ = ["MOTION_STATE_HZ", "CommandInterface"]
+
+#: Rate of ``motion_state`` [Hz] (on the node's clock: simulated time with ``use_sim_time``).
+MOTION_STATE_HZ = 20.0
+_COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+_STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def _seconds(duration) -> float:
+    return duration.sec + duration.nanosec * 1e-9
+
+
+def _cartesian_points(msg: MultiDOFJointTrajectory):
+    """``(times, translations, linear velocities, linear accelerations)``; refuses rotations."""
+    times, E, V, A = [], [], [], []
+    for i, point in enumerate(msg.points):
+        if len(point.transforms) != 1:
+            raise CommandRefused(f"point {i}: exactly one transform (the end-effector) is needed, "
+                                 f"got {len(point.transforms)}")
+        r = point.transforms[0].rotation
+        if (r.x, r.y, r.z) != (0.0, 0.0, 0.0) or r.w not in (0.0, 1.0):
+            raise CommandRefused(f"point {i}: translations only; the rotation must be the identity, got "
+                                 f"({r.x}, {r.y}, {r.z}, {r.w})")
+        times.append(_seconds(point.time_from_start))
+        t = point.transforms[0].translation
+        E.append([t.x, t.y, t.z])
+        for out, twists, what in ((V, point.velocities, "velocities"), (A, point.accelerations, "accelerations")):
+            if len(twists) > 1:
+                raise CommandRefused(f"point {i}: at most one entry of {what}, got {len(twists)}")
+            if twists and any((twists[0].angular.x, twists[0].angular.y, twists[0].angular.z)):
+                raise CommandRefused(f"point {i}: translations only; angular {what} must be zero")
+            out.append([twists[0].linear.x, twists[0].linear.y, twists[0].linear.z] if twists else [])
+    return times, E, V, A
+
+
+class CommandInterface:
+    """Command topics, ``motion_state`` and the diagnostics keys of one :class:`TrajectoryNode`.
+
+    Parameters
+    ----------
+    node : TrajectoryNode
+        Gives the stream (its trajectory and epoch), the clock (:meth:`TrajectoryNode.now_ns`),
+        the logger and ``publish_window_now``.
+    """
+
+    def __init__(self, node):
+        self.node = node
+        settings = Settings.from_document(node.params.document(), source="trajectory_node parameters")
+        config = node.stream.config
+        self.commander = MotionCommander(config.trajectory, config.kinematics, settings.motion, cv.JOINT_NAMES)
+        self._actual = None  # (stamp_ns, q) of the newest joint state
+        node.create_subscription(JointTrajectory, "joint_trajectory", self._on_joint_trajectory, _COMMAND_QOS)
+        node.create_subscription(PointStamped, "goal", self._on_goal, _COMMAND_QOS)
+        node.create_subscription(MultiDOFJointTrajectory, "cartesian_trajectory", self._on_cartesian, _COMMAND_QOS)
+        self.pub_state = node.create_publisher(DiagnosticArray, "motion_state", _COMMAND_QOS)
+        if self.commander.enabled:  # the error against the plan; not worth 1 kHz of parsing otherwise
+            node.create_subscription(JointState, "joint_states", self._on_joint_state, _STATE_QOS)
+        node.create_timer(1.0 / MOTION_STATE_HZ, self.publish_state)
+
+    def reconfigured(self, config) -> None:
+        """A new configuration replaces the stream's: carry the current plan over to its trajectory."""
+        old = self.commander.trajectory
+        if self.commander.enabled and hasattr(config.trajectory, "plan"):
+            config.trajectory.plan = old.plan
+        self.commander.trajectory = config.trajectory
+
+    # ------------------------------------------------------------- time
+    def _times(self, stamp) -> tuple[float, float | None]:
+        """Trajectory time now and of ``stamp`` (None for a zero stamp) [s]."""
+        epoch = self.node.stream.epoch_ns
+        if epoch is None:
+            raise CommandRefused("no controller has subscribed yet: the stream has not started")
+        stamp_ns = cv.time_to_ns(stamp)
+        now_s = (self.node.now_ns() - epoch) * 1e-9
+        return now_s, None if stamp_ns == 0 else (stamp_ns - epoch) * 1e-9
+
+    def _run(self, kind: str, command) -> None:
+        counted = self.commander.refused
+        try:
+            summary = command()
+        except CommandRefused as exc:
+            if self.commander.refused == counted:  # refused while converting, before the core saw it
+                self.commander.refuse(str(exc))
+            self.node.get_logger().warning(f"{kind} refused: {exc}")
+            return
+        self.node.get_logger().info(summary)
+        self.node.publish_window_now()
+        self.publish_state()
+
+    # ---------------------------------------------------------- commands
+    def _on_joint_trajectory(self, msg: JointTrajectory) -> None:
+        def command():
+            now_s, stamp_s = self._times(msg.header.stamp)
+            points = msg.points
+            return self.commander.joint_trajectory(
+                now_s, stamp_s, list(msg.joint_names), [_seconds(p.time_from_start) for p in points],
+                [list(p.positions) for p in points], [list(p.velocities) for p in points],
+                [list(p.accelerations) for p in points])
+        self._run("joint_trajectory", command)
+
+    def _on_goal(self, msg: PointStamped) -> None:
+        def command():
+            if msg.header.frame_id not in ("", cv.WORLD_FRAME):
+                raise CommandRefused(f"goal frame '{msg.header.frame_id}' is not '{cv.WORLD_FRAME}' (the base frame)")
+            now_s, stamp_s = self._times(msg.header.stamp)
+            return self.commander.goal(now_s, stamp_s, [msg.point.x, msg.point.y, msg.point.z])
+        self._run("goal", command)
+
+    def _on_cartesian(self, msg: MultiDOFJointTrajectory) -> None:
+        def command():
+            times, E, V, A = _cartesian_points(msg)
+            now_s, stamp_s = self._times(msg.header.stamp)
+            return self.commander.cartesian_trajectory(now_s, stamp_s, times, E, V, A)
+        self._run("cartesian_trajectory", command)
+
+    # ------------------------------------------------------------ state
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            stamp_ns, q, _ = cv.parse_joint_state(msg)
+        except cv.ConversionError:
+            return  # the controller counts bad states; the error against the plan just skips it
+        self._actual = (stamp_ns, q)
+
+    def status(self) -> dict:
+        """The core's motion status now (with the error against the plan once a joint state arrived)."""
+        epoch = self.node.stream.epoch_ns
+        if epoch is None:
+            return {"state": "waiting for a controller to subscribe", "accepted": self.commander.accepted,
+                    "refused": self.commander.refused, "last_refusal": self.commander.last_refusal}
+        now_s = (self.node.now_ns() - epoch) * 1e-9
+        if self._actual is None:
+            return self.commander.status(now_s)
+        stamp_ns, q = self._actual
+        return self.commander.status(now_s, q, (stamp_ns - epoch) * 1e-9)
+
+    def publish_state(self) -> None:
+        """Publish ``motion_state``: level OK, message the state, the values of :meth:`status`."""
+        values = self.status()
+        state = values.pop("state")
+        self.pub_state.publish(status_array(self.node.get_clock().now().to_msg(),
+                                            f"{self.node.get_namespace().strip('/')}/motion".strip("/"),
+                                            "pantograph", "OK", state, values))
+
+    def diagnostic_values(self) -> dict:
+        """Keys added to the node's ``/diagnostics`` status (the last refusal is kept there)."""
+        c = self.commander
+        return {"commands_accepted": c.accepted, "commands_refused": c.refused,
+                "last_command_refusal": c.last_refusal, "last_command": c.kind,
+                "motion_end_s": c.end_s if c.accepted else math.nan}
