@@ -65,6 +65,7 @@ setup(
             "pantograph_record = pantograph_control.tools.recording:main",
             "pantograph_report = pantograph_control.tools.report:main",
             "pantograph_experiment = pantograph_control.tools.experiment:main",
+            "pantograph_goal = pantograph_control.tools.goal:main",
         ],
     },
 )

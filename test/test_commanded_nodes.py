@@ -199,3 +199,44 @@ def test_a_paper_trajectory_refuses_commands(ros_context):
     finally:
         node.destroy_node()
         client.node.destroy_node()
+
+
+def test_pantograph_goal_reports_acceptance_and_refusal(ros_context, ros_domain):
+    """The console script against a trajectory node alone (lockstep, no /clock: t = 0 for ever)."""
+    import subprocess
+    import sys
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.nodes.trajectory_node import TrajectoryNode
+
+    node = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value="lockstep"),
+                                               Parameter("trajectory.name", value="commanded")], context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    done = threading.Event()
+
+    def spin():
+        while not done.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        def goal(*argv):
+            return subprocess.run([sys.executable, "-m", "pantograph_control.tools.goal", *argv, "--wait", "60"],
+                                  env=ros_environment(ros_domain), capture_output=True, text=True, timeout=120)
+
+        accepted = goal("0.9", "0.0", "0.02", "--duration", "2")
+        assert accepted.returncode == 0, accepted.stderr
+        assert "accepted" in accepted.stdout and "0.9" in accepted.stdout
+        assert node.commands.commander.kind == "cartesian_trajectory"
+        assert node.commands.commander.end_s == pytest.approx(2.0)
+        refused = goal("0.95", "0.0", "0.02", "--duration", "0.01")
+        assert refused.returncode == 2 and "refused: too fast" in refused.stdout, refused.stdout + refused.stderr
+    finally:
+        done.set()
+        spinner.join()
+        node.destroy_node()

@@ -37,6 +37,7 @@ EXPECTED_SCRIPTS = {
     "pantograph_record": "pantograph_control.tools.recording:main",
     "pantograph_report": "pantograph_control.tools.report:main",
     "pantograph_experiment": "pantograph_control.tools.experiment:main",
+    "pantograph_goal": "pantograph_control.tools.goal:main",
 }
 EXPECTED_PACKAGES = {
     "pantograph_control",
