@@ -235,7 +235,7 @@ def test_the_whole_path_is_checked_not_only_the_points(kin):
 
 def test_other_refusals(kin):
     cmd = commander(kin)
-    with pytest.raises(CommandRefused, match=r"point 0: .* outside the workspace"):
+    with pytest.raises(CommandRefused, match=r"goal: .* outside the workspace"):
         cmd.goal(0.0, None, [1.2, 0.0, 0.0])
     with pytest.raises(CommandRefused, match="in the past"):
         cmd.goal(1.0, 0.5, [0.9, 0.0, 0.0])

@@ -252,7 +252,7 @@ class MotionCommander:
     def _goal(self, now_s, stamp_s, E_m) -> str:
         E = _vector_rows([list(np.asarray(E_m, dtype=float).reshape(-1))], "goal", 1)
         S = self._start(now_s, stamp_s)
-        p1 = self._inverse(E)[0]
+        p1 = self._inverse(E, "goal")[0]
         q0, v0, a0 = self.trajectory.plan.state(S)
         distance = float(np.linalg.norm((p1 - q0) * self._m))
         duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
@@ -307,13 +307,13 @@ class MotionCommander:
             raise CommandRefused(f"{len(rows)} rows of values for {n} points")
         return rows
 
-    def _inverse(self, E: np.ndarray) -> np.ndarray:
+    def _inverse(self, E: np.ndarray, what: str = "point") -> np.ndarray:
         q = np.empty_like(E)
         for i, point in enumerate(E):
             try:
                 q[i] = self.kinematics.inverse(point)
             except WorkspaceError as exc:
-                raise CommandRefused(f"point {i}: {exc}") from None
+                raise CommandRefused(f"{what} {i}: {exc}" if what == "point" else f"{what}: {exc}") from None
         return q
 
     def _waypoints(self, kind, now_s, stamp_s, times_s, q, qd, qdd) -> str:

@@ -88,9 +88,19 @@ class CommandInterface:
         node.create_subscription(PointStamped, "goal", self._on_goal, _COMMAND_QOS)
         node.create_subscription(MultiDOFJointTrajectory, "cartesian_trajectory", self._on_cartesian, _COMMAND_QOS)
         self.pub_state = node.create_publisher(DiagnosticArray, "motion_state", _COMMAND_QOS)
-        if self.commander.enabled:  # the error against the plan; not worth 1 kHz of parsing otherwise
-            node.create_subscription(JointState, "joint_states", self._on_joint_state, _STATE_QOS)
+        self._state_subscription = None
         node.create_timer(1.0 / MOTION_STATE_HZ, self.publish_state)
+
+    def _watch_joint_states(self) -> None:
+        """Subscribe ``joint_states`` for the error against the plan, at the first ``motion_state``.
+
+        Only with the commanded trajectory (1 kHz of parsing is not worth it otherwise), and not
+        when the node hands its windows to a controller in the process (composed, real time): there
+        the parsing would hold the GIL the 1 kHz loop's thread needs.
+        """
+        if self._state_subscription is None and self.commander.enabled and not self.node.windows_in_process:
+            self._state_subscription = self.node.create_subscription(JointState, "joint_states",
+                                                                     self._on_joint_state, _STATE_QOS)
 
     def reconfigured(self, config) -> None:
         """A new configuration replaces the stream's: carry the current plan over to its trajectory."""
@@ -170,6 +180,7 @@ class CommandInterface:
 
     def publish_state(self) -> None:
         """Publish ``motion_state``: level OK, message the state, the values of :meth:`status`."""
+        self._watch_joint_states()
         values = self.status()
         state = values.pop("state")
         self.pub_state.publish(status_array(self.node.get_clock().now().to_msg(),

@@ -128,6 +128,11 @@ class TrajectoryNode(Node):
         self._clock_ns = cv.time_to_ns(msg.clock)
         self._publish_window(self.stream.lockstep_index(self._clock_ns))
 
+    @property
+    def windows_in_process(self) -> bool:
+        """True once :meth:`hand_windows_to` gave the windows to a controller in the process."""
+        return self._window_listener is not None
+
     def now_ns(self) -> int:
         """Now on the stream's clock [ns]: the newest ``/clock`` in lockstep, the ROS clock in real time."""
         return self._clock_ns if self.clock_mode == "lockstep" else self.get_clock().now().nanoseconds
