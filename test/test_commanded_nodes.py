@@ -68,6 +68,20 @@ class Client:
         msg.point.x, msg.point.y, msg.point.z = (float(v) for v in E)
         self.goal.publish(msg)
 
+    def send_cartesian(self, points, duration_s=1.0, rotation=(0.0, 0.0, 0.0, 1.0)):
+        from builtin_interfaces.msg import Duration
+        from geometry_msgs.msg import Transform
+        from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+        msg = MultiDOFJointTrajectory(joint_names=["end_effector"])
+        for i, E in enumerate(points, start=1):
+            transform = Transform()
+            transform.translation.x, transform.translation.y, transform.translation.z = (float(v) for v in E)
+            transform.rotation.x, transform.rotation.y, transform.rotation.z, transform.rotation.w = rotation
+            msg.points.append(MultiDOFJointTrajectoryPoint(transforms=[transform],
+                                                           time_from_start=Duration(sec=int(i * duration_s))))
+        self.cartesian.publish(msg)
+
     def send_joints(self, names, times, positions):
         from builtin_interfaces.msg import Duration
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -163,6 +177,7 @@ def test_refused_commands_leave_the_motion_unchanged(arm):
          "not finite"),
         (lambda: client.send_joints(["slider_x", "slider_y", "slider_z"], [0.5, 0.2], [[0.15, 0.0, 0.0]] * 2),
          "strictly increasing"),
+        (lambda: client.send_cartesian([goal], rotation=(0.0, 0.0, 0.7071, 0.7071)), "translations only"),
         (lambda: client.send_joints(["slider_x", "slider_y", "slider_z"], [0.02], [[0.16, 0.0, 0.0]]), "too fast"),
     ]
     for count, (send, reason) in enumerate(refusals, start=1):
@@ -239,4 +254,23 @@ def test_pantograph_goal_reports_acceptance_and_refusal(ros_context, ros_domain)
     finally:
         done.set()
         spinner.join()
+        node.destroy_node()
+
+
+def test_a_parameter_change_keeps_the_commanded_motion(ros_context):
+    """trajectory.window_s set at run time builds a new configuration: the accepted plan carries over."""
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.nodes.trajectory_node import TrajectoryNode
+
+    node = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value="lockstep"),
+                                               Parameter("trajectory.name", value="commanded")], context=ros_context)
+    try:
+        commander = node.commands.commander
+        commander.goal(0.0, None, START_E + [0.02, 0.0, 0.0])
+        plan = node.config.trajectory.plan
+        assert node.set_parameters([Parameter("trajectory.window_s", value=0.3)])[0].successful
+        assert node.config.window_points == 301
+        assert node.config.trajectory.plan is plan and commander.trajectory is node.config.trajectory
+    finally:
         node.destroy_node()

@@ -12,6 +12,11 @@ A trajectory outside the workspace is refused at start-up with the core's reason
 (the node exits with status 1 and publishes nothing); a window with a point past the
 singularity margins is not published (logged, diagnostics ``refused_windows``,
 status ERROR), so the controller is never handed such a point (docs/reliability.md).
+
+With ``trajectory.name: commanded`` the node takes goals and waypoints on ``joint_trajectory``,
+``goal`` and ``cartesian_trajectory`` and reports on ``motion_state``
+(:mod:`pantograph_control.nodes.commands`; docs/ros_interface.md, "Commanding the arm");
+with a paper trajectory it refuses them.
 """
 
 from __future__ import annotations
