@@ -7,8 +7,9 @@ package's settings (estimator and gains of config/pantograph.yaml, default ``mot
 * ``goal_0.1m``: a 0.1 m end-effector goal (minimum jerk, 0.375 s at 0.5 m/s).
 
 Prints and saves ``bench/results/commanded_tracking.json``: the max and RMS end-effector error [mm] over the
-motion plus 0.2 s, the run's thread CPU time and, as the machine-independent unit, that time in nominal
-inverse-dynamics calls timed in the same run. Goal: FFOPID max error <= 0.05 mm on the 0.1 m goal.
+motion plus 0.2 s, the run's thread CPU time, and the thread CPU time of accepting each command (building and
+checking its whole path: what the trajectory node's callback spends), each also in the machine-independent unit
+of nominal inverse-dynamics calls timed in the same run. Goal: FFOPID max error <= 0.05 mm on the 0.1 m goal.
 
 Run from the repository root: ``python bench/commanded_tracking.py`` (a few seconds at idle).
 """
@@ -64,9 +65,22 @@ def nominal_id_call_s() -> float:
     return float(np.median(samples))
 
 
+def acceptance_s(settings, command: str, repeats: int = 21) -> float:
+    """Median thread CPU time of building the trajectory and accepting ``command`` [s]."""
+    samples = []
+    for _ in range(repeats):
+        t0 = time.thread_time_ns()
+        commanded(settings, command)
+        samples.append((time.thread_time_ns() - t0) * 1e-9)
+    return float(np.median(samples))
+
+
 def main() -> dict:
     settings = load_settings()
     id_call_s = nominal_id_call_s()
+    acceptance = {command: acceptance_s(settings, command) for command in ("waypoints", "goal_0.1m")}
+    for command, cpu_s in acceptance.items():
+        print(f"accepting {command}: {cpu_s * 1e3:.3f} ms thread CPU = {cpu_s / id_call_s:.0f} ID calls")
     rows = []
     for command in ("waypoints", "goal_0.1m"):
         for name in CONTROLLERS:
@@ -84,7 +98,9 @@ def main() -> dict:
                          "failure": result.failure})
             print(f"{command:10s} {name:7s} motion {end_s:.3f} s  max {m.max_error_m * 1e3:.4f} mm  "
                   f"rms {m.rms_error_m * 1e3:.4f} mm  run {cpu_s:.2f} s CPU = {cpu_s / id_call_s:.3g} ID calls")
-    report = {"nominal_id_call_us": id_call_s * 1e6, "limits": {"max_speed_m_s": settings.motion.max_speed_m_s,
+    report = {"nominal_id_call_us": id_call_s * 1e6,
+              "acceptance": {c: {"thread_cpu_ms": v * 1e3, "id_calls": v / id_call_s} for c, v in acceptance.items()},
+              "limits": {"max_speed_m_s": settings.motion.max_speed_m_s,
               "max_acceleration_m_s2": settings.motion.max_acceleration_m_s2}, "rows": rows}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")

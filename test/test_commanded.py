@@ -204,6 +204,7 @@ def _refusals(q0):
         "too hard": (NAMES, [0.2], [q0 + [0.005, 0, 0]], None, r"acceleration .* motion.max_acceleration_m_s2"),
         "not at rest": (NAMES, [1.0], ok, [[0.01, 0, 0]], "the last point must be at rest"),
         "wrong length": (NAMES, [1.0], [[0.15, 0.0]], None, "3 values"),
+        "too long": (NAMES, [4000.0], ok, None, "at most 10000 points and 3600 s per command"),
     }
 
 

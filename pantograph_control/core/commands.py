@@ -46,6 +46,8 @@ __all__ = [
     "PAST_STAMP_TOLERANCE_S",
     "START_TOLERANCE_M",
     "COMMAND_KINDS",
+    "MAX_POINTS",
+    "MAX_MOTION_S",
 ]
 
 #: A stamp at most this much older than now counts as now [s]; an older one is refused.
@@ -58,6 +60,10 @@ _LIMIT_SLACK = 1e-6
 _STRETCH, _STRETCH_TRIES = 1.25, 40
 #: Shortest braking or goal move [s].
 _MIN_MOVE_S = 0.01
+#: Most points a waypoint command may have, and its longest motion [s].
+MAX_POINTS, MAX_MOTION_S = 10000, 3600.0
+#: Samples checked at once (bounds the memory of a long motion's check).
+_CHECK_CHUNK = 65536
 #: The kinds of accepted commands.
 COMMAND_KINDS = ("goal", "joint_trajectory", "cartesian_trajectory", "stop")
 
@@ -323,6 +329,9 @@ class MotionCommander:
         S = self._start(now_s, stamp_s)
         if not times.size:
             return self._stop(S)
+        if times.size > MAX_POINTS or times[-1] > MAX_MOTION_S:
+            raise CommandRefused(f"{times.size} points over {times[-1]:g} s: at most {MAX_POINTS} points and "
+                                 f"{MAX_MOTION_S:g} s per command")
         if times[0] < 0.0 or np.any(np.diff(times) <= 0.0):
             raise CommandRefused(f"time_from_start must be >= 0 and strictly increasing, got {times.tolist()}")
         if qdd is not None and qd is None:
@@ -367,21 +376,23 @@ class MotionCommander:
     def _violation(self, S: float, knots: np.ndarray, coefficients) -> str | None:
         """Why the plan spliced with these segments breaks the workspace or a limit, or None."""
         plan = self.trajectory.plan.spliced(S, knots, coefficients)
-        t = np.union1d(np.arange(S, knots[-1], WORKSPACE_CHECK_STEP_S), knots)
-        q, qd, qdd = plan.sample_many(t)
-        found = self.kinematics.first_violation(q)
-        if found is not None:
-            k, reason = found
-            return (f"the motion leaves the workspace {t[k] - S:.3f} s after its start (E = "
-                    f"{np.round(q[k] * self._m, 6).tolist()} m): {reason}")
-        for values, limit, name, unit in ((qd, self.limits.max_speed_m_s, "max_speed_m_s", "m/s"),
-                                          (qdd, self.limits.max_acceleration_m_s2, "max_acceleration_m_s2",
-                                           "m/s^2")):
-            norm = np.linalg.norm(values * self._m, axis=1)
-            k = int(np.argmax(norm))
-            if norm[k] > limit * (1.0 + _LIMIT_SLACK):
-                return (f"too fast: end-effector {'speed' if unit == 'm/s' else 'acceleration'} {norm[k]:.4g} {unit} "
-                        f"{t[k] - S:.3f} s after the start exceeds motion.{name} = {limit:g} {unit}")
+        times = np.union1d(np.arange(S, knots[-1], WORKSPACE_CHECK_STEP_S), knots)
+        for first in range(0, times.size, _CHECK_CHUNK):
+            t = times[first:first + _CHECK_CHUNK]
+            q, qd, qdd = plan.sample_many(t)
+            found = self.kinematics.first_violation(q)
+            if found is not None:
+                k, reason = found
+                return (f"the motion leaves the workspace {t[k] - S:.3f} s after its start (E = "
+                        f"{np.round(q[k] * self._m, 6).tolist()} m): {reason}")
+            for values, limit, name, what, unit in (
+                    (qd, self.limits.max_speed_m_s, "max_speed_m_s", "speed", "m/s"),
+                    (qdd, self.limits.max_acceleration_m_s2, "max_acceleration_m_s2", "acceleration", "m/s^2")):
+                norm = np.linalg.norm(values * self._m, axis=1)
+                k = int(np.argmax(norm))
+                if norm[k] > limit * (1.0 + _LIMIT_SLACK):
+                    return (f"too fast: end-effector {what} {norm[k]:.4g} {unit} {t[k] - S:.3f} s after the start "
+                            f"exceeds motion.{name} = {limit:g} {unit}")
         return None
 
     def _accept(self, kind: str, S: float, knots, coefficients) -> str:

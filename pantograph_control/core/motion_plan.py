@@ -88,19 +88,25 @@ def clamped_spline_knots(t, q, v_start, v_end) -> tuple[np.ndarray, np.ndarray]:
     v = np.empty_like(q)
     v[0], v[-1] = v_start, v_end
     if n > 1:
-        # Second-derivative continuity at inner knot i: h_i v_{i-1} + 2 (h_{i-1} + h_i) v_i + h_{i-1} v_{i+1} = rhs.
-        system = np.zeros((n - 1, n - 1))
+        # Second-derivative continuity at inner knot i: h_i v_{i-1} + 2 (h_{i-1} + h_i) v_i + h_{i-1} v_{i+1} = rhs,
+        # a diagonally dominant tridiagonal system, solved by the Thomas algorithm in O(n).
         slope = np.diff(q, axis=0) / h[:, None]
         rhs = 3.0 * (h[1:, None] * slope[:-1] + h[:-1, None] * slope[1:])
-        for row in range(n - 1):
-            system[row, row] = 2.0 * (h[row] + h[row + 1])
-            if row > 0:
-                system[row, row - 1] = h[row + 1]
-            if row < n - 2:
-                system[row, row + 1] = h[row]
         rhs[0] -= h[1] * v[0]
         rhs[-1] -= h[n - 2] * v[-1]
-        v[1:-1] = np.linalg.solve(system, rhs)
+        diagonal = 2.0 * (h[:-1] + h[1:])
+        lower, upper = h[2:], h[:-2]  # row r: lower h_{r+1} (r >= 1), upper h_r (r <= n - 3)
+        c = np.empty(n - 1)
+        d = np.empty_like(rhs)
+        c[0] = upper[0] / diagonal[0] if n > 2 else 0.0
+        d[0] = rhs[0] / diagonal[0]
+        for r in range(1, n - 1):
+            pivot = diagonal[r] - lower[r - 1] * c[r - 1]
+            c[r] = upper[r] / pivot if r < n - 2 else 0.0
+            d[r] = (rhs[r] - lower[r - 1] * d[r - 1]) / pivot
+        for r in range(n - 3, -1, -1):
+            d[r] -= c[r] * d[r + 1]
+        v[1:-1] = d
     a = np.empty_like(q)
     dq = np.diff(q, axis=0)
     a[:-1] = (6.0 * dq / h[:, None] - 4.0 * v[:-1] - 2.0 * v[1:]) / h[:, None]
