@@ -240,9 +240,11 @@ def test_other_refusals(kin):
         cmd.goal(0.0, None, [1.2, 0.0, 0.0])
     with pytest.raises(CommandRefused, match="in the past"):
         cmd.goal(1.0, 0.5, [0.9, 0.0, 0.0])
+    with pytest.raises(CommandRefused, match="s ahead .* another clock"):
+        cmd.goal(1.0, 1.8e9, [0.9, 0.0, 0.0])  # a wall-clock stamp against simulated time
     with pytest.raises(CommandRefused, match="translations: every point needs 3 values"):
         cmd.cartesian_trajectory(0.0, None, [1.0], [[0.9, 0.0]])
-    assert cmd.refused == 3 and cmd.accepted == 0
+    assert cmd.refused == 4 and cmd.accepted == 0
     cmd.goal(1.0, 1.05, [0.9, 0.0, 0.0])  # a stamp in the future: the move starts then
     assert cmd.start_s == 1.05
 

@@ -274,3 +274,27 @@ def test_a_parameter_change_keeps_the_commanded_motion(ros_context):
         assert node.config.trajectory.plan is plan and commander.trajectory is node.config.trajectory
     finally:
         node.destroy_node()
+
+
+def test_real_time_commands_wait_for_the_stream(ros_context):
+    """Real time, no controller subscribed yet: t = 0 is not fixed, so a command is refused with that reason."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.nodes.trajectory_node import TrajectoryNode
+
+    node = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value="realtime"),
+                                               Parameter("trajectory.name", value="commanded")], context=ros_context)
+    client = Client(ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    for n in (node, client.node):
+        executor.add_node(n)
+    try:
+        assert spin_until(executor, lambda: client.goal.get_subscription_count() > 0, 30.0)
+        client.send_goal(START_E + [0.01, 0.0, 0.0])
+        assert spin_until(executor, lambda: node.commands.commander.refused == 1, 30.0)
+        assert "no controller has subscribed yet" in node.commands.commander.last_refusal
+        assert spin_until(executor, lambda: client.state.get("state") == "waiting for a controller to subscribe", 30.0)
+    finally:
+        node.destroy_node()
+        client.node.destroy_node()

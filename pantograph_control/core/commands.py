@@ -5,7 +5,8 @@
 node streams. Times are the stream's trajectory time ``t`` [s] (``t_k = k T``):
 
 * A command applies from ``S = max(now, stamp)`` (a zero stamp, or one up to
-  :data:`PAST_STAMP_TOLERANCE_S` old, means now); its points are at ``S + time_from_start``.
+  :data:`PAST_STAMP_TOLERANCE_S` old, means now; one more than :data:`FUTURE_STAMP_LIMIT_S`
+  ahead is refused); its points are at ``S + time_from_start``.
   It replaces the rest of the current plan from ``S``: the new motion starts from the current
   plan's position, velocity and acceleration at ``S``.
 * Waypoints (slider space, or end-effector space through the inverse kinematics) are
@@ -44,6 +45,7 @@ __all__ = [
     "CommandRefused",
     "MotionCommander",
     "PAST_STAMP_TOLERANCE_S",
+    "FUTURE_STAMP_LIMIT_S",
     "START_TOLERANCE_M",
     "COMMAND_KINDS",
     "MAX_POINTS",
@@ -52,6 +54,8 @@ __all__ = [
 
 #: A stamp at most this much older than now counts as now [s]; an older one is refused.
 PAST_STAMP_TOLERANCE_S = 0.1
+#: A stamp further ahead than this is refused (a client on another clock, e.g. wall time against simulated) [s].
+FUTURE_STAMP_LIMIT_S = 60.0
 #: How far (end-effector distance) a first point at ``time_from_start`` 0 may be from the plan [m].
 START_TOLERANCE_M = 1e-3
 #: Relative slack of the limit checks (a minimum-jerk move at the limit peaks exactly at it).
@@ -290,6 +294,9 @@ class MotionCommander:
         if stamp_s < now_s - PAST_STAMP_TOLERANCE_S:
             raise CommandRefused(f"header.stamp is {now_s - stamp_s:.3f} s in the past (more than "
                                  f"{PAST_STAMP_TOLERANCE_S} s); use a zero stamp to start now")
+        if stamp_s > now_s + FUTURE_STAMP_LIMIT_S:
+            raise CommandRefused(f"header.stamp is {stamp_s - now_s:.3f} s ahead (more than {FUTURE_STAMP_LIMIT_S:g} s: "
+                                 f"another clock?); use a zero stamp to start now")
         return max(float(now_s), float(stamp_s))
 
     def _order(self, names: Sequence[str]) -> list[int]:
