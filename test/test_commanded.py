@@ -154,6 +154,17 @@ def test_cartesian_waypoint_from_rest_is_the_minimum_jerk_move(kin):
                                atol=1e-12)
 
 
+def test_cartesian_velocities_are_end_effector_velocities(kin):
+    cmd = commander(kin)
+    E0 = np.array(cmd.trajectory.settings.start_m)
+    points = [E0 + [0.02, 0.0, 0.0], E0 + [0.03, 0.01, 0.0]]
+    velocities = [[0.05, 0.02, 0.0], [0.0, 0.0, 0.0]]
+    cmd.cartesian_trajectory(0.0, None, [0.5, 1.0], points, velocities)
+    E, Ed, _ = sample_ee(cmd, [0.5, 1.0])
+    np.testing.assert_allclose(E, points, atol=1e-15)
+    np.testing.assert_allclose(Ed, velocities, atol=1e-14)
+
+
 def test_a_first_point_at_time_zero_must_be_the_current_one(kin):
     cmd = commander(kin)
     q0 = cmd.trajectory.start.q_m

@@ -193,14 +193,20 @@ def test_refused_commands_leave_the_motion_unchanged(arm):
     assert client.state["refused"] == str(len(refusals))
 
 
-def test_a_paper_trajectory_refuses_commands(ros_context):
+@pytest.mark.parametrize("clock_mode, trajectory, reason, state", [
+    # A paper trajectory is never preempted.
+    ("lockstep", "sine_20", "trajectory.name is 'sine_20'", "never preempted"),
+    # Real time, no controller subscribed yet: t = 0 is not fixed.
+    ("realtime", "commanded", "no controller has subscribed yet", "waiting for a controller to subscribe"),
+])
+def test_a_trajectory_node_alone_refuses_commands(ros_context, clock_mode, trajectory, reason, state):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     from pantograph_control.nodes.trajectory_node import TrajectoryNode
 
-    node = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value="lockstep"),
-                                               Parameter("trajectory.name", value="sine_20")], context=ros_context)
+    node = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value=clock_mode),
+                                               Parameter("trajectory.name", value=trajectory)], context=ros_context)
     client = Client(ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     for n in (node, client.node):
@@ -209,8 +215,8 @@ def test_a_paper_trajectory_refuses_commands(ros_context):
         assert spin_until(executor, lambda: client.goal.get_subscription_count() > 0, 30.0)
         client.send_goal(START_E + [0.01, 0.0, 0.0])
         assert spin_until(executor, lambda: node.commands.commander.refused == 1, 30.0)
-        assert "trajectory.name is 'sine_20'" in node.commands.commander.last_refusal
-        assert spin_until(executor, lambda: "never preempted" in client.state.get("state", ""), 30.0)
+        assert reason in node.commands.commander.last_refusal
+        assert spin_until(executor, lambda: state in client.state.get("state", ""), 30.0)
     finally:
         node.destroy_node()
         client.node.destroy_node()
@@ -274,27 +280,3 @@ def test_a_parameter_change_keeps_the_commanded_motion(ros_context):
         assert node.config.trajectory.plan is plan and commander.trajectory is node.config.trajectory
     finally:
         node.destroy_node()
-
-
-def test_real_time_commands_wait_for_the_stream(ros_context):
-    """Real time, no controller subscribed yet: t = 0 is not fixed, so a command is refused with that reason."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
-    from pantograph_control.nodes.trajectory_node import TrajectoryNode
-
-    node = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value="realtime"),
-                                               Parameter("trajectory.name", value="commanded")], context=ros_context)
-    client = Client(ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    for n in (node, client.node):
-        executor.add_node(n)
-    try:
-        assert spin_until(executor, lambda: client.goal.get_subscription_count() > 0, 30.0)
-        client.send_goal(START_E + [0.01, 0.0, 0.0])
-        assert spin_until(executor, lambda: node.commands.commander.refused == 1, 30.0)
-        assert "no controller has subscribed yet" in node.commands.commander.last_refusal
-        assert spin_until(executor, lambda: client.state.get("state") == "waiting for a controller to subscribe", 30.0)
-    finally:
-        node.destroy_node()
-        client.node.destroy_node()

@@ -15,7 +15,8 @@ Each message is converted here and handed to the core's
 at once (a window from the current grid point), a refused one gets one WARN line with the
 reason, is counted and kept in the node's diagnostics, and leaves the motion unchanged.
 ``motion_state`` (``diagnostic_msgs/DiagnosticArray``, one status) reports the motion at
-:data:`MOTION_STATE_HZ` on the node's clock.
+:data:`MOTION_STATE_HZ` on the node's clock (once a second with a paper trajectory), and at once
+after each command.
 """
 
 from __future__ import annotations
@@ -89,7 +90,8 @@ class CommandInterface:
         node.create_subscription(MultiDOFJointTrajectory, "cartesian_trajectory", self._on_cartesian, _COMMAND_QOS)
         self.pub_state = node.create_publisher(DiagnosticArray, "motion_state", _COMMAND_QOS)
         self._state_subscription = None
-        node.create_timer(1.0 / MOTION_STATE_HZ, self.publish_state)
+        # A paper trajectory only refuses: its motion_state (which says so) once a second is enough.
+        node.create_timer(1.0 / MOTION_STATE_HZ if self.commander.enabled else 1.0, self.publish_state)
 
     def _watch_joint_states(self) -> None:
         """Subscribe ``joint_states`` for the error against the plan, at the first ``motion_state``.
@@ -127,10 +129,10 @@ class CommandInterface:
             if self.commander.refused == counted:  # refused while converting, before the core saw it
                 self.commander.refuse(str(exc))
             self.node.get_logger().warning(f"{kind} refused: {exc}")
-            return
-        self.node.get_logger().info(summary)
-        self.node.publish_window_now()
-        self.publish_state()
+        else:
+            self.node.get_logger().info(summary)
+            self.node.publish_window_now()
+        self.publish_state()  # the answer at once
 
     # ---------------------------------------------------------- commands
     def _on_joint_trajectory(self, msg: JointTrajectory) -> None:
