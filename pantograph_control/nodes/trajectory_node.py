@@ -12,6 +12,11 @@ A trajectory outside the workspace is refused at start-up with the core's reason
 (the node exits with status 1 and publishes nothing); a window with a point past the
 singularity margins is not published (logged, diagnostics ``refused_windows``,
 status ERROR), so the controller is never handed such a point (docs/reliability.md).
+
+With ``trajectory.name: commanded`` the node takes goals and waypoints on ``joint_trajectory``,
+``goal`` and ``cartesian_trajectory`` and reports on ``motion_state``
+(:mod:`pantograph_control.nodes.commands`; docs/ros_interface.md, "Commanding the arm");
+with a paper trajectory it refuses them.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from pantograph_control.core.setpoint_stream import (  # noqa: F401 - Trajectory
     window_at,
 )
 from pantograph_control.nodes import conversions as cv
+from pantograph_control.nodes.commands import CommandInterface
 from pantograph_control.nodes.diagnostics import LoopHealth, status_array, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
@@ -64,6 +70,7 @@ class TrajectoryNode(Node):
         self.stream = SetpointStream(self.params.snapshot, lockstep=self.clock_mode == "lockstep")
         self._window_listener = None  # composed, real time: the in-process controller's window input
         self.health = LoopHealth(self.get_name(), self.get_logger(), int(1e9 / self.stream.config.publish_hz))
+        self._clock_ns = 0  # lockstep: the newest /clock
         qos = topic_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, "trajectory", qos.trajectory)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
@@ -73,6 +80,7 @@ class TrajectoryNode(Node):
         else:
             self.create_timer(1.0 / self.stream.config.publish_hz, self._on_timer)
         self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics)
+        self.commands = CommandInterface(self)  # joint_trajectory, goal, cartesian_trajectory; motion_state
         config = self.stream.config
         self.get_logger().info(
             f"streaming '{config.trajectory.name}' ({config.trajectory.duration_s} s of motion from "
@@ -87,6 +95,7 @@ class TrajectoryNode(Node):
 
     def _commit(self, config: TrajectoryConfig, names) -> None:
         # Settable parameters (window length, trajectory shapes) apply from the next window.
+        self.commands.reconfigured(config)
         self.stream.reconfigure(config)
         self.get_logger().info(f"parameters {names} accepted; used from the next window")
 
@@ -124,12 +133,28 @@ class TrajectoryNode(Node):
 
     @timed_tick
     def _on_clock(self, msg: Clock) -> None:
-        self._publish_window(self.stream.lockstep_index(cv.time_to_ns(msg.clock)))
+        self._clock_ns = cv.time_to_ns(msg.clock)
+        self._publish_window(self.stream.lockstep_index(self._clock_ns))
+
+    @property
+    def windows_in_process(self) -> bool:
+        """True once :meth:`hand_windows_to` gave the windows to a controller in the process."""
+        return self._window_listener is not None
+
+    def now_ns(self) -> int:
+        """Now on the stream's clock [ns]: the newest ``/clock`` in lockstep, the ROS clock in real time."""
+        return self._clock_ns if self.clock_mode == "lockstep" else self.get_clock().now().nanoseconds
+
+    def publish_window_now(self) -> None:
+        """Publish the window from the current grid point at once (an accepted command changed the plan)."""
+        if self.stream.epoch_ns is not None:
+            self._publish_window((self.now_ns() - self.stream.epoch_ns) // self.config.period_ns)
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self.stream.diagnostics()
         values["clock_mode"] = self.clock_mode
         values.update(self.health.report())  # per window tick: CPU, in ID calls, share of the publishing period
+        values.update(self.commands.diagnostic_values())
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
                                            f"{self.get_namespace().strip('/')}/trajectory_node".strip("/"),
                                            "pantograph", level, message, values))
