@@ -61,6 +61,14 @@ __all__ = ["PlantSettings", "Plant", "PlantDivergedError", "joint_positions", "f
 #: Reported values smaller than this in magnitude are reported as exactly 0.0.
 FLUSH_BELOW = 1e-300
 
+#: The loop closure is measured every this many control periods (and at the first one after a reset) [-].
+#: Non-finite states and the workspace are checked every period; an opened closure (the solver's
+#: failure mode, which leaves the state finite and in the workspace for a while) is therefore
+#: reported at most ``CLOSURE_CHECK_PERIODS - 1`` periods late: 9 ms at 1 kHz, while a closure that
+#: opens to ``plant.max_closure_error_m`` (0.1 mm) from its usual 1e-6 m takes far longer than that to
+#: move the end effector visibly. Measuring it costs as much as two nominal inverse-dynamics calls.
+CLOSURE_CHECK_PERIODS = 10
+
 
 class PlantDivergedError(ValueError):
     """The simulation left its valid range (NaN, loop closure opened, or outside the workspace).
@@ -95,9 +103,25 @@ def flush_tiny(values) -> np.ndarray:
     At rest the z slider and its force sit at ~1e-311 (subnormal numbers): far below
     any measurement, slow to compute with and confusing to read in a bag.
     """
-    array = np.array(values, dtype=float)
-    array[np.abs(array) < FLUSH_BELOW] = 0.0
-    return array
+    return np.array(_flushed(values))
+
+
+def _flushed(values) -> list[float]:
+    """:func:`flush_tiny` as a list of floats (plain Python: numpy is slow at size 3); NaN stays NaN."""
+    return [0.0 if abs(v) < FLUSH_BELOW else float(v) for v in values]
+
+
+def _force_list(force) -> list[float]:
+    """``force`` as 3 finite floats [N] (None means zero); ValueError otherwise."""
+    if force is None:
+        return [0.0, 0.0, 0.0]
+    try:
+        values = [float(v) for v in force]
+    except (TypeError, ValueError):
+        values = None
+    if values is None or len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"force must be 3 finite numbers [N], got {force!r}")
+    return values
 
 
 def _wrap(angle: float) -> float:
@@ -213,7 +237,7 @@ class Plant:
         self._rng = np.random.default_rng(self.settings.noise_seed)
         self._noise_std_m = math.sqrt(self.settings.noise_variance_m2)
         self.time_s = 0.0
-        self.last_force_N = np.zeros(3)
+        self._force = [0.0, 0.0, 0.0]  # force held over the last period [N]
         self._brake_limit_N: float | None = None  # holding brake: None = released
         self.brake_force_applied_N = np.zeros(3)
         self._payload_kg = 0.0
@@ -433,10 +457,14 @@ class Plant:
         for name, index in self.joint_index.items():
             self._p.resetJointState(self.body, index, positions[name], rates[name])
         self.time_s = 0.0
-        self.last_force_N = np.zeros(3)
+        self._force = [0.0, 0.0, 0.0]
         self._previous_force = None  # no force history: the first kick takes the new force whole
-        self._raw_velocity = np.array([s[1] for s in self._p.getJointStates(self.body, self._sliders)])
-        self._velocity = self._raw_velocity.copy()
+        states = self._p.getJointStates(self.body, self._sliders)
+        self._q = [st[0] for st in states]  # slider state at the control instant, plain floats
+        self._raw_velocity = [st[1] for st in states]
+        self._velocity = self._raw_velocity
+        self._end_effector = None  # E [m] at the current instant, read on demand
+        self._until_closure_check = 1  # periods until the next closure check: the first period's
         self._rng = np.random.default_rng(self.settings.noise_seed)
         self._diverged: str | None = None
 
@@ -458,76 +486,82 @@ class Plant:
         """
         if self._diverged is not None:
             raise PlantDivergedError(f"plant diverged earlier ({self._diverged}); call reset() first")
-        force = np.zeros(3) if force is None else np.array(force, dtype=float)  # a copy
-        if force.shape != (3,) or not np.isfinite(force).all():
-            raise ValueError(f"force must be 3 finite numbers [N], got {force!r}")
+        held = _force_list(force)  # plain floats from here on: numpy is slow at size 3
         if self._brake_limit_N is not None:
-            if np.any(force != 0.0):
-                raise ValueError(f"the holding brake is engaged: no drive force, got {force.tolist()} N "
+            if held != [0.0, 0.0, 0.0]:
+                raise ValueError(f"the holding brake is engaged: no drive force, got {held} N "
                                  "(release_brake() first)")
             self._step_braked()
             return
-        p = self._p
-        first = force
-        if self.settings.staggered_correction and self._previous_force is not None:
+        first = held
+        previous = self._previous_force
+        if self.settings.staggered_correction and previous is not None:
             # PyBullet integrates semi-implicitly (kick v with the force at x_k, then drift x):
             # a leapfrog whose kick at a control instant covers half a physics step on each
             # side of it. Giving that kick the mean of the old and new force puts the force
             # change exactly at the control instant (second order in the physics step).
-            first = 0.5 * (self._previous_force + force)
-        held, first = force.tolist(), first.tolist()
-
-        def apply_drive_forces(i):
-            # TORQUE_CONTROL forces are cleared after each stepSimulation: re-apply every substep.
-            p.setJointMotorControlArray(self.body, self._sliders, pybullet.TORQUE_CONTROL,
-                                        forces=first if i == 0 else held)
-
-        states = self._advance_one_period(apply_drive_forces)
-        self._previous_force = force
-        self.last_force_N = flush_tiny(force)
-        self._check(np.array([st[0] for st in states]), self._velocity)
+            first = [0.5 * (previous[i] + held[i]) for i in range(3)]
+        self._advance_one_period(first, held)
+        self._previous_force = held
+        self._force = _flushed(held)
+        self._check()
 
     def _step_braked(self) -> None:
         """One control period with the drives off and the brake's velocity motors on."""
-        states = self._advance_one_period(None)
+        states = self._advance_one_period(None, None)
         self._previous_force = None
-        self.last_force_N = np.zeros(3)
+        self._force = [0.0, 0.0, 0.0]
         self.brake_force_applied_N = np.array([st[3] for st in states])
-        self._check(np.array([st[0] for st in states]), self._velocity)
+        self._check()
 
-    def _advance_one_period(self, before_each_substep):
+    def _advance_one_period(self, first, held):
         """Run the physics substeps of one control period; returns the sliders' joint states.
 
-        ``before_each_substep(i)`` (or None) runs before substep ``i``. Updates the
-        reported velocity (with the half-step correction) and the plant's time.
+        The slider forces are ``first`` [N] over the first substep and ``held`` over the others
+        (None: no drive force). Updates the slider state at the control instant (the reported
+        velocity with the half-step correction) and the plant's time.
         """
         p = self._p
-        sliders = self._sliders
+        body, sliders = self.body, self._sliders
         n = self.substeps
         v_before = self._raw_velocity
         for i in range(n):
-            if before_each_substep is not None:
-                before_each_substep(i)
+            if held is not None:
+                # TORQUE_CONTROL forces are cleared after each stepSimulation: re-apply every substep.
+                p.setJointMotorControlArray(body, sliders, pybullet.TORQUE_CONTROL,
+                                            forces=first if i == 0 else held)
             p.stepSimulation()
             if i == n - 2:
-                v_before = np.array([st[1] for st in p.getJointStates(self.body, sliders)])
-        states = p.getJointStates(self.body, sliders)
-        self._raw_velocity = np.array([st[1] for st in states])
+                v_before = [st[1] for st in p.getJointStates(body, sliders)]
+        states = p.getJointStates(body, sliders)  # the one read of the period: step, measure, check
+        self._q = [st[0] for st in states]
+        raw = self._raw_velocity = [st[1] for st in states]
         if self.settings.staggered_correction:
             # The leapfrog velocity belongs to half a physics step before now: extrapolate it
             # to the control instant with the last physics step's acceleration.
-            self._velocity = self._raw_velocity + 0.5 * (self._raw_velocity - v_before)
+            self._velocity = [raw[i] + 0.5 * (raw[i] - v_before[i]) for i in range(3)]
         else:
-            self._velocity = self._raw_velocity
+            self._velocity = raw
+        self._end_effector = None
         self.time_s += self.control_period_s
         return states
 
-    def _check(self, q: np.ndarray, qd: np.ndarray) -> None:
+    def _check(self) -> None:
+        """Raise :class:`PlantDivergedError` if the state just reached is not valid.
+
+        Finiteness and the workspace every period; the loop closure every
+        :data:`CLOSURE_CHECK_PERIODS` periods (and at the first after a reset).
+        """
+        q, qd = self._q, self._velocity
         reason = None
-        if not (np.isfinite(q).all() and np.isfinite(qd).all()):
-            reason = f"non-finite slider state q={q.tolist()}, qd={qd.tolist()}"
+        if not all(math.isfinite(v) for v in (*q, *qd)):
+            reason = f"non-finite slider state q={q}, qd={qd}"
         else:
-            error = self.closure_error_m()
+            self._until_closure_check -= 1
+            error = 0.0
+            if self._until_closure_check <= 0:
+                self._until_closure_check = CLOSURE_CHECK_PERIODS
+                error = self.closure_error_m()
             if not math.isfinite(error) or error > self.settings.max_closure_error_m:
                 reason = (
                     f"loop-closure error {error:.3e} m exceeds plant.max_closure_error_m "
@@ -536,10 +570,15 @@ class Plant:
             else:
                 violation = self.kinematics.workspace_violation(q)
                 if violation is not None:
-                    reason = f"left the workspace at q={q.tolist()}: {violation}"
+                    reason = f"left the workspace at q={q}: {violation}"
         if reason is not None:
             self._diverged = f"t = {self.time_s:.6f} s: {reason}"
             raise PlantDivergedError(f"plant diverged at {self._diverged}")
+
+    @property
+    def last_force_N(self) -> np.ndarray:
+        """The slider forces [N] held over the last period (zero after a reset and while braked)."""
+        return np.array(self._force)
 
     def true_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Noise-free slider positions [m] and velocities [m/s] at the current control instant.
@@ -547,8 +586,7 @@ class Plant:
         With ``plant.staggered_correction`` the velocity is PyBullet's extrapolated by half a
         physics step (see :meth:`step`); :meth:`joint_state` gives PyBullet's raw values.
         """
-        states = self._p.getJointStates(self.body, self._sliders)
-        return flush_tiny([s[0] for s in states]), flush_tiny(self._velocity)
+        return np.array(_flushed(self._q)), np.array(_flushed(self._velocity))
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controller sees: slider positions [m] (+ Gaussian noise if enabled) and velocities [m/s].
@@ -596,7 +634,10 @@ class Plant:
 
     def end_effector(self) -> np.ndarray:
         """World position of E [m] (the platform's frame origin)."""
-        return flush_tiny(self._link_frame(self._platform)[0])
+        if self._end_effector is None:  # read once per control period at most
+            state = self._p.getLinkState(self.body, self._platform, computeForwardKinematics=True)
+            self._end_effector = _flushed(state[4])
+        return np.array(self._end_effector)
 
     def end_effector_orientation(self) -> np.ndarray:
         """Orientation quaternion (x, y, z, w) of the platform; identity when the mechanism holds it."""
