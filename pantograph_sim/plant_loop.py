@@ -14,6 +14,7 @@ This module imports no rclpy and no PyBullet (the plant is passed in).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -23,6 +24,8 @@ from pantograph_sim.urdf import SLIDER_JOINTS
 
 __all__ = [
     "MAX_CATCH_UP_STEPS",
+    "MIN_REAL_TIME_FACTOR",
+    "RTF_WINDOW_NS",
     "CommandRefused",
     "PlantSample",
     "LoopOutput",
@@ -33,7 +36,18 @@ __all__ = [
 ]
 
 #: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-].
-MAX_CATCH_UP_STEPS = 50
+#: Three replays a tick up to two periods late in full (timer lateness on a loaded machine is about a
+#: period at the median) and bounds a tick's physics to three periods. A machine on which a period
+#: costs more than the period can never clear a backlog: replaying more per tick only makes each tick
+#: longer and the states rarer (the catch-up spiral); dropping keeps the states coming, in slow motion.
+MAX_CATCH_UP_STEPS = 3
+
+#: Real time: below this simulated-per-wall time over :data:`RTF_WINDOW_NS`, the plant reports ERROR [-].
+#: 0.95: more than 5 % of the periods dropped, far above the odd late tick of a machine that holds.
+MIN_REAL_TIME_FACTOR = 0.95
+
+#: Real time: wall time over which the real-time factor is measured [ns].
+RTF_WINDOW_NS = 1_000_000_000
 
 
 class CommandRefused(ValueError):
@@ -163,7 +177,10 @@ class PlantLoop:
     resend_after_ns : int
         Lockstep: publish the newest state again after this long without a new one [ns].
     max_catch_up_steps : int
-        Real time: at most this many periods are stepped in one tick.
+        Real time: at most this many periods are stepped in one tick (:data:`MAX_CATCH_UP_STEPS`).
+    min_real_time_factor : float
+        Real time: the plant is degraded (status ERROR, one error line logged) while the simulated
+        time it advanced over the last :data:`RTF_WINDOW_NS` of wall time is below this share of it.
     logger : optional
         An rclpy-style logger (``info``/``warning``/``error(message, **kwargs)``); refusals
         are logged with ``throttle_duration_sec=1.0``.
@@ -181,21 +198,27 @@ class PlantLoop:
     A late tick skips the states of the deadlines it missed (``late_ticks``,
     ``catch_up_steps``); a backlog above ``max_catch_up_steps`` is dropped
     (``dropped_steps``, ``backlog_drops``) and the epoch moves by the dropped
-    periods, so stamps stay on wall time.
+    periods, so stamps stay on wall time and in order: the plant runs in slow motion
+    instead of falling further behind. Every :data:`RTF_WINDOW_NS` the real-time factor
+    (simulated time advanced / wall time) is measured; below ``min_real_time_factor``
+    the plant reports itself degraded until a window holds again.
     """
 
     def __init__(self, plant, period_ns: int, *, lockstep: bool, command_timeout_s: float,
                  resend_after_ns: int = 200_000_000, max_catch_up_steps: int = MAX_CATCH_UP_STEPS,
-                 logger=None):
+                 min_real_time_factor: float = MIN_REAL_TIME_FACTOR, logger=None):
         if int(period_ns) <= 0 or int(max_catch_up_steps) < 1:
             raise ValueError(f"period_ns must be > 0 and max_catch_up_steps >= 1, got {period_ns}, "
                              f"{max_catch_up_steps}")
+        if not 0.0 < float(min_real_time_factor) <= 1.0:
+            raise ValueError(f"min_real_time_factor must be in (0, 1], got {min_real_time_factor}")
         self.plant = plant
         self.period_ns = int(period_ns)
         self.lockstep = bool(lockstep)
         self.command_timeout_s = float(command_timeout_s)
         self.resend_after_ns = int(resend_after_ns)
         self.max_catch_up_steps = int(max_catch_up_steps)
+        self.min_real_time_factor = float(min_real_time_factor)
         self._logger = logger if logger is not None else _NoLogger()
         self.steps = 0  # control periods simulated
         self.counters = dict.fromkeys(_COUNTERS, 0)
@@ -215,6 +238,10 @@ class PlantLoop:
         self._last_output_ns = 0
         self._last_sample: PlantSample | None = None
         self._published_steps = 0  # real time: steps integrated when the newest state was published
+        self.real_time_factor: float | None = None  # real time: over the last window (None before one)
+        self.degraded: str | None = None  # real time: why the plant cannot keep real time, or None
+        self._window = (0, 0, 0, 0)  # real time: (monotonic ns, steps, dropped steps, step CPU ns) at its start
+        self._step_cpu_ns = 0  # thread CPU spent in plant.step [ns]
 
     # ----------------------------------------------------------------- start
     def start(self, now_ns: int, stamp_now_ns: int = 0) -> LoopOutput:
@@ -229,6 +256,7 @@ class PlantLoop:
         self._epoch_ns = int(now_ns)
         self._stamp_offset_ns = int(stamp_now_ns) - int(now_ns)
         self._command_time_ns = int(now_ns)
+        self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], self._step_cpu_ns)
         return NOTHING
 
     def next_deadline_ns(self) -> int:
@@ -325,10 +353,39 @@ class PlantLoop:
                 return LoopOutput(report=True)
         out = self._output(self._epoch_ns + self._stamp_offset_ns + self.sim_time_ns(), now_ns)
         self._published_steps = self.steps
+        changed = self._measure_real_time(now_ns)
         if engaged:
             self._brake_stamp_ns = self.state_stamp_ns
+        if engaged or changed:
             return LoopOutput(state=out.state, report=True)  # the transition is reported at once
         return out
+
+    def _measure_real_time(self, now_ns: int) -> bool:
+        """Real time: close the window if it is :data:`RTF_WINDOW_NS` old; True if ``degraded`` changed."""
+        start_ns, start_steps, start_dropped, start_cpu_ns = self._window
+        wall_ns = now_ns - start_ns
+        if wall_ns < RTF_WINDOW_NS:
+            return False
+        steps = self.steps - start_steps
+        dropped = self.counters["dropped_steps"] - start_dropped
+        cost = f"{(self._step_cpu_ns - start_cpu_ns) * 1e-3 / steps:.0f} us" if steps else "unknown"
+        self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], self._step_cpu_ns)
+        rtf = self.real_time_factor = steps * self.period_ns / wall_ns
+        was = self.degraded
+        if rtf < self.min_real_time_factor:
+            self.degraded = (
+                f"the plant cannot keep real time: {rtf:.2f} x real time over the last {wall_ns * 1e-9:.1f} s "
+                f"({dropped} of {steps + dropped} periods dropped, {cost} of CPU per "
+                f"{self.period_ns * 1e-3:.0f} us period in the physics alone); this machine is too slow or too "
+                "loaded for this layout and rate: run `pantograph_launch --check` and use the layout and "
+                "overlay it picks, or lower rates.control_hz")
+            if was is None:
+                self._logger.error(self.degraded)
+        elif was is not None:
+            self.degraded = None
+            self._logger.info(f"the plant keeps real time again: {rtf:.2f} x real time over the last "
+                              f"{wall_ns * 1e-9:.1f} s")
+        return (was is None) != (self.degraded is None)
 
     def advance(self) -> LoopOutput:
         """Real time, the loop closed in this process: integrate the period after the state just published.
@@ -384,6 +441,8 @@ class PlantLoop:
             "brake_engaged_at_s": "" if self.brake_engaged_sim_s is None else f"{self.brake_engaged_sim_s:.3f}",
             "brake_force_N": [round(float(v), 1) for v in plant.brake_force_applied_N],
             "closure_error_m": f"{plant.closure_error_m():.2e}", "last_refusal": self.last_refusal,
+            "real_time_factor": "" if self.real_time_factor is None else f"{self.real_time_factor:.3f}",
+            "degraded": self.degraded is not None,
         }
         if self.latency_ns:
             recent = np.asarray(self.latency_ns[-1000:]) * 1e-6
@@ -393,8 +452,11 @@ class PlantLoop:
         values.update({f"reason_{name}": reason for name, reason in self.last_reasons.items()})
         if self.failure is not None:
             return "ERROR", f"stopped: {self.failure}", values
+        braking = "holding brake engaged (no valid force command)"
+        if self.degraded is not None:
+            return "ERROR", f"{self.degraded}{'; ' + braking if self.braking else ''}", values
         if self.braking:
-            return "WARN", "holding brake engaged (no valid force command)", values
+            return "WARN", braking, values
         return "OK", "running", values
 
     # -------------------------------------------------------------- internal
@@ -406,12 +468,15 @@ class PlantLoop:
 
     def _step(self, force) -> bool:
         """One control period; False (and ``failure`` set) if the simulation diverged."""
+        cpu_ns = time.thread_time_ns()
         try:
             self.plant.step(force)
         except ValueError as exc:  # PlantDivergedError, or a force the plant cannot take
             self.failure = str(exc)
             self._logger.error(f"plant stopped: {exc}")
             return False
+        finally:
+            self._step_cpu_ns += time.thread_time_ns() - cpu_ns
         self.steps += 1
         return True
 

@@ -12,7 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_sim.plant_loop import NOTHING, PlantLoop, check_force_command, resolve_start_point
+from pantograph_sim.plant_loop import (MAX_CATCH_UP_STEPS, NOTHING, PlantLoop, check_force_command,
+                                      resolve_start_point)
 
 T = 1_000_000  # control period [ns]
 TIMEOUT_S = 0.05
@@ -341,6 +342,85 @@ def test_realtime_backlog_above_the_limit_is_dropped_and_counted():
     assert values["dropped_steps"] == 10 and values["backlog_drops"] == 1
 
 
+class CostlyPlant(FakePlant):
+    """A fake plant whose step "costs" ``cost_ns`` of the fake clock ``clock[0]`` (a list: shared, mutable)."""
+
+    def __init__(self, clock: list):
+        super().__init__()
+        self.clock = clock
+        self.cost_ns = 0
+
+    def step(self, force=None):
+        super().step(force)
+        self.clock[0] += self.cost_ns
+
+
+def run_clock_thread(loop, clock: list, until_ns: int, log: list) -> None:
+    """The plant's clock thread on the fake clock: tick at each deadline (at once when late), answer every state.
+
+    Appends ``(tick time, steps integrated by the tick, stamp or None, report)`` to ``log``.
+    """
+    while clock[0] < until_ns:
+        clock[0] = max(clock[0] + 1_000, loop.next_deadline_ns() + 20_000)
+        before = loop.steps
+        out = loop.tick(clock[0])
+        stamp = None if out.state is None else out.state.stamp_ns
+        log.append((clock[0], loop.steps - before, stamp, out.report))
+        if stamp is not None:
+            clock[0] += 100_000  # the controller's answer, 0.1 ms later
+            loop.command(stamp, NAMES, [1.0, 2.0, 3.0], clock[0])
+
+
+def test_an_overloaded_plant_bounds_its_work_reports_itself_degraded_and_recovers():
+    """Steps costing 1.5 periods: bounded work per tick, ERROR within about a second; load gone: back to OK."""
+    clock = [EPOCH]
+    plant = CostlyPlant(clock)
+    logger = Logger()
+    loop = PlantLoop(plant, T, lockstep=False, command_timeout_s=TIMEOUT_S, logger=logger)
+    loop.start(EPOCH, STAMP_EPOCH)
+    overloaded, recovered = [], []
+    plant.cost_ns = 3 * T // 2
+    run_clock_thread(loop, clock, EPOCH + 2_500 * T, overloaded)
+    assert max(steps for _, steps, _, _ in overloaded) <= MAX_CATCH_UP_STEPS  # no tick replays a long backlog
+    assert loop.counters["dropped_steps"] > 500 and not loop.braking  # slow motion, states still answered
+    assert loop.real_time_factor == pytest.approx(1 / 1.5, abs=0.05)
+    level, message, values = loop.status()
+    assert level == "ERROR" and "cannot keep real time" in message and "pantograph_launch --check" in message
+    assert f"{loop.real_time_factor:.2f} x real time" in message and "periods dropped" in message
+    assert values["degraded"] is True and values["real_time_factor"] == f"{loop.real_time_factor:.3f}"
+    errors = [message for level, message in logger.lines if level == "error"]
+    assert len(errors) == 1 and "cannot keep real time" in errors[0]  # one line, not one per window
+    first_report = next(t for t, _, _, report in overloaded if report and t > EPOCH + 10 * T)
+    assert first_report - EPOCH <= 1.1e9  # reported at once, with the first window of a second
+
+    plant.cost_ns = T // 5  # the load goes
+    run_clock_thread(loop, clock, clock[0] + 2_500 * T, recovered)
+    assert loop.degraded is None and loop.real_time_factor > 0.99
+    assert loop.status()[0] == "OK" and logger.lines[-1][0] == "info" and "real time again" in logger.lines[-1][1]
+    assert any(report for _, _, _, report in recovered)  # the recovery is reported at once too
+    stamps = [stamp for _, _, stamp, _ in overloaded + recovered if stamp is not None]
+    assert stamps == sorted(set(stamps)) and all((s - STAMP_EPOCH) % T == 0 for s in stamps)  # no jump back
+    tail = [stamp for t, _, stamp, _ in recovered if stamp is not None and t > clock[0] - 1_000 * T]
+    assert set(np.diff(tail)) == {T}  # every period published again, one step each
+    assert all(steps == 1 for t, steps, _, _ in recovered if t > clock[0] - 1_000 * T)
+
+
+def test_a_plant_that_holds_real_time_never_reports_degraded_despite_late_ticks():
+    """Steps at 0.6 of the period, a tick now and then two periods late: everything replayed, nothing dropped."""
+    clock = [EPOCH]
+    plant = CostlyPlant(clock)
+    plant.cost_ns = 6 * T // 10
+    loop = PlantLoop(plant, T, lockstep=False, command_timeout_s=TIMEOUT_S, logger=Logger())
+    loop.start(EPOCH, STAMP_EPOCH)
+    log = []
+    for _ in range(5):
+        run_clock_thread(loop, clock, clock[0] + 400 * T, log)
+        clock[0] += 2 * T  # a late tick (a timer hiccup)
+    assert loop.counters["dropped_steps"] == 0 and loop.counters["late_ticks"] >= 5
+    assert loop.degraded is None and loop.real_time_factor == pytest.approx(1.0, abs=0.01)
+    assert loop.status()[0] == "OK"
+
+
 def test_realtime_stale_commands_are_refused():
     loop = realtime_loop()
     run_realtime(loop, [1.0, 2.0, 3.0], 100)
@@ -447,6 +527,8 @@ def test_bad_construction_is_refused():
         PlantLoop(FakePlant(), 0, lockstep=False, command_timeout_s=TIMEOUT_S)
     with pytest.raises(ValueError, match="max_catch_up_steps"):
         PlantLoop(FakePlant(), T, lockstep=False, command_timeout_s=TIMEOUT_S, max_catch_up_steps=0)
+    with pytest.raises(ValueError, match="min_real_time_factor"):
+        PlantLoop(FakePlant(), T, lockstep=False, command_timeout_s=TIMEOUT_S, min_real_time_factor=0.0)
 
 
 # ------------------------------------------------------------------ start point
