@@ -1,8 +1,9 @@
 """The in-process study gives the numbers of the committed snapshot, run for run.
 
 ``test/snapshots/study_results.json`` holds the metrics of ``make study`` at the shipped gains.
-A refactoring must leave every one of them unchanged (exactly: the loop is deterministic).
-Only a change that moves the numbers on purpose updates the snapshot, and says so.
+A refactoring must leave every one of them unchanged, to :data:`REL_TOL` (the loop is deterministic
+on one machine; another CPU gives other last bits). Only a change that moves the numbers on purpose
+updates the snapshot, and says so.
 
 ``make test`` runs :data:`SUBSET` (every controller, trajectory kind, payload, velocity source and the
 payload-estimating variant and the run-time payload change at least once, ~15 s); ``make study-check``
@@ -11,7 +12,9 @@ payload-estimating variant and the run-time payload change at least once, ~15 s)
 
 from __future__ import annotations
 
+import copy
 import json
+import math
 import os
 from pathlib import Path
 
@@ -28,6 +31,33 @@ SUBSET = ("ffopid-sine_2-0kg", "ipid-sine_6-4kg", "nric-quintic-4kg", "ffopid-si
 COMPARED = ("status", "max_ee_error_m", "rms_ee_error_m", "max_ee_error_axis_m", "peak_force_N",
             "transient", "steady", "chatter", "gains", "paper_max_ee_error_m", "duration_s", "gains_file",
             "payload_change")
+
+#: Relative tolerance on every number [-]. Another CPU (or BLAS, or PyBullet build) reassociates
+#: floating-point sums differently: the study's figures then differ from the snapshot's around the 13th
+#: digit (1e-13 relative seen), which 1e-9 covers with four orders of margin for the closed loop to
+#: amplify them. It is still far below anything real: the study's claims are at 1 %, and a change of
+#: the code, the gains or the physics settings moves the figures by 1e-6 relative or more (tested below).
+#: Strings, None and exact zeros (e.g. a saturation share of 0) are compared exactly.
+REL_TOL = 1e-9
+
+
+def mismatches(expected, actual, rel_tol: float = REL_TOL, path: str = "") -> list[str]:
+    """Where ``actual`` differs from ``expected`` (nested dicts, lists, numbers, strings, None), as paths."""
+    if isinstance(expected, dict) and isinstance(actual, dict):
+        if expected.keys() != actual.keys():
+            return [f"{path} keys {sorted(expected)} != {sorted(actual)}"]
+        return [m for key in expected for m in mismatches(expected[key], actual[key], rel_tol, f"{path}.{key}")]
+    if isinstance(expected, list) and isinstance(actual, list):
+        if len(expected) != len(actual):
+            return [f"{path} length {len(expected)} != {len(actual)}"]
+        return [m for i, (e, a) in enumerate(zip(expected, actual))
+                for m in mismatches(e, a, rel_tol, f"{path}[{i}]")]
+    numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (expected, actual))
+    if numbers and math.isclose(expected, actual, rel_tol=rel_tol, abs_tol=0.0):
+        return []
+    if not numbers and type(expected) is type(actual) and expected == actual:
+        return []
+    return [f"{path}: {expected!r} -> {actual!r}"]
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +83,33 @@ def test_the_study_plans_the_snapshot_runs(snapshot, study):
 @pytest.mark.slow
 @pytest.mark.parametrize("key", COMPARED)
 def test_every_run_equals_the_snapshot(snapshot, study, key):
-    changed = {run_id: (snapshot[run_id].get(key), run.get(key))
-               for run_id, run in study.items() if run.get(key) != snapshot[run_id].get(key)}
+    changed = {run_id: found for run_id, run in study.items()
+               if (found := mismatches(snapshot[run_id].get(key), run.get(key), path=key))}
     assert study, "no run to compare"
     assert not changed, f"{key} moved from the snapshot in {len(changed)} runs: {dict(list(changed.items())[:3])}"
+
+
+def _scaled(value, factor):
+    """``value`` with every float multiplied by ``factor`` (nested dicts and lists)."""
+    if isinstance(value, dict):
+        return {key: _scaled(v, factor) for key, v in value.items()}
+    if isinstance(value, list):
+        return [_scaled(v, factor) for v in value]
+    return value * factor if isinstance(value, float) else value
+
+
+def test_the_comparison_takes_last_bits_and_catches_a_real_change(snapshot):
+    """Another CPU's last bits (1e-12 relative) pass; 1e-6 relative on any one figure fails, and so does a string."""
+    for run in list(snapshot.values())[:6]:
+        for key in COMPARED:
+            expected = run.get(key)
+            assert mismatches(expected, _scaled(expected, 1.0 + 1e-12), path=key) == []
+            if _scaled(expected, 2.0) != expected:  # holds a nonzero float
+                assert mismatches(expected, _scaled(expected, 1.0 + 1e-6), path=key), (run["run_id"], key)
+    run = snapshot["ffopid-sine_20-4kg"]
+    moved = copy.deepcopy(run)
+    moved["max_ee_error_axis_m"][1] *= 1.0 + 1e-6
+    assert mismatches(run["max_ee_error_axis_m"], moved["max_ee_error_axis_m"]) == [
+        f"[1]: {run['max_ee_error_axis_m'][1]!r} -> {moved['max_ee_error_axis_m'][1]!r}"]
+    assert mismatches("ok", "failed") and mismatches(None, 0.0) and mismatches([1.0], [1.0, 2.0])
+    assert mismatches(0.0, 1e-300)  # an exact zero stays exact
