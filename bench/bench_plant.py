@@ -1,23 +1,37 @@
-"""Wall time of the PyBullet plant per simulated second (docs/real_plant.md).
+"""Cost of the PyBullet plant per control period (docs/real_plant.md, "Speed").
 
 A 1 kHz control loop (a PD on slider positions with constant gravity
 feed-forward, standing in for the controller) holds the plant while it tracks
-a 20 rad/s slider sine; the physics runs at 1, 2, 4, 8 steps per control
-period. Printed per substep count: wall and CPU time per simulated second,
-real-time factors, time per control period and per physics step (best of
---repeat runs by CPU time: the machine is shared). Writes bench/results/plant.json.
+a 20 rad/s slider sine with 4 kg; per period the plant does what the real-time
+plant loop asks of it: ``measure``, ``step``, ``end_effector``. For each
+physics rate (``--substeps`` per 1 ms period) and solver setting (``--solver``,
+default the config's and the cheaper candidates) it prints the thread CPU time
+per period of the plant's calls, split into the PyBullet stepping and the Python
+around it (the same calls with ``stepSimulation`` a no-op), in microseconds and in nominal inverse-dynamics calls
+(``NominalPlant.inverse_dynamics(list, list, list, out=buf)``, median, timed in
+the same run: a machine-independent unit), the loop-closure gap at the end
+and the largest end-effector difference from the first solver setting of the
+same rate. Best of ``--repeat`` interleaved runs by CPU
+time (the machine is shared). ``--baseline REV`` also times the plant of git
+revision REV (loaded from ``git show``) with the first solver setting: the
+before/after of a change. Writes bench/results/plant.json.
 
-Usage: python bench/bench_plant.py [--seconds 2.0] [--substeps 1 2 4 8]
+Usage: python bench/bench_plant.py [--seconds 1.5] [--substeps 1 2] [--solver 50,5,1e-9 20,5,1e-9]
+       [--baseline 041ff8f]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import importlib.util
 import json
 import math
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,8 +40,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.core.config import Rates  # noqa: E402
-from pantograph_sim.plant import Plant  # noqa: E402
+from pantograph_control.core.config import TABLE1_MASSES, Rates  # noqa: E402
+from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
+from pantograph_control.core.settings import load_settings  # noqa: E402
+from pantograph_sim import plant as plant_module  # noqa: E402
 from pantograph_sim.urdf import load_sections  # noqa: E402
 
 CENTER_M = np.array([0.1487, 0.0031, 0.0])
@@ -36,65 +52,165 @@ OMEGA_RAD_S = 20.0
 KP_N_M, KD_N_S_M = 3.0e5, 6.0e3
 #: Static holding force at CENTER_M [N] (lumped-model gravity; constant feed-forward).
 GRAVITY_FF_N = np.array([-164.976, -199.040, 0.0])
+PAYLOAD_KG = 4.0
+RESULTS = ROOT / "bench" / "results" / "plant.json"
 
 
-def bench(substeps: int, seconds: float, payload_kg: float = 4.0) -> dict:
+def id_call_us(batches: int = 400, inner: int = 20) -> float:
+    """Median thread CPU time [us] of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)``."""
+    nominal = NominalPlant(TABLE1_MASSES, payload=PAYLOAD_KG)
+    rng = np.random.default_rng(1)
+    states = [(CENTER_M + rng.uniform(-0.01, 0.01, 3), rng.normal(0.0, 1.0, 3), rng.normal(0.0, 20.0, 3))
+              for _ in range(50)]
+    states = [tuple(v.tolist() for v in s) for s in states]
+    out = np.empty(3)
+    per_call = []
+    for k in range(batches):
+        q, qd, qdd = states[k % len(states)]
+        start = time.thread_time_ns()
+        for _ in range(inner):
+            nominal.inverse_dynamics(q, qd, qdd, out=out)
+        per_call.append((time.thread_time_ns() - start) / inner / 1e3)
+    return float(np.median(per_call))
+
+
+def load_revision(rev: str):
+    """The ``pantograph_sim.plant`` module of git revision ``rev`` (imported from ``git show``)."""
+    source = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:pantograph_sim/plant.py"],
+                            check=True, capture_output=True, text=True).stdout
+    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as handle:
+        handle.write(source)
+    try:
+        spec = importlib.util.spec_from_file_location(f"plant_at_{rev}", handle.name)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        os.unlink(handle.name)
+    return module
+
+
+def parse_solver(text: str) -> tuple[int, int, float]:
+    """``ITERATIONS,INNER,THRESHOLD`` -> (solver_iterations, inner_iterations, solver_residual_threshold)."""
+    try:
+        iterations, inner, threshold = text.split(",")
+        return int(iterations), int(inner), float(threshold)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--solver wants ITERATIONS,INNER,THRESHOLD, got {text!r}") from None
+
+
+def _pd_force(k: int, q, qd) -> np.ndarray:
+    t = k * 1e-3
+    q_des = CENTER_M + AMPLITUDE_M * math.sin(OMEGA_RAD_S * t)
+    qd_des = AMPLITUDE_M * OMEGA_RAD_S * math.cos(OMEGA_RAD_S * t)
+    return GRAVITY_FF_N + KP_N_M * (q_des - q) + KD_N_S_M * (qd_des - qd)
+
+
+def bench(substeps: int, solver: tuple[int, int, float], seconds: float, module=plant_module) -> dict:
+    """One run: per-period thread CPU of the plant's calls, its PyBullet share, closure and E trace.
+
+    The loop's thread CPU is read once around the whole run (a read costs microseconds here); the
+    loop's own work (the PD, the records) is timed again without the plant and subtracted. The
+    Python around PyBullet is the same calls with the same forces once more, ``stepSimulation``
+    made a no-op; the physics is the difference.
+    """
     geometry, mechanism = load_sections()
+    iterations, inner, threshold = solver
+    settings = dataclasses.replace(module.PlantSettings(), solver_iterations=iterations, inner_iterations=inner,
+                                   solver_residual_threshold=threshold)
     rates = Rates(control_hz=1000.0, physics_hz=1000.0 * substeps)
-    with Plant(geometry=geometry, mechanism=mechanism, rates=rates, payload_kg=payload_kg) as plant:
+    steps = int(round(seconds * 1000.0))
+    measured = np.empty((steps, 2, 3))
+    forces = np.empty((steps, 3))
+    trace = np.empty((steps, 3))
+    with module.Plant(geometry=geometry, mechanism=mechanism, plant=settings, rates=rates,
+                      payload_kg=PAYLOAD_KG) as plant:
         plant.reset(CENTER_M)
-        steps = int(round(seconds * 1000.0))
-        start = time.perf_counter()
-        cpu_start = time.process_time()
+        start = time.thread_time_ns()
         for k in range(steps):
-            t = k * 1e-3
-            q, qd = plant.measure()
-            q_des = CENTER_M + AMPLITUDE_M * math.sin(OMEGA_RAD_S * t)
-            qd_des = AMPLITUDE_M * OMEGA_RAD_S * math.cos(OMEGA_RAD_S * t)
-            plant.step(GRAVITY_FF_N + KP_N_M * (q_des - q) + KD_N_S_M * (qd_des - qd))
-        wall = time.perf_counter() - start
-        cpu = time.process_time() - cpu_start
+            q, qd = measured[k] = plant.measure()
+            forces[k] = force = _pd_force(k, q, qd)
+            plant.step(force)
+            trace[k] = plant.end_effector()
+        loop_ns = time.thread_time_ns() - start
         closure = plant.closure_error_m()
-    per_sim_s = wall / seconds
+        plant.reset(CENTER_M)
+        plant._p.stepSimulation = lambda: None  # the client's cached attribute: this plant only
+        start = time.thread_time_ns()
+        for k in range(steps):
+            plant.measure()
+            plant.step(forces[k])
+            plant.end_effector()
+        python_ns = time.thread_time_ns() - start
+    start = time.thread_time_ns()
+    for k in range(steps):  # the first loop without the plant
+        q, qd = measured[k] = measured[k]
+        forces[k] = _pd_force(k, q, qd)
+        trace[k] = trace[k]
+    plant_ns = loop_ns - (time.thread_time_ns() - start)
     return {
-        "substeps": substeps,
-        "physics_hz": 1000.0 * substeps,
-        "wall_s_per_sim_s": per_sim_s,
-        "cpu_s_per_sim_s": cpu / seconds,
-        "real_time_factor": 1.0 / per_sim_s,
-        "real_time_factor_cpu": seconds / cpu,
-        "us_per_control_period": 1e6 * wall / steps,
-        "us_per_physics_step": 1e6 * wall / (steps * substeps),
-        "final_closure_error_m": closure,
+        "substeps": substeps, "physics_hz": 1000.0 * substeps, "solver_iterations": iterations,
+        "inner_iterations": inner, "solver_residual_threshold": threshold,
+        "cpu_us_per_period": plant_ns / steps / 1e3, "physics_us_per_period": (plant_ns - python_ns) / steps / 1e3,
+        "python_us_per_period": python_ns / steps / 1e3, "final_closure_error_m": closure, "_trace": trace,
     }
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per case")
-    parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2, 4, 8])
-    parser.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest (CPU time) is kept")
+    parser.add_argument("--seconds", type=float, default=1.5, help="simulated seconds per run")
+    parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2], help="physics steps per 1 ms period")
+    default = load_settings().plant
+    config_solver = (default.solver_iterations, default.inner_iterations, default.solver_residual_threshold)
+    parser.add_argument("--solver", type=parse_solver, nargs="+", default=None,
+                        help="ITERATIONS,INNER,THRESHOLD settings; the first is the reference of the E "
+                             "difference (default: 50,5,1e-9, the config's, 25,5,1e-9, 20,5,1e-9)")
+    parser.add_argument("--repeat", type=int, default=3, help="interleaved runs per case; the fastest is kept")
+    parser.add_argument("--baseline", metavar="REV", help="also time the plant of this git revision")
     args = parser.parse_args(argv)
-    # Best of --repeat runs: the machine is shared, and the least disturbed run is the cost.
-    rows = [min((bench(n, args.seconds) for _ in range(args.repeat)), key=lambda r: r["cpu_s_per_sim_s"])
-            for n in args.substeps]
+    solvers = args.solver or list(dict.fromkeys([(50, 5, 1e-9), config_solver, (25, 5, 1e-9), (20, 5, 1e-9)]))
+    baseline = load_revision(args.baseline) if args.baseline else None
+    cases = [(n, s, plant_module, "") for n in args.substeps for s in solvers]
+    if baseline is not None:
+        cases = [(n, solvers[0], baseline, args.baseline) for n in args.substeps] + cases
+    best: dict[int, dict] = {}
+    id_us = []
+    for _ in range(args.repeat):  # interleaved: a burst of load spreads over all the cases
+        id_us.append(id_call_us())
+        for i, (n, solver, module, rev) in enumerate(cases):
+            row = bench(n, solver, args.seconds, module)
+            if i not in best or row["cpu_us_per_period"] < best[i]["cpu_us_per_period"]:
+                best[i] = {**row, "code": rev or "this checkout"}
+    id_us.append(id_call_us())
+    unit = float(np.median(id_us))
+    rows = [best[i] for i in range(len(cases))]
+    for row in rows:
+        reference = next(r for r in rows if r["substeps"] == row["substeps"] and r["code"] == "this checkout")
+        row["max_ee_difference_m"] = float(np.abs(row["_trace"] - reference["_trace"]).max())
+        for key in ("cpu", "physics", "python"):
+            row[f"{key}_id_calls_per_period"] = row[f"{key}_us_per_period"] / unit
     try:
         load = os.getloadavg()[0]
     except OSError:
         load = float("nan")
-    print(f"load average (1 min): {load:.2f} on {os.cpu_count()} CPUs; best of {args.repeat} by CPU time")
-    print(f"{'physics Hz':>10} {'wall/sim s':>10} {'CPU/sim s':>10} {'x real time':>11} {'x (CPU)':>8} {'us/period':>10} {'us/phys step':>12}")
+    print(f"nominal inverse-dynamics call: {unit:.2f} us (median of {len(id_us)} timings in this run: "
+          f"{', '.join(f'{v:.2f}' for v in id_us)}); load average {load:.2f} on {os.cpu_count()} CPUs; "
+          f"best of {args.repeat} by CPU time")
+    print(f"{'code':>13} {'phys Hz':>7} {'solver':>12} {'CPU us/period':>13} {'= ID calls':>10} "
+          f"{'physics us':>10} {'Python us':>9} {'closure m':>13} {'E diff m':>9}")
     for r in rows:
-        print(f"{r['physics_hz']:10.0f} {r['wall_s_per_sim_s']:10.3f} {r['cpu_s_per_sim_s']:10.3f} {r['real_time_factor']:11.2f} "
-              f"{r['real_time_factor_cpu']:8.2f} {r['us_per_control_period']:10.1f} {r['us_per_physics_step']:12.1f}")
-    out = ROOT / "bench" / "results" / "plant.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
+        solver = f"{r['solver_iterations']},{r['inner_iterations']},{r['solver_residual_threshold']:g}"
+        print(f"{r['code']:>13} {r['physics_hz']:7.0f} {solver:>12} {r['cpu_us_per_period']:13.1f} "
+              f"{r['cpu_id_calls_per_period']:10.1f} {r['physics_us_per_period']:10.1f} "
+              f"{r['python_us_per_period']:9.1f} {r['final_closure_error_m']:13.2e} {r['max_ee_difference_m']:9.1e}")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps({
+        "benchmark": "bench/bench_plant.py",
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count()},
-        "load_average_1min": load, "repeat": args.repeat,
-        "control_hz": 1000.0, "payload_kg": 4.0, "seconds": args.seconds, "runs": rows}, indent=2))
-    print(f"wrote {out}")
+        "load_average_1min": load, "repeat": args.repeat, "id_call_us": unit, "id_call_us_samples": id_us,
+        "control_hz": 1000.0, "payload_kg": PAYLOAD_KG, "seconds": args.seconds,
+        "runs": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]}, indent=2) + "\n")
+    print(f"wrote {RESULTS}")
     return 0
 
 

@@ -12,6 +12,10 @@
       # Real time: one physics step per 1 ms control period, the cheapest converged rate (errors within
       # 0.5 % of 2 kHz with the staggered correction; docs/real_plant.md). Lockstep keeps 2 kHz.
       physics_hz: 1000.0
+    plant:
+      # Real time: the solver stops at a residual of 1e-7 (1e-9 in lockstep and the study): 18 % less
+      # physics per period, loop gap < 1e-6 m, errors within 0.1 % at 1 kHz (docs/real_plant.md).
+      solver_residual_threshold: 1.0e-7
     realtime:
       trigger: "state"           # answer each joint state at its arrival
       design_delay_periods: 8   # the loop delay these gains were designed for [periods]
