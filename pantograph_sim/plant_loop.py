@@ -14,6 +14,7 @@ This module imports no rclpy and no PyBullet (the plant is passed in).
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -240,8 +241,7 @@ class PlantLoop:
         self._published_steps = 0  # real time: steps integrated when the newest state was published
         self.real_time_factor: float | None = None  # real time: over the last window (None before one)
         self.degraded: str | None = None  # real time: why the plant cannot keep real time, or None
-        self._window = (0, 0, 0, 0)  # real time: (monotonic ns, steps, dropped steps, step CPU ns) at its start
-        self._step_cpu_ns = 0  # thread CPU spent in plant.step [ns]
+        self._window = (0, 0, 0, None)  # real time: (monotonic ns, steps, dropped, (thread, its CPU ns)) at its start
 
     # ----------------------------------------------------------------- start
     def start(self, now_ns: int, stamp_now_ns: int = 0) -> LoopOutput:
@@ -256,7 +256,7 @@ class PlantLoop:
         self._epoch_ns = int(now_ns)
         self._stamp_offset_ns = int(stamp_now_ns) - int(now_ns)
         self._command_time_ns = int(now_ns)
-        self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], self._step_cpu_ns)
+        self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], None)
         return NOTHING
 
     def next_deadline_ns(self) -> int:
@@ -362,21 +362,27 @@ class PlantLoop:
 
     def _measure_real_time(self, now_ns: int) -> bool:
         """Real time: close the window if it is :data:`RTF_WINDOW_NS` old; True if ``degraded`` changed."""
-        start_ns, start_steps, start_dropped, start_cpu_ns = self._window
+        start_ns, start_steps, start_dropped, start_cpu = self._window
+        if start_cpu is None:  # the first tick: read the ticking thread's CPU (start may run on another)
+            start_cpu = (threading.get_ident(), time.thread_time_ns())
+            self._window = (start_ns, start_steps, start_dropped, start_cpu)
         wall_ns = now_ns - start_ns
         if wall_ns < RTF_WINDOW_NS:
             return False
         steps = self.steps - start_steps
         dropped = self.counters["dropped_steps"] - start_dropped
-        cost = f"{(self._step_cpu_ns - start_cpu_ns) * 1e-3 / steps:.0f} us" if steps else "unknown"
-        self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], self._step_cpu_ns)
+        cpu = (threading.get_ident(), time.thread_time_ns())  # one clock read a second
+        cost = "unknown"
+        if start_cpu is not None and start_cpu[0] == cpu[0] and steps:
+            cost = f"{(cpu[1] - start_cpu[1]) * 1e-3 / steps:.0f} us"
+        self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], cpu)
         rtf = self.real_time_factor = steps * self.period_ns / wall_ns
         was = self.degraded
         if rtf < self.min_real_time_factor:
             self.degraded = (
                 f"the plant cannot keep real time: {rtf:.2f} x real time over the last {wall_ns * 1e-9:.1f} s "
-                f"({dropped} of {steps + dropped} periods dropped, {cost} of CPU per "
-                f"{self.period_ns * 1e-3:.0f} us period in the physics alone); this machine is too slow or too "
+                f"({dropped} of {steps + dropped} periods dropped; the loop's thread used {cost} of CPU per "
+                f"simulated {self.period_ns * 1e-3:.0f} us period); this machine is too slow or too "
                 "loaded for this layout and rate: run `pantograph_launch --check` and use the layout and "
                 "overlay it picks, or lower rates.control_hz")
             if was is None:
@@ -468,15 +474,12 @@ class PlantLoop:
 
     def _step(self, force) -> bool:
         """One control period; False (and ``failure`` set) if the simulation diverged."""
-        cpu_ns = time.thread_time_ns()
         try:
             self.plant.step(force)
         except ValueError as exc:  # PlantDivergedError, or a force the plant cannot take
             self.failure = str(exc)
             self._logger.error(f"plant stopped: {exc}")
             return False
-        finally:
-            self._step_cpu_ns += time.thread_time_ns() - cpu_ns
         self.steps += 1
         return True
 
