@@ -5,7 +5,7 @@ feed-forward, standing in for the controller) holds the plant while it tracks
 a 20 rad/s slider sine with 4 kg; per period the plant does what the real-time
 plant loop asks of it: ``measure``, ``step``, ``end_effector``. For each
 physics rate (``--substeps`` per 1 ms period) and solver setting (``--solver``,
-default the config's and the cheaper candidates) it prints the thread CPU time
+default the config's, the real-time overlays' and 20 iterations) it prints the thread CPU time
 per period of the plant's calls, split into the PyBullet stepping and the Python
 around it (the same calls with ``stepSimulation`` a no-op), in microseconds and in nominal inverse-dynamics calls
 (``NominalPlant.inverse_dynamics(list, list, list, out=buf)``, median, timed in
@@ -16,8 +16,8 @@ time (the machine is shared). ``--baseline REV`` also times the plant of git
 revision REV (loaded from ``git show``) with the first solver setting: the
 before/after of a change. Writes bench/results/plant.json.
 
-Usage: python bench/bench_plant.py [--seconds 1.5] [--substeps 1 2] [--solver 50,5,1e-9 20,5,1e-9]
-       [--baseline 041ff8f]
+Usage: python bench/bench_plant.py [--seconds 1.5] [--substeps 1 2] [--repeat 3]
+       [--solver 50,5,1e-9 50,5,1e-7 ...] [--baseline 041ff8f]
 """
 
 from __future__ import annotations
@@ -163,11 +163,12 @@ def main(argv=None) -> int:
     config_solver = (default.solver_iterations, default.inner_iterations, default.solver_residual_threshold)
     parser.add_argument("--solver", type=parse_solver, nargs="+", default=None,
                         help="ITERATIONS,INNER,THRESHOLD settings; the first is the reference of the E "
-                             "difference (default: 50,5,1e-9, the config's, 25,5,1e-9, 20,5,1e-9)")
+                             "difference (default: the config's, the real-time overlays' threshold 1e-7, "
+                             "and 20 iterations)")
     parser.add_argument("--repeat", type=int, default=3, help="interleaved runs per case; the fastest is kept")
     parser.add_argument("--baseline", metavar="REV", help="also time the plant of this git revision")
     args = parser.parse_args(argv)
-    solvers = args.solver or list(dict.fromkeys([(50, 5, 1e-9), config_solver, (25, 5, 1e-9), (20, 5, 1e-9)]))
+    solvers = args.solver or list(dict.fromkeys([config_solver, (*config_solver[:2], 1e-7), (20, *config_solver[1:])]))
     baseline = load_revision(args.baseline) if args.baseline else None
     cases = [(n, s, plant_module, "") for n in args.substeps for s in solvers]
     if baseline is not None:
