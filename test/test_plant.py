@@ -304,6 +304,27 @@ def test_open_closure_raises():
                 p.step([300.0, -300.0, 100.0])
 
 
+def test_an_opening_closure_is_caught_within_the_check_interval(plant):
+    """The loop gap is measured at the first period after a reset, then every CLOSURE_CHECK_PERIODS periods."""
+    import dataclasses
+
+    from pantograph_sim.plant import CLOSURE_CHECK_PERIODS
+
+    plant.reset(HOME)
+    plant.step(lumped_gravity(HOME))  # the first period: measured, closed
+    normal = plant.settings
+    plant.settings = dataclasses.replace(normal, max_closure_error_m=1e-15)  # now any gap counts as open
+    try:
+        periods = 0
+        with pytest.raises(PlantDivergedError, match="loop-closure"):
+            for periods in range(1, CLOSURE_CHECK_PERIODS + 1):
+                plant.step(lumped_gravity(HOME))
+        assert periods == CLOSURE_CHECK_PERIODS  # open from the first of them: caught N - 1 periods late at most
+    finally:
+        plant.settings = normal
+    plant.reset(HOME)
+
+
 def test_bad_inputs(plant):
     plant.reset(HOME)
     with pytest.raises(ValueError, match="finite"):
