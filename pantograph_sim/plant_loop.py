@@ -448,7 +448,7 @@ class PlantLoop:
             "brake_force_N": [round(float(v), 1) for v in plant.brake_force_applied_N],
             "closure_error_m": f"{plant.closure_error_m():.2e}", "last_refusal": self.last_refusal,
             "real_time_factor": "" if self.real_time_factor is None else f"{self.real_time_factor:.3f}",
-            "degraded": self.degraded is not None,
+            "degraded": self.degraded or "no",  # as the controller reports its loop's health
         }
         if self.latency_ns:
             recent = np.asarray(self.latency_ns[-1000:]) * 1e-6

@@ -387,7 +387,7 @@ def test_an_overloaded_plant_bounds_its_work_reports_itself_degraded_and_recover
     level, message, values = loop.status()
     assert level == "ERROR" and "cannot keep real time" in message and "pantograph_launch --check" in message
     assert f"{loop.real_time_factor:.2f} x real time" in message and "periods dropped" in message
-    assert values["degraded"] is True and values["real_time_factor"] == f"{loop.real_time_factor:.3f}"
+    assert values["degraded"] == loop.degraded and values["real_time_factor"] == f"{loop.real_time_factor:.3f}"
     errors = [message for level, message in logger.lines if level == "error"]
     assert len(errors) == 1 and "cannot keep real time" in errors[0]  # one line, not one per window
     first_report = next(t for t, _, _, report in overloaded if report and t > EPOCH + 10 * T)
@@ -396,7 +396,8 @@ def test_an_overloaded_plant_bounds_its_work_reports_itself_degraded_and_recover
     plant.cost_ns = T // 5  # the load goes
     run_clock_thread(loop, clock, clock[0] + 2_500 * T, recovered)
     assert loop.degraded is None and loop.real_time_factor > 0.99
-    assert loop.status()[0] == "OK" and logger.lines[-1][0] == "info" and "real time again" in logger.lines[-1][1]
+    assert loop.status()[0] == "OK" and loop.status()[2]["degraded"] == "no"
+    assert logger.lines[-1][0] == "info" and "real time again" in logger.lines[-1][1]
     assert any(report for _, _, _, report in recovered)  # the recovery is reported at once too
     stamps = [stamp for _, _, stamp, _ in overloaded + recovered if stamp is not None]
     assert stamps == sorted(set(stamps)) and all((s - STAMP_EPOCH) % T == 0 for s in stamps)  # no jump back
