@@ -64,9 +64,8 @@ FLUSH_BELOW = 1e-300
 #: The loop closure is measured every this many control periods (and at the first one after a reset) [-].
 #: Non-finite states and the workspace are checked every period; an opened closure (the solver's
 #: failure mode, which leaves the state finite and in the workspace for a while) is therefore
-#: reported at most ``CLOSURE_CHECK_PERIODS - 1`` periods late: 9 ms at 1 kHz, while a closure that
-#: opens to ``plant.max_closure_error_m`` (0.1 mm) from its usual 1e-6 m takes far longer than that to
-#: move the end effector visibly. Measuring it costs as much as two nominal inverse-dynamics calls.
+#: reported at most ``CLOSURE_CHECK_PERIODS - 1`` periods late (9 ms at 1 kHz). Measuring the gap
+#: costs about two nominal inverse-dynamics calls, a tenth of that per period here.
 CLOSURE_CHECK_PERIODS = 10
 
 

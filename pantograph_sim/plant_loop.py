@@ -373,7 +373,7 @@ class PlantLoop:
         dropped = self.counters["dropped_steps"] - start_dropped
         cpu = (threading.get_ident(), time.thread_time_ns())  # one clock read a second
         cost = "unknown"
-        if start_cpu is not None and start_cpu[0] == cpu[0] and steps:
+        if start_cpu[0] == cpu[0] and steps:
             cost = f"{(cpu[1] - start_cpu[1]) * 1e-3 / steps:.0f} us"
         self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], cpu)
         rtf = self.real_time_factor = steps * self.period_ns / wall_ns
