@@ -1,8 +1,8 @@
 """The in-process study gives the numbers of the committed snapshot, run for run.
 
 ``test/snapshots/study_results.json`` holds the metrics of ``make study`` at the shipped gains.
-A refactoring must leave every one of them unchanged, to :data:`REL_TOL` (the loop is deterministic
-on one machine; another CPU gives other last bits). Only a change that moves the numbers on purpose
+A refactoring must leave every one of them unchanged, to :data:`REL_TOL` (:data:`REL_TOL_PE` for the
+payload-estimating runs): the loop is deterministic on one machine, but another CPU gives other last bits. Only a change that moves the numbers on purpose
 updates the snapshot, and says so.
 
 ``make test`` runs :data:`SUBSET` (every controller, trajectory kind, payload, velocity source and the
@@ -39,6 +39,13 @@ COMPARED = ("status", "max_ee_error_m", "rms_ee_error_m", "max_ee_error_axis_m",
 #: the code, the gains or the physics settings moves the figures by 1e-6 relative or more (tested below).
 #: Strings, None and exact zeros (e.g. a saturation share of 0) are compared exactly.
 REL_TOL = 1e-9
+
+#: Relative tolerance for the payload-estimating runs (``-pe``) [-]. Their estimator updates a covariance
+#: with matrix products and ``np.linalg.solve`` every period: BLAS kernels that differ by CPU type give other
+#: last bits, and the estimate feeds back into the loop. Measured: every other run reproduces the snapshot
+#: bit for bit on a second machine, the ``-pe`` runs differ by up to 2.7e-8 (a force-rate RMS of
+#: ffopid-sine_2-0kg-pe); 3e-7 leaves a factor 10 and still catches a change of 1e-6.
+REL_TOL_PE = 3e-7
 
 
 def mismatches(expected, actual, rel_tol: float = REL_TOL, path: str = "") -> list[str]:
@@ -84,9 +91,13 @@ def test_the_study_plans_the_snapshot_runs(snapshot, study):
 @pytest.mark.parametrize("key", COMPARED)
 def test_every_run_equals_the_snapshot(snapshot, study, key):
     changed = {run_id: found for run_id, run in study.items()
-               if (found := mismatches(snapshot[run_id].get(key), run.get(key), path=key))}
+               if (found := mismatches(snapshot[run_id].get(key), run.get(key), _rel_tol(run), key))}
     assert study, "no run to compare"
     assert not changed, f"{key} moved from the snapshot in {len(changed)} runs: {dict(list(changed.items())[:3])}"
+
+
+def _rel_tol(run: dict) -> float:
+    return REL_TOL_PE if run.get("payload_estimation") else REL_TOL
 
 
 def _scaled(value, factor):
@@ -99,13 +110,15 @@ def _scaled(value, factor):
 
 
 def test_the_comparison_takes_last_bits_and_catches_a_real_change(snapshot):
-    """Another CPU's last bits (1e-12 relative) pass; 1e-6 relative on any one figure fails, and so does a string."""
-    for run in list(snapshot.values())[:6]:
+    """Another CPU's last bits (1e-12 relative) pass; 1e-6 relative on any figure fails, and so does a string."""
+    runs = [run for run in snapshot.values() if run["run_id"] in SUBSET]
+    assert {_rel_tol(run) for run in runs} == {REL_TOL, REL_TOL_PE}  # both kinds of run
+    for run in runs:
         for key in COMPARED:
             expected = run.get(key)
-            assert mismatches(expected, _scaled(expected, 1.0 + 1e-12), path=key) == []
+            assert mismatches(expected, _scaled(expected, 1.0 + 1e-12), _rel_tol(run), key) == []
             if _scaled(expected, 2.0) != expected:  # holds a nonzero float
-                assert mismatches(expected, _scaled(expected, 1.0 + 1e-6), path=key), (run["run_id"], key)
+                assert mismatches(expected, _scaled(expected, 1.0 + 1e-6), _rel_tol(run), key), (run["run_id"], key)
     run = snapshot["ffopid-sine_20-4kg"]
     moved = copy.deepcopy(run)
     moved["max_ee_error_axis_m"][1] *= 1.0 + 1e-6
@@ -113,3 +126,6 @@ def test_the_comparison_takes_last_bits_and_catches_a_real_change(snapshot):
         f"[1]: {run['max_ee_error_axis_m'][1]!r} -> {moved['max_ee_error_axis_m'][1]!r}"]
     assert mismatches("ok", "failed") and mismatches(None, 0.0) and mismatches([1.0], [1.0, 2.0])
     assert mismatches(0.0, 1e-300)  # an exact zero stays exact
+    # ffopid-sine_2-0kg-pe's force-rate RMS [N/s] in the snapshot and on a second machine (same code):
+    assert mismatches(82.92365627252408, 82.92365405860438) and not mismatches(
+        82.92365627252408, 82.92365405860438, REL_TOL_PE)
