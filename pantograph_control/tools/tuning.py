@@ -702,7 +702,7 @@ def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "proc
         "      # 0.5 % of 2 kHz with the staggered correction; docs/real_plant.md). Lockstep keeps 2 kHz.",
         "      physics_hz: 1000.0",
         "    plant:",
-        "      # Real time: the solver stops at a residual of 1e-7 (1e-9 in lockstep and the study): 18 % less",
+        "      # Real time: the solver stops at a residual of 1e-7 (1e-9 in lockstep and the study): 16 % less",
         "      # physics per period, loop gap < 1e-6 m, errors within 0.1 % at 1 kHz (docs/real_plant.md).",
         "      solver_residual_threshold: 1.0e-7",
         "    realtime:",
