@@ -13,6 +13,10 @@
       control_hz: 250.0       # a lower rate for a machine that cannot hold 1 kHz (pantograph_launch --check)
       # Physics at 1 kHz, the cheapest converged rate (4 steps per control period; docs/real_plant.md).
       physics_hz: 1000.0
+    plant:
+      # Real time: the solver stops at a residual of 1e-7 (1e-9 in lockstep and the study): 16 % less
+      # physics per period, loop gap < 1e-6 m, errors within 0.1 % at 1 kHz (docs/real_plant.md).
+      solver_residual_threshold: 1.0e-7
     realtime:
       trigger: "state"           # answer each joint state at its arrival
       design_delay_periods: 1   # the loop delay these gains were designed for [periods]
