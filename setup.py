@@ -48,7 +48,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [os.path.join("resource", PACKAGE)]),
         (SHARE, ["package.xml"]),
-        (os.path.join(SHARE, "config"), _files("config/*.yaml") + _files("config/*.xml")),
+        (os.path.join(SHARE, "config"), _files("config/*.yaml") + _files("config/*.xml") + _files("config/*.json")),
         (os.path.join(SHARE, "urdf"), _files("urdf/*")),
         (os.path.join(SHARE, "launch"), _files("launch/*.py")),
     ],
@@ -65,6 +65,7 @@ setup(
             "pantograph_record = pantograph_control.tools.recording:main",
             "pantograph_report = pantograph_control.tools.report:main",
             "pantograph_experiment = pantograph_control.tools.experiment:main",
+            "pantograph_view = pantograph_control.nodes.view_node:main",
         ],
     },
 )

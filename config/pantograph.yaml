@@ -186,3 +186,13 @@
       speed_scale: {distribution: "uniform", low: 0.5, high: 1.5}          # same path, duration / speed_scale
       velocity_source: "kalman"   # "kalman": velocity estimated from the positions (model-based observer); "plant"
       duration_scale: 1.0         # share of each trajectory run, (0, 1]; < 1 only for quick checks
+
+    # ---- Foxglove live view (pantograph_view, pantograph_launch --view; docs/view.md) -------------
+    # Read by the view node only (schema: pantograph_sim/foxglove_view.py, ViewSettings).
+    view:
+      host: "127.0.0.1"           # this machine only; "0.0.0.0" serves every interface (logged)
+      port: 8765                  # Foxglove's default; 0: any free port (logged)
+      rate_hz: 30.0               # scene updates per second of stamp time (simulated time in lockstep)
+      series_hz: 100.0            # error and force samples per second of stamp time
+      trail_s: 2.0                # length of the desired and actual E trails [s]
+      parameter_timeout_s: 2.0    # wait for a node's parameter service [s]

@@ -16,12 +16,42 @@ import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
-__all__ = ["LINK_SEGMENTS", "SLIDER_POINTS", "PathHistory", "MechanismFrame", "MechanismView"]
+__all__ = ["LINK_SEGMENTS", "SLIDER_POINTS", "PART_STYLES", "StampGrid", "PathHistory", "MechanismFrame", "MechanismView"]
 
 #: The bars as point pairs: link A-C-D, link B-C, link D-F-E, link B-F.
 LINK_SEGMENTS = (("A", "C"), ("C", "D"), ("B", "C"), ("D", "F"), ("F", "E"), ("B", "F"))
 #: The slider carriages: A (y and z sliders), A1 (the y slider's foot at z = 0), B (x slider).
 SLIDER_POINTS = ("A", "A1", "B")
+#: How each part is drawn: (size [m]: line width in x for lines, box or sphere edges for the rest, colour RGBA),
+#: the same in RViz's markers and in the Foxglove scene.
+PART_STYLES = {
+    "links": ((0.008, 0.0, 0.0), (0.6, 0.6, 0.65, 1.0)),
+    "sliders": ((0.03, 0.03, 0.03), (0.2, 0.4, 0.9, 1.0)),
+    "end_effector": ((0.03, 0.03, 0.03), (0.9, 0.2, 0.2, 1.0)),
+    "actual_path": ((0.004, 0.0, 0.0), (0.1, 0.8, 0.2, 1.0)),
+    "desired_path": ((0.004, 0.0, 0.0), (1.0, 0.6, 0.0, 1.0)),
+}
+
+
+class StampGrid:
+    """True once per ``1 / rate_hz`` of stamp time: the decimation of the live views.
+
+    The grid is absolute (multiples of the period), so a bag or a rerun shows the
+    same samples on any machine; a stamp going backwards (a restarted run) starts it anew.
+    """
+
+    def __init__(self, rate_hz: float):
+        if not rate_hz > 0.0:
+            raise ValueError(f"rate_hz must be > 0 [Hz], got {rate_hz}")
+        self.period_ns = int(round(1e9 / rate_hz))
+        self._next_ns: int | None = None
+
+    def due(self, stamp_ns: int) -> bool:
+        """Whether a sample at ``stamp_ns`` [ns] is kept."""
+        if self._next_ns is not None and self._next_ns - self.period_ns <= stamp_ns < self._next_ns:
+            return False
+        self._next_ns = (stamp_ns // self.period_ns + 1) * self.period_ns
+        return True
 
 
 class PathHistory:
@@ -108,13 +138,10 @@ class MechanismView:
 
     def __init__(self, kinematics: PantographKinematics, rate_hz: float, history_s: float = 2.0,
                  path_sample_s: float = 0.02):
-        if not rate_hz > 0.0:
-            raise ValueError(f"rate_hz must be > 0 [Hz], got {rate_hz}")
         self.kinematics = kinematics
-        self.period_ns = int(round(1e9 / rate_hz))
+        self.grid = StampGrid(rate_hz)
         self.actual = PathHistory(history_s, path_sample_s)
         self.desired = PathHistory(history_s, path_sample_s)
-        self._next_ns: int | None = None
 
     def add_desired(self, stamp_ns: int, point) -> None:
         """Record a desired E [m] (from the controller's ``desired_end_effector``)."""
@@ -128,9 +155,8 @@ class MechanismView:
         when none is due, or when ``q_m`` is outside the workspace (nothing to draw).
         """
         self.actual.add(stamp_ns, end_effector_m)
-        if self._next_ns is not None and self._next_ns - self.period_ns <= stamp_ns < self._next_ns:
+        if not self.grid.due(stamp_ns):
             return None
-        self._next_ns = (stamp_ns // self.period_ns + 1) * self.period_ns
         try:
             points = self.kinematics.points(q_m)
         except WorkspaceError:

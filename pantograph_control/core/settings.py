@@ -58,7 +58,7 @@ __all__ = [
 #: Top-level parameters that belong to ROS itself, not to the schema.
 ROS_KEYS = frozenset({"use_sim_time", "qos_overrides", "start_type_description_service"})
 #: Top-level sections of the YAML that configure a tool, not a node (validated by that tool).
-TOOL_SECTIONS = frozenset({"robustness"})
+TOOL_SECTIONS = frozenset({"robustness", "view"})
 #: Values of ``clock_mode``.
 CLOCK_MODES = ("realtime", "lockstep")
 #: Values of ``realtime.trigger``.

@@ -19,6 +19,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pantograph_control.core.setpoints import SetpointWindow
+from pantograph_sim.live_view import PART_STYLES
 
 __all__ = [
     "JOINT_NAMES",
@@ -285,13 +286,12 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
         raise ConversionError(f"trajectory: {exc}") from None
 
 
-#: The live view's markers: (namespace, type, scale [m], colour RGBA), in the order of MechanismMarkers.fill.
-_MARKERS = (
-    ("links", Marker.LINE_LIST, (0.008, 0.0, 0.0), (0.6, 0.6, 0.65, 1.0)),
-    ("sliders", Marker.CUBE_LIST, (0.03, 0.03, 0.03), (0.2, 0.4, 0.9, 1.0)),
-    ("end_effector", Marker.SPHERE, (0.03, 0.03, 0.03), (0.9, 0.2, 0.2, 1.0)),
-    ("actual_path", Marker.LINE_STRIP, (0.004, 0.0, 0.0), (0.1, 0.8, 0.2, 1.0)),
-    ("desired_path", Marker.LINE_STRIP, (0.004, 0.0, 0.0), (1.0, 0.6, 0.0, 1.0)),
+#: The live view's markers: (namespace, type, scale [m], colour RGBA), in the order of MechanismMarkers.fill;
+#: sizes and colours are the view's own (``pantograph_sim.live_view.PART_STYLES``, shared with the Foxglove scene).
+_MARKERS = tuple(
+    (name, kind, *PART_STYLES[name])
+    for name, kind in (("links", Marker.LINE_LIST), ("sliders", Marker.CUBE_LIST), ("end_effector", Marker.SPHERE),
+                       ("actual_path", Marker.LINE_STRIP), ("desired_path", Marker.LINE_STRIP))
 )
 
 

@@ -1,0 +1,340 @@
+"""The Foxglove live view node (``pantograph_view``): the package's topics over a Foxglove WebSocket server.
+
+It subscribes (best effort: the view never makes a lockstep writer wait) to
+``joint_states``, ``desired_end_effector``, ``actual_end_effector``,
+``tracking_error``, ``payload_estimate`` and ``/diagnostics``, and serves on
+``ws://<view.host>:<view.port>`` (default ``127.0.0.1:8765``, this machine only):
+
+- ``/<ns>/scene``: ``foxglove.SceneUpdate`` of the mechanism and the E trails at
+  ``view.rate_hz`` of stamp time; the server's time is the newest state's stamp, so in
+  lockstep the app's clock is simulated time;
+- ``/<ns>/tracking_error``, ``slider_force``, ``payload_estimate``, ``loop_health``:
+  JSON series (``pantograph_sim.foxglove_view``), errors and forces at ``view.series_hz``;
+- ``/<ns>/log``: every diagnostics status as a ``foxglove.Log``.
+
+Live tuning: the server advertises the Parameters capability. A get lists every
+parameter of the plant, controller and trajectory nodes, read through their parameter
+services; a set goes to the node's ``set_parameters`` service, the path of
+``ros2 param set``, so the node's own validation accepts or refuses it. A refusal
+answers the value unchanged and sends its reason as a status and a log line.
+The scene, series and name mapping are the plain classes of
+:mod:`pantograph_sim.foxglove_view`; this file converts messages and calls services.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rcl_interfaces.msg import ParameterType
+from rclpy.node import Node
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from pantograph_control.core.control_loop import control_period_ns
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.schema import parameter_specs
+from pantograph_control.core.settings import Settings
+from pantograph_control.nodes import conversions as cv
+from pantograph_control.nodes.parameters import descriptor, load_defaults, nest
+from pantograph_control.nodes.runtime import run_node
+from pantograph_sim.foxglove_view import (
+    JSON_SCHEMAS,
+    ParameterMap,
+    SceneBuilder,
+    StampGrid,
+    ViewSettings,
+    diagnostic_log_level,
+    error_sample,
+    force_sample,
+    health_sample,
+    payload_sample,
+)
+from pantograph_sim.live_view import MechanismView
+
+__all__ = ["ViewNode", "main", "VIEWED_NODES"]
+
+DEFAULT_NAMESPACE = "pantograph"
+#: The nodes whose parameters the view maps (relative to its namespace).
+VIEWED_NODES = ("plant_node", "controller_node", "trajectory_node")
+#: Every input is read best effort: a reliable keep-all writer (lockstep) never waits for the view.
+_INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def _wait(future, timeout_s: float):
+    """The result of an rclpy future completed by the executor thread, or None after ``timeout_s``."""
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    if not done.wait(timeout_s):
+        return None
+    return future.result()
+
+
+class ViewNode(Node):
+    """Serves the live view and maps Foxglove's parameters onto the nodes' (see the module).
+
+    Parameters
+    ----------
+    defaults : dict, optional
+        Nested parameter document (default: the package's YAML): the geometry and the
+        ``view`` section's defaults.
+    **kwargs
+        Passed to ``rclpy.node.Node``.
+    """
+
+    def __init__(self, defaults=None, **kwargs):
+        kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        super().__init__("view_node", **kwargs)
+        import foxglove
+        from foxglove.channels import LogChannel, SceneUpdateChannel
+        from foxglove.websocket import Capability
+
+        document = load_defaults() if defaults is None else defaults
+        self.settings = self._declare(document)
+        view = self.settings_view
+        namespace = self.get_namespace().rstrip("/")
+        self._foxglove = foxglove
+        self.scene_builder = SceneBuilder()
+        self.mechanism = MechanismView(PantographKinematics(self.settings.geometry), view.rate_hz,
+                                       history_s=view.trail_s)
+        self.period_s = control_period_ns(self.settings.rates.control_hz) * 1e-9
+        self._series_grid = {name: StampGrid(view.series_hz) for name in ("state", "error", "desired")}
+        self._actual_E = None
+        self._payload_kg = 0.0
+        self._diagnostics: dict[str, dict] = {}
+        self.scene_channel = SceneUpdateChannel(f"{namespace}/scene")
+        self.log_channel = LogChannel(f"{namespace}/log")
+        self.series = {name: foxglove.Channel(f"{namespace}/{name}", schema=schema)
+                       for name, schema in JSON_SCHEMAS.items()}
+        self.parameter_map = ParameterMap()
+        self._param_clients = {f"{namespace}/{name}": AsyncParameterClient(self, f"{namespace}/{name}")
+                         for name in VIEWED_NODES}
+        self._map_lock = threading.Lock()
+        self.counters = {"scenes": 0, "parameter_sets": 0, "parameter_refusals": 0}
+        self.create_subscription(JointState, "joint_states", self._on_state, _INPUT_QOS)
+        self.create_subscription(PointStamped, "desired_end_effector", self._on_desired, _INPUT_QOS)
+        self.create_subscription(PointStamped, "actual_end_effector", self._on_actual, _INPUT_QOS)
+        self.create_subscription(Vector3Stamped, "tracking_error", self._on_error, _INPUT_QOS)
+        self.create_subscription(Vector3Stamped, "payload_estimate", self._on_payload, _INPUT_QOS)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, _INPUT_QOS)
+        self.server = foxglove.start_server(
+            name="pantograph_view", host=view.host, port=view.port,
+            capabilities=[Capability.Parameters, Capability.Time], server_listener=_listener(self))
+        where = "every interface: other machines can connect" if view.host in ("0.0.0.0", "::") else "this address only"
+        self.get_logger().info(f"Foxglove live view on ws://{view.host}:{self.server.port} ({where}); "
+                               f"scene at {view.rate_hz} Hz of stamp time, series at {view.series_hz} Hz")
+
+    @property
+    def settings_view(self) -> ViewSettings:
+        """The ``view`` settings in use."""
+        return self._view
+
+    @property
+    def port(self) -> int:
+        """The port the server listens on (``view.port``, or the one chosen for 0)."""
+        return self.server.port
+
+    def _declare(self, document) -> Settings:
+        """Declare the geometry, rates and ``view.*`` (read-only) from the schema; returns the settings."""
+        settings = Settings.from_document(document)
+        view = ViewSettings.from_mapping(document.get("view"))
+        specs = [spec for spec in parameter_specs(settings) if spec.name.split(".")[0] in ("geometry", "rates")]
+        specs += list(parameter_specs(view, "view", read_only=True, nodes=("view_node",)))
+        for spec in specs:
+            self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        values = nest({spec.name: self.get_parameter(spec.name).value for spec in specs})
+        self._view = ViewSettings.from_mapping(values.pop("view"))
+        return Settings.from_document({**document, **values})
+
+    def destroy_node(self):
+        self.server.stop()
+        return super().destroy_node()
+
+    # ------------------------------------------------------------------ topics
+    def _on_state(self, msg: JointState) -> None:
+        stamp_ns = cv.time_to_ns(msg.header.stamp)
+        if not self._series_grid["state"].due(stamp_ns):
+            return
+        try:
+            stamp_ns, q, _ = cv.parse_joint_state(msg)
+        except cv.ConversionError:
+            return
+        if len(msg.effort) == 3:
+            self.series["slider_force"].log(force_sample(stamp_ns, msg.effort), log_time=stamp_ns)
+        if self._actual_E is None:
+            return
+        frame = self.mechanism.observe(stamp_ns, q, self._actual_E)
+        if frame is not None:
+            self.scene_channel.log(self.scene_builder.scene(stamp_ns, frame, self._payload_kg), log_time=stamp_ns)
+            self.server.broadcast_time(stamp_ns)
+            self.counters["scenes"] += 1
+
+    def _on_actual(self, msg: PointStamped) -> None:
+        self._actual_E = (msg.point.x, msg.point.y, msg.point.z)
+
+    def _on_desired(self, msg: PointStamped) -> None:
+        stamp_ns = cv.time_to_ns(msg.header.stamp)
+        if self._series_grid["desired"].due(stamp_ns):
+            self.mechanism.add_desired(stamp_ns, (msg.point.x, msg.point.y, msg.point.z))
+
+    def _on_error(self, msg: Vector3Stamped) -> None:
+        stamp_ns = cv.time_to_ns(msg.header.stamp)
+        if self._series_grid["error"].due(stamp_ns):
+            v = msg.vector
+            self.series["tracking_error"].log(error_sample(stamp_ns, (v.x, v.y, v.z)), log_time=stamp_ns)
+
+    def _on_payload(self, msg: Vector3Stamped) -> None:
+        stamp_ns = cv.time_to_ns(msg.header.stamp)
+        self._payload_kg = max(0.0, msg.vector.x)
+        self.series["payload_estimate"].log(payload_sample(stamp_ns, msg.vector.x, msg.vector.y, msg.vector.z),
+                                            log_time=stamp_ns)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        from foxglove.messages import Log, LogLevel, Timestamp
+
+        stamp_ns = cv.time_to_ns(msg.header.stamp)
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            kind = status.name.rsplit("/", 1)[-1]
+            self._diagnostics[kind] = values
+            if kind == "plant_node" and "payload_kg" in values and not self._payload_kg:
+                self._payload_kg = max(0.0, float(values["payload_kg"]))
+            self.log_channel.log(Log(
+                timestamp=Timestamp(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000),
+                level=getattr(LogLevel, diagnostic_log_level(status.level)),
+                message=f"{status.message} | " + ", ".join(f"{k}={v}" for k, v in values.items()),
+                name=status.name), log_time=stamp_ns)
+        self.series["loop_health"].log(health_sample(stamp_ns, self._diagnostics.get("plant_node"),
+                                                     self._diagnostics.get("controller_node"), self.period_s),
+                                       log_time=stamp_ns)
+
+    def _log(self, level: str, message: str) -> None:
+        from foxglove.messages import Log, LogLevel
+
+        self.log_channel.log(Log(level=getattr(LogLevel, level), message=message, name="view_node"))
+        (self.get_logger().warning if level != "Info" else self.get_logger().info)(message)
+
+    # -------------------------------------------------------------- parameters
+    def _refresh_map(self) -> None:
+        """List and describe every parameter of the viewed nodes that answer (read-only flags included)."""
+        timeout = self._view.parameter_timeout_s
+        fresh = ParameterMap()
+        for node, client in self._param_clients.items():
+            if not client.wait_for_services(timeout_sec=timeout):
+                continue
+            listed = _wait(client.list_parameters(), timeout)
+            if listed is None:
+                continue
+            names = sorted(listed.result.names)
+            described = _wait(client.describe_parameters(names), timeout)
+            if described is None:
+                continue
+            for d in described.descriptors:
+                fresh.add(node, d.name, d.read_only)
+        with self._map_lock:
+            self.parameter_map = fresh
+
+    def _values(self, node: str, names: list[str]) -> dict:
+        """Current values of ``names`` on ``node`` (native Python), {} if the node does not answer."""
+        answer = _wait(self._param_clients[node].get_parameters(names), self._view.parameter_timeout_s)
+        if answer is None:
+            return {}
+        return {name: parameter_value_to_python(value) for name, value in zip(names, answer.values)
+                if value.type != ParameterType.PARAMETER_NOT_SET}
+
+    def _foxglove_parameter(self, name: str, value):
+        from foxglove import Parameter as FoxgloveParameter, ParameterType as FoxgloveType
+
+        value = ParameterMap.to_foxglove(value)
+        kind = (FoxgloveType.Float64 if isinstance(value, float)
+                else FoxgloveType.Float64Array if isinstance(value, list) and value and isinstance(value[0], float)
+                else None)
+        return FoxgloveParameter(name, value=value, type=kind)
+
+    def get_parameters(self, names: list[str]) -> list:
+        """Foxglove's get: the named parameters (all when ``names`` is empty), read from the nodes."""
+        if not names or any(name not in self.parameter_map.names() for name in names):
+            self._refresh_map()
+        pmap = self.parameter_map
+        wanted = names or pmap.names()
+        result = []
+        for node in pmap.nodes():
+            ros_names = [n for n in pmap.ros_names(node) if pmap.foxglove_name(node, n) in wanted]
+            if not ros_names:
+                continue
+            for ros_name, value in self._values(node, ros_names).items():
+                result.append(self._foxglove_parameter(pmap.foxglove_name(node, ros_name), value))
+        return result
+
+    def set_parameters(self, parameters: list) -> list:
+        """Foxglove's set: each value through the node's ``set_parameters`` service; answers the values now."""
+        from foxglove import StatusLevel
+
+        if any(p.name not in self.parameter_map.names() for p in parameters):
+            self._refresh_map()
+        answered = []
+        for parameter in parameters:
+            try:
+                node, ros_name = self.parameter_map.resolve(parameter.name)
+            except (KeyError, PermissionError) as exc:
+                self._refuse(str(exc).strip("'\""), StatusLevel)
+                continue
+            current = self._values(node, [ros_name]).get(ros_name)
+            value = ParameterMap.to_ros(parameter.get_value(), current)
+            try:
+                request = Parameter(ros_name, value=value)
+            except (TypeError, ValueError) as exc:
+                self._refuse(f"{node} {ros_name}: {value!r} is not a parameter value: {exc}", StatusLevel)
+            else:
+                reply = _wait(self._param_clients[node].set_parameters([request]), self._view.parameter_timeout_s)
+                if reply is None:
+                    self._refuse(f"{node} {ros_name}: no answer from the node's parameter service", StatusLevel)
+                elif not reply.results[0].successful:
+                    self._refuse(f"{node} {ros_name} = {value!r} refused: {reply.results[0].reason}", StatusLevel)
+                else:
+                    self.counters["parameter_sets"] += 1
+                    self._log("Info", f"{node} {ros_name} = {value!r} accepted")
+                    self.server.publish_status(f"{node} {ros_name} = {value!r} accepted", StatusLevel.Info,
+                                               id="parameters")
+            now = self._values(node, [ros_name])
+            if ros_name in now:
+                answered.append(self._foxglove_parameter(parameter.name, now[ros_name]))
+        return answered
+
+    def _refuse(self, reason: str, levels) -> None:
+        self.counters["parameter_refusals"] += 1
+        self._log("Warning", reason)
+        self.server.publish_status(reason, levels.Error, id="parameters")
+
+
+def _listener(node: ViewNode):
+    """The server's callbacks (run on the SDK's thread): parameters go to ``node``, the rest is ignored."""
+    from foxglove.websocket import ServerListener
+
+    class Listener(ServerListener):
+        def on_get_parameters(self, client, param_names, request_id=None):
+            return node.get_parameters(list(param_names))
+
+        def on_set_parameters(self, client, parameters, request_id=None):
+            return node.set_parameters(list(parameters))
+
+    return Listener()
+
+
+def main(args=None) -> int:
+    """Entry point of ``pantograph_view`` (``ros2 run pantograph_control pantograph_view``)."""
+    try:
+        import foxglove  # noqa: F401
+    except ImportError:
+        print("pantograph_view: the Foxglove SDK is not installed: pip install foxglove-sdk "
+              "(pinned in requirements/dev.txt)", file=sys.stderr)
+        return 1
+    return run_node(ViewNode, "pantograph_view", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
