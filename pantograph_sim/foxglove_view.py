@@ -128,9 +128,13 @@ def health_sample(stamp_ns: int, plant: Mapping[str, str] | None, controller: Ma
     return sample
 
 
-def diagnostic_log_level(level: int) -> str:
-    """The Foxglove ``LogLevel`` name of a ``diagnostic_msgs/DiagnosticStatus`` level (0 OK ... 3 STALE)."""
-    return {0: "Info", 1: "Warning", 2: "Error", 3: "Warning"}.get(int(level), "Unknown")
+def diagnostic_log_level(level: int | bytes) -> str:
+    """The Foxglove ``LogLevel`` name of a ``diagnostic_msgs/DiagnosticStatus`` level (0 OK ... 3 STALE).
+
+    rclpy gives the message's ``byte`` field as a one-byte ``bytes``.
+    """
+    number = level[0] if isinstance(level, (bytes, bytearray)) else int(level)
+    return {0: "Info", 1: "Warning", 2: "Error", 3: "Warning"}.get(number, "Unknown")
 
 
 def _series_schema(title: str, keys: Iterable[str]) -> dict:

@@ -230,6 +230,8 @@ class ControllerNode(Node):
             values.update(self.state_age.report("state_to_command"))
             values["degraded"] = degraded_reason(values, self.design_delay_periods, self.period_ns) or "no"
             level = "WARN" if values["degraded"] != "no" else level
+        gains = self.loop.config.controller_settings.gains()  # the active controller's (a live retune shows here)
+        values.update(K=list(gains.K), Kp=list(gains.Kp), Ki=list(gains.Ki))
         values.update(self.supervisor.counters)
         values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal
         values.update(self.loop.payload_report())  # estimate, uncertainty, status, fallback reason

@@ -216,7 +216,10 @@ class ViewNode(Node):
         from foxglove.messages import Log, LogLevel
 
         self.log_channel.log(Log(level=getattr(LogLevel, level), message=message, name="view_node"))
-        (self.get_logger().warning if level != "Info" else self.get_logger().info)(message)
+        if level == "Info":  # one rclpy log call per severity (a call site keeps its first one)
+            self.get_logger().info(message)
+        else:
+            self.get_logger().warning(message)
 
     # -------------------------------------------------------------- parameters
     def _refresh_map(self) -> None:

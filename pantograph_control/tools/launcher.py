@@ -32,6 +32,7 @@ Example::
 
     pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
     pantograph_launch --composed --namespace arm2
+    pantograph_launch --clock-mode lockstep --view        # and the Foxglove live view (docs/view.md)
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ import time
 from pathlib import Path
 from typing import IO, Mapping, Sequence
 
-__all__ = ["NODE_MODULES", "NODE_NAMES", "COMPOSED_MODULE", "SIM_TIME_NODES", "GLOBAL_TOPICS",
+__all__ = ["NODE_MODULES", "NODE_NAMES", "COMPOSED_MODULE", "VIEW_MODULE", "view_command", "SIM_TIME_NODES", "GLOBAL_TOPICS",
            "node_overrides", "instance_remappings", "write_node_overrides", "node_command",
            "composed_command", "ManagedProcess", "stop_all", "main"]
 
@@ -57,6 +58,8 @@ NODE_MODULES = {
     "controller": "pantograph_control.nodes.controller_node",
     "trajectory": "pantograph_control.nodes.trajectory_node",
 }
+#: The Foxglove live view (``pantograph_launch --view``; docs/view.md), started after the three nodes.
+VIEW_MODULE = "pantograph_control.nodes.view_node"
 #: ROS node name of each node (what ``ros2 node list`` shows, and the key of node-specific parameters).
 NODE_NAMES = {"plant": "plant_node", "controller": "controller_node", "trajectory": "trajectory_node"}
 #: The composed deployment: the three nodes in one process (``pantograph_composed``).
@@ -179,6 +182,11 @@ def composed_command(
     if overrides_file is not None:
         files.append(overrides_file)
     return [python, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
+
+
+def view_command(params_file=None, namespace: str | None = None, python: str = sys.executable) -> list[str]:
+    """Command line of the live view (``pantograph_view``): the same parameter files and namespace as the nodes."""
+    return [python, "-m", VIEW_MODULE, *_ros_arguments(params_file, None, namespace)]
 
 
 class ManagedProcess:
@@ -336,6 +344,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--composed", action="store_true",
                         help="run the three nodes in one process on one executor (pantograph_composed) "
                              "instead of one process each")
+    parser.add_argument("--view", action="store_true",
+                        help="also start the Foxglove live view (pantograph_view, docs/view.md): "
+                             "ws://127.0.0.1:8765 by default (the view section of the parameter file)")
     parser.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT, SIGTERM and SIGKILL")
     parser.add_argument("--log-dir", default=None, help="also write each node's raw output to <dir>/<node>.log")
     return parser
@@ -393,6 +404,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         commands = {"composed": composed_command(params_files, overrides, args.namespace)}
     else:
         commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
+    if args.view:
+        commands["view"] = view_command(params_files, args.namespace)
     try:
         for name, command in commands.items():
             log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
