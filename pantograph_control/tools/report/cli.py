@@ -9,6 +9,7 @@ from typing import Sequence
 from pantograph_control.tools.report.bag import read_bag, trim
 from pantograph_control.tools.report.markdown import write_report
 from pantograph_control.tools.report.series import DEFAULT_TRANSIENT_S, ReportError
+from pantograph_control.tools.progress import progress_bar
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -33,12 +34,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--labels needs one label per bag ({len(args.bags)}), got {len(args.labels)}")
     labels = args.labels or [None] * len(args.bags)
     try:
-        runs = [read_bag(b, namespace=args.namespace, label=l, allow_gaps=args.allow_gaps or None)
-                for b, l in zip(args.bags, labels)]
+        bar = progress_bar(len(args.bags) + 1, desc="pantograph_report", unit="step")
+        runs = []
+        for b, l in zip(args.bags, labels):
+            bar.set_postfix_str(f"reading {b}")
+            runs.append(read_bag(b, namespace=args.namespace, label=l, allow_gaps=args.allow_gaps or None))
+            bar.update()
+        bar.set_postfix_str("tables and plots")
         if args.end_s is not None:
             runs = [trim(run, args.end_s) for run in runs]
         report = write_report(runs, args.out, transient_s=args.transient_s, title=args.title,
                               animation=args.animation)
+        bar.update()
+        bar.close()
     except ReportError as exc:
         print(f"pantograph_report: {exc}", file=sys.stderr)
         return 2

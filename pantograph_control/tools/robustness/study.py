@@ -23,7 +23,6 @@ import json
 import math
 import os
 import shutil
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -269,7 +268,7 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     KeyboardInterrupt
         After the finished samples are on disk.
     """
-    from tqdm import tqdm
+    from pantograph_control.tools.progress import progress_bar
 
     store = SampleStore(directory)
     if resume:
@@ -293,8 +292,8 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     size = batch_size if batch_size is not None else auto_batch_size(len(missing), slots)
     batches = batches_of(missing, size)
     compute = [0.0, 0.0]
-    bar = tqdm(total=len(plan.indices()), initial=len(plan.indices()) - len(missing), unit="sample",
-               desc=f"robustness ({backend.name})", disable=not progress, file=sys.stderr, smoothing=0.1)
+    bar = progress_bar(len(plan.indices()), initial=len(plan.indices()) - len(missing), unit="sample",
+                       desc=f"robustness ({backend.name})", disable=not progress, smoothing=0.1)
 
     def on_result(batch, result) -> None:
         for sample, records in result.samples:

@@ -237,12 +237,12 @@ def run_cases(cases: Sequence[Case], *, runner: Callable[..., RunOutput] = simul
     Time series are saved to ``out_dir/series/<run_id>.npz`` when ``out_dir`` is given.
     Records come back in the order of ``cases``.
     """
-    from tqdm import tqdm
+    from pantograph_control.tools.progress import progress_bar
 
     jobs = max(1, int(jobs or os.cpu_count() or 1))
     table = load_paper_table()
     outputs: dict[int, RunOutput] = {}
-    bar = tqdm(total=len(cases), desc="runs", unit="run", disable=not progress, file=sys.stderr)
+    bar = progress_bar(len(cases), desc="runs", unit="run", disable=not progress)
     if jobs == 1 or len(cases) == 1:
         for i, case in enumerate(cases):
             bar.set_postfix_str(case.run_id)
