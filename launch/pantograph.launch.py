@@ -7,6 +7,7 @@ Usage::
     ros2 launch pantograph_control pantograph.launch.py params_file:=/path/to/my.yaml
 
     ros2 launch pantograph_control pantograph.launch.py composed:=true namespace:=arm2
+    ros2 launch pantograph_control pantograph.launch.py clock_mode:=lockstep view:=true
 
 Every node gets the same ``params_file`` (default: the installed
 ``config/pantograph.yaml``). ``clock_mode``, ``controller`` and ``trajectory``
@@ -19,6 +20,7 @@ plant's ``/clock``; the plant itself is the clock source). A ``namespace`` also
 remaps ``/clock`` and ``/diagnostics`` into it, so instances in different
 namespaces share a domain. ``composed:=true`` runs the three nodes in one
 process (``pantograph_composed``) with the same names, topics and parameters.
+``view:=true`` adds the Foxglove live view (``pantograph_view``, docs/view.md).
 The rules are those of ``pantograph_launch`` (pantograph_control/tools/launcher.py),
 which starts the same nodes from a virtual environment without a ROS install.
 """
@@ -69,11 +71,16 @@ def _nodes(context, *args, **kwargs):
         handle, overrides_file = tempfile.mkstemp(prefix="pantograph_overrides_", suffix=".yaml")
         os.close(handle)
         write_node_overrides(overrides_file, overrides)
-        return [Node(executable="pantograph_composed", parameters=[*files, overrides_file], **common)]
-    # The file(s) first, then the overrides (later entries win).
-    return [Node(executable=NODE_NAMES[name], name=NODE_NAMES[name],
-                 parameters=[*files, overrides[name]] if overrides[name] else list(files), **common)
-            for name in ("plant", "controller", "trajectory")]
+        nodes = [Node(executable="pantograph_composed", parameters=[*files, overrides_file], **common)]
+    else:
+        # The file(s) first, then the overrides (later entries win).
+        nodes = [Node(executable=NODE_NAMES[name], name=NODE_NAMES[name],
+                      parameters=[*files, overrides[name]] if overrides[name] else list(files), **common)
+                 for name in ("plant", "controller", "trajectory")]
+    if LaunchConfiguration("view").perform(context).lower() == "true":
+        # The Foxglove live view (docs/view.md): the same files, so the same geometry and view section.
+        nodes.append(Node(executable="pantograph_view", name="view_node", parameters=list(files), **common))
+    return nodes
 
 
 def _file_clock_mode(params_file):
@@ -105,5 +112,8 @@ def generate_launch_description():
                                           "config/realtime.yaml, composed: config/realtime_composed.yaml)"),
         DeclareLaunchArgument("trajectory", default_value="",
                               description="trajectory.name: quintic, sine_2, sine_6, sine_20, pick_and_place"),
+        DeclareLaunchArgument("view", default_value="false",
+                              description="true: also the Foxglove live view (pantograph_view, ws://127.0.0.1:8765 "
+                                          "by default; docs/view.md)"),
         OpaqueFunction(function=_nodes),
     ])

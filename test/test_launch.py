@@ -97,8 +97,8 @@ def launch_file():
 def test_launch_file_declares_the_three_nodes_with_one_parameter_file(launch_file):
     declared, build = launch_file
     assert set(declared) == {"params_file", "namespace", "clock_mode", "controller", "trajectory",
-                             "realtime_gains", "realtime_params_file", "composed"}
-    assert declared["composed"] == "false" and declared["namespace"] == ""
+                             "realtime_gains", "realtime_params_file", "composed", "view"}
+    assert declared["composed"] == "false" and declared["namespace"] == "" and declared["view"] == "false"
     nodes = build({**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep", "controller": "nric"})
     executables = [n.kwargs["executable"] for n in nodes]
     assert executables == ["plant_node", "controller_node", "trajectory_node"]
@@ -130,6 +130,18 @@ def test_launch_file_declares_the_three_nodes_with_one_parameter_file(launch_fil
     assert all(n.kwargs["parameters"] == [main_file, str(find_share_file("config/realtime.yaml"))] for n in default)
     (composed,) = build({**declared, "params_file": main_file, "composed": "true"})
     assert composed.kwargs["parameters"][:2] == [main_file, str(find_share_file("config/realtime_composed.yaml"))]
+
+
+def test_launch_file_view_adds_the_live_view_with_the_same_files_and_namespace(launch_file):
+    declared, build = launch_file
+    for composed in ("false", "true"):
+        nodes = build({**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep", "view": "true",
+                       "namespace": "arm2", "composed": composed})
+        view = nodes[-1].kwargs
+        assert view["executable"] == "pantograph_view" and "pantograph_view = " in (REPO_ROOT / "setup.py").read_text()
+        assert view["name"] == "view_node" and view["parameters"] == ["/tmp/p.yaml"]
+        assert view["namespace"] == "arm2" and ("/diagnostics", "/arm2/diagnostics") in view["remappings"]
+        assert len(nodes) == (2 if composed == "true" else 4)
 
 
 def test_launch_file_namespace_takes_clock_and_diagnostics_along(launch_file):
@@ -251,6 +263,18 @@ def test_launcher_composed_runs_one_process_with_node_specific_overrides(monkeyp
         "clock_mode": "lockstep", "controller.type": "nric", "use_sim_time": True}
     assert overrides["/**/plant_node"]["ros__parameters"] == {"clock_mode": "lockstep"}
     assert overrides["/**/trajectory_node"]["ros__parameters"]["use_sim_time"] is True
+
+
+def test_launcher_view_starts_the_live_view_with_the_nodes_files(monkeypatch):
+    main_file = REPO_ROOT / "config" / "pantograph.yaml"
+    for layout in ([], ["--composed"]):
+        started = _run_launcher(monkeypatch, ["--params-file", str(main_file), "--clock-mode", "lockstep", "--view",
+                                              "--namespace", "arm5", "--duration", "0", *layout])
+        name, command, _ = started[-1]
+        assert name == "view" and command[1:3] == ["-m", "pantograph_control.nodes.view_node"]
+        assert _files(command) == [str(main_file)] and "/diagnostics:=/arm5/diagnostics" in command
+        assert len(started) == (2 if layout else 4)
+    assert "view" not in [n for n, _, _ in _run_launcher(monkeypatch, ["--clock-mode", "lockstep", "--duration", "0"])]
 
 
 @pytest.mark.ros

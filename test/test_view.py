@@ -1,0 +1,165 @@
+"""The Foxglove live view's plain classes (pantograph_sim/foxglove_view.py) and the progress helper.
+
+Milliseconds each: the scene of a picture, the series, the health figures, the parameter
+names and values, the ``view`` settings, and the progress lines off a terminal. The
+view beside the running nodes is test/test_view_live.py.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from pantograph_control.core.config import ConfigError, Geometry, read_parameter_file
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.settings import Settings
+from pantograph_sim.foxglove_view import (
+    JSON_SCHEMAS,
+    READ_ONLY_SUFFIX,
+    ParameterMap,
+    ViewSettings,
+    diagnostic_log_level,
+    error_sample,
+    force_sample,
+    health_sample,
+)
+from pantograph_sim.live_view import LINK_SEGMENTS, PART_STYLES, MechanismView, StampGrid
+
+fm = pytest.importorskip("foxglove.messages")
+
+KINEMATICS = PantographKinematics(Geometry())
+Q = np.array([0.1487, 0.0031, 0.01])
+MS = 1_000_000
+
+
+def _frame():
+    view = MechanismView(KINEMATICS, 30.0)
+    E = KINEMATICS.points(Q).E
+    for k in range(100):  # 100 ms of E moving along y, desired 1 mm beside it
+        view.add_desired(k * MS, E + [0.001, k * 1e-4, 0.0])
+        frame = view.observe(k * MS, Q, E + [0.0, k * 1e-4, 0.0])
+    return frame if frame is not None else view.observe(100 * MS, Q, E)
+
+
+def test_scene_has_the_mechanism_and_the_trails_in_the_markers_styles():
+    from pantograph_sim.foxglove_view import SceneBuilder
+
+    frame = _frame()
+    builder = SceneBuilder()
+    update = builder.scene(123 * MS, frame, payload_kg=1.0)
+    assert isinstance(update, fm.SceneUpdate)
+    data = update.encode()
+    assert b"world" in data and b"mechanism" in data and b"trails" in data
+    # Without a payload and without trails the message is smaller by the payload cube and the two strips.
+    bare = builder.scene(123 * MS, frame.__class__(frame.segments, frame.sliders, frame.end_effector,
+                                                    np.zeros((0, 3)), np.zeros((0, 3))), payload_kg=0.0)
+    assert len(bare.encode()) < len(data)
+
+
+def test_scene_points_are_the_frames_points():
+    from pantograph_sim.foxglove_view import SceneBuilder
+
+    builder = SceneBuilder()
+    frame = _frame()
+    points = builder._points(frame.segments)
+    assert len(points) == 2 * len(LINK_SEGMENTS)
+    links = builder._line("links", fm.LinePrimitiveLineType.LineList, frame.segments)
+    assert links.encode() == fm.LinePrimitive(
+        type=fm.LinePrimitiveLineType.LineList, thickness=PART_STYLES["links"][0][0],
+        points=[fm.Point3(x=x, y=y, z=z) for x, y, z in frame.segments.tolist()],
+        color=fm.Color(r=0.6, g=0.6, b=0.65, a=1.0)).encode()
+
+
+def test_stamp_grid_keeps_one_sample_per_period_and_restarts_when_time_goes_back():
+    grid = StampGrid(100.0)
+    kept = [k for k in range(1000) if grid.due(k * MS)]  # 1 s of 1 kHz samples
+    assert len(kept) == 100 and np.all(np.diff(kept) == 10)
+    assert grid.due(0)  # a restarted run
+    with pytest.raises(ValueError, match="rate_hz"):
+        StampGrid(0.0)
+
+
+def test_series_samples_in_the_plotted_units():
+    sample = error_sample(1_500_000_000, (0.003, -0.004, 0.0))
+    assert sample["timestamp"] == {"sec": 1, "nsec": 500_000_000}
+    assert sample["x_mm"] == pytest.approx(3.0) and sample["norm_mm"] == pytest.approx(5.0)
+    assert force_sample(0, (1.0, 2.0, 3.0))["z_N"] == 3.0
+    for name, schema in JSON_SCHEMAS.items():
+        assert "timestamp" in schema["properties"], name
+    assert set(error_sample(0, (0, 0, 0))) <= set(JSON_SCHEMAS["tracking_error"]["properties"])
+
+
+def test_health_from_the_diagnostics_strings():
+    plant = {"sim_time_s": "1.000", "commands": "990", "braking": "False", "brake_engagements": "2",
+             "latency_p50_ms": "0.41", "latency_max_ms": "3.2", "closure_error_m": "1e-9"}
+    controller = {"stale_ticks": "4", "degraded": "latency p99 3 periods"}
+    sample = health_sample(0, plant, controller, period_s=0.001)
+    assert sample["unanswered_states"] == 11  # states 0..1000 published, 990 answered
+    assert sample["braking"] == 0.0 and sample["brake_engagements"] == 2.0 and sample["latency_max_ms"] == 3.2
+    assert sample["stale_ticks"] == 4.0 and sample["degraded"] == 1.0
+    assert set(health_sample(0, None, None, 0.001)) == {"timestamp"}  # nothing known yet: nothing claimed
+    assert set(sample) <= set(JSON_SCHEMAS["loop_health"]["properties"])
+
+
+def test_diagnostic_levels_map_onto_foxglove_log_levels():
+    assert [diagnostic_log_level(b) for b in (b"\x00", b"\x01", b"\x02", b"\x03")] == \
+        ["Info", "Warning", "Error", "Warning"]
+    assert all(hasattr(fm.LogLevel, diagnostic_log_level(n)) for n in range(5))
+
+
+def test_parameter_names_mark_read_only_and_resolve_back():
+    pmap = ParameterMap()
+    kp = pmap.add("/pantograph/controller_node", "controller.ffopid.Kp", read_only=False)
+    mode = pmap.add("/pantograph/controller_node", "clock_mode", read_only=True)
+    assert kp == "/pantograph/controller_node/controller.ffopid.Kp"
+    assert mode == "/pantograph/controller_node/clock_mode" + READ_ONLY_SUFFIX
+    assert pmap.resolve(kp) == ("/pantograph/controller_node", "controller.ffopid.Kp")
+    with pytest.raises(PermissionError, match="read-only"):
+        pmap.resolve(mode)
+    with pytest.raises(KeyError, match="unknown parameter"):
+        pmap.resolve("/pantograph/controller_node/nope")
+    assert pmap.nodes() == ["/pantograph/controller_node"] and len(pmap) == 2
+    assert pmap.foxglove_name("/pantograph/controller_node", "clock_mode") == mode
+
+
+def test_parameter_values_take_the_ros_type():
+    # Foxglove sends a whole-valued float as an integer; ROS refuses an integer for a double.
+    assert ParameterMap.to_ros([80, 78.5, 78], [78.0, 78.0, 78.0]) == [80.0, 78.5, 78.0]
+    assert isinstance(ParameterMap.to_ros(2, 0.5), float)
+    assert ParameterMap.to_ros(2, 5) == 2 and isinstance(ParameterMap.to_ros(2, 5), int)
+    assert ParameterMap.to_ros(True, False) is True
+    assert ParameterMap.to_ros("abc", 1.0) == "abc"  # left for the node to refuse with its reason
+    assert ParameterMap.to_foxglove((1.0, 2.0)) == [1.0, 2.0]
+    assert ParameterMap.to_foxglove(np.array([1.0, 2.0])) == [1.0, 2.0]
+
+
+def test_view_settings_from_the_shipped_file_and_their_errors():
+    document = read_parameter_file(None)
+    view = ViewSettings.from_mapping(document["view"])
+    assert (view.host, view.port, view.rate_hz) == ("127.0.0.1", 8765, 30.0)
+    Settings.from_document(document)  # the view section is a tool section: the nodes pass over it
+    with pytest.raises(ConfigError, match="view.port"):
+        ViewSettings.from_mapping({"port": 70000})
+    with pytest.raises(ConfigError, match="unknown key"):
+        ViewSettings.from_mapping({"prot": 1})
+
+
+def test_progress_off_a_terminal_is_plain_lines_with_an_eta():
+    from pantograph_control.tools.progress import PlainProgress, progress_bar
+
+    stream = io.StringIO()
+    bar = progress_bar(4, desc="runs", unit="run", file=stream)
+    assert isinstance(bar, PlainProgress)
+    now = [0.0]
+    bar = PlainProgress(4, desc="runs", unit="run", file=stream, every_s=10.0, clock=lambda: now[0])
+    for step in range(4):
+        now[0] += 6.0
+        bar.set_postfix_str(f"case{step}")
+        bar.update()
+    lines = stream.getvalue().splitlines()
+    assert "\r" not in stream.getvalue()
+    assert lines == ["runs: 1/4 run (25 %), 0:00:06 elapsed, ETA 0:00:18 [case0]",
+                     "runs: 3/4 run (75 %), 0:00:18 elapsed, ETA 0:00:06 [case2]",
+                     "runs: 4/4 run (100 %), 0:00:24 elapsed [case3]"]
