@@ -163,3 +163,14 @@ def test_progress_off_a_terminal_is_plain_lines_with_an_eta():
     assert lines == ["runs: 1/4 run (25 %), 0:00:06 elapsed, ETA 0:00:18 [case0]",
                      "runs: 3/4 run (75 %), 0:00:18 elapsed, ETA 0:00:06 [case2]",
                      "runs: 4/4 run (100 %), 0:00:24 elapsed [case3]"]
+
+
+def test_shipped_layout_is_current_and_shows_every_channel_of_the_view():
+    from pantograph_control.tools.view_layout import LAYOUT_FILE, layout_json
+
+    text = LAYOUT_FILE.read_text(encoding="utf-8")
+    assert text == layout_json(), "config/foxglove_layout.json is stale: python -m pantograph_control.tools.view_layout"
+    for topic in ("scene", "log", *JSON_SCHEMAS):
+        assert f'"/pantograph/{topic}' in text, topic
+    for panel in ("ThreeDee", "Plot", "Parameters", "Indicator", "Log"):
+        assert f'"panelType": "{panel}"' in text, panel
