@@ -1,13 +1,14 @@
 """The Foxglove live view node (``pantograph_view``): the package's topics over a Foxglove WebSocket server.
 
 It subscribes (best effort: the view never makes a lockstep writer wait) to
-``joint_states``, ``desired_end_effector``, ``actual_end_effector``,
-``tracking_error``, ``payload_estimate`` and ``/diagnostics``, and serves on
-``ws://<view.host>:<view.port>`` (default ``127.0.0.1:8765``, this machine only):
+``joint_states``, ``tracking_error``, ``payload_estimate`` and ``/diagnostics``, and
+serves on ``ws://<view.host>:<view.port>`` (default ``127.0.0.1:8765``, this machine only):
 
 - ``/<ns>/scene``: ``foxglove.SceneUpdate`` of the mechanism and the E trails at
   ``view.rate_hz`` of stamp time; the server's time is the newest state's stamp, so in
-  lockstep the app's clock is simulated time;
+  lockstep the app's clock is simulated time. The actual E is the forward kinematics of
+  the measured sliders and the desired E that plus the newest ``tracking_error``
+  (``E_des - E``, the controller's own pair), so two 1 kHz streams are read, not four;
 - ``/<ns>/tracking_error``, ``slider_force``, ``payload_estimate``, ``loop_health``:
   JSON series (``pantograph_sim.foxglove_view``), errors and forces at ``view.series_hz``;
 - ``/<ns>/log``: every diagnostics status as a ``foxglove.Log``.
@@ -26,8 +27,9 @@ from __future__ import annotations
 import sys
 import threading
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, Vector3Stamped
+from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -102,8 +104,9 @@ class ViewNode(Node):
         self.mechanism = MechanismView(PantographKinematics(self.settings.geometry), view.rate_hz,
                                        history_s=view.trail_s)
         self.period_s = control_period_ns(self.settings.rates.control_hz) * 1e-9
-        self._series_grid = {name: StampGrid(view.series_hz) for name in ("state", "error", "desired")}
-        self._actual_E = None
+        self._series_grid = {name: StampGrid(view.series_hz) for name in ("state", "error")}
+        self._kinematics = self.mechanism.kinematics
+        self._error_m = None  # the newest tracking error E_des - E [m]
         self._payload_kg = 0.0
         self._diagnostics: dict[str, dict] = {}
         self.scene_channel = SceneUpdateChannel(f"{namespace}/scene")
@@ -116,8 +119,6 @@ class ViewNode(Node):
         self._map_lock = threading.Lock()
         self.counters = {"scenes": 0, "parameter_sets": 0, "parameter_refusals": 0}
         self.create_subscription(JointState, "joint_states", self._on_state, _INPUT_QOS)
-        self.create_subscription(PointStamped, "desired_end_effector", self._on_desired, _INPUT_QOS)
-        self.create_subscription(PointStamped, "actual_end_effector", self._on_actual, _INPUT_QOS)
         self.create_subscription(Vector3Stamped, "tracking_error", self._on_error, _INPUT_QOS)
         self.create_subscription(Vector3Stamped, "payload_estimate", self._on_payload, _INPUT_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, _INPUT_QOS)
@@ -165,27 +166,24 @@ class ViewNode(Node):
             return
         if len(msg.effort) == 3:
             self.series["slider_force"].log(force_sample(stamp_ns, msg.effort), log_time=stamp_ns)
-        if self._actual_E is None:
+        try:
+            actual = self._kinematics.forward(q)
+        except ValueError:  # outside the workspace: nothing to draw
             return
-        frame = self.mechanism.observe(stamp_ns, q, self._actual_E)
+        if self._error_m is not None:
+            self.mechanism.add_desired(stamp_ns, actual + self._error_m)
+        frame = self.mechanism.observe(stamp_ns, q, actual)
         if frame is not None:
             self.scene_channel.log(self.scene_builder.scene(stamp_ns, frame, self._payload_kg), log_time=stamp_ns)
             self.server.broadcast_time(stamp_ns)
             self.counters["scenes"] += 1
 
-    def _on_actual(self, msg: PointStamped) -> None:
-        self._actual_E = (msg.point.x, msg.point.y, msg.point.z)
-
-    def _on_desired(self, msg: PointStamped) -> None:
-        stamp_ns = cv.time_to_ns(msg.header.stamp)
-        if self._series_grid["desired"].due(stamp_ns):
-            self.mechanism.add_desired(stamp_ns, (msg.point.x, msg.point.y, msg.point.z))
-
     def _on_error(self, msg: Vector3Stamped) -> None:
         stamp_ns = cv.time_to_ns(msg.header.stamp)
         if self._series_grid["error"].due(stamp_ns):
             v = msg.vector
-            self.series["tracking_error"].log(error_sample(stamp_ns, (v.x, v.y, v.z)), log_time=stamp_ns)
+            self._error_m = np.array([v.x, v.y, v.z])
+            self.series["tracking_error"].log(error_sample(stamp_ns, self._error_m), log_time=stamp_ns)
 
     def _on_payload(self, msg: Vector3Stamped) -> None:
         stamp_ns = cv.time_to_ns(msg.header.stamp)

@@ -1,0 +1,199 @@
+"""The Foxglove live view's cost: its CPU at 30 Hz, and the real-time loop with the view off and on.
+
+Run (from the repository root, venv active)::
+
+    python bench/bench_view.py --duration 10
+
+All in one run, so that every figure sees the same machine load (the load average is saved;
+on a shared machine the loop's figures move between runs by more than the view's share):
+
+1. In this process, thread CPU time per call: a scene (``SceneBuilder.scene`` of a
+   ``MechanismFrame`` and its protobuf encoding), one series sample (``error_sample`` and
+   its JSON), and the nominal ``inverse_dynamics(list, out=buf)`` call; the costs are also
+   given in inverse-dynamics calls (machine-independent).
+2. The three nodes in real time (``bench_realtime.realtime_system``, variant ``realtime``,
+   what ``pantograph_launch`` starts) with the view off, then with ``pantograph_view``
+   running beside them (scene at 30 Hz, series at 100 Hz): the loop's period, unanswered
+   states and latency both times, and the view process's CPU (``/proc/<pid>/stat``) over
+   1 s windows while the nodes run, as a share of one core (target: <= 5 %).
+
+Writes ``bench/results/view.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "test"))
+sys.path.insert(0, str(ROOT / "bench"))
+
+RESULTS = ROOT / "bench" / "results" / "view.json"
+TARGET_CPU_SHARE = 0.05
+
+
+def _thread_cpu_us(fn, repeats: int) -> float:
+    """Median thread CPU time of one ``fn()`` call [us] over ``repeats`` batches of 10."""
+    samples = []
+    for _ in range(repeats):
+        start = time.thread_time_ns()
+        for _ in range(10):
+            fn()
+        samples.append((time.thread_time_ns() - start) / 10 / 1000.0)
+    return float(np.median(samples))
+
+
+def in_process_costs(repeats: int = 300) -> dict:
+    """Scene and series sample against the nominal inverse dynamics, thread CPU [us] and in ID calls."""
+    from bench_inverse_dynamics import _states
+
+    from pantograph_control.core.config import TABLE1_MASSES, Geometry
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_sim.foxglove_view import SceneBuilder, error_sample
+    from pantograph_sim.live_view import MechanismView
+
+    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
+    lists = [tuple(v.tolist() for v in s) for s in _states(plant, 200)]
+    out = np.empty(3)
+    state = iter(lists * 10_000)
+    id_us = _thread_cpu_us(lambda: plant.inverse_dynamics(*next(state), out), repeats)
+    kinematics = PantographKinematics(Geometry())
+    view = MechanismView(kinematics, 30.0)
+    q = np.array([0.1487, 0.0031, 0.01])
+    E = kinematics.points(q).E
+    frame = None
+    for k in range(2000):  # 2 s of trails, a point every 20 ms
+        view.add_desired(k * 1_000_000, E)
+        frame = view.observe(k * 1_000_000, q, E) or frame
+    builder = SceneBuilder()
+    scene_us = _thread_cpu_us(lambda: builder.scene(0, frame, 1.0).encode(), repeats)
+    sample_us = _thread_cpu_us(lambda: json.dumps(error_sample(0, (0.001, 0.002, 0.003))), repeats)
+    return {"nominal_inverse_dynamics_us": round(id_us, 2),
+            "scene_build_and_encode_us": round(scene_us, 1),
+            "scene_in_id_calls": round(scene_us / id_us, 1),
+            "series_sample_json_us": round(sample_us, 2),
+            "series_sample_in_id_calls": round(sample_us / id_us, 2),
+            "scene_points": int(len(frame.segments) + len(frame.actual_path) + len(frame.desired_path))}
+
+
+class CpuSampler:
+    """CPU time of one process (user + system, ``/proc/<pid>/stat``) sampled every ``period_s`` on a thread."""
+
+    def __init__(self, pid: int, period_s: float = 1.0):
+        self.pid, self.period_s = pid, period_s
+        self.samples: list[tuple[float, float]] = []  # (monotonic s, CPU s)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._tick = os.sysconf("SC_CLK_TCK")
+
+    def _cpu_s(self) -> float | None:
+        try:
+            fields = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return None
+        return (int(fields[11]) + int(fields[12])) / self._tick
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            cpu = self._cpu_s()
+            if cpu is not None:
+                self.samples.append((time.monotonic(), cpu))
+            self._stop.wait(self.period_s)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+    def shares(self, start: float, end: float) -> list[float]:
+        """CPU share of one core in each sample window between ``start`` and ``end`` (monotonic s)."""
+        inside = [(t, c) for t, c in self.samples if start <= t <= end]
+        return [(c1 - c0) / (t1 - t0) for (t0, c0), (t1, c1) in zip(inside, inside[1:]) if t1 > t0]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loop_figures(run: dict) -> dict:
+    """The loop's figures of one ``realtime_system`` run."""
+    period = run["controller_period_from_command_stamps"]
+    latency = run["state_to_command_latency_here"]
+    return {"period_median_ms": period.get("median_ms"), "period_p99_ms": period.get("p99_ms"),
+            "unanswered_fraction": period.get("missed_fraction"),
+            "state_to_command_median_ms": latency.get("median_ms"), "state_to_command_p99_ms": latency.get("p99_ms"),
+            "plant_latency_p50_ms": run["plant_latency_p50_ms"],
+            "max_abs_tracking_error_m": run["max_abs_tracking_error_m"], "plant": run["plant_message"]}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=10.0, help="measurement of each node run [s]")
+    parser.add_argument("--trajectory", default="sine_2")
+    parser.add_argument("--controller", default="ffopid")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+
+    from bench_realtime import VARIANTS, realtime_system
+    from ros_harness import NodeProcesses, domain_id
+
+    from pantograph_control.tools.launcher import view_command
+
+    config = ROOT / "config" / "pantograph.yaml"
+    result = {"load_average_start": os.getloadavg(), "cpus": os.cpu_count(), "duration_s": args.duration,
+              "note": "shared machine: the loop's figures vary between runs by more than the view's share"}
+    result["in_process"] = in_process_costs()
+    print("in process:", result["in_process"], flush=True)
+    off = realtime_system(args.duration, config, args.trajectory, args.controller, VARIANTS["realtime"])
+    result["view_off"] = loop_figures(off)
+    print("view off:", result["view_off"], flush=True)
+    group = NodeProcesses(domain_id(), Path(off["node_logs"]))
+    view = group.start_command("view", [*view_command(config), "-p", f"view.port:={_free_port()}"])
+    try:
+        time.sleep(2.0)  # the view's start-up (imports, server) is not its running cost
+        with CpuSampler(view.pid) as sampler:
+            start = time.monotonic()
+            on = realtime_system(args.duration, config, args.trajectory, args.controller, VARIANTS["realtime"])
+            end = time.monotonic()
+    finally:
+        codes = group.stop()
+    shares = sampler.shares(start, end)
+    running = shares[len(shares) // 4: -1] or shares  # past the nodes' start-up, before their stop
+    result["view_on"] = loop_figures(on)
+    result["view_process"] = {
+        "cpu_share_of_a_core_median": round(float(np.median(running)), 4) if running else None,
+        "cpu_share_of_a_core_max": round(float(np.max(running)), 4) if running else None,
+        "cpu_share_whole_run": round((sampler.samples[-1][1] - sampler.samples[0][1])
+                                     / (sampler.samples[-1][0] - sampler.samples[0][0]), 4)
+        if len(sampler.samples) > 1 else None,
+        "target": TARGET_CPU_SHARE, "exit_code": codes.get("view"),
+        "log_tail": group.output("view").splitlines()[-3:]}
+    result["view_process"]["met"] = (None if result["view_process"]["cpu_share_of_a_core_median"] is None
+                                     else result["view_process"]["cpu_share_of_a_core_median"] <= TARGET_CPU_SHARE)
+    result["load_average_end"] = os.getloadavg()
+    print("view on:", result["view_on"], flush=True)
+    print("view process:", result["view_process"], flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
