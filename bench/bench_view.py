@@ -11,7 +11,16 @@ on a shared machine the loop's figures move between runs by more than the view's
    ``MechanismFrame`` and its protobuf encoding), one series sample (``error_sample`` and
    its JSON), and the nominal ``inverse_dynamics(list, out=buf)`` call; the costs are also
    given in inverse-dynamics calls (machine-independent).
-2. The three nodes in real time (``bench_realtime.realtime_system``, variant ``realtime``,
+2. The view node's input path driven in this process with 1 s of serialized 1 kHz
+   ``joint_states`` and ``tracking_error`` messages (``ViewNode.offer``, as its thread hands
+   on what it takes; no DDS): thread CPU per simulated second, i.e. the share of a core the
+   view's own work takes in a real-time run, and in ID calls per state.
+3. Lockstep, the three nodes and the view as processes: the view process's CPU seconds per
+   simulated second (the plant's ``sim_time_s``) and per wall second, DDS and the executor
+   included. Part of the view's cost is per wall second (its input thread wakes
+   ``view.series_hz`` times a second, the server, the executor's spin), part per message; a
+   lockstep run slower than real time (a loaded machine) inflates the first figure.
+4. The three nodes in real time (``bench_realtime.realtime_system``, variant ``realtime``,
    what ``pantograph_launch`` starts) with the view off, then with ``pantograph_view``
    running beside them (scene at 30 Hz, series at 100 Hz): the loop's period, unanswered
    states and latency both times, and the view process's CPU (``/proc/<pid>/stat``) over
@@ -131,6 +140,100 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def view_callbacks(id_us: float, seconds: float = 1.0) -> dict:
+    """Thread CPU of the view node's callbacks for ``seconds`` of 1 kHz states and errors, in this process."""
+    import rclpy
+    from rclpy.context import Context
+
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from pantograph_control.nodes import conversions as cv
+    from pantograph_control.nodes.view_node import ViewNode
+
+    context = Context()
+    rclpy.init(context=context)
+    node = ViewNode(context=context, parameter_overrides=[rclpy.parameter.Parameter("view.port", value=0)])
+    try:
+        q = np.array([0.1487, 0.0031, 0.01])
+        n = int(seconds * 1000)
+        states = [serialize_message(cv.joint_state_msg(k * 1_000_000, q + [0.0, 1e-5 * k, 0.0], np.zeros(3),
+                                                       np.ones(3))) for k in range(n)]
+        errors = [serialize_message(cv.vector_msg(k * 1_000_000, (1e-4, 2e-4, 0.0))) for k in range(n)]
+        (_, error_grid, on_error), (_, state_grid, on_state) = node._fast
+        start = time.thread_time_ns()
+        for state, error in zip(states, errors):  # as the view's thread hands them on (take_inputs)
+            node.offer(error, Vector3Stamped, error_grid, on_error)
+            node.offer(state, JointState, state_grid, on_state)
+        cpu_s = (time.thread_time_ns() - start) * 1e-9
+        scenes = node.counters["scenes"]
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return {"cpu_share_of_a_core_per_simulated_second": round(cpu_s / seconds, 4), "scenes": scenes,
+            "per_state_us": round(cpu_s / n * 1e6, 2), "per_state_in_id_calls": round(cpu_s / n * 1e6 / id_us, 2)}
+
+
+def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
+    """The view process's CPU per simulated second beside the three lockstep nodes."""
+    import tempfile
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+
+    from ros_harness import NodeProcesses, domain_id
+
+    from pantograph_control.tools.launcher import view_command
+
+    sim_time = {}
+    context = Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node("bench_view_probe", context=context)
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name.endswith("plant_node"):
+                sim_time["now"] = float({kv.key: kv.value for kv in status.values}["sim_time_s"])
+
+    probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    group = NodeProcesses(domain_id(), Path(tempfile.mkdtemp(prefix="bench_view_")))
+    try:
+        for name in ("plant", "controller", "trajectory"):
+            group.start(name, None, {"clock_mode": "lockstep", "trajectory.name": trajectory,
+                                     "diagnostics_period_s": 0.2} | ({"use_sim_time": True} if name != "plant" else {}))
+        view = group.start_command("view", [*view_command(None), "-p", f"view.port:={_free_port()}"])
+        sampler = CpuSampler(view.pid, period_s=0.2)
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and (sim_time.get("now", 0.0) < 0.2
+                                               or "Foxglove live view on" not in group.output("view")):
+            executor.spin_once(timeout_sec=0.05)  # past every start-up, the view's imports included
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        with sampler:
+            first = (time.monotonic(), sim_time["now"])
+            end = time.monotonic() + wall_s
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            last = (time.monotonic(), sim_time["now"])
+    finally:
+        codes = group.stop()
+        executor.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    cpu = sampler.samples[-1][1] - sampler.samples[0][1]
+    simulated = last[1] - first[1]
+    return {"simulated_s": round(simulated, 3), "wall_s": round(last[0] - first[0], 3),
+            "view_cpu_s": round(cpu, 3),
+            "cpu_share_of_a_core_per_simulated_second": round(cpu / simulated, 4) if simulated > 0 else None,
+            "cpu_share_of_a_core_per_wall_second": round(cpu / (last[0] - first[0]), 4),
+            "exit_codes": codes}
+
+
 def loop_figures(run: dict) -> dict:
     """The loop's figures of one ``realtime_system`` run."""
     period = run["controller_period_from_command_stamps"]
@@ -145,6 +248,7 @@ def loop_figures(run: dict) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=10.0, help="measurement of each node run [s]")
+    parser.add_argument("--lockstep-s", type=float, default=10.0, help="wall time of the lockstep run [s]")
     parser.add_argument("--trajectory", default="sine_2")
     parser.add_argument("--controller", default="ffopid")
     parser.add_argument("--out", type=Path, default=RESULTS)
@@ -160,6 +264,10 @@ def main(argv=None) -> int:
               "note": "shared machine: the loop's figures vary between runs by more than the view's share"}
     result["in_process"] = in_process_costs()
     print("in process:", result["in_process"], flush=True)
+    result["view_callbacks"] = view_callbacks(result["in_process"]["nominal_inverse_dynamics_us"])
+    print("view callbacks:", result["view_callbacks"], flush=True)
+    result["lockstep_view_process"] = lockstep_view_cpu(args.lockstep_s, args.trajectory)
+    print("lockstep view process:", result["lockstep_view_process"], flush=True)
     off = realtime_system(args.duration, config, args.trajectory, args.controller, VARIANTS["realtime"])
     result["view_off"] = loop_figures(off)
     print("view off:", result["view_off"], flush=True)

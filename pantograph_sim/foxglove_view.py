@@ -19,6 +19,7 @@ The Foxglove SDK is imported by :class:`SceneBuilder` only, so the rest runs wit
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
@@ -28,7 +29,7 @@ from pantograph_control.core.config import mapping_to_dataclass
 from pantograph_control.core.schema import check_fields, param
 from pantograph_sim.live_view import PART_STYLES, MechanismFrame, StampGrid  # noqa: F401 - StampGrid re-exported
 
-__all__ = ["ViewSettings", "SceneBuilder", "StampGrid", "error_sample", "force_sample", "payload_sample",
+__all__ = ["ViewSettings", "SceneBuilder", "StampGrid", "cdr_stamp_ns", "error_sample", "force_sample", "payload_sample",
            "health_sample", "diagnostic_log_level", "ParameterMap", "READ_ONLY_SUFFIX", "JSON_SCHEMAS"]
 
 #: Appended to the Foxglove name of a read-only ROS parameter (the protocol has no read-only flag).
@@ -67,6 +68,24 @@ class ViewSettings:
     def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "ViewSettings":
         """Validate the ``view:`` mapping (unknown keys are an error; missing ones take the defaults)."""
         return mapping_to_dataclass(cls, mapping, "view")
+
+
+def cdr_stamp_ns(raw: bytes) -> int:
+    """``header.stamp`` [ns] of a serialized message that starts with a ``std_msgs/Header``.
+
+    The CDR encapsulation (4 bytes: big- or little-endian) is followed by the stamp's
+    ``int32 sec`` and ``uint32 nanosec``; reading them costs nothing next to a
+    deserialization, so the view deserializes only the samples its grid keeps.
+
+    Raises
+    ------
+    ValueError
+        If ``raw`` is too short or not CDR.
+    """
+    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
+        raise ValueError(f"not a CDR message with a header ({len(raw)} bytes, starting {bytes(raw[:4])!r})")
+    sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _stamp(stamp_ns: int) -> dict:

@@ -37,6 +37,7 @@ EXPECTED_SCRIPTS = {
     "pantograph_record": "pantograph_control.tools.recording:main",
     "pantograph_report": "pantograph_control.tools.report:main",
     "pantograph_experiment": "pantograph_control.tools.experiment:main",
+    "pantograph_view": "pantograph_control.nodes.view_node:main",
 }
 EXPECTED_PACKAGES = {
     "pantograph_control",
@@ -199,7 +200,7 @@ def test_colcon_installs_share_files(colcon_build: ColconBuild):
     assert marker.is_file(), marker
     assert (share / "config" / "pantograph.yaml").is_file()
     assert (share / "urdf" / "pantograph.urdf").is_file(), "urdf/pantograph.urdf (generated, committed)"
-    for pattern in ("config/*.yaml", "config/*.xml", "urdf/*", "launch/*.py"):
+    for pattern in ("config/*.yaml", "config/*.xml", "config/*.json", "urdf/*", "launch/*.py"):
         for source in sorted(ROOT.glob(pattern)):
             if source.is_file():
                 target = share / source.relative_to(ROOT)

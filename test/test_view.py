@@ -174,3 +174,19 @@ def test_shipped_layout_is_current_and_shows_every_channel_of_the_view():
         assert f'"/pantograph/{topic}' in text, topic
     for panel in ("ThreeDee", "Plot", "Parameters", "Indicator", "Log"):
         assert f'"panelType": "{panel}"' in text, panel
+
+
+def test_stamp_read_from_the_serialized_header_equals_the_messages():
+    from rclpy.serialization import serialize_message
+
+    from pantograph_control.nodes import conversions as cv
+    from pantograph_sim.foxglove_view import cdr_stamp_ns
+
+    for stamp_ns in (0, 1_234_000_000, 987_654_321_123_456_789 % (2**31 * 10**9)):
+        raw = serialize_message(cv.joint_state_msg(stamp_ns, Q, np.zeros(3), np.ones(3)))
+        assert cdr_stamp_ns(raw) == stamp_ns
+        assert cdr_stamp_ns(serialize_message(cv.vector_msg(stamp_ns, (1.0, 2.0, 3.0)))) == stamp_ns
+    big_endian = b"\x00\x00\x00\x00" + (5).to_bytes(4, "big") + (7).to_bytes(4, "big")
+    assert cdr_stamp_ns(big_endian) == 5_000_000_007
+    with pytest.raises(ValueError, match="not a CDR message"):
+        cdr_stamp_ns(b"\x00\x01\x00")

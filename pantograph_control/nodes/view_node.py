@@ -31,10 +31,12 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import ParameterType
+import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from pantograph_control.core.control_loop import control_period_ns
@@ -50,6 +52,7 @@ from pantograph_sim.foxglove_view import (
     SceneBuilder,
     StampGrid,
     ViewSettings,
+    cdr_stamp_ns,
     diagnostic_log_level,
     error_sample,
     force_sample,
@@ -65,6 +68,12 @@ DEFAULT_NAMESPACE = "pantograph"
 VIEWED_NODES = ("plant_node", "controller_node", "trajectory_node")
 #: Every input is read best effort: a reliable keep-all writer (lockstep) never waits for the view.
 _INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: The 1 kHz inputs (joint_states, tracking_error): DDS keeps up to this many between two takes.
+_FAST_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def _unused(msg) -> None:
+    """The callback of a subscription no executor serves (its messages are taken by a thread)."""
 
 
 def _wait(future, timeout_s: float):
@@ -118,8 +127,19 @@ class ViewNode(Node):
                          for name in VIEWED_NODES}
         self._map_lock = threading.Lock()
         self.counters = {"scenes": 0, "parameter_sets": 0, "parameter_refusals": 0}
-        self.create_subscription(JointState, "joint_states", self._on_state, _INPUT_QOS)
-        self.create_subscription(Vector3Stamped, "tracking_error", self._on_error, _INPUT_QOS)
+        # The 1 kHz inputs are not the executor's: an executor wake-up per message (two streams at
+        # 1 kHz) would cost more than the view's work. A node of the same context that no executor spins
+        # holds their subscriptions; a thread takes what arrived view.series_hz times a second, serialized,
+        # reads each stamp from its CDR header and deserializes only the samples the stamp grid keeps.
+        self._inputs = rclpy.create_node("view_node_inputs", namespace=self.get_namespace(), context=self.context)
+        self._fast = [  # tracking_error first: the desired E of a state uses the newest error
+            (self._inputs.create_subscription(Vector3Stamped, "tracking_error", _unused, _FAST_QOS, raw=True),
+             self._series_grid["error"], self._on_error),
+            (self._inputs.create_subscription(JointState, "joint_states", _unused, _FAST_QOS, raw=True),
+             self._series_grid["state"], self._on_state),
+        ]
+        self._stop = threading.Event()
+        self._taker = threading.Thread(target=self._take_loop, name="view_inputs", daemon=True)
         self.create_subscription(Vector3Stamped, "payload_estimate", self._on_payload, _INPUT_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, _INPUT_QOS)
         self.server = foxglove.start_server(
@@ -128,6 +148,7 @@ class ViewNode(Node):
         where = "every interface: other machines can connect" if view.host in ("0.0.0.0", "::") else "this address only"
         self.get_logger().info(f"Foxglove live view on ws://{view.host}:{self.server.port} ({where}); "
                                f"scene at {view.rate_hz} Hz of stamp time, series at {view.series_hz} Hz")
+        self._taker.start()
 
     @property
     def settings_view(self) -> ViewSettings:
@@ -152,14 +173,43 @@ class ViewNode(Node):
         return Settings.from_document({**document, **values})
 
     def destroy_node(self):
+        self._stop.set()
+        if self._taker.is_alive():
+            self._taker.join(timeout=1.0)
         self.server.stop()
+        self._inputs.destroy_node()
         return super().destroy_node()
+
+    def take_inputs(self) -> int:
+        """Take every ``tracking_error`` and ``joint_states`` message that arrived; returns how many."""
+        taken = 0
+        for subscription, grid, handler in self._fast:
+            while True:
+                with subscription.handle:
+                    message = subscription.handle.take_message(subscription.msg_type, True)
+                if message is None:
+                    break
+                taken += 1
+                self.offer(message[0], subscription.msg_type, grid, handler)
+        return taken
+
+    @staticmethod
+    def offer(raw: bytes, msg_type, grid: StampGrid, handler) -> None:
+        """One serialized message: to ``handler`` deserialized if its stamp is due on ``grid``."""
+        try:
+            due = grid.due(cdr_stamp_ns(raw))
+        except ValueError:
+            return
+        if due:
+            handler(deserialize_message(raw, msg_type))
+
+    def _take_loop(self) -> None:
+        period_s = 1.0 / self._view.series_hz
+        while not self._stop.wait(period_s):
+            self.take_inputs()
 
     # ------------------------------------------------------------------ topics
     def _on_state(self, msg: JointState) -> None:
-        stamp_ns = cv.time_to_ns(msg.header.stamp)
-        if not self._series_grid["state"].due(stamp_ns):
-            return
         try:
             stamp_ns, q, _ = cv.parse_joint_state(msg)
         except cv.ConversionError:
@@ -180,10 +230,9 @@ class ViewNode(Node):
 
     def _on_error(self, msg: Vector3Stamped) -> None:
         stamp_ns = cv.time_to_ns(msg.header.stamp)
-        if self._series_grid["error"].due(stamp_ns):
-            v = msg.vector
-            self._error_m = np.array([v.x, v.y, v.z])
-            self.series["tracking_error"].log(error_sample(stamp_ns, self._error_m), log_time=stamp_ns)
+        v = msg.vector
+        self._error_m = np.array([v.x, v.y, v.z])
+        self.series["tracking_error"].log(error_sample(stamp_ns, self._error_m), log_time=stamp_ns)
 
     def _on_payload(self, msg: Vector3Stamped) -> None:
         stamp_ns = cv.time_to_ns(msg.header.stamp)
