@@ -20,7 +20,11 @@ on a shared machine the loop's figures move between runs by more than the view's
    included. Part of the view's cost is per wall second (its input thread wakes
    ``view.series_hz`` times a second, the server, the executor's spin), part per message; a
    lockstep run slower than real time (a loaded machine) inflates the first figure.
-4. The three nodes in real time (``bench_realtime.realtime_system``, variant ``realtime``,
+4. The view process fed by this process alone: ``joint_states`` and ``tracking_error``
+   published at 1 kHz of wall time (stamped on the control grid), no other node: the view's
+   CPU per wall second at the real-time input rate, whether or not the machine lets a real-time
+   loop close.
+5. The three nodes in real time (``bench_realtime.realtime_system``, variant ``realtime``,
    what ``pantograph_launch`` starts) with the view off, then with ``pantograph_view``
    running beside them (scene at 30 Hz, series at 100 Hz): the loop's period, unanswered
    states and latency both times, and the view process's CPU (``/proc/<pid>/stat``) over
@@ -234,6 +238,65 @@ def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
             "exit_codes": codes}
 
 
+def fed_view_cpu(seconds: float) -> dict:
+    """The view process's CPU share while this process publishes both 1 kHz inputs for ``seconds``."""
+    import tempfile
+
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import JointState
+
+    from ros_harness import NodeProcesses, domain_id
+
+    from pantograph_control.nodes import conversions as cv
+    from pantograph_control.tools.launcher import view_command
+
+    context = Context()
+    rclpy.init(context=context)
+    feeder = rclpy.create_node("bench_view_feeder", namespace="pantograph", context=context)
+    pub_state = feeder.create_publisher(JointState, "joint_states", 10)
+    pub_error = feeder.create_publisher(Vector3Stamped, "tracking_error", 10)
+    q = np.array([0.1487, 0.0031, 0.01])
+    sent = [0]
+
+    def publish():
+        k = sent[0]
+        stamp_ns = k * 1_000_000
+        pub_error.publish(cv.vector_msg(stamp_ns, (1e-4, 2e-4, 0.0)))
+        pub_state.publish(cv.joint_state_msg(stamp_ns, q + [0.0, 1e-5 * (k % 1000), 0.0], np.zeros(3), np.ones(3)))
+        sent[0] += 1
+
+    executor = EventsExecutor(context=context)
+    executor.add_node(feeder)
+    group = NodeProcesses(domain_id(), Path(tempfile.mkdtemp(prefix="bench_view_fed_")))
+    try:
+        view = group.start_command("view", [*view_command(None), "-p", f"view.port:={_free_port()}"])
+        deadline = time.monotonic() + 60.0
+        while "Foxglove live view on" not in group.output("view") and time.monotonic() < deadline:
+            time.sleep(0.1)
+        feeder.create_timer(0.001, publish)
+        end = time.monotonic() + 1.0  # discovery
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        with CpuSampler(view.pid, period_s=0.5) as sampler:
+            first_sent, start = sent[0], time.monotonic()
+            end = start + seconds
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            rate = (sent[0] - first_sent) / (time.monotonic() - start)
+    finally:
+        codes = group.stop()
+        executor.shutdown(timeout_sec=1.0)
+        feeder.destroy_node()
+        rclpy.try_shutdown(context=context)
+    cpu = sampler.samples[-1][1] - sampler.samples[0][1]
+    wall = sampler.samples[-1][0] - sampler.samples[0][0]
+    return {"published_pairs_per_s": round(rate, 1), "view_cpu_share_of_a_core": round(cpu / wall, 4),
+            "view_cpu_per_1000_pairs_ms": round(cpu / wall / max(rate, 1e-9) * 1e6, 3), "exit_codes": codes}
+
+
 def loop_figures(run: dict) -> dict:
     """The loop's figures of one ``realtime_system`` run."""
     period = run["controller_period_from_command_stamps"]
@@ -249,6 +312,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=10.0, help="measurement of each node run [s]")
     parser.add_argument("--lockstep-s", type=float, default=10.0, help="wall time of the lockstep run [s]")
+    parser.add_argument("--fed-s", type=float, default=10.0, help="wall time of the view fed at 1 kHz [s]")
+    parser.add_argument("--skip-realtime", action="store_true", help="leave out the real-time runs (step 5)")
     parser.add_argument("--trajectory", default="sine_2")
     parser.add_argument("--controller", default="ffopid")
     parser.add_argument("--out", type=Path, default=RESULTS)
@@ -268,6 +333,10 @@ def main(argv=None) -> int:
     print("view callbacks:", result["view_callbacks"], flush=True)
     result["lockstep_view_process"] = lockstep_view_cpu(args.lockstep_s, args.trajectory)
     print("lockstep view process:", result["lockstep_view_process"], flush=True)
+    result["fed_view_process"] = fed_view_cpu(args.fed_s)
+    print("view process fed at 1 kHz:", result["fed_view_process"], flush=True)
+    if args.skip_realtime:
+        return _write(args.out, result)
     off = realtime_system(args.duration, config, args.trajectory, args.controller, VARIANTS["realtime"])
     result["view_off"] = loop_figures(off)
     print("view off:", result["view_off"], flush=True)
@@ -294,12 +363,16 @@ def main(argv=None) -> int:
         "log_tail": group.output("view").splitlines()[-3:]}
     result["view_process"]["met"] = (None if result["view_process"]["cpu_share_of_a_core_median"] is None
                                      else result["view_process"]["cpu_share_of_a_core_median"] <= TARGET_CPU_SHARE)
-    result["load_average_end"] = os.getloadavg()
     print("view on:", result["view_on"], flush=True)
     print("view process:", result["view_process"], flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    print(f"wrote {args.out}")
+    return _write(args.out, result)
+
+
+def _write(path: Path, result: dict) -> int:
+    result["load_average_end"] = os.getloadavg()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {path}")
     return 0
 
 

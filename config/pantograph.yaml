@@ -193,6 +193,6 @@
       host: "127.0.0.1"           # this machine only; "0.0.0.0" serves every interface (logged)
       port: 8765                  # Foxglove's default; 0: any free port (logged)
       rate_hz: 30.0               # scene updates per second of stamp time (simulated time in lockstep)
-      series_hz: 100.0            # error and force samples per second of stamp time
+      series_hz: 50.0             # error and force samples per second of stamp time (and of the scene's input)
       trail_s: 2.0                # length of the desired and actual E trails [s]
       parameter_timeout_s: 2.0    # wait for a node's parameter service [s]

@@ -25,11 +25,11 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import mapping_to_dataclass
+from pantograph_control.core.config import ConfigError, mapping_to_dataclass
 from pantograph_control.core.schema import check_fields, param
 from pantograph_sim.live_view import PART_STYLES, MechanismFrame, StampGrid  # noqa: F401 - StampGrid re-exported
 
-__all__ = ["ViewSettings", "SceneBuilder", "StampGrid", "cdr_stamp_ns", "error_sample", "force_sample", "payload_sample",
+__all__ = ["ViewSettings", "SceneBuilder", "StampGrid", "TakePacer", "cdr_stamp_ns", "error_sample", "force_sample", "payload_sample",
            "health_sample", "diagnostic_log_level", "ParameterMap", "READ_ONLY_SUFFIX", "JSON_SCHEMAS"]
 
 #: Appended to the Foxglove name of a read-only ROS parameter (the protocol has no read-only flag).
@@ -53,8 +53,11 @@ class ViewSettings:
                       description="Port of the WebSocket server (0: any free port, logged).")
     rate_hz: float = param(30.0, unit="Hz", gt=0.0, le=200.0,
                            description="Scene updates per second of stamp time (simulated time in lockstep).")
-    series_hz: float = param(100.0, unit="Hz", gt=0.0, le=1000.0,
-                             description="Samples per second of stamp time of the error and force series.")
+    series_hz: float = param(
+        50.0, unit="Hz", gt=0.0, le=1000.0,
+        description="Samples per second of stamp time of the error and force series, and of the states the "
+                    "scene is drawn from (at least rate_hz). Each sample is one take of the newest 1 kHz "
+                    "message, the view's main cost.")
     trail_s: float = param(2.0, unit="s", gt=0.0, le=60.0, description="Length of the desired and actual E trails.")
     parameter_timeout_s: float = param(
         2.0, unit="s", gt=0.0, le=30.0,
@@ -63,6 +66,9 @@ class ViewSettings:
 
     def __post_init__(self):
         check_fields(self, "view")
+        if self.series_hz < self.rate_hz:
+            raise ConfigError(f"view.series_hz = {self.series_hz} Hz must be >= view.rate_hz = {self.rate_hz} Hz: "
+                              "the scene is drawn from the sampled states")
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "ViewSettings":
@@ -86,6 +92,38 @@ def cdr_stamp_ns(raw: bytes) -> int:
         raise ValueError(f"not a CDR message with a header ({len(raw)} bytes, starting {bytes(raw[:4])!r})")
     sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
     return sec * 1_000_000_000 + nanosec
+
+
+class TakePacer:
+    """How long the view's input thread waits between two takes of the newest 1 kHz samples [s].
+
+    The inputs keep only their newest sample (depth 1: no message queues up for the
+    view), so one take per period of ``series_hz`` *of stamp time* gives the series
+    their rate. In real time that is one take per period of wall time; a lockstep run
+    ``s`` times faster than real time needs ``s`` takes in that time, so the wait is the
+    period divided by the speed measured between the last two takes (never below
+    ``min_wait_s``, never above the period: a slower run is sampled more often than needed).
+    """
+
+    def __init__(self, series_hz: float, min_wait_s: float = 0.001):
+        if not series_hz > 0.0:
+            raise ValueError(f"series_hz must be > 0 [Hz], got {series_hz}")
+        self.period_s = 1.0 / series_hz
+        self.min_wait_s = min(min_wait_s, self.period_s)
+        self._last: tuple[float, int] | None = None  # (wall [s], stamp [ns]) of the previous take
+        self.wait_s = self.period_s
+
+    def next_wait(self, now_s: float, newest_stamp_ns: int | None) -> float:
+        """The wait after a take at wall time ``now_s`` [s] whose newest stamp was ``newest_stamp_ns``."""
+        if newest_stamp_ns is None:
+            return self.wait_s
+        if self._last is not None and newest_stamp_ns > self._last[1] and now_s > self._last[0]:
+            speed = (newest_stamp_ns - self._last[1]) * 1e-9 / (now_s - self._last[0])
+            self.wait_s = min(self.period_s, max(self.min_wait_s, self.period_s / max(speed, 1e-9)))
+        elif self._last is not None and newest_stamp_ns < self._last[1]:  # a restarted run
+            self.wait_s = self.period_s
+        self._last = (now_s, newest_stamp_ns)
+        return self.wait_s
 
 
 def _stamp(stamp_ns: int) -> dict:

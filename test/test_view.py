@@ -144,6 +144,8 @@ def test_view_settings_from_the_shipped_file_and_their_errors():
         ViewSettings.from_mapping({"port": 70000})
     with pytest.raises(ConfigError, match="unknown key"):
         ViewSettings.from_mapping({"prot": 1})
+    with pytest.raises(ConfigError, match="series_hz"):
+        ViewSettings.from_mapping({"rate_hz": 60.0, "series_hz": 50.0})
 
 
 def test_progress_off_a_terminal_is_plain_lines_with_an_eta():
@@ -176,6 +178,7 @@ def test_shipped_layout_is_current_and_shows_every_channel_of_the_view():
         assert f'"panelType": "{panel}"' in text, panel
 
 
+@pytest.mark.ros
 def test_stamp_read_from_the_serialized_header_equals_the_messages():
     from rclpy.serialization import serialize_message
 
@@ -190,3 +193,16 @@ def test_stamp_read_from_the_serialized_header_equals_the_messages():
     assert cdr_stamp_ns(big_endian) == 5_000_000_007
     with pytest.raises(ValueError, match="not a CDR message"):
         cdr_stamp_ns(b"\x00\x01\x00")
+
+
+def test_take_pacer_takes_once_per_series_period_of_stamp_time():
+    from pantograph_sim.foxglove_view import TakePacer
+
+    pacer = TakePacer(100.0)
+    assert pacer.next_wait(0.0, None) == pytest.approx(0.01)  # nothing yet: the period
+    pacer.next_wait(0.0, 0)
+    assert pacer.next_wait(0.01, 10 * MS) == pytest.approx(0.01)  # real time
+    assert pacer.next_wait(0.02, 40 * MS) == pytest.approx(0.01 / 3)  # lockstep 3x faster than real time
+    assert pacer.next_wait(0.03, 540 * MS) == pytest.approx(0.001)  # never below 1 ms
+    assert pacer.next_wait(1.03, 550 * MS) == pytest.approx(0.01)  # slower than real time: the period
+    assert pacer.next_wait(1.04, 0) == pytest.approx(0.01)  # a restarted run

@@ -22,6 +22,7 @@ from pantograph_control.tools.launcher import view_command
 from ros_harness import *  # noqa: F401,F403
 
 websockets_client = pytest.importorskip("websockets.sync.client")
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 NS = "/pantograph"
@@ -41,7 +42,7 @@ class ProtocolClient:
         deadline = time.monotonic() + timeout_s
         while True:
             try:
-                self.ws = websockets_client.connect(url, subprotocols=[SUBPROTOCOL], open_timeout=2)
+                self.ws = websockets_client.connect(url, subprotocols=[SUBPROTOCOL], open_timeout=2, legacy=True)
                 break
             except OSError:
                 if time.monotonic() > deadline:

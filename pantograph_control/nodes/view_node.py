@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -51,6 +52,7 @@ from pantograph_sim.foxglove_view import (
     ParameterMap,
     SceneBuilder,
     StampGrid,
+    TakePacer,
     ViewSettings,
     cdr_stamp_ns,
     diagnostic_log_level,
@@ -68,8 +70,8 @@ DEFAULT_NAMESPACE = "pantograph"
 VIEWED_NODES = ("plant_node", "controller_node", "trajectory_node")
 #: Every input is read best effort: a reliable keep-all writer (lockstep) never waits for the view.
 _INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-#: The 1 kHz inputs (joint_states, tracking_error): DDS keeps up to this many between two takes.
-_FAST_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: The 1 kHz inputs (joint_states, tracking_error): DDS keeps the newest sample for the next take.
+_FAST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def _unused(msg) -> None:
@@ -129,8 +131,9 @@ class ViewNode(Node):
         self.counters = {"scenes": 0, "parameter_sets": 0, "parameter_refusals": 0}
         # The 1 kHz inputs are not the executor's: an executor wake-up per message (two streams at
         # 1 kHz) would cost more than the view's work. A node of the same context that no executor spins
-        # holds their subscriptions; a thread takes what arrived view.series_hz times a second, serialized,
-        # reads each stamp from its CDR header and deserializes only the samples the stamp grid keeps.
+        # holds their subscriptions (depth 1: the newest sample); a thread takes it, serialized,
+        # view.series_hz times a second of stamp time (TakePacer), reads its stamp from the CDR header
+        # and deserializes only a sample the stamp grid keeps.
         self._inputs = rclpy.create_node("view_node_inputs", namespace=self.get_namespace(), context=self.context)
         self._fast = [  # tracking_error first: the desired E of a state uses the newest error
             (self._inputs.create_subscription(Vector3Stamped, "tracking_error", _unused, _FAST_QOS, raw=True),
@@ -180,33 +183,35 @@ class ViewNode(Node):
         self._inputs.destroy_node()
         return super().destroy_node()
 
-    def take_inputs(self) -> int:
-        """Take every ``tracking_error`` and ``joint_states`` message that arrived; returns how many."""
-        taken = 0
+    def take_inputs(self) -> int | None:
+        """Take the newest ``tracking_error`` and ``joint_states`` messages; returns the newest stamp [ns] or None."""
+        newest = None
         for subscription, grid, handler in self._fast:
             while True:
                 with subscription.handle:
                     message = subscription.handle.take_message(subscription.msg_type, True)
                 if message is None:
                     break
-                taken += 1
-                self.offer(message[0], subscription.msg_type, grid, handler)
-        return taken
+                stamp_ns = self.offer(message[0], subscription.msg_type, grid, handler)
+                newest = stamp_ns if newest is None or (stamp_ns or 0) > newest else newest
+        return newest
 
     @staticmethod
-    def offer(raw: bytes, msg_type, grid: StampGrid, handler) -> None:
-        """One serialized message: to ``handler`` deserialized if its stamp is due on ``grid``."""
+    def offer(raw: bytes, msg_type, grid: StampGrid, handler) -> int | None:
+        """One serialized message: to ``handler`` deserialized if its stamp is due on ``grid``; returns the stamp."""
         try:
-            due = grid.due(cdr_stamp_ns(raw))
+            stamp_ns = cdr_stamp_ns(raw)
         except ValueError:
-            return
-        if due:
+            return None
+        if grid.due(stamp_ns):
             handler(deserialize_message(raw, msg_type))
+        return stamp_ns
 
     def _take_loop(self) -> None:
-        period_s = 1.0 / self._view.series_hz
-        while not self._stop.wait(period_s):
-            self.take_inputs()
+        pacer = TakePacer(self._view.series_hz)
+        wait_s = pacer.period_s
+        while not self._stop.wait(wait_s):
+            wait_s = pacer.next_wait(time.monotonic(), self.take_inputs())
 
     # ------------------------------------------------------------------ topics
     def _on_state(self, msg: JointState) -> None:
