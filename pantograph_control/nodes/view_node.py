@@ -31,7 +31,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
-from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.msg import ParameterEvent, ParameterType
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -118,7 +118,8 @@ class ViewNode(Node):
         self._series_grid = {name: StampGrid(view.series_hz) for name in ("state", "error")}
         self._kinematics = self.mechanism.kinematics
         self._error_m = None  # the newest tracking error E_des - E [m]
-        self._payload_kg = 0.0
+        self._plant_payload_kg = 0.0  # the plant's payload_kg (its diagnostics)
+        self._estimated_payload_kg: float | None = None  # the controller's estimate, when it runs one
         self._diagnostics: dict[str, dict] = {}
         self.scene_channel = SceneUpdateChannel(f"{namespace}/scene")
         self.log_channel = LogChannel(f"{namespace}/log")
@@ -145,12 +146,14 @@ class ViewNode(Node):
         self._taker = threading.Thread(target=self._take_loop, name="view_inputs", daemon=True)
         self.create_subscription(Vector3Stamped, "payload_estimate", self._on_payload, _INPUT_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, _INPUT_QOS)
+        # A change made elsewhere (ros2 param set, a parameter file load) reaches the panel too.
+        self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, 10)
         self.server = foxglove.start_server(
             name="pantograph_view", host=view.host, port=view.port,
             capabilities=[Capability.Parameters, Capability.Time], server_listener=_listener(self))
         where = "every interface: other machines can connect" if view.host in ("0.0.0.0", "::") else "this address only"
         self.get_logger().info(f"Foxglove live view on ws://{view.host}:{self.server.port} ({where}); "
-                               f"scene at {view.rate_hz} Hz of stamp time, series at {view.series_hz} Hz")
+                               f"scene at {view.rate_hz} Hz of stamp time, series at {view.series_hz} Hz of stamp time")
         self._taker.start()
 
     @property
@@ -229,7 +232,8 @@ class ViewNode(Node):
             self.mechanism.add_desired(stamp_ns, actual + self._error_m)
         frame = self.mechanism.observe(stamp_ns, q, actual)
         if frame is not None:
-            self.scene_channel.log(self.scene_builder.scene(stamp_ns, frame, self._payload_kg), log_time=stamp_ns)
+            payload_kg = self._plant_payload_kg if self._estimated_payload_kg is None else self._estimated_payload_kg
+            self.scene_channel.log(self.scene_builder.scene(stamp_ns, frame, payload_kg), log_time=stamp_ns)
             self.server.broadcast_time(stamp_ns)
             self.counters["scenes"] += 1
 
@@ -241,7 +245,7 @@ class ViewNode(Node):
 
     def _on_payload(self, msg: Vector3Stamped) -> None:
         stamp_ns = cv.time_to_ns(msg.header.stamp)
-        self._payload_kg = max(0.0, msg.vector.x)
+        self._estimated_payload_kg = max(0.0, msg.vector.x)
         self.series["payload_estimate"].log(payload_sample(stamp_ns, msg.vector.x, msg.vector.y, msg.vector.z),
                                             log_time=stamp_ns)
 
@@ -253,8 +257,8 @@ class ViewNode(Node):
             values = {kv.key: kv.value for kv in status.values}
             kind = status.name.rsplit("/", 1)[-1]
             self._diagnostics[kind] = values
-            if kind == "plant_node" and "payload_kg" in values and not self._payload_kg:
-                self._payload_kg = max(0.0, float(values["payload_kg"]))
+            if kind == "plant_node" and "payload_kg" in values:
+                self._plant_payload_kg = max(0.0, float(values["payload_kg"]))
             self.log_channel.log(Log(
                 timestamp=Timestamp(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000),
                 level=getattr(LogLevel, diagnostic_log_level(status.level)),
@@ -315,7 +319,7 @@ class ViewNode(Node):
         if not names or any(name not in self.parameter_map.names() for name in names):
             self._refresh_map()
         pmap = self.parameter_map
-        wanted = names or pmap.names()
+        wanted = set(names or pmap.names())
         result = []
         for node in pmap.nodes():
             ros_names = [n for n in pmap.ros_names(node) if pmap.foxglove_name(node, n) in wanted]
@@ -324,6 +328,15 @@ class ViewNode(Node):
             for ros_name, value in self._values(node, ros_names).items():
                 result.append(self._foxglove_parameter(pmap.foxglove_name(node, ros_name), value))
         return result
+
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
+        pmap = self.parameter_map
+        changed = [(pmap.foxglove_name(event.node, p.name), p.value) for p in (*event.new_parameters,
+                                                                                 *event.changed_parameters)]
+        updates = [self._foxglove_parameter(name, parameter_value_to_python(value))
+                   for name, value in changed if name is not None]
+        if updates:
+            self.server.publish_parameter_values(updates)
 
     def set_parameters(self, parameters: list) -> list:
         """Foxglove's set: each value through the node's ``set_parameters`` service; answers the values now."""
