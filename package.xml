@@ -38,7 +38,8 @@
   <exec_depend>python3-pybullet-pip</exec_depend>
   <!-- Not listed (no rosdep key checked): rosbags, mcap, mcap-ros2-support, used only by
        pantograph_record/pantograph_report on machines without rosbag2. With apt ROS use
-       `ros2 bag`, or `pip install -r requirements/dev.txt`. -->
+       `ros2 bag`, or `pip install -r requirements/dev.txt`. Nor foxglove-sdk (pantograph_view, opt-in,
+       the nodes never import it) and websockets (its test's client): pip only, in requirements/dev.txt. -->
 
   <!-- Tests (colcon test / pytest). -->
   <test_depend>python3-pytest</test_depend>

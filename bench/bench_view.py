@@ -132,10 +132,32 @@ class CpuSampler:
         self._stop.set()
         self._thread.join()
 
+    def used(self) -> tuple[float, float]:
+        """``(CPU s, wall s)`` between the first and the last sample."""
+        (t0, c0), (t1, c1) = self.samples[0], self.samples[-1]
+        return c1 - c0, t1 - t0
+
     def shares(self, start: float, end: float) -> list[float]:
         """CPU share of one core in each sample window between ``start`` and ``end`` (monotonic s)."""
         inside = [(t, c) for t, c in self.samples if start <= t <= end]
         return [(c1 - c0) / (t1 - t0) for (t0, c0), (t1, c1) in zip(inside, inside[1:]) if t1 > t0]
+
+
+def _spin_for(executor, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+
+
+def _stop(group, executor, node, context) -> dict:
+    """Stop the processes, then this process's node and context; the processes' exit codes."""
+    import rclpy
+
+    codes = group.stop()
+    executor.shutdown(timeout_sec=1.0)
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return codes
 
 
 def _free_port() -> int:
@@ -215,21 +237,14 @@ def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
         while time.monotonic() < deadline and (sim_time.get("now", 0.0) < 0.2
                                                or "Foxglove live view on" not in group.output("view")):
             executor.spin_once(timeout_sec=0.05)  # past every start-up, the view's imports included
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        _spin_for(executor, 1.0)
         with sampler:
             first = (time.monotonic(), sim_time["now"])
-            end = time.monotonic() + wall_s
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
+            _spin_for(executor, wall_s)
             last = (time.monotonic(), sim_time["now"])
     finally:
-        codes = group.stop()
-        executor.shutdown(timeout_sec=1.0)
-        probe.destroy_node()
-        rclpy.try_shutdown(context=context)
-    cpu = sampler.samples[-1][1] - sampler.samples[0][1]
+        codes = _stop(group, executor, probe, context)
+    cpu, _ = sampler.used()
     simulated = last[1] - first[1]
     return {"simulated_s": round(simulated, 3), "wall_s": round(last[0] - first[0], 3),
             "view_cpu_s": round(cpu, 3),
@@ -277,22 +292,14 @@ def fed_view_cpu(seconds: float) -> dict:
         while "Foxglove live view on" not in group.output("view") and time.monotonic() < deadline:
             time.sleep(0.1)
         feeder.create_timer(0.001, publish)
-        end = time.monotonic() + 1.0  # discovery
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        _spin_for(executor, 1.0)  # discovery
         with CpuSampler(view.pid, period_s=0.5) as sampler:
             first_sent, start = sent[0], time.monotonic()
-            end = start + seconds
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
+            _spin_for(executor, seconds)
             rate = (sent[0] - first_sent) / (time.monotonic() - start)
     finally:
-        codes = group.stop()
-        executor.shutdown(timeout_sec=1.0)
-        feeder.destroy_node()
-        rclpy.try_shutdown(context=context)
-    cpu = sampler.samples[-1][1] - sampler.samples[0][1]
-    wall = sampler.samples[-1][0] - sampler.samples[0][0]
+        codes = _stop(group, executor, feeder, context)
+    cpu, wall = sampler.used()
     return {"published_pairs_per_s": round(rate, 1), "view_cpu_share_of_a_core": round(cpu / wall, 4),
             "view_cpu_per_1000_pairs_ms": round(cpu / wall / max(rate, 1e-9) * 1e6, 3), "exit_codes": codes}
 
@@ -356,9 +363,7 @@ def main(argv=None) -> int:
     result["view_process"] = {
         "cpu_share_of_a_core_median": round(float(np.median(running)), 4) if running else None,
         "cpu_share_of_a_core_max": round(float(np.max(running)), 4) if running else None,
-        "cpu_share_whole_run": round((sampler.samples[-1][1] - sampler.samples[0][1])
-                                     / (sampler.samples[-1][0] - sampler.samples[0][0]), 4)
-        if len(sampler.samples) > 1 else None,
+        "cpu_share_whole_run": round(sampler.used()[0] / sampler.used()[1], 4) if len(sampler.samples) > 1 else None,
         "target": TARGET_CPU_SHARE, "exit_code": codes.get("view"),
         "log_tail": group.output("view").splitlines()[-3:]}
     result["view_process"]["met"] = (None if result["view_process"]["cpu_share_of_a_core_median"] is None

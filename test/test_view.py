@@ -206,3 +206,18 @@ def test_take_pacer_takes_once_per_series_period_of_stamp_time():
     assert pacer.next_wait(0.03, 540 * MS) == pytest.approx(0.001)  # never below 1 ms
     assert pacer.next_wait(1.03, 550 * MS) == pytest.approx(0.01)  # slower than real time: the period
     assert pacer.next_wait(1.04, 0) == pytest.approx(0.01)  # a restarted run
+
+
+def test_docs_list_every_view_setting_with_its_default():
+    from pathlib import Path
+
+    from pantograph_control.core.schema import parameter_specs
+
+    rows = {line.split("|")[1].strip(): line for line in
+            (Path(__file__).resolve().parents[1] / "docs" / "view.md").read_text(encoding="utf-8").splitlines()
+            if line.startswith("| `view.")}
+    specs = list(parameter_specs(ViewSettings(), "view"))
+    assert set(rows) == {f"`{spec.name}`" for spec in specs}
+    for spec in specs:
+        default = f'"{spec.default}"' if isinstance(spec.default, str) else repr(spec.default)
+        assert f"`{default}`" in rows[f"`{spec.name}`"], spec.name
