@@ -292,6 +292,8 @@ class ControllerNode(Node):
         values.update(self.health.report())
         if self.health.overloaded:
             level = "ERROR"
+        gains = self.loop.config.controller_settings.gains()  # the active controller's (a live retune shows here)
+        values.update(K=list(gains.K), Kp=list(gains.Kp), Ki=list(gains.Ki))
         values.update(self.supervisor.counters)
         values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal
         values.update(self.loop.payload_report())  # estimate, uncertainty, status, fallback reason
