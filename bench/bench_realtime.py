@@ -25,8 +25,8 @@ All in one run, so that every figure sees the same machine load:
    * ``composed``: as ``realtime``, the three nodes in one process on one EventsExecutor
      (``pantograph_composed``, as ``pantograph_launch --composed`` starts it);
    * ``realtime_fifo`` (opt-in, not in the default list): as ``realtime`` with
-     config/realtime_scheduling.yaml's ``realtime.thread_priority`` (SCHED_FIFO 50 for the loop thread)
-     and ``realtime.lock_memory`` in the plant and controller; ``composed_fifo`` the same for
+     config/realtime_scheduling.yaml's ``scheduling.thread_priority`` (SCHED_FIFO 50 for the loop thread)
+     and ``scheduling.lock_memory`` in the plant and controller; ``composed_fifo`` the same for
      ``composed`` (granted to root or an rtprio/memlock limit; each node logs what it got).
 
 ``--hog N`` runs N busy loops (one process each, normal priority) beside everything
@@ -360,7 +360,7 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         params_files.append(ROOT / variant["_gains"])  # layered after the file, as pantograph_launch does
     elif "_gains" in variant:
         ctrl |= overlay_parameters(ROOT / variant["_gains"])
-    scheduling = {}  # realtime.thread_priority and lock_memory: the plant's and the controller's
+    scheduling = {}  # scheduling.thread_priority and lock_memory: the plant's and the controller's
     if "_scheduling" in variant and variant.get("_composed"):
         params_files.append(ROOT / variant["_scheduling"])
     elif "_scheduling" in variant:

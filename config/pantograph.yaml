@@ -186,11 +186,12 @@
       overrun_fraction: 0.2     # > 20 % of the ticks over a period in 1 s: ERROR (idle: < 1 %)
       unanswered_fraction: 0.25 # > 25 % of the states unanswered in 1 s: ERROR (idle: 6-9 % in 3 processes)
       recovery_s: 3.0           # recovered after this long below both
-    # ---- real time: scheduling of the loop thread (docs/ros_interface.md, "Real-time scheduling"),
-    # the delay's gain schedule (docs/reliability.md, "Overload")
-    realtime:
+    # ---- real time: scheduling of the loop thread (docs/ros_interface.md, "Real-time scheduling")
+    scheduling:
       thread_priority: 0        # 0: normal scheduling; 1..99: SCHED_FIFO (config/realtime_scheduling.yaml: 50)
       lock_memory: false        # true: mlockall, no page faults on the loop (config/realtime_scheduling.yaml)
+    # ---- real time: the delay's gain schedule (docs/reliability.md, "Overload")
+    realtime:
       gain_schedule: true                # gains of config/delay_schedule.yaml for the delay measured (real time only)
       gain_schedule_hold_s: 5.0          # back to a smaller delay's gains after this long without the load
 

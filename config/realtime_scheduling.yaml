@@ -8,6 +8,6 @@
 # a SCHED_FIFO thread that cannot keep up (or spins, clock_spin_s) takes its core from every normal process on it.
 /**:
   ros__parameters:
-    realtime:
+    scheduling:
       thread_priority: 50       # SCHED_FIFO priority of the loop thread (0: normal scheduling)
       lock_memory: true         # mlockall(MCL_CURRENT | MCL_FUTURE): no page fault on the loop

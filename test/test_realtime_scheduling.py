@@ -1,4 +1,4 @@
-"""realtime.thread_priority and realtime.lock_memory (nodes/runtime.py): one request per process, applied to
+"""scheduling.thread_priority and scheduling.lock_memory (nodes/runtime.py): one request per process, applied to
 its loop thread only, refusals said and survived."""
 
 import os
@@ -31,7 +31,7 @@ class _Node:
 
 
 def _scheduled(name, priority, lock):
-    return _Node(name, {"realtime.thread_priority": priority, "realtime.lock_memory": lock})
+    return _Node(name, {"scheduling.thread_priority": priority, "scheduling.lock_memory": lock})
 
 
 def test_one_request_per_process_from_the_nodes_that_declare_it():

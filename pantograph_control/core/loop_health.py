@@ -54,7 +54,7 @@ RECENT_ANSWERS = 4
 MAX_SCHEDULED_DELAY = 8
 #: What a user does about an overloaded loop (the ERROR line ends with it).
 OVERLOAD_ADVICE = ("run `pantograph_launch --check`; use --composed; lower rates.control_hz; "
-                   "close other programs; realtime.thread_priority")
+                   "close other programs; scheduling.thread_priority")
 
 
 @lru_cache(maxsize=1)

@@ -50,6 +50,7 @@ __all__ = [
     "NominalSettings",
     "RealtimeSettings",
     "OverloadSettings",
+    "SchedulingSettings",
     "TrajectoryStreamSettings",
     "VisualizationSettings",
     "Settings",
@@ -141,21 +142,6 @@ class RealtimeSettings:
                     "diagnostics report the loop as degraded when the median state-to-command latency "
                     "exceeds d periods.",
     )
-    thread_priority: int = param(
-        0, unit="-", ge=0, le=99, nodes=(PLANT_NODE, CONTROLLER_NODE),
-        description="Real time: scheduling of the process's loop thread (the plant's clock thread; a controller "
-                    "process alone: its executor thread), as ros2_control's thread_priority. 0: normal scheduling; "
-                    "1..99: SCHED_FIFO at that priority (root, CAP_SYS_NICE or an rtprio limit; refused, the node "
-                    "logs why and runs with normal scheduling). config/realtime_scheduling.yaml sets 50; off by "
-                    "default: a FIFO thread that falls behind takes its core from every normal process on it.",
-    )
-    lock_memory: bool = param(
-        False, nodes=(PLANT_NODE, CONTROLLER_NODE),
-        description="Real time: lock the process's memory (mlockall(MCL_CURRENT | MCL_FUTURE)): no page fault "
-                    "or swap-in on the loop. Needs root, CAP_IPC_LOCK or an unlimited memlock limit (a bounded "
-                    "limit is refused: a process that could not grow would fail later); refused, the node logs "
-                    "why and runs unlocked.",
-    )
     gain_schedule: bool = param(
         True,
         description="Real time: switch bumplessly to the gains of config/delay_schedule.yaml for the loop delay "
@@ -171,6 +157,30 @@ class RealtimeSettings:
 
     def __post_init__(self):
         check_fields(self, "realtime")
+
+
+@dataclass(frozen=True)
+class SchedulingSettings:
+    """The ``scheduling:`` section: how the plant's and controller's processes ask the OS for real time."""
+
+    thread_priority: int = param(
+        0, unit="-", ge=0, le=99,
+        description="Real time: scheduling of the process's loop thread (the plant's clock thread; a controller "
+                    "process alone: its executor thread), as ros2_control's thread_priority. 0: normal scheduling; "
+                    "1..99: SCHED_FIFO at that priority (root, CAP_SYS_NICE or an rtprio limit; refused, the node "
+                    "logs why and runs with normal scheduling). config/realtime_scheduling.yaml sets 50; off by "
+                    "default: a FIFO thread that falls behind takes its core from every normal process on it.",
+    )
+    lock_memory: bool = param(
+        False,
+        description="Real time: lock the process's memory (mlockall(MCL_CURRENT | MCL_FUTURE)): no page fault "
+                    "or swap-in on the loop. Needs root, CAP_IPC_LOCK or an unlimited memlock limit (a bounded "
+                    "limit is refused: a process that could not grow would fail later); refused, the node logs "
+                    "why and runs unlocked.",
+    )
+
+    def __post_init__(self):
+        check_fields(self, "scheduling")
 
 
 @dataclass(frozen=True)
@@ -330,6 +340,7 @@ class Settings:
     )
     realtime: RealtimeSettings = section(RealtimeSettings, read_only=True, nodes=_CONTROLLER)
     overload: OverloadSettings = section(OverloadSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
+    scheduling: SchedulingSettings = section(SchedulingSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
     trajectory: TrajectoryStreamSettings = section(TrajectoryStreamSettings, read_only=True,
                                                    nodes=(TRAJECTORY_NODE,))
     visualization: VisualizationSettings = section(VisualizationSettings, read_only=True, nodes=_PLANT)

@@ -97,7 +97,7 @@ class DeadlineThread:
     real-time loops do without a real-time kernel). A deadline already passed is served at once. ``tick()`` returning False, or
     raising (the traceback goes to stderr and the process is asked to stop with
     SIGTERM, as an exception in an executor callback would end it), ends the thread.
-    The thread is the process's loop thread for :func:`apply_scheduling` (``realtime.thread_priority``).
+    The thread is the process's loop thread for :func:`apply_scheduling` (``scheduling.thread_priority``).
     """
 
     def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str,
@@ -155,27 +155,27 @@ def loop_threads() -> list[threading.Thread]:
 
 @dataclass(frozen=True)
 class SchedulingRequest:
-    """``realtime.thread_priority`` (0: normal, 1..99: SCHED_FIFO) and ``realtime.lock_memory`` of a process."""
+    """``scheduling.thread_priority`` (0: normal, 1..99: SCHED_FIFO) and ``scheduling.lock_memory`` of a process."""
 
     thread_priority: int = 0
     lock_memory: bool = False
 
 
 def scheduling_request(nodes) -> SchedulingRequest | None:
-    """The request of the nodes that declare ``realtime.thread_priority`` (None: no node does).
+    """The request of the nodes that declare ``scheduling.thread_priority`` (None: no node does).
 
     Raises
     ------
     ValueError
         If they disagree: one process has one scheduling (a composed process with per-node overrides).
     """
-    values = {node.get_name(): (int(node.get_parameter("realtime.thread_priority").value),
-                                bool(node.get_parameter("realtime.lock_memory").value))
-              for node in nodes if node.has_parameter("realtime.thread_priority")}
+    values = {node.get_name(): (int(node.get_parameter("scheduling.thread_priority").value),
+                                bool(node.get_parameter("scheduling.lock_memory").value))
+              for node in nodes if node.has_parameter("scheduling.thread_priority")}
     if not values:
         return None
     if len(set(values.values())) > 1:
-        raise ValueError(f"realtime.thread_priority and realtime.lock_memory must be the same on all nodes of one "
+        raise ValueError(f"scheduling.thread_priority and scheduling.lock_memory must be the same on all nodes of one "
                          f"process, got {values}")
     return SchedulingRequest(*next(iter(values.values())))
 
@@ -234,10 +234,10 @@ def apply_scheduling(request: SchedulingRequest | None, clock_modes: set, log) -
     lines: list[tuple[bool, str]] = []
     if request.thread_priority == 0 and not request.lock_memory:
         if clock_modes == {"realtime"}:
-            lines.append((True, "normal scheduling (realtime.thread_priority 0, realtime.lock_memory false; "
+            lines.append((True, "normal scheduling (scheduling.thread_priority 0, scheduling.lock_memory false; "
                                 "config/realtime_scheduling.yaml asks for SCHED_FIFO and locked memory)"))
     elif clock_modes != {"realtime"}:
-        lines.append((True, "lockstep: realtime.thread_priority and realtime.lock_memory not applied (no deadline)"))
+        lines.append((True, "lockstep: scheduling.thread_priority and scheduling.lock_memory not applied (no deadline)"))
     else:
         if request.lock_memory:
             lines.append(lock_memory())
