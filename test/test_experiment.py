@@ -40,9 +40,16 @@ def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
 def test_plan_covers_the_study():
     cases = ex.plan_cases()
     ids = [c.run_id for c in cases]
-    plain = 3 * 5 * 2 + 3 * 2 * 2  # Table 3 + pick-and-place; noise at 0 and 4 kg, two velocity sources
+    noise_free, noisy = 3 * 5 * 2, 3 * 2 * 2  # Table 3 + pick-and-place; noise at 0 and 4 kg, two velocity sources
+    plain = noise_free + noisy * ex.DEFAULT_SEEDS  # each noisy cell once per noise seed
     # + FFOPID and NRIC with payload estimation, + FFOPID's run-time payload change, plain and -pe
     assert len(ids) == len(set(ids)) == plain + plain * 2 // 3 + 2
+    seeded = [c for c in cases if c.noise_variance_m2 > 0]
+    assert {c.noise_seed for c in seeded} == set(range(ex.DEFAULT_SEEDS))
+    assert all(c.noise_seed is None for c in cases if c.noise_variance_m2 == 0)
+    assert len(ex.plan_cases(seeds=3)) == len(cases) - noisy * 5 // 3 * (ex.DEFAULT_SEEDS - 3)
+    with pytest.raises(ValueError, match="seeds"):
+        ex.plan_cases(seeds=0)
     trajectory, at_s, payload_kg = ex.PAYLOAD_CHANGE
     changes = [c for c in cases if c.payload_change_s is not None]
     assert [c.run_id for c in changes] == [f"ffopid-{trajectory}-0to4kg-at2s", f"ffopid-{trajectory}-0to4kg-at2s-pe"]
@@ -52,13 +59,15 @@ def test_plan_covers_the_study():
     assert {ex.gains_file(c) for c in cases if c.noise_variance_m2 == 0} == {ex.NOISE_FREE_GAINS}
     assert {ex.gains_file(c) for c in cases if c.noise_variance_m2 > 0} == {None}
     assert {c.controller for c in cases if c.payload_estimation} == {"ffopid", "nric"}
-    assert "ffopid-pick_and_place-4kg-pe" in ids and "nric-sine_20-4kg-noise-kalman-pe" in ids
+    assert "ffopid-pick_and_place-4kg-pe" in ids and "nric-sine_20-4kg-noise-kalman-pe-seed0" in ids
     assert len(ex.plan_cases(payload_estimation=False)) == plain
+    assert ex.Case("ffopid", "sine_20", 0.0, 1e-9, "kalman", True, noise_seed=3).run_id == \
+        "ffopid-sine_20-0kg-noise-kalman-pe-seed3"
     for trajectory in ex.TABLE3_TRAJECTORIES + ("pick_and_place",):
         for payload in (0.0, 4.0):
             for controller in CONTROLLERS:
                 assert ex.Case(controller, trajectory, payload).run_id in ids
-    assert "ffopid-sine_20-0kg-noise-kalman" in ids and "ffopid-sine_20-0kg-noise-plant" in ids
+    assert "ffopid-sine_20-0kg-noise-kalman-seed9" in ids and "ffopid-sine_20-0kg-noise-plant-seed0" in ids
     quick = ex.plan_cases(quick=True)
     assert {c.velocity_source for c in quick} == {"plant", "kalman"}
 
@@ -73,7 +82,7 @@ def test_paper_table_matches_design_notes():
 
 
 def test_run_write_and_validate(tmp_path):
-    cases = ex.plan_cases()
+    cases = ex.plan_cases(seeds=2)
     records = ex.run_cases(cases, runner=synthetic_runner, jobs=2, out_dir=tmp_path, progress=False,
                            backend="synthetic")
     assert [r.run_id for r in records] == [c.run_id for c in cases]  # order kept across processes
@@ -114,10 +123,16 @@ def test_run_write_and_validate(tmp_path):
         ("noise-free", "config/pantograph.yaml + config/noise_free.yaml"), ("noisy", "config/pantograph.yaml"))}
     assert "| K |" in text and "| nric | 1 / 2 / 3 |" in gains_rows[("noisy", "config/pantograph.yaml", "nric")]
     assert by_id["ipid-sine_6-4kg"]["gains_file"] == "config/pantograph.yaml + config/noise_free.yaml"
-    assert by_id["ipid-sine_20-4kg-noise-kalman"]["gains_file"] == "config/pantograph.yaml"
+    assert by_id["ipid-sine_20-4kg-noise-kalman-seed1"]["gains_file"] == "config/pantograph.yaml"
+    assert by_id["ipid-sine_20-4kg-noise-kalman-seed1"]["cell_id"] == "ipid-sine_20-4kg-noise-kalman"
+    assert by_id["ipid-sine_20-4kg-noise-kalman-seed1"]["noise_seed"] == 1 and r["noise_seed"] is None
     every_run = text.split("## Every run")[1]
     assert "| ipid-sine_6-4kg | noise-free | ok |" in every_run
-    assert "| ipid-sine_20-4kg-noise-kalman | noisy | ok |" in every_run
+    assert "| ipid-sine_20-4kg-noise-kalman-seed0 | noisy | ok |" in every_run
+    # The noise case as statistics over its seeds, each -pe cell paired with its plain cell on the same seed.
+    noise = text.split("## The noise case over noise seeds")[1].split("## Run-time payload change")[0]
+    assert "| ffopid-sine_20-4kg-noise-kalman | 2 | 0.200 | 0.200 | 0.200 | - | - |" in noise
+    assert "| ffopid-sine_20-4kg-noise-kalman-pe | 2 | 0.100 | 0.100 | 0.100 | 0.500 | 0.500 |" in noise
     # The run-time payload change: its own section, not a Table 3 row, and drawn with the estimates.
     change = by_id["ffopid-sine_2-0to4kg-at2s-pe"]
     assert change["payload_change"] == {"at_s": 2.0, "before_kg": 0.0} and change["paper_max_ee_error_m"] is None

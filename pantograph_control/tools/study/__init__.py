@@ -17,6 +17,8 @@ from pantograph_control.tools.study.cli import main
 from pantograph_control.tools.study.demo import DEMO_CASE, run_demo, write_series_bag
 from pantograph_control.tools.study.outputs import (
     gains_markdown,
+    noise_markdown,
+    noise_statistics,
     plot_payload_estimates,
     plot_table3,
     runs_markdown,
@@ -24,6 +26,7 @@ from pantograph_control.tools.study.outputs import (
     write_outputs,
 )
 from pantograph_control.tools.study.plan import (
+    DEFAULT_SEEDS,
     NOISE_FREE_GAINS,
     NOISE_VARIANCE_M2,
     OBSERVER_TYPE,
@@ -60,6 +63,7 @@ from pantograph_control.tools.study.schema import (
 
 __all__ = [
     "BACKENDS",
+    "DEFAULT_SEEDS",
     "DEMO_CASE",
     "NOISE_FREE_GAINS",
     "NOISE_VARIANCE_M2",
@@ -83,6 +87,8 @@ __all__ = [
     "main",
     "model_based_controllers",
     "node_parameters",
+    "noise_markdown",
+    "noise_statistics",
     "paper_value",
     "plan_cases",
     "plot_payload_estimates",

@@ -12,7 +12,7 @@ from typing import Sequence
 from pantograph_control.core.controllers import CONTROLLERS
 from pantograph_control.tools.study.demo import run_demo
 from pantograph_control.tools.study.outputs import write_outputs
-from pantograph_control.tools.study.plan import plan_cases
+from pantograph_control.tools.study.plan import DEFAULT_SEEDS, plan_cases
 from pantograph_control.tools.study.runners import nodes_runner, run_cases, simulate_case
 
 __all__ = ["main"]
@@ -38,6 +38,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
     parser.add_argument("--quick", action="store_true", help="a small subset of the runs")
     parser.add_argument("--only", nargs="*", help="run ids (or substrings) to keep")
+    parser.add_argument("--seeds", type=int, default=DEFAULT_SEEDS,
+                        help=f"noise seeds per noisy cell, plant.noise_seed 0..N-1 (default {DEFAULT_SEEDS}); "
+                             "the noise-free cells run once")
     parser.add_argument("--no-plots", action="store_true")
     args = parser.parse_args(argv)
     if args.out is None:
@@ -45,7 +48,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.mode == "demo":
         return run_demo(args.out, args.config)
 
-    cases = plan_cases(quick=args.quick)
+    if args.seeds < 1:
+        parser.error(f"--seeds must be at least 1, got {args.seeds}")
+    cases = plan_cases(quick=args.quick, seeds=args.seeds)
     if args.through_nodes:  # the run-time payload change is in-process (its node test: test_payload_estimation_nodes)
         cases = [c for c in cases if c.payload_change_s is None]
     if args.only:
@@ -58,7 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.time()
     records = run_cases(cases, runner=runner, config_path=args.config, jobs=jobs, out_dir=args.out,
                         backend=backend)
-    meta = {"backend": backend, "runs": len(records), "quick": args.quick,
+    meta = {"backend": backend, "runs": len(records), "quick": args.quick, "noise_seeds": args.seeds,
             "config": args.config or "package default", "wall_time_s": round(time.time() - started, 1),
             "jobs": jobs or os.cpu_count()}
     paths = write_outputs(records, args.out, config_path=args.config, plots=not args.no_plots, meta=meta)

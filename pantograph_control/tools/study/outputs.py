@@ -24,7 +24,7 @@ from pantograph_control.tools.study.plan import (
 from pantograph_control.tools.study.runners import _case_settings
 from pantograph_control.tools.study.schema import SCHEMA_VERSION, RunRecord, json_safe, validate_results
 
-__all__ = ["table3_markdown", "runs_markdown", "gains_markdown", "plot_table3", "plot_payload_estimates",
+__all__ = ["table3_markdown", "noise_markdown", "noise_statistics", "runs_markdown", "gains_markdown", "plot_table3", "plot_payload_estimates",
            "write_outputs", "mm"]
 
 #: Bar colours of the controllers, in :func:`paper_order`.
@@ -77,6 +77,46 @@ def _error_cell(record: RunRecord | None) -> str:
     return mm(record.max_ee_error_m) + mark
 
 
+def noise_statistics(records: Sequence[RunRecord]) -> list[dict]:
+    """The noisy cells as statistics over their seeds, each ``-pe`` cell paired with its plain cell.
+
+    Returns one dict per noisy cell (in the order of ``records``): ``cell_id``, ``seeds`` (the
+    seeds of its ``ok`` runs), ``max_ee_error_m`` (per seed), ``median_m``, ``p90_m``, ``max_m``,
+    and for a ``-pe`` cell ``ratio`` (per seed: its max error over the plain controller's on the
+    same seed) with ``ratio_median`` and ``ratio_max`` (NaN without a plain run of the seed). A
+    run that is not ``ok`` counts as an infinite error (it is never hidden by a statistic).
+    """
+    cells: dict[str, dict[int, float]] = {}
+    for r in records:
+        if r.noise and r.payload_change is None:
+            error = r.max_ee_error_m if r.status == "ok" and _finite(r.max_ee_error_m) else math.inf
+            cells.setdefault(r.cell_id or r.run_id, {})[r.noise_seed] = error
+    rows = []
+    for cell, by_seed in cells.items():
+        seeds = sorted(by_seed, key=lambda s: -1 if s is None else s)
+        errors = np.array([by_seed[s] for s in seeds])
+        row = {"cell_id": cell, "seeds": seeds, "max_ee_error_m": errors.tolist(),
+               "median_m": float(np.median(errors)), "p90_m": float(np.percentile(errors, 90)),
+               "max_m": float(errors.max())}
+        plain = cells.get(cell.removesuffix("-pe")) if cell.endswith("-pe") else None
+        if plain is not None:
+            ratio = np.array([by_seed[s] / plain[s] if s in plain else math.nan for s in seeds])
+            row.update(ratio=ratio.tolist(), ratio_median=float(np.median(ratio)), ratio_max=float(np.max(ratio)))
+        rows.append(row)
+    return rows
+
+
+def noise_markdown(records: Sequence[RunRecord]) -> str:
+    """The noisy cells over their seeds [mm]: median, p90, max, and the ``-pe`` runs' paired ratio."""
+    lines = ["| cell | seeds | median [mm] | p90 [mm] | max [mm] | -pe / plain, same seed: median | max |",
+             "|---|---|---|---|---|---|---|"]
+    for row in noise_statistics(records):
+        ratio = (f"{row['ratio_median']:.3f} | {row['ratio_max']:.3f}" if "ratio" in row else "- | -")
+        lines.append(f"| {row['cell_id']} | {len(row['seeds'])} | {mm(row['median_m'])} | {mm(row['p90_m'])} "
+                     f"| {mm(row['max_m'])} | {ratio} |")
+    return "\n".join(lines) + "\n"
+
+
 def runs_markdown(records: Sequence[RunRecord]) -> str:
     """Every run: errors, split, forces, chatter."""
     lines = [
@@ -123,6 +163,11 @@ def _series_of(record: RunRecord, out_dir: Path, force_limit_N) -> RunSeries | N
     return RunSeries(label=label + (" + payload est." if record.payload_estimation else ""),
                      t_s=t[keep], ee_desired_m=des, ee_actual_m=act, ee_error_m=des - act,
                      force_t_s=t[keep], force_N=data["force_N"][keep], force_limit_N=tuple(force_limit_N))
+
+
+def _drawn(record: RunRecord) -> bool:
+    """Whether the per-case figures draw ``record``: every noise-free run, a noisy cell's first seed only."""
+    return record.noise_seed in (None, 0)
 
 
 def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
@@ -174,7 +219,7 @@ def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Pa
     """
     from pantograph_control.tools.report import _pyplot
 
-    chosen = [r for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER
+    chosen = [r for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER and _drawn(r)
               and (r.trajectory in ("pick_and_place", "sine_20") or r.payload_change is not None)
               and (out_dir / "series" / f"{r.run_id}.npz").is_file()]
     series = [(r, np.load(out_dir / "series" / f"{r.run_id}.npz")) for r in chosen]
@@ -225,11 +270,12 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
         except Exception:
             limits = ActuatorLimits().force_limit_N
         groups: dict[str, list[RunRecord]] = {}
-        for r in records:
+        drawn = [r for r in records if _drawn(r)]
+        for r in drawn:
             # A -pe run is drawn with its plain counterpart: same figures, one more line each.
-            groups.setdefault(r.run_id.split("-", 1)[1].removesuffix("-pe"), []).append(r)
-        if any(r.noise for r in records):  # the noise pair side by side, per controller
-            groups["sine_20-noise-compare"] = [r for r in records if r.noise and not r.payload_estimation]
+            groups.setdefault((r.cell_id or r.run_id).split("-", 1)[1].removesuffix("-pe"), []).append(r)
+        if any(r.noise for r in drawn):  # the noise pair side by side, per controller
+            groups["sine_20-noise-compare"] = [r for r in drawn if r.noise and not r.payload_estimation]
         for group, members in groups.items():
             runs = [s for s in (_series_of(r, out, limits) for r in members) if s is not None]
             if runs:
@@ -250,6 +296,7 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
         table3_markdown(records),
         "![table3](table3.png)" if plots else "", "",
         "![payload estimate](payload_estimate.png)" if "payload_estimate_png" in paths else "", "",
+        *_noise_section(records),
         *_payload_change_markdown(records),
         "## Gains used", "",
         "Every controller tuned by the same procedure (`python -m pantograph_control.tools.tuning`, docs/tuning.md), "
@@ -275,6 +322,16 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
                f"[path](plots/{g}/ee_path.png)" for g in figures]
     paths["results_md"].write_text("\n".join(md) + "\n", encoding="utf-8")
     return paths
+
+
+def _noise_section(records: Sequence[RunRecord]) -> list[str]:
+    """The noise case over its seeds, as lines of results.md; none without noisy runs."""
+    if not any(r.noise for r in records):
+        return []
+    return ["## The noise case over noise seeds", "",
+            "Each noisy cell runs once per `plant.noise_seed` (`--seeds N`); max \\|e\\| over its seeds. The "
+            "ratio pairs each `-pe` run with the plain controller on the same seed (same noise). The per-case "
+            "figures draw the first seed.", "", noise_markdown(records), ""]
 
 
 def _payload_change_markdown(records: Sequence[RunRecord]) -> list[str]:

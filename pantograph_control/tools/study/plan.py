@@ -15,6 +15,7 @@ __all__ = [
     "VELOCITY_SOURCES",
     "OBSERVER_TYPE",
     "TRANSIENT_S",
+    "DEFAULT_SEEDS",
     "START_DESCRIPTION",
     "NOISE_FREE_GAINS",
     "PAYLOAD_CHANGE",
@@ -42,6 +43,9 @@ NOISE_FREE_GAINS = "config/noise_free.yaml"
 #: The run-time payload change of the study: ``(trajectory, time [s], payload after [kg])``; the plant
 #: starts with no payload (bench/payload_estimation.py measures the same change).
 PAYLOAD_CHANGE = ("sine_2", 2.0, MAX_PAYLOAD_KG)
+#: Noise seeds of each noisy cell (``plant.noise_seed`` 0..N-1; ``--seeds N``): a noisy cell is a statistic
+#: over seeds, a noise-free one a single deterministic run.
+DEFAULT_SEEDS = 10
 #: Start transient reported apart [s] (the simulation's start window).
 TRANSIENT_S = 0.1
 #: The controller of the paper's single-controller cases (pick-and-place, noise, demo).
@@ -76,6 +80,9 @@ class Case:
     payload_change_s : float or None
         If set, the plant starts with no payload and carries ``payload_kg`` from this time
         [s] on (a run-time payload change, in-process only); run id ``...-0to4kg-at2s``.
+    noise_seed : int or None
+        ``plant.noise_seed`` of a noisy run (the run id ends in ``-seed<N>``); None: the
+        parameter file's (a noise-free run has none).
     """
 
     controller: str
@@ -85,10 +92,16 @@ class Case:
     velocity_source: str = "plant"
     payload_estimation: bool = False
     payload_change_s: float | None = None
+    noise_seed: int | None = None
 
     @property
     def run_id(self) -> str:
-        """File-name-safe unique name, e.g. ``ffopid-sine_20-0kg-noise-kalman``."""
+        """File-name-safe unique name, e.g. ``ffopid-sine_20-0kg-noise-kalman-seed3``."""
+        return self.cell_id if self.noise_seed is None else f"{self.cell_id}-seed{self.noise_seed}"
+
+    @property
+    def cell_id(self) -> str:
+        """The run id without the noise seed: the cell whose seeds are one statistic."""
         if self.payload_change_s is None:
             name = f"{self.controller}-{self.trajectory}-{self.payload_kg:g}kg"
         else:
@@ -106,6 +119,11 @@ class Case:
         """The case without the controller: the runs overlaid on one set of plots."""
         return self.run_id.split("-", 1)[1]
 
+    @property
+    def plain(self) -> "Case":
+        """The same run without the online payload estimate (its paired reference, same seed)."""
+        return dataclasses.replace(self, payload_estimation=False)
+
 
 def gains_file(case: Case) -> str | None:
     """The gains overlay ``case`` runs with (:data:`NOISE_FREE_GAINS` without noise), None: the parameter file's."""
@@ -117,10 +135,11 @@ def model_based_controllers() -> list[str]:
     return [name for name in CONTROLLERS if CONTROLLERS.entry(name).controller_class.needs_model]
 
 
-def plan_cases(quick: bool = False, payload_estimation: bool = True) -> list[Case]:
+def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int = DEFAULT_SEEDS) -> list[Case]:
     """Every run of the study (``quick``: a small subset with the same kinds of runs).
 
-    Every registered controller runs every case. The quick subset: every controller on
+    Every registered controller runs every case; each noisy case runs once per noise seed
+    ``0..seeds-1`` (:attr:`Case.noise_seed`), the noise-free ones once. The quick subset: every controller on
     ``sine_20`` and ``quintic`` at 0 kg, FFOPID on ``pick_and_place`` at 4 kg and FFOPID's
     noise pair. With ``payload_estimation``, every run of a model-based controller
     (:func:`model_based_controllers`) is repeated with the online payload estimate (``-pe``), and
@@ -134,7 +153,10 @@ def plan_cases(quick: bool = False, payload_estimation: bool = True) -> list[Cas
             trajectory, at_s, payload_kg = PAYLOAD_CHANGE
             cases += [Case(PAPER_CONTROLLER, trajectory, payload_kg, payload_estimation=pe, payload_change_s=at_s)
                       for pe in (False, True)]
-    return cases
+    if seeds < 1:
+        raise ValueError(f"seeds must be at least 1, got {seeds}")
+    return [dataclasses.replace(c, noise_seed=seed) if c.noise_variance_m2 > 0 else c
+            for c in cases for seed in (range(seeds) if c.noise_variance_m2 > 0 else (None,))]
 
 
 def _plain_cases(quick: bool) -> list[Case]:

@@ -77,6 +77,8 @@ def _record_from_series(case: Case, series: dict, *, backend: str, status: str, 
         wall_time_s=float(wall_time_s),
         gains_file=gains_source,
         payload_change=_payload_change(case),
+        noise_seed=case.noise_seed,
+        cell_id=case.cell_id,
     )
 
 
@@ -99,6 +101,7 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
         chatter={"force_rate_rms_N_s": nan3, "saturation_share": math.nan},
         start=START_DESCRIPTION, gains={}, paper_max_ee_error_m=None,
         duration_s=math.nan, wall_time_s=math.nan, gains_file="", payload_change=_payload_change(case),
+        noise_seed=case.noise_seed, cell_id=case.cell_id,
     )
 
 
@@ -170,8 +173,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
         estimator_type=OBSERVER_TYPE,
         payload_estimation=PayloadEstimationSettings(enabled=True) if case.payload_estimation else None)
     trajectory = make_trajectory(case.trajectory, settings.trajectories, kinematics)
-    plant_settings = dataclasses.replace(settings.plant or PlantSettings(),
-                                         noise_variance_m2=float(case.noise_variance_m2))
+    plant_settings = _plant_settings(settings.plant or PlantSettings(), case)
     wall0 = time.perf_counter()
     initial_payload_kg = case.payload_kg if case.payload_change_s is None else 0.0
     with Plant(settings, plant=plant_settings, payload_kg=initial_payload_kg) as pybullet_plant:
@@ -192,6 +194,14 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
         gains_source=_gains_source(config_path, case),
     )
     return RunOutput(record, series)
+
+
+def _plant_settings(plant_settings, case: Case):
+    """The plant section ``case`` runs with: its noise variance and, if set, its noise seed."""
+    changes = {"noise_variance_m2": float(case.noise_variance_m2)}
+    if case.noise_seed is not None:
+        changes["noise_seed"] = int(case.noise_seed)
+    return dataclasses.replace(plant_settings, **changes)
 
 
 class PayloadChange:
@@ -295,7 +305,8 @@ def node_parameters(case: Case) -> dict[str, dict]:
         # trajectory's first point; the controller's model keeps the file's payload (-pe: the
         # controller node's payload estimator corrects it, as in-process).
         "plant": {**common, "trajectory.name": case.trajectory, "payload_kg": _ros_float(case.payload_kg),
-                  "plant.noise_variance_m2": _ros_float(case.noise_variance_m2)},
+                  "plant.noise_variance_m2": _ros_float(case.noise_variance_m2),
+                  **({} if case.noise_seed is None else {"plant.noise_seed": str(int(case.noise_seed))})},
         "controller": {**common, "controller.type": case.controller,
                        "estimator.type": OBSERVER_TYPE if case.velocity_source == "kalman" else "measured",
                        "controller.payload_estimation.enabled": "true" if case.payload_estimation else "false"},

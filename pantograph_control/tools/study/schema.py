@@ -14,7 +14,7 @@ from pantograph_control.tools.study.plan import VELOCITY_SOURCES
 __all__ = ["SCHEMA_VERSION", "BACKENDS", "SchemaError", "RunRecord", "validate_record", "validate_results",
            "json_safe"]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 BACKENDS = ("in-process", "nodes", "synthetic")
 
 
@@ -71,6 +71,10 @@ class RunRecord:
         (``config/noise_free.yaml`` for the noise-free rows).
     payload_change : dict or None
         ``{"at_s", "before_kg"}`` of a run-time payload change (``payload_kg`` after it), else None.
+    noise_seed : int or None
+        ``plant.noise_seed`` of a noisy run (one of its cell's seeds), None without noise.
+    cell_id : str
+        The run id without its seed: the noisy runs of one cell share it (the run id itself without noise).
     schema_version : int
     """
 
@@ -99,6 +103,8 @@ class RunRecord:
     wall_time_s: float
     gains_file: str = ""
     payload_change: dict | None = None
+    noise_seed: int | None = None
+    cell_id: str = ""
     schema_version: int = SCHEMA_VERSION
 
     def as_dict(self) -> dict:
@@ -198,6 +204,11 @@ def validate_record(record: dict) -> None:
                               f"got {change!r}")
         for key in ("at_s", "before_kg"):
             _check(f"payload_change.{key}", change[key], "metric", "ok")
+    seed = record["noise_seed"]
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise SchemaError(f"noise_seed must be null or an integer >= 0, got {seed!r}")
+    if not isinstance(record["cell_id"], str) or not record["run_id"].startswith(record["cell_id"]):
+        raise SchemaError(f"cell_id must be a prefix of run_id {record['run_id']!r}, got {record['cell_id']!r}")
     paper = record["paper_max_ee_error_m"]
     if paper is not None:
         _check("paper_max_ee_error_m", paper, "metric", "ok")
