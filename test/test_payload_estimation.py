@@ -237,14 +237,15 @@ def test_the_controller_loop_estimates_reports_and_keeps_the_estimate_across_a_g
     from pantograph_control.core.control_loop import build_controller_config
 
     loop, plant, document = _control_loop_at_rest(2.0, enabled=True)
-    _ticks(loop, plant, range(100))
+    # The observer's velocity (position noise 1e-9 m^2 assumed) weighs the residual down: ~0.2 s to converge.
+    _ticks(loop, plant, range(300))
     state = loop.payload_estimate()
     assert state.estimate_kg == pytest.approx(2.0, abs=0.05) and loop.config.model.payload == state.applied_kg
     assert loop.payload_report() == state.diagnostic_values() and state.status in ("estimating", "converged")
     # A gain change rebuilds the stack (new model, new estimator): the learnt payload carries over.
     document["controller"]["ffopid"] = {"Kp": [80.0] * 3}
     loop.reconfigure(build_controller_config(document))
-    _ticks(loop, plant, [100])
+    _ticks(loop, plant, [300])
     assert loop.switches == 1 and loop.tick.payload_estimator is loop.config.payload_estimator
     assert loop.payload_estimate().estimate_kg == pytest.approx(2.0, abs=0.05)
     assert loop.config.model.payload == pytest.approx(2.0, abs=0.05)  # the new controller's model carries it

@@ -46,8 +46,25 @@ squares with a bounded covariance)::
     P-  = P + Q T,   S = Phi_f P- Phi_f^T + R,   K = P- Phi_f^T S^-1
     theta = theta + K (r_f - Phi_f theta),   P = (I - K Phi_f) P-
 
-with ``Q = diag(q_m, q_dM, q_dM, q_dM)`` [kg^2/s] and ``R = sigma_r^2 I`` [N^2].
+with ``Q = diag(q_m, q_dM, q_dM, q_dM)`` [kg^2/s] and ``R = diag(sigma_r^2 + (m_i sigma_a)^2)`` [N^2].
 The posterior standard deviation ``sqrt(P_00)`` is the reported uncertainty.
+
+Noise weighting
+---------------
+With an estimated velocity, ``a_k`` carries the noise ``sigma_a = sigma_dqd / T`` of the
+velocity increments (the velocity estimator's ``velocity_increment_std_m_s``; 0 for the plant's
+velocity, where ``R = sigma_r^2 I`` exactly). It enters both ``r`` and ``Phi``, so the
+regression's error ``r - Phi theta`` carries it times the whole mass the regression explains
+on axis ``i``::
+
+    m_i = M_N,ii + m_p J_E,i^2 + dM_i        [kg]   (current estimate; dM_i within its bound)
+
+not the nominal mass alone (at 4 kg, ``m_p J_E,x^2`` is 132 kg beside ``M_N,xx``). And it is
+white before the low-pass: the low-pass keeps ``beta / (2 - beta)`` of its variance but
+correlates it over ``1 / beta`` samples, so the filtered samples carry no more information
+about a constant ``theta`` than the unfiltered ones, and ``R`` takes the unfiltered variance
+(the filtered variance, counted as white, would overstate the information ``2 / beta`` times
+and let the noise drag the estimate: docs/controllers.md).
 Each variance is kept at or below its prior (no covariance wind-up when a
 direction is not excited, e.g. ``dM`` during a hold).
 
@@ -234,8 +251,8 @@ class PayloadEstimator:
     velocity_increment_std_m_s : float, optional
         Noise on ``qd_k - qd_{k-1}`` of the velocity the controller uses [m/s]
         (the velocity estimator's ``velocity_increment_std_m_s``; 0 for the
-        plant's velocity). It adds ``M_N,ii sigma / T`` of acceleration noise,
-        low-passed, to the residual's standard deviation per axis.
+        plant's velocity). It adds ``m_i sigma / T`` to the residual's standard
+        deviation per axis (the module docstring's noise weighting).
 
     Notes
     -----
@@ -308,7 +325,7 @@ class PayloadEstimator:
         self._outside_s, self._fallback_reason = other._outside_s, other._fallback_reason
         self._inertia_bound = other._inertia_bound
         if self._inertia_bound is not None:
-            self._R = other._R
+            self._masses = other._masses
         self._applied = other._applied
         self.model.payload = self._applied
         if self._corrected is not None:
@@ -389,13 +406,10 @@ class PayloadEstimator:
         return self._applied
 
     def _first_pose(self, q) -> None:
-        """Inertia bounds and residual covariance from the nominal masses at the run's first pose."""
+        """Inertia bounds and the residual's noise masses from the nominal model at the run's first pose."""
         masses = np.diag(self._reference.mass_matrix(q))
         self._inertia_bound = self.settings.max_inertia_fraction * masses
-        # White acceleration noise of std sigma / T through the low-pass keeps beta / (2 - beta) of its variance.
-        b = self._beta
-        noise = masses * self._velocity_increment_std / self.period_s
-        self._R = np.diag(self.settings.residual_std_N**2 + noise**2 * b / (2.0 - b))
+        self._masses = masses
 
     def _learn(self, q0, qd0, qd1, force) -> None:
         """One filtered regression and Kalman update from the period [q0, qd0] -> qd1 under ``force``."""
@@ -417,7 +431,7 @@ class PayloadEstimator:
             self._excited = np.abs(self._a_f) >= self.settings.excitation_acceleration_m_s2
             H[:, 1:] *= self._excited
         P = self._P + np.diag(self._Q)
-        S = H @ P @ H.T + self._R
+        S = H @ P @ H.T + self._residual_covariance()
         K = np.linalg.solve(S, H @ P).T
         theta = self._theta + K @ (self._r_f - H @ self._theta)
         free = self._theta_free + K @ (self._r_f - H @ self._theta_free)
@@ -439,6 +453,18 @@ class PayloadEstimator:
             return
         theta[0] = min(max(theta[0], 0.0), MAX_PAYLOAD_KG)  # projection
         self._theta, self._theta_free = theta, free
+
+    def _residual_covariance(self) -> np.ndarray:
+        """``R`` [N^2]: the unexplained residual plus the acceleration noise times the mass it acts on.
+
+        The module docstring's noise weighting: ``m_i = M_N,ii + m_p J_E,i^2 + dM_i`` at the current
+        (projected) estimate, ``dM_i`` within its bound, and ``sigma_a`` unfiltered (white).
+        """
+        sigma_a = self._velocity_increment_std / self.period_s
+        mass = self._masses + self._theta[0] * self._magnification**2
+        if len(self._theta) > 1:
+            mass = mass + np.clip(self._theta[1:], -self._inertia_bound, self._inertia_bound)
+        return np.diag(self.settings.residual_std_N**2 + (mass * sigma_a) ** 2)
 
     def _apply(self, target_kg: float, inertia_kg) -> None:
         """Move the model's payload (and inertia correction) toward the targets at most ``max_rate_kg_s``."""
