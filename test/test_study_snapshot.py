@@ -5,8 +5,9 @@ A refactoring must leave every one of them unchanged (exactly: the loop is deter
 Only a change that moves the numbers on purpose updates the snapshot, and says so.
 
 ``make test`` runs :data:`SUBSET` (every controller, trajectory kind, payload, velocity source and the
-payload-estimating variant and the run-time payload change at least once, ~15 s); ``make study-check``
-(``PANTOGRAPH_FULL_SNAPSHOT=1``) runs all 72 runs (~1 min on two cores).
+payload-estimating variant and the run-time payload change at least once, one noise seed per noisy cell
+it checks, ~15 s); ``make study-check`` (``PANTOGRAPH_FULL_SNAPSHOT=1``) runs all 252 runs, every noisy
+cell over its 10 seeds (~4 min on two cores).
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from pantograph_control.tools import experiment as ex
 SNAPSHOT = Path(__file__).resolve().parent / "snapshots" / "study_results.json"
 FULL = os.environ.get("PANTOGRAPH_FULL_SNAPSHOT") == "1"
 SUBSET = ("ffopid-sine_2-0kg", "ipid-sine_6-4kg", "nric-quintic-4kg", "ffopid-sine_20-4kg", "ipid-sine_20-0kg",
-          "nric-pick_and_place-4kg", "ffopid-sine_20-4kg-noise-kalman", "ipid-sine_20-0kg-noise-plant",
-          "ffopid-pick_and_place-4kg-pe", "nric-sine_20-4kg-pe", "ffopid-sine_20-4kg-noise-kalman-pe",
+          "nric-pick_and_place-4kg", "ffopid-sine_20-4kg-noise-kalman-seed0", "ipid-sine_20-0kg-noise-plant-seed3",
+          "ffopid-pick_and_place-4kg-pe", "nric-sine_20-4kg-pe", "ffopid-sine_20-4kg-noise-kalman-pe-seed0",
           "ffopid-sine_2-0to4kg-at2s-pe")
 COMPARED = ("status", "max_ee_error_m", "rms_ee_error_m", "max_ee_error_axis_m", "peak_force_N",
             "transient", "steady", "chatter", "gains", "paper_max_ee_error_m", "duration_s", "gains_file",

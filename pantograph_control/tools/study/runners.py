@@ -146,7 +146,7 @@ def _gains_source(config_path, case: Case) -> str:
     return " + ".join(filter(None, (str(config_path) if config_path else DEFAULT_CONFIG, gains_file(case))))
 
 
-def simulate_case(case: Case, config_path=None) -> RunOutput:
+def simulate_case(case: Case, config_path=None, *, duration_s: float | None = None) -> RunOutput:
     """Run ``case`` in-process: ``run_closed_loop`` on the PyBullet plant.
 
     Parameters
@@ -154,6 +154,8 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     case : Case
     config_path : path, optional
         Parameter YAML (default: the package's ``config/pantograph.yaml``).
+    duration_s : float, optional
+        Stop after this simulated time [s] (default: the trajectory's end), for quick checks.
     """
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
@@ -181,7 +183,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
             pybullet_plant, int(round(case.payload_change_s * rate)), case.payload_kg)
         result = run_closed_loop(stack.controller, trajectory, plant, rate, estimator=stack.estimator,
                                  kinematics=kinematics, force_limit_N=limits,
-                                 payload_estimator=stack.payload_estimator)
+                                 payload_estimator=stack.payload_estimator, duration_s=duration_s)
     wall = time.perf_counter() - wall0
     series = {"t_s": result.t, "ee_desired_m": result.E_des, "ee_actual_m": result.E,
               "force_N": result.f, "q_m": result.q, "q_des_m": result.q_des}
