@@ -2,11 +2,14 @@
 
 Runs FFOPID on the noise case (``sine_20``, position noise 1e-9 m^2, velocity from the disturbance
 observer) at 0 and 4 kg, plain and with the online payload estimate, for ``plant.noise_seed``
-0..N-1, sequentially in this process; prints the max end-effector error per seed, saves
-``bench/results/noise_seeds.json`` and plots the estimate of the ``-pe`` runs at 0 kg against time
-(``docs/figures/payload_estimate_seeds.png``).
+0..N-1, sequentially in this process. Prints the max end-effector error per seed (and, per window,
+the first 40 ms, 40-200 ms and the rest), the ``-pe`` runs' ratio to the plain run of the same seed,
+saves ``bench/results/noise_seeds.json`` and plots the estimate of the ``-pe`` runs against time
+(``docs/figures/payload_estimate_seeds.png``), with, for comparison, the ``-pe`` runs again under the
+earlier weighting of the residual (its filtered noise variance counted as white, nominal masses only:
+what let the noise drag the estimate).
 
-Run from the repository root: ``nice -n 5 python bench/noise_seeds.py [--seeds 10]``.
+Run from the repository root: ``nice -n 5 python bench/noise_seeds.py [--seeds 10]`` (about 3 min of CPU).
 """
 
 from __future__ import annotations
@@ -16,15 +19,27 @@ import dataclasses
 import json
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
+from pantograph_control.core.payload_estimation import PayloadEstimator
 from pantograph_control.tools.study.plan import NOISE_VARIANCE_M2, Case
 from pantograph_control.tools.study.runners import simulate_case
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results" / "noise_seeds.json"
 FIGURE = ROOT / "docs" / "figures" / "payload_estimate_seeds.png"
+#: Windows of the error reported apart [s]: the start (before the payload is observable through the
+#: noise), the estimate's arrival, the rest.
+WINDOWS_S = ((0.0, 0.04), (0.04, 0.2), (0.2, np.inf))
+
+
+def earlier_weighting(self) -> np.ndarray:
+    """The residual covariance before the fix: filtered noise variance as white, nominal masses."""
+    b = self._beta
+    noise = self._masses * self._velocity_increment_std / self.period_s
+    return np.diag(self.settings.residual_std_N**2 + noise**2 * b / (2.0 - b))
 
 
 def cases() -> list[Case]:
@@ -32,52 +47,80 @@ def cases() -> list[Case]:
             for pe in (False, True) for payload in (0.0, 4.0)]
 
 
+def run_cell(case: Case, seeds: int) -> tuple[dict, dict]:
+    """Max error per seed and per window [mm], and the payload estimate series of a ``-pe`` cell."""
+    rows, traces = [], {}
+    for seed in range(seeds):
+        output = simulate_case(dataclasses.replace(case, noise_seed=seed))
+        t = output.series["t_s"]
+        error = 1e3 * np.linalg.norm(output.series["ee_desired_m"] - output.series["ee_actual_m"], axis=1)
+        rows.append([float(error.max())] + [float(error[(t >= lo) & (t < hi)].max()) for lo, hi in WINDOWS_S])
+        if case.payload_estimation:
+            traces[seed] = (t, output.series["payload_estimate_kg"])
+    rows = np.array(rows)
+    return {"max_mm": rows[:, 0].tolist(), "window_max_mm": rows[:, 1:].tolist()}, traces
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--plot", type=Path, default=FIGURE)
-    parser.add_argument("--only", nargs="*", help="run ids (or substrings) to keep")
     args = parser.parse_args(argv)
-    table: dict[str, list[float]] = {}
-    traces = {}
     cpu0 = time.process_time()
-    for case in [c for c in cases() if not args.only or any(s in c.run_id for s in args.only)]:
-        errors = []
-        for seed in range(args.seeds):
-            output = simulate_case(dataclasses.replace(case, noise_seed=seed))
-            errors.append(1e3 * output.record.max_ee_error_m)
-            if case.payload_estimation:
-                traces[(case.payload_kg, seed)] = (output.series["t_s"], output.series["payload_estimate_kg"])
-        table[case.run_id] = errors
-        print(f"{case.run_id:40s} " + " ".join(f"{e:.3f}" for e in errors), flush=True)
-    results = {"max_ee_error_mm": table, "cpu_s": time.process_time() - cpu0}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    table, traces = {}, {}
+    variants = [(case, "") for case in cases()] + [(case, " (earlier weighting)") for case in cases()
+                                                     if case.payload_estimation]
+    for case, label in variants:
+        if label:
+            with mock.patch.object(PayloadEstimator, "_residual_covariance", earlier_weighting):
+                cell, trace = run_cell(case, args.seeds)
+        else:
+            cell, trace = run_cell(case, args.seeds)
+        name = case.run_id + label
+        if case.payload_estimation:
+            plain = table[case.plain.run_id]["max_mm"]
+            cell["ratio_to_plain"] = [e / p for e, p in zip(cell["max_mm"], plain)]
+            traces[(label, case.payload_kg)] = trace
+        table[name] = cell
+        print(f"{name:58s} max   " + " ".join(f"{e:.3f}" for e in cell["max_mm"]), flush=True)
+        for (lo, hi), column in zip(WINDOWS_S, np.array(cell["window_max_mm"]).T):
+            print(f"{'':58s} {lo:.2f}-{hi:<4.2f} " + " ".join(f"{e:.3f}" for e in column))
+        if "ratio_to_plain" in cell:
+            print(f"{'':58s} / plain " + " ".join(f"{e:.3f}" for e in cell["ratio_to_plain"]))
     plot(traces, args.plot)
+    results = {"seeds": args.seeds, "windows_s": [[lo, hi if np.isfinite(hi) else None] for lo, hi in WINDOWS_S],
+               "cells": table, "cpu_s": time.process_time() - cpu0}
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     print(f"saved {RESULTS} and {args.plot}")
     return results
 
 
 def plot(traces: dict, path: Path) -> None:
+    """The ``-pe`` estimates against time: rows earlier weighting / now, columns 0 / 4 kg."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4), squeeze=False)
-    for (payload, seed), (t, estimate) in sorted(traces.items()):
-        ax = axes[0, 0 if payload == 0 else 1]
-        ax.plot(t, estimate, lw=0.8, label=f"seed {seed}")
-    for ax, payload in zip(axes[0], (0.0, 4.0)):
-        ax.axhline(payload, color="k", ls=":", lw=0.8)
-        ax.set_title(f"FFOPID -pe, sine_20, noise, Kalman velocity: {payload:g} kg", fontsize=9)
+    labels = [" (earlier weighting)", ""]
+    fig, axes = plt.subplots(2, 2, figsize=(13, 7.5), squeeze=False, sharex=True)
+    for row, label in enumerate(labels):
+        for column, payload in enumerate((0.0, 4.0)):
+            ax = axes[row, column]
+            for seed, (t, estimate) in sorted(traces.get((label, payload), {}).items()):
+                ax.plot(t, estimate, lw=1.4 if seed in (5, 9) else 0.6, label=f"seed {seed}")
+            ax.axhline(payload, color="k", ls=":", lw=0.8)
+            ax.set_title(f"FFOPID -pe, sine_20, noise 1e-9 m^2, observer velocity, {payload:g} kg"
+                         f"{label or ' (now)'}", fontsize=9)
+            ax.set_ylabel("payload estimate [kg]")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=6, ncol=2)
+    for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-        ax.set_ylabel("payload estimate [kg]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 

@@ -329,7 +329,8 @@ def _noise_section(records: Sequence[RunRecord]) -> list[str]:
     if not any(r.noise for r in records):
         return []
     return ["## The noise case over noise seeds", "",
-            "Each noisy cell runs once per `plant.noise_seed` (`--seeds N`); max \\|e\\| over its seeds. The "
+            "Each noisy cell runs once per `plant.noise_seed` (`--seeds N`): the statistics of its runs' max "
+            "end-effector error over the seeds. The "
             "ratio pairs each `-pe` run with the plain controller on the same seed (same noise). The per-case "
             "figures draw the first seed.", "", noise_markdown(records), ""]
 
