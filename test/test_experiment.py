@@ -164,6 +164,9 @@ def test_validator_names_the_bad_field():
         (lambda d: d.update(gains_file=None), "gains_file"),
         (lambda d: d.update(payload_change={"at_s": 2.0}), "payload_change"),
         (lambda d: d.update(payload_change={"at_s": -1.0, "before_kg": 0.0}), "payload_change.at_s"),
+        (lambda d: d.update(noise_seed=-1), "noise_seed"),
+        (lambda d: d.update(noise_seed=1.5), "noise_seed"),
+        (lambda d: d.update(cell_id="ipid-sine_2-0kg"), "cell_id"),
     ]:
         bad = json.loads(json.dumps(good))
         change(bad)
@@ -182,6 +185,9 @@ def test_node_parameters_of_a_case():
         runners.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True, payload_change_s=2.0))
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman"))["controller"]["estimator.type"] \
         == ex.OBSERVER_TYPE
+    assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman", noise_seed=7))["plant"][
+        "plant.noise_seed"] == "7"
+    assert "plant.noise_seed" not in ex.node_parameters(ex.Case("nric", "sine_20", 0.0))["plant"]
     parameters = ex.node_parameters(ex.Case("ffopid", "sine_20", 4.0))
     assert parameters["controller"]["use_sim_time"] is True and parameters["trajectory"]["use_sim_time"] is True
     assert "use_sim_time" not in parameters["plant"]  # the plant is the clock source

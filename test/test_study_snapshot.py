@@ -7,7 +7,7 @@ Only a change that moves the numbers on purpose updates the snapshot, and says s
 ``make test`` runs :data:`SUBSET` (every controller, trajectory kind, payload, velocity source and the
 payload-estimating variant and the run-time payload change at least once, one noise seed per noisy cell
 it checks, ~15 s); ``make study-check`` (``PANTOGRAPH_FULL_SNAPSHOT=1``) runs all 252 runs, every noisy
-cell over its 10 seeds (~4 min on two cores).
+cell over its 10 seeds (~13 min on two loaded cores).
 """
 
 from __future__ import annotations

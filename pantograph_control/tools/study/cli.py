@@ -17,6 +17,9 @@ from pantograph_control.tools.study.runners import nodes_runner, run_cases, simu
 
 __all__ = ["main"]
 
+#: Noise seeds per noisy cell of ``--quick`` (a small subset, a small statistic).
+QUICK_SEEDS = 2
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``pantograph_experiment``: the paper's study, tabulated beside Table 3 and plotted."""
@@ -38,9 +41,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
     parser.add_argument("--quick", action="store_true", help="a small subset of the runs")
     parser.add_argument("--only", nargs="*", help="run ids (or substrings) to keep")
-    parser.add_argument("--seeds", type=int, default=DEFAULT_SEEDS,
-                        help=f"noise seeds per noisy cell, plant.noise_seed 0..N-1 (default {DEFAULT_SEEDS}); "
-                             "the noise-free cells run once")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help=f"noise seeds per noisy cell, plant.noise_seed 0..N-1 (default {DEFAULT_SEEDS}, "
+                             f"{QUICK_SEEDS} with --quick); the noise-free cells run once")
     parser.add_argument("--no-plots", action="store_true")
     args = parser.parse_args(argv)
     if args.out is None:
@@ -48,6 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.mode == "demo":
         return run_demo(args.out, args.config)
 
+    if args.seeds is None:
+        args.seeds = QUICK_SEEDS if args.quick else DEFAULT_SEEDS
     if args.seeds < 1:
         parser.error(f"--seeds must be at least 1, got {args.seeds}")
     cases = plan_cases(quick=args.quick, seeds=args.seeds)
