@@ -135,6 +135,13 @@
         vertical_time_s: 0.15   # quintic lift over [0, 0.15] s and lowering over [0.35, 0.5] s
         horizontal_start_s: 0.05  # quintic move across over [0.05, 0.45] s: overlaps round the corners
         repetitions: 1          # strokes; even strokes retrace the path back to the pick point
+      commanded:                # trajectory.name commanded: hold here until a goal or waypoints arrive
+        start_m: [0.855, -0.0145, 0.0]
+
+    # ---- commanded motions (trajectory.name commanded; docs/ros_interface.md, "Commanding the arm") ----
+    motion:
+      max_speed_m_s: 0.5        # end-effector |Ed|; a 0.1 m goal takes 15/8 * 0.1 / 0.5 = 0.375 s
+      max_acceleration_m_s2: 5.0  # end-effector |Edd|
 
     # ---- real plant: bodies of the PyBullet mechanism (pantograph_control/core/mechanism.py) ----------
     # The paper gives no link masses; these are chosen so that its section-5 lumping rule
@@ -179,11 +186,12 @@
       overrun_fraction: 0.2     # > 20 % of the ticks over a period in 1 s: ERROR (idle: < 1 %)
       unanswered_fraction: 0.25 # > 25 % of the states unanswered in 1 s: ERROR (idle: 6-9 % in 3 processes)
       recovery_s: 3.0           # recovered after this long below both
-    # ---- real time: scheduling of the loop thread (docs/ros_interface.md, "Real-time scheduling"),
-    # the delay's gain schedule (docs/reliability.md, "Overload")
-    realtime:
+    # ---- real time: scheduling of the loop thread (docs/ros_interface.md, "Real-time scheduling")
+    scheduling:
       thread_priority: 0        # 0: normal scheduling; 1..99: SCHED_FIFO (config/realtime_scheduling.yaml: 50)
       lock_memory: false        # true: mlockall, no page faults on the loop (config/realtime_scheduling.yaml)
+    # ---- real time: the delay's gain schedule (docs/reliability.md, "Overload")
+    realtime:
       gain_schedule: true                # gains of config/delay_schedule.yaml for the delay measured (real time only)
       gain_schedule_hold_s: 5.0          # back to a smaller delay's gains after this long without the load
 
@@ -201,3 +209,13 @@
       speed_scale: {distribution: "uniform", low: 0.5, high: 1.5}          # same path, duration / speed_scale
       velocity_source: "kalman"   # "kalman": velocity estimated from the positions (model-based observer); "plant"
       duration_scale: 1.0         # share of each trajectory run, (0, 1]; < 1 only for quick checks
+
+    # ---- Foxglove live view (pantograph_view, pantograph_launch --view; docs/view.md) -------------
+    # Read by the view node only (schema: pantograph_sim/foxglove_view.py, ViewSettings).
+    view:
+      host: "127.0.0.1"           # this machine only; "0.0.0.0" serves every interface (logged)
+      port: 8765                  # Foxglove's default; 0: any free port (logged)
+      rate_hz: 30.0               # scene updates per second of stamp time (simulated time in lockstep)
+      series_hz: 50.0             # error and force samples per second of stamp time (and of the scene's input)
+      trail_s: 2.0                # length of the desired and actual E trails [s]
+      parameter_timeout_s: 2.0    # wait for a node's parameter service [s]

@@ -77,6 +77,8 @@ def _record_from_series(case: Case, series: dict, *, backend: str, status: str, 
         wall_time_s=float(wall_time_s),
         gains_file=gains_source,
         payload_change=_payload_change(case),
+        noise_seed=case.noise_seed,
+        cell_id=case.cell_id,
     )
 
 
@@ -99,6 +101,7 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
         chatter={"force_rate_rms_N_s": nan3, "saturation_share": math.nan},
         start=START_DESCRIPTION, gains={}, paper_max_ee_error_m=None,
         duration_s=math.nan, wall_time_s=math.nan, gains_file="", payload_change=_payload_change(case),
+        noise_seed=case.noise_seed, cell_id=case.cell_id,
     )
 
 
@@ -143,7 +146,7 @@ def _gains_source(config_path, case: Case) -> str:
     return " + ".join(filter(None, (str(config_path) if config_path else DEFAULT_CONFIG, gains_file(case))))
 
 
-def simulate_case(case: Case, config_path=None) -> RunOutput:
+def simulate_case(case: Case, config_path=None, *, duration_s: float | None = None) -> RunOutput:
     """Run ``case`` in-process: ``run_closed_loop`` on the PyBullet plant.
 
     Parameters
@@ -151,6 +154,8 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
     case : Case
     config_path : path, optional
         Parameter YAML (default: the package's ``config/pantograph.yaml``).
+    duration_s : float, optional
+        Stop after this simulated time [s] (default: the trajectory's end), for quick checks.
     """
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
@@ -170,8 +175,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
         estimator_type=OBSERVER_TYPE,
         payload_estimation=PayloadEstimationSettings(enabled=True) if case.payload_estimation else None)
     trajectory = make_trajectory(case.trajectory, settings.trajectories, kinematics)
-    plant_settings = dataclasses.replace(settings.plant or PlantSettings(),
-                                         noise_variance_m2=float(case.noise_variance_m2))
+    plant_settings = _plant_settings(settings.plant or PlantSettings(), case)
     wall0 = time.perf_counter()
     initial_payload_kg = case.payload_kg if case.payload_change_s is None else 0.0
     with Plant(settings, plant=plant_settings, payload_kg=initial_payload_kg) as pybullet_plant:
@@ -179,7 +183,7 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
             pybullet_plant, int(round(case.payload_change_s * rate)), case.payload_kg)
         result = run_closed_loop(stack.controller, trajectory, plant, rate, estimator=stack.estimator,
                                  kinematics=kinematics, force_limit_N=limits,
-                                 payload_estimator=stack.payload_estimator)
+                                 payload_estimator=stack.payload_estimator, duration_s=duration_s)
     wall = time.perf_counter() - wall0
     series = {"t_s": result.t, "ee_desired_m": result.E_des, "ee_actual_m": result.E,
               "force_N": result.f, "q_m": result.q, "q_des_m": result.q_des}
@@ -192,6 +196,14 @@ def simulate_case(case: Case, config_path=None) -> RunOutput:
         gains_source=_gains_source(config_path, case),
     )
     return RunOutput(record, series)
+
+
+def _plant_settings(plant_settings, case: Case):
+    """The plant section ``case`` runs with: its noise variance and, if set, its noise seed."""
+    changes = {"noise_variance_m2": float(case.noise_variance_m2)}
+    if case.noise_seed is not None:
+        changes["noise_seed"] = int(case.noise_seed)
+    return dataclasses.replace(plant_settings, **changes)
 
 
 class PayloadChange:
@@ -237,12 +249,12 @@ def run_cases(cases: Sequence[Case], *, runner: Callable[..., RunOutput] = simul
     Time series are saved to ``out_dir/series/<run_id>.npz`` when ``out_dir`` is given.
     Records come back in the order of ``cases``.
     """
-    from tqdm import tqdm
+    from pantograph_control.tools.progress import progress_bar
 
     jobs = max(1, int(jobs or os.cpu_count() or 1))
     table = load_paper_table()
     outputs: dict[int, RunOutput] = {}
-    bar = tqdm(total=len(cases), desc="runs", unit="run", disable=not progress, file=sys.stderr)
+    bar = progress_bar(len(cases), desc="runs", unit="run", disable=not progress)
     if jobs == 1 or len(cases) == 1:
         for i, case in enumerate(cases):
             bar.set_postfix_str(case.run_id)
@@ -295,7 +307,8 @@ def node_parameters(case: Case) -> dict[str, dict]:
         # trajectory's first point; the controller's model keeps the file's payload (-pe: the
         # controller node's payload estimator corrects it, as in-process).
         "plant": {**common, "trajectory.name": case.trajectory, "payload_kg": _ros_float(case.payload_kg),
-                  "plant.noise_variance_m2": _ros_float(case.noise_variance_m2)},
+                  "plant.noise_variance_m2": _ros_float(case.noise_variance_m2),
+                  **({} if case.noise_seed is None else {"plant.noise_seed": str(int(case.noise_seed))})},
         "controller": {**common, "controller.type": case.controller,
                        "estimator.type": OBSERVER_TYPE if case.velocity_source == "kalman" else "measured",
                        "controller.payload_estimation.enabled": "true" if case.payload_estimation else "false"},
