@@ -49,6 +49,7 @@ __all__ = [
     "require_vector3",
     "mapping_to_dataclass",
     "finite_vector3",
+    "finite_floats3",
 ]
 
 #: Gravity magnitude [m/s^2], acting along -y.
@@ -81,6 +82,24 @@ def finite_vector3(value: Any, name: str) -> np.ndarray:
     if array.shape != (3,) or not np.isfinite(array).all():
         raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
     return array
+
+
+def finite_floats3(value: Any, name: str) -> tuple[float, float, float]:
+    """Return ``value`` as three Python floats, or raise ValueError unless it is 3 finite numbers.
+
+    :func:`finite_vector3` for the scalar hot paths (the controllers' tick): plain floats
+    compute about three times faster than numpy scalars or 3-element arrays, with the
+    same IEEE operations, so results stay bit for bit those of the array arithmetic.
+    """
+    values = value.tolist() if isinstance(value, np.ndarray) else value
+    try:
+        x, y, z = values
+        x, y, z = float(x), float(y), float(z)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
+    return x, y, z
 
 
 def require_vector3(name: str, value: Any, *, positive: bool = False) -> tuple[float, float, float]:

@@ -28,6 +28,7 @@ last setpoint issued) and a quintic offset brings it onto the trajectory, over
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Mapping
 
 import numpy as np
@@ -58,6 +59,7 @@ __all__ = [
     "REJOIN_TIME_S",
     "ReleaseWarmup",
     "SetpointRefused",
+    "ScreenedWindow",
     "window_violation",
     "ControllerConfig",
     "build_controller_config",
@@ -121,6 +123,21 @@ def window_violation(kinematics: PantographKinematics, window: SetpointWindow) -
         return None
     k, reason = found
     return f"setpoint {k} of the window (t = {int(window.times_ns[k])} ns, q = {window.q[k].tolist()} m): {reason}"
+
+
+@dataclass(frozen=True)
+class ScreenedWindow:
+    """A setpoint window whose workspace check is done (:meth:`ControlLoop.screen`), ready to merge.
+
+    Attributes
+    ----------
+    window : SetpointWindow
+    refusal : str or None
+        Why it is refused (:func:`window_violation`), or None.
+    """
+
+    window: SetpointWindow
+    refusal: str | None
 
 
 def control_period_ns(control_hz: float) -> int:
@@ -254,21 +271,40 @@ class StepOutput:
         Command [N].
     desired : Setpoint
         Setpoint used [m, m/s, m/s^2].
-    E_desired_m, E_m, error_m : ndarray (3,)
-        Desired and actual end-effector position and ``E_des - E`` [m].
     saturated : bool
         Some axis hit the force limit.
     holding : bool
         No setpoint covered the tick; the last one was held at rest.
+    q_m : ndarray (3,)
+        Measured slider positions of the tick [m].
+    magnification : ndarray (3,)
+        ``E = magnification * q`` (eq. 9-10; :attr:`PantographKinematics.magnification`).
+    E_desired_m, E_m, error_m : ndarray (3,)
+        Desired and actual end-effector position and ``E_des - E`` [m]; computed when first read
+        (only the ticks that publish them, ``monitor_decimation``, pay for them).
     """
 
     force_N: np.ndarray
     desired: Any
-    E_desired_m: np.ndarray
-    E_m: np.ndarray
-    error_m: np.ndarray
     saturated: bool
     holding: bool
+    q_m: np.ndarray
+    magnification: np.ndarray
+
+    @cached_property
+    def E_m(self) -> np.ndarray:
+        """Actual end-effector position [m]."""
+        return self.magnification * self.q_m
+
+    @cached_property
+    def E_desired_m(self) -> np.ndarray:
+        """Desired end-effector position [m]."""
+        return self.magnification * self.desired.q_m
+
+    @cached_property
+    def error_m(self) -> np.ndarray:
+        """``E_des - E`` [m]."""
+        return self.E_desired_m - self.E_m
 
 
 class ControlLoop:
@@ -320,28 +356,41 @@ class ControlLoop:
         return self.tick.controller
 
     # -- inputs
-    def add_window(self, window: SetpointWindow) -> None:
-        """Merge a setpoint window from the trajectory node.
+    def screen(self, window: SetpointWindow) -> ScreenedWindow:
+        """The costly half of :meth:`add_window`: the workspace check and the conversion to the buffer's lists.
+
+        It reads nothing the ticks change, so a node may run it outside the lock its ticks hold
+        and hand the result to :meth:`add_window`, which then only merges.
+        """
+        reason = window_violation(self.kinematics, window)
+        if reason is None:
+            window.lists  # noqa: B018 - converted here, cached on the window
+        return ScreenedWindow(window, reason)
+
+    def add_window(self, window: SetpointWindow | ScreenedWindow) -> None:
+        """Merge a setpoint window from the trajectory node (screened here unless it is a :class:`ScreenedWindow`).
 
         Raises
         ------
         SetpointRefused
             If a point is outside the workspace; nothing is merged.
         """
-        reason = window_violation(self.kinematics, window)
-        if reason is not None:
+        screened = window if isinstance(window, ScreenedWindow) else self.screen(window)
+        window = screened.window
+        if screened.refusal is not None:
             self.refused_windows += 1
-            self.last_refusal = reason
-            raise SetpointRefused(reason)
+            self.last_refusal = screened.refusal
+            raise SetpointRefused(screened.refusal)
         if self._last_desired is not None:
             # Does it continue what was being followed? (Same trajectory: bit-identical samples.)
-            before = self.setpoints.sample(window.start_ns)
+            before = self.setpoints.sample_floats(window.start_ns)
             end = self.setpoints.end_ns
             if before is None and end is not None and window.start_ns > end:
-                before = self.setpoints.sample(end)  # after the buffer's end: its last point is held
-            reference = None if before is None else before[0]
-            if reference is not None and np.max(np.abs(window.q[0] - reference)) > REJOIN_THRESHOLD_M:
-                self._rejoin_pending = True
+                before = self.setpoints.sample_floats(end)  # after the buffer's end: its last point is held
+            if before is not None:
+                first = window.lists[1][0]
+                if max(abs(first[k] - before[0][k]) for k in range(3)) > REJOIN_THRESHOLD_M:
+                    self._rejoin_pending = True
         self.setpoints.add(window)
 
     def reconfigure(self, config: ControllerConfig) -> None:
@@ -432,10 +481,10 @@ class ControlLoop:
         tuple
             ``(setpoint or None, holding)``.
         """
-        sample = self.setpoints.sample(t_ns)
+        sample = self.setpoints.sample_floats(t_ns)
         if sample is not None:
             self.setpoints.prune(t_ns)
-            return self._Setpoint(*sample), False
+            return self._Setpoint.from_floats(*sample), False
         end = self.setpoints.end_ns
         if self.hold_when_uncovered and end is not None and t_ns > end:
             if self._held is None or self._held[0] != end:
@@ -500,16 +549,6 @@ class ControlLoop:
             self.tick.payload_estimator.update(q_used, qd_used, self.tick.last_force_N)
         force = np.asarray(self.tick.controller.update(t, q_used, qd_used, desired), dtype=float)
         self.tick.record_applied(force, desired)
-        E = self.kinematics.forward(np.asarray(q, dtype=float))
-        E_des = self.kinematics.forward(desired.q_m)
         # The core clips at the limit, so reaching it means the command saturated.
-        saturated = bool(np.any(np.abs(force) >= np.asarray(self.config.force_limit_N)))
-        return StepOutput(
-            force_N=force,
-            desired=desired,
-            E_desired_m=E_des,
-            E_m=E,
-            error_m=E_des - E,
-            saturated=saturated,
-            holding=holding,
-        )
+        saturated = any(abs(f) >= limit for f, limit in zip(force.tolist(), self.config.force_limit_N))
+        return StepOutput(force, desired, saturated, holding, np.array(q, dtype=float), self.kinematics.magnification)

@@ -59,7 +59,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, finite_vector3, mapping_to_dataclass, require_positive
+from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, mapping_to_dataclass, require_positive
 from pantograph_control.core.schema import check_fields, param
 
 __all__ = [
@@ -271,7 +271,7 @@ class MeasuredVelocity:
         """Return ``(q_measured, qd_measured)``; ``qd_measured`` [m/s] is required."""
         if qd_measured is None:
             raise ValueError("estimator type 'measured' needs qd_measured (the plant's velocity)")
-        return finite_vector3(q_measured, "q_measured").copy(), finite_vector3(qd_measured, "qd_measured").copy()
+        return np.array(finite_floats3(q_measured, "q_measured")), np.array(finite_floats3(qd_measured, "qd_measured"))
 
 
 class FiniteDifference:

@@ -131,6 +131,19 @@ class PantographKinematics:
             ``(index, reason)`` of the first point outside.
         """
         q = np.asarray(points, dtype=float).reshape(-1, 3)
+        inside = self.inside_many(q)
+        if np.all(inside):
+            return None
+        k = int(np.argmin(inside))
+        return k, self.workspace_violation(q[k]) or "outside the workspace"
+
+    def inside_many(self, points) -> np.ndarray:
+        """Per point of an (n, 3) array [m]: inside the workspace (bool, shape (n,)).
+
+        The screen of :meth:`first_violation`: row by row, so a point's answer does not
+        depend on the other points it is screened with.
+        """
+        q = np.asarray(points, dtype=float).reshape(-1, 3)
         xa, ya, za = q[:, 0], q[:, 1], q[:, 2]
         g = self.geometry
         with np.errstate(invalid="ignore"):
@@ -138,10 +151,7 @@ class PantographKinematics:
             inside &= np.sqrt(xa * xa + ya * ya + za * za) <= g.max_reach_ratio * 2.0 * g.a_m
             inside &= xa > 0.0
             inside &= np.sqrt(xa * xa + za * za) >= g.min_plane_radius_m
-        if np.all(inside):
-            return None
-        k = int(np.argmin(inside))
-        return k, self.workspace_violation(q[k]) or "outside the workspace"
+        return inside
 
     def check_workspace(self, p, name: str = "slider position") -> np.ndarray:
         """Return ``p`` as an array, or raise :class:`WorkspaceError` naming the limit."""

@@ -19,6 +19,12 @@ and is stamped ``epoch + k T``:
 Before ``trajectories.start_time_s`` and after the motion the trajectory holds its
 start and end point at rest, so the stream never ends. Every window is checked
 against the workspace before it is handed out (:class:`SetpointStream.window`).
+
+The trajectory is sampled once, when the configuration is built, on every grid point
+of its motion (:class:`GridTable`, with each point's workspace screen): a window is then
+a slice of that table (tens of microseconds) instead of a vectorised evaluation of the
+trajectory (about half a millisecond per window, on the executor thread the composed
+process shares with its 1 kHz loop), with the same floats.
 """
 
 from __future__ import annotations
@@ -32,7 +38,56 @@ from pantograph_control.core.config import Rates
 from pantograph_control.core.control_loop import SetpointRefused, control_period_ns, window_violation
 from pantograph_control.core.setpoints import SetpointWindow
 
-__all__ = ["TrajectoryConfig", "build_trajectory_config", "window_at", "SetpointStream"]
+__all__ = ["GridTable", "TrajectoryConfig", "build_trajectory_config", "window_at", "SetpointStream"]
+
+#: Longest motion sampled into a :class:`GridTable` [grid points] (about 7 MB); a longer one is sampled per window.
+MAX_TABLE_POINTS = 100_000
+
+
+@dataclass(frozen=True)
+class GridTable:
+    """A trajectory sampled on the control grid over its motion, held outside it.
+
+    Row ``i`` is grid point ``first_index + i`` (``t = k T``); the first row is before the
+    motion's start and the last after its end, so a grid point outside the table has the
+    setpoint of the nearest end row (the trajectory holds its start and end point at rest).
+
+    Attributes
+    ----------
+    first_index : int
+        Grid index of row 0.
+    q, qd, qdd : numpy.ndarray, shape (n, 3)
+        Slider positions [m], velocities [m/s], accelerations [m/s^2].
+    inside : numpy.ndarray of bool, shape (n,)
+        Each row inside the workspace (:meth:`PantographKinematics.inside_many`), or None unchecked.
+    """
+
+    first_index: int
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    inside: Any = None
+
+    @classmethod
+    def sample(cls, trajectory, control_hz: float, kinematics=None) -> "GridTable | None":
+        """Sample ``trajectory`` on the grid of ``control_hz`` [Hz]; None if its motion is too long.
+
+        The times are the windows' own, ``k * (1 / control_hz)``, and ``sample_many`` evaluates
+        each point on its own, so a row equals the point a window would sample.
+        """
+        period_s = 1.0 / control_hz
+        first = int(np.floor(trajectory.start_time_s / period_s)) - 1  # strictly before the start
+        last = int(np.ceil(trajectory.end_time_s / period_s)) + 1  # strictly after the end
+        if last - first + 1 > MAX_TABLE_POINTS:
+            return None
+        k = np.arange(first, last + 1)
+        q, qd, qdd = trajectory.sample_many(k * period_s)
+        inside = None if kinematics is None else kinematics.inside_many(q)
+        return cls(first, q, qd, qdd, inside)
+
+    def rows(self, grid_indices: np.ndarray) -> np.ndarray:
+        """Table rows of the grid points ``grid_indices`` (the nearest end row outside the table)."""
+        return np.clip(grid_indices - self.first_index, 0, len(self.q) - 1)
 
 
 @dataclass(frozen=True)
@@ -56,6 +111,8 @@ class TrajectoryConfig:
         Workspace check of every window.
     point_spacing : int
         Control periods between two window points (1 in lockstep) [-].
+    table : GridTable, optional
+        The trajectory sampled on the grid; None: each window samples the trajectory.
     """
 
     trajectory: Any
@@ -66,6 +123,7 @@ class TrajectoryConfig:
     start_delay_s: float
     kinematics: Any = None
     point_spacing: int = 1
+    table: Any = None
 
 
 def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
@@ -90,19 +148,35 @@ def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
     spacing = 1 if s.clock_mode == "lockstep" else s.trajectory.realtime_point_spacing_periods
     intervals = int(round(s.trajectory.window_s * s.rates.control_hz / spacing))
     return TrajectoryConfig(trajectory, s.rates, period_ns, intervals + 1, s.trajectory.publish_hz,
-                            s.trajectory.start_delay_s, kinematics, spacing)
+                            s.trajectory.start_delay_s, kinematics, spacing,
+                            GridTable.sample(trajectory, s.rates.control_hz, kinematics))
+
+
+def _grid_indices(config: TrajectoryConfig, first_index: int) -> np.ndarray:
+    return first_index + config.point_spacing * np.arange(config.window_points)
 
 
 def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> SetpointWindow:
     """The window from grid point ``first_index`` (``t_k = k T``), a point every ``point_spacing`` ticks.
 
-    Sampled with the core's vectorised ``sample_many`` at ``t_k = k * (1 / control_hz)``,
-    the same floats as the in-process loop.
+    The rows of ``config.table``, or sampled with the core's vectorised ``sample_many`` at
+    ``t_k = k * (1 / control_hz)``: either way the same floats as the in-process loop.
     """
-    k = first_index + config.point_spacing * np.arange(config.window_points)
-    t = k * (1.0 / config.rates.control_hz)
-    q, qd, qdd = config.trajectory.sample_many(t)
+    k = _grid_indices(config, first_index)
+    if config.table is not None:
+        rows = config.table.rows(k)
+        q, qd, qdd = config.table.q[rows], config.table.qd[rows], config.table.qdd[rows]
+    else:
+        q, qd, qdd = config.trajectory.sample_many(k * (1.0 / config.rates.control_hz))
     return SetpointWindow(epoch_ns + k * config.period_ns, q, qd, qdd)
+
+
+def _may_leave_the_workspace(config: TrajectoryConfig, first_index: int) -> bool:
+    """False when the table's screen clears every point of the window (the full check would pass)."""
+    table = config.table
+    if table is None or table.inside is None:
+        return True
+    return not bool(np.all(table.inside[table.rows(_grid_indices(config, first_index))]))
 
 
 class SetpointStream:
@@ -161,7 +235,7 @@ class SetpointStream:
             A point is outside the workspace (counted, with the reason); nothing is handed out.
         """
         window = window_at(self.config, first_index, self.epoch_ns)
-        if self.config.kinematics is not None:
+        if self.config.kinematics is not None and _may_leave_the_workspace(self.config, first_index):
             reason = window_violation(self.config.kinematics, window)
             if reason is not None:
                 self.refused_windows += 1

@@ -15,7 +15,9 @@ in-process loop.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -62,14 +64,22 @@ class SetpointWindow:
         """Time of the first sample [ns]."""
         return int(self.times_ns[0])
 
+    @cached_property
+    def lists(self) -> tuple[list, list, list, list]:
+        """``(times_ns, q, qd, qdd)`` as Python lists (ints, rows of 3 floats): what a buffer merges.
+
+        Converted once, on first use: a caller may do it off the thread or lock that merges.
+        """
+        return self.times_ns.tolist(), self.q.tolist(), self.qd.tolist(), self.qdd.tolist()
+
     @property
     def end_ns(self) -> int:
         """Time of the last sample [ns]."""
         return int(self.times_ns[-1])
 
 
-def _hermite_weights(h: float, s: float) -> np.ndarray:
-    """Weights (3, 6) of ``[p0, p1, v0, v1, a0, a1]`` giving ``(q, qd, qdd)`` at ``s`` (scalar arithmetic).
+def _hermite_weights(h: float, s: float) -> tuple:
+    """Weights (3 rows of 6 floats) of ``[p0, p1, v0, v1, a0, a1]`` giving ``(q, qd, qdd)`` at ``s``.
 
     The quintic Hermite basis on [0, 1] for values and first and second derivatives
     in ``s``, with the derivative data scaled by ``h`` and ``h^2`` and the outputs'
@@ -97,11 +107,11 @@ def _hermite_weights(h: float, s: float) -> np.ndarray:
     ddv1 = -24.0 * s + 84.0 * s2 - 60.0 * s3
     dda0 = 1.0 - 9.0 * s + 18.0 * s2 - 10.0 * s3
     dda1 = 3.0 * s - 12.0 * s2 + 10.0 * s3
-    return np.array([
-        [1.0 - p1, p1, h * v0, h * v1, h2 * a0, h2 * a1],
-        [-dp1 / h, dp1 / h, dv0, dv1, h * da0, h * da1],
-        [-ddp1 / h2, ddp1 / h2, ddv0 / h, ddv1 / h, dda0, dda1],
-    ])
+    return (
+        (1.0 - p1, p1, h * v0, h * v1, h2 * a0, h2 * a1),
+        (-dp1 / h, dp1 / h, dv0, dv1, h * da0, h * da1),
+        (-ddp1 / h2, ddp1 / h2, ddv0 / h, ddv1 / h, dda0, dda1),
+    )
 
 
 def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
@@ -122,7 +132,7 @@ def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
         ``(q, qd, qdd)`` at ``s``; the interpolant matches all six end
         conditions, so any polynomial of degree <= 5 is reproduced exactly.
     """
-    q, qd, qdd = _hermite_weights(float(h_s), float(s)) @ np.array([p0, p1, v0, v1, a0, a1], dtype=float)
+    q, qd, qdd = np.array(_hermite_weights(float(h_s), float(s))) @ np.array([p0, p1, v0, v1, a0, a1], dtype=float)
     return q, qd, qdd
 
 
@@ -130,7 +140,10 @@ class SetpointBuffer:
     """The setpoints received so far, queried by tick time.
 
     A new window supersedes every buffered sample at or after its start, so a
-    restarted or re-planned trajectory takes over cleanly.
+    restarted or re-planned trajectory takes over cleanly. The samples are kept
+    as Python lists (times as ints, rows as floats): the tick's query is a
+    ``bisect`` and, between samples, the quintic in scalar arithmetic, with no
+    small-array numpy operation on the way.
 
     Parameters
     ----------
@@ -145,68 +158,71 @@ class SetpointBuffer:
 
     def clear(self) -> None:
         """Forget every sample."""
-        self._t = np.empty(0, dtype=np.int64)
-        self._q = np.empty((0, 3))
-        self._qd = np.empty((0, 3))
-        self._qdd = np.empty((0, 3))
+        self._t: list[int] = []
+        self._q: list[list[float]] = []
+        self._qd: list[list[float]] = []
+        self._qdd: list[list[float]] = []
 
     def __len__(self) -> int:
-        return int(self._t.shape[0])
+        return len(self._t)
 
     @property
     def end_ns(self) -> int | None:
         """Time of the last buffered sample [ns], or None when empty."""
-        return int(self._t[-1]) if len(self) else None
+        return self._t[-1] if self._t else None
 
     def add(self, window: SetpointWindow) -> None:
         """Merge ``window``: it replaces the samples at and after its start."""
-        keep = self._t < window.start_ns
-        self._t = np.concatenate([self._t[keep], window.times_ns])
-        self._q = np.concatenate([self._q[keep], window.q])
-        self._qd = np.concatenate([self._qd[keep], window.qd])
-        self._qdd = np.concatenate([self._qdd[keep], window.qdd])
+        keep = bisect.bisect_left(self._t, window.start_ns)
+        for mine, theirs in zip((self._t, self._q, self._qd, self._qdd), window.lists):
+            del mine[keep:]
+            mine.extend(theirs)
 
     def prune(self, t_ns: int) -> None:
         """Drop samples no longer needed for ticks at or after ``t_ns``."""
-        index = int(np.searchsorted(self._t, t_ns, side="right")) - 1
+        index = bisect.bisect_right(self._t, t_ns) - 1
         if index > 0:
-            self._t = self._t[index:]
-            self._q = self._q[index:]
-            self._qd = self._qd[index:]
-            self._qdd = self._qdd[index:]
+            for rows in (self._t, self._q, self._qd, self._qdd):
+                del rows[:index]
 
     def covers(self, t_ns: int) -> bool:
         """True if :meth:`sample` has a setpoint for ``t_ns``."""
         return self._locate(t_ns) is not None
 
     def _locate(self, t_ns: int):
-        n = len(self)
-        index = int(np.searchsorted(self._t, t_ns, side="right")) - 1
+        times = self._t
+        index = bisect.bisect_right(times, t_ns) - 1
         if index < 0:
             return None
-        if self._t[index] == t_ns:
+        if times[index] == t_ns:
             return index, True
-        if index + 1 >= n or self._t[index + 1] - self._t[index] > self.max_gap_ns:
+        if index + 1 >= len(times) or times[index + 1] - times[index] > self.max_gap_ns:
             return None
         return index, False
 
     def sample(self, t_ns: int):
-        """Setpoint ``(q, qd, qdd)`` at ``t_ns``, or None if not covered.
+        """Setpoint ``(q, qd, qdd)`` at ``t_ns`` as three arrays, or None if not covered.
 
-        A sample at exactly ``t_ns`` is returned unchanged (copies); between
-        samples the quintic Hermite interpolant is used.
+        A sample at exactly ``t_ns`` is returned unchanged; between samples the
+        quintic Hermite interpolant is used.
         """
+        found = self.sample_floats(t_ns)
+        return None if found is None else (np.array(found[0]), np.array(found[1]), np.array(found[2]))
+
+    def sample_floats(self, t_ns: int):
+        """:meth:`sample` as three lists of 3 floats (new lists), or None: the tick's query."""
         located = self._locate(t_ns)
         if located is None:
             return None
         i, exact = located
         if exact:
-            return self._q[i].copy(), self._qd[i].copy(), self._qdd[i].copy()
-        t0 = int(self._t[i])
-        h_ns = int(self._t[i + 1]) - t0
-        ends = np.concatenate((self._q[i:i + 2], self._qd[i:i + 2], self._qdd[i:i + 2]))  # p0 p1 v0 v1 a0 a1
-        q, qd, qdd = _hermite_weights(h_ns * 1e-9, (int(t_ns) - t0) / h_ns) @ ends
-        return q, qd, qdd
+            return self._q[i][:], self._qd[i][:], self._qdd[i][:]
+        t0 = self._t[i]
+        h_ns = self._t[i + 1] - t0
+        weights = _hermite_weights(h_ns * 1e-9, (int(t_ns) - t0) / h_ns)  # rows q, qd, qdd; columns as `ends`
+        ends = tuple(zip(self._q[i], self._q[i + 1], self._qd[i], self._qd[i + 1], self._qdd[i], self._qdd[i + 1]))
+        return tuple([w0 * p0 + w1 * p1 + w2 * v0 + w3 * v1 + w4 * a0 + w5 * a1 for p0, p1, v0, v1, a0, a1 in ends]
+                     for w0, w1, w2, w3, w4, w5 in weights)
 
 
 class SetpointBlend:

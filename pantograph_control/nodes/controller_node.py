@@ -125,13 +125,17 @@ class ControllerNode(Node):
             return
         self.on_window(window)
 
-    @locked
     def on_window(self, window) -> None:
-        """A setpoint window: from ``trajectory``, or handed over in the process (composed)."""
-        try:
-            self._send(self.supervisor.window(window))
-        except ValueError as exc:  # control_loop.SetpointRefused (outside the workspace)
-            self._refuse_window(exc)
+        """A setpoint window: from ``trajectory``, or handed over in the process (composed).
+
+        Screened (workspace check, conversion) before the lock: the plant's ticks wait only for the merge.
+        """
+        screened = self.loop.screen(window)
+        with self.lock:
+            try:
+                self._send(self.supervisor.window(screened))
+            except ValueError as exc:  # control_loop.SetpointRefused (outside the workspace)
+                self._refuse_window(exc)
 
     def _refuse_window(self, exc: ValueError) -> None:
         self.supervisor.refused_window()

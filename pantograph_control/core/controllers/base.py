@@ -18,10 +18,20 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, finite_vector3, require_positive, require_vector3
+from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, require_positive, require_vector3
 from pantograph_control.core.controllers.gains import IPIDGains
 
-__all__ = ["Controller", "TrackingController"]
+__all__ = ["Controller", "TrackingController", "floats3", "difference3"]
+
+
+def floats3(vector) -> list:
+    """A 3-vector's numbers for the scalar tick: an array's as plain floats, a sequence as it is."""
+    return vector.tolist() if isinstance(vector, np.ndarray) else vector
+
+
+def difference3(a, b) -> tuple[float, float, float]:
+    """``a - b`` of two sequences of 3 floats (one IEEE subtraction per axis, as the arrays')."""
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
 
 
 @runtime_checkable
@@ -99,6 +109,11 @@ class TrackingController:
         self._Ki = np.asarray(gains.Ki)
         self._KdKi = self._Kd * self._Ki
         self._integral_max = gains.integral_limit_N / self._KdKi  # [m s]
+        # The tick's per-axis constants as plain floats: the scalar core below performs the
+        # array arithmetic's IEEE operations one axis at a time, several times faster.
+        self._axes = tuple(zip(np.asarray(self._Kd, dtype=float).tolist(), self._Kp.astype(float).tolist(),
+                               self._KdKi.astype(float).tolist(), self._integral_max.astype(float).tolist(),
+                               self.force_limit_N.astype(float).tolist()))
 
     # --------------------------------------------------------------- state
     def reset(self, q, qd=None) -> None:
@@ -117,14 +132,16 @@ class TrackingController:
         ``I_0 = T e_0``: a rectangle for the first sample, trapezoids afterwards.
         """
         self._fresh = False
-        self._integral = np.zeros(3)  # int e dt [m s]
-        self._e_prev: np.ndarray | None = None
-        self._saturated = np.zeros(3, dtype=bool)  # axes clipped at the last sample
-        self._held = np.zeros(3, dtype=bool)  # axes whose increment was dropped or clamped
+        self._integral = [0.0, 0.0, 0.0]  # int e dt per axis [m s]
+        self._e_prev: tuple | None = None
+        self._saturated = (False, False, False)  # axes clipped at the last sample
+        self._held = (False, False, False)  # axes whose increment was dropped or clamped
 
     # ------------------------------------------------------------ control
     def _feedforward_and_error(self, q, qd, desired):
-        """Return ``(ff [N], e [m], edot [m/s])`` for this sample.
+        """Return ``(ff [N], e [m], edot [m/s])`` for this sample, 3 numbers each.
+
+        ``q`` and ``qd`` arrive as tuples of floats; plain floats out keep the tick scalar.
 
         Must not change the controller's state except to stash what the next
         :meth:`_begin_sample` needs (NRIC's model step), so that :meth:`handover`
@@ -157,35 +174,42 @@ class TrackingController:
         If :meth:`reset` was never called, the first update calls
         ``reset(q, qd)`` itself.
         """
-        q = finite_vector3(q, "q")
-        qd = finite_vector3(qd, "qd")
+        q = finite_floats3(q, "q")
+        qd = finite_floats3(qd, "qd")
         if self._fresh:
             self.reset(q, qd)
         self._begin_sample(desired)
         ff, e, edot = self._feedforward_and_error(q, qd, desired)
         return self._ipid(ff, e, edot)
 
-    def _ipid(self, ff: np.ndarray, e: np.ndarray, edot: np.ndarray) -> np.ndarray:
-        """The IPID core with anti-windup and saturation (module docstring)."""
-        T = self.period_s
+    def _ipid(self, ff, e, edot) -> np.ndarray:
+        """The IPID core with anti-windup and saturation (module docstring), axis by axis in floats."""
+        half_T = 0.5 * self.period_s
         e_prev = e if self._e_prev is None else self._e_prev
-        increment = 0.5 * T * (e + e_prev)  # trapezoidal rule
-        pd = ff + self._Kd * (edot + self._Kp * e)
-        tentative = self._integral + increment
-        u_try = pd + self._KdKi * tentative
-        # Conditional integration: drop the increment on axes where it pushes
-        # the output further beyond the limit (it would only wind up).
-        over = np.abs(u_try) > self.force_limit_N
-        hold = over & (np.sign(increment) == np.sign(u_try)) & (increment != 0.0)
-        integral = np.where(hold, self._integral, tentative)
-        clamped = np.clip(integral, -self._integral_max, self._integral_max)
-        self._held = hold | (clamped != integral)
-        self._integral = clamped
-        self._e_prev = e
-        u_raw = pd + self._KdKi * clamped
-        u = np.clip(u_raw, -self.force_limit_N, self.force_limit_N)
-        self._saturated = u != u_raw
-        return u
+        u, integral, held, saturated = [], [], [], []
+        for k, (Kd, Kp, KdKi, integral_max, limit) in enumerate(self._axes):
+            e_k = e[k]
+            increment = half_T * (e_k + e_prev[k])  # trapezoidal rule
+            pd = ff[k] + Kd * (edot[k] + Kp * e_k)
+            previous = self._integral[k]
+            tentative = previous + increment
+            u_try = pd + KdKi * tentative
+            # Conditional integration: drop the increment where it pushes the output
+            # further beyond the limit (it would only wind up).
+            hold = abs(u_try) > limit and increment != 0.0 and (increment > 0.0) == (u_try > 0.0)
+            value = previous if hold else tentative
+            clamped = min(max(value, -integral_max), integral_max)
+            u_raw = pd + KdKi * clamped
+            u_k = min(max(u_raw, -limit), limit)
+            integral.append(clamped)
+            held.append(hold or clamped != value)
+            saturated.append(u_k != u_raw)
+            u.append(u_k)
+        self._integral = integral
+        self._e_prev = tuple(e)
+        self._held = tuple(held)
+        self._saturated = tuple(saturated)
+        return np.array(u)
 
     # ----------------------------------------------------------- handover
     def handover(self, force, t: float, q, qd, desired) -> np.ndarray:
@@ -224,12 +248,13 @@ class TrackingController:
         q = finite_vector3(q, "q")
         qd = finite_vector3(qd, "qd")
         self.reset(q, qd)
-        ff, e, edot = self._feedforward_and_error(q, qd, desired)
+        ff, e, edot = (np.array(v, dtype=float) for v in self._feedforward_and_error(
+            tuple(q.tolist()), tuple(qd.tolist()), desired))
         target = np.clip(force, -self.force_limit_N, self.force_limit_N)
         integral = (target - ff - self._Kd * (edot + self._Kp * e)) / self._KdKi
         integral = np.clip(integral, -self._integral_max, self._integral_max)
         # The next update adds T (e + e_prev)/2 with e_prev = e: pre-subtract it.
-        self._integral = integral - self.period_s * e
-        self._e_prev = e
+        self._integral = (integral - self.period_s * e).tolist()
+        self._e_prev = tuple(e.tolist())
         achieved = ff + self._Kd * (edot + self._Kp * e) + self._KdKi * integral
         return np.clip(achieved, -self.force_limit_N, self.force_limit_N)

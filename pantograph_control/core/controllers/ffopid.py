@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.core.controllers.base import TrackingController
+from pantograph_control.core.controllers.base import TrackingController, difference3, floats3
 from pantograph_control.core.controllers.gains import IPIDGains
 from pantograph_control.core.controllers.registry import register_controller
 
@@ -28,10 +28,10 @@ class FFOPIDController(TrackingController):
 
     def __init__(self, gains: IPIDGains, plant, rate_hz: float, force_limit_N):
         self.plant = plant
+        self._ff = np.empty(3)  # the feed-forward's buffer (inverse_dynamics(..., out=)) [N]
         super().__init__(gains, rate_hz, force_limit_N)
 
     def _feedforward_and_error(self, q, qd, desired):
-        qD = np.asarray(desired.q_m, dtype=float)
-        qdD = np.asarray(desired.qd_m_s, dtype=float)
-        ff = np.array(self.plant.inverse_dynamics(qD, qdD, np.asarray(desired.qdd_m_s2, dtype=float)), dtype=float)
-        return ff, qD - q, qdD - qd
+        qD, qdD = floats3(desired.q_m), floats3(desired.qd_m_s)
+        ff = self.plant.inverse_dynamics(qD, qdD, floats3(desired.qdd_m_s2), out=self._ff).tolist()
+        return ff, difference3(qD, q), difference3(qdD, qd)

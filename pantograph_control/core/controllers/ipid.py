@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import numpy as np
-
-from pantograph_control.core.controllers.base import TrackingController
+from pantograph_control.core.controllers.base import TrackingController, difference3, floats3
 from pantograph_control.core.controllers.gains import IPIDGains
 from pantograph_control.core.controllers.registry import register_controller
 
@@ -24,6 +22,4 @@ class IPIDController(TrackingController):
     needs_model = False
 
     def _feedforward_and_error(self, q, qd, desired):
-        e = np.asarray(desired.q_m, dtype=float) - q
-        edot = np.asarray(desired.qd_m_s, dtype=float) - qd
-        return np.zeros(3), e, edot
+        return (0.0, 0.0, 0.0), difference3(floats3(desired.q_m), q), difference3(floats3(desired.qd_m_s), qd)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.core.config import finite_vector3
-from pantograph_control.core.controllers.base import TrackingController
+from pantograph_control.core.config import finite_floats3
+from pantograph_control.core.controllers.base import TrackingController, difference3, floats3
 from pantograph_control.core.controllers.gains import NRICGains
 from pantograph_control.core.controllers.registry import register_controller
 
@@ -59,6 +59,7 @@ class NRICController(TrackingController):
         self._qdN = np.zeros(3)
         self._pending = None
         self._sample_time_s = 0.0  # time of the sample being computed [s]
+        self._tau = np.empty(3)  # the feed-forward's buffer (inverse_dynamics(..., out=)) [N]
         super().__init__(gains, rate_hz, force_limit_N)
 
     def set_gains(self, gains: NRICGains) -> None:
@@ -66,6 +67,7 @@ class NRICController(TrackingController):
         super().set_gains(gains)
         self._k1 = np.asarray(gains.k1)
         self._k2 = np.asarray(gains.k2)
+        self._k12 = tuple(zip(self._k1.astype(float).tolist(), self._k2.astype(float).tolist()))
         # Longest model step over unanswered states: h k1 <= 1, half the discrete loop's limit h k1 < 2.
         self._max_step_periods = max(1, int(1.0 / (self.period_s * float(np.max(self._k1)))))
 
@@ -76,8 +78,8 @@ class NRICController(TrackingController):
 
     def set_internal_state(self, q_N, qd_N) -> None:
         """Place the internal nominal model at ``q_N`` [m], ``qd_N`` [m/s] for the next update."""
-        self._qN = finite_vector3(q_N, "q_N").copy()
-        self._qdN = finite_vector3(qd_N, "qd_N").copy()
+        self._qN = finite_floats3(q_N, "q_N")
+        self._qdN = finite_floats3(qd_N, "qd_N")
         self._pending = None  # no step to take before the next output
 
     def update(self, t: float, q, qd, desired) -> np.ndarray:
@@ -94,30 +96,30 @@ class NRICController(TrackingController):
     @property
     def internal_state(self) -> tuple[np.ndarray, np.ndarray]:
         """The internal nominal model's ``(q_N [m], qd_N [m/s])`` (copies), as of the last model step."""
-        return self._qN.copy(), self._qdN.copy()
+        return np.array(self._qN), np.array(self._qdN)
 
     def _begin_sample(self, desired) -> None:
         if self._pending is None:
             return
         b, qdd0, t0 = self._pending
-        qdd1 = np.asarray(desired.qdd_m_s2, dtype=float)
+        qdd1 = floats3(desired.qdd_m_s2)
         periods = round((self._sample_time_s - t0) / self.period_s)
         T = self.period_s * min(max(1, periods), self._max_step_periods)
-        self._qN = self._qN + T * self._qdN + (0.5 * T * T) * b + (T * T / 6.0) * (2.0 * qdd0 + qdd1)
-        self._qdN = self._qdN + T * b + (0.5 * T) * (qdd0 + qdd1)
+        half_T2, T2_6, half_T = 0.5 * T * T, T * T / 6.0, 0.5 * T
+        qN, qdN = self._qN, self._qdN
+        self._qN = tuple(qN[k] + T * qdN[k] + half_T2 * b[k] + T2_6 * (2.0 * qdd0[k] + qdd1[k]) for k in range(3))
+        self._qdN = tuple(qdN[k] + T * b[k] + half_T * (qdd0[k] + qdd1[k]) for k in range(3))
         self._pending = None
 
     def _feedforward_and_error(self, q, qd, desired):
-        qD = np.asarray(desired.q_m, dtype=float)
-        qdD = np.asarray(desired.qd_m_s, dtype=float)
-        qddD = np.asarray(desired.qdd_m_s2, dtype=float)
-        e_DN = qD - self._qN
-        b = self._k1 * (qdD - self._qdN) + self._k2 * e_DN
-        tau = np.array(self.plant.inverse_dynamics(self._qN, self._qdN, qddD + b), dtype=float)
+        qD, qdD, qddD = floats3(desired.q_m), floats3(desired.qd_m_s), floats3(desired.qdd_m_s2)
+        qN, qdN = self._qN, self._qdN
+        b = tuple(k1 * (qdD[k] - qdN[k]) + k2 * (qD[k] - qN[k]) for k, (k1, k2) in enumerate(self._k12))
+        tau = self.plant.inverse_dynamics(qN, qdN, [qddD[k] + b[k] for k in range(3)], out=self._tau).tolist()
         # The model step is taken at the next update (_begin_sample); handover
         # resets first, which drops it, so handover leaves the model in place.
         self._pending = (b, qddD, self._sample_time_s)
-        return tau, self._qN - q, self._qdN - qd
+        return tau, difference3(qN, q), difference3(qdN, qd)
 
     def handover(self, force, t, q, qd, desired):
         """Bumpless transfer with the internal model on the measured state ``(q, qd)``.

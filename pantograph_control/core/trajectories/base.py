@@ -76,6 +76,20 @@ class Setpoint(_FrozenVectors3):
     qd_m_s: np.ndarray
     qdd_m_s2: np.ndarray
 
+    @classmethod
+    def from_floats(cls, q_m, qd_m_s, qdd_m_s2) -> "Setpoint":
+        """The setpoint of three sequences of 3 floats the caller computed itself (no shape check).
+
+        The control tick's constructor: read-only arrays as the checked one makes, at a third of its cost.
+        """
+        rows = np.array((q_m, qd_m_s, qdd_m_s2), dtype=float)
+        rows.setflags(write=False)  # its rows are views of it: read-only too
+        setpoint = object.__new__(cls)
+        object.__setattr__(setpoint, "q_m", rows[0])
+        object.__setattr__(setpoint, "qd_m_s", rows[1])
+        object.__setattr__(setpoint, "qdd_m_s2", rows[2])
+        return setpoint
+
 
 @dataclass(frozen=True, eq=False)
 class EndEffectorSetpoint(_FrozenVectors3):
