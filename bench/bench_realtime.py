@@ -469,8 +469,12 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     from rclpy.experimental import EventsExecutor
 
     import pantograph_control.nodes.conversions as cv
-    from pantograph_control.core.control_loop import ControlLoop
+    import gc
+
+    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.setpoint_stream import build_trajectory_config
     from pantograph_control.nodes.composed import close_loop_in_process
+    from pantograph_control.nodes.runtime import prepare_realtime_process
     from pantograph_control.nodes.controller_node import ControllerNode
     from pantograph_control.nodes.plant_node import PlantNode
     from pantograph_control.nodes.trajectory_node import TrajectoryNode
@@ -478,17 +482,21 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     from pantograph_sim.plant_loop import PlantLoop
 
     samples: dict[str, list[int]] = {}
+    cpu_samples: dict[str, list[int]] = {}  # the same hops in the calling thread's CPU time [ns]
     marks: dict[str, int] = {}
     clock = time.perf_counter_ns
+    thread_clock = time.thread_time_ns
 
     def timed(hop, function, mark_end=None, since=None):
         def wrapper(*args, **kwargs):
             start = clock()
+            start_cpu = thread_clock()
             if since is not None and since in marks:
                 samples.setdefault(f"executor wake-up ({since} -> callback)", []).append(start - marks.pop(since))
             try:
                 return function(*args, **kwargs)
             finally:
+                cpu_samples.setdefault(hop, []).append(thread_clock() - start_cpu)
                 end = clock()
                 samples.setdefault(hop, []).append(end - start)
                 if mark_end is not None:
@@ -518,6 +526,23 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     # Not on the loop's path, but on its thread in one process: a window every 1 / publish_hz.
     TrajectoryNode._on_timer = timed("trajectory window build and hand-over (20 Hz)", TrajectoryNode._on_timer)
     ControllerNode.on_window = timed("trajectory window handed to the controller (20 Hz)", ControllerNode.on_window)
+    # Side jobs of the executor thread (the loop's GIL): diagnostics, and below the collector's passes.
+    for node_class in (ControllerNode, PlantNode, TrajectoryNode):
+        saved.append((node_class, "_publish_diagnostics", node_class._publish_diagnostics))
+        node_class._publish_diagnostics = timed(f"side job: {node_class.__name__} diagnostics",
+                                                node_class._publish_diagnostics)
+    gc_start: list[tuple[int, int]] = []
+
+    def on_gc(phase, info):
+        if phase == "start":
+            gc_start.append((clock(), thread_clock()))
+        elif gc_start:
+            wall, cpu_ns = gc_start.pop()
+            hop = f"side job: garbage collection (generation {info['generation']})"
+            samples.setdefault(hop, []).append(clock() - wall)
+            cpu_samples.setdefault(hop, []).append(thread_clock() - cpu_ns)
+
+    id_before = nominal_id_call_ns()
     context = Context()
     args = ["--ros-args", "--params-file", str(config), "--params-file", str(ROOT / "config" / "realtime.yaml"),
             "-p", "clock_mode:=realtime", "-p", f"trajectory.name:={trajectory}"]
@@ -528,6 +553,8 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
                  for factory in (ControllerNode, TrajectoryNode, PlantNode)]
         controller, _, plant = nodes
         close_loop_in_process(nodes)  # as pantograph_composed
+        prepare_realtime_process()  # as run_nodes: GIL switch interval, start-up objects frozen
+        gc.callbacks.append(on_gc)
         plant.pub_state.publish = timed("state publish", plant.pub_state.publish)
         plant.pub_ee.publish = timed("end-effector publish", plant.pub_ee.publish)
         controller.pub_force.publish = timed("command publish", controller.pub_force.publish)
@@ -542,18 +569,74 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
                 samples.clear()
                 warm = None
         cpu = os.times()
+        gc.callbacks.remove(on_gc)
         executor.shutdown(timeout_sec=1.0)
+        # What a parameter change builds on the executor thread (the callbacks' validation and stacks).
+        for what, node, build in (("controller stack", controller, build_controller_config),
+                                  ("trajectory configuration", nodes[1], build_trajectory_config)):
+            for _ in range(5):
+                timed(f"side job: parameter change, {what} build", build)(node.params.document())
     finally:
         for node in reversed(nodes):  # the plant (its clock thread) first, as pantograph_composed
             node.destroy_node()
         for owner, name, original in saved:
             setattr(owner, name, original)
         rclpy.try_shutdown(context=context)
-    hops = {hop: {"n": len(v), "median_us": round(float(np.median(v)) * 1e-3, 1),
-                  "p99_us": round(float(np.percentile(v, 99)) * 1e-3, 1)}
-            for hop, v in samples.items() if v}
-    return {"duration_s": duration_s, "trajectory": trajectory, "hops": hops,
-            "process_cpu_s": round(cpu.user + cpu.system, 2)}
+    id_ns = float(np.median([id_before, nominal_id_call_ns()]))
+    hops = {}
+    for hop, v in samples.items():
+        if not v:
+            continue
+        row = {"n": len(v), "median_us": round(float(np.median(v)) * 1e-3, 1),
+               "p99_us": round(float(np.percentile(v, 99)) * 1e-3, 1), "max_us": round(float(np.max(v)) * 1e-3, 1)}
+        cpu_ns = cpu_samples.get(hop)
+        if cpu_ns:
+            row |= {"cpu_median_us": round(float(np.median(cpu_ns)) * 1e-3, 1),
+                    "cpu_p99_us": round(float(np.percentile(cpu_ns, 99)) * 1e-3, 1),
+                    "cpu_max_us": round(float(np.max(cpu_ns)) * 1e-3, 1)}
+        row |= {f"{key[:-3]}_id_calls": round(row[key] * 1e3 / id_ns, 1)
+                for key in list(row) if key.endswith("_us")}
+        hops[hop] = row
+    return {"duration_s": duration_s, "trajectory": trajectory, "nominal_id_call_us": round(id_ns * 1e-3, 2),
+            "hops": hops, "process_cpu_s": round(cpu.user + cpu.system, 2)}
+
+
+def nominal_id_call_ns(batches: int = 400, inner: int = 20) -> float:
+    """Median time [ns] of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` call here, now.
+
+    The unit of the issue's budgets (bench/bench_inverse_dynamics.py's nominal case): a figure in
+    these calls does not depend on the machine.
+    """
+    from pantograph_control.core.config import TABLE1_MASSES
+    from pantograph_control.core.dynamics import NominalPlant
+
+    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
+    q, qd, qdd, out = [0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3)
+    per_call = []
+    for _ in range(batches):
+        start = time.perf_counter_ns()
+        for _ in range(inner):
+            plant.inverse_dynamics(q, qd, qdd, out=out)
+        per_call.append((time.perf_counter_ns() - start) / inner)
+    return float(np.median(per_call))
+
+
+def print_hot_path(profile: dict) -> None:
+    """The hops (per tick) and side jobs of :func:`hot_path_profile`, in us and in nominal ID calls."""
+    id_us = profile["nominal_id_call_us"]
+    print(f"hot path, composed process ({profile['duration_s']} s; nominal ID call {id_us} us in this run; "
+          f"wall / thread CPU):")
+    print(f"  {'hop':58s} {'n':>6s} {'median us':>10s} {'p99 us':>9s} {'max us':>9s} {'cpu med':>8s} "
+          f"{'median ID':>9s} {'p99 ID':>8s} {'max ID':>8s}")
+    for hop, row in sorted(profile["hops"].items(), key=lambda item: item[0].startswith("side job")):
+        print(f"  {hop[:58]:58s} {row['n']:6d} {row['median_us']:10.1f} {row['p99_us']:9.1f} {row['max_us']:9.1f} "
+              f"{row.get('cpu_median_us', float('nan')):8.1f} {row['median_id_calls']:9.1f} "
+              f"{row['p99_id_calls']:8.1f} {row['max_id_calls']:8.1f}")
+    side = {hop: row["max_us"] for hop, row in profile["hops"].items()
+            if hop.startswith("side job") or "(20 Hz)" in hop}
+    if side:
+        worst = max(side, key=side.get)
+        print(f"  longest side job: {worst}, {side[worst]} us ({side[worst] / id_us:.1f} ID calls)")
 
 
 def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), duration_s: float = 2.0) -> dict:
@@ -695,9 +778,7 @@ def main(argv=None) -> int:
     print("ping-pong", result["baseline_ping_pong"]["round_trip"], flush=True)
     print("executor overhead", result["executor_overhead"], flush=True)
     if args.profile:
-        print("hot path [us per tick, median / p99]:", {k: (v["median_us"], v["p99_us"])
-                                                        for k, v in result["hot_path_profile"]["hops"].items()},
-              flush=True)
+        print_hot_path(result["hot_path_profile"])
     for name in args.variants.split(","):
         run = realtime_system(args.duration, args.config, args.trajectory, args.controller, VARIANTS[name],
                               hog=args.hog, recovery_s=args.recovery, transport=args.transport)

@@ -112,3 +112,40 @@ def test_the_tick_that_swaps_the_stack_builds_nothing(monkeypatch):
     assert loop.step(50 * PERIOD_NS, Q0, np.zeros(3)) is not None
     assert loop.config is pending and loop.tick.controller is pending.controller
     assert loop.tick.estimator is pending.estimator
+
+
+def test_a_window_screened_outside_the_lock_merges_as_add_window_would():
+    from pantograph_control.core.control_loop import ScreenedWindow, SetpointRefused
+
+    direct, screened = _running_loop("ffopid", ticks=3), _running_loop("ffopid", ticks=3)
+    n = 20
+    window = SetpointWindow(3 * PERIOD_NS + np.arange(n) * PERIOD_NS, np.tile(Q0 + 2e-3, (n, 1)),
+                            np.zeros((n, 3)), np.zeros((n, 3)))
+    result = screened.screen(window)
+    assert isinstance(result, ScreenedWindow) and result.refusal is None
+    assert screened.setpoints.sample_floats(5 * PERIOD_NS)[0] == Q0.tolist()  # screening merged nothing
+    direct.add_window(window)
+    screened.add_window(result)
+    for k in range(3, 10):
+        a, b = direct.step(k * PERIOD_NS, Q0, np.zeros(3)), screened.step(k * PERIOD_NS, Q0, np.zeros(3))
+        np.testing.assert_array_equal(a.force_N, b.force_N)
+        np.testing.assert_array_equal(a.desired.q_m, b.desired.q_m)
+    assert direct.rejoins == screened.rejoins == 1  # the 2 mm step is rejoined in both
+    outside = SetpointWindow([0, PERIOD_NS], [[0.195, 0.0031, 0.0]] * 2, np.zeros((2, 3)), np.zeros((2, 3)))
+    refused = screened.screen(outside)
+    assert "stretched-singularity" in refused.refusal and screened.refused_windows == 0  # counted at the merge
+    with pytest.raises(SetpointRefused, match="stretched-singularity"):
+        screened.add_window(refused)
+    assert screened.refused_windows == 1
+
+
+def test_the_monitoring_figures_are_computed_when_read_and_equal_forward_kinematics():
+    loop = _running_loop("nric", ticks=3)
+    q = Q0 + np.array([1e-4, -2e-4, 3e-4])
+    out = loop.step(3 * PERIOD_NS, q, np.zeros(3))
+    assert "E_m" not in vars(out)  # not computed by the tick
+    np.testing.assert_array_equal(out.E_m, loop.kinematics.forward(q))
+    np.testing.assert_array_equal(out.E_desired_m, loop.kinematics.forward(out.desired.q_m))
+    np.testing.assert_array_equal(out.error_m, out.E_desired_m - out.E_m)
+    q[0] = 0.0  # the caller's array changes afterwards: the output keeps the tick's measurement
+    assert out.E_m[0] != 0.0

@@ -369,3 +369,14 @@ def test_nric_reset_puts_the_internal_model_on_the_measured_state():
     ctrl.update(T, q, qd, d)  # desired at rest: qdd_D = 0 at both ends of the step
     np.testing.assert_allclose(ctrl._qN, q + T * qd + 0.5 * T * T * a, rtol=1e-12)
     np.testing.assert_allclose(ctrl._qdN, qd + T * a, rtol=1e-12)
+
+
+def test_the_scalar_tick_refuses_what_the_array_check_refused():
+    from pantograph_control.core.config import finite_floats3
+
+    assert finite_floats3(np.array([1.0, 2.0, 3.0]), "q") == (1.0, 2.0, 3.0)
+    assert finite_floats3([1, 2, 3], "q") == (1.0, 2.0, 3.0) and isinstance(finite_floats3([1, 2, 3], "q")[0], float)
+    for bad in ([1.0, 2.0], [1.0, 2.0, 3.0, 4.0], [1.0, np.nan, 3.0], [np.inf, 0.0, 0.0], np.zeros((3, 1)),
+                "abc", None, [[1.0], [2.0], [3.0]]):
+        with pytest.raises(ValueError, match="q must be 3 finite numbers"):
+            finite_floats3(bad, "q")

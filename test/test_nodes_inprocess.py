@@ -389,3 +389,40 @@ def test_realtime_controller_node_forwards_states_and_reports_stale_ones(ros_con
         assert values["commands"] == "3" and diagnostics[-1].status[0].level == b"\x01"  # WARN
     finally:
         node.destroy_node()
+
+
+def test_reused_point_messages_equal_built_ones():
+    from geometry_msgs.msg import PointStamped, Vector3Stamped
+
+    from pantograph_control.nodes import conversions as cv
+
+    point, vector = cv.PointWriter(), cv.PointWriter(Vector3Stamped)
+    for stamp_ns, values in ((1_500_000_123, np.array([0.1, -0.2, 0.3])), (7, (1.0, 2, 3.5))):
+        assert point.write(stamp_ns, values) == cv.point_msg(stamp_ns, values)
+        assert vector.write(stamp_ns, values) == cv.vector_msg(stamp_ns, values)
+    assert isinstance(point.msg, PointStamped)
+    # The 1 kHz writers' float64[] fields, from arrays and from sequences alike.
+    writer = cv.JointStateWriter()
+    assert writer.state(5, np.array([1.0, 2.0, 3.0]), [0.0, 0.5, 1.0], (4.0, 5.0, 6.0)) == \
+        cv.joint_state_msg(5, [1.0, 2.0, 3.0], [0.0, 0.5, 1.0], [4.0, 5.0, 6.0])
+
+
+def test_subscribed_gate_asks_while_closed_and_rechecks_while_open():
+    from pantograph_control.nodes.runtime import SubscribedGate
+
+    class Publisher:
+        def __init__(self):
+            self.subscribers, self.asked = 0, 0
+
+        def get_subscription_count(self):
+            self.asked += 1
+            return self.subscribers
+
+    publisher = Publisher()
+    gate = SubscribedGate(publisher, recheck=3)
+    assert not gate.open() and not gate.open() and publisher.asked == 2  # closed: asked every time
+    publisher.subscribers = 1
+    assert gate.open() and publisher.asked == 3  # a new reader: open at once
+    assert gate.open() and gate.open() and publisher.asked == 3  # open: not asked for recheck - 1 calls
+    publisher.subscribers = 0
+    assert not gate.open() and publisher.asked == 4

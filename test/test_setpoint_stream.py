@@ -114,3 +114,63 @@ def test_window_must_outlast_two_publishing_periods():
 
     with pytest.raises(ConfigError, match="two publishing periods"):
         _config(window_s=0.1, publish_hz=20.0)
+
+
+@pytest.mark.parametrize("name", ["sine_2", "sine_20", "quintic", "pick_and_place"])
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_windows_sliced_from_the_grid_table_equal_the_sampled_ones(name, lockstep):
+    import dataclasses
+
+    from pantograph_control.core.setpoint_stream import window_at
+
+    config = _config(clock_mode_lockstep=lockstep, name=name)
+    assert config.table is not None
+    sampled = dataclasses.replace(config, table=None)
+    rows = len(config.table.q)
+    # Before the motion, across its start and end, and long after it (held at rest).
+    for first in (-5000, -7, 0, 3, rows // 2, rows - 12, rows + 40, 10 * rows):
+        a, b = window_at(config, first, 123 * MS), window_at(sampled, first, 123 * MS)
+        np.testing.assert_array_equal(a.times_ns, b.times_ns)
+        for field in ("q", "qd", "qdd"):
+            if lockstep:  # the windows of the in-process loop's grid: bit for bit
+                np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=f"{first} {field}")
+            else:
+                np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=1e-14, atol=1e-15)
+
+
+def test_the_tables_screen_refuses_exactly_the_windows_the_full_check_refuses():
+    import dataclasses
+
+    from pantograph_control.core.control_loop import window_violation
+    from pantograph_control.core.setpoint_stream import GridTable, window_at
+
+    good = _config()
+
+    class OnePointPastTheSingularity:
+        """A faulty motion over [0, 0.1] s: grid point 50 stretches the arms past |AB| = 0.95 * 2a."""
+
+        name, start_time_s, end_time_s = "faulty", 0.0, 0.1
+
+        def sample_many(self, t):
+            q = np.tile([0.1487, 0.0031, 0.0], (len(t), 1))
+            q[np.round(np.asarray(t) * 1000.0) == 50] = [0.195, 0.0031, 0.0]
+            return q, np.zeros_like(q), np.zeros_like(q)
+
+    kinematics = PantographKinematics(_geometry())
+    trajectory = OnePointPastTheSingularity()
+    table = GridTable.sample(trajectory, good.rates.control_hz, kinematics)
+    assert table.inside.sum() == len(table.inside) - 1
+    config = dataclasses.replace(good, trajectory=trajectory, kinematics=kinematics, table=table)
+    refused = 0
+    for first in range(-int(config.window_points * config.point_spacing) - 2, 60):
+        full = window_violation(kinematics, window_at(dataclasses.replace(config, table=None), first, 0))
+        stream = SetpointStream(config, lockstep=False)
+        stream.epoch_ns = 0
+        try:
+            stream.window(first)
+            screened = None
+        except SetpointRefused as exc:
+            screened = str(exc)
+        assert screened == full, first
+        refused += full is not None
+    assert refused > 0  # the windows whose points (every point_spacing-th) hit grid point 50

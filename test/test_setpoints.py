@@ -95,3 +95,26 @@ def test_a_speed_limit_that_is_not_a_positive_number_is_refused():
     for bad in (0.0, -0.1, float("nan")):
         with pytest.raises(ValueError, match="speed_limit_m_s must be > 0"):
             SetpointBlend(0, start, _target(0.0), 0.5, 0.02, 0.01, speed_limit_m_s=bad)
+
+
+def test_the_ticks_float_query_equals_the_array_query_and_merges_converted_windows():
+    from pantograph_control.core.setpoints import SetpointBuffer, SetpointWindow
+
+    rng = np.random.default_rng(4)
+    n, period = 12, 5_000_000
+    window = SetpointWindow(np.arange(n) * period, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)),
+                            rng.normal(size=(n, 3)))
+    assert window.lists[1] == window.q.tolist() and window.lists[0] == window.times_ns.tolist()
+    buffer = SetpointBuffer(max_gap_ns=2 * period)
+    buffer.add(window)
+    for t_ns in (0, period, 3 * period + 1_234_567, (n - 1) * period, n * period):
+        floats, arrays = buffer.sample_floats(t_ns), buffer.sample(t_ns)
+        if arrays is None:
+            assert floats is None
+            continue
+        for got, expected in zip(floats, arrays):
+            assert isinstance(got[0], float)
+            np.testing.assert_array_equal(got, expected)
+    exact = buffer.sample_floats(2 * period)
+    exact[0][0] = 99.0  # the query hands out copies
+    assert buffer.sample_floats(2 * period)[0][0] == window.q[2, 0]

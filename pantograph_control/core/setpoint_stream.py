@@ -83,11 +83,21 @@ class GridTable:
         k = np.arange(first, last + 1)
         q, qd, qdd = trajectory.sample_many(k * period_s)
         inside = None if kinematics is None else kinematics.inside_many(q)
+        for array in (q, qd, qdd, inside):
+            if array is not None:
+                array.setflags(write=False)  # windows are views of the table
         return cls(first, q, qd, qdd, inside)
 
-    def rows(self, grid_indices: np.ndarray) -> np.ndarray:
-        """Table rows of the grid points ``grid_indices`` (the nearest end row outside the table)."""
-        return np.clip(grid_indices - self.first_index, 0, len(self.q) - 1)
+    def rows(self, first_index: int, count: int, spacing: int):
+        """Rows of the grid points ``first_index + spacing * j``, ``j < count``: a slice if all are in the table.
+
+        Outside it, an index array of the nearest end rows.
+        """
+        start = first_index - self.first_index
+        stop = start + spacing * (count - 1) + 1
+        if start >= 0 and stop <= len(self.q):
+            return slice(start, stop, spacing)
+        return np.clip(start + spacing * np.arange(count), 0, len(self.q) - 1)
 
 
 @dataclass(frozen=True)
@@ -152,8 +162,8 @@ def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
                             GridTable.sample(trajectory, s.rates.control_hz, kinematics))
 
 
-def _grid_indices(config: TrajectoryConfig, first_index: int) -> np.ndarray:
-    return first_index + config.point_spacing * np.arange(config.window_points)
+def _table_rows(config: TrajectoryConfig, first_index: int):
+    return config.table.rows(first_index, config.window_points, config.point_spacing)
 
 
 def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> SetpointWindow:
@@ -162,9 +172,9 @@ def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> Setp
     The rows of ``config.table``, or sampled with the core's vectorised ``sample_many`` at
     ``t_k = k * (1 / control_hz)``: either way the same floats as the in-process loop.
     """
-    k = _grid_indices(config, first_index)
+    k = first_index + config.point_spacing * np.arange(config.window_points)
     if config.table is not None:
-        rows = config.table.rows(k)
+        rows = _table_rows(config, first_index)
         q, qd, qdd = config.table.q[rows], config.table.qd[rows], config.table.qdd[rows]
     else:
         q, qd, qdd = config.trajectory.sample_many(k * (1.0 / config.rates.control_hz))
@@ -176,7 +186,7 @@ def _may_leave_the_workspace(config: TrajectoryConfig, first_index: int) -> bool
     table = config.table
     if table is None or table.inside is None:
         return True
-    return not bool(np.all(table.inside[table.rows(_grid_indices(config, first_index))]))
+    return not table.inside[_table_rows(config, first_index)].all()
 
 
 class SetpointStream:

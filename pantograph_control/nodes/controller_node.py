@@ -31,7 +31,7 @@ from pantograph_control.core.control_loop import ControlLoop, build_controller_c
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, StampGapMonitor, status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
-from pantograph_control.nodes.runtime import locked, run_node
+from pantograph_control.nodes.runtime import SubscribedGate, locked, run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
 from pantograph_control.core.settings import REALTIME_TRIGGERS
 
@@ -82,6 +82,11 @@ class ControllerNode(Node):
         self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
         self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
+        # (publisher, reused message, real time: published only while read, StepOutput field)
+        self._monitors = [(pub, cv.PointWriter(kind), None if self.lockstep else SubscribedGate(pub), field)
+                          for pub, kind, field in ((self.pub_desired, PointStamped, "E_desired_m"),
+                                                   (self.pub_actual, PointStamped, "E_m"),
+                                                   (self.pub_error, Vector3Stamped, "error_m"))]
         self.pub_payload = self.create_publisher(Vector3Stamped, "payload_estimate", qos.monitor)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self._state_subscription = self.create_subscription(JointState, "joint_states", self._on_state,
@@ -210,9 +215,9 @@ class ControllerNode(Node):
         self._monitor_count += 1
         if self._monitor_count >= self.monitor_decimation:
             self._monitor_count = 0
-            self.pub_desired.publish(cv.point_msg(answer.tick_ns, out.E_desired_m))
-            self.pub_actual.publish(cv.point_msg(answer.tick_ns, out.E_m))
-            self.pub_error.publish(cv.vector_msg(answer.tick_ns, out.error_m))
+            for pub, writer, gate, field in self._monitors:  # E and E_des are computed here, when read
+                if gate is None or gate.open():
+                    pub.publish(writer.write(answer.tick_ns, getattr(out, field)))
             if (payload := self.loop.payload_estimate()) is not None:
                 self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
 

@@ -32,6 +32,7 @@ __all__ = [
     "efforts_say_braked",
     "force_command_msg",
     "JointStateWriter",
+    "PointWriter",
     "parse_force_command",
     "point_msg",
     "vector_msg",
@@ -168,20 +169,53 @@ class JointStateWriter:
     def state(self, stamp_ns: int, q, qd, effort) -> JointState:
         """The plant's state: as :func:`joint_state_msg`."""
         msg = self._stamped(stamp_ns)
-        msg.position = array("d", np.asarray(q, dtype=float).tobytes())
-        msg.velocity = array("d", np.asarray(qd, dtype=float).tobytes())
-        msg.effort = array("d", np.asarray(effort, dtype=float).tobytes())
+        msg.position = _doubles(q)
+        msg.velocity = _doubles(qd)
+        msg.effort = _doubles(effort)
         return msg
 
     def command(self, stamp_ns: int, force) -> JointState:
         """A force command: as :func:`force_command_msg`."""
         msg = self._stamped(stamp_ns)
-        msg.effort = array("d", np.asarray(force, dtype=float).tobytes())
+        msg.effort = _doubles(force)
         return msg
 
     def _stamped(self, stamp_ns: int) -> JointState:
-        stamp = self.msg.header.stamp
-        stamp.sec, stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        _set_stamp(self.msg.header.stamp, stamp_ns)
+        return self.msg
+
+
+def _doubles(values) -> array:
+    """``array('d')`` of a vector (the float64[] setters' fast path); ``tolist`` is an array's cheapest route."""
+    return array("d", values.tolist() if isinstance(values, np.ndarray) else values)
+
+
+def _set_stamp(stamp: Time, stamp_ns: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+
+
+class PointWriter:
+    """One ``PointStamped`` (or ``Vector3Stamped``) in the ``world`` frame, refilled for each publication.
+
+    As :class:`JointStateWriter`: a tenth of the cost of building the message (:func:`point_msg`,
+    :func:`vector_msg` give the same message).
+
+    Parameters
+    ----------
+    message_type : type
+        ``PointStamped`` (field ``point``) or ``Vector3Stamped`` (field ``vector``).
+    """
+
+    def __init__(self, message_type=PointStamped):
+        self.msg = message_type()
+        self.msg.header.frame_id = WORLD_FRAME
+        self._xyz = self.msg.point if message_type is PointStamped else self.msg.vector
+
+    def write(self, stamp_ns: int, values):
+        """The message stamped ``stamp_ns`` [ns] holding the 3-vector ``values``."""
+        _set_stamp(self.msg.header.stamp, stamp_ns)
+        xyz = self._xyz
+        xyz.x, xyz.y, xyz.z = values.tolist() if isinstance(values, np.ndarray) else (float(v) for v in values)
         return self.msg
 
 

@@ -30,7 +30,7 @@ from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.nodes.diagnostics import LatencyMonitor, PeriodMonitor, status_array
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
-from pantograph_control.nodes.runtime import DeadlineThread, locked, run_node
+from pantograph_control.nodes.runtime import DeadlineThread, SubscribedGate, locked, run_node
 from pantograph_control.nodes.qos import topic_qos
 from pantograph_sim.live_view import MechanismView
 from pantograph_sim.plant_loop import LoopOutput, PlantLoop, resolve_start_point
@@ -106,6 +106,8 @@ class PlantNode(Node):
         self.pub_state = self.create_publisher(JointState, "joint_states", qos.joint_states)
         self._state_msg = cv.JointStateWriter()
         self.pub_ee = self.create_publisher(PointStamped, "end_effector", qos.end_effector)
+        self._ee_msg = cv.PointWriter()
+        self._ee_gate = None if self.lockstep else SubscribedGate(self.pub_ee)  # real time: only if read
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self._command_subscription = self.create_subscription(JointState, "force_command", self._on_command,
                                                               qos.force_command)
@@ -199,7 +201,8 @@ class PlantNode(Node):
         if s is not None:
             self.pub_state.publish(self._state_msg.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
         if s is not None and not out.repeat:
-            self.pub_ee.publish(cv.point_msg(s.stamp_ns, s.end_effector_m))
+            if self._ee_gate is None or self._ee_gate.open():
+                self.pub_ee.publish(self._ee_msg.write(s.stamp_ns, s.end_effector_m))
             frame = self.view.observe(s.stamp_ns, s.q_m, s.end_effector_m) if self.view is not None else None
             if frame is not None:
                 self.pub_markers.publish(self._markers.fill(s.stamp_ns, frame))

@@ -16,7 +16,8 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-__all__ = ["run_node", "run_nodes", "apply_process_priority", "locked", "DeadlineThread"]
+__all__ = ["run_node", "run_nodes", "apply_process_priority", "prepare_realtime_process", "locked", "DeadlineThread",
+           "SubscribedGate"]
 
 
 #: Real time: Python's GIL switch interval [s]. A thread waiting for the GIL waits this long before
@@ -77,6 +78,37 @@ def locked(callback):
         with self.lock:
             return callback(self, *args, **kwargs)
     return wrapper
+
+
+class SubscribedGate:
+    """Whether a best-effort monitoring publisher has a subscriber: publish only then.
+
+    Real time only (volatile topics: a sample published to no one is lost anyway, and a
+    late reader gets none of the past ones). Closed, it asks the middleware on every call
+    (about 2 us, against 10-30 us for building and publishing a message), so a new reader
+    gets every sample from its match on; open, every ``recheck`` calls.
+
+    Parameters
+    ----------
+    publisher : rclpy Publisher
+    recheck : int
+        Calls between two checks while open [-], >= 1.
+    """
+
+    def __init__(self, publisher, recheck: int = 100):
+        self._publisher = publisher
+        self._recheck = max(1, int(recheck))
+        self._open_for = 0
+
+    def open(self) -> bool:
+        """True if someone subscribes (as of the last check)."""
+        if self._open_for > 0:
+            self._open_for -= 1
+            return True
+        if self._publisher.get_subscription_count() > 0:
+            self._open_for = self._recheck - 1
+            return True
+        return False
 
 
 class DeadlineThread:
@@ -174,6 +206,19 @@ def apply_process_priority(name: str) -> list[str]:
     return done
 
 
+def prepare_realtime_process() -> None:
+    """A real-time process, once its nodes are built: short GIL switches, start-up objects out of the collector.
+
+    The switch interval is :data:`REALTIME_SWITCH_INTERVAL_S`. The objects of start-up (rclpy,
+    PyBullet, numpy, the trajectories) never become garbage: frozen out of the collector's
+    generations, a full collection no longer scans them (measured here: a 16 ms tick of the
+    1 kHz loop at each one, bench/bench_realtime.py --profile).
+    """
+    sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> int:
     """Create the node with ``factory`` and spin it until SIGINT/SIGTERM or shutdown.
 
@@ -231,12 +276,7 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
             return 1
         apply_process_priority(name)
         if modes == {"realtime"}:
-            sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
-            # The objects of start-up (rclpy, PyBullet, numpy, the trajectories) never become garbage:
-            # out of the collector's generations, a full collection no longer scans them (measured
-            # here: a 16 ms tick of the 1 kHz loop at each one, bench/bench_realtime.py --profile).
-            gc.collect()
-            gc.freeze()
+            prepare_realtime_process()
         executor = _executor(nodes[0])
         for node in nodes:
             executor.add_node(node)

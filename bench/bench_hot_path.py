@@ -1,0 +1,162 @@
+"""The loop thread's work per tick and its side jobs, in microseconds and in nominal inverse-dynamics calls.
+
+Run (from the repository root, venv active)::
+
+    python bench/bench_hot_path.py [--duration 5] [--ticks 4000] [--no-ros]
+
+1. Without ROS, in this process (thread CPU time): ``ControlLoop.step`` for each controller and
+   velocity source (config/pantograph.yaml + config/realtime_composed.yaml, sine_2, the real-time
+   window layout), and the 20 Hz side jobs of the composed process: the trajectory node's window
+   (``SetpointStream.window``), the controller's screen (``ControlLoop.screen``, outside the plant's
+   lock) and merge (``ControlLoop.add_window``, under it).
+2. With ROS: bench/bench_realtime.py's ``hot_path_profile``, the composed process's hops per tick
+   and its side jobs (diagnostics, collections, parameter builds), wall and thread CPU.
+
+Every figure is also given in nominal ID calls: the median time of
+``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` measured in this run (the unit of
+issue 17's budgets: at most 35 calls for the whole tick, 0.2 ms for any side job). Writes
+``bench/results/hot_path.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("ffopid", "kalman"),
+         ("ffopid", "kalman_disturbance"))
+
+
+def _document(controller: str, estimator: str) -> dict:
+    from pantograph_control.core.config import read_parameter_file
+    from pantograph_control.nodes.parameters import load_defaults
+
+    def merge(into, overlay):
+        for key, value in overlay.items():
+            if isinstance(value, dict) and isinstance(into.get(key), dict):
+                merge(into[key], value)
+            else:
+                into[key] = value
+
+    document = copy.deepcopy(load_defaults())
+    merge(document, read_parameter_file(ROOT / "config" / "realtime_composed.yaml"))
+    document["controller"]["type"] = controller
+    document["estimator"]["type"] = estimator
+    document["clock_mode"] = "realtime"
+    document.setdefault("trajectory", {})["name"] = "sine_2"
+    return document
+
+
+def _stats(ns, id_ns: float) -> dict:
+    v = np.asarray(ns, dtype=float)
+    row = {"n": int(v.size), "median_us": float(np.median(v)) * 1e-3, "p99_us": float(np.percentile(v, 99)) * 1e-3,
+           "max_us": float(v.max()) * 1e-3}
+    row |= {f"{key[:-3]}_id_calls": row[key] * 1e3 / id_ns for key in list(row) if key.endswith("_us")}
+    return {key: round(value, 2) if isinstance(value, float) else value for key, value in row.items()}
+
+
+def controller_side(ticks: int, id_ns_now) -> dict:
+    """``ControlLoop.step`` and the window side jobs along sine_2 in real time, per case (thread CPU)."""
+    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.setpoint_stream import SetpointStream, build_trajectory_config
+
+    clock = time.thread_time_ns
+    out = {}
+    for controller, estimator in CASES:
+        document = _document(controller, estimator)
+        loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
+        trajectory = build_trajectory_config(document)
+        stream = SetpointStream(trajectory, lockstep=False)
+        stream.epoch_ns = 0
+        every = int(round(1000.0 / trajectory.publish_hz))
+        times = {"ControlLoop.step": [], "side job: window build (SetpointStream.window)": [],
+                 "side job: window screen (ControlLoop.screen, outside the lock)": [],
+                 "side job: window merge (ControlLoop.add_window, under the lock)": []}
+        rng = np.random.default_rng(1)
+        q = qd = None
+        start_tick = int(1.0 / (trajectory.period_ns * 1e-9))  # 1 s in: the motion is under way
+        id_before = id_ns_now()
+        for k in range(start_tick, start_tick + ticks):
+            if k % every == 0 or q is None:
+                t0 = clock()
+                window = stream.window(k)
+                t1 = clock()
+                screened = loop.screen(window)
+                t2 = clock()
+                loop.add_window(screened)
+                t3 = clock()
+                for name, value in zip(list(times)[1:], (t1 - t0, t2 - t1, t3 - t2)):
+                    times[name].append(value)
+            if q is None:
+                q, qd = np.array(window.q[0]), np.array(window.qd[0])
+            t0 = clock()
+            step = loop.step(k * trajectory.period_ns, q, qd)
+            times["ControlLoop.step"].append(clock() - t0)
+            # The robot a little off the setpoint, as measured (the tick's cost does not depend on it).
+            q = step.desired.q_m + rng.normal(0.0, 1e-6, 3)
+            qd = np.array(step.desired.qd_m_s)
+        id_ns = float(np.median([id_before, id_ns_now()]))
+        out[f"{controller} + {estimator}"] = {"nominal_id_call_us": round(id_ns * 1e-3, 3),
+                                              **{name: _stats(v[len(v) // 10:], id_ns) for name, v in times.items()}}
+    return out
+
+
+def id_call_ns(clock=time.thread_time_ns, batches: int = 300, inner: int = 20) -> float:
+    """Median time [ns] of one nominal ``inverse_dynamics(list, list, list, out=buf)`` call, on ``clock``."""
+    from pantograph_control.core.config import TABLE1_MASSES
+    from pantograph_control.core.dynamics import NominalPlant
+
+    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
+    q, qd, qdd, buffer = [0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3)
+    per_call = []
+    for _ in range(batches):
+        start = clock()
+        for _ in range(inner):
+            plant.inverse_dynamics(q, qd, qdd, out=buffer)
+        per_call.append((clock() - start) / inner)
+    return float(np.median(per_call))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--ticks", type=int, default=4000, help="control ticks per case without ROS")
+    parser.add_argument("--duration", type=float, default=5.0, help="seconds of the composed ROS profile")
+    parser.add_argument("--no-ros", action="store_true", help="only the part without ROS")
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "hot_path.json")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+    result = {"command": "python bench/bench_hot_path.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "cpu_count": os.cpu_count(), "load_average_before": os.getloadavg()}
+    result["controller_side"] = controller_side(args.ticks, id_call_ns)
+    print("controller side without ROS (thread CPU; median / p99 / max, us and nominal ID calls):")
+    for case, rows in result["controller_side"].items():
+        print(f"  {case} (ID call {rows['nominal_id_call_us']} us)")
+        for name, row in rows.items():
+            if isinstance(row, dict):
+                print(f"    {name:62s} {row['median_us']:7.1f} {row['p99_us']:7.1f} {row['max_us']:7.1f} us   "
+                      f"{row['median_id_calls']:5.1f} {row['p99_id_calls']:5.1f} {row['max_id_calls']:5.1f} ID")
+    if not args.no_ros:
+        from bench_realtime import hot_path_profile, print_hot_path
+
+        result["hot_path_profile"] = hot_path_profile(ROOT / "config" / "pantograph.yaml", args.duration)
+        print_hot_path(result["hot_path_profile"])
+    result["load_average_after"] = os.getloadavg()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"written {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
