@@ -112,20 +112,11 @@ def controller_side(ticks: int, id_ns_now) -> dict:
     return out
 
 
-def id_call_ns(clock=time.thread_time_ns, batches: int = 300, inner: int = 20) -> float:
-    """Median time [ns] of one nominal ``inverse_dynamics(list, list, list, out=buf)`` call, on ``clock``."""
-    from pantograph_control.core.config import TABLE1_MASSES
-    from pantograph_control.core.dynamics import NominalPlant
+def id_call_ns() -> float:
+    """Median thread CPU time [ns] of one nominal inverse-dynamics call (bench_realtime's unit), now."""
+    from bench_realtime import nominal_id_call_ns
 
-    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
-    q, qd, qdd, buffer = [0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3)
-    per_call = []
-    for _ in range(batches):
-        start = clock()
-        for _ in range(inner):
-            plant.inverse_dynamics(q, qd, qdd, out=buffer)
-        per_call.append((clock() - start) / inner)
-    return float(np.median(per_call))
+    return nominal_id_call_ns(time.thread_time_ns, batches=300)
 
 
 def main(argv=None) -> int:
@@ -152,10 +143,15 @@ def main(argv=None) -> int:
         result["hot_path_profile"] = hot_path_profile(ROOT / "config" / "pantograph.yaml", args.duration)
         print_hot_path(result["hot_path_profile"])
     result["load_average_after"] = os.getloadavg()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"written {args.out}")
+    save(result, args.out)
     return 0
+
+
+def save(result: dict, path: Path) -> None:
+    """Write ``result`` as JSON to ``path`` and say so."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"written {path}")
 
 
 if __name__ == "__main__":

@@ -601,8 +601,8 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
             "hops": hops, "process_cpu_s": round(cpu.user + cpu.system, 2)}
 
 
-def nominal_id_call_ns(batches: int = 400, inner: int = 20) -> float:
-    """Median time [ns] of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` call here, now.
+def nominal_id_call_ns(clock=time.perf_counter_ns, batches: int = 400, inner: int = 20) -> float:
+    """Median time [ns] on ``clock`` of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` call here, now.
 
     The unit of the issue's budgets (bench/bench_inverse_dynamics.py's nominal case): a figure in
     these calls does not depend on the machine.
@@ -614,10 +614,10 @@ def nominal_id_call_ns(batches: int = 400, inner: int = 20) -> float:
     q, qd, qdd, out = [0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3)
     per_call = []
     for _ in range(batches):
-        start = time.perf_counter_ns()
+        start = clock()
         for _ in range(inner):
             plant.inverse_dynamics(q, qd, qdd, out=out)
-        per_call.append((time.perf_counter_ns() - start) / inner)
+        per_call.append((clock() - start) / inner)
     return float(np.median(per_call))
 
 

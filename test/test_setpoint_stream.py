@@ -121,11 +121,13 @@ def test_window_must_outlast_two_publishing_periods():
 def test_windows_sliced_from_the_grid_table_equal_the_sampled_ones(name, lockstep):
     import dataclasses
 
-    from pantograph_control.core.setpoint_stream import window_at
+    from pantograph_control.core.setpoint_stream import GridTable, window_at
 
-    config = _config(clock_mode_lockstep=lockstep, name=name)
-    assert config.table is not None
-    sampled = dataclasses.replace(config, table=None)
+    sampled = _config(clock_mode_lockstep=lockstep, name=name)
+    assert (sampled.table is None) == lockstep  # real time slices its windows from the table
+    config = dataclasses.replace(sampled, table=GridTable.sample(sampled.trajectory, sampled.rates.control_hz,
+                                                                 sampled.kinematics))
+    sampled = dataclasses.replace(sampled, table=None)
     rows = len(config.table.q)
     # Before the motion, across its start and end, and long after it (held at rest).
     for first in (-5000, -7, 0, 3, rows // 2, rows - 12, rows + 40, 10 * rows):

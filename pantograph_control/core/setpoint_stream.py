@@ -20,8 +20,8 @@ Before ``trajectories.start_time_s`` and after the motion the trajectory holds i
 start and end point at rest, so the stream never ends. Every window is checked
 against the workspace before it is handed out (:class:`SetpointStream.window`).
 
-The trajectory is sampled once, when the configuration is built, on every grid point
-of its motion (:class:`GridTable`, with each point's workspace screen): a window is then
+In real time the trajectory is sampled once, when the configuration is built, on every grid
+point of its motion (:class:`GridTable`, with each point's workspace screen): a window is then
 a slice of that table (tens of microseconds) instead of a vectorised evaluation of the
 trajectory (about half a millisecond per window, on the executor thread the composed
 process shares with its 1 kHz loop), with the same floats.
@@ -157,9 +157,10 @@ def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
     period_ns = control_period_ns(s.rates.control_hz)
     spacing = 1 if s.clock_mode == "lockstep" else s.trajectory.realtime_point_spacing_periods
     intervals = int(round(s.trajectory.window_s * s.rates.control_hz / spacing))
+    # Real time: windows at publish_hz on the 1 kHz loop's executor thread, sliced from the table.
+    table = None if s.clock_mode == "lockstep" else GridTable.sample(trajectory, s.rates.control_hz, kinematics)
     return TrajectoryConfig(trajectory, s.rates, period_ns, intervals + 1, s.trajectory.publish_hz,
-                            s.trajectory.start_delay_s, kinematics, spacing,
-                            GridTable.sample(trajectory, s.rates.control_hz, kinematics))
+                            s.trajectory.start_delay_s, kinematics, spacing, table)
 
 
 def _table_rows(config: TrajectoryConfig, first_index: int):
