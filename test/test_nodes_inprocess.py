@@ -426,3 +426,19 @@ def test_subscribed_gate_asks_while_closed_and_rechecks_while_open():
     assert gate.open() and gate.open() and publisher.asked == 3  # open: not asked for recheck - 1 calls
     publisher.subscribers = 0
     assert not gate.open() and publisher.asked == 4
+
+
+def test_latency_report_equals_numpys_median_and_percentile():
+    from pantograph_control.nodes.diagnostics import LatencyMonitor
+
+    rng = np.random.default_rng(2)
+    monitor = LatencyMonitor(capacity=700)
+    for n in (1, 2, 999, 1500):
+        values = [int(v) for v in rng.integers(10_000, 5_000_000, n)]
+        for v in values:
+            monitor.add(v)
+        kept = np.array(values[-700:], dtype=float) * 1e-6
+        assert monitor.report("x") == {"x_p50_ms": round(float(np.median(kept)), 3),
+                                       "x_p99_ms": round(float(np.percentile(kept, 99)), 3),
+                                       "x_max_ms": round(float(kept.max()), 3)}
+    assert monitor.report("x") == {}

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from typing import Mapping
 
-import numpy as np
-
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 __all__ = ["LEVELS", "status_array", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor"]
@@ -100,11 +98,19 @@ class LatencyMonitor:
         """``{prefix}_p50_ms``, ``{prefix}_p99_ms``, ``{prefix}_max_ms`` [ms] since the last report; resets."""
         if not self._values:
             return {}
-        v = np.asarray(self._values[-self.capacity:], dtype=float) * 1e-6
+        ordered = sorted(self._values[-self.capacity:])  # plain ints: half the time of numpy's percentiles
         self._values = []
-        return {f"{prefix}_p50_ms": round(float(np.median(v)), 3),
-                f"{prefix}_p99_ms": round(float(np.percentile(v, 99)), 3),
-                f"{prefix}_max_ms": round(float(v.max()), 3)}
+        return {f"{prefix}_p50_ms": round(_quantile(ordered, 0.5) * 1e-6, 3),
+                f"{prefix}_p99_ms": round(_quantile(ordered, 0.99) * 1e-6, 3),
+                f"{prefix}_max_ms": round(ordered[-1] * 1e-6, 3)}
+
+
+def _quantile(ordered: list, q: float) -> float:
+    """Quantile ``q`` of sorted values, interpolated linearly between ranks (numpy's default method)."""
+    position = (len(ordered) - 1) * q
+    low = int(position)
+    high = min(low + 1, len(ordered) - 1)
+    return ordered[low] + (ordered[high] - ordered[low]) * (position - low)
 
 
 class StampGapMonitor:
