@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 
 import rclpy
 from rclpy.node import Node
@@ -162,7 +163,7 @@ class ControllerNode(Node):
     @locked
     def on_plant_state(self, stamp_ns: int, q, qd, braked: bool) -> None:
         """A real-time state [ns, m, m/s]: from ``joint_states``, or handed over in the process (composed)."""
-        arrived = self._wall.now().nanoseconds
+        arrived = time.monotonic_ns()  # self._wall's clock (steady), without building a Time (~10 us)
         self.supervisor.realtime_state(stamp_ns, q, qd, arrived, braked)
         if self.trigger == "state" and not self.state_gaps.seen(stamp_ns):  # not older than the last answered
             self.monitor.tick(arrived)
@@ -224,7 +225,9 @@ class ControllerNode(Node):
     def _command_out(self, stamp_ns: int) -> None:
         """Real time: the command left for the plant (handed over, or published): its state's age [ns]."""
         if not self.lockstep:
-            self.state_age.add(self.get_clock().now().nanoseconds - stamp_ns)
+            clock = self.get_clock()  # ROS time: the system clock unless simulated time drives it
+            now_ns = clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
+            self.state_age.add(now_ns - stamp_ns)
 
     @locked
     def _publish_diagnostics(self) -> None:
