@@ -16,6 +16,7 @@ Run: ``ros2 run pantograph_control controller_node --ros-args --params-file conf
 
 from __future__ import annotations
 
+import collections
 import sys
 import threading
 import time
@@ -93,6 +94,9 @@ class ControllerNode(Node):
         self._state_subscription = self.create_subscription(JointState, "joint_states", self._on_state,
                                                             qos.joint_states)
         self._apply_command = None  # composed, real time: the plant's in-process command input
+        # Composed, real time: screened windows for the next tick to merge (0.4 s of them at 20 Hz, the
+        # newest kept: an older one covers only ticks already past when states resume).
+        self._windows = collections.deque(maxlen=8)
         self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
         self._trajectory_subscription = self.create_subscription(JointTrajectory, "trajectory",
                                                                  self._on_trajectory, qos.trajectory)
@@ -134,14 +138,27 @@ class ControllerNode(Node):
     def on_window(self, window) -> None:
         """A setpoint window: from ``trajectory``, or handed over in the process (composed).
 
-        Screened (workspace check, conversion) before the lock: the plant's ticks wait only for the merge.
+        Screened (workspace check, conversion) before the lock. Composed, real time: queued and
+        merged by the next tick, which holds the plant's lock already, so the executor thread
+        never waits for a plant tick (nor a tick for the merge's caller); otherwise merged now.
         """
         screened = self.loop.screen(window)
+        if self._apply_command is not None:
+            self._windows.append(screened)  # deque: atomic between the threads
+            return
         with self.lock:
-            try:
-                self._send(self.supervisor.window(screened))
-            except ValueError as exc:  # control_loop.SetpointRefused (outside the workspace)
-                self._refuse_window(exc)
+            self._merge_window(screened)
+
+    def _merge_window(self, screened) -> None:
+        try:
+            self._send(self.supervisor.window(screened))
+        except ValueError as exc:  # control_loop.SetpointRefused (outside the workspace)
+            self._refuse_window(exc)
+
+    def _merge_queued_windows(self) -> None:
+        """Composed, real time (under the lock): the windows handed over since the last tick, in order."""
+        while self._windows:
+            self._merge_window(self._windows.popleft())
 
     def _refuse_window(self, exc: ValueError) -> None:
         self.supervisor.refused_window()
@@ -164,6 +181,7 @@ class ControllerNode(Node):
     def on_plant_state(self, stamp_ns: int, q, qd, braked: bool) -> None:
         """A real-time state [ns, m, m/s]: from ``joint_states``, or handed over in the process (composed)."""
         arrived = time.monotonic_ns()  # self._wall's clock (steady), without building a Time (~10 us)
+        self._merge_queued_windows()
         self.supervisor.realtime_state(stamp_ns, q, qd, arrived, braked)
         if self.trigger == "state" and not self.state_gaps.seen(stamp_ns):  # not older than the last answered
             self.monitor.tick(arrived)
@@ -193,6 +211,7 @@ class ControllerNode(Node):
     def _on_tick(self) -> None:
         """Trigger 'timer': answer the newest state with the setpoint of the tick's time."""
         now_wall = self._wall.now().nanoseconds
+        self._merge_queued_windows()
         self.monitor.tick(now_wall)
         if not self.supervisor.stale(now_wall):
             self.state_gaps.seen(self.supervisor.newest_stamp_ns)
