@@ -442,3 +442,34 @@ def test_latency_report_equals_numpys_median_and_percentile():
                                        "x_p99_ms": round(float(np.percentile(kept, 99)), 3),
                                        "x_max_ms": round(float(kept.max()), 3)}
     assert monitor.report("x") == {}
+
+
+def test_composed_controller_merges_a_handed_over_window_at_its_next_tick(ros_context):
+    import threading
+    from types import SimpleNamespace
+
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.core.setpoints import SetpointWindow
+    from pantograph_control.nodes.controller_node import ControllerNode
+
+    node = ControllerNode(parameter_overrides=[Parameter("clock_mode", value="realtime")], context=ros_context)
+    try:
+        applied = []
+        node.hand_commands_to(lambda stamp_ns, force: applied.append(stamp_ns), threading.RLock())
+        node.pub_force = SimpleNamespace(publish=lambda msg: None)
+        q0 = np.array([0.1487, 0.0031, 0.0])
+        n = 100
+        still = SetpointWindow(np.arange(n) * 1_000_000, np.tile(q0, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)))
+        bad = np.tile(q0, (n, 1))
+        bad[50] = [0.195, 0.0031, 0.0]
+        node.on_window(still)
+        node.on_window(SetpointWindow(still.times_ns, bad, still.qd, still.qdd))
+        assert len(node.loop.setpoints) == 0  # queued: the executor thread did not take the plant's lock
+        node.on_plant_state(0, q0, np.zeros(3), False)  # the tick merges both, in order, then answers
+        assert applied == [0] and len(node.loop.setpoints) == n
+        assert node.supervisor.counters["rejected_windows"] == 1 and not node._windows
+        node.on_plant_state(1_000_000, q0, np.zeros(3), False)
+        assert applied == [0, 1_000_000]
+    finally:
+        node.destroy_node()
