@@ -66,10 +66,19 @@ def _stats(ns, id_ns: float) -> dict:
     return {key: round(value, 2) if isinstance(value, float) else value for key, value in row.items()}
 
 
-def controller_side(ticks: int, id_ns_now) -> dict:
-    """``ControlLoop.step`` and the window side jobs along sine_2 in real time, per case (thread CPU)."""
+def controller_side(ticks: int) -> dict:
+    """``ControlLoop.step`` and the window side jobs along sine_2 in real time, per case (thread CPU).
+
+    The nominal ID call is timed between the ticks (a batch of 20 every 10 ticks), so that the
+    unit sees the same machine state as the figures it divides, on a shared machine too.
+    """
+    from pantograph_control.core.config import TABLE1_MASSES
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.setpoint_stream import SetpointStream, build_trajectory_config
+
+    model = NominalPlant(TABLE1_MASSES, payload=4.0)
+    id_args = ([0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3))
 
     clock = time.thread_time_ns
     out = {}
@@ -86,8 +95,13 @@ def controller_side(ticks: int, id_ns_now) -> dict:
         rng = np.random.default_rng(1)
         q = qd = None
         start_tick = int(1.0 / (trajectory.period_ns * 1e-9))  # 1 s in: the motion is under way
-        id_before = id_ns_now()
+        id_calls = []
         for k in range(start_tick, start_tick + ticks):
+            if k % 10 == 0:
+                t0 = clock()
+                for _ in range(20):
+                    model.inverse_dynamics(*id_args[:3], out=id_args[3])
+                id_calls.append((clock() - t0) / 20)
             if k % every == 0 or q is None:
                 t0 = clock()
                 window = stream.window(k)
@@ -106,17 +120,10 @@ def controller_side(ticks: int, id_ns_now) -> dict:
             # The robot a little off the setpoint, as measured (the tick's cost does not depend on it).
             q = step.desired.q_m + rng.normal(0.0, 1e-6, 3)
             qd = np.array(step.desired.qd_m_s)
-        id_ns = float(np.median([id_before, id_ns_now()]))
+        id_ns = float(np.median(id_calls))
         out[f"{controller} + {estimator}"] = {"nominal_id_call_us": round(id_ns * 1e-3, 3),
                                               **{name: _stats(v[len(v) // 10:], id_ns) for name, v in times.items()}}
     return out
-
-
-def id_call_ns() -> float:
-    """Median thread CPU time [ns] of one nominal inverse-dynamics call (bench_realtime's unit), now."""
-    from bench_realtime import nominal_id_call_ns
-
-    return nominal_id_call_ns(time.thread_time_ns, batches=300)
 
 
 def main(argv=None) -> int:
@@ -129,7 +136,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
     result = {"command": "python bench/bench_hot_path.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "cpu_count": os.cpu_count(), "load_average_before": os.getloadavg()}
-    result["controller_side"] = controller_side(args.ticks, id_call_ns)
+    result["controller_side"] = controller_side(args.ticks)
     print("controller side without ROS (thread CPU; median / p99 / max, us and nominal ID calls):")
     for case, rows in result["controller_side"].items():
         print(f"  {case} (ID call {rows['nominal_id_call_us']} us)")
