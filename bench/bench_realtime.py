@@ -509,10 +509,26 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     saved = [(owner, name, getattr(owner, name)) for owner, name in patched]
     on_tick = PlantNode._on_tick
 
+    from pantograph_control.core.config import TABLE1_MASSES
+    from pantograph_control.core.dynamics import NominalPlant
+
+    id_model = NominalPlant(TABLE1_MASSES, payload=4.0)
+    id_args = ([0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3))
+    id_on_loop_thread: list[float] = []  # [ns per call] on the loop's thread, between its ticks
+    ticks = [0]
+
     def tick_with_lateness(node):
         now = time.monotonic_ns()
         samples.setdefault("timer lateness (deadline -> plant tick)", []).append(node.loop.lateness_ns(now))
-        return on_tick(node)
+        try:
+            return on_tick(node)
+        finally:
+            ticks[0] += 1
+            if ticks[0] % 50 == 0:  # the unit, as the ticks see it
+                start = thread_clock()
+                for _ in range(10):
+                    id_model.inverse_dynamics(*id_args[:3], out=id_args[3])
+                id_on_loop_thread.append((thread_clock() - start) / 10)
 
     PlantNode._on_tick = timed("plant tick (timer callback, all of it)", tick_with_lateness)
     PlantLoop.tick = timed("plant loop tick (catch-up steps, state)", PlantLoop.tick)
@@ -582,7 +598,9 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
         for owner, name, original in saved:
             setattr(owner, name, original)
         rclpy.try_shutdown(context=context)
-    id_ns = float(np.median([id_before, nominal_id_call_ns()]))
+    id_quiet_ns = float(np.median([id_before, nominal_id_call_ns()]))
+    # The unit: the ID call timed on the loop's thread during the run (the machine state of the hops).
+    id_ns = float(np.median(id_on_loop_thread)) if id_on_loop_thread else id_quiet_ns
     hops = {}
     for hop, v in samples.items():
         if not v:
@@ -598,6 +616,7 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
                 for key in list(row) if key.endswith("_us")}
         hops[hop] = row
     return {"duration_s": duration_s, "trajectory": trajectory, "nominal_id_call_us": round(id_ns * 1e-3, 2),
+            "nominal_id_call_quiet_us": round(id_quiet_ns * 1e-3, 2),
             "hops": hops, "process_cpu_s": round(cpu.user + cpu.system, 2)}
 
 
@@ -624,8 +643,8 @@ def nominal_id_call_ns(clock=time.perf_counter_ns, batches: int = 400, inner: in
 def print_hot_path(profile: dict) -> None:
     """The hops (per tick) and side jobs of :func:`hot_path_profile`, in us and in nominal ID calls."""
     id_us = profile["nominal_id_call_us"]
-    print(f"hot path, composed process ({profile['duration_s']} s; nominal ID call {id_us} us in this run; "
-          f"wall / thread CPU):")
+    print(f"hot path, composed process ({profile['duration_s']} s; nominal ID call {id_us} us on the loop's thread "
+          f"in this run, {profile.get('nominal_id_call_quiet_us')} us before/after it; wall / thread CPU):")
     print(f"  {'hop':58s} {'n':>6s} {'median us':>10s} {'p99 us':>9s} {'max us':>9s} {'cpu med':>8s} "
           f"{'median ID':>9s} {'p99 ID':>8s} {'max ID':>8s}")
     for hop, row in sorted(profile["hops"].items(), key=lambda item: item[0].startswith("side job")):
