@@ -389,3 +389,87 @@ def test_realtime_controller_node_forwards_states_and_reports_stale_ones(ros_con
         assert values["commands"] == "3" and diagnostics[-1].status[0].level == b"\x01"  # WARN
     finally:
         node.destroy_node()
+
+
+def test_reused_point_messages_equal_built_ones():
+    from geometry_msgs.msg import PointStamped, Vector3Stamped
+
+    from pantograph_control.nodes import conversions as cv
+
+    point, vector = cv.PointWriter(), cv.PointWriter(Vector3Stamped)
+    for stamp_ns, values in ((1_500_000_123, np.array([0.1, -0.2, 0.3])), (7, (1.0, 2, 3.5))):
+        assert point.write(stamp_ns, values) == cv.point_msg(stamp_ns, values)
+        assert vector.write(stamp_ns, values) == cv.vector_msg(stamp_ns, values)
+    assert isinstance(point.msg, PointStamped)
+    # The 1 kHz writers' float64[] fields, from arrays and from sequences alike.
+    writer = cv.JointStateWriter()
+    assert writer.state(5, np.array([1.0, 2.0, 3.0]), [0.0, 0.5, 1.0], (4.0, 5.0, 6.0)) == \
+        cv.joint_state_msg(5, [1.0, 2.0, 3.0], [0.0, 0.5, 1.0], [4.0, 5.0, 6.0])
+
+
+def test_subscribed_gate_asks_while_closed_and_rechecks_while_open():
+    from pantograph_control.nodes.runtime import SubscribedGate
+
+    class Publisher:
+        def __init__(self):
+            self.subscribers, self.asked = 0, 0
+
+        def get_subscription_count(self):
+            self.asked += 1
+            return self.subscribers
+
+    publisher = Publisher()
+    gate = SubscribedGate(publisher, recheck=3)
+    assert not gate.open() and not gate.open() and publisher.asked == 2  # closed: asked every time
+    publisher.subscribers = 1
+    assert gate.open() and publisher.asked == 3  # a new reader: open at once
+    assert gate.open() and gate.open() and publisher.asked == 3  # open: not asked for recheck - 1 calls
+    publisher.subscribers = 0
+    assert not gate.open() and publisher.asked == 4
+
+
+def test_latency_report_equals_numpys_median_and_percentile():
+    from pantograph_control.nodes.diagnostics import LatencyMonitor
+
+    rng = np.random.default_rng(2)
+    monitor = LatencyMonitor(capacity=700)
+    for n in (1, 2, 999, 1500):
+        values = [int(v) for v in rng.integers(10_000, 5_000_000, n)]
+        for v in values:
+            monitor.add(v)
+        kept = np.array(values[-700:], dtype=float) * 1e-6
+        assert monitor.report("x") == {"x_p50_ms": round(float(np.median(kept)), 3),
+                                       "x_p99_ms": round(float(np.percentile(kept, 99)), 3),
+                                       "x_max_ms": round(float(kept.max()), 3)}
+    assert monitor.report("x") == {}
+
+
+def test_composed_controller_merges_a_handed_over_window_at_its_next_tick(ros_context):
+    import threading
+    from types import SimpleNamespace
+
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.core.setpoints import SetpointWindow
+    from pantograph_control.nodes.controller_node import ControllerNode
+
+    node = ControllerNode(parameter_overrides=[Parameter("clock_mode", value="realtime")], context=ros_context)
+    try:
+        applied = []
+        node.hand_commands_to(lambda stamp_ns, force: applied.append(stamp_ns), threading.RLock())
+        node.pub_force = SimpleNamespace(publish=lambda msg: None)
+        q0 = np.array([0.1487, 0.0031, 0.0])
+        n = 100
+        still = SetpointWindow(np.arange(n) * 1_000_000, np.tile(q0, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)))
+        bad = np.tile(q0, (n, 1))
+        bad[50] = [0.195, 0.0031, 0.0]
+        node.on_window(still)
+        node.on_window(SetpointWindow(still.times_ns, bad, still.qd, still.qdd))
+        assert len(node.loop.setpoints) == 0  # queued: the executor thread did not take the plant's lock
+        node.on_plant_state(0, q0, np.zeros(3), False)  # the tick merges both, in order, then answers
+        assert applied == [0] and len(node.loop.setpoints) == n
+        assert node.supervisor.counters["rejected_windows"] == 1 and not node._windows
+        node.on_plant_state(1_000_000, q0, np.zeros(3), False)
+        assert applied == [0, 1_000_000]
+    finally:
+        node.destroy_node()

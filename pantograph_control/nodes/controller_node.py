@@ -22,9 +22,11 @@ Run: ``ros2 run pantograph_control controller_node --ros-args --params-file conf
 
 from __future__ import annotations
 
+import collections
 import math
 import sys
 import threading
+import time
 
 import rclpy
 from rclpy.node import Node
@@ -39,7 +41,7 @@ from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, Controll
 from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, StampGapMonitor,
                                                   status_array, timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
-from pantograph_control.nodes.runtime import locked, run_node
+from pantograph_control.nodes.runtime import SubscribedGate, locked, run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
 from pantograph_control.core.settings import REALTIME_TRIGGERS
 
@@ -90,11 +92,19 @@ class ControllerNode(Node):
         self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
         self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
+        # (publisher, reused message, real time: published only while read, StepOutput field)
+        self._monitors = [(pub, cv.PointWriter(kind), None if self.lockstep else SubscribedGate(pub), field)
+                          for pub, kind, field in ((self.pub_desired, PointStamped, "E_desired_m"),
+                                                   (self.pub_actual, PointStamped, "E_m"),
+                                                   (self.pub_error, Vector3Stamped, "error_m"))]
         self.pub_payload = self.create_publisher(Vector3Stamped, "payload_estimate", qos.monitor)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self._state_subscription = self.create_subscription(JointState, "joint_states", self._on_state,
                                                             qos.joint_states)
         self._apply_command = None  # composed, real time: the plant's in-process command input
+        # Composed, real time: screened windows for the next tick to merge (0.4 s of them at 20 Hz, the
+        # newest kept: an older one covers only ticks already past when states resume).
+        self._windows = collections.deque(maxlen=8)
         self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
         self._trajectory_subscription = self.create_subscription(JointTrajectory, "trajectory",
                                                                  self._on_trajectory, qos.trajectory)
@@ -157,13 +167,30 @@ class ControllerNode(Node):
             return
         self.on_window(window)
 
-    @locked
     def on_window(self, window) -> None:
-        """A setpoint window: from ``trajectory``, or handed over in the process (composed)."""
+        """A setpoint window: from ``trajectory``, or handed over in the process (composed).
+
+        Screened (workspace check, conversion) before the lock. Composed, real time: queued and
+        merged by the next tick, which holds the plant's lock already, so the executor thread
+        never waits for a plant tick (nor a tick for the merge's caller); otherwise merged now.
+        """
+        screened = self.loop.screen(window)
+        if self._apply_command is not None:
+            self._windows.append(screened)  # deque: atomic between the threads
+            return
+        with self.lock:
+            self._merge_window(screened)
+
+    def _merge_window(self, screened) -> None:
         try:
-            self._send(self.supervisor.window(window))
+            self._send(self.supervisor.window(screened))
         except ValueError as exc:  # control_loop.SetpointRefused (outside the workspace)
             self._refuse_window(exc)
+
+    def _merge_queued_windows(self) -> None:
+        """Composed, real time (under the lock): the windows handed over since the last tick, in order."""
+        while self._windows:
+            self._merge_window(self._windows.popleft())
 
     def _refuse_window(self, exc: ValueError) -> None:
         self.supervisor.refused_window()
@@ -191,7 +218,8 @@ class ControllerNode(Node):
     @locked
     def on_plant_state(self, stamp_ns: int, q, qd, braked: bool) -> None:
         """A real-time state [ns, m, m/s]: from ``joint_states``, or handed over in the process (composed)."""
-        arrived = self._wall.now().nanoseconds
+        arrived = time.monotonic_ns()  # self._wall's clock (steady), without building a Time (~10 us)
+        self._merge_queued_windows()
         self.supervisor.realtime_state(stamp_ns, q, qd, arrived, braked)
         if self.trigger == "state" and self._new_state(stamp_ns):  # not older than the last answered
             self.monitor.tick(arrived)
@@ -229,6 +257,7 @@ class ControllerNode(Node):
     def _on_tick(self) -> None:
         """Trigger 'timer': answer the newest state with the setpoint of the tick's time."""
         now_wall = self._wall.now().nanoseconds
+        self._merge_queued_windows()
         self.monitor.tick(now_wall)
         if not self.supervisor.stale(now_wall):
             self._new_state(self.supervisor.newest_stamp_ns)
@@ -252,9 +281,9 @@ class ControllerNode(Node):
         self._monitor_count += 1
         if self._monitor_count >= self.monitor_decimation:
             self._monitor_count = 0
-            self.pub_desired.publish(cv.point_msg(answer.tick_ns, out.E_desired_m))
-            self.pub_actual.publish(cv.point_msg(answer.tick_ns, out.E_m))
-            self.pub_error.publish(cv.vector_msg(answer.tick_ns, out.error_m))
+            for pub, writer, gate, field in self._monitors:  # E and E_des are computed here, when read
+                if gate is None or gate.open():
+                    pub.publish(writer.write(answer.tick_ns, getattr(out, field)))
             if (payload := self.loop.payload_estimate()) is not None:
                 self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
 
@@ -267,7 +296,8 @@ class ControllerNode(Node):
         """
         if self.lockstep:
             return
-        age_ns = self.get_clock().now().nanoseconds - stamp_ns
+        clock = self.get_clock()  # ROS time: the system clock unless simulated time drives it
+        age_ns = (clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()) - stamp_ns
         self.state_age.add(age_ns)
         if self.schedule is None:
             return

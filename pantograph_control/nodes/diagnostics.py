@@ -6,8 +6,6 @@ import functools
 import time
 from typing import Callable, Mapping
 
-import numpy as np
-
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from pantograph_control.core.loop_health import SampleWindow
@@ -98,10 +96,18 @@ class LatencyMonitor(SampleWindow):
         values = self.take()
         if not values:
             return {}
-        v = np.asarray(values, dtype=float) * 1e-6
-        return {f"{prefix}_p50_ms": round(float(np.median(v)), 3),
-                f"{prefix}_p99_ms": round(float(np.percentile(v, 99)), 3),
-                f"{prefix}_max_ms": round(float(v.max()), 3)}
+        ordered = sorted(values)  # plain ints: half the time of numpy's percentiles
+        return {f"{prefix}_p50_ms": round(_quantile(ordered, 0.5) * 1e-6, 3),
+                f"{prefix}_p99_ms": round(_quantile(ordered, 0.99) * 1e-6, 3),
+                f"{prefix}_max_ms": round(ordered[-1] * 1e-6, 3)}
+
+
+def _quantile(ordered: list, q: float) -> float:
+    """Quantile ``q`` of sorted values, interpolated linearly between ranks (numpy's default method)."""
+    position = (len(ordered) - 1) * q
+    low = int(position)
+    high = min(low + 1, len(ordered) - 1)
+    return ordered[low] + (ordered[high] - ordered[low]) * (position - low)
 
 
 class StampGapMonitor:

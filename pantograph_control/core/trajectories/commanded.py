@@ -50,6 +50,8 @@ class CommandedTrajectory(Trajectory):
     holds the new motion.
     """
 
+    fixed_motion = False  # never sampled into a table: each window evaluates the plan of its time
+
     def __init__(self, settings: CommandedSettings, kinematics: PantographKinematics, start_time_s=0.0,
                  name="commanded"):
         self.settings = settings
