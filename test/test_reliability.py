@@ -204,6 +204,33 @@ def _clean_exit(node_processes, realtime=False):
 
 
 # ------------------------------------------------------------------- in-process loop
+def test_control_loop_comes_to_rest_smoothly_when_its_setpoints_run_out_mid_motion():
+    """No ROS: a trajectory node that dies mid-motion leaves the loop at the end of its last window, moving.
+    The held setpoint is reached along a blend from the last one: the setpoint's velocity is continuous (no
+    step to zero, which would be a force spike of the damping gain times the speed), and it comes to rest."""
+    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.setpoints import SetpointWindow
+    from pantograph_control.nodes.parameters import load_defaults
+
+    loop = ControlLoop(build_controller_config(load_defaults()), hold_when_uncovered=True)
+    q0, v = np.array([0.1487, 0.0031, 0.0]), np.array([0.0, 0.05, 0.0])  # 0.05 m/s: sine_2's speed
+    n = 200
+    t = np.arange(n) * PERIOD_NS
+    loop.add_window(SetpointWindow(t, q0 + np.outer(t * 1e-9, v), np.tile(v, (n, 1)), np.zeros((n, 3))))
+    desired = []
+    for k in range(n + 600):
+        q = q0 + v * min(k, n - 1) * 1e-3
+        out = loop.step(k * PERIOD_NS, q, v)
+        desired.append((out.holding, out.desired.qd_m_s[1], out.desired.q_m[1]))
+    held = [k for k, (holding, _, _) in enumerate(desired) if holding]
+    assert held and held[0] == n
+    speeds = np.array([d[1] for d in desired])
+    assert np.abs(np.diff(speeds)).max() < 0.05 * 0.05, np.abs(np.diff(speeds)).max()  # no step of the speed
+    assert abs(speeds[-1]) < 1e-9  # at rest at the end of the blend
+    overshoot = max(d[2] for d in desired) - desired[n - 1][2]
+    assert 0.0 <= overshoot < 2e-3, overshoot  # stops within 2 mm past the last setpoint
+
+
 def test_control_loop_refuses_setpoints_outside_the_workspace_and_rejoins_without_a_jump():
     """No ROS: the loop's guards, fed windows a faulty trajectory node could send."""
     from pantograph_control.core.control_loop import REJOIN_TIME_S, ControlLoop, SetpointRefused, build_controller_config

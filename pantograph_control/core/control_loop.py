@@ -345,6 +345,7 @@ class ControlLoop:
         #: nothing integrates), so that at the release the setpoint starts where the robot is.
         self.plant_braked = False
         self._was_braked = False
+        self._was_holding = False  # the last tick held the end of the setpoints at rest
         self.warmup = ReleaseWarmup(int(RELEASE_WARMUP_S * 1e9))
         self._idle_reason = "waiting for a trajectory"
         # The very tick closed_loop.run_closed_loop runs, so lockstep runs match in-process ones.
@@ -530,6 +531,12 @@ class ControlLoop:
             self._rejoin_pending = False
             last = self._last_desired
             self._start_blend(t_ns, (last.q_m, last.qd_m_s, last.qdd_m_s2), desired)
+        elif holding and not self._was_holding and self._last_desired is not None:
+            # The setpoints ran out mid-motion (a dead trajectory node): come to rest along a blend
+            # from the last setpoint, not with a step of the velocity to zero (a force spike).
+            last = self._last_desired
+            self._start_blend(t_ns, (last.q_m, last.qd_m_s, last.qdd_m_s2), desired, count=False)
+        self._was_holding = holding
         if self._blend is not None:
             desired = self._blended(t_ns, desired)
         violation = self.kinematics.workspace_violation(desired.q_m)

@@ -310,8 +310,12 @@ class ControllerNode(Node):
             log(f"loop delay {d} periods measured: gains for d = {d}" + (
                 "" if d > self.design_delay_periods else " (the file's gains: the delay has gone)"))
 
-    @locked
     def _publish_diagnostics(self) -> None:
+        """Read the values under the lock; build and publish the message outside it (off the loop's path)."""
+        self.pub_diag.publish(status_array(*self._diagnostics()))
+
+    @locked
+    def _diagnostics(self) -> tuple:
         status = self.supervisor.status
         values = {"controller": self.loop.config.name, "clock_mode": self.clock_mode,
                   "state": status, "switches": self.loop.switches}
@@ -338,9 +342,8 @@ class ControllerNode(Node):
             message += f"; OVERLOADED: {self.health.last_error}"
         elif values.get("degraded", "no") != "no":
             message += f"; degraded loop: {values['degraded']}"
-        self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
-                                           f"{self.get_namespace().strip('/')}/controller_node".strip("/"),
-                                           "pantograph", level, message, values))
+        return (self.get_clock().now().to_msg(), f"{self.get_namespace().strip('/')}/controller_node".strip("/"),
+                "pantograph", level, message, values)
 
     def run_summary(self) -> tuple[bool, str]:
         """``(degraded during the run, one line)``: states answered, gain switches, overloads."""

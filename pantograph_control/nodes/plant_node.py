@@ -214,8 +214,12 @@ class PlantNode(Node):
         if out.report:
             self._publish_diagnostics()
 
-    @locked
     def _publish_diagnostics(self) -> None:
+        """Read the values under the lock; build and publish the message outside it (off the clock's path)."""
+        self.pub_diag.publish(status_array(*self._diagnostics()))
+
+    @locked
+    def _diagnostics(self) -> tuple:
         level, message, values = self.loop.status()
         timing = {} if self.lockstep else {**self.monitor.report(time.monotonic_ns()),
                                            **self.tick_lateness.report("tick_lateness")}
@@ -224,8 +228,8 @@ class PlantNode(Node):
             level, message = "ERROR", f"{message}; OVERLOADED: {self.health.last_error}"
         # Lockstep: stamped with the simulated time this node is the clock source of (no use_sim_time).
         stamp = cv.ns_to_time(self.loop.sim_time_ns()) if self.lockstep else self.get_clock().now().to_msg()
-        self.pub_diag.publish(status_array(stamp, f"{self.get_namespace().strip('/')}/plant_node".strip("/"),
-                                           "pantograph", level, message, values))
+        return (stamp, f"{self.get_namespace().strip('/')}/plant_node".strip("/"), "pantograph", level, message,
+                values)
 
     def run_summary(self) -> tuple[bool, str]:
         """``(degraded during the run, one line)``: simulated time, brake engagements, overloads."""
