@@ -143,6 +143,20 @@
       max_speed_m_s: 0.5        # end-effector |Ed|; a 0.1 m goal takes 15/8 * 0.1 / 0.5 = 0.375 s
       max_acceleration_m_s2: 5.0  # end-effector |Edd|
 
+    # ---- ros2_control interop (docs/ros_interface.md, "ros2_control"); every topic off when empty ----
+    interop:
+      joint_names: "slider_x, slider_y, slider_z"  # the robot's names of slider_x, slider_y, slider_z
+      joint_states_topic: ""      # controller: e.g. "/joint_states" (joint_state_broadcaster), by name
+      effort_commands_topic: ""   # controller: e.g. "/effort_controller/commands" (JointGroupEffortController)
+      command_joints: ""          # controller: that controller's joints, in its order; "": joint_names' order
+      commands_topic: ""          # plant: e.g. "/robot_joint_commands" (topic_based_ros2_control), JointState effort
+      states_topic: ""            # plant: e.g. "/robot_joint_states" (topic_based_ros2_control)
+
+    # ---- one force-command source at a time (docs/reliability.md, "One command source") -------------
+    command_source:
+      exclusive: true             # a second source's commands are refused and counted, a WARN names it
+      release_s: 0.5              # the owner has gone away after this long without a command [s]
+
     # ---- real plant: bodies of the PyBullet mechanism (pantograph_control/core/mechanism.py) ----------
     # The paper gives no link masses; these are chosen so that its section-5 lumping rule
     # (pantograph_control.core.mechanism.lump_masses) gives back Table 1 (see docs/real_plant.md).

@@ -465,6 +465,10 @@ class PlantLoop:
             return "WARN", braking, values
         return "OK", "running", values
 
+    def refuse(self, counter: str, reason: str) -> None:
+        """Count a command its node refused before the loop saw it (``counter``: ``refused_names``, ...)."""
+        self._refuse(counter, reason)
+
     # -------------------------------------------------------------- internal
     def _refuse(self, counter: str, reason: str) -> None:
         self.counters[counter] += 1

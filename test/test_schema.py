@@ -31,6 +31,11 @@ def test_every_key_of_the_shipped_files_is_in_the_schema_and_declared_by_a_node(
         assert specs[name].nodes, name
 
 
+#: String parameters that are names (topics, joints), not one of a list: their section checks them
+#: (core/settings.py, InteropSettings).
+FREE_TEXT = {f"interop.{key}" for key in ("joint_names", "joint_states_topic", "effort_commands_topic",
+                                          "command_joints", "commands_topic", "states_topic")}
+
 def test_every_parameter_has_a_real_description_and_every_number_a_finite_range_and_unit(specs):
     assert len(specs) > 100
     for spec in specs.values():
@@ -43,7 +48,7 @@ def test_every_parameter_has_a_real_description_and_every_number_a_finite_range_
             assert spec.info.unit and f"[{spec.info.unit}]" in spec.description, spec.name
             values = spec.default if isinstance(spec.default, list) else [spec.default]
             assert all(low <= v <= high for v in values), f"{spec.name}: default {spec.default} outside {spec.range}"
-        if spec.info.kind == "str":
+        if spec.info.kind == "str" and spec.name not in FREE_TEXT:
             assert spec.info.options and spec.default in spec.info.options, spec.name
 
 

@@ -53,6 +53,9 @@ __all__ = [
     "SchedulingSettings",
     "TrajectoryStreamSettings",
     "VisualizationSettings",
+    "InteropSettings",
+    "CommandSourceSettings",
+    "joint_list",
     "Settings",
     "load_settings",
     "nominal_masses_from",
@@ -265,6 +268,105 @@ class VisualizationSettings:
         check_fields(self, "visualization")
 
 
+def joint_list(text: str, what: str) -> tuple[str, ...]:
+    """The joint names of a comma-separated list (``"a, b, c"``), or raise ConfigError naming ``what``.
+
+    Raises
+    ------
+    ConfigError
+        If a name is empty or repeated.
+    """
+    names = tuple(name.strip() for name in text.split(",")) if text.strip() else ()
+    if any(not name for name in names):
+        raise ConfigError(f"{what} must be joint names separated by commas, got {text!r}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{what} names a joint twice: {text!r}")
+    return names
+
+
+@dataclass(frozen=True)
+class InteropSettings:
+    """The ``interop:`` section: the ros2_control topics (docs/ros_interface.md, "ros2_control").
+
+    Every topic is off (empty) by default: the nodes then speak the package's topics only.
+    """
+
+    joint_names: str = param(
+        "slider_x, slider_y, slider_z", nodes=(PLANT_NODE, CONTROLLER_NODE),
+        description="The robot's names of slider_x, slider_y, slider_z (comma-separated, in this order), "
+                    "as the ros2_control topics carry them (joint_states_topic, effort_commands_topic, "
+                    "commands_topic, states_topic).",
+    )
+    joint_states_topic: str = param(
+        "", nodes=(CONTROLLER_NODE,),
+        description="Controller: read the joint states here instead of joint_states, by name (any order, "
+                    "other joints ignored), e.g. '/joint_states' of a joint_state_broadcaster; empty: the "
+                    "package's joint_states (slider_x/y/z in order).",
+    )
+    effort_commands_topic: str = param(
+        "", nodes=(CONTROLLER_NODE,),
+        description="Controller: also publish each force command here as std_msgs/Float64MultiArray in the "
+                    "order of command_joints, e.g. '/effort_controller/commands' of a "
+                    "JointGroupEffortController; empty: off.",
+    )
+    command_joints: str = param(
+        "", nodes=(CONTROLLER_NODE,),
+        description="Controller: the effort controller's 'joints' list in its order (comma-separated, the "
+                    "three names of joint_names); empty: the order of joint_names.",
+    )
+    commands_topic: str = param(
+        "", nodes=(PLANT_NODE,),
+        description="Plant: also take force commands as sensor_msgs/JointState (names of joint_names, any "
+                    "order, field effort [N]) here, the topic_based_ros2_control pattern (its "
+                    "joint_commands_topic, e.g. '/robot_joint_commands'); empty: off.",
+    )
+    states_topic: str = param(
+        "", nodes=(PLANT_NODE,),
+        description="Plant: also publish the joint states with the names of joint_names here (the "
+                    "topic_based_ros2_control joint_states_topic, e.g. '/robot_joint_states'); empty: off.",
+    )
+
+    def __post_init__(self):
+        check_fields(self, "interop")
+        if len(self.names) != 3:
+            raise ConfigError(f"interop.joint_names must name 3 joints (slider_x, slider_y, slider_z), "
+                              f"got {self.joint_names!r}")
+        order = joint_list(self.command_joints, "interop.command_joints")
+        if order and sorted(order) != sorted(self.names):
+            raise ConfigError(f"interop.command_joints must be the joints of interop.joint_names "
+                              f"{list(self.names)} in any order, got {list(order)}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The robot's names of slider_x, slider_y, slider_z."""
+        return joint_list(self.joint_names, "interop.joint_names")
+
+    @property
+    def command_order(self) -> tuple[int, ...]:
+        """For each entry of the effort controller's command, the slider (0, 1, 2 for x, y, z) it drives."""
+        order = joint_list(self.command_joints, "interop.command_joints") or self.names
+        return tuple(self.names.index(name) for name in order)
+
+
+@dataclass(frozen=True)
+class CommandSourceSettings:
+    """The ``command_source:`` section: one source of force commands at a time (docs/reliability.md)."""
+
+    exclusive: bool = param(
+        True,
+        description="The first source whose force command reaches the plant owns the force input; another "
+                    "source's commands are refused and counted (a WARN names it) until the owner goes away.",
+    )
+    release_s: float = param(
+        0.5, unit="s", ge=0.01, le=60.0,
+        description="The owner has gone away after this long without a command (or at once when its node "
+                    "no longer publishes on the command topic); the next source may then take over.",
+    )
+
+    def __post_init__(self):
+        check_fields(self, "command_source")
+
+
 _ALL = ALL_NODES
 _PLANT = (PLANT_NODE,)
 _CONTROLLER = (CONTROLLER_NODE,)
@@ -345,6 +447,8 @@ class Settings:
                                                    nodes=(TRAJECTORY_NODE,))
     visualization: VisualizationSettings = section(VisualizationSettings, read_only=True, nodes=_PLANT)
     motion: MotionSettings = section(MotionSettings, read_only=True, nodes=(TRAJECTORY_NODE,))
+    interop: InteropSettings = section(InteropSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
+    command_source: CommandSourceSettings = section(CommandSourceSettings, read_only=True, nodes=_PLANT)
     source: str = field(default="package default", compare=False)
 
     def __post_init__(self):

@@ -11,6 +11,12 @@ setpoint of its stamp (a watchdog timer only checks for stale states); ``timer``
 answers the newest state at a wall-clock tick with the setpoint of the tick's time.
 Either way the command carries the state's stamp.
 
+ros2_control (``interop.*``, off by default; docs/ros_interface.md, "ros2_control"): the
+states may come from a joint_state_broadcaster (``interop.joint_states_topic``, by name)
+and each command also goes to a JointGroupEffortController (``interop.effort_commands_topic``,
+``std_msgs/Float64MultiArray``). ``force_command``'s ``header.frame_id`` names this node for
+the plant's one-source rule.
+
 Overload (real time, docs/reliability.md): the node times its ticks
 (:class:`~pantograph_control.nodes.diagnostics.LoopHealth`), says once at ERROR when it cannot
 hold its rate, and, with ``realtime.gain_schedule``, switches bumplessly to the gains of
@@ -27,6 +33,7 @@ import math
 import sys
 import threading
 import time
+import uuid
 
 import rclpy
 from rclpy.node import Node
@@ -34,6 +41,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Float64MultiArray
 
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
@@ -89,6 +97,15 @@ class ControllerNode(Node):
 
         self.pub_force = self.create_publisher(JointState, "force_command", qos.force_command)
         self._command_msg = cv.JointStateWriter()
+        # The source identity the plant's one-source rule reads (pantograph_sim/command_source.py).
+        self._command_msg.msg.header.frame_id = f"{self.get_fully_qualified_name()}#{uuid.uuid4().hex[:8]}"
+        param = lambda name: self.get_parameter(name).value  # noqa: E731
+        self._joint_map = cv.joint_map(param("interop.joint_names"), param("interop.command_joints"))
+        effort_topic = param("interop.effort_commands_topic")
+        # Reliable depth 10, as the forward_command_controller's subscription (SystemDefaultsQoS).
+        self.pub_effort = self.create_publisher(Float64MultiArray, effort_topic, 10) if effort_topic else None
+        state_topic = param("interop.joint_states_topic")
+        self._parse_state = self._joint_map.parse_state if state_topic else cv.parse_joint_state
         self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
         self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
@@ -99,8 +116,8 @@ class ControllerNode(Node):
                                                    (self.pub_error, Vector3Stamped, "error_m"))]
         self.pub_payload = self.create_publisher(Vector3Stamped, "payload_estimate", qos.monitor)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
-        self._state_subscription = self.create_subscription(JointState, "joint_states", self._on_state,
-                                                            qos.joint_states)
+        self._state_subscription = self.create_subscription(JointState, state_topic or "joint_states",
+                                                            self._on_state, qos.joint_states)
         self._apply_command = None  # composed, real time: the plant's in-process command input
         # Composed, real time: screened windows for the next tick to merge (0.4 s of them at 20 Hz, the
         # newest kept: an older one covers only ticks already past when states resume).
@@ -113,7 +130,6 @@ class ControllerNode(Node):
         self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
         self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
         self.state_age = LatencyMonitor()  # real time: state stamp -> command out (published, or handed over) [ns]
-        param = lambda name: self.get_parameter(name).value  # noqa: E731
         self.health = LoopHealth(self.get_name(), self.get_logger(), self.period_ns,
                                  None if self.lockstep else param("overload.overrun_fraction"),
                                  param("overload.unanswered_fraction"), param("overload.recovery_s"))
@@ -199,7 +215,7 @@ class ControllerNode(Node):
     @locked
     def _on_state(self, msg: JointState) -> None:
         try:
-            stamp_ns, q, qd = cv.parse_joint_state(msg)
+            stamp_ns, q, qd = self._parse_state(msg)
         except cv.ConversionError as exc:
             self.supervisor.refused_state()
             self.get_logger().warning(f"refused joint state: {exc}", throttle_duration_sec=1.0)
@@ -207,7 +223,8 @@ class ControllerNode(Node):
         if self.lockstep:
             self._lockstep_state(stamp_ns, q, qd)
             return
-        self.on_plant_state(stamp_ns, q, qd, cv.plant_braked(msg))
+        # A ros2_control robot's efforts say nothing of a brake: only the package's plant's do.
+        self.on_plant_state(stamp_ns, q, qd, self._parse_state is cv.parse_joint_state and cv.plant_braked(msg))
 
     @timed_tick
     def _lockstep_state(self, stamp_ns: int, q, qd) -> None:
@@ -269,6 +286,8 @@ class ControllerNode(Node):
             return
         if answer is REPEAT:
             self.pub_force.publish(self._last_msg)
+            if self.pub_effort is not None:
+                self.pub_effort.publish(self._joint_map.last_commands)
             return
         out = answer.output
         if self._apply_command is not None:  # composed: the command reaches the plant here, the topic is a copy
@@ -276,6 +295,8 @@ class ControllerNode(Node):
             self._command_out(answer.command_stamp_ns)
         msg = self._last_msg = self._command_msg.command(answer.command_stamp_ns, out.force_N)
         self.pub_force.publish(msg)  # first: the monitoring messages must not delay the command
+        if self.pub_effort is not None:
+            self.pub_effort.publish(self._joint_map.commands(out.force_N))
         if self._apply_command is None:
             self._command_out(answer.command_stamp_ns)
         self._monitor_count += 1

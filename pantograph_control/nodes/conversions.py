@@ -14,7 +14,7 @@ import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -41,6 +41,7 @@ __all__ = [
     "window_to_msg",
     "msg_to_window",
     "MechanismMarkers",
+    "JointMap",
 ]
 
 #: Slider joint names, in the order of the x, y, z axes of slider space.
@@ -318,6 +319,82 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
         return SetpointWindow(times, fields["positions"], fields["velocities"], fields["accelerations"])
     except ValueError as exc:
         raise ConversionError(f"trajectory: {exc}") from None
+
+
+def joint_map(joint_names: str, command_joints: str = "") -> "JointMap":
+    """The :class:`JointMap` of the ``interop.joint_names`` / ``interop.command_joints`` parameters.
+
+    Raises
+    ------
+    ConfigError
+        If the lists are not 3 distinct names, the second an order of the first.
+    """
+    from pantograph_control.core.settings import InteropSettings
+
+    interop = InteropSettings(joint_names=joint_names, command_joints=command_joints)
+    return JointMap(interop.names, interop.command_order)
+
+
+class JointMap:
+    """The sliders under a robot's joint names: ros2_control's topics (docs/ros_interface.md, "ros2_control").
+
+    Reads a ``sensor_msgs/JointState`` by name (any order, other joints ignored) and writes
+    the sliders' states and commands under the robot's names. The index of each slider in a
+    message is looked up once per name list (a publisher keeps its order).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The robot's names of ``slider_x``, ``slider_y``, ``slider_z``.
+    command_order : sequence of int, optional
+        For each entry of a ``Float64MultiArray`` command, the slider (0, 1, 2) it drives
+        (default: x, y, z).
+    """
+
+    def __init__(self, names: Sequence[str], command_order: Sequence[int] = (0, 1, 2)):
+        if len(names) != 3 or sorted(command_order) != [0, 1, 2]:
+            raise ValueError(f"need 3 joint names and an order of (0, 1, 2), got {list(names)}, "
+                             f"{list(command_order)}")
+        self.names = tuple(names)
+        self._order = list(command_order)
+        self._cache: tuple[tuple, list[int]] = ((), [])
+        self._state = JointStateWriter()
+        self._state.msg.name = list(self.names)
+        self.last_commands = Float64MultiArray()
+
+    def _indices(self, msg_names: Sequence[str], what: str) -> list[int]:
+        key = tuple(msg_names)
+        if key != self._cache[0]:
+            missing = [name for name in self.names if name not in key]
+            if missing:
+                raise ConversionError(f"{what} lacks joint(s) {missing} (interop.joint_names)", "names")
+            self._cache = (key, [key.index(name) for name in self.names])
+        return self._cache[1]
+
+    def _pick(self, values, indices: list[int], what: str) -> np.ndarray:
+        if len(values) <= max(indices):
+            raise ConversionError(f"{what} has {len(values)} entries for the joints named", "size")
+        return _vector3([values[k] for k in indices], what)
+
+    def parse_state(self, msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
+        """``(stamp_ns, q [m], qd [m/s])`` of the sliders in a robot's joint state (as :func:`parse_joint_state`)."""
+        indices = self._indices(msg.name, "joint state")
+        return (time_to_ns(msg.header.stamp), self._pick(msg.position, indices, "joint state position"),
+                self._pick(msg.velocity, indices, "joint state velocity"))
+
+    def parse_efforts(self, msg: JointState) -> np.ndarray:
+        """The sliders' forces [N] of a ``JointState`` command (field ``effort``), by name."""
+        return self._pick(msg.effort, self._indices(msg.name, "joint command"), "joint command effort")
+
+    def state(self, stamp_ns: int, q, qd, effort) -> JointState:
+        """The sliders' state under the robot's names (one message, refilled)."""
+        return self._state.state(stamp_ns, q, qd, effort)
+
+    def commands(self, force) -> Float64MultiArray:
+        """The forces [N] as a ``Float64MultiArray`` in the effort controller's joint order (one message, refilled)."""
+        values = force.tolist() if isinstance(force, np.ndarray) else list(force)
+        self.last_commands.data = array("d", [float(values[k]) for k in self._order])
+        return self.last_commands
 
 
 #: The live view's markers: (namespace, type, scale [m], colour RGBA), in the order of MechanismMarkers.fill;

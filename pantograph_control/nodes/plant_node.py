@@ -6,6 +6,11 @@ the force applied over the last period [N]), ``end_effector`` (E [m]), ``markers
 ``/clock``. Subscribes ``force_command`` (names + ``effort`` [N], stamped with the
 state it answers) and, for the view, ``desired_end_effector``. This node converts
 messages, reads the clocks and handles parameters (docs/reliability.md, docs/ros_interface.md).
+
+Options: the topic_based_ros2_control pattern (``interop.commands_topic``: ``JointState``
+efforts in, by the robot's names; ``interop.states_topic``: states out under them), and one
+command source at a time (``command_source.*``, :class:`~pantograph_sim.command_source.ExclusiveSource`:
+a source is a command's ``header.frame_id``, named from the graph's publishers in the WARN).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from pantograph_control.nodes.diagnostics import LatencyMonitor, LoopHealth, Per
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import DeadlineThread, SubscribedGate, locked, run_node
 from pantograph_control.nodes.qos import topic_qos
+from pantograph_sim.command_source import ExclusiveSource, source_node
 from pantograph_sim.live_view import MechanismView
 from pantograph_sim.plant_loop import LoopOutput, PlantLoop, resolve_start_point
 
@@ -114,6 +120,7 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self._command_subscription = self.create_subscription(JointState, "force_command", self._on_command,
                                                               qos.force_command)
+        self._setup_interop(qos)
         self._state_listener = None  # composed, real time: the in-process controller's state input
         steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)  # time.monotonic_ns's clock
         rate_hz = self.get_parameter("visualization.rate_hz").value
@@ -139,6 +146,40 @@ class PlantNode(Node):
                                f"{config.rates.control_hz} Hz, physics {config.rates.physics_hz} Hz, payload "
                                f"{config.payload_kg} kg, clock_mode={self.clock_mode}")
 
+    def _setup_interop(self, qos) -> None:
+        """The topic_based_ros2_control topics (``interop.*``) and the one-source rule (``command_source.*``)."""
+        param = lambda name: self.get_parameter(name).value  # noqa: E731
+        self._joint_map = cv.joint_map(param("interop.joint_names"))
+        commands_topic, states_topic = param("interop.commands_topic"), param("interop.states_topic")
+        self._command_topics = [self.resolve_topic_name("force_command")]
+        if commands_topic:
+            self.create_subscription(JointState, commands_topic, self._on_joint_command, qos.force_command)
+            self._command_topics.append(self.resolve_topic_name(commands_topic))
+        # Reliable depth 10 (ros2_control's SystemDefaultsQoS): matches a reliable or a best-effort reader.
+        self.pub_interop_state = self.create_publisher(JointState, states_topic, 10) if states_topic else None
+        self.sources = (ExclusiveSource(int(param("command_source.release_s") * 1e9), self._publishes)
+                        if param("command_source.exclusive") else None)
+
+    def _publishers(self) -> list[str]:
+        """The nodes publishing on the command topics (the graph), fully qualified."""
+        return [f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                for topic in self._command_topics for info in self.get_publishers_info_by_topic(topic)]
+
+    def _publishes(self, node: str) -> bool:
+        return node in self._publishers()
+
+    def _admit(self, source: str) -> bool:
+        """The one-source rule (:class:`~pantograph_sim.command_source.ExclusiveSource`) for a command of ``source``."""
+        if self.sources is None or self.sources.admit(source, time.monotonic_ns()):
+            return True
+        if self.sources.first_refusal(source):
+            owner = source_node(self.sources.owner) or "an unnamed source"
+            self.get_logger().warning(
+                f"refused force commands from a second source, {source_node(source) or 'unnamed'} (publishers of "
+                f"{', '.join(self._command_topics)}: {', '.join(self._publishers())}): {owner} keeps control "
+                "until it goes away (command_source.release_s)")
+        return False
+
     # -- parameters
     def _build(self, document: dict) -> PlantConfig:
         if self._start_point_m is not None:
@@ -156,7 +197,21 @@ class PlantNode(Node):
     # -- inputs
     @locked
     def _on_command(self, msg: JointState) -> None:
+        if not self._admit(msg.header.frame_id):
+            return
         self._emit(self.loop.command(cv.time_to_ns(msg.header.stamp), msg.name, msg.effort, time.monotonic_ns()))
+
+    @locked
+    def _on_joint_command(self, msg: JointState) -> None:
+        """A topic_based_ros2_control command: efforts by the robot's names, for the newest state (no stamp)."""
+        if not self._admit(msg.header.frame_id):
+            return
+        try:
+            force = self._joint_map.parse_efforts(msg)
+        except cv.ConversionError as exc:
+            self.loop.refuse(f"refused_{exc.kind}", str(exc))
+            return
+        self._emit(self.loop.command(self.loop.state_stamp_ns, cv.JOINT_NAMES, force, time.monotonic_ns()))
 
     @locked
     def apply_command(self, stamp_ns: int, force_N) -> None:
@@ -205,6 +260,8 @@ class PlantNode(Node):
             self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, cv.efforts_say_braked(s.effort_N))
         if s is not None:
             self.pub_state.publish(self._state_msg.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
+            if self.pub_interop_state is not None:
+                self.pub_interop_state.publish(self._joint_map.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
         if s is not None and not out.repeat:
             if self._ee_gate is None or self._ee_gate.open():
                 self.pub_ee.publish(self._ee_msg.write(s.stamp_ns, s.end_effector_m))
@@ -219,7 +276,8 @@ class PlantNode(Node):
         level, message, values = self.loop.status()
         timing = {} if self.lockstep else {**self.monitor.report(time.monotonic_ns()),
                                            **self.tick_lateness.report("tick_lateness")}
-        values = {"clock_mode": self.clock_mode, **values, **timing, **self.health.report()}
+        values = {"clock_mode": self.clock_mode, **values, **timing, **self.health.report(),
+                  **(self.sources.report() if self.sources is not None else {})}
         if self.health.overloaded:
             level, message = "ERROR", f"{message}; OVERLOADED: {self.health.last_error}"
         # Lockstep: stamped with the simulated time this node is the clock source of (no use_sim_time).
@@ -232,6 +290,8 @@ class PlantNode(Node):
         counters = self.loop.counters
         parts = [f"{self.loop.sim_time_ns() * 1e-9:.1f} s simulated",
                  f"brake engaged {counters['brake_engagements']} time(s), released {counters['brake_releases']}"]
+        if self.sources is not None and self.sources.refused_total:
+            parts.append(f"{self.sources.refused_total} command(s) of a second source refused")
         if self.health.summary():
             parts.append(self.health.summary())
         return self.health.episodes > 0, "; ".join(parts)
