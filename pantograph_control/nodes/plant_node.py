@@ -160,23 +160,29 @@ class PlantNode(Node):
         self.sources = (ExclusiveSource(int(param("command_source.release_s") * 1e9), self._publishes)
                         if param("command_source.exclusive") else None)
 
-    def _publishers(self) -> list[str]:
+    def _command_publishers(self) -> list[str]:
         """The nodes publishing on the command topics (the graph), fully qualified."""
         return [f"{info.node_namespace.rstrip('/')}/{info.node_name}"
                 for topic in self._command_topics for info in self.get_publishers_info_by_topic(topic)]
 
     def _publishes(self, node: str) -> bool:
-        return node in self._publishers()
+        return node in self._command_publishers()
 
     def _admit(self, source: str) -> bool:
         """The one-source rule (:class:`~pantograph_sim.command_source.ExclusiveSource`) for a command of ``source``."""
-        if self.sources is None or self.sources.admit(source, time.monotonic_ns()):
+        if self.sources is None:
+            return True
+        owner, takeovers = self.sources.owner, self.sources.takeovers
+        if self.sources.admit(source, time.monotonic_ns()):
+            if self.sources.takeovers != takeovers:
+                self.get_logger().info(f"{source_node(source) or 'an unnamed source'} took over the force input "
+                                       f"from {source_node(owner) or 'an unnamed source'}, which has gone away")
             return True
         if self.sources.first_refusal(source):
             owner = source_node(self.sources.owner) or "an unnamed source"
             self.get_logger().warning(
                 f"refused force commands from a second source, {source_node(source) or 'unnamed'} (publishers of "
-                f"{', '.join(self._command_topics)}: {', '.join(self._publishers())}): {owner} keeps control "
+                f"{', '.join(self._command_topics)}: {', '.join(self._command_publishers())}): {owner} keeps control "
                 "until it goes away (command_source.release_s)")
         return False
 
