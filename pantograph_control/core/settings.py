@@ -288,40 +288,41 @@ def joint_list(text: str, what: str) -> tuple[str, ...]:
 class InteropSettings:
     """The ``interop:`` section: the ros2_control topics (docs/ros_interface.md, "ros2_control").
 
-    Every topic is off (empty) by default: the nodes then speak the package's topics only.
+    Every topic is off (empty) by default: the nodes then speak the package's topics only. Both nodes
+    declare the section (one document); each reads the keys its description starts with.
     """
 
     joint_names: str = param(
-        "slider_x, slider_y, slider_z", nodes=(PLANT_NODE, CONTROLLER_NODE),
+        "slider_x, slider_y, slider_z",
         description="The robot's names of slider_x, slider_y, slider_z (comma-separated, in this order), "
                     "as the ros2_control topics carry them (joint_states_topic, effort_commands_topic, "
                     "commands_topic, states_topic).",
     )
     joint_states_topic: str = param(
-        "", nodes=(CONTROLLER_NODE,),
+        "",
         description="Controller: read the joint states here instead of joint_states, by name (any order, "
                     "other joints ignored), e.g. '/joint_states' of a joint_state_broadcaster; empty: the "
                     "package's joint_states (slider_x/y/z in order).",
     )
     effort_commands_topic: str = param(
-        "", nodes=(CONTROLLER_NODE,),
+        "",
         description="Controller: also publish each force command here as std_msgs/Float64MultiArray in the "
                     "order of command_joints, e.g. '/effort_controller/commands' of a "
                     "JointGroupEffortController; empty: off.",
     )
     command_joints: str = param(
-        "", nodes=(CONTROLLER_NODE,),
+        "",
         description="Controller: the effort controller's 'joints' list in its order (comma-separated, the "
                     "three names of joint_names); empty: the order of joint_names.",
     )
     commands_topic: str = param(
-        "", nodes=(PLANT_NODE,),
+        "",
         description="Plant: also take force commands as sensor_msgs/JointState (names of joint_names, any "
                     "order, field effort [N]) here, the topic_based_ros2_control pattern (its "
                     "joint_commands_topic, e.g. '/robot_joint_commands'); empty: off.",
     )
     states_topic: str = param(
-        "", nodes=(PLANT_NODE,),
+        "",
         description="Plant: also publish the joint states with the names of joint_names here (the "
                     "topic_based_ros2_control joint_states_topic, e.g. '/robot_joint_states'); empty: off.",
     )
