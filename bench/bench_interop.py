@@ -1,0 +1,84 @@
+"""Per-message cost of the interop paths and the one-source rule, in thread CPU and nominal-ID calls.
+
+Times, in one process: ``ExclusiveSource.admit`` (the owner's command: the plant's check on every
+force command), ``JointMap.parse_state`` of a joint_state_broadcaster message with four joints
+against ``parse_joint_state`` of the package's own, ``JointMap.commands`` (the Float64MultiArray),
+and ``NominalPlant.inverse_dynamics(list, out=buf)`` as the unit. Prints and writes
+``bench/results/interop.json``.
+
+Run::
+
+    python bench/bench_interop.py [--repeats 200] [--inner 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from pantograph_control.core.config import TABLE1_MASSES  # noqa: E402
+from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "interop.json"
+
+
+def _median_ns(fn, repeats: int, inner: int) -> float:
+    """Median thread CPU of one call [ns] over ``repeats`` batches of ``inner`` calls."""
+    per_call = np.empty(repeats)
+    for k in range(repeats):
+        start = time.thread_time_ns()
+        for _ in range(inner):
+            fn()
+        per_call[k] = (time.thread_time_ns() - start) / inner
+    return float(np.median(per_call))
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=200, help="timed batches per case")
+    parser.add_argument("--inner", type=int, default=50, help="calls per timed batch")
+    parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
+    args = parser.parse_args(argv)
+
+    from sensor_msgs.msg import JointState
+
+    from pantograph_control.nodes import conversions as cv
+    from pantograph_sim.command_source import ExclusiveSource
+
+    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
+    q, qd, qdd, out = [0.15, 0.0, 0.0], [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], np.empty(3)
+    rule = ExclusiveSource(500_000_000)
+    owner = "/pantograph/controller_node#0123abcd"
+    rule.admit(owner, 0)
+    names = cv.joint_map("rail_x, rail_y, rail_z", "rail_z, rail_x, rail_y")
+    broadcast = JointState(name=["gripper", "rail_z", "rail_y", "rail_x"], position=[0.0, 0.0, 0.0, 0.15],
+                           velocity=[0.0, 0.3, 0.2, 0.1], effort=[0.0] * 4)
+    own = cv.joint_state_msg(0, q, qd, [0.0] * 3)
+    force = np.array([-165.0, -198.0, 0.0])
+    cases = {
+        "inverse_dynamics(list, out=buf)": lambda: plant.inverse_dynamics(q, qd, qdd, out),
+        "ExclusiveSource.admit (owner)": lambda: rule.admit(owner, 1),
+        "JointMap.parse_state (4 joints, by name)": lambda: names.parse_state(broadcast),
+        "parse_joint_state (package's own)": lambda: cv.parse_joint_state(own),
+        "JointMap.commands (Float64MultiArray)": lambda: names.commands(force),
+    }
+    medians = {name: _median_ns(fn, args.repeats, args.inner) for name, fn in cases.items()}
+    unit = medians["inverse_dynamics(list, out=buf)"]
+    result = {name: {"thread_cpu_us": ns * 1e-3, "id_calls": ns / unit} for name, ns in medians.items()}
+    for name, figures in result.items():
+        print(f"{name:45s} {figures['thread_cpu_us']:7.2f} us  {figures['id_calls']:6.2f} ID calls")
+    if not args.no_write:
+        RESULTS.parent.mkdir(exist_ok=True)
+        RESULTS.write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
