@@ -183,3 +183,31 @@ def test_a_second_command_source_is_refused_and_named_until_the_first_goes_away(
         for node in (plant, first, second, trajectory, stray):
             if node is not None:
                 node.destroy_node()
+
+
+def test_the_plants_joint_commands_are_read_by_name_and_bad_ones_refused_and_counted(ros_context):
+    """topic_based_ros2_control commands, callbacks called directly (lockstep: each valid one is a step)."""
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pantograph_control.nodes.plant_node import PlantNode
+
+    plant = PlantNode(parameter_overrides=[Parameter("clock_mode", value="lockstep"),
+                                           Parameter("interop.joint_names", value=", ".join(ROBOT)),
+                                           Parameter("interop.commands_topic", value="/robot_joint_commands")],
+                      context=ros_context)
+    try:
+        hold = JointState(name=["rail_y", "rail_z", "rail_x"], effort=[-198.0, 0.0, -165.0])
+        plant._on_joint_command(hold)
+        assert plant.loop.steps == 1 and plant.loop.counters["commands"] == 1
+        # The state published after the step carries the force applied over it, in x, y, z.
+        np.testing.assert_allclose(plant._state_msg.msg.effort, [-165.0, -198.0, 0.0])
+        for bad, counter in ((JointState(name=["rail_x", "rail_y"], effort=[0.0, 0.0]), "refused_names"),
+                             (JointState(name=list(ROBOT), effort=[0.0]), "refused_size"),
+                             (JointState(name=list(ROBOT), effort=[0.0, float("nan"), 0.0]), "refused_nonfinite")):
+            plant._on_joint_command(bad)
+            assert plant.loop.counters[counter] == 1, (counter, plant.loop.counters)
+        assert plant.loop.steps == 1  # none of them stepped the plant
+        assert plant.sources.refused_total == 0  # one (unnamed) source throughout
+    finally:
+        plant.destroy_node()
