@@ -12,45 +12,52 @@ from pantograph_control.tools.selfcheck import LAYOUTS, RATES_HZ, Candidate, dec
 from pantograph_control.tools.tuning import overlay_path
 
 
-def _candidates(composed_ms, plant_ms, controller_ms, round_trip_ms=2.0, delays=None):
-    """Made-up p99 costs [ms] per rate (the same ms at every rate unless a dict by rate is given)."""
+def _candidates(composed_ms, plant_ms, controller_ms, round_trip_ms=2.0, delays=None, tail=1.5):
+    """Made-up median costs [ms] per rate (the same ms at every rate unless a dict by rate is given), p99 = tail x."""
     def at(value, rate):
         return value[rate] if isinstance(value, dict) else value
+
+    def costs(**medians):
+        return medians, {name: tail * ms for name, ms in medians.items()}
 
     delays = delays or {1000.0: 8, 500.0: 4, 250.0: 2}
     out = []
     for rate in RATES_HZ:
-        out.append(Candidate("composed", rate, {"composed": at(composed_ms, rate)}))
-        out.append(Candidate("processes", rate, {"plant": at(plant_ms, rate), "controller": at(controller_ms, rate)},
+        out.append(Candidate("composed", rate, *costs(composed=at(composed_ms, rate))))
+        out.append(Candidate("processes", rate, *costs(plant=at(plant_ms, rate), controller=at(controller_ms, rate)),
                              at(round_trip_ms, rate), delays[rate]))
     return out
 
 
-def test_a_composed_tick_within_60_percent_of_the_period_holds_1khz():
-    decision = decide(_candidates(0.5, 0.5, 0.4), core_share=0.95, cpu_count=2)
+def test_a_composed_tick_with_a_median_within_half_the_period_holds_1khz():
+    decision = decide(_candidates(0.45, 0.5, 0.4), core_share=0.95, cpu_count=2)
     assert decision.holds_1khz
     assert (decision.chosen.layout, decision.chosen.rate_hz) == ("composed", 1000.0)
 
 
-def test_the_limit_is_strict_and_a_slower_machine_gets_a_lower_rate():
-    # 0.6 ms at 1 kHz is 60 %: not below the limit; 1.1 ms at 500 Hz is 55 %: holds.
-    decision = decide(_candidates({1000.0: 0.6, 500.0: 1.1, 250.0: 1.3}, 0.9, 0.7), core_share=0.95, cpu_count=2)
+def test_the_limits_are_strict_and_a_slower_machine_gets_a_lower_rate():
+    # A median of 0.5 ms at 1 kHz is 50 %: not below the limit; 0.9 ms at 500 Hz is 45 %: holds.
+    decision = decide(_candidates({1000.0: 0.5, 500.0: 0.9, 250.0: 1.3}, 0.9, 0.7), core_share=0.95, cpu_count=2)
     assert not decision.holds_1khz
     assert (decision.chosen.layout, decision.chosen.rate_hz) == ("composed", 500.0)
     holds, why = decision.verdicts[("composed", 1000.0)]
-    assert not holds and "60%" in why
+    assert not holds and "median" in why and "50%" in why
+    # A tail beyond one period fails too, whatever the median: the plant would catch up at every p99 tick.
+    tail = decide(_candidates(0.3, 0.9, 0.7, tail=3.4), core_share=0.95, cpu_count=2)
+    holds, why = tail.verdicts[("composed", 1000.0)]
+    assert not holds and "p99" in why and "100%" in why
 
 
 def test_three_processes_need_a_third_cpu_or_to_fit_together_and_a_round_trip_within_the_design_delay():
-    candidates = _candidates(0.8, 0.5, 0.4, round_trip_ms=2.0)  # composed fails at 1 kHz
+    candidates = _candidates(0.8, 0.3, 0.25, round_trip_ms=2.0)  # composed fails at 1 kHz
     on_two = decide(candidates, core_share=0.95, cpu_count=2)
-    assert not on_two.verdicts[("processes", 1000.0)][0]  # 0.9 ms together on one core
+    assert not on_two.verdicts[("processes", 1000.0)][0]  # medians 0.55 ms together on one core
     on_four = decide(candidates, core_share=0.95, cpu_count=4)
     assert on_four.holds_1khz and on_four.chosen.layout == "processes"
-    late = decide(_candidates(0.8, 0.5, 0.4, round_trip_ms=9.0), core_share=0.95, cpu_count=4)
+    late = decide(_candidates(0.8, 0.3, 0.25, round_trip_ms=9.0), core_share=0.95, cpu_count=4)
     holds, why = late.verdicts[("processes", 1000.0)]
     assert not holds and "round trip" in why
-    unmeasured = decide(_candidates(0.8, 0.5, 0.4, round_trip_ms=None), core_share=0.95, cpu_count=4)
+    unmeasured = decide(_candidates(0.8, 0.3, 0.25, round_trip_ms=None), core_share=0.95, cpu_count=4)
     assert not unmeasured.verdicts[("processes", 1000.0)][0]
 
 

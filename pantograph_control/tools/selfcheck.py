@@ -20,12 +20,16 @@ the loop's cost; whether the loop would get a core is measured apart (:attr:`Mea
 
 The rule (:func:`decide`), per layout and rate:
 
-* **cost**: the p99 of each loop thread's CPU per tick is below :data:`HOLD_FRACTION` (60 %) of the
-  period. The other 40 % absorb the thread's wake-up (0.1-0.2 ms here), the executor's side jobs that
-  share the GIL (windows, diagnostics, parameter callbacks) and the tail beyond p99;
+* **cost**: the median of each loop thread's CPU per tick is below :data:`HOLD_FRACTION` (50 %) of
+  the period, and its p99 below :data:`TAIL_FRACTION` (100 %). The other half of a typical period absorbs
+  the thread's wake-up (0.1-0.2 ms here) and the executor's side jobs that share the GIL (windows,
+  diagnostics, parameter callbacks); a tail tick within one period is caught up at the next deadline
+  (the plant replays at most three periods per tick). Calibrated on the bench: a composed tick at a
+  median of 32 % and a p99 of 73 % of the 1 ms period left 0.2 % of the states unanswered;
 * **a core free**: at least 2 CPUs, and the check's own thread got at least :data:`MIN_CORE_SHARE`
   (80 %) of the wall time while it timed the ticks (beside four busy loops on 2 cores it gets about a
-  third). Three processes run two loop threads: they need a third CPU, or both together within the rule;
+  third). Three processes run two loop threads: they need a third CPU, or both medians together within
+  :data:`HOLD_FRACTION`;
 * **round trip** (three processes): state -> controller -> command, two DDS hops (twice the measured
   one-way median) and the controller's p50 tick, within the loop delay that rate's gains are designed
   for (``realtime.design_delay_periods``).
@@ -51,12 +55,14 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["HOLD_FRACTION", "MIN_CORE_SHARE", "BUDGET_FRACTION", "BUDGET_ID_CALLS", "RATES_HZ", "LAYOUTS",
+__all__ = ["HOLD_FRACTION", "TAIL_FRACTION", "MIN_CORE_SHARE", "BUDGET_FRACTION", "BUDGET_ID_CALLS", "RATES_HZ", "LAYOUTS",
            "Candidate", "Decision", "Measurement", "decide", "nominal_id_call_us", "measure",
            "format_report", "launch_command", "fifo_permitted", "ping", "main"]
 
-#: A rate holds when the p99 of each loop thread's CPU per tick is below this fraction of the period.
-HOLD_FRACTION = 0.6
+#: A rate holds when the median of each loop thread's CPU per tick is below this fraction of the period,
+HOLD_FRACTION = 0.5
+#: and its p99 below this one.
+TAIL_FRACTION = 1.0
 #: "A core free": the share of the wall time the check's thread got while it timed the ticks.
 MIN_CORE_SHARE = 0.8
 #: Issue 17's budget of the composed tick on a good machine: a fraction of the period, and in ID calls.
@@ -80,8 +86,8 @@ class Candidate:
     layout : str
         ``"composed"`` or ``"processes"``.
     rate_hz : float
-    p99_ms : mapping
-        p99 of the CPU per tick of each loop thread [ms] (:data:`LOOP_THREADS`).
+    p50_ms, p99_ms : mapping
+        Median and p99 of the CPU per tick of each loop thread [ms] (:data:`LOOP_THREADS`).
     round_trip_ms : float, optional
         Three processes: state -> command back at the plant [ms] (None: not measured).
     design_delay_periods : int
@@ -90,6 +96,7 @@ class Candidate:
 
     layout: str
     rate_hz: float
+    p50_ms: Mapping[str, float]
     p99_ms: Mapping[str, float]
     round_trip_ms: float | None = None
     design_delay_periods: int = 1
@@ -115,26 +122,29 @@ class Decision:
 
 def _verdict(c: Candidate, core_share: float, cpu_count: int) -> tuple[bool, str]:
     """``(holds, why)`` of one candidate under the rule of the module docstring."""
-    limit = HOLD_FRACTION * c.period_ms
-    over = {name: ms for name, ms in c.p99_ms.items() if not ms < limit}
+    limit, tail = HOLD_FRACTION * c.period_ms, TAIL_FRACTION * c.period_ms
+    over = [f"{name} median {ms:.3g} ms >= {HOLD_FRACTION:.0%} of {c.period_ms:g} ms"
+            for name, ms in c.p50_ms.items() if not ms < limit]
+    over += [f"{name} p99 {ms:.3g} ms >= {TAIL_FRACTION:.0%} of {c.period_ms:g} ms"
+             for name, ms in c.p99_ms.items() if not ms < tail]
     if over:
-        return False, ", ".join(f"{name} p99 {ms:.3g} ms >= {HOLD_FRACTION:.0%} of {c.period_ms:g} ms"
-                                for name, ms in over.items())
+        return False, ", ".join(over)
     if cpu_count < 2:
         return False, f"{cpu_count} CPU: no core free beside the loop"
     if core_share < MIN_CORE_SHARE:
         return False, f"no core free: the check's thread got {core_share:.0%} of the wall time (< {MIN_CORE_SHARE:.0%})"
     if c.layout == "processes":
-        total = sum(c.p99_ms.values())
+        total = sum(c.p50_ms.values())
         if cpu_count < 3 and not total < limit:
-            return False, (f"{cpu_count} CPUs for two loop processes: together p99 {total:.3g} ms >= "
+            return False, (f"{cpu_count} CPUs for two loop processes: together median {total:.3g} ms >= "
                            f"{HOLD_FRACTION:.0%} of the period")
         budget = c.design_delay_periods * c.period_ms
         if c.round_trip_ms is None:
             return False, "round trip not measured (no DDS echo)"
         if c.round_trip_ms > budget:
             return False, f"round trip {c.round_trip_ms:.3g} ms > design delay {c.design_delay_periods} x {c.period_ms:g} ms"
-    return True, f"p99 {max(c.p99_ms.values()) / c.period_ms:.0%} of the period"
+    return True, (f"median {max(c.p50_ms.values()) / c.period_ms:.0%}, p99 {max(c.p99_ms.values()) / c.period_ms:.0%}"
+                  " of the period")
 
 
 def decide(candidates: Sequence[Candidate], core_share: float, cpu_count: int) -> Decision:
@@ -476,11 +486,12 @@ class Measurement:
         for costs in self.ticks:
             for layout in LAYOUTS:
                 threads = costs.thread_costs(layout, self.executor_us * 1e3)
+                p50 = {name: float(np.median(v)) * 1e-6 for name, v in threads.items()}
                 p99 = {name: float(np.percentile(v, 99)) * 1e-6 for name, v in threads.items()}
                 round_trip = None
                 if layout == "processes" and self.one_way_ms is not None:
                     round_trip = 2.0 * self.one_way_ms + float(np.median(threads["controller"])) * 1e-6
-                out.append(Candidate(layout, costs.rate_hz, p99, round_trip, costs.design_delay_periods[layout]))
+                out.append(Candidate(layout, costs.rate_hz, p50, p99, round_trip, costs.design_delay_periods[layout]))
         return out
 
 
@@ -538,7 +549,7 @@ def format_report(m: Measurement, decision: Decision) -> str:
         f"nominal ID call {m.id_call_us:.2f} us (the unit of the 'ID calls' column)",
         f"core share of the check's thread {m.core_share:.0%}; EventsExecutor per tick {m.executor_us:.0f} us; "
         f"DDS one way {one_way}",
-        f"rule: holds when each loop thread's p99 CPU per tick < {HOLD_FRACTION:.0%} of the period and a core is free "
+        f"rule: holds when each loop thread's CPU per tick has a median < {HOLD_FRACTION:.0%} and a p99 < {TAIL_FRACTION:.0%} of the period and a core is free "
         f"(>= 2 CPUs, core share >= {MIN_CORE_SHARE:.0%}); budget on a good machine: composed <= "
         f"{BUDGET_FRACTION:.0%} of the period and <= {BUDGET_ID_CALLS:g} ID calls",
         "",
