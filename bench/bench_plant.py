@@ -40,8 +40,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.core.config import TABLE1_MASSES, Rates  # noqa: E402
-from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
+from pantograph_control.core.config import Rates  # noqa: E402
 from pantograph_control.core.settings import load_settings  # noqa: E402
 from pantograph_sim import plant as plant_module  # noqa: E402
 from pantograph_sim.urdf import load_sections  # noqa: E402
@@ -56,22 +55,11 @@ PAYLOAD_KG = 4.0
 RESULTS = ROOT / "bench" / "results" / "plant.json"
 
 
-def id_call_us(batches: int = 400, inner: int = 20) -> float:
-    """Median thread CPU time [us] of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)``."""
-    nominal = NominalPlant(TABLE1_MASSES, payload=PAYLOAD_KG)
-    rng = np.random.default_rng(1)
-    states = [(CENTER_M + rng.uniform(-0.01, 0.01, 3), rng.normal(0.0, 1.0, 3), rng.normal(0.0, 20.0, 3))
-              for _ in range(50)]
-    states = [tuple(v.tolist() for v in s) for s in states]
-    out = np.empty(3)
-    per_call = []
-    for k in range(batches):
-        q, qd, qdd = states[k % len(states)]
-        start = time.thread_time_ns()
-        for _ in range(inner):
-            nominal.inverse_dynamics(q, qd, qdd, out=out)
-        per_call.append((time.thread_time_ns() - start) / inner / 1e3)
-    return float(np.median(per_call))
+def id_call_us() -> float:
+    """Median thread CPU time [us] of one nominal inverse-dynamics call, now (the unit of the ID-call figures)."""
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
+
+    return measure_nominal_id_call_ns(8000) * 1e-3
 
 
 def load_revision(rev: str):

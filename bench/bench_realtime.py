@@ -636,24 +636,11 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
             "hops": hops, "process_cpu_s": round(cpu.user + cpu.system, 2)}
 
 
-def nominal_id_call_ns(clock=time.perf_counter_ns, batches: int = 400, inner: int = 20) -> float:
-    """Median time [ns] on ``clock`` of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` call here, now.
+def nominal_id_call_ns(clock=time.perf_counter_ns) -> float:
+    """Median time [ns] on ``clock`` of one nominal inverse-dynamics call here, now (the unit of the budgets)."""
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 
-    The unit of the issue's budgets (bench/bench_inverse_dynamics.py's nominal case): a figure in
-    these calls does not depend on the machine.
-    """
-    from pantograph_control.core.config import TABLE1_MASSES
-    from pantograph_control.core.dynamics import NominalPlant
-
-    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
-    q, qd, qdd, out = [0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3)
-    per_call = []
-    for _ in range(batches):
-        start = clock()
-        for _ in range(inner):
-            plant.inverse_dynamics(q, qd, qdd, out=out)
-        per_call.append((clock() - start) / inner)
-    return float(np.median(per_call))
+    return measure_nominal_id_call_ns(8000, clock)
 
 
 def print_hot_path(profile: dict) -> None:
@@ -800,10 +787,10 @@ def main(argv=None) -> int:
         "rate_hz": 1000.0,
         "hog": args.hog,
     }
-    from pantograph_control.tools.selfcheck import nominal_id_call_us
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 
     with Hogs(args.hog):  # the baselines under the same load as the nodes
-        result["nominal_id_call_us"] = round(nominal_id_call_us(1.0), 3)
+        result["nominal_id_call_us"] = round(measure_nominal_id_call_ns(50000) * 1e-3, 3)
         result |= {
             "baseline_plain_timer_period": baseline_timer(1000.0, args.baseline),
             "baseline_ping_pong": baseline_ping_pong(transport=args.transport),

@@ -25,7 +25,6 @@ import numpy as np
 from pantograph_control.core.closed_loop import run_closed_loop
 from pantograph_control.core.commands import MotionCommander
 from pantograph_control.core.composition import build_control_stack
-from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import make_trajectory
@@ -53,16 +52,10 @@ def commanded(settings, command: str):
 
 
 def nominal_id_call_s() -> float:
-    """Median thread time of one NominalPlant.inverse_dynamics call with an output buffer [s]."""
-    plant = NominalPlant.from_settings(load_settings())
-    q, qd, qdd, out = [0.1487, 0.0031, 0.0], [0.1, 0.0, -0.1], [1.0, 0.5, 0.0], np.zeros(3)
-    samples = []
-    for _ in range(31):
-        t0 = time.thread_time_ns()
-        for _ in range(200):
-            plant.inverse_dynamics(q, qd, qdd, out=out)
-        samples.append((time.thread_time_ns() - t0) / 200 * 1e-9)
-    return float(np.median(samples))
+    """Median thread time of one nominal inverse-dynamics call [s], now (the unit of the ID-call figures)."""
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
+
+    return measure_nominal_id_call_ns(6000) * 1e-9
 
 
 def acceptance_s(settings, command: str, repeats: int = 21) -> float:

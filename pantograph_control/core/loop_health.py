@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 __all__ = [
+    "measure_nominal_id_call_ns",
     "nominal_id_call_ns",
     "SampleWindow",
     "TickCost",
@@ -57,13 +58,12 @@ OVERLOAD_ADVICE = ("run `pantograph_launch --check`; use --composed; lower rates
                    "close other programs; scheduling.thread_priority")
 
 
-@lru_cache(maxsize=1)
-def nominal_id_call_ns(calls: int = 2000) -> float:
-    """Median thread CPU time [ns] of ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` here.
+def measure_nominal_id_call_ns(calls: int = 2000, clock=time.thread_time_ns) -> float:
+    """Median time [ns] on ``clock`` of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` here, now.
 
-    The unit of the tick costs in ID calls (bench/bench_inverse_dynamics.py's first case): timed
-    once per process, in batches of 20 calls, about 20 ms at 5-20 us a call. Thread CPU time, so
-    another process's load does not count.
+    The unit of every cost given in "ID calls" (bench/bench_inverse_dynamics.py's first case), in
+    batches of 20 calls, about 10 ms at 5 us a call. On thread CPU time (the default) another
+    process's load does not count; a figure in these calls scales to another machine.
     """
     import numpy as np
 
@@ -76,12 +76,18 @@ def nominal_id_call_ns(calls: int = 2000) -> float:
     inner = 20
     per_call = []
     for _ in range(max(1, calls // inner)):
-        start = time.thread_time_ns()
+        start = clock()
         for _ in range(inner):
             plant.inverse_dynamics(q, qd, qdd, out=out)
-        per_call.append((time.thread_time_ns() - start) / inner)
+        per_call.append((clock() - start) / inner)
     per_call.sort()
     return float(per_call[len(per_call) // 2])
+
+
+@lru_cache(maxsize=1)
+def nominal_id_call_ns() -> float:
+    """:func:`measure_nominal_id_call_ns`, timed once per process (the nodes' unit, at start-up)."""
+    return measure_nominal_id_call_ns()
 
 
 def _quantile(ordered: list, fraction: float):

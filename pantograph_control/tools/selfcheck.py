@@ -175,32 +175,11 @@ def _share(relative: str) -> str:
 
 
 # ------------------------------------------------------------ measurements
-def nominal_id_call_us(seconds: float = 0.3, inner: int = 20) -> float:
-    """Median thread-CPU time of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` call [us].
+def nominal_id_call_us(seconds: float = 0.3) -> float:
+    """Median thread-CPU time of one nominal inverse-dynamics call [us], over about ``seconds`` at 5 us a call."""
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 
-    Batches of ``inner`` calls over states along sine_2, for about ``seconds``; as
-    bench/bench_inverse_dynamics.py times it, on the thread's clock.
-    """
-    from pantograph_control.core.dynamics import NominalPlant
-    from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.settings import load_settings
-    from pantograph_control.core.trajectories import make_trajectory
-
-    settings = load_settings()
-    model = NominalPlant.from_settings(settings)
-    trajectory = make_trajectory("sine_2", settings.trajectories, PantographKinematics(settings.geometry))
-    q, qd, qdd = trajectory.sample_many(np.linspace(0.0, 4.0, 50))
-    states = [(a.tolist(), b.tolist(), c.tolist()) for a, b, c in zip(q, qd, qdd)]
-    out = np.empty(3)
-    batches: list[int] = []
-    end = time.perf_counter() + seconds
-    while time.perf_counter() < end or len(batches) < 20:
-        args = states[len(batches) % len(states)]
-        start = time.thread_time_ns()
-        for _ in range(inner):
-            model.inverse_dynamics(*args, out=out)
-        batches.append(time.thread_time_ns() - start)
-    return float(np.median(batches[len(batches) // 10:])) / inner * 1e-3  # the first tenth: warm-up
+    return measure_nominal_id_call_ns(max(200, int(seconds / 5e-6))) * 1e-3
 
 
 @dataclass
