@@ -329,6 +329,10 @@ def main(argv=None) -> int:
     from bench_realtime import VARIANTS, realtime_system
     from ros_harness import NodeProcesses, domain_id
 
+    # This process's probes and the node processes share one domain, localhost only (as the tests do).
+    os.environ["ROS_DOMAIN_ID"] = str(domain_id())
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
     from pantograph_control.tools.launcher import view_command
 
     config = ROOT / "config" / "pantograph.yaml"
