@@ -309,7 +309,7 @@ def test_the_launcher_ends_a_degraded_run_with_exit_code_3_and_the_reason():
     assert code == DEGRADED_EXIT_CODE == 3
     assert lines[-1].startswith("[pantograph_launch] DEGRADED run (exit code 3): composed")
     assert "controller_node: tick 900 us of CPU on average, rate held 12 Hz" in lines[-1] and OVERLOAD_ADVICE in lines[-1]
-    assert any("brake engaged 1 time(s)" in line for line in lines)
+    assert any(line.split()[1:3] == ["brake", "engaged"] and "1 time(s), released 0" in line for line in lines)
     lines, code = run_report([_Process(["plant_node: run summary: never overloaded"])], {"plant": 0}, "x", 1.0)
     assert code == 0 and lines[-1] == "[pantograph_launch] run OK: every loop held its rate"
     lines, code = run_report([], {"plant": -9, "controller": DEGRADED_EXIT_CODE}, "x", 1.0)

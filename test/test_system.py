@@ -228,17 +228,22 @@ def test_realtime_loop_closes_tracks_and_stays_safe(node_processes, ros_context,
 
 
 def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, python_exe, tmp_path):
+    """Lockstep, ``--record``: the nodes stop cleanly, the bag and its report are written, and the
+    closing summary gives the tracking error (as the bag's), the counts and where both are."""
     import subprocess
 
     from ros_harness import ros_environment
 
+    from pantograph_control.tools.report import read_bag
+
+    record = tmp_path / "run"
     process = subprocess.Popen(
         [python_exe, "-m", "pantograph_control.tools.launcher", "--params-file", str(config_file),
-         "--clock-mode", "lockstep", "--duration", "4", "--log-dir", str(tmp_path)],
+         "--clock-mode", "lockstep", "--duration", "4", "--log-dir", str(tmp_path), "--record", str(record)],
         env=ros_environment(ros_domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         start_new_session=True)
     try:
-        out, _ = process.communicate(timeout=90)
+        out, _ = process.communicate(timeout=150)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, 9)
@@ -247,6 +252,27 @@ def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, pytho
     assert "exit codes plant: 0, controller: 0, trajectory: 0" in out
     for name in ("plant", "controller", "trajectory"):
         assert (tmp_path / f"{name}.log").is_file()
+    lines = out.splitlines()
+    start = lines.index("[pantograph_launch] summary:")
+    rows = {line.split()[1]: line.split(None, 2)[2] for line in lines[start + 1:-1]}
+    assert list(rows) == ["ran", "for", "tracking", "unanswered", "brake", "refused", "overloaded", "bag", "report"]
+    assert lines[-1] == "[pantograph_launch] run OK: every loop held its rate"
+    assert rows["ran"].startswith("three processes, lockstep")
+    assert rows["unanswered"] == "none (lockstep answers every state)"
+    assert rows["brake"] == "engaged 0 time(s), released 0"
+    assert rows["refused"] == "0 command(s): 0 goal(s) or waypoint(s) of 0, 0 of a second source; 0 setpoint window(s)"
+    assert rows["bag"].startswith(f"{record / 'bag'} (") and rows["report"] == str(record / "report" / "report.md")
+    assert (record / "report" / "report.md").is_file()
+    # The summary's error is the controller's over its monitoring samples: the bag holds them (up to the last few).
+    import re
+
+    found = re.fullmatch(r"max (\S+) mm, RMS (\S+) mm \(\|E_des - E\|, (\d+) samples\)", rows["tracking"])
+    assert found, rows["tracking"]
+    max_mm, rms_mm, samples = float(found[1]), float(found[2]), int(found[3])
+    run = read_bag(record / "bag", t0_ns=0)
+    norms_mm = np.linalg.norm(run.ee_desired_m - run.ee_actual_m, axis=1) * 1e3
+    assert samples >= len(norms_mm) > 100, (samples, len(norms_mm))
+    assert max_mm >= norms_mm.max() - 6e-4 and rms_mm == pytest.approx(np.sqrt(np.mean(norms_mm ** 2)), rel=0.2)
 
 
 # ------------------------------------------------------------------ deployments

@@ -9,6 +9,7 @@ from typing import Callable, Mapping
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from pantograph_control.core.loop_health import SampleWindow
+from pantograph_control.core.run_summary import phrase
 
 __all__ = ["LEVELS", "status_array", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor", "LoopHealth",
            "timed_tick"]
@@ -243,7 +244,7 @@ class LoopHealth:
             return ""
         if not self.episodes:
             return "never overloaded"
-        return (f"OVERLOADED {self.episodes} time(s), {self.overload.overloaded_ns * 1e-9:.1f} s in all; "
+        return (f"{phrase('overloaded', overloads=self.episodes)}, {self.overload.overloaded_ns * 1e-9:.1f} s in all; "
                 f"last: {self.last_figures}")
 
 

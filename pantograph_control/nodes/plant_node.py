@@ -33,6 +33,7 @@ from visualization_msgs.msg import MarkerArray
 from pantograph_control.core.config import Geometry, Rates
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
+from pantograph_control.core.run_summary import phrase
 from pantograph_control.nodes.diagnostics import LatencyMonitor, LoopHealth, PeriodMonitor, status_array, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import DeadlineThread, SubscribedGate, locked, run_node
@@ -298,10 +299,10 @@ class PlantNode(Node):
     def run_summary(self) -> tuple[bool, str]:
         """``(degraded during the run, one line)``: simulated time, brake engagements, overloads."""
         counters = self.loop.counters
-        parts = [f"{self.loop.sim_time_ns() * 1e-9:.1f} s simulated",
-                 f"brake engaged {counters['brake_engagements']} time(s), released {counters['brake_releases']}"]
-        if self.sources is not None and self.sources.refused_total:
-            parts.append(f"{self.sources.refused_total} command(s) of a second source refused")
+        parts = [phrase("simulated", simulated_s=f"{self.loop.sim_time_ns() * 1e-9:.1f}"),
+                 phrase("brake", brake_engaged=counters["brake_engagements"], brake_released=counters["brake_releases"])]
+        if self.sources is not None:
+            parts.append(phrase("second_source", second_source_refused=self.sources.refused_total))
         if self.health.summary():
             parts.append(self.health.summary())
         return self.health.episodes > 0, "; ".join(parts)

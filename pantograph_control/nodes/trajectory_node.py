@@ -29,6 +29,7 @@ from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_control.core.control_loop import SetpointRefused
+from pantograph_control.core.run_summary import phrase
 from pantograph_control.core.setpoint_stream import (  # noqa: F401 - TrajectoryConfig, window_at: re-exported
     SetpointStream,
     TrajectoryConfig,
@@ -158,6 +159,15 @@ class TrajectoryNode(Node):
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
                                            f"{self.get_namespace().strip('/')}/trajectory_node".strip("/"),
                                            "pantograph", level, message, values))
+
+    def run_summary(self) -> tuple[bool, str]:
+        """``(degraded during the run, one line)``: commands accepted and refused, windows refused, overloads."""
+        commander = self.commands.commander
+        parts = [phrase("goals", goals_accepted=commander.accepted, goals_refused=commander.refused),
+                 phrase("windows", windows_refused=self.stream.refused_windows)]
+        if self.health.summary():
+            parts.append(self.health.summary())
+        return self.health.episodes > 0, "; ".join(parts)
 
 
 def main(args=None) -> int:

@@ -28,9 +28,12 @@ time). ``--namespace <ns>`` also remaps ``/clock`` and ``/diagnostics`` to
 share one domain without sharing a clock. The same rules serve
 ``launch/pantograph.launch.py`` (:func:`node_overrides`, :func:`instance_remappings`).
 
-End of a run: each node prints a run summary line at its stop (states unanswered, brake
-engagements, gain switches, overloads); the launcher repeats them, says what ran and for how
-long, and ends with one line: ``run OK`` or ``DEGRADED run`` with the nodes' reason. A node
+End of a run: each node prints a run summary line at its stop (states unanswered, tracking error,
+brake engagements, refused commands, gain switches, overloads); the launcher sums them up in a few
+aligned lines (:mod:`pantograph_control.core.run_summary`: what ran, for how long, max and RMS
+tracking error, unanswered states, brake engagements, refused commands, where the bag and report
+are: ``--record DIR`` records the run into ``DIR/bag`` and reports it into ``DIR/report``) and ends
+with one line: ``run OK`` or ``DEGRADED run`` with the nodes' reason. A node
 process whose loop was overloaded during the run exits with
 :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (3), and so does the launcher
 (a larger code of a failed node wins).
@@ -41,6 +44,7 @@ Example::
     pantograph_launch --composed --namespace arm2
     pantograph_launch --check      # first, on a new machine: does 1 kHz hold here, and how to run
     pantograph_launch --clock-mode lockstep --view        # and the Foxglove live view (docs/view.md)
+    pantograph_launch --clock-mode lockstep --duration 5 --record out/run   # bag and report in out/run
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ from typing import IO, Mapping, Sequence
 
 __all__ = ["NODE_MODULES", "NODE_NAMES", "COMPOSED_MODULE", "VIEW_MODULE", "view_command", "SIM_TIME_NODES", "GLOBAL_TOPICS",
            "node_overrides", "instance_remappings", "write_node_overrides", "node_command",
-           "composed_command", "ManagedProcess", "stop_all", "run_report", "main"]
+           "composed_command", "ManagedProcess", "stop_all", "run_report", "RunRecording", "main"]
 
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {
@@ -248,8 +252,9 @@ class ManagedProcess:
             if self._log is not None:
                 self._log.write(line + "\n")
                 self._log.flush()
-            if self._output is not None:
-                print(f"[{self.name}] {line}", file=self._output, flush=True)
+            if self._output is not None:  # one write per line: the lines of two children never interleave
+                self._output.write(f"[{self.name}] {line}\n")
+                self._output.flush()
 
     @property
     def pid(self) -> int:
@@ -327,23 +332,26 @@ def stop_all(processes: Sequence[ManagedProcess], grace_s: float = 5.0) -> dict[
 
 
 def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], what: str,
-               elapsed_s: float) -> tuple[list[str], int]:
+               elapsed_s: float, *, lockstep: bool = False, bag: str | None = None,
+               report: str | None = None) -> tuple[list[str], int]:
     """The launcher's closing lines and its exit code, from the nodes' exit codes and run summaries.
 
-    The last line says ``run OK`` or ``DEGRADED run`` (a node exited with DEGRADED_EXIT_CODE: its
-    loop was overloaded during the run), with the reason of the nodes' summaries.
+    First the summary (:func:`~pantograph_control.core.run_summary.launch_summary`: what ran, for
+    how long, max and RMS tracking error, unanswered states, brake engagements, refused commands,
+    where the bag and report are); the last line says ``run OK`` or ``DEGRADED run`` (a node exited
+    with DEGRADED_EXIT_CODE: its loop was overloaded during the run), with the reason of the nodes'
+    summaries.
     """
     from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, OVERLOAD_ADVICE, RUN_SUMMARY
+    from pantograph_control.core.run_summary import launch_summary, parse_summaries
 
-    lines = [f"[pantograph_launch] summary: {what}, {elapsed_s:.1f} s"]
+    node_lines = [line for process in processes for line in getattr(process, "lines", ()) if RUN_SUMMARY in line]
+    lines = launch_summary(parse_summaries(node_lines, RUN_SUMMARY), what, elapsed_s, lockstep, bag, report)
     reasons = []
-    for process in processes:
-        for line in getattr(process, "lines", ()):
-            if RUN_SUMMARY in line:
-                lines.append(f"[pantograph_launch]   {line.strip()}")
-                if "OVERLOADED" in line:
-                    node = line.split(RUN_SUMMARY, 1)[0].strip().rstrip(":")
-                    reasons.append(f"{node}: {line.split('last: ', 1)[-1].strip()}")
+    for line in node_lines:
+        if "OVERLOADED" in line:
+            node = line.split(RUN_SUMMARY, 1)[0].strip().rstrip(":")
+            reasons.append(f"{node}: {line.split('last: ', 1)[-1].strip()}")
     code = max((abs(c) for c in codes.values()), default=0)
     degraded = [name for name, c in codes.items() if c == DEGRADED_EXIT_CODE]
     if degraded:
@@ -355,6 +363,87 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
     else:
         lines.append(f"[pantograph_launch] FAILED run (exit code {code})")
     return lines, code
+
+
+class RunRecording:
+    """``pantograph_launch --record DIR``: the run recorded into ``DIR/bag``, reported into ``DIR/report``.
+
+    The package's recorder (:class:`~pantograph_control.tools.recording.BagRecorder`, in this
+    process) subscribes to the instance's topics with the nodes' QoS before any node starts. In
+    lockstep with one process per node, each node starts only once the recorder has matched the
+    publishers of the one before (as ``pantograph_experiment demo``): lockstep runs at once, and a
+    sample published before its reader matched is never delivered, so the bag has no gap. After the
+    stop, ``pantograph_report`` writes the report of the bag.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if missing; ``out_dir/bag`` must not exist yet.
+    clock_mode : str
+    namespace : str, optional
+        The nodes' namespace (default ``/pantograph``).
+    params_file : path
+        The run's first parameter file (copied into the bag).
+    """
+
+    #: Publishers the recorder must have matched before the next node starts (lockstep, three processes).
+    READY_TOPICS = {"plant": ("joint_states", "end_effector", "/clock"),
+                    "controller": ("force_command", "desired_end_effector", "actual_end_effector", "tracking_error")}
+
+    def __init__(self, out_dir, clock_mode: str, namespace: str | None, params_file, title: str):
+        from pantograph_control.tools.recording import BagRecorder, architecture_subscriptions, instance_topics
+
+        self.out = Path(out_dir)
+        self.bag = self.out / "bag"
+        self.report_dir = self.out / "report"
+        if self.bag.exists():
+            raise FileExistsError(f"{self.bag} exists already: give --record a new directory")
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.namespace = "/" + (namespace or "pantograph").strip("/")
+        self.title = title
+        topics, known = instance_topics(self.namespace, architecture_subscriptions(clock_mode))
+        self.lockstep = clock_mode == "lockstep"
+        self.recorder = BagRecorder(self.bag, topics, namespace=self.namespace, params_file=params_file,
+                                    known_topics=known, custom_data={"pantograph.clock_mode": clock_mode})
+        self.stats = None
+
+    def start(self) -> None:
+        """Start recording (before the first node)."""
+        self.recorder.start()
+
+    def wait_ready(self, name: str, process: "ManagedProcess", timeout_s: float = 30.0) -> None:
+        """Lockstep: wait until the recorder has matched the publishers of node ``name`` (or it exited)."""
+        from pantograph_control.tools.recording import instance_topics, resolve_topics
+
+        topics = resolve_topics(instance_topics(self.namespace, topics=self.READY_TOPICS.get(name, ()))[0],
+                                self.namespace)
+        deadline = time.monotonic() + timeout_s
+        while self.lockstep and not all(self.recorder.matched_publishers(t) > 0 for t in topics):
+            if process.poll() is not None or time.monotonic() > deadline:
+                return
+            time.sleep(0.02)
+
+    def snapshot_parameters(self) -> None:
+        """The nodes' parameters into the bag (call while they still run)."""
+        try:
+            self.recorder.snapshot_parameters(timeout_s=2.0)
+        except Exception:  # noqa: BLE001 - the bag matters more than its parameter snapshot
+            pass
+
+    def close(self) -> tuple[str, str]:
+        """Close the bag and write the report; ``(bag line, report line)`` of the summary."""
+        self.stats = self.recorder.stop()
+        bag = f"{self.bag} ({self.stats.total} messages)"
+        from pantograph_control.tools.report import main as report_main
+
+        try:
+            status = report_main([str(self.bag), "--out", str(self.report_dir), "--namespace", self.namespace,
+                                  "--title", self.title])
+        except Exception as exc:  # noqa: BLE001 - the summary says why, the bag is kept
+            return bag, f"not written: {type(exc).__name__}: {exc}"
+        if status:
+            return bag, f"not written (pantograph_report exit code {status}, its reason above)"
+        return bag, str(self.report_dir / "report.md")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -388,6 +477,9 @@ def _parser() -> argparse.ArgumentParser:
                              "ws://127.0.0.1:8765 by default (the view section of the parameter file)")
     parser.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT, SIGTERM and SIGKILL")
     parser.add_argument("--log-dir", default=None, help="also write each node's raw output to <dir>/<node>.log")
+    parser.add_argument("--record", metavar="DIR", default=None,
+                        help="record the run with the package's recorder into DIR/bag (rosbag2, MCAP) and write "
+                             "its report (pantograph_report) into DIR/report; the summary says where")
     parser.add_argument("--check", action="store_true",
                         help="start no node: time this machine's real-time hot path per layout and rate (about 10 s), "
                              "say whether 1 kHz holds and what to run (pantograph_control.tools.selfcheck); exit 0 "
@@ -455,12 +547,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
     if args.view:
         commands["view"] = view_command(params_files, args.namespace)
+    what = (f"{'composed (one process)' if args.composed else 'three processes'}, {clock_mode}, "
+            f"controller {args.controller or 'of the file'}, trajectory {args.trajectory or 'of the file'}"
+            + (", live view" if args.view else ""))
+    recording = None
     try:
+        if args.record:
+            try:
+                recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what)
+            except FileExistsError as exc:
+                print(f"pantograph_launch: {exc}", file=sys.stderr)
+                return 2
+            recording.start()
+            print(f"pantograph_launch: recording into {recording.bag}", flush=True)
         for name, command in commands.items():
             log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
             if log is not None:
                 log.parent.mkdir(parents=True, exist_ok=True)
             processes.append(ManagedProcess(name, command, env=env, log_path=log))
+            if recording is not None:
+                recording.wait_ready(name, processes[-1])
         started = time.monotonic()
         deadline = None if args.duration is None else started + args.duration
         while True:
@@ -475,14 +581,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         # Ignore further Ctrl-C while stopping, so the shutdown itself is not cut short.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        elapsed_s = time.monotonic() - started
+        if recording is not None:
+            recording.snapshot_parameters()
         codes = stop_all(processes, args.grace)
+        bag = report = None
+        if recording is not None:
+            bag, report = recording.close()
         signal.signal(signal.SIGINT, signal.default_int_handler)
         scratch.cleanup()
     summary = ", ".join(f"{name}: {code}" for name, code in codes.items())
     print(f"[pantograph_launch] stopped ({reason}); exit codes {summary}", flush=True)
-    what = (f"{'composed (one process)' if args.composed else 'three processes'}, {clock_mode}, "
-            f"controller {args.controller or 'of the file'}, trajectory {args.trajectory or 'of the file'}")
-    lines, code = run_report(processes, codes, what, time.monotonic() - started)
+    lines, code = run_report(processes, codes, what, elapsed_s, lockstep=clock_mode == "lockstep", bag=bag,
+                             report=report)
     print("\n".join(lines), flush=True)
     # SIGINT-terminated nodes that shut down cleanly exit 0; a degraded run 3; anything else is reported.
     return code

@@ -32,18 +32,19 @@ CONTROL_RATE_TOPICS = (
 )
 
 
-def instance_topics(namespace: str, known: dict | None = None) -> tuple[list[str], dict | None]:
-    """The architecture's topics (and ``known`` subscriptions) of the instance in ``namespace``.
+def instance_topics(namespace: str, known: dict | None = None,
+                    topics: Iterable[str] = ARCHITECTURE_TOPICS) -> tuple[list[str], dict | None]:
+    """``topics`` (default: the architecture's) and ``known`` subscriptions of the instance in ``namespace``.
 
     As the launchers remap them: in the default ``/pantograph`` the clock and the diagnostics
     are the global ``/clock`` and ``/diagnostics``; an instance in another namespace has them inside it.
     """
     if namespace.strip("/") == "pantograph":
-        return list(ARCHITECTURE_TOPICS), known
+        return list(topics), known
     from pantograph_control.tools.launcher import GLOBAL_TOPICS  # the topics the launchers move into a namespace
 
     inside = lambda topic: topic.lstrip("/") if topic in GLOBAL_TOPICS else topic  # noqa: E731
-    return [inside(t) for t in ARCHITECTURE_TOPICS], ({inside(k): v for k, v in known.items()} if known else known)
+    return [inside(t) for t in topics], ({inside(k): v for k, v in known.items()} if known else known)
 
 
 def resolve_topics(topics: Iterable[str], namespace: str = "/pantograph") -> list[str]:
