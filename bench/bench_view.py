@@ -12,7 +12,7 @@ on a shared machine the loop's figures move between runs by more than the view's
    its JSON), and the nominal ``inverse_dynamics(list, out=buf)`` call; the costs are also
    given in inverse-dynamics calls (machine-independent).
 2. The view node's input path driven in this process with 1 s of serialized 1 kHz
-   ``joint_states`` and ``tracking_error`` messages (``ViewNode.offer``, as its thread hands
+   ``answered_state`` and ``tracking_error`` messages (``ViewNode.offer``, as its thread hands
    on what it takes; no DDS): thread CPU per simulated second, i.e. the share of a core the
    view's own work takes in a real-time run, and in ID calls per state.
 3. Lockstep, the three nodes and the view as processes: the view process's CPU seconds per
@@ -20,10 +20,11 @@ on a shared machine the loop's figures move between runs by more than the view's
    included. Part of the view's cost is per wall second (its input thread wakes
    ``view.series_hz`` times a second, the server, the executor's spin), part per message; a
    lockstep run slower than real time (a loaded machine) inflates the first figure.
-4. The view process fed by this process alone: ``joint_states`` and ``tracking_error``
-   published at 1 kHz of wall time (stamped on the control grid), no other node: the view's
-   CPU per wall second at the real-time input rate, whether or not the machine lets a real-time
-   loop close.
+4. The view process fed by this process alone: ``answered_state`` and ``tracking_error``
+   published at 1 kHz of wall time (stamped on the control grid; what a lockstep run at the
+   speed of real time sends, ``monitor_decimation: 1``) and at 100 Hz (what the real-time nodes
+   send with config/realtime.yaml's ``monitor_decimation: 10``), no other node: the view's CPU
+   per wall second at those input rates, whether or not the machine lets a real-time loop close.
 5. The three nodes in real time (``bench_realtime.realtime_system``, variant ``realtime``,
    what ``pantograph_launch`` starts) with the view off, then with ``pantograph_view``
    running beside them (scene at 30 Hz, series at 100 Hz): the loop's period, unanswered
@@ -68,19 +69,13 @@ def _thread_cpu_us(fn, repeats: int) -> float:
 
 def in_process_costs(repeats: int = 300) -> dict:
     """Scene and series sample against the nominal inverse dynamics, thread CPU [us] and in ID calls."""
-    from bench_inverse_dynamics import _states
-
-    from pantograph_control.core.config import TABLE1_MASSES, Geometry
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.config import Geometry
     from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
     from pantograph_sim.foxglove_view import SceneBuilder, error_sample
     from pantograph_sim.live_view import MechanismView
 
-    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
-    lists = [tuple(v.tolist() for v in s) for s in _states(plant, 200)]
-    out = np.empty(3)
-    state = iter(lists * 10_000)
-    id_us = _thread_cpu_us(lambda: plant.inverse_dynamics(*next(state), out), repeats)
+    id_us = measure_nominal_id_call_ns() * 1e-3  # the nominal ID call of this run [us]
     kinematics = PantographKinematics(Geometry())
     view = MechanismView(kinematics, 30.0)
     q = np.array([0.1487, 0.0031, 0.01])
@@ -171,9 +166,7 @@ def view_callbacks(id_us: float, seconds: float = 1.0) -> dict:
     import rclpy
     from rclpy.context import Context
 
-    from geometry_msgs.msg import Vector3Stamped
     from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
 
     from pantograph_control.nodes import conversions as cv
     from pantograph_control.nodes.view_node import ViewNode
@@ -190,8 +183,8 @@ def view_callbacks(id_us: float, seconds: float = 1.0) -> dict:
         (_, error_grid, on_error), (_, state_grid, on_state) = node._fast
         start = time.thread_time_ns()
         for state, error in zip(states, errors):  # as the view's thread hands them on (take_inputs)
-            node.offer(error, Vector3Stamped, error_grid, on_error)
-            node.offer(state, JointState, state_grid, on_state)
+            node.offer(error, error_grid, on_error)
+            node.offer(state, state_grid, on_state)
         cpu_s = (time.thread_time_ns() - start) * 1e-9
         scenes = node.counters["scenes"]
     finally:
@@ -253,8 +246,8 @@ def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
             "exit_codes": codes}
 
 
-def fed_view_cpu(seconds: float) -> dict:
-    """The view process's CPU share while this process publishes both 1 kHz inputs for ``seconds``."""
+def fed_view_cpu(seconds: float, rate_hz: float = 1000.0) -> dict:
+    """The view process's CPU share while this process publishes both inputs at ``rate_hz`` for ``seconds``."""
     import tempfile
 
     import rclpy
@@ -271,16 +264,18 @@ def fed_view_cpu(seconds: float) -> dict:
     context = Context()
     rclpy.init(context=context)
     feeder = rclpy.create_node("bench_view_feeder", namespace="pantograph", context=context)
-    pub_state = feeder.create_publisher(JointState, "joint_states", 10)
+    pub_state = feeder.create_publisher(JointState, "answered_state", 10)
     pub_error = feeder.create_publisher(Vector3Stamped, "tracking_error", 10)
     q = np.array([0.1487, 0.0031, 0.01])
     sent = [0]
+    writer = cv.JointStateWriter()
+    period_ns = int(round(1e9 / rate_hz))
 
     def publish():
         k = sent[0]
-        stamp_ns = k * 1_000_000
+        stamp_ns = k * period_ns
         pub_error.publish(cv.vector_msg(stamp_ns, (1e-4, 2e-4, 0.0)))
-        pub_state.publish(cv.joint_state_msg(stamp_ns, q + [0.0, 1e-5 * (k % 1000), 0.0], np.zeros(3), np.ones(3)))
+        pub_state.publish(writer.answered(stamp_ns, q + [0.0, 1e-5 * (k % 1000), 0.0], np.ones(3)))
         sent[0] += 1
 
     executor = EventsExecutor(context=context)
@@ -291,7 +286,7 @@ def fed_view_cpu(seconds: float) -> dict:
         deadline = time.monotonic() + 60.0
         while "Foxglove live view on" not in group.output("view") and time.monotonic() < deadline:
             time.sleep(0.1)
-        feeder.create_timer(0.001, publish)
+        feeder.create_timer(period_ns * 1e-9, publish)
         _spin_for(executor, 1.0)  # discovery
         with CpuSampler(view.pid, period_s=0.5) as sampler:
             first_sent, start = sent[0], time.monotonic()
@@ -300,7 +295,7 @@ def fed_view_cpu(seconds: float) -> dict:
     finally:
         codes = _stop(group, executor, feeder, context)
     cpu, wall = sampler.used()
-    return {"published_pairs_per_s": round(rate, 1), "view_cpu_share_of_a_core": round(cpu / wall, 4),
+    return {"rate_hz": rate_hz, "published_pairs_per_s": round(rate, 1), "view_cpu_share_of_a_core": round(cpu / wall, 4),
             "view_cpu_per_1000_pairs_ms": round(cpu / wall / max(rate, 1e-9) * 1e6, 3), "exit_codes": codes}
 
 
@@ -346,6 +341,8 @@ def main(argv=None) -> int:
     print("lockstep view process:", result["lockstep_view_process"], flush=True)
     result["fed_view_process"] = fed_view_cpu(args.fed_s)
     print("view process fed at 1 kHz:", result["fed_view_process"], flush=True)
+    result["fed_view_process_100hz"] = fed_view_cpu(args.fed_s, 100.0)
+    print("view process fed at 100 Hz:", result["fed_view_process_100hz"], flush=True)
     if args.skip_realtime:
         return _write(args.out, result)
     off = realtime_system(args.duration, config, args.trajectory, args.controller, VARIANTS["realtime"])

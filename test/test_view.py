@@ -221,3 +221,29 @@ def test_docs_list_every_view_setting_with_its_default():
     for spec in specs:
         default = f'"{spec.default}"' if isinstance(spec.default, str) else repr(spec.default)
         assert f"`{default}`" in rows[f"`{spec.name}`"], spec.name
+
+
+def test_the_view_reads_its_fast_inputs_from_the_cdr_bytes_as_deserialization_would():
+    """cdr_vector3_stamped and cdr_joint_state give the fields rclpy's deserialization gives, any frame_id
+    length (alignment), velocity empty or not; a cut message is refused."""
+    from rclpy.serialization import serialize_message
+
+    from pantograph_control.nodes import conversions as cv
+    from pantograph_sim.foxglove_view import cdr_joint_state, cdr_vector3_stamped
+
+    for frame_id in ("", "w", "world", "a_longer_frame"):
+        error = cv.vector_msg(5_000_000_007, (1e-4, -2.5, 3.25))
+        error.header.frame_id = frame_id
+        assert cdr_vector3_stamped(serialize_message(error)) == (5_000_000_007, (1e-4, -2.5, 3.25))
+        state = cv.joint_state_msg(123_456_789_012, np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 3.0]),
+                                   np.array([4.0, -5.0, 6.0]))
+        state.header.frame_id = frame_id
+        assert cdr_joint_state(serialize_message(state)) == (
+            123_456_789_012, list(cv.JOINT_NAMES), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), (4.0, -5.0, 6.0))
+    answered = cv.JointStateWriter().answered(7, np.array([0.1, 0.2, 0.3]), np.array([4.0, 5.0, 6.0]))
+    assert cdr_joint_state(serialize_message(answered))[2:] == ((0.1, 0.2, 0.3), (), (4.0, 5.0, 6.0))
+    raw = serialize_message(answered)
+    with pytest.raises(ValueError, match="ends before"):
+        cdr_joint_state(raw[:70])
+    with pytest.raises(ValueError, match="not a CDR message"):
+        cdr_vector3_stamped(b"\x07\x01\x00\x00" + raw[4:])

@@ -45,6 +45,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+from pantograph_control.core.run_summary import TrackingErrorStats, phrase
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, StampGapMonitor,
                                                   status_array, timed_tick)
@@ -115,6 +116,12 @@ class ControllerNode(Node):
                                                    (self.pub_actual, PointStamped, "E_m"),
                                                    (self.pub_error, Vector3Stamped, "error_m"))]
         self.pub_payload = self.create_publisher(Vector3Stamped, "payload_estimate", qos.monitor)
+        # The live view's input (pantograph_view): the answered state and its command, with the monitors,
+        # only while someone reads it, so a view need not take the plant's 1 kHz joint_states.
+        self.pub_answered = self.create_publisher(JointState, "answered_state", qos.answered_state)
+        self._answered_gate = SubscribedGate(self.pub_answered)
+        self._answered_msg = cv.JointStateWriter()
+        self.tracking = TrackingErrorStats()  # max and RMS |E_des - E| of the monitoring samples (run summary)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self._state_subscription = self.create_subscription(JointState, state_topic or "joint_states",
                                                             self._on_state, qos.joint_states)
@@ -305,6 +312,9 @@ class ControllerNode(Node):
             for pub, writer, gate, field in self._monitors:  # E and E_des are computed here, when read
                 if gate is None or gate.open():
                     pub.publish(writer.write(answer.tick_ns, getattr(out, field)))
+            self.tracking.add(out.error_m)
+            if self._answered_gate.open():
+                self.pub_answered.publish(self._answered_msg.answered(answer.tick_ns, out.q_m, out.force_N))
             if (payload := self.loop.payload_estimate()) is not None:
                 self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
 
@@ -367,13 +377,16 @@ class ControllerNode(Node):
                 "pantograph", level, message, values)
 
     def run_summary(self) -> tuple[bool, str]:
-        """``(degraded during the run, one line)``: states answered, gain switches, overloads."""
+        """``(degraded during the run, one line)``: states answered, tracking error, refusals, gain switches,
+        overloads (phrases of :data:`~pantograph_control.core.run_summary.PHRASES`)."""
         gaps = self.state_gaps
         total = gaps.answered_total + gaps.skipped_total
-        parts = [f"{self.supervisor.counters['commands']} commands"]
+        parts = [phrase("commands", commands=self.supervisor.counters["commands"])]
         if not self.lockstep:
-            parts.append(f"{gaps.skipped_total} of {total} states unanswered"
+            parts.append(phrase("unanswered", unanswered=gaps.skipped_total, states=total)
                          + (f" ({100.0 * gaps.skipped_total / total:.1f} %)" if total else ""))
+        parts.append(self.tracking.phrase())
+        parts.append(phrase("windows", windows_refused=self.supervisor.counters["rejected_windows"]))
         if self.schedule is not None:
             largest = self.schedule.delay.max_d
             parts.append(f"gains switched {self.schedule.switches} time(s) ("

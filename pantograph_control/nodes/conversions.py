@@ -29,6 +29,7 @@ __all__ = [
     "ns_to_time",
     "joint_state_msg",
     "parse_joint_state",
+    "parse_answered_state",
     "plant_braked",
     "efforts_say_braked",
     "force_command_msg",
@@ -130,6 +131,19 @@ def parse_joint_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
     )
 
 
+def parse_answered_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
+    """Return ``(stamp_ns, q [m], force [N])`` of an ``answered_state`` message.
+
+    Raises
+    ------
+    ConversionError
+        As :func:`parse_joint_state`, for ``position`` and ``effort``.
+    """
+    _check_names(msg.name, "answered_state")
+    return (time_to_ns(msg.header.stamp), _vector3(msg.position, "answered_state.position"),
+            _vector3(msg.effort, "answered_state.effort"))
+
+
 def plant_braked(msg: JointState) -> bool:
     """True if a ``joint_states`` message says the plant's holding brake is engaged.
 
@@ -179,6 +193,13 @@ class JointStateWriter:
     def command(self, stamp_ns: int, force) -> JointState:
         """A force command: as :func:`force_command_msg`."""
         msg = self._stamped(stamp_ns)
+        msg.effort = _doubles(force)
+        return msg
+
+    def answered(self, stamp_ns: int, q, force) -> JointState:
+        """The controller's ``answered_state``: the measured sliders [m] and the command answering them [N]."""
+        msg = self._stamped(stamp_ns)
+        msg.position = _doubles(q)
         msg.effort = _doubles(force)
         return msg
 

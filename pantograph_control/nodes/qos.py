@@ -57,6 +57,8 @@ class TopicQoS:
     joint_states, end_effector, force_command, trajectory, monitor, diagnostics, clock : QoSProfile
         ``monitor`` is used for ``desired_end_effector``, ``actual_end_effector``
         and ``tracking_error``.
+    answered_state : QoSProfile
+        The controller's ``answered_state`` (for the live view): best effort, depth 1, in both modes.
     markers, view_input : QoSProfile
         The plant's ``markers`` and its subscription to ``desired_end_effector``.
     """
@@ -80,6 +82,8 @@ class TopicQoS:
         self.end_effector = _profile(reliable=lockstep, depth=10 if lockstep else 1,
                                      transient_local=lockstep, keep_all=lockstep)
         self.monitor = _profile(reliable=lockstep, depth=10, transient_local=lockstep, keep_all=lockstep)
+        # The live view's state: only its newest sample matters, and it must never hold a lockstep writer back.
+        self.answered_state = _profile(reliable=False, depth=1)
         # Diagnostics at 1 Hz: reliable, as the diagnostic aggregator expects.
         self.diagnostics = _profile(reliable=True, depth=10)
         # /clock in lockstep: reliable keep-all, every tick counts for the nodes using sim time.

@@ -1,14 +1,17 @@
 """The Foxglove live view node (``pantograph_view``): the package's topics over a Foxglove WebSocket server.
 
-It subscribes (best effort: the view never makes a lockstep writer wait) to
-``joint_states``, ``tracking_error``, ``payload_estimate`` and ``/diagnostics``, and
+It subscribes (best effort: the view never makes a lockstep writer wait) to the
+controller's ``answered_state`` and ``tracking_error`` (its monitoring streams: every
+``monitor_decimation``-th command, 100 Hz in real time with config/realtime.yaml; not the
+plant's 1 kHz ``joint_states``: the middleware delivers every sample of a subscribed topic,
+and that delivery was most of the view's CPU), ``payload_estimate`` and ``/diagnostics``, and
 serves on ``ws://<view.host>:<view.port>`` (default ``127.0.0.1:8765``, this machine only):
 
 - ``/<ns>/scene``: ``foxglove.SceneUpdate`` of the mechanism and the E trails at
   ``view.rate_hz`` of stamp time; the server's time is the newest state's stamp, so in
   lockstep the app's clock is simulated time. The actual E is the forward kinematics of
-  the measured sliders and the desired E that plus the newest ``tracking_error``
-  (``E_des - E``, the controller's own pair), so two 1 kHz streams are read, not four;
+  the answered sliders and the desired E that plus the newest ``tracking_error``
+  (``E_des - E``, the controller's own pair), so two streams are read, not four;
 - ``/<ns>/tracking_error``, ``slider_force``, ``payload_estimate``, ``loop_health``:
   JSON series (``pantograph_sim.foxglove_view``), errors and forces at ``view.series_hz``;
 - ``/<ns>/log``: every diagnostics status as a ``foxglove.Log``.
@@ -24,6 +27,7 @@ The scene, series and name mapping are the plain classes of
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -37,7 +41,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from pantograph_control.core.control_loop import control_period_ns
@@ -54,7 +57,9 @@ from pantograph_sim.foxglove_view import (
     StampGrid,
     TakePacer,
     ViewSettings,
+    cdr_joint_state,
     cdr_stamp_ns,
+    cdr_vector3_stamped,
     diagnostic_log_level,
     error_sample,
     force_sample,
@@ -70,7 +75,7 @@ DEFAULT_NAMESPACE = "pantograph"
 VIEWED_NODES = ("plant_node", "controller_node", "trajectory_node")
 #: Every input is read best effort: a reliable keep-all writer (lockstep) never waits for the view.
 _INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-#: The 1 kHz inputs (joint_states, tracking_error): DDS keeps the newest sample for the next take.
+#: The fast inputs (answered_state, tracking_error): DDS keeps the newest sample for the next take.
 _FAST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
@@ -130,16 +135,16 @@ class ViewNode(Node):
                          for name in VIEWED_NODES}
         self._map_lock = threading.Lock()
         self.counters = {"scenes": 0, "parameter_sets": 0, "parameter_refusals": 0}
-        # The 1 kHz inputs are not the executor's: an executor wake-up per message (two streams at
-        # 1 kHz) would cost more than the view's work. A node of the same context that no executor spins
+        # The fast inputs are not the executor's: an executor wake-up per message (two streams at
+        # up to 1 kHz) would cost more than the view's work. A node of the same context that no executor spins
         # holds their subscriptions (depth 1: the newest sample); a thread takes it, serialized,
         # view.series_hz times a second of stamp time (TakePacer), reads its stamp from the CDR header
-        # and deserializes only a sample the stamp grid keeps.
+        # and reads the fields of only a sample the stamp grid keeps.
         self._inputs = rclpy.create_node("view_node_inputs", namespace=self.get_namespace(), context=self.context)
         self._fast = [  # tracking_error first: the desired E of a state uses the newest error
             (self._inputs.create_subscription(Vector3Stamped, "tracking_error", _unused, _FAST_QOS, raw=True),
              self._series_grid["error"], self._on_error),
-            (self._inputs.create_subscription(JointState, "joint_states", _unused, _FAST_QOS, raw=True),
+            (self._inputs.create_subscription(JointState, "answered_state", _unused, _FAST_QOS, raw=True),
              self._series_grid["state"], self._on_state),
         ]
         self._stop = threading.Event()
@@ -187,7 +192,7 @@ class ViewNode(Node):
         return super().destroy_node()
 
     def take_inputs(self) -> int | None:
-        """Take the newest ``tracking_error`` and ``joint_states`` messages; returns the newest stamp [ns] or None."""
+        """Take the newest ``tracking_error`` and ``answered_state`` messages; returns the newest stamp [ns] or None."""
         newest = None
         for subscription, grid, handler in self._fast:
             while True:
@@ -195,19 +200,26 @@ class ViewNode(Node):
                     message = subscription.handle.take_message(subscription.msg_type, True)
                 if message is None:
                     break
-                stamp_ns = self.offer(message[0], subscription.msg_type, grid, handler)
+                stamp_ns = self.offer(message[0], grid, handler)
                 newest = stamp_ns if newest is None or (stamp_ns or 0) > newest else newest
         return newest
 
     @staticmethod
-    def offer(raw: bytes, msg_type, grid: StampGrid, handler) -> int | None:
-        """One serialized message: to ``handler`` deserialized if its stamp is due on ``grid``; returns the stamp."""
+    def offer(raw: bytes, grid: StampGrid, handler) -> int | None:
+        """One serialized message: to ``handler`` if its stamp is due on ``grid``; returns the stamp.
+
+        The handler reads the fields it needs from the CDR bytes (``cdr_vector3_stamped``,
+        ``cdr_joint_state``): a third of the cost of deserializing the message.
+        """
         try:
             stamp_ns = cdr_stamp_ns(raw)
         except ValueError:
             return None
         if grid.due(stamp_ns):
-            handler(deserialize_message(raw, msg_type))
+            try:
+                handler(raw)
+            except ValueError:  # not the message it should be: nothing to draw
+                pass
         return stamp_ns
 
     def _take_loop(self) -> None:
@@ -217,13 +229,15 @@ class ViewNode(Node):
             wait_s = pacer.next_wait(time.monotonic(), self.take_inputs())
 
     # ------------------------------------------------------------------ topics
-    def _on_state(self, msg: JointState) -> None:
-        try:
-            stamp_ns, q, _ = cv.parse_joint_state(msg)
-        except cv.ConversionError:
+    def _on_state(self, raw: bytes) -> None:
+        """A serialized ``answered_state``: the force series, and the scene when one is due."""
+        stamp_ns, names, position, _, effort = cdr_joint_state(raw)
+        if tuple(names) != cv.JOINT_NAMES or len(position) != 3 or len(effort) != 3:
             return
-        if len(msg.effort) == 3:
-            self.series["slider_force"].log(force_sample(stamp_ns, msg.effort), log_time=stamp_ns)
+        q = np.array(position)
+        if not (np.all(np.isfinite(q)) and all(math.isfinite(f) for f in effort)):
+            return
+        self.series["slider_force"].log(force_sample(stamp_ns, effort), log_time=stamp_ns)
         try:
             actual = self._kinematics.forward(q)
         except ValueError:  # outside the workspace: nothing to draw
@@ -237,10 +251,12 @@ class ViewNode(Node):
             self.server.broadcast_time(stamp_ns)
             self.counters["scenes"] += 1
 
-    def _on_error(self, msg: Vector3Stamped) -> None:
-        stamp_ns = cv.time_to_ns(msg.header.stamp)
-        v = msg.vector
-        self._error_m = np.array([v.x, v.y, v.z])
+    def _on_error(self, raw: bytes) -> None:
+        """A serialized ``tracking_error``: the error series, and the desired E of the next states."""
+        stamp_ns, error = cdr_vector3_stamped(raw)
+        if not all(math.isfinite(e) for e in error):
+            return
+        self._error_m = np.array(error)
         self.series["tracking_error"].log(error_sample(stamp_ns, self._error_m), log_time=stamp_ns)
 
     def _on_payload(self, msg: Vector3Stamped) -> None:
