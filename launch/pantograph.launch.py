@@ -8,6 +8,7 @@ Usage::
 
     ros2 launch pantograph_control pantograph.launch.py composed:=true namespace:=arm2
     ros2 launch pantograph_control pantograph.launch.py clock_mode:=lockstep view:=true
+    ros2 launch pantograph_control pantograph.launch.py record:=out/run    # ros2 bag record into out/run/bag
 
 Every node gets the same ``params_file`` (default: the installed
 ``config/pantograph.yaml``). ``clock_mode``, ``controller`` and ``trajectory``
@@ -21,12 +22,15 @@ remaps ``/clock`` and ``/diagnostics`` into it, so instances in different
 namespaces share a domain. ``composed:=true`` runs the three nodes in one
 process (``pantograph_composed``) with the same names, topics and parameters.
 ``view:=true`` adds the Foxglove live view (``pantograph_view``, docs/view.md).
+``record:=DIR`` also starts ``ros2 bag record -s mcap`` of the instance's topics into ``DIR/bag``
+(report it with ``pantograph_report DIR/bag --out DIR/report``; ``pantograph_launch --record DIR``
+does both, and starts a lockstep run only once its recorder has matched each node's publishers).
 The rules are those of ``pantograph_launch`` (pantograph_control/tools/launcher.py),
 which starts the same nodes from a virtual environment without a ROS install.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction, Shutdown
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
@@ -80,6 +84,15 @@ def _nodes(context, *args, **kwargs):
     if LaunchConfiguration("view").perform(context).lower() == "true":
         # The Foxglove live view (docs/view.md): the same files, so the same geometry and view section.
         nodes.append(Node(executable="pantograph_view", name="view_node", parameters=list(files), **common))
+    record = LaunchConfiguration("record").perform(context)
+    if record:
+        from pantograph_control.tools.recording import instance_topics, resolve_topics
+
+        instance = "/" + (namespace or "pantograph")
+        topics = resolve_topics(instance_topics(instance)[0], instance)
+        # First, so that it subscribes while the nodes start.
+        nodes.insert(0, ExecuteProcess(cmd=["ros2", "bag", "record", "-s", "mcap", "-o",
+                                            os.path.join(record, "bag"), *topics], output="screen"))
     return nodes
 
 
@@ -112,6 +125,9 @@ def generate_launch_description():
                                           "config/realtime.yaml, composed: config/realtime_composed.yaml)"),
         DeclareLaunchArgument("trajectory", default_value="",
                               description="trajectory.name: quintic, sine_2, sine_6, sine_20, pick_and_place"),
+        DeclareLaunchArgument("record", default_value="",
+                              description="a directory: also record the instance's topics with ros2 bag record "
+                                          "into <record>/bag (empty: no recording)"),
         DeclareLaunchArgument("view", default_value="false",
                               description="true: also the Foxglove live view (pantograph_view, ws://127.0.0.1:8765 "
                                           "by default; docs/view.md)"),

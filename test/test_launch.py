@@ -66,6 +66,7 @@ def _launch_stand_ins():
     actions = types.ModuleType("launch.actions")
     actions.DeclareLaunchArgument = type("DeclareLaunchArgument", (Recorder,), {})
     actions.OpaqueFunction = type("OpaqueFunction", (Recorder,), {})
+    actions.ExecuteProcess = type("ExecuteProcess", (Recorder,), {})
     actions.Shutdown = type("Shutdown", (Recorder,), {})
     substitutions = types.ModuleType("launch.substitutions")
     substitutions.LaunchConfiguration = LaunchConfiguration
@@ -97,7 +98,7 @@ def launch_file():
 def test_launch_file_declares_the_three_nodes_with_one_parameter_file(launch_file):
     declared, build = launch_file
     assert set(declared) == {"params_file", "namespace", "clock_mode", "controller", "trajectory",
-                             "realtime_gains", "realtime_params_file", "composed", "view"}
+                             "realtime_gains", "realtime_params_file", "composed", "view", "record"}
     assert declared["composed"] == "false" and declared["namespace"] == "" and declared["view"] == "false"
     nodes = build({**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep", "controller": "nric"})
     executables = [n.kwargs["executable"] for n in nodes]
@@ -142,6 +143,18 @@ def test_launch_file_view_adds_the_live_view_with_the_same_files_and_namespace(l
         assert view["name"] == "view_node" and view["parameters"] == ["/tmp/p.yaml"]
         assert view["namespace"] == "arm2" and ("/diagnostics", "/arm2/diagnostics") in view["remappings"]
         assert len(nodes) == (2 if composed == "true" else 4)
+
+
+def test_launch_file_record_starts_ros2_bag_record_of_the_instance_first(launch_file):
+    declared, build = launch_file
+    assert declared["record"] == ""
+    lockstep = {**declared, "params_file": "/tmp/p.yaml", "clock_mode": "lockstep"}
+    assert all(type(n).__name__ == "Node" for n in build(lockstep))
+    nodes = build({**lockstep, "record": "/tmp/run", "namespace": "arm2"})
+    assert type(nodes[0]).__name__ == "ExecuteProcess" and len(nodes) == 4
+    cmd = nodes[0].kwargs["cmd"]
+    assert cmd[:7] == ["ros2", "bag", "record", "-s", "mcap", "-o", "/tmp/run/bag"]
+    assert {"/arm2/joint_states", "/arm2/tracking_error", "/arm2/clock", "/arm2/diagnostics"} <= set(cmd[7:])
 
 
 def test_launch_file_namespace_takes_clock_and_diagnostics_along(launch_file):
