@@ -7,9 +7,9 @@ Run (from the repository root, venv active)::
 All in one run, so that every figure sees the same machine load (the load average is saved;
 on a shared machine the loop's figures move between runs by more than the view's share):
 
-1. In this process, thread CPU time per call: a scene (``SceneBuilder.scene`` of a
-   ``MechanismFrame`` and its protobuf encoding), one series sample (``error_sample`` and
-   its JSON), and the nominal ``inverse_dynamics(list, out=buf)`` call; the costs are also
+1. In this process, thread CPU time per call: a scene (``SceneBuilder.scene`` of consecutive
+   ``MechanismFrame`` of a moving arm with 2 s trails, and its protobuf encoding), one series
+   sample (``error_sample`` and its JSON), and the nominal ``inverse_dynamics(list, out=buf)`` call; the costs are also
    given in inverse-dynamics calls (machine-independent).
 2. The view node's input path driven in this process with 1 s of serialized 1 kHz
    ``answered_state`` and ``tracking_error`` messages (``ViewNode.offer``, as its thread hands
@@ -21,13 +21,16 @@ on a shared machine the loop's figures move between runs by more than the view's
    ``view.series_hz`` times a second, the server, the executor's spin), part per message; a
    lockstep run slower than real time (a loaded machine) inflates the first figure.
 4. The view process fed by this process alone: ``answered_state`` and ``tracking_error``
-   published at 1 kHz of wall time (stamped on the control grid; what a lockstep run at the
+   published at 1 kHz of wall time (stamped on the control grid at wall time; what a lockstep run at the
    speed of real time sends, ``monitor_decimation: 1``) and at 100 Hz (what the real-time nodes
    send with config/realtime.yaml's ``monitor_decimation: 10``), no other node: the view's CPU
    per wall second at those input rates, whether or not the machine lets a real-time loop close.
+   With ``--before DIR`` (another source tree, e.g. the commit before a change), that tree's
+   view too, fed as the real-time nodes fed it there (``joint_states`` at 1 kHz, ``tracking_error``
+   at 100 Hz): the before and after of one run, on one machine load.
 5. The three nodes in real time (``bench_realtime.realtime_system``, variant ``realtime``,
    what ``pantograph_launch`` starts) with the view off, then with ``pantograph_view``
-   running beside them (scene at 30 Hz, series at 100 Hz): the loop's period, unanswered
+   running beside them (scene at 30 Hz, series at 50 Hz: config/pantograph.yaml): the loop's period, unanswered
    states and latency both times, and the view process's CPU (``/proc/<pid>/stat``) over
    1 s windows while the nodes run, as a share of one core (target: <= 5 %).
 
@@ -79,20 +82,24 @@ def in_process_costs(repeats: int = 300) -> dict:
     kinematics = PantographKinematics(Geometry())
     view = MechanismView(kinematics, 30.0)
     q = np.array([0.1487, 0.0031, 0.01])
-    E = kinematics.points(q).E
-    frame = None
-    for k in range(2000):  # 2 s of trails, a point every 20 ms
-        view.add_desired(k * 1_000_000, E)
-        frame = view.observe(k * 1_000_000, q, E) or frame
+    frames = []
+    for k in range(20_000):  # 20 s of a moving E at 1 kHz: scenes at 30 Hz with 2 s trails sliding along
+        E = kinematics.points(q + [0.0, 0.02 * np.sin(k * 1e-3), 0.0]).E
+        view.add_desired(k * 1_000_000, E + 1e-4)
+        frame = view.observe(k * 1_000_000, q + [0.0, 0.02 * np.sin(k * 1e-3), 0.0], E)
+        if frame is not None and k >= 2000:  # trails full
+            frames.append((k * 1_000_000, frame))
     builder = SceneBuilder()
-    scene_us = _thread_cpu_us(lambda: builder.scene(0, frame, 1.0).encode(), repeats)
+    scenes = iter(frames * 100)  # in order, as the view draws them (the trails' shared points are reused)
+    scene_us = _thread_cpu_us(lambda: builder.scene(*next(scenes), 1.0).encode(), repeats)
     sample_us = _thread_cpu_us(lambda: json.dumps(error_sample(0, (0.001, 0.002, 0.003))), repeats)
     return {"nominal_inverse_dynamics_us": round(id_us, 2),
             "scene_build_and_encode_us": round(scene_us, 1),
             "scene_in_id_calls": round(scene_us / id_us, 1),
             "series_sample_json_us": round(sample_us, 2),
             "series_sample_in_id_calls": round(sample_us / id_us, 2),
-            "scene_points": int(len(frame.segments) + len(frame.actual_path) + len(frame.desired_path))}
+            "scene_points": int(len(frames[-1][1].segments) + len(frames[-1][1].actual_path)
+                                + len(frames[-1][1].desired_path))}
 
 
 class CpuSampler:
@@ -246,8 +253,14 @@ def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
             "exit_codes": codes}
 
 
-def fed_view_cpu(seconds: float, rate_hz: float = 1000.0) -> dict:
-    """The view process's CPU share while this process publishes both inputs at ``rate_hz`` for ``seconds``."""
+def fed_view_cpu(seconds: float, rate_hz: float = 1000.0, error_every: int = 1, state_topic: str = "answered_state",
+                 command: list | None = None) -> dict:
+    """The view process's CPU share while this process publishes its inputs for ``seconds``.
+
+    ``state_topic`` (``answered_state``; ``joint_states`` for a view that reads the plant's) at
+    ``rate_hz``, ``tracking_error`` at ``rate_hz / error_every``; ``command``: the view's command line
+    (default: this tree's ``pantograph_view``).
+    """
     import tempfile
 
     import rclpy
@@ -264,25 +277,32 @@ def fed_view_cpu(seconds: float, rate_hz: float = 1000.0) -> dict:
     context = Context()
     rclpy.init(context=context)
     feeder = rclpy.create_node("bench_view_feeder", namespace="pantograph", context=context)
-    pub_state = feeder.create_publisher(JointState, "answered_state", 10)
+    pub_state = feeder.create_publisher(JointState, state_topic, 10)
     pub_error = feeder.create_publisher(Vector3Stamped, "tracking_error", 10)
     q = np.array([0.1487, 0.0031, 0.01])
     sent = [0]
     writer = cv.JointStateWriter()
     period_ns = int(round(1e9 / rate_hz))
 
+    t0_ns = time.monotonic_ns()
+
     def publish():
-        k = sent[0]
+        # Stamped on the control grid at wall time, as the real-time nodes stamp: a period the timer
+        # misses on a loaded machine is skipped, never delayed, so stamp time keeps the wall's pace.
+        k = (time.monotonic_ns() - t0_ns) // period_ns
         stamp_ns = k * period_ns
-        pub_error.publish(cv.vector_msg(stamp_ns, (1e-4, 2e-4, 0.0)))
-        pub_state.publish(writer.answered(stamp_ns, q + [0.0, 1e-5 * (k % 1000), 0.0], np.ones(3)))
+        if k % error_every == 0:
+            pub_error.publish(cv.vector_msg(stamp_ns, (1e-4, 2e-4, 0.0)))
+        q_k = q + [0.0, 1e-5 * (k % 1000), 0.0]
+        pub_state.publish(writer.answered(stamp_ns, q_k, np.ones(3)) if state_topic == "answered_state"
+                          else writer.state(stamp_ns, q_k, np.zeros(3), np.ones(3)))
         sent[0] += 1
 
     executor = EventsExecutor(context=context)
     executor.add_node(feeder)
     group = NodeProcesses(domain_id(), Path(tempfile.mkdtemp(prefix="bench_view_fed_")))
     try:
-        view = group.start_command("view", [*view_command(None), "-p", f"view.port:={_free_port()}"])
+        view = group.start_command("view", [*(command or view_command(None)), "-p", f"view.port:={_free_port()}"])
         deadline = time.monotonic() + 60.0
         while "Foxglove live view on" not in group.output("view") and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -295,8 +315,9 @@ def fed_view_cpu(seconds: float, rate_hz: float = 1000.0) -> dict:
     finally:
         codes = _stop(group, executor, feeder, context)
     cpu, wall = sampler.used()
-    return {"rate_hz": rate_hz, "published_pairs_per_s": round(rate, 1), "view_cpu_share_of_a_core": round(cpu / wall, 4),
-            "view_cpu_per_1000_pairs_ms": round(cpu / wall / max(rate, 1e-9) * 1e6, 3), "exit_codes": codes}
+    return {"state_topic": state_topic, "rate_hz": rate_hz, "error_rate_hz": rate_hz / error_every,
+            "published_states_per_s": round(rate, 1), "view_cpu_share_of_a_core": round(cpu / wall, 4),
+            "exit_codes": codes}
 
 
 def loop_figures(run: dict) -> dict:
@@ -316,6 +337,9 @@ def main(argv=None) -> int:
     parser.add_argument("--lockstep-s", type=float, default=10.0, help="wall time of the lockstep run [s]")
     parser.add_argument("--fed-s", type=float, default=10.0, help="wall time of the view fed at 1 kHz [s]")
     parser.add_argument("--skip-realtime", action="store_true", help="leave out the real-time runs (step 5)")
+    parser.add_argument("--before", type=Path, default=None,
+                        help="also feed the view of this source tree (e.g. `git archive 6af8c7d | tar -x -C DIR`) "
+                             "as the real-time nodes fed it there: joint_states at 1 kHz, tracking_error at 100 Hz")
     parser.add_argument("--trajectory", default="sine_2")
     parser.add_argument("--controller", default="ffopid")
     parser.add_argument("--out", type=Path, default=RESULTS)
@@ -342,7 +366,16 @@ def main(argv=None) -> int:
     result["fed_view_process"] = fed_view_cpu(args.fed_s)
     print("view process fed at 1 kHz:", result["fed_view_process"], flush=True)
     result["fed_view_process_100hz"] = fed_view_cpu(args.fed_s, 100.0)
-    print("view process fed at 100 Hz:", result["fed_view_process_100hz"], flush=True)
+    print("view process fed at 100 Hz (as the real-time nodes feed it):", result["fed_view_process_100hz"], flush=True)
+    if args.before is not None:
+        # The file as a script: with ``python -m`` the working directory (this tree) would come first on the path.
+        tree = args.before.resolve()
+        command = ["env", f"PYTHONPATH={tree}", sys.executable, str(tree / "pantograph_control/nodes/view_node.py"),
+                   "--ros-args"]
+        result["fed_before_as_realtime"] = fed_view_cpu(args.fed_s, 1000.0, 10, "joint_states", command)
+        result["fed_before_as_realtime"]["tree"] = str(args.before)
+        print(f"the view of {args.before} fed as the real-time nodes fed it:", result["fed_before_as_realtime"],
+              flush=True)
     if args.skip_realtime:
         return _write(args.out, result)
     off = realtime_system(args.duration, config, args.trajectory, args.controller, VARIANTS["realtime"])

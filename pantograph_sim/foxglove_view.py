@@ -56,8 +56,8 @@ class ViewSettings:
     series_hz: float = param(
         50.0, unit="Hz", gt=0.0, le=1000.0,
         description="Samples per second of stamp time of the error and force series, and of the states the "
-                    "scene is drawn from (at least rate_hz). Each sample is one take of the newest 1 kHz "
-                    "message, the view's main cost.")
+                    "scene is drawn from (at least rate_hz). Each sample is one take of the newest "
+                    "answered_state and tracking_error messages.")
     trail_s: float = param(2.0, unit="s", gt=0.0, le=60.0, description="Length of the desired and actual E trails.")
     parameter_timeout_s: float = param(
         2.0, unit="s", gt=0.0, le=30.0,
@@ -166,7 +166,7 @@ def cdr_joint_state(raw: bytes) -> tuple[int, list[str], tuple, tuple, tuple]:
 
 
 class TakePacer:
-    """How long the view's input thread waits between two takes of the newest 1 kHz samples [s].
+    """How long the view's input thread waits between two takes of the newest fast-input samples [s].
 
     The inputs keep only their newest sample (depth 1: no message queues up for the
     view), so one take per period of ``series_hz`` *of stamp time* gives the series
@@ -282,12 +282,41 @@ JSON_SCHEMAS = {
 }
 
 
+class _PathPoints:
+    """The ``Point3`` list of a sliding path: the points it shares with the previous call are reused.
+
+    A trail moves by a point or two between two scenes, and building a ``Point3`` (about 0.6 us)
+    was most of a scene's cost (two trails of 100 points).
+    """
+
+    def __init__(self, point3):
+        self._point3 = point3
+        self._rows: list = []
+        self._points: list = []
+
+    def __call__(self, rows: np.ndarray) -> list:
+        new = rows.tolist()
+        old, kept = self._rows, []
+        if old and new:
+            try:
+                first = old.index(new[0])
+            except ValueError:
+                first = -1
+            if first >= 0 and old[first:] == new[:len(old) - first]:
+                kept = self._points[first:]
+        point = self._point3
+        points = kept + [point(x=x, y=y, z=z) for x, y, z in new[len(kept):]]
+        self._rows, self._points = new, points
+        return points
+
+
 class SceneBuilder:
     """``foxglove.SceneUpdate`` messages of the mechanism: entity ``mechanism`` and entity ``trails``.
 
     ``mechanism``: the links (a line list), the slider carriages (cubes), E (a sphere)
     and the payload (a cube at E whose edge grows with the cube root of its mass);
     ``trails``: the desired and actual paths of E. Sizes and colours as the RViz markers.
+    The trails' points shared with the previous scene are reused (:class:`_PathPoints`).
     """
 
     def __init__(self, frame_id: str = "world"):
@@ -303,6 +332,7 @@ class SceneBuilder:
         self._colors = {part: color(part) for part in PART_STYLES}
         self._payload_color = color(PAYLOAD_RGBA)
         self._identity = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        self._trail_points = {part: _PathPoints(fm.Point3) for part in ("desired_path", "actual_path")}
 
     def _points(self, rows: np.ndarray) -> list:
         point = self._fm.Point3
@@ -318,7 +348,8 @@ class SceneBuilder:
                                       color=color or self._colors[part])
 
     def _line(self, part: str, kind, rows: np.ndarray) -> Any:
-        return self._fm.LinePrimitive(type=kind, thickness=PART_STYLES[part][0][0], points=self._points(rows),
+        points = self._trail_points[part](rows) if part in self._trail_points else self._points(rows)
+        return self._fm.LinePrimitive(type=kind, thickness=PART_STYLES[part][0][0], points=points,
                                       color=self._colors[part])
 
     def scene(self, stamp_ns: int, frame: MechanismFrame, payload_kg: float = 0.0) -> Any:

@@ -247,3 +247,23 @@ def test_the_view_reads_its_fast_inputs_from_the_cdr_bytes_as_deserialization_wo
         cdr_joint_state(raw[:70])
     with pytest.raises(ValueError, match="not a CDR message"):
         cdr_vector3_stamped(b"\x07\x01\x00\x00" + raw[4:])
+
+
+def test_the_scene_reusing_the_trails_points_is_the_scene_built_afresh():
+    """A sliding trail (points added and dropped between scenes), a restarted one and a shorter one:
+    each scene encodes to the bytes of one built by a new builder."""
+    from pantograph_sim.foxglove_view import SceneBuilder
+
+    kinematics = PantographKinematics(Geometry())
+    view = MechanismView(kinematics, 30.0, history_s=0.5)
+    q = np.array([0.1487, 0.0031, 0.01])
+    builder, frames = SceneBuilder(), 0
+    for k in list(range(0, 1500)) + list(range(0, 300)):  # 1.5 s, then time restarts
+        E = kinematics.points(q + [0.0, 1e-5 * k, 0.0]).E
+        view.add_desired(k * MS, E + 1e-4)
+        frame = view.observe(k * MS, q + [0.0, 1e-5 * k, 0.0], E)
+        if frame is None:
+            continue
+        frames += 1
+        assert builder.scene(k * MS, frame, 1.0).encode() == SceneBuilder().scene(k * MS, frame, 1.0).encode(), k
+    assert frames > 40

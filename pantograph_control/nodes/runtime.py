@@ -37,8 +37,10 @@ def _executor(node=None):
     """The executor of a node process, chosen by ``PANTOGRAPH_EXECUTOR`` (default ``auto``).
 
     ``single``: ``SingleThreadedExecutor``. ``events``: ``rclpy.experimental.EventsExecutor``.
-    ``auto``: the events executor for a node in ``clock_mode: realtime``, the single-threaded
-    one otherwise (lockstep: every run so far was made with it).
+    ``auto``: the events executor for a node in ``clock_mode: realtime`` or one that asks for it
+    (``events_executor = True``: the live view, whose executor serves only its diagnostics,
+    parameter events and service replies, in either clock mode), the single-threaded one
+    otherwise (lockstep: every run so far was made with it).
 
     Why: the SingleThreadedExecutor rebuilds its wait set in Python on every ``spin_once``.
     Measured here (rclpy 7.1.6, one node, a 1 kHz timer doing nothing, 3 subscriptions, the
@@ -57,7 +59,8 @@ def _executor(node=None):
         print(f"PANTOGRAPH_EXECUTOR={choice!r} is not one of {EXECUTORS}; using 'auto'", file=sys.stderr)
         choice = "auto"
     if choice == "auto":
-        choice = "events" if getattr(node, "clock_mode", None) == "realtime" else "single"
+        wants_events = getattr(node, "clock_mode", None) == "realtime" or getattr(node, "events_executor", False)
+        choice = "events" if wants_events else "single"
     if choice == "events":
         try:
             from rclpy.experimental import EventsExecutor

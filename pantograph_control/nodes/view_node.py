@@ -104,6 +104,10 @@ class ViewNode(Node):
         Passed to ``rclpy.node.Node``.
     """
 
+    #: Spun by the events executor (nodes/runtime.py): the single-threaded one rebuilds its wait set in
+    #: Python at each wake-up, most of the main thread's CPU here.
+    events_executor = True
+
     def __init__(self, defaults=None, **kwargs):
         kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
         super().__init__("view_node", **kwargs)
