@@ -81,12 +81,40 @@ def test_paper_table_matches_design_notes():
     assert ex.paper_value(table, ex.Case("ffopid", "sine_20", 0.0, 1e-9, "kalman")) is None
 
 
-def test_run_write_and_validate(tmp_path):
+# The per-case figure groups of the full plan: every noise-free case and the first seed of each noisy cell, a -pe
+# run beside its plain one; the synthetic nric-quintic-4kg fails and is left out of its figure.
+PLAIN_AND_PE = ["ipid", "ffopid", "nric", "ffopid + payload est.", "nric + payload est."]
+EXPECTED_FIGURE_GROUPS = {
+    **{f"{t}-{p}kg": PLAIN_AND_PE for t in ("sine_2", "sine_6", "sine_20", "quintic", "pick_and_place")
+       for p in (0, 4)},
+    "quintic-4kg": ["ipid", "ffopid", "ffopid + payload est."],
+    **{f"sine_20-{p}kg-noise-{v}": [label.replace(c, f"{c} ({v})") for label in PLAIN_AND_PE
+                                     for c in ("ipid", "ffopid", "nric") if label.startswith(c)]
+       for p in (0, 4) for v in ("plant", "kalman")},
+    "sine_2-0to4kg-at2s": ["ffopid", "ffopid + payload est."],
+    "sine_20-noise-compare": [f"{c} ({v})" for v in ("plant", "kalman") for _ in (0, 4)
+                              for c in ("ipid", "ffopid", "nric")],
+}
+# Drawn for real (the others are checked by what they are given): plotting itself is test_report's.
+DRAWN_GROUPS = ("sine_20-noise-compare", "sine_2-0to4kg-at2s")
+
+
+def test_run_write_and_validate(tmp_path, monkeypatch):
+    from pantograph_control.tools import report
+
     cases = ex.plan_cases(seeds=2)
     records = ex.run_cases(cases, runner=synthetic_runner, jobs=2, out_dir=tmp_path, progress=False,
                            backend="synthetic")
     assert [r.run_id for r in records] == [c.run_id for c in cases]  # order kept across processes
+    drawn, plot_runs = {}, report.plot_runs
+
+    def plot_some(runs, out_dir, *, title=""):
+        drawn[title] = [run.label for run in runs]
+        return plot_runs(runs, out_dir, title=title) if title in DRAWN_GROUPS else {}
+
+    monkeypatch.setattr(report, "plot_runs", plot_some)
     paths = ex.write_outputs(records, tmp_path, meta={"backend": "synthetic"})
+    assert drawn == EXPECTED_FIGURE_GROUPS
     document = json.loads(paths["results_json"].read_text())
     ex.validate_results(document)
     assert len(document["runs"]) == len(cases)
@@ -140,8 +168,7 @@ def test_run_write_and_validate(tmp_path):
     section = text.split("## Run-time payload change")[1].split("## Gains used")[0]
     assert "| ffopid-sine_2-0to4kg-at2s-pe | noise-free | ok |" in section
     assert len([line for line in text.splitlines() if line.startswith("| sine_2 | 4 kg")]) == 1
-    for group in ("sine_2-0kg", "pick_and_place-4kg", "sine_20-0kg-noise-kalman", "sine_20-noise-compare",
-                  "sine_2-0to4kg-at2s"):
+    for group in DRAWN_GROUPS:
         for name in ("ee_path.png", "joint_error.png", "forces.png"):
             assert (tmp_path / "plots" / group / name).stat().st_size > 5000
     assert (tmp_path / "table3.png").stat().st_size > 5000

@@ -292,9 +292,9 @@ def test_shipped_yaml_and_code_defaults_are_the_procedure_result(report, tmp_pat
     assert ref.K == report.settings.ffopid.K and ref.Kp == report.settings.ffopid.Kp
 
 
-def test_a_noisier_sensor_lowers_the_gains():
+def test_a_noisier_sensor_lowers_the_gains(report):
     noisy = replace(SETTINGS.estimator, position_noise_variance_m2=4.0 * SETTINGS.estimator.position_noise_variance_m2)
-    base = tune(SETTINGS)
+    base = report
     rep = tune(SETTINGS, estimator_settings=noisy)
     assert rep.bounds_rad_s["noise"] < base.bounds_rad_s["noise"]
     # With the model-based observer (the shipped loop) the filter does not move the sampling bound:
@@ -336,8 +336,9 @@ def test_delayed_loop_applies_the_force_d_minus_1_periods_later():
         assert velocities[d - 1] < 0.0
 
 
-def test_delay_lowers_the_sampling_bound_and_the_delay_gains_keep_their_margin():
-    reports = {d: tune(SETTINGS, TuningOptions(loop_delay_periods=d)) for d in (1, 3, 8)}
+def test_delay_lowers_the_sampling_bound_and_the_delay_gains_keep_their_margin(report):
+    # d = 1 is the lockstep procedure (test_delay_of_one_period_is_the_lockstep_loop).
+    reports = {1: report, **{d: tune(SETTINGS, TuningOptions(loop_delay_periods=d)) for d in (3, 8)}}
     sampling = [reports[d].bounds_rad_s["sampling"] for d in (1, 3, 8)]
     assert sampling[0] > sampling[1] > sampling[2]
     assert reports[8].active == "sampling"
@@ -353,19 +354,18 @@ def test_delay_lowers_the_sampling_bound_and_the_delay_gains_keep_their_margin()
     assert spectral_radius(A) < 1.0
 
 
-def test_shipped_realtime_overlay_is_the_procedure_result_for_its_delay():
-    """config/realtime.yaml: the controller gains of --loop-delay-periods d, d = realtime.design_delay_periods.
+def test_shipped_realtime_overlay_is_designed_for_its_delay_with_the_plain_kalman_filter():
+    """config/realtime.yaml: gains for d = realtime.design_delay_periods > 1, designed with ``--observer kalman``.
 
-    Designed with the plain Kalman filter (``--observer kalman``, in its header): the real-time nodes measure the
-    velocity, and with the disturbance observer's states and 8 periods of delay the loop no longer separates."""
+    The real-time nodes measure the velocity, and with the disturbance observer's states and 8 periods of delay the
+    loop no longer separates. That the gains are the procedure's result for that command is
+    test_realtime_gains.test_shipped_overlay_is_regenerated_by_the_command_in_its_header."""
     overlay = read_parameter_file("config/realtime.yaml")
     d = int(overlay["realtime"]["design_delay_periods"])
     assert d > 1 and overlay["realtime"]["trigger"] == "state"
-    assert "--observer kalman" in Path("config/realtime.yaml").read_text(encoding="utf-8")
-    expected = tune(SETTINGS, TuningOptions(loop_delay_periods=d, observer_type="kalman")).settings
-    shipped = ControllerSettings.from_mapping(overlay["controller"])  # type from the default file
-    for name in ("ipid", "ffopid", "nric"):
-        assert shipped.gains(name) == expected.gains(name), name
+    header = [line for line in Path("config/realtime.yaml").read_text(encoding="utf-8").splitlines()
+              if "--write-overlay" in line]
+    assert len(header) == 1 and f"--loop-delay-periods {d}" in header[0] and "--observer kalman" in header[0]
 
 
 def test_overlay_parameters_flatten_to_ros_overrides():

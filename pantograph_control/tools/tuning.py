@@ -139,7 +139,10 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
     n_state = 15 + 3 * (d - 1) + n_disturbance
     n_delay_end = n_state - n_disturbance
 
+    Kd, Kp, Ki = Kd[:, None], Kp[:, None], Ki[:, None]
+
     def step(x, n):
+        """One sample of the loop for each column of ``x`` (states) and ``n`` (noise): the columns of A, B, C, D."""
         q, v, qh, vh, I = x[0:3], x[3:6], x[6:9], x[9:12], x[12:15]
         z = q + n
         disturbance = []
@@ -167,13 +170,8 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
         return np.concatenate([q + T * v + 0.5 * T * T * acc, v + T * acc, qn, vn, In, u,
                                in_flight[:-3], *disturbance]), u
 
-    zero_x, zero_n = np.zeros(n_state), np.zeros(3)
-    cols = [step(e, zero_n) for e in np.eye(n_state)]
-    A = np.column_stack([c[0] for c in cols])
-    C = np.column_stack([c[1] for c in cols])
-    cols = [step(zero_x, e) for e in np.eye(3)]
-    B = np.column_stack([c[0] for c in cols])
-    D = np.column_stack([c[1] for c in cols])
+    A, C = step(np.eye(n_state), np.zeros((3, n_state)))
+    B, D = step(np.zeros((n_state, 3)), np.eye(3))
     return A, B, C, D
 
 
