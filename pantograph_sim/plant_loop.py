@@ -147,7 +147,7 @@ NOTHING = LoopOutput()
 
 _COUNTERS = ("commands", "refused_names", "refused_size", "refused_nonfinite", "refused_stale", "refused_future",
              "ignored_repeats", "brake_engagements", "brake_releases", "resends", "catch_up_steps",
-             "late_ticks", "dropped_steps", "backlog_drops")
+             "late_ticks", "dropped_steps", "backlog_drops", "real_time_losses")
 
 
 class _NoLogger:
@@ -386,6 +386,7 @@ class PlantLoop:
                 "loaded for this layout and rate: run `pantograph_launch --check` and use the layout and "
                 "overlay it picks, or lower rates.control_hz")
             if was is None:
+                self.counters["real_time_losses"] += 1
                 self._logger.error(self.degraded)
         elif was is not None:
             self.degraded = None

@@ -390,6 +390,7 @@ def test_an_overloaded_plant_bounds_its_work_reports_itself_degraded_and_recover
     assert values["degraded"] == loop.degraded and values["real_time_factor"] == f"{loop.real_time_factor:.3f}"
     errors = [message for level, message in logger.lines if level == "error"]
     assert len(errors) == 1 and "cannot keep real time" in errors[0]  # one line, not one per window
+    assert loop.counters["real_time_losses"] == 1  # the run summary's "fell behind real time": a degraded run
     first_report = next(t for t, _, _, report in overloaded if report and t > EPOCH + 10 * T)
     assert first_report - EPOCH <= 1.1e9  # reported at once, with the first window of a second
 
@@ -398,6 +399,7 @@ def test_an_overloaded_plant_bounds_its_work_reports_itself_degraded_and_recover
     assert loop.degraded is None and loop.real_time_factor > 0.99
     assert loop.status()[0] == "OK" and loop.status()[2]["degraded"] == "no"
     assert logger.lines[-1][0] == "info" and "real time again" in logger.lines[-1][1]
+    assert loop.counters["real_time_losses"] == 1  # counted once per episode, kept after the recovery
     assert any(report for _, _, _, report in recovered)  # the recovery is reported at once too
     stamps = [stamp for _, _, stamp, _ in overloaded + recovered if stamp is not None]
     assert stamps == sorted(set(stamps)) and all((s - STAMP_EPOCH) % T == 0 for s in stamps)  # no jump back

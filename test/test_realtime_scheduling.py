@@ -14,6 +14,7 @@ import pytest
 from pantograph_control.core.config import find_share_file
 from pantograph_control.nodes import runtime
 from pantograph_control.nodes.runtime import SchedulingRequest, apply_scheduling, scheduling_request, set_fifo
+from ros_harness import domain_id, ros_context, ros_domain, ros_environment  # noqa: F401 (fixtures)
 
 
 class _Node:
@@ -115,3 +116,69 @@ def test_a_controller_process_logs_what_it_got_and_runs_on():
     assert re.search(r"SCHED_FIFO 50 granted to thread 'MainThread'|SCHED_FIFO 50 refused for thread 'MainThread': "
                      r".+; running with normal scheduling", text), text
     assert code == 0, text
+
+
+FAILING_LOOP = """
+import sys
+from rclpy.node import Node
+from pantograph_control.nodes.runtime import DeadlineThread, run_node
+
+class Failing(Node):
+    def __init__(self):
+        super().__init__("failing_loop_node")
+        self.ticks = 0
+        self.thread = DeadlineThread(lambda: 0, self.tick, "failing loop")
+        self.thread.start()
+
+    def tick(self):
+        self.ticks += 1
+        if self.ticks == 3:
+            raise RuntimeError("a tick that fails")
+        return True
+
+sys.exit(run_node(Failing, "failing_loop_node"))
+"""
+
+
+@pytest.mark.ros
+def test_a_loop_thread_that_fails_stops_its_process_with_a_failure_code():
+    """A tick's exception stops the process (SIGTERM to itself) and the exit code says it failed, never 0."""
+    done = subprocess.run([sys.executable, "-c", FAILING_LOOP], env=ros_environment(domain_id()),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == runtime.LOOP_FAILED_EXIT_CODE != 0, done.stderr
+    assert "failing loop: tick failed, stopping the process" in done.stderr
+    assert "RuntimeError: a tick that fails" in done.stderr
+    assert "loop thread(s) failing loop failed" in done.stderr.splitlines()[-1]
+
+
+@pytest.mark.ros
+def test_one_call_site_logs_at_both_severities(ros_context):
+    """rclpy refuses a call site that changes severity; log_at gives each severity its own."""
+    import rclpy
+
+    node = rclpy.create_node("log_at_test", context=ros_context)
+    try:
+        for warn in (True, False, True):
+            runtime.log_at(node.get_logger(), warn, f"warn={warn}")
+        with pytest.raises(ValueError, match="severity cannot be changed"):  # what log_at avoids
+            for warn in (True, False):
+                (node.get_logger().warning if warn else node.get_logger().info)("one call site")
+    finally:
+        node.destroy_node()
+
+
+def test_no_node_picks_its_log_severity_in_an_expression():
+    """The pattern that crashed the composed process when its gain schedule switched back: use log_at."""
+    import ast
+    from pathlib import Path
+
+    import pantograph_control
+
+    severities = {"debug", "info", "warning", "warn", "error", "fatal"}
+    found = []
+    for path in Path(pantograph_control.__file__).parent.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.IfExp) and all(isinstance(b, ast.Attribute) and b.attr in severities
+                                                   for b in (node.body, node.orelse)):
+                found.append(f"{path.name}:{node.lineno}")
+    assert not found, found

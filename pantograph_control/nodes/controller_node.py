@@ -49,7 +49,7 @@ from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, Controll
 from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, StampGapMonitor,
                                                   status_array, timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
-from pantograph_control.nodes.runtime import SubscribedGate, locked, run_node
+from pantograph_control.nodes.runtime import SubscribedGate, locked, log_at, run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
 from pantograph_control.core.settings import REALTIME_TRIGGERS
 
@@ -327,9 +327,9 @@ class ControllerNode(Node):
         if switch is not None:
             d, config = switch
             self.loop.reconfigure(config)  # prebuilt: a reference; the loop's handover makes it bumpless
-            log = self.get_logger().warning if d > self.design_delay_periods else self.get_logger().info
-            log(f"loop delay {d} periods measured: gains for d = {d}" + (
-                "" if d > self.design_delay_periods else " (the file's gains: the delay has gone)"))
+            text = f"loop delay {d} periods measured: gains for d = {d}"
+            log_at(self.get_logger(), d > self.design_delay_periods,
+                   text if d > self.design_delay_periods else text + " (the file's gains: the delay has gone)")
 
     def _publish_diagnostics(self) -> None:
         """Read the values under the lock; build and publish the message outside it (off the loop's path)."""

@@ -296,15 +296,17 @@ class PlantNode(Node):
                 values)
 
     def run_summary(self) -> tuple[bool, str]:
-        """``(degraded during the run, one line)``: simulated time, brake engagements, overloads."""
+        """``(degraded during the run, one line)``: simulated time, brake engagements, real time lost, overloads."""
         counters = self.loop.counters
         parts = [f"{self.loop.sim_time_ns() * 1e-9:.1f} s simulated",
                  f"brake engaged {counters['brake_engagements']} time(s), released {counters['brake_releases']}"]
         if self.sources is not None and self.sources.refused_total:
             parts.append(f"{self.sources.refused_total} command(s) of a second source refused")
+        if counters["real_time_losses"]:
+            parts.append(f"fell behind real time {counters['real_time_losses']} time(s)")
         if self.health.summary():
             parts.append(self.health.summary())
-        return self.health.episodes > 0, "; ".join(parts)
+        return self.health.episodes > 0 or counters["real_time_losses"] > 0, "; ".join(parts)
 
     def destroy_node(self):
         """Stop the clock thread, then close the physics client too."""

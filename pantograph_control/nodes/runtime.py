@@ -164,6 +164,7 @@ class DeadlineThread:
         except Exception:  # noqa: BLE001 - reported, then the process stops as on a callback's exception
             print(f"{self._thread.name}: tick failed, stopping the process:\n{traceback.format_exc()}",
                   file=sys.stderr, flush=True)
+            _FAILED_LOOPS.append(self._thread.name)
             os.kill(os.getpid(), signal.SIGTERM)
         finally:
             _LOOP_THREADS.remove(self._thread)
@@ -171,6 +172,21 @@ class DeadlineThread:
 
 #: The :class:`DeadlineThread` threads running in this process: its loop threads.
 _LOOP_THREADS: list[threading.Thread] = []
+#: Names of the loop threads whose tick raised: the process then exits :data:`LOOP_FAILED_EXIT_CODE`.
+_FAILED_LOOPS: list[str] = []
+#: Exit code of a node process whose loop thread failed (stopped by an exception in its tick).
+LOOP_FAILED_EXIT_CODE = 1
+
+
+def log_at(logger, warn: bool, text: str) -> None:
+    """``text`` at WARN if ``warn``, else at INFO, each from its own call site.
+
+    rclpy remembers one severity per call site and raises ``ValueError`` when a call site
+    logs at another, so ``(logger.warning if warn else logger.info)(text)`` fails the second time."""
+    if warn:
+        logger.warning(text)
+    else:
+        logger.info(text)
 
 #: ``mlockall`` flags of <sys/mman.h> where they are the generic ones (alpha, powerpc and sparc differ).
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -358,7 +374,7 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
         for node in nodes:
             executor.add_node(node)
         logger = nodes[0].get_logger()
-        apply_scheduling(request, modes, lambda line, refused: (logger.warning if refused else logger.info)(line))
+        apply_scheduling(request, modes, lambda line, refused: log_at(logger, refused, line))
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -366,6 +382,10 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     finally:
         if executor is not None:  # the nodes ran
             code = _print_run_summaries(nodes)
+        if _FAILED_LOOPS:
+            print(f"{name}: loop thread(s) {', '.join(_FAILED_LOOPS)} failed (traceback above): exit code "
+                  f"{LOOP_FAILED_EXIT_CODE}", file=sys.stderr, flush=True)
+            code = LOOP_FAILED_EXIT_CODE
             executor.shutdown(timeout_sec=1.0)
         for node in reversed(nodes):
             node.destroy_node()
