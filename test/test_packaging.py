@@ -38,6 +38,7 @@ EXPECTED_SCRIPTS = {
     "pantograph_report": "pantograph_control.tools.report:main",
     "pantograph_experiment": "pantograph_control.tools.experiment:main",
     "pantograph_goal": "pantograph_control.tools.goal:main",
+    "pantograph_param": "pantograph_control.tools.param:main",
     "pantograph_view": "pantograph_control.nodes.view_node:main",
 }
 EXPECTED_PACKAGES = {
