@@ -276,25 +276,3 @@ def test_a_plan_holds_before_and_after_its_segments():
     np.testing.assert_array_equal(q, [[1.0, 2.0]] * 2)
     assert not qd.any() and plan.end_time_s == -math.inf
     np.testing.assert_array_equal(plan.rest, [1.0, 2.0])
-
-
-def test_ffopid_tracks_a_0p1_m_goal_within_0p05_mm():
-    """The goal of bench/commanded_tracking.py, on the PyBullet plant at the default limits (about 0.03 mm)."""
-    from pantograph_control.core.closed_loop import run_closed_loop
-    from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.settings import load_settings
-    from pantograph_sim.plant import Plant
-
-    settings = load_settings()
-    kinematics = PantographKinematics(settings.geometry)
-    cmd = MotionCommander(make_trajectory("commanded", settings.trajectories, kinematics), kinematics,
-                          settings.motion, NAMES)
-    E0 = np.asarray(settings.trajectories.commanded.start_m)
-    cmd.goal(0.0, None, E0 + [0.06, 0.0, 0.08])
-    stack = build_control_stack(settings, controller_type="ffopid")
-    with Plant(settings) as plant:
-        result = run_closed_loop(stack.controller, cmd.trajectory, plant, settings.rates.control_hz,
-                                 duration_s=cmd.end_s + 0.2, estimator=stack.estimator)
-    assert result.failure is None
-    np.testing.assert_allclose(result.E[-1], E0 + [0.06, 0.0, 0.08], atol=1e-5)
-    assert result.metrics.max_error_m <= 0.05e-3

@@ -42,8 +42,9 @@ def test_plan_covers_the_study():
     ids = [c.run_id for c in cases]
     noise_free, noisy = 3 * 5 * 2, 3 * 2 * 2  # Table 3 + pick-and-place; noise at 0 and 4 kg, two velocity sources
     plain = noise_free + noisy * ex.DEFAULT_SEEDS  # each noisy cell once per noise seed
+    commanded = 3 * 2  # every controller, each commanded motion (waypoints, goal_0.1m)
     # + FFOPID and NRIC with payload estimation, + FFOPID's run-time payload change, plain and -pe
-    assert len(ids) == len(set(ids)) == plain + plain * 2 // 3 + 2
+    assert len(ids) == len(set(ids)) == plain + plain * 2 // 3 + 2 + commanded
     seeded = [c for c in cases if c.noise_variance_m2 > 0]
     assert {c.noise_seed for c in seeded} == set(range(ex.DEFAULT_SEEDS))
     assert all(c.noise_seed is None for c in cases if c.noise_variance_m2 == 0)
@@ -55,12 +56,20 @@ def test_plan_covers_the_study():
     assert [c.run_id for c in changes] == [f"ffopid-{trajectory}-0to4kg-at2s", f"ffopid-{trajectory}-0to4kg-at2s-pe"]
     assert all(c.payload_change_s == at_s and c.payload_kg == payload_kg for c in changes)
     assert ex.paper_value(ex.load_paper_table(), changes[0]) is None  # not a Table 3 cell
-    # The gains each row runs with: the noise-free design's overlay without noise, the file's with it.
-    assert {ex.gains_file(c) for c in cases if c.noise_variance_m2 == 0} == {ex.NOISE_FREE_GAINS}
-    assert {ex.gains_file(c) for c in cases if c.noise_variance_m2 > 0} == {None}
+    # The gains each row runs with: the noise-free design's overlay without noise, the file's with it
+    # and for the commanded motions (as the nodes run them).
+    assert {ex.gains_file(c) for c in cases if c.noise_variance_m2 == 0 and c.command is None} == {ex.NOISE_FREE_GAINS}
+    assert {ex.gains_file(c) for c in cases if c.noise_variance_m2 > 0 or c.command is not None} == {None}
+    moves = [c.run_id for c in cases if c.command is not None]
+    assert moves == [f"{c}-commanded_{m}-0kg" for m in ("waypoints", "goal_0.1m") for c in CONTROLLERS]
+    assert all(c.trajectory == "commanded" and not c.payload_estimation for c in cases if c.command)
+    assert [c.run_id for c in ex.plan_cases(quick=True) if c.command] == moves
+    for trajectory, command in (("commanded", None), ("sine_2", "goal_0.1m"), ("commanded", "wave")):
+        with pytest.raises(ValueError, match="command"):
+            ex.Case("ffopid", trajectory, 0.0, command=command)
     assert {c.controller for c in cases if c.payload_estimation} == {"ffopid", "nric"}
     assert "ffopid-pick_and_place-4kg-pe" in ids and "nric-sine_20-4kg-noise-kalman-pe-seed0" in ids
-    assert len(ex.plan_cases(payload_estimation=False)) == plain
+    assert len(ex.plan_cases(payload_estimation=False)) == plain + commanded
     assert ex.Case("ffopid", "sine_20", 0.0, 1e-9, "kalman", True, noise_seed=3).run_id == \
         "ffopid-sine_20-0kg-noise-kalman-pe-seed3"
     for trajectory in ex.TABLE3_TRAJECTORIES + ("pick_and_place",):
@@ -94,6 +103,7 @@ EXPECTED_FIGURE_GROUPS = {
     "sine_2-0to4kg-at2s": ["ffopid", "ffopid + payload est."],
     "sine_20-noise-compare": [f"{c} ({v})" for v in ("plant", "kalman") for _ in (0, 4)
                               for c in ("ipid", "ffopid", "nric")],
+    **{f"commanded_{m}-0kg": ["ipid", "ffopid", "nric"] for m in ("waypoints", "goal_0.1m")},
 }
 # Drawn for real (the others are checked by what they are given): plotting itself is test_report's.
 DRAWN_GROUPS = ("sine_20-noise-compare", "sine_2-0to4kg-at2s")
@@ -168,6 +178,12 @@ def test_run_write_and_validate(tmp_path, monkeypatch):
     section = text.split("## Run-time payload change")[1].split("## Gains used")[0]
     assert "| ffopid-sine_2-0to4kg-at2s-pe | noise-free | ok |" in section
     assert len([line for line in text.splitlines() if line.startswith("| sine_2 | 4 kg")]) == 1
+    # The commanded motions: a row per command, max / RMS per controller (paper order), the file's gains.
+    moves = text.split("## Commanded motions")[1].split("## Gains used")[0]
+    assert "| command | motion + tail [s] | gains | NRIC max / RMS [mm] | IPID max / RMS [mm] | FFOPID" in moves
+    assert "| goal_0.1m | 0.500 | noisy | 0.3 / 0.3 | 0.2 / 0.2 | 0.1 / 0.1 |" in moves
+    assert by_id["ffopid-commanded_goal_0.1m-0kg"]["command"] == "goal_0.1m" and r["command"] is None
+    assert "commanded" not in text.split("## Commanded motions")[0]  # not a Table 3 row
     for group in DRAWN_GROUPS:
         for name in ("ee_path.png", "joint_error.png", "forces.png"):
             assert (tmp_path / "plots" / group / name).stat().st_size > 5000
@@ -194,6 +210,8 @@ def test_validator_names_the_bad_field():
         (lambda d: d.update(noise_seed=-1), "noise_seed"),
         (lambda d: d.update(noise_seed=1.5), "noise_seed"),
         (lambda d: d.update(cell_id="ipid-sine_2-0kg"), "cell_id"),
+        (lambda d: d.update(command="goal_0.1m"), "command"),  # a paper trajectory takes none
+        (lambda d: d.update(command=3), "command"),
     ]:
         bad = json.loads(json.dumps(good))
         change(bad)
@@ -210,6 +228,8 @@ def test_node_parameters_of_a_case():
         "controller.payload_estimation.enabled"] == "false"
     with pytest.raises(ValueError, match="in-process only"):
         runners.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True, payload_change_s=2.0))
+    with pytest.raises(ValueError, match="commanded motions run in-process only"):
+        runners.nodes_runner(ex.Case("ffopid", "commanded", 0.0, command="goal_0.1m"))
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman"))["controller"]["estimator.type"] \
         == ex.OBSERVER_TYPE
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman", noise_seed=7))["plant"][

@@ -6,8 +6,8 @@ payload-estimating runs): the loop is deterministic on one machine, but another 
 updates the snapshot, and says so.
 
 ``make test`` runs :data:`SUBSET` (every controller, trajectory kind, payload, velocity source and the
-payload-estimating variant and the run-time payload change at least once, one noise seed per noisy cell
-it checks, ~15 s); ``make study-check`` (``PANTOGRAPH_FULL_SNAPSHOT=1``) runs all 252 runs, every noisy
+payload-estimating variant, the run-time payload change and each commanded motion at least once, one noise
+seed per noisy cell it checks, ~15 s); ``make study-check`` (``PANTOGRAPH_FULL_SNAPSHOT=1``) runs all 258 runs, every noisy
 cell over its 10 seeds (~13 min on two loaded cores).
 """
 
@@ -28,7 +28,7 @@ FULL = os.environ.get("PANTOGRAPH_FULL_SNAPSHOT") == "1"
 SUBSET = ("ffopid-sine_2-0kg", "ipid-sine_6-4kg", "nric-quintic-4kg", "ffopid-sine_20-4kg", "ipid-sine_20-0kg",
           "nric-pick_and_place-4kg", "ffopid-sine_20-4kg-noise-kalman-seed0", "ipid-sine_20-0kg-noise-plant-seed3",
           "ffopid-pick_and_place-4kg-pe", "nric-sine_20-4kg-pe", "ffopid-sine_20-4kg-noise-kalman-pe-seed0",
-          "ffopid-sine_2-0to4kg-at2s-pe")
+          "ffopid-sine_2-0to4kg-at2s-pe", "ffopid-commanded_goal_0.1m-0kg", "ipid-commanded_waypoints-0kg")
 COMPARED = ("status", "max_ee_error_m", "rms_ee_error_m", "max_ee_error_axis_m", "peak_force_N",
             "transient", "steady", "chatter", "gains", "paper_max_ee_error_m", "duration_s", "gains_file",
             "payload_change")
@@ -95,6 +95,14 @@ def test_every_run_equals_the_snapshot(snapshot, study, key):
                if (found := mismatches(snapshot[run_id].get(key), run.get(key), _rel_tol(run), key))}
     assert study, "no run to compare"
     assert not changed, f"{key} moved from the snapshot in {len(changed)} runs: {dict(list(changed.items())[:3])}"
+
+
+@pytest.mark.slow
+def test_ffopid_tracks_the_commanded_goal_within_0p05_mm(snapshot, study):
+    """Issue 19's goal: FFOPID max error <= 0.05 mm on the 0.1 m goal at the default limits, run and snapshot."""
+    for runs in (snapshot, study):
+        goal = runs["ffopid-commanded_goal_0.1m-0kg"]
+        assert goal["status"] == "ok" and goal["duration_s"] > 0.5 and goal["max_ee_error_m"] <= 0.05e-3
 
 
 def _rel_tol(run: dict) -> float:

@@ -3,19 +3,22 @@
 Every registered controller runs the Table 3 trajectories and ``pick_and_place`` at 0 and 4 kg,
 plus the noise case at 0 and 4 kg (``sine_20`` with noisy positions, velocity from the plant or
 the disturbance observer); every model-based controller runs it all again with the online
-payload estimate (``-pe`` runs), and FFOPID runs a run-time payload change (0 -> 4 kg, in-process);
+payload estimate (``-pe`` runs), FFOPID runs a run-time payload change (0 -> 4 kg, in-process), and
+every controller runs the commanded motions of :mod:`.commanded` (in-process);
 each run is in-process on the PyBullet plant or through the three nodes in lockstep, measured
 with the report's definitions. The noise-free rows run with the noise-free gains overlay
 (``config/noise_free.yaml``), the noise rows with the parameter file's (noisy) design.
 
-Modules: :mod:`.plan` (the cases, the paper's numbers), :mod:`.schema` (the ``results.json``
+Modules: :mod:`.commanded` (the commanded motions), :mod:`.plan` (the cases, the paper's numbers), :mod:`.schema` (the ``results.json``
 record), :mod:`.runners` (in-process and through the nodes), :mod:`.outputs` (JSON, Markdown,
 plots), :mod:`.demo` (one case, recorded and reported), :mod:`.cli` (``pantograph_experiment``).
 """
 
 from pantograph_control.tools.study.cli import main
 from pantograph_control.tools.study.demo import DEMO_CASE, run_demo, write_series_bag
+from pantograph_control.tools.study.commanded import COMMANDS, commanded_motion
 from pantograph_control.tools.study.outputs import (
+    commanded_markdown,
     gains_markdown,
     noise_markdown,
     noise_statistics,
@@ -26,6 +29,7 @@ from pantograph_control.tools.study.outputs import (
     write_outputs,
 )
 from pantograph_control.tools.study.plan import (
+    COMMANDED_TRAJECTORY,
     DEFAULT_SEEDS,
     NOISE_FREE_GAINS,
     NOISE_VARIANCE_M2,
@@ -63,6 +67,8 @@ from pantograph_control.tools.study.schema import (
 
 __all__ = [
     "BACKENDS",
+    "COMMANDED_TRAJECTORY",
+    "COMMANDS",
     "DEFAULT_SEEDS",
     "DEMO_CASE",
     "NOISE_FREE_GAINS",
@@ -80,6 +86,8 @@ __all__ = [
     "RunOutput",
     "RunRecord",
     "SchemaError",
+    "commanded_markdown",
+    "commanded_motion",
     "error_record",
     "gains_file",
     "gains_markdown",

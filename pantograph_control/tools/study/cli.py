@@ -56,8 +56,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seeds < 1:
         parser.error(f"--seeds must be at least 1, got {args.seeds}")
     cases = plan_cases(quick=args.quick, seeds=args.seeds)
-    if args.through_nodes:  # the run-time payload change is in-process (its node test: test_payload_estimation_nodes)
-        cases = [c for c in cases if c.payload_change_s is None]
+    if args.through_nodes:
+        # In-process only: the run-time payload change (its node test: test_payload_estimation_nodes) and the
+        # commanded motions (the nodes runner sends no commands; their node test: test_commanded_nodes).
+        commanded = [c for c in cases if c.command is not None]
+        if commanded:
+            print(f"--through-nodes: the {len(commanded)} commanded-motion runs are in-process only "
+                  "(the nodes runner does not send commands); run them without --through-nodes")
+        cases = [c for c in cases if c.payload_change_s is None and c.command is None]
     if args.only:
         cases = [c for c in cases if any(s in c.run_id for s in args.only)]
         if not cases:

@@ -24,7 +24,7 @@ from pantograph_control.tools.study.plan import (
 from pantograph_control.tools.study.runners import _case_settings
 from pantograph_control.tools.study.schema import SCHEMA_VERSION, RunRecord, json_safe, validate_results
 
-__all__ = ["table3_markdown", "noise_markdown", "noise_statistics", "runs_markdown", "gains_markdown", "plot_table3", "plot_payload_estimates",
+__all__ = ["table3_markdown", "commanded_markdown", "noise_markdown", "noise_statistics", "runs_markdown", "gains_markdown", "plot_table3", "plot_payload_estimates",
            "write_outputs", "mm"]
 
 #: Bar colours of the controllers, in :func:`paper_order`.
@@ -298,6 +298,7 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
         "![payload estimate](payload_estimate.png)" if "payload_estimate_png" in paths else "", "",
         *_noise_section(records),
         *_payload_change_markdown(records),
+        *_commanded_section(records),
         "## Gains used", "",
         "Every controller tuned by the same procedure (`python -m pantograph_control.tools.tuning`, docs/tuning.md), "
         "the same gains for all three in each row. The procedure gives two designs, and each row says which it "
@@ -351,6 +352,46 @@ def _payload_change_markdown(records: Sequence[RunRecord]) -> list[str]:
                      f"{mm(r.steady['max_ee_error_m'])} | "
                      f"{' / '.join('-' if not _finite(v) else f'{v:.0f}' for v in r.peak_force_N)} |")
     return lines + [""]
+
+
+def commanded_markdown(records: Sequence[RunRecord]) -> str:
+    """The commanded motions' max and RMS end-effector error [mm]: a row per command, a column per controller."""
+    commanded = [r for r in records if r.command is not None]
+    by_key = {(r.command, r.controller): r for r in commanded}
+    controllers = [c for c in paper_order(load_paper_table()) if any(k[1] == c for k in by_key)]
+    lines = ["| command | motion + tail [s] | gains | " + " | ".join(f"{c.upper()} max / RMS [mm]" for c in controllers)
+             + " |", "|---|---|---|" + "---|" * len(controllers)]
+    for command in dict.fromkeys(r.command for r in commanded):
+        first = next(r for r in commanded if r.command == command)
+        cells = []
+        for controller in controllers:
+            record = by_key.get((command, controller))
+            cells.append("-" if record is None else f"{_fine_mm(record.max_ee_error_m)} / "
+                         f"{_fine_mm(record.rms_ee_error_m)}" + ("" if record.status == "ok" else f" ({record.status})"))
+        duration = f"{first.duration_s:.3f}" if _finite(first.duration_s) else "-"
+        lines.append(f"| {command} | {duration} | {_gains_label(first)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _fine_mm(value) -> str:
+    """``value`` [m] in mm to 4 significant digits (the commanded motions' errors are hundredths of a mm)."""
+    return f"{1e3 * value:.4g}" if _finite(value) else "-"
+
+
+def _commanded_section(records: Sequence[RunRecord]) -> list[str]:
+    """The commanded motions, as lines of results.md; none if not run."""
+    if not any(r.command is not None for r in records):
+        return []
+    from pantograph_control.tools.study.commanded import GOAL_OFFSET_M, TAIL_S, WAYPOINT_TIMES_S
+
+    return ["## Commanded motions", "",
+            "The `commanded` trajectory with one command accepted at t = 0 by the trajectory node's core "
+            "(`MotionCommander`, default `motion.*` limits; `pantograph_control/tools/study/commanded.py`): "
+            f"`waypoints`, 3 slider-space points, positions only, at {', '.join(f'{t:g}' for t in WAYPOINT_TIMES_S)} s; "
+            f"`goal_0.1m`, an end-effector goal {list(GOAL_OFFSET_M)} m from the start (minimum jerk). "
+            f"Error over the motion plus {TAIL_S:g} s, in lockstep in process (the nodes runner does not send "
+            "commands), with the parameter file's gains (what a client commanding the nodes gets). "
+            "Goal: FFOPID max <= 0.05 mm on `goal_0.1m`.", "", commanded_markdown(records), ""]
 
 
 def gains_markdown(records: Sequence[RunRecord]) -> str:

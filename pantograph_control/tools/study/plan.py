@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from pantograph_control.core.config import MAX_PAYLOAD_KG
 from pantograph_control.core.controllers import CONTROLLERS
+from pantograph_control.tools.study.commanded import COMMANDS
 
 __all__ = [
     "TABLE3_TRAJECTORIES",
@@ -19,6 +20,7 @@ __all__ = [
     "START_DESCRIPTION",
     "NOISE_FREE_GAINS",
     "PAYLOAD_CHANGE",
+    "COMMANDED_TRAJECTORY",
     "Case",
     "gains_file",
     "plan_cases",
@@ -43,6 +45,9 @@ NOISE_FREE_GAINS = "config/noise_free.yaml"
 #: The run-time payload change of the study: ``(trajectory, time [s], payload after [kg])``; the plant
 #: starts with no payload (bench/payload_estimation.py measures the same change).
 PAYLOAD_CHANGE = ("sine_2", 2.0, MAX_PAYLOAD_KG)
+#: The trajectory of the commanded motions (:mod:`.commanded`): every controller runs each command, at 0 kg,
+#: with the parameter file's gains (:func:`gains_file`).
+COMMANDED_TRAJECTORY = "commanded"
 #: Noise seeds of each noisy cell (``plant.noise_seed`` 0..N-1; ``--seeds N``): a noisy cell is a statistic
 #: over seeds, a noise-free one a single deterministic run.
 DEFAULT_SEEDS = 10
@@ -83,6 +88,10 @@ class Case:
     noise_seed : int or None
         ``plant.noise_seed`` of a noisy run (the run id ends in ``-seed<N>``); None: the
         parameter file's (a noise-free run has none).
+    command : str or None
+        With ``trajectory`` :data:`COMMANDED_TRAJECTORY`: the command accepted at t = 0
+        (:data:`~pantograph_control.tools.study.commanded.COMMANDS`); run id
+        ``<controller>-commanded_<command>-0kg``.
     """
 
     controller: str
@@ -93,6 +102,15 @@ class Case:
     payload_estimation: bool = False
     payload_change_s: float | None = None
     noise_seed: int | None = None
+    command: str | None = None
+
+    def __post_init__(self):
+        if (self.trajectory == COMMANDED_TRAJECTORY) != (self.command is not None):
+            raise ValueError(f"a case of trajectory '{COMMANDED_TRAJECTORY}' needs a command of {list(COMMANDS)} "
+                             f"and no other trajectory takes one; got trajectory {self.trajectory!r}, "
+                             f"command {self.command!r}")
+        if self.command is not None and self.command not in COMMANDS:
+            raise ValueError(f"unknown command {self.command!r}; expected one of {list(COMMANDS)}")
 
     @property
     def run_id(self) -> str:
@@ -102,10 +120,11 @@ class Case:
     @property
     def cell_id(self) -> str:
         """The run id without the noise seed: the cell whose seeds are one statistic."""
+        motion = self.trajectory if self.command is None else f"{self.trajectory}_{self.command}"
         if self.payload_change_s is None:
-            name = f"{self.controller}-{self.trajectory}-{self.payload_kg:g}kg"
+            name = f"{self.controller}-{motion}-{self.payload_kg:g}kg"
         else:
-            name = f"{self.controller}-{self.trajectory}-0to{self.payload_kg:g}kg-at{self.payload_change_s:g}s"
+            name = f"{self.controller}-{motion}-0to{self.payload_kg:g}kg-at{self.payload_change_s:g}s"
         if self.noise_variance_m2 > 0:
             name += "-noise"
         if self.noise_variance_m2 > 0 or self.velocity_source != "plant":
@@ -126,8 +145,12 @@ class Case:
 
 
 def gains_file(case: Case) -> str | None:
-    """The gains overlay ``case`` runs with (:data:`NOISE_FREE_GAINS` without noise), None: the parameter file's."""
-    return None if case.noise_variance_m2 > 0 else NOISE_FREE_GAINS
+    """The gains overlay ``case`` runs with (:data:`NOISE_FREE_GAINS` without noise), None: the parameter file's.
+
+    A commanded motion runs with the parameter file's gains, as the nodes do by default: its row is what a
+    client commanding the arm gets.
+    """
+    return None if case.noise_variance_m2 > 0 or case.command is not None else NOISE_FREE_GAINS
 
 
 def model_based_controllers() -> list[str]:
@@ -143,7 +166,8 @@ def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int 
     ``sine_20`` and ``quintic`` at 0 kg, FFOPID on ``pick_and_place`` at 4 kg and FFOPID's
     noise pair. With ``payload_estimation``, every run of a model-based controller
     (:func:`model_based_controllers`) is repeated with the online payload estimate (``-pe``), and
-    the full study adds :data:`PAYLOAD_CHANGE` for the paper's controller, plain and ``-pe``.
+    the full study adds :data:`PAYLOAD_CHANGE` for the paper's controller, plain and ``-pe``. Both end
+    with the commanded motions (:mod:`.commanded`): every controller, each command, 0 kg, plain.
     """
     cases = _plain_cases(quick)
     if payload_estimation:
@@ -153,6 +177,7 @@ def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int 
             trajectory, at_s, payload_kg = PAYLOAD_CHANGE
             cases += [Case(PAPER_CONTROLLER, trajectory, payload_kg, payload_estimation=pe, payload_change_s=at_s)
                       for pe in (False, True)]
+    cases += [Case(c, COMMANDED_TRAJECTORY, 0.0, command=command) for command in COMMANDS for c in CONTROLLERS]
     if seeds < 1:
         raise ValueError(f"seeds must be at least 1, got {seeds}")
     return [dataclasses.replace(c, noise_seed=seed) if c.noise_variance_m2 > 0 else c

@@ -15,6 +15,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from pantograph_control.core.closed_loop import compute_metrics
+from pantograph_control.tools.study.commanded import commanded_motion
 from pantograph_control.tools.study.plan import (
     OBSERVER_TYPE,
     START_DESCRIPTION,
@@ -79,6 +80,7 @@ def _record_from_series(case: Case, series: dict, *, backend: str, status: str, 
         payload_change=_payload_change(case),
         noise_seed=case.noise_seed,
         cell_id=case.cell_id,
+        command=case.command,
     )
 
 
@@ -101,7 +103,7 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
         chatter={"force_rate_rms_N_s": nan3, "saturation_share": math.nan},
         start=START_DESCRIPTION, gains={}, paper_max_ee_error_m=None,
         duration_s=math.nan, wall_time_s=math.nan, gains_file="", payload_change=_payload_change(case),
-        noise_seed=case.noise_seed, cell_id=case.cell_id,
+        noise_seed=case.noise_seed, cell_id=case.cell_id, command=case.command,
     )
 
 
@@ -155,7 +157,8 @@ def simulate_case(case: Case, config_path=None, *, duration_s: float | None = No
     config_path : path, optional
         Parameter YAML (default: the package's ``config/pantograph.yaml``).
     duration_s : float, optional
-        Stop after this simulated time [s] (default: the trajectory's end), for quick checks.
+        Stop after this simulated time [s] (default: the trajectory's end; a commanded motion's: its
+        end plus :data:`~pantograph_control.tools.study.commanded.TAIL_S`), for quick checks.
     """
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
@@ -174,7 +177,11 @@ def simulate_case(case: Case, config_path=None, *, duration_s: float | None = No
         settings, controller_type=case.controller, use_estimator=case.velocity_source == "kalman",
         estimator_type=OBSERVER_TYPE,
         payload_estimation=PayloadEstimationSettings(enabled=True) if case.payload_estimation else None)
-    trajectory = make_trajectory(case.trajectory, settings.trajectories, kinematics)
+    if case.command is None:
+        trajectory = make_trajectory(case.trajectory, settings.trajectories, kinematics)
+    else:  # the commanded trajectory with the case's command accepted at t = 0
+        trajectory, motion_s = commanded_motion(settings, case.command)
+        duration_s = motion_s if duration_s is None else duration_s
     plant_settings = _plant_settings(settings.plant or PlantSettings(), case)
     wall0 = time.perf_counter()
     initial_payload_kg = case.payload_kg if case.payload_change_s is None else 0.0
@@ -350,6 +357,9 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     if case.payload_change_s is not None:
         raise ValueError(f"{case.run_id}: a run-time payload change runs in-process only "
                          "(through the nodes: test/test_payload_estimation_nodes.py)")
+    if case.command is not None:
+        raise ValueError(f"{case.run_id}: the study's commanded motions run in-process only (this runner does not "
+                         "send commands to the trajectory node; through the nodes: test/test_commanded_nodes.py)")
     import shutil
     import tempfile
 

@@ -9,12 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from pantograph_control.core.controllers import CONTROLLERS
-from pantograph_control.tools.study.plan import VELOCITY_SOURCES
+from pantograph_control.tools.study.plan import COMMANDED_TRAJECTORY, VELOCITY_SOURCES
 
 __all__ = ["SCHEMA_VERSION", "BACKENDS", "SchemaError", "RunRecord", "validate_record", "validate_results",
            "json_safe"]
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 BACKENDS = ("in-process", "nodes", "synthetic")
 
 
@@ -75,6 +75,8 @@ class RunRecord:
         ``plant.noise_seed`` of a noisy run (one of its cell's seeds), None without noise.
     cell_id : str
         The run id without its seed: the noisy runs of one cell share it (the run id itself without noise).
+    command : str or None
+        The command of a commanded motion (trajectory ``commanded``, e.g. ``goal_0.1m``), else None.
     schema_version : int
     """
 
@@ -105,6 +107,7 @@ class RunRecord:
     payload_change: dict | None = None
     noise_seed: int | None = None
     cell_id: str = ""
+    command: str | None = None
     schema_version: int = SCHEMA_VERSION
 
     def as_dict(self) -> dict:
@@ -209,6 +212,12 @@ def validate_record(record: dict) -> None:
         raise SchemaError(f"noise_seed must be null or an integer >= 0, got {seed!r}")
     if not isinstance(record["cell_id"], str) or not record["run_id"].startswith(record["cell_id"]):
         raise SchemaError(f"cell_id must be a prefix of run_id {record['run_id']!r}, got {record['cell_id']!r}")
+    command = record["command"]
+    if command is not None and not (isinstance(command, str) and command):
+        raise SchemaError(f"command must be null or a non-empty string, got {command!r}")
+    if (command is not None) != (record["trajectory"] == COMMANDED_TRAJECTORY):
+        raise SchemaError(f"command must be set exactly when trajectory is '{COMMANDED_TRAJECTORY}', got trajectory "
+                          f"{record['trajectory']!r}, command {command!r}")
     paper = record["paper_max_ee_error_m"]
     if paper is not None:
         _check("paper_max_ee_error_m", paper, "metric", "ok")

@@ -1,0 +1,57 @@
+"""Thread CPU time of accepting the study's commanded motions: what the trajectory node's callback spends.
+
+Accepting a command builds its whole plan and checks it against the workspace and the ``motion.*``
+limits (:class:`~pantograph_control.core.commands.MotionCommander`). Times, for each command of
+:mod:`pantograph_control.tools.study.commanded` (the study's ``waypoints`` and ``goal_0.1m``), the median
+thread CPU time of building the ``commanded`` trajectory and accepting it, also in the machine-independent
+unit of nominal inverse-dynamics calls timed in the same run. Their tracking errors are rows of the study
+(``pantograph_experiment --only commanded``, results.md "Commanded motions").
+
+Prints and saves ``bench/results/commanded_acceptance.json``. Run from the repository root:
+``python bench/commanded_acceptance.py`` (about a second at idle).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pantograph_control.core.loop_health import measure_nominal_id_call_ns
+from pantograph_control.core.settings import load_settings
+from pantograph_control.tools.study.commanded import COMMANDS, commanded_motion
+
+RESULTS = Path(__file__).resolve().parent / "results" / "commanded_acceptance.json"
+
+
+def acceptance_s(settings, command: str, repeats: int = 21) -> float:
+    """Median thread CPU time of building the trajectory and accepting ``command`` [s]."""
+    samples = []
+    for _ in range(repeats):
+        t0 = time.thread_time_ns()
+        commanded_motion(settings, command)
+        samples.append((time.thread_time_ns() - t0) * 1e-9)
+    return float(np.median(samples))
+
+
+def main() -> dict:
+    settings = load_settings()
+    id_call_s = measure_nominal_id_call_ns(6000) * 1e-9
+    report = {"nominal_id_call_us": id_call_s * 1e6,
+              "limits": {"max_speed_m_s": settings.motion.max_speed_m_s,
+                         "max_acceleration_m_s2": settings.motion.max_acceleration_m_s2},
+              "acceptance": {}}
+    for command in COMMANDS:
+        cpu_s = acceptance_s(settings, command)
+        report["acceptance"][command] = {"thread_cpu_ms": cpu_s * 1e3, "id_calls": cpu_s / id_call_s}
+        print(f"accepting {command}: {cpu_s * 1e3:.3f} ms thread CPU = {cpu_s / id_call_s:.0f} ID calls")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    print(f"nominal inverse dynamics {id_call_s * 1e6:.2f} us/call; saved {RESULTS}")
+    return report
+
+
+if __name__ == "__main__":
+    main()
