@@ -28,6 +28,9 @@
   <!-- launch/*.py (ros2 launch, apt ROS only; without it use the pantograph_launch script). -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <!-- The follow_joint_trajectory action (apt ROS; optional: without it the node logs that it is not served,
+       and the pip install, which has no control_msgs, runs without it). -->
+  <exec_depend>control_msgs</exec_depend>
 
   <!-- Runtime: plain Python (rosdep keys). PyBullet has no distribution package: its rosdep
        key is the pip one, python3-pybullet-pip (rosdistro rosdep/python.yaml). -->

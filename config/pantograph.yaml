@@ -142,6 +142,11 @@
     motion:
       max_speed_m_s: 0.5        # end-effector |Ed|; a 0.1 m goal takes 15/8 * 0.1 / 0.5 = 0.375 s
       max_acceleration_m_s2: 5.0  # end-effector |Edd|
+      # follow_joint_trajectory defaults (JTC's constraints; 0: not checked); a goal's tolerances override them
+      path_tolerance_m: 0.0     # every slider, until the last point
+      goal_tolerance_m: 0.0     # every slider, from the last point on
+      stopped_velocity_tolerance_m_s: 0.01  # the goal's velocity tolerance
+      goal_time_s: 0.0          # after the last point, to meet the goal tolerance; 0: no limit
 
     # ---- ros2_control interop (docs/ros_interface.md, "ros2_control"); every topic off when empty ----
     interop:

@@ -85,13 +85,45 @@ class MotionSettings:
         5.0, unit="m/s^2", gt=0.0, le=1000.0,
         description="Commanded motions: end-effector acceleration limit |Edd| (goals, waypoints, braking).",
     )
+    path_tolerance_m: float = param(
+        0.0, unit="m", ge=0.0, le=1.0,
+        description="follow_joint_trajectory goals: default path tolerance |q_des - q| of every slider until the "
+                    "last point (JTC constraints.<joint>.trajectory); 0: not checked.",
+    )
+    goal_tolerance_m: float = param(
+        0.0, unit="m", ge=0.0, le=1.0,
+        description="follow_joint_trajectory goals: default goal tolerance |q_des - q| of every slider from the "
+                    "last point on (JTC constraints.<joint>.goal); 0: not checked.",
+    )
+    stopped_velocity_tolerance_m_s: float = param(
+        0.01, unit="m/s", ge=0.0, le=10.0,
+        description="follow_joint_trajectory goals: default goal tolerance on each slider's velocity error "
+                    "(JTC constraints.stopped_velocity_tolerance); 0: not checked.",
+    )
+    goal_time_s: float = param(
+        0.0, unit="s", ge=0.0, le=3600.0,
+        description="follow_joint_trajectory goals: default time after the last point within which the goal "
+                    "tolerance must be met (JTC constraints.goal_time); 0: wait without limit.",
+    )
 
     def __post_init__(self):
         check_fields(self, "motion")
 
 
 class CommandRefused(ValueError):
-    """A command was not accepted; the message says why. The motion in progress continues."""
+    """A command was not accepted; the message says why. The motion in progress continues.
+
+    Attributes
+    ----------
+    kind : str
+        ``joints`` (unknown, missing or repeated joint names), ``old_stamp`` (``header.stamp`` in
+        the past) or ``invalid`` (anything else): what a ``follow_joint_trajectory`` result code
+        distinguishes.
+    """
+
+    def __init__(self, message: str, kind: str = "invalid"):
+        super().__init__(message)
+        self.kind = kind
 
 
 def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
@@ -152,11 +184,11 @@ class MotionCommander:
         return isinstance(self.trajectory, CommandedTrajectory)
 
     # ----------------------------------------------------------------- commands
-    def refuse(self, reason: str) -> CommandRefused:
+    def refuse(self, reason: str, kind: str = "invalid") -> CommandRefused:
         """Count a refusal (also one found while converting a message) and return its exception."""
         self.refused += 1
         self.last_refusal = reason
-        return CommandRefused(reason)
+        return CommandRefused(reason, kind)
 
     def joint_trajectory(self, now_s: float, stamp_s: float | None, names: Sequence[str], times_s: Sequence[float],
                          positions, velocities=None, accelerations=None) -> str:
@@ -235,7 +267,7 @@ class MotionCommander:
         try:
             return command(*args)
         except CommandRefused as exc:
-            raise self.refuse(str(exc)) from None
+            raise self.refuse(str(exc), exc.kind) from None
 
     def _joint_trajectory(self, now_s, stamp_s, names, times_s, positions, velocities, accelerations) -> str:
         n = len(times_s)
@@ -293,7 +325,7 @@ class MotionCommander:
             raise CommandRefused(f"header.stamp is not finite: {stamp_s}")
         if stamp_s < now_s - PAST_STAMP_TOLERANCE_S:
             raise CommandRefused(f"header.stamp is {now_s - stamp_s:.3f} s in the past (more than "
-                                 f"{PAST_STAMP_TOLERANCE_S} s); use a zero stamp to start now")
+                                 f"{PAST_STAMP_TOLERANCE_S} s); use a zero stamp to start now", "old_stamp")
         if stamp_s > now_s + FUTURE_STAMP_LIMIT_S:
             raise CommandRefused(f"header.stamp is {stamp_s - now_s:.3f} s ahead (more than {FUTURE_STAMP_LIMIT_S:g} s: "
                                  f"another clock?); use a zero stamp to start now")
@@ -303,12 +335,14 @@ class MotionCommander:
         names = list(names)
         unknown = sorted(set(names) - set(self.joint_names))
         if unknown:
-            raise CommandRefused(f"unknown joint name(s) {unknown}; expected {list(self.joint_names)} in any order")
+            raise CommandRefused(f"unknown joint name(s) {unknown}; expected {list(self.joint_names)} in any order",
+                                 "joints")
         if len(names) != len(set(names)):
-            raise CommandRefused(f"repeated joint name(s) in {names}")
+            raise CommandRefused(f"repeated joint name(s) in {names}", "joints")
         missing = [j for j in self.joint_names if j not in names]
         if missing:
-            raise CommandRefused(f"missing joint name(s) {missing}; every one of {list(self.joint_names)} is needed")
+            raise CommandRefused(f"missing joint name(s) {missing}; every one of {list(self.joint_names)} is needed",
+                                 "joints")
         return [names.index(j) for j in self.joint_names]
 
     @staticmethod

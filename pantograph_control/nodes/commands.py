@@ -16,7 +16,8 @@ at once (a window from the current grid point), a refused one gets one WARN line
 reason, is counted and kept in the node's diagnostics, and leaves the motion unchanged.
 ``motion_state`` (``diagnostic_msgs/DiagnosticArray``, one status) reports the motion at
 :data:`MOTION_STATE_HZ` on the node's clock (once a second with a paper trajectory), and at once
-after each command.
+after each command. Where ``control_msgs`` imports, the ``follow_joint_trajectory`` action takes the
+``joint_trajectory`` path too (:mod:`pantograph_control.nodes.follow_joint_trajectory`).
 """
 
 from __future__ import annotations
@@ -42,10 +43,6 @@ _COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 _STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
-def _seconds(duration) -> float:
-    return duration.sec + duration.nanosec * 1e-9
-
-
 def _cartesian_points(msg: MultiDOFJointTrajectory):
     """``(times, translations, linear velocities, linear accelerations)``; refuses rotations."""
     times, E, V, A = [], [], [], []
@@ -57,7 +54,7 @@ def _cartesian_points(msg: MultiDOFJointTrajectory):
         if (r.x, r.y, r.z) != (0.0, 0.0, 0.0) or r.w not in (0.0, 1.0):
             raise CommandRefused(f"point {i}: translations only; the rotation must be the identity, got "
                                  f"({r.x}, {r.y}, {r.z}, {r.w})")
-        times.append(_seconds(point.time_from_start))
+        times.append(cv.duration_to_s(point.time_from_start))
         t = point.transforms[0].translation
         E.append([t.x, t.y, t.z])
         for out, twists, what in ((V, point.velocities, "velocities"), (A, point.accelerations, "accelerations")):
@@ -90,6 +87,9 @@ class CommandInterface:
         node.create_subscription(MultiDOFJointTrajectory, "cartesian_trajectory", self._on_cartesian, _COMMAND_QOS)
         self.pub_state = node.create_publisher(DiagnosticArray, "motion_state", _COMMAND_QOS)
         self._state_subscription = None
+        from pantograph_control.nodes.follow_joint_trajectory import make_action_server
+
+        self.action = make_action_server(self)  # None without control_msgs (one INFO line)
         # A paper trajectory only refuses: its motion_state (which says so) once a second is enough.
         node.create_timer(1.0 / MOTION_STATE_HZ if self.commander.enabled else 1.0, self.publish_state)
 
@@ -100,7 +100,8 @@ class CommandInterface:
         when the node hands its windows to a controller in the process (composed, real time): there
         the parsing would hold the GIL the 1 kHz loop's thread needs.
         """
-        if self._state_subscription is None and self.commander.enabled and not self.node.windows_in_process:
+        in_process = self.node.windows_in_process and self.action is None  # the action needs the states
+        if self._state_subscription is None and self.commander.enabled and not in_process:
             self._state_subscription = self.node.create_subscription(JointState, "joint_states",
                                                                      self._on_joint_state, _STATE_QOS)
 
@@ -113,37 +114,54 @@ class CommandInterface:
 
     # ------------------------------------------------------------- time
     def _times(self, stamp) -> tuple[float, float | None]:
-        """Trajectory time now and of ``stamp`` (None for a zero stamp) [s]."""
+        """Trajectory time now and of ``stamp`` (None for a zero stamp or none) [s]."""
         epoch = self.node.stream.epoch_ns
         if epoch is None:
             raise CommandRefused("no controller has subscribed yet: the stream has not started")
-        stamp_ns = cv.time_to_ns(stamp)
+        stamp_ns = 0 if stamp is None else cv.time_to_ns(stamp)
         now_s = (self.node.now_ns() - epoch) * 1e-9
         return now_s, None if stamp_ns == 0 else (stamp_ns - epoch) * 1e-9
 
-    def _run(self, kind: str, command) -> None:
+    def run(self, kind: str, command, preempt: bool = True) -> CommandRefused | None:
+        """Run ``command()`` (a summary, or :class:`CommandRefused`): log it, stream it, answer on motion_state.
+
+        An accepted command preempts the active ``follow_joint_trajectory`` goal (unless ``preempt`` is
+        False: the action's own stop). Returns the refusal, or None if accepted.
+        """
         counted = self.commander.refused
         try:
             summary = command()
         except CommandRefused as exc:
             if self.commander.refused == counted:  # refused while converting, before the core saw it
-                self.commander.refuse(str(exc))
+                self.commander.refuse(str(exc), exc.kind)
             self.node.get_logger().warning(f"{kind} refused: {exc}")
+            refusal = exc
         else:
             self.node.get_logger().info(summary)
             self.node.publish_window_now()
+            if preempt and self.action is not None:
+                self.action.preempt()
+            refusal = None
         self.publish_state()  # the answer at once
+        return refusal
+
+    def joint_trajectory_command(self, msg: JointTrajectory) -> str:
+        """Hand a ``JointTrajectory`` (topic or action goal) to the core; its summary, or :class:`CommandRefused`."""
+        now_s, stamp_s = self._times(msg.header.stamp)
+        points = msg.points
+        return self.commander.joint_trajectory(
+            now_s, stamp_s, list(msg.joint_names), [cv.duration_to_s(p.time_from_start) for p in points],
+            [list(p.positions) for p in points], [list(p.velocities) for p in points],
+            [list(p.accelerations) for p in points])
+
+    def stop_command(self) -> str:
+        """Brake to rest within the limits and hold (a cancelled or aborted action goal)."""
+        now_s, _ = self._times(None)
+        return self.commander.stop(now_s)
 
     # ---------------------------------------------------------- commands
     def _on_joint_trajectory(self, msg: JointTrajectory) -> None:
-        def command():
-            now_s, stamp_s = self._times(msg.header.stamp)
-            points = msg.points
-            return self.commander.joint_trajectory(
-                now_s, stamp_s, list(msg.joint_names), [_seconds(p.time_from_start) for p in points],
-                [list(p.positions) for p in points], [list(p.velocities) for p in points],
-                [list(p.accelerations) for p in points])
-        self._run("joint_trajectory", command)
+        self.run("joint_trajectory", lambda: self.joint_trajectory_command(msg))
 
     def _on_goal(self, msg: PointStamped) -> None:
         def command():
@@ -151,22 +169,25 @@ class CommandInterface:
                 raise CommandRefused(f"goal frame '{msg.header.frame_id}' is not '{cv.WORLD_FRAME}' (the base frame)")
             now_s, stamp_s = self._times(msg.header.stamp)
             return self.commander.goal(now_s, stamp_s, [msg.point.x, msg.point.y, msg.point.z])
-        self._run("goal", command)
+        self.run("goal", command)
 
     def _on_cartesian(self, msg: MultiDOFJointTrajectory) -> None:
         def command():
             times, E, V, A = _cartesian_points(msg)
             now_s, stamp_s = self._times(msg.header.stamp)
             return self.commander.cartesian_trajectory(now_s, stamp_s, times, E, V, A)
-        self._run("cartesian_trajectory", command)
+        self.run("cartesian_trajectory", command)
 
     # ------------------------------------------------------------ state
     def _on_joint_state(self, msg: JointState) -> None:
         try:
-            stamp_ns, q, _ = cv.parse_joint_state(msg)
+            stamp_ns, q, qd = cv.parse_joint_state(msg)
         except cv.ConversionError:
             return  # the controller counts bad states; the error against the plan just skips it
         self._actual = (stamp_ns, q)
+        epoch = self.node.stream.epoch_ns
+        if self.action is not None and epoch is not None:
+            self.action.check((stamp_ns - epoch) * 1e-9, q, qd)
 
     def status(self) -> dict:
         """The core's motion status now (with the error against the plan once a joint state arrived)."""
@@ -183,6 +204,8 @@ class CommandInterface:
     def publish_state(self) -> None:
         """Publish ``motion_state``: level OK, message the state, the values of :meth:`status`."""
         self._watch_joint_states()
+        if self.action is not None:
+            self.action.publish_feedback()
         values = self.status()
         state = values.pop("state")
         self.pub_state.publish(status_array(self.node.get_clock().now().to_msg(),

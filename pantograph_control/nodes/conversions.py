@@ -77,6 +77,17 @@ def _duration_to_ns(duration: Duration) -> int:
     return int(duration.sec) * 1_000_000_000 + int(duration.nanosec)
 
 
+def duration_to_s(duration: Duration) -> float:
+    """Return ``builtin_interfaces/Duration`` in seconds."""
+    return _duration_to_ns(duration) * 1e-9
+
+
+def s_to_duration(seconds: float) -> Duration:
+    """Return ``seconds`` (>= 0; a negative value becomes 0) as ``builtin_interfaces/Duration``."""
+    sec, nanosec = divmod(max(0, int(round(seconds * 1e9))), 1_000_000_000)
+    return Duration(sec=sec, nanosec=nanosec)
+
+
 def _vector3(values, what: str) -> np.ndarray:
     array = np.asarray(values, dtype=float)
     if array.shape != (3,):

@@ -1,0 +1,241 @@
+"""joint_trajectory_controller's goal semantics for a ``follow_joint_trajectory`` goal (no ROS imports).
+
+The ``control_msgs/action/FollowJointTrajectory`` server of the trajectory node
+(:mod:`pantograph_control.nodes.follow_joint_trajectory`) converts the messages; this module decides,
+as ros2_controllers' joint_trajectory_controller (JTC, ``tolerances.hpp`` and its update loop) does:
+
+* **Tolerances.** Per slider a :class:`StateTolerance` (position [m], velocity [m/s], acceleration
+  [m/s^2]; 0: not checked). The defaults come from ``motion.*`` (JTC's ``constraints``: a path
+  tolerance, a goal tolerance, ``stopped_velocity_tolerance`` on the goal's velocity, ``goal_time``).
+  A goal's ``path_tolerance`` / ``goal_tolerance`` entries override them per joint with
+  :func:`resolve_tolerance`: a positive value replaces the default, 0 keeps it, -1 erases it (not
+  checked); any other negative value, or an unknown joint name, makes the whole goal fall back to the
+  defaults (JTC logs an error and does the same). ``goal_time_tolerance`` resolves the same way.
+* **Checks** (:meth:`GoalMonitor.update`, each sample of the actual state against the plan; error
+  ``desired - actual``, an acceleration not measured counts as 0 as in JTC): before the last point's time,
+  and on the first sample, every joint within its path tolerance, else ``PATH_TOLERANCE_VIOLATED``; from
+  the last point's time on, every joint within its goal tolerance gives ``SUCCESSFUL``; outside it, once
+  more than ``goal_time_tolerance`` has passed (if that is not 0), ``GOAL_TOLERANCE_VIOLATED``. With a
+  ``goal_time_tolerance`` of 0 the goal waits for its tolerance without limit, as JTC's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["ResultCode", "ERASE", "StateTolerance", "GoalTolerances", "resolve_tolerance", "goal_tolerances",
+           "within_tolerance", "GoalOutcome", "GoalMonitor", "refusal_code"]
+
+#: The tolerance value that erases a default (control_msgs/JointTolerance: the joint moves unrestricted).
+ERASE = -1.0
+
+
+class ResultCode(IntEnum):
+    """``FollowJointTrajectory.Result.error_code`` (control_msgs)."""
+
+    SUCCESSFUL = 0
+    INVALID_GOAL = -1
+    INVALID_JOINTS = -2
+    OLD_HEADER_TIMESTAMP = -3
+    PATH_TOLERANCE_VIOLATED = -4
+    GOAL_TOLERANCE_VIOLATED = -5
+
+
+@dataclass(frozen=True)
+class StateTolerance:
+    """Bounds on ``|desired - actual|`` of one slider; 0 means not checked.
+
+    Attributes
+    ----------
+    position : float
+        [m]
+    velocity : float
+        [m/s]
+    acceleration : float
+        [m/s^2]
+    """
+
+    position: float = 0.0
+    velocity: float = 0.0
+    acceleration: float = 0.0
+
+
+@dataclass(frozen=True)
+class GoalTolerances:
+    """The tolerances of one goal: per slider along the path and at the goal, and the goal time.
+
+    Attributes
+    ----------
+    path : tuple of StateTolerance
+        Before the last point's time (JTC's ``state_tolerance``), one per slider in the plan's order.
+    goal : tuple of StateTolerance
+        From the last point's time on (JTC's ``goal_state_tolerance``).
+    goal_time_s : float
+        How long after the last point's time the goal tolerance may still be missed [s]; 0: no limit.
+    """
+
+    path: tuple
+    goal: tuple
+    goal_time_s: float = 0.0
+
+    @classmethod
+    def defaults(cls, limits, n: int = 3) -> "GoalTolerances":
+        """The defaults of ``motion.*`` (:class:`~pantograph_control.core.commands.MotionSettings`) for ``n`` sliders."""
+        path = StateTolerance(position=limits.path_tolerance_m)
+        goal = StateTolerance(position=limits.goal_tolerance_m, velocity=limits.stopped_velocity_tolerance_m_s)
+        return cls((path,) * n, (goal,) * n, limits.goal_time_s)
+
+
+def resolve_tolerance(default: float, requested: float) -> float:
+    """A goal's tolerance value against the default: > 0 replaces it, 0 keeps it, -1 erases it (0).
+
+    Raises
+    ------
+    ValueError
+        For any other negative or a non-finite value.
+    """
+    requested = float(requested)
+    if not math.isfinite(requested):
+        raise ValueError(f"tolerance {requested} is not finite")
+    if requested > 0.0:
+        return requested
+    if abs(requested - ERASE) < np.finfo(np.float32).eps:
+        return 0.0
+    if requested < 0.0:
+        raise ValueError(f"tolerance {requested:g} is illegal: use > 0, 0 (the default) or -1 (erase)")
+    return float(default)
+
+
+def goal_tolerances(defaults: GoalTolerances, joint_names: Sequence[str], path_tolerance=(), goal_tolerance=(),
+                    goal_time_tolerance_s: float = 0.0) -> tuple[GoalTolerances, str]:
+    """The tolerances of a goal: ``defaults`` with the goal's entries applied, as JTC's ``get_segment_tolerances``.
+
+    Parameters
+    ----------
+    defaults : GoalTolerances
+    joint_names : sequence of str
+        The sliders in the plan's order.
+    path_tolerance, goal_tolerance : sequence of (name, position, velocity, acceleration)
+        The goal's ``path_tolerance`` and ``goal_tolerance`` (control_msgs/JointTolerance).
+    goal_time_tolerance_s : float
+        The goal's ``goal_time_tolerance`` [s].
+
+    Returns
+    -------
+    tolerances : GoalTolerances
+    warning : str
+        Empty, or why the goal's tolerances were ignored and the defaults used (an unknown joint, an
+        illegal value), for one log line.
+    """
+    names = list(joint_names)
+    try:
+        goal_time_s = resolve_tolerance(defaults.goal_time_s, goal_time_tolerance_s)
+    except ValueError as exc:
+        return defaults, f"goal_time_tolerance: {exc}; using the default tolerances"
+    resolved = {"path_tolerance": list(defaults.path), "goal_tolerance": list(defaults.goal)}
+    for field, entries in (("path_tolerance", path_tolerance), ("goal_tolerance", goal_tolerance)):
+        for name, *values in entries:
+            if name not in names:
+                return defaults, (f"joint '{name}' of goal.{field} does not exist (expected one of {names}); "
+                                  "using the default tolerances")
+            i = names.index(name)
+            old = resolved[field][i]
+            try:
+                new = [resolve_tolerance(d, v) for d, v in zip((old.position, old.velocity, old.acceleration), values)]
+            except ValueError as exc:
+                return defaults, f"joint '{name}' of goal.{field}: {exc}; using the default tolerances"
+            resolved[field][i] = StateTolerance(*new)
+    return GoalTolerances(tuple(resolved["path_tolerance"]), tuple(resolved["goal_tolerance"]), goal_time_s), ""
+
+
+def within_tolerance(error: Sequence[float], tolerance: StateTolerance) -> bool:
+    """Whether one slider's ``(position, velocity, acceleration)`` error is within ``tolerance`` (0: not checked)."""
+    return all(not (bound > 0.0 and abs(value) > bound)
+               for value, bound in zip(error, (tolerance.position, tolerance.velocity, tolerance.acceleration)))
+
+
+@dataclass(frozen=True)
+class GoalOutcome:
+    """How a goal ended: ``code`` (:class:`ResultCode`) and ``error_string`` (JTC's wording)."""
+
+    code: ResultCode
+    error_string: str
+
+    @property
+    def succeeded(self) -> bool:
+        return self.code == ResultCode.SUCCESSFUL
+
+
+class GoalMonitor:
+    """Checks the actual state of an accepted goal against its plan and decides its result.
+
+    Parameters
+    ----------
+    tolerances : GoalTolerances
+    end_s : float
+        Trajectory time of the goal's last point [s] (its start plus the last ``time_from_start``).
+    joint_names : sequence of str
+        The sliders in the plan's order (for the messages).
+    """
+
+    def __init__(self, tolerances: GoalTolerances, end_s: float, joint_names: Sequence[str]):
+        self.tolerances = tolerances
+        self.end_s = float(end_s)
+        self.joint_names = tuple(joint_names)
+        self._first = True
+
+    def update(self, t_s: float, error_q, error_qd, error_qdd=None) -> GoalOutcome | None:
+        """Check one sample of ``desired - actual`` at trajectory time ``t_s`` [s]; None: the goal goes on.
+
+        Parameters
+        ----------
+        t_s : float
+            Time of the actual state [s].
+        error_q, error_qd : array of 3
+            Position [m] and velocity [m/s] error, ``desired - actual``.
+        error_qdd : array of 3, optional
+            Acceleration error [m/s^2]; None (not measured) counts as 0, as JTC's empty field.
+        """
+        n = len(self.joint_names)
+        errors = np.column_stack([np.asarray(error_q, dtype=float).reshape(n), np.asarray(error_qd, dtype=float).reshape(n),
+                                  np.zeros(n) if error_qdd is None else np.asarray(error_qdd, dtype=float).reshape(n)])
+        before_last = t_s < self.end_s
+        first, self._first = self._first, False
+        if before_last or first:
+            for i, tolerance in enumerate(self.tolerances.path):
+                if not within_tolerance(errors[i], tolerance):
+                    return GoalOutcome(ResultCode.PATH_TOLERANCE_VIOLATED,
+                                       f"Aborted due to path tolerance violation: {self._describe(i, errors[i], tolerance)} "
+                                       f"at t = {t_s:.3f} s")
+        if before_last:
+            return None
+        outside = [i for i, tolerance in enumerate(self.tolerances.goal) if not within_tolerance(errors[i], tolerance)]
+        if not outside:
+            return GoalOutcome(ResultCode.SUCCESSFUL, "Goal successfully reached!")
+        late_s = t_s - self.end_s
+        if self.tolerances.goal_time_s > 0.0 and late_s > self.tolerances.goal_time_s:
+            i = outside[0]
+            return GoalOutcome(ResultCode.GOAL_TOLERANCE_VIOLATED,
+                               f"Aborted due to goal_time_tolerance exceeding by "
+                               f"{late_s - self.tolerances.goal_time_s:.6f} seconds: "
+                               f"{self._describe(i, errors[i], self.tolerances.goal[i])}")
+        return None
+
+    def _describe(self, i: int, error, tolerance: StateTolerance) -> str:
+        parts = [f"{what} error {value:.6g} {unit} > {bound:g}"
+                 for what, value, bound, unit in zip(("position", "velocity", "acceleration"), error,
+                                                     (tolerance.position, tolerance.velocity, tolerance.acceleration),
+                                                     ("m", "m/s", "m/s^2"))
+                 if bound > 0.0 and abs(value) > bound]
+        return f"{self.joint_names[i]} " + ", ".join(parts)
+
+
+def refusal_code(kind: str) -> ResultCode:
+    """The result code of a refused goal from the refusal's kind (:class:`~pantograph_control.core.commands.CommandRefused`)."""
+    return {"joints": ResultCode.INVALID_JOINTS, "old_stamp": ResultCode.OLD_HEADER_TIMESTAMP}.get(
+        kind, ResultCode.INVALID_GOAL)
