@@ -181,7 +181,10 @@ def test_run_write_and_validate(tmp_path, monkeypatch):
     # The commanded motions: a row per command, max / RMS per controller (paper order), the file's gains.
     moves = text.split("## Commanded motions")[1].split("## Gains used")[0]
     assert "| command | motion + tail [s] | gains | NRIC max / RMS [mm] | IPID max / RMS [mm] | FFOPID" in moves
+    assert "| waypoints | 0.500 | noisy | 0.3 / 0.3 | 0.2 / 0.2 | 0.1 / 0.1 |" in moves
     assert "| goal_0.1m | 0.500 | noisy | 0.3 / 0.3 | 0.2 / 0.2 | 0.1 / 0.1 |" in moves
+    assert by_id["ffopid-commanded_goal_0.1m-0kg"]["gains_file"] == "config/pantograph.yaml"
+    assert "| ipid-commanded_waypoints-0kg | noisy | ok |" in every_run
     assert by_id["ffopid-commanded_goal_0.1m-0kg"]["command"] == "goal_0.1m" and r["command"] is None
     assert "commanded" not in text.split("## Commanded motions")[0]  # not a Table 3 row
     for group in DRAWN_GROUPS:

@@ -9,6 +9,8 @@ tolerances are checked on ``joint_states``, the result codes, feedback, preempti
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -103,7 +105,8 @@ def node(ros_context):
 
     node = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value="lockstep"),
                                                Parameter("trajectory.name", value="commanded")], context=ros_context)
-    assert node.commands.action is None  # the pip install: no control_msgs, no action server
+    if importlib.util.find_spec("control_msgs") is None:
+        assert node.commands.action is None  # the pip install: no control_msgs, no action server
 
     def factory(_node, action_type, name, **callbacks):
         assert action_type is FakeAction and name == "follow_joint_trajectory"
@@ -137,9 +140,11 @@ def _follow_plan(node, goal, t_values, offset=(0.0, 0.0, 0.0)):
     return None
 
 
-def test_without_control_msgs_the_node_says_the_action_is_not_served():
+def test_without_control_msgs_the_node_says_the_action_is_not_served(monkeypatch):
     from pantograph_control.nodes.follow_joint_trajectory import make_action_server
 
+    for name in ("control_msgs", "control_msgs.action"):  # as the pip install, where it does not exist
+        monkeypatch.setitem(sys.modules, name, None)
     lines = []
     interface = SimpleNamespace(node=SimpleNamespace(get_logger=lambda: SimpleNamespace(info=lines.append)))
     assert make_action_server(interface) is None
@@ -237,3 +242,12 @@ def test_cancel_brakes_to_rest_and_ends_the_goal_canceled(node):
     node.commands.publish_state()  # the next motion_state tick handles it
     assert goal.step().error_code == 0 and goal.handle.status == "canceled"
     assert node.commands.commander.kind == "stop" and node.commands.action.active is None
+
+
+def test_a_multi_dof_trajectory_is_refused(node):
+    q0 = node.commands.commander.trajectory.start.q_m
+    request = _request([(1.0, q0 + [0.01, 0.0, 0.0])])
+    request.multi_dof_trajectory = SimpleNamespace(points=[object()])
+    goal = Goal(node.commands.action, request, goal_id=1)
+    assert goal.result.error_code == -1 and "multi_dof_trajectory has 1 points" in goal.result.error_string
+    assert node.commands.commander.refused == 1 and node.commands.commander.accepted == 0

@@ -7,7 +7,8 @@ conversion, :class:`~pantograph_control.core.commands.MotionCommander` acceptanc
 its tolerances and result follow joint_trajectory_controller
 (:mod:`pantograph_control.core.follow_joint_trajectory`):
 
-* Every goal is accepted by the action server; a refused one is aborted at once with
+* Every goal is accepted by the action server; a refused one (also one with ``multi_dof_trajectory``
+  points; the component tolerances are ignored) is aborted at once with
   ``INVALID_JOINTS`` (joint names), ``OLD_HEADER_TIMESTAMP`` (a stamp in the past) or
   ``INVALID_GOAL`` (anything else), ``error_string`` the reason. (JTC rejects such goals without a
   result; accepting them gives the client the code and the reason.)
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pantograph_control.core.commands import CommandRefused
 from pantograph_control.core.follow_joint_trajectory import (
     GoalMonitor,
     GoalOutcome,
@@ -99,7 +101,7 @@ class FollowJointTrajectoryServer:
         from rclpy.task import Future
 
         goal = goal_handle.request
-        refusal = self.interface.run(ACTION_NAME, lambda: self.interface.joint_trajectory_command(goal.trajectory))
+        refusal = self.interface.run(ACTION_NAME, lambda: self._accept(goal))
         if refusal is not None:
             goal_handle.abort()
             return self._result(GoalOutcome(refusal_code(refusal.kind), str(refusal)))
@@ -112,6 +114,14 @@ class FollowJointTrajectoryServer:
         self.active = _Active(goal_handle, GoalMonitor(tolerances, self.interface.commander.end_s, cv.JOINT_NAMES),
                               future)
         return await future
+
+    def _accept(self, goal) -> str:
+        """Hand the goal's trajectory to the core (:class:`CommandRefused` if it cannot take it)."""
+        multi_dof = getattr(goal, "multi_dof_trajectory", None)
+        if multi_dof is not None and multi_dof.points:
+            raise CommandRefused(f"multi_dof_trajectory has {len(multi_dof.points)} points: not supported (slider "
+                                 "joints only; end-effector waypoints go to the cartesian_trajectory topic)")
+        return self.interface.joint_trajectory_command(goal.trajectory)
 
     def _on_cancel(self, goal_handle):
         """Cancel the active goal only (the arm brakes at the next check)."""
