@@ -5,11 +5,15 @@ observer) at 0 and 4 kg, plain and with the online payload estimate, for ``plant
 0..N-1, sequentially in this process. Prints the max end-effector error per seed (and, per window,
 the first 40 ms, 40-200 ms and the rest), the ``-pe`` runs' ratio to the plain run of the same seed,
 saves ``bench/results/noise_seeds.json`` and plots the estimate of the ``-pe`` runs against time
-(``docs/figures/payload_estimate_seeds.png``), with, for comparison, the ``-pe`` runs again under the
-earlier weighting of the residual (its filtered noise variance counted as white, nominal masses only:
-what let the noise drag the estimate).
+(``docs/figures/payload_estimate_seeds.png``). For comparison, every cell again with the observer's
+steady-state gain from the first sample (its start before the cold-start gain,
+``estimator.cold_start_disturbance_std_m_s2``), and the ``-pe`` runs under the earlier weighting of the
+residual (its filtered noise variance counted as white, nominal masses only: what let the noise drag the
+estimate). Then the held-out seeds N..N+H-1 (shipped code and steady-state start), which no setting was
+chosen on.
 
-Run from the repository root: ``nice -n 5 python bench/noise_seeds.py [--seeds 10]`` (about 3 min of CPU).
+Run from the repository root: ``nice -n 5 python bench/noise_seeds.py [--seeds 10] [--holdout 10]``
+(about 12 min of CPU).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from unittest import mock
 
 import numpy as np
 
+from pantograph_control.core.estimation import DisturbanceObserver
 from pantograph_control.core.payload_estimation import PayloadEstimator
 from pantograph_control.tools.study.plan import NOISE_VARIANCE_M2, Case
 from pantograph_control.tools.study.runners import simulate_case
@@ -47,10 +52,10 @@ def cases() -> list[Case]:
             for pe in (False, True) for payload in (0.0, 4.0)]
 
 
-def run_cell(case: Case, seeds: int) -> tuple[dict, dict]:
-    """Max error per seed and per window [mm], and the payload estimate series of a ``-pe`` cell."""
+def run_cell(case: Case, seeds) -> tuple[dict, dict]:
+    """Max error per seed of ``seeds`` and per window [mm], and the payload estimate series of a ``-pe`` cell."""
     rows, traces = [], {}
-    for seed in range(seeds):
+    for seed in seeds:
         output = simulate_case(dataclasses.replace(case, noise_seed=seed))
         t = output.series["t_s"]
         error = 1e3 * np.linalg.norm(output.series["ee_desired_m"] - output.series["ee_actual_m"], axis=1)
@@ -58,41 +63,71 @@ def run_cell(case: Case, seeds: int) -> tuple[dict, dict]:
         if case.payload_estimation:
             traces[seed] = (t, output.series["payload_estimate_kg"])
     rows = np.array(rows)
-    return {"max_mm": rows[:, 0].tolist(), "window_max_mm": rows[:, 1:].tolist()}, traces
+    return {"seeds": list(seeds), "max_mm": rows[:, 0].tolist(), "window_max_mm": rows[:, 1:].tolist()}, traces
+
+
+def steady_state_start(self) -> np.ndarray:
+    """The observer's gain before the cold start: the steady-state gain from the first sample on."""
+    return self.steady_gain
+
+
+#: Variants run besides the shipped code: label, (class, method, replacement), cells (payload estimation?).
+VARIANTS = (
+    ("", None, (False, True)),
+    (" (steady-state start)", (DisturbanceObserver, "_next_gain", steady_state_start), (False, True)),
+    (" (earlier weighting)", (PayloadEstimator, "_residual_covariance", earlier_weighting), (True,)),
+)
+
+
+def run_table(seeds, variants=VARIANTS, show_windows: bool = True) -> tuple[dict, dict]:
+    """Every variant's cells over ``seeds``: ``{name: cell}`` (printed) and the ``-pe`` estimate traces."""
+    table, traces = {}, {}
+    for label, patch, with_pe in variants:
+        for case in cases():
+            if case.payload_estimation not in with_pe:
+                continue
+            if patch is None:
+                cell, trace = run_cell(case, seeds)
+            else:
+                with mock.patch.object(*patch):
+                    cell, trace = run_cell(case, seeds)
+            name = case.run_id + label
+            if case.payload_estimation:
+                plain = table.get(case.plain.run_id + label, table[case.plain.run_id])  # same code, else shipped
+                cell["ratio_to_plain"] = [e / p for e, p in zip(cell["max_mm"], plain["max_mm"])]
+                traces[(label, case.payload_kg)] = trace
+            table[name] = cell
+            print(f"{name:58s} max   " + " ".join(f"{e:.3f}" for e in cell["max_mm"]), flush=True)
+            for (lo, hi), column in zip(WINDOWS_S, np.array(cell["window_max_mm"]).T if show_windows else ()):
+                print(f"{'':58s} {lo:.2f}-{hi:<4.2f} " + " ".join(f"{e:.3f}" for e in column))
+            if "ratio_to_plain" in cell:
+                print(f"{'':58s} / plain " + " ".join(f"{e:.3f}" for e in cell["ratio_to_plain"]))
+    return table, traces
 
 
 def main(argv=None) -> dict:
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--seeds", type=int, default=10, help="noise seeds 0..N-1 (the study's)")
+    parser.add_argument("--holdout", type=int, default=10,
+                        help="then seeds N..N+H-1, the shipped code and the steady-state start (0: none)")
     parser.add_argument("--plot", type=Path, default=FIGURE)
     args = parser.parse_args(argv)
     cpu0 = time.process_time()
-    table, traces = {}, {}
-    variants = [(case, "") for case in cases()] + [(case, " (earlier weighting)") for case in cases()
-                                                     if case.payload_estimation]
-    for case, label in variants:
-        if label:
-            with mock.patch.object(PayloadEstimator, "_residual_covariance", earlier_weighting):
-                cell, trace = run_cell(case, args.seeds)
-        else:
-            cell, trace = run_cell(case, args.seeds)
-        name = case.run_id + label
-        if case.payload_estimation:
-            plain = table[case.plain.run_id]["max_mm"]
-            cell["ratio_to_plain"] = [e / p for e, p in zip(cell["max_mm"], plain)]
-            traces[(label, case.payload_kg)] = trace
-        table[name] = cell
-        print(f"{name:58s} max   " + " ".join(f"{e:.3f}" for e in cell["max_mm"]), flush=True)
-        for (lo, hi), column in zip(WINDOWS_S, np.array(cell["window_max_mm"]).T):
-            print(f"{'':58s} {lo:.2f}-{hi:<4.2f} " + " ".join(f"{e:.3f}" for e in column))
-        if "ratio_to_plain" in cell:
-            print(f"{'':58s} / plain " + " ".join(f"{e:.3f}" for e in cell["ratio_to_plain"]))
+    id_call_ns = measure_nominal_id_call_ns()
+    table, traces = run_table(range(args.seeds))
+    print(f"holdout seeds {args.seeds}..{args.seeds + args.holdout - 1}")
+    holdout = run_table(range(args.seeds, args.seeds + args.holdout), VARIANTS[:2], show_windows=False)[0] \
+        if args.holdout > 0 else {}
     plot(traces, args.plot)
-    results = {"seeds": args.seeds, "windows_s": [[lo, hi if np.isfinite(hi) else None] for lo, hi in WINDOWS_S],
-               "cells": table, "cpu_s": time.process_time() - cpu0}
+    results = {"seeds": args.seeds, "holdout_seeds": list(range(args.seeds, args.seeds + args.holdout)),
+               "windows_s": [[lo, hi if np.isfinite(hi) else None] for lo, hi in WINDOWS_S],
+               "cells": table, "holdout_cells": holdout, "cpu_s": time.process_time() - cpu0,
+               "nominal_id_call_ns": id_call_ns}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    print(f"saved {RESULTS} and {args.plot}")
+    print(f"nominal ID call {id_call_ns:.0f} ns; saved {RESULTS} and {args.plot}")
     return results
 
 

@@ -88,6 +88,7 @@
       acceleration_noise_variance_m2_s4: 2.0    # unmodelled acceleration per sample; larger = faster, noisier (docs/tuning.md)
       use_acceleration_hint: true               # predict with qdd_D: removes the lag on the trajectory
       disturbance_rate_noise_variance_m2_s6: 30.0   # kalman_disturbance: change per sample of the model error's rate
+      cold_start_disturbance_std_m_s2: 1.5      # kalman_disturbance: model error's prior std at a reset (a 4 kg payload's weight)
 
     # ---- trajectories (paper section 7; docs/trajectories.md) --------------------------------
     # All points are end-effector positions E (x, y, z) [m]; the slider set-points are E / (5.75, -4.75, -4.75).

@@ -410,3 +410,78 @@ def test_in_the_loop_the_disturbance_observer_removes_the_unknown_payloads_bias(
     assert error["kalman"] > 1.5 * error["measured"]  # the biased observer
     assert error["kalman_disturbance"] < 1.25 * error["measured"]
     assert error["kalman_disturbance"] < 0.5 * error["kalman"]
+
+
+def _cold_start_observer(std):
+    return DisturbanceObserver(RATE, 1e-9, 2.0, disturbance_rate_noise_variance_m2_s6=30.0,
+                               cold_start_disturbance_std_m_s2=std)
+
+
+def test_cold_start_gain_follows_the_riccati_recursion_from_one_raw_sample_to_the_steady_state_gain():
+    """After a reset the gain is the time-varying Kalman gain from the cold start's covariance (position
+    one raw sample, disturbance less known than in steady state), then exactly the steady-state gain."""
+    est = _cold_start_observer(1.5)
+    steady = est.steady_gain.copy()
+    np.testing.assert_array_equal(est.gain, steady)  # before the first sample: what the tuning analyses
+    F = disturbance_transition(T)
+    G = np.array([[0.5 * T * T], [T], [0.0], [0.0]])
+    Q = 2.0 * (G @ G.T) + np.diag([0.0, 0.0, 0.0, 30.0])
+    P = est.covariance.copy()
+    P[0, :] = P[:, 0] = 0.0
+    P[0, 0], P[2, 2] = 1e-9, P[2, 2] + 1.5**2
+    first = None
+    for k in range(1000):
+        Pm = F @ P @ F.T + Q
+        L = Pm[:, 0] / (Pm[0, 0] + 1e-9)
+        P = Pm - np.outer(L, Pm[0, :])
+        est.update(np.zeros(3), acceleration_hint=np.zeros(3))
+        first = est.gain.copy() if first is None else first
+        if np.array_equal(est.gain, steady):
+            break
+        np.testing.assert_allclose(est.gain, L, rtol=1e-12)
+    assert 10 < k < 500, k  # a transient of tens of samples, not a second filter
+    assert first[0] > steady[0]  # the first sample is one raw measurement: the next ones weigh more
+    assert first[1] < steady[1] and first[2] < steady[2]  # the velocity (known at the reset) and d rise later
+    for _ in range(5):
+        est.update(np.zeros(3), acceleration_hint=np.zeros(3))
+        np.testing.assert_array_equal(est.gain, steady)
+    est.reset(np.zeros(3))
+    est.update(np.zeros(3), acceleration_hint=np.zeros(3))
+    np.testing.assert_array_equal(est.gain, first)  # every reset is a cold start
+
+
+def test_without_a_cold_start_prior_the_observer_keeps_its_steady_state_gain():
+    est = _cold_start_observer(None)
+    est.reset(np.zeros(3))
+    for _ in range(20):
+        est.update(SIGMA * np.ones(3), acceleration_hint=np.zeros(3))
+        np.testing.assert_array_equal(est.gain, est.steady_gain)
+
+
+def test_cold_start_finds_an_unknown_initial_disturbance_sooner():
+    """A weight the model does not know (a constant unexplained acceleration from t = 0), noisy positions:
+    over 200 noise draws the cold start's disturbance estimate is closer to it during the first 60 ms."""
+    rng = np.random.default_rng(7)
+    a0 = np.array([0.5, -1.5, 0.8])  # [m/s^2]
+    n = 60
+    t = np.arange(n)[:, None] * T
+    q = 0.5 * a0 * t**2
+    error = {}
+    for std in (None, 1.5):
+        e = []
+        for _ in range(200):
+            z = q + SIGMA * rng.standard_normal((n, 3))
+            est = _cold_start_observer(std)
+            est.reset(z[0])
+            for k in range(n):
+                est.update(z[k], acceleration_hint=np.zeros(3))
+                e.append(est.disturbance_m_s2 - a0)
+        error[std] = float(np.sqrt(np.mean(np.square(e))))
+    assert error[1.5] < 0.95 * error[None], error
+
+
+def test_make_estimator_passes_the_cold_start_prior():
+    est = make_estimator(EstimatorSettings(type="kalman_disturbance", cold_start_disturbance_std_m_s2=0.0), RATE)
+    assert est._cold_start_P is not None and est._cold_start_P[0, 0] == EstimatorSettings().position_noise_variance_m2
+    with pytest.raises(ConfigError, match="cold_start_disturbance_std_m_s2"):
+        EstimatorSettings(cold_start_disturbance_std_m_s2=-1.0)

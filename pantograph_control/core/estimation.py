@@ -99,6 +99,11 @@ class EstimatorSettings:
     disturbance_rate_noise_variance_m2_s6 : float
         ``kalman_disturbance`` only: variance ``s_dd^2`` of the change per sample
         of the disturbance acceleration's rate [m^2/s^6], > 0.
+    cold_start_disturbance_std_m_s2 : float
+        ``kalman_disturbance`` only: prior standard deviation of the disturbance
+        acceleration at a reset [m/s^2], >= 0, on top of its steady-state one. The
+        default 1.5 is the unknown payload's weight, 4 kg x 46.6 N/kg on a 125 kg
+        slider mass (y at home).
     """
 
     type: str = param(
@@ -121,6 +126,12 @@ class EstimatorSettings:
         30.0, unit="m^2/s^6", gt=0.0, le=1.0e15,
         description="kalman_disturbance only: variance of the change per sample of the disturbance "
                     "acceleration's rate; larger: the bias state follows faster.",
+    )
+    cold_start_disturbance_std_m_s2: float = param(
+        1.5, unit="m/s^2", ge=0.0, le=1.0e6,
+        description="kalman_disturbance only: prior std of the disturbance acceleration at a reset, on top "
+                    "of its steady-state one (the gain then follows the Riccati recursion from the reset "
+                    "until it is the steady-state gain); 1.5: a 4 kg payload's weight on y.",
     )
 
     def __post_init__(self):
@@ -156,6 +167,17 @@ def kalata_gains(period_s: float, acceleration_noise_variance: float, position_n
     return alpha, beta
 
 
+def riccati_step(F, Q, position_noise_variance: float, P):
+    """One period of the Kalman filter's covariance for a measurement of the first state.
+
+    Returns the gain ``L = P-[:, 0] / (P-_00 + r)`` with ``P- = F P F^T + Q`` and the
+    *a posteriori* covariance ``(I - L H) P-`` (shapes as in :func:`riccati_gain`).
+    """
+    Pm = F @ P @ F.T + Q
+    L = Pm[:, 0] / (Pm[0, 0] + position_noise_variance)
+    return L, Pm - np.outer(L, Pm[0, :])
+
+
 def riccati_gain(F, Q, position_noise_variance: float, P0, *, tol: float = 1e-13, max_iter: int = 200000):
     """Steady-state gain of a Kalman filter that measures the first state, by iterating the Riccati recursion.
 
@@ -177,13 +199,10 @@ def riccati_gain(F, Q, position_noise_variance: float, P0, *, tol: float = 1e-13
     P : ndarray, shape (n, n)
         Steady-state *a posteriori* covariance.
     """
-    r = position_noise_variance
     P = np.asarray(P0, dtype=float)
     L = np.zeros(P.shape[0])
     for _ in range(max_iter):
-        Pm = F @ P @ F.T + Q
-        L_new = Pm[:, 0] / (Pm[0, 0] + r)
-        P = Pm - np.outer(L_new, Pm[0, :])
+        L_new, P = riccati_step(F, Q, position_noise_variance, P)
         if np.max(np.abs(L_new - L) / np.maximum(np.abs(L_new), 1e-300)) < tol:
             return L_new, P
         L = L_new
@@ -236,12 +255,18 @@ def disturbance_gain(
         Steady-state *a posteriori* covariance.
     """
     T = period_s
-    F = disturbance_transition(T)
-    G = np.array([[0.5 * T * T], [T], [0.0], [0.0]])
-    Q = acceleration_noise_variance * (G @ G.T) + np.diag([0.0, 0.0, 0.0, disturbance_rate_noise_variance])
     r = position_noise_variance
     P0 = np.diag([r, r / T**2, r / T**4, r / T**6])
-    return riccati_gain(F, Q, r, P0)
+    return riccati_gain(disturbance_transition(T),
+                        disturbance_process_noise(T, acceleration_noise_variance, disturbance_rate_noise_variance), r, P0)
+
+
+def disturbance_process_noise(period_s: float, acceleration_noise_variance: float,
+                              disturbance_rate_noise_variance: float) -> np.ndarray:
+    """Process noise covariance per period of ``x = (q, qd, d, dd)`` (:func:`disturbance_gain`'s model)."""
+    T = period_s
+    G = np.array([[0.5 * T * T], [T], [0.0], [0.0]])
+    return acceleration_noise_variance * (G @ G.T) + np.diag([0.0, 0.0, 0.0, disturbance_rate_noise_variance])
 
 
 def disturbance_transition(period_s: float) -> np.ndarray:
@@ -417,6 +442,10 @@ class KalmanVelocityEstimator:
         return None
 
 
+#: A cold start's gain is the steady-state one once every entry is within this relative difference.
+COLD_START_GAIN_RTOL = 1e-3
+
+
 class DisturbanceObserver(KalmanVelocityEstimator):
     """Model-based Kalman observer with a disturbance acceleration and its rate per axis.
 
@@ -443,6 +472,15 @@ class DisturbanceObserver(KalmanVelocityEstimator):
     disturbance_rate_noise_variance_m2_s6 : float
         ``s_dd^2`` [m^2/s^6 per period], > 0. Larger: the disturbance is
         followed faster, the velocity is noisier.
+    cold_start_disturbance_std_m_s2 : float or None
+        None: the steady-state gain from the first sample (the linear loop of
+        :mod:`pantograph_control.tools.tuning`). A value [m/s^2]: after a reset
+        the gain follows the Riccati recursion from the covariance of a cold
+        start, the steady-state one with the position a single raw sample
+        (variance ``r``, uncorrelated) and this much more disturbance variance,
+        until it is within :data:`COLD_START_GAIN_RTOL` of ``L``. The steady-state
+        gain trusts the first noisy sample as if it were a filtered estimate and
+        starts the disturbance as if it were known.
 
     Attributes
     ----------
@@ -452,21 +490,51 @@ class DisturbanceObserver(KalmanVelocityEstimator):
 
     name = "kalman_disturbance"
 
-    def __init__(self, rate_hz: float, *args, disturbance_rate_noise_variance_m2_s6: float = 300.0, **kwargs):
+    def __init__(self, rate_hz: float, *args, disturbance_rate_noise_variance_m2_s6: float = 300.0,
+                 cold_start_disturbance_std_m_s2: float | None = None, **kwargs):
         super().__init__(rate_hz, *args, **kwargs)
         require_positive("disturbance_rate_noise_variance_m2_s6", disturbance_rate_noise_variance_m2_s6)
-        self.gain, self.covariance = disturbance_gain(
+        self.steady_gain, self.covariance = disturbance_gain(
             self.period_s, self._acceleration_noise_variance_m2_s4, disturbance_rate_noise_variance_m2_s6,
             self._position_noise_variance_m2,
         )
+        self.gain = self.steady_gain
         self._F = disturbance_transition(self.period_s)
         self._G = np.array([0.5 * self.period_s**2, self.period_s, 0.0, 0.0])
+        self._Q = disturbance_process_noise(self.period_s, self._acceleration_noise_variance_m2_s4,
+                                            disturbance_rate_noise_variance_m2_s6)
+        self._cold_start_P = None
+        if cold_start_disturbance_std_m_s2 is not None:
+            std = require_positive("cold_start_disturbance_std_m_s2", cold_start_disturbance_std_m_s2,
+                                   allow_zero=True)
+            P = self.covariance.copy()
+            P[0, :] = P[:, 0] = 0.0
+            P[0, 0] = self._position_noise_variance_m2
+            P[2, 2] += std**2
+            self._cold_start_P = P
+        self.reset(np.zeros(3))
 
     def reset(self, q, qd=None) -> None:
-        """Restart at ``q`` [m], ``qd`` [m/s] (default 0), with no disturbance."""
+        """Restart at ``q`` [m], ``qd`` [m/s] (default 0), with no disturbance; a cold start if one is set.
+
+        A hand-over from another estimator's estimate is a reset too: its position then counts as one raw sample.
+        """
         super().reset(q, qd)
         self._x = np.zeros((4, 3))  # rows q, qd, d, dd; columns the axes
         self._x[0], self._x[1] = self._q, self._qd
+        if hasattr(self, "steady_gain"):  # not during the base class's constructor
+            self.gain = self.steady_gain
+            self._P = None if self._cold_start_P is None else self._cold_start_P.copy()
+
+    def _next_gain(self) -> np.ndarray:
+        """This sample's gain: the Riccati recursion while a cold start lasts, else the steady-state gain."""
+        if self._P is None:
+            return self.steady_gain
+        L, self._P = riccati_step(self._F, self._Q, self._position_noise_variance_m2, self._P)
+        if np.max(np.abs(L - self.steady_gain) / np.abs(self.steady_gain)) < COLD_START_GAIN_RTOL:
+            self._P = None
+            return self.steady_gain
+        return L
 
     @property
     def disturbance_m_s2(self) -> np.ndarray:
@@ -480,6 +548,7 @@ class DisturbanceObserver(KalmanVelocityEstimator):
         x = self._F @ self._x
         if a is not None:
             x += np.outer(self._G, a)
+        self.gain = self._next_gain()
         x += np.outer(self.gain, z - x[0])
         self._x = x
         self._q, self._qd = x[0].copy(), x[1].copy()  # the model's acceleration is taken at these
@@ -506,5 +575,6 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
         return DisturbanceObserver(
             *filter_settings, model=model,
             disturbance_rate_noise_variance_m2_s6=settings.disturbance_rate_noise_variance_m2_s6,
+            cold_start_disturbance_std_m_s2=settings.cold_start_disturbance_std_m_s2,
         )
     raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {settings.type!r}")  # pragma: no cover
