@@ -190,6 +190,48 @@ def test_decimated_monitoring_topics_are_checked_on_their_own_period(tmp_path):
     assert run.period_s == pytest.approx(0.01) and len(run.t_s) == N // 10
 
 
+def _realtime_decimated_keep(steps):
+    """Indices (ms) of a decimated monitor in real time: one every ``steps[i % len(steps)]`` periods."""
+    keep, i, k = [], 0, 0
+    while i < N:
+        keep.append(i)
+        i += steps[k % len(steps)]
+        k += 1
+    return keep
+
+
+def test_realtime_decimated_topics_are_checked_on_their_spacing_not_a_grid(tmp_path):
+    """Real time skips states: monitors 10-14 ms apart are complete; a 30 ms step is a gap of 2."""
+    monitors = ("desired_end_effector", "actual_end_effector", "tracking_error")
+    keep = _realtime_decimated_keep([10, 11, 12, 13, 14])
+    bag = tmp_path / "rt_complete"
+    _write_bag(bag, drop={k: [i for i in range(N) if i not in keep] for k in monitors}, clock_mode="realtime")
+    run = read_bag(bag)
+    checks = {c.topic: c for c in run.checks}
+    assert checks["/pantograph/tracking_error"].samples == len(keep)
+    assert all(c.missing == 0 and c.gaps_s == [] for c in run.checks)
+    assert run.gaps_s == [] and run.period_s == pytest.approx(0.010) and len(run.t_s) == len(keep)
+
+    # The same stamps but one 30 ms step (two monitor samples lost), and 3 force commands lost.
+    holey = [i for i in keep if not 100 < i < 130]
+    step = next(b - a for a, b in zip(holey, holey[1:]) if b - a > 20)
+    bag = tmp_path / "rt_holes"
+    drop = {k: [i for i in range(N) if i not in holey] for k in monitors} | {"force_command": [300, 301, 302]}
+    _write_bag(bag, drop=drop, clock_mode="realtime")
+    run = read_bag(bag)
+    checks = {c.topic: c for c in run.checks}
+    assert checks["/pantograph/tracking_error"].missing == round(step / 10) - 1
+    assert len(checks["/pantograph/tracking_error"].gaps_s) == 1
+    assert checks["/pantograph/force_command"].missing == 3
+    assert checks["/pantograph/force_command"].gaps_s == [(pytest.approx(0.300), pytest.approx(0.302))]
+    assert checks["/pantograph/joint_states"].missing == 0
+    # Lockstep would refuse exactly these stamps: they are off every grid.
+    bag = tmp_path / "ls_shifted"
+    _write_bag(bag, drop={k: [i for i in range(N) if i not in keep] for k in monitors}, clock_mode="lockstep")
+    with pytest.raises(ReportError, match="off the"):
+        read_bag(bag)
+
+
 def test_plot_lines_break_at_a_gap():
     from pantograph_control.tools.report import _broken
 

@@ -80,7 +80,9 @@ from pantograph_control.tools.recording.topics import (
     architecture_subscriptions,
 )
 from pantograph_control.tools.recording.writer import ROS_DISTRO, bag_writer
-from pantograph_control.tools.recording.lost import header_stamp_ns, RecorderStats, own_period_ns, _GapCounter
+from pantograph_control.tools.recording.lost import (
+    GAP_SPACING, header_stamp_ns, RecorderStats, own_period_ns, spacing_gaps, _GapCounter,
+)
 from pantograph_control.tools.recording.recorder import BagRecorder
 from pantograph_control.tools.recording.recover import recover_bag
 from pantograph_control.tools.recording.cli import main

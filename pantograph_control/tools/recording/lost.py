@@ -72,6 +72,31 @@ def own_period_ns(step_ns: int, control_period_ns: int) -> int:
     return max(1, round(step_ns / control_period_ns)) * control_period_ns
 
 
+#: A step between consecutive stamps longer than this many of the stream's own
+#: periods is a gap (real time: a jittered step is not one).
+GAP_SPACING = 1.5
+
+
+def spacing_gaps(stamps, own_ns: int) -> tuple[list, int]:
+    """Gaps of a real-time stream from the spacing of its sorted, distinct ``stamps`` [ns].
+
+    A step longer than ``GAP_SPACING * own_ns`` is a gap of ``round(step / own_ns) - 1``
+    (at least 1) missing samples; the stamps need not lie on a fixed grid (in real
+    time the controller skips states, so a decimated topic's grid shifts).
+    Returns ``[(first_ns, last_ns)]`` of each gap's missing instants (estimated as
+    one own period after the stamp before it and before the stamp after it) and
+    the number of samples missing in all.
+    """
+    import numpy as np
+
+    stamps = np.asarray(stamps, dtype=np.int64)
+    steps = np.diff(stamps)
+    where = np.flatnonzero(steps > GAP_SPACING * own_ns)
+    gaps = [(int(stamps[i]) + own_ns, max(int(stamps[i]) + own_ns, int(stamps[i + 1]) - own_ns)) for i in where]
+    missing = int(sum(max(1, round(int(steps[i]) / own_ns) - 1) for i in where))
+    return gaps, missing
+
+
 class _GapCounter:
     """Samples missing from a stream on its own period's grid, in O(1) memory.
 

@@ -21,7 +21,11 @@ Samples are joined on their ``header.stamp`` (simulated time in lockstep),
 never interpolated: an instant missing on one topic is left out, listed as a
 gap in the table and shaded on the plots (the lines break there). A lockstep
 bag with a gap is refused, with the topics and where (every lockstep sample is
-published reliably, so a gap means the record is wrong). Times are relative to
+published reliably, so a gap means the record is wrong); a lockstep topic is
+checked on its period's exact grid. In real time (``pantograph.clock_mode`` in
+the bag's metadata) the controller skips states and a decimated topic's grid
+shifts, so a gap there is a step between stamps longer than 1.5 of the topic's
+own periods. Times are relative to
 the run's first sample; a bag whose stamps are all zero falls back to the
 bag's receive times. The slider-space error is ``e / diag(J)`` with ``J`` the
 kinematics' constant Jacobian (the kinematics are linear, eqs. 9-10).

@@ -70,35 +70,54 @@ def _clock_mode(facts: dict, counts: dict) -> str:
     return "lockstep" if counts.get("/clock", 0) else "realtime"
 
 
-def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int) -> tuple[list, int, int]:
+def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
+                 clock_mode: str = "lockstep") -> tuple[list, int, int]:
     """Check control-rate topics' stamps against their period over the run's common span.
 
     The run spans from the first stamp of any checked topic to the earliest last
-    stamp (a recording stops each topic at a slightly different step). A topic
-    published every control period is checked on the grid from the span's start;
-    one published every ``n``-th period (``monitor_decimation``) on its own grid of
-    ``n`` periods from its first stamp (:func:`~pantograph_control.tools.recording.own_period_ns`).
+    stamp (a recording stops each topic at a slightly different step). Each
+    topic's own period is its smallest step as a whole number of control periods
+    (``monitor_decimation``: :func:`~pantograph_control.tools.recording.own_period_ns`).
+    In lockstep a topic published every control period is checked on the grid
+    from the span's start, one published every ``n``-th period on its own grid
+    from its first stamp: every instant is published, so a stamp off the grid or
+    a grid point without one is wrong. In real time the controller skips states,
+    so a decimated topic's stamps drift off any grid: its gaps are the steps
+    longer than ``GAP_SPACING`` own periods
+    (:func:`~pantograph_control.tools.recording.spacing_gaps`).
     Returns the :class:`TopicCheck` per topic and the span's first and last stamps [ns].
     """
+    from pantograph_control.tools.recording import spacing_gaps
+
     start = min(int(s.min()) for s in stamps_by_topic.values())
     end = min(int(s.max()) for s in stamps_by_topic.values())
     checks = []
     for topic, stamps in stamps_by_topic.items():
         inside = stamps[(stamps >= start) & (stamps <= end)]
-        grid, off_grid = _grid(inside, start, end, period_ns)
-        present = np.isin(grid, inside)
-        checks.append(TopicCheck(topic=topic, messages=int(messages.get(topic, len(stamps))),
-                                 samples=int(present.sum()), expected=len(grid),
-                                 gaps_s=_runs(grid, ~present), off_grid=off_grid))
+        count = int(messages.get(topic, len(stamps)))
+        if clock_mode == "lockstep":
+            grid, off_grid = _grid(inside, start, end, period_ns)
+            present = np.isin(grid, inside)
+            checks.append(TopicCheck(topic=topic, messages=count, samples=int(present.sum()), expected=len(grid),
+                                     gaps_s=_runs(grid, ~present), off_grid=off_grid))
+        else:
+            gaps, missing = spacing_gaps(inside, _own_period(inside, period_ns))
+            checks.append(TopicCheck(topic=topic, messages=count, samples=len(inside),
+                                     expected=len(inside) + missing, gaps_s=gaps))
     return checks, start, end
+
+
+def _own_period(stamps: np.ndarray, period_ns: int) -> int:
+    """A stream's own period [ns] from its smallest step (the control period if it has one stamp)."""
+    from pantograph_control.tools.recording import own_period_ns
+
+    steps = np.diff(stamps)
+    return own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
 
 
 def _grid(stamps: np.ndarray, start: int, end: int, period_ns: int) -> tuple[np.ndarray, int]:
     """The grid [ns] a stream's ``stamps`` should fill over ``[start, end]``, and how many lie off it."""
-    from pantograph_control.tools.recording import own_period_ns
-
-    steps = np.diff(stamps)
-    own = own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
+    own = _own_period(stamps, period_ns)
     first = start if own == period_ns or len(stamps) == 0 else int(stamps[0])
     return np.arange(first, end + 1, own, dtype=np.int64), int(np.count_nonzero((stamps - first) % own))
 
@@ -209,7 +228,8 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
     checks, gaps_ns, own_period_s = [], [], rates.control_period_s
     joined = ("desired_end_effector", actual_key, "force_command")
     if use_header:
-        checks, first_ns, last_ns = check_stamps({wanted[k]: series[k][0] for k in series}, counts, period_ns)
+        checks, first_ns, last_ns = check_stamps({wanted[k]: series[k][0] for k in series}, counts, period_ns,
+                                                 clock_mode)
         if allow_gaps is None:
             allow_gaps = clock_mode != "lockstep"
         faulty = [c for c in checks if c.missing or c.off_grid]
@@ -227,10 +247,16 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
         for key in joined[1:]:
             common = np.intersect1d(common, series[key][0])
         common = common[(common >= first_ns) & (common <= last_ns)]
-        if len(common):  # the joined series' own grid (every n-th period when the monitors are decimated)
+        if len(common) and clock_mode == "lockstep":  # the joined series' own grid (every n-th period if decimated)
             grid, _ = _grid(common, first_ns, last_ns, period_ns)
             gaps_ns = _runs(grid, ~np.isin(grid, common))
             own_period_s = float(grid[1] - grid[0]) * 1e-9 if len(grid) > 1 else own_period_s
+        elif len(common):  # real time: the joined stamps' spacing against their own period
+            from pantograph_control.tools.recording import spacing_gaps
+
+            own_ns = _own_period(common, period_ns)
+            gaps_ns, _ = spacing_gaps(common, own_ns)
+            own_period_s = own_ns * 1e-9
     else:  # no header stamps: receive times cannot be joined exactly; the error topic's own samples
         common = series["tracking_error"][0]
     if len(common) == 0:

@@ -52,13 +52,14 @@ class TopicCheck:
     messages : int
         Messages in the bag (re-sent states included).
     samples : int
-        Distinct stamps on the control-period grid of the run.
+        Distinct stamps on the topic's own-period grid (lockstep) or in the span (real time).
     expected : int
-        Periods from the run's first to its last checked stamp, both included.
+        Periods from the run's first to its last checked stamp, both included
+        (real time: the samples plus those missing in the gaps).
     gaps_s : list of (float, float)
         ``(start, end)`` [s] of each stretch of missing samples (relative times).
     off_grid : int
-        Stamps that are not a whole number of periods from the run's start.
+        Stamps that are not a whole number of periods from the run's start (lockstep only).
     """
 
     topic: str
