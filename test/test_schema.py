@@ -215,3 +215,68 @@ def test_an_unknown_top_level_key_is_refused_with_the_known_ones(tmp_path):
     typo = tmp_path / "typo.yaml"
     typo.write_text("/**:\n  ros__parameters:\n    ratez: {control_hz: 500.0}\n")
     assert launch(["--params-file", str(typo), "--duration", "1"]) == 2  # refused before any node starts
+
+
+def _params_file(tmp_path, text: str) -> Path:
+    path = tmp_path / "p.yaml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("section", ["/**", "/**/controller_node", "controller_node", "/pantograph/controller_node"])
+@pytest.mark.parametrize("spelling", [
+    "controller.ffopid.Ki: [5000.0, 1330.0, 1330.0]",
+    "controller: {ffopid.Ki: [5000.0, 1330.0, 1330.0]}",
+    "controller: {ffopid: {Ki: [5000.0, 1330.0, 1330.0]}}",
+])
+def test_dotted_and_nested_keys_are_the_same_in_every_section(tmp_path, section, spelling):
+    """rcl splits a dotted key into its levels: the same value, the same rule (Choi's), in any section."""
+    from pantograph_control.core.settings import check_parameter_file
+
+    path = _params_file(tmp_path, f"{section}:\n  ros__parameters:\n    {spelling}\n")
+    document = read_parameter_file(path, node_name="controller_node")
+    assert document["controller"]["ffopid"]["Ki"] == [5000.0, 1330.0, 1330.0]
+    with pytest.raises(ConfigError, match=r"controller\.ffopid\.Ki\[x\] = 5000\.0 violates Choi's condition"):
+        check_parameter_file(path)
+
+
+@pytest.mark.parametrize("section", ["/**", "/**/controller_node", "/pantograph/controller_node"])
+def test_an_unknown_key_is_refused_in_every_section_with_what_was_expected(tmp_path, section):
+    from pantograph_control.core.settings import check_parameter_file
+
+    path = _params_file(tmp_path, f"{section}:\n  ros__parameters:\n    controler.type: nric\n")
+    with pytest.raises(ConfigError, match=r"unknown top-level key\(s\) \['controler'\] in .*"
+                                          r"expected some of \[.*'controller'"):
+        check_parameter_file(path)
+
+
+def test_a_node_section_refuses_what_its_node_would_ignore_and_a_near_miss_node_name(tmp_path):
+    from pantograph_control.core.settings import check_parameter_file
+
+    stray = _params_file(tmp_path, "/**/plant_node:\n  ros__parameters:\n    controller.type: nric\n")
+    with pytest.raises(ConfigError, match=r"controller\.type \(declared by controller_node\) not declared by "
+                                          r"plant_node"):
+        check_parameter_file(stray)
+    typo = _params_file(tmp_path, "/**/controler_node:\n  ros__parameters:\n    controller.type: nric\n")
+    with pytest.raises(ConfigError, match=r"names no node .*did you mean '/\*\*/controller_node'"):
+        check_parameter_file(typo)
+    twice = _params_file(tmp_path, "/**:\n  ros__parameters:\n    payload_kg: 1.0\n    "
+                                   "controller.type: nric\n    controller: {type: ipid}\n")
+    with pytest.raises(ConfigError, match=r"'controller.type' in .* is given twice"):
+        read_parameter_file(twice)
+    # Sections of nodes that are not ours (a bridge) are theirs to check; the shipped files pass.
+    other = _params_file(tmp_path, "/**/foxglove_bridge:\n  ros__parameters:\n    port: 8765\n")
+    check_parameter_file(other)
+    for path in CONFIGS:
+        check_parameter_file(path)
+
+
+def test_a_section_applies_to_the_nodes_rcl_would_give_it_to():
+    from pantograph_control.core.config import section_applies
+
+    node = "/pantograph/controller_node"
+    assert all(section_applies(p, node) for p in ("/**", "/**/controller_node", "/*/controller_node", node))
+    assert not any(section_applies(p, node) for p in ("controller_node", "/**/plant_node", "/other/controller_node"))
+    assert section_applies("controller_node", "/controller_node")
+    assert section_applies("/**/controller_node", "controller_node")
+    assert not section_applies("/*/controller_node", "/controller_node")

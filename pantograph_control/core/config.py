@@ -42,7 +42,10 @@ __all__ = [
     "Rates",
     "ActuatorLimits",
     "find_share_file",
+    "ALL_NODES_SECTION",
     "read_parameter_file",
+    "read_parameter_sections",
+    "section_applies",
     "read_parameter_files",
     "flatten_parameters",
     "require_positive",
@@ -307,12 +310,25 @@ def find_share_file(relative: str) -> Path:
     raise FileNotFoundError(f"{relative} of {PACKAGE_NAME} not found; searched: {searched}")
 
 
-def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
-    """Read a ROS 2 parameter YAML file into one nested dict.
+#: The section of a parameter file that applies to every node.
+ALL_NODES_SECTION = "/**"
 
-    The ``/**`` (all nodes) section is read first; the section of ``node_name``
-    (if given and present) is merged over it, as ``--params-file`` does.
-    A plain mapping without ``ros__parameters`` is accepted too.
+
+def read_parameter_sections(path: str | os.PathLike | None = None) -> dict[str, dict]:
+    """Each section of a ROS 2 parameter YAML file: ``{node pattern: nested parameters}``, in file order.
+
+    ``ros__parameters`` of every section (``/**``, ``/**/controller_node``, ...)
+    as one nested mapping: a dotted key (``controller.ffopid.Ki``) is split into
+    its levels exactly as rcl's parser does, so the dotted and the nested
+    spellings are one and the same everywhere. A plain mapping without
+    ``ros__parameters`` is read as the ``/**`` section.
+
+    Raises
+    ------
+    ConfigError
+        If the file is not YAML, not a mapping, a section is not a mapping, or
+        a parameter is given twice (dotted and nested, say) or as both a value
+        and a section.
     """
     path = Path(path) if path is not None else find_share_file(DEFAULT_CONFIG)
     try:
@@ -323,11 +339,83 @@ def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | 
     if not isinstance(document, dict):
         raise ConfigError(f"{path} must hold a mapping at the top level")
     if not any(isinstance(v, dict) and "ros__parameters" in v for v in document.values()):
-        return document
+        return {ALL_NODES_SECTION: _undotted(document, f"{path}")}
+    sections: dict[str, dict] = {}
+    for key, body in document.items():
+        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters", {}), dict):
+            raise ConfigError(f"section '{key}' of {path} must be a mapping with a 'ros__parameters' mapping "
+                              f"(node: {{ros__parameters: {{name: value}}}}), got {body!r}")
+        sections[str(key)] = _undotted(body.get("ros__parameters") or {}, f"{path} [{key}]")
+    return sections
+
+
+def _undotted(mapping: Mapping, where: str) -> dict:
+    """``mapping`` with every dotted key split into nested levels (``a.b: v`` is ``a: {b: v}``)."""
+    result: dict = {}
+    for key, value in mapping.items():
+        parts = str(key).split(".") if isinstance(key, str) else [key]
+        if any(part == "" for part in parts):
+            raise ConfigError(f"parameter name {key!r} in {where} has an empty level; expected names like a.b.c")
+        node, name = result, ".".join(map(str, parts))
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{name!r} in {where}: {part!r} is a value, not a section")
+            node = child
+        value = _undotted(value, where) if isinstance(value, Mapping) else value
+        leaf = parts[-1]
+        if leaf in node and not (isinstance(node[leaf], dict) and isinstance(value, dict)):
+            raise ConfigError(f"{name!r} in {where} is given twice (a dotted and a nested spelling?); "
+                              "expected each parameter once")
+        if leaf in node:
+            _merge_disjoint(node[leaf], value, name, where)
+        else:
+            node[leaf] = value
+    return result
+
+
+def _merge_disjoint(target: dict, source: dict, name: str, where: str) -> None:
+    for key, value in source.items():
+        if key in target and not (isinstance(target[key], dict) and isinstance(value, dict)):
+            raise ConfigError(f"'{name}.{key}' in {where} is given twice (a dotted and a nested spelling?); "
+                              "expected each parameter once")
+        if key in target:
+            _merge_disjoint(target[key], value, f"{name}.{key}", where)
+        else:
+            target[key] = value
+
+
+def section_applies(pattern: str, node_name: str) -> bool:
+    """Whether section ``pattern`` of a parameter file applies to ``node_name``, as rcl matches them.
+
+    ``node_name`` is a plain name (``controller_node``: any namespace) or a fully
+    qualified one (``/pantograph/controller_node``). In ``pattern`` ``*`` stands
+    for one name token and ``**`` for any number; a pattern without a leading
+    ``/`` is absolute (``controller_node`` is ``/controller_node``).
+    """
+    import re
+
+    tokens = [t for t in pattern.strip().split("/") if t]
+    wanted = [t for t in node_name.split("/") if t]
+    if not node_name.startswith("/"):  # namespace unknown: the last tokens decide
+        if tokens == ["**"]:
+            return True
+        return bool(tokens) and tokens[-1] in (wanted[-1], "*", "**")
+    regex = "".join("(?:/[^/]+)*" if t == "**" else "/[^/]+" if t == "*" else "/" + re.escape(t) for t in tokens)
+    return re.fullmatch(regex, "/" + "/".join(wanted)) is not None
+
+
+def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
+    """Read a ROS 2 parameter YAML file into one nested dict.
+
+    Without ``node_name``, the ``/**`` (all nodes) section; with it, every
+    section that applies to the node (:func:`section_applies`) merged in file
+    order, as ``--params-file`` does. Dotted and nested keys are the same
+    (:func:`read_parameter_sections`).
+    """
     merged: dict = {}
-    for key in ["/**", node_name, f"/{node_name}" if node_name else None]:
-        if key and key in document:
-            params = document[key].get("ros__parameters", {}) if isinstance(document[key], dict) else {}
+    for key, params in read_parameter_sections(path).items():
+        if key == ALL_NODES_SECTION or (node_name and section_applies(key, node_name)):
             _deep_merge(merged, params)
     return merged
 

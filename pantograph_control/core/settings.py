@@ -25,8 +25,12 @@ from pantograph_control.core.config import (
     LumpedMasses,
     Rates,
     TABLE1_MASSES,
+    ALL_NODES_SECTION,
+    flatten_parameters,
     mapping_to_dataclass,
     read_parameter_file,
+    read_parameter_sections,
+    section_applies,
 )
 from pantograph_control.core.commands import MotionSettings
 from pantograph_control.core.controllers.gains import ControllerSettings
@@ -39,6 +43,7 @@ from pantograph_control.core.schema import (
     TRAJECTORY_NODE,
     check_fields,
     param,
+    parameter_specs,
     section,
 )
 from pantograph_control.core.setpoints import MAX_SETPOINT_SPACING_PERIODS
@@ -58,6 +63,7 @@ __all__ = [
     "joint_list",
     "Settings",
     "load_settings",
+    "check_parameter_file",
     "nominal_masses_from",
 ]
 
@@ -530,3 +536,45 @@ def load_settings(path: str | os.PathLike | None = None, node_name: str | None =
     """Load and validate a parameter file (default: the package's ``config/pantograph.yaml``)."""
     document = read_parameter_file(path, node_name=node_name)
     return Settings.from_document(document, source=str(path) if path is not None else "package default")
+
+
+def check_parameter_file(path: str | os.PathLike) -> None:
+    """Validate every section of a parameter file as each node it applies to will read it.
+
+    The ``/**`` section is validated on its own, each node's section merged over
+    it (:func:`~pantograph_control.core.config.read_parameter_file`), with the same
+    message for an unknown key wherever it is. A key in a node's section that the
+    node does not declare is refused too (ROS would drop it silently). A section
+    naming another package's node (the view, a bridge) is left to that node,
+    unless its name is a near miss of one of ours.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the section, the key and what was expected.
+    """
+    import difflib
+
+    sections = read_parameter_sections(path)
+    Settings.from_document(sections.get(ALL_NODES_SECTION, {}), source=f"{path} (section '{ALL_NODES_SECTION}')")
+    for key, params in sections.items():
+        if key == ALL_NODES_SECTION:
+            continue
+        nodes = [node for node in ALL_NODES if section_applies(key, node)]
+        if not nodes:
+            near = difflib.get_close_matches(key.rstrip("/").rsplit("/", 1)[-1], ALL_NODES, n=1, cutoff=0.8)
+            if near:
+                raise ConfigError(f"section '{key}' of {path} names no node of pantograph_control (did you mean "
+                                  f"'/**/{near[0]}'?); expected '/**' or a section of one of {list(ALL_NODES)}")
+            continue
+        where = f"{path} (section '{key}', over '{ALL_NODES_SECTION}')"
+        for node in nodes:
+            settings = Settings.from_document(read_parameter_file(path, node_name=node), source=where)
+        declared = {spec.name for spec in parameter_specs(settings) if set(spec.nodes) & set(nodes)}
+        ours = {k: v for k, v in params.items() if k not in ROS_KEYS | TOOL_SECTIONS}
+        stray = sorted(set(flatten_parameters(ours)) - declared)
+        if stray:
+            owners = {spec.name: "/".join(spec.nodes) for spec in parameter_specs(settings)}
+            raise ConfigError(f"{where}: {', '.join(f'{n} (declared by {owners[n]})' for n in stray)} "
+                              f"not declared by {' or '.join(nodes)}, which would ignore it; expected it under "
+                              f"'{ALL_NODES_SECTION}' or the section of a node that declares it")

@@ -411,7 +411,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from pantograph_control.core.config import find_share_file
 
     from pantograph_control.core.config import ConfigError, read_parameter_file
-    from pantograph_control.core.settings import Settings
+    from pantograph_control.core.settings import check_parameter_file
 
     params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
     for path in params_files:
@@ -420,8 +420,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
     try:
         file_clock_mode = read_parameter_file(params_files[0]).get("clock_mode", "realtime")
-        for path in params_files:  # every key known and valid, before any node starts
-            Settings.from_document(read_parameter_file(path), source=str(path))
+        for path in params_files:  # every key of every section known and valid, before any node starts
+            check_parameter_file(path)
     except ConfigError as exc:
         print(f"pantograph_launch: {exc}", file=sys.stderr)
         return 2
