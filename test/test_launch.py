@@ -198,6 +198,7 @@ def _run_launcher(monkeypatch, argv):
 
     class NotStarted:  # records the command (and the overrides file, deleted at the end) instead
         def __init__(self, name, command, env=None, log_path=None):
+            self.name = name
             files = [command[i + 1] for i, word in enumerate(command) if word == "--params-file"]
             overrides = [yaml.safe_load(Path(f).read_text()) for f in files if "pantograph_launch_" in f]
             started.append((name, list(command), overrides[0] if overrides else None))
@@ -218,10 +219,10 @@ def _files(command):
 @pytest.mark.parametrize(
     "argv, realtime_layer",
     [
-        (["--duration", "0"], True),  # the nodes' default clock: real time
-        (["--clock-mode", "realtime", "--duration", "0"], True),
-        (["--clock-mode", "realtime", "--no-realtime-gains", "--duration", "0"], False),
-        (["--clock-mode", "lockstep", "--duration", "0"], False),
+        (["--duration", "0.01"], True),  # the nodes' default clock: real time
+        (["--clock-mode", "realtime", "--duration", "0.01"], True),
+        (["--clock-mode", "realtime", "--no-realtime-gains", "--duration", "0.01"], False),
+        (["--clock-mode", "lockstep", "--duration", "0.01"], False),
     ],
 )
 def test_launcher_layers_the_realtime_gains_in_real_time_only(monkeypatch, argv, realtime_layer):
@@ -246,7 +247,7 @@ def test_launcher_layers_the_realtime_gains_in_real_time_only(monkeypatch, argv,
 def test_launcher_composed_runs_one_process_with_node_specific_overrides(monkeypatch):
     main_file = REPO_ROOT / "config" / "pantograph.yaml"
     started = _run_launcher(monkeypatch, ["--params-file", str(main_file), "--composed", "--clock-mode", "lockstep",
-                                          "--controller", "nric", "--namespace", "arm4", "--duration", "0"])
+                                          "--controller", "nric", "--namespace", "arm4", "--duration", "0.01"])
     ((name, command, overrides),) = started
     assert name == "composed" and command[1:3] == ["-m", "pantograph_control.nodes.composed"]
     files = _files(command)
@@ -257,7 +258,7 @@ def test_launcher_composed_runs_one_process_with_node_specific_overrides(monkeyp
     from pantograph_control.core.config import find_share_file
 
     ((_, realtime_command, _),) = _run_launcher(monkeypatch, ["--params-file", str(main_file), "--composed",
-                                                              "--duration", "0"])
+                                                              "--duration", "0.01"])
     assert _files(realtime_command)[:2] == [str(main_file), str(find_share_file("config/realtime_composed.yaml"))]
     assert overrides["/**/controller_node"]["ros__parameters"] == {
         "clock_mode": "lockstep", "controller.type": "nric", "use_sim_time": True}
@@ -269,12 +270,12 @@ def test_launcher_view_starts_the_live_view_with_the_nodes_files(monkeypatch):
     main_file = REPO_ROOT / "config" / "pantograph.yaml"
     for layout in ([], ["--composed"]):
         started = _run_launcher(monkeypatch, ["--params-file", str(main_file), "--clock-mode", "lockstep", "--view",
-                                              "--namespace", "arm5", "--duration", "0", *layout])
+                                              "--namespace", "arm5", "--duration", "0.01", *layout])
         name, command, _ = started[-1]
         assert name == "view" and command[1:3] == ["-m", "pantograph_control.nodes.view_node"]
         assert _files(command) == [str(main_file)] and "/diagnostics:=/arm5/diagnostics" in command
         assert len(started) == (2 if layout else 4)
-    assert "view" not in [n for n, _, _ in _run_launcher(monkeypatch, ["--clock-mode", "lockstep", "--duration", "0"])]
+    assert "view" not in [n for n, _, _ in _run_launcher(monkeypatch, ["--clock-mode", "lockstep", "--duration", "0.01"])]
 
 
 @pytest.mark.ros
@@ -299,3 +300,71 @@ def test_node_specific_overrides_reach_only_their_node(tmp_path, ros_domain):
             node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--controller", "pid"], r"--controller: invalid choice: 'pid' \(choose from 'ipid', 'ffopid', 'nric'"),
+    (["--trajectory", "nonsense"], r"--trajectory: invalid choice: 'nonsense' \(choose from 'quintic'"),
+    (["--duration", "-5"], r"--duration: -5 s: expected a duration > 0 s"),
+    (["--duration", "0"], r"--duration: 0 s: expected a duration > 0 s"),
+    (["--duration", "soon"], r"--duration: 'soon' is not a number of seconds"),
+    (["--namespace", "bad ns"], r"--namespace: 'bad ns' is not a ROS namespace: namespace must not contain "
+                                r"characters other than alphanumerics"),
+    (["--namespace", "arm/2x"], r"not a ROS namespace: namespace must not have a token that starts with a number"),
+])
+def test_launcher_refuses_bad_arguments_before_any_node_starts(monkeypatch, capsys, argv, message):
+    import re
+
+    import pantograph_control.tools.launcher as launcher
+
+    monkeypatch.setattr(launcher, "ManagedProcess", lambda *a, **k: pytest.fail("a node was started"))
+    with pytest.raises(SystemExit) as info:
+        launcher.main(argv)
+    assert info.value.code == 2
+    assert re.search(message, capsys.readouterr().err)
+
+
+def test_launcher_choices_are_the_registries():
+    """A new controller or trajectory is one file: the launcher's choices follow the registries."""
+    from pantograph_control.core.controllers import CONTROLLERS
+    from pantograph_control.core.trajectories import TRAJECTORIES
+    from pantograph_control.tools.launcher import _parser
+
+    actions = {a.dest: a for a in _parser()._actions}
+    assert tuple(actions["controller"].choices) == CONTROLLERS.names()
+    assert tuple(actions["trajectory"].choices) == TRAJECTORIES.names()
+    args = _parser().parse_args(["--namespace", "/lab/arm2/", "--duration", "0.5"])
+    assert args.namespace == "/lab/arm2/" and args.duration == 0.5
+
+
+def test_a_parameter_file_refused_before_start_exits_1_with_the_reason(monkeypatch, capsys, tmp_path):
+    import pantograph_control.tools.launcher as launcher
+
+    monkeypatch.setattr(launcher, "ManagedProcess", lambda *a, **k: pytest.fail("a node was started"))
+    bad = tmp_path / "p.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    payload_kg: 4\n")
+    assert launcher.main(["--params-file", str(bad)]) == 1
+    assert "payload_kg: 4 in" in capsys.readouterr().err
+
+
+def test_the_first_node_that_fails_gives_the_exit_code_and_the_last_line(monkeypatch, capsys):
+    """The controller refuses its configuration (1); the others, stopped by SIGINT, say -2: the run says 1."""
+    import pantograph_control.tools.launcher as launcher
+
+    class Fake:
+        def __init__(self, name, command, env=None, log_path=None):
+            self.name = name
+            self.lines = (["[INFO] starting", "controller_node: controller.ffopid.Ki[x] = 5000.0 violates Choi's "
+                           "condition", "rclpy shut down"] if name == "controller" else ["[INFO] running"])
+
+        def poll(self):
+            return 1 if self.name == "controller" else None
+
+    monkeypatch.setattr(launcher, "ManagedProcess", Fake)
+    monkeypatch.setattr(launcher, "stop_all",
+                        lambda processes, grace_s=5.0: {p.name: (1 if p.name == "controller" else -2)
+                                                        for p in processes})
+    assert launcher.main(["--clock-mode", "lockstep", "--duration", "5"]) == 1
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last == ("[pantograph_launch] FAILED run (exit code 1): controller exited by itself: "
+                    "controller_node: controller.ffopid.Ki[x] = 5000.0 violates Choi's condition")

@@ -556,8 +556,11 @@ def check_parameter_file(path: str | os.PathLike) -> None:
     import difflib
 
     sections = read_parameter_sections(path)
-    Settings.from_document(sections.get(ALL_NODES_SECTION, {}), source=f"{path} (section '{ALL_NODES_SECTION}')")
+    settings = Settings.from_document(sections.get(ALL_NODES_SECTION, {}),
+                                      source=f"{path} (section '{ALL_NODES_SECTION}')")
+    kinds = {spec.name: spec.info.kind for spec in parameter_specs(settings)}
     for key, params in sections.items():
+        _check_ros_types(params, kinds, f"{path} (section '{key}')")
         if key == ALL_NODES_SECTION:
             continue
         nodes = [node for node in ALL_NODES if section_applies(key, node)]
@@ -578,3 +581,16 @@ def check_parameter_file(path: str | os.PathLike) -> None:
             raise ConfigError(f"{where}: {', '.join(f'{n} (declared by {owners[n]})' for n in stray)} "
                               f"not declared by {' or '.join(nodes)}, which would ignore it; expected it under "
                               f"'{ALL_NODES_SECTION}' or the section of a node that declares it")
+
+
+def _check_ros_types(params: Mapping, kinds: Mapping[str, str], where: str) -> None:
+    """Refuse a whole number where a node declares a double (``payload_kg: 4``): rcl types it an
+    integer and the node would refuse it at start-up."""
+    for name, value in flatten_parameters({k: v for k, v in params.items() if k not in TOOL_SECTIONS}).items():
+        kind = kinds.get(name)
+        whole = lambda v: isinstance(v, int) and not isinstance(v, bool)  # noqa: E731
+        if (kind == "float" and whole(value)) or (kind == "float_array" and isinstance(value, list)
+                                                  and value and all(whole(v) for v in value)):
+            written = f"{float(value)!r}" if kind == "float" else str([float(v) for v in value])
+            raise ConfigError(f"{name}: {value!r} in {where} is an integer to ROS, but {name} is a double; "
+                              f"expected a number with a decimal point: {name}: {written}")

@@ -33,7 +33,11 @@ engagements, gain switches, overloads); the launcher repeats them, says what ran
 long, and ends with one line: ``run OK`` or ``DEGRADED run`` with the nodes' reason. A node
 process whose loop was overloaded during the run exits with
 :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (3), and so does the launcher
-(a larger code of a failed node wins).
+(a node that exits by itself with another code first, such as 1 for a configuration refused at
+start-up, gives its code and its reason in the last line: not the signal codes of the nodes
+stopped after it). Bad arguments (a controller or trajectory not registered, a duration <= 0,
+a namespace ROS refuses) exit 2 before any node starts; a parameter file refused by
+:func:`~pantograph_control.core.settings.check_parameter_file` exits 1.
 
 Example::
 
@@ -58,7 +62,7 @@ from typing import IO, Mapping, Sequence
 
 __all__ = ["NODE_MODULES", "NODE_NAMES", "COMPOSED_MODULE", "VIEW_MODULE", "view_command", "SIM_TIME_NODES", "GLOBAL_TOPICS",
            "node_overrides", "instance_remappings", "write_node_overrides", "node_command",
-           "composed_command", "ManagedProcess", "stop_all", "run_report", "main"]
+           "composed_command", "ManagedProcess", "stop_all", "run_report", "first_failure", "main"]
 
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {
@@ -357,7 +361,57 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
     return lines, code
 
 
+def _positive_seconds(text: str) -> float:
+    """``--duration``: a finite number of seconds > 0."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds; expected e.g. 12 or 0.5") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text} s: expected a duration > 0 s (leave it out to run until Ctrl-C)")
+    return value
+
+
+def _namespace(text: str) -> str:
+    """``--namespace``: a ROS namespace (rclpy's rules), leading and trailing '/' optional."""
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
+
+    if text.strip("/"):
+        try:
+            validate_namespace("/" + text.strip("/"))
+        except InvalidNamespaceException as exc:
+            why = str(exc).splitlines()[0].replace("Invalid namespace: ", "").rstrip(":")
+            raise argparse.ArgumentTypeError(f"{text!r} is not a ROS namespace: {why}; expected names of letters, "
+                                             "digits and '_' (not starting with a digit) separated by '/', "
+                                             "e.g. arm2 or /lab/arm2") from None
+    return text
+
+
+def first_failure(processes: Sequence["ManagedProcess"], own_exits: Mapping[str, int]) -> tuple | None:
+    """``(name, exit code, reason)`` of the first node that exited by itself with a non-zero code, or None.
+
+    ``own_exits`` are the codes of the processes found exited before the launcher
+    stopped the others (a node that refused its configuration exits 1 at
+    start-up); the reason is its last output line naming a node (``node: why``),
+    else its last line.
+    """
+    for process in processes:
+        code = own_exits.get(process.name)
+        if code:
+            said = [line.strip() for line in getattr(process, "lines", ()) if line.strip()]
+            named = [line for line in said if line.split(":", 1)[0].strip().endswith("_node")]
+            why = (named or said or [f"no output (exit code {code})"])[-1]
+            return process.name, code, why
+    return None
+
+
 def _parser() -> argparse.ArgumentParser:
+    from pantograph_control.core.controllers import CONTROLLERS
+    from pantograph_control.core.trajectories import TRAJECTORIES
+
     parser = argparse.ArgumentParser(
         prog="pantograph_launch",
         description="Start the plant, controller and trajectory nodes (as `ros2 launch` would) "
@@ -370,14 +424,15 @@ def _parser() -> argparse.ArgumentParser:
                         help="in real time, do not add the layout's overlay (config/realtime.yaml, with --composed "
                              "config/realtime_composed.yaml: gains for its loop delay, docs/tuning.md) after the "
                              "parameter files")
-    parser.add_argument("--duration", type=float, default=None,
+    parser.add_argument("--duration", type=_positive_seconds, default=None,
                         help="stop after this many seconds of wall time (default: run until Ctrl-C)")
     parser.add_argument("--clock-mode", choices=("realtime", "lockstep"), default=None,
                         help="clock mode of all three nodes (default: the file's or 'realtime')")
-    parser.add_argument("--controller", default=None, help="controller.type: ffopid, ipid or nric")
-    parser.add_argument("--trajectory", default=None,
-                        help="trajectory.name: quintic, sine_2, sine_6, sine_20, pick_and_place")
-    parser.add_argument("--namespace", default=None,
+    parser.add_argument("--controller", default=None, choices=CONTROLLERS.names(),
+                        help="controller.type (default: the file's)")
+    parser.add_argument("--trajectory", default=None, choices=TRAJECTORIES.names(),
+                        help="trajectory.name (default: the file's)")
+    parser.add_argument("--namespace", default=None, type=_namespace,
                         help="namespace of the nodes, also of their /clock and /diagnostics "
                              "(default: pantograph, with /clock and /diagnostics global)")
     parser.add_argument("--composed", action="store_true",
@@ -402,7 +457,7 @@ def realtime_overlay(composed: bool) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``pantograph_launch``; returns the worst exit code of the nodes."""
+    """Entry point of ``pantograph_launch``; returns the exit code of the run (:func:`run_report`, :func:`first_failure`)."""
     args = _parser().parse_args(argv)
     if args.check:
         from pantograph_control.tools.selfcheck import main as check
@@ -422,9 +477,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         file_clock_mode = read_parameter_file(params_files[0]).get("clock_mode", "realtime")
         for path in params_files:  # every key of every section known and valid, before any node starts
             check_parameter_file(path)
-    except ConfigError as exc:
-        print(f"pantograph_launch: {exc}", file=sys.stderr)
-        return 2
+    except ConfigError as exc:  # a configuration refused before any node starts: 1, as a node's refusal
+        print(f"pantograph_launch: configuration refused, no node started: {exc}", file=sys.stderr)
+        return 1
     clock_mode = args.clock_mode or file_clock_mode
     if clock_mode == "realtime" and not args.no_realtime_gains:
         # The shipped gains assume a one-period loop delay (lockstep); real time over DDS on a
@@ -445,6 +500,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
 
     processes: list[ManagedProcess] = []
+    own_exits: dict[str, int] = {}  # the nodes that exited by themselves, before the launcher stopped any
     reason = "a node exited"
     started = time.monotonic()
     scratch = tempfile.TemporaryDirectory(prefix="pantograph_launch_")
@@ -464,7 +520,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         started = time.monotonic()
         deadline = None if args.duration is None else started + args.duration
         while True:
-            if any(p.poll() is not None for p in processes):
+            own_exits = {p.name: p.poll() for p in processes if p.poll() is not None}
+            if own_exits:
                 break
             if deadline is not None and time.monotonic() >= deadline:
                 reason = f"duration of {args.duration} s elapsed"
@@ -483,6 +540,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     what = (f"{'composed (one process)' if args.composed else 'three processes'}, {clock_mode}, "
             f"controller {args.controller or 'of the file'}, trajectory {args.trajectory or 'of the file'}")
     lines, code = run_report(processes, codes, what, time.monotonic() - started)
+    failure = first_failure(processes, own_exits)
+    if failure is not None:  # its code, not the signal codes of the nodes stopped after it
+        name, code, why = failure
+        lines = [line for line in lines if "FAILED run" not in line]
+        lines.append(f"[pantograph_launch] FAILED run (exit code {code}): {name} exited by itself: {why}")
     print("\n".join(lines), flush=True)
     # SIGINT-terminated nodes that shut down cleanly exit 0; a degraded run 3; anything else is reported.
     return code
