@@ -298,3 +298,13 @@ def test_ffopid_tracks_a_0p1_m_goal_within_0p05_mm():
     assert result.failure is None
     np.testing.assert_allclose(result.E[-1], E0 + [0.06, 0.0, 0.08], atol=1e-5)
     assert result.metrics.max_error_m <= 0.05e-3
+
+
+def test_pantograph_goal_says_the_goal_rounded_and_when_it_arrives_from_now():
+    from pantograph_control.tools.goal import accepted_text
+
+    state = {"state": "moving", "goal_m": "[0.8499999999999999, -0.0, 0.01999999999999998]",
+             "remaining_s": "1.9990000000000006", "end_s": "10.467490751"}
+    assert accepted_text(state) == ("accepted: moving, goal [0.85, -0.0, 0.02] m, arrives in 2.00 s "
+                                    "(t = 10.467 s on the trajectory clock)")
+    assert accepted_text({"state": "holding", "goal_m": "?"}) == "accepted: holding, goal ? m"

@@ -15,7 +15,7 @@ import argparse
 import sys
 import time
 
-__all__ = ["goal_message", "main"]
+__all__ = ["goal_message", "accepted_text", "main"]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -50,6 +50,30 @@ def goal_message(x: float, y: float, z: float, duration_s: float | None):
     msg = MultiDOFJointTrajectory(joint_names=["end_effector"], points=[point])
     msg.header.frame_id = "world"
     return "cartesian_trajectory", msg
+
+
+def accepted_text(state: dict) -> str:
+    """The line for an accepted command, from ``motion_state``'s values (strings, as a DiagnosticStatus holds them).
+
+    The goal is rounded to 1 um as the trajectory node logs it (``E = [0.85, -0.0, 0.02] m``);
+    the arrival is said from now (``remaining_s``), the end on the trajectory clock too.
+    """
+    import ast
+
+    def number(key: str) -> float | None:
+        try:
+            return float(state[key])
+        except (KeyError, TypeError, ValueError):
+            return None
+
+    try:
+        goal = [round(float(v), 6) for v in ast.literal_eval(str(state.get("goal_m")))]
+    except (ValueError, SyntaxError, TypeError):
+        goal = state.get("goal_m")
+    remaining, end = number("remaining_s"), number("end_s")
+    when = "" if remaining is None else f", arrives in {remaining:.2f} s"
+    clock = "" if end is None else f" (t = {end:.3f} s on the trajectory clock)"
+    return f"accepted: {state.get('state')}, goal {goal} m{when}{clock}"
 
 
 def main(argv=None) -> int:
@@ -92,7 +116,7 @@ def main(argv=None) -> int:
         if state.get("refused") != before[1]:
             print(f"refused: {state.get('last_refusal')}")
             return 2
-        print(f"accepted: {state['state']}, goal {state.get('goal_m')} m, ends at t = {state.get('end_s')} s")
+        print(accepted_text(state))
         return 0
     finally:
         node.destroy_node()
