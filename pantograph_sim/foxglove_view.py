@@ -340,6 +340,25 @@ class ParameterMap:
                                   "not changed")
         return entry.node, entry.name
 
+    def by_node(self, foxglove_names: list[str]) -> tuple[dict[str, list[tuple[str, str]]], list[str]]:
+        """One request per node: ``{node: [(Foxglove name, ROS name), ...]}`` in the order given, and the refusals.
+
+        A Foxglove set of several parameters goes to each node as one ``set_parameters``
+        call, so the node's own retry of a refused value after the others of the request
+        applies (Ki before Kp) exactly as from the command line. Unknown and read-only
+        names are refused here, each with its reason, and sent nowhere.
+        """
+        requests: dict[str, list[tuple[str, str]]] = {}
+        refused = []
+        for name in foxglove_names:
+            try:
+                node, ros_name = self.resolve(name)
+            except (KeyError, PermissionError) as exc:
+                refused.append(str(exc).strip("'\""))
+                continue
+            requests.setdefault(node, []).append((name, ros_name))
+        return requests, refused
+
     @staticmethod
     def to_ros(value: Any, current: Any) -> Any:
         """A value from Foxglove in the type of the parameter's ``current`` value.

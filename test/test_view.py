@@ -221,3 +221,67 @@ def test_docs_list_every_view_setting_with_its_default():
     for spec in specs:
         default = f'"{spec.default}"' if isinstance(spec.default, str) else repr(spec.default)
         assert f"`{default}`" in rows[f"`{spec.name}`"], spec.name
+
+
+def _gains_map():
+    pmap = ParameterMap()
+    names = {key: pmap.add(node, ros, read_only=ro) for key, node, ros, ro in [
+        ("Ki", "/pantograph/controller_node", "controller.ffopid.Ki", False),
+        ("payload", "/pantograph/plant_node", "payload_kg", False),
+        ("Kp", "/pantograph/controller_node", "controller.ffopid.Kp", False),
+        ("mode", "/pantograph/controller_node", "clock_mode", True)]}
+    return pmap, names
+
+
+def test_one_foxglove_set_is_one_request_per_node_in_its_order():
+    """Ki then Kp reach the controller in one request, so its retry after the others (Choi's rule) applies."""
+    pmap, n = _gains_map()
+    requests, refused = pmap.by_node([n["Ki"], n["payload"], n["Kp"], n["mode"], "/pantograph/nope"])
+    assert requests == {
+        "/pantograph/controller_node": [(n["Ki"], "controller.ffopid.Ki"), (n["Kp"], "controller.ffopid.Kp")],
+        "/pantograph/plant_node": [(n["payload"], "payload_kg")]}
+    assert len(refused) == 2 and "read-only" in refused[0] and "unknown parameter" in refused[1]
+
+
+def test_the_view_sends_each_node_its_values_in_one_set_parameters_call():
+    from types import SimpleNamespace
+
+    from pantograph_control.nodes.view_node import ViewNode
+
+    pmap, n = _gains_map()
+    calls = []
+
+    class Done:  # an rclpy future already completed
+        def __init__(self, result):
+            self._result = result
+
+        def add_done_callback(self, callback):
+            callback(self)
+
+        def result(self):
+            return self._result
+
+    class Client:
+        def __init__(self, node):
+            self.node = node
+
+        def set_parameters(self, parameters):
+            calls.append((self.node, [(p.name, p.value) for p in parameters]))
+            return Done(SimpleNamespace(results=[SimpleNamespace(successful=True, reason="")] * len(parameters)))
+
+    current = {"controller.ffopid.Ki": [1728.0] * 3, "controller.ffopid.Kp": [78.0] * 3, "payload_kg": 0.0}
+    view = SimpleNamespace(
+        parameter_map=pmap, _refresh_map=lambda: None, _view=SimpleNamespace(parameter_timeout_s=1.0),
+        _values=lambda node, names: {k: current[k] for k in names},
+        _param_clients={node: Client(node) for node in pmap.nodes()},
+        counters={"parameter_sets": 0, "parameter_refusals": 0}, _log=lambda *a: None,
+        server=SimpleNamespace(publish_status=lambda *a, **k: None), _refuse=lambda *a: None,
+        _foxglove_parameter=lambda name, value: (name, value))
+    sets = [SimpleNamespace(name=name, get_value=lambda v=v: v)
+            for name, v in [(n["Ki"], [5000, 1728, 1728]), (n["payload"], 2), (n["Kp"], [110, 78, 78])]]
+    answered = ViewNode.set_parameters(view, sets)
+    assert calls == [
+        ("/pantograph/controller_node", [("controller.ffopid.Ki", [5000.0, 1728.0, 1728.0]),
+                                         ("controller.ffopid.Kp", [110.0, 78.0, 78.0])]),
+        ("/pantograph/plant_node", [("payload_kg", 2.0)])]
+    assert view.counters["parameter_sets"] == 3 and len(answered) == 3

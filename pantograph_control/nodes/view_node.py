@@ -339,38 +339,45 @@ class ViewNode(Node):
             self.server.publish_parameter_values(updates)
 
     def set_parameters(self, parameters: list) -> list:
-        """Foxglove's set: each value through the node's ``set_parameters`` service; answers the values now."""
+        """Foxglove's set: one ``set_parameters`` call per node with all its values; answers the values now.
+
+        One call per node (:meth:`ParameterMap.by_node`), so the node's own retry of a value
+        refused until another of the request is applied (Ki before Kp, Choi's condition)
+        works as from the command line.
+        """
         from foxglove import StatusLevel
 
         if any(p.name not in self.parameter_map.names() for p in parameters):
             self._refresh_map()
+        values = {p.name: p.get_value() for p in parameters}
+        requests, refused = self.parameter_map.by_node(list(values))
+        for reason in refused:
+            self._refuse(reason, StatusLevel)
         answered = []
-        for parameter in parameters:
-            try:
-                node, ros_name = self.parameter_map.resolve(parameter.name)
-            except (KeyError, PermissionError) as exc:
-                self._refuse(str(exc).strip("'\""), StatusLevel)
-                continue
-            current = self._values(node, [ros_name]).get(ros_name)
-            value = ParameterMap.to_ros(parameter.get_value(), current)
-            try:
-                request = Parameter(ros_name, value=value)
-            except (TypeError, ValueError) as exc:
-                self._refuse(f"{node} {ros_name}: {value!r} is not a parameter value: {exc}", StatusLevel)
-            else:
-                reply = _wait(self._param_clients[node].set_parameters([request]), self._view.parameter_timeout_s)
-                if reply is None:
-                    self._refuse(f"{node} {ros_name}: no answer from the node's parameter service", StatusLevel)
-                elif not reply.results[0].successful:
-                    self._refuse(f"{node} {ros_name} = {value!r} refused: {reply.results[0].reason}", StatusLevel)
-                else:
-                    self.counters["parameter_sets"] += 1
-                    self._log("Info", f"{node} {ros_name} = {value!r} accepted")
-                    self.server.publish_status(f"{node} {ros_name} = {value!r} accepted", StatusLevel.Info,
-                                               id="parameters")
-            now = self._values(node, [ros_name])
-            if ros_name in now:
-                answered.append(self._foxglove_parameter(parameter.name, now[ros_name]))
+        for node, names in requests.items():
+            current = self._values(node, [ros_name for _, ros_name in names])
+            sent = []  # (Foxglove name, ROS name, value) of each value sent, in the request's order
+            for name, ros_name in names:
+                value = ParameterMap.to_ros(values[name], current.get(ros_name))
+                try:
+                    sent.append((name, ros_name, value, Parameter(ros_name, value=value)))
+                except (TypeError, ValueError) as exc:
+                    self._refuse(f"{node} {ros_name}: {value!r} is not a parameter value: {exc}", StatusLevel)
+            if sent:
+                reply = _wait(self._param_clients[node].set_parameters([s[3] for s in sent]),
+                              self._view.parameter_timeout_s)
+                for i, (name, ros_name, value, _) in enumerate(sent):
+                    if reply is None:
+                        self._refuse(f"{node} {ros_name}: no answer from the node's parameter service", StatusLevel)
+                    elif not reply.results[i].successful:
+                        self._refuse(f"{node} {ros_name} = {value!r} refused: {reply.results[i].reason}", StatusLevel)
+                    else:
+                        self.counters["parameter_sets"] += 1
+                        self._log("Info", f"{node} {ros_name} = {value!r} accepted")
+                        self.server.publish_status(f"{node} {ros_name} = {value!r} accepted", StatusLevel.Info,
+                                                   id="parameters")
+            now = self._values(node, [ros_name for _, ros_name in names])
+            answered += [self._foxglove_parameter(name, now[ros_name]) for name, ros_name in names if ros_name in now]
         return answered
 
     def _refuse(self, reason: str, levels) -> None:
