@@ -280,3 +280,55 @@ def test_a_section_applies_to_the_nodes_rcl_would_give_it_to():
     assert section_applies("controller_node", "/controller_node")
     assert section_applies("/**/controller_node", "controller_node")
     assert not section_applies("/*/controller_node", "/controller_node")
+
+
+def _doc_texts():
+    return {path.relative_to(ROOT).as_posix(): path.read_text(encoding="utf-8")
+            for path in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]}
+
+
+def _refusal(name: str, value) -> str | None:
+    """The shipped file's settings with ``name = value``: None if valid, else the ConfigError's message."""
+    import copy
+
+    document = copy.deepcopy(read_parameter_file(CONFIGS[0]))
+    node, parts = document, name.split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    try:
+        Settings.from_document(document)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+def test_the_refusals_the_docs_quote_are_what_the_shipped_gains_give():
+    """Every ``ros2 param set`` the docs show refused, and every Choi message they quote, at config/pantograph.yaml."""
+    import re
+
+    import yaml
+
+    gains = Settings.from_document(read_parameter_file(CONFIGS[0])).controller
+    kp, ki = gains.ffopid.Kp[0], gains.ffopid.Ki[0]
+    quoted = 0
+    for where, text in _doc_texts().items():
+        for m in re.finditer(r"ros2 param set /pantograph/controller_node (\S+) (\"[^\"]*\"|\S+)[^\n]*\n"
+                             r"#\s+Setting parameter failed: ([^\n]*)", text):
+            name, value, said = m.group(1), yaml.safe_load(m.group(2).strip('"')), m.group(3)
+            said = re.sub(r"\s*(\(\.\.\.\)|\.\.\.)\s*$", "", said)
+            assert (_refusal(name, value) or "accepted").startswith(said), (where, name, value)
+            quoted += 1
+        for m in re.finditer(r"`(controller\.(\w+)\.Ki)\[([xyz])\] = ([\d.]+) violates Choi's condition Kp\^2 > 2 Ki "
+                             r"\(Kp\[[xyz]\] = [\d.]+, so Ki\[[xyz]\]\s+must be < [\d.]+\)`", text):
+            value = list(getattr(gains, m.group(2)).Ki)
+            value["xyz".index(m.group(3))] = float(m.group(4))
+            assert _refusal(m.group(1), value) == re.sub(r"\s+", " ", m.group(0).strip("`")), where
+            quoted += 1
+        for m in re.finditer(r"gains shipped in config/pantograph\.yaml[^\n]*?Kp = ([\d.]+), Ki = ([\d.]+)", text):
+            assert (float(m.group(1)), float(m.group(2))) == (kp, ki), where
+            quoted += 1
+        for m in re.finditer(r"a lone `Ki` of ([\d.]+) is refused, since `([\d.]+)\^2 < 2 \* ([\d.]+)`", text):
+            assert float(m.group(2)) == kp and m.group(1) == m.group(3) and kp**2 < 2 * float(m.group(1)), where
+            quoted += 1
+    assert quoted >= 6

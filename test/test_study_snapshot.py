@@ -130,3 +130,23 @@ def test_the_comparison_takes_last_bits_and_catches_a_real_change(snapshot):
     # ffopid-sine_2-0kg-pe's force-rate RMS [N/s] in the snapshot and on a second machine (same code):
     assert mismatches(82.92365627252408, 82.92365405860438) and not mismatches(
         82.92365627252408, 82.92365405860438, REL_TOL_PE)
+
+
+def test_the_run_figures_the_docs_quote_are_the_snapshot_s():
+    """``<run id>`: X mm max, Y mm RMS`` in README.md and docs/*.md: the snapshot's figures at the digits quoted."""
+    import re
+
+    runs = {r["run_id"]: r for r in json.loads(SNAPSHOT.read_text(encoding="utf-8"))["runs"]}
+    root = SNAPSHOT.parents[2]
+    quoted = 0
+    for path in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        text = path.read_text(encoding="utf-8")
+        for m in re.finditer(r"`((?:ffopid|ipid|nric)-[\w-]+)`: ([\d.]+) mm(?: max, ([\d.]+) mm RMS)?", text):
+            run = runs.get(m.group(1))
+            assert run is not None, f"{path.name}: {m.group(1)} is not a run of the snapshot"
+            for figure, key in ((m.group(2), "max_ee_error_m"), (m.group(3), "rms_ee_error_m")):
+                if figure is not None:
+                    digits = len(figure.split(".")[1]) if "." in figure else 0
+                    assert round(run[key] * 1e3, digits) == float(figure), (path.name, m.group(1), key, figure)
+            quoted += 1
+    assert quoted >= 2
