@@ -214,7 +214,7 @@ def test_an_unknown_top_level_key_is_refused_with_the_known_ones(tmp_path):
     assert Settings.from_document({"use_sim_time": True, "robustness": {}, "payload_kg": 1.0}).payload_kg == 1.0
     typo = tmp_path / "typo.yaml"
     typo.write_text("/**:\n  ros__parameters:\n    ratez: {control_hz: 500.0}\n")
-    assert launch(["--params-file", str(typo), "--duration", "1"]) == 2  # refused before any node starts
+    assert launch(["--params-file", str(typo), "--duration", "1"]) == 1  # refused before any node starts (1: a refused configuration)
 
 
 def _params_file(tmp_path, text: str) -> Path:
