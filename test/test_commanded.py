@@ -276,3 +276,13 @@ def test_a_plan_holds_before_and_after_its_segments():
     np.testing.assert_array_equal(q, [[1.0, 2.0]] * 2)
     assert not qd.any() and plan.end_time_s == -math.inf
     np.testing.assert_array_equal(plan.rest, [1.0, 2.0])
+
+
+def test_pantograph_goal_says_the_goal_rounded_and_when_it_arrives_from_now():
+    from pantograph_control.tools.goal import accepted_text
+
+    state = {"state": "moving", "goal_m": "[0.8499999999999999, -0.0, 0.01999999999999998]",
+             "remaining_s": "1.9990000000000006", "end_s": "10.467490751"}
+    assert accepted_text(state) == ("accepted: moving, goal [0.85, -0.0, 0.02] m, arrives in 2.00 s "
+                                    "(t = 10.467 s on the trajectory clock)")
+    assert accepted_text({"state": "holding", "goal_m": "?"}) == "accepted: holding, goal ? m"
