@@ -12,7 +12,7 @@ from pantograph_control.core.run_summary import (NOT_RECORDED, PHRASES, Tracking
 NODE_LINES = [
     "[plant] [INFO] [1.0] [pantograph.plant_node]: started",
     "[plant] plant_node: run summary: 12.0 s simulated; brake engaged 2 time(s), released 1; "
-    "3 command(s) of a second source refused; never overloaded",
+    "3 command(s) of a second source refused; fell behind real time 2 time(s); never overloaded",
     "[controller] controller_node: run summary: 11800 commands; 120 of 12000 states unanswered (1.0 %); "
     "tracking error max 0.1520 mm, RMS 0.0410 mm over 1180 samples; 1 window(s) refused; "
     "OVERLOADED 1 time(s), 2.0 s in all; last: tick 900 us",
@@ -38,7 +38,7 @@ def test_tracking_error_stats_give_the_max_and_rms_of_the_error_norm():
 def test_the_phrases_the_nodes_write_are_the_ones_the_launcher_reads():
     values = {"commands": 7, "unanswered": 1, "states": 8, "max_mm": 0.25, "rms_mm": 0.125, "samples": 7,
               "simulated_s": 1.5, "brake_engaged": 2, "brake_released": 1, "second_source_refused": 3,
-              "goals_accepted": 4, "goals_refused": 5, "windows_refused": 6, "overloads": 9}
+              "goals_accepted": 4, "goals_refused": 5, "windows_refused": 6, "overloads": 9, "real_time_losses": 2}
     line = "x_node: run summary: " + "; ".join(phrase(kind, **values) for kind in PHRASES)
     assert parse_summaries([line]) == {"x_node": {k: float(v) for k, v in values.items()}}
 
@@ -58,7 +58,7 @@ def test_launch_summary_from_node_lines_is_a_few_aligned_lines():
     assert rows["brake"].endswith("engaged 2 time(s), released 1")
     assert rows["refused"].endswith("4 command(s): 1 goal(s) or waypoint(s) of 5, 3 of a second source; "
                                     "1 setpoint window(s)")
-    assert rows["overloaded"].endswith("controller_node 1 time(s)")
+    assert rows["overloaded"].endswith("controller_node 1 time(s), plant_node fell behind real time 2 time(s)")
     assert rows["bag"].endswith("out/bag (9 messages)") and rows["report"].endswith("out/report/report.md")
 
 

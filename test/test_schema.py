@@ -214,4 +214,121 @@ def test_an_unknown_top_level_key_is_refused_with_the_known_ones(tmp_path):
     assert Settings.from_document({"use_sim_time": True, "robustness": {}, "payload_kg": 1.0}).payload_kg == 1.0
     typo = tmp_path / "typo.yaml"
     typo.write_text("/**:\n  ros__parameters:\n    ratez: {control_hz: 500.0}\n")
-    assert launch(["--params-file", str(typo), "--duration", "1"]) == 2  # refused before any node starts
+    assert launch(["--params-file", str(typo), "--duration", "1"]) == 1  # refused before any node starts (1: a refused configuration)
+
+
+def _params_file(tmp_path, text: str) -> Path:
+    path = tmp_path / "p.yaml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("section", ["/**", "/**/controller_node", "controller_node", "/pantograph/controller_node"])
+@pytest.mark.parametrize("spelling", [
+    "controller.ffopid.Ki: [5000.0, 1330.0, 1330.0]",
+    "controller: {ffopid.Ki: [5000.0, 1330.0, 1330.0]}",
+    "controller: {ffopid: {Ki: [5000.0, 1330.0, 1330.0]}}",
+])
+def test_dotted_and_nested_keys_are_the_same_in_every_section(tmp_path, section, spelling):
+    """rcl splits a dotted key into its levels: the same value, the same rule (Choi's), in any section."""
+    from pantograph_control.core.settings import check_parameter_file
+
+    path = _params_file(tmp_path, f"{section}:\n  ros__parameters:\n    {spelling}\n")
+    document = read_parameter_file(path, node_name="controller_node")
+    assert document["controller"]["ffopid"]["Ki"] == [5000.0, 1330.0, 1330.0]
+    with pytest.raises(ConfigError, match=r"controller\.ffopid\.Ki\[x\] = 5000\.0 violates Choi's condition"):
+        check_parameter_file(path)
+
+
+@pytest.mark.parametrize("section", ["/**", "/**/controller_node", "/pantograph/controller_node"])
+def test_an_unknown_key_is_refused_in_every_section_with_what_was_expected(tmp_path, section):
+    from pantograph_control.core.settings import check_parameter_file
+
+    path = _params_file(tmp_path, f"{section}:\n  ros__parameters:\n    controler.type: nric\n")
+    with pytest.raises(ConfigError, match=r"unknown top-level key\(s\) \['controler'\] in .*"
+                                          r"expected some of \[.*'controller'"):
+        check_parameter_file(path)
+
+
+def test_a_node_section_refuses_what_its_node_would_ignore_and_a_near_miss_node_name(tmp_path):
+    from pantograph_control.core.settings import check_parameter_file
+
+    stray = _params_file(tmp_path, "/**/plant_node:\n  ros__parameters:\n    controller.type: nric\n")
+    with pytest.raises(ConfigError, match=r"controller\.type \(declared by controller_node\) not declared by "
+                                          r"plant_node"):
+        check_parameter_file(stray)
+    typo = _params_file(tmp_path, "/**/controler_node:\n  ros__parameters:\n    controller.type: nric\n")
+    with pytest.raises(ConfigError, match=r"names no node .*did you mean '/\*\*/controller_node'"):
+        check_parameter_file(typo)
+    twice = _params_file(tmp_path, "/**:\n  ros__parameters:\n    payload_kg: 1.0\n    "
+                                   "controller.type: nric\n    controller: {type: ipid}\n")
+    with pytest.raises(ConfigError, match=r"'controller.type' in .* is given twice"):
+        read_parameter_file(twice)
+    # Sections of nodes that are not ours (a bridge) are theirs to check; the shipped files pass.
+    other = _params_file(tmp_path, "/**/foxglove_bridge:\n  ros__parameters:\n    port: 8765\n")
+    check_parameter_file(other)
+    for path in CONFIGS:
+        check_parameter_file(path)
+
+
+def test_a_section_applies_to_the_nodes_rcl_would_give_it_to():
+    from pantograph_control.core.config import section_applies
+
+    node = "/pantograph/controller_node"
+    assert all(section_applies(p, node) for p in ("/**", "/**/controller_node", "/*/controller_node", node))
+    assert not any(section_applies(p, node) for p in ("controller_node", "/**/plant_node", "/other/controller_node"))
+    assert section_applies("controller_node", "/controller_node")
+    assert section_applies("/**/controller_node", "controller_node")
+    assert not section_applies("/*/controller_node", "/controller_node")
+
+
+def _doc_texts():
+    return {path.relative_to(ROOT).as_posix(): path.read_text(encoding="utf-8")
+            for path in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]}
+
+
+def _refusal(name: str, value) -> str | None:
+    """The shipped file's settings with ``name = value``: None if valid, else the ConfigError's message."""
+    import copy
+
+    document = copy.deepcopy(read_parameter_file(CONFIGS[0]))
+    node, parts = document, name.split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    try:
+        Settings.from_document(document)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+def test_the_refusals_the_docs_quote_are_what_the_shipped_gains_give():
+    """Every ``ros2 param set`` the docs show refused, and every Choi message they quote, at config/pantograph.yaml."""
+    import re
+
+    import yaml
+
+    gains = Settings.from_document(read_parameter_file(CONFIGS[0])).controller
+    kp, ki = gains.ffopid.Kp[0], gains.ffopid.Ki[0]
+    quoted = 0
+    for where, text in _doc_texts().items():
+        for m in re.finditer(r"ros2 param set /pantograph/controller_node (\S+) (\"[^\"]*\"|\S+)[^\n]*\n"
+                             r"#\s+Setting parameter failed: ([^\n]*)", text):
+            name, value, said = m.group(1), yaml.safe_load(m.group(2).strip('"')), m.group(3)
+            said = re.sub(r"\s*(\(\.\.\.\)|\.\.\.)\s*$", "", said)
+            assert (_refusal(name, value) or "accepted").startswith(said), (where, name, value)
+            quoted += 1
+        for m in re.finditer(r"`(controller\.(\w+)\.Ki)\[([xyz])\] = ([\d.]+) violates Choi's condition Kp\^2 > 2 Ki "
+                             r"\(Kp\[[xyz]\] = [\d.]+, so Ki\[[xyz]\]\s+must be < [\d.]+\)`", text):
+            value = list(getattr(gains, m.group(2)).Ki)
+            value["xyz".index(m.group(3))] = float(m.group(4))
+            assert _refusal(m.group(1), value) == re.sub(r"\s+", " ", m.group(0).strip("`")), where
+            quoted += 1
+        for m in re.finditer(r"gains shipped in config/pantograph\.yaml[^\n]*?Kp = ([\d.]+), Ki = ([\d.]+)", text):
+            assert (float(m.group(1)), float(m.group(2))) == (kp, ki), where
+            quoted += 1
+        for m in re.finditer(r"a lone `Ki` of ([\d.]+) is refused, since `([\d.]+)\^2 < 2 \* ([\d.]+)`", text):
+            assert float(m.group(2)) == kp and m.group(1) == m.group(3) and kp**2 < 2 * float(m.group(1)), where
+            quoted += 1
+    assert quoted >= 6

@@ -6,8 +6,8 @@ payload-estimating runs): the loop is deterministic on one machine, but another 
 updates the snapshot, and says so.
 
 ``make test`` runs :data:`SUBSET` (every controller, trajectory kind, payload, velocity source and the
-payload-estimating variant and the run-time payload change at least once, one noise seed per noisy cell
-it checks, ~15 s); ``make study-check`` (``PANTOGRAPH_FULL_SNAPSHOT=1``) runs all 252 runs, every noisy
+payload-estimating variant, the run-time payload change and each commanded motion at least once, one noise
+seed per noisy cell it checks, ~15 s); ``make study-check`` (``PANTOGRAPH_FULL_SNAPSHOT=1``) runs all 258 runs, every noisy
 cell over its 10 seeds (~13 min on two loaded cores).
 """
 
@@ -28,7 +28,7 @@ FULL = os.environ.get("PANTOGRAPH_FULL_SNAPSHOT") == "1"
 SUBSET = ("ffopid-sine_2-0kg", "ipid-sine_6-4kg", "nric-quintic-4kg", "ffopid-sine_20-4kg", "ipid-sine_20-0kg",
           "nric-pick_and_place-4kg", "ffopid-sine_20-4kg-noise-kalman-seed0", "ipid-sine_20-0kg-noise-plant-seed3",
           "ffopid-pick_and_place-4kg-pe", "nric-sine_20-4kg-pe", "ffopid-sine_20-4kg-noise-kalman-pe-seed0",
-          "ffopid-sine_2-0to4kg-at2s-pe")
+          "ffopid-sine_2-0to4kg-at2s-pe", "ffopid-commanded_goal_0.1m-0kg", "ipid-commanded_waypoints-0kg")
 COMPARED = ("status", "max_ee_error_m", "rms_ee_error_m", "max_ee_error_axis_m", "peak_force_N",
             "transient", "steady", "chatter", "gains", "paper_max_ee_error_m", "duration_s", "gains_file",
             "payload_change")
@@ -97,6 +97,14 @@ def test_every_run_equals_the_snapshot(snapshot, study, key):
     assert not changed, f"{key} moved from the snapshot in {len(changed)} runs: {dict(list(changed.items())[:3])}"
 
 
+@pytest.mark.slow
+def test_ffopid_tracks_the_commanded_goal_within_0p05_mm(snapshot, study):
+    """Issue 19's goal: FFOPID max error <= 0.05 mm on the 0.1 m goal at the default limits, run and snapshot."""
+    for runs in (snapshot, study):
+        goal = runs["ffopid-commanded_goal_0.1m-0kg"]
+        assert goal["status"] == "ok" and goal["duration_s"] > 0.5 and goal["max_ee_error_m"] <= 0.05e-3
+
+
 def _rel_tol(run: dict) -> float:
     return REL_TOL_PE if run.get("payload_estimation") else REL_TOL
 
@@ -130,3 +138,23 @@ def test_the_comparison_takes_last_bits_and_catches_a_real_change(snapshot):
     # ffopid-sine_2-0kg-pe's force-rate RMS [N/s] in the snapshot and on a second machine (same code):
     assert mismatches(82.92365627252408, 82.92365405860438) and not mismatches(
         82.92365627252408, 82.92365405860438, REL_TOL_PE)
+
+
+def test_the_run_figures_the_docs_quote_are_the_snapshot_s():
+    """``<run id>`: X mm max, Y mm RMS`` in README.md and docs/*.md: the snapshot's figures at the digits quoted."""
+    import re
+
+    runs = {r["run_id"]: r for r in json.loads(SNAPSHOT.read_text(encoding="utf-8"))["runs"]}
+    root = SNAPSHOT.parents[2]
+    quoted = 0
+    for path in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        text = path.read_text(encoding="utf-8")
+        for m in re.finditer(r"`((?:ffopid|ipid|nric)-[\w-]+)`: ([\d.]+) mm(?: max, ([\d.]+) mm RMS)?", text):
+            run = runs.get(m.group(1))
+            assert run is not None, f"{path.name}: {m.group(1)} is not a run of the snapshot"
+            for figure, key in ((m.group(2), "max_ee_error_m"), (m.group(3), "rms_ee_error_m")):
+                if figure is not None:
+                    digits = len(figure.split(".")[1]) if "." in figure else 0
+                    assert round(run[key] * 1e3, digits) == float(figure), (path.name, m.group(1), key, figure)
+            quoted += 1
+    assert quoted >= 2

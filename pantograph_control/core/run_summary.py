@@ -28,6 +28,7 @@ PHRASES = {
     "goals": "{goals_accepted} command(s) accepted, {goals_refused} refused",
     "windows": "{windows_refused} window(s) refused",
     "overloaded": "OVERLOADED {overloads} time(s)",
+    "behind": "fell behind real time {real_time_losses} time(s)",
 }
 #: The bag and report line of a run without ``--record``.
 NOT_RECORDED = "not recorded (use --record DIR)"
@@ -159,6 +160,8 @@ def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, el
                f"source; {_count(windows)} setpoint window(s)")
     overloaded = [f"{name} {values['overloads']:.0f} time(s)" for name, values in node_values.items()
                   if values.get("overloads")]
+    overloaded += [f"{name} fell behind real time {values['real_time_losses']:.0f} time(s)"
+                   for name, values in node_values.items() if values.get("real_time_losses")]
     rows = [("ran", what), ("for", duration), ("tracking", tracking), ("unanswered", unanswered),
             ("brake", brake), ("refused", refused),
             ("overloaded", ", ".join(overloaded) if overloaded else "never"),

@@ -297,15 +297,17 @@ class PlantNode(Node):
                 values)
 
     def run_summary(self) -> tuple[bool, str]:
-        """``(degraded during the run, one line)``: simulated time, brake engagements, overloads."""
+        """``(degraded during the run, one line)``: simulated time, brake engagements, real time lost, overloads."""
         counters = self.loop.counters
         parts = [phrase("simulated", simulated_s=f"{self.loop.sim_time_ns() * 1e-9:.1f}"),
                  phrase("brake", brake_engaged=counters["brake_engagements"], brake_released=counters["brake_releases"])]
         if self.sources is not None:
             parts.append(phrase("second_source", second_source_refused=self.sources.refused_total))
+        if counters["real_time_losses"]:
+            parts.append(phrase("behind", real_time_losses=counters["real_time_losses"]))
         if self.health.summary():
             parts.append(self.health.summary())
-        return self.health.episodes > 0, "; ".join(parts)
+        return self.health.episodes > 0 or counters["real_time_losses"] > 0, "; ".join(parts)
 
     def destroy_node(self):
         """Stop the clock thread, then close the physics client too."""
