@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import time
 
+import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
@@ -266,13 +267,89 @@ def test_gap_counter_counts_missing_stamps_and_ignores_resends():
     gaps = _GapCounter(period_ns=1_000_000)
     for k in (0, 1, 2, 2, 5, 5, 1, 6, 10):  # 3, 4 and 7, 8, 9 missing; 2, 5 re-sent; 1 late
         gaps.add(k * 1_000_000)
-    assert gaps.lost == 5
+    assert gaps.grid_lost == gaps.spacing_lost == gaps.lost("lockstep") == gaps.lost("realtime") == 5
     assert gaps.newest_ns == 10_000_000
     # A topic published every 10th period (monitor_decimation) is checked on its own 10-period grid.
     decimated = _GapCounter(period_ns=1_000_000)
     for k in (0, 10, 20, 50, 60):
         decimated.add(k * 1_000_000)
-    assert decimated.lost == 2
+    assert decimated.grid_lost == decimated.spacing_lost == 2
+
+
+def test_spacing_count_judges_early_steps_again_on_a_smaller_own_period():
+    """The own period is learned: steps of 2 periods before the first 1-period step are gaps after all."""
+    from pantograph_control.tools.recording import _GapCounter
+
+    gaps = _GapCounter(period_ns=1_000_000)
+    for k in (0, 2, 4):
+        gaps.add(k * 1_000_000)
+    assert gaps.spacing_lost == 0  # so far the stream looks published every 2nd period
+    for k in (5, 6):
+        gaps.add(k * 1_000_000)
+    assert gaps.spacing_lost == 2  # own period 1: 1 and 3 are missing
+    # Steps in one half-period class share an entry; each is still counted.
+    jittered = _GapCounter(period_ns=1_000_000)
+    for t in (0, 1_100_000, 2_050_000, 4_990_000, 5_900_000):  # 2.94 periods: 2 missing
+        jittered.add(t)
+    assert jittered.spacing_lost == 2 and sum(n for _, n in jittered._steps.values()) == 4
+
+
+def _realtime_stamps(seed: int = 7):
+    """Header stamps [ns] of a loaded real-time run at 1 kHz, and what was really lost on each topic.
+
+    ``joint_states``: every period, jittered by up to 0.2 period (a step of 0.6 to 1.4), the plant skipping
+    single states (never published: missing) and 3 states lost on the way.
+    ``tracking_error``: every 10th state the controller answered (``monitor_decimation``),
+    so each skipped state shifts its phase by a period; 2 of its messages lost on the way.
+    """
+    rng = np.random.default_rng(seed)
+    period = 1_000_000
+    ticks = np.arange(3000)
+    skipped = set(rng.choice(np.arange(20, 2900), size=60, replace=False).tolist())
+    skipped |= {1}  # the very first step is 2 periods: the learned own period shrinks after it
+    published = [k for k in ticks if k not in skipped]
+    stamps = {k: 5 * 10**9 + k * period + int(rng.uniform(-0.2, 0.2) * period) for k in published}
+    lost_js = {1500, 1501, 1502} - skipped
+    joint_states = [stamps[k] for k in published if k not in lost_js]
+    monitor = [stamps[k] for k in published[::10]]
+    monitor = monitor[:100] + monitor[102:]  # 2 lost in the middle
+    truth = {"/pantograph/joint_states": len(skipped) + len(lost_js), "/pantograph/tracking_error": 2}
+    return {"/pantograph/joint_states": joint_states, "/pantograph/tracking_error": monitor}, truth, period
+
+
+def test_recorder_and_report_count_the_same_real_time_losses_and_the_grid_overcounts():
+    """One jittered real-time stamp sequence: the recorder's live count equals the report's check and the truth."""
+    from pantograph_control.tools.recording import _GapCounter
+    from pantograph_control.tools.report import check_stamps
+
+    stamps, truth, period = _realtime_stamps()
+    counters = {topic: _GapCounter(period) for topic in stamps}
+    for topic, values in stamps.items():
+        for stamp in values:
+            counters[topic].add(stamp)
+    checks, _, _ = check_stamps({t: np.array(v, dtype=np.int64) for t, v in stamps.items()},
+                                {t: len(v) for t, v in stamps.items()}, period, "realtime")
+    report = {c.topic: c.missing for c in checks}
+    recorder = {topic: counter.lost("realtime") for topic, counter in counters.items()}
+    assert recorder == report == truth
+    monitor = counters["/pantograph/tracking_error"]
+    assert monitor.grid_lost > truth["/pantograph/tracking_error"] + 2  # the shifted phase off a fixed grid
+    assert monitor.lost("lockstep") == monitor.grid_lost
+
+
+def test_the_recorder_counts_by_the_clock_mode_the_report_reads(tmp_path):
+    """The noted clock mode, else the plant's parameter, else a clock topic: one rule for both tools."""
+    from pantograph_control.tools.recording import BagRecorder, run_clock_mode
+
+    assert run_clock_mode("realtime", "lockstep", {"/clock": 5}) == "realtime"
+    assert run_clock_mode(None, "lockstep", {}) == "lockstep"
+    assert run_clock_mode("fast", None, {"/arm2/clock": 3}) == "lockstep"
+    assert run_clock_mode(None, None, {"/clock": 0, "/pantograph/joint_states": 9}) == "realtime"
+    noted = BagRecorder(tmp_path / "bag", custom_data={"pantograph.clock_mode": "lockstep"}, period_s=1e-3)
+    assert noted.clock_mode() == "lockstep"
+    plain = BagRecorder(tmp_path / "bag2", period_s=1e-3)
+    plain._parameters.at_start["/pantograph/plant_node"] = {"clock_mode": "realtime"}
+    assert plain.clock_mode() == "realtime"
 
 
 def test_lockstep_topics_keep_every_unacknowledged_sample():

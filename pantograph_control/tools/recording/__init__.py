@@ -23,7 +23,9 @@ as rosbag2 writes it. ``custom_data`` holds ``pantograph.lost_messages`` (JSON
 ``{topic: count}``) and ``pantograph.lost_total``: the samples of the
 control-rate topics that never reached the recorder, counted from gaps in their
 header stamps against the control period (``period_s``: the parameter file's
-``rates.control_hz``). A lockstep run records none; a real-time run (best effort,
+``rates.control_hz``): in lockstep on each topic's exact grid, in real time on
+the spacing of its stamps, as the report checks them (:func:`.lost.run_clock_mode`
+tells the two apart). A lockstep run records none; a real-time run (best effort,
 depth 1) may, and says so.
 
 Timestamps
@@ -81,7 +83,8 @@ from pantograph_control.tools.recording.topics import (
 )
 from pantograph_control.tools.recording.writer import ROS_DISTRO, bag_writer
 from pantograph_control.tools.recording.lost import (
-    GAP_SPACING, header_stamp_ns, RecorderStats, own_period_ns, spacing_gaps, _GapCounter,
+    GAP_SPACING, header_stamp_ns, RecorderStats, missing_in_steps, own_period_ns, run_clock_mode, spacing_gaps,
+    _GapCounter,
 )
 from pantograph_control.tools.recording.recorder import BagRecorder
 from pantograph_control.tools.recording.recover import recover_bag

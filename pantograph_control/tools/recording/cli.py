@@ -9,6 +9,7 @@ import threading
 import time
 from typing import Sequence
 
+from pantograph_control.tools.recording.lost import GAP_SPACING
 from pantograph_control.tools.recording.recorder import BagRecorder
 from pantograph_control.tools.recording.recover import recover_bag
 from pantograph_control.tools.recording.topics import architecture_subscriptions, instance_topics
@@ -30,8 +31,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("-d", "--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--clock-mode", choices=("realtime", "lockstep"),
                         help="subscribe the architecture topics at once with the nodes' QoS of this mode, "
-                             "before their publishers exist (so a lockstep run is recorded from t = 0); "
-                             "default: subscribe each topic when discovered, adapting to its publishers")
+                             "before their publishers exist (so a lockstep run is recorded from t = 0), and "
+                             "count lost samples by its rule; default: subscribe each topic when discovered, "
+                             "adapting to its publishers, and take the mode from the plant's parameters or /clock")
     parser.add_argument("--control-hz", type=float,
                         help="control rate [Hz] of the 1 kHz topics, to count lost samples "
                              "(default: rates.control_hz of --params-file; without either, losses are not counted)")
@@ -60,6 +62,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         storage=args.storage,
         stamp=args.stamp,
         known_topics=known,
+        custom_data={"pantograph.clock_mode": args.clock_mode} if args.clock_mode else None,
         period_s=1.0 / args.control_hz if args.control_hz else None,
     )
     done = threading.Event()
@@ -85,6 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("  lost samples: not counted (no control rate: pass --control-hz or --params-file)", file=sys.stderr)
     else:
         lost = ", ".join(f"{t}: {n}" for t, n in sorted(stats.lost_counts.items()) if n) or "none"
-        print(f"  lost samples (gaps in the header stamps): {lost}", file=sys.stderr)
+        rule = "on each topic's grid" if stats.clock_mode == "lockstep" else f"steps > {GAP_SPACING:g} own periods"
+        print(f"  lost samples (gaps in the header stamps, {stats.clock_mode}: {rule}): {lost}", file=sys.stderr)
     print(f"closed {output} ({stats.total} messages)", file=sys.stderr)
     return 0

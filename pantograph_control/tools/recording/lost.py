@@ -43,7 +43,8 @@ class RecorderStats:
 
     ``lost_counts`` are samples of the control-rate topics missing between the
     first and last stamp received (gaps in the header stamps against the control
-    period); empty when the period is unknown.
+    period), counted by the rule of ``clock_mode`` (:meth:`_GapCounter.lost`);
+    empty when the period is unknown.
     """
 
     path: str
@@ -51,6 +52,7 @@ class RecorderStats:
     missing_topics: list[str] = field(default_factory=list)
     skipped_topics: dict[str, str] = field(default_factory=dict)
     lost_counts: dict[str, int] = field(default_factory=dict)
+    clock_mode: str | None = None
 
     @property
     def total(self) -> int:
@@ -77,33 +79,83 @@ def own_period_ns(step_ns: int, control_period_ns: int) -> int:
 GAP_SPACING = 1.5
 
 
+def missing_in_steps(steps_ns, own_ns: int):
+    """Samples missing in each step between consecutive stamps [ns]: the real-time spacing rule.
+
+    A step longer than ``GAP_SPACING * own_ns`` is a gap of ``round(step / own_ns) - 1``
+    (at least 1) missing samples, a shorter one holds none. The one implementation of
+    the rule: the report (:func:`spacing_gaps`) and the recorder (:class:`_GapCounter`)
+    both count with it. Returns an int64 array shaped like ``steps_ns``.
+    """
+    import numpy as np
+
+    steps = np.asarray(steps_ns, dtype=np.int64)
+    missing = np.maximum(1, np.round(steps / own_ns) - 1).astype(np.int64)
+    return np.where(steps > GAP_SPACING * own_ns, missing, 0)
+
+
 def spacing_gaps(stamps, own_ns: int) -> tuple[list, int]:
     """Gaps of a real-time stream from the spacing of its sorted, distinct ``stamps`` [ns].
 
-    A step longer than ``GAP_SPACING * own_ns`` is a gap of ``round(step / own_ns) - 1``
-    (at least 1) missing samples; the stamps need not lie on a fixed grid (in real
-    time the controller skips states, so a decimated topic's grid shifts).
-    Returns ``[(first_ns, last_ns)]`` of each gap's missing instants (estimated as
-    one own period after the stamp before it and before the stamp after it) and
-    the number of samples missing in all.
+    The gaps are the steps :func:`missing_in_steps` finds samples missing in; the
+    stamps need not lie on a fixed grid (in real time the controller skips states,
+    so a decimated topic's grid shifts). Returns ``[(first_ns, last_ns)]`` of each
+    gap's missing instants (estimated as one own period after the stamp before it
+    and before the stamp after it) and the number of samples missing in all.
     """
     import numpy as np
 
     stamps = np.asarray(stamps, dtype=np.int64)
-    steps = np.diff(stamps)
-    where = np.flatnonzero(steps > GAP_SPACING * own_ns)
+    missing = missing_in_steps(np.diff(stamps), own_ns)
+    where = np.flatnonzero(missing)
     gaps = [(int(stamps[i]) + own_ns, max(int(stamps[i]) + own_ns, int(stamps[i + 1]) - own_ns)) for i in where]
-    missing = int(sum(max(1, round(int(steps[i]) / own_ns) - 1) for i in where))
-    return gaps, missing
+    return gaps, int(missing.sum())
+
+
+def _step_class(step_ns: int, period_ns: int) -> int:
+    """The half control period a step [ns] falls in, ``2 k`` if it is exactly ``k`` half periods.
+
+    Every decision of the spacing rule on an own period of whole control periods
+    (the own period itself, ``step > 1.5 own``, ``round(step / own)``) changes only at
+    a whole number of half control periods, so all steps of one class count alike.
+    """
+    half, rest = divmod(2 * step_ns, period_ns)
+    return 2 * half + (1 if rest else 0)
+
+
+def run_clock_mode(noted: str | None, plant_clock_mode: str | None, message_counts: dict) -> str:
+    """``lockstep`` or ``realtime``, which decides how lost samples are counted.
+
+    The clock mode noted for the recording (``custom_data`` ``pantograph.clock_mode``),
+    else the plant's recorded ``clock_mode`` parameter, else ``lockstep`` if a clock
+    topic (``/clock``, or ``clock`` in an instance's namespace) has messages. The
+    recorder and the report decide with this one rule.
+    """
+    for mode in (noted, plant_clock_mode):
+        if mode in ("lockstep", "realtime"):
+            return mode
+    clocked = any(n for topic, n in message_counts.items() if topic.rsplit("/", 1)[-1] == "clock")
+    return "lockstep" if clocked else "realtime"
 
 
 class _GapCounter:
-    """Samples missing from a stream on its own period's grid, in O(1) memory.
+    """Samples missing from a stream between its first and newest stamp, as the report counts them.
 
     A stamp at or before the newest one seen (a re-sent state) is not a new
-    sample. The stream's period is its smallest step between new stamps, as a
-    whole number of control periods (:func:`own_period_ns`); what is missing
-    is the grid from the first to the newest stamp minus the samples received.
+    sample. The stream's own period is its smallest step between new stamps, as
+    a whole number of control periods (:func:`own_period_ns`). Two counts:
+
+    * :attr:`grid_lost` (lockstep, every instant is published): the own period's
+      grid from the first to the newest stamp minus the samples received;
+    * :attr:`spacing_lost` (real time, skipped states shift a decimated topic off
+      any grid): :func:`missing_in_steps` summed over the steps. The own period is
+      learned, and a smaller step seen later shrinks it, so the steps are kept (one
+      of each half-period class, :func:`_step_class`, with how many there were) and
+      counted when asked, on the smallest step seen by then: a step judged on a
+      too-large period is judged again, never left miscounted.
+
+    Memory: O(1) for the grid, one entry per step class seen for the spacing
+    (a handful for a jittered stream).
     """
 
     def __init__(self, period_ns: int):
@@ -112,6 +164,7 @@ class _GapCounter:
         self.newest_ns: int | None = None
         self.samples = 0
         self.step_ns: int | None = None
+        self._steps: dict[int, list[int]] = {}  # step class -> [a step of it [ns], how many]
 
     def add(self, stamp_ns: int) -> None:
         if self.newest_ns is not None and stamp_ns <= self.newest_ns:
@@ -121,16 +174,30 @@ class _GapCounter:
         else:
             step = stamp_ns - self.newest_ns
             self.step_ns = step if self.step_ns is None else min(self.step_ns, step)
+            self._steps.setdefault(_step_class(step, self.period_ns), [step, 0])[1] += 1
         self.newest_ns = stamp_ns
         self.samples += 1
 
     @property
-    def lost(self) -> int:
-        """Grid points between the first and newest stamp that never arrived."""
+    def grid_lost(self) -> int:
+        """Grid points between the first and newest stamp that never arrived (lockstep)."""
         if self.step_ns is None:
             return 0
         own = own_period_ns(self.step_ns, self.period_ns)
         return max(0, round((self.newest_ns - self.first_ns) / own) + 1 - self.samples)
+
+    @property
+    def spacing_lost(self) -> int:
+        """Samples missing in the steps longer than ``GAP_SPACING`` own periods (real time)."""
+        if self.step_ns is None:
+            return 0
+        steps, counts = zip(*self._steps.values())
+        own = own_period_ns(self.step_ns, self.period_ns)
+        return int(sum(int(m) * n for m, n in zip(missing_in_steps(steps, own), counts)))
+
+    def lost(self, clock_mode: str) -> int:
+        """The count of ``clock_mode`` (:func:`run_clock_mode`): the grid's in lockstep, else the spacing's."""
+        return self.grid_lost if clock_mode == "lockstep" else self.spacing_lost
 
 
 def _control_period_s(params_file: Path) -> float | None:

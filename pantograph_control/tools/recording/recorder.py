@@ -18,6 +18,7 @@ from pantograph_control.tools.recording.lost import (
     _GapCounter,
     _control_period_s,
     header_stamp_ns,
+    run_clock_mode,
 )
 from pantograph_control.tools.recording.parameters import _ParameterLog, _ParameterReader
 from pantograph_control.tools.recording.topics import (
@@ -65,7 +66,9 @@ class BagRecorder:
         publishers' (e.g. ``pantograph_control.nodes.qos.topic_qos``); the
         offered profiles are then unknown and the requested one is stored.
     custom_data : mapping, optional
-        Extra ``custom_data`` entries of ``metadata.yaml`` (strings).
+        Extra ``custom_data`` entries of ``metadata.yaml`` (strings). Its
+        ``pantograph.clock_mode`` (``lockstep`` or ``realtime``) also chooses how
+        lost samples are counted (:meth:`clock_mode`).
     period_s : float, optional
         Control period [s] of :data:`CONTROL_RATE_TOPICS`, to count lost samples.
     parameter_timeout_s, parameter_attempts : float, int
@@ -248,10 +251,28 @@ class BagRecorder:
                 return sum(self._counts.values())
             return self._counts.get(topic, 0)
 
-    def lost_counts(self) -> dict[str, int]:
-        """Samples lost so far per control-rate topic (gaps in the header stamps)."""
+    def clock_mode(self) -> str:
+        """``lockstep`` or ``realtime``: the rule lost samples are counted by (:func:`run_clock_mode`).
+
+        From ``custom_data`` ``pantograph.clock_mode``, else the plant's ``clock_mode``
+        parameter as recorded, else whether a clock topic has messages: what the
+        report decides from the same bag.
+        """
+        nodes = self._parameters.at_start | self._parameters.at_end
+        plant = next((values for name, values in nodes.items() if name.endswith("plant_node")), {})
         with self._lock:
-            return {topic: gaps.lost for topic, gaps in self._gaps.items()}
+            counts = dict(self._counts)
+        return run_clock_mode(self.custom_data.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)
+
+    def lost_counts(self) -> dict[str, int]:
+        """Samples lost so far per control-rate topic (gaps in the header stamps, by :meth:`clock_mode`'s rule).
+
+        In real time a count may still change when a topic's first step shorter
+        than any before arrives (its own period is then smaller); :meth:`stop`'s is final.
+        """
+        mode = self.clock_mode()
+        with self._lock:
+            return {topic: gaps.lost(mode) for topic, gaps in self._gaps.items()}
 
     def matched_publishers(self, topic: str) -> int:
         """Publishers currently matched with our subscription of ``topic`` (absolute name).
@@ -323,6 +344,7 @@ class BagRecorder:
         finally:
             if self._context is not None and self._context.ok():
                 self._context.try_shutdown()
+            mode = self.clock_mode()
             lost = self.lost_counts()
             with self._lock:
                 self._writing = False
@@ -341,6 +363,7 @@ class BagRecorder:
             missing_topics=missing,
             skipped_topics=dict(self._skipped),
             lost_counts=lost,
+            clock_mode=mode if self.period_s is not None else None,
         )
         if self._error is not None:
             raise RuntimeError(f"recorder thread failed: {self._error!r}") from self._error

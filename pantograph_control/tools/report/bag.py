@@ -60,14 +60,11 @@ def _bag_metadata(bag: Path) -> dict:
 
 
 def _clock_mode(facts: dict, counts: dict) -> str:
-    """``lockstep`` or ``realtime``: the recorder's note, else the plant's parameters, else /clock."""
-    custom = facts["custom_data"].get("pantograph.clock_mode")
-    if custom in ("lockstep", "realtime"):
-        return custom
-    plant = facts["plant_parameters"].get("clock_mode")
-    if plant in ("lockstep", "realtime"):
-        return plant
-    return "lockstep" if counts.get("/clock", 0) else "realtime"
+    """``lockstep`` or ``realtime``: the recorder's note, else the plant's parameters, else a clock topic."""
+    from pantograph_control.tools.recording import run_clock_mode
+
+    return run_clock_mode(facts["custom_data"].get("pantograph.clock_mode"),
+                          facts["plant_parameters"].get("clock_mode"), counts)
 
 
 def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
