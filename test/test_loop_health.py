@@ -212,8 +212,9 @@ def test_the_prebuilt_configurations_are_handed_out_by_reference():
     assert d == 6 and config is schedule.configs[6] and len(built) == 8  # nothing built in a tick
     assert config.controller_settings.gains("ffopid").Kp[0] < schedule.configs[1].controller_settings.gains("ffopid").Kp[0]
     assert schedule.report()["gain_schedule_delay_periods"] == 6
-    schedule.rebuild(_document())  # a parameter change: rebuilt outside the tick, back to the file's gains
-    assert schedule.current == 1 and len(built) == 16
+    again = schedule.rebuild(_document())  # a parameter change: rebuilt outside the tick, the delay kept
+    assert schedule.current == 6 and again is schedule.configs[6] and len(built) == 16
+    assert schedule.rebuild(_document(), base_config=schedule.configs[1]) is schedule.configs[6] and len(built) == 23
 
 
 # --------------------------------------------------- regenerating the schedule
@@ -349,6 +350,53 @@ def test_the_controller_node_switches_to_the_gains_for_the_delay_it_measures_and
         assert values["overloaded"] == "no" and diagnostics[-1].status[0].level != b"\x02"
         degraded, summary = node.run_summary()
         assert not degraded and "9 of 19 states unanswered" in summary and "gains switched 1 time(s)" in summary
+    finally:
+        node.destroy_node()
+
+
+def test_a_controller_switch_under_a_measured_delay_keeps_it_and_runs_the_new_controllers_gains_for_it(ros_context):
+    """Answers three periods apart measure d = 3; `controller.type` set to nric keeps d = 3 and starts NRIC on the
+    schedule's d = 3 gains (bumpless, at the next tick); a gain the user sets then is the d = 1 gain, and the log
+    says so. The schedule neither restarts nor switches again while the delay stays."""
+    import threading
+
+    import numpy as np
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.core.setpoints import SetpointWindow
+    from pantograph_control.nodes.controller_node import ControllerNode
+
+    node = ControllerNode(parameter_overrides=[Parameter("clock_mode", value="realtime")], context=ros_context)
+    try:
+        infos = []
+        node.hand_commands_to(lambda stamp_ns, force: None, threading.RLock())
+        node.get_logger().info = infos.append  # noqa: the node's logger, captured
+        q0 = np.array([0.1487, 0.0031, 0.0])
+        n = 400
+        node.on_window(SetpointWindow(np.arange(n) * T, np.tile(q0, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3))))
+        stamps = iter(range(0, n, 3))
+        for k in range(12):
+            node.on_plant_state(next(stamps) * T, q0, np.zeros(3), False)
+        schedule = node.schedule
+        assert schedule.current == 3 and schedule.switches == 1 and node.loop.config.name == "ffopid"
+        assert all(result.successful for result in node.set_parameters([Parameter("controller.type", value="nric")]))
+        new = node.loop._pending
+        assert schedule.current == 3 and new is schedule.configs[3] and new.name == "nric"
+        designed = load_delay_schedule()[3]["nric"]
+        gains = new.controller_settings.gains()
+        assert list(gains.Kp) == designed["Kp"] and list(gains.k1) == designed["k1"]
+        assert list(gains.Kp) != list(schedule.configs[1].controller_settings.gains().Kp)
+        assert "d = 3" in infos[-1] and "are the gains for" not in infos[-1]
+        switches = node.loop.switches
+        for k in range(12):
+            node.on_plant_state(next(stamps) * T, q0, np.zeros(3), False)
+        assert node.loop.config is schedule.configs[3] and node.loop.switches == switches + 1  # the handover
+        assert schedule.current == 3 and schedule.switches == 1
+        k1 = [90.0, 90.0, 90.0]  # the user's gain: the design delay's (d = 1)
+        assert node.set_parameters([Parameter("controller.nric.k1", value=k1)])[0].successful
+        assert node.loop._pending is schedule.configs[3] and list(schedule.configs[1].controller_settings.gains().k1) == k1
+        assert list(node.loop._pending.controller_settings.gains().k1) == designed["k1"]
+        assert "['controller.nric.k1'] are the gains for d = 1" in infos[-1] and "d = 3" in infos[-1]
     finally:
         node.destroy_node()
 

@@ -315,3 +315,58 @@ def test_describe_shows_the_unit_and_a_range_on_every_number(rig):
     assert "FFOPID" in k.description and "[N s/m]" in k.description and not k.read_only
     assert (k.floating_point_range[0].from_value, k.floating_point_range[0].to_value) == (0.0, 1.0e8)
     assert "Kp^2 > 2 Ki" in next(d for d in described if d.name == "controller.ffopid.Kp").additional_constraints
+
+
+# ------------------------------------------------ unknown parameters, run directly
+def test_a_node_refuses_a_typo_given_with_p_and_names_the_parameter_it_meant(ros_context):
+    """`ros2 run ... controller_node --ros-args -p controler.type:=nric`: rclpy would drop it, the node refuses it."""
+    from pantograph_control.core.config import ConfigError
+    from pantograph_control.nodes.controller_node import ControllerNode
+
+    with pytest.raises(ConfigError) as refused:
+        ControllerNode(cli_args=["--ros-args", "-p", "clock_mode:=lockstep", "-p", "controler.type:=nric"],
+                       context=ros_context)
+    text = str(refused.value)
+    assert text.startswith("unknown parameter(s) ['controler.type'] for controller_node; expected some of")
+    assert "'controller'" in text and "did you mean 'controller.type'?" in text
+
+
+def test_another_nodes_keys_and_ross_own_pass_and_a_key_no_node_declares_is_refused(ros_context, tmp_path):
+    """A file's `/**` section reaches every node: the controller starts with the plant's and the trajectory's keys
+    (and ROS's, and the view's), and refuses one that no node of the package declares, by name."""
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.core.config import ConfigError
+    from pantograph_control.nodes.controller_node import ControllerNode
+    from pantograph_control.nodes.plant_node import PlantNode
+
+    shared = tmp_path / "shared.yaml"
+    shared.write_text("/**:\n  ros__parameters:\n    clock_mode: lockstep\n    plant: {solver_iterations: 60}\n"
+                      "    trajectory: {name: quintic}\n    use_sim_time: false\n    view: {port: 0}\n"
+                      "    qos_overrides: {/clock: {subscription: {depth: 5}}}\n")
+    node = ControllerNode(cli_args=["--ros-args", "--params-file", str(shared)], context=ros_context)
+    try:
+        assert not node.has_parameter("plant.solver_iterations") and node.loop.config.name == "ffopid"
+    finally:
+        node.destroy_node()
+    stray = tmp_path / "stray.yaml"
+    stray.write_text(shared.read_text() + "    plant_noise_seed: 3\n    plant: {solver_iteration: 60}\n")
+    for make in (ControllerNode, PlantNode):
+        with pytest.raises(ConfigError, match=r"unknown parameter\(s\) \['plant.solver_iteration', "
+                                              r"'plant_noise_seed'\] for (controller|plant)_node") as refused:
+            make(cli_args=["--ros-args", "--params-file", str(stray)], context=ros_context)
+        assert "'plant.solver_iterations' (for 'plant.solver_iteration')" in str(refused.value)
+    with pytest.raises(ConfigError, match=r"\['payload_kgs'\] for controller_node.*did you mean 'payload_kg'"):
+        ControllerNode(parameter_overrides=[Parameter("clock_mode", value="lockstep"),
+                                            Parameter("payload_kgs", value=1.0)], context=ros_context)
+
+
+def test_run_node_prints_the_refusal_and_exits_1(ros_domain, monkeypatch, capsys):
+    """The start-up refusal path of nodes/runtime.py, with the arguments as `ros2 run` passes them."""
+    from pantograph_control.nodes import runtime
+    from pantograph_control.nodes.controller_node import main
+
+    monkeypatch.setattr(runtime.signal, "signal", lambda *args: None)  # leave pytest's handlers alone
+    assert main(["controller_node", "--ros-args", "-p", "clock_mode:=lockstep", "-p", "controler.type:=nric"]) == 1
+    assert ("controller_node: unknown parameter(s) ['controler.type'] for controller_node"
+            in capsys.readouterr().err)

@@ -4,9 +4,9 @@
 --write-delay-schedule``) holds, for each design delay ``d``, the gains of the tuning procedure for
 a loop delay of ``d`` periods. :class:`DelayGainSchedule` builds one complete
 :class:`~pantograph_control.core.control_loop.ControllerConfig` per entry from the node's parameter
-document at start-up (and again after a parameter change, never in a tick), measures the loop
-delay of the answers (:class:`~pantograph_control.core.loop_health.LoopDelayMonitor`) and says
-which configuration to hand to :meth:`ControlLoop.reconfigure
+document at start-up (and again after a parameter change, never in a tick, keeping the delay it
+measured), measures the loop delay of the answers
+(:class:`~pantograph_control.core.loop_health.LoopDelayMonitor`) and says which configuration to hand to :meth:`ControlLoop.reconfigure
 <pantograph_control.core.control_loop.ControlLoop.reconfigure>` (a reference; the loop's bumpless
 handover does the rest) when :class:`~pantograph_control.core.loop_health.GainScheduler` decides
 (docs/reliability.md, "Overload: loud and safe").
@@ -110,16 +110,51 @@ class DelayGainSchedule:
         self.configs: dict[int, Any] = {}
         self.rebuild(document)
 
-    def rebuild(self, document: Mapping) -> None:
-        """Build every configuration from ``document`` (start-up, a parameter change); back to ``base``.
+    def rebuild(self, document: Mapping, base_config: Any = None) -> Any:
+        """Build every configuration from ``document`` (start-up, a parameter change); the one to run now.
 
-        Outside the tick (about 0.7 ms a configuration here): the tick only swaps references.
+        The delay measured and the design delay running are kept (a controller switch under a delay
+        of 5 starts the new controller on its gains for ``d = 5``); ``document``'s own gains are those
+        of ``base``. Outside the tick (about 0.7 ms a configuration here): the tick only swaps
+        references. ``base_config``: ``document``'s configuration, if built already.
         """
-        configs = {self.base: self._build(copy.deepcopy(dict(document)))}
+        configs = {self.base: base_config if base_config is not None else self._build(copy.deepcopy(dict(document)))}
         for d in self.scheduler.delays:
             configs[d] = self._build(scheduled_document(document, self._schedule[d]))
         self.configs = configs
-        self.scheduler.current = self.base
+        return configs[self.current]
+
+    def scheduled_names(self, names) -> list[str]:
+        """Those of the dotted parameter ``names`` whose values the schedule replaces above ``base``.
+
+        The gains of each controller the schedule has (``controller.ffopid.Kp``): set by a user,
+        they are the gains for ``base`` only.
+        """
+        return [name for name in names
+                if (parts := name.split("."))[0] == "controller" and len(parts) > 2 and parts[1] in self.controllers]
+
+    def gains_note(self, controller: str, names) -> str:
+        """What a parameter change's log adds on the gains ``controller`` runs (empty at ``base``).
+
+        ``names``: the parameters changed; those of them the schedule replaces are said to be the
+        gains for ``base``, which run once the measured delay is back to it.
+        """
+        d = self.current
+        if d <= self.base:
+            return ""
+        if controller not in self.controllers:
+            return f", on its parameters' gains: {DELAY_SCHEDULE_FILE} has none for the delay measured, d = {d}"
+        note = f", on its gains for the loop delay measured, d = {d} ({DELAY_SCHEDULE_FILE})"
+        user_gains = self.scheduled_names(names)
+        if user_gains:
+            note += (f"; {user_gains} are the gains for d = {self.base} (the file's design delay): "
+                     "they run once the measured delay is back to it")
+        return note
+
+    @property
+    def controllers(self) -> set[str]:
+        """The controllers the schedule has gains for (``ffopid``); another runs on its own everywhere."""
+        return {name for gains in self._schedule.values() for name in gains}
 
     @property
     def current(self) -> int:

@@ -173,13 +173,17 @@ class ControllerNode(Node):
     def _commit(self, config, names) -> None:
         """Hand a validated configuration (its stack built already) to the loop; swapped in at the next tick.
 
-        The gain schedule's stacks are rebuilt from the new values (here, not in a tick) and it
-        starts again from the file's design delay: the user's gains run until it measures more.
+        With the gain schedule, its stacks are rebuilt from the new values (here, not in a tick)
+        and it keeps the loop delay it measured: under a delay ``d`` above the file's design delay
+        the loop gets the new configuration's gains for ``d`` (bumpless, as a schedule switch).
+        Gains the user set are the design delay's and run once the delay has gone; the log says so.
         """
-        self.loop.reconfigure(config)
+        text = f"parameters {names} accepted; controller '{config.name}' from the next tick"
         if self.schedule is not None:
-            self.schedule.rebuild(self.params.document())
-        self.get_logger().info(f"parameters {names} accepted; controller '{config.name}' from the next tick")
+            config = self.schedule.rebuild(self.params.document(), base_config=config)
+            text += self.schedule.gains_note(config.name, names)
+        self.loop.reconfigure(config)
+        self.get_logger().info(text)
 
     # -- inputs
     def _on_trajectory(self, msg: JointTrajectory) -> None:

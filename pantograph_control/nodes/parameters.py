@@ -23,6 +23,15 @@ non-atomic ``set_parameters`` service (``ros2 param load``) sets its list one by
 a value refused by a cross-field rule is tried again after the others of the same
 request, so a file listing ``Ki`` before ``Kp`` loads whole whenever some order of
 valid steps exists. Parameters the node does not own (``use_sim_time``) pass through.
+
+Unknown parameters
+------------------
+rclpy keeps every override given to a node (``--params-file``, ``-p``, ``parameter_overrides=``)
+and drops those nobody declares. After declaring its schema, the manager refuses at start-up
+(:func:`unknown_overrides`, a ``ConfigError``: the node exits 1) an override that neither this
+node declares nor another node of the package (a ``/**`` section and ``-p`` reach every node,
+and each declares only its own keys), nor ROS itself (:data:`~pantograph_control.core.settings.ROS_KEYS`)
+or a tool (:data:`~pantograph_control.core.settings.TOOL_SECTIONS`) reads.
 """
 
 from __future__ import annotations
@@ -43,7 +52,7 @@ from rclpy.parameter import Parameter
 
 from pantograph_control.core.config import ConfigError, find_share_file, read_parameter_file
 from pantograph_control.core.schema import ALL_NODES, ParameterSpec, parameter_specs
-from pantograph_control.core.settings import Settings
+from pantograph_control.core.settings import ROS_KEYS, TOOL_SECTIONS, Settings
 
 __all__ = [
     "ParameterSpec",
@@ -52,6 +61,7 @@ __all__ = [
     "descriptor",
     "load_defaults",
     "nest",
+    "unknown_overrides",
     "ParameterManager",
 ]
 
@@ -91,6 +101,42 @@ def _node_sections() -> dict[str, tuple[str, ...]]:
 
 #: Top-level keys of the document each node declares (from the schema).
 NODE_SECTIONS: dict[str, tuple[str, ...]] = _node_sections()
+
+
+def unknown_overrides(node_name: str, overrides: Iterable[str], declared: Iterable[str]) -> None:
+    """Refuse the overrides no node of the package declares, naming the nearest declared ones.
+
+    Parameters
+    ----------
+    node_name : str
+        The node, for the message.
+    overrides : iterable of str
+        Names of the parameters given to the node (file, ``-p``, ``parameter_overrides=``).
+    declared : iterable of str
+        Names the node has declared (its schema's and rclpy's own).
+
+    Raises
+    ------
+    ConfigError
+        ``unknown parameter(s) [...] for <node>; expected some of ..., did you mean ...?``.
+        Passed over: the node's own names, another node's (from a ``/**`` section or
+        ``-p``), ROS's (``use_sim_time``, ``qos_overrides.*``) and a tool section's (``view.*``).
+    """
+    import difflib
+
+    declared = set(declared)
+    known = declared | {spec.name for spec in parameter_specs(Settings())}  # every node's, registered entries too
+    unknown = sorted(name for name in overrides
+                     if name not in known and name.split(".", 1)[0] not in ROS_KEYS | TOOL_SECTIONS)
+    if not unknown:
+        return
+    near = {name: difflib.get_close_matches(name, sorted(known), n=1, cutoff=0.6) for name in unknown}
+    hints = [f"{match[0]!r}" + (f" (for {name!r})" if len(unknown) > 1 else "")
+             for name, match in near.items() if match]
+    sections = sorted({name.split(".", 1)[0] for name in declared} - ROS_KEYS)
+    raise ConfigError(f"unknown parameter(s) {unknown} for {node_name}; expected some of its parameters under "
+                      f"{sections} (docs/ros_interface.md, 'Parameters', lists them)"
+                      + (f", did you mean {', '.join(hints)}?" if hints else ""))
 
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
@@ -171,6 +217,10 @@ class ParameterManager:
         node.declare_parameters(
             "", [(spec.name, spec.default, descriptor(spec)) for spec in self._specs.values()]
         )
+        # rclpy (Jazzy) has no public accessor for the overrides it kept: its Node's own dict.
+        overrides = list(getattr(node, "_parameter_overrides", {}))
+        if overrides:
+            unknown_overrides(node.get_name(), overrides, [*self._specs, *filter(node.has_parameter, overrides)])
         # Built once before the callbacks exist: a bad --params-file fails the start-up.
         self.snapshot = build(self.document())
         node.add_on_set_parameters_callback(self._validate)
