@@ -286,9 +286,10 @@ class MotionCommander:
                        (accelerations, "linear accelerations")))
         if n and E is None:
             raise CommandRefused("every point needs a translation")
+        # The Jacobian is constant, so accelerations map to the sliders as velocities do.
         q = None if E is None else self._inverse(E)
-        qd = None if Ed is None else Ed / self._m
-        qdd = None if Edd is None else Edd / self._m
+        qd = None if Ed is None else self.kinematics.velocity_inverse(Ed)
+        qdd = None if Edd is None else self.kinematics.velocity_inverse(Edd)
         return self._waypoints("cartesian_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
 
     def _goal(self, now_s, stamp_s, E_m) -> str:

@@ -33,6 +33,8 @@ __all__ = ["ResultCode", "ERASE", "StateTolerance", "GoalTolerances", "resolve_t
 
 #: The tolerance value that erases a default (control_msgs/JointTolerance: the joint moves unrestricted).
 ERASE = -1.0
+#: The quantities of an error sample and a :class:`StateTolerance`, in order, and their units.
+_QUANTITIES, _UNITS = ("position", "velocity", "acceleration"), ("m", "m/s", "m/s^2")
 
 
 class ResultCode(IntEnum):
@@ -63,6 +65,11 @@ class StateTolerance:
     position: float = 0.0
     velocity: float = 0.0
     acceleration: float = 0.0
+
+    @property
+    def bounds(self) -> tuple[float, float, float]:
+        """``(position, velocity, acceleration)``, in the order of an error sample."""
+        return self.position, self.velocity, self.acceleration
 
 
 @dataclass(frozen=True)
@@ -146,17 +153,22 @@ def goal_tolerances(defaults: GoalTolerances, joint_names: Sequence[str], path_t
             i = names.index(name)
             old = resolved[field][i]
             try:
-                new = [resolve_tolerance(d, v) for d, v in zip((old.position, old.velocity, old.acceleration), values)]
+                new = [resolve_tolerance(d, v) for d, v in zip(old.bounds, values)]
             except ValueError as exc:
                 return defaults, f"joint '{name}' of goal.{field}: {exc}; using the default tolerances"
             resolved[field][i] = StateTolerance(*new)
     return GoalTolerances(tuple(resolved["path_tolerance"]), tuple(resolved["goal_tolerance"]), goal_time_s), ""
 
 
+def _exceeded(error: Sequence[float], tolerance: StateTolerance) -> list[tuple[int, float, float]]:
+    """``(k, value, bound)`` of each entry of ``error`` outside its checked (> 0) bound of ``tolerance``."""
+    return [(k, value, bound) for k, (value, bound) in enumerate(zip(error, tolerance.bounds))
+            if bound > 0.0 and abs(value) > bound]
+
+
 def within_tolerance(error: Sequence[float], tolerance: StateTolerance) -> bool:
     """Whether one slider's ``(position, velocity, acceleration)`` error is within ``tolerance`` (0: not checked)."""
-    return all(not (bound > 0.0 and abs(value) > bound)
-               for value, bound in zip(error, (tolerance.position, tolerance.velocity, tolerance.acceleration)))
+    return not _exceeded(error, tolerance)
 
 
 @dataclass(frozen=True)
@@ -227,11 +239,8 @@ class GoalMonitor:
         return None
 
     def _describe(self, i: int, error, tolerance: StateTolerance) -> str:
-        parts = [f"{what} error {value:.6g} {unit} > {bound:g}"
-                 for what, value, bound, unit in zip(("position", "velocity", "acceleration"), error,
-                                                     (tolerance.position, tolerance.velocity, tolerance.acceleration),
-                                                     ("m", "m/s", "m/s^2"))
-                 if bound > 0.0 and abs(value) > bound]
+        parts = [f"{_QUANTITIES[k]} error {value:.6g} {_UNITS[k]} > {bound:g}"
+                 for k, value, bound in _exceeded(error, tolerance)]
         return f"{self.joint_names[i]} " + ", ".join(parts)
 
 

@@ -583,14 +583,18 @@ def check_parameter_file(path: str | os.PathLike) -> None:
                               f"'{ALL_NODES_SECTION}' or the section of a node that declares it")
 
 
+def _whole(value) -> bool:
+    """Whether YAML (and so rcl) reads ``value`` as an integer."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _check_ros_types(params: Mapping, kinds: Mapping[str, str], where: str) -> None:
     """Refuse a whole number where a node declares a double (``payload_kg: 4``): rcl types it an
     integer and the node would refuse it at start-up."""
     for name, value in flatten_parameters({k: v for k, v in params.items() if k not in TOOL_SECTIONS}).items():
         kind = kinds.get(name)
-        whole = lambda v: isinstance(v, int) and not isinstance(v, bool)  # noqa: E731
-        if (kind == "float" and whole(value)) or (kind == "float_array" and isinstance(value, list)
-                                                  and value and all(whole(v) for v in value)):
+        if (kind == "float" and _whole(value)) or (kind == "float_array" and isinstance(value, list)
+                                                   and value and all(_whole(v) for v in value)):
             written = f"{float(value)!r}" if kind == "float" else str([float(v) for v in value])
             raise ConfigError(f"{name}: {value!r} in {where} is an integer to ROS, but {name} is a double; "
                               f"expected a number with a decimal point: {name}: {written}")
