@@ -35,7 +35,7 @@ from typing import Sequence
 import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
-from pantograph_control.core.motion_plan import minimum_jerk_duration, quintic_hermite, segments_through
+from pantograph_control.core.motion_plan import minimum_jerk_duration, quintic_coefficients, segments_through
 from pantograph_control.core.schema import check_fields, param
 from pantograph_control.core.trajectories.base import WORKSPACE_CHECK_STEP_S
 from pantograph_control.core.trajectories.commanded import CommandedTrajectory
@@ -301,7 +301,7 @@ class MotionCommander:
         duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
                                                           self.limits.max_acceleration_m_s2))
         zero = np.zeros(3)
-        return self._fit("goal", S, duration, lambda h: quintic_hermite(q0, v0, a0, p1, zero, zero, h)[None])
+        return self._fit("goal", S, duration, lambda h: quintic_coefficients(q0, v0, a0, p1, zero, zero, h)[None])
 
     def _stop(self, S: float) -> str:
         q0, v0, a0 = self.trajectory.plan.state(S)
@@ -311,7 +311,7 @@ class MotionCommander:
         duration = max(_MIN_MOVE_S, 2.0 * speed / self.limits.max_acceleration_m_s2)
         zero = np.zeros(3)
         return self._fit("stop", S, duration,
-                         lambda h: quintic_hermite(q0, v0, a0, q0 + 0.5 * h * v0, zero, zero, h)[None])
+                         lambda h: quintic_coefficients(q0, v0, a0, q0 + 0.5 * h * v0, zero, zero, h)[None])
 
     def _disabled_reason(self) -> str:
         return (f"trajectory.name is '{self.trajectory.name}': commands are taken only with trajectory.name "

@@ -28,8 +28,8 @@ __all__ = [
     "MIN_JERK_PEAK_SPEED",
     "MIN_JERK_PEAK_ACCELERATION",
     "Plan",
-    "quintic_hermite",
-    "cubic_hermite",
+    "quintic_coefficients",
+    "cubic_coefficients",
     "clamped_spline_knots",
     "segments_through",
     "minimum_jerk_duration",
@@ -41,10 +41,12 @@ MIN_JERK_PEAK_SPEED = 15.0 / 8.0
 MIN_JERK_PEAK_ACCELERATION = 10.0 / math.sqrt(3.0)
 
 
-def quintic_hermite(q0, v0, a0, q1, v1, a1, h: float) -> np.ndarray:
+def quintic_coefficients(q0, v0, a0, q1, v1, a1, h: float) -> np.ndarray:
     """Coefficients ``c[0..5]`` (shape (6, n)) of the quintic through both end states over ``h`` [s].
 
-    The polynomial is ``sum c_k tau^k`` in the local time ``tau`` in ``[0, h]``.
+    The polynomial is ``sum c_k tau^k`` in the local time ``tau`` in ``[0, h]``: a plan's segment, evaluated
+    later at many times (:func:`pantograph_control.core.setpoints.quintic_hermite` evaluates one such
+    interpolant at one time).
     """
     q0, v0, a0, q1, v1, a1 = (np.asarray(x, dtype=float) for x in (q0, v0, a0, q1, v1, a1))
     dq = q1 - q0
@@ -54,7 +56,7 @@ def quintic_hermite(q0, v0, a0, q1, v1, a1, h: float) -> np.ndarray:
     return np.stack([q0, v0, 0.5 * a0, c3, c4, c5])
 
 
-def cubic_hermite(q0, v0, q1, v1, h: float) -> np.ndarray:
+def cubic_coefficients(q0, v0, q1, v1, h: float) -> np.ndarray:
     """Coefficients (shape (6, n), the top two zero) of the cubic through both ends' positions and velocities."""
     q0, v0, q1, v1 = (np.asarray(x, dtype=float) for x in (q0, v0, q1, v1))
     dq = q1 - q0
@@ -126,17 +128,17 @@ def segments_through(t, q, v=None, a=None, start_velocity=None, start_accelerati
     q = np.asarray(q, dtype=float)
     h = np.diff(t)
     if v is not None and a is not None:
-        return np.stack([quintic_hermite(q[i], v[i], a[i], q[i + 1], v[i + 1], a[i + 1], h[i])
+        return np.stack([quintic_coefficients(q[i], v[i], a[i], q[i + 1], v[i + 1], a[i + 1], h[i])
                          for i in range(h.size)])
     if v is not None:
-        return np.stack([cubic_hermite(q[i], v[i], q[i + 1], v[i + 1], h[i]) for i in range(h.size)])
+        return np.stack([cubic_coefficients(q[i], v[i], q[i + 1], v[i + 1], h[i]) for i in range(h.size)])
     zero = np.zeros(q.shape[1])
     vk, ak = clamped_spline_knots(t, q, zero if start_velocity is None else start_velocity, zero)
     ak[0] = 0.0 if start_acceleration is None else start_acceleration
     ak[-1] = 0.0
-    out = np.stack([cubic_hermite(q[i], vk[i], q[i + 1], vk[i + 1], h[i]) for i in range(h.size)])
+    out = np.stack([cubic_coefficients(q[i], vk[i], q[i + 1], vk[i + 1], h[i]) for i in range(h.size)])
     for i in {0, h.size - 1}:
-        out[i] = quintic_hermite(q[i], vk[i], ak[i], q[i + 1], vk[i + 1], ak[i + 1], h[i])
+        out[i] = quintic_coefficients(q[i], vk[i], ak[i], q[i + 1], vk[i + 1], ak[i + 1], h[i])
     return out
 
 

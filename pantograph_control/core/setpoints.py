@@ -21,6 +21,8 @@ from functools import cached_property
 
 import numpy as np
 
+from pantograph_control.core.motion_plan import MIN_JERK_PEAK_SPEED
+
 __all__ = ["MAX_SETPOINT_SPACING_PERIODS", "SetpointWindow", "SetpointBuffer", "SetpointBlend", "quintic_hermite"]
 
 #: Widest spacing of two window points the controller interpolates across [control periods]; a wider
@@ -261,7 +263,7 @@ class SetpointBlend:
     """
 
     #: A rest-to-rest quintic's peak speed over its mean speed (15/8).
-    QUINTIC_PEAK_TO_MEAN_SPEED = 15.0 / 8.0
+    QUINTIC_PEAK_TO_MEAN_SPEED = MIN_JERK_PEAK_SPEED
 
     def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
                  velocity_budget_m: float, speed_limit_m_s: float = np.inf):
