@@ -16,7 +16,6 @@ Run::
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -25,6 +24,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
 from pantograph_control.core.loop_health import nominal_id_call_ns  # noqa: E402
 from pantograph_control.tools.schedule_study import run_scheduled, step_delay  # noqa: E402
+
+from _common import write_result  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "gain_schedule.json"
 
@@ -41,6 +42,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--duration", type=float, default=1.5, help="simulated time of each run [s]")
     parser.add_argument("--trajectory", default="sine_6")
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     id_ns = nominal_id_call_ns()
     rows, lines = [], ["| plant | delay from t | d | with the schedule [mm] | d-design [mm] | ratio | "
@@ -75,9 +77,7 @@ def main(argv=None) -> dict:
               "comes_and_goes": {"delay": "1, 6 over [0.5, 1.5) s, 1", "max_error_m": comes_and_goes.max_error_m,
                                  "switches": comes_and_goes.switches}}
     if not args.no_write:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        print(f"wrote {RESULTS}")
+        write_result(args.out, report)
     return report
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import os
 import sys
 import time
@@ -33,6 +32,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
+
+from _common import write_result  # noqa: E402
 
 CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("ffopid", "kalman"),
          ("ffopid", "kalman_disturbance"))
@@ -72,13 +73,9 @@ def controller_side(ticks: int) -> dict:
     The nominal ID call is timed between the ticks (a batch of 20 every 10 ticks), so that the
     unit sees the same machine state as the figures it divides, on a shared machine too.
     """
-    from pantograph_control.core.config import TABLE1_MASSES
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
     from pantograph_control.core.setpoint_stream import SetpointStream, build_trajectory_config
-
-    model = NominalPlant(TABLE1_MASSES, payload=4.0)
-    id_args = ([0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3))
 
     clock = time.thread_time_ns
     out = {}
@@ -98,10 +95,7 @@ def controller_side(ticks: int) -> dict:
         id_calls = []
         for k in range(start_tick, start_tick + ticks):
             if k % 10 == 0:
-                t0 = clock()
-                for _ in range(20):
-                    model.inverse_dynamics(*id_args[:3], out=id_args[3])
-                id_calls.append((clock() - t0) / 20)
+                id_calls.append(measure_nominal_id_call_ns(20, clock))
             if k % every == 0 or q is None:
                 t0 = clock()
                 window = stream.window(k)
@@ -150,15 +144,8 @@ def main(argv=None) -> int:
         result["hot_path_profile"] = hot_path_profile(ROOT / "config" / "pantograph.yaml", args.duration)
         print_hot_path(result["hot_path_profile"])
     result["load_average_after"] = os.getloadavg()
-    save(result, args.out)
+    write_result(args.out, result)
     return 0
-
-
-def save(result: dict, path: Path) -> None:
-    """Write ``result`` as JSON to ``path`` and say so."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"written {path}")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 Times, in one process: ``ExclusiveSource.admit`` (the owner's command: the plant's check on every
 force command), ``JointMap.parse_state`` of a joint_state_broadcaster message with four joints
 against ``parse_joint_state`` of the package's own, ``JointMap.commands`` (the Float64MultiArray),
-and ``NominalPlant.inverse_dynamics(list, out=buf)`` as the unit. Prints and writes
+and ``NominalPlant.inverse_dynamics(list, out=buf)``, each also in the unit of the nominal ID call
+(:func:`~pantograph_control.core.loop_health.measure_nominal_id_call_ns`). Prints and writes
 ``bench/results/interop.json``.
 
 Run::
@@ -14,9 +15,7 @@ Run::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -25,19 +24,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pantograph_control.core.config import TABLE1_MASSES  # noqa: E402
 from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
+from pantograph_control.core.loop_health import measure_nominal_id_call_ns  # noqa: E402
+
+from _common import median_thread_cpu_ns, write_result  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "interop.json"
-
-
-def _median_ns(fn, repeats: int, inner: int) -> float:
-    """Median thread CPU of one call [ns] over ``repeats`` batches of ``inner`` calls."""
-    per_call = np.empty(repeats)
-    for k in range(repeats):
-        start = time.thread_time_ns()
-        for _ in range(inner):
-            fn()
-        per_call[k] = (time.thread_time_ns() - start) / inner
-    return float(np.median(per_call))
 
 
 def main(argv=None) -> dict:
@@ -45,6 +36,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--repeats", type=int, default=200, help="timed batches per case")
     parser.add_argument("--inner", type=int, default=50, help="calls per timed batch")
     parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
 
     from sensor_msgs.msg import JointState
@@ -69,14 +61,13 @@ def main(argv=None) -> dict:
         "parse_joint_state (package's own)": lambda: cv.parse_joint_state(own),
         "JointMap.commands (Float64MultiArray)": lambda: names.commands(force),
     }
-    medians = {name: _median_ns(fn, args.repeats, args.inner) for name, fn in cases.items()}
-    unit = medians["inverse_dynamics(list, out=buf)"]
+    medians = {name: median_thread_cpu_ns(fn, args.repeats, args.inner) for name, fn in cases.items()}
+    unit = measure_nominal_id_call_ns()
     result = {name: {"thread_cpu_us": ns * 1e-3, "id_calls": ns / unit} for name, ns in medians.items()}
     for name, figures in result.items():
         print(f"{name:45s} {figures['thread_cpu_us']:7.2f} us  {figures['id_calls']:6.2f} ID calls")
     if not args.no_write:
-        RESULTS.parent.mkdir(exist_ok=True)
-        RESULTS.write_text(json.dumps(result, indent=2) + "\n")
+        write_result(args.out, result)
     return result
 
 

@@ -15,7 +15,6 @@ Run::
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -26,6 +25,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
 from pantograph_control.core.config import TABLE1_MASSES  # noqa: E402
 from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
+
+from _common import write_result  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "inverse_dynamics.json"
 
@@ -64,6 +65,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--repeats", type=int, default=2000, help="timed batches per case")
     parser.add_argument("--inner", type=int, default=20, help="calls per timed batch")
     parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
 
     plant = NominalPlant(TABLE1_MASSES, payload=4.0)
@@ -93,9 +95,7 @@ def main(argv=None) -> dict:
         "results": results,
     }
     if not args.no_write:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        print(f"wrote {RESULTS}")
+        write_result(args.out, report)
     return report
 
 

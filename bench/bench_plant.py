@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib.util
-import json
 import math
 import os
 import platform
@@ -44,6 +43,8 @@ from pantograph_control.core.config import Rates  # noqa: E402
 from pantograph_control.core.settings import load_settings  # noqa: E402
 from pantograph_sim import plant as plant_module  # noqa: E402
 from pantograph_sim.urdf import load_sections  # noqa: E402
+
+from _common import write_result  # noqa: E402
 
 CENTER_M = np.array([0.1487, 0.0031, 0.0])
 AMPLITUDE_M = np.array([0.006, 0.008, 0.012])
@@ -155,6 +156,7 @@ def main(argv=None) -> int:
                              "and 20 iterations)")
     parser.add_argument("--repeat", type=int, default=3, help="interleaved runs per case; the fastest is kept")
     parser.add_argument("--baseline", metavar="REV", help="also time the plant of this git revision")
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     solvers = args.solver or list(dict.fromkeys([config_solver, (*config_solver[:2], 1e-7), (20, *config_solver[1:])]))
     baseline = load_revision(args.baseline) if args.baseline else None
@@ -191,15 +193,13 @@ def main(argv=None) -> int:
         print(f"{r['code']:>13} {r['physics_hz']:7.0f} {solver:>12} {r['cpu_us_per_period']:13.1f} "
               f"{r['cpu_id_calls_per_period']:10.1f} {r['physics_us_per_period']:10.1f} "
               f"{r['python_us_per_period']:9.1f} {r['final_closure_error_m']:13.2e} {r['max_ee_difference_m']:9.1e}")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({
+    write_result(args.out, {
         "benchmark": "bench/bench_plant.py",
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count()},
         "load_average_1min": load, "repeat": args.repeat, "id_call_us": unit, "id_call_us_samples": id_us,
         "control_hz": 1000.0, "payload_kg": PAYLOAD_KG, "seconds": args.seconds,
-        "runs": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]}, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+        "runs": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]})
     return 0
 
 

@@ -488,6 +488,7 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     import gc
 
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
     from pantograph_control.core.setpoint_stream import build_trajectory_config
     from pantograph_control.nodes.composed import close_loop_in_process
     from pantograph_control.nodes.runtime import prepare_realtime_process
@@ -574,7 +575,7 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
             samples.setdefault(hop, []).append(clock() - wall)
             cpu_samples.setdefault(hop, []).append(thread_clock() - cpu_ns)
 
-    id_before = nominal_id_call_ns()
+    id_before = measure_nominal_id_call_ns(8000, clock)  # wall time, as the hops
     context = Context()
     args = ["--ros-args", "--params-file", str(config), "--params-file", str(ROOT / "config" / "realtime.yaml"),
             "-p", "clock_mode:=realtime", "-p", f"trajectory.name:={trajectory}"]
@@ -614,7 +615,7 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
         for owner, name, original in saved:
             setattr(owner, name, original)
         rclpy.try_shutdown(context=context)
-    id_quiet_ns = float(np.median([id_before, nominal_id_call_ns()]))
+    id_quiet_ns = float(np.median([id_before, measure_nominal_id_call_ns(8000, clock)]))
     # The unit: the ID call timed on the loop's thread during the run (the machine state of the hops).
     id_ns = float(np.median(id_on_loop_thread)) if id_on_loop_thread else id_quiet_ns
     hops = {}
@@ -634,13 +635,6 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     return {"duration_s": duration_s, "trajectory": trajectory, "nominal_id_call_us": round(id_ns * 1e-3, 2),
             "nominal_id_call_quiet_us": round(id_quiet_ns * 1e-3, 2),
             "hops": hops, "process_cpu_s": round(cpu.user + cpu.system, 2)}
-
-
-def nominal_id_call_ns(clock=time.perf_counter_ns) -> float:
-    """Median time [ns] on ``clock`` of one nominal inverse-dynamics call here, now (the unit of the budgets)."""
-    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
-
-    return measure_nominal_id_call_ns(8000, clock)
 
 
 def print_hot_path(profile: dict) -> None:

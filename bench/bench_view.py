@@ -55,19 +55,10 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "test"))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from _common import median_thread_cpu_ns, write_result  # noqa: E402
+
 RESULTS = ROOT / "bench" / "results" / "view.json"
 TARGET_CPU_SHARE = 0.05
-
-
-def _thread_cpu_us(fn, repeats: int) -> float:
-    """Median thread CPU time of one ``fn()`` call [us] over ``repeats`` batches of 10."""
-    samples = []
-    for _ in range(repeats):
-        start = time.thread_time_ns()
-        for _ in range(10):
-            fn()
-        samples.append((time.thread_time_ns() - start) / 10 / 1000.0)
-    return float(np.median(samples))
 
 
 def in_process_costs(repeats: int = 300) -> dict:
@@ -91,8 +82,8 @@ def in_process_costs(repeats: int = 300) -> dict:
             frames.append((k * 1_000_000, frame))
     builder = SceneBuilder()
     scenes = iter(frames * 100)  # in order, as the view draws them (the trails' shared points are reused)
-    scene_us = _thread_cpu_us(lambda: builder.scene(*next(scenes), 1.0).encode(), repeats)
-    sample_us = _thread_cpu_us(lambda: json.dumps(error_sample(0, (0.001, 0.002, 0.003))), repeats)
+    scene_us = median_thread_cpu_ns(lambda: builder.scene(*next(scenes), 1.0).encode(), repeats, 10) * 1e-3
+    sample_us = median_thread_cpu_ns(lambda: json.dumps(error_sample(0, (0.001, 0.002, 0.003))), repeats, 10) * 1e-3
     return {"nominal_inverse_dynamics_us": round(id_us, 2),
             "scene_build_and_encode_us": round(scene_us, 1),
             "scene_in_id_calls": round(scene_us / id_us, 1),
@@ -409,9 +400,7 @@ def main(argv=None) -> int:
 
 def _write(path: Path, result: dict) -> int:
     result["load_average_end"] = os.getloadavg()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    print(f"wrote {path}")
+    write_result(path, result)
     return 0
 
 

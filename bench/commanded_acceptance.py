@@ -13,12 +13,10 @@ Prints and saves ``bench/results/commanded_acceptance.json``. Run from the repos
 
 from __future__ import annotations
 
-import json
-import time
+import argparse
 from pathlib import Path
 
-import numpy as np
-
+from _common import median_thread_cpu_ns, write_result
 from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 from pantograph_control.core.settings import load_settings
 from pantograph_control.tools.study.commanded import COMMANDS, commanded_motion
@@ -28,15 +26,13 @@ RESULTS = Path(__file__).resolve().parent / "results" / "commanded_acceptance.js
 
 def acceptance_s(settings, command: str, repeats: int = 21) -> float:
     """Median thread CPU time of building the trajectory and accepting ``command`` [s]."""
-    samples = []
-    for _ in range(repeats):
-        t0 = time.thread_time_ns()
-        commanded_motion(settings, command)
-        samples.append((time.thread_time_ns() - t0) * 1e-9)
-    return float(np.median(samples))
+    return median_thread_cpu_ns(lambda: commanded_motion(settings, command), repeats) * 1e-9
 
 
-def main() -> dict:
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
     settings = load_settings()
     id_call_s = measure_nominal_id_call_ns(6000) * 1e-9
     report = {"nominal_id_call_us": id_call_s * 1e6,
@@ -47,9 +43,8 @@ def main() -> dict:
         cpu_s = acceptance_s(settings, command)
         report["acceptance"][command] = {"thread_cpu_ms": cpu_s * 1e3, "id_calls": cpu_s / id_call_s}
         print(f"accepting {command}: {cpu_s * 1e3:.3f} ms thread CPU = {cpu_s / id_call_s:.0f} ID calls")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-    print(f"nominal inverse dynamics {id_call_s * 1e6:.2f} us/call; saved {RESULTS}")
+    print(f"nominal inverse dynamics {id_call_s * 1e6:.2f} us/call")
+    write_result(args.out, report)
     return report
 
 

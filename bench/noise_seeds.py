@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import time
 from pathlib import Path
 from unittest import mock
 
 import numpy as np
 
+from _common import write_result
 from pantograph_control.core.estimation import DisturbanceObserver
 from pantograph_control.core.payload_estimation import PayloadEstimator
 from pantograph_control.tools.study.plan import NOISE_VARIANCE_M2, Case
@@ -113,6 +113,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--holdout", type=int, default=10,
                         help="then seeds N..N+H-1, the shipped code and the steady-state start (0: none)")
     parser.add_argument("--plot", type=Path, default=FIGURE)
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     cpu0 = time.process_time()
     id_call_ns = measure_nominal_id_call_ns()
@@ -125,9 +126,8 @@ def main(argv=None) -> dict:
                "windows_s": [[lo, hi if np.isfinite(hi) else None] for lo, hi in WINDOWS_S],
                "cells": table, "holdout_cells": holdout, "cpu_s": time.process_time() - cpu0,
                "nominal_id_call_ns": id_call_ns}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    print(f"nominal ID call {id_call_ns:.0f} ns; saved {RESULTS} and {args.plot}")
+    print(f"nominal ID call {id_call_ns:.0f} ns; plotted {args.plot}")
+    write_result(args.out, results, allow_nan=False)
     return results
 
 
