@@ -337,14 +337,15 @@ def stop_all(processes: Sequence[ManagedProcess], grace_s: float = 5.0) -> dict[
 
 def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], what: str,
                elapsed_s: float, *, lockstep: bool = False, bag: str | None = None,
-               report: str | None = None) -> tuple[list[str], int]:
+               report: str | None = None, own_exits: Mapping[str, int] | None = None) -> tuple[list[str], int]:
     """The launcher's closing lines and its exit code, from the nodes' exit codes and run summaries.
 
     First the summary (:func:`~pantograph_control.core.run_summary.launch_summary`: what ran, for
     how long, max and RMS tracking error, unanswered states, brake engagements, refused commands,
     where the bag and report are); the last line says ``run OK`` or ``DEGRADED run`` (a node exited
     with DEGRADED_EXIT_CODE: its loop was overloaded during the run), with the reason of the nodes'
-    summaries.
+    summaries. A node that exited by itself (``own_exits``, :func:`first_failure`) ends it instead
+    with ``FAILED run``, its code and its reason: not the signal codes of the nodes stopped after it.
     """
     from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, OVERLOAD_ADVICE, RUN_SUMMARY
     from pantograph_control.core.run_summary import launch_summary, parse_summaries
@@ -362,10 +363,13 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
         because = "; ".join(reasons) or "see the nodes' diagnostics"
         lines.append(f"[pantograph_launch] DEGRADED run (exit code {code}): {', '.join(degraded)} could not hold "
                      f"the loop's rate: {because}. What to do: {OVERLOAD_ADVICE}")
-    elif code == 0:
-        lines.append("[pantograph_launch] run OK: every loop held its rate")
-    else:
-        lines.append(f"[pantograph_launch] FAILED run (exit code {code})")
+    failure = first_failure(processes, own_exits) if own_exits else None
+    if failure is not None:
+        name, code, why = failure
+        lines.append(f"[pantograph_launch] FAILED run (exit code {code}): {name} exited by itself: {why}")
+    elif not degraded:
+        lines.append("[pantograph_launch] run OK: every loop held its rate" if code == 0
+                     else f"[pantograph_launch] FAILED run (exit code {code})")
     return lines, code
 
 
@@ -650,12 +654,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = ", ".join(f"{name}: {code}" for name, code in codes.items())
     print(f"[pantograph_launch] stopped ({reason}); exit codes {summary}", flush=True)
     lines, code = run_report(processes, codes, what, elapsed_s, lockstep=clock_mode == "lockstep", bag=bag,
-                             report=report)
-    failure = first_failure(processes, own_exits)
-    if failure is not None:  # its code, not the signal codes of the nodes stopped after it
-        name, code, why = failure
-        lines = [line for line in lines if "FAILED run" not in line]
-        lines.append(f"[pantograph_launch] FAILED run (exit code {code}): {name} exited by itself: {why}")
+                             report=report, own_exits=own_exits)
     print("\n".join(lines), flush=True)
     # SIGINT-terminated nodes that shut down cleanly exit 0; a degraded run 3; anything else is reported.
     return code

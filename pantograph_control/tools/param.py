@@ -119,13 +119,9 @@ def _run(args, client: _Client, out) -> int:
     if args.verb in ("list", "dump"):
         names = sorted(client.call(client.client.list_parameters()).result.names)
         if args.verb == "dump":
-            nested: dict = {}
-            for name, value in client.values(names).items():
-                *path, leaf = name.split(".")
-                target = nested
-                for key in path:
-                    target = target.setdefault(key, {})
-                target[leaf] = _plain(value)
+            from pantograph_control.nodes.parameters import nest
+
+            nested = nest({name: _plain(value) for name, value in client.values(names).items()})
             print(yaml.safe_dump({client.target: {"ros__parameters": nested}}, sort_keys=False), end="", file=out)
             return 0
         from rclpy.parameter import Parameter as P

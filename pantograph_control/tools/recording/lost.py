@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from pantograph_sim.foxglove_view import cdr_stamp_ns
 
 
 # Message types whose first field is a builtin_interfaces/Time (a std_msgs/Header starts with one).
@@ -20,21 +21,14 @@ _STAMP_FIRST_TYPES = {
 
 
 def header_stamp_ns(data: bytes | memoryview) -> int | None:
-    """``sec * 1e9 + nanosec`` of a CDR message whose first field is a Time, or None.
+    """``sec * 1e9 + nanosec`` of a CDR message whose first field is a Time, or None if it is not CDR.
 
-    CDR starts with a 4-byte encapsulation header (``00 01`` little endian,
-    ``00 00`` big endian), then ``int32 sec, uint32 nanosec``.
+    The view's reader (:func:`~pantograph_sim.foxglove_view.cdr_stamp_ns`), None instead of its ValueError.
     """
-    if len(data) < 12:
+    try:
+        return cdr_stamp_ns(data)
+    except ValueError:
         return None
-    kind = bytes(data[0:2])
-    if kind == b"\x00\x01":
-        sec, nsec = struct.unpack_from("<iI", data, 4)
-    elif kind == b"\x00\x00":
-        sec, nsec = struct.unpack_from(">iI", data, 4)
-    else:
-        return None
-    return int(sec) * 1_000_000_000 + int(nsec)
 
 
 @dataclass
