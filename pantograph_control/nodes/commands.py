@@ -33,7 +33,7 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from pantograph_control.core.commands import CommandRefused, MotionCommander
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.diagnostics import status_array
+from pantograph_control.nodes.diagnostics import status_array, status_name
 
 __all__ = ["MOTION_STATE_HZ", "CommandInterface"]
 
@@ -209,7 +209,7 @@ class CommandInterface:
         values = self.status()
         state = values.pop("state")
         self.pub_state.publish(status_array(self.node.get_clock().now().to_msg(),
-                                            f"{self.node.get_namespace().strip('/')}/motion".strip("/"),
+                                            status_name(self.node.get_namespace(), "motion"),
                                             "pantograph", "OK", state, values))
 
     def diagnostic_values(self) -> dict:

@@ -48,7 +48,7 @@ from pantograph_control.core.control_loop import ControlLoop, build_controller_c
 from pantograph_control.core.run_summary import TrackingErrorStats, phrase
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, StampGapMonitor,
-                                                  status_array, timed_tick)
+                                                  status_array, status_name, timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import SubscribedGate, locked, log_at, run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
@@ -365,19 +365,15 @@ class ControllerNode(Node):
             if self.schedule is not None:
                 values.update(self.schedule.report())
         values.update(self.health.report())
-        if self.health.overloaded:
-            level = "ERROR"
         gains = self.loop.config.controller_settings.gains()  # the active controller's (a live retune shows here)
         values.update(K=list(gains.K), Kp=list(gains.Kp), Ki=list(gains.Ki))
         values.update(self.supervisor.counters)
         values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal
         values.update(self.loop.payload_report())  # estimate, uncertainty, status, fallback reason
-        message = status
-        if self.health.overloaded:
-            message += f"; OVERLOADED: {self.health.last_error}"
-        elif values.get("degraded", "no") != "no":
+        level, message = self.health.verdict(level, status)
+        if not self.health.overloaded and values.get("degraded", "no") != "no":
             message += f"; degraded loop: {values['degraded']}"
-        return (self.get_clock().now().to_msg(), f"{self.get_namespace().strip('/')}/controller_node".strip("/"),
+        return (self.get_clock().now().to_msg(), status_name(self.get_namespace(), "controller_node"),
                 "pantograph", level, message, values)
 
     def run_summary(self) -> tuple[bool, str]:
@@ -395,9 +391,7 @@ class ControllerNode(Node):
             largest = self.schedule.delay.max_d
             parts.append(f"gains switched {self.schedule.switches} time(s) ("
                          + (f"largest loop delay measured {largest} periods)" if largest else "no loop delay measured)"))
-        if self.health.summary():
-            parts.append(self.health.summary())
-        return self.health.episodes > 0, "; ".join(parts)
+        return self.health.run_summary(parts)
 
 
 def main(args=None) -> int:

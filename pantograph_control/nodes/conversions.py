@@ -29,7 +29,6 @@ __all__ = [
     "ns_to_time",
     "joint_state_msg",
     "parse_joint_state",
-    "parse_answered_state",
     "plant_braked",
     "efforts_say_braked",
     "force_command_msg",
@@ -140,19 +139,6 @@ def parse_joint_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
         _vector3(msg.position, "joint_states.position"),
         _vector3(msg.velocity, "joint_states.velocity"),
     )
-
-
-def parse_answered_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
-    """Return ``(stamp_ns, q [m], force [N])`` of an ``answered_state`` message.
-
-    Raises
-    ------
-    ConversionError
-        As :func:`parse_joint_state`, for ``position`` and ``effort``.
-    """
-    _check_names(msg.name, "answered_state")
-    return (time_to_ns(msg.header.stamp), _vector3(msg.position, "answered_state.position"),
-            _vector3(msg.effort, "answered_state.effort"))
 
 
 def plant_braked(msg: JointState) -> bool:

@@ -11,8 +11,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pantograph_control.core.loop_health import SampleWindow
 from pantograph_control.core.run_summary import phrase
 
-__all__ = ["LEVELS", "status_array", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor", "LoopHealth",
-           "timed_tick"]
+__all__ = ["LEVELS", "status_array", "status_name", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor",
+           "LoopHealth", "timed_tick"]
 
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR,
           "STALE": DiagnosticStatus.STALE}
@@ -28,6 +28,11 @@ def status_array(stamp, name: str, hardware_id: str, level: str, message: str,
     array = DiagnosticArray(status=[status])
     array.header.stamp = stamp
     return array
+
+
+def status_name(namespace: str, name: str) -> str:
+    """A status's name: ``<namespace>/<name>`` without a leading or trailing slash (``name`` at the root)."""
+    return f"{namespace.strip('/')}/{name}".strip("/")
 
 
 class PeriodMonitor:
@@ -237,6 +242,17 @@ class LoopHealth:
     def report(self) -> dict:
         """Diagnostics values: the tick cost since the last report and the overload verdict."""
         return {**self.cost.report(), **({} if self.overload is None else self.overload.report())}
+
+    def verdict(self, level: str, message: str) -> tuple[str, str]:
+        """A status's ``(level, message)``: ERROR with the last overload's line while overloaded, else unchanged."""
+        if self.overloaded:
+            return "ERROR", f"{message}; OVERLOADED: {self.last_error}"
+        return level, message
+
+    def run_summary(self, parts, degraded: bool = False) -> tuple[bool, str]:
+        """A node's ``run_summary()``: ``parts`` and the overload phrase; degraded if ``degraded`` or overloaded once."""
+        summary = self.summary()
+        return degraded or self.episodes > 0, "; ".join([*parts, summary] if summary else parts)
 
     def summary(self) -> str:
         """The overload part of the node's run summary."""

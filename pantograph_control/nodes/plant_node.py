@@ -34,7 +34,8 @@ from pantograph_control.core.config import Geometry, Rates
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.core.run_summary import phrase
-from pantograph_control.nodes.diagnostics import LatencyMonitor, LoopHealth, PeriodMonitor, status_array, timed_tick
+from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, status_array, status_name,
+                                                  timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import DeadlineThread, SubscribedGate, locked, run_node
 from pantograph_control.nodes.qos import topic_qos
@@ -289,11 +290,10 @@ class PlantNode(Node):
                                            **self.tick_lateness.report("tick_lateness")}
         values = {"clock_mode": self.clock_mode, **values, **timing, **self.health.report(),
                   **(self.sources.report() if self.sources is not None else {})}
-        if self.health.overloaded:
-            level, message = "ERROR", f"{message}; OVERLOADED: {self.health.last_error}"
+        level, message = self.health.verdict(level, message)
         # Lockstep: stamped with the simulated time this node is the clock source of (no use_sim_time).
         stamp = cv.ns_to_time(self.loop.sim_time_ns()) if self.lockstep else self.get_clock().now().to_msg()
-        return (stamp, f"{self.get_namespace().strip('/')}/plant_node".strip("/"), "pantograph", level, message,
+        return (stamp, status_name(self.get_namespace(), "plant_node"), "pantograph", level, message,
                 values)
 
     def run_summary(self) -> tuple[bool, str]:
@@ -305,9 +305,7 @@ class PlantNode(Node):
             parts.append(phrase("second_source", second_source_refused=self.sources.refused_total))
         if counters["real_time_losses"]:
             parts.append(phrase("behind", real_time_losses=counters["real_time_losses"]))
-        if self.health.summary():
-            parts.append(self.health.summary())
-        return self.health.episodes > 0 or counters["real_time_losses"] > 0, "; ".join(parts)
+        return self.health.run_summary(parts, degraded=counters["real_time_losses"] > 0)
 
     def destroy_node(self):
         """Stop the clock thread, then close the physics client too."""

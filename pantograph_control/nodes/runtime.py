@@ -385,11 +385,11 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     finally:
         if executor is not None:  # the nodes ran
             code = _print_run_summaries(nodes)
+            executor.shutdown(timeout_sec=1.0)
         if _FAILED_LOOPS:
             print(f"{name}: loop thread(s) {', '.join(_FAILED_LOOPS)} failed (traceback above): exit code "
                   f"{LOOP_FAILED_EXIT_CODE}", file=sys.stderr, flush=True)
             code = LOOP_FAILED_EXIT_CODE
-            executor.shutdown(timeout_sec=1.0)
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()

@@ -38,7 +38,7 @@ from pantograph_control.core.setpoint_stream import (  # noqa: F401 - Trajectory
 )
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.commands import CommandInterface
-from pantograph_control.nodes.diagnostics import LoopHealth, status_array, timed_tick
+from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
 from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
@@ -157,7 +157,7 @@ class TrajectoryNode(Node):
         values.update(self.health.report())  # per window tick: CPU, in ID calls, share of the publishing period
         values.update(self.commands.diagnostic_values())
         self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
-                                           f"{self.get_namespace().strip('/')}/trajectory_node".strip("/"),
+                                           status_name(self.get_namespace(), "trajectory_node"),
                                            "pantograph", level, message, values))
 
     def run_summary(self) -> tuple[bool, str]:
@@ -165,9 +165,7 @@ class TrajectoryNode(Node):
         commander = self.commands.commander
         parts = [phrase("goals", goals_accepted=commander.accepted, goals_refused=commander.refused),
                  phrase("windows", windows_refused=self.stream.refused_windows)]
-        if self.health.summary():
-            parts.append(self.health.summary())
-        return self.health.episodes > 0, "; ".join(parts)
+        return self.health.run_summary(parts)
 
 
 def main(args=None) -> int:

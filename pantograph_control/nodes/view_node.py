@@ -49,7 +49,7 @@ from pantograph_control.core.schema import parameter_specs
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.parameters import descriptor, load_defaults, nest
-from pantograph_control.nodes.runtime import run_node
+from pantograph_control.nodes.runtime import log_at, run_node
 from pantograph_sim.foxglove_view import (
     JSON_SCHEMAS,
     ParameterMap,
@@ -292,10 +292,7 @@ class ViewNode(Node):
         from foxglove.messages import Log, LogLevel
 
         self.log_channel.log(Log(level=getattr(LogLevel, level), message=message, name="view_node"))
-        if level == "Info":  # one rclpy log call per severity (a call site keeps its first one)
-            self.get_logger().info(message)
-        else:
-            self.get_logger().warning(message)
+        log_at(self.get_logger(), level != "Info", message)
 
     # -------------------------------------------------------------- parameters
     def _refresh_map(self) -> None:
