@@ -147,6 +147,20 @@ class MechanismView:
         """Record a desired E [m] (from the controller's ``desired_end_effector``)."""
         self.desired.add(stamp_ns, point)
 
+    def observe_answered(self, stamp_ns: int, q_m, error_m=None) -> MechanismFrame | None:
+        """Record a state the controller answered: slider positions ``q_m`` [m] and, if known, its newest tracking
+        error ``error_m = E_des - E`` [m]; E by forward kinematics, the desired E as ``E + error``.
+
+        As :meth:`observe`; None also when ``q_m`` is outside the workspace.
+        """
+        try:
+            actual = self.kinematics.forward(q_m)
+        except ValueError:  # outside the workspace: nothing to draw
+            return None
+        if error_m is not None:
+            self.add_desired(stamp_ns, actual + error_m)
+        return self.observe(stamp_ns, q_m, actual)
+
     def observe(self, stamp_ns: int, q_m, end_effector_m) -> MechanismFrame | None:
         """Record the plant's E at ``stamp_ns``; a picture at slider positions ``q_m`` when one is due.
 

@@ -331,3 +331,22 @@ def test_the_view_sends_each_node_its_values_in_one_set_parameters_call():
                                          ("controller.ffopid.Kp", [110.0, 78.0, 78.0])]),
         ("/pantograph/plant_node", [("payload_kg", 2.0)])]
     assert view.counters["parameter_sets"] == 3 and len(answered) == 3
+
+
+def test_an_answered_state_is_drawn_at_its_forward_kinematics_with_the_desired_e_from_its_error():
+    """observe_answered: E = forward(q), E_des = E + (E_des - E); outside the workspace nothing is drawn."""
+    answered, by_hand = MechanismView(KINEMATICS, 30.0), MechanismView(KINEMATICS, 30.0)
+    error = np.array([1e-4, -2e-4, 3e-4])
+    for k in range(100):
+        q = Q + [0.0, 1e-4 * k, 0.0]
+        E = KINEMATICS.forward(q)
+        a = answered.observe_answered(k * MS, q, None if k < 10 else error)
+        if k >= 10:
+            by_hand.add_desired(k * MS, E + error)
+        b = by_hand.observe(k * MS, q, E)
+        assert (a is None) == (b is None)
+        if a is not None:
+            np.testing.assert_array_equal(a.actual_path, b.actual_path)
+            np.testing.assert_array_equal(a.desired_path, b.desired_path)
+            np.testing.assert_array_equal(a.end_effector, b.end_effector)
+    assert answered.observe_answered(200 * MS, Q + [5.0, 0.0, 0.0], error) is None

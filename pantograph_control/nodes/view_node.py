@@ -125,7 +125,6 @@ class ViewNode(Node):
                                        history_s=view.trail_s)
         self.period_s = control_period_ns(self.settings.rates.control_hz) * 1e-9
         self._series_grid = {name: StampGrid(view.series_hz) for name in ("state", "error")}
-        self._kinematics = self.mechanism.kinematics
         self._error_m = None  # the newest tracking error E_des - E [m]
         self._plant_payload_kg = 0.0  # the plant's payload_kg (its diagnostics)
         self._estimated_payload_kg: float | None = None  # the controller's estimate, when it runs one
@@ -242,13 +241,7 @@ class ViewNode(Node):
         if not (np.all(np.isfinite(q)) and all(math.isfinite(f) for f in effort)):
             return
         self.series["slider_force"].log(force_sample(stamp_ns, effort), log_time=stamp_ns)
-        try:
-            actual = self._kinematics.forward(q)
-        except ValueError:  # outside the workspace: nothing to draw
-            return
-        if self._error_m is not None:
-            self.mechanism.add_desired(stamp_ns, actual + self._error_m)
-        frame = self.mechanism.observe(stamp_ns, q, actual)
+        frame = self.mechanism.observe_answered(stamp_ns, q, self._error_m)
         if frame is not None:
             payload_kg = self._plant_payload_kg if self._estimated_payload_kg is None else self._estimated_payload_kg
             self.scene_channel.log(self.scene_builder.scene(stamp_ns, frame, payload_kg), log_time=stamp_ns)
