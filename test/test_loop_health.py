@@ -412,3 +412,10 @@ def test_a_controller_at_a_rate_without_a_schedule_runs_without_one_and_says_why
         assert node.schedule is None
     finally:
         node.destroy_node()
+
+
+def test_a_command_acts_in_its_states_period_in_process_and_from_the_next_plant_tick_across_processes():
+    monitor = LoopDelayMonitor(1_000_000)
+    assert monitor.acts_after_periods(2_500_000, handed_over=True) == 0
+    assert [monitor.acts_after_periods(age, handed_over=False) for age in (0, 300_000, 1_000_000, 1_000_001,
+                                                                          2_500_000)] == [1, 1, 1, 2, 3]

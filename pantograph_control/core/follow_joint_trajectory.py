@@ -201,6 +201,15 @@ class GoalMonitor:
         self.joint_names = tuple(joint_names)
         self._first = True
 
+    def observe(self, t_s: float, desired, q, qd) -> tuple[tuple, tuple, GoalOutcome | None]:
+        """The actual state ``q`` [m], ``qd`` [m/s] against the plan's ``desired = (q, qd, ...)`` at ``t_s`` [s].
+
+        Returns ``(actual, error, outcome)``: ``error = desired - actual`` and :meth:`update`'s outcome.
+        """
+        actual = (np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
+        error = (desired[0] - actual[0], desired[1] - actual[1])
+        return actual, error, self.update(t_s, *error)
+
     def update(self, t_s: float, error_q, error_qd, error_qdd=None) -> GoalOutcome | None:
         """Check one sample of ``desired - actual`` at trajectory time ``t_s`` [s]; None: the goal goes on.
 

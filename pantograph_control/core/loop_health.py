@@ -402,6 +402,14 @@ class LoopDelayMonitor:
         self.updates = 0  # evaluations of the window so far
         self.max_d = 0
 
+    def acts_after_periods(self, age_ns: int, handed_over: bool) -> int:
+        """Periods after the state's deadline at which a command ``age_ns`` [ns] after the state acts.
+
+        Handed over inside the process (composed), it acts within the state's own period (0); published to
+        another process, from the first plant tick after it arrives, ``ceil(age / T)`` (at least 1).
+        """
+        return 0 if handed_over else max(1, math.ceil(age_ns / self.period_ns))
+
     def answer(self, stamp_ns: int, acts_after_periods: int) -> int | None:
         """Record the answer to the state stamped ``stamp_ns``; returns its ``d`` (None: no sample)."""
         last = self._last_stamp

@@ -29,7 +29,6 @@ Run: ``ros2 run pantograph_control controller_node --ros-args --params-file conf
 from __future__ import annotations
 
 import collections
-import math
 import sys
 import threading
 import time
@@ -336,7 +335,7 @@ class ControllerNode(Node):
         self.state_age.add(age_ns)
         if self.schedule is None:
             return
-        acts_after = 0 if self._apply_command is not None else max(1, math.ceil(age_ns / self.period_ns))
+        acts_after = self.schedule.delay.acts_after_periods(age_ns, handed_over=self._apply_command is not None)
         switch = self.schedule.answer(stamp_ns, acts_after)
         if switch is not None:
             d, config = switch

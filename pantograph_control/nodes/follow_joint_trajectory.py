@@ -26,7 +26,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 
 from pantograph_control.core.commands import CommandRefused
 from pantograph_control.core.follow_joint_trajectory import (
@@ -141,10 +140,8 @@ class FollowJointTrajectoryServer:
         if active is None or self._cancelled(active):
             return
         desired = self.interface.commander.trajectory.plan.state(t_s)
-        actual = (np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
-        error = (desired[0] - actual[0], desired[1] - actual[1])
+        actual, error, outcome = active.monitor.observe(t_s, desired, q, qd)
         active.feedback = (t_s, desired, actual, error)
-        outcome = active.monitor.update(t_s, *error)
         if outcome is None:
             return
         if not outcome.succeeded:  # JTC holds where it is on an abort; here the arm brakes to rest
