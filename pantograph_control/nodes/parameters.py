@@ -170,6 +170,15 @@ def nest(flat: Mapping[str, Any]) -> dict:
     return nested
 
 
+def answered_values(names: Iterable[str], answer) -> dict:
+    """A ``GetParameters`` answer as ``{name: native value}``, the names the node does not have left out."""
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.parameter import parameter_value_to_python
+
+    return {name: parameter_value_to_python(value) for name, value in zip(names, answer.values)
+            if value.type != ParameterType.PARAMETER_NOT_SET}
+
+
 def parameter_value(parameter: Parameter) -> Any:
     """The Python value of an rclpy ``Parameter`` (arrays as lists)."""
     value = parameter.value

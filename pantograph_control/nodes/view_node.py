@@ -35,7 +35,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
-from rcl_interfaces.msg import ParameterEvent, ParameterType
+from rcl_interfaces.msg import ParameterEvent
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -48,7 +48,7 @@ from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.schema import parameter_specs
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.parameters import descriptor, load_defaults, nest
+from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest
 from pantograph_control.nodes.runtime import log_at, run_node
 from pantograph_sim.foxglove_view import (
     JSON_SCHEMAS,
@@ -310,10 +310,7 @@ class ViewNode(Node):
     def _values(self, node: str, names: list[str]) -> dict:
         """Current values of ``names`` on ``node`` (native Python), {} if the node does not answer."""
         answer = _wait(self._param_clients[node].get_parameters(names), self._view.parameter_timeout_s)
-        if answer is None:
-            return {}
-        return {name: parameter_value_to_python(value) for name, value in zip(names, answer.values)
-                if value.type != ParameterType.PARAMETER_NOT_SET}
+        return {} if answer is None else answered_values(names, answer)
 
     def _foxglove_parameter(self, name: str, value):
         from foxglove import Parameter as FoxgloveParameter, ParameterType as FoxgloveType

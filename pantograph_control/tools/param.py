@@ -93,12 +93,9 @@ class _Client:
         return future.result()
 
     def values(self, names: list[str]) -> dict:
-        from rcl_interfaces.msg import ParameterType
-        from rclpy.parameter import parameter_value_to_python
+        from pantograph_control.nodes.parameters import answered_values
 
-        answer = self.call(self.client.get_parameters(names))
-        return {name: parameter_value_to_python(v) for name, v in zip(names, answer.values)
-                if v.type != ParameterType.PARAMETER_NOT_SET}
+        return answered_values(names, self.call(self.client.get_parameters(names)))
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
