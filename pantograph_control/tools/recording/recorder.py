@@ -201,6 +201,22 @@ class BagRecorder:
             if not self._stop.is_set():
                 self._error = exc
 
+    def _drain(self, empty_spins: int = 5, max_s: float = 2.0) -> None:
+        """Take what the middleware already holds for the recorder before its subscriptions go.
+
+        A reliable publisher counts a message as delivered once the reader's queue has it, before the
+        spin thread took it: on a loaded machine several can wait there when the stop comes. The queue
+        is empty after ``empty_spins`` spins in a row took nothing (each waits at most 10 ms); at most
+        ``max_s`` [s].
+        """
+        if self._executor is None or self._error is not None or self._thread is None or self._thread.is_alive():
+            return
+        deadline, empty, taken = time.monotonic() + max_s, 0, self.message_count()
+        while empty < empty_spins and time.monotonic() < deadline and self._context.ok():
+            self._executor.spin_once(timeout_sec=0.01)
+            now = self.message_count()
+            empty, taken = (0, now) if now != taken else (empty + 1, taken)
+
     def _write_loop(self, custom: dict) -> None:
         """The writer thread: open the bag, apply queued operations in order, close it."""
         try:
@@ -333,6 +349,7 @@ class BagRecorder:
         for thread in (self._parameter_thread, self._thread):
             if thread is not None:
                 thread.join(timeout=5.0)
+        self._drain()
         try:
             if self._node is not None:
                 for subscription in list(self._subscriptions.values()):
