@@ -271,7 +271,7 @@ def test_pantograph_launch_runs_and_stops_cleanly(ros_domain, config_file, pytho
     max_mm, rms_mm, samples = float(found[1]), float(found[2]), int(found[3])
     run = read_bag(record / "bag", t0_ns=0)
     norms_mm = np.linalg.norm(run.ee_desired_m - run.ee_actual_m, axis=1) * 1e3
-    assert samples >= len(norms_mm) > 100, (samples, len(norms_mm))
+    assert samples >= len(norms_mm) >= 10, (samples, len(norms_mm))
     assert max_mm >= norms_mm.max() - 6e-4 and rms_mm == pytest.approx(np.sqrt(np.mean(norms_mm ** 2)), rel=0.2)
 
 

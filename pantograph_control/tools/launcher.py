@@ -394,9 +394,11 @@ class RunRecording:
         The run's first parameter file (copied into the bag).
     """
 
-    #: Publishers the recorder must have matched before the next node starts (lockstep, three processes).
+    #: Publishers the recorder must have matched before the next node starts, the last one's before
+    #: ``--duration`` counts (lockstep, three processes: nothing of the run is left out of the bag).
     READY_TOPICS = {"plant": ("joint_states", "end_effector", "/clock"),
-                    "controller": ("force_command", "desired_end_effector", "actual_end_effector", "tracking_error")}
+                    "controller": ("force_command", "desired_end_effector", "actual_end_effector", "tracking_error"),
+                    "trajectory": ("trajectory",)}
 
     def __init__(self, out_dir, clock_mode: str, namespace: str | None, params_file, title: str):
         from pantograph_control.tools.recording import BagRecorder, architecture_subscriptions, instance_topics
