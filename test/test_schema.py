@@ -332,3 +332,15 @@ def test_the_refusals_the_docs_quote_are_what_the_shipped_gains_give():
             assert float(m.group(2)) == kp and m.group(1) == m.group(3) and kp**2 < 2 * float(m.group(1)), where
             quoted += 1
     assert quoted >= 6
+
+
+def test_load_settings_layers_files_as_repeated_params_file(tmp_path):
+    """Later files win key by key; keys only the earlier file sets stay; no file is the package default."""
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text("/**:\n  ros__parameters:\n    controller:\n      ffopid:\n        Ki: [1.0, 2.0, 3.0]\n")
+    base = load_settings(CONFIGS[0])
+    layered = load_settings(CONFIGS[0], overlay)
+    assert layered.controller.ffopid.Ki == (1.0, 2.0, 3.0) != base.controller.ffopid.Ki
+    assert layered.controller.ffopid.Kp == base.controller.ffopid.Kp and layered.rates == base.rates
+    assert load_settings() == load_settings(None) and load_settings().controller == base.controller
+    assert layered.source == f"{CONFIGS[0]} + {overlay}"

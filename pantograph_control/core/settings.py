@@ -29,6 +29,7 @@ from pantograph_control.core.config import (
     flatten_parameters,
     mapping_to_dataclass,
     read_parameter_file,
+    read_parameter_files,
     read_parameter_sections,
     section_applies,
 )
@@ -532,10 +533,17 @@ def _default_section(name: str):
     return _section_factories()[name]()
 
 
-def load_settings(path: str | os.PathLike | None = None, node_name: str | None = None) -> Settings:
-    """Load and validate a parameter file (default: the package's ``config/pantograph.yaml``)."""
-    document = read_parameter_file(path, node_name=node_name)
-    return Settings.from_document(document, source=str(path) if path is not None else "package default")
+def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None) -> Settings:
+    """Load and validate parameter files layered as repeated ``--params-file`` (later ones win key by key).
+
+    No path (or ``None``) is the package's ``config/pantograph.yaml``; with ``node_name``
+    every section that applies to that node is merged in too.
+    """
+    paths = tuple(p for p in paths if p is not None)
+    if not paths:
+        return Settings.from_document(read_parameter_file(None, node_name=node_name), source="package default")
+    document = read_parameter_files(paths, node_name=node_name)
+    return Settings.from_document(document, source=" + ".join(str(p) for p in paths))
 
 
 def check_parameter_file(path: str | os.PathLike) -> None:
