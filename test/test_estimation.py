@@ -12,7 +12,6 @@ from pantograph_control.core.estimation import (
     MeasuredVelocity,
     disturbance_gain,
     disturbance_transition,
-    kalata_gains,
     make_estimator,
     steady_state_gain,
 )
@@ -36,6 +35,14 @@ def run(estimator, z, hints=None):
         hint = None if hints is None or k == 0 else hints[k - 1]  # acceleration over the last period
         out.append(estimator.update(z[k], hint)[1])
     return np.array(out)
+
+
+def kalata_gains(period_s, acceleration_noise_variance, position_noise_variance):
+    """Kalata's closed-form steady-state ``(alpha, beta)`` of the white-noise-acceleration filter."""
+    lam = np.sqrt(acceleration_noise_variance) * period_s**2 / np.sqrt(position_noise_variance)
+    rho = (4.0 + lam - np.sqrt(8.0 * lam + lam * lam)) / 4.0
+    alpha = 1.0 - rho * rho
+    return alpha, 2.0 * (2.0 - alpha) - 4.0 * np.sqrt(1.0 - alpha)
 
 
 @pytest.mark.parametrize("s_a2", [0.3, 10.0, 1e3])

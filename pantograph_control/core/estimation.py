@@ -1,55 +1,24 @@
 """Slider velocity estimation from noisy position measurements (the ``estimator:`` section).
 
-The paper's noise case (section 7) puts Gaussian noise of variance 1e-9 m^2
-(sigma = 3.2e-5 m) on the measured slider positions and leaves filtering as
-future work. Differencing such positions at 1 kHz gives velocity noise of
-``sqrt(2) sigma / T = 0.045 m/s`` RMS, which the IPID's ``Kd`` of about
-1.4e4-1.9e4 N s/m turns into 600-900 N RMS of force noise, against a 1500 N
-actuator limit (docs/controllers.md). This module provides:
+The paper's noise case (section 7) puts Gaussian noise of variance 1e-9 m^2 on the measured slider
+positions; differenced at 1 kHz it saturates the IPID (figures in docs/controllers.md). Types:
 
-* ``measured``: pass the plant's measured velocity through (no filtering);
-* ``difference``: backward differencing (the naive baseline, for comparison);
-* ``kalman``: a per-axis steady-state Kalman filter on the discrete
-  white-noise-acceleration model, optionally driven by a known acceleration:
-  the desired acceleration ``qdd_D`` (removes its lag on the trajectory and
-  leaves only the tracking-error dynamics to be filtered) or, with a model and
-  the applied force, the model's acceleration (removes the lag from the loop);
-* ``kalman_disturbance``: the model-based filter plus, per axis, a disturbance
-  acceleration and its rate (:class:`DisturbanceObserver`): the model's error
-  (the real plant's lighter mass matrix, an unknown payload) is estimated
-  instead of biasing the velocity.
+* ``measured``: the plant's measured velocity, passed through;
+* ``difference``: backward differencing (the naive baseline);
+* ``kalman``: a per-axis steady-state Kalman filter on the discrete white-noise-acceleration model,
+  optionally driven by a known acceleration: the desired acceleration ``qdd_D``, or, with a ``model``
+  and the applied force, the model's ``forward_dynamics(q_hat, qd_hat, f)`` (a model-based observer,
+  whose error dynamics with an exact model do not depend on the controller: docs/tuning.md);
+* ``kalman_disturbance``: the model-based filter plus a disturbance acceleration and its rate per
+  axis (:class:`DisturbanceObserver`), so that the model's error is estimated instead of biasing the velocity.
 
-Kalman model (per axis, period ``T``)
-------------------------------------
-State ``x = (q, qd)``, measurement ``z = q + v``, ``v ~ N(0, r)``::
+Kalman model per axis, period ``T``: ``x = (q, qd)``, ``z = q + v``, ``v ~ N(0, r)``::
 
-    x_{k+1} = F x_k + G (a_k + w_k),  F = [[1, T], [0, 1]],  G = [T^2/2, T]
-    w_k ~ N(0, s_a^2)   (acceleration not explained by the hint a_k)
+    x_{k+1} = F x_k + G (a_k + w_k),  F = [[1, T], [0, 1]],  G = [T^2/2, T],  w_k ~ N(0, s_a^2)
 
-The steady-state gain ``L = (alpha, beta/T)`` solves the discrete Riccati
-equation (iterated at construction, no scipy); for this model it equals
-Kalata's closed form (tracking index ``lam = s_a T^2 / sqrt(r)``)::
-
-    rho = (4 + lam - sqrt(8 lam + lam^2)) / 4,  alpha = 1 - rho^2,
-    beta = 2 (2 - alpha) - 4 sqrt(1 - alpha).
-
-Update: predict ``x- = F x + G a``, correct ``x = x- + L (z - q-)``. The
-filter is of type 2: a constant velocity is tracked without steady error, and
-a constant acceleration too when it is given as the hint.
-
-In the closed loop (docs/tuning.md)
------------------------------------
-The desired acceleration is exogenous: in the perturbation loop it predicts
-nothing, so the filter's lag sits inside the IPID velocity loop. With the old
-per-axis gains (fastest coupled mode of ``M^-1 Kd`` at 371 rad/s) the discrete
-loop had a spectral radius of 1.0116 (a 48 Hz oscillation growing at 11 1/s);
-:mod:`pantograph_control.tools.tuning` now bounds the gains by the gain margin of the
-discrete loop *with* this filter. Alternatively, given a ``model``
-(:class:`~pantograph_control.core.dynamics.NominalPlant`) and the force applied over
-the last period (``update(..., applied_force_N=f)``), the prediction uses the
-model's acceleration ``forward_dynamics(q_hat, qd_hat, f)``: a model-based
-observer whose error dynamics, with an exact model, do not depend on the
-controller (separation principle), which removes the lag from the loop.
+with the steady-state gain ``L = (alpha, beta/T)`` of the Riccati recursion (:mod:`.kalman_gains`;
+Kalata's closed form). Update: predict ``x- = F x + G a``, correct ``x = x- + L (z - q-)``. The filter
+is of type 2: a constant velocity, and a constant acceleration given as the hint, leave no steady error.
 """
 
 from __future__ import annotations
@@ -60,6 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, mapping_to_dataclass, require_positive
+from pantograph_control.core.kalman_gains import (
+    disturbance_gain,
+    disturbance_process_noise,
+    disturbance_transition,
+    riccati_gain,
+    riccati_step,
+    steady_state_gain,
+)
 from pantograph_control.core.schema import check_fields, param
 
 __all__ = [
@@ -72,7 +49,7 @@ __all__ = [
     "riccati_gain",
     "steady_state_gain",
     "disturbance_gain",
-    "kalata_gains",
+    "disturbance_transition",
     "make_estimator",
 ]
 
@@ -143,144 +120,6 @@ class EstimatorSettings:
         return mapping_to_dataclass(cls, mapping, "estimator")
 
 
-def kalata_gains(period_s: float, acceleration_noise_variance: float, position_noise_variance: float):
-    """Closed-form steady-state ``(alpha, beta)`` of the white-noise-acceleration Kalman filter.
-
-    Parameters
-    ----------
-    period_s : float
-        Sample period ``T`` [s].
-    acceleration_noise_variance : float
-        ``s_a^2`` [m^2/s^4].
-    position_noise_variance : float
-        ``r`` [m^2].
-
-    Returns
-    -------
-    (alpha, beta) : tuple of float
-        Position gain [-] and velocity gain times ``T`` [-].
-    """
-    lam = math.sqrt(acceleration_noise_variance) * period_s**2 / math.sqrt(position_noise_variance)
-    rho = (4.0 + lam - math.sqrt(8.0 * lam + lam * lam)) / 4.0
-    alpha = 1.0 - rho * rho
-    beta = 2.0 * (2.0 - alpha) - 4.0 * math.sqrt(1.0 - alpha)
-    return alpha, beta
-
-
-def riccati_step(F, Q, position_noise_variance: float, P):
-    """One period of the Kalman filter's covariance for a measurement of the first state.
-
-    Returns the gain ``L = P-[:, 0] / (P-_00 + r)`` with ``P- = F P F^T + Q`` and the
-    *a posteriori* covariance ``(I - L H) P-`` (shapes as in :func:`riccati_gain`).
-    """
-    Pm = F @ P @ F.T + Q
-    L = Pm[:, 0] / (Pm[0, 0] + position_noise_variance)
-    return L, Pm - np.outer(L, Pm[0, :])
-
-
-def riccati_gain(F, Q, position_noise_variance: float, P0, *, tol: float = 1e-13, max_iter: int = 200000):
-    """Steady-state gain of a Kalman filter that measures the first state, by iterating the Riccati recursion.
-
-    Parameters
-    ----------
-    F : ndarray, shape (n, n)
-        State transition over one period.
-    Q : ndarray, shape (n, n)
-        Process noise covariance per period.
-    position_noise_variance : float
-        Variance ``r`` of the measurement ``z = x[0] + v`` [m^2].
-    P0 : ndarray, shape (n, n)
-        Covariance to start the iteration from.
-
-    Returns
-    -------
-    L : ndarray, shape (n,)
-        Steady-state gain (correction ``x = x- + L (z - x-[0])``).
-    P : ndarray, shape (n, n)
-        Steady-state *a posteriori* covariance.
-    """
-    P = np.asarray(P0, dtype=float)
-    L = np.zeros(P.shape[0])
-    for _ in range(max_iter):
-        L_new, P = riccati_step(F, Q, position_noise_variance, P)
-        if np.max(np.abs(L_new - L) / np.maximum(np.abs(L_new), 1e-300)) < tol:
-            return L_new, P
-        L = L_new
-    raise RuntimeError("Riccati iteration did not converge")  # pragma: no cover
-
-
-def steady_state_gain(
-    period_s: float,
-    acceleration_noise_variance: float,
-    position_noise_variance: float,
-    *,
-    tol: float = 1e-13,
-    max_iter: int = 200000,
-):
-    """Steady-state Kalman gain ``L = (L_q [-], L_qd [1/s])`` of the white-noise-acceleration model.
-
-    Returns
-    -------
-    L : ndarray, shape (2,)
-    P : ndarray, shape (2, 2)
-        Steady-state *a posteriori* covariance [m^2, m^2/s, m^2/s^2].
-    """
-    T = period_s
-    F = np.array([[1.0, T], [0.0, 1.0]])
-    G = np.array([[0.5 * T * T], [T]])
-    Q = acceleration_noise_variance * (G @ G.T)
-    r = position_noise_variance
-    P0 = np.diag([r, r / T**2])  # start: the differencing estimate's covariance
-    return riccati_gain(F, Q, r, P0, tol=tol, max_iter=max_iter)
-
-
-def disturbance_gain(
-    period_s: float,
-    acceleration_noise_variance: float,
-    disturbance_rate_noise_variance: float,
-    position_noise_variance: float,
-):
-    """Steady-state gain ``L = (L_q [-], L_qd [1/s], L_d [1/s^2], L_dd [1/s^3])`` of the disturbance model.
-
-    Per axis ``x = (q, qd, d, dd)``: ``d`` is the acceleration the model does not
-    explain, ``dd`` its rate, an integrated random walk (increments of ``dd`` of
-    variance ``disturbance_rate_noise_variance`` [m^2/s^6] per period), plus
-    white acceleration noise of variance ``acceleration_noise_variance``
-    [m^2/s^4] (see :class:`DisturbanceObserver`).
-
-    Returns
-    -------
-    L : ndarray, shape (4,)
-    P : ndarray, shape (4, 4)
-        Steady-state *a posteriori* covariance.
-    """
-    T = period_s
-    r = position_noise_variance
-    P0 = np.diag([r, r / T**2, r / T**4, r / T**6])
-    return riccati_gain(disturbance_transition(T),
-                        disturbance_process_noise(T, acceleration_noise_variance, disturbance_rate_noise_variance), r, P0)
-
-
-def disturbance_process_noise(period_s: float, acceleration_noise_variance: float,
-                              disturbance_rate_noise_variance: float) -> np.ndarray:
-    """Process noise covariance per period of ``x = (q, qd, d, dd)`` (:func:`disturbance_gain`'s model)."""
-    T = period_s
-    G = np.array([[0.5 * T * T], [T], [0.0], [0.0]])
-    return acceleration_noise_variance * (G @ G.T) + np.diag([0.0, 0.0, 0.0, disturbance_rate_noise_variance])
-
-
-def disturbance_transition(period_s: float) -> np.ndarray:
-    """One period of ``x = (q, qd, d, dd)`` with ``d`` the unexplained acceleration and ``dd`` its rate."""
-    T = period_s
-    return np.array(
-        [
-            [1.0, T, 0.5 * T * T, T**3 / 6.0],
-            [0.0, 1.0, T, 0.5 * T * T],
-            [0.0, 0.0, 1.0, T],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
-
 
 class MeasuredVelocity:
     """Pass-through: positions as measured, velocity as measured by the plant."""
@@ -335,14 +174,11 @@ class KalmanVelocityEstimator:
     ----------
     rate_hz : float
         Update rate [Hz] (the control rate).
-    position_noise_variance_m2 : float
-        ``r`` [m^2].
-    acceleration_noise_variance_m2_s4 : float
-        ``s_a^2`` [m^2/s^4].
+    position_noise_variance_m2, acceleration_noise_variance_m2_s4 : float
+        ``r`` [m^2] and ``s_a^2`` [m^2/s^4].
     use_acceleration_hint : bool
-        Predict with an acceleration: the model's for the applied force if
-        ``model`` is set and :meth:`update` gets ``applied_force_N``, otherwise the
-        ``acceleration_hint`` given to :meth:`update`.
+        Predict with an acceleration: the model's for the applied force if ``model`` is set and
+        :meth:`update` gets ``applied_force_N``, otherwise :meth:`update`'s ``acceleration_hint``.
     model : NominalPlant, optional
         ``forward_dynamics(q, qd, f) -> qdd``, for the model-based prediction.
 
@@ -378,10 +214,8 @@ class KalmanVelocityEstimator:
     def velocity_increment_std_m_s(self) -> float:
         """Standard deviation of the measurement noise's share of ``qd_k - qd_{k-1}`` [m/s].
 
-        In steady state the innovation ``z - q-`` has the variance
-        ``S = (F P F^T + Q)_00 + r`` and moves the velocity by ``L_qd`` times it:
-        ``L_qd sqrt(S)`` (what a consumer differencing the velocity sees,
-        e.g. :mod:`pantograph_control.core.payload_estimation`).
+        ``L_qd sqrt(S)`` with ``S = (F P F^T + Q)_00 + r`` the steady innovation variance (what a consumer
+        differencing the velocity sees, e.g. :mod:`pantograph_control.core.payload_estimation`).
         """
         return float(self.gain[1] * math.sqrt(self._innovation_variance()))
 
@@ -395,27 +229,12 @@ class KalmanVelocityEstimator:
         self._qd = np.zeros(3) if qd is None else finite_vector3(qd, "qd").copy()
 
     def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
-        """One predict-correct step.
+        """One predict-correct step; returns ``(q_filtered [m], qd_estimate [m/s])``, arrays (3,).
 
-        Parameters
-        ----------
-        q_measured : 3 floats
-            Measured slider positions [m].
-        acceleration_hint : 3 floats, optional
-            Known acceleration over the last period [m/s^2] (e.g. ``qdd_D``).
-            Ignored when the acceleration comes from the model (below).
-        qd_measured : ignored
-            Accepted for a uniform interface.
-        applied_force_N : 3 floats, optional
-            Slider force held over the last period [N]. With a ``model`` (and
-            ``use_acceleration_hint``), the prediction uses the model's acceleration
-            ``model.forward_dynamics(q_hat, qd_hat, applied_force_N)`` from the
-            previous estimate: a model-based observer, whose error dynamics are
-            independent of the controller (separation; docs/tuning.md).
-
-        Returns
-        -------
-        (q_filtered [m], qd_estimate [m/s]) : tuple of ndarray (3,)
+        ``q_measured`` [m]; ``acceleration_hint`` [m/s^2] the known acceleration over the last period
+        (e.g. ``qdd_D``), unused when the model predicts; ``qd_measured`` is ignored (uniform interface);
+        ``applied_force_N`` [N] the force held over the last period: with a ``model`` the prediction is
+        ``model.forward_dynamics(q_hat, qd_hat, applied_force_N)`` at the previous estimate.
         """
         z = finite_vector3(q_measured, "q_measured")
         T = self.period_s
@@ -449,14 +268,9 @@ COLD_START_GAIN_RTOL = 1e-3
 class DisturbanceObserver(KalmanVelocityEstimator):
     """Model-based Kalman observer with a disturbance acceleration and its rate per axis.
 
-    Per axis the state is ``x = (q, qd, d, dd)``; ``d`` [m/s^2] is the
-    acceleration that the prediction (the model's ``forward_dynamics`` for the
-    applied force, or the acceleration hint) does not explain: the real plant's
-    lighter mass matrix, the unknown payload's weight and inertia. Modelled as
-    an integrated random walk, ``d`` follows a model error that grows with the
-    motion's acceleration without lag for a ramp and leaves no steady bias in
-    ``q`` or ``qd`` for a constant one (the plain model-based filter has a
-    velocity bias ``~ d / L_qd``)::
+    Per axis ``x = (q, qd, d, dd)``; ``d`` [m/s^2] is the acceleration the prediction does not explain
+    (the real plant's lighter mass matrix, the unknown payload). As an integrated random walk it follows
+    a ramp without lag and leaves no steady bias in ``q`` or ``qd`` (the plain filter's is ``~ d / L_qd``)::
 
         x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k),   G = (T^2/2, T, 0, 0)
         F = [[1, T, T^2/2, T^3/6], [0, 1, T, T^2/2], [0, 0, 1, T], [0, 0, 0, 1]]
@@ -470,17 +284,12 @@ class DisturbanceObserver(KalmanVelocityEstimator):
     rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4, use_acceleration_hint, model
         As in :class:`KalmanVelocityEstimator`.
     disturbance_rate_noise_variance_m2_s6 : float
-        ``s_dd^2`` [m^2/s^6 per period], > 0. Larger: the disturbance is
-        followed faster, the velocity is noisier.
+        ``s_dd^2`` [m^2/s^6 per period], > 0; larger: the disturbance is followed faster, noisier.
     cold_start_disturbance_std_m_s2 : float or None
         None: the steady-state gain from the first sample (the linear loop of
-        :mod:`pantograph_control.tools.tuning`). A value [m/s^2]: after a reset
-        the gain follows the Riccati recursion from the covariance of a cold
-        start, the steady-state one with the position a single raw sample
-        (variance ``r``, uncorrelated) and this much more disturbance variance,
-        until it is within :data:`COLD_START_GAIN_RTOL` of ``L``. The steady-state
-        gain trusts the first noisy sample as if it were a filtered estimate and
-        starts the disturbance as if it were known.
+        :mod:`pantograph_control.tools.tuning`). A value [m/s^2]: after a reset the gain follows the
+        Riccati recursion from a cold start's covariance (the steady one with the position a single raw
+        sample and this much more disturbance std) until within :data:`COLD_START_GAIN_RTOL` of ``L``.
 
     Attributes
     ----------
@@ -558,9 +367,8 @@ class DisturbanceObserver(KalmanVelocityEstimator):
 def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
     """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz].
 
-    ``model`` (a :class:`~pantograph_control.core.dynamics.NominalPlant`, optional) turns
-    the Kalman filter into a model-based observer when :meth:`KalmanVelocityEstimator.update`
-    is given ``applied_force_N``; the other types ignore it.
+    ``model`` (a :class:`~pantograph_control.core.dynamics.NominalPlant`) makes the Kalman types
+    model-based observers (:meth:`KalmanVelocityEstimator.update`); the other types ignore it.
     """
     if settings.type == "measured":
         return MeasuredVelocity()
