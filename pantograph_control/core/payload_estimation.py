@@ -1,90 +1,30 @@
 """Online payload estimation for the model-based controllers (the ``controller.payload_estimation`` section).
 
-FFOPID's feed-forward and NRIC's internal model use the nominal plant
-:class:`~pantograph_control.core.dynamics.NominalPlant`, whose payload at the
-end-effector E is a point mass. The payload enters the inverse dynamics
-linearly (paper eq. 16-20 with ``m_E -> m_E + m_p``)::
+FFOPID's feed-forward and NRIC's internal model use the nominal plant, whose payload at E is a point
+mass entering the inverse dynamics linearly (paper eq. 16-20 with ``m_E -> m_E + m_p``)::
 
     f = ID_N(q, qd, qdd; m_p) = ID_N(q, qd, qdd; 0) + m_p Y(qdd),
     Y(qdd) = J_E^T (J_E qdd - g),  J_E = diag(1 + b/a, -b/a, -b/a)  [N/kg]
 
-(``J_E`` is constant, so ``Y`` has no velocity term). This module estimates
-``m_p`` from that regression, on line, from what any controller has: the slider
-positions and velocities it uses and the force applied over the last period.
+Gravity makes ``m_p`` observable at every sample, at rest or moving, from what any controller has
+(positions, velocities, the force applied over the last period). Per sample ``k``, period ``T``::
 
-Why a regressor and not the integral action during holds: gravity alone
-(``Y_y = -9.81 b/a = -46.6 N/kg`` at every pose) makes ``m_p`` observable at
-every sample, at rest or moving, for any controller (IPID has no model, NRIC's
-integral acts on the real-vs-internal error); the integral action settles at
-the controller's own pace (about 1/42 s at the shipped gains), only during
-holds, and mixes the payload with every other model error.
+    a_k = (qd_k - qd_{k-1}) / T,   r_k = f_{k-1} - ID_N(q_{k-1}, qd_{k-1}, a_k; 0)       [N]
+    Phi_k = [ Y(a_k) | diag(a_k) ],   r_k = Phi_k theta + v_k,   theta = (m_p, dM_x, dM_y, dM_z)
 
-Regression (per control sample ``k``, period ``T``)
---------------------------------------------------
-``a_k = (qd_k - qd_{k-1}) / T`` is the mean acceleration over the period in
-which ``f_{k-1}`` was held; the residual of the payload-free nominal model and
-the regressor are::
+The nuisance masses ``dM_i`` [kg] take up the nominal model's diagonal inertia error; ``m_p`` is fixed
+by gravity, which that error cannot bias. ``r`` and ``Phi`` pass through the same first-order low-pass
+of bandwidth ``lambda``; ``theta`` is a random walk estimated by a Kalman filter::
 
-    r_k = f_{k-1} - ID_N(q_{k-1}, qd_{k-1}, a_k; 0)         [N]
-    Phi_k = [ Y(a_k) | diag(a_k) ]                          [N/kg], shape (3, 4)
-    r_k = Phi_k theta + v_k,   theta = (m_p, dM_x, dM_y, dM_z)
-
-The nuisance masses ``dM_i`` [kg] take up the nominal model's diagonal inertia
-error (the real plant's mass matrix is 16-20 % lighter on its diagonal, the
-payload's own inertia being part of it): without them that error, which is as
-large as a 0.3-0.5 kg payload during the study's moves, would bias ``m_p``.
-The payload's inertia column is collinear with the ``dM`` columns, so ``m_p``
-is identified by gravity, which the inertia error cannot bias.
-``r`` and ``Phi`` both pass through the same first-order low-pass of bandwidth
-``lambda`` (``x_f += (1 - exp(-lambda T)) (x - x_f)``): the regression holds
-for the filtered signals too (``theta`` is constant), with the acceleration
-noise filtered out.
-
-``theta`` is a random walk estimated by a Kalman filter (recursive least
-squares with a bounded covariance)::
-
-    P-  = P + Q T,   S = Phi_f P- Phi_f^T + R,   K = P- Phi_f^T S^-1
+    P- = P + Q T,   S = Phi_f P- Phi_f^T + R,   K = P- Phi_f^T S^-1
     theta = theta + K (r_f - Phi_f theta),   P = (I - K Phi_f) P-
 
-with ``Q = diag(q_m, q_dM, q_dM, q_dM)`` [kg^2/s] and ``R = diag(sigma_r^2 + (m_i sigma_a)^2)`` [N^2].
-The posterior standard deviation ``sqrt(P_00)`` is the reported uncertainty.
-
-Noise weighting
----------------
-With an estimated velocity, ``a_k`` carries the noise ``sigma_a = sigma_dqd / T`` of the
-velocity increments (the velocity estimator's ``velocity_increment_std_m_s``; 0 for the plant's
-velocity, where ``R = sigma_r^2 I`` exactly). It enters both ``r`` and ``Phi``, so the
-regression's error ``r - Phi theta`` carries it times the whole mass the regression explains
-on axis ``i``::
-
-    m_i = M_N,ii + m_p J_E,i^2 + dM_i        [kg]   (current estimate; dM_i within its bound)
-
-not the nominal mass alone (at 4 kg, ``m_p J_E,x^2`` is 132 kg beside ``M_N,xx``). And it is
-white before the low-pass: the low-pass keeps ``beta / (2 - beta)`` of its variance but
-correlates it over ``1 / beta`` samples, so the filtered samples carry no more information
-about a constant ``theta`` than the unfiltered ones, and ``R`` takes the unfiltered variance
-(the filtered variance, counted as white, would overstate the information ``2 / beta`` times
-and let the noise drag the estimate: docs/controllers.md).
-Each variance is kept at or below its prior (no covariance wind-up when a
-direction is not excited, e.g. ``dM`` during a hold).
-
-Safety and bumpless update
---------------------------
-* Projection: ``m_p`` is clipped to ``[0, MAX_PAYLOAD_KG]`` after each update.
-  An unprojected twin of the estimate (same gain) shows where the data would
-  take it, for the divergence check.
-* Excitation: ``dM`` is only learnt while ``|a|`` is large enough
-  (``excitation_acceleration_m_s2``); ``m_p`` is always excited by gravity.
-* Convergence: ``converged`` when the payload's standard deviation is below
-  ``convergence_std_kg``.
-* Fallback: a non-finite estimate or covariance, a model error (pose outside
-  the workspace), or an unprojected estimate more than
-  ``divergence_margin_kg`` outside the range for ``divergence_time_s`` puts the
-  controller's model back on the nominal payload and stops estimating, with the
-  reason (:attr:`PayloadEstimator.fallback_reason`) until :meth:`reset`.
-* The payload given to the controller's model moves toward the estimate at most
-  ``max_rate_kg_s``: the feed-forward changes by at most
-  ``46.6 N/kg x max_rate_kg_s x T`` per sample, never by a step.
+with ``Q = diag(q_m, q_dM, q_dM, q_dM)`` [kg^2/s], ``R = diag(sigma_r^2 + (m_i sigma_a)^2)`` [N^2],
+``sigma_a`` the unfiltered noise of ``a_k`` and ``m_i = M_N,ii + m_p J_E,i^2 + dM_i`` the mass the
+regression explains on axis ``i``; each variance is kept at or below its prior. ``m_p`` is clipped to
+``[0, MAX_PAYLOAD_KG]``, ``dM`` is learnt only while excited, a non-finite or diverging estimate falls
+back to the nominal payload, and the payload given to the model moves at most ``max_rate_kg_s``
+(bumpless). Details and figures: docs/controllers.md, "Online payload estimation".
 """
 
 from __future__ import annotations
@@ -106,9 +46,6 @@ from pantograph_control.core.config import (
 from pantograph_control.core.schema import check_fields, param
 
 __all__ = ["PayloadEstimationSettings", "PayloadEstimate", "PayloadEstimator", "CorrectedModel", "payload_regressor"]
-
-_STATUSES = ("off", "estimating", "converged", "fallback")
-
 
 @dataclass(frozen=True)
 class PayloadEstimationSettings:
@@ -179,23 +116,10 @@ class PayloadEstimationSettings:
 class PayloadEstimate:
     """What the estimator knows after a sample (for topics and diagnostics).
 
-    Attributes
-    ----------
-    estimate_kg : float
-        Projected payload estimate ``m_p`` [kg].
-    std_kg : float
-        Its posterior standard deviation [kg].
-    applied_kg : float
-        Payload currently in the controller's model [kg] (rate-limited toward the estimate).
-    inertia_error_kg : numpy.ndarray, shape (3,)
-        Nuisance masses ``dM`` [kg] (zeros without ``inertia_correction``).
-    status : str
-        ``off``, ``estimating``, ``converged`` or ``fallback``.
-    reason : str
-        Why it fell back (empty otherwise).
-    inertia_excited : numpy.ndarray of bool, shape (3,)
-        Axes whose filtered acceleration excites ``dM_i`` now (the payload is
-        always excited by gravity).
+    ``estimate_kg`` the projected ``m_p`` [kg] and ``std_kg`` its posterior standard deviation [kg];
+    ``applied_kg`` the payload now in the controller's model [kg]; ``inertia_error_kg`` the ``dM`` [kg],
+    shape (3,); ``status`` ``off``, ``estimating``, ``converged`` or ``fallback``, ``reason`` why it fell
+    back; ``inertia_excited`` (bool, (3,)) the axes whose filtered acceleration excites ``dM_i`` now.
     """
 
     estimate_kg: float
@@ -222,12 +146,7 @@ class PayloadEstimate:
 def payload_regressor(magnification, qdd) -> np.ndarray:
     """``Y(qdd) = J_E^T (J_E qdd - g)`` [N/kg]: the slider forces per kilogram of payload at E.
 
-    Parameters
-    ----------
-    magnification : 3 floats
-        Diagonal of ``J_E = dE/dq`` [-] (``PantographKinematics.magnification``).
-    qdd : 3 floats
-        Slider accelerations [m/s^2].
+    ``magnification`` is the diagonal of ``J_E = dE/dq`` [-]; ``qdd`` the slider accelerations [m/s^2].
     """
     J = np.asarray(magnification, dtype=float)
     gravity = np.array([0.0, -GRAVITY_M_S2, 0.0])
@@ -240,26 +159,19 @@ class PayloadEstimator:
     Parameters
     ----------
     model : NominalPlant or CorrectedModel
-        The controller's model (FFOPID's feed-forward, NRIC's internal plant, a
-        model-based observer); its :attr:`~NominalPlant.payload` is what this
-        estimator sets (and, for a :class:`CorrectedModel` with
-        ``inertia_feedforward``, its ``inertia_error_kg``). Its payload at
-        construction is the nominal one, to which a fallback returns.
+        The controller's model; this estimator sets its ``payload`` (and, for a :class:`CorrectedModel`
+        with ``inertia_feedforward``, its ``inertia_error_kg``). Its payload at construction is the
+        nominal one, to which a fallback returns.
     rate_hz : float
         Control rate [Hz].
     settings : PayloadEstimationSettings, optional
     velocity_increment_std_m_s : float, optional
-        Noise on ``qd_k - qd_{k-1}`` of the velocity the controller uses [m/s]
-        (the velocity estimator's ``velocity_increment_std_m_s``; 0 for the
-        plant's velocity). It adds ``m_i sigma / T`` to the residual's standard
-        deviation per axis (the module docstring's noise weighting).
+        Noise on ``qd_k - qd_{k-1}`` of the velocity the controller uses [m/s] (0 for the plant's).
 
     Notes
     -----
-    Call :meth:`reset` at the start of a run and :meth:`update` once per sample,
-    before the controller's update, with the state the controller uses and the
-    force applied over the last period (:class:`~pantograph_control.core.control_step.TrackingStep`
-    does both).
+    :meth:`reset` at the start of a run, :meth:`update` once per sample before the controller's
+    (:class:`~pantograph_control.core.control_step.TrackingStep` does both).
     """
 
     def __init__(self, model, rate_hz: float, settings: PayloadEstimationSettings | None = None,
@@ -290,10 +202,7 @@ class PayloadEstimator:
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Start over at the nominal payload (clears a fallback); the model gets the nominal payload."""
-        self._theta = np.zeros(len(self._P_max))
-        self._theta[0] = self.nominal_payload_kg
-        self._theta_free = self._theta.copy()
-        self._P = np.diag(self._P_max)
+        self._restart_estimate()
         self._previous = None  # (q, qd, force) of the last sample
         self._r_f = None
         self._phi_f = None
@@ -307,12 +216,18 @@ class PayloadEstimator:
         if self._corrected is not None:
             self._corrected.inertia_error_kg = np.zeros(3)
 
+    def _restart_estimate(self) -> None:
+        """Estimate and covariance back to the nominal payload and the prior."""
+        self._theta = np.zeros(len(self._P_max))
+        self._theta[0] = self.nominal_payload_kg
+        self._theta_free = self._theta.copy()
+        self._P = np.diag(self._P_max)
+
     def continue_from(self, other: "PayloadEstimator") -> None:
         """Take over ``other``'s estimate, covariance, filters and applied payload (a rebuilt stack).
 
-        The controller node builds a new stack (new model, new estimator) on every parameter
-        change; this carries the learnt payload over, so a gain change does not restart the
-        estimate from the nominal payload. Settings are this estimator's own; a fallback carries over.
+        So that a parameter change, which rebuilds the stack, does not restart the estimate; settings
+        stay this estimator's own, a fallback carries over.
         """
         if len(other._theta) != len(self._theta):  # inertia_correction changed: keep the payload only
             self._theta[0] = other._theta[0]
@@ -343,11 +258,7 @@ class PayloadEstimator:
 
     @property
     def unprojected_estimate_kg(self) -> float:
-        """The same filter's estimate without the projection [kg] (watched for divergence).
-
-        The gain and covariance do not depend on the estimate, so this twin
-        costs one more correction per sample.
-        """
+        """The same filter's estimate without the projection [kg] (watched for divergence)."""
         return float(self._theta_free[0])
 
     @property
@@ -377,12 +288,8 @@ class PayloadEstimator:
     def update(self, q, qd, applied_force_N) -> float:
         """One sample: learn from the last period and return the payload now in the model [kg].
 
-        Parameters
-        ----------
-        q, qd : 3 floats
-            Slider positions [m] and velocities [m/s] the controller uses this sample.
-        applied_force_N : 3 floats or None
-            Force held over the last period [N] (None at the first sample of a run).
+        ``q`` [m], ``qd`` [m/s] as the controller uses them; ``applied_force_N`` the force held over the
+        last period [N] (None at the first sample of a run).
         """
         q = finite_vector3(q, "q")
         qd = finite_vector3(qd, "qd")
@@ -455,11 +362,7 @@ class PayloadEstimator:
         self._theta, self._theta_free = theta, free
 
     def _residual_covariance(self) -> np.ndarray:
-        """``R`` [N^2]: the unexplained residual plus the acceleration noise times the mass it acts on.
-
-        The module docstring's noise weighting: ``m_i = M_N,ii + m_p J_E,i^2 + dM_i`` at the current
-        (projected) estimate, ``dM_i`` within its bound, and ``sigma_a`` unfiltered (white).
-        """
+        """``R`` [N^2] at the current projected estimate, ``dM_i`` within its bound (module docstring)."""
         sigma_a = self._velocity_increment_std / self.period_s
         mass = self._masses + self._theta[0] * self._magnification**2
         if len(self._theta) > 1:
@@ -480,24 +383,15 @@ class PayloadEstimator:
     def _fall_back(self, reason: str) -> None:
         """Stop estimating; the model returns to the nominal payload at ``max_rate_kg_s``."""
         self._fallback_reason = reason
-        self._theta = np.zeros(len(self._P_max))
-        self._theta[0] = self.nominal_payload_kg
-        self._theta_free = self._theta.copy()
-        self._P = np.diag(self._P_max)
+        self._restart_estimate()
         self._apply(self.nominal_payload_kg, np.zeros(3))
 
 
 class CorrectedModel:
-    """The nominal model with the estimated diagonal inertia error added: ``M_N(q) + diag(dM)``.
+    """The nominal ``model`` with the estimated diagonal inertia error added: ``M_N(q) + diag(dM)``.
 
-    Give it to a controller (as its ``plant``) and to a model-based observer
-    instead of the bare :class:`~pantograph_control.core.dynamics.NominalPlant`
-    when the estimator's ``inertia_feedforward`` is on. Everything else
-    (``payload``, ``kinematics``, ...) is the wrapped model's.
-
-    Parameters
-    ----------
-    model : NominalPlant
+    For the controller and the model-based observer when ``inertia_feedforward`` is on; everything
+    else (``payload``, ``kinematics``, ...) is the wrapped model's.
     """
 
     def __init__(self, model):
