@@ -1,4 +1,4 @@
-"""Tests of the nominal plant (paper section 5) against answers that do not share its code.
+"""Tests of the nominal model (paper section 5) against answers that do not share its code.
 
 The reference model here is built only on ``PantographKinematics.points`` (the
 angle-based geometry of eq. 11-12 and 22) and finite differences: the
@@ -34,7 +34,7 @@ STATES_Q = [
 
 
 @pytest.fixture
-def plant():
+def model():
     return NominalPlant(TABLE1_MASSES)
 
 
@@ -103,14 +103,14 @@ def _fd_jacobian(fun, q, step=1e-6):
 
 # ------------------------------------------------------------------ geometry
 @pytest.mark.parametrize("q", STATES_Q)
-def test_apex_matches_kinematics_points(plant, q):
-    np.testing.assert_allclose(plant.apex_position(q), KIN.points(q).D, atol=1e-13)
+def test_apex_matches_kinematics_points(model, q):
+    np.testing.assert_allclose(model.apex_position(q), KIN.points(q).D, atol=1e-13)
 
 
 @pytest.mark.parametrize("q", STATES_Q)
-def test_apex_jacobian_matches_finite_differences_of_points(plant, q):
+def test_apex_jacobian_matches_finite_differences_of_points(model, q):
     expected = _fd_jacobian(lambda v: KIN.points(v).D, q)
-    np.testing.assert_allclose(plant.apex_jacobian(q), expected, atol=1e-7)
+    np.testing.assert_allclose(model.apex_jacobian(q), expected, atol=1e-7)
 
 
 # -------------------------------------------------------- Euler-Lagrange check
@@ -125,31 +125,31 @@ def test_apex_jacobian_matches_finite_differences_of_points(plant, q):
 )
 @pytest.mark.parametrize("payload", [0.0, 4.0])
 def test_inverse_dynamics_equals_numerical_euler_lagrange(q, qd, qdd, payload):
-    plant = NominalPlant(TABLE1_MASSES, payload=payload)
+    model = NominalPlant(TABLE1_MASSES, payload=payload)
     expected = _euler_lagrange_force(q, qd, qdd, payload)
-    np.testing.assert_allclose(plant.inverse_dynamics(q, qd, qdd), expected, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(model.inverse_dynamics(q, qd, qdd), expected, rtol=0, atol=1e-4)
 
 
 @pytest.mark.parametrize("q", STATES_Q)
-def test_gravity_is_gradient_of_potential_energy_of_points(plant, q):
+def test_gravity_is_gradient_of_potential_energy_of_points(model, q):
     def U(v):
         m = _point_masses()
         return GRAVITY_M_S2 * sum(m[k] * p[1] for k, p in _positions(v).items())
 
-    np.testing.assert_allclose(plant.gravity(q), _central(U, q, 1e-5), atol=1e-6)
-    np.testing.assert_allclose(plant.potential_energy(q), U(q), atol=1e-12)
+    np.testing.assert_allclose(model.gravity(q), _central(U, q, 1e-5), atol=1e-6)
+    np.testing.assert_allclose(model.potential_energy(q), U(q), atol=1e-12)
 
 
 @pytest.mark.parametrize("q", STATES_Q)
-def test_kinetic_energy_matches_point_velocities(plant, q):
+def test_kinetic_energy_matches_point_velocities(model, q):
     qd = np.array([0.3, -0.7, 0.4])
     m = _point_masses()
     expected = 0.5 * sum(m[k] * float(v @ v) for k, v in _velocities(q, qd).items())
-    assert plant.kinetic_energy(q, qd) == pytest.approx(expected, rel=1e-9)
+    assert model.kinetic_energy(q, qd) == pytest.approx(expected, rel=1e-9)
 
 
 # -------------------------------------------------- structure of the model
-def test_mass_matrix_spd_and_symmetric_over_workspace_grid(plant):
+def test_mass_matrix_spd_and_symmetric_over_workspace_grid(model):
     checked = 0
     for xa in np.linspace(0.021, 0.185, 7):
         for ya in np.linspace(-0.185, 0.185, 7):
@@ -157,7 +157,7 @@ def test_mass_matrix_spd_and_symmetric_over_workspace_grid(plant):
                 q = (xa, ya, za)
                 if not KIN.in_workspace(q):
                     continue
-                M = plant.mass_matrix(q)
+                M = model.mass_matrix(q)
                 np.testing.assert_array_equal(M, M.T)
                 assert np.linalg.eigvalsh(M).min() > 0.0
                 checked += 1
@@ -165,19 +165,19 @@ def test_mass_matrix_spd_and_symmetric_over_workspace_grid(plant):
 
 
 @pytest.mark.parametrize("q", STATES_Q)
-def test_inverse_dynamics_is_mass_matrix_times_acceleration_plus_bias(plant, q):
+def test_inverse_dynamics_is_mass_matrix_times_acceleration_plus_bias(model, q):
     qd = np.array([0.5, -0.2, 0.9])
     qdd = np.array([-4.0, 7.0, 1.5])
-    f = plant.inverse_dynamics(q, qd, qdd)
-    np.testing.assert_allclose(f, plant.mass_matrix(q) @ qdd + plant.bias(q, qd), rtol=1e-12, atol=1e-10)
+    f = model.inverse_dynamics(q, qd, qdd)
+    np.testing.assert_allclose(f, model.mass_matrix(q) @ qdd + model.bias(q, qd), rtol=1e-12, atol=1e-10)
     # Velocity terms are quadratic in qd: bias(q, 2 qd) - g = 4 (bias(q, qd) - g).
-    g = plant.gravity(q)
-    np.testing.assert_allclose(plant.bias(q, 2 * qd) - g, 4 * (plant.bias(q, qd) - g), rtol=1e-10, atol=1e-10)
-    np.testing.assert_allclose(plant.bias(q, np.zeros(3)), g, rtol=1e-14)
+    g = model.gravity(q)
+    np.testing.assert_allclose(model.bias(q, 2 * qd) - g, 4 * (model.bias(q, qd) - g), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(model.bias(q, np.zeros(3)), g, rtol=1e-14)
 
 
 @pytest.mark.parametrize("q", STATES_Q)
-def test_bias_velocity_part_matches_finite_difference_of_apex_jacobian(plant, q):
+def test_bias_velocity_part_matches_finite_difference_of_apex_jacobian(model, q):
     """m_D J_D^T (Jdot_D qd) with Jdot_D from finite differences of kinematics.points along qd."""
     qd = np.array([0.8, -0.6, 0.3])
     def apex_jacobian(v):
@@ -188,20 +188,20 @@ def test_bias_velocity_part_matches_finite_difference_of_apex_jacobian(plant, q)
     Jdot = (apex_jacobian(np.add(q, h * qd)) - apex_jacobian(np.subtract(q, h * qd))) / (2 * h)
     expected = TABLE1_MASSES.D_kg * J.T @ (Jdot @ qd)
     # Nested central differences: about 1e-5 relative error in the reference.
-    np.testing.assert_allclose(plant.bias(q, qd) - plant.gravity(q), expected, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(model.bias(q, qd) - model.gravity(q), expected, rtol=1e-4, atol=1e-3)
 
 
-def test_non_apex_mass_terms_match_eq29_constants(plant):
+def test_non_apex_mass_terms_match_eq29_constants(model):
     """Eq. 28-30's constant coefficients are the A, A1, B, E part of M (Table 1 masses)."""
     q = (0.12, 0.03, 0.05)
-    J = plant.apex_jacobian(q)
-    non_apex = plant.mass_matrix(q) - TABLE1_MASSES.D_kg * J.T @ J
+    J = model.apex_jacobian(q)
+    non_apex = model.mass_matrix(q) - TABLE1_MASSES.D_kg * J.T @ J
     np.testing.assert_allclose(np.diag(non_apex), [96.89, 69.04, 67.81], atol=0.01)
     np.testing.assert_allclose(non_apex - np.diag(np.diag(non_apex)), 0.0, atol=1e-12)
     # Eq. 29's constant 96.03 N: gravity of A, A1 and E along y (sign lost in OCR).
     # Table 1 with g = 9.81 gives 96.016 N; the paper's last digit is 0.014 N off
     # (its rounding). Eq. 27's 51.63 N = m_D g sits in lambda_2.
-    non_apex_gravity = plant.gravity(q) - TABLE1_MASSES.D_kg * GRAVITY_M_S2 * J[1]
+    non_apex_gravity = model.gravity(q) - TABLE1_MASSES.D_kg * GRAVITY_M_S2 * J[1]
     np.testing.assert_allclose(non_apex_gravity, [0.0, -96.03, 0.0], atol=0.02)
     assert TABLE1_MASSES.D_kg * GRAVITY_M_S2 == pytest.approx(51.63, abs=0.01)
 
@@ -222,32 +222,32 @@ def test_payload_adds_end_effector_terms(q):
 
 
 @pytest.mark.parametrize("q", STATES_Q)
-def test_forward_dynamics_inverts_inverse_dynamics(plant, q):
+def test_forward_dynamics_inverts_inverse_dynamics(model, q):
     qd = np.array([0.2, -0.4, 0.6])
     f = np.array([30.0, -250.0, 12.0])
-    qdd = plant.forward_dynamics(q, qd, f)
-    np.testing.assert_allclose(plant.inverse_dynamics(q, qd, qdd), f, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(qdd, np.linalg.solve(plant.mass_matrix(q), f - plant.bias(q, qd)), rtol=1e-10)
+    qdd = model.forward_dynamics(q, qd, f)
+    np.testing.assert_allclose(model.inverse_dynamics(q, qd, qdd), f, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(qdd, np.linalg.solve(model.mass_matrix(q), f - model.bias(q, qd)), rtol=1e-10)
 
 
-def test_out_buffer_is_written_and_returned(plant):
+def test_out_buffer_is_written_and_returned(model):
     q, qd, qdd = (0.12, 0.03, 0.05), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0)
     out = np.full(3, np.nan)
-    result = plant.inverse_dynamics(q, qd, qdd, out=out)
+    result = model.inverse_dynamics(q, qd, qdd, out=out)
     assert result is out
-    np.testing.assert_array_equal(out, plant.inverse_dynamics(np.array(q), list(qd), np.array(qdd)))
+    np.testing.assert_array_equal(out, model.inverse_dynamics(np.array(q), list(qd), np.array(qdd)))
     # Without out, every call returns its own array (safe to store).
-    assert plant.inverse_dynamics(q, qd, qdd) is not plant.inverse_dynamics(q, qd, qdd)
+    assert model.inverse_dynamics(q, qd, qdd) is not model.inverse_dynamics(q, qd, qdd)
 
 
 # ------------------------------------------------------------------ energy
-def _rk4_energy_run(plant, q0, qd0, force, duration=0.1, dt=1e-3):
+def _rk4_energy_run(model, q0, qd0, force, duration=0.1, dt=1e-3):
     """RK4 of x = (q, qd, W) with W' = qd . f: the actuators' work."""
 
     def rhs(t, x):
         q, qd = x[:3], x[3:6]
         f = force(t, q)
-        return np.concatenate([qd, plant.forward_dynamics(q, qd, f), [qd @ f]])
+        return np.concatenate([qd, model.forward_dynamics(q, qd, f), [qd @ f]])
 
     x = np.concatenate([q0, qd0, [0.0]])
     t = 0.0
@@ -261,30 +261,30 @@ def _rk4_energy_run(plant, q0, qd0, force, duration=0.1, dt=1e-3):
     return x
 
 
-def _energy(plant, x):
-    return plant.kinetic_energy(x[:3], x[3:6]) + plant.potential_energy(x[:3])
+def _energy(model, x):
+    return model.kinetic_energy(x[:3], x[3:6]) + model.potential_energy(x[:3])
 
 
-def test_total_energy_is_conserved_without_forces(plant):
+def test_total_energy_is_conserved_without_forces(model):
     q0, qd0 = np.array([0.1, 0.02, 0.03]), np.array([0.3, 0.2, -0.25])
-    x = _rk4_energy_run(plant, q0, qd0, lambda t, q: np.zeros(3))
+    x = _rk4_energy_run(model, q0, qd0, lambda t, q: np.zeros(3))
     assert np.linalg.norm(x[:3] - q0) > 0.02  # it really moved (and fell)
-    e0 = _energy(plant, np.concatenate([q0, qd0]))
-    assert _energy(plant, x) == pytest.approx(e0, abs=1e-8)
+    e0 = _energy(model, np.concatenate([q0, qd0]))
+    assert _energy(model, x) == pytest.approx(e0, abs=1e-8)
 
 
-def test_energy_balance_with_actuator_forces(plant):
+def test_energy_balance_with_actuator_forces(model):
     """T + U grows by the actuators' work; T alone by qd . (f - g(q))."""
     q0, qd0 = np.array([0.1, 0.02, 0.03]), np.array([0.3, 0.2, -0.25])
 
     def force(t, q):
-        return plant.gravity(q) + np.array([20 * math.sin(20 * t), -15 * math.cos(15 * t), 5.0])
+        return model.gravity(q) + np.array([20 * math.sin(20 * t), -15 * math.cos(15 * t), 5.0])
 
-    x = _rk4_energy_run(plant, q0, qd0, force)
-    e0 = _energy(plant, np.concatenate([q0, qd0]))
+    x = _rk4_energy_run(model, q0, qd0, force)
+    e0 = _energy(model, np.concatenate([q0, qd0]))
     work = x[6]
     assert abs(work) > 0.1
-    assert _energy(plant, x) - e0 == pytest.approx(work, abs=1e-8)
+    assert _energy(model, x) - e0 == pytest.approx(work, abs=1e-8)
 
 
 # ---------------------------------------------------------------- Table 2
@@ -292,7 +292,7 @@ P_START = (0.148673, 0.0030546, 2.966e-5)
 P_END = (0.1386776, -0.00693072, 0.01004116)
 
 
-def test_table2_nominal_forces_regression(plant):
+def test_table2_nominal_forces_regression(model):
     """Consistency check, not an independent validation.
 
     The paper does not give its trajectory's start and end points; P_START and
@@ -301,10 +301,10 @@ def test_table2_nominal_forces_regression(plant):
     inside the workspace for all three components at once with Table 1's masses
     and the chosen assembly mode (the end fx's sign is lost in the OCR).
     """
-    np.testing.assert_allclose(plant.gravity(P_START), [-164.91, -198.95, -0.0329], atol=5e-3)
-    np.testing.assert_allclose(plant.gravity(P_END), [-142.791, -178.051, -10.339], atol=5e-3)
+    np.testing.assert_allclose(model.gravity(P_START), [-164.91, -198.95, -0.0329], atol=5e-3)
+    np.testing.assert_allclose(model.gravity(P_END), [-142.791, -178.051, -10.339], atol=5e-3)
     zero = (0.0, 0.0, 0.0)
-    np.testing.assert_allclose(plant.inverse_dynamics(P_START, zero, zero), plant.gravity(P_START), rtol=1e-14)
+    np.testing.assert_allclose(model.inverse_dynamics(P_START, zero, zero), model.gravity(P_START), rtol=1e-14)
 
 
 def _gravity_elbow_below(q):
@@ -361,14 +361,14 @@ def test_bad_masses_raise_config_error(masses, message):
         NominalPlant(masses)
 
 
-def test_bad_lengths_and_payload_raise(plant):
+def test_bad_lengths_and_payload_raise(model):
     with pytest.raises(ConfigError, match="geometry.a_m"):
         NominalPlant(TABLE1_MASSES, a=0.0)
     with pytest.raises(ConfigError, match="payload"):
         NominalPlant(TABLE1_MASSES, payload=-1.0)
     with pytest.raises(ConfigError, match="payload"):
-        plant.payload = float("inf")
-    assert plant.payload == 0.0  # a rejected value leaves the plant unchanged
+        model.payload = float("inf")
+    assert model.payload == 0.0  # a rejected value leaves the model unchanged
 
 
 @pytest.mark.parametrize(
@@ -380,19 +380,19 @@ def test_bad_lengths_and_payload_raise(plant):
         ((float("nan"), 0.0, 0.05), "must be finite"),
     ],
 )
-def test_out_of_workspace_raises_on_every_path(plant, q, limit):
+def test_out_of_workspace_raises_on_every_path(model, q, limit):
     zero = (0.0, 0.0, 0.0)
     calls = [
-        lambda: plant.inverse_dynamics(q, zero, zero),
-        lambda: plant.inverse_dynamics(q, zero, zero, out=np.empty(3)),
-        lambda: plant.mass_matrix(q),
-        lambda: plant.gravity(q),
-        lambda: plant.bias(q, zero),
-        lambda: plant.forward_dynamics(q, zero, zero),
-        lambda: plant.kinetic_energy(q, zero),
-        lambda: plant.potential_energy(q),
-        lambda: plant.apex_position(q),
-        lambda: plant.apex_jacobian(q),
+        lambda: model.inverse_dynamics(q, zero, zero),
+        lambda: model.inverse_dynamics(q, zero, zero, out=np.empty(3)),
+        lambda: model.mass_matrix(q),
+        lambda: model.gravity(q),
+        lambda: model.bias(q, zero),
+        lambda: model.forward_dynamics(q, zero, zero),
+        lambda: model.kinetic_energy(q, zero),
+        lambda: model.potential_energy(q),
+        lambda: model.apex_position(q),
+        lambda: model.apex_jacobian(q),
     ]
     for call in calls:
         with pytest.raises(WorkspaceError, match=limit):
@@ -411,14 +411,14 @@ def test_out_of_workspace_raises_on_every_path(plant, q, limit):
         (((0.12, 0.03, 0.05), ("fast", 0, 0), (0, 0, 0)), "qd must be a 3-vector .* of numbers"),
     ],
 )
-def test_bad_vectors_raise_value_error(plant, args, message):
+def test_bad_vectors_raise_value_error(model, args, message):
     with pytest.raises(ValueError, match=message):
-        plant.inverse_dynamics(*args)
+        model.inverse_dynamics(*args)
 
 
-def test_forward_dynamics_rejects_non_finite_force(plant):
+def test_forward_dynamics_rejects_non_finite_force(model):
     with pytest.raises(ValueError, match="slider force f must be finite"):
-        plant.forward_dynamics((0.12, 0.03, 0.05), (0, 0, 0), (0.0, float("nan"), 0.0))
+        model.forward_dynamics((0.12, 0.03, 0.05), (0, 0, 0), (0.0, float("nan"), 0.0))
 
 
 def test_from_settings_uses_geometry_masses_and_payload():
@@ -429,12 +429,12 @@ def test_from_settings_uses_geometry_masses_and_payload():
         nominal_masses=LumpedMasses(A_kg=1.0, A1_kg=2.0, B_kg=3.0, D_kg=4.0, E_kg=5.0),
         payload_kg=2.5,
     )
-    plant = NominalPlant.from_settings(settings)
-    assert plant.payload == 2.5
-    assert plant.end_effector_mass == 7.5
+    model = NominalPlant.from_settings(settings)
+    assert model.payload == 2.5
+    assert model.end_effector_mass == 7.5
     q = (0.12, 0.03, 0.05)
-    assert plant.mass_matrix(q)[0, 0] == pytest.approx(
-        3.0 + 7.5 * (1 + RATIO) ** 2 + 4.0 * (plant.apex_jacobian(q)[:, 0] @ plant.apex_jacobian(q)[:, 0])
+    assert model.mass_matrix(q)[0, 0] == pytest.approx(
+        3.0 + 7.5 * (1 + RATIO) ** 2 + 4.0 * (model.apex_jacobian(q)[:, 0] @ model.apex_jacobian(q)[:, 0])
     )
     with pytest.raises(WorkspaceError, match="stretched-singularity"):  # 0.9 x 2a = 0.18 m
-        plant.gravity((0.185, 0.0, 0.0))
+        model.gravity((0.185, 0.0, 0.0))

@@ -272,20 +272,20 @@ def test_default_gains_with_the_default_kalman_filter_are_stable_in_closed_loop(
 
     s = _loop_settings()
     est = make_estimator(replace_type(s.estimator, "kalman"), s.rates.control_hz)
-    plant = NominalPlant.from_settings(s)
+    model = NominalPlant.from_settings(s)
     home, goal = [0.1487, 0.0031, 0.0], [0.95 / 5.75, 0.11 / 4.75, -0.1 / 4.75]
     old = choi_gains((190.6, 125.1, 87.4), 150.0, 25.0, 0.05)
     for q in (home, goal):
-        M = plant.mass_matrix(q)
+        M = model.mass_matrix(q)
         for name in ("ipid", "ffopid", "nric"):
             g = s.controller.gains(name)
             rho = spectral_radius(coupled_loop(M, g.Kd, g.Kp, g.Ki, T, est.gain, "model")[0])
             assert rho < 0.99
             for payload in (0.0, 4.0):  # a payload only slows the loop
-                plant.payload = payload
-                Mp = plant.mass_matrix(q)
+                model.payload = payload
+                Mp = model.mass_matrix(q)
                 assert spectral_radius(coupled_loop(Mp, g.Kd, g.Kp, g.Ki, T, est.gain, "model")[0]) < 1.0
-            plant.payload = 0.0
+            model.payload = 0.0
         A_old = coupled_loop(M, old.Kd, old.Kp, old.Ki, T, est.gain, "desired")[0]
         assert spectral_radius(A_old) > 1.01  # the bug, reproduced by the linear analysis
         # The model-based observer (prediction with the applied force) also fixes it.

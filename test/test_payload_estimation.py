@@ -31,15 +31,15 @@ def hold_at_rest(estimator, true_payload_kg, n, q=HOME, truth=None):
 
 def test_the_regressor_is_the_force_per_kilogram_of_payload():
     rng = np.random.default_rng(0)
-    plant = NominalPlant(TABLE1_MASSES)
+    model = NominalPlant(TABLE1_MASSES)
     for _ in range(5):
         q = HOME + rng.uniform(-0.01, 0.01, 3)
         qd, qdd = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 5.0, 3)
-        plant.payload = 1.0
-        with_kg = plant.inverse_dynamics(q, qd, qdd)
-        plant.payload = 0.0
-        np.testing.assert_allclose(payload_regressor(plant.kinematics.magnification, qdd),
-                                   with_kg - plant.inverse_dynamics(q, qd, qdd), rtol=1e-12, atol=1e-9)
+        model.payload = 1.0
+        with_kg = model.inverse_dynamics(q, qd, qdd)
+        model.payload = 0.0
+        np.testing.assert_allclose(payload_regressor(model.kinematics.magnification, qdd),
+                                   with_kg - model.inverse_dynamics(q, qd, qdd), rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("payload", [0.0, 1.5, 4.0])

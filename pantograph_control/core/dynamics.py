@@ -10,7 +10,6 @@ Sign convention: ``f`` are the slider forces along +x, +y, +z [N] and ``gravity(
 force that holds the plant at rest.
 """
 
-
 from __future__ import annotations
 
 import math
@@ -27,11 +26,7 @@ _MASS_KEYS = ("A", "A1", "B", "D", "E")
 
 
 def _masses_from(masses: Any) -> LumpedMasses:
-    """Return ``masses`` as a validated :class:`LumpedMasses`.
-
-    Accepts a ``LumpedMasses`` or a mapping with exactly the keys A, A1, B, D, E
-    (or the dataclass spelling A_kg, ..., E_kg) [kg].
-    """
+    """``masses`` validated: a ``LumpedMasses``, or a mapping with the keys A, A1, B, D, E or A_kg, ..., E_kg [kg]."""
     if isinstance(masses, LumpedMasses):
         return masses
     if not isinstance(masses, Mapping):
@@ -71,25 +66,10 @@ def _finite_vector3(value: Any, name: str, unit: str) -> tuple[float, float, flo
 
 
 def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
-    """Apex position, Jacobian and ``Jdot qd`` (scalar closed form).
+    """Apex ``D`` (3) [m], row-major ``dD/dq`` (9) [-] and ``Jdot_D qd`` (3) [m/s^2], in scalar closed form.
 
-    Parameters
-    ----------
-    a2 : float
-        ``a^2`` [m^2].
-    kappa : float
-        ``(a + b) / a`` [-].
-    xa, ya, za : float
-        Slider positions [m]; must satisfy ``a^2 - L^2/4 > 0`` and ``r > 0``
-        (checked by the callers).
-    xd, yd, zd : float
-        Slider velocities [m/s].
-
-    Returns
-    -------
-    tuple of 15 floats
-        ``D`` (3) [m], the row-major Jacobian ``dD/dq`` (9) [-] and
-        ``Jdot_D qd`` (3) [m/s^2].
+    ``a2 = a^2`` [m^2], ``kappa = (a + b) / a``; slider positions [m] inside the workspace (the callers
+    check ``a^2 - L^2/4 > 0`` and ``r > 0``) and velocities [m/s].
     """
     L2 = xa * xa + ya * ya + za * za
     r2 = xa * xa + za * za
@@ -149,38 +129,28 @@ class NominalPlant:
     Parameters
     ----------
     masses : LumpedMasses or mapping
-        The five lumped masses [kg]: a :class:`~pantograph_control.core.config.LumpedMasses`
-        or a mapping with the keys ``'A', 'A1', 'B', 'D', 'E'`` (``'A_kg'``, ...
-        also accepted), each finite and >= 0. Table 1 of the paper is
-        :data:`pantograph_control.core.config.TABLE1_MASSES`. ``E`` excludes the payload.
+        The five lumped masses [kg], each finite and >= 0, ``E`` without the payload (Table 1:
+        :data:`pantograph_control.core.config.TABLE1_MASSES`); a mapping as for ``LumpedMasses``.
     a, b : float, optional
-        Link lengths ``a = AC = BC = DF`` and ``b = CD = BF = FE`` [m]
-        (defaults 0.1 and 0.475, the paper's values).
+        Link lengths ``a = AC = BC = DF`` and ``b = CD = BF = FE`` [m] (the paper's 0.1 and 0.475).
     payload : float, optional
         Payload lumped at E [kg], >= 0; settable later through :attr:`payload`.
     max_reach_ratio, min_plane_radius_m : float, optional
         Workspace margins, as in :class:`~pantograph_control.core.config.Geometry`.
 
-    Raises
-    ------
-    ConfigError
-        If a mass, length or margin is missing, not finite or out of range.
-
     Notes
     -----
-    Every method takes slider positions ``q = (xa, ya, za)`` [m] inside the
-    workspace of :class:`~pantograph_control.core.kinematics.PantographKinematics`
-    and raises :class:`~pantograph_control.core.kinematics.WorkspaceError` (naming
-    the limit) otherwise. Velocities [m/s], accelerations [m/s^2] and forces
-    [N] must be finite 3-vectors; anything else raises ``ValueError``.
+    A bad mass, length or margin raises ConfigError. Positions outside the workspace raise
+    :class:`~pantograph_control.core.kinematics.WorkspaceError` naming the limit; velocities [m/s],
+    accelerations [m/s^2] and forces [N] that are not finite 3-vectors raise ``ValueError``.
     No method returns NaN.
 
     Examples
     --------
     >>> from pantograph_control.core.config import TABLE1_MASSES
-    >>> plant = NominalPlant(TABLE1_MASSES)
-    >>> f = plant.inverse_dynamics([0.12, 0.0, 0.03], [0, 0, 0], [0, 0, 0])
-    >>> bool(np.allclose(f, plant.gravity([0.12, 0.0, 0.03])))
+    >>> model = NominalPlant(TABLE1_MASSES)
+    >>> f = model.inverse_dynamics([0.12, 0.0, 0.03], [0, 0, 0], [0, 0, 0])
+    >>> bool(np.allclose(f, model.gravity([0.12, 0.0, 0.03])))
     True
     """
 
@@ -212,11 +182,7 @@ class NominalPlant:
 
     @classmethod
     def from_settings(cls, settings) -> "NominalPlant":
-        """Build the plant from a :class:`pantograph_control.core.settings.Settings`.
-
-        Uses ``settings.geometry`` (lengths and margins), ``settings.nominal_masses``
-        and ``settings.payload_kg``.
-        """
+        """The nominal model of a :class:`~pantograph_control.core.settings.Settings` (geometry, masses, payload)."""
         g = settings.geometry
         return cls(
             settings.nominal_masses,
@@ -230,12 +196,9 @@ class NominalPlant:
     # ---------------------------------------------------------------- payload
     @property
     def payload(self) -> float:
-        """Payload lumped at the end-effector E [kg].
+        """Payload lumped at the end-effector E [kg], finite and >= 0 (the paper studies 0 and 4 kg).
 
-        Any finite value >= 0 is accepted; the paper studies 0 and 4 kg
-        (:data:`pantograph_control.core.config.MAX_PAYLOAD_KG`). Setting it updates the constant mass and
-        gravity terms; it adds ``payload * (1 + b/a)^2``, ``payload * (b/a)^2``,
-        ``payload * (b/a)^2`` to the diagonal of ``M`` and
+        Setting it adds ``payload * ((1 + b/a)^2, (b/a)^2, (b/a)^2)`` to the diagonal of ``M`` and
         ``-9.81 * payload * b/a`` N to the y gravity force.
         """
         return self._payload
@@ -277,38 +240,13 @@ class NominalPlant:
 
     # ------------------------------------------------------------ hot path
     def inverse_dynamics(self, q, qd, qdd, out=None):
-        """Slider forces ``f = ID_N(q, qd, qdd)`` [N] (eq. 16-20 for five point masses).
+        """Slider forces ``f = ID_N(q, qd, qdd)`` [N] along +x, +y, +z (eq. 16-20 for five point masses).
 
-        ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` over A, A1, B, D, E,
-        evaluated in scalar closed form (no numpy on the way; the hot path of
-        FFOPID's feed-forward, eq. 41).
-
-        Parameters
-        ----------
-        q : sequence of 3 floats or ndarray, shape (3,)
-            Slider positions ``(xa, ya, za)`` [m], inside the workspace.
-        qd : sequence of 3 floats or ndarray, shape (3,)
-            Slider velocities [m/s].
-        qdd : sequence of 3 floats or ndarray, shape (3,)
-            Slider accelerations [m/s^2].
-        out : ndarray, shape (3,), optional
-            If given, the forces are written into it and it is returned: no
-            allocation at all. Otherwise a new float array of shape (3,) is
-            returned (one small allocation; never a shared buffer, so results
-            may be stored safely).
-
-        Returns
-        -------
-        ndarray, shape (3,)
-            ``(fx, fy, fz)`` [N] along +x, +y, +z.
-
-        Raises
-        ------
-        WorkspaceError
-            If ``q`` is outside the workspace (the check costs two comparisons;
-            the message comes from ``PantographKinematics.workspace_violation``).
-        ValueError
-            If an argument is not a 3-vector or not finite.
+        ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` over A, A1, B, D, E in scalar closed form (the
+        hot path of FFOPID's feed-forward, eq. 41). ``q`` [m] inside the workspace, ``qd`` [m/s], ``qdd``
+        [m/s^2]: 3 floats each. ``out`` (ndarray (3,)), if given, receives the forces and is returned
+        (no allocation); otherwise a new array is returned. Raises WorkspaceError outside the
+        workspace and ValueError for a non-finite or malformed argument.
         """
         try:
             # float() makes numpy scalars plain floats (3x faster arithmetic) and
@@ -387,15 +325,7 @@ class NominalPlant:
         return np.array((0.0, self._g0y, 0.0)) + self._mD * (J.T @ h) + self._mD_g * J[1]
 
     def forward_dynamics(self, q, qd, f) -> np.ndarray:
-        """Slider accelerations ``qdd = M_N(q)^-1 (f - C_N qd - g_N)`` [m/s^2], shape (3,).
-
-        Parameters
-        ----------
-        q, qd : array_like, shape (3,)
-            Slider positions [m] (inside the workspace) and velocities [m/s].
-        f : array_like, shape (3,)
-            Slider forces [N].
-        """
+        """Slider accelerations ``qdd = M_N(q)^-1 (f - C_N qd - g_N)`` [m/s^2]; ``q`` [m], ``qd`` [m/s], ``f`` [N]."""
         fx, fy, fz = _finite_vector3(f, "slider force f", "N")
         (_, _, _, Jxx, Jxy, Jxz, Jyx, Jyy, Jyz, Jzx, Jzy, Jzz, hx, hy, hz) = self._terms(q, qd)
         mD = self._mD
