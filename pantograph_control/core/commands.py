@@ -195,11 +195,7 @@ class MotionCommander:
         """Follow slider-space waypoints (``names`` in any order); returns a summary of the accepted motion.
 
         ``positions``, ``velocities``, ``accelerations``: one sequence per point in the order of
-        ``names`` (velocities and accelerations empty or omitted where not given).
-
-        Raises
-        ------
-        CommandRefused
+        ``names`` (velocities and accelerations empty or omitted where not given). Raises CommandRefused.
         """
         return self._guard(self._joint_trajectory, now_s, stamp_s, names, times_s, positions, velocities,
                            accelerations)
@@ -208,29 +204,19 @@ class MotionCommander:
                              velocities=None, accelerations=None) -> str:
         """Follow end-effector waypoints [m] (velocities [m/s], accelerations [m/s^2] optional).
 
-        Raises
-        ------
-        CommandRefused
+        Raises CommandRefused.
         """
         return self._guard(self._cartesian_trajectory, now_s, stamp_s, times_s, translations, velocities,
                            accelerations)
 
     def goal(self, now_s: float, stamp_s: float | None, E_m) -> str:
-        """Minimum-jerk move to end-effector point ``E_m`` [m] within the limits.
-
-        Raises
-        ------
-        CommandRefused
-        """
+        """Minimum-jerk move to end-effector point ``E_m`` [m] within the limits; may raise CommandRefused."""
         return self._guard(self._goal, now_s, stamp_s, E_m)
 
     def stop(self, now_s: float) -> str:
         """Empty command: hold where the plan is at rest, or brake to rest within the limits.
 
-        Raises
-        ------
-        CommandRefused
-            Only if braking would leave the workspace.
+        Raises CommandRefused only if braking would leave the workspace.
         """
         return self._guard(lambda now: self._stop(self._start(now, None)), now_s)
 

@@ -50,17 +50,7 @@ class ResultCode(IntEnum):
 
 @dataclass(frozen=True)
 class StateTolerance:
-    """Bounds on ``|desired - actual|`` of one slider; 0 means not checked.
-
-    Attributes
-    ----------
-    position : float
-        [m]
-    velocity : float
-        [m/s]
-    acceleration : float
-        [m/s^2]
-    """
+    """Bounds on ``|desired - actual|`` of one slider (position [m], velocity [m/s], acceleration [m/s^2]); 0: none."""
 
     position: float = 0.0
     velocity: float = 0.0
@@ -101,10 +91,7 @@ class GoalTolerances:
 def resolve_tolerance(default: float, requested: float) -> float:
     """A goal's tolerance value against the default: > 0 replaces it, 0 keeps it, -1 erases it (0).
 
-    Raises
-    ------
-    ValueError
-        For any other negative or a non-finite value.
+    Any other negative or a non-finite value raises ValueError.
     """
     requested = float(requested)
     if not math.isfinite(requested):

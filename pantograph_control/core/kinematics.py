@@ -120,15 +120,9 @@ class PantographKinematics:
         return None
 
     def first_violation(self, points) -> tuple[int, str] | None:
-        """The first of many slider positions outside the workspace, or None if all are inside.
+        """``(index, reason)`` of the first of the (n, 3) slider positions [m] outside the workspace, or None.
 
-        ``points`` is an (n, 3) array [m]. Screened in one vectorised pass with the same limits
-        and the same operation order as :meth:`workspace_violation`, which words the reason.
-
-        Returns
-        -------
-        tuple or None
-            ``(index, reason)`` of the first point outside.
+        One vectorised pass with :meth:`workspace_violation`'s limits and operation order; it words the reason.
         """
         q = np.asarray(points, dtype=float).reshape(-1, 3)
         inside = self.inside_many(q)

@@ -131,19 +131,9 @@ class MechanismSettings:
 
 
 def lump_masses(mechanism: MechanismSettings, geometry: Geometry) -> LumpedMasses:
-    """Lump the link masses onto A, A1, B, D, E by the paper's section-5 rule.
+    """The body masses [kg] lumped onto A, A1, B, D, E by the paper's section-5 rule (levers from ``a``, ``b``).
 
-    Parameters
-    ----------
-    mechanism : MechanismSettings
-        Body masses [kg].
-    geometry : Geometry
-        Link lengths ``a``, ``b`` [m] (the lever ratios).
-
-    Returns
-    -------
-    LumpedMasses
-        The five point masses [kg]; their sum equals ``mechanism.total_kg``.
+    The five point masses sum to ``mechanism.total_kg``.
     """
     a, b = geometry.a_m, geometry.b_m
     near_a = b / (a + b)  # share of a point at distance a from the A (or D) end kept there

@@ -67,21 +67,10 @@ def cubic_coefficients(q0, v0, q1, v1, h: float) -> np.ndarray:
 
 
 def clamped_spline_knots(t, q, v_start, v_end) -> tuple[np.ndarray, np.ndarray]:
-    """Knot velocities and accelerations of the clamped cubic spline through ``(t_i, q_i)``.
+    """Knot velocities and (continuous) accelerations, shape (n + 1, d), of the clamped cubic spline.
 
-    Parameters
-    ----------
-    t : array_like, shape (n + 1,)
-        Strictly increasing knot times [s].
-    q : array_like, shape (n + 1, d)
-        Knot positions.
-    v_start, v_end : array_like, shape (d,)
-        Velocities imposed at the first and the last knot.
-
-    Returns
-    -------
-    v, a : numpy.ndarray, shape (n + 1, d)
-        Velocities and (continuous) accelerations at the knots.
+    Through ``(t_i, q_i)``: ``t`` (n + 1,) strictly increasing [s], ``q`` (n + 1, d); ``v_start`` and
+    ``v_end`` (d,) the velocities imposed at the first and the last knot.
     """
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)

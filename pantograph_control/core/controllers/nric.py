@@ -39,18 +39,15 @@ class NRICController(TrackingController):
         qd_N,k+1 = qd_N,k + T b_k + T (qdd_D,k + qdd_D,k+1) / 2
         q_N,k+1  = q_N,k + T qd_N,k + T^2/2 b_k + T^2 (2 qdd_D,k + qdd_D,k+1) / 6
 
-    ``T`` is the time between the two samples in whole control periods (at least
-    one, at most ``1 / (T_c k1)`` so that the held ``b`` keeps the step stable):
-    in real time a state the loop did not answer is a period the model still steps over. The step from ``k`` to ``k+1`` is taken at the start of update ``k+1``,
-    when ``qdd_D,k+1`` is known; the first-order hold keeps ``e_DN = O(T^2)``
-    when the model starts on the trajectory (docs/controllers.md). The discrete
-    ``e_DN`` loop is stable iff ``T k1 < 2`` and ``T k2 < 2 k1``
-    (:meth:`NRICGains.check_rate`, checked on every gain change).
+    ``T`` is the time between the two samples in whole control periods (at least one, at most
+    ``1 / (T_c k1)``, so that the held ``b`` keeps the step stable; a state the loop did not answer is
+    a period the model still steps over). The step to ``k+1`` is taken at the start of update ``k+1``,
+    when ``qdd_D,k+1`` is known. The discrete ``e_DN`` loop is stable iff ``T k1 < 2`` and
+    ``T k2 < 2 k1`` (:meth:`NRICGains.check_rate`).
 
-    :meth:`reset` and :meth:`handover` put the internal model on the measured
-    robot state (``e_RN = 0``); :meth:`set_internal_state` puts it anywhere,
-    e.g. on the desired trajectory, where NRIC coincides with FFOPID
-    (docs/controllers.md).
+    :meth:`reset` and :meth:`handover` put the internal model on the measured state (``e_RN = 0``);
+    :meth:`set_internal_state` puts it anywhere, e.g. on the desired trajectory, where NRIC coincides
+    with FFOPID (docs/controllers.md).
     """
 
     def __init__(self, gains: NRICGains, plant, rate_hz: float, force_limit_N):
@@ -83,12 +80,9 @@ class NRICController(TrackingController):
         self._pending = None  # no step to take before the next output
 
     def update(self, t: float, q, qd, desired) -> np.ndarray:
-        """As :meth:`TrackingController.update`; the internal model steps to the sample time ``t`` [s].
+        """As :meth:`TrackingController.update`; the internal model steps the whole periods to ``t`` [s].
 
-        The model is stepped by the whole periods between the sample it was last stepped from and
-        ``t``, not by one period per call: in real time a state the loop did not answer (a missed
-        tick) would otherwise leave the model one period behind the trajectory each time
-        (docs/controllers.md, "NRIC in real time").
+        So that a missed tick does not leave the model a period behind (docs/controllers.md, "NRIC in real time").
         """
         self._sample_time_s = float(t)
         return super().update(t, q, qd, desired)

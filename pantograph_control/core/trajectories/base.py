@@ -112,23 +112,10 @@ class EndEffectorSetpoint(_FrozenVectors3):
 
 # ------------------------------------------------------------- time laws
 def quintic_blend(u):
-    """Quintic rest-to-rest time law ``s(u) = 10u^3 - 15u^4 + 6u^5`` and its derivatives.
+    """Quintic rest-to-rest time law ``s(u) = 10u^3 - 15u^4 + 6u^5`` and ``ds/du``, ``d2s/du2`` (eq. 46-47).
 
-    This is eq. (46) with its six coefficients fixed by ``s(0) = 0``,
-    ``s(1) = 1`` and zero first and second derivatives at both ends; its
-    third derivative (eq. 47) is the quadratic ``60 - 360u + 360u^2``.
-
-    Parameters
-    ----------
-    u : float or numpy.ndarray
-        Normalised time [-]; values outside ``[0, 1]`` are clipped, so the
-        law holds 0 before and 1 after the blend (at rest).
-
-    Returns
-    -------
-    s, ds_du, d2s_du2 : numpy.ndarray
-        Position [-] and its first and second derivatives with respect to
-        ``u``. Divide by the blend time ``T`` (``T^2``) for time derivatives.
+    ``u`` is the normalised time [-], clipped to ``[0, 1]`` (at rest before and after); divide the
+    derivatives by the blend time ``T`` (``T^2``) for time derivatives.
     """
     u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
     u2 = u * u
@@ -248,17 +235,7 @@ class Trajectory(abc.ABC):
         return Setpoint(self._E_start / self._magnification, np.zeros(3), np.zeros(3))
 
     def sample_ee_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """End-effector position [m], velocity [m/s], acceleration [m/s^2] at global times ``t``.
-
-        Parameters
-        ----------
-        t : array_like, shape (n,)
-            Global times [s].
-
-        Returns
-        -------
-        E, Ed, Edd : numpy.ndarray, shape (n, 3)
-        """
+        """End-effector position [m], velocity [m/s], acceleration [m/s^2], (n, 3) each, at global times ``t`` [s]."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         tau = t - self.start_time_s
         inside = (tau >= 0.0) & (tau <= self.duration_s)
