@@ -26,6 +26,7 @@ __all__ = [
     "BackAndForthTrajectory",
     "quintic_blend",
     "blend_in_time",
+    "ramp_envelope",
     "POINT_BOUNDS",
     "TIME_BOUNDS",
     "REPETITIONS",
@@ -129,6 +130,13 @@ def blend_in_time(t, t0: float, T: float):
     """Quintic blend from 0 to 1 over ``[t0, t0 + T]`` with time derivatives [1, 1/s, 1/s^2]."""
     s, ds, d2s = quintic_blend((np.asarray(t, dtype=float) - t0) / T)
     return s, ds / T, d2s / (T * T)
+
+
+def ramp_envelope(t, duration: float, ramp: float):
+    """Quintic ramp up over ``[0, ramp]`` and down over ``[duration - ramp, duration]``, with time derivatives."""
+    up, upd, updd = blend_in_time(t, 0.0, ramp)
+    down, downd, downdd = blend_in_time(t, duration - ramp, ramp)
+    return up - down, upd - downd, updd - downdd
 
 
 # ------------------------------------------------------------------ settings

@@ -13,7 +13,7 @@ import numpy as np
 from pantograph_control.core.config import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.schema import check_fields, param
-from pantograph_control.core.trajectories.base import POINT_BOUNDS, TIME_BOUNDS, Trajectory, blend_in_time
+from pantograph_control.core.trajectories.base import POINT_BOUNDS, TIME_BOUNDS, Trajectory, ramp_envelope
 from pantograph_control.core.trajectories.registry import register_trajectory
 
 __all__ = ["MultiSineSettings", "MultiSineTrajectory"]
@@ -119,19 +119,13 @@ class MultiSineTrajectory(Trajectory):
         self._A = settings.amplitudes_m  # (3 axes, 3 components)
         super().__init__(name, kinematics, settings.duration_s, start_time_s, settings.key)
 
-    def _envelope(self, tau):
-        T, Tr = self.settings.duration_s, self.settings.ramp_s
-        up, upd, updd = blend_in_time(tau, 0.0, Tr)
-        down, downd, downdd = blend_in_time(tau, T - Tr, Tr)
-        return up - down, upd - downd, updd - downdd
-
     def _motion(self, tau):
         phase = np.outer(tau, self._omega)  # (n, k)
         sin, cos = np.sin(phase), np.cos(phase)
         S = sin @ self._A.T  # (n, axes)
         Sd = (cos * self._omega) @ self._A.T
         Sdd = -(sin * self._omega**2) @ self._A.T
-        w, wd, wdd = (x[:, None] for x in self._envelope(tau))
+        w, wd, wdd = (x[:, None] for x in ramp_envelope(tau, self.settings.duration_s, self.settings.ramp_s))
         E = self._center + w * S
         Ed = wd * S + w * Sd
         Edd = wdd * S + 2.0 * wd * Sd + w * Sdd

@@ -15,6 +15,7 @@ from pantograph_control.core.trajectories.base import (
     TIME_BOUNDS,
     BackAndForthTrajectory,
     blend_in_time,
+    ramp_envelope,
 )
 from pantograph_control.core.trajectories.registry import register_trajectory
 
@@ -115,16 +116,15 @@ class PickAndPlaceTrajectory(BackAndForthTrajectory):
     def _stroke(self, tau):
         st = self.settings
         T, Tv, th = st.duration_s, st.vertical_time_s, st.horizontal_start_s
-        up, upd, updd = blend_in_time(tau, 0.0, Tv)
-        down, downd, downdd = blend_in_time(tau, T - Tv, Tv)
+        lift, liftd, liftdd = ramp_envelope(tau, T, Tv)
         across, acrossd, acrossdd = blend_in_time(tau, th, T - 2.0 * th)
         n = tau.size
         E = np.tile(self._E0, (n, 1))
         Ed = np.zeros((n, 3))
         Edd = np.zeros((n, 3))
-        E[:, 1] += st.lift_m * (up - down)
-        Ed[:, 1] = st.lift_m * (upd - downd)
-        Edd[:, 1] = st.lift_m * (updd - downdd)
+        E[:, 1] += st.lift_m * lift
+        Ed[:, 1] = st.lift_m * liftd
+        Edd[:, 1] = st.lift_m * liftdd
         E[:, 2] += st.stroke_m * across
         Ed[:, 2] = st.stroke_m * acrossd
         Edd[:, 2] = st.stroke_m * acrossdd
