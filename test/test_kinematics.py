@@ -140,16 +140,24 @@ def test_elbow_C_and_apex_D_above_AB_everywhere():
 def test_nothing_is_nan_on_a_dense_grid():
     for q in GRID:
         p = KIN.points(q)
-        values = [*KIN.angles(q), *KIN.angle_jacobian(q).ravel(), *KIN.forward(q)]
+        values = [*KIN.angles(q), *KIN.forward(q)]
         values += [v for name in ("A", "A1", "B", "C", "D", "E", "F") for v in getattr(p, name)]
         assert all(math.isfinite(v) for v in values), q
 
 
 # ------------------------------------------------------ angles, constraints
+def loop_closure(q_hat, a=A_M, b=B_M):
+    """The paper's loop-closure residuals (Gamma1, Gamma2, Gamma3) [m] of eq. 13-15, q_hat = (th1, th2, phi, p)."""
+    th1, th2, phi, xa, ya, za = (float(v) for v in q_hat)
+    dc, ds = math.cos(th1) - math.cos(th2), math.sin(th1) - math.sin(th2)
+    return np.array([(b / a) * xa - b * math.cos(phi) * dc, -(b / a + 1.0) * ya - (a + b) * ds,
+                     -(b / a + 1.0) * za + (a + b) * dc * math.sin(phi)])
+
+
 @pytest.mark.parametrize("q", SAMPLE_Q)
 def test_angles_satisfy_loop_closure_eq13_15(q):
     th1, th2, phi = KIN.angles(q)
-    np.testing.assert_allclose(KIN.constraints((th1, th2, phi, *q)), 0.0, atol=1e-15)
+    np.testing.assert_allclose(loop_closure((th1, th2, phi, *q)), 0.0, atol=1e-15)
     # The paper's eq. 11 for phi, and eq. 3-8 read from the angles give E.
     assert phi == pytest.approx(math.atan2(q[2], q[0]), abs=1e-15)
     dc, ds = math.cos(th1) - math.cos(th2), math.sin(th1) - math.sin(th2)
@@ -160,27 +168,8 @@ def test_angles_satisfy_loop_closure_eq13_15(q):
 
 def test_constraints_detect_an_inconsistent_configuration():
     th1, th2, phi = KIN.angles(SAMPLE_Q[0])
-    residual = KIN.constraints((th1 + 1e-3, th2, phi, *SAMPLE_Q[0]))
+    residual = loop_closure((th1 + 1e-3, th2, phi, *SAMPLE_Q[0]))
     assert np.max(np.abs(residual)) > 1e-5
-
-
-@pytest.mark.parametrize("q", SAMPLE_Q)
-def test_angle_jacobian_matches_finite_differences(q):
-    h = 1e-7
-    q = np.asarray(q)
-    cols = [(np.array(KIN.angles(q + h * e)) - np.array(KIN.angles(q - h * e))) / (2 * h) for e in np.eye(3)]
-    np.testing.assert_allclose(KIN.angle_jacobian(q), np.array(cols).T, rtol=1e-6, atol=1e-6)
-
-
-@pytest.mark.parametrize("q", SAMPLE_Q)
-def test_constraint_jacobians_match_finite_differences(q):
-    q_hat = np.array([*KIN.angles(q), *q])
-    d_angles, d_p = KIN.constraint_jacobians(q_hat)
-    h = 1e-7
-    cols = [(KIN.constraints(q_hat + h * e) - KIN.constraints(q_hat - h * e)) / (2 * h) for e in np.eye(6)]
-    full = np.array(cols).T
-    np.testing.assert_allclose(d_angles, full[:, :3], atol=1e-8)
-    np.testing.assert_allclose(d_p, full[:, 3:], atol=1e-8)
 
 
 # ------------------------------------------------------------------ workspace
@@ -197,7 +186,7 @@ def test_constraint_jacobians_match_finite_differences(q):
 )
 def test_workspace_error_names_the_limit(q, limit):
     assert not KIN.in_workspace(q)
-    for call in (KIN.forward, KIN.angles, KIN.points, KIN.angle_jacobian, KIN.check_workspace):
+    for call in (KIN.forward, KIN.angles, KIN.points, KIN.check_workspace):
         with pytest.raises(WorkspaceError, match=limit):
             call(q)
 

@@ -187,7 +187,7 @@ class PantographKinematics:
 
     # --------------------------------------------------------- redundant angles
     def _plane_frame(self, p):
-        """In-plane half-chord, elbow height and unit vectors for configuration p."""
+        """``|AB|``, the plane radius ``sqrt(xa^2 + za^2)`` and the elbow's height above AB [m]."""
         xa, ya, za = p
         a = self.a
         reach = math.sqrt(xa * xa + ya * ya + za * za)
@@ -216,47 +216,6 @@ class PantographKinematics:
         theta2 = math.atan2(u2y, u2h)
         phi = math.atan2(za, xa)
         return theta1, theta2, phi
-
-    def constraints(self, q_hat) -> np.ndarray:
-        """Loop-closure residuals (Gamma1, Gamma2, Gamma3) [m] of eq. 13-15.
-
-        ``q_hat = (theta1, theta2, phi, xa, ya, za)``; all three vanish on a
-        consistent configuration.
-        """
-        th1, th2, phi, xa, ya, za = (float(v) for v in q_hat)
-        a, b = self.a, self.b
-        dc = math.cos(th1) - math.cos(th2)
-        ds = math.sin(th1) - math.sin(th2)
-        return np.array(
-            [
-                (b / a) * xa - b * math.cos(phi) * dc,
-                -(b / a + 1.0) * ya - (a + b) * ds,
-                -(b / a + 1.0) * za + (a + b) * dc * math.sin(phi),
-            ]
-        )
-
-    def constraint_jacobians(self, q_hat) -> tuple[np.ndarray, np.ndarray]:
-        """Partial Jacobians of eq. 13-15: (dGamma/d(theta1, theta2, phi), dGamma/dp)."""
-        th1, th2, phi, _xa, _ya, _za = (float(v) for v in q_hat)
-        a, b = self.a, self.b
-        s1, c1, s2, c2 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2)
-        cp, sp = math.cos(phi), math.sin(phi)
-        dc = c1 - c2
-        d_angles = np.array(
-            [
-                [b * cp * s1, -b * cp * s2, b * sp * dc],
-                [-(a + b) * c1, (a + b) * c2, 0.0],
-                [-(a + b) * s1 * sp, (a + b) * s2 * sp, (a + b) * dc * cp],
-            ]
-        )
-        d_p = np.diag([b / a, -(b / a + 1.0), -(b / a + 1.0)])
-        return d_angles, d_p
-
-    def angle_jacobian(self, p) -> np.ndarray:
-        """d(theta1, theta2, phi)/dp [rad/m] from the implicit loop closures."""
-        th1, th2, phi = self.angles(p)
-        d_angles, d_p = self.constraint_jacobians((th1, th2, phi, *p))
-        return -np.linalg.solve(d_angles, d_p)
 
     # ------------------------------------------------------------------ points
     def points(self, p) -> MechanismPoints:
