@@ -64,16 +64,10 @@ class StateTolerance:
 
 @dataclass(frozen=True)
 class GoalTolerances:
-    """The tolerances of one goal: per slider along the path and at the goal, and the goal time.
+    """The tolerances of one goal, one :class:`StateTolerance` per slider in the plan's order.
 
-    Attributes
-    ----------
-    path : tuple of StateTolerance
-        Before the last point's time (JTC's ``state_tolerance``), one per slider in the plan's order.
-    goal : tuple of StateTolerance
-        From the last point's time on (JTC's ``goal_state_tolerance``).
-    goal_time_s : float
-        How long after the last point's time the goal tolerance may still be missed [s]; 0: no limit.
+    ``path`` before the last point's time (JTC's ``state_tolerance``), ``goal`` from then on
+    (``goal_state_tolerance``); ``goal_time_s`` how long after it the goal may still be missed [s], 0: no limit.
     """
 
     path: tuple

@@ -151,19 +151,10 @@ def lump_masses(mechanism: MechanismSettings, geometry: Geometry) -> LumpedMasse
 
 @dataclass(frozen=True)
 class BodyInertia:
-    """Mass properties of one body in its URDF link frame.
+    """Mass properties of one body in its URDF link frame (a uniform solid box).
 
-    Attributes
-    ----------
-    mass_kg : float
-        Mass [kg].
-    com_m : (float, float, float)
-        Centre of mass in the link frame [m].
-    inertia_kg_m2 : (float, float, float)
-        Principal moments (ixx, iyy, izz) about the centre of mass, along the
-        link-frame axes [kg m^2] (uniform solid boxes).
-    size_m : (float, float, float)
-        The box [m], centred on ``com_m`` (used for the visual geometry).
+    ``mass_kg`` [kg]; ``com_m`` the centre of mass [m]; ``inertia_kg_m2`` the principal moments
+    (ixx, iyy, izz) about it along the link axes [kg m^2]; ``size_m`` the box [m], centred on ``com_m``.
     """
 
     mass_kg: float

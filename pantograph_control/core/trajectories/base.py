@@ -59,18 +59,9 @@ class _FrozenVectors3:
 
 @dataclass(frozen=True, eq=False)
 class Setpoint(_FrozenVectors3):
-    """Desired slider-space state at one instant.
+    """Desired slider-space state at one instant (read-only arrays, shape (3,)).
 
-    Attributes
-    ----------
-    q_m : numpy.ndarray, shape (3,)
-        Slider positions ``(xa, ya, za)`` [m].
-    qd_m_s : numpy.ndarray, shape (3,)
-        Slider velocities [m/s].
-    qdd_m_s2 : numpy.ndarray, shape (3,)
-        Slider accelerations [m/s^2].
-
-    The arrays are read-only copies.
+    ``q_m`` positions ``(xa, ya, za)`` [m], ``qd_m_s`` velocities [m/s], ``qdd_m_s2`` accelerations [m/s^2].
     """
 
     q_m: np.ndarray
@@ -94,17 +85,7 @@ class Setpoint(_FrozenVectors3):
 
 @dataclass(frozen=True, eq=False)
 class EndEffectorSetpoint(_FrozenVectors3):
-    """Desired end-effector state at one instant.
-
-    Attributes
-    ----------
-    E_m : numpy.ndarray, shape (3,)
-        End-effector position ``(qx, qy, qz)`` [m].
-    Ed_m_s : numpy.ndarray, shape (3,)
-        End-effector velocity [m/s].
-    Edd_m_s2 : numpy.ndarray, shape (3,)
-        End-effector acceleration [m/s^2].
-    """
+    """Desired end-effector state: ``E_m`` ``(qx, qy, qz)`` [m], ``Ed_m_s`` [m/s], ``Edd_m_s2`` [m/s^2]."""
 
     E_m: np.ndarray
     Ed_m_s: np.ndarray
