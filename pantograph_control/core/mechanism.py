@@ -1,25 +1,19 @@
 """Link masses and inertias of the real plant, and the paper's lumping rule.
 
-The paper gives no link masses (and its 6.67 kg total disagrees with Table 1's
-13.5 kg), so the real plant's bodies are chosen here, in the YAML section
-``mechanism:``. They were chosen so that the paper's section-5 lumping rule,
-implemented by :func:`lump_masses`, gives back Table 1 (to < 1e-4 kg):
+The paper gives no link masses (its 6.67 kg total disagrees with Table 1's 13.5 kg), so the real
+plant's bodies are chosen here (YAML section ``mechanism:``) such that the paper's section-5 lumping
+rule, :func:`lump_masses`, gives back Table 1:
 
-* a pantograph bar (A-C-D, D-F-E, B-C, B-F) is split half onto each end point;
-  a share landing on an intermediate point of a rigid bar is moved onto that
-  bar's end points by the lever rule (C lies on A-D with ``AC = a``,
-  ``CD = b``: C's share goes ``b/(a+b)`` to A and ``a/(a+b)`` to D; F lies on
-  D-E with ``DF = a``, ``FE = b``: F's share goes ``b/(a+b)`` to D (the ratio
-  FE to FD) and ``a/(a+b)`` to E);
-* sliders, yokes, hinge bodies and the platform (the "links perpendicular to
-  the pantograph plane") sit at their midpoint, which is the point they carry:
-  the x slider and yoke B at B, the vertical slider at A1, the horizontal
-  slider and yoke A at A, the rocker at D, the hinge and the platform at E.
+* a pantograph bar (A-C-D, D-F-E, B-C, B-F) is split half onto each end point; a share on an
+  intermediate point of a rigid bar goes to that bar's end points by the lever rule (C on A-D with
+  ``AC = a``, ``CD = b``: ``b/(a+b)`` to A, ``a/(a+b)`` to D; F on D-E with ``DF = a``, ``FE = b``:
+  ``b/(a+b)`` to D, ``a/(a+b)`` to E);
+* sliders, yokes, hinge bodies and the platform sit at the point they carry: the x slider and yoke B
+  at B, the vertical slider at A1, the horizontal slider and yoke A at A, the rocker at D, the hinge
+  and the platform at E.
 
-The bodies themselves (frames, joints, closures) are described in
-``docs/real_plant.md`` and built by :mod:`pantograph_sim.urdf`.
-
-This module imports no rclpy and no messages.
+The bodies (frames, joints, closures) are described in ``docs/real_plant.md`` and built by
+:mod:`pantograph_sim.urdf`.
 """
 
 from __future__ import annotations
