@@ -22,7 +22,7 @@ RATE = 1000.0
 T = 1.0 / RATE
 LIMIT = 1500.0
 HOME = np.array([0.1487, 0.0031, 0.0])
-PLANT = NominalPlant(TABLE1_MASSES)
+MODEL = NominalPlant(TABLE1_MASSES)
 SETTINGS = ControllerSettings()
 
 
@@ -125,11 +125,11 @@ def test_trapezoidal_integral_of_a_ramp_is_exact():
 
 
 def test_ffopid_on_the_trajectory_outputs_the_nominal_inverse_dynamics():
-    ctrl = FFOPIDController(SETTINGS.ffopid, PLANT, RATE, LIMIT)
+    ctrl = FFOPIDController(SETTINGS.ffopid, MODEL, RATE, LIMIT)
     for k in range(5):
         d = sine(0.01 * k)
         u = ctrl.update(0.01 * k, d.q_m, d.qd_m_s, d)
-        np.testing.assert_allclose(u, PLANT.inverse_dynamics(d.q_m, d.qd_m_s, d.qdd_m_s2), rtol=1e-12)
+        np.testing.assert_allclose(u, MODEL.inverse_dynamics(d.q_m, d.qd_m_s, d.qdd_m_s2), rtol=1e-12)
 
 
 def test_saturation_clips_each_actuator_and_flags_it():
@@ -212,7 +212,7 @@ def test_small_error_response_matches_the_continuous_closed_loop(name):
 # ------------------------------------------------------------- handover
 @pytest.mark.parametrize("name", ["ipid", "ffopid", "nric"])
 def test_handover_makes_the_next_output_equal_the_given_force(name):
-    ctrl = make_controller(name, SETTINGS, PLANT, RATE, LIMIT)
+    ctrl = make_controller(name, SETTINGS, MODEL, RATE, LIMIT)
     d = sine(0.1)
     q, qd = d.q_m + np.array([2e-4, -1e-4, 5e-5]), d.qd_m_s + 0.01
     force = np.array([-300.0, 250.0, 40.0])
@@ -222,7 +222,7 @@ def test_handover_makes_the_next_output_equal_the_given_force(name):
 
 def test_handover_jump_to_the_next_sample_is_the_law_increment():
     """u_{k+1} - force = dff + Kd (d edot + (Kp + Ki T/2) d e), per axis, exactly."""
-    ctrl = FFOPIDController(SETTINGS.ffopid, PLANT, RATE, LIMIT)
+    ctrl = FFOPIDController(SETTINGS.ffopid, MODEL, RATE, LIMIT)
     g = SETTINGS.ffopid
     d0, d1 = sine(0.2), sine(0.2 + T)
     q0, qd0 = d0.q_m - 1e-4, d0.qd_m_s + 2e-3
@@ -230,7 +230,7 @@ def test_handover_jump_to_the_next_sample_is_the_law_increment():
     force = np.array([100.0, -200.0, 30.0])
     ctrl.handover(force, 0.2, q0, qd0, d0)
     u1 = ctrl.update(0.2 + T, q1, qd1, d1)
-    dff = PLANT.inverse_dynamics(d1.q_m, d1.qd_m_s, d1.qdd_m_s2) - PLANT.inverse_dynamics(d0.q_m, d0.qd_m_s, d0.qdd_m_s2)
+    dff = MODEL.inverse_dynamics(d1.q_m, d1.qd_m_s, d1.qdd_m_s2) - MODEL.inverse_dynamics(d0.q_m, d0.qd_m_s, d0.qdd_m_s2)
     de = (d1.q_m - q1) - (d0.q_m - q0)
     dedot = (d1.qd_m_s - qd1) - (d0.qd_m_s - qd0)
     expected = force + dff + g.Kd * (dedot + (np.asarray(g.Kp) + np.asarray(g.Ki) * T / 2) * de)
@@ -242,10 +242,10 @@ def test_switching_controllers_mid_run_is_bumpless():
     real = NominalPlant(TABLE1_MASSES, payload=4.0)
     n, k_switch = 450, 300
     d0 = sine(0.0)
-    _, f_ref = run_closed_loop(make_controller("ffopid", SETTINGS, PLANT, RATE, LIMIT), real, sine, d0.q_m, d0.qd_m_s, n)
+    _, f_ref = run_closed_loop(make_controller("ffopid", SETTINGS, MODEL, RATE, LIMIT), real, sine, d0.q_m, d0.qd_m_s, n)
     _, f_sw = run_closed_loop(
-        make_controller("ffopid", SETTINGS, PLANT, RATE, LIMIT), real, sine, d0.q_m, d0.qd_m_s, n,
-        switch_at=k_switch, new_controller=make_controller("nric", SETTINGS, PLANT, RATE, LIMIT),
+        make_controller("ffopid", SETTINGS, MODEL, RATE, LIMIT), real, sine, d0.q_m, d0.qd_m_s, n,
+        switch_at=k_switch, new_controller=make_controller("nric", SETTINGS, MODEL, RATE, LIMIT),
     )
     np.testing.assert_allclose(f_sw[k_switch], f_sw[k_switch - 1], atol=1e-6)  # the switch sample
     step_before = np.max(np.abs(np.diff(f_ref[k_switch - 100:k_switch], axis=0)))
@@ -255,7 +255,7 @@ def test_switching_controllers_mid_run_is_bumpless():
 
 
 def test_bumpless_gain_change():
-    ctrl = FFOPIDController(SETTINGS.ffopid, PLANT, RATE, LIMIT)
+    ctrl = FFOPIDController(SETTINGS.ffopid, MODEL, RATE, LIMIT)
     d = sine(0.05)
     q, qd = d.q_m - 1e-4, d.qd_m_s
     u = ctrl.update(0.05, q, qd, d)
@@ -268,8 +268,8 @@ def test_bumpless_gain_change():
 # ------------------------------------------------------ NRIC versus FFOPID
 def _open_loop_outputs(rate, offset=np.zeros(3), matched=True, duration=0.3):
     """Feed NRIC and FFOPID the same measured motion (a perturbed trajectory)."""
-    nric = NRICController(SETTINGS.nric, PLANT, rate, 1e9)
-    ffopid = FFOPIDController(SETTINGS.nric, PLANT, rate, 1e9)  # same IPID gains
+    nric = NRICController(SETTINGS.nric, MODEL, rate, 1e9)
+    ffopid = FFOPIDController(SETTINGS.nric, MODEL, rate, 1e9)  # same IPID gains
     d0 = sine(0.0)
     nric.reset(d0.q_m + offset, np.zeros(3))
     ffopid.reset(d0.q_m + offset)
@@ -331,10 +331,10 @@ def test_nric_starts_gently_from_an_offset_and_both_converge():
     traj = lambda t: sine(t, amp=(0.004, 0.0032, 0.0048))  # noqa: E731
     d0 = traj(0.0)
     n = 500
-    qn, fn = run_closed_loop(make_controller("nric", SETTINGS, PLANT, RATE, LIMIT), PLANT, traj, d0.q_m + offset, np.zeros(3), n)
-    qf, ff = run_closed_loop(make_controller("ffopid", SETTINGS, PLANT, RATE, LIMIT), PLANT, traj, d0.q_m + offset, np.zeros(3), n)
+    qn, fn = run_closed_loop(make_controller("nric", SETTINGS, MODEL, RATE, LIMIT), MODEL, traj, d0.q_m + offset, np.zeros(3), n)
+    qf, ff = run_closed_loop(make_controller("ffopid", SETTINGS, MODEL, RATE, LIMIT), MODEL, traj, d0.q_m + offset, np.zeros(3), n)
     q_des = np.array([traj(k * T).q_m for k in range(n)])
-    f_des = np.array([PLANT.inverse_dynamics(*(lambda s: (s.q_m, s.qd_m_s, s.qdd_m_s2))(traj(k * T))) for k in range(n)])
+    f_des = np.array([MODEL.inverse_dynamics(*(lambda s: (s.q_m, s.qd_m_s, s.qdd_m_s2))(traj(k * T))) for k in range(n)])
     # NRIC: real plant = internal model, so e follows the k1, k2 closed form.
     w = np.sqrt(SETTINGS.nric.k2[0])
     t = np.arange(n) * T
@@ -347,7 +347,7 @@ def test_nric_starts_gently_from_an_offset_and_both_converge():
     assert np.max(np.abs(ff[:50])) > np.max(np.abs(fn))
     assert np.max(np.abs(fn)) < LIMIT
     b0 = SETTINGS.nric.k1[0] * d0.qd_m_s + SETTINGS.nric.k2[0] * e0
-    np.testing.assert_allclose(fn[0], PLANT.inverse_dynamics(d0.q_m + offset, np.zeros(3), d0.qdd_m_s2 + b0), rtol=1e-12)
+    np.testing.assert_allclose(fn[0], MODEL.inverse_dynamics(d0.q_m + offset, np.zeros(3), d0.qdd_m_s2 + b0), rtol=1e-12)
     g = SETTINGS.ffopid
     ffopid_wants = f_des[0] + g.Kd * (d0.qd_m_s + np.asarray(g.Kp) * e0 + np.asarray(g.Ki) * T * e0)
     # (the margin depends on the gains: 0.73 of FFOPID's step with the tuned defaults)
@@ -358,13 +358,13 @@ def test_nric_starts_gently_from_an_offset_and_both_converge():
 
 
 def test_nric_reset_puts_the_internal_model_on_the_measured_state():
-    ctrl = NRICController(SETTINGS.nric, PLANT, RATE, LIMIT)
+    ctrl = NRICController(SETTINGS.nric, MODEL, RATE, LIMIT)
     q, qd = HOME + 1e-3, np.array([0.01, 0.0, -0.01])
     ctrl.reset(q, qd)
     d = rest()
     u = ctrl.update(0.0, q, qd, d)
     a = SETTINGS.nric.k1[0] * (0 - qd) + SETTINGS.nric.k2[0] * (HOME - q)
-    np.testing.assert_allclose(u, PLANT.inverse_dynamics(q, qd, a), rtol=1e-12)
+    np.testing.assert_allclose(u, MODEL.inverse_dynamics(q, qd, a), rtol=1e-12)
     np.testing.assert_array_equal(ctrl._qN, q)  # e_RN = 0; the step is taken at the next update
     ctrl.update(T, q, qd, d)  # desired at rest: qdd_D = 0 at both ends of the step
     np.testing.assert_allclose(ctrl._qN, q + T * qd + 0.5 * T * T * a, rtol=1e-12)
