@@ -671,7 +671,7 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
-    from pantograph_control.tools.delay_study import DelayedPlant
+    from pantograph_control.core.perturbations import DelayedPlant
 
     s = load_settings()
     rate = s.rates.control_hz

@@ -28,7 +28,7 @@ from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.payload_estimation import CorrectedModel, PayloadEstimationSettings, PayloadEstimator
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import make_trajectory
-from pantograph_control.tools.study.runners import PayloadChange
+from pantograph_control.core.perturbations import PayloadChange
 from pantograph_sim.plant import Plant
 
 RESULTS = Path(__file__).resolve().parent / "results" / "payload_estimation.json"

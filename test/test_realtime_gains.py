@@ -16,7 +16,8 @@ from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import make_trajectory
-from pantograph_control.tools.delay_study import DelayedPlant, run_delayed, run_with_unanswered_states
+from pantograph_control.core.perturbations import DelayedPlant
+from pantograph_control.tools.delay_study import run_delayed, run_with_unanswered_states
 from pantograph_control.tools.tuning import (
     TuningOptions,
     delay_margin_periods,

@@ -30,7 +30,7 @@ from pantograph_control.tools.robustness.sampling import (
     draw_world,
 )
 from pantograph_control.tools.robustness.study import RESULT_FILE, SAMPLES_FILE, StudyPlan, run_study
-from pantograph_control.tools.robustness.tasks import DelayedForcePlant, SpeedScaledTrajectory
+from pantograph_control.core.perturbations import DelayedPlant, SpeedScaledTrajectory
 
 
 # ------------------------------------------------------------------ distributions
@@ -148,7 +148,7 @@ class _RecordingPlant:
 @pytest.mark.parametrize("delay", [0, 1, 2])
 def test_delay_line_applies_each_command_d_periods_late(delay):
     plant = _RecordingPlant()
-    delayed = DelayedForcePlant(plant, delay)
+    delayed = DelayedPlant(plant, delay + 1)  # a world's delay_periods: the periods after the hold
     delayed.reset(np.zeros(3))
     for k in range(6):
         delayed.step([float(k + 1), 0.0, 0.0])

@@ -3,7 +3,7 @@
 The real-time loop applies the force computed from the state stamped ``t_k`` over
 ``[t_{k+d-1}, t_{k+d}]`` (``d`` = loop delay in control periods, ``d = 1``: lockstep, the
 zero-order hold only; see :func:`pantograph_control.tools.tuning.coupled_loop` and
-:func:`pantograph_control.tools.tuning.delay_periods_from_latency`). :class:`DelayedPlant` reproduces
+:func:`pantograph_control.tools.tuning.delay_periods_from_latency`). :class:`~pantograph_control.core.perturbations.DelayedPlant` reproduces
 that on the in-process PyBullet plant, so the effect of the delay on each controller is measured
 without the middleware and without the machine's load:
 
@@ -20,50 +20,13 @@ import json
 import math
 import sys
 import time
-from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["DelayedPlant", "DelayRun", "overlay_controller_settings", "run_delayed", "run_with_unanswered_states", "delay_study",
-           "markdown_table", "main"]
-
-
-class DelayedPlant:
-    """A plant that receives each force ``delay_periods - 1`` control periods after it was computed.
-
-    ``step(force)`` applies the force given ``delay_periods - 1`` calls earlier (until the
-    queue is full: the first force, as a drive holds its first set-point); every other
-    attribute is the wrapped plant's.
-
-    Parameters
-    ----------
-    plant : Plant or alike
-        Stepped once per control period with ``step(force)``.
-    delay_periods : int
-        Loop delay ``d >= 1`` [control periods]; 1 passes every force through at once (lockstep).
-    """
-
-    def __init__(self, plant, delay_periods: int):
-        d = int(delay_periods)
-        if d != delay_periods or d < 1:
-            raise ValueError(f"delay_periods must be an integer >= 1 (1 = lockstep), got {delay_periods!r}")
-        self._plant, self.delay_periods, self._queue = plant, d, deque(maxlen=d)
-
-    def __getattr__(self, name):
-        return getattr(self._plant, name)
-
-    def reset(self, *args, **kwargs):
-        """Reset the wrapped plant and drop the forces in flight."""
-        self._queue.clear()
-        return self._plant.reset(*args, **kwargs)
-
-    def step(self, force):
-        """Queue ``force`` [N] and step the plant with the one computed ``d - 1`` periods ago."""
-        self._queue.append(np.array(force, dtype=float))
-        return self._plant.step(self._queue[0])
+__all__ = ["DelayRun", "run_delayed", "run_with_unanswered_states", "delay_study", "markdown_table", "main"]
 
 
 @dataclass(frozen=True)
@@ -79,21 +42,6 @@ class DelayRun:
     failure: str = ""
 
 
-def overlay_controller_settings(path):
-    """The ``controller:`` section of a parameter overlay (e.g. config/realtime.yaml) as ControllerSettings.
-
-    Also returns the overlay's ``realtime.design_delay_periods`` (None when absent).
-    """
-    from pantograph_control.core.config import ConfigError, read_parameter_file
-    from pantograph_control.core.controllers import ControllerSettings
-
-    document = read_parameter_file(path)
-    if "controller" not in document:
-        raise ConfigError(f"{path} has no controller: section (expected the real-time gains overlay)")
-    design = document.get("realtime", {}).get("design_delay_periods")
-    return ControllerSettings.from_mapping(document["controller"]), design
-
-
 def run_delayed(settings, controller: str, trajectory: str, payload_kg: float, delay_periods: int,
                 duration_s: float | None = None) -> tuple[float, str]:
     """Max end-effector error [m] of ``controller`` on the PyBullet plant with a loop delay ``d``.
@@ -105,6 +53,7 @@ def run_delayed(settings, controller: str, trajectory: str, payload_kg: float, d
     from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.perturbations import DelayedPlant
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
@@ -206,7 +155,7 @@ def _int_list(text: str) -> list[int]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tools.delay_study [--overlay PATH] [--delays 1,2,3,9] [--out PATH]``."""
-    from pantograph_control.core.config import find_share_file
+    from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
     from pantograph_control.core.controllers import CONTROLLERS
     from pantograph_control.core.settings import load_settings
 
@@ -232,7 +181,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--delays must be integers >= 1 (1 = lockstep), got {args.delays!r}")
     settings = load_settings(args.config)
     overlay = args.overlay or find_share_file("config/realtime.yaml")
-    realtime, design = overlay_controller_settings(overlay)
+    layered = load_settings(args.config or find_share_file(DEFAULT_CONFIG), overlay)
+    if layered.controller == settings.controller:
+        parser.error(f"--overlay {overlay} changes no controller gains (expected the real-time gains overlay)")
+    realtime, design = layered.controller, layered.realtime.design_delay_periods
     gain_sets = {"lockstep (d = 1)": settings.controller, f"real time (d = {design})": realtime}
     for d in _int_list(args.tuned_for):
         from pantograph_control.tools.tuning import TuningOptions, tune

@@ -2,8 +2,8 @@
 
 The controller node's own path, without the middleware: :class:`~pantograph_control.core.control_loop.ControlLoop`
 runs the configuration of ``config/pantograph.yaml``; a plant receives each force ``d(t) - 1`` periods
-after it was computed (:class:`VaryingDelayPlant`, :class:`~pantograph_control.tools.delay_study.DelayedPlant`
-with a delay that changes); with the schedule, every answer feeds
+after it was computed (:class:`~pantograph_control.core.perturbations.DelayedPlant` with a delay that
+changes); with the schedule, every answer feeds
 :class:`~pantograph_control.core.gain_schedule.DelayGainSchedule` with ``n = d(t) - 1`` (what the node measures:
 every state answered, ``d = 1 + n``) and its switch goes through ``ControlLoop.reconfigure``, the
 bumpless handover of a parameter change. ``bench/bench_gain_schedule.py`` prints the figures.
@@ -17,32 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["VaryingDelayPlant", "ScheduleRun", "step_delay", "run_scheduled"]
-
-
-class VaryingDelayPlant:
-    """A plant stepped with the force computed ``delay(k) - 1`` periods before step ``k``.
-
-    Parameters
-    ----------
-    plant : plant
-        ``step(force)``, ``measure()``, ``reset(q, qd)``; other attributes are the wrapped plant's.
-    delay : callable
-        ``delay(k) -> d >= 1`` [control periods] at step ``k``.
-    """
-
-    def __init__(self, plant, delay: Callable[[int], int]):
-        self._plant, self._delay, self._forces, self.k = plant, delay, [], 0
-
-    def __getattr__(self, name):
-        return getattr(self._plant, name)
-
-    def step(self, force) -> None:
-        """Keep ``force`` [N]; step the plant with the one computed ``delay(k) - 1`` steps ago."""
-        self._forces.append(np.array(force, dtype=float))
-        k = self.k
-        self.k += 1
-        self._plant.step(self._forces[max(0, k - (int(self._delay(k)) - 1))])
+__all__ = ["ScheduleRun", "step_delay", "run_scheduled"]
 
 
 def step_delay(before: int, after: int, at_period: int) -> Callable[[int], int]:
@@ -87,7 +62,7 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
         ``rates.physics_hz``).
     """
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
-    from pantograph_control.core.config import find_share_file, read_parameter_file
+    from pantograph_control.core.config import read_parameter_file
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.kinematics import PantographKinematics
@@ -96,7 +71,7 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
     from pantograph_control.core.settings import Settings
     from pantograph_control.core.trajectories import make_trajectory
 
-    document = read_parameter_file(find_share_file("config/pantograph.yaml"))
+    document = read_parameter_file()  # the package's config/pantograph.yaml
     document.setdefault("trajectory", {})["name"] = trajectory
     gains = load_delay_schedule()
     if design_delay is not None and not schedule:
@@ -127,8 +102,10 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
 
 def _run(loop, plant, delay, scheduled, times_ns, n: int, skip: int) -> ScheduleRun:
     """The ticks of :func:`run_scheduled`: measure, step the loop, feed the schedule, step the delayed plant."""
+    from pantograph_control.core.perturbations import DelayedPlant
+
     T_ns = int(times_ns[1] - times_ns[0])
-    delayed = VaryingDelayPlant(plant, delay)
+    delayed = DelayedPlant(plant, delay)
     worst, switches = 0.0, []
     for k in range(n):
         q, qd = plant.measure()

@@ -1,17 +1,14 @@
 """One perturbed world run by every controller: the unit of work of the robustness study.
 
-A task is a batch of samples (:func:`run_batch`); a sample runs each
-controller on the same perturbed world (paired comparison), each run being
-:func:`pantograph_control.core.closed_loop.run_closed_loop` on a fresh
-PyBullet :class:`pantograph_sim.plant.Plant` whose link masses, payload and
-noise are the world's. The controllers keep their nominal model
-(:class:`~pantograph_control.core.dynamics.NominalPlant` from the file): the
-perturbation is model error they do not know about. Two small wrappers add
-what the core loop does not have: :class:`SpeedScaledTrajectory` and the loop
-delay :class:`DelayedForcePlant`.
+A task is a batch of samples (:func:`run_batch`); a sample runs each controller on the same
+perturbed world (paired comparison): :func:`pantograph_control.core.closed_loop.run_closed_loop`
+on a fresh PyBullet :class:`pantograph_sim.plant.Plant` whose link masses, payload, noise and loop
+delay are the world's, along the world's speed-scaled trajectory. The controllers keep the nominal
+model of the file (:func:`~pantograph_control.core.composition.build_control_stack`): the
+perturbation is model error they do not know about.
 
-A task is a pure function of its inputs: the same :class:`StudySpec` and
-samples give bit for bit the same records in any process, on any host.
+A task is a pure function of its inputs: the same :class:`StudySpec` and samples give bit for bit
+the same records in any process, on any host.
 """
 
 from __future__ import annotations
@@ -20,116 +17,12 @@ import dataclasses
 import math
 import time
 import traceback
-from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
-import numpy as np
-
-from pantograph_control.core.trajectories import Setpoint
 from pantograph_control.tools.robustness.sampling import RobustnessSettings, World, draw_world
 
-__all__ = [
-    "STATUSES",
-    "StudySpec",
-    "BatchResult",
-    "SpeedScaledTrajectory",
-    "DelayedForcePlant",
-    "run_world",
-    "failed_record",
-    "run_batch",
-]
-
-#: Status of one run: ``ok``; ``workspace_left`` or ``diverged`` (the plant failed: metrics cover
-#: the samples up to then); ``error`` (an exception: no metrics, see ``reason``).
-STATUSES = ("ok", "workspace_left", "diverged", "error")
-
-
-class SpeedScaledTrajectory:
-    """A trajectory run ``speed_scale`` times faster: the same path, ``q_s(t) = q(t0 + s (t - t0))``.
-
-    By the chain rule ``qd_s = s qd`` and ``qdd_s = s^2 qdd`` at the scaled
-    time; the motion lasts ``duration_s / s``. The path, and so the workspace
-    check done when ``base`` was built, is unchanged.
-
-    Parameters
-    ----------
-    base : Trajectory
-        A trajectory of :func:`pantograph_control.core.trajectories.make_trajectory`.
-    speed_scale : float
-        ``s > 0`` [-]; above 1 faster, below 1 slower.
-    """
-
-    def __init__(self, base, speed_scale: float):
-        if not (isinstance(speed_scale, (int, float)) and math.isfinite(speed_scale) and speed_scale > 0):
-            raise ValueError(f"speed_scale must be a finite number > 0, got {speed_scale!r}")
-        self.base = base
-        self.speed_scale = float(speed_scale)
-        self.name = base.name
-        self.kinematics = base.kinematics
-        self.start_time_s = base.start_time_s
-        self.duration_s = base.duration_s / self.speed_scale
-
-    @property
-    def end_time_s(self) -> float:
-        """Global time at which the scaled motion ends [s]."""
-        return self.start_time_s + self.duration_s
-
-    def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Slider position [m], velocity [m/s], acceleration [m/s^2] at global times ``t``, shape (n, 3)."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        s = self.speed_scale
-        q, qd, qdd = self.base.sample_many(self.start_time_s + s * (t - self.start_time_s))
-        return q, s * qd, (s * s) * qdd
-
-    def sample(self, t: float) -> Setpoint:
-        """Desired slider-space state at global time ``t`` [s]."""
-        q, qd, qdd = self.sample_many([t])
-        return Setpoint(q[0], qd[0], qdd[0])
-
-
-class DelayedForcePlant:
-    """A plant whose drives apply each force command ``delay_periods`` control periods late.
-
-    The force computed at ``t_k`` is applied over ``[t_{k+d}, t_{k+d+1})``.
-    Until the first command is due the drives hold that first command (the
-    plant starts at rest and is never left without drive force). ``d = 0``
-    passes every command straight through.
-
-    Parameters
-    ----------
-    plant : Plant
-        The plant to drive (``reset``, ``step``, ``measure``, ``true_state``).
-    delay_periods : int
-        ``d >= 0`` [control periods].
-    """
-
-    def __init__(self, plant, delay_periods: int):
-        if isinstance(delay_periods, bool) or not isinstance(delay_periods, int) or delay_periods < 0:
-            raise ValueError(f"delay_periods must be an integer >= 0, got {delay_periods!r}")
-        self.plant = plant
-        self.delay_periods = delay_periods
-        self.control_period_s = plant.control_period_s
-        self._pending: deque = deque()
-
-    def reset(self, q, qd=None) -> None:
-        """Reset the plant and forget every pending command."""
-        self.plant.reset(q, qd)
-        self._pending.clear()
-
-    def step(self, force) -> None:
-        """Queue ``force`` [N] and advance one period with the command that is due."""
-        self._pending.append(np.array(force, dtype=float))
-        due = self._pending[0] if len(self._pending) <= self.delay_periods else self._pending.popleft()
-        self.plant.step(due)
-
-    def measure(self):
-        """The plant's measurement (slider positions [m], velocities [m/s])."""
-        return self.plant.measure()
-
-    def true_state(self):
-        """The plant's true slider positions [m] and velocities [m/s]."""
-        return self.plant.true_state()
+__all__ = ["StudySpec", "BatchResult", "run_world", "failed_record", "run_batch"]
 
 
 @dataclass(frozen=True)
@@ -210,20 +103,18 @@ def failed_record(world: World, controller_name: str, status: str, reason: str) 
 
 def _simulate(spec: StudySpec, world: World, controller_name: str):
     from pantograph_control.core.closed_loop import run_closed_loop
-    from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
-    from pantograph_control.core.estimation import EstimatorSettings, make_estimator
+    from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
+    from pantograph_control.core.perturbations import DelayedPlant, SpeedScaledTrajectory
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
     settings = spec.settings
     rate = settings.rates.control_hz
-    limits = settings.actuators.force_limit_N
     kinematics = PantographKinematics(settings.geometry)
-    model = NominalPlant.from_settings(settings)  # the file's masses and payload: the model's assumption
-    controller = make_controller(controller_name, settings.controller, model, rate, limits)
+    stack = build_control_stack(settings, controller_type=controller_name,
+                                use_estimator=spec.robustness.velocity_source == "kalman", estimator_type="kalman")
     trajectory = SpeedScaledTrajectory(make_trajectory(world.trajectory, settings.trajectories, kinematics),
                                        world.speed_scale)
     nominal_links = settings.mechanism or MechanismSettings()
@@ -231,16 +122,13 @@ def _simulate(spec: StudySpec, world: World, controller_name: str):
         nominal_links, **{name: getattr(nominal_links, name) * k for name, k in world.link_mass_scale.items()})
     plant_settings = dataclasses.replace(settings.plant or PlantSettings(),
                                          noise_variance_m2=world.noise_variance_m2, noise_seed=world.noise_seed)
-    estimator = None
-    if spec.robustness.velocity_source == "kalman":
-        est_settings = dataclasses.replace(settings.estimator or EstimatorSettings(), type="kalman")
-        estimator = make_estimator(est_settings, rate, model=model)
     # Whole control periods, at least one, of the share of the scaled trajectory that is run.
     duration_s = max(1, round(spec.duration_scale * trajectory.end_time_s * rate)) / rate
     with Plant(settings, mechanism=mechanism, plant=plant_settings, payload_kg=world.payload_kg) as plant:
-        result = run_closed_loop(controller, trajectory, DelayedForcePlant(plant, world.delay_periods), rate,
-                                 duration_s=duration_s, estimator=estimator, kinematics=kinematics,
-                                 force_limit_N=limits)
+        # The world's delay_periods counts the periods after the zero-order hold: a loop delay of d + 1.
+        result = run_closed_loop(stack.controller, trajectory, DelayedPlant(plant, world.delay_periods + 1), rate,
+                                 duration_s=duration_s, estimator=stack.estimator, kinematics=kinematics,
+                                 force_limit_N=settings.actuators.force_limit_N)
     return result.metrics, result.failure, duration_s
 
 

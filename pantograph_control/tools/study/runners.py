@@ -27,7 +27,7 @@ from pantograph_control.tools.study.plan import (
 )
 from pantograph_control.tools.study.schema import RunRecord
 
-__all__ = ["RunOutput", "PayloadChange", "error_record", "simulate_case", "run_cases", "node_parameters",
+__all__ = ["RunOutput", "error_record", "simulate_case", "run_cases", "node_parameters",
            "run_through_nodes", "nodes_runner"]
 
 
@@ -164,6 +164,7 @@ def simulate_case(case: Case, config_path=None, *, duration_s: float | None = No
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.payload_estimation import PayloadEstimationSettings
+    from pantograph_control.core.perturbations import PayloadChange
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant, PlantSettings
 
@@ -211,32 +212,6 @@ def _plant_settings(plant_settings, case: Case):
     if case.noise_seed is not None:
         changes["noise_seed"] = int(case.noise_seed)
     return dataclasses.replace(plant_settings, **changes)
-
-
-class PayloadChange:
-    """A plant whose payload becomes ``payload_kg`` [kg] after ``at_step`` control periods.
-
-    Wraps the PyBullet plant (``Plant.set_payload`` at the start of step ``at_step``); everything
-    else is the plant's own.
-    """
-
-    def __init__(self, plant, at_step: int, payload_kg: float):
-        self.plant, self.at_step, self.payload_kg, self._steps = plant, int(at_step), float(payload_kg), 0
-
-    def __getattr__(self, name):
-        return getattr(self.plant, name)
-
-    def reset(self, q, qd=None) -> None:
-        """Reset the plant and the step count."""
-        self._steps = 0
-        self.plant.reset(q, qd)
-
-    def step(self, force=None) -> None:
-        """One control period; the payload changes before step ``at_step``."""
-        self._steps += 1
-        if self._steps == self.at_step:
-            self.plant.set_payload(self.payload_kg)
-        self.plant.step(force)
 
 
 def _guarded(runner: Callable[..., RunOutput], case: Case, config_path, backend: str) -> RunOutput:
