@@ -11,13 +11,15 @@ import pytest
 
 from pantograph_control.core.controllers import CONTROLLERS
 from pantograph_control.tools import study as ex
-from pantograph_control.tools.study import demo, runners
+from pantograph_control.tools.study import demo, nodes, runners
 
 #: Error scale of the synthetic runs per controller (1e-4 m times this).
 SCALE = {"ffopid": 1, "ipid": 2, "nric": 3}
+#: The package's files, loaded once for the module.
+STUDY = ex.load_study_settings()
 
 
-def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
+def synthetic_runner(case: ex.Case, study=None) -> ex.RunOutput:
     """A run with known numbers: error 1e-4 m * SCALE * (1 + payload / 4 kg), halved with payload estimation."""
     t = np.arange(0, 0.5001, 1e-3)
     scale = 1e-4 * SCALE[case.controller] * (1 + case.payload_kg / 4) * (0.5 if case.payload_estimation else 1.0)
@@ -30,10 +32,10 @@ def synthetic_runner(case: ex.Case, config_path=None) -> ex.RunOutput:
         series["payload_estimate_kg"] = case.payload_kg * (1 - np.exp(-t / 0.05))
     if case.trajectory == "quintic" and case.controller == "nric" and case.payload_kg == 4.0:
         raise RuntimeError("synthetic failure")  # an exception must become an error record
-    record = runners._record_from_series(case, series, backend="synthetic", status="ok", message="",
+    record = runners.record_from_series(case, series, backend="synthetic", status="ok", message="",
                                     gains={"K": [1.0, 2.0, 3.0]}, wall_time_s=0.01,
                                     force_limit_N=(1500.0, 1500.0, 1500.0), period_s=float(t[1] - t[0]),
-                                    gains_source=runners._gains_source(config_path, case))
+                                    gains_source=(study or STUDY).gains_source(case))
     return ex.RunOutput(record, series)
 
 
@@ -230,9 +232,9 @@ def test_node_parameters_of_a_case():
     assert ex.node_parameters(ex.Case("ffopid", "sine_2", 4.0))["controller"][
         "controller.payload_estimation.enabled"] == "false"
     with pytest.raises(ValueError, match="in-process only"):
-        runners.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True, payload_change_s=2.0))
+        nodes.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True, payload_change_s=2.0))
     with pytest.raises(ValueError, match="commanded motions run in-process only"):
-        runners.nodes_runner(ex.Case("ffopid", "commanded", 0.0, command="goal_0.1m"))
+        nodes.nodes_runner(ex.Case("ffopid", "commanded", 0.0, command="goal_0.1m"))
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman"))["controller"]["estimator.type"] \
         == ex.OBSERVER_TYPE
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman", noise_seed=7))["plant"][

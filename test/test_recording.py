@@ -483,7 +483,7 @@ def test_demo_under_two_busy_loops_loses_nothing(tmp_path):
 
     import yaml
 
-    from pantograph_control.tools import experiment as ex
+    from pantograph_control.tools import study as ex
     from pantograph_control.tools.report import read_bag, series_metrics, trim
 
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from pantograph_control.tools import experiment as ex
+from pantograph_control.tools import study as ex
 
 SNAPSHOT = Path(__file__).resolve().parent / "snapshots" / "study_results.json"
 FULL = os.environ.get("PANTOGRAPH_FULL_SNAPSHOT") == "1"

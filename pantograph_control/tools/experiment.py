@@ -1,16 +1,10 @@
-"""``pantograph_experiment`` and ``python -m pantograph_control.tools.experiment``: the study's entry point.
-
-The study lives in :mod:`pantograph_control.tools.study`; this module keeps the command
-and the import path of earlier releases.
-"""
+"""``pantograph_experiment`` and ``python -m pantograph_control.tools.experiment``: the command of :mod:`.study`."""
 
 import sys
 
-from pantograph_control.tools.study import *  # noqa: F401,F403
-from pantograph_control.tools.study import __all__ as _study_all
-from pantograph_control.tools.study import main
+from pantograph_control.tools.study.cli import main
 
-__all__ = list(_study_all)
+__all__ = ["main"]
 
 if __name__ == "__main__":
     sys.exit(main())

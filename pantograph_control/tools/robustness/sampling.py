@@ -52,19 +52,17 @@ PAPER_TRAJECTORIES = ("quintic", "sine_2", "sine_6", "sine_20", "pick_and_place"
 
 
 def controller_names() -> tuple[str, ...]:
-    """Every controller the core offers, in its order (the names of its controller registry)."""
-    from pantograph_control.core import controllers
+    """Every registered controller, in the registry's order."""
+    from pantograph_control.core.controllers import CONTROLLERS
 
-    registry = getattr(controllers, "CONTROLLERS", None)
-    return tuple(registry) if registry is not None else tuple(controllers.CONTROLLER_NAMES)
+    return tuple(CONTROLLERS)
 
 
 def trajectory_names() -> tuple[str, ...]:
-    """Every trajectory the core can build (the names of its trajectory registry)."""
-    from pantograph_control.core import trajectories
+    """Every registered trajectory."""
+    from pantograph_control.core.trajectories import TRAJECTORIES
 
-    registry = getattr(trajectories, "TRAJECTORIES", None)
-    return tuple(registry) if registry is not None else tuple(trajectories.TRAJECTORY_NAMES)
+    return tuple(TRAJECTORIES)
 
 
 #: Distribution kinds of the ``robustness:`` section.

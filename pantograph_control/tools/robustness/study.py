@@ -171,12 +171,13 @@ class SampleStore:
 
 
 def load_spec(config_path, plan: StudyPlan) -> StudySpec:
-    """Read the settings and the ``robustness:`` section; every error here comes before any work."""
-    from pantograph_control.core.settings import load_settings
+    """Read the file once: the settings and its ``robustness:`` section; every error here comes before any work."""
+    from pantograph_control.core.settings import Settings
 
     try:
-        settings = load_settings(config_path)
-        robustness = RobustnessSettings.from_mapping(read_parameter_file(config_path).get("robustness"))
+        document = read_parameter_file(config_path)
+        settings = Settings.from_document(document, source=str(config_path))
+        robustness = RobustnessSettings.from_mapping(document.get("robustness"))
     except (ConfigError, FileNotFoundError) as exc:
         raise StudyError(f"{config_path}: {exc}") from None
     for name in plan.controllers:

@@ -10,7 +10,8 @@ with the report's definitions. The noise-free rows run with the noise-free gains
 (``config/noise_free.yaml``), the noise rows with the parameter file's (noisy) design.
 
 Modules: :mod:`.commanded` (the commanded motions), :mod:`.plan` (the cases, the paper's numbers), :mod:`.schema` (the ``results.json``
-record), :mod:`.runners` (in-process and through the nodes), :mod:`.outputs` (JSON, Markdown,
+record), :mod:`.runners` (the settings, loaded once, and the in-process runs), :mod:`.nodes` (through the
+nodes), :mod:`.outputs` (JSON, Markdown,
 plots), :mod:`.demo` (one case, recorded and reported), :mod:`.cli` (``pantograph_experiment``).
 """
 
@@ -48,12 +49,14 @@ from pantograph_control.tools.study.plan import (
     paper_value,
     plan_cases,
 )
+from pantograph_control.tools.study.nodes import node_parameters, nodes_runner, run_through_nodes
 from pantograph_control.tools.study.runners import (
     RunOutput,
+    StudySettings,
     error_record,
-    node_parameters,
+    load_study_settings,
+    record_from_series,
     run_cases,
-    run_through_nodes,
     simulate_case,
 )
 from pantograph_control.tools.study.schema import (
@@ -86,21 +89,25 @@ __all__ = [
     "RunOutput",
     "RunRecord",
     "SchemaError",
+    "StudySettings",
     "commanded_markdown",
     "commanded_motion",
     "error_record",
     "gains_file",
     "gains_markdown",
     "load_paper_table",
+    "load_study_settings",
     "main",
     "model_based_controllers",
     "node_parameters",
+    "nodes_runner",
     "noise_markdown",
     "noise_statistics",
     "paper_value",
     "plan_cases",
     "plot_payload_estimates",
     "plot_table3",
+    "record_from_series",
     "run_cases",
     "run_demo",
     "run_through_nodes",

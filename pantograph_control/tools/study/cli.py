@@ -13,7 +13,8 @@ from pantograph_control.core.controllers import CONTROLLERS
 from pantograph_control.tools.study.demo import run_demo
 from pantograph_control.tools.study.outputs import write_outputs
 from pantograph_control.tools.study.plan import DEFAULT_SEEDS, plan_cases
-from pantograph_control.tools.study.runners import nodes_runner, run_cases, simulate_case
+from pantograph_control.tools.study.nodes import nodes_runner
+from pantograph_control.tools.study.runners import load_study_settings, run_cases, simulate_case
 
 __all__ = ["main"]
 
@@ -48,8 +49,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.out is None:
         args.out = "out/demo" if args.mode == "demo" else "results/experiment"
+    study = load_study_settings(args.config)  # the only reading of the files
     if args.mode == "demo":
-        return run_demo(args.out, args.config)
+        return run_demo(args.out, study)
 
     if args.seeds is None:
         args.seeds = QUICK_SEEDS if args.quick else DEFAULT_SEEDS
@@ -72,12 +74,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     runner = nodes_runner if args.through_nodes else simulate_case
     jobs = 1 if args.through_nodes else args.jobs
     started = time.time()
-    records = run_cases(cases, runner=runner, config_path=args.config, jobs=jobs, out_dir=args.out,
-                        backend=backend)
+    records = run_cases(cases, runner=runner, study=study, jobs=jobs, out_dir=args.out, backend=backend)
     meta = {"backend": backend, "runs": len(records), "quick": args.quick, "noise_seeds": args.seeds,
             "config": args.config or "package default", "wall_time_s": round(time.time() - started, 1),
             "jobs": jobs or os.cpu_count()}
-    paths = write_outputs(records, args.out, config_path=args.config, plots=not args.no_plots, meta=meta)
+    paths = write_outputs(records, args.out, force_limit_N=study.settings().actuators.force_limit_N,
+                          plots=not args.no_plots, meta=meta)
     bad = [r for r in records if r.status != "ok"]
     print(f"{len(records)} runs ({len(bad)} not ok) in {meta['wall_time_s']} s")
     print(f"table:   {paths['results_md']}")

@@ -9,29 +9,31 @@ import numpy as np
 
 from pantograph_control.tools.study.outputs import mm as _mm
 from pantograph_control.tools.study.plan import PAPER_CONTROLLER, Case, load_paper_table, paper_value
-from pantograph_control.tools.study.runners import RunOutput, run_through_nodes, simulate_case
+from pantograph_control.tools.study.nodes import run_through_nodes
+from pantograph_control.tools.study.runners import RunOutput, StudySettings, load_study_settings, simulate_case
 
 __all__ = ["DEMO_CASE", "run_demo", "write_series_bag"]
 
 DEMO_CASE = Case(PAPER_CONTROLLER, "sine_20", 4.0)
 
 
-def run_demo(out_dir, config_path=None) -> int:
+def run_demo(out_dir, study: StudySettings | None = None) -> int:
     """One representative case (FFOPID, sine_20, 4 kg): run, record, report; print where things are."""
+    study = study if study is not None else load_study_settings()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     print(f"demo: {DEMO_CASE.run_id}, output in {out}", file=sys.stderr)
     try:
         print("demo: starting the recorder, then the plant, controller and trajectory nodes (lockstep)",
               file=sys.stderr)
-        output = run_through_nodes(DEMO_CASE, config_path, bag_dir=out / "bag", progress=True)
+        output = run_through_nodes(DEMO_CASE, study, bag_dir=out / "bag", progress=True)
         if output.record.status != "ok":
             print(f"demo: the run through the nodes did not complete: {output.record.message}", file=sys.stderr)
         how = "through the nodes in lockstep"
     except Exception as exc:  # noqa: BLE001 - a demo shows something rather than nothing
         # No rclpy, or the nodes failed: the same case in-process, written as the node topics.
         print(f"demo: the run through the nodes failed ({exc}); running in-process instead", file=sys.stderr)
-        output = _demo_in_process(out, config_path)
+        output = _demo_in_process(out, study)
         how = "in-process (PyBullet plant), written to a bag of the node topics"
     records = [output.record]
     records[0].paper_max_ee_error_m = paper_value(load_paper_table(), DEMO_CASE)
@@ -52,18 +54,18 @@ def run_demo(out_dir, config_path=None) -> int:
     return 0
 
 
-def _demo_in_process(out: Path, config_path) -> RunOutput:
+def _demo_in_process(out: Path, study: StudySettings) -> RunOutput:
     """The demo case in-process, its series written to a bag of the node topics (no DDS needed)."""
-    output = simulate_case(DEMO_CASE, config_path)
-    write_series_bag(out / "bag", output.series, config_path)
+    output = simulate_case(DEMO_CASE, study)
+    write_series_bag(out / "bag", output.series, study.config_file)
     return output
 
 
-def write_series_bag(bag, series: dict, config_path=None) -> None:
-    """Write a run's time series as the node topics would carry them (rosbag2, MCAP).
+def write_series_bag(bag, series: dict, params_file=None) -> None:
+    """Write a run's time series as the node topics would carry them (rosbag2, MCAP), ``params_file`` beside it.
 
-    Stamps are the simulated times (as header.stamp and bag time), so the
-    report reads it exactly as a bag recorded from the nodes in lockstep.
+    Stamps are the simulated times (as header.stamp and bag time), so the report reads it exactly
+    as a bag recorded from the nodes in lockstep. ``params_file`` (default: the package's) is copied.
     """
     import shutil
 
@@ -111,5 +113,4 @@ def write_series_bag(bag, series: dict, config_path=None) -> None:
             }
             for k, v in kinds.items():
                 writer.write(conns[k], ns, ts.serialize_cdr(msgs[k], v))
-    params = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
-    shutil.copyfile(params, bag / "params.yaml")
+    shutil.copyfile(params_file or find_share_file(DEFAULT_CONFIG), bag / "params.yaml")

@@ -21,7 +21,6 @@ from pantograph_control.tools.study.plan import (
     load_paper_table,
     paper_order,
 )
-from pantograph_control.tools.study.runners import _case_settings
 from pantograph_control.tools.study.schema import SCHEMA_VERSION, RunRecord, json_safe, validate_results
 
 __all__ = ["table3_markdown", "commanded_markdown", "noise_markdown", "noise_statistics", "runs_markdown", "gains_markdown", "plot_table3", "plot_payload_estimates",
@@ -250,9 +249,12 @@ def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Pa
     return True
 
 
-def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, plots: bool = True,
+def write_outputs(records: Sequence[RunRecord], out_dir, *, force_limit_N=None, plots: bool = True,
                   meta: dict | None = None) -> dict[str, Path]:
-    """Write ``results.json`` (validated), ``results.md`` and the plots; return their paths."""
+    """Write ``results.json`` (validated), ``results.md`` and the plots; return their paths.
+
+    ``force_limit_N`` [N] is drawn on the force plots (default: ``actuators``' default limits).
+    """
     from pantograph_control.tools.report import plot_runs
 
     out = Path(out_dir)
@@ -265,10 +267,7 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, config_path=None, pl
 
     figures: list[str] = []
     if plots:
-        try:
-            limits = _case_settings(config_path).actuators.force_limit_N
-        except Exception:
-            limits = ActuatorLimits().force_limit_N
+        limits = ActuatorLimits().force_limit_N if force_limit_N is None else force_limit_N
         groups: dict[str, list[RunRecord]] = {}
         drawn = [r for r in records if _drawn(r)]
         for r in drawn:
