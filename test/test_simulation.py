@@ -53,7 +53,7 @@ def test_step_matches_constant_acceleration_closed_form():
     """Without the apex mass the plant is M = diag(m0), constant gravity: q = q0 + qd0 T + (f - g) T^2 / (2 m0)."""
     masses = LumpedMasses(A_kg=2.0, A1_kg=1.0, B_kg=1.5, D_kg=0.0, E_kg=3.0)
     sim = _plant(masses=masses)
-    model = sim.plant
+    model = sim.model
     q0, qd0 = np.array([0.15, 0.003, 0.01]), np.array([0.1, -0.05, 0.02])
     f = np.array([10.0, -50.0, 3.0])
     sim.reset(q0, qd0)
@@ -72,7 +72,7 @@ def test_gravity_force_holds_the_plant_at_rest():
     q0 = np.array([0.1487, 0.0031, 0.0])
     sim.reset(q0)
     for _ in range(20):
-        sim.step(sim.plant.gravity(q0))
+        sim.step(sim.model.gravity(q0))
     np.testing.assert_allclose(sim.true_position(), q0, atol=1e-12)
 
 
@@ -81,7 +81,7 @@ def test_free_motion_conserves_energy():
     sim = _plant(substeps=4)
     q0, qd0 = np.array([0.14, 0.0, 0.02]), np.array([0.2, 0.1, -0.3])
     sim.reset(q0, qd0)
-    energy = lambda: sim.plant.kinetic_energy(sim.true_position(), sim.true_velocity()) + sim.plant.potential_energy(
+    energy = lambda: sim.model.kinetic_energy(sim.true_position(), sim.true_velocity()) + sim.model.potential_energy(
         sim.true_position()
     )
     e0 = energy()

@@ -27,9 +27,7 @@ The command line is :mod:`pantograph_control.tools.simulate`.
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -43,15 +41,12 @@ from pantograph_control.core.plant_protocol import Plant
 from pantograph_control.core.trajectories import Setpoint
 
 __all__ = [
-    "Plant",
-    "PlantModel",
     "NominalSimulatedPlant",
     "RunMetrics",
     "RunResult",
     "compute_metrics",
     "run_closed_loop",
     "DEFAULT_START_WINDOW_S",
-    "main",
 ]
 
 #: Default length of the start window whose errors are reported separately [s].
@@ -59,10 +54,6 @@ DEFAULT_START_WINDOW_S = 0.1
 
 
 # ----------------------------------------------------------------- plants
-#: Former name of the :class:`~pantograph_control.core.plant_protocol.Plant` protocol.
-PlantModel = Plant
-
-
 class NominalSimulatedPlant:
     """The nominal lumped-mass plant (paper section 5) integrated as a simulated robot.
 
@@ -73,7 +64,7 @@ class NominalSimulatedPlant:
 
     Parameters
     ----------
-    plant : NominalPlant
+    model : NominalPlant
         Provides ``forward_dynamics(q, qd, f)`` [m/s^2]; its ``payload`` is
         the simulated robot's payload.
     rate_hz : float
@@ -93,8 +84,8 @@ class NominalSimulatedPlant:
         From :meth:`step`, if the integrated state leaves the workspace.
     """
 
-    def __init__(self, plant, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
-        self.plant = plant
+    def __init__(self, model, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
+        self.model = model
         self.rate_hz = require_positive("rate_hz", rate_hz)
         self.period_s = 1.0 / self.rate_hz
         if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
@@ -112,7 +103,7 @@ class NominalSimulatedPlant:
     def reset(self, q, qd=None) -> None:
         """Set the state (rest by default), restart the clock and the noise sequence."""
         q = np.array(q, dtype=float)
-        self.plant.kinematics.check_workspace(q, "initial slider position")
+        self.model.kinematics.check_workspace(q, "initial slider position")
         self._q = q
         self._qd = np.zeros(3) if qd is None else np.array(qd, dtype=float)
         self._rng = np.random.default_rng(self._seed)
@@ -121,7 +112,7 @@ class NominalSimulatedPlant:
     def step(self, force) -> None:
         """Advance one control period with ``force`` [N] held (RK4, ``substeps`` steps)."""
         f = np.asarray(force, dtype=float)
-        accel = self.plant.forward_dynamics
+        accel = self.model.forward_dynamics
         h = self.period_s / self.substeps
         q, qd = self._q, self._qd
         for _ in range(self.substeps):
@@ -158,7 +149,7 @@ class NominalSimulatedPlant:
 
     def end_effector(self) -> np.ndarray:
         """True end-effector position [m] (eq. 9-10 from the true slider positions)."""
-        return np.asarray(self.plant.kinematics.forward(self._q), dtype=float)
+        return np.asarray(self.model.kinematics.forward(self._q), dtype=float)
 
 
 # ---------------------------------------------------------------- results
@@ -404,90 +395,83 @@ def run_closed_loop(
     ConfigError
         For a non-positive rate or duration, or a rate mismatch with the plant.
     """
-    rate_hz = require_positive("rate_hz", rate_hz)
+    rate_hz = _checked_rate(rate_hz, plant)
+    kinematics = kinematics if kinematics is not None else trajectory.kinematics
+    duration_s = require_positive("duration_s", trajectory.end_time_s if duration_s is None else duration_s)
+    settle_s = require_positive("settle_s", settle_s, allow_zero=True)
+    if force_limit_N is None:
+        force_limit_N = getattr(controller, "force_limit_N", np.inf)
+    n_settle = int(round(settle_s * rate_hz))
+    n = n_settle + int(round(duration_s * rate_hz)) + 1  # samples t_0 = -settle_s ... t = duration_s
     period = 1.0 / rate_hz
+    times = (np.arange(n) - n_settle) * period
+    q_des, qd_des, qdd_des = trajectory.sample_many(times)
+    kinematics.check_workspace(q_des[0], f"start of trajectory '{trajectory.name}'")
+    tick = TrackingStep(controller, estimator, payload_estimator)
+    wall0 = time.perf_counter()
+    logs, failure = _run_samples(tick, plant, times, period, (q_des, qd_des, qdd_des), payload_estimator, progress)
+    wall = time.perf_counter() - wall0
+    last = len(logs["q"])
+    E = logs["q"] * np.asarray(kinematics.magnification)
+    E_des = q_des[:last] * np.asarray(kinematics.magnification)
+    metrics = compute_metrics(times[:last], E, E_des, logs["f"], period, force_limit_N,
+                              start_window_s=start_window_s, wall_time_s=wall)
+    return RunResult(
+        t=times[:last], q=logs["q"], qd=logs["qd"], q_meas=logs["q_c"], q_des=q_des[:last], qd_des=qd_des[:last],
+        f=logs["f"], E=E, E_des=E_des, metrics=metrics,
+        controller=str(getattr(controller, "name", type(controller).__name__)),
+        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
+        rate_hz=rate_hz, failure=failure, payload_estimate_kg=logs.get("payload"),
+    )
+
+
+def _checked_rate(rate_hz: float, plant) -> float:
+    """``rate_hz`` [Hz], checked positive and equal to the plant's own control rate if it has one."""
+    rate_hz = require_positive("rate_hz", rate_hz)
     plant_rate = getattr(plant, "rate_hz", None)
     if plant_rate is None and getattr(plant, "control_period_s", None):
         plant_rate = 1.0 / plant.control_period_s
     if plant_rate is not None and abs(float(plant_rate) - rate_hz) > 1e-9 * rate_hz:
         raise ConfigError(f"rate_hz = {rate_hz} Hz differs from the plant's control rate {plant_rate} Hz")
-    kinematics = kinematics if kinematics is not None else trajectory.kinematics
-    if duration_s is None:
-        duration_s = trajectory.end_time_s
-    duration_s = require_positive("duration_s", duration_s)
-    settle_s = require_positive("settle_s", settle_s, allow_zero=True)
-    if force_limit_N is None:
-        force_limit_N = getattr(controller, "force_limit_N", np.inf)
+    return rate_hz
 
-    n_settle = int(round(settle_s * rate_hz))
-    n = n_settle + int(round(duration_s * rate_hz)) + 1  # samples t_0 = -settle_s ... t = duration_s
-    times = (np.arange(n) - n_settle) * period
-    q_des_all, qd_des_all, qdd_des_all = trajectory.sample_many(times)
-    start_q = q_des_all[0]
-    kinematics.check_workspace(start_q, f"start of trajectory '{trajectory.name}'")
 
-    mag = np.asarray(kinematics.magnification)
-    q_log = np.full((n, 3), np.nan)
-    qd_log = np.full((n, 3), np.nan)
-    qc_log = np.full((n, 3), np.nan)
-    f_log = np.full((n, 3), np.nan)
+def _run_samples(tick: TrackingStep, plant, times, period: float, desired, payload_estimator,
+                 progress) -> tuple[dict, str | None]:
+    """Start the plant at rest on the first desired point, then measure, tick and step it at every sample.
 
-    plant.reset(start_q, np.zeros(3))
+    Returns the logs up to the last good sample (``q``, ``qd``: true state; ``q_c``: what the
+    controller saw; ``f``: the force; ``payload``: estimate and applied payload [kg]) and why the
+    run stopped early (None: it did not).
+    """
+    q_des, qd_des, qdd_des = desired
+    n = len(times)
+    names = ("q", "qd", "q_c", "f") + (() if payload_estimator is None else ("payload",))
+    logs = {name: np.full((n, 2 if name == "payload" else 3), np.nan) for name in names}
+    plant.reset(q_des[0], np.zeros(3))
     q_m, qd_m = plant.measure()
-    tick = TrackingStep(controller, estimator, payload_estimator)
-    payload_log = None if payload_estimator is None else np.full((n, 2), np.nan)
     tick.reset(q_m, qd_m)
-
-    failure = None
-    wall0 = time.perf_counter()
-    last = n
+    failure, last = None, n
     for k in range(n):
-        t_k = times[k]
         if k > 0:
             q_m, qd_m = plant.measure()
-        desired = Setpoint(q_des_all[k], qd_des_all[k], qdd_des_all[k])
         # The same tick the controller node runs (control_step.TrackingStep).
-        result_k = tick.step(t_k, q_m, qd_m, desired)
-        f, q_c = result_k.force_N, result_k.q_used_m
-        q_log[k], qd_log[k] = plant.true_state()
-        qc_log[k] = q_c
-        f_log[k] = f
-        if payload_log is not None:
-            payload_log[k] = payload_estimator.estimate_kg, payload_estimator.applied_kg
+        result = tick.step(times[k], q_m, qd_m, Setpoint(q_des[k], qd_des[k], qdd_des[k]))
+        logs["q"][k], logs["qd"][k] = plant.true_state()
+        logs["q_c"][k] = result.q_used_m
+        logs["f"][k] = result.force_N
+        if payload_estimator is not None:
+            logs["payload"][k] = payload_estimator.estimate_kg, payload_estimator.applied_kg
         if k == n - 1:
             break
         try:
-            plant.step(f)
+            plant.step(result.force_N)
         except (WorkspaceError, ValueError) as exc:  # the robot ran away: a result, not a crash
-            failure = f"plant failed at t = {t_k + period:.4f} s: {exc}"
+            failure = f"plant failed at t = {times[k] + period:.4f} s: {exc}"
             last = k + 1
             break
         if progress is not None and k % 100 == 0:
             progress(k, n)
-    wall = time.perf_counter() - wall0
     if progress is not None:
         progress(n, n)
-
-    sl = slice(0, last)
-    E = q_log[sl] * mag
-    E_des = q_des_all[sl] * mag
-    metrics = compute_metrics(
-        times[sl], E, E_des, f_log[sl], period, force_limit_N, start_window_s=start_window_s, wall_time_s=wall
-    )
-    return RunResult(
-        t=times[sl],
-        q=q_log[sl],
-        qd=qd_log[sl],
-        q_meas=qc_log[sl],
-        q_des=q_des_all[sl],
-        qd_des=qd_des_all[sl],
-        f=f_log[sl],
-        E=E,
-        E_des=E_des,
-        metrics=metrics,
-        controller=str(getattr(controller, "name", type(controller).__name__)),
-        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
-        rate_hz=rate_hz,
-        failure=failure,
-        payload_estimate_kg=None if payload_log is None else payload_log[sl],
-    )
+    return {name: log[:last] for name, log in logs.items()}, failure
