@@ -353,22 +353,18 @@ def run_closed_loop(
 
     Parameters
     ----------
-    controller : Controller
-        ``reset(q, qd)`` and ``update(t, q, qd, desired) -> f`` [N].
+    controller, estimator, payload_estimator
+        Run by :class:`~pantograph_control.core.control_step.TrackingStep`, the controller node's
+        tick; with an estimator the controller sees its state instead of the measured one; the
+        payload estimator's estimate is recorded in :attr:`RunResult.payload_estimate_kg`.
     trajectory : Trajectory
-        ``sample(t) -> Setpoint`` in slider space; ``end_time_s``.
+        ``sample_many(t)`` in slider space, ``end_time_s``.
     plant : Plant
         The simulated robot, stepping one control period per call.
     rate_hz : float
         Control rate [Hz]; must match the plant's own rate if it has one.
     duration_s : float, optional
         Simulated time after ``t = 0`` [s] (default: the trajectory's end time).
-    estimator : optional
-        ``reset(q, qd)`` and ``update(q_measured, acceleration_hint=None,
-        qd_measured=None) -> (q, qd)`` (:mod:`pantograph_control.core.estimation`);
-        it is given the measured velocity and, as the hint, the desired
-        acceleration of the previous sample. When given, the controller sees
-        its outputs instead of the measured state.
     kinematics : PantographKinematics, optional
         For end-effector positions and the start check (default: the trajectory's).
     settle_s : float, optional
@@ -376,17 +372,9 @@ def run_closed_loop(
     progress : callable, optional
         ``progress(k, n)`` called every 100 samples and at the end.
     start_window_s : float, optional
-        Length of the start window reported separately in the metrics [s].
+        Start window reported apart in the metrics [s].
     force_limit_N : float or 3 floats, optional
         Saturation limits for the metrics (default: ``controller.force_limit_N``).
-    payload_estimator : PayloadEstimator, optional
-        Sets the payload of the controller's model every sample
-        (:mod:`pantograph_control.core.payload_estimation`); its estimate is
-        recorded in :attr:`RunResult.payload_estimate_kg`.
-
-    Returns
-    -------
-    RunResult
 
     Raises
     ------

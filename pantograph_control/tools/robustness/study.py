@@ -26,7 +26,6 @@ import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
 
 from pantograph_control.core.config import DEFAULT_CONFIG, ConfigError, find_share_file, read_parameter_file
 from pantograph_control.tools.robustness.backends import StudyError, batches_of, execute
@@ -245,6 +244,22 @@ class StudyRun:
     complete: bool
 
 
+def _open(store: SampleStore, plan: StudyPlan | None, config_path, resume: bool) -> tuple[StudyPlan, StudySpec]:
+    """The plan and the spec of the study in ``store``: its own to resume, else a new one (created there)."""
+    if resume:
+        if plan is not None or config_path is not None:
+            raise StudyError("--resume takes the plan and config of the study directory; give no --samples, "
+                             "--seed, --only, --duration-scale or --config with it")
+        plan = store.plan()
+        return plan, load_spec(store.config_path, plan)
+    if plan is None:
+        raise StudyError("a new study needs a plan (--samples and --seed)")
+    source = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
+    spec = load_spec(source, plan)
+    store.create(plan, source)  # refuses a directory that already holds a study
+    return plan, spec
+
+
 def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=None, resume: bool = False,
               batch_size: int | None = None, progress: bool = True, plots: bool = True) -> StudyRun:
     """Run (or ``resume``) the study in ``directory`` on ``backend``, then write its outputs.
@@ -272,21 +287,7 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     from pantograph_control.tools.progress import progress_bar
 
     store = SampleStore(directory)
-    if resume:
-        if plan is not None or config_path is not None:
-            raise StudyError("--resume takes the plan and config of the study directory; give no --samples, "
-                             "--seed, --only, --duration-scale or --config with it")
-        plan = store.plan()
-        spec = load_spec(store.config_path, plan)
-    else:
-        if plan is None:
-            raise StudyError("a new study needs a plan (--samples and --seed)")
-        source = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
-        if store.exists():
-            raise StudyError(f"{store.directory} already holds a study; complete it with --resume "
-                             f"{store.directory} or choose another --out")
-        spec = load_spec(source, plan)
-        store.create(plan, source)
+    plan, spec = _open(store, plan, config_path, resume)
     done = store.finished()
     missing = [k for k in plan.indices() if k not in done]
     slots = backend.slots()

@@ -36,26 +36,9 @@ WAYPOINT_OFFSETS_M = ((0.01, 0.01, 0.0), (0.015, 0.0, 0.015), (0.0, 0.0, 0.0))
 def commanded_motion(settings, command: str):
     """The ``commanded`` trajectory with ``command`` accepted at t = 0, and the run's duration.
 
-    Parameters
-    ----------
-    settings : Settings
-        Gives the geometry, ``trajectories.commanded`` (the start point) and the ``motion.*`` limits.
-    command : str
-        One of :data:`COMMANDS`.
-
-    Returns
-    -------
-    trajectory : CommandedTrajectory
-        Holding the accepted motion's plan.
-    duration_s : float
-        The motion's end plus :data:`TAIL_S` [s].
-
-    Raises
-    ------
-    ValueError
-        For an unknown ``command``.
-    CommandRefused
-        If the limits of ``settings`` refuse it.
+    ``settings`` gives the geometry, ``trajectories.commanded`` (the start point) and the ``motion.*``
+    limits; ``command`` is one of :data:`COMMANDS` (else ValueError; CommandRefused if the limits
+    refuse it). The duration is the motion's end plus :data:`TAIL_S` [s].
     """
     from pantograph_control.core.commands import MotionCommander
     from pantograph_control.core.kinematics import PantographKinematics
