@@ -196,6 +196,27 @@ def test_run_write_and_validate(tmp_path, monkeypatch):
     assert (tmp_path / "series" / "ffopid-sine_2-0kg.npz").is_file()
 
 
+def test_the_study_reads_its_files_once(monkeypatch):
+    """The file and its gains overlay are read when the study is loaded, never again per case."""
+    from pantograph_control.core import config
+    from pantograph_control.core.settings import load_settings
+
+    reads = []
+    read = config.read_parameter_sections
+    monkeypatch.setattr(config, "read_parameter_sections", lambda *args: reads.append(args) or read(*args))
+    study = ex.load_study_settings()
+    assert len(reads) == 3  # the file alone; the file, then the overlay
+    records = ex.run_cases(ex.plan_cases(quick=True), runner=synthetic_runner, study=study, jobs=1, progress=False)
+    assert len(reads) == 3 and {r.status for r in records} == {"ok"}
+    noise_free, noisy = ex.Case("ffopid", "sine_2", 0.0), ex.Case("ffopid", "sine_20", 0.0, 1e-9, "kalman")
+    assert study.files(noise_free) == [study.config_file, config.find_share_file(ex.NOISE_FREE_GAINS)]
+    assert study.files(noisy) == [study.config_file]
+    overlay = config.read_parameter_file(config.find_share_file(ex.NOISE_FREE_GAINS))["controller"]["ffopid"]
+    assert study.settings(noise_free).controller.gains("ffopid").to_mapping()["Kp"] == overlay["Kp"]
+    assert study.settings(noisy) == load_settings()
+    assert study.settings(noise_free).rates == study.settings(noisy).rates
+
+
 def test_validator_names_the_bad_field():
     case = ex.Case("ffopid", "sine_2", 0.0)
     good = synthetic_runner(case).record.as_dict()

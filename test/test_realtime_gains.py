@@ -139,6 +139,16 @@ def test_delayed_plant_applies_each_force_d_minus_1_periods_later():
         DelayedPlant(_Recorder(), 0)
 
 
+def test_delayed_plant_follows_a_delay_that_changes():
+    plant = _Recorder()
+    delayed = DelayedPlant(plant, lambda k: 1 if k < 3 else 3)
+    for k in range(6):
+        delayed.step(np.array([k + 1.0, 0.0, 0.0]))
+    assert plant.forces == [1.0, 2.0, 3.0, 2.0, 3.0, 4.0]  # at once, then the force of step k - 2
+    with pytest.raises(ValueError, match="integer >= 1"):
+        DelayedPlant(_Recorder(), lambda k: 0).step(np.zeros(3))
+
+
 @pytest.mark.slow
 def test_ffopid_meets_the_real_time_target_at_a_design_delay_of_2_in_process():
     """Issue 10 target: FFOPID sine_2 0 kg max error <= 0.05 mm in real time (lockstep 0.014 mm), with the
