@@ -10,24 +10,9 @@ from pantograph_control.core.controllers import CONTROLLERS
 from pantograph_control.tools.study.commanded import COMMANDS
 
 __all__ = [
-    "TABLE3_TRAJECTORIES",
-    "PAYLOADS_KG",
-    "NOISE_VARIANCE_M2",
-    "VELOCITY_SOURCES",
-    "OBSERVER_TYPE",
-    "TRANSIENT_S",
-    "DEFAULT_SEEDS",
-    "START_DESCRIPTION",
-    "NOISE_FREE_GAINS",
-    "PAYLOAD_CHANGE",
-    "COMMANDED_TRAJECTORY",
-    "Case",
-    "gains_file",
-    "plan_cases",
-    "model_based_controllers",
-    "load_paper_table",
-    "paper_value",
-    "paper_order",
+    "TABLE3_TRAJECTORIES", "PAYLOADS_KG", "NOISE_VARIANCE_M2", "VELOCITY_SOURCES", "OBSERVER_TYPE", "TRANSIENT_S",
+    "DEFAULT_SEEDS", "START_DESCRIPTION", "NOISE_FREE_GAINS", "PAYLOAD_CHANGE", "COMMANDED_TRAJECTORY", "Case",
+    "gains_file", "plan_cases", "model_based_controllers", "load_paper_table", "paper_value", "paper_order"
 ]
 
 #: The paper's Table 3 trajectories; the study adds ``pick_and_place`` (section 7, Fig. 25).
