@@ -19,7 +19,7 @@ This module imports no PyBullet and no rclpy.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Mapping
 
 import numpy as np
@@ -299,16 +299,8 @@ class World:
     noise_seed: int
 
     def parameters(self) -> dict:
-        """The drawn parameters as a JSON-able dict (in :data:`DRAW_ORDER`, then the noise seed)."""
-        return {
-            "trajectory": self.trajectory,
-            "speed_scale": self.speed_scale,
-            "payload_kg": self.payload_kg,
-            "noise_variance_m2": self.noise_variance_m2,
-            "delay_periods": self.delay_periods,
-            "link_mass_scale": dict(self.link_mass_scale),
-            "noise_seed": self.noise_seed,
-        }
+        """The drawn parameters as a JSON-able dict (every field but ``sample``, in field order)."""
+        return {name: value for name, value in asdict(self).items() if name != "sample"}
 
     @property
     def mean_link_mass_scale(self) -> float:
