@@ -11,16 +11,12 @@ without ROS: at every control sample ``t_k = k T`` (``T = 1 / rate_hz``)
 4. the plant advances one period with ``f_k`` held constant (zero-order
    hold, as a real drive holds its current set-point).
 
-The controller never sees the true state. The recorded true state and the
-tracking error are those at the sampling instants ``t_k``.
-
-Start of a run: the plant is put at rest exactly on the first desired point
-``trajectory.sample(t_0)``, the controller and the estimator are reset on the
-first *measurement* (so their integrators are cold: an IPID without a model
-must first build its gravity force through its integral action, which shows up
-in the start-window metrics). An optional ``settle_s`` pre-roll runs the loop
-on the held start point for ``settle_s`` seconds before ``t = 0``; it is
-recorded (``t < 0``) but excluded from the metrics.
+The controller never sees the true state; the recorded true state and the tracking error
+are those at the sampling instants ``t_k``. A run starts at rest exactly on the first desired
+point, the controller and the estimator reset on the first *measurement* (cold integrators: an
+IPID without a model first builds its gravity force by integral action, seen in the
+start-window metrics). An optional ``settle_s`` pre-roll on the held start point is recorded
+(``t < 0``) but excluded from the metrics.
 
 The command line is :mod:`pantograph_control.tools.simulate`.
 """
@@ -231,24 +227,10 @@ def compute_metrics(
     start_window_s: float = DEFAULT_START_WINDOW_S,
     wall_time_s: float = math.nan,
 ) -> RunMetrics:
-    """Metrics of :class:`RunMetrics` from time series.
+    """:class:`RunMetrics` of sample times ``t`` [s] (``t < 0``, a settle pre-roll, is ignored), true and desired
+    end-effector positions ``E``, ``E_des`` [m] and applied forces ``f`` [N], each shape (n, 3).
 
-    Parameters
-    ----------
-    t : array_like, shape (n,)
-        Sample times [s]; samples with ``t < 0`` (settle pre-roll) are ignored.
-    E, E_des : array_like, shape (n, 3)
-        True and desired end-effector positions [m].
-    f : array_like, shape (n, 3)
-        Applied slider forces [N].
-    period_s : float
-        Control period [s], for the force rate.
-    force_limit_N : float or 3 floats
-        Saturation limits [N]; ``|f_i| >= limit_i`` counts as saturated.
-    start_window_s : float, optional
-        Start window length [s].
-    wall_time_s : float, optional
-        Stored as is.
+    ``period_s`` [s] steps the force rate; ``|f_i| >= force_limit_N[i]`` [N] counts as saturated.
     """
     t = np.asarray(t, dtype=float)
     keep = t >= 0.0
