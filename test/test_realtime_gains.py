@@ -16,7 +16,8 @@ from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import make_trajectory
-from pantograph_control.tools.delay_study import DelayedPlant, run_delayed, run_with_unanswered_states
+from pantograph_control.core.perturbations import DelayedPlant
+from pantograph_control.tools.delay_study import run_delayed, run_with_unanswered_states
 from pantograph_control.tools.tuning import (
     TuningOptions,
     delay_margin_periods,
@@ -136,6 +137,16 @@ def test_delayed_plant_applies_each_force_d_minus_1_periods_later():
         assert plant.forces == [1.0] * (d - 1) + [k + 1.0 for k in range(6 - d + 1)], d
     with pytest.raises(ValueError, match="integer >= 1"):
         DelayedPlant(_Recorder(), 0)
+
+
+def test_delayed_plant_follows_a_delay_that_changes():
+    plant = _Recorder()
+    delayed = DelayedPlant(plant, lambda k: 1 if k < 3 else 3)
+    for k in range(6):
+        delayed.step(np.array([k + 1.0, 0.0, 0.0]))
+    assert plant.forces == [1.0, 2.0, 3.0, 2.0, 3.0, 4.0]  # at once, then the force of step k - 2
+    with pytest.raises(ValueError, match="integer >= 1"):
+        DelayedPlant(_Recorder(), lambda k: 0).step(np.zeros(3))
 
 
 @pytest.mark.slow

@@ -11,25 +11,19 @@ without ROS: at every control sample ``t_k = k T`` (``T = 1 / rate_hz``)
 4. the plant advances one period with ``f_k`` held constant (zero-order
    hold, as a real drive holds its current set-point).
 
-The controller never sees the true state. The recorded true state and the
-tracking error are those at the sampling instants ``t_k``.
-
-Start of a run: the plant is put at rest exactly on the first desired point
-``trajectory.sample(t_0)``, the controller and the estimator are reset on the
-first *measurement* (so their integrators are cold: an IPID without a model
-must first build its gravity force through its integral action, which shows up
-in the start-window metrics). An optional ``settle_s`` pre-roll runs the loop
-on the held start point for ``settle_s`` seconds before ``t = 0``; it is
-recorded (``t < 0``) but excluded from the metrics.
+The controller never sees the true state; the recorded true state and the tracking error
+are those at the sampling instants ``t_k``. A run starts at rest exactly on the first desired
+point, the controller and the estimator reset on the first *measurement* (cold integrators: an
+IPID without a model first builds its gravity force by integral action, seen in the
+start-window metrics). An optional ``settle_s`` pre-roll on the held start point is recorded
+(``t < 0``) but excluded from the metrics.
 
 The command line is :mod:`pantograph_control.tools.simulate`.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -43,15 +37,12 @@ from pantograph_control.core.plant_protocol import Plant
 from pantograph_control.core.trajectories import Setpoint
 
 __all__ = [
-    "Plant",
-    "PlantModel",
     "NominalSimulatedPlant",
     "RunMetrics",
     "RunResult",
     "compute_metrics",
     "run_closed_loop",
     "DEFAULT_START_WINDOW_S",
-    "main",
 ]
 
 #: Default length of the start window whose errors are reported separately [s].
@@ -59,10 +50,6 @@ DEFAULT_START_WINDOW_S = 0.1
 
 
 # ----------------------------------------------------------------- plants
-#: Former name of the :class:`~pantograph_control.core.plant_protocol.Plant` protocol.
-PlantModel = Plant
-
-
 class NominalSimulatedPlant:
     """The nominal lumped-mass plant (paper section 5) integrated as a simulated robot.
 
@@ -73,7 +60,7 @@ class NominalSimulatedPlant:
 
     Parameters
     ----------
-    plant : NominalPlant
+    model : NominalPlant
         Provides ``forward_dynamics(q, qd, f)`` [m/s^2]; its ``payload`` is
         the simulated robot's payload.
     rate_hz : float
@@ -93,8 +80,8 @@ class NominalSimulatedPlant:
         From :meth:`step`, if the integrated state leaves the workspace.
     """
 
-    def __init__(self, plant, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
-        self.plant = plant
+    def __init__(self, model, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
+        self.model = model
         self.rate_hz = require_positive("rate_hz", rate_hz)
         self.period_s = 1.0 / self.rate_hz
         if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
@@ -112,7 +99,7 @@ class NominalSimulatedPlant:
     def reset(self, q, qd=None) -> None:
         """Set the state (rest by default), restart the clock and the noise sequence."""
         q = np.array(q, dtype=float)
-        self.plant.kinematics.check_workspace(q, "initial slider position")
+        self.model.kinematics.check_workspace(q, "initial slider position")
         self._q = q
         self._qd = np.zeros(3) if qd is None else np.array(qd, dtype=float)
         self._rng = np.random.default_rng(self._seed)
@@ -121,7 +108,7 @@ class NominalSimulatedPlant:
     def step(self, force) -> None:
         """Advance one control period with ``force`` [N] held (RK4, ``substeps`` steps)."""
         f = np.asarray(force, dtype=float)
-        accel = self.plant.forward_dynamics
+        accel = self.model.forward_dynamics
         h = self.period_s / self.substeps
         q, qd = self._q, self._qd
         for _ in range(self.substeps):
@@ -158,7 +145,7 @@ class NominalSimulatedPlant:
 
     def end_effector(self) -> np.ndarray:
         """True end-effector position [m] (eq. 9-10 from the true slider positions)."""
-        return np.asarray(self.plant.kinematics.forward(self._q), dtype=float)
+        return np.asarray(self.model.kinematics.forward(self._q), dtype=float)
 
 
 # ---------------------------------------------------------------- results
@@ -240,24 +227,10 @@ def compute_metrics(
     start_window_s: float = DEFAULT_START_WINDOW_S,
     wall_time_s: float = math.nan,
 ) -> RunMetrics:
-    """Metrics of :class:`RunMetrics` from time series.
+    """:class:`RunMetrics` of sample times ``t`` [s] (``t < 0``, a settle pre-roll, is ignored), true and desired
+    end-effector positions ``E``, ``E_des`` [m] and applied forces ``f`` [N], each shape (n, 3).
 
-    Parameters
-    ----------
-    t : array_like, shape (n,)
-        Sample times [s]; samples with ``t < 0`` (settle pre-roll) are ignored.
-    E, E_des : array_like, shape (n, 3)
-        True and desired end-effector positions [m].
-    f : array_like, shape (n, 3)
-        Applied slider forces [N].
-    period_s : float
-        Control period [s], for the force rate.
-    force_limit_N : float or 3 floats
-        Saturation limits [N]; ``|f_i| >= limit_i`` counts as saturated.
-    start_window_s : float, optional
-        Start window length [s].
-    wall_time_s : float, optional
-        Stored as is.
+    ``period_s`` [s] steps the force rate; ``|f_i| >= force_limit_N[i]`` [N] counts as saturated.
     """
     t = np.asarray(t, dtype=float)
     keep = t >= 0.0
@@ -362,22 +335,18 @@ def run_closed_loop(
 
     Parameters
     ----------
-    controller : Controller
-        ``reset(q, qd)`` and ``update(t, q, qd, desired) -> f`` [N].
+    controller, estimator, payload_estimator
+        Run by :class:`~pantograph_control.core.control_step.TrackingStep`, the controller node's
+        tick; with an estimator the controller sees its state instead of the measured one; the
+        payload estimator's estimate is recorded in :attr:`RunResult.payload_estimate_kg`.
     trajectory : Trajectory
-        ``sample(t) -> Setpoint`` in slider space; ``end_time_s``.
+        ``sample_many(t)`` in slider space, ``end_time_s``.
     plant : Plant
         The simulated robot, stepping one control period per call.
     rate_hz : float
         Control rate [Hz]; must match the plant's own rate if it has one.
     duration_s : float, optional
         Simulated time after ``t = 0`` [s] (default: the trajectory's end time).
-    estimator : optional
-        ``reset(q, qd)`` and ``update(q_measured, acceleration_hint=None,
-        qd_measured=None) -> (q, qd)`` (:mod:`pantograph_control.core.estimation`);
-        it is given the measured velocity and, as the hint, the desired
-        acceleration of the previous sample. When given, the controller sees
-        its outputs instead of the measured state.
     kinematics : PantographKinematics, optional
         For end-effector positions and the start check (default: the trajectory's).
     settle_s : float, optional
@@ -385,17 +354,9 @@ def run_closed_loop(
     progress : callable, optional
         ``progress(k, n)`` called every 100 samples and at the end.
     start_window_s : float, optional
-        Length of the start window reported separately in the metrics [s].
+        Start window reported apart in the metrics [s].
     force_limit_N : float or 3 floats, optional
         Saturation limits for the metrics (default: ``controller.force_limit_N``).
-    payload_estimator : PayloadEstimator, optional
-        Sets the payload of the controller's model every sample
-        (:mod:`pantograph_control.core.payload_estimation`); its estimate is
-        recorded in :attr:`RunResult.payload_estimate_kg`.
-
-    Returns
-    -------
-    RunResult
 
     Raises
     ------
@@ -404,90 +365,83 @@ def run_closed_loop(
     ConfigError
         For a non-positive rate or duration, or a rate mismatch with the plant.
     """
-    rate_hz = require_positive("rate_hz", rate_hz)
+    rate_hz = _checked_rate(rate_hz, plant)
+    kinematics = kinematics if kinematics is not None else trajectory.kinematics
+    duration_s = require_positive("duration_s", trajectory.end_time_s if duration_s is None else duration_s)
+    settle_s = require_positive("settle_s", settle_s, allow_zero=True)
+    if force_limit_N is None:
+        force_limit_N = getattr(controller, "force_limit_N", np.inf)
+    n_settle = int(round(settle_s * rate_hz))
+    n = n_settle + int(round(duration_s * rate_hz)) + 1  # samples t_0 = -settle_s ... t = duration_s
     period = 1.0 / rate_hz
+    times = (np.arange(n) - n_settle) * period
+    q_des, qd_des, qdd_des = trajectory.sample_many(times)
+    kinematics.check_workspace(q_des[0], f"start of trajectory '{trajectory.name}'")
+    tick = TrackingStep(controller, estimator, payload_estimator)
+    wall0 = time.perf_counter()
+    logs, failure = _run_samples(tick, plant, times, period, (q_des, qd_des, qdd_des), payload_estimator, progress)
+    wall = time.perf_counter() - wall0
+    last = len(logs["q"])
+    E = logs["q"] * np.asarray(kinematics.magnification)
+    E_des = q_des[:last] * np.asarray(kinematics.magnification)
+    metrics = compute_metrics(times[:last], E, E_des, logs["f"], period, force_limit_N,
+                              start_window_s=start_window_s, wall_time_s=wall)
+    return RunResult(
+        t=times[:last], q=logs["q"], qd=logs["qd"], q_meas=logs["q_c"], q_des=q_des[:last], qd_des=qd_des[:last],
+        f=logs["f"], E=E, E_des=E_des, metrics=metrics,
+        controller=str(getattr(controller, "name", type(controller).__name__)),
+        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
+        rate_hz=rate_hz, failure=failure, payload_estimate_kg=logs.get("payload"),
+    )
+
+
+def _checked_rate(rate_hz: float, plant) -> float:
+    """``rate_hz`` [Hz], checked positive and equal to the plant's own control rate if it has one."""
+    rate_hz = require_positive("rate_hz", rate_hz)
     plant_rate = getattr(plant, "rate_hz", None)
     if plant_rate is None and getattr(plant, "control_period_s", None):
         plant_rate = 1.0 / plant.control_period_s
     if plant_rate is not None and abs(float(plant_rate) - rate_hz) > 1e-9 * rate_hz:
         raise ConfigError(f"rate_hz = {rate_hz} Hz differs from the plant's control rate {plant_rate} Hz")
-    kinematics = kinematics if kinematics is not None else trajectory.kinematics
-    if duration_s is None:
-        duration_s = trajectory.end_time_s
-    duration_s = require_positive("duration_s", duration_s)
-    settle_s = require_positive("settle_s", settle_s, allow_zero=True)
-    if force_limit_N is None:
-        force_limit_N = getattr(controller, "force_limit_N", np.inf)
+    return rate_hz
 
-    n_settle = int(round(settle_s * rate_hz))
-    n = n_settle + int(round(duration_s * rate_hz)) + 1  # samples t_0 = -settle_s ... t = duration_s
-    times = (np.arange(n) - n_settle) * period
-    q_des_all, qd_des_all, qdd_des_all = trajectory.sample_many(times)
-    start_q = q_des_all[0]
-    kinematics.check_workspace(start_q, f"start of trajectory '{trajectory.name}'")
 
-    mag = np.asarray(kinematics.magnification)
-    q_log = np.full((n, 3), np.nan)
-    qd_log = np.full((n, 3), np.nan)
-    qc_log = np.full((n, 3), np.nan)
-    f_log = np.full((n, 3), np.nan)
+def _run_samples(tick: TrackingStep, plant, times, period: float, desired, payload_estimator,
+                 progress) -> tuple[dict, str | None]:
+    """Start the plant at rest on the first desired point, then measure, tick and step it at every sample.
 
-    plant.reset(start_q, np.zeros(3))
+    Returns the logs up to the last good sample (``q``, ``qd``: true state; ``q_c``: what the
+    controller saw; ``f``: the force; ``payload``: estimate and applied payload [kg]) and why the
+    run stopped early (None: it did not).
+    """
+    q_des, qd_des, qdd_des = desired
+    n = len(times)
+    names = ("q", "qd", "q_c", "f") + (() if payload_estimator is None else ("payload",))
+    logs = {name: np.full((n, 2 if name == "payload" else 3), np.nan) for name in names}
+    plant.reset(q_des[0], np.zeros(3))
     q_m, qd_m = plant.measure()
-    tick = TrackingStep(controller, estimator, payload_estimator)
-    payload_log = None if payload_estimator is None else np.full((n, 2), np.nan)
     tick.reset(q_m, qd_m)
-
-    failure = None
-    wall0 = time.perf_counter()
-    last = n
+    failure, last = None, n
     for k in range(n):
-        t_k = times[k]
         if k > 0:
             q_m, qd_m = plant.measure()
-        desired = Setpoint(q_des_all[k], qd_des_all[k], qdd_des_all[k])
         # The same tick the controller node runs (control_step.TrackingStep).
-        result_k = tick.step(t_k, q_m, qd_m, desired)
-        f, q_c = result_k.force_N, result_k.q_used_m
-        q_log[k], qd_log[k] = plant.true_state()
-        qc_log[k] = q_c
-        f_log[k] = f
-        if payload_log is not None:
-            payload_log[k] = payload_estimator.estimate_kg, payload_estimator.applied_kg
+        result = tick.step(times[k], q_m, qd_m, Setpoint(q_des[k], qd_des[k], qdd_des[k]))
+        logs["q"][k], logs["qd"][k] = plant.true_state()
+        logs["q_c"][k] = result.q_used_m
+        logs["f"][k] = result.force_N
+        if payload_estimator is not None:
+            logs["payload"][k] = payload_estimator.estimate_kg, payload_estimator.applied_kg
         if k == n - 1:
             break
         try:
-            plant.step(f)
+            plant.step(result.force_N)
         except (WorkspaceError, ValueError) as exc:  # the robot ran away: a result, not a crash
-            failure = f"plant failed at t = {t_k + period:.4f} s: {exc}"
+            failure = f"plant failed at t = {times[k] + period:.4f} s: {exc}"
             last = k + 1
             break
         if progress is not None and k % 100 == 0:
             progress(k, n)
-    wall = time.perf_counter() - wall0
     if progress is not None:
         progress(n, n)
-
-    sl = slice(0, last)
-    E = q_log[sl] * mag
-    E_des = q_des_all[sl] * mag
-    metrics = compute_metrics(
-        times[sl], E, E_des, f_log[sl], period, force_limit_N, start_window_s=start_window_s, wall_time_s=wall
-    )
-    return RunResult(
-        t=times[sl],
-        q=q_log[sl],
-        qd=qd_log[sl],
-        q_meas=qc_log[sl],
-        q_des=q_des_all[sl],
-        qd_des=qd_des_all[sl],
-        f=f_log[sl],
-        E=E,
-        E_des=E_des,
-        metrics=metrics,
-        controller=str(getattr(controller, "name", type(controller).__name__)),
-        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
-        rate_hz=rate_hz,
-        failure=failure,
-        payload_estimate_kg=None if payload_log is None else payload_log[sl],
-    )
+    return {name: log[:last] for name, log in logs.items()}, failure

@@ -19,7 +19,7 @@ This module imports no PyBullet and no rclpy.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Mapping
 
 import numpy as np
@@ -52,19 +52,17 @@ PAPER_TRAJECTORIES = ("quintic", "sine_2", "sine_6", "sine_20", "pick_and_place"
 
 
 def controller_names() -> tuple[str, ...]:
-    """Every controller the core offers, in its order (the names of its controller registry)."""
-    from pantograph_control.core import controllers
+    """Every registered controller, in the registry's order."""
+    from pantograph_control.core.controllers import CONTROLLERS
 
-    registry = getattr(controllers, "CONTROLLERS", None)
-    return tuple(registry) if registry is not None else tuple(controllers.CONTROLLER_NAMES)
+    return tuple(CONTROLLERS)
 
 
 def trajectory_names() -> tuple[str, ...]:
-    """Every trajectory the core can build (the names of its trajectory registry)."""
-    from pantograph_control.core import trajectories
+    """Every registered trajectory."""
+    from pantograph_control.core.trajectories import TRAJECTORIES
 
-    registry = getattr(trajectories, "TRAJECTORIES", None)
-    return tuple(registry) if registry is not None else tuple(trajectories.TRAJECTORY_NAMES)
+    return tuple(TRAJECTORIES)
 
 
 #: Distribution kinds of the ``robustness:`` section.
@@ -301,16 +299,8 @@ class World:
     noise_seed: int
 
     def parameters(self) -> dict:
-        """The drawn parameters as a JSON-able dict (in :data:`DRAW_ORDER`, then the noise seed)."""
-        return {
-            "trajectory": self.trajectory,
-            "speed_scale": self.speed_scale,
-            "payload_kg": self.payload_kg,
-            "noise_variance_m2": self.noise_variance_m2,
-            "delay_periods": self.delay_periods,
-            "link_mass_scale": dict(self.link_mass_scale),
-            "noise_seed": self.noise_seed,
-        }
+        """The drawn parameters as a JSON-able dict (every field but ``sample``, in field order)."""
+        return {name: value for name, value in asdict(self).items() if name != "sample"}
 
     @property
     def mean_link_mass_scale(self) -> float:
