@@ -451,7 +451,7 @@ def test_flush_tiny_zeroes_subnormal_magnitudes_only():
     from pantograph_sim.plant import flush_tiny
 
     values = [1e-311, -4.9e-324, -1e-305, 1e-299, 0.5, 0.0]
-    assert flush_tiny(values).tolist() == [0.0, 0.0, 0.0, 1e-299, 0.5, 0.0]
+    assert flush_tiny(values) == [0.0, 0.0, 0.0, 1e-299, 0.5, 0.0]
     assert values[0] == 1e-311  # a copy
 
 
