@@ -1,15 +1,10 @@
 """The plant node's loop without ROS: command rules, holding-brake watchdog and the plant clock.
 
-:class:`PlantLoop` owns everything the plant node decides: which force commands
-are accepted (names, sizes, finite values, stamps), when the plant steps, the
-holding brake's state machine, and (:func:`resolve_start_point`) where it starts. Times are integer
-nanoseconds on a monotonic clock (``now_ns``), inputs are plain sequences, and
-each entry point returns a :class:`LoopOutput` saying what to publish, so a
-unit test drives it in milliseconds with a fake clock (``test/test_plant_loop.py``).
-The node only converts messages and reads the clock. The rules are stated in
-``docs/reliability.md``; the real-time clock in ``docs/ros_interface.md``.
-
-This module imports no rclpy and no PyBullet (the plant is passed in).
+:class:`PlantLoop` decides which force commands are accepted, when the plant steps and the
+holding brake's state; :func:`resolve_start_point` where it starts. Times are integer nanoseconds
+on a monotonic clock, and each entry point returns a :class:`LoopOutput` saying what to publish,
+so a fake clock drives it in tests. Rules: ``docs/reliability.md``; the real-time clock:
+``docs/ros_interface.md``. No rclpy, no PyBullet (the plant is passed in).
 """
 
 from __future__ import annotations
@@ -23,28 +18,14 @@ import numpy as np
 
 from pantograph_sim.urdf import SLIDER_JOINTS
 
-__all__ = [
-    "MAX_CATCH_UP_STEPS",
-    "MIN_REAL_TIME_FACTOR",
-    "RTF_WINDOW_NS",
-    "CommandRefused",
-    "PlantSample",
-    "LoopOutput",
-    "NOTHING",
-    "check_force_command",
-    "resolve_start_point",
-    "PlantLoop",
-]
+__all__ = ["MAX_CATCH_UP_STEPS", "MIN_REAL_TIME_FACTOR", "RTF_WINDOW_NS", "CommandRefused", "PlantSample",
+           "LoopOutput", "NOTHING", "check_force_command", "resolve_start_point", "PlantLoop"]
 
-#: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-].
-#: Three replays a tick up to two periods late in full (timer lateness on a loaded machine is about a
-#: period at the median) and bounds a tick's physics to three periods. A machine on which a period
-#: costs more than the period can never clear a backlog: replaying more per tick only makes each tick
-#: longer and the states rarer (the catch-up spiral); dropping keeps the states coming, in slow motion.
+#: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-]
+#: (replaying more only makes each tick longer on a machine that cannot keep up: the catch-up spiral).
 MAX_CATCH_UP_STEPS = 3
 
 #: Real time: below this simulated-per-wall time over :data:`RTF_WINDOW_NS`, the plant reports ERROR [-].
-#: 0.95: more than 5 % of the periods dropped, far above the odd late tick of a machine that holds.
 MIN_REAL_TIME_FACTOR = 0.95
 
 #: Real time: wall time over which the real-time factor is measured [ns].
@@ -62,9 +43,8 @@ class CommandRefused(ValueError):
 def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.ndarray:
     """The force [N] (x, y, z) of a command with joint ``names`` and ``effort``.
 
-    Reordered names are refused, not reordered: the one producer (the
-    controller) always sends ``slider_x, slider_y, slider_z``, so another order
-    means another producer (``docs/reliability.md``).
+    Reordered names are refused, not reordered: another order means another producer
+    (``docs/reliability.md``).
 
     Raises
     ------
@@ -86,10 +66,8 @@ def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.nda
 def resolve_start_point(initial_position_m, trajectory_name: str, trajectory_settings, kinematics) -> np.ndarray:
     """The plant's initial slider configuration [m]: ``initial_position_m``, or the trajectory's start.
 
-    All zeros means the desired point at t = 0 of trajectory ``trajectory_name``
-    (what the in-process loop starts from). This builds the trajectory, which
-    takes milliseconds to a quarter second for long ones: call it once at
-    start-up, never on the stepping path.
+    All zeros means the desired point at t = 0 of trajectory ``trajectory_name``. Builds the
+    trajectory: call it at start-up, never on the stepping path.
 
     Raises
     ------
@@ -126,15 +104,8 @@ class PlantSample:
 class LoopOutput:
     """What the node publishes after a call into :class:`PlantLoop`.
 
-    Attributes
-    ----------
-    state : PlantSample or None
-        A state to publish (``joint_states``, ``end_effector``; ``/clock`` in lockstep).
-    repeat : bool
-        ``state`` is the previous one again (lockstep resend): ``/clock`` and
-        ``joint_states`` only, nothing else is published twice.
-    report : bool
-        Publish the diagnostics now (the brake engaged or the plant stopped).
+    ``state``: a state to publish, or None; ``repeat``: it is the previous one again (lockstep
+    resend: ``/clock`` and ``joint_states`` only); ``report``: publish the diagnostics now.
     """
 
     state: PlantSample | None = None
@@ -165,44 +136,31 @@ class PlantLoop:
     Parameters
     ----------
     plant : pantograph_sim.plant.Plant or alike
-        Stepped with ``step(force or None)``; also ``measure``, ``end_effector``,
-        ``engage_brake``, ``release_brake``, ``set_payload``, ``payload_kg``,
-        ``last_force_N``, ``brake_force_applied_N``, ``closure_error_m``.
+        Stepped with ``step(force or None)``; its brake, payload and measurements are used too.
     period_ns : int
         Control period T [ns]: one ``plant.step`` each.
     lockstep : bool
-        Lockstep: one step per command that answers the newest state. Real time:
-        step ``k`` is due at ``epoch + k T`` on the monotonic clock.
+        One step per command answering the newest state; otherwise real time (step ``k`` due at
+        ``epoch + k T`` on the monotonic clock).
     command_timeout_s : float
         Real time: a command older than this [s], or none for this long, engages the brake.
     resend_after_ns : int
         Lockstep: publish the newest state again after this long without a new one [ns].
-    max_catch_up_steps : int
-        Real time: at most this many periods are stepped in one tick (:data:`MAX_CATCH_UP_STEPS`).
-    min_real_time_factor : float
-        Real time: the plant is degraded (status ERROR, one error line logged) while the simulated
-        time it advanced over the last :data:`RTF_WINDOW_NS` of wall time is below this share of it.
+    max_catch_up_steps, min_real_time_factor
+        Real time: :data:`MAX_CATCH_UP_STEPS`, :data:`MIN_REAL_TIME_FACTOR`.
     logger : optional
-        An rclpy-style logger (``info``/``warning``/``error(message, **kwargs)``); refusals
-        are logged with ``throttle_duration_sec=1.0``.
+        An rclpy-style logger; refusals are logged with ``throttle_duration_sec=1.0``.
 
     Notes
     -----
-    Real-time clock: the state due at ``now_ns`` is the one at deadline
-    ``(now_ns - epoch) // T``, counted from the epoch, never from timer periods, so
-    the plant neither drifts nor loses a period to a late tick. A tick integrates
-    every period up to that deadline with the newest command held (zero-order hold,
-    as a drive holds its last set-point) and publishes that one state: across
-    processes the period just ended is integrated at the tick, with the command
-    that arrived during it; with the loop closed in the process, :meth:`advance`
-    integrates it right after the controller answered, and the tick only publishes.
-    A late tick skips the states of the deadlines it missed (``late_ticks``,
-    ``catch_up_steps``); a backlog above ``max_catch_up_steps`` is dropped
-    (``dropped_steps``, ``backlog_drops``) and the epoch moves by the dropped
-    periods, so stamps stay on wall time and in order: the plant runs in slow motion
-    instead of falling further behind. Every :data:`RTF_WINDOW_NS` the real-time factor
-    (simulated time advanced / wall time) is measured; below ``min_real_time_factor``
-    the plant reports itself degraded until a window holds again.
+    Real time: the state due at ``now_ns`` is the one at deadline ``(now_ns - epoch) // T``
+    (counted from the epoch: no drift, no period lost to a late tick). A tick integrates every
+    period up to it with the newest command held (zero-order hold) and publishes that state; with
+    the loop closed in the process :meth:`advance` integrates right after the controller answered.
+    A late tick skips the missed states (``late_ticks``, ``catch_up_steps``); a backlog above
+    ``max_catch_up_steps`` is dropped (``dropped_steps``, ``backlog_drops``) and the epoch moves on:
+    slow motion instead of falling behind. The real-time factor is measured every
+    :data:`RTF_WINDOW_NS`; below ``min_real_time_factor`` the plant reports itself degraded.
     """
 
     def __init__(self, plant, period_ns: int, *, lockstep: bool, command_timeout_s: float,
@@ -245,10 +203,9 @@ class PlantLoop:
 
     # ----------------------------------------------------------------- start
     def start(self, now_ns: int, stamp_now_ns: int = 0) -> LoopOutput:
-        """Start the clock at monotonic ``now_ns``; ``stamp_now_ns`` is the stamp clock's time then.
+        """Start the clock at monotonic ``now_ns`` (stamp clock: ``stamp_now_ns``); lockstep: the state at 0.
 
-        Lockstep: returns the state at stamp 0. Real time: step ``k`` is due at
-        ``now_ns + k T`` and is stamped ``stamp_now_ns + k T``; the watchdog counts from now.
+        Real time: step ``k`` is due at ``now_ns + k T``, stamped ``stamp_now_ns + k T``.
         """
         self._last_output_ns = now_ns
         if self.lockstep:
@@ -264,10 +221,7 @@ class PlantLoop:
         return self._epoch_ns + (self._published_steps + 1) * self.period_ns
 
     def lateness_ns(self, now_ns: int) -> int:
-        """Real time: how long after the first deadline whose state is not published monotonic ``now_ns`` is [ns].
-
-        At a tick: how late it is (a period or more: states were skipped); negative before the deadline.
-        """
+        """Real time: ``now_ns`` minus the first unpublished deadline [ns] (a period or more: states skipped)."""
         return int(now_ns - self.next_deadline_ns())
 
     def sim_time_ns(self) -> int:
@@ -324,11 +278,7 @@ class PlantLoop:
         return NOTHING
 
     def tick(self, now_ns: int) -> LoopOutput:
-        """Real time: the state at the newest deadline passed by monotonic ``now_ns`` (see the class notes).
-
-        Integrates the periods not yet integrated up to that deadline with the command held
-        (none after :meth:`advance`, one on time, more when late), then returns the state to publish.
-        """
+        """Real time: integrate up to the newest deadline passed by ``now_ns`` and return its state (class notes)."""
         if self.failure is not None:
             return NOTHING
         index = (now_ns - self._epoch_ns) // self.period_ns  # deadlines passed, in steps since the epoch
@@ -395,13 +345,10 @@ class PlantLoop:
         return (was is None) != (self.degraded is None)
 
     def advance(self) -> LoopOutput:
-        """Real time, the loop closed in this process: integrate the period after the state just published.
+        """Real time, loop closed in this process: integrate the period after the state just published.
 
-        Called once the in-process controller answered that state (``command`` in the same
-        tick), so its command acts from the state's deadline on: the discrete loop of lockstep
-        and of the in-process study (no period of delay), and the next :meth:`tick` publishes
-        at its deadline without stepping first. Without a state published since the last
-        call, nothing is integrated.
+        Called once the in-process controller answered that state, so its command acts from the
+        state's deadline on (no period of delay, as lockstep). Nothing without a new state published.
         """
         if self.failure is not None or self.lockstep or self.steps != self._published_steps:
             return NOTHING
