@@ -11,10 +11,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-__all__ = ["UNNAMED", "ExclusiveSource", "source_node"]
-
-#: The identity of a command that names no source (an empty ``header.frame_id``).
-UNNAMED = ""
+__all__ = ["ExclusiveSource", "source_node"]
 
 
 def source_node(source: str) -> str:

@@ -1,25 +1,16 @@
 """The Foxglove live view's plain logic (no rclpy): its settings, the 3D scene, the series and the parameter map.
 
-``pantograph_control/nodes/view_node.py`` subscribes to the nodes' topics and hands
-what it receives here; this module turns it into what the Foxglove SDK's server sends:
-
-- :class:`SceneBuilder`: a :class:`~pantograph_sim.live_view.MechanismFrame` (links,
-  sliders, E and the recent desired and actual paths of E) and the payload as a
-  ``foxglove.SceneUpdate`` in frame ``world``, drawn with the sizes and colours of the
-  RViz markers (:data:`~pantograph_sim.live_view.PART_STYLES`);
-- :class:`~pantograph_sim.live_view.StampGrid` (re-exported): one sample per period of stamp
-  time (simulated time in lockstep), so a 1 kHz topic is plotted at ``view.series_hz``;
-- :func:`error_sample`, :func:`force_sample`, :func:`health_sample`: the JSON series;
-- :class:`ParameterMap`: Foxglove parameter names <-> the nodes' ROS parameters, with
-  the values converted both ways and read-only keys marked.
-
-The Foxglove SDK is imported by :class:`SceneBuilder` only, so the rest runs without it.
+``pantograph_control/nodes/view_node.py`` hands what it receives here: :class:`SceneBuilder` draws a
+:class:`~pantograph_sim.live_view.MechanismFrame` as a ``foxglove.SceneUpdate`` (the RViz markers'
+sizes and colours); :func:`error_sample`, :func:`force_sample`, :func:`health_sample` are the JSON
+series; :class:`ParameterMap` maps Foxglove parameter names to the nodes' ROS parameters. The
+stamp grid (:class:`~pantograph_sim.live_view.StampGrid`) and the CDR readers
+(:mod:`pantograph_sim.cdr`) are re-exported. Only :class:`SceneBuilder` imports the Foxglove SDK.
 """
 
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
@@ -27,10 +18,12 @@ import numpy as np
 
 from pantograph_control.core.config import ConfigError, mapping_to_dataclass
 from pantograph_control.core.schema import check_fields, param
+from pantograph_sim.cdr import cdr_joint_state, cdr_stamp_ns, cdr_vector3_stamped  # noqa: F401 - re-exported
 from pantograph_sim.live_view import PART_STYLES, MechanismFrame, StampGrid  # noqa: F401 - StampGrid re-exported
 
-__all__ = ["ViewSettings", "SceneBuilder", "StampGrid", "TakePacer", "cdr_stamp_ns", "CdrReader", "cdr_vector3_stamped", "cdr_joint_state", "error_sample", "force_sample", "payload_sample",
-           "health_sample", "diagnostic_log_level", "ParameterMap", "READ_ONLY_SUFFIX", "JSON_SCHEMAS"]
+__all__ = ["ViewSettings", "SceneBuilder", "StampGrid", "TakePacer", "cdr_stamp_ns", "cdr_vector3_stamped",
+           "cdr_joint_state", "error_sample", "force_sample", "payload_sample", "health_sample",
+           "diagnostic_log_level", "ParameterMap", "READ_ONLY_SUFFIX", "JSON_SCHEMAS"]
 
 #: Appended to the Foxglove name of a read-only ROS parameter (the protocol has no read-only flag).
 READ_ONLY_SUFFIX = " (read-only)"
@@ -74,95 +67,6 @@ class ViewSettings:
     def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "ViewSettings":
         """Validate the ``view:`` mapping (unknown keys are an error; missing ones take the defaults)."""
         return mapping_to_dataclass(cls, mapping, "view")
-
-
-def cdr_stamp_ns(raw: bytes) -> int:
-    """``header.stamp`` [ns] of a serialized message that starts with a ``std_msgs/Header``.
-
-    The CDR encapsulation (4 bytes: big- or little-endian) is followed by the stamp's
-    ``int32 sec`` and ``uint32 nanosec``; reading them costs nothing next to a
-    deserialization, so the view deserializes only the samples its grid keeps.
-
-    Raises
-    ------
-    ValueError
-        If ``raw`` is too short or not CDR.
-    """
-    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
-        raise ValueError(f"not a CDR message with a header ({len(raw)} bytes, starting {bytes(raw[:4])!r})")
-    sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
-    return sec * 1_000_000_000 + nanosec
-
-
-class CdrReader:
-    """Reads the fields of a serialized (CDR, XCDR1) message in order, without building the message.
-
-    What the view needs of its two fast inputs is a few numbers; rclpy's deserialization
-    builds the message object (its header, time and arrays), several times the cost.
-    Alignment is to the field's size, counted from the end of the 4-byte encapsulation.
-
-    Raises
-    ------
-    ValueError
-        If ``raw`` is not CDR or ends before a field.
-    """
-
-    def __init__(self, raw: bytes):
-        if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):
-            raise ValueError(f"not a CDR message ({len(raw)} bytes, starting {bytes(raw[:4])!r})")
-        self.raw = raw
-        self.end = "<" if raw[1] == 1 else ">"
-        self.offset = 4
-
-    def _take(self, fmt: str, size: int, count: int = 1) -> tuple:
-        start = 4 + -(-(self.offset - 4) // size) * size  # aligned
-        stop = start + size * count
-        if stop > len(self.raw):
-            raise ValueError(f"CDR message of {len(self.raw)} bytes ends before byte {stop}")
-        self.offset = stop
-        return struct.unpack_from(f"{self.end}{count}{fmt}", self.raw, start)
-
-    def stamp_ns(self) -> int:
-        """A ``builtin_interfaces/Time`` [ns]."""
-        sec, nanosec = self._take("i", 4, 2)
-        return sec * 1_000_000_000 + (nanosec & 0xFFFFFFFF)
-
-    def string(self) -> str:
-        """A string (its length counts the terminating NUL)."""
-        (length,) = self._take("I", 4)
-        if self.offset + length > len(self.raw):
-            raise ValueError(f"CDR string of {length} bytes past the end of the message ({len(self.raw)} bytes)")
-        text = bytes(self.raw[self.offset:self.offset + max(0, length - 1)]).decode("utf-8", "replace")
-        self.offset += length
-        return text
-
-    def strings(self) -> list[str]:
-        """A sequence of strings."""
-        (count,) = self._take("I", 4)
-        return [self.string() for _ in range(count)]
-
-    def doubles(self, count: int | None = None) -> tuple:
-        """``count`` float64 values, or a sequence of them (its length first) when ``count`` is None."""
-        if count is None:
-            (count,) = self._take("I", 4)
-        return self._take("d", 8, count) if count else ()
-
-
-def cdr_vector3_stamped(raw: bytes) -> tuple[int, tuple]:
-    """``(header.stamp [ns], (x, y, z))`` of a serialized ``geometry_msgs/Vector3Stamped``."""
-    reader = CdrReader(raw)
-    stamp_ns = reader.stamp_ns()
-    reader.string()  # frame_id
-    return stamp_ns, reader.doubles(3)
-
-
-def cdr_joint_state(raw: bytes) -> tuple[int, list[str], tuple, tuple, tuple]:
-    """``(header.stamp [ns], name, position, velocity, effort)`` of a serialized ``sensor_msgs/JointState``."""
-    reader = CdrReader(raw)
-    stamp_ns = reader.stamp_ns()
-    reader.string()  # frame_id
-    names = reader.strings()
-    return stamp_ns, names, reader.doubles(), reader.doubles(), reader.doubles()
 
 
 class TakePacer:
