@@ -1,16 +1,53 @@
-"""What the benches share: the median thread CPU of a call, and writing a result file.
+"""What the benches share: the paths, the command line, the nominal ID call, timing loops and result files.
 
-Imported as ``_common`` (a bench run as ``python bench/<name>.py`` has bench/ on its path). The unit
-of the figures in ID calls is :func:`pantograph_control.core.loop_health.measure_nominal_id_call_ns`.
+Imported as ``_common`` (a bench run as ``python bench/<name>.py`` has bench/ on its path); importing it
+puts the checkout and test/ (the ROS harness) on the path too. The unit of the figures in ID calls is
+:func:`pantograph_control.core.loop_health.measure_nominal_id_call_ns`, timed in the same run.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "results"
+for _folder in (ROOT / "test", ROOT):  # run from a checkout
+    if str(_folder) not in sys.path:
+        sys.path.insert(0, str(_folder))
+
+
+def bench_parser(doc: str, result: str | None = None, no_write: bool = False) -> argparse.ArgumentParser:
+    """A parser described by ``doc``'s first line, with ``--out`` (default ``bench/results/<result>``)."""
+    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    if result is not None:
+        parser.add_argument("--out", type=Path, default=RESULTS / result)
+    if no_write:
+        parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
+    return parser
+
+
+def command_line(script: str, argv) -> str:
+    """How the bench was run: ``python bench/<script> <arguments>``."""
+    return f"python bench/{script} " + " ".join(argv if argv is not None else sys.argv[1:])
+
+
+def ros_domain() -> None:
+    """Give this run a ROS domain of its own unless one is set (1 to 100, from the process id)."""
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+
+
+def id_call_us(calls: int = 2000, clock=time.thread_time_ns) -> float:
+    """The nominal inverse-dynamics call [us] (on ``clock``), timed now: the unit of the ID-call figures."""
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
+
+    return measure_nominal_id_call_ns(calls, clock) * 1e-3
 
 
 def median_thread_cpu_ns(fn, repeats: int, inner: int = 1) -> float:
@@ -22,6 +59,30 @@ def median_thread_cpu_ns(fn, repeats: int, inner: int = 1) -> float:
             fn()
         per_call[k] = (time.thread_time_ns() - start) / inner
     return float(np.median(per_call))
+
+
+def summary(values, unit: str, scale: float, digits: int | None = None, prefix: str = "") -> dict:
+    """``n`` and the median, p99 and max of ``values`` times ``scale``, keyed ``{prefix}median_{unit}`` ..."""
+    v = np.asarray(values, dtype=float) * scale
+    row = {f"{prefix}median_{unit}": float(np.median(v)), f"{prefix}p99_{unit}": float(np.percentile(v, 99)),
+           f"{prefix}max_{unit}": float(v.max())}
+    if digits is not None:
+        row = {key: round(value, digits) for key, value in row.items()}
+    return row if prefix else {"n": int(v.size), **row}
+
+
+def spin_for(executor, seconds: float, until=None, timeout_sec: float = 0.05) -> None:
+    """Spin ``executor`` for ``seconds`` of wall time, or until ``until()`` holds."""
+    end = time.monotonic() + seconds
+    while (until is None or not until()) and time.monotonic() < end:
+        executor.spin_once(timeout_sec=timeout_sec)
+
+
+def process_cpu_s(pid: int) -> float:
+    """CPU time of process ``pid`` so far, all its threads (user + system, ``/proc/<pid>/stat``) [s]."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as stream:
+        fields = stream.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
 
 
 def write_result(path: Path, result: dict, **json_options) -> None:

@@ -15,19 +15,13 @@ Run::
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
-from pantograph_control.core.loop_health import nominal_id_call_ns  # noqa: E402
-from pantograph_control.tools.schedule_study import run_scheduled, step_delay  # noqa: E402
-
-from _common import write_result  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results" / "gain_schedule.json"
+from _common import bench_parser, write_result
+from pantograph_control.core.loop_health import nominal_id_call_ns
+from pantograph_control.tools.schedule_study import run_scheduled, step_delay
 
 
 def _mm(x: float) -> str:
@@ -35,14 +29,12 @@ def _mm(x: float) -> str:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "gain_schedule.json", no_write=True)
     parser.add_argument("--delays", default="2,3,4,5,6,7,8")
     parser.add_argument("--plants", default="nominal,pybullet")
     parser.add_argument("--steps", default="0.3,1.0", help="times [s] at which the delay grows")
     parser.add_argument("--duration", type=float, default=1.5, help="simulated time of each run [s]")
     parser.add_argument("--trajectory", default="sine_6")
-    parser.add_argument("--no-write", action="store_true")
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     id_ns = nominal_id_call_ns()
     rows, lines = [], ["| plant | delay from t | d | with the schedule [mm] | d-design [mm] | ratio | "

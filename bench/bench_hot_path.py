@@ -9,7 +9,7 @@ Run (from the repository root, venv active)::
    window layout), and the 20 Hz side jobs of the composed process: the trajectory node's window
    (``SetpointStream.window``), the controller's screen (``ControlLoop.screen``, outside the plant's
    lock) and merge (``ControlLoop.add_window``, under it).
-2. With ROS: bench/bench_realtime.py's ``hot_path_profile``, the composed process's hops per tick
+2. With ROS: bench/_hot_path_profile.py's ``hot_path_profile``, the composed process's hops per tick
    and its side jobs (diagnostics, collections, parameter builds), wall and thread CPU.
 
 Every figure is also given in nominal ID calls: the median time of
@@ -20,20 +20,14 @@ issue 17's budgets: at most 35 calls for the whole tick, 0.2 ms for any side job
 
 from __future__ import annotations
 
-import argparse
 import copy
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-from _common import write_result  # noqa: E402
+from _common import ROOT, bench_parser, command_line, ros_domain, summary, write_result
 
 CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("ffopid", "kalman"),
          ("ffopid", "kalman_disturbance"))
@@ -60,9 +54,7 @@ def _document(controller: str, estimator: str) -> dict:
 
 
 def _stats(ns, id_ns: float) -> dict:
-    v = np.asarray(ns, dtype=float)
-    row = {"n": int(v.size), "median_us": float(np.median(v)) * 1e-3, "p99_us": float(np.percentile(v, 99)) * 1e-3,
-           "max_us": float(v.max()) * 1e-3}
+    row = summary(ns, "us", 1e-3)
     row |= {f"{key[:-3]}_id_calls": row[key] * 1e3 / id_ns for key in list(row) if key.endswith("_us")}
     return {key: round(value, 2) if isinstance(value, float) else value for key, value in row.items()}
 
@@ -121,14 +113,13 @@ def controller_side(ticks: int) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = bench_parser(__doc__, "hot_path.json")
     parser.add_argument("--ticks", type=int, default=4000, help="control ticks per case without ROS")
     parser.add_argument("--duration", type=float, default=5.0, help="seconds of the composed ROS profile")
     parser.add_argument("--no-ros", action="store_true", help="only the part without ROS")
-    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "hot_path.json")
     args = parser.parse_args(argv)
-    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
-    result = {"command": "python bench/bench_hot_path.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+    ros_domain()
+    result = {"command": command_line("bench_hot_path.py", argv),
               "cpu_count": os.cpu_count(), "load_average_before": os.getloadavg()}
     result["controller_side"] = controller_side(args.ticks)
     print("controller side without ROS (thread CPU; median / p99 / max, us and nominal ID calls):")
@@ -139,7 +130,7 @@ def main(argv=None) -> int:
                 print(f"    {name:62s} {row['median_us']:7.1f} {row['p99_us']:7.1f} {row['max_us']:7.1f} us   "
                       f"{row['median_id_calls']:5.1f} {row['p99_id_calls']:5.1f} {row['max_id_calls']:5.1f} ID")
     if not args.no_ros:
-        from bench_realtime import hot_path_profile, print_hot_path
+        from _hot_path_profile import hot_path_profile, print_hot_path
 
         result["hot_path_profile"] = hot_path_profile(ROOT / "config" / "pantograph.yaml", args.duration)
         print_hot_path(result["hot_path_profile"])

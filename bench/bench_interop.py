@@ -14,29 +14,18 @@ Run::
 
 from __future__ import annotations
 
-import argparse
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from pantograph_control.core.config import TABLE1_MASSES  # noqa: E402
-from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
-from pantograph_control.core.loop_health import measure_nominal_id_call_ns  # noqa: E402
-
-from _common import median_thread_cpu_ns, write_result  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results" / "interop.json"
+from _common import bench_parser, median_thread_cpu_ns, write_result
+from pantograph_control.core.config import TABLE1_MASSES
+from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "interop.json", no_write=True)
     parser.add_argument("--repeats", type=int, default=200, help="timed batches per case")
     parser.add_argument("--inner", type=int, default=50, help="calls per timed batch")
-    parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
 
     from sensor_msgs.msg import JointState

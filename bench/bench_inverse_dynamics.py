@@ -14,21 +14,15 @@ Run::
 
 from __future__ import annotations
 
-import argparse
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
-from pantograph_control.core.config import TABLE1_MASSES  # noqa: E402
-from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
-
-from _common import write_result  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results" / "inverse_dynamics.json"
+from _common import bench_parser, write_result
+from pantograph_control.core.config import TABLE1_MASSES
+from pantograph_control.core.dynamics import NominalPlant
 
 
 def _states(plant: NominalPlant, count: int, seed: int = 1):
@@ -61,11 +55,9 @@ def _time(fn, states, repeats: int, inner: int) -> dict:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "inverse_dynamics.json", no_write=True)
     parser.add_argument("--repeats", type=int, default=2000, help="timed batches per case")
     parser.add_argument("--inner", type=int, default=20, help="calls per timed batch")
-    parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
 
     plant = NominalPlant(TABLE1_MASSES, payload=4.0)

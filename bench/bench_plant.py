@@ -29,22 +29,16 @@ import math
 import os
 import platform
 import subprocess
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from pantograph_control.core.config import Rates  # noqa: E402
-from pantograph_control.core.settings import load_settings  # noqa: E402
-from pantograph_sim import plant as plant_module  # noqa: E402
-from pantograph_sim.urdf import load_sections  # noqa: E402
-
-from _common import write_result  # noqa: E402
+from _common import ROOT, bench_parser, id_call_us, write_result
+from pantograph_control.core.config import Rates
+from pantograph_control.core.settings import load_settings
+from pantograph_sim import plant as plant_module
+from pantograph_sim.urdf import load_sections
 
 CENTER_M = np.array([0.1487, 0.0031, 0.0])
 AMPLITUDE_M = np.array([0.006, 0.008, 0.012])
@@ -53,14 +47,6 @@ KP_N_M, KD_N_S_M = 3.0e5, 6.0e3
 #: Static holding force at CENTER_M [N] (lumped-model gravity; constant feed-forward).
 GRAVITY_FF_N = np.array([-164.976, -199.040, 0.0])
 PAYLOAD_KG = 4.0
-RESULTS = ROOT / "bench" / "results" / "plant.json"
-
-
-def id_call_us() -> float:
-    """Median thread CPU time [us] of one nominal inverse-dynamics call, now (the unit of the ID-call figures)."""
-    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
-
-    return measure_nominal_id_call_ns(8000) * 1e-3
 
 
 def load_revision(rev: str):
@@ -145,7 +131,7 @@ def bench(substeps: int, solver: tuple[int, int, float], seconds: float, module=
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "plant.json")
     parser.add_argument("--seconds", type=float, default=1.5, help="simulated seconds per run")
     parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2], help="physics steps per 1 ms period")
     default = load_settings().plant
@@ -156,7 +142,6 @@ def main(argv=None) -> int:
                              "and 20 iterations)")
     parser.add_argument("--repeat", type=int, default=3, help="interleaved runs per case; the fastest is kept")
     parser.add_argument("--baseline", metavar="REV", help="also time the plant of this git revision")
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     solvers = args.solver or list(dict.fromkeys([config_solver, (*config_solver[:2], 1e-7), (20, *config_solver[1:])]))
     baseline = load_revision(args.baseline) if args.baseline else None
@@ -166,12 +151,12 @@ def main(argv=None) -> int:
     best: dict[int, dict] = {}
     id_us = []
     for _ in range(args.repeat):  # interleaved: a burst of load spreads over all the cases
-        id_us.append(id_call_us())
+        id_us.append(id_call_us(8000))
         for i, (n, solver, module, rev) in enumerate(cases):
             row = bench(n, solver, args.seconds, module)
             if i not in best or row["cpu_us_per_period"] < best[i]["cpu_us_per_period"]:
                 best[i] = {**row, "code": rev or "this checkout"}
-    id_us.append(id_call_us())
+    id_us.append(id_call_us(8000))
     unit = float(np.median(id_us))
     rows = [best[i] for i in range(len(cases))]
     for row in rows:

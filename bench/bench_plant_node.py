@@ -18,23 +18,18 @@ for ``--realtime-seconds`` at 1 and 2 kHz physics and compares the steps taken w
 the periods elapsed (``behind`` = elapsed - steps - dropped: 0 or 1 when the
 deadline clock holds), with the late-tick counters.
 
-Usage: python bench/bench_plant_node.py [--steps 3000] [--repeat 3] [--realtime-seconds 5]
-Writes bench/results/plant_node.json.
+Usage: python bench/bench_plant_node.py [--steps 3000] [--repeat 3] [--realtime-seconds 5] [--out PATH]
+Writes bench/results/plant_node.json, with the nominal inverse-dynamics call of the run.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from _common import bench_parser, id_call_us, write_result
 
 HOLD_N = [-164.976, -199.040, 0.0]  # static holding force at the start point [N]
 KP_N_M, KD_N_S_M = 3.0e5, 6.0e3
@@ -171,12 +166,13 @@ def realtime_clock(context, physics_hz: float, seconds: float) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "plant_node.json")
     parser.add_argument("--steps", type=int, default=3000, help="steps per case (1 kHz: simulated ms)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest (CPU time) is kept")
     parser.add_argument("--realtime-seconds", type=float, default=5.0,
                         help="wall time of each real-time clock run (1 and 2 kHz physics; 0: skip)")
     args = parser.parse_args(argv)
+    id_us = id_call_us()
 
     import rclpy
     from rclpy.context import Context
@@ -197,7 +193,8 @@ def main(argv=None) -> int:
         rclpy.shutdown(context=context)
 
     load = os.getloadavg()[0]
-    print(f"load average (1 min): {load:.2f} on {os.cpu_count()} CPUs; best of {args.repeat} by CPU time")
+    print(f"load average (1 min): {load:.2f} on {os.cpu_count()} CPUs; best of {args.repeat} by CPU time; "
+          f"nominal ID call {id_us:.2f} us")
     print(f"{'view Hz':>8} {'CPU us/step':>12} {'wall p50':>9} {'wall p99':>9} {'wall max':>9}")
     for r in steps:
         print(f"{r['visualization_rate_hz']:8.0f} {r['cpu_us_per_step']:12.1f} {r['wall_us_per_step_p50']:9.1f} "
@@ -218,13 +215,10 @@ def main(argv=None) -> int:
         for r in clock:
             print(f"{r['physics_hz']:10.0f} {r['steps']:6d} {r['elapsed_periods']:8d} {r['behind_periods']:7d} "
                   f"{r['late_ticks']:10d} {r['catch_up_steps']:9d} {r['dropped_steps']:8d} {r['cpu_fraction']:5.0%}")
-    out = ROOT / "bench" / "results" / "plant_node.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"load_average_1min": load, "cpus": os.cpu_count(), "repeat": args.repeat,
-                               "step_cost": steps, "step_cost_difference_cpu_us": difference,
-                               "view_parts": view,
-                               "payload_change": payload, "realtime_clock": clock}, indent=2))
-    print(f"wrote {out}")
+    write_result(args.out, {"load_average_1min": load, "cpus": os.cpu_count(), "repeat": args.repeat,
+                            "nominal_id_call_us": id_us, "step_cost": steps,
+                            "step_cost_difference_cpu_us": difference, "view_parts": view,
+                            "payload_change": payload, "realtime_clock": clock})
     return 0
 
 

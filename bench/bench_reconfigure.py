@@ -6,7 +6,8 @@ composition root) and swapped in by :meth:`ControlLoop.step` at the next tick. T
 drives a running :class:`ControlLoop` (FFOPID or NRIC with the model-based Kalman observer,
 on a moving setpoint) and interleaves normal ticks with swap ticks, so both see the same
 machine load; it also times the build itself (the parameter callback's work, off the tick).
-Median and p99 per kind in us are printed and written to ``bench/results/reconfigure.json``.
+Median and p99 per kind in us are printed and written to ``bench/results/reconfigure.json``,
+with the nominal inverse-dynamics call of the run.
 
 Run::
 
@@ -15,23 +16,19 @@ Run::
 
 from __future__ import annotations
 
-import argparse
 import copy
-import json
 import os
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
-from pantograph_control.core.control_loop import ControlLoop, build_controller_config  # noqa: E402
-from pantograph_control.core.setpoints import SetpointWindow  # noqa: E402
-from pantograph_control.nodes.parameters import load_defaults  # noqa: E402
+from _common import bench_parser, id_call_us, write_result
+from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+from pantograph_control.core.setpoints import SetpointWindow
+from pantograph_control.nodes.parameters import load_defaults
 
-RESULTS = Path(__file__).resolve().parent / "results" / "reconfigure.json"
 PERIOD_NS = 1_000_000
 Q0 = np.array([0.1487, 0.0031, 0.0])
 
@@ -98,11 +95,11 @@ def measure(change: str, swaps: int, normal_per_swap: int) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = bench_parser(__doc__, "reconfigure.json")
     parser.add_argument("--swaps", type=int, default=300, help="swap ticks per kind of change")
     parser.add_argument("--normal-per-swap", type=int, default=9, help="normal ticks between two swaps")
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
+    id_us = id_call_us()
     results = {}
     for change in CHANGES:
         results[change] = measure(change, args.swaps, args.normal_per_swap)
@@ -110,12 +107,11 @@ def main(argv=None) -> int:
         print(f"{change:16s} normal tick {r['normal_tick']['median_us']:7.1f} us (p99 {r['normal_tick']['p99_us']:7.1f}), "
               f"swap tick {r['swap_tick']['median_us']:7.1f} us (p99 {r['swap_tick']['p99_us']:7.1f}), "
               f"ratio {r['swap_over_normal_median']:.2f}; build in the callback {r['build_in_callback']['median_us']:8.1f} us")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({
+    print(f"nominal ID call {id_us:.2f} us")
+    write_result(args.out, {
         "python": platform.python_version(), "machine": platform.machine(), "load_average": os.getloadavg(),
-        "swaps": args.swaps, "normal_per_swap": args.normal_per_swap, "results": results,
-    }, indent=2) + "\n")
-    print(f"written to {args.out}")
+        "swaps": args.swaps, "normal_per_swap": args.normal_per_swap, "nominal_id_call_us": id_us,
+        "results": results})
     return 0
 
 

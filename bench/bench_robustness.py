@@ -12,31 +12,26 @@ the load. The per-task scheduling overhead alone is measured with
 no-op tasks and compared with the mean task time (the < 5 % target). The four
 robustness.json files must be identical.
 
-Writes bench/results/robustness.json. The machine is shared: the load average
-is printed and saved with the figures.
+Writes bench/results/robustness.json (``--out``) with the nominal inverse-dynamics call
+of the run. The machine is shared: the load average is printed and saved with the figures.
 
-Usage: python bench/bench_robustness.py [--samples 12] [--seed 0] [--duration-scale 1.0]
+Usage: python bench/bench_robustness.py [--samples 12] [--seed 0] [--duration-scale 1.0] [--out PATH]
 """
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures as cf
-import json
 import os
 import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool  # noqa: E402
-from pantograph_control.tools.robustness.localcluster import LocalDaskProcesses  # noqa: E402
-from pantograph_control.tools.robustness.sampling import controller_names  # noqa: E402
-from pantograph_control.tools.robustness.study import RESULT_FILE, StudyPlan, run_study  # noqa: E402
+from _common import bench_parser, id_call_us, write_result
+from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool
+from pantograph_control.tools.robustness.localcluster import LocalDaskProcesses
+from pantograph_control.tools.robustness.sampling import controller_names
+from pantograph_control.tools.robustness.study import RESULT_FILE, StudyPlan, run_study
 
 NOOP_TASKS = 40
 
@@ -79,7 +74,7 @@ def _measure(label: str, backend, plan: StudyPlan, work: Path) -> tuple[dict, by
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "robustness.json")
     parser.add_argument("--samples", type=int, default=12)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--duration-scale", type=float, default=1.0)
@@ -87,7 +82,9 @@ def main(argv=None) -> int:
     plan = StudyPlan(seed=args.seed, samples=args.samples, only=None, duration_scale=args.duration_scale,
                      controllers=controller_names())
     load_before = os.getloadavg()[0]
-    print(f"load average (1 min): {load_before:.2f} on {os.cpu_count()} CPUs; {args.samples} samples x "
+    id_us = id_call_us()
+    print(f"nominal ID call {id_us:.2f} us; load average (1 min): {load_before:.2f} on {os.cpu_count()} CPUs; "
+          f"{args.samples} samples x "
           f"{len(controller_names())} controllers, seed {args.seed}, duration scale {args.duration_scale:g}")
     print(f"{'backend':>16} {'slots':>5} {'samples/s':>11} {'wall s':>8} {'idle %':>8} {'ms/no-op task':>13} "
           f"{'s/task':>11} {'sched. %':>10} {'CPU s/sample':>13}")
@@ -124,17 +121,14 @@ def main(argv=None) -> int:
           f"{per_core_s * 1e4 / 3600:.1f} core-hours")
     print(f"robustness.json identical on all four: {identical}")
     load_after = os.getloadavg()[0]
-    out = ROOT / "bench" / "results" / "robustness.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
+    write_result(args.out, {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count()},
         "load_average_1min": {"before": load_before, "after": load_after},
         "samples": args.samples, "seed": args.seed, "duration_scale": args.duration_scale,
         "controllers": list(controller_names()), "runs": rows, "scaling_efficiency": efficiency,
         "cpu_s_per_sample": per_core_s, "core_hours_per_10000_samples": per_core_s * 1e4 / 3600,
-        "identical_results": identical}, indent=2) + "\n")
-    print(f"wrote {out}")
+        "identical_results": identical, "nominal_id_call_us": id_us})
     return 0 if identical else 1
 
 

@@ -39,7 +39,6 @@ Writes ``bench/results/view.json``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import socket
@@ -50,14 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "test"))
-sys.path.insert(0, str(ROOT / "bench"))
+from _common import ROOT, bench_parser, id_call_us, median_thread_cpu_ns, process_cpu_s, spin_for, write_result
 
-from _common import median_thread_cpu_ns, write_result  # noqa: E402
-
-RESULTS = ROOT / "bench" / "results" / "view.json"
 TARGET_CPU_SHARE = 0.05
 
 
@@ -65,11 +58,10 @@ def in_process_costs(repeats: int = 300) -> dict:
     """Scene and series sample against the nominal inverse dynamics, thread CPU [us] and in ID calls."""
     from pantograph_control.core.config import Geometry
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
     from pantograph_sim.foxglove_view import SceneBuilder, error_sample
     from pantograph_sim.live_view import MechanismView
 
-    id_us = measure_nominal_id_call_ns() * 1e-3  # the nominal ID call of this run [us]
+    id_us = id_call_us()  # the nominal ID call of this run [us]
     kinematics = PantographKinematics(Geometry())
     view = MechanismView(kinematics, 30.0)
     q = np.array([0.1487, 0.0031, 0.01])
@@ -101,14 +93,12 @@ class CpuSampler:
         self.samples: list[tuple[float, float]] = []  # (monotonic s, CPU s)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
-        self._tick = os.sysconf("SC_CLK_TCK")
 
     def _cpu_s(self) -> float | None:
         try:
-            fields = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            return process_cpu_s(self.pid)
         except OSError:
             return None
-        return (int(fields[11]) + int(fields[12])) / self._tick
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -134,12 +124,6 @@ class CpuSampler:
         """CPU share of one core in each sample window between ``start`` and ``end`` (monotonic s)."""
         inside = [(t, c) for t, c in self.samples if start <= t <= end]
         return [(c1 - c0) / (t1 - t0) for (t0, c0), (t1, c1) in zip(inside, inside[1:]) if t1 > t0]
-
-
-def _spin_for(executor, seconds: float) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.05)
 
 
 def _stop(group, executor, node, context) -> dict:
@@ -228,10 +212,10 @@ def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
         while time.monotonic() < deadline and (sim_time.get("now", 0.0) < 0.2
                                                or "Foxglove live view on" not in group.output("view")):
             executor.spin_once(timeout_sec=0.05)  # past every start-up, the view's imports included
-        _spin_for(executor, 1.0)
+        spin_for(executor, 1.0)
         with sampler:
             first = (time.monotonic(), sim_time["now"])
-            _spin_for(executor, wall_s)
+            spin_for(executor, wall_s)
             last = (time.monotonic(), sim_time["now"])
     finally:
         codes = _stop(group, executor, probe, context)
@@ -298,10 +282,10 @@ def fed_view_cpu(seconds: float, rate_hz: float = 1000.0, error_every: int = 1, 
         while "Foxglove live view on" not in group.output("view") and time.monotonic() < deadline:
             time.sleep(0.1)
         feeder.create_timer(period_ns * 1e-9, publish)
-        _spin_for(executor, 1.0)  # discovery
+        spin_for(executor, 1.0)  # discovery
         with CpuSampler(view.pid, period_s=0.5) as sampler:
             first_sent, start = sent[0], time.monotonic()
-            _spin_for(executor, seconds)
+            spin_for(executor, seconds)
             rate = (sent[0] - first_sent) / (time.monotonic() - start)
     finally:
         codes = _stop(group, executor, feeder, context)
@@ -323,7 +307,7 @@ def loop_figures(run: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "view.json")
     parser.add_argument("--duration", type=float, default=10.0, help="measurement of each node run [s]")
     parser.add_argument("--lockstep-s", type=float, default=10.0, help="wall time of the lockstep run [s]")
     parser.add_argument("--fed-s", type=float, default=10.0, help="wall time of the view fed at 1 kHz [s]")
@@ -333,7 +317,6 @@ def main(argv=None) -> int:
                              "as the real-time nodes fed it there: joint_states at 1 kHz, tracking_error at 100 Hz")
     parser.add_argument("--trajectory", default="sine_2")
     parser.add_argument("--controller", default="ffopid")
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
 
     from bench_realtime import VARIANTS, realtime_system

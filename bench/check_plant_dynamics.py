@@ -19,7 +19,6 @@ Usage: python bench/check_plant_dynamics.py
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -213,6 +212,8 @@ CONFIGURATIONS = (
 
 
 def main() -> int:
+    from _common import RESULTS, write_result  # here: test/test_plant.py loads this file without bench/ on the path
+
     rows = compare(CONFIGURATIONS)
     print(f"{'q [m]':>26} {'payload':>7} {'qdd expected':>22} {'qdd PyBullet':>26} {'rel err':>8} {'|qdd| under g':>13}")
     for r in rows:
@@ -220,10 +221,7 @@ def main() -> int:
         e = ", ".join(f"{v:.3f}" for v in r["qdd_expected_m_s2"])
         m = ", ".join(f"{v:.4f}" for v in r["qdd_pybullet_m_s2"])
         print(f"{q:>26} {r['payload_kg']:7.1f} {e:>22} {m:>26} {r['relative_error']:8.2e} {np.linalg.norm(r['qdd_under_g_m_s2']):13.2e}")
-    out = ROOT / "bench" / "results" / "plant_dynamics_check.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(rows, indent=2))
-    print(f"wrote {out}")
+    write_result(RESULTS / "plant_dynamics_check.json", rows)
     return 0
 
 

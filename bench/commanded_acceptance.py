@@ -13,15 +13,9 @@ Prints and saves ``bench/results/commanded_acceptance.json``. Run from the repos
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
-from _common import median_thread_cpu_ns, write_result
-from pantograph_control.core.loop_health import measure_nominal_id_call_ns
+from _common import bench_parser, id_call_us, median_thread_cpu_ns, write_result
 from pantograph_control.core.settings import load_settings
 from pantograph_control.tools.study.commanded import COMMANDS, commanded_motion
-
-RESULTS = Path(__file__).resolve().parent / "results" / "commanded_acceptance.json"
 
 
 def acceptance_s(settings, command: str, repeats: int = 21) -> float:
@@ -30,11 +24,9 @@ def acceptance_s(settings, command: str, repeats: int = 21) -> float:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=RESULTS)
-    args = parser.parse_args(argv)
+    args = bench_parser(__doc__, "commanded_acceptance.json").parse_args(argv)
     settings = load_settings()
-    id_call_s = measure_nominal_id_call_ns(6000) * 1e-9
+    id_call_s = id_call_us(6000) * 1e-6
     report = {"nominal_id_call_us": id_call_s * 1e6,
               "limits": {"max_speed_m_s": settings.motion.max_speed_m_s,
                          "max_acceleration_m_s2": settings.motion.max_acceleration_m_s2},

@@ -6,27 +6,23 @@ three-sine slider trajectory at the 1 kHz control rate, with the physics
 running at 1, 2, 4, 8, 16 steps per control period. Printed: maximum slider
 tracking error per axis [m], RMS force per axis [N], the loop-closure error,
 wall time, and the relative change of each figure when the physics rate is
-doubled. Writes bench/results/convergence_physics_rate.json.
+doubled, and the nominal inverse-dynamics call of the run. Writes
+bench/results/convergence_physics_rate.json (``--out``).
 
 Usage: python bench/convergence_physics_rate.py [--payload 4.0] [--substeps 1 2 4 8 16]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from pantograph_control.core.config import Rates  # noqa: E402
-from pantograph_sim.plant import PlantSettings, Plant  # noqa: E402
-from pantograph_sim.urdf import load_sections  # noqa: E402
+from _common import RESULTS, bench_parser, id_call_us, write_result
+from pantograph_control.core.config import Rates
+from pantograph_sim.plant import Plant, PlantSettings
+from pantograph_sim.urdf import load_sections
 
 #: Slider-space reference: centre [m] (the trajectories' home), amplitudes [m] per
 #: component, components at 20, 10, 5 rad/s (the paper's "max frequency 20 rad/s").
@@ -135,7 +131,9 @@ def run_controller(substeps: int, payload_kg: float, controller: str = "ffopid",
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__)
+    parser.add_argument("--out", type=Path, default=None,
+                        help="result file (default: bench/results/convergence_physics_rate[_CONTROLLER][_uncorrected].json)")
     parser.add_argument("--payload", type=float, nargs="+", default=[0.0, 4.0])
     parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2, 4, 8, 16])
     parser.add_argument("--no-feedforward", action="store_true", help="PD + gravity only")
@@ -144,6 +142,8 @@ def main(argv=None) -> int:
     parser.add_argument("--controller", default=None, help="use a project controller (ffopid, ipid, nric) on the "
                         "config's sine_20 trajectory instead of the built-in PD; errors are end-effector errors")
     args = parser.parse_args(argv)
+    id_us = id_call_us()
+    print(f"nominal ID call {id_us:.2f} us")
     results = []
     for payload in args.payload:
         if args.controller:
@@ -170,12 +170,10 @@ def main(argv=None) -> int:
             row["payload_kg"] = payload
             results.append(row)
     suffix = (f"_{args.controller}" if args.controller else "") + ("_uncorrected" if args.no_correction else "")
-    out = ROOT / "bench" / "results" / f"convergence_physics_rate{suffix}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"reference": {"omegas_rad_s": OMEGAS_RAD_S.tolist(), "amplitudes_m": AMPLITUDES_M.tolist(),
-                                             "kp_N_m": KP_N_M.tolist(), "kd_N_s_m": KD_N_S_M.tolist()},
-                               "runs": results}, indent=2))
-    print(f"\nwrote {out}")
+    write_result(args.out or RESULTS / f"convergence_physics_rate{suffix}.json",
+                 {"reference": {"omegas_rad_s": OMEGAS_RAD_S.tolist(), "amplitudes_m": AMPLITUDES_M.tolist(),
+                                "kp_N_m": KP_N_M.tolist(), "kd_N_s_m": KD_N_S_M.tolist()},
+                  "nominal_id_call_us": id_us, "runs": results})
     return 0
 
 

@@ -18,7 +18,6 @@ Run from the repository root: ``nice -n 5 python bench/noise_seeds.py [--seeds 1
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import time
 from pathlib import Path
@@ -26,14 +25,12 @@ from unittest import mock
 
 import numpy as np
 
-from _common import write_result
+from _common import ROOT, bench_parser, write_result
 from pantograph_control.core.estimation import DisturbanceObserver
 from pantograph_control.core.payload_estimation import PayloadEstimator
 from pantograph_control.tools.study.plan import NOISE_VARIANCE_M2, Case
 from pantograph_control.tools.study.runners import simulate_case
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "bench" / "results" / "noise_seeds.json"
 FIGURE = ROOT / "docs" / "figures" / "payload_estimate_seeds.png"
 #: Windows of the error reported apart [s]: the start (before the payload is observable through the
 #: noise), the estimate's arrival, the rest.
@@ -108,12 +105,11 @@ def run_table(seeds, variants=VARIANTS, show_windows: bool = True) -> tuple[dict
 def main(argv=None) -> dict:
     from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "noise_seeds.json")
     parser.add_argument("--seeds", type=int, default=10, help="noise seeds 0..N-1 (the study's)")
     parser.add_argument("--holdout", type=int, default=10,
                         help="then seeds N..N+H-1, the shipped code and the steady-state start (0: none)")
     parser.add_argument("--plot", type=Path, default=FIGURE)
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     cpu0 = time.process_time()
     id_call_ns = measure_nominal_id_call_ns()

@@ -9,17 +9,18 @@ Prints and saves ``bench/results/payload_estimation.json``:
 * the cost of one ``PayloadEstimator.update`` and of one observer update, with the plain model-based
   Kalman filter measured in the same run as the baseline.
 
-Run from the repository root: ``python bench/payload_estimation.py`` (about 10 s at idle).
+With the nominal inverse-dynamics call of the run. Run from the repository root:
+``python bench/payload_estimation.py [--out PATH]`` (about 10 s at idle).
 """
 
 from __future__ import annotations
 
 import json
 import timeit
-from pathlib import Path
 
 import numpy as np
 
+from _common import bench_parser, id_call_us, write_result
 from pantograph_control.core.closed_loop import run_closed_loop
 from pantograph_control.core.controllers import make_controller
 from pantograph_control.core.dynamics import NominalPlant
@@ -31,7 +32,6 @@ from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.tools.study.runners import PayloadChange
 from pantograph_sim.plant import Plant
 
-RESULTS = Path(__file__).resolve().parent / "results" / "payload_estimation.json"
 TOLERANCE_KG = 0.2
 
 
@@ -84,18 +84,18 @@ def cost_us() -> dict:
     return {k: 1e6 * v / n for k, v in figures.items()}
 
 
-def main() -> dict:
+def main(argv=None) -> dict:
+    args = bench_parser(__doc__, "payload_estimation.json").parse_args(argv)
     results = {
+        "nominal_id_call_us": id_call_us(),
         "pick_and_place_4kg": {"plain": run("pick_and_place", 4.0, False),
                                "estimating": run("pick_and_place", 4.0, True)},
         "sine_2_switch_0_to_4kg_at_2s": {"plain": run("sine_2", 0.0, False, (2.0, 4.0)),
                                          "estimating": run("sine_2", 0.0, True, (2.0, 4.0))},
         "update_cost_us": cost_us(),
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     print(json.dumps(results, indent=2))
-    print(f"saved {RESULTS}")
+    write_result(args.out, results)
     return results
 
 

@@ -20,7 +20,7 @@ applied force by ``control_step.TrackingStep``): max error, share of samples
 with an actuator at its limit, RMS df/dt.
 
 All runs go through ``pantograph_control.core.closed_loop.run_closed_loop``.
-Writes bench/results/sensitivity_gains.json.
+Writes bench/results/sensitivity_gains.json, with the nominal inverse-dynamics call of the run.
 
 Usage: python bench/sensitivity_gains.py [--plants nominal pybullet] [--no-noise]
        [--noise-scales 1 2] [--out PATH]
@@ -29,33 +29,28 @@ Usage: python bench/sensitivity_gains.py [--plants nominal pybullet] [--no-noise
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from pantograph_control.core.controllers import ControllerSettings, choi_gains, make_controller  # noqa: E402
-from pantograph_control.core.controllers.gains import (  # noqa: E402
+from _common import bench_parser, id_call_us, write_result
+from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
+from pantograph_control.core.controllers import ControllerSettings, choi_gains, make_controller
+from pantograph_control.core.controllers.gains import (
     DEFAULT_ERROR_POLE_RAD_S,
     DEFAULT_GAMMA,
     DEFAULT_SLIDING_POLE_RAD_S,
     TUNED_EFFECTIVE_MASS_KG,
 )
-from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
-from pantograph_control.core.estimation import make_estimator, steady_state_gain  # noqa: E402
-from pantograph_control.core.kinematics import PantographKinematics  # noqa: E402
-from pantograph_control.core.settings import load_settings  # noqa: E402
-from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop  # noqa: E402
-from pantograph_control.core.trajectories import make_trajectory  # noqa: E402
-from pantograph_control.tools.tuning import coupled_loop, gain_margin, noise_force_rms, tune  # noqa: E402
+from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.estimation import make_estimator, steady_state_gain
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.settings import load_settings
+from pantograph_control.core.trajectories import make_trajectory
+from pantograph_control.tools.tuning import coupled_loop, gain_margin, noise_force_rms, tune
 
 SCALES = (0.5, 1.0, 2.0)
 CONTROLLERS = ("nric", "ipid", "ffopid")
@@ -129,11 +124,10 @@ def run(s, cs, controller: str, plant_name: str, payload: float, estimator_type=
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = bench_parser(__doc__, "sensitivity_gains.json")
     ap.add_argument("--plants", nargs="+", default=["nominal", "pybullet"], choices=["nominal", "pybullet"])
     ap.add_argument("--no-noise", action="store_true", help="skip the noise-case table")
     ap.add_argument("--noise-scales", nargs="+", type=float, default=[1.0, 2.0], help="pole scales of the noise case")
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "sensitivity_gains.json"))
     args = ap.parse_args(argv)
 
     s = load_settings()
@@ -142,6 +136,7 @@ def main(argv=None) -> int:
     M_worst = NominalPlant.from_settings(s).mass_matrix(rep.worst_pose_m)
     t0 = time.perf_counter()
     results = {
+        "nominal_id_call_us": id_call_us(),
         "trajectory": TRAJECTORY,
         "rate_hz": s.rates.control_hz,
         "design": {
@@ -189,10 +184,8 @@ def main(argv=None) -> int:
                           f"{np.round(np.array(r['rms_force_rate_N_s']) / 1e3).astype(int).tolist()} kN/s"
                           f"{' FAILED: ' + r['failure'] if r['failure'] else ''}", flush=True)
     results["wall_time_s"] = time.perf_counter() - t0
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=1) + "\n")
-    print(f"wrote {out} ({results['wall_time_s']:.0f} s)")
+    print(f"nominal ID call {results['nominal_id_call_us']:.2f} us; {results['wall_time_s']:.0f} s")
+    write_result(args.out, results)
     return 0
 
 

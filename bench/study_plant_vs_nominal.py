@@ -13,39 +13,25 @@ at the midpoint state, with the period's mean acceleration ``(qd_k+1 - qd_k)/T``
   finite differences of M(q) (every 5th period, it is slow).
 
 Printed per payload and axis: RMS and peak force, RMS/peak difference
-PyBullet - nominal and PyBullet - independent. Writes
-bench/results/plant_vs_nominal.json.
+PyBullet - nominal and PyBullet - independent, and the nominal inverse-dynamics call of
+the run. Writes bench/results/plant_vs_nominal.json (``--out``).
 
 Usage: python bench/study_plant_vs_nominal.py [--payload 0.0 4.0] [--mass-source table1|mechanism]
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib.util
-import json
-import sys
-from pathlib import Path
-
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
-from pantograph_control.core.kinematics import PantographKinematics  # noqa: E402
-from pantograph_control.core.settings import load_settings, nominal_masses_from  # noqa: E402
-from pantograph_control.core.trajectories import make_trajectory  # noqa: E402
-from pantograph_sim.plant import Plant  # noqa: E402
+from _common import bench_parser, id_call_us, write_result
+from check_plant_dynamics import IndependentModel
+from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.settings import load_settings, nominal_masses_from
+from pantograph_control.core.trajectories import make_trajectory
+from pantograph_sim.plant import Plant
 
 KP_N_M, KD_N_S_M = 1.0e6, 2.0e4
-
-
-def _independent_model(geometry, mechanism, payload):
-    spec = importlib.util.spec_from_file_location("check_plant_dynamics", ROOT / "bench" / "check_plant_dynamics.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.IndependentModel(geometry, mechanism, payload)
 
 
 def independent_force(model, q, qd, qdd, h=1e-6):
@@ -89,7 +75,7 @@ def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
     qdd = (qd[1:] - qd[:-1]) / period
     f_pyb = f[:-1]
     f_nom = np.array([nominal.inverse_dynamics(a, b, c) for a, b, c in zip(q_mid, qd_mid, qdd)])
-    model = _independent_model(settings.geometry, settings.mechanism, payload_kg)
+    model = IndependentModel(settings.geometry, settings.mechanism, payload_kg)
     idx = np.arange(0, len(f_pyb), stride)
     f_ind = np.array([independent_force(model, q_mid[i], qd_mid[i], qdd[i]) for i in idx])
 
@@ -114,11 +100,12 @@ def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__, "plant_vs_nominal.json")
     parser.add_argument("--payload", type=float, nargs="+", default=[0.0, 4.0])
     parser.add_argument("--mass-source", choices=["table1", "mechanism"], default=None,
                         help="nominal masses (default: nominal.mass_source of the config)")
     args = parser.parse_args(argv)
+    id_us = id_call_us()
     rows = [study(p, args.mass_source) for p in args.payload]
     axes = "xyz"
     for r in rows:
@@ -128,10 +115,8 @@ def main(argv=None) -> int:
         for i, a in enumerate(axes):
             print(f"  {a:>4} {r['rms_force_N'][i]:9.2f} {r['peak_force_N'][i]:9.2f} {r['rms_diff_nominal_N'][i]:10.2f} "
                   f"{r['peak_diff_nominal_N'][i]:10.2f} {r['rms_diff_independent_N'][i]:10.3f} {r['peak_diff_independent_N'][i]:10.3f}")
-    out = ROOT / "bench" / "results" / "plant_vs_nominal.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"mass_source": args.mass_source or "config", "runs": rows}, indent=2))
-    print(f"\nwrote {out}")
+    print(f"\nnominal ID call {id_us:.2f} us")
+    write_result(args.out, {"mass_source": args.mass_source or "config", "nominal_id_call_us": id_us, "runs": rows})
     return 0
 
 
