@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import RESULTS, bench_parser, id_call_us, write_result
+from _common import RESULTS, ROOT, bench_parser, id_call_us, write_result
 from pantograph_control.core.config import Rates
 from pantograph_sim.plant import Plant, PlantSettings
 from pantograph_sim.urdf import load_sections

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from _common import bench_parser, id_call_us, write_result
+from _common import ROOT, bench_parser, id_call_us, write_result
 from check_plant_dynamics import IndependentModel
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
