@@ -28,8 +28,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pantograph_control.core.config import Geometry, find_share_file, mapping_to_dataclass, read_parameter_file
+from pantograph_control.core.config import Geometry, find_share_file
 from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias
+from pantograph_control.core.settings import load_settings
 
 __all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "load_sections", "main"]
 
@@ -120,11 +121,9 @@ def generate_urdf(geometry: Geometry, mechanism: MechanismSettings) -> str:
 
 
 def load_sections(path=None) -> tuple[Geometry, MechanismSettings]:
-    """Read ``geometry:`` and ``mechanism:`` from a project YAML (default: the package's)."""
-    document = read_parameter_file(path)
-    geometry = mapping_to_dataclass(Geometry, document.get("geometry") or {}, "geometry")
-    mechanism = MechanismSettings.from_mapping(document.get("mechanism") or {})
-    return geometry, mechanism
+    """``geometry:`` and ``mechanism:`` of a project YAML (default: the package's)."""
+    settings = load_settings(path)
+    return settings.geometry, settings.mechanism
 
 
 def default_urdf_path() -> Path:
