@@ -14,7 +14,7 @@ plant is held by g for a few physics steps (to warm-start the solver), then f
 is applied for ``steps`` physics steps (``qdd = delta qd / (steps dt)``). Printed: the relative disagreement per
 configuration and payload. Also used by ``test/test_plant.py``.
 
-Usage: python bench/check_plant_dynamics.py
+Usage: python bench/check_plant_dynamics.py [--out PATH]
 """
 
 from __future__ import annotations
@@ -211,9 +211,10 @@ CONFIGURATIONS = (
 )
 
 
-def main() -> int:
-    from _common import RESULTS, write_result  # here: test/test_plant.py loads this file without bench/ on the path
+def main(argv=None) -> int:
+    from _common import bench_parser, write_result  # here: test/test_plant.py loads this file without bench/ on the path
 
+    args = bench_parser(__doc__, "plant_dynamics_check.json").parse_args(argv)
     rows = compare(CONFIGURATIONS)
     print(f"{'q [m]':>26} {'payload':>7} {'qdd expected':>22} {'qdd PyBullet':>26} {'rel err':>8} {'|qdd| under g':>13}")
     for r in rows:
@@ -221,7 +222,7 @@ def main() -> int:
         e = ", ".join(f"{v:.3f}" for v in r["qdd_expected_m_s2"])
         m = ", ".join(f"{v:.4f}" for v in r["qdd_pybullet_m_s2"])
         print(f"{q:>26} {r['payload_kg']:7.1f} {e:>22} {m:>26} {r['relative_error']:8.2e} {np.linalg.norm(r['qdd_under_g_m_s2']):13.2e}")
-    write_result(RESULTS / "plant_dynamics_check.json", rows)
+    write_result(args.out, rows)
     return 0
 
 
