@@ -20,7 +20,6 @@ issue 17's budgets: at most 35 calls for the whole tick, 0.2 ms for any side job
 
 from __future__ import annotations
 
-import copy
 import os
 import sys
 import time
@@ -34,18 +33,10 @@ CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("f
 
 
 def _document(controller: str, estimator: str) -> dict:
-    from pantograph_control.core.config import read_parameter_file
-    from pantograph_control.nodes.parameters import load_defaults
+    """config/pantograph.yaml + config/realtime_composed.yaml, as the composed process layers them."""
+    from pantograph_control.core.config import read_parameter_files
 
-    def merge(into, overlay):
-        for key, value in overlay.items():
-            if isinstance(value, dict) and isinstance(into.get(key), dict):
-                merge(into[key], value)
-            else:
-                into[key] = value
-
-    document = copy.deepcopy(load_defaults())
-    merge(document, read_parameter_file(ROOT / "config" / "realtime_composed.yaml"))
+    document = read_parameter_files([ROOT / "config" / "pantograph.yaml", ROOT / "config" / "realtime_composed.yaml"])
     document["controller"]["type"] = controller
     document["estimator"]["type"] = estimator
     document["clock_mode"] = "realtime"
