@@ -269,8 +269,7 @@ def _run_figures(variant: dict, hog: int, run: dict, listener: _Listener, codes,
 def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), duration_s: float = 2.0) -> dict:
     """Max end-effector error of FFOPID in process (PyBullet plant) with the loop delay ``d = 1 + extra``,
     for the lockstep gains (config/pantograph.yaml) and the real-time gains (config/realtime.yaml)."""
-    from pantograph_control.core.config import read_parameter_file
-    from pantograph_control.core.controllers import ControllerSettings, make_controller
+    from pantograph_control.core.controllers import make_controller
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.estimation import make_estimator
     from pantograph_control.core.kinematics import PantographKinematics
@@ -279,14 +278,12 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
-    from pantograph_control.tools.delay_study import DelayedPlant
+    from pantograph_control.tools.delay_study import DelayedPlant, overlay_controller_settings
 
     s = load_settings()
     rate = s.rates.control_hz
-    overlay = read_parameter_file(ROOT / "config" / "realtime.yaml")
-    gains = {"lockstep gains (d = 1)": s.controller,
-             f"real-time gains (d = {overlay['realtime']['design_delay_periods']})":
-                 ControllerSettings.from_mapping(overlay["controller"])}
+    realtime_gains, design_delay = overlay_controller_settings(ROOT / "config" / "realtime.yaml")
+    gains = {"lockstep gains (d = 1)": s.controller, f"real-time gains (d = {design_delay})": realtime_gains}
     out: dict = {"trajectory": trajectory, "duration_s": duration_s, "max_abs_error_m": {}}
     for name, cs in gains.items():
         row = {}
