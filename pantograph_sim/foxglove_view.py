@@ -72,12 +72,8 @@ class ViewSettings:
 class TakePacer:
     """How long the view's input thread waits between two takes of the newest fast-input samples [s].
 
-    The inputs keep only their newest sample (depth 1: no message queues up for the
-    view), so one take per period of ``series_hz`` *of stamp time* gives the series
-    their rate. In real time that is one take per period of wall time; a lockstep run
-    ``s`` times faster than real time needs ``s`` takes in that time, so the wait is the
-    period divided by the speed measured between the last two takes (never below
-    ``min_wait_s``, never above the period: a slower run is sampled more often than needed).
+    One take per period of ``series_hz`` of *stamp* time: the period divided by the run's speed
+    (stamp time per wall time) between the last two takes, within [``min_wait_s``, period].
     """
 
     def __init__(self, series_hz: float, min_wait_s: float = 0.001):
@@ -137,12 +133,9 @@ def health_sample(stamp_ns: int, plant: Mapping[str, str] | None, controller: Ma
                   period_s: float) -> dict:
     """The loop's health from the newest plant and controller diagnostics (values as strings).
 
-    ``unanswered_states``: periods elapsed in simulated time without an accepted command
-    (``sim_time_s / period - commands``, 0 in lockstep); ``latency_p50_ms``,
-    ``latency_max_ms``: state stamp to command arrival at the plant (real time);
-    ``braking`` (1 while the holding brake is engaged), ``brake_engagements``; from the
-    controller, ``stale_ticks`` and ``degraded`` (1 when it reports a degraded loop).
-    Keys whose value is not known yet are left out.
+    ``unanswered_states``: periods of simulated time without an accepted command; the plant's
+    latencies [ms], braking and brake engagements; the controller's ``stale_ticks`` and
+    ``degraded`` (1 or 0). Keys not known yet are left out.
     """
     sample: dict[str, Any] = {"timestamp": _stamp(stamp_ns)}
     plant = plant or {}
@@ -187,11 +180,8 @@ JSON_SCHEMAS = {
 
 
 class _PathPoints:
-    """The ``Point3`` list of a sliding path: the points it shares with the previous call are reused.
-
-    A trail moves by a point or two between two scenes, and building a ``Point3`` (about 0.6 us)
-    was most of a scene's cost (two trails of 100 points).
-    """
+    """The ``Point3`` list of a sliding path, reusing the points it shares with the previous call
+    (a trail moves by a point or two between scenes; building the points was most of a scene's cost)."""
 
     def __init__(self, point3):
         self._point3 = point3
@@ -215,12 +205,10 @@ class _PathPoints:
 
 
 class SceneBuilder:
-    """``foxglove.SceneUpdate`` messages of the mechanism: entity ``mechanism`` and entity ``trails``.
+    """``foxglove.SceneUpdate`` messages of the mechanism, sized and coloured as the RViz markers.
 
-    ``mechanism``: the links (a line list), the slider carriages (cubes), E (a sphere)
-    and the payload (a cube at E whose edge grows with the cube root of its mass);
-    ``trails``: the desired and actual paths of E. Sizes and colours as the RViz markers.
-    The trails' points shared with the previous scene are reused (:class:`_PathPoints`).
+    Entity ``mechanism``: links, slider carriages, E and the payload (a cube whose edge grows with
+    the cube root of its mass); entity ``trails``: the desired and actual paths of E.
     """
 
     def __init__(self, frame_id: str = "world"):
@@ -291,11 +279,9 @@ class _Entry:
 class ParameterMap:
     """Foxglove parameter names <-> the nodes' ROS parameters.
 
-    A ROS parameter ``controller.ffopid.Kp`` of node ``/pantograph/controller_node``
-    is ``/pantograph/controller_node/controller.ffopid.Kp`` in Foxglove (what
-    ``ros2 param`` calls it, node and name), with :data:`READ_ONLY_SUFFIX` appended
-    when its descriptor says read-only: the Foxglove protocol has no read-only flag,
-    so the name says it, and a set of it is refused here before any service call.
+    ``controller.ffopid.Kp`` of ``/pantograph/controller_node`` is
+    ``/pantograph/controller_node/controller.ffopid.Kp`` in Foxglove, plus :data:`READ_ONLY_SUFFIX`
+    when read-only (the protocol has no such flag); a set of a read-only one is refused here.
     """
 
     def __init__(self):
@@ -349,10 +335,8 @@ class ParameterMap:
     def by_node(self, foxglove_names: list[str]) -> tuple[dict[str, list[tuple[str, str]]], list[str]]:
         """One request per node: ``{node: [(Foxglove name, ROS name), ...]}`` in the order given, and the refusals.
 
-        A Foxglove set of several parameters goes to each node as one ``set_parameters``
-        call, so the node's own retry of a refused value after the others of the request
-        applies (Ki before Kp) exactly as from the command line. Unknown and read-only
-        names are refused here, each with its reason, and sent nowhere.
+        One ``set_parameters`` call per node, so the node's own ordering rules apply as from the
+        command line; unknown and read-only names are refused here with their reasons.
         """
         requests: dict[str, list[tuple[str, str]]] = {}
         refused = []
@@ -369,10 +353,8 @@ class ParameterMap:
     def to_ros(value: Any, current: Any) -> Any:
         """A value from Foxglove in the type of the parameter's ``current`` value.
 
-        Foxglove sends a whole-valued float as an integer and arrays as lists; a ROS
-        double must be set as a float (``ros2 param set`` refuses an integer for a
-        double), a double array as floats. Anything that does not convert is returned
-        unchanged for the node's own validation to refuse with its reason.
+        Foxglove sends whole-valued floats as integers; a ROS double must be set as a float. Anything
+        else is returned unchanged for the node's own validation to refuse.
         """
         if isinstance(current, bool) or isinstance(value, bool):
             return value

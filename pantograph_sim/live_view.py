@@ -1,10 +1,8 @@
-"""What the live view of the mechanism draws, as plain arrays (the plant node turns it into markers).
+"""What the live views of the mechanism draw, as plain arrays in the world frame [m] (no rclpy).
 
-:class:`MechanismView` gives, at a decimated rate, the link segments A-C-D,
-B-C, D-F-E and B-F, the slider carriages, the end-effector E (from
-:meth:`PantographKinematics.points`) and the recent desired and actual paths of
-E, all in the world frame [m]. It imports no rclpy: ``nodes/conversions.py``
-builds the ``visualization_msgs/MarkerArray``.
+:class:`MechanismView` gives, at a decimated rate, the links, the slider carriages, E and the recent
+desired and actual paths of E; ``nodes/conversions.py`` and :mod:`pantograph_sim.foxglove_view`
+turn them into markers and scenes.
 """
 
 from __future__ import annotations
@@ -34,11 +32,8 @@ PART_STYLES = {
 
 
 class StampGrid:
-    """True once per ``1 / rate_hz`` of stamp time: the decimation of the live views.
-
-    The grid is absolute (multiples of the period), so a bag or a rerun shows the
-    same samples on any machine; a stamp going backwards (a restarted run) starts it anew.
-    """
+    """True once per ``1 / rate_hz`` of stamp time, on an absolute grid (the same samples on any machine);
+    a stamp going backwards (a restarted run) starts it anew."""
 
     def __init__(self, rate_hz: float):
         if not rate_hz > 0.0:
@@ -55,11 +50,7 @@ class StampGrid:
 
 
 class PathHistory:
-    """The newest ``duration_s`` of a path, one point per ``sample_period_s`` at most.
-
-    A fixed ring buffer: :meth:`add` costs one comparison when the sample is
-    skipped and one row copy when it is kept, whatever the rate it is called at.
-    """
+    """The newest ``duration_s`` of a path, one point per ``sample_period_s`` at most, in a fixed ring buffer."""
 
     def __init__(self, duration_s: float, sample_period_s: float):
         if not (duration_s > 0.0 and sample_period_s > 0.0):
@@ -100,19 +91,8 @@ class PathHistory:
 
 @dataclass(frozen=True)
 class MechanismFrame:
-    """One picture of the mechanism, world frame [m].
-
-    Attributes
-    ----------
-    segments : ndarray, shape (2 * len(LINK_SEGMENTS), 3)
-        Segment end points in pairs (a LINE_LIST).
-    sliders : ndarray, shape (len(SLIDER_POINTS), 3)
-        Slider carriages.
-    end_effector : ndarray, shape (3,)
-        E.
-    actual_path, desired_path : ndarray, shape (n, 3)
-        Recent E and desired E, oldest first.
-    """
+    """One picture of the mechanism, world frame [m]: ``segments`` (end points in pairs, a LINE_LIST),
+    ``sliders`` (carriages), ``end_effector`` (E), ``actual_path`` and ``desired_path`` (oldest first)."""
 
     segments: np.ndarray
     sliders: np.ndarray
@@ -148,11 +128,8 @@ class MechanismView:
         self.desired.add(stamp_ns, point)
 
     def observe_answered(self, stamp_ns: int, q_m, error_m=None) -> MechanismFrame | None:
-        """Record a state the controller answered: slider positions ``q_m`` [m] and, if known, its newest tracking
-        error ``error_m = E_des - E`` [m]; E by forward kinematics, the desired E as ``E + error``.
-
-        As :meth:`observe`; None also when ``q_m`` is outside the workspace.
-        """
+        """:meth:`observe` of an answered state ``q_m`` [m]: E by forward kinematics, the desired E as
+        ``E + error_m`` (the tracking error ``E_des - E`` [m], if known); None outside the workspace."""
         try:
             actual = self.kinematics.forward(q_m)
         except ValueError:  # outside the workspace: nothing to draw
@@ -162,12 +139,8 @@ class MechanismView:
         return self.observe(stamp_ns, q_m, actual)
 
     def observe(self, stamp_ns: int, q_m, end_effector_m) -> MechanismFrame | None:
-        """Record the plant's E at ``stamp_ns``; a picture at slider positions ``q_m`` when one is due.
-
-        Pictures are due on a grid of ``1 / rate_hz`` in stamp time (simulated
-        time in lockstep, so a bag holds the same pictures on any machine). None
-        when none is due, or when ``q_m`` is outside the workspace (nothing to draw).
-        """
+        """Record the plant's E at ``stamp_ns``; a picture at slider positions ``q_m`` when one is due
+        (:class:`StampGrid`), None otherwise or outside the workspace."""
         self.actual.add(stamp_ns, end_effector_m)
         if not self.grid.due(stamp_ns):
             return None
