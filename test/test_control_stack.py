@@ -37,7 +37,7 @@ def _running_loop(controller: str, ticks: int = 50) -> ControlLoop:
 
 def _loop_models(loop: ControlLoop) -> list:
     """Every nominal model the running loop holds: its config's stack's, the running controller's and observer's."""
-    return loop.config.stack.models() + [loop.tick.controller.plant, loop.tick.estimator.model]
+    return loop.config.stack.models() + [loop.tracking_step.controller.plant, loop.tracking_step.estimator.model]
 
 
 def test_stack_parts_share_one_model_with_the_settings_payload():
@@ -82,10 +82,10 @@ def test_payload_change_at_run_time_reaches_every_model_in_the_loop(controller):
 
 def test_swapped_observer_continues_from_the_last_estimate():
     loop = _running_loop("ffopid")
-    old = loop.tick.estimator
+    old = loop.tracking_step.estimator
     loop.reconfigure(build_controller_config(_document("ffopid", payload_kg=1.0)))
     loop.step(50 * PERIOD_NS, Q0 + 1e-5, np.zeros(3))
-    new = loop.tick.estimator
+    new = loop.tracking_step.estimator
     assert new is not old
     np.testing.assert_array_equal(new._q, old._q)
     np.testing.assert_array_equal(new._qd, old._qd)
@@ -110,12 +110,12 @@ def test_the_tick_that_swaps_the_stack_builds_nothing(monkeypatch):
     monkeypatch.setattr(dynamics.NominalPlant, "__init__", forbidden)
     loop.reconfigure(pending)
     assert loop.step(50 * PERIOD_NS, Q0, np.zeros(3)) is not None
-    assert loop.config is pending and loop.tick.controller is pending.controller
-    assert loop.tick.estimator is pending.estimator
+    assert loop.config is pending and loop.tracking_step.controller is pending.stack.controller
+    assert loop.tracking_step.estimator is pending.stack.estimator
 
 
 def test_a_window_screened_outside_the_lock_merges_as_add_window_would():
-    from pantograph_control.core.control_loop import ScreenedWindow, SetpointRefused
+    from pantograph_control.core.setpoints import ScreenedWindow, SetpointRefused
 
     direct, screened = _running_loop("ffopid", ticks=3), _running_loop("ffopid", ticks=3)
     n = 20
@@ -130,7 +130,7 @@ def test_a_window_screened_outside_the_lock_merges_as_add_window_would():
         a, b = direct.step(k * PERIOD_NS, Q0, np.zeros(3)), screened.step(k * PERIOD_NS, Q0, np.zeros(3))
         np.testing.assert_array_equal(a.force_N, b.force_N)
         np.testing.assert_array_equal(a.desired.q_m, b.desired.q_m)
-    assert direct.rejoins == screened.rejoins == 1  # the 2 mm step is rejoined in both
+    assert direct.rejoin.count == screened.rejoin.count == 1  # the 2 mm step is rejoined in both
     outside = SetpointWindow([0, PERIOD_NS], [[0.195, 0.0031, 0.0]] * 2, np.zeros((2, 3)), np.zeros((2, 3)))
     refused = screened.screen(outside)
     assert "stretched-singularity" in refused.refusal and screened.refused_windows == 0  # counted at the merge

@@ -210,7 +210,7 @@ def test_the_prebuilt_configurations_are_handed_out_by_reference():
         switch = switch or schedule.answer(k * T, 0 if k < 10 else 5)  # the delay becomes 6
     d, config = switch
     assert d == 6 and config is schedule.configs[6] and len(built) == 8  # nothing built in a tick
-    assert config.controller_settings.gains("ffopid").Kp[0] < schedule.configs[1].controller_settings.gains("ffopid").Kp[0]
+    assert config.settings.controller.gains("ffopid").Kp[0] < schedule.configs[1].settings.controller.gains("ffopid").Kp[0]
     assert schedule.report()["gain_schedule_delay_periods"] == 6
     again = schedule.rebuild(_document())  # a parameter change: rebuilt outside the tick, the delay kept
     assert schedule.current == 6 and again is schedule.configs[6] and len(built) == 16
@@ -383,9 +383,9 @@ def test_a_controller_switch_under_a_measured_delay_keeps_it_and_runs_the_new_co
         new = node.loop._pending
         assert schedule.current == 3 and new is schedule.configs[3] and new.name == "nric"
         designed = load_delay_schedule()[3]["nric"]
-        gains = new.controller_settings.gains()
+        gains = new.settings.controller.gains()
         assert list(gains.Kp) == designed["Kp"] and list(gains.k1) == designed["k1"]
-        assert list(gains.Kp) != list(schedule.configs[1].controller_settings.gains().Kp)
+        assert list(gains.Kp) != list(schedule.configs[1].settings.controller.gains().Kp)
         assert "d = 3" in infos[-1] and "are the gains for" not in infos[-1]
         switches = node.loop.switches
         for k in range(12):
@@ -394,8 +394,8 @@ def test_a_controller_switch_under_a_measured_delay_keeps_it_and_runs_the_new_co
         assert schedule.current == 3 and schedule.switches == 1
         k1 = [90.0, 90.0, 90.0]  # the user's gain: the design delay's (d = 1)
         assert node.set_parameters([Parameter("controller.nric.k1", value=k1)])[0].successful
-        assert node.loop._pending is schedule.configs[3] and list(schedule.configs[1].controller_settings.gains().k1) == k1
-        assert list(node.loop._pending.controller_settings.gains().k1) == designed["k1"]
+        assert node.loop._pending is schedule.configs[3] and list(schedule.configs[1].settings.controller.gains().k1) == k1
+        assert list(node.loop._pending.settings.controller.gains().k1) == designed["k1"]
         assert "['controller.nric.k1'] are the gains for d = 1" in infos[-1] and "d = 3" in infos[-1]
     finally:
         node.destroy_node()

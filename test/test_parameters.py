@@ -249,7 +249,7 @@ def test_a_file_listing_ki_before_kp_loads_whole(rig):
     np.testing.assert_array_equal(got_kp, new_kp)
     np.testing.assert_array_equal(got_ki, new_ki)
     rig.tick()  # the loop runs the pair (every configuration on the way was valid)
-    gains = rig.node.loop.config.controller_settings.ffopid
+    gains = rig.node.loop.config.settings.controller.ffopid
     assert gains.Kp == tuple(new_kp) and gains.Ki == tuple(new_ki)
     # Lowered together, listed Kp first: the new Kp violates the condition with the old Ki.
     low_kp, low_ki = 0.5 * new_kp, 0.1 * new_ki

@@ -240,19 +240,19 @@ def test_the_controller_loop_estimates_reports_and_keeps_the_estimate_across_a_g
     # The observer's velocity (position noise 1e-9 m^2 assumed) weighs the residual down: ~0.2 s to converge.
     _ticks(loop, plant, range(300))
     state = loop.payload_estimate()
-    assert state.estimate_kg == pytest.approx(2.0, abs=0.05) and loop.config.model.payload == state.applied_kg
+    assert state.estimate_kg == pytest.approx(2.0, abs=0.05) and loop.config.stack.model.payload == state.applied_kg
     assert loop.payload_report() == state.diagnostic_values() and state.status in ("estimating", "converged")
     # A gain change rebuilds the stack (new model, new estimator): the learnt payload carries over.
     document["controller"]["ffopid"] = {"Kp": [80.0] * 3}
     loop.reconfigure(build_controller_config(document))
     _ticks(loop, plant, [300])
-    assert loop.switches == 1 and loop.tick.payload_estimator is loop.config.payload_estimator
+    assert loop.switches == 1 and loop.tracking_step.payload_estimator is loop.config.stack.payload_estimator
     assert loop.payload_estimate().estimate_kg == pytest.approx(2.0, abs=0.05)
-    assert loop.config.model.payload == pytest.approx(2.0, abs=0.05)  # the new controller's model carries it
+    assert loop.config.stack.model.payload == pytest.approx(2.0, abs=0.05)  # the new controller's model carries it
     # The model-based observer was swapped with the stack: it predicts with that same model.
-    assert loop.tick.estimator is loop.config.estimator and loop.tick.estimator.model is loop.config.model
+    assert loop.tracking_step.estimator is loop.config.stack.estimator and loop.tracking_step.estimator.model is loop.config.stack.model
     # Switched off: no estimate, status 'off', and the model keeps the nominal payload.
     off, plant_off, _ = _control_loop_at_rest(2.0, enabled=False)
     _ticks(off, plant_off, range(20))
     assert off.payload_estimate() is None and off.payload_report() == {"payload_estimation_status": "off"}
-    assert off.config.model.payload == 0.0
+    assert off.config.stack.model.payload == 0.0

@@ -170,14 +170,14 @@ def test_toy_controller_passes_the_controller_nodes_parameter_validation(toy_con
     committed = []
     host = _ParameterHost()
     manager = ParameterManager(host, specs, build_controller_config, lambda config, names: committed.append(config))
-    assert manager.snapshot.controller.name == "ffopid"
+    assert manager.snapshot.stack.controller.name == "ffopid"
 
     assert host.set("controller.type", "toy").successful
-    assert isinstance(committed[-1].controller, ToyController)
+    assert isinstance(committed[-1].stack.controller, ToyController)
     refused = host.set("controller.toy.feedforward_share", 2.0)
     assert not refused.successful and "controller.toy.feedforward_share must be <= 1, got 2.0" in refused.reason
     assert host.set("controller.toy.feedforward_share", 0.25).successful
-    assert committed[-1].controller.gains.feedforward_share == 0.25
+    assert committed[-1].stack.controller.gains.feedforward_share == 0.25
     refused = host.set("controller.type", "pid")
     assert not refused.successful and "'ipid', 'ffopid', 'nric', 'toy'" in refused.reason
 

@@ -233,7 +233,8 @@ def test_control_loop_comes_to_rest_smoothly_when_its_setpoints_run_out_mid_moti
 
 def test_control_loop_refuses_setpoints_outside_the_workspace_and_rejoins_without_a_jump():
     """No ROS: the loop's guards, fed windows a faulty trajectory node could send."""
-    from pantograph_control.core.control_loop import REJOIN_TIME_S, ControlLoop, SetpointRefused, build_controller_config
+    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.setpoints import REJOIN_TIME_S, SetpointRefused
     from pantograph_control.nodes.parameters import load_defaults
     from pantograph_control.core.setpoints import SetpointWindow
 
@@ -254,9 +255,9 @@ def test_control_loop_refuses_setpoints_outside_the_workspace_and_rejoins_withou
     # robot and blends onto the trajectory; the first force is the holding force, no jump.
     q = q0 + np.array([0.005, -0.005, 0.002])
     out = loop.step(0, q, np.zeros(3))
-    assert loop.rejoins == 1
+    assert loop.rejoin.count == 1
     np.testing.assert_allclose(out.desired.q_m, q, rtol=0, atol=1e-12)
-    gravity = loop.config.model.gravity(q)
+    gravity = loop.config.stack.model.gravity(q)
     assert np.abs(out.force_N - gravity).max() < 1.0, (out.force_N, gravity)
     desired = [loop.step(k * PERIOD_NS, q, np.zeros(3)).desired.q_m for k in range(1, n)]
     steps = np.abs(np.diff(np.array(desired), axis=0)).max()
@@ -267,7 +268,7 @@ def test_control_loop_refuses_setpoints_outside_the_workspace_and_rejoins_withou
                             np.zeros((100, 3)), np.zeros((100, 3)))
     loop.add_window(jumped)
     first = loop.step((n + 1) * PERIOD_NS, q0, np.zeros(3))
-    assert loop.rejoins == 2 and np.abs(first.desired.q_m - q0).max() < 1e-6
+    assert loop.rejoin.count == 2 and np.abs(first.desired.q_m - q0).max() < 1e-6
 
 
 # -------------------------------------------------------------- plant: bad commands

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pantograph_control.core.control_loop import SetpointRefused
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.setpoint_stream import SetpointStream, TrajectoryConfig, build_trajectory_config
+from pantograph_control.core.setpoints import SetpointRefused
 from pantograph_control.nodes.parameters import load_defaults
 
 MS = 1_000_000  # ns
@@ -143,7 +143,7 @@ def test_windows_sliced_from_the_grid_table_equal_the_sampled_ones(name, lockste
 def test_the_tables_screen_refuses_exactly_the_windows_the_full_check_refuses():
     import dataclasses
 
-    from pantograph_control.core.control_loop import window_violation
+    from pantograph_control.core.setpoints import window_violation
     from pantograph_control.core.setpoint_stream import GridTable, window_at
 
     good = _config()

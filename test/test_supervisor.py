@@ -130,7 +130,7 @@ def test_release_happens_under_a_loaded_pattern_of_late_and_stale_states():
     # Kept up for RELEASE_WARMUP_S of plant time over two bursts: released in the second one.
     assert RELEASE_WARMUP_S * 1e9 < answer.command_stamp_ns < 2 * (burst_s + gap_s) * 1e9
     # The first command to the braked plant is the holding force at the braked robot.
-    gravity = sup.loop.config.model.gravity(Q0)
+    gravity = sup.loop.config.stack.model.gravity(Q0)
     assert np.abs(answer.output.force_N - gravity).max() < 1.0
 
 

@@ -72,15 +72,8 @@ class TrackingStep:
         self._last_force = None
         self._last_desired_qdd = None
 
-    def replace_controller(self, controller) -> None:
-        """Swap the controller (the caller performs the bumpless hand-over); the estimator runs on."""
-        self.controller = controller
-
     def replace_estimator(self, estimator, q_m=None, qd_m=None) -> None:
-        """Swap the estimator; it continues from the estimate ``(q_m [m], qd_m [m/s])`` if given.
-
-        Without an estimate (a cold start follows) the new estimator is used as built.
-        """
+        """Swap the estimator; it continues from the estimate ``(q_m [m], qd_m [m/s])`` if given."""
         if estimator is not None and q_m is not None:
             estimator.reset(q_m, qd_m)
         self.estimator = estimator
@@ -90,27 +83,22 @@ class TrackingStep:
         """The force of the last tick [N], or None before the first one."""
         return self._last_force
 
-    def estimate(self, q_m, qd_m):
-        """The state the controller should use this tick: (q [m], qd [m/s])."""
-        if self.estimator is None:
-            return np.asarray(q_m, dtype=float), np.asarray(qd_m, dtype=float)
-        return self.estimator.update(
-            q_m,
-            acceleration_hint=self._last_desired_qdd,
-            qd_measured=qd_m,
-            applied_force_N=self._last_force,
-        )
+    def step(self, t_s: float, q_m, qd_m, desired, on_estimate=None) -> StepResult:
+        """Advance one tick at time ``t_s`` [s] toward ``desired`` (a Setpoint).
 
-    def step(self, t_s: float, q_m, qd_m, desired) -> StepResult:
-        """Advance one tick at time ``t_s`` [s] toward ``desired`` (a Setpoint)."""
-        q_used, qd_used = self.estimate(q_m, qd_m)
+        ``on_estimate(q_used, qd_used)``, if given, runs between the estimate and the controller
+        update: the controller node swaps a new configuration in there, handed over at this estimate.
+        """
+        if self.estimator is None:
+            q_used, qd_used = np.asarray(q_m, dtype=float), np.asarray(qd_m, dtype=float)
+        else:
+            q_used, qd_used = self.estimator.update(q_m, acceleration_hint=self._last_desired_qdd, qd_measured=qd_m,
+                                                    applied_force_N=self._last_force)
+        if on_estimate is not None:
+            on_estimate(q_used, qd_used)
         if self.payload_estimator is not None:
             self.payload_estimator.update(q_used, qd_used, self._last_force)
         force = np.asarray(self.controller.update(t_s, q_used, qd_used, desired), dtype=float)
-        self.record_applied(force, desired)
-        return StepResult(force, np.asarray(q_used, dtype=float), np.asarray(qd_used, dtype=float))
-
-    def record_applied(self, force, desired) -> None:
-        """Remember what was applied this tick (for the estimator's next prediction)."""
         self._last_force = np.array(force, dtype=float)
         self._last_desired_qdd = np.array(desired.qdd_m_s2, dtype=float)
+        return StepResult(force, np.asarray(q_used, dtype=float), np.asarray(qd_used, dtype=float))

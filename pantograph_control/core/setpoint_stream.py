@@ -35,8 +35,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from pantograph_control.core.config import Rates
-from pantograph_control.core.control_loop import SetpointRefused, control_period_ns, window_violation
-from pantograph_control.core.setpoints import SetpointWindow
+from pantograph_control.core.setpoints import SetpointRefused, SetpointWindow, control_period_ns, window_violation
 
 __all__ = ["GridTable", "TrajectoryConfig", "build_trajectory_config", "window_at", "SetpointStream"]
 

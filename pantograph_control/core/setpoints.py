@@ -1,16 +1,17 @@
-"""Time-stamped setpoint windows and their interpolation (no ROS imports).
+"""Time-stamped setpoint windows, their interpolation, workspace screen and rejoin (no ROS imports).
 
-The trajectory node streams *windows*: a few hundred slider-space setpoints
-``(q, qd, qdd)`` on the control grid, a little ahead of time. The controller
-keeps them in a :class:`SetpointBuffer` and asks it for the setpoint of each
-tick's own time, so the desired state is never one sample late and the two
-nodes' rates cannot alias.
+The trajectory node streams *windows*: slider-space setpoints ``(q, qd, qdd)`` on the
+control grid, a little ahead of time. The controller keeps them in a
+:class:`SetpointBuffer` and samples it at each tick's own time, so the desired state
+is never one sample late and the two nodes' rates cannot alias. Between two samples
+the buffer uses the quintic Hermite interpolant (exact to degree 5); a tick on a
+sample time gets the sample unchanged, so lockstep runs are bit for bit the
+in-process loop's.
 
-Between two samples the buffer uses the quintic Hermite interpolant of the
-samples' positions, velocities and accelerations (exact for polynomials up to
-degree 5). A tick that falls on a sample time gets that sample unchanged, so in
-lockstep at matching rates the setpoints are bit for bit those of the
-in-process loop.
+A window with a point outside the workspace is refused whole (:class:`SetpointRefused`).
+When the setpoint and the robot disagree (a restarted controller or trajectory),
+:class:`Rejoin` blends the setpoint onto the trajectory (:class:`SetpointBlend`) so that
+neither the robot nor the force jumps (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -21,13 +22,40 @@ from functools import cached_property
 
 import numpy as np
 
+from pantograph_control.core.config import ConfigError
 from pantograph_control.core.motion_plan import MIN_JERK_PEAK_SPEED
 
-__all__ = ["MAX_SETPOINT_SPACING_PERIODS", "SetpointWindow", "SetpointBuffer", "SetpointBlend", "quintic_hermite"]
+__all__ = ["MAX_SETPOINT_SPACING_PERIODS", "REJOIN_TIME_S", "SetpointWindow", "SetpointBuffer", "SetpointBlend",
+           "SetpointRefused", "ScreenedWindow", "Rejoin", "control_period_ns", "quintic_hermite", "window_violation"]
 
 #: Widest spacing of two window points the controller interpolates across [control periods]; a wider
 #: hole (windows lost) is not covered. The trajectory node's real-time spacing is bounded by it.
 MAX_SETPOINT_SPACING_PERIODS = 20
+#: Rejoin: longest blend set by the velocity difference [s] (a large position offset takes longer).
+REJOIN_TIME_S = 0.5
+#: Rejoin: a position disagreement above this [m] (per axis) triggers it (well above sensor noise).
+REJOIN_THRESHOLD_M = 1.0e-3
+#: Rejoin: the blend of a velocity difference dv lasts at most this / |dv| [m], so it overshoots by < ~20 % of it.
+REJOIN_VELOCITY_BUDGET_M = 0.01
+#: Rejoin: shortest blend [s].
+REJOIN_MIN_TIME_S = 0.02
+#: Rejoin: the position offset is blended out no faster than this peak speed [m/s] (sine_2's own speed).
+REJOIN_SPEED_M_S = 0.05
+
+
+def control_period_ns(control_hz: float) -> int:
+    """Control period in whole nanoseconds; refuses rates that do not divide 1 s exactly."""
+    period = 1e9 / control_hz
+    if abs(period - round(period)) > 1e-6:
+        raise ConfigError(
+            f"rates.control_hz = {control_hz} Hz gives a period of {period} ns; the nodes need a "
+            "whole number of nanoseconds (e.g. 500, 1000, 2000 Hz)"
+        )
+    return int(round(period))
+
+
+class SetpointRefused(ValueError):
+    """A setpoint window the controller must not follow (the reason is the message)."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +106,23 @@ class SetpointWindow:
     def end_ns(self) -> int:
         """Time of the last sample [ns]."""
         return int(self.times_ns[-1])
+
+
+def window_violation(kinematics, window: SetpointWindow) -> str | None:
+    """Why ``window`` has a point outside the workspace of ``kinematics``, or None."""
+    found = kinematics.first_violation(window.q)
+    if found is None:
+        return None
+    k, reason = found
+    return f"setpoint {k} of the window (t = {int(window.times_ns[k])} ns, q = {window.q[k].tolist()} m): {reason}"
+
+
+@dataclass(frozen=True)
+class ScreenedWindow:
+    """A window whose workspace check is done, ready to merge; ``refusal`` is why it is refused, or None."""
+
+    window: SetpointWindow
+    refusal: str | None
 
 
 def _hermite_weights(h: float, s: float) -> tuple:
@@ -253,8 +298,7 @@ class SetpointBlend:
         blend lasts at least ``15/8 |dq| / speed_limit_m_s`` (a rest-to-rest quintic's peak
         speed is 15/8 of its mean), longer than ``max_time_s`` for a large offset, while the
         velocity and acceleration differences keep their own, shorter blend (their overshoot
-        would grow with the duration). Without it a 57 mm offset is blended out at 0.21 m/s
-        peak in 0.5 s, or 0.5 m/s in the 0.2 s of the velocity rule for a 0.05 m/s trajectory.
+        would grow with the duration).
 
     Raises
     ------
@@ -302,3 +346,75 @@ class SetpointBlend:
                                             zero, self.dqd, self.dqdd, zero, zero, zero)
             oq, oqd, oqdd = oq + vq, oqd + vqd, oqdd + vqdd
         return Setpoint(target.q_m + oq, target.qd_m_s + oqd, target.qdd_m_s2 + oqdd)
+
+
+class Rejoin:
+    """When the setpoint rejoins the trajectory, and the blend that does it (the ``REJOIN_*`` rules).
+
+    A rejoin starts at a cold start away from the trajectory (from the robot's state), when a new
+    window does not continue the setpoints issued so far (from the last one issued), and when the
+    setpoints run out mid-motion (from the last one issued, to rest, not counted).
+
+    Attributes
+    ----------
+    count : int
+        Rejoins so far.
+    blend : SetpointBlend or None
+        The offset decaying now.
+    """
+
+    def __init__(self):
+        self.count = 0
+        self.blend: SetpointBlend | None = None
+        self._pending = False  # a new window does not continue the setpoints issued so far
+        self._was_holding = False  # the last tick held the end of the setpoints at rest
+
+    def check_window(self, buffer: SetpointBuffer, window: SetpointWindow) -> None:
+        """Before ``window`` is merged into ``buffer``: does it continue what the buffer held (bit-identical)?"""
+        before = buffer.sample_floats(window.start_ns)
+        end = buffer.end_ns
+        if before is None and end is not None and window.start_ns > end:
+            before = buffer.sample_floats(end)  # after the buffer's end: its last point is held
+        if before is not None:
+            first = window.lists[1][0]
+            if max(abs(first[k] - before[0][k]) for k in range(3)) > REJOIN_THRESHOLD_M:
+                self._pending = True
+
+    def stop(self) -> None:
+        """Drop the blend (a suspension: the next tick is a cold start)."""
+        self.blend = None
+
+    def _start(self, t_ns: int, start, target, count: bool = True) -> None:
+        self.count += count
+        self.blend = SetpointBlend(t_ns, start, target, REJOIN_TIME_S, REJOIN_MIN_TIME_S, REJOIN_VELOCITY_BUDGET_M,
+                                   REJOIN_SPEED_M_S)
+
+    def cold_start(self, t_ns: int, q, qd, desired, holding: bool, count: bool = True):
+        """A cold start at the robot's ``q`` [m], ``qd`` [m/s]: the setpoint at ``t_ns`` [ns], blended if away.
+
+        ``count``: False for a new blend that continues a rejoin a brake interrupted.
+        """
+        self._pending = False
+        had_blend, self.blend = self.blend is not None, None
+        if np.max(np.abs(np.asarray(q, dtype=float) - desired.q_m)) > REJOIN_THRESHOLD_M:
+            self._start(t_ns, (q, qd, np.zeros(3)), desired, count=count or not had_blend)
+        return self.apply(t_ns, desired, holding)
+
+    def running(self, t_ns: int, desired, holding: bool, last):
+        """A running tick's setpoint at ``t_ns`` [ns], blended from ``last`` (the setpoint issued last, or None)."""
+        if last is not None and (self._pending or (holding and not self._was_holding)):
+            # A new trajectory (counted), or the setpoints ran out mid-motion (a dead trajectory
+            # node): come to rest along a blend, not with a step of the velocity (a force spike).
+            self._start(t_ns, (last.q_m, last.qd_m_s, last.qdd_m_s2), desired, count=self._pending)
+            self._pending = False
+        return self.apply(t_ns, desired, holding)
+
+    def apply(self, t_ns: int, desired, holding: bool):
+        """``desired`` with the offset of the blend running, if any."""
+        self._was_holding = holding
+        if self.blend is None:
+            return desired
+        if self.blend.finished(t_ns):
+            self.blend = None
+            return desired
+        return self.blend.apply(t_ns, desired)

@@ -145,14 +145,14 @@ class ControllerNode(Node):
             from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
 
             try:
-                gains = load_delay_schedule(control_hz=config.rates.control_hz)
+                gains = load_delay_schedule(control_hz=config.settings.rates.control_hz)
             except ConfigError as exc:  # e.g. a lower rate's overlay: no schedule designed for it
                 self.get_logger().warning(f"no gain schedule: {exc}")
             else:
                 self.schedule = DelayGainSchedule(
                     build_controller_config, self.params.document(), gains, self.design_delay_periods,
                     param("realtime.gain_schedule_hold_s"), self.period_ns,
-                    max_gap_periods=max(1, int(config.state_timeout_s * 1e9) // self.period_ns))
+                    max_gap_periods=max(1, int(config.settings.state_timeout_s * 1e9) // self.period_ns))
         if not self.lockstep:
             if self.trigger == "timer":
                 # The control tick: wall-clock timer at the control rate.
@@ -163,7 +163,7 @@ class ControllerNode(Node):
         self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics,
                           clock=self._wall)
         self.get_logger().info(
-            f"controller '{config.name}' at {config.rates.control_hz} Hz, clock_mode={self.clock_mode}"
+            f"controller '{config.name}' at {config.settings.rates.control_hz} Hz, clock_mode={self.clock_mode}"
             + ("" if self.lockstep else f", trigger={self.trigger}, design delay {self.design_delay_periods} period(s)")
         )
 
@@ -364,7 +364,7 @@ class ControllerNode(Node):
             if self.schedule is not None:
                 values.update(self.schedule.report())
         values.update(self.health.report())
-        gains = self.loop.config.controller_settings.gains()  # the active controller's (a live retune shows here)
+        gains = self.loop.config.settings.controller.gains()  # the active controller's (a live retune shows here)
         values.update(K=list(gains.K), Kp=list(gains.Kp), Ki=list(gains.Ki))
         values.update(self.supervisor.counters)
         values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal

@@ -32,7 +32,7 @@ from visualization_msgs.msg import MarkerArray
 
 from pantograph_control.core.config import Geometry, Rates
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.core.control_loop import control_period_ns
+from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.run_summary import phrase
 from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, status_array, status_name,
                                                   timed_tick)

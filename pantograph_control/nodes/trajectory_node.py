@@ -28,7 +28,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
 
-from pantograph_control.core.control_loop import SetpointRefused
+from pantograph_control.core.setpoints import SetpointRefused
 from pantograph_control.core.run_summary import phrase
 from pantograph_control.core.setpoint_stream import (  # noqa: F401 - TrajectoryConfig, window_at: re-exported
     SetpointStream,

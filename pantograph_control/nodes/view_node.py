@@ -43,7 +43,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from pantograph_control.core.control_loop import control_period_ns
+from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.schema import parameter_specs
 from pantograph_control.core.settings import Settings
