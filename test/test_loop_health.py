@@ -6,11 +6,15 @@ import pytest
 
 from ros_harness import ros_context, ros_domain  # noqa: F401 - fixtures of the node test below
 from pantograph_control.core.config import ConfigError, find_share_file
-from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_document
-from pantograph_control.core.loop_health import (
-    OVERLOAD_ADVICE,
+from pantograph_control.core.gain_schedule import (
+    DelayGainSchedule,
     GainScheduler,
     LoopDelayMonitor,
+    load_delay_schedule,
+    scheduled_document,
+)
+from pantograph_control.core.loop_health import (
+    OVERLOAD_ADVICE,
     OverloadMonitor,
     TickCost,
     nominal_id_call_ns,

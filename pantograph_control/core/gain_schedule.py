@@ -1,30 +1,35 @@
 """The gain schedule over the loop delay: gains designed for d = 1..8, switched to by the measured delay.
 
-``config/delay_schedule.yaml`` (written by ``python -m pantograph_control.tools.tuning
---write-delay-schedule``) holds, for each design delay ``d``, the gains of the tuning procedure for
-a loop delay of ``d`` periods. :class:`DelayGainSchedule` builds one complete
-:class:`~pantograph_control.core.control_loop.ControllerConfig` per entry from the node's parameter
-document at start-up (and again after a parameter change, never in a tick, keeping the delay it
-measured), measures the loop delay of the answers
-(:class:`~pantograph_control.core.loop_health.LoopDelayMonitor`) and says which configuration to hand to :meth:`ControlLoop.reconfigure
-<pantograph_control.core.control_loop.ControlLoop.reconfigure>` (a reference; the loop's bumpless
-handover does the rest) when :class:`~pantograph_control.core.loop_health.GainScheduler` decides
+``config/delay_schedule.yaml`` (``python -m pantograph_control.tools.tuning --write-delay-schedule``)
+holds, for each design delay ``d``, the gains tuned for a loop delay of ``d`` periods.
+:class:`LoopDelayMonitor` measures the loop delay of the controller's answers (p90 over 1 s),
+:class:`GainScheduler` picks the design delay to run, with hysteresis, and
+:class:`DelayGainSchedule` holds one prebuilt
+:class:`~pantograph_control.core.control_loop.ControllerConfig` per entry (built outside the tick)
+to hand to ``ControlLoop.reconfigure``, whose bumpless handover does the rest
 (docs/reliability.md, "Overload: loud and safe").
 """
 
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from pantograph_control.core.config import ConfigError
-from pantograph_control.core.loop_health import GainScheduler, LoopDelayMonitor
+from pantograph_control.core.loop_health import BUCKETS, BucketWindow
 
-__all__ = ["DELAY_SCHEDULE_FILE", "load_delay_schedule", "scheduled_document", "DelayGainSchedule"]
+__all__ = ["DELAY_SCHEDULE_FILE", "MAX_SCHEDULED_DELAY", "load_delay_schedule", "scheduled_document",
+           "LoopDelayMonitor", "GainScheduler", "DelayGainSchedule"]
 
 #: The package's schedule (share-relative path).
 DELAY_SCHEDULE_FILE = "config/delay_schedule.yaml"
+#: Largest loop delay of the gain schedule [control periods] (config/delay_schedule.yaml).
+MAX_SCHEDULED_DELAY = 8
+#: The way up also looks at the median delay of this many last answers: a growing delay
+#: destabilises gains designed for a smaller one within a few periods, faster than a 1 s statistic.
+RECENT_ANSWERS = 4
 
 
 def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int, dict]:
@@ -78,6 +83,175 @@ def scheduled_document(document: Mapping[str, Any], gains: Mapping[str, Any]) ->
     return out
 
 
+def _p90(counts: list) -> int | None:
+    """The p90 of a histogram ``counts[d]`` (None if empty)."""
+    rank, seen = math.ceil(0.9 * sum(counts)), 0
+    if rank == 0:
+        return None
+    for d, count in enumerate(counts):
+        seen += count
+        if seen >= rank:
+            return d
+    return None
+
+
+class LoopDelayMonitor:
+    """The loop delay a controller's answers had, p90 over a sliding 1 s window [control periods].
+
+    For the answer to the state stamped ``t_k``: ``d = g + n``, where ``g`` is the number of
+    periods between the stamps of the previous answered state and this one (1 when every state
+    is answered) and ``n`` the periods from ``t_k`` to the first period this answer acts in
+    (0 in the composed layout: the plant integrates period ``k`` after the answer; in three
+    processes ``ceil(age / T)`` for an answer that left the controller ``age`` after ``t_k``:
+    it acts from the first plant tick after it arrives). ``d`` is then the age, in periods, of
+    the oldest command that drove a period since the previous answer: the previous command
+    acted until this one took over (docs/reliability.md). ``d = 1`` is the lockstep loop. A gap
+    longer than ``max_gap_periods`` (a restart after stale states or a brake) gives no sample.
+
+    Parameters
+    ----------
+    period_ns : int
+        Control period [ns].
+    max_gap_periods : int
+        Longest gap between answered states that still counts [periods].
+    window_ns : int
+        Length of the sliding window [ns] (1 s).
+    """
+
+    def __init__(self, period_ns: int, max_gap_periods: int = 50, window_ns: int = 1_000_000_000):
+        self.period_ns = int(period_ns)
+        self.max_gap_periods = int(max_gap_periods)
+        self._last_stamp: int | None = None
+        # buckets of the counts of d = 0 (unused) .. MAX_SCHEDULED_DELAY + 1 (beyond the schedule)
+        self._window = BucketWindow(int(window_ns) // BUCKETS, lambda: [0] * (MAX_SCHEDULED_DELAY + 2))
+        self.p90: int | None = None  # of the last full window
+        self._recent = [0] * RECENT_ANSWERS  # the last answers' d (ring), and their histogram
+        self._recent_counts = [0] * (MAX_SCHEDULED_DELAY + 2)
+        self._recent_n = 0
+        self.updates = 0  # evaluations of the window so far
+        self.max_d = 0
+
+    def acts_after_periods(self, age_ns: int, handed_over: bool) -> int:
+        """Periods after the state's deadline at which a command ``age_ns`` [ns] after the state acts.
+
+        Handed over inside the process (composed), it acts within the state's own period (0); published to
+        another process, from the first plant tick after it arrives, ``ceil(age / T)`` (at least 1).
+        """
+        return 0 if handed_over else max(1, math.ceil(age_ns / self.period_ns))
+
+    def answer(self, stamp_ns: int, acts_after_periods: int) -> int | None:
+        """Record the answer to the state stamped ``stamp_ns``; returns its ``d`` (None: no sample)."""
+        last = self._last_stamp
+        if last is not None and stamp_ns <= last:  # not newer than the last answer: nothing to measure
+            return None
+        self._last_stamp = stamp_ns
+        self._roll(stamp_ns)
+        if last is None:
+            return None
+        gap = (stamp_ns - last + self.period_ns // 2) // self.period_ns
+        if gap > self.max_gap_periods:
+            return None
+        d = gap + max(0, int(acts_after_periods))
+        binned = min(d, MAX_SCHEDULED_DELAY + 1)
+        self._window.current[binned] += 1
+        slot = self._recent_n % RECENT_ANSWERS
+        if self._recent_n >= RECENT_ANSWERS:
+            self._recent_counts[self._recent[slot]] -= 1
+        self._recent[slot] = binned
+        self._recent_counts[binned] += 1
+        self._recent_n += 1
+        self.max_d = max(self.max_d, d)
+        return d
+
+    def recent_median(self) -> int | None:
+        """The median ``d`` of the last :data:`RECENT_ANSWERS` answers (None before that many)."""
+        if self._recent_n < RECENT_ANSWERS:
+            return None
+        seen = 0
+        for d, count in enumerate(self._recent_counts):
+            seen += count
+            if 2 * seen >= RECENT_ANSWERS:
+                return d
+        return None
+
+    def _roll(self, now_ns: int) -> None:
+        if not self._window.roll(now_ns):
+            return
+        buckets = self._window.buckets
+        totals = [sum(c[i] for c in buckets) for i in range(MAX_SCHEDULED_DELAY + 2)]
+        if sum(totals) == 0:
+            return
+        self.updates += 1
+        self.p90 = _p90(totals)
+
+    def report(self) -> dict:
+        """Diagnostics: the p90 and the largest ``d`` measured [periods]."""
+        return {} if self.p90 is None else {"loop_delay_p90_periods": self.p90, "loop_delay_max_periods": self.max_d}
+
+
+class GainScheduler:
+    """Which design delay of the gain schedule to run, from the measured loop delay, with hysteresis.
+
+    Up at once: a p90 delay above the design delay running switches to the gains for that delay
+    (at most the schedule's largest). Down only after the load has gone: the gains of a smaller
+    delay only once every p90 for ``recovery_s`` was below the delay running, and then to the
+    largest of them; never below ``base``, the delay the parameter file's gains were designed for.
+
+    Parameters
+    ----------
+    base : int
+        ``realtime.design_delay_periods`` [periods].
+    delays : iterable of int
+        The delays the schedule has gains for.
+    recovery_s : float
+        Hysteresis of the way down [s].
+    """
+
+    def __init__(self, base: int, delays, recovery_s: float):
+        self.base = int(base)
+        self.delays = sorted({int(d) for d in delays if int(d) > self.base})
+        self.recovery_ns = int(recovery_s * 1e9)
+        self.current = self.base
+        self.switches = 0
+        self._below_since: int | None = None
+        self._below_max = self.base
+
+    def _design_for(self, d: int) -> int:
+        """The smallest design delay >= ``d`` (the largest there is, or ``base``)."""
+        if d <= self.base or not self.delays:
+            return self.base
+        return next((x for x in self.delays if x >= d), self.delays[-1])
+
+    def update(self, now_ns: int, p90: int | None, recent: int | None = None) -> int | None:
+        """Feed the measured delays at ``now_ns`` [ns]; returns the new design delay on a switch, else None.
+
+        ``p90``: over the last second; ``recent``: the median of the last answers
+        (:meth:`LoopDelayMonitor.recent_median`, the fast way up). The larger of the two counts.
+        """
+        measured = [x for x in (p90, recent) if x is not None]
+        if not measured:
+            return None
+        wanted = self._design_for(max(measured))
+        if wanted > self.current:
+            self._below_since = None
+            return self._switch(wanted)
+        if wanted == self.current:
+            self._below_since = None
+            return None
+        if self._below_since is None:
+            self._below_since, self._below_max = now_ns, wanted
+        self._below_max = max(self._below_max, wanted)
+        if now_ns - self._below_since >= self.recovery_ns:
+            self._below_since = None
+            return self._switch(self._below_max)
+        return None
+
+    def _switch(self, d: int) -> int:
+        self.current = d
+        self.switches += 1
+        return d
+
+
 class DelayGainSchedule:
     """Prebuilt configurations per design delay, and the switch the measured delay calls for.
 
@@ -115,8 +289,8 @@ class DelayGainSchedule:
 
         The delay measured and the design delay running are kept (a controller switch under a delay
         of 5 starts the new controller on its gains for ``d = 5``); ``document``'s own gains are those
-        of ``base``. Outside the tick (about 0.7 ms a configuration here): the tick only swaps
-        references. ``base_config``: ``document``'s configuration, if built already.
+        of ``base``. Outside the tick: the tick only swaps references. ``base_config``:
+        ``document``'s configuration, if built already.
         """
         configs = {self.base: base_config if base_config is not None else self._build(copy.deepcopy(dict(document)))}
         for d in self.scheduler.delays:

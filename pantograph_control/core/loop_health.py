@@ -1,29 +1,30 @@
-"""How well a real-time loop holds its rate, without ROS: tick cost, overload, measured loop delay.
+"""How well a real-time loop holds its rate, without ROS: tick cost and overload.
 
 Plain classes that the nodes feed once per tick (or per answered state) and that a unit test
 drives with a fake clock (docs/reliability.md, "Overload: loud and safe"):
 
 * :func:`nominal_id_call_ns`: the machine's unit of cost, the median time of one nominal
   inverse-dynamics call in this process, so that a cost in "ID calls" compares across machines;
-* :class:`TickCost`: the thread CPU time of each tick, reported as median / p99 / max in us and
-  in ID calls, and as a fraction of the period;
+* :class:`TickCost`: the thread CPU time of each tick, as median / p99 / max in us and in ID
+  calls, and as a fraction of the period;
 * :class:`OverloadMonitor`: over a sliding 1 s window, overruns (tick CPU or lateness above a
   period) and unanswered states; says once when the loop becomes overloaded and once when it
-  has recovered (:func:`overload_message` is the log line);
-* :class:`LoopDelayMonitor` and :class:`GainScheduler`: the loop delay the controller measures
-  (p90 over 1 s) and which design delay of the gain schedule it should run, with hysteresis.
+  has recovered (:func:`overload_message` is the log line).
+
+The measured loop delay and its gain schedule are in :mod:`pantograph_control.core.gain_schedule`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 __all__ = [
     "measure_nominal_id_call_ns",
     "nominal_id_call_ns",
+    "BucketWindow",
     "SampleWindow",
     "TickCost",
     "OverloadMonitor",
@@ -31,9 +32,6 @@ __all__ = [
     "overload_message",
     "overload_figures",
     "OVERLOAD_ADVICE",
-    "LoopDelayMonitor",
-    "GainScheduler",
-    "MAX_SCHEDULED_DELAY",
     "DEGRADED_EXIT_CODE",
     "RUN_SUMMARY",
 ]
@@ -46,13 +44,6 @@ RUN_SUMMARY = "run summary:"
 
 #: The 1 s windows are kept as this many buckets (the statistics move every 100 ms).
 BUCKETS = 10
-#: The gain schedule's way up also looks at the median delay of this many last answers (three late
-#: answers in a row): a delay that grows destabilises gains designed for a smaller one within a few
-#: periods (d = 1 gains under a delay of 6: the error grows e-fold in about 13 periods, and the forces
-#: already in flight act for d - 1 more), so it cannot wait for a 1 s statistic (bench/bench_gain_schedule.py).
-RECENT_ANSWERS = 4
-#: Largest loop delay of the gain schedule [control periods] (config/delay_schedule.yaml).
-MAX_SCHEDULED_DELAY = 8
 #: What a user does about an overloaded loop (the ERROR line ends with it).
 OVERLOAD_ADVICE = ("run `pantograph_launch --check`; use --composed; lower rates.control_hz; "
                    "close other programs; scheduling.thread_priority")
@@ -61,9 +52,8 @@ OVERLOAD_ADVICE = ("run `pantograph_launch --check`; use --composed; lower rates
 def measure_nominal_id_call_ns(calls: int = 2000, clock=time.thread_time_ns) -> float:
     """Median time [ns] on ``clock`` of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` here, now.
 
-    The unit of every cost given in "ID calls" (bench/bench_inverse_dynamics.py's first case), in
-    batches of 20 calls, about 10 ms at 5 us a call. On thread CPU time (the default) another
-    process's load does not count; a figure in these calls scales to another machine.
+    The unit of every cost given in "ID calls" (bench/bench_inverse_dynamics.py's first case), timed
+    in batches of 20 calls. On thread CPU time (the default) another process's load does not count.
     """
     import numpy as np
 
@@ -95,7 +85,7 @@ def _quantile(ordered: list, fraction: float):
     return ordered[min(len(ordered) - 1, int(math.ceil(fraction * len(ordered))) - 1 if fraction > 0 else 0)]
 
 
-class _Window:
+class BucketWindow:
     """A sliding window of ``BUCKETS`` buckets of ``bucket_ns`` each, on the caller's clock.
 
     ``new()`` makes an empty bucket; :meth:`roll` closes the buckets ``now_ns`` has passed (an idle
@@ -263,7 +253,7 @@ class OverloadMonitor:
         self.overloaded_ns = 0  # total time spent overloaded [ns]
         self._below_since_ns: int | None = None  # overloaded, but below the thresholds since
         # buckets of [ticks, overruns, answered, unanswered, tick cpu values]
-        self._window = _Window(int(window_ns) // BUCKETS, lambda: [0, 0, 0, 0, []])
+        self._window = BucketWindow(int(window_ns) // BUCKETS, lambda: [0, 0, 0, 0, []])
         self.last: OverloadEvent | None = None  # figures of the last full window
 
     def tick(self, now_ns: int, cpu_ns: int, lateness_ns: int = 0) -> OverloadEvent | None:
@@ -322,8 +312,6 @@ class OverloadMonitor:
         return None
 
     def _event(self, overloaded: bool) -> OverloadEvent:
-        from dataclasses import replace
-
         self.last = replace(self.last, overloaded=overloaded)
         return self.last
 
@@ -352,172 +340,3 @@ def overload_message(event: OverloadEvent, period_ns: int) -> str:
     if event.overloaded:
         return f"OVERLOADED, the loop cannot hold its rate: {figures}. What to do: {OVERLOAD_ADVICE}"
     return f"recovered, the loop holds its rate again: {figures}"
-
-
-def _p90(counts: list) -> int | None:
-    """The p90 of a histogram ``counts[d]`` (None if empty)."""
-    rank, seen = math.ceil(0.9 * sum(counts)), 0
-    if rank == 0:
-        return None
-    for d, count in enumerate(counts):
-        seen += count
-        if seen >= rank:
-            return d
-    return None
-
-
-class LoopDelayMonitor:
-    """The loop delay a controller's answers had, p90 over a sliding 1 s window [control periods].
-
-    For the answer to the state stamped ``t_k``: ``d = g + n``, where ``g`` is the number of
-    periods between the stamps of the previous answered state and this one (1 when every state
-    is answered) and ``n`` the periods from ``t_k`` to the first period this answer acts in
-    (0 in the composed layout: the plant integrates period ``k`` after the answer; in three
-    processes ``ceil(age / T)`` for an answer that left the controller ``age`` after ``t_k``:
-    it acts from the first plant tick after it arrives). ``d`` is then the age, in periods, of
-    the oldest command that drove a period since the previous answer: the previous command
-    acted until this one took over (docs/reliability.md). ``d = 1`` is the lockstep loop. A gap
-    longer than ``max_gap_periods`` (a restart after stale states or a brake) gives no sample.
-
-    Parameters
-    ----------
-    period_ns : int
-        Control period [ns].
-    max_gap_periods : int
-        Longest gap between answered states that still counts [periods].
-    window_ns : int
-        Length of the sliding window [ns] (1 s).
-    """
-
-    def __init__(self, period_ns: int, max_gap_periods: int = 50, window_ns: int = 1_000_000_000):
-        self.period_ns = int(period_ns)
-        self.max_gap_periods = int(max_gap_periods)
-        self._last_stamp: int | None = None
-        # buckets of the counts of d = 0 (unused) .. MAX_SCHEDULED_DELAY + 1 (beyond the schedule)
-        self._window = _Window(int(window_ns) // BUCKETS, lambda: [0] * (MAX_SCHEDULED_DELAY + 2))
-        self.p90: int | None = None  # of the last full window
-        self._recent = [0] * RECENT_ANSWERS  # the last answers' d (ring), and their histogram
-        self._recent_counts = [0] * (MAX_SCHEDULED_DELAY + 2)
-        self._recent_n = 0
-        self.updates = 0  # evaluations of the window so far
-        self.max_d = 0
-
-    def acts_after_periods(self, age_ns: int, handed_over: bool) -> int:
-        """Periods after the state's deadline at which a command ``age_ns`` [ns] after the state acts.
-
-        Handed over inside the process (composed), it acts within the state's own period (0); published to
-        another process, from the first plant tick after it arrives, ``ceil(age / T)`` (at least 1).
-        """
-        return 0 if handed_over else max(1, math.ceil(age_ns / self.period_ns))
-
-    def answer(self, stamp_ns: int, acts_after_periods: int) -> int | None:
-        """Record the answer to the state stamped ``stamp_ns``; returns its ``d`` (None: no sample)."""
-        last = self._last_stamp
-        if last is not None and stamp_ns <= last:  # not newer than the last answer: nothing to measure
-            return None
-        self._last_stamp = stamp_ns
-        self._roll(stamp_ns)
-        if last is None:
-            return None
-        gap = (stamp_ns - last + self.period_ns // 2) // self.period_ns
-        if gap > self.max_gap_periods:
-            return None
-        d = gap + max(0, int(acts_after_periods))
-        binned = min(d, MAX_SCHEDULED_DELAY + 1)
-        self._window.current[binned] += 1
-        slot = self._recent_n % RECENT_ANSWERS
-        if self._recent_n >= RECENT_ANSWERS:
-            self._recent_counts[self._recent[slot]] -= 1
-        self._recent[slot] = binned
-        self._recent_counts[binned] += 1
-        self._recent_n += 1
-        self.max_d = max(self.max_d, d)
-        return d
-
-    def recent_median(self) -> int | None:
-        """The median ``d`` of the last :data:`RECENT_ANSWERS` answers (None before that many)."""
-        if self._recent_n < RECENT_ANSWERS:
-            return None
-        seen = 0
-        for d, count in enumerate(self._recent_counts):
-            seen += count
-            if 2 * seen >= RECENT_ANSWERS:
-                return d
-        return None
-
-    def _roll(self, now_ns: int) -> None:
-        if not self._window.roll(now_ns):
-            return
-        buckets = self._window.buckets
-        totals = [sum(c[i] for c in buckets) for i in range(MAX_SCHEDULED_DELAY + 2)]
-        if sum(totals) == 0:
-            return
-        self.updates += 1
-        self.p90 = _p90(totals)
-
-    def report(self) -> dict:
-        """Diagnostics: the p90 and the largest ``d`` measured [periods]."""
-        return {} if self.p90 is None else {"loop_delay_p90_periods": self.p90, "loop_delay_max_periods": self.max_d}
-
-
-class GainScheduler:
-    """Which design delay of the gain schedule to run, from the measured loop delay, with hysteresis.
-
-    Up at once: a p90 delay above the design delay running switches to the gains for that delay
-    (at most the schedule's largest). Down only after the load has gone: the gains of a smaller
-    delay only once every p90 for ``recovery_s`` was below the delay running, and then to the
-    largest of them; never below ``base``, the delay the parameter file's gains were designed for.
-
-    Parameters
-    ----------
-    base : int
-        ``realtime.design_delay_periods`` [periods].
-    delays : iterable of int
-        The delays the schedule has gains for.
-    recovery_s : float
-        Hysteresis of the way down [s].
-    """
-
-    def __init__(self, base: int, delays, recovery_s: float):
-        self.base = int(base)
-        self.delays = sorted({int(d) for d in delays if int(d) > self.base})
-        self.recovery_ns = int(recovery_s * 1e9)
-        self.current = self.base
-        self.switches = 0
-        self._below_since: int | None = None
-        self._below_max = self.base
-
-    def _design_for(self, d: int) -> int:
-        """The smallest design delay >= ``d`` (the largest there is, or ``base``)."""
-        if d <= self.base or not self.delays:
-            return self.base
-        return next((x for x in self.delays if x >= d), self.delays[-1])
-
-    def update(self, now_ns: int, p90: int | None, recent: int | None = None) -> int | None:
-        """Feed the measured delays at ``now_ns`` [ns]; returns the new design delay on a switch, else None.
-
-        ``p90``: over the last second; ``recent``: the median of the last answers
-        (:meth:`LoopDelayMonitor.recent_median`, the fast way up). The larger of the two counts.
-        """
-        measured = [x for x in (p90, recent) if x is not None]
-        if not measured:
-            return None
-        wanted = self._design_for(max(measured))
-        if wanted > self.current:
-            self._below_since = None
-            return self._switch(wanted)
-        if wanted == self.current:
-            self._below_since = None
-            return None
-        if self._below_since is None:
-            self._below_since, self._below_max = now_ns, wanted
-        self._below_max = max(self._below_max, wanted)
-        if now_ns - self._below_since >= self.recovery_ns:
-            self._below_since = None
-            return self._switch(self._below_max)
-        return None
-
-    def _switch(self, d: int) -> int:
-        self.current = d
-        self.switches += 1
-        return d
