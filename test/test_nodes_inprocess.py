@@ -116,8 +116,8 @@ def test_buffer_newer_window_supersedes_and_gaps_are_not_bridged():
     assert buffer.sample(0)[0].tolist() == [0.0, 0.0, 0.0]
     assert buffer.sample(20)[0].tolist() == [1.0, 1.0, 1.0]
     buffer.add(SetpointWindow([100, 110], z[:2] + 2.0, z[:2], z[:2]))
-    assert not buffer.covers(60)  # 30 -> 100 is a gap, not interpolated
-    assert buffer.covers(105)
+    assert buffer.sample(60) is None  # 30 -> 100 is a gap, not interpolated
+    assert buffer.sample(105) is not None
 
 
 def test_control_loop_holds_or_waits_without_setpoints():

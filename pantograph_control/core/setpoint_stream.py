@@ -3,10 +3,9 @@
 Each window holds slider-space points on the control grid (``rates.control_hz``),
 with positions, velocities and accelerations, covering ``trajectory.window_s``
 ahead: every grid point in lockstep, every ``trajectory.realtime_point_spacing_periods``-th
-in real time (the controller interpolates between them, exact to degree 5; a
-window of 41 points instead of 201 is what keeps its publishing and parsing,
-~1 ms each at 201 points, out of the 1 kHz loop's way). Grid point ``k`` is at the trajectory's global time ``t = k T``
-(``T = 1/control_hz``), exactly the ``t_k`` of ``closed_loop.run_closed_loop``,
+in real time (the controller interpolates between them, exact to degree 5, so a window
+costs a fraction to publish and parse). Grid point ``k`` is at the trajectory's global
+time ``t = k T`` (``T = 1/control_hz``), exactly the ``t_k`` of ``closed_loop.run_closed_loop``,
 and is stamped ``epoch + k T``:
 
 * real time: the epoch (``t = 0``) is fixed once a controller subscribes, at
@@ -22,9 +21,8 @@ against the workspace before it is handed out (:class:`SetpointStream.window`).
 
 In real time the trajectory is sampled once, when the configuration is built, on every grid
 point of its motion (:class:`GridTable`, with each point's workspace screen): a window is then
-a slice of that table (tens of microseconds) instead of a vectorised evaluation of the
-trajectory (about half a millisecond per window, on the executor thread the composed
-process shares with its 1 kHz loop), with the same floats.
+a slice of that table instead of an evaluation of the trajectory on the executor thread the
+composed process shares with its loop, with the same floats (docs/ros_interface.md).
 """
 
 from __future__ import annotations
@@ -39,7 +37,7 @@ from pantograph_control.core.setpoints import SetpointRefused, SetpointWindow, c
 
 __all__ = ["GridTable", "TrajectoryConfig", "build_trajectory_config", "window_at", "SetpointStream"]
 
-#: Longest motion sampled into a :class:`GridTable` [grid points] (about 7 MB); a longer one is sampled per window.
+#: Longest motion sampled into a :class:`GridTable` [grid points] (9 floats each); a longer one is sampled per window.
 MAX_TABLE_POINTS = 100_000
 
 

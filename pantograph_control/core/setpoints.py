@@ -128,10 +128,8 @@ class ScreenedWindow:
 def _hermite_weights(h: float, s: float) -> tuple:
     """Weights (3 rows of 6 floats) of ``[p0, p1, v0, v1, a0, a1]`` giving ``(q, qd, qdd)`` at ``s``.
 
-    The quintic Hermite basis on [0, 1] for values and first and second derivatives
-    in ``s``, with the derivative data scaled by ``h`` and ``h^2`` and the outputs'
-    derivatives divided by them: 18 float products instead of ~30 small-array numpy
-    operations per call.
+    The quintic Hermite basis on [0, 1] and its derivatives in ``s``, the derivative data scaled by
+    ``h`` and ``h^2``: scalar arithmetic, no small-array numpy operation on the tick's path.
     """
     s2 = s * s
     s3 = s2 * s
@@ -162,22 +160,10 @@ def _hermite_weights(h: float, s: float) -> tuple:
 
 
 def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
-    """Quintic Hermite interpolation between two samples.
+    """``(q, qd, qdd)`` at normalised time ``s = (t - t0) / h_s`` in [0, 1] between two samples ``h_s`` [s] apart.
 
-    Parameters
-    ----------
-    h_s : float
-        Time between the samples [s], > 0.
-    s : float
-        Normalised time ``(t - t0) / h`` in [0, 1].
-    p0, v0, a0, p1, v1, a1 : numpy.ndarray, shape (3,)
-        Position [m], velocity [m/s] and acceleration [m/s^2] at both ends.
-
-    Returns
-    -------
-    tuple of numpy.ndarray
-        ``(q, qd, qdd)`` at ``s``; the interpolant matches all six end
-        conditions, so any polynomial of degree <= 5 is reproduced exactly.
+    ``p, v, a``: position [m], velocity [m/s], acceleration [m/s^2] at both ends; the interpolant
+    matches all six, so any polynomial of degree <= 5 is reproduced exactly.
     """
     q, qd, qdd = np.array(_hermite_weights(float(h_s), float(s))) @ np.array([p0, p1, v0, v1, a0, a1], dtype=float)
     return q, qd, qdd
@@ -201,10 +187,6 @@ class SetpointBuffer:
 
     def __init__(self, max_gap_ns: int):
         self.max_gap_ns = int(max_gap_ns)
-        self.clear()
-
-    def clear(self) -> None:
-        """Forget every sample."""
         self._t: list[int] = []
         self._q: list[list[float]] = []
         self._qd: list[list[float]] = []
@@ -231,10 +213,6 @@ class SetpointBuffer:
         if index > 0:
             for rows in (self._t, self._q, self._qd, self._qdd):
                 del rows[:index]
-
-    def covers(self, t_ns: int) -> bool:
-        """True if :meth:`sample` has a setpoint for ``t_ns``."""
-        return self._locate(t_ns) is not None
 
     def _locate(self, t_ns: int):
         times = self._t

@@ -51,20 +51,10 @@ class Answer:
 def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
     """Why the real-time loop is degraded over the last report window ('' if it is not).
 
-    Degraded: fewer than 90 % of the plant's states answered, or a median
-    state-to-command latency above ``d`` control periods, ``d`` =
-    ``realtime.design_delay_periods`` (a command that reaches the plant within
-    ``d`` periods of its state's stamp acts with a loop delay of at most ``d``;
-    docs/tuning.md, real time).
-
-    Parameters
-    ----------
-    values : mapping
-        Diagnostics with ``states_answered_fraction`` [-] and ``state_to_command_p50_ms`` [ms], if known.
-    design_delay_periods : int
-        ``d`` [control periods].
-    period_ns : int
-        Control period [ns].
+    Degraded: in ``values`` (diagnostics), ``states_answered_fraction`` below 0.9, or
+    ``state_to_command_p50_ms`` above ``design_delay_periods`` periods of ``period_ns`` [ns]: a command
+    that reaches the plant within ``d`` periods of its state acts with a loop delay of at most ``d``
+    (docs/tuning.md, real time).
     """
     reasons = []
     answered = values.get("states_answered_fraction")
