@@ -23,6 +23,7 @@ import numpy as np
 
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.trajectories import Setpoint
 from pantograph_control.core.setpoints import (MAX_SETPOINT_SPACING_PERIODS, Rejoin, ScreenedWindow, SetpointBuffer,
                                                SetpointRefused, SetpointWindow, control_period_ns, window_violation)
 
@@ -211,9 +212,6 @@ class ControlLoop:
     """
 
     def __init__(self, config: ControllerConfig, hold_when_uncovered: bool = True):
-        from pantograph_control.core.trajectories import Setpoint
-
-        self._Setpoint = Setpoint
         self.config = config
         self.kinematics = PantographKinematics(config.settings.geometry)
         # Interpolate only between neighbouring grid points a few periods apart at most.
@@ -332,12 +330,12 @@ class ControlLoop:
         sample = self.setpoints.sample_floats(t_ns)
         if sample is not None:
             self.setpoints.prune(t_ns)
-            return self._Setpoint.from_floats(*sample), False
+            return Setpoint.from_floats(*sample), False
         end = self.setpoints.end_ns
         if self.hold_when_uncovered and end is not None and t_ns > end:
             if self._held is None or self._held[0] != end:
                 q, _, _ = self.setpoints.sample(end)
-                self._held = (end, self._Setpoint(q, np.zeros(3), np.zeros(3)))
+                self._held = (end, Setpoint(q, np.zeros(3), np.zeros(3)))
             return self._held[1], True
         return None, False
 
@@ -374,7 +372,7 @@ class ControlLoop:
             if self._last_desired is None:
                 return None
             last = self._last_desired
-            desired = self._Setpoint(last.q_m, np.zeros(3), np.zeros(3))
+            desired = Setpoint(last.q_m, np.zeros(3), np.zeros(3))
         self._last_desired = desired
         t = t_ns * 1e-9
         handover = None if cold or self._pending is None else (

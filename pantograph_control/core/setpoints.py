@@ -24,6 +24,7 @@ import numpy as np
 
 from pantograph_control.core.config import ConfigError
 from pantograph_control.core.motion_plan import MIN_JERK_PEAK_SPEED
+from pantograph_control.core.trajectories import Setpoint
 
 __all__ = ["MAX_SETPOINT_SPACING_PERIODS", "REJOIN_TIME_S", "SetpointWindow", "SetpointBuffer", "SetpointBlend",
            "SetpointRefused", "ScreenedWindow", "Rejoin", "control_period_ns", "quintic_hermite", "window_violation"]
@@ -309,8 +310,6 @@ class SetpointBlend:
 
     def apply(self, t_ns: int, target):
         """The trajectory's setpoint ``target`` at ``t_ns`` with the decaying offset added."""
-        from pantograph_control.core.trajectories import Setpoint
-
         if self.finished(t_ns):
             return target
         elapsed_s = max((t_ns - self.t0_ns) * 1e-9, 0.0)
