@@ -346,7 +346,7 @@ class DelayGainSchedule:
         updates = monitor.updates
         d = monitor.answer(stamp_ns, acts_after_periods)
         # The scheduler only when the 1 s window moved (every 100 ms) or an answer came late
-        # (only then can the recent median exceed the delay running): a few us on other ticks.
+        # (only then can the recent median exceed the delay running).
         if monitor.updates == updates and (d is None or d <= self.scheduler.current):
             return None
         d = self.scheduler.update(stamp_ns, monitor.p90, monitor.recent_median())
