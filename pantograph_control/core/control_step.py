@@ -14,16 +14,15 @@ first, a plain Kalman filter with the second (see :mod:`pantograph_control.core.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 __all__ = ["StepResult", "TrackingStep"]
 
 
-@dataclass(frozen=True)
-class StepResult:
-    """What one tick produced.
+class StepResult(NamedTuple):
+    """What one tick produced (a tuple: cheap to build on every tick).
 
     Attributes
     ----------
