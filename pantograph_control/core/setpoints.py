@@ -369,13 +369,13 @@ class Rejoin:
     def cold_start(self, t_ns: int, q, qd, desired, holding: bool, count: bool = True):
         """A cold start at the robot's ``q`` [m], ``qd`` [m/s]: the setpoint at ``t_ns`` [ns], blended if away.
 
-        ``count``: False for a new blend that continues a rejoin a brake interrupted.
+        ``count``: False after a braked tick (a blend the brake interrupted is not a new rejoin).
         """
         self._pending = False
         had_blend, self.blend = self.blend is not None, None
         if np.max(np.abs(np.asarray(q, dtype=float) - desired.q_m)) > REJOIN_THRESHOLD_M:
             self._start(t_ns, (q, qd, np.zeros(3)), desired, count=count or not had_blend)
-        return self.apply(t_ns, desired, holding)
+        return self._apply(t_ns, desired, holding)
 
     def running(self, t_ns: int, desired, holding: bool, last):
         """A running tick's setpoint at ``t_ns`` [ns], blended from ``last`` (the setpoint issued last, or None)."""
@@ -384,10 +384,9 @@ class Rejoin:
             # node): come to rest along a blend, not with a step of the velocity (a force spike).
             self._start(t_ns, (last.q_m, last.qd_m_s, last.qdd_m_s2), desired, count=self._pending)
             self._pending = False
-        return self.apply(t_ns, desired, holding)
+        return self._apply(t_ns, desired, holding)
 
-    def apply(self, t_ns: int, desired, holding: bool):
-        """``desired`` with the offset of the blend running, if any."""
+    def _apply(self, t_ns: int, desired, holding: bool):
         self._was_holding = holding
         if self.blend is None:
             return desired
