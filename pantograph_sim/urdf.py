@@ -29,12 +29,10 @@ import argparse
 from pathlib import Path
 
 from pantograph_control.core.config import Geometry, find_share_file, mapping_to_dataclass, read_parameter_file
+from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias
 
 __all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "load_sections", "main"]
-
-#: Slider joint names, in slider-space order (x, y, z).
-SLIDER_JOINTS = ("slider_x", "slider_y", "slider_z")
 
 
 def _joints(geometry: Geometry):

@@ -18,6 +18,7 @@ pytestmark = pytest.mark.ros
 # ------------------------------------------------------------------ conversions
 def test_joint_state_round_trip_and_refusals():
     from pantograph_control.nodes import conversions as cv
+    from pantograph_sim.plant_loop import CommandRefused
 
     msg = cv.joint_state_msg(1_234_567_890_123, [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
     stamp, q, qd = cv.parse_joint_state(msg)
@@ -33,7 +34,7 @@ def test_joint_state_round_trip_and_refusals():
         (["slider_x", "slider_y", "slider_z"], [0.0, float("nan"), 0.0], "finite"),
     ]:
         command.name, command.effort = names, effort
-        with pytest.raises(cv.ConversionError, match=reason):
+        with pytest.raises(CommandRefused, match=reason):
             cv.parse_force_command(command)
 
 
@@ -138,19 +139,22 @@ def test_control_loop_holds_or_waits_without_setpoints():
 
 
 # ---------------------------------------------------------------- parameters
+def _flat(name: str, value) -> dict:
+    """``{dotted name: value}`` of a nested document entry."""
+    if not isinstance(value, dict):
+        return {name: value}
+    return {key: v for child, sub in value.items() for key, v in _flat(f"{name}.{child}", sub).items()}
+
+
 def test_schema_declares_every_yaml_key_with_description_and_unit():
-    from pantograph_control.core.config import flatten_parameters
-    from pantograph_control.nodes.parameters import NODE_SECTIONS, load_defaults, schema_for
+    from pantograph_control.core.schema import ALL_NODES
+    from pantograph_control.nodes.parameters import load_defaults, schema_for
 
     document = load_defaults()
-    for kind, sections in NODE_SECTIONS.items():
+    for kind in ALL_NODES:
         specs = {spec.name: spec for spec in schema_for(kind, document)}
-        for section in sections:
-            if section not in document:
-                continue
-            value = document[section]
-            names = flatten_parameters({section: value}) if isinstance(value, dict) else {section: value}
-            for name, default in names.items():
+        for section in {name.split(".", 1)[0] for name in specs} & set(document):  # the sections the node declares
+            for name, default in _flat(section, document[section]).items():
                 if isinstance(default, list) and not default:
                     continue
                 assert name in specs, f"{kind} does not declare {name}"

@@ -38,7 +38,7 @@ class Rig:
         from pantograph_control.core.control_loop import ControlLoop, build_controller_config
         from pantograph_control.nodes.controller_node import ControllerNode
         from pantograph_control.nodes.qos import topic_qos
-        from pantograph_control.nodes.trajectory_node import build_trajectory_config, window_at
+        from pantograph_control.core.setpoint_stream import build_trajectory_config, window_at
         from pantograph_control.nodes.parameters import load_defaults
 
         self.cv = cv
@@ -222,7 +222,7 @@ def test_plant_payload_is_settable_and_range_checked(ros_context):
 def test_trajectory_outside_the_workspace_is_refused_with_the_reason():
     from pantograph_control.core.kinematics import WorkspaceError
     from pantograph_control.nodes.parameters import load_defaults
-    from pantograph_control.nodes.trajectory_node import build_trajectory_config
+    from pantograph_control.core.setpoint_stream import build_trajectory_config
 
     document = load_defaults()
     document["trajectory"] = {"name": "sine_20"}

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.config import ConfigError, Geometry, read_parameter_file
-from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.settings import Settings
 from pantograph_sim.foxglove_view import (
     JSON_SCHEMAS,
@@ -239,7 +239,7 @@ def test_the_view_reads_its_fast_inputs_from_the_cdr_bytes_as_deserialization_wo
                                    np.array([4.0, -5.0, 6.0]))
         state.header.frame_id = frame_id
         assert cdr_joint_state(serialize_message(state)) == (
-            123_456_789_012, list(cv.JOINT_NAMES), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), (4.0, -5.0, 6.0))
+            123_456_789_012, list(SLIDER_JOINTS), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), (4.0, -5.0, 6.0))
     answered = cv.JointStateWriter().answered(7, np.array([0.1, 0.2, 0.3]), np.array([4.0, 5.0, 6.0]))
     assert cdr_joint_state(serialize_message(answered))[2:] == ((0.1, 0.2, 0.3), (), (4.0, 5.0, 6.0))
     raw = serialize_message(answered)

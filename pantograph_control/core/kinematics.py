@@ -37,6 +37,8 @@ __all__ = [
     "PantographKinematics",
 ]
 
+SLIDER_JOINTS = ("slider_x", "slider_y", "slider_z")  # joint names of the sliders p = (xa, ya, za), in this order
+
 
 class WorkspaceError(ValueError):
     """A configuration lies outside the workspace (or is not finite).

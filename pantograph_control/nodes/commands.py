@@ -31,7 +31,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from pantograph_control.core.commands import CommandRefused, MotionCommander
-from pantograph_control.core.settings import Settings
+from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.diagnostics import status_array, status_name
 
@@ -78,9 +78,9 @@ class CommandInterface:
 
     def __init__(self, node):
         self.node = node
-        settings = Settings.from_document(node.params.document(), source="trajectory_node parameters")
         config = node.stream.config
-        self.commander = MotionCommander(config.trajectory, config.kinematics, settings.motion, cv.JOINT_NAMES)
+        self.commander = MotionCommander(config.trajectory, config.kinematics, node.params.settings.motion,
+                                         SLIDER_JOINTS)
         self._actual = None  # (stamp_ns, q) of the newest joint state
         node.create_subscription(JointTrajectory, "joint_trajectory", self._on_joint_trajectory, _COMMAND_QOS)
         node.create_subscription(PointStamped, "goal", self._on_goal, _COMMAND_QOS)

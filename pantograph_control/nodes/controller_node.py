@@ -50,8 +50,7 @@ from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, Pe
                                                   status_array, status_name, timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import SubscribedGate, locked, log_at, run_node
-from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
-from pantograph_control.core.settings import REALTIME_TRIGGERS
+from pantograph_control.nodes.qos import topic_qos
 
 __all__ = ["ControllerNode", "main"]
 
@@ -76,36 +75,52 @@ class ControllerNode(Node):
         self.params = ParameterManager(
             self, schema_for("controller_node", defaults), build_controller_config, self._commit
         )
-        config = self.params.snapshot
-        self.clock_mode = self.get_parameter("clock_mode").value
-        if self.clock_mode not in CLOCK_MODES:
-            raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
+        config, s = self.params.snapshot, self.params.settings
+        self.clock_mode = s.clock_mode
         self.lockstep = self.clock_mode == "lockstep"
         self.loop = ControlLoop(config, hold_when_uncovered=not self.lockstep)
         self.supervisor = ControllerSupervisor(self.loop, self.lockstep, warn=self.get_logger().warning)
         self.period_ns = config.period_ns
-        # Node-level parameters of the shared schema (nodes/parameters.py, NODE_PARAMETERS).
-        self.trigger = self.get_parameter("realtime.trigger").value
-        if self.trigger not in REALTIME_TRIGGERS:
-            raise ValueError(f"realtime.trigger must be one of {REALTIME_TRIGGERS}, got {self.trigger!r}")
-        watchdog_s = self.get_parameter("realtime.watchdog_period_s").value
-        self.monitor_decimation = self.get_parameter("monitor_decimation").value
-        self.design_delay_periods = self.get_parameter("realtime.design_delay_periods").value
+        self.trigger = s.realtime.trigger
+        self.monitor_decimation = s.monitor_decimation
+        self.design_delay_periods = s.realtime.design_delay_periods
         self._monitor_count = 0
         self._last_msg = None  # lockstep: the command published last, repeated for a repeated state
+        self._apply_command = None  # composed, real time: the plant's in-process command input
+        # Composed, real time: screened windows for the next tick to merge (0.4 s of them at 20 Hz, the
+        # newest kept: an older one covers only ticks already past when states resume).
+        self._windows = collections.deque(maxlen=8)
+        self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
         qos = topic_qos(self.clock_mode)
+        self._create_topics(qos, s.interop)
+        self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
+        self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
+        self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
+        self.state_age = LatencyMonitor()  # real time: state stamp -> command out (published, or handed over) [ns]
+        self.health = LoopHealth(self.get_name(), self.get_logger(), self.period_ns,
+                                 None if self.lockstep else s.overload.overrun_fraction,
+                                 s.overload.unanswered_fraction, s.overload.recovery_s)
+        self.schedule = None if self.lockstep or not s.realtime.gain_schedule else self._gain_schedule(config, s)
+        if not self.lockstep:  # trigger 'timer': the control tick; 'state': a watchdog for stale states only
+            self.timer = (self.create_timer(self.period_ns * 1e-9, self._on_tick) if self.trigger == "timer" else
+                          self.create_timer(s.realtime.watchdog_period_s, self._on_watchdog, clock=self._wall))
+        self.create_timer(s.diagnostics_period_s, self._publish_diagnostics, clock=self._wall)
+        self.get_logger().info(
+            f"controller '{config.name}' at {config.rates.control_hz} Hz, clock_mode={self.clock_mode}"
+            + ("" if self.lockstep else f", trigger={self.trigger}, design delay {self.design_delay_periods} period(s)")
+        )
 
+    def _create_topics(self, qos, interop) -> None:
+        """The publishers and the two subscriptions (``interop``: the ros2_control options)."""
         self.pub_force = self.create_publisher(JointState, "force_command", qos.force_command)
         self._command_msg = cv.JointStateWriter()
         # The source identity the plant's one-source rule reads (pantograph_sim/command_source.py).
         self._command_msg.msg.header.frame_id = f"{self.get_fully_qualified_name()}#{uuid.uuid4().hex[:8]}"
-        param = lambda name: self.get_parameter(name).value  # noqa: E731
-        self._joint_map = cv.joint_map(param("interop.joint_names"), param("interop.command_joints"))
-        effort_topic = param("interop.effort_commands_topic")
+        self._joint_map = cv.JointMap(interop.names, interop.command_order)
         # Reliable depth 10, as the forward_command_controller's subscription (SystemDefaultsQoS).
-        self.pub_effort = self.create_publisher(Float64MultiArray, effort_topic, 10) if effort_topic else None
-        state_topic = param("interop.joint_states_topic")
-        self._parse_state = self._joint_map.parse_state if state_topic else cv.parse_joint_state
+        self.pub_effort = (self.create_publisher(Float64MultiArray, interop.effort_commands_topic, 10)
+                           if interop.effort_commands_topic else None)
+        self._parse_state = self._joint_map.parse_state if interop.joint_states_topic else cv.parse_joint_state
         self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
         self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
@@ -122,50 +137,25 @@ class ControllerNode(Node):
         self._answered_msg = cv.JointStateWriter()
         self.tracking = TrackingErrorStats()  # max and RMS |E_des - E| of the monitoring samples (run summary)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
-        self._state_subscription = self.create_subscription(JointState, state_topic or "joint_states",
-                                                            self._on_state, qos.joint_states)
-        self._apply_command = None  # composed, real time: the plant's in-process command input
-        # Composed, real time: screened windows for the next tick to merge (0.4 s of them at 20 Hz, the
-        # newest kept: an older one covers only ticks already past when states resume).
-        self._windows = collections.deque(maxlen=8)
-        self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
+        self._state_subscription = self.create_subscription(
+            JointState, interop.joint_states_topic or "joint_states", self._on_state, qos.joint_states)
         self._trajectory_subscription = self.create_subscription(JointTrajectory, "trajectory",
                                                                  self._on_trajectory, qos.trajectory)
 
-        self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
-        self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
-        self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
-        self.state_age = LatencyMonitor()  # real time: state stamp -> command out (published, or handed over) [ns]
-        self.health = LoopHealth(self.get_name(), self.get_logger(), self.period_ns,
-                                 None if self.lockstep else param("overload.overrun_fraction"),
-                                 param("overload.unanswered_fraction"), param("overload.recovery_s"))
-        self.schedule = None  # real time, realtime.gain_schedule: the gains per measured loop delay
-        if not self.lockstep and param("realtime.gain_schedule"):
-            from pantograph_control.core.config import ConfigError
-            from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
+    def _gain_schedule(self, config, s):
+        """Real time, ``realtime.gain_schedule``: the stacks per measured loop delay, or None (logged)."""
+        from pantograph_control.core.config import ConfigError
+        from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
 
-            try:
-                gains = load_delay_schedule(control_hz=config.rates.control_hz)
-            except ConfigError as exc:  # e.g. a lower rate's overlay: no schedule designed for it
-                self.get_logger().warning(f"no gain schedule: {exc}")
-            else:
-                self.schedule = DelayGainSchedule(
-                    build_controller_config, self.params.document(), gains, self.design_delay_periods,
-                    param("realtime.gain_schedule_hold_s"), self.period_ns,
-                    max_gap_periods=max(1, int(config.state_timeout_s * 1e9) // self.period_ns))
-        if not self.lockstep:
-            if self.trigger == "timer":
-                # The control tick: wall-clock timer at the control rate.
-                self.timer = self.create_timer(self.period_ns * 1e-9, self._on_tick)
-            else:
-                # Commands are computed at each state's arrival; this only watches for stale states.
-                self.timer = self.create_timer(watchdog_s, self._on_watchdog, clock=self._wall)
-        self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics,
-                          clock=self._wall)
-        self.get_logger().info(
-            f"controller '{config.name}' at {config.rates.control_hz} Hz, clock_mode={self.clock_mode}"
-            + ("" if self.lockstep else f", trigger={self.trigger}, design delay {self.design_delay_periods} period(s)")
-        )
+        try:
+            gains = load_delay_schedule(control_hz=config.rates.control_hz)
+        except ConfigError as exc:  # e.g. a lower rate's overlay: no schedule designed for it
+            self.get_logger().warning(f"no gain schedule: {exc}")
+            return None
+        return DelayGainSchedule(
+            build_controller_config, self.params.document(), gains, self.design_delay_periods,
+            s.realtime.gain_schedule_hold_s, self.period_ns,
+            max_gap_periods=max(1, int(config.state_timeout_s * 1e9) // self.period_ns))
 
     # -- parameters
     @locked

@@ -18,11 +18,12 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.core.setpoints import SetpointWindow
 from pantograph_sim.live_view import PART_STYLES
+from pantograph_sim.plant_loop import check_force_command
 
 __all__ = [
-    "JOINT_NAMES",
     "WORLD_FRAME",
     "ConversionError",
     "time_to_ns",
@@ -44,8 +45,6 @@ __all__ = [
     "JointMap",
 ]
 
-#: Slider joint names, in the order of the x, y, z axes of slider space.
-JOINT_NAMES = ("slider_x", "slider_y", "slider_z")
 #: Frame of every end-effector point.
 WORLD_FRAME = "world"
 
@@ -98,10 +97,10 @@ def _vector3(values, what: str) -> np.ndarray:
 
 
 def _check_names(names: Sequence[str], what: str) -> None:
-    if tuple(names) != JOINT_NAMES:
+    if tuple(names) != SLIDER_JOINTS:
         # Reordered names are refused too, not reordered: the one producer (the controller)
         # always sends this order, so another order means a wrong producer (docs/reliability.md).
-        raise ConversionError(f"{what} names must be {list(JOINT_NAMES)} in this order, got {list(names)}",
+        raise ConversionError(f"{what} names must be {list(SLIDER_JOINTS)} in this order, got {list(names)}",
                               "names")
 
 
@@ -117,7 +116,7 @@ def joint_state_msg(stamp_ns: int, q, qd, effort) -> JointState:
     """
     msg = JointState()
     msg.header.stamp = ns_to_time(stamp_ns)
-    msg.name = list(JOINT_NAMES)
+    msg.name = list(SLIDER_JOINTS)
     msg.position = [float(v) for v in q]
     msg.velocity = [float(v) for v in qd]
     msg.effort = [float(v) for v in effort]
@@ -160,7 +159,7 @@ def force_command_msg(stamp_ns: int, force) -> JointState:
     """Build a ``force_command`` message (names + ``effort`` [N], stamped)."""
     msg = JointState()
     msg.header.stamp = ns_to_time(stamp_ns)
-    msg.name = list(JOINT_NAMES)
+    msg.name = list(SLIDER_JOINTS)
     msg.effort = [float(v) for v in force]
     return msg
 
@@ -177,7 +176,7 @@ class JointStateWriter:
 
     def __init__(self):
         self.msg = JointState()
-        self.msg.name = list(JOINT_NAMES)
+        self.msg.name = list(SLIDER_JOINTS)
 
     def state(self, stamp_ns: int, q, qd, effort) -> JointState:
         """The plant's state: as :func:`joint_state_msg`."""
@@ -240,15 +239,14 @@ class PointWriter:
 
 
 def parse_force_command(msg: JointState) -> tuple[int, np.ndarray]:
-    """Return ``(stamp_ns, f [N])`` of a ``force_command`` message.
+    """``(stamp_ns, f [N])`` of a ``force_command`` message, checked by the plant's rule.
 
     Raises
     ------
-    ConversionError
-        If the names are wrong or the effort is not 3 finite numbers.
+    pantograph_sim.plant_loop.CommandRefused
+        From :func:`~pantograph_sim.plant_loop.check_force_command` (names, size, finite values).
     """
-    _check_names(msg.name, "force_command")
-    return time_to_ns(msg.header.stamp), _vector3(msg.effort, "force_command.effort")
+    return time_to_ns(msg.header.stamp), check_force_command(msg.name, msg.effort)
 
 
 def point_msg(stamp_ns: int, point) -> PointStamped:
@@ -288,7 +286,7 @@ def window_to_msg(window: SetpointWindow) -> JointTrajectory:
     start = int(window.times_ns[0])
     msg.header.stamp = ns_to_time(start)
     msg.header.frame_id = WORLD_FRAME
-    msg.joint_names = list(JOINT_NAMES)
+    msg.joint_names = list(SLIDER_JOINTS)
     # Bulk conversion (tolist once per field): this runs at the window rate with ~200 points.
     offsets = (window.times_ns - start).tolist()
     q, qd, qdd = window.q.tolist(), window.qd.tolist(), window.qdd.tolist()

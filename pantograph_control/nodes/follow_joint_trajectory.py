@@ -36,6 +36,7 @@ from pantograph_control.core.follow_joint_trajectory import (
     goal_tolerances,
     refusal_code,
 )
+from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.nodes import conversions as cv
 
 __all__ = ["ACTION_NAME", "FollowJointTrajectoryServer", "make_action_server"]
@@ -105,12 +106,12 @@ class FollowJointTrajectoryServer:
             goal_handle.abort()
             return self._result(GoalOutcome(refusal_code(refusal.kind), str(refusal)))
         tolerances, warning = goal_tolerances(
-            self.defaults, cv.JOINT_NAMES, [_tolerance(t) for t in goal.path_tolerance],
+            self.defaults, SLIDER_JOINTS, [_tolerance(t) for t in goal.path_tolerance],
             [_tolerance(t) for t in goal.goal_tolerance], cv.duration_to_s(goal.goal_time_tolerance))
         if warning:
             self.node.get_logger().warning(f"{ACTION_NAME}: {warning}")
         future = Future()
-        self.active = _Active(goal_handle, GoalMonitor(tolerances, self.interface.commander.end_s, cv.JOINT_NAMES),
+        self.active = _Active(goal_handle, GoalMonitor(tolerances, self.interface.commander.end_s, SLIDER_JOINTS),
                               future)
         return await future
 
@@ -158,7 +159,7 @@ class FollowJointTrajectoryServer:
         feedback = self.action_type.Feedback()
         feedback.header.stamp = self.node.get_clock().now().to_msg()
         feedback.header.frame_id = cv.WORLD_FRAME
-        feedback.joint_names = list(cv.JOINT_NAMES)
+        feedback.joint_names = list(SLIDER_JOINTS)
         for point, values in ((feedback.desired, desired), (feedback.actual, actual), (feedback.error, error)):
             point.positions, point.velocities = values[0].tolist(), values[1].tolist()
             if len(values) > 2:

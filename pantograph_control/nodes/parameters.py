@@ -1,37 +1,19 @@
 """The nodes' parameters from the one schema: declaration, descriptors, validate and commit.
 
-The parameters, their types, units, bounds and read-only flags are those of the
-schema (:mod:`pantograph_control.core.schema`, declared on the dataclasses of
+The parameters, types, units, bounds and read-only flags are the schema's
+(:mod:`pantograph_control.core.schema`, on the dataclasses of
 :class:`~pantograph_control.core.settings.Settings`); the defaults are the values of
-``config/pantograph.yaml`` (the package's, or the document a test passes), validated
-by :meth:`Settings.from_document`. :func:`schema_for` lists one node's parameters;
-:func:`descriptor` gives each a ``ParameterDescriptor`` with its description and unit,
-a ``FloatingPointRange`` / ``IntegerRange`` on every number (per entry of an array),
-and ``read_only``.
+``config/pantograph.yaml`` (or the document a test passes).
 
-Validate, then commit
----------------------
-:class:`ParameterManager` follows ``demo_nodes_py``: the on-set callback builds the
-node's *complete* new configuration from the current values plus all the requested
-changes with the node's ``build_*_config`` (a view over ``Settings.from_document``,
-which checks every value with the schema, then the cross-field rules); one atomic set
-is checked as a whole, so Choi's condition sees the pending ``Kp`` and ``Ki`` together. A failure
-answers ``SetParametersResult(successful=False, reason=...)`` and leaves the loop
-untouched; on success the post-set callback hands the candidate to the node's
-``commit`` function, which swaps it in with one reference assignment. The
-non-atomic ``set_parameters`` service (``ros2 param load``) sets its list one by one;
-a value refused by a cross-field rule is tried again after the others of the same
-request, so a file listing ``Ki`` before ``Kp`` loads whole whenever some order of
-valid steps exists. Parameters the node does not own (``use_sim_time``) pass through.
-
-Unknown parameters
-------------------
-rclpy keeps every override given to a node (``--params-file``, ``-p``, ``parameter_overrides=``)
-and drops those nobody declares. After declaring its schema, the manager refuses at start-up
-(:func:`unknown_overrides`, a ``ConfigError``: the node exits 1) an override that neither this
-node declares nor another node of the package (a ``/**`` section and ``-p`` reach every node,
-and each declares only its own keys), nor ROS itself (:data:`~pantograph_control.core.settings.ROS_KEYS`)
-or a tool (:data:`~pantograph_control.core.settings.TOOL_SECTIONS`) reads.
+:class:`ParameterManager` follows ``demo_nodes_py``: the on-set callback builds the node's
+complete new configuration from the current values plus all the requested changes, so one
+atomic set is checked as a whole (Choi's condition sees the pending ``Kp`` and ``Ki``
+together); a failure answers ``successful=False`` with the reason and leaves the loop
+untouched, a success hands the candidate to the node's ``commit``. The non-atomic
+``set_parameters`` service retries a refused value after the others of the request, so a
+file listing ``Ki`` before ``Kp`` loads whole whenever some order of valid steps exists.
+At start-up an override no node of the package declares is refused
+(:func:`unknown_overrides`).
 """
 
 from __future__ import annotations
@@ -56,7 +38,6 @@ from pantograph_control.core.settings import ROS_KEYS, TOOL_SECTIONS, Settings
 
 __all__ = [
     "ParameterSpec",
-    "NODE_SECTIONS",
     "schema_for",
     "descriptor",
     "load_defaults",
@@ -89,38 +70,18 @@ def schema_for(node_kind: str, defaults: Mapping | None = None) -> list[Paramete
     return [spec for spec in parameter_specs(settings) if node_kind in spec.nodes]
 
 
-def _node_sections() -> dict[str, tuple[str, ...]]:
-    sections: dict[str, list[str]] = {kind: [] for kind in ALL_NODES}
-    for spec in parameter_specs(Settings()):
-        top = spec.name.split(".", 1)[0]
-        for kind in spec.nodes:
-            if top not in sections[kind]:
-                sections[kind].append(top)
-    return {kind: tuple(names) for kind, names in sections.items()}
-
-
-#: Top-level keys of the document each node declares (from the schema).
-NODE_SECTIONS: dict[str, tuple[str, ...]] = _node_sections()
-
-
 def unknown_overrides(node_name: str, overrides: Iterable[str], declared: Iterable[str]) -> None:
-    """Refuse the overrides no node of the package declares, naming the nearest declared ones.
+    """Refuse the overrides (file, ``-p``, ``parameter_overrides=``) no node of the package declares.
 
-    Parameters
-    ----------
-    node_name : str
-        The node, for the message.
-    overrides : iterable of str
-        Names of the parameters given to the node (file, ``-p``, ``parameter_overrides=``).
-    declared : iterable of str
-        Names the node has declared (its schema's and rclpy's own).
+    rclpy keeps every override and drops those nobody declares, so a typo would fall back to a
+    default silently. Passed over: ``declared`` (the node's own and rclpy's), another node's
+    (a ``/**`` section and ``-p`` reach every node), ROS's (``use_sim_time``, ``qos_overrides.*``)
+    and a tool section's (``view.*``).
 
     Raises
     ------
     ConfigError
-        ``unknown parameter(s) [...] for <node>; expected some of ..., did you mean ...?``.
-        Passed over: the node's own names, another node's (from a ``/**`` section or
-        ``-p``), ROS's (``use_sim_time``, ``qos_overrides.*``) and a tool section's (``view.*``).
+        ``unknown parameter(s) [...] for <node_name>; expected ..., did you mean ...?``.
     """
     import difflib
 
@@ -159,7 +120,7 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
 
 
 def nest(flat: Mapping[str, Any]) -> dict:
-    """Dotted names -> nested mapping (inverse of ``flatten_parameters``)."""
+    """Dotted names -> nested mapping."""
     nested: dict = {}
     for name, value in flat.items():
         parts = name.split(".")
@@ -199,14 +160,16 @@ class ParameterManager:
     specs : iterable of ParameterSpec
         From :func:`schema_for`.
     build : callable
-        ``build(document: dict) -> snapshot`` builds the node's complete
-        configuration from the nested parameter document, running the core
-        validation; raises ``ConfigError``/``ValueError`` with a reason.
+        ``build(document) -> snapshot``: the node's complete configuration from the nested
+        parameter document, validated by the core; raises ``ConfigError``/``ValueError``.
     commit : callable
         ``commit(snapshot, changed_names)`` swaps a validated snapshot in.
 
     Attributes
     ----------
+    settings : Settings
+        The values at start-up, validated by the schema: the node reads its read-only keys
+        (``clock_mode``, ``realtime.*``, ``interop.*``, ...) here, never with ``get_parameter``.
     snapshot : Any
         The configuration built at start-up (the node owns it afterwards).
     """
@@ -230,8 +193,10 @@ class ParameterManager:
         overrides = list(getattr(node, "_parameter_overrides", {}))
         if overrides:
             unknown_overrides(node.get_name(), overrides, [*self._specs, *filter(node.has_parameter, overrides)])
-        # Built once before the callbacks exist: a bad --params-file fails the start-up.
-        self.snapshot = build(self.document())
+        # Before the callbacks exist: a bad --params-file fails the start-up.
+        document = self.document()
+        self.settings = Settings.from_document(document, source="the node's parameters")
+        self.snapshot = build(document)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._commit_pending)
         for service in getattr(node, "services", ()):  # a node started without parameter services has none

@@ -31,6 +31,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from pantograph_control.core.config import Geometry, Rates
+from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.core.run_summary import phrase
@@ -98,22 +99,23 @@ class PlantNode(Node):
         self._start_point_m: np.ndarray | None = None
         self.params = ParameterManager(self, schema_for("plant_node", defaults), self._build, self._commit)
         self.config = config = self.params.snapshot
+        s = self.params.settings
         self._start_point_m = config.initial_q_m  # fixed (read-only inputs): a change never rebuilds it
-        self.clock_mode = self.get_parameter("clock_mode").value
-        qos = topic_qos(self.clock_mode)  # refuses an unknown clock mode
+        self.clock_mode = s.clock_mode
+        qos = topic_qos(self.clock_mode)
         self.lockstep = self.clock_mode == "lockstep"
         self.plant = Plant(geometry=config.geometry, mechanism=config.mechanism, plant=config.plant,
                            rates=config.rates, payload_kg=config.payload_kg)
         self.plant.reset(config.initial_q_m)
-        resend_ns = int(self.get_parameter("lockstep_resend_s").value * 1e9)
+        resend_ns = int(s.lockstep_resend_s * 1e9)
         self.loop = PlantLoop(self.plant, config.period_ns, lockstep=self.lockstep,
                               command_timeout_s=config.command_timeout_s, resend_after_ns=resend_ns,
                               logger=self.get_logger())
         self.monitor = PeriodMonitor(config.period_ns)
         self.tick_lateness = LatencyMonitor()  # real time: deadline -> its tick running [ns]
         self.health = LoopHealth(self.get_name(), self.get_logger(), config.period_ns,
-                                 None if self.lockstep else self.get_parameter("overload.overrun_fraction").value,
-                                 recovery_s=self.get_parameter("overload.recovery_s").value)
+                                 None if self.lockstep else s.overload.overrun_fraction,
+                                 recovery_s=s.overload.recovery_s)
         self.pub_state = self.create_publisher(JointState, "joint_states", qos.joint_states)
         self._state_msg = cv.JointStateWriter()
         self.pub_ee = self.create_publisher(PointStamped, "end_effector", qos.end_effector)
@@ -122,10 +124,10 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self._command_subscription = self.create_subscription(JointState, "force_command", self._on_command,
                                                               qos.force_command)
-        self._setup_interop(qos)
+        self._setup_interop(qos, s.interop, s.command_source)
         self._state_listener = None  # composed, real time: the in-process controller's state input
         steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)  # time.monotonic_ns's clock
-        rate_hz = self.get_parameter("visualization.rate_hz").value
+        rate_hz = s.visualization.rate_hz
         self.view = MechanismView(self.plant.kinematics, rate_hz) if rate_hz > 0.0 else None
         if self.view is not None:
             self.pub_markers = self.create_publisher(MarkerArray, "markers", qos.markers)
@@ -140,27 +142,26 @@ class PlantNode(Node):
         if self.lockstep:
             self.create_timer(resend_ns * 1e-9, self._on_resend, clock=steady)
         else:  # the plant clock: its own thread, woken at each absolute deadline
-            spin_ns = int(self.get_parameter("clock_spin_s").value * 1e9)
+            spin_ns = int(s.clock_spin_s * 1e9)
             self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock", spin_ns)
             self._clock_thread.start()
-        self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics, clock=steady)
+        self.create_timer(s.diagnostics_period_s, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"plant at q = {np.round(config.initial_q_m, 5).tolist()} m, control "
                                f"{config.rates.control_hz} Hz, physics {config.rates.physics_hz} Hz, payload "
                                f"{config.payload_kg} kg, clock_mode={self.clock_mode}")
 
-    def _setup_interop(self, qos) -> None:
+    def _setup_interop(self, qos, interop, command_source) -> None:
         """The topic_based_ros2_control topics (``interop.*``) and the one-source rule (``command_source.*``)."""
-        param = lambda name: self.get_parameter(name).value  # noqa: E731
-        self._joint_map = cv.joint_map(param("interop.joint_names"))
-        commands_topic, states_topic = param("interop.commands_topic"), param("interop.states_topic")
+        self._joint_map = cv.JointMap(interop.names)
+        commands_topic, states_topic = interop.commands_topic, interop.states_topic
         self._command_topics = [self.resolve_topic_name("force_command")]
         if commands_topic:
             self.create_subscription(JointState, commands_topic, self._on_joint_command, qos.force_command)
             self._command_topics.append(self.resolve_topic_name(commands_topic))
         # Reliable depth 10 (ros2_control's SystemDefaultsQoS): matches a reliable or a best-effort reader.
         self.pub_interop_state = self.create_publisher(JointState, states_topic, 10) if states_topic else None
-        self.sources = (ExclusiveSource(int(param("command_source.release_s") * 1e9), self._publishes)
-                        if param("command_source.exclusive") else None)
+        self.sources = (ExclusiveSource(int(command_source.release_s * 1e9), self._publishes)
+                        if command_source.exclusive else None)
 
     def _command_publishers(self) -> list[str]:
         """The nodes publishing on the command topics (the graph), fully qualified."""
@@ -219,12 +220,12 @@ class PlantNode(Node):
         except cv.ConversionError as exc:
             self.loop.refuse(f"refused_{exc.kind}", str(exc))
             return
-        self._emit(self.loop.command(self.loop.state_stamp_ns, cv.JOINT_NAMES, force, time.monotonic_ns()))
+        self._emit(self.loop.command(self.loop.state_stamp_ns, SLIDER_JOINTS, force, time.monotonic_ns()))
 
     @locked
     def apply_command(self, stamp_ns: int, force_N) -> None:
         """A force command [ns, N] handed over in the process (composed, real time), ruled as from the topic."""
-        self._emit(self.loop.command(stamp_ns, cv.JOINT_NAMES, force_N, time.monotonic_ns()))
+        self._emit(self.loop.command(stamp_ns, SLIDER_JOINTS, force_N, time.monotonic_ns()))
 
     @locked
     def hand_states_to(self, on_state) -> None:

@@ -28,10 +28,7 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from pantograph_control.core.settings import CLOCK_MODES  # the schema's choices of clock_mode
-
-__all__ = ["CLOCK_MODES", "TopicQoS", "topic_qos"]
-
+__all__ = ["TopicQoS", "topic_qos"]
 
 
 def _profile(reliable: bool, depth: int, transient_local: bool = False, keep_all: bool = False) -> QoSProfile:
@@ -50,7 +47,7 @@ class TopicQoS:
     Parameters
     ----------
     clock_mode : str
-        ``"realtime"`` or ``"lockstep"``.
+        ``"realtime"`` or ``"lockstep"`` (validated by the schema).
 
     Attributes
     ----------
@@ -64,8 +61,6 @@ class TopicQoS:
     """
 
     def __init__(self, clock_mode: str):
-        if clock_mode not in CLOCK_MODES:
-            raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {clock_mode!r}")
         lockstep = clock_mode == "lockstep"
         # State: best effort depth 1 in real time (only the newest sample matters);
         # reliable keep-all in lockstep (each sample is one step of the exchange, and is recorded).

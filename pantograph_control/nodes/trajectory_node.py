@@ -30,20 +30,15 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_control.core.control_loop import SetpointRefused
 from pantograph_control.core.run_summary import phrase
-from pantograph_control.core.setpoint_stream import (  # noqa: F401 - TrajectoryConfig, window_at: re-exported
-    SetpointStream,
-    TrajectoryConfig,
-    build_trajectory_config,
-    window_at,
-)
+from pantograph_control.core.setpoint_stream import SetpointStream, TrajectoryConfig, build_trajectory_config
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.commands import CommandInterface
 from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
-from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
+from pantograph_control.nodes.qos import topic_qos
 
-__all__ = ["TrajectoryConfig", "build_trajectory_config", "window_at", "TrajectoryNode", "main"]
+__all__ = ["TrajectoryNode", "main"]
 
 DEFAULT_NAMESPACE = "pantograph"
 
@@ -65,9 +60,7 @@ class TrajectoryNode(Node):
         self.params = ParameterManager(
             self, schema_for("trajectory_node", defaults), build_trajectory_config, self._commit
         )
-        self.clock_mode = self.get_parameter("clock_mode").value
-        if self.clock_mode not in CLOCK_MODES:
-            raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
+        self.clock_mode = self.params.settings.clock_mode
         self.stream = SetpointStream(self.params.snapshot, lockstep=self.clock_mode == "lockstep")
         self._window_listener = None  # composed, real time: the in-process controller's window input
         self.health = LoopHealth(self.get_name(), self.get_logger(), int(1e9 / self.stream.config.publish_hz))
@@ -80,7 +73,7 @@ class TrajectoryNode(Node):
             self._publish_window(0)
         else:
             self.create_timer(1.0 / self.stream.config.publish_hz, self._on_timer)
-        self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics)
+        self.create_timer(self.params.settings.diagnostics_period_s, self._publish_diagnostics)
         self.commands = CommandInterface(self)  # joint_trajectory, goal, cartesian_trajectory; motion_state
         config = self.stream.config
         self.get_logger().info(

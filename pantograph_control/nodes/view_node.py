@@ -44,7 +44,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from pantograph_control.core.control_loop import control_period_ns
-from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.schema import parameter_specs
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
@@ -235,7 +235,7 @@ class ViewNode(Node):
     def _on_state(self, raw: bytes) -> None:
         """A serialized ``answered_state``: the force series, and the scene when one is due."""
         stamp_ns, names, position, _, effort = cdr_joint_state(raw)
-        if tuple(names) != cv.JOINT_NAMES or len(position) != 3 or len(effort) != 3:
+        if tuple(names) != SLIDER_JOINTS or len(position) != 3 or len(effort) != 3:
             return
         q = np.array(position)
         if not (np.all(np.isfinite(q)) and all(math.isfinite(f) for f in effort)):
