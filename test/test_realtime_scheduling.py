@@ -8,38 +8,40 @@ import subprocess
 import sys
 import threading
 import time
+from types import SimpleNamespace
 
 import pytest
 
 from pantograph_control.core.config import find_share_file
 from pantograph_control.nodes import runtime
-from pantograph_control.nodes.runtime import SchedulingRequest, apply_scheduling, scheduling_request, set_fifo
+from pantograph_control.core.settings import SchedulingSettings
+from pantograph_control.nodes.runtime import apply_scheduling, scheduling_request, set_fifo
 from ros_harness import domain_id, ros_context, ros_domain, ros_environment  # noqa: F401 (fixtures)
 
 
 class _Node:
-    def __init__(self, name, values=None):
-        self._name, self._values = name, values or {}
+    """What scheduling_request reads of a node: its name, what it declares, its validated settings."""
+
+    def __init__(self, name, scheduling=None):
+        self._name, self._scheduling = name, scheduling
+        self.params = SimpleNamespace(settings=SimpleNamespace(scheduling=scheduling or SchedulingSettings()))
 
     def get_name(self):
         return self._name
 
     def has_parameter(self, key):
-        return key in self._values
-
-    def get_parameter(self, key):
-        return type("P", (), {"value": self._values[key]})()
+        return self._scheduling is not None and key.startswith("scheduling.")
 
 
 def _scheduled(name, priority, lock):
-    return _Node(name, {"scheduling.thread_priority": priority, "scheduling.lock_memory": lock})
+    return _Node(name, SchedulingSettings(thread_priority=priority, lock_memory=lock))
 
 
 def test_one_request_per_process_from_the_nodes_that_declare_it():
     assert scheduling_request([_Node("trajectory_node")]) is None
     request = scheduling_request([_scheduled("plant_node", 50, True), _Node("trajectory_node"),
                                   _scheduled("controller_node", 50, True)])
-    assert request == SchedulingRequest(50, True)
+    assert request == SchedulingSettings(50, True)
     with pytest.raises(ValueError, match="same on all nodes of one process"):
         scheduling_request([_scheduled("plant_node", 50, True), _scheduled("controller_node", 0, True)])
 
@@ -48,8 +50,8 @@ def test_normal_scheduling_and_lockstep_are_said_and_change_nothing(monkeypatch)
     monkeypatch.setattr(runtime, "set_fifo", lambda *a: pytest.fail("no FIFO request expected"))
     monkeypatch.setattr(runtime, "lock_memory", lambda: pytest.fail("no memory lock expected"))
     logged = []
-    apply_scheduling(SchedulingRequest(0, False), {"realtime"}, lambda line, refused: logged.append((line, refused)))
-    apply_scheduling(SchedulingRequest(50, True), {"lockstep"}, lambda line, refused: logged.append((line, refused)))
+    apply_scheduling(SchedulingSettings(0, False), {"realtime"}, lambda line, refused: logged.append((line, refused)))
+    apply_scheduling(SchedulingSettings(50, True), {"lockstep"}, lambda line, refused: logged.append((line, refused)))
     assert [refused for _, refused in logged] == [False, False]
     assert logged[0][0].startswith("normal scheduling") and logged[1][0].startswith("lockstep: ")
     assert apply_scheduling(None, {"realtime"}, lambda *a: pytest.fail("nothing to say")) == []

@@ -11,14 +11,15 @@ import sys
 import threading
 import time
 import traceback
-from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-__all__ = ["run_node", "run_nodes", "SchedulingRequest", "scheduling_request", "apply_scheduling", "lock_memory",
+from pantograph_control.core.settings import SchedulingSettings
+
+__all__ = ["run_node", "run_nodes", "scheduling_request", "apply_scheduling", "lock_memory",
            "set_fifo", "loop_threads", "prepare_realtime_process", "locked", "DeadlineThread", "SubscribedGate"]
 
 
@@ -36,23 +37,11 @@ EXECUTORS = ("auto", "single", "events")
 def _executor(node=None):
     """The executor of a node process, chosen by ``PANTOGRAPH_EXECUTOR`` (default ``auto``).
 
-    ``single``: ``SingleThreadedExecutor``. ``events``: ``rclpy.experimental.EventsExecutor``.
+    ``single``: ``SingleThreadedExecutor``; ``events``: ``rclpy.experimental.EventsExecutor``;
     ``auto``: the events executor for a node in ``clock_mode: realtime`` or one that asks for it
-    (``events_executor = True``: the live view, whose executor serves only its diagnostics,
-    parameter events and service replies, in either clock mode), the single-threaded one
-    otherwise (lockstep: every run so far was made with it).
-
-    Why: the SingleThreadedExecutor rebuilds its wait set in Python on every ``spin_once``.
-    Measured here (rclpy 7.1.6, one node, a 1 kHz timer doing nothing, 3 subscriptions, the
-    parameter services): 360-380 us of CPU per tick, 30 % of a core, against 110 us (10 %)
-    with the EventsExecutor; the parameter services account for only about 20 us of it. At
-    1 kHz on a 2-core machine shared by three node processes this overhead, not the control
-    computation (about 80 us), is what starves the loop. The spin loop of :func:`run_node`
-    uses ``spin_once`` with a timeout, so a stop request is seen even though the events
-    executor would spin forever after a shutdown from another thread. (An earlier note said the
-    events executor occasionally raised a pybind11 conversion error at shutdown in rclpy 7.1.6;
-    it was not seen in the 20-odd real-time runs of 2026-12-14, which all exited 0. Should it
-    come back: ``PANTOGRAPH_EXECUTOR=single``.)
+    (``events_executor = True``: the live view), the single-threaded one otherwise. Why: the
+    single-threaded executor rebuilds its wait set in Python on every ``spin_once``, a CPU cost
+    per tick several times the control computation's at 1 kHz (docs/ros_interface.md, "Executor").
     """
     choice = os.environ.get("PANTOGRAPH_EXECUTOR", "auto").strip() or "auto"
     if choice not in EXECUTORS:
@@ -88,10 +77,9 @@ def locked(callback):
 class SubscribedGate:
     """Whether a best-effort monitoring publisher has a subscriber: publish only then.
 
-    Real time only (volatile topics: a sample published to no one is lost anyway, and a
-    late reader gets none of the past ones). Closed, it asks the middleware on every call
-    (about 2 us, against 10-30 us for building and publishing a message), so a new reader
-    gets every sample from its match on; open, every ``recheck`` calls.
+    Real time only (volatile topics: a sample published to no one is lost anyway). Closed, it
+    asks the middleware on every call (cheaper than building and publishing the message), so a
+    new reader gets every sample from its match on; open, every ``recheck`` calls.
 
     Parameters
     ----------
@@ -119,19 +107,14 @@ class SubscribedGate:
 class DeadlineThread:
     """Calls ``tick()`` at each deadline ``next_deadline_ns()`` (monotonic clock) on a thread of its own.
 
-    The plant's real-time clock: one sleep to an absolute deadline (``time.sleep``,
-    ``clock_nanosleep`` on Linux) and one thread wake-up per period, instead of the
-    executor's timer path (its timer thread wakes, queues an event, the executor thread
-    wakes: about 0.2 ms after the deadline here, measured in bench/bench_realtime.py).
-    The executor keeps serving topics, services and slower timers on its own thread.
-    A thread woken from a sleep runs about 0.1 ms after its deadline here (the kernel's
-    timer slack and the wake-up); with ``spin_ns`` the thread sleeps until that long before
-    the deadline and reads the clock until it is reached, which takes the wake-up out of
-    the state's lateness for at most ``spin_ns`` of CPU per period (a hybrid sleep, as
-    real-time loops do without a real-time kernel). A deadline already passed is served at once. ``tick()`` returning False, or
-    raising (the traceback goes to stderr and the process is asked to stop with
-    SIGTERM, as an exception in an executor callback would end it), ends the thread.
-    The thread is the process's loop thread for :func:`apply_scheduling` (``scheduling.thread_priority``).
+    The plant's real-time clock: one sleep to an absolute deadline and one wake-up per period,
+    instead of the executor's timer path (timer thread, event queue, executor thread), which
+    keeps serving topics, services and slower timers. With ``spin_ns`` the thread sleeps until
+    that long before the deadline and reads the clock until it is reached (a hybrid sleep: the
+    wake-up latency leaves the state's lateness for at most ``spin_ns`` of CPU per period). A
+    deadline already passed is served at once. ``tick()`` returning False ends the thread; raising
+    prints the traceback and asks the process to stop with SIGTERM, as an executor callback's
+    exception would. The thread is the process's loop thread for :func:`apply_scheduling`.
     """
 
     def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str,
@@ -203,31 +186,22 @@ def loop_threads() -> list[threading.Thread]:
     return list(_LOOP_THREADS)
 
 
-@dataclass(frozen=True)
-class SchedulingRequest:
-    """``scheduling.thread_priority`` (0: normal, 1..99: SCHED_FIFO) and ``scheduling.lock_memory`` of a process."""
-
-    thread_priority: int = 0
-    lock_memory: bool = False
-
-
-def scheduling_request(nodes) -> SchedulingRequest | None:
-    """The request of the nodes that declare ``scheduling.thread_priority`` (None: no node does).
+def scheduling_request(nodes) -> SchedulingSettings | None:
+    """The ``scheduling`` section of the nodes that declare it (None: no node does).
 
     Raises
     ------
     ValueError
         If they disagree: one process has one scheduling (a composed process with per-node overrides).
     """
-    values = {node.get_name(): (int(node.get_parameter("scheduling.thread_priority").value),
-                                bool(node.get_parameter("scheduling.lock_memory").value))
-              for node in nodes if node.has_parameter("scheduling.thread_priority")}
+    values = {node.get_name(): node.params.settings.scheduling for node in nodes
+              if node.has_parameter("scheduling.thread_priority")}
     if not values:
         return None
     if len(set(values.values())) > 1:
         raise ValueError(f"scheduling.thread_priority and scheduling.lock_memory must be the same on all nodes of one "
-                         f"process, got {values}")
-    return SchedulingRequest(*next(iter(values.values())))
+                         f"process, got { {name: (s.thread_priority, s.lock_memory) for name, s in values.items()} }")
+    return next(iter(values.values()))
 
 
 def _effective_capability(bit: int) -> bool:
@@ -270,7 +244,7 @@ def set_fifo(thread: threading.Thread, priority: int) -> tuple[bool, str]:
     return True, f"SCHED_FIFO {priority} granted to thread '{thread.name}'"
 
 
-def apply_scheduling(request: SchedulingRequest | None, clock_modes: set, log) -> list[str]:
+def apply_scheduling(request: SchedulingSettings | None, clock_modes: set, log) -> list[str]:
     """Apply ``request`` to this process: lock its memory, and SCHED_FIFO for its loop thread only.
 
     The loop thread is the plant's clock (:func:`loop_threads`), or in a process without one (the
@@ -302,10 +276,9 @@ def apply_scheduling(request: SchedulingRequest | None, clock_modes: set, log) -
 def prepare_realtime_process() -> None:
     """A real-time process, once its nodes are built: short GIL switches, start-up objects out of the collector.
 
-    The switch interval is :data:`REALTIME_SWITCH_INTERVAL_S`. The objects of start-up (rclpy,
-    PyBullet, numpy, the trajectories) never become garbage: frozen out of the collector's
-    generations, a full collection no longer scans them (measured here: a 16 ms tick of the
-    1 kHz loop at each one, bench/bench_realtime.py --profile).
+    The objects of start-up (rclpy, PyBullet, numpy, the trajectories) never become garbage:
+    frozen out of the collector's generations, a full collection no longer scans them (each
+    scan stalled the 1 kHz loop for many periods).
     """
     sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
     gc.collect()
@@ -320,13 +293,10 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> 
     (3) after a run whose loop was overloaded at some time (each node's ``run_summary()`` line
     is printed at the stop). One node per process; :func:`run_nodes` for several.
 
-    Shutdown is synchronous: rclpy's own signal handlers are disabled
-    (``SignalHandlerOptions.NO``); SIGINT and SIGTERM only set a flag, which
-    the loop checks between ``spin_once`` calls (a timeout of 50 ms bounds the
-    reaction time). The node is then destroyed and the context shut down with
-    no callback running. (With rclpy's asynchronous handler, a context shut
-    down while a 1 kHz callback was publishing occasionally ended the process
-    with a pybind11 conversion error or a segfault instead of exit code 0.)
+    Shutdown is synchronous: rclpy's own signal handlers are disabled; SIGINT and SIGTERM
+    only set a flag, checked between ``spin_once`` calls (50 ms timeout), so the nodes are
+    destroyed and the context shut down with no callback running (a context shut down under
+    a 1 kHz callback can end the process with a crash instead of exit code 0).
     """
     return run_nodes([factory], name, args)
 
@@ -336,12 +306,9 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     """Create the nodes in order and spin them all on one executor (a composed process).
 
     rclpy's counterpart of a component container: the nodes keep their names, topics,
-    parameters and services, but share one process, one executor thread and one
-    middleware participant, so a message between them costs no process switch. The
-    executor is chosen as for one node, from their common ``clock_mode`` (nodes that
-    disagree are refused: one executor serves one clock mode). Same shutdown and exit
-    codes as :func:`run_node`. ``connect(nodes)``, if given, wires the created nodes to each
-    other before they spin.
+    parameters and services but share one process, executor and middleware participant.
+    Their ``clock_mode`` must agree (one executor serves one clock mode). Same shutdown and
+    exit codes as :func:`run_node`; ``connect(nodes)`` wires the created nodes before they spin.
     """
     from rclpy.signals import SignalHandlerOptions
 
