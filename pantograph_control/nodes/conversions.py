@@ -1,8 +1,7 @@
 """Message <-> numpy conversions of the pantograph topics.
 
-Pure functions: no node, no clock. Times are carried as integer nanoseconds
-(``int``) so that a tick of the control grid is compared exactly, never as a
-float.
+No node, no clock. Times are integer nanoseconds, so a tick of the control grid
+compares exactly, never as a float.
 """
 
 from __future__ import annotations
@@ -50,11 +49,8 @@ WORLD_FRAME = "world"
 
 
 class ConversionError(ValueError):
-    """A message does not have the expected names, sizes or finite values.
-
-    ``kind`` says which check failed: ``"names"``, ``"size"``, ``"nonfinite"`` or
-    ``"other"`` (receivers count refusals by kind).
-    """
+    """A message lacks the expected names, sizes or finite values; ``kind`` (``"names"``, ``"size"``,
+    ``"nonfinite"``, ``"other"``) is what receivers count refusals by."""
 
     def __init__(self, message: str, kind: str = "other"):
         super().__init__(message)
@@ -105,33 +101,13 @@ def _check_names(names: Sequence[str], what: str) -> None:
 
 
 def joint_state_msg(stamp_ns: int, q, qd, effort) -> JointState:
-    """Build the plant's ``joint_states`` message.
-
-    Parameters
-    ----------
-    stamp_ns : int
-        Time of the measurement [ns].
-    q, qd, effort : array_like, shape (3,)
-        Slider positions [m], velocities [m/s] and applied forces [N].
-    """
-    msg = JointState()
-    msg.header.stamp = ns_to_time(stamp_ns)
-    msg.name = list(SLIDER_JOINTS)
-    msg.position = [float(v) for v in q]
-    msg.velocity = [float(v) for v in qd]
-    msg.effort = [float(v) for v in effort]
-    return msg
+    """A new ``joint_states`` message: slider positions [m], velocities [m/s], applied forces [N] at ``stamp_ns``."""
+    return JointStateWriter().state(stamp_ns, q, qd, effort)
 
 
 def parse_joint_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
-    """Return ``(stamp_ns, q [m], qd [m/s])`` of a ``joint_states`` message.
-
-    Raises
-    ------
-    ConversionError
-        If the names are not ``slider_x/y/z`` in order, or a field is missing
-        or not finite.
-    """
+    """``(stamp_ns, q [m], qd [m/s])`` of a ``joint_states`` message; :class:`ConversionError` if the names
+    are not ``slider_x/y/z`` in order, or a field is missing or not finite."""
     _check_names(msg.name, "joint_states")
     return (
         time_to_ns(msg.header.stamp),
@@ -156,22 +132,16 @@ def efforts_say_braked(effort) -> bool:
 
 
 def force_command_msg(stamp_ns: int, force) -> JointState:
-    """Build a ``force_command`` message (names + ``effort`` [N], stamped)."""
-    msg = JointState()
-    msg.header.stamp = ns_to_time(stamp_ns)
-    msg.name = list(SLIDER_JOINTS)
-    msg.effort = [float(v) for v in force]
-    return msg
+    """A new ``force_command`` message (names + ``effort`` [N], stamped)."""
+    return JointStateWriter().command(stamp_ns, force)
 
 
 class JointStateWriter:
-    """One ``joint_states`` / ``force_command`` message, refilled for each publication.
+    """One ``joint_states`` / ``force_command`` message, refilled for each publication (the 1 kHz topics).
 
-    For the 1 kHz topics: the names are set once and the float fields are handed over as
-    ``array('d')`` (the generated setters' fast path, no per-element check), about half the
-    cost of building a new message (bench/bench_realtime.py). ``publish`` serialises at once,
-    so refilling afterwards is safe; the message stays the newest one written. One writer
-    per topic (a command leaves the fields of a state it does not set as they were).
+    The names are set once and the float fields handed over as ``array('d')`` (the generated
+    setters' fast path). ``publish`` serialises at once, so refilling afterwards is safe. One
+    writer per topic (a command leaves the fields of a state it does not set as they were).
     """
 
     def __init__(self):
@@ -179,7 +149,7 @@ class JointStateWriter:
         self.msg.name = list(SLIDER_JOINTS)
 
     def state(self, stamp_ns: int, q, qd, effort) -> JointState:
-        """The plant's state: as :func:`joint_state_msg`."""
+        """The plant's state [ns, m, m/s, N]."""
         msg = self._stamped(stamp_ns)
         msg.position = _doubles(q)
         msg.velocity = _doubles(qd)
@@ -187,7 +157,7 @@ class JointStateWriter:
         return msg
 
     def command(self, stamp_ns: int, force) -> JointState:
-        """A force command: as :func:`force_command_msg`."""
+        """A force command [ns, N]."""
         msg = self._stamped(stamp_ns)
         msg.effort = _doubles(force)
         return msg
@@ -214,16 +184,7 @@ def _set_stamp(stamp: Time, stamp_ns: int) -> None:
 
 
 class PointWriter:
-    """One ``PointStamped`` (or ``Vector3Stamped``) in the ``world`` frame, refilled for each publication.
-
-    As :class:`JointStateWriter`: a tenth of the cost of building the message (:func:`point_msg`,
-    :func:`vector_msg` give the same message).
-
-    Parameters
-    ----------
-    message_type : type
-        ``PointStamped`` (field ``point``) or ``Vector3Stamped`` (field ``vector``).
-    """
+    """One ``PointStamped`` or ``Vector3Stamped`` (``message_type``) in the ``world`` frame, refilled per publication."""
 
     def __init__(self, message_type=PointStamped):
         self.msg = message_type()
@@ -250,38 +211,23 @@ def parse_force_command(msg: JointState) -> tuple[int, np.ndarray]:
 
 
 def point_msg(stamp_ns: int, point) -> PointStamped:
-    """Build a ``PointStamped`` in the ``world`` frame from a 3-vector [m]."""
-    msg = PointStamped()
-    msg.header.stamp = ns_to_time(stamp_ns)
-    msg.header.frame_id = WORLD_FRAME
-    msg.point.x, msg.point.y, msg.point.z = (float(v) for v in point)
-    return msg
+    """A new ``PointStamped`` in the ``world`` frame of a 3-vector [m]."""
+    return PointWriter(PointStamped).write(stamp_ns, point)
 
 
 def vector_msg(stamp_ns: int, vector) -> Vector3Stamped:
-    """Build a ``Vector3Stamped`` in the ``world`` frame from a 3-vector [m]."""
-    msg = Vector3Stamped()
-    msg.header.stamp = ns_to_time(stamp_ns)
-    msg.header.frame_id = WORLD_FRAME
-    msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in vector)
-    return msg
+    """A new ``Vector3Stamped`` in the ``world`` frame of a 3-vector [m]."""
+    return PointWriter(Vector3Stamped).write(stamp_ns, vector)
 
 
 def payload_estimate_msg(stamp_ns: int, estimate) -> Vector3Stamped:
-    """``payload_estimate``: x = estimate [kg], y = its standard deviation [kg], z = payload in the model [kg].
-
-    ``estimate`` is a :class:`~pantograph_control.core.payload_estimation.PayloadEstimate`
-    (masses, so the ``world`` frame is nominal); the status and fallback reason are in the diagnostics.
-    """
+    """``payload_estimate`` of a :class:`~pantograph_control.core.payload_estimation.PayloadEstimate`:
+    x = estimate [kg], y = its standard deviation [kg], z = payload in the model [kg]."""
     return vector_msg(stamp_ns, (estimate.estimate_kg, estimate.std_kg, estimate.applied_kg))
 
 
 def window_to_msg(window: SetpointWindow) -> JointTrajectory:
-    """Build the ``trajectory`` message of a setpoint window.
-
-    ``header.stamp`` is the time of the first point; each point's
-    ``time_from_start`` is its offset from it, in whole nanoseconds.
-    """
+    """The ``trajectory`` message of a window: stamped at its first point, ``time_from_start`` the offsets [ns]."""
     msg = JointTrajectory()
     start = int(window.times_ns[0])
     msg.header.stamp = ns_to_time(start)
@@ -301,15 +247,8 @@ def window_to_msg(window: SetpointWindow) -> JointTrajectory:
 
 
 def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
-    """Parse a ``trajectory`` message into a :class:`SetpointWindow`.
-
-    Raises
-    ------
-    ConversionError
-        If names are wrong, a point lacks positions, velocities or
-        accelerations (or has the wrong number), a value is not finite, or the
-        times are not strictly increasing.
-    """
+    """The :class:`SetpointWindow` of a ``trajectory`` message; :class:`ConversionError` if the names are wrong,
+    a point lacks 3 positions, velocities or accelerations, a value is not finite or the times do not increase."""
     _check_names(msg.joint_names, "trajectory")
     points = msg.points
     if not points:
@@ -338,13 +277,7 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
 
 
 def joint_map(joint_names: str, command_joints: str = "") -> "JointMap":
-    """The :class:`JointMap` of the ``interop.joint_names`` / ``interop.command_joints`` parameters.
-
-    Raises
-    ------
-    ConfigError
-        If the lists are not 3 distinct names, the second an order of the first.
-    """
+    """The :class:`JointMap` of ``interop.joint_names`` / ``interop.command_joints`` (ConfigError if invalid)."""
     from pantograph_control.core.settings import InteropSettings
 
     interop = InteropSettings(joint_names=joint_names, command_joints=command_joints)
@@ -354,17 +287,10 @@ def joint_map(joint_names: str, command_joints: str = "") -> "JointMap":
 class JointMap:
     """The sliders under a robot's joint names: ros2_control's topics (docs/ros_interface.md, "ros2_control").
 
-    Reads a ``sensor_msgs/JointState`` by name (any order, other joints ignored) and writes
-    the sliders' states and commands under the robot's names. The index of each slider in a
-    message is looked up once per name list (a publisher keeps its order).
-
-    Parameters
-    ----------
-    names : sequence of str
-        The robot's names of ``slider_x``, ``slider_y``, ``slider_z``.
-    command_order : sequence of int, optional
-        For each entry of a ``Float64MultiArray`` command, the slider (0, 1, 2) it drives
-        (default: x, y, z).
+    Reads a ``sensor_msgs/JointState`` by name (any order, other joints ignored; the indices are
+    looked up once per name list) and writes states and commands under the robot's ``names`` of
+    ``slider_x/y/z``; ``command_order``: for each entry of a ``Float64MultiArray`` command, the
+    slider (0, 1, 2) it drives.
     """
 
     def __init__(self, names: Sequence[str], command_order: Sequence[int] = (0, 1, 2)):
@@ -423,12 +349,7 @@ _MARKERS = tuple(
 
 
 class MechanismMarkers:
-    """The live view's ``MarkerArray``, built once; :meth:`fill` puts a picture in it.
-
-    Everything but the stamps and points is set here. The ``Point`` objects are
-    kept and overwritten (setting three floats costs a quarter of building a
-    ``Point``), so a picture costs little more than its serialization.
-    """
+    """The live view's ``MarkerArray``, built once; :meth:`fill` puts a picture in it (its ``Point`` objects reused)."""
 
     def __init__(self):
         markers = []
@@ -451,11 +372,8 @@ class MechanismMarkers:
         return pool[: len(values)]
 
     def fill(self, stamp_ns: int, frame) -> MarkerArray:
-        """The message of a :class:`pantograph_sim.live_view.MechanismFrame`, stamped ``stamp_ns``.
-
-        Links as a LINE_LIST, sliders as cubes, E as a sphere, the recent actual and
-        desired paths of E as LINE_STRIPs, all in ``world`` [m].
-        """
+        """The message of a :class:`pantograph_sim.live_view.MechanismFrame` stamped ``stamp_ns``: links as a
+        LINE_LIST, sliders as cubes, E as a sphere, its recent actual and desired paths as LINE_STRIPs [m]."""
         stamp = ns_to_time(stamp_ns)
         links, sliders, end_effector, actual, desired = self.msg.markers
         for marker in self.msg.markers:
