@@ -1,23 +1,11 @@
 """The trajectory node's command inputs and ``motion_state`` output (docs/ros_interface.md, "Commanding the arm").
 
-Subscribes, in the node's namespace:
-
-* ``joint_trajectory`` (``trajectory_msgs/JointTrajectory``): slider-space waypoints,
-  ``joint_names`` in any order, as joint_trajectory_controller's ``~/joint_trajectory``;
-  no points: stop;
-* ``goal`` (``geometry_msgs/PointStamped``, frame ``world`` or empty): a minimum-jerk move of
-  the end-effector within ``motion.*``;
-* ``cartesian_trajectory`` (``trajectory_msgs/MultiDOFJointTrajectory``): end-effector
-  waypoints, one transform per point, translations only.
-
-Each message is converted here and handed to the core's
-:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed
-at once (a window from the current grid point), a refused one gets one WARN line with the
-reason, is counted and kept in the node's diagnostics, and leaves the motion unchanged.
-``motion_state`` (``diagnostic_msgs/DiagnosticArray``, one status) reports the motion at
-:data:`MOTION_STATE_HZ` on the node's clock (once a second with a paper trajectory), and at once
-after each command. Where ``control_msgs`` imports, the ``follow_joint_trajectory`` action takes the
-``joint_trajectory`` path too (:mod:`pantograph_control.nodes.follow_joint_trajectory`).
+Subscribes ``joint_trajectory`` (slider-space waypoints, names in any order; no points: stop),
+``goal`` (``PointStamped`` in ``world``: a minimum-jerk move of E) and ``cartesian_trajectory``
+(``MultiDOFJointTrajectory``, translations only). Each message is converted here and handed to
+:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed at
+once, a refused one is logged once, counted and leaves the motion unchanged. ``motion_state``
+reports the motion at :data:`MOTION_STATE_HZ` and after each command.
 """
 
 from __future__ import annotations

@@ -1,33 +1,15 @@
 """``pantograph_composed``: the plant, controller and trajectory nodes in one process.
 
-rclpy's counterpart of a C++ component container (ros2_control closes its
-read / update / write loop inside one process for the same reason): the three
-nodes of :mod:`~pantograph_control.nodes.plant_node`,
-:mod:`~pantograph_control.nodes.controller_node` and
-:mod:`~pantograph_control.nodes.trajectory_node`, unchanged, spun by one
-executor (:func:`~pantograph_control.nodes.runtime.run_nodes`; the
-EventsExecutor in real time). Node names, topics, parameters and services are
-those of the three-process layout, so ``ros2 node list``, ``ros2 param set`` and
-``ros2 bag record`` work unchanged.
+rclpy's counterpart of a component container (docs/ros_interface.md, "Deployments"): the
+three nodes unchanged, spun by one executor (:func:`~pantograph_control.nodes.runtime.run_nodes`),
+with their names, topics, parameters and services. In real time the loop is closed in the
+process (:func:`close_loop_in_process`), as ros2_control's read / update / write: each state
+goes to the controller at its deadline and the answer acts from that deadline on (no period of
+delay, as in lockstep), with no DDS hop; the topics are still published for recording. Lockstep
+keeps the topics in the loop. ``--params-file`` sections keyed ``/**`` reach all three nodes,
+those keyed ``/**/<node>:`` that node only.
 
-In real time the loop is closed inside the process (:func:`close_loop_in_process`),
-as rclcpp's intra-process communication and ros2_control's read / update / write
-do: the plant hands each state to the controller at its deadline, the answer comes
-back within the same tick and acts from that deadline on (no period of delay, the
-discrete loop of lockstep), with no serialisation and no DDS hop; the trajectory
-node hands its windows to the controller the same way. ``joint_states`` and
-``force_command`` are still published for recording and monitoring, ``trajectory``
-while someone subscribes to it; the plant takes no commands from the topic then (an
-outside controller uses the three-process layout). Lockstep keeps the topics in the loop (its exchange is already one
-command per state, paced by the controller).
-
-The command-line arguments reach all three nodes: ``--params-file`` sections
-keyed ``/**`` apply to each, sections keyed by node name (``/**/controller_node:``)
-to that node only (``pantograph_launch --composed`` writes its per-node overrides
-so, e.g. ``use_sim_time: true`` for the controller and trajectory in lockstep).
-
-Run: ``ros2 run pantograph_control pantograph_composed --ros-args --params-file config/pantograph.yaml``,
-``pantograph_launch --composed`` or ``ros2 launch pantograph_control pantograph.launch.py composed:=true``.
+Run: ``ros2 run pantograph_control pantograph_composed --ros-args --params-file config/pantograph.yaml``.
 """
 
 from __future__ import annotations

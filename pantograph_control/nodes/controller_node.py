@@ -1,27 +1,14 @@
 """The controller node: runs the selected controller on the measured joint states.
 
-Topics (namespace ``/pantograph`` by default, see docs/ros_interface.md):
-subscribes ``joint_states`` and ``trajectory``; publishes ``force_command``,
-``desired_end_effector``, ``actual_end_effector``, ``tracking_error``, ``payload_estimate``
-(with ``controller.payload_estimation.enabled``) and ``/diagnostics``. The answering rules (stale states, lockstep waits and repeats,
-status) are :class:`~pantograph_control.core.supervisor.ControllerSupervisor`'s; the
-loop is :class:`~pantograph_control.core.control_loop.ControlLoop`. Real time,
-``realtime.trigger``: ``state`` answers each joint state at its arrival with the
-setpoint of its stamp (a watchdog timer only checks for stale states); ``timer``
-answers the newest state at a wall-clock tick with the setpoint of the tick's time.
-Either way the command carries the state's stamp.
-
-ros2_control (``interop.*``, off by default; docs/ros_interface.md, "ros2_control"): the
-states may come from a joint_state_broadcaster (``interop.joint_states_topic``, by name)
-and each command also goes to a JointGroupEffortController (``interop.effort_commands_topic``,
-``std_msgs/Float64MultiArray``). ``force_command``'s ``header.frame_id`` names this node for
-the plant's one-source rule.
-
-Overload (real time, docs/reliability.md): the node times its ticks
-(:class:`~pantograph_control.nodes.diagnostics.LoopHealth`), says once at ERROR when it cannot
-hold its rate, and, with ``realtime.gain_schedule``, switches bumplessly to the gains of
-``config/delay_schedule.yaml`` for the loop delay it measures
-(:class:`~pantograph_control.core.gain_schedule.DelayGainSchedule`, stacks built at start-up).
+Topics (docs/ros_interface.md): subscribes ``joint_states`` and ``trajectory``; publishes
+``force_command``, ``desired_end_effector``, ``actual_end_effector``, ``tracking_error``,
+``payload_estimate``, ``answered_state`` and ``/diagnostics``. The answering rules are
+:class:`~pantograph_control.core.supervisor.ControllerSupervisor`'s, the loop
+:class:`~pantograph_control.core.control_loop.ControlLoop`. Real time, ``realtime.trigger``:
+``state`` answers each state at its arrival with the setpoint of its stamp; ``timer`` answers
+the newest state at a wall-clock tick. Either way the command carries the state's stamp.
+Options: the ros2_control topics (``interop.*``) and, in real time, the gain schedule per
+measured loop delay (``realtime.gain_schedule``, docs/reliability.md).
 
 Run: ``ros2 run pantograph_control controller_node --ros-args --params-file config/pantograph.yaml``.
 """

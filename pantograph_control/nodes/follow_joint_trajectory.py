@@ -1,25 +1,11 @@
 """The trajectory node's ``follow_joint_trajectory`` action (``control_msgs/action/FollowJointTrajectory``).
 
-Served only where ``control_msgs`` can be imported (ROS from apt); the pip install has none, so there
-the node logs one INFO line saying so (:func:`make_action_server`). A goal takes the path of the
-``joint_trajectory`` topic (:class:`~pantograph_control.nodes.commands.CommandInterface`: the same
-conversion, :class:`~pantograph_control.core.commands.MotionCommander` acceptance and refusals);
-its tolerances and result follow joint_trajectory_controller
-(:mod:`pantograph_control.core.follow_joint_trajectory`):
-
-* Every goal is accepted by the action server; a refused one (also one with ``multi_dof_trajectory``
-  points; the component tolerances are ignored) is aborted at once with
-  ``INVALID_JOINTS`` (joint names), ``OLD_HEADER_TIMESTAMP`` (a stamp in the past) or
-  ``INVALID_GOAL`` (anything else), ``error_string`` the reason. (JTC rejects such goals without a
-  result; accepting them gives the client the code and the reason.)
-* An accepted goal is checked on every ``joint_states`` message (``desired - actual`` at its stamp;
-  acceleration not measured: 0) and ends ``SUCCESSFUL``, ``PATH_TOLERANCE_VIOLATED`` or
-  ``GOAL_TOLERANCE_VIOLATED``; on a violation the arm brakes to rest and holds (JTC holds position).
-  Feedback (``desired``, ``actual``, ``error``) goes out with ``motion_state``.
-* A newer command (another goal, or any command topic) preempts it: aborted with ``INVALID_GOAL``,
-  "Current goal cancelled due to new incoming action." (JTC sets it canceled; rclpy cancels only goals a
-  client asked to cancel). A cancel request brakes the arm to rest, where it holds; the goal ends
-  canceled, ``SUCCESSFUL``.
+Served only where ``control_msgs`` imports (ROS from apt; :func:`make_action_server` logs one
+INFO line otherwise). A goal takes the ``joint_trajectory`` path
+(:class:`~pantograph_control.nodes.commands.CommandInterface`); its tolerances, result codes,
+preemption and cancel follow joint_trajectory_controller
+(:mod:`pantograph_control.core.follow_joint_trajectory`; docs/ros_interface.md, "The
+``follow_joint_trajectory`` action").
 """
 
 from __future__ import annotations

@@ -1,16 +1,11 @@
 """The plant node: the PyBullet pantograph on ROS topics; the rules are :class:`~pantograph_sim.plant_loop.PlantLoop`'s.
 
-Publishes ``joint_states`` (``slider_x/y/z``: position [m], velocity [m/s], effort =
-the force applied over the last period [N]), ``end_effector`` (E [m]), ``markers``
-(the live view, ``visualization.rate_hz``), ``/diagnostics`` and, in lockstep,
-``/clock``. Subscribes ``force_command`` (names + ``effort`` [N], stamped with the
-state it answers) and, for the view, ``desired_end_effector``. This node converts
-messages, reads the clocks and handles parameters (docs/reliability.md, docs/ros_interface.md).
-
-Options: the topic_based_ros2_control pattern (``interop.commands_topic``: ``JointState``
-efforts in, by the robot's names; ``interop.states_topic``: states out under them), and one
-command source at a time (``command_source.*``, :class:`~pantograph_sim.command_source.ExclusiveSource`:
-a source is a command's ``header.frame_id``, named from the graph's publishers in the WARN).
+Publishes ``joint_states`` (position [m], velocity [m/s], effort = the force applied over the
+last period [N]), ``end_effector`` [m], ``markers`` (``visualization.rate_hz``), ``/diagnostics``
+and, in lockstep, ``/clock``; subscribes ``force_command`` and, for the view,
+``desired_end_effector``. Options: the topic_based_ros2_control topics (``interop.*``) and one
+command source at a time (``command_source.*``, :class:`~pantograph_sim.command_source.ExclusiveSource`).
+See docs/ros_interface.md and docs/reliability.md.
 """
 
 from __future__ import annotations
@@ -30,11 +25,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from pantograph_control.core.config import Geometry, Rates
-from pantograph_control.core.kinematics import SLIDER_JOINTS
-from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
+from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.run_summary import phrase
+from pantograph_control.core.settings import Settings
+from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, status_array, status_name,
                                                   timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
@@ -51,41 +46,26 @@ DEFAULT_NAMESPACE = "pantograph"
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Validated configuration of the plant node (sections as the core dataclasses)."""
+    """Validated configuration of the plant node: its settings, start point [m] and control period [ns]."""
 
-    geometry: Geometry
-    rates: Rates
-    mechanism: Any
-    plant: Any
-    payload_kg: float
+    settings: Settings
     initial_q_m: np.ndarray
     period_ns: int
-    command_timeout_s: float
 
 
 def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
-    """Validate the plant node's parameters with the core dataclasses.
-
-    The initial configuration is ``initial_position_m`` or, when that is all
-    zeros, the start point of trajectory ``trajectory.name`` (what the
-    in-process loop uses).
+    """Validate the plant node's parameters; the start point is ``initial_position_m`` or, all zeros,
+    the start point of trajectory ``trajectory.name`` (as the in-process loop).
 
     Raises
     ------
     ConfigError, WorkspaceError
         With the core's reason.
     """
-    from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.settings import Settings
-
     s = Settings.from_document(document, source="plant_node parameters")
     initial = resolve_start_point(s.initial_position_m, s.trajectory.name, s.trajectories,
                                   PantographKinematics(s.geometry))
-    return PlantConfig(
-        geometry=s.geometry, rates=s.rates, mechanism=s.mechanism, plant=s.plant, payload_kg=s.payload_kg,
-        initial_q_m=initial, period_ns=control_period_ns(s.rates.control_hz),
-        command_timeout_s=s.command_timeout_s,
-    )
+    return PlantConfig(s, initial, control_period_ns(s.rates.control_hz))
 
 
 class PlantNode(Node):
@@ -104,12 +84,11 @@ class PlantNode(Node):
         self.clock_mode = s.clock_mode
         qos = topic_qos(self.clock_mode)
         self.lockstep = self.clock_mode == "lockstep"
-        self.plant = Plant(geometry=config.geometry, mechanism=config.mechanism, plant=config.plant,
-                           rates=config.rates, payload_kg=config.payload_kg)
+        self.plant = Plant(config.settings)
         self.plant.reset(config.initial_q_m)
         resend_ns = int(s.lockstep_resend_s * 1e9)
         self.loop = PlantLoop(self.plant, config.period_ns, lockstep=self.lockstep,
-                              command_timeout_s=config.command_timeout_s, resend_after_ns=resend_ns,
+                              command_timeout_s=s.command_timeout_s, resend_after_ns=resend_ns,
                               logger=self.get_logger())
         self.monitor = PeriodMonitor(config.period_ns)
         self.tick_lateness = LatencyMonitor()  # real time: deadline -> its tick running [ns]
@@ -147,8 +126,8 @@ class PlantNode(Node):
             self._clock_thread.start()
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"plant at q = {np.round(config.initial_q_m, 5).tolist()} m, control "
-                               f"{config.rates.control_hz} Hz, physics {config.rates.physics_hz} Hz, payload "
-                               f"{config.payload_kg} kg, clock_mode={self.clock_mode}")
+                               f"{s.rates.control_hz} Hz, physics {s.rates.physics_hz} Hz, payload "
+                               f"{s.payload_kg} kg, clock_mode={self.clock_mode}")
 
     def _setup_interop(self, qos, interop, command_source) -> None:
         """The topic_based_ros2_control topics (``interop.*``) and the one-source rule (``command_source.*``)."""
@@ -197,11 +176,12 @@ class PlantNode(Node):
 
     @locked
     def _commit(self, config: PlantConfig, names) -> None:
-        if config.payload_kg != self.config.payload_kg:
-            self.loop.set_payload(config.payload_kg)  # callbacks are serialized: between two steps
-        self.loop.command_timeout_s = config.command_timeout_s
+        payload_kg = config.settings.payload_kg
+        if payload_kg != self.config.settings.payload_kg:
+            self.loop.set_payload(payload_kg)  # callbacks are serialized: between two steps
+        self.loop.command_timeout_s = config.settings.command_timeout_s
         self.config = config
-        self.get_logger().info(f"parameters {names} accepted (payload {config.payload_kg} kg)")
+        self.get_logger().info(f"parameters {names} accepted (payload {payload_kg} kg)")
 
     # -- inputs
     @locked

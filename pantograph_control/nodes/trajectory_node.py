@@ -1,22 +1,12 @@
 """The trajectory node: streams time-stamped setpoint windows of one trajectory.
 
-Each window is a ``trajectory_msgs/JointTrajectory`` of slider-space points on the
-control grid, ``header.stamp`` the time of its first point; the controller
-interpolates between points, so the two nodes' rates never alias. When a window is
-due and what it holds is :class:`~pantograph_control.core.setpoint_stream.SetpointStream`'s
-rule (real time: ``t = 0`` is ``trajectory.start_delay_s`` after the controller
-subscribes, windows at ``trajectory.publish_hz``; lockstep: ``t = 0`` is simulated
-time 0, a window whenever ``/clock`` passes the middle of the previous one).
-
-A trajectory outside the workspace is refused at start-up with the core's reason
-(the node exits with status 1 and publishes nothing); a window with a point past the
-singularity margins is not published (logged, diagnostics ``refused_windows``,
-status ERROR), so the controller is never handed such a point (docs/reliability.md).
-
-With ``trajectory.name: commanded`` the node takes goals and waypoints on ``joint_trajectory``,
-``goal`` and ``cartesian_trajectory`` and reports on ``motion_state``
-(:mod:`pantograph_control.nodes.commands`; docs/ros_interface.md, "Commanding the arm");
-with a paper trajectory it refuses them.
+Each window is a ``trajectory_msgs/JointTrajectory`` of slider-space points on the control
+grid, stamped at its first point; the controller interpolates between points. When a window is
+due and what it holds is :class:`~pantograph_control.core.setpoint_stream.SetpointStream`'s rule.
+A trajectory outside the workspace is refused at start-up (exit 1); a window with a point past
+the singularity margins is not published (docs/reliability.md). With ``trajectory.name:
+commanded`` the node takes goals and waypoints (:mod:`pantograph_control.nodes.commands`;
+docs/ros_interface.md, "Commanding the arm").
 """
 
 from __future__ import annotations

@@ -1,28 +1,12 @@
 """The Foxglove live view node (``pantograph_view``): the package's topics over a Foxglove WebSocket server.
 
-It subscribes (best effort: the view never makes a lockstep writer wait) to the
-controller's ``answered_state`` and ``tracking_error`` (its monitoring streams: every
-``monitor_decimation``-th command, 100 Hz in real time with config/realtime.yaml; not the
-plant's 1 kHz ``joint_states``: the middleware delivers every sample of a subscribed topic,
-and that delivery was most of the view's CPU), ``payload_estimate`` and ``/diagnostics``, and
-serves on ``ws://<view.host>:<view.port>`` (default ``127.0.0.1:8765``, this machine only):
-
-- ``/<ns>/scene``: ``foxglove.SceneUpdate`` of the mechanism and the E trails at
-  ``view.rate_hz`` of stamp time; the server's time is the newest state's stamp, so in
-  lockstep the app's clock is simulated time. The actual E is the forward kinematics of
-  the answered sliders and the desired E that plus the newest ``tracking_error``
-  (``E_des - E``, the controller's own pair), so two streams are read, not four;
-- ``/<ns>/tracking_error``, ``slider_force``, ``payload_estimate``, ``loop_health``:
-  JSON series (``pantograph_sim.foxglove_view``), errors and forces at ``view.series_hz``;
-- ``/<ns>/log``: every diagnostics status as a ``foxglove.Log``.
-
-Live tuning: the server advertises the Parameters capability. A get lists every
-parameter of the plant, controller and trajectory nodes, read through their parameter
-services; a set goes to the node's ``set_parameters`` service, the path of
-``ros2 param set``, so the node's own validation accepts or refuses it. A refusal
-answers the value unchanged and sends its reason as a status and a log line.
-The scene, series and name mapping are the plain classes of
-:mod:`pantograph_sim.foxglove_view`; this file converts messages and calls services.
+It reads, best effort (a lockstep writer never waits for it), the controller's ``answered_state``
+and ``tracking_error``, ``payload_estimate`` and ``/diagnostics``, and serves on
+``ws://<view.host>:<view.port>`` the scene, JSON series and a log (docs/view.md). A Foxglove
+parameter get or set goes to the viewed node's parameter services, the path of ``ros2 param
+set``, so the node's own validation accepts or refuses it. The scene, series and name mapping
+are the plain classes of :mod:`pantograph_sim.foxglove_view`; this file converts messages and
+calls services.
 """
 
 from __future__ import annotations
