@@ -47,13 +47,7 @@ DEFAULT_NAMESPACE = "pantograph"
 class ControllerNode(Node):
     """ROS shell around :class:`~pantograph_control.core.supervisor.ControllerSupervisor`.
 
-    Parameters
-    ----------
-    defaults : dict, optional
-        Nested parameter defaults (default: the package's YAML).
-    **kwargs
-        Passed to ``rclpy.node.Node`` (``namespace``, ``parameter_overrides``,
-        ``context``, ...).
+    ``defaults``: nested parameter defaults (default: the package's YAML); ``kwargs`` go to ``rclpy.node.Node``.
     """
 
     def __init__(self, defaults=None, **kwargs):
@@ -149,10 +143,9 @@ class ControllerNode(Node):
     def _commit(self, config, names) -> None:
         """Hand a validated configuration (its stack built already) to the loop; swapped in at the next tick.
 
-        With the gain schedule, its stacks are rebuilt from the new values (here, not in a tick)
-        and it keeps the loop delay it measured: under a delay ``d`` above the file's design delay
-        the loop gets the new configuration's gains for ``d`` (bumpless, as a schedule switch).
-        Gains the user set are the design delay's and run once the delay has gone; the log says so.
+        With the gain schedule, its stacks are rebuilt from the new values (here, not in a tick): under
+        a measured delay ``d`` above the design delay the loop gets the new gains for ``d``; the gains
+        set are the design delay's and run once the delay has gone (the log says so).
         """
         text = f"parameters {names} accepted; controller '{config.name}' from the next tick"
         if self.schedule is not None:
@@ -239,11 +232,9 @@ class ControllerNode(Node):
     def hand_commands_to(self, apply_command, lock) -> None:
         """Composed, real time: give each command to ``apply_command(stamp_ns, force_N)`` in the process.
 
-        ``lock``: the plant's, so the controller's own callbacks never interleave with a plant tick.
-        The states and windows then come through :meth:`on_plant_state` and :meth:`on_window`
-        only: the ``joint_states`` and ``trajectory`` subscriptions are dropped (they would
-        deliver the same again, a DDS hop later). The topics are still published, for
-        recording and monitoring.
+        ``lock``: the plant's, so the controller's callbacks never interleave with a plant tick. The
+        states and windows then come through :meth:`on_plant_state` and :meth:`on_window` only (the
+        subscriptions would deliver the same a DDS hop later); the topics are still published.
         """
         self._apply_command = apply_command
         self.lock = lock
@@ -301,9 +292,8 @@ class ControllerNode(Node):
     def _command_out(self, stamp_ns: int) -> None:
         """Real time: the command left for the plant (handed over, or published): its state's age [ns].
 
-        With the gain schedule, the loop delay of this answer (``LoopDelayMonitor``): it acts in
-        the state's own period when handed over in the process (composed), else from the first
-        plant tick after it arrives, ``ceil(age / T)`` periods after the state's stamp.
+        With the gain schedule, the loop delay of this answer: it acts in the state's own period when
+        handed over (composed), else ``ceil(age / T)`` periods after the state's stamp.
         """
         if self.lockstep:
             return

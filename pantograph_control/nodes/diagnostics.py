@@ -36,14 +36,8 @@ def status_name(namespace: str, name: str) -> str:
 
 
 class PeriodMonitor:
-    """Counts ticks and overruns of a periodic callback between two reports.
-
-    Parameters
-    ----------
-    period_ns : int
-        Nominal period [ns]; an interval above 1.5 periods counts as an overrun
-        (a missed tick).
-    """
+    """Counts ticks and overruns (an interval above 1.5 periods ``period_ns`` [ns]) of a periodic callback
+    between two reports."""
 
     def __init__(self, period_ns: int):
         self.period_ns = int(period_ns)
@@ -86,13 +80,7 @@ class PeriodMonitor:
 
 
 class LatencyMonitor(SampleWindow):
-    """Median and maximum of a latency [ns] between two reports (a bounded sample window).
-
-    Parameters
-    ----------
-    capacity : int
-        At most this many samples are kept per window (the newest ones).
-    """
+    """Median, p99 and maximum of a latency [ns] between two reports (the newest ``capacity`` samples)."""
 
     def __init__(self, capacity: int = 5000):
         super().__init__(capacity)
@@ -119,15 +107,8 @@ def _quantile(ordered: list, q: float) -> float:
 class StampGapMonitor:
     """Counts the states answered and those skipped, from the stamps of the states answered.
 
-    The plant stamps its states on the control grid (``epoch + k T``), so a jump of
-    ``n T`` between two answered stamps means ``n - 1`` states were never answered
-    (lost on the way, overwritten in a depth-1 queue, or published only once after a
-    catch-up of several periods).
-
-    Parameters
-    ----------
-    period_ns : int
-        Control period [ns].
+    The plant stamps its states on the control grid (``epoch + k T``, ``T = period_ns``), so a
+    jump of ``n T`` between two answered stamps means ``n - 1`` states were never answered.
     """
 
     def __init__(self, period_ns: int):
@@ -173,22 +154,10 @@ class LoopHealth:
 
     The ROS side of :class:`~pantograph_control.core.loop_health.TickCost` and
     :class:`~pantograph_control.core.loop_health.OverloadMonitor`: the node calls :meth:`tick`
-    (through :func:`timed_tick`) and :meth:`states`; an overload is logged once at ERROR with
-    its figures and what to do, the recovery once at INFO (docs/reliability.md, "Overload").
-
-    Parameters
-    ----------
-    name : str
-        The node's name.
-    logger : rclpy logger
-        ``error`` and ``info`` are used.
-    period_ns : int
-        The loop's period [ns].
-    overrun_fraction : float or None
-        ``overload.overrun_fraction``; None: the cost only, no verdict (lockstep, or a
-        node without a rate to hold).
-    unanswered_fraction, recovery_s : float
-        ``overload.unanswered_fraction`` (1: states not counted), ``overload.recovery_s`` [s].
+    (through :func:`timed_tick`) and :meth:`states`; an overload is logged once at ERROR, the
+    recovery once at INFO (docs/reliability.md, "Overload"). ``overrun_fraction``,
+    ``unanswered_fraction`` (1: states not counted), ``recovery_s`` [s]: the ``overload.*``
+    parameters; ``overrun_fraction`` None: the cost only, no verdict (lockstep).
     """
 
     def __init__(self, name: str, logger, period_ns: int, overrun_fraction: float | None = None,

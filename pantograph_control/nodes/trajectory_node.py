@@ -34,15 +34,8 @@ DEFAULT_NAMESPACE = "pantograph"
 
 
 class TrajectoryNode(Node):
-    """Publishes setpoint windows on ``trajectory`` (reliable, transient local).
-
-    Parameters
-    ----------
-    defaults : dict, optional
-        Nested parameter defaults (default: the package's YAML).
-    **kwargs
-        Passed to ``rclpy.node.Node``.
-    """
+    """Publishes setpoint windows on ``trajectory``; ``defaults``: nested parameter defaults (default: the
+    package's YAML), ``kwargs`` go to ``rclpy.node.Node``."""
 
     def __init__(self, defaults=None, **kwargs):
         kwargs.setdefault("namespace", DEFAULT_NAMESPACE)

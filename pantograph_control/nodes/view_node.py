@@ -32,7 +32,7 @@ from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinemati
 from pantograph_control.core.schema import parameter_specs
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest
+from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest, parameter_value
 from pantograph_control.nodes.runtime import log_at, run_node
 from pantograph_sim.foxglove_view import (
     JSON_SCHEMAS,
@@ -79,13 +79,8 @@ def _wait(future, timeout_s: float):
 class ViewNode(Node):
     """Serves the live view and maps Foxglove's parameters onto the nodes' (see the module).
 
-    Parameters
-    ----------
-    defaults : dict, optional
-        Nested parameter document (default: the package's YAML): the geometry and the
-        ``view`` section's defaults.
-    **kwargs
-        Passed to ``rclpy.node.Node``.
+    ``defaults``: nested parameter document (default: the package's YAML), for the geometry, rates
+    and the ``view`` section; ``kwargs`` go to ``rclpy.node.Node``.
     """
 
     #: Spun by the events executor (nodes/runtime.py): the single-threaded one rebuilds its wait set in
@@ -164,9 +159,8 @@ class ViewNode(Node):
         view = ViewSettings.from_mapping(document.get("view"))
         specs = [spec for spec in parameter_specs(settings) if spec.name.split(".")[0] in ("geometry", "rates")]
         specs += list(parameter_specs(view, "view", read_only=True, nodes=("view_node",)))
-        for spec in specs:
-            self.declare_parameter(spec.name, spec.default, descriptor(spec))
-        values = nest({spec.name: self.get_parameter(spec.name).value for spec in specs})
+        declared = self.declare_parameters("", [(spec.name, spec.default, descriptor(spec)) for spec in specs])
+        values = nest({parameter.name: parameter_value(parameter) for parameter in declared})
         self._view = ViewSettings.from_mapping(values.pop("view"))
         return Settings.from_document({**document, **values})
 
