@@ -194,9 +194,8 @@ class ParameterManager:
         if overrides:
             unknown_overrides(node.get_name(), overrides, [*self._specs, *filter(node.has_parameter, overrides)])
         # Before the callbacks exist: a bad --params-file fails the start-up.
-        document = self.document()
-        self.settings = Settings.from_document(document, source="the node's parameters")
-        self.snapshot = build(document)
+        self.snapshot = build(self.document())
+        self.settings = Settings.from_document(self.document(), source="the node's parameters")
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._commit_pending)
         for service in getattr(node, "services", ()):  # a node started without parameter services has none
