@@ -395,6 +395,37 @@ def test_realtime_controller_node_forwards_states_and_reports_stale_ones(ros_con
         node.destroy_node()
 
 
+def test_nodes_read_their_start_up_values_from_the_validated_settings(ros_context):
+    """The read-only keys come from ParameterManager.settings (the overrides, validated by the schema once)."""
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.core.config import ConfigError
+    from pantograph_control.nodes.controller_node import ControllerNode
+    from pantograph_control.nodes.trajectory_node import TrajectoryNode
+
+    overrides = [Parameter("clock_mode", value="realtime"), Parameter("realtime.trigger", value="timer"),
+                 Parameter("monitor_decimation", value=7), Parameter("realtime.design_delay_periods", value=3),
+                 Parameter("realtime.gain_schedule", value=False), Parameter("interop.joint_names", value="a, b, c"),
+                 Parameter("interop.command_joints", value="c, a, b")]
+    node = ControllerNode(parameter_overrides=overrides, context=ros_context)
+    try:
+        assert node.params.settings.realtime.trigger == node.trigger == "timer"
+        assert (node.clock_mode, node.monitor_decimation, node.design_delay_periods) == ("realtime", 7, 3)
+        assert node.schedule is None
+        assert list(node._joint_map.commands(np.array([1.0, 2.0, 3.0])).data) == [3.0, 1.0, 2.0]
+    finally:
+        node.destroy_node()
+    trajectory = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value="lockstep")], context=ros_context)
+    try:
+        assert trajectory.clock_mode == trajectory.params.settings.clock_mode == "lockstep"
+    finally:
+        trajectory.destroy_node()
+    for name, value, reason in (("clock_mode", "fast", r"clock_mode must be one of \['realtime', 'lockstep'\]"),
+                                ("realtime.trigger", "tick", r"realtime\.trigger must be one of \['state', 'timer'\]")):
+        with pytest.raises(ConfigError, match=reason):
+            ControllerNode(parameter_overrides=[Parameter(name, value=value)], context=ros_context)
+
+
 def test_reused_point_messages_equal_built_ones():
     from geometry_msgs.msg import PointStamped, Vector3Stamped
 
