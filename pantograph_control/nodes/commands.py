@@ -55,14 +55,8 @@ def _cartesian_points(msg: MultiDOFJointTrajectory):
 
 
 class CommandInterface:
-    """Command topics, ``motion_state`` and the diagnostics keys of one :class:`TrajectoryNode`.
-
-    Parameters
-    ----------
-    node : TrajectoryNode
-        Gives the stream (its trajectory and epoch), the clock (:meth:`TrajectoryNode.now_ns`),
-        the logger and ``publish_window_now``.
-    """
+    """Command topics, ``motion_state`` and the diagnostics keys of one ``TrajectoryNode`` (its stream,
+    clock ``now_ns``, settings, logger and ``publish_window_now``)."""
 
     def __init__(self, node):
         self.node = node

@@ -54,17 +54,8 @@ class _Active:
 
 
 class FollowJointTrajectoryServer:
-    """Goals of ``follow_joint_trajectory`` on the trajectory node's :class:`CommandInterface`.
-
-    Parameters
-    ----------
-    interface : CommandInterface
-        Converts, accepts and refuses the trajectories; gives the clock and the plan.
-    action_type : type
-        ``control_msgs.action.FollowJointTrajectory``.
-    server_factory : callable
-        ``rclpy.action.ActionServer`` (its signature).
-    """
+    """Goals of ``follow_joint_trajectory`` (``action_type``, served by ``server_factory``: rclpy's
+    ``ActionServer`` or one of its signature) on the trajectory node's :class:`CommandInterface`."""
 
     def __init__(self, interface, action_type, server_factory):
         from rclpy.action import CancelResponse, GoalResponse

@@ -202,11 +202,6 @@ class ParameterManager:
             if service.srv_type is SetParameters:
                 service.callback = self._set_parameters_in_any_order
 
-    @property
-    def names(self) -> list[str]:
-        """Names of the parameters this manager owns."""
-        return list(self._specs)
-
     def values(self) -> dict[str, Any]:
         """Current values of the owned parameters, by dotted name."""
         return {

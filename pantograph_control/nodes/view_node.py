@@ -96,7 +96,7 @@ class ViewNode(Node):
 
         document = load_defaults() if defaults is None else defaults
         self.settings = self._declare(document)
-        view = self.settings_view
+        view = self._view
         namespace = self.get_namespace().rstrip("/")
         self._foxglove = foxglove
         self.scene_builder = SceneBuilder()
@@ -142,16 +142,6 @@ class ViewNode(Node):
         self.get_logger().info(f"Foxglove live view on ws://{view.host}:{self.server.port} ({where}); "
                                f"scene at {view.rate_hz} Hz of stamp time, series at {view.series_hz} Hz of stamp time")
         self._taker.start()
-
-    @property
-    def settings_view(self) -> ViewSettings:
-        """The ``view`` settings in use."""
-        return self._view
-
-    @property
-    def port(self) -> int:
-        """The port the server listens on (``view.port``, or the one chosen for 0)."""
-        return self.server.port
 
     def _declare(self, document) -> Settings:
         """Declare the geometry, rates and ``view.*`` (read-only) from the schema; returns the settings."""
