@@ -25,6 +25,8 @@ def test_joint_state_round_trip_and_refusals():
     assert stamp == 1_234_567_890_123
     assert q.tolist() == [0.1, 0.2, 0.3] and qd.tolist() == [1.0, 2.0, 3.0]
     assert list(msg.effort) == [4.0, 5.0, 6.0]
+    assert not cv.plant_braked(msg.effort) and cv.plant_braked(cv.joint_state_msg(0, [0.1] * 3, [0.0] * 3, [0.0] * 3).effort)
+    assert not cv.plant_braked([0.0, -1e-300, 0.0]) and not cv.plant_braked([])  # exactly zero, on all three
 
     command = cv.force_command_msg(42, [1.5, -2.5, 0.0])
     assert cv.parse_force_command(command) == (42, pytest.approx(np.array([1.5, -2.5, 0.0])))

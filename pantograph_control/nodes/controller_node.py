@@ -204,7 +204,7 @@ class ControllerNode(Node):
             self._lockstep_state(stamp_ns, q, qd)
             return
         # A ros2_control robot's efforts say nothing of a brake: only the package's plant's do.
-        self.on_plant_state(stamp_ns, q, qd, self._parse_state is cv.parse_joint_state and cv.plant_braked(msg))
+        self.on_plant_state(stamp_ns, q, qd, self._parse_state is cv.parse_joint_state and cv.plant_braked(msg.effort))
 
     @timed_tick
     def _lockstep_state(self, stamp_ns: int, q, qd) -> None:

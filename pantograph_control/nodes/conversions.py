@@ -30,7 +30,6 @@ __all__ = [
     "joint_state_msg",
     "parse_joint_state",
     "plant_braked",
-    "efforts_say_braked",
     "force_command_msg",
     "JointStateWriter",
     "PointWriter",
@@ -116,18 +115,12 @@ def parse_joint_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
     )
 
 
-def plant_braked(msg: JointState) -> bool:
-    """True if a ``joint_states`` message says the plant's holding brake is engaged.
+def plant_braked(effort) -> bool:
+    """True if the applied efforts [N] of a plant state say its holding brake is engaged.
 
-    While the brake holds the sliders the drives are off, so the plant publishes an
-    applied effort of exactly zero on all three sliders (with gravity along -y, no
-    force that holds or moves the robot is exactly zero on every axis).
+    While the brake holds the sliders the drives are off and the plant publishes exactly zero on
+    all three (with gravity along -y, no force that holds or moves the robot is zero on every axis).
     """
-    return efforts_say_braked(msg.effort)
-
-
-def efforts_say_braked(effort) -> bool:
-    """:func:`plant_braked`'s rule on the applied efforts [N] themselves (all three exactly zero)."""
     return len(effort) == 3 and effort[0] == 0.0 and effort[1] == 0.0 and effort[2] == 0.0
 
 

@@ -246,7 +246,7 @@ class PlantNode(Node):
         if s is not None and self.lockstep:
             self.pub_clock.publish(Clock(clock=cv.ns_to_time(s.stamp_ns)))
         if s is not None and self._state_listener is not None:
-            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, cv.efforts_say_braked(s.effort_N))
+            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, cv.plant_braked(s.effort_N))
         if s is not None:
             self.pub_state.publish(self._state_msg.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
             if self.pub_interop_state is not None:

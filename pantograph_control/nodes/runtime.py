@@ -174,6 +174,7 @@ def log_at(logger, warn: bool, text: str) -> None:
     else:
         logger.info(text)
 
+
 #: ``mlockall`` flags of <sys/mman.h> where they are the generic ones (alpha, powerpc and sparc differ).
 MCL_CURRENT, MCL_FUTURE = 1, 2
 _GENERIC_MCL_MACHINES = ("x86_64", "amd64", "i386", "i686", "aarch64", "arm64", "armv7l", "armv6l", "riscv64")
