@@ -53,16 +53,8 @@ def load_defaults(path=None) -> dict:
 
 
 def schema_for(node_kind: str, defaults: Mapping | None = None) -> list[ParameterSpec]:
-    """Every :class:`~pantograph_control.core.schema.ParameterSpec` one node declares.
-
-    Parameters
-    ----------
-    node_kind : str
-        ``"plant_node"``, ``"controller_node"`` or ``"trajectory_node"``.
-    defaults : mapping, optional
-        Nested parameter document whose values are the defaults (default: the
-        package's ``config/pantograph.yaml``); validated with the schema.
-    """
+    """Every :class:`~pantograph_control.core.schema.ParameterSpec` node ``node_kind`` declares, its defaults
+    the values of ``defaults`` (a nested document, validated; default: the package's ``config/pantograph.yaml``)."""
     if node_kind not in ALL_NODES:
         raise ValueError(f"unknown node {node_kind!r}; expected one of {list(ALL_NODES)}")
     document = load_defaults() if defaults is None else defaults
@@ -237,13 +229,9 @@ class ParameterManager:
         return SetParametersResult(successful=True)
 
     def _set_parameters_in_any_order(self, request, response):
-        """The ``set_parameters`` service: one by one, retrying refusals after the others.
-
-        A pass sets every parameter still pending on its own (as rclpy does); those
-        refused are tried again once another one of the request succeeded, so the
-        result does not depend on the order of a file (Ki before Kp) whenever an order
-        of valid single steps exists. Every intermediate configuration is valid.
-        """
+        """The ``set_parameters`` service: one by one (as rclpy), a refused one tried again once another of
+        the request succeeded, so a file's order (Ki before Kp) does not matter whenever an order of valid
+        single steps exists. Every intermediate configuration is valid."""
         parameters = [Parameter.from_parameter_msg(message) for message in request.parameters]
         results: list[SetParametersResult] = [SetParametersResult(successful=False)] * len(parameters)
         pending = list(range(len(parameters)))
