@@ -29,13 +29,11 @@ import argparse
 from pathlib import Path
 
 from pantograph_control.core.config import Geometry, find_share_file
+from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias
 from pantograph_control.core.settings import load_settings
 
 __all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "load_sections", "main"]
-
-#: Slider joint names, in slider-space order (x, y, z).
-SLIDER_JOINTS = ("slider_x", "slider_y", "slider_z")
 
 
 def _joints(geometry: Geometry):

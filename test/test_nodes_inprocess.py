@@ -18,12 +18,15 @@ pytestmark = pytest.mark.ros
 # ------------------------------------------------------------------ conversions
 def test_joint_state_round_trip_and_refusals():
     from pantograph_control.nodes import conversions as cv
+    from pantograph_sim.plant_loop import CommandRefused
 
     msg = cv.joint_state_msg(1_234_567_890_123, [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
     stamp, q, qd = cv.parse_joint_state(msg)
     assert stamp == 1_234_567_890_123
     assert q.tolist() == [0.1, 0.2, 0.3] and qd.tolist() == [1.0, 2.0, 3.0]
     assert list(msg.effort) == [4.0, 5.0, 6.0]
+    assert not cv.plant_braked(msg.effort) and cv.plant_braked(cv.joint_state_msg(0, [0.1] * 3, [0.0] * 3, [0.0] * 3).effort)
+    assert not cv.plant_braked([0.0, -1e-300, 0.0]) and not cv.plant_braked([])  # exactly zero, on all three
 
     command = cv.force_command_msg(42, [1.5, -2.5, 0.0])
     assert cv.parse_force_command(command) == (42, pytest.approx(np.array([1.5, -2.5, 0.0])))
@@ -33,7 +36,7 @@ def test_joint_state_round_trip_and_refusals():
         (["slider_x", "slider_y", "slider_z"], [0.0, float("nan"), 0.0], "finite"),
     ]:
         command.name, command.effort = names, effort
-        with pytest.raises(cv.ConversionError, match=reason):
+        with pytest.raises(CommandRefused, match=reason):
             cv.parse_force_command(command)
 
 
@@ -138,19 +141,22 @@ def test_control_loop_holds_or_waits_without_setpoints():
 
 
 # ---------------------------------------------------------------- parameters
+def _flat(name: str, value) -> dict:
+    """``{dotted name: value}`` of a nested document entry."""
+    if not isinstance(value, dict):
+        return {name: value}
+    return {key: v for child, sub in value.items() for key, v in _flat(f"{name}.{child}", sub).items()}
+
+
 def test_schema_declares_every_yaml_key_with_description_and_unit():
-    from pantograph_control.core.config import flatten_parameters
-    from pantograph_control.nodes.parameters import NODE_SECTIONS, load_defaults, schema_for
+    from pantograph_control.core.schema import ALL_NODES
+    from pantograph_control.nodes.parameters import load_defaults, schema_for
 
     document = load_defaults()
-    for kind, sections in NODE_SECTIONS.items():
+    for kind in ALL_NODES:
         specs = {spec.name: spec for spec in schema_for(kind, document)}
-        for section in sections:
-            if section not in document:
-                continue
-            value = document[section]
-            names = flatten_parameters({section: value}) if isinstance(value, dict) else {section: value}
-            for name, default in names.items():
+        for section in {name.split(".", 1)[0] for name in specs} & set(document):  # the sections the node declares
+            for name, default in _flat(section, document[section]).items():
                 if isinstance(default, list) and not default:
                     continue
                 assert name in specs, f"{kind} does not declare {name}"
@@ -389,6 +395,37 @@ def test_realtime_controller_node_forwards_states_and_reports_stale_ones(ros_con
         assert values["commands"] == "3" and diagnostics[-1].status[0].level == b"\x01"  # WARN
     finally:
         node.destroy_node()
+
+
+def test_nodes_read_their_start_up_values_from_the_validated_settings(ros_context):
+    """The read-only keys come from ParameterManager.settings (the overrides, validated by the schema once)."""
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.core.config import ConfigError
+    from pantograph_control.nodes.controller_node import ControllerNode
+    from pantograph_control.nodes.trajectory_node import TrajectoryNode
+
+    overrides = [Parameter("clock_mode", value="realtime"), Parameter("realtime.trigger", value="timer"),
+                 Parameter("monitor_decimation", value=7), Parameter("realtime.design_delay_periods", value=3),
+                 Parameter("realtime.gain_schedule", value=False), Parameter("interop.joint_names", value="a, b, c"),
+                 Parameter("interop.command_joints", value="c, a, b")]
+    node = ControllerNode(parameter_overrides=overrides, context=ros_context)
+    try:
+        assert node.params.settings.realtime.trigger == node.trigger == "timer"
+        assert (node.clock_mode, node.monitor_decimation, node.design_delay_periods) == ("realtime", 7, 3)
+        assert node.schedule is None
+        assert list(node._joint_map.commands(np.array([1.0, 2.0, 3.0])).data) == [3.0, 1.0, 2.0]
+    finally:
+        node.destroy_node()
+    trajectory = TrajectoryNode(parameter_overrides=[Parameter("clock_mode", value="lockstep")], context=ros_context)
+    try:
+        assert trajectory.clock_mode == trajectory.params.settings.clock_mode == "lockstep"
+    finally:
+        trajectory.destroy_node()
+    for name, value, reason in (("clock_mode", "fast", r"clock_mode must be one of \['realtime', 'lockstep'\]"),
+                                ("realtime.trigger", "tick", r"realtime\.trigger must be one of \['state', 'timer'\]")):
+        with pytest.raises(ConfigError, match=reason):
+            ControllerNode(parameter_overrides=[Parameter(name, value=value)], context=ros_context)
 
 
 def test_reused_point_messages_equal_built_ones():

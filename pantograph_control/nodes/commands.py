@@ -1,23 +1,11 @@
 """The trajectory node's command inputs and ``motion_state`` output (docs/ros_interface.md, "Commanding the arm").
 
-Subscribes, in the node's namespace:
-
-* ``joint_trajectory`` (``trajectory_msgs/JointTrajectory``): slider-space waypoints,
-  ``joint_names`` in any order, as joint_trajectory_controller's ``~/joint_trajectory``;
-  no points: stop;
-* ``goal`` (``geometry_msgs/PointStamped``, frame ``world`` or empty): a minimum-jerk move of
-  the end-effector within ``motion.*``;
-* ``cartesian_trajectory`` (``trajectory_msgs/MultiDOFJointTrajectory``): end-effector
-  waypoints, one transform per point, translations only.
-
-Each message is converted here and handed to the core's
-:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed
-at once (a window from the current grid point), a refused one gets one WARN line with the
-reason, is counted and kept in the node's diagnostics, and leaves the motion unchanged.
-``motion_state`` (``diagnostic_msgs/DiagnosticArray``, one status) reports the motion at
-:data:`MOTION_STATE_HZ` on the node's clock (once a second with a paper trajectory), and at once
-after each command. Where ``control_msgs`` imports, the ``follow_joint_trajectory`` action takes the
-``joint_trajectory`` path too (:mod:`pantograph_control.nodes.follow_joint_trajectory`).
+Subscribes ``joint_trajectory`` (slider-space waypoints, names in any order; no points: stop),
+``goal`` (``PointStamped`` in ``world``: a minimum-jerk move of E) and ``cartesian_trajectory``
+(``MultiDOFJointTrajectory``, translations only). Each message is converted here and handed to
+:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed at
+once, a refused one is logged once, counted and leaves the motion unchanged. ``motion_state``
+reports the motion at :data:`MOTION_STATE_HZ` and after each command.
 """
 
 from __future__ import annotations
@@ -31,7 +19,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from pantograph_control.core.commands import CommandRefused, MotionCommander
-from pantograph_control.core.settings import Settings
+from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.diagnostics import status_array, status_name
 
@@ -67,20 +55,14 @@ def _cartesian_points(msg: MultiDOFJointTrajectory):
 
 
 class CommandInterface:
-    """Command topics, ``motion_state`` and the diagnostics keys of one :class:`TrajectoryNode`.
-
-    Parameters
-    ----------
-    node : TrajectoryNode
-        Gives the stream (its trajectory and epoch), the clock (:meth:`TrajectoryNode.now_ns`),
-        the logger and ``publish_window_now``.
-    """
+    """Command topics, ``motion_state`` and the diagnostics keys of one ``TrajectoryNode`` (its stream,
+    clock ``now_ns``, settings, logger and ``publish_window_now``)."""
 
     def __init__(self, node):
         self.node = node
-        settings = Settings.from_document(node.params.document(), source="trajectory_node parameters")
         config = node.stream.config
-        self.commander = MotionCommander(config.trajectory, config.kinematics, settings.motion, cv.JOINT_NAMES)
+        self.commander = MotionCommander(config.trajectory, config.kinematics, node.params.settings.motion,
+                                         SLIDER_JOINTS)
         self._actual = None  # (stamp_ns, q) of the newest joint state
         node.create_subscription(JointTrajectory, "joint_trajectory", self._on_joint_trajectory, _COMMAND_QOS)
         node.create_subscription(PointStamped, "goal", self._on_goal, _COMMAND_QOS)

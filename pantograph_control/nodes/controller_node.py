@@ -1,27 +1,14 @@
 """The controller node: runs the selected controller on the measured joint states.
 
-Topics (namespace ``/pantograph`` by default, see docs/ros_interface.md):
-subscribes ``joint_states`` and ``trajectory``; publishes ``force_command``,
-``desired_end_effector``, ``actual_end_effector``, ``tracking_error``, ``payload_estimate``
-(with ``controller.payload_estimation.enabled``) and ``/diagnostics``. The answering rules (stale states, lockstep waits and repeats,
-status) are :class:`~pantograph_control.core.supervisor.ControllerSupervisor`'s; the
-loop is :class:`~pantograph_control.core.control_loop.ControlLoop`. Real time,
-``realtime.trigger``: ``state`` answers each joint state at its arrival with the
-setpoint of its stamp (a watchdog timer only checks for stale states); ``timer``
-answers the newest state at a wall-clock tick with the setpoint of the tick's time.
-Either way the command carries the state's stamp.
-
-ros2_control (``interop.*``, off by default; docs/ros_interface.md, "ros2_control"): the
-states may come from a joint_state_broadcaster (``interop.joint_states_topic``, by name)
-and each command also goes to a JointGroupEffortController (``interop.effort_commands_topic``,
-``std_msgs/Float64MultiArray``). ``force_command``'s ``header.frame_id`` names this node for
-the plant's one-source rule.
-
-Overload (real time, docs/reliability.md): the node times its ticks
-(:class:`~pantograph_control.nodes.diagnostics.LoopHealth`), says once at ERROR when it cannot
-hold its rate, and, with ``realtime.gain_schedule``, switches bumplessly to the gains of
-``config/delay_schedule.yaml`` for the loop delay it measures
-(:class:`~pantograph_control.core.gain_schedule.DelayGainSchedule`, stacks built at start-up).
+Topics (docs/ros_interface.md): subscribes ``joint_states`` and ``trajectory``; publishes
+``force_command``, ``desired_end_effector``, ``actual_end_effector``, ``tracking_error``,
+``payload_estimate``, ``answered_state`` and ``/diagnostics``. The answering rules are
+:class:`~pantograph_control.core.supervisor.ControllerSupervisor`'s, the loop
+:class:`~pantograph_control.core.control_loop.ControlLoop`. Real time, ``realtime.trigger``:
+``state`` answers each state at its arrival with the setpoint of its stamp; ``timer`` answers
+the newest state at a wall-clock tick. Either way the command carries the state's stamp.
+Options: the ros2_control topics (``interop.*``) and, in real time, the gain schedule per
+measured loop delay (``realtime.gain_schedule``, docs/reliability.md).
 
 Run: ``ros2 run pantograph_control controller_node --ros-args --params-file config/pantograph.yaml``.
 """
@@ -50,8 +37,7 @@ from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, Pe
                                                   status_array, status_name, timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import SubscribedGate, locked, log_at, run_node
-from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
-from pantograph_control.core.settings import REALTIME_TRIGGERS
+from pantograph_control.nodes.qos import topic_qos
 
 __all__ = ["ControllerNode", "main"]
 
@@ -61,13 +47,7 @@ DEFAULT_NAMESPACE = "pantograph"
 class ControllerNode(Node):
     """ROS shell around :class:`~pantograph_control.core.supervisor.ControllerSupervisor`.
 
-    Parameters
-    ----------
-    defaults : dict, optional
-        Nested parameter defaults (default: the package's YAML).
-    **kwargs
-        Passed to ``rclpy.node.Node`` (``namespace``, ``parameter_overrides``,
-        ``context``, ...).
+    ``defaults``: nested parameter defaults (default: the package's YAML); ``kwargs`` go to ``rclpy.node.Node``.
     """
 
     def __init__(self, defaults=None, **kwargs):
@@ -76,36 +56,52 @@ class ControllerNode(Node):
         self.params = ParameterManager(
             self, schema_for("controller_node", defaults), build_controller_config, self._commit
         )
-        config = self.params.snapshot
-        self.clock_mode = self.get_parameter("clock_mode").value
-        if self.clock_mode not in CLOCK_MODES:
-            raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
+        config, s = self.params.snapshot, self.params.settings
+        self.clock_mode = s.clock_mode
         self.lockstep = self.clock_mode == "lockstep"
         self.loop = ControlLoop(config, hold_when_uncovered=not self.lockstep)
         self.supervisor = ControllerSupervisor(self.loop, self.lockstep, warn=self.get_logger().warning)
         self.period_ns = config.period_ns
-        # Node-level parameters of the shared schema (nodes/parameters.py, NODE_PARAMETERS).
-        self.trigger = self.get_parameter("realtime.trigger").value
-        if self.trigger not in REALTIME_TRIGGERS:
-            raise ValueError(f"realtime.trigger must be one of {REALTIME_TRIGGERS}, got {self.trigger!r}")
-        watchdog_s = self.get_parameter("realtime.watchdog_period_s").value
-        self.monitor_decimation = self.get_parameter("monitor_decimation").value
-        self.design_delay_periods = self.get_parameter("realtime.design_delay_periods").value
+        self.trigger = s.realtime.trigger
+        self.monitor_decimation = s.monitor_decimation
+        self.design_delay_periods = s.realtime.design_delay_periods
         self._monitor_count = 0
         self._last_msg = None  # lockstep: the command published last, repeated for a repeated state
+        self._apply_command = None  # composed, real time: the plant's in-process command input
+        # Composed, real time: screened windows for the next tick to merge (0.4 s of them at 20 Hz, the
+        # newest kept: an older one covers only ticks already past when states resume).
+        self._windows = collections.deque(maxlen=8)
+        self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
         qos = topic_qos(self.clock_mode)
+        self._create_topics(qos, s.interop)
+        self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
+        self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
+        self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
+        self.state_age = LatencyMonitor()  # real time: state stamp -> command out (published, or handed over) [ns]
+        self.health = LoopHealth(self.get_name(), self.get_logger(), self.period_ns,
+                                 None if self.lockstep else s.overload.overrun_fraction,
+                                 s.overload.unanswered_fraction, s.overload.recovery_s)
+        self.schedule = None if self.lockstep or not s.realtime.gain_schedule else self._gain_schedule(config, s)
+        if not self.lockstep:  # trigger 'timer': the control tick; 'state': a watchdog for stale states only
+            self.timer = (self.create_timer(self.period_ns * 1e-9, self._on_tick) if self.trigger == "timer" else
+                          self.create_timer(s.realtime.watchdog_period_s, self._on_watchdog, clock=self._wall))
+        self.create_timer(s.diagnostics_period_s, self._publish_diagnostics, clock=self._wall)
+        self.get_logger().info(
+            f"controller '{config.name}' at {config.settings.rates.control_hz} Hz, clock_mode={self.clock_mode}"
+            + ("" if self.lockstep else f", trigger={self.trigger}, design delay {self.design_delay_periods} period(s)")
+        )
 
+    def _create_topics(self, qos, interop) -> None:
+        """The publishers and the two subscriptions (``interop``: the ros2_control options)."""
         self.pub_force = self.create_publisher(JointState, "force_command", qos.force_command)
         self._command_msg = cv.JointStateWriter()
         # The source identity the plant's one-source rule reads (pantograph_sim/command_source.py).
         self._command_msg.msg.header.frame_id = f"{self.get_fully_qualified_name()}#{uuid.uuid4().hex[:8]}"
-        param = lambda name: self.get_parameter(name).value  # noqa: E731
-        self._joint_map = cv.joint_map(param("interop.joint_names"), param("interop.command_joints"))
-        effort_topic = param("interop.effort_commands_topic")
+        self._joint_map = cv.JointMap(interop.names, interop.command_order)
         # Reliable depth 10, as the forward_command_controller's subscription (SystemDefaultsQoS).
-        self.pub_effort = self.create_publisher(Float64MultiArray, effort_topic, 10) if effort_topic else None
-        state_topic = param("interop.joint_states_topic")
-        self._parse_state = self._joint_map.parse_state if state_topic else cv.parse_joint_state
+        self.pub_effort = (self.create_publisher(Float64MultiArray, interop.effort_commands_topic, 10)
+                           if interop.effort_commands_topic else None)
+        self._parse_state = self._joint_map.parse_state if interop.joint_states_topic else cv.parse_joint_state
         self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
         self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
@@ -122,60 +118,34 @@ class ControllerNode(Node):
         self._answered_msg = cv.JointStateWriter()
         self.tracking = TrackingErrorStats()  # max and RMS |E_des - E| of the monitoring samples (run summary)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
-        self._state_subscription = self.create_subscription(JointState, state_topic or "joint_states",
-                                                            self._on_state, qos.joint_states)
-        self._apply_command = None  # composed, real time: the plant's in-process command input
-        # Composed, real time: screened windows for the next tick to merge (0.4 s of them at 20 Hz, the
-        # newest kept: an older one covers only ticks already past when states resume).
-        self._windows = collections.deque(maxlen=8)
-        self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
+        self._state_subscription = self.create_subscription(
+            JointState, interop.joint_states_topic or "joint_states", self._on_state, qos.joint_states)
         self._trajectory_subscription = self.create_subscription(JointTrajectory, "trajectory",
                                                                  self._on_trajectory, qos.trajectory)
 
-        self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
-        self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
-        self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
-        self.state_age = LatencyMonitor()  # real time: state stamp -> command out (published, or handed over) [ns]
-        self.health = LoopHealth(self.get_name(), self.get_logger(), self.period_ns,
-                                 None if self.lockstep else param("overload.overrun_fraction"),
-                                 param("overload.unanswered_fraction"), param("overload.recovery_s"))
-        self.schedule = None  # real time, realtime.gain_schedule: the gains per measured loop delay
-        if not self.lockstep and param("realtime.gain_schedule"):
-            from pantograph_control.core.config import ConfigError
-            from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
+    def _gain_schedule(self, config, s):
+        """Real time, ``realtime.gain_schedule``: the stacks per measured loop delay, or None (logged)."""
+        from pantograph_control.core.config import ConfigError
+        from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
 
-            try:
-                gains = load_delay_schedule(control_hz=config.settings.rates.control_hz)
-            except ConfigError as exc:  # e.g. a lower rate's overlay: no schedule designed for it
-                self.get_logger().warning(f"no gain schedule: {exc}")
-            else:
-                self.schedule = DelayGainSchedule(
-                    build_controller_config, self.params.document(), gains, self.design_delay_periods,
-                    param("realtime.gain_schedule_hold_s"), self.period_ns,
-                    max_gap_periods=max(1, int(config.settings.state_timeout_s * 1e9) // self.period_ns))
-        if not self.lockstep:
-            if self.trigger == "timer":
-                # The control tick: wall-clock timer at the control rate.
-                self.timer = self.create_timer(self.period_ns * 1e-9, self._on_tick)
-            else:
-                # Commands are computed at each state's arrival; this only watches for stale states.
-                self.timer = self.create_timer(watchdog_s, self._on_watchdog, clock=self._wall)
-        self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics,
-                          clock=self._wall)
-        self.get_logger().info(
-            f"controller '{config.name}' at {config.settings.rates.control_hz} Hz, clock_mode={self.clock_mode}"
-            + ("" if self.lockstep else f", trigger={self.trigger}, design delay {self.design_delay_periods} period(s)")
-        )
+        try:
+            gains = load_delay_schedule(control_hz=config.settings.rates.control_hz)
+        except ConfigError as exc:  # e.g. a lower rate's overlay: no schedule designed for it
+            self.get_logger().warning(f"no gain schedule: {exc}")
+            return None
+        return DelayGainSchedule(
+            build_controller_config, self.params.document(), gains, self.design_delay_periods,
+            s.realtime.gain_schedule_hold_s, self.period_ns,
+            max_gap_periods=max(1, int(config.settings.state_timeout_s * 1e9) // self.period_ns))
 
     # -- parameters
     @locked
     def _commit(self, config, names) -> None:
         """Hand a validated configuration (its stack built already) to the loop; swapped in at the next tick.
 
-        With the gain schedule, its stacks are rebuilt from the new values (here, not in a tick)
-        and it keeps the loop delay it measured: under a delay ``d`` above the file's design delay
-        the loop gets the new configuration's gains for ``d`` (bumpless, as a schedule switch).
-        Gains the user set are the design delay's and run once the delay has gone; the log says so.
+        With the gain schedule, its stacks are rebuilt from the new values (here, not in a tick): under
+        a measured delay ``d`` above the design delay the loop gets the new gains for ``d``; the gains
+        set are the design delay's and run once the delay has gone (the log says so).
         """
         text = f"parameters {names} accepted; controller '{config.name}' from the next tick"
         if self.schedule is not None:
@@ -234,7 +204,7 @@ class ControllerNode(Node):
             self._lockstep_state(stamp_ns, q, qd)
             return
         # A ros2_control robot's efforts say nothing of a brake: only the package's plant's do.
-        self.on_plant_state(stamp_ns, q, qd, self._parse_state is cv.parse_joint_state and cv.plant_braked(msg))
+        self.on_plant_state(stamp_ns, q, qd, self._parse_state is cv.parse_joint_state and cv.plant_braked(msg.effort))
 
     @timed_tick
     def _lockstep_state(self, stamp_ns: int, q, qd) -> None:
@@ -262,11 +232,9 @@ class ControllerNode(Node):
     def hand_commands_to(self, apply_command, lock) -> None:
         """Composed, real time: give each command to ``apply_command(stamp_ns, force_N)`` in the process.
 
-        ``lock``: the plant's, so the controller's own callbacks never interleave with a plant tick.
-        The states and windows then come through :meth:`on_plant_state` and :meth:`on_window`
-        only: the ``joint_states`` and ``trajectory`` subscriptions are dropped (they would
-        deliver the same again, a DDS hop later). The topics are still published, for
-        recording and monitoring.
+        ``lock``: the plant's, so the controller's callbacks never interleave with a plant tick. The
+        states and windows then come through :meth:`on_plant_state` and :meth:`on_window` only (the
+        subscriptions would deliver the same a DDS hop later); the topics are still published.
         """
         self._apply_command = apply_command
         self.lock = lock
@@ -324,9 +292,8 @@ class ControllerNode(Node):
     def _command_out(self, stamp_ns: int) -> None:
         """Real time: the command left for the plant (handed over, or published): its state's age [ns].
 
-        With the gain schedule, the loop delay of this answer (``LoopDelayMonitor``): it acts in
-        the state's own period when handed over in the process (composed), else from the first
-        plant tick after it arrives, ``ceil(age / T)`` periods after the state's stamp.
+        With the gain schedule, the loop delay of this answer: it acts in the state's own period when
+        handed over (composed), else ``ceil(age / T)`` periods after the state's stamp.
         """
         if self.lockstep:
             return

@@ -1,25 +1,11 @@
 """The trajectory node's ``follow_joint_trajectory`` action (``control_msgs/action/FollowJointTrajectory``).
 
-Served only where ``control_msgs`` can be imported (ROS from apt); the pip install has none, so there
-the node logs one INFO line saying so (:func:`make_action_server`). A goal takes the path of the
-``joint_trajectory`` topic (:class:`~pantograph_control.nodes.commands.CommandInterface`: the same
-conversion, :class:`~pantograph_control.core.commands.MotionCommander` acceptance and refusals);
-its tolerances and result follow joint_trajectory_controller
-(:mod:`pantograph_control.core.follow_joint_trajectory`):
-
-* Every goal is accepted by the action server; a refused one (also one with ``multi_dof_trajectory``
-  points; the component tolerances are ignored) is aborted at once with
-  ``INVALID_JOINTS`` (joint names), ``OLD_HEADER_TIMESTAMP`` (a stamp in the past) or
-  ``INVALID_GOAL`` (anything else), ``error_string`` the reason. (JTC rejects such goals without a
-  result; accepting them gives the client the code and the reason.)
-* An accepted goal is checked on every ``joint_states`` message (``desired - actual`` at its stamp;
-  acceleration not measured: 0) and ends ``SUCCESSFUL``, ``PATH_TOLERANCE_VIOLATED`` or
-  ``GOAL_TOLERANCE_VIOLATED``; on a violation the arm brakes to rest and holds (JTC holds position).
-  Feedback (``desired``, ``actual``, ``error``) goes out with ``motion_state``.
-* A newer command (another goal, or any command topic) preempts it: aborted with ``INVALID_GOAL``,
-  "Current goal cancelled due to new incoming action." (JTC sets it canceled; rclpy cancels only goals a
-  client asked to cancel). A cancel request brakes the arm to rest, where it holds; the goal ends
-  canceled, ``SUCCESSFUL``.
+Served only where ``control_msgs`` imports (ROS from apt; :func:`make_action_server` logs one
+INFO line otherwise). A goal takes the ``joint_trajectory`` path
+(:class:`~pantograph_control.nodes.commands.CommandInterface`); its tolerances, result codes,
+preemption and cancel follow joint_trajectory_controller
+(:mod:`pantograph_control.core.follow_joint_trajectory`; docs/ros_interface.md, "The
+``follow_joint_trajectory`` action").
 """
 
 from __future__ import annotations
@@ -36,6 +22,7 @@ from pantograph_control.core.follow_joint_trajectory import (
     goal_tolerances,
     refusal_code,
 )
+from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.nodes import conversions as cv
 
 __all__ = ["ACTION_NAME", "FollowJointTrajectoryServer", "make_action_server"]
@@ -67,17 +54,8 @@ class _Active:
 
 
 class FollowJointTrajectoryServer:
-    """Goals of ``follow_joint_trajectory`` on the trajectory node's :class:`CommandInterface`.
-
-    Parameters
-    ----------
-    interface : CommandInterface
-        Converts, accepts and refuses the trajectories; gives the clock and the plan.
-    action_type : type
-        ``control_msgs.action.FollowJointTrajectory``.
-    server_factory : callable
-        ``rclpy.action.ActionServer`` (its signature).
-    """
+    """Goals of ``follow_joint_trajectory`` (``action_type``, served by ``server_factory``: rclpy's
+    ``ActionServer`` or one of its signature) on the trajectory node's :class:`CommandInterface`."""
 
     def __init__(self, interface, action_type, server_factory):
         from rclpy.action import CancelResponse, GoalResponse
@@ -105,12 +83,12 @@ class FollowJointTrajectoryServer:
             goal_handle.abort()
             return self._result(GoalOutcome(refusal_code(refusal.kind), str(refusal)))
         tolerances, warning = goal_tolerances(
-            self.defaults, cv.JOINT_NAMES, [_tolerance(t) for t in goal.path_tolerance],
+            self.defaults, SLIDER_JOINTS, [_tolerance(t) for t in goal.path_tolerance],
             [_tolerance(t) for t in goal.goal_tolerance], cv.duration_to_s(goal.goal_time_tolerance))
         if warning:
             self.node.get_logger().warning(f"{ACTION_NAME}: {warning}")
         future = Future()
-        self.active = _Active(goal_handle, GoalMonitor(tolerances, self.interface.commander.end_s, cv.JOINT_NAMES),
+        self.active = _Active(goal_handle, GoalMonitor(tolerances, self.interface.commander.end_s, SLIDER_JOINTS),
                               future)
         return await future
 
@@ -158,7 +136,7 @@ class FollowJointTrajectoryServer:
         feedback = self.action_type.Feedback()
         feedback.header.stamp = self.node.get_clock().now().to_msg()
         feedback.header.frame_id = cv.WORLD_FRAME
-        feedback.joint_names = list(cv.JOINT_NAMES)
+        feedback.joint_names = list(SLIDER_JOINTS)
         for point, values in ((feedback.desired, desired), (feedback.actual, actual), (feedback.error, error)):
             point.positions, point.velocities = values[0].tolist(), values[1].tolist()
             if len(values) > 2:

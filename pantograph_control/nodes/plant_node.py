@@ -1,16 +1,11 @@
 """The plant node: the PyBullet pantograph on ROS topics; the rules are :class:`~pantograph_sim.plant_loop.PlantLoop`'s.
 
-Publishes ``joint_states`` (``slider_x/y/z``: position [m], velocity [m/s], effort =
-the force applied over the last period [N]), ``end_effector`` (E [m]), ``markers``
-(the live view, ``visualization.rate_hz``), ``/diagnostics`` and, in lockstep,
-``/clock``. Subscribes ``force_command`` (names + ``effort`` [N], stamped with the
-state it answers) and, for the view, ``desired_end_effector``. This node converts
-messages, reads the clocks and handles parameters (docs/reliability.md, docs/ros_interface.md).
-
-Options: the topic_based_ros2_control pattern (``interop.commands_topic``: ``JointState``
-efforts in, by the robot's names; ``interop.states_topic``: states out under them), and one
-command source at a time (``command_source.*``, :class:`~pantograph_sim.command_source.ExclusiveSource`:
-a source is a command's ``header.frame_id``, named from the graph's publishers in the WARN).
+Publishes ``joint_states`` (position [m], velocity [m/s], effort = the force applied over the
+last period [N]), ``end_effector`` [m], ``markers`` (``visualization.rate_hz``), ``/diagnostics``
+and, in lockstep, ``/clock``; subscribes ``force_command`` and, for the view,
+``desired_end_effector``. Options: the topic_based_ros2_control topics (``interop.*``) and one
+command source at a time (``command_source.*``, :class:`~pantograph_sim.command_source.ExclusiveSource`).
+See docs/ros_interface.md and docs/reliability.md.
 """
 
 from __future__ import annotations
@@ -30,10 +25,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from pantograph_control.core.config import Geometry, Rates
-from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.setpoints import control_period_ns
+from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.run_summary import phrase
+from pantograph_control.core.settings import Settings
+from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, status_array, status_name,
                                                   timed_tick)
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
@@ -50,41 +46,26 @@ DEFAULT_NAMESPACE = "pantograph"
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Validated configuration of the plant node (sections as the core dataclasses)."""
+    """Validated configuration of the plant node: its settings, start point [m] and control period [ns]."""
 
-    geometry: Geometry
-    rates: Rates
-    mechanism: Any
-    plant: Any
-    payload_kg: float
+    settings: Settings
     initial_q_m: np.ndarray
     period_ns: int
-    command_timeout_s: float
 
 
 def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
-    """Validate the plant node's parameters with the core dataclasses.
-
-    The initial configuration is ``initial_position_m`` or, when that is all
-    zeros, the start point of trajectory ``trajectory.name`` (what the
-    in-process loop uses).
+    """Validate the plant node's parameters; the start point is ``initial_position_m`` or, all zeros,
+    the start point of trajectory ``trajectory.name`` (as the in-process loop).
 
     Raises
     ------
     ConfigError, WorkspaceError
         With the core's reason.
     """
-    from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.settings import Settings
-
     s = Settings.from_document(document, source="plant_node parameters")
     initial = resolve_start_point(s.initial_position_m, s.trajectory.name, s.trajectories,
                                   PantographKinematics(s.geometry))
-    return PlantConfig(
-        geometry=s.geometry, rates=s.rates, mechanism=s.mechanism, plant=s.plant, payload_kg=s.payload_kg,
-        initial_q_m=initial, period_ns=control_period_ns(s.rates.control_hz),
-        command_timeout_s=s.command_timeout_s,
-    )
+    return PlantConfig(s, initial, control_period_ns(s.rates.control_hz))
 
 
 class PlantNode(Node):
@@ -98,22 +79,22 @@ class PlantNode(Node):
         self._start_point_m: np.ndarray | None = None
         self.params = ParameterManager(self, schema_for("plant_node", defaults), self._build, self._commit)
         self.config = config = self.params.snapshot
+        s = self.params.settings
         self._start_point_m = config.initial_q_m  # fixed (read-only inputs): a change never rebuilds it
-        self.clock_mode = self.get_parameter("clock_mode").value
-        qos = topic_qos(self.clock_mode)  # refuses an unknown clock mode
+        self.clock_mode = s.clock_mode
+        qos = topic_qos(self.clock_mode)
         self.lockstep = self.clock_mode == "lockstep"
-        self.plant = Plant(geometry=config.geometry, mechanism=config.mechanism, plant=config.plant,
-                           rates=config.rates, payload_kg=config.payload_kg)
+        self.plant = Plant(config.settings)
         self.plant.reset(config.initial_q_m)
-        resend_ns = int(self.get_parameter("lockstep_resend_s").value * 1e9)
+        resend_ns = int(s.lockstep_resend_s * 1e9)
         self.loop = PlantLoop(self.plant, config.period_ns, lockstep=self.lockstep,
-                              command_timeout_s=config.command_timeout_s, resend_after_ns=resend_ns,
+                              command_timeout_s=s.command_timeout_s, resend_after_ns=resend_ns,
                               logger=self.get_logger())
         self.monitor = PeriodMonitor(config.period_ns)
         self.tick_lateness = LatencyMonitor()  # real time: deadline -> its tick running [ns]
         self.health = LoopHealth(self.get_name(), self.get_logger(), config.period_ns,
-                                 None if self.lockstep else self.get_parameter("overload.overrun_fraction").value,
-                                 recovery_s=self.get_parameter("overload.recovery_s").value)
+                                 None if self.lockstep else s.overload.overrun_fraction,
+                                 recovery_s=s.overload.recovery_s)
         self.pub_state = self.create_publisher(JointState, "joint_states", qos.joint_states)
         self._state_msg = cv.JointStateWriter()
         self.pub_ee = self.create_publisher(PointStamped, "end_effector", qos.end_effector)
@@ -122,10 +103,10 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.diagnostics)
         self._command_subscription = self.create_subscription(JointState, "force_command", self._on_command,
                                                               qos.force_command)
-        self._setup_interop(qos)
+        self._setup_interop(qos, s.interop, s.command_source)
         self._state_listener = None  # composed, real time: the in-process controller's state input
         steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)  # time.monotonic_ns's clock
-        rate_hz = self.get_parameter("visualization.rate_hz").value
+        rate_hz = s.visualization.rate_hz
         self.view = MechanismView(self.plant.kinematics, rate_hz) if rate_hz > 0.0 else None
         if self.view is not None:
             self.pub_markers = self.create_publisher(MarkerArray, "markers", qos.markers)
@@ -140,27 +121,26 @@ class PlantNode(Node):
         if self.lockstep:
             self.create_timer(resend_ns * 1e-9, self._on_resend, clock=steady)
         else:  # the plant clock: its own thread, woken at each absolute deadline
-            spin_ns = int(self.get_parameter("clock_spin_s").value * 1e9)
+            spin_ns = int(s.clock_spin_s * 1e9)
             self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock", spin_ns)
             self._clock_thread.start()
-        self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics, clock=steady)
+        self.create_timer(s.diagnostics_period_s, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"plant at q = {np.round(config.initial_q_m, 5).tolist()} m, control "
-                               f"{config.rates.control_hz} Hz, physics {config.rates.physics_hz} Hz, payload "
-                               f"{config.payload_kg} kg, clock_mode={self.clock_mode}")
+                               f"{s.rates.control_hz} Hz, physics {s.rates.physics_hz} Hz, payload "
+                               f"{s.payload_kg} kg, clock_mode={self.clock_mode}")
 
-    def _setup_interop(self, qos) -> None:
+    def _setup_interop(self, qos, interop, command_source) -> None:
         """The topic_based_ros2_control topics (``interop.*``) and the one-source rule (``command_source.*``)."""
-        param = lambda name: self.get_parameter(name).value  # noqa: E731
-        self._joint_map = cv.joint_map(param("interop.joint_names"))
-        commands_topic, states_topic = param("interop.commands_topic"), param("interop.states_topic")
+        self._joint_map = cv.JointMap(interop.names)
+        commands_topic, states_topic = interop.commands_topic, interop.states_topic
         self._command_topics = [self.resolve_topic_name("force_command")]
         if commands_topic:
             self.create_subscription(JointState, commands_topic, self._on_joint_command, qos.force_command)
             self._command_topics.append(self.resolve_topic_name(commands_topic))
         # Reliable depth 10 (ros2_control's SystemDefaultsQoS): matches a reliable or a best-effort reader.
         self.pub_interop_state = self.create_publisher(JointState, states_topic, 10) if states_topic else None
-        self.sources = (ExclusiveSource(int(param("command_source.release_s") * 1e9), self._publishes)
-                        if param("command_source.exclusive") else None)
+        self.sources = (ExclusiveSource(int(command_source.release_s * 1e9), self._publishes)
+                        if command_source.exclusive else None)
 
     def _command_publishers(self) -> list[str]:
         """The nodes publishing on the command topics (the graph), fully qualified."""
@@ -196,11 +176,12 @@ class PlantNode(Node):
 
     @locked
     def _commit(self, config: PlantConfig, names) -> None:
-        if config.payload_kg != self.config.payload_kg:
-            self.loop.set_payload(config.payload_kg)  # callbacks are serialized: between two steps
-        self.loop.command_timeout_s = config.command_timeout_s
+        payload_kg = config.settings.payload_kg
+        if payload_kg != self.config.settings.payload_kg:
+            self.loop.set_payload(payload_kg)  # callbacks are serialized: between two steps
+        self.loop.command_timeout_s = config.settings.command_timeout_s
         self.config = config
-        self.get_logger().info(f"parameters {names} accepted (payload {config.payload_kg} kg)")
+        self.get_logger().info(f"parameters {names} accepted (payload {payload_kg} kg)")
 
     # -- inputs
     @locked
@@ -219,12 +200,12 @@ class PlantNode(Node):
         except cv.ConversionError as exc:
             self.loop.refuse(f"refused_{exc.kind}", str(exc))
             return
-        self._emit(self.loop.command(self.loop.state_stamp_ns, cv.JOINT_NAMES, force, time.monotonic_ns()))
+        self._emit(self.loop.command(self.loop.state_stamp_ns, SLIDER_JOINTS, force, time.monotonic_ns()))
 
     @locked
     def apply_command(self, stamp_ns: int, force_N) -> None:
         """A force command [ns, N] handed over in the process (composed, real time), ruled as from the topic."""
-        self._emit(self.loop.command(stamp_ns, cv.JOINT_NAMES, force_N, time.monotonic_ns()))
+        self._emit(self.loop.command(stamp_ns, SLIDER_JOINTS, force_N, time.monotonic_ns()))
 
     @locked
     def hand_states_to(self, on_state) -> None:
@@ -265,7 +246,7 @@ class PlantNode(Node):
         if s is not None and self.lockstep:
             self.pub_clock.publish(Clock(clock=cv.ns_to_time(s.stamp_ns)))
         if s is not None and self._state_listener is not None:
-            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, cv.efforts_say_braked(s.effort_N))
+            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, cv.plant_braked(s.effort_N))
         if s is not None:
             self.pub_state.publish(self._state_msg.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
             if self.pub_interop_state is not None:

@@ -1,22 +1,12 @@
 """The trajectory node: streams time-stamped setpoint windows of one trajectory.
 
-Each window is a ``trajectory_msgs/JointTrajectory`` of slider-space points on the
-control grid, ``header.stamp`` the time of its first point; the controller
-interpolates between points, so the two nodes' rates never alias. When a window is
-due and what it holds is :class:`~pantograph_control.core.setpoint_stream.SetpointStream`'s
-rule (real time: ``t = 0`` is ``trajectory.start_delay_s`` after the controller
-subscribes, windows at ``trajectory.publish_hz``; lockstep: ``t = 0`` is simulated
-time 0, a window whenever ``/clock`` passes the middle of the previous one).
-
-A trajectory outside the workspace is refused at start-up with the core's reason
-(the node exits with status 1 and publishes nothing); a window with a point past the
-singularity margins is not published (logged, diagnostics ``refused_windows``,
-status ERROR), so the controller is never handed such a point (docs/reliability.md).
-
-With ``trajectory.name: commanded`` the node takes goals and waypoints on ``joint_trajectory``,
-``goal`` and ``cartesian_trajectory`` and reports on ``motion_state``
-(:mod:`pantograph_control.nodes.commands`; docs/ros_interface.md, "Commanding the arm");
-with a paper trajectory it refuses them.
+Each window is a ``trajectory_msgs/JointTrajectory`` of slider-space points on the control
+grid, stamped at its first point; the controller interpolates between points. When a window is
+due and what it holds is :class:`~pantograph_control.core.setpoint_stream.SetpointStream`'s rule.
+A trajectory outside the workspace is refused at start-up (exit 1); a window with a point past
+the singularity margins is not published (docs/reliability.md). With ``trajectory.name:
+commanded`` the node takes goals and waypoints (:mod:`pantograph_control.nodes.commands`;
+docs/ros_interface.md, "Commanding the arm").
 """
 
 from __future__ import annotations
@@ -30,34 +20,22 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_control.core.setpoints import SetpointRefused
 from pantograph_control.core.run_summary import phrase
-from pantograph_control.core.setpoint_stream import (  # noqa: F401 - TrajectoryConfig, window_at: re-exported
-    SetpointStream,
-    TrajectoryConfig,
-    build_trajectory_config,
-    window_at,
-)
+from pantograph_control.core.setpoint_stream import SetpointStream, TrajectoryConfig, build_trajectory_config
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.commands import CommandInterface
 from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
-from pantograph_control.nodes.qos import CLOCK_MODES, topic_qos
+from pantograph_control.nodes.qos import topic_qos
 
-__all__ = ["TrajectoryConfig", "build_trajectory_config", "window_at", "TrajectoryNode", "main"]
+__all__ = ["TrajectoryNode", "main"]
 
 DEFAULT_NAMESPACE = "pantograph"
 
 
 class TrajectoryNode(Node):
-    """Publishes setpoint windows on ``trajectory`` (reliable, transient local).
-
-    Parameters
-    ----------
-    defaults : dict, optional
-        Nested parameter defaults (default: the package's YAML).
-    **kwargs
-        Passed to ``rclpy.node.Node``.
-    """
+    """Publishes setpoint windows on ``trajectory``; ``defaults``: nested parameter defaults (default: the
+    package's YAML), ``kwargs`` go to ``rclpy.node.Node``."""
 
     def __init__(self, defaults=None, **kwargs):
         kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
@@ -65,9 +43,7 @@ class TrajectoryNode(Node):
         self.params = ParameterManager(
             self, schema_for("trajectory_node", defaults), build_trajectory_config, self._commit
         )
-        self.clock_mode = self.get_parameter("clock_mode").value
-        if self.clock_mode not in CLOCK_MODES:
-            raise ValueError(f"clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
+        self.clock_mode = self.params.settings.clock_mode
         self.stream = SetpointStream(self.params.snapshot, lockstep=self.clock_mode == "lockstep")
         self._window_listener = None  # composed, real time: the in-process controller's window input
         self.health = LoopHealth(self.get_name(), self.get_logger(), int(1e9 / self.stream.config.publish_hz))
@@ -80,7 +56,7 @@ class TrajectoryNode(Node):
             self._publish_window(0)
         else:
             self.create_timer(1.0 / self.stream.config.publish_hz, self._on_timer)
-        self.create_timer(self.get_parameter("diagnostics_period_s").value, self._publish_diagnostics)
+        self.create_timer(self.params.settings.diagnostics_period_s, self._publish_diagnostics)
         self.commands = CommandInterface(self)  # joint_trajectory, goal, cartesian_trajectory; motion_state
         config = self.stream.config
         self.get_logger().info(

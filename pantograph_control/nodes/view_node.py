@@ -1,28 +1,12 @@
 """The Foxglove live view node (``pantograph_view``): the package's topics over a Foxglove WebSocket server.
 
-It subscribes (best effort: the view never makes a lockstep writer wait) to the
-controller's ``answered_state`` and ``tracking_error`` (its monitoring streams: every
-``monitor_decimation``-th command, 100 Hz in real time with config/realtime.yaml; not the
-plant's 1 kHz ``joint_states``: the middleware delivers every sample of a subscribed topic,
-and that delivery was most of the view's CPU), ``payload_estimate`` and ``/diagnostics``, and
-serves on ``ws://<view.host>:<view.port>`` (default ``127.0.0.1:8765``, this machine only):
-
-- ``/<ns>/scene``: ``foxglove.SceneUpdate`` of the mechanism and the E trails at
-  ``view.rate_hz`` of stamp time; the server's time is the newest state's stamp, so in
-  lockstep the app's clock is simulated time. The actual E is the forward kinematics of
-  the answered sliders and the desired E that plus the newest ``tracking_error``
-  (``E_des - E``, the controller's own pair), so two streams are read, not four;
-- ``/<ns>/tracking_error``, ``slider_force``, ``payload_estimate``, ``loop_health``:
-  JSON series (``pantograph_sim.foxglove_view``), errors and forces at ``view.series_hz``;
-- ``/<ns>/log``: every diagnostics status as a ``foxglove.Log``.
-
-Live tuning: the server advertises the Parameters capability. A get lists every
-parameter of the plant, controller and trajectory nodes, read through their parameter
-services; a set goes to the node's ``set_parameters`` service, the path of
-``ros2 param set``, so the node's own validation accepts or refuses it. A refusal
-answers the value unchanged and sends its reason as a status and a log line.
-The scene, series and name mapping are the plain classes of
-:mod:`pantograph_sim.foxglove_view`; this file converts messages and calls services.
+It reads, best effort (a lockstep writer never waits for it), the controller's ``answered_state``
+and ``tracking_error``, ``payload_estimate`` and ``/diagnostics``, and serves on
+``ws://<view.host>:<view.port>`` the scene, JSON series and a log (docs/view.md). A Foxglove
+parameter get or set goes to the viewed node's parameter services, the path of ``ros2 param
+set``, so the node's own validation accepts or refuses it. The scene, series and name mapping
+are the plain classes of :mod:`pantograph_sim.foxglove_view`; this file converts messages and
+calls services.
 """
 
 from __future__ import annotations
@@ -43,12 +27,12 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.setpoints import control_period_ns
-from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.schema import parameter_specs
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest
+from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest, parameter_value
 from pantograph_control.nodes.runtime import log_at, run_node
 from pantograph_sim.foxglove_view import (
     JSON_SCHEMAS,
@@ -95,13 +79,8 @@ def _wait(future, timeout_s: float):
 class ViewNode(Node):
     """Serves the live view and maps Foxglove's parameters onto the nodes' (see the module).
 
-    Parameters
-    ----------
-    defaults : dict, optional
-        Nested parameter document (default: the package's YAML): the geometry and the
-        ``view`` section's defaults.
-    **kwargs
-        Passed to ``rclpy.node.Node``.
+    ``defaults``: nested parameter document (default: the package's YAML), for the geometry, rates
+    and the ``view`` section; ``kwargs`` go to ``rclpy.node.Node``.
     """
 
     #: Spun by the events executor (nodes/runtime.py): the single-threaded one rebuilds its wait set in
@@ -117,7 +96,7 @@ class ViewNode(Node):
 
         document = load_defaults() if defaults is None else defaults
         self.settings = self._declare(document)
-        view = self.settings_view
+        view = self._view
         namespace = self.get_namespace().rstrip("/")
         self._foxglove = foxglove
         self.scene_builder = SceneBuilder()
@@ -164,25 +143,14 @@ class ViewNode(Node):
                                f"scene at {view.rate_hz} Hz of stamp time, series at {view.series_hz} Hz of stamp time")
         self._taker.start()
 
-    @property
-    def settings_view(self) -> ViewSettings:
-        """The ``view`` settings in use."""
-        return self._view
-
-    @property
-    def port(self) -> int:
-        """The port the server listens on (``view.port``, or the one chosen for 0)."""
-        return self.server.port
-
     def _declare(self, document) -> Settings:
         """Declare the geometry, rates and ``view.*`` (read-only) from the schema; returns the settings."""
         settings = Settings.from_document(document)
         view = ViewSettings.from_mapping(document.get("view"))
         specs = [spec for spec in parameter_specs(settings) if spec.name.split(".")[0] in ("geometry", "rates")]
         specs += list(parameter_specs(view, "view", read_only=True, nodes=("view_node",)))
-        for spec in specs:
-            self.declare_parameter(spec.name, spec.default, descriptor(spec))
-        values = nest({spec.name: self.get_parameter(spec.name).value for spec in specs})
+        declared = self.declare_parameters("", [(spec.name, spec.default, descriptor(spec)) for spec in specs])
+        values = nest({parameter.name: parameter_value(parameter) for parameter in declared})
         self._view = ViewSettings.from_mapping(values.pop("view"))
         return Settings.from_document({**document, **values})
 
@@ -235,7 +203,7 @@ class ViewNode(Node):
     def _on_state(self, raw: bytes) -> None:
         """A serialized ``answered_state``: the force series, and the scene when one is due."""
         stamp_ns, names, position, _, effort = cdr_joint_state(raw)
-        if tuple(names) != cv.JOINT_NAMES or len(position) != 3 or len(effort) != 3:
+        if tuple(names) != SLIDER_JOINTS or len(position) != 3 or len(effort) != 3:
             return
         q = np.array(position)
         if not (np.all(np.isfinite(q)) and all(math.isfinite(f) for f in effort)):
