@@ -1,13 +1,15 @@
-# Gain schedule over the loop delay: for each d, the gains of the tuning procedure designed for a
-# loop delay of d control periods (docs/tuning.md, "Real time: a loop with delay"), default
-# options (the design of config/pantograph.yaml at d = 1). In real time the controller node switches
-# bumplessly to the entry of the delay it measures (realtime.gain_schedule, docs/reliability.md,
-# "Overload"). Not a ROS parameter file. Generated, do not edit by hand, by
+# Gain schedule over the loop delay: for each d, the gains of the tuning procedure designed for a loop
+# delay of d control periods (docs/tuning.md, "Real time: a loop with delay"), default options (the
+# design of config/pantograph.yaml at d = 1), poles (p, w) of (s + p)(s + w)^2 [rad/s] and the bound
+# that set them. In real time the controller node switches bumplessly to the entry of the delay it
+# measures (realtime.gain_schedule, docs/reliability.md, "Overload"); control_hz: the rate the delays
+# count periods of. Not a ROS parameter file. Generated, do not edit by hand, by
 #   python -m pantograph_control.tools.tuning --write-delay-schedule config/delay_schedule.yaml
-control_hz: 1000.0  # the rate the delays count periods of
+control_hz: 1000.0
 schedule:
   - loop_delay_periods: 1
-    poles_rad_s: [288.0, 48.0]  # (s + p)(s + w)^2, bound noise
+    poles_rad_s: [288.0, 48.0]
+    active_bound: noise
     controller:
       ipid:
         K: [38883.2, 24521.600000000002, 15651.199999999999]
@@ -30,7 +32,8 @@ schedule:
         k1: [96.0, 96.0, 96.0]
         k2: [2304.0, 2304.0, 2304.0]
   - loop_delay_periods: 2
-    poles_rad_s: [280.0, 46.6]  # (s + p)(s + w)^2, bound noise
+    poles_rad_s: [280.0, 46.6]
+    active_bound: noise
     controller:
       ipid:
         K: [37778.36, 23820.68, 15199.759999999998]
@@ -53,7 +56,8 @@ schedule:
         k1: [93.2, 93.2, 93.2]
         k2: [2171.56, 2171.56, 2171.56]
   - loop_delay_periods: 3
-    poles_rad_s: [217.0, 36.1]  # (s + p)(s + w)^2, bound sampling
+    poles_rad_s: [217.0, 36.1]
+    active_bound: sampling
     controller:
       ipid:
         K: [29185.159999999996, 18369.08, 11688.56]
@@ -76,7 +80,8 @@ schedule:
         k1: [72.2, 72.2, 72.2]
         k2: [1303.21, 1303.21, 1303.21]
   - loop_delay_periods: 4
-    poles_rad_s: [156.0, 26.0]  # (s + p)(s + w)^2, bound sampling
+    poles_rad_s: [156.0, 26.0]
+    active_bound: sampling
     controller:
       ipid:
         K: [20878.399999999998, 13099.2, 8294.4]
@@ -99,7 +104,8 @@ schedule:
         k1: [52.0, 52.0, 52.0]
         k2: [676.0, 676.0, 676.0]
   - loop_delay_periods: 5
-    poles_rad_s: [121.0, 20.1]  # (s + p)(s + w)^2, bound sampling
+    poles_rad_s: [121.0, 20.1]
+    active_bound: sampling
     controller:
       ipid:
         K: [16090.759999999998, 10061.880000000001, 6338.159999999999]
@@ -122,7 +128,8 @@ schedule:
         k1: [40.2, 40.2, 40.2]
         k2: [404.01000000000005, 404.01000000000005, 404.01000000000005]
   - loop_delay_periods: 6
-    poles_rad_s: [82.0, 13.6]  # (s + p)(s + w)^2, bound sampling
+    poles_rad_s: [82.0, 13.6]
+    active_bound: sampling
     controller:
       ipid:
         K: [10771.16, 6687.080000000001, 4164.5599999999995]
@@ -145,7 +152,8 @@ schedule:
         k1: [27.2, 27.2, 27.2]
         k2: [184.95999999999998, 184.95999999999998, 184.95999999999998]
   - loop_delay_periods: 7
-    poles_rad_s: [61.0, 10.1]  # (s + p)(s + w)^2, bound sampling
+    poles_rad_s: [61.0, 10.1]
+    active_bound: sampling
     controller:
       ipid:
         K: [7906.76, 4869.880000000001, 2994.16]
@@ -168,7 +176,8 @@ schedule:
         k1: [20.2, 20.2, 20.2]
         k2: [102.00999999999999, 102.00999999999999, 102.00999999999999]
   - loop_delay_periods: 8
-    poles_rad_s: [50.0, 8.3]  # (s + p)(s + w)^2, bound sampling
+    poles_rad_s: [50.0, 8.3]
+    active_bound: sampling
     controller:
       ipid:
         K: [6413.179999999999, 3922.34, 2383.8799999999997]

@@ -2,8 +2,8 @@
 # (the paper's Table 3 cases; the study's noise-free rows). Use after config/pantograph.yaml (a second
 # --params-file; later files win). With position noise these gains saturate the actuators: the noisy
 # design (bound (d) through the disturbance observer) stays in config/pantograph.yaml.
-# Bounds: (b) sampling p <= 750.6 rad/s (active), (c) force and (d) noise void up to 1000 rad/s;
-# p = 750, w = 125 rad/s. Generated, do not edit by hand (docs/tuning.md), by
+# Bounds: (b) sampling p <= 750.6 rad/s (active), (c) force and (d) noise void up to 1000 rad/s; p =
+# 750, w = 125 rad/s. Generated, do not edit by hand (docs/tuning.md), by
 #   python -m pantograph_control.tools.tuning --noise-free --write-noise-free-overlay config/noise_free.yaml
 /**:
   ros__parameters:

@@ -7,21 +7,21 @@
 # Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
 #   python -m pantograph_control.tools.tuning --delay-from bench/results/realtime.json --delay-variant composed --delay-statistic median_ms --layout composed --write-overlay config/realtime_composed.yaml  # state -> command median 0.393 ms
 # The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
+# Real time: physics at 1 kHz, the cheapest converged rate; the solver stops at a residual of 1e-7 (1e-9
+# in lockstep and the study; docs/real_plant.md); each joint state is answered at its arrival;
+# design_delay_periods: the loop delay d = 1 these gains were designed for [periods]; the monitor topics
+# at 100 Hz; clock_spin_s: the plant clock's hybrid sleep (one process, a core to spare).
 /**:
   ros__parameters:
     rates:
-      # Real time: one physics step per 1 ms control period, the cheapest converged rate (errors within
-      # 0.5 % of 2 kHz with the staggered correction; docs/real_plant.md). Lockstep keeps 2 kHz.
       physics_hz: 1000.0
     plant:
-      # Real time: the solver stops at a residual of 1e-7 (1e-9 in lockstep and the study): 16 % less
-      # physics per period, loop gap < 1e-6 m, errors within 0.1 % at 1 kHz (docs/real_plant.md).
-      solver_residual_threshold: 1.0e-7
+      solver_residual_threshold: 1.0e-07
     realtime:
-      trigger: "state"           # answer each joint state at its arrival
-      design_delay_periods: 1   # the loop delay these gains were designed for [periods]
-    monitor_decimation: 10       # desired/actual end effector and tracking error at 100 Hz
-    clock_spin_s: 0.00015        # the plant clock's hybrid sleep: one process, a core to spare
+      trigger: state
+      design_delay_periods: 1
+    monitor_decimation: 10
+    clock_spin_s: 0.00015
     controller:
       ipid:
         K: [38883.2, 24521.600000000002, 15651.199999999999]

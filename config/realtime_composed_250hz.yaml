@@ -7,21 +7,23 @@
 # Generated, do not edit by hand (docs/tuning.md, "Real time: a loop with delay"), by
 #   python -m pantograph_control.tools.tuning --loop-delay-periods 1 --control-hz 250 --layout composed --write-overlay config/realtime_composed_250hz.yaml
 # The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.
+# Real time: the control rate is lowered for a machine that cannot hold 1 kHz (pantograph_launch
+# --check); physics at 1 kHz, the cheapest converged rate; the solver stops at a residual of 1e-7 (1e-9
+# in lockstep and the study; docs/real_plant.md); each joint state is answered at its arrival;
+# design_delay_periods: the loop delay d = 1 these gains were designed for [periods]; the monitor topics
+# at 25 Hz; clock_spin_s: the plant clock's hybrid sleep (one process, a core to spare).
 /**:
   ros__parameters:
     rates:
-      control_hz: 250.0       # a lower rate for a machine that cannot hold 1 kHz (pantograph_launch --check)
-      # Physics at 1 kHz, the cheapest converged rate (4 steps per control period; docs/real_plant.md).
+      control_hz: 250.0
       physics_hz: 1000.0
     plant:
-      # Real time: the solver stops at a residual of 1e-7 (1e-9 in lockstep and the study): 16 % less
-      # physics per period, loop gap < 1e-6 m, errors within 0.1 % at 1 kHz (docs/real_plant.md).
-      solver_residual_threshold: 1.0e-7
+      solver_residual_threshold: 1.0e-07
     realtime:
-      trigger: "state"           # answer each joint state at its arrival
-      design_delay_periods: 1   # the loop delay these gains were designed for [periods]
-    monitor_decimation: 10       # desired/actual end effector and tracking error at 25 Hz
-    clock_spin_s: 0.00015        # the plant clock's hybrid sleep: one process, a core to spare
+      trigger: state
+      design_delay_periods: 1
+    monitor_decimation: 10
+    clock_spin_s: 0.00015
     controller:
       ipid:
         K: [21553.579999999998, 13527.54, 8570.279999999999]

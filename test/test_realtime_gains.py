@@ -1,4 +1,4 @@
-"""Real-time gains from the measured loop delay (tools/tuning.py, tools/delay_study.py) and NRIC in real time."""
+"""Real-time gains from the measured loop delay (tools/tuning/, tools/delay_study.py) and NRIC in real time."""
 
 import json
 import math

@@ -1,4 +1,4 @@
-"""The one tuning procedure for IPID, FFOPID and NRIC (pantograph_control/tools/tuning.py)."""
+"""The one tuning procedure for IPID, FFOPID and NRIC (pantograph_control/tools/tuning/)."""
 
 import math
 from dataclasses import replace

@@ -1,0 +1,204 @@
+"""The YAML the tuning procedure writes: the ``controller:`` section, the overlays, the gain schedule.
+
+Every file is a comment header (what it is for, the command that regenerates it) and one
+:func:`dump_yaml` of its values (docs/tuning.md).
+"""
+
+from __future__ import annotations
+
+import textwrap
+from typing import Sequence
+
+import yaml
+
+from pantograph_control.tools.tuning.procedure import TuningReport
+
+#: Real-time overlays by layout: ``--layout`` -> (the file, what it says of the loop's delay, a module it is for).
+OVERLAYS = {
+    "processes": ("config/realtime.yaml",
+                  "three processes: a command acts from the first plant tick after it arrived over DDS",
+                  "pantograph_control.nodes.controller_node"),
+    "composed": ("config/realtime_composed.yaml",
+                 "pantograph_composed: the loop closed in the process, each period integrated after the "
+                 "controller answered its state (one period, as lockstep)", "pantograph_control.nodes.composed"),
+}
+
+_MODULE = "python -m pantograph_control.tools.tuning"
+#: The command that writes ``config/noise_free.yaml`` (its header names it).
+NOISE_FREE_COMMAND = f"{_MODULE} --noise-free --write-noise-free-overlay config/noise_free.yaml"
+#: The command that writes ``config/delay_schedule.yaml`` (its header names it).
+DELAY_SCHEDULE_COMMAND = f"{_MODULE} --write-delay-schedule config/delay_schedule.yaml"
+
+
+class _Dumper(yaml.SafeDumper):
+    """Block mappings, flow lists of scalars, block sequences indented under their key."""
+
+    def increase_indent(self, flow=False, indentless=False):
+        return super().increase_indent(flow, False)
+
+
+_Dumper.add_representer(list, lambda dumper, data: dumper.represent_sequence(
+    "tag:yaml.org,2002:seq", data, flow_style=not any(isinstance(x, (dict, list)) for x in data)))
+
+
+def dump_yaml(data) -> str:
+    """``data`` as YAML: floats at full precision (``repr``), so the file reproduces the gains bit for bit."""
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=1 << 16)
+
+
+def _comment(*paragraphs: str) -> list[str]:
+    """Comment lines: each paragraph wrapped to 104 columns."""
+    return [line for text in paragraphs
+            for line in textwrap.wrap(text, 104, initial_indent="# ", subsequent_indent="# ")]
+
+
+def _number(value):
+    """A gain as the YAML writes it: a float (a vector: a list of floats)."""
+    if isinstance(value, (list, tuple)):
+        return [_number(x) for x in value]
+    return value if isinstance(value, (bool, str)) else float(value)
+
+
+def controller_gains(report: TuningReport) -> dict:
+    """``{controller: {gain: value}}`` of ``report`` (without the active ``type``: that stays the user's)."""
+    return {name: {key: _number(value) for key, value in gains.to_mapping().items()}
+            for name, gains in report.settings.sections.items()}
+
+
+def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
+    """The ``controller:`` section of config/pantograph.yaml for ``report``, indented by ``indent``."""
+    cs = report.settings
+    quoted = [f'"{name}"' for name in cs.sections]
+    names = " or ".join(filter(None, (", ".join(quoted[:-1]), quoted[-1])))
+    section = dump_yaml(controller_gains(report))
+    pad = " " * indent
+    return "\n".join([f"{pad}controller:", f'{pad}  type: "{cs.type}"            # active controller: {names}',
+                      *(pad + "  " + line for line in section.splitlines())])
+
+
+def _ros_parameters(parameters: dict) -> str:
+    """A ROS parameter file of ``parameters`` for every node."""
+    return dump_yaml({"/**": {"ros__parameters": parameters}})
+
+
+def overlay_path(layout: str, control_hz: float | None = None) -> str:
+    """The shipped overlay of ``layout`` at ``control_hz`` (None or 1000 Hz: :data:`OVERLAYS`; else ``_<rate>hz``)."""
+    path = OVERLAYS[layout][0]
+    if control_hz is None or control_hz == 1000.0:
+        return path
+    return path.replace(".yaml", f"_{control_hz:g}hz.yaml")
+
+
+def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "processes",
+                          control_hz: float | None = None) -> str:
+    """The whole real-time overlay of ``layout`` (:data:`OVERLAYS`) for ``report`` (tuned with ``d``).
+
+    ``source`` is the command that reproduces ``d`` (and a comment on the measurement). ``control_hz``:
+    the rate ``report`` was tuned for, written into the overlay (None: 1 kHz, not written); the physics
+    stays at 1 kHz, the cheapest converged rate (docs/real_plant.md).
+    """
+    _, delay, module = OVERLAYS[layout]
+    path = overlay_path(layout, control_hz)
+    d = report.options.loop_delay_periods
+    write = f" --layout {layout} --write-overlay {path}"
+    rates = {} if control_hz is None else {"control_hz": float(control_hz)}
+    parameters = {
+        "rates": {**rates, "physics_hz": 1000.0},
+        "plant": {"solver_residual_threshold": 1.0e-7},
+        "realtime": {"trigger": "state", "design_delay_periods": d},
+        "monitor_decimation": 10,
+        **({"clock_spin_s": 0.00015} if layout == "composed" else {}),
+        "controller": controller_gains(report),
+    }
+    rate = "the control rate is lowered for a machine that cannot hold 1 kHz (pantograph_launch --check); " \
+        if control_hz is not None else ""
+    return "\n".join([
+        *_comment(f"Real-time overlay for {delay}. It holds the gains of the tuning procedure for that loop "
+                  "delay, and the controller's real-time options. Use after config/pantograph.yaml (a second "
+                  "--params-file; later files win), e.g."),
+        f"#   python -m {module} --ros-args --params-file config/pantograph.yaml \\",
+        f"#       --params-file {path}",
+        "# Generated, do not edit by hand (docs/tuning.md, \"Real time: a loop with delay\"), by",
+        "#   " + (source.replace("  #", write + "  #", 1) if "  #" in source else source + write),
+        "# The lockstep gains (loop delay 1) and the active controller type stay in config/pantograph.yaml.",
+        *_comment(f"Real time: {rate}physics at 1 kHz, the cheapest converged rate; the solver stops at a "
+                  "residual of 1e-7 (1e-9 in lockstep and the study; docs/real_plant.md); each joint state is "
+                  f"answered at its arrival; design_delay_periods: the loop delay d = {d} these gains were "
+                  f"designed for [periods]; the monitor topics at {(control_hz or 1000.0) / 10:g} Hz"
+                  + ("; clock_spin_s: the plant clock's hybrid sleep (one process, a core to spare)."
+                     if layout == "composed" else ".")),
+        _ros_parameters(parameters),
+    ])
+
+
+def noise_free_overlay_yaml(report: TuningReport) -> str:
+    """The whole of ``config/noise_free.yaml``: the gains of the noise-free design (``position_noise=False``).
+
+    The study runs its noise-free rows with it; the noisy design stays in ``config/pantograph.yaml``.
+    """
+    if report.options.position_noise:
+        raise ValueError("noise_free_overlay_yaml needs the noise-free design: tune(..., TuningOptions(position_noise=False))")
+    b = report.bounds_rad_s
+    return "\n".join([
+        *_comment("Noise-free overlay: the gains of the tuning procedure for exact positions and the plant's "
+                  "velocity (the paper's Table 3 cases; the study's noise-free rows). Use after "
+                  "config/pantograph.yaml (a second --params-file; later files win). With position noise these "
+                  "gains saturate the actuators: the noisy design (bound (d) through the disturbance observer) "
+                  "stays in config/pantograph.yaml.",
+                  f"Bounds: (b) sampling p <= {b['sampling']:.1f} rad/s (active), (c) force and (d) noise void up "
+                  f"to {report.options.p_max_rad_s:g} rad/s; p = {report.sliding_pole_rad_s:g}, "
+                  f"w = {report.error_pole_rad_s:g} rad/s. Generated, do not edit by hand (docs/tuning.md), by"),
+        "#   " + NOISE_FREE_COMMAND,
+        _ros_parameters({"controller": controller_gains(report)}),
+    ])
+
+
+def delay_schedule_yaml(reports: Sequence[TuningReport], control_hz: float) -> str:
+    """The whole of ``config/delay_schedule.yaml``: one entry per design delay of ``reports``.
+
+    Not a ROS parameter file: read by :func:`pantograph_control.core.gain_schedule.load_delay_schedule`.
+    """
+    schedule = [{"loop_delay_periods": r.options.loop_delay_periods,
+                 "poles_rad_s": [float(r.sliding_pole_rad_s), float(r.error_pole_rad_s)],
+                 "active_bound": r.active, "controller": controller_gains(r)} for r in reports]
+    return "\n".join([
+        *_comment("Gain schedule over the loop delay: for each d, the gains of the tuning procedure designed for "
+                  "a loop delay of d control periods (docs/tuning.md, \"Real time: a loop with delay\"), default "
+                  "options (the design of config/pantograph.yaml at d = 1), poles (p, w) of (s + p)(s + w)^2 "
+                  "[rad/s] and the bound that set them. In real time the controller node switches bumplessly to "
+                  "the entry of the delay it measures (realtime.gain_schedule, docs/reliability.md, "
+                  "\"Overload\"); control_hz: the rate the delays count periods of. Not a ROS parameter file. "
+                  "Generated, do not edit by hand, by"),
+        "#   " + DELAY_SCHEDULE_COMMAND,
+        dump_yaml({"control_hz": float(control_hz), "schedule": schedule}),
+    ])
+
+
+def _flat(value):
+    """A value as ``-p name:=value`` writes it: floats at full precision, lists as ``[a, b, c]``."""
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(str(_flat(x)) for x in value) + "]"
+    if not isinstance(value, float):
+        return value
+    text = repr(value)
+    return text if ("." in text or "e" in text) else text + ".0"
+
+
+def overlay_parameters(path) -> dict:
+    """The parameters of a ROS parameter overlay (e.g. ``config/realtime.yaml``) as flat ``-p`` overrides.
+
+    ``{dotted name: value}``; lists are written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML).
+    """
+    from pantograph_control.core.config import read_parameter_file
+
+    flat: dict = {}
+
+    def walk(prefix, node):
+        for key, value in node.items():
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if isinstance(value, dict):
+                walk(name, value)
+            else:
+                flat[name] = _flat(value)
+    walk("", read_parameter_file(path))
+    return flat

@@ -1,0 +1,337 @@
+"""The tuning procedure for every registered controller (docs/tuning.md).
+
+The controllers share the IPID term ``u = Kd (edot + Kp e + Ki int e)`` (``Kd = K + 1/gamma^2``) and differ
+in a state-independent feed-forward, so they share one perturbation loop (:mod:`.loops`). :func:`tune`
+places the fastest coupled mode of the region at ``(s + p)(s + w)^2`` through effective masses
+(:func:`effective_masses`), takes ``w = p * error_to_sliding_ratio`` and the largest ``p`` that meets
+(b) sampling (gain margin of the discrete loop), (c) force limit (feed-forward peak with the largest
+payload plus noise peaks) and (d) sensor noise (RMS force from position noise, exact H2 norm). Each
+registered gains class derives its gains from ``p, w`` (``from_poles``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from pantograph_control.core.config import MAX_PAYLOAD_KG
+from pantograph_control.core.controllers import CONTROLLERS, ControllerSettings, IPIDGains, choi_gains
+from pantograph_control.tools.tuning.loops import (
+    bisect,
+    coupled_loop,
+    delay_margin_periods,
+    gain_margin,
+    noise_force_rms,
+    spectral_radius,
+)
+
+
+@dataclass(frozen=True)
+class TuningOptions:
+    """Design choices of the procedure (docs/tuning.md).
+
+    Parameters
+    ----------
+    error_to_sliding_ratio : float
+        ``w / p`` [-] (Choi's separation of the error dynamics from the sliding variable).
+    gamma : float
+        L2 gain [sqrt(m/(N s))]; ``1/gamma^2`` is part of ``Kd``.
+    min_gain_margin : float
+        Bound (b): required factor on ``Kd`` before the discrete loop goes unstable.
+    noise_force_fraction : float
+        Bound (d): RMS noise force <= this fraction of the force limit.
+    peak_factor : float
+        Bound (c): noise peaks counted as ``peak_factor`` RMS.
+    max_payload_kg : float
+        Payload of the force budget of bound (c) [kg].
+    pose_step_s : float
+        Sampling of the trajectories for poses and forces [s].
+    integral_limit_N : float
+        Copied into the gains [N].
+    p_max_rad_s : float
+        Upper end of the search [rad/s].
+    estimator_hint : {'desired', 'model'}
+        How the Kalman filter in the loop predicts: with the desired acceleration, or with the
+        nominal model's acceleration for the applied force (the shipped model-based observer).
+    observer_type : {'kalman_disturbance', 'kalman'}
+        The velocity estimator of the noisy case in bounds (b)-(d), from the ``estimator:`` settings.
+    position_noise : bool
+        False: the noise-free design (exact positions, the plant's velocity; the paper's Table 3
+        cases): ``sigma_f = 0``, bound (c) is the feed-forward peak alone, bound (d) void.
+    loop_delay_periods : int
+        Loop delay ``d`` of bounds (b)-(d) [control periods] (:func:`.loops.coupled_loop`).
+    round_pole_rad_s, round_mass_kg : float
+        ``p`` rounded down to a multiple of ``round_pole_rad_s``, ``w`` to a tenth of it, ``m_eff`` to
+        ``round_mass_kg`` (0: no rounding): short shipped numbers that still meet every bound.
+    """
+
+    error_to_sliding_ratio: float = 1.0 / 6.0
+    gamma: float = 0.05
+    min_gain_margin: float = 2.0
+    noise_force_fraction: float = 0.10
+    peak_factor: float = 3.0
+    max_payload_kg: float = MAX_PAYLOAD_KG
+    pose_step_s: float = 0.01
+    integral_limit_N: float = 1500.0
+    p_max_rad_s: float = 1000.0
+    estimator_hint: str = "model"
+    observer_type: str = "kalman_disturbance"
+    position_noise: bool = True
+    loop_delay_periods: int = 1
+    round_pole_rad_s: float = 1.0
+    round_mass_kg: float = 0.1
+
+
+@dataclass(frozen=True)
+class TuningReport:
+    """Result of :func:`tune`: the gains, the bounds on ``p`` and which one is active.
+
+    Attributes
+    ----------
+    settings : ControllerSettings
+        Gains of the three controllers (same IPID part, NRIC ``wN = w``).
+    sliding_pole_rad_s, error_pole_rad_s : float
+        Design ``p`` and ``w`` [rad/s] (rounded down from the active bound).
+    effective_mass_kg : 3-tuple
+        ``m_eff`` [kg] given to ``choi_gains`` (rounded down).
+    exact_effective_mass_kg : 3-tuple
+        ``m / lam`` before rounding [kg].
+    mass_shape_kg : 3-tuple
+        ``max M_ii`` over the poses [kg].
+    mode_scale : float
+        ``lam = max lambda_max(M^-1 diag(m))`` [-].
+    worst_pose_m : 3-tuple
+        Pose of the fastest mode [m].
+    bounds_rad_s : dict
+        ``{'sampling': p_b, 'force': p_c, 'noise': p_d}`` [rad/s].
+    active : str
+        Name of the smallest bound.
+    gain_margin : float
+        Achieved gain margin of the fastest mode (bound b).
+    noise_force_rms_N : 3-tuple
+        RMS force per axis from position noise at the chosen ``p`` [N].
+    feedforward_peak_N : 3-tuple
+        ``max |f_ff|`` with ``max_payload_kg`` along the trajectories [N].
+    estimator_gain : tuple
+        Steady-state gain of the observer used for the bounds: ``(alpha, beta/T)`` of
+        ``kalman``, ``(L_q, L_qd, L_d, L_dd)`` of ``kalman_disturbance``.
+    payload_mismatch_radius : float
+        A check, not a bound: the largest spectral radius of the loop at the design gains over the
+        poses (every 0.25 s, and the fastest mode's) with ``max_payload_kg`` on the plant and none in
+        the observer's model. Below 1: the unknown payload does not destabilise the loop.
+    """
+
+    settings: ControllerSettings
+    sliding_pole_rad_s: float
+    error_pole_rad_s: float
+    effective_mass_kg: tuple
+    exact_effective_mass_kg: tuple
+    mass_shape_kg: tuple
+    mode_scale: float
+    worst_pose_m: tuple
+    bounds_rad_s: dict
+    active: str
+    gain_margin: float
+    noise_force_rms_N: tuple
+    feedforward_peak_N: tuple
+    estimator_gain: tuple
+    payload_mismatch_radius: float = math.nan
+    options: TuningOptions = field(default_factory=TuningOptions)
+
+    def summary(self) -> str:
+        """Human-readable report."""
+        b = self.bounds_rad_s
+        g = next(iter(self.settings.sections.values()))  # the IPID part is the same for every controller
+        lines = [
+            f"mass shape max M_ii       {np.round(self.mass_shape_kg, 1)} kg, mode scale lam = {self.mode_scale:.4f}",
+            f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = {np.round(self.worst_pose_m, 4)} m)",
+            f"bound (b) sampling        p <= {b['sampling']:.2f} rad/s (gain margin >= {self.options.min_gain_margin:g}"
+            f" with a loop delay of {self.options.loop_delay_periods} period(s))",
+            f"bound (c) force limit     p <= {b['force']:.2f} rad/s (max|ff| {np.round(self.feedforward_peak_N, 0)} N"
+            f" + {self.options.peak_factor:g} sigma_f <= limit)",
+            f"bound (d) sensor noise    p <= {b['noise']:.2f} rad/s (sigma_f <= {self.options.noise_force_fraction:g} limit)",
+            f"design                    {self._design()}",
+            f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, w = {self.error_pole_rad_s:.3f} rad/s",
+            f"gain margin achieved      {self.gain_margin:.3f}",
+            f"payload unknown to model  spectral radius {self.payload_mismatch_radius:.4f} (max over the poses, "
+            f"{self.options.max_payload_kg:g} kg on the plant, none in the model; < 1: stable)",
+            f"noise force RMS           {np.round(self.noise_force_rms_N, 1)} N",
+            f"observer gain             {self.options.observer_type} L = {np.array2string(np.asarray(self.estimator_gain), precision=4)}",
+            f"gains K {np.round(g.K, 1)} N s/m, Kp {g.Kp[0]:.4f} 1/s, Ki {g.Ki[0]:.4f} 1/s^2, gamma {g.gamma:g}",
+        ]
+        shared = set(IPIDGains.gain_names())
+        for name, gains in self.settings.sections.items():
+            extra = [k for k in gains.gain_names() if k not in shared]
+            if extra:  # e.g. NRIC's internal loop
+                lines.append(f"{name.upper()} " + ", ".join(f"{k} {np.round(getattr(gains, k), 4)}" for k in extra))
+        return "\n".join(lines)
+
+    def _design(self) -> str:
+        """Which case the bounds were computed for (a bound at ``p_max_rad_s`` does not limit ``p``)."""
+        if not self.options.position_noise:
+            return (f"noise-free (exact positions, the plant's velocity: sigma_f = 0; bounds (c) and (d) "
+                    f"do not limit p up to {self.options.p_max_rad_s:g} rad/s)")
+        return f"noisy positions through the {self.options.observer_type} observer"
+
+
+def _poses_and_forces(settings, step_s, payload_kg):
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.trajectories import TRAJECTORIES, make_trajectory
+
+    kin = PantographKinematics(settings.geometry)
+    plant = NominalPlant.from_settings(settings)
+    plant.payload = payload_kg
+    poses, ff = [], []
+    for name in TRAJECTORIES:
+        traj = make_trajectory(name, settings.trajectories, kin)
+        t = np.arange(0.0, traj.end_time_s + 1e-12, step_s)
+        q, qd, qdd = traj.sample_many(t)
+        poses.append(q)
+        ff.append(np.array([plant.inverse_dynamics(q[k], qd[k], qdd[k]) for k in range(len(t))]))
+    return np.concatenate(poses), np.abs(np.concatenate(ff)).max(axis=0)
+
+
+def effective_masses(mass_matrices) -> tuple[np.ndarray, float, int]:
+    """Step 2 of the procedure: ``(m_eff, lam, index of the worst matrix)``.
+
+    ``m = max_i M_ii`` over the matrices, ``lam = max lambda_max(M^-1 diag(m))``,
+    ``m_eff = m / lam``: with ``Kd = c m_eff``, ``max lambda(M^-1 Kd) = c`` exactly.
+    """
+    Ms = np.asarray(mass_matrices, dtype=float)
+    m = np.max(np.diagonal(Ms, axis1=1, axis2=2), axis=0)
+    lams = [np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(m))).real) for M in Ms]
+    i = int(np.argmax(lams))
+    return m / lams[i], float(lams[i]), i
+
+
+#: Every how many poses of step 1 the payload-mismatch check looks (every 0.25 s), besides the fastest mode's.
+_MISMATCH_POSE_STRIDE = 25
+
+
+class _Loop:
+    """The loop of bounds (b)-(d) at the worst pose: gains from the poles, their margin and noise force."""
+
+    def __init__(self, m_eff, M_worst, period_s, estimator_gain, opt: TuningOptions):
+        self.m_eff, self.M, self.T, self.L, self.opt = tuple(m_eff), M_worst, period_s, estimator_gain, opt
+
+    def gains(self, p, w=None):
+        w = self.opt.error_to_sliding_ratio * p if w is None else w
+        return choi_gains(self.m_eff, p, w, self.opt.gamma, integral_limit_N=self.opt.integral_limit_N)
+
+    def margin(self, p, w=None):
+        """Gain margin of the fastest mode, with the observer and with measured velocity."""
+        g, opt = self.gains(p, w), self.opt
+        mu = float(np.max(np.linalg.eigvals(np.linalg.solve(self.M, np.diag(g.Kd))).real))
+        d = opt.loop_delay_periods
+        return min(gain_margin(mu, g.Kp[0], g.Ki[0], self.T, self.L, opt.estimator_hint, delay_periods=d),
+                   gain_margin(mu, g.Kp[0], g.Ki[0], self.T, None, "measured", delay_periods=d))
+
+    def sigma_f(self, p, sigma, w=None):
+        """RMS force per axis [N] from position noise of std ``sigma`` [m]."""
+        g = self.gains(p, w)
+        return noise_force_rms(*coupled_loop(self.M, g.Kd, g.Kp, g.Ki, self.T, self.L, self.opt.estimator_hint,
+                                             delay_periods=self.opt.loop_delay_periods), sigma)
+
+    def bounds(self, ff_peak, limit, sigma) -> dict:
+        """``{'sampling': p_b, 'force': p_c, 'noise': p_d}`` [rad/s]: the largest ``p`` each bound allows."""
+        opt, p_max = self.opt, self.opt.p_max_rad_s
+        return {
+            "sampling": bisect(lambda p: self.margin(p) >= opt.min_gain_margin, 1.0, p_max),
+            "force": bisect(lambda p: bool(np.all(ff_peak + opt.peak_factor * self.sigma_f(p, sigma) <= limit)),
+                            1.0, p_max),
+            "noise": bisect(lambda p: bool(np.all(self.sigma_f(p, sigma) <= opt.noise_force_fraction * limit)),
+                            1.0, p_max),
+        }
+
+
+def _rounded(value, step):
+    """``value`` rounded down to a multiple of ``step`` (0: unchanged)."""
+    return np.round(np.floor(np.asarray(value) / step + 1e-9) * step, 10) if step > 0.0 else np.asarray(value)
+
+
+def _design_poles(p_active: float, opt: TuningOptions) -> tuple[float, float]:
+    """``(p, w)`` [rad/s] of the active bound, rounded down (:class:`TuningOptions`)."""
+    ratio, r = opt.error_to_sliding_ratio, opt.round_pole_rad_s
+    if r <= 0.0:
+        return p_active, ratio * p_active
+    p = math.floor(p_active / r + 1e-9) * r
+    return p, math.floor(10.0 * ratio * p / r + 1e-9) * r / 10.0
+
+
+def _payload_mismatch_radius(settings, gains, poses, Ms, worst, loop: _Loop) -> float:
+    """:attr:`TuningReport.payload_mismatch_radius`: the payload on the plant, none in the observer's model."""
+    from pantograph_control.core.dynamics import NominalPlant
+
+    loaded = NominalPlant.from_settings(settings)
+    loaded.payload = loop.opt.max_payload_kg
+    hint = loop.opt.estimator_hint if loop.opt.position_noise else "measured"
+    checked = sorted(set(range(0, len(poses), _MISMATCH_POSE_STRIDE)) | {worst})
+    return max(spectral_radius(coupled_loop(loaded.mass_matrix(poses[i]), gains.Kd, gains.Kp, gains.Ki, loop.T,
+                                            loop.L, hint, M_model=Ms[i],
+                                            delay_periods=loop.opt.loop_delay_periods)[0])
+               for i in checked)
+
+
+def tune(settings=None, options: TuningOptions | None = None, estimator_settings=None) -> TuningReport:
+    """Run the procedure of the module docstring on ``settings`` (default: the YAML).
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        From :func:`pantograph_control.core.settings.load_settings`.
+    options : TuningOptions, optional
+    estimator_settings : EstimatorSettings, optional
+        The velocity estimator of bounds (b)-(d) (default ``settings.estimator``), of type
+        ``options.observer_type``.
+    """
+    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.estimation import make_estimator
+    from pantograph_control.core.settings import load_settings
+
+    settings = load_settings() if settings is None else settings
+    opt = TuningOptions() if options is None else options
+    if opt.observer_type not in ("kalman", "kalman_disturbance"):
+        raise ValueError(f"observer_type must be 'kalman' or 'kalman_disturbance', got {opt.observer_type!r}")
+    est = replace(settings.estimator if estimator_settings is None else estimator_settings, type=opt.observer_type)
+    L = make_estimator(est, settings.rates.control_hz).gain
+    sigma = math.sqrt(est.position_noise_variance_m2) if opt.position_noise else 0.0
+    limit = np.broadcast_to(np.asarray(settings.actuators.force_limit_N, dtype=float), (3,))
+
+    poses, ff_peak = _poses_and_forces(settings, opt.pose_step_s, opt.max_payload_kg)
+    plant = NominalPlant.from_settings(settings)
+    plant.payload = 0.0
+    Ms = np.array([plant.mass_matrix(q) for q in poses])
+    exact_m_eff, lam, worst = effective_masses(Ms)
+    m_eff = _rounded(exact_m_eff, opt.round_mass_kg)
+    loop = _Loop(m_eff, Ms[worst], 1.0 / settings.rates.control_hz, L, opt)
+    bounds = loop.bounds(ff_peak, limit, sigma)
+    active = min(bounds, key=bounds.get)
+    p, w = _design_poles(bounds[active], opt)
+    sections = {name: entry.gains_class.from_poles(tuple(m_eff), p, w, opt.gamma,
+                                                   integral_limit_N=opt.integral_limit_N, key=f"controller.{name}")
+                for name, entry in CONTROLLERS.items()}
+    for gains in sections.values():
+        gains.check_rate(settings.rates.control_hz)
+    mismatch = _payload_mismatch_radius(settings, sections[settings.controller.type], poses, Ms, worst, loop)
+    floats = lambda values: tuple(float(x) for x in values)  # noqa: E731
+    return TuningReport(
+        settings=ControllerSettings(settings.controller.type, **sections),
+        sliding_pole_rad_s=p, error_pole_rad_s=w,
+        effective_mass_kg=floats(m_eff), exact_effective_mass_kg=floats(exact_m_eff),
+        mass_shape_kg=floats(np.max(np.diagonal(Ms, axis1=1, axis2=2), axis=0)),
+        mode_scale=lam, worst_pose_m=floats(poses[worst]), bounds_rad_s=bounds, active=active,
+        gain_margin=loop.margin(p, w), noise_force_rms_N=floats(loop.sigma_f(p, sigma, w)),
+        feedforward_peak_N=floats(ff_peak), estimator_gain=floats(L),
+        payload_mismatch_radius=float(mismatch), options=opt,
+    )
+
+
+def report_delay_margin(report: TuningReport, period_s: float) -> int:
+    """:func:`.loops.delay_margin_periods` of the fastest mode of ``report``'s gains, with the observer and without."""
+    g = next(iter(report.settings.sections.values()))
+    mu = report.sliding_pole_rad_s + 2.0 * report.error_pole_rad_s
+    return min(delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, report.estimator_gain, report.options.estimator_hint),
+               delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, None, "measured"))
