@@ -10,23 +10,12 @@ Usage::
     ros2 launch pantograph_control pantograph.launch.py clock_mode:=lockstep view:=true
     ros2 launch pantograph_control pantograph.launch.py record:=out/run    # ros2 bag record into out/run/bag
 
-Every node gets the same ``params_file`` (default: the installed
-``config/pantograph.yaml``). ``clock_mode``, ``controller`` and ``trajectory``
-override the file only when given (empty = keep the file's value). In real time
-``config/realtime.yaml`` (gains designed for the loop delay of a real-time run
-over DDS, docs/tuning.md; composed: ``config/realtime_composed.yaml``, the loop
-closed in the process) is layered after it unless ``realtime_gains:=false``.
-In lockstep the controller and trajectory nodes get ``use_sim_time: true`` (the
-plant's ``/clock``; the plant itself is the clock source). A ``namespace`` also
-remaps ``/clock`` and ``/diagnostics`` into it, so instances in different
-namespaces share a domain. ``composed:=true`` runs the three nodes in one
-process (``pantograph_composed``) with the same names, topics and parameters.
-``view:=true`` adds the Foxglove live view (``pantograph_view``, docs/view.md).
-``record:=DIR`` also starts ``ros2 bag record -s mcap`` of the instance's topics into ``DIR/bag``
-(report it with ``pantograph_report DIR/bag --out DIR/report``; ``pantograph_launch --record DIR``
-does both, and starts a lockstep run only once its recorder has matched each node's publishers).
-The rules are those of ``pantograph_launch`` (pantograph_control/tools/launcher.py),
-which starts the same nodes from a virtual environment without a ROS install.
+Every node gets the same ``params_file`` (default: the installed ``config/pantograph.yaml``);
+``clock_mode``, ``controller`` and ``trajectory`` override it only when given. In real time the
+layout's overlay (``config/realtime.yaml``, composed ``config/realtime_composed.yaml``: gains for its
+loop delay, docs/tuning.md) is layered after it unless ``realtime_gains:=false``. ``record:=DIR`` also
+starts ``ros2 bag record -s mcap`` into ``DIR/bag`` (``pantograph_report DIR/bag --out DIR/report``
+reports it). The rules are those of ``pantograph_launch`` (pantograph_control/tools/launcher.py).
 """
 
 from launch import LaunchDescription
@@ -42,6 +31,7 @@ def _nodes(context, *args, **kwargs):
     import tempfile
 
     from pantograph_control.core.config import find_share_file
+    from pantograph_control.core.settings import load_settings
     from pantograph_control.tools.launcher import (
         NODE_NAMES, instance_remappings, node_overrides, realtime_overlay, write_node_overrides)
 
@@ -49,7 +39,7 @@ def _nodes(context, *args, **kwargs):
     namespace = LaunchConfiguration("namespace").perform(context).strip("/")
     clock_mode = LaunchConfiguration("clock_mode").perform(context)
     files = [params_file]
-    effective_clock = clock_mode or _file_clock_mode(params_file)
+    effective_clock = clock_mode or load_settings(params_file).clock_mode
     composed = LaunchConfiguration("composed").perform(context).lower() == "true"
     if effective_clock == "realtime" and LaunchConfiguration("realtime_gains").perform(context).lower() == "true":
         # Empty: the overlay of the layout (config/realtime.yaml, or realtime_composed.yaml composed).
@@ -94,13 +84,6 @@ def _nodes(context, *args, **kwargs):
         nodes.insert(0, ExecuteProcess(cmd=["ros2", "bag", "record", "-s", "mcap", "-o",
                                             os.path.join(record, "bag"), *topics], output="screen"))
     return nodes
-
-
-def _file_clock_mode(params_file):
-    """The ``clock_mode`` a parameter file sets (``realtime``, the nodes' default, if none)."""
-    from pantograph_control.core.config import read_parameter_file
-
-    return read_parameter_file(params_file).get("clock_mode", "realtime")
 
 
 def generate_launch_description():

@@ -1,46 +1,16 @@
 """``pantograph_launch``: start the plant, controller and trajectory nodes as processes.
 
-A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` that
-works from a plain virtual environment (no ``launch``/``launch_ros``, no
-sourced workspace, no entry points needed): each node is started with
-``python -m <module> --ros-args --params-file <yaml> ...``, its output is
-prefixed with the node's name, and all three are shut down cleanly on Ctrl-C,
-on SIGTERM, when one of them exits, or after ``--duration`` seconds.
+A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` from a plain virtual
+environment: each node runs as ``python -m <module> --ros-args --params-file <yaml> ...``, its output
+prefixed with its name, and all are stopped cleanly (:mod:`.processes`) on Ctrl-C, SIGTERM, when one
+exits, or after ``--duration``. ``--composed`` runs the three nodes in one process
+(``pantograph_composed``). In lockstep the controller and trajectory nodes run on the plant's
+``/clock``; ``--namespace`` also moves ``/clock`` and ``/diagnostics`` into it. The launch file
+applies the same rules (:func:`node_overrides`, :func:`instance_remappings`).
 
-Clean shutdown: each child runs in its own session (so a terminal's Ctrl-C
-reaches only this launcher, which then stops the children in order) and gets
-SIGINT on its pid (the node finishes its current callback, leaves its spin
-loop, destroys itself and shuts rclpy down; see
-``pantograph_control.nodes.runtime.run_node``); a child still alive
-after ``--grace`` seconds gets SIGTERM, then SIGKILL, on its whole process
-group.
-
-Layouts: three processes, one node each (the default), or ``--composed``: one
-process (``pantograph_composed``, :mod:`pantograph_control.nodes.composed`) with
-the three nodes on one executor, under the same names, topics, parameters and
-services.
-
-Time and namespaces: in lockstep the controller and trajectory nodes get
-``use_sim_time: true`` and run on the plant's ``/clock``; the plant keeps
-``use_sim_time: false`` (it is the clock source, it stamps its own simulated
-time). ``--namespace <ns>`` also remaps ``/clock`` and ``/diagnostics`` to
-``/<ns>/clock`` and ``/<ns>/diagnostics``, so instances in different namespaces
-share one domain without sharing a clock. The same rules serve
-``launch/pantograph.launch.py`` (:func:`node_overrides`, :func:`instance_remappings`).
-
-End of a run: each node prints a run summary line at its stop (states unanswered, tracking error,
-brake engagements, refused commands, gain switches, overloads); the launcher sums them up in a few
-aligned lines (:mod:`pantograph_control.core.run_summary`: what ran, for how long, max and RMS
-tracking error, unanswered states, brake engagements, refused commands, where the bag and report
-are: ``--record DIR`` records the run into ``DIR/bag`` and reports it into ``DIR/report``) and ends
-with one line: ``run OK`` or ``DEGRADED run`` with the nodes' reason. A node
-process whose loop was overloaded during the run exits with
-:data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (3), and so does the launcher
-(a node that exits by itself with another code first, such as 1 for a configuration refused at
-start-up, gives its code and its reason in the last line: not the signal codes of the nodes
-stopped after it). Bad arguments (a controller or trajectory not registered, a duration <= 0,
-a namespace ROS refuses) exit 2 before any node starts; a parameter file refused by
-:func:`~pantograph_control.core.settings.check_parameter_file` exits 1.
+The run ends with the nodes' summaries summed up and one line, ``run OK``, ``DEGRADED run`` (exit 3:
+a loop was overloaded) or ``FAILED run`` (the first node that exited by itself, its code and reason).
+Bad arguments exit 2 before any node starts, a refused parameter file 1.
 
 Example::
 
@@ -54,19 +24,20 @@ Example::
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
-from typing import IO, Mapping, Sequence
+from typing import Mapping, Sequence
+
+from pantograph_control.tools.processes import ManagedProcess, stop_all
 
 __all__ = ["NODE_MODULES", "NODE_NAMES", "COMPOSED_MODULE", "VIEW_MODULE", "view_command", "SIM_TIME_NODES", "GLOBAL_TOPICS",
            "node_overrides", "instance_remappings", "write_node_overrides", "node_command",
-           "composed_command", "ManagedProcess", "stop_all", "run_report", "RunRecording", "first_failure", "main"]
+           "composed_command", "ManagedProcess", "stop_all", "run_report", "first_failure", "main"]
 
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {
@@ -89,22 +60,10 @@ GLOBAL_TOPICS = ("/clock", "/diagnostics")
 
 def node_overrides(clock_mode: str, *, clock_mode_override: str | None = None, controller: str | None = None,
                    trajectory: str | None = None) -> dict[str, dict]:
-    """Parameter overrides of each node, applied after the parameter files.
+    """``{node: {parameter: value}}`` applied after the parameter files; only what is given is overridden.
 
-    Parameters
-    ----------
-    clock_mode : str
-        The clock mode the nodes will run in (the override, else the file's):
-        ``"lockstep"`` adds ``use_sim_time: true`` to :data:`SIM_TIME_NODES`.
-    clock_mode_override, controller, trajectory : str, optional
-        ``clock_mode`` of all nodes, ``controller.type`` (controller), ``trajectory.name``
-        (trajectory and plant: the plant starts at the trajectory's start point); only
-        what is given is overridden.
-
-    Returns
-    -------
-    dict
-        ``{"plant": {...}, "controller": {...}, "trajectory": {...}}``.
+    ``clock_mode`` is the mode the nodes will run in (``"lockstep"`` adds ``use_sim_time`` to
+    :data:`SIM_TIME_NODES`); ``trajectory`` reaches the plant too (it starts at the trajectory's start).
     """
     common = {"clock_mode": clock_mode_override} if clock_mode_override else {}
     overrides = {name: dict(common) for name in NODE_MODULES}
@@ -142,11 +101,15 @@ def write_node_overrides(path: str | os.PathLike, overrides: Mapping[str, Mappin
     return path
 
 
+def _file_list(params_file) -> list:
+    """None, one path or a sequence of paths, as a list."""
+    return [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else list(params_file)
+
+
 def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | None) -> list[str]:
     """``--ros-args`` of a node process: parameter files, ``-p`` overrides, namespace and remappings."""
     arguments = ["--ros-args"]
-    files = [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else params_file
-    for path in files:
+    for path in _file_list(params_file):
         arguments += ["--params-file", str(path)]
     for key, value in (parameters or {}).items():
         if isinstance(value, bool):
@@ -166,20 +129,8 @@ def node_command(
     namespace: str | None = None,
     python: str = sys.executable,
 ) -> list[str]:
-    """Command line of one node: ``python -m <module> --ros-args ...``.
-
-    Parameters
-    ----------
-    name : str
-        ``"plant"``, ``"controller"`` or ``"trajectory"``.
-    params_file : path or sequence of paths, optional
-        ROS parameter YAML file(s), each given with ``--params-file`` (later files win).
-    parameters : dict, optional
-        Extra ``-p name:=value`` overrides (applied after the file).
-    namespace : str, optional
-        Node namespace (``-r __ns:=/<namespace>``, and :func:`instance_remappings`);
-        default: the nodes' own (``/pantograph``) with ``/clock`` and ``/diagnostics`` global.
-    """
+    """Command line of node ``name``: ``python -m <module> --ros-args`` with the files (later ones win),
+    ``-p`` overrides after them and the namespace (none: ``/pantograph``, ``/clock`` global)."""
     return [python, "-m", NODE_MODULES[name], *_ros_arguments(params_file, parameters, namespace)]
 
 
@@ -194,9 +145,7 @@ def composed_command(
     ``overrides_file`` (from :func:`write_node_overrides`) comes after the parameter files,
     so its node-specific values win; ``namespace`` as in :func:`node_command`.
     """
-    files = [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else list(params_file)
-    if overrides_file is not None:
-        files.append(overrides_file)
+    files = _file_list(params_file) + ([] if overrides_file is None else [overrides_file])
     return [python, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
 
 
@@ -205,147 +154,14 @@ def view_command(params_file=None, namespace: str | None = None, python: str = s
     return [python, "-m", VIEW_MODULE, *_ros_arguments(params_file, None, namespace)]
 
 
-class ManagedProcess:
-    """One child process in its own session, with prefixed output and a staged stop.
-
-    Parameters
-    ----------
-    name : str
-        Prefix of its output lines.
-    command : list of str
-    env : dict, optional
-        Environment (default: this process's).
-    output : file, optional
-        Where prefixed lines go (default ``sys.stdout``); None to discard.
-    log_path : path, optional
-        Also append the raw output to this file.
-    """
-
-    def __init__(self, name: str, command: Sequence[str], env: dict | None = None,
-                 output: IO | None = sys.stdout, log_path: str | os.PathLike | None = None):
-        self.name = name
-        self.command = list(command)
-        self.lines: list[str] = []
-        self._output = output
-        self._log = open(log_path, "a", encoding="utf-8") if log_path else None
-        self.process = subprocess.Popen(
-            self.command,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            bufsize=1,
-            # Own session: Ctrl-C in a terminal goes to the launcher only, which stops the
-            # children in order; and the whole group can be killed as a last resort.
-            start_new_session=True,
-            # A non-interactive shell starts background jobs with SIGINT ignored, and an ignored
-            # disposition survives exec: restore the default so SIGINT stops the node cleanly.
-            preexec_fn=_default_sigint,
-        )
-        self.pgid = self.process.pid  # a new session's leader: pgid == pid
-        self._reader = threading.Thread(target=self._pump, name=f"{name}-output", daemon=True)
-        self._reader.start()
-
-    def _pump(self) -> None:
-        for line in self.process.stdout:
-            line = line.rstrip("\n")
-            self.lines.append(line)
-            if len(self.lines) > 5000:
-                del self.lines[:2500]
-            if self._log is not None:
-                self._log.write(line + "\n")
-                self._log.flush()
-            if self._output is not None:  # one write per line: the lines of two children never interleave
-                self._output.write(f"[{self.name}] {line}\n")
-                self._output.flush()
-
-    @property
-    def pid(self) -> int:
-        """Process id."""
-        return self.process.pid
-
-    def poll(self) -> int | None:
-        """Exit code, or None while running."""
-        return self.process.poll()
-
-    def interrupt(self) -> None:
-        """Send SIGINT to the process itself (not its group): the node shuts down cleanly."""
-        if self.process.poll() is None:
-            try:
-                os.kill(self.process.pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
-
-    def _signal_group(self, sig: int) -> None:
-        try:
-            os.killpg(self.pgid, sig)
-        except (ProcessLookupError, PermissionError):
-            pass
-
-    def wait(self, timeout: float | None = None) -> int | None:
-        """Wait for the exit; None on timeout."""
-        try:
-            return self.process.wait(timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def stop(self, grace_s: float = 5.0) -> int:
-        """SIGINT, then SIGTERM and SIGKILL to the group after ``grace_s`` each; returns the exit code."""
-        self.interrupt()
-        code = self.wait(grace_s)
-        if code is None:
-            self._signal_group(signal.SIGTERM)
-            code = self.wait(grace_s)
-        if code is None:
-            self._signal_group(signal.SIGKILL)
-            code = self.wait(grace_s)
-        # Children the node may have started stay in its group: clear them too.
-        self._signal_group(signal.SIGKILL)
-        self._reader.join(timeout=1.0)
-        if self.process.stdout is not None:
-            self.process.stdout.close()
-        if self._log is not None:
-            self._log.close()
-            self._log = None
-        return code if code is not None else -signal.SIGKILL
-
-    def group_alive(self) -> bool:
-        """True if any process of its group still exists."""
-        try:
-            os.killpg(self.pgid, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
-        return True
-
-
-def _default_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-def stop_all(processes: Sequence[ManagedProcess], grace_s: float = 5.0) -> dict[str, int]:
-    """Stop every process: SIGINT to all first (so they stop together), then escalate per process."""
-    for p in processes:
-        p.interrupt()
-    deadline = time.monotonic() + grace_s
-    for p in processes:
-        p.wait(max(0.0, deadline - time.monotonic()))
-    return {p.name: p.stop(grace_s) for p in processes}
-
-
 def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], what: str,
                elapsed_s: float, *, lockstep: bool = False, bag: str | None = None,
                report: str | None = None, own_exits: Mapping[str, int] | None = None) -> tuple[list[str], int]:
-    """The launcher's closing lines and its exit code, from the nodes' exit codes and run summaries.
+    """The launcher's closing lines and exit code, from the nodes' exit codes and run summaries.
 
-    First the summary (:func:`~pantograph_control.core.run_summary.launch_summary`: what ran, for
-    how long, max and RMS tracking error, unanswered states, brake engagements, refused commands,
-    where the bag and report are); the last line says ``run OK`` or ``DEGRADED run`` (a node exited
-    with DEGRADED_EXIT_CODE: its loop was overloaded during the run), with the reason of the nodes'
-    summaries. A node that exited by itself (``own_exits``, :func:`first_failure`) ends it instead
-    with ``FAILED run``, its code and its reason: not the signal codes of the nodes stopped after it.
+    The summary (:func:`~pantograph_control.core.run_summary.launch_summary`), then ``run OK``,
+    ``DEGRADED run`` (a node exited with DEGRADED_EXIT_CODE) or ``FAILED run`` of the first node that
+    exited by itself (``own_exits``, :func:`first_failure`), not the signal codes of those stopped after.
     """
     from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, OVERLOAD_ADVICE, RUN_SUMMARY
     from pantograph_control.core.run_summary import launch_summary, parse_summaries
@@ -373,93 +189,8 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
     return lines, code
 
 
-class RunRecording:
-    """``pantograph_launch --record DIR``: the run recorded into ``DIR/bag``, reported into ``DIR/report``.
-
-    The package's recorder (:class:`~pantograph_control.tools.recording.BagRecorder`, in this
-    process) subscribes to the instance's topics with the nodes' QoS before any node starts. In
-    lockstep with one process per node, each node starts only once the recorder has matched the
-    publishers of the one before (as ``pantograph_experiment demo``): lockstep runs at once, and a
-    sample published before its reader matched is never delivered, so the bag has no gap. After the
-    stop, ``pantograph_report`` writes the report of the bag.
-
-    Parameters
-    ----------
-    out_dir : path
-        Created if missing; ``out_dir/bag`` must not exist yet.
-    clock_mode : str
-    namespace : str, optional
-        The nodes' namespace (default ``/pantograph``).
-    params_file : path
-        The run's first parameter file (copied into the bag).
-    """
-
-    #: Publishers the recorder must have matched before the next node starts, the last one's before
-    #: ``--duration`` counts (lockstep, three processes: nothing of the run is left out of the bag).
-    READY_TOPICS = {"plant": ("joint_states", "end_effector", "/clock"),
-                    "controller": ("force_command", "desired_end_effector", "actual_end_effector", "tracking_error"),
-                    "trajectory": ("trajectory",)}
-
-    def __init__(self, out_dir, clock_mode: str, namespace: str | None, params_file, title: str):
-        from pantograph_control.tools.recording import BagRecorder, architecture_subscriptions, instance_topics
-
-        self.out = Path(out_dir)
-        self.bag = self.out / "bag"
-        self.report_dir = self.out / "report"
-        if self.bag.exists():
-            raise FileExistsError(f"{self.bag} exists already: give --record a new directory")
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.namespace = "/" + (namespace or "pantograph").strip("/")
-        self.title = title
-        topics, known = instance_topics(self.namespace, architecture_subscriptions(clock_mode))
-        self.lockstep = clock_mode == "lockstep"
-        self.recorder = BagRecorder(self.bag, topics, namespace=self.namespace, params_file=params_file,
-                                    known_topics=known, custom_data={"pantograph.clock_mode": clock_mode})
-        self.stats = None
-
-    def start(self) -> None:
-        """Start recording (before the first node)."""
-        self.recorder.start()
-
-    def wait_ready(self, name: str, process: "ManagedProcess", timeout_s: float = 30.0) -> None:
-        """Lockstep: wait until the recorder has matched the publishers of node ``name`` (or it exited)."""
-        from pantograph_control.tools.recording import instance_topics, resolve_topics
-
-        topics = resolve_topics(instance_topics(self.namespace, topics=self.READY_TOPICS.get(name, ()))[0],
-                                self.namespace)
-        deadline = time.monotonic() + timeout_s
-        while self.lockstep and not all(self.recorder.matched_publishers(t) > 0 for t in topics):
-            if process.poll() is not None or time.monotonic() > deadline:
-                return
-            time.sleep(0.02)
-
-    def snapshot_parameters(self) -> None:
-        """The nodes' parameters into the bag (call while they still run)."""
-        try:
-            self.recorder.snapshot_parameters(timeout_s=2.0)
-        except Exception:  # noqa: BLE001 - the bag matters more than its parameter snapshot
-            pass
-
-    def close(self) -> tuple[str, str]:
-        """Close the bag and write the report; ``(bag line, report line)`` of the summary."""
-        self.stats = self.recorder.stop()
-        bag = f"{self.bag} ({self.stats.total} messages)"
-        from pantograph_control.tools.report import main as report_main
-
-        try:
-            status = report_main([str(self.bag), "--out", str(self.report_dir), "--namespace", self.namespace,
-                                  "--title", self.title])
-        except Exception as exc:  # noqa: BLE001 - the summary says why, the bag is kept
-            return bag, f"not written: {type(exc).__name__}: {exc}"
-        if status:
-            return bag, f"not written (pantograph_report exit code {status}, its reason above)"
-        return bag, str(self.report_dir / "report.md")
-
-
 def _positive_seconds(text: str) -> float:
     """``--duration``: a finite number of seconds > 0."""
-    import math
-
     try:
         value = float(text)
     except ValueError:
@@ -488,10 +219,8 @@ def _namespace(text: str) -> str:
 def first_failure(processes: Sequence["ManagedProcess"], own_exits: Mapping[str, int]) -> tuple | None:
     """``(name, exit code, reason)`` of the first node that exited by itself with a non-zero code, or None.
 
-    ``own_exits`` are the codes of the processes found exited before the launcher
-    stopped the others (a node that refused its configuration exits 1 at
-    start-up); the reason is its last output line naming a node (``node: why``),
-    else its last line.
+    ``own_exits``: the codes of the processes that exited before the launcher stopped the others; the
+    reason is the last output line naming a node (``node: why``), else the last line.
     """
     for process in processes:
         code = own_exits.get(process.name)
@@ -554,17 +283,10 @@ def realtime_overlay(composed: bool) -> str:
     return "config/realtime_composed.yaml" if composed else "config/realtime.yaml"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``pantograph_launch``; returns the exit code of the run (:func:`run_report`, :func:`first_failure`)."""
-    args = _parser().parse_args(argv)
-    if args.check:
-        from pantograph_control.tools.selfcheck import main as check
-
-        return check(["--check-seconds", str(args.check_seconds)])
-    from pantograph_control.core.config import find_share_file
-
-    from pantograph_control.core.config import ConfigError, read_parameter_file
-    from pantograph_control.core.settings import check_parameter_file
+def _parameter_files(args) -> tuple[list, str] | int:
+    """``(parameter files, clock mode)`` of the run, every file checked; an exit code if refused."""
+    from pantograph_control.core.config import ConfigError, find_share_file
+    from pantograph_control.core.settings import check_parameter_file, load_settings
 
     params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
     for path in params_files:
@@ -572,26 +294,78 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"pantograph_launch: no such parameter file: {path}", file=sys.stderr)
             return 2
     try:
-        file_clock_mode = read_parameter_file(params_files[0]).get("clock_mode", "realtime")
         for path in params_files:  # every key of every section known and valid, before any node starts
             check_parameter_file(path)
+        clock_mode = args.clock_mode or load_settings(*params_files).clock_mode
     except ConfigError as exc:  # a configuration refused before any node starts: 1, as a node's refusal
         print(f"pantograph_launch: configuration refused, no node started: {exc}", file=sys.stderr)
         return 1
-    clock_mode = args.clock_mode or file_clock_mode
     if clock_mode == "realtime" and not args.no_realtime_gains:
         # The shipped gains assume a one-period loop delay (lockstep); real time over DDS on a
         # shared machine sees several periods, so layer the gains designed for the layout's delay.
         params_files.append(find_share_file(realtime_overlay(args.composed)))
         print(f"pantograph_launch: real time: adding {params_files[-1]} (--no-realtime-gains to keep the file's gains)")
+    return params_files, clock_mode
+
+
+def _commands(args, params_files, clock_mode: str, scratch: str) -> dict[str, list[str]]:
+    """The command line of each process to start, by name (node-specific overrides in ``scratch``)."""
     per_node = node_overrides(clock_mode, clock_mode_override=args.clock_mode, controller=args.controller,
                               trajectory=args.trajectory)
+    if args.composed:
+        overrides = write_node_overrides(Path(scratch) / "node_overrides.yaml", per_node)
+        commands = {"composed": composed_command(params_files, overrides, args.namespace)}
+    else:
+        commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
+    if args.view:
+        commands["view"] = view_command(params_files, args.namespace)
+    return commands
+
+
+def _environment() -> dict[str, str]:
+    """The children's environment: unbuffered output, the package importable from a source checkout too."""
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
-    # Make the package importable by `python -m` from a source checkout too.
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
 
+
+def _start(commands: Mapping[str, list[str]], args, recording, processes: list) -> None:
+    """Start each process in order (in a recorded lockstep run, each once the recorder matched the last)."""
+    env = _environment()
+    for name, command in commands.items():
+        log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
+        if log is not None:
+            log.parent.mkdir(parents=True, exist_ok=True)
+        processes.append(ManagedProcess(name, command, env=env, log_path=log))
+        if recording is not None:
+            recording.wait_ready(name, processes[-1])
+
+
+def _watch(processes, duration_s: float | None) -> tuple[dict[str, int], str]:
+    """Wait until a process exits or ``duration_s`` elapses: ``(the processes that exited, reason)``."""
+    deadline = None if duration_s is None else time.monotonic() + duration_s
+    while True:
+        own_exits = {p.name: p.poll() for p in processes if p.poll() is not None}
+        if own_exits:
+            return own_exits, "a node exited"
+        if deadline is not None and time.monotonic() >= deadline:
+            return own_exits, f"duration of {duration_s} s elapsed"
+        time.sleep(0.05)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pantograph_launch``; returns the exit code of the run (:func:`run_report`, :func:`first_failure`)."""
+    args = _parser().parse_args(argv)
+    if args.check:
+        from pantograph_control.tools.selfcheck import main as check
+
+        return check(["--check-seconds", str(args.check_seconds)])
+    loaded = _parameter_files(args)
+    if isinstance(loaded, int):
+        return loaded
+    params_files, clock_mode = loaded
     # A terminal's Ctrl-C raises KeyboardInterrupt here, even if our parent ignored SIGINT;
     # SIGTERM (e.g. from a supervisor) is handled the same way.
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -599,22 +373,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     processes: list[ManagedProcess] = []
     own_exits: dict[str, int] = {}  # the nodes that exited by themselves, before the launcher stopped any
-    reason = "a node exited"
     started = time.monotonic()
     scratch = tempfile.TemporaryDirectory(prefix="pantograph_launch_")
-    if args.composed:
-        overrides = write_node_overrides(Path(scratch.name) / "node_overrides.yaml", per_node)
-        commands = {"composed": composed_command(params_files, overrides, args.namespace)}
-    else:
-        commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
-    if args.view:
-        commands["view"] = view_command(params_files, args.namespace)
+    commands = _commands(args, params_files, clock_mode, scratch.name)
     what = (f"{'composed (one process)' if args.composed else 'three processes'}, {clock_mode}, "
             f"controller {args.controller or 'of the file'}, trajectory {args.trajectory or 'of the file'}"
             + (", live view" if args.view else ""))
     recording = None
     try:
         if args.record:
+            from pantograph_control.tools.recording.launched import RunRecording
+
             try:
                 recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what)
             except FileExistsError as exc:
@@ -622,23 +391,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 2
             recording.start()
             print(f"pantograph_launch: recording into {recording.bag}", flush=True)
-        for name, command in commands.items():
-            log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
-            if log is not None:
-                log.parent.mkdir(parents=True, exist_ok=True)
-            processes.append(ManagedProcess(name, command, env=env, log_path=log))
-            if recording is not None:
-                recording.wait_ready(name, processes[-1])
+        _start(commands, args, recording, processes)
         started = time.monotonic()
-        deadline = None if args.duration is None else started + args.duration
-        while True:
-            own_exits = {p.name: p.poll() for p in processes if p.poll() is not None}
-            if own_exits:
-                break
-            if deadline is not None and time.monotonic() >= deadline:
-                reason = f"duration of {args.duration} s elapsed"
-                break
-            time.sleep(0.05)
+        own_exits, reason = _watch(processes, args.duration)
     except KeyboardInterrupt:
         reason = "interrupted"
     finally:

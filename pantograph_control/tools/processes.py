@@ -1,0 +1,136 @@
+"""Child processes in their own session: prefixed output, a staged stop (SIGINT, SIGTERM, SIGKILL).
+
+SIGINT on the pid lets a node finish its callback and shut rclpy down (``nodes.runtime.run_node``);
+a child still alive after the grace period gets SIGTERM, then SIGKILL, on its whole process group.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import IO, Sequence
+
+
+class ManagedProcess:
+    """One child process in its own session, with prefixed output and a staged stop.
+
+    Parameters
+    ----------
+    name : str
+        Prefix of its output lines.
+    command : list of str
+    env : dict, optional
+        Environment (default: this process's).
+    output : file, optional
+        Where prefixed lines go (default ``sys.stdout``); None to discard.
+    log_path : path, optional
+        Also append the raw output to this file.
+    """
+
+    def __init__(self, name: str, command: Sequence[str], env: dict | None = None,
+                 output: IO | None = sys.stdout, log_path: str | os.PathLike | None = None):
+        self.name = name
+        self.command = list(command)
+        self.lines: list[str] = []
+        self._output = output
+        self._log = open(log_path, "a", encoding="utf-8") if log_path else None
+        # Own session: Ctrl-C in a terminal goes to the launcher only, which stops the children in
+        # order, and the whole group can be killed as a last resort. A non-interactive shell starts
+        # background jobs with SIGINT ignored, which survives exec: preexec restores the default.
+        self.process = subprocess.Popen(self.command, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True,
+                                        preexec_fn=_default_sigint)
+        self.pgid = self.process.pid  # a new session's leader: pgid == pid
+        self._reader = threading.Thread(target=self._pump, name=f"{name}-output", daemon=True)
+        self._reader.start()
+
+    def _pump(self) -> None:
+        for line in self.process.stdout:
+            line = line.rstrip("\n")
+            self.lines.append(line)
+            if len(self.lines) > 5000:
+                del self.lines[:2500]
+            if self._log is not None:
+                self._log.write(line + "\n")
+                self._log.flush()
+            if self._output is not None:  # one write per line: the lines of two children never interleave
+                self._output.write(f"[{self.name}] {line}\n")
+                self._output.flush()
+
+    @property
+    def pid(self) -> int:
+        """Process id."""
+        return self.process.pid
+
+    def poll(self) -> int | None:
+        """Exit code, or None while running."""
+        return self.process.poll()
+
+    def interrupt(self) -> None:
+        """Send SIGINT to the process itself (not its group): the node shuts down cleanly."""
+        if self.process.poll() is None:
+            try:
+                os.kill(self.process.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+
+    def _signal_group(self, sig: int) -> None:
+        try:
+            os.killpg(self.pgid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def wait(self, timeout: float | None = None) -> int | None:
+        """Wait for the exit; None on timeout."""
+        try:
+            return self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, grace_s: float = 5.0) -> int:
+        """SIGINT, then SIGTERM and SIGKILL to the group after ``grace_s`` each; returns the exit code."""
+        self.interrupt()
+        code = self.wait(grace_s)
+        if code is None:
+            self._signal_group(signal.SIGTERM)
+            code = self.wait(grace_s)
+        if code is None:
+            self._signal_group(signal.SIGKILL)
+            code = self.wait(grace_s)
+        # Children the node may have started stay in its group: clear them too.
+        self._signal_group(signal.SIGKILL)
+        self._reader.join(timeout=1.0)
+        if self.process.stdout is not None:
+            self.process.stdout.close()
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        return code if code is not None else -signal.SIGKILL
+
+    def group_alive(self) -> bool:
+        """True if any process of its group still exists."""
+        try:
+            os.killpg(self.pgid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def stop_all(processes: Sequence[ManagedProcess], grace_s: float = 5.0) -> dict[str, int]:
+    """Stop every process: SIGINT to all first (so they stop together), then escalate per process."""
+    for p in processes:
+        p.interrupt()
+    deadline = time.monotonic() + grace_s
+    for p in processes:
+        p.wait(max(0.0, deadline - time.monotonic()))
+    return {p.name: p.stop(grace_s) for p in processes}

@@ -1,0 +1,86 @@
+"""``pantograph_launch --record DIR``: a launched run recorded into ``DIR/bag`` and reported into ``DIR/report``."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from pantograph_control.tools.recording.recorder import BagRecorder
+from pantograph_control.tools.recording.topics import architecture_subscriptions, instance_topics, resolve_topics
+
+
+class RunRecording:
+    """``pantograph_launch --record DIR``: the run recorded into ``DIR/bag``, reported into ``DIR/report``.
+
+    The recorder (:class:`.recorder.BagRecorder`, in this process) subscribes before any node starts.
+    In lockstep each node starts once the recorder has matched the publishers of the one before: a
+    sample published before its reader matched is never delivered. After the stop,
+    ``pantograph_report`` writes the report of the bag.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if missing; ``out_dir/bag`` must not exist yet.
+    clock_mode : str
+    namespace : str, optional
+        The nodes' namespace (default ``/pantograph``).
+    params_file : path
+        The run's first parameter file (copied into the bag).
+    """
+
+    #: Publishers the recorder must have matched before the next node starts, the last one's before
+    #: ``--duration`` counts (lockstep, three processes: nothing of the run is left out of the bag).
+    READY_TOPICS = {"plant": ("joint_states", "end_effector", "/clock"),
+                    "controller": ("force_command", "desired_end_effector", "actual_end_effector", "tracking_error"),
+                    "trajectory": ("trajectory",)}
+
+    def __init__(self, out_dir, clock_mode: str, namespace: str | None, params_file, title: str):
+        self.out = Path(out_dir)
+        self.bag = self.out / "bag"
+        self.report_dir = self.out / "report"
+        if self.bag.exists():
+            raise FileExistsError(f"{self.bag} exists already: give --record a new directory")
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.namespace = "/" + (namespace or "pantograph").strip("/")
+        self.title = title
+        topics, known = instance_topics(self.namespace, architecture_subscriptions(clock_mode))
+        self.lockstep = clock_mode == "lockstep"
+        self.recorder = BagRecorder(self.bag, topics, namespace=self.namespace, params_file=params_file,
+                                    known_topics=known, custom_data={"pantograph.clock_mode": clock_mode})
+        self.stats = None
+
+    def start(self) -> None:
+        """Start recording (before the first node)."""
+        self.recorder.start()
+
+    def wait_ready(self, name: str, process, timeout_s: float = 30.0) -> None:
+        """Lockstep: wait until the recorder has matched the publishers of node ``name`` (or it exited)."""
+        topics = resolve_topics(instance_topics(self.namespace, topics=self.READY_TOPICS.get(name, ()))[0],
+                                self.namespace)
+        deadline = time.monotonic() + timeout_s
+        while self.lockstep and not all(self.recorder.matched_publishers(t) > 0 for t in topics):
+            if process.poll() is not None or time.monotonic() > deadline:
+                return
+            time.sleep(0.02)
+
+    def snapshot_parameters(self) -> None:
+        """The nodes' parameters into the bag (call while they still run)."""
+        try:
+            self.recorder.snapshot_parameters(timeout_s=2.0)
+        except Exception:  # noqa: BLE001 - the bag matters more than its parameter snapshot
+            pass
+
+    def close(self) -> tuple[str, str]:
+        """Close the bag and write the report; ``(bag line, report line)`` of the summary."""
+        self.stats = self.recorder.stop()
+        bag = f"{self.bag} ({self.stats.total} messages)"
+        from pantograph_control.tools.report.cli import main as report_main
+
+        try:
+            status = report_main([str(self.bag), "--out", str(self.report_dir), "--namespace", self.namespace,
+                                  "--title", self.title])
+        except Exception as exc:  # noqa: BLE001 - the summary says why, the bag is kept
+            return bag, f"not written: {type(exc).__name__}: {exc}"
+        if status:
+            return bag, f"not written (pantograph_report exit code {status}, its reason above)"
+        return bag, str(self.report_dir / "report.md")
