@@ -217,7 +217,7 @@ def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0, transport: str = 
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    from pantograph_control.tools.selfcheck import ping
+    from pantograph_control.tools.selfcheck_timing import ping
     from ros_harness import ros_environment
 
     echo = subprocess.Popen([sys.executable, "-c", ECHO], env=ros_environment(transport=transport), stdout=subprocess.PIPE,

@@ -1,63 +1,43 @@
 """``pantograph_launch --check``: does real time hold on this machine, in which layout, at which rate?
 
-Times this machine's real-time hot path in this process, in about ``--check-seconds`` (10 s), for
-both layouts at 1000, 500 and 250 Hz, with each rate's overlay (config/realtime_composed*.yaml,
-config/realtime*.yaml) layered over config/pantograph.yaml:
+Times the real-time hot path in this process (:mod:`.selfcheck_timing`), in about ``--check-seconds``,
+for both layouts at each of :data:`RATES_HZ` with that rate's overlay over config/pantograph.yaml, and
+applies the rule of :func:`decide` (docs/ros_interface.md, "pantograph_launch --check"): per layout and
+rate, each loop thread's CPU per tick has a median below :data:`HOLD_FRACTION` and a p99 below
+:data:`TAIL_FRACTION` of the period, a core is free (>= 2 CPUs, the check's thread got
+:data:`MIN_CORE_SHARE` of the wall time; three processes need a third CPU or both medians together
+within :data:`HOLD_FRACTION`), and for three processes the round trip (two DDS hops and the
+controller's tick) is within the delay the rate's gains are designed for. The first that holds, in
+the order composed 1 kHz, three processes 1 kHz, composed 500 Hz, ..., is the verdict, with the command
+to run; the table says how far each row is from issue 17's budget (:data:`BUDGET_FRACTION`,
+:data:`BUDGET_ID_CALLS`).
 
-* the nominal inverse-dynamics call (``NominalPlant.inverse_dynamics(list, list, list, out=buf)``),
-  the unit that makes a cost machine-independent (a figure in ID calls scales to any machine);
-* one control period of the PyBullet plant (``Plant.step`` + ``measure`` + ``end_effector``);
-* one ``ControlLoop.step``, built as the controller node builds it (``build_controller_config``),
-  fed with the trajectory node's windows (``window_at``);
-* the state, end-effector and command message builds and publishes on real rclpy publishers (no
-  subscriber), the monitoring messages every ``monitor_decimation`` ticks;
-* for three processes: the parse of the state and of the command, the EventsExecutor's CPU per
-  tick of an empty 1 kHz timer (its wake-up path, charged to each node process), and a DDS ping-pong
-  with an echo process (the loop's round trip: two hops and the controller's tick).
-
-Costs are thread CPU time (``time.thread_time_ns``), so another process's load does not count as
-the loop's cost; whether the loop would get a core is measured apart (:attr:`Measurement.core_share`).
-
-The rule (:func:`decide`), per layout and rate:
-
-* **cost**: the median of each loop thread's CPU per tick is below :data:`HOLD_FRACTION` (50 %) of
-  the period, and its p99 below :data:`TAIL_FRACTION` (100 %). The other half of a typical period absorbs
-  the thread's wake-up (0.1-0.2 ms here) and the executor's side jobs that share the GIL (windows,
-  diagnostics, parameter callbacks); a tail tick within one period is caught up at the next deadline
-  (the plant replays at most three periods per tick). Calibrated on the bench: a composed tick at a
-  median of 32 % and a p99 of 73 % of the 1 ms period left 0.2 % of the states unanswered;
-* **a core free**: at least 2 CPUs, and the check's own thread got at least :data:`MIN_CORE_SHARE`
-  (80 %) of the wall time while it timed the ticks (beside four busy loops on 2 cores it gets about a
-  third). Three processes run two loop threads: they need a third CPU, or both medians together within
-  :data:`HOLD_FRACTION`;
-* **round trip** (three processes): state -> controller -> command, two DDS hops (twice the measured
-  one-way median) and the controller's p50 tick, within the loop delay that rate's gains are designed
-  for (``realtime.design_delay_periods``).
-
-The first layout and rate that holds, in the order composed 1 kHz, three processes 1 kHz, composed
-500 Hz, ... 250 Hz, is the verdict, with the command to run. The budget of issue 17 is stricter: the
-composed tick should use at most :data:`BUDGET_FRACTION` (20 %) of the period on a good machine and at
-most :data:`BUDGET_ID_CALLS` (35) ID calls; the table says how far each row is from it.
-
-Exit code (:func:`main`): 0 when some layout holds 1 kHz, 1 when none does (a lower rate, or
-lockstep, is then the advice), 2 when the check itself failed.
+Exit code (:func:`main`): 0 when some layout holds 1 kHz, 1 when none does, 2 when the check failed.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
 
+from pantograph_control.tools.selfcheck_timing import (
+    LAYOUTS,
+    Echo,
+    Publishers,
+    executor_overhead_us,
+    fifo_permitted,
+    nominal_id_call_us,
+    ping_pong_one_way_ms,
+    time_ticks,
+)
+
 __all__ = ["HOLD_FRACTION", "TAIL_FRACTION", "MIN_CORE_SHARE", "BUDGET_FRACTION", "BUDGET_ID_CALLS", "RATES_HZ", "LAYOUTS",
-           "Candidate", "Decision", "Measurement", "decide", "nominal_id_call_us", "measure",
-           "format_report", "launch_command", "fifo_permitted", "ping", "main"]
+           "Candidate", "Decision", "Measurement", "decide", "measure", "format_report", "launch_command", "main"]
 
 #: A rate holds when the median of each loop thread's CPU per tick is below this fraction of the period,
 HOLD_FRACTION = 0.5
@@ -68,10 +48,8 @@ MIN_CORE_SHARE = 0.8
 #: Issue 17's budget of the composed tick on a good machine: a fraction of the period, and in ID calls.
 BUDGET_FRACTION = 0.2
 BUDGET_ID_CALLS = 35.0
-#: Control rates tried, fastest first; each has an overlay per layout (tools/tuning.py --control-hz).
+#: Control rates tried, fastest first; each has an overlay per layout (tools.tuning --control-hz).
 RATES_HZ = (1000.0, 500.0, 250.0)
-#: Layouts, in the order of preference at one rate: on 2 cores the composed one is the real-time deployment.
-LAYOUTS = ("composed", "processes")
 #: The loop threads of a layout (what one tick costs on each).
 LOOP_THREADS = {"composed": ("composed",), "processes": ("plant", "controller")}
 
@@ -79,20 +57,9 @@ LOOP_THREADS = {"composed": ("composed",), "processes": ("plant", "controller")}
 # ------------------------------------------------------------ the decision
 @dataclass(frozen=True)
 class Candidate:
-    """One layout at one rate, as measured: what :func:`decide` needs.
-
-    Attributes
-    ----------
-    layout : str
-        ``"composed"`` or ``"processes"``.
-    rate_hz : float
-    p50_ms, p99_ms : mapping
-        Median and p99 of the CPU per tick of each loop thread [ms] (:data:`LOOP_THREADS`).
-    round_trip_ms : float, optional
-        Three processes: state -> command back at the plant [ms] (None: not measured).
-    design_delay_periods : int
-        The loop delay the rate's gains are designed for [periods].
-    """
+    """One layout at one rate, as measured: medians and p99 of each loop thread's CPU per tick [ms]
+    (:data:`LOOP_THREADS`), the round trip of three processes [ms] (None: not measured) and the loop
+    delay the rate's gains are designed for [periods]."""
 
     layout: str
     rate_hz: float
@@ -174,279 +141,6 @@ def _share(relative: str) -> str:
     return str(find_share_file(relative))
 
 
-# ------------------------------------------------------------ measurements
-def nominal_id_call_us(seconds: float = 0.3) -> float:
-    """Median thread-CPU time of one nominal inverse-dynamics call [us], over about ``seconds`` at 5 us a call."""
-    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
-
-    return measure_nominal_id_call_ns(max(200, int(seconds / 5e-6))) * 1e-3
-
-
-@dataclass
-class TickCosts:
-    """Thread-CPU per tick [ns] of each part of the loop at one rate (arrays of equal length)."""
-
-    rate_hz: float
-    parts: dict = field(default_factory=dict)  # name -> ndarray [ns]
-    wall_ns: int = 0
-    cpu_ns: int = 0
-    design_delay_periods: dict = field(default_factory=dict)  # layout -> d
-
-    def thread_costs(self, layout: str, executor_ns: float) -> dict:
-        """Per-tick cost [ns] of each loop thread of ``layout`` (:data:`LOOP_THREADS`)."""
-        p = self.parts
-        if layout == "composed":
-            return {"composed": p["physics"] + p["state messages"] + p["control"] + p["command messages"]}
-        return {"plant": p["physics"] + p["state messages"] + p["command parse"] + executor_ns,
-                "controller": p["state parse"] + p["control"] + p["command messages"] + executor_ns}
-
-
-def _document(layout: str, rate_hz: float) -> dict:
-    """config/pantograph.yaml with the layout's real-time overlay at ``rate_hz`` over it, in real time, sine_2."""
-    from pantograph_control.core.config import find_share_file, read_parameter_files
-    from pantograph_control.tools.tuning import overlay_path
-
-    document = read_parameter_files([find_share_file("config/pantograph.yaml"),
-                                     find_share_file(overlay_path(layout, rate_hz))])
-    document["clock_mode"] = "realtime"
-    document.setdefault("trajectory", {})["name"] = "sine_2"
-    return document
-
-
-def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
-    """Run the composed loop's tick at ``rate_hz`` for ``seconds`` of CPU (at most twice that of wall time), timing
-    each part on the thread clock.
-
-    ``publishers``: :class:`_Publishers` (real rclpy publishers, no subscriber).
-    """
-    import pantograph_control.nodes.conversions as cv
-    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
-    from pantograph_control.core.setpoint_stream import build_trajectory_config, window_at
-    from pantograph_control.core.settings import Settings
-    from pantograph_sim.plant import Plant
-    from pantograph_sim.plant_loop import check_force_command
-
-    document = _document("composed", rate_hz)
-    settings = Settings.from_document(document, source=f"composed overlay at {rate_hz:g} Hz")
-    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
-    stream = build_trajectory_config(document)
-    period_ns = stream.period_ns
-    decimation = settings.monitor_decimation
-    state_writer, command_writer = cv.JointStateWriter(), cv.JointStateWriter()
-    names = list(state_writer.msg.name)
-    span = stream.point_spacing * (stream.window_points - 1)  # ticks per window
-    parts = {name: [] for name in ("physics", "state messages", "state parse", "control", "command messages",
-                                   "command parse")}
-    clock = time.thread_time_ns
-    with Plant(settings) as plant:
-        plant.reset(stream.trajectory.sample(0.0).q_m)
-        force = np.zeros(3)
-        k = 0
-        next_window = 0
-        wall0, cpu0 = time.perf_counter_ns(), clock()
-        budget_ns = seconds * 1e9  # of CPU; on a loaded machine at most twice that of wall time
-        while (clock() - cpu0 < budget_ns and time.perf_counter_ns() - wall0 < 2 * budget_ns) or k < 20:
-            if k >= next_window:  # the trajectory node's job, on another thread: not timed
-                loop.add_window(window_at(stream, k, 0))
-                next_window = k + span // 2
-            t_ns = (k + 1) * period_ns
-            a = clock()
-            plant.step(force)
-            q, qd = plant.measure()
-            ee = plant.end_effector()
-            b = clock()
-            state = state_writer.state(t_ns, q, qd, force)
-            publishers.state.publish(state)
-            publishers.ee.publish(cv.point_msg(t_ns, ee))
-            c = clock()
-            cv.parse_joint_state(state)
-            d = clock()
-            out = loop.step(t_ns, q, qd)
-            e = clock()
-            force = np.zeros(3) if out is None else out.force_N
-            command = command_writer.command(t_ns, force)
-            publishers.command.publish(command)
-            if out is not None and k % decimation == 0:
-                publishers.desired.publish(cv.point_msg(t_ns, out.E_desired_m))
-                publishers.actual.publish(cv.point_msg(t_ns, out.E_m))
-                publishers.error.publish(cv.vector_msg(t_ns, out.error_m))
-            f = clock()
-            stamp, effort = cv.parse_force_command(command)
-            check_force_command(names, effort)
-            g = clock()
-            for name, ns in zip(parts, (b - a, c - b, d - c, e - d, f - e, g - f)):
-                parts[name].append(ns)
-            k += 1
-        wall_ns, cpu_ns = time.perf_counter_ns() - wall0, clock() - cpu0
-    warm = len(parts["physics"]) // 10  # the first tenth: caches and the controller's start
-    delays = {layout: int(_document(layout, rate_hz)["realtime"]["design_delay_periods"]) for layout in LAYOUTS}
-    return TickCosts(rate_hz, {name: np.asarray(v[warm:], dtype=float) for name, v in parts.items()},
-                     wall_ns, cpu_ns, delays)
-
-
-class _Publishers:
-    """The loop's publishers on a private namespace (no subscriber), in their own context."""
-
-    def __init__(self):
-        import rclpy
-        from geometry_msgs.msg import PointStamped, Vector3Stamped
-        from rclpy.context import Context
-        from sensor_msgs.msg import JointState
-
-        from pantograph_control.nodes.qos import topic_qos
-
-        qos = topic_qos("realtime")
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("selfcheck", namespace=f"pantograph_selfcheck_{os.getpid()}",
-                                      context=self.context, start_parameter_services=False)
-        self.state = self.node.create_publisher(JointState, "joint_states", qos.joint_states)
-        self.ee = self.node.create_publisher(PointStamped, "end_effector", qos.end_effector)
-        self.command = self.node.create_publisher(JointState, "force_command", qos.force_command)
-        self.desired = self.node.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
-        self.actual = self.node.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
-        self.error = self.node.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
-
-    def close(self) -> None:
-        import rclpy
-
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def executor_overhead_us(seconds: float = 1.0) -> float:
-    """Process CPU per tick [us] of an EventsExecutor serving an empty 1 kHz timer and 3 subscriptions.
-
-    The wake-up path each node process pays per tick besides its own work (all threads: the executor's
-    and the middleware's).
-    """
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.experimental import EventsExecutor
-    from sensor_msgs.msg import JointState
-
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("selfcheck_overhead", namespace=f"pantograph_selfcheck_{os.getpid()}", context=context)
-    ticks = [0]
-    try:
-        node.create_timer(0.001, lambda: ticks.__setitem__(0, ticks[0] + 1))
-        for i in range(3):
-            node.create_subscription(JointState, f"overhead_{i}", lambda msg: None, 1)
-        executor = EventsExecutor(context=context)
-        executor.add_node(node)
-        cpu0, end = time.process_time_ns(), time.monotonic() + seconds
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        cpu = time.process_time_ns() - cpu0
-        executor.shutdown(timeout_sec=1.0)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return cpu * 1e-3 / max(ticks[0], 1)
-
-
-def _echo(suffix: str) -> int:
-    """The echo process of :func:`ping_pong_one_way_ms`: answers each ping on its pong topic."""
-    import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-
-    rclpy.init()
-    node = rclpy.create_node("selfcheck_echo", namespace=f"pantograph_selfcheck_{suffix}")
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-    pong = node.create_publisher(JointState, "pong", qos)
-    node.create_subscription(JointState, "ping", pong.publish, qos)
-    print("ready", flush=True)
-    try:  # until the check stops us (SIGTERM)
-        while rclpy.ok():
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
-
-class _Echo:
-    """The echo process, started early (its start-up overlaps the in-process timing) and stopped by :meth:`stop`."""
-
-    def __init__(self):
-        self.suffix = str(os.getpid())
-        self.process = subprocess.Popen([sys.executable, "-m", "pantograph_control.tools.selfcheck", "--echo",
-                                         self.suffix], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.DEVNULL, start_new_session=True)
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-
-
-def ping(pub, msg, k: int, sent: dict, executor, timeout_s: float = 0.05) -> None:
-    """Publish ``msg`` stamped ``k`` (``sent[k]``: its send time) and spin ``executor`` until the pong's callback
-    took ``k`` out of ``sent``, or ``timeout_s`` passed."""
-    msg.header.stamp.nanosec = k
-    sent.clear()
-    sent[k] = time.perf_counter_ns()
-    pub.publish(msg)
-    wait = time.monotonic() + timeout_s
-    while k in sent and time.monotonic() < wait:
-        executor.spin_once(timeout_sec=0.01)
-
-
-def ping_pong_one_way_ms(echo: _Echo, seconds: float = 1.0, rate_hz: float = 1000.0) -> float | None:
-    """Median one-way DDS latency [ms]: half the round trip of a JointState to the echo process and back.
-
-    Wall time (a latency, not a cost). None when the echo is not matched within ``max(5, 4 seconds)`` s.
-    """
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("selfcheck_ping", namespace=f"pantograph_selfcheck_{echo.suffix}", context=context)
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-    pub = node.create_publisher(JointState, "ping", qos)
-    sent: dict[int, int] = {}
-    rtt: list[int] = []
-
-    def on_pong(msg):
-        start = sent.pop(msg.header.stamp.nanosec, None)
-        if start is not None:
-            rtt.append(time.perf_counter_ns() - start)
-
-    node.create_subscription(JointState, "pong", on_pong, qos)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
-        deadline = time.monotonic() + max(5.0, 4.0 * seconds)
-        while (pub.get_subscription_count() == 0 or node.count_publishers("pong") == 0) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        msg = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0])
-        k, warm, end = 0, 5, None
-        while time.monotonic() < deadline and (end is None or time.monotonic() < end):
-            k += 1
-            ping(pub, msg, k, sent, executor)
-            if end is None and len(rtt) >= warm:  # matched both ways: measure from here
-                rtt.clear()
-                end = time.monotonic() + seconds
-            time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return float(np.median(rtt)) * 0.5e-6 if end is not None and rtt else None
-
-
 @dataclass
 class Measurement:
     """Everything :func:`measure` timed, in the same process and run."""
@@ -474,31 +168,12 @@ class Measurement:
         return out
 
 
-def fifo_permitted() -> str | None:
-    """None if this user may give a thread SCHED_FIFO (tried on a short-lived thread), else the reason."""
-    import threading
-
-    result: list = []
-
-    def attempt():
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-            result.append(None)
-        except (OSError, AttributeError) as exc:  # AttributeError: no SCHED_FIFO on this platform
-            result.append(str(exc))
-
-    thread = threading.Thread(target=attempt, name="selfcheck fifo probe")  # ends at once: nothing keeps the policy
-    thread.start()
-    thread.join()
-    return result[0]
-
-
 def measure(seconds: float = 10.0) -> Measurement:
     """Time the hot path for about ``seconds`` of CPU in all (module docstring)."""
-    echo = _Echo()
+    echo = Echo()
     publishers = None
     try:
-        publishers = _Publishers()
+        publishers = Publishers()
         id_us, ticks = [], []
         for rate in RATES_HZ:  # the unit timed beside each rate's ticks: the CPU's clock may change meanwhile
             id_us.append(nominal_id_call_us(0.015 * seconds))
@@ -576,10 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pantograph_launch --check", description=__doc__.split("\n")[0])
     parser.add_argument("--check-seconds", type=float, default=10.0,
                         help="about how long to time the hot path [s] (default 10)")
-    parser.add_argument("--echo", default=None, help=argparse.SUPPRESS)  # the ping-pong's echo process
     args = parser.parse_args(argv)
-    if args.echo is not None:
-        return _echo(args.echo)
     if not args.check_seconds > 0.0:
         parser.error(f"--check-seconds must be > 0, got {args.check_seconds}")
     try:

@@ -1,0 +1,311 @@
+"""What ``pantograph_launch --check`` times: the hot path's parts on the thread clock, the executor, DDS.
+
+Costs are thread CPU time (``time.thread_time_ns``), so another process's load does not count as the
+loop's cost; latencies are wall time. The rule that reads them is :mod:`.selfcheck`.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Layouts, in the order of preference at one rate: on 2 cores the composed one is the real-time deployment.
+LAYOUTS = ("composed", "processes")
+
+
+def nominal_id_call_us(seconds: float = 0.3) -> float:
+    """Median thread-CPU time of one nominal inverse-dynamics call [us], over about ``seconds`` at 5 us a call."""
+    from pantograph_control.core.loop_health import measure_nominal_id_call_ns
+
+    return measure_nominal_id_call_ns(max(200, int(seconds / 5e-6))) * 1e-3
+
+
+@dataclass
+class TickCosts:
+    """Thread-CPU per tick [ns] of each part of the loop at one rate (arrays of equal length)."""
+
+    rate_hz: float
+    parts: dict = field(default_factory=dict)  # name -> ndarray [ns]
+    wall_ns: int = 0
+    cpu_ns: int = 0
+    design_delay_periods: dict = field(default_factory=dict)  # layout -> d
+
+    def thread_costs(self, layout: str, executor_ns: float) -> dict:
+        """Per-tick cost [ns] of each loop thread of ``layout`` (``selfcheck.LOOP_THREADS``)."""
+        p = self.parts
+        if layout == "composed":
+            return {"composed": p["physics"] + p["state messages"] + p["control"] + p["command messages"]}
+        return {"plant": p["physics"] + p["state messages"] + p["command parse"] + executor_ns,
+                "controller": p["state parse"] + p["control"] + p["command messages"] + executor_ns}
+
+
+def _document(layout: str, rate_hz: float) -> dict:
+    """config/pantograph.yaml with the layout's real-time overlay at ``rate_hz`` over it, in real time, sine_2."""
+    from pantograph_control.core.config import find_share_file, read_parameter_files
+    from pantograph_control.tools.tuning import overlay_path
+
+    document = read_parameter_files([find_share_file("config/pantograph.yaml"),
+                                     find_share_file(overlay_path(layout, rate_hz))])
+    document["clock_mode"] = "realtime"
+    document.setdefault("trajectory", {})["name"] = "sine_2"
+    return document
+
+
+def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
+    """Run the composed loop's tick at ``rate_hz`` for ``seconds`` of CPU (at most twice that of wall time),
+    timing each part on the thread clock; ``publishers``: :class:`Publishers` (no subscriber)."""
+    import pantograph_control.nodes.conversions as cv
+    from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.setpoint_stream import build_trajectory_config, window_at
+    from pantograph_control.core.settings import Settings
+    from pantograph_sim.plant import Plant
+    from pantograph_sim.plant_loop import check_force_command
+
+    document = _document("composed", rate_hz)
+    settings = Settings.from_document(document, source=f"composed overlay at {rate_hz:g} Hz")
+    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
+    stream = build_trajectory_config(document)
+    period_ns = stream.period_ns
+    decimation = settings.monitor_decimation
+    state_writer, command_writer = cv.JointStateWriter(), cv.JointStateWriter()
+    names = list(state_writer.msg.name)
+    span = stream.point_spacing * (stream.window_points - 1)  # ticks per window
+    parts = {name: [] for name in ("physics", "state messages", "state parse", "control", "command messages",
+                                   "command parse")}
+    clock = time.thread_time_ns
+    with Plant(settings) as plant:
+        plant.reset(stream.trajectory.sample(0.0).q_m)
+        force = np.zeros(3)
+        k = 0
+        next_window = 0
+        wall0, cpu0 = time.perf_counter_ns(), clock()
+        budget_ns = seconds * 1e9  # of CPU; on a loaded machine at most twice that of wall time
+        while (clock() - cpu0 < budget_ns and time.perf_counter_ns() - wall0 < 2 * budget_ns) or k < 20:
+            if k >= next_window:  # the trajectory node's job, on another thread: not timed
+                loop.add_window(window_at(stream, k, 0))
+                next_window = k + span // 2
+            t_ns = (k + 1) * period_ns
+            a = clock()
+            plant.step(force)
+            q, qd = plant.measure()
+            ee = plant.end_effector()
+            b = clock()
+            state = state_writer.state(t_ns, q, qd, force)
+            publishers.state.publish(state)
+            publishers.ee.publish(cv.point_msg(t_ns, ee))
+            c = clock()
+            cv.parse_joint_state(state)
+            d = clock()
+            out = loop.step(t_ns, q, qd)
+            e = clock()
+            force = np.zeros(3) if out is None else out.force_N
+            command = command_writer.command(t_ns, force)
+            publishers.command.publish(command)
+            if out is not None and k % decimation == 0:
+                publishers.desired.publish(cv.point_msg(t_ns, out.E_desired_m))
+                publishers.actual.publish(cv.point_msg(t_ns, out.E_m))
+                publishers.error.publish(cv.vector_msg(t_ns, out.error_m))
+            f = clock()
+            stamp, effort = cv.parse_force_command(command)
+            check_force_command(names, effort)
+            g = clock()
+            for name, ns in zip(parts, (b - a, c - b, d - c, e - d, f - e, g - f)):
+                parts[name].append(ns)
+            k += 1
+        wall_ns, cpu_ns = time.perf_counter_ns() - wall0, clock() - cpu0
+    warm = len(parts["physics"]) // 10  # the first tenth: caches and the controller's start
+    delays = {layout: int(_document(layout, rate_hz)["realtime"]["design_delay_periods"]) for layout in LAYOUTS}
+    return TickCosts(rate_hz, {name: np.asarray(v[warm:], dtype=float) for name, v in parts.items()},
+                     wall_ns, cpu_ns, delays)
+
+
+class Publishers:
+    """The loop's publishers on a private namespace (no subscriber), in their own context."""
+
+    def __init__(self):
+        import rclpy
+        from geometry_msgs.msg import PointStamped, Vector3Stamped
+        from rclpy.context import Context
+        from sensor_msgs.msg import JointState
+
+        from pantograph_control.nodes.qos import topic_qos
+
+        qos = topic_qos("realtime")
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("selfcheck", namespace=f"pantograph_selfcheck_{os.getpid()}",
+                                      context=self.context, start_parameter_services=False)
+        self.state = self.node.create_publisher(JointState, "joint_states", qos.joint_states)
+        self.ee = self.node.create_publisher(PointStamped, "end_effector", qos.end_effector)
+        self.command = self.node.create_publisher(JointState, "force_command", qos.force_command)
+        self.desired = self.node.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
+        self.actual = self.node.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
+        self.error = self.node.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def executor_overhead_us(seconds: float = 1.0) -> float:
+    """Process CPU per tick [us] of an EventsExecutor serving an empty 1 kHz timer and 3 subscriptions.
+
+    The wake-up path each node process pays per tick besides its own work (all threads: the executor's
+    and the middleware's).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import JointState
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("selfcheck_overhead", namespace=f"pantograph_selfcheck_{os.getpid()}", context=context)
+    ticks = [0]
+    try:
+        node.create_timer(0.001, lambda: ticks.__setitem__(0, ticks[0] + 1))
+        for i in range(3):
+            node.create_subscription(JointState, f"overhead_{i}", lambda msg: None, 1)
+        executor = EventsExecutor(context=context)
+        executor.add_node(node)
+        cpu0, end = time.process_time_ns(), time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        cpu = time.process_time_ns() - cpu0
+        executor.shutdown(timeout_sec=1.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return cpu * 1e-3 / max(ticks[0], 1)
+
+
+def run_echo(suffix: str) -> int:
+    """The echo process of :func:`ping_pong_one_way_ms` (``python -m ...selfcheck_timing SUFFIX``): answers each ping."""
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    rclpy.init()
+    node = rclpy.create_node("selfcheck_echo", namespace=f"pantograph_selfcheck_{suffix}")
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    pong = node.create_publisher(JointState, "pong", qos)
+    node.create_subscription(JointState, "ping", pong.publish, qos)
+    print("ready", flush=True)
+    try:  # until the check stops us (SIGTERM)
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+class Echo:
+    """The echo process, started early (its start-up overlaps the in-process timing) and stopped by :meth:`stop`."""
+
+    def __init__(self):
+        self.suffix = str(os.getpid())
+        self.process = subprocess.Popen([sys.executable, "-m", "pantograph_control.tools.selfcheck_timing",
+                                         self.suffix], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                        stderr=subprocess.DEVNULL, start_new_session=True)
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+
+def ping(pub, msg, k: int, sent: dict, executor, timeout_s: float = 0.05) -> None:
+    """Publish ``msg`` stamped ``k`` (``sent[k]``: its send time) and spin ``executor`` until the pong's callback
+    took ``k`` out of ``sent``, or ``timeout_s`` passed."""
+    msg.header.stamp.nanosec = k
+    sent.clear()
+    sent[k] = time.perf_counter_ns()
+    pub.publish(msg)
+    wait = time.monotonic() + timeout_s
+    while k in sent and time.monotonic() < wait:
+        executor.spin_once(timeout_sec=0.01)
+
+
+def ping_pong_one_way_ms(echo: Echo, seconds: float = 1.0, rate_hz: float = 1000.0) -> float | None:
+    """Median one-way DDS latency [ms]: half the round trip of a JointState to the echo process and back.
+
+    Wall time (a latency, not a cost). None when the echo is not matched within ``max(5, 4 seconds)`` s.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("selfcheck_ping", namespace=f"pantograph_selfcheck_{echo.suffix}", context=context)
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(JointState, "ping", qos)
+    sent: dict[int, int] = {}
+    rtt: list[int] = []
+
+    def on_pong(msg):
+        start = sent.pop(msg.header.stamp.nanosec, None)
+        if start is not None:
+            rtt.append(time.perf_counter_ns() - start)
+
+    node.create_subscription(JointState, "pong", on_pong, qos)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + max(5.0, 4.0 * seconds)
+        while (pub.get_subscription_count() == 0 or node.count_publishers("pong") == 0) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        msg = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0])
+        k, warm, end = 0, 5, None
+        while time.monotonic() < deadline and (end is None or time.monotonic() < end):
+            k += 1
+            ping(pub, msg, k, sent, executor)
+            if end is None and len(rtt) >= warm:  # matched both ways: measure from here
+                rtt.clear()
+                end = time.monotonic() + seconds
+            time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return float(np.median(rtt)) * 0.5e-6 if end is not None and rtt else None
+
+
+def fifo_permitted() -> str | None:
+    """None if this user may give a thread SCHED_FIFO (tried on a short-lived thread), else the reason."""
+
+    result: list = []
+
+    def attempt():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            result.append(None)
+        except (OSError, AttributeError) as exc:  # AttributeError: no SCHED_FIFO on this platform
+            result.append(str(exc))
+
+    import threading
+
+    thread = threading.Thread(target=attempt, name="selfcheck fifo probe")  # ends at once: nothing keeps the policy
+    thread.start()
+    thread.join()
+    return result[0]
+
+
+if __name__ == "__main__":
+    sys.exit(run_echo(sys.argv[1]))
