@@ -76,7 +76,7 @@ def _nodes(context, *args, **kwargs):
         nodes.append(Node(executable="pantograph_view", name="view_node", parameters=list(files), **common))
     record = LaunchConfiguration("record").perform(context)
     if record:
-        from pantograph_control.tools.recording import instance_topics, resolve_topics
+        from pantograph_control.tools.recording.topics import instance_topics, resolve_topics
 
         instance = "/" + (namespace or "pantograph")
         topics = resolve_topics(instance_topics(instance)[0], instance)

@@ -177,7 +177,7 @@ def test_recorded_bag_reads_back_with_mcap(tmp_path, publisher_node):
 def test_header_stamp_is_read_from_cdr():
     from rclpy.serialization import serialize_message
 
-    from pantograph_control.tools.recording import header_stamp_ns
+    from pantograph_control.tools.recording.lost import header_stamp_ns
 
     data = serialize_message(_joint_state(3))
     assert header_stamp_ns(data) == 103 * 10**9 + 3000
@@ -191,7 +191,7 @@ def test_recover_unclosed_bag(tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from pantograph_control.tools.recording import recover_bag
+    from pantograph_control.tools.recording.recover import recover_bag
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     writer = Writer(tmp_path / "broken", version=9, storage_plugin=StoragePlugin.MCAP)
@@ -262,7 +262,7 @@ def test_cli_closes_the_bag_on_sigterm(tmp_path):
 
 
 def test_gap_counter_counts_missing_stamps_and_ignores_resends():
-    from pantograph_control.tools.recording import _GapCounter
+    from pantograph_control.tools.recording.lost import _GapCounter
 
     gaps = _GapCounter(period_ns=1_000_000)
     for k in (0, 1, 2, 2, 5, 5, 1, 6, 10):  # 3, 4 and 7, 8, 9 missing; 2, 5 re-sent; 1 late
@@ -278,7 +278,7 @@ def test_gap_counter_counts_missing_stamps_and_ignores_resends():
 
 def test_spacing_count_judges_early_steps_again_on_a_smaller_own_period():
     """The own period is learned: steps of 2 periods before the first 1-period step are gaps after all."""
-    from pantograph_control.tools.recording import _GapCounter
+    from pantograph_control.tools.recording.lost import _GapCounter
 
     gaps = _GapCounter(period_ns=1_000_000)
     for k in (0, 2, 4):
@@ -319,8 +319,8 @@ def _realtime_stamps(seed: int = 7):
 
 def test_recorder_and_report_count_the_same_real_time_losses_and_the_grid_overcounts():
     """One jittered real-time stamp sequence: the recorder's live count equals the report's check and the truth."""
-    from pantograph_control.tools.recording import _GapCounter
-    from pantograph_control.tools.report import check_stamps
+    from pantograph_control.tools.recording.lost import _GapCounter
+    from pantograph_control.tools.report.bag import check_stamps
 
     stamps, truth, period = _realtime_stamps()
     counters = {topic: _GapCounter(period) for topic in stamps}
@@ -339,7 +339,8 @@ def test_recorder_and_report_count_the_same_real_time_losses_and_the_grid_overco
 
 def test_the_recorder_counts_by_the_clock_mode_the_report_reads(tmp_path):
     """The noted clock mode, else the plant's parameter, else a clock topic: one rule for both tools."""
-    from pantograph_control.tools.recording import BagRecorder, run_clock_mode
+    from pantograph_control.tools.recording import BagRecorder
+    from pantograph_control.tools.recording.lost import run_clock_mode
 
     assert run_clock_mode("realtime", "lockstep", {"/clock": 5}) == "realtime"
     assert run_clock_mode(None, "lockstep", {}) == "lockstep"
@@ -357,7 +358,7 @@ def test_lockstep_topics_keep_every_unacknowledged_sample():
     from rclpy.qos import HistoryPolicy, ReliabilityPolicy
 
     from pantograph_control.nodes.qos import topic_qos
-    from pantograph_control.tools.recording import CONTROL_RATE_TOPICS, architecture_subscriptions
+    from pantograph_control.tools.recording.topics import CONTROL_RATE_TOPICS, architecture_subscriptions
 
     known = architecture_subscriptions("lockstep")
     for topic in CONTROL_RATE_TOPICS:
@@ -484,7 +485,8 @@ def test_demo_under_two_busy_loops_loses_nothing(tmp_path):
     import yaml
 
     from pantograph_control.tools import experiment as ex
-    from pantograph_control.tools.report import read_bag, series_metrics, trim
+    from pantograph_control.tools.report.bag import read_bag, trim
+    from pantograph_control.tools.report.series import series_metrics
 
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
@@ -513,7 +515,7 @@ def test_demo_under_two_busy_loops_loses_nothing(tmp_path):
 
 def test_an_instance_in_its_own_namespace_is_recorded_with_its_clock_and_diagnostics():
     """pantograph_launch --namespace arm2 remaps /clock and /diagnostics into /arm2: the recorder follows."""
-    from pantograph_control.tools.recording import architecture_subscriptions, instance_topics, resolve_topics
+    from pantograph_control.tools.recording.topics import architecture_subscriptions, instance_topics, resolve_topics
 
     topics, known = instance_topics("/arm2", architecture_subscriptions("lockstep"))
     assert {"/arm2/clock", "/arm2/diagnostics", "/arm2/joint_states"} <= set(resolve_topics(topics, "/arm2"))

@@ -233,7 +233,7 @@ def test_realtime_decimated_topics_are_checked_on_their_spacing_not_a_grid(tmp_p
 
 
 def test_plot_lines_break_at_a_gap():
-    from pantograph_control.tools.report import _broken
+    from pantograph_control.tools.report.plots import _broken
 
     t = np.array([0.0, 0.001, 0.002, 0.005, 0.006])
     v = np.arange(15.0).reshape(5, 3)
@@ -256,7 +256,7 @@ def test_magnification_follows_the_bags_geometry(tmp_path):
 def test_animation_draws_the_mechanism_frames(tmp_path):
     from PIL import Image
 
-    from pantograph_control.tools.report import animate_run
+    from pantograph_control.tools.report.animation import animate_run
 
     _write_bag(tmp_path / "bag")
     path = animate_run(read_bag(tmp_path / "bag"), tmp_path / "run.gif", max_frames=8)

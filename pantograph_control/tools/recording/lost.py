@@ -195,11 +195,10 @@ class _GapCounter:
 
 
 def _control_period_s(params_file: Path) -> float | None:
-    """``1 / rates.control_hz`` of a parameter file [s], or None if it has none."""
-    from pantograph_control.core.config import read_parameter_file
+    """The control period [s] the nodes run with under ``params_file``, or None if it does not load."""
+    from pantograph_control.core.settings import load_settings
 
     try:
-        rate = read_parameter_file(params_file).get("rates", {}).get("control_hz")
+        return load_settings(params_file).rates.control_period_s
     except Exception:  # an unreadable file is reported when it is copied, not here
         return None
-    return 1.0 / float(rate) if rate else None

@@ -5,7 +5,6 @@ from __future__ import annotations
 import atexit
 import json
 import os
-import queue
 import shutil
 import threading
 import time
@@ -21,13 +20,8 @@ from pantograph_control.tools.recording.lost import (
     run_clock_mode,
 )
 from pantograph_control.tools.recording.parameters import _ParameterLog, _ParameterReader
-from pantograph_control.tools.recording.topics import (
-    ARCHITECTURE_TOPICS,
-    CONTROL_RATE_TOPICS,
-    _reader_qos,
-    resolve_topics,
-)
-from pantograph_control.tools.recording.writer import _message_class, _to_rosbags_qos, bag_writer
+from pantograph_control.tools.recording.topics import ARCHITECTURE_TOPICS, CONTROL_RATE_TOPICS, reader_qos, resolve_topics
+from pantograph_control.tools.recording.writer import WriterThread, _message_class, _to_rosbags_qos
 
 
 class BagRecorder:
@@ -38,49 +32,29 @@ class BagRecorder:
     bag_path : str or Path
         Bag directory to create (must not exist).
     topics : sequence of str, optional
-        Topics to record, relative to ``namespace`` unless absolute. Default:
-        every topic of docs/architecture.md (:data:`ARCHITECTURE_TOPICS`).
-    all_topics : bool
-        Also record every other topic discovered while running.
-    namespace : str
-        Namespace of the relative topic names.
+        Topics to record, relative to ``namespace`` unless absolute (default :data:`ARCHITECTURE_TOPICS`);
+        ``all_topics``: every other topic discovered too.
     params_file : str or Path, optional
-        Parameter file of the run, copied to ``params.yaml`` in the bag; its
-        ``rates.control_hz`` gives ``period_s`` when that is not given.
-    storage : {"mcap", "sqlite3"}
-        rosbag2 storage plugin.
-    stamp : {"receive", "header"}
-        Bag timestamp of each message (see the module docs).
+        Parameter file of the run, copied to ``params.yaml``; its control rate gives ``period_s``.
+    storage, stamp : str
+        ``"mcap"`` or ``"sqlite3"``; the bag time ``"receive"`` or ``"header"`` (module docs).
     discovery_period_s : float
         How often the graph is polled for new topics, publishers and nodes [s].
-    domain_id : int, optional
-        ROS domain of the recorder's context (default: ``$ROS_DOMAIN_ID``).
     depth : int
         History depth of the best-effort subscriptions (reliable ones keep all).
     known_topics : mapping, optional
-        ``{topic: (type_name, QoSProfile)}`` subscribed at :meth:`start`, before
-        any publisher exists (relative names are put under ``namespace``). For
-        runs whose first messages matter (lockstep starts at once): the
-        subscription is matched while the publishers are created, instead of
-        at the next discovery poll. The QoS must be compatible with the
-        publishers' (e.g. ``pantograph_control.nodes.qos.topic_qos``); the
-        offered profiles are then unknown and the requested one is stored.
+        ``{topic: (type_name, QoSProfile)}`` subscribed at :meth:`start`, before any publisher exists,
+        so that a lockstep run's first messages are matched; the QoS must suit the publishers'.
     custom_data : mapping, optional
-        Extra ``custom_data`` entries of ``metadata.yaml`` (strings). Its
-        ``pantograph.clock_mode`` (``lockstep`` or ``realtime``) also chooses how
-        lost samples are counted (:meth:`clock_mode`).
+        Extra ``custom_data`` of ``metadata.yaml``; its ``pantograph.clock_mode`` also chooses how lost
+        samples are counted (:meth:`clock_mode`).
     period_s : float, optional
         Control period [s] of :data:`CONTROL_RATE_TOPICS`, to count lost samples.
     parameter_timeout_s, parameter_attempts : float, int
-        Each node's parameter services are asked ``parameter_attempts`` times,
-        each time waiting up to ``parameter_timeout_s`` [s] for an answer.
+        Each node's parameter services are asked up to ``parameter_attempts`` times [s each].
 
-    Notes
-    -----
-    Its rclpy context is private, so it can run beside other nodes of the same
-    process (the experiment, a test) without touching their context. The spin
-    thread only queues messages; the writer thread writes them; :meth:`stop`
-    drains the queue and joins both before the bag is closed.
+    Its rclpy context is private (it runs beside other nodes of the process); the spin thread only
+    queues messages, the writer thread writes them, :meth:`stop` drains and joins both.
     """
 
     def __init__(
@@ -126,10 +100,8 @@ class BagRecorder:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._writer_thread: threading.Thread | None = None
         self._parameter_thread: threading.Thread | None = None
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._writer_ready = threading.Event()
+        self._writer: WriterThread | None = None
         self._writing = False
         self._typestore = None
         self._context = None
@@ -162,12 +134,9 @@ class BagRecorder:
         if self.period_s is not None:
             custom["pantograph.control_period_s"] = repr(float(self.period_s))
         custom.update({str(k): str(v) for k, v in self.custom_data.items()})
-        self._writer_thread = threading.Thread(target=self._write_loop, args=(custom,),
-                                               name="pantograph_recorder_writer", daemon=True)
-        self._writer_thread.start()
-        self._writer_ready.wait()
-        if self._error is not None:
-            raise RuntimeError(f"cannot open the bag {self.bag_path}: {self._error}") from self._error
+        self._writer = WriterThread(self.bag_path, self.storage, self._typestore, custom)
+        if self._writer.error is not None:
+            raise RuntimeError(f"cannot open the bag {self.bag_path}: {self._writer.error}") from self._writer.error
         self._writing = True
         atexit.register(self.stop)
 
@@ -176,10 +145,8 @@ class BagRecorder:
         # No signal handlers of rclpy's own: they would shut down every context of the
         # process on SIGINT; the CLI (or the embedding program) decides when to stop.
         rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
-        self._node = rclpy.create_node(
-            "pantograph_recorder", context=self._context, enable_rosout=False,
-            start_parameter_services=False,
-        )
+        self._node = rclpy.create_node("pantograph_recorder", context=self._context, enable_rosout=False,
+                                       start_parameter_services=False)
         self._executor = _make_executor(self._context)
         self._executor.add_node(self._node)
         for topic, (type_name, qos) in self.known_topics.items():
@@ -204,10 +171,8 @@ class BagRecorder:
     def _drain(self, empty_spins: int = 5, max_s: float = 2.0) -> None:
         """Take what the middleware already holds for the recorder before its subscriptions go.
 
-        A reliable publisher counts a message as delivered once the reader's queue has it, before the
-        spin thread took it: on a loaded machine several can wait there when the stop comes. The queue
-        is empty after ``empty_spins`` spins in a row took nothing (each waits at most 10 ms); at most
-        ``max_s`` [s].
+        A reliable publisher counts a message delivered once the reader's queue has it: several can wait
+        there at the stop. Empty after ``empty_spins`` spins in a row took nothing; at most ``max_s`` [s].
         """
         if self._executor is None or self._error is not None or self._thread is None or self._thread.is_alive():
             return
@@ -216,38 +181,6 @@ class BagRecorder:
             self._executor.spin_once(timeout_sec=0.01)
             now = self.message_count()
             empty, taken = (0, now) if now != taken else (empty + 1, taken)
-
-    def _write_loop(self, custom: dict) -> None:
-        """The writer thread: open the bag, apply queued operations in order, close it."""
-        try:
-            writer = bag_writer(self.bag_path, self.storage)
-            writer.open()
-            for key, value in custom.items():
-                writer.set_custom_data(key, value)
-        except BaseException as exc:
-            self._error = exc
-            self._writer_ready.set()
-            return
-        self._writer_ready.set()
-        connections = {}
-        try:
-            while True:
-                operation = self._queue.get()
-                if operation[0] == "message":
-                    _, topic, stamp, data = operation
-                    writer.write(connections[topic], stamp, data)
-                elif operation[0] == "connection":
-                    _, topic, type_name, offered = operation
-                    connections[topic] = writer.add_connection(
-                        topic, type_name, typestore=self._typestore, offered_qos_profiles=offered)
-                elif operation[0] == "close":
-                    for key, value in operation[1].items():
-                        writer.set_custom_data(key, value)
-                    break
-        except BaseException as exc:
-            self._error = exc
-        finally:
-            writer.close()
 
     def wait_for_topics(self, topics: Sequence[str] | None = None, timeout_s: float = 10.0) -> bool:
         """Block until ``topics`` (default: all requested) are subscribed; False on timeout."""
@@ -268,12 +201,7 @@ class BagRecorder:
             return self._counts.get(topic, 0)
 
     def clock_mode(self) -> str:
-        """``lockstep`` or ``realtime``: the rule lost samples are counted by (:func:`run_clock_mode`).
-
-        From ``custom_data`` ``pantograph.clock_mode``, else the plant's ``clock_mode``
-        parameter as recorded, else whether a clock topic has messages: what the
-        report decides from the same bag.
-        """
+        """``lockstep`` or ``realtime``: the rule lost samples are counted by (:func:`.lost.run_clock_mode`)."""
         nodes = self._parameters.at_start | self._parameters.at_end
         plant = next((values for name, values in nodes.items() if name.endswith("plant_node")), {})
         with self._lock:
@@ -281,21 +209,14 @@ class BagRecorder:
         return run_clock_mode(self.custom_data.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)
 
     def lost_counts(self) -> dict[str, int]:
-        """Samples lost so far per control-rate topic (gaps in the header stamps, by :meth:`clock_mode`'s rule).
-
-        In real time a count may still change when a topic's first step shorter
-        than any before arrives (its own period is then smaller); :meth:`stop`'s is final.
-        """
+        """Samples lost so far per control-rate topic (gaps in the header stamps, by :meth:`clock_mode`'s rule);
+        :meth:`stop`'s count is final."""
         mode = self.clock_mode()
         with self._lock:
             return {topic: gaps.lost(mode) for topic, gaps in self._gaps.items()}
 
     def matched_publishers(self, topic: str) -> int:
-        """Publishers currently matched with our subscription of ``topic`` (absolute name).
-
-        A publisher that is matched delivers what it publishes from then on: wait
-        for it before starting a source whose first messages must be recorded.
-        """
+        """Publishers matched with our subscription of ``topic`` (absolute name): they deliver from then on."""
         with self._lock:
             return self._matched.get(topic, 0)
 
@@ -309,12 +230,8 @@ class BagRecorder:
         return False
 
     def snapshot_parameters(self, timeout_s: float | None = None) -> dict:
-        """Ask every node in the graph for its parameters now: the ``at_end`` record.
-
-        Call it while the recorded nodes are still running (:meth:`stop` does it
-        too when it was not done, but by then the nodes may be gone). Returns
-        ``{node: {name: value}}`` of the nodes that answered.
-        """
+        """Ask every node in the graph for its parameters now (the ``at_end`` record), while they still run;
+        ``{node: {name: value}}`` of the nodes that answered."""
         if self._node is None or self._stop.is_set():
             return dict(self._parameters.at_end)
         self._parameters.at_end_taken = True
@@ -365,13 +282,10 @@ class BagRecorder:
             lost = self.lost_counts()
             with self._lock:
                 self._writing = False
-            if self._writer_thread is not None and self._writer_thread.is_alive():
-                custom = {}
-                if self.period_s is not None:
-                    custom = {"pantograph.lost_messages": json.dumps(lost, sort_keys=True),
-                              "pantograph.lost_total": str(sum(lost.values()))}
-                self._queue.put(("close", custom))
-                self._writer_thread.join()
+            if self._writer is not None:
+                self._writer.close({} if self.period_s is None else {
+                    "pantograph.lost_messages": json.dumps(lost, sort_keys=True),
+                    "pantograph.lost_total": str(sum(lost.values()))})
             self._write_side_files()
         missing = [t for t in self.topics if self._counts.get(t, 0) == 0]
         self.stats = RecorderStats(
@@ -382,8 +296,9 @@ class BagRecorder:
             lost_counts=lost,
             clock_mode=mode if self.period_s is not None else None,
         )
-        if self._error is not None:
-            raise RuntimeError(f"recorder thread failed: {self._error!r}") from self._error
+        error = self._error or (self._writer.error if self._writer is not None else None)
+        if error is not None:
+            raise RuntimeError(f"recorder thread failed: {error!r}") from error
         return self.stats
 
     def __enter__(self) -> "BagRecorder":
@@ -407,8 +322,6 @@ class BagRecorder:
             self._subscribe(topic, types)
 
     def _subscribe(self, topic: str, types: list[str], qos=None) -> None:
-        from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-
         if len(types) != 1:
             self._skipped[topic] = f"{len(types)} types on one topic: {types}"
             return
@@ -421,20 +334,13 @@ class BagRecorder:
         except (ImportError, AttributeError, ValueError) as exc:
             self._skipped[topic] = f"cannot import {type_name}: {exc}"
             return
-        if qos is None:
-            publishers = self._node.get_publishers_info_by_topic(topic)
-            if not publishers:
-                return  # listed by a subscriber only: wait until someone publishes
-            offered = [info.qos_profile for info in publishers]
-            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
-            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-        else:
-            offered = [qos]
-            reliable = qos.reliability == ReliabilityPolicy.RELIABLE
-            latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
-        request = _reader_qos(reliable, latched, self.depth)
+        offered = [qos] if qos is not None else [info.qos_profile for info in
+                                                 self._node.get_publishers_info_by_topic(topic)]
+        if not offered:
+            return  # listed by a subscriber only: wait until someone publishes
+        request = reader_qos(offered, self.depth)
         with self._lock:
-            self._queue.put(("connection", topic, type_name, [_to_rosbags_qos(q) for q in offered]))
+            self._writer.connection(topic, type_name, [_to_rosbags_qos(q) for q in offered])
             self._counts.setdefault(topic, 0)
             if self.period_s is not None and topic in self.periodic_topics:
                 self._gaps[topic] = _GapCounter(round(self.period_s * 1e9))
@@ -450,7 +356,7 @@ class BagRecorder:
             with self._lock:
                 if not self._writing:
                     return
-                self._queue.put(("message", topic, stamp, data))
+                self._writer.message(topic, stamp, data)
                 self._counts[topic] += 1
                 if header is not None:
                     self._latest_stamp[topic] = max(header, self._latest_stamp.get(topic, header))
@@ -511,9 +417,8 @@ class BagRecorder:
 
 
 def _make_executor(context):
-    """rclpy's C++ EventsExecutor when available (several times less overhead per message,
-    so fewer lockstep samples overwritten in a KEEP_LAST writer's history before we take
-    them), else the SingleThreadedExecutor. ``$PANTOGRAPH_RECORDER_EXECUTOR=single`` forces the latter."""
+    """rclpy's C++ EventsExecutor when available (less overhead per message), else the
+    SingleThreadedExecutor (forced by ``$PANTOGRAPH_RECORDER_EXECUTOR=single``)."""
     from rclpy.executors import SingleThreadedExecutor
 
     if os.environ.get("PANTOGRAPH_RECORDER_EXECUTOR", "events") != "single":

@@ -58,10 +58,16 @@ def resolve_topics(topics: Iterable[str], namespace: str = "/pantograph") -> lis
     return resolved
 
 
-def _reader_qos(reliable: bool, latched: bool, depth: int):
-    """The recorder's request: reliable keeps all (nothing dropped before the callback), best effort ``depth``."""
+def reader_qos(offered: list, depth: int):
+    """The recorder's request for publishers offering ``offered`` (rosbag2's adaptation, module docs).
+
+    Reliable, keep all (nothing dropped before the callback) if every publisher offers reliable, else
+    best effort, depth ``depth``; transient local if every publisher offers it.
+    """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+    reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
         depth=depth,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import functools
 import importlib
+import queue
+import threading
 from pathlib import Path
 
 
@@ -90,3 +92,63 @@ def _bag_writer_class():
             self.metapath.write_text(_with_distro(self.metapath.read_text("utf8")), "utf8")
 
     return _BagWriter
+
+
+class WriterThread:
+    """The thread that owns a bag writer from open to close (sqlite3 objects must stay in the thread that
+    made them): it applies the queued connections and messages in order, then closes the bag.
+
+    ``custom`` is written into ``custom_data`` at the open; ``error`` holds what failed, if anything.
+    """
+
+    def __init__(self, path, storage: str, typestore, custom: dict):
+        self.error: BaseException | None = None
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(path, storage, typestore, custom),
+                                        name="pantograph_recorder_writer", daemon=True)
+        self._thread.start()
+        self._ready.wait()
+
+    def connection(self, topic: str, type_name: str, offered: list) -> None:
+        self._queue.put(("connection", topic, type_name, offered))
+
+    def message(self, topic: str, stamp_ns: int, data) -> None:
+        self._queue.put(("message", topic, stamp_ns, data))
+
+    def close(self, custom: dict) -> None:
+        """Write ``custom`` into ``custom_data``, close the bag and join the thread."""
+        if self._thread.is_alive():
+            self._queue.put(("close", custom))
+            self._thread.join()
+
+    def _run(self, path, storage, typestore, custom) -> None:
+        try:
+            writer = bag_writer(path, storage)
+            writer.open()
+            for key, value in custom.items():
+                writer.set_custom_data(key, value)
+        except BaseException as exc:
+            self.error = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        connections = {}
+        try:
+            while True:
+                operation = self._queue.get()
+                if operation[0] == "message":
+                    _, topic, stamp, data = operation
+                    writer.write(connections[topic], stamp, data)
+                elif operation[0] == "connection":
+                    _, topic, type_name, offered = operation
+                    connections[topic] = writer.add_connection(topic, type_name, typestore=typestore,
+                                                               offered_qos_profiles=offered)
+                else:  # close
+                    for key, value in operation[1].items():
+                        writer.set_custom_data(key, value)
+                    break
+        except BaseException as exc:
+            self.error = exc
+        finally:
+            writer.close()

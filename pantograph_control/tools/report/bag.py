@@ -61,7 +61,7 @@ def _bag_metadata(bag: Path) -> dict:
 
 def _clock_mode(facts: dict, counts: dict) -> str:
     """``lockstep`` or ``realtime``: the recorder's note, else the plant's parameters, else a clock topic."""
-    from pantograph_control.tools.recording import run_clock_mode
+    from pantograph_control.tools.recording.lost import run_clock_mode
 
     return run_clock_mode(facts["custom_data"].get("pantograph.clock_mode"),
                           facts["plant_parameters"].get("clock_mode"), counts)
@@ -71,20 +71,13 @@ def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
                  clock_mode: str = "lockstep") -> tuple[list, int, int]:
     """Check control-rate topics' stamps against their period over the run's common span.
 
-    The run spans from the first stamp of any checked topic to the earliest last
-    stamp (a recording stops each topic at a slightly different step). Each
-    topic's own period is its smallest step as a whole number of control periods
-    (``monitor_decimation``: :func:`~pantograph_control.tools.recording.own_period_ns`).
-    In lockstep a topic published every control period is checked on the grid
-    from the span's start, one published every ``n``-th period on its own grid
-    from its first stamp: every instant is published, so a stamp off the grid or
-    a grid point without one is wrong. In real time the controller skips states,
-    so a decimated topic's stamps drift off any grid: its gaps are the steps
-    longer than ``GAP_SPACING`` own periods
-    (:func:`~pantograph_control.tools.recording.spacing_gaps`).
+    The span runs from the first stamp of any topic to the earliest last one. Each topic's own period is
+    its smallest step in whole control periods (:func:`.lost.own_period_ns`). In lockstep every instant is
+    published: a stamp off the topic's grid or a grid point without one is wrong. In real time skipped
+    states shift a decimated topic off any grid: its gaps are the long steps (:func:`.lost.spacing_gaps`).
     Returns the :class:`TopicCheck` per topic and the span's first and last stamps [ns].
     """
-    from pantograph_control.tools.recording import spacing_gaps
+    from pantograph_control.tools.recording.lost import spacing_gaps
 
     start = min(int(s.min()) for s in stamps_by_topic.values())
     end = min(int(s.max()) for s in stamps_by_topic.values())
@@ -106,7 +99,7 @@ def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
 
 def _own_period(stamps: np.ndarray, period_ns: int) -> int:
     """A stream's own period [ns] from its smallest step (the control period if it has one stamp)."""
-    from pantograph_control.tools.recording import own_period_ns
+    from pantograph_control.tools.recording.lost import own_period_ns
 
     steps = np.diff(stamps)
     return own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
@@ -127,39 +120,10 @@ def _runs(grid: np.ndarray, missing: np.ndarray) -> list:
     return [(int(grid[a]), int(grid[b - 1])) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
 
 
-def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
-             t0_ns: int | None = None, allow_gaps: bool | None = None) -> RunSeries:
-    """Read one bag into a :class:`RunSeries`, its stamps checked against the control period.
-
-    Parameters
-    ----------
-    bag : path
-        Bag directory (or storage file).
-    namespace : str
-        Namespace of the required topics.
-    label : str, optional
-        Run label (default: the bag's name).
-    t0_ns : int, optional
-        Time origin [ns] (default: the run's first sample). A run in lockstep
-        starts at simulated time 0: pass 0 to keep its own time axis.
-    allow_gaps : bool, optional
-        Accept samples missing from the control-period grid (they are left out
-        and flagged, never interpolated). Default: accepted in real time,
-        refused in lockstep, where every sample is published reliably and a gap
-        means the record is wrong.
-
-    Raises
-    ------
-    ReportError
-        If a required topic is missing (the message names the missing topics
-        and lists what the bag holds) or holds no messages, or if a lockstep bag
-        has gaps (the message names the topics, how many samples and where).
-    """
+def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
+    """``(wanted {key: topic}, message counts by topic, {key: [(stamp, receive time, xyz)]})`` of a bag."""
     from rosbags.highlevel import AnyReader
 
-    bag = Path(bag)
-    if not bag.exists():
-        raise ReportError(f"{bag}: no such bag")
     wanted = {name: _resolve(namespace, name) for name in REQUIRED_TOPICS}
     try:
         reader_cm = AnyReader([bag])
@@ -171,17 +135,7 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
         counts: dict[str, int] = {}
         for c in reader.connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-        missing = [topic for topic in wanted.values() if counts.get(topic, 0) == 0]
-        if missing:
-            listing = ", ".join(f"{t} ({found[t]}, {counts[t]} msgs)" for t in sorted(found)) or "nothing"
-            # The namespace(s) under which the bag does hold the state topic: what --namespace should say.
-            suffix = "/" + REQUIRED_TOPICS[0]
-            others = sorted({t[: -len(suffix)] or "/" for t in found if t.endswith(suffix)} - {namespace})
-            hint = f" (recorded under another namespace? try --namespace {others[0]})" if others else ""
-            raise ReportError(
-                f"{bag}: missing topic(s) {', '.join(missing)} (absent or empty){hint}; "
-                f"the report needs {', '.join(wanted.values())}; the bag holds: {listing}"
-            )
+        _check_required(bag, namespace, wanted, found, counts)
         true_topic = _resolve(namespace, TRUE_END_EFFECTOR_TOPIC)
         if counts.get(true_topic, 0):
             wanted[TRUE_END_EFFECTOR_TOPIC] = true_topic
@@ -202,85 +156,122 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
             data[key].append((_stamp_ns(msg), log_ns, value))
     finally:
         reader_cm.__exit__(None, None, None)
+    return wanted, counts, data
 
+
+def _check_required(bag: Path, namespace: str, wanted: dict, found: dict, counts: dict) -> None:
+    """A ReportError naming the required topics absent or empty, what the bag holds and a namespace hint."""
+    missing = [topic for topic in wanted.values() if counts.get(topic, 0) == 0]
+    if not missing:
+        return
+    listing = ", ".join(f"{t} ({found[t]}, {counts[t]} msgs)" for t in sorted(found)) or "nothing"
+    # The namespace(s) under which the bag does hold the state topic: what --namespace should say.
+    suffix = "/" + REQUIRED_TOPICS[0]
+    others = sorted({t[: -len(suffix)] or "/" for t in found if t.endswith(suffix)} - {namespace})
+    hint = f" (recorded under another namespace? try --namespace {others[0]})" if others else ""
+    raise ReportError(
+        f"{bag}: missing topic(s) {', '.join(missing)} (absent or empty){hint}; "
+        f"the report needs {', '.join(wanted.values())}; the bag holds: {listing}"
+    )
+
+
+def _refuse_gaps(bag: Path, faulty: list, period_ns: int, first_ns: int) -> None:
+    raise ReportError(
+        f"{bag}: a lockstep bag must hold every control period, but "
+        + "; ".join(f"{c.topic} misses {c.missing} of {c.expected} samples"
+                    + (f" and has {c.off_grid} stamps off the {period_ns} ns grid" if c.off_grid else "")
+                    + (f" (first gap at t = {(c.gaps_s[0][0] - first_ns) * 1e-9:.4f} s)" if c.gaps_s else "")
+                    for c in faulty)
+        + ". The recording lost messages: record again (pantograph_record --clock-mode lockstep subscribes "
+          "before the nodes start); --allow-gaps reports it anyway with the gaps flagged.")
+
+
+def _join(bag: Path, series: dict, wanted: dict, joined: tuple, counts: dict, rates: Rates, clock_mode: str,
+          allow_gaps: bool | None) -> tuple[list, np.ndarray, list, float]:
+    """``(checks, the stamps present on every joined topic, gaps [ns], own period [s])`` of header-stamped series."""
+    from pantograph_control.tools.recording.lost import spacing_gaps
+
+    period_ns = int(round(rates.control_period_s * 1e9))
+    checks, first_ns, last_ns = check_stamps({wanted[k]: series[k][0] for k in series}, counts, period_ns,
+                                             clock_mode)
+    faulty = [c for c in checks if c.missing or c.off_grid]
+    if faulty and not (clock_mode != "lockstep" if allow_gaps is None else allow_gaps):
+        _refuse_gaps(bag, faulty, period_ns, first_ns)
+    common = series[joined[0]][0]
+    for key in joined[1:]:
+        common = np.intersect1d(common, series[key][0])
+    common = common[(common >= first_ns) & (common <= last_ns)]
+    gaps_ns, own_period_s = [], rates.control_period_s
+    if len(common) and clock_mode == "lockstep":  # the joined series' own grid (every n-th period if decimated)
+        grid, _ = _grid(common, first_ns, last_ns, period_ns)
+        gaps_ns = _runs(grid, ~np.isin(grid, common))
+        own_period_s = float(grid[1] - grid[0]) * 1e-9 if len(grid) > 1 else own_period_s
+    elif len(common):  # real time: the joined stamps' spacing against their own period
+        own_ns = _own_period(common, period_ns)
+        gaps_ns, _ = spacing_gaps(common, own_ns)
+        own_period_s = own_ns * 1e-9
+    return checks, common, gaps_ns, own_period_s
+
+
+def _run_sections(parameters: dict) -> tuple[Geometry, ActuatorLimits, Rates]:
+    """The run's geometry, force limits and rates from its parameters (the defaults if they do not parse)."""
+    try:
+        return (mapping_to_dataclass(Geometry, parameters.get("geometry", {}), "geometry"),
+                mapping_to_dataclass(ActuatorLimits, parameters.get("actuators", {}), "actuators"),
+                mapping_to_dataclass(Rates, parameters.get("rates", {}), "rates"))
+    except Exception:
+        return Geometry(), ActuatorLimits(), Rates()
+
+
+def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
+             t0_ns: int | None = None, allow_gaps: bool | None = None) -> RunSeries:
+    """Read one bag into a :class:`RunSeries`, its stamps checked against the control period.
+
+    ``t0_ns``: the time origin [ns] (default the run's first sample; 0 keeps a lockstep run's own time).
+    ``allow_gaps``: accept samples missing from the control-period grid (left out and flagged, never
+    interpolated); default: accepted in real time, refused in lockstep.
+
+    Raises
+    ------
+    ReportError
+        A required topic missing or empty (naming it and what the bag holds), or a lockstep bag with gaps.
+    """
+    bag = Path(bag)
+    if not bag.exists():
+        raise ReportError(f"{bag}: no such bag")
+    wanted, counts, data = _read_messages(bag, namespace)
     use_header = any(stamp != 0 for stamp, _, _ in data["tracking_error"])
-    index = 0 if use_header else 1
-    series = {key: _by_stamp(rows, index) for key, rows in data.items()}
+    series = {key: _by_stamp(rows, 0 if use_header else 1) for key, rows in data.items()}
     parameters = _bag_parameters(bag)
     facts = _bag_metadata(bag)
-    try:
-        geometry = mapping_to_dataclass(Geometry, parameters.get("geometry", {}), "geometry")
-        limits = mapping_to_dataclass(ActuatorLimits, parameters.get("actuators", {}), "actuators")
-        rates = mapping_to_dataclass(Rates, parameters.get("rates", {}), "rates")
-    except Exception:
-        geometry, limits, rates = Geometry(), ActuatorLimits(), Rates()
-    period_ns = int(round(rates.control_period_s * 1e9))
+    geometry, limits, rates = _run_sections(parameters)
     clock_mode = _clock_mode(facts, counts)
     error_against = "controller actual_end_effector (measured sliders)"
     actual_key = "actual_end_effector"
     if TRUE_END_EFFECTOR_TOPIC in series:
         actual_key = TRUE_END_EFFECTOR_TOPIC
         error_against = f"plant {TRUE_END_EFFECTOR_TOPIC} (simulated, noise-free)"
-
-    checks, gaps_ns, own_period_s = [], [], rates.control_period_s
     joined = ("desired_end_effector", actual_key, "force_command")
     if use_header:
-        checks, first_ns, last_ns = check_stamps({wanted[k]: series[k][0] for k in series}, counts, period_ns,
-                                                 clock_mode)
-        if allow_gaps is None:
-            allow_gaps = clock_mode != "lockstep"
-        faulty = [c for c in checks if c.missing or c.off_grid]
-        if faulty and not allow_gaps:
-            raise ReportError(
-                f"{bag}: a lockstep bag must hold every control period, but "
-                + "; ".join(f"{c.topic} misses {c.missing} of {c.expected} samples"
-                            + (f" and has {c.off_grid} stamps off the {period_ns} ns grid" if c.off_grid else "")
-                            + (f" (first gap at t = {(c.gaps_s[0][0] - first_ns) * 1e-9:.4f} s)" if c.gaps_s else "")
-                            for c in faulty)
-                + ". The recording lost messages: record again (pantograph_record --clock-mode lockstep subscribes "
-                  "before the nodes start); --allow-gaps reports it anyway with the gaps flagged.")
-        # The run's samples: stamps present on every joined topic, inside the common span.
-        common = series[joined[0]][0]
-        for key in joined[1:]:
-            common = np.intersect1d(common, series[key][0])
-        common = common[(common >= first_ns) & (common <= last_ns)]
-        if len(common) and clock_mode == "lockstep":  # the joined series' own grid (every n-th period if decimated)
-            grid, _ = _grid(common, first_ns, last_ns, period_ns)
-            gaps_ns = _runs(grid, ~np.isin(grid, common))
-            own_period_s = float(grid[1] - grid[0]) * 1e-9 if len(grid) > 1 else own_period_s
-        elif len(common):  # real time: the joined stamps' spacing against their own period
-            from pantograph_control.tools.recording import spacing_gaps
-
-            own_ns = _own_period(common, period_ns)
-            gaps_ns, _ = spacing_gaps(common, own_ns)
-            own_period_s = own_ns * 1e-9
+        checks, common, gaps_ns, own_period_s = _join(bag, series, wanted, joined, counts, rates, clock_mode,
+                                                      allow_gaps)
     else:  # no header stamps: receive times cannot be joined exactly; the error topic's own samples
-        common = series["tracking_error"][0]
+        checks, common, gaps_ns, own_period_s = [], series["tracking_error"][0], [], rates.control_period_s
     if len(common) == 0:
         raise ReportError(f"{bag}: no instant has a sample on every one of {', '.join(wanted[k] for k in joined)}")
     desired = _at(series["desired_end_effector"], common)
     actual = _at(series[actual_key], common)
-    force = _at(series["force_command"], common)
     t0 = int(common[0]) if t0_ns is None else int(t0_ns)
     rel = lambda ns: (np.asarray(ns, dtype=np.int64) - t0) * 1e-9  # noqa: E731
+    spans = lambda gaps: [(float(rel(a)), float(rel(b))) for a, b in gaps]  # noqa: E731
     t_q, q = series["joint_states"]
     lost_by_recorder = facts["custom_data"].get("pantograph.lost_total")
     return RunSeries(
-        label=label or bag.name,
-        t_s=rel(common),
-        ee_desired_m=desired,
-        ee_actual_m=actual,
-        ee_error_m=desired - actual,
-        force_t_s=rel(common),
-        force_N=force,
-        geometry=geometry,
-        force_limit_N=tuple(limits.force_limit_N),
-        joint_t_s=rel(t_q),
-        joint_q_m=q,
-        period_s=own_period_s,
-        gaps_s=[(float(rel(a)), float(rel(b))) for a, b in gaps_ns],
-        checks=[TopicCheck(c.topic, c.messages, c.samples, c.expected,
-                           [(float(rel(a)), float(rel(b))) for a, b in c.gaps_s], c.off_grid) for c in checks],
+        label=label or bag.name, t_s=rel(common), ee_desired_m=desired, ee_actual_m=actual,
+        ee_error_m=desired - actual, force_t_s=rel(common), force_N=_at(series["force_command"], common),
+        geometry=geometry, force_limit_N=tuple(limits.force_limit_N), joint_t_s=rel(t_q), joint_q_m=q,
+        period_s=own_period_s, gaps_s=spans(gaps_ns),
+        checks=[TopicCheck(c.topic, c.messages, c.samples, c.expected, spans(c.gaps_s), c.off_grid) for c in checks],
         info={"bag": str(bag), "message_counts": {k: len(v) for k, v in data.items()},
               "time_base": "header.stamp" if use_header else "bag receive time",
               "error_against": error_against, "clock_mode": clock_mode,

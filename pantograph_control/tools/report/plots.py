@@ -23,7 +23,7 @@ def _broken(t: np.ndarray, values: np.ndarray, period_s: float) -> tuple[np.ndar
     """``(t, values)`` with a NaN row wherever samples are missing, so a plotted line breaks there."""
     if len(t) < 2:
         return t, values
-    from pantograph_control.tools.recording import GAP_SPACING
+    from pantograph_control.tools.recording.lost import GAP_SPACING
 
     cut = np.flatnonzero(np.diff(t) > GAP_SPACING * period_s) + 1
     nan = np.full((len(cut),) + values.shape[1:], np.nan)
