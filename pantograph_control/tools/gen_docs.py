@@ -15,9 +15,8 @@ import re
 import sys
 from pathlib import Path
 
-from pantograph_control.core.config import read_parameter_file
 from pantograph_control.core.schema import ALL_NODES, ParameterSpec, parameter_specs
-from pantograph_control.core.settings import Settings
+from pantograph_control.core.settings import Settings, load_settings
 
 __all__ = ["markdown_table", "render", "main"]
 
@@ -78,7 +77,7 @@ def main(argv=None) -> int:
     parser.add_argument("--config", type=Path, default=None, help="parameter file of the defaults")
     parser.add_argument("--check", action="store_true", help="exit 1 if the file is not current")
     args = parser.parse_args(argv)
-    settings = Settings.from_document(read_parameter_file(args.config))
+    settings = load_settings(args.config)
     text = args.docs.read_text(encoding="utf-8")
     new = render(text, settings)
     if args.check:

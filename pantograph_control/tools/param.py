@@ -121,10 +121,8 @@ def _run(args, client: _Client, out) -> int:
             nested = nest({name: _plain(value) for name, value in client.values(names).items()})
             print(yaml.safe_dump({client.target: {"ros__parameters": nested}}, sort_keys=False), end="", file=out)
             return 0
-        from rclpy.parameter import Parameter as P
-
         for d in client.call(client.client.describe_parameters(names)).descriptors:
-            kind = P.Type(d.type).name.lower()
+            kind = Parameter.Type(d.type).name.lower()
             print(f"{d.name}  ({kind}{', read-only' if d.read_only else ''})"
                   + (f"  {d.description}" if d.description else ""), file=out)
         return 0

@@ -9,7 +9,7 @@ rate, each loop thread's CPU per tick has a median below :data:`HOLD_FRACTION` a
 within :data:`HOLD_FRACTION`), and for three processes the round trip (two DDS hops and the
 controller's tick) is within the delay the rate's gains are designed for. The first that holds, in
 the order composed 1 kHz, three processes 1 kHz, composed 500 Hz, ..., is the verdict, with the command
-to run; the table says how far each row is from issue 17's budget (:data:`BUDGET_FRACTION`,
+to run; the table says how far each row is from a good machine's budget (:data:`BUDGET_FRACTION`,
 :data:`BUDGET_ID_CALLS`).
 
 Exit code (:func:`main`): 0 when some layout holds 1 kHz, 1 when none does, 2 when the check failed.
@@ -45,7 +45,7 @@ HOLD_FRACTION = 0.5
 TAIL_FRACTION = 1.0
 #: "A core free": the share of the wall time the check's thread got while it timed the ticks.
 MIN_CORE_SHARE = 0.8
-#: Issue 17's budget of the composed tick on a good machine: a fraction of the period, and in ID calls.
+#: The budget of the composed tick on a good machine: a fraction of the period, and in ID calls.
 BUDGET_FRACTION = 0.2
 BUDGET_ID_CALLS = 35.0
 #: Control rates tried, fastest first; each has an overlay per layout (tools.tuning --control-hz).

@@ -27,10 +27,6 @@ REQUIRED_TOPICS = (
 TRUE_END_EFFECTOR_TOPIC = "end_effector"
 
 
-#: Topics stamped once per control period, checked for gaps (relative to the namespace).
-PERIODIC_TOPICS = (*REQUIRED_TOPICS, TRUE_END_EFFECTOR_TOPIC)
-
-
 AXES = "xyz"
 
 

@@ -91,36 +91,24 @@ class TuningReport:
     Attributes
     ----------
     settings : ControllerSettings
-        Gains of the three controllers (same IPID part, NRIC ``wN = w``).
+        Gains of every registered controller (same IPID part).
     sliding_pole_rad_s, error_pole_rad_s : float
         Design ``p`` and ``w`` [rad/s] (rounded down from the active bound).
-    effective_mass_kg : 3-tuple
-        ``m_eff`` [kg] given to ``choi_gains`` (rounded down).
-    exact_effective_mass_kg : 3-tuple
-        ``m / lam`` before rounding [kg].
-    mass_shape_kg : 3-tuple
-        ``max M_ii`` over the poses [kg].
+    effective_mass_kg, exact_effective_mass_kg, mass_shape_kg : 3-tuples
+        ``m_eff`` given to ``choi_gains`` (rounded down), ``m / lam`` before rounding, ``max M_ii`` [kg].
     mode_scale : float
-        ``lam = max lambda_max(M^-1 diag(m))`` [-].
-    worst_pose_m : 3-tuple
-        Pose of the fastest mode [m].
+        ``lam = max lambda_max(M^-1 diag(m))`` [-]; ``worst_pose_m`` the pose of the fastest mode [m].
     bounds_rad_s : dict
-        ``{'sampling': p_b, 'force': p_c, 'noise': p_d}`` [rad/s].
-    active : str
-        Name of the smallest bound.
+        ``{'sampling': p_b, 'force': p_c, 'noise': p_d}`` [rad/s]; ``active`` the smallest.
     gain_margin : float
         Achieved gain margin of the fastest mode (bound b).
-    noise_force_rms_N : 3-tuple
-        RMS force per axis from position noise at the chosen ``p`` [N].
-    feedforward_peak_N : 3-tuple
-        ``max |f_ff|`` with ``max_payload_kg`` along the trajectories [N].
+    noise_force_rms_N, feedforward_peak_N : 3-tuples
+        RMS force from position noise at the design, ``max |f_ff|`` with ``max_payload_kg`` [N].
     estimator_gain : tuple
-        Steady-state gain of the observer used for the bounds: ``(alpha, beta/T)`` of
-        ``kalman``, ``(L_q, L_qd, L_d, L_dd)`` of ``kalman_disturbance``.
+        Steady-state observer gain of the bounds (2 entries ``kalman``, 4 ``kalman_disturbance``).
     payload_mismatch_radius : float
-        A check, not a bound: the largest spectral radius of the loop at the design gains over the
-        poses (every 0.25 s, and the fastest mode's) with ``max_payload_kg`` on the plant and none in
-        the observer's model. Below 1: the unknown payload does not destabilise the loop.
+        A check, not a bound: the largest spectral radius over the poses with ``max_payload_kg`` on the
+        plant and none in the observer's model (below 1: the unknown payload does not destabilise the loop).
     """
 
     settings: ControllerSettings
