@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pantograph_control.core.config import ActuatorLimits, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.config import ActuatorLimits, Geometry, Rates
 from pantograph_control.tools.report.series import (
     REQUIRED_TOPICS,
     TRUE_END_EFFECTOR_TOPIC,
@@ -25,17 +25,17 @@ def _stamp_ns(msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
-def _bag_parameters(bag: Path) -> dict:
-    """The run's parameters saved beside the bag by the recorder (params.yaml), if any."""
-    from pantograph_control.core.config import read_parameter_file
+def _run_settings(bag: Path):
+    """The run's settings from the parameter file the recorder saved beside the bag (``params.yaml``), or None."""
+    from pantograph_control.core.settings import load_settings
 
     params = bag / "params.yaml" if bag.is_dir() else None
-    if params is not None and params.is_file():
-        try:
-            return read_parameter_file(params)
-        except Exception:  # a report without the parameters is still a report
-            return {}
-    return {}
+    if params is None or not params.is_file():
+        return None
+    try:
+        return load_settings(params)
+    except Exception:  # a report without the parameters is still a report
+        return None
 
 
 def _bag_metadata(bag: Path) -> dict:
@@ -213,16 +213,6 @@ def _join(bag: Path, series: dict, wanted: dict, joined: tuple, counts: dict, ra
     return checks, common, gaps_ns, own_period_s
 
 
-def _run_sections(parameters: dict) -> tuple[Geometry, ActuatorLimits, Rates]:
-    """The run's geometry, force limits and rates from its parameters (the defaults if they do not parse)."""
-    try:
-        return (mapping_to_dataclass(Geometry, parameters.get("geometry", {}), "geometry"),
-                mapping_to_dataclass(ActuatorLimits, parameters.get("actuators", {}), "actuators"),
-                mapping_to_dataclass(Rates, parameters.get("rates", {}), "rates"))
-    except Exception:
-        return Geometry(), ActuatorLimits(), Rates()
-
-
 def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
              t0_ns: int | None = None, allow_gaps: bool | None = None) -> RunSeries:
     """Read one bag into a :class:`RunSeries`, its stamps checked against the control period.
@@ -242,9 +232,10 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
     wanted, counts, data = _read_messages(bag, namespace)
     use_header = any(stamp != 0 for stamp, _, _ in data["tracking_error"])
     series = {key: _by_stamp(rows, 0 if use_header else 1) for key, rows in data.items()}
-    parameters = _bag_parameters(bag)
+    settings = _run_settings(bag)
     facts = _bag_metadata(bag)
-    geometry, limits, rates = _run_sections(parameters)
+    geometry, limits, rates = (Geometry(), ActuatorLimits(), Rates()) if settings is None else (
+        settings.geometry, settings.actuators, settings.rates)
     clock_mode = _clock_mode(facts, counts)
     error_against = "controller actual_end_effector (measured sliders)"
     actual_key = "actual_end_effector"
@@ -276,7 +267,7 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
               "time_base": "header.stamp" if use_header else "bag receive time",
               "error_against": error_against, "clock_mode": clock_mode,
               "lost_by_recorder": None if lost_by_recorder is None else int(lost_by_recorder),
-              "payload_kg": parameters.get("payload_kg")},
+              "payload_kg": None if settings is None else settings.payload_kg},
     )
 
 
