@@ -6,13 +6,15 @@ loop's cost; latencies are wall time. The rule that reads them is :mod:`.selfche
 
 from __future__ import annotations
 
+import contextlib
 import os
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from pantograph_control.tools.processes import ManagedProcess
 
 #: Layouts, in the order of preference at one rate: on 2 cores the composed one is the real-time deployment.
 LAYOUTS = ("composed", "processes")
@@ -124,22 +126,34 @@ def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
                      wall_ns, cpu_ns, delays)
 
 
+@contextlib.contextmanager
+def _private_node(name: str, suffix: str, **options):
+    """A node in a context of its own, in the namespace ``pantograph_selfcheck_<suffix>``; shut down at the end."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(name, namespace=f"pantograph_selfcheck_{suffix}", context=context, **options)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
 class Publishers:
     """The loop's publishers on a private namespace (no subscriber), in their own context."""
 
     def __init__(self):
-        import rclpy
         from geometry_msgs.msg import PointStamped, Vector3Stamped
-        from rclpy.context import Context
         from sensor_msgs.msg import JointState
 
         from pantograph_control.nodes.qos import topic_qos
 
         qos = topic_qos("realtime")
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("selfcheck", namespace=f"pantograph_selfcheck_{os.getpid()}",
-                                      context=self.context, start_parameter_services=False)
+        self._scope = _private_node("selfcheck", str(os.getpid()), start_parameter_services=False)
+        self.node = self._scope.__enter__()
         self.state = self.node.create_publisher(JointState, "joint_states", qos.joint_states)
         self.ee = self.node.create_publisher(PointStamped, "end_effector", qos.end_effector)
         self.command = self.node.create_publisher(JointState, "force_command", qos.force_command)
@@ -148,57 +162,46 @@ class Publishers:
         self.error = self.node.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
 
     def close(self) -> None:
-        import rclpy
-
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self._scope.__exit__(None, None, None)
 
 
 def executor_overhead_us(seconds: float = 1.0) -> float:
-    """Process CPU per tick [us] of an EventsExecutor serving an empty 1 kHz timer and 3 subscriptions.
-
-    The wake-up path each node process pays per tick besides its own work (all threads: the executor's
-    and the middleware's).
-    """
-    import rclpy
-    from rclpy.context import Context
+    """Process CPU per tick [us] of an EventsExecutor serving an empty 1 kHz timer and 3 subscriptions:
+    the wake-up path each node process pays per tick besides its own work (all its threads)."""
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("selfcheck_overhead", namespace=f"pantograph_selfcheck_{os.getpid()}", context=context)
     ticks = [0]
-    try:
+    with _private_node("selfcheck_overhead", str(os.getpid())) as node:
         node.create_timer(0.001, lambda: ticks.__setitem__(0, ticks[0] + 1))
         for i in range(3):
             node.create_subscription(JointState, f"overhead_{i}", lambda msg: None, 1)
-        executor = EventsExecutor(context=context)
+        executor = EventsExecutor(context=node.context)
         executor.add_node(node)
         cpu0, end = time.process_time_ns(), time.monotonic() + seconds
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         cpu = time.process_time_ns() - cpu0
         executor.shutdown(timeout_sec=1.0)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
     return cpu * 1e-3 / max(ticks[0], 1)
+
+
+def _ping_qos():
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def run_echo(suffix: str) -> int:
     """The echo process of :func:`ping_pong_one_way_ms` (``python -m ...selfcheck_timing SUFFIX``): answers each ping."""
     import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
     rclpy.init()
     node = rclpy.create_node("selfcheck_echo", namespace=f"pantograph_selfcheck_{suffix}")
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-    pong = node.create_publisher(JointState, "pong", qos)
-    node.create_subscription(JointState, "ping", pong.publish, qos)
-    print("ready", flush=True)
-    try:  # until the check stops us (SIGTERM)
+    pong = node.create_publisher(JointState, "pong", _ping_qos())
+    node.create_subscription(JointState, "ping", pong.publish, _ping_qos())
+    try:  # until the check stops us
         while rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)
     except KeyboardInterrupt:
@@ -209,23 +212,13 @@ def run_echo(suffix: str) -> int:
     return 0
 
 
-class Echo:
+class Echo(ManagedProcess):
     """The echo process, started early (its start-up overlaps the in-process timing) and stopped by :meth:`stop`."""
 
     def __init__(self):
         self.suffix = str(os.getpid())
-        self.process = subprocess.Popen([sys.executable, "-m", "pantograph_control.tools.selfcheck_timing",
-                                         self.suffix], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.DEVNULL, start_new_session=True)
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+        super().__init__("selfcheck echo", [sys.executable, "-m", "pantograph_control.tools.selfcheck_timing",
+                                            self.suffix], output=None)
 
 
 def ping(pub, msg, k: int, sent: dict, executor, timeout_s: float = 0.05) -> None:
@@ -245,17 +238,9 @@ def ping_pong_one_way_ms(echo: Echo, seconds: float = 1.0, rate_hz: float = 1000
 
     Wall time (a latency, not a cost). None when the echo is not matched within ``max(5, 4 seconds)`` s.
     """
-    import rclpy
-    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("selfcheck_ping", namespace=f"pantograph_selfcheck_{echo.suffix}", context=context)
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-    pub = node.create_publisher(JointState, "ping", qos)
     sent: dict[int, int] = {}
     rtt: list[int] = []
 
@@ -264,31 +249,33 @@ def ping_pong_one_way_ms(echo: Echo, seconds: float = 1.0, rate_hz: float = 1000
         if start is not None:
             rtt.append(time.perf_counter_ns() - start)
 
-    node.create_subscription(JointState, "pong", on_pong, qos)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
-        deadline = time.monotonic() + max(5.0, 4.0 * seconds)
-        while (pub.get_subscription_count() == 0 or node.count_publishers("pong") == 0) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        msg = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0])
-        k, warm, end = 0, 5, None
-        while time.monotonic() < deadline and (end is None or time.monotonic() < end):
-            k += 1
-            ping(pub, msg, k, sent, executor)
-            if end is None and len(rtt) >= warm:  # matched both ways: measure from here
-                rtt.clear()
-                end = time.monotonic() + seconds
-            time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    with _private_node("selfcheck_ping", echo.suffix) as node:
+        pub = node.create_publisher(JointState, "ping", _ping_qos())
+        node.create_subscription(JointState, "pong", on_pong, _ping_qos())
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+        try:
+            deadline = time.monotonic() + max(5.0, 4.0 * seconds)
+            while (pub.get_subscription_count() == 0 or node.count_publishers("pong") == 0) \
+                    and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            msg = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0])
+            k, warm, end = 0, 5, None
+            while time.monotonic() < deadline and (end is None or time.monotonic() < end):
+                k += 1
+                ping(pub, msg, k, sent, executor)
+                if end is None and len(rtt) >= warm:  # matched both ways: measure from here
+                    rtt.clear()
+                    end = time.monotonic() + seconds
+                time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
+        finally:
+            executor.shutdown(timeout_sec=1.0)
     return float(np.median(rtt)) * 0.5e-6 if end is not None and rtt else None
 
 
 def fifo_permitted() -> str | None:
     """None if this user may give a thread SCHED_FIFO (tried on a short-lived thread), else the reason."""
+    import threading
 
     result: list = []
 
@@ -298,8 +285,6 @@ def fifo_permitted() -> str | None:
             result.append(None)
         except (OSError, AttributeError) as exc:  # AttributeError: no SCHED_FIFO on this platform
             result.append(str(exc))
-
-    import threading
 
     thread = threading.Thread(target=attempt, name="selfcheck fifo probe")  # ends at once: nothing keeps the policy
     thread.start()

@@ -15,8 +15,7 @@ from pantograph_control.tools.recording.recover import recover_bag
 from pantograph_control.tools.recording.topics import architecture_subscriptions, instance_topics
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``pantograph_record``: record the pantograph's topics to a rosbag2 until stopped."""
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pantograph_record", description=main.__doc__)
     parser.add_argument("-o", "--output", help="bag directory to create (default: pantograph_<time>)")
     parser.add_argument("topics", nargs="*", help="topics (default: every topic of docs/architecture.md)")
@@ -38,6 +37,29 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="control rate [Hz] of the 1 kHz topics, to count lost samples "
                              "(default: rates.control_hz of --params-file; without either, losses are not counted)")
     parser.add_argument("--recover", metavar="BAG", help="rewrite an unclosed MCAP bag into --output")
+    return parser
+
+
+def _print_stats(recorder: BagRecorder, stats, output: str) -> None:
+    """What the bag holds, what never came, what was lost (stderr)."""
+    for topic, count in sorted(stats.message_counts.items()):
+        print(f"  {topic}: {count} messages", file=sys.stderr)
+    if stats.missing_topics:
+        print(f"  never received: {', '.join(stats.missing_topics)}", file=sys.stderr)
+    for topic, why in stats.skipped_topics.items():
+        print(f"  skipped {topic}: {why}", file=sys.stderr)
+    if recorder.period_s is None:
+        print("  lost samples: not counted (no control rate: pass --control-hz or --params-file)", file=sys.stderr)
+    else:
+        lost = ", ".join(f"{t}: {n}" for t, n in sorted(stats.lost_counts.items()) if n) or "none"
+        rule = "on each topic's grid" if stats.clock_mode == "lockstep" else f"steps > {GAP_SPACING:g} own periods"
+        print(f"  lost samples (gaps in the header stamps, {stats.clock_mode}: {rule}): {lost}", file=sys.stderr)
+    print(f"closed {output} ({stats.total} messages)", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``pantograph_record``: record the pantograph's topics to a rosbag2 until stopped."""
+    parser = _parser()
     args = parser.parse_args(argv)
     if args.control_hz is not None and not args.control_hz > 0:
         parser.error(f"--control-hz must be a positive rate [Hz], got {args.control_hz}")
@@ -53,42 +75,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     topics = args.topics or None
     if topics is None:
         topics, known = instance_topics(args.namespace, known)
-    recorder = BagRecorder(
-        output,
-        topics,
-        all_topics=args.all,
-        namespace=args.namespace,
-        params_file=args.params_file,
-        storage=args.storage,
-        stamp=args.stamp,
-        known_topics=known,
-        custom_data={"pantograph.clock_mode": args.clock_mode} if args.clock_mode else None,
-        period_s=1.0 / args.control_hz if args.control_hz else None,
-    )
+    recorder = BagRecorder(output, topics, all_topics=args.all, namespace=args.namespace, params_file=args.params_file,
+                           storage=args.storage, stamp=args.stamp, known_topics=known,
+                           custom_data={"pantograph.clock_mode": args.clock_mode} if args.clock_mode else None,
+                           period_s=1.0 / args.control_hz if args.control_hz else None)
     done = threading.Event()
-
-    def request_stop(signum, _frame):
-        done.set()
-
     # Signals only set a flag: closing the bag happens in the main thread, never inside a handler.
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
     recorder.start()
     print(f"recording {', '.join(recorder.topics)}{' and all others' if args.all else ''} "
           f"into {output} (Ctrl-C to stop)", file=sys.stderr)
     done.wait(timeout=args.duration)
-    stats = recorder.stop()
-    for topic, count in sorted(stats.message_counts.items()):
-        print(f"  {topic}: {count} messages", file=sys.stderr)
-    if stats.missing_topics:
-        print(f"  never received: {', '.join(stats.missing_topics)}", file=sys.stderr)
-    for topic, why in stats.skipped_topics.items():
-        print(f"  skipped {topic}: {why}", file=sys.stderr)
-    if recorder.period_s is None:
-        print("  lost samples: not counted (no control rate: pass --control-hz or --params-file)", file=sys.stderr)
-    else:
-        lost = ", ".join(f"{t}: {n}" for t, n in sorted(stats.lost_counts.items()) if n) or "none"
-        rule = "on each topic's grid" if stats.clock_mode == "lockstep" else f"steps > {GAP_SPACING:g} own periods"
-        print(f"  lost samples (gaps in the header stamps, {stats.clock_mode}: {rule}): {lost}", file=sys.stderr)
-    print(f"closed {output} ({stats.total} messages)", file=sys.stderr)
+    _print_stats(recorder, recorder.stop(), output)
     return 0
+

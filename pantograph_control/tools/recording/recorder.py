@@ -185,13 +185,7 @@ class BagRecorder:
     def wait_for_topics(self, topics: Sequence[str] | None = None, timeout_s: float = 10.0) -> bool:
         """Block until ``topics`` (default: all requested) are subscribed; False on timeout."""
         wanted = resolve_topics(topics, "") if topics is not None else self.topics
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self._lock:
-                if all(t in self._subscriptions for t in wanted):
-                    return True
-            time.sleep(0.02)
-        return False
+        return _poll(lambda: all(t in self._subscriptions for t in wanted), timeout_s)
 
     def message_count(self, topic: str | None = None) -> int:
         """Messages received so far (on ``topic``, or in total); all are written by :meth:`stop`."""
@@ -222,12 +216,7 @@ class BagRecorder:
 
     def wait_for_parameters(self, nodes: Sequence[str], timeout_s: float = 10.0) -> bool:
         """Block until the start parameters of ``nodes`` (full names) are recorded; False on timeout."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if all(name in self._parameters.at_start for name in nodes):
-                return True
-            time.sleep(0.02)
-        return False
+        return _poll(lambda: all(name in self._parameters.at_start for name in nodes), timeout_s)
 
     def snapshot_parameters(self, timeout_s: float | None = None) -> dict:
         """Ask every node in the graph for its parameters now (the ``at_end`` record), while they still run;
@@ -414,6 +403,16 @@ class BagRecorder:
         if record:
             with open(self.bag_path / "effective_parameters.yaml", "w", encoding="utf-8") as stream:
                 yaml.safe_dump(record, stream, sort_keys=True)
+
+
+def _poll(done, timeout_s: float) -> bool:
+    """Wait until ``done()`` [every 20 ms]; False after ``timeout_s`` [s]."""
+    deadline = time.monotonic() + timeout_s
+    while not done():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
+    return True
 
 
 def _make_executor(context):
