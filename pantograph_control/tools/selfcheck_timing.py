@@ -121,7 +121,8 @@ def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
             k += 1
         wall_ns, cpu_ns = time.perf_counter_ns() - wall0, clock() - cpu0
     warm = len(parts["physics"]) // 10  # the first tenth: caches and the controller's start
-    delays = {layout: int(_document(layout, rate_hz)["realtime"]["design_delay_periods"]) for layout in LAYOUTS}
+    delays = {layout: Settings.from_document(_document(layout, rate_hz)).realtime.design_delay_periods
+              for layout in LAYOUTS}
     return TickCosts(rate_hz, {name: np.asarray(v[warm:], dtype=float) for name, v in parts.items()},
                      wall_ns, cpu_ns, delays)
 
