@@ -283,8 +283,8 @@ def realtime_overlay(composed: bool) -> str:
     return "config/realtime_composed.yaml" if composed else "config/realtime.yaml"
 
 
-def _parameter_files(args) -> tuple[list, str] | int:
-    """``(parameter files, clock mode)`` of the run, every file checked; an exit code if refused."""
+def _parameter_files(args) -> tuple[list, str, float] | int:
+    """``(parameter files, clock mode, control period [s])`` of the run, every file checked; an exit code if refused."""
     from pantograph_control.core.config import ConfigError, find_share_file
     from pantograph_control.core.settings import check_parameter_file, load_settings
 
@@ -296,16 +296,17 @@ def _parameter_files(args) -> tuple[list, str] | int:
     try:
         for path in params_files:  # every key of every section known and valid, before any node starts
             check_parameter_file(path)
-        clock_mode = args.clock_mode or load_settings(*params_files).clock_mode
+        settings = load_settings(*params_files)
     except ConfigError as exc:  # a configuration refused before any node starts: 1, as a node's refusal
         print(f"pantograph_launch: configuration refused, no node started: {exc}", file=sys.stderr)
         return 1
+    clock_mode = args.clock_mode or settings.clock_mode
     if clock_mode == "realtime" and not args.no_realtime_gains:
         # The shipped gains assume a one-period loop delay (lockstep); real time over DDS on a
         # shared machine sees several periods, so layer the gains designed for the layout's delay.
         params_files.append(find_share_file(realtime_overlay(args.composed)))
         print(f"pantograph_launch: real time: adding {params_files[-1]} (--no-realtime-gains to keep the file's gains)")
-    return params_files, clock_mode
+    return params_files, clock_mode, settings.rates.control_period_s
 
 
 def _commands(args, params_files, clock_mode: str, scratch: str) -> dict[str, list[str]]:
@@ -365,7 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     loaded = _parameter_files(args)
     if isinstance(loaded, int):
         return loaded
-    params_files, clock_mode = loaded
+    params_files, clock_mode, period_s = loaded
     # A terminal's Ctrl-C raises KeyboardInterrupt here, even if our parent ignored SIGINT;
     # SIGTERM (e.g. from a supervisor) is handled the same way.
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -385,7 +386,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             from pantograph_control.tools.recording.launched import RunRecording
 
             try:
-                recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what)
+                recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what, period_s)
             except FileExistsError as exc:
                 print(f"pantograph_launch: {exc}", file=sys.stderr)
                 return 2

@@ -26,6 +26,8 @@ class RunRecording:
         The nodes' namespace (default ``/pantograph``).
     params_file : path
         The run's first parameter file (copied into the bag).
+    period_s : float, optional
+        The run's control period [s] (of all its files; default: that of ``params_file``).
     """
 
     #: Publishers the recorder must have matched before the next node starts, the last one's before
@@ -34,7 +36,8 @@ class RunRecording:
                     "controller": ("force_command", "desired_end_effector", "actual_end_effector", "tracking_error"),
                     "trajectory": ("trajectory",)}
 
-    def __init__(self, out_dir, clock_mode: str, namespace: str | None, params_file, title: str):
+    def __init__(self, out_dir, clock_mode: str, namespace: str | None, params_file, title: str,
+                 period_s: float | None = None):
         self.out = Path(out_dir)
         self.bag = self.out / "bag"
         self.report_dir = self.out / "report"
@@ -46,7 +49,8 @@ class RunRecording:
         topics, known = instance_topics(self.namespace, architecture_subscriptions(clock_mode))
         self.lockstep = clock_mode == "lockstep"
         self.recorder = BagRecorder(self.bag, topics, namespace=self.namespace, params_file=params_file,
-                                    known_topics=known, custom_data={"pantograph.clock_mode": clock_mode})
+                                    known_topics=known, custom_data={"pantograph.clock_mode": clock_mode},
+                                    period_s=period_s)
         self.stats = None
 
     def start(self) -> None:
