@@ -53,7 +53,6 @@ def test_names_and_values_are_read_as_ros2_param_reads_them():
 
 def test_get_set_and_dump_go_through_the_node_and_its_validation(ros_context, capsys, controller):
     kp = list(controller.get_parameter("controller.ffopid.Kp").value)
-    ki = list(controller.get_parameter("controller.ffopid.Ki").value)
     code, out, _ = run(ros_context, capsys, "get", "controller_node", "controller.type", "controller.ffopid.Kp")
     assert code == 0 and f"controller.ffopid.Kp: {kp}" in out and "controller.type: ffopid" in out
 
