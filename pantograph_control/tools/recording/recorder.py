@@ -99,22 +99,17 @@ class BagRecorder:
         self.parameter_attempts = max(1, int(parameter_attempts))
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._parameter_thread: threading.Thread | None = None
+        self._thread = self._parameter_thread = None  # the spin and parameter threads
         self._writer: WriterThread | None = None
-        self._writing = False
-        self._typestore = None
-        self._context = None
-        self._node = None
-        self._executor = None
+        self._typestore = self._context = self._node = self._executor = None
+        self._writing = self._closed = False
+        self._error: BaseException | None = None  # of the spin thread
         self._subscriptions: dict[str, object] = {}
-        self._counts: dict[str, int] = {}
+        self._counts: dict[str, int] = {}  # messages by topic; the samples of each control-rate topic:
         self._gaps: dict[str, _GapCounter] = {}
-        self._skipped: dict[str, str] = {}
-        self._error: BaseException | None = None
-        self._closed = False
+        self._skipped: dict[str, str] = {}  # topic -> why it is not recorded
         self._latest_stamp: dict[str, int] = {}
-        self._matched: dict[str, int] = {}
+        self._matched: dict[str, int] = {}  # matched publishers by topic
         self._parameters = _ParameterLog()
         self.known_topics = {resolve_topics([t], namespace)[0]: v for t, v in (known_topics or {}).items()}
         self.custom_data = dict(custom_data or {})
