@@ -122,29 +122,17 @@ def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | Non
     return arguments
 
 
-def node_command(
-    name: str,
-    params_file: str | os.PathLike | None = None,
-    parameters: dict | None = None,
-    namespace: str | None = None,
-    python: str = sys.executable,
-) -> list[str]:
+def node_command(name: str, params_file=None, parameters: dict | None = None, namespace: str | None = None,
+                 python: str = sys.executable) -> list[str]:
     """Command line of node ``name``: ``python -m <module> --ros-args`` with the files (later ones win),
     ``-p`` overrides after them and the namespace (none: ``/pantograph``, ``/clock`` global)."""
     return [python, "-m", NODE_MODULES[name], *_ros_arguments(params_file, parameters, namespace)]
 
 
-def composed_command(
-    params_file: str | os.PathLike | Sequence | None = None,
-    overrides_file: str | os.PathLike | None = None,
-    namespace: str | None = None,
-    python: str = sys.executable,
-) -> list[str]:
-    """Command line of the composed deployment: the three nodes in one process.
-
-    ``overrides_file`` (from :func:`write_node_overrides`) comes after the parameter files,
-    so its node-specific values win; ``namespace`` as in :func:`node_command`.
-    """
+def composed_command(params_file=None, overrides_file=None, namespace: str | None = None,
+                     python: str = sys.executable) -> list[str]:
+    """Command line of the three nodes in one process; ``overrides_file`` (:func:`write_node_overrides`)
+    after the parameter files, so its node-specific values win."""
     files = _file_list(params_file) + ([] if overrides_file is None else [overrides_file])
     return [python, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
 

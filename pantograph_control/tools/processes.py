@@ -16,20 +16,8 @@ from typing import IO, Sequence
 
 
 class ManagedProcess:
-    """One child process in its own session, with prefixed output and a staged stop.
-
-    Parameters
-    ----------
-    name : str
-        Prefix of its output lines.
-    command : list of str
-    env : dict, optional
-        Environment (default: this process's).
-    output : file, optional
-        Where prefixed lines go (default ``sys.stdout``); None to discard.
-    log_path : path, optional
-        Also append the raw output to this file.
-    """
+    """One child process in its own session, its output lines prefixed with ``name`` on ``output`` (None:
+    discarded; kept in :attr:`lines`) and appended raw to ``log_path``, with a staged :meth:`stop`."""
 
     def __init__(self, name: str, command: Sequence[str], env: dict | None = None,
                  output: IO | None = sys.stdout, log_path: str | os.PathLike | None = None):
