@@ -18,6 +18,7 @@ from typing import Sequence
 
 from pantograph_control.tools.tuning.overlays import (
     OVERLAYS,
+    TUNING_COMMAND,
     controller_section_yaml,
     delay_schedule_yaml,
     noise_free_overlay_yaml,
@@ -60,7 +61,7 @@ def measured_latency_s(bench_path, variant: str = "composed", statistic: str = D
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m pantograph_control.tools.tuning",
+    parser = argparse.ArgumentParser(prog=TUNING_COMMAND,
                                      description="One documented tuning procedure for every registered controller "
                                      "(docs/tuning.md).")
     parser.add_argument("--config", default=None, help="parameter YAML (default: config/pantograph.yaml)")
@@ -206,4 +207,4 @@ def _loop_delay(args, parser, period_s: float) -> tuple[int, str]:
         options += f" --observer {args.observer}"
     if args.control_hz is not None:
         options += f" --control-hz {args.control_hz:g}"
-    return d, f"python -m pantograph_control.tools.tuning {options}{comment}"
+    return d, f"{TUNING_COMMAND} {options}{comment}"

@@ -23,11 +23,12 @@ OVERLAYS = {
                  "controller answered its state (one period, as lockstep)", "pantograph_control.nodes.composed"),
 }
 
-_MODULE = "python -m pantograph_control.tools.tuning"
+#: How the tuning is run (the start of every command a generated file names).
+TUNING_COMMAND = "python -m pantograph_control.tools.tuning"
 #: The command that writes ``config/noise_free.yaml`` (its header names it).
-NOISE_FREE_COMMAND = f"{_MODULE} --noise-free --write-noise-free-overlay config/noise_free.yaml"
+NOISE_FREE_COMMAND = f"{TUNING_COMMAND} --noise-free --write-noise-free-overlay config/noise_free.yaml"
 #: The command that writes ``config/delay_schedule.yaml`` (its header names it).
-DELAY_SCHEDULE_COMMAND = f"{_MODULE} --write-delay-schedule config/delay_schedule.yaml"
+DELAY_SCHEDULE_COMMAND = f"{TUNING_COMMAND} --write-delay-schedule config/delay_schedule.yaml"
 
 
 class _Dumper(yaml.SafeDumper):
