@@ -75,7 +75,6 @@ def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
     period_ns = stream.period_ns
     decimation = settings.monitor_decimation
     state_writer, command_writer = cv.JointStateWriter(), cv.JointStateWriter()
-    names = list(state_writer.msg.name)
     span = stream.point_spacing * (stream.window_points - 1)  # ticks per window
     parts = {name: [] for name in ("physics", "state messages", "state parse", "control", "command messages",
                                    "command parse")}
@@ -113,8 +112,8 @@ def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
                 publishers.actual.publish(cv.point_msg(t_ns, out.E_m))
                 publishers.error.publish(cv.vector_msg(t_ns, out.error_m))
             f = clock()
-            stamp, effort = cv.parse_force_command(command)
-            check_force_command(names, effort)
+            cv.time_to_ns(command.header.stamp)  # the plant's intake: the stamp and the one check
+            check_force_command(command.name, command.effort)
             g = clock()
             for name, ns in zip(parts, (b - a, c - b, d - c, e - d, f - e, g - f)):
                 parts[name].append(ns)
