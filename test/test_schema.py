@@ -3,13 +3,25 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import pickle
+from dataclasses import dataclass, replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 from pantograph_control.core.config import ConfigError, flatten_parameters, read_parameter_file
-from pantograph_control.core.schema import ALL_NODES, check_fields, param, parameter_specs, schema_info, section
+from pantograph_control.core.registry import Registry
+from pantograph_control.core.schema import (
+    ALL_NODES,
+    Section,
+    check_fields,
+    entries,
+    init_with_entries,
+    param,
+    parameter_specs,
+    section,
+)
 from pantograph_control.core.settings import Settings, load_settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -157,29 +169,52 @@ def test_a_new_settings_class_joins_the_schema_through_its_section():
 
 
 def test_a_registry_section_is_walked_through_its_scalars_and_entries():
-    """A section holding one sub-section per registered entry (not a dataclass) joins the schema too."""
+    """A section holding one sub-section per registered entry joins the schema, and the mapping in and out."""
 
     @dataclass(frozen=True)
-    class Entry:
+    class Entry(Section):
         gain: float = param(2.0, unit="1/s", gt=0.0, le=10.0, description="{OWNER} gain.")
 
-    class Registered:
-        scalars = ("type",)
-        names = ["a", "b"]
-        scalar_fields = {"type": param("a", choices=lambda: Registered.names, description="Active entry.")}
+    things = Registry("thing")
+    for name in ("a", "b"):
+        things.add(name, SimpleNamespace(settings_class=Entry, default_settings=Entry))
 
-        def __init__(self):
-            self.type = "b"
-            self.sections = {"a": Entry(), "b": Entry(3.0)}
+    @dataclass(frozen=True, init=False)
+    class Registered(Section):
+        key = "things"
+        type: str = param("a", choices=things.names, description="Active entry.")
+        sections: dict = entries(things)
+        __init__ = init_with_entries
 
-    specs = {spec.name: spec for spec in parameter_specs(Registered(), "things")}
+    specs = {spec.name: spec for spec in parameter_specs(Registered("b", b=Entry(3.0)), "things")}
     assert list(specs) == ["things.type", "things.a.gain", "things.b.gain"]
     assert specs["things.type"].default == "b" and specs["things.type"].info.options == ("a", "b")
-    Registered.names.append("c")  # registered later: valid from then on
-    assert schema_info(Registered.scalar_fields["type"]).check("things.type", "c") == "c"
+    things.add("c", SimpleNamespace(settings_class=Entry, default_settings=Entry))  # registered later: valid from then on
+    assert Registered("c").type == "c" and Registered("c").c == Entry()
     with pytest.raises(ConfigError, match=r"things\.type must be one of \['a', 'b', 'c'\], got 'd'"):
         specs["things.type"].info.check("things.type", "d")
     assert specs["things.b.gain"].default == 3.0 and specs["things.b.gain"].description == "B gain [1/s]."
+    read = Registered.from_mapping({"type": "b", "b": {"gain": 4.0}})
+    assert read.b.gain == 4.0 and read.a == Entry() and read.to_mapping() == {"type": "b", "a": {"gain": 2.0},
+                                                                             "b": {"gain": 4.0}, "c": {"gain": 2.0}}
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['d'\] in section 'things'; expected some of "
+                                          r"\['type', 'a', 'b', 'c'\]"):
+        Registered.from_mapping({"d": {}})
+    with pytest.raises(ConfigError, match=r"things\.b must be Entry, got float"):
+        Registered(b=1.0)
+
+
+def test_settings_pickle_compare_and_hash_as_values():
+    """Settings cross process boundaries (the study's pool, Dask): a copy equals, hashes and reads alike."""
+    settings = load_settings(CONFIGS[1])
+    copied = pickle.loads(pickle.dumps(settings))
+    assert copied == settings and hash(copied) == hash(settings) and copied.source == settings.source
+    assert copied.controller.ffopid.Kp == settings.controller.ffopid.Kp
+    assert copied.trajectories.sine_20 == settings.trajectories.sine_20
+    assert replace(settings.controller, type="nric") != settings.controller
+    assert replace(settings.controller, type="nric").nric == settings.controller.nric
+    with pytest.raises(AttributeError, match="no attribute 'sine_7'"):
+        settings.trajectories.sine_7
 
 
 def test_generated_parameter_docs_are_current():

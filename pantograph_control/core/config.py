@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -25,7 +25,8 @@ import yaml
 
 from pantograph_control.core.schema import (
     ConfigError,
-    check_fields,
+    Section,
+    mapping_to_dataclass,
     param,
     require_finite,
 )
@@ -132,28 +133,9 @@ def require_int(name: str, value: Any, minimum: int) -> int:
     return int(value)
 
 
-def mapping_to_dataclass(cls, mapping: Mapping[str, Any], section: str):
-    """Build dataclass ``cls`` from ``mapping``; unknown keys are an error.
-
-    Missing keys take the dataclass defaults; each dataclass validates its own
-    values in ``__post_init__``.
-    """
-    if mapping is None:
-        mapping = {}
-    if not isinstance(mapping, Mapping):
-        raise ConfigError(f"section '{section}' must be a mapping, got {type(mapping).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(mapping) - known)
-    if unknown:
-        raise ConfigError(
-            f"unknown key(s) {unknown} in section '{section}'; expected some of {sorted(known)}"
-        )
-    return cls(**dict(mapping))
-
-
 # ---------------------------------------------------------------- dataclasses
 @dataclass(frozen=True)
-class Geometry:
+class Geometry(Section):
     """Link lengths and workspace margins (paper section 3, design notes).
 
     Attributes
@@ -170,6 +152,8 @@ class Geometry:
         from the undefined plane angle ``phi`` at ``xa = za = 0``.
     """
 
+    key = "geometry"
+
     a_m: float = param(0.1, unit="m", gt=0.0, le=10.0, description="Short link length a = AC = BC = DF.")
     b_m: float = param(0.475, unit="m", gt=0.0, le=10.0, description="Long link length b = CD = BF = FE.")
     max_reach_ratio: float = param(
@@ -182,7 +166,7 @@ class Geometry:
     )
 
     def __post_init__(self):
-        check_fields(self, "geometry")
+        super().__post_init__()
         ratio, radius = self.max_reach_ratio, self.min_plane_radius_m
         if radius >= 2.0 * ratio * self.a_m:
             raise ConfigError(
@@ -196,7 +180,7 @@ def _lumped_mass(point: str):
 
 
 @dataclass(frozen=True)
-class LumpedMasses:
+class LumpedMasses(Section):
     """The nominal plant's five point masses [kg] (paper section 5, Fig. 4, Table 1).
 
     ``A`` moves in y and z with the horizontal slider, ``A1`` in y with the
@@ -204,14 +188,13 @@ class LumpedMasses:
     payload excluded) in x, y and z.
     """
 
+    key = "nominal.table1"
+
     A_kg: float = _lumped_mass("A (moves in y and z with the horizontal slider)")
     A1_kg: float = _lumped_mass("A1 (moves in y with the vertical slider)")
     B_kg: float = _lumped_mass("B (moves in x with the x slider)")
     D_kg: float = _lumped_mass("the apex D (moves in x, y and z)")
     E_kg: float = _lumped_mass("the end-effector E, payload excluded")
-
-    def __post_init__(self):
-        check_fields(self, "nominal.table1")
 
     @property
     def total_kg(self) -> float:
@@ -224,8 +207,10 @@ TABLE1_MASSES = LumpedMasses(A_kg=2.6889, A1_kg=1.232, B_kg=1.4683, D_kg=5.2628,
 
 
 @dataclass(frozen=True)
-class Rates:
+class Rates(Section):
     """Loop rates [Hz]. The physics rate is an integer multiple of the control rate."""
+
+    key = "rates"
 
     control_hz: float = param(
         1000.0, unit="Hz", gt=0.0, le=100000.0,
@@ -237,7 +222,7 @@ class Rates:
     )
 
     def __post_init__(self):
-        check_fields(self, "rates")
+        super().__post_init__()
         control, physics = self.control_hz, self.physics_hz
         ratio = physics / control
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -258,16 +243,15 @@ class Rates:
 
 
 @dataclass(frozen=True)
-class ActuatorLimits:
+class ActuatorLimits(Section):
     """Per-slider force saturation ``|f_i| <= force_limit_N[i]`` [N] (x, y, z)."""
+
+    key = "actuators"
 
     force_limit_N: tuple[float, float, float] = param(
         (1500.0, 1500.0, 1500.0), unit="N", gt=0.0, le=1.0e6,
         description="Per-slider force saturation |f_i| <= limit (x, y, z).",
     )
-
-    def __post_init__(self):
-        check_fields(self, "actuators")
 
 
 # ----------------------------------------------------------------- file access

@@ -59,8 +59,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, mapping_to_dataclass, require_positive
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, require_positive
+from pantograph_control.core.schema import Section, param
 
 __all__ = [
     "ESTIMATOR_TYPES",
@@ -80,7 +80,7 @@ ESTIMATOR_TYPES = ("measured", "difference", "kalman", "kalman_disturbance")
 
 
 @dataclass(frozen=True)
-class EstimatorSettings:
+class EstimatorSettings(Section):
     """The ``estimator:`` YAML section.
 
     Parameters
@@ -105,6 +105,8 @@ class EstimatorSettings:
         default 1.5 is the unknown payload's weight, 4 kg x 46.6 N/kg on a 125 kg
         slider mass (y at home).
     """
+
+    key = "estimator"
 
     type: str = param(
         "measured", choices=ESTIMATOR_TYPES,
@@ -133,14 +135,6 @@ class EstimatorSettings:
                     "of its steady-state one (the gain then follows the Riccati recursion from the reset "
                     "until it is the steady-state gain); 1.5: a 4 kg payload's weight on y.",
     )
-
-    def __post_init__(self):
-        check_fields(self, "estimator")
-
-    @classmethod
-    def from_mapping(cls, mapping) -> "EstimatorSettings":
-        """Build from the ``estimator:`` mapping; unknown keys raise ConfigError."""
-        return mapping_to_dataclass(cls, mapping, "estimator")
 
 
 def kalata_gains(period_s: float, acceleration_noise_variance: float, position_noise_variance: float):

@@ -25,10 +25,9 @@ This module imports no rclpy and no messages.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
 
-from pantograph_control.core.config import Geometry, LumpedMasses, mapping_to_dataclass
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.config import Geometry, LumpedMasses
+from pantograph_control.core.schema import Section, param
 
 __all__ = ["MechanismSettings", "PlantSettings", "BodyInertia", "lump_masses", "body_inertias", "BODY_NAMES"]
 
@@ -58,7 +57,7 @@ def _body_size(default: tuple, what: str):
 
 
 @dataclass(frozen=True)
-class MechanismSettings:
+class MechanismSettings(Section):
     """Masses [kg] and box dimensions [m] of every body of the real plant.
 
     Box sizes are ``(x, y, z)`` in the body's own frame: the sliders' frames
@@ -88,6 +87,8 @@ class MechanismSettings:
         Box of the yokes, rocker, hinge and platform [m], centred on their point.
     """
 
+    key = "mechanism"  # every body of a PyBullet multibody needs a positive mass: the bounds say > 0
+
     slider_x_kg: float = _body_mass(0.3683, "x slider, carries B")
     slider_y_kg: float = _body_mass(1.232, "vertical slider, point A1")
     slider_z_kg: float = _body_mass(0.42368, "horizontal z slider carried by the vertical one, point A")
@@ -105,15 +106,6 @@ class MechanismSettings:
     slider_z_size_m: tuple = _body_size((0.06, 0.06, 0.1), "box (x, y, z) of the z slider, centred on A.")
     bar_section_m: tuple = _body_size((0.04, 0.03), "cross-section of every bar (in-plane, normal-to-plane).")
     joint_body_size_m: tuple = _body_size((0.04, 0.04, 0.04), "box (x, y, z) of the yokes, rocker, hinge, platform.")
-
-    def __post_init__(self):
-        # Every body of a PyBullet multibody needs a positive mass (the bounds say > 0).
-        check_fields(self, "mechanism")
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "MechanismSettings":
-        """Build from the YAML section ``mechanism:``; unknown keys raise ConfigError."""
-        return mapping_to_dataclass(cls, mapping, "mechanism")
 
     def mass_of(self, body: str) -> float:
         """Mass [kg] of the named body (one of :data:`BODY_NAMES`)."""
@@ -221,7 +213,7 @@ def body_inertias(mechanism: MechanismSettings, geometry: Geometry) -> dict[str,
 
 
 @dataclass(frozen=True)
-class PlantSettings:
+class PlantSettings(Section):
     """Solver and measurement settings of the PyBullet plant (YAML section ``plant:``).
 
     Attributes
@@ -261,6 +253,8 @@ class PlantSettings:
         see ``docs/real_plant.md``.
     """
 
+    key = "plant"
+
     solver_iterations: int = param(
         50, unit="-", ge=1, le=10000, description="PyBullet numSolverIterations (outer solver iterations)."
     )
@@ -295,11 +289,3 @@ class PlantSettings:
         2000.0, unit="N", gt=0.0, le=1.0e6,
         description="Largest force of the holding brake on each slider (above the 4 kg holding force, about 530 N).",
     )
-
-    def __post_init__(self):
-        check_fields(self, "plant")
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "PlantSettings":
-        """Build from the YAML section ``plant:``; unknown keys raise ConfigError."""
-        return mapping_to_dataclass(cls, mapping, "plant")

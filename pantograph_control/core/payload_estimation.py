@@ -100,10 +100,9 @@ from pantograph_control.core.config import (
     MAX_PAYLOAD_KG,
     ConfigError,
     finite_vector3,
-    mapping_to_dataclass,
     require_positive,
 )
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.schema import Section, param
 
 __all__ = ["PayloadEstimationSettings", "PayloadEstimate", "PayloadEstimator", "CorrectedModel", "payload_regressor"]
 
@@ -111,7 +110,7 @@ _STATUSES = ("off", "estimating", "converged", "fallback")
 
 
 @dataclass(frozen=True)
-class PayloadEstimationSettings:
+class PayloadEstimationSettings(Section):
     """The ``controller.payload_estimation`` section (off by default: nothing changes).
 
     Each field is the parameter ``controller.payload_estimation.<field>`` of the controller
@@ -119,6 +118,8 @@ class PayloadEstimationSettings:
     generated tables of docs/ros_interface.md). The symbols (``lambda``, ``sigma_r``,
     ``q_m``, ``q_dM``, ``dM``) are the module docstring's.
     """
+
+    key = "controller.payload_estimation"
 
     enabled: bool = param(
         False, description="Estimate the payload at E on line and give it to the controller's nominal model "
@@ -165,14 +166,6 @@ class PayloadEstimationSettings:
                     "[0, max payload] for divergence_time_s.")
     divergence_time_s: float = param(
         0.2, unit="s", gt=0.0, le=60.0, description="See divergence_margin_kg.")
-
-    def __post_init__(self):
-        check_fields(self, "controller.payload_estimation")
-
-    @classmethod
-    def from_mapping(cls, mapping) -> "PayloadEstimationSettings":
-        """Build from the ``controller.payload_estimation`` mapping; unknown keys raise ConfigError."""
-        return mapping_to_dataclass(cls, mapping, "controller.payload_estimation")
 
 
 @dataclass(frozen=True)

@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
-from types import MappingProxyType
 from typing import Generic, Iterator, TypeVar
 
 from pantograph_control.core.config import ConfigError
 
-__all__ = ["Registry", "RegistrySections", "import_submodules"]
+__all__ = ["Registry", "import_submodules"]
 
 E = TypeVar("E")
 
@@ -85,76 +84,3 @@ def import_submodules(package_name: str, package_path) -> None:
     """Import every module of a package, so that a new module there registers itself on import."""
     for info in pkgutil.iter_modules(package_path):
         importlib.import_module(f"{package_name}.{info.name}")
-
-
-def _rebuild(cls, scalars: dict, sections: dict):
-    """Unpickling helper of :class:`RegistrySections` (settings cross process boundaries in the study)."""
-    return cls(**scalars, **sections)
-
-
-class RegistrySections:
-    """Base of a frozen YAML section with scalar fields plus one subsection per registry entry.
-
-    Subclasses name their scalar fields in ``__slots__`` and :attr:`scalars`, validate in
-    ``__init__`` and finish with :meth:`_freeze`. Subsections read as attributes
-    (``settings.ffopid``) and live in :attr:`sections`, in registration order.
-    """
-
-    __slots__ = ("sections",)
-    #: Names of the scalar fields (``type``, ``start_time_s``), in constructor order.
-    scalars: tuple[str, ...] = ()
-
-    @staticmethod
-    def _fill_sections(registry: "Registry", given: dict, prefix: str, default, expected_class) -> dict:
-        """One subsection per entry of ``registry``, in registration order.
-
-        ``given`` holds some of them; a missing one is ``default(name, entry)``; each must be an
-        instance of ``expected_class(entry)``. Raises ConfigError for an unknown or mistyped section.
-        """
-        unknown = sorted(set(given) - set(registry))
-        if unknown:
-            raise ConfigError(f"unknown {registry.kind} section(s) {unknown}; registered: {list(registry)}")
-        full = {}
-        for name, entry in registry.items():
-            value = given.get(name)
-            if value is None:
-                value = default(name, entry)
-            cls = expected_class(entry)
-            if not isinstance(value, cls):
-                raise ConfigError(f"{prefix}.{name} must be {cls.__name__}, got {type(value).__name__}")
-            full[name] = value
-        return full
-
-    def _freeze(self, scalars: dict, sections: dict) -> None:
-        for name, value in scalars.items():
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "sections", MappingProxyType(dict(sections)))
-
-    def __setattr__(self, name, value):
-        raise AttributeError(f"{type(self).__name__} is immutable (tried to set {name!r})")
-
-    def __getattr__(self, name: str):
-        if name.startswith("_") or name == "sections" or name in self.scalars:
-            raise AttributeError(name)
-        try:
-            return self.sections[name]
-        except KeyError:
-            raise AttributeError(f"{type(self).__name__} has no section {name!r}") from None
-
-    def _scalar_values(self) -> dict:
-        return {name: getattr(self, name) for name in self.scalars}
-
-    def __eq__(self, other) -> bool:
-        if type(other) is not type(self):
-            return NotImplemented
-        return self._scalar_values() == other._scalar_values() and dict(self.sections) == dict(other.sections)
-
-    def __hash__(self) -> int:
-        return hash((tuple(self._scalar_values().items()), tuple(self.sections.items())))
-
-    def __reduce__(self):
-        return (_rebuild, (type(self), self._scalar_values(), dict(self.sections)))
-
-    def __repr__(self) -> str:
-        parts = [f"{k}={v!r}" for k, v in (*self._scalar_values().items(), *self.sections.items())]
-        return f"{type(self).__name__}({', '.join(parts)})"

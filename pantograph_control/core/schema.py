@@ -1,27 +1,21 @@
 """One declarative parameter schema: dataclass field metadata, in the style of generate_parameter_library.
 
-Every section dataclass of the configuration declares its keys with :func:`param`
-(type from the default, unit, description, bounds, choices, read-only flag) and
-its sub-sections with :func:`section`. From that one declaration come
-
-- the validation of every value (:func:`check_fields`, called by each dataclass's
-  ``__post_init__`` before its cross-field rules), with errors naming the key, the
-  value and what was expected;
-- the list of flat parameters of a whole document (:func:`parameter_specs`), from
-  which the ROS shell makes its declarations and descriptors
-  (``pantograph_control.nodes.parameters``) and the tools the parameter tables of
-  ``docs/ros_interface.md`` (``python -m pantograph_control.tools.gen_docs``).
-
-The walk is generic: a new controller or trajectory whose settings dataclass uses
-:func:`param` joins the schema through the section that holds it, with no table to edit.
+Each settings dataclass (a :class:`Section`) declares its keys with :func:`param` (type from
+the default, unit, description, bounds, choices, read-only flag), its sub-sections with
+:func:`section` and a registry's sections with :func:`entries`. From that one declaration come
+the validation of every value (:func:`check_fields`), the nested mapping in and out
+(:func:`mapping_to_dataclass`, :func:`dataclass_to_mapping`, with the unknown-key checks) and the
+flat parameters of a document (:func:`parameter_specs`: the nodes' declarations and descriptors,
+the tables of ``docs/ros_interface.md``). Errors name the key, the value and what was expected.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import MISSING, dataclass, field, fields, is_dataclass
-from functools import lru_cache
-from typing import Any, Callable, Iterator, Mapping
+from collections.abc import Mapping
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass, replace
+from functools import lru_cache, partial
+from typing import Any, Callable, Iterator
 
 __all__ = [
     "ConfigError",
@@ -32,10 +26,14 @@ __all__ = [
     "ALL_NODES",
     "ParamInfo",
     "ParameterSpec",
+    "Section",
     "param",
     "section",
+    "entries",
     "check_fields",
-    "schema_info",
+    "init_with_entries",
+    "mapping_to_dataclass",
+    "dataclass_to_mapping",
     "parameter_specs",
 ]
 
@@ -47,6 +45,7 @@ ALL_NODES = (PLANT_NODE, CONTROLLER_NODE, TRAJECTORY_NODE)
 
 _PARAM = "pantograph.param"
 _SECTION = "pantograph.section"
+_ENTRIES = "pantograph.entries"
 _KINDS = {bool: "bool", int: "int", float: "float", str: "str"}
 
 
@@ -252,26 +251,157 @@ def section(default_factory, *, description: str = "", read_only: bool | None = 
     return field(default_factory=default_factory, metadata={_SECTION: info})
 
 
-def check_fields(obj: Any, prefix: str = "") -> None:
-    """Validate and normalise every :func:`param` field of the frozen dataclass ``obj``.
+def entries(registry):
+    """The ``sections`` field: one sub-section per entry of ``registry``, in registration order.
 
-    Called first in ``__post_init__``; the dataclass then checks its cross-field rules.
-    ``prefix`` is the dotted key of the section (``controller.ffopid``), named in errors.
+    Its keys sit beside the other keys of the section (``controller.ffopid.K``). An entry
+    not given takes ``entry.default_settings()``; a given one must be an ``entry.settings_class``.
     """
-    for key, info in _param_fields(type(obj)):
-        name = f"{prefix}.{key}" if prefix else key
-        object.__setattr__(obj, key, info.check(name, getattr(obj, key)))
-
-
-def schema_info(declared) -> ParamInfo:
-    """The :class:`ParamInfo` of a :func:`param` field (e.g. of a registry section's ``scalar_fields``)."""
-    return declared.metadata[_PARAM]
+    return field(default_factory=dict, hash=False, metadata={_ENTRIES: registry})
 
 
 @lru_cache(maxsize=None)
-def _param_fields(cls) -> tuple[tuple[str, ParamInfo], ...]:
-    """The :func:`param` fields of a dataclass, once per class (validation runs on every parameter set)."""
-    return tuple((f.name, f.metadata[_PARAM]) for f in fields(cls) if _PARAM in f.metadata)
+def _declared(cls) -> tuple:
+    """``(name, info, kind)`` of each key field of ``cls`` (kind: ``_PARAM``, ``_SECTION``, ``_ENTRIES``
+    or None for an undeclared field), once per class: validation runs on every parameter set."""
+    kinds = (_PARAM, _SECTION, _ENTRIES)
+    return tuple((f.name, next((f.metadata[k] for k in kinds if k in f.metadata), None),
+                  next((k for k in kinds if k in f.metadata), None)) for f in fields(cls) if f.compare)
+
+
+@lru_cache(maxsize=None)
+def _shape(cls) -> tuple:
+    """What :func:`mapping_to_dataclass` reads of ``cls``: its fields' kinds, the registry of its
+    entries (or ``()``), the section defaults' factories and whether it has a ``key`` field."""
+    kinds = {name: kind for name, _, kind in _declared(cls)}
+    registry = next((info for _, info, kind in _declared(cls) if kind == _ENTRIES), ())
+    factories = {f.name: f.default_factory for f in fields(cls) if kinds.get(f.name) == _SECTION}
+    return kinds, registry, factories, any(f.name == "key" and f.init for f in fields(cls))
+
+
+def check_fields(obj: Any, prefix: str = "") -> None:
+    """Validate and normalise the declared fields of the frozen dataclass ``obj``.
+
+    Values are checked against their :func:`param`, sub-sections must be settings
+    dataclasses and the :func:`entries` are completed with the registry's defaults.
+    ``prefix`` is the dotted key of the section (``controller.ffopid``), named in errors.
+    """
+    for key, info, kind in _declared(type(obj)):
+        name = f"{prefix}.{key}" if prefix else key
+        value = getattr(obj, key)
+        if kind == _PARAM:
+            object.__setattr__(obj, key, info.check(name, value))
+        elif kind == _SECTION and not is_dataclass(value):
+            raise ConfigError(f"section '{name}' must be a settings dataclass, got {type(value).__name__}")
+        elif kind == _ENTRIES:
+            object.__setattr__(obj, key, _complete(info, dict(value), prefix))
+
+
+def _complete(registry, given: dict, prefix: str) -> dict:
+    unknown = sorted(set(given) - set(registry))
+    if unknown:
+        raise ConfigError(f"unknown {registry.kind} section(s) {unknown}; registered: {list(registry)}")
+    full = {}
+    for name, entry in registry.items():
+        value = given[name] if name in given else entry.default_settings()
+        if not isinstance(value, entry.settings_class):
+            raise ConfigError(f"{prefix}.{name} must be {entry.settings_class.__name__}, got {type(value).__name__}")
+        full[name] = value
+    return full
+
+
+class Section:
+    """Base of a settings dataclass: validation, mapping in and out, from its declared fields.
+
+    ``key`` is the section's dotted name in errors (a class attribute, or a field where one
+    class serves several sections). A registry's entries read as attributes too
+    (``settings.controller.ffopid``).
+    """
+
+    key = ""
+
+    def __post_init__(self):
+        check_fields(self, self.key)
+
+    def __getattr__(self, name: str):
+        entries = self.__dict__.get("sections")
+        if name.startswith("__") or not isinstance(entries, dict) or name not in entries:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        return entries[name]
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping | None, key: str | None = None):
+        """The section of a nested mapping (see :func:`mapping_to_dataclass`)."""
+        return mapping_to_dataclass(cls, mapping, cls.key if key is None else key)
+
+    def to_mapping(self) -> dict:
+        """The nested mapping of this section (see :func:`dataclass_to_mapping`)."""
+        return dataclass_to_mapping(self)
+
+
+def init_with_entries(self, *args, **values) -> None:
+    """``__init__`` of a section with :func:`entries`: the entries may be given by name too.
+
+    ``ControllerSettings("nric", nric=gains)`` is ``ControllerSettings("nric", sections={"nric": gains})``.
+    """
+    own = [f for f in fields(self) if f.init]
+    given = dict(zip((f.name for f in own), args))
+    names = {f.name for f in own}
+    given.update((k, v) for k, v in values.items() if k in names)
+    given["sections"] = {**given.get("sections", {}), **{k: v for k, v in values.items() if k not in names}}
+    for f in own:
+        default = f.default_factory() if f.default is MISSING else f.default
+        object.__setattr__(self, f.name, given.get(f.name, default))
+    self.__post_init__()
+
+
+def mapping_to_dataclass(cls, mapping: Mapping | None, key: str = "", build: Callable | None = None,
+                         **bookkeeping):
+    """Settings dataclass ``cls`` from a nested mapping, sub-sections and registry entries included.
+
+    ``build(**values)`` makes the result (default ``cls``, whose defaults fill the missing keys); a
+    sub-section is built over its ``section()`` default, a registry entry over its preset.
+    ``bookkeeping`` are fields that are not keys (``source``); a field ``key`` gets the section's name.
+
+    Raises
+    ------
+    ConfigError
+        If ``mapping`` is not a mapping or has a key ``cls`` does not declare (the message names
+        the section and the keys expected), or for a value the section refuses.
+    """
+    mapping = {} if mapping is None else mapping
+    if not isinstance(mapping, Mapping):
+        raise ConfigError(f"section '{key}' must be a mapping, got {type(mapping).__name__}")
+    kinds, registry, factories, has_key = _shape(cls)
+    known = [name for name, kind in kinds.items() if kind != _ENTRIES] + list(registry)
+    unknown = sorted(str(k) for k in mapping if k not in known)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {unknown} in section '{key}'; expected some of {known}")
+    values, named = dict(bookkeeping), {}
+    for name, value in mapping.items():
+        kind = kinds.get(name, _ENTRIES)
+        if kind == _SECTION:
+            factory = factories[name]
+            default = None if isinstance(factory, type) else factory()
+            sub, make = (factory, factory) if default is None else (type(default), partial(replace, default))
+        elif kind == _ENTRIES:
+            sub, make = registry.entry(name).settings_class, registry.entry(name).default_settings
+        else:
+            values[name] = value
+            continue
+        built = mapping_to_dataclass(sub, value, f"{key}.{name}" if key else name, make)
+        (values if kind == _SECTION else named)[name] = built
+    if named:
+        values["sections"] = named
+    if has_key:
+        values["key"] = key
+    return (build or cls)(**values)
+
+
+def dataclass_to_mapping(obj: Any) -> dict:
+    """The nested mapping of a settings dataclass (arrays as lists), inverse of :func:`mapping_to_dataclass`."""
+    return {key: dataclass_to_mapping(value) if is_dataclass(value) else _plain(value)
+            for key, value, _ in _items(obj)}
 
 
 @dataclass(frozen=True)
@@ -333,29 +463,26 @@ def _plain(value: Any) -> Any:
     return [_plain(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
-def _items(document: Any) -> list[tuple[str, Any, Mapping]]:
-    """``(key, value, field metadata)`` of a settings object, in declaration order."""
-    if is_dataclass(document):
-        # compare=False marks bookkeeping fields (the ``key`` of error messages, the source file), not keys
-        return [(f.name, getattr(document, f.name), f.metadata) for f in fields(document) if f.compare]
-    sections = getattr(document, "sections", None)
-    if isinstance(sections, Mapping):  # a registry section
-        declared = getattr(type(document), "scalar_fields", {})
-        scalars = [(name, getattr(document, name), declared[name].metadata if name in declared else {})
-                   for name in getattr(document, "scalars", ())]
-        return scalars + [(str(k), v, {}) for k, v in sections.items()]
-    return [(str(k), v, {}) for k, v in document.items()]
+def _items(obj: Any) -> Iterator[tuple[str, Any, Mapping]]:
+    """``(key, value, field metadata)`` of a settings dataclass in declaration order, entries inline.
+
+    Fields with ``compare=False`` are bookkeeping (the ``key`` of errors, the source file), not keys.
+    """
+    for f in fields(obj):
+        if f.compare:
+            value = getattr(obj, f.name)
+            if _ENTRIES in f.metadata:
+                yield from ((name, entry, {}) for name, entry in value.items())
+            else:
+                yield f.name, value, f.metadata
 
 
 def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
                     nodes: tuple = ALL_NODES) -> Iterator[ParameterSpec]:
     """Every flat parameter of a validated settings object, its values as defaults.
 
-    Walks :func:`param` fields and recurses into :func:`section` fields, nested
-    dataclasses and mappings of dataclasses (a registry of settings), in field order.
-    A registry section that is not a dataclass (scalars plus one sub-section per
-    registered entry) is walked through its ``scalars`` names, declared by
-    :func:`param` in its class attribute ``scalar_fields``, then its ``sections`` mapping.
+    Walks :func:`param` fields and recurses into :func:`section` fields and registry
+    :func:`entries`, in field order.
     """
     owner = prefix.rsplit(".", 1)[-1]
     for key, value, metadata in _items(document):
@@ -372,8 +499,7 @@ def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
             )
             continue
         sub = metadata.get(_SECTION, SectionInfo())
-        registry = isinstance(value, Mapping) and value and all(is_dataclass(v) for v in value.values())
-        if not (is_dataclass(value) or registry or isinstance(getattr(value, "sections", None), Mapping)):
+        if not is_dataclass(value):
             raise TypeError(f"{name} = {value!r} has no schema: declare it with param(...) "
                             "(type, unit, description, bounds) in its settings class")
         yield from parameter_specs(

@@ -13,9 +13,9 @@ here with the node that reads them.
 from __future__ import annotations
 
 import os
-from dataclasses import MISSING, dataclass, field, fields, is_dataclass
-from functools import cached_property, lru_cache
-from typing import Any, Mapping, get_type_hints
+from dataclasses import dataclass, field, fields
+from functools import cached_property
+from typing import Any, Mapping
 
 from pantograph_control.core.config import (
     MAX_PAYLOAD_KG,
@@ -27,7 +27,6 @@ from pantograph_control.core.config import (
     TABLE1_MASSES,
     ALL_NODES_SECTION,
     flatten_parameters,
-    mapping_to_dataclass,
     read_parameter_file,
     read_parameter_files,
     read_parameter_sections,
@@ -42,7 +41,8 @@ from pantograph_control.core.schema import (
     CONTROLLER_NODE,
     PLANT_NODE,
     TRAJECTORY_NODE,
-    check_fields,
+    Section,
+    mapping_to_dataclass,
     param,
     parameter_specs,
     section,
@@ -80,16 +80,11 @@ REALTIME_TRIGGERS = ("state", "timer")
 MASS_SOURCES = ("table1", "mechanism")
 
 
-def _build(cls, mapping: Any, key: str):
-    """Section dataclass ``cls`` from its mapping: its own ``from_mapping`` if it has one."""
-    if hasattr(cls, "from_mapping"):
-        return cls.from_mapping(mapping)
-    return mapping_to_dataclass(cls, mapping, key)
-
-
 @dataclass(frozen=True)
-class NominalSettings:
+class NominalSettings(Section):
     """The ``nominal:`` section: where the nominal plant's lumped masses come from (paper section 5)."""
+
+    key = "nominal"
 
     mass_source: str = param(
         "table1", choices=MASS_SOURCES,
@@ -97,21 +92,6 @@ class NominalSettings:
                     "links (mechanism.*) with the section-5 rule.",
     )
     table1: LumpedMasses = section(lambda: TABLE1_MASSES)
-
-    def __post_init__(self):
-        check_fields(self, "nominal")
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "NominalSettings":
-        """Build from the ``nominal:`` mapping; missing masses are Table 1's."""
-        mapping = dict(mapping or {})
-        unknown = sorted(set(mapping) - {"mass_source", "table1"})
-        if unknown:
-            raise ConfigError(f"unknown key(s) {unknown} in section 'nominal'; expected some of "
-                              "['mass_source', 'table1']")
-        table1 = {f.name: getattr(TABLE1_MASSES, f.name) for f in fields(LumpedMasses)}
-        table1.update(mapping.pop("table1", None) or {})
-        return cls(table1=mapping_to_dataclass(LumpedMasses, table1, "nominal.table1"), **mapping)
 
 
 def nominal_masses_from(nominal: NominalSettings | Mapping, geometry: Geometry, mechanism=None) -> LumpedMasses:
@@ -133,8 +113,10 @@ def nominal_masses_from(nominal: NominalSettings | Mapping, geometry: Geometry, 
 
 
 @dataclass(frozen=True)
-class RealtimeSettings:
+class RealtimeSettings(Section):
     """The ``realtime:`` section: the controller node's options for wall-clock operation."""
+
+    key = "realtime"
 
     trigger: str = param(
         "state", choices=REALTIME_TRIGGERS,
@@ -165,13 +147,12 @@ class RealtimeSettings:
                     "the gains chatter).",
     )
 
-    def __post_init__(self):
-        check_fields(self, "realtime")
-
 
 @dataclass(frozen=True)
-class SchedulingSettings:
+class SchedulingSettings(Section):
     """The ``scheduling:`` section: how the plant's and controller's processes ask the OS for real time."""
+
+    key = "scheduling"
 
     thread_priority: int = param(
         0, unit="-", ge=0, le=99,
@@ -189,13 +170,12 @@ class SchedulingSettings:
                     "why and runs unlocked.",
     )
 
-    def __post_init__(self):
-        check_fields(self, "scheduling")
-
 
 @dataclass(frozen=True)
-class OverloadSettings:
+class OverloadSettings(Section):
     """The ``overload:`` section: when a real-time loop counts as overloaded (plant and controller nodes)."""
+
+    key = "overload"
 
     overrun_fraction: float = param(
         0.2, unit="-", ge=0.0, le=1.0,
@@ -216,13 +196,12 @@ class OverloadSettings:
                     "both thresholds, so a load that comes and goes gives one ERROR line, not one a second.",
     )
 
-    def __post_init__(self):
-        check_fields(self, "overload")
-
 
 @dataclass(frozen=True)
-class TrajectoryStreamSettings:
+class TrajectoryStreamSettings(Section):
     """The ``trajectory:`` section: which trajectory is streamed, and how."""
+
+    key = "trajectory"
 
     name: str = param(
         "sine_20", choices=TRAJECTORIES.names, nodes=(PLANT_NODE, TRAJECTORY_NODE),
@@ -252,7 +231,7 @@ class TrajectoryStreamSettings:
     )
 
     def __post_init__(self):
-        check_fields(self, "trajectory")
+        super().__post_init__()
         if self.window_s <= 2.0 / self.publish_hz:
             raise ConfigError(
                 f"trajectory.window_s = {self.window_s} s must exceed two publishing periods "
@@ -261,8 +240,10 @@ class TrajectoryStreamSettings:
 
 
 @dataclass(frozen=True)
-class VisualizationSettings:
+class VisualizationSettings(Section):
     """The ``visualization:`` section: the plant node's live view (``markers``, visualization_msgs/MarkerArray)."""
+
+    key = "visualization"
 
     rate_hz: float = param(
         30.0, unit="Hz", ge=0.0, le=1000.0,
@@ -270,9 +251,6 @@ class VisualizationSettings:
                     "last 2 s of the desired and actual E paths), on stamp time (simulated time in lockstep); "
                     "0 disables it.",
     )
-
-    def __post_init__(self):
-        check_fields(self, "visualization")
 
 
 def joint_list(text: str, what: str) -> tuple[str, ...]:
@@ -292,12 +270,14 @@ def joint_list(text: str, what: str) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class InteropSettings:
+class InteropSettings(Section):
     """The ``interop:`` section: the ros2_control topics (docs/ros_interface.md, "ros2_control").
 
     Every topic is off (empty) by default: the nodes then speak the package's topics only. Both nodes
     declare the section (one document); each reads the keys its description starts with.
     """
+
+    key = "interop"
 
     joint_names: str = param(
         "slider_x, slider_y, slider_z",
@@ -335,7 +315,7 @@ class InteropSettings:
     )
 
     def __post_init__(self):
-        check_fields(self, "interop")
+        super().__post_init__()
         if len(self.names) != 3:
             raise ConfigError(f"interop.joint_names must name 3 joints (slider_x, slider_y, slider_z), "
                               f"got {self.joint_names!r}")
@@ -357,8 +337,10 @@ class InteropSettings:
 
 
 @dataclass(frozen=True)
-class CommandSourceSettings:
+class CommandSourceSettings(Section):
     """The ``command_source:`` section: one source of force commands at a time (docs/reliability.md)."""
+
+    key = "command_source"
 
     exclusive: bool = param(
         True,
@@ -371,9 +353,6 @@ class CommandSourceSettings:
                     "no longer publishes on the command topic); the next source may then take over.",
     )
 
-    def __post_init__(self):
-        check_fields(self, "command_source")
-
 
 _ALL = ALL_NODES
 _PLANT = (PLANT_NODE,)
@@ -381,7 +360,7 @@ _CONTROLLER = (CONTROLLER_NODE,)
 
 
 @dataclass(frozen=True)
-class Settings:
+class Settings(Section):
     """The validated parameter document: every section, and the node-level keys.
 
     Each field is one top-level key of ``config/pantograph.yaml`` (units in the
@@ -459,13 +438,6 @@ class Settings:
     command_source: CommandSourceSettings = section(CommandSourceSettings, read_only=True, nodes=_PLANT)
     source: str = field(default="package default", compare=False)
 
-    def __post_init__(self):
-        check_fields(self)
-        for name, cls in _section_types().items():
-            value = getattr(self, name)
-            if not isinstance(value, cls):
-                raise ConfigError(f"section '{name}' must be a {cls.__name__}, got {type(value).__name__}")
-
     @cached_property
     def nominal_masses(self) -> LumpedMasses:
         """Lumped masses of the nominal plant [kg] (``nominal.mass_source``)."""
@@ -486,51 +458,12 @@ class Settings:
         """
         if not isinstance(document, Mapping):
             raise ConfigError(f"a parameter document must be a mapping, got {type(document).__name__}")
-        known = {f.name for f in fields(cls) if f.name != "source"}
-        unknown = sorted(str(key) for key in document if key not in known | ROS_KEYS | TOOL_SECTIONS)
+        known = [f.name for f in fields(cls) if f.compare]
+        unknown = sorted(str(key) for key in document if key not in known and key not in ROS_KEYS | TOOL_SECTIONS)
         if unknown:
             raise ConfigError(f"unknown top-level key(s) {unknown} in {source}; expected some of {sorted(known)} "
                               f"(or ROS's {sorted(ROS_KEYS)}, or a tool section {sorted(TOOL_SECTIONS)})")
-        values: dict[str, Any] = {"source": source}
-        for f in fields(cls):
-            section_type = _section_types().get(f.name)
-            if f.name == "source":
-                continue
-            if f.name not in document:
-                if section_type is not None:
-                    values[f.name] = _default_section(f.name)
-                continue
-            value = document[f.name]
-            if section_type is not None:
-                if value is not None and not isinstance(value, Mapping):
-                    raise ConfigError(f"section '{f.name}' must be a mapping, got {type(value).__name__}")
-                value = _build(section_type, value, f.name)
-            values[f.name] = value
-        return cls(**values)
-
-
-@lru_cache(maxsize=None)
-def _section_types() -> dict[str, type]:
-    """Section name -> its dataclass, from the annotations of :class:`Settings`."""
-    hints = get_type_hints(Settings)
-    return {f.name: hints[f.name] for f in fields(Settings) if f.default_factory is not MISSING}
-
-
-@lru_cache(maxsize=None)
-def _fixed_default(name: str):
-    return _section_factories()[name]()
-
-
-def _section_factories() -> dict[str, Any]:
-    return {f.name: f.default_factory for f in fields(Settings) if f.default_factory is not MISSING}
-
-
-def _default_section(name: str):
-    """Default instance of section ``name``: a frozen dataclass is built once and shared; a section
-    whose shape follows a registry (entries may register later) is built each time."""
-    if is_dataclass(_section_types()[name]):
-        return _fixed_default(name)
-    return _section_factories()[name]()
+        return mapping_to_dataclass(cls, {k: v for k, v in document.items() if k in known}, source=source)
 
 
 def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None) -> Settings:

@@ -14,20 +14,15 @@ Units: ``K`` [N s/m], ``gamma`` [sqrt(m/(N s))], ``Kp`` [1/s], ``Ki`` [1/s^2], `
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Mapping, Sequence
 
 import numpy as np
 
-from pantograph_control.core.config import (
-    ConfigError,
-    require_positive,
-    require_vector3,
-)
+from pantograph_control.core.config import ConfigError, require_positive
 from pantograph_control.core.controllers.registry import CONTROLLERS
-from pantograph_control.core.registry import RegistrySections
 from pantograph_control.core.payload_estimation import PayloadEstimationSettings
-from pantograph_control.core.schema import check_fields, param, schema_info, section
+from pantograph_control.core.schema import Section, entries, init_with_entries, param, section
 
 __all__ = [
     "IPIDGains",
@@ -78,7 +73,7 @@ _AXES = "xyz"
 
 
 @dataclass(frozen=True)
-class IPIDGains:
+class IPIDGains(Section):
     """Gains of the inverse-optimal PID of Choi et al. (paper eq. 41-42).
 
     Parameters
@@ -129,7 +124,7 @@ class IPIDGains:
     key: str = field(default="controller.ipid", repr=False, compare=False)
 
     def __post_init__(self):
-        check_fields(self, self.key)
+        super().__post_init__()
         p = self.key
         for i, axis in enumerate(_AXES):
             kp, ki = self.Kp[i], self.Ki[i]
@@ -148,28 +143,7 @@ class IPIDGains:
     @classmethod
     def gain_names(cls) -> list[str]:
         """Names of the YAML keys (every field except ``key``)."""
-        return [f.name for f in fields(cls) if f.name != "key"]
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None, section: str = "controller.ipid"):
-        """Build from a YAML mapping; unknown keys raise ConfigError naming the section."""
-        if mapping is None:
-            mapping = {}
-        if not isinstance(mapping, Mapping):
-            raise ConfigError(f"section '{section}' must be a mapping, got {type(mapping).__name__}")
-        known = cls.gain_names()
-        unknown = sorted(set(mapping) - set(known))
-        if unknown:
-            raise ConfigError(f"unknown key(s) {unknown} in section '{section}'; expected some of {known}")
-        return cls(**dict(mapping), key=section)
-
-    def to_mapping(self) -> dict[str, Any]:
-        """The YAML form (lists for vectors), inverse of :meth:`from_mapping`."""
-        out: dict[str, Any] = {}
-        for name in self.gain_names():
-            value = getattr(self, name)
-            out[name] = list(value) if isinstance(value, tuple) else value
-        return out
+        return [f.name for f in fields(cls) if f.compare]
 
     @classmethod
     def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
@@ -239,7 +213,7 @@ class NRICGains(IPIDGains):
         ConfigError
             Naming ``k1[axis]`` or ``k2[axis]``.
         """
-        T = 1.0 / require_positive("rate_hz", rate_hz)
+        T = 1.0 / rate_hz
         for i, axis in enumerate(_AXES):
             if not T * self.k1[i] < 2.0:
                 raise ConfigError(
@@ -315,7 +289,7 @@ def choi_gains(
     ConfigError
         If a pole, mass or gamma is not positive, or ``1/gamma^2 >= Kd`` on an axis.
     """
-    m = np.asarray(require_vector3("mass_kg", mass_kg, positive=True))
+    m = np.array([require_positive(f"mass_kg[{axis}]", mass) for axis, mass in zip(_AXES, mass_kg)])
     p = require_positive("sliding_pole_rad_s", sliding_pole_rad_s)
     w = require_positive("error_pole_rad_s", error_pole_rad_s)
     gamma = require_positive("gamma", gamma)
@@ -343,71 +317,28 @@ def choi_gains(
     return NRICGains(**common, k1=(2.0 * wn,) * 3, k2=(wn * wn,) * 3)
 
 
-class ControllerSettings(RegistrySections):
+@dataclass(frozen=True, init=False)
+class ControllerSettings(Section):
     """The ``controller:`` YAML section: the active controller and each registered one's gains.
 
     One section ``controller.<name>`` per entry of
     :data:`~pantograph_control.core.controllers.registry.CONTROLLERS`, validated by its gains
     class; a section not given gets that class's defaults. Sections read as attributes
-    (``settings.ffopid``) or with :meth:`gains`.
-
-    Parameters
-    ----------
-    type : str
-        Active controller, a registered name.
-    **sections : gains
-        ``name=gains`` for some registered controllers (instances of their gains class).
+    (``settings.ffopid``), from :attr:`sections` or with :meth:`gains`; the constructor takes
+    them by name too (``ControllerSettings("nric", nric=gains)``).
     """
 
-    __slots__ = ("type", "payload_estimation")
-    scalars = ("type", "payload_estimation")
-    #: The schema of the scalar fields (the sections bring theirs).
-    scalar_fields = {
-        "type": param(
-            "ffopid", choices=CONTROLLERS.names,
-            description="Active controller. A change hands over bumplessly (integrators reset, no force jump).",
-        ),
-        "payload_estimation": section(PayloadEstimationSettings),
-    }
+    key = "controller"
 
-    def __init__(self, type: str = "ffopid", payload_estimation: PayloadEstimationSettings | None = None,
-                 **sections: IPIDGains):
-        full = self._fill_sections(CONTROLLERS, sections, "controller",
-                                   lambda name, entry: entry.gains_class(key=f"controller.{name}"),
-                                   lambda entry: entry.gains_class)
-        type = schema_info(self.scalar_fields["type"]).check("controller.type", type)
-        payload_estimation = PayloadEstimationSettings() if payload_estimation is None else payload_estimation
-        if not isinstance(payload_estimation, PayloadEstimationSettings):
-            raise ConfigError("controller.payload_estimation must be PayloadEstimationSettings, "
-                              f"got {payload_estimation.__class__.__name__}")
-        self._freeze({"type": type, "payload_estimation": payload_estimation}, full)
+    type: str = param(
+        "ffopid", choices=CONTROLLERS.names,
+        description="Active controller. A change hands over bumplessly (integrators reset, no force jump).",
+    )
+    payload_estimation: PayloadEstimationSettings = section(PayloadEstimationSettings)
+    sections: Mapping[str, IPIDGains] = entries(CONTROLLERS)
+
+    __init__ = init_with_entries
 
     def gains(self, name: str | None = None) -> IPIDGains:
         """Gains of controller ``name`` (default: the active ``type``)."""
-        name = self.type if name is None else name
-        if name not in self.sections:
-            raise ConfigError(f"unknown controller {name!r}; valid names are {list(self.sections)}")
-        return self.sections[name]
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "ControllerSettings":
-        """Build from the ``controller:`` mapping; unknown keys raise ConfigError."""
-        if mapping is None:
-            mapping = {}
-        if not isinstance(mapping, Mapping):
-            raise ConfigError(f"section 'controller' must be a mapping, got {type(mapping).__name__}")
-        known = ["type", "payload_estimation", *CONTROLLERS]
-        unknown = sorted(set(mapping) - set(known))
-        if unknown:
-            raise ConfigError(f"unknown key(s) {unknown} in section 'controller'; expected some of {known}")
-        sections = {
-            name: entry.gains_class.from_mapping(mapping.get(name), section=f"controller.{name}")
-            for name, entry in CONTROLLERS.items()
-        }
-        estimation = PayloadEstimationSettings.from_mapping(mapping.get("payload_estimation") or {})
-        return cls(mapping.get("type", "ffopid"), estimation, **sections)
-
-    def to_mapping(self) -> dict[str, Any]:
-        """The YAML form, inverse of :meth:`from_mapping`."""
-        return {"type": self.type, "payload_estimation": asdict(self.payload_estimation),
-                **{name: gains.to_mapping() for name, gains in self.sections.items()}}
+        return self.sections[CONTROLLERS.entry(self.type if name is None else name).name]

@@ -26,13 +26,22 @@ class ControllerEntry:
         A :class:`~pantograph_control.core.controllers.base.TrackingController` subclass;
         ``controller_class.needs_model`` says whether it takes the nominal plant.
     gains_class : type
-        Settings class of ``controller.<name>`` (an ``IPIDGains`` subclass: ``from_mapping``,
-        ``to_mapping``, ``from_poles`` for the tuning, ``check_rate``).
+        Settings class of ``controller.<name>`` (an ``IPIDGains`` subclass: ``from_poles`` for
+        the tuning, ``check_rate``).
     """
 
     name: str
     controller_class: type
     gains_class: type
+
+    @property
+    def settings_class(self) -> type:
+        """The gains class (what the registry's sections hold)."""
+        return self.gains_class
+
+    def default_settings(self, **changes):
+        """The gains class's defaults (what a missing YAML section means), with ``changes``."""
+        return self.gains_class(**{"key": f"controller.{self.name}", **changes})
 
 
 #: Every controller, in registration order (the order of the YAML sections).

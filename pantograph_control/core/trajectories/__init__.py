@@ -81,6 +81,6 @@ def make_trajectory(
         If the trajectory leaves the workspace.
     """
     entry = TRAJECTORIES.entry(name)
-    start = trajectory_settings.start_time_s if start_time_s is None else start_time_s
-    start = require_positive("start_time_s", start, allow_zero=True)
+    start = (trajectory_settings.start_time_s if start_time_s is None
+             else require_positive("start_time_s", start_time_s, allow_zero=True))
     return entry.trajectory_class(trajectory_settings.sections[name], kinematics, start, name)

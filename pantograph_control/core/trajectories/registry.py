@@ -37,9 +37,9 @@ class TrajectoryEntry:
     settings_class: type
     preset: Mapping[str, Any] = field(default_factory=dict)
 
-    def default_settings(self):
-        """The preset settings of this name (what a missing YAML section means)."""
-        return self.settings_class(**self.preset, key=f"trajectories.{self.name}")
+    def default_settings(self, **changes):
+        """The preset settings of this name (what a missing YAML section means), with ``changes``."""
+        return self.settings_class(**{**self.preset, "key": f"trajectories.{self.name}", **changes})
 
 
 #: Every trajectory, in registration order (the order of the YAML sections).
