@@ -51,7 +51,6 @@ __all__ = [
     "flatten_parameters",
     "require_positive",
     "require_finite",
-    "require_vector3",
     "mapping_to_dataclass",
     "finite_vector3",
     "finite_floats3",
@@ -80,8 +79,8 @@ def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> floa
 def finite_vector3(value: Any, name: str) -> np.ndarray:
     """Return ``value`` as a float array of shape (3,), or raise ValueError unless it is 3 finite numbers.
 
-    For run-time inputs (states, forces) in the hot paths; configuration values use
-    :func:`require_vector3`, which raises :class:`ConfigError` naming the key.
+    For run-time inputs (states, forces) in the hot paths; configuration values are checked by
+    the schema, which raises :class:`ConfigError` naming the key.
     """
     array = np.asarray(value, dtype=float)
     if array.shape != (3,) or not np.isfinite(array).all():
@@ -105,17 +104,6 @@ def finite_floats3(value: Any, name: str) -> tuple[float, float, float]:
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
     return x, y, z
-
-
-def require_vector3(name: str, value: Any, *, positive: bool = False) -> tuple[float, float, float]:
-    """Return a 3-tuple of finite floats (x, y, z axes), or raise ConfigError."""
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
-        raise ConfigError(f"{name} must be a list of 3 numbers (x, y, z), got {value!r}")
-    if len(value) != 3:
-        raise ConfigError(f"{name} must have 3 entries (x, y, z), got {len(value)}: {list(value)!r}")
-    check = require_positive if positive else require_finite
-    axes = "xyz"
-    return tuple(check(f"{name}[{axes[i]}]", v) for i, v in enumerate(value))  # type: ignore[return-value]
 
 
 def require_payload_kg(value: Any, name: str = "payload_kg") -> float:

@@ -18,7 +18,7 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, require_positive, require_vector3
+from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3
 from pantograph_control.core.controllers.gains import IPIDGains
 
 __all__ = ["Controller", "TrackingController", "floats3", "difference3"]
@@ -58,10 +58,10 @@ class TrackingController:
     gains : IPIDGains
         Validated gains (see :mod:`pantograph_control.core.controllers.gains`).
     rate_hz : float
-        Controller rate [Hz], > 0; the period ``T = 1/rate_hz`` is used by the
-        integral (and by NRIC's internal model).
+        Controller rate [Hz] (``rates.control_hz``, validated by the schema); the period
+        ``T = 1/rate_hz`` is used by the integral (and by NRIC's internal model).
     force_limit_N : float or 3 floats
-        Per-actuator saturation [N], > 0.
+        Per-actuator saturation [N] (``actuators.force_limit_N``).
 
     Notes
     -----
@@ -78,13 +78,9 @@ class TrackingController:
     needs_model: bool = True
 
     def __init__(self, gains: IPIDGains, rate_hz: float, force_limit_N: float | Sequence[float]):
-        self.rate_hz = require_positive("rate_hz", rate_hz)
+        self.rate_hz = float(rate_hz)
         self.period_s = 1.0 / self.rate_hz
-        if np.ndim(force_limit_N) == 0:
-            force_limit_N = (force_limit_N,) * 3
-        self.force_limit_N = np.asarray(
-            require_vector3("actuators.force_limit_N", force_limit_N, positive=True)
-        )
+        self.force_limit_N = np.broadcast_to(np.asarray(force_limit_N, dtype=float), (3,)).copy()
         self.set_gains(gains)
         self.reset(np.zeros(3))
         # Until reset() is called, the first update resets to its measured state.
