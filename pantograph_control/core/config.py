@@ -124,21 +124,7 @@ def require_int(name: str, value: Any, minimum: int) -> int:
 # ---------------------------------------------------------------- dataclasses
 @dataclass(frozen=True)
 class Geometry(Section):
-    """Link lengths and workspace margins (paper section 3, design notes).
-
-    Attributes
-    ----------
-    a_m : float
-        Short link length ``a = AC = BC = DF`` [m].
-    b_m : float
-        Long link length ``b = CD = BF = FE`` [m].
-    max_reach_ratio : float
-        Workspace limit ``|AB| <= max_reach_ratio * 2a`` [-], margin from the
-        stretched singularity at ``|AB| = 2a``.
-    min_plane_radius_m : float
-        Workspace limit ``sqrt(xa^2 + za^2) >= min_plane_radius_m`` [m], margin
-        from the undefined plane angle ``phi`` at ``xa = za = 0``.
-    """
+    """Link lengths [m] and workspace margins (paper section 3; each key's meaning in its ``param``)."""
 
     key = "geometry"
 

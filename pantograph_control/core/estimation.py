@@ -81,29 +81,10 @@ ESTIMATOR_TYPES = ("measured", "difference", "kalman", "kalman_disturbance")
 
 @dataclass(frozen=True)
 class EstimatorSettings(Section):
-    """The ``estimator:`` YAML section.
+    """The ``estimator:`` YAML section (symbols of the module docstring; units in each ``param``).
 
-    Parameters
-    ----------
-    type : str
-        ``'measured'`` (use the plant's velocity), ``'difference'``, ``'kalman'`` or
-        ``'kalman_disturbance'`` (:class:`DisturbanceObserver`).
-    position_noise_variance_m2 : float
-        Variance ``r`` of the position measurement noise [m^2], > 0 (paper: 1e-9).
-    acceleration_noise_variance_m2_s4 : float
-        Variance ``s_a^2`` of the unmodelled acceleration per sample [m^2/s^4], > 0.
-        Larger: faster, noisier filter.
-    use_acceleration_hint : bool
-        Feed the acceleration given to :meth:`update` (the desired acceleration)
-        into the prediction.
-    disturbance_rate_noise_variance_m2_s6 : float
-        ``kalman_disturbance`` only: variance ``s_dd^2`` of the change per sample
-        of the disturbance acceleration's rate [m^2/s^6], > 0.
-    cold_start_disturbance_std_m_s2 : float
-        ``kalman_disturbance`` only: prior standard deviation of the disturbance
-        acceleration at a reset [m/s^2], >= 0, on top of its steady-state one. The
-        default 1.5 is the unknown payload's weight, 4 kg x 46.6 N/kg on a 125 kg
-        slider mass (y at home).
+    ``cold_start_disturbance_std_m_s2`` defaults to 1.5 m/s^2: the weight of the 4 kg payload,
+    4 kg x 46.6 N/kg, on a 125 kg slider mass (y at home).
     """
 
     key = "estimator"

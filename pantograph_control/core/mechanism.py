@@ -58,33 +58,11 @@ def _body_size(default: tuple, what: str):
 
 @dataclass(frozen=True)
 class MechanismSettings(Section):
-    """Masses [kg] and box dimensions [m] of every body of the real plant.
+    """Masses [kg] and box dimensions [m] of every body of the real plant (``mechanism:``).
 
-    Box sizes are ``(x, y, z)`` in the body's own frame: the sliders' frames
-    are the world axes; the bars' local x runs along the bar, local y is the
-    in-plane thickness, local z the thickness along the plane normal.
-
-    Attributes
-    ----------
-    slider_x_kg, slider_y_kg, slider_z_kg : float
-        The x slider (carries B), the vertical slider (A1) and the horizontal
-        z slider carried by it (A) [kg].
-    yoke_A_kg, yoke_B_kg : float
-        The vertical-axis (phi) yokes at A and B [kg].
-    link_ACD_kg, link_DFE_kg, link_BC_kg, link_BF_kg : float
-        The pantograph bars [kg]; A-C-D and D-F-E include the in-plane
-        orientation parallelograms' rods (they move with these bars).
-    rocker_D_kg : float
-        The crossbar at D shared by the orientation parallelograms [kg].
-    hinge_E_kg, platform_E_kg : float
-        The in-plane hinge body and the end-effector platform at E, payload
-        excluded [kg].
-    slider_x_size_m, slider_y_size_m, slider_z_size_m : (float, float, float)
-        Slider boxes [m] (world axes), centred on B, A1 and A.
-    bar_section_m : (float, float)
-        Cross-section of every bar: (in-plane, normal-to-plane) thickness [m].
-    joint_body_size_m : (float, float, float)
-        Box of the yokes, rocker, hinge and platform [m], centred on their point.
+    Box sizes are ``(x, y, z)`` in the body's own frame: the sliders' frames are the world axes;
+    a bar's local x runs along it, y is the in-plane thickness, z the one along the plane normal.
+    The bars A-C-D and D-F-E include the rods of the orientation parallelograms.
     """
 
     key = "mechanism"  # every body of a PyBullet multibody needs a positive mass: the bounds say > 0
@@ -214,43 +192,10 @@ def body_inertias(mechanism: MechanismSettings, geometry: Geometry) -> dict[str,
 
 @dataclass(frozen=True)
 class PlantSettings(Section):
-    """Solver and measurement settings of the PyBullet plant (YAML section ``plant:``).
+    """Solver and measurement settings of the PyBullet plant (``plant:``; why each value: docs/real_plant.md).
 
-    Attributes
-    ----------
-    solver_iterations : int
-        PyBullet ``numSolverIterations`` (outer iterations) [-].
-    inner_iterations : int
-        PyBullet ``numNonContactInnerIterations`` [-].
-    solver_residual_threshold : float
-        PyBullet ``solverResidualThreshold``: the solver stops iterating below
-        this residual. PyBullet's 1e-7 stops too early for this mechanism (a
-        1 % impulse loss on force steps at 2 kHz, a 7e-5 m/s velocity limit
-        cycle at 8 kHz with 4 kg); 1e-9 removes both.
-    erp : float
-        Error-reduction parameter of every loop-closure constraint, in (0, 1] [-].
-    constraint_max_force_N : float
-        ``maxForce`` of every closure constraint [N] (or [N m] for gears); far
-        above any force the mechanism needs, so that it never saturates.
-    max_closure_error_m : float
-        A run whose loop-closure error exceeds this is declared diverged [m].
-    noise_variance_m2 : float
-        Variance of the Gaussian noise added to measured slider positions
-        [m^2] (the paper uses 1e-9; 0 disables it).
-    noise_seed : int
-        Seed of the noise generator; it is re-seeded at every :meth:`Plant.reset`.
-    brake_force_N : float
-        Largest force [N] the holding brake (:meth:`Plant.engage_brake`) exerts on each
-        slider. It must exceed the holding force against gravity with the full payload
-        (about 530 N on the y slider over the workspace with 4 kg); the default also stops
-        a slider moving at 1 m/s within a few millimetres.
-    staggered_correction : bool
-        Make the zero-order hold second order in the physics step: the first
-        physics step of a period gets the mean of the previous and the new force,
-        and reported velocities are extrapolated half a physics step to the
-        control instant (PyBullet's semi-implicit Euler is a leapfrog whose
-        velocities lag by half a step). Without it, errors move by ~O(dt):
-        see ``docs/real_plant.md``.
+    ``noise_seed`` re-seeds the noise at every :meth:`Plant.reset`; ``brake_force_N`` is the largest
+    force of :meth:`Plant.engage_brake` per slider.
     """
 
     key = "plant"

@@ -74,31 +74,11 @@ _AXES = "xyz"
 
 @dataclass(frozen=True)
 class IPIDGains(Section):
-    """Gains of the inverse-optimal PID of Choi et al. (paper eq. 41-42).
+    """Gains of the inverse-optimal PID of Choi et al. (paper eq. 41-42), diagonal per axis (x, y, z).
 
-    Parameters
-    ----------
-    K : 3-tuple of float
-        Diagonal of ``K`` [N s/m], > 0 per axis.
-    Kp : 3-tuple of float
-        Diagonal of ``Kp`` [1/s], > 0 per axis.
-    Ki : 3-tuple of float
-        Diagonal of ``Ki`` [1/s^2], > 0 and ``Kp^2 > 2 Ki`` per axis
-        (Choi's condition 2, which makes the inverse-optimal ``Q`` of section 6
-        positive definite).
-    gamma : float
-        L2 gain ``gamma`` of the H-infinity index (eq. 37) [sqrt(m/(N s))], > 0.
-    integral_limit_N : float
-        Clamp of the integral action ``|Kd Ki int e| <= integral_limit_N`` per
-        axis [N], >= 0 (0 switches integral action off). Expressed as a force so
-        that it keeps its meaning when the gains are retuned.
-    key : str
-        Dotted YAML/ROS prefix used in error messages (not a gain).
-
-    Raises
-    ------
-    ConfigError
-        Naming the gain and axis, e.g. ``controller.ffopid.Kp[y]``.
+    Choi's condition ``Kp^2 > 2 Ki`` per axis makes the inverse-optimal ``Q`` of section 6 positive
+    definite. ``integral_limit_N`` is a force, so it keeps its meaning when the gains are retuned.
+    ``key`` is the section's dotted name in errors (``controller.ffopid.Kp[y]``).
     """
 
     K: tuple[float, float, float] = param(
@@ -163,18 +143,10 @@ class IPIDGains(Section):
 
 @dataclass(frozen=True)
 class NRICGains(IPIDGains):
-    """IPID gains plus the internal computed-torque loop of NRIC (paper eq. 45).
+    """IPID gains plus the internal loop ``qdd_N = qdd_D + k1 edot_DN + k2 e_DN`` of NRIC (paper eq. 45).
 
-    Parameters
-    ----------
-    k1 : 3-tuple of float
-        Velocity gain of the internal loop ``qdd_N = qdd_D + k1 edot_DN + k2 e_DN``
-        [1/s], > 0 per axis.
-    k2 : 3-tuple of float
-        Position gain of the internal loop [1/s^2], > 0 per axis. With
-        ``k1, k2 > 0`` the continuous internal error ``e_DN`` obeys the Hurwitz
-        polynomial ``s^2 + k1 s + k2``; the discrete condition at the controller
-        rate is checked by :meth:`check_rate`.
+    ``k1, k2 > 0`` make ``s^2 + k1 s + k2`` Hurwitz; the discrete condition at the controller rate
+    is checked by :meth:`check_rate`.
     """
 
     k1: tuple[float, float, float] = param(
