@@ -72,7 +72,7 @@ TOY_SECTION = {**IPIDGains(key="controller.toy").to_mapping(), "feedforward_shar
 def toy():
     register_controller("toy", ToyGains)(ToyController)
     yield ToyController
-    CONTROLLERS.remove("toy")
+    CONTROLLERS.pop("toy")
 
 
 @pytest.fixture
@@ -214,7 +214,7 @@ class LineTrajectory(BackAndForthTrajectory):
 def line():
     register_trajectory("line", LineSettings, duration_s=0.3)(LineTrajectory)
     yield LineTrajectory
-    TRAJECTORIES.remove("line")
+    TRAJECTORIES.pop("line")
 
 
 def test_toy_trajectory_is_one_module_plus_its_yaml_section(line):

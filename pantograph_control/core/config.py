@@ -236,14 +236,9 @@ def _source_tree_root() -> Path:
 def find_share_file(relative: str) -> Path:
     """Locate a data file of the package (``config/...``, ``urdf/...``, ``launch/...``).
 
-    Looked up, in order: ``$PANTOGRAPH_CONTROL_SHARE``, the ament index (a
-    colcon install), ``<prefix>/share/pantograph_control`` (a pip install) and
-    the source tree (a checkout or ``pip install -e``).
-
-    Raises
-    ------
-    FileNotFoundError
-        Listing every place that was searched.
+    Looked up in ``$PANTOGRAPH_CONTROL_SHARE``, the ament index (a colcon install),
+    ``<prefix>/share/pantograph_control`` (a pip install), then the source tree; FileNotFoundError
+    lists every place searched.
     """
     candidates: list[Path] = []
     env = os.environ.get("PANTOGRAPH_CONTROL_SHARE")
@@ -273,20 +268,11 @@ ALL_NODES_SECTION = "/**"
 
 
 def read_parameter_sections(path: str | os.PathLike | None = None) -> dict[str, dict]:
-    """Each section of a ROS 2 parameter YAML file: ``{node pattern: nested parameters}``, in file order.
+    """Each section of a ROS 2 parameter file: ``{node pattern: nested parameters}``, in file order.
 
-    ``ros__parameters`` of every section (``/**``, ``/**/controller_node``, ...)
-    as one nested mapping: a dotted key (``controller.ffopid.Ki``) is split into
-    its levels exactly as rcl's parser does, so the dotted and the nested
-    spellings are one and the same everywhere. A plain mapping without
-    ``ros__parameters`` is read as the ``/**`` section.
-
-    Raises
-    ------
-    ConfigError
-        If the file is not YAML, not a mapping, a section is not a mapping, or
-        a parameter is given twice (dotted and nested, say) or as both a value
-        and a section.
+    A dotted key (``controller.ffopid.Ki``) is split into its levels as rcl's parser does; a plain
+    mapping without ``ros__parameters`` is the ``/**`` section. ConfigError if the file is not a
+    YAML mapping of such sections or gives a parameter twice (dotted and nested, say).
     """
     path = Path(path) if path is not None else find_share_file(DEFAULT_CONFIG)
     try:

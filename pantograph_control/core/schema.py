@@ -192,28 +192,13 @@ def param(
 ):
     """A dataclass field that is one parameter of the schema.
 
-    Parameters
-    ----------
-    default : bool, int, float, str or tuple of float, optional
-        Default value; its type is the parameter's type (a tuple: an array of
-        doubles of that length). Without a default, give ``kind`` (and ``length``).
-    description : str
-        What it is and why, in a sentence or two; ``{owner}`` / ``{OWNER}`` stand for
-        the name of the section that holds it (``ffopid`` / ``FFOPID``).
-    unit : str
-        Unit of the value (of each entry of an array), ``-`` for a ratio, empty for
-        names and flags.
-    ge, gt, le, lt : float, optional
-        Bounds (per entry of an array): ``>= ge``, ``> gt``, ``<= le``, ``< lt``.
-    choices : tuple of str or callable, optional
-        The valid values of a string, or a function returning them (``CONTROLLERS.names``,
-        so that an entry registered later is valid too).
-    read_only : bool, optional
-        Fixed once a node runs; default: as the enclosing :func:`section`.
-    nodes : tuple of str, optional
-        Nodes that declare it; default: as the enclosing section.
-    constraints : str
-        Cross-field rules the owning dataclass checks (for the descriptor and docs).
+    The type is the default's (a tuple: an array of doubles of that length; without a default give
+    ``kind`` and ``length``). ``description`` says what and why; ``{owner}`` / ``{OWNER}`` stand for
+    the holding section's name. ``unit`` is per entry (``-`` for a ratio, empty for names and flags);
+    the bounds ``ge``, ``gt``, ``le``, ``lt`` apply per entry. ``choices`` are a string's valid values,
+    or a function returning them (``CONTROLLERS.names``: an entry registered later is valid too).
+    ``read_only`` and ``nodes`` default to the enclosing :func:`section`'s; ``constraints`` words the
+    cross-field rules the dataclass checks (for the descriptor and the docs).
     """
     if kind is None:
         if isinstance(default, (tuple, list)):
@@ -406,24 +391,9 @@ def dataclass_to_mapping(obj: Any) -> dict:
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One flat parameter of a document: dotted name, default and what the schema says.
-
-    Attributes
-    ----------
-    name : str
-        Dotted name (``controller.ffopid.K``).
-    default : bool, int, float, str or list of float
-        Default value (arrays as lists).
-    info : ParamInfo
-        Type, unit, bounds, choices.
-    description : str
-        ``info.description`` with the owning section filled in, its unit and its choices
-        (what ``ros2 param describe`` shows).
-    read_only : bool
-        Fixed once a node runs.
-    nodes : tuple of str
-        Nodes that declare it.
-    """
+    """One flat parameter of a document: dotted ``name`` (``controller.ffopid.K``), ``default`` (arrays
+    as lists), the schema's ``info``, the ``description`` ``ros2 param describe`` shows (owner, unit and
+    choices filled in), ``read_only`` and the ``nodes`` that declare it."""
 
     name: str
     default: Any

@@ -447,14 +447,8 @@ class Settings(Section):
     def from_document(cls, document: Mapping[str, Any], source: str = "document") -> "Settings":
         """Validate a nested parameter document; missing keys take the schema's defaults.
 
-        ROS's own top-level keys (:data:`ROS_KEYS`) and the tools' sections (:data:`TOOL_SECTIONS`,
-        validated by their tool) are passed over; any other unknown key, at the top or inside a
-        section, is an error (a typo must not fall back to a default silently).
-
-        Raises
-        ------
-        ConfigError
-            Naming the key, the value and what was expected.
+        ROS's keys (:data:`ROS_KEYS`) and the tools' sections (:data:`TOOL_SECTIONS`) are passed
+        over; any other unknown key is a ConfigError (a typo must not fall back to a default).
         """
         if not isinstance(document, Mapping):
             raise ConfigError(f"a parameter document must be a mapping, got {type(document).__name__}")
@@ -482,17 +476,10 @@ def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None
 def check_parameter_file(path: str | os.PathLike) -> None:
     """Validate every section of a parameter file as each node it applies to will read it.
 
-    The ``/**`` section is validated on its own, each node's section merged over
-    it (:func:`~pantograph_control.core.config.read_parameter_file`), with the same
-    message for an unknown key wherever it is. A key in a node's section that the
-    node does not declare is refused too (ROS would drop it silently). A section
-    naming another package's node (the view, a bridge) is left to that node,
-    unless its name is a near miss of one of ours.
-
-    Raises
-    ------
-    ConfigError
-        Naming the file, the section, the key and what was expected.
+    ``/**`` alone, each node's section merged over it; a key a node's section gives but the node
+    does not declare is refused (ROS would drop it silently). Another package's node (the view, a
+    bridge) is left to it, unless its name is a near miss of ours. ConfigError names the file, the
+    section, the key and what was expected.
     """
     import difflib
 

@@ -55,25 +55,12 @@ def make_controller(
     rate_hz: float,
     force_limit_N: float | Sequence[float],
 ) -> TrackingController:
-    """Build registered controller ``name`` with its own gains from ``controller_settings``.
+    """Registered controller ``name`` (None: ``controller_settings.type``) with its gains.
 
-    Parameters
-    ----------
-    name : str or None
-        A name of :data:`CONTROLLERS`; None selects ``controller_settings.type``.
-    controller_settings : ControllerSettings
-    plant : NominalPlant-like
-        ``inverse_dynamics(q, qd, qdd)``; ignored by a controller without a model (IPID).
-    rate_hz : float
-        Controller rate [Hz] (``settings.rates.control_hz``).
-    force_limit_N : float or 3 floats
-        Per-actuator saturation [N] (``settings.actuators.force_limit_N``).
-
-    Raises
-    ------
-    ConfigError
-        Unknown name (the message lists the valid ones), a missing plant, or
-        gains that do not suit the rate.
+    ``plant`` has ``inverse_dynamics(q, qd, qdd)`` (ignored without a model: IPID); ``rate_hz`` [Hz]
+    and ``force_limit_N`` [N] are ``rates.control_hz`` and ``actuators.force_limit_N``. Raises
+    ConfigError for an unknown name (listing the valid ones), a missing plant or gains that do not
+    suit the rate.
     """
     if name is None:
         name = controller_settings.type

@@ -113,19 +113,10 @@ class TrackingController:
 
     # --------------------------------------------------------------- state
     def reset(self, q, qd=None) -> None:
-        """Clear the integrator and history.
+        """Clear the integrator and history; ``q`` [m], ``qd`` [m/s] (default 0) start NRIC's model.
 
-        Parameters
-        ----------
-        q : 3 floats
-            Measured slider positions [m] (used by NRIC's internal model).
-        qd : 3 floats, optional
-            Measured slider velocities [m/s] (default zero).
-
-        Notes
-        -----
-        After a reset, the first update integrates with ``e_{-1} = e_0``, i.e.
-        ``I_0 = T e_0``: a rectangle for the first sample, trapezoids afterwards.
+        The first update after it integrates with ``e_{-1} = e_0`` (``I_0 = T e_0``): a rectangle
+        for the first sample, trapezoids afterwards.
         """
         self._fresh = False
         self._integral = [0.0, 0.0, 0.0]  # int e dt per axis [m s]
@@ -149,26 +140,11 @@ class TrackingController:
         """Hook called once per update before the output is computed (NRIC's model step)."""
 
     def update(self, t: float, q, qd, desired) -> np.ndarray:
-        """Slider forces for one control sample.
+        """Saturated slider forces [N], a new array of shape (3,), for one control sample.
 
-        Parameters
-        ----------
-        t : float
-            Sample time [s] (not used by the law: the nominal period is integrated).
-        q, qd : 3 floats
-            Measured (or estimated) slider positions [m] and velocities [m/s].
-        desired : Setpoint-like
-            Object with ``q_m``, ``qd_m_s``, ``qdd_m_s2`` (3 each) in slider space.
-
-        Returns
-        -------
-        ndarray, shape (3,)
-            Saturated forces along +x, +y, +z [N] (a new array).
-
-        Notes
-        -----
-        If :meth:`reset` was never called, the first update calls
-        ``reset(q, qd)`` itself.
+        ``t`` [s] is not used (the nominal period is integrated); ``q`` [m], ``qd`` [m/s] are the
+        measured (or estimated) state; ``desired`` has ``q_m``, ``qd_m_s``, ``qdd_m_s2``. Without
+        an earlier :meth:`reset`, the first update resets to ``(q, qd)``.
         """
         q = finite_floats3(q, "q")
         qd = finite_floats3(qd, "qd")
@@ -221,24 +197,10 @@ class TrackingController:
 
         the same size as any sample-to-sample change: no bump.
 
-        Node usage: ``f_prev`` is the force applied last; at the switching
-        sample call ``new.handover(f_prev, t, q, qd, desired)`` and then
-        ``new.update(t, q, qd, desired)`` (which returns ``f_prev``). For a
-        gain change: ``ctrl.set_gains(g)`` then the same two calls.
-
-        Parameters
-        ----------
-        force : 3 floats
-            Force to continue from [N] (normally the force applied last).
-        t, q, qd, desired
-            As in :meth:`update`, for the sample at which the new law takes over.
-
-        Returns
-        -------
-        ndarray, shape (3,)
-            The force the next update will return for these arguments: ``force``,
-            unless reaching it needs an integral beyond ``integral_limit_N`` or a
-            force beyond the actuator limit (then the nearest reachable value).
+        At the switching sample: ``new.handover(f_prev, t, q, qd, desired)`` then
+        ``new.update(t, q, qd, desired)``; for a gain change ``set_gains(g)`` first. Returns the
+        force [N] the next update gives: ``force``, or the nearest one the integral clamp and the
+        actuator limit allow.
         """
         force = finite_vector3(force, "force")
         q = finite_vector3(q, "q")

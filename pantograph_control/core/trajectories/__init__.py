@@ -60,25 +60,10 @@ def make_trajectory(
     kinematics: PantographKinematics,
     start_time_s: float | None = None,
 ) -> Trajectory:
-    """Build registered trajectory ``name`` from its settings.
+    """Registered trajectory ``name`` from its ``trajectories.<name>`` settings.
 
-    Parameters
-    ----------
-    name : str
-        A name of :data:`TRAJECTORIES`.
-    trajectory_settings : TrajectorySettings
-        The validated ``trajectories`` section.
-    kinematics : PantographKinematics
-        For the slider map and the workspace check.
-    start_time_s : float, optional
-        Overrides ``trajectory_settings.start_time_s`` [s].
-
-    Raises
-    ------
-    ConfigError
-        For an unknown name (the message lists the valid ones).
-    WorkspaceError
-        If the trajectory leaves the workspace.
+    ``start_time_s`` [s] overrides ``trajectory_settings.start_time_s``. Raises ConfigError for an
+    unknown name (listing the valid ones), WorkspaceError if the motion leaves the workspace.
     """
     entry = TRAJECTORIES.entry(name)
     start = (trajectory_settings.start_time_s if start_time_s is None
