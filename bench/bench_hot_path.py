@@ -40,7 +40,7 @@ CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("f
 
 
 def _document(controller: str, estimator: str) -> dict:
-    from pantograph_control.core.config import read_parameter_file
+    from pantograph_control.core.settings import read_parameter_file
     from pantograph_control.nodes.parameters import load_defaults
 
     def merge(into, overlay):

@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pantograph_control.core.config import TABLE1_MASSES  # noqa: E402
+from pantograph_control.core.settings import TABLE1_MASSES  # noqa: E402
 from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
 from pantograph_control.core.loop_health import measure_nominal_id_call_ns  # noqa: E402
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout
-from pantograph_control.core.config import TABLE1_MASSES  # noqa: E402
+from pantograph_control.core.settings import TABLE1_MASSES  # noqa: E402
 from pantograph_control.core.dynamics import NominalPlant  # noqa: E402
 
 from _common import write_result  # noqa: E402

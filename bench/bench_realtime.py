@@ -526,7 +526,7 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
     saved = [(owner, name, getattr(owner, name)) for owner, name in patched]
     on_tick = PlantNode._on_tick
 
-    from pantograph_control.core.config import TABLE1_MASSES
+    from pantograph_control.core.settings import TABLE1_MASSES
     from pantograph_control.core.dynamics import NominalPlant
 
     id_model = NominalPlant(TABLE1_MASSES, payload=4.0)
@@ -661,12 +661,11 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
     (config/pantograph.yaml) and the real-time gains (config/realtime.yaml). A loop delay
     ``d = 1 + extra`` in the terms of pantograph_control.tools.tuning.
     """
-    from pantograph_control.core.config import read_parameter_file
     from pantograph_control.core.controllers import ControllerSettings, make_controller
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.estimation import make_estimator
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.settings import load_settings, read_parameter_file
     from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant

@@ -63,7 +63,7 @@ TARGET_CPU_SHARE = 0.05
 
 def in_process_costs(repeats: int = 300) -> dict:
     """Scene and series sample against the nominal inverse dynamics, thread CPU [us] and in ID calls."""
-    from pantograph_control.core.config import Geometry
+    from pantograph_control.core.settings import Geometry
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.loop_health import measure_nominal_id_call_ns
     from pantograph_sim.foxglove_view import SceneBuilder, error_sample

@@ -29,7 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.core.config import Geometry, Rates  # noqa: E402
+from pantograph_control.core.settings import Geometry, Rates  # noqa: E402
 from pantograph_control.core.kinematics import PantographKinematics  # noqa: E402
 
 G = 9.81

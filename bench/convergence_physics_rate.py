@@ -24,7 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pantograph_control.core.config import Rates  # noqa: E402
+from pantograph_control.core.settings import Rates  # noqa: E402
 from pantograph_sim.plant import PlantSettings, Plant  # noqa: E402
 from pantograph_sim.urdf import load_sections  # noqa: E402
 

@@ -41,7 +41,7 @@ def _nodes(context, *args, **kwargs):
     import os
     import tempfile
 
-    from pantograph_control.core.config import find_share_file
+    from pantograph_control.core.settings import find_share_file
     from pantograph_control.tools.launcher import (
         NODE_NAMES, instance_remappings, node_overrides, realtime_overlay, write_node_overrides)
 
@@ -98,7 +98,7 @@ def _nodes(context, *args, **kwargs):
 
 def _file_clock_mode(params_file):
     """The ``clock_mode`` a parameter file sets (``realtime``, the nodes' default, if none)."""
-    from pantograph_control.core.config import read_parameter_file
+    from pantograph_control.core.settings import read_parameter_file
 
     return read_parameter_file(params_file).get("clock_mode", "realtime")
 

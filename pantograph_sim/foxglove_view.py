@@ -25,8 +25,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, mapping_to_dataclass
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.schema import ConfigError, check_fields, mapping_to_dataclass, param
 from pantograph_sim.live_view import PART_STYLES, MechanismFrame, StampGrid  # noqa: F401 - StampGrid re-exported
 
 __all__ = ["ViewSettings", "SceneBuilder", "StampGrid", "TakePacer", "cdr_stamp_ns", "CdrReader", "cdr_vector3_stamped", "cdr_joint_state", "error_sample", "force_sample", "payload_sample",

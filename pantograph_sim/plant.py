@@ -43,15 +43,8 @@ from typing import Any, Mapping
 import numpy as np
 import pybullet
 
-from pantograph_control.core.config import (
-    GRAVITY_M_S2,
-    ConfigError,
-    Geometry,
-    Rates,
-    mapping_to_dataclass,
-    require_payload_kg,
-    require_positive,
-)
+from pantograph_control.core.schema import ConfigError, mapping_to_dataclass, require_positive
+from pantograph_control.core.settings import GRAVITY_M_S2, Geometry, Rates, require_payload_kg
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.mechanism import MechanismSettings, PlantSettings, body_inertias
 from pantograph_sim.urdf import JOINTS, SLIDER_JOINTS, generate_urdf

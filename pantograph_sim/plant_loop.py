@@ -93,12 +93,12 @@ def resolve_start_point(initial_position_m, trajectory_name: str, trajectory_set
 
     Raises
     ------
-    pantograph_control.core.config.ConfigError
+    pantograph_control.core.schema.ConfigError
         If ``initial_position_m`` does not have 3 entries.
     pantograph_control.core.kinematics.WorkspaceError
         If the point is outside the workspace.
     """
-    from pantograph_control.core.config import ConfigError
+    from pantograph_control.core.schema import ConfigError
 
     initial = np.asarray(initial_position_m, dtype=float)
     if initial.shape != (3,):

@@ -28,7 +28,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pantograph_control.core.config import Geometry, find_share_file, mapping_to_dataclass, read_parameter_file
+from pantograph_control.core.schema import mapping_to_dataclass
+from pantograph_control.core.settings import Geometry, find_share_file, read_parameter_file
 from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias
 
 __all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "load_sections", "main"]

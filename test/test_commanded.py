@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.commands import CommandRefused, MotionCommander, MotionSettings
-from pantograph_control.core.config import Geometry
+from pantograph_control.core.settings import Geometry
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.motion_plan import (
     MIN_JERK_PEAK_ACCELERATION,

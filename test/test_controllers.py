@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import TABLE1_MASSES
+from pantograph_control.core.settings import TABLE1_MASSES
 from pantograph_control.core.controllers import (
     ControllerSettings,
     FFOPIDController,
@@ -372,7 +372,7 @@ def test_nric_reset_puts_the_internal_model_on_the_measured_state():
 
 
 def test_the_scalar_tick_refuses_what_the_array_check_refused():
-    from pantograph_control.core.config import finite_floats3
+    from pantograph_control.core.schema import finite_floats3
 
     assert finite_floats3(np.array([1.0, 2.0, 3.0]), "q") == (1.0, 2.0, 3.0)
     assert finite_floats3([1, 2, 3], "q") == (1.0, 2.0, 3.0) and isinstance(finite_floats3([1, 2, 3], "q")[0], float)

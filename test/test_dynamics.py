@@ -14,7 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import TABLE1_MASSES, ConfigError, Geometry, LumpedMasses
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import TABLE1_MASSES, Geometry, LumpedMasses
 from pantograph_control.core.dynamics import GRAVITY_M_S2, NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import ConfigError, read_parameter_file
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import read_parameter_file
 from pantograph_control.core.estimation import (
     EstimatorSettings,
     FiniteDifference,

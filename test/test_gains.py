@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import TABLE1_MASSES, ConfigError, read_parameter_file
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import TABLE1_MASSES, read_parameter_file
 from pantograph_control.core.controllers import (
     CONTROLLERS,
     ControllerSettings,

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import ConfigError
+from pantograph_control.core.schema import ConfigError
 from pantograph_sim.command_source import ExclusiveSource, source_node
 
 MS = 1_000_000

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import TABLE1_MASSES, Geometry
+from pantograph_control.core.settings import TABLE1_MASSES, Geometry
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 A_M, B_M = 0.1, 0.475

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from pantograph_control.core.config import TABLE1_MASSES, ConfigError, Geometry
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import TABLE1_MASSES, Geometry
 from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias, lump_masses
 from pantograph_sim.urdf import JOINTS, generate_urdf, load_sections
 

@@ -139,7 +139,7 @@ def test_control_loop_holds_or_waits_without_setpoints():
 
 # ---------------------------------------------------------------- parameters
 def test_schema_declares_every_yaml_key_with_description_and_unit():
-    from pantograph_control.core.config import flatten_parameters
+    from pantograph_control.core.settings import flatten_parameters
     from pantograph_control.nodes.parameters import NODE_SECTIONS, load_defaults, schema_for
 
     document = load_defaults()

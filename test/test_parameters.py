@@ -320,7 +320,7 @@ def test_describe_shows_the_unit_and_a_range_on_every_number(rig):
 # ------------------------------------------------ unknown parameters, run directly
 def test_a_node_refuses_a_typo_given_with_p_and_names_the_parameter_it_meant(ros_context):
     """`ros2 run ... controller_node --ros-args -p controler.type:=nric`: rclpy would drop it, the node refuses it."""
-    from pantograph_control.core.config import ConfigError
+    from pantograph_control.core.schema import ConfigError
     from pantograph_control.nodes.controller_node import ControllerNode
 
     with pytest.raises(ConfigError) as refused:
@@ -336,7 +336,7 @@ def test_another_nodes_keys_and_ross_own_pass_and_a_key_no_node_declares_is_refu
     (and ROS's, and the view's), and refuses one that no node of the package declares, by name."""
     from rclpy.parameter import Parameter
 
-    from pantograph_control.core.config import ConfigError
+    from pantograph_control.core.schema import ConfigError
     from pantograph_control.nodes.controller_node import ControllerNode
     from pantograph_control.nodes.plant_node import PlantNode
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import MAX_PAYLOAD_KG, TABLE1_MASSES, ConfigError
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import MAX_PAYLOAD_KG, TABLE1_MASSES
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.payload_estimation import (
     CorrectedModel,

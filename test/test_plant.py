@@ -22,7 +22,8 @@ import numpy as np
 import pybullet
 import pytest
 
-from pantograph_control.core.config import ConfigError, Geometry, Rates
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import Geometry, Rates
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.mechanism import MechanismSettings, lump_masses
 from pantograph_sim.plant import Plant, PlantDivergedError, PlantSettings, joint_positions

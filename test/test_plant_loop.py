@@ -546,7 +546,7 @@ def kinematics_and_trajectories():
 
 @pytest.mark.parametrize("name, key", [("sine_20", "center_m"), ("pick_and_place", "start_m")])
 def test_start_point_is_the_trajectory_start_when_all_zeros(kinematics_and_trajectories, name, key):
-    from pantograph_control.core.config import read_parameter_file
+    from pantograph_control.core.settings import read_parameter_file
 
     kinematics, trajectories = kinematics_and_trajectories
     start = resolve_start_point([0.0, 0.0, 0.0], name, trajectories, kinematics)
@@ -569,7 +569,7 @@ def test_an_explicit_start_point_is_used_as_given_and_never_builds_the_trajector
 
 
 def test_a_start_point_outside_the_workspace_or_of_the_wrong_size_is_refused(kinematics_and_trajectories):
-    from pantograph_control.core.config import ConfigError
+    from pantograph_control.core.schema import ConfigError
     from pantograph_control.core.kinematics import WorkspaceError
 
     kinematics, trajectories = kinematics_and_trajectories
@@ -581,7 +581,7 @@ def test_a_start_point_outside_the_workspace_or_of_the_wrong_size_is_refused(kin
 
 def test_the_loop_drives_the_pybullet_plant_through_brake_and_release():
     """The same rules on the real plant: braked steps hold the sliders, a release drives them again."""
-    from pantograph_control.core.config import Rates
+    from pantograph_control.core.settings import Rates
     from pantograph_sim.plant import Plant
 
     with Plant(rates=Rates(1000.0, 1000.0)) as plant:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import Geometry
+from pantograph_control.core.settings import Geometry
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_sim.live_view import LINK_SEGMENTS, SLIDER_POINTS, MechanismView, PathHistory
 

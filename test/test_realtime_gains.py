@@ -10,11 +10,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import read_parameter_file
 from pantograph_control.core.controllers import ControllerSettings, make_controller
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.settings import load_settings
+from pantograph_control.core.settings import load_settings, read_parameter_file
 from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.tools.delay_study import DelayedPlant, run_delayed, run_with_unanswered_states
 from pantograph_control.tools.tuning import (

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from pantograph_control.core.config import find_share_file
+from pantograph_control.core.settings import find_share_file
 from pantograph_control.nodes import runtime
 from pantograph_control.nodes.runtime import SchedulingRequest, apply_scheduling, scheduling_request, set_fifo
 from ros_harness import domain_id, ros_context, ros_domain, ros_environment  # noqa: F401 (fixtures)

@@ -18,7 +18,6 @@ import pytest
 import yaml
 
 from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
-from pantograph_control.core.config import ConfigError, read_parameter_file
 from pantograph_control.core.controllers import (
     CONTROLLERS,
     IPIDGains,
@@ -28,8 +27,8 @@ from pantograph_control.core.controllers import (
 )
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.schema import check_fields, param
-from pantograph_control.core.settings import load_settings
+from pantograph_control.core.schema import ConfigError, check_fields, param
+from pantograph_control.core.settings import load_settings, read_parameter_file
 from pantograph_control.core.trajectories import (
     TRAJECTORIES,
     BackAndForthTrajectory,

@@ -179,7 +179,7 @@ def probe_factory(ros_context):
 
 def _gravity(q):
     """The real plant's holding force (the lumped model of its own links: exact, test_plant.py)."""
-    from pantograph_control.core.config import Geometry
+    from pantograph_control.core.settings import Geometry
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.mechanism import MechanismSettings, lump_masses
 
@@ -347,7 +347,7 @@ def test_lockstep_plant_refuses_bad_commands_and_stops_a_diverging_simulation(no
     probe.command(stopped_at, hold)  # a valid command no longer moves it
     probe.spin_for(0.5)
     assert probe.last_stamp() == stopped_at
-    from pantograph_control.core.config import Geometry
+    from pantograph_control.core.settings import Geometry
     from pantograph_control.core.kinematics import PantographKinematics
 
     kinematics = PantographKinematics(Geometry())

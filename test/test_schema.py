@@ -10,10 +10,10 @@ from types import SimpleNamespace
 
 import pytest
 
-from pantograph_control.core.config import ConfigError, flatten_parameters, read_parameter_file
 from pantograph_control.core.registry import Registry
 from pantograph_control.core.schema import (
     ALL_NODES,
+    ConfigError,
     Section,
     check_fields,
     entries,
@@ -22,7 +22,7 @@ from pantograph_control.core.schema import (
     parameter_specs,
     section,
 )
-from pantograph_control.core.settings import Settings, load_settings
+from pantograph_control.core.settings import Settings, flatten_parameters, load_settings, read_parameter_file
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = [ROOT / "config" / "pantograph.yaml", ROOT / "config" / "realtime.yaml"]
@@ -240,7 +240,7 @@ def test_generated_docs_follow_the_yaml_defaults():
 
 def test_an_unknown_top_level_key_is_refused_with_the_known_ones(tmp_path):
     """A typo (``paylaod_kg``) must not fall back to the default silently; ROS's keys and tool sections pass."""
-    from pantograph_control.core.config import ConfigError
+    from pantograph_control.core.schema import ConfigError
     from pantograph_control.core.settings import Settings
     from pantograph_control.tools.launcher import main as launch
 
@@ -307,7 +307,7 @@ def test_a_node_section_refuses_what_its_node_would_ignore_and_a_near_miss_node_
 
 
 def test_a_section_applies_to_the_nodes_rcl_would_give_it_to():
-    from pantograph_control.core.config import section_applies
+    from pantograph_control.core.settings import section_applies
 
     node = "/pantograph/controller_node"
     assert all(section_applies(p, node) for p in ("/**", "/**/controller_node", "/*/controller_node", node))

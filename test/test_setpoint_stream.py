@@ -21,7 +21,8 @@ def _config(clock_mode_lockstep: bool = False, **trajectory) -> TrajectoryConfig
 
 
 def _geometry():
-    from pantograph_control.core.config import Geometry, mapping_to_dataclass
+    from pantograph_control.core.schema import mapping_to_dataclass
+    from pantograph_control.core.settings import Geometry
 
     return mapping_to_dataclass(Geometry, load_defaults().get("geometry", {}), "geometry")
 
@@ -110,7 +111,7 @@ def test_window_outside_the_workspace_is_refused_with_its_reason_and_counted():
 
 
 def test_window_must_outlast_two_publishing_periods():
-    from pantograph_control.core.config import ConfigError
+    from pantograph_control.core.schema import ConfigError
 
     with pytest.raises(ConfigError, match="two publishing periods"):
         _config(window_s=0.1, publish_hz=20.0)

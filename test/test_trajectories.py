@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import ConfigError, Geometry, read_parameter_file
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import Geometry, read_parameter_file
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.trajectories import (
     TRAJECTORIES,

@@ -12,9 +12,9 @@ import io
 import numpy as np
 import pytest
 
-from pantograph_control.core.config import ConfigError, Geometry, read_parameter_file
+from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.settings import Settings
+from pantograph_control.core.settings import Geometry, Settings, read_parameter_file
 from pantograph_sim.foxglove_view import (
     JSON_SCHEMAS,
     READ_ONLY_SUFFIX,

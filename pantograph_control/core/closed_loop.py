@@ -36,7 +36,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, require_positive
+from pantograph_control.core.schema import ConfigError, require_positive
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.plant_protocol import Plant

@@ -33,7 +33,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, Geometry, Rates
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import Geometry, Rates
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.setpoints import MAX_SETPOINT_SPACING_PERIODS, SetpointBlend, SetpointBuffer, SetpointWindow

@@ -18,7 +18,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import GRAVITY_M_S2, ConfigError, Geometry, LumpedMasses, require_positive
+from pantograph_control.core.schema import ConfigError, require_positive
+from pantograph_control.core.settings import GRAVITY_M_S2, Geometry, LumpedMasses
 from pantograph_control.core.kinematics import PantographKinematics
 
 __all__ = ["GRAVITY_M_S2", "NominalPlant"]
@@ -149,17 +150,17 @@ class NominalPlant:
     Parameters
     ----------
     masses : LumpedMasses or mapping
-        The five lumped masses [kg]: a :class:`~pantograph_control.core.config.LumpedMasses`
+        The five lumped masses [kg]: a :class:`~pantograph_control.core.settings.LumpedMasses`
         or a mapping with the keys ``'A', 'A1', 'B', 'D', 'E'`` (``'A_kg'``, ...
         also accepted), each finite and >= 0. Table 1 of the paper is
-        :data:`pantograph_control.core.config.TABLE1_MASSES`. ``E`` excludes the payload.
+        :data:`pantograph_control.core.settings.TABLE1_MASSES`. ``E`` excludes the payload.
     a, b : float, optional
         Link lengths ``a = AC = BC = DF`` and ``b = CD = BF = FE`` [m]
         (defaults 0.1 and 0.475, the paper's values).
     payload : float, optional
         Payload lumped at E [kg], >= 0; settable later through :attr:`payload`.
     max_reach_ratio, min_plane_radius_m : float, optional
-        Workspace margins, as in :class:`~pantograph_control.core.config.Geometry`.
+        Workspace margins, as in :class:`~pantograph_control.core.settings.Geometry`.
 
     Raises
     ------
@@ -177,7 +178,7 @@ class NominalPlant:
 
     Examples
     --------
-    >>> from pantograph_control.core.config import TABLE1_MASSES
+    >>> from pantograph_control.core.settings import TABLE1_MASSES
     >>> plant = NominalPlant(TABLE1_MASSES)
     >>> f = plant.inverse_dynamics([0.12, 0.0, 0.03], [0, 0, 0], [0, 0, 0])
     >>> bool(np.allclose(f, plant.gravity([0.12, 0.0, 0.03])))
@@ -233,7 +234,7 @@ class NominalPlant:
         """Payload lumped at the end-effector E [kg].
 
         Any finite value >= 0 is accepted; the paper studies 0 and 4 kg
-        (:data:`pantograph_control.core.config.MAX_PAYLOAD_KG`). Setting it updates the constant mass and
+        (:data:`pantograph_control.core.settings.MAX_PAYLOAD_KG`). Setting it updates the constant mass and
         gravity terms; it adds ``payload * (1 + b/a)^2``, ``payload * (b/a)^2``,
         ``payload * (b/a)^2`` to the diagonal of ``M`` and
         ``-9.81 * payload * b/a`` N to the y gravity force.

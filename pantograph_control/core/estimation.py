@@ -59,8 +59,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, require_positive
-from pantograph_control.core.schema import Section, param
+from pantograph_control.core.schema import (
+    ConfigError,
+    Section,
+    finite_floats3,
+    finite_vector3,
+    param,
+    require_positive,
+)
 
 __all__ = [
     "ESTIMATOR_TYPES",

@@ -18,7 +18,7 @@ import copy
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from pantograph_control.core.config import ConfigError
+from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.loop_health import GainScheduler, LoopDelayMonitor
 
 __all__ = ["DELAY_SCHEDULE_FILE", "load_delay_schedule", "scheduled_document", "DelayGainSchedule"]
@@ -41,7 +41,7 @@ def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int,
     """
     import yaml
 
-    from pantograph_control.core.config import find_share_file
+    from pantograph_control.core.settings import find_share_file
 
     path = Path(path) if path is not None else Path(find_share_file(DELAY_SCHEDULE_FILE))
     try:

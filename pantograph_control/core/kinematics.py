@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pantograph_control.core.config import Geometry
+from pantograph_control.core.settings import Geometry
 
 __all__ = [
     "WorkspaceError",

@@ -67,7 +67,7 @@ def measure_nominal_id_call_ns(calls: int = 2000, clock=time.thread_time_ns) -> 
     """
     import numpy as np
 
-    from pantograph_control.core.config import TABLE1_MASSES
+    from pantograph_control.core.settings import TABLE1_MASSES
     from pantograph_control.core.dynamics import NominalPlant
 
     plant = NominalPlant(TABLE1_MASSES, payload=0.0)

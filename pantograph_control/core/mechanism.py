@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pantograph_control.core.config import Geometry, LumpedMasses
+from pantograph_control.core.settings import Geometry, LumpedMasses
 from pantograph_control.core.schema import Section, param
 
 __all__ = ["MechanismSettings", "PlantSettings", "BodyInertia", "lump_masses", "body_inertias", "BODY_NAMES"]

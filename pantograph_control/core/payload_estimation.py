@@ -95,14 +95,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pantograph_control.core.config import (
-    GRAVITY_M_S2,
-    MAX_PAYLOAD_KG,
-    ConfigError,
-    finite_vector3,
-    require_positive,
-)
-from pantograph_control.core.schema import Section, param
+from pantograph_control.core.settings import GRAVITY_M_S2, MAX_PAYLOAD_KG
+from pantograph_control.core.schema import ConfigError, Section, finite_vector3, param, require_positive
 
 __all__ = ["PayloadEstimationSettings", "PayloadEstimate", "PayloadEstimator", "CorrectedModel", "payload_regressor"]
 

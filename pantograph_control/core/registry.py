@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from pantograph_control.core.config import ConfigError
+from pantograph_control.core.schema import ConfigError
 
 __all__ = ["Registry", "import_submodules"]
 

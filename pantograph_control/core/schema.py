@@ -7,19 +7,27 @@ the validation of every value (:func:`check_fields`), the nested mapping in and 
 (:func:`mapping_to_dataclass`, :func:`dataclass_to_mapping`, with the unknown-key checks) and the
 flat parameters of a document (:func:`parameter_specs`: the nodes' declarations and descriptors,
 the tables of ``docs/ros_interface.md``). Errors name the key, the value and what was expected.
+The checks of single values (:func:`require_positive`, :func:`finite_vector3`, ...) are here too.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass, replace
 from functools import lru_cache, partial
 from typing import Any, Callable, Iterator
 
+import numpy as np
+
 __all__ = [
     "ConfigError",
     "require_finite",
+    "require_positive",
+    "require_int",
+    "finite_vector3",
+    "finite_floats3",
     "PLANT_NODE",
     "CONTROLLER_NODE",
     "TRAJECTORY_NODE",
@@ -35,6 +43,7 @@ __all__ = [
     "mapping_to_dataclass",
     "dataclass_to_mapping",
     "parameter_specs",
+    "resolve",
 ]
 
 PLANT_NODE = "plant_node"
@@ -67,6 +76,52 @@ def require_finite(name: str, value: Any) -> float:
     if not math.isfinite(number):
         raise ConfigError(f"{name} must be finite, got {value!r}")
     return number
+
+
+def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as a float, or raise ConfigError unless it is > 0 (>= 0)."""
+    number = require_finite(name, value)
+    if number < 0.0 or (number == 0.0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{name} must be {bound}, got {number!r}")
+    return number
+
+
+def finite_vector3(value: Any, name: str) -> np.ndarray:
+    """Return ``value`` as a float array of shape (3,), or raise ValueError unless it is 3 finite numbers.
+
+    For run-time inputs (states, forces) in the hot paths; configuration values are checked by
+    the schema, which raises :class:`ConfigError` naming the key.
+    """
+    array = np.asarray(value, dtype=float)
+    if array.shape != (3,) or not np.isfinite(array).all():
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
+    return array
+
+
+def finite_floats3(value: Any, name: str) -> tuple[float, float, float]:
+    """Return ``value`` as three Python floats, or raise ValueError unless it is 3 finite numbers.
+
+    :func:`finite_vector3` for the scalar hot paths (the controllers' tick): plain floats
+    compute about three times faster than numpy scalars or 3-element arrays, with the
+    same IEEE operations, so results stay bit for bit those of the array arithmetic.
+    """
+    values = value.tolist() if isinstance(value, np.ndarray) else value
+    try:
+        x, y, z = values
+        x, y, z = float(x), float(y), float(z)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
+    return x, y, z
+
+
+def require_int(name: str, value: Any, minimum: int) -> int:
+    """Return ``value`` as an int >= ``minimum``, or raise ConfigError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
 def _number_text(value: float) -> str:
@@ -224,16 +279,27 @@ class SectionInfo:
     description: str = ""
     read_only: bool | None = None
     nodes: tuple | None = None
+    path: str | None = None  # "package.module:Class" of a class imported when first used
 
 
 def section(default_factory, *, description: str = "", read_only: bool | None = None,
             nodes: tuple | None = None):
     """A dataclass field holding a sub-section (another schema dataclass).
 
-    ``read_only`` and ``nodes`` apply to every key inside unless a key says otherwise.
+    ``default_factory`` may be the path ``"package.module:Class"`` of a class whose module imports
+    the declaring one; it is imported when first used. ``read_only`` and ``nodes`` apply to every
+    key inside unless a key says otherwise.
     """
-    info = SectionInfo(description, read_only, None if nodes is None else tuple(nodes))
-    return field(default_factory=default_factory, metadata={_SECTION: info})
+    path = default_factory if isinstance(default_factory, str) else None
+    info = SectionInfo(description, read_only, None if nodes is None else tuple(nodes), path)
+    factory = (lambda: resolve(path)()) if path else default_factory
+    return field(default_factory=factory, metadata={_SECTION: info})
+
+
+def resolve(path: str):
+    """The object ``"package.module:name"`` names (importing the module)."""
+    module, name = path.split(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def entries(registry):
@@ -260,7 +326,8 @@ def _shape(cls) -> tuple:
     entries (or ``()``), the section defaults' factories and whether it has a ``key`` field."""
     kinds = {name: kind for name, _, kind in _declared(cls)}
     registry = next((info for _, info, kind in _declared(cls) if kind == _ENTRIES), ())
-    factories = {f.name: f.default_factory for f in fields(cls) if kinds.get(f.name) == _SECTION}
+    factories = {f.name: resolve(f.metadata[_SECTION].path) if f.metadata[_SECTION].path else f.default_factory
+                 for f in fields(cls) if kinds.get(f.name) == _SECTION}
     return kinds, registry, factories, any(f.name == "key" and f.init for f in fields(cls))
 
 

@@ -34,7 +34,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import Rates
+from pantograph_control.core.settings import Rates
 from pantograph_control.core.control_loop import SetpointRefused, control_period_ns, window_violation
 from pantograph_control.core.setpoints import SetpointWindow
 

@@ -141,7 +141,7 @@ class ControllerNode(Node):
                                  param("overload.unanswered_fraction"), param("overload.recovery_s"))
         self.schedule = None  # real time, realtime.gain_schedule: the gains per measured loop delay
         if not self.lockstep and param("realtime.gain_schedule"):
-            from pantograph_control.core.config import ConfigError
+            from pantograph_control.core.schema import ConfigError
             from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
 
             try:

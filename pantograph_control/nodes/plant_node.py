@@ -30,7 +30,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from pantograph_control.core.config import Geometry, Rates
+from pantograph_control.core.settings import Geometry, Rates
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import control_period_ns
 from pantograph_control.core.run_summary import phrase

@@ -84,7 +84,8 @@ def overlay_controller_settings(path):
 
     Also returns the overlay's ``realtime.design_delay_periods`` (None when absent).
     """
-    from pantograph_control.core.config import ConfigError, read_parameter_file
+    from pantograph_control.core.schema import ConfigError
+    from pantograph_control.core.settings import read_parameter_file
     from pantograph_control.core.controllers import ControllerSettings
 
     document = read_parameter_file(path)
@@ -206,9 +207,8 @@ def _int_list(text: str) -> list[int]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tools.delay_study [--overlay PATH] [--delays 1,2,3,9] [--out PATH]``."""
-    from pantograph_control.core.config import find_share_file
     from pantograph_control.core.controllers import CONTROLLERS
-    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.settings import find_share_file, load_settings
 
     parser = argparse.ArgumentParser(prog="python -m pantograph_control.tools.delay_study",
                                      description=__doc__.split("\n")[0])

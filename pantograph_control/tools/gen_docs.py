@@ -15,9 +15,8 @@ import re
 import sys
 from pathlib import Path
 
-from pantograph_control.core.config import read_parameter_file
 from pantograph_control.core.schema import ALL_NODES, ParameterSpec, parameter_specs
-from pantograph_control.core.settings import Settings
+from pantograph_control.core.settings import Settings, read_parameter_file
 
 __all__ = ["markdown_table", "render", "main"]
 

@@ -561,10 +561,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         from pantograph_control.tools.selfcheck import main as check
 
         return check(["--check-seconds", str(args.check_seconds)])
-    from pantograph_control.core.config import find_share_file
 
-    from pantograph_control.core.config import ConfigError, read_parameter_file
-    from pantograph_control.core.settings import check_parameter_file
+    from pantograph_control.core.schema import ConfigError
+    from pantograph_control.core.settings import check_parameter_file, find_share_file, read_parameter_file
 
     params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
     for path in params_files:

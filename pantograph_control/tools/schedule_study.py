@@ -87,13 +87,12 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
         ``rates.physics_hz``).
     """
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
-    from pantograph_control.core.config import find_share_file, read_parameter_file
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_document
     from pantograph_control.core.setpoints import SetpointWindow
-    from pantograph_control.core.settings import Settings
+    from pantograph_control.core.settings import Settings, find_share_file, read_parameter_file
     from pantograph_control.core.trajectories import make_trajectory
 
     document = read_parameter_file(find_share_file("config/pantograph.yaml"))

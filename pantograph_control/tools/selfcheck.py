@@ -169,7 +169,7 @@ def launch_command(layout: str, rate_hz: float, share=None) -> str:
 
 
 def _share(relative: str) -> str:
-    from pantograph_control.core.config import find_share_file
+    from pantograph_control.core.settings import find_share_file
 
     return str(find_share_file(relative))
 
@@ -203,7 +203,7 @@ class TickCosts:
 
 def _document(layout: str, rate_hz: float) -> dict:
     """config/pantograph.yaml with the layout's real-time overlay at ``rate_hz`` over it, in real time, sine_2."""
-    from pantograph_control.core.config import find_share_file, read_parameter_files
+    from pantograph_control.core.settings import find_share_file, read_parameter_files
     from pantograph_control.tools.tuning import overlay_path
 
     document = read_parameter_files([find_share_file("config/pantograph.yaml"),

@@ -10,7 +10,8 @@ import sys
 from typing import Sequence
 
 from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
-from pantograph_control.core.config import ConfigError, require_payload_kg
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import require_payload_kg
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 

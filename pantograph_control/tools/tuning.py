@@ -32,7 +32,7 @@ from typing import Sequence
 
 import numpy as np
 
-from pantograph_control.core.config import MAX_PAYLOAD_KG
+from pantograph_control.core.settings import MAX_PAYLOAD_KG
 from pantograph_control.core.controllers import CONTROLLERS, ControllerSettings, IPIDGains, choi_gains
 
 __all__ = [
@@ -579,7 +579,7 @@ def overlay_parameters(path) -> dict:
 
     ``{dotted name: value}``; lists are written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML).
     """
-    from pantograph_control.core.config import read_parameter_file
+    from pantograph_control.core.settings import read_parameter_file
 
     flat: dict = {}
 
@@ -837,7 +837,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     settings = load_settings(args.config)
     if args.control_hz is not None:
-        from pantograph_control.core.config import ConfigError, Rates
+        from pantograph_control.core.schema import ConfigError
+        from pantograph_control.core.settings import Rates
 
         try:  # the physics rate must stay an integer multiple of the new control rate
             settings = replace(settings, rates=Rates(control_hz=args.control_hz, physics_hz=settings.rates.physics_hz))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from pantograph_control.core.config import ConfigError
+from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.controllers.base import Controller, TrackingController
 from pantograph_control.core.controllers.gains import (
     ControllerSettings,

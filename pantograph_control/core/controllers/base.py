@@ -18,7 +18,7 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3
+from pantograph_control.core.schema import ConfigError, finite_floats3, finite_vector3
 from pantograph_control.core.controllers.gains import IPIDGains
 
 __all__ = ["Controller", "TrackingController", "floats3", "difference3"]

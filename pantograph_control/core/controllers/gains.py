@@ -19,10 +19,17 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, require_positive
 from pantograph_control.core.controllers.registry import CONTROLLERS
 from pantograph_control.core.payload_estimation import PayloadEstimationSettings
-from pantograph_control.core.schema import Section, entries, init_with_entries, param, section
+from pantograph_control.core.schema import (
+    ConfigError,
+    Section,
+    entries,
+    init_with_entries,
+    param,
+    require_positive,
+    section,
+)
 
 __all__ = [
     "IPIDGains",

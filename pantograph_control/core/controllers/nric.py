@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.core.config import finite_floats3
+from pantograph_control.core.schema import finite_floats3
 from pantograph_control.core.controllers.base import TrackingController, difference3, floats3
 from pantograph_control.core.controllers.gains import NRICGains
 from pantograph_control.core.controllers.registry import register_controller

@@ -8,7 +8,7 @@ one from its ``trajectories.<name>`` settings.
 
 from __future__ import annotations
 
-from pantograph_control.core.config import require_positive
+from pantograph_control.core.schema import require_positive
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.trajectories.base import (
     WORKSPACE_CHECK_STEP_S,

@@ -16,7 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError
+from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 __all__ = [

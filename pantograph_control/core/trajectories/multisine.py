@@ -10,9 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.schema import ConfigError, check_fields, param
 from pantograph_control.core.trajectories.base import POINT_BOUNDS, TIME_BOUNDS, Trajectory, blend_in_time
 from pantograph_control.core.trajectories.registry import register_trajectory
 

@@ -196,7 +196,7 @@ class _GapCounter:
 
 def _control_period_s(params_file: Path) -> float | None:
     """``1 / rates.control_hz`` of a parameter file [s], or None if it has none."""
-    from pantograph_control.core.config import read_parameter_file
+    from pantograph_control.core.settings import read_parameter_file
 
     try:
         rate = read_parameter_file(params_file).get("rates", {}).get("control_hz")

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pantograph_control.core.config import ActuatorLimits, Geometry, Rates, mapping_to_dataclass
+from pantograph_control.core.schema import mapping_to_dataclass
+from pantograph_control.core.settings import ActuatorLimits, Geometry, Rates
 from pantograph_control.tools.report.series import (
     REQUIRED_TOPICS,
     TRUE_END_EFFECTOR_TOPIC,
@@ -27,7 +28,7 @@ def _stamp_ns(msg) -> int:
 
 def _bag_parameters(bag: Path) -> dict:
     """The run's parameters saved beside the bag by the recorder (params.yaml), if any."""
-    from pantograph_control.core.config import read_parameter_file
+    from pantograph_control.core.settings import read_parameter_file
 
     params = bag / "params.yaml" if bag.is_dir() else None
     if params is not None and params.is_file():

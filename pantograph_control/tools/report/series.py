@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pantograph_control.core.closed_loop import RunMetrics, compute_metrics
-from pantograph_control.core.config import ActuatorLimits, Geometry, Rates
+from pantograph_control.core.settings import ActuatorLimits, Geometry, Rates
 from pantograph_control.core.kinematics import PantographKinematics
 
 

@@ -24,14 +24,14 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import (
-    MAX_PAYLOAD_KG,
+from pantograph_control.core.schema import (
     ConfigError,
     mapping_to_dataclass,
     require_finite,
     require_int,
     require_positive,
 )
+from pantograph_control.core.settings import MAX_PAYLOAD_KG
 from pantograph_control.core.mechanism import MechanismSettings
 
 __all__ = [

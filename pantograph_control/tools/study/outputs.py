@@ -9,7 +9,7 @@ from typing import Sequence
 
 import numpy as np
 
-from pantograph_control.core.config import ActuatorLimits
+from pantograph_control.core.settings import ActuatorLimits
 from pantograph_control.tools.report import RunSeries
 from pantograph_control.tools.study.plan import (
     NOISE_FREE_GAINS,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from pantograph_control.core.config import MAX_PAYLOAD_KG
+from pantograph_control.core.settings import MAX_PAYLOAD_KG
 from pantograph_control.core.controllers import CONTROLLERS
 from pantograph_control.tools.study.commanded import COMMANDS
 

@@ -116,9 +116,9 @@ def _case_settings(config_path, case: Case | None = None):
     """
     import dataclasses
 
-    from pantograph_control.core.config import ConfigError, read_parameter_file
+    from pantograph_control.core.schema import ConfigError
     from pantograph_control.core.controllers import ControllerSettings
-    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.settings import load_settings, read_parameter_file
 
     settings = load_settings(config_path)
     overlay_path = _overlay_path(case)
@@ -135,7 +135,7 @@ def _case_settings(config_path, case: Case | None = None):
 
 def _overlay_path(case: Case | None):
     """The installed path of ``case``'s gains overlay, or None."""
-    from pantograph_control.core.config import find_share_file
+    from pantograph_control.core.settings import find_share_file
 
     relative = None if case is None else gains_file(case)
     return None if relative is None else find_share_file(relative)
@@ -143,7 +143,7 @@ def _overlay_path(case: Case | None):
 
 def _gains_source(config_path, case: Case) -> str:
     """``results.json``'s ``gains_file``: the parameter file, and the overlay after it if any."""
-    from pantograph_control.core.config import DEFAULT_CONFIG
+    from pantograph_control.core.settings import DEFAULT_CONFIG
 
     return " + ".join(filter(None, (str(config_path) if config_path else DEFAULT_CONFIG, gains_file(case))))
 
@@ -363,7 +363,7 @@ def run_through_nodes(case: Case, config_path=None, *, bag_dir=None, domain_id: 
     import shutil
     import tempfile
 
-    from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.settings import DEFAULT_CONFIG, find_share_file
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.tools.launcher import ManagedProcess, node_command, stop_all
     from pantograph_control.tools.recording import ARCHITECTURE_TOPICS, BagRecorder, architecture_subscriptions
