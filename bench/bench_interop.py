@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from _common import bench_parser, median_thread_cpu_ns, write_result
-from pantograph_control.core.config import TABLE1_MASSES
+from pantograph_control.core.settings import TABLE1_MASSES
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 

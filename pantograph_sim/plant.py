@@ -12,7 +12,8 @@ import math
 import numpy as np
 import pybullet
 
-from pantograph_control.core.config import Geometry, Rates, require_payload_kg, require_positive
+from pantograph_control.core.schema import require_positive
+from pantograph_control.core.settings import Geometry, Rates, require_payload_kg
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
 from pantograph_sim.bullet import CLOSURE_LINKS, Client, build_world, joint_positions, rotate, wrap

@@ -18,7 +18,6 @@ import pytest
 import yaml
 
 from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
-from pantograph_control.core.config import ConfigError, read_parameter_file
 from pantograph_control.core.controllers import (
     CONTROLLERS,
     IPIDGains,
@@ -28,8 +27,8 @@ from pantograph_control.core.controllers import (
 )
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.schema import check_fields, param
-from pantograph_control.core.settings import load_settings
+from pantograph_control.core.schema import ConfigError, check_fields, param
+from pantograph_control.core.settings import load_settings, read_parameter_file
 from pantograph_control.core.trajectories import (
     TRAJECTORIES,
     BackAndForthTrajectory,
@@ -72,7 +71,7 @@ TOY_SECTION = {**IPIDGains(key="controller.toy").to_mapping(), "feedforward_shar
 def toy():
     register_controller("toy", ToyGains)(ToyController)
     yield ToyController
-    CONTROLLERS.remove("toy")
+    CONTROLLERS.pop("toy")
 
 
 @pytest.fixture
@@ -214,7 +213,7 @@ class LineTrajectory(BackAndForthTrajectory):
 def line():
     register_trajectory("line", LineSettings, duration_s=0.3)(LineTrajectory)
     yield LineTrajectory
-    TRAJECTORIES.remove("line")
+    TRAJECTORIES.pop("line")
 
 
 def test_toy_trajectory_is_one_module_plus_its_yaml_section(line):

@@ -22,7 +22,7 @@ from functools import cached_property
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError
+from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.motion_plan import MIN_JERK_PEAK_SPEED
 from pantograph_control.core.trajectories import Setpoint
 

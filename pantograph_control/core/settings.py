@@ -1,58 +1,64 @@
-"""The whole parameter document as one validated :class:`Settings`.
+"""The loaded configuration: the whole parameter document as one validated :class:`Settings`.
 
-One ``Settings`` serves the core and every node: :meth:`Settings.from_document`
-validates any nested parameter document (a whole YAML file, or the subset of
-parameters one node holds) against the schema of :mod:`pantograph_control.core.schema`,
-taking the schema's defaults for the missing keys; :func:`load_settings` is that
-applied to a file. Each section is validated by the dataclass that owns it, so an
-error names the key, the value and what was expected, and the node-level keys
-(clock mode, timeouts, real-time options, the streamed trajectory) are declared
-here with the node that reads them.
+``config/pantograph.yaml`` is a ROS 2 parameter file (``/**: ros__parameters: ...``): the same
+file goes to the nodes with ``--params-file`` and is read here (:func:`read_parameter_file`, dotted
+and nested keys alike, as rcl reads them). :meth:`Settings.from_document` validates any nested
+document (a whole file, or the parameters one node holds) against the schema
+(:mod:`pantograph_control.core.schema`), the missing keys taking the defaults; :func:`load_settings`
+layers files as repeated ``--params-file``. The sections defined in other modules are imported when
+first used, so every module may import this one.
 """
 
 from __future__ import annotations
 
+import difflib
 import os
-from dataclasses import MISSING, dataclass, field, fields, is_dataclass
-from functools import cached_property, lru_cache
-from typing import Any, Mapping, get_type_hints
+import re
+import sys
+from dataclasses import dataclass, field, fields
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Mapping
 
-from pantograph_control.core.config import (
-    MAX_PAYLOAD_KG,
-    ActuatorLimits,
-    ConfigError,
-    Geometry,
-    LumpedMasses,
-    Rates,
-    TABLE1_MASSES,
-    ALL_NODES_SECTION,
-    flatten_parameters,
-    mapping_to_dataclass,
-    read_parameter_file,
-    read_parameter_files,
-    read_parameter_sections,
-    section_applies,
-)
-from pantograph_control.core.commands import MotionSettings
-from pantograph_control.core.controllers.gains import ControllerSettings
-from pantograph_control.core.estimation import EstimatorSettings
-from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
+import yaml
+
 from pantograph_control.core.schema import (
     ALL_NODES,
     CONTROLLER_NODE,
     PLANT_NODE,
     TRAJECTORY_NODE,
-    check_fields,
+    ConfigError,
+    Section,
+    mapping_to_dataclass,
     param,
     parameter_specs,
+    require_positive,
+    resolve,
     section,
 )
 from pantograph_control.core.setpoints import MAX_SETPOINT_SPACING_PERIODS
-from pantograph_control.core.trajectories import TRAJECTORIES, TrajectorySettings
+
+if TYPE_CHECKING:  # their modules import this one: schema.section imports them when first used
+    from pantograph_control.core.commands import MotionSettings
+    from pantograph_control.core.controllers import ControllerSettings
+    from pantograph_control.core.estimation import EstimatorSettings
+    from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
+    from pantograph_control.core.trajectories import TrajectorySettings
 
 __all__ = [
+    "GRAVITY_M_S2",
+    "MAX_PAYLOAD_KG",
+    "DEFAULT_CONFIG",
     "CLOCK_MODES",
     "REALTIME_TRIGGERS",
+    "ROS_KEYS",
+    "TOOL_SECTIONS",
+    "require_payload_kg",
+    "Geometry",
+    "LumpedMasses",
+    "TABLE1_MASSES",
+    "Rates",
+    "ActuatorLimits",
     "NominalSettings",
     "RealtimeSettings",
     "OverloadSettings",
@@ -62,11 +68,26 @@ __all__ = [
     "InteropSettings",
     "CommandSourceSettings",
     "joint_list",
+    "nominal_masses_from",
     "Settings",
     "load_settings",
+    "find_share_file",
+    "ALL_NODES_SECTION",
+    "read_parameter_sections",
+    "section_applies",
+    "read_parameter_file",
+    "read_parameter_files",
+    "flatten_parameters",
     "check_parameter_file",
-    "nominal_masses_from",
 ]
+
+#: Gravity magnitude [m/s^2], acting along -y.
+GRAVITY_M_S2 = 9.81
+#: Largest payload the paper rates the manipulator for [kg] (the one definition).
+MAX_PAYLOAD_KG = 4.0
+PACKAGE_NAME = "pantograph_control"
+DEFAULT_CONFIG = "config/pantograph.yaml"
+_CORE = "pantograph_control.core."
 
 #: Top-level parameters that belong to ROS itself, not to the schema.
 ROS_KEYS = frozenset({"use_sim_time", "qos_overrides", "start_type_description_service"})
@@ -80,16 +101,125 @@ REALTIME_TRIGGERS = ("state", "timer")
 MASS_SOURCES = ("table1", "mechanism")
 
 
-def _build(cls, mapping: Any, key: str):
-    """Section dataclass ``cls`` from its mapping: its own ``from_mapping`` if it has one."""
-    if hasattr(cls, "from_mapping"):
-        return cls.from_mapping(mapping)
-    return mapping_to_dataclass(cls, mapping, key)
+def require_payload_kg(value: Any, name: str = "payload_kg") -> float:
+    """Return ``value`` as a payload [kg] in ``[0, MAX_PAYLOAD_KG]``, or raise ConfigError (the one check)."""
+    payload = require_positive(name, value, allow_zero=True)
+    if payload > MAX_PAYLOAD_KG:
+        raise ConfigError(f"{name} must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+    return payload
 
 
 @dataclass(frozen=True)
-class NominalSettings:
+class Geometry(Section):
+    """Link lengths [m] and workspace margins (paper section 3; each key's meaning in its ``param``)."""
+
+    key = "geometry"
+
+    a_m: float = param(0.1, unit="m", gt=0.0, le=10.0, description="Short link length a = AC = BC = DF.")
+    b_m: float = param(0.475, unit="m", gt=0.0, le=10.0, description="Long link length b = CD = BF = FE.")
+    max_reach_ratio: float = param(
+        0.95, unit="-", gt=0.0, lt=1.0,
+        description="Workspace limit |AB| <= ratio * 2a, margin from the stretched singularity at |AB| = 2a.",
+    )
+    min_plane_radius_m: float = param(
+        0.02, unit="m", gt=0.0, le=10.0, constraints="< 2 a max_reach_ratio",
+        description="Workspace limit sqrt(xa^2 + za^2) >= this, margin from the plane angle phi undefined at 0.",
+    )
+
+    def __post_init__(self):
+        super().__post_init__()
+        ratio, radius = self.max_reach_ratio, self.min_plane_radius_m
+        if radius >= 2.0 * ratio * self.a_m:
+            raise ConfigError(
+                f"geometry.min_plane_radius_m = {radius} m leaves no workspace below the reach "
+                f"limit {2.0 * ratio * self.a_m} m"
+            )
+
+
+def _lumped_mass(point: str):
+    return param(kind="float", unit="kg", ge=0.0, le=1000.0, description=f"Nominal lumped mass at {point}.")
+
+
+@dataclass(frozen=True)
+class LumpedMasses(Section):
+    """The nominal plant's five point masses [kg] (paper section 5, Fig. 4, Table 1).
+
+    ``A`` moves in y and z with the horizontal slider, ``A1`` in y with the
+    vertical slider, ``B`` in x, ``D`` (the apex) and ``E`` (the end-effector,
+    payload excluded) in x, y and z.
+    """
+
+    key = "nominal.table1"
+
+    A_kg: float = _lumped_mass("A (moves in y and z with the horizontal slider)")
+    A1_kg: float = _lumped_mass("A1 (moves in y with the vertical slider)")
+    B_kg: float = _lumped_mass("B (moves in x with the x slider)")
+    D_kg: float = _lumped_mass("the apex D (moves in x, y and z)")
+    E_kg: float = _lumped_mass("the end-effector E, payload excluded")
+
+    @property
+    def total_kg(self) -> float:
+        """Sum of the five lumped masses [kg]."""
+        return self.A_kg + self.A1_kg + self.B_kg + self.D_kg + self.E_kg
+
+
+#: Table 1 of the paper: the preset the paper's nominal plant uses.
+TABLE1_MASSES = LumpedMasses(A_kg=2.6889, A1_kg=1.232, B_kg=1.4683, D_kg=5.2628, E_kg=2.886)
+
+
+@dataclass(frozen=True)
+class Rates(Section):
+    """Loop rates [Hz]. The physics rate is an integer multiple of the control rate."""
+
+    key = "rates"
+
+    control_hz: float = param(
+        1000.0, unit="Hz", gt=0.0, le=100000.0,
+        description="Control rate: controller tick and plant step in both clock modes.",
+    )
+    physics_hz: float = param(
+        8000.0, unit="Hz", gt=0.0, le=1000000.0, constraints="integer multiple of rates.control_hz",
+        description="Physics rate of the PyBullet plant.",
+    )
+
+    def __post_init__(self):
+        super().__post_init__()
+        control, physics = self.control_hz, self.physics_hz
+        ratio = physics / control
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(
+                f"rates.physics_hz ({physics}) must be an integer multiple of rates.control_hz "
+                f"({control}); the ratio is {ratio}"
+            )
+
+    @property
+    def control_period_s(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.control_hz
+
+    @property
+    def physics_substeps(self) -> int:
+        """Physics steps per control period [-]."""
+        return int(round(self.physics_hz / self.control_hz))
+
+
+@dataclass(frozen=True)
+class ActuatorLimits(Section):
+    """Per-slider force saturation ``|f_i| <= force_limit_N[i]`` [N] (x, y, z)."""
+
+    key = "actuators"
+
+    force_limit_N: tuple[float, float, float] = param(
+        (1500.0, 1500.0, 1500.0), unit="N", gt=0.0, le=1.0e6,
+        description="Per-slider force saturation |f_i| <= limit (x, y, z).",
+    )
+
+
+@dataclass(frozen=True)
+class NominalSettings(Section):
     """The ``nominal:`` section: where the nominal plant's lumped masses come from (paper section 5)."""
+
+    key = "nominal"
 
     mass_source: str = param(
         "table1", choices=MASS_SOURCES,
@@ -97,21 +227,6 @@ class NominalSettings:
                     "links (mechanism.*) with the section-5 rule.",
     )
     table1: LumpedMasses = section(lambda: TABLE1_MASSES)
-
-    def __post_init__(self):
-        check_fields(self, "nominal")
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "NominalSettings":
-        """Build from the ``nominal:`` mapping; missing masses are Table 1's."""
-        mapping = dict(mapping or {})
-        unknown = sorted(set(mapping) - {"mass_source", "table1"})
-        if unknown:
-            raise ConfigError(f"unknown key(s) {unknown} in section 'nominal'; expected some of "
-                              "['mass_source', 'table1']")
-        table1 = {f.name: getattr(TABLE1_MASSES, f.name) for f in fields(LumpedMasses)}
-        table1.update(mapping.pop("table1", None) or {})
-        return cls(table1=mapping_to_dataclass(LumpedMasses, table1, "nominal.table1"), **mapping)
 
 
 def nominal_masses_from(nominal: NominalSettings | Mapping, geometry: Geometry, mechanism=None) -> LumpedMasses:
@@ -133,8 +248,10 @@ def nominal_masses_from(nominal: NominalSettings | Mapping, geometry: Geometry, 
 
 
 @dataclass(frozen=True)
-class RealtimeSettings:
+class RealtimeSettings(Section):
     """The ``realtime:`` section: the controller node's options for wall-clock operation."""
+
+    key = "realtime"
 
     trigger: str = param(
         "state", choices=REALTIME_TRIGGERS,
@@ -165,13 +282,12 @@ class RealtimeSettings:
                     "the gains chatter).",
     )
 
-    def __post_init__(self):
-        check_fields(self, "realtime")
-
 
 @dataclass(frozen=True)
-class SchedulingSettings:
+class SchedulingSettings(Section):
     """The ``scheduling:`` section: how the plant's and controller's processes ask the OS for real time."""
+
+    key = "scheduling"
 
     thread_priority: int = param(
         0, unit="-", ge=0, le=99,
@@ -189,13 +305,12 @@ class SchedulingSettings:
                     "why and runs unlocked.",
     )
 
-    def __post_init__(self):
-        check_fields(self, "scheduling")
-
 
 @dataclass(frozen=True)
-class OverloadSettings:
+class OverloadSettings(Section):
     """The ``overload:`` section: when a real-time loop counts as overloaded (plant and controller nodes)."""
+
+    key = "overload"
 
     overrun_fraction: float = param(
         0.2, unit="-", ge=0.0, le=1.0,
@@ -216,16 +331,16 @@ class OverloadSettings:
                     "both thresholds, so a load that comes and goes gives one ERROR line, not one a second.",
     )
 
-    def __post_init__(self):
-        check_fields(self, "overload")
-
 
 @dataclass(frozen=True)
-class TrajectoryStreamSettings:
+class TrajectoryStreamSettings(Section):
     """The ``trajectory:`` section: which trajectory is streamed, and how."""
 
+    key = "trajectory"
+
     name: str = param(
-        "sine_20", choices=TRAJECTORIES.names, nodes=(PLANT_NODE, TRAJECTORY_NODE),
+        "sine_20", choices=lambda: resolve(_CORE + "trajectories:TRAJECTORIES").names(),
+        nodes=(PLANT_NODE, TRAJECTORY_NODE),
         description="Trajectory to stream (its shape is in trajectories.<name>); the plant starts at its start "
                     "point when initial_position_m is all zeros. Fixed at start-up.",
     )
@@ -252,7 +367,7 @@ class TrajectoryStreamSettings:
     )
 
     def __post_init__(self):
-        check_fields(self, "trajectory")
+        super().__post_init__()
         if self.window_s <= 2.0 / self.publish_hz:
             raise ConfigError(
                 f"trajectory.window_s = {self.window_s} s must exceed two publishing periods "
@@ -261,8 +376,10 @@ class TrajectoryStreamSettings:
 
 
 @dataclass(frozen=True)
-class VisualizationSettings:
+class VisualizationSettings(Section):
     """The ``visualization:`` section: the plant node's live view (``markers``, visualization_msgs/MarkerArray)."""
+
+    key = "visualization"
 
     rate_hz: float = param(
         30.0, unit="Hz", ge=0.0, le=1000.0,
@@ -270,9 +387,6 @@ class VisualizationSettings:
                     "last 2 s of the desired and actual E paths), on stamp time (simulated time in lockstep); "
                     "0 disables it.",
     )
-
-    def __post_init__(self):
-        check_fields(self, "visualization")
 
 
 def joint_list(text: str, what: str) -> tuple[str, ...]:
@@ -292,12 +406,14 @@ def joint_list(text: str, what: str) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class InteropSettings:
+class InteropSettings(Section):
     """The ``interop:`` section: the ros2_control topics (docs/ros_interface.md, "ros2_control").
 
     Every topic is off (empty) by default: the nodes then speak the package's topics only. Both nodes
     declare the section (one document); each reads the keys its description starts with.
     """
+
+    key = "interop"
 
     joint_names: str = param(
         "slider_x, slider_y, slider_z",
@@ -335,7 +451,7 @@ class InteropSettings:
     )
 
     def __post_init__(self):
-        check_fields(self, "interop")
+        super().__post_init__()
         if len(self.names) != 3:
             raise ConfigError(f"interop.joint_names must name 3 joints (slider_x, slider_y, slider_z), "
                               f"got {self.joint_names!r}")
@@ -357,8 +473,10 @@ class InteropSettings:
 
 
 @dataclass(frozen=True)
-class CommandSourceSettings:
+class CommandSourceSettings(Section):
     """The ``command_source:`` section: one source of force commands at a time (docs/reliability.md)."""
+
+    key = "command_source"
 
     exclusive: bool = param(
         True,
@@ -371,9 +489,6 @@ class CommandSourceSettings:
                     "no longer publishes on the command topic); the next source may then take over.",
     )
 
-    def __post_init__(self):
-        check_fields(self, "command_source")
-
 
 _ALL = ALL_NODES
 _PLANT = (PLANT_NODE,)
@@ -381,7 +496,7 @@ _CONTROLLER = (CONTROLLER_NODE,)
 
 
 @dataclass(frozen=True)
-class Settings:
+class Settings(Section):
     """The validated parameter document: every section, and the node-level keys.
 
     Each field is one top-level key of ``config/pantograph.yaml`` (units in the
@@ -397,14 +512,16 @@ class Settings:
     )
     rates: Rates = section(Rates, read_only=True, nodes=_ALL)
     actuators: ActuatorLimits = section(ActuatorLimits, read_only=True, nodes=_CONTROLLER)
-    controller: ControllerSettings = section(ControllerSettings, read_only=False, nodes=_CONTROLLER)
-    estimator: EstimatorSettings = section(EstimatorSettings, read_only=True, nodes=_CONTROLLER)
+    controller: ControllerSettings = section(_CORE + "controllers:ControllerSettings", read_only=False,
+                                             nodes=_CONTROLLER)
+    estimator: EstimatorSettings = section(_CORE + "estimation:EstimatorSettings", read_only=True, nodes=_CONTROLLER)
     # A new shape mid-stream would make the setpoints jump: trajectories are fixed at start-up.
-    trajectories: TrajectorySettings = section(TrajectorySettings, read_only=True,
+    trajectories: TrajectorySettings = section(_CORE + "trajectories:TrajectorySettings", read_only=True,
                                                nodes=(PLANT_NODE, TRAJECTORY_NODE))
     # The controller holds the links too, so that nominal.mass_source 'mechanism' lumps the same bodies.
-    mechanism: MechanismSettings = section(MechanismSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
-    plant: PlantSettings = section(PlantSettings, read_only=True, nodes=_PLANT)
+    mechanism: MechanismSettings = section(_CORE + "mechanism:MechanismSettings", read_only=True,
+                                           nodes=(PLANT_NODE, CONTROLLER_NODE))
+    plant: PlantSettings = section(_CORE + "mechanism:PlantSettings", read_only=True, nodes=_PLANT)
     # ---- node-level keys
     clock_mode: str = param(
         "realtime", choices=CLOCK_MODES, read_only=True, nodes=_ALL,
@@ -454,17 +571,10 @@ class Settings:
     trajectory: TrajectoryStreamSettings = section(TrajectoryStreamSettings, read_only=True,
                                                    nodes=(TRAJECTORY_NODE,))
     visualization: VisualizationSettings = section(VisualizationSettings, read_only=True, nodes=_PLANT)
-    motion: MotionSettings = section(MotionSettings, read_only=True, nodes=(TRAJECTORY_NODE,))
+    motion: MotionSettings = section(_CORE + "commands:MotionSettings", read_only=True, nodes=(TRAJECTORY_NODE,))
     interop: InteropSettings = section(InteropSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
     command_source: CommandSourceSettings = section(CommandSourceSettings, read_only=True, nodes=_PLANT)
     source: str = field(default="package default", compare=False)
-
-    def __post_init__(self):
-        check_fields(self)
-        for name, cls in _section_types().items():
-            value = getattr(self, name)
-            if not isinstance(value, cls):
-                raise ConfigError(f"section '{name}' must be a {cls.__name__}, got {type(value).__name__}")
 
     @cached_property
     def nominal_masses(self) -> LumpedMasses:
@@ -475,62 +585,17 @@ class Settings:
     def from_document(cls, document: Mapping[str, Any], source: str = "document") -> "Settings":
         """Validate a nested parameter document; missing keys take the schema's defaults.
 
-        ROS's own top-level keys (:data:`ROS_KEYS`) and the tools' sections (:data:`TOOL_SECTIONS`,
-        validated by their tool) are passed over; any other unknown key, at the top or inside a
-        section, is an error (a typo must not fall back to a default silently).
-
-        Raises
-        ------
-        ConfigError
-            Naming the key, the value and what was expected.
+        ROS's keys (:data:`ROS_KEYS`) and the tools' sections (:data:`TOOL_SECTIONS`) are passed
+        over; any other unknown key is a ConfigError (a typo must not fall back to a default).
         """
         if not isinstance(document, Mapping):
             raise ConfigError(f"a parameter document must be a mapping, got {type(document).__name__}")
-        known = {f.name for f in fields(cls) if f.name != "source"}
-        unknown = sorted(str(key) for key in document if key not in known | ROS_KEYS | TOOL_SECTIONS)
+        known = [f.name for f in fields(cls) if f.compare]
+        unknown = sorted(str(key) for key in document if key not in known and key not in ROS_KEYS | TOOL_SECTIONS)
         if unknown:
             raise ConfigError(f"unknown top-level key(s) {unknown} in {source}; expected some of {sorted(known)} "
                               f"(or ROS's {sorted(ROS_KEYS)}, or a tool section {sorted(TOOL_SECTIONS)})")
-        values: dict[str, Any] = {"source": source}
-        for f in fields(cls):
-            section_type = _section_types().get(f.name)
-            if f.name == "source":
-                continue
-            if f.name not in document:
-                if section_type is not None:
-                    values[f.name] = _default_section(f.name)
-                continue
-            value = document[f.name]
-            if section_type is not None:
-                if value is not None and not isinstance(value, Mapping):
-                    raise ConfigError(f"section '{f.name}' must be a mapping, got {type(value).__name__}")
-                value = _build(section_type, value, f.name)
-            values[f.name] = value
-        return cls(**values)
-
-
-@lru_cache(maxsize=None)
-def _section_types() -> dict[str, type]:
-    """Section name -> its dataclass, from the annotations of :class:`Settings`."""
-    hints = get_type_hints(Settings)
-    return {f.name: hints[f.name] for f in fields(Settings) if f.default_factory is not MISSING}
-
-
-@lru_cache(maxsize=None)
-def _fixed_default(name: str):
-    return _section_factories()[name]()
-
-
-def _section_factories() -> dict[str, Any]:
-    return {f.name: f.default_factory for f in fields(Settings) if f.default_factory is not MISSING}
-
-
-def _default_section(name: str):
-    """Default instance of section ``name``: a frozen dataclass is built once and shared; a section
-    whose shape follows a registry (entries may register later) is built each time."""
-    if is_dataclass(_section_types()[name]):
-        return _fixed_default(name)
-    return _section_factories()[name]()
+        return mapping_to_dataclass(cls, {k: v for k, v in document.items() if k in known}, source=source)
 
 
 def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None) -> Settings:
@@ -546,23 +611,176 @@ def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None
     return Settings.from_document(document, source=" + ".join(str(p) for p in paths))
 
 
+# ----------------------------------------------------------------- file access
+def _source_tree_root() -> Path:
+    return Path(__file__).resolve().parents[2]
+
+
+def find_share_file(relative: str) -> Path:
+    """Locate a data file of the package (``config/...``, ``urdf/...``, ``launch/...``).
+
+    Looked up in ``$PANTOGRAPH_CONTROL_SHARE``, the ament index (a colcon install),
+    ``<prefix>/share/pantograph_control`` (a pip install), then the source tree; FileNotFoundError
+    lists every place searched.
+    """
+    candidates: list[Path] = []
+    env = os.environ.get("PANTOGRAPH_CONTROL_SHARE")
+    if env:
+        candidates.append(Path(env))
+    try:  # a colcon/ament install; absent on a plain checkout
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        try:
+            candidates.append(Path(get_package_share_directory(PACKAGE_NAME)))
+        except (PackageNotFoundError, ValueError, LookupError, OSError):  # OSError: AMENT_PREFIX_PATH unset
+            pass
+    except ImportError:
+        pass
+    candidates.append(Path(sys.prefix) / "share" / PACKAGE_NAME)
+    candidates.append(_source_tree_root())
+    for base in candidates:
+        path = base / relative
+        if path.is_file():
+            return path
+    searched = ", ".join(str(c / relative) for c in candidates)
+    raise FileNotFoundError(f"{relative} of {PACKAGE_NAME} not found; searched: {searched}")
+
+
+#: The section of a parameter file that applies to every node.
+ALL_NODES_SECTION = "/**"
+
+
+def read_parameter_sections(path: str | os.PathLike | None = None) -> dict[str, dict]:
+    """Each section of a ROS 2 parameter file: ``{node pattern: nested parameters}``, in file order.
+
+    A dotted key (``controller.ffopid.Ki``) is split into its levels as rcl's parser does; a plain
+    mapping without ``ros__parameters`` is the ``/**`` section. ConfigError if the file is not a
+    YAML mapping of such sections or gives a parameter twice (dotted and nested, say).
+    """
+    path = Path(path) if path is not None else find_share_file(DEFAULT_CONFIG)
+    try:
+        with open(path, encoding="utf-8") as stream:
+            document = yaml.safe_load(stream)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path} is not valid YAML: {exc}") from exc
+    if not isinstance(document, dict):
+        raise ConfigError(f"{path} must hold a mapping at the top level")
+    if not any(isinstance(v, dict) and "ros__parameters" in v for v in document.values()):
+        return {ALL_NODES_SECTION: _undotted(document, f"{path}")}
+    sections: dict[str, dict] = {}
+    for key, body in document.items():
+        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters", {}), dict):
+            raise ConfigError(f"section '{key}' of {path} must be a mapping with a 'ros__parameters' mapping "
+                              f"(node: {{ros__parameters: {{name: value}}}}), got {body!r}")
+        sections[str(key)] = _undotted(body.get("ros__parameters") or {}, f"{path} [{key}]")
+    return sections
+
+
+def _undotted(mapping: Mapping, where: str) -> dict:
+    """``mapping`` with every dotted key split into nested levels (``a.b: v`` is ``a: {b: v}``)."""
+    result: dict = {}
+    for key, value in mapping.items():
+        parts = str(key).split(".") if isinstance(key, str) else [key]
+        if any(part == "" for part in parts):
+            raise ConfigError(f"parameter name {key!r} in {where} has an empty level; expected names like a.b.c")
+        node, name = result, ".".join(map(str, parts))
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{name!r} in {where}: {part!r} is a value, not a section")
+            node = child
+        value = _undotted(value, where) if isinstance(value, Mapping) else value
+        leaf = parts[-1]
+        if leaf in node and not (isinstance(node[leaf], dict) and isinstance(value, dict)):
+            raise ConfigError(f"{name!r} in {where} is given twice (a dotted and a nested spelling?); "
+                              "expected each parameter once")
+        if leaf in node:
+            _merge_disjoint(node[leaf], value, name, where)
+        else:
+            node[leaf] = value
+    return result
+
+
+def _merge_disjoint(target: dict, source: dict, name: str, where: str) -> None:
+    for key, value in source.items():
+        if key in target and not (isinstance(target[key], dict) and isinstance(value, dict)):
+            raise ConfigError(f"'{name}.{key}' in {where} is given twice (a dotted and a nested spelling?); "
+                              "expected each parameter once")
+        if key in target:
+            _merge_disjoint(target[key], value, f"{name}.{key}", where)
+        else:
+            target[key] = value
+
+
+def section_applies(pattern: str, node_name: str) -> bool:
+    """Whether section ``pattern`` of a parameter file applies to ``node_name``, as rcl matches them.
+
+    ``node_name`` is a plain name (``controller_node``: any namespace) or a fully
+    qualified one (``/pantograph/controller_node``). In ``pattern`` ``*`` stands
+    for one name token and ``**`` for any number; a pattern without a leading
+    ``/`` is absolute (``controller_node`` is ``/controller_node``).
+    """
+    tokens = [t for t in pattern.strip().split("/") if t]
+    wanted = [t for t in node_name.split("/") if t]
+    if not node_name.startswith("/"):  # namespace unknown: the last tokens decide
+        if tokens == ["**"]:
+            return True
+        return bool(tokens) and tokens[-1] in (wanted[-1], "*", "**")
+    regex = "".join("(?:/[^/]+)*" if t == "**" else "/[^/]+" if t == "*" else "/" + re.escape(t) for t in tokens)
+    return re.fullmatch(regex, "/" + "/".join(wanted)) is not None
+
+
+def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
+    """Read a ROS 2 parameter YAML file into one nested dict.
+
+    Without ``node_name``, the ``/**`` (all nodes) section; with it, every
+    section that applies to the node (:func:`section_applies`) merged in file
+    order, as ``--params-file`` does. Dotted and nested keys are the same
+    (:func:`read_parameter_sections`).
+    """
+    merged: dict = {}
+    for key, params in read_parameter_sections(path).items():
+        if key == ALL_NODES_SECTION or (node_name and section_applies(key, node_name)):
+            _deep_merge(merged, params)
+    return merged
+
+
+def read_parameter_files(paths, node_name: str | None = None) -> dict:
+    """Several parameter files layered in order, later ones winning key by key (as repeated ``--params-file``)."""
+    merged: dict = {}
+    for path in paths:
+        _deep_merge(merged, read_parameter_file(path, node_name=node_name))
+    return merged
+
+
+def _deep_merge(target: dict, source: Mapping) -> None:
+    for key, value in source.items():
+        if isinstance(value, Mapping) and isinstance(target.get(key), dict):
+            _deep_merge(target[key], value)
+        else:
+            target[key] = dict(value) if isinstance(value, Mapping) else value
+
+
+def flatten_parameters(nested: Mapping, prefix: str = "") -> dict[str, Any]:
+    """Flatten a nested mapping to dotted ROS parameter names (``a.b.c``)."""
+    flat: dict[str, Any] = {}
+    for key, value in nested.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten_parameters(value, prefix=name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
 def check_parameter_file(path: str | os.PathLike) -> None:
     """Validate every section of a parameter file as each node it applies to will read it.
 
-    The ``/**`` section is validated on its own, each node's section merged over
-    it (:func:`~pantograph_control.core.config.read_parameter_file`), with the same
-    message for an unknown key wherever it is. A key in a node's section that the
-    node does not declare is refused too (ROS would drop it silently). A section
-    naming another package's node (the view, a bridge) is left to that node,
-    unless its name is a near miss of one of ours.
-
-    Raises
-    ------
-    ConfigError
-        Naming the file, the section, the key and what was expected.
+    ``/**`` alone, each node's section merged over it; a key a node's section gives but the node
+    does not declare is refused (ROS would drop it silently). Another package's node (the view, a
+    bridge) is left to it, unless its name is a near miss of ours. ConfigError names the file, the
+    section, the key and what was expected.
     """
-    import difflib
-
     sections = read_parameter_sections(path)
     settings = Settings.from_document(sections.get(ALL_NODES_SECTION, {}),
                                       source=f"{path} (section '{ALL_NODES_SECTION}')")

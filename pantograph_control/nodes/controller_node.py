@@ -125,7 +125,7 @@ class ControllerNode(Node):
 
     def _gain_schedule(self, config, s):
         """Real time, ``realtime.gain_schedule``: the stacks per measured loop delay, or None (logged)."""
-        from pantograph_control.core.config import ConfigError
+        from pantograph_control.core.schema import ConfigError
         from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
 
         try:

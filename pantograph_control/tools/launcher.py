@@ -273,8 +273,8 @@ def realtime_overlay(composed: bool) -> str:
 
 def _parameter_files(args) -> tuple[list, str, float] | int:
     """``(parameter files, clock mode, control period [s])`` of the run, every file checked; an exit code if refused."""
-    from pantograph_control.core.config import ConfigError, find_share_file
-    from pantograph_control.core.settings import check_parameter_file, load_settings
+    from pantograph_control.core.schema import ConfigError
+    from pantograph_control.core.settings import check_parameter_file, find_share_file, load_settings
 
     params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
     for path in params_files:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pantograph_control.core.config import ActuatorLimits, Geometry, Rates
+from pantograph_control.core.settings import ActuatorLimits, Geometry, Rates
 from pantograph_control.tools.report.series import (
     REQUIRED_TOPICS,
     TRUE_END_EFFECTOR_TOPIC,

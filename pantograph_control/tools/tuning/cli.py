@@ -108,8 +108,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def _settings(args, parser):
     """The settings of ``--config``, at ``--control-hz`` if given."""
-    from pantograph_control.core.config import ConfigError, Rates
-    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.schema import ConfigError
+    from pantograph_control.core.settings import Rates, load_settings
 
     settings = load_settings(args.config)
     if args.control_hz is None:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pantograph_control.core.config import MAX_PAYLOAD_KG
+from pantograph_control.core.settings import MAX_PAYLOAD_KG
 from pantograph_control.core.controllers import CONTROLLERS, ControllerSettings, IPIDGains, choi_gains
 from pantograph_control.tools.tuning.loops import (
     bisect,
