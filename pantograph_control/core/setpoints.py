@@ -23,15 +23,13 @@ from functools import cached_property
 import numpy as np
 
 from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import MAX_SETPOINT_SPACING_PERIODS
 from pantograph_control.core.motion_plan import MIN_JERK_PEAK_SPEED
 from pantograph_control.core.trajectories import Setpoint
 
 __all__ = ["MAX_SETPOINT_SPACING_PERIODS", "REJOIN_TIME_S", "SetpointWindow", "SetpointBuffer", "SetpointBlend",
            "SetpointRefused", "ScreenedWindow", "Rejoin", "control_period_ns", "quintic_hermite", "window_violation"]
 
-#: Widest spacing of two window points the controller interpolates across [control periods]; a wider
-#: hole (windows lost) is not covered. The trajectory node's real-time spacing is bounded by it.
-MAX_SETPOINT_SPACING_PERIODS = 20
 #: Rejoin: longest blend set by the velocity difference [s] (a large position offset takes longer).
 REJOIN_TIME_S = 0.5
 #: Rejoin: a position disagreement above this [m] (per axis) triggers it (well above sensor noise).

@@ -36,7 +36,10 @@ from pantograph_control.core.schema import (
     resolve,
     section,
 )
-from pantograph_control.core.setpoints import MAX_SETPOINT_SPACING_PERIODS
+
+#: Widest spacing of two window points the controller interpolates across [control periods]; a wider
+#: hole (windows lost) is not covered. The trajectory node's real-time spacing is bounded by it.
+MAX_SETPOINT_SPACING_PERIODS = 20
 
 if TYPE_CHECKING:  # their modules import this one: schema.section imports them when first used
     from pantograph_control.core.commands import MotionSettings
