@@ -34,7 +34,7 @@ CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("f
 
 def _document(controller: str, estimator: str) -> dict:
     """config/pantograph.yaml + config/realtime_composed.yaml, as the composed process layers them."""
-    from pantograph_control.core.settings import read_parameter_files
+    from pantograph_control.core.parameter_file import read_parameter_files
 
     document = read_parameter_files([ROOT / "config" / "pantograph.yaml", ROOT / "config" / "realtime_composed.yaml"])
     document["controller"]["type"] = controller

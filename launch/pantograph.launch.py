@@ -30,7 +30,8 @@ def _nodes(context, *args, **kwargs):
     import os
     import tempfile
 
-    from pantograph_control.core.settings import find_share_file, load_settings
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.parameter_file import find_share_file
     from pantograph_control.tools.launcher import (
         NODE_NAMES, instance_remappings, node_overrides, realtime_overlay, write_node_overrides)
 

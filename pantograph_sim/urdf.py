@@ -30,7 +30,8 @@ from pathlib import Path
 
 from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias
-from pantograph_control.core.settings import Geometry, find_share_file, load_settings
+from pantograph_control.core.settings import Geometry, load_settings
+from pantograph_control.core.parameter_file import find_share_file
 
 __all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "load_sections", "main"]
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.settings import read_parameter_file
+from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_control.core.estimation import (
     EstimatorSettings,
     FiniteDifference,

@@ -198,7 +198,7 @@ def test_run_write_and_validate(tmp_path, monkeypatch):
 
 def test_the_study_reads_its_files_once(monkeypatch):
     """The file and its gains overlay are read when the study is loaded, never again per case."""
-    from pantograph_control.core import settings as config
+    from pantograph_control.core import parameter_file as config
     from pantograph_control.core.settings import load_settings
 
     reads = []

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.settings import TABLE1_MASSES, read_parameter_file
+from pantograph_control.core.settings import TABLE1_MASSES
+from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_control.core.controllers import (
     CONTROLLERS,
     ControllerSettings,

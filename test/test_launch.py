@@ -125,7 +125,7 @@ def test_launch_file_declares_the_three_nodes_with_one_parameter_file(launch_fil
     plain = build({**declared, "params_file": main_file, "realtime_gains": "false"})
     assert all(n.kwargs["parameters"] == [main_file] for n in plain)
     # No overlay given: the layout's own, from the package (three processes: realtime.yaml).
-    from pantograph_control.core.settings import find_share_file
+    from pantograph_control.core.parameter_file import find_share_file
 
     default = build({**declared, "params_file": main_file})
     assert all(n.kwargs["parameters"] == [main_file, str(find_share_file("config/realtime.yaml"))] for n in default)
@@ -244,7 +244,7 @@ def test_launcher_layers_the_realtime_gains_in_real_time_only(monkeypatch, argv,
     The layer is the installed package's copy (``find_share_file``): the source tree's under
     ``make test``, the share directory's under ``colcon test``.
     """
-    from pantograph_control.core.settings import find_share_file
+    from pantograph_control.core.parameter_file import find_share_file
 
     main_file = REPO_ROOT / "config" / "pantograph.yaml"
     started = _run_launcher(monkeypatch, ["--params-file", str(main_file), *argv])
@@ -268,7 +268,7 @@ def test_launcher_composed_runs_one_process_with_node_specific_overrides(monkeyp
     assert "-p" not in command, "-p would reach all three nodes of the process"
     assert "/clock:=/arm4/clock" in command and "/diagnostics:=/arm4/diagnostics" in command
     # Real time: the composed layout's overlay (its loop closed in the process: delay 1 period).
-    from pantograph_control.core.settings import find_share_file
+    from pantograph_control.core.parameter_file import find_share_file
 
     ((_, realtime_command, _),) = _run_launcher(monkeypatch, ["--params-file", str(main_file), "--composed",
                                                               "--duration", "0.01"])

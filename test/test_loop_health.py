@@ -6,7 +6,7 @@ import pytest
 
 from ros_harness import ros_context, ros_domain  # noqa: F401 - fixtures of the node test below
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.settings import find_share_file
+from pantograph_control.core.parameter_file import find_share_file
 from pantograph_control.core.gain_schedule import (
     DelayGainSchedule,
     GainScheduler,
@@ -154,7 +154,7 @@ def test_the_scheduler_never_goes_below_the_files_design_delay():
 
 # ---------------------------------------------------------------- the schedule
 def _document():
-    from pantograph_control.core.settings import read_parameter_file
+    from pantograph_control.core.parameter_file import read_parameter_file
 
     return read_parameter_file(find_share_file("config/pantograph.yaml"))
 

@@ -240,7 +240,7 @@ def test_sourced_install_finds_its_share_through_the_ament_index(colcon_build: C
     env.pop("PYTHONPATH", None)
     code = (
         "import pantograph_control, ament_index_python.packages as a\n"
-        "from pantograph_control.core.settings import find_share_file\n"
+        "from pantograph_control.core.parameter_file import find_share_file\n"
         "print(a.get_package_share_directory('pantograph_control'))\n"
         "print(find_share_file('config/pantograph.yaml'))\n"
         "print(pantograph_control.__file__)\n"
@@ -293,7 +293,7 @@ def test_find_share_file_without_any_ros_environment(tmp_path):
     """pip ROS wheels, nothing sourced: no AMENT_PREFIX_PATH; the source tree is found."""
     env = {k: v for k, v in os.environ.items() if k not in {"AMENT_PREFIX_PATH", "PANTOGRAPH_CONTROL_SHARE"}}
     env["PYTHONPATH"] = str(ROOT)
-    code = "from pantograph_control.core.settings import find_share_file; print(find_share_file('config/pantograph.yaml'))"
+    code = "from pantograph_control.core.parameter_file import find_share_file; print(find_share_file('config/pantograph.yaml'))"
     out = _run([sys.executable, "-c", code], tmp_path, env).strip().splitlines()
     assert Path(out[-1]).resolve() == (ROOT / "config" / "pantograph.yaml").resolve()
 

@@ -546,7 +546,7 @@ def kinematics_and_trajectories():
 
 @pytest.mark.parametrize("name, key", [("sine_20", "center_m"), ("pick_and_place", "start_m")])
 def test_start_point_is_the_trajectory_start_when_all_zeros(kinematics_and_trajectories, name, key):
-    from pantograph_control.core.settings import read_parameter_file
+    from pantograph_control.core.parameter_file import read_parameter_file
 
     kinematics, trajectories = kinematics_and_trajectories
     start = resolve_start_point([0.0, 0.0, 0.0], name, trajectories, kinematics)

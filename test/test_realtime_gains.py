@@ -13,7 +13,8 @@ import pytest
 from pantograph_control.core.controllers import ControllerSettings, make_controller
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.settings import load_settings, read_parameter_file
+from pantograph_control.core.settings import load_settings
+from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.core.perturbations import DelayedPlant
 from pantograph_control.tools.delay_study import run_delayed, run_with_unanswered_states

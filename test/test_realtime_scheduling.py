@@ -12,9 +12,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from pantograph_control.core.settings import find_share_file
+from pantograph_control.core.parameter_file import find_share_file
 from pantograph_control.nodes import runtime
-from pantograph_control.core.settings import SchedulingSettings
+from pantograph_control.core.node_settings import SchedulingSettings
 from pantograph_control.nodes.runtime import apply_scheduling, scheduling_request, set_fifo
 from ros_harness import domain_id, ros_context, ros_domain, ros_environment  # noqa: F401 (fixtures)
 

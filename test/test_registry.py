@@ -28,7 +28,8 @@ from pantograph_control.core.controllers import (
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.schema import ConfigError, check_fields, param
-from pantograph_control.core.settings import load_settings, read_parameter_file
+from pantograph_control.core.settings import load_settings
+from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_control.core.trajectories import (
     TRAJECTORIES,
     BackAndForthTrajectory,

@@ -17,7 +17,8 @@ import pytest
 
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.settings import load_settings, read_parameter_file
+from pantograph_control.core.settings import load_settings
+from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.tools.robustness import cli
 from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool, StudyError, batches_of, execute

@@ -22,7 +22,8 @@ from pantograph_control.core.schema import (
     parameter_specs,
     section,
 )
-from pantograph_control.core.settings import Settings, flatten_parameters, load_settings, read_parameter_file
+from pantograph_control.core.settings import Settings, load_settings
+from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = [ROOT / "config" / "pantograph.yaml", ROOT / "config" / "realtime.yaml"]
@@ -307,7 +308,7 @@ def test_a_node_section_refuses_what_its_node_would_ignore_and_a_near_miss_node_
 
 
 def test_a_section_applies_to_the_nodes_rcl_would_give_it_to():
-    from pantograph_control.core.settings import section_applies
+    from pantograph_control.core.parameter_file import section_applies
 
     node = "/pantograph/controller_node"
     assert all(section_applies(p, node) for p in ("/**", "/**/controller_node", "/*/controller_node", node))

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from pantograph_control.core.settings import find_share_file
+from pantograph_control.core.parameter_file import find_share_file
 from pantograph_control.tools.selfcheck import LAYOUTS, RATES_HZ, Candidate, decide, launch_command
 from pantograph_control.tools.tuning import overlay_path
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.settings import Geometry, read_parameter_file
+from pantograph_control.core.settings import Geometry
+from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.trajectories import (
     TRAJECTORIES,

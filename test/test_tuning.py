@@ -10,7 +10,8 @@ import pytest
 from pantograph_control.core.controllers import ControllerSettings, choi_gains, closed_loop_poles
 from pantograph_control.core.dynamics import NominalPlant
 from pantograph_control.core.estimation import DisturbanceObserver, disturbance_transition, make_estimator, steady_state_gain
-from pantograph_control.core.settings import load_settings, read_parameter_file
+from pantograph_control.core.settings import load_settings
+from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_control.tools.tuning import (
     TuningOptions,
     controller_section_yaml,

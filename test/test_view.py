@@ -14,7 +14,8 @@ import pytest
 
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
-from pantograph_control.core.settings import Geometry, Settings, read_parameter_file
+from pantograph_control.core.settings import Geometry, Settings
+from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_sim.foxglove_view import (
     JSON_SCHEMAS,
     READ_ONLY_SUFFIX,

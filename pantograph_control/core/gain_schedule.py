@@ -46,7 +46,7 @@ def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int,
     """
     import yaml
 
-    from pantograph_control.core.settings import find_share_file
+    from pantograph_control.core.parameter_file import find_share_file
 
     path = Path(path) if path is not None else Path(find_share_file(DELAY_SCHEDULE_FILE))
     try:

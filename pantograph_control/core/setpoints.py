@@ -23,7 +23,7 @@ from functools import cached_property
 import numpy as np
 
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.settings import MAX_SETPOINT_SPACING_PERIODS
+from pantograph_control.core.node_settings import MAX_SETPOINT_SPACING_PERIODS
 from pantograph_control.core.motion_plan import MIN_JERK_PEAK_SPEED
 from pantograph_control.core.trajectories import Setpoint
 

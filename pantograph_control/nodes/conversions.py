@@ -271,7 +271,7 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
 
 def joint_map(joint_names: str, command_joints: str = "") -> "JointMap":
     """The :class:`JointMap` of ``interop.joint_names`` / ``interop.command_joints`` (ConfigError if invalid)."""
-    from pantograph_control.core.settings import InteropSettings
+    from pantograph_control.core.node_settings import InteropSettings
 
     interop = InteropSettings(joint_names=joint_names, command_joints=command_joints)
     return JointMap(interop.names, interop.command_order)

@@ -33,13 +33,8 @@ from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 
 from pantograph_control.core.schema import ALL_NODES, ConfigError, ParameterSpec, parameter_specs
-from pantograph_control.core.settings import (
-    ROS_KEYS,
-    TOOL_SECTIONS,
-    Settings,
-    find_share_file,
-    read_parameter_file,
-)
+from pantograph_control.core.settings import ROS_KEYS, TOOL_SECTIONS, Settings
+from pantograph_control.core.parameter_file import find_share_file, read_parameter_file
 
 __all__ = [
     "ParameterSpec",

@@ -17,7 +17,7 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-from pantograph_control.core.settings import SchedulingSettings
+from pantograph_control.core.node_settings import SchedulingSettings
 
 __all__ = ["run_node", "run_nodes", "scheduling_request", "apply_scheduling", "lock_memory",
            "set_fifo", "loop_threads", "prepare_realtime_process", "locked", "DeadlineThread", "SubscribedGate"]

@@ -156,7 +156,8 @@ def _int_list(text: str) -> list[int]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tools.delay_study [--overlay PATH] [--delays 1,2,3,9] [--out PATH]``."""
     from pantograph_control.core.controllers import CONTROLLERS
-    from pantograph_control.core.settings import DEFAULT_CONFIG, find_share_file, load_settings
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file
 
     parser = argparse.ArgumentParser(prog="python -m pantograph_control.tools.delay_study",
                                      description=__doc__.split("\n")[0])

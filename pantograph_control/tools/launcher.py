@@ -274,7 +274,8 @@ def realtime_overlay(composed: bool) -> str:
 def _parameter_files(args) -> tuple[list, str, float] | int:
     """``(parameter files, clock mode, control period [s])`` of the run, every file checked; an exit code if refused."""
     from pantograph_control.core.schema import ConfigError
-    from pantograph_control.core.settings import check_parameter_file, find_share_file, load_settings
+    from pantograph_control.core.settings import check_parameter_file, load_settings
+    from pantograph_control.core.parameter_file import find_share_file
 
     params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
     for path in params_files:

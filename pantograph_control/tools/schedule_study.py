@@ -67,7 +67,8 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_document
     from pantograph_control.core.setpoints import SetpointWindow
-    from pantograph_control.core.settings import Settings, read_parameter_file
+    from pantograph_control.core.settings import Settings
+    from pantograph_control.core.parameter_file import read_parameter_file
     from pantograph_control.core.trajectories import make_trajectory
 
     document = read_parameter_file()  # the package's config/pantograph.yaml

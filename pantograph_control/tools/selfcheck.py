@@ -136,7 +136,7 @@ def launch_command(layout: str, rate_hz: float, share=None) -> str:
 
 
 def _share(relative: str) -> str:
-    from pantograph_control.core.settings import find_share_file
+    from pantograph_control.core.parameter_file import find_share_file
 
     return str(find_share_file(relative))
 

@@ -48,7 +48,7 @@ class TickCosts:
 
 def _document(layout: str, rate_hz: float) -> dict:
     """config/pantograph.yaml with the layout's real-time overlay at ``rate_hz`` over it, in real time, sine_2."""
-    from pantograph_control.core.settings import find_share_file, read_parameter_files
+    from pantograph_control.core.parameter_file import find_share_file, read_parameter_files
     from pantograph_control.tools.tuning import overlay_path
 
     document = read_parameter_files([find_share_file("config/pantograph.yaml"),

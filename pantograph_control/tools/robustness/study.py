@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.settings import DEFAULT_CONFIG, find_share_file, read_parameter_file
+from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file, read_parameter_file
 from pantograph_control.tools.robustness.backends import StudyError, batches_of, execute
 from pantograph_control.tools.robustness.outputs import markdown, write_json, write_plots
 from pantograph_control.tools.robustness.sampling import RobustnessSettings

@@ -71,7 +71,7 @@ def write_series_bag(bag, series: dict, params_file=None) -> None:
 
     from rosbags.typesys import Stores, get_typestore
 
-    from pantograph_control.core.settings import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file
     from pantograph_control.tools.recording import bag_writer
 
     ts = get_typestore(Stores.ROS2_JAZZY)

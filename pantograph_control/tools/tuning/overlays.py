@@ -190,7 +190,7 @@ def overlay_parameters(path) -> dict:
 
     ``{dotted name: value}``; lists are written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML).
     """
-    from pantograph_control.core.settings import read_parameter_file
+    from pantograph_control.core.parameter_file import read_parameter_file
 
     flat: dict = {}
 

@@ -1,0 +1,184 @@
+"""ROS 2 parameter files: found in the package's share, read as rcl reads them, layered as ``--params-file``.
+
+Plain nested dicts come out; :func:`pantograph_control.core.settings.load_settings` validates them.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from pantograph_control.core.schema import ConfigError
+
+__all__ = ["PACKAGE_NAME", "DEFAULT_CONFIG", "ALL_NODES_SECTION", "find_share_file", "read_parameter_sections",
+           "section_applies", "read_parameter_file", "read_parameter_files", "flatten_parameters"]
+
+PACKAGE_NAME = "pantograph_control"
+DEFAULT_CONFIG = "config/pantograph.yaml"
+
+def _source_tree_root() -> Path:
+    return Path(__file__).resolve().parents[2]
+
+
+def find_share_file(relative: str) -> Path:
+    """Locate a data file of the package (``config/...``, ``urdf/...``, ``launch/...``).
+
+    Looked up in ``$PANTOGRAPH_CONTROL_SHARE``, the ament index (a colcon install),
+    ``<prefix>/share/pantograph_control`` (a pip install), then the source tree; FileNotFoundError
+    lists every place searched.
+    """
+    candidates: list[Path] = []
+    env = os.environ.get("PANTOGRAPH_CONTROL_SHARE")
+    if env:
+        candidates.append(Path(env))
+    try:  # a colcon/ament install; absent on a plain checkout
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        try:
+            candidates.append(Path(get_package_share_directory(PACKAGE_NAME)))
+        except (PackageNotFoundError, ValueError, LookupError, OSError):  # OSError: AMENT_PREFIX_PATH unset
+            pass
+    except ImportError:
+        pass
+    candidates.append(Path(sys.prefix) / "share" / PACKAGE_NAME)
+    candidates.append(_source_tree_root())
+    for base in candidates:
+        path = base / relative
+        if path.is_file():
+            return path
+    searched = ", ".join(str(c / relative) for c in candidates)
+    raise FileNotFoundError(f"{relative} of {PACKAGE_NAME} not found; searched: {searched}")
+
+
+#: The section of a parameter file that applies to every node.
+ALL_NODES_SECTION = "/**"
+
+
+def read_parameter_sections(path: str | os.PathLike | None = None) -> dict[str, dict]:
+    """Each section of a ROS 2 parameter file: ``{node pattern: nested parameters}``, in file order.
+
+    A dotted key (``controller.ffopid.Ki``) is split into its levels as rcl's parser does; a plain
+    mapping without ``ros__parameters`` is the ``/**`` section. ConfigError if the file is not a
+    YAML mapping of such sections or gives a parameter twice (dotted and nested, say).
+    """
+    path = Path(path) if path is not None else find_share_file(DEFAULT_CONFIG)
+    try:
+        with open(path, encoding="utf-8") as stream:
+            document = yaml.safe_load(stream)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path} is not valid YAML: {exc}") from exc
+    if not isinstance(document, dict):
+        raise ConfigError(f"{path} must hold a mapping at the top level")
+    if not any(isinstance(v, dict) and "ros__parameters" in v for v in document.values()):
+        return {ALL_NODES_SECTION: _undotted(document, f"{path}")}
+    sections: dict[str, dict] = {}
+    for key, body in document.items():
+        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters", {}), dict):
+            raise ConfigError(f"section '{key}' of {path} must be a mapping with a 'ros__parameters' mapping "
+                              f"(node: {{ros__parameters: {{name: value}}}}), got {body!r}")
+        sections[str(key)] = _undotted(body.get("ros__parameters") or {}, f"{path} [{key}]")
+    return sections
+
+
+def _undotted(mapping: Mapping, where: str) -> dict:
+    """``mapping`` with every dotted key split into nested levels (``a.b: v`` is ``a: {b: v}``)."""
+    result: dict = {}
+    for key, value in mapping.items():
+        parts = str(key).split(".") if isinstance(key, str) else [key]
+        if any(part == "" for part in parts):
+            raise ConfigError(f"parameter name {key!r} in {where} has an empty level; expected names like a.b.c")
+        node, name = result, ".".join(map(str, parts))
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{name!r} in {where}: {part!r} is a value, not a section")
+            node = child
+        value = _undotted(value, where) if isinstance(value, Mapping) else value
+        leaf = parts[-1]
+        if leaf in node and not (isinstance(node[leaf], dict) and isinstance(value, dict)):
+            raise ConfigError(f"{name!r} in {where} is given twice (a dotted and a nested spelling?); "
+                              "expected each parameter once")
+        if leaf in node:
+            _merge_disjoint(node[leaf], value, name, where)
+        else:
+            node[leaf] = value
+    return result
+
+
+def _merge_disjoint(target: dict, source: dict, name: str, where: str) -> None:
+    for key, value in source.items():
+        if key in target and not (isinstance(target[key], dict) and isinstance(value, dict)):
+            raise ConfigError(f"'{name}.{key}' in {where} is given twice (a dotted and a nested spelling?); "
+                              "expected each parameter once")
+        if key in target:
+            _merge_disjoint(target[key], value, f"{name}.{key}", where)
+        else:
+            target[key] = value
+
+
+def section_applies(pattern: str, node_name: str) -> bool:
+    """Whether section ``pattern`` of a parameter file applies to ``node_name``, as rcl matches them.
+
+    ``node_name`` is a plain name (``controller_node``: any namespace) or a fully
+    qualified one (``/pantograph/controller_node``). In ``pattern`` ``*`` stands
+    for one name token and ``**`` for any number; a pattern without a leading
+    ``/`` is absolute (``controller_node`` is ``/controller_node``).
+    """
+    tokens = [t for t in pattern.strip().split("/") if t]
+    wanted = [t for t in node_name.split("/") if t]
+    if not node_name.startswith("/"):  # namespace unknown: the last tokens decide
+        if tokens == ["**"]:
+            return True
+        return bool(tokens) and tokens[-1] in (wanted[-1], "*", "**")
+    regex = "".join("(?:/[^/]+)*" if t == "**" else "/[^/]+" if t == "*" else "/" + re.escape(t) for t in tokens)
+    return re.fullmatch(regex, "/" + "/".join(wanted)) is not None
+
+
+def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
+    """Read a ROS 2 parameter YAML file into one nested dict.
+
+    Without ``node_name``, the ``/**`` (all nodes) section; with it, every
+    section that applies to the node (:func:`section_applies`) merged in file
+    order, as ``--params-file`` does. Dotted and nested keys are the same
+    (:func:`read_parameter_sections`).
+    """
+    merged: dict = {}
+    for key, params in read_parameter_sections(path).items():
+        if key == ALL_NODES_SECTION or (node_name and section_applies(key, node_name)):
+            _deep_merge(merged, params)
+    return merged
+
+
+def read_parameter_files(paths, node_name: str | None = None) -> dict:
+    """Several parameter files layered in order, later ones winning key by key (as repeated ``--params-file``)."""
+    merged: dict = {}
+    for path in paths:
+        _deep_merge(merged, read_parameter_file(path, node_name=node_name))
+    return merged
+
+
+def _deep_merge(target: dict, source: Mapping) -> None:
+    for key, value in source.items():
+        if isinstance(value, Mapping) and isinstance(target.get(key), dict):
+            _deep_merge(target[key], value)
+        else:
+            target[key] = dict(value) if isinstance(value, Mapping) else value
+
+
+def flatten_parameters(nested: Mapping, prefix: str = "") -> dict[str, Any]:
+    """Flatten a nested mapping to dotted ROS parameter names (``a.b.c``)."""
+    flat: dict[str, Any] = {}
+    for key, value in nested.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten_parameters(value, prefix=name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
