@@ -1,13 +1,10 @@
 """One declarative parameter schema: dataclass field metadata, in the style of generate_parameter_library.
 
-Each settings dataclass (a :class:`Section`) declares its keys with :func:`param` (type from
-the default, unit, description, bounds, choices, read-only flag), its sub-sections with
-:func:`section` and a registry's sections with :func:`entries`. From that one declaration come
-the validation of every value (:func:`check_fields`), the nested mapping in and out
-(:func:`mapping_to_dataclass`, :func:`dataclass_to_mapping`, with the unknown-key checks) and the
-flat parameters of a document (:func:`parameter_specs`: the nodes' declarations and descriptors,
-the tables of ``docs/ros_interface.md``). Errors name the key, the value and what was expected.
-The checks of single values (:func:`require_positive`, :func:`finite_vector3`, ...) are here too.
+A settings dataclass (a :class:`Section`) declares its keys with :func:`param` (type, unit,
+description, bounds, choices, read-only), its sub-sections with :func:`section` and a registry's
+with :func:`entries`. From that come the validation (:func:`check_fields`), the mapping in and out
+(:func:`mapping_to_dataclass`, :func:`dataclass_to_mapping`) and the flat parameters
+(:mod:`~pantograph_control.core.parameter_specs`). Errors name the key, the value and what was expected.
 """
 
 from __future__ import annotations
@@ -21,30 +18,11 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-__all__ = [
-    "ConfigError",
-    "require_finite",
-    "require_positive",
-    "require_int",
-    "finite_vector3",
-    "finite_floats3",
-    "PLANT_NODE",
-    "CONTROLLER_NODE",
-    "TRAJECTORY_NODE",
-    "ALL_NODES",
-    "ParamInfo",
-    "ParameterSpec",
-    "Section",
-    "param",
-    "section",
-    "entries",
-    "check_fields",
-    "init_with_entries",
-    "mapping_to_dataclass",
-    "dataclass_to_mapping",
-    "parameter_specs",
-    "resolve",
-]
+__all__ = ["ConfigError", "require_finite", "require_positive", "require_int", "finite_vector3",
+           "finite_floats3", "PLANT_NODE", "CONTROLLER_NODE", "TRAJECTORY_NODE", "ALL_NODES", "ParamInfo",
+           "Section", "param", "section", "entries", "check_fields", "init_with_entries",
+           "mapping_to_dataclass", "dataclass_to_mapping", "resolve", "field_param", "field_section",
+           "section_items", "plain_value"]
 
 PLANT_NODE = "plant_node"
 CONTROLLER_NODE = "controller_node"
@@ -452,55 +430,26 @@ def mapping_to_dataclass(cls, mapping: Mapping | None, key: str = "", build: Cal
 
 def dataclass_to_mapping(obj: Any) -> dict:
     """The nested mapping of a settings dataclass (arrays as lists), inverse of :func:`mapping_to_dataclass`."""
-    return {key: dataclass_to_mapping(value) if is_dataclass(value) else _plain(value)
-            for key, value, _ in _items(obj)}
+    return {key: dataclass_to_mapping(value) if is_dataclass(value) else plain_value(value)
+            for key, value, _ in section_items(obj)}
 
 
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One flat parameter of a document: dotted ``name`` (``controller.ffopid.K``), ``default`` (arrays
-    as lists), the schema's ``info``, the ``description`` ``ros2 param describe`` shows (owner, unit and
-    choices filled in), ``read_only`` and the ``nodes`` that declare it."""
-
-    name: str
-    default: Any
-    info: ParamInfo
-    description: str
-    read_only: bool
-    nodes: tuple
-
-    @property
-    def range(self) -> tuple | None:
-        """``(low, high)`` of a number or of each entry of an array (None for other types)."""
-        if self.info.kind not in ("int", "float", "float_array"):
-            return None
-        return (self.info.low, self.info.high)
-
-    def constraints_text(self) -> str:
-        """Bounds and cross-field rules in words (the descriptor's ``additional_constraints``)."""
-        parts = []
-        bounds = self.info.bounds_text()
-        if bounds:
-            parts.append(("each entry in " if self.info.kind == "float_array" else "in ") + bounds)
-        if self.info.constraints:
-            parts.append(self.info.constraints)
-        return "; ".join(parts)
+def plain_value(value: Any) -> Any:
+    """``value`` with tuples (arrays) as lists, as YAML and ROS parameters hold them."""
+    return [plain_value(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
-def _description(info: ParamInfo, owner: str) -> str:
-    text = info.description.replace("{owner}", owner).replace("{OWNER}", owner.upper())
-    if info.unit:
-        text = f"{text.rstrip('.')} [{info.unit}]."
-    if info.options:
-        text += f" One of: {', '.join(info.options)}."
-    return text
+def field_param(metadata: Mapping) -> "ParamInfo | None":
+    """The :func:`param` declaration in a field's metadata (None for a section)."""
+    return metadata.get(_PARAM)
 
 
-def _plain(value: Any) -> Any:
-    return [_plain(v) for v in value] if isinstance(value, (tuple, list)) else value
+def field_section(metadata: Mapping) -> "SectionInfo":
+    """The :func:`section` declaration in a field's metadata (the inheriting default if none)."""
+    return metadata.get(_SECTION, SectionInfo())
 
 
-def _items(obj: Any) -> Iterator[tuple[str, Any, Mapping]]:
+def section_items(obj: Any) -> Iterator[tuple[str, Any, Mapping]]:
     """``(key, value, field metadata)`` of a settings dataclass in declaration order, entries inline.
 
     Fields with ``compare=False`` are bookkeeping (the ``key`` of errors, the source file), not keys.
@@ -512,35 +461,3 @@ def _items(obj: Any) -> Iterator[tuple[str, Any, Mapping]]:
                 yield from ((name, entry, {}) for name, entry in value.items())
             else:
                 yield f.name, value, f.metadata
-
-
-def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
-                    nodes: tuple = ALL_NODES) -> Iterator[ParameterSpec]:
-    """Every flat parameter of a validated settings object, its values as defaults.
-
-    Walks :func:`param` fields and recurses into :func:`section` fields and registry
-    :func:`entries`, in field order.
-    """
-    owner = prefix.rsplit(".", 1)[-1]
-    for key, value, metadata in _items(document):
-        name = f"{prefix}.{key}" if prefix else key
-        info = metadata.get(_PARAM)
-        if info is not None:
-            yield ParameterSpec(
-                name=name,
-                default=_plain(value),
-                info=info,
-                description=_description(info, owner),
-                read_only=read_only if info.read_only is None else info.read_only,
-                nodes=nodes if info.nodes is None else info.nodes,
-            )
-            continue
-        sub = metadata.get(_SECTION, SectionInfo())
-        if not is_dataclass(value):
-            raise TypeError(f"{name} = {value!r} has no schema: declare it with param(...) "
-                            "(type, unit, description, bounds) in its settings class")
-        yield from parameter_specs(
-            value, name,
-            read_only=read_only if sub.read_only is None else sub.read_only,
-            nodes=nodes if sub.nodes is None else sub.nodes,
-        )

@@ -44,10 +44,10 @@ from pantograph_control.core.schema import (
     Section,
     mapping_to_dataclass,
     param,
-    parameter_specs,
     require_positive,
     section,
 )
+from pantograph_control.core.parameter_specs import parameter_specs
 
 
 if TYPE_CHECKING:  # their modules import this one: schema.section imports them when first used

@@ -32,7 +32,8 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 
-from pantograph_control.core.schema import ALL_NODES, ConfigError, ParameterSpec, parameter_specs
+from pantograph_control.core.schema import ALL_NODES, ConfigError
+from pantograph_control.core.parameter_specs import ParameterSpec, parameter_specs
 from pantograph_control.core.settings import ROS_KEYS, TOOL_SECTIONS, Settings
 from pantograph_control.core.parameter_file import find_share_file, read_parameter_file
 
@@ -53,7 +54,7 @@ def load_defaults(path=None) -> dict:
 
 
 def schema_for(node_kind: str, defaults: Mapping | None = None) -> list[ParameterSpec]:
-    """Every :class:`~pantograph_control.core.schema.ParameterSpec` node ``node_kind`` declares, its defaults
+    """Every :class:`~pantograph_control.core.parameter_specs.ParameterSpec` node ``node_kind`` declares, its defaults
     the values of ``defaults`` (a nested document, validated; default: the package's ``config/pantograph.yaml``)."""
     if node_kind not in ALL_NODES:
         raise ValueError(f"unknown node {node_kind!r}; expected one of {list(ALL_NODES)}")

@@ -15,7 +15,8 @@ import re
 import sys
 from pathlib import Path
 
-from pantograph_control.core.schema import ALL_NODES, ParameterSpec, parameter_specs
+from pantograph_control.core.schema import ALL_NODES
+from pantograph_control.core.parameter_specs import ParameterSpec, parameter_specs
 from pantograph_control.core.settings import Settings, load_settings
 
 __all__ = ["markdown_table", "render", "main"]

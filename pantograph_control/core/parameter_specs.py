@@ -1,0 +1,95 @@
+"""The flat parameters of a validated settings object, from the schema's declarations.
+
+:func:`parameter_specs` gives the nodes their ROS declarations and descriptors, and the tools the
+parameter tables of ``docs/ros_interface.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, is_dataclass
+from typing import Any, Iterator
+
+from pantograph_control.core.schema import (
+    ALL_NODES,
+    ParamInfo,
+    field_param,
+    field_section,
+    plain_value,
+    section_items,
+)
+
+__all__ = ["ParameterSpec", "parameter_specs"]
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One flat parameter of a document: dotted ``name`` (``controller.ffopid.K``), ``default`` (arrays
+    as lists), the schema's ``info``, the ``description`` ``ros2 param describe`` shows (owner, unit and
+    choices filled in), ``read_only`` and the ``nodes`` that declare it."""
+
+    name: str
+    default: Any
+    info: ParamInfo
+    description: str
+    read_only: bool
+    nodes: tuple
+
+    @property
+    def range(self) -> tuple | None:
+        """``(low, high)`` of a number or of each entry of an array (None for other types)."""
+        if self.info.kind not in ("int", "float", "float_array"):
+            return None
+        return (self.info.low, self.info.high)
+
+    def constraints_text(self) -> str:
+        """Bounds and cross-field rules in words (the descriptor's ``additional_constraints``)."""
+        parts = []
+        bounds = self.info.bounds_text()
+        if bounds:
+            parts.append(("each entry in " if self.info.kind == "float_array" else "in ") + bounds)
+        if self.info.constraints:
+            parts.append(self.info.constraints)
+        return "; ".join(parts)
+
+
+def _description(info: ParamInfo, owner: str) -> str:
+    text = info.description.replace("{owner}", owner).replace("{OWNER}", owner.upper())
+    if info.unit:
+        text = f"{text.rstrip('.')} [{info.unit}]."
+    if info.options:
+        text += f" One of: {', '.join(info.options)}."
+    return text
+
+
+
+
+def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
+                    nodes: tuple = ALL_NODES) -> Iterator[ParameterSpec]:
+    """Every flat parameter of a validated settings object, its values as defaults.
+
+    Walks :func:`param` fields and recurses into :func:`section` fields and registry
+    :func:`entries`, in field order.
+    """
+    owner = prefix.rsplit(".", 1)[-1]
+    for key, value, metadata in section_items(document):
+        name = f"{prefix}.{key}" if prefix else key
+        info = field_param(metadata)
+        if info is not None:
+            yield ParameterSpec(
+                name=name,
+                default=plain_value(value),
+                info=info,
+                description=_description(info, owner),
+                read_only=read_only if info.read_only is None else info.read_only,
+                nodes=nodes if info.nodes is None else info.nodes,
+            )
+            continue
+        sub = field_section(metadata)
+        if not is_dataclass(value):
+            raise TypeError(f"{name} = {value!r} has no schema: declare it with param(...) "
+                            "(type, unit, description, bounds) in its settings class")
+        yield from parameter_specs(
+            value, name,
+            read_only=read_only if sub.read_only is None else sub.read_only,
+            nodes=nodes if sub.nodes is None else sub.nodes,
+        )
