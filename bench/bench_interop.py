@@ -33,7 +33,7 @@ def main(argv=None) -> dict:
     from pantograph_control.nodes import conversions as cv
     from pantograph_sim.command_source import ExclusiveSource
 
-    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
+    model = NominalPlant(TABLE1_MASSES, payload=4.0)
     q, qd, qdd, out = [0.15, 0.0, 0.0], [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], np.empty(3)
     rule = ExclusiveSource(500_000_000)
     owner = "/pantograph/controller_node#0123abcd"
@@ -44,7 +44,7 @@ def main(argv=None) -> dict:
     own = cv.joint_state_msg(0, q, qd, [0.0] * 3)
     force = np.array([-165.0, -198.0, 0.0])
     cases = {
-        "inverse_dynamics(list, out=buf)": lambda: plant.inverse_dynamics(q, qd, qdd, out),
+        "inverse_dynamics(list, out=buf)": lambda: model.inverse_dynamics(q, qd, qdd, out),
         "ExclusiveSource.admit (owner)": lambda: rule.admit(owner, 1),
         "JointMap.parse_state (4 joints, by name)": lambda: names.parse_state(broadcast),
         "parse_joint_state (package's own)": lambda: cv.parse_joint_state(own),

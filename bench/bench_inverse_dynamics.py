@@ -1,4 +1,4 @@
-"""Per-call cost of the nominal plant (paper section 5: "less than 0.04 ms" in Simulink).
+"""Per-call cost of the nominal model (paper section 5: "less than 0.04 ms" in Simulink).
 
 Times ``NominalPlant.inverse_dynamics`` (the FFOPID feed-forward hot path,
 with and without ``out=``, with list and ndarray inputs), ``mass_matrix``
@@ -25,13 +25,13 @@ from pantograph_control.core.config import TABLE1_MASSES
 from pantograph_control.core.dynamics import NominalPlant
 
 
-def _states(plant: NominalPlant, count: int, seed: int = 1):
+def _states(model: NominalPlant, count: int, seed: int = 1):
     """Random (q, qd, qdd) inside the workspace: |q| up to 0.17 m, |qd| ~ 1 m/s, |qdd| ~ 20 m/s^2."""
     rng = np.random.default_rng(seed)
     states = []
     while len(states) < count:
         q = rng.uniform([0.02, -0.15, -0.15], [0.17, 0.15, 0.15])
-        if plant.kinematics.in_workspace(q):
+        if model.kinematics.in_workspace(q):
             states.append((q, rng.normal(0.0, 1.0, 3), rng.normal(0.0, 20.0, 3)))
     return states
 
@@ -60,16 +60,16 @@ def main(argv=None) -> dict:
     parser.add_argument("--inner", type=int, default=20, help="calls per timed batch")
     args = parser.parse_args(argv)
 
-    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
-    arrays = _states(plant, 200)
+    model = NominalPlant(TABLE1_MASSES, payload=4.0)
+    arrays = _states(model, 200)
     lists = [tuple(v.tolist() for v in s) for s in arrays]
     out = np.empty(3)
     cases = {
-        "inverse_dynamics(list, out=buf)": (lambda q, qd, qdd: plant.inverse_dynamics(q, qd, qdd, out), lists),
-        "inverse_dynamics(list)": (plant.inverse_dynamics, lists),
-        "inverse_dynamics(ndarray)": (plant.inverse_dynamics, arrays),
-        "mass_matrix(ndarray)": (lambda q, qd, qdd: plant.mass_matrix(q), arrays),
-        "forward_dynamics(ndarray)": (lambda q, qd, qdd: plant.forward_dynamics(q, qd, qdd), arrays),
+        "inverse_dynamics(list, out=buf)": (lambda q, qd, qdd: model.inverse_dynamics(q, qd, qdd, out), lists),
+        "inverse_dynamics(list)": (model.inverse_dynamics, lists),
+        "inverse_dynamics(ndarray)": (model.inverse_dynamics, arrays),
+        "mass_matrix(ndarray)": (lambda q, qd, qdd: model.mass_matrix(q), arrays),
+        "forward_dynamics(ndarray)": (lambda q, qd, qdd: model.forward_dynamics(q, qd, qdd), arrays),
     }
     results = {}
     for name, (fn, states) in cases.items():

@@ -37,7 +37,7 @@ def _running_loop(controller: str, ticks: int = 50) -> ControlLoop:
 
 def _loop_models(loop: ControlLoop) -> list:
     """Every nominal model the running loop holds: its config's stack's, the running controller's and observer's."""
-    return loop.config.stack.models() + [loop.tracking_step.controller.plant, loop.tracking_step.estimator.model]
+    return loop.config.stack.models() + [loop.tracking_step.controller.model, loop.tracking_step.estimator.model]
 
 
 def test_stack_parts_share_one_model_with_the_settings_payload():

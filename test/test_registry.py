@@ -54,13 +54,13 @@ class ToyGains(IPIDGains):
 class ToyController(TrackingController):
     """FFOPID with a share of its feed-forward: ``u = s ID_N(q_D, qd_D, qdd_D) + IPID(q_D - q)``."""
 
-    def __init__(self, gains: ToyGains, plant, rate_hz: float, force_limit_N):
-        self.plant = plant
+    def __init__(self, gains: ToyGains, model, rate_hz: float, force_limit_N):
+        self.model = model
         super().__init__(gains, rate_hz, force_limit_N)
 
     def _feedforward_and_error(self, q, qd, desired):
         ff = self.gains.feedforward_share * np.asarray(
-            self.plant.inverse_dynamics(desired.q_m, desired.qd_m_s, desired.qdd_m_s2), dtype=float)
+            self.model.inverse_dynamics(desired.q_m, desired.qd_m_s, desired.qdd_m_s2), dtype=float)
         return ff, np.asarray(desired.q_m) - q, np.asarray(desired.qd_m_s) - qd
 
 

@@ -10,7 +10,8 @@ import pytest
 from pantograph_control.core.config import read_parameter_file
 from pantograph_control.core.controllers import ControllerSettings, choi_gains, closed_loop_poles
 from pantograph_control.core.dynamics import NominalPlant
-from pantograph_control.core.estimation import DisturbanceObserver, disturbance_transition, make_estimator, steady_state_gain
+from pantograph_control.core.estimation import DisturbanceObserver, make_estimator
+from pantograph_control.core.kalman_gains import disturbance_transition, steady_state_gain
 from pantograph_control.core.settings import load_settings
 from pantograph_control.tools.tuning import (
     TuningOptions,
@@ -201,8 +202,8 @@ def test_gain_margin_is_the_stability_boundary():
 
 # --------------------------------------------------------------- procedure
 def test_effective_masses_put_the_fastest_mode_at_the_design_speed():
-    plant = NominalPlant.from_settings(SETTINGS)
-    Ms = [plant.mass_matrix(q) for q in ([0.1487, 0.0031, 0.0], [0.16, 0.016, -0.014], [0.138, 0.016, 0.018])]
+    model = NominalPlant.from_settings(SETTINGS)
+    Ms = [model.mass_matrix(q) for q in ([0.1487, 0.0031, 0.0], [0.16, 0.016, -0.014], [0.138, 0.016, 0.018])]
     m_eff, lam, i = effective_masses(Ms)
     mu = [np.linalg.eigvals(np.linalg.solve(M, np.diag(m_eff))).real.max() for M in Ms]
     assert max(mu) == pytest.approx(1.0, rel=1e-12) and mu[i] == max(mu)
@@ -221,9 +222,9 @@ def test_fastest_mode_has_exactly_the_design_poles(exact_report):
     # The mode mu behaves as one axis of mass 1 and gain mu: Choi's closed form.
     np.testing.assert_allclose(np.poly(closed_loop_poles(1.0, mus.max(), g.Kp[0], g.Ki[0])), np.poly([-p, -w, -w]), rtol=1e-8)
     # Every pose along the trajectories is no faster (home pose and the quintic goal here).
-    plant = NominalPlant.from_settings(SETTINGS)
+    model = NominalPlant.from_settings(SETTINGS)
     for q in ([0.1487, 0.0031, 0.0], [0.95 / 5.75, 0.11 / 4.75, -0.1 / 4.75]):
-        assert np.linalg.eigvals(np.linalg.solve(plant.mass_matrix(q), np.diag(g.Kd))).real.max() <= p + 2 * w + 1e-9
+        assert np.linalg.eigvals(np.linalg.solve(model.mass_matrix(q), np.diag(g.Kd))).real.max() <= p + 2 * w + 1e-9
 
 
 def test_each_bound_is_met_with_equality(report):

@@ -43,13 +43,8 @@ class ControlStack:
 
     def models(self) -> list:
         """Every nominal model the stack's parts hold (the controller's and the estimator's included)."""
-        found = [self.model]
-        for part in (self.controller, self.estimator, self.payload_estimator):
-            for attribute in ("plant", "model"):
-                model = getattr(part, attribute, None)
-                if model is not None:
-                    found.append(model)
-        return found
+        parts = (self.controller, self.estimator, self.payload_estimator)
+        return [self.model] + [part.model for part in parts if getattr(part, "model", None) is not None]
 
 
 def build_control_stack(settings, *, controller_type: str | None = None, use_estimator: bool = True,

@@ -60,7 +60,7 @@ def measure_nominal_id_call_ns(calls: int = 2000, clock=time.thread_time_ns) -> 
     from pantograph_control.core.config import TABLE1_MASSES
     from pantograph_control.core.dynamics import NominalPlant
 
-    plant = NominalPlant(TABLE1_MASSES, payload=0.0)
+    model = NominalPlant(TABLE1_MASSES, payload=0.0)
     q, qd, qdd = [0.15, 0.003, 0.0], [0.1, -0.2, 0.3], [1.0, 2.0, -3.0]
     out = np.empty(3)
     inner = 20
@@ -68,7 +68,7 @@ def measure_nominal_id_call_ns(calls: int = 2000, clock=time.thread_time_ns) -> 
     for _ in range(max(1, calls // inner)):
         start = clock()
         for _ in range(inner):
-            plant.inverse_dynamics(q, qd, qdd, out=out)
+            model.inverse_dynamics(q, qd, qdd, out=out)
         per_call.append((clock() - start) / inner)
     per_call.sort()
     return float(per_call[len(per_call) // 2])

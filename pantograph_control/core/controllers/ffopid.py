@@ -18,7 +18,7 @@ class FFOPIDController(TrackingController):
     Parameters
     ----------
     gains : IPIDGains
-    plant : NominalPlant-like
+    model : NominalPlant-like
         Provides ``inverse_dynamics(q, qd, qdd) -> f`` [N] (eq. 32), evaluated
         along the *desired* trajectory, never on measurements, so sensor noise
         does not enter the feed-forward.
@@ -26,12 +26,12 @@ class FFOPIDController(TrackingController):
         See :class:`~pantograph_control.core.controllers.base.TrackingController`.
     """
 
-    def __init__(self, gains: IPIDGains, plant, rate_hz: float, force_limit_N):
-        self.plant = plant
+    def __init__(self, gains: IPIDGains, model, rate_hz: float, force_limit_N):
+        self.model = model
         self._ff = np.empty(3)  # the feed-forward's buffer (inverse_dynamics(..., out=)) [N]
         super().__init__(gains, rate_hz, force_limit_N)
 
     def _feedforward_and_error(self, q, qd, desired):
         qD, qdD = floats3(desired.q_m), floats3(desired.qd_m_s)
-        ff = self.plant.inverse_dynamics(qD, qdD, floats3(desired.qdd_m_s2), out=self._ff).tolist()
+        ff = self.model.inverse_dynamics(qD, qdD, floats3(desired.qdd_m_s2), out=self._ff).tolist()
         return ff, difference3(qD, q), difference3(qdD, qd)

@@ -1,4 +1,4 @@
-"""NRIC of Kim et al. (paper eq. 44-45): internal nominal plant plus IPID on real-vs-nominal."""
+"""NRIC of Kim et al. (paper eq. 44-45): internal nominal model plus IPID on real-vs-nominal."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ __all__ = ["NRICController"]
 class NRICController(TrackingController):
     """Nonlinear robust internal-loop compensator (paper eq. 45).
 
-    An internal copy of the nominal plant, state ``(q_N, qd_N)``, is driven by
+    An internal copy of the nominal model, state ``(q_N, qd_N)``, is driven by
     computed-torque control toward the desired trajectory::
 
         a_k     = qdd_D + k1 (qd_D - qd_N) + k2 (q_D - q_N)
@@ -50,8 +50,8 @@ class NRICController(TrackingController):
     with FFOPID (docs/controllers.md).
     """
 
-    def __init__(self, gains: NRICGains, plant, rate_hz: float, force_limit_N):
-        self.plant = plant
+    def __init__(self, gains: NRICGains, model, rate_hz: float, force_limit_N):
+        self.model = model
         self._qN = np.zeros(3)
         self._qdN = np.zeros(3)
         self._pending = None
@@ -109,7 +109,7 @@ class NRICController(TrackingController):
         qD, qdD, qddD = floats3(desired.q_m), floats3(desired.qd_m_s), floats3(desired.qdd_m_s2)
         qN, qdN = self._qN, self._qdN
         b = tuple(k1 * (qdD[k] - qdN[k]) + k2 * (qD[k] - qN[k]) for k, (k1, k2) in enumerate(self._k12))
-        tau = self.plant.inverse_dynamics(qN, qdN, [qddD[k] + b[k] for k in range(3)], out=self._tau).tolist()
+        tau = self.model.inverse_dynamics(qN, qdN, [qddD[k] + b[k] for k in range(3)], out=self._tau).tolist()
         # The model step is taken at the next update (_begin_sample); handover
         # resets first, which drops it, so handover leaves the model in place.
         self._pending = (b, qddD, self._sample_time_s)
