@@ -46,7 +46,8 @@ from pantograph_control.core.controllers.gains import (
     TUNED_EFFECTIVE_MASS_KG,
 )
 from pantograph_control.core.dynamics import NominalPlant
-from pantograph_control.core.estimation import make_estimator, steady_state_gain
+from pantograph_control.core.estimation import make_estimator
+from pantograph_control.core.kalman_gains import steady_state_gain
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import make_trajectory

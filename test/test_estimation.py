@@ -10,11 +10,9 @@ from pantograph_control.core.estimation import (
     DisturbanceObserver,
     KalmanVelocityEstimator,
     MeasuredVelocity,
-    disturbance_gain,
-    disturbance_transition,
     make_estimator,
-    steady_state_gain,
 )
+from pantograph_control.core.kalman_gains import disturbance_gain, disturbance_transition, steady_state_gain
 
 RATE = 1000.0
 T = 1.0 / RATE

@@ -1,13 +1,8 @@
-"""The nominal plant: five lumped masses at A, A1, B, D, E (paper section 5, Fig. 4, Table 1).
+"""The nominal model: five lumped masses at A, A1, B, D, E (paper section 5, Fig. 4, Table 1).
 
-For point masses the slider forces are ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` with
-``J_i = dp_i/dq`` and ``g = (0, -9.81, 0) m/s^2`` (eq. 18-27; the printed eq. 28-30 serve only as
-checks, ``test/test_dynamics.py``). Only the apex D moves nonlinearly; the hot path
-:meth:`NominalPlant.inverse_dynamics` evaluates its Jacobian terms in closed form in scalar
-``math``. The derivation is in ``docs/nominal_plant.md``.
-
-Sign convention: ``f`` are the slider forces along +x, +y, +z [N] and ``gravity(q)`` is the
-force that holds the plant at rest.
+Slider forces ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` along +x, +y, +z [N], ``J_i = dp_i/dq``,
+``g = (0, -9.81, 0) m/s^2`` (eq. 18-27). Only the apex D moves nonlinearly; its terms are in closed
+form in scalar ``math`` (derivation: docs/nominal_plant.md).
 """
 
 from __future__ import annotations
@@ -30,10 +25,8 @@ def _masses_from(masses: Any) -> LumpedMasses:
     if isinstance(masses, LumpedMasses):
         return masses
     if not isinstance(masses, Mapping):
-        raise ConfigError(
-            f"masses must be a LumpedMasses or a mapping with keys {list(_MASS_KEYS)} [kg], "
-            f"got {type(masses).__name__}"
-        )
+        raise ConfigError(f"masses must be a LumpedMasses or a mapping with keys {list(_MASS_KEYS)} [kg], "
+                          f"got {type(masses).__name__}")
     normalised: dict[str, Any] = {}
     for key, value in masses.items():
         short = key[:-3] if isinstance(key, str) and key.endswith("_kg") else key
@@ -45,14 +38,12 @@ def _masses_from(masses: Any) -> LumpedMasses:
     missing = [k for k in _MASS_KEYS if k not in normalised]
     if missing:
         raise ConfigError(f"lumped masses {missing} are missing; expected all of {list(_MASS_KEYS)} [kg]")
-    values = {
-        f"{k}_kg": require_positive(f"masses[{k!r}]", normalised[k], allow_zero=True) for k in _MASS_KEYS
-    }
-    return LumpedMasses(**values)
+    return LumpedMasses(**{f"{k}_kg": require_positive(f"masses[{k!r}]", normalised[k], allow_zero=True)
+                           for k in _MASS_KEYS})
 
 
 def _finite_vector3(value: Any, name: str, unit: str) -> tuple[float, float, float]:
-    """Return ``value`` as three finite floats, or raise ValueError saying what was wrong."""
+    """``value`` as three finite floats, or ValueError saying what was wrong."""
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -66,10 +57,9 @@ def _finite_vector3(value: Any, name: str, unit: str) -> tuple[float, float, flo
 
 
 def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
-    """Apex ``D`` (3) [m], row-major ``dD/dq`` (9) [-] and ``Jdot_D qd`` (3) [m/s^2], in scalar closed form.
+    """Apex ``D`` (3) [m], row-major ``dD/dq`` (9) [-] and ``Jdot_D qd`` (3) [m/s^2] in closed form.
 
-    ``a2 = a^2`` [m^2], ``kappa = (a + b) / a``; slider positions [m] inside the workspace (the callers
-    check ``a^2 - L^2/4 > 0`` and ``r > 0``) and velocities [m/s].
+    ``a2 = a^2`` [m^2], ``kappa = (a + b) / a``; positions [m] inside the workspace, velocities [m/s].
     """
     L2 = xa * xa + ya * ya + za * za
     r2 = xa * xa + za * za
@@ -124,7 +114,7 @@ def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
 
 
 class NominalPlant:
-    """Lumped-mass nominal plant ``f = ID_N(q, qd, qdd)`` of paper section 5.
+    """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5.
 
     Parameters
     ----------
@@ -140,34 +130,15 @@ class NominalPlant:
 
     Notes
     -----
-    A bad mass, length or margin raises ConfigError. Positions outside the workspace raise
-    :class:`~pantograph_control.core.kinematics.WorkspaceError` naming the limit; velocities [m/s],
-    accelerations [m/s^2] and forces [N] that are not finite 3-vectors raise ``ValueError``.
-    No method returns NaN.
-
-    Examples
-    --------
-    >>> from pantograph_control.core.config import TABLE1_MASSES
-    >>> model = NominalPlant(TABLE1_MASSES)
-    >>> f = model.inverse_dynamics([0.12, 0.0, 0.03], [0, 0, 0], [0, 0, 0])
-    >>> bool(np.allclose(f, model.gravity([0.12, 0.0, 0.03])))
-    True
+    A bad mass, length or margin raises ConfigError; a position outside the workspace
+    :class:`~pantograph_control.core.kinematics.WorkspaceError`; a velocity, acceleration or force
+    that is not a finite 3-vector ValueError. No method returns NaN.
     """
 
-    def __init__(
-        self,
-        masses: LumpedMasses | Mapping[str, float],
-        a: float = 0.1,
-        b: float = 0.475,
-        payload: float = 0.0,
-        *,
-        max_reach_ratio: float = 0.95,
-        min_plane_radius_m: float = 0.02,
-    ):
+    def __init__(self, masses: LumpedMasses | Mapping[str, float], a: float = 0.1, b: float = 0.475,
+                 payload: float = 0.0, *, max_reach_ratio: float = 0.95, min_plane_radius_m: float = 0.02):
         self.masses = _masses_from(masses)
-        self.geometry = Geometry(
-            a_m=a, b_m=b, max_reach_ratio=max_reach_ratio, min_plane_radius_m=min_plane_radius_m
-        )
+        self.geometry = Geometry(a_m=a, b_m=b, max_reach_ratio=max_reach_ratio, min_plane_radius_m=min_plane_radius_m)
         self.kinematics = PantographKinematics(self.geometry)
         self.a = float(a)
         self.b = float(b)
@@ -184,23 +155,13 @@ class NominalPlant:
     def from_settings(cls, settings) -> "NominalPlant":
         """The nominal model of a :class:`~pantograph_control.core.settings.Settings` (geometry, masses, payload)."""
         g = settings.geometry
-        return cls(
-            settings.nominal_masses,
-            a=g.a_m,
-            b=g.b_m,
-            payload=settings.payload_kg,
-            max_reach_ratio=g.max_reach_ratio,
-            min_plane_radius_m=g.min_plane_radius_m,
-        )
+        return cls(settings.nominal_masses, a=g.a_m, b=g.b_m, payload=settings.payload_kg,
+                   max_reach_ratio=g.max_reach_ratio, min_plane_radius_m=g.min_plane_radius_m)
 
     # ---------------------------------------------------------------- payload
     @property
     def payload(self) -> float:
-        """Payload lumped at the end-effector E [kg], finite and >= 0 (the paper studies 0 and 4 kg).
-
-        Setting it adds ``payload * ((1 + b/a)^2, (b/a)^2, (b/a)^2)`` to the diagonal of ``M`` and
-        ``-9.81 * payload * b/a`` N to the y gravity force.
-        """
+        """Payload lumped at the end-effector E [kg], finite and >= 0 (settable)."""
         return self._payload
 
     @payload.setter
@@ -234,19 +195,14 @@ class NominalPlant:
         self._check_q(q)
         _finite_vector3(qd, "slider velocity qd", "m/s")
         _finite_vector3(qdd, "slider acceleration qdd", "m/s^2")
-        raise ValueError(  # pragma: no cover - all finite inputs give finite forces
-            f"inverse_dynamics produced a non-finite force for q={q}, qd={qd}, qdd={qdd}"
-        )
+        raise ValueError(f"inverse_dynamics produced a non-finite force for q={q}, qd={qd}, qdd={qdd}")  # pragma: no cover
 
     # ------------------------------------------------------------ hot path
     def inverse_dynamics(self, q, qd, qdd, out=None):
-        """Slider forces ``f = ID_N(q, qd, qdd)`` [N] along +x, +y, +z (eq. 16-20 for five point masses).
+        """Slider forces ``f = ID_N(q, qd, qdd)`` [N] (eq. 16-20), the hot path of the feed-forward (eq. 41).
 
-        ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` over A, A1, B, D, E in scalar closed form (the
-        hot path of FFOPID's feed-forward, eq. 41). ``q`` [m] inside the workspace, ``qd`` [m/s], ``qdd``
-        [m/s^2]: 3 floats each. ``out`` (ndarray (3,)), if given, receives the forces and is returned
-        (no allocation); otherwise a new array is returned. Raises WorkspaceError outside the
-        workspace and ValueError for a non-finite or malformed argument.
+        ``q`` [m], ``qd`` [m/s], ``qdd`` [m/s^2]: 3 floats each. ``out`` (ndarray (3,)), if given,
+        receives the forces and is returned (no allocation).
         """
         try:
             # float() makes numpy scalars plain floats (3x faster arithmetic) and
@@ -266,9 +222,8 @@ class NominalPlant:
         # (or lets a point that only rounding put outside pass).
         if not (L2 <= self._reach2 and r2 >= self._radius2 and xa > 0.0):
             self._check_q(q)
-        (_, _, _, Jxx, Jxy, Jxz, Jyx, Jyy, Jyz, Jzx, Jzy, Jzz, hx, hy, hz) = _apex_terms(
-            self._a2, self._kappa, xa, ya, za, xd, yd, zd
-        )
+        _, _, _, Jxx, Jxy, Jxz, Jyx, Jyy, Jyz, Jzx, Jzy, Jzz, hx, hy, hz = _apex_terms(self._a2, self._kappa,
+                                                                                      xa, ya, za, xd, yd, zd)
         # m_D J_D^T (a_D - g) with a_D = J_D qdd + Jdot_D qd and -g = (0, 9.81, 0).
         mD = self._mD
         vx = mD * (Jxx * xdd + Jxy * ydd + Jxz * zdd + hx)
@@ -302,10 +257,7 @@ class NominalPlant:
         return np.array(self._terms(q)[3:12]).reshape(3, 3)
 
     def mass_matrix(self, q) -> np.ndarray:
-        """Inertia matrix ``M_N(q) = sum_i m_i J_i^T J_i`` [kg], shape (3, 3), symmetric positive definite.
-
-        The paper's ``M(q)`` of eq. (21) for the nominal plant; NRIC (eq. 45) uses it.
-        """
+        """Inertia matrix ``M_N(q) = sum_i m_i J_i^T J_i`` [kg], (3, 3), SPD: the paper's ``M(q)`` (eq. 21)."""
         J = self.apex_jacobian(q)
         return np.diag(self._m0) + self._mD * (J.T @ J)
 
@@ -315,10 +267,7 @@ class NominalPlant:
         return np.array((0.0, self._g0y, 0.0)) + self._mD_g * Jy
 
     def bias(self, q, qd) -> np.ndarray:
-        """Velocity and gravity terms ``C_N(q, qd) qd + g_N(q)`` [N], shape (3,).
-
-        Defined so that ``inverse_dynamics(q, qd, qdd) == mass_matrix(q) @ qdd + bias(q, qd)``.
-        """
+        """``C_N(q, qd) qd + g_N(q)`` [N]: ``inverse_dynamics(q, qd, qdd) == mass_matrix(q) @ qdd + bias(q, qd)``."""
         terms = self._terms(q, qd)
         J = np.array(terms[3:12]).reshape(3, 3)
         h = np.array(terms[12:15])
@@ -379,7 +328,5 @@ class NominalPlant:
 
     def __repr__(self) -> str:
         m = self.masses
-        return (
-            f"NominalPlant(masses=(A={m.A_kg}, A1={m.A1_kg}, B={m.B_kg}, D={m.D_kg}, E={m.E_kg}) kg, "
-            f"a={self.a} m, b={self.b} m, payload={self._payload} kg)"
-        )
+        return (f"NominalPlant(masses=(A={m.A_kg}, A1={m.A1_kg}, B={m.B_kg}, D={m.D_kg}, E={m.E_kg}) kg, "
+                f"a={self.a} m, b={self.b} m, payload={self._payload} kg)")

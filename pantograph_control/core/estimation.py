@@ -1,24 +1,16 @@
 """Slider velocity estimation from noisy position measurements (the ``estimator:`` section).
 
-The paper's noise case (section 7) puts Gaussian noise of variance 1e-9 m^2 on the measured slider
-positions; differenced at 1 kHz it saturates the IPID (figures in docs/controllers.md). Types:
-
-* ``measured``: the plant's measured velocity, passed through;
-* ``difference``: backward differencing (the naive baseline);
-* ``kalman``: a per-axis steady-state Kalman filter on the discrete white-noise-acceleration model,
-  optionally driven by a known acceleration: the desired acceleration ``qdd_D``, or, with a ``model``
-  and the applied force, the model's ``forward_dynamics(q_hat, qd_hat, f)`` (a model-based observer,
-  whose error dynamics with an exact model do not depend on the controller: docs/tuning.md);
-* ``kalman_disturbance``: the model-based filter plus a disturbance acceleration and its rate per
-  axis (:class:`DisturbanceObserver`), so that the model's error is estimated instead of biasing the velocity.
+Types: ``measured`` (the plant's velocity, passed through), ``difference`` (backward differencing),
+``kalman`` (per-axis steady-state Kalman filter, predicting with ``qdd_D`` or, given a ``model`` and the
+applied force, the model's ``forward_dynamics``: a model-based observer) and ``kalman_disturbance``
+(:class:`DisturbanceObserver`). Why and how well: docs/controllers.md and docs/tuning.md.
 
 Kalman model per axis, period ``T``: ``x = (q, qd)``, ``z = q + v``, ``v ~ N(0, r)``::
 
     x_{k+1} = F x_k + G (a_k + w_k),  F = [[1, T], [0, 1]],  G = [T^2/2, T],  w_k ~ N(0, s_a^2)
 
-with the steady-state gain ``L = (alpha, beta/T)`` of the Riccati recursion (:mod:`.kalman_gains`;
-Kalata's closed form). Update: predict ``x- = F x + G a``, correct ``x = x- + L (z - q-)``. The filter
-is of type 2: a constant velocity, and a constant acceleration given as the hint, leave no steady error.
+with the steady-state gain ``L = (alpha, beta/T)`` of :mod:`.kalman_gains`; predict ``x- = F x + G a``,
+correct ``x = x- + L (z - q-)``.
 """
 
 from __future__ import annotations
@@ -33,7 +25,6 @@ from pantograph_control.core.kalman_gains import (
     disturbance_gain,
     disturbance_process_noise,
     disturbance_transition,
-    riccati_gain,
     riccati_step,
     steady_state_gain,
 )
@@ -46,10 +37,6 @@ __all__ = [
     "FiniteDifference",
     "KalmanVelocityEstimator",
     "DisturbanceObserver",
-    "riccati_gain",
-    "steady_state_gain",
-    "disturbance_gain",
-    "disturbance_transition",
     "make_estimator",
 ]
 
@@ -118,7 +105,6 @@ class EstimatorSettings:
     def from_mapping(cls, mapping) -> "EstimatorSettings":
         """Build from the ``estimator:`` mapping; unknown keys raise ConfigError."""
         return mapping_to_dataclass(cls, mapping, "estimator")
-
 
 
 class MeasuredVelocity:
@@ -190,18 +176,11 @@ class KalmanVelocityEstimator:
 
     name = "kalman"
 
-    def __init__(
-        self,
-        rate_hz: float,
-        position_noise_variance_m2: float = 1e-9,
-        acceleration_noise_variance_m2_s4: float = 10.0,
-        use_acceleration_hint: bool = True,
-        model=None,
-    ):
+    def __init__(self, rate_hz: float, position_noise_variance_m2: float = 1e-9,
+                 acceleration_noise_variance_m2_s4: float = 10.0, use_acceleration_hint: bool = True, model=None):
         self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
-        self.gain, self.covariance = steady_state_gain(
-            self.period_s, acceleration_noise_variance_m2_s4, position_noise_variance_m2
-        )
+        self.gain, self.covariance = steady_state_gain(self.period_s, acceleration_noise_variance_m2_s4,
+                                                       position_noise_variance_m2)
         self.use_acceleration_hint = bool(use_acceleration_hint)
         if model is not None and not hasattr(model, "forward_dynamics"):
             raise ConfigError(f"the estimator's model needs forward_dynamics(q, qd, f), got {model!r}")
@@ -212,16 +191,10 @@ class KalmanVelocityEstimator:
 
     @property
     def velocity_increment_std_m_s(self) -> float:
-        """Standard deviation of the measurement noise's share of ``qd_k - qd_{k-1}`` [m/s].
-
-        ``L_qd sqrt(S)`` with ``S = (F P F^T + Q)_00 + r`` the steady innovation variance (what a consumer
-        differencing the velocity sees, e.g. :mod:`pantograph_control.core.payload_estimation`).
-        """
-        return float(self.gain[1] * math.sqrt(self._innovation_variance()))
-
-    def _innovation_variance(self) -> float:
-        # P = (I - L H) P-, so P-_00 = P_00 / (1 - L_q); S = P-_00 + r.
-        return float(self.covariance[0, 0] / (1.0 - self.gain[0]) + self._position_noise_variance_m2)
+        """Noise share of ``qd_k - qd_{k-1}`` [m/s]: ``L_qd sqrt(S)``, ``S = P-_00 + r`` the innovation variance."""
+        # P = (I - L H) P-, so P-_00 = P_00 / (1 - L_q).
+        innovation_variance = self.covariance[0, 0] / (1.0 - self.gain[0]) + self._position_noise_variance_m2
+        return float(self.gain[1] * math.sqrt(innovation_variance))
 
     def reset(self, q, qd=None) -> None:
         """Restart the filter at position ``q`` [m] and velocity ``qd`` [m/s] (default 0)."""
@@ -229,12 +202,10 @@ class KalmanVelocityEstimator:
         self._qd = np.zeros(3) if qd is None else finite_vector3(qd, "qd").copy()
 
     def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
-        """One predict-correct step; returns ``(q_filtered [m], qd_estimate [m/s])``, arrays (3,).
+        """One predict-correct step; returns ``(q_filtered [m], qd_estimate [m/s])``.
 
-        ``q_measured`` [m]; ``acceleration_hint`` [m/s^2] the known acceleration over the last period
-        (e.g. ``qdd_D``), unused when the model predicts; ``qd_measured`` is ignored (uniform interface);
-        ``applied_force_N`` [N] the force held over the last period: with a ``model`` the prediction is
-        ``model.forward_dynamics(q_hat, qd_hat, applied_force_N)`` at the previous estimate.
+        ``acceleration_hint`` [m/s^2] (e.g. ``qdd_D``) is used unless the model predicts from
+        ``applied_force_N`` [N], the force held over the last period; ``qd_measured`` is ignored.
         """
         z = finite_vector3(q_measured, "q_measured")
         T = self.period_s
@@ -266,30 +237,27 @@ COLD_START_GAIN_RTOL = 1e-3
 
 
 class DisturbanceObserver(KalmanVelocityEstimator):
-    """Model-based Kalman observer with a disturbance acceleration and its rate per axis.
+    """Model-based Kalman observer with a disturbance acceleration ``d`` [m/s^2] and its rate per axis.
 
-    Per axis ``x = (q, qd, d, dd)``; ``d`` [m/s^2] is the acceleration the prediction does not explain
-    (the real plant's lighter mass matrix, the unknown payload). As an integrated random walk it follows
-    a ramp without lag and leaves no steady bias in ``q`` or ``qd`` (the plain filter's is ``~ d / L_qd``)::
+    Per axis ``x = (q, qd, d, dd)``; ``d``, what the prediction does not explain (model error, unknown
+    payload), is an integrated random walk, so it follows a ramp and leaves no steady bias in ``qd``::
 
         x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k),   G = (T^2/2, T, 0, 0)
         F = [[1, T, T^2/2, T^3/6], [0, 1, T, T^2/2], [0, 0, 1, T], [0, 0, 0, 1]]
         w_k ~ N(0, s_a^2),  v_k ~ N(0, s_dd^2)
 
-    with the steady-state gain ``L`` of :func:`disturbance_gain` and the
-    correction ``x = x- + L (z - q-)``. The controller sees ``(q, qd)`` only.
+    with the steady-state gain ``L`` of :func:`disturbance_gain`; the controller sees ``(q, qd)`` only.
 
     Parameters
     ----------
     rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4, use_acceleration_hint, model
         As in :class:`KalmanVelocityEstimator`.
     disturbance_rate_noise_variance_m2_s6 : float
-        ``s_dd^2`` [m^2/s^6 per period], > 0; larger: the disturbance is followed faster, noisier.
+        ``s_dd^2`` [m^2/s^6 per period].
     cold_start_disturbance_std_m_s2 : float or None
-        None: the steady-state gain from the first sample (the linear loop of
-        :mod:`pantograph_control.tools.tuning`). A value [m/s^2]: after a reset the gain follows the
-        Riccati recursion from a cold start's covariance (the steady one with the position a single raw
-        sample and this much more disturbance std) until within :data:`COLD_START_GAIN_RTOL` of ``L``.
+        None: the steady-state gain from the first sample. A value [m/s^2]: after a reset the gain follows
+        the Riccati recursion from the steady covariance with the position one raw sample and this much
+        more disturbance std, until within :data:`COLD_START_GAIN_RTOL` of ``L``.
 
     Attributes
     ----------
@@ -302,7 +270,6 @@ class DisturbanceObserver(KalmanVelocityEstimator):
     def __init__(self, rate_hz: float, *args, disturbance_rate_noise_variance_m2_s6: float = 300.0,
                  cold_start_disturbance_std_m_s2: float | None = None, **kwargs):
         super().__init__(rate_hz, *args, **kwargs)
-        require_positive("disturbance_rate_noise_variance_m2_s6", disturbance_rate_noise_variance_m2_s6)
         self.steady_gain, self.covariance = disturbance_gain(
             self.period_s, self._acceleration_noise_variance_m2_s4, disturbance_rate_noise_variance_m2_s6,
             self._position_noise_variance_m2,
@@ -314,20 +281,15 @@ class DisturbanceObserver(KalmanVelocityEstimator):
                                             disturbance_rate_noise_variance_m2_s6)
         self._cold_start_P = None
         if cold_start_disturbance_std_m_s2 is not None:
-            std = require_positive("cold_start_disturbance_std_m_s2", cold_start_disturbance_std_m_s2,
-                                   allow_zero=True)
             P = self.covariance.copy()
             P[0, :] = P[:, 0] = 0.0
             P[0, 0] = self._position_noise_variance_m2
-            P[2, 2] += std**2
+            P[2, 2] += cold_start_disturbance_std_m_s2**2
             self._cold_start_P = P
         self.reset(np.zeros(3))
 
     def reset(self, q, qd=None) -> None:
-        """Restart at ``q`` [m], ``qd`` [m/s] (default 0), with no disturbance; a cold start if one is set.
-
-        A hand-over from another estimator's estimate is a reset too: its position then counts as one raw sample.
-        """
+        """Restart at ``q`` [m], ``qd`` [m/s] (default 0), with no disturbance; a cold start if one is set."""
         super().reset(q, qd)
         self._x = np.zeros((4, 3))  # rows q, qd, d, dd; columns the axes
         self._x[0], self._x[1] = self._q, self._qd
@@ -365,16 +327,12 @@ class DisturbanceObserver(KalmanVelocityEstimator):
 
 
 def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
-    """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz].
-
-    ``model`` (a :class:`~pantograph_control.core.dynamics.NominalPlant`) makes the Kalman types
-    model-based observers (:meth:`KalmanVelocityEstimator.update`); the other types ignore it.
-    """
+    """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz]; a ``model`` (NominalPlant)
+    makes the Kalman types model-based observers."""
     if settings.type == "measured":
         return MeasuredVelocity()
     if settings.type == "difference":
         return FiniteDifference(rate_hz, settings.position_noise_variance_m2)
-    # The two Kalman observers share their filter's settings; the disturbance one adds its bias state's.
     filter_settings = (rate_hz, settings.position_noise_variance_m2, settings.acceleration_noise_variance_m2_s4,
                        settings.use_acceleration_hint)
     if settings.type == "kalman":

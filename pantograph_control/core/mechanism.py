@@ -1,19 +1,7 @@
-"""Link masses and inertias of the real plant, and the paper's lumping rule.
+"""Link masses and inertias of the real plant (YAML ``mechanism:``), and the paper's lumping rule.
 
-The paper gives no link masses (its 6.67 kg total disagrees with Table 1's 13.5 kg), so the real
-plant's bodies are chosen here (YAML section ``mechanism:``) such that the paper's section-5 lumping
-rule, :func:`lump_masses`, gives back Table 1:
-
-* a pantograph bar (A-C-D, D-F-E, B-C, B-F) is split half onto each end point; a share on an
-  intermediate point of a rigid bar goes to that bar's end points by the lever rule (C on A-D with
-  ``AC = a``, ``CD = b``: ``b/(a+b)`` to A, ``a/(a+b)`` to D; F on D-E with ``DF = a``, ``FE = b``:
-  ``b/(a+b)`` to D, ``a/(a+b)`` to E);
-* sliders, yokes, hinge bodies and the platform sit at the point they carry: the x slider and yoke B
-  at B, the vertical slider at A1, the horizontal slider and yoke A at A, the rocker at D, the hinge
-  and the platform at E.
-
-The bodies (frames, joints, closures) are described in ``docs/real_plant.md`` and built by
-:mod:`pantograph_sim.urdf`.
+The bodies are chosen so that the section-5 lumping rule, :func:`lump_masses`, gives back Table 1;
+the rule, the masses and the boxes are in docs/real_plant.md, "Link masses and inertias".
 """
 
 from __future__ import annotations
@@ -27,20 +15,8 @@ from pantograph_control.core.schema import check_fields, param
 __all__ = ["MechanismSettings", "PlantSettings", "BodyInertia", "lump_masses", "body_inertias", "BODY_NAMES"]
 
 #: Every body of the URDF tree (the fixed world link excluded), in tree order.
-BODY_NAMES = (
-    "slider_B",
-    "yoke_B",
-    "link_BC",
-    "link_BF",
-    "slider_A1",
-    "slider_A",
-    "yoke_A",
-    "link_ACD",
-    "rocker_D",
-    "link_DFE",
-    "hinge_E",
-    "platform_E",
-)
+BODY_NAMES = ("slider_B", "yoke_B", "link_BC", "link_BF", "slider_A1", "slider_A", "yoke_A", "link_ACD",
+              "rocker_D", "link_DFE", "hinge_E", "platform_E")
 
 
 def _body_mass(default: float, body: str):
@@ -145,11 +121,8 @@ def lump_masses(mechanism: MechanismSettings, geometry: Geometry) -> LumpedMasse
 
 @dataclass(frozen=True)
 class BodyInertia:
-    """Mass properties of one body in its URDF link frame (a uniform solid box).
-
-    ``mass_kg`` [kg]; ``com_m`` the centre of mass [m]; ``inertia_kg_m2`` the principal moments
-    (ixx, iyy, izz) about it along the link axes [kg m^2]; ``size_m`` the box [m], centred on ``com_m``.
-    """
+    """Mass properties of one body in its URDF link frame: a uniform solid box ``size_m`` [m] centred
+    on ``com_m`` [m], principal moments ``inertia_kg_m2`` (ixx, iyy, izz) about it [kg m^2]."""
 
     mass_kg: float
     com_m: tuple
@@ -159,31 +132,21 @@ class BodyInertia:
 
 def _box(mass: float, size, com=(0.0, 0.0, 0.0)) -> BodyInertia:
     lx, ly, lz = (float(s) for s in size)
-    inertia = (
-        mass * (ly * ly + lz * lz) / 12.0,
-        mass * (lx * lx + lz * lz) / 12.0,
-        mass * (lx * lx + ly * ly) / 12.0,
-    )
+    inertia = (mass * (ly * ly + lz * lz) / 12.0, mass * (lx * lx + lz * lz) / 12.0, mass * (lx * lx + ly * ly) / 12.0)
     return BodyInertia(mass, tuple(float(c) for c in com), inertia, (lx, ly, lz))
 
 
 def body_inertias(mechanism: MechanismSettings, geometry: Geometry) -> dict[str, BodyInertia]:
     """Mass properties of every body, keyed by :data:`BODY_NAMES`.
 
-    Bars are uniform boxes from their joint at the frame origin along local +x
-    (``A-C-D`` and ``D-F-E`` of length a+b, ``B-C`` of length a, ``B-F`` of
-    length b), so the centre of mass is at mid-length; the other bodies are
-    boxes centred on their frame origin.
+    Bars run from their joint at the frame origin along local +x (centre of mass at mid-length); the
+    other bodies are boxes centred on their frame origin.
     """
     a, b = geometry.a_m, geometry.b_m
     m = mechanism
     sy, sz = m.bar_section_m
     bars = {"link_ACD": a + b, "link_DFE": a + b, "link_BC": a, "link_BF": b}
-    sizes = {
-        "slider_B": m.slider_x_size_m,
-        "slider_A1": m.slider_y_size_m,
-        "slider_A": m.slider_z_size_m,
-    }
+    sizes = {"slider_B": m.slider_x_size_m, "slider_A1": m.slider_y_size_m, "slider_A": m.slider_z_size_m}
     out = {}
     for name in BODY_NAMES:
         mass = m.mass_of(name)
