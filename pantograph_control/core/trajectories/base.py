@@ -1,10 +1,8 @@
 """What every trajectory shares: setpoints, the quintic time law, the base class.
 
-A trajectory is defined in end-effector space ``E = (qx, qy, qz)`` [m] with
-analytic derivatives and sampled in slider space through the linear map of
-eq. (9)-(10), ``p = E / magnification``. Before its ``start_time_s`` it holds
-its start point at rest, after its end its end point (all are rest-to-rest).
-Construction checks the whole motion against the workspace (docs/trajectories.md).
+A trajectory is defined in end-effector space ``E`` [m] with analytic derivatives and sampled in
+slider space, ``p = E / magnification`` (eq. 9-10); it rests at its start before ``start_time_s`` and
+at its end after. Construction checks the whole motion against the workspace (docs/trajectories.md).
 """
 
 from __future__ import annotations
@@ -70,10 +68,7 @@ class Setpoint(_FrozenVectors3):
 
     @classmethod
     def from_floats(cls, q_m, qd_m_s, qdd_m_s2) -> "Setpoint":
-        """The setpoint of three sequences of 3 floats the caller computed itself (no shape check).
-
-        The control tick's constructor: read-only arrays as the checked one makes, at a third of its cost.
-        """
+        """The setpoint of three sequences of 3 floats, unchecked (the control tick's fast constructor)."""
         rows = np.array((q_m, qd_m_s, qdd_m_s2), dtype=float)
         rows.setflags(write=False)  # its rows are views of it: read-only too
         setpoint = object.__new__(cls)
@@ -94,10 +89,9 @@ class EndEffectorSetpoint(_FrozenVectors3):
 
 # ------------------------------------------------------------- time laws
 def quintic_blend(u):
-    """Quintic rest-to-rest time law ``s(u) = 10u^3 - 15u^4 + 6u^5`` and ``ds/du``, ``d2s/du2`` (eq. 46-47).
+    """Quintic rest-to-rest time law ``s(u) = 10u^3 - 15u^4 + 6u^5``, ``ds/du``, ``d2s/du2`` (eq. 46-47).
 
-    ``u`` is the normalised time [-], clipped to ``[0, 1]`` (at rest before and after); divide the
-    derivatives by the blend time ``T`` (``T^2``) for time derivatives.
+    ``u`` the normalised time [-], clipped to ``[0, 1]``.
     """
     u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
     u2 = u * u
@@ -122,10 +116,9 @@ def ramp_envelope(t, duration: float, ramp: float):
 
 # ------------------------------------------------------------------ settings
 def build_section(default, mapping: Mapping | None, key: str):
-    """Dataclass ``default`` with the entries of ``mapping`` replaced; unknown keys are an error.
+    """Dataclass ``default`` (a preset) with the entries of ``mapping`` replaced; unknown keys raise ConfigError.
 
-    Missing keys keep the values of ``default`` (the preset of that named
-    trajectory), and ``key`` (the dotted YAML path) is used in error messages.
+    ``key``, the dotted YAML path, names the section in errors.
     """
     if mapping is None:
         mapping = {}
@@ -156,41 +149,18 @@ def section_mapping(section) -> dict[str, Any]:
 class Trajectory(abc.ABC):
     """A reference trajectory in end-effector space, sampled in slider space.
 
-    Subclasses implement :meth:`_motion`, the end-effector motion over local
-    time ``tau`` in ``[0, duration_s]``, and call ``super().__init__`` last:
-    it checks the whole trajectory against the workspace.
-
-    Parameters
-    ----------
-    name : str
-        Trajectory name (e.g. ``"sine_20"``).
-    kinematics : PantographKinematics
-        Maps end-effector to slider space and checks the workspace.
-    duration_s : float
-        Duration of the motion [s].
-    start_time_s : float, optional
-        Global time at which the motion begins [s].
-    settings_key : str, optional
-        YAML key named in workspace errors.
-
-    Raises
-    ------
-    WorkspaceError
-        If any sample (every 1 ms, plus both ends) leaves the workspace.
+    Subclasses implement :meth:`_motion` over local time ``tau`` in ``[0, duration_s]`` [s] and call
+    ``super().__init__`` last, which raises WorkspaceError if a sample (every
+    :data:`WORKSPACE_CHECK_STEP_S`, both ends) leaves the workspace, naming ``settings_key``.
+    ``start_time_s`` is the global time the motion begins [s].
     """
 
     #: The motion is known at construction (a real-time stream may sample it once into a table);
     #: False for one replaced at run time (:class:`~pantograph_control.core.trajectories.commanded.CommandedTrajectory`).
     fixed_motion = True
 
-    def __init__(
-        self,
-        name: str,
-        kinematics: PantographKinematics,
-        duration_s: float,
-        start_time_s: float = 0.0,
-        settings_key: str | None = None,
-    ):
+    def __init__(self, name: str, kinematics: PantographKinematics, duration_s: float, start_time_s: float = 0.0,
+                 settings_key: str | None = None):
         self.name = name
         self.kinematics = kinematics
         self.duration_s = float(duration_s)
@@ -275,12 +245,7 @@ class Trajectory(abc.ABC):
 
 
 class BackAndForthTrajectory(Trajectory):
-    """Repeated rest-to-rest strokes; even-numbered strokes retrace the path backwards in time.
-
-    Subclasses implement :meth:`_stroke` for one forward stroke of length
-    ``stroke_s``. The backward stroke is ``E(T - tau)`` with velocity
-    ``-Ed(T - tau)`` and acceleration ``Edd(T - tau)``.
-    """
+    """Repeated rest-to-rest strokes: :meth:`_stroke` forward, then ``E(T - tau)`` back, and so on."""
 
     def __init__(self, name, kinematics, stroke_s, repetitions, start_time_s, settings_key):
         self.stroke_s = float(stroke_s)

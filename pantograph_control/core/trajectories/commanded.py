@@ -1,9 +1,7 @@
 """The commanded trajectory: holds its start point until a command replaces its plan (``trajectories.commanded``).
 
-With ``trajectory.name: commanded`` the trajectory node streams this trajectory; what it
-holds is a :class:`~pantograph_control.core.motion_plan.Plan` that
-:class:`~pantograph_control.core.commands.MotionCommander` replaces when a goal or waypoints
-are accepted (docs/ros_interface.md, "Commanding the arm").
+:class:`~pantograph_control.core.commands.MotionCommander` replaces its
+:class:`~pantograph_control.core.motion_plan.Plan` (docs/ros_interface.md, "Commanding the arm").
 """
 
 from __future__ import annotations
@@ -23,13 +21,7 @@ __all__ = ["CommandedSettings", "CommandedTrajectory"]
 
 @dataclass(frozen=True)
 class CommandedSettings:
-    """Section ``trajectories.commanded``.
-
-    Attributes
-    ----------
-    start_m : tuple of 3 float
-        End-effector point (x, y, z) held until the first command [m].
-    """
+    """Section ``trajectories.commanded``: the end-effector point held until the first command."""
 
     start_m: tuple[float, float, float] = param(
         (0.855, -0.0145, 0.0), **POINT_BOUNDS,
@@ -43,11 +35,9 @@ class CommandedSettings:
 
 @register_trajectory("commanded", CommandedSettings)
 class CommandedTrajectory(Trajectory):
-    """A trajectory whose slider-space :attr:`plan` is replaced at run time.
+    """A trajectory whose slider-space :attr:`plan` is replaced at run time (``duration_s`` 0).
 
-    It starts holding ``start_m`` at rest; ``duration_s`` is 0 (its motion is not known in
-    advance). Sampling evaluates the current plan, so a window built after a replacement
-    holds the new motion.
+    Sampling evaluates the current plan, so a window built after a replacement holds the new motion.
     """
 
     fixed_motion = False  # never sampled into a table: each window evaluates the plan of its time
@@ -64,11 +54,11 @@ class CommandedTrajectory(Trajectory):
         return np.tile(self._E_hold, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3))
 
     def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Slider position [m], velocity [m/s], acceleration [m/s^2] of the current plan at times ``t``."""
+        """As :meth:`Trajectory.sample_many`, of the current plan."""
         return self.plan.sample_many(t)
 
     def sample_ee_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """End-effector position [m], velocity [m/s], acceleration [m/s^2] of the current plan at times ``t``."""
+        """As :meth:`Trajectory.sample_ee_many`, of the current plan."""
         m = self._magnification
         q, qd, qdd = self.plan.sample_many(t)
         return q * m, qd * m, qdd * m

@@ -1,8 +1,5 @@
-"""Three sinusoids per axis under a quintic ramp envelope: ``sine_2``, ``sine_6``, ``sine_20``.
-
-One settings class and one trajectory class, registered three times with the
-paper's presets (highest frequency 2, 6 and 20 rad/s; docs/trajectories.md).
-"""
+"""Three sinusoids per axis under a quintic ramp envelope: ``sine_2``, ``sine_6``, ``sine_20``
+(one class registered with the paper's three presets; docs/trajectories.md)."""
 
 from __future__ import annotations
 
@@ -21,27 +18,10 @@ __all__ = ["MultiSineSettings", "MultiSineTrajectory"]
 
 @dataclass(frozen=True)
 class MultiSineSettings:
-    """Sum of three sinusoids per axis under a quintic ramp envelope.
+    """Sum of three sinusoids per axis under a quintic ramp envelope (:class:`MultiSineTrajectory`).
 
-    Per axis ``i``: ``E_i(t) = c_i + w(t) * sum_k A_ik sin(omega_k t)`` with
-    ``omega_k = max_frequency_rad_s * frequency_ratios[k]``.
-
-    Attributes
-    ----------
-    max_frequency_rad_s : float
-        Highest frequency of the three components [rad/s] (2, 6 or 20).
-    frequency_ratios : tuple of 3 float
-        ``omega_k / omega_max`` [-]; all in ``(0, 1]`` and the largest exactly 1.
-    center_m : tuple of 3 float
-        End-effector center point (x, y, z) [m]; start and end point.
-    amplitude_x_m, amplitude_y_m, amplitude_z_m : tuple of 3 float
-        End-effector amplitudes of the three components on each axis [m]
-        (flat per-axis lists, as ROS parameters cannot nest lists).
-    ramp_s : float
-        Duration of the quintic envelope ramps up (at the start) and down
-        (at the end) [s].
-    duration_s : float
-        Total duration including both ramps [s]; at least ``2 * ramp_s``.
+    ``omega_k = max_frequency_rad_s * frequency_ratios[k]``; the amplitudes are flat per-axis lists, as
+    ROS parameters cannot nest lists.
     """
 
     max_frequency_rad_s: float = param(
@@ -78,16 +58,12 @@ class MultiSineSettings:
         check_fields(self, self.key)
         k = self.key
         if max(self.frequency_ratios) != 1.0:
-            raise ConfigError(
-                f"{k}.frequency_ratios must lie in (0, 1] with the largest equal to 1.0 (so that "
-                f"max_frequency_rad_s is the highest frequency), got {list(self.frequency_ratios)}"
-            )
+            raise ConfigError(f"{k}.frequency_ratios must lie in (0, 1] with the largest equal to 1.0 (so that "
+                              f"max_frequency_rad_s is the highest frequency), got {list(self.frequency_ratios)}")
         ramp, duration = self.ramp_s, self.duration_s
         if duration < 2.0 * ramp:
-            raise ConfigError(
-                f"{k}.duration_s = {duration} s must be >= 2 * ramp_s = {2.0 * ramp} s "
-                "(one ramp up and one ramp down)"
-            )
+            raise ConfigError(f"{k}.duration_s = {duration} s must be >= 2 * ramp_s = {2.0 * ramp} s "
+                              "(one ramp up and one ramp down)")
 
     @property
     def frequencies_rad_s(self) -> np.ndarray:
@@ -103,13 +79,8 @@ class MultiSineSettings:
 class MultiSineTrajectory(Trajectory):
     """Three sinusoids per axis under a smooth ramp envelope.
 
-    ``E(t) = c + w(t) S(t)`` with ``S_i(t) = sum_k A_ik sin(omega_k t)`` and
-    the envelope ``w(t) = s(t / T_r) - s((t - T + T_r) / T_r)`` (quintic ramp
-    up over ``[0, T_r]``, ramp down over ``[T - T_r, T]``). The derivatives
-    follow from the product rule: ``Ed = w' S + w S'`` and
-    ``Edd = w'' S + 2 w' S' + w S''``. Since ``w = w' = w'' = 0`` at both ends
-    (and ``S(0) = 0``), the motion starts and ends at the center at rest
-    with zero acceleration; between the ramps it is the pure sum of sines.
+    ``E(t) = c + w(t) S(t)``, ``S_i(t) = sum_k A_ik sin(omega_k t)``, with the envelope
+    ``w(t) = s(t / T_r) - s((t - T + T_r) / T_r)`` (:func:`ramp_envelope`): at rest at the center at both ends.
     """
 
     def __init__(self, settings: MultiSineSettings, kinematics: PantographKinematics, start_time_s=0.0, name="sine"):

@@ -9,14 +9,8 @@ import numpy as np
 from pantograph_control.core.config import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.schema import check_fields, param
-from pantograph_control.core.trajectories.base import (
-    POINT_BOUNDS,
-    REPETITIONS,
-    TIME_BOUNDS,
-    BackAndForthTrajectory,
-    blend_in_time,
-    ramp_envelope,
-)
+from pantograph_control.core.trajectories.base import (POINT_BOUNDS, REPETITIONS, TIME_BOUNDS, BackAndForthTrajectory,
+                                                       blend_in_time, ramp_envelope)
 from pantograph_control.core.trajectories.registry import register_trajectory
 
 __all__ = ["PickAndPlaceSettings", "PickAndPlaceTrajectory"]
@@ -26,31 +20,8 @@ __all__ = ["PickAndPlaceSettings", "PickAndPlaceTrajectory"]
 class PickAndPlaceSettings:
     """Standard pick-and-place cycle in the yz plane, section ``trajectories.pick_and_place``.
 
-    One stroke: lift ``lift_m`` along +y, move ``stroke_m`` along z, lower
-    ``lift_m`` back, in ``duration_s``. The lift is a quintic blend over
-    ``[0, vertical_time_s]``, the lowering one over
-    ``[duration_s - vertical_time_s, duration_s]``, and the horizontal move
-    a quintic blend over ``[horizontal_start_s, duration_s - horizontal_start_s]``.
-    With ``horizontal_start_s < vertical_time_s`` they overlap, which rounds
-    the two corners.
-
-    Attributes
-    ----------
-    start_m : tuple of 3 float
-        End-effector pick point (x, y, z) [m].
-    lift_m : float
-        Height of the lift along +y [m] (standard cycle: 0.025).
-    stroke_m : float
-        Signed horizontal travel along z [m] (standard cycle: 0.305).
-    duration_s : float
-        Duration of one stroke [s] (the paper: 0.5).
-    vertical_time_s : float
-        Duration of the lift and of the lowering [s], <= duration_s / 2.
-    horizontal_start_s : float
-        Time after the stroke start at which the horizontal move begins [s],
-        in ``[0, duration_s / 2)``.
-    repetitions : int
-        Number of strokes; even strokes retrace the path back to the start.
+    One stroke: lift ``lift_m`` along +y, move ``stroke_m`` along z, lower back, in ``duration_s``
+    (the blends: :class:`PickAndPlaceTrajectory`).
     """
 
     start_m: tuple[float, float, float] = param(
@@ -80,13 +51,9 @@ class PickAndPlaceSettings:
             raise ConfigError(f"{k}.stroke_m must be nonzero, got {self.stroke_m!r}")
         duration, vertical, h_start = self.duration_s, self.vertical_time_s, self.horizontal_start_s
         if vertical > 0.5 * duration:
-            raise ConfigError(
-                f"{k}.vertical_time_s must be <= duration_s / 2 = {0.5 * duration} s, got {vertical}"
-            )
+            raise ConfigError(f"{k}.vertical_time_s must be <= duration_s / 2 = {0.5 * duration} s, got {vertical}")
         if h_start >= 0.5 * duration:
-            raise ConfigError(
-                f"{k}.horizontal_start_s must be < duration_s / 2 = {0.5 * duration} s, got {h_start}"
-            )
+            raise ConfigError(f"{k}.horizontal_start_s must be < duration_s / 2 = {0.5 * duration} s, got {h_start}")
 
 
 @register_trajectory("pick_and_place", PickAndPlaceSettings)
@@ -98,17 +65,12 @@ class PickAndPlaceTrajectory(BackAndForthTrajectory):
     ``y(tau) = h [s(tau / T_v) - s((tau - T + T_v) / T_v)]`` (lift, hold, lower) and
     ``z(tau) = L s((tau - t_h) / (T - 2 t_h))`` (across),
 
-    with ``h = lift_m``, ``L = stroke_m``, ``T_v = vertical_time_s``,
-    ``t_h = horizontal_start_s`` and the quintic law ``s`` of
-    :func:`quintic_blend`. Each component is a chain of rest-to-rest
-    quintics, so velocity and acceleration are continuous everywhere; with
-    ``t_h < T_v`` the horizontal move begins during the lift and ends during
-    the lowering, rounding the corners of the 25 x 305 mm rectangle.
+    with ``h = lift_m``, ``L = stroke_m``, ``T_v = vertical_time_s``, ``t_h = horizontal_start_s`` and
+    the quintic law ``s`` of :func:`quintic_blend`; ``t_h < T_v`` overlaps them, rounding the corners.
     """
 
-    def __init__(
-        self, settings: PickAndPlaceSettings, kinematics: PantographKinematics, start_time_s=0.0, name="pick_and_place"
-    ):
+    def __init__(self, settings: PickAndPlaceSettings, kinematics: PantographKinematics, start_time_s=0.0,
+                 name="pick_and_place"):
         self.settings = settings
         self._E0 = np.asarray(settings.start_m, dtype=float)
         super().__init__(name, kinematics, settings.duration_s, settings.repetitions, start_time_s, settings.key)

@@ -8,13 +8,8 @@ import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.schema import check_fields, param
-from pantograph_control.core.trajectories.base import (
-    POINT_BOUNDS,
-    REPETITIONS,
-    TIME_BOUNDS,
-    BackAndForthTrajectory,
-    blend_in_time,
-)
+from pantograph_control.core.trajectories.base import (POINT_BOUNDS, REPETITIONS, TIME_BOUNDS, BackAndForthTrajectory,
+                                                       blend_in_time)
 from pantograph_control.core.trajectories.registry import register_trajectory
 
 __all__ = ["QuinticSettings", "QuinticTrajectory"]
@@ -22,17 +17,7 @@ __all__ = ["QuinticSettings", "QuinticTrajectory"]
 
 @dataclass(frozen=True)
 class QuinticSettings:
-    """Quintic point-to-point move (eq. 46-47), section ``trajectories.quintic``.
-
-    Attributes
-    ----------
-    start_m, goal_m : tuple of 3 float
-        End-effector start and goal points (x, y, z) [m].
-    duration_s : float
-        Duration of one stroke [s] (the paper: 0.5 s).
-    repetitions : int
-        Number of strokes; they alternate start->goal, goal->start, ...
-    """
+    """Quintic point-to-point move (eq. 46-47), section ``trajectories.quintic``."""
 
     start_m: tuple[float, float, float] = param(
         (0.855, -0.0145, 0.0), **POINT_BOUNDS, description="{owner}: end-effector start point E (x, y, z)."
@@ -52,9 +37,7 @@ class QuinticSettings:
 class QuinticTrajectory(BackAndForthTrajectory):
     """Rest-to-rest quintic move between two end-effector points (eq. 46-47).
 
-    ``E(tau) = E0 + (E1 - E0) s(tau / T)`` with the quintic law of
-    :func:`quintic_blend`: zero velocity and acceleration at both ends, and
-    a peak speed of ``1.875 |E1 - E0| / T`` at mid-stroke.
+    ``E(tau) = E0 + (E1 - E0) s(tau / T)`` with :func:`quintic_blend`: peak speed ``1.875 |E1 - E0| / T``.
     """
 
     def __init__(self, settings: QuinticSettings, kinematics: PantographKinematics, start_time_s=0.0, name="quintic"):
