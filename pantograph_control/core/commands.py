@@ -1,29 +1,10 @@
 """Commands for the arm: goals and waypoint trajectories checked and turned into a plan (no ROS imports).
 
 :class:`MotionCommander` follows joint_trajectory_controller's semantics on the
-:class:`~pantograph_control.core.trajectories.commanded.CommandedTrajectory` the trajectory
-node streams. Times are the stream's trajectory time ``t`` [s] (``t_k = k T``):
-
-* A command applies from ``S = max(now, stamp)`` (a zero stamp, or one up to
-  :data:`PAST_STAMP_TOLERANCE_S` old, means now; one more than :data:`FUTURE_STAMP_LIMIT_S`
-  ahead is refused); its points are at ``S + time_from_start``.
-  It replaces the rest of the current plan from ``S``: the new motion starts from the current
-  plan's position, velocity and acceleration at ``S``.
-* Waypoints (slider space, or end-effector space through the inverse kinematics) are
-  interpolated by :func:`~pantograph_control.core.motion_plan.segments_through`: quintic with
-  positions, velocities and accelerations, cubic with positions and velocities, a C2 spline
-  with positions only. The last point must be at rest. A first point at ``time_from_start`` 0
-  must be where the plan is at ``S`` (within :data:`START_TOLERANCE_M`); it is then dropped.
-* A goal is a minimum-jerk move to an end-effector point, as short as ``motion.max_speed_m_s``
-  and ``motion.max_acceleration_m_s2`` allow (from a moving state: lengthened until it fits).
-* No points: stop. At rest the arm holds where it is; moving, it brakes within the limits.
-
-Before it is accepted, the whole new motion is sampled every
-:data:`~pantograph_control.core.trajectories.base.WORKSPACE_CHECK_STEP_S` (and at every knot)
-against the workspace and singularity margins and the two limits (end-effector speed ``|Ed|``
-and acceleration ``|Edd|``). A refused command raises :class:`CommandRefused` with the reason
-(counted, kept as ``last_refusal``) and leaves the plan unchanged. Only the ``commanded``
-trajectory takes commands: while a paper trajectory runs, every command is refused.
+:class:`~pantograph_control.core.trajectories.commanded.CommandedTrajectory` the trajectory node streams,
+in the stream's trajectory time [s]: timing, interpolation, replacement, stop and the checks before
+acceptance are in docs/ros_interface.md, "Commanding the arm". A refused command raises
+:class:`CommandRefused` and leaves the plan unchanged.
 """
 
 from __future__ import annotations
@@ -113,12 +94,8 @@ class MotionSettings:
 class CommandRefused(ValueError):
     """A command was not accepted; the message says why. The motion in progress continues.
 
-    Attributes
-    ----------
-    kind : str
-        ``joints`` (unknown, missing or repeated joint names), ``old_stamp`` (``header.stamp`` in
-        the past) or ``invalid`` (anything else): what a ``follow_joint_trajectory`` result code
-        distinguishes.
+    ``kind``: ``joints`` (unknown, missing or repeated joint names), ``old_stamp`` (``header.stamp`` in the
+    past) or ``invalid``: what a ``follow_joint_trajectory`` result code distinguishes.
     """
 
     def __init__(self, message: str, kind: str = "invalid"):
@@ -144,25 +121,9 @@ def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
 class MotionCommander:
     """Validates commands and splices them into the streamed trajectory's plan.
 
-    Parameters
-    ----------
-    trajectory : Trajectory
-        The streamed trajectory; commands are accepted only if it is a :class:`CommandedTrajectory`.
-    kinematics : PantographKinematics
-    limits : MotionSettings
-    joint_names : sequence of str
-        Slider names in the plan's order (the messages may list them in any order).
-
-    Attributes
-    ----------
-    accepted, refused : int
-        Commands accepted and refused.
-    last_refusal : str
-        Reason of the last refusal.
-    kind : str
-        Kind of the last accepted command (:data:`COMMAND_KINDS`), "" before the first.
-    start_s, end_s : float
-        When the current command's motion starts and ends [s].
+    ``trajectory`` takes commands only if it is a :class:`CommandedTrajectory`; ``joint_names`` are the
+    sliders in the plan's order. Counts ``accepted``, ``refused``; ``last_refusal`` the reason, ``kind`` the
+    last accepted command's (:data:`COMMAND_KINDS`, "" before the first), ``start_s``, ``end_s`` [s] its motion.
     """
 
     def __init__(self, trajectory, kinematics: PantographKinematics, limits: MotionSettings,
@@ -192,20 +153,14 @@ class MotionCommander:
 
     def joint_trajectory(self, now_s: float, stamp_s: float | None, names: Sequence[str], times_s: Sequence[float],
                          positions, velocities=None, accelerations=None) -> str:
-        """Follow slider-space waypoints (``names`` in any order); returns a summary of the accepted motion.
-
-        ``positions``, ``velocities``, ``accelerations``: one sequence per point in the order of
-        ``names`` (velocities and accelerations empty or omitted where not given). Raises CommandRefused.
-        """
+        """Follow slider-space waypoints, one sequence per point in the order of ``names`` (any order);
+        returns a summary of the accepted motion or raises CommandRefused."""
         return self._guard(self._joint_trajectory, now_s, stamp_s, names, times_s, positions, velocities,
                            accelerations)
 
     def cartesian_trajectory(self, now_s: float, stamp_s: float | None, times_s: Sequence[float], translations,
                              velocities=None, accelerations=None) -> str:
-        """Follow end-effector waypoints [m] (velocities [m/s], accelerations [m/s^2] optional).
-
-        Raises CommandRefused.
-        """
+        """Follow end-effector waypoints [m] (velocities [m/s], accelerations [m/s^2] optional)."""
         return self._guard(self._cartesian_trajectory, now_s, stamp_s, times_s, translations, velocities,
                            accelerations)
 
@@ -214,22 +169,13 @@ class MotionCommander:
         return self._guard(self._goal, now_s, stamp_s, E_m)
 
     def stop(self, now_s: float) -> str:
-        """Empty command: hold where the plan is at rest, or brake to rest within the limits.
-
-        Raises CommandRefused only if braking would leave the workspace.
-        """
+        """Empty command: hold where the plan is at rest, or brake to rest within the limits."""
         return self._guard(lambda now: self._stop(self._start(now, None)), now_s)
 
     # ------------------------------------------------------------------- status
     def status(self, t_s: float, actual_q=None, actual_t_s: float | None = None) -> dict:
-        """The motion's state at trajectory time ``t_s``: what the ``motion_state`` topic carries.
-
-        Keys: ``state`` (waiting, moving, holding, or why commands are refused), ``command`` (kind
-        of the last accepted one), ``goal_m`` (end-effector point the plan ends at rest at),
-        ``progress`` (0 to 1 over the command's motion), ``remaining_s``, ``start_s``, ``end_s``,
-        ``accepted``, ``refused``, ``last_refusal`` and, with the measured sliders ``actual_q``
-        of time ``actual_t_s``, ``error_m``: ``|E - E_plan|`` at that time.
-        """
+        """The motion's state at trajectory time ``t_s``: the ``motion_state`` topic's values (docs/ros_interface.md);
+        ``error_m`` with the measured sliders ``actual_q`` of time ``actual_t_s``."""
         values = {"accepted": self.accepted, "refused": self.refused, "last_refusal": self.last_refusal}
         if not self.enabled:
             return {"state": self._disabled_reason(), **values}

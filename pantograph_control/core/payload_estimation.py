@@ -1,30 +1,14 @@
 """Online payload estimation for the model-based controllers (the ``controller.payload_estimation`` section).
 
-FFOPID's feed-forward and NRIC's internal model use the nominal plant, whose payload at E is a point
-mass entering the inverse dynamics linearly (paper eq. 16-20 with ``m_E -> m_E + m_p``)::
-
-    f = ID_N(q, qd, qdd; m_p) = ID_N(q, qd, qdd; 0) + m_p Y(qdd),
-    Y(qdd) = J_E^T (J_E qdd - g),  J_E = diag(1 + b/a, -b/a, -b/a)  [N/kg]
-
-Gravity makes ``m_p`` observable at every sample, at rest or moving, from what any controller has
-(positions, velocities, the force applied over the last period). Per sample ``k``, period ``T``::
+The payload at E enters the nominal model linearly, ``ID_N(q, qd, qdd; m_p) = ID_N(q, qd, qdd; 0) + m_p Y(qdd)``
+(paper eq. 16-20), and gravity makes ``m_p`` observable at every sample. Per sample ``k``::
 
     a_k = (qd_k - qd_{k-1}) / T,   r_k = f_{k-1} - ID_N(q_{k-1}, qd_{k-1}, a_k; 0)       [N]
     Phi_k = [ Y(a_k) | diag(a_k) ],   r_k = Phi_k theta + v_k,   theta = (m_p, dM_x, dM_y, dM_z)
 
-The nuisance masses ``dM_i`` [kg] take up the nominal model's diagonal inertia error; ``m_p`` is fixed
-by gravity, which that error cannot bias. ``r`` and ``Phi`` pass through the same first-order low-pass
-of bandwidth ``lambda``; ``theta`` is a random walk estimated by a Kalman filter::
-
-    P- = P + Q T,   S = Phi_f P- Phi_f^T + R,   K = P- Phi_f^T S^-1
-    theta = theta + K (r_f - Phi_f theta),   P = (I - K Phi_f) P-
-
-with ``Q = diag(q_m, q_dM, q_dM, q_dM)`` [kg^2/s], ``R = diag(sigma_r^2 + (m_i sigma_a)^2)`` [N^2],
-``sigma_a`` the unfiltered noise of ``a_k`` and ``m_i = M_N,ii + m_p J_E,i^2 + dM_i`` the mass the
-regression explains on axis ``i``; each variance is kept at or below its prior. ``m_p`` is clipped to
-``[0, MAX_PAYLOAD_KG]``, ``dM`` is learnt only while excited, a non-finite or diverging estimate falls
-back to the nominal payload, and the payload given to the model moves at most ``max_rate_kg_s``
-(bumpless). Details and figures: docs/controllers.md, "Online payload estimation".
+``r`` and ``Phi`` are low-passed (bandwidth ``lambda``) and ``theta``, a random walk, is estimated by a
+Kalman filter. The symbols, the bounds, the fallback and the figures: docs/controllers.md, "Online
+payload estimation".
 """
 
 from __future__ import annotations
@@ -114,12 +98,10 @@ class PayloadEstimationSettings:
 
 @dataclass(frozen=True)
 class PayloadEstimate:
-    """What the estimator knows after a sample (for topics and diagnostics).
+    """What the estimator knows after a sample (for topics and diagnostics), masses in [kg].
 
-    ``estimate_kg`` the projected ``m_p`` [kg] and ``std_kg`` its posterior standard deviation [kg];
-    ``applied_kg`` the payload now in the controller's model [kg]; ``inertia_error_kg`` the ``dM`` [kg],
-    shape (3,); ``status`` ``off``, ``estimating``, ``converged`` or ``fallback``, ``reason`` why it fell
-    back; ``inertia_excited`` (bool, (3,)) the axes whose filtered acceleration excites ``dM_i`` now.
+    ``status`` is ``off``, ``estimating``, ``converged`` or ``fallback`` (``reason`` says why);
+    ``inertia_excited`` (bool, (3,)) the axes whose filtered acceleration excites ``dM_i`` now.
     """
 
     estimate_kg: float
@@ -144,10 +126,7 @@ class PayloadEstimate:
 
 
 def payload_regressor(magnification, qdd) -> np.ndarray:
-    """``Y(qdd) = J_E^T (J_E qdd - g)`` [N/kg]: the slider forces per kilogram of payload at E.
-
-    ``magnification`` is the diagonal of ``J_E = dE/dq`` [-]; ``qdd`` the slider accelerations [m/s^2].
-    """
+    """``Y(qdd) = J_E^T (J_E qdd - g)`` [N/kg], ``magnification`` the diagonal of ``J_E`` [-], ``qdd`` [m/s^2]."""
     J = np.asarray(magnification, dtype=float)
     gravity = np.array([0.0, -GRAVITY_M_S2, 0.0])
     return J * (J * np.asarray(qdd, dtype=float) - gravity)
@@ -156,22 +135,10 @@ def payload_regressor(magnification, qdd) -> np.ndarray:
 class PayloadEstimator:
     """Estimates the payload at E and gives it, bumplessly, to a controller's nominal model.
 
-    Parameters
-    ----------
-    model : NominalPlant or CorrectedModel
-        The controller's model; this estimator sets its ``payload`` (and, for a :class:`CorrectedModel`
-        with ``inertia_feedforward``, its ``inertia_error_kg``). Its payload at construction is the
-        nominal one, to which a fallback returns.
-    rate_hz : float
-        Control rate [Hz].
-    settings : PayloadEstimationSettings, optional
-    velocity_increment_std_m_s : float, optional
-        Noise on ``qd_k - qd_{k-1}`` of the velocity the controller uses [m/s] (0 for the plant's).
-
-    Notes
-    -----
-    :meth:`reset` at the start of a run, :meth:`update` once per sample before the controller's
-    (:class:`~pantograph_control.core.control_step.TrackingStep` does both).
+    It sets ``model``'s ``payload`` (and a :class:`CorrectedModel`'s ``inertia_error_kg`` with
+    ``inertia_feedforward``); the payload at construction is the nominal one, to which a fallback returns.
+    ``velocity_increment_std_m_s`` [m/s] is the noise on ``qd_k - qd_{k-1}`` of the controller's velocity.
+    :class:`~pantograph_control.core.control_step.TrackingStep` calls :meth:`reset` and :meth:`update`.
     """
 
     def __init__(self, model, rate_hz: float, settings: PayloadEstimationSettings | None = None,
@@ -224,11 +191,7 @@ class PayloadEstimator:
         self._P = np.diag(self._P_max)
 
     def continue_from(self, other: "PayloadEstimator") -> None:
-        """Take over ``other``'s estimate, covariance, filters and applied payload (a rebuilt stack).
-
-        So that a parameter change, which rebuilds the stack, does not restart the estimate; settings
-        stay this estimator's own, a fallback carries over.
-        """
+        """Take over ``other``'s estimate, covariance, filters, applied payload and fallback (a rebuilt stack)."""
         if len(other._theta) != len(self._theta):  # inertia_correction changed: keep the payload only
             self._theta[0] = other._theta[0]
             self._theta_free[0] = other._theta_free[0]
@@ -286,11 +249,8 @@ class PayloadEstimator:
 
     # ----------------------------------------------------------------- update
     def update(self, q, qd, applied_force_N) -> float:
-        """One sample: learn from the last period and return the payload now in the model [kg].
-
-        ``q`` [m], ``qd`` [m/s] as the controller uses them; ``applied_force_N`` the force held over the
-        last period [N] (None at the first sample of a run).
-        """
+        """Learn from the last period (``applied_force_N`` [N] held over it, None at a run's first sample)
+        and return the payload now in the model [kg]."""
         q = finite_vector3(q, "q")
         qd = finite_vector3(qd, "qd")
         if not self.settings.enabled or self._fallback_reason:  # back to the nominal payload, rate-limited
@@ -388,11 +348,8 @@ class PayloadEstimator:
 
 
 class CorrectedModel:
-    """The nominal ``model`` with the estimated diagonal inertia error added: ``M_N(q) + diag(dM)``.
-
-    For the controller and the model-based observer when ``inertia_feedforward`` is on; everything
-    else (``payload``, ``kinematics``, ...) is the wrapped model's.
-    """
+    """The nominal ``model`` plus the estimated diagonal inertia error, ``M_N(q) + diag(dM)`` (everything else
+    is the wrapped model's)."""
 
     def __init__(self, model):
         self.model = model
