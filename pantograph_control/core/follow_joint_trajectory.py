@@ -1,22 +1,9 @@
 """joint_trajectory_controller's goal semantics for a ``follow_joint_trajectory`` goal (no ROS imports).
 
-The ``control_msgs/action/FollowJointTrajectory`` server of the trajectory node
-(:mod:`pantograph_control.nodes.follow_joint_trajectory`) converts the messages; this module decides,
-as ros2_controllers' joint_trajectory_controller (JTC, ``tolerances.hpp`` and its update loop) does:
-
-* **Tolerances.** Per slider a :class:`StateTolerance` (position [m], velocity [m/s], acceleration
-  [m/s^2]; 0: not checked). The defaults come from ``motion.*`` (JTC's ``constraints``: a path
-  tolerance, a goal tolerance, ``stopped_velocity_tolerance`` on the goal's velocity, ``goal_time``).
-  A goal's ``path_tolerance`` / ``goal_tolerance`` entries override them per joint with
-  :func:`resolve_tolerance`: a positive value replaces the default, 0 keeps it, -1 erases it (not
-  checked); any other negative value, or an unknown joint name, makes the whole goal fall back to the
-  defaults (JTC logs an error and does the same). ``goal_time_tolerance`` resolves the same way.
-* **Checks** (:meth:`GoalMonitor.update`, each sample of the actual state against the plan; error
-  ``desired - actual``, an acceleration not measured counts as 0 as in JTC): before the last point's time,
-  and on the first sample, every joint within its path tolerance, else ``PATH_TOLERANCE_VIOLATED``; from
-  the last point's time on, every joint within its goal tolerance gives ``SUCCESSFUL``; outside it, once
-  more than ``goal_time_tolerance`` has passed (if that is not 0), ``GOAL_TOLERANCE_VIOLATED``. With a
-  ``goal_time_tolerance`` of 0 the goal waits for its tolerance without limit, as JTC's.
+The action server (:mod:`pantograph_control.nodes.follow_joint_trajectory`) converts the messages; this
+module decides, as ros2_controllers' JTC (``tolerances.hpp`` and its update loop) does: the per-slider
+tolerances (defaults from ``motion.*``, a goal's overrides by :func:`resolve_tolerance`) and the checks
+of :meth:`GoalMonitor.update`, as docs/ros_interface.md, "The follow_joint_trajectory action", lists them.
 """
 
 from __future__ import annotations
@@ -103,22 +90,9 @@ def goal_tolerances(defaults: GoalTolerances, joint_names: Sequence[str], path_t
                     goal_time_tolerance_s: float = 0.0) -> tuple[GoalTolerances, str]:
     """The tolerances of a goal: ``defaults`` with the goal's entries applied, as JTC's ``get_segment_tolerances``.
 
-    Parameters
-    ----------
-    defaults : GoalTolerances
-    joint_names : sequence of str
-        The sliders in the plan's order.
-    path_tolerance, goal_tolerance : sequence of (name, position, velocity, acceleration)
-        The goal's ``path_tolerance`` and ``goal_tolerance`` (control_msgs/JointTolerance).
-    goal_time_tolerance_s : float
-        The goal's ``goal_time_tolerance`` [s].
-
-    Returns
-    -------
-    tolerances : GoalTolerances
-    warning : str
-        Empty, or why the goal's tolerances were ignored and the defaults used (an unknown joint, an
-        illegal value), for one log line.
+    ``path_tolerance``, ``goal_tolerance``: ``(name, position, velocity, acceleration)`` per entry
+    (control_msgs/JointTolerance). Returns the tolerances and a warning: empty, or why the goal's
+    tolerances were ignored and the defaults used (for one log line).
     """
     names = list(joint_names)
     try:
@@ -167,13 +141,7 @@ class GoalOutcome:
 class GoalMonitor:
     """Checks the actual state of an accepted goal against its plan and decides its result.
 
-    Parameters
-    ----------
-    tolerances : GoalTolerances
-    end_s : float
-        Trajectory time of the goal's last point [s] (its start plus the last ``time_from_start``).
-    joint_names : sequence of str
-        The sliders in the plan's order (for the messages).
+    ``end_s`` is the trajectory time of the goal's last point [s]; ``joint_names`` the sliders in the plan's order.
     """
 
     def __init__(self, tolerances: GoalTolerances, end_s: float, joint_names: Sequence[str]):
@@ -192,16 +160,9 @@ class GoalMonitor:
         return actual, error, self.update(t_s, *error)
 
     def update(self, t_s: float, error_q, error_qd, error_qdd=None) -> GoalOutcome | None:
-        """Check one sample of ``desired - actual`` at trajectory time ``t_s`` [s]; None: the goal goes on.
+        """Check one sample of ``desired - actual`` ([m], [m/s], [m/s^2]) at the actual state's time ``t_s`` [s].
 
-        Parameters
-        ----------
-        t_s : float
-            Time of the actual state [s].
-        error_q, error_qd : array of 3
-            Position [m] and velocity [m/s] error, ``desired - actual``.
-        error_qdd : array of 3, optional
-            Acceleration error [m/s^2]; None (not measured) counts as 0, as JTC's empty field.
+        None: the goal goes on. An acceleration error not measured (None) counts as 0, as JTC's empty field.
         """
         n = len(self.joint_names)
         errors = np.column_stack([np.asarray(error_q, dtype=float).reshape(n), np.asarray(error_qd, dtype=float).reshape(n),

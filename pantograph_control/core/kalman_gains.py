@@ -20,11 +20,8 @@ def riccati_step(F, Q, position_noise_variance: float, P):
 
 
 def riccati_gain(F, Q, position_noise_variance: float, P0, *, tol: float = 1e-13, max_iter: int = 200000):
-    """Steady-state gain ``L`` (shape (n,)) and *a posteriori* covariance ``P`` (n, n), iterated from ``P0``.
-
-    ``F`` is the transition and ``Q`` the process noise per period; ``position_noise_variance`` is ``r`` [m^2].
-    The correction is ``x = x- + L (z - x-[0])``.
-    """
+    """Steady-state gain ``L`` (n,) and *a posteriori* covariance ``P`` (n, n) of the correction
+    ``x = x- + L (z - x-[0])``, iterated from ``P0``; ``F``, ``Q`` per period, ``r`` [m^2]."""
     P = np.asarray(P0, dtype=float)
     L = np.zeros(P.shape[0])
     for _ in range(max_iter):
@@ -35,14 +32,7 @@ def riccati_gain(F, Q, position_noise_variance: float, P0, *, tol: float = 1e-13
     raise RuntimeError("Riccati iteration did not converge")  # pragma: no cover
 
 
-def steady_state_gain(
-    period_s: float,
-    acceleration_noise_variance: float,
-    position_noise_variance: float,
-    *,
-    tol: float = 1e-13,
-    max_iter: int = 200000,
-):
+def steady_state_gain(period_s: float, acceleration_noise_variance: float, position_noise_variance: float):
     """Gain ``L = (L_q [-], L_qd [1/s])`` and covariance ``P`` (2, 2) of the white-noise-acceleration model."""
     T = period_s
     F = np.array([[1.0, T], [0.0, 1.0]])
@@ -50,19 +40,13 @@ def steady_state_gain(
     Q = acceleration_noise_variance * (G @ G.T)
     r = position_noise_variance
     P0 = np.diag([r, r / T**2])  # start: the differencing estimate's covariance
-    return riccati_gain(F, Q, r, P0, tol=tol, max_iter=max_iter)
+    return riccati_gain(F, Q, r, P0)
 
 
-def disturbance_gain(
-    period_s: float,
-    acceleration_noise_variance: float,
-    disturbance_rate_noise_variance: float,
-    position_noise_variance: float,
-):
-    """Gain ``L = (L_q [-], L_qd [1/s], L_d [1/s^2], L_dd [1/s^3])`` and covariance (4, 4) of the disturbance model.
-
-    ``x = (q, qd, d, dd)`` per axis (:class:`~pantograph_control.core.estimation.DisturbanceObserver`).
-    """
+def disturbance_gain(period_s: float, acceleration_noise_variance: float, disturbance_rate_noise_variance: float,
+                     position_noise_variance: float):
+    """Gain ``L = (L_q [-], L_qd [1/s], L_d [1/s^2], L_dd [1/s^3])`` and covariance (4, 4) of
+    ``x = (q, qd, d, dd)`` (:class:`~pantograph_control.core.estimation.DisturbanceObserver`)."""
     T = period_s
     r = position_noise_variance
     P0 = np.diag([r, r / T**2, r / T**4, r / T**6])
@@ -81,11 +65,7 @@ def disturbance_process_noise(period_s: float, acceleration_noise_variance: floa
 def disturbance_transition(period_s: float) -> np.ndarray:
     """One period of ``x = (q, qd, d, dd)`` with ``d`` the unexplained acceleration and ``dd`` its rate."""
     T = period_s
-    return np.array(
-        [
-            [1.0, T, 0.5 * T * T, T**3 / 6.0],
-            [0.0, 1.0, T, 0.5 * T * T],
-            [0.0, 0.0, 1.0, T],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
+    return np.array([[1.0, T, 0.5 * T * T, T**3 / 6.0],
+                     [0.0, 1.0, T, 0.5 * T * T],
+                     [0.0, 0.0, 1.0, T],
+                     [0.0, 0.0, 0.0, 1.0]])

@@ -1,21 +1,10 @@
 """Piecewise-polynomial slider-space motion plans built from waypoints (no ROS imports).
 
-A :class:`Plan` is a list of polynomial segments of degree at most 5 in slider space,
-each with its own start time, plus the point it ends at rest. The builders follow
-joint_trajectory_controller's interpolation rules, from a start state ``(q0, qd0, qdd0)``
-through waypoints ``(t_i, q_i[, qd_i[, qdd_i]])``:
-
-* positions, velocities and accelerations: quintic Hermite segments;
-* positions and velocities: cubic Hermite segments (the acceleration jumps at the knots);
-* positions only: the clamped cubic spline (velocity ``qd0`` at the start, rest at the end,
-  second derivative continuous at the inner knots) whose first and last segments are
-  replaced by quintic Hermites that also match ``qdd0`` and end with zero acceleration, so
-  the whole plan is twice continuously differentiable, the start state and the rest at the
-  end included (the inner segments are the cubic spline's own).
-
-:func:`minimum_jerk_duration` gives the shortest rest-to-rest minimum-jerk move within a speed
-and an acceleration limit: the quintic law peaks at ``15/8`` of the mean speed and at
-``10 / sqrt(3)`` times ``distance / T^2`` in acceleration.
+A :class:`Plan` is a list of polynomial segments (degree <= 5) with their start times, plus the point it
+ends at rest. :func:`segments_through` follows joint_trajectory_controller's interpolation from a start
+state through waypoints: quintic Hermite with positions, velocities and accelerations; cubic Hermite with
+positions and velocities; with positions only the clamped cubic spline whose first and last segments are
+quintics matching the start acceleration and ending at zero, so the plan is C2 throughout.
 """
 
 from __future__ import annotations
@@ -24,16 +13,8 @@ import math
 
 import numpy as np
 
-__all__ = [
-    "MIN_JERK_PEAK_SPEED",
-    "MIN_JERK_PEAK_ACCELERATION",
-    "Plan",
-    "quintic_coefficients",
-    "cubic_coefficients",
-    "clamped_spline_knots",
-    "segments_through",
-    "minimum_jerk_duration",
-]
+__all__ = ["MIN_JERK_PEAK_SPEED", "MIN_JERK_PEAK_ACCELERATION", "Plan", "quintic_coefficients", "cubic_coefficients",
+           "clamped_spline_knots", "segments_through", "minimum_jerk_duration"]
 
 #: Peak speed of the minimum-jerk (quintic) rest-to-rest law, in units of the mean speed [-].
 MIN_JERK_PEAK_SPEED = 15.0 / 8.0
@@ -42,12 +23,8 @@ MIN_JERK_PEAK_ACCELERATION = 10.0 / math.sqrt(3.0)
 
 
 def quintic_coefficients(q0, v0, a0, q1, v1, a1, h: float) -> np.ndarray:
-    """Coefficients ``c[0..5]`` (shape (6, n)) of the quintic through both end states over ``h`` [s].
-
-    The polynomial is ``sum c_k tau^k`` in the local time ``tau`` in ``[0, h]``: a plan's segment, evaluated
-    later at many times (:func:`pantograph_control.core.setpoints.quintic_hermite` evaluates one such
-    interpolant at one time).
-    """
+    """Coefficients ``c[0..5]`` (shape (6, n)) of ``sum c_k tau^k``, ``tau`` in ``[0, h]`` [s], the quintic
+    through both end states."""
     q0, v0, a0, q1, v1, a1 = (np.asarray(x, dtype=float) for x in (q0, v0, a0, q1, v1, a1))
     dq = q1 - q0
     c3 = (20.0 * dq - (8.0 * v1 + 12.0 * v0) * h - (3.0 * a0 - a1) * h * h) / (2.0 * h**3)
@@ -108,10 +85,8 @@ def clamped_spline_knots(t, q, v_start, v_end) -> tuple[np.ndarray, np.ndarray]:
 def segments_through(t, q, v=None, a=None, start_velocity=None, start_acceleration=None) -> np.ndarray:
     """Segment coefficients (shape (n, 6, d)) through knots ``0..n``, knot 0 the start state.
 
-    ``v`` and ``a`` (shape (n + 1, d)) hold the knots' velocities and accelerations when
-    given (row 0 the start state's); which of them are given picks the interpolation
-    (module docstring). Positions only: the spline starts with ``start_velocity`` and
-    ``start_acceleration`` (default zero) and ends at rest.
+    ``v``, ``a`` (shape (n + 1, d)), where given, pick the interpolation (module docstring). Positions only:
+    the spline starts with ``start_velocity`` and ``start_acceleration`` (default zero) and ends at rest.
     """
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -140,21 +115,9 @@ def minimum_jerk_duration(distance_m: float, max_speed_m_s: float, max_accelerat
 class Plan:
     """A piecewise-polynomial motion: segments from their start times, then rest at its last point.
 
-    Parameters
-    ----------
-    starts : array_like, shape (n,)
-        Increasing segment start times [s].
-    durations : array_like, shape (n,)
-        Segment durations [s]; segment ``i`` must end at or before ``starts[i + 1]``.
-    coefficients : array_like, shape (n, 6, d)
-        Polynomial coefficients in each segment's local time.
-    rest : array_like, shape (d,)
-        Where the plan rests when it has no segment (ignored otherwise: it rests where its
-        last segment ends).
-
-    Between a segment's end and the next start, and after the last segment, the plan holds
-    the segment's end position at rest; before the first segment it is at the first segment's
-    start state.
+    ``starts``, ``durations`` (n,) [s], segment ``i`` ending by ``starts[i + 1]``; ``coefficients`` (n, 6, d)
+    in each segment's local time; ``rest`` (d,) where a plan without segments rests. Between segments and
+    after the last the plan holds the segment's end at rest; before the first, its start state.
     """
 
     def __init__(self, starts, durations, coefficients, rest):
@@ -207,9 +170,8 @@ class Plan:
     def spliced(self, t_s: float, knots_t, coefficients, keep_s: float = 1.0) -> "Plan":
         """This plan until ``t_s``, then segments starting at ``knots_t[:-1]`` (the first at ``t_s``).
 
-        The segment running at ``t_s`` is cut there; segments that ended more than ``keep_s``
-        before ``t_s`` are dropped (no window reaches back that far). With no new segment the
-        plan holds its state at ``t_s`` (which must then be at rest).
+        Segments that ended more than ``keep_s`` before ``t_s`` [s] are dropped (no window reaches back that
+        far). With no new segment the plan holds its state at ``t_s`` (which must then be at rest).
         """
         knots_t = np.asarray(knots_t, dtype=float)
         ends = self.starts + self.durations
