@@ -104,7 +104,12 @@ class CommandRefused(ValueError):
 
 
 def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
-    """``rows`` (one sequence per point, all of length 3 or all empty) as an (n, 3) array, or None if empty."""
+    """``rows`` (one sequence per point, all of length 3 or all empty) as an (n, 3) array, or None if none."""
+    if rows is None:
+        return None
+    rows = [list(r) for r in rows]
+    if len(rows) != n:
+        raise CommandRefused(f"{len(rows)} rows of values for {n} points")
     lengths = {len(r) for r in rows}
     if lengths <= {0}:
         return None
@@ -205,7 +210,7 @@ class MotionCommander:
         n = len(times_s)
         order = self._order(names) if n else [0, 1, 2]  # JTC's stop: no points, no names
         q, qd, qdd = (None if r is None else r[:, order] for r in
-                      (_vector_rows(self._rows(x, n), what, n) for x, what in
+                      (_vector_rows(x, what, n) for x, what in
                        ((positions, "positions"), (velocities, "velocities"), (accelerations, "accelerations"))))
         if n and q is None:
             raise CommandRefused("every point needs positions")
@@ -213,7 +218,7 @@ class MotionCommander:
 
     def _cartesian_trajectory(self, now_s, stamp_s, times_s, translations, velocities, accelerations) -> str:
         n = len(times_s)
-        E, Ed, Edd = (_vector_rows(self._rows(x, n), what, n) for x, what in
+        E, Ed, Edd = (_vector_rows(x, what, n) for x, what in
                       ((translations, "translations"), (velocities, "linear velocities"),
                        (accelerations, "linear accelerations")))
         if n and E is None:
@@ -278,15 +283,6 @@ class MotionCommander:
                                  "joints")
         return [names.index(j) for j in self.joint_names]
 
-    @staticmethod
-    def _rows(rows, n: int) -> list:
-        if rows is None:
-            return [[] for _ in range(n)]
-        rows = [list(r) for r in rows]
-        if len(rows) != n:
-            raise CommandRefused(f"{len(rows)} rows of values for {n} points")
-        return rows
-
     def _inverse(self, E: np.ndarray, what: str = "point") -> np.ndarray:
         q = np.empty_like(E)
         for i, point in enumerate(E):
@@ -319,15 +315,12 @@ class MotionCommander:
             if offset > START_TOLERANCE_M:
                 raise CommandRefused(f"the first point, at time_from_start 0, is {offset * 1e3:.3f} mm from where "
                                      f"the arm is commanded to be (more than {START_TOLERANCE_M * 1e3:g} mm)")
-            times, q = times[1:], q[1:]
-            qd = None if qd is None else qd[1:]
-            qdd = None if qdd is None else qdd[1:]
+            times = times[1:]
+            q, qd, qdd = (None if x is None else x[1:] for x in (q, qd, qdd))
             if not times.size:
                 return self._stop(S)
         knots = np.concatenate([[S], S + times])
-        Q = np.vstack([q0, q])
-        V = None if qd is None else np.vstack([v0, qd])
-        A = None if qdd is None else np.vstack([a0, qdd])
+        Q, V, A = (None if x is None else np.vstack([x0, x]) for x0, x in ((q0, q), (v0, qd), (a0, qdd)))
         segments = segments_through(knots, Q, V, A, start_velocity=v0, start_acceleration=a0)
         reason = self._violation(S, knots, segments)
         if reason is not None:

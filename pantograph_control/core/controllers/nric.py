@@ -16,38 +16,12 @@ __all__ = ["NRICController"]
 class NRICController(TrackingController):
     """Nonlinear robust internal-loop compensator (paper eq. 45).
 
-    An internal copy of the nominal model, state ``(q_N, qd_N)``, is driven by
-    computed-torque control toward the desired trajectory::
-
-        a_k     = qdd_D + k1 (qd_D - qd_N) + k2 (q_D - q_N)
-        tau_N,k = M_N(q_N) a_k + C_N qd_N + g_N = ID_N(q_N, qd_N, a_k)
-
-    and the real plant is made to follow the internal one by the IPID term on
-    ``e_RN = q_N - q``::
-
-        u_k = tau_N,k + (K + I/gamma^2)(edot_RN + Kp e_RN + Ki int e_RN).
-
-    Internal model integration
-    --------------------------
-    Computed torque on the model itself cancels its dynamics exactly, so
-    ``qdd_N = M_N^{-1}(tau_N - bias) = a``; no forward-dynamics solve is
-    needed. Over each period the model's acceleration is the feedback part
-    ``b_k = k1 edot_DN,k + k2 e_DN,k`` held constant (zero-order hold, as the
-    force is held) plus ``qdd_D`` interpolated linearly between the samples
-    (first-order hold), and it is integrated exactly::
-
-        qd_N,k+1 = qd_N,k + T b_k + T (qdd_D,k + qdd_D,k+1) / 2
-        q_N,k+1  = q_N,k + T qd_N,k + T^2/2 b_k + T^2 (2 qdd_D,k + qdd_D,k+1) / 6
-
-    ``T`` is the time between the two samples in whole control periods (at least one, at most
-    ``1 / (T_c k1)``, so that the held ``b`` keeps the step stable; a state the loop did not answer is
-    a period the model still steps over). The step to ``k+1`` is taken at the start of update ``k+1``,
-    when ``qdd_D,k+1`` is known. The discrete ``e_DN`` loop is stable iff ``T k1 < 2`` and
-    ``T k2 < 2 k1`` (:meth:`NRICGains.check_rate`).
-
-    :meth:`reset` and :meth:`handover` put the internal model on the measured state (``e_RN = 0``);
-    :meth:`set_internal_state` puts it anywhere, e.g. on the desired trajectory, where NRIC coincides
-    with FFOPID (docs/controllers.md).
+    An internal nominal model ``(q_N, qd_N)`` follows the desired trajectory under computed torque,
+    ``tau_N = ID_N(q_N, qd_N, qdd_D + b)``, ``b = k1 edot_DN + k2 e_DN``, and the IPID term on
+    ``e_RN = q_N - q`` makes the real plant follow it: ``u = tau_N + (K + I/gamma^2)(edot_RN + Kp e_RN
+    + Ki int e_RN)``. The model is integrated exactly over the time between samples in whole periods (at
+    least one, at most ``1 / (T_c k1)``), ``b`` held and ``qdd_D`` linear: docs/controllers.md, "NRIC's
+    internal model". :meth:`reset` and :meth:`handover` put it on the measured state (``e_RN = 0``).
     """
 
     def __init__(self, gains: NRICGains, model, rate_hz: float, force_limit_N):
