@@ -207,7 +207,8 @@ class PayloadEstimator:
         self._applied = other._applied
         self.model.payload = self._applied
         if self._corrected is not None:
-            self._corrected.inertia_error_kg = other.applied_inertia_error_kg
+            theirs = other._corrected
+            self._corrected.inertia_error_kg = np.zeros(3) if theirs is None else theirs.inertia_error_kg.copy()
 
     @property
     def fallback_reason(self) -> str:
@@ -223,11 +224,6 @@ class PayloadEstimator:
     def unprojected_estimate_kg(self) -> float:
         """The same filter's estimate without the projection [kg] (watched for divergence)."""
         return float(self._theta_free[0])
-
-    @property
-    def applied_inertia_error_kg(self) -> np.ndarray:
-        """Inertia correction now in the controller's model [kg] (zeros without one)."""
-        return np.zeros(3) if self._corrected is None else self._corrected.inertia_error_kg.copy()
 
     @property
     def applied_kg(self) -> float:
@@ -273,7 +269,7 @@ class PayloadEstimator:
         return self._applied
 
     def _first_pose(self, q) -> None:
-        """Inertia bounds and the residual's noise masses from the nominal model at the run's first pose."""
+        """Inertia bounds and the residual's masses from the nominal model at the run's first pose."""
         masses = np.diag(self._reference.mass_matrix(q))
         self._inertia_bound = self.settings.max_inertia_fraction * masses
         self._masses = masses
