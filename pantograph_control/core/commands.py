@@ -21,17 +21,7 @@ from pantograph_control.core.schema import check_fields, param
 from pantograph_control.core.trajectories.base import WORKSPACE_CHECK_STEP_S
 from pantograph_control.core.trajectories.commanded import CommandedTrajectory
 
-__all__ = [
-    "MotionSettings",
-    "CommandRefused",
-    "MotionCommander",
-    "PAST_STAMP_TOLERANCE_S",
-    "FUTURE_STAMP_LIMIT_S",
-    "START_TOLERANCE_M",
-    "COMMAND_KINDS",
-    "MAX_POINTS",
-    "MAX_MOTION_S",
-]
+__all__ = ["MotionSettings", "CommandRefused", "MotionCommander"]
 
 #: A stamp at most this much older than now counts as now [s]; an older one is refused.
 PAST_STAMP_TOLERANCE_S = 0.1

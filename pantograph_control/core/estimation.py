@@ -21,24 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, mapping_to_dataclass, require_positive
-from pantograph_control.core.kalman_gains import (
-    disturbance_gain,
-    disturbance_process_noise,
-    disturbance_transition,
-    riccati_step,
-    steady_state_gain,
-)
+from pantograph_control.core.kalman_gains import (disturbance_gain, disturbance_process_noise, disturbance_transition,
+                                                   riccati_step, steady_state_gain)
 from pantograph_control.core.schema import check_fields, param
 
-__all__ = [
-    "ESTIMATOR_TYPES",
-    "EstimatorSettings",
-    "MeasuredVelocity",
-    "FiniteDifference",
-    "KalmanVelocityEstimator",
-    "DisturbanceObserver",
-    "make_estimator",
-]
+__all__ = ["ESTIMATOR_TYPES", "EstimatorSettings", "MeasuredVelocity", "FiniteDifference", "KalmanVelocityEstimator",
+           "DisturbanceObserver", "make_estimator"]
 
 ESTIMATOR_TYPES = ("measured", "difference", "kalman", "kalman_disturbance")
 

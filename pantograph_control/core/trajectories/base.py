@@ -17,21 +17,9 @@ import numpy as np
 from pantograph_control.core.config import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
-__all__ = [
-    "Setpoint",
-    "EndEffectorSetpoint",
-    "Trajectory",
-    "BackAndForthTrajectory",
-    "quintic_blend",
-    "blend_in_time",
-    "ramp_envelope",
-    "POINT_BOUNDS",
-    "TIME_BOUNDS",
-    "REPETITIONS",
-    "build_section",
-    "section_mapping",
-    "WORKSPACE_CHECK_STEP_S",
-]
+__all__ = ["Setpoint", "EndEffectorSetpoint", "Trajectory", "BackAndForthTrajectory", "quintic_blend", "blend_in_time",
+           "ramp_envelope", "POINT_BOUNDS", "TIME_BOUNDS", "REPETITIONS", "build_section", "section_mapping",
+           "WORKSPACE_CHECK_STEP_S"]
 
 #: Sampling step of the construction-time workspace check [s].
 WORKSPACE_CHECK_STEP_S = 1e-3
