@@ -116,23 +116,11 @@ def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
 class NominalPlant:
     """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5.
 
-    Parameters
-    ----------
-    masses : LumpedMasses or mapping
-        The five lumped masses [kg], each finite and >= 0, ``E`` without the payload (Table 1:
-        :data:`pantograph_control.core.config.TABLE1_MASSES`); a mapping as for ``LumpedMasses``.
-    a, b : float, optional
-        Link lengths ``a = AC = BC = DF`` and ``b = CD = BF = FE`` [m] (the paper's 0.1 and 0.475).
-    payload : float, optional
-        Payload lumped at E [kg], >= 0; settable later through :attr:`payload`.
-    max_reach_ratio, min_plane_radius_m : float, optional
-        Workspace margins, as in :class:`~pantograph_control.core.config.Geometry`.
-
-    Notes
-    -----
-    A bad mass, length or margin raises ConfigError; a position outside the workspace
-    :class:`~pantograph_control.core.kinematics.WorkspaceError`; a velocity, acceleration or force
-    that is not a finite 3-vector ValueError. No method returns NaN.
+    ``masses``: the five lumped masses [kg], ``E`` without the payload (Table 1: ``TABLE1_MASSES``);
+    ``a = AC = BC = DF``, ``b = CD = BF = FE`` [m]; ``payload`` at E [kg]; the workspace margins as in
+    :class:`~pantograph_control.core.config.Geometry`. A bad mass, length or margin raises ConfigError, a
+    position outside the workspace WorkspaceError, a velocity, acceleration or force that is not a finite
+    3-vector ValueError. No method returns NaN.
     """
 
     def __init__(self, masses: LumpedMasses | Mapping[str, float], a: float = 0.1, b: float = 0.475,

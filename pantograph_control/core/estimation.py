@@ -142,24 +142,11 @@ class FiniteDifference:
 
 
 class KalmanVelocityEstimator:
-    """Per-axis steady-state Kalman filter on the white-noise-acceleration model.
+    """Per-axis steady-state Kalman filter on the white-noise-acceleration model (module docstring).
 
-    Parameters
-    ----------
-    rate_hz : float
-        Update rate [Hz] (the control rate).
-    position_noise_variance_m2, acceleration_noise_variance_m2_s4 : float
-        ``r`` [m^2] and ``s_a^2`` [m^2/s^4].
-    use_acceleration_hint : bool
-        Predict with an acceleration: the model's for the applied force if ``model`` is set and
-        :meth:`update` gets ``applied_force_N``, otherwise :meth:`update`'s ``acceleration_hint``.
-    model : NominalPlant, optional
-        ``forward_dynamics(q, qd, f) -> qdd``, for the model-based prediction.
-
-    Attributes
-    ----------
-    gain : ndarray, shape (2,)
-        ``(alpha, beta/T)`` [-, 1/s], the same for the three axes.
+    ``r`` [m^2] and ``s_a^2`` [m^2/s^4] the noise variances; ``use_acceleration_hint`` predicts with
+    ``model.forward_dynamics`` of the applied force, or else with the hint; ``gain`` is ``(alpha, beta/T)``
+    [-, 1/s], the same for the three axes.
     """
 
     name = "kalman"
@@ -234,23 +221,11 @@ class DisturbanceObserver(KalmanVelocityEstimator):
         F = [[1, T, T^2/2, T^3/6], [0, 1, T, T^2/2], [0, 0, 1, T], [0, 0, 0, 1]]
         w_k ~ N(0, s_a^2),  v_k ~ N(0, s_dd^2)
 
-    with the steady-state gain ``L`` of :func:`disturbance_gain`; the controller sees ``(q, qd)`` only.
-
-    Parameters
-    ----------
-    rate_hz, position_noise_variance_m2, acceleration_noise_variance_m2_s4, use_acceleration_hint, model
-        As in :class:`KalmanVelocityEstimator`.
-    disturbance_rate_noise_variance_m2_s6 : float
-        ``s_dd^2`` [m^2/s^6 per period].
-    cold_start_disturbance_std_m_s2 : float or None
-        None: the steady-state gain from the first sample. A value [m/s^2]: after a reset the gain follows
-        the Riccati recursion from the steady covariance with the position one raw sample and this much
-        more disturbance std, until within :data:`COLD_START_GAIN_RTOL` of ``L``.
-
-    Attributes
-    ----------
-    gain : ndarray, shape (4,)
-        ``(L_q [-], L_qd [1/s], L_d [1/s^2], L_dd [1/s^3])``, the same for the three axes.
+    with the steady-state gain ``L`` of :func:`disturbance_gain` (``gain``, the same for the three axes);
+    the controller sees ``(q, qd)`` only. With ``cold_start_disturbance_std_m_s2`` [m/s^2] (None: the
+    steady gain at once) the gain after a reset follows the Riccati recursion from the steady covariance,
+    the position one raw sample and this much more disturbance std, until within
+    :data:`COLD_START_GAIN_RTOL` of ``L``.
     """
 
     name = "kalman_disturbance"

@@ -15,15 +15,9 @@ __all__ = ["FFOPIDController"]
 class FFOPIDController(TrackingController):
     """``u = ID_N(q_D, qd_D, qdd_D) + (K + I/gamma^2)(edot + Kp e + Ki int e)`` (eq. 41).
 
-    Parameters
-    ----------
-    gains : IPIDGains
-    model : NominalPlant-like
-        Provides ``inverse_dynamics(q, qd, qdd) -> f`` [N] (eq. 32), evaluated
-        along the *desired* trajectory, never on measurements, so sensor noise
-        does not enter the feed-forward.
-    rate_hz, force_limit_N
-        See :class:`~pantograph_control.core.controllers.base.TrackingController`.
+    ``model.inverse_dynamics`` (eq. 32) is evaluated along the *desired* trajectory, never on measurements,
+    so sensor noise does not enter the feed-forward; the other parameters are
+    :class:`~pantograph_control.core.controllers.base.TrackingController`'s.
     """
 
     def __init__(self, gains: IPIDGains, model, rate_hz: float, force_limit_N):
