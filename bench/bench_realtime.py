@@ -269,19 +269,17 @@ def _run_figures(variant: dict, hog: int, run: dict, listener: _Listener, codes,
 def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), duration_s: float = 2.0) -> dict:
     """Max end-effector error of FFOPID in process (PyBullet plant) with the loop delay ``d = 1 + extra``,
     for the lockstep gains (config/pantograph.yaml) and the real-time gains (config/realtime.yaml)."""
-    from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
-    from pantograph_control.core.estimation import make_estimator
-    from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.settings import load_settings
+    from dataclasses import replace
+
     from pantograph_control.core.closed_loop import run_closed_loop
+    from pantograph_control.core.composition import build_control_stack
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.perturbations import DelayedPlant
+    from pantograph_control.core.settings import load_settings
     from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
-    from pantograph_control.core.perturbations import DelayedPlant
-
     s = load_settings()
-    rate = s.rates.control_hz
     realtime = load_settings(ROOT / "config" / "pantograph.yaml", ROOT / "config" / "realtime.yaml")
     gains = {"lockstep gains (d = 1)": s.controller,
              f"real-time gains (d = {realtime.realtime.design_delay_periods})": realtime.controller}
@@ -290,12 +288,11 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
         row = {}
         for extra in extra_delays:
             traj = make_trajectory(trajectory, s.trajectories, PantographKinematics(s.geometry))
-            model = NominalPlant.from_settings(s)
-            controller = make_controller("ffopid", cs, model, rate, s.actuators.force_limit_N)
+            stack = build_control_stack(replace(s, controller=cs), controller_type="ffopid")
             with Plant(s) as plant:
                 try:
-                    r = run_closed_loop(controller, traj, DelayedPlant(plant, 1 + extra), rate, duration_s=duration_s,
-                                        estimator=make_estimator(s.estimator, rate, model=model))
+                    r = run_closed_loop(stack.controller, traj, DelayedPlant(plant, 1 + extra), s.rates.control_hz,
+                                        duration_s=duration_s, estimator=stack.estimator)
                     row[f"d={1 + extra}"] = float(np.abs(r.error_ee_m).max())
                 except Exception as exc:  # diverged: left the workspace
                     row[f"d={1 + extra}"] = f"failed: {str(exc)[:80]}"

@@ -1,23 +1,10 @@
 """Where the study's tasks run: a local process pool (the default) or a Dask distributed cluster.
 
-Both backends hand out a :class:`concurrent.futures.Executor` (the pool
-itself; ``distributed.Client.get_executor()`` for Dask), so the study has one
-code path, :func:`execute`: submit every batch, take results as they
-complete, hand each to the caller (which writes it to disk at once).
-
-What is not lost:
-
-* Dask: a worker that dies mid-task (host lost, process killed) has its tasks
-  rerun on the others by the scheduler; a task that kills
-  ``distributed.scheduler.allowed-failures`` workers comes back as an
-  exception, and its samples are recorded as ``error``.
-* Local pool: a killed worker process breaks the pool
-  (:class:`~concurrent.futures.process.BrokenProcessPool`); a new pool
-  takes over the batches without a result.
-* Ctrl-C: what is finished is already on disk; :func:`execute` cancels the rest.
-
-Bad input is caught before any task is submitted: an unreachable scheduler
-or a cluster without workers raises :class:`StudyError`.
+Both hand out a :class:`concurrent.futures.Executor`, so the study has one code path,
+:func:`execute`. Dask reruns the tasks of a lost worker (a task that kills
+``allowed-failures`` workers is recorded as ``error``); a local pool broken by a killed
+process is replaced; on Ctrl-C what is finished is already on disk. An unreachable scheduler or
+a cluster without workers raises :class:`StudyError` before any task is submitted.
 """
 
 from __future__ import annotations
@@ -39,13 +26,7 @@ class StudyError(ValueError):
 
 
 class LocalPool:
-    """Tasks on ``jobs`` local processes (nothing to start).
-
-    Parameters
-    ----------
-    jobs : int, optional
-        Worker processes (default: every core).
-    """
+    """Tasks on ``jobs`` local processes (default: every core)."""
 
     name = "local"
 
@@ -75,19 +56,10 @@ _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx)://[^:/\s]+(:\d+)?$")
 
 
 class DaskCluster:
-    """Tasks on a running Dask distributed cluster (``dask scheduler`` + ``dask worker``).
+    """Tasks on a running Dask cluster at ``address`` (``tcp://HOST:PORT``).
 
-    The connection is made, and at least one worker awaited, here: an
-    unreachable scheduler or an empty cluster is an error before any work.
-
-    Parameters
-    ----------
-    address : str
-        The scheduler, ``tcp://HOST:PORT``.
-    connect_timeout_s : float, optional
-        How long to try to reach the scheduler [s].
-    worker_timeout_s : float, optional
-        How long to wait for the first worker [s].
+    Connects (within ``connect_timeout_s`` [s]) and awaits a first worker (``worker_timeout_s``
+    [s]) here: an unreachable scheduler or an empty cluster is an error before any work.
     """
 
     name = "dask"
@@ -152,21 +124,10 @@ def batches_of(samples: Sequence[int], batch_size: int) -> list[tuple[int, ...]]
 
 def execute(backend, task: Callable, args: tuple, batches: Sequence[tuple], on_result: Callable,
             on_failure: Callable) -> None:
-    """Run ``task(*args, batch)`` for every batch on ``backend``; the one code path of both backends.
+    """Run ``task(*args, batch)`` (a module-level function) for every batch on ``backend``.
 
-    Parameters
-    ----------
-    backend : LocalPool or DaskCluster
-    task : callable
-        A module-level function (it is pickled by reference).
-    args : tuple
-        Its leading arguments, the same for every batch.
-    batches : sequence of tuples
-        One task each.
-    on_result : callable
-        ``on_result(batch, result)``, in this process, as each task completes.
-    on_failure : callable
-        ``on_failure(batch, reason)`` for a task that raised (its samples are then recorded as failed).
+    ``on_result(batch, result)`` is called in this process as each task completes,
+    ``on_failure(batch, reason)`` for a task that raised.
 
     Raises
     ------

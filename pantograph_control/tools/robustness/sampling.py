@@ -1,20 +1,8 @@
 """The perturbed worlds of the robustness study: distributions, their YAML section, the draws.
 
-Each sample ``k`` of a study with seed ``S`` is one perturbed world, drawn
-from its own generator ``numpy.random.default_rng([S, k])``: a sample's
-world depends on ``(S, k)`` only, never on which process drew it, in which
-order, or how many samples the study has. That is what makes the study
-reproducible on any backend and lets ``--resume`` and ``--only`` rerun
-exactly the same worlds.
-
-The YAML section ``robustness:`` of ``config/pantograph.yaml`` holds one
-distribution per drawn parameter, e.g.::
-
-    payload_kg: {distribution: "uniform", low: 0.0, high: 4.0}
-    noise_variance_m2: {distribution: "choice", values: [0.0, 1.0e-9]}
-    delay_periods: {distribution: "integers", low: 0, high: 2}
-
-This module imports no PyBullet and no rclpy.
+Sample ``k`` of a study with seed ``S`` draws from ``numpy.random.default_rng([S, k])``: its world
+depends on ``(S, k)`` only, so ``--resume`` and ``--only`` rerun the same worlds on any backend
+(docs/robustness.md). No PyBullet, no rclpy.
 """
 
 from __future__ import annotations
@@ -24,28 +12,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import (
-    MAX_PAYLOAD_KG,
-    ConfigError,
-    mapping_to_dataclass,
-    require_finite,
-    require_int,
-    require_positive,
-)
+from pantograph_control.core.config import (MAX_PAYLOAD_KG, ConfigError, mapping_to_dataclass, require_finite,
+                                            require_int, require_positive)
 from pantograph_control.core.mechanism import MechanismSettings
 
-__all__ = [
-    "DISTRIBUTIONS",
-    "PAPER_TRAJECTORIES",
-    "controller_names",
-    "trajectory_names",
-    "VELOCITY_SOURCES",
-    "LINK_MASS_FIELDS",
-    "Distribution",
-    "RobustnessSettings",
-    "World",
-    "draw_world",
-]
+__all__ = ["PAPER_TRAJECTORIES", "LINK_MASS_FIELDS", "controller_names", "Distribution",
+           "RobustnessSettings", "World", "draw_world"]
 
 #: The paper's trajectories (section 7): what a sample chooses from by default.
 PAPER_TRAJECTORIES = ("quintic", "sine_2", "sine_6", "sine_20", "pick_and_place")
@@ -56,13 +28,6 @@ def controller_names() -> tuple[str, ...]:
     from pantograph_control.core.controllers import CONTROLLERS
 
     return tuple(CONTROLLERS)
-
-
-def trajectory_names() -> tuple[str, ...]:
-    """Every registered trajectory."""
-    from pantograph_control.core.trajectories import TRAJECTORIES
-
-    return tuple(TRAJECTORIES)
 
 
 #: Distribution kinds of the ``robustness:`` section.
@@ -80,18 +45,8 @@ LINK_MASS_FIELDS = tuple(f.name for f in fields(MechanismSettings) if f.name.end
 class Distribution:
     """One drawn parameter's distribution.
 
-    Attributes
-    ----------
-    distribution : {'uniform', 'integers', 'choice'}
-        ``uniform``: a float in ``[low, high)``; ``integers``: an integer in
-        ``[low, high]`` (both ends included), each equally likely; ``choice``:
-        one of ``values``, each equally likely.
-    low, high : float or int
-        Bounds of ``uniform`` and ``integers`` (``low <= high``).
-    values : tuple
-        The values of ``choice`` (at least one).
-    key : str
-        The YAML key, for error messages (not a setting).
+    ``uniform``: a float in ``[low, high)``; ``integers``: an integer in ``[low, high]``, both ends
+    included; ``choice``: one of ``values``. ``key`` names the YAML key in error messages.
     """
 
     distribution: str
@@ -103,9 +58,7 @@ class Distribution:
     def __post_init__(self):
         name = self.key
         if self.distribution not in DISTRIBUTIONS:
-            raise ConfigError(
-                f"{name}.distribution must be one of {list(DISTRIBUTIONS)}, got {self.distribution!r}"
-            )
+            raise ConfigError(f"{name}.distribution must be one of {list(DISTRIBUTIONS)}, got {self.distribution!r}")
         if self.distribution == "choice":
             if self.low is not None or self.high is not None:
                 raise ConfigError(f"{name}: a 'choice' takes 'values', not 'low'/'high'")
@@ -133,9 +86,8 @@ class Distribution:
     def from_mapping(cls, mapping: Mapping[str, Any] | None, key: str) -> "Distribution":
         """Build from a YAML mapping ``{distribution: ..., low/high or values}``; unknown keys raise."""
         if not isinstance(mapping, Mapping):
-            raise ConfigError(
-                f"{key} must be a mapping like {{distribution: uniform, low: 0.0, high: 1.0}}, got {mapping!r}"
-            )
+            raise ConfigError(f"{key} must be a mapping like {{distribution: uniform, low: 0.0, high: 1.0}}, "
+                              f"got {mapping!r}")
         if "distribution" not in mapping:
             raise ConfigError(f"{key} needs a 'distribution' (one of {list(DISTRIBUTIONS)})")
         unknown = sorted(set(mapping) - {"distribution", "low", "high", "values"})
@@ -162,11 +114,6 @@ class Distribution:
         return {"distribution": self.distribution, "low": self.low, "high": self.high}
 
 
-def _check_support(dist: Distribution, check) -> None:
-    for value in dist.support():
-        check(value)
-
-
 def _default(distribution: str, **kwargs):
     return field(default_factory=lambda: Distribution(distribution, **kwargs))
 
@@ -175,30 +122,12 @@ def _default(distribution: str, **kwargs):
 class RobustnessSettings:
     """The YAML section ``robustness:``: what a perturbed world draws, and how long it runs.
 
-    Attributes
-    ----------
-    link_mass_scale : Distribution
-        Factor [-] applied to each link mass of the real plant (``mechanism:``),
-        one independent draw per link; > 0. The controllers' nominal model keeps
-        its masses: the scaled masses are model error.
-    payload_kg : Distribution
-        Real payload at E [kg], within ``[0, MAX_PAYLOAD_KG]``; the model assumes
-        the file's ``payload_kg``.
-    noise_variance_m2 : Distribution
-        Variance of the Gaussian noise on the measured slider positions [m^2], >= 0.
-    delay_periods : Distribution
-        Loop delay [control periods], an integer >= 0: the force computed at
-        ``t_k`` is applied over ``[t_{k+d}, t_{k+d+1})``.
-    trajectory : Distribution
-        A ``choice`` of trajectory names (default: the paper's, :data:`PAPER_TRAJECTORIES`).
-    speed_scale : Distribution
-        Factor [-] on the trajectory's speed, > 0: the same path in
-        ``duration / speed_scale`` seconds.
-    velocity_source : {'kalman', 'plant'}
-        What velocity the controllers see (the same for every sample).
-    duration_scale : float
-        Share of each (speed-scaled) trajectory that is run, in (0, 1]; below 1
-        only for quick checks (the CLI's ``--duration-scale`` overrides it).
+    ``link_mass_scale`` [-] scales each link mass of the real plant (one draw per link; the model
+    keeps its masses); ``payload_kg`` is the real payload, in ``[0, MAX_PAYLOAD_KG]``;
+    ``noise_variance_m2`` [m^2] the position noise; ``delay_periods`` the loop delay ``d`` >= 0
+    (the force of ``t_k`` applied over ``[t_{k+d}, t_{k+d+1})``); ``speed_scale`` [-] runs the
+    path in ``duration / speed_scale``; ``velocity_source`` is what the controllers see
+    (:data:`VELOCITY_SOURCES`); ``duration_scale`` in (0, 1] the share of each path run.
     """
 
     link_mass_scale: Distribution = _default("uniform", low=0.8, high=1.2)
@@ -211,31 +140,19 @@ class RobustnessSettings:
     duration_scale: float = 1.0
 
     def __post_init__(self):
-        for name, check in (
-            ("link_mass_scale", lambda v: require_positive("robustness.link_mass_scale", v)),
-            ("payload_kg", _payload_check),
-            ("noise_variance_m2", lambda v: require_positive("robustness.noise_variance_m2", v, allow_zero=True)),
-            ("delay_periods", lambda v: require_int("robustness.delay_periods", v, 0)),
-            ("trajectory", _trajectory_check),
-            ("speed_scale", lambda v: require_positive("robustness.speed_scale", v)),
-        ):
+        for name, (kinds, check) in _DRAWN.items():
             dist = getattr(self, name)
             if not isinstance(dist, Distribution):  # the YAML mapping (its errors name the key)
                 dist = Distribution.from_mapping(dist, f"robustness.{name}")
                 object.__setattr__(self, name, dist)
-            expected_kind = {"delay_periods": ("integers", "choice"), "trajectory": ("choice",)}.get(name)
-            if expected_kind and dist.distribution not in expected_kind:
-                raise ConfigError(
-                    f"robustness.{name}.distribution must be one of {list(expected_kind)}, got {dist.distribution!r}"
-                )
-            if name in ("link_mass_scale", "payload_kg", "noise_variance_m2", "speed_scale") \
-                    and dist.distribution == "integers":
-                raise ConfigError(f"robustness.{name}.distribution must be 'uniform' or 'choice', got 'integers'")
-            _check_support(dist, check)
+            if dist.distribution not in kinds:
+                raise ConfigError(f"robustness.{name}.distribution must be one of {list(kinds)}, "
+                                  f"got {dist.distribution!r}")
+            for value in dist.support():
+                check(value)
         if self.velocity_source not in VELOCITY_SOURCES:
-            raise ConfigError(
-                f"robustness.velocity_source must be one of {list(VELOCITY_SOURCES)}, got {self.velocity_source!r}"
-            )
+            raise ConfigError(f"robustness.velocity_source must be one of {list(VELOCITY_SOURCES)}, "
+                              f"got {self.velocity_source!r}")
         scale = require_positive("robustness.duration_scale", self.duration_scale)
         if scale > 1.0:
             raise ConfigError(f"robustness.duration_scale must be in (0, 1], got {scale}")
@@ -257,10 +174,23 @@ def _payload_check(value) -> None:
 
 
 def _trajectory_check(value) -> None:
-    known = trajectory_names()
+    from pantograph_control.core.trajectories import TRAJECTORIES
+
+    known = tuple(TRAJECTORIES)
     if value not in known:
         raise ConfigError(f"robustness.trajectory values must be among {list(known)}, got {value!r}")
 
+
+_FLOATS = ("uniform", "choice")
+#: Each drawn parameter's allowed distributions and the check of each value of its support.
+_DRAWN = {
+    "link_mass_scale": (_FLOATS, lambda v: require_positive("robustness.link_mass_scale", v)),
+    "payload_kg": (_FLOATS, _payload_check),
+    "noise_variance_m2": (_FLOATS, lambda v: require_positive("robustness.noise_variance_m2", v, allow_zero=True)),
+    "delay_periods": (("integers", "choice"), lambda v: require_int("robustness.delay_periods", v, 0)),
+    "trajectory": (("choice",), _trajectory_check),
+    "speed_scale": (_FLOATS, lambda v: require_positive("robustness.speed_scale", v)),
+}
 
 #: The order in which a world's parameters are drawn (changing it changes every world).
 DRAW_ORDER = ("trajectory", "speed_scale", "payload_kg", "noise_variance_m2", "delay_periods", "link_mass_scale")
@@ -268,25 +198,9 @@ DRAW_ORDER = ("trajectory", "speed_scale", "payload_kg", "noise_variance_m2", "d
 
 @dataclass(frozen=True)
 class World:
-    """One perturbed world: everything a sample draws.
+    """One perturbed world: sample ``k``'s draws (units as in :class:`RobustnessSettings`).
 
-    Attributes
-    ----------
-    sample : int
-        Sample index ``k`` (the world is a function of the seed and ``k``).
-    trajectory : str
-    speed_scale : float
-        [-]
-    payload_kg : float
-        Real payload [kg].
-    noise_variance_m2 : float
-        Position-noise variance [m^2].
-    delay_periods : int
-        Loop delay [control periods].
-    link_mass_scale : dict
-        ``{mechanism field: factor}`` [-], one per link of :data:`LINK_MASS_FIELDS`.
-    noise_seed : int
-        Seed of the plant's noise generator.
+    ``link_mass_scale`` is ``{mechanism field: factor}``; ``noise_seed`` seeds the plant's noise.
     """
 
     sample: int
@@ -310,21 +224,11 @@ class World:
 
 def draw_world(settings: RobustnessSettings, seed: int, sample: int) -> World:
     """Sample ``sample`` of the study with ``seed``: its own generator, draws in :data:`DRAW_ORDER`."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
-    if isinstance(sample, bool) or not isinstance(sample, (int, np.integer)) or sample < 0:
-        raise ConfigError(f"sample must be an integer >= 0, got {sample!r}")
+    for name, value in (("seed", seed), ("sample", sample)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
     rng = np.random.default_rng([int(seed), int(sample)])
     drawn = {name: getattr(settings, name).draw(rng) for name in DRAW_ORDER[:-1]}
-    scale = settings.link_mass_scale
-    link = {name: float(scale.draw(rng)) for name in LINK_MASS_FIELDS}
-    return World(
-        sample=int(sample),
-        trajectory=str(drawn["trajectory"]),
-        speed_scale=float(drawn["speed_scale"]),
-        payload_kg=float(drawn["payload_kg"]),
-        noise_variance_m2=float(drawn["noise_variance_m2"]),
-        delay_periods=int(drawn["delay_periods"]),
-        link_mass_scale=link,
-        noise_seed=int(rng.integers(2**31)),
-    )
+    link = {name: float(settings.link_mass_scale.draw(rng)) for name in LINK_MASS_FIELDS}
+    return World(int(sample), str(drawn["trajectory"]), float(drawn["speed_scale"]), float(drawn["payload_kg"]),
+                 float(drawn["noise_variance_m2"]), int(drawn["delay_periods"]), link, int(rng.integers(2**31)))

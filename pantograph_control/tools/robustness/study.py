@@ -1,19 +1,10 @@
 """A robustness study on disk: plan, samples as they finish, resume, final outputs.
 
-The study directory ``DIR`` holds
-
-* ``study.json``: the plan (seed, samples, ``--only``, duration scale, controllers);
-* ``config.yaml``: a copy of the parameter file the study was started with;
-* ``samples.jsonl``: one line per finished sample (its records, one per
-  controller), appended and flushed by this process as each task completes:
-  an interrupted study keeps every finished sample, ``--resume DIR`` runs
-  only the others;
-* ``robustness.json``, ``robustness.md``, ``plots/``: written when every
-  sample is there (:mod:`.outputs`).
-
-Every world is a function of ``(seed, sample)`` (:func:`.sampling.draw_world`),
-and the final file is sorted and free of timings, so a resumed study ends
-with the same ``robustness.json`` as an uninterrupted one.
+The directory holds ``study.json`` (the plan), ``config.yaml`` (a copy of the parameter file),
+``samples.jsonl`` (one line per finished sample, flushed as each task completes, so ``--resume``
+runs only the others) and, once every sample is there, ``robustness.json``, ``robustness.md`` and
+``plots/``. Worlds depend on ``(seed, sample)`` only and the final file is sorted and free of
+timings: a resumed study ends with the same ``robustness.json`` (docs/robustness.md).
 """
 
 from __future__ import annotations
@@ -41,26 +32,14 @@ SAMPLES_FILE = "samples.jsonl"
 RESULT_FILE = "robustness.json"
 REPORT_FILE = "robustness.md"
 
-#: Largest automatic batch [samples per task]: a sample is a few seconds of work, so even one
-#: per task keeps the scheduling overhead far below 5 %; batching only trims the task count.
+#: Largest automatic batch [samples per task]; batching only trims the task count.
 MAX_AUTO_BATCH = 4
 
 
 @dataclass(frozen=True)
 class StudyPlan:
-    """What a study runs (``study.json``).
-
-    Attributes
-    ----------
-    seed : int
-    samples : int
-        Samples ``0 .. samples - 1`` (unless ``only``).
-    only : tuple of int or None
-        Just these sample indices (to rerun some worlds of a seed).
-    duration_scale : float or None
-        Overrides ``robustness.duration_scale`` when set.
-    controllers : tuple of str
-    """
+    """What a study runs (``study.json``): samples ``0 .. samples - 1``, or just those of ``only``;
+    ``duration_scale`` (if set) overrides ``robustness.duration_scale``."""
 
     seed: int
     samples: int
@@ -101,12 +80,7 @@ class StudyPlan:
 
 
 class SampleStore:
-    """The study directory: its plan, its config copy and the finished samples.
-
-    Parameters
-    ----------
-    directory : path
-    """
+    """The study directory: its plan, its config copy and the finished samples."""
 
     def __init__(self, directory):
         self.directory = Path(directory)
@@ -215,22 +189,9 @@ def auto_batch_size(missing: int, slots: int) -> int:
 class StudyRun:
     """What one invocation did (for the CLI and the bench; none of it is in robustness.json).
 
-    Attributes
-    ----------
-    directory : Path
-    ran, total : int
-        Samples run now, samples in the study.
-    tasks : int
-    wall_s : float
-        Wall-clock time of the tasks [s].
-    compute_s : float
-        Sum of the tasks' own wall time [s]; ``1 - compute_s / (wall_s * slots)`` is the share
-        of the slots' time not spent in tasks (scheduling, transfer, idle tail).
-    cpu_s : float
-        Sum of the tasks' CPU time [s] (the cost on one core, independent of the machine's load).
-    slots : int
-    complete : bool
-        Whether every sample is there (and the outputs were written).
+    ``ran`` of ``total`` samples in ``tasks`` tasks; ``wall_s`` [s] of the tasks, ``compute_s``
+    [s] the sum of their own wall times (``1 - compute_s / (wall_s * slots)``: the slots' time
+    spent elsewhere), ``cpu_s`` [s] their CPU time; ``complete``: every sample is there.
     """
 
     directory: Path
@@ -262,20 +223,11 @@ def _open(store: SampleStore, plan: StudyPlan | None, config_path, resume: bool)
 
 def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=None, resume: bool = False,
               batch_size: int | None = None, progress: bool = True, plots: bool = True) -> StudyRun:
-    """Run (or ``resume``) the study in ``directory`` on ``backend``, then write its outputs.
+    """Run (or ``resume``) the study in ``directory`` on ``backend`` (LocalPool or DaskCluster), then
+    write its outputs.
 
-    Parameters
-    ----------
-    directory : path
-    backend : LocalPool or DaskCluster
-    plan : StudyPlan
-        For a new study (ignored with ``resume``: the directory's plan is used).
-    config_path : path, optional
-        Parameter YAML of a new study (default: the package's).
-    resume : bool
-        Complete the study already in ``directory``.
-    batch_size : int, optional
-        Samples per task (default: :func:`auto_batch_size`).
+    ``plan`` and ``config_path`` (default: the package's) start a new study; ``resume`` takes the
+    directory's. ``batch_size``: samples per task (default: :func:`auto_batch_size`).
 
     Raises
     ------

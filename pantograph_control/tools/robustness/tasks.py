@@ -1,14 +1,9 @@
 """One perturbed world run by every controller: the unit of work of the robustness study.
 
-A task is a batch of samples (:func:`run_batch`); a sample runs each controller on the same
-perturbed world (paired comparison): :func:`pantograph_control.core.closed_loop.run_closed_loop`
-on a fresh PyBullet :class:`pantograph_sim.plant.Plant` whose link masses, payload, noise and loop
-delay are the world's, along the world's speed-scaled trajectory. The controllers keep the nominal
-model of the file (:func:`~pantograph_control.core.composition.build_control_stack`): the
-perturbation is model error they do not know about.
-
-A task is a pure function of its inputs: the same :class:`StudySpec` and samples give bit for bit
-the same records in any process, on any host.
+A task is a batch of samples (:func:`run_batch`); each sample runs every controller on the same
+world (paired comparison) through ``build_control_stack`` and ``run_closed_loop``, on a PyBullet
+plant with the world's link masses, payload, noise and delay: the controllers keep the file's
+nominal model. A task is a pure function of its inputs, bit for bit in any process.
 """
 
 from __future__ import annotations
@@ -29,18 +24,7 @@ __all__ = ["StudySpec", "BatchResult", "run_world", "failed_record", "run_batch"
 class StudySpec:
     """Everything a task needs, shipped whole to the workers (no file is read there).
 
-    Attributes
-    ----------
-    settings : pantograph_control.core.settings.Settings
-        The project settings (nominal model, gains, rates, plant).
-    robustness : RobustnessSettings
-        The distributions.
-    seed : int
-        The study's seed.
-    controllers : tuple of str
-        The controllers every world is run with, in record order.
-    duration_scale : float
-        Share of each scaled trajectory that is run, in (0, 1].
+    ``controllers`` in record order; ``duration_scale``: share of each scaled trajectory run, in (0, 1].
     """
 
     settings: object
@@ -52,19 +36,12 @@ class StudySpec:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """What a task returns: per sample, its records (one per controller); its wall and CPU time [s].
-
-    The CPU time is the task thread's own (``time.thread_time``): what the work costs on one
-    core, whatever else loads the machine.
-    """
+    """What a task returns: per sample, its records (one per controller); its wall and its thread's
+    CPU time [s] (the cost on one core, whatever else loads the machine)."""
 
     samples: tuple  # ((sample, [record, ...]), ...)
     compute_s: float
     cpu_s: float
-
-
-def _status_of(failure: str) -> str:
-    return "workspace_left" if "workspace" in failure.lower() else "diverged"
 
 
 def _number(value) -> float | None:
@@ -80,12 +57,8 @@ def run_world(spec: StudySpec, world: World, controller_name: str) -> dict:
         reason = traceback.format_exception_only(type(exc), exc)[-1].strip()
         return failed_record(world, controller_name, "workspace_left" if "WorkspaceError" in reason else "error",
                              reason)
-    return {
-        "sample": world.sample,
-        "controller": controller_name,
-        **world.parameters(),
-        "status": _status_of(failure) if failure else "ok",
-        "reason": failure or "",
+    status = ("workspace_left" if "workspace" in failure.lower() else "diverged") if failure else "ok"
+    return failed_record(world, controller_name, status, failure or "") | {
         "max_ee_error_m": _number(metrics.max_error_m),
         "rms_ee_error_m": _number(metrics.rms_error_m),
         "peak_force_N": [_number(v) for v in metrics.peak_force_N],

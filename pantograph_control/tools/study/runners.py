@@ -39,29 +39,31 @@ class RunOutput:
     series: dict = field(default_factory=dict)  # t_s, ee_desired_m, ee_actual_m, force_N (numpy)
 
 
+def _case_fields(case: Case, backend: str) -> dict:
+    """The record's fields that ``case`` and the backend set, whatever the run gave."""
+    return dict(run_id=case.run_id, controller=case.controller, trajectory=case.trajectory,
+                payload_kg=float(case.payload_kg), noise=case.noise_variance_m2 > 0,
+                noise_variance_m2=float(case.noise_variance_m2), velocity_source=case.velocity_source,
+                payload_estimation=case.payload_estimation, backend=backend, start=START_DESCRIPTION,
+                paper_max_ee_error_m=None, noise_seed=case.noise_seed, cell_id=case.cell_id, command=case.command,
+                payload_change=None if case.payload_change_s is None else {"at_s": float(case.payload_change_s),
+                                                                           "before_kg": 0.0})
+
+
 def record_from_series(case: Case, series: dict, *, backend: str, status: str, message: str,
-                        gains: dict, wall_time_s: float, force_limit_N, period_s: float,
-                        gains_source: str = "") -> RunRecord:
+                       gains: dict, wall_time_s: float, force_limit_N, period_s: float,
+                       gains_source: str = "") -> RunRecord:
     """Measure the series with the core's definitions (shared by every backend and the report).
 
-    ``period_s`` is the control period [s] of the series' samples (the force rate's step);
-    ``gains_source`` the file(s) the gains came from (:meth:`StudySettings.gains_source`).
+    ``period_s``: the control period of the samples [s]; ``gains_source``: the file(s) the gains
+    came from (:meth:`StudySettings.gains_source`).
     """
     t = np.asarray(series["t_s"], dtype=float)
-    keep = t >= 0.0  # a settle pre-roll (t < 0) is not part of the run
     m = compute_metrics(t, series["ee_actual_m"], series["ee_desired_m"], series["force_N"], period_s,
                         force_limit_N, start_window_s=TRANSIENT_S)
-    t = t[keep]
+    t = t[t >= 0.0]  # a settle pre-roll (t < 0) is not part of the run
     return RunRecord(
-        run_id=case.run_id,
-        controller=case.controller,
-        trajectory=case.trajectory,
-        payload_kg=float(case.payload_kg),
-        noise=case.noise_variance_m2 > 0,
-        noise_variance_m2=float(case.noise_variance_m2),
-        velocity_source=case.velocity_source,
-        payload_estimation=case.payload_estimation,
-        backend=backend,
+        **_case_fields(case, backend),
         status=status,
         message=message,
         max_ee_error_m=m.max_error_m,
@@ -71,39 +73,23 @@ def record_from_series(case: Case, series: dict, *, backend: str, status: str, m
         transient={"window_s": TRANSIENT_S, "max_ee_error_m": m.start_max_error_m},
         steady={"max_ee_error_m": m.steady_max_error_m, "rms_ee_error_m": m.steady_rms_error_m},
         chatter={"force_rate_rms_N_s": m.rms_force_rate_N_s.tolist(), "saturation_share": m.saturation_fraction},
-        start=START_DESCRIPTION,
         gains=gains,
-        paper_max_ee_error_m=None,
         duration_s=float(t[-1] - t[0]),
         wall_time_s=float(wall_time_s),
         gains_file=gains_source,
-        payload_change=_payload_change(case),
-        noise_seed=case.noise_seed,
-        cell_id=case.cell_id,
-        command=case.command,
     )
-
-
-def _payload_change(case: Case) -> dict | None:
-    """The record's ``payload_change`` of ``case``."""
-    return None if case.payload_change_s is None else {"at_s": float(case.payload_change_s), "before_kg": 0.0}
 
 
 def error_record(case: Case, message: str, backend: str) -> RunRecord:
     """A record for a run that produced nothing (an exception)."""
     nan3 = [math.nan] * 3
     return RunRecord(
-        run_id=case.run_id, controller=case.controller, trajectory=case.trajectory,
-        payload_kg=float(case.payload_kg), noise=case.noise_variance_m2 > 0,
-        noise_variance_m2=float(case.noise_variance_m2), velocity_source=case.velocity_source,
-        payload_estimation=case.payload_estimation, backend=backend, status="error", message=message,
+        **_case_fields(case, backend), status="error", message=message,
         max_ee_error_m=math.nan, rms_ee_error_m=math.nan, max_ee_error_axis_m=nan3, peak_force_N=nan3,
         transient={"window_s": TRANSIENT_S, "max_ee_error_m": math.nan},
         steady={"max_ee_error_m": math.nan, "rms_ee_error_m": math.nan},
         chatter={"force_rate_rms_N_s": nan3, "saturation_share": math.nan},
-        start=START_DESCRIPTION, gains={}, paper_max_ee_error_m=None,
-        duration_s=math.nan, wall_time_s=math.nan, gains_file="", payload_change=_payload_change(case),
-        noise_seed=case.noise_seed, cell_id=case.cell_id, command=case.command,
+        gains={}, duration_s=math.nan, wall_time_s=math.nan, gains_file="",
     )
 
 
@@ -111,18 +97,9 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
 class StudySettings:
     """The study's parameter file, loaded once: alone, and with each gains overlay after it.
 
-    Picklable: it goes to the worker processes whole, and no file is read there.
-
-    Attributes
-    ----------
-    config_file : Path
-        The parameter file (given to the nodes and copied beside a bag, never read again).
-    label : str
-        Its name in ``results.json`` (``config/pantograph.yaml`` for the package's).
-    layered : dict
-        ``{gains_file(case): Settings}``; key None: the file alone.
-    overlay_files : dict
-        ``{gains_file(case): Path}`` of each overlay.
+    Picklable: it goes to the workers whole. ``config_file`` is given to the nodes and copied
+    beside a bag, never read again; ``label`` names it in ``results.json``; ``layered`` is
+    ``{gains_file(case): Settings}`` (key None: the file alone), ``overlay_files`` their paths.
     """
 
     config_file: Path
@@ -145,11 +122,8 @@ class StudySettings:
 
 
 def load_study_settings(config_path=None) -> StudySettings:
-    """Load ``config_path`` (default: the package's) alone and under each gains overlay of the plan.
-
-    The overlays (:data:`~pantograph_control.tools.study.plan.NOISE_FREE_GAINS`, generated by the
-    tuning procedure) hold ``controller:`` gains only, layered as a second ``--params-file``.
-    """
+    """Load ``config_path`` (default: the package's) alone and under each gains overlay of the plan
+    (:data:`~pantograph_control.tools.study.plan.NOISE_FREE_GAINS`, layered as a second ``--params-file``)."""
     from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
     from pantograph_control.core.settings import load_settings
 
@@ -163,14 +137,8 @@ def load_study_settings(config_path=None) -> StudySettings:
 def simulate_case(case: Case, study: StudySettings | None = None, *, duration_s: float | None = None) -> RunOutput:
     """Run ``case`` in-process: ``run_closed_loop`` on the PyBullet plant.
 
-    Parameters
-    ----------
-    case : Case
-    study : StudySettings, optional
-        The study's settings (default: the package's file, :func:`load_study_settings`).
-    duration_s : float, optional
-        Stop after this simulated time [s] (default: the trajectory's end; a commanded motion's: its
-        end plus :data:`~pantograph_control.tools.study.commanded.TAIL_S`), for quick checks.
+    ``study`` defaults to :func:`load_study_settings`; ``duration_s`` [s] stops early (default: the
+    trajectory's end; a commanded motion's end plus its tail).
     """
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
@@ -196,7 +164,10 @@ def simulate_case(case: Case, study: StudySettings | None = None, *, duration_s:
     else:  # the commanded trajectory with the case's command accepted at t = 0
         trajectory, motion_s = commanded_motion(settings, case.command)
         duration_s = motion_s if duration_s is None else duration_s
-    plant_settings = _plant_settings(settings.plant or PlantSettings(), case)
+    noise = {"noise_variance_m2": float(case.noise_variance_m2)}
+    if case.noise_seed is not None:
+        noise["noise_seed"] = int(case.noise_seed)
+    plant_settings = dataclasses.replace(settings.plant or PlantSettings(), **noise)
     wall0 = time.perf_counter()
     initial_payload_kg = case.payload_kg if case.payload_change_s is None else 0.0
     with Plant(settings, plant=plant_settings, payload_kg=initial_payload_kg) as pybullet_plant:
@@ -217,14 +188,6 @@ def simulate_case(case: Case, study: StudySettings | None = None, *, duration_s:
         gains_source=study.gains_source(case),
     )
     return RunOutput(record, series)
-
-
-def _plant_settings(plant_settings, case: Case):
-    """The plant section ``case`` runs with: its noise variance and, if set, its noise seed."""
-    changes = {"noise_variance_m2": float(case.noise_variance_m2)}
-    if case.noise_seed is not None:
-        changes["noise_seed"] = int(case.noise_seed)
-    return dataclasses.replace(plant_settings, **changes)
 
 
 def _guarded(runner: Callable[..., RunOutput], case: Case, study: StudySettings, backend: str) -> RunOutput:
