@@ -4,18 +4,13 @@ Run (from the repository root, venv active)::
 
     python bench/bench_hot_path.py [--duration 5] [--ticks 4000] [--no-ros]
 
-1. Without ROS, in this process (thread CPU time): ``ControlLoop.step`` for each controller and
-   velocity source (config/pantograph.yaml + config/realtime_composed.yaml, sine_2, the real-time
-   window layout), and the 20 Hz side jobs of the composed process: the trajectory node's window
-   (``SetpointStream.window``), the controller's screen (``ControlLoop.screen``, outside the plant's
-   lock) and merge (``ControlLoop.add_window``, under it).
-2. With ROS: bench/_hot_path_profile.py's ``hot_path_profile``, the composed process's hops per tick
-   and its side jobs (diagnostics, collections, parameter builds), wall and thread CPU.
+1. Without ROS (thread CPU): ``ControlLoop.step`` per controller and velocity source (the
+   composed real-time configuration, sine_2), and the composed process's 20 Hz side jobs
+   (``SetpointStream.window``, ``ControlLoop.screen``, ``ControlLoop.add_window``).
+2. With ROS: bench/_hot_path_profile.py's ``hot_path_profile`` of the composed process.
 
-Every figure is also given in nominal ID calls: the median time of
-``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` measured in this run (the unit of
-issue 17's budgets: at most 35 calls for the whole tick, 0.2 ms for any side job). Writes
-``bench/results/hot_path.json``.
+The unit is the nominal ID call timed in this run (issue 17's budgets: 35 calls a tick, 0.2 ms
+for any side job). Writes ``bench/results/hot_path.json``.
 """
 
 from __future__ import annotations

@@ -1,20 +1,13 @@
 """Cost of the PyBullet plant per control period (docs/real_plant.md, "Speed").
 
-A 1 kHz control loop (a PD on slider positions with constant gravity
-feed-forward, standing in for the controller) holds the plant while it tracks
-a 20 rad/s slider sine with 4 kg; per period the plant does what the real-time
-plant loop asks of it: ``measure``, ``step``, ``end_effector``. For each
-physics rate (``--substeps`` per 1 ms period) and solver setting (``--solver``,
-default the config's, the real-time overlays' and 20 iterations) it prints the thread CPU time
-per period of the plant's calls, split into the PyBullet stepping and the Python
-around it (the same calls with ``stepSimulation`` a no-op), in microseconds and in nominal inverse-dynamics calls
-(``NominalPlant.inverse_dynamics(list, list, list, out=buf)``, median, timed in
-the same run: a machine-independent unit), the loop-closure gap at the end
-and the largest end-effector difference from the first solver setting of the
-same rate. Best of ``--repeat`` interleaved runs by CPU
-time (the machine is shared). ``--baseline REV`` also times the plant of git
-revision REV (loaded from ``git show``) with the first solver setting: the
-before/after of a change. Writes bench/results/plant.json.
+A 1 kHz PD with gravity feed-forward holds the plant on a 20 rad/s slider sine with 4 kg; per
+period the plant does what the real-time plant loop asks (``measure``, ``step``,
+``end_effector``). For each physics rate (``--substeps``) and solver setting (``--solver``) it
+prints the thread CPU per period, split into PyBullet's stepping and the Python around it, in us
+and in nominal inverse-dynamics calls timed in the same run, the loop-closure gap at the end and
+the largest end-effector difference from the rate's first solver setting. Best of ``--repeat``
+interleaved runs; ``--baseline REV`` also times the plant of git revision REV. Writes
+bench/results/plant.json.
 
 Usage: python bench/bench_plant.py [--seconds 1.5] [--substeps 1 2] [--repeat 3]
        [--solver 50,5,1e-9 50,5,1e-7 ...] [--baseline 041ff8f]

@@ -1,22 +1,12 @@
 """Cost of the plant node's stepping path, with and without the live view, and of a payload change.
 
-In one process, no DDS peers: a lockstep ``PlantNode`` is driven by calling its
-force-command callback with the answer to each state it published (what the
-executor does), so the figure is the node's own work per step: parse, the
-:class:`~pantograph_sim.plant_loop.PlantLoop` rules, ``Plant.step`` and building and
-publishing ``joint_states``, ``end_effector``, ``/clock`` and (30 Hz) ``markers``.
-The CPU time includes the bench's own PD (a few us) that makes the command.
-Cases run interleaved, best of ``--repeat`` by CPU time (the machine is shared).
-
-The payload change is ``set_parameters(payload_kg)`` on a node whose start point is
-the trajectory's (``initial_position_m`` all zeros), against the baseline in the same
-run: the same validation with the start point rebuilt from the trajectory (what every
-change did before the start point was computed once).
-
-The real-time case runs the plant node alone on its timer (no controller, so braked)
-for ``--realtime-seconds`` at 1 and 2 kHz physics and compares the steps taken with
-the periods elapsed (``behind`` = elapsed - steps - dropped: 0 or 1 when the
-deadline clock holds), with the late-tick counters.
+In one process, no DDS peers: a lockstep ``PlantNode`` is driven by calling its force-command
+callback with the answer to each state it published, so the figure is the node's own work per
+step (the bench's PD included, a few us). Cases run interleaved, best of ``--repeat``. The
+payload change is ``set_parameters(payload_kg)``, against the start point rebuilt from the
+trajectory in the same run. The real-time case runs the plant node alone on its timer for
+``--realtime-seconds`` at 1 and 2 kHz physics: steps taken against periods elapsed (``behind``:
+0 or 1 when the deadline clock holds) and the late-tick counters.
 
 Usage: python bench/bench_plant_node.py [--steps 3000] [--repeat 3] [--realtime-seconds 5] [--out PATH]
 Writes bench/results/plant_node.json, with the nominal inverse-dynamics call of the run.

@@ -4,37 +4,25 @@ Run (from the repository root, venv active)::
 
     python bench/bench_realtime.py --duration 10
 
-All in one run, so that every figure sees the same machine load: a plain rclpy timer at the
-control rate (``--baseline`` seconds), a JointState ping-pong to an echo process (one way: half
-the round trip), then the three nodes in ``clock_mode: realtime``, ``--duration`` seconds from the
-start of the motion, once per variant (``--variants``, :data:`VARIANTS`):
-
-* ``before``: SingleThreadedExecutor, the controller on its own 1 kHz timer, 4 messages per tick,
-  lockstep gains; ``state``: commands computed at each state's arrival, monitoring decimated 10x;
-* ``realtime_single``: config/realtime.yaml (the delay-robust gains), SingleThreadedExecutor;
-  ``realtime``: the same on the default executor, i.e. what ships;
-* ``composed``: the three nodes in one process on one EventsExecutor (``pantograph_composed``);
-* ``realtime_fifo``, ``composed_fifo`` (opt-in): with config/realtime_scheduling.yaml (SCHED_FIFO,
-  locked memory: granted to root or an rtprio/memlock limit).
-
-``--hog N`` runs N busy loops beside everything, then stops them and measures ``--recovery``
-seconds more (``recovery_after_hog``); ``--profile`` adds ``hot_path_profile`` (each hop of the
-loop, in this process). This process subscribes to ``force_command`` (its stamps give the loop
-period and the missed ticks, its arrival the state-to-command latency), ``joint_states`` and
-``tracking_error``; the nodes' diagnostics give the hops they see. ``nominal_id_call_us`` (timed at
-the start, under ``--hog`` too) is the unit of ``cpu_per_tick_id_calls``: each node process's CPU
-per control period. Writes ``bench/results/realtime.json``; figures depend on the machine's load.
+All in one run, on one machine load: a plain rclpy timer at the control rate (``--baseline`` s), a
+JointState ping-pong to an echo process (one way: half the round trip), then the three nodes in
+``clock_mode: realtime`` for ``--duration`` s of motion, once per variant of :data:`VARIANTS`
+(``--variants``). ``--hog N`` runs N busy loops beside everything, then measures ``--recovery`` s
+after they stop; ``--profile`` times each hop of the loop in this process. This process's
+subscriptions give the period, the missed ticks and the latency; ``nominal_id_call_us`` (timed at
+the start) is the unit of ``cpu_per_tick_id_calls``. docs/reliability.md reads the figures.
+Writes ``bench/results/realtime.json``.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -43,6 +31,9 @@ from _hot_path_profile import hot_path_profile, print_hot_path
 from _ros_baselines import Hogs, baseline_ping_pong, baseline_timer, executor_overhead, period_stats, stats_ms
 
 SINGLE = {"PANTOGRAPH_EXECUTOR": "single"}
+#: ``before``: the controller on its own timer, lockstep gains; ``state``: commands at each state's
+#: arrival; ``realtime*``: config/realtime.yaml (what ships: the default executor); ``composed``: one
+#: process, one EventsExecutor; ``*_fifo`` (opt-in): SCHED_FIFO and locked memory (root or rtprio).
 VARIANTS = {
     "before": {"realtime.trigger": "timer", "monitor_decimation": 1, "_env": SINGLE},
     "state": {"realtime.trigger": "state", "monitor_decimation": 10, "_env": SINGLE},
@@ -71,10 +62,8 @@ def _recovery(arrivals_ns, stop_ns: int, period_ns: int, window_s: float = 0.1) 
 
 class _Listener:
     """This process's view of the loop: ``commands`` (state stamp, arrival here) [ns], ``states`` (arrival -
-    stamp) [ns], tracking ``errors``, the nodes' ``diagnostics`` and their figures while ``measuring``.
-
-    On the EventsExecutor: the SingleThreadedExecutor's overhead would take CPU from the nodes measured.
-    """
+    stamp) [ns], tracking ``errors``, the nodes' ``diagnostics`` and their figures while ``measuring``
+    (on the EventsExecutor, the lightest)."""
 
     def __init__(self):
         import rclpy
@@ -163,21 +152,6 @@ def _start_nodes(group, config: Path, trajectory: str, controller: str, variant:
             group.start(name, config, parameters)
 
 
-@contextlib.contextmanager
-def _environment(values: dict):
-    """``os.environ`` updated with ``values`` inside the block, restored after it."""
-    saved = {k: os.environ.get(k) for k in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def _measure(listener: _Listener, group, hogs: Hogs, duration_s: float, recovery_s: float,
              start_delay_s: float) -> dict:
     """Wait for the loop to close and the motion to start, measure for ``duration_s``, then the recovery."""
@@ -216,7 +190,7 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     log_dir = Path(tempfile.mkdtemp(prefix="bench_realtime_"))  # the nodes' output, if needed
     group = NodeProcesses(domain_id(), log_dir, transport)
     start_delay_s = 1.0
-    with _environment(variant.get("_env", {})):
+    with mock.patch.dict(os.environ, variant.get("_env", {})):
         hogs = Hogs(hog)
         try:
             _start_nodes(group, config, trajectory, controller, variant, start_delay_s)

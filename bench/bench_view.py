@@ -4,35 +4,17 @@ Run (from the repository root, venv active)::
 
     python bench/bench_view.py --duration 10
 
-All in one run, so that every figure sees the same machine load (the load average is saved;
-on a shared machine the loop's figures move between runs by more than the view's share):
+All in one run, on one machine load (saved; docs/view.md, "Cost", gives the figures):
 
-1. In this process, thread CPU time per call: a scene (``SceneBuilder.scene`` of consecutive
-   ``MechanismFrame`` of a moving arm with 2 s trails, and its protobuf encoding), one series
-   sample (``error_sample`` and its JSON), and the nominal ``inverse_dynamics(list, out=buf)`` call; the costs are also
-   given in inverse-dynamics calls (machine-independent).
-2. The view node's input path driven in this process with 1 s of serialized 1 kHz
-   ``answered_state`` and ``tracking_error`` messages (``ViewNode.offer``, as its thread hands
-   on what it takes; no DDS): thread CPU per simulated second, i.e. the share of a core the
-   view's own work takes in a real-time run, and in ID calls per state.
-3. Lockstep, the three nodes and the view as processes: the view process's CPU seconds per
-   simulated second (the plant's ``sim_time_s``) and per wall second, DDS and the executor
-   included. Part of the view's cost is per wall second (its input thread wakes
-   ``view.series_hz`` times a second, the server, the executor's spin), part per message; a
-   lockstep run slower than real time (a loaded machine) inflates the first figure.
-4. The view process fed by this process alone: ``answered_state`` and ``tracking_error``
-   published at 1 kHz of wall time (stamped on the control grid at wall time; what a lockstep run at the
-   speed of real time sends, ``monitor_decimation: 1``) and at 100 Hz (what the real-time nodes
-   send with config/realtime.yaml's ``monitor_decimation: 10``), no other node: the view's CPU
-   per wall second at those input rates, whether or not the machine lets a real-time loop close.
-   With ``--before DIR`` (another source tree, e.g. the commit before a change), that tree's
-   view too, fed as the real-time nodes fed it there (``joint_states`` at 1 kHz, ``tracking_error``
-   at 100 Hz): the before and after of one run, on one machine load.
-5. The three nodes in real time (``bench_realtime.realtime_system``, variant ``realtime``,
-   what ``pantograph_launch`` starts) with the view off, then with ``pantograph_view``
-   running beside them (scene at 30 Hz, series at 50 Hz: config/pantograph.yaml): the loop's period, unanswered
-   states and latency both times, and the view process's CPU (``/proc/<pid>/stat``) over
-   1 s windows while the nodes run, as a share of one core (target: <= 5 %).
+1. in this process, thread CPU of a scene (built and protobuf-encoded) and of a series sample, also
+   in nominal ``inverse_dynamics(list, out=buf)`` calls timed here;
+2. the view node's input path fed 1 s of serialized 1 kHz states and errors (``ViewNode.offer``,
+   no DDS): CPU per simulated second and ID calls per state;
+3. the view process beside the three lockstep nodes: CPU per simulated and per wall second;
+4. the view process fed by this process alone at 1 kHz and at 100 Hz (``--before DIR``: that
+   tree's view too, fed as the real-time nodes fed it there);
+5. the three real-time nodes (``bench_realtime.realtime_system``, variant ``realtime``) with the
+   view off, then on: the loop's figures both times and the view's CPU share (target <= 5 %).
 
 Writes ``bench/results/view.json``.
 """

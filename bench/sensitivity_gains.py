@@ -1,30 +1,16 @@
 """Sensitivity of the tracking error to the gain level, and the noise case (docs/tuning.md).
 
-Sensitivity table: max end-effector error on ``sine_20`` (start on the trajectory,
-1 kHz, no noise, measured velocity), payload 0 and 4 kg on the robot and unknown
-to the controllers' model, for the shipped design and its poles scaled by
-``s`` = 0.5 / 1 / 2: ``choi_gains(TUNED_EFFECTIVE_MASS_KG, s p, s w, gamma)``
-(NRIC's internal loop at ``s w``), i.e. ``Kd`` x s, ``Kp`` x s, ``Ki`` x s^2.
-Plants: the nominal lumped model (RK4, ``rates.physics_substeps``) and the
-PyBullet mechanism ``pantograph_sim.plant.Plant``. Per scale the linear figures
-of the tuning procedure are also given: the gain margin of bound (b) with the
-model-based observer and with the old desired-acceleration hint, and the RMS
-noise force of bound (d) (model-based observer in the loop).
-
-Noise case: FFOPID and IPID, ``sine_20``, 4 kg unmodelled, position noise
-``sigma = sqrt(estimator.position_noise_variance_m2)`` on the nominal plant,
-velocity from the true plant velocity (``measured``), backward differencing
-(``difference``) or the Kalman model-based observer (``kalman``, built as every
-loop builds it: ``make_estimator(settings, rate, model=NominalPlant)``, fed the
-applied force by ``control_step.TrackingStep``): max error, share of samples
-with an actuator at its limit, RMS df/dt.
-
-All runs go through ``pantograph_control.core.closed_loop.run_closed_loop``.
-Writes bench/results/sensitivity_gains.json, with the nominal inverse-dynamics call of the run.
+Sensitivity: max end-effector error on ``sine_20`` (1 kHz, no noise, measured velocity), 0 and 4 kg
+unknown to the model, for the shipped design with its poles scaled by ``s`` = 0.5 / 1 / 2
+(``choi_gains(TUNED_EFFECTIVE_MASS_KG, s p, s w, gamma)``), on the nominal and the PyBullet plant,
+with the tuning procedure's bound (b) margin and bound (d) noise force per scale. Noise case:
+FFOPID and IPID, ``sine_20``, 4 kg, position noise of ``estimator.position_noise_variance_m2``,
+velocity ``measured``, ``difference`` or ``kalman``: max error, saturated share, RMS df/dt. All
+through ``run_closed_loop``. Writes bench/results/sensitivity_gains.json, with the nominal
+inverse-dynamics call of the run.
 
 Usage: python bench/sensitivity_gains.py [--plants nominal pybullet] [--no-noise]
        [--noise-scales 1 2] [--out PATH]
-(about 20 s on one core: 6 s nominal, 10 s PyBullet, 2 s per noise scale)
 """
 
 from __future__ import annotations

@@ -1,20 +1,12 @@
 """Slider forces of the PyBullet plant against the nominal lumped plant (issue 3; docs/real_plant.md).
 
-The PyBullet plant tracks the config's ``sine_20`` trajectory (max 20 rad/s,
-the paper's Fig. 5 test) closely, driven by the nominal inverse dynamics along
-the reference plus a stiff PD. On the motion PyBullet actually made, the force
-each model needs is evaluated per control period ``[t_k, t_k+1]`` (force held):
-at the midpoint state, with the period's mean acceleration ``(qd_k+1 - qd_k)/T``:
-
-* ``nominal``: ``NominalPlant.inverse_dynamics`` (the controllers' model, Table 1
-  masses or ``nominal.mass_source``), with the payload it is told;
-* ``independent``: the rigid-body model of ``bench/check_plant_dynamics.py``
-  (every link's mass and inertia, no PyBullet), with Coriolis terms from
-  finite differences of M(q) (every 5th period, it is slow).
-
-Printed per payload and axis: RMS and peak force, RMS/peak difference
-PyBullet - nominal and PyBullet - independent, and the nominal inverse-dynamics call of
-the run. Writes bench/results/plant_vs_nominal.json (``--out``).
+The PyBullet plant tracks ``sine_20`` driven by the nominal inverse dynamics plus a stiff PD. On
+the motion it made, the force each model needs per control period (force held: midpoint state,
+mean acceleration) is evaluated by ``nominal`` (``NominalPlant.inverse_dynamics``, with the
+payload it is told) and ``independent`` (the rigid-body model of bench/check_plant_dynamics.py,
+Coriolis by finite differences, every 5th period). Printed per payload and axis: RMS and peak
+force and their differences, with the nominal inverse-dynamics call of the run. Writes
+bench/results/plant_vs_nominal.json (``--out``).
 
 Usage: python bench/study_plant_vs_nominal.py [--payload 0.0 4.0] [--mass-source table1|mechanism]
 """

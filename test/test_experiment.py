@@ -253,9 +253,9 @@ def test_node_parameters_of_a_case():
     assert ex.node_parameters(ex.Case("ffopid", "sine_2", 4.0))["controller"][
         "controller.payload_estimation.enabled"] == "false"
     with pytest.raises(ValueError, match="in-process only"):
-        nodes.nodes_runner(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True, payload_change_s=2.0))
+        nodes.run_through_nodes(ex.Case("ffopid", "sine_2", 4.0, payload_estimation=True, payload_change_s=2.0))
     with pytest.raises(ValueError, match="commanded motions run in-process only"):
-        nodes.nodes_runner(ex.Case("ffopid", "commanded", 0.0, command="goal_0.1m"))
+        nodes.run_through_nodes(ex.Case("ffopid", "commanded", 0.0, command="goal_0.1m"))
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman"))["controller"]["estimator.type"] \
         == ex.OBSERVER_TYPE
     assert ex.node_parameters(ex.Case("nric", "sine_20", 0.0, 1e-9, "kalman", noise_seed=7))["plant"][

@@ -1,16 +1,13 @@
 """In-process loop with an artificial delay: every controller's tracking with lockstep and real-time gains.
 
 The real-time loop applies the force computed from the state stamped ``t_k`` over
-``[t_{k+d-1}, t_{k+d}]`` (``d`` = loop delay in control periods, ``d = 1``: lockstep, the
-zero-order hold only; see :func:`pantograph_control.tools.tuning.coupled_loop` and
-:func:`pantograph_control.tools.tuning.delay_periods_from_latency`). :class:`~pantograph_control.core.perturbations.DelayedPlant` reproduces
-that on the in-process PyBullet plant, so the effect of the delay on each controller is measured
-without the middleware and without the machine's load:
+``[t_{k+d-1}, t_{k+d}]`` (``d``: loop delay [control periods], 1: lockstep);
+:class:`~pantograph_control.core.perturbations.DelayedPlant` reproduces that on the PyBullet plant,
+without the middleware and the machine's load:
 
 ``python -m pantograph_control.tools.delay_study --overlay config/realtime.yaml --out bench/results/delay_study.json``
 
-prints a markdown table (docs/controllers.md, "Real time: delay-aware gains") of the max end-effector
-error per controller, trajectory, payload, gains and delay.
+prints the markdown table of docs/controllers.md ("Real time: delay-aware gains").
 """
 
 from __future__ import annotations
@@ -44,12 +41,8 @@ class DelayRun:
 
 def run_delayed(settings, controller: str, trajectory: str, payload_kg: float, delay_periods: int,
                 duration_s: float | None = None) -> tuple[float, str]:
-    """Max end-effector error [m] of ``controller`` on the PyBullet plant with a loop delay ``d``.
-
-    The controller's gains and model come from ``settings`` (the model assumes ``settings.payload_kg``,
-    the plant carries ``payload_kg``); the velocity is the plant's (the study's ``velocity_source``).
-    Returns ``(max error, '')`` or ``(nan, reason)`` when the run failed (e.g. left the workspace).
-    """
+    """Max end-effector error [m] of ``controller`` on the PyBullet plant carrying ``payload_kg`` with a loop
+    delay ``d``, the plant's velocity fed back; ``(max error, '')`` or ``(nan, reason)`` if the run failed."""
     from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
@@ -76,10 +69,8 @@ def run_with_unanswered_states(settings, controller: str, trajectory: str, skip_
                                duration_s: float | None = None, substeps: int = 2) -> float:
     """Max end-effector error [m] when the controller answers no state at every ``skip_every``-th tick.
 
-    The real-time loop's missed ticks (``controller_period_from_command_stamps.missed_fraction`` of
-    bench_realtime.py): the nominal plant steps every period with the newest force held, the
-    controller is updated with ``t`` = the state's time at the other ticks (as the controller node
-    is, from the state's stamp), so one update in ``skip_every`` spans two periods.
+    The real-time loop's missed ticks: the nominal plant steps every period with the newest force
+    held, so one controller update in ``skip_every`` spans two periods.
     """
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.composition import build_control_stack

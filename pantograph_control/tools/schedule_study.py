@@ -1,12 +1,10 @@
 """In-process check of the delay's gain schedule: a loop delay that grows mid-run, with and without it.
 
-The controller node's own path, without the middleware: :class:`~pantograph_control.core.control_loop.ControlLoop`
-runs the configuration of ``config/pantograph.yaml``; a plant receives each force ``d(t) - 1`` periods
-after it was computed (:class:`~pantograph_control.core.perturbations.DelayedPlant` with a delay that
-changes); with the schedule, every answer feeds
-:class:`~pantograph_control.core.gain_schedule.DelayGainSchedule` with ``n = d(t) - 1`` (what the node measures:
-every state answered, ``d = 1 + n``) and its switch goes through ``ControlLoop.reconfigure``, the
-bumpless handover of a parameter change. ``bench/bench_gain_schedule.py`` prints the figures.
+The controller node's own path without the middleware: :class:`~pantograph_control.core.control_loop.ControlLoop`
+with the package's configuration, a :class:`~pantograph_control.core.perturbations.DelayedPlant` whose
+delay ``d(t)`` changes, and (with the schedule) a
+:class:`~pantograph_control.core.gain_schedule.DelayGainSchedule` fed ``n = d(t) - 1`` whose switches go
+through ``ControlLoop.reconfigure``. ``bench/bench_gain_schedule.py`` prints the figures.
 """
 
 from __future__ import annotations
@@ -39,27 +37,11 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
                   substeps: int = 2, skip_s: float = 0.05, plant: str = "nominal") -> ScheduleRun:
     """Track ``trajectory`` on the nominal (or PyBullet) plant with the loop delay ``delay(k)``.
 
-    Parameters
-    ----------
-    delay : callable
-        ``delay(k)`` [control periods] at period ``k``.
-    duration_s : float
-        Simulated time [s].
-    schedule : bool
-        Run the gain schedule of ``config/delay_schedule.yaml`` (base: ``realtime.design_delay_periods``
-        of the package's file, 1).
-    design_delay : int, optional
-        Without the schedule: run the schedule's gains for this design delay all along (default: the
-        file's gains, d = 1).
-    hold_s : float
-        ``realtime.gain_schedule_hold_s``.
-    substeps : int
-        RK4 steps per period of the nominal plant.
-    skip_s : float
-        The first this long is left out of the max error (the cold start) [s].
-    plant : str
-        ``"nominal"`` (the lumped-mass model, RK4: fast) or ``"pybullet"`` (the closed-chain plant at
-        ``rates.physics_hz``).
+    ``delay(k)`` [control periods] at period ``k``; ``schedule``: run the gain schedule of
+    ``config/delay_schedule.yaml``; else ``design_delay`` runs that design's gains all along (default:
+    the file's). ``hold_s``: ``realtime.gain_schedule_hold_s``; ``substeps``: RK4 steps per period
+    of the nominal plant; ``skip_s`` [s]: the cold start left out of the max error; ``plant``:
+    ``"nominal"`` or ``"pybullet"``.
     """
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.config import read_parameter_file

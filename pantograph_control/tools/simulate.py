@@ -18,38 +18,23 @@ def _parser() -> argparse.ArgumentParser:
     from pantograph_control.core.controllers import CONTROLLERS
     from pantograph_control.core.trajectories import TRAJECTORIES
 
-    p = argparse.ArgumentParser(
-        prog="python -m pantograph_control.tools.simulate",
-        description="Closed loop without ROS on the nominal or the PyBullet plant; prints the tracking metrics.",
-    )
+    p = argparse.ArgumentParser(prog="python -m pantograph_control.tools.simulate",
+                                description="Closed loop without ROS on the nominal or the PyBullet plant; "
+                                            "prints the tracking metrics.")
     p.add_argument("--controller", default=None,
                    help=f"{', '.join(CONTROLLERS)} (default: controller.type of the config)")
     p.add_argument("--trajectory", default="sine_20", choices=list(TRAJECTORIES))
     p.add_argument("--payload", type=float, default=None, help="payload of the simulated robot [kg] (default: payload_kg)")
-    p.add_argument(
-        "--model-payload",
-        type=float,
-        default=None,
-        help="payload assumed by the controller's nominal model [kg] (default: payload_kg of the config)",
-    )
-    p.add_argument(
-        "--plant",
-        default="nominal",
-        choices=["nominal", "pybullet"],
-        help="simulated robot: the nominal lumped-mass model (RK4) or the PyBullet multibody plant",
-    )
+    p.add_argument("--model-payload", type=float, default=None,
+                   help="payload assumed by the controller's nominal model [kg] (default: payload_kg of the config)")
+    p.add_argument("--plant", default="nominal", choices=["nominal", "pybullet"],
+                   help="simulated robot: the nominal lumped-mass model (RK4) or the PyBullet multibody plant")
     p.add_argument("--config", default=None, help="parameter YAML (default: the package's config/pantograph.yaml)")
     p.add_argument("--noise-std", type=float, default=0.0, help="measured position noise std [m] (paper: 3.16e-5)")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
-    p.add_argument(
-        "--estimator",
-        nargs="?",
-        const="config",
-        default=None,
-        metavar="TYPE",
-        help="feed the controller from a velocity estimator: measured, difference, kalman or kalman_disturbance "
-        "(no TYPE: estimator.type of the config)",
-    )
+    p.add_argument("--estimator", nargs="?", const="config", default=None, metavar="TYPE",
+                   help="feed the controller from a velocity estimator: measured, difference, kalman or "
+                        "kalman_disturbance (no TYPE: estimator.type of the config)")
     p.add_argument("--settle", type=float, default=0.0, help="pre-roll on the start point [s]")
     p.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: the trajectory's)")
     p.add_argument("--substeps", type=int, default=None, help="RK4 steps per control period of the nominal plant (default: rates)")
@@ -57,11 +42,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point: build everything from the config, run, print the metrics.
-
-    Returns 0 on success, 1 if the plant failed during the run, 2 for a
-    configuration error (printed to stderr).
-    """
+    """Build everything from the config, run, print the metrics; 0, 1 if the plant failed during the run,
+    2 for a configuration error (printed to stderr)."""
     from dataclasses import replace
 
     from pantograph_control.core.composition import build_control_stack
@@ -92,25 +74,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             from pantograph_sim.plant import Plant, PlantSettings
 
-            plant_settings = replace(
-                settings.plant or PlantSettings(), noise_variance_m2=args.noise_std**2, noise_seed=args.seed
-            )
+            plant_settings = replace(settings.plant or PlantSettings(), noise_variance_m2=args.noise_std**2,
+                                     noise_seed=args.seed)
             plant = Plant(settings, plant=plant_settings, payload_kg=truth.payload)
             plant_text = f"PyBullet plant ({plant.substeps} physics steps per period)"
-        result = run_closed_loop(
-            stack.controller, trajectory, plant, rate, args.duration, estimator, kinematics, settle_s=args.settle
-        )
+        result = run_closed_loop(stack.controller, trajectory, plant, rate, args.duration, estimator, kinematics,
+                                 settle_s=args.settle)
     except (ConfigError, WorkspaceError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     finally:
         if plant is not None and hasattr(plant, "close"):
             plant.close()
-    print(
-        f"{result.controller} on {result.trajectory}: {plant_text}, payload {truth.payload:g} kg "
-        f"(model {model.payload:g} kg), {rate:g} Hz, noise std {args.noise_std:g} m, "
-        f"estimator {getattr(estimator, 'name', 'none')}"
-    )
+    print(f"{result.controller} on {result.trajectory}: {plant_text}, payload {truth.payload:g} kg "
+          f"(model {model.payload:g} kg), {rate:g} Hz, noise std {args.noise_std:g} m, "
+          f"estimator {getattr(estimator, 'name', 'none')}")
     print(result.metrics.summary())
     if result.failure:
         print(f"FAILED: {result.failure}")

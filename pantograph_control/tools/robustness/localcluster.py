@@ -1,9 +1,7 @@
 """A real Dask cluster on this host, for the tests and the bench: ``dask scheduler`` + ``dask worker`` processes.
 
-Not a ``distributed.LocalCluster`` (in-process, shares this interpreter): these
-are the same command-line processes one starts on the hosts of a real
-cluster (docs/reproducing.md), each worker in its own process group so that
-it can be killed like a lost host, and every process stopped on exit.
+The same command-line processes as on the hosts of a real cluster (docs/reproducing.md), not an
+in-process ``LocalCluster``; each worker in its own process group, to be killed like a lost host.
 """
 
 from __future__ import annotations
@@ -30,22 +28,9 @@ def _free_port() -> int:
 
 
 class LocalDaskProcesses:
-    """``dask scheduler`` and ``workers`` ``dask worker`` processes on 127.0.0.1, as a context manager.
-
-    Parameters
-    ----------
-    workers : int
-        Worker processes (one thread each: one task at a time, like one core).
-    log_dir : path, optional
-        Where the processes' output goes (default: a temporary directory).
-    start_timeout_s : float
-        How long the scheduler and every worker may take to come up [s].
-
-    Attributes
-    ----------
-    address : str
-        ``tcp://127.0.0.1:PORT`` of the scheduler.
-    """
+    """``dask scheduler`` and ``workers`` one-thread ``dask worker`` processes on 127.0.0.1 (at ``address``),
+    as a context manager; their output goes to ``log_dir`` (default: a temporary directory), and each
+    may take ``start_timeout_s`` [s] to come up."""
 
     def __init__(self, workers: int = 2, log_dir=None, start_timeout_s: float = 90.0):
         self.n_workers = workers

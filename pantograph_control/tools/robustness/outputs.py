@@ -1,20 +1,15 @@
 """The study's results: robustness.json, robustness.md and the plots.
 
-``robustness.json`` is ``{"meta": ..., "samples": [...]}``, one record per
-sample and controller, ordered by sample then controller. Nothing in it
-depends on where or how fast the study ran (no backend, no wall time), so a
-seed gives the same file on any backend, interrupted and resumed or not.
-
-Statistics (:func:`summarize`): a failed run (``workspace_left``,
-``diverged``, ``error``) counts as an infinite error: it is never "under
-1 mm", it loses every paired comparison, and the percentiles are taken over
-the runs that completed, beside the failure counts.
+``robustness.json`` is ``{"meta": ..., "samples": [...]}``, one record per sample and controller,
+in that order, with nothing about where or how fast the study ran. In :func:`summarize` a failed
+run counts as an infinite error: never "under 1 mm", it loses every paired comparison.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -64,10 +59,7 @@ def summarize(records: Sequence[Mapping], controllers: Sequence[str]) -> dict:
     summary: dict = {"controllers": {}, "win_rate": {}}
     for name, runs in by_controller.items():
         ok = np.array([_error(r) for r in runs if r["status"] == "ok"])
-        failures: dict[str, int] = {}
-        for r in runs:
-            if r["status"] != "ok":
-                failures[r["status"]] = failures.get(r["status"], 0) + 1
+        failures = dict(Counter(r["status"] for r in runs if r["status"] != "ok"))
         summary["controllers"][name] = {
             "runs": len(runs),
             "failures": failures,

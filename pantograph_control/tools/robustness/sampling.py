@@ -216,11 +216,6 @@ class World:
         """The drawn parameters as a JSON-able dict (every field but ``sample``, in field order)."""
         return {name: value for name, value in asdict(self).items() if name != "sample"}
 
-    @property
-    def mean_link_mass_scale(self) -> float:
-        """Mean of the link-mass factors [-] (one number for plots)."""
-        return float(np.mean(list(self.link_mass_scale.values())))
-
 
 def draw_world(settings: RobustnessSettings, seed: int, sample: int) -> World:
     """Sample ``sample`` of the study with ``seed``: its own generator, draws in :data:`DRAW_ORDER`."""

@@ -13,7 +13,7 @@ from pantograph_control.core.controllers import CONTROLLERS
 from pantograph_control.tools.study.demo import run_demo
 from pantograph_control.tools.study.outputs import write_outputs
 from pantograph_control.tools.study.plan import DEFAULT_SEEDS, plan_cases
-from pantograph_control.tools.study.nodes import nodes_runner
+from pantograph_control.tools.study.nodes import run_through_nodes
 from pantograph_control.tools.study.runners import load_study_settings, run_cases, simulate_case
 
 __all__ = ["main"]
@@ -71,7 +71,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not cases:
             parser.error(f"--only {args.only} matches no run")
     backend = "nodes" if args.through_nodes else "in-process"
-    runner = nodes_runner if args.through_nodes else simulate_case
+    runner = run_through_nodes if args.through_nodes else simulate_case
     jobs = 1 if args.through_nodes else args.jobs
     started = time.time()
     records = run_cases(cases, runner=runner, study=study, jobs=jobs, out_dir=args.out, backend=backend)

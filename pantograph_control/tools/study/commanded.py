@@ -1,31 +1,23 @@
 """The study's commanded motions: the commands sent to the ``commanded`` trajectory at t = 0.
 
 Each is what a client sends the trajectory node (docs/ros_interface.md, "Commanding the arm"),
-accepted by the core's :class:`~pantograph_control.core.commands.MotionCommander` at the default
-``motion.*`` limits:
-
-* ``waypoints``: a 3-waypoint slider-space JointTrajectory, positions only (the C2 spline), at
-  0.4, 0.8 and 1.2 s, back to the start;
-* ``goal_0.1m``: a 0.1 m end-effector goal (minimum jerk, 0.375 s at 0.5 m/s).
-
-A run lasts the motion plus :data:`TAIL_S`. The study runs each with every controller
-(:func:`~pantograph_control.tools.study.plan.plan_cases`; ``-commanded_<command>-`` run ids), and
-``bench/commanded_acceptance.py`` times their acceptance.
+accepted by :class:`~pantograph_control.core.commands.MotionCommander` at the default ``motion.*``
+limits: ``waypoints``, 3 slider-space points, positions only; ``goal_0.1m``, a 0.1 m end-effector
+goal (minimum jerk). A run lasts the motion plus :data:`TAIL_S`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["COMMANDS", "TAIL_S", "SLIDER_NAMES", "GOAL_OFFSET_M", "WAYPOINT_TIMES_S", "WAYPOINT_OFFSETS_M",
-           "commanded_motion"]
+from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
+
+__all__ = ["COMMANDS", "TAIL_S", "GOAL_OFFSET_M", "WAYPOINT_TIMES_S", "WAYPOINT_OFFSETS_M", "commanded_motion"]
 
 #: The study's commands, in the order of its rows.
 COMMANDS = ("waypoints", "goal_0.1m")
 #: Time measured after the motion ends [s] (the settling onto the rest point).
 TAIL_S = 0.2
-#: Slider names of the waypoints, in the plan's order.
-SLIDER_NAMES = ("slider_x", "slider_y", "slider_z")
 #: ``goal_0.1m``: the goal's offset from ``trajectories.commanded.start_m`` [m] (|offset| = 0.1 m).
 GOAL_OFFSET_M = (0.06, 0.0, 0.08)
 #: ``waypoints``: ``time_from_start`` of the 3 points [s] and their slider offsets from the start [m].
@@ -34,24 +26,19 @@ WAYPOINT_OFFSETS_M = ((0.01, 0.01, 0.0), (0.015, 0.0, 0.015), (0.0, 0.0, 0.0))
 
 
 def commanded_motion(settings, command: str):
-    """The ``commanded`` trajectory with ``command`` accepted at t = 0, and the run's duration.
-
-    ``settings`` gives the geometry, ``trajectories.commanded`` (the start point) and the ``motion.*``
-    limits; ``command`` is one of :data:`COMMANDS` (else ValueError; CommandRefused if the limits
-    refuse it). The duration is the motion's end plus :data:`TAIL_S` [s].
-    """
+    """The ``commanded`` trajectory with ``command`` (of :data:`COMMANDS`) accepted at t = 0, and the run's
+    duration [s] (the motion's end plus :data:`TAIL_S`); CommandRefused if the ``motion.*`` limits refuse it."""
     from pantograph_control.core.commands import MotionCommander
-    from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.trajectories import make_trajectory
 
     if command not in COMMANDS:
         raise ValueError(f"unknown commanded motion {command!r}; expected one of {list(COMMANDS)}")
     kinematics = PantographKinematics(settings.geometry)
     trajectory = make_trajectory("commanded", settings.trajectories, kinematics)
-    commander = MotionCommander(trajectory, kinematics, settings.motion, SLIDER_NAMES)
+    commander = MotionCommander(trajectory, kinematics, settings.motion, SLIDER_JOINTS)
     if command == "waypoints":
         q0 = trajectory.start.q_m
-        commander.joint_trajectory(0.0, None, SLIDER_NAMES, WAYPOINT_TIMES_S,
+        commander.joint_trajectory(0.0, None, SLIDER_JOINTS, WAYPOINT_TIMES_S,
                                    [q0 + np.asarray(offset) for offset in WAYPOINT_OFFSETS_M])
     else:
         start = np.asarray(settings.trajectories.commanded.start_m, dtype=float)

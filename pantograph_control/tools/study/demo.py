@@ -10,7 +10,7 @@ import numpy as np
 from pantograph_control.tools.study.outputs import mm as _mm
 from pantograph_control.tools.study.plan import PAPER_CONTROLLER, Case, load_paper_table, paper_value
 from pantograph_control.tools.study.nodes import run_through_nodes
-from pantograph_control.tools.study.runners import RunOutput, StudySettings, load_study_settings, simulate_case
+from pantograph_control.tools.study.runners import StudySettings, load_study_settings, simulate_case
 
 __all__ = ["DEMO_CASE", "run_demo", "write_series_bag"]
 
@@ -33,17 +33,17 @@ def run_demo(out_dir, study: StudySettings | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - a demo shows something rather than nothing
         # No rclpy, or the nodes failed: the same case in-process, written as the node topics.
         print(f"demo: the run through the nodes failed ({exc}); running in-process instead", file=sys.stderr)
-        output = _demo_in_process(out, study)
+        output = simulate_case(DEMO_CASE, study)
+        write_series_bag(out / "bag", output.series, study.config_file)
         how = "in-process (PyBullet plant), written to a bag of the node topics"
-    records = [output.record]
-    records[0].paper_max_ee_error_m = paper_value(load_paper_table(), DEMO_CASE)
+    r = output.record
+    r.paper_max_ee_error_m = paper_value(load_paper_table(), DEMO_CASE)
     from pantograph_control.tools.report import main as report_main
 
     status = report_main([str(out / "bag"), "--out", str(out / "report"), "--labels", DEMO_CASE.controller,
-                          "--title", DEMO_CASE.run_id, "--end-s", f"{records[0].duration_s:.6f}", "--animation"])
+                          "--title", DEMO_CASE.run_id, "--end-s", f"{r.duration_s:.6f}", "--animation"])
     if status:
         return status
-    r = records[0]
     print(f"\n{r.run_id} ({how}): max |e| = {_mm(r.max_ee_error_m)} mm "
           f"(paper: {_mm(r.paper_max_ee_error_m)} mm), RMS {_mm(r.rms_ee_error_m)} mm, "
           f"peak force {' / '.join(f'{v:.0f}' for v in r.peak_force_N)} N")
@@ -54,29 +54,20 @@ def run_demo(out_dir, study: StudySettings | None = None) -> int:
     return 0
 
 
-def _demo_in_process(out: Path, study: StudySettings) -> RunOutput:
-    """The demo case in-process, its series written to a bag of the node topics (no DDS needed)."""
-    output = simulate_case(DEMO_CASE, study)
-    write_series_bag(out / "bag", output.series, study.config_file)
-    return output
-
-
 def write_series_bag(bag, series: dict, params_file=None) -> None:
-    """Write a run's time series as the node topics would carry them (rosbag2, MCAP), ``params_file`` beside it.
-
-    Stamps are the simulated times (as header.stamp and bag time), so the report reads it exactly
-    as a bag recorded from the nodes in lockstep. ``params_file`` (default: the package's) is copied.
-    """
+    """Write a run's time series as the node topics would carry them (rosbag2, MCAP), stamped with the
+    simulated times as a lockstep bag is; ``params_file`` (default: the package's) is copied beside it."""
     import shutil
 
     from rosbags.typesys import Stores, get_typestore
 
     from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.kinematics import SLIDER_JOINTS
     from pantograph_control.tools.recording import bag_writer
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     T = ts.types
-    names = ["slider_x", "slider_y", "slider_z"]
+    names = list(SLIDER_JOINTS)
     t = np.asarray(series["t_s"])
     keep = t >= 0
     E_des, E = np.asarray(series["ee_desired_m"])[keep], np.asarray(series["ee_actual_m"])[keep]

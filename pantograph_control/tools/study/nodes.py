@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from pantograph_control.tools.study.plan import OBSERVER_TYPE, Case
-from pantograph_control.tools.study.runners import RunOutput, StudySettings, load_study_settings, record_from_series
+from pantograph_control.tools.study.runners import RunOutput, StudySettings, load_study_settings, measured_record
 
-__all__ = ["node_parameters", "run_through_nodes", "nodes_runner"]
+__all__ = ["node_parameters", "run_through_nodes"]
 
 PLANT_TOPICS = ("/pantograph/joint_states", "/pantograph/end_effector", "/clock")
 CONTROLLER_TOPICS = tuple(f"/pantograph/{t}" for t in
@@ -33,11 +33,7 @@ def _ros_float(value: float) -> str:
 
 
 def node_parameters(case: Case) -> dict[str, dict]:
-    """The ``-p`` overrides of each node for ``case`` (everything else comes from the files).
-
-    Lockstep, so the controller and the trajectory node run on the plant's ``/clock``
-    (``use_sim_time``, :func:`pantograph_control.tools.launcher.node_overrides`).
-    """
+    """The ``-p`` overrides of each node for ``case`` (everything else comes from the files), in lockstep."""
     from pantograph_control.tools.launcher import node_overrides
 
     common = {"clock_mode": "lockstep"}
@@ -79,11 +75,9 @@ def _start_nodes(processes: list, recorder, commands: dict, env: dict, end_s: fl
                  output, bar) -> None:
     """Start the plant, the controller, the trajectory node, each once the recorder matched the one before.
 
-    Every publisher must be matched before the exchange starts: lockstep runs at once, and what
-    is published before matching is never delivered. The plant only re-sends its t = 0 state until
-    answered, and the controller answers only once it has a trajectory window, so the trajectory
-    node, started last, starts the run. The processes are appended to ``processes`` as they start
-    (the caller stops them whatever happens).
+    Lockstep runs at once, and what is published before matching is never delivered; the
+    trajectory node, started last, starts the run. The processes are appended to ``processes``
+    as they start (the caller stops them whatever happens).
     """
     from pantograph_control.tools.launcher import ManagedProcess
 
@@ -183,25 +177,21 @@ def run_through_nodes(case: Case, study: StudySettings | None = None, *, bag_dir
                       timeout_s: float | None = None, output=None, progress: bool = False) -> RunOutput:
     """Run ``case`` through the three nodes in lockstep, recorded to a bag, measured from it.
 
-    The recorder subscribes first (with the nodes' lockstep QoS), then the plant, the controller
-    and the trajectory node start in turn (:func:`_start_nodes`). The run is stopped once the
-    recorded ``tracking_error`` reaches the trajectory's end time; samples after it are not measured.
+    The recorder subscribes first, then the nodes start in turn (:func:`_start_nodes`); the run
+    stops once the recorded ``tracking_error`` reaches the trajectory's end.
 
     Parameters
     ----------
-    case : Case
     study : StudySettings, optional
-        The study's settings (default: the package's file, :func:`load_study_settings`).
+        Default: :func:`load_study_settings`.
     bag_dir : path, optional
         Where the bag goes (default: a temporary directory, deleted afterwards).
     domain_id : int, optional
-        ROS domain of the run (default: ``$ROS_DOMAIN_ID`` or one derived from the pid).
+        Default: ``$ROS_DOMAIN_ID`` or one derived from the pid.
     timeout_s : float, optional
-        Wall-clock bound of the whole run [s] (default: 60 s + 40x the simulated time).
+        Wall-clock bound of the run [s] (default: 60 s + 40x the simulated time).
     output : file, optional
         Where the nodes' output lines go (default: discarded).
-    progress : bool
-        Show a progress bar of the simulated time.
     """
     _check_case(case)
     from pantograph_control.core.kinematics import PantographKinematics
@@ -225,15 +215,4 @@ def run_through_nodes(case: Case, study: StudySettings | None = None, *, bag_dir
     finally:
         if temporary:
             shutil.rmtree(work, ignore_errors=True)
-    failure = failure or lacking
-    record = record_from_series(
-        case, series, backend="nodes", status="failed" if failure else "ok",
-        message="; ".join(m for m in (failure, note) if m), gains=settings.controller.gains(case.controller).to_mapping(),
-        wall_time_s=wall, force_limit_N=settings.actuators.force_limit_N, period_s=settings.rates.control_period_s,
-        gains_source=study.gains_source(case))
-    return RunOutput(record, series)
-
-
-def nodes_runner(case: Case, study: StudySettings | None = None) -> RunOutput:
-    """:func:`run_through_nodes` for :func:`~pantograph_control.tools.study.runners.run_cases`."""
-    return run_through_nodes(case, study)
+    return RunOutput(measured_record(case, study, series, "nodes", failure or lacking, wall, note), series)

@@ -23,25 +23,22 @@ from pantograph_control.tools.study.plan import (
 )
 from pantograph_control.tools.study.schema import SCHEMA_VERSION, RunRecord, json_safe, validate_results
 
-__all__ = ["table3_markdown", "commanded_markdown", "noise_markdown", "noise_statistics", "runs_markdown", "gains_markdown", "plot_table3", "plot_payload_estimates",
-           "write_outputs", "mm"]
+__all__ = ["write_outputs", "mm"]
 
 #: Bar colours of the controllers, in :func:`paper_order`.
 _COLORS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
 
 
 def mm(value) -> str:
+    """``value`` [m] in mm for a table cell, ``-`` if missing."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
     return f"{1e3 * value:.3f}"
 
 
 def table3_markdown(records: Sequence[RunRecord]) -> str:
-    """Our max end-effector error beside the paper's Table 3 [mm], noiseless runs.
-
-    The plain controllers beside the paper's, then a column per controller run with the
-    online payload estimate (``-pe``), if any.
-    """
+    """Our max end-effector error beside the paper's Table 3 [mm], noiseless runs; then a column per
+    controller run with the online payload estimate (``-pe``), if any."""
     table3 = [r for r in records if not r.noise and r.payload_change is None]
     by_key = {(r.trajectory, r.payload_kg, r.controller): r for r in table3 if not r.payload_estimation}
     estimating = {(r.trajectory, r.payload_kg, r.controller): r for r in table3 if r.payload_estimation}
@@ -79,11 +76,10 @@ def _error_cell(record: RunRecord | None) -> str:
 def noise_statistics(records: Sequence[RunRecord]) -> list[dict]:
     """The noisy cells as statistics over their seeds, each ``-pe`` cell paired with its plain cell.
 
-    Returns one dict per noisy cell (in the order of ``records``): ``cell_id``, ``seeds`` (the
-    seeds of its ``ok`` runs), ``max_ee_error_m`` (per seed), ``median_m``, ``p90_m``, ``max_m``,
-    and for a ``-pe`` cell ``ratio`` (per seed: its max error over the plain controller's on the
-    same seed) with ``ratio_median`` and ``ratio_max`` (NaN without a plain run of the seed). A
-    run that is not ``ok`` counts as an infinite error (it is never hidden by a statistic).
+    One dict per noisy cell: ``cell_id``, ``seeds``, ``max_ee_error_m`` (per seed), ``median_m``,
+    ``p90_m``, ``max_m``; a ``-pe`` cell adds ``ratio`` (per seed, over the plain controller on the
+    same seed; NaN without one), ``ratio_median``, ``ratio_max``. A run that is not ``ok`` counts
+    as an infinite error (never hidden by a statistic).
     """
     cells: dict[str, dict[int, float]] = {}
     for r in records:
@@ -131,7 +127,7 @@ def runs_markdown(records: Sequence[RunRecord]) -> str:
             f"| {' / '.join(mm(v) for v in r.max_ee_error_axis_m)} | {mm(r.rms_ee_error_m)} "
             f"| {mm(r.transient['max_ee_error_m'])} | {mm(r.steady['max_ee_error_m'])} "
             f"| {mm(r.steady['rms_ee_error_m'])} "
-            f"| {' / '.join('-' if not _finite(v) else f'{v:.0f}' for v in r.peak_force_N)} "
+            f"| {_forces(r.peak_force_N)} "
             f"| {' / '.join('-' if not _finite(v) else f'{v / 1e3:.1f}' for v in rate)} "
             f"| {'-' if not _finite(sat) else f'{100 * sat:.1f}'} "
             f"| {'-' if not _finite(r.wall_time_s) else f'{r.wall_time_s:.1f}'} |"
@@ -148,6 +144,11 @@ def _gains_label(record: RunRecord) -> str:
 
 def _finite(value) -> bool:
     return value is not None and isinstance(value, (int, float)) and math.isfinite(value)
+
+
+def _forces(values) -> str:
+    """Peak forces x / y / z [N] for a table cell."""
+    return ' / '.join('-' if not _finite(v) else f'{v:.0f}' for v in values)
 
 
 def _series_of(record: RunRecord, out_dir: Path, force_limit_N) -> RunSeries | None:
@@ -185,8 +186,7 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
     controllers = paper_order(table)
     for j, controller in enumerate(controllers):
         color = _COLORS[j % len(_COLORS)]
-        ours = []
-        paper = []
+        ours, paper = [], []
         for trajectory, payload in groups:
             match = [r for r in records if (r.trajectory, r.payload_kg, r.controller) == (trajectory, payload, controller)
                      and not r.noise and not r.payload_estimation]
@@ -209,13 +209,8 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
 
 
 def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Path) -> bool:
-    """The payload estimate over time of the FFOPID ``-pe`` runs; False if none.
-
-    Left: pick-and-place and sine_20 (constant payloads); right: the run-time payload change
-    (:data:`~pantograph_control.tools.study.plan.PAYLOAD_CHANGE`). Reads the ``payload_estimate_kg``
-    series saved by :func:`run_cases` in ``out_dir/series``; the true payload of each run is
-    dotted in the same colour.
-    """
+    """The payload estimate over time of the FFOPID ``-pe`` runs (left: constant payloads, right: the
+    run-time change), the true payload dotted, from ``out_dir/series``; False if none."""
     from pantograph_control.tools.report import _pyplot
 
     chosen = [r for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER and _drawn(r)
@@ -253,7 +248,7 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, force_limit_N=None, 
                   meta: dict | None = None) -> dict[str, Path]:
     """Write ``results.json`` (validated), ``results.md`` and the plots; return their paths.
 
-    ``force_limit_N`` [N] is drawn on the force plots (default: ``actuators``' default limits).
+    ``force_limit_N`` [N] is drawn on the force plots (default: ``actuators``' defaults).
     """
     from pantograph_control.tools.report import plot_runs
 
@@ -349,7 +344,7 @@ def _payload_change_markdown(records: Sequence[RunRecord]) -> list[str]:
     for r in changed:
         lines.append(f"| {r.run_id} | {_gains_label(r)} | {r.status} | {mm(r.max_ee_error_m)} | "
                      f"{mm(r.steady['max_ee_error_m'])} | "
-                     f"{' / '.join('-' if not _finite(v) else f'{v:.0f}' for v in r.peak_force_N)} |")
+                     f"{_forces(r.peak_force_N)} |")
     return lines + [""]
 
 

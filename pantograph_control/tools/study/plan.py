@@ -22,19 +22,15 @@ NOISE_VARIANCE_M2 = 1.0e-9
 VELOCITY_SOURCES = ("plant", "kalman")
 #: The estimator behind the ``kalman`` velocity source, in-process and through the nodes alike.
 OBSERVER_TYPE = "kalman_disturbance"
-#: The gains overlay of the noise-free rows (exact positions, the plant's velocity: the paper's Table 3
-#: cases and pick-and-place): the tuning procedure's noise-free design, bound (b) active
-#: (``python -m pantograph_control.tools.tuning --noise-free``). The noise rows run with the noisy design of
-#: the parameter file itself (bound (d) through the disturbance observer). docs/tuning.md says why two.
+#: The gains overlay of the noise-free rows (the tuning procedure's noise-free design); the noise rows
+#: run with the parameter file's (noisy) design. docs/tuning.md says why two.
 NOISE_FREE_GAINS = "config/noise_free.yaml"
 #: The run-time payload change of the study: ``(trajectory, time [s], payload after [kg])``; the plant
 #: starts with no payload (bench/payload_estimation.py measures the same change).
 PAYLOAD_CHANGE = ("sine_2", 2.0, MAX_PAYLOAD_KG)
-#: The trajectory of the commanded motions (:mod:`.commanded`): every controller runs each command, at 0 kg,
-#: with the parameter file's gains (:func:`gains_file`).
+#: The trajectory of the commanded motions (:mod:`.commanded`).
 COMMANDED_TRAJECTORY = "commanded"
-#: Noise seeds of each noisy cell (``plant.noise_seed`` 0..N-1; ``--seeds N``): a noisy cell is a statistic
-#: over seeds, a noise-free one a single deterministic run.
+#: Noise seeds of each noisy cell (``plant.noise_seed`` 0..N-1; ``--seeds N``).
 DEFAULT_SEEDS = 10
 #: Start transient reported apart [s] (the simulation's start window).
 TRANSIENT_S = 0.1
@@ -51,32 +47,13 @@ START_DESCRIPTION = (
 class Case:
     """One run of the study.
 
-    Attributes
-    ----------
-    controller : str
-        A registered controller name.
-    trajectory : str
-        A trajectory name of ``config/pantograph.yaml``.
-    payload_kg : float
-        Real payload at E [kg] (the controller's model does not know it).
-    noise_variance_m2 : float
-        Variance of the Gaussian noise on the measured slider positions [m^2].
-    velocity_source : str
-        ``plant``: the controller sees the plant's velocity; ``kalman``: the
-        velocity estimated from the (noisy) positions by the core's estimator.
-    payload_estimation : bool
-        The controller's model gets the online payload estimate
-        (:mod:`pantograph_control.core.payload_estimation`); the run id ends in ``-pe``.
-    payload_change_s : float or None
-        If set, the plant starts with no payload and carries ``payload_kg`` from this time
-        [s] on (a run-time payload change, in-process only); run id ``...-0to4kg-at2s``.
-    noise_seed : int or None
-        ``plant.noise_seed`` of a noisy run (the run id ends in ``-seed<N>``); None: the
-        parameter file's (a noise-free run has none).
-    command : str or None
-        With ``trajectory`` :data:`COMMANDED_TRAJECTORY`: the command accepted at t = 0
-        (:data:`~pantograph_control.tools.study.commanded.COMMANDS`); run id
-        ``<controller>-commanded_<command>-0kg``.
+    ``payload_kg`` is the real payload at E [kg] (the model does not know it); ``noise_variance_m2``
+    [m^2] the position noise; ``velocity_source`` ``plant`` (the plant's velocity) or ``kalman``
+    (estimated from the positions, :data:`OBSERVER_TYPE`). ``payload_estimation``: the model gets
+    the online payload estimate (run id ``-pe``). ``payload_change_s`` [s]: the plant starts with
+    no payload and carries ``payload_kg`` from then on (in-process only). ``noise_seed``: the
+    plant's noise seed (None: the file's). ``command``: with :data:`COMMANDED_TRAJECTORY`, the
+    command of :data:`~pantograph_control.tools.study.commanded.COMMANDS` accepted at t = 0.
     """
 
     controller: str
@@ -119,22 +96,14 @@ class Case:
         return name
 
     @property
-    def group(self) -> str:
-        """The case without the controller: the runs overlaid on one set of plots."""
-        return self.run_id.split("-", 1)[1]
-
-    @property
     def plain(self) -> "Case":
         """The same run without the online payload estimate (its paired reference, same seed)."""
         return dataclasses.replace(self, payload_estimation=False)
 
 
 def gains_file(case: Case) -> str | None:
-    """The gains overlay ``case`` runs with (:data:`NOISE_FREE_GAINS` without noise), None: the parameter file's.
-
-    A commanded motion runs with the parameter file's gains, as the nodes do by default: its row is what a
-    client commanding the arm gets.
-    """
+    """The gains overlay ``case`` runs with (:data:`NOISE_FREE_GAINS` without noise), None: the parameter file's
+    (also for a commanded motion: what a client commanding the nodes gets)."""
     return None if case.noise_variance_m2 > 0 or case.command is not None else NOISE_FREE_GAINS
 
 
@@ -144,15 +113,11 @@ def model_based_controllers() -> list[str]:
 
 
 def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int = DEFAULT_SEEDS) -> list[Case]:
-    """Every run of the study (``quick``: a small subset with the same kinds of runs).
+    """Every run of the study (``quick``: a small subset with the same kinds of runs; docs/reproducing.md).
 
-    Every registered controller runs every case; each noisy case runs once per noise seed
-    ``0..seeds-1`` (:attr:`Case.noise_seed`), the noise-free ones once. The quick subset: every controller on
-    ``sine_20`` and ``quintic`` at 0 kg, FFOPID on ``pick_and_place`` at 4 kg and FFOPID's
-    noise pair. With ``payload_estimation``, every run of a model-based controller
-    (:func:`model_based_controllers`) is repeated with the online payload estimate (``-pe``), and
-    the full study adds :data:`PAYLOAD_CHANGE` for the paper's controller, plain and ``-pe``. Both end
-    with the commanded motions (:mod:`.commanded`): every controller, each command, 0 kg, plain.
+    Each noisy case runs once per noise seed ``0..seeds-1``; with ``payload_estimation`` every run of
+    a model-based controller is repeated with ``-pe`` (and the full study adds :data:`PAYLOAD_CHANGE`);
+    both end with the commanded motions of every controller.
     """
     cases = _plain_cases(quick)
     if payload_estimation:
@@ -194,11 +159,8 @@ def load_paper_table() -> dict:
     import yaml
 
     text = resources.files("pantograph_control.data").joinpath("paper_table3.yaml").read_text("utf-8")
-    document = yaml.safe_load(text)
-    table = {}
-    for trajectory, by_payload in document["max_ee_error_m"].items():
-        table[trajectory] = {float(p): dict(v) for p, v in by_payload.items()}
-    return table
+    return {trajectory: {float(p): dict(v) for p, v in by_payload.items()}
+            for trajectory, by_payload in yaml.safe_load(text)["max_ee_error_m"].items()}
 
 
 def paper_value(table: dict, case: Case) -> float | None:

@@ -27,8 +27,8 @@ from pantograph_control.tools.study.plan import (
 )
 from pantograph_control.tools.study.schema import RunRecord
 
-__all__ = ["RunOutput", "StudySettings", "load_study_settings", "record_from_series", "error_record",
-           "simulate_case", "run_cases"]
+__all__ = ["RunOutput", "StudySettings", "load_study_settings", "record_from_series", "measured_record",
+           "error_record", "simulate_case", "run_cases"]
 
 
 @dataclass
@@ -152,7 +152,6 @@ def simulate_case(case: Case, study: StudySettings | None = None, *, duration_s:
     settings = study.settings(case)
     rate = settings.rates.control_hz
     kinematics = PantographKinematics(settings.geometry)
-    limits = settings.actuators.force_limit_N
     # The model assumes payload_kg of the file; "kalman": a model-based observer on the same model;
     # -pe: the payload estimator updates that model's payload and inertia error.
     stack = build_control_stack(
@@ -174,20 +173,26 @@ def simulate_case(case: Case, study: StudySettings | None = None, *, duration_s:
         plant = pybullet_plant if case.payload_change_s is None else PayloadChange(
             pybullet_plant, int(round(case.payload_change_s * rate)), case.payload_kg)
         result = run_closed_loop(stack.controller, trajectory, plant, rate, estimator=stack.estimator,
-                                 kinematics=kinematics, force_limit_N=limits,
+                                 kinematics=kinematics, force_limit_N=settings.actuators.force_limit_N,
                                  payload_estimator=stack.payload_estimator, duration_s=duration_s)
     wall = time.perf_counter() - wall0
     series = {"t_s": result.t, "ee_desired_m": result.E_des, "ee_actual_m": result.E,
               "force_N": result.f, "q_m": result.q, "q_des_m": result.q_des}
     if result.payload_estimate_kg is not None:  # (estimate, applied to the model) [kg]: the estimate
         series["payload_estimate_kg"] = result.payload_estimate_kg[:, 0]
-    record = record_from_series(
-        case, series, backend="in-process", status="failed" if result.failure else "ok",
-        message=result.failure or "", gains=settings.controller.gains(case.controller).to_mapping(),
-        wall_time_s=wall, force_limit_N=limits, period_s=settings.rates.control_period_s,
-        gains_source=study.gains_source(case),
-    )
-    return RunOutput(record, series)
+    return RunOutput(measured_record(case, study, series, "in-process", result.failure or "", wall), series)
+
+
+def measured_record(case: Case, study: StudySettings, series: dict, backend: str, failure: str, wall_time_s: float,
+                    note: str = "") -> RunRecord:
+    """:func:`record_from_series` of a run of ``case`` with the settings of ``study``; ``failure`` (``""``:
+    none) and ``note`` make its message."""
+    settings = study.settings(case)
+    return record_from_series(
+        case, series, backend=backend, status="failed" if failure else "ok",
+        message="; ".join(m for m in (failure, note) if m), gains=settings.controller.gains(case.controller).to_mapping(),
+        wall_time_s=wall_time_s, force_limit_N=settings.actuators.force_limit_N,
+        period_s=settings.rates.control_period_s, gains_source=study.gains_source(case))
 
 
 def _guarded(runner: Callable[..., RunOutput], case: Case, study: StudySettings, backend: str) -> RunOutput:

@@ -26,58 +26,9 @@ class SchemaError(ValueError):
 class RunRecord:
     """One record of ``results.json``; every field carries its unit in its name.
 
-    Attributes
-    ----------
-    run_id, controller, trajectory : str
-    payload_kg : float
-        Real payload [kg].
-    noise : bool
-        Whether measured positions were noisy.
-    noise_variance_m2 : float
-        Their noise variance [m^2] (0 without noise).
-    velocity_source : str
-        ``plant`` or ``kalman`` (see :class:`Case`).
-    payload_estimation : bool
-        Whether the controller's model used the online payload estimate (run id ``-pe``).
-    backend : str
-        ``in-process``, ``nodes`` (or ``synthetic`` in tests).
-    status : str
-        ``ok``; ``failed`` (the plant left the workspace or diverged: metrics
-        cover the samples up to then); ``error`` (no metrics; see ``message``).
-    message : str
-        Why a run failed, else empty.
-    max_ee_error_m, rms_ee_error_m : float
-        ``max_t |E_des - E|`` and its RMS over ``t >= 0`` [m].
-    max_ee_error_axis_m : list of 3 floats
-        Per-axis maximum of ``|E_des - E|`` [m].
-    peak_force_N : list of 3 floats
-        ``max_t |f_i|`` [N].
-    transient : dict
-        ``{"window_s", "max_ee_error_m"}``: the first ``window_s`` seconds.
-    steady : dict
-        ``{"max_ee_error_m", "rms_ee_error_m"}``: after the transient.
-    chatter : dict
-        ``{"force_rate_rms_N_s": [3], "saturation_share": float}``.
-    start : str
-        How the run starts.
-    gains : dict
-        The controller's gains, as in the YAML file.
-    paper_max_ee_error_m : float or None
-        Table 3's number for this case, if the paper gives one [m].
-    duration_s, wall_time_s : float
-        Simulated [s] and wall-clock [s] time of the run.
-    gains_file : str
-        Where ``gains`` came from: the parameter file, or it and a gains overlay
-        (``config/noise_free.yaml`` for the noise-free rows).
-    payload_change : dict or None
-        ``{"at_s", "before_kg"}`` of a run-time payload change (``payload_kg`` after it), else None.
-    noise_seed : int or None
-        ``plant.noise_seed`` of a noisy run (one of its cell's seeds), None without noise.
-    cell_id : str
-        The run id without its seed: the noisy runs of one cell share it (the run id itself without noise).
-    command : str or None
-        The command of a commanded motion (trajectory ``commanded``, e.g. ``goal_0.1m``), else None.
-    schema_version : int
+    docs/reproducing.md ("results.json") describes each field. ``status``: ``ok``; ``failed`` (the
+    plant left the workspace or diverged: the metrics cover the samples up to then); ``error`` (no
+    metrics, ``message`` says why).
     """
 
     run_id: str
@@ -152,13 +103,8 @@ def _check(name: str, value, kind: str, status: str) -> None:
 
 
 def validate_record(record: dict) -> None:
-    """Check one ``results.json`` record against :class:`RunRecord`.
-
-    Raises
-    ------
-    SchemaError
-        Naming the first field that is missing, unknown or of the wrong type/range.
-    """
+    """Check one ``results.json`` record against :class:`RunRecord`; a :class:`SchemaError` names the first
+    field that is missing, unknown or of the wrong type or range."""
     if not isinstance(record, dict):
         raise SchemaError(f"a record must be an object, got {type(record).__name__}")
     expected = {f.name for f in dataclasses.fields(RunRecord)}
@@ -184,14 +130,13 @@ def validate_record(record: dict) -> None:
     for name in ("noise", "payload_estimation"):
         if not isinstance(record[name], bool):
             raise SchemaError(f"{name} must be true or false, got {record[name]!r}")
-    _check("payload_kg", record["payload_kg"], "metric", "ok")
-    _check("noise_variance_m2", record["noise_variance_m2"], "metric", "ok")
+    for name in ("payload_kg", "noise_variance_m2"):
+        _check(name, record[name], "metric", "ok")
     if record["noise"] != (record["noise_variance_m2"] > 0):
         raise SchemaError("noise must be true exactly when noise_variance_m2 > 0")
-    for name in ("max_ee_error_m", "rms_ee_error_m", "duration_s", "wall_time_s"):
-        _check(name, record[name], "metric", status)
-    for name in ("max_ee_error_axis_m", "peak_force_N"):
-        _check(name, record[name], "vector", status)
+    for name, kind in (("max_ee_error_m", "metric"), ("rms_ee_error_m", "metric"), ("duration_s", "metric"),
+                       ("wall_time_s", "metric"), ("max_ee_error_axis_m", "vector"), ("peak_force_N", "vector")):
+        _check(name, record[name], kind, status)
     for name, sub in _SUBFIELDS.items():
         value = record[name]
         if not isinstance(value, dict) or set(value) != set(sub):
