@@ -55,7 +55,7 @@ class _Hops:
 def _patch(hops: _Hops, id_on_loop_thread: list) -> list:
     """Wrap the loop's methods in timers; returns ``(owner, name, original)`` to restore."""
     import pantograph_control.nodes.conversions as cv
-    from pantograph_control.core.config import TABLE1_MASSES
+    from pantograph_control.core.settings import TABLE1_MASSES
     from pantograph_control.core.control_loop import ControlLoop
     from pantograph_control.core.dynamics import NominalPlant
     from pantograph_control.nodes.controller_node import ControllerNode

@@ -28,8 +28,7 @@ import time
 import numpy as np
 
 from _common import ROOT, bench_parser, id_call_us, write_result
-from pantograph_control.core.config import Rates
-from pantograph_control.core.settings import load_settings
+from pantograph_control.core.settings import Rates, load_settings
 from pantograph_sim import plant as plant_module
 from pantograph_sim.urdf import load_sections
 

@@ -16,8 +16,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, mapping_to_dataclass
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.schema import ConfigError, check_fields, mapping_to_dataclass, param
 from pantograph_sim.cdr import cdr_joint_state, cdr_stamp_ns, cdr_vector3_stamped  # noqa: F401 - re-exported
 from pantograph_sim.live_view import PART_STYLES, MechanismFrame, StampGrid  # noqa: F401 - StampGrid re-exported
 

@@ -401,7 +401,7 @@ def test_nodes_read_their_start_up_values_from_the_validated_settings(ros_contex
     """The read-only keys come from ParameterManager.settings (the overrides, validated by the schema once)."""
     from rclpy.parameter import Parameter
 
-    from pantograph_control.core.config import ConfigError
+    from pantograph_control.core.schema import ConfigError
     from pantograph_control.nodes.controller_node import ControllerNode
     from pantograph_control.nodes.trajectory_node import TrajectoryNode
 

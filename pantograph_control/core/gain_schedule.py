@@ -17,7 +17,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from pantograph_control.core.config import ConfigError
+from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.loop_health import BUCKETS, BucketWindow
 
 __all__ = ["DELAY_SCHEDULE_FILE", "MAX_SCHEDULED_DELAY", "load_delay_schedule", "scheduled_document",
@@ -46,7 +46,7 @@ def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int,
     """
     import yaml
 
-    from pantograph_control.core.config import find_share_file
+    from pantograph_control.core.settings import find_share_file
 
     path = Path(path) if path is not None else Path(find_share_file(DELAY_SCHEDULE_FILE))
     try:

@@ -18,7 +18,7 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from pantograph_control.core.config import ConfigError, finite_floats3, finite_vector3, require_positive, require_vector3
+from pantograph_control.core.schema import ConfigError, finite_floats3, finite_vector3
 from pantograph_control.core.controllers.gains import IPIDGains
 
 __all__ = ["Controller", "TrackingController", "floats3", "difference3"]
@@ -58,10 +58,10 @@ class TrackingController:
     gains : IPIDGains
         Validated gains (see :mod:`pantograph_control.core.controllers.gains`).
     rate_hz : float
-        Controller rate [Hz], > 0; the period ``T = 1/rate_hz`` is used by the
-        integral (and by NRIC's internal model).
+        Controller rate [Hz] (``rates.control_hz``, validated by the schema); the period
+        ``T = 1/rate_hz`` is used by the integral (and by NRIC's internal model).
     force_limit_N : float or 3 floats
-        Per-actuator saturation [N], > 0.
+        Per-actuator saturation [N] (``actuators.force_limit_N``).
 
     Notes
     -----
@@ -78,13 +78,9 @@ class TrackingController:
     needs_model: bool = True
 
     def __init__(self, gains: IPIDGains, rate_hz: float, force_limit_N: float | Sequence[float]):
-        self.rate_hz = require_positive("rate_hz", rate_hz)
+        self.rate_hz = float(rate_hz)
         self.period_s = 1.0 / self.rate_hz
-        if np.ndim(force_limit_N) == 0:
-            force_limit_N = (force_limit_N,) * 3
-        self.force_limit_N = np.asarray(
-            require_vector3("actuators.force_limit_N", force_limit_N, positive=True)
-        )
+        self.force_limit_N = np.broadcast_to(np.asarray(force_limit_N, dtype=float), (3,)).copy()
         self.set_gains(gains)
         self.reset(np.zeros(3))
         # Until reset() is called, the first update resets to its measured state.
@@ -117,19 +113,10 @@ class TrackingController:
 
     # --------------------------------------------------------------- state
     def reset(self, q, qd=None) -> None:
-        """Clear the integrator and history.
+        """Clear the integrator and history; ``q`` [m], ``qd`` [m/s] (default 0) start NRIC's model.
 
-        Parameters
-        ----------
-        q : 3 floats
-            Measured slider positions [m] (used by NRIC's internal model).
-        qd : 3 floats, optional
-            Measured slider velocities [m/s] (default zero).
-
-        Notes
-        -----
-        After a reset, the first update integrates with ``e_{-1} = e_0``, i.e.
-        ``I_0 = T e_0``: a rectangle for the first sample, trapezoids afterwards.
+        The first update after it integrates with ``e_{-1} = e_0`` (``I_0 = T e_0``): a rectangle
+        for the first sample, trapezoids afterwards.
         """
         self._fresh = False
         self._integral = [0.0, 0.0, 0.0]  # int e dt per axis [m s]
@@ -153,26 +140,11 @@ class TrackingController:
         """Hook called once per update before the output is computed (NRIC's model step)."""
 
     def update(self, t: float, q, qd, desired) -> np.ndarray:
-        """Slider forces for one control sample.
+        """Saturated slider forces [N], a new array of shape (3,), for one control sample.
 
-        Parameters
-        ----------
-        t : float
-            Sample time [s] (not used by the law: the nominal period is integrated).
-        q, qd : 3 floats
-            Measured (or estimated) slider positions [m] and velocities [m/s].
-        desired : Setpoint-like
-            Object with ``q_m``, ``qd_m_s``, ``qdd_m_s2`` (3 each) in slider space.
-
-        Returns
-        -------
-        ndarray, shape (3,)
-            Saturated forces along +x, +y, +z [N] (a new array).
-
-        Notes
-        -----
-        If :meth:`reset` was never called, the first update calls
-        ``reset(q, qd)`` itself.
+        ``t`` [s] is not used (the nominal period is integrated); ``q`` [m], ``qd`` [m/s] are the
+        measured (or estimated) state; ``desired`` has ``q_m``, ``qd_m_s``, ``qdd_m_s2``. Without
+        an earlier :meth:`reset`, the first update resets to ``(q, qd)``.
         """
         q = finite_floats3(q, "q")
         qd = finite_floats3(qd, "qd")
@@ -225,24 +197,10 @@ class TrackingController:
 
         the same size as any sample-to-sample change: no bump.
 
-        Node usage: ``f_prev`` is the force applied last; at the switching
-        sample call ``new.handover(f_prev, t, q, qd, desired)`` and then
-        ``new.update(t, q, qd, desired)`` (which returns ``f_prev``). For a
-        gain change: ``ctrl.set_gains(g)`` then the same two calls.
-
-        Parameters
-        ----------
-        force : 3 floats
-            Force to continue from [N] (normally the force applied last).
-        t, q, qd, desired
-            As in :meth:`update`, for the sample at which the new law takes over.
-
-        Returns
-        -------
-        ndarray, shape (3,)
-            The force the next update will return for these arguments: ``force``,
-            unless reaching it needs an integral beyond ``integral_limit_N`` or a
-            force beyond the actuator limit (then the nearest reachable value).
+        At the switching sample: ``new.handover(f_prev, t, q, qd, desired)`` then
+        ``new.update(t, q, qd, desired)``; for a gain change ``set_gains(g)`` first. Returns the
+        force [N] the next update gives: ``force``, or the nearest one the integral clamp and the
+        actuator limit allow.
         """
         force = finite_vector3(force, "force")
         q = finite_vector3(q, "q")

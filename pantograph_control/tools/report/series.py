@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pantograph_control.core.closed_loop import RunMetrics, compute_metrics
-from pantograph_control.core.config import ActuatorLimits, Geometry, Rates
+from pantograph_control.core.settings import ActuatorLimits, Geometry, Rates
 from pantograph_control.core.kinematics import PantographKinematics
 
 
@@ -25,10 +25,6 @@ REQUIRED_TOPICS = (
 #: measured against it, as the in-process runs measure against the true state; otherwise
 #: against the controller's ``actual_end_effector`` (from the measured, possibly noisy, sliders).
 TRUE_END_EFFECTOR_TOPIC = "end_effector"
-
-
-#: Topics stamped once per control period, checked for gaps (relative to the namespace).
-PERIODIC_TOPICS = (*REQUIRED_TOPICS, TRUE_END_EFFECTOR_TOPIC)
 
 
 AXES = "xyz"

@@ -124,8 +124,7 @@ class StudySettings:
 def load_study_settings(config_path=None) -> StudySettings:
     """Load ``config_path`` (default: the package's) alone and under each gains overlay of the plan
     (:data:`~pantograph_control.tools.study.plan.NOISE_FREE_GAINS`, layered as a second ``--params-file``)."""
-    from pantograph_control.core.config import DEFAULT_CONFIG, find_share_file
-    from pantograph_control.core.settings import load_settings
+    from pantograph_control.core.settings import DEFAULT_CONFIG, find_share_file, load_settings
 
     config_file = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
     overlays = {NOISE_FREE_GAINS: find_share_file(NOISE_FREE_GAINS)}
