@@ -67,12 +67,6 @@ class StudyPlan:
         """Every sample index of the study, in order."""
         return list(self.only) if self.only is not None else list(range(self.samples))
 
-    def to_json(self) -> dict:
-        document = asdict(self)
-        document["only"] = list(self.only) if self.only is not None else None
-        document["controllers"] = list(self.controllers)
-        return document
-
     @classmethod
     def from_json(cls, document: dict) -> "StudyPlan":
         only = document.get("only")
@@ -98,7 +92,7 @@ class SampleStore:
                              "or choose another --out")
         self.directory.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(config_path, self.directory / CONFIG_FILE)
-        (self.directory / STUDY_FILE).write_text(json.dumps(plan.to_json(), indent=1) + "\n", encoding="utf-8")
+        (self.directory / STUDY_FILE).write_text(json.dumps(asdict(plan), indent=1) + "\n", encoding="utf-8")
         self.samples_path.write_text("", encoding="utf-8")
 
     def plan(self) -> StudyPlan:

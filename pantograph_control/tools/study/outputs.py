@@ -101,17 +101,6 @@ def noise_statistics(records: Sequence[RunRecord]) -> list[dict]:
     return rows
 
 
-def noise_markdown(records: Sequence[RunRecord]) -> str:
-    """The noisy cells over their seeds [mm]: median, p90, max, and the ``-pe`` runs' paired ratio."""
-    lines = ["| cell | seeds | median [mm] | p90 [mm] | max [mm] | -pe / plain, same seed: median | max |",
-             "|---|---|---|---|---|---|---|"]
-    for row in noise_statistics(records):
-        ratio = (f"{row['ratio_median']:.3f} | {row['ratio_max']:.3f}" if "ratio" in row else "- | -")
-        lines.append(f"| {row['cell_id']} | {len(row['seeds'])} | {mm(row['median_m'])} | {mm(row['p90_m'])} "
-                     f"| {mm(row['max_m'])} | {ratio} |")
-    return "\n".join(lines) + "\n"
-
-
 def runs_markdown(records: Sequence[RunRecord]) -> str:
     """Every run: errors, split, forces, chatter."""
     lines = [
@@ -323,11 +312,18 @@ def _noise_section(records: Sequence[RunRecord]) -> list[str]:
     """The noise case over its seeds, as lines of results.md; none without noisy runs."""
     if not any(r.noise for r in records):
         return []
-    return ["## The noise case over noise seeds", "",
-            "Each noisy cell runs once per `plant.noise_seed` (`--seeds N`): the statistics of its runs' max "
-            "end-effector error over the seeds. The "
-            "ratio pairs each `-pe` run with the plain controller on the same seed (same noise). The per-case "
-            "figures draw the first seed.", "", noise_markdown(records), ""]
+    lines = ["## The noise case over noise seeds", "",
+             "Each noisy cell runs once per `plant.noise_seed` (`--seeds N`): the statistics of its runs' max "
+             "end-effector error over the seeds. The "
+             "ratio pairs each `-pe` run with the plain controller on the same seed (same noise). The per-case "
+             "figures draw the first seed.", "",
+             "| cell | seeds | median [mm] | p90 [mm] | max [mm] | -pe / plain, same seed: median | max |",
+             "|---|---|---|---|---|---|---|"]
+    for row in noise_statistics(records):
+        ratio = (f"{row['ratio_median']:.3f} | {row['ratio_max']:.3f}" if "ratio" in row else "- | -")
+        lines.append(f"| {row['cell_id']} | {len(row['seeds'])} | {mm(row['median_m'])} | {mm(row['p90_m'])} "
+                     f"| {mm(row['max_m'])} | {ratio} |")
+    return lines + ["", ""]
 
 
 def _payload_change_markdown(records: Sequence[RunRecord]) -> list[str]:
