@@ -1,12 +1,10 @@
 """The delay's gain schedule in the closed loop: a loop delay that grows from 1 to d mid-run.
 
-For each d (2..8) and each plant (the nominal model, the PyBullet plant), three runs of sine_6 through
-the controller node's own :class:`~pantograph_control.core.control_loop.ControlLoop`
-(:func:`pantograph_control.tools.schedule_study.run_scheduled`): with the gain schedule
-(``realtime.gain_schedule``), with the gains designed for d all along (the reference: the target is
-at most 1.5x its max error) and with the file's gains (d = 1) all along. Then a delay that comes and
-goes (1 -> 6 at 0.5 s, back to 1 at 1.5 s) to show the hysteresis of the way back. Prints a markdown
-table and writes ``bench/results/gain_schedule.json`` with the nominal-ID time of the same run.
+For each d and plant (nominal, PyBullet), three runs of sine_6 through
+:func:`pantograph_control.tools.schedule_study.run_scheduled`: with the gain schedule, with the
+gains designed for d all along (the reference; target: at most 1.5x its max error) and with the
+file's gains; then a delay that comes and goes (the hysteresis of the way back). Prints a
+markdown table and writes ``bench/results/gain_schedule.json`` with the nominal-ID time of the run.
 
 Run::
 

@@ -1,10 +1,8 @@
 """Per-message cost of the interop paths and the one-source rule, in thread CPU and nominal-ID calls.
 
-Times, in one process: ``ExclusiveSource.admit`` (the owner's command: the plant's check on every
-force command), ``JointMap.parse_state`` of a joint_state_broadcaster message with four joints
-against ``parse_joint_state`` of the package's own, ``JointMap.commands`` (the Float64MultiArray),
-and ``NominalPlant.inverse_dynamics(list, out=buf)``, each also in the unit of the nominal ID call
-(:func:`~pantograph_control.core.loop_health.measure_nominal_id_call_ns`). Prints and writes
+Times ``ExclusiveSource.admit`` (the plant's check of every force command), ``JointMap.parse_state``
+of a four-joint joint_state_broadcaster message against ``parse_joint_state`` of the package's own,
+``JointMap.commands`` and ``NominalPlant.inverse_dynamics(list, out=buf)``. Prints and writes
 ``bench/results/interop.json``.
 
 Run::

@@ -1,11 +1,9 @@
 """Per-call cost of the nominal plant (paper section 5: "less than 0.04 ms" in Simulink).
 
-Times ``NominalPlant.inverse_dynamics`` (the FFOPID feed-forward hot path,
-with and without ``out=``, with list and ndarray inputs), ``mass_matrix``
-and ``forward_dynamics`` in CPython. Each figure is the per-call time of a
-batch of ``--inner`` calls, repeated ``--repeats`` times over states drawn
-inside the workspace; median and p99 over the batches are printed in us and
-written to ``bench/results/inverse_dynamics.json``.
+Times ``NominalPlant.inverse_dynamics`` (with and without ``out=``, list and ndarray inputs),
+``mass_matrix`` and ``forward_dynamics``: per call over batches of ``--inner`` calls, ``--repeats``
+batches over states inside the workspace; median and p99 [us] printed and written to
+``bench/results/inverse_dynamics.json``.
 
 Run::
 

@@ -1,13 +1,10 @@
 """Cost of a control tick that swaps in a new configuration, against a normal tick, in one run.
 
-A parameter change (payload, gains, ``controller.type``, estimator) is built in the
-parameter callback (``build_controller_config``: model, controller and estimator from the
-composition root) and swapped in by :meth:`ControlLoop.step` at the next tick. This bench
-drives a running :class:`ControlLoop` (FFOPID or NRIC with the model-based Kalman observer,
-on a moving setpoint) and interleaves normal ticks with swap ticks, so both see the same
-machine load; it also times the build itself (the parameter callback's work, off the tick).
-Median and p99 per kind in us are printed and written to ``bench/results/reconfigure.json``,
-with the nominal inverse-dynamics call of the run.
+A parameter change is built in the parameter callback (``build_controller_config``) and swapped
+in by :meth:`ControlLoop.step` at the next tick. This bench interleaves normal and swap ticks of
+a running loop (FFOPID or NRIC with the model-based Kalman observer, moving setpoint), and times
+the build itself; median and p99 [us] per kind are printed and written to
+``bench/results/reconfigure.json``, with the nominal inverse-dynamics call of the run.
 
 Run::
 

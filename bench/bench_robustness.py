@@ -1,19 +1,12 @@
 """Throughput of the robustness study: local pool at 1 and 2 processes, Dask cluster at 1 and 2 workers.
 
-The same study (``--samples`` worlds of ``--seed``, every controller on each)
-runs four times in one invocation: on a local process pool of 1 and 2
-processes, and on a real Dask cluster on this host (``dask scheduler`` plus
-1, then 2, ``dask worker`` processes of one thread each). Printed and saved
-per configuration: samples/s, the scaling efficiency ``rate(2) / (2 rate(1))``,
-and the share of the slots' time not spent in the tasks
-(``1 - sum(task compute) / (wall * slots)``: scheduling, transfer, start-up
-and the idle tail), and the CPU time per sample, the cost on one core whatever
-the load. The per-task scheduling overhead alone is measured with
-no-op tasks and compared with the mean task time (the < 5 % target). The four
-robustness.json files must be identical.
-
-Writes bench/results/robustness.json (``--out``) with the nominal inverse-dynamics call
-of the run. The machine is shared: the load average is printed and saved with the figures.
+The same study (``--samples`` worlds of ``--seed``) runs on a local pool of 1 and 2 processes and
+on a Dask cluster on this host of 1, then 2 one-thread workers. Per configuration: samples/s, the
+scaling efficiency ``rate(2) / (2 rate(1))``, the share of the slots' time not in tasks, the CPU
+per sample; and the per-task scheduling overhead of no-op tasks against the mean task time (the
+< 5 % target). The four robustness.json files must be identical. Writes
+bench/results/robustness.json (``--out``) with the nominal inverse-dynamics call and the load
+average of the run.
 
 Usage: python bench/bench_robustness.py [--samples 12] [--seed 0] [--duration-scale 1.0] [--out PATH]
 """

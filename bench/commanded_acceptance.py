@@ -1,14 +1,10 @@
 """Thread CPU time of accepting the study's commanded motions: what the trajectory node's callback spends.
 
-Accepting a command builds its whole plan and checks it against the workspace and the ``motion.*``
-limits (:class:`~pantograph_control.core.commands.MotionCommander`). Times, for each command of
-:mod:`pantograph_control.tools.study.commanded` (the study's ``waypoints`` and ``goal_0.1m``), the median
-thread CPU time of building the ``commanded`` trajectory and accepting it, also in the machine-independent
-unit of nominal inverse-dynamics calls timed in the same run. Their tracking errors are rows of the study
-(``pantograph_experiment --only commanded``, results.md "Commanded motions").
-
-Prints and saves ``bench/results/commanded_acceptance.json``. Run from the repository root:
-``python bench/commanded_acceptance.py`` (about a second at idle).
+For each command of :mod:`pantograph_control.tools.study.commanded`, the median thread CPU of
+building the ``commanded`` trajectory and accepting the command (its whole plan checked against
+the workspace and the ``motion.*`` limits), also in nominal inverse-dynamics calls timed in the
+same run. Prints and saves ``bench/results/commanded_acceptance.json``; run from the repository
+root: ``python bench/commanded_acceptance.py``.
 """
 
 from __future__ import annotations

@@ -1,13 +1,10 @@
 """Convergence of the PyBullet plant with the physics rate (docs/real_plant.md).
 
-A PD controller on slider positions (with the lumped-model gravity as
-feed-forward, standing in for the project's controllers) tracks a 20 rad/s
-three-sine slider trajectory at the 1 kHz control rate, with the physics
-running at 1, 2, 4, 8, 16 steps per control period. Printed: maximum slider
-tracking error per axis [m], RMS force per axis [N], the loop-closure error,
-wall time, and the relative change of each figure when the physics rate is
-doubled, and the nominal inverse-dynamics call of the run. Writes
-bench/results/convergence_physics_rate.json (``--out``).
+A PD on slider positions with the lumped model's gravity as feed-forward tracks a 20 rad/s
+three-sine slider trajectory at 1 kHz, the physics at 1, 2, 4, 8, 16 steps per control period.
+Printed: max slider tracking error and RMS force per axis, the loop-closure error, wall time, the
+relative change when the physics rate doubles, and the nominal inverse-dynamics call of the run.
+Writes bench/results/convergence_physics_rate.json (``--out``).
 
 Usage: python bench/convergence_physics_rate.py [--payload 4.0] [--substeps 1 2 4 8 16]
 """

@@ -1,16 +1,11 @@
 """Online payload estimation on the PyBullet plant: convergence, a run-time payload change, cost per sample.
 
-Prints and saves ``bench/results/payload_estimation.json``:
-
-* pick-and-place at 4 kg, FFOPID, plain and with payload estimation: max end-effector error and the time
-  after which the estimate stays within 0.2 kg of the true payload (target: 0.5 s);
-* sine_2 at 0 kg with the plant's payload switched to 4 kg at t = 2 s (``Plant.set_payload``): the error after
-  the change, plain and estimating, and how long the estimate takes to come within 0.2 kg;
-* the cost of one ``PayloadEstimator.update`` and of one observer update, with the plain model-based
-  Kalman filter measured in the same run as the baseline.
-
-With the nominal inverse-dynamics call of the run. Run from the repository root:
-``python bench/payload_estimation.py [--out PATH]`` (about 10 s at idle).
+Prints and saves ``bench/results/payload_estimation.json``: pick-and-place at 4 kg (FFOPID, plain
+and estimating: max error, time until the estimate stays within 0.2 kg; target 0.5 s); sine_2
+with the payload switched 0 -> 4 kg at t = 2 s (the error after it, the estimate's settling);
+the cost of one ``PayloadEstimator.update`` and of one observer update against the plain
+Kalman filter; the nominal inverse-dynamics call of the run.
+Run from the repository root: ``python bench/payload_estimation.py [--out PATH]``.
 """
 
 from __future__ import annotations

@@ -1,11 +1,8 @@
 """Start the plant and controller nodes in real time and print their diagnostics once a second.
 
-A quick look at what a loaded machine does to the loop before any trajectory runs: the
-plant's loop rate, catch-up and dropped steps, brake, and the controller's status, states
-answered and stale ticks. This is how the warm-up lock-up under load was traced: at a load
-average of 6.5 the plant fell to about 10 ticks/s (each late tick replays up to 50 control
-periods and publishes one state), so the controller saw a state about every 100 ms, every
-gap stale (``states_answered_fraction`` 0.01).
+A quick look at what a loaded machine does to the loop before any trajectory runs: the plant's
+loop rate, catch-up and dropped steps, brake, and the controller's status, states answered and
+stale ticks (docs/reliability.md).
 
 Run (from a checkout; ``--repo`` selects the code under test)::
 
