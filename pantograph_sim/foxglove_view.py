@@ -3,9 +3,8 @@
 ``pantograph_control/nodes/view_node.py`` hands what it receives here: :class:`SceneBuilder` draws a
 :class:`~pantograph_sim.live_view.MechanismFrame` as a ``foxglove.SceneUpdate`` (the RViz markers'
 sizes and colours); :func:`error_sample`, :func:`force_sample`, :func:`health_sample` are the JSON
-series; :class:`ParameterMap` maps Foxglove parameter names to the nodes' ROS parameters. The
-stamp grid (:class:`~pantograph_sim.live_view.StampGrid`) and the CDR readers
-(:mod:`pantograph_sim.cdr`) are re-exported. Only :class:`SceneBuilder` imports the Foxglove SDK.
+series; :class:`ParameterMap` maps Foxglove parameter names to the nodes' ROS parameters. Only
+:class:`SceneBuilder` imports the Foxglove SDK.
 """
 
 from __future__ import annotations
@@ -18,12 +17,11 @@ import numpy as np
 
 from pantograph_control.core.config import ConfigError, mapping_to_dataclass
 from pantograph_control.core.schema import check_fields, param
-from pantograph_sim.cdr import cdr_joint_state, cdr_stamp_ns, cdr_vector3_stamped  # noqa: F401 - re-exported
-from pantograph_sim.live_view import PART_STYLES, MechanismFrame, StampGrid  # noqa: F401 - StampGrid re-exported
+from pantograph_sim.cdr import cdr_stamp_ns  # noqa: F401 - re-exported for tools/recording/lost.py
+from pantograph_sim.live_view import PART_STYLES, MechanismFrame
 
-__all__ = ["ViewSettings", "SceneBuilder", "StampGrid", "TakePacer", "cdr_stamp_ns", "cdr_vector3_stamped",
-           "cdr_joint_state", "error_sample", "force_sample", "payload_sample", "health_sample",
-           "diagnostic_log_level", "ParameterMap", "READ_ONLY_SUFFIX", "JSON_SCHEMAS"]
+__all__ = ["ViewSettings", "SceneBuilder", "TakePacer", "error_sample", "force_sample", "payload_sample",
+           "health_sample", "diagnostic_log_level", "ParameterMap", "READ_ONLY_SUFFIX", "JSON_SCHEMAS"]
 
 #: Appended to the Foxglove name of a read-only ROS parameter (the protocol has no read-only flag).
 READ_ONLY_SUFFIX = " (read-only)"

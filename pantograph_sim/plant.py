@@ -18,7 +18,7 @@ from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
 from pantograph_sim.bullet import CLOSURE_LINKS, Client, build_world, joint_positions, rotate, wrap
 from pantograph_sim.urdf import JOINTS
 
-__all__ = ["PlantSettings", "Plant", "PlantDivergedError", "joint_positions", "flush_tiny"]
+__all__ = ["PlantSettings", "Plant", "PlantDivergedError", "flush_tiny"]  # PlantSettings: for tools/
 
 #: Reported values smaller than this in magnitude are reported as exactly 0.0.
 FLUSH_BELOW = 1e-300

@@ -19,7 +19,7 @@ import numpy as np
 from pantograph_sim.urdf import SLIDER_JOINTS
 
 __all__ = ["MAX_CATCH_UP_STEPS", "MIN_REAL_TIME_FACTOR", "RTF_WINDOW_NS", "CommandRefused", "PlantSample",
-           "LoopOutput", "NOTHING", "check_force_command", "resolve_start_point", "PlantLoop"]
+           "LoopOutput", "NOTHING", "check_force_command", "plant_braked", "resolve_start_point", "PlantLoop"]
 
 #: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-]
 #: (replaying more only makes each tick longer on a machine that cannot keep up: the catch-up spiral).
@@ -61,6 +61,15 @@ def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.nda
     if not np.isfinite(force).all():
         raise CommandRefused(f"force_command.effort must be finite, got {force.tolist()}", "refused_nonfinite")
     return force
+
+
+def plant_braked(effort) -> bool:
+    """True if the applied efforts [N] of a plant state say its holding brake is engaged.
+
+    While the brake holds the sliders the drives are off and the plant publishes exactly zero on
+    all three (with gravity along -y, no force that holds or moves the robot is zero on every axis).
+    """
+    return len(effort) == 3 and effort[0] == 0.0 and effort[1] == 0.0 and effort[2] == 0.0
 
 
 def resolve_start_point(initial_position_m, trajectory_name: str, trajectory_settings, kinematics) -> np.ndarray:

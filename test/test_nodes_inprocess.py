@@ -18,15 +18,15 @@ pytestmark = pytest.mark.ros
 # ------------------------------------------------------------------ conversions
 def test_joint_state_round_trip_and_refusals():
     from pantograph_control.nodes import conversions as cv
-    from pantograph_sim.plant_loop import CommandRefused
+    from pantograph_sim.plant_loop import CommandRefused, plant_braked
 
     msg = cv.joint_state_msg(1_234_567_890_123, [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
     stamp, q, qd = cv.parse_joint_state(msg)
     assert stamp == 1_234_567_890_123
     assert q.tolist() == [0.1, 0.2, 0.3] and qd.tolist() == [1.0, 2.0, 3.0]
     assert list(msg.effort) == [4.0, 5.0, 6.0]
-    assert not cv.plant_braked(msg.effort) and cv.plant_braked(cv.joint_state_msg(0, [0.1] * 3, [0.0] * 3, [0.0] * 3).effort)
-    assert not cv.plant_braked([0.0, -1e-300, 0.0]) and not cv.plant_braked([])  # exactly zero, on all three
+    assert not plant_braked(msg.effort) and plant_braked(cv.joint_state_msg(0, [0.1] * 3, [0.0] * 3, [0.0] * 3).effort)
+    assert not plant_braked([0.0, -1e-300, 0.0]) and not plant_braked([])  # exactly zero, on all three
 
     command = cv.force_command_msg(42, [1.5, -2.5, 0.0])
     assert cv.parse_force_command(command) == (42, pytest.approx(np.array([1.5, -2.5, 0.0])))
@@ -466,7 +466,7 @@ def test_subscribed_gate_asks_while_closed_and_rechecks_while_open():
 
 
 def test_latency_report_equals_numpys_median_and_percentile():
-    from pantograph_control.nodes.diagnostics import LatencyMonitor
+    from pantograph_control.core.loop_monitors import LatencyMonitor
 
     rng = np.random.default_rng(2)
     monitor = LatencyMonitor(capacity=700)

@@ -24,8 +24,9 @@ import pytest
 
 from pantograph_control.core.config import ConfigError, Geometry, Rates
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
-from pantograph_control.core.mechanism import MechanismSettings, lump_masses
-from pantograph_sim.plant import Plant, PlantDivergedError, PlantSettings, joint_positions
+from pantograph_control.core.mechanism import MechanismSettings, PlantSettings, lump_masses
+from pantograph_sim.bullet import joint_positions
+from pantograph_sim.plant import Plant, PlantDivergedError
 
 ROOT = Path(__file__).resolve().parent.parent
 G = 9.81

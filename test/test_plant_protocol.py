@@ -32,7 +32,8 @@ def plant(request):
     pytest.importorskip("pybullet")
     from dataclasses import replace
 
-    from pantograph_sim.plant import Plant as PyBulletPlant, PlantSettings
+    from pantograph_control.core.mechanism import PlantSettings
+    from pantograph_sim.plant import Plant as PyBulletPlant
 
     noiseless = replace(SETTINGS.plant or PlantSettings(), noise_variance_m2=0.0)
     with PyBulletPlant(SETTINGS, plant=noiseless) as pybullet_plant:

@@ -183,7 +183,7 @@ def test_stamp_read_from_the_serialized_header_equals_the_messages():
     from rclpy.serialization import serialize_message
 
     from pantograph_control.nodes import conversions as cv
-    from pantograph_sim.foxglove_view import cdr_stamp_ns
+    from pantograph_sim.cdr import cdr_stamp_ns
 
     for stamp_ns in (0, 1_234_000_000, 987_654_321_123_456_789 % (2**31 * 10**9)):
         raw = serialize_message(cv.joint_state_msg(stamp_ns, Q, np.zeros(3), np.ones(3)))
@@ -229,7 +229,7 @@ def test_the_view_reads_its_fast_inputs_from_the_cdr_bytes_as_deserialization_wo
     from rclpy.serialization import serialize_message
 
     from pantograph_control.nodes import conversions as cv
-    from pantograph_sim.foxglove_view import cdr_joint_state, cdr_vector3_stamped
+    from pantograph_sim.cdr import cdr_joint_state, cdr_vector3_stamped
 
     for frame_id in ("", "w", "world", "a_longer_frame"):
         error = cv.vector_msg(5_000_000_007, (1e-4, -2.5, 3.25))

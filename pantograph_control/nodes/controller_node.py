@@ -33,11 +33,12 @@ from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
 from pantograph_control.core.run_summary import TrackingErrorStats, phrase
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
-from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, StampGapMonitor,
-                                                  status_array, status_name, timed_tick)
+from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor, StampGapMonitor
+from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import SubscribedGate, locked, log_at, run_node
 from pantograph_control.nodes.qos import topic_qos
+from pantograph_sim.plant_loop import plant_braked
 
 __all__ = ["ControllerNode", "main"]
 
@@ -204,7 +205,7 @@ class ControllerNode(Node):
             self._lockstep_state(stamp_ns, q, qd)
             return
         # A ros2_control robot's efforts say nothing of a brake: only the package's plant's do.
-        self.on_plant_state(stamp_ns, q, qd, self._parse_state is cv.parse_joint_state and cv.plant_braked(msg.effort))
+        self.on_plant_state(stamp_ns, q, qd, self._parse_state is cv.parse_joint_state and plant_braked(msg.effort))
 
     @timed_tick
     def _lockstep_state(self, stamp_ns: int, q, qd) -> None:

@@ -1,8 +1,4 @@
-"""Message <-> numpy conversions of the pantograph topics.
-
-No node, no clock. Times are integer nanoseconds, so a tick of the control grid
-compares exactly, never as a float.
-"""
+"""Message <-> numpy conversions of the pantograph topics (times: integer nanoseconds, so grid ticks compare exactly)."""
 
 from __future__ import annotations
 
@@ -22,26 +18,10 @@ from pantograph_control.core.setpoints import SetpointWindow
 from pantograph_sim.live_view import PART_STYLES
 from pantograph_sim.plant_loop import check_force_command
 
-__all__ = [
-    "WORLD_FRAME",
-    "ConversionError",
-    "time_to_ns",
-    "ns_to_time",
-    "joint_state_msg",
-    "parse_joint_state",
-    "plant_braked",
-    "force_command_msg",
-    "JointStateWriter",
-    "PointWriter",
-    "parse_force_command",
-    "point_msg",
-    "vector_msg",
-    "payload_estimate_msg",
-    "window_to_msg",
-    "msg_to_window",
-    "MechanismMarkers",
-    "JointMap",
-]
+__all__ = ["WORLD_FRAME", "ConversionError", "time_to_ns", "ns_to_time", "joint_state_msg",
+           "parse_joint_state", "force_command_msg", "JointStateWriter", "PointWriter",
+           "parse_force_command", "point_msg", "vector_msg", "payload_estimate_msg", "window_to_msg",
+           "msg_to_window", "MechanismMarkers", "JointMap"]
 
 #: Frame of every end-effector point.
 WORLD_FRAME = "world"
@@ -92,9 +72,7 @@ def _vector3(values, what: str) -> np.ndarray:
 
 
 def _check_names(names: Sequence[str], what: str) -> None:
-    if tuple(names) != SLIDER_JOINTS:
-        # Reordered names are refused too, not reordered: the one producer (the controller)
-        # always sends this order, so another order means a wrong producer (docs/reliability.md).
+    if tuple(names) != SLIDER_JOINTS:  # another order means a wrong producer (docs/reliability.md)
         raise ConversionError(f"{what} names must be {list(SLIDER_JOINTS)} in this order, got {list(names)}",
                               "names")
 
@@ -115,15 +93,6 @@ def parse_joint_state(msg: JointState) -> tuple[int, np.ndarray, np.ndarray]:
     )
 
 
-def plant_braked(effort) -> bool:
-    """True if the applied efforts [N] of a plant state say its holding brake is engaged.
-
-    While the brake holds the sliders the drives are off and the plant publishes exactly zero on
-    all three (with gravity along -y, no force that holds or moves the robot is zero on every axis).
-    """
-    return len(effort) == 3 and effort[0] == 0.0 and effort[1] == 0.0 and effort[2] == 0.0
-
-
 def force_command_msg(stamp_ns: int, force) -> JointState:
     """A new ``force_command`` message (names + ``effort`` [N], stamped)."""
     return JointStateWriter().command(stamp_ns, force)
@@ -132,9 +101,7 @@ def force_command_msg(stamp_ns: int, force) -> JointState:
 class JointStateWriter:
     """One ``joint_states`` / ``force_command`` message, refilled for each publication (the 1 kHz topics).
 
-    The names are set once and the float fields handed over as ``array('d')`` (the generated
-    setters' fast path). ``publish`` serialises at once, so refilling afterwards is safe. One
-    writer per topic (a command leaves the fields of a state it does not set as they were).
+    ``publish`` serialises at once, so refilling afterwards is safe; one writer per topic.
     """
 
     def __init__(self):
@@ -168,7 +135,7 @@ class JointStateWriter:
 
 
 def _doubles(values) -> array:
-    """``array('d')`` of a vector (the float64[] setters' fast path); ``tolist`` is an array's cheapest route."""
+    """``array('d')`` of a vector (the float64[] setters' fast path)."""
     return array("d", values.tolist() if isinstance(values, np.ndarray) else values)
 
 
@@ -193,13 +160,8 @@ class PointWriter:
 
 
 def parse_force_command(msg: JointState) -> tuple[int, np.ndarray]:
-    """``(stamp_ns, f [N])`` of a ``force_command`` message, checked by the plant's rule.
-
-    Raises
-    ------
-    pantograph_sim.plant_loop.CommandRefused
-        From :func:`~pantograph_sim.plant_loop.check_force_command` (names, size, finite values).
-    """
+    """``(stamp_ns, f [N])`` of a ``force_command`` message; ``CommandRefused`` by the plant's
+    :func:`~pantograph_sim.plant_loop.check_force_command`."""
     return time_to_ns(msg.header.stamp), check_force_command(msg.name, msg.effort)
 
 
@@ -253,11 +215,9 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
     fields = {}
     for name in ("positions", "velocities", "accelerations"):
         rows = [getattr(p, name) for p in points]
-        if any(len(row) != 3 for row in rows):
-            bad = next(k for k, row in enumerate(rows) if len(row) != 3)
-            raise ConversionError(
-                f"trajectory.points[{bad}].{name} must have 3 entries (x, y, z), got {len(rows[bad])}"
-            )
+        bad = next((k for k, row in enumerate(rows) if len(row) != 3), None)
+        if bad is not None:
+            raise ConversionError(f"trajectory.points[{bad}].{name} must have 3 entries (x, y, z), got {len(rows[bad])}")
         array = np.array(rows, dtype=float)
         if not np.all(np.isfinite(array)):
             bad = int(np.argwhere(~np.isfinite(array))[0][0])
@@ -278,12 +238,10 @@ def joint_map(joint_names: str, command_joints: str = "") -> "JointMap":
 
 
 class JointMap:
-    """The sliders under a robot's joint names: ros2_control's topics (docs/ros_interface.md, "ros2_control").
+    """The sliders under a robot's joint ``names``: ros2_control's topics (docs/ros_interface.md, "ros2_control").
 
-    Reads a ``sensor_msgs/JointState`` by name (any order, other joints ignored; the indices are
-    looked up once per name list) and writes states and commands under the robot's ``names`` of
-    ``slider_x/y/z``; ``command_order``: for each entry of a ``Float64MultiArray`` command, the
-    slider (0, 1, 2) it drives.
+    Reads a ``JointState`` by name (any order, other joints ignored); ``command_order``: the slider
+    (0, 1, 2) each entry of a ``Float64MultiArray`` command drives.
     """
 
     def __init__(self, names: Sequence[str], command_order: Sequence[int] = (0, 1, 2)):
@@ -332,8 +290,7 @@ class JointMap:
         return self.last_commands
 
 
-#: The live view's markers: (namespace, type, scale [m], colour RGBA), in the order of MechanismMarkers.fill;
-#: sizes and colours are the view's own (``pantograph_sim.live_view.PART_STYLES``, shared with the Foxglove scene).
+#: The live view's markers: (namespace, type, scale [m], colour RGBA) in the order of MechanismMarkers.fill.
 _MARKERS = tuple(
     (name, kind, *PART_STYLES[name])
     for name, kind in (("links", Marker.LINE_LIST), ("sliders", Marker.CUBE_LIST), ("end_effector", Marker.SPHERE),
@@ -375,7 +332,7 @@ class MechanismMarkers:
         sliders.points = self._points(1, frame.sliders)
         position = end_effector.pose.position
         position.x, position.y, position.z = (float(v) for v in frame.end_effector)
-        # A LINE_STRIP needs two points (RViz warns about one): an empty strip until there are two.
+        # A LINE_STRIP needs two points: empty until there are two.
         actual.points = self._points(3, frame.actual_path) if len(frame.actual_path) > 1 else []
         desired.points = self._points(4, frame.desired_path) if len(frame.desired_path) > 1 else []
         return self.msg

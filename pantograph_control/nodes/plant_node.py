@@ -27,17 +27,17 @@ from visualization_msgs.msg import MarkerArray
 
 from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
+from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor
 from pantograph_control.core.run_summary import phrase
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.diagnostics import (LatencyMonitor, LoopHealth, PeriodMonitor, status_array, status_name,
-                                                  timed_tick)
+from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import DeadlineThread, SubscribedGate, locked, run_node
 from pantograph_control.nodes.qos import topic_qos
 from pantograph_sim.command_source import ExclusiveSource, source_node
 from pantograph_sim.live_view import MechanismView
-from pantograph_sim.plant_loop import LoopOutput, PlantLoop, resolve_start_point
+from pantograph_sim.plant_loop import LoopOutput, PlantLoop, plant_braked, resolve_start_point
 
 __all__ = ["PlantConfig", "build_plant_config", "PlantNode", "main"]
 
@@ -246,7 +246,7 @@ class PlantNode(Node):
         if s is not None and self.lockstep:
             self.pub_clock.publish(Clock(clock=cv.ns_to_time(s.stamp_ns)))
         if s is not None and self._state_listener is not None:
-            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, cv.plant_braked(s.effort_N))
+            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, plant_braked(s.effort_N))
         if s is not None:
             self.pub_state.publish(self._state_msg.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
             if self.pub_interop_state is not None:

@@ -20,28 +20,22 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from pantograph_control.core.settings import SchedulingSettings
 
 __all__ = ["run_node", "run_nodes", "scheduling_request", "apply_scheduling", "lock_memory",
-           "set_fifo", "loop_threads", "prepare_realtime_process", "locked", "DeadlineThread", "SubscribedGate"]
+           "set_fifo", "prepare_realtime_process", "locked", "DeadlineThread", "SubscribedGate"]
 
 
-#: Real time: Python's GIL switch interval [s]. A thread waiting for the GIL waits this long before
-#: the holder is asked to drop it (CPython's default: 5 ms); the plant's clock thread must not wait
-#: five control periods behind an executor callback (a parameter change building a controller stack,
-#: a setpoint window), so a real-time process asks for a quarter of a 1 kHz period.
+#: Real time: Python's GIL switch interval [s] (CPython's 5 ms would keep the plant's clock thread
+#: five periods behind an executor callback): a quarter of a 1 kHz period.
 REALTIME_SWITCH_INTERVAL_S = 0.00025
 
-#: Executor choice (``PANTOGRAPH_EXECUTOR``): ``auto`` (default) = ``events`` for a node in
-#: real time, ``single`` in lockstep.
+#: Executor choices of ``PANTOGRAPH_EXECUTOR`` (:func:`_executor`).
 EXECUTORS = ("auto", "single", "events")
 
 
 def _executor(node=None):
-    """The executor of a node process, chosen by ``PANTOGRAPH_EXECUTOR`` (default ``auto``).
+    """The executor chosen by ``PANTOGRAPH_EXECUTOR``: ``single``, ``events`` or ``auto``.
 
-    ``single``: ``SingleThreadedExecutor``; ``events``: ``rclpy.experimental.EventsExecutor``;
-    ``auto``: the events executor for a node in ``clock_mode: realtime`` or one that asks for it
-    (``events_executor = True``: the live view), the single-threaded one otherwise. Why: the
-    single-threaded executor rebuilds its wait set in Python on every ``spin_once``, a CPU cost
-    per tick several times the control computation's at 1 kHz (docs/ros_interface.md, "Executor").
+    ``auto``: the events executor for a real-time node or one with ``events_executor = True``
+    (the live view), else the single-threaded one (docs/ros_interface.md, "Executor").
     """
     choice = os.environ.get("PANTOGRAPH_EXECUTOR", "auto").strip() or "auto"
     if choice not in EXECUTORS:
@@ -61,12 +55,8 @@ def _executor(node=None):
 
 
 def locked(callback):
-    """Run a node method under the node's ``lock`` (a ``threading.RLock``).
-
-    The callbacks of a node whose loop runs on a :class:`DeadlineThread` take it, so an
-    executor callback (a command, a window, a parameter change, the diagnostics) never
-    interleaves with a tick; re-entrant, since a tick publishes diagnostics itself.
-    """
+    """Run a node method under the node's ``lock`` (an RLock), so no callback interleaves with a
+    :class:`DeadlineThread` tick."""
     @functools.wraps(callback)
     def wrapper(self, *args, **kwargs):
         with self.lock:
@@ -75,17 +65,10 @@ def locked(callback):
 
 
 class SubscribedGate:
-    """Whether a best-effort monitoring publisher has a subscriber: publish only then.
+    """Whether a best-effort monitoring publisher has a subscriber (real time: publish only then).
 
-    Real time only (volatile topics: a sample published to no one is lost anyway). Closed, it
-    asks the middleware on every call (cheaper than building and publishing the message), so a
-    new reader gets every sample from its match on; open, every ``recheck`` calls.
-
-    Parameters
-    ----------
-    publisher : rclpy Publisher
-    recheck : int
-        Calls between two checks while open [-], >= 1.
+    Closed, it asks the middleware on every call, so a new reader gets every sample from its match
+    on; open, every ``recheck`` (>= 1) calls.
     """
 
     def __init__(self, publisher, recheck: int = 100):
@@ -107,14 +90,10 @@ class SubscribedGate:
 class DeadlineThread:
     """Calls ``tick()`` at each deadline ``next_deadline_ns()`` (monotonic clock) on a thread of its own.
 
-    The plant's real-time clock: one sleep to an absolute deadline and one wake-up per period,
-    instead of the executor's timer path (timer thread, event queue, executor thread), which
-    keeps serving topics, services and slower timers. With ``spin_ns`` the thread sleeps until
-    that long before the deadline and reads the clock until it is reached (a hybrid sleep: the
-    wake-up latency leaves the state's lateness for at most ``spin_ns`` of CPU per period). A
-    deadline already passed is served at once. ``tick()`` returning False ends the thread; raising
-    prints the traceback and asks the process to stop with SIGTERM, as an executor callback's
-    exception would. The thread is the process's loop thread for :func:`apply_scheduling`.
+    The plant's real-time clock, beside the executor. It sleeps until ``spin_ns`` before the
+    deadline, then reads the clock until it is reached. ``tick()`` returning False ends the
+    thread; raising prints the traceback and stops the process with SIGTERM. The thread is the
+    process's loop thread for :func:`apply_scheduling`.
     """
 
     def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str,
@@ -165,10 +144,8 @@ LOOP_FAILED_EXIT_CODE = 1
 
 
 def log_at(logger, warn: bool, text: str) -> None:
-    """``text`` at WARN if ``warn``, else at INFO, each from its own call site.
-
-    rclpy remembers one severity per call site and raises ``ValueError`` when a call site
-    logs at another, so ``(logger.warning if warn else logger.info)(text)`` fails the second time."""
+    """``text`` at WARN if ``warn``, else at INFO, each from its own call site (rclpy refuses a call
+    site that changes severity)."""
     if warn:
         logger.warning(text)
     else:
@@ -182,19 +159,8 @@ _GENERIC_MCL_MACHINES = ("x86_64", "amd64", "i386", "i686", "aarch64", "arm64", 
 CAP_IPC_LOCK = 14
 
 
-def loop_threads() -> list[threading.Thread]:
-    """The loop threads of this process: its running :class:`DeadlineThread` threads."""
-    return list(_LOOP_THREADS)
-
-
 def scheduling_request(nodes) -> SchedulingSettings | None:
-    """The ``scheduling`` section of the nodes that declare it (None: no node does).
-
-    Raises
-    ------
-    ValueError
-        If they disagree: one process has one scheduling (a composed process with per-node overrides).
-    """
+    """The ``scheduling`` section of the nodes that declare it (None: none); ValueError if they disagree."""
     values = {node.get_name(): node.params.settings.scheduling for node in nodes
               if node.has_parameter("scheduling.thread_priority")}
     if not values:
@@ -217,8 +183,7 @@ def _effective_capability(bit: int) -> bool:
 def lock_memory() -> tuple[bool, str]:
     """``mlockall(MCL_CURRENT | MCL_FUTURE)`` through ctypes; ``(locked, what to log)``.
 
-    Refused up front where a locked process could not grow later: a bounded ``RLIMIT_MEMLOCK``
-    without ``CAP_IPC_LOCK`` (with ``MCL_FUTURE`` every later allocation counts against it).
+    Refused up front under a bounded ``RLIMIT_MEMLOCK`` without ``CAP_IPC_LOCK`` (the process could not grow).
     """
     import ctypes
     import resource
@@ -246,13 +211,11 @@ def set_fifo(thread: threading.Thread, priority: int) -> tuple[bool, str]:
 
 
 def apply_scheduling(request: SchedulingSettings | None, clock_modes: set, log) -> list[str]:
-    """Apply ``request`` to this process: lock its memory, and SCHED_FIFO for its loop thread only.
+    """Real time: lock the memory and give SCHED_FIFO to the loop thread only; the lines logged.
 
-    The loop thread is the plant's clock (:func:`loop_threads`), or in a process without one (the
-    controller alone) the calling thread, which runs the executor: its callbacks answer the states.
-    Called after the executor is made, so the threads the middleware and the executor create keep
-    normal scheduling. Real time only: in lockstep nothing is applied. ``log(line, refused)`` reports
-    each outcome; a refusal changes nothing else. Returns the lines.
+    The loop thread is the plant's clock, or without one the calling (executor) thread. Called after
+    the executor is made, so the middleware's threads keep normal scheduling. ``log(line, refused)``
+    reports each outcome.
     """
     if request is None:
         return []
@@ -267,7 +230,7 @@ def apply_scheduling(request: SchedulingSettings | None, clock_modes: set, log) 
         if request.lock_memory:
             lines.append(lock_memory())
         if request.thread_priority > 0:
-            for thread in loop_threads() or [threading.current_thread()]:
+            for thread in list(_LOOP_THREADS) or [threading.current_thread()]:
                 lines.append(set_fifo(thread, request.thread_priority))
     for ok, line in lines:
         log(line, not ok)
@@ -275,12 +238,8 @@ def apply_scheduling(request: SchedulingSettings | None, clock_modes: set, log) 
 
 
 def prepare_realtime_process() -> None:
-    """A real-time process, once its nodes are built: short GIL switches, start-up objects out of the collector.
-
-    The objects of start-up (rclpy, PyBullet, numpy, the trajectories) never become garbage:
-    frozen out of the collector's generations, a full collection no longer scans them (each
-    scan stalled the 1 kHz loop for many periods).
-    """
+    """A real-time process, once its nodes are built: short GIL switches, and the start-up objects
+    frozen out of the garbage collector (a full collection scanning them stalls the loop)."""
     sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
     gc.collect()
     gc.freeze()
@@ -289,27 +248,19 @@ def prepare_realtime_process() -> None:
 def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> int:
     """Create the node with ``factory`` and spin it until SIGINT/SIGTERM or shutdown.
 
-    Returns 0 after a clean shutdown, 1 if the configuration was refused
-    (the reason goes to stderr) and :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE`
-    (3) after a run whose loop was overloaded at some time (each node's ``run_summary()`` line
-    is printed at the stop). One node per process; :func:`run_nodes` for several.
-
-    Shutdown is synchronous: rclpy's own signal handlers are disabled; SIGINT and SIGTERM
-    only set a flag, checked between ``spin_once`` calls (50 ms timeout), so the nodes are
-    destroyed and the context shut down with no callback running (a context shut down under
-    a 1 kHz callback can end the process with a crash instead of exit code 0).
+    Returns 0 after a clean shutdown, 1 if the configuration was refused (why: on stderr),
+    :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` after a degraded run (each
+    node's ``run_summary()`` is printed at the stop). SIGINT/SIGTERM only set a flag checked between
+    ``spin_once`` calls, so the nodes are destroyed with no callback running.
     """
     return run_nodes([factory], name, args)
 
 
 def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, args=None,
               connect: Callable[[list], None] | None = None) -> int:
-    """Create the nodes in order and spin them all on one executor (a composed process).
+    """Create the nodes in order and spin them on one executor (a composed process, same ``clock_mode``).
 
-    rclpy's counterpart of a component container: the nodes keep their names, topics,
-    parameters and services but share one process, executor and middleware participant.
-    Their ``clock_mode`` must agree (one executor serves one clock mode). Same shutdown and
-    exit codes as :func:`run_node`; ``connect(nodes)`` wires the created nodes before they spin.
+    Shutdown and exit codes as :func:`run_node`; ``connect(nodes)`` wires the nodes before they spin.
     """
     from rclpy.signals import SignalHandlerOptions
 

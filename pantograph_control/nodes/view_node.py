@@ -34,23 +34,20 @@ from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest, parameter_value
 from pantograph_control.nodes.runtime import log_at, run_node
+from pantograph_sim.cdr import cdr_joint_state, cdr_stamp_ns, cdr_vector3_stamped
 from pantograph_sim.foxglove_view import (
     JSON_SCHEMAS,
     ParameterMap,
     SceneBuilder,
-    StampGrid,
     TakePacer,
     ViewSettings,
-    cdr_joint_state,
-    cdr_stamp_ns,
-    cdr_vector3_stamped,
     diagnostic_log_level,
     error_sample,
     force_sample,
     health_sample,
     payload_sample,
 )
-from pantograph_sim.live_view import MechanismView
+from pantograph_sim.live_view import MechanismView, StampGrid
 
 __all__ = ["ViewNode", "main", "VIEWED_NODES"]
 
