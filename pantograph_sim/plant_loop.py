@@ -43,13 +43,8 @@ class CommandRefused(ValueError):
 def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.ndarray:
     """The force [N] (x, y, z) of a command with joint ``names`` and ``effort``.
 
-    Reordered names are refused, not reordered: another order means another producer
-    (``docs/reliability.md``).
-
-    Raises
-    ------
-    CommandRefused
-        With counter ``refused_names``, ``refused_size`` or ``refused_nonfinite``.
+    :class:`CommandRefused` (``refused_names``, ``refused_size``, ``refused_nonfinite``); reordered
+    names are refused, not reordered (``docs/reliability.md``).
     """
     if tuple(names) != SLIDER_JOINTS:
         raise CommandRefused(f"force_command names must be {list(SLIDER_JOINTS)} in this order, "
@@ -64,26 +59,16 @@ def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.nda
 
 
 def plant_braked(effort) -> bool:
-    """True if the applied efforts [N] of a plant state say its holding brake is engaged.
-
-    While the brake holds the sliders the drives are off and the plant publishes exactly zero on
-    all three (with gravity along -y, no force that holds or moves the robot is zero on every axis).
-    """
+    """True if the applied efforts [N] of a plant state say its holding brake is engaged: the plant's
+    convention, exactly zero on all three (no force that holds or moves the robot is, with gravity along -y)."""
     return len(effort) == 3 and effort[0] == 0.0 and effort[1] == 0.0 and effort[2] == 0.0
 
 
 def resolve_start_point(initial_position_m, trajectory_name: str, trajectory_settings, kinematics) -> np.ndarray:
-    """The plant's initial slider configuration [m]: ``initial_position_m``, or the trajectory's start.
+    """The plant's initial slider configuration [m]: ``initial_position_m``, or with all zeros the desired
+    point at t = 0 of trajectory ``trajectory_name`` (built here: start-up only).
 
-    All zeros means the desired point at t = 0 of trajectory ``trajectory_name``. Builds the
-    trajectory: call it at start-up, never on the stepping path.
-
-    Raises
-    ------
-    pantograph_control.core.config.ConfigError
-        If ``initial_position_m`` does not have 3 entries.
-    pantograph_control.core.kinematics.WorkspaceError
-        If the point is outside the workspace.
+    ConfigError if it lacks 3 entries, WorkspaceError if it is outside the workspace.
     """
     from pantograph_control.core.config import ConfigError
 
@@ -111,11 +96,8 @@ class PlantSample:
 
 @dataclass(frozen=True)
 class LoopOutput:
-    """What the node publishes after a call into :class:`PlantLoop`.
-
-    ``state``: a state to publish, or None; ``repeat``: it is the previous one again (lockstep
-    resend: ``/clock`` and ``joint_states`` only); ``report``: publish the diagnostics now.
-    """
+    """What the node publishes after a call into :class:`PlantLoop`: ``state`` or None; ``repeat``: the
+    previous one again (lockstep resend: ``/clock`` and ``joint_states`` only); ``report``: diagnostics now."""
 
     state: PlantSample | None = None
     repeat: bool = False
@@ -131,7 +113,7 @@ _COUNTERS = ("commands", "refused_names", "refused_size", "refused_nonfinite", "
 
 
 class _NoLogger:
-    """Stands for a logger when none is given: every message is dropped."""
+    """A logger that drops every message."""
 
     def _drop(self, message: str, **kwargs) -> None:
         return None
@@ -162,14 +144,11 @@ class PlantLoop:
 
     Notes
     -----
-    Real time: the state due at ``now_ns`` is the one at deadline ``(now_ns - epoch) // T``
-    (counted from the epoch: no drift, no period lost to a late tick). A tick integrates every
-    period up to it with the newest command held (zero-order hold) and publishes that state; with
-    the loop closed in the process :meth:`advance` integrates right after the controller answered.
-    A late tick skips the missed states (``late_ticks``, ``catch_up_steps``); a backlog above
-    ``max_catch_up_steps`` is dropped (``dropped_steps``, ``backlog_drops``) and the epoch moves on:
-    slow motion instead of falling behind. The real-time factor is measured every
-    :data:`RTF_WINDOW_NS`; below ``min_real_time_factor`` the plant reports itself degraded.
+    Real time: the state due at ``now_ns`` is the one at deadline ``(now_ns - epoch) // T``. A tick
+    integrates every period up to it with the newest command held (zero-order hold); a late tick
+    skips the missed states (``late_ticks``, ``catch_up_steps``), a backlog above ``max_catch_up_steps``
+    is dropped (``dropped_steps``, ``backlog_drops``) and the epoch moves on. Below
+    ``min_real_time_factor`` over :data:`RTF_WINDOW_NS` the plant reports itself degraded.
     """
 
     def __init__(self, plant, period_ns: int, *, lockstep: bool, command_timeout_s: float,
@@ -247,12 +226,12 @@ class PlantLoop:
         try:
             force = check_force_command(names, effort)
         except CommandRefused as exc:
-            self._refuse(exc.counter, str(exc))
+            self.refuse(exc.counter, str(exc))
             return NOTHING
         if self.failure is not None:
             return NOTHING
         if self.state_stamp_ns is None or stamp_ns > self.state_stamp_ns:
-            self._refuse("refused_future", f"stamp {stamp_ns} ns is ahead of the newest state "
+            self.refuse("refused_future", f"stamp {stamp_ns} ns is ahead of the newest state "
                                            f"{self.state_stamp_ns} ns (answers a state never published)")
             return NOTHING
         if self.lockstep:
@@ -267,14 +246,14 @@ class PlantLoop:
         stamp_now_ns = now_ns + self._stamp_offset_ns
         age_s = (stamp_now_ns - stamp_ns) * 1e-9
         if age_s > self.command_timeout_s:
-            self._refuse("refused_stale", f"command is {age_s * 1e3:.1f} ms old (> command_timeout_s)")
+            self.refuse("refused_stale", f"command is {age_s * 1e3:.1f} ms old (> command_timeout_s)")
             return NOTHING
         if stamp_ns < self._command_stamp_ns:
-            self._refuse("refused_stale", f"stamp {stamp_ns} ns is older than the command in use "
+            self.refuse("refused_stale", f"stamp {stamp_ns} ns is older than the command in use "
                                           f"({self._command_stamp_ns} ns)")
             return NOTHING
         if self.braking and stamp_ns < self._brake_stamp_ns:
-            self._refuse("refused_stale", f"stamp {stamp_ns} ns answers a state from before the brake "
+            self.refuse("refused_stale", f"stamp {stamp_ns} ns answers a state from before the brake "
                                           f"engaged ({self._brake_stamp_ns} ns)")
             return NOTHING
         self._command_stamp_ns = stamp_ns
@@ -354,11 +333,8 @@ class PlantLoop:
         return (was is None) != (self.degraded is None)
 
     def advance(self) -> LoopOutput:
-        """Real time, loop closed in this process: integrate the period after the state just published.
-
-        Called once the in-process controller answered that state, so its command acts from the
-        state's deadline on (no period of delay, as lockstep). Nothing without a new state published.
-        """
+        """Real time, loop closed in this process: integrate the period after the state just published,
+        once the controller answered it (no period of delay, as lockstep)."""
         if self.failure is not None or self.lockstep or self.steps != self._published_steps:
             return NOTHING
         return NOTHING if self._step_held() else LoopOutput(report=True)
@@ -423,11 +399,7 @@ class PlantLoop:
         return "OK", "running", values
 
     def refuse(self, counter: str, reason: str) -> None:
-        """Count a command its node refused before the loop saw it (``counter``: ``refused_names``, ...)."""
-        self._refuse(counter, reason)
-
-    # -------------------------------------------------------------- internal
-    def _refuse(self, counter: str, reason: str) -> None:
+        """Count and log a refused command (``counter``: ``refused_names``, ...), also one its node refused."""
         self.counters[counter] += 1
         self.last_refusal = reason
         self.last_reasons[counter] = reason

@@ -1,12 +1,8 @@
 """The Foxglove live view node (``pantograph_view``): the package's topics over a Foxglove WebSocket server.
 
-It reads, best effort (a lockstep writer never waits for it), the controller's ``answered_state``
-and ``tracking_error``, ``payload_estimate`` and ``/diagnostics``, and serves on
-``ws://<view.host>:<view.port>`` the scene, JSON series and a log (docs/view.md). A Foxglove
-parameter get or set goes to the viewed node's parameter services, the path of ``ros2 param
-set``, so the node's own validation accepts or refuses it. The scene, series and name mapping
-are the plain classes of :mod:`pantograph_sim.foxglove_view`; this file converts messages and
-calls services.
+It reads best effort ``answered_state``, ``tracking_error``, ``payload_estimate`` and ``/diagnostics``
+and serves the scene, JSON series and a log (docs/view.md). A Foxglove parameter get or set goes to
+the viewed node's parameter services, as ``ros2 param set``. The logic: :mod:`pantograph_sim.foxglove_view`.
 """
 
 from __future__ import annotations
@@ -74,14 +70,12 @@ def _wait(future, timeout_s: float):
 
 
 class ViewNode(Node):
-    """Serves the live view and maps Foxglove's parameters onto the nodes' (see the module).
+    """Serves the live view and maps Foxglove's parameters onto the nodes'.
 
-    ``defaults``: nested parameter document (default: the package's YAML), for the geometry, rates
-    and the ``view`` section; ``kwargs`` go to ``rclpy.node.Node``.
+    ``defaults``: nested parameter document (default: the package's YAML); ``kwargs`` go to ``Node``.
     """
 
-    #: Spun by the events executor (nodes/runtime.py): the single-threaded one rebuilds its wait set in
-    #: Python at each wake-up, most of the main thread's CPU here.
+    #: Spun by the events executor (nodes/runtime.py).
     events_executor = True
 
     def __init__(self, defaults=None, **kwargs):
@@ -114,11 +108,8 @@ class ViewNode(Node):
                          for name in VIEWED_NODES}
         self._map_lock = threading.Lock()
         self.counters = {"scenes": 0, "parameter_sets": 0, "parameter_refusals": 0}
-        # The fast inputs are not the executor's: an executor wake-up per message (two streams at
-        # up to 1 kHz) would cost more than the view's work. A node of the same context that no executor spins
-        # holds their subscriptions (depth 1: the newest sample); a thread takes it, serialized,
-        # view.series_hz times a second of stamp time (TakePacer), reads its stamp from the CDR header
-        # and reads the fields of only a sample the stamp grid keeps.
+        # The fast inputs bypass the executor: a node no executor spins holds their subscriptions
+        # (depth 1) and a thread takes the newest sample, serialized, view.series_hz times a second.
         self._inputs = rclpy.create_node("view_node_inputs", namespace=self.get_namespace(), context=self.context)
         self._fast = [  # tracking_error first: the desired E of a state uses the newest error
             (self._inputs.create_subscription(Vector3Stamped, "tracking_error", _unused, _FAST_QOS, raw=True),
@@ -174,11 +165,8 @@ class ViewNode(Node):
 
     @staticmethod
     def offer(raw: bytes, grid: StampGrid, handler) -> int | None:
-        """One serialized message: to ``handler`` if its stamp is due on ``grid``; returns the stamp.
-
-        The handler reads the fields it needs from the CDR bytes (``cdr_vector3_stamped``,
-        ``cdr_joint_state``): a third of the cost of deserializing the message.
-        """
+        """One serialized message: to ``handler`` (which reads the CDR bytes) if its stamp is due on
+        ``grid``; returns the stamp."""
         try:
             stamp_ns = cdr_stamp_ns(raw)
         except ValueError:
@@ -311,12 +299,8 @@ class ViewNode(Node):
             self.server.publish_parameter_values(updates)
 
     def set_parameters(self, parameters: list) -> list:
-        """Foxglove's set: one ``set_parameters`` call per node with all its values; answers the values now.
-
-        One call per node (:meth:`ParameterMap.by_node`), so the node's own retry of a value
-        refused until another of the request is applied (Ki before Kp, Choi's condition)
-        works as from the command line.
-        """
+        """Foxglove's set: one ``set_parameters`` call per node with all its values (so a node's retry
+        of a value refused until another is applied works as from the command line); answers the values now."""
         from foxglove import StatusLevel
 
         if any(p.name not in self.parameter_map.names() for p in parameters):
