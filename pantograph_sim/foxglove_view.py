@@ -68,11 +68,8 @@ class ViewSettings:
 
 
 class TakePacer:
-    """How long the view's input thread waits between two takes of the newest fast-input samples [s].
-
-    One take per period of ``series_hz`` of *stamp* time: the period divided by the run's speed
-    (stamp time per wall time) between the last two takes, within [``min_wait_s``, period].
-    """
+    """The view input thread's wait between two takes [s]: one period of ``series_hz`` of *stamp* time,
+    divided by the run's speed (stamp per wall time), within [``min_wait_s``, period]."""
 
     def __init__(self, series_hz: float, min_wait_s: float = 0.001):
         if not series_hz > 0.0:
@@ -129,12 +126,8 @@ def _number(text: Any) -> float | None:
 
 def health_sample(stamp_ns: int, plant: Mapping[str, str] | None, controller: Mapping[str, str] | None,
                   period_s: float) -> dict:
-    """The loop's health from the newest plant and controller diagnostics (values as strings).
-
-    ``unanswered_states``: periods of simulated time without an accepted command; the plant's
-    latencies [ms], braking and brake engagements; the controller's ``stale_ticks`` and
-    ``degraded`` (1 or 0). Keys not known yet are left out.
-    """
+    """The ``loop_health`` series sample from the newest plant and controller diagnostics (docs/view.md);
+    keys not known yet are left out."""
     sample: dict[str, Any] = {"timestamp": _stamp(stamp_ns)}
     plant = plant or {}
     controller = controller or {}
@@ -152,10 +145,7 @@ def health_sample(stamp_ns: int, plant: Mapping[str, str] | None, controller: Ma
 
 
 def diagnostic_log_level(level: int | bytes) -> str:
-    """The Foxglove ``LogLevel`` name of a ``diagnostic_msgs/DiagnosticStatus`` level (0 OK ... 3 STALE).
-
-    rclpy gives the message's ``byte`` field as a one-byte ``bytes``.
-    """
+    """The Foxglove ``LogLevel`` name of a ``DiagnosticStatus`` level (0 OK ... 3 STALE; int or one byte)."""
     number = level[0] if isinstance(level, (bytes, bytearray)) else int(level)
     return {0: "Info", 1: "Warning", 2: "Error", 3: "Warning"}.get(number, "Unknown")
 
@@ -178,8 +168,7 @@ JSON_SCHEMAS = {
 
 
 class _PathPoints:
-    """The ``Point3`` list of a sliding path, reusing the points it shares with the previous call
-    (a trail moves by a point or two between scenes; building the points was most of a scene's cost)."""
+    """The ``Point3`` list of a sliding path, reusing the points it shares with the previous call."""
 
     def __init__(self, point3):
         self._point3 = point3
@@ -203,11 +192,8 @@ class _PathPoints:
 
 
 class SceneBuilder:
-    """``foxglove.SceneUpdate`` messages of the mechanism, sized and coloured as the RViz markers.
-
-    Entity ``mechanism``: links, slider carriages, E and the payload (a cube whose edge grows with
-    the cube root of its mass); entity ``trails``: the desired and actual paths of E.
-    """
+    """``foxglove.SceneUpdate`` messages of the mechanism (entity ``mechanism``: links, sliders, E, the
+    payload cube) and of E's desired and actual paths (entity ``trails``), as the RViz markers."""
 
     def __init__(self, frame_id: str = "world"):
         from foxglove import messages as fm  # the SDK only where the scene is built
@@ -275,12 +261,8 @@ class _Entry:
 
 
 class ParameterMap:
-    """Foxglove parameter names <-> the nodes' ROS parameters.
-
-    ``controller.ffopid.Kp`` of ``/pantograph/controller_node`` is
-    ``/pantograph/controller_node/controller.ffopid.Kp`` in Foxglove, plus :data:`READ_ONLY_SUFFIX`
-    when read-only (the protocol has no such flag); a set of a read-only one is refused here.
-    """
+    """Foxglove parameter names (``<node>/<ROS name>``, plus :data:`READ_ONLY_SUFFIX` when read-only)
+    <-> the nodes' ROS parameters."""
 
     def __init__(self):
         self._entries: dict[str, _Entry] = {}
@@ -313,15 +295,7 @@ class ParameterMap:
         return self._by_ros.get((node, name))
 
     def resolve(self, foxglove_name: str) -> tuple[str, str]:
-        """``(node, ROS name)`` of a settable Foxglove name.
-
-        Raises
-        ------
-        KeyError
-            Unknown name (the reason names it).
-        PermissionError
-            A read-only parameter (the reason says it is fixed once the node runs).
-        """
+        """``(node, ROS name)`` of a settable Foxglove name; KeyError if unknown, PermissionError if read-only."""
         entry = self._entries.get(foxglove_name)
         if entry is None:
             raise KeyError(f"unknown parameter {foxglove_name!r}: not one of the nodes' parameters")
@@ -331,11 +305,8 @@ class ParameterMap:
         return entry.node, entry.name
 
     def by_node(self, foxglove_names: list[str]) -> tuple[dict[str, list[tuple[str, str]]], list[str]]:
-        """One request per node: ``{node: [(Foxglove name, ROS name), ...]}`` in the order given, and the refusals.
-
-        One ``set_parameters`` call per node, so the node's own ordering rules apply as from the
-        command line; unknown and read-only names are refused here with their reasons.
-        """
+        """One request per node, ``{node: [(Foxglove name, ROS name), ...]}`` in the order given, and the
+        reasons of the names refused (unknown or read-only)."""
         requests: dict[str, list[tuple[str, str]]] = {}
         refused = []
         for name in foxglove_names:
@@ -349,11 +320,8 @@ class ParameterMap:
 
     @staticmethod
     def to_ros(value: Any, current: Any) -> Any:
-        """A value from Foxglove in the type of the parameter's ``current`` value.
-
-        Foxglove sends whole-valued floats as integers; a ROS double must be set as a float. Anything
-        else is returned unchanged for the node's own validation to refuse.
-        """
+        """A value from Foxglove in the type of the parameter's ``current`` value (Foxglove sends whole
+        floats as integers); anything else unchanged, for the node's validation to refuse."""
         if isinstance(current, bool) or isinstance(value, bool):
             return value
         if isinstance(current, float) and isinstance(value, int):

@@ -1,8 +1,7 @@
 """The real plant: the full closed-chain pantograph simulated in PyBullet (the paper's MSC-ADAMS model).
 
-Controllers see only :meth:`Plant.measure` (slider positions, optionally noisy, and velocities); the
-rest is for tests, studies and diagnostics. The world is built in :mod:`pantograph_sim.bullet`; the
-choices and the checks are in ``docs/real_plant.md``. No rclpy, no messages.
+Controllers see only :meth:`Plant.measure`; the rest is for tests, studies and diagnostics. The world:
+:mod:`pantograph_sim.bullet`; the choices and checks: ``docs/real_plant.md``.
 """
 
 from __future__ import annotations
@@ -23,24 +22,17 @@ __all__ = ["PlantSettings", "Plant", "PlantDivergedError", "flush_tiny"]  # Plan
 #: Reported values smaller than this in magnitude are reported as exactly 0.0.
 FLUSH_BELOW = 1e-300
 
-#: The loop closure is measured every this many control periods (and at the first one after a reset) [-]:
-#: an opened closure (finite, in the workspace for a while) is reported at most this minus one periods late.
+#: The loop closure is measured every this many control periods (and at the first after a reset) [-].
 CLOSURE_CHECK_PERIODS = 10
 
 
 class PlantDivergedError(ValueError):
-    """The simulation left its valid range (NaN, loop closure opened, or outside the workspace).
-
-    The message says which, when and with which values; :meth:`Plant.reset` before stepping again.
-    """
+    """The simulation left its valid range (NaN, loop closure opened, or outside the workspace);
+    :meth:`Plant.reset` before stepping again."""
 
 
 def flush_tiny(values) -> list[float]:
-    """``values`` as floats, every entry below :data:`FLUSH_BELOW` in magnitude set to 0.0 (NaN stays NaN).
-
-    At rest the z slider and its force sit at ~1e-311 (subnormal): slow to compute with, confusing in a bag.
-    Plain Python: numpy is slow at size 3.
-    """
+    """``values`` as floats, entries below :data:`FLUSH_BELOW` in magnitude set to 0.0 (subnormals at rest)."""
     return [0.0 if abs(v) < FLUSH_BELOW else float(v) for v in values]
 
 
@@ -60,17 +52,8 @@ def _force_list(force) -> list[float]:
 class Plant:
     """The closed-chain pantograph in its own PyBullet physics client (several may coexist).
 
-    Parameters
-    ----------
-    settings : pantograph_control.core.settings.Settings, optional
-        Its ``geometry``, ``mechanism``, ``plant``, ``rates`` and ``payload_kg``, unless given below.
-    geometry, mechanism, plant, rates : optional
-        Explicit sections (override ``settings``; defaults when both are absent).
-    payload_kg : float, optional
-        Initial payload at E [kg], 0 to 4.
-    gui : bool
-        A PyBullet GUI instead of DIRECT (y axis up).
-
+    ``settings`` (a Settings) gives ``geometry``, ``mechanism``, ``plant``, ``rates`` and ``payload_kg``
+    [kg] unless they are given explicitly (defaults when both are absent); ``gui``: a PyBullet GUI.
     Use :meth:`close` or a ``with`` block to free the client.
     """
 
@@ -121,8 +104,7 @@ class Plant:
         self.reset(self._home())
 
     def _home(self) -> np.ndarray:
-        # The trajectories' home (Table 2 start) if this geometry allows it, otherwise a pose
-        # half-way between the plane-angle margin and the reach limit.
+        # The trajectories' home (Table 2 start), else half-way between the plane-angle margin and the reach.
         home = np.array([0.1487, 0.0031, 0.0])
         if self.kinematics.in_workspace(home):
             return home
@@ -170,12 +152,8 @@ class Plant:
         return self._brake_limit_N is not None
 
     def engage_brake(self, max_force_N: float | None = None) -> None:
-        """Engage the holding brake: drives off, every slider braked to rest; time keeps running.
-
-        Each slider gets a velocity motor with target 0 and at most ``max_force_N`` [N] (default
-        ``plant.brake_force_N``): a moving slider stops over a distance, one at rest is held against
-        gravity. Engaging an engaged brake only changes its force limit.
-        """
+        """Engage the holding brake: drives off, each slider a velocity motor to rest of at most
+        ``max_force_N`` [N] (default ``plant.brake_force_N``); time keeps running (docs/reliability.md)."""
         limit = self.settings.brake_force_N if max_force_N is None else require_positive(
             "brake max_force_N", max_force_N)
         self._p.setJointMotorControlArray(self.body, self._sliders, pybullet.VELOCITY_CONTROL,
@@ -196,13 +174,8 @@ class Plant:
     def reset(self, q, qd=None) -> None:
         """Put the mechanism at slider positions ``q`` [m] and velocities ``qd`` [m/s], the loops closed.
 
-        Every tree joint is set by :func:`joint_positions` (passive rates by central differences
-        along ``qd``). Time restarts at 0, the noise is re-seeded; the brake keeps its state.
-
-        Raises
-        ------
-        pantograph_control.core.kinematics.WorkspaceError
-            If ``q`` is outside the workspace.
+        Passive joint rates by central differences along ``qd``. Time restarts at 0, the noise is
+        re-seeded; the brake keeps its state. WorkspaceError if ``q`` is outside the workspace.
         """
         q = self.kinematics.check_workspace(q, "reset position")
         qd = np.zeros(3) if qd is None else np.asarray(qd, dtype=float)
@@ -233,15 +206,8 @@ class Plant:
     def step(self, force=None) -> None:
         """Advance one control period holding the slider forces ``force`` [N] (x, y, z; None: zero).
 
-        While braked ``force`` must be zero (the brake's force is in ``brake_force_applied_N``).
-
-        Raises
-        ------
-        PlantDivergedError
-            The state became non-finite, the loop gap exceeds ``plant.max_closure_error_m`` or the
-            sliders left the workspace; the plant refuses to step until :meth:`reset`.
-        ValueError
-            ``force`` is not 3 finite numbers, or not zero while braked.
+        ValueError if ``force`` is not 3 finite numbers, or not zero while braked;
+        :class:`PlantDivergedError` if the state left its valid range.
         """
         if self._diverged is not None:
             raise PlantDivergedError(f"plant diverged earlier ({self._diverged}); call reset() first")
@@ -255,10 +221,8 @@ class Plant:
         first = held
         previous = self._previous_force
         if self.settings.staggered_correction and previous is not None:
-            # PyBullet integrates semi-implicitly (kick v with the force at x_k, then drift x):
-            # a leapfrog whose kick at a control instant covers half a physics step on each
-            # side of it. Giving that kick the mean of the old and new force puts the force
-            # change exactly at the control instant (second order in the physics step).
+            # PyBullet's semi-implicit kick straddles the control instant: the mean of the old and
+            # new force puts the change exactly there (docs/real_plant.md).
             first = [0.5 * (previous[i] + held[i]) for i in range(3)]
         self._advance_one_period(first, held)
         self._previous_force = held
@@ -293,8 +257,7 @@ class Plant:
         self._q = [st[0] for st in states]
         raw = self._raw_velocity = [st[1] for st in states]
         if self.settings.staggered_correction:
-            # The leapfrog velocity belongs to half a physics step before now: extrapolate it
-            # to the control instant with the last physics step's acceleration.
+            # The leapfrog velocity is half a physics step old: extrapolate it to the control instant.
             self._velocity = [raw[i] + 0.5 * (raw[i] - v_before[i]) for i in range(3)]
         else:
             self._velocity = raw
@@ -334,18 +297,12 @@ class Plant:
         return np.array(self._force)
 
     def true_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Noise-free slider positions [m] and velocities [m/s] at the control instant.
-
-        With ``plant.staggered_correction`` the velocity is extrapolated by half a physics step;
-        :meth:`joint_state` gives PyBullet's raw values.
-        """
+        """Noise-free slider positions [m] and velocities [m/s] at the control instant."""
         return np.array(flush_tiny(self._q)), np.array(flush_tiny(self._velocity))
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
-        """What the controller sees: slider positions [m] and velocities [m/s].
-
-        Gaussian noise of variance ``plant.noise_variance_m2`` on the positions only, as in the paper.
-        """
+        """What the controller sees: slider positions [m] (noise of variance ``plant.noise_variance_m2``,
+        as in the paper) and velocities [m/s]."""
         q, qd = self.true_state()
         if self._noise_std_m > 0.0:
             q = q + self._rng.normal(0.0, self._noise_std_m, 3)
@@ -389,13 +346,9 @@ class Plant:
             self._end_effector = flush_tiny(state[4])
         return np.array(self._end_effector)
 
-    def end_effector_orientation(self) -> np.ndarray:
-        """Orientation quaternion (x, y, z, w) of the platform; identity when the mechanism holds it."""
-        return np.array(self._link_frame(self._platform)[1])
-
     def end_effector_tilt_rad(self) -> float:
         """Rotation angle [rad] of the platform away from its fixed (identity) orientation."""
-        x, y, z, w = (float(v) for v in self.end_effector_orientation())
+        x, y, z, w = (float(v) for v in self._link_frame(self._platform)[1])
         # atan2 of the vector part: accurate for tiny angles, where acos(w) rounds to 0.
         return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
 
