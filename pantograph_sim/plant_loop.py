@@ -217,10 +217,6 @@ class PlantLoop:
         return self.steps * self.period_ns
 
     # ---------------------------------------------------------------- inputs
-    def set_payload(self, payload_kg: float) -> None:
-        """Carry ``payload_kg`` [kg] from the next step on (a cheap mass change; call it between steps)."""
-        self.plant.set_payload(payload_kg)
-
     def command(self, stamp_ns: int, names: Sequence[str], effort: Sequence[float], now_ns: int) -> LoopOutput:
         """A force command arrived at monotonic ``now_ns``, stamped with the state it answers."""
         try:

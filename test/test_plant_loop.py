@@ -513,7 +513,7 @@ def test_an_answer_from_before_the_engagement_never_releases_the_brake():
 def test_payload_and_timeout_changes_take_effect_without_rebuilding():
     plant = FakePlant()
     loop = realtime_loop(plant)
-    loop.set_payload(2.5)
+    loop.plant.set_payload(2.5)
     assert plant.payload_kg == 2.5
     assert loop.status()[2]["payload_kg"] == 2.5
 

@@ -1,11 +1,8 @@
 """The trajectory node's command inputs and ``motion_state`` output (docs/ros_interface.md, "Commanding the arm").
 
-Subscribes ``joint_trajectory`` (slider-space waypoints, names in any order; no points: stop),
-``goal`` (``PointStamped`` in ``world``: a minimum-jerk move of E) and ``cartesian_trajectory``
-(``MultiDOFJointTrajectory``, translations only). Each message is converted here and handed to
-:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed at
-once, a refused one is logged once, counted and leaves the motion unchanged. ``motion_state``
-reports the motion at :data:`MOTION_STATE_HZ` and after each command.
+``joint_trajectory``, ``goal`` and ``cartesian_trajectory`` are converted here and handed to
+:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed at once,
+a refused one is logged, counted and leaves the motion unchanged.
 """
 
 from __future__ import annotations
@@ -76,12 +73,8 @@ class CommandInterface:
         node.create_timer(1.0 / MOTION_STATE_HZ if self.commander.enabled else 1.0, self.publish_state)
 
     def _watch_joint_states(self) -> None:
-        """Subscribe ``joint_states`` for the error against the plan, at the first ``motion_state``.
-
-        Only with the commanded trajectory (1 kHz of parsing is not worth it otherwise), and not
-        when the node hands its windows to a controller in the process (composed, real time): there
-        the parsing would hold the GIL the 1 kHz loop's thread needs.
-        """
+        """Subscribe ``joint_states`` for the error against the plan: only with the commanded trajectory,
+        and not when composed in real time without the action (the parsing would hold the loop's GIL)."""
         in_process = self.node.windows_in_process and self.action is None  # the action needs the states
         if self._state_subscription is None and self.commander.enabled and not in_process:
             self._state_subscription = self.node.create_subscription(JointState, "joint_states",
@@ -105,11 +98,8 @@ class CommandInterface:
         return now_s, None if stamp_ns == 0 else (stamp_ns - epoch) * 1e-9
 
     def run(self, kind: str, command, preempt: bool = True) -> CommandRefused | None:
-        """Run ``command()`` (a summary, or :class:`CommandRefused`): log it, stream it, answer on motion_state.
-
-        An accepted command preempts the active ``follow_joint_trajectory`` goal (unless ``preempt`` is
-        False: the action's own stop). Returns the refusal, or None if accepted.
-        """
+        """Run ``command()`` (a summary, or :class:`CommandRefused`): log it, stream it, answer on motion_state;
+        an accepted one preempts the active action goal if ``preempt``. Returns the refusal, or None."""
         counted = self.commander.refused
         try:
             summary = command()

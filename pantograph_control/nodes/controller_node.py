@@ -1,16 +1,8 @@
 """The controller node: runs the selected controller on the measured joint states.
 
-Topics (docs/ros_interface.md): subscribes ``joint_states`` and ``trajectory``; publishes
-``force_command``, ``desired_end_effector``, ``actual_end_effector``, ``tracking_error``,
-``payload_estimate``, ``answered_state`` and ``/diagnostics``. The answering rules are
+Topics and the ``realtime.trigger`` modes: docs/ros_interface.md; the answering rules are
 :class:`~pantograph_control.core.supervisor.ControllerSupervisor`'s, the loop
-:class:`~pantograph_control.core.control_loop.ControlLoop`. Real time, ``realtime.trigger``:
-``state`` answers each state at its arrival with the setpoint of its stamp; ``timer`` answers
-the newest state at a wall-clock tick. Either way the command carries the state's stamp.
-Options: the ros2_control topics (``interop.*``) and, in real time, the gain schedule per
-measured loop delay (``realtime.gain_schedule``, docs/reliability.md).
-
-Run: ``ros2 run pantograph_control controller_node --ros-args --params-file config/pantograph.yaml``.
+:class:`~pantograph_control.core.control_loop.ControlLoop`. The command carries the state's stamp.
 """
 
 from __future__ import annotations
@@ -29,11 +21,11 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
-from pantograph_control.nodes import conversions as cv
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor, StampGapMonitor
 from pantograph_control.core.run_summary import TrackingErrorStats, phrase
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
-from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor, StampGapMonitor
+from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import SubscribedGate, locked, log_at, run_node
@@ -69,8 +61,7 @@ class ControllerNode(Node):
         self._monitor_count = 0
         self._last_msg = None  # lockstep: the command published last, repeated for a repeated state
         self._apply_command = None  # composed, real time: the plant's in-process command input
-        # Composed, real time: screened windows for the next tick to merge (0.4 s of them at 20 Hz, the
-        # newest kept: an older one covers only ticks already past when states resume).
+        # Composed, real time: screened windows for the next tick to merge (the newest 0.4 s at 20 Hz).
         self._windows = collections.deque(maxlen=8)
         self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
         qos = topic_qos(self.clock_mode)
@@ -112,8 +103,7 @@ class ControllerNode(Node):
                                                    (self.pub_actual, PointStamped, "E_m"),
                                                    (self.pub_error, Vector3Stamped, "error_m"))]
         self.pub_payload = self.create_publisher(Vector3Stamped, "payload_estimate", qos.monitor)
-        # The live view's input (pantograph_view): the answered state and its command, with the monitors,
-        # only while someone reads it, so a view need not take the plant's 1 kHz joint_states.
+        # The live view's input: the answered state and its command, only while someone reads it.
         self.pub_answered = self.create_publisher(JointState, "answered_state", qos.answered_state)
         self._answered_gate = SubscribedGate(self.pub_answered)
         self._answered_msg = cv.JointStateWriter()
@@ -142,12 +132,8 @@ class ControllerNode(Node):
     # -- parameters
     @locked
     def _commit(self, config, names) -> None:
-        """Hand a validated configuration (its stack built already) to the loop; swapped in at the next tick.
-
-        With the gain schedule, its stacks are rebuilt from the new values (here, not in a tick): under
-        a measured delay ``d`` above the design delay the loop gets the new gains for ``d``; the gains
-        set are the design delay's and run once the delay has gone (the log says so).
-        """
+        """Hand a validated configuration (its stack built) to the loop for the next tick; with the gain
+        schedule, its stacks are rebuilt from the new values (docs/reliability.md)."""
         text = f"parameters {names} accepted; controller '{config.name}' from the next tick"
         if self.schedule is not None:
             config = self.schedule.rebuild(self.params.document(), base_config=config)
@@ -165,11 +151,9 @@ class ControllerNode(Node):
         self.on_window(window)
 
     def on_window(self, window) -> None:
-        """A setpoint window: from ``trajectory``, or handed over in the process (composed).
+        """A setpoint window from ``trajectory`` or handed over (composed), screened before the lock.
 
-        Screened (workspace check, conversion) before the lock. Composed, real time: queued and
-        merged by the next tick, which holds the plant's lock already, so the executor thread
-        never waits for a plant tick (nor a tick for the merge's caller); otherwise merged now.
+        Composed, real time: queued for the next tick (which holds the plant's lock); otherwise merged now.
         """
         screened = self.loop.screen(window)
         if self._apply_command is not None:
@@ -231,12 +215,8 @@ class ControllerNode(Node):
         return True
 
     def hand_commands_to(self, apply_command, lock) -> None:
-        """Composed, real time: give each command to ``apply_command(stamp_ns, force_N)`` in the process.
-
-        ``lock``: the plant's, so the controller's callbacks never interleave with a plant tick. The
-        states and windows then come through :meth:`on_plant_state` and :meth:`on_window` only (the
-        subscriptions would deliver the same a DDS hop later); the topics are still published.
-        """
+        """Composed, real time: give each command to ``apply_command(stamp_ns, force_N)`` under the plant's
+        ``lock``; states and windows then come through :meth:`on_plant_state` and :meth:`on_window` only."""
         self._apply_command = apply_command
         self.lock = lock
         self.destroy_subscription(self._state_subscription)
@@ -291,11 +271,8 @@ class ControllerNode(Node):
                 self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
 
     def _command_out(self, stamp_ns: int) -> None:
-        """Real time: the command left for the plant (handed over, or published): its state's age [ns].
-
-        With the gain schedule, the loop delay of this answer: it acts in the state's own period when
-        handed over (composed), else ``ceil(age / T)`` periods after the state's stamp.
-        """
+        """Real time: the command left for the plant: record its state's age [ns] and, with the gain
+        schedule, the loop delay it acts after."""
         if self.lockstep:
             return
         clock = self.get_clock()  # ROS time: the system clock unless simulated time drives it
@@ -344,8 +321,7 @@ class ControllerNode(Node):
                 "pantograph", level, message, values)
 
     def run_summary(self) -> tuple[bool, str]:
-        """``(degraded during the run, one line)``: states answered, tracking error, refusals, gain switches,
-        overloads (phrases of :data:`~pantograph_control.core.run_summary.PHRASES`)."""
+        """``(degraded during the run, one line)``: states answered, tracking error, refusals, gain switches."""
         gaps = self.state_gaps
         total = gaps.answered_total + gaps.skipped_total
         parts = [phrase("commands", commands=self.supervisor.counters["commands"])]

@@ -1,27 +1,17 @@
-"""The trajectory node's ``follow_joint_trajectory`` action (``control_msgs/action/FollowJointTrajectory``).
+"""The trajectory node's ``follow_joint_trajectory`` action, served where ``control_msgs`` imports.
 
-Served only where ``control_msgs`` imports (ROS from apt; :func:`make_action_server` logs one
-INFO line otherwise). A goal takes the ``joint_trajectory`` path
-(:class:`~pantograph_control.nodes.commands.CommandInterface`); its tolerances, result codes,
-preemption and cancel follow joint_trajectory_controller
-(:mod:`pantograph_control.core.follow_joint_trajectory`; docs/ros_interface.md, "The
-``follow_joint_trajectory`` action").
+A goal takes the ``joint_trajectory`` path (:class:`~pantograph_control.nodes.commands.CommandInterface`);
+tolerances, result codes, preemption and cancel follow joint_trajectory_controller
+(:mod:`pantograph_control.core.follow_joint_trajectory`; docs/ros_interface.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-
 from pantograph_control.core.commands import CommandRefused
-from pantograph_control.core.follow_joint_trajectory import (
-    GoalMonitor,
-    GoalOutcome,
-    GoalTolerances,
-    ResultCode,
-    goal_tolerances,
-    refusal_code,
-)
+from pantograph_control.core.follow_joint_trajectory import (GoalMonitor, GoalOutcome, GoalTolerances, ResultCode,
+                                                             goal_tolerances, refusal_code)
 from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.nodes import conversions as cv
 

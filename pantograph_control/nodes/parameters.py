@@ -1,19 +1,9 @@
-"""The nodes' parameters from the one schema: declaration, descriptors, validate and commit.
+"""The nodes' parameters from the one schema (:mod:`pantograph_control.core.schema`): declaration,
+descriptors, validate and commit; the defaults are ``config/pantograph.yaml``'s (or a test's document).
 
-The parameters, types, units, bounds and read-only flags are the schema's
-(:mod:`pantograph_control.core.schema`, on the dataclasses of
-:class:`~pantograph_control.core.settings.Settings`); the defaults are the values of
-``config/pantograph.yaml`` (or the document a test passes).
-
-:class:`ParameterManager` follows ``demo_nodes_py``: the on-set callback builds the node's
-complete new configuration from the current values plus all the requested changes, so one
-atomic set is checked as a whole (Choi's condition sees the pending ``Kp`` and ``Ki``
-together); a failure answers ``successful=False`` with the reason and leaves the loop
-untouched, a success hands the candidate to the node's ``commit``. The non-atomic
-``set_parameters`` service retries a refused value after the others of the request, so a
-file listing ``Ki`` before ``Kp`` loads whole whenever some order of valid steps exists.
-At start-up an override no node of the package declares is refused
-(:func:`unknown_overrides`).
+:class:`ParameterManager` builds the node's complete new configuration from the current values plus all
+the requested changes, so one atomic set is checked as a whole (Choi's condition sees ``Kp`` and ``Ki``
+together); a refusal leaves the loop untouched. docs/ros_interface.md, "Parameters".
 """
 
 from __future__ import annotations
@@ -36,15 +26,7 @@ from pantograph_control.core.config import ConfigError, find_share_file, read_pa
 from pantograph_control.core.schema import ALL_NODES, ParameterSpec, parameter_specs
 from pantograph_control.core.settings import ROS_KEYS, TOOL_SECTIONS, Settings
 
-__all__ = [
-    "ParameterSpec",
-    "schema_for",
-    "descriptor",
-    "load_defaults",
-    "nest",
-    "unknown_overrides",
-    "ParameterManager",
-]
+__all__ = ["schema_for", "descriptor", "load_defaults", "nest", "unknown_overrides", "ParameterManager"]
 
 
 def load_defaults(path=None) -> dict:
@@ -63,18 +45,8 @@ def schema_for(node_kind: str, defaults: Mapping | None = None) -> list[Paramete
 
 
 def unknown_overrides(node_name: str, overrides: Iterable[str], declared: Iterable[str]) -> None:
-    """Refuse the overrides (file, ``-p``, ``parameter_overrides=``) no node of the package declares.
-
-    rclpy keeps every override and drops those nobody declares, so a typo would fall back to a
-    default silently. Passed over: ``declared`` (the node's own and rclpy's), another node's
-    (a ``/**`` section and ``-p`` reach every node), ROS's (``use_sim_time``, ``qos_overrides.*``)
-    and a tool section's (``view.*``).
-
-    Raises
-    ------
-    ConfigError
-        ``unknown parameter(s) [...] for <node_name>; expected ..., did you mean ...?``.
-    """
+    """ConfigError for the overrides (file, ``-p``, ``parameter_overrides=``) no node of the package declares
+    (rclpy would drop a typo silently); ``declared``, another node's, ROS's and a tool section's pass."""
     import difflib
 
     declared = set(declared)
@@ -94,20 +66,14 @@ def unknown_overrides(node_name: str, overrides: Iterable[str], declared: Iterab
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     """The ``ParameterDescriptor`` of one parameter (range per entry for an array)."""
-    result = ParameterDescriptor(
-        name=spec.name,
-        description=spec.description,
-        additional_constraints=spec.constraints_text(),
-        read_only=spec.read_only,
-    )
+    result = ParameterDescriptor(name=spec.name, description=spec.description,
+                                 additional_constraints=spec.constraints_text(), read_only=spec.read_only)
     if spec.range is not None:
         low, high = spec.range
         if spec.info.kind == "int":
             result.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
         else:
-            result.floating_point_range = [
-                FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
-            ]
+            result.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
     return result
 
 
@@ -143,44 +109,21 @@ def parameter_value(parameter: Parameter) -> Any:
 
 
 class ParameterManager:
-    """Declares a node's parameters and runs its validate/commit cycle.
+    """Declares a node's parameters (``specs`` of :func:`schema_for`) and runs its validate/commit cycle.
 
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        The node to declare on.
-    specs : iterable of ParameterSpec
-        From :func:`schema_for`.
-    build : callable
-        ``build(document) -> snapshot``: the node's complete configuration from the nested
-        parameter document, validated by the core; raises ``ConfigError``/``ValueError``.
-    commit : callable
-        ``commit(snapshot, changed_names)`` swaps a validated snapshot in.
-
-    Attributes
-    ----------
-    settings : Settings
-        The values at start-up, validated by the schema: the node reads its read-only keys
-        (``clock_mode``, ``realtime.*``, ``interop.*``, ...) here, never with ``get_parameter``.
-    snapshot : Any
-        The configuration built at start-up (the node owns it afterwards).
+    ``build(document) -> snapshot`` validates the node's complete configuration (ConfigError/ValueError);
+    ``commit(snapshot, changed_names)`` swaps it in. ``settings``: the start-up values, where the node
+    reads its read-only keys; ``snapshot``: the configuration built at start-up.
     """
 
-    def __init__(
-        self,
-        node,
-        specs: Iterable[ParameterSpec],
-        build: Callable[[dict], Any],
-        commit: Callable[[Any, list[str]], None],
-    ):
+    def __init__(self, node, specs: Iterable[ParameterSpec], build: Callable[[dict], Any],
+                 commit: Callable[[Any, list[str]], None]):
         self._node = node
         self._specs = {spec.name: spec for spec in specs}
         self._build = build
         self._commit = commit
         self._pending: Any = None
-        node.declare_parameters(
-            "", [(spec.name, spec.default, descriptor(spec)) for spec in self._specs.values()]
-        )
+        node.declare_parameters("", [(spec.name, spec.default, descriptor(spec)) for spec in self._specs.values()])
         # rclpy (Jazzy) has no public accessor for the overrides it kept: its Node's own dict.
         overrides = list(getattr(node, "_parameter_overrides", {}))
         if overrides:
@@ -196,9 +139,7 @@ class ParameterManager:
 
     def values(self) -> dict[str, Any]:
         """Current values of the owned parameters, by dotted name."""
-        return {
-            name: parameter_value(self._node.get_parameter(name)) for name in self._specs
-        }
+        return {name: parameter_value(self._node.get_parameter(name)) for name in self._specs}
 
     def document(self, changes: Mapping[str, Any] | None = None) -> dict:
         """Nested document of the current values, with ``changes`` applied."""
@@ -229,9 +170,8 @@ class ParameterManager:
         return SetParametersResult(successful=True)
 
     def _set_parameters_in_any_order(self, request, response):
-        """The ``set_parameters`` service: one by one (as rclpy), a refused one tried again once another of
-        the request succeeded, so a file's order (Ki before Kp) does not matter whenever an order of valid
-        single steps exists. Every intermediate configuration is valid."""
+        """The ``set_parameters`` service: one by one (as rclpy), a refused one tried again once another
+        succeeded, so a file's order (Ki before Kp) does not matter; every intermediate configuration is valid."""
         parameters = [Parameter.from_parameter_msg(message) for message in request.parameters]
         results: list[SetParametersResult] = [SetParametersResult(successful=False)] * len(parameters)
         pending = list(range(len(parameters)))

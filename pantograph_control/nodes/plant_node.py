@@ -1,11 +1,6 @@
 """The plant node: the PyBullet pantograph on ROS topics; the rules are :class:`~pantograph_sim.plant_loop.PlantLoop`'s.
 
-Publishes ``joint_states`` (position [m], velocity [m/s], effort = the force applied over the
-last period [N]), ``end_effector`` [m], ``markers`` (``visualization.rate_hz``), ``/diagnostics``
-and, in lockstep, ``/clock``; subscribes ``force_command`` and, for the view,
-``desired_end_effector``. Options: the topic_based_ros2_control topics (``interop.*``) and one
-command source at a time (``command_source.*``, :class:`~pantograph_sim.command_source.ExclusiveSource`).
-See docs/ros_interface.md and docs/reliability.md.
+Topics, the ``interop.*`` and ``command_source.*`` options: docs/ros_interface.md, docs/reliability.md.
 """
 
 from __future__ import annotations
@@ -25,10 +20,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor
 from pantograph_control.core.run_summary import phrase
+from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
@@ -54,14 +49,8 @@ class PlantConfig:
 
 
 def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
-    """Validate the plant node's parameters; the start point is ``initial_position_m`` or, all zeros,
-    the start point of trajectory ``trajectory.name`` (as the in-process loop).
-
-    Raises
-    ------
-    ConfigError, WorkspaceError
-        With the core's reason.
-    """
+    """Validate the plant node's parameters (ConfigError, WorkspaceError); the start point by
+    :func:`~pantograph_sim.plant_loop.resolve_start_point`."""
     s = Settings.from_document(document, source="plant_node parameters")
     initial = resolve_start_point(s.initial_position_m, s.trajectory.name, s.trajectories,
                                   PantographKinematics(s.geometry))
@@ -178,7 +167,7 @@ class PlantNode(Node):
     def _commit(self, config: PlantConfig, names) -> None:
         payload_kg = config.settings.payload_kg
         if payload_kg != self.config.settings.payload_kg:
-            self.loop.set_payload(payload_kg)  # callbacks are serialized: between two steps
+            self.plant.set_payload(payload_kg)  # under the lock: between two steps
         self.loop.command_timeout_s = config.settings.command_timeout_s
         self.config = config
         self.get_logger().info(f"parameters {names} accepted (payload {payload_kg} kg)")
@@ -209,14 +198,8 @@ class PlantNode(Node):
 
     @locked
     def hand_states_to(self, on_state) -> None:
-        """Composed, real time: close the loop in the process (read / update / write, as ros2_control).
-
-        Each state goes to ``on_state(stamp_ns, q_m, qd_m_s, braked)`` as soon as it is due;
-        the controller's answer comes back through :meth:`apply_command` within the tick, and
-        the period after the state is integrated with it (:meth:`PlantLoop.advance`), so the
-        loop has no period of delay, as in lockstep. The ``force_command`` subscription is
-        dropped (it would deliver this process's own commands again).
-        """
+        """Composed, real time: each due state goes to ``on_state(stamp_ns, q_m, qd_m_s, braked)``, whose
+        answer comes back through :meth:`apply_command` within the tick (no period of delay, as lockstep)."""
         self._state_listener = on_state
         self.destroy_subscription(self._command_subscription)
 

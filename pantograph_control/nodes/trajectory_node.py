@@ -1,12 +1,8 @@
-"""The trajectory node: streams time-stamped setpoint windows of one trajectory.
+"""The trajectory node: streams time-stamped setpoint windows (``JointTrajectory``) of one trajectory.
 
-Each window is a ``trajectory_msgs/JointTrajectory`` of slider-space points on the control
-grid, stamped at its first point; the controller interpolates between points. When a window is
-due and what it holds is :class:`~pantograph_control.core.setpoint_stream.SetpointStream`'s rule.
-A trajectory outside the workspace is refused at start-up (exit 1); a window with a point past
-the singularity margins is not published (docs/reliability.md). With ``trajectory.name:
-commanded`` the node takes goals and waypoints (:mod:`pantograph_control.nodes.commands`;
-docs/ros_interface.md, "Commanding the arm").
+When a window is due and what it holds is :class:`~pantograph_control.core.setpoint_stream.SetpointStream`'s
+rule; refusals: docs/reliability.md. With ``trajectory.name: commanded`` it takes goals and waypoints
+(:mod:`pantograph_control.nodes.commands`).
 """
 
 from __future__ import annotations
@@ -18,9 +14,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
 
-from pantograph_control.core.setpoints import SetpointRefused
 from pantograph_control.core.run_summary import phrase
 from pantograph_control.core.setpoint_stream import SetpointStream, TrajectoryConfig, build_trajectory_config
+from pantograph_control.core.setpoints import SetpointRefused
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.commands import CommandInterface
 from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
@@ -40,9 +36,8 @@ class TrajectoryNode(Node):
     def __init__(self, defaults=None, **kwargs):
         kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
         super().__init__("trajectory_node", **kwargs)
-        self.params = ParameterManager(
-            self, schema_for("trajectory_node", defaults), build_trajectory_config, self._commit
-        )
+        self.params = ParameterManager(self, schema_for("trajectory_node", defaults), build_trajectory_config,
+                                       self._commit)
         self.clock_mode = self.params.settings.clock_mode
         self.stream = SetpointStream(self.params.snapshot, lockstep=self.clock_mode == "lockstep")
         self._window_listener = None  # composed, real time: the in-process controller's window input
@@ -77,12 +72,8 @@ class TrajectoryNode(Node):
         self.get_logger().info(f"parameters {names} accepted; used from the next window")
 
     def hand_windows_to(self, on_window) -> None:
-        """Composed, real time: give each window to ``on_window(window)`` in the process.
-
-        The ``trajectory`` topic is then published only while someone else subscribes to
-        it (a recorder): building and serialising a window message holds the GIL for a few
-        hundred microseconds, time the 1 kHz loop's thread would wait.
-        """
+        """Composed, real time: give each window to ``on_window(window)`` in the process; the ``trajectory``
+        topic is then published only while someone else subscribes (the message would hold the loop's GIL)."""
         self._window_listener = on_window
 
     def _publish_window(self, first_index: int | None) -> None:
