@@ -1,9 +1,7 @@
-"""The plant's PyBullet world: a physics client, the closed-chain mechanism loaded into it, and the
-tree's joint positions at a slider configuration.
+"""The plant's PyBullet world: a physics client, the URDF tree loaded with its loops closed by
+``createConstraint``, and the tree's joint positions at a slider configuration.
 
-The URDF (:func:`pantograph_sim.urdf.generate_urdf`) is a tree; the loops are closed here with
-``createConstraint``. Why each PyBullet default is overridden: ``docs/real_plant.md``
-("PyBullet settings and the defaults that break this mechanism"). No rclpy, no messages.
+Why each PyBullet default is overridden: ``docs/real_plant.md`` ("PyBullet settings ...").
 """
 
 from __future__ import annotations
@@ -29,10 +27,7 @@ CLOSURE_LINKS = ("link_ACD", "link_BC", "link_DFE", "link_BF")
 
 
 class Client:
-    """One PyBullet physics server: ``client.f(...)`` calls ``pybullet.f(..., physicsClientId=id)``.
-
-    (pybullet_utils.bullet_client does the same but prints ``argv[0]=`` on connect.)
-    """
+    """One PyBullet physics server: ``client.f(...)`` calls ``pybullet.f(..., physicsClientId=id)``."""
 
     def __init__(self, mode: int):
         self.id = pybullet.connect(mode)
@@ -49,11 +44,8 @@ class Client:
 
 @dataclass(frozen=True)
 class World:
-    """Handles into one loaded mechanism.
-
-    ``closures``: (label, parent link, point on parent, child link, point on child) of each
-    point-to-point closure, points in URDF link frames [m]; ``constraints``: constraint id by label.
-    """
+    """Handles into one loaded mechanism; ``closures``: (label, parent link, point on parent, child link,
+    point on child [m], URDF link frames) of each point-to-point closure."""
 
     body: int
     joint_index: dict
@@ -97,7 +89,6 @@ def build_world(p: Client, geometry: Geometry, mechanism: MechanismSettings, set
 
 def _load_tree(p: Client, geometry: Geometry, mechanism: MechanismSettings) -> tuple[int, dict, dict]:
     """Load the generated URDF (inertias from the file, fixed base); returns body, joint and link indices."""
-    # loadURDF needs a file; write the generated text next to nothing else and remove it.
     handle, path = tempfile.mkstemp(suffix=".urdf", prefix="pantograph_")
     try:
         with os.fdopen(handle, "w", encoding="utf-8") as stream:
@@ -155,12 +146,10 @@ def wrap(angle: float) -> float:
 
 
 def joint_positions(kinematics: PantographKinematics, q) -> dict[str, float]:
-    """Every tree joint's position [m or rad] at slider configuration ``q`` [m].
+    """Every tree joint's position [m or rad] at slider configuration ``q`` [m], in the URDF's frames.
 
-    From :meth:`PantographKinematics.points` and ``angles`` (the chosen assembly mode), in the
-    URDF's frames: yaws are ``phi`` (minus ``phi`` at E: the platform's yaw stays zero); bar
-    pitches are the in-plane directions of A->D, B->C, B->F and D->E; the rocker at D and the
-    hinge at E undo the pitch of the bar they ride on.
+    Yaws are ``phi`` (minus at E); bar pitches the in-plane directions of the bars; the rocker at D
+    and the hinge at E undo the pitch of the bar they ride on.
     """
     points = kinematics.points(q)
     theta1, _theta2, phi = kinematics.angles(q)

@@ -1,8 +1,4 @@
-"""Fields of serialized (CDR, XCDR1) ROS messages read in place, without building the message.
-
-What the live view and the recording tools need of a fast topic is a stamp and a few numbers;
-rclpy's deserialization builds the whole message object, several times the cost.
-"""
+"""Fields of serialized (CDR, XCDR1) ROS messages read in place, cheaper than rclpy's deserialization."""
 
 from __future__ import annotations
 
@@ -12,15 +8,8 @@ __all__ = ["cdr_stamp_ns", "CdrReader", "cdr_vector3_stamped", "cdr_joint_state"
 
 
 def cdr_stamp_ns(raw: bytes) -> int:
-    """``header.stamp`` [ns] of a serialized message that starts with a ``std_msgs/Header``.
-
-    The 4-byte CDR encapsulation (big- or little-endian) is followed by ``int32 sec``, ``uint32 nanosec``.
-
-    Raises
-    ------
-    ValueError
-        If ``raw`` is too short or not CDR.
-    """
+    """``header.stamp`` [ns] of a serialized message that starts with a ``std_msgs/Header``; ValueError if
+    ``raw`` is too short or not CDR."""
     if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
         raise ValueError(f"not a CDR message with a header ({len(raw)} bytes, starting {bytes(raw[:4])!r})")
     sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
@@ -28,15 +17,8 @@ def cdr_stamp_ns(raw: bytes) -> int:
 
 
 class CdrReader:
-    """Reads the fields of a serialized message in order.
-
-    Alignment is to the field's size, counted from the end of the 4-byte encapsulation.
-
-    Raises
-    ------
-    ValueError
-        If ``raw`` is not CDR or ends before a field.
-    """
+    """Reads the fields of a serialized message in order (aligned to the field's size after the 4-byte
+    encapsulation); ValueError if ``raw`` is not CDR or ends before a field."""
 
     def __init__(self, raw: bytes):
         if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):

@@ -1,10 +1,5 @@
-"""One command source at a time: the plant's force input is claimed, as ros2_control claims a command interface.
-
-The first source whose command reaches the plant owns the force input; another source's
-commands are refused and counted (per source) until the owner goes away. The plant node
-feeds each command's source identity; this class holds the rule (docs/reliability.md,
-"One command source"). It guards against mistakes (a second controller, a stray
-``ros2 topic pub``), not attackers: an identity is whatever the sender writes.
+"""One command source at a time: the plant's force input is claimed, as ros2_control claims a command interface
+(docs/reliability.md, "One command source"). Against mistakes, not attackers: an identity is what the sender writes.
 """
 
 from __future__ import annotations
@@ -22,19 +17,9 @@ def source_node(source: str) -> str:
 class ExclusiveSource:
     """Who owns the force input, and the commands refused from anyone else.
 
-    The owner *goes away* when it has sent nothing for ``release_after_ns``, or when
-    ``owner_present(node)`` (the node's look at the topic's publishers) says its node no
-    longer publishes; the next source to send then takes over. The presence check runs only
-    when another source's command arrives, at most once per ``recheck_ns``.
-
-    Parameters
-    ----------
-    release_after_ns : int
-        Silence after which the owner has gone away [ns], > 0.
-    owner_present : callable, optional
-        ``owner_present(node_name) -> bool`` for a named owner; None: silence only.
-    recheck_ns : int
-        Least interval between two presence checks [ns], >= 0.
+    The owner goes away after ``release_after_ns`` [ns] of silence, or when ``owner_present(node)``
+    (None: silence only) says its node no longer publishes, checked on another source's command at
+    most once per ``recheck_ns`` [ns]; the next source to send then takes over.
     """
 
     def __init__(self, release_after_ns: int, owner_present: Callable[[str], bool] | None = None,
@@ -58,10 +43,7 @@ class ExclusiveSource:
         return sum(self.refused.values())
 
     def admit(self, source: str, now_ns: int) -> bool:
-        """True if the command of ``source`` at monotonic ``now_ns`` may drive the plant.
-
-        The first refusal of a source is the one to report: :meth:`first_refusal` says so.
-        """
+        """True if the command of ``source`` at monotonic ``now_ns`` may drive the plant."""
         if source == self.owner:
             self._last_ns = now_ns
             return True

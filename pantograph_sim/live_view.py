@@ -1,9 +1,5 @@
-"""What the live views of the mechanism draw, as plain arrays in the world frame [m] (no rclpy).
-
-:class:`MechanismView` gives, at a decimated rate, the links, the slider carriages, E and the recent
-desired and actual paths of E; ``nodes/conversions.py`` and :mod:`pantograph_sim.foxglove_view`
-turn them into markers and scenes.
-"""
+"""What the live views draw (links, sliders, E and its recent paths), as plain arrays in the world frame [m];
+``nodes/conversions.py`` and :mod:`pantograph_sim.foxglove_view` turn them into markers and scenes."""
 
 from __future__ import annotations
 
@@ -20,8 +16,7 @@ __all__ = ["LINK_SEGMENTS", "SLIDER_POINTS", "PART_STYLES", "StampGrid", "PathHi
 LINK_SEGMENTS = (("A", "C"), ("C", "D"), ("B", "C"), ("D", "F"), ("F", "E"), ("B", "F"))
 #: The slider carriages: A (y and z sliders), A1 (the y slider's foot at z = 0), B (x slider).
 SLIDER_POINTS = ("A", "A1", "B")
-#: How each part is drawn: (size [m]: line width in x for lines, box or sphere edges for the rest, colour RGBA),
-#: the same in RViz's markers and in the Foxglove scene.
+#: How each part is drawn in RViz and Foxglove: (size [m]: line width in x, or box/sphere edges; colour RGBA).
 PART_STYLES = {
     "links": ((0.008, 0.0, 0.0), (0.6, 0.6, 0.65, 1.0)),
     "sliders": ((0.03, 0.03, 0.03), (0.2, 0.4, 0.9, 1.0)),
@@ -102,19 +97,8 @@ class MechanismFrame:
 
 
 class MechanismView:
-    """Decimated pictures of the mechanism and the recent paths of E.
-
-    Parameters
-    ----------
-    kinematics : PantographKinematics
-        Gives the mechanism's points from the slider positions.
-    rate_hz : float
-        Pictures per second of stamp time [Hz] (> 0).
-    history_s : float
-        Length of the drawn paths [s].
-    path_sample_s : float
-        Spacing of the path points [s].
-    """
+    """Pictures of the mechanism, ``rate_hz`` per second of stamp time, and E's paths of the last
+    ``history_s`` [s], one point per ``path_sample_s`` [s]."""
 
     def __init__(self, kinematics: PantographKinematics, rate_hz: float, history_s: float = 2.0,
                  path_sample_s: float = 0.02):

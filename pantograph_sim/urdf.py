@@ -1,26 +1,8 @@
-"""Generate the URDF of the whole pantograph from the project YAML.
+"""Generate the URDF of the whole pantograph (a tree) from the project YAML.
 
-``python -m pantograph_sim.urdf [--config FILE] [--output FILE]`` writes
-``urdf/pantograph.urdf`` (committed; ``test/test_mechanism.py`` checks it
-equals a fresh generation). Geometry comes from ``geometry:``, masses and
-inertias from ``mechanism:`` (see :mod:`pantograph_control.core.mechanism`).
-
-URDF can only describe a tree. The tree (world y axis up; every revolute is
-``continuous``, i.e. unlimited)::
-
-    world -slider_x(prismatic x)-> slider_B -yaw_B(y)-> yoke_B -pitch_BC(z)-> link_BC
-                                                               -pitch_BF(z)-> link_BF
-    world -slider_y(prismatic y)-> slider_A1 -slider_z(prismatic z)-> slider_A
-          -yaw_A(y)-> yoke_A -pitch_A(z)-> link_ACD -rocker_D(z, at D)-> rocker_D
-          -pitch_D(z)-> link_DFE -pitch_E(z, at E)-> hinge_E -yaw_E(y)-> platform_E
-
-The yokes' frames are the pantograph plane frame: local x is the in-plane
-horizontal ``h = (cos phi, 0, -sin phi)`` (a rotation by ``phi`` about y), local
-y the vertical, local z the plane normal. Each bar's local x runs from its
-joint along the bar. The loops are closed in :mod:`pantograph_sim.bullet` with
-``createConstraint`` (point-to-point at C and F; gears for the orientation
-parallelograms). No body has a collision shape: the mechanism makes no
-contacts, and PyBullet must not derive inertias from shapes.
+``python -m pantograph_sim.urdf [--config FILE] [--output FILE]`` writes ``urdf/pantograph.urdf``
+(committed; ``test/test_mechanism.py`` checks it is fresh). The tree, its frames and why no body has a
+collision shape: ``docs/real_plant.md``; the loops are closed in :mod:`pantograph_sim.bullet`.
 """
 
 from __future__ import annotations
@@ -60,8 +42,7 @@ def _joints(geometry: Geometry):
 #: Joint names in tree order (the order PyBullet indexes them).
 JOINTS = tuple(j[0] for j in _joints(Geometry()))
 
-#: Slider travel limits [m]: far outside the workspace (|AB| < 2a), so they never bind;
-#: the plant's workspace check stops a run long before.
+#: Slider travel limits [m]: far outside the workspace (|AB| < 2a), so they never bind.
 _SLIDER_LIMIT_M = 1.0
 
 

@@ -1,15 +1,7 @@
 """``pantograph_composed``: the plant, controller and trajectory nodes in one process.
 
-rclpy's counterpart of a component container (docs/ros_interface.md, "Deployments"): the
-three nodes unchanged, spun by one executor (:func:`~pantograph_control.nodes.runtime.run_nodes`),
-with their names, topics, parameters and services. In real time the loop is closed in the
-process (:func:`close_loop_in_process`), as ros2_control's read / update / write: each state
-goes to the controller at its deadline and the answer acts from that deadline on (no period of
-delay, as in lockstep), with no DDS hop; the topics are still published for recording. Lockstep
-keeps the topics in the loop. ``--params-file`` sections keyed ``/**`` reach all three nodes,
-those keyed ``/**/<node>:`` that node only.
-
-Run: ``ros2 run pantograph_control pantograph_composed --ros-args --params-file config/pantograph.yaml``.
+rclpy's counterpart of a component container (docs/ros_interface.md, "Deployments"): the three nodes
+unchanged on one executor; in real time the loop is closed in the process (:func:`close_loop_in_process`).
 """
 
 from __future__ import annotations
@@ -29,11 +21,7 @@ COMPOSED_NODES = (ControllerNode, TrajectoryNode, PlantNode)
 
 
 def close_loop_in_process(nodes) -> bool:
-    """Real time: wire the nodes of ``nodes`` to each other in the process; False in lockstep.
-
-    States and commands go between the plant and the controller, windows from the trajectory
-    node to the controller, as calls within the process.
-    """
+    """Real time: wire states, commands and windows between the nodes as calls in the process; False in lockstep."""
     controller = next(node for node in nodes if isinstance(node, ControllerNode))
     plant = next(node for node in nodes if isinstance(node, PlantNode))
     trajectory = next(node for node in nodes if isinstance(node, TrajectoryNode))

@@ -1,13 +1,4 @@
-"""QoS profiles of every topic of the pantograph nodes, chosen in one place (docs/reproducing.md).
-
-Real time: high-rate state is best effort, depth 1 (a late sample is worth less than the
-next one); commands and setpoints are reliable, so ``ros2 bag record`` records them and a lost
-command cannot go unnoticed; the trajectory window is also transient local, for a controller
-that starts late. Lockstep: every per-step topic is reliable *keep all*, since a lost state or
-command would stall or change the run and a keep-last writer drops samples a slow recorder has
-not acknowledged; ``end_effector`` and the monitoring streams are also transient local, for a
-recorder matched after the first state.
-"""
+"""QoS profiles of every topic of the pantograph nodes, chosen in one place (why: docs/ros_interface.md, "Topics")."""
 
 from __future__ import annotations
 
@@ -27,16 +18,10 @@ def _profile(reliable: bool, depth: int, transient_local: bool = False, keep_all
 
 
 class TopicQoS:
-    """The QoS profile of every topic for one ``clock_mode`` (validated by the schema).
-
-    Attributes: ``joint_states``, ``end_effector``, ``force_command``, ``trajectory``, ``monitor``
-    (the three monitoring streams), ``answered_state`` (the live view's input: best effort, depth 1
-    in both modes), ``diagnostics``, ``clock``, ``markers`` and ``view_input`` (the plant's view).
-    """
+    """The QoS profile of every topic for one ``clock_mode`` (``monitor``: the three monitoring streams)."""
 
     def __init__(self, clock_mode: str):
         lockstep = clock_mode == "lockstep"
-        # Real time: only the newest state and command matter (the plant applies the newest command).
         self.joint_states = _profile(reliable=lockstep, depth=10 if lockstep else 1, keep_all=lockstep)
         self.force_command = _profile(reliable=True, depth=10 if lockstep else 1, keep_all=lockstep)
         # Depth 2: the window being played and the next one.
@@ -48,7 +33,7 @@ class TopicQoS:
         self.answered_state = _profile(reliable=False, depth=1)
         self.diagnostics = _profile(reliable=True, depth=10)  # as the diagnostic aggregator expects
         self.clock = _profile(reliable=True, depth=10, keep_all=True)  # every tick counts for sim time
-        # markers reliable, as RViz and ros2 bag expect; the view's input best effort (never makes the controller wait).
+        # markers reliable, as RViz and ros2 bag expect; the view's input best effort.
         self.markers = _profile(reliable=True, depth=10)
         self.view_input = _profile(reliable=False, depth=10)
 
