@@ -1,10 +1,8 @@
 """The plant node's loop without ROS: command rules, holding-brake watchdog and the plant clock.
 
-:class:`PlantLoop` decides which force commands are accepted, when the plant steps and the
-holding brake's state; :func:`resolve_start_point` where it starts. Times are integer nanoseconds
-on a monotonic clock, and each entry point returns a :class:`LoopOutput` saying what to publish,
-so a fake clock drives it in tests. Rules: ``docs/reliability.md``; the real-time clock:
-``docs/ros_interface.md``. No rclpy, no PyBullet (the plant is passed in).
+Times are integer nanoseconds on a monotonic clock; each entry point returns a :class:`LoopOutput`
+saying what to publish, so a fake clock drives it. Rules: ``docs/reliability.md``; the real-time
+clock: ``docs/ros_interface.md``.
 """
 
 from __future__ import annotations
@@ -21,8 +19,7 @@ from pantograph_sim.urdf import SLIDER_JOINTS
 __all__ = ["MAX_CATCH_UP_STEPS", "MIN_REAL_TIME_FACTOR", "RTF_WINDOW_NS", "CommandRefused", "PlantSample",
            "LoopOutput", "NOTHING", "check_force_command", "plant_braked", "resolve_start_point", "PlantLoop"]
 
-#: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-]
-#: (replaying more only makes each tick longer on a machine that cannot keep up: the catch-up spiral).
+#: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-].
 MAX_CATCH_UP_STEPS = 3
 
 #: Real time: below this simulated-per-wall time over :data:`RTF_WINDOW_NS`, the plant reports ERROR [-].
@@ -124,26 +121,11 @@ class _NoLogger:
 class PlantLoop:
     """Command acceptance, holding brake, watchdog and clock of the plant, on integer nanoseconds.
 
-    Parameters
-    ----------
-    plant : pantograph_sim.plant.Plant or alike
-        Stepped with ``step(force or None)``; its brake, payload and measurements are used too.
-    period_ns : int
-        Control period T [ns]: one ``plant.step`` each.
-    lockstep : bool
-        One step per command answering the newest state; otherwise real time (step ``k`` due at
-        ``epoch + k T`` on the monotonic clock).
-    command_timeout_s : float
-        Real time: a command older than this [s], or none for this long, engages the brake.
-    resend_after_ns : int
-        Lockstep: publish the newest state again after this long without a new one [ns].
-    max_catch_up_steps, min_real_time_factor
-        Real time: :data:`MAX_CATCH_UP_STEPS`, :data:`MIN_REAL_TIME_FACTOR`.
-    logger : optional
-        An rclpy-style logger; refusals are logged with ``throttle_duration_sec=1.0``.
+    ``plant`` (a :class:`~pantograph_sim.plant.Plant` or alike) steps one period ``period_ns`` [ns] per
+    ``step``. Lockstep: one step per command answering the newest state, the state resent after
+    ``resend_after_ns`` [ns] of silence. Real time: a command older than ``command_timeout_s`` [s], or
+    none for as long, engages the brake; ``logger``: rclpy-style (refusals throttled).
 
-    Notes
-    -----
     Real time: the state due at ``now_ns`` is the one at deadline ``(now_ns - epoch) // T``. A tick
     integrates every period up to it with the newest command held (zero-order hold); a late tick
     skips the missed states (``late_ticks``, ``catch_up_steps``), a backlog above ``max_catch_up_steps``

@@ -8,6 +8,8 @@ from typing import Callable, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from pantograph_control.core.loop_health import (OverloadMonitor, TickCost, nominal_id_call_ns, overload_figures,
+                                                  overload_message)
 from pantograph_control.core.run_summary import phrase
 
 __all__ = ["LEVELS", "status_array", "status_name", "LoopHealth", "timed_tick"]
@@ -34,20 +36,13 @@ def status_name(namespace: str, name: str) -> str:
 
 
 class LoopHealth:
-    """A node's per-tick CPU and, in real time, its overload verdict, logged once per change.
-
-    The ROS side of :class:`~pantograph_control.core.loop_health.TickCost` and
-    :class:`~pantograph_control.core.loop_health.OverloadMonitor`: the node calls :meth:`tick`
-    (through :func:`timed_tick`) and :meth:`states`; an overload is logged once at ERROR, the
-    recovery once at INFO (docs/reliability.md, "Overload"). ``overrun_fraction``,
-    ``unanswered_fraction`` (1: states not counted), ``recovery_s`` [s]: the ``overload.*``
-    parameters; ``overrun_fraction`` None: the cost only, no verdict (lockstep).
+    """A node's per-tick CPU (:class:`~pantograph_control.core.loop_health.TickCost`) and, in real time,
+    its overload verdict (:class:`~pantograph_control.core.loop_health.OverloadMonitor`), logged once per
+    change (docs/reliability.md, "Overload"); ``overrun_fraction`` None: the cost only (lockstep).
     """
 
     def __init__(self, name: str, logger, period_ns: int, overrun_fraction: float | None = None,
                  unanswered_fraction: float = 1.0, recovery_s: float = 3.0):
-        from pantograph_control.core.loop_health import OverloadMonitor, TickCost, nominal_id_call_ns
-
         id_call_ns = nominal_id_call_ns()
         self.name = name
         self._logger = logger
@@ -73,8 +68,6 @@ class LoopHealth:
     def _log(self, event) -> None:
         if event is None:
             return
-        from pantograph_control.core.loop_health import overload_figures, overload_message
-
         text = overload_message(event, self.period_ns)
         if event.overloaded:
             self.last_error, self.last_figures = text, overload_figures(event, self.period_ns)
