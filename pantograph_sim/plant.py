@@ -346,9 +346,13 @@ class Plant:
             self._end_effector = flush_tiny(state[4])
         return np.array(self._end_effector)
 
+    def end_effector_orientation(self) -> np.ndarray:
+        """Orientation quaternion (x, y, z, w) of the platform; identity when the mechanism holds it."""
+        return np.array(self._link_frame(self._platform)[1])
+
     def end_effector_tilt_rad(self) -> float:
         """Rotation angle [rad] of the platform away from its fixed (identity) orientation."""
-        x, y, z, w = (float(v) for v in self._link_frame(self._platform)[1])
+        x, y, z, w = (float(v) for v in self.end_effector_orientation())
         # atan2 of the vector part: accurate for tiny angles, where acos(w) rounds to 0.
         return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
 
