@@ -1,10 +1,5 @@
-"""The Foxglove live view's plain logic (no rclpy): its settings, the 3D scene, the series and the parameter map.
-
-``pantograph_control/nodes/view_node.py`` hands what it receives here: :class:`SceneBuilder` draws a
-:class:`~pantograph_sim.live_view.MechanismFrame` as a ``foxglove.SceneUpdate`` (the RViz markers'
-sizes and colours); :func:`error_sample`, :func:`force_sample`, :func:`health_sample` are the JSON
-series; :class:`ParameterMap` maps Foxglove parameter names to the nodes' ROS parameters. Only
-:class:`SceneBuilder` imports the Foxglove SDK.
+"""The Foxglove live view's plain logic (no rclpy): its settings, the 3D scene, the JSON series and the
+parameter map, for ``nodes/view_node.py``. Only :class:`SceneBuilder` imports the Foxglove SDK.
 """
 
 from __future__ import annotations

@@ -126,10 +126,8 @@ class PlantLoop:
     ``resend_after_ns`` [ns] of silence. Real time: a command older than ``command_timeout_s`` [s], or
     none for as long, engages the brake; ``logger``: rclpy-style (refusals throttled).
 
-    Real time: the state due at ``now_ns`` is the one at deadline ``(now_ns - epoch) // T``. A tick
-    integrates every period up to it with the newest command held (zero-order hold); a late tick
-    skips the missed states (``late_ticks``, ``catch_up_steps``), a backlog above ``max_catch_up_steps``
-    is dropped (``dropped_steps``, ``backlog_drops``) and the epoch moves on. Below
+    Real time: a tick integrates every period up to the newest deadline passed, the newest command
+    held; a backlog above ``max_catch_up_steps`` is dropped and the epoch moves on; below
     ``min_real_time_factor`` over :data:`RTF_WINDOW_NS` the plant reports itself degraded.
     """
 

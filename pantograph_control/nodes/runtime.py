@@ -246,12 +246,9 @@ def prepare_realtime_process() -> None:
 
 
 def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> int:
-    """Create the node with ``factory`` and spin it until SIGINT/SIGTERM or shutdown.
-
-    Returns 0 after a clean shutdown, 1 if the configuration was refused (why: on stderr),
-    :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` after a degraded run (each
-    node's ``run_summary()`` is printed at the stop). SIGINT/SIGTERM only set a flag checked between
-    ``spin_once`` calls, so the nodes are destroyed with no callback running.
+    """Create the node with ``factory`` and spin it until SIGINT/SIGTERM (a flag checked between
+    ``spin_once`` calls) or shutdown; 0, 1 (configuration refused, why on stderr) or
+    :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (each ``run_summary()`` printed).
     """
     return run_nodes([factory], name, args)
 
