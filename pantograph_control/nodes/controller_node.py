@@ -38,10 +38,8 @@ DEFAULT_NAMESPACE = "pantograph"
 
 
 class ControllerNode(Node):
-    """ROS shell around :class:`~pantograph_control.core.supervisor.ControllerSupervisor`.
-
-    ``defaults``: nested parameter defaults (default: the package's YAML); ``kwargs`` go to ``rclpy.node.Node``.
-    """
+    """ROS shell around :class:`~pantograph_control.core.supervisor.ControllerSupervisor`; ``defaults``:
+    nested parameter defaults (default: the package's YAML)."""
 
     def __init__(self, defaults=None, **kwargs):
         kwargs.setdefault("namespace", DEFAULT_NAMESPACE)

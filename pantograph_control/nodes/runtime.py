@@ -32,11 +32,8 @@ EXECUTORS = ("auto", "single", "events")
 
 
 def _executor(node=None):
-    """The executor chosen by ``PANTOGRAPH_EXECUTOR``: ``single``, ``events`` or ``auto``.
-
-    ``auto``: the events executor for a real-time node or one with ``events_executor = True``
-    (the live view), else the single-threaded one (docs/ros_interface.md, "Executor").
-    """
+    """The executor chosen by ``PANTOGRAPH_EXECUTOR`` (``auto``: events for a real-time node or one with
+    ``events_executor``, else single-threaded; docs/ros_interface.md, "Executor")."""
     choice = os.environ.get("PANTOGRAPH_EXECUTOR", "auto").strip() or "auto"
     if choice not in EXECUTORS:
         print(f"PANTOGRAPH_EXECUTOR={choice!r} is not one of {EXECUTORS}; using 'auto'", file=sys.stderr)
@@ -65,11 +62,8 @@ def locked(callback):
 
 
 class SubscribedGate:
-    """Whether a best-effort monitoring publisher has a subscriber (real time: publish only then).
-
-    Closed, it asks the middleware on every call, so a new reader gets every sample from its match
-    on; open, every ``recheck`` (>= 1) calls.
-    """
+    """Whether a best-effort monitoring publisher has a subscriber (real time: publish only then);
+    asked on every call while closed, every ``recheck`` calls while open."""
 
     def __init__(self, publisher, recheck: int = 100):
         self._publisher = publisher
@@ -90,10 +84,8 @@ class SubscribedGate:
 class DeadlineThread:
     """Calls ``tick()`` at each deadline ``next_deadline_ns()`` (monotonic clock) on a thread of its own.
 
-    The plant's real-time clock, beside the executor. It sleeps until ``spin_ns`` before the
-    deadline, then reads the clock until it is reached. ``tick()`` returning False ends the
-    thread; raising prints the traceback and stops the process with SIGTERM. The thread is the
-    process's loop thread for :func:`apply_scheduling`.
+    The plant's real-time clock: it sleeps until ``spin_ns`` before the deadline, then reads the clock.
+    ``tick()`` returning False ends the thread; raising stops the process with SIGTERM.
     """
 
     def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str,

@@ -70,10 +70,8 @@ def _wait(future, timeout_s: float):
 
 
 class ViewNode(Node):
-    """Serves the live view and maps Foxglove's parameters onto the nodes'.
-
-    ``defaults``: nested parameter document (default: the package's YAML); ``kwargs`` go to ``Node``.
-    """
+    """Serves the live view and maps Foxglove's parameters onto the nodes'; ``defaults``: nested
+    parameter document (default: the package's YAML)."""
 
     #: Spun by the events executor (nodes/runtime.py).
     events_executor = True
