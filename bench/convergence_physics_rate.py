@@ -18,7 +18,8 @@ import numpy as np
 
 from _common import RESULTS, ROOT, bench_parser, id_call_us, write_result
 from pantograph_control.core.settings import Rates
-from pantograph_sim.plant import Plant, PlantSettings
+from pantograph_sim.plant import Plant
+from pantograph_control.core.mechanism import PlantSettings
 from pantograph_sim.urdf import load_sections
 
 #: Slider-space reference: centre [m] (the trajectories' home), amplitudes [m] per

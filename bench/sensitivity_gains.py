@@ -75,7 +75,8 @@ def make_plant(which: str, s, payload: float, noise_std: float = 0.0, seed: int 
         truth = NominalPlant.from_settings(s)
         truth.payload = payload
         return NominalSimulatedPlant(truth, rate, s.rates.physics_substeps, noise_std, seed=seed)
-    from pantograph_sim.plant import Plant, PlantSettings
+    from pantograph_sim.plant import Plant
+    from pantograph_control.core.mechanism import PlantSettings
 
     ps = replace(s.plant or PlantSettings(), noise_variance_m2=noise_std**2, noise_seed=seed)
     return Plant(s, plant=ps, payload_kg=payload)

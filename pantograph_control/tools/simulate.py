@@ -73,7 +73,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             plant = NominalSimulatedPlant(truth, rate, substeps, args.noise_std, seed=args.seed)
             plant_text = f"nominal plant ({substeps} RK4 steps per period)"
         else:
-            from pantograph_sim.plant import Plant, PlantSettings
+            from pantograph_sim.plant import Plant
+            from pantograph_control.core.mechanism import PlantSettings
 
             plant_settings = replace(settings.plant or PlantSettings(), noise_variance_m2=args.noise_std**2,
                                      noise_seed=args.seed)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pantograph_sim.foxglove_view import cdr_stamp_ns
+from pantograph_sim.cdr import cdr_stamp_ns
 
 
 # Message types whose first field is a builtin_interfaces/Time (a std_msgs/Header starts with one).
@@ -23,7 +23,7 @@ _STAMP_FIRST_TYPES = {
 def header_stamp_ns(data: bytes | memoryview) -> int | None:
     """``sec * 1e9 + nanosec`` of a CDR message whose first field is a Time, or None if it is not CDR.
 
-    The view's reader (:func:`~pantograph_sim.foxglove_view.cdr_stamp_ns`), None instead of its ValueError.
+    The view's reader (:func:`~pantograph_sim.cdr.cdr_stamp_ns`), None instead of its ValueError.
     """
     try:
         return cdr_stamp_ns(data)

@@ -146,7 +146,8 @@ def simulate_case(case: Case, study: StudySettings | None = None, *, duration_s:
     from pantograph_control.core.payload_estimation import PayloadEstimationSettings
     from pantograph_control.core.perturbations import PayloadChange
     from pantograph_control.core.trajectories import make_trajectory
-    from pantograph_sim.plant import Plant, PlantSettings
+    from pantograph_sim.plant import Plant
+    from pantograph_control.core.mechanism import PlantSettings
 
     study = study if study is not None else load_study_settings()
     settings = study.settings(case)
