@@ -426,16 +426,15 @@ def _run_samples(tick: TrackingStep, plant, times, period: float, desired, paylo
         if k > 0:
             q_m, qd_m = plant.measure()
         # The same tick the controller node runs (control_step.TrackingStep).
-        result = tick.step(times[k], q_m, qd_m, Setpoint(q_des[k], qd_des[k], qdd_des[k]))
+        force, q_used, _ = tick.step(times[k], q_m, qd_m, Setpoint(q_des[k], qd_des[k], qdd_des[k]))
         logs["q"][k], logs["qd"][k] = plant.true_state()
-        logs["q_c"][k] = result.q_used_m
-        logs["f"][k] = result.force_N
+        logs["q_c"][k], logs["f"][k] = q_used, force
         if payload_estimator is not None:
             logs["payload"][k] = payload_estimator.estimate_kg, payload_estimator.applied_kg
         if k == n - 1:
             break
         try:
-            plant.step(result.force_N)
+            plant.step(force)
         except (WorkspaceError, ValueError) as exc:  # the robot ran away: a result, not a crash
             failure = f"plant failed at t = {times[k] + period:.4f} s: {exc}"
             last = k + 1

@@ -78,9 +78,10 @@ class ReleaseWarmup:
 
     def may_command(self, t_ns: int, braked: bool, max_gap_ns: int) -> bool:
         """The tick at ``t_ns`` [ns] may command: the plant is released, or braked and warmed up."""
-        if not braked:
-            self.reset()
-        return not braked or self.braked_state(t_ns, max_gap_ns)
+        if braked:
+            return self.braked_state(t_ns, max_gap_ns)
+        self.progress_ns, self._last_ns = 0, None  # reset(), inline: it runs on every tick
+        return True
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,16 @@ class ControllerConfig:
         """Control period [ns]."""
         return control_period_ns(self.settings.rates.control_hz)
 
+    @cached_property
+    def state_timeout_ns(self) -> int:
+        """``state_timeout_s`` [ns]."""
+        return int(self.settings.state_timeout_s * 1e9)
+
+    @cached_property
+    def force_limit_N(self) -> tuple:
+        """``actuators.force_limit_N`` [N], 3 floats."""
+        return tuple(self.settings.actuators.force_limit_N)
+
     def _same_model(self, other: "ControllerConfig") -> bool:
         # With payload estimation the model is the stack's own (its payload estimated on line):
         # its parts are then always swapped with the stack.
@@ -118,7 +129,7 @@ class ControllerConfig:
     def same_controller(self, other: "ControllerConfig") -> bool:
         """True if ``other`` runs the same law with the same gains and model."""
         return (self.settings.controller == other.settings.controller and self._same_model(other)
-                and tuple(self.settings.actuators.force_limit_N) == tuple(other.settings.actuators.force_limit_N))
+                and self.force_limit_N == other.force_limit_N)
 
     def same_estimator(self, other: "ControllerConfig") -> bool:
         """True if ``other`` estimates the velocity the same way, with the same model."""
@@ -349,7 +360,7 @@ class ControlLoop:
             self._idle_reason = "waiting for a trajectory"
             return None
         braked = self.plant_braked
-        if not self.warmup.may_command(t_ns, braked, int(self.config.settings.state_timeout_s * 1e9)):
+        if not self.warmup.may_command(t_ns, braked, self.config.state_timeout_ns):
             # Not yet: no command, so the plant keeps its brake until this loop keeps up.
             self._idle_reason = "plant braked: warming up before asking for the release"
             self._needs_reset = True
@@ -379,6 +390,6 @@ class ControlLoop:
             lambda q_used, qd_used: self._apply_pending((t, q_used, qd_used, desired)))
         force = self.tracking_step.step(t, q, qd, desired, handover).force_N
         # The core clips at the limit, so reaching it means the command saturated.
-        limits = self.config.settings.actuators.force_limit_N
-        saturated = any(abs(f) >= limit for f, limit in zip(force.tolist(), limits))
+        (fx, fy, fz), (lx, ly, lz) = force.tolist(), self.config.force_limit_N
+        saturated = abs(fx) >= lx or abs(fy) >= ly or abs(fz) >= lz
         return StepOutput(force, desired, saturated, holding, np.array(q, dtype=float), self.kinematics.magnification)

@@ -22,16 +22,10 @@ __all__ = ["StepResult", "TrackingStep"]
 
 
 class StepResult(NamedTuple):
-    """What one tick produced (a tuple: cheap to build on every tick).
+    """What one tick produced, arrays (3,).
 
-    Attributes
-    ----------
-    force_N : numpy.ndarray, shape (3,)
-        Slider force command [N] (saturated by the controller).
-    q_used_m : numpy.ndarray, shape (3,)
-        Slider positions the controller used [m] (filtered if an estimator runs).
-    qd_used_m_s : numpy.ndarray, shape (3,)
-        Slider velocities the controller used [m/s] (estimated or measured).
+    ``force_N`` [N], saturated; ``q_used_m`` [m] and ``qd_used_m_s`` [m/s], the state the controller
+    used (estimated if an estimator runs).
     """
 
     force_N: np.ndarray
@@ -100,4 +94,5 @@ class TrackingStep:
         force = np.asarray(self.controller.update(t_s, q_used, qd_used, desired), dtype=float)
         self._last_force = np.array(force, dtype=float)
         self._last_desired_qdd = np.array(desired.qdd_m_s2, dtype=float)
-        return StepResult(force, np.asarray(q_used, dtype=float), np.asarray(qd_used, dtype=float))
+        # tuple.__new__ skips the NamedTuple's Python-level __new__ (every tick); the estimators return arrays.
+        return tuple.__new__(StepResult, (force, q_used, qd_used))

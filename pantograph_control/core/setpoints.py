@@ -1,17 +1,10 @@
 """Time-stamped setpoint windows, their interpolation, workspace screen and rejoin (no ROS imports).
 
-The trajectory node streams *windows*: slider-space setpoints ``(q, qd, qdd)`` on the
-control grid, a little ahead of time. The controller keeps them in a
-:class:`SetpointBuffer` and samples it at each tick's own time, so the desired state
-is never one sample late and the two nodes' rates cannot alias. Between two samples
-the buffer uses the quintic Hermite interpolant (exact to degree 5); a tick on a
-sample time gets the sample unchanged, so lockstep runs are bit for bit the
-in-process loop's.
-
-A window with a point outside the workspace is refused whole (:class:`SetpointRefused`).
-When the setpoint and the robot disagree (a restarted controller or trajectory),
-:class:`Rejoin` blends the setpoint onto the trajectory (:class:`SetpointBlend`) so that
-neither the robot nor the force jumps (docs/reliability.md).
+The controller samples the buffered windows at each tick's own time: the quintic Hermite
+interpolant between samples, a sample unchanged on its own time (so lockstep equals the
+in-process loop bit for bit). A window with a point outside the workspace is refused whole;
+:class:`Rejoin` blends a setpoint that disagrees with the robot onto the trajectory
+(docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -97,10 +90,7 @@ class SetpointWindow:
 
     @cached_property
     def lists(self) -> tuple[list, list, list, list]:
-        """``(times_ns, q, qd, qdd)`` as Python lists (ints, rows of 3 floats): what a buffer merges.
-
-        Converted once, on first use: a caller may do it off the thread or lock that merges.
-        """
+        """``(times_ns, q, qd, qdd)`` as Python lists, what a buffer merges (converted once, on first use)."""
         return self.times_ns.tolist(), self.q.tolist(), self.qd.tolist(), self.qdd.tolist()
 
     @property
@@ -127,11 +117,7 @@ class ScreenedWindow:
 
 
 def _hermite_weights(h: float, s: float) -> tuple:
-    """Weights (3 rows of 6 floats) of ``[p0, p1, v0, v1, a0, a1]`` giving ``(q, qd, qdd)`` at ``s``.
-
-    The quintic Hermite basis on [0, 1] and its derivatives in ``s``, the derivative data scaled by
-    ``h`` and ``h^2``: scalar arithmetic, no small-array numpy operation on the tick's path.
-    """
+    """Weights (3 rows of 6 floats) of ``[p0, p1, v0, v1, a0, a1]`` giving ``(q, qd, qdd)`` at ``s`` (scalar maths)."""
     s2 = s * s
     s3 = s2 * s
     s4 = s3 * s
@@ -161,29 +147,16 @@ def _hermite_weights(h: float, s: float) -> tuple:
 
 
 def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
-    """``(q, qd, qdd)`` at normalised time ``s = (t - t0) / h_s`` in [0, 1] between two samples ``h_s`` [s] apart.
-
-    ``p, v, a``: position [m], velocity [m/s], acceleration [m/s^2] at both ends; the interpolant
-    matches all six, so any polynomial of degree <= 5 is reproduced exactly.
-    """
+    """``(q, qd, qdd)`` at ``s = (t - t0) / h_s`` in [0, 1] of the quintic through both ends' ``p, v, a`` [m, m/s, m/s^2]."""
     q, qd, qdd = np.array(_hermite_weights(float(h_s), float(s))) @ np.array([p0, p1, v0, v1, a0, a1], dtype=float)
     return q, qd, qdd
 
 
 class SetpointBuffer:
-    """The setpoints received so far, queried by tick time.
+    """The setpoints received so far, as Python lists, queried by tick time.
 
-    A new window supersedes every buffered sample at or after its start, so a
-    restarted or re-planned trajectory takes over cleanly. The samples are kept
-    as Python lists (times as ints, rows as floats): the tick's query is a
-    ``bisect`` and, between samples, the quintic in scalar arithmetic, with no
-    small-array numpy operation on the way.
-
-    Parameters
-    ----------
-    max_gap_ns : int
-        Two neighbouring samples further apart than this are not
-        interpolated: the time between them counts as not covered.
+    A new window supersedes every sample at or after its start. Two samples more than
+    ``max_gap_ns`` [ns] apart are not interpolated: the time between them is not covered.
     """
 
     def __init__(self, max_gap_ns: int):
@@ -227,11 +200,7 @@ class SetpointBuffer:
         return index, False
 
     def sample(self, t_ns: int):
-        """Setpoint ``(q, qd, qdd)`` at ``t_ns`` as three arrays, or None if not covered.
-
-        A sample at exactly ``t_ns`` is returned unchanged; between samples the
-        quintic Hermite interpolant is used.
-        """
+        """Setpoint ``(q, qd, qdd)`` at ``t_ns`` as three arrays, or None if not covered."""
         found = self.sample_floats(t_ns)
         return None if found is None else (np.array(found[0]), np.array(found[1]), np.array(found[2]))
 
@@ -254,39 +223,25 @@ class SetpointBuffer:
 class SetpointBlend:
     """An offset from a trajectory that decays to zero along a quintic: rejoining without a jump.
 
-    At ``t0_ns`` the blended setpoint equals ``start = (q, qd, qdd)`` (for example where the
-    robot is, or the setpoint issued last); the offset from the trajectory's own setpoint then
-    follows the quintic Hermite from ``start - target`` to zero in position, velocity and
-    acceleration over ``duration_s``, after which the trajectory is followed unchanged.
+    At ``t0_ns`` the setpoint is ``start = (q, qd, qdd)`` [m, m/s, m/s^2]; its offset from
+    ``target`` (the trajectory's setpoint then) decays to zero in position, velocity and
+    acceleration over ``duration_s`` (docs/reliability.md).
 
     Parameters
     ----------
-    t0_ns : int
-        Start of the blend [ns].
-    start : tuple of three arrays
-        Position [m], velocity [m/s], acceleration [m/s^2] to start from.
-    target : Setpoint
-        The trajectory's setpoint at ``t0_ns``.
     max_time_s, min_time_s : float
-        Bounds of the blend duration set by the velocity difference [s].
+        Bounds of the velocity difference's blend [s].
     velocity_budget_m : float
-        The blend of a velocity difference ``dv`` lasts at most ``velocity_budget_m / |dv|``,
-        so that its overshoot stays a fraction of that distance [m].
+        That blend lasts at most ``velocity_budget_m / |dv|`` [m], bounding its overshoot.
     speed_limit_m_s : float, optional
-        The position offset is blended out no faster than this [m/s, > 0]: its part of the
-        blend lasts at least ``15/8 |dq| / speed_limit_m_s`` (a rest-to-rest quintic's peak
-        speed is 15/8 of its mean), longer than ``max_time_s`` for a large offset, while the
-        velocity and acceleration differences keep their own, shorter blend (their overshoot
-        would grow with the duration).
+        The position offset decays no faster than this peak speed [m/s, > 0]: over at least
+        ``15/8 |dq| / speed_limit_m_s``, while the velocity and acceleration keep their own blend.
 
     Raises
     ------
     ValueError
         If ``speed_limit_m_s`` is not a positive number.
     """
-
-    #: A rest-to-rest quintic's peak speed over its mean speed (15/8).
-    QUINTIC_PEAK_TO_MEAN_SPEED = MIN_JERK_PEAK_SPEED
 
     def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
                  velocity_budget_m: float, speed_limit_m_s: float = np.inf):
@@ -300,7 +255,7 @@ class SetpointBlend:
         #: How long the velocity and acceleration differences take to decay [s] (the velocity rule).
         self.velocity_duration_s = (max_time_s if dv == 0.0 else
                                     min(max_time_s, max(min_time_s, velocity_budget_m / dv)))
-        by_offset = self.QUINTIC_PEAK_TO_MEAN_SPEED * float(np.max(np.abs(self.dq))) / speed_limit_m_s
+        by_offset = MIN_JERK_PEAK_SPEED * float(np.max(np.abs(self.dq))) / speed_limit_m_s
         #: How long the whole blend lasts [s]: the position offset's part, at least the velocity rule's.
         self.duration_s = max(self.velocity_duration_s, by_offset)
 
@@ -328,16 +283,10 @@ class SetpointBlend:
 class Rejoin:
     """When the setpoint rejoins the trajectory, and the blend that does it (the ``REJOIN_*`` rules).
 
-    A rejoin starts at a cold start away from the trajectory (from the robot's state), when a new
-    window does not continue the setpoints issued so far (from the last one issued), and when the
-    setpoints run out mid-motion (from the last one issued, to rest, not counted).
-
-    Attributes
-    ----------
-    count : int
-        Rejoins so far.
-    blend : SetpointBlend or None
-        The offset decaying now.
+    A rejoin starts at a cold start away from the trajectory (from the robot's state), at a new
+    window that does not continue the setpoints issued (from the last one issued), and when the
+    setpoints run out mid-motion (from the last one issued, to rest, not counted). ``count``
+    counts the rejoins, ``blend`` is the one decaying now (or None).
     """
 
     def __init__(self):
@@ -369,7 +318,7 @@ class Rejoin:
     def cold_start(self, t_ns: int, q, qd, desired, holding: bool, count: bool = True):
         """A cold start at the robot's ``q`` [m], ``qd`` [m/s]: the setpoint at ``t_ns`` [ns], blended if away.
 
-        ``count``: False after a braked tick (a blend the brake interrupted is not a new rejoin).
+        ``count`` is False after a braked tick: a blend the brake interrupted is not a new rejoin.
         """
         self._pending = False
         had_blend, self.blend = self.blend is not None, None
@@ -384,6 +333,9 @@ class Rejoin:
             # node): come to rest along a blend, not with a step of the velocity (a force spike).
             self._start(t_ns, (last.q_m, last.qd_m_s, last.qdd_m_s2), desired, count=self._pending)
             self._pending = False
+        elif self.blend is None:  # the common tick, without a call more
+            self._was_holding = holding
+            return desired
         return self._apply(t_ns, desired, holding)
 
     def _apply(self, t_ns: int, desired, holding: bool):
