@@ -1,24 +1,10 @@
-"""In-process closed loop: controller + trajectory + plant, stepped at the control rate.
+"""In-process closed loop: controller + trajectory + plant, stepped at the control rate (paper section 7).
 
-This is the reproducible core of the paper's simulation study (section 7),
-without ROS: at every control sample ``t_k = k T`` (``T = 1 / rate_hz``)
-
-1. the plant is measured, ``(q_m, qd_m) = plant.measure()`` (possibly noisy);
-2. an optional estimator turns the measured positions into the state the
-   controller sees, ``(q_c, qd_c) = estimator.update(q_m)``; without one,
-   ``(q_c, qd_c) = (q_m, qd_m)``;
-3. the controller computes ``f_k = controller.update(t_k, q_c, qd_c, desired(t_k))``;
-4. the plant advances one period with ``f_k`` held constant (zero-order
-   hold, as a real drive holds its current set-point).
-
-The controller never sees the true state; the recorded true state and the tracking error
-are those at the sampling instants ``t_k``. A run starts at rest exactly on the first desired
-point, the controller and the estimator reset on the first *measurement* (cold integrators: an
-IPID without a model first builds its gravity force by integral action, seen in the
-start-window metrics). An optional ``settle_s`` pre-roll on the held start point is recorded
-(``t < 0``) but excluded from the metrics.
-
-The command line is :mod:`pantograph_control.tools.simulate`.
+At every sample ``t_k = k T`` the plant is measured, the tick (:class:`~pantograph_control.core.control_step.
+TrackingStep`: estimator, controller) computes the force, and the plant advances one period with it held
+(zero-order hold). A run starts at rest on the first desired point with the controller reset on the first
+measurement; an optional ``settle_s`` pre-roll (``t < 0``) is recorded but not in the metrics. The command
+line is :mod:`pantograph_control.tools.simulate`.
 """
 
 from __future__ import annotations
@@ -36,14 +22,8 @@ from pantograph_control.core.kinematics import PantographKinematics, WorkspaceEr
 from pantograph_control.core.plant_protocol import Plant
 from pantograph_control.core.trajectories import Setpoint
 
-__all__ = [
-    "NominalSimulatedPlant",
-    "RunMetrics",
-    "RunResult",
-    "compute_metrics",
-    "run_closed_loop",
-    "DEFAULT_START_WINDOW_S",
-]
+__all__ = ["NominalSimulatedPlant", "RunMetrics", "RunResult", "compute_metrics", "run_closed_loop",
+           "DEFAULT_START_WINDOW_S"]
 
 #: Default length of the start window whose errors are reported separately [s].
 DEFAULT_START_WINDOW_S = 0.1
@@ -51,33 +31,20 @@ DEFAULT_START_WINDOW_S = 0.1
 
 # ----------------------------------------------------------------- plants
 class NominalSimulatedPlant:
-    """The nominal lumped-mass plant (paper section 5) integrated as a simulated robot.
+    """The nominal lumped-mass model (paper section 5) integrated as a simulated robot.
 
-    The state ``x = (q, qd)`` follows ``qdd = forward_dynamics(q, qd, f)``
-    (``M_N(q) qdd + C_N qd + g_N = f``), integrated with the classical
-    fourth-order Runge-Kutta method at ``substeps`` equal steps per control
-    period, with the force held constant over the period (zero-order hold).
+    ``M_N(q) qdd + C_N qd + g_N = f`` by classical RK4, ``substeps`` steps per control period of
+    ``1 / rate_hz``, the force held over the period.
 
     Parameters
     ----------
     model : NominalPlant
-        Provides ``forward_dynamics(q, qd, f)`` [m/s^2]; its ``payload`` is
-        the simulated robot's payload.
-    rate_hz : float
-        Control rate [Hz]; :meth:`step` advances ``1 / rate_hz`` seconds.
-    substeps : int, optional
-        RK4 steps per control period (>= 1).
+        ``forward_dynamics(q, qd, f)`` [m/s^2]; its ``payload`` is the robot's.
     position_noise_std_m : float, optional
-        Standard deviation of the zero-mean Gaussian noise added to each
-        measured slider position [m]. The paper uses a variance of 1e-9 m^2,
-        i.e. ``sqrt(1e-9) = 3.16e-5`` m. Velocities are measured exactly.
+        Gaussian noise on each measured slider position [m] (the paper: variance 1e-9 m^2);
+        velocities are measured exactly.
     seed : int or None, optional
-        Seed of the noise generator (same seed, same noise sequence).
-
-    Raises
-    ------
-    WorkspaceError
-        From :meth:`step`, if the integrated state leaves the workspace.
+        Seed of the noise (same seed, same sequence).
     """
 
     def __init__(self, model, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
@@ -151,32 +118,20 @@ class NominalSimulatedPlant:
 # ---------------------------------------------------------------- results
 @dataclass(frozen=True)
 class RunMetrics:
-    """Figures of merit of one run, over ``t >= 0`` (a settle pre-roll is excluded).
-
-    The end-effector error is ``e_E = E_des - E`` [m] at the sampling instants,
-    ``|e_E|`` its Euclidean norm.
+    """Figures of merit of one run over ``t >= 0``, from ``e_E = E_des - E`` [m] at the samples.
 
     Attributes
     ----------
     max_error_m, rms_error_m : float
-        ``max |e_E|`` and ``sqrt(mean |e_E|^2)`` over the whole run [m].
+        ``max |e_E|`` and ``sqrt(mean |e_E|^2)`` [m].
     max_error_axis_m : numpy.ndarray, shape (3,)
-        ``max |e_E,i|`` per end-effector axis [m] (the paper's Table 3 reports
-        maxima of per-axis errors).
-    start_max_error_m, start_rms_error_m : float
-        The same over the start window ``0 <= t < start_window_s`` [m].
-    steady_max_error_m, steady_rms_error_m : float
-        The same over ``t >= start_window_s`` [m] (NaN if empty).
-    peak_force_N : numpy.ndarray, shape (3,)
-        ``max |f_i|`` per slider [N].
-    rms_force_rate_N_s : numpy.ndarray, shape (3,)
-        RMS of ``(f_i[k] - f_i[k-1]) / T`` per slider [N/s].
+        ``max |e_E,i|`` per axis [m] (as the paper's Table 3).
+    start_max_error_m, start_rms_error_m, steady_max_error_m, steady_rms_error_m : float
+        The same over ``t < start_window_s`` and after it [m] (NaN if empty).
+    peak_force_N, rms_force_rate_N_s : numpy.ndarray, shape (3,)
+        ``max |f_i|`` [N] and the RMS of ``(f_i[k] - f_i[k-1]) / T`` [N/s] per slider.
     saturation_fraction : float
-        Share of samples at which at least one slider force is at its limit [-].
-    start_window_s : float
-        Length of the start window used [s].
-    wall_time_s : float
-        Wall-clock time of the loop [s].
+        Share of samples with a slider force at its limit [-].
     """
 
     max_error_m: float
@@ -217,16 +172,8 @@ def _max_rms(norms: np.ndarray) -> tuple[float, float]:
     return float(norms.max()), float(np.sqrt(np.mean(norms**2)))
 
 
-def compute_metrics(
-    t,
-    E,
-    E_des,
-    f,
-    period_s: float,
-    force_limit_N,
-    start_window_s: float = DEFAULT_START_WINDOW_S,
-    wall_time_s: float = math.nan,
-) -> RunMetrics:
+def compute_metrics(t, E, E_des, f, period_s: float, force_limit_N, start_window_s: float = DEFAULT_START_WINDOW_S,
+                    wall_time_s: float = math.nan) -> RunMetrics:
     """:class:`RunMetrics` of sample times ``t`` [s] (``t < 0``, a settle pre-roll, is ignored), true and desired
     end-effector positions ``E``, ``E_des`` [m] and applied forces ``f`` [N], each shape (n, 3).
 
@@ -263,35 +210,20 @@ def compute_metrics(
 
 @dataclass(frozen=True, eq=False)
 class RunResult:
-    """Time series and metrics of one closed-loop run.
+    """Time series (rows at the sample times ``t`` [s], negative in a pre-roll) and metrics of one run.
 
     Attributes
     ----------
-    t : numpy.ndarray, shape (n,)
-        Sample times [s] (negative during a settle pre-roll).
-    q, qd : numpy.ndarray, shape (n, 3)
-        True slider positions [m] and velocities [m/s] at ``t``.
-    q_meas : numpy.ndarray, shape (n, 3)
-        Slider positions the controller saw [m] (measured or estimated).
-    q_des, qd_des : numpy.ndarray, shape (n, 3)
-        Desired slider positions [m] and velocities [m/s].
+    q, qd, q_meas, q_des, qd_des : numpy.ndarray, shape (n, 3)
+        True, seen by the controller (measured or estimated) and desired slider state [m, m/s].
     f : numpy.ndarray, shape (n, 3)
         Forces applied over ``[t_k, t_k + T)`` [N].
     E, E_des : numpy.ndarray, shape (n, 3)
         True and desired end-effector positions [m].
-    metrics : RunMetrics
-    controller : str
-        Controller name.
-    trajectory : str
-        Trajectory name.
-    rate_hz : float
-        Control rate [Hz].
     failure : str or None
-        Why the run stopped early (e.g. the plant left the workspace), or None.
-        The series end at the last good sample.
+        Why the run stopped early (the series end at the last good sample), or None.
     payload_estimate_kg : numpy.ndarray, shape (n, 2), or None
-        With a payload estimator: its estimate and the payload in the
-        controller's model at ``t`` [kg].
+        With a payload estimator: its estimate and the payload in the controller's model [kg].
     """
 
     t: np.ndarray
@@ -317,34 +249,17 @@ class RunResult:
 
 
 # ------------------------------------------------------------------ loop
-def run_closed_loop(
-    controller,
-    trajectory,
-    plant: Plant,
-    rate_hz: float,
-    duration_s: float | None = None,
-    estimator=None,
-    kinematics: PantographKinematics | None = None,
-    settle_s: float = 0.0,
-    progress: Callable[[int, int], None] | None = None,
-    start_window_s: float = DEFAULT_START_WINDOW_S,
-    force_limit_N: float | Sequence[float] | None = None,
-    payload_estimator=None,
-) -> RunResult:
-    """Run ``controller`` on ``plant`` along ``trajectory`` and measure how well it tracks.
+def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, duration_s: float | None = None,
+                    estimator=None, kinematics: PantographKinematics | None = None, settle_s: float = 0.0,
+                    progress: Callable[[int, int], None] | None = None,
+                    start_window_s: float = DEFAULT_START_WINDOW_S,
+                    force_limit_N: float | Sequence[float] | None = None, payload_estimator=None) -> RunResult:
+    """Run ``controller`` (with ``estimator``, ``payload_estimator``) on ``plant`` along ``trajectory``.
 
     Parameters
     ----------
-    controller, estimator, payload_estimator
-        Run by :class:`~pantograph_control.core.control_step.TrackingStep`, the controller node's
-        tick; with an estimator the controller sees its state instead of the measured one; the
-        payload estimator's estimate is recorded in :attr:`RunResult.payload_estimate_kg`.
-    trajectory : Trajectory
-        ``sample_many(t)`` in slider space, ``end_time_s``.
-    plant : Plant
-        The simulated robot, stepping one control period per call.
     rate_hz : float
-        Control rate [Hz]; must match the plant's own rate if it has one.
+        Control rate [Hz]; the plant's own rate, if it has one.
     duration_s : float, optional
         Simulated time after ``t = 0`` [s] (default: the trajectory's end time).
     kinematics : PantographKinematics, optional
@@ -352,11 +267,9 @@ def run_closed_loop(
     settle_s : float, optional
         Pre-roll on the held start point before ``t = 0`` [s], excluded from the metrics.
     progress : callable, optional
-        ``progress(k, n)`` called every 100 samples and at the end.
-    start_window_s : float, optional
-        Start window reported apart in the metrics [s].
+        ``progress(k, n)`` every 100 samples and at the end.
     force_limit_N : float or 3 floats, optional
-        Saturation limits for the metrics (default: ``controller.force_limit_N``).
+        Saturation limits for the metrics [N] (default: ``controller.force_limit_N``).
 
     Raises
     ------
@@ -408,12 +321,7 @@ def _checked_rate(rate_hz: float, plant) -> float:
 
 def _run_samples(tick: TrackingStep, plant, times, period: float, desired, payload_estimator,
                  progress) -> tuple[dict, str | None]:
-    """Start the plant at rest on the first desired point, then measure, tick and step it at every sample.
-
-    Returns the logs up to the last good sample (``q``, ``qd``: true state; ``q_c``: what the
-    controller saw; ``f``: the force; ``payload``: estimate and applied payload [kg]) and why the
-    run stopped early (None: it did not).
-    """
+    """Measure, tick and step the plant at every sample: the logs to the last good sample, and a failure or None."""
     q_des, qd_des, qdd_des = desired
     n = len(times)
     names = ("q", "qd", "q_c", "f") + (() if payload_estimator is None else ("payload",))
@@ -425,7 +333,6 @@ def _run_samples(tick: TrackingStep, plant, times, period: float, desired, paylo
     for k in range(n):
         if k > 0:
             q_m, qd_m = plant.measure()
-        # The same tick the controller node runs (control_step.TrackingStep).
         force, q_used, _ = tick.step(times[k], q_m, qd_m, Setpoint(q_des[k], qd_des[k], qdd_des[k]))
         logs["q"][k], logs["qd"][k] = plant.true_state()
         logs["q_c"][k], logs["f"][k] = q_used, force

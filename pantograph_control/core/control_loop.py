@@ -1,16 +1,10 @@
 """The controller node's loop as a plain class (no ROS imports).
 
-The node only wires messages and timers to :class:`ControlLoop`; the loop keeps the
-setpoints (:mod:`pantograph_control.core.setpoints`) and runs the tick the in-process
-loop runs (:class:`~pantograph_control.core.control_step.TrackingStep`), so lockstep
-runs equal in-process ones by construction.
-
-A configuration change arrives as a complete :class:`ControllerConfig` built in the
-parameter callback and takes effect at the next tick, which only swaps references: the
-new controller continues from the force applied last (its bumpless ``handover``), the
-new estimator from the last estimate. A setpoint outside the workspace is never handed
-to the model: a window with one is refused whole, a tick with one holds the last valid
-setpoint at rest (docs/reliability.md).
+:class:`ControlLoop` keeps the setpoints (:mod:`pantograph_control.core.setpoints`) and runs the
+in-process loop's tick (:class:`~pantograph_control.core.control_step.TrackingStep`), so lockstep runs
+equal in-process ones by construction. A new :class:`ControllerConfig`, built in the parameter callback,
+is swapped in at the next tick, bumpless; a setpoint outside the workspace never reaches the model
+(docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -27,8 +21,7 @@ from pantograph_control.core.trajectories import Setpoint
 from pantograph_control.core.setpoints import (MAX_SETPOINT_SPACING_PERIODS, Rejoin, ScreenedWindow, SetpointBuffer,
                                                SetpointRefused, SetpointWindow, control_period_ns, window_violation)
 
-#: Braked plant: the loop answers braked states, keeping up with them, for this long [s] of plant time before
-#: it commands, i.e. before it asks the plant to release the brake (:class:`ReleaseWarmup`).
+#: Plant time [s] the loop keeps up with a braked plant's states before it commands (asks for the release).
 RELEASE_WARMUP_S = 0.2
 
 __all__ = ["RELEASE_WARMUP_S", "ReleaseWarmup", "ControllerConfig", "build_controller_config", "StepOutput",
@@ -36,17 +29,10 @@ __all__ = ["RELEASE_WARMUP_S", "ReleaseWarmup", "ControllerConfig", "build_contr
 
 
 class ReleaseWarmup:
-    """When the loop may command a braked plant (and so ask for the release): once it kept up for a while.
+    """When the loop may command a braked plant (and so ask for the release): once it kept up ``duration_ns``.
 
-    Progress is the plant time between consecutive braked states at most ``max_gap_ns`` apart. A
-    longer gap, or a suspension, pauses the count without restarting it: a machine whose states
-    come in bursts would otherwise keep the robot braked as long as the load lasts. A state of
-    the released plant starts the next warm-up from zero.
-
-    Parameters
-    ----------
-    duration_ns : int
-        Plant time [ns] to keep up before the release (:data:`RELEASE_WARMUP_S`).
+    Progress is the plant time [ns] between braked states at most ``max_gap_ns`` apart; a longer gap
+    or a suspension pauses it (a bursty machine would otherwise stay braked), a released plant resets it.
     """
 
     def __init__(self, duration_ns: int):
@@ -86,16 +72,7 @@ class ReleaseWarmup:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """A complete, validated configuration of the controller node.
-
-    Attributes
-    ----------
-    settings : Settings
-        The node's validated parameters.
-    stack : ControlStack
-        The model, controller, estimator and payload estimator built from them
-        (:func:`~pantograph_control.core.composition.build_control_stack`), not yet running.
-    """
+    """The controller node's validated ``settings`` and the ``stack`` built from them, not yet running."""
 
     settings: Any
     stack: Any
@@ -142,8 +119,7 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
     Raises
     ------
     ConfigError
-        With the core's reason (unknown controller, negative gain, ``Kp^2 <= 2 Ki``, wrong array
-        length, non-finite value, payload out of range, a rate without a whole-ns period, ...).
+        With the core's reason (a bad value, a rate without a whole-ns period, ...).
     """
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.settings import Settings
@@ -161,21 +137,14 @@ class StepOutput:
 
     Attributes
     ----------
-    force_N : ndarray (3,)
-        Command [N].
+    force_N, q_m : ndarray (3,)
+        Command [N] and measured slider positions [m].
     desired : Setpoint
         Setpoint used [m, m/s, m/s^2].
-    saturated : bool
-        Some axis hit the force limit.
-    holding : bool
-        No setpoint covered the tick; the last one was held at rest.
-    q_m : ndarray (3,)
-        Measured slider positions of the tick [m].
+    saturated, holding : bool
+        Some axis hit the force limit; no setpoint covered the tick (the last one held at rest).
     magnification : ndarray (3,)
-        ``E = magnification * q`` (eq. 9-10; :attr:`PantographKinematics.magnification`).
-    E_desired_m, E_m, error_m : ndarray (3,)
-        Desired and actual end-effector position and ``E_des - E`` [m]; computed when first read
-        (only the ticks that publish them, ``monitor_decimation``, pay for them).
+        ``E = magnification * q`` (eq. 9-10); ``E_m``, ``E_desired_m``, ``error_m`` [m] are computed when read.
     """
 
     force_N: np.ndarray
@@ -206,20 +175,16 @@ class ControlLoop:
 
     Parameters
     ----------
-    config : ControllerConfig
-        Initial configuration.
     hold_when_uncovered : bool
-        A tick no setpoint covers (after one was received): True holds the last setpoint at
-        rest (real time); False returns None so the caller waits (lockstep).
+        A tick no setpoint covers: True holds the last setpoint at rest (real time); False returns
+        None so the caller waits (lockstep).
 
     Attributes
     ----------
     tracking_step : TrackingStep
         The running estimator, payload estimator and controller: the in-process loop's tick.
     plant_braked : bool
-        Set by the node from each real-time joint state: the plant's holding brake is engaged.
-        Every tick is then a cold start at the braked robot (nothing integrates), so that at
-        the release the setpoint starts where the robot is.
+        Set by the node from each real-time state: every tick is then a cold start at the braked robot.
     """
 
     def __init__(self, config: ControllerConfig, hold_when_uncovered: bool = True):
@@ -243,17 +208,9 @@ class ControlLoop:
         stack = config.stack
         self.tracking_step = TrackingStep(stack.controller, stack.estimator, stack.payload_estimator)
 
-    @property
-    def controller(self):
-        """The controller running now."""
-        return self.tracking_step.controller
-
     # -- inputs
     def screen(self, window: SetpointWindow) -> ScreenedWindow:
-        """The costly half of :meth:`add_window`: the workspace check and the conversion to the buffer's lists.
-
-        It reads nothing the ticks change, so a node may run it outside the lock its ticks hold.
-        """
+        """The costly half of :meth:`add_window` (workspace check, lists): it may run outside the ticks' lock."""
         reason = window_violation(self.kinematics, window)
         if reason is None:
             window.lists  # noqa: B018 - converted here, cached on the window
@@ -313,11 +270,7 @@ class ControlLoop:
         return None if force is None or self._needs_reset else force.copy()
 
     def _apply_pending(self, handover_at) -> None:
-        """Swap in the pending configuration's stack; bumpless (``handover_at = (t, q, qd, desired)``) if running.
-
-        Only references change: the stack was built in the parameter callback. A part whose
-        ingredients did not change keeps running.
-        """
+        """Swap in the pending stack's changed parts; bumpless (``handover_at = (t, q, qd, desired)``) if running."""
         if self._pending is None:
             return
         pending, self._pending = self._pending, None

@@ -1,18 +1,16 @@
 """The gain schedule over the loop delay: gains designed for d = 1..8, switched to by the measured delay.
 
-``config/delay_schedule.yaml`` (``python -m pantograph_control.tools.tuning --write-delay-schedule``)
-holds, for each design delay ``d``, the gains tuned for a loop delay of ``d`` periods.
-:class:`LoopDelayMonitor` measures the loop delay of the controller's answers (p90 over 1 s),
-:class:`GainScheduler` picks the design delay to run, with hysteresis, and
-:class:`DelayGainSchedule` holds one prebuilt
-:class:`~pantograph_control.core.control_loop.ControllerConfig` per entry (built outside the tick)
-to hand to ``ControlLoop.reconfigure``, whose bumpless handover does the rest
-(docs/reliability.md, "Overload: loud and safe").
+:class:`LoopDelayMonitor` measures the delay of the controller's answers, :class:`GainScheduler` picks
+the design delay with hysteresis, :class:`DelayGainSchedule` holds one prebuilt ``ControllerConfig``
+per entry of ``config/delay_schedule.yaml`` for ``ControlLoop.reconfigure`` (docs/reliability.md,
+"Overload: loud and safe").
 """
 
 from __future__ import annotations
 
+import bisect
 import copy
+import itertools
 import math
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -27,22 +25,19 @@ __all__ = ["DELAY_SCHEDULE_FILE", "MAX_SCHEDULED_DELAY", "load_delay_schedule", 
 DELAY_SCHEDULE_FILE = "config/delay_schedule.yaml"
 #: Largest loop delay of the gain schedule [control periods] (config/delay_schedule.yaml).
 MAX_SCHEDULED_DELAY = 8
-#: The way up also looks at the median delay of this many last answers: a growing delay
-#: destabilises gains designed for a smaller one within a few periods, faster than a 1 s statistic.
+#: The way up also looks at the median delay of this many last answers (faster than the 1 s p90).
 RECENT_ANSWERS = 4
 
 
 def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int, dict]:
     """``{d: controller gains mapping}`` of a schedule file (default: the package's).
 
-    A design delay counts control periods, so the gains hold only at the rate they were designed
-    for: with ``control_hz`` given, the file's ``control_hz`` must be that rate.
+    With ``control_hz`` [Hz] given, the file must be designed for that rate (a delay counts periods).
 
     Raises
     ------
     ConfigError
-        A missing file, a ``control_hz`` other than the one asked for, no ``schedule:`` list, a delay
-        that is not an integer >= 1 or repeats, an entry without ``controller:``.
+        A missing file, another ``control_hz``, no ``schedule:`` list, a bad or repeated delay, no ``controller:``.
     """
     import yaml
 
@@ -72,10 +67,7 @@ def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int,
 
 
 def scheduled_document(document: Mapping[str, Any], gains: Mapping[str, Any]) -> dict:
-    """The node's parameter document with each controller's gains from a schedule entry.
-
-    The active type, the payload estimation and every other key stay the document's.
-    """
+    """The node's parameter document with each controller's gains from a schedule entry (all else kept)."""
     out = copy.deepcopy(dict(document))
     controller = out.setdefault("controller", {})
     for name, section in gains.items():
@@ -83,39 +75,17 @@ def scheduled_document(document: Mapping[str, Any], gains: Mapping[str, Any]) ->
     return out
 
 
-def _p90(counts: list) -> int | None:
-    """The p90 of a histogram ``counts[d]`` (None if empty)."""
-    rank, seen = math.ceil(0.9 * sum(counts)), 0
-    if rank == 0:
-        return None
-    for d, count in enumerate(counts):
-        seen += count
-        if seen >= rank:
-            return d
-    return None
+def _at_rank(counts: list, rank: int) -> int:
+    """The smallest ``d`` whose cumulative count in the histogram ``counts[d]`` reaches ``rank`` (<= the total)."""
+    return bisect.bisect_left(list(itertools.accumulate(counts)), rank)
 
 
 class LoopDelayMonitor:
-    """The loop delay a controller's answers had, p90 over a sliding 1 s window [control periods].
+    """The loop delay ``d = g + n`` of a controller's answers, p90 over a sliding 1 s window [control periods].
 
-    For the answer to the state stamped ``t_k``: ``d = g + n``, where ``g`` is the number of
-    periods between the stamps of the previous answered state and this one (1 when every state
-    is answered) and ``n`` the periods from ``t_k`` to the first period this answer acts in
-    (0 in the composed layout: the plant integrates period ``k`` after the answer; in three
-    processes ``ceil(age / T)`` for an answer that left the controller ``age`` after ``t_k``:
-    it acts from the first plant tick after it arrives). ``d`` is then the age, in periods, of
-    the oldest command that drove a period since the previous answer: the previous command
-    acted until this one took over (docs/reliability.md). ``d = 1`` is the lockstep loop. A gap
-    longer than ``max_gap_periods`` (a restart after stale states or a brake) gives no sample.
-
-    Parameters
-    ----------
-    period_ns : int
-        Control period [ns].
-    max_gap_periods : int
-        Longest gap between answered states that still counts [periods].
-    window_ns : int
-        Length of the sliding window [ns] (1 s).
+    ``g``: periods between the stamps of the previous answered state and this one; ``n``: periods
+    from the stamp to the first period the answer acts in (docs/reliability.md). A gap longer than
+    ``max_gap_periods`` (a restart) gives no sample.
     """
 
     def __init__(self, period_ns: int, max_gap_periods: int = 50, window_ns: int = 1_000_000_000):
@@ -132,11 +102,7 @@ class LoopDelayMonitor:
         self.max_d = 0
 
     def acts_after_periods(self, age_ns: int, handed_over: bool) -> int:
-        """Periods after the state's deadline at which a command ``age_ns`` [ns] after the state acts.
-
-        Handed over inside the process (composed), it acts within the state's own period (0); published to
-        another process, from the first plant tick after it arrives, ``ceil(age / T)`` (at least 1).
-        """
+        """``n`` of a command ``age_ns`` [ns] after its state: 0 handed over in the process, else ``ceil(age / T)``."""
         return 0 if handed_over else max(1, math.ceil(age_ns / self.period_ns))
 
     def answer(self, stamp_ns: int, acts_after_periods: int) -> int | None:
@@ -167,22 +133,16 @@ class LoopDelayMonitor:
         """The median ``d`` of the last :data:`RECENT_ANSWERS` answers (None before that many)."""
         if self._recent_n < RECENT_ANSWERS:
             return None
-        seen = 0
-        for d, count in enumerate(self._recent_counts):
-            seen += count
-            if 2 * seen >= RECENT_ANSWERS:
-                return d
-        return None
+        return _at_rank(self._recent_counts, math.ceil(RECENT_ANSWERS / 2))
 
     def _roll(self, now_ns: int) -> None:
         if not self._window.roll(now_ns):
             return
-        buckets = self._window.buckets
-        totals = [sum(c[i] for c in buckets) for i in range(MAX_SCHEDULED_DELAY + 2)]
+        totals = [sum(column) for column in zip(*self._window.buckets)]
         if sum(totals) == 0:
             return
         self.updates += 1
-        self.p90 = _p90(totals)
+        self.p90 = _at_rank(totals, math.ceil(0.9 * sum(totals)))
 
     def report(self) -> dict:
         """Diagnostics: the p90 and the largest ``d`` measured [periods]."""
@@ -190,21 +150,9 @@ class LoopDelayMonitor:
 
 
 class GainScheduler:
-    """Which design delay of the gain schedule to run, from the measured loop delay, with hysteresis.
+    """Which design delay to run: up at once, down after ``recovery_s`` [s] below it, never below ``base``.
 
-    Up at once: a p90 delay above the design delay running switches to the gains for that delay
-    (at most the schedule's largest). Down only after the load has gone: the gains of a smaller
-    delay only once every p90 for ``recovery_s`` was below the delay running, and then to the
-    largest of them; never below ``base``, the delay the parameter file's gains were designed for.
-
-    Parameters
-    ----------
-    base : int
-        ``realtime.design_delay_periods`` [periods].
-    delays : iterable of int
-        The delays the schedule has gains for.
-    recovery_s : float
-        Hysteresis of the way down [s].
+    ``base`` is ``realtime.design_delay_periods``; ``delays`` those the schedule has gains for.
     """
 
     def __init__(self, base: int, delays, recovery_s: float):
@@ -223,11 +171,7 @@ class GainScheduler:
         return next((x for x in self.delays if x >= d), self.delays[-1])
 
     def update(self, now_ns: int, p90: int | None, recent: int | None = None) -> int | None:
-        """Feed the measured delays at ``now_ns`` [ns]; returns the new design delay on a switch, else None.
-
-        ``p90``: over the last second; ``recent``: the median of the last answers
-        (:meth:`LoopDelayMonitor.recent_median`, the fast way up). The larger of the two counts.
-        """
+        """Feed the p90 and recent median delays at ``now_ns`` [ns] (the larger counts); the new design delay or None."""
         measured = [x for x in (p90, recent) if x is not None]
         if not measured:
             return None
@@ -258,20 +202,15 @@ class DelayGainSchedule:
     Parameters
     ----------
     build : callable
-        ``build(document) -> ControllerConfig`` (the node's :func:`build_controller_config`).
+        ``build(document) -> ControllerConfig`` (:func:`~pantograph_control.core.control_loop.build_controller_config`).
     document : mapping
-        The node's parameter document (its gains are those of ``base``).
+        The node's parameter document; its gains are those of ``base`` (``realtime.design_delay_periods``).
     schedule : mapping
         ``{d: gains}`` (:func:`load_delay_schedule`).
-    base : int
-        ``realtime.design_delay_periods``: the delay the document's gains were designed for.
     hold_s : float
-        ``realtime.gain_schedule_hold_s`` (hysteresis of the way back).
-    period_ns : int
-        Control period [ns].
+        ``realtime.gain_schedule_hold_s`` [s].
     max_gap_periods : int
-        Longest gap between answered states that still measures a delay [periods]
-        (the state timeout: a longer one is a restart).
+        Longest gap between answered states that still measures a delay [periods].
     """
 
     def __init__(self, build: Callable[[Mapping], Any], document: Mapping, schedule: Mapping[int, Mapping],
@@ -285,12 +224,9 @@ class DelayGainSchedule:
         self.rebuild(document)
 
     def rebuild(self, document: Mapping, base_config: Any = None) -> Any:
-        """Build every configuration from ``document`` (start-up, a parameter change); the one to run now.
+        """Build every configuration from ``document`` (off the tick), keeping the delay running; the one to run now.
 
-        The delay measured and the design delay running are kept (a controller switch under a delay
-        of 5 starts the new controller on its gains for ``d = 5``); ``document``'s own gains are those
-        of ``base``. Outside the tick: the tick only swaps references. ``base_config``:
-        ``document``'s configuration, if built already.
+        ``base_config``: ``document``'s configuration, if built already.
         """
         configs = {self.base: base_config if base_config is not None else self._build(copy.deepcopy(dict(document)))}
         for d in self.scheduler.delays:
@@ -299,20 +235,12 @@ class DelayGainSchedule:
         return configs[self.current]
 
     def scheduled_names(self, names) -> list[str]:
-        """Those of the dotted parameter ``names`` whose values the schedule replaces above ``base``.
-
-        The gains of each controller the schedule has (``controller.ffopid.Kp``): set by a user,
-        they are the gains for ``base`` only.
-        """
+        """Those of the dotted parameter ``names`` the schedule replaces above ``base`` (``controller.ffopid.Kp``)."""
         return [name for name in names
                 if (parts := name.split("."))[0] == "controller" and len(parts) > 2 and parts[1] in self.controllers]
 
     def gains_note(self, controller: str, names) -> str:
-        """What a parameter change's log adds on the gains ``controller`` runs (empty at ``base``).
-
-        ``names``: the parameters changed; those of them the schedule replaces are said to be the
-        gains for ``base``, which run once the measured delay is back to it.
-        """
+        """What a parameter change's log adds on the gains ``controller`` runs (empty at ``base``); ``names`` changed."""
         d = self.current
         if d <= self.base:
             return ""
