@@ -171,7 +171,7 @@ class GainScheduler:
         return next((x for x in self.delays if x >= d), self.delays[-1])
 
     def update(self, now_ns: int, p90: int | None, recent: int | None = None) -> int | None:
-        """Feed the p90 and recent median delays at ``now_ns`` [ns] (the larger counts); the new design delay or None."""
+        """Feed the p90 and recent median delays at ``now_ns`` [ns] (the larger counts); a new design delay or None."""
         measured = [x for x in (p90, recent) if x is not None]
         if not measured:
             return None
@@ -240,7 +240,7 @@ class DelayGainSchedule:
                 if (parts := name.split("."))[0] == "controller" and len(parts) > 2 and parts[1] in self.controllers]
 
     def gains_note(self, controller: str, names) -> str:
-        """What a parameter change's log adds on the gains ``controller`` runs (empty at ``base``); ``names`` changed."""
+        """What the log of a change of ``names`` adds on the gains ``controller`` runs (empty at ``base``)."""
         d = self.current
         if d <= self.base:
             return ""

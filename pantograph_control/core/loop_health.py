@@ -1,17 +1,8 @@
-"""How well a real-time loop holds its rate, without ROS: tick cost and overload.
+"""How well a real-time loop holds its rate, without ROS: tick cost and overload (docs/reliability.md).
 
-Plain classes that the nodes feed once per tick (or per answered state) and that a unit test
-drives with a fake clock (docs/reliability.md, "Overload: loud and safe"):
-
-* :func:`nominal_id_call_ns`: the machine's unit of cost, the median time of one nominal
-  inverse-dynamics call in this process, so that a cost in "ID calls" compares across machines;
-* :class:`TickCost`: the thread CPU time of each tick, as median / p99 / max in us and in ID
-  calls, and as a fraction of the period;
-* :class:`OverloadMonitor`: over a sliding 1 s window, overruns (tick CPU or lateness above a
-  period) and unanswered states; says once when the loop becomes overloaded and once when it
-  has recovered (:func:`overload_message` is the log line).
-
-The measured loop delay and its gain schedule are in :mod:`pantograph_control.core.gain_schedule`.
+Plain classes the nodes feed once per tick or per answered state: :func:`nominal_id_call_ns`, the
+machine's unit of cost; :class:`TickCost`, the thread CPU per tick; :class:`OverloadMonitor`, the
+overload verdict over a sliding 1 s window. The loop delay's gain schedule: :mod:`.gain_schedule`.
 """
 
 from __future__ import annotations
@@ -21,20 +12,9 @@ import time
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
-__all__ = [
-    "measure_nominal_id_call_ns",
-    "nominal_id_call_ns",
-    "BucketWindow",
-    "SampleWindow",
-    "TickCost",
-    "OverloadMonitor",
-    "OverloadEvent",
-    "overload_message",
-    "overload_figures",
-    "OVERLOAD_ADVICE",
-    "DEGRADED_EXIT_CODE",
-    "RUN_SUMMARY",
-]
+__all__ = ["measure_nominal_id_call_ns", "nominal_id_call_ns", "BucketWindow", "SampleWindow", "TickCost",
+           "OverloadMonitor", "OverloadEvent", "overload_message", "overload_figures", "OVERLOAD_ADVICE",
+           "DEGRADED_EXIT_CODE", "RUN_SUMMARY"]
 
 #: Exit code of a node process (and of ``pantograph_launch``) whose loop was overloaded during the run
 #: (1: a configuration refused at start-up; 2: the launcher's own usage errors).
@@ -52,8 +32,7 @@ OVERLOAD_ADVICE = ("run `pantograph_launch --check`; use --composed; lower rates
 def measure_nominal_id_call_ns(calls: int = 2000, clock=time.thread_time_ns) -> float:
     """Median time [ns] on ``clock`` of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` here, now.
 
-    The unit of every cost given in "ID calls" (bench/bench_inverse_dynamics.py's first case), timed
-    in batches of 20 calls. On thread CPU time (the default) another process's load does not count.
+    The unit of every cost in "ID calls", timed in batches of 20 calls.
     """
     import numpy as np
 
@@ -86,11 +65,7 @@ def _quantile(ordered: list, fraction: float):
 
 
 class BucketWindow:
-    """A sliding window of ``BUCKETS`` buckets of ``bucket_ns`` each, on the caller's clock.
-
-    ``new()`` makes an empty bucket; :meth:`roll` closes the buckets ``now_ns`` has passed (an idle
-    stretch closes empty ones) and says whether the window is full and moved.
-    """
+    """A sliding window of ``BUCKETS`` buckets of ``bucket_ns`` each, on the caller's clock; ``new()`` makes one."""
 
     def __init__(self, bucket_ns: int, new):
         self.bucket_ns = int(bucket_ns)
@@ -124,13 +99,7 @@ class BucketWindow:
 
 
 class SampleWindow:
-    """The newest samples since the last report, at most ``capacity`` of them (O(1) per sample).
-
-    Parameters
-    ----------
-    capacity : int
-        Samples kept per report (the newest).
-    """
+    """The newest samples since the last report, at most ``capacity`` of them (O(1) per sample)."""
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
@@ -150,17 +119,7 @@ class SampleWindow:
 
 
 class TickCost(SampleWindow):
-    """Thread CPU time of a loop's ticks [ns], reported per window.
-
-    Parameters
-    ----------
-    period_ns : int
-        The loop's period [ns] (the fraction of the period a tick uses).
-    id_call_ns : float
-        One nominal inverse-dynamics call here [ns] (:func:`nominal_id_call_ns`).
-    capacity : int
-        Ticks kept per report (the newest; 2000: two seconds at 1 kHz).
-    """
+    """Thread CPU time of a loop's ticks [ns], reported per window against ``period_ns`` and ``id_call_ns``."""
 
     def __init__(self, period_ns: int, id_call_ns: float, capacity: int = 2000):
         if period_ns <= 0 or not id_call_ns > 0.0:
@@ -184,22 +143,10 @@ class TickCost(SampleWindow):
 
 @dataclass(frozen=True)
 class OverloadEvent:
-    """A change of :class:`OverloadMonitor`'s verdict, with the figures of the last 1 s window.
+    """A change of :class:`OverloadMonitor`'s verdict (``overloaded``: became so, or recovered).
 
-    Attributes
-    ----------
-    overloaded : bool
-        True: the loop became overloaded; False: it recovered.
-    tick_cpu_us : float
-        Mean thread CPU of a tick [us] (the load the loop puts on its core).
-    tick_id_calls : float
-        The same in nominal inverse-dynamics calls.
-    tick_cpu_p99_us : float
-        Its p99 [us].
-    rate_hz : float
-        Ticks per second held.
-    overrun_fraction, unanswered_fraction : float
-        Share of the ticks that overran, of the states left unanswered.
+    With the last window's mean and p99 thread CPU of a tick [us, ID calls], the ticks per second held
+    and the shares of overruns and of unanswered states.
     """
 
     overloaded: bool
@@ -214,25 +161,10 @@ class OverloadEvent:
 class OverloadMonitor:
     """Whether a loop holds its rate, over a sliding 1 s window, with hysteresis.
 
-    Overloaded: over the last second, the share of the ticks that overran (thread CPU or
-    lateness above one period) exceeds ``overrun_fraction``, or the share of the states left
-    unanswered exceeds ``unanswered_fraction``. Recovered: neither for ``recovery_s``. The
-    verdict is updated whenever a tick or a state closes a 100 ms bucket (so within 1.1 s of
-    the load), and an :class:`OverloadEvent` is returned on each change only (one log line,
-    not one per tick).
-
-    Parameters
-    ----------
-    period_ns : int
-        The loop's period [ns].
-    id_call_ns : float
-        One nominal inverse-dynamics call [ns] (the events' cost in ID calls).
-    overrun_fraction, unanswered_fraction : float
-        Thresholds in [0, 1] (``overload.overrun_fraction``, ``overload.unanswered_fraction``).
-    recovery_s : float
-        Time below both thresholds before the loop counts as recovered [s].
-    window_ns : int
-        Length of the sliding window [ns] (1 s).
+    Overloaded: over the last second, the share of ticks that overran (thread CPU or lateness above a
+    period) exceeds ``overrun_fraction``, or that of unanswered states ``unanswered_fraction``;
+    recovered: neither for ``recovery_s`` [s]. Evaluated at each closed 100 ms bucket; an
+    :class:`OverloadEvent` is returned on each change only.
     """
 
     def __init__(self, period_ns: int, id_call_ns: float, overrun_fraction: float, unanswered_fraction: float,
@@ -280,10 +212,7 @@ class OverloadMonitor:
 
     def _evaluate(self, now_ns: int) -> OverloadEvent | None:
         buckets = self._window.buckets
-        ticks = sum(b[0] for b in buckets)
-        overruns = sum(b[1] for b in buckets)
-        answered = sum(b[2] for b in buckets)
-        unanswered = sum(b[3] for b in buckets)
+        ticks, overruns, answered, unanswered = (sum(column) for column in zip(*(b[:4] for b in buckets)))
         cpu = sorted(v for b in buckets for v in b[4])
         mean = sum(cpu) / len(cpu) if cpu else 0.0
         window_s = BUCKETS * self._window.bucket_ns * 1e-9

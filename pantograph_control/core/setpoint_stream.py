@@ -1,28 +1,11 @@
 """Which setpoint window the trajectory node publishes, and when (no ROS imports).
 
-Each window holds slider-space points on the control grid (``rates.control_hz``),
-with positions, velocities and accelerations, covering ``trajectory.window_s``
-ahead: every grid point in lockstep, every ``trajectory.realtime_point_spacing_periods``-th
-in real time (the controller interpolates between them, exact to degree 5, so a window
-costs a fraction to publish and parse). Grid point ``k`` is at the trajectory's global
-time ``t = k T`` (``T = 1/control_hz``), exactly the ``t_k`` of ``closed_loop.run_closed_loop``,
-and is stamped ``epoch + k T``:
-
-* real time: the epoch (``t = 0``) is fixed once a controller subscribes, at
-  ``trajectory.start_delay_s`` later on a whole control period, so slow discovery
-  cannot make a controller join a trajectory already moving; a window starting at
-  the grid point at or before now is published at ``trajectory.publish_hz``;
-* lockstep: the epoch is simulated time 0; a window is published at start-up and
-  whenever ``/clock`` passes the middle of the previous one.
-
-Before ``trajectories.start_time_s`` and after the motion the trajectory holds its
-start and end point at rest, so the stream never ends. Every window is checked
-against the workspace before it is handed out (:class:`SetpointStream.window`).
-
-In real time the trajectory is sampled once, when the configuration is built, on every grid
-point of its motion (:class:`GridTable`, with each point's workspace screen): a window is then
-a slice of that table instead of an evaluation of the trajectory on the executor thread the
-composed process shares with its loop, with the same floats (docs/ros_interface.md).
+A window holds slider-space points ``(q, qd, qdd)`` of grid points ``k`` (``t = k T``, the ``t_k`` of
+``closed_loop.run_closed_loop``, stamped ``epoch + k T``) over ``trajectory.window_s`` ahead: every
+point in lockstep, every ``trajectory.realtime_point_spacing_periods``-th in real time. Real time: one
+at ``publish_hz`` from the grid point at or before now, sliced from a :class:`GridTable`; lockstep: one
+at start-up and whenever ``/clock`` passes the middle of the last. The trajectory holds its ends at rest,
+so the stream never ends (docs/ros_interface.md).
 """
 
 from __future__ import annotations
@@ -45,18 +28,9 @@ MAX_TABLE_POINTS = 100_000
 class GridTable:
     """A trajectory sampled on the control grid over its motion, held outside it.
 
-    Row ``i`` is grid point ``first_index + i`` (``t = k T``); the first row is before the
-    motion's start and the last after its end, so a grid point outside the table has the
-    setpoint of the nearest end row (the trajectory holds its start and end point at rest).
-
-    Attributes
-    ----------
-    first_index : int
-        Grid index of row 0.
-    q, qd, qdd : numpy.ndarray, shape (n, 3)
-        Slider positions [m], velocities [m/s], accelerations [m/s^2].
-    inside : numpy.ndarray of bool, shape (n,)
-        Each row inside the workspace (:meth:`PantographKinematics.inside_many`), or None unchecked.
+    Row ``i`` is grid point ``first_index + i``; the end rows are at rest before and after the motion,
+    so a point outside the table has the nearest end row's setpoint. ``q, qd, qdd`` [m, m/s, m/s^2],
+    shape (n, 3); ``inside``: each row inside the workspace, or None unchecked.
     """
 
     first_index: int
@@ -67,11 +41,7 @@ class GridTable:
 
     @classmethod
     def sample(cls, trajectory, control_hz: float, kinematics=None) -> "GridTable | None":
-        """Sample ``trajectory`` on the grid of ``control_hz`` [Hz]; None if its motion is too long.
-
-        The times are the windows' own, ``k * (1 / control_hz)``, and ``sample_many`` evaluates
-        each point on its own, so a row equals the point a window would sample.
-        """
+        """Sample ``trajectory`` at the windows' own times ``k * (1 / control_hz)``; None if its motion is too long."""
         period_s = 1.0 / control_hz
         first = int(np.floor(trajectory.start_time_s / period_s)) - 1  # strictly before the start
         last = int(np.ceil(trajectory.end_time_s / period_s)) + 1  # strictly after the end
@@ -86,10 +56,7 @@ class GridTable:
         return cls(first, q, qd, qdd, inside)
 
     def rows(self, first_index: int, count: int, spacing: int):
-        """Rows of the grid points ``first_index + spacing * j``, ``j < count``: a slice if all are in the table.
-
-        Outside it, an index array of the nearest end rows.
-        """
+        """Rows of grid points ``first_index + spacing * j``, ``j < count``: a slice, or indices of the nearest rows."""
         start = first_index - self.first_index
         stop = start + spacing * (count - 1) + 1
         if start >= 0 and stop <= len(self.q):
@@ -103,21 +70,14 @@ class TrajectoryConfig:
 
     Attributes
     ----------
-    trajectory : Trajectory
-        The core trajectory (checked against the workspace when built).
-    rates : Rates
     period_ns : int
         Control period ``T`` [ns].
-    window_points : int
-        Points per window [-].
-    publish_hz : float
-        Real time: windows per second [Hz].
-    start_delay_s : float
-        Real time: ``t = 0`` this long after a controller subscribed [s].
+    publish_hz, start_delay_s : float
+        Real time: windows per second [Hz], ``t = 0`` this long after a controller subscribed [s].
     kinematics : PantographKinematics, optional
         Workspace check of every window.
     point_spacing : int
-        Control periods between two window points (1 in lockstep) [-].
+        Control periods between two window points (1 in lockstep).
     table : GridTable, optional
         The trajectory sampled on the grid; None: each window samples the trajectory.
     """
@@ -136,9 +96,6 @@ class TrajectoryConfig:
 def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
     """Build the trajectory (the core checks the workspace) and the window layout.
 
-    Real time: a point every ``trajectory.realtime_point_spacing_periods`` control
-    periods; lockstep (``clock_mode``): every period, the in-process loop's grid.
-
     Raises
     ------
     ConfigError, WorkspaceError
@@ -154,8 +111,7 @@ def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
     period_ns = control_period_ns(s.rates.control_hz)
     spacing = 1 if s.clock_mode == "lockstep" else s.trajectory.realtime_point_spacing_periods
     intervals = int(round(s.trajectory.window_s * s.rates.control_hz / spacing))
-    # Real time: windows at publish_hz on the 1 kHz loop's executor thread, sliced from the table
-    # (a motion replaced at run time is sampled per window).
+    # Real time: windows sliced from the table (a motion replaced at run time is sampled per window).
     sliced = s.clock_mode != "lockstep" and trajectory.fixed_motion
     table = GridTable.sample(trajectory, s.rates.control_hz, kinematics) if sliced else None
     return TrajectoryConfig(trajectory, s.rates, period_ns, intervals + 1, s.trajectory.publish_hz,
@@ -167,11 +123,7 @@ def _table_rows(config: TrajectoryConfig, first_index: int):
 
 
 def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> SetpointWindow:
-    """The window from grid point ``first_index`` (``t_k = k T``), a point every ``point_spacing`` ticks.
-
-    The rows of ``config.table``, or sampled with the core's vectorised ``sample_many`` at
-    ``t_k = k * (1 / control_hz)``: either way the same floats as the in-process loop.
-    """
+    """The window from grid point ``first_index``: the table's rows or ``sample_many``, the in-process loop's floats."""
     k = first_index + config.point_spacing * np.arange(config.window_points)
     if config.table is not None:
         rows = _table_rows(config, first_index)
@@ -192,20 +144,8 @@ def _may_leave_the_workspace(config: TrajectoryConfig, first_index: int) -> bool
 class SetpointStream:
     """The trajectory node's epoch and window rules.
 
-    Parameters
-    ----------
-    config : TrajectoryConfig
-    lockstep : bool
-        Epoch at simulated time 0 (lockstep) or fixed by :meth:`start` (real time).
-
-    Attributes
-    ----------
-    epoch_ns : int or None
-        Stamp of ``t = 0`` [ns]; None until a controller subscribed (real time).
-    windows, refused_windows : int
-        Windows handed out and refused (outside the workspace).
-    last_refusal : str
-        Reason of the last refusal.
+    ``epoch_ns``, the stamp of ``t = 0`` [ns], is 0 in lockstep, None until :meth:`start` in real time.
+    ``windows`` and ``refused_windows`` count the windows handed out and refused (``last_refusal`` says why).
     """
 
     def __init__(self, config: TrajectoryConfig, lockstep: bool):

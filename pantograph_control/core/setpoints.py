@@ -147,7 +147,7 @@ def _hermite_weights(h: float, s: float) -> tuple:
 
 
 def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
-    """``(q, qd, qdd)`` at ``s = (t - t0) / h_s`` in [0, 1] of the quintic through both ends' ``p, v, a`` [m, m/s, m/s^2]."""
+    """``(q, qd, qdd)`` at ``s = (t - t0) / h_s`` in [0, 1] of the quintic through both ends' ``p, v, a``."""
     q, qd, qdd = np.array(_hermite_weights(float(h_s), float(s))) @ np.array([p0, p1, v0, v1, a0, a1], dtype=float)
     return q, qd, qdd
 
