@@ -1,13 +1,8 @@
 """The composition root: the nominal model, the controller and the velocity estimator, built together.
 
-Every closed loop (the in-process loop of ``tools/simulate.py``, the study's
-``simulate_case`` and the controller node's :class:`~pantograph_control.core.control_loop.ControlLoop`)
-gets its model, controller and estimator from :func:`build_control_stack`, so the three
-always share one nominal model: the controller's feed-forward or internal model (eqs. 41, 45)
-and the model-based observer predict with the same masses and payload. With payload
-estimation, that one model is a :class:`~pantograph_control.core.payload_estimation.CorrectedModel`
-whose payload and inertia error the stack's payload estimator updates. On a parameter
-change the whole stack is built again (off the control tick) and swapped in as a whole.
+Every closed loop (``tools/simulate.py``, the study, the controller node's ``ControlLoop``) gets them from
+:func:`build_control_stack`, so they share one nominal model (eqs. 41, 45); with payload estimation it is
+a ``CorrectedModel`` the stack's payload estimator updates. A parameter change builds a whole new stack.
 """
 
 from __future__ import annotations
@@ -22,18 +17,8 @@ __all__ = ["ControlStack", "build_control_stack"]
 class ControlStack:
     """What one control loop runs, built from one settings object.
 
-    Attributes
-    ----------
-    model : NominalPlant
-        The nominal lumped-mass model (paper section 5) with the assumed payload [kg].
-    controller : TrackingController
-        A fresh controller (not yet running) that uses ``model``.
-    estimator : velocity estimator or None
-        From :func:`pantograph_control.core.estimation.make_estimator`, predicting with
-        ``model``; None passes the measured velocity through.
-    payload_estimator : PayloadEstimator or None
-        Sets ``model``'s payload on line (:mod:`pantograph_control.core.payload_estimation`);
-        None keeps the assumed payload.
+    The nominal ``model`` (paper section 5), a fresh ``controller`` using it, the velocity ``estimator``
+    predicting with it and the ``payload_estimator`` setting its payload on line (either None: none).
     """
 
     model: Any
@@ -59,21 +44,14 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
 
     Parameters
     ----------
-    settings : Settings
-        Reads ``geometry``, ``nominal_masses``, ``payload_kg``, ``rates.control_hz``,
-        ``actuators.force_limit_N``, ``controller`` and ``estimator``
-        (:class:`pantograph_control.core.settings.Settings`).
-    controller_type : str, optional
-        Controller to build (default: ``settings.controller.type``).
+    controller_type, estimator_type : str, optional
+        Instead of ``settings.controller.type``, ``settings.estimator.type``.
     use_estimator : bool
         False: no estimator (the measured velocity is used as it is).
-    estimator_type : str, optional
-        Estimator type instead of ``settings.estimator.type``.
     model_payload_kg : float, optional
         Payload the model assumes [kg] instead of ``settings.payload_kg``.
     payload_estimation : PayloadEstimationSettings, optional
-        With ``enabled``: the model is wrapped in a ``CorrectedModel`` (before the controller
-        and the estimator get it) and a ``PayloadEstimator`` of these settings updates it.
+        With ``enabled``: the model is a ``CorrectedModel`` that a ``PayloadEstimator`` updates.
 
     Raises
     ------

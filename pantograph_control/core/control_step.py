@@ -1,15 +1,10 @@
 """One control tick, shared by the in-process loop and the controller node.
 
-``measurement -> velocity estimator -> controller -> force``. The in-process
-loop (:func:`pantograph_control.core.closed_loop.run_closed_loop`) and the controller
-node (:class:`pantograph_control.core.control_loop.ControlLoop`) both call
-:meth:`TrackingStep.step`, so that a lockstep run through the nodes computes
-bit for bit the same forces as the in-process run of the same case.
-
-The estimator is told the force that was actually applied over the last
-period (the controller's previous output, already saturated) and the desired
-acceleration of the previous tick: a model-based estimator predicts with the
-first, a plain Kalman filter with the second (see :mod:`pantograph_control.core.estimation`).
+``measurement -> velocity estimator -> controller -> force``: ``closed_loop.run_closed_loop`` and
+``control_loop.ControlLoop`` both call :meth:`TrackingStep.step`, so a lockstep run through the nodes
+computes bit for bit the in-process run's forces. The estimator is told the force applied over the
+last period (a model-based estimator predicts with it) and the last desired acceleration (a plain
+Kalman filter does; :mod:`pantograph_control.core.estimation`).
 """
 
 from __future__ import annotations
@@ -34,18 +29,10 @@ class StepResult(NamedTuple):
 
 
 class TrackingStep:
-    """A controller with its optional velocity estimator, advanced one tick at a time.
+    """A controller with its optional velocity estimator and payload estimator, advanced one tick at a time.
 
-    Parameters
-    ----------
-    controller : Controller
-        Any of :func:`pantograph_control.core.controllers.make_controller`'s controllers.
-    estimator : optional
-        A velocity estimator from :func:`pantograph_control.core.estimation.make_estimator`;
-        ``None`` passes the measured velocity through.
-    payload_estimator : PayloadEstimator, optional
-        Updates the payload of the controller's nominal model before each
-        controller update (:mod:`pantograph_control.core.payload_estimation`).
+    ``estimator`` None passes the measured velocity through; ``payload_estimator`` updates the payload
+    of the controller's model before each controller update.
     """
 
     def __init__(self, controller, estimator=None, payload_estimator=None):

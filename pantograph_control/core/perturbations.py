@@ -35,17 +35,9 @@ def _delay_of(value) -> int:
 class DelayedPlant(_Wrapper):
     """A plant in a loop of delay ``d``: step ``k`` applies the force computed at step ``k - (d - 1)``.
 
-    ``d`` counts the control periods from the state's stamp to the end of the period the force is
-    applied over, as :func:`pantograph_control.tools.tuning.delay_periods_from_latency` does:
-    ``d = 1`` is lockstep (the zero-order hold only, every force applied at once). Until the first
-    force is due the plant gets that first force, as a drive holds its first set-point.
-
-    Parameters
-    ----------
-    plant : Plant
-        Stepped once per control period with ``step(force)`` [N].
-    delay_periods : int or callable
-        ``d >= 1`` [control periods], or ``d(k)`` at step ``k`` (a delay that changes).
+    ``d >= 1`` [control periods] from the state's stamp to the end of the period its force acts over
+    (``tuning.delay_periods_from_latency``'s convention; 1 is lockstep), or ``d(k)`` at step ``k``.
+    Until the first force is due the plant gets that first force, as a drive holds its first set-point.
     """
 
     def __init__(self, plant, delay_periods: int | Callable[[int], int]):
@@ -86,17 +78,9 @@ class PayloadChange(_Wrapper):
 
 
 class SpeedScaledTrajectory:
-    """A trajectory run ``speed_scale`` times faster: the same path, ``q_s(t) = q(t0 + s (t - t0))``.
+    """A trajectory run ``speed_scale`` (``s > 0``) times faster: the same path, ``q_s(t) = q(t0 + s (t - t0))``.
 
-    By the chain rule ``qd_s = s qd`` and ``qdd_s = s^2 qdd``; the motion lasts ``duration_s / s``.
-    The path, and so the workspace check done when ``base`` was built, is unchanged.
-
-    Parameters
-    ----------
-    base : Trajectory
-        From :func:`pantograph_control.core.trajectories.make_trajectory`.
-    speed_scale : float
-        ``s > 0`` [-]; above 1 faster.
+    ``qd_s = s qd``, ``qdd_s = s^2 qdd``; the path, and so ``base``'s workspace check, is unchanged.
     """
 
     def __init__(self, base, speed_scale: float):

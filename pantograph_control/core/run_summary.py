@@ -1,12 +1,8 @@
 """The end of a run in a few lines: what each node counted, and ``pantograph_launch``'s summary of it.
 
-Each node prints one run-summary line at its stop (``<node>: run summary: <phrase>; <phrase>; ...``,
-:data:`~pantograph_control.core.loop_health.RUN_SUMMARY`). Its phrases are written with
-:func:`phrase` from the templates of :data:`PHRASES`, and :func:`parse_summaries` reads them back
-with the same templates, so what a node says and what the launcher reads cannot drift apart.
-:class:`TrackingErrorStats` is the controller's accumulator of the end-effector error;
-:func:`launch_summary` builds the launcher's aligned lines (what ran, for how long, max and RMS
-tracking error, unanswered states, brake engagements, refused commands, where the bag and report are).
+Each node prints one run-summary line at its stop (``<node>: run summary: <phrase>; ...``); :func:`phrase`
+writes and :func:`parse_summaries` reads its phrases with the same templates (:data:`PHRASES`), so they
+cannot drift apart. :func:`launch_summary` builds the launcher's aligned lines.
 """
 
 from __future__ import annotations
@@ -50,11 +46,7 @@ def phrase(kind: str, **values) -> str:
 
 
 def parse_summaries(lines: Iterable[str], marker: str = "run summary:") -> dict[str, dict[str, float]]:
-    """The numbers of the nodes' run-summary lines found in ``lines``, by node name (``plant_node``, ...).
-
-    A line is ``<anything><node>: <marker> <phrases>``; the fields of every :data:`PHRASES`
-    template found in it are returned as floats (a phrase a node did not say is absent).
-    """
+    """The numbers (floats) of the run-summary lines ``<anything><node>: <marker> <phrases>`` in ``lines``, by node."""
     found: dict[str, dict[str, float]] = {}
     for line in lines:
         if marker not in line:
@@ -70,11 +62,7 @@ def parse_summaries(lines: Iterable[str], marker: str = "run summary:") -> dict[
 
 
 class TrackingErrorStats:
-    """Max and RMS of the end-effector tracking error ``|E_des - E|`` over a run [m].
-
-    The controller node feeds it each monitoring sample's ``error_m`` (every
-    ``monitor_decimation``-th command, where the error is computed anyway).
-    """
+    """Max and RMS of the end-effector tracking error ``|E_des - E|`` over a run [m] (the monitoring samples')."""
 
     def __init__(self):
         self.samples = 0
@@ -116,19 +104,9 @@ def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, el
                    bag: str | None = None, report: str | None = None, prefix: str = "[pantograph_launch]") -> list[str]:
     """The launcher's summary: a few aligned lines from the nodes' run summaries (:func:`parse_summaries`).
 
-    Parameters
-    ----------
-    node_values : mapping
-        ``{node name: {field: value}}``; nodes are found by the end of their name
-        (``plant_node``, ``controller_node``, ``trajectory_node``), any namespace.
-    what : str
-        What ran (layout, clock mode, controller, trajectory).
-    elapsed_s : float
-        Wall time of the run [s].
-    lockstep : bool
-        Lockstep answers every state, so no state goes unanswered.
-    bag, report : str, optional
-        Where the bag and the report are; neither: :data:`NOT_RECORDED`.
+    ``node_values``: ``{node name: {field: value}}``, a node found by the end of its name in any namespace;
+    ``what`` ran (layout, clock, controller, trajectory) for ``elapsed_s`` [s] of wall time; ``bag`` and
+    ``report``: where they are (default :data:`NOT_RECORDED`).
     """
     def node(kind: str) -> Mapping[str, float]:
         return next((v for name, v in node_values.items() if name.endswith(kind)), {})

@@ -1,17 +1,8 @@
-"""When the controller answers, and with what: the rules of the controller node, without ROS.
+"""When the controller answers, and with what: the controller node's rules around a ``ControlLoop``, without ROS.
 
-:class:`ControllerSupervisor` sits between the node's callbacks and
-:class:`~pantograph_control.core.control_loop.ControlLoop`:
-
-* real time: the newest joint state is kept; a state older than
-  ``state_timeout_s`` (by its arrival, on the wall clock) stops the commanding and
-  suspends the loop, so nothing integrates on old data (docs/reliability.md);
-* lockstep: a state no setpoint covers yet waits for its window; a repeated state
-  (the plant re-sends when a command was lost at start-up) gets the cached answer;
-* the node's status text and counters, and :func:`degraded_reason`, the rule that
-  calls a real-time loop degraded.
-
-The node converts messages, keeps the clocks and publishes what it is handed.
+Real time: the newest joint state is kept, one older than ``state_timeout_s`` (by its arrival) suspends
+the loop (docs/reliability.md); lockstep: a state no setpoint covers waits for its window, a repeated
+state gets the cached answer. Also the node's status, counters and :func:`degraded_reason`.
 """
 
 from __future__ import annotations
@@ -31,17 +22,7 @@ REPEAT = "repeat"
 
 @dataclass(frozen=True)
 class Answer:
-    """A command to publish.
-
-    Attributes
-    ----------
-    command_stamp_ns : int
-        Stamp of the command: the stamp of the state it answers [ns].
-    tick_ns : int
-        Time of the setpoint used [ns] (stamp of the monitoring messages).
-    output : StepOutput
-        What the loop computed.
-    """
+    """A command to publish: the stamp of the state it answers, its setpoint's time [ns], the ``StepOutput``."""
 
     command_stamp_ns: int
     tick_ns: int
@@ -51,10 +32,8 @@ class Answer:
 def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
     """Why the real-time loop is degraded over the last report window ('' if it is not).
 
-    Degraded: in ``values`` (diagnostics), ``states_answered_fraction`` below 0.9, or
-    ``state_to_command_p50_ms`` above ``design_delay_periods`` periods of ``period_ns`` [ns]: a command
-    that reaches the plant within ``d`` periods of its state acts with a loop delay of at most ``d``
-    (docs/tuning.md, real time).
+    In the diagnostics ``values``: under 90 % of the states answered, or a state-to-command p50 above
+    ``design_delay_periods`` periods of ``period_ns`` [ns] (docs/tuning.md, real time).
     """
     reasons = []
     answered = values.get("states_answered_fraction")
@@ -67,23 +46,10 @@ def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
 
 
 class ControllerSupervisor:
-    """The controller node's answering rules around a :class:`ControlLoop`.
+    """The controller node's answering rules around a ``ControlLoop``: lockstep's or real time's.
 
-    Parameters
-    ----------
-    loop : ControlLoop
-        The loop (``hold_when_uncovered`` False in lockstep, True in real time).
-    lockstep : bool
-        Lockstep rules (wait, repeat) instead of the real-time ones (stale states).
-    warn : callable, optional
-        ``warn(text)``, called once when the joint states become stale (the node's logger).
-
-    Attributes
-    ----------
-    status : str
-        What the loop is doing, for the diagnostics.
-    counters : dict
-        Commands, refusals and tick kinds since the start.
+    ``warn(text)`` is called once when the joint states become stale; ``status`` says what the loop
+    does, ``counters`` count commands, refusals and tick kinds.
     """
 
     def __init__(self, loop, lockstep: bool, warn: Callable[[str], None] | None = None):
@@ -98,13 +64,7 @@ class ControllerSupervisor:
 
     # -- inputs
     def window(self, window) -> Answer | None:
-        """Merge a setpoint window; in lockstep, the answer to a state that waited for it.
-
-        Raises
-        ------
-        SetpointRefused
-            From the loop (a point outside the workspace); nothing is merged.
-        """
+        """Merge a setpoint window (or raise the loop's ``SetpointRefused``); in lockstep, a waiting state's answer."""
         self.loop.add_window(window)
         if self.lockstep and self._state is not None:
             return self._lockstep_answer()
