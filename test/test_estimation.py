@@ -385,7 +385,7 @@ def test_model_based_observer_keeps_the_old_fast_gains_stable():
         d = traj.sample(t)
         f = ctrl.update(t, q_c, qd_c, d)
         peak = max(peak, float(np.max(np.abs(f))))
-        err.append(np.max(np.abs(plant.true_position() - d.q_m)))
+        err.append(np.max(np.abs(plant.true_state()[0] - d.q_m)))
         plant.step(f)
         f_prev = f
     assert peak < 0.6 * 1500.0

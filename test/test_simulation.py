@@ -61,8 +61,8 @@ def test_step_matches_constant_acceleration_closed_form():
     m0 = np.diag(model.mass_matrix(q0))
     a = (f - model.gravity(q0)) / m0
     T = 1.0 / RATE
-    np.testing.assert_allclose(sim.true_position(), q0 + qd0 * T + 0.5 * a * T * T, rtol=0, atol=1e-16)
-    np.testing.assert_allclose(sim.true_velocity(), qd0 + a * T, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(sim.true_state()[0], q0 + qd0 * T + 0.5 * a * T * T, rtol=0, atol=1e-16)
+    np.testing.assert_allclose(sim.true_state()[1], qd0 + a * T, rtol=0, atol=1e-14)
     # Closed form of the masses: m0 = (mB + mE 5.75^2, mA + mA1 + mE 4.75^2, mA + mE 4.75^2).
     np.testing.assert_allclose(m0, [1.5 + 3 * 5.75**2, 3.0 + 3 * 4.75**2, 2.0 + 3 * 4.75**2])
 
@@ -73,7 +73,7 @@ def test_gravity_force_holds_the_plant_at_rest():
     sim.reset(q0)
     for _ in range(20):
         sim.step(sim.model.gravity(q0))
-    np.testing.assert_allclose(sim.true_position(), q0, atol=1e-12)
+    np.testing.assert_allclose(sim.true_state()[0], q0, atol=1e-12)
 
 
 def test_free_motion_conserves_energy():
@@ -81,25 +81,25 @@ def test_free_motion_conserves_energy():
     sim = _plant(substeps=4)
     q0, qd0 = np.array([0.14, 0.0, 0.02]), np.array([0.2, 0.1, -0.3])
     sim.reset(q0, qd0)
-    energy = lambda: sim.model.kinetic_energy(sim.true_position(), sim.true_velocity()) + sim.model.potential_energy(
-        sim.true_position()
+    energy = lambda: sim.model.kinetic_energy(sim.true_state()[0], sim.true_state()[1]) + sim.model.potential_energy(
+        sim.true_state()[0]
     )
     e0 = energy()
     for _ in range(30):
         sim.step(np.zeros(3))
     assert abs(energy() - e0) < 1e-9 * (1.0 + abs(e0))
-    assert np.linalg.norm(sim.true_position() - q0) > 1e-3  # it did move
+    assert np.linalg.norm(sim.true_state()[0] - q0) > 1e-3  # it did move
 
 
 def test_noise_is_gaussian_with_the_given_std_and_seeded():
     std = math.sqrt(1e-9)  # the paper's variance
     sim = _plant(noise=std, seed=7)
     sim.reset([0.15, 0.0, 0.0])
-    samples = np.array([sim.measure()[0] for _ in range(4000)]) - sim.true_position()
+    samples = np.array([sim.measure()[0] for _ in range(4000)]) - sim.true_state()[0]
     assert samples.std() == pytest.approx(std, rel=0.05)
     assert abs(samples.mean()) < 4 * std / math.sqrt(samples.size)
     sim.reset([0.15, 0.0, 0.0])
-    np.testing.assert_array_equal(sim.measure()[0] - sim.true_position(), samples[0])
+    np.testing.assert_array_equal(sim.measure()[0] - sim.true_state()[0], samples[0])
 
 
 # ------------------------------------------------------------- closed loop

@@ -102,14 +102,6 @@ class NominalSimulatedPlant:
         """True slider positions [m] and velocities [m/s]."""
         return self._q.copy(), self._qd.copy()
 
-    def true_position(self) -> np.ndarray:
-        """True slider positions [m]."""
-        return self._q.copy()
-
-    def true_velocity(self) -> np.ndarray:
-        """True slider velocities [m/s]."""
-        return self._qd.copy()
-
     def end_effector(self) -> np.ndarray:
         """True end-effector position [m] (eq. 9-10 from the true slider positions)."""
         return np.asarray(self.model.kinematics.forward(self._q), dtype=float)

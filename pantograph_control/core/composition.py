@@ -53,10 +53,7 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
     payload_estimation : PayloadEstimationSettings, optional
         With ``enabled``: the model is a ``CorrectedModel`` that a ``PayloadEstimator`` updates.
 
-    Raises
-    ------
-    ConfigError
-        With the core's reason (unknown controller or estimator, gains that do not suit the rate, ...).
+    A bad name or value raises ``ConfigError`` with the core's reason.
     """
     from dataclasses import replace
 

@@ -114,13 +114,7 @@ class ControllerConfig:
 
 
 def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
-    """Build and validate a :class:`ControllerConfig` from the nested parameters (in the parameter callback).
-
-    Raises
-    ------
-    ConfigError
-        With the core's reason (a bad value, a rate without a whole-ns period, ...).
-    """
+    """Build and validate a :class:`ControllerConfig` from the nested parameters; ``ConfigError`` says what is wrong."""
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.settings import Settings
 

@@ -234,11 +234,6 @@ class DelayGainSchedule:
         self.configs = configs
         return configs[self.current]
 
-    def scheduled_names(self, names) -> list[str]:
-        """Those of the dotted parameter ``names`` the schedule replaces above ``base`` (``controller.ffopid.Kp``)."""
-        return [name for name in names
-                if (parts := name.split("."))[0] == "controller" and len(parts) > 2 and parts[1] in self.controllers]
-
     def gains_note(self, controller: str, names) -> str:
         """What the log of a change of ``names`` adds on the gains ``controller`` runs (empty at ``base``)."""
         d = self.current
@@ -247,7 +242,10 @@ class DelayGainSchedule:
         if controller not in self.controllers:
             return f", on its parameters' gains: {DELAY_SCHEDULE_FILE} has none for the delay measured, d = {d}"
         note = f", on its gains for the loop delay measured, d = {d} ({DELAY_SCHEDULE_FILE})"
-        user_gains = self.scheduled_names(names)
+        # The dotted names the schedule replaces above base (controller.ffopid.Kp).
+        controllers = self.controllers
+        user_gains = [name for name in names
+                      if (parts := name.split("."))[0] == "controller" and len(parts) > 2 and parts[1] in controllers]
         if user_gains:
             note += (f"; {user_gains} are the gains for d = {self.base} (the file's design delay): "
                      "they run once the measured delay is back to it")

@@ -92,11 +92,6 @@ class BucketWindow:
         del self.buckets[:-BUCKETS]
         return len(self.buckets) == BUCKETS
 
-    @property
-    def closed_at_ns(self) -> int:
-        """End of the last closed bucket [ns]."""
-        return self._end - self.bucket_ns
-
 
 class SampleWindow:
     """The newest samples since the last report, at most ``capacity`` of them (O(1) per sample)."""
@@ -208,7 +203,7 @@ class OverloadMonitor:
 
     def _roll(self, now_ns: int) -> OverloadEvent | None:
         window = self._window
-        return self._evaluate(window.closed_at_ns) if window.roll(now_ns) else None
+        return self._evaluate(window._end - window.bucket_ns) if window.roll(now_ns) else None  # the last closed
 
     def _evaluate(self, now_ns: int) -> OverloadEvent | None:
         buckets = self._window.buckets

@@ -94,13 +94,7 @@ class TrajectoryConfig:
 
 
 def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
-    """Build the trajectory (the core checks the workspace) and the window layout.
-
-    Raises
-    ------
-    ConfigError, WorkspaceError
-        With the core's reason.
-    """
+    """Build the trajectory and the window layout; ``ConfigError`` or ``WorkspaceError`` with the core's reason."""
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.settings import Settings
     from pantograph_control.core.trajectories import make_trajectory
