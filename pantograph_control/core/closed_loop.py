@@ -36,15 +36,8 @@ class NominalSimulatedPlant:
     ``M_N(q) qdd + C_N qd + g_N = f`` by classical RK4, ``substeps`` steps per control period of
     ``1 / rate_hz``, the force held over the period.
 
-    Parameters
-    ----------
-    model : NominalPlant
-        ``forward_dynamics(q, qd, f)`` [m/s^2]; its ``payload`` is the robot's.
-    position_noise_std_m : float, optional
-        Gaussian noise on each measured slider position [m] (the paper: variance 1e-9 m^2);
-        velocities are measured exactly.
-    seed : int or None, optional
-        Seed of the noise (same seed, same sequence).
+    ``model.payload`` is the robot's. ``position_noise_std_m`` [m]: Gaussian noise on each measured
+    slider position (the paper: variance 1e-9 m^2), from ``seed``; velocities are measured exactly.
     """
 
     def __init__(self, model, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
@@ -248,20 +241,10 @@ def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, durati
                     force_limit_N: float | Sequence[float] | None = None, payload_estimator=None) -> RunResult:
     """Run ``controller`` (with ``estimator``, ``payload_estimator``) on ``plant`` along ``trajectory``.
 
-    Parameters
-    ----------
-    rate_hz : float
-        Control rate [Hz]; the plant's own rate, if it has one.
-    duration_s : float, optional
-        Simulated time after ``t = 0`` [s] (default: the trajectory's end time).
-    kinematics : PantographKinematics, optional
-        For end-effector positions and the start check (default: the trajectory's).
-    settle_s : float, optional
-        Pre-roll on the held start point before ``t = 0`` [s], excluded from the metrics.
-    progress : callable, optional
-        ``progress(k, n)`` every 100 samples and at the end.
-    force_limit_N : float or 3 floats, optional
-        Saturation limits for the metrics [N] (default: ``controller.force_limit_N``).
+    ``rate_hz`` [Hz] must be the plant's own rate, if it has one; ``duration_s`` [s] after ``t = 0``
+    defaults to the trajectory's end, ``kinematics`` (end-effector positions, start check) to its own;
+    ``settle_s`` [s] is a pre-roll on the held start point; ``progress(k, n)`` is called every 100 samples;
+    ``force_limit_N`` [N] (default ``controller.force_limit_N``) counts saturation in the metrics.
 
     Raises
     ------

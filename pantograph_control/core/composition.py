@@ -42,18 +42,10 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
                         payload_estimation=None) -> ControlStack:
     """Build the nominal model, the controller and the estimator from ``settings``.
 
-    Parameters
-    ----------
-    controller_type, estimator_type : str, optional
-        Instead of ``settings.controller.type``, ``settings.estimator.type``.
-    use_estimator : bool
-        False: no estimator (the measured velocity is used as it is).
-    model_payload_kg : float, optional
-        Payload the model assumes [kg] instead of ``settings.payload_kg``.
-    payload_estimation : PayloadEstimationSettings, optional
-        With ``enabled``: the model is a ``CorrectedModel`` that a ``PayloadEstimator`` updates.
-
-    A bad name or value raises ``ConfigError`` with the core's reason.
+    ``controller_type``, ``estimator_type`` and ``model_payload_kg`` [kg] override the settings';
+    ``use_estimator`` False passes the measured velocity through; ``payload_estimation`` with ``enabled``
+    makes the model a ``CorrectedModel`` that a ``PayloadEstimator`` updates. A bad name or value raises
+    ``ConfigError`` with the core's reason.
     """
     from dataclasses import replace
 

@@ -127,18 +127,11 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
 
 @dataclass(frozen=True)
 class StepOutput:
-    """What one tick produced.
+    """What one tick produced: the command [N], the setpoint used, the measured ``q_m`` [m] and flags.
 
-    Attributes
-    ----------
-    force_N, q_m : ndarray (3,)
-        Command [N] and measured slider positions [m].
-    desired : Setpoint
-        Setpoint used [m, m/s, m/s^2].
-    saturated, holding : bool
-        Some axis hit the force limit; no setpoint covered the tick (the last one held at rest).
-    magnification : ndarray (3,)
-        ``E = magnification * q`` (eq. 9-10); ``E_m``, ``E_desired_m``, ``error_m`` [m] are computed when read.
+    ``saturated``: an axis hit the force limit; ``holding``: no setpoint covered the tick (the last one
+    held at rest). ``E = magnification * q`` (eq. 9-10): ``E_m``, ``E_desired_m``, ``error_m`` [m] are
+    computed when read.
     """
 
     force_N: np.ndarray
@@ -165,20 +158,11 @@ class StepOutput:
 
 
 class ControlLoop:
-    """Setpoint buffer + controller + bumpless reconfiguration.
+    """Setpoint buffer + the in-process loop's tick (``tracking_step``) + bumpless reconfiguration.
 
-    Parameters
-    ----------
-    hold_when_uncovered : bool
-        A tick no setpoint covers: True holds the last setpoint at rest (real time); False returns
-        None so the caller waits (lockstep).
-
-    Attributes
-    ----------
-    tracking_step : TrackingStep
-        The running estimator, payload estimator and controller: the in-process loop's tick.
-    plant_braked : bool
-        Set by the node from each real-time state: every tick is then a cold start at the braked robot.
+    ``hold_when_uncovered``: a tick no setpoint covers holds the last setpoint at rest (real time), else
+    returns None so the caller waits (lockstep). ``plant_braked``, set by the node from each real-time
+    state, makes every tick a cold start at the braked robot.
     """
 
     def __init__(self, config: ControllerConfig, hold_when_uncovered: bool = True):

@@ -199,18 +199,9 @@ class GainScheduler:
 class DelayGainSchedule:
     """Prebuilt configurations per design delay, and the switch the measured delay calls for.
 
-    Parameters
-    ----------
-    build : callable
-        ``build(document) -> ControllerConfig`` (:func:`~pantograph_control.core.control_loop.build_controller_config`).
-    document : mapping
-        The node's parameter document; its gains are those of ``base`` (``realtime.design_delay_periods``).
-    schedule : mapping
-        ``{d: gains}`` (:func:`load_delay_schedule`).
-    hold_s : float
-        ``realtime.gain_schedule_hold_s`` [s].
-    max_gap_periods : int
-        Longest gap between answered states that still measures a delay [periods].
+    ``build(document) -> ControllerConfig`` builds one per entry of ``schedule`` (``{d: gains}``) from
+    the node's ``document``, whose own gains are those of ``base`` (``realtime.design_delay_periods``);
+    ``hold_s``: ``realtime.gain_schedule_hold_s`` [s]; ``max_gap_periods``: as :class:`LoopDelayMonitor`'s.
     """
 
     def __init__(self, build: Callable[[Mapping], Any], document: Mapping, schedule: Mapping[int, Mapping],

@@ -68,18 +68,9 @@ class GridTable:
 class TrajectoryConfig:
     """Validated configuration of the trajectory node.
 
-    Attributes
-    ----------
-    period_ns : int
-        Control period ``T`` [ns].
-    publish_hz, start_delay_s : float
-        Real time: windows per second [Hz], ``t = 0`` this long after a controller subscribed [s].
-    kinematics : PantographKinematics, optional
-        Workspace check of every window.
-    point_spacing : int
-        Control periods between two window points (1 in lockstep).
-    table : GridTable, optional
-        The trajectory sampled on the grid; None: each window samples the trajectory.
+    ``period_ns``: ``T`` [ns]; real time: ``publish_hz`` [Hz] and ``start_delay_s`` [s] (``trajectory.*``);
+    ``point_spacing``: control periods between two window points (1 in lockstep); ``kinematics``: the
+    workspace check of every window; ``table``: the grid sampled in advance, or None.
     """
 
     trajectory: Any

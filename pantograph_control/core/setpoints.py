@@ -54,15 +54,7 @@ class SetpointRefused(ValueError):
 
 @dataclass(frozen=True)
 class SetpointWindow:
-    """A window of setpoints at strictly increasing times.
-
-    Attributes
-    ----------
-    times_ns : numpy.ndarray of int64, shape (n,)
-        Sample times [ns] on the node clock (ROS time).
-    q, qd, qdd : numpy.ndarray, shape (n, 3)
-        Slider positions [m], velocities [m/s], accelerations [m/s^2].
-    """
+    """A window of setpoints: ``q, qd, qdd`` (n, 3) [m, m/s, m/s^2] at strictly increasing ``times_ns`` [ns]."""
 
     times_ns: np.ndarray
     q: np.ndarray
@@ -227,20 +219,9 @@ class SetpointBlend:
     ``target`` (the trajectory's setpoint then) decays to zero in position, velocity and
     acceleration over ``duration_s`` (docs/reliability.md).
 
-    Parameters
-    ----------
-    max_time_s, min_time_s : float
-        Bounds of the velocity difference's blend [s].
-    velocity_budget_m : float
-        That blend lasts at most ``velocity_budget_m / |dv|`` [m], bounding its overshoot.
-    speed_limit_m_s : float, optional
-        The position offset decays no faster than this peak speed [m/s, > 0]: over at least
-        ``15/8 |dq| / speed_limit_m_s``, while the velocity and acceleration keep their own blend.
-
-    Raises
-    ------
-    ValueError
-        If ``speed_limit_m_s`` is not a positive number.
+    The velocity difference ``dv`` decays over ``velocity_budget_m / |dv|`` [m] (bounding its overshoot)
+    within ``[min_time_s, max_time_s]``; the position offset no faster than the peak speed
+    ``speed_limit_m_s`` [m/s, > 0, else ValueError], over at least ``15/8 |dq| / speed_limit_m_s``.
     """
 
     def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
