@@ -9,6 +9,7 @@ per entry of ``config/delay_schedule.yaml`` for ``ControlLoop.reconfigure`` (doc
 from __future__ import annotations
 
 import bisect
+import collections
 import copy
 import itertools
 import math
@@ -75,11 +76,6 @@ def scheduled_document(document: Mapping[str, Any], gains: Mapping[str, Any]) ->
     return out
 
 
-def _at_rank(counts: list, rank: int) -> int:
-    """The smallest ``d`` whose cumulative count in the histogram ``counts[d]`` reaches ``rank`` (<= the total)."""
-    return bisect.bisect_left(list(itertools.accumulate(counts)), rank)
-
-
 class LoopDelayMonitor:
     """The loop delay ``d = g + n`` of a controller's answers, p90 over a sliding 1 s window [control periods].
 
@@ -95,9 +91,7 @@ class LoopDelayMonitor:
         # buckets of the counts of d = 0 (unused) .. MAX_SCHEDULED_DELAY + 1 (beyond the schedule)
         self._window = BucketWindow(int(window_ns) // BUCKETS, lambda: [0] * (MAX_SCHEDULED_DELAY + 2))
         self.p90: int | None = None  # of the last full window
-        self._recent = [0] * RECENT_ANSWERS  # the last answers' d (ring), and their histogram
-        self._recent_counts = [0] * (MAX_SCHEDULED_DELAY + 2)
-        self._recent_n = 0
+        self._recent: collections.deque = collections.deque(maxlen=RECENT_ANSWERS)  # the last answers' d (binned)
         self.updates = 0  # evaluations of the window so far
         self.max_d = 0
 
@@ -120,20 +114,15 @@ class LoopDelayMonitor:
         d = gap + max(0, int(acts_after_periods))
         binned = min(d, MAX_SCHEDULED_DELAY + 1)
         self._window.current[binned] += 1
-        slot = self._recent_n % RECENT_ANSWERS
-        if self._recent_n >= RECENT_ANSWERS:
-            self._recent_counts[self._recent[slot]] -= 1
-        self._recent[slot] = binned
-        self._recent_counts[binned] += 1
-        self._recent_n += 1
+        self._recent.append(binned)
         self.max_d = max(self.max_d, d)
         return d
 
     def recent_median(self) -> int | None:
         """The median ``d`` of the last :data:`RECENT_ANSWERS` answers (None before that many)."""
-        if self._recent_n < RECENT_ANSWERS:
+        if len(self._recent) < RECENT_ANSWERS:
             return None
-        return _at_rank(self._recent_counts, math.ceil(RECENT_ANSWERS / 2))
+        return sorted(self._recent)[math.ceil(RECENT_ANSWERS / 2) - 1]
 
     def _roll(self, now_ns: int) -> None:
         if not self._window.roll(now_ns):
@@ -142,7 +131,8 @@ class LoopDelayMonitor:
         if sum(totals) == 0:
             return
         self.updates += 1
-        self.p90 = _at_rank(totals, math.ceil(0.9 * sum(totals)))
+        # The smallest d whose cumulative count reaches the p90's rank.
+        self.p90 = bisect.bisect_left(list(itertools.accumulate(totals)), math.ceil(0.9 * sum(totals)))
 
     def report(self) -> dict:
         """Diagnostics: the p90 and the largest ``d`` measured [periods]."""
