@@ -44,7 +44,7 @@ def test_realtime_epoch_is_start_delay_after_the_subscription_on_a_whole_period(
 
     assert config.point_spacing == Settings.from_document({}).trajectory.realtime_point_spacing_periods > 1
     np.testing.assert_array_equal(np.diff(window.times_ns), config.point_spacing * config.period_ns)
-    assert window.end_ns - window.start_ns == round(0.2 * 1e9)
+    assert window.times_ns[-1] - window.start_ns == round(0.2 * 1e9)
     # Before t = 0 the trajectory holds its start point at rest.
     np.testing.assert_array_equal(window.qd, 0.0)
     assert stream.windows == 1

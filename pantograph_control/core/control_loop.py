@@ -182,7 +182,7 @@ class ControlLoop:
         self.rejoin = Rejoin()
         self.plant_braked = False
         self.warmup = ReleaseWarmup(int(RELEASE_WARMUP_S * 1e9))
-        self._idle_reason = "waiting for a trajectory"
+        self.idle_reason = "waiting for a trajectory"  # why the last step returned None (the node's status)
         stack = config.stack
         self.tracking_step = TrackingStep(stack.controller, stack.estimator, stack.payload_estimator)
 
@@ -220,10 +220,6 @@ class ControlLoop:
         self._needs_reset = True
         self.rejoin.stop()
         self.warmup.pause()
-
-    def idle_reason(self) -> str:
-        """Why the last :meth:`step` returned None (for the node's status)."""
-        return self._idle_reason
 
     def safety_report(self) -> dict:
         """Counters of refused or clamped setpoints and rejoins, for the node's diagnostics."""
@@ -288,12 +284,12 @@ class ControlLoop:
         """
         desired, holding = self.desired_at(t_ns)
         if desired is None:
-            self._idle_reason = "waiting for a trajectory"
+            self.idle_reason = "waiting for a trajectory"
             return None
         braked = self.plant_braked
         if not self.warmup.may_command(t_ns, braked, self.config.state_timeout_ns):
             # Not yet: no command, so the plant keeps its brake until this loop keeps up.
-            self._idle_reason = "plant braked: warming up before asking for the release"
+            self.idle_reason = "plant braked: warming up before asking for the release"
             self._needs_reset = True
             return None
         previously_braked, self.warmup.was_braked = self.warmup.was_braked, braked

@@ -1,9 +1,5 @@
-"""The :class:`Plant` protocol: what a loop needs from a simulated robot.
-
-The in-process nominal plant (:class:`~pantograph_control.core.closed_loop.NominalSimulatedPlant`)
-and the PyBullet multibody plant (:class:`pantograph_sim.plant.Plant`) both implement it, so
-:func:`~pantograph_control.core.closed_loop.run_closed_loop` and the study drive either.
-Slider space ``q = (xa, ya, za)`` [m], forces along +x, +y, +z [N].
+"""The :class:`Plant` protocol: what a loop needs from a simulated robot (``NominalSimulatedPlant``,
+``pantograph_sim.plant.Plant``). Slider space ``q = (xa, ya, za)`` [m], forces along +x, +y, +z [N].
 """
 
 from __future__ import annotations

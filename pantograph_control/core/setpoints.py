@@ -85,11 +85,6 @@ class SetpointWindow:
         """``(times_ns, q, qd, qdd)`` as Python lists, what a buffer merges (converted once, on first use)."""
         return self.times_ns.tolist(), self.q.tolist(), self.qd.tolist(), self.qdd.tolist()
 
-    @property
-    def end_ns(self) -> int:
-        """Time of the last sample [ns]."""
-        return int(self.times_ns[-1])
-
 
 def window_violation(kinematics, window: SetpointWindow) -> str | None:
     """Why ``window`` has a point outside the workspace of ``kinematics``, or None."""

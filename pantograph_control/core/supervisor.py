@@ -134,7 +134,7 @@ class ControllerSupervisor:
         out = self.loop.step(tick_ns, q, qd)
         if out is None:
             if not self.lockstep:
-                self.status = self.loop.idle_reason()  # e.g. "waiting for a trajectory"
+                self.status = self.loop.idle_reason  # e.g. "waiting for a trajectory"
                 self.counters["no_setpoint_ticks"] += 1
             return None
         self.status = TRACKING_STATES[1] if out.holding else TRACKING_STATES[0]
