@@ -1,5 +1,6 @@
-"""The :class:`Plant` protocol: what a loop needs from a simulated robot (``NominalSimulatedPlant``,
-``pantograph_sim.plant.Plant``). Slider space ``q = (xa, ya, za)`` [m], forces along +x, +y, +z [N].
+"""The :class:`Plant` protocol: what a loop needs from a simulated robot.
+
+``NominalSimulatedPlant`` and ``pantograph_sim.plant.Plant`` implement it; slider space [m], forces [N].
 """
 
 from __future__ import annotations
