@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from _common import bench_parser, write_result
-from pantograph_control.core.config import TABLE1_MASSES
+from pantograph_control.core.settings import TABLE1_MASSES
 from pantograph_control.core.dynamics import NominalPlant
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet
 
-from pantograph_control.core.config import GRAVITY_M_S2, Geometry
+from pantograph_control.core.settings import GRAVITY_M_S2, Geometry
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.mechanism import MechanismSettings, PlantSettings, body_inertias
 from pantograph_sim.urdf import JOINTS, SLIDER_JOINTS, generate_urdf

@@ -28,10 +28,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pantograph_control.core.config import Geometry, find_share_file
 from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias
-from pantograph_control.core.settings import load_settings
+from pantograph_control.core.settings import Geometry, find_share_file, load_settings
 
 __all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "load_sections", "main"]
 

@@ -198,7 +198,7 @@ def test_run_write_and_validate(tmp_path, monkeypatch):
 
 def test_the_study_reads_its_files_once(monkeypatch):
     """The file and its gains overlay are read when the study is loaded, never again per case."""
-    from pantograph_control.core import config
+    from pantograph_control.core import settings as config
     from pantograph_control.core.settings import load_settings
 
     reads = []
@@ -313,7 +313,8 @@ def test_through_nodes_gives_the_in_process_numbers(tmp_path, case):
 def test_series_bag_reads_back_with_the_same_numbers(tmp_path):
     """The demo's in-process fallback: a run written as the node topics, measured from the bag."""
     pytest.importorskip("pybullet")
-    from pantograph_control.tools.report import read_bag, series_metrics
+    from pantograph_control.tools.report import read_bag
+    from pantograph_control.tools.report.series import series_metrics
 
     output = ex.simulate_case(ex.Case("ffopid", "quintic", 4.0))
     ex.write_series_bag(tmp_path / "bag", output.series)

@@ -12,7 +12,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from pantograph_control.core.config import find_share_file
+from pantograph_control.core.settings import find_share_file
 from pantograph_control.nodes import runtime
 from pantograph_control.core.settings import SchedulingSettings
 from pantograph_control.nodes.runtime import apply_scheduling, scheduling_request, set_fifo

@@ -17,7 +17,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import GRAVITY_M_S2, ConfigError, Geometry, LumpedMasses, require_positive
+from pantograph_control.core.schema import ConfigError, require_positive
+from pantograph_control.core.settings import GRAVITY_M_S2, Geometry, LumpedMasses
 from pantograph_control.core.kinematics import PantographKinematics
 
 __all__ = ["GRAVITY_M_S2", "NominalPlant"]
@@ -130,13 +131,13 @@ class NominalPlant:
     ----------
     masses : LumpedMasses or mapping
         The five lumped masses [kg], each finite and >= 0, ``E`` without the payload (Table 1:
-        :data:`pantograph_control.core.config.TABLE1_MASSES`); a mapping as for ``LumpedMasses``.
+        :data:`pantograph_control.core.settings.TABLE1_MASSES`); a mapping as for ``LumpedMasses``.
     a, b : float, optional
         Link lengths ``a = AC = BC = DF`` and ``b = CD = BF = FE`` [m] (the paper's 0.1 and 0.475).
     payload : float, optional
         Payload lumped at E [kg], >= 0; settable later through :attr:`payload`.
     max_reach_ratio, min_plane_radius_m : float, optional
-        Workspace margins, as in :class:`~pantograph_control.core.config.Geometry`.
+        Workspace margins, as in :class:`~pantograph_control.core.settings.Geometry`.
 
     Notes
     -----
@@ -147,7 +148,7 @@ class NominalPlant:
 
     Examples
     --------
-    >>> from pantograph_control.core.config import TABLE1_MASSES
+    >>> from pantograph_control.core.settings import TABLE1_MASSES
     >>> model = NominalPlant(TABLE1_MASSES)
     >>> f = model.inverse_dynamics([0.12, 0.0, 0.03], [0, 0, 0], [0, 0, 0])
     >>> bool(np.allclose(f, model.gravity([0.12, 0.0, 0.03])))

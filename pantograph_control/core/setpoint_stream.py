@@ -15,7 +15,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.config import Rates
+from pantograph_control.core.settings import Rates
 from pantograph_control.core.setpoints import SetpointRefused, SetpointWindow, control_period_ns, window_violation
 
 __all__ = ["GridTable", "TrajectoryConfig", "build_trajectory_config", "window_at", "SetpointStream"]

@@ -8,7 +8,7 @@ one from its ``trajectories.<name>`` settings.
 
 from __future__ import annotations
 
-from pantograph_control.core.config import require_positive
+from pantograph_control.core.schema import require_positive
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.trajectories.base import (
     WORKSPACE_CHECK_STEP_S,
@@ -60,27 +60,12 @@ def make_trajectory(
     kinematics: PantographKinematics,
     start_time_s: float | None = None,
 ) -> Trajectory:
-    """Build registered trajectory ``name`` from its settings.
+    """Registered trajectory ``name`` from its ``trajectories.<name>`` settings.
 
-    Parameters
-    ----------
-    name : str
-        A name of :data:`TRAJECTORIES`.
-    trajectory_settings : TrajectorySettings
-        The validated ``trajectories`` section.
-    kinematics : PantographKinematics
-        For the slider map and the workspace check.
-    start_time_s : float, optional
-        Overrides ``trajectory_settings.start_time_s`` [s].
-
-    Raises
-    ------
-    ConfigError
-        For an unknown name (the message lists the valid ones).
-    WorkspaceError
-        If the trajectory leaves the workspace.
+    ``start_time_s`` [s] overrides ``trajectory_settings.start_time_s``. Raises ConfigError for an
+    unknown name (listing the valid ones), WorkspaceError if the motion leaves the workspace.
     """
     entry = TRAJECTORIES.entry(name)
-    start = trajectory_settings.start_time_s if start_time_s is None else start_time_s
-    start = require_positive("start_time_s", start, allow_zero=True)
+    start = (trajectory_settings.start_time_s if start_time_s is None
+             else require_positive("start_time_s", start_time_s, allow_zero=True))
     return entry.trajectory_class(trajectory_settings.sections[name], kinematics, start, name)
