@@ -7,6 +7,7 @@ overload verdict over a sliding 1 s window. The loop delay's gain schedule: :mod
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 from dataclasses import dataclass, replace
@@ -98,18 +99,16 @@ class SampleWindow:
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
-        self._values: list = []
+        self._values: collections.deque = collections.deque(maxlen=self.capacity)
 
     def add(self, value) -> None:
         """Record one sample."""
-        values = self._values
-        values.append(value)
-        if len(values) > 2 * self.capacity:
-            del values[: self.capacity]
+        self._values.append(value)
 
     def take(self) -> list:
         """The samples since the last call (the newest ``capacity``); starts a new window."""
-        values, self._values = self._values[-self.capacity:], []
+        values = list(self._values)
+        self._values.clear()
         return values
 
 
