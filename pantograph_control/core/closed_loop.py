@@ -159,10 +159,10 @@ def _max_rms(norms: np.ndarray) -> tuple[float, float]:
 
 def compute_metrics(t, E, E_des, f, period_s: float, force_limit_N, start_window_s: float = DEFAULT_START_WINDOW_S,
                     wall_time_s: float = math.nan) -> RunMetrics:
-    """:class:`RunMetrics` of sample times ``t`` [s] (``t < 0``, a settle pre-roll, is ignored), true and desired
-    end-effector positions ``E``, ``E_des`` [m] and applied forces ``f`` [N], each shape (n, 3).
+    """:class:`RunMetrics` of the samples at times ``t`` [s] (a pre-roll, ``t < 0``, is ignored).
 
-    ``period_s`` [s] steps the force rate; ``|f_i| >= force_limit_N[i]`` [N] counts as saturated.
+    ``E``, ``E_des`` [m] and ``f`` [N] have shape (n, 3); ``period_s`` [s] steps the force rate;
+    ``|f_i| >= force_limit_N[i]`` [N] counts as saturated.
     """
     t = np.asarray(t, dtype=float)
     keep = t >= 0.0
@@ -177,20 +177,14 @@ def compute_metrics(t, E, E_des, f, period_s: float, force_limit_N, start_window
     limit = np.broadcast_to(np.asarray(force_limit_N, dtype=float), (3,))
     rate = np.diff(f, axis=0) / period_s
     return RunMetrics(
-        max_error_m=max_e,
-        rms_error_m=rms_e,
+        max_error_m=max_e, rms_error_m=rms_e,
         max_error_axis_m=np.abs(err).max(axis=0) if err.size else np.full(3, math.nan),
-        start_max_error_m=s_max,
-        start_rms_error_m=s_rms,
-        steady_max_error_m=st_max,
-        steady_rms_error_m=st_rms,
+        start_max_error_m=s_max, start_rms_error_m=s_rms, steady_max_error_m=st_max, steady_rms_error_m=st_rms,
         peak_force_N=np.abs(f).max(axis=0) if f.size else np.full(3, math.nan),
         rms_force_rate_N_s=np.sqrt(np.mean(rate**2, axis=0)) if rate.size else np.full(3, math.nan),
         # A tiny relative tolerance: a clipped force equals its limit to the last bit.
         saturation_fraction=float(np.mean(np.any(np.abs(f) >= limit * (1.0 - 1e-12), axis=1))) if f.size else math.nan,
-        start_window_s=float(start_window_s),
-        wall_time_s=float(wall_time_s),
-    )
+        start_window_s=float(start_window_s), wall_time_s=float(wall_time_s))
 
 
 @dataclass(frozen=True, eq=False)
