@@ -104,7 +104,7 @@ class ControllerSupervisor:
         if self._state is None:
             self.status = "waiting for joint states"
             return True
-        if now_wall_ns - self._state[3] > self.loop.config.settings.state_timeout_s * 1e9:
+        if now_wall_ns - self._state[3] > self.loop.config.state_timeout_ns:
             # Stale state: stop commanding (the plant's watchdog brakes) and restart fresh later.
             if self.status != STALE:
                 self._warn(f"{STALE}: commanding stopped")
