@@ -1,10 +1,8 @@
 """Per-message cost of the interop paths and the one-source rule, in thread CPU and nominal-ID calls.
 
-Times, in one process: ``ExclusiveSource.admit`` (the owner's command: the plant's check on every
-force command), ``JointMap.parse_state`` of a joint_state_broadcaster message with four joints
-against ``parse_joint_state`` of the package's own, ``JointMap.commands`` (the Float64MultiArray),
-and ``NominalPlant.inverse_dynamics(list, out=buf)``, each also in the unit of the nominal ID call
-(:func:`~pantograph_control.core.loop_health.measure_nominal_id_call_ns`). Prints and writes
+Times ``ExclusiveSource.admit`` (the plant's check of every force command), ``JointMap.parse_state``
+of a four-joint joint_state_broadcaster message against ``parse_joint_state`` of the package's own,
+``JointMap.commands`` and ``NominalPlant.inverse_dynamics(list, out=buf)``. Prints and writes
 ``bench/results/interop.json``.
 
 Run::
@@ -33,7 +31,7 @@ def main(argv=None) -> dict:
     from pantograph_control.nodes import conversions as cv
     from pantograph_sim.command_source import ExclusiveSource
 
-    plant = NominalPlant(TABLE1_MASSES, payload=4.0)
+    model = NominalPlant(TABLE1_MASSES, payload=4.0)
     q, qd, qdd, out = [0.15, 0.0, 0.0], [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], np.empty(3)
     rule = ExclusiveSource(500_000_000)
     owner = "/pantograph/controller_node#0123abcd"
@@ -44,7 +42,7 @@ def main(argv=None) -> dict:
     own = cv.joint_state_msg(0, q, qd, [0.0] * 3)
     force = np.array([-165.0, -198.0, 0.0])
     cases = {
-        "inverse_dynamics(list, out=buf)": lambda: plant.inverse_dynamics(q, qd, qdd, out),
+        "inverse_dynamics(list, out=buf)": lambda: model.inverse_dynamics(q, qd, qdd, out),
         "ExclusiveSource.admit (owner)": lambda: rule.admit(owner, 1),
         "JointMap.parse_state (4 joints, by name)": lambda: names.parse_state(broadcast),
         "parse_joint_state (package's own)": lambda: cv.parse_joint_state(own),
