@@ -1,16 +1,10 @@
 """The controller node's loop as a plain class (no ROS imports).
 
-The node only wires messages and timers to :class:`ControlLoop`; the loop keeps the
-setpoints (:mod:`pantograph_control.core.setpoints`) and runs the tick the in-process
-loop runs (:class:`~pantograph_control.core.control_step.TrackingStep`), so lockstep
-runs equal in-process ones by construction.
-
-A configuration change arrives as a complete :class:`ControllerConfig` built in the
-parameter callback and takes effect at the next tick, which only swaps references: the
-new controller continues from the force applied last (its bumpless ``handover``), the
-new estimator from the last estimate. A setpoint outside the workspace is never handed
-to the model: a window with one is refused whole, a tick with one holds the last valid
-setpoint at rest (docs/reliability.md).
+:class:`ControlLoop` keeps the setpoints (:mod:`pantograph_control.core.setpoints`) and runs the
+in-process loop's tick (:class:`~pantograph_control.core.control_step.TrackingStep`), so lockstep runs
+equal in-process ones by construction. A new :class:`ControllerConfig`, built in the parameter callback,
+is swapped in at the next tick, bumpless; a setpoint outside the workspace never reaches the model
+(docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -27,8 +21,7 @@ from pantograph_control.core.trajectories import Setpoint
 from pantograph_control.core.setpoints import (MAX_SETPOINT_SPACING_PERIODS, Rejoin, ScreenedWindow, SetpointBuffer,
                                                SetpointRefused, SetpointWindow, control_period_ns, window_violation)
 
-#: Braked plant: the loop answers braked states, keeping up with them, for this long [s] of plant time before
-#: it commands, i.e. before it asks the plant to release the brake (:class:`ReleaseWarmup`).
+#: Plant time [s] the loop keeps up with a braked plant's states before it commands (asks for the release).
 RELEASE_WARMUP_S = 0.2
 
 __all__ = ["RELEASE_WARMUP_S", "ReleaseWarmup", "ControllerConfig", "build_controller_config", "StepOutput",
@@ -36,17 +29,10 @@ __all__ = ["RELEASE_WARMUP_S", "ReleaseWarmup", "ControllerConfig", "build_contr
 
 
 class ReleaseWarmup:
-    """When the loop may command a braked plant (and so ask for the release): once it kept up for a while.
+    """When the loop may command a braked plant (and so ask for the release): once it kept up ``duration_ns``.
 
-    Progress is the plant time between consecutive braked states at most ``max_gap_ns`` apart. A
-    longer gap, or a suspension, pauses the count without restarting it: a machine whose states
-    come in bursts would otherwise keep the robot braked as long as the load lasts. A state of
-    the released plant starts the next warm-up from zero.
-
-    Parameters
-    ----------
-    duration_ns : int
-        Plant time [ns] to keep up before the release (:data:`RELEASE_WARMUP_S`).
+    Progress is the plant time [ns] between braked states at most ``max_gap_ns`` apart; a longer gap
+    or a suspension pauses it (a bursty machine would otherwise stay braked), a released plant resets it.
     """
 
     def __init__(self, duration_ns: int):
@@ -78,23 +64,15 @@ class ReleaseWarmup:
 
     def may_command(self, t_ns: int, braked: bool, max_gap_ns: int) -> bool:
         """The tick at ``t_ns`` [ns] may command: the plant is released, or braked and warmed up."""
-        if not braked:
-            self.reset()
-        return not braked or self.braked_state(t_ns, max_gap_ns)
+        if braked:
+            return self.braked_state(t_ns, max_gap_ns)
+        self.progress_ns, self._last_ns = 0, None  # reset(), inline: it runs on every tick
+        return True
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """A complete, validated configuration of the controller node.
-
-    Attributes
-    ----------
-    settings : Settings
-        The node's validated parameters.
-    stack : ControlStack
-        The model, controller, estimator and payload estimator built from them
-        (:func:`~pantograph_control.core.composition.build_control_stack`), not yet running.
-    """
+    """The controller node's validated ``settings`` and the ``stack`` built from them, not yet running."""
 
     settings: Any
     stack: Any
@@ -109,6 +87,16 @@ class ControllerConfig:
         """Control period [ns]."""
         return control_period_ns(self.settings.rates.control_hz)
 
+    @cached_property
+    def state_timeout_ns(self) -> int:
+        """``state_timeout_s`` [ns]."""
+        return int(self.settings.state_timeout_s * 1e9)
+
+    @cached_property
+    def force_limit_N(self) -> tuple:
+        """``actuators.force_limit_N`` [N], 3 floats."""
+        return tuple(self.settings.actuators.force_limit_N)
+
     def _same_model(self, other: "ControllerConfig") -> bool:
         # With payload estimation the model is the stack's own (its payload estimated on line):
         # its parts are then always swapped with the stack.
@@ -118,7 +106,7 @@ class ControllerConfig:
     def same_controller(self, other: "ControllerConfig") -> bool:
         """True if ``other`` runs the same law with the same gains and model."""
         return (self.settings.controller == other.settings.controller and self._same_model(other)
-                and tuple(self.settings.actuators.force_limit_N) == tuple(other.settings.actuators.force_limit_N))
+                and self.force_limit_N == other.force_limit_N)
 
     def same_estimator(self, other: "ControllerConfig") -> bool:
         """True if ``other`` estimates the velocity the same way, with the same model."""
@@ -126,14 +114,7 @@ class ControllerConfig:
 
 
 def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
-    """Build and validate a :class:`ControllerConfig` from the nested parameters (in the parameter callback).
-
-    Raises
-    ------
-    ConfigError
-        With the core's reason (unknown controller, negative gain, ``Kp^2 <= 2 Ki``, wrong array
-        length, non-finite value, payload out of range, a rate without a whole-ns period, ...).
-    """
+    """Build and validate a :class:`ControllerConfig` from the nested parameters; ``ConfigError`` says what is wrong."""
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.settings import Settings
 
@@ -146,25 +127,11 @@ def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
 
 @dataclass(frozen=True)
 class StepOutput:
-    """What one tick produced.
+    """What one tick produced: the command [N], the setpoint used, the measured ``q_m`` [m] and flags.
 
-    Attributes
-    ----------
-    force_N : ndarray (3,)
-        Command [N].
-    desired : Setpoint
-        Setpoint used [m, m/s, m/s^2].
-    saturated : bool
-        Some axis hit the force limit.
-    holding : bool
-        No setpoint covered the tick; the last one was held at rest.
-    q_m : ndarray (3,)
-        Measured slider positions of the tick [m].
-    magnification : ndarray (3,)
-        ``E = magnification * q`` (eq. 9-10; :attr:`PantographKinematics.magnification`).
-    E_desired_m, E_m, error_m : ndarray (3,)
-        Desired and actual end-effector position and ``E_des - E`` [m]; computed when first read
-        (only the ticks that publish them, ``monitor_decimation``, pay for them).
+    ``saturated``: an axis hit the force limit; ``holding``: no setpoint covered the tick (the last one
+    held at rest). ``E = magnification * q`` (eq. 9-10): ``E_m``, ``E_desired_m``, ``error_m`` [m] are
+    computed when read.
     """
 
     force_N: np.ndarray
@@ -191,24 +158,11 @@ class StepOutput:
 
 
 class ControlLoop:
-    """Setpoint buffer + controller + bumpless reconfiguration.
+    """Setpoint buffer + the in-process loop's tick (``tracking_step``) + bumpless reconfiguration.
 
-    Parameters
-    ----------
-    config : ControllerConfig
-        Initial configuration.
-    hold_when_uncovered : bool
-        A tick no setpoint covers (after one was received): True holds the last setpoint at
-        rest (real time); False returns None so the caller waits (lockstep).
-
-    Attributes
-    ----------
-    tracking_step : TrackingStep
-        The running estimator, payload estimator and controller: the in-process loop's tick.
-    plant_braked : bool
-        Set by the node from each real-time joint state: the plant's holding brake is engaged.
-        Every tick is then a cold start at the braked robot (nothing integrates), so that at
-        the release the setpoint starts where the robot is.
+    ``hold_when_uncovered``: a tick no setpoint covers holds the last setpoint at rest (real time), else
+    returns None so the caller waits (lockstep). ``plant_braked``, set by the node from each real-time
+    state, makes every tick a cold start at the braked robot.
     """
 
     def __init__(self, config: ControllerConfig, hold_when_uncovered: bool = True):
@@ -228,21 +182,13 @@ class ControlLoop:
         self.rejoin = Rejoin()
         self.plant_braked = False
         self.warmup = ReleaseWarmup(int(RELEASE_WARMUP_S * 1e9))
-        self._idle_reason = "waiting for a trajectory"
+        self.idle_reason = "waiting for a trajectory"  # why the last step returned None (the node's status)
         stack = config.stack
         self.tracking_step = TrackingStep(stack.controller, stack.estimator, stack.payload_estimator)
 
-    @property
-    def controller(self):
-        """The controller running now."""
-        return self.tracking_step.controller
-
     # -- inputs
     def screen(self, window: SetpointWindow) -> ScreenedWindow:
-        """The costly half of :meth:`add_window`: the workspace check and the conversion to the buffer's lists.
-
-        It reads nothing the ticks change, so a node may run it outside the lock its ticks hold.
-        """
+        """The costly half of :meth:`add_window` (workspace check, lists): it may run outside the ticks' lock."""
         reason = window_violation(self.kinematics, window)
         if reason is None:
             window.lists  # noqa: B018 - converted here, cached on the window
@@ -275,10 +221,6 @@ class ControlLoop:
         self.rejoin.stop()
         self.warmup.pause()
 
-    def idle_reason(self) -> str:
-        """Why the last :meth:`step` returned None (for the node's status)."""
-        return self._idle_reason
-
     def safety_report(self) -> dict:
         """Counters of refused or clamped setpoints and rejoins, for the node's diagnostics."""
         return {"refused_windows_workspace": self.refused_windows, "clamped_ticks": self.clamped_ticks,
@@ -302,11 +244,7 @@ class ControlLoop:
         return None if force is None or self._needs_reset else force.copy()
 
     def _apply_pending(self, handover_at) -> None:
-        """Swap in the pending configuration's stack; bumpless (``handover_at = (t, q, qd, desired)``) if running.
-
-        Only references change: the stack was built in the parameter callback. A part whose
-        ingredients did not change keeps running.
-        """
+        """Swap in the pending stack's changed parts; bumpless (``handover_at = (t, q, qd, desired)``) if running."""
         if self._pending is None:
             return
         pending, self._pending = self._pending, None
@@ -346,12 +284,12 @@ class ControlLoop:
         """
         desired, holding = self.desired_at(t_ns)
         if desired is None:
-            self._idle_reason = "waiting for a trajectory"
+            self.idle_reason = "waiting for a trajectory"
             return None
         braked = self.plant_braked
-        if not self.warmup.may_command(t_ns, braked, int(self.config.settings.state_timeout_s * 1e9)):
+        if not self.warmup.may_command(t_ns, braked, self.config.state_timeout_ns):
             # Not yet: no command, so the plant keeps its brake until this loop keeps up.
-            self._idle_reason = "plant braked: warming up before asking for the release"
+            self.idle_reason = "plant braked: warming up before asking for the release"
             self._needs_reset = True
             return None
         previously_braked, self.warmup.was_braked = self.warmup.was_braked, braked
@@ -379,6 +317,6 @@ class ControlLoop:
             lambda q_used, qd_used: self._apply_pending((t, q_used, qd_used, desired)))
         force = self.tracking_step.step(t, q, qd, desired, handover).force_N
         # The core clips at the limit, so reaching it means the command saturated.
-        limits = self.config.settings.actuators.force_limit_N
-        saturated = any(abs(f) >= limit for f, limit in zip(force.tolist(), limits))
+        (fx, fy, fz), (lx, ly, lz) = force.tolist(), self.config.force_limit_N
+        saturated = abs(fx) >= lx or abs(fy) >= ly or abs(fz) >= lz
         return StepOutput(force, desired, saturated, holding, np.array(q, dtype=float), self.kinematics.magnification)
