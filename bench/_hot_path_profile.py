@@ -57,7 +57,7 @@ def _patch(hops: _Hops, id_on_loop_thread: list) -> list:
     import pantograph_control.nodes.conversions as cv
     from pantograph_control.core.settings import TABLE1_MASSES
     from pantograph_control.core.control_loop import ControlLoop
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.nodes.controller_node import ControllerNode
     from pantograph_control.nodes.plant_node import PlantNode
     from pantograph_control.nodes.trajectory_node import TrajectoryNode
@@ -83,7 +83,7 @@ def _patch(hops: _Hops, id_on_loop_thread: list) -> list:
     saved = [(PlantNode, "_on_tick", PlantNode._on_tick)]
     saved += [(owner, name, getattr(owner, name)) for owner, name in patched]
     on_tick = PlantNode._on_tick
-    id_model = NominalPlant(TABLE1_MASSES, payload=4.0)
+    id_model = NominalModel(TABLE1_MASSES, payload=4.0)
     id_args = ([0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3))
     ticks = [0]
 

@@ -2,7 +2,7 @@
 
 Times ``ExclusiveSource.admit`` (the plant's check of every force command), ``JointMap.parse_state``
 of a four-joint joint_state_broadcaster message against ``parse_joint_state`` of the package's own,
-``JointMap.commands`` and ``NominalPlant.inverse_dynamics(list, out=buf)``. Prints and writes
+``JointMap.commands`` and ``NominalModel.inverse_dynamics(list, out=buf)``. Prints and writes
 ``bench/results/interop.json``.
 
 Run::
@@ -16,7 +16,7 @@ import numpy as np
 
 from _common import bench_parser, median_thread_cpu_ns, write_result
 from pantograph_control.core.settings import TABLE1_MASSES
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 
 
@@ -31,7 +31,7 @@ def main(argv=None) -> dict:
     from pantograph_control.nodes import conversions as cv
     from pantograph_sim.command_source import ExclusiveSource
 
-    model = NominalPlant(TABLE1_MASSES, payload=4.0)
+    model = NominalModel(TABLE1_MASSES, payload=4.0)
     q, qd, qdd, out = [0.15, 0.0, 0.0], [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], np.empty(3)
     rule = ExclusiveSource(500_000_000)
     owner = "/pantograph/controller_node#0123abcd"

@@ -1,6 +1,6 @@
 """Per-call cost of the nominal model (paper section 5: "less than 0.04 ms" in Simulink).
 
-Times ``NominalPlant.inverse_dynamics`` (with and without ``out=``, list and ndarray inputs),
+Times ``NominalModel.inverse_dynamics`` (with and without ``out=``, list and ndarray inputs),
 ``mass_matrix`` and ``forward_dynamics``: per call over batches of ``--inner`` calls, ``--repeats``
 batches over states inside the workspace; median and p99 [us] printed and written to
 ``bench/results/inverse_dynamics.json``.
@@ -20,10 +20,10 @@ import numpy as np
 
 from _common import bench_parser, write_result
 from pantograph_control.core.settings import TABLE1_MASSES
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 
 
-def _states(model: NominalPlant, count: int, seed: int = 1):
+def _states(model: NominalModel, count: int, seed: int = 1):
     """Random (q, qd, qdd) inside the workspace: |q| up to 0.17 m, |qd| ~ 1 m/s, |qdd| ~ 20 m/s^2."""
     rng = np.random.default_rng(seed)
     states = []
@@ -58,7 +58,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--inner", type=int, default=20, help="calls per timed batch")
     args = parser.parse_args(argv)
 
-    model = NominalPlant(TABLE1_MASSES, payload=4.0)
+    model = NominalModel(TABLE1_MASSES, payload=4.0)
     arrays = _states(model, 200)
     lists = [tuple(v.tolist() for v in s) for s in arrays]
     out = np.empty(3)

@@ -51,11 +51,11 @@ def reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def run(substeps: int, payload_kg: float, plant_settings: PlantSettings | None = None, feedforward: bool = True) -> dict:
     """One tracking run; ``feedforward`` adds the nominal inverse dynamics along the reference (as FFOPID does)."""
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.mechanism import lump_masses
 
     geometry, mechanism = load_sections()
-    nominal = NominalPlant(lump_masses(mechanism, geometry), payload=payload_kg)
+    nominal = NominalModel(lump_masses(mechanism, geometry), payload=payload_kg)
     rates = Rates(control_hz=1000.0, physics_hz=1000.0 * substeps)
     with Plant(geometry=geometry, mechanism=mechanism, rates=rates, plant=plant_settings, payload_kg=payload_kg) as plant:
         plant.reset(CENTER_M)
@@ -94,7 +94,7 @@ def run_controller(substeps: int, payload_kg: float, controller: str = "ffopid",
     from dataclasses import replace
 
     from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.settings import load_settings
     from pantograph_control.core.closed_loop import run_closed_loop
@@ -105,7 +105,7 @@ def run_controller(substeps: int, payload_kg: float, controller: str = "ffopid",
     settings = replace(settings, rates=Rates(control_hz=rate, physics_hz=rate * substeps),
                        plant=replace(settings.plant or PlantSettings(), staggered_correction=correction))
     kinematics = PantographKinematics(settings.geometry)
-    model = NominalPlant.from_settings(settings)
+    model = NominalModel.from_settings(settings)
     ctrl = make_controller(controller, settings.controller, model, rate, settings.actuators.force_limit_N)
     traj = make_trajectory(trajectory, settings.trajectories, kinematics)
     start = time.perf_counter()

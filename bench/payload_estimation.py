@@ -18,7 +18,7 @@ import numpy as np
 from _common import bench_parser, id_call_us, write_result
 from pantograph_control.core.closed_loop import run_closed_loop
 from pantograph_control.core.controllers import make_controller
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.estimation import EstimatorSettings, make_estimator
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.payload_estimation import CorrectedModel, PayloadEstimationSettings, PayloadEstimator
@@ -35,7 +35,7 @@ def run(trajectory_name: str, payload_kg: float, estimate: bool, switch=None) ->
     s = load_settings()
     rate = s.rates.control_hz
     kin = PantographKinematics(s.geometry)
-    model = NominalPlant.from_settings(s)
+    model = NominalModel.from_settings(s)
     estimator = None
     if estimate:
         model = CorrectedModel(model)
@@ -65,7 +65,7 @@ def run(trajectory_name: str, payload_kg: float, estimate: bool, switch=None) ->
 def cost_us() -> dict:
     """Mean wall time of one update [us], payload estimator and observers, same process and pose."""
     s = load_settings()
-    model = CorrectedModel(NominalPlant.from_settings(s))
+    model = CorrectedModel(NominalModel.from_settings(s))
     q, qd, f = np.array([0.1487, 0.0031, 0.01]), np.array([0.01, 0.02, -0.01]), np.array([-160.0, -190.0, 1.0])
     rng = np.random.default_rng(0)
     pe = PayloadEstimator(model, 1000.0, PayloadEstimationSettings(enabled=True))

@@ -31,7 +31,7 @@ from pantograph_control.core.controllers.gains import (
     DEFAULT_SLIDING_POLE_RAD_S,
     TUNED_EFFECTIVE_MASS_KG,
 )
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.estimation import make_estimator
 from pantograph_control.core.kalman_gains import steady_state_gain
 from pantograph_control.core.kinematics import PantographKinematics
@@ -72,7 +72,7 @@ def linear_figures(s, cs: ControllerSettings, M_worst) -> dict:
 def make_plant(which: str, s, payload: float, noise_std: float = 0.0, seed: int = 0):
     rate = s.rates.control_hz
     if which == "nominal":
-        truth = NominalPlant.from_settings(s)
+        truth = NominalModel.from_settings(s)
         truth.payload = payload
         return NominalSimulatedPlant(truth, rate, s.rates.physics_substeps, noise_std, seed=seed)
     from pantograph_sim.plant import Plant
@@ -86,7 +86,7 @@ def run(s, cs, controller: str, plant_name: str, payload: float, estimator_type=
     rate = s.rates.control_hz
     kin = PantographKinematics(s.geometry)
     traj = make_trajectory(TRAJECTORY, s.trajectories, kin)
-    model = NominalPlant.from_settings(s)
+    model = NominalModel.from_settings(s)
     model.payload = 0.0  # the payload is unknown to the controllers (and to the observer)
     ctrl = make_controller(controller, cs, model, rate, s.actuators.force_limit_N)
     est = None
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
     s = load_settings()
     rep = tune(s)
     assert abs(rep.sliding_pole_rad_s - DEFAULT_SLIDING_POLE_RAD_S) < 1e-9, "code defaults differ from tune()"
-    M_worst = NominalPlant.from_settings(s).mass_matrix(rep.worst_pose_m)
+    M_worst = NominalModel.from_settings(s).mass_matrix(rep.worst_pose_m)
     t0 = time.perf_counter()
     results = {
         "nominal_id_call_us": id_call_us(),

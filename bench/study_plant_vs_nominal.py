@@ -2,7 +2,7 @@
 
 The PyBullet plant tracks ``sine_20`` driven by the nominal inverse dynamics plus a stiff PD. On
 the motion it made, the force each model needs per control period (force held: midpoint state,
-mean acceleration) is evaluated by ``nominal`` (``NominalPlant.inverse_dynamics``, with the
+mean acceleration) is evaluated by ``nominal`` (``NominalModel.inverse_dynamics``, with the
 payload it is told) and ``independent`` (the rigid-body model of bench/check_plant_dynamics.py,
 Coriolis by finite differences, every 5th period). Printed per payload and axis: RMS and peak
 force and their differences, with the nominal inverse-dynamics call of the run. Writes
@@ -17,7 +17,7 @@ import numpy as np
 
 from _common import ROOT, bench_parser, id_call_us, write_result
 from check_plant_dynamics import IndependentModel
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings, nominal_masses_from
 from pantograph_control.core.trajectories import make_trajectory
@@ -43,7 +43,7 @@ def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
     masses = settings.nominal_masses
     if mass_source is not None:
         masses = nominal_masses_from({"mass_source": mass_source}, settings.geometry, settings.mechanism)
-    nominal = NominalPlant(masses, a=settings.geometry.a_m, b=settings.geometry.b_m, payload=payload_kg)
+    nominal = NominalModel(masses, a=settings.geometry.a_m, b=settings.geometry.b_m, payload=payload_kg)
     kinematics = PantographKinematics(settings.geometry)
     trajectory = make_trajectory("sine_20", settings.trajectories, kinematics)
     period = settings.rates.control_period_s

@@ -135,7 +135,7 @@ def in_process_reference(config_file, n_samples: int, controller: str = "ffopid"
     What a lockstep run of the three nodes with ``config_file`` must reproduce; returns the RunResult.
     """
     from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.estimation import make_estimator
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.settings import load_settings
@@ -146,7 +146,7 @@ def in_process_reference(config_file, n_samples: int, controller: str = "ffopid"
     s = load_settings(config_file)
     rate = s.rates.control_hz
     path = make_trajectory(trajectory, s.trajectories, PantographKinematics(s.geometry))
-    model = NominalPlant.from_settings(s)
+    model = NominalModel.from_settings(s)
     law = make_controller(controller, s.controller, model, rate, s.actuators.force_limit_N)
     with Plant(s) as plant:
         return run_closed_loop(law, path, plant, rate, duration_s=(n_samples - 1) / rate,

@@ -107,7 +107,7 @@ def test_the_tick_that_swaps_the_stack_builds_nothing(monkeypatch):
     monkeypatch.setattr(composition, "build_control_stack", forbidden)
     monkeypatch.setattr(controllers, "make_controller", forbidden)
     monkeypatch.setattr(estimation, "make_estimator", forbidden)
-    monkeypatch.setattr(dynamics.NominalPlant, "__init__", forbidden)
+    monkeypatch.setattr(dynamics.NominalModel, "__init__", forbidden)
     loop.reconfigure(pending)
     assert loop.step(50 * PERIOD_NS, Q0, np.zeros(3)) is not None
     assert loop.config is pending and loop.tracking_step.controller is pending.stack.controller

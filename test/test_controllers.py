@@ -15,14 +15,14 @@ from pantograph_control.core.controllers import (
     choi_gains,
     make_controller,
 )
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.trajectories import Setpoint
 
 RATE = 1000.0
 T = 1.0 / RATE
 LIMIT = 1500.0
 HOME = np.array([0.1487, 0.0031, 0.0])
-MODEL = NominalPlant(TABLE1_MASSES)
+MODEL = NominalModel(TABLE1_MASSES)
 SETTINGS = ControllerSettings()
 
 
@@ -239,7 +239,7 @@ def test_handover_jump_to_the_next_sample_is_the_law_increment():
 
 def test_switching_controllers_mid_run_is_bumpless():
     """FFOPID -> NRIC at 0.3 s on a 4 kg-payload plant (model mismatch): no force jump."""
-    real = NominalPlant(TABLE1_MASSES, payload=4.0)
+    real = NominalModel(TABLE1_MASSES, payload=4.0)
     n, k_switch = 450, 300
     d0 = sine(0.0)
     _, f_ref = run_closed_loop(make_controller("ffopid", SETTINGS, MODEL, RATE, LIMIT), real, sine, d0.q_m, d0.qd_m_s, n)

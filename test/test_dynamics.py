@@ -16,7 +16,7 @@ import pytest
 
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.settings import TABLE1_MASSES, Geometry, LumpedMasses
-from pantograph_control.core.dynamics import GRAVITY_M_S2, NominalPlant
+from pantograph_control.core.dynamics import GRAVITY_M_S2, NominalModel
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 A_M, B_M = 0.1, 0.475
@@ -36,7 +36,7 @@ STATES_Q = [
 
 @pytest.fixture
 def model():
-    return NominalPlant(TABLE1_MASSES)
+    return NominalModel(TABLE1_MASSES)
 
 
 # --------------------------------------------------------------- references
@@ -126,7 +126,7 @@ def test_apex_jacobian_matches_finite_differences_of_points(model, q):
 )
 @pytest.mark.parametrize("payload", [0.0, 4.0])
 def test_inverse_dynamics_equals_numerical_euler_lagrange(q, qd, qdd, payload):
-    model = NominalPlant(TABLE1_MASSES, payload=payload)
+    model = NominalModel(TABLE1_MASSES, payload=payload)
     expected = _euler_lagrange_force(q, qd, qdd, payload)
     np.testing.assert_allclose(model.inverse_dynamics(q, qd, qdd), expected, rtol=0, atol=1e-4)
 
@@ -209,8 +209,8 @@ def test_non_apex_mass_terms_match_eq29_constants(model):
 
 @pytest.mark.parametrize("q", STATES_Q[:3])
 def test_payload_adds_end_effector_terms(q):
-    empty = NominalPlant(TABLE1_MASSES)
-    loaded = NominalPlant(TABLE1_MASSES, payload=4.0)
+    empty = NominalModel(TABLE1_MASSES)
+    loaded = NominalModel(TABLE1_MASSES, payload=4.0)
     dM = loaded.mass_matrix(q) - empty.mass_matrix(q)
     np.testing.assert_allclose(dM, 4.0 * np.diag([(1 + RATIO) ** 2, RATIO**2, RATIO**2]), atol=1e-12)
     dg = loaded.gravity(q) - empty.gravity(q)
@@ -340,10 +340,10 @@ def test_other_assembly_mode_does_not_give_table2(q, table):
 def test_masses_from_dict_and_settings_spellings():
     as_dict = {"A": 2.6889, "A1": 1.232, "B": 1.4683, "D": 5.2628, "E": 2.886}
     q = (0.12, 0.03, 0.05)
-    expected = NominalPlant(TABLE1_MASSES).mass_matrix(q)
-    np.testing.assert_array_equal(NominalPlant(as_dict).mass_matrix(q), expected)
+    expected = NominalModel(TABLE1_MASSES).mass_matrix(q)
+    np.testing.assert_array_equal(NominalModel(as_dict).mass_matrix(q), expected)
     kg = {f"{k}_kg": v for k, v in as_dict.items()}
-    np.testing.assert_array_equal(NominalPlant(kg).mass_matrix(q), expected)
+    np.testing.assert_array_equal(NominalModel(kg).mass_matrix(q), expected)
 
 
 @pytest.mark.parametrize(
@@ -359,14 +359,14 @@ def test_masses_from_dict_and_settings_spellings():
 )
 def test_bad_masses_raise_config_error(masses, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
-        NominalPlant(masses)
+        NominalModel(masses)
 
 
 def test_bad_lengths_and_payload_raise(model):
     with pytest.raises(ConfigError, match="geometry.a_m"):
-        NominalPlant(TABLE1_MASSES, a=0.0)
+        NominalModel(TABLE1_MASSES, a=0.0)
     with pytest.raises(ConfigError, match="payload"):
-        NominalPlant(TABLE1_MASSES, payload=-1.0)
+        NominalModel(TABLE1_MASSES, payload=-1.0)
     with pytest.raises(ConfigError, match="payload"):
         model.payload = float("inf")
     assert model.payload == 0.0  # a rejected value leaves the model unchanged
@@ -430,7 +430,7 @@ def test_from_settings_uses_geometry_masses_and_payload():
         nominal_masses=LumpedMasses(A_kg=1.0, A1_kg=2.0, B_kg=3.0, D_kg=4.0, E_kg=5.0),
         payload_kg=2.5,
     )
-    model = NominalPlant.from_settings(settings)
+    model = NominalModel.from_settings(settings)
     assert model.payload == 2.5
     assert model.end_effector_mass == 7.5
     q = (0.12, 0.03, 0.05)

@@ -225,9 +225,9 @@ def test_a_model_error_biases_the_plain_filter_but_not_the_disturbance_observer(
 
 
 def test_disturbance_observer_is_built_from_the_settings_and_restarts_clean():
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
 
-    model = NominalPlant.from_settings(_loop_settings())
+    model = NominalModel.from_settings(_loop_settings())
     est = make_estimator(EstimatorSettings(type="kalman_disturbance", disturbance_rate_noise_variance_m2_s6=200.0),
                          RATE, model=model)
     assert isinstance(est, DisturbanceObserver) and est.model is model
@@ -266,12 +266,12 @@ def test_default_gains_with_the_default_kalman_filter_are_stable_in_closed_loop(
     with margin in that loop.
     """
     from pantograph_control.core.controllers import choi_gains
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.tools.tuning import coupled_loop, spectral_radius
 
     s = _loop_settings()
     est = make_estimator(replace_type(s.estimator, "kalman"), s.rates.control_hz)
-    model = NominalPlant.from_settings(s)
+    model = NominalModel.from_settings(s)
     home, goal = [0.1487, 0.0031, 0.0], [0.95 / 5.75, 0.11 / 4.75, -0.1 / 4.75]
     old = choi_gains((190.6, 125.1, 87.4), 150.0, 25.0, 0.05)
     for q in (home, goal):
@@ -301,7 +301,7 @@ def replace_type(settings, type_):
 def test_kalman_in_the_loop_quintic_then_hold_with_noise_stays_unsaturated(controller):
     """Quintic move (0.5 s) then 2.5 s hold, paper's noise, velocity from the default Kalman filter."""
     from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
     from pantograph_control.core.trajectories import make_trajectory
@@ -309,11 +309,11 @@ def test_kalman_in_the_loop_quintic_then_hold_with_noise_stays_unsaturated(contr
     s = _loop_settings()
     rate = s.rates.control_hz
     kin = PantographKinematics(s.geometry)
-    model = NominalPlant.from_settings(s)
+    model = NominalModel.from_settings(s)
     ctrl = make_controller(controller, s.controller, model, rate, s.actuators.force_limit_N)
     est = make_estimator(replace_type(s.estimator, "kalman"), rate, model=model)  # as the loop builds it
     traj = make_trajectory("quintic", s.trajectories, kin)
-    plant = NominalSimulatedPlant(NominalPlant.from_settings(s), rate, 1, SIGMA, seed=3)
+    plant = NominalSimulatedPlant(NominalModel.from_settings(s), rate, 1, SIGMA, seed=3)
     r = run_closed_loop(ctrl, traj, plant, rate, 3.0, est, kin)
     assert r.failure is None
     m = r.metrics
@@ -329,10 +329,10 @@ def test_kalman_in_the_loop_quintic_then_hold_with_noise_stays_unsaturated(contr
 
 def test_model_based_prediction_uses_the_applied_force():
     """With a model and the applied force, the prediction is the model's acceleration."""
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
 
     s = _loop_settings()
-    model = NominalPlant.from_settings(s)
+    model = NominalModel.from_settings(s)
     est = make_estimator(EstimatorSettings(type="kalman"), RATE, model=model)
     q0, v0 = np.array([0.1487, 0.0031, 0.0]), np.array([0.02, -0.01, 0.03])
     f = np.array([300.0, -150.0, 50.0])
@@ -357,7 +357,7 @@ def test_model_based_observer_keeps_the_old_fast_gains_stable():
     """The old defaults (fastest mode 371 rad/s), FFOPID, exact nominal plant, 2 s hold after a quintic:
     with the model-based prediction the loop stays unsaturated (with the qdd_D hint it saturated)."""
     from pantograph_control.core.controllers import ControllerSettings, choi_gains, make_controller
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.trajectories import make_trajectory
@@ -365,12 +365,12 @@ def test_model_based_observer_keeps_the_old_fast_gains_stable():
     s = _loop_settings()
     old = choi_gains((190.6, 125.1, 87.4), 150.0, 25.0, 0.05, key="controller.ffopid")
     cs = ControllerSettings(ffopid=old)
-    model = NominalPlant.from_settings(s)
+    model = NominalModel.from_settings(s)
     kin = PantographKinematics(s.geometry)
     traj = make_trajectory("quintic", s.trajectories, kin)
     ctrl = make_controller("ffopid", cs, model, RATE, s.actuators.force_limit_N)
     est = make_estimator(EstimatorSettings(type="kalman"), RATE, model=model)
-    plant = NominalSimulatedPlant(NominalPlant.from_settings(s), RATE, 1, SIGMA, seed=1)
+    plant = NominalSimulatedPlant(NominalModel.from_settings(s), RATE, 1, SIGMA, seed=1)
     d = traj.sample(0.0)
     plant.reset(d.q_m)
     q, qd = plant.measure()
@@ -396,7 +396,7 @@ def test_in_the_loop_the_disturbance_observer_removes_the_unknown_payloads_bias(
     noise: with the disturbance states the error is close to that of the true velocity, not twice it (the
     shipped observer is slow enough for the noise bound of the tuning, so 1.21x over this first second)."""
     from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
     from pantograph_control.core.trajectories import make_trajectory
@@ -406,10 +406,10 @@ def test_in_the_loop_the_disturbance_observer_removes_the_unknown_payloads_bias(
     traj = make_trajectory("sine_20", s.trajectories, kin)
     error = {}
     for type_ in ("measured", "kalman", "kalman_disturbance"):
-        model = NominalPlant.from_settings(s)
+        model = NominalModel.from_settings(s)
         ctrl = make_controller("ffopid", s.controller, model, RATE, s.actuators.force_limit_N)
         est = make_estimator(EstimatorSettings(type=type_), RATE, model=model)
-        plant = NominalSimulatedPlant(NominalPlant(s.nominal_masses, payload=4.0), RATE, 1, SIGMA, seed=2)
+        plant = NominalSimulatedPlant(NominalModel(s.nominal_masses, payload=4.0), RATE, 1, SIGMA, seed=2)
         r = run_closed_loop(ctrl, traj, plant, RATE, 1.0, est, kin)
         assert r.failure is None and r.metrics.saturation_fraction == 0.0
         error[type_] = r.metrics.max_error_m

@@ -19,7 +19,7 @@ from pantograph_control.core.controllers.gains import (
     DEFAULT_NOMINAL_POLE_RAD_S,
     HOME_EFFECTIVE_MASS_KG,
 )
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 
 HOME_P = (0.1487, 0.0031, 0.0)  # trajectories' home pose, Table 2's start
 
@@ -59,7 +59,7 @@ def test_choi_gains_rejects_gamma_that_leaves_no_K():
 
 
 def test_home_masses_are_the_nominal_plant_diagonal():
-    M = NominalPlant(TABLE1_MASSES).mass_matrix(HOME_P)
+    M = NominalModel(TABLE1_MASSES).mass_matrix(HOME_P)
     np.testing.assert_allclose(np.diag(M), HOME_EFFECTIVE_MASS_KG, atol=0.06)
 
 
@@ -166,17 +166,17 @@ def test_make_controller_checks_name_plant_and_rate():
     settings = ControllerSettings()
     with pytest.raises(ConfigError, match=r"unknown controller 'pid'; valid names are \['ipid', 'ffopid', 'nric'\]"):
         make_controller("pid", settings, None, 1000.0, 1500.0)
-    with pytest.raises(ConfigError, match=r"'ffopid' needs a nominal plant"):
+    with pytest.raises(ConfigError, match=r"'ffopid' needs a nominal model"):
         make_controller("ffopid", settings, None, 1000.0, 1500.0)
     fast = ControllerSettings(nric=NRICGains(k1=(300.0,) * 3))
     with pytest.raises(ConfigError, match=r"controller\.nric\.k1\[x\] = 300\.0.*at 100\.0 Hz"):
-        make_controller("nric", fast, NominalPlant(TABLE1_MASSES), 100.0, 1500.0)
-    assert make_controller(None, settings, NominalPlant(TABLE1_MASSES), 1000.0, 1500.0).name == "ffopid"
+        make_controller("nric", fast, NominalModel(TABLE1_MASSES), 100.0, 1500.0)
+    assert make_controller(None, settings, NominalModel(TABLE1_MASSES), 1000.0, 1500.0).name == "ffopid"
     assert make_controller("ipid", settings, None, 1000.0, 1500.0).name == "ipid"
-    assert {make_controller(n, settings, NominalPlant(TABLE1_MASSES), 1000.0, 1500.0).name for n in CONTROLLERS} == set(CONTROLLERS)
+    assert {make_controller(n, settings, NominalModel(TABLE1_MASSES), 1000.0, 1500.0).name for n in CONTROLLERS} == set(CONTROLLERS)
 
 
 def test_gains_type_is_checked_at_run_time():
-    ctrl = make_controller("nric", ControllerSettings(), NominalPlant(TABLE1_MASSES), 1000.0, 1500.0)
+    ctrl = make_controller("nric", ControllerSettings(), NominalModel(TABLE1_MASSES), 1000.0, 1500.0)
     with pytest.raises(ConfigError, match="nric needs NRICGains"):
         ctrl.set_gains(IPIDGains())

@@ -203,7 +203,7 @@ def test_lockstep_in_one_process_equals_run_closed_loop(ros_context, controller_
     from sensor_msgs.msg import JointState
 
     from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.estimation import make_estimator
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.nodes.conversions import time_to_ns
@@ -222,7 +222,7 @@ def test_lockstep_in_one_process_equals_run_closed_loop(ros_context, controller_
     )
     rate = settings.rates.control_hz
     trajectory = make_trajectory(trajectory_name, settings.trajectories, PantographKinematics(settings.geometry))
-    model = NominalPlant.from_settings(settings)
+    model = NominalModel.from_settings(settings)
     controller = make_controller(controller_name, settings.controller, model, rate, settings.actuators.force_limit_N)
     with Plant(settings) as plant:
         reference = run_closed_loop(controller, trajectory, plant, rate, duration_s=(n - 1) / rate,

@@ -5,7 +5,7 @@ import pytest
 
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.settings import MAX_PAYLOAD_KG, TABLE1_MASSES
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.payload_estimation import (
     CorrectedModel,
     PayloadEstimationSettings,
@@ -21,7 +21,7 @@ ON = PayloadEstimationSettings(enabled=True)
 
 def hold_at_rest(estimator, true_payload_kg, n, q=HOME, truth=None):
     """``n`` samples at rest at ``q`` under the force that holds a plant carrying ``true_payload_kg``."""
-    truth = NominalPlant(TABLE1_MASSES, payload=true_payload_kg) if truth is None else truth
+    truth = NominalModel(TABLE1_MASSES, payload=true_payload_kg) if truth is None else truth
     force = truth.gravity(q)
     estimator.reset()
     estimator.update(q, np.zeros(3), None)
@@ -32,7 +32,7 @@ def hold_at_rest(estimator, true_payload_kg, n, q=HOME, truth=None):
 
 def test_the_regressor_is_the_force_per_kilogram_of_payload():
     rng = np.random.default_rng(0)
-    model = NominalPlant(TABLE1_MASSES)
+    model = NominalModel(TABLE1_MASSES)
     for _ in range(5):
         q = HOME + rng.uniform(-0.01, 0.01, 3)
         qd, qdd = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 5.0, 3)
@@ -45,7 +45,7 @@ def test_the_regressor_is_the_force_per_kilogram_of_payload():
 
 @pytest.mark.parametrize("payload", [0.0, 1.5, 4.0])
 def test_at_rest_the_estimate_is_the_weight_and_the_model_carries_it(payload):
-    model = NominalPlant(TABLE1_MASSES)
+    model = NominalModel(TABLE1_MASSES)
     est = hold_at_rest(PayloadEstimator(model, RATE, ON), payload, 50)
     assert est.estimate_kg == pytest.approx(payload, abs=1e-6)
     assert model.payload == pytest.approx(payload, abs=1e-6)  # 4 kg in 1 ms at 4000 kg/s
@@ -66,12 +66,12 @@ def test_on_the_move_the_estimate_converges_to_the_payload_of_the_simulated_plan
 
     s = load_settings()
     kin = PantographKinematics(s.geometry)
-    model = CorrectedModel(NominalPlant.from_settings(s))
+    model = CorrectedModel(NominalModel.from_settings(s))
     ctrl = make_controller("ffopid", s.controller, model, RATE, s.actuators.force_limit_N)
     est = PayloadEstimator(model, RATE, ON)
-    plant = NominalSimulatedPlant(NominalPlant(s.nominal_masses, payload=3.0), RATE, 2)
+    plant = NominalSimulatedPlant(NominalModel(s.nominal_masses, payload=3.0), RATE, 2)
     traj = make_trajectory("quintic", s.trajectories, kin)
-    plain = run_closed_loop(make_controller("ffopid", s.controller, NominalPlant.from_settings(s), RATE,
+    plain = run_closed_loop(make_controller("ffopid", s.controller, NominalModel.from_settings(s), RATE,
                                             s.actuators.force_limit_N), traj, plant, RATE, 0.6)
     r = run_closed_loop(ctrl, traj, plant, RATE, 0.6, payload_estimator=est)
     assert est.estimate_kg == pytest.approx(3.0, abs=0.01)
@@ -81,23 +81,23 @@ def test_on_the_move_the_estimate_converges_to_the_payload_of_the_simulated_plan
 
 
 def test_the_estimate_is_projected_onto_the_payload_range():
-    too_heavy = hold_at_rest(PayloadEstimator(NominalPlant(TABLE1_MASSES), RATE, ON), MAX_PAYLOAD_KG + 0.5, 100)
+    too_heavy = hold_at_rest(PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON), MAX_PAYLOAD_KG + 0.5, 100)
     assert too_heavy.estimate_kg == MAX_PAYLOAD_KG and too_heavy.fallback_reason == ""
     assert too_heavy.unprojected_estimate_kg == pytest.approx(MAX_PAYLOAD_KG + 0.5, abs=1e-3)
     # 0.5 kg lighter at E than the nominal model: a negative payload, projected onto 0.
-    lighter = NominalPlant({**{k: getattr(TABLE1_MASSES, f"{k}_kg") for k in ("A", "A1", "B", "D")},
+    lighter = NominalModel({**{k: getattr(TABLE1_MASSES, f"{k}_kg") for k in ("A", "A1", "B", "D")},
                             "E": TABLE1_MASSES.E_kg - 0.5})
-    est = hold_at_rest(PayloadEstimator(NominalPlant(TABLE1_MASSES), RATE, ON), None, 100, truth=lighter)
+    est = hold_at_rest(PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON), None, 100, truth=lighter)
     assert est.estimate_kg == 0.0
     assert est.unprojected_estimate_kg == pytest.approx(-0.5, abs=1e-3) and est.fallback_reason == ""
 
 
 def test_a_diverging_estimate_falls_back_to_the_nominal_payload_with_the_reason():
-    model = NominalPlant(TABLE1_MASSES)
+    model = NominalModel(TABLE1_MASSES)
     s = PayloadEstimationSettings(enabled=True, max_rate_kg_s=100.0)
     est = hold_at_rest(PayloadEstimator(model, RATE, s), MAX_PAYLOAD_KG + 3.0, 150)  # 2 kg over the margin
     assert est.fallback_reason == ""  # 0.15 s outside the range: not yet
-    force = NominalPlant(TABLE1_MASSES, payload=MAX_PAYLOAD_KG + 3.0).gravity(HOME)
+    force = NominalModel(TABLE1_MASSES, payload=MAX_PAYLOAD_KG + 3.0).gravity(HOME)
     applied = [est.applied_kg] + [est.update(HOME, np.zeros(3), force) for _ in range(60)]
     assert "diverged" in est.fallback_reason and "[0, 4] kg" in est.fallback_reason
     state = est.state()
@@ -115,7 +115,7 @@ def test_a_diverging_estimate_falls_back_to_the_nominal_payload_with_the_reason(
 
 
 def test_a_non_finite_estimate_falls_back():
-    model = NominalPlant(TABLE1_MASSES)
+    model = NominalModel(TABLE1_MASSES)
     est = PayloadEstimator(model, RATE, ON)
     est.update(HOME, np.zeros(3), None)
     est.update(HOME, np.zeros(3), np.full(3, 1e308))  # finite input, overflowing residual products
@@ -125,37 +125,37 @@ def test_a_non_finite_estimate_falls_back():
 
 
 def test_a_pose_outside_the_workspace_falls_back_instead_of_raising():
-    est = PayloadEstimator(NominalPlant(TABLE1_MASSES), RATE, ON)
+    est = PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON)
     est.update([0.0, 0.0, 0.0], np.zeros(3), None)  # on the vertical axis: phi undefined
     est.update([0.0, 0.0, 0.0], np.zeros(3), np.zeros(3))
     assert "the nominal model failed" in est.fallback_reason
 
 
 def test_the_model_payload_moves_at_most_at_the_rate_limit():
-    model = NominalPlant(TABLE1_MASSES)
+    model = NominalModel(TABLE1_MASSES)
     s = PayloadEstimationSettings(enabled=True, max_rate_kg_s=200.0)
     est = PayloadEstimator(model, RATE, s)
     hold_at_rest(est, 4.0, 0)
-    force = NominalPlant(TABLE1_MASSES, payload=4.0).gravity(HOME)
+    force = NominalModel(TABLE1_MASSES, payload=4.0).gravity(HOME)
     applied = [est.update(HOME, np.zeros(3), force) for _ in range(40)]
     assert np.max(np.diff([0.0] + applied)) <= 0.2 + 1e-12
     assert applied[19] == pytest.approx(4.0, abs=1e-3)  # 20 samples of 0.2 kg
 
 
 def test_switched_off_it_leaves_the_nominal_payload():
-    model = NominalPlant(TABLE1_MASSES, payload=1.0)
+    model = NominalModel(TABLE1_MASSES, payload=1.0)
     est = hold_at_rest(PayloadEstimator(model, RATE, PayloadEstimationSettings()), 4.0, 50)
     assert model.payload == 1.0 and est.state().status == "off"
 
 
 def test_velocity_noise_widens_the_residual_and_slows_the_estimate():
-    quiet = hold_at_rest(PayloadEstimator(NominalPlant(TABLE1_MASSES), RATE, ON), 2.0, 3)
-    noisy = hold_at_rest(PayloadEstimator(NominalPlant(TABLE1_MASSES), RATE, ON, 0.005), 2.0, 3)
+    quiet = hold_at_rest(PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON), 2.0, 3)
+    noisy = hold_at_rest(PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON, 0.005), 2.0, 3)
     assert noisy.state().std_kg > 2.0 * quiet.state().std_kg
 
 
 def test_the_corrected_model_is_consistent_and_forwards_the_payload():
-    base = NominalPlant(TABLE1_MASSES)
+    base = NominalModel(TABLE1_MASSES)
     model = CorrectedModel(base)
     model.inertia_error_kg = np.array([-20.0, -10.0, -5.0])
     model.payload = 2.0
@@ -177,7 +177,7 @@ def test_settings_validation_names_the_key():
         PayloadEstimationSettings(max_inertia_fraction=1.5)
     with pytest.raises(ConfigError, match=r"unknown key"):
         PayloadEstimationSettings.from_mapping({"gain": 1.0})
-    with pytest.raises(ConfigError, match="NominalPlant-like"):
+    with pytest.raises(ConfigError, match="NominalModel-like"):
         PayloadEstimator(object(), RATE)
 
 
@@ -185,7 +185,7 @@ def test_the_control_tick_updates_the_model_before_the_controller_with_the_force
     from pantograph_control.core.control_step import TrackingStep
     from pantograph_control.core.trajectories import Setpoint
 
-    model = NominalPlant(TABLE1_MASSES)
+    model = NominalModel(TABLE1_MASSES)
     seen = []
 
     class Controller:
@@ -223,7 +223,7 @@ def _control_loop_at_rest(payload_kg: float, enabled: bool):
     n = 400
     loop.add_window(SetpointWindow(np.arange(n, dtype=np.int64) * 1_000_000, np.tile(HOME, (n, 1)),
                                    np.zeros((n, 3)), np.zeros((n, 3))))
-    plant = NominalSimulatedPlant(NominalPlant(TABLE1_MASSES, payload=payload_kg), RATE)
+    plant = NominalSimulatedPlant(NominalModel(TABLE1_MASSES, payload=payload_kg), RATE)
     plant.reset(HOME)
     return loop, plant, document
 

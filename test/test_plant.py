@@ -43,9 +43,9 @@ def _load_check():
 
 def lumped_gravity(q, payload_kg=0.0):
     """Holding force [N] of the five-point lumped model, written out independently."""
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
 
-    return NominalPlant(lump_masses(MechanismSettings(), Geometry()), payload=payload_kg).gravity(q)
+    return NominalModel(lump_masses(MechanismSettings(), Geometry()), payload=payload_kg).gravity(q)
 
 
 @pytest.fixture(scope="module")

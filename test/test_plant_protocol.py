@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.closed_loop import NominalSimulatedPlant
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.plant_protocol import Plant
 from pantograph_control.core.settings import load_settings
@@ -27,7 +27,7 @@ START = make_trajectory("sine_20", SETTINGS.trajectories, KIN).start.q_m
 @pytest.fixture(params=["nominal", "pybullet"])
 def plant(request):
     if request.param == "nominal":
-        yield NominalSimulatedPlant(NominalPlant.from_settings(SETTINGS), RATE, SETTINGS.rates.physics_substeps)
+        yield NominalSimulatedPlant(NominalModel.from_settings(SETTINGS), RATE, SETTINGS.rates.physics_substeps)
         return
     pytest.importorskip("pybullet")
     from dataclasses import replace
@@ -56,7 +56,7 @@ def test_reset_measure_and_end_effector_report_the_state_set(plant):
 def test_a_held_force_accelerates_the_sliders_along_it(plant):
     """Gravity compensation plus ``M_N a``: the sliders accelerate as ``a`` (the PyBullet
     mechanism's inertia is not the nominal one, so only within a factor of 2 there)."""
-    model = NominalPlant.from_settings(SETTINGS)
+    model = NominalModel.from_settings(SETTINGS)
     a = np.array([1.0, -0.5, 0.8])  # [m/s^2]
     force = model.gravity(START) + model.mass_matrix(START) @ a
     plant.reset(START)

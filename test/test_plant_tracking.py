@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.controllers import make_controller
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import make_trajectory
@@ -26,7 +26,7 @@ def test_kinematics_and_closures_hold_along_the_20_rad_s_trajectory(payload_kg):
     rate = settings.rates.control_hz
     kinematics = PantographKinematics(settings.geometry)
     trajectory = make_trajectory("sine_20", settings.trajectories, kinematics)
-    controller = make_controller("ffopid", settings.controller, NominalPlant.from_settings(settings), rate,
+    controller = make_controller("ffopid", settings.controller, NominalModel.from_settings(settings), rate,
                                  settings.actuators.force_limit_N)
     n = int(round(0.8 * rate))  # the ramp-up and the first full-amplitude periods: peak speed ~1.9 m/s at E
     worst = {"kinematics": 0.0, "closure": 0.0, "tilt": 0.0, "speed": 0.0}

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.controllers import ControllerSettings, make_controller
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.parameter_file import read_parameter_file
@@ -167,7 +167,7 @@ def _ramp(q0, v, t):
 def _nric_and_start():
     kin = PantographKinematics(SETTINGS.geometry)
     q0 = make_trajectory("sine_2", SETTINGS.trajectories, kin).sample(0.0).q_m
-    nric = make_controller("nric", SETTINGS.controller, NominalPlant.from_settings(SETTINGS),
+    nric = make_controller("nric", SETTINGS.controller, NominalModel.from_settings(SETTINGS),
                            SETTINGS.rates.control_hz, SETTINGS.actuators.force_limit_N)
     return nric, np.asarray(q0, dtype=float)
 
@@ -176,7 +176,7 @@ def test_nric_internal_model_steps_to_the_state_time_over_unanswered_states():
     """Every other state unanswered (updates at t = 0, 2T, 4T, ...): on a ramp started on it, the
     internal model stays on the desired trajectory (exact integration), so NRIC is FFOPID."""
     nric, q0 = _nric_and_start()
-    ffopid = make_controller("ffopid", SETTINGS.controller, NominalPlant.from_settings(SETTINGS),
+    ffopid = make_controller("ffopid", SETTINGS.controller, NominalModel.from_settings(SETTINGS),
                              SETTINGS.rates.control_hz, SETTINGS.actuators.force_limit_N)
     v = np.array([0.02, -0.01, 0.01])
     robot = q0 + np.array([1e-4, -2e-4, 5e-5])

@@ -25,7 +25,7 @@ from pantograph_control.core.controllers import (
     make_controller,
     register_controller,
 )
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.schema import ConfigError, check_fields, param
 from pantograph_control.core.settings import load_settings
@@ -89,7 +89,7 @@ def toy_config(tmp_path, toy):
 def test_toy_controller_runs_in_the_in_process_loop(toy_config):
     settings = load_settings(toy_config[0])
     assert settings.controller.type == "toy" and settings.controller.toy.feedforward_share == 0.5
-    model = NominalPlant.from_settings(settings)
+    model = NominalModel.from_settings(settings)
     rate, limit = settings.rates.control_hz, settings.actuators.force_limit_N
     controller = make_controller(None, settings.controller, model, rate, limit)
     assert isinstance(controller, ToyController) and controller.name == "toy"
@@ -100,7 +100,7 @@ def test_toy_controller_runs_in_the_in_process_loop(toy_config):
 
     def run(name):
         law = make_controller(name, settings.controller, model, rate, limit)
-        plant = NominalSimulatedPlant(NominalPlant.from_settings(settings), rate, 1)
+        plant = NominalSimulatedPlant(NominalModel.from_settings(settings), rate, 1)
         return run_closed_loop(law, trajectory, plant, rate, duration_s=0.5)
 
     toy_run, ffopid_run = run("toy"), run("ffopid")
@@ -228,9 +228,9 @@ def test_toy_trajectory_is_one_module_plus_its_yaml_section(line):
     trajectory = make_trajectory("line", settings, kin)
     np.testing.assert_allclose(trajectory.sample_ee(0.3).E_m, [0.88, -0.02, 0.04], rtol=0, atol=1e-12)
     base = load_settings()
-    model = NominalPlant.from_settings(base)
+    model = NominalModel.from_settings(base)
     controller = make_controller("ffopid", base.controller, model, base.rates.control_hz, base.actuators.force_limit_N)
-    plant = NominalSimulatedPlant(NominalPlant.from_settings(base), base.rates.control_hz, 1)
+    plant = NominalSimulatedPlant(NominalModel.from_settings(base), base.rates.control_hz, 1)
     result = run_closed_loop(controller, trajectory, plant, base.rates.control_hz)
     assert result.failure is None and result.trajectory == "line" and result.metrics.max_error_m < 1e-3
 

@@ -180,10 +180,10 @@ def probe_factory(ros_context):
 def _gravity(q):
     """The real plant's holding force (the lumped model of its own links: exact, test_plant.py)."""
     from pantograph_control.core.settings import Geometry
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.mechanism import MechanismSettings, lump_masses
 
-    return NominalPlant(lump_masses(MechanismSettings(), Geometry())).gravity(np.asarray(q, dtype=float))
+    return NominalModel(lump_masses(MechanismSettings(), Geometry())).gravity(np.asarray(q, dtype=float))
 
 
 def _wait_diag(probe, node, predicate, timeout_s):

@@ -20,7 +20,7 @@ from pantograph_control.core.controllers import (
     IPIDController,
     make_controller,
 )
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.closed_loop import (
     NominalSimulatedPlant,
@@ -40,7 +40,7 @@ def kin():
 
 
 def _plant(substeps=1, noise=0.0, seed=None, masses=TABLE1_MASSES, payload=0.0):
-    return NominalSimulatedPlant(NominalPlant(masses, payload=payload), RATE, substeps, noise, seed)
+    return NominalSimulatedPlant(NominalModel(masses, payload=payload), RATE, substeps, noise, seed)
 
 
 def _traj(name, kin, **overrides):
@@ -108,7 +108,7 @@ def test_ffopid_tracks_20_rad_s_far_better_than_ipid_with_the_same_gains(kin):
     gains = ControllerSettings().ipid
     traj = _traj("sine_20", kin)
     ipid = run_closed_loop(IPIDController(gains, RATE, LIMIT), traj, _plant(), RATE)
-    ffopid = run_closed_loop(FFOPIDController(gains, NominalPlant(TABLE1_MASSES), RATE, LIMIT), traj, _plant(), RATE)
+    ffopid = run_closed_loop(FFOPIDController(gains, NominalModel(TABLE1_MASSES), RATE, LIMIT), traj, _plant(), RATE)
     assert ipid.failure is None and ffopid.failure is None
     # Measured: IPID 3.25 mm, FFOPID 0.048 mm (ratio 67); assert a conservative factor.
     assert ffopid.metrics.max_error_m * 10.0 < ipid.metrics.max_error_m
@@ -118,7 +118,7 @@ def test_ffopid_tracks_20_rad_s_far_better_than_ipid_with_the_same_gains(kin):
 
 @pytest.mark.parametrize("name", ["ipid", "ffopid", "nric"])
 def test_every_controller_converges_on_a_quintic(kin, name):
-    controller = make_controller(name, ControllerSettings(), NominalPlant(TABLE1_MASSES), RATE, LIMIT)
+    controller = make_controller(name, ControllerSettings(), NominalModel(TABLE1_MASSES), RATE, LIMIT)
     result = run_closed_loop(controller, _traj("quintic", kin), _plant(), RATE, duration_s=2.0)
     err = np.linalg.norm(result.error_ee_m, axis=1)
     assert result.failure is None
@@ -129,7 +129,7 @@ def test_every_controller_converges_on_a_quintic(kin, name):
 
 def test_run_starts_at_rest_on_the_first_desired_point(kin):
     traj = _traj("pick_and_place", kin)
-    controller = make_controller("ffopid", ControllerSettings(), NominalPlant(TABLE1_MASSES), RATE, LIMIT)
+    controller = make_controller("ffopid", ControllerSettings(), NominalModel(TABLE1_MASSES), RATE, LIMIT)
     result = run_closed_loop(controller, traj, _plant(), RATE, duration_s=0.05)
     np.testing.assert_array_equal(result.q[0], traj.start.q_m)
     np.testing.assert_array_equal(result.qd[0], np.zeros(3))
@@ -186,7 +186,7 @@ def test_controller_sees_only_the_measured_state(kin):
         force_limit_N = np.full(3, LIMIT)
 
         def __init__(self):
-            self.inner = FFOPIDController(ControllerSettings().ffopid, NominalPlant(TABLE1_MASSES), RATE, LIMIT)
+            self.inner = FFOPIDController(ControllerSettings().ffopid, NominalModel(TABLE1_MASSES), RATE, LIMIT)
 
         def reset(self, q, qd=None):
             self.inner.reset(q, qd)
@@ -203,7 +203,7 @@ def test_controller_sees_only_the_measured_state(kin):
 
 def test_results_are_deterministic_for_the_same_seed(kin):
     def run(seed):
-        controller = make_controller("ffopid", ControllerSettings(), NominalPlant(TABLE1_MASSES), RATE, LIMIT)
+        controller = make_controller("ffopid", ControllerSettings(), NominalModel(TABLE1_MASSES), RATE, LIMIT)
         return run_closed_loop(controller, _traj("sine_20", kin), _plant(noise=3.16e-5, seed=seed), RATE, duration_s=0.3)
 
     a, b, c = run(5), run(5), run(6)
@@ -239,7 +239,7 @@ def test_estimator_is_used_when_given(kin):
             q, qd = super().update(q_measured, **kwargs)
             return q + offset, qd
 
-    controller = make_controller("ffopid", ControllerSettings(), NominalPlant(TABLE1_MASSES), RATE, LIMIT)
+    controller = make_controller("ffopid", ControllerSettings(), NominalModel(TABLE1_MASSES), RATE, LIMIT)
     result = run_closed_loop(controller, _traj("quintic", kin), _plant(), RATE, duration_s=1.0, estimator=Biased(RATE))
     assert result.failure is None
     np.testing.assert_allclose(result.q_meas - result.q, np.tile(offset, (len(result.t), 1)), rtol=0, atol=1e-12)
@@ -294,7 +294,7 @@ def test_loop_drives_the_pybullet_plant_too(kin):
     pytest.importorskip("pybullet")
     from pantograph_sim.plant import Plant
 
-    controller = make_controller("ffopid", ControllerSettings(), NominalPlant(TABLE1_MASSES), RATE, LIMIT)
+    controller = make_controller("ffopid", ControllerSettings(), NominalModel(TABLE1_MASSES), RATE, LIMIT)
     with Plant() as plant:
         result = run_closed_loop(controller, _traj("quintic", kin), plant, RATE, duration_s=0.05)
     assert result.failure is None and len(result.t) == 51

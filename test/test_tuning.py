@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pantograph_control.core.controllers import ControllerSettings, choi_gains, closed_loop_poles
-from pantograph_control.core.dynamics import NominalPlant
+from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.estimation import DisturbanceObserver, make_estimator
 from pantograph_control.core.kalman_gains import disturbance_transition, steady_state_gain
 from pantograph_control.core.settings import load_settings
@@ -46,7 +46,7 @@ def exact_report():
 
 
 def worst_mass_matrix(rep):
-    return NominalPlant.from_settings(SETTINGS).mass_matrix(rep.worst_pose_m)
+    return NominalModel.from_settings(SETTINGS).mass_matrix(rep.worst_pose_m)
 
 
 # ------------------------------------------------------------ linear loops
@@ -160,7 +160,7 @@ def test_the_shipped_observer_keeps_the_loop_stable_with_the_payload_unknown(rep
     fast = tune(SETTINGS, estimator_settings=slower)
     assert fast.sliding_pole_rad_s > report.sliding_pole_rad_s and fast.payload_mismatch_radius > 1.0
     # The check is the spectral radius of coupled_loop with the loaded plant and the unloaded model.
-    plant, loaded = NominalPlant.from_settings(SETTINGS), NominalPlant.from_settings(SETTINGS)
+    plant, loaded = NominalModel.from_settings(SETTINGS), NominalModel.from_settings(SETTINGS)
     loaded.payload = report.options.max_payload_kg
     q = report.worst_pose_m
     g = report.settings.ffopid
@@ -202,7 +202,7 @@ def test_gain_margin_is_the_stability_boundary():
 
 # --------------------------------------------------------------- procedure
 def test_effective_masses_put_the_fastest_mode_at_the_design_speed():
-    model = NominalPlant.from_settings(SETTINGS)
+    model = NominalModel.from_settings(SETTINGS)
     Ms = [model.mass_matrix(q) for q in ([0.1487, 0.0031, 0.0], [0.16, 0.016, -0.014], [0.138, 0.016, 0.018])]
     m_eff, lam, i = effective_masses(Ms)
     mu = [np.linalg.eigvals(np.linalg.solve(M, np.diag(m_eff))).real.max() for M in Ms]
@@ -222,7 +222,7 @@ def test_fastest_mode_has_exactly_the_design_poles(exact_report):
     # The mode mu behaves as one axis of mass 1 and gain mu: Choi's closed form.
     np.testing.assert_allclose(np.poly(closed_loop_poles(1.0, mus.max(), g.Kp[0], g.Ki[0])), np.poly([-p, -w, -w]), rtol=1e-8)
     # Every pose along the trajectories is no faster (home pose and the quintic goal here).
-    model = NominalPlant.from_settings(SETTINGS)
+    model = NominalModel.from_settings(SETTINGS)
     for q in ([0.1487, 0.0031, 0.0], [0.95 / 5.75, 0.11 / 4.75, -0.1 / 4.75]):
         assert np.linalg.eigvals(np.linalg.solve(model.mass_matrix(q), np.diag(g.Kd))).real.max() <= p + 2 * w + 1e-9
 

@@ -45,10 +45,10 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
     from dataclasses import replace
 
     from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.estimation import EstimatorSettings, make_estimator
 
-    model = NominalPlant.from_settings(settings)
+    model = NominalModel.from_settings(settings)
     if model_payload_kg is not None:
         model.payload = model_payload_kg
     estimating = payload_estimation is not None and payload_estimation.enabled

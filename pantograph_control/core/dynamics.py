@@ -16,7 +16,7 @@ from pantograph_control.core.schema import ConfigError, require_positive
 from pantograph_control.core.settings import GRAVITY_M_S2, Geometry, LumpedMasses
 from pantograph_control.core.kinematics import PantographKinematics
 
-__all__ = ["GRAVITY_M_S2", "NominalPlant"]
+__all__ = ["GRAVITY_M_S2", "NominalModel"]
 
 _MASS_KEYS = ("A", "A1", "B", "D", "E")
 
@@ -114,7 +114,7 @@ def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
     return (Dx, Dy, Dz, Jxx, Jxy, Jxz, Jyx, Jyy, Jyz, Jzx, Jzy, Jzz, hx, hy, hz)
 
 
-class NominalPlant:
+class NominalModel:
     """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5.
 
     ``masses``: the five lumped masses [kg], ``E`` without the payload (Table 1: ``TABLE1_MASSES``);
@@ -141,7 +141,7 @@ class NominalPlant:
         self.payload = payload  # validates and computes the constant terms
 
     @classmethod
-    def from_settings(cls, settings) -> "NominalPlant":
+    def from_settings(cls, settings) -> "NominalModel":
         """The nominal model of a :class:`~pantograph_control.core.settings.Settings` (geometry, masses, payload)."""
         g = settings.geometry
         return cls(settings.nominal_masses, a=g.a_m, b=g.b_m, payload=settings.payload_kg,
@@ -317,5 +317,5 @@ class NominalPlant:
 
     def __repr__(self) -> str:
         m = self.masses
-        return (f"NominalPlant(masses=(A={m.A_kg}, A1={m.A1_kg}, B={m.B_kg}, D={m.D_kg}, E={m.E_kg}) kg, "
+        return (f"NominalModel(masses=(A={m.A_kg}, A1={m.A1_kg}, B={m.B_kg}, D={m.D_kg}, E={m.E_kg}) kg, "
                 f"a={self.a} m, b={self.b} m, payload={self._payload} kg)")

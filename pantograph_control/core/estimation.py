@@ -264,7 +264,7 @@ class DisturbanceObserver(KalmanVelocityEstimator):
 
 
 def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
-    """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz]; a ``model`` (NominalPlant)
+    """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz]; a ``model`` (NominalModel)
     makes the Kalman types model-based observers."""
     if settings.type == "measured":
         return MeasuredVelocity()

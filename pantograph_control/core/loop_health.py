@@ -31,16 +31,16 @@ OVERLOAD_ADVICE = ("run `pantograph_launch --check`; use --composed; lower rates
 
 
 def measure_nominal_id_call_ns(calls: int = 2000, clock=time.thread_time_ns) -> float:
-    """Median time [ns] on ``clock`` of one ``NominalPlant.inverse_dynamics(list, list, list, out=buf)`` here, now.
+    """Median time [ns] on ``clock`` of one ``NominalModel.inverse_dynamics(list, list, list, out=buf)`` here, now.
 
     The unit of every cost in "ID calls", timed in batches of 20 calls.
     """
     import numpy as np
 
     from pantograph_control.core.settings import TABLE1_MASSES
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
 
-    model = NominalPlant(TABLE1_MASSES, payload=0.0)
+    model = NominalModel(TABLE1_MASSES, payload=0.0)
     q, qd, qdd = [0.15, 0.003, 0.0], [0.1, -0.2, 0.3], [1.0, 2.0, -3.0]
     out = np.empty(3)
     inner = 20

@@ -132,7 +132,7 @@ class PayloadEstimator:
                  velocity_increment_std_m_s: float = 0.0):
         self.settings = settings if settings is not None else PayloadEstimationSettings()
         if not hasattr(model, "payload") or not hasattr(model, "inverse_dynamics"):
-            raise ConfigError("payload estimation needs a NominalPlant-like model (payload, inverse_dynamics), "
+            raise ConfigError("payload estimation needs a NominalModel-like model (payload, inverse_dynamics), "
                               f"got {model!r}")
         self.model = model
         self.nominal_payload_kg = float(model.payload)

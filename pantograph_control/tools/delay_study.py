@@ -74,7 +74,7 @@ def run_with_unanswered_states(settings, controller: str, trajectory: str, skip_
     """
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.trajectories import make_trajectory
 
@@ -84,7 +84,7 @@ def run_with_unanswered_states(settings, controller: str, trajectory: str, skip_
     stack = build_control_stack(settings, controller_type=controller, use_estimator=False)
     path = make_trajectory(trajectory, settings.trajectories, kinematics)
     T = settings.rates.control_period_s
-    plant = NominalSimulatedPlant(NominalPlant.from_settings(settings), settings.rates.control_hz, substeps)
+    plant = NominalSimulatedPlant(NominalModel.from_settings(settings), settings.rates.control_hz, substeps)
     start = path.sample(0.0)
     plant.reset(start.q_m)
     stack.controller.reset(start.q_m, np.zeros(3))

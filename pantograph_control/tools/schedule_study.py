@@ -45,7 +45,7 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
     """
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_document
     from pantograph_control.core.setpoints import SetpointWindow
@@ -77,7 +77,7 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
             return _run(loop, bullet, delay, scheduled, times_ns, n, int(round(skip_s * 1e9 / T_ns)))
     if plant != "nominal":
         raise ValueError(f"plant must be 'nominal' or 'pybullet', got {plant!r}")
-    nominal = NominalSimulatedPlant(NominalPlant.from_settings(settings), settings.rates.control_hz, substeps)
+    nominal = NominalSimulatedPlant(NominalModel.from_settings(settings), settings.rates.control_hz, substeps)
     nominal.reset(q_d[0])
     return _run(loop, nominal, delay, scheduled, times_ns, n, int(round(skip_s * 1e9 / T_ns)))
 

@@ -48,7 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from dataclasses import replace
 
     from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.settings import load_settings
     from pantograph_control.core.trajectories import make_trajectory
 
@@ -65,7 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                     model_payload_kg=None if args.model_payload is None
                                     else require_payload_kg(args.model_payload, "--model-payload"))
         model, estimator = stack.model, stack.estimator
-        truth = NominalPlant.from_settings(settings)  # what the simulated robot carries
+        truth = NominalModel.from_settings(settings)  # what the simulated robot carries
         truth.payload = settings.payload_kg if args.payload is None else require_payload_kg(args.payload, "--payload")
         trajectory = make_trajectory(args.trajectory, settings.trajectories, kinematics)
         if args.plant == "nominal":

@@ -51,15 +51,15 @@ __all__ = [
 def make_controller(
     name: str | None,
     controller_settings: ControllerSettings,
-    plant,
+    model,
     rate_hz: float,
     force_limit_N: float | Sequence[float],
 ) -> TrackingController:
     """Registered controller ``name`` (None: ``controller_settings.type``) with its gains.
 
-    ``plant`` has ``inverse_dynamics(q, qd, qdd)`` (ignored without a model: IPID); ``rate_hz`` [Hz]
+    ``model`` has ``inverse_dynamics(q, qd, qdd)`` (ignored without a model: IPID); ``rate_hz`` [Hz]
     and ``force_limit_N`` [N] are ``rates.control_hz`` and ``actuators.force_limit_N``. Raises
-    ConfigError for an unknown name (listing the valid ones), a missing plant or gains that do not
+    ConfigError for an unknown name (listing the valid ones), a missing model or gains that do not
     suit the rate.
     """
     if name is None:
@@ -68,6 +68,6 @@ def make_controller(
     gains = controller_settings.gains(name)
     if not cls.needs_model:
         return cls(gains, rate_hz, force_limit_N)
-    if plant is None or not hasattr(plant, "inverse_dynamics"):
-        raise ConfigError(f"controller {name!r} needs a nominal plant with inverse_dynamics(), got {plant!r}")
-    return cls(gains, plant, rate_hz, force_limit_N)
+    if model is None or not hasattr(model, "inverse_dynamics"):
+        raise ConfigError(f"controller {name!r} needs a nominal model with inverse_dynamics(), got {model!r}")
+    return cls(gains, model, rate_hz, force_limit_N)

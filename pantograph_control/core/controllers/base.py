@@ -73,7 +73,7 @@ class TrackingController:
 
     name = "base"
     gains_type: type = IPIDGains
-    #: Whether the constructor takes the nominal plant: ``cls(gains, plant, rate_hz, force_limit_N)``
+    #: Whether the constructor takes the nominal model: ``cls(gains, model, rate_hz, force_limit_N)``
     #: if True, ``cls(gains, rate_hz, force_limit_N)`` if False.
     needs_model: bool = True
 

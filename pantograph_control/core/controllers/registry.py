@@ -24,7 +24,7 @@ class ControllerEntry:
         ``controller.type`` value and YAML section name.
     controller_class : type
         A :class:`~pantograph_control.core.controllers.base.TrackingController` subclass;
-        ``controller_class.needs_model`` says whether it takes the nominal plant.
+        ``controller_class.needs_model`` says whether it takes the nominal model.
     gains_class : type
         Settings class of ``controller.<name>`` (an ``IPIDGains`` subclass: ``from_poles`` for
         the tuning, ``check_rate``).

@@ -165,20 +165,20 @@ class TuningReport:
 
 
 def _poses_and_forces(settings, step_s, payload_kg):
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.trajectories import TRAJECTORIES, make_trajectory
 
     kin = PantographKinematics(settings.geometry)
-    plant = NominalPlant.from_settings(settings)
-    plant.payload = payload_kg
+    model = NominalModel.from_settings(settings)
+    model.payload = payload_kg
     poses, ff = [], []
     for name in TRAJECTORIES:
         traj = make_trajectory(name, settings.trajectories, kin)
         t = np.arange(0.0, traj.end_time_s + 1e-12, step_s)
         q, qd, qdd = traj.sample_many(t)
         poses.append(q)
-        ff.append(np.array([plant.inverse_dynamics(q[k], qd[k], qdd[k]) for k in range(len(t))]))
+        ff.append(np.array([model.inverse_dynamics(q[k], qd[k], qdd[k]) for k in range(len(t))]))
     return np.concatenate(poses), np.abs(np.concatenate(ff)).max(axis=0)
 
 
@@ -251,9 +251,9 @@ def _design_poles(p_active: float, opt: TuningOptions) -> tuple[float, float]:
 
 def _payload_mismatch_radius(settings, gains, poses, Ms, worst, loop: _Loop) -> float:
     """:attr:`TuningReport.payload_mismatch_radius`: the payload on the plant, none in the observer's model."""
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
 
-    loaded = NominalPlant.from_settings(settings)
+    loaded = NominalModel.from_settings(settings)
     loaded.payload = loop.opt.max_payload_kg
     hint = loop.opt.estimator_hint if loop.opt.position_noise else "measured"
     checked = sorted(set(range(0, len(poses), _MISMATCH_POSE_STRIDE)) | {worst})
@@ -275,7 +275,7 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
         The velocity estimator of bounds (b)-(d) (default ``settings.estimator``), of type
         ``options.observer_type``.
     """
-    from pantograph_control.core.dynamics import NominalPlant
+    from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.estimation import make_estimator
     from pantograph_control.core.settings import load_settings
 
@@ -289,9 +289,9 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     limit = np.broadcast_to(np.asarray(settings.actuators.force_limit_N, dtype=float), (3,))
 
     poses, ff_peak = _poses_and_forces(settings, opt.pose_step_s, opt.max_payload_kg)
-    plant = NominalPlant.from_settings(settings)
-    plant.payload = 0.0
-    Ms = np.array([plant.mass_matrix(q) for q in poses])
+    model = NominalModel.from_settings(settings)
+    model.payload = 0.0
+    Ms = np.array([model.mass_matrix(q) for q in poses])
     exact_m_eff, lam, worst = effective_masses(Ms)
     m_eff = _rounded(exact_m_eff, opt.round_mass_kg)
     loop = _Loop(m_eff, Ms[worst], 1.0 / settings.rates.control_hz, L, opt)
