@@ -18,17 +18,10 @@ from pantograph_control.core.parameter_file import read_parameter_file
 from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.core.perturbations import DelayedPlant
 from pantograph_control.tools.delay_study import run_delayed, run_with_unanswered_states
-from pantograph_control.tools.tuning import (
-    TuningOptions,
-    delay_margin_periods,
-    delay_periods_from_latency,
-    main,
-    measured_latency_s,
-    mode_loop_matrix,
-    report_delay_margin,
-    spectral_radius,
-    tune,
-)
+from pantograph_control.tools.tuning import TuningOptions, main, spectral_radius, tune
+from pantograph_control.tools.tuning.cli import delay_periods_from_latency, measured_latency_s
+from pantograph_control.tools.tuning.loops import delay_margin_periods, mode_loop_matrix
+from pantograph_control.tools.tuning.procedure import report_delay_margin
 
 SETTINGS = load_settings()
 T = SETTINGS.rates.control_period_s

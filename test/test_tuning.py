@@ -17,13 +17,13 @@ from pantograph_control.tools.tuning import (
     TuningOptions,
     controller_section_yaml,
     coupled_loop,
-    effective_masses,
     gain_margin,
-    mode_loop_matrix,
     noise_force_rms,
     spectral_radius,
     tune,
 )
+from pantograph_control.tools.tuning.loops import mode_loop_matrix
+from pantograph_control.tools.tuning.procedure import effective_masses
 
 SETTINGS = load_settings()
 T = 1.0 / SETTINGS.rates.control_hz
@@ -170,7 +170,8 @@ def test_the_shipped_observer_keeps_the_loop_stable_with_the_payload_unknown(rep
 
 def test_noise_free_design_is_set_by_the_sampling_bound_and_shipped_as_the_overlay(report, tmp_path):
     """Exact positions: no noise force, bounds (c) and (d) do not limit p; config/noise_free.yaml is its output."""
-    from pantograph_control.tools.tuning import NOISE_FREE_COMMAND, main, noise_free_overlay_yaml
+    from pantograph_control.tools.tuning import main
+    from pantograph_control.tools.tuning.overlays import NOISE_FREE_COMMAND, noise_free_overlay_yaml
 
     free = tune(SETTINGS, TuningOptions(position_noise=False))
     assert free.active == "sampling"

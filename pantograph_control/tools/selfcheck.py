@@ -1,18 +1,8 @@
 """``pantograph_launch --check``: does real time hold on this machine, in which layout, at which rate?
 
-Times the real-time hot path in this process (:mod:`.selfcheck_timing`), in about ``--check-seconds``,
-for both layouts at each of :data:`RATES_HZ` with that rate's overlay over config/pantograph.yaml, and
-applies the rule of :func:`decide` (docs/ros_interface.md, "pantograph_launch --check"): per layout and
-rate, each loop thread's CPU per tick has a median below :data:`HOLD_FRACTION` and a p99 below
-:data:`TAIL_FRACTION` of the period, a core is free (>= 2 CPUs, the check's thread got
-:data:`MIN_CORE_SHARE` of the wall time; three processes need a third CPU or both medians together
-within :data:`HOLD_FRACTION`), and for three processes the round trip (two DDS hops and the
-controller's tick) is within the delay the rate's gains are designed for. The first that holds, in
-the order composed 1 kHz, three processes 1 kHz, composed 500 Hz, ..., is the verdict, with the command
-to run; the table says how far each row is from a good machine's budget (:data:`BUDGET_FRACTION`,
-:data:`BUDGET_ID_CALLS`).
-
-Exit code (:func:`main`): 0 when some layout holds 1 kHz, 1 when none does, 2 when the check failed.
+Times the hot path (:mod:`.selfcheck_timing`) for both layouts at each of :data:`RATES_HZ` and applies
+the rule of :func:`decide` (docs/ros_interface.md, "pantograph_launch --check"); the first candidate that
+holds is the verdict, with the command to run.
 """
 
 from __future__ import annotations
@@ -35,9 +25,6 @@ from pantograph_control.tools.selfcheck_timing import (
     ping_pong_one_way_ms,
     time_ticks,
 )
-
-__all__ = ["HOLD_FRACTION", "TAIL_FRACTION", "MIN_CORE_SHARE", "BUDGET_FRACTION", "BUDGET_ID_CALLS", "RATES_HZ", "LAYOUTS",
-           "Candidate", "Decision", "Measurement", "decide", "measure", "format_report", "launch_command", "main"]
 
 #: A rate holds when the median of each loop thread's CPU per tick is below this fraction of the period,
 HOLD_FRACTION = 0.5
@@ -88,7 +75,9 @@ class Decision:
 
 
 def _verdict(c: Candidate, core_share: float, cpu_count: int) -> tuple[bool, str]:
-    """``(holds, why)`` of one candidate under the rule of the module docstring."""
+    """``(holds, why)`` of one candidate: each thread's median and p99 within the period's fractions, a core
+    free (three processes: a third CPU or both medians together within it), the round trip within the
+    design delay."""
     limit, tail = HOLD_FRACTION * c.period_ms, TAIL_FRACTION * c.period_ms
     over = [f"{name} median {ms:.3g} ms >= {HOLD_FRACTION:.0%} of {c.period_ms:g} ms"
             for name, ms in c.p50_ms.items() if not ms < limit]
@@ -169,7 +158,7 @@ class Measurement:
 
 
 def measure(seconds: float = 10.0) -> Measurement:
-    """Time the hot path for about ``seconds`` of CPU in all (module docstring)."""
+    """Time the hot path for about ``seconds`` of CPU in all."""
     echo = Echo()
     publishers = None
     try:
@@ -213,9 +202,8 @@ def format_report(m: Measurement, decision: Decision) -> str:
     for costs in m.ticks:
         for layout in LAYOUTS:
             c = candidates[(layout, costs.rate_hz)]
-            threads = costs.thread_costs(layout, m.executor_us * 1e3)
-            for name, v in threads.items():
-                p50, p99 = float(np.median(v)) * 1e-3, float(np.percentile(v, 99)) * 1e-3
+            for name, p50_ms in c.p50_ms.items():
+                p50, p99 = p50_ms * 1e3, c.p99_ms[name] * 1e3
                 label = layout if name == layout else f"{layout}: {name}"
                 lines.append(f"{label:22s} {costs.rate_hz:5.0f} Hz {p50:9.0f} / {p99:9.0f} {p99 / m.id_call_us:13.0f} "
                              f"{p99 * 1e-3 / c.period_ms:15.0%}")

@@ -1,7 +1,7 @@
 """What ``pantograph_launch --check`` times: the hot path's parts on the thread clock, the executor, DDS.
 
-Costs are thread CPU time (``time.thread_time_ns``), so another process's load does not count as the
-loop's cost; latencies are wall time. The rule that reads them is :mod:`.selfcheck`.
+Costs are thread CPU time (another process's load does not count), latencies wall time; :mod:`.selfcheck`
+reads them.
 """
 
 from __future__ import annotations
@@ -59,8 +59,8 @@ def _document(layout: str, rate_hz: float) -> dict:
 
 
 def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
-    """Run the composed loop's tick at ``rate_hz`` for ``seconds`` of CPU (at most twice that of wall time),
-    timing each part on the thread clock; ``publishers``: :class:`Publishers` (no subscriber)."""
+    """Time each part of the composed loop's tick at ``rate_hz`` for ``seconds`` of CPU (at most twice that
+    of wall time), publishing on ``publishers``."""
     import pantograph_control.nodes.conversions as cv
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.setpoint_stream import build_trajectory_config, window_at
@@ -193,7 +193,7 @@ def _ping_qos():
 
 
 def run_echo(suffix: str) -> int:
-    """The echo process of :func:`ping_pong_one_way_ms` (``python -m ...selfcheck_timing SUFFIX``): answers each ping."""
+    """The echo process of :func:`ping_pong_one_way_ms`: answers each ping."""
     import rclpy
     from sensor_msgs.msg import JointState
 
@@ -213,7 +213,7 @@ def run_echo(suffix: str) -> int:
 
 
 class Echo(ManagedProcess):
-    """The echo process, started early (its start-up overlaps the in-process timing) and stopped by :meth:`stop`."""
+    """The echo process, started early: its start-up overlaps the in-process timing."""
 
     def __init__(self):
         self.suffix = str(os.getpid())
@@ -234,10 +234,8 @@ def ping(pub, msg, k: int, sent: dict, executor, timeout_s: float = 0.05) -> Non
 
 
 def ping_pong_one_way_ms(echo: Echo, seconds: float = 1.0, rate_hz: float = 1000.0) -> float | None:
-    """Median one-way DDS latency [ms]: half the round trip of a JointState to the echo process and back.
-
-    Wall time (a latency, not a cost). None when the echo is not matched within ``max(5, 4 seconds)`` s.
-    """
+    """Median one-way DDS latency [ms]: half the round trip of a JointState to the echo process and back
+    (None when the echo is not matched within ``max(5, 4 seconds)`` s)."""
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 

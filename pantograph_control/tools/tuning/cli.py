@@ -1,11 +1,5 @@
-"""``python -m pantograph_control.tools.tuning``: the report, the ``controller:`` section, the overlays.
-
-``--write-yaml`` prints the ``controller:`` section (the shipped noisy design), ``--noise-free`` the design
-for exact positions and ``--write-noise-free-overlay`` its ``config/noise_free.yaml``,
-``--loop-delay-periods d`` (or ``--delay-from`` a bench result) the gains for a loop delay of ``d``
-periods and ``--write-overlay`` the whole real-time overlay, ``--write-delay-schedule`` the designs for
-``d = 1..8`` (``config/delay_schedule.yaml``; docs/tuning.md, docs/reliability.md "Overload").
-"""
+"""``python -m pantograph_control.tools.tuning``: the report, the ``controller:`` section, the overlays
+(docs/tuning.md; the options' help says which file each writes)."""
 
 from __future__ import annotations
 
@@ -27,17 +21,13 @@ from pantograph_control.tools.tuning.overlays import (
 from pantograph_control.tools.tuning.procedure import TuningOptions, TuningReport, report_delay_margin, tune
 
 #: Statistic of the bench's state-to-command latency the design delay is taken from: the median, the
-#: delay of most ticks. Gains designed for it stay stable to a longer delay (the delay margin); the p99
-#: is scheduler stalls, not a delay the loop runs with (docs/tuning.md, "Which d for real time").
+#: delay of most ticks (docs/tuning.md, "Which d for real time").
 DESIGN_LATENCY_STATISTIC = "median_ms"
 
 
 def delay_periods_from_latency(latency_s: float, period_s: float) -> int:
-    """Loop delay ``d`` [control periods] of a state-to-command latency [s]: ``max(1, ceil(latency / T))``.
-
-    The real-time plant steps ``[t_k, t_{k+1}]`` at ``t_{k+1}`` with the newest command, so a command
-    answering the state stamped ``t_k`` that arrives ``latency`` later acts over ``[t_{k+d-1}, t_{k+d}]``.
-    """
+    """Loop delay ``d`` [control periods] of a state-to-command latency [s]: ``max(1, ceil(latency / T))``
+    (a command answering the state of ``t_k`` acts over ``[t_{k+d-1}, t_{k+d}]``)."""
     latency_s, period_s = float(latency_s), float(period_s)
     if not (math.isfinite(latency_s) and latency_s >= 0.0) or not period_s > 0.0:
         raise ValueError(f"expected a latency >= 0 s and a period > 0 s, got {latency_s!r} s, {period_s!r} s")
@@ -141,7 +131,7 @@ def _write_schedule(args, parser, settings) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m pantograph_control.tools.tuning [--config PATH] [--write-yaml] [--estimator-hint model]``."""
+    """The command line (``--help``)."""
     parser = _parser()
     args = parser.parse_args(argv)
     settings = _settings(args, parser)
@@ -171,11 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _warn_about_the_tail(args, report: TuningReport, period_s: float) -> None:
-    """Warn (stderr) when the run's p99 latency is a longer delay than the gains' delay margin.
-
-    On a loaded machine the tail decides whether the loop stays in the workspace (docs/tuning.md,
-    "Which d for real time").
-    """
+    """Warn (stderr) when the run's p99 latency is a longer delay than the gains' delay margin."""
     try:
         tail = delay_periods_from_latency(measured_latency_s(args.delay_from, args.delay_variant, "p99_ms"), period_s)
     except ValueError:

@@ -38,32 +38,11 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
     sample: the estimator corrects with ``q + n``, ``u = -Kd (vh + Kp qh + Ki I)`` with the
     trapezoidal integral, and ``M qdd = u`` is integrated exactly over the period.
 
-    Parameters
-    ----------
-    M : (3, 3) array
-        Plant mass matrix [kg].
-    Kd : 3 floats
-        ``K + 1/gamma^2`` [N s/m].
-    Kp, Ki : float or 3 floats
-        [1/s], [1/s^2].
-    period_s : float
-        ``T`` [s].
-    estimator_gain : 2 or 4 floats, optional
-        Steady-state gain of the Kalman filter ``(alpha, beta/T)`` or of the disturbance observer
-        ``(L_q, L_qd, L_d, L_dd)``. None: measured velocity (``hint='measured'``).
-    hint : {'measured', 'desired', 'model'}
-        See :data:`HINT_MODES`.
-    M_model : (3, 3) array, optional
-        The estimator's model mass matrix for ``hint='model'`` (default ``M``).
-    delay_periods : int
-        Loop delay ``d >= 1`` [control periods]: the force of sample ``k`` acts over
-        ``[t_{k+d-1}, t_{k+d}]`` (1: lockstep, the zero-order hold only). The observer still
-        predicts with the controller's own previous output, as ``TrackingStep`` does.
-
-    Returns
-    -------
-    A (n, n), B (n, 3), C (3, n), D (3, 3) : ndarray
-        ``n = 15 + 3 (d - 1)``, plus 6 with the disturbance observer.
+    ``M`` the plant mass matrix [kg], ``Kd = K + 1/gamma^2`` [N s/m], ``Kp`` [1/s], ``Ki`` [1/s^2];
+    ``estimator_gain`` the Kalman filter's ``(alpha, beta/T)`` or the disturbance observer's
+    ``(L_q, L_qd, L_d, L_dd)`` (None: ``hint='measured'``); ``M_model`` the estimator's model for
+    ``hint='model'`` (default ``M``); the force of sample ``k`` acts over ``[t_{k+d-1}, t_{k+d}]``.
+    ``A`` is ``n x n`` with ``n = 15 + 3 (d - 1)``, plus 6 with the disturbance observer.
     """
     d, gain = _check_loop(hint, estimator_gain, delay_periods)
     T = float(period_s)
@@ -136,11 +115,8 @@ def bisect(ok, lo, hi, rtol=1e-7):
 
 def gain_margin(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired", *, k_max=1e3, rtol=1e-6,
                 delay_periods=1):
-    """Largest factor ``k <= k_max`` on ``Kd`` (on ``mu``) before the discrete mode loop goes unstable.
-
-    Bisection on ``spectral_radius(mode_loop_matrix(k mu, ...)) = 1``, assuming one stability boundary;
-    below 1: the loop is unstable as designed.
-    """
+    """Largest factor ``k <= k_max`` on ``Kd`` before the mode loop goes unstable (bisection; one boundary
+    assumed; below 1: unstable as designed)."""
     def stable(k):
         return spectral_radius(mode_loop_matrix(k * mu_rad_s, Kp, Ki, period_s, estimator_gain, hint,
                                                 delay_periods)) < 1.0
@@ -151,11 +127,8 @@ def gain_margin(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired",
 
 
 def noise_force_rms(A, B, C, D, noise_std_m) -> np.ndarray:
-    """RMS force per axis [N] for white position noise of std ``noise_std_m`` on every axis.
-
-    Exact steady-state H2 norm: ``P = sum_k A^k B B^T A^kT`` (doubling), ``cov(u) = sigma^2 (C P C^T + D D^T)``;
-    infinite for an unstable ``A``.
-    """
+    """RMS force per axis [N] for white position noise of std ``noise_std_m``: the exact H2 norm,
+    ``P = sum_k A^k B B^T A^kT`` (doubling), ``cov(u) = sigma^2 (C P C^T + D D^T)``; inf if unstable."""
     if spectral_radius(A) >= 1.0:
         return np.full(C.shape[0], np.inf)
     P = B @ B.T
@@ -170,11 +143,8 @@ def noise_force_rms(A, B, C, D, noise_std_m) -> np.ndarray:
 
 
 def delay_margin_periods(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired", *, d_max: int = 200) -> int:
-    """Largest constant loop delay ``d <= d_max`` [control periods] at which the mode loop is still stable.
-
-    0: unstable already in lockstep. For gains placed at ``(s + p)(s + w)^2`` the fastest mode is
-    ``mu = p + 2 w``.
-    """
+    """Largest loop delay ``d <= d_max`` [control periods] with the mode loop stable (0: unstable in
+    lockstep); for gains at ``(s + p)(s + w)^2`` the fastest mode is ``mu = p + 2 w``."""
     for d in range(1, int(d_max) + 1):
         if spectral_radius(mode_loop_matrix(mu_rad_s, Kp, Ki, period_s, estimator_gain, hint, d)) >= 1.0:
             return d - 1

@@ -1,7 +1,6 @@
 """The YAML the tuning procedure writes: the ``controller:`` section, the overlays, the gain schedule.
 
-Every file is a comment header (what it is for, the command that regenerates it) and one
-:func:`dump_yaml` of its values (docs/tuning.md).
+Each file is a comment header (what it is for, the command that regenerates it) and one :func:`dump_yaml`.
 """
 
 from __future__ import annotations
@@ -23,11 +22,9 @@ OVERLAYS = {
                  "controller answered its state (one period, as lockstep)", "pantograph_control.nodes.composed"),
 }
 
-#: How the tuning is run (the start of every command a generated file names).
+#: How the tuning is run, and the commands that write config/noise_free.yaml and config/delay_schedule.yaml.
 TUNING_COMMAND = "python -m pantograph_control.tools.tuning"
-#: The command that writes ``config/noise_free.yaml`` (its header names it).
 NOISE_FREE_COMMAND = f"{TUNING_COMMAND} --noise-free --write-noise-free-overlay config/noise_free.yaml"
-#: The command that writes ``config/delay_schedule.yaml`` (its header names it).
 DELAY_SCHEDULE_COMMAND = f"{TUNING_COMMAND} --write-delay-schedule config/delay_schedule.yaml"
 
 
@@ -94,9 +91,8 @@ def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "proc
                           control_hz: float | None = None) -> str:
     """The whole real-time overlay of ``layout`` (:data:`OVERLAYS`) for ``report`` (tuned with ``d``).
 
-    ``source`` is the command that reproduces ``d`` (and a comment on the measurement). ``control_hz``:
-    the rate ``report`` was tuned for, written into the overlay (None: 1 kHz, not written); the physics
-    stays at 1 kHz, the cheapest converged rate (docs/real_plant.md).
+    ``source``: the command that reproduces ``d``; ``control_hz``: the rate ``report`` was tuned for
+    (None: 1 kHz, not written).
     """
     _, delay, module = OVERLAYS[layout]
     path = overlay_path(layout, control_hz)
@@ -133,10 +129,7 @@ def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "proc
 
 
 def noise_free_overlay_yaml(report: TuningReport) -> str:
-    """The whole of ``config/noise_free.yaml``: the gains of the noise-free design (``position_noise=False``).
-
-    The study runs its noise-free rows with it; the noisy design stays in ``config/pantograph.yaml``.
-    """
+    """The whole of ``config/noise_free.yaml``: the gains of the noise-free design (``position_noise=False``)."""
     if report.options.position_noise:
         raise ValueError("noise_free_overlay_yaml needs the noise-free design: tune(..., TuningOptions(position_noise=False))")
     b = report.bounds_rad_s
@@ -155,10 +148,7 @@ def noise_free_overlay_yaml(report: TuningReport) -> str:
 
 
 def delay_schedule_yaml(reports: Sequence[TuningReport], control_hz: float) -> str:
-    """The whole of ``config/delay_schedule.yaml``: one entry per design delay of ``reports``.
-
-    Not a ROS parameter file: read by :func:`pantograph_control.core.gain_schedule.load_delay_schedule`.
-    """
+    """The whole of ``config/delay_schedule.yaml`` (read by ``core.gain_schedule.load_delay_schedule``)."""
     schedule = [{"loop_delay_periods": r.options.loop_delay_periods,
                  "poles_rad_s": [float(r.sliding_pole_rad_s), float(r.error_pole_rad_s)],
                  "active_bound": r.active, "controller": controller_gains(r)} for r in reports]
@@ -186,20 +176,8 @@ def _flat(value):
 
 
 def overlay_parameters(path) -> dict:
-    """The parameters of a ROS parameter overlay (e.g. ``config/realtime.yaml``) as flat ``-p`` overrides.
+    """The parameters of a ROS parameter overlay (e.g. ``config/realtime.yaml``) as flat ``-p`` overrides:
+    ``{dotted name: value}``, lists written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML)."""
+    from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
 
-    ``{dotted name: value}``; lists are written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML).
-    """
-    from pantograph_control.core.parameter_file import read_parameter_file
-
-    flat: dict = {}
-
-    def walk(prefix, node):
-        for key, value in node.items():
-            name = f"{prefix}.{key}" if prefix else str(key)
-            if isinstance(value, dict):
-                walk(name, value)
-            else:
-                flat[name] = _flat(value)
-    walk("", read_parameter_file(path))
-    return flat
+    return {name: _flat(value) for name, value in flatten_parameters(read_parameter_file(path)).items()}

@@ -1,12 +1,8 @@
 """The tuning procedure for every registered controller (docs/tuning.md).
 
-The controllers share the IPID term ``u = Kd (edot + Kp e + Ki int e)`` (``Kd = K + 1/gamma^2``) and differ
-in a state-independent feed-forward, so they share one perturbation loop (:mod:`.loops`). :func:`tune`
-places the fastest coupled mode of the region at ``(s + p)(s + w)^2`` through effective masses
-(:func:`effective_masses`), takes ``w = p * error_to_sliding_ratio`` and the largest ``p`` that meets
-(b) sampling (gain margin of the discrete loop), (c) force limit (feed-forward peak with the largest
-payload plus noise peaks) and (d) sensor noise (RMS force from position noise, exact H2 norm). Each
-registered gains class derives its gains from ``p, w`` (``from_poles``).
+:func:`tune` places the fastest coupled mode at ``(s + p)(s + w)^2`` through effective masses, with
+``w = p * error_to_sliding_ratio`` and the largest ``p`` that meets bounds (b) sampling, (c) force limit and
+(d) sensor noise; each gains class derives its gains from ``p, w`` (``from_poles``).
 """
 
 from __future__ import annotations
@@ -30,56 +26,26 @@ from pantograph_control.tools.tuning.loops import (
 
 @dataclass(frozen=True)
 class TuningOptions:
-    """Design choices of the procedure (docs/tuning.md).
+    """Design choices of the procedure (docs/tuning.md explains each).
 
-    Parameters
-    ----------
-    error_to_sliding_ratio : float
-        ``w / p`` [-] (Choi's separation of the error dynamics from the sliding variable).
-    gamma : float
-        L2 gain [sqrt(m/(N s))]; ``1/gamma^2`` is part of ``Kd``.
-    min_gain_margin : float
-        Bound (b): required factor on ``Kd`` before the discrete loop goes unstable.
-    noise_force_fraction : float
-        Bound (d): RMS noise force <= this fraction of the force limit.
-    peak_factor : float
-        Bound (c): noise peaks counted as ``peak_factor`` RMS.
-    max_payload_kg : float
-        Payload of the force budget of bound (c) [kg].
-    pose_step_s : float
-        Sampling of the trajectories for poses and forces [s].
-    integral_limit_N : float
-        Copied into the gains [N].
-    p_max_rad_s : float
-        Upper end of the search [rad/s].
-    estimator_hint : {'desired', 'model'}
-        How the Kalman filter in the loop predicts: with the desired acceleration, or with the
-        nominal model's acceleration for the applied force (the shipped model-based observer).
-    observer_type : {'kalman_disturbance', 'kalman'}
-        The velocity estimator of the noisy case in bounds (b)-(d), from the ``estimator:`` settings.
-    position_noise : bool
-        False: the noise-free design (exact positions, the plant's velocity; the paper's Table 3
-        cases): ``sigma_f = 0``, bound (c) is the feed-forward peak alone, bound (d) void.
-    loop_delay_periods : int
-        Loop delay ``d`` of bounds (b)-(d) [control periods] (:func:`.loops.coupled_loop`).
-    round_pole_rad_s, round_mass_kg : float
-        ``p`` rounded down to a multiple of ``round_pole_rad_s``, ``w`` to a tenth of it, ``m_eff`` to
-        ``round_mass_kg`` (0: no rounding): short shipped numbers that still meet every bound.
+    ``estimator_hint`` is ``'model'`` or ``'desired'``; ``observer_type`` ``'kalman_disturbance'`` or
+    ``'kalman'``; ``position_noise=False`` is the noise-free design (``sigma_f = 0``). ``p`` is rounded down
+    to a multiple of ``round_pole_rad_s``, ``w`` to a tenth of it, ``m_eff`` to ``round_mass_kg`` (0: none).
     """
 
-    error_to_sliding_ratio: float = 1.0 / 6.0
-    gamma: float = 0.05
-    min_gain_margin: float = 2.0
-    noise_force_fraction: float = 0.10
-    peak_factor: float = 3.0
-    max_payload_kg: float = MAX_PAYLOAD_KG
-    pose_step_s: float = 0.01
+    error_to_sliding_ratio: float = 1.0 / 6.0  # w / p [-]
+    gamma: float = 0.05  # L2 gain [sqrt(m/(N s))]; 1/gamma^2 is part of Kd
+    min_gain_margin: float = 2.0  # bound (b): factor on Kd before the discrete loop goes unstable
+    noise_force_fraction: float = 0.10  # bound (d): RMS noise force <= this fraction of the limit
+    peak_factor: float = 3.0  # bound (c): noise peaks counted as this many RMS
+    max_payload_kg: float = MAX_PAYLOAD_KG  # payload of bound (c)'s force budget [kg]
+    pose_step_s: float = 0.01  # sampling of the trajectories for poses and forces [s]
     integral_limit_N: float = 1500.0
-    p_max_rad_s: float = 1000.0
+    p_max_rad_s: float = 1000.0  # upper end of the search [rad/s]
     estimator_hint: str = "model"
     observer_type: str = "kalman_disturbance"
     position_noise: bool = True
-    loop_delay_periods: int = 1
+    loop_delay_periods: int = 1  # loop delay d of bounds (b)-(d) [control periods]
     round_pole_rad_s: float = 1.0
     round_mass_kg: float = 0.1
 
@@ -88,43 +54,24 @@ class TuningOptions:
 class TuningReport:
     """Result of :func:`tune`: the gains, the bounds on ``p`` and which one is active.
 
-    Attributes
-    ----------
-    settings : ControllerSettings
-        Gains of every registered controller (same IPID part).
-    sliding_pole_rad_s, error_pole_rad_s : float
-        Design ``p`` and ``w`` [rad/s] (rounded down from the active bound).
-    effective_mass_kg, exact_effective_mass_kg, mass_shape_kg : 3-tuples
-        ``m_eff`` given to ``choi_gains`` (rounded down), ``m / lam`` before rounding, ``max M_ii`` [kg].
-    mode_scale : float
-        ``lam = max lambda_max(M^-1 diag(m))`` [-]; ``worst_pose_m`` the pose of the fastest mode [m].
-    bounds_rad_s : dict
-        ``{'sampling': p_b, 'force': p_c, 'noise': p_d}`` [rad/s]; ``active`` the smallest.
-    gain_margin : float
-        Achieved gain margin of the fastest mode (bound b).
-    noise_force_rms_N, feedforward_peak_N : 3-tuples
-        RMS force from position noise at the design, ``max |f_ff|`` with ``max_payload_kg`` [N].
-    estimator_gain : tuple
-        Steady-state observer gain of the bounds (2 entries ``kalman``, 4 ``kalman_disturbance``).
-    payload_mismatch_radius : float
-        A check, not a bound: the largest spectral radius over the poses with ``max_payload_kg`` on the
-        plant and none in the observer's model (below 1: the unknown payload does not destabilise the loop).
+    ``payload_mismatch_radius`` is a check, not a bound: the largest spectral radius over the poses with
+    ``max_payload_kg`` on the plant and none in the observer's model (below 1: stable).
     """
 
-    settings: ControllerSettings
-    sliding_pole_rad_s: float
-    error_pole_rad_s: float
-    effective_mass_kg: tuple
-    exact_effective_mass_kg: tuple
-    mass_shape_kg: tuple
-    mode_scale: float
-    worst_pose_m: tuple
-    bounds_rad_s: dict
-    active: str
-    gain_margin: float
-    noise_force_rms_N: tuple
-    feedforward_peak_N: tuple
-    estimator_gain: tuple
+    settings: ControllerSettings  # gains of every registered controller (same IPID part)
+    sliding_pole_rad_s: float  # design p [rad/s], rounded down from the active bound
+    error_pole_rad_s: float  # design w [rad/s]
+    effective_mass_kg: tuple  # m_eff given to choi_gains (rounded down) [kg]
+    exact_effective_mass_kg: tuple  # m / lam before rounding [kg]
+    mass_shape_kg: tuple  # max M_ii [kg]
+    mode_scale: float  # lam = max lambda_max(M^-1 diag(m)) [-]
+    worst_pose_m: tuple  # pose of the fastest mode [m]
+    bounds_rad_s: dict  # {'sampling': p_b, 'force': p_c, 'noise': p_d} [rad/s]
+    active: str  # the smallest bound
+    gain_margin: float  # achieved at the fastest mode (bound b)
+    noise_force_rms_N: tuple  # RMS force from position noise at the design [N]
+    feedforward_peak_N: tuple  # max |f_ff| with max_payload_kg [N]
+    estimator_gain: tuple  # steady-state observer gain of the bounds
     payload_mismatch_radius: float = math.nan
     options: TuningOptions = field(default_factory=TuningOptions)
 
@@ -157,21 +104,28 @@ class TuningReport:
         return "\n".join(lines)
 
     def _design(self) -> str:
-        """Which case the bounds were computed for (a bound at ``p_max_rad_s`` does not limit ``p``)."""
+        """Which case the bounds were computed for."""
         if not self.options.position_noise:
             return (f"noise-free (exact positions, the plant's velocity: sigma_f = 0; bounds (c) and (d) "
                     f"do not limit p up to {self.options.p_max_rad_s:g} rad/s)")
         return f"noisy positions through the {self.options.observer_type} observer"
 
 
-def _poses_and_forces(settings, step_s, payload_kg):
+def _model(settings, payload_kg):
+    """The nominal model of ``settings`` carrying ``payload_kg`` [kg]."""
     from pantograph_control.core.dynamics import NominalModel
+
+    model = NominalModel.from_settings(settings)
+    model.payload = payload_kg
+    return model
+
+
+def _poses_and_forces(settings, step_s, payload_kg):
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.trajectories import TRAJECTORIES, make_trajectory
 
     kin = PantographKinematics(settings.geometry)
-    model = NominalModel.from_settings(settings)
-    model.payload = payload_kg
+    model = _model(settings, payload_kg)
     poses, ff = [], []
     for name in TRAJECTORIES:
         traj = make_trajectory(name, settings.trajectories, kin)
@@ -183,11 +137,8 @@ def _poses_and_forces(settings, step_s, payload_kg):
 
 
 def effective_masses(mass_matrices) -> tuple[np.ndarray, float, int]:
-    """Step 2 of the procedure: ``(m_eff, lam, index of the worst matrix)``.
-
-    ``m = max_i M_ii`` over the matrices, ``lam = max lambda_max(M^-1 diag(m))``,
-    ``m_eff = m / lam``: with ``Kd = c m_eff``, ``max lambda(M^-1 Kd) = c`` exactly.
-    """
+    """``(m_eff, lam, index of the worst matrix)``: ``m_eff = m / lam``, ``m = max M_ii``,
+    ``lam = max lambda_max(M^-1 diag(m))``, so that ``Kd = c m_eff`` gives ``max lambda(M^-1 Kd) = c``."""
     Ms = np.asarray(mass_matrices, dtype=float)
     m = np.max(np.diagonal(Ms, axis1=1, axis2=2), axis=0)
     lams = [np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(m))).real) for M in Ms]
@@ -251,10 +202,7 @@ def _design_poles(p_active: float, opt: TuningOptions) -> tuple[float, float]:
 
 def _payload_mismatch_radius(settings, gains, poses, Ms, worst, loop: _Loop) -> float:
     """:attr:`TuningReport.payload_mismatch_radius`: the payload on the plant, none in the observer's model."""
-    from pantograph_control.core.dynamics import NominalModel
-
-    loaded = NominalModel.from_settings(settings)
-    loaded.payload = loop.opt.max_payload_kg
+    loaded = _model(settings, loop.opt.max_payload_kg)
     hint = loop.opt.estimator_hint if loop.opt.position_noise else "measured"
     checked = sorted(set(range(0, len(poses), _MISMATCH_POSE_STRIDE)) | {worst})
     return max(spectral_radius(coupled_loop(loaded.mass_matrix(poses[i]), gains.Kd, gains.Kp, gains.Ki, loop.T,
@@ -264,18 +212,8 @@ def _payload_mismatch_radius(settings, gains, poses, Ms, worst, loop: _Loop) -> 
 
 
 def tune(settings=None, options: TuningOptions | None = None, estimator_settings=None) -> TuningReport:
-    """Run the procedure of the module docstring on ``settings`` (default: the YAML).
-
-    Parameters
-    ----------
-    settings : Settings, optional
-        From :func:`pantograph_control.core.settings.load_settings`.
-    options : TuningOptions, optional
-    estimator_settings : EstimatorSettings, optional
-        The velocity estimator of bounds (b)-(d) (default ``settings.estimator``), of type
-        ``options.observer_type``.
-    """
-    from pantograph_control.core.dynamics import NominalModel
+    """Run the procedure on ``settings`` (default: the YAML); ``estimator_settings`` (default
+    ``settings.estimator``, of type ``options.observer_type``) is the velocity estimator of bounds (b)-(d)."""
     from pantograph_control.core.estimation import make_estimator
     from pantograph_control.core.settings import load_settings
 
@@ -289,8 +227,7 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     limit = np.broadcast_to(np.asarray(settings.actuators.force_limit_N, dtype=float), (3,))
 
     poses, ff_peak = _poses_and_forces(settings, opt.pose_step_s, opt.max_payload_kg)
-    model = NominalModel.from_settings(settings)
-    model.payload = 0.0
+    model = _model(settings, 0.0)
     Ms = np.array([model.mass_matrix(q) for q in poses])
     exact_m_eff, lam, worst = effective_masses(Ms)
     m_eff = _rounded(exact_m_eff, opt.round_mass_kg)
