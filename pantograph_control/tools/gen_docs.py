@@ -1,8 +1,7 @@
 """Generate the parameter tables of ``docs/ros_interface.md`` from the one schema.
 
-Each node's table sits between the marker comments
-``<!-- BEGIN GENERATED PARAMETERS: <node> -->`` and ``<!-- END GENERATED PARAMETERS: <node> -->``;
-the text around them is left alone. Defaults are the values of ``config/pantograph.yaml``.
+Each node's table sits between ``<!-- BEGIN GENERATED PARAMETERS: <node> -->`` and
+``<!-- END GENERATED PARAMETERS: <node> -->``; defaults are those of ``config/pantograph.yaml``.
 
     python -m pantograph_control.tools.gen_docs           # rewrite the tables
     python -m pantograph_control.tools.gen_docs --check   # exit 1 if they are stale
@@ -19,8 +18,6 @@ from pantograph_control.core.schema import ALL_NODES
 from pantograph_control.core.parameter_specs import ParameterSpec, parameter_specs
 from pantograph_control.core.settings import Settings, load_settings
 
-__all__ = ["markdown_table", "render", "main"]
-
 #: The documentation file of the source tree.
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "ros_interface.md"
 _BLOCK = re.compile(
@@ -36,6 +33,20 @@ def _cell(text: str) -> str:
 def _default_text(spec: ParameterSpec) -> str:
     value = spec.default
     return f"`{value}`" if isinstance(value, list) else f"`{value!r}`"
+
+
+def write_generated(path: Path, text: str, check: bool, module: str) -> int:
+    """Write ``text`` to ``path`` if it differs; with ``check`` only say whether it is stale (exit code 1)."""
+    current = path.read_text(encoding="utf-8") if path.is_file() else None
+    if check:
+        if current != text:
+            print(f"{path} is stale: run python -m {module}", file=sys.stderr)
+            return 1
+        return 0
+    if current != text:
+        path.write_text(text, encoding="utf-8")
+        print(f"wrote {path}")
+    return 0
 
 
 def markdown_table(node_kind: str, settings: Settings) -> str:
@@ -56,13 +67,7 @@ def markdown_table(node_kind: str, settings: Settings) -> str:
 
 
 def render(text: str, settings: Settings) -> str:
-    """``text`` with every generated block replaced by the current table.
-
-    Raises
-    ------
-    ValueError
-        If a node has no block (the markers were removed).
-    """
+    """``text`` with every generated block replaced by the current table (ValueError if a node has none)."""
     found = {match.group("node") for match in _BLOCK.finditer(text)}
     missing = [node for node in ALL_NODES if node not in found]
     if missing:
@@ -78,18 +83,8 @@ def main(argv=None) -> int:
     parser.add_argument("--config", type=Path, default=None, help="parameter file of the defaults")
     parser.add_argument("--check", action="store_true", help="exit 1 if the file is not current")
     args = parser.parse_args(argv)
-    settings = load_settings(args.config)
-    text = args.docs.read_text(encoding="utf-8")
-    new = render(text, settings)
-    if args.check:
-        if new != text:
-            print(f"{args.docs} is stale: run python -m pantograph_control.tools.gen_docs", file=sys.stderr)
-            return 1
-        return 0
-    if new != text:
-        args.docs.write_text(new, encoding="utf-8")
-        print(f"updated {args.docs}")
-    return 0
+    new = render(args.docs.read_text(encoding="utf-8"), load_settings(args.config))
+    return write_generated(args.docs, new, args.check, __spec__.name)
 
 
 if __name__ == "__main__":

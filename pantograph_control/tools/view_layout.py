@@ -1,9 +1,7 @@
 """The Foxglove layout of the live view (``config/foxglove_layout.json``), built with the SDK's layout types.
 
-Panels: the 3D scene (``/pantograph/scene`` in frame ``world``), the tracking error per
-axis and in norm, the slider forces, the payload estimate, the loop's health
-(indicators: brake, unanswered states, degraded loop; the latency plot), the
-parameters panel and the diagnostics log. Topics are those of the default namespace.
+Panels: the 3D scene, the tracking error, the slider forces, the payload estimate, the loop's health, the
+parameters and the diagnostics log, on the topics of the default namespace.
 
     python -m pantograph_control.tools.view_layout           # rewrite config/foxglove_layout.json
     python -m pantograph_control.tools.view_layout --check   # exit 1 if it is stale
@@ -15,8 +13,6 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
-__all__ = ["LAYOUT_FILE", "build_layout", "layout_json", "main"]
 
 #: The shipped layout (installed with the other config files).
 LAYOUT_FILE = Path(__file__).resolve().parents[2] / "config" / "foxglove_layout.json"
@@ -84,15 +80,9 @@ def main(argv=None) -> int:
     parser.add_argument("--namespace", default="/pantograph", help="namespace of the nodes (default: %(default)s)")
     parser.add_argument("--check", action="store_true", help="exit 1 if the file is not current")
     args = parser.parse_args(argv)
-    text = layout_json(args.namespace)
-    if args.check:
-        if not args.out.is_file() or args.out.read_text(encoding="utf-8") != text:
-            print(f"{args.out} is stale: run python -m pantograph_control.tools.view_layout", file=sys.stderr)
-            return 1
-        return 0
-    args.out.write_text(text, encoding="utf-8")
-    print(f"wrote {args.out}")
-    return 0
+    from pantograph_control.tools.gen_docs import write_generated
+
+    return write_generated(args.out, layout_json(args.namespace), args.check, __spec__.name)
 
 
 if __name__ == "__main__":
