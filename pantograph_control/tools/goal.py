@@ -15,8 +15,6 @@ import argparse
 import sys
 import time
 
-__all__ = ["goal_message", "accepted_text", "main"]
-
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pantograph_goal", description=__doc__.split("\n\n")[0])
@@ -53,11 +51,8 @@ def goal_message(x: float, y: float, z: float, duration_s: float | None):
 
 
 def accepted_text(state: dict) -> str:
-    """The line for an accepted command, from ``motion_state``'s values (strings, as a DiagnosticStatus holds them).
-
-    The goal is rounded to 1 um as the trajectory node logs it (``E = [0.85, -0.0, 0.02] m``);
-    the arrival is said from now (``remaining_s``), the end on the trajectory clock too.
-    """
+    """The line for an accepted command, from ``motion_state``'s values (strings); the goal rounded to 1 um
+    as the trajectory node logs it."""
     import ast
 
     def number(key: str) -> float | None:

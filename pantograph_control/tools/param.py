@@ -25,8 +25,6 @@ import argparse
 import os
 import sys
 
-__all__ = ["main", "node_path", "parse_value"]
-
 #: Exit codes (see the module).
 NO_ANSWER, REFUSED = 1, 2
 

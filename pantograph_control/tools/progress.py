@@ -1,9 +1,4 @@
-"""Progress of long work: a tqdm bar with an ETA on a terminal, plain lines elsewhere (CI, pipes, logs).
-
-One helper for ``make study`` (the case loop), ``pantograph_experiment robustness``
-(the samples) and ``pantograph_report`` (the bags): :func:`progress_bar` returns an
-object with tqdm's ``update``, ``set_postfix_str`` and ``close``.
-"""
+"""Progress of long work: a tqdm bar with an ETA on a terminal, plain lines elsewhere (CI, pipes, logs)."""
 
 from __future__ import annotations
 
@@ -11,19 +6,14 @@ import sys
 import time
 from datetime import timedelta
 
-__all__ = ["progress_bar", "PlainProgress"]
-
 
 def _clock(seconds: float) -> str:
     return str(timedelta(seconds=int(round(seconds))))
 
 
 class PlainProgress:
-    """Progress as whole lines (``desc: 12/40 runs (30 %), 0:01:12 elapsed, ETA 0:02:48``).
-
-    A line at the first and the last step and whenever ``every_s`` [s] passed since the
-    previous one, so a log gets no carriage returns and a few lines a minute at most.
-    """
+    """Progress as whole lines (``desc: 12/40 runs (30 %), 0:01:12 elapsed, ETA 0:02:48``): at the first and
+    the last step and whenever ``every_s`` [s] passed since the previous line."""
 
     def __init__(self, total: int, desc: str = "", unit: str = "it", initial: int = 0, file=None,
                  every_s: float = 10.0, clock=time.monotonic):
@@ -64,10 +54,8 @@ class PlainProgress:
 
 def progress_bar(total: int, desc: str = "", unit: str = "it", *, disable: bool = False, initial: int = 0,
                  file=None, **tqdm_options):
-    """A tqdm bar (rate and ETA) when ``file`` (default stderr) is a terminal, else :class:`PlainProgress`.
-
-    ``disable`` turns both off (a tqdm that prints nothing); ``tqdm_options`` go to tqdm only.
-    """
+    """A tqdm bar when ``file`` (default stderr) is a terminal, else :class:`PlainProgress`; ``disable``: a
+    tqdm that prints nothing; ``tqdm_options`` go to tqdm only."""
     from tqdm import tqdm
 
     stream = sys.stderr if file is None else file
