@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from pantograph_control.core.schema import ALL_NODES
-from pantograph_control.core.parameter_specs import ParameterSpec, parameter_specs
+from pantograph_control.core.parameter_specs import parameter_specs
 from pantograph_control.core.settings import Settings, load_settings
 
 #: The documentation file of the source tree.
@@ -28,11 +28,6 @@ _BLOCK = re.compile(
 
 def _cell(text: str) -> str:
     return text.replace("|", "\\|")
-
-
-def _default_text(spec: ParameterSpec) -> str:
-    value = spec.default
-    return f"`{value}`" if isinstance(value, list) else f"`{value!r}`"
 
 
 def write_generated(path: Path, text: str, check: bool, module: str) -> int:
@@ -60,7 +55,7 @@ def markdown_table(node_kind: str, settings: Settings) -> str:
             continue
         rule = spec.constraints_text()
         lines.append(
-            f"| `{spec.name}` | {spec.info.kind.replace('_', ' ')} | {_default_text(spec)} | "
+            f"| `{spec.name}` | {spec.info.kind.replace('_', ' ')} | `{spec.default if isinstance(spec.default, list) else repr(spec.default)}` | "
             f"{'no' if spec.read_only else 'yes'} | {_cell(rule)} | {_cell(spec.description)} |"
         )
     return "\n".join(lines) + "\n"

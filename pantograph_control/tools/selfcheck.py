@@ -37,15 +37,13 @@ BUDGET_FRACTION = 0.2
 BUDGET_ID_CALLS = 35.0
 #: Control rates tried, fastest first; each has an overlay per layout (tools.tuning --control-hz).
 RATES_HZ = (1000.0, 500.0, 250.0)
-#: The loop threads of a layout (what one tick costs on each).
-LOOP_THREADS = {"composed": ("composed",), "processes": ("plant", "controller")}
 
 
 # ------------------------------------------------------------ the decision
 @dataclass(frozen=True)
 class Candidate:
     """One layout at one rate, as measured: medians and p99 of each loop thread's CPU per tick [ms]
-    (:data:`LOOP_THREADS`), the round trip of three processes [ms] (None: not measured) and the loop
+    (``TickCosts.thread_costs``), the round trip of three processes [ms] (None: not measured) and the loop
     delay the rate's gains are designed for [periods]."""
 
     layout: str

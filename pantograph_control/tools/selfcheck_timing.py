@@ -38,7 +38,7 @@ class TickCosts:
     design_delay_periods: dict = field(default_factory=dict)  # layout -> d
 
     def thread_costs(self, layout: str, executor_ns: float) -> dict:
-        """Per-tick cost [ns] of each loop thread of ``layout`` (``selfcheck.LOOP_THREADS``)."""
+        """Per-tick cost [ns] of each loop thread of ``layout``: one composed, or the plant and the controller."""
         p = self.parts
         if layout == "composed":
             return {"composed": p["physics"] + p["state messages"] + p["control"] + p["command messages"]}

@@ -193,11 +193,8 @@ def _rounded(value, step):
 
 def _design_poles(p_active: float, opt: TuningOptions) -> tuple[float, float]:
     """``(p, w)`` [rad/s] of the active bound, rounded down (:class:`TuningOptions`)."""
-    ratio, r = opt.error_to_sliding_ratio, opt.round_pole_rad_s
-    if r <= 0.0:
-        return p_active, ratio * p_active
-    p = math.floor(p_active / r + 1e-9) * r
-    return p, math.floor(10.0 * ratio * p / r + 1e-9) * r / 10.0
+    p = float(_rounded(p_active, opt.round_pole_rad_s))
+    return p, float(_rounded(opt.error_to_sliding_ratio * p, opt.round_pole_rad_s / 10.0))
 
 
 def _payload_mismatch_radius(settings, gains, poses, Ms, worst, loop: _Loop) -> float:
