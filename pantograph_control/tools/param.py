@@ -176,12 +176,9 @@ def main(argv=None, context=None) -> int:
     except BrokenPipeError:  # `pantograph_param list NODE | head`: the reader has what it wanted
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except TimeoutError as exc:
+    except (TimeoutError, TypeError, ValueError) as exc:  # no answer; a value rclpy cannot carry, an odd list
         print(f"pantograph_param: {exc}", file=sys.stderr)
-        return NO_ANSWER
-    except (TypeError, ValueError) as exc:  # a value rclpy cannot carry, an odd NAME VALUE list
-        print(f"pantograph_param: {exc}", file=sys.stderr)
-        return REFUSED
+        return NO_ANSWER if isinstance(exc, TimeoutError) else REFUSED
     finally:
         client.close()
         if own:

@@ -18,9 +18,9 @@ import numpy as np
 from pantograph_control.tools.selfcheck_timing import (
     LAYOUTS,
     Echo,
-    Publishers,
     executor_overhead_us,
     fifo_permitted,
+    loop_publishers,
     nominal_id_call_us,
     ping_pong_one_way_ms,
     time_ticks,
@@ -158,21 +158,16 @@ class Measurement:
 def measure(seconds: float = 10.0) -> Measurement:
     """Time the hot path for about ``seconds`` of CPU in all."""
     echo = Echo()
-    publishers = None
     try:
-        publishers = Publishers()
         id_us, ticks = [], []
-        for rate in RATES_HZ:  # the unit timed beside each rate's ticks: the CPU's clock may change meanwhile
+        with loop_publishers() as publishers:
+            for rate in RATES_HZ:  # the unit timed beside each rate's ticks: the CPU's clock may change meanwhile
+                id_us.append(nominal_id_call_us(0.015 * seconds))
+                ticks.append(time_ticks(rate, 0.18 * seconds, publishers))
             id_us.append(nominal_id_call_us(0.015 * seconds))
-            ticks.append(time_ticks(rate, 0.18 * seconds, publishers))
-        id_us.append(nominal_id_call_us(0.015 * seconds))
-        publishers.close()
-        publishers = None
         executor_us = executor_overhead_us(0.1 * seconds)
         one_way = ping_pong_one_way_ms(echo, 0.1 * seconds)
     finally:
-        if publishers is not None:
-            publishers.close()
         echo.stop()
     wall = sum(t.wall_ns for t in ticks)
     share = sum(t.cpu_ns for t in ticks) / wall if wall else 0.0

@@ -11,6 +11,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -60,7 +61,7 @@ def _document(layout: str, rate_hz: float) -> dict:
 
 def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
     """Time each part of the composed loop's tick at ``rate_hz`` for ``seconds`` of CPU (at most twice that
-    of wall time), publishing on ``publishers``."""
+    of wall time), publishing on ``publishers`` (:func:`loop_publishers`)."""
     import pantograph_control.nodes.conversions as cv
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.setpoint_stream import build_trajectory_config, window_at
@@ -142,27 +143,23 @@ def _private_node(name: str, suffix: str, **options):
         rclpy.try_shutdown(context=context)
 
 
-class Publishers:
+@contextlib.contextmanager
+def loop_publishers():
     """The loop's publishers on a private namespace (no subscriber), in their own context."""
+    from geometry_msgs.msg import PointStamped, Vector3Stamped
+    from sensor_msgs.msg import JointState
 
-    def __init__(self):
-        from geometry_msgs.msg import PointStamped, Vector3Stamped
-        from sensor_msgs.msg import JointState
+    from pantograph_control.nodes.qos import topic_qos
 
-        from pantograph_control.nodes.qos import topic_qos
-
-        qos = topic_qos("realtime")
-        self._scope = _private_node("selfcheck", str(os.getpid()), start_parameter_services=False)
-        self.node = self._scope.__enter__()
-        self.state = self.node.create_publisher(JointState, "joint_states", qos.joint_states)
-        self.ee = self.node.create_publisher(PointStamped, "end_effector", qos.end_effector)
-        self.command = self.node.create_publisher(JointState, "force_command", qos.force_command)
-        self.desired = self.node.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
-        self.actual = self.node.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
-        self.error = self.node.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
-
-    def close(self) -> None:
-        self._scope.__exit__(None, None, None)
+    qos = topic_qos("realtime")
+    with _private_node("selfcheck", str(os.getpid()), start_parameter_services=False) as node:
+        yield SimpleNamespace(
+            state=node.create_publisher(JointState, "joint_states", qos.joint_states),
+            ee=node.create_publisher(PointStamped, "end_effector", qos.end_effector),
+            command=node.create_publisher(JointState, "force_command", qos.force_command),
+            desired=node.create_publisher(PointStamped, "desired_end_effector", qos.monitor),
+            actual=node.create_publisher(PointStamped, "actual_end_effector", qos.monitor),
+            error=node.create_publisher(Vector3Stamped, "tracking_error", qos.monitor))
 
 
 def executor_overhead_us(seconds: float = 1.0) -> float:
