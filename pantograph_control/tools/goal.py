@@ -1,12 +1,9 @@
 """``pantograph_goal X Y Z [--duration D]``: send the arm's end-effector to a point (the pip install's ``ros2 topic pub``).
 
-Without ``--duration`` it publishes a ``geometry_msgs/PointStamped`` on ``<namespace>/goal``
-(a minimum-jerk move as fast as ``motion.*`` allows); with it, a one-point
-``trajectory_msgs/MultiDOFJointTrajectory`` on ``<namespace>/cartesian_trajectory`` reached
-``D`` seconds from now (the same minimum-jerk move from rest, refused if faster than the
-limits). It then waits for the trajectory node's ``motion_state`` to count the command and
-prints whether it was accepted (exit 0) or refused and why (exit 2); exit 1 if no trajectory
-node listens within ``--wait`` seconds.
+Publishes a ``PointStamped`` on ``<namespace>/goal`` (as fast as ``motion.*`` allows) or, with
+``--duration``, a one-point ``MultiDOFJointTrajectory`` on ``<namespace>/cartesian_trajectory``; then
+prints whether ``motion_state`` counted it accepted (exit 0) or refused and why (exit 2); exit 1 if no
+trajectory node answers within ``--wait`` seconds.
 """
 
 from __future__ import annotations

@@ -1,12 +1,9 @@
 """``pantograph_param``: list, get, set and dump the nodes' parameters (the pip install's ``ros2 param``).
 
-It calls the node's own parameter services (``rclpy.parameter_client.AsyncParameterClient``),
-so a value set here goes through the same validation as ``ros2 param set`` and Foxglove's
-Parameters panel: a refused value prints the node's reason and changes nothing. Values are
-read as YAML, as ``ros2 param set`` reads them; a whole number given for a double (``80``
-for ``80.0``, ``[80, 80, 80]`` for a double array) is sent as the double the node declared.
-Several ``NAME VALUE`` pairs go in one request, so the node's retry of a value refused before
-the others applies (``Kp`` and ``Ki`` together against Choi's condition).
+It calls the node's own parameter services, so a value set here is validated as by ``ros2 param set``:
+a refused value prints the node's reason and changes nothing. Values are read as YAML; a whole number
+given for a double (``80``, ``[80, 80, 80]``) is sent as a double. Several ``NAME VALUE`` pairs go in
+one request (``Kp`` and ``Ki`` together against Choi's condition).
 
 Examples::
 
