@@ -62,7 +62,6 @@ class TuningReport:
     sliding_pole_rad_s: float  # design p [rad/s], rounded down from the active bound
     error_pole_rad_s: float  # design w [rad/s]
     effective_mass_kg: tuple  # m_eff given to choi_gains (rounded down) [kg]
-    exact_effective_mass_kg: tuple  # m / lam before rounding [kg]
     mass_shape_kg: tuple  # max M_ii [kg]
     mode_scale: float  # lam = max lambda_max(M^-1 diag(m)) [-]
     worst_pose_m: tuple  # pose of the fastest mode [m]
@@ -77,23 +76,26 @@ class TuningReport:
 
     def summary(self) -> str:
         """Human-readable report."""
-        b = self.bounds_rad_s
+        b, opt = self.bounds_rad_s, self.options
         g = next(iter(self.settings.sections.values()))  # the IPID part is the same for every controller
+        design = (f"noise-free (exact positions, the plant's velocity: sigma_f = 0; bounds (c) and (d) do not "
+                  f"limit p up to {opt.p_max_rad_s:g} rad/s)" if not opt.position_noise
+                  else f"noisy positions through the {opt.observer_type} observer")
         lines = [
             f"mass shape max M_ii       {np.round(self.mass_shape_kg, 1)} kg, mode scale lam = {self.mode_scale:.4f}",
             f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = {np.round(self.worst_pose_m, 4)} m)",
-            f"bound (b) sampling        p <= {b['sampling']:.2f} rad/s (gain margin >= {self.options.min_gain_margin:g}"
-            f" with a loop delay of {self.options.loop_delay_periods} period(s))",
+            f"bound (b) sampling        p <= {b['sampling']:.2f} rad/s (gain margin >= {opt.min_gain_margin:g}"
+            f" with a loop delay of {opt.loop_delay_periods} period(s))",
             f"bound (c) force limit     p <= {b['force']:.2f} rad/s (max|ff| {np.round(self.feedforward_peak_N, 0)} N"
-            f" + {self.options.peak_factor:g} sigma_f <= limit)",
-            f"bound (d) sensor noise    p <= {b['noise']:.2f} rad/s (sigma_f <= {self.options.noise_force_fraction:g} limit)",
-            f"design                    {self._design()}",
+            f" + {opt.peak_factor:g} sigma_f <= limit)",
+            f"bound (d) sensor noise    p <= {b['noise']:.2f} rad/s (sigma_f <= {opt.noise_force_fraction:g} limit)",
+            f"design                    {design}",
             f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, w = {self.error_pole_rad_s:.3f} rad/s",
             f"gain margin achieved      {self.gain_margin:.3f}",
             f"payload unknown to model  spectral radius {self.payload_mismatch_radius:.4f} (max over the poses, "
-            f"{self.options.max_payload_kg:g} kg on the plant, none in the model; < 1: stable)",
+            f"{opt.max_payload_kg:g} kg on the plant, none in the model; < 1: stable)",
             f"noise force RMS           {np.round(self.noise_force_rms_N, 1)} N",
-            f"observer gain             {self.options.observer_type} L = {np.array2string(np.asarray(self.estimator_gain), precision=4)}",
+            f"observer gain             {opt.observer_type} L = {np.array2string(np.asarray(self.estimator_gain), precision=4)}",
             f"gains K {np.round(g.K, 1)} N s/m, Kp {g.Kp[0]:.4f} 1/s, Ki {g.Ki[0]:.4f} 1/s^2, gamma {g.gamma:g}",
         ]
         shared = set(IPIDGains.gain_names())
@@ -102,13 +104,6 @@ class TuningReport:
             if extra:  # e.g. NRIC's internal loop
                 lines.append(f"{name.upper()} " + ", ".join(f"{k} {np.round(getattr(gains, k), 4)}" for k in extra))
         return "\n".join(lines)
-
-    def _design(self) -> str:
-        """Which case the bounds were computed for."""
-        if not self.options.position_noise:
-            return (f"noise-free (exact positions, the plant's velocity: sigma_f = 0; bounds (c) and (d) "
-                    f"do not limit p up to {self.options.p_max_rad_s:g} rad/s)")
-        return f"noisy positions through the {self.options.observer_type} observer"
 
 
 def _model(settings, payload_kg):
@@ -242,7 +237,7 @@ def tune(settings=None, options: TuningOptions | None = None, estimator_settings
     return TuningReport(
         settings=ControllerSettings(settings.controller.type, **sections),
         sliding_pole_rad_s=p, error_pole_rad_s=w,
-        effective_mass_kg=floats(m_eff), exact_effective_mass_kg=floats(exact_m_eff),
+        effective_mass_kg=floats(m_eff),
         mass_shape_kg=floats(np.max(np.diagonal(Ms, axis1=1, axis2=2), axis=0)),
         mode_scale=lam, worst_pose_m=floats(poses[worst]), bounds_rad_s=bounds, active=active,
         gain_margin=loop.margin(p, w), noise_force_rms_N=floats(loop.sigma_f(p, sigma, w)),
