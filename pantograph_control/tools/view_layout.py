@@ -46,18 +46,15 @@ def build_layout(namespace: str = "/pantograph"):
     payload = _plot(fl, "payload [kg]", f"{ns}/payload_estimate",
                     [("estimate_kg", "estimate"), ("model_kg", "in the model")])
     latency = _plot(fl, "loop latency [ms]", health, [("latency_p50_ms", "p50"), ("latency_max_ms", "max")])
-    indicators = fl.SplitContainer(direction="row", items=[
-        fl.SplitItem(content=_indicator(fl, "brake", f"{health}.braking",
-                                        [("=", "1", "#d62728", "BRAKED")], ("#2ca02c", "released"))),
-        fl.SplitItem(content=_indicator(fl, "unanswered states", f"{health}.unanswered_states",
-                                        [("<=", "0", "#2ca02c", "none"), ("<", "100", "#ff7f0e", "some")],
-                                        ("#d62728", "many"))),
-        fl.SplitItem(content=_indicator(fl, "loop", f"{health}.degraded",
-                                        [("=", "1", "#ff7f0e", "degraded")], ("#2ca02c", "ok"))),
-    ])
-    plots = fl.SplitContainer(direction="column", items=[
-        fl.SplitItem(content=error), fl.SplitItem(content=force), fl.SplitItem(content=payload),
-        fl.SplitItem(content=latency)])
+    indicators = [
+        _indicator(fl, "brake", f"{health}.braking", [("=", "1", "#d62728", "BRAKED")], ("#2ca02c", "released")),
+        _indicator(fl, "unanswered states", f"{health}.unanswered_states",
+                   [("<=", "0", "#2ca02c", "none"), ("<", "100", "#ff7f0e", "some")], ("#d62728", "many")),
+        _indicator(fl, "loop", f"{health}.degraded", [("=", "1", "#ff7f0e", "degraded")], ("#2ca02c", "ok")),
+    ]
+    indicators = fl.SplitContainer(direction="row", items=[fl.SplitItem(content=panel) for panel in indicators])
+    plots = fl.SplitContainer(direction="column",
+                              items=[fl.SplitItem(content=panel) for panel in (error, force, payload, latency)])
     side = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=1, content=indicators),
         fl.SplitItem(proportion=4, content=fl.ParametersPanel(title="parameters")),
