@@ -56,11 +56,9 @@ def _parser() -> argparse.ArgumentParser:
                                      "(docs/tuning.md).")
     parser.add_argument("--config", default=None, help="parameter YAML (default: config/pantograph.yaml)")
     parser.add_argument("--write-yaml", action="store_true", help="print the controller: section instead of the report")
-    parser.add_argument(
-        "--estimator-hint", default="model", choices=["desired", "model"],
-        help="Kalman prediction in the loop: model-based observer (what control_step.TrackingStep "
-        "feeds it: the force applied last) or the desired acceleration",
-    )
+    parser.add_argument("--estimator-hint", default="model", choices=["desired", "model"],
+                        help="Kalman prediction in the loop: model-based observer (what control_step.TrackingStep "
+                        "feeds it: the force applied last) or the desired acceleration")
     parser.add_argument("--noise-force-fraction", type=float, default=None, help="bound (d) fraction of the force limit")
     parser.add_argument("--observer", default="kalman_disturbance", choices=["kalman_disturbance", "kalman"],
                         help="velocity estimator of bounds (b)-(d) (default: the disturbance observer of the noise case)")
@@ -68,11 +66,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="the design for exact positions and the plant's velocity: bounds (c), (d) without noise")
     parser.add_argument("--write-noise-free-overlay", default=None, metavar="PATH",
                         help="write config/noise_free.yaml (implies --noise-free)")
-    parser.add_argument(
-        "--loop-delay-periods", type=int, default=1,
-        help="loop delay d [control periods] of bounds (b)-(d): 1 = lockstep/low latency (the shipped "
-        "config/pantograph.yaml); real time: ceil(state-to-command latency / T) (config/realtime.yaml)",
-    )
+    parser.add_argument("--loop-delay-periods", type=int, default=1,
+                        help="loop delay d [control periods] of bounds (b)-(d): 1 = lockstep/low latency (the "
+                        "shipped config/pantograph.yaml); real time: ceil(state-to-command latency / T) "
+                        "(config/realtime.yaml)")
     parser.add_argument("--delay-from", default=None, metavar="REALTIME_JSON",
                         help="take the loop delay from a bench/bench_realtime.py result: "
                         "d = max(1, ceil(latency / T)) of the run --delay-variant's --delay-statistic")
