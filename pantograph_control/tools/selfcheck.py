@@ -191,18 +191,15 @@ def format_report(m: Measurement, decision: Decision) -> str:
         "",
         f"{'layout':22s} {'rate':>7s} {'cost p50 / p99 [us]':>21s} {'ID calls p99':>13s} {'p99 % of period':>16s}",
     ]
-    candidates = {(c.layout, c.rate_hz): c for c in m.candidates()}
-    for costs in m.ticks:
-        for layout in LAYOUTS:
-            c = candidates[(layout, costs.rate_hz)]
-            for name, p50_ms in c.p50_ms.items():
-                p50, p99 = p50_ms * 1e3, c.p99_ms[name] * 1e3
-                label = layout if name == layout else f"{layout}: {name}"
-                lines.append(f"{label:22s} {costs.rate_hz:5.0f} Hz {p50:9.0f} / {p99:9.0f} {p99 / m.id_call_us:13.0f} "
-                             f"{p99 * 1e-3 / c.period_ms:15.0%}")
-            holds, why = decision.verdicts[(layout, costs.rate_hz)]
-            extra = "" if c.round_trip_ms is None else f"; round trip {c.round_trip_ms:.2f} ms"
-            lines.append(f"{'':22s} {'':7s} -> {'yes' if holds else 'no'}: {why}{extra}")
+    for c in m.candidates():  # by rate, then layout
+        for name, p50_ms in c.p50_ms.items():
+            p50, p99 = p50_ms * 1e3, c.p99_ms[name] * 1e3
+            label = c.layout if name == c.layout else f"{c.layout}: {name}"
+            lines.append(f"{label:22s} {c.rate_hz:5.0f} Hz {p50:9.0f} / {p99:9.0f} {p99 / m.id_call_us:13.0f} "
+                         f"{p99 * 1e-3 / c.period_ms:15.0%}")
+        holds, why = decision.verdicts[(c.layout, c.rate_hz)]
+        extra = "" if c.round_trip_ms is None else f"; round trip {c.round_trip_ms:.2f} ms"
+        lines.append(f"{'':22s} {'':7s} -> {'yes' if holds else 'no'}: {why}{extra}")
     lines.append("")
     parts = m.ticks[0].parts
     lines.append("composed 1 kHz tick, p50 per part [us / ID calls]: " + ", ".join(
