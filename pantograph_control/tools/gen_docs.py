@@ -53,10 +53,10 @@ def markdown_table(node_kind: str, settings: Settings) -> str:
     for spec in parameter_specs(settings):
         if node_kind not in spec.nodes:
             continue
-        rule = spec.constraints_text()
+        default = spec.default if isinstance(spec.default, list) else repr(spec.default)
         lines.append(
-            f"| `{spec.name}` | {spec.info.kind.replace('_', ' ')} | `{spec.default if isinstance(spec.default, list) else repr(spec.default)}` | "
-            f"{'no' if spec.read_only else 'yes'} | {_cell(rule)} | {_cell(spec.description)} |"
+            f"| `{spec.name}` | {spec.info.kind.replace('_', ' ')} | `{default}` | "
+            f"{'no' if spec.read_only else 'yes'} | {_cell(spec.constraints_text())} | {_cell(spec.description)} |"
         )
     return "\n".join(lines) + "\n"
 
