@@ -35,19 +35,19 @@ def _nodes(context, *args, **kwargs):
     from pantograph_control.tools.launcher import (
         NODE_NAMES, instance_remappings, node_overrides, realtime_overlay, write_node_overrides)
 
-    params_file = LaunchConfiguration("params_file").perform(context)
-    namespace = LaunchConfiguration("namespace").perform(context).strip("/")
-    clock_mode = LaunchConfiguration("clock_mode").perform(context)
-    files = [params_file]
-    effective_clock = clock_mode or load_settings(params_file).clock_mode
-    composed = LaunchConfiguration("composed").perform(context).lower() == "true"
-    if effective_clock == "realtime" and LaunchConfiguration("realtime_gains").perform(context).lower() == "true":
+    def arg(name: str) -> str:
+        return LaunchConfiguration(name).perform(context)
+
+    files = [arg("params_file")]
+    namespace = arg("namespace").strip("/")
+    clock_mode = arg("clock_mode")
+    composed = arg("composed").lower() == "true"
+    effective_clock = clock_mode or load_settings(files[0]).clock_mode
+    if effective_clock == "realtime" and arg("realtime_gains").lower() == "true":
         # Empty: the overlay of the layout (config/realtime.yaml, or realtime_composed.yaml composed).
-        files.append(LaunchConfiguration("realtime_params_file").perform(context)
-                     or str(find_share_file(realtime_overlay(composed))))
-    overrides = node_overrides(effective_clock, clock_mode_override=clock_mode,
-                               controller=LaunchConfiguration("controller").perform(context),
-                               trajectory=LaunchConfiguration("trajectory").perform(context))
+        files.append(arg("realtime_params_file") or str(find_share_file(realtime_overlay(composed))))
+    overrides = node_overrides(effective_clock, clock_mode_override=clock_mode, controller=arg("controller"),
+                               trajectory=arg("trajectory"))
     common = dict(
         package="pantograph_control",
         # Empty: the nodes' own namespace (/pantograph), with /clock and /diagnostics global.
@@ -71,10 +71,10 @@ def _nodes(context, *args, **kwargs):
         nodes = [Node(executable=NODE_NAMES[name], name=NODE_NAMES[name],
                       parameters=[*files, overrides[name]] if overrides[name] else list(files), **common)
                  for name in ("plant", "controller", "trajectory")]
-    if LaunchConfiguration("view").perform(context).lower() == "true":
+    if arg("view").lower() == "true":
         # The Foxglove live view (docs/view.md): the same files, so the same geometry and view section.
         nodes.append(Node(executable="pantograph_view", name="view_node", parameters=list(files), **common))
-    record = LaunchConfiguration("record").perform(context)
+    record = arg("record")
     if record:
         from pantograph_control.tools.recording.topics import instance_topics, resolve_topics
 

@@ -1,23 +1,17 @@
 """``pantograph_launch``: start the plant, controller and trajectory nodes as processes.
 
-A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` from a plain virtual
-environment: each node runs as ``python -m <module> --ros-args --params-file <yaml> ...``, its output
-prefixed with its name, and all are stopped cleanly (:mod:`.processes`) on Ctrl-C, SIGTERM, when one
-exits, or after ``--duration``. ``--composed`` runs the three nodes in one process
-(``pantograph_composed``). In lockstep the controller and trajectory nodes run on the plant's
-``/clock``; ``--namespace`` also moves ``/clock`` and ``/diagnostics`` into it. The launch file
-applies the same rules (:func:`node_overrides`, :func:`instance_remappings`).
-
-The run ends with the nodes' summaries summed up and one line, ``run OK``, ``DEGRADED run`` (exit 3:
-a loop was overloaded) or ``FAILED run`` (the first node that exited by itself, its code and reason).
-Bad arguments exit 2 before any node starts, a refused parameter file 1.
+A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` from a plain virtual environment
+(the launch file applies the same rules: :func:`node_overrides`, :func:`instance_remappings`). Each node
+runs as ``python -m <module> --ros-args ...``, its output prefixed with its name; all are stopped
+(:mod:`.processes`) on Ctrl-C, SIGTERM, when one exits or after ``--duration``. The run ends with
+``run OK``, ``DEGRADED run`` (exit 3) or ``FAILED run`` (:func:`run_report`); bad arguments exit 2
+before any node starts, a refused parameter file 1.
 
 Example::
 
     pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
     pantograph_launch --composed --namespace arm2
     pantograph_launch --check      # first, on a new machine: does 1 kHz hold here, and how to run
-    pantograph_launch --clock-mode lockstep --view        # and the Foxglove live view (docs/view.md)
     pantograph_launch --clock-mode lockstep --duration 5 --record out/run   # bag and report in out/run
 """
 
@@ -35,9 +29,8 @@ from typing import Mapping, Sequence
 
 from pantograph_control.tools.processes import ManagedProcess, stop_all
 
-__all__ = ["NODE_MODULES", "NODE_NAMES", "COMPOSED_MODULE", "VIEW_MODULE", "view_command", "SIM_TIME_NODES", "GLOBAL_TOPICS",
-           "node_overrides", "instance_remappings", "write_node_overrides", "node_command",
-           "composed_command", "ManagedProcess", "stop_all", "run_report", "first_failure", "main"]
+__all__ = ["GLOBAL_TOPICS", "NODE_NAMES", "ManagedProcess", "composed_command", "instance_remappings", "main",
+           "node_command", "node_overrides", "run_report", "stop_all", "view_command", "write_node_overrides"]
 
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {
@@ -45,14 +38,13 @@ NODE_MODULES = {
     "controller": "pantograph_control.nodes.controller_node",
     "trajectory": "pantograph_control.nodes.trajectory_node",
 }
-#: The Foxglove live view (``pantograph_launch --view``; docs/view.md), started after the three nodes.
+#: The Foxglove live view (``--view``; docs/view.md), started after the three nodes.
 VIEW_MODULE = "pantograph_control.nodes.view_node"
-#: ROS node name of each node (what ``ros2 node list`` shows, and the key of node-specific parameters).
+#: ROS node name of each node (the key of node-specific parameters).
 NODE_NAMES = {"plant": "plant_node", "controller": "controller_node", "trajectory": "trajectory_node"}
-#: The composed deployment: the three nodes in one process (``pantograph_composed``).
+#: The three nodes in one process (``pantograph_composed``).
 COMPOSED_MODULE = "pantograph_control.nodes.composed"
-#: Nodes that run on the plant's ``/clock`` in lockstep (``use_sim_time: true``). Not the plant:
-#: it publishes ``/clock`` and stamps its own simulated time, so it must not take time from it.
+#: Nodes on the plant's ``/clock`` in lockstep (``use_sim_time``); the plant publishes it.
 SIM_TIME_NODES = ("controller", "trajectory")
 #: Absolute topics of the nodes that a namespaced instance remaps into its namespace.
 GLOBAL_TOPICS = ("/clock", "/diagnostics")
@@ -62,8 +54,8 @@ def node_overrides(clock_mode: str, *, clock_mode_override: str | None = None, c
                    trajectory: str | None = None) -> dict[str, dict]:
     """``{node: {parameter: value}}`` applied after the parameter files; only what is given is overridden.
 
-    ``clock_mode`` is the mode the nodes will run in (``"lockstep"`` adds ``use_sim_time`` to
-    :data:`SIM_TIME_NODES`); ``trajectory`` reaches the plant too (it starts at the trajectory's start).
+    ``clock_mode`` (the mode the nodes run in) ``"lockstep"`` adds ``use_sim_time`` to :data:`SIM_TIME_NODES`;
+    ``trajectory`` reaches the plant too (it starts at the trajectory's start).
     """
     common = {"clock_mode": clock_mode_override} if clock_mode_override else {}
     overrides = {name: dict(common) for name in NODE_MODULES}
@@ -87,10 +79,9 @@ def instance_remappings(namespace: str | None) -> list[tuple[str, str]]:
 
 
 def write_node_overrides(path: str | os.PathLike, overrides: Mapping[str, Mapping[str, object]]) -> Path:
-    """Write per-node overrides as a ROS parameter file keyed by node name (``/**/plant_node:``).
+    """Write per-node overrides as a ROS parameter file keyed by node name (``/**/plant_node:``); ``path``.
 
-    How one process with several nodes (the composed deployment) gets parameters for one node
-    only: ``-p`` on its command line would reach all of them. Returns ``path``.
+    The composed process's way to give one node a parameter (``-p`` would reach all three).
     """
     import yaml
 
@@ -124,21 +115,19 @@ def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | Non
 
 def node_command(name: str, params_file=None, parameters: dict | None = None, namespace: str | None = None,
                  python: str = sys.executable) -> list[str]:
-    """Command line of node ``name``: ``python -m <module> --ros-args`` with the files (later ones win),
-    ``-p`` overrides after them and the namespace (none: ``/pantograph``, ``/clock`` global)."""
+    """Command line of node ``name``: the files (later ones win), then ``-p`` overrides and the namespace."""
     return [python, "-m", NODE_MODULES[name], *_ros_arguments(params_file, parameters, namespace)]
 
 
 def composed_command(params_file=None, overrides_file=None, namespace: str | None = None,
                      python: str = sys.executable) -> list[str]:
-    """Command line of the three nodes in one process; ``overrides_file`` (:func:`write_node_overrides`)
-    after the parameter files, so its node-specific values win."""
+    """Command line of the three nodes in one process; ``overrides_file`` (:func:`write_node_overrides`) last."""
     files = _file_list(params_file) + ([] if overrides_file is None else [overrides_file])
     return [python, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
 
 
 def view_command(params_file=None, namespace: str | None = None, python: str = sys.executable) -> list[str]:
-    """Command line of the live view (``pantograph_view``): the same parameter files and namespace as the nodes."""
+    """Command line of the live view (``pantograph_view``) with the nodes' files and namespace."""
     return [python, "-m", VIEW_MODULE, *_ros_arguments(params_file, None, namespace)]
 
 
@@ -148,8 +137,8 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
     """The launcher's closing lines and exit code, from the nodes' exit codes and run summaries.
 
     The summary (:func:`~pantograph_control.core.run_summary.launch_summary`), then ``run OK``,
-    ``DEGRADED run`` (a node exited with DEGRADED_EXIT_CODE) or ``FAILED run`` of the first node that
-    exited by itself (``own_exits``, :func:`first_failure`), not the signal codes of those stopped after.
+    ``DEGRADED run`` (DEGRADED_EXIT_CODE) or ``FAILED run`` of the first node that exited by itself
+    (``own_exits``, :func:`first_failure`).
     """
     from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, OVERLOAD_ADVICE, RUN_SUMMARY
     from pantograph_control.core.run_summary import launch_summary, parse_summaries
@@ -205,10 +194,9 @@ def _namespace(text: str) -> str:
 
 
 def first_failure(processes: Sequence["ManagedProcess"], own_exits: Mapping[str, int]) -> tuple | None:
-    """``(name, exit code, reason)`` of the first node that exited by itself with a non-zero code, or None.
+    """``(name, exit code, reason)`` of the first of ``own_exits`` with a non-zero code, or None.
 
-    ``own_exits``: the codes of the processes that exited before the launcher stopped the others; the
-    reason is the last output line naming a node (``node: why``), else the last line.
+    The reason is the last output line naming a node (``node: why``), else the last line.
     """
     for process in processes:
         code = own_exits.get(process.name)
@@ -346,7 +334,7 @@ def _watch(processes, duration_s: float | None) -> tuple[dict[str, int], str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``pantograph_launch``; returns the exit code of the run (:func:`run_report`, :func:`first_failure`)."""
+    """Entry point of ``pantograph_launch``; the run's exit code (:func:`run_report`)."""
     args = _parser().parse_args(argv)
     if args.check:
         from pantograph_control.tools.selfcheck import main as check
@@ -403,7 +391,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     lines, code = run_report(processes, codes, what, elapsed_s, lockstep=clock_mode == "lockstep", bag=bag,
                              report=report, own_exits=own_exits)
     print("\n".join(lines), flush=True)
-    # SIGINT-terminated nodes that shut down cleanly exit 0; a degraded run 3; anything else is reported.
     return code
 
 

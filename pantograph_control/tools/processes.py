@@ -16,8 +16,8 @@ from typing import IO, Sequence
 
 
 class ManagedProcess:
-    """One child process in its own session, its output lines prefixed with ``name`` on ``output`` (None:
-    discarded; kept in :attr:`lines`) and appended raw to ``log_path``, with a staged :meth:`stop`."""
+    """A child in its own session; its output lines kept in :attr:`lines`, prefixed with ``name`` on ``output``
+    (None: not shown) and appended raw to ``log_path``; a staged :meth:`stop`."""
 
     def __init__(self, name: str, command: Sequence[str], env: dict | None = None,
                  output: IO | None = sys.stdout, log_path: str | os.PathLike | None = None):

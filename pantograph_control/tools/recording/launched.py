@@ -1,4 +1,4 @@
-"""``pantograph_launch --record DIR``: a launched run recorded into ``DIR/bag`` and reported into ``DIR/report``."""
+"""``pantograph_launch --record DIR``: the run recorded into ``DIR/bag`` and reported into ``DIR/report``."""
 
 from __future__ import annotations
 
@@ -10,28 +10,14 @@ from pantograph_control.tools.recording.topics import architecture_subscriptions
 
 
 class RunRecording:
-    """``pantograph_launch --record DIR``: the run recorded into ``DIR/bag``, reported into ``DIR/report``.
+    """The recorder (in this process) subscribes before any node starts; in lockstep each node starts once it
+    has matched the publishers of the one before (:meth:`wait_ready`: earlier samples are never delivered).
 
-    The recorder (:class:`.recorder.BagRecorder`, in this process) subscribes before any node starts.
-    In lockstep each node starts once the recorder has matched the publishers of the one before: a
-    sample published before its reader matched is never delivered. After the stop,
-    ``pantograph_report`` writes the report of the bag.
-
-    Parameters
-    ----------
-    out_dir : path
-        Created if missing; ``out_dir/bag`` must not exist yet.
-    clock_mode : str
-    namespace : str, optional
-        The nodes' namespace (default ``/pantograph``).
-    params_file : path
-        The run's first parameter file (copied into the bag).
-    period_s : float, optional
-        The run's control period [s] (of all its files; default: that of ``params_file``).
+    ``out_dir`` is created if missing (``out_dir/bag`` must not exist); ``params_file``: the run's first
+    file (copied into the bag); ``period_s``: the control period [s] of all its files.
     """
 
-    #: Publishers the recorder must have matched before the next node starts, the last one's before
-    #: ``--duration`` counts (lockstep, three processes: nothing of the run is left out of the bag).
+    #: Publishers the recorder must have matched (lockstep) before the next node starts or ``--duration`` counts.
     READY_TOPICS = {"plant": ("joint_states", "end_effector", "/clock"),
                     "controller": ("force_command", "desired_end_effector", "actual_end_effector", "tracking_error"),
                     "trajectory": ("trajectory",)}

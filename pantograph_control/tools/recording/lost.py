@@ -21,10 +21,7 @@ _STAMP_FIRST_TYPES = {
 
 
 def header_stamp_ns(data: bytes | memoryview) -> int | None:
-    """``sec * 1e9 + nanosec`` of a CDR message whose first field is a Time, or None if it is not CDR.
-
-    The view's reader (:func:`~pantograph_sim.cdr.cdr_stamp_ns`), None instead of its ValueError.
-    """
+    """:func:`~pantograph_sim.cdr.cdr_stamp_ns` [ns] of a CDR message, or None if it is not CDR."""
     try:
         return cdr_stamp_ns(data)
     except ValueError:
@@ -33,12 +30,10 @@ def header_stamp_ns(data: bytes | memoryview) -> int | None:
 
 @dataclass
 class RecorderStats:
-    """What a recording holds: messages per topic, what was lost, and topics asked for but never seen.
+    """What a recording holds: messages per topic, topics never seen or skipped, samples lost.
 
-    ``lost_counts`` are samples of the control-rate topics missing between the
-    first and last stamp received (gaps in the header stamps against the control
-    period), counted by the rule of ``clock_mode`` (:meth:`_GapCounter.lost`);
-    empty when the period is unknown.
+    ``lost_counts``: control-rate samples missing between the first and last stamp, by the rule of
+    ``clock_mode`` (:meth:`_GapCounter.lost`); empty when the period is unknown.
     """
 
     path: str
@@ -53,33 +48,20 @@ class RecorderStats:
         """Total number of messages written."""
         return sum(self.message_counts.values())
 
-    @property
-    def lost_total(self) -> int:
-        """Total number of samples lost on the control-rate topics."""
-        return sum(self.lost_counts.values())
-
 
 def own_period_ns(step_ns: int, control_period_ns: int) -> int:
-    """A stream's own period [ns]: its smallest stamp step as a whole number (>= 1) of control periods.
-
-    A topic published every ``n``-th control period (the controller's
-    ``monitor_decimation``) is checked against ``n`` periods, not one.
-    """
+    """A stream's own period [ns]: its smallest stamp step as a whole number (>= 1) of control periods."""
     return max(1, round(step_ns / control_period_ns)) * control_period_ns
 
 
-#: A step between consecutive stamps longer than this many of the stream's own
-#: periods is a gap (real time: a jittered step is not one).
+#: A step longer than this many of the stream's own periods is a gap (real time: jitter is not one).
 GAP_SPACING = 1.5
 
 
 def missing_in_steps(steps_ns, own_ns: int):
-    """Samples missing in each step between consecutive stamps [ns]: the real-time spacing rule.
+    """Samples missing in each step [ns] between stamps: the real-time spacing rule (report and recorder).
 
-    A step longer than ``GAP_SPACING * own_ns`` is a gap of ``round(step / own_ns) - 1``
-    (at least 1) missing samples, a shorter one holds none. The one implementation of
-    the rule: the report (:func:`spacing_gaps`) and the recorder (:class:`_GapCounter`)
-    both count with it. Returns an int64 array shaped like ``steps_ns``.
+    A step longer than ``GAP_SPACING * own_ns`` misses ``round(step / own_ns) - 1`` (at least 1) samples.
     """
     import numpy as np
 
@@ -91,11 +73,8 @@ def missing_in_steps(steps_ns, own_ns: int):
 def spacing_gaps(stamps, own_ns: int) -> tuple[list, int]:
     """Gaps of a real-time stream from the spacing of its sorted, distinct ``stamps`` [ns].
 
-    The gaps are the steps :func:`missing_in_steps` finds samples missing in; the
-    stamps need not lie on a fixed grid (in real time the controller skips states,
-    so a decimated topic's grid shifts). Returns ``[(first_ns, last_ns)]`` of each
-    gap's missing instants (estimated as one own period after the stamp before it
-    and before the stamp after it) and the number of samples missing in all.
+    Returns ``[(first_ns, last_ns)]`` of each gap's missing instants (one own period inside its
+    bounding stamps) and the number of samples missing in all (:func:`missing_in_steps`).
     """
     import numpy as np
 
@@ -107,23 +86,19 @@ def spacing_gaps(stamps, own_ns: int) -> tuple[list, int]:
 
 
 def _step_class(step_ns: int, period_ns: int) -> int:
-    """The half control period a step [ns] falls in, ``2 k`` if it is exactly ``k`` half periods.
+    """The half control period a step [ns] falls in, ``2 k`` if exactly ``k`` half periods.
 
-    Every decision of the spacing rule on an own period of whole control periods
-    (the own period itself, ``step > 1.5 own``, ``round(step / own)``) changes only at
-    a whole number of half control periods, so all steps of one class count alike.
+    The spacing rule's decisions change only at whole half periods: all steps of one class count alike.
     """
     half, rest = divmod(2 * step_ns, period_ns)
     return 2 * half + (1 if rest else 0)
 
 
 def run_clock_mode(noted: str | None, plant_clock_mode: str | None, message_counts: dict) -> str:
-    """``lockstep`` or ``realtime``, which decides how lost samples are counted.
+    """``lockstep`` or ``realtime`` (how lost samples are counted; recorder and report).
 
-    The clock mode noted for the recording (``custom_data`` ``pantograph.clock_mode``),
-    else the plant's recorded ``clock_mode`` parameter, else ``lockstep`` if a clock
-    topic (``/clock``, or ``clock`` in an instance's namespace) has messages. The
-    recorder and the report decide with this one rule.
+    The mode noted for the recording, else the plant's recorded ``clock_mode``, else ``lockstep`` if a
+    clock topic (``/clock``, or ``clock`` in a namespace) has messages.
     """
     for mode in (noted, plant_clock_mode):
         if mode in ("lockstep", "realtime"):
@@ -135,21 +110,10 @@ def run_clock_mode(noted: str | None, plant_clock_mode: str | None, message_coun
 class _GapCounter:
     """Samples missing from a stream between its first and newest stamp, as the report counts them.
 
-    A stamp at or before the newest one seen (a re-sent state) is not a new
-    sample. The stream's own period is its smallest step between new stamps, as
-    a whole number of control periods (:func:`own_period_ns`). Two counts:
-
-    * :attr:`grid_lost` (lockstep, every instant is published): the own period's
-      grid from the first to the newest stamp minus the samples received;
-    * :attr:`spacing_lost` (real time, skipped states shift a decimated topic off
-      any grid): :func:`missing_in_steps` summed over the steps. The own period is
-      learned, and a smaller step seen later shrinks it, so the steps are kept (one
-      of each half-period class, :func:`_step_class`, with how many there were) and
-      counted when asked, on the smallest step seen by then: a step judged on a
-      too-large period is judged again, never left miscounted.
-
-    Memory: O(1) for the grid, one entry per step class seen for the spacing
-    (a handful for a jittered stream).
+    A stamp at or before the newest is a re-sent state, not a sample. :attr:`grid_lost` (lockstep)
+    counts the own period's grid points never received; :attr:`spacing_lost` (real time) applies
+    :func:`missing_in_steps` to one kept step per :func:`_step_class` (with its count), judged on the
+    smallest step seen when asked (docs/reproducing.md, "Lost samples in real time").
     """
 
     def __init__(self, period_ns: int):
@@ -190,7 +154,7 @@ class _GapCounter:
         return int(sum(int(m) * n for m, n in zip(missing_in_steps(steps, own), counts)))
 
     def lost(self, clock_mode: str) -> int:
-        """The count of ``clock_mode`` (:func:`run_clock_mode`): the grid's in lockstep, else the spacing's."""
+        """:attr:`grid_lost` in lockstep, else :attr:`spacing_lost`."""
         return self.grid_lost if clock_mode == "lockstep" else self.spacing_lost
 
 

@@ -40,12 +40,8 @@ class _ParameterLog:
 
 
 class _ParameterReader:
-    """Reads nodes' parameters through their services from a node and executor of its own.
-
-    Its own node, spun only by the calling thread, so the answers never depend on
-    the recording's executor; each node is asked ``attempts`` times, each waiting
-    up to ``timeout_s`` [s] for the services and then for each answer.
-    """
+    """Reads nodes' parameters through their services, from a node and executor of its own (spun by the caller);
+    each node is asked ``attempts`` times, each waiting up to ``timeout_s`` [s] for the services and answers."""
 
     def __init__(self, context, timeout_s: float, attempts: int, stop: threading.Event | None = None):
         self.context, self.timeout_s, self.attempts, self.stop = context, timeout_s, attempts, stop
@@ -67,11 +63,7 @@ class _ParameterReader:
         self.executor.shutdown(timeout_sec=0.5)
 
     def read(self, names: Sequence[str]) -> tuple[dict, dict]:
-        """``({node: {name: value}}, {node: reason})`` of the nodes ``names`` (full names).
-
-        All nodes are asked at once, so a node that never answers costs its
-        timeout once, not once per node.
-        """
+        """``({node: {name: value}}, {node: reason})`` of the nodes ``names`` (full names), all asked at once."""
         from rcl_interfaces.srv import GetParameters, ListParameters
         from rclpy.parameter import parameter_value_to_python
 

@@ -25,36 +25,31 @@ from pantograph_control.tools.recording.writer import WriterThread, _message_cla
 
 
 class BagRecorder:
-    """Record topics to a rosbag2 (MCAP or sqlite3) from its own rclpy context and threads.
+    """Record topics to a rosbag2 (MCAP or sqlite3) from its own rclpy context and threads (docs/reproducing.md).
 
     Parameters
     ----------
     bag_path : str or Path
         Bag directory to create (must not exist).
     topics : sequence of str, optional
-        Topics to record, relative to ``namespace`` unless absolute (default :data:`ARCHITECTURE_TOPICS`);
-        ``all_topics``: every other topic discovered too.
+        Relative to ``namespace`` unless absolute (default :data:`ARCHITECTURE_TOPICS`); ``all_topics``:
+        every other discovered topic too.
     params_file : str or Path, optional
-        Parameter file of the run, copied to ``params.yaml``; its control rate gives ``period_s``.
+        Copied to ``params.yaml``; its control rate gives ``period_s``.
     storage, stamp : str
-        ``"mcap"`` or ``"sqlite3"``; the bag time ``"receive"`` or ``"header"`` (module docs).
+        ``"mcap"`` or ``"sqlite3"``; bag time ``"receive"`` or ``"header"``.
     discovery_period_s : float
-        How often the graph is polled for new topics, publishers and nodes [s].
+        Graph polling period [s].
     depth : int
         History depth of the best-effort subscriptions (reliable ones keep all).
     known_topics : mapping, optional
-        ``{topic: (type_name, QoSProfile)}`` subscribed at :meth:`start`, before any publisher exists,
-        so that a lockstep run's first messages are matched; the QoS must suit the publishers'.
+        ``{topic: (type_name, QoSProfile)}`` subscribed at :meth:`start`, before any publisher exists.
     custom_data : mapping, optional
-        Extra ``custom_data`` of ``metadata.yaml``; its ``pantograph.clock_mode`` also chooses how lost
-        samples are counted (:meth:`clock_mode`).
+        Extra ``custom_data`` of ``metadata.yaml``; ``pantograph.clock_mode`` also sets :meth:`clock_mode`.
     period_s : float, optional
         Control period [s] of :data:`CONTROL_RATE_TOPICS`, to count lost samples.
     parameter_timeout_s, parameter_attempts : float, int
         Each node's parameter services are asked up to ``parameter_attempts`` times [s each].
-
-    Its rclpy context is private (it runs beside other nodes of the process); the spin thread only
-    queues messages, the writer thread writes them, :meth:`stop` drains and joins both.
     """
 
     def __init__(
@@ -164,10 +159,9 @@ class BagRecorder:
                 self._error = exc
 
     def _drain(self, empty_spins: int = 5, max_s: float = 2.0) -> None:
-        """Take what the middleware already holds for the recorder before its subscriptions go.
+        """Take the messages the middleware already delivered (reliable ones wait in the reader's queue).
 
-        A reliable publisher counts a message delivered once the reader's queue has it: several can wait
-        there at the stop. Empty after ``empty_spins`` spins in a row took nothing; at most ``max_s`` [s].
+        Done after ``empty_spins`` spins in a row took nothing; at most ``max_s`` [s].
         """
         if self._executor is None or self._error is not None or self._thread is None or self._thread.is_alive():
             return
@@ -198,14 +192,13 @@ class BagRecorder:
         return run_clock_mode(self.custom_data.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)
 
     def lost_counts(self) -> dict[str, int]:
-        """Samples lost so far per control-rate topic (gaps in the header stamps, by :meth:`clock_mode`'s rule);
-        :meth:`stop`'s count is final."""
+        """Samples lost so far per control-rate topic (by :meth:`clock_mode`'s rule); final at :meth:`stop`."""
         mode = self.clock_mode()
         with self._lock:
             return {topic: gaps.lost(mode) for topic, gaps in self._gaps.items()}
 
     def matched_publishers(self, topic: str) -> int:
-        """Publishers matched with our subscription of ``topic`` (absolute name): they deliver from then on."""
+        """Publishers matched with our subscription of ``topic`` (absolute name)."""
         with self._lock:
             return self._matched.get(topic, 0)
 
@@ -214,8 +207,7 @@ class BagRecorder:
         return _poll(lambda: all(name in self._parameters.at_start for name in nodes), timeout_s)
 
     def snapshot_parameters(self, timeout_s: float | None = None) -> dict:
-        """Ask every node in the graph for its parameters now (the ``at_end`` record), while they still run;
-        ``{node: {name: value}}`` of the nodes that answered."""
+        """Ask every node for its parameters now (``at_end``); ``{node: {name: value}}`` of those that answered."""
         if self._node is None or self._stop.is_set():
             return dict(self._parameters.at_end)
         self._parameters.at_end_taken = True
@@ -237,10 +229,7 @@ class BagRecorder:
         if self._closed:
             return self.stats
         self._closed = True
-        try:
-            atexit.unregister(self.stop)
-        except Exception:
-            pass
+        atexit.unregister(self.stop)
         if not self._parameters.at_end_taken:
             try:
                 self.snapshot_parameters()
@@ -296,14 +285,10 @@ class BagRecorder:
         if self._stop.is_set():
             return
         for topic, types in self._node.get_topic_names_and_types():
-            if topic in self._subscriptions or topic in self._skipped:
-                continue
-            if topic not in self.topics and not self.all_topics:
-                continue
-            # Every node's log and parameter-event streams: noise in a run's bag unless asked for.
-            if topic in ("/rosout", "/parameter_events") and topic not in self.topics:
-                continue
-            self._subscribe(topic, types)
+            # Not /rosout and /parameter_events of every node (noise in a run's bag) unless asked for.
+            wanted = topic in self.topics or (self.all_topics and topic not in ("/rosout", "/parameter_events"))
+            if wanted and topic not in self._subscriptions and topic not in self._skipped:
+                self._subscribe(topic, types)
 
     def _subscribe(self, topic: str, types: list[str], qos=None) -> None:
         if len(types) != 1:
@@ -361,12 +346,8 @@ class BagRecorder:
     # ------------------------------------------------------------ parameters
     def _graph_nodes(self) -> list[str]:
         """Full names of the nodes in the graph, except the recorder's own."""
-        names = []
-        for name, namespace in self._node.get_node_names_and_namespaces():
-            if name.startswith("pantograph_recorder"):
-                continue
-            names.append(f"{namespace.rstrip('/')}/{name}")
-        return names
+        return [f"{namespace.rstrip('/')}/{name}" for name, namespace in self._node.get_node_names_and_namespaces()
+                if not name.startswith("pantograph_recorder")]
 
     def _watch_parameters(self) -> None:
         """Record each node's parameters when it appears (``at_start``), until stopped."""
@@ -411,8 +392,8 @@ def _poll(done, timeout_s: float) -> bool:
 
 
 def _make_executor(context):
-    """rclpy's C++ EventsExecutor when available (less overhead per message), else the
-    SingleThreadedExecutor (forced by ``$PANTOGRAPH_RECORDER_EXECUTOR=single``)."""
+    """rclpy's EventsExecutor if available, else (or if ``$PANTOGRAPH_RECORDER_EXECUTOR=single``) the
+    SingleThreadedExecutor."""
     from rclpy.executors import SingleThreadedExecutor
 
     if os.environ.get("PANTOGRAPH_RECORDER_EXECUTOR", "events") != "single":

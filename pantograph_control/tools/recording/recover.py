@@ -9,12 +9,8 @@ from pantograph_control.tools.recording.writer import bag_writer
 
 
 def recover_bag(broken, output) -> int:
-    """Rewrite the readable part of an unclosed MCAP bag into a new, complete bag.
-
-    The MCAP file of a recorder killed with SIGKILL has no summary and its
-    directory no ``metadata.yaml``; its complete chunks are still readable in
-    streaming mode. Returns the number of messages recovered.
-    """
+    """Rewrite the complete chunks of an unclosed MCAP bag (no summary, no ``metadata.yaml``: a recorder
+    killed with SIGKILL) into a new bag, read in streaming mode; the number of messages recovered."""
     from mcap.exceptions import McapError
     from mcap.reader import NonSeekingReader
     from rosbags.typesys import Stores, get_typestore
@@ -37,9 +33,7 @@ def recover_bag(broken, output) -> int:
                             kwargs = {"typestore": typestore}
                             if schema is not None and schema.name not in typestore.fielddefs:
                                 kwargs = {"msgdef": schema.data.decode(), "rihs01": "unknown"}
-                            connections[channel.topic] = writer.add_connection(
-                                channel.topic, schema.name, **kwargs
-                            )
+                            connections[channel.topic] = writer.add_connection(channel.topic, schema.name, **kwargs)
                         writer.write(connections[channel.topic], message.log_time, message.data)
                         count += 1
                 except (McapError, EOFError, struct.error, ValueError):

@@ -6,39 +6,19 @@ from typing import Iterable
 
 
 #: Every topic of docs/architecture.md, relative to the namespace (absolute ones start with '/').
-ARCHITECTURE_TOPICS = (
-    "joint_states",
-    "end_effector",
-    "force_command",
-    "trajectory",
-    "desired_end_effector",
-    "actual_end_effector",
-    "tracking_error",
-    "markers",
-    "/diagnostics",
-    "/clock",
-)
+ARCHITECTURE_TOPICS = ("joint_states", "end_effector", "force_command", "trajectory", "desired_end_effector",
+                       "actual_end_effector", "tracking_error", "markers", "/diagnostics", "/clock")
 
 
 #: Topics published once per control period; their header-stamp gaps are counted as lost samples.
-CONTROL_RATE_TOPICS = (
-    "joint_states",
-    "end_effector",
-    "force_command",
-    "desired_end_effector",
-    "actual_end_effector",
-    "tracking_error",
-    "/clock",
-)
+CONTROL_RATE_TOPICS = ("joint_states", "end_effector", "force_command", "desired_end_effector",
+                       "actual_end_effector", "tracking_error", "/clock")
 
 
 def instance_topics(namespace: str, known: dict | None = None,
                     topics: Iterable[str] = ARCHITECTURE_TOPICS) -> tuple[list[str], dict | None]:
-    """``topics`` (default: the architecture's) and ``known`` subscriptions of the instance in ``namespace``.
-
-    As the launchers remap them: in the default ``/pantograph`` the clock and the diagnostics
-    are the global ``/clock`` and ``/diagnostics``; an instance in another namespace has them inside it.
-    """
+    """``topics`` and ``known`` subscriptions of the instance in ``namespace``, as the launchers remap them:
+    :data:`~pantograph_control.tools.launcher.GLOBAL_TOPICS` are global in ``/pantograph``, else inside it."""
     if namespace.strip("/") == "pantograph":
         return list(topics), known
     from pantograph_control.tools.launcher import GLOBAL_TOPICS  # the topics the launchers move into a namespace
@@ -59,11 +39,8 @@ def resolve_topics(topics: Iterable[str], namespace: str = "/pantograph") -> lis
 
 
 def reader_qos(offered: list, depth: int):
-    """The recorder's request for publishers offering ``offered`` (rosbag2's adaptation, module docs).
-
-    Reliable, keep all (nothing dropped before the callback) if every publisher offers reliable, else
-    best effort, depth ``depth``; transient local if every publisher offers it.
-    """
+    """The recorder's request for publishers offering ``offered`` (rosbag2's adaptation): reliable and keep all
+    if all offer reliable, else best effort of ``depth``; transient local if all offer it."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
@@ -77,11 +54,8 @@ def reader_qos(offered: list, depth: int):
 
 
 def architecture_subscriptions(clock_mode: str) -> dict[str, tuple]:
-    """``{topic: (type, QoS)}`` of every topic of docs/architecture.md in ``clock_mode``.
-
-    The QoS are the nodes' own (:mod:`pantograph_control.nodes.qos`), so the
-    subscriptions match before the first message is published.
-    """
+    """``{topic: (type, QoS)}`` of every topic of docs/architecture.md in ``clock_mode``, with the nodes' own
+    QoS (:mod:`pantograph_control.nodes.qos`), so the subscriptions match before the first message."""
     from pantograph_control.nodes.qos import topic_qos
 
     qos = topic_qos(clock_mode)

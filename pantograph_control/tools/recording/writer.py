@@ -50,13 +50,8 @@ def _to_rosbags_qos(profile):
 
 
 def bag_writer(path, storage: str = "mcap"):
-    """A rosbags ``Writer`` (rosbag2 version 9) whose metadata names the ROS distro as rosbag2 does.
-
-    rosbags writes ``ros_distro: rosbags``; rosbag2 writes the distro of the
-    message definitions. The returned writer writes :data:`ROS_DISTRO` in
-    ``metadata.yaml``, in the metadata stored inside the bag and (sqlite3) in
-    the ``schema`` table.
-    """
+    """A rosbags ``Writer`` (rosbag2 version 9) that writes :data:`ROS_DISTRO` where rosbags writes ``rosbags``
+    (``metadata.yaml``, the metadata inside the bag, the sqlite3 ``schema`` table), as rosbag2 does."""
     from rosbags.rosbag2 import StoragePlugin
 
     if storage not in ("mcap", "sqlite3"):
@@ -75,8 +70,6 @@ def _bag_writer_class():
     from rosbags.rosbag2 import Writer
 
     class _BagWriter(Writer):
-        """rosbags' Writer that records :data:`ROS_DISTRO` instead of ``rosbags``."""
-
         def close(self) -> None:
             storage = self.storage
             close_storage = storage.close
@@ -95,11 +88,9 @@ def _bag_writer_class():
 
 
 class WriterThread:
-    """The thread that owns a bag writer from open to close (sqlite3 objects must stay in the thread that
-    made them): it applies the queued connections and messages in order, then closes the bag.
-
-    ``custom`` is written into ``custom_data`` at the open; ``error`` holds what failed, if anything.
-    """
+    """The thread that owns a bag writer from open to close (sqlite3 objects must stay in their thread),
+    applying the queued connections and messages in order; ``custom``: ``custom_data`` at the open,
+    ``error``: what failed, if anything."""
 
     def __init__(self, path, storage: str, typestore, custom: dict):
         self.error: BaseException | None = None

@@ -12,14 +12,8 @@ from pantograph_control.tools.report.series import ReportError, RunSeries
 
 
 def animate_run(run: RunSeries, path, *, max_frames: int = 40) -> Path:
-    """A GIF of the mechanism moving along the recorded slider positions (matplotlib's PillowWriter).
-
-    Each frame draws the links A-C-D, B-C, D-F-E, B-F and the sliders from
-    :meth:`PantographKinematics.points` of the recorded ``joint_states``, and the
-    desired and actual end-effector paths up to that instant. Frames are
-    decimated to at most ``max_frames`` so rendering stays cheap (about 0.2 s a
-    frame on a loaded 2-core machine); the GIF plays at about the run's own speed.
-    """
+    """A GIF of the mechanism's links (:meth:`PantographKinematics.points` of the recorded ``joint_states``)
+    and the desired and actual end-effector paths; at most ``max_frames`` frames, at about the run's speed."""
     from matplotlib.animation import PillowWriter
 
     plt = _pyplot()

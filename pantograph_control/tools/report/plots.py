@@ -50,26 +50,23 @@ def plot_runs(runs: Sequence[RunSeries], out_dir, *, title: str = "") -> dict[st
     # End-effector path: 3D and the yz / xy projections (the paper draws pick-and-place in yz).
     fig = plt.figure(figsize=(15, 4.8))
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
-    ax_yz = fig.add_subplot(1, 3, 2)
-    ax_xy = fig.add_subplot(1, 3, 3)
-    reference = runs[0]
-    _, desired = _broken(reference.t_s, reference.ee_desired_m, reference.period_s)
-    ax3.plot(*desired.T, "k--", lw=1.2, label="desired")
-    ax_yz.plot(desired[:, 2], desired[:, 1], "k--", lw=1.2, label="desired")
-    ax_xy.plot(desired[:, 0], desired[:, 1], "k--", lw=1.2, label="desired")
+    planes = ((fig.add_subplot(1, 3, 2), 2, 1, "yz"), (fig.add_subplot(1, 3, 3), 0, 1, "xy"))
+    curves = [(runs[0], runs[0].ee_desired_m, dict(color="k", ls="--", lw=1.2, label="desired"))]
     for run in runs:
-        _, actual = _broken(run.t_s, run.ee_actual_m, run.period_s)
-        label = run.label + (f" ({len(run.gaps_s)} gaps)" if run.gaps_s else "")
-        ax3.plot(*actual.T, lw=0.9, label=label)
-        ax_yz.plot(actual[:, 2], actual[:, 1], lw=0.9, label=label)
-        ax_xy.plot(actual[:, 0], actual[:, 1], lw=0.9, label=label)
+        gaps = f" ({len(run.gaps_s)} gaps)" if run.gaps_s else ""
+        curves.append((run, run.ee_actual_m, dict(lw=0.9, label=run.label + gaps)))
+    for run, values, style in curves:
+        _, xyz = _broken(run.t_s, values, run.period_s)
+        ax3.plot(*xyz.T, **style)
+        for ax, h, v, _ in planes:
+            ax.plot(xyz[:, h], xyz[:, v], **style)
     ax3.set_xlabel("x [m]"), ax3.set_ylabel("y [m]"), ax3.set_zlabel("z [m]")
     ax3.set_title("end-effector path")
-    for ax, (h, v), name in ((ax_yz, ("z", "y"), "yz"), (ax_xy, ("x", "y"), "xy")):
-        ax.set_xlabel(f"{h} [m]"), ax.set_ylabel(f"{v} [m]")
+    for ax, h, v, name in planes:
+        ax.set_xlabel(f"{AXES[h]} [m]"), ax.set_ylabel(f"{AXES[v]} [m]")
         ax.set_title(f"{name} projection"), ax.grid(True, alpha=0.3)
         ax.set_aspect("equal", adjustable="datalim")
-    ax_yz.legend(fontsize=8)
+    planes[0][0].legend(fontsize=8)
     fig.suptitle(f"Desired vs actual end-effector path{suffix}")
     fig.tight_layout()
     paths["ee_path"] = out / "ee_path.png"

@@ -12,24 +12,11 @@ from pantograph_control.core.kinematics import PantographKinematics
 
 
 #: Topics a bag must hold, relative to the namespace.
-REQUIRED_TOPICS = (
-    "joint_states",
-    "force_command",
-    "desired_end_effector",
-    "actual_end_effector",
-    "tracking_error",
-)
-
-
-#: Optional: the plant's simulated (true) end-effector. When a bag has it, the error is
-#: measured against it, as the in-process runs measure against the true state; otherwise
-#: against the controller's ``actual_end_effector`` (from the measured, possibly noisy, sliders).
+REQUIRED_TOPICS = ("joint_states", "force_command", "desired_end_effector", "actual_end_effector", "tracking_error")
+#: Optional: the plant's true end-effector; the error is measured against it when recorded (as in-process
+#: runs do), else against the controller's ``actual_end_effector`` (from the measured sliders).
 TRUE_END_EFFECTOR_TOPIC = "end_effector"
-
-
 AXES = "xyz"
-
-
 DEFAULT_TRANSIENT_S = 0.1
 
 
@@ -41,21 +28,10 @@ class ReportError(ValueError):
 class TopicCheck:
     """A control-rate topic's samples against the control period.
 
-    Attributes
-    ----------
-    topic : str
-        Absolute topic name.
-    messages : int
-        Messages in the bag (re-sent states included).
-    samples : int
-        Distinct stamps on the topic's own-period grid (lockstep) or in the span (real time).
-    expected : int
-        Periods from the run's first to its last checked stamp, both included
-        (real time: the samples plus those missing in the gaps).
-    gaps_s : list of (float, float)
-        ``(start, end)`` [s] of each stretch of missing samples (relative times).
-    off_grid : int
-        Stamps that are not a whole number of periods from the run's start (lockstep only).
+    ``messages`` in the bag (re-sent states included); ``samples``: distinct stamps on the own-period grid
+    (lockstep) or in the span (real time); ``expected``: grid points over the span (real time: samples
+    plus those missing in the gaps); ``gaps_s``: ``(start, end)`` [s] of each stretch of missing samples;
+    ``off_grid``: stamps off the grid (lockstep only).
     """
 
     topic: str
@@ -73,39 +49,25 @@ class TopicCheck:
 
 @dataclass
 class RunSeries:
-    """Time series of one run, in SI units, times relative to the run's first sample.
+    """Time series of one run, in SI units, times [s] relative to the run's first sample.
 
-    Every array is sampled at the stamps present on every topic it joins: a
-    sample missing on one topic is left out of all of them (never interpolated)
-    and shows as a gap in ``gaps_s``.
+    Every array is sampled at the stamps present on every topic it joins: a sample missing on one topic
+    is left out of all (never interpolated) and shows in ``gaps_s`` (``(start, end)`` [s]).
 
     Attributes
     ----------
-    label : str
-        Name of the run in plots and tables (controller, bag name).
-    t_s : ndarray, shape (N,)
-        Times of the samples [s].
+    t_s, force_t_s : ndarray, shape (N,)
+        Times of the samples and of the forces (the same) [s].
     ee_desired_m, ee_actual_m, ee_error_m : ndarray, shape (N, 3)
         Desired and actual end-effector position and ``E_des - E`` [m].
-    force_t_s : ndarray, shape (N,)
-        Times of the force samples [s] (``t_s``).
     force_N : ndarray, shape (N, 3)
-        Commanded actuator force [N].
-    geometry : Geometry
-        The run's link lengths (for the magnification and the animation).
-    force_limit_N : tuple of 3 floats
-        Actuator limits used for the saturation share [N].
+        Commanded actuator force [N]; ``force_limit_N`` its limits (the saturation share).
     joint_t_s, joint_q_m : ndarray
         Measured slider positions from ``joint_states`` (may be empty).
     period_s : float
-        Period [s] of the joined samples: the control period, or a multiple of it
-        when the monitoring topics are decimated (the force rate's step).
-    gaps_s : list of (float, float)
-        ``(start, end)`` [s] of every stretch with samples missing on some topic.
+        Period [s] of the joined samples (a multiple of the control period if decimated).
     checks : list of TopicCheck
-        Per-topic count and stamp check.
-    info : dict
-        Free-form facts about the run (bag path, message counts, parameters).
+        Per-topic count and stamp check; ``info``: free-form facts (bag, message counts, parameters).
     """
 
     label: str
@@ -136,12 +98,8 @@ class RunSeries:
 
 
 def series_metrics(run: RunSeries, transient_s: float = DEFAULT_TRANSIENT_S) -> RunMetrics:
-    """The core's :func:`~pantograph_control.core.closed_loop.compute_metrics` of a run.
-
-    The same definitions as the in-process runs: error against the true (or
-    measured) end-effector, force rate over the control period, the start
-    window ``transient_s`` [s] from the first sample.
-    """
+    """The core's :func:`~pantograph_control.core.closed_loop.compute_metrics` of a run (as in-process runs);
+    the start window is ``transient_s`` [s] from the first sample."""
     if len(run.t_s) == 0:
         raise ReportError(f"{run.label}: no samples to measure")
     if len(run.force_N) != len(run.t_s):
