@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pantograph_control.core.settings import ActuatorLimits, Geometry, Rates
+from pantograph_control.core.settings import ActuatorLimits, Geometry, Rates, load_settings
+from pantograph_control.tools.recording.lost import own_period_ns, run_clock_mode, spacing_gaps
 from pantograph_control.tools.report.series import (
     REQUIRED_TOPICS,
     TRUE_END_EFFECTOR_TOPIC,
@@ -25,60 +26,35 @@ def _stamp_ns(msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
-def _run_settings(bag: Path):
-    """The run's settings from the parameter file the recorder saved beside the bag (``params.yaml``), or None."""
-    from pantograph_control.core.settings import load_settings
-
-    params = bag / "params.yaml" if bag.is_dir() else None
-    if params is None or not params.is_file():
-        return None
+def _side_file(bag: Path, name: str, read):
+    """``read(bag / name)`` of a file the recorder saved in the bag, or None (another tool's bag lacks it)."""
     try:
-        return load_settings(params)
-    except Exception:  # a report without the parameters is still a report
+        return read(bag / name) if (bag / name).is_file() else None
+    except Exception:  # a report without it is still a report
         return None
 
 
-def _bag_metadata(bag: Path) -> dict:
-    """``custom_data`` of the bag's metadata.yaml and what the recorder saved about the nodes."""
+def _yaml(path: Path):
     import yaml
 
-    facts = {"custom_data": {}, "plant_parameters": {}}
-    if not bag.is_dir():
-        return facts
-    try:
-        meta = yaml.safe_load((bag / "metadata.yaml").read_text(encoding="utf-8"))
-        facts["custom_data"] = meta["rosbag2_bagfile_information"].get("custom_data") or {}
-    except Exception:  # a bag written by another tool may lack it
-        pass
-    try:
-        effective = yaml.safe_load((bag / "effective_parameters.yaml").read_text(encoding="utf-8")) or {}
-        nodes = effective.get("at_start", {}) | effective.get("at_end", {})
-        facts["plant_parameters"] = next((v for k, v in nodes.items() if k.endswith("plant_node")), {})
-    except Exception:
-        pass
-    return facts
+    return yaml.safe_load(path.read_text(encoding="utf-8"))
 
 
-def _clock_mode(facts: dict, counts: dict) -> str:
-    """``lockstep`` or ``realtime``: the recorder's note, else the plant's parameters, else a clock topic."""
-    from pantograph_control.tools.recording.lost import run_clock_mode
-
-    return run_clock_mode(facts["custom_data"].get("pantograph.clock_mode"),
-                          facts["plant_parameters"].get("clock_mode"), counts)
+def _plant_parameters(path: Path) -> dict:
+    """The plant's recorded parameters in ``effective_parameters.yaml``."""
+    effective = _yaml(path) or {}
+    nodes = effective.get("at_start", {}) | effective.get("at_end", {})
+    return next((v for k, v in nodes.items() if k.endswith("plant_node")), {})
 
 
 def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
                  clock_mode: str = "lockstep") -> tuple[list, int, int]:
-    """Check control-rate topics' stamps against their period over the run's common span.
+    """Check control-rate topics' stamps against their own period over the run's common span.
 
-    The span runs from the first stamp of any topic to the earliest last one. Each topic's own period is
-    its smallest step in whole control periods (:func:`.lost.own_period_ns`). In lockstep every instant is
-    published: a stamp off the topic's grid or a grid point without one is wrong. In real time skipped
-    states shift a decimated topic off any grid: its gaps are the long steps (:func:`.lost.spacing_gaps`).
-    Returns the :class:`TopicCheck` per topic and the span's first and last stamps [ns].
+    The span: the first stamp of any topic to the earliest last one. Lockstep: a stamp off the topic's
+    grid or a grid point without one is wrong; real time: the gaps are the long steps
+    (:func:`.lost.spacing_gaps`). Returns the :class:`TopicCheck` per topic and the span's ends [ns].
     """
-    from pantograph_control.tools.recording.lost import spacing_gaps
-
     start = min(int(s.min()) for s in stamps_by_topic.values())
     end = min(int(s.max()) for s in stamps_by_topic.values())
     checks = []
@@ -99,8 +75,6 @@ def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
 
 def _own_period(stamps: np.ndarray, period_ns: int) -> int:
     """A stream's own period [ns] from its smallest step (the control period if it has one stamp)."""
-    from pantograph_control.tools.recording.lost import own_period_ns
-
     steps = np.diff(stamps)
     return own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
 
@@ -126,8 +100,8 @@ def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
 
     wanted = {name: _resolve(namespace, name) for name in REQUIRED_TOPICS}
     try:
-        reader_cm = AnyReader([bag])
-        reader = reader_cm.__enter__()
+        reader = AnyReader([bag])
+        reader.open()
     except Exception as exc:
         raise ReportError(f"{bag}: not a readable rosbag2/rosbag1 bag: {exc}") from exc
     try:
@@ -155,7 +129,7 @@ def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
                 value = _by_name(msg.name, msg.position, "joint_states position")
             data[key].append((_stamp_ns(msg), log_ns, value))
     finally:
-        reader_cm.__exit__(None, None, None)
+        reader.close()
     return wanted, counts, data
 
 
@@ -189,8 +163,6 @@ def _refuse_gaps(bag: Path, faulty: list, period_ns: int, first_ns: int) -> None
 def _join(bag: Path, series: dict, wanted: dict, joined: tuple, counts: dict, rates: Rates, clock_mode: str,
           allow_gaps: bool | None) -> tuple[list, np.ndarray, list, float]:
     """``(checks, the stamps present on every joined topic, gaps [ns], own period [s])`` of header-stamped series."""
-    from pantograph_control.tools.recording.lost import spacing_gaps
-
     period_ns = int(round(rates.control_period_s * 1e9))
     checks, first_ns, last_ns = check_stamps({wanted[k]: series[k][0] for k in series}, counts, period_ns,
                                              clock_mode)
@@ -217,9 +189,8 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
              t0_ns: int | None = None, allow_gaps: bool | None = None) -> RunSeries:
     """Read one bag into a :class:`RunSeries`, its stamps checked against the control period.
 
-    ``t0_ns``: the time origin [ns] (default the run's first sample; 0 keeps a lockstep run's own time).
-    ``allow_gaps``: accept samples missing from the control-period grid (left out and flagged, never
-    interpolated); default: accepted in real time, refused in lockstep.
+    ``t0_ns``: the time origin [ns] (default the run's first sample); ``allow_gaps``: accept missing
+    samples (flagged, never interpolated; default: in real time only).
 
     Raises
     ------
@@ -232,11 +203,13 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
     wanted, counts, data = _read_messages(bag, namespace)
     use_header = any(stamp != 0 for stamp, _, _ in data["tracking_error"])
     series = {key: _by_stamp(rows, 0 if use_header else 1) for key, rows in data.items()}
-    settings = _run_settings(bag)
-    facts = _bag_metadata(bag)
+    settings = _side_file(bag, "params.yaml", load_settings)
+    custom = _side_file(bag, "metadata.yaml", lambda p: _yaml(p)["rosbag2_bagfile_information"].get("custom_data"))
+    custom = custom or {}
     geometry, limits, rates = (Geometry(), ActuatorLimits(), Rates()) if settings is None else (
         settings.geometry, settings.actuators, settings.rates)
-    clock_mode = _clock_mode(facts, counts)
+    plant = _side_file(bag, "effective_parameters.yaml", _plant_parameters) or {}
+    clock_mode = run_clock_mode(custom.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)
     error_against = "controller actual_end_effector (measured sliders)"
     actual_key = "actual_end_effector"
     if TRUE_END_EFFECTOR_TOPIC in series:
@@ -256,7 +229,7 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
     rel = lambda ns: (np.asarray(ns, dtype=np.int64) - t0) * 1e-9  # noqa: E731
     spans = lambda gaps: [(float(rel(a)), float(rel(b))) for a, b in gaps]  # noqa: E731
     t_q, q = series["joint_states"]
-    lost_by_recorder = facts["custom_data"].get("pantograph.lost_total")
+    lost_by_recorder = custom.get("pantograph.lost_total")
     return RunSeries(
         label=label or bag.name, t_s=rel(common), ee_desired_m=desired, ee_actual_m=actual,
         ee_error_m=desired - actual, force_t_s=rel(common), force_N=_at(series["force_command"], common),

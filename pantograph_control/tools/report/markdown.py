@@ -66,28 +66,23 @@ def write_report(runs: Sequence[RunSeries], out_dir, *, transient_s: float = DEF
     if animation:
         paths["animation"] = animate_run(runs[0], out / "animation.gif")
     rows = [(run.label, series_metrics(run, transient_s), run) for run in runs]
-    text = [f"# Pantograph tracking report{': ' + title if title else ''}", ""]
-    text.append(
+    sources = "; ".join(f"{run.label}: {run.info.get('bag', '-')} ({run.info.get('time_base', '-')}, "
+                        f"{run.info.get('clock_mode', '-')})" for run in runs)
+    counted = "; ".join(f"{run.label}: the recorder counted "
+                        + (f"{run.info['lost_by_recorder']} lost messages" if run.info.get("lost_by_recorder")
+                           is not None else "no losses (not counted by this recorder)") for run in runs)
+    text = [
+        f"# Pantograph tracking report{': ' + title if title else ''}", "",
         "End-effector error e = E_des - E; max and RMS of its Euclidean norm. "
         f"Transient: the first {transient_s:g} s after the first sample; steady: the rest. "
         "Chatter: RMS of df/dt per axis over the control period and the share of samples with any axis at its "
         "force limit (the core's compute_metrics, as the in-process runs). Samples missing on a topic are left "
-        "out, never interpolated, and counted under gaps."
-    )
-    text += ["", metrics_table(rows)]
-    text.append("Sources: " + "; ".join(
-        f"{run.label}: {run.info.get('bag', '-')} ({run.info.get('time_base', '-')}, "
-        f"{run.info.get('clock_mode', '-')})" for run in runs))
-    text += ["", "## Recording", ""]
-    text.append("Each control-rate topic's distinct stamps against the control period, over the run's span. "
-                + "; ".join(f"{run.label}: the recorder counted "
-                            + (f"{run.info['lost_by_recorder']} lost messages" if run.info.get("lost_by_recorder")
-                               is not None else "no losses (not counted by this recorder)")
-                            for run in runs) + ".")
-    text += ["", recording_table(runs)]
-    text += ["## Figures", ""]
-    for name, path in paths.items():
-        text.append(f"![{name}]({path.name})")
+        "out, never interpolated, and counted under gaps.",
+        "", metrics_table(rows), f"Sources: {sources}", "", "## Recording", "",
+        f"Each control-rate topic's distinct stamps against the control period, over the run's span. {counted}.",
+        "", recording_table(runs), "## Figures", "",
+        *(f"![{name}]({path.name})" for name, path in paths.items()),
+    ]
     report = out / "report.md"
     report.write_text("\n".join(text) + "\n", encoding="utf-8")
     return report
