@@ -10,12 +10,9 @@ Usage::
     ros2 launch pantograph_control pantograph.launch.py clock_mode:=lockstep view:=true
     ros2 launch pantograph_control pantograph.launch.py record:=out/run    # ros2 bag record into out/run/bag
 
-Every node gets the same ``params_file`` (default: the installed ``config/pantograph.yaml``);
-``clock_mode``, ``controller`` and ``trajectory`` override it only when given. In real time the
-layout's overlay (``config/realtime.yaml``, composed ``config/realtime_composed.yaml``: gains for its
-loop delay, docs/tuning.md) is layered after it unless ``realtime_gains:=false``. ``record:=DIR`` also
-starts ``ros2 bag record -s mcap`` into ``DIR/bag`` (``pantograph_report DIR/bag --out DIR/report``
-reports it). The rules are those of ``pantograph_launch`` (pantograph_control/tools/launcher.py).
+The rules are those of ``pantograph_launch`` (pantograph_control/tools/launcher.py): one ``params_file``
+for every node, overridden only by the arguments given, the layout's real-time overlay layered after it
+(docs/tuning.md). ``record:=DIR`` reports with ``pantograph_report DIR/bag --out DIR/report``.
 """
 
 from launch import LaunchDescription

@@ -145,11 +145,8 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
 
     node_lines = [line for process in processes for line in getattr(process, "lines", ()) if RUN_SUMMARY in line]
     lines = launch_summary(parse_summaries(node_lines, RUN_SUMMARY), what, elapsed_s, lockstep, bag, report)
-    reasons = []
-    for line in node_lines:
-        if "OVERLOADED" in line:
-            node = line.split(RUN_SUMMARY, 1)[0].strip().rstrip(":")
-            reasons.append(f"{node}: {line.split('last: ', 1)[-1].strip()}")
+    reasons = [f"{line.split(RUN_SUMMARY, 1)[0].strip().rstrip(':')}: {line.split('last: ', 1)[-1].strip()}"
+               for line in node_lines if "OVERLOADED" in line]
     code = max((abs(c) for c in codes.values()), default=0)
     degraded = [name for name, c in codes.items() if c == DEGRADED_EXIT_CODE]
     if degraded:
@@ -367,7 +364,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             except FileExistsError as exc:
                 print(f"pantograph_launch: {exc}", file=sys.stderr)
                 return 2
-            recording.start()
+            recording.recorder.start()
             print(f"pantograph_launch: recording into {recording.bag}", flush=True)
         _start(commands, args, recording, processes)
         started = time.monotonic()

@@ -37,11 +37,6 @@ class RunRecording:
         self.recorder = BagRecorder(self.bag, topics, namespace=self.namespace, params_file=params_file,
                                     known_topics=known, custom_data={"pantograph.clock_mode": clock_mode},
                                     period_s=period_s)
-        self.stats = None
-
-    def start(self) -> None:
-        """Start recording (before the first node)."""
-        self.recorder.start()
 
     def wait_ready(self, name: str, process, timeout_s: float = 30.0) -> None:
         """Lockstep: wait until the recorder has matched the publishers of node ``name`` (or it exited)."""
@@ -62,8 +57,7 @@ class RunRecording:
 
     def close(self) -> tuple[str, str]:
         """Close the bag and write the report; ``(bag line, report line)`` of the summary."""
-        self.stats = self.recorder.stop()
-        bag = f"{self.bag} ({self.stats.total} messages)"
+        bag = f"{self.bag} ({self.recorder.stop().total} messages)"
         from pantograph_control.tools.report.cli import main as report_main
 
         try:
