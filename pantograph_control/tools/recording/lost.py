@@ -9,15 +9,9 @@ from pantograph_sim.cdr import cdr_stamp_ns
 
 
 # Message types whose first field is a builtin_interfaces/Time (a std_msgs/Header starts with one).
-_STAMP_FIRST_TYPES = {
-    "sensor_msgs/msg/JointState",
-    "geometry_msgs/msg/PointStamped",
-    "geometry_msgs/msg/Vector3Stamped",
-    "trajectory_msgs/msg/JointTrajectory",
-    "diagnostic_msgs/msg/DiagnosticArray",
-    "rosgraph_msgs/msg/Clock",
-    "std_msgs/msg/Header",
-}
+_STAMP_FIRST_TYPES = {"sensor_msgs/msg/JointState", "geometry_msgs/msg/PointStamped", "geometry_msgs/msg/Vector3Stamped",
+                      "trajectory_msgs/msg/JointTrajectory", "diagnostic_msgs/msg/DiagnosticArray",
+                      "rosgraph_msgs/msg/Clock", "std_msgs/msg/Header"}
 
 
 def header_stamp_ns(data: bytes | memoryview) -> int | None:

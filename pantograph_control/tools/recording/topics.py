@@ -30,12 +30,7 @@ def instance_topics(namespace: str, known: dict | None = None,
 def resolve_topics(topics: Iterable[str], namespace: str = "/pantograph") -> list[str]:
     """Absolute topic names: relative names are put under ``namespace``."""
     namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    resolved = []
-    for topic in topics:
-        name = topic if topic.startswith("/") else f"{namespace}/{topic}"
-        if name not in resolved:
-            resolved.append(name)
-    return resolved
+    return list(dict.fromkeys(topic if topic.startswith("/") else f"{namespace}/{topic}" for topic in topics))
 
 
 def reader_qos(offered: list, depth: int):
