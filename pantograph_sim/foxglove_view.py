@@ -10,7 +10,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from pantograph_control.core.schema import ConfigError, check_fields, mapping_to_dataclass, param
+from pantograph_control.core.schema import ConfigError, Section, param
 from pantograph_sim.live_view import PART_STYLES, MechanismFrame
 
 __all__ = ["ViewSettings", "SceneBuilder", "TakePacer", "error_sample", "force_sample", "payload_sample",
@@ -25,8 +25,10 @@ PAYLOAD_RGBA = (0.55, 0.35, 0.2, 0.9)
 
 
 @dataclass(frozen=True)
-class ViewSettings:
+class ViewSettings(Section):
     """The ``view:`` section of ``config/pantograph.yaml``: the Foxglove live view (``pantograph_view``)."""
+
+    key = "view"
 
     host: str = param(
         "127.0.0.1",
@@ -49,15 +51,10 @@ class ViewSettings:
                     "as failed.")
 
     def __post_init__(self):
-        check_fields(self, "view")
+        super().__post_init__()
         if self.series_hz < self.rate_hz:
             raise ConfigError(f"view.series_hz = {self.series_hz} Hz must be >= view.rate_hz = {self.rate_hz} Hz: "
                               "the scene is drawn from the sampled states")
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "ViewSettings":
-        """Validate the ``view:`` mapping (unknown keys are an error; missing ones take the defaults)."""
-        return mapping_to_dataclass(cls, mapping, "view")
 
 
 class TakePacer:

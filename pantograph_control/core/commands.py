@@ -17,7 +17,7 @@ import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.motion_plan import minimum_jerk_duration, quintic_coefficients, segments_through
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.schema import Section, param
 from pantograph_control.core.trajectories.base import WORKSPACE_CHECK_STEP_S
 from pantograph_control.core.trajectories.commanded import CommandedTrajectory
 
@@ -44,8 +44,10 @@ COMMAND_KINDS = ("goal", "joint_trajectory", "cartesian_trajectory", "stop")
 
 
 @dataclass(frozen=True)
-class MotionSettings:
+class MotionSettings(Section):
     """The ``motion:`` section: limits of commanded motions (end-effector space)."""
+
+    key = "motion"
 
     max_speed_m_s: float = param(
         0.5, unit="m/s", gt=0.0, le=10.0,
@@ -76,9 +78,6 @@ class MotionSettings:
         description="follow_joint_trajectory goals: default time after the last point within which the goal "
                     "tolerance must be met (JTC constraints.goal_time); 0: wait without limit.",
     )
-
-    def __post_init__(self):
-        check_fields(self, "motion")
 
 
 class CommandRefused(ValueError):

@@ -32,11 +32,7 @@ ESTIMATOR_TYPES = ("measured", "difference", "kalman", "kalman_disturbance")
 
 @dataclass(frozen=True)
 class EstimatorSettings(Section):
-    """The ``estimator:`` YAML section (symbols of the module docstring; units in each ``param``).
-
-    ``cold_start_disturbance_std_m_s2`` defaults to 1.5 m/s^2: the weight of the 4 kg payload,
-    4 kg x 46.6 N/kg, on a 125 kg slider mass (y at home).
-    """
+    """The ``estimator:`` YAML section (symbols of the module docstring; units in each ``param``)."""
 
     key = "estimator"
 

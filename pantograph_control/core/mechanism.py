@@ -30,9 +30,7 @@ def _body_size(default: tuple, what: str):
 class MechanismSettings(Section):
     """Masses [kg] and box dimensions [m] of every body of the real plant (``mechanism:``).
 
-    Box sizes are ``(x, y, z)`` in the body's own frame: the sliders' frames are the world axes;
-    a bar's local x runs along it, y is the in-plane thickness, z the one along the plane normal.
-    The bars A-C-D and D-F-E include the rods of the orientation parallelograms.
+    Boxes are ``(x, y, z)`` in the body's frame (sliders: world axes; bars: x along, y in-plane, z normal).
     """
 
     key = "mechanism"  # every body of a PyBullet multibody needs a positive mass: the bounds say > 0
@@ -130,11 +128,7 @@ def body_inertias(mechanism: MechanismSettings, geometry: Geometry) -> dict[str,
 
 @dataclass(frozen=True)
 class PlantSettings(Section):
-    """Solver and measurement settings of the PyBullet plant (``plant:``; why each value: docs/real_plant.md).
-
-    ``noise_seed`` re-seeds the noise at every :meth:`Plant.reset`; ``brake_force_N`` is the largest
-    force of :meth:`Plant.engage_brake` per slider.
-    """
+    """Solver and measurement settings of the PyBullet plant (``plant:``; why each value: docs/real_plant.md)."""
 
     key = "plant"
 

@@ -26,13 +26,7 @@ __all__ = ["PayloadEstimationSettings", "PayloadEstimate", "PayloadEstimator", "
 
 @dataclass(frozen=True)
 class PayloadEstimationSettings(Section):
-    """The ``controller.payload_estimation`` section (off by default: nothing changes).
-
-    Each field is the parameter ``controller.payload_estimation.<field>`` of the controller
-    node; its unit, bounds and meaning are declared once, in its :func:`param` (the
-    generated tables of docs/ros_interface.md). The symbols (``lambda``, ``sigma_r``,
-    ``q_m``, ``q_dM``, ``dM``) are the module docstring's.
-    """
+    """The ``controller.payload_estimation`` section (off by default; symbols of the module docstring)."""
 
     key = "controller.payload_estimation"
 

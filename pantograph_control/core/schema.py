@@ -37,10 +37,7 @@ _KINDS = {bool: "bool", int: "int", float: "float", str: "str"}
 
 
 class ConfigError(ValueError):
-    """A configuration value is missing, malformed or out of range.
-
-    The message names the offending key, what was found and what was expected.
-    """
+    """A configuration value is missing, malformed or out of range (the message names key, value, expected)."""
 
 
 def require_finite(name: str, value: Any) -> float:
@@ -66,11 +63,7 @@ def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> floa
 
 
 def finite_vector3(value: Any, name: str) -> np.ndarray:
-    """Return ``value`` as a float array of shape (3,), or raise ValueError unless it is 3 finite numbers.
-
-    For run-time inputs (states, forces) in the hot paths; configuration values are checked by
-    the schema, which raises :class:`ConfigError` naming the key.
-    """
+    """Return ``value`` as a float array of shape (3,), or raise ValueError (run-time inputs, not config)."""
     array = np.asarray(value, dtype=float)
     if array.shape != (3,) or not np.isfinite(array).all():
         raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
@@ -78,11 +71,9 @@ def finite_vector3(value: Any, name: str) -> np.ndarray:
 
 
 def finite_floats3(value: Any, name: str) -> tuple[float, float, float]:
-    """Return ``value`` as three Python floats, or raise ValueError unless it is 3 finite numbers.
+    """:func:`finite_vector3` as three Python floats, for the scalar hot paths (the controllers' tick).
 
-    :func:`finite_vector3` for the scalar hot paths (the controllers' tick): plain floats
-    compute about three times faster than numpy scalars or 3-element arrays, with the
-    same IEEE operations, so results stay bit for bit those of the array arithmetic.
+    Plain floats do the same IEEE operations as the array arithmetic, bit for bit, but faster.
     """
     values = value.tolist() if isinstance(value, np.ndarray) else value
     try:
@@ -291,8 +282,7 @@ def entries(registry):
 
 @lru_cache(maxsize=None)
 def _declared(cls) -> tuple:
-    """``(name, info, kind)`` of each key field of ``cls`` (kind: ``_PARAM``, ``_SECTION``, ``_ENTRIES``
-    or None for an undeclared field), once per class: validation runs on every parameter set."""
+    """``(name, info, kind)`` of each key field of ``cls`` (kind None: undeclared), cached per class."""
     kinds = (_PARAM, _SECTION, _ENTRIES)
     return tuple((f.name, next((f.metadata[k] for k in kinds if k in f.metadata), None),
                   next((k for k in kinds if k in f.metadata), None)) for f in fields(cls) if f.compare)
@@ -300,8 +290,7 @@ def _declared(cls) -> tuple:
 
 @lru_cache(maxsize=None)
 def _shape(cls) -> tuple:
-    """What :func:`mapping_to_dataclass` reads of ``cls``: its fields' kinds, the registry of its
-    entries (or ``()``), the section defaults' factories and whether it has a ``key`` field."""
+    """``cls``'s field kinds, entries' registry (or ``()``), sections' factories and whether it has a ``key``."""
     kinds = {name: kind for name, _, kind in _declared(cls)}
     registry = next((info for _, info, kind in _declared(cls) if kind == _ENTRIES), ())
     factories = {f.name: resolve(f.metadata[_SECTION].path) if f.metadata[_SECTION].path else f.default_factory

@@ -9,17 +9,14 @@ from __future__ import annotations
 
 import abc
 import math
-from dataclasses import dataclass, fields, replace
-from typing import Any, Mapping
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
 __all__ = ["Setpoint", "EndEffectorSetpoint", "Trajectory", "BackAndForthTrajectory", "quintic_blend", "blend_in_time",
-           "ramp_envelope", "POINT_BOUNDS", "TIME_BOUNDS", "REPETITIONS", "build_section", "section_mapping",
-           "WORKSPACE_CHECK_STEP_S"]
+           "ramp_envelope", "POINT_BOUNDS", "TIME_BOUNDS", "REPETITIONS", "WORKSPACE_CHECK_STEP_S"]
 
 #: Sampling step of the construction-time workspace check [s].
 WORKSPACE_CHECK_STEP_S = 1e-3
@@ -103,34 +100,12 @@ def ramp_envelope(t, duration: float, ramp: float):
 
 
 # ------------------------------------------------------------------ settings
-def build_section(default, mapping: Mapping | None, key: str):
-    """Dataclass ``default`` (a preset) with the entries of ``mapping`` replaced; unknown keys raise ConfigError.
-
-    ``key``, the dotted YAML path, names the section in errors.
-    """
-    if mapping is None:
-        mapping = {}
-    if not isinstance(mapping, Mapping):
-        raise ConfigError(f"section '{key}' must be a mapping, got {type(mapping).__name__}")
-    known = {f.name for f in fields(default) if f.name != "key"}
-    unknown = sorted(set(mapping) - known)
-    if unknown:
-        raise ConfigError(f"unknown key(s) {unknown} in section '{key}'; expected some of {sorted(known)}")
-    return replace(default, key=key, **dict(mapping))
-
-
 #: Bounds shared by the trajectory keys: end-effector points [m], times [s], strokes [-].
 POINT_BOUNDS = dict(unit="m", ge=-2.0, le=2.0)
 TIME_BOUNDS = dict(unit="s", gt=0.0, le=3600.0)
 REPETITIONS = dict(unit="-", ge=1, le=1000000,
                    description="{owner}: number of strokes; they alternate forward and back (even strokes "
                                "retrace the path to the start).")
-
-
-def section_mapping(section) -> dict[str, Any]:
-    """The YAML form of a trajectory settings dataclass (lists for vectors, no ``key``)."""
-    return {f.name: list(getattr(section, f.name)) if isinstance(getattr(section, f.name), tuple)
-            else getattr(section, f.name) for f in fields(section) if f.name != "key"}
 
 
 # ---------------------------------------------------------------- trajectories

@@ -12,7 +12,7 @@ import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.motion_plan import Plan
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.schema import Section, param
 from pantograph_control.core.trajectories.base import POINT_BOUNDS, Trajectory
 from pantograph_control.core.trajectories.registry import register_trajectory
 
@@ -20,7 +20,7 @@ __all__ = ["CommandedSettings", "CommandedTrajectory"]
 
 
 @dataclass(frozen=True)
-class CommandedSettings:
+class CommandedSettings(Section):
     """Section ``trajectories.commanded``: the end-effector point held until the first command."""
 
     start_m: tuple[float, float, float] = param(
@@ -28,9 +28,6 @@ class CommandedSettings:
         description="{owner}: end-effector point E (x, y, z) held at rest until the first command arrives.",
     )
     key: str = field(default="trajectories.commanded", repr=False, compare=False)
-
-    def __post_init__(self):
-        check_fields(self, self.key)
 
 
 @register_trajectory("commanded", CommandedSettings)

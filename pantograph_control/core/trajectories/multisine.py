@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.schema import ConfigError, check_fields, param
+from pantograph_control.core.schema import ConfigError, Section, param
 from pantograph_control.core.trajectories.base import POINT_BOUNDS, TIME_BOUNDS, Trajectory, ramp_envelope
 from pantograph_control.core.trajectories.registry import register_trajectory
 
@@ -16,7 +16,7 @@ __all__ = ["MultiSineSettings", "MultiSineTrajectory"]
 
 
 @dataclass(frozen=True)
-class MultiSineSettings:
+class MultiSineSettings(Section):
     """Sum of three sinusoids per axis under a quintic ramp envelope (:class:`MultiSineTrajectory`).
 
     ``omega_k = max_frequency_rad_s * frequency_ratios[k]``; the amplitudes are flat per-axis lists, as
@@ -54,7 +54,7 @@ class MultiSineSettings:
     key: str = field(default="trajectories.sine", repr=False, compare=False)
 
     def __post_init__(self):
-        check_fields(self, self.key)
+        super().__post_init__()
         k = self.key
         if max(self.frequency_ratios) != 1.0:
             raise ConfigError(f"{k}.frequency_ratios must lie in (0, 1] with the largest equal to 1.0 (so that "

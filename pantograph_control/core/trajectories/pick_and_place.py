@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.schema import ConfigError, check_fields, param
+from pantograph_control.core.schema import ConfigError, Section, param
 from pantograph_control.core.trajectories.base import (POINT_BOUNDS, REPETITIONS, TIME_BOUNDS, BackAndForthTrajectory,
                                                        blend_in_time, ramp_envelope)
 from pantograph_control.core.trajectories.registry import register_trajectory
@@ -16,7 +16,7 @@ __all__ = ["PickAndPlaceSettings", "PickAndPlaceTrajectory"]
 
 
 @dataclass(frozen=True)
-class PickAndPlaceSettings:
+class PickAndPlaceSettings(Section):
     """Standard pick-and-place cycle in the yz plane, section ``trajectories.pick_and_place``.
 
     One stroke: lift ``lift_m`` along +y, move ``stroke_m`` along z, lower back, in ``duration_s``
@@ -44,7 +44,7 @@ class PickAndPlaceSettings:
     key: str = field(default="trajectories.pick_and_place", repr=False, compare=False)
 
     def __post_init__(self):
-        check_fields(self, self.key)
+        super().__post_init__()
         k = self.key
         if self.stroke_m == 0.0:
             raise ConfigError(f"{k}.stroke_m must be nonzero, got {self.stroke_m!r}")

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.schema import check_fields, param
+from pantograph_control.core.schema import Section, param
 from pantograph_control.core.trajectories.base import (POINT_BOUNDS, REPETITIONS, TIME_BOUNDS, BackAndForthTrajectory,
                                                        blend_in_time)
 from pantograph_control.core.trajectories.registry import register_trajectory
@@ -16,7 +16,7 @@ __all__ = ["QuinticSettings", "QuinticTrajectory"]
 
 
 @dataclass(frozen=True)
-class QuinticSettings:
+class QuinticSettings(Section):
     """Quintic point-to-point move (eq. 46-47), section ``trajectories.quintic``."""
 
     start_m: tuple[float, float, float] = param(
@@ -28,9 +28,6 @@ class QuinticSettings:
     duration_s: float = param(0.5, **TIME_BOUNDS, description="{owner}: duration of one stroke (eq. 46-47).")
     repetitions: int = param(1, **REPETITIONS)
     key: str = field(default="trajectories.quintic", repr=False, compare=False)
-
-    def __post_init__(self):
-        check_fields(self, self.key)
 
 
 @register_trajectory("quintic", QuinticSettings)

@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pantograph_control.core.schema import ConfigError, mapping_to_dataclass, require_finite, require_int, require_positive
+from pantograph_control.core.schema import ConfigError, Section, require_finite, require_int, require_positive
 from pantograph_control.core.settings import MAX_PAYLOAD_KG
 from pantograph_control.core.mechanism import MechanismSettings
 
@@ -119,7 +119,7 @@ def _default(distribution: str, **kwargs):
 
 
 @dataclass(frozen=True)
-class RobustnessSettings:
+class RobustnessSettings(Section):
     """The YAML section ``robustness:``: what a perturbed world draws, and how long it runs.
 
     ``link_mass_scale`` [-] scales each link mass of the real plant (one draw per link; the model
@@ -129,6 +129,8 @@ class RobustnessSettings:
     path in ``duration / speed_scale``; ``velocity_source`` is what the controllers see
     (:data:`VELOCITY_SOURCES`); ``duration_scale`` in (0, 1] the share of each path run.
     """
+
+    key = "robustness"
 
     link_mass_scale: Distribution = _default("uniform", low=0.8, high=1.2)
     payload_kg: Distribution = _default("uniform", low=0.0, high=MAX_PAYLOAD_KG)
@@ -140,6 +142,7 @@ class RobustnessSettings:
     duration_scale: float = 1.0
 
     def __post_init__(self):
+        super().__post_init__()
         for name, (kinds, check) in _DRAWN.items():
             dist = getattr(self, name)
             if not isinstance(dist, Distribution):  # the YAML mapping (its errors name the key)
@@ -156,11 +159,6 @@ class RobustnessSettings:
         scale = require_positive("robustness.duration_scale", self.duration_scale)
         if scale > 1.0:
             raise ConfigError(f"robustness.duration_scale must be in (0, 1], got {scale}")
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any] | None) -> "RobustnessSettings":
-        """Build from the YAML section ``robustness:`` (missing keys: the defaults); unknown keys raise."""
-        return mapping_to_dataclass(cls, mapping, "robustness")
 
     def distributions(self) -> dict[str, dict]:
         """Every drawn parameter's distribution in its YAML form."""
