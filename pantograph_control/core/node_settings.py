@@ -6,14 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pantograph_control.core.schema import (
-    PLANT_NODE,
-    TRAJECTORY_NODE,
-    ConfigError,
-    Section,
-    param,
-    resolve,
-)
+from pantograph_control.core.schema import PLANT_NODE, TRAJECTORY_NODE, ConfigError, Section, param, resolve
 
 __all__ = ["MAX_SETPOINT_SPACING_PERIODS", "REALTIME_TRIGGERS", "RealtimeSettings", "SchedulingSettings",
            "OverloadSettings", "TrajectoryStreamSettings", "VisualizationSettings", "InteropSettings",
@@ -170,13 +163,8 @@ class VisualizationSettings(Section):
 
 
 def joint_list(text: str, what: str) -> tuple[str, ...]:
-    """The joint names of a comma-separated list (``"a, b, c"``), or raise ConfigError naming ``what``.
-
-    Raises
-    ------
-    ConfigError
-        If a name is empty or repeated.
-    """
+    """The joint names of a comma-separated list (``"a, b, c"``); ConfigError naming ``what`` if one is empty
+    or repeated."""
     names = tuple(name.strip() for name in text.split(",")) if text.strip() else ()
     if any(not name for name in names):
         raise ConfigError(f"{what} must be joint names separated by commas, got {text!r}")

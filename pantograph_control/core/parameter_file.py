@@ -21,9 +21,6 @@ __all__ = ["PACKAGE_NAME", "DEFAULT_CONFIG", "ALL_NODES_SECTION", "find_share_fi
 PACKAGE_NAME = "pantograph_control"
 DEFAULT_CONFIG = "config/pantograph.yaml"
 
-def _source_tree_root() -> Path:
-    return Path(__file__).resolve().parents[2]
-
 
 def find_share_file(relative: str) -> Path:
     """Locate a data file of the package (``config/...``, ``urdf/...``, ``launch/...``).
@@ -46,7 +43,7 @@ def find_share_file(relative: str) -> Path:
     except ImportError:
         pass
     candidates.append(Path(sys.prefix) / "share" / PACKAGE_NAME)
-    candidates.append(_source_tree_root())
+    candidates.append(Path(__file__).resolve().parents[2])  # the source tree
     for base in candidates:
         path = base / relative
         if path.is_file():
@@ -99,24 +96,19 @@ def _undotted(mapping: Mapping, where: str) -> dict:
                 raise ConfigError(f"{name!r} in {where}: {part!r} is a value, not a section")
             node = child
         value = _undotted(value, where) if isinstance(value, Mapping) else value
-        leaf = parts[-1]
-        if leaf in node and not (isinstance(node[leaf], dict) and isinstance(value, dict)):
-            raise ConfigError(f"{name!r} in {where} is given twice (a dotted and a nested spelling?); "
-                              "expected each parameter once")
-        if leaf in node:
-            _merge_disjoint(node[leaf], value, name, where)
-        else:
-            node[leaf] = value
+        _merge_disjoint(node, {parts[-1]: value}, where, name[:len(name) - len(str(parts[-1]))])
     return result
 
 
-def _merge_disjoint(target: dict, source: dict, name: str, where: str) -> None:
+def _merge_disjoint(target: dict, source: dict, where: str, prefix: str) -> None:
+    """Merge ``source`` into ``target`` (dotted name ``prefix``); ConfigError for a parameter both give."""
     for key, value in source.items():
+        name = f"{prefix}{key}"
         if key in target and not (isinstance(target[key], dict) and isinstance(value, dict)):
-            raise ConfigError(f"'{name}.{key}' in {where} is given twice (a dotted and a nested spelling?); "
+            raise ConfigError(f"'{name}' in {where} is given twice (a dotted and a nested spelling?); "
                               "expected each parameter once")
         if key in target:
-            _merge_disjoint(target[key], value, f"{name}.{key}", where)
+            _merge_disjoint(target[key], value, where, name + ".")
         else:
             target[key] = value
 
@@ -124,10 +116,8 @@ def _merge_disjoint(target: dict, source: dict, name: str, where: str) -> None:
 def section_applies(pattern: str, node_name: str) -> bool:
     """Whether section ``pattern`` of a parameter file applies to ``node_name``, as rcl matches them.
 
-    ``node_name`` is a plain name (``controller_node``: any namespace) or a fully
-    qualified one (``/pantograph/controller_node``). In ``pattern`` ``*`` stands
-    for one name token and ``**`` for any number; a pattern without a leading
-    ``/`` is absolute (``controller_node`` is ``/controller_node``).
+    ``node_name`` is plain (``controller_node``: any namespace) or fully qualified (``/ns/controller_node``).
+    In ``pattern`` ``*`` is one name token, ``**`` any number; no leading ``/`` is absolute all the same.
     """
     tokens = [t for t in pattern.strip().split("/") if t]
     wanted = [t for t in node_name.split("/") if t]
@@ -140,13 +130,8 @@ def section_applies(pattern: str, node_name: str) -> bool:
 
 
 def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
-    """Read a ROS 2 parameter YAML file into one nested dict.
-
-    Without ``node_name``, the ``/**`` (all nodes) section; with it, every
-    section that applies to the node (:func:`section_applies`) merged in file
-    order, as ``--params-file`` does. Dotted and nested keys are the same
-    (:func:`read_parameter_sections`).
-    """
+    """A ROS 2 parameter file as one nested dict: its ``/**`` section, and with ``node_name`` every
+    section that applies to that node (:func:`section_applies`) merged in file order, as ``--params-file``."""
     merged: dict = {}
     for key, params in read_parameter_sections(path).items():
         if key == ALL_NODES_SECTION or (node_name and section_applies(key, node_name)):

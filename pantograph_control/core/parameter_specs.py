@@ -9,14 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, is_dataclass
 from typing import Any, Iterator
 
-from pantograph_control.core.schema import (
-    ALL_NODES,
-    ParamInfo,
-    field_param,
-    field_section,
-    plain_value,
-    section_items,
-)
+from pantograph_control.core.schema import ALL_NODES, ParamInfo, field_param, field_section, plain_value, section_items
 
 __all__ = ["ParameterSpec", "parameter_specs"]
 
@@ -61,15 +54,9 @@ def _description(info: ParamInfo, owner: str) -> str:
     return text
 
 
-
-
 def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
                     nodes: tuple = ALL_NODES) -> Iterator[ParameterSpec]:
-    """Every flat parameter of a validated settings object, its values as defaults.
-
-    Walks :func:`param` fields and recurses into :func:`section` fields and registry
-    :func:`entries`, in field order.
-    """
+    """Every flat parameter of a validated settings object (its values as defaults), in field order."""
     owner = prefix.rsplit(".", 1)[-1]
     for key, value, metadata in section_items(document):
         name = f"{prefix}.{key}" if prefix else key

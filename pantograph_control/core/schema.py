@@ -299,11 +299,9 @@ def _shape(cls) -> tuple:
 
 
 def check_fields(obj: Any, prefix: str = "") -> None:
-    """Validate and normalise the declared fields of the frozen dataclass ``obj``.
+    """Validate and normalise the declared fields of the frozen dataclass ``obj`` in place.
 
-    Values are checked against their :func:`param`, sub-sections must be settings
-    dataclasses and the :func:`entries` are completed with the registry's defaults.
-    ``prefix`` is the dotted key of the section (``controller.ffopid``), named in errors.
+    :func:`entries` are completed with the registry's defaults; ``prefix`` (``controller.ffopid``) names errors.
     """
     for key, info, kind in _declared(type(obj)):
         name = f"{prefix}.{key}" if prefix else key
@@ -359,10 +357,7 @@ class Section:
 
 
 def init_with_entries(self, *args, **values) -> None:
-    """``__init__`` of a section with :func:`entries`: the entries may be given by name too.
-
-    ``ControllerSettings("nric", nric=gains)`` is ``ControllerSettings("nric", sections={"nric": gains})``.
-    """
+    """``__init__`` of a section with :func:`entries`, which may be given by name too (``nric=gains``)."""
     own = [f for f in fields(self) if f.init]
     given = dict(zip((f.name for f in own), args))
     names = {f.name for f in own}
@@ -382,11 +377,7 @@ def mapping_to_dataclass(cls, mapping: Mapping | None, key: str = "", build: Cal
     sub-section is built over its ``section()`` default, a registry entry over its preset.
     ``bookkeeping`` are fields that are not keys (``source``); a field ``key`` gets the section's name.
 
-    Raises
-    ------
-    ConfigError
-        If ``mapping`` is not a mapping or has a key ``cls`` does not declare (the message names
-        the section and the keys expected), or for a value the section refuses.
+    Raises ConfigError for a non-mapping, an undeclared key (naming the keys expected) or a value refused.
     """
     mapping = {} if mapping is None else mapping
     if not isinstance(mapping, Mapping):

@@ -17,38 +17,14 @@ from dataclasses import dataclass, field, fields
 from functools import cached_property
 from typing import TYPE_CHECKING, Any, Mapping
 
-
-from pantograph_control.core.parameter_file import (
-    ALL_NODES_SECTION,
-    flatten_parameters,
-    read_parameter_file,
-    read_parameter_files,
-    read_parameter_sections,
-    section_applies,
-)
-from pantograph_control.core.node_settings import (
-    CommandSourceSettings,
-    InteropSettings,
-    OverloadSettings,
-    RealtimeSettings,
-    SchedulingSettings,
-    TrajectoryStreamSettings,
-    VisualizationSettings,
-)
-from pantograph_control.core.schema import (
-    ALL_NODES,
-    CONTROLLER_NODE,
-    PLANT_NODE,
-    TRAJECTORY_NODE,
-    ConfigError,
-    Section,
-    mapping_to_dataclass,
-    param,
-    require_positive,
-    section,
-)
+from pantograph_control.core.parameter_file import (ALL_NODES_SECTION, flatten_parameters, read_parameter_file,
+                                                    read_parameter_files, read_parameter_sections, section_applies)
+from pantograph_control.core.node_settings import (CommandSourceSettings, InteropSettings, OverloadSettings,
+                                                   RealtimeSettings, SchedulingSettings, TrajectoryStreamSettings,
+                                                   VisualizationSettings)
+from pantograph_control.core.schema import (ALL_NODES, CONTROLLER_NODE, PLANT_NODE, TRAJECTORY_NODE, ConfigError,
+                                            Section, mapping_to_dataclass, param, require_positive, section)
 from pantograph_control.core.parameter_specs import parameter_specs
-
 
 if TYPE_CHECKING:  # their modules import this one: schema.section imports them when first used
     from pantograph_control.core.commands import MotionSettings
@@ -57,24 +33,9 @@ if TYPE_CHECKING:  # their modules import this one: schema.section imports them 
     from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
     from pantograph_control.core.trajectories import TrajectorySettings
 
-__all__ = [
-    "GRAVITY_M_S2",
-    "MAX_PAYLOAD_KG",
-    "CLOCK_MODES",
-    "ROS_KEYS",
-    "TOOL_SECTIONS",
-    "require_payload_kg",
-    "Geometry",
-    "LumpedMasses",
-    "TABLE1_MASSES",
-    "Rates",
-    "ActuatorLimits",
-    "NominalSettings",
-    "nominal_masses_from",
-    "Settings",
-    "load_settings",
-    "check_parameter_file",
-]
+__all__ = ["GRAVITY_M_S2", "MAX_PAYLOAD_KG", "CLOCK_MODES", "ROS_KEYS", "TOOL_SECTIONS", "require_payload_kg",
+           "Geometry", "LumpedMasses", "TABLE1_MASSES", "Rates", "ActuatorLimits", "NominalSettings",
+           "nominal_masses_from", "Settings", "load_settings", "check_parameter_file"]
 
 #: Gravity magnitude [m/s^2], acting along -y.
 GRAVITY_M_S2 = 9.81
@@ -133,12 +94,7 @@ def _lumped_mass(point: str):
 
 @dataclass(frozen=True)
 class LumpedMasses(Section):
-    """The nominal plant's five point masses [kg] (paper section 5, Fig. 4, Table 1).
-
-    ``A`` moves in y and z with the horizontal slider, ``A1`` in y with the
-    vertical slider, ``B`` in x, ``D`` (the apex) and ``E`` (the end-effector,
-    payload excluded) in x, y and z.
-    """
+    """The nominal plant's five point masses [kg] (paper section 5, Fig. 4, Table 1)."""
 
     key = "nominal.table1"
 
@@ -221,12 +177,8 @@ class NominalSettings(Section):
 
 
 def nominal_masses_from(nominal: NominalSettings | Mapping, geometry: Geometry, mechanism=None) -> LumpedMasses:
-    """Lumped masses of the nominal plant from the ``nominal`` section.
-
-    ``mass_source: table1`` uses ``nominal.table1`` (the paper's Table 1 unless
-    overridden); ``mass_source: mechanism`` lumps the real plant's link masses
-    with the paper's section-5 rule (:func:`pantograph_control.core.mechanism.lump_masses`).
-    """
+    """Lumped masses of the nominal plant: ``nominal.table1``, or the real plant's links lumped by the
+    section-5 rule (:func:`pantograph_control.core.mechanism.lump_masses`) as ``nominal.mass_source`` says."""
     if not isinstance(nominal, NominalSettings):
         nominal = NominalSettings.from_mapping(nominal)
     if nominal.mass_source == "table1":
@@ -245,11 +197,7 @@ _CONTROLLER = (CONTROLLER_NODE,)
 
 @dataclass(frozen=True)
 class Settings(Section):
-    """The validated parameter document: every section, and the node-level keys.
-
-    Each field is one top-level key of ``config/pantograph.yaml`` (units in the
-    sections' docs). ``nodes`` in the schema says which node declares a key.
-    """
+    """The validated parameter document: each field is one top-level key of ``config/pantograph.yaml``."""
 
     geometry: Geometry = section(Geometry, read_only=True, nodes=_ALL)
     nominal: NominalSettings = section(NominalSettings, read_only=True, nodes=_CONTROLLER)
