@@ -1,10 +1,7 @@
-"""Name -> entry registries, filled by decorators in the modules that define the entries.
+"""Name -> entry registries (``CONTROLLERS``, ``TRAJECTORIES``), filled by decorators in the entries' modules.
 
-:data:`pantograph_control.core.controllers.CONTROLLERS` and
-:data:`pantograph_control.core.trajectories.TRAJECTORIES` are instances. Every
-consumer (settings, tuning, the study, the command lines, the parameter schema)
-iterates a registry instead of naming its entries, so a new controller or
-trajectory is one new module plus its YAML section (docs/architecture.md).
+Every consumer iterates a registry instead of naming its entries, so a new controller or trajectory is
+one new module plus its YAML section (docs/architecture.md).
 """
 
 from __future__ import annotations

@@ -12,13 +12,8 @@ from typing import Sequence
 
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.controllers.base import Controller, TrackingController
-from pantograph_control.core.controllers.gains import (
-    ControllerSettings,
-    IPIDGains,
-    NRICGains,
-    choi_gains,
-    closed_loop_poles,
-)
+from pantograph_control.core.controllers.gains import (ControllerSettings, IPIDGains, NRICGains, choi_gains,
+                                                      closed_loop_poles)
 from pantograph_control.core.controllers.registry import CONTROLLERS, ControllerEntry, register_controller
 from pantograph_control.core.registry import import_submodules
 
@@ -30,31 +25,13 @@ from pantograph_control.core.controllers.nric import NRICController  # noqa: E40
 
 import_submodules(__name__, __path__)
 
-__all__ = [
-    "CONTROLLERS",
-    "Controller",
-    "ControllerEntry",
-    "ControllerSettings",
-    "FFOPIDController",
-    "IPIDController",
-    "IPIDGains",
-    "NRICController",
-    "NRICGains",
-    "TrackingController",
-    "choi_gains",
-    "closed_loop_poles",
-    "make_controller",
-    "register_controller",
-]
+__all__ = ["CONTROLLERS", "Controller", "ControllerEntry", "ControllerSettings", "FFOPIDController", "IPIDController",
+           "IPIDGains", "NRICController", "NRICGains", "TrackingController", "choi_gains", "closed_loop_poles",
+           "make_controller", "register_controller"]
 
 
-def make_controller(
-    name: str | None,
-    controller_settings: ControllerSettings,
-    model,
-    rate_hz: float,
-    force_limit_N: float | Sequence[float],
-) -> TrackingController:
+def make_controller(name: str | None, controller_settings: ControllerSettings, model, rate_hz: float,
+                    force_limit_N: float | Sequence[float]) -> TrackingController:
     """Registered controller ``name`` (None: ``controller_settings.type``) with its gains.
 
     ``model`` has ``inverse_dynamics(q, qd, qdd)`` (ignored without a model: IPID); ``rate_hz`` [Hz]

@@ -11,7 +11,6 @@ trapezoidal integral, conditional integration and clamp, per-actuator saturation
 period) are in docs/controllers.md.
 """
 
-
 from __future__ import annotations
 
 from typing import Protocol, Sequence, runtime_checkable
@@ -53,22 +52,10 @@ class Controller(Protocol):
 class TrackingController:
     """Base class: the IPID core plus feed-forward supplied by a subclass.
 
-    Parameters
-    ----------
-    gains : IPIDGains
-        Validated gains (see :mod:`pantograph_control.core.controllers.gains`).
-    rate_hz : float
-        Controller rate [Hz] (``rates.control_hz``, validated by the schema); the period
-        ``T = 1/rate_hz`` is used by the integral (and by NRIC's internal model).
-    force_limit_N : float or 3 floats
-        Per-actuator saturation [N] (``actuators.force_limit_N``).
-
-    Notes
-    -----
-    Subclasses implement :meth:`_feedforward_and_error` (and may extend
-    :meth:`reset`, :meth:`_begin_sample`), set :attr:`needs_model` and are
-    registered with :func:`~pantograph_control.core.controllers.registry.register_controller`,
-    which sets ``name`` and ``gains_type``.
+    ``rate_hz`` [Hz] is ``rates.control_hz`` (``T = 1/rate_hz`` integrates), ``force_limit_N`` [N] the
+    per-actuator saturation. Subclasses implement :meth:`_feedforward_and_error` (and may extend
+    :meth:`reset`, :meth:`_begin_sample`), set :attr:`needs_model` and are registered with
+    :func:`~pantograph_control.core.controllers.registry.register_controller` (which sets ``name``, ``gains_type``).
     """
 
     name = "base"
@@ -88,12 +75,7 @@ class TrackingController:
 
     # -------------------------------------------------------------- gains
     def set_gains(self, gains: IPIDGains) -> None:
-        """Swap gains at run time (keeps the integrator value ``I``).
-
-        For a bumpless gain change, call :meth:`handover` with the force last
-        applied right after this (the node does so): changing ``Kd`` or ``Ki``
-        with the same ``I`` would otherwise step the output.
-        """
+        """Swap gains at run time, keeping ``I``: call :meth:`handover` next for a bumpless change."""
         if not isinstance(gains, self.gains_type):
             raise ConfigError(
                 f"{self.name} needs {self.gains_type.__name__}, got {type(gains).__name__}"
@@ -126,13 +108,9 @@ class TrackingController:
 
     # ------------------------------------------------------------ control
     def _feedforward_and_error(self, q, qd, desired):
-        """Return ``(ff [N], e [m], edot [m/s])`` for this sample, 3 numbers each.
+        """Return ``(ff [N], e [m], edot [m/s])`` for this sample, 3 floats each (``q``, ``qd``: float tuples).
 
-        ``q`` and ``qd`` arrive as tuples of floats; plain floats out keep the tick scalar.
-
-        Must not change the controller's state except to stash what the next
-        :meth:`_begin_sample` needs (NRIC's model step), so that :meth:`handover`
-        can call it too.
+        Changes no state but what the next :meth:`_begin_sample` needs, so that :meth:`handover` can call it.
         """
         raise NotImplementedError
 
@@ -185,22 +163,13 @@ class TrackingController:
 
     # ----------------------------------------------------------- handover
     def handover(self, force, t: float, q, qd, desired) -> np.ndarray:
-        """Bumpless transfer: make ``update(t, q, qd, desired)`` return ``force``.
+        """Bumpless transfer: set ``I`` so that ``update(t, q, qd, desired)`` returns ``force`` [N].
 
-        Used when switching controllers or gains at run time. The integrator is
-        set so that ``ff + Kd (edot + Kp e + Ki I) = force`` at this sample; the
-        next update with the same arguments returns ``force`` and later samples
-        move on continuously from it. Without saturation or clamping, the step
-        to the sample after is exactly the law's own increment (per axis)::
+        The step to the sample after is then the law's own increment (no bump, docs/controllers.md)::
 
             u_{k+1} - force = Delta ff + Kd (Delta edot + (Kp + Ki T/2) Delta e)
 
-        the same size as any sample-to-sample change: no bump.
-
-        At the switching sample: ``new.handover(f_prev, t, q, qd, desired)`` then
-        ``new.update(t, q, qd, desired)``; for a gain change ``set_gains(g)`` first. Returns the
-        force [N] the next update gives: ``force``, or the nearest one the integral clamp and the
-        actuator limit allow.
+        Returns the force the next update gives: ``force``, or the nearest the integral clamp and limits allow.
         """
         force = finite_vector3(force, "force")
         q = finite_vector3(q, "q")

@@ -11,7 +11,6 @@ Units: ``K`` [N s/m], ``gamma`` [sqrt(m/(N s))], ``Kp`` [1/s], ``Ki`` [1/s^2], `
 ``k2`` [1/s^2], ``integral_limit_N`` [N].
 """
 
-
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
@@ -21,29 +20,12 @@ import numpy as np
 
 from pantograph_control.core.controllers.registry import CONTROLLERS
 from pantograph_control.core.payload_estimation import PayloadEstimationSettings
-from pantograph_control.core.schema import (
-    ConfigError,
-    Section,
-    entries,
-    init_with_entries,
-    param,
-    require_positive,
-    section,
-)
+from pantograph_control.core.schema import (ConfigError, Section, entries, init_with_entries, param, require_positive,
+                                            section)
 
-__all__ = [
-    "IPIDGains",
-    "NRICGains",
-    "ControllerSettings",
-    "choi_gains",
-    "closed_loop_poles",
-    "HOME_EFFECTIVE_MASS_KG",
-    "TUNED_EFFECTIVE_MASS_KG",
-    "DEFAULT_SLIDING_POLE_RAD_S",
-    "DEFAULT_ERROR_POLE_RAD_S",
-    "DEFAULT_GAMMA",
-    "DEFAULT_NOMINAL_POLE_RAD_S",
-]
+__all__ = ["IPIDGains", "NRICGains", "ControllerSettings", "choi_gains", "closed_loop_poles", "HOME_EFFECTIVE_MASS_KG",
+           "TUNED_EFFECTIVE_MASS_KG", "DEFAULT_SLIDING_POLE_RAD_S", "DEFAULT_ERROR_POLE_RAD_S", "DEFAULT_GAMMA",
+           "DEFAULT_NOMINAL_POLE_RAD_S"]
 
 #: Slider-space effective masses [kg] (x, y, z) used for the default gains: the
 #: diagonal of ``M_N(q)`` of the Table 1 nominal plant, no payload, at the home
@@ -51,16 +33,12 @@ __all__ = [
 HOME_EFFECTIVE_MASS_KG = (190.6, 125.1, 87.4)
 
 #: Effective masses [kg] of the shipped tuning (``python -m pantograph_control.tools.tuning``,
-#: docs/tuning.md): ``m = max M_ii`` over the trajectories' poses divided by
-#: ``lam = max lambda_max(M^-1 diag(m))``, rounded down to 0.1 kg. With them the
-#: fastest *coupled* mode of the loop (eigenvalue of ``M^-1 Kd``) is at ``p + 2w``
-#: over the whole region; the diagonal masses alone would leave it 1.85x faster.
+#: docs/tuning.md): ``max M_ii`` over the trajectories' poses over ``max lambda_max(M^-1 diag(m))``,
+#: so that the fastest coupled mode (eigenvalue of ``M^-1 Kd``) is at ``p + 2w`` over the whole region.
 TUNED_EFFECTIVE_MASS_KG = (102.3, 64.9, 41.8)
 
-#: Tuning used for the shipped defaults (docs/tuning.md): ``p`` is the active bound
-#: (sensor noise: force-noise RMS <= 10 % of the limit, with the disturbance
-#: observer in the loop) of :func:`pantograph_control.tools.tuning.tune` rounded down to 1 rad/s,
-#: ``w = p/6`` rounded down to 0.1 rad/s, NRIC's internal loop at ``w``.
+#: Poles of the shipped defaults (docs/tuning.md): ``p`` the noise bound of
+#: :func:`pantograph_control.tools.tuning.tune`, ``w = p/6``, NRIC's internal loop at ``w``.
 DEFAULT_SLIDING_POLE_RAD_S = 288.0
 DEFAULT_ERROR_POLE_RAD_S = 48.0
 DEFAULT_GAMMA = 0.05
@@ -83,9 +61,7 @@ _AXES = "xyz"
 class IPIDGains(Section):
     """Gains of the inverse-optimal PID of Choi et al. (paper eq. 41-42), diagonal per axis (x, y, z).
 
-    Choi's condition ``Kp^2 > 2 Ki`` per axis makes the inverse-optimal ``Q`` of section 6 positive
-    definite. ``integral_limit_N`` is a force, so it keeps its meaning when the gains are retuned.
-    ``key`` is the section's dotted name in errors (``controller.ffopid.Kp[y]``).
+    Choi's condition ``Kp^2 > 2 Ki`` per axis makes the inverse-optimal ``Q`` of section 6 positive definite.
     """
 
     K: tuple[float, float, float] = param(
@@ -135,11 +111,7 @@ class IPIDGains(Section):
     @classmethod
     def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
                    integral_limit_N: float = 1500.0, key: str = "controller.ipid"):
-        """The tuning's gains for this controller: the IPID part placed by :func:`choi_gains`.
-
-        A subclass with more gains overrides this to derive them from the same poles
-        (:meth:`NRICGains.from_poles`); the tuning calls it for every registered controller.
-        """
+        """The tuning's gains for this controller (IPID part by :func:`choi_gains`; subclasses add theirs)."""
         base = choi_gains(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma,
                           integral_limit_N=integral_limit_N, key=key)
         return cls(**{name: getattr(base, name) for name in IPIDGains.gain_names()}, key=key)
@@ -150,11 +122,7 @@ class IPIDGains(Section):
 
 @dataclass(frozen=True)
 class NRICGains(IPIDGains):
-    """IPID gains plus the internal loop ``qdd_N = qdd_D + k1 edot_DN + k2 e_DN`` of NRIC (paper eq. 45).
-
-    ``k1, k2 > 0`` make ``s^2 + k1 s + k2`` Hurwitz; the discrete condition at the controller rate
-    is checked by :meth:`check_rate`.
-    """
+    """IPID gains plus the internal loop ``qdd_N = qdd_D + k1 edot_DN + k2 e_DN`` of NRIC (paper eq. 45)."""
 
     k1: tuple[float, float, float] = param(
         (2.0 * DEFAULT_NOMINAL_POLE_RAD_S,) * 3, unit="1/s", gt=0.0, le=1.0e5,
@@ -171,26 +139,16 @@ class NRICGains(IPIDGains):
     @classmethod
     def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
                    integral_limit_N: float = 1500.0, key: str = "controller.nric"):
-        """IPID part as :meth:`IPIDGains.from_poles`, internal loop critically damped at the error pole.
-
-        ``k1 = 2 w``, ``k2 = w^2`` (docs/tuning.md, step 3: ``w_N = w``).
-        """
+        """IPID part as :meth:`IPIDGains.from_poles`, internal loop critically damped at ``w``: ``k1 = 2 w``,
+        ``k2 = w^2``."""
         return choi_gains(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma,
                           integral_limit_N=integral_limit_N, nominal_pole_rad_s=error_pole_rad_s, key=key)
 
     def check_rate(self, rate_hz: float) -> None:
-        """Check that the internal model's discrete loop is stable at ``rate_hz``.
+        """Raise ConfigError unless the internal model's discrete loop is stable at ``rate_hz``.
 
-        The internal model is integrated exactly for an acceleration held over
-        each period (see :class:`~pantograph_control.core.controllers.nric.NRICController`).
-        The error ``e_DN`` then obeys ``x+ = A x`` with characteristic polynomial
-        ``z^2 - (2 - T k1 - T^2 k2/2) z + (1 - T k1 + T^2 k2/2)``, whose roots are
-        inside the unit circle iff (Jury) ``T k1 < 2`` and ``T k2 < 2 k1``.
-
-        Raises
-        ------
-        ConfigError
-            Naming ``k1[axis]`` or ``k2[axis]``.
+        The model integrates exactly over each period, so ``e_DN`` has the characteristic polynomial
+        ``z^2 - (2 - T k1 - T^2 k2/2) z + (1 - T k1 + T^2 k2/2)``: stable iff (Jury) ``T k1 < 2``, ``T k2 < 2 k1``.
         """
         T = 1.0 / rate_hz
         for i, axis in enumerate(_AXES):
@@ -207,10 +165,7 @@ class NRICGains(IPIDGains):
 
 
 def closed_loop_poles(mass_kg: float, Kd: float, Kp: float, Ki: float) -> np.ndarray:
-    """Roots of ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki`` [rad/s] (one axis, exact feed-forward).
-
-    This is the linearised continuous closed loop of ``m edd = -Kd (edot + Kp e + Ki int e)``.
-    """
+    """Roots [rad/s] of ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki``, the loop ``m edd = -Kd (edot + Kp e + Ki int e)``."""
     return np.roots([mass_kg, Kd, Kd * Kp, Kd * Ki])
 
 
@@ -239,34 +194,9 @@ def choi_gains(
     Choi's condition ``Kp^2 > 2 Ki`` then holds for every ``p, w > 0``
     (``Kp^2 - 2 Ki = w^2 (2 p^2 + w^2) / (p + 2w)^2``).
 
-    Parameters
-    ----------
-    mass_kg : 3 floats
-        Effective slider masses [kg] (default :data:`TUNED_EFFECTIVE_MASS_KG`, from
-        :func:`pantograph_control.tools.tuning.effective_masses`; the diagonal of ``M_N(q)``
-        alone under-estimates the speed of the coupled loop).
-    sliding_pole_rad_s : float
-        ``p`` [rad/s]; limited by the sampling rate and position noise (``p T << 1``).
-    error_pole_rad_s : float
-        ``w`` [rad/s], the tracking bandwidth; ``w < p``.
-    gamma : float
-        L2 gain [sqrt(m/(N s))]; ``1/gamma^2`` must be below ``Kd`` so that ``K > 0``.
-    integral_limit_N : float
-        Copied into the gains [N].
-    nominal_pole_rad_s : float, optional
-        If given, return :class:`NRICGains` with the internal loop critically damped
-        at this pole: ``k1 = 2 w_N``, ``k2 = w_N^2``.
-    key : str
-        Prefix for error messages.
-
-    Returns
-    -------
-    IPIDGains or NRICGains
-
-    Raises
-    ------
-    ConfigError
-        If a pole, mass or gamma is not positive, or ``1/gamma^2 >= Kd`` on an axis.
+    ``mass_kg`` [kg] are the effective slider masses, ``gamma`` [sqrt(m/(N s))] needs ``1/gamma^2 < Kd``.
+    With ``nominal_pole_rad_s`` ``w_N``: :class:`NRICGains`, ``k1 = 2 w_N``, ``k2 = w_N^2``. ``key`` names
+    errors. ConfigError if a pole, mass or gamma is not positive, or ``1/gamma^2 >= Kd`` on an axis.
     """
     m = np.array([require_positive(f"mass_kg[{axis}]", mass) for axis, mass in zip(_AXES, mass_kg)])
     p = require_positive("sliding_pole_rad_s", sliding_pole_rad_s)
@@ -298,14 +228,8 @@ def choi_gains(
 
 @dataclass(frozen=True, init=False)
 class ControllerSettings(Section):
-    """The ``controller:`` YAML section: the active controller and each registered one's gains.
-
-    One section ``controller.<name>`` per entry of
-    :data:`~pantograph_control.core.controllers.registry.CONTROLLERS`, validated by its gains
-    class; a section not given gets that class's defaults. Sections read as attributes
-    (``settings.ffopid``), from :attr:`sections` or with :meth:`gains`; the constructor takes
-    them by name too (``ControllerSettings("nric", nric=gains)``).
-    """
+    """The ``controller:`` YAML section: the active controller and one ``controller.<name>`` gains section
+    per registered controller (defaults if not given; ``settings.ffopid``, :meth:`gains`)."""
 
     key = "controller"
 

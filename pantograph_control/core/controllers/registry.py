@@ -16,19 +16,9 @@ __all__ = ["CONTROLLERS", "ControllerEntry", "register_controller"]
 
 @dataclass(frozen=True)
 class ControllerEntry:
-    """One registered controller.
-
-    Attributes
-    ----------
-    name : str
-        ``controller.type`` value and YAML section name.
-    controller_class : type
-        A :class:`~pantograph_control.core.controllers.base.TrackingController` subclass;
-        ``controller_class.needs_model`` says whether it takes the nominal model.
-    gains_class : type
-        Settings class of ``controller.<name>`` (an ``IPIDGains`` subclass: ``from_poles`` for
-        the tuning, ``check_rate``).
-    """
+    """One registered controller: ``name`` (``controller.type`` and section), a
+    :class:`~pantograph_control.core.controllers.base.TrackingController` subclass and the ``IPIDGains``
+    subclass of ``controller.<name>``."""
 
     name: str
     controller_class: type
@@ -49,10 +39,7 @@ CONTROLLERS: Registry[ControllerEntry] = Registry("controller")
 
 
 def register_controller(name: str, gains_class: type):
-    """Class decorator: register a controller as ``name`` with its gains class.
-
-    Sets ``cls.name`` and ``cls.gains_type`` so that they are stated once, here.
-    """
+    """Class decorator: register a controller as ``name`` with its gains class (sets ``name``, ``gains_type``)."""
 
     def decorator(cls):
         cls.name = name

@@ -26,40 +26,19 @@ from pantograph_control.core.trajectories.registry import TRAJECTORIES, Trajecto
 from pantograph_control.core.trajectories.quintic import QuinticSettings, QuinticTrajectory  # noqa: E402  (isort: skip)
 from pantograph_control.core.trajectories.multisine import MultiSineSettings, MultiSineTrajectory  # noqa: E402  (isort: skip)
 from pantograph_control.core.trajectories.pick_and_place import (  # noqa: E402  (isort: skip)
-    PickAndPlaceSettings,
-    PickAndPlaceTrajectory,
-)
+    PickAndPlaceSettings, PickAndPlaceTrajectory)
 from pantograph_control.core.trajectories.settings import TrajectorySettings  # noqa: E402  (isort: skip)
 
 import_submodules(__name__, __path__)
 
-__all__ = [
-    "Setpoint",
-    "EndEffectorSetpoint",
-    "QuinticSettings",
-    "MultiSineSettings",
-    "PickAndPlaceSettings",
-    "TrajectorySettings",
-    "Trajectory",
-    "BackAndForthTrajectory",
-    "QuinticTrajectory",
-    "MultiSineTrajectory",
-    "PickAndPlaceTrajectory",
-    "TRAJECTORIES",
-    "TrajectoryEntry",
-    "WORKSPACE_CHECK_STEP_S",
-    "make_trajectory",
-    "quintic_blend",
-    "register_trajectory",
-]
+__all__ = ["Setpoint", "EndEffectorSetpoint", "QuinticSettings", "MultiSineSettings", "PickAndPlaceSettings",
+           "TrajectorySettings", "Trajectory", "BackAndForthTrajectory", "QuinticTrajectory", "MultiSineTrajectory",
+           "PickAndPlaceTrajectory", "TRAJECTORIES", "TrajectoryEntry", "WORKSPACE_CHECK_STEP_S", "make_trajectory",
+           "quintic_blend", "register_trajectory"]
 
 
-def make_trajectory(
-    name: str,
-    trajectory_settings: TrajectorySettings,
-    kinematics: PantographKinematics,
-    start_time_s: float | None = None,
-) -> Trajectory:
+def make_trajectory(name: str, trajectory_settings: TrajectorySettings, kinematics: PantographKinematics,
+                    start_time_s: float | None = None) -> Trajectory:
     """Registered trajectory ``name`` from its ``trajectories.<name>`` settings.
 
     ``start_time_s`` [s] overrides ``trajectory_settings.start_time_s``. Raises ConfigError for an

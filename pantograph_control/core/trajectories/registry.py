@@ -17,20 +17,10 @@ __all__ = ["TRAJECTORIES", "TrajectoryEntry", "register_trajectory"]
 
 @dataclass(frozen=True)
 class TrajectoryEntry:
-    """One registered trajectory.
-
-    Attributes
-    ----------
-    name : str
-        ``trajectory.name`` value and YAML section name.
-    trajectory_class : type
-        A :class:`~pantograph_control.core.trajectories.base.Trajectory` subclass built as
-        ``trajectory_class(settings, kinematics, start_time_s, name)``.
-    settings_class : type
-        Frozen dataclass of ``trajectories.<name>`` with a ``key`` field for error messages.
-    preset : mapping
-        Settings that differ from the class defaults for this name.
-    """
+    """One registered trajectory: ``name`` (``trajectory.name`` and section), a
+    :class:`~pantograph_control.core.trajectories.base.Trajectory` subclass built as
+    ``trajectory_class(settings, kinematics, start_time_s, name)``, the settings class of
+    ``trajectories.<name>`` and the ``preset`` of this name (what differs from the class defaults)."""
 
     name: str
     trajectory_class: type

@@ -13,12 +13,7 @@ __all__ = ["TrajectorySettings"]
 
 @dataclass(frozen=True, init=False)
 class TrajectorySettings(Section):
-    """YAML section ``trajectories``: one subsection per entry of :data:`TRAJECTORIES`.
-
-    A subsection not given (or a key missing in it) keeps the preset of that trajectory. Subsections
-    read as attributes (``settings.sine_20``) or from :attr:`sections`; the constructor takes them
-    by name too (``TrajectorySettings(quintic=QuinticSettings(...))``).
-    """
+    """YAML section ``trajectories``: one subsection per entry of :data:`TRAJECTORIES` (missing keys: the preset)."""
 
     key = "trajectories"
 
