@@ -17,11 +17,7 @@ __all__ = ["MultiSineSettings", "MultiSineTrajectory"]
 
 @dataclass(frozen=True)
 class MultiSineSettings(Section):
-    """Sum of three sinusoids per axis under a quintic ramp envelope (:class:`MultiSineTrajectory`).
-
-    ``omega_k = max_frequency_rad_s * frequency_ratios[k]``; the amplitudes are flat per-axis lists, as
-    ROS parameters cannot nest lists.
-    """
+    """Three sinusoids per axis under a quintic ramp envelope; amplitudes per axis (ROS cannot nest lists)."""
 
     max_frequency_rad_s: float = param(
         20.0, unit="rad/s", gt=0.0, le=10000.0, description="{owner}: highest frequency omega of the three components."

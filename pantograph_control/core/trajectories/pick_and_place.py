@@ -17,11 +17,7 @@ __all__ = ["PickAndPlaceSettings", "PickAndPlaceTrajectory"]
 
 @dataclass(frozen=True)
 class PickAndPlaceSettings(Section):
-    """Standard pick-and-place cycle in the yz plane, section ``trajectories.pick_and_place``.
-
-    One stroke: lift ``lift_m`` along +y, move ``stroke_m`` along z, lower back, in ``duration_s``
-    (the blends: :class:`PickAndPlaceTrajectory`).
-    """
+    """Standard pick-and-place cycle in the yz plane, section ``trajectories.pick_and_place``."""
 
     start_m: tuple[float, float, float] = param(
         (0.855, -0.0145, -0.1525), **POINT_BOUNDS, description="{owner}: end-effector pick point E (x, y, z)."
