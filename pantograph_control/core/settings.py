@@ -1,12 +1,9 @@
 """The loaded configuration: the whole parameter document as one validated :class:`Settings`.
 
-``config/pantograph.yaml`` is a ROS 2 parameter file (``/**: ros__parameters: ...``): the same
-file goes to the nodes with ``--params-file`` and is read here (:func:`read_parameter_file`, dotted
-and nested keys alike, as rcl reads them). :meth:`Settings.from_document` validates any nested
-document (a whole file, or the parameters one node holds) against the schema
-(:mod:`pantograph_control.core.schema`), the missing keys taking the defaults; :func:`load_settings`
-layers files as repeated ``--params-file``. The sections defined in other modules are imported when
-first used, so every module may import this one.
+``config/pantograph.yaml`` is the ROS 2 parameter file the nodes get with ``--params-file``;
+:meth:`Settings.from_document` validates any nested document (a file, or one node's parameters) against
+the schema, missing keys taking the defaults. Sections of other modules are imported when first used,
+so every module may import this one.
 """
 
 from __future__ import annotations
@@ -310,10 +307,8 @@ def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None
 def check_parameter_file(path: str | os.PathLike) -> None:
     """Validate every section of a parameter file as each node it applies to will read it.
 
-    ``/**`` alone, each node's section merged over it; a key a node's section gives but the node
-    does not declare is refused (ROS would drop it silently). Another package's node (the view, a
-    bridge) is left to it, unless its name is a near miss of ours. ConfigError names the file, the
-    section, the key and what was expected.
+    A key a node's section gives but the node does not declare is refused (ROS would drop it silently);
+    another package's node is left to it unless its name is a near miss of ours.
     """
     sections = read_parameter_sections(path)
     settings = Settings.from_document(sections.get(ALL_NODES_SECTION, {}),

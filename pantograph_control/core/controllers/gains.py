@@ -45,14 +45,15 @@ DEFAULT_GAMMA = 0.05
 DEFAULT_NOMINAL_POLE_RAD_S = 48.0
 
 
-def _default_ipid_numbers():
-    """(K, Kp, Ki) of ``choi_gains()`` with the defaults above (same formulas)."""
-    p, w = DEFAULT_SLIDING_POLE_RAD_S, DEFAULT_ERROR_POLE_RAD_S
-    K = tuple(float(m * (p + 2.0 * w) - 1.0 / DEFAULT_GAMMA**2) for m in TUNED_EFFECTIVE_MASS_KG)
-    return K, (float(w * (2.0 * p + w) / (p + 2.0 * w)),) * 3, (float(p * w * w / (p + 2.0 * w)),) * 3
+def _pole_placement(masses, p: float, w: float, gamma: float):
+    """``(Kd, K, Kp, Ki)`` placing ``(s + p)(s + w)^2`` (:func:`choi_gains`): ``Kd``, ``K`` per axis."""
+    Kd = [m * (p + 2.0 * w) for m in masses]
+    Kp, Ki = w * (2.0 * p + w) / (p + 2.0 * w), p * w * w / (p + 2.0 * w)
+    return Kd, tuple(float(kd - 1.0 / gamma**2) for kd in Kd), float(Kp), float(Ki)
 
 
-_DEFAULT_K, _DEFAULT_KP, _DEFAULT_KI = _default_ipid_numbers()
+_, _DEFAULT_K, _DEFAULT_KP, _DEFAULT_KI = _pole_placement(TUNED_EFFECTIVE_MASS_KG, DEFAULT_SLIDING_POLE_RAD_S,
+                                                          DEFAULT_ERROR_POLE_RAD_S, DEFAULT_GAMMA)
 
 _AXES = "xyz"
 
@@ -69,11 +70,11 @@ class IPIDGains(Section):
         description="{OWNER} gain K per axis (x, y, z); effective derivative gain Kd = K + 1/gamma^2 (eq. 41).",
     )
     Kp: tuple[float, float, float] = param(
-        _DEFAULT_KP, unit="1/s", gt=0.0, le=1.0e5, constraints="Kp^2 > 2 Ki per axis (Choi)",
+        (_DEFAULT_KP,) * 3, unit="1/s", gt=0.0, le=1.0e5, constraints="Kp^2 > 2 Ki per axis (Choi)",
         description="{OWNER} proportional gain Kp per axis (x, y, z) of the sliding variable edot + Kp e + Ki int e.",
     )
     Ki: tuple[float, float, float] = param(
-        _DEFAULT_KI, unit="1/s^2", gt=0.0, le=1.0e9, constraints="Ki < Kp^2 / 2 per axis (Choi)",
+        (_DEFAULT_KI,) * 3, unit="1/s^2", gt=0.0, le=1.0e9, constraints="Ki < Kp^2 / 2 per axis (Choi)",
         description="{OWNER} integral gain Ki per axis (x, y, z) of the sliding variable.",
     )
     gamma: float = param(
@@ -198,28 +199,18 @@ def choi_gains(
     With ``nominal_pole_rad_s`` ``w_N``: :class:`NRICGains`, ``k1 = 2 w_N``, ``k2 = w_N^2``. ``key`` names
     errors. ConfigError if a pole, mass or gamma is not positive, or ``1/gamma^2 >= Kd`` on an axis.
     """
-    m = np.array([require_positive(f"mass_kg[{axis}]", mass) for axis, mass in zip(_AXES, mass_kg)])
+    m = [require_positive(f"mass_kg[{axis}]", mass) for axis, mass in zip(_AXES, mass_kg)]
     p = require_positive("sliding_pole_rad_s", sliding_pole_rad_s)
     w = require_positive("error_pole_rad_s", error_pole_rad_s)
     gamma = require_positive("gamma", gamma)
-    Kd = m * (p + 2.0 * w)
-    Kp = w * (2.0 * p + w) / (p + 2.0 * w)
-    Ki = p * w * w / (p + 2.0 * w)
-    K = Kd - 1.0 / gamma**2
+    Kd, K, Kp, Ki = _pole_placement(m, p, w, gamma)
     for i, axis in enumerate(_AXES):
         if K[i] <= 0.0:
             raise ConfigError(
                 f"gamma = {gamma!r} gives 1/gamma^2 = {1.0 / gamma**2!r} N s/m >= Kd[{axis}] = "
                 f"{float(Kd[i])!r}; increase gamma or the poles"
             )
-    common = dict(
-        K=tuple(float(k) for k in K),
-        Kp=(float(Kp),) * 3,
-        Ki=(float(Ki),) * 3,
-        gamma=gamma,
-        integral_limit_N=integral_limit_N,
-        key=key,
-    )
+    common = dict(K=K, Kp=(Kp,) * 3, Ki=(Ki,) * 3, gamma=gamma, integral_limit_N=integral_limit_N, key=key)
     if nominal_pole_rad_s is None:
         return IPIDGains(**common)
     wn = require_positive("nominal_pole_rad_s", nominal_pole_rad_s)
