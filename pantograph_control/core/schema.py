@@ -198,22 +198,8 @@ class ParamInfo:
         return tuple(checked)
 
 
-def param(
-    default: Any = MISSING,
-    *,
-    description: str,
-    unit: str = "",
-    ge: float | None = None,
-    gt: float | None = None,
-    le: float | None = None,
-    lt: float | None = None,
-    choices: tuple | Callable[[], tuple] | None = None,
-    read_only: bool | None = None,
-    nodes: tuple | None = None,
-    constraints: str = "",
-    kind: str | None = None,
-    length: int | None = None,
-):
+def param(default: Any = MISSING, *, kind: str | None = None, length: int | None = None,
+          choices: tuple | Callable[[], tuple] | None = None, nodes: tuple | None = None, **details):
     """A dataclass field that is one parameter of the schema.
 
     The type is the default's (a tuple: an array of doubles of that length; without a default give
@@ -222,7 +208,8 @@ def param(
     the bounds ``ge``, ``gt``, ``le``, ``lt`` apply per entry. ``choices`` are a string's valid values,
     or a function returning them (``CONTROLLERS.names``: an entry registered later is valid too).
     ``read_only`` and ``nodes`` default to the enclosing :func:`section`'s; ``constraints`` words the
-    cross-field rules the dataclass checks (for the descriptor and the docs).
+    cross-field rules the dataclass checks (for the descriptor and the docs). ``details``: these
+    :class:`ParamInfo` fields (``description`` required).
     """
     if kind is None:
         if isinstance(default, (tuple, list)):
@@ -233,11 +220,10 @@ def param(
             raise TypeError(f"param(): give kind= for a default of type {type(default).__name__}")
     if isinstance(default, list):
         default = tuple(default)
-    info = ParamInfo(
-        kind=kind, description=description, unit=unit, length=length, ge=ge, gt=gt, le=le, lt=lt,
-        choices=choices if choices is None or callable(choices) else tuple(choices), read_only=read_only,
-        nodes=None if nodes is None else tuple(nodes), constraints=constraints,
-    )
+    if choices is not None and not callable(choices):
+        choices = tuple(choices)
+    nodes = None if nodes is None else tuple(nodes)
+    info = ParamInfo(kind, length=length, choices=choices, nodes=nodes, **details)
     return field(default=default, metadata={_PARAM: info})
 
 
