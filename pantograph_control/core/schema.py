@@ -231,14 +231,12 @@ def param(default: Any = MISSING, *, kind: str | None = None, length: int | None
 class SectionInfo:
     """What the schema says about a sub-section (see :func:`section`)."""
 
-    description: str = ""
     read_only: bool | None = None
     nodes: tuple | None = None
     path: str | None = None  # "package.module:Class" of a class imported when first used
 
 
-def section(default_factory, *, description: str = "", read_only: bool | None = None,
-            nodes: tuple | None = None):
+def section(default_factory, *, read_only: bool | None = None, nodes: tuple | None = None):
     """A dataclass field holding a sub-section (another schema dataclass).
 
     ``default_factory`` may be the path ``"package.module:Class"`` of a class whose module imports
@@ -246,7 +244,7 @@ def section(default_factory, *, description: str = "", read_only: bool | None = 
     key inside unless a key says otherwise.
     """
     path = default_factory if isinstance(default_factory, str) else None
-    info = SectionInfo(description, read_only, None if nodes is None else tuple(nodes), path)
+    info = SectionInfo(read_only, None if nodes is None else tuple(nodes), path)
     factory = (lambda: resolve(path)()) if path else default_factory
     return field(default_factory=factory, metadata={_SECTION: info})
 
