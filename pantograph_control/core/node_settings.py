@@ -163,8 +163,7 @@ class VisualizationSettings(Section):
 
 
 def joint_list(text: str, what: str) -> tuple[str, ...]:
-    """The joint names of a comma-separated list (``"a, b, c"``); ConfigError naming ``what`` if one is empty
-    or repeated."""
+    """The names of a comma-separated list (``"a, b, c"``); ConfigError naming ``what`` for an empty or repeated one."""
     names = tuple(name.strip() for name in text.split(",")) if text.strip() else ()
     if any(not name for name in names):
         raise ConfigError(f"{what} must be joint names separated by commas, got {text!r}")
