@@ -37,10 +37,7 @@ _KINDS = {bool: "bool", int: "int", float: "float", str: "str"}
 
 
 class ConfigError(ValueError):
-    """A configuration value is missing, malformed or out of range.
-
-    The message names the offending key, what was found and what was expected.
-    """
+    """A configuration value is missing, malformed or out of range (the message names key, value, expected)."""
 
 
 def require_finite(name: str, value: Any) -> float:
@@ -66,11 +63,7 @@ def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> floa
 
 
 def finite_vector3(value: Any, name: str) -> np.ndarray:
-    """Return ``value`` as a float array of shape (3,), or raise ValueError unless it is 3 finite numbers.
-
-    For run-time inputs (states, forces) in the hot paths; configuration values are checked by
-    the schema, which raises :class:`ConfigError` naming the key.
-    """
+    """Return ``value`` as a float array of shape (3,), or raise ValueError (run-time inputs, not config)."""
     array = np.asarray(value, dtype=float)
     if array.shape != (3,) or not np.isfinite(array).all():
         raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
@@ -78,11 +71,9 @@ def finite_vector3(value: Any, name: str) -> np.ndarray:
 
 
 def finite_floats3(value: Any, name: str) -> tuple[float, float, float]:
-    """Return ``value`` as three Python floats, or raise ValueError unless it is 3 finite numbers.
+    """:func:`finite_vector3` as three Python floats, for the scalar hot paths (the controllers' tick).
 
-    :func:`finite_vector3` for the scalar hot paths (the controllers' tick): plain floats
-    compute about three times faster than numpy scalars or 3-element arrays, with the
-    same IEEE operations, so results stay bit for bit those of the array arithmetic.
+    Plain floats do the same IEEE operations as the array arithmetic, bit for bit, but faster.
     """
     values = value.tolist() if isinstance(value, np.ndarray) else value
     try:
@@ -207,22 +198,8 @@ class ParamInfo:
         return tuple(checked)
 
 
-def param(
-    default: Any = MISSING,
-    *,
-    description: str,
-    unit: str = "",
-    ge: float | None = None,
-    gt: float | None = None,
-    le: float | None = None,
-    lt: float | None = None,
-    choices: tuple | Callable[[], tuple] | None = None,
-    read_only: bool | None = None,
-    nodes: tuple | None = None,
-    constraints: str = "",
-    kind: str | None = None,
-    length: int | None = None,
-):
+def param(default: Any = MISSING, *, kind: str | None = None, length: int | None = None,
+          choices: tuple | Callable[[], tuple] | None = None, nodes: tuple | None = None, **details):
     """A dataclass field that is one parameter of the schema.
 
     The type is the default's (a tuple: an array of doubles of that length; without a default give
@@ -231,7 +208,8 @@ def param(
     the bounds ``ge``, ``gt``, ``le``, ``lt`` apply per entry. ``choices`` are a string's valid values,
     or a function returning them (``CONTROLLERS.names``: an entry registered later is valid too).
     ``read_only`` and ``nodes`` default to the enclosing :func:`section`'s; ``constraints`` words the
-    cross-field rules the dataclass checks (for the descriptor and the docs).
+    cross-field rules the dataclass checks (for the descriptor and the docs). ``details``: these
+    :class:`ParamInfo` fields (``description`` required).
     """
     if kind is None:
         if isinstance(default, (tuple, list)):
@@ -242,11 +220,10 @@ def param(
             raise TypeError(f"param(): give kind= for a default of type {type(default).__name__}")
     if isinstance(default, list):
         default = tuple(default)
-    info = ParamInfo(
-        kind=kind, description=description, unit=unit, length=length, ge=ge, gt=gt, le=le, lt=lt,
-        choices=choices if choices is None or callable(choices) else tuple(choices), read_only=read_only,
-        nodes=None if nodes is None else tuple(nodes), constraints=constraints,
-    )
+    if choices is not None and not callable(choices):
+        choices = tuple(choices)
+    nodes = None if nodes is None else tuple(nodes)
+    info = ParamInfo(kind, length=length, choices=choices, nodes=nodes, **details)
     return field(default=default, metadata={_PARAM: info})
 
 
@@ -254,14 +231,12 @@ def param(
 class SectionInfo:
     """What the schema says about a sub-section (see :func:`section`)."""
 
-    description: str = ""
     read_only: bool | None = None
     nodes: tuple | None = None
     path: str | None = None  # "package.module:Class" of a class imported when first used
 
 
-def section(default_factory, *, description: str = "", read_only: bool | None = None,
-            nodes: tuple | None = None):
+def section(default_factory, *, read_only: bool | None = None, nodes: tuple | None = None):
     """A dataclass field holding a sub-section (another schema dataclass).
 
     ``default_factory`` may be the path ``"package.module:Class"`` of a class whose module imports
@@ -269,7 +244,7 @@ def section(default_factory, *, description: str = "", read_only: bool | None = 
     key inside unless a key says otherwise.
     """
     path = default_factory if isinstance(default_factory, str) else None
-    info = SectionInfo(description, read_only, None if nodes is None else tuple(nodes), path)
+    info = SectionInfo(read_only, None if nodes is None else tuple(nodes), path)
     factory = (lambda: resolve(path)()) if path else default_factory
     return field(default_factory=factory, metadata={_SECTION: info})
 
@@ -291,8 +266,7 @@ def entries(registry):
 
 @lru_cache(maxsize=None)
 def _declared(cls) -> tuple:
-    """``(name, info, kind)`` of each key field of ``cls`` (kind: ``_PARAM``, ``_SECTION``, ``_ENTRIES``
-    or None for an undeclared field), once per class: validation runs on every parameter set."""
+    """``(name, info, kind)`` of each key field of ``cls`` (kind None: undeclared), cached per class."""
     kinds = (_PARAM, _SECTION, _ENTRIES)
     return tuple((f.name, next((f.metadata[k] for k in kinds if k in f.metadata), None),
                   next((k for k in kinds if k in f.metadata), None)) for f in fields(cls) if f.compare)
@@ -300,8 +274,7 @@ def _declared(cls) -> tuple:
 
 @lru_cache(maxsize=None)
 def _shape(cls) -> tuple:
-    """What :func:`mapping_to_dataclass` reads of ``cls``: its fields' kinds, the registry of its
-    entries (or ``()``), the section defaults' factories and whether it has a ``key`` field."""
+    """``cls``'s field kinds, entries' registry (or ``()``), sections' factories and whether it has a ``key``."""
     kinds = {name: kind for name, _, kind in _declared(cls)}
     registry = next((info for _, info, kind in _declared(cls) if kind == _ENTRIES), ())
     factories = {f.name: resolve(f.metadata[_SECTION].path) if f.metadata[_SECTION].path else f.default_factory
@@ -310,11 +283,9 @@ def _shape(cls) -> tuple:
 
 
 def check_fields(obj: Any, prefix: str = "") -> None:
-    """Validate and normalise the declared fields of the frozen dataclass ``obj``.
+    """Validate and normalise the declared fields of the frozen dataclass ``obj`` in place.
 
-    Values are checked against their :func:`param`, sub-sections must be settings
-    dataclasses and the :func:`entries` are completed with the registry's defaults.
-    ``prefix`` is the dotted key of the section (``controller.ffopid``), named in errors.
+    :func:`entries` are completed with the registry's defaults; ``prefix`` (``controller.ffopid``) names errors.
     """
     for key, info, kind in _declared(type(obj)):
         name = f"{prefix}.{key}" if prefix else key
@@ -370,10 +341,7 @@ class Section:
 
 
 def init_with_entries(self, *args, **values) -> None:
-    """``__init__`` of a section with :func:`entries`: the entries may be given by name too.
-
-    ``ControllerSettings("nric", nric=gains)`` is ``ControllerSettings("nric", sections={"nric": gains})``.
-    """
+    """``__init__`` of a section with :func:`entries`, which may be given by name too (``nric=gains``)."""
     own = [f for f in fields(self) if f.init]
     given = dict(zip((f.name for f in own), args))
     names = {f.name for f in own}
@@ -393,11 +361,7 @@ def mapping_to_dataclass(cls, mapping: Mapping | None, key: str = "", build: Cal
     sub-section is built over its ``section()`` default, a registry entry over its preset.
     ``bookkeeping`` are fields that are not keys (``source``); a field ``key`` gets the section's name.
 
-    Raises
-    ------
-    ConfigError
-        If ``mapping`` is not a mapping or has a key ``cls`` does not declare (the message names
-        the section and the keys expected), or for a value the section refuses.
+    Raises ConfigError for a non-mapping, an undeclared key (naming the keys expected) or a value refused.
     """
     mapping = {} if mapping is None else mapping
     if not isinstance(mapping, Mapping):

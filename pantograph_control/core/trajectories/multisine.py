@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.schema import ConfigError, check_fields, param
+from pantograph_control.core.schema import ConfigError, Section, param
 from pantograph_control.core.trajectories.base import POINT_BOUNDS, TIME_BOUNDS, Trajectory, ramp_envelope
 from pantograph_control.core.trajectories.registry import register_trajectory
 
@@ -16,12 +16,8 @@ __all__ = ["MultiSineSettings", "MultiSineTrajectory"]
 
 
 @dataclass(frozen=True)
-class MultiSineSettings:
-    """Sum of three sinusoids per axis under a quintic ramp envelope (:class:`MultiSineTrajectory`).
-
-    ``omega_k = max_frequency_rad_s * frequency_ratios[k]``; the amplitudes are flat per-axis lists, as
-    ROS parameters cannot nest lists.
-    """
+class MultiSineSettings(Section):
+    """Three sinusoids per axis under a quintic ramp envelope; amplitudes per axis (ROS cannot nest lists)."""
 
     max_frequency_rad_s: float = param(
         20.0, unit="rad/s", gt=0.0, le=10000.0, description="{owner}: highest frequency omega of the three components."
@@ -54,7 +50,7 @@ class MultiSineSettings:
     key: str = field(default="trajectories.sine", repr=False, compare=False)
 
     def __post_init__(self):
-        check_fields(self, self.key)
+        super().__post_init__()
         k = self.key
         if max(self.frequency_ratios) != 1.0:
             raise ConfigError(f"{k}.frequency_ratios must lie in (0, 1] with the largest equal to 1.0 (so that "
