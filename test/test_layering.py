@@ -190,3 +190,13 @@ def test_setup_cfg_installs_scripts_where_ros2_run_looks():
     cfg.read(ROOT / "setup.cfg")
     assert cfg["develop"]["script_dir"] == "$base/lib/pantograph_control"
     assert cfg["install"]["install_scripts"] == "$base/lib/pantograph_control"
+
+
+def test_every_module_is_named_in_the_architecture_doc():
+    """docs/architecture.md "Modules" names each module once, so the map cannot fall behind the code."""
+    text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
+    modules = text.split("## Modules", 1)[1].split("\n## ", 1)[0]
+    named = set(re.findall(r"`([a-z_]+)/?`", modules))
+    missing = sorted(str(rel) for rel in FILES
+                     if rel.stem not in ("__init__", "__main__") and rel.stem not in named)
+    assert not missing, f"modules not named in docs/architecture.md 'Modules': {missing}"
