@@ -12,6 +12,14 @@ import pytest
 from ros_harness import *  # noqa: F401,F403
 from ros_harness import spin_until
 
+
+def _plant_reads(msg):
+    """What the plant node takes from a ``force_command``: its stamp [ns] and the checked force [N]."""
+    from pantograph_control.nodes.conversions import time_to_ns
+    from pantograph_sim.plant_loop import check_force_command
+
+    return time_to_ns(msg.header.stamp), check_force_command(msg.name, msg.effort)
+
 pytestmark = pytest.mark.ros
 
 
@@ -29,7 +37,7 @@ def test_joint_state_round_trip_and_refusals():
     assert not plant_braked([0.0, -1e-300, 0.0]) and not plant_braked([])  # exactly zero, on all three
 
     command = cv.force_command_msg(42, [1.5, -2.5, 0.0])
-    assert cv.parse_force_command(command) == (42, pytest.approx(np.array([1.5, -2.5, 0.0])))
+    assert _plant_reads(command) == (42, pytest.approx(np.array([1.5, -2.5, 0.0])))
     for names, effort, reason in [
         (["slider_y", "slider_x", "slider_z"], [0.0, 0.0, 0.0], "names"),
         (["slider_x", "slider_y", "slider_z"], [0.0, 0.0], "3 entries"),
@@ -37,7 +45,7 @@ def test_joint_state_round_trip_and_refusals():
     ]:
         command.name, command.effort = names, effort
         with pytest.raises(CommandRefused, match=reason):
-            cv.parse_force_command(command)
+            _plant_reads(command)
 
 
 def test_reused_messages_serialise_as_newly_built_ones():
@@ -62,7 +70,7 @@ def test_reused_messages_serialise_as_newly_built_ones():
     for stamp, force in [(42, [1.5, -2.5, 0.0]), (43, np.array([0.25, 1e6, -3.0]))]:
         msg = command_writer.command(stamp, force)
         assert wire(msg) == wire(cv.force_command_msg(stamp, force))
-        assert cv.parse_force_command(msg) == (stamp, pytest.approx(np.asarray(force, dtype=float)))
+        assert _plant_reads(msg) == (stamp, pytest.approx(np.asarray(force, dtype=float)))
     assert wire(command_writer.command(44, [1.0, 2.0, 3.0])) != wire(cv.force_command_msg(44, [1.0, 2.0, 3.5]))
 
 

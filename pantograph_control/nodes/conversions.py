@@ -16,11 +16,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.core.setpoints import SetpointWindow
 from pantograph_sim.live_view import PART_STYLES
-from pantograph_sim.plant_loop import check_force_command
 
 __all__ = ["WORLD_FRAME", "ConversionError", "time_to_ns", "ns_to_time", "joint_state_msg",
            "parse_joint_state", "force_command_msg", "JointStateWriter", "PointWriter",
-           "parse_force_command", "point_msg", "vector_msg", "payload_estimate_msg", "window_to_msg",
+           "point_msg", "vector_msg", "payload_estimate_msg", "window_to_msg",
            "msg_to_window", "MechanismMarkers", "JointMap"]
 
 #: Frame of every end-effector point.
@@ -157,12 +156,6 @@ class PointWriter:
         xyz = self._xyz
         xyz.x, xyz.y, xyz.z = values.tolist() if isinstance(values, np.ndarray) else (float(v) for v in values)
         return self.msg
-
-
-def parse_force_command(msg: JointState) -> tuple[int, np.ndarray]:
-    """``(stamp_ns, f [N])`` of a ``force_command`` message; ``CommandRefused`` by the plant's
-    :func:`~pantograph_sim.plant_loop.check_force_command`."""
-    return time_to_ns(msg.header.stamp), check_force_command(msg.name, msg.effort)
 
 
 def point_msg(stamp_ns: int, point) -> PointStamped:
