@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.loop_health import BUCKETS, BucketWindow
+from pantograph_control.core.loop_health import BUCKETS, BucketWindow, nearest_rank
 
 __all__ = ["DELAY_SCHEDULE_FILE", "MAX_SCHEDULED_DELAY", "load_delay_schedule", "scheduled_document",
            "LoopDelayMonitor", "GainScheduler", "DelayGainSchedule"]
@@ -122,7 +122,7 @@ class LoopDelayMonitor:
         """The median ``d`` of the last :data:`RECENT_ANSWERS` answers (None before that many)."""
         if len(self._recent) < RECENT_ANSWERS:
             return None
-        return sorted(self._recent)[math.ceil(RECENT_ANSWERS / 2) - 1]
+        return nearest_rank(sorted(self._recent), 0.5)
 
     def _roll(self, now_ns: int) -> None:
         if not self._window.roll(now_ns):

@@ -13,8 +13,8 @@ import time
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
-__all__ = ["measure_nominal_id_call_ns", "nominal_id_call_ns", "BucketWindow", "SampleWindow", "TickCost",
-           "OverloadMonitor", "OverloadEvent", "overload_message", "overload_figures", "OVERLOAD_ADVICE",
+__all__ = ["measure_nominal_id_call_ns", "nominal_id_call_ns", "nearest_rank", "BucketWindow", "SampleWindow",
+           "TickCost", "OverloadMonitor", "OverloadEvent", "overload_message", "overload_figures", "OVERLOAD_ADVICE",
            "DEGRADED_EXIT_CODE", "RUN_SUMMARY"]
 
 #: Exit code of a node process (and of ``pantograph_launch``) whose loop was overloaded during the run
@@ -60,8 +60,8 @@ def nominal_id_call_ns() -> float:
     return measure_nominal_id_call_ns()
 
 
-def _quantile(ordered: list, fraction: float):
-    """The ``fraction`` quantile of a sorted list (nearest rank)."""
+def nearest_rank(ordered: list, fraction: float):
+    """The ``fraction`` quantile of a sorted list (nearest rank: always one of its values)."""
     return ordered[min(len(ordered) - 1, int(math.ceil(fraction * len(ordered))) - 1 if fraction > 0 else 0)]
 
 
@@ -72,8 +72,13 @@ class BucketWindow:
         self.bucket_ns = int(bucket_ns)
         self._new = new
         self.current = new()
-        self.buckets: list = []
+        self.buckets: collections.deque = collections.deque(maxlen=BUCKETS)  # the newest closed buckets
         self._end: int | None = None
+
+    @property
+    def closed_ns(self) -> int | None:
+        """Start of the bucket filling now [ns]: the end of the last closed one (None before the first tick)."""
+        return None if self._end is None else self._end - self.bucket_ns
 
     def roll(self, now_ns: int) -> bool:
         """Close the buckets before ``now_ns``; True if the full window moved (evaluate it)."""
@@ -90,7 +95,6 @@ class BucketWindow:
             closed += 1
         if now_ns >= self._end:
             self._end = now_ns + self.bucket_ns
-        del self.buckets[:-BUCKETS]
         return len(self.buckets) == BUCKETS
 
 
@@ -128,10 +132,11 @@ class TickCost(SampleWindow):
         out = {"nominal_id_call_us": round(self.id_call_ns * 1e-3, 2)}
         if not values:
             return out
-        for name, value in (("p50", _quantile(values, 0.5)), ("p99", _quantile(values, 0.99)), ("max", values[-1])):
+        for name, value in (("p50", nearest_rank(values, 0.5)), ("p99", nearest_rank(values, 0.99)),
+                            ("max", values[-1])):
             out[f"{prefix}_{name}_us"] = round(value * 1e-3, 1)
             out[f"{prefix}_{name}_id_calls"] = round(value / self.id_call_ns, 1)
-        out[f"{prefix}_period_fraction"] = round(_quantile(values, 0.5) / self.period_ns, 3)
+        out[f"{prefix}_period_fraction"] = round(nearest_rank(values, 0.5) / self.period_ns, 3)
         return out
 
 
@@ -201,8 +206,7 @@ class OverloadMonitor:
         return event
 
     def _roll(self, now_ns: int) -> OverloadEvent | None:
-        window = self._window
-        return self._evaluate(window._end - window.bucket_ns) if window.roll(now_ns) else None  # the last closed
+        return self._evaluate(self._window.closed_ns) if self._window.roll(now_ns) else None
 
     def _evaluate(self, now_ns: int) -> OverloadEvent | None:
         buckets = self._window.buckets
@@ -214,7 +218,8 @@ class OverloadMonitor:
         self.last = OverloadEvent(
             overloaded=self.overloaded, tick_cpu_us=round(mean * 1e-3, 1),
             tick_id_calls=round(mean / self.id_call_ns, 1),
-            tick_cpu_p99_us=round(_quantile(cpu, 0.99) * 1e-3, 1) if cpu else 0.0, rate_hz=round(ticks / window_s, 1),
+            tick_cpu_p99_us=round(nearest_rank(cpu, 0.99) * 1e-3, 1) if cpu else 0.0,
+            rate_hz=round(ticks / window_s, 1),
             overrun_fraction=round(overruns / ticks, 3) if ticks else 0.0,
             unanswered_fraction=round(unanswered / states, 3) if states else 0.0)
         over = (ticks > 0 and overruns > self.overrun_fraction * ticks) or \

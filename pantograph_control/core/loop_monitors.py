@@ -69,7 +69,7 @@ class LatencyMonitor(SampleWindow):
 def _quantile(ordered: list, q: float) -> float:
     """Quantile ``q`` of sorted values, interpolated between ranks as numpy's percentile.
 
-    On purpose not ``loop_health``'s nearest rank: the latencies are reported as numpy's median and
+    On purpose not ``loop_health.nearest_rank``: the latencies are reported as numpy's median and
     percentile (test_nodes_inprocess pins it).
     """
     position = (len(ordered) - 1) * q
