@@ -20,7 +20,7 @@ from pantograph_control.core.node_settings import (CommandSourceSettings, Intero
                                                    RealtimeSettings, SchedulingSettings, TrajectoryStreamSettings,
                                                    VisualizationSettings)
 from pantograph_control.core.schema import (ALL_NODES, CONTROLLER_NODE, PLANT_NODE, TRAJECTORY_NODE, ConfigError,
-                                            Section, mapping_to_dataclass, param, require_positive, section)
+                                            Section, field_param, mapping_to_dataclass, param, section)
 from pantograph_control.core.parameter_specs import parameter_specs
 
 if TYPE_CHECKING:  # their modules import this one: schema.section imports them when first used
@@ -51,11 +51,9 @@ MASS_SOURCES = ("table1", "mechanism")
 
 
 def require_payload_kg(value: Any, name: str = "payload_kg") -> float:
-    """Return ``value`` as a payload [kg] in ``[0, MAX_PAYLOAD_KG]``, or raise ConfigError (the one check)."""
-    payload = require_positive(name, value, allow_zero=True)
-    if payload > MAX_PAYLOAD_KG:
-        raise ConfigError(f"{name} must be in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
-    return payload
+    """Return ``value`` as a payload [kg], checked as the ``payload_kg`` key is (``[0, MAX_PAYLOAD_KG]``),
+    or raise ConfigError naming ``name``."""
+    return _PAYLOAD_KG.check(name, value)
 
 
 @dataclass(frozen=True)
@@ -289,6 +287,10 @@ class Settings(Section):
             raise ConfigError(f"unknown top-level key(s) {unknown} in {source}; expected some of {sorted(known)} "
                               f"(or ROS's {sorted(ROS_KEYS)}, or a tool section {sorted(TOOL_SECTIONS)})")
         return mapping_to_dataclass(cls, {k: v for k, v in document.items() if k in known}, source=source)
+
+
+#: The ``payload_kg`` key's declaration, the one payload check (:func:`require_payload_kg`).
+_PAYLOAD_KG = field_param(next(f for f in fields(Settings) if f.name == "payload_kg").metadata)
 
 
 def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None) -> Settings:
