@@ -17,7 +17,7 @@ import numpy as np
 
 from _common import bench_parser, id_call_us, write_result
 from pantograph_control.core.closed_loop import run_closed_loop
-from pantograph_control.core.controllers import make_controller
+from pantograph_control.core.composition import build_control_stack
 from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.estimation import EstimatorSettings, make_estimator
 from pantograph_control.core.kinematics import PantographKinematics
@@ -35,12 +35,9 @@ def run(trajectory_name: str, payload_kg: float, estimate: bool, switch=None) ->
     s = load_settings()
     rate = s.rates.control_hz
     kin = PantographKinematics(s.geometry)
-    model = NominalModel.from_settings(s)
-    estimator = None
-    if estimate:
-        model = CorrectedModel(model)
-        estimator = PayloadEstimator(model, rate, PayloadEstimationSettings(enabled=True))
-    controller = make_controller("ffopid", s.controller, model, rate, s.actuators.force_limit_N)
+    stack = build_control_stack(s, controller_type="ffopid", use_estimator=False,
+                                payload_estimation=PayloadEstimationSettings(enabled=True) if estimate else None)
+    controller, estimator = stack.controller, stack.payload_estimator
     trajectory = make_trajectory(trajectory_name, s.trajectories, kin)
     with Plant(s, payload_kg=payload_kg) as pybullet_plant:
         plant = pybullet_plant if switch is None else PayloadChange(pybullet_plant, int(round(switch[0] * rate)),

@@ -7,7 +7,7 @@ Modules: :mod:`.series`, :mod:`.bag`, :mod:`.plots`, :mod:`.animation`, :mod:`.m
 
 from pantograph_control.tools.report.bag import read_bag
 from pantograph_control.tools.report.cli import main
-from pantograph_control.tools.report.plots import _pyplot, plot_runs
+from pantograph_control.tools.report.plots import plot_runs
 from pantograph_control.tools.report.series import ReportError, RunSeries
 
-__all__ = ["ReportError", "RunSeries", "read_bag", "plot_runs", "main", "_pyplot"]
+__all__ = ["ReportError", "RunSeries", "read_bag", "plot_runs", "main"]

@@ -173,7 +173,7 @@ def _value(record: Mapping, name: str):
 
 def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir: Path) -> list[Path]:
     """``error_cdf.png`` (per controller) and ``error_vs_parameters.png`` (one panel per drawn parameter)."""
-    from pantograph_control.tools.report import _pyplot
+    from pantograph_control.tools.report.plots import _pyplot
 
     plt = _pyplot()
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter

@@ -161,7 +161,7 @@ def _drawn(record: RunRecord) -> bool:
 
 def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
     """Grouped bars of max end-effector error, ours (solid) vs the paper (hatched), log scale (plain runs)."""
-    from pantograph_control.tools.report import _pyplot
+    from pantograph_control.tools.report.plots import _pyplot
 
     plt = _pyplot()
     table = load_paper_table()
@@ -200,7 +200,7 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
 def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Path) -> bool:
     """The payload estimate over time of the FFOPID ``-pe`` runs (left: constant payloads, right: the
     run-time change), the true payload dotted, from ``out_dir/series``; False if none."""
-    from pantograph_control.tools.report import _pyplot
+    from pantograph_control.tools.report.plots import _pyplot
 
     chosen = [r for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER and _drawn(r)
               and (r.trajectory in ("pick_and_place", "sine_20") or r.payload_change is not None)

@@ -203,13 +203,11 @@ def _payload_mismatch_radius(settings, gains, poses, Ms, worst, loop: _Loop) -> 
                for i in checked)
 
 
-def tune(settings=None, options: TuningOptions | None = None, estimator_settings=None) -> TuningReport:
-    """Run the procedure on ``settings`` (default: the YAML); ``estimator_settings`` (default
+def tune(settings, options: TuningOptions | None = None, estimator_settings=None) -> TuningReport:
+    """Run the procedure on ``settings`` (the caller's loaded settings); ``estimator_settings`` (default
     ``settings.estimator``, of type ``options.observer_type``) is the velocity estimator of bounds (b)-(d)."""
     from pantograph_control.core.estimation import make_estimator
-    from pantograph_control.core.settings import load_settings
 
-    settings = load_settings() if settings is None else settings
     opt = TuningOptions() if options is None else options
     if opt.observer_type not in ("kalman", "kalman_disturbance"):
         raise ValueError(f"observer_type must be 'kalman' or 'kalman_disturbance', got {opt.observer_type!r}")
