@@ -22,16 +22,11 @@ class ControllerEntry:
 
     name: str
     controller_class: type
-    gains_class: type
-
-    @property
-    def settings_class(self) -> type:
-        """The gains class (what the registry's sections hold)."""
-        return self.gains_class
+    settings_class: type  # the gains class: what the registry's sections hold, as TrajectoryEntry's
 
     def default_settings(self, **changes):
         """The gains class's defaults (what a missing YAML section means), with ``changes``."""
-        return self.gains_class(**{"key": f"controller.{self.name}", **changes})
+        return self.settings_class(**{"key": f"controller.{self.name}", **changes})
 
 
 #: Every controller, in registration order (the order of the YAML sections).

@@ -225,7 +225,7 @@ def tune(settings, options: TuningOptions | None = None, estimator_settings=None
     bounds = loop.bounds(ff_peak, limit, sigma)
     active = min(bounds, key=bounds.get)
     p, w = _design_poles(bounds[active], opt)
-    sections = {name: entry.gains_class.from_poles(tuple(m_eff), p, w, opt.gamma,
+    sections = {name: entry.settings_class.from_poles(tuple(m_eff), p, w, opt.gamma,
                                                    integral_limit_N=opt.integral_limit_N, key=f"controller.{name}")
                 for name, entry in CONTROLLERS.items()}
     for gains in sections.values():
