@@ -121,9 +121,9 @@ class _NoLogger:
 class PlantLoop:
     """Command acceptance, holding brake, watchdog and clock of the plant, on integer nanoseconds.
 
-    ``plant`` (a :class:`~pantograph_sim.plant.Plant` or alike) steps one period ``period_ns`` [ns] per
-    ``step``. Lockstep: one step per command answering the newest state, the state resent after
-    ``resend_after_ns`` [ns] of silence. Real time: a command older than ``command_timeout_s`` [s], or
+    ``plant`` (a :class:`~pantograph_sim.plant.Plant` or alike, its ``braked`` the brake's one record) steps
+    one period ``period_ns`` [ns] per ``step``. Lockstep: one step per command answering the newest state,
+    the state resent after ``resend_after_ns`` [ns] of silence. Real time: a command older than ``command_timeout_s`` [s], or
     none for as long, engages the brake; ``logger``: rclpy-style (refusals throttled).
 
     Real time: a tick integrates every period up to the newest deadline passed, the newest command
@@ -152,7 +152,6 @@ class PlantLoop:
         self.last_refusal = ""
         self.last_reasons: dict[str, str] = {}  # counter -> reason of its last refusal
         self.failure: str | None = None
-        self.braking = False
         self.brake_engaged_sim_s: float | None = None
         self.state_stamp_ns: int | None = None  # newest state published
         self.latency_ns: list[int] = []  # real time: state stamp -> command arrival [ns]
@@ -183,6 +182,11 @@ class PlantLoop:
         self._command_time_ns = int(now_ns)
         self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], None)
         return NOTHING
+
+    @property
+    def braking(self) -> bool:
+        """True while the plant's holding brake is engaged (the plant's own state, not a copy)."""
+        return bool(self.plant.braked)
 
     def next_deadline_ns(self) -> int:
         """Real time: monotonic time [ns] of the first deadline whose state is not published yet."""
@@ -323,12 +327,10 @@ class PlantLoop:
         """Engage or release the holding brake from the newest command's age; True if it engaged now."""
         fresh = self._command is not None and (now_ns - self._command_time_ns) * 1e-9 <= self.command_timeout_s
         if fresh and self.braking:
-            self.braking = False
             self.plant.release_brake()
             self.counters["brake_releases"] += 1
             self._logger.info("fresh force commands: holding brake released")
         elif not fresh and not self.braking:
-            self.braking = True
             self.plant.engage_brake()  # drives off, sliders braked to rest; time runs on
             self._command = None  # only a command answering a braked state releases it
             self.brake_engaged_sim_s = self.sim_time_ns() * 1e-9

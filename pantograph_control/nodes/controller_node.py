@@ -125,7 +125,7 @@ class ControllerNode(Node):
         return DelayGainSchedule(
             build_controller_config, self.params.document(), gains, self.design_delay_periods,
             s.realtime.gain_schedule_hold_s, self.period_ns,
-            max_gap_periods=max(1, int(config.settings.state_timeout_s * 1e9) // self.period_ns))
+            max_gap_periods=max(1, config.state_timeout_ns // self.period_ns))
 
     # -- parameters
     @locked

@@ -225,23 +225,28 @@ class PlantNode(Node):
         self._emit(self.loop.resend(time.monotonic_ns()))
 
     def _emit(self, out: LoopOutput) -> None:
-        s = out.state
-        if s is not None and self.lockstep:
-            self.pub_clock.publish(Clock(clock=cv.ns_to_time(s.stamp_ns)))
-        if s is not None and self._state_listener is not None:
-            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, plant_braked(s.effort_N))
-        if s is not None:
-            self.pub_state.publish(self._state_msg.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
-            if self.pub_interop_state is not None:
-                self.pub_interop_state.publish(self._joint_map.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
-        if s is not None and not out.repeat:
-            if self._ee_gate is None or self._ee_gate.open():
-                self.pub_ee.publish(self._ee_msg.write(s.stamp_ns, s.end_effector_m))
-            frame = self.view.observe(s.stamp_ns, s.q_m, s.end_effector_m) if self.view is not None else None
-            if frame is not None:
-                self.pub_markers.publish(self._markers.fill(s.stamp_ns, frame))
+        if out.state is not None:
+            self._publish_state(out.state, out.repeat)
         if out.report:
             self._publish_diagnostics()
+
+    def _publish_state(self, s, repeat: bool) -> None:
+        """A plant state out: the clock (lockstep), the in-process controller, the state topics; a repeated
+        (resent) state not to the end effector and the view again."""
+        if self.lockstep:
+            self.pub_clock.publish(Clock(clock=cv.ns_to_time(s.stamp_ns)))
+        if self._state_listener is not None:
+            self._state_listener(s.stamp_ns, s.q_m, s.qd_m_s, plant_braked(s.effort_N))
+        self.pub_state.publish(self._state_msg.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
+        if self.pub_interop_state is not None:
+            self.pub_interop_state.publish(self._joint_map.state(s.stamp_ns, s.q_m, s.qd_m_s, s.effort_N))
+        if repeat:
+            return
+        if self._ee_gate is None or self._ee_gate.open():
+            self.pub_ee.publish(self._ee_msg.write(s.stamp_ns, s.end_effector_m))
+        frame = self.view.observe(s.stamp_ns, s.q_m, s.end_effector_m) if self.view is not None else None
+        if frame is not None:
+            self.pub_markers.publish(self._markers.fill(s.stamp_ns, frame))
 
     def _publish_diagnostics(self) -> None:
         """Read the values under the lock; build and publish the message outside it (off the clock's path)."""
