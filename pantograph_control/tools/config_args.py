@@ -1,0 +1,36 @@
+"""The ``--config`` option every tool shares: parameter files layered as repeated ``--params-file``.
+
+The one place a tool's command line turns into :class:`~pantograph_control.core.settings.Settings`
+(docs/architecture.md, "Configuration"): parse once at the edge, pass the settings down.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import Settings, load_settings
+
+__all__ = ["add_config_argument", "config_paths", "settings_from_args"]
+
+
+def add_config_argument(parser: argparse.ArgumentParser, what: str = "parameter file") -> None:
+    """Add ``--config YAML`` (repeatable: later files win key by key, as repeated ``--params-file``)."""
+    parser.add_argument("--config", action="append", default=None, metavar="YAML",
+                        help=f"{what}; repeat to layer overlays (default: the package's config/pantograph.yaml)")
+
+
+def config_paths(args: argparse.Namespace) -> tuple[str, ...]:
+    """The ``--config`` files in order, none for the package default."""
+    return tuple(args.config or ())
+
+
+def settings_from_args(args: argparse.Namespace, *overlays, parser: argparse.ArgumentParser | None = None,
+                       node_name: str | None = None) -> Settings:
+    """Load ``--config`` with ``overlays`` after it; with ``parser``, a bad file exits with its message."""
+    try:
+        return load_settings(*config_paths(args), *overlays, node_name=node_name)
+    except (ConfigError, OSError) as exc:
+        if parser is None:
+            raise
+        parser.error(str(exc))

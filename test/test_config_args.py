@@ -1,0 +1,42 @@
+"""The shared ``--config`` option: repeated files layer as repeated ``--params-file``; bad files name the problem."""
+
+import argparse
+
+import pytest
+
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.tools.config_args import add_config_argument, config_paths, settings_from_args
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog="tool")
+    add_config_argument(parser)
+    return parser
+
+
+def test_no_config_is_the_package_default():
+    args = _parser().parse_args([])
+    assert config_paths(args) == ()
+    assert settings_from_args(args).rates.control_hz == 1000.0
+
+
+def test_repeated_config_layers_later_files_over_earlier(tmp_path):
+    base, overlay = tmp_path / "base.yaml", tmp_path / "overlay.yaml"
+    base.write_text("/**:\n  ros__parameters:\n    rates:\n      control_hz: 500.0\n      physics_hz: 1000.0\n")
+    overlay.write_text("/**:\n  ros__parameters:\n    rates:\n      control_hz: 250.0\n")
+    args = _parser().parse_args(["--config", str(base), "--config", str(overlay)])
+    assert config_paths(args) == (str(base), str(overlay))
+    assert settings_from_args(args).rates.control_hz == 250.0
+    assert settings_from_args(_parser().parse_args(["--config", str(base)])).rates.control_hz == 500.0
+
+
+def test_bad_file_raises_or_exits_with_its_message(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    rates:\n      control_hz: -1.0\n")
+    parser = _parser()
+    args = parser.parse_args(["--config", str(bad)])
+    with pytest.raises(ConfigError, match="control_hz"):
+        settings_from_args(args)
+    with pytest.raises(SystemExit):
+        settings_from_args(args, parser=parser)
+    assert "control_hz" in capsys.readouterr().err
