@@ -16,7 +16,8 @@ from pathlib import Path
 
 from pantograph_control.core.schema import ALL_NODES
 from pantograph_control.core.parameter_specs import parameter_specs
-from pantograph_control.core.settings import Settings, load_settings
+from pantograph_control.core.settings import Settings
+from pantograph_control.tools.config_args import add_config_argument, settings_from_args
 
 #: The documentation file of the source tree.
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "ros_interface.md"
@@ -26,21 +27,16 @@ _BLOCK = re.compile(
 )
 
 
-def _cell(text: str) -> str:
-    return text.replace("|", "\\|")
-
-
 def write_generated(path: Path, text: str, check: bool, module: str) -> int:
     """Write ``text`` to ``path`` if it differs; with ``check`` only say whether it is stale (exit code 1)."""
     current = path.read_text(encoding="utf-8") if path.is_file() else None
-    if check:
-        if current != text:
-            print(f"{path} is stale: run python -m {module}", file=sys.stderr)
-            return 1
+    if current == text:
         return 0
-    if current != text:
-        path.write_text(text, encoding="utf-8")
-        print(f"wrote {path}")
+    if check:
+        print(f"{path} is stale: run python -m {module}", file=sys.stderr)
+        return 1
+    path.write_text(text, encoding="utf-8")
+    print(f"wrote {path}")
     return 0
 
 
@@ -50,14 +46,11 @@ def markdown_table(node_kind: str, settings: Settings) -> str:
         "| parameter | type | default | settable | range | description |",
         "|---|---|---|---|---|---|",
     ]
-    for spec in parameter_specs(settings):
-        if node_kind not in spec.nodes:
-            continue
+    for spec in (spec for spec in parameter_specs(settings) if node_kind in spec.nodes):
         default = spec.default if isinstance(spec.default, list) else repr(spec.default)
-        lines.append(
-            f"| `{spec.name}` | {spec.info.kind.replace('_', ' ')} | `{default}` | "
-            f"{'no' if spec.read_only else 'yes'} | {_cell(spec.constraints_text())} | {_cell(spec.description)} |"
-        )
+        constraints, description = (text.replace("|", "\\|") for text in (spec.constraints_text(), spec.description))
+        lines.append(f"| `{spec.name}` | {spec.info.kind.replace('_', ' ')} | `{default}` | "
+                     f"{'no' if spec.read_only else 'yes'} | {constraints} | {description} |")
     return "\n".join(lines) + "\n"
 
 
@@ -75,10 +68,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--docs", type=Path, default=DOCS,
                         help="the Markdown file holding the tables (default: docs/ros_interface.md)")
-    parser.add_argument("--config", type=Path, default=None, help="parameter file of the defaults")
+    add_config_argument(parser, "parameter file of the defaults")
     parser.add_argument("--check", action="store_true", help="exit 1 if the file is not current")
     args = parser.parse_args(argv)
-    new = render(args.docs.read_text(encoding="utf-8"), load_settings(args.config))
+    new = render(args.docs.read_text(encoding="utf-8"), settings_from_args(args, parser=parser))
     return write_generated(args.docs, new, args.check, __spec__.name)
 
 
