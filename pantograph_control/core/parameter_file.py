@@ -16,7 +16,7 @@ import yaml
 from pantograph_control.core.schema import ConfigError
 
 __all__ = ["PACKAGE_NAME", "DEFAULT_CONFIG", "ALL_NODES_SECTION", "find_share_file", "read_parameter_sections",
-           "section_applies", "read_parameter_file", "read_parameter_files", "flatten_parameters"]
+           "section_applies", "read_parameter_file", "read_parameter_files", "flatten_parameters", "nest"]
 
 PACKAGE_NAME = "pantograph_control"
 DEFAULT_CONFIG = "config/pantograph.yaml"
@@ -29,23 +29,16 @@ def find_share_file(relative: str) -> Path:
     ``<prefix>/share/pantograph_control`` (a pip install), then the source tree; FileNotFoundError
     lists every place searched.
     """
-    candidates: list[Path] = []
     env = os.environ.get("PANTOGRAPH_CONTROL_SHARE")
-    if env:
-        candidates.append(Path(env))
-    try:  # a colcon/ament install; absent on a plain checkout
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    candidates = [Path(env)] if env else []
+    try:  # a colcon/ament install; absent on a plain checkout (OSError: AMENT_PREFIX_PATH unset)
+        from ament_index_python.packages import get_package_share_directory
 
-        try:
-            candidates.append(Path(get_package_share_directory(PACKAGE_NAME)))
-        except (PackageNotFoundError, ValueError, LookupError, OSError):  # OSError: AMENT_PREFIX_PATH unset
-            pass
-    except ImportError:
+        candidates.append(Path(get_package_share_directory(PACKAGE_NAME)))
+    except (ImportError, LookupError, ValueError, OSError):  # PackageNotFoundError is a KeyError
         pass
-    candidates.append(Path(sys.prefix) / "share" / PACKAGE_NAME)
-    candidates.append(Path(__file__).resolve().parents[2])  # the source tree
-    for base in candidates:
-        path = base / relative
+    candidates += [Path(sys.prefix) / "share" / PACKAGE_NAME, Path(__file__).resolve().parents[2]]  # pip, source
+    for path in (base / relative for base in candidates):
         if path.is_file():
             return path
     searched = ", ".join(str(c / relative) for c in candidates)
@@ -72,31 +65,30 @@ def read_parameter_sections(path: str | os.PathLike | None = None) -> dict[str, 
     if not isinstance(document, dict):
         raise ConfigError(f"{path} must hold a mapping at the top level")
     if not any(isinstance(v, dict) and "ros__parameters" in v for v in document.values()):
-        return {ALL_NODES_SECTION: _undotted(document, f"{path}")}
+        return {ALL_NODES_SECTION: nest(document, f"{path}")}
     sections: dict[str, dict] = {}
     for key, body in document.items():
         if not isinstance(body, dict) or not isinstance(body.get("ros__parameters", {}), dict):
             raise ConfigError(f"section '{key}' of {path} must be a mapping with a 'ros__parameters' mapping "
                               f"(node: {{ros__parameters: {{name: value}}}}), got {body!r}")
-        sections[str(key)] = _undotted(body.get("ros__parameters") or {}, f"{path} [{key}]")
+        sections[str(key)] = nest(body.get("ros__parameters") or {}, f"{path} [{key}]")
     return sections
 
 
-def _undotted(mapping: Mapping, where: str) -> dict:
-    """``mapping`` with every dotted key split into nested levels (``a.b: v`` is ``a: {b: v}``)."""
+def nest(mapping: Mapping, where: str = "the parameters") -> dict:
+    """``mapping`` with every dotted key split into nested levels (``a.b: v`` is ``a: {b: v}``), as rcl does.
+
+    ConfigError naming ``where`` for an empty level or a parameter given twice (dotted and nested).
+    """
     result: dict = {}
     for key, value in mapping.items():
         parts = str(key).split(".") if isinstance(key, str) else [key]
-        if any(part == "" for part in parts):
+        if "" in parts:
             raise ConfigError(f"parameter name {key!r} in {where} has an empty level; expected names like a.b.c")
-        node, name = result, ".".join(map(str, parts))
-        for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError(f"{name!r} in {where}: {part!r} is a value, not a section")
-            node = child
-        value = _undotted(value, where) if isinstance(value, Mapping) else value
-        _merge_disjoint(node, {parts[-1]: value}, where, name[:len(name) - len(str(parts[-1]))])
+        value = nest(value, where) if isinstance(value, Mapping) else value
+        for part in reversed(parts[1:]):
+            value = {part: value}
+        _merge_disjoint(result, {parts[0]: value}, where, "")
     return result
 
 
@@ -104,13 +96,13 @@ def _merge_disjoint(target: dict, source: dict, where: str, prefix: str) -> None
     """Merge ``source`` into ``target`` (dotted name ``prefix``); ConfigError for a parameter both give."""
     for key, value in source.items():
         name = f"{prefix}{key}"
-        if key in target and not (isinstance(target[key], dict) and isinstance(value, dict)):
-            raise ConfigError(f"'{name}' in {where} is given twice (a dotted and a nested spelling?); "
-                              "expected each parameter once")
-        if key in target:
+        if key not in target:
+            target[key] = value
+        elif isinstance(target[key], dict) and isinstance(value, dict):
             _merge_disjoint(target[key], value, where, name + ".")
         else:
-            target[key] = value
+            raise ConfigError(f"'{name}' in {where} is given twice (a dotted and a nested spelling?); "
+                              "expected each parameter once")
 
 
 def section_applies(pattern: str, node_name: str) -> bool:
@@ -129,22 +121,20 @@ def section_applies(pattern: str, node_name: str) -> bool:
     return re.fullmatch(regex, "/" + "/".join(wanted)) is not None
 
 
-def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
-    """A ROS 2 parameter file as one nested dict: its ``/**`` section, and with ``node_name`` every
-    section that applies to that node (:func:`section_applies`) merged in file order, as ``--params-file``."""
-    merged: dict = {}
-    for key, params in read_parameter_sections(path).items():
-        if key == ALL_NODES_SECTION or (node_name and section_applies(key, node_name)):
-            _deep_merge(merged, params)
-    return merged
-
-
 def read_parameter_files(paths, node_name: str | None = None) -> dict:
-    """Several parameter files layered in order, later ones winning key by key (as repeated ``--params-file``)."""
+    """Parameter files (None: the package's) as one nested dict, layered as repeated ``--params-file``: of
+    each, its ``/**`` section and with ``node_name`` every section that applies (:func:`section_applies`)."""
     merged: dict = {}
     for path in paths:
-        _deep_merge(merged, read_parameter_file(path, node_name=node_name))
+        for key, params in read_parameter_sections(path).items():
+            if key == ALL_NODES_SECTION or (node_name and section_applies(key, node_name)):
+                _deep_merge(merged, params)
     return merged
+
+
+def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
+    """One parameter file as :func:`read_parameter_files` reads it."""
+    return read_parameter_files([path], node_name)
 
 
 def _deep_merge(target: dict, source: Mapping) -> None:

@@ -300,10 +300,8 @@ def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None
     every section that applies to that node is merged in too.
     """
     paths = tuple(p for p in paths if p is not None)
-    if not paths:
-        return Settings.from_document(read_parameter_file(None, node_name=node_name), source="package default")
-    document = read_parameter_files(paths, node_name=node_name)
-    return Settings.from_document(document, source=" + ".join(str(p) for p in paths))
+    return Settings.from_document(read_parameter_files(paths or [None], node_name=node_name),
+                                  source=" + ".join(map(str, paths)) or "package default")
 
 
 def check_parameter_file(path: str | os.PathLike) -> None:

@@ -25,14 +25,14 @@ from rclpy.parameter import Parameter
 from pantograph_control.core.schema import ALL_NODES, ConfigError
 from pantograph_control.core.parameter_specs import ParameterSpec, parameter_specs
 from pantograph_control.core.settings import ROS_KEYS, TOOL_SECTIONS, Settings
-from pantograph_control.core.parameter_file import find_share_file, read_parameter_file
+from pantograph_control.core.parameter_file import nest, read_parameter_file
 
 __all__ = ["schema_for", "descriptor", "load_defaults", "nest", "unknown_overrides", "ParameterManager"]
 
 
 def load_defaults(path=None) -> dict:
-    """The nested YAML document used as the defaults of every node."""
-    return read_parameter_file(path if path is not None else find_share_file("config/pantograph.yaml"))
+    """The nested YAML document used as the defaults of every node (None: the package's)."""
+    return read_parameter_file(path)
 
 
 def schema_for(node_kind: str, defaults: Mapping | None = None) -> list[ParameterSpec]:
@@ -76,18 +76,6 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
         else:
             result.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
     return result
-
-
-def nest(flat: Mapping[str, Any]) -> dict:
-    """Dotted names -> nested mapping."""
-    nested: dict = {}
-    for name, value in flat.items():
-        parts = name.split(".")
-        node = nested
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = value
-    return nested
 
 
 def answered_values(names: Iterable[str], answer) -> dict:
