@@ -1,16 +1,16 @@
-"""One declarative parameter schema: dataclass field metadata, in the style of generate_parameter_library.
+"""The declarative parameter schema: dataclass field metadata, in the style of generate_parameter_library.
 
-A settings dataclass (a :class:`Section`) declares its keys with :func:`param` (type, unit,
-description, bounds, choices, read-only), its sub-sections with :func:`section` and a registry's
-with :func:`entries`. From that come the validation (:func:`check_fields`), the mapping in and out
-(:func:`mapping_to_dataclass`, :func:`dataclass_to_mapping`) and the flat parameters
-(:mod:`~pantograph_control.core.parameter_specs`). Errors name the key, the value and what was expected.
+A settings dataclass (a :class:`Section`) declares its keys with :func:`param`, its sub-sections with
+:func:`section` and a registry's with :func:`entries`; validation, mapping in and out and the flat ROS
+parameters (:mod:`~pantograph_control.core.parameter_specs`) all come from that. Errors name the key,
+the value and what was expected.
 """
 
 from __future__ import annotations
 
 import importlib
 import math
+import operator
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass, replace
 from functools import lru_cache, partial
@@ -55,11 +55,7 @@ def require_finite(name: str, value: Any) -> float:
 
 def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a float, or raise ConfigError unless it is > 0 (>= 0)."""
-    number = require_finite(name, value)
-    if number < 0.0 or (number == 0.0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ConfigError(f"{name} must be {bound}, got {number!r}")
-    return number
+    return ParamInfo("float", name, **{"ge" if allow_zero else "gt": 0.0}).check(name, value)
 
 
 def finite_vector3(value: Any, name: str) -> np.ndarray:
@@ -71,10 +67,7 @@ def finite_vector3(value: Any, name: str) -> np.ndarray:
 
 
 def finite_floats3(value: Any, name: str) -> tuple[float, float, float]:
-    """:func:`finite_vector3` as three Python floats, for the scalar hot paths (the controllers' tick).
-
-    Plain floats do the same IEEE operations as the array arithmetic, bit for bit, but faster.
-    """
+    """:func:`finite_vector3` as three Python floats (the same IEEE results, faster on the controllers' tick)."""
     values = value.tolist() if isinstance(value, np.ndarray) else value
     try:
         x, y, z = values
@@ -95,6 +88,9 @@ def require_int(name: str, value: Any, minimum: int) -> int:
 
 def _number_text(value: float) -> str:
     return f"{value:g}"
+
+
+_BOUNDS = (("gt", operator.gt, ">"), ("ge", operator.ge, ">="), ("lt", operator.lt, "<"), ("le", operator.le, "<="))
 
 
 @dataclass(frozen=True)
@@ -158,12 +154,8 @@ class ParamInfo:
         return self._check_array(name, value)
 
     def _check_int(self, name: str, value: Any) -> int:
-        integral = (
-            not isinstance(value, bool)
-            and isinstance(value, (int, float))
-            and math.isfinite(value)
-            and value == int(value)
-        ) or (hasattr(value, "dtype") and getattr(value.dtype, "kind", "") in "iu")
+        integral = (not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+                    and value == int(value)) or (hasattr(value, "dtype") and getattr(value.dtype, "kind", "") in "iu")
         low, high = self.low, self.high
         if not integral or (low is not None and value < low):
             bound = f" >= {_number_text(low)}" if low is not None else ""
@@ -173,14 +165,10 @@ class ParamInfo:
         return int(value)
 
     def _check_bounds(self, name: str, number: float) -> float:
-        if self.gt is not None and not number > self.gt:
-            raise ConfigError(f"{name} must be > {_number_text(self.gt)}, got {number!r}")
-        if self.ge is not None and not number >= self.ge:
-            raise ConfigError(f"{name} must be >= {_number_text(self.ge)}, got {number!r}")
-        if self.lt is not None and not number < self.lt:
-            raise ConfigError(f"{name} must be < {_number_text(self.lt)}, got {number!r}")
-        if self.le is not None and not number <= self.le:
-            raise ConfigError(f"{name} must be <= {_number_text(self.le)}, got {number!r}")
+        for bound, holds, text in _BOUNDS:
+            limit = getattr(self, bound)
+            if limit is not None and not holds(number, limit):
+                raise ConfigError(f"{name} must be {text} {_number_text(limit)}, got {number!r}")
         return number
 
     def _check_array(self, name: str, value: Any) -> tuple:
@@ -191,25 +179,20 @@ class ParamInfo:
         if len(value) != n:
             raise ConfigError(f"{name} must have {n} entries{axes}, got {len(value)}: {list(value)!r}")
         labels = "xyz" if n == 3 else [str(i) for i in range(n)]
-        checked = []
-        for label, v in zip(labels, value):
-            entry = f"{name}[{label}]"
-            checked.append(self._check_bounds(entry, require_finite(entry, v)))
-        return tuple(checked)
+        return tuple(self._check_bounds(f"{name}[{label}]", require_finite(f"{name}[{label}]", v))
+                     for label, v in zip(labels, value))
 
 
 def param(default: Any = MISSING, *, kind: str | None = None, length: int | None = None,
           choices: tuple | Callable[[], tuple] | None = None, nodes: tuple | None = None, **details):
     """A dataclass field that is one parameter of the schema.
 
-    The type is the default's (a tuple: an array of doubles of that length; without a default give
-    ``kind`` and ``length``). ``description`` says what and why; ``{owner}`` / ``{OWNER}`` stand for
-    the holding section's name. ``unit`` is per entry (``-`` for a ratio, empty for names and flags);
-    the bounds ``ge``, ``gt``, ``le``, ``lt`` apply per entry. ``choices`` are a string's valid values,
-    or a function returning them (``CONTROLLERS.names``: an entry registered later is valid too).
+    The type is the default's (a tuple: an array of doubles; no default: give ``kind``, ``length``).
+    In ``description`` ``{owner}`` / ``{OWNER}`` stand for the holding section's name. ``unit`` and the
+    bounds ``ge``, ``gt``, ``le``, ``lt`` apply per entry. ``choices``: a string's valid values, or a
+    function returning them (``CONTROLLERS.names``: an entry registered later is valid too).
     ``read_only`` and ``nodes`` default to the enclosing :func:`section`'s; ``constraints`` words the
-    cross-field rules the dataclass checks (for the descriptor and the docs). ``details``: these
-    :class:`ParamInfo` fields (``description`` required).
+    cross-field rules the dataclass checks. ``details``: the other :class:`ParamInfo` fields.
     """
     if kind is None:
         if isinstance(default, (tuple, list)):
@@ -237,12 +220,9 @@ class SectionInfo:
 
 
 def section(default_factory, *, read_only: bool | None = None, nodes: tuple | None = None):
-    """A dataclass field holding a sub-section (another schema dataclass).
-
-    ``default_factory`` may be the path ``"package.module:Class"`` of a class whose module imports
-    the declaring one; it is imported when first used. ``read_only`` and ``nodes`` apply to every
-    key inside unless a key says otherwise.
-    """
+    """A dataclass field holding a sub-section; ``read_only`` and ``nodes`` apply to every key inside
+    unless a key says otherwise. ``default_factory`` may be a path ``"package.module:Class"`` (a module
+    that imports the declaring one), imported when first used."""
     path = default_factory if isinstance(default_factory, str) else None
     info = SectionInfo(read_only, None if nodes is None else tuple(nodes), path)
     factory = (lambda: resolve(path)()) if path else default_factory
@@ -256,38 +236,29 @@ def resolve(path: str):
 
 
 def entries(registry):
-    """The ``sections`` field: one sub-section per entry of ``registry``, in registration order.
-
-    Its keys sit beside the other keys of the section (``controller.ffopid.K``). An entry
-    not given takes ``entry.default_settings()``; a given one must be an ``entry.settings_class``.
-    """
+    """The ``sections`` field: one sub-section per entry of ``registry``, beside the section's other keys
+    (``controller.ffopid.K``); a missing one is ``entry.default_settings()``, a given one an ``entry.settings_class``."""
     return field(default_factory=dict, hash=False, metadata={_ENTRIES: registry})
 
 
 @lru_cache(maxsize=None)
 def _declared(cls) -> tuple:
-    """``(name, info, kind)`` of each key field of ``cls`` (kind None: undeclared), cached per class."""
-    kinds = (_PARAM, _SECTION, _ENTRIES)
-    return tuple((f.name, next((f.metadata[k] for k in kinds if k in f.metadata), None),
-                  next((k for k in kinds if k in f.metadata), None)) for f in fields(cls) if f.compare)
-
-
-@lru_cache(maxsize=None)
-def _shape(cls) -> tuple:
-    """``cls``'s field kinds, entries' registry (or ``()``), sections' factories and whether it has a ``key``."""
-    kinds = {name: kind for name, _, kind in _declared(cls)}
-    registry = next((info for _, info, kind in _declared(cls) if kind == _ENTRIES), ())
-    factories = {f.name: resolve(f.metadata[_SECTION].path) if f.metadata[_SECTION].path else f.default_factory
-                 for f in fields(cls) if kinds.get(f.name) == _SECTION}
-    return kinds, registry, factories, any(f.name == "key" and f.init for f in fields(cls))
+    """``(name, kind, info)`` of each key field of ``cls`` (kind None: undeclared; a section's info is its
+    factory, the entries' their registry), cached per class."""
+    declared = []
+    for f in (f for f in fields(cls) if f.compare):
+        kind = next((k for k in (_PARAM, _SECTION, _ENTRIES) if k in f.metadata), None)
+        info = f.metadata.get(kind)
+        if kind == _SECTION:
+            info = resolve(info.path) if info.path else f.default_factory
+        declared.append((f.name, kind, info))
+    return tuple(declared)
 
 
 def check_fields(obj: Any, prefix: str = "") -> None:
-    """Validate and normalise the declared fields of the frozen dataclass ``obj`` in place.
-
-    :func:`entries` are completed with the registry's defaults; ``prefix`` (``controller.ffopid``) names errors.
-    """
-    for key, info, kind in _declared(type(obj)):
+    """Validate and normalise the declared fields of the frozen dataclass ``obj`` in place (``prefix``,
+    ``controller.ffopid``, names errors); :func:`entries` are completed with the registry's defaults."""
+    for key, kind, info in _declared(type(obj)):
         name = f"{prefix}.{key}" if prefix else key
         value = getattr(obj, key)
         if kind == _PARAM:
@@ -314,9 +285,8 @@ def _complete(registry, given: dict, prefix: str) -> dict:
 class Section:
     """Base of a settings dataclass: validation, mapping in and out, from its declared fields.
 
-    ``key`` is the section's dotted name in errors (a class attribute, or a field where one
-    class serves several sections). A registry's entries read as attributes too
-    (``settings.controller.ffopid``).
+    ``key`` is the section's dotted name in errors (a class attribute, or a field where one class serves
+    several sections). A registry's entries read as attributes too (``settings.controller.ffopid``).
     """
 
     key = ""
@@ -357,27 +327,25 @@ def mapping_to_dataclass(cls, mapping: Mapping | None, key: str = "", build: Cal
                          **bookkeeping):
     """Settings dataclass ``cls`` from a nested mapping, sub-sections and registry entries included.
 
-    ``build(**values)`` makes the result (default ``cls``, whose defaults fill the missing keys); a
-    sub-section is built over its ``section()`` default, a registry entry over its preset.
-    ``bookkeeping`` are fields that are not keys (``source``); a field ``key`` gets the section's name.
-
-    Raises ConfigError for a non-mapping, an undeclared key (naming the keys expected) or a value refused.
+    ``build(**values)`` makes the result (default ``cls``, whose defaults fill the missing keys); a sub-section
+    is built over its ``section()`` default, a registry entry over its preset. ``bookkeeping``: fields that are
+    not keys (``source``); a field ``key`` gets the section's name. ConfigError for a non-mapping, an
+    undeclared key (naming the keys expected) or a value refused.
     """
     mapping = {} if mapping is None else mapping
     if not isinstance(mapping, Mapping):
         raise ConfigError(f"section '{key}' must be a mapping, got {type(mapping).__name__}")
-    kinds, registry, factories, has_key = _shape(cls)
-    known = [name for name, kind in kinds.items() if kind != _ENTRIES] + list(registry)
+    declared = {name: (kind, info) for name, kind, info in _declared(cls)}
+    registry = next((info for kind, info in declared.values() if kind == _ENTRIES), ())
+    known = [name for name, (kind, _) in declared.items() if kind != _ENTRIES] + list(registry)
     unknown = sorted(str(k) for k in mapping if k not in known)
     if unknown:
         raise ConfigError(f"unknown key(s) {unknown} in section '{key}'; expected some of {known}")
     values, named = dict(bookkeeping), {}
     for name, value in mapping.items():
-        kind = kinds.get(name, _ENTRIES)
-        if kind == _SECTION:
-            factory = factories[name]
-            default = None if isinstance(factory, type) else factory()
-            sub, make = (factory, factory) if default is None else (type(default), partial(replace, default))
+        kind, info = declared.get(name, (_ENTRIES, None))
+        if kind == _SECTION:  # a class, or a factory of a preset (nominal.table1) the values replace
+            sub, make = (info, info) if isinstance(info, type) else (type(preset := info()), partial(replace, preset))
         elif kind == _ENTRIES:
             sub, make = registry.entry(name).settings_class, registry.entry(name).default_settings
         else:
@@ -387,7 +355,7 @@ def mapping_to_dataclass(cls, mapping: Mapping | None, key: str = "", build: Cal
         (values if kind == _SECTION else named)[name] = built
     if named:
         values["sections"] = named
-    if has_key:
+    if any(f.name == "key" and f.init for f in fields(cls)):
         values["key"] = key
     return (build or cls)(**values)
 
@@ -414,10 +382,8 @@ def field_section(metadata: Mapping) -> "SectionInfo":
 
 
 def section_items(obj: Any) -> Iterator[tuple[str, Any, Mapping]]:
-    """``(key, value, field metadata)`` of a settings dataclass in declaration order, entries inline.
-
-    Fields with ``compare=False`` are bookkeeping (the ``key`` of errors, the source file), not keys.
-    """
+    """``(key, value, field metadata)`` of a settings dataclass in declaration order, entries inline
+    (fields with ``compare=False`` are bookkeeping, not keys: the ``key`` of errors, the source file)."""
     for f in fields(obj):
         if f.compare:
             value = getattr(obj, f.name)

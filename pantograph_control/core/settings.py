@@ -311,14 +311,13 @@ def check_parameter_file(path: str | os.PathLike) -> None:
     another package's node is left to it unless its name is a near miss of ours.
     """
     sections = read_parameter_sections(path)
-    settings = Settings.from_document(sections.get(ALL_NODES_SECTION, {}),
-                                      source=f"{path} (section '{ALL_NODES_SECTION}')")
-    kinds = {spec.name: spec.info.kind for spec in parameter_specs(settings)}
+    specs = {spec.name: spec for spec in parameter_specs(Settings.from_document(
+        sections.get(ALL_NODES_SECTION, {}), source=f"{path} (section '{ALL_NODES_SECTION}')"))}
     for key, params in sections.items():
-        _check_ros_types(params, kinds, f"{path} (section '{key}')")
+        _check_ros_types(params, specs, f"{path} (section '{key}')")
+        nodes = [node for node in ALL_NODES if section_applies(key, node)]
         if key == ALL_NODES_SECTION:
             continue
-        nodes = [node for node in ALL_NODES if section_applies(key, node)]
         if not nodes:
             near = difflib.get_close_matches(key.rstrip("/").rsplit("/", 1)[-1], ALL_NODES, n=1, cutoff=0.8)
             if near:
@@ -327,13 +326,12 @@ def check_parameter_file(path: str | os.PathLike) -> None:
             continue
         where = f"{path} (section '{key}', over '{ALL_NODES_SECTION}')"
         for node in nodes:
-            settings = Settings.from_document(read_parameter_file(path, node_name=node), source=where)
-        declared = {spec.name for spec in parameter_specs(settings) if set(spec.nodes) & set(nodes)}
+            Settings.from_document(read_parameter_file(path, node_name=node), source=where)
         ours = {k: v for k, v in params.items() if k not in ROS_KEYS | TOOL_SECTIONS}
-        stray = sorted(set(flatten_parameters(ours)) - declared)
+        stray = [f"{name} (declared by {'/'.join(specs[name].nodes)})" for name in sorted(flatten_parameters(ours))
+                 if not set(specs[name].nodes) & set(nodes)]
         if stray:
-            owners = {spec.name: "/".join(spec.nodes) for spec in parameter_specs(settings)}
-            raise ConfigError(f"{where}: {', '.join(f'{n} (declared by {owners[n]})' for n in stray)} "
+            raise ConfigError(f"{where}: {', '.join(stray)} "
                               f"not declared by {' or '.join(nodes)}, which would ignore it; expected it under "
                               f"'{ALL_NODES_SECTION}' or the section of a node that declares it")
 
@@ -343,11 +341,11 @@ def _whole(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _check_ros_types(params: Mapping, kinds: Mapping[str, str], where: str) -> None:
+def _check_ros_types(params: Mapping, specs: Mapping, where: str) -> None:
     """Refuse a whole number where a node declares a double (``payload_kg: 4``): rcl types it an
     integer and the node would refuse it at start-up."""
     for name, value in flatten_parameters({k: v for k, v in params.items() if k not in TOOL_SECTIONS}).items():
-        kind = kinds.get(name)
+        kind = specs[name].info.kind if name in specs else None
         if (kind == "float" and _whole(value)) or (kind == "float_array" and isinstance(value, list)
                                                    and value and all(_whole(v) for v in value)):
             written = f"{float(value)!r}" if kind == "float" else str([float(v) for v in value])
