@@ -1,14 +1,8 @@
 """Controller gains and the ``controller:`` YAML section.
 
-All gains are per axis of slider space ``(x, y, z)`` and diagonal (paper section 6; Choi et al.'s
-conditions ``K, Kp, Ki > 0``, ``Kp^2 > 2 Ki``, ``gamma > 0``). The IPID law
-``u = (K + I/gamma^2)(edot + Kp e + Ki int e)`` gives, per axis of effective mass ``m`` with exact
-feed-forward, the closed loop ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki`` (``Kd = K + 1/gamma^2``), whose
-roots :func:`choi_gains` places; :mod:`pantograph_control.tools.tuning` chooses the masses and poles
-(docs/tuning.md).
-
-Units: ``K`` [N s/m], ``gamma`` [sqrt(m/(N s))], ``Kp`` [1/s], ``Ki`` [1/s^2], ``k1`` [1/s],
-``k2`` [1/s^2], ``integral_limit_N`` [N].
+Gains are diagonal, per axis of slider space ``(x, y, z)`` (paper section 6; Choi et al.'s conditions
+``K, Kp, Ki > 0``, ``Kp^2 > 2 Ki``, ``gamma > 0``). :func:`choi_gains` places the roots of the IPID loop;
+:mod:`pantograph_control.tools.tuning` chooses the masses and poles (docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -27,18 +21,15 @@ __all__ = ["IPIDGains", "NRICGains", "ControllerSettings", "choi_gains", "closed
            "TUNED_EFFECTIVE_MASS_KG", "DEFAULT_SLIDING_POLE_RAD_S", "DEFAULT_ERROR_POLE_RAD_S", "DEFAULT_GAMMA",
            "DEFAULT_NOMINAL_POLE_RAD_S"]
 
-#: Slider-space effective masses [kg] (x, y, z) used for the default gains: the
-#: diagonal of ``M_N(q)`` of the Table 1 nominal plant, no payload, at the home
-#: pose ``p = (0.1487, 0.0031, 0.0) m`` of the trajectories (Table 2's start).
+#: Slider-space effective masses [kg] (x, y, z): the diagonal of ``M_N(q)`` of the Table 1 nominal plant,
+#: no payload, at the trajectories' home pose ``p = (0.1487, 0.0031, 0.0) m`` (Table 2's start).
 HOME_EFFECTIVE_MASS_KG = (190.6, 125.1, 87.4)
 
-#: Effective masses [kg] of the shipped tuning (``python -m pantograph_control.tools.tuning``,
-#: docs/tuning.md): ``max M_ii`` over the trajectories' poses over ``max lambda_max(M^-1 diag(m))``,
-#: so that the fastest coupled mode (eigenvalue of ``M^-1 Kd``) is at ``p + 2w`` over the whole region.
+#: Effective masses [kg] of the shipped tuning (docs/tuning.md): ``max M_ii`` over the trajectories' poses
+#: over ``max lambda_max(M^-1 diag(m))``, the fastest coupled mode at ``p + 2w`` over the whole region.
 TUNED_EFFECTIVE_MASS_KG = (102.3, 64.9, 41.8)
 
-#: Poles of the shipped defaults (docs/tuning.md): ``p`` the noise bound of
-#: :func:`pantograph_control.tools.tuning.tune`, ``w = p/6``, NRIC's internal loop at ``w``.
+#: Poles of the shipped defaults (docs/tuning.md): ``p`` the tuning's noise bound, ``w = p/6``, NRIC's at ``w``.
 DEFAULT_SLIDING_POLE_RAD_S = 288.0
 DEFAULT_ERROR_POLE_RAD_S = 48.0
 DEFAULT_GAMMA = 0.05
@@ -111,11 +102,13 @@ class IPIDGains(Section):
 
     @classmethod
     def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
-                   integral_limit_N: float = 1500.0, key: str = "controller.ipid"):
-        """The tuning's gains for this controller (IPID part by :func:`choi_gains`; subclasses add theirs)."""
-        base = choi_gains(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma,
-                          integral_limit_N=integral_limit_N, key=key)
-        return cls(**{name: getattr(base, name) for name in IPIDGains.gain_names()}, key=key)
+                   integral_limit_N: float = 1500.0, key: str | None = None):
+        """The tuning's gains of this class: :func:`choi_gains`, NRIC's internal loop critically damped at the
+        error pole ``w`` (``k1 = 2 w``, ``k2 = w^2``); keys a subclass adds keep their defaults."""
+        key = key or cls.__dataclass_fields__["key"].default
+        base = choi_gains(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma, integral_limit_N=integral_limit_N,
+                          nominal_pole_rad_s=error_pole_rad_s if issubclass(cls, NRICGains) else None, key=key)
+        return base if type(base) is cls else cls(**{name: getattr(base, name) for name in base.gain_names()}, key=key)
 
     def check_rate(self, rate_hz: float) -> None:
         """Conditions that depend on the controller rate [Hz] (none for the IPID part)."""
@@ -136,14 +129,6 @@ class NRICGains(IPIDGains):
         description="{OWNER} internal loop position gain k2 per axis (x, y, z) (eq. 45).",
     )
     key: str = field(default="controller.nric", repr=False, compare=False)
-
-    @classmethod
-    def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
-                   integral_limit_N: float = 1500.0, key: str = "controller.nric"):
-        """IPID part as :meth:`IPIDGains.from_poles`, internal loop critically damped at ``w``: ``k1 = 2 w``,
-        ``k2 = w^2``."""
-        return choi_gains(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma,
-                          integral_limit_N=integral_limit_N, nominal_pole_rad_s=error_pole_rad_s, key=key)
 
     def check_rate(self, rate_hz: float) -> None:
         """Raise ConfigError unless the internal model's discrete loop is stable at ``rate_hz``.
@@ -180,24 +165,13 @@ def choi_gains(
     nominal_pole_rad_s: float | None = None,
     key: str = "controller.ipid",
 ) -> IPIDGains | NRICGains:
-    """Tune the IPID part by placing the closed-loop poles (Choi et al.'s structure).
+    """IPID gains placing the roots of ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki`` per axis (Choi et al.'s structure).
 
-    Per axis of effective mass ``m`` the closed loop ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki``
-    is given the roots ``-p`` (the fast "sliding variable" pole: ``s = edot + Kp e +
-    Ki int e`` decays at about ``Kd/m``) and a double root ``-w`` (the error
-    dynamics ``s^2 + Kp s + Ki`` that the sliding variable converges onto)::
-
-        (s + p)(s + w)^2  =>  Kd = m (p + 2w),
-                              Kp = w (2p + w) / (p + 2w),
-                              Ki = p w^2 / (p + 2w),
-                              K  = Kd - 1/gamma^2.
-
-    Choi's condition ``Kp^2 > 2 Ki`` then holds for every ``p, w > 0``
-    (``Kp^2 - 2 Ki = w^2 (2 p^2 + w^2) / (p + 2w)^2``).
-
-    ``mass_kg`` [kg] are the effective slider masses, ``gamma`` [sqrt(m/(N s))] needs ``1/gamma^2 < Kd``.
-    With ``nominal_pole_rad_s`` ``w_N``: :class:`NRICGains`, ``k1 = 2 w_N``, ``k2 = w_N^2``. ``key`` names
-    errors. ConfigError if a pole, mass or gamma is not positive, or ``1/gamma^2 >= Kd`` on an axis.
+    The roots are ``-p`` (the sliding variable ``edot + Kp e + Ki int e``) and ``-w`` twice (the error
+    dynamics it converges onto): ``Kd = m (p + 2w)``, ``Kp = w (2p + w) / (p + 2w)``, ``Ki = p w^2 / (p + 2w)``,
+    ``K = Kd - 1/gamma^2``; Choi's ``Kp^2 > 2 Ki`` holds for every ``p, w > 0``. ``mass_kg`` [kg]: effective
+    slider masses. With ``nominal_pole_rad_s`` ``w_N``: :class:`NRICGains`, ``k1 = 2 w_N``, ``k2 = w_N^2``.
+    ConfigError if a pole, mass or gamma is not positive, or ``1/gamma^2 >= Kd`` on an axis.
     """
     m = [require_positive(f"mass_kg[{axis}]", mass) for axis, mass in zip(_AXES, mass_kg)]
     p = require_positive("sliding_pole_rad_s", sliding_pole_rad_s)
