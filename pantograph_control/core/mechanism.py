@@ -133,36 +133,25 @@ class PlantSettings(Section):
     key = "plant"
 
     solver_iterations: int = param(
-        50, unit="-", ge=1, le=10000, description="PyBullet numSolverIterations (outer solver iterations)."
-    )
-    inner_iterations: int = param(
-        5, unit="-", ge=1, le=10000, description="PyBullet numNonContactInnerIterations."
-    )
+        50, unit="-", ge=1, le=10000, description="PyBullet numSolverIterations (outer solver iterations).")
+    inner_iterations: int = param(5, unit="-", ge=1, le=10000, description="PyBullet numNonContactInnerIterations.")
     solver_residual_threshold: float = param(
         1.0e-9, unit="-", gt=0.0, le=1.0,
-        description="PyBullet solverResidualThreshold; its default 1e-7 stops too early (docs/real_plant.md).",
-    )
+        description="PyBullet solverResidualThreshold; its default 1e-7 stops too early (docs/real_plant.md).")
     erp: float = param(
-        0.9, unit="-", gt=0.0, le=1.0, description="Error-reduction parameter of the loop-closure constraints."
-    )
+        0.9, unit="-", gt=0.0, le=1.0, description="Error-reduction parameter of the loop-closure constraints.")
     constraint_max_force_N: float = param(
         1.0e7, unit="N", gt=0.0, le=1.0e12,
-        description="maxForce of every closure constraint (N m for gears), far above any force the mechanism needs.",
-    )
+        description="maxForce of every closure constraint (N m for gears), far above any force the mechanism needs.")
     max_closure_error_m: float = param(
-        1.0e-4, unit="m", gt=0.0, le=1.0, description="A loop-closure gap above this declares the run diverged."
-    )
+        1.0e-4, unit="m", gt=0.0, le=1.0, description="A loop-closure gap above this declares the run diverged.")
     noise_variance_m2: float = param(
         0.0, unit="m^2", ge=0.0, le=1.0,
-        description="Variance of the Gaussian noise on the measured slider positions (0: none; the paper: 1e-9).",
-    )
+        description="Variance of the Gaussian noise on the measured slider positions (0: none; the paper: 1e-9).")
     noise_seed: int = param(
-        0, unit="-", ge=0, le=2**31 - 1, description="Seed of the measurement noise, re-seeded at every reset."
-    )
+        0, unit="-", ge=0, le=2**31 - 1, description="Seed of the measurement noise, re-seeded at every reset.")
     staggered_correction: bool = param(
-        True, description="Second-order force hold and velocity timing of the physics step (docs/real_plant.md).",
-    )
+        True, description="Second-order force hold and velocity timing of the physics step (docs/real_plant.md).")
     brake_force_N: float = param(
         2000.0, unit="N", gt=0.0, le=1.0e6,
-        description="Largest force of the holding brake on each slider (above the 4 kg holding force, about 530 N).",
-    )
+        description="Largest force of the holding brake on each slider (above the 4 kg holding force, about 530 N).")

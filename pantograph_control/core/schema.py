@@ -237,7 +237,7 @@ def resolve(path: str):
 
 def entries(registry):
     """The ``sections`` field: one sub-section per entry of ``registry``, beside the section's other keys
-    (``controller.ffopid.K``); a missing one is ``entry.default_settings()``, a given one an ``entry.settings_class``."""
+    (``controller.ffopid.K``); a missing one is ``entry.default_settings()``, a given one a ``settings_class``."""
     return field(default_factory=dict, hash=False, metadata={_ENTRIES: registry})
 
 

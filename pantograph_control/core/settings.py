@@ -66,12 +66,10 @@ class Geometry(Section):
     b_m: float = param(0.475, unit="m", gt=0.0, le=10.0, description="Long link length b = CD = BF = FE.")
     max_reach_ratio: float = param(
         0.95, unit="-", gt=0.0, lt=1.0,
-        description="Workspace limit |AB| <= ratio * 2a, margin from the stretched singularity at |AB| = 2a.",
-    )
+        description="Workspace limit |AB| <= ratio * 2a, margin from the stretched singularity at |AB| = 2a.")
     min_plane_radius_m: float = param(
         0.02, unit="m", gt=0.0, le=10.0, constraints="< 2 a max_reach_ratio",
-        description="Workspace limit sqrt(xa^2 + za^2) >= this, margin from the plane angle phi undefined at 0.",
-    )
+        description="Workspace limit sqrt(xa^2 + za^2) >= this, margin from the plane angle phi undefined at 0.")
 
     def __post_init__(self):
         super().__post_init__()
@@ -117,12 +115,10 @@ class Rates(Section):
 
     control_hz: float = param(
         1000.0, unit="Hz", gt=0.0, le=100000.0,
-        description="Control rate: controller tick and plant step in both clock modes.",
-    )
+        description="Control rate: controller tick and plant step in both clock modes.")
     physics_hz: float = param(
         8000.0, unit="Hz", gt=0.0, le=1000000.0, constraints="integer multiple of rates.control_hz",
-        description="Physics rate of the PyBullet plant.",
-    )
+        description="Physics rate of the PyBullet plant.")
 
     def __post_init__(self):
         super().__post_init__()
@@ -153,8 +149,7 @@ class ActuatorLimits(Section):
 
     force_limit_N: tuple[float, float, float] = param(
         (1500.0, 1500.0, 1500.0), unit="N", gt=0.0, le=1.0e6,
-        description="Per-slider force saturation |f_i| <= limit (x, y, z).",
-    )
+        description="Per-slider force saturation |f_i| <= limit (x, y, z).")
 
 
 @dataclass(frozen=True)
@@ -165,9 +160,8 @@ class NominalSettings(Section):
 
     mass_source: str = param(
         "table1", choices=MASS_SOURCES,
-        description="Nominal masses: the paper's Table 1 (nominal.table1) or lumped from the real plant's "
-                    "links (mechanism.*) with the section-5 rule.",
-    )
+        description="Nominal masses: the paper's Table 1 (nominal.table1) or lumped from the real plant's links "
+                    "(mechanism.*) with the section-5 rule.")
     table1: LumpedMasses = section(lambda: TABLE1_MASSES)
 
 
@@ -198,9 +192,8 @@ class Settings(Section):
     nominal: NominalSettings = section(NominalSettings, read_only=True, nodes=_CONTROLLER)
     payload_kg: float = param(
         0.0, unit="kg", ge=0.0, le=MAX_PAYLOAD_KG, read_only=False, nodes=(PLANT_NODE, CONTROLLER_NODE),
-        description="Payload at the end-effector. Plant node: the real payload; controller node: the payload "
-                    "the nominal model assumes. Settable at run time.",
-    )
+        description="Payload at the end-effector. Plant node: the real payload; controller node: the payload the "
+                    "nominal model assumes. Settable at run time.")
     rates: Rates = section(Rates, read_only=True, nodes=_ALL)
     actuators: ActuatorLimits = section(ActuatorLimits, read_only=True, nodes=_CONTROLLER)
     controller: ControllerSettings = section(_CORE + "controllers:ControllerSettings", read_only=False,
@@ -216,46 +209,38 @@ class Settings(Section):
     # ---- node-level keys
     clock_mode: str = param(
         "realtime", choices=CLOCK_MODES, read_only=True, nodes=_ALL,
-        description="'realtime': wall-clock timers at the control rate; 'lockstep': the plant publishes /clock "
-                    "and advances one control period per received command (deterministic, may run faster "
-                    "than real time). Same value on all three nodes.",
-    )
+        description="'realtime': wall-clock timers at the control rate; 'lockstep': the plant publishes /clock and "
+                    "advances one control period per received command (deterministic, may run faster than real time). "
+                    "Same value on all three nodes.")
     diagnostics_period_s: float = param(
-        1.0, unit="s", ge=0.1, le=60.0, read_only=True, nodes=_ALL, description="Period of the /diagnostics status.",
-    )
+        1.0, unit="s", ge=0.1, le=60.0, read_only=True, nodes=_ALL, description="Period of the /diagnostics status.")
     command_timeout_s: float = param(
         0.05, unit="s", ge=0.001, le=10.0, read_only=False, nodes=_PLANT,
-        description="Real time only: a force command older than this (or none at all) engages the holding "
-                    "brake (sliders held where they are) until commands resume.",
-    )
+        description="Real time only: a force command older than this (or none at all) engages the holding brake "
+                    "(sliders held where they are) until commands resume.")
     clock_spin_s: float = param(
         0.0, unit="s", ge=0.0, le=0.0009, read_only=True, nodes=_PLANT,
-        description="Real time only: the plant's clock thread sleeps until this long before each deadline, "
-                    "then reads the clock until it is reached (a hybrid sleep: the ~0.1 ms wake-up leaves "
-                    "the state's lateness, for at most this much CPU per period; 0: sleep only). Worth it "
-                    "where a core is free for it: config/realtime_composed.yaml sets 0.00015.",
-    )
+        description="Real time only: the plant's clock thread sleeps until this long before each deadline, then reads "
+                    "the clock until it is reached (a hybrid sleep: the ~0.1 ms wake-up leaves the state's lateness, "
+                    "for at most this much CPU per period; 0: sleep only). Worth it where a core is free for it: "
+                    "config/realtime_composed.yaml sets 0.00015.")
     initial_position_m: tuple = param(
         (0.0, 0.0, 0.0), unit="m", ge=-1.0, le=1.0, read_only=True, nodes=_PLANT,
-        description="Initial slider positions (xa, ya, za); all zeros: the start point of trajectory "
-                    "trajectory.name (as the in-process loop does).",
-    )
+        description="Initial slider positions (xa, ya, za); all zeros: the start point of trajectory trajectory.name "
+                    "(as the in-process loop does).")
     lockstep_resend_s: float = param(
         0.2, unit="s", ge=0.01, le=10.0, read_only=True, nodes=_PLANT,
-        description="Lockstep only: wall time after which the current state is published again if no command "
-                    "for it arrived (start-up discovery; the controller answers a repeated state with its "
-                    "cached command, so the run stays deterministic).",
-    )
+        description="Lockstep only: wall time after which the current state is published again if no command for it "
+                    "arrived (start-up discovery; the controller answers a repeated state with its cached command, so "
+                    "the run stays deterministic).")
     state_timeout_s: float = param(
         0.05, unit="s", ge=0.001, le=10.0, read_only=False, nodes=_CONTROLLER,
         description="Real time only: joint states older than this stop the commanding (no force is published, "
-                    "integrators are frozen) until fresh states arrive.",
-    )
+                    "integrators are frozen) until fresh states arrive.")
     monitor_decimation: int = param(
         1, unit="-", ge=1, le=1000, read_only=True, nodes=_CONTROLLER,
-        description="Publish desired_end_effector, actual_end_effector and tracking_error with every N-th "
-                    "command only (1: every command; lockstep runs use 1 so that runs compare sample by sample).",
-    )
+        description="Publish desired_end_effector, actual_end_effector and tracking_error with every N-th command only "
+                    "(1: every command; lockstep runs use 1 so that runs compare sample by sample).")
     realtime: RealtimeSettings = section(RealtimeSettings, read_only=True, nodes=_CONTROLLER)
     overload: OverloadSettings = section(OverloadSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
     scheduling: SchedulingSettings = section(SchedulingSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))

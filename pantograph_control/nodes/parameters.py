@@ -1,9 +1,6 @@
-"""The nodes' parameters from the one schema (:mod:`pantograph_control.core.schema`): declaration,
-descriptors, validate and commit; the defaults are ``config/pantograph.yaml``'s (or a test's document).
-
-:class:`ParameterManager` builds the node's complete new configuration from the current values plus all
-the requested changes, so one atomic set is checked as a whole (Choi's condition sees ``Kp`` and ``Ki``
-together); a refusal leaves the loop untouched. docs/ros_interface.md, "Parameters".
+"""The nodes' parameters from the schema: declaration, descriptors, validate and commit (docs/ros_interface.md,
+"Parameters"). A change is checked as the node's complete new configuration, so one atomic set is checked as a
+whole (Choi's condition sees ``Kp`` and ``Ki`` together); a refusal leaves the loop untouched.
 """
 
 from __future__ import annotations
@@ -36,12 +33,11 @@ def load_defaults(path=None) -> dict:
 
 
 def schema_for(node_kind: str, defaults: Mapping | None = None) -> list[ParameterSpec]:
-    """Every :class:`~pantograph_control.core.parameter_specs.ParameterSpec` node ``node_kind`` declares, its defaults
-    the values of ``defaults`` (a nested document, validated; default: the package's ``config/pantograph.yaml``)."""
+    """The parameters node ``node_kind`` declares, their defaults those of the nested document ``defaults``
+    (validated; None: the package's ``config/pantograph.yaml``)."""
     if node_kind not in ALL_NODES:
         raise ValueError(f"unknown node {node_kind!r}; expected one of {list(ALL_NODES)}")
-    document = load_defaults() if defaults is None else defaults
-    settings = Settings.from_document(document)
+    settings = Settings.from_document(load_defaults() if defaults is None else defaults)
     return [spec for spec in parameter_specs(settings) if node_kind in spec.nodes]
 
 
@@ -92,9 +88,7 @@ def parameter_value(parameter: Parameter) -> Any:
     value = parameter.value
     if isinstance(value, (array.array, tuple)):
         return list(value)
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    return value
+    return value.tolist() if hasattr(value, "tolist") else value
 
 
 class ParameterManager:
@@ -132,10 +126,7 @@ class ParameterManager:
 
     def document(self, changes: Mapping[str, Any] | None = None) -> dict:
         """Nested document of the current values, with ``changes`` applied."""
-        flat = self.values()
-        if changes:
-            flat.update(changes)
-        return nest(copy.deepcopy(flat))
+        return nest(copy.deepcopy({**self.values(), **(changes or {})}))
 
     # -- callbacks
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:

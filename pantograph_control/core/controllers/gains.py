@@ -58,24 +58,19 @@ class IPIDGains(Section):
 
     K: tuple[float, float, float] = param(
         _DEFAULT_K, unit="N s/m", gt=0.0, le=1.0e8,
-        description="{OWNER} gain K per axis (x, y, z); effective derivative gain Kd = K + 1/gamma^2 (eq. 41).",
-    )
+        description="{OWNER} gain K per axis (x, y, z); effective derivative gain Kd = K + 1/gamma^2 (eq. 41).")
     Kp: tuple[float, float, float] = param(
         (_DEFAULT_KP,) * 3, unit="1/s", gt=0.0, le=1.0e5, constraints="Kp^2 > 2 Ki per axis (Choi)",
-        description="{OWNER} proportional gain Kp per axis (x, y, z) of the sliding variable edot + Kp e + Ki int e.",
-    )
+        description="{OWNER} proportional gain Kp per axis (x, y, z) of the sliding variable edot + Kp e + Ki int e.")
     Ki: tuple[float, float, float] = param(
         (_DEFAULT_KI,) * 3, unit="1/s^2", gt=0.0, le=1.0e9, constraints="Ki < Kp^2 / 2 per axis (Choi)",
-        description="{OWNER} integral gain Ki per axis (x, y, z) of the sliding variable.",
-    )
+        description="{OWNER} integral gain Ki per axis (x, y, z) of the sliding variable.")
     gamma: float = param(
         DEFAULT_GAMMA, unit="sqrt(m/(N s))", gt=0.0, le=1.0e3,
-        description="{OWNER} L2 gain gamma of the H-infinity index (eq. 37); adds 1/gamma^2 to K.",
-    )
+        description="{OWNER} L2 gain gamma of the H-infinity index (eq. 37); adds 1/gamma^2 to K.")
     integral_limit_N: float = param(
         1500.0, unit="N", ge=0.0, le=1.0e12,
-        description="{OWNER} clamp of the integral action |Kd Ki int e| per axis (0: no integral action).",
-    )
+        description="{OWNER} clamp of the integral action |Kd Ki int e| per axis (0: no integral action).")
     key: str = field(default="controller.ipid", repr=False, compare=False)
 
     def __post_init__(self):
@@ -121,13 +116,11 @@ class NRICGains(IPIDGains):
     k1: tuple[float, float, float] = param(
         (2.0 * DEFAULT_NOMINAL_POLE_RAD_S,) * 3, unit="1/s", gt=0.0, le=1.0e5,
         constraints="k1 < 2 rates.control_hz (discrete stability)",
-        description="{OWNER} internal loop velocity gain k1 per axis (x, y, z) (eq. 45).",
-    )
+        description="{OWNER} internal loop velocity gain k1 per axis (x, y, z) (eq. 45).")
     k2: tuple[float, float, float] = param(
         (DEFAULT_NOMINAL_POLE_RAD_S**2,) * 3, unit="1/s^2", gt=0.0, le=1.0e9,
         constraints="k2 < 2 k1 rates.control_hz (discrete stability)",
-        description="{OWNER} internal loop position gain k2 per axis (x, y, z) (eq. 45).",
-    )
+        description="{OWNER} internal loop position gain k2 per axis (x, y, z) (eq. 45).")
     key: str = field(default="controller.nric", repr=False, compare=False)
 
     def check_rate(self, rate_hz: float) -> None:
@@ -200,8 +193,7 @@ class ControllerSettings(Section):
 
     type: str = param(
         "ffopid", choices=CONTROLLERS.names,
-        description="Active controller. A change hands over bumplessly (integrators reset, no force jump).",
-    )
+        description="Active controller. A change hands over bumplessly (integrators reset, no force jump).")
     payload_estimation: PayloadEstimationSettings = section(PayloadEstimationSettings)
     sections: Mapping[str, IPIDGains] = entries(CONTROLLERS)
 

@@ -19,8 +19,7 @@ class TrajectorySettings(Section):
 
     start_time_s: float = param(
         0.0, unit="s", ge=0.0, le=1.0e6,
-        description="Global time at which the motion begins; the start point is held at rest before it.",
-    )
+        description="Global time at which the motion begins; the start point is held at rest before it.")
     sections: Mapping[str, Any] = entries(TRAJECTORIES)
 
     __init__ = init_with_entries
