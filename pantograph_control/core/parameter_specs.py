@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, is_dataclass
 from typing import Any, Iterator
 
-from pantograph_control.core.schema import ALL_NODES, ParamInfo, field_param, field_section, plain_value, section_items
+from pantograph_control.core.schema import ALL_NODES, ParamInfo, plain_value, section_items
 
 __all__ = ["ParameterSpec", "parameter_specs"]
 
@@ -58,25 +58,14 @@ def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
                     nodes: tuple = ALL_NODES) -> Iterator[ParameterSpec]:
     """Every flat parameter of a validated settings object (its values as defaults), in field order."""
     owner = prefix.rsplit(".", 1)[-1]
-    for key, value, metadata in section_items(document):
+    for key, value, info in section_items(document):
         name = f"{prefix}.{key}" if prefix else key
-        info = field_param(metadata)
-        if info is not None:
-            yield ParameterSpec(
-                name=name,
-                default=plain_value(value),
-                info=info,
-                description=_description(info, owner),
-                read_only=read_only if info.read_only is None else info.read_only,
-                nodes=nodes if info.nodes is None else info.nodes,
-            )
-            continue
-        sub = field_section(metadata)
-        if not is_dataclass(value):
+        own_read_only = read_only if info.read_only is None else info.read_only
+        own_nodes = nodes if info.nodes is None else info.nodes
+        if isinstance(info, ParamInfo):
+            yield ParameterSpec(name, plain_value(value), info, _description(info, owner), own_read_only, own_nodes)
+        elif is_dataclass(value):
+            yield from parameter_specs(value, name, read_only=own_read_only, nodes=own_nodes)
+        else:
             raise TypeError(f"{name} = {value!r} has no schema: declare it with param(...) "
                             "(type, unit, description, bounds) in its settings class")
-        yield from parameter_specs(
-            value, name,
-            read_only=read_only if sub.read_only is None else sub.read_only,
-            nodes=nodes if sub.nodes is None else sub.nodes,
-        )

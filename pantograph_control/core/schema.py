@@ -21,8 +21,8 @@ import numpy as np
 __all__ = ["ConfigError", "require_finite", "require_positive", "require_int", "finite_vector3",
            "finite_floats3", "PLANT_NODE", "CONTROLLER_NODE", "TRAJECTORY_NODE", "ALL_NODES", "ParamInfo",
            "Section", "param", "section", "entries", "check_fields", "init_with_entries",
-           "mapping_to_dataclass", "dataclass_to_mapping", "resolve", "field_param", "field_section",
-           "section_items", "plain_value"]
+           "mapping_to_dataclass", "dataclass_to_mapping", "resolve", "param_info", "section_items",
+           "plain_value"]
 
 PLANT_NODE = "plant_node"
 CONTROLLER_NODE = "controller_node"
@@ -371,23 +371,18 @@ def plain_value(value: Any) -> Any:
     return [plain_value(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
-def field_param(metadata: Mapping) -> "ParamInfo | None":
-    """The :func:`param` declaration in a field's metadata (None for a section)."""
-    return metadata.get(_PARAM)
+def param_info(cls, name: str) -> ParamInfo:
+    """The :func:`param` declaration of key ``name`` of the settings class ``cls``."""
+    return cls.__dataclass_fields__[name].metadata[_PARAM]
 
 
-def field_section(metadata: Mapping) -> "SectionInfo":
-    """The :func:`section` declaration in a field's metadata (the inheriting default if none)."""
-    return metadata.get(_SECTION, SectionInfo())
-
-
-def section_items(obj: Any) -> Iterator[tuple[str, Any, Mapping]]:
-    """``(key, value, field metadata)`` of a settings dataclass in declaration order, entries inline
-    (fields with ``compare=False`` are bookkeeping, not keys: the ``key`` of errors, the source file)."""
+def section_items(obj: Any) -> Iterator[tuple[str, Any, "ParamInfo | SectionInfo"]]:
+    """``(key, value, declaration)`` of a settings dataclass in declaration order, entries inline (a sub-section
+    or entry without its own :func:`section` inherits; ``compare=False`` fields are bookkeeping, not keys)."""
     for f in fields(obj):
         if f.compare:
             value = getattr(obj, f.name)
             if _ENTRIES in f.metadata:
-                yield from ((name, entry, {}) for name, entry in value.items())
+                yield from ((name, entry, SectionInfo()) for name, entry in value.items())
             else:
-                yield f.name, value, f.metadata
+                yield f.name, value, f.metadata.get(_PARAM) or f.metadata.get(_SECTION) or SectionInfo()

@@ -20,7 +20,7 @@ from pantograph_control.core.node_settings import (CommandSourceSettings, Intero
                                                    RealtimeSettings, SchedulingSettings, TrajectoryStreamSettings,
                                                    VisualizationSettings)
 from pantograph_control.core.schema import (ALL_NODES, CONTROLLER_NODE, PLANT_NODE, TRAJECTORY_NODE, ConfigError,
-                                            Section, field_param, mapping_to_dataclass, param, section)
+                                            Section, mapping_to_dataclass, param, param_info, section)
 from pantograph_control.core.parameter_specs import parameter_specs
 
 if TYPE_CHECKING:  # their modules import this one: schema.section imports them when first used
@@ -275,7 +275,7 @@ class Settings(Section):
 
 
 #: The ``payload_kg`` key's declaration, the one payload check (:func:`require_payload_kg`).
-_PAYLOAD_KG = field_param(next(f for f in fields(Settings) if f.name == "payload_kg").metadata)
+_PAYLOAD_KG = param_info(Settings, "payload_kg")
 
 
 def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None) -> Settings:
