@@ -28,10 +28,8 @@ def _body_size(default: tuple, what: str):
 
 @dataclass(frozen=True)
 class MechanismSettings(Section):
-    """Masses [kg] and box dimensions [m] of every body of the real plant (``mechanism:``).
-
-    Boxes are ``(x, y, z)`` in the body's frame (sliders: world axes; bars: x along, y in-plane, z normal).
-    """
+    """Masses [kg] and box dimensions [m] of every body of the real plant (``mechanism:``); boxes are
+    ``(x, y, z)`` in the body's frame (sliders: world axes; bars: x along, y in-plane, z normal)."""
 
     key = "mechanism"  # every body of a PyBullet multibody needs a positive mass: the bounds say > 0
 
@@ -55,11 +53,7 @@ class MechanismSettings(Section):
 
     def mass_of(self, body: str) -> float:
         """Mass [kg] of the named body (one of :data:`BODY_NAMES`)."""
-        key = {
-            "slider_B": "slider_x_kg",
-            "slider_A1": "slider_y_kg",
-            "slider_A": "slider_z_kg",
-        }.get(body, f"{body}_kg")
+        key = {"slider_B": "slider_x_kg", "slider_A1": "slider_y_kg", "slider_A": "slider_z_kg"}.get(body, f"{body}_kg")
         return float(getattr(self, key))
 
     @property
@@ -69,10 +63,8 @@ class MechanismSettings(Section):
 
 
 def lump_masses(mechanism: MechanismSettings, geometry: Geometry) -> LumpedMasses:
-    """The body masses [kg] lumped onto A, A1, B, D, E by the paper's section-5 rule (levers from ``a``, ``b``).
-
-    The five point masses sum to ``mechanism.total_kg``.
-    """
+    """The body masses [kg] lumped onto A, A1, B, D, E by the paper's section-5 rule (levers from ``a``, ``b``);
+    they sum to ``mechanism.total_kg``."""
     a, b = geometry.a_m, geometry.b_m
     near_a = b / (a + b)  # share of a point at distance a from the A (or D) end kept there
     near_far = a / (a + b)
@@ -105,24 +97,18 @@ def _box(mass: float, size, com=(0.0, 0.0, 0.0)) -> BodyInertia:
 
 
 def body_inertias(mechanism: MechanismSettings, geometry: Geometry) -> dict[str, BodyInertia]:
-    """Mass properties of every body, keyed by :data:`BODY_NAMES`.
-
-    Bars run from their joint at the frame origin along local +x (centre of mass at mid-length); the
-    other bodies are boxes centred on their frame origin.
-    """
+    """Mass properties of every body, keyed by :data:`BODY_NAMES`: bars run from their joint at the frame
+    origin along local +x (centre of mass at mid-length), the other bodies are boxes centred on the origin."""
     a, b = geometry.a_m, geometry.b_m
     m = mechanism
-    sy, sz = m.bar_section_m
     bars = {"link_ACD": a + b, "link_DFE": a + b, "link_BC": a, "link_BF": b}
     sizes = {"slider_B": m.slider_x_size_m, "slider_A1": m.slider_y_size_m, "slider_A": m.slider_z_size_m}
     out = {}
     for name in BODY_NAMES:
-        mass = m.mass_of(name)
         if name in bars:
-            length = bars[name]
-            out[name] = _box(mass, (length, sy, sz), com=(0.5 * length, 0.0, 0.0))
+            out[name] = _box(m.mass_of(name), (bars[name], *m.bar_section_m), com=(0.5 * bars[name], 0.0, 0.0))
         else:
-            out[name] = _box(mass, sizes.get(name, m.joint_body_size_m))
+            out[name] = _box(m.mass_of(name), sizes.get(name, m.joint_body_size_m))
     return out
 
 
