@@ -23,12 +23,8 @@ DEFAULT_CONFIG = "config/pantograph.yaml"
 
 
 def find_share_file(relative: str) -> Path:
-    """Locate a data file of the package (``config/...``, ``urdf/...``, ``launch/...``).
-
-    Looked up in ``$PANTOGRAPH_CONTROL_SHARE``, the ament index (a colcon install),
-    ``<prefix>/share/pantograph_control`` (a pip install), then the source tree; FileNotFoundError
-    lists every place searched.
-    """
+    """Locate a data file of the package (``config/...``) in ``$PANTOGRAPH_CONTROL_SHARE``, the ament index, the pip
+    install's ``<prefix>/share/pantograph_control``, then the source tree; FileNotFoundError lists them."""
     env = os.environ.get("PANTOGRAPH_CONTROL_SHARE")
     candidates = [Path(env)] if env else []
     try:  # a colcon/ament install; absent on a plain checkout (OSError: AMENT_PREFIX_PATH unset)
@@ -76,10 +72,8 @@ def read_parameter_sections(path: str | os.PathLike | None = None) -> dict[str, 
 
 
 def nest(mapping: Mapping, where: str = "the parameters") -> dict:
-    """``mapping`` with every dotted key split into nested levels (``a.b: v`` is ``a: {b: v}``), as rcl does.
-
-    ConfigError naming ``where`` for an empty level or a parameter given twice (dotted and nested).
-    """
+    """``mapping`` with every dotted key split into nested levels (``a.b: v`` is ``a: {b: v}``), as rcl does;
+    ConfigError naming ``where`` for an empty level or a parameter given twice (dotted and nested)."""
     result: dict = {}
     for key, value in mapping.items():
         parts = str(key).split(".") if isinstance(key, str) else [key]

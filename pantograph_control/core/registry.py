@@ -1,8 +1,5 @@
-"""Name -> entry registries (``CONTROLLERS``, ``TRAJECTORIES``), filled by decorators in the entries' modules.
-
-Every consumer iterates a registry instead of naming its entries, so a new controller or trajectory is
-one new module plus its YAML section (docs/architecture.md).
-"""
+"""Name -> entry registries (``CONTROLLERS``, ``TRAJECTORIES``) filled by decorators in the entries' modules: a new
+controller or trajectory is one new module plus its YAML section (docs/architecture.md)."""
 
 from __future__ import annotations
 

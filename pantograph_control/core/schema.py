@@ -283,11 +283,8 @@ def _complete(registry, given: dict, prefix: str) -> dict:
 
 
 class Section:
-    """Base of a settings dataclass: validation, mapping in and out, from its declared fields.
-
-    ``key`` is the section's dotted name in errors (a class attribute, or a field where one class serves
-    several sections). A registry's entries read as attributes too (``settings.controller.ffopid``).
-    """
+    """Base of a settings dataclass: validation, mapping in and out, from its declared fields. ``key``: the dotted
+    name in errors (a field where one class serves several sections); entries read as attributes too."""
 
     key = ""
 

@@ -1,9 +1,5 @@
-"""The loaded configuration: the whole parameter document as one validated :class:`Settings`.
-
-``config/pantograph.yaml`` is the ROS 2 parameter file the nodes get with ``--params-file``;
-:meth:`Settings.from_document` validates any nested document (a file, or one node's parameters) against
-the schema, missing keys taking the defaults. Sections of other modules are imported when first used,
-so every module may import this one.
+"""The loaded configuration: the parameter document (``config/pantograph.yaml``, a ROS 2 ``--params-file``) as one
+validated :class:`Settings`. Sections of other modules are imported when first used: any module may import this.
 """
 
 from __future__ import annotations
@@ -259,11 +255,8 @@ class Settings(Section):
 
     @classmethod
     def from_document(cls, document: Mapping[str, Any], source: str = "document") -> "Settings":
-        """Validate a nested parameter document; missing keys take the schema's defaults.
-
-        ROS's keys (:data:`ROS_KEYS`) and the tools' sections (:data:`TOOL_SECTIONS`) are passed
-        over; any other unknown key is a ConfigError (a typo must not fall back to a default).
-        """
+        """Validate a nested parameter document, missing keys taking the defaults; ROS's keys and the tools'
+        sections are passed over, any other unknown key is a ConfigError (a typo must not fall back to a default)."""
         if not isinstance(document, Mapping):
             raise ConfigError(f"a parameter document must be a mapping, got {type(document).__name__}")
         known = [f.name for f in fields(cls) if f.compare]
@@ -279,22 +272,16 @@ _PAYLOAD_KG = param_info(Settings, "payload_kg")
 
 
 def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None) -> Settings:
-    """Load and validate parameter files layered as repeated ``--params-file`` (later ones win key by key).
-
-    No path (or ``None``) is the package's ``config/pantograph.yaml``; with ``node_name``
-    every section that applies to that node is merged in too.
-    """
+    """Load and validate parameter files layered as repeated ``--params-file`` (later ones win key by key; none:
+    the package's ``config/pantograph.yaml``); with ``node_name`` the sections that apply to it are merged in."""
     paths = tuple(p for p in paths if p is not None)
     return Settings.from_document(read_parameter_files(paths or [None], node_name=node_name),
                                   source=" + ".join(map(str, paths)) or "package default")
 
 
 def check_parameter_file(path: str | os.PathLike) -> None:
-    """Validate every section of a parameter file as each node it applies to will read it.
-
-    A key a node's section gives but the node does not declare is refused (ROS would drop it silently);
-    another package's node is left to it unless its name is a near miss of ours.
-    """
+    """Validate every section of a parameter file as each node it applies to will read it; a key the node does not
+    declare is refused (ROS would drop it), another package's node left alone unless a near miss of ours."""
     sections = read_parameter_sections(path)
     specs = {spec.name: spec for spec in parameter_specs(Settings.from_document(
         sections.get(ALL_NODES_SECTION, {}), source=f"{path} (section '{ALL_NODES_SECTION}')"))}

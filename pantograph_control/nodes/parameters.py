@@ -92,12 +92,9 @@ def parameter_value(parameter: Parameter) -> Any:
 
 
 class ParameterManager:
-    """Declares a node's parameters (``specs`` of :func:`schema_for`) and runs its validate/commit cycle.
-
-    ``build(document) -> snapshot`` validates the node's complete configuration (ConfigError/ValueError);
-    ``commit(snapshot, changed_names)`` swaps it in. ``settings``: the start-up values, where the node
-    reads its read-only keys; ``snapshot``: the configuration built at start-up.
-    """
+    """Declares a node's parameters (``specs`` of :func:`schema_for`) and runs its validate/commit cycle:
+    ``build(document) -> snapshot`` validates the complete configuration, ``commit(snapshot, changed_names)`` swaps
+    it in. ``settings``: the start-up values (the read-only keys); ``snapshot``: the start-up configuration."""
 
     def __init__(self, node, specs: Iterable[ParameterSpec], build: Callable[[dict], Any],
                  commit: Callable[[Any, list[str]], None]):

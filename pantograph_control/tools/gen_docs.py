@@ -1,7 +1,6 @@
 """Generate the parameter tables of ``docs/ros_interface.md`` from the one schema.
 
-Each node's table sits between ``<!-- BEGIN GENERATED PARAMETERS: <node> -->`` and
-``<!-- END GENERATED PARAMETERS: <node> -->``; defaults are those of ``config/pantograph.yaml``.
+Between ``<!-- BEGIN GENERATED PARAMETERS: <node> -->`` and ``<!-- END ... -->``; defaults: ``--config``'s.
 
     python -m pantograph_control.tools.gen_docs           # rewrite the tables
     python -m pantograph_control.tools.gen_docs --check   # exit 1 if they are stale

@@ -1,9 +1,6 @@
-"""Trajectory-tracking controllers in slider space (paper section 6, docs/controllers.md).
-
-Each controller module registers its class in :data:`CONTROLLERS` (``ipid``: Choi et al.'s
-inverse-optimal PID, eq. 42; ``ffopid``: nominal feed-forward plus IPID, eq. 41; ``nric``:
-Kim et al.'s internal nominal model plus IPID, eq. 45). :func:`make_controller` builds any
-registered one from its ``controller.<name>`` gains.
+"""Trajectory-tracking controllers in slider space (paper section 6, docs/controllers.md): each module registers
+its class in :data:`CONTROLLERS` (``ipid``: Choi et al.'s inverse-optimal PID, eq. 42; ``ffopid``: nominal
+feed-forward plus IPID, eq. 41; ``nric``: Kim et al.'s internal nominal model plus IPID, eq. 45).
 """
 
 from __future__ import annotations
@@ -32,12 +29,9 @@ __all__ = ["CONTROLLERS", "Controller", "ControllerEntry", "ControllerSettings",
 
 def make_controller(name: str | None, controller_settings: ControllerSettings, model, rate_hz: float,
                     force_limit_N: float | Sequence[float]) -> TrackingController:
-    """Registered controller ``name`` (None: ``controller_settings.type``) with its gains.
-
-    ``model`` has ``inverse_dynamics(q, qd, qdd)`` (ignored without a model: IPID); ``rate_hz`` [Hz]
-    and ``force_limit_N`` [N] are ``rates.control_hz`` and ``actuators.force_limit_N``. Raises
-    ConfigError for an unknown name (listing the valid ones), a missing model or gains that do not
-    suit the rate.
+    """Registered controller ``name`` (None: ``controller_settings.type``) with its gains, at ``rate_hz`` [Hz] with
+    ``force_limit_N`` [N]; ``model`` has ``inverse_dynamics(q, qd, qdd)`` (ignored without a model: IPID).
+    ConfigError for an unknown name, a missing model or gains that do not suit the rate.
     """
     if name is None:
         name = controller_settings.type

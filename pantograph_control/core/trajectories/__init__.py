@@ -1,9 +1,6 @@
-"""Reference trajectories of the paper's simulation study (section 7, docs/trajectories.md).
-
-Each trajectory module registers its class in :data:`TRAJECTORIES`: ``quintic`` (eq. 46-47),
-``sine_2``, ``sine_6``, ``sine_20`` (three sinusoids under a ramp envelope) and
-``pick_and_place`` (the 25 x 305 mm cycle). :func:`make_trajectory` builds any registered
-one from its ``trajectories.<name>`` settings.
+"""Reference trajectories of the paper's simulation study (section 7, docs/trajectories.md): each module registers
+its class in :data:`TRAJECTORIES` (``quintic``, eq. 46-47; ``sine_2``, ``sine_6``, ``sine_20``: three sinusoids
+under a ramp envelope; ``pick_and_place``: the 25 x 305 mm cycle).
 """
 
 from __future__ import annotations
@@ -39,11 +36,8 @@ __all__ = ["Setpoint", "EndEffectorSetpoint", "QuinticSettings", "MultiSineSetti
 
 def make_trajectory(name: str, trajectory_settings: TrajectorySettings, kinematics: PantographKinematics,
                     start_time_s: float | None = None) -> Trajectory:
-    """Registered trajectory ``name`` from its ``trajectories.<name>`` settings.
-
-    ``start_time_s`` [s] overrides ``trajectory_settings.start_time_s``. Raises ConfigError for an
-    unknown name (listing the valid ones), WorkspaceError if the motion leaves the workspace.
-    """
+    """Registered trajectory ``name`` from its ``trajectories.<name>`` settings (``start_time_s`` [s] overrides
+    theirs); ConfigError for an unknown name, WorkspaceError if the motion leaves the workspace."""
     entry = TRAJECTORIES.entry(name)
     start = (trajectory_settings.start_time_s if start_time_s is None
              else require_positive("start_time_s", start_time_s, allow_zero=True))
