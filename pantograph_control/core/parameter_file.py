@@ -82,21 +82,21 @@ def nest(mapping: Mapping, where: str = "the parameters") -> dict:
         value = nest(value, where) if isinstance(value, Mapping) else value
         for part in reversed(parts[1:]):
             value = {part: value}
-        _merge_disjoint(result, {parts[0]: value}, where, "")
+        _merge(result, {parts[0]: value}, where)
     return result
 
 
-def _merge_disjoint(target: dict, source: dict, where: str, prefix: str) -> None:
-    """Merge ``source`` into ``target`` (dotted name ``prefix``); ConfigError for a parameter both give."""
+def _merge(target: dict, source: Mapping, where: str | None = None, prefix: str = "") -> None:
+    """Merge ``source`` into ``target`` level by level, later values winning; with ``where``, a parameter both
+    give (dotted name ``prefix`` + key) is a ConfigError naming ``where`` instead."""
     for key, value in source.items():
-        name = f"{prefix}{key}"
-        if key not in target:
-            target[key] = value
-        elif isinstance(target[key], dict) and isinstance(value, dict):
-            _merge_disjoint(target[key], value, where, name + ".")
-        else:
-            raise ConfigError(f"'{name}' in {where} is given twice (a dotted and a nested spelling?); "
+        if isinstance(value, Mapping) and isinstance(target.get(key), dict):
+            _merge(target[key], value, where, f"{prefix}{key}.")
+        elif where is not None and key in target:
+            raise ConfigError(f"'{prefix}{key}' in {where} is given twice (a dotted and a nested spelling?); "
                               "expected each parameter once")
+        else:
+            target[key] = dict(value) if isinstance(value, Mapping) else value
 
 
 def section_applies(pattern: str, node_name: str) -> bool:
@@ -122,21 +122,13 @@ def read_parameter_files(paths, node_name: str | None = None) -> dict:
     for path in paths:
         for key, params in read_parameter_sections(path).items():
             if key == ALL_NODES_SECTION or (node_name and section_applies(key, node_name)):
-                _deep_merge(merged, params)
+                _merge(merged, params)
     return merged
 
 
 def read_parameter_file(path: str | os.PathLike | None = None, node_name: str | None = None) -> dict:
     """One parameter file as :func:`read_parameter_files` reads it."""
     return read_parameter_files([path], node_name)
-
-
-def _deep_merge(target: dict, source: Mapping) -> None:
-    for key, value in source.items():
-        if isinstance(value, Mapping) and isinstance(target.get(key), dict):
-            _deep_merge(target[key], value)
-        else:
-            target[key] = dict(value) if isinstance(value, Mapping) else value
 
 
 def flatten_parameters(nested: Mapping, prefix: str = "") -> dict[str, Any]:

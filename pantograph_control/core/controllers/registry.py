@@ -1,45 +1,29 @@
-"""The controller registry: ``CONTROLLERS[name] = (controller class, gains class)``.
-
-A controller module registers its class with :func:`register_controller`; the
-``controller.<name>`` YAML section is validated by the gains class. Importing
-:mod:`pantograph_control.core.controllers` registers the built-in ones.
-"""
+"""The controller registry: ``CONTROLLERS[name]``, a controller class and the gains class of ``controller.<name>``
+(importing :mod:`pantograph_control.core.controllers` registers the built-in ones)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from pantograph_control.core.registry import Registry
+from pantograph_control.core.registry import Entry, Registry
 
 __all__ = ["CONTROLLERS", "ControllerEntry", "register_controller"]
 
 
-@dataclass(frozen=True)
-class ControllerEntry:
-    """One registered controller: ``name`` (``controller.type`` and section), a
-    :class:`~pantograph_control.core.controllers.base.TrackingController` subclass and the ``IPIDGains``
-    subclass of ``controller.<name>``."""
+class ControllerEntry(Entry):
+    """A registered controller: a :class:`~pantograph_control.core.controllers.base.TrackingController` subclass
+    and the ``IPIDGains`` subclass of ``controller.<name>`` (``settings_class``)."""
 
-    name: str
-    controller_class: type
-    settings_class: type  # the gains class: what the registry's sections hold, as TrajectoryEntry's
-
-    def default_settings(self, **changes):
-        """The gains class's defaults (what a missing YAML section means), with ``changes``."""
-        return self.settings_class(**{"key": f"controller.{self.name}", **changes})
+    controller_class = property(lambda self: self.cls)
 
 
 #: Every controller, in registration order (the order of the YAML sections).
-CONTROLLERS: Registry[ControllerEntry] = Registry("controller")
+CONTROLLERS: Registry[ControllerEntry] = Registry("controller", "controller", ControllerEntry)
 
 
 def register_controller(name: str, gains_class: type):
     """Class decorator: register a controller as ``name`` with its gains class (sets ``name``, ``gains_type``)."""
 
     def decorator(cls):
-        cls.name = name
-        cls.gains_type = gains_class
-        CONTROLLERS.add(name, ControllerEntry(name, cls, gains_class))
-        return cls
+        cls.name, cls.gains_type = name, gains_class
+        return CONTROLLERS.register(name, gains_class)(cls)
 
     return decorator

@@ -16,15 +16,16 @@ from pantograph_control.core.trajectories.base import (
     quintic_blend,
 )
 from pantograph_control.core.registry import import_submodules
-from pantograph_control.core.trajectories.registry import TRAJECTORIES, TrajectoryEntry, register_trajectory
+from pantograph_control.core.trajectories.registry import (TRAJECTORIES, TrajectoryEntry, TrajectorySettings,
+                                                           register_trajectory)
 
 # The built-in trajectories register in the order of the YAML sections; any other module of this
 # package (a new trajectory) registers when it is imported just after.
 from pantograph_control.core.trajectories.quintic import QuinticSettings, QuinticTrajectory  # noqa: E402  (isort: skip)
-from pantograph_control.core.trajectories.multisine import MultiSineSettings, MultiSineTrajectory  # noqa: E402  (isort: skip)
+from pantograph_control.core.trajectories.multisine import (  # noqa: E402  (isort: skip)
+    MultiSineSettings, MultiSineTrajectory)
 from pantograph_control.core.trajectories.pick_and_place import (  # noqa: E402  (isort: skip)
     PickAndPlaceSettings, PickAndPlaceTrajectory)
-from pantograph_control.core.trajectories.settings import TrajectorySettings  # noqa: E402  (isort: skip)
 
 import_submodules(__name__, __path__)
 

@@ -1,46 +1,42 @@
-"""The trajectory registry: ``TRAJECTORIES[name] = (trajectory class, settings class, preset)``.
+"""The trajectory registry ``TRAJECTORIES`` and its YAML section ``trajectories:`` (:class:`TrajectorySettings`).
 
-A trajectory module registers its class with :func:`register_trajectory`, once per
-name (the three multi-sine presets share one class); the ``trajectories.<name>``
-YAML section is validated by the settings class, starting from the preset.
+A trajectory module registers its class once per name (the three multi-sine presets share one class); the
+``trajectories.<name>`` section is validated by the settings class, starting from the preset.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
-from pantograph_control.core.registry import Registry
+from pantograph_control.core.registry import Entry, Registry
+from pantograph_control.core.schema import Section, entries, init_with_entries, param
 
-__all__ = ["TRAJECTORIES", "TrajectoryEntry", "register_trajectory"]
+__all__ = ["TRAJECTORIES", "TrajectoryEntry", "TrajectorySettings", "register_trajectory"]
 
 
-@dataclass(frozen=True)
-class TrajectoryEntry:
-    """One registered trajectory: ``name`` (``trajectory.name`` and section), a
-    :class:`~pantograph_control.core.trajectories.base.Trajectory` subclass built as
-    ``trajectory_class(settings, kinematics, start_time_s, name)``, the settings class of
-    ``trajectories.<name>`` and the ``preset`` of this name (what differs from the class defaults)."""
+class TrajectoryEntry(Entry):
+    """A registered trajectory: a :class:`~pantograph_control.core.trajectories.base.Trajectory` subclass, built as
+    ``trajectory_class(settings, kinematics, start_time_s, name)``, and its settings class and preset."""
 
-    name: str
-    trajectory_class: type
-    settings_class: type
-    preset: Mapping[str, Any] = field(default_factory=dict)
-
-    def default_settings(self, **changes):
-        """The preset settings of this name (what a missing YAML section means), with ``changes``."""
-        return self.settings_class(**{**self.preset, "key": f"trajectories.{self.name}", **changes})
+    trajectory_class = property(lambda self: self.cls)
 
 
 #: Every trajectory, in registration order (the order of the YAML sections).
-TRAJECTORIES: Registry[TrajectoryEntry] = Registry("trajectory")
+TRAJECTORIES: Registry[TrajectoryEntry] = Registry("trajectory", "trajectories", TrajectoryEntry)
+#: Class decorator ``register_trajectory(name, settings_class, **preset)``.
+register_trajectory = TRAJECTORIES.register
 
 
-def register_trajectory(name: str, settings_class: type, **preset):
-    """Class decorator: register a trajectory class as ``name`` with its settings class and preset."""
+@dataclass(frozen=True, init=False)
+class TrajectorySettings(Section):
+    """YAML section ``trajectories``: one subsection per entry of :data:`TRAJECTORIES` (missing keys: the preset)."""
 
-    def decorator(cls):
-        TRAJECTORIES.add(name, TrajectoryEntry(name, cls, settings_class, dict(preset)))
-        return cls
+    key = "trajectories"
 
-    return decorator
+    start_time_s: float = param(
+        0.0, unit="s", ge=0.0, le=1.0e6,
+        description="Global time at which the motion begins; the start point is held at rest before it.")
+    sections: Mapping[str, Any] = entries(TRAJECTORIES)
+
+    __init__ = init_with_entries
