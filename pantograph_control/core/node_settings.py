@@ -127,10 +127,8 @@ class TrajectoryStreamSettings(Section):
     def __post_init__(self):
         super().__post_init__()
         if self.window_s <= 2.0 / self.publish_hz:
-            raise ConfigError(
-                f"trajectory.window_s = {self.window_s} s must exceed two publishing periods "
-                f"(2 / trajectory.publish_hz = {2.0 / self.publish_hz} s), or the controller runs dry"
-            )
+            raise ConfigError(f"trajectory.window_s = {self.window_s} s must exceed two publishing periods "
+                              f"(2 / trajectory.publish_hz = {2.0 / self.publish_hz} s), or the controller runs dry")
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,5 @@
-"""The flat parameters of a validated settings object, from the schema's declarations.
-
-:func:`parameter_specs` gives the nodes their ROS declarations and descriptors, and the tools the
-parameter tables of ``docs/ros_interface.md``.
-"""
+"""The flat parameters of a validated settings object, from the schema's declarations: the nodes' ROS
+declarations and descriptors, and the parameter tables of ``docs/ros_interface.md``."""
 
 from __future__ import annotations
 
@@ -30,19 +27,13 @@ class ParameterSpec:
     @property
     def range(self) -> tuple | None:
         """``(low, high)`` of a number or of each entry of an array (None for other types)."""
-        if self.info.kind not in ("int", "float", "float_array"):
-            return None
-        return (self.info.low, self.info.high)
+        return (self.info.low, self.info.high) if self.info.kind in ("int", "float", "float_array") else None
 
     def constraints_text(self) -> str:
         """Bounds and cross-field rules in words (the descriptor's ``additional_constraints``)."""
-        parts = []
         bounds = self.info.bounds_text()
-        if bounds:
-            parts.append(("each entry in " if self.info.kind == "float_array" else "in ") + bounds)
-        if self.info.constraints:
-            parts.append(self.info.constraints)
-        return "; ".join(parts)
+        parts = [("each entry in " if self.info.kind == "float_array" else "in ") + bounds] if bounds else []
+        return "; ".join(parts + ([self.info.constraints] if self.info.constraints else []))
 
 
 def _description(info: ParamInfo, owner: str) -> str:

@@ -71,10 +71,8 @@ class Geometry(Section):
         super().__post_init__()
         ratio, radius = self.max_reach_ratio, self.min_plane_radius_m
         if radius >= 2.0 * ratio * self.a_m:
-            raise ConfigError(
-                f"geometry.min_plane_radius_m = {radius} m leaves no workspace below the reach "
-                f"limit {2.0 * ratio * self.a_m} m"
-            )
+            raise ConfigError(f"geometry.min_plane_radius_m = {radius} m leaves no workspace below the reach "
+                              f"limit {2.0 * ratio * self.a_m} m")
 
 
 def _lumped_mass(point: str):
@@ -121,10 +119,8 @@ class Rates(Section):
         control, physics = self.control_hz, self.physics_hz
         ratio = physics / control
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ConfigError(
-                f"rates.physics_hz ({physics}) must be an integer multiple of rates.control_hz "
-                f"({control}); the ratio is {ratio}"
-            )
+            raise ConfigError(f"rates.physics_hz ({physics}) must be an integer multiple of rates.control_hz "
+                              f"({control}); the ratio is {ratio}")
 
     @property
     def control_period_s(self) -> float:

@@ -79,10 +79,8 @@ class IPIDGains(Section):
         for i, axis in enumerate(_AXES):
             kp, ki = self.Kp[i], self.Ki[i]
             if not kp * kp > 2.0 * ki:
-                raise ConfigError(
-                    f"{p}.Ki[{axis}] = {ki!r} violates Choi's condition Kp^2 > 2 Ki "
-                    f"(Kp[{axis}] = {kp!r}, so Ki[{axis}] must be < {kp * kp / 2.0!r})"
-                )
+                raise ConfigError(f"{p}.Ki[{axis}] = {ki!r} violates Choi's condition Kp^2 > 2 Ki "
+                                  f"(Kp[{axis}] = {kp!r}, so Ki[{axis}] must be < {kp * kp / 2.0!r})")
 
     # Gains as arrays for the control law (computed once per gain change).
     @property
@@ -132,15 +130,11 @@ class NRICGains(IPIDGains):
         T = 1.0 / rate_hz
         for i, axis in enumerate(_AXES):
             if not T * self.k1[i] < 2.0:
-                raise ConfigError(
-                    f"{self.key}.k1[{axis}] = {self.k1[i]!r} makes the internal model unstable at "
-                    f"{rate_hz} Hz: need k1 < 2 rate = {2.0 * rate_hz!r}"
-                )
+                raise ConfigError(f"{self.key}.k1[{axis}] = {self.k1[i]!r} makes the internal model unstable at "
+                                  f"{rate_hz} Hz: need k1 < 2 rate = {2.0 * rate_hz!r}")
             if not T * self.k2[i] < 2.0 * self.k1[i]:
-                raise ConfigError(
-                    f"{self.key}.k2[{axis}] = {self.k2[i]!r} makes the internal model unstable at "
-                    f"{rate_hz} Hz: need k2 < 2 k1 rate = {2.0 * self.k1[i] * rate_hz!r}"
-                )
+                raise ConfigError(f"{self.key}.k2[{axis}] = {self.k2[i]!r} makes the internal model unstable at "
+                                  f"{rate_hz} Hz: need k2 < 2 k1 rate = {2.0 * self.k1[i] * rate_hz!r}")
 
 
 def closed_loop_poles(mass_kg: float, Kd: float, Kp: float, Ki: float) -> np.ndarray:
@@ -173,10 +167,8 @@ def choi_gains(
     Kd, K, Kp, Ki = _pole_placement(m, p, w, gamma)
     for i, axis in enumerate(_AXES):
         if K[i] <= 0.0:
-            raise ConfigError(
-                f"gamma = {gamma!r} gives 1/gamma^2 = {1.0 / gamma**2!r} N s/m >= Kd[{axis}] = "
-                f"{float(Kd[i])!r}; increase gamma or the poles"
-            )
+            raise ConfigError(f"gamma = {gamma!r} gives 1/gamma^2 = {1.0 / gamma**2!r} N s/m >= Kd[{axis}] = "
+                              f"{float(Kd[i])!r}; increase gamma or the poles")
     common = dict(K=K, Kp=(Kp,) * 3, Ki=(Ki,) * 3, gamma=gamma, integral_limit_N=integral_limit_N, key=key)
     if nominal_pole_rad_s is None:
         return IPIDGains(**common)
