@@ -19,9 +19,9 @@ from pantograph_control.core.schema import (
     entries,
     init_with_entries,
     param,
+    parameter_specs,
     section,
 )
-from pantograph_control.core.parameter_specs import parameter_specs
 from pantograph_control.core.settings import Settings, load_settings
 from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
 

@@ -212,7 +212,7 @@ def test_take_pacer_takes_once_per_series_period_of_stamp_time():
 def test_docs_list_every_view_setting_with_its_default():
     from pathlib import Path
 
-    from pantograph_control.core.parameter_specs import parameter_specs
+    from pantograph_control.core.schema import parameter_specs
 
     rows = {line.split("|")[1].strip(): line for line in
             (Path(__file__).resolve().parents[1] / "docs" / "view.md").read_text(encoding="utf-8").splitlines()

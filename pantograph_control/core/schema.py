@@ -2,8 +2,8 @@
 
 A settings dataclass (a :class:`Section`) declares its keys with :func:`param`, its sub-sections with
 :func:`section` and a registry's with :func:`entries`; validation, mapping in and out and the flat ROS
-parameters (:mod:`~pantograph_control.core.parameter_specs`) all come from that. Errors name the key,
-the value and what was expected.
+parameters (:func:`parameter_specs`: the nodes' declarations, the tables of ``docs/ros_interface.md``)
+all come from that. Errors name the key, the value and what was expected.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ __all__ = ["ConfigError", "require_finite", "require_positive", "require_int", "
            "finite_floats3", "PLANT_NODE", "CONTROLLER_NODE", "TRAJECTORY_NODE", "ALL_NODES", "ParamInfo",
            "Section", "param", "section", "entries", "check_fields", "init_with_entries",
            "mapping_to_dataclass", "dataclass_to_mapping", "resolve", "param_info", "section_items",
-           "plain_value"]
+           "plain_value", "ParameterSpec", "parameter_specs"]
 
 PLANT_NODE = "plant_node"
 CONTROLLER_NODE = "controller_node"
@@ -383,3 +383,54 @@ def section_items(obj: Any) -> Iterator[tuple[str, Any, "ParamInfo | SectionInfo
                 yield from ((name, entry, SectionInfo()) for name, entry in value.items())
             else:
                 yield f.name, value, f.metadata.get(_PARAM) or f.metadata.get(_SECTION) or SectionInfo()
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One flat parameter of a document: dotted ``name`` (``controller.ffopid.K``), ``default`` (arrays
+    as lists), the schema's ``info``, the ``description`` ``ros2 param describe`` shows (owner, unit and
+    choices filled in), ``read_only`` and the ``nodes`` that declare it."""
+
+    name: str
+    default: Any
+    info: ParamInfo
+    description: str
+    read_only: bool
+    nodes: tuple
+
+    @property
+    def range(self) -> tuple | None:
+        """``(low, high)`` of a number or of each entry of an array (None for other types)."""
+        return (self.info.low, self.info.high) if self.info.kind in ("int", "float", "float_array") else None
+
+    def constraints_text(self) -> str:
+        """Bounds and cross-field rules in words (the descriptor's ``additional_constraints``)."""
+        bounds = self.info.bounds_text()
+        parts = [("each entry in " if self.info.kind == "float_array" else "in ") + bounds] if bounds else []
+        return "; ".join(parts + ([self.info.constraints] if self.info.constraints else []))
+
+
+def _description(info: ParamInfo, owner: str) -> str:
+    text = info.description.replace("{owner}", owner).replace("{OWNER}", owner.upper())
+    if info.unit:
+        text = f"{text.rstrip('.')} [{info.unit}]."
+    if info.options:
+        text += f" One of: {', '.join(info.options)}."
+    return text
+
+
+def parameter_specs(document: Any, prefix: str = "", *, read_only: bool = False,
+                    nodes: tuple = ALL_NODES) -> Iterator[ParameterSpec]:
+    """Every flat parameter of a validated settings object (its values as defaults), in field order."""
+    owner = prefix.rsplit(".", 1)[-1]
+    for key, value, info in section_items(document):
+        name = f"{prefix}.{key}" if prefix else key
+        own_read_only = read_only if info.read_only is None else info.read_only
+        own_nodes = nodes if info.nodes is None else info.nodes
+        if isinstance(info, ParamInfo):
+            yield ParameterSpec(name, plain_value(value), info, _description(info, owner), own_read_only, own_nodes)
+        elif is_dataclass(value):
+            yield from parameter_specs(value, name, read_only=own_read_only, nodes=own_nodes)
+        else:
+            raise TypeError(f"{name} = {value!r} has no schema: declare it with param(...) "
+                            "(type, unit, description, bounds) in its settings class")

@@ -16,8 +16,8 @@ from pantograph_control.core.node_settings import (CommandSourceSettings, Intero
                                                    RealtimeSettings, SchedulingSettings, TrajectoryStreamSettings,
                                                    VisualizationSettings)
 from pantograph_control.core.schema import (ALL_NODES, CONTROLLER_NODE, PLANT_NODE, TRAJECTORY_NODE, ConfigError,
-                                            Section, mapping_to_dataclass, param, param_info, section)
-from pantograph_control.core.parameter_specs import parameter_specs
+                                            Section, mapping_to_dataclass, param, param_info, parameter_specs,
+                                            section)
 
 if TYPE_CHECKING:  # their modules import this one: schema.section imports them when first used
     from pantograph_control.core.commands import MotionSettings

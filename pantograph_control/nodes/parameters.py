@@ -9,18 +9,12 @@ import array
 import copy
 from typing import Any, Callable, Iterable, Mapping
 
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.exceptions import ParameterNotDeclaredException
-from rclpy.parameter import Parameter
+from rclpy.parameter import Parameter, parameter_value_to_python
 
-from pantograph_control.core.schema import ALL_NODES, ConfigError
-from pantograph_control.core.parameter_specs import ParameterSpec, parameter_specs
+from pantograph_control.core.schema import ALL_NODES, ConfigError, ParameterSpec, parameter_specs
 from pantograph_control.core.settings import ROS_KEYS, TOOL_SECTIONS, Settings
 from pantograph_control.core.parameter_file import nest, read_parameter_file
 
@@ -76,9 +70,6 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
 
 def answered_values(names: Iterable[str], answer) -> dict:
     """A ``GetParameters`` answer as ``{name: native value}``, the names the node does not have left out."""
-    from rcl_interfaces.msg import ParameterType
-    from rclpy.parameter import parameter_value_to_python
-
     return {name: parameter_value_to_python(value) for name, value in zip(names, answer.values)
             if value.type != ParameterType.PARAMETER_NOT_SET}
 

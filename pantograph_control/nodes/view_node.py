@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.setpoints import control_period_ns
-from pantograph_control.core.parameter_specs import parameter_specs
+from pantograph_control.core.schema import parameter_specs
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest, parameter_value

@@ -13,8 +13,7 @@ import re
 import sys
 from pathlib import Path
 
-from pantograph_control.core.schema import ALL_NODES
-from pantograph_control.core.parameter_specs import parameter_specs
+from pantograph_control.core.schema import ALL_NODES, parameter_specs
 from pantograph_control.core.settings import Settings
 from pantograph_control.tools.config_args import add_config_argument, settings_from_args
 
