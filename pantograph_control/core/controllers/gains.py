@@ -122,11 +122,9 @@ class NRICGains(IPIDGains):
     key: str = field(default="controller.nric", repr=False, compare=False)
 
     def check_rate(self, rate_hz: float) -> None:
-        """Raise ConfigError unless the internal model's discrete loop is stable at ``rate_hz``.
-
-        The model integrates exactly over each period, so ``e_DN`` has the characteristic polynomial
-        ``z^2 - (2 - T k1 - T^2 k2/2) z + (1 - T k1 + T^2 k2/2)``: stable iff (Jury) ``T k1 < 2``, ``T k2 < 2 k1``.
-        """
+        """Raise ConfigError unless the internal model's discrete loop is stable at ``rate_hz``: integrated exactly
+        over each period, ``e_DN`` has the characteristic polynomial ``z^2 - (2 - T k1 - T^2 k2/2) z + (1 - T k1 +
+        T^2 k2/2)``, stable iff (Jury) ``T k1 < 2`` and ``T k2 < 2 k1``."""
         T = 1.0 / rate_hz
         for i, axis in enumerate(_AXES):
             if not T * self.k1[i] < 2.0:
@@ -142,16 +140,11 @@ def closed_loop_poles(mass_kg: float, Kd: float, Kp: float, Ki: float) -> np.nda
     return np.roots([mass_kg, Kd, Kd * Kp, Kd * Ki])
 
 
-def choi_gains(
-    mass_kg: Sequence[float] = TUNED_EFFECTIVE_MASS_KG,
-    sliding_pole_rad_s: float = DEFAULT_SLIDING_POLE_RAD_S,
-    error_pole_rad_s: float = DEFAULT_ERROR_POLE_RAD_S,
-    gamma: float = DEFAULT_GAMMA,
-    *,
-    integral_limit_N: float = 1500.0,
-    nominal_pole_rad_s: float | None = None,
-    key: str = "controller.ipid",
-) -> IPIDGains | NRICGains:
+def choi_gains(mass_kg: Sequence[float] = TUNED_EFFECTIVE_MASS_KG,
+               sliding_pole_rad_s: float = DEFAULT_SLIDING_POLE_RAD_S,
+               error_pole_rad_s: float = DEFAULT_ERROR_POLE_RAD_S, gamma: float = DEFAULT_GAMMA, *,
+               integral_limit_N: float = 1500.0, nominal_pole_rad_s: float | None = None,
+               key: str = "controller.ipid") -> IPIDGains | NRICGains:
     """IPID gains placing the roots of ``m s^3 + Kd s^2 + Kd Kp s + Kd Ki`` per axis (Choi et al.'s structure).
 
     The roots are ``-p`` (the sliding variable ``edot + Kp e + Ki int e``) and ``-w`` twice (the error
