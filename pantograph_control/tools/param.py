@@ -78,9 +78,6 @@ class _Client:
         self.executor.add_node(self.node)
         self.client = AsyncParameterClient(self.node, target)
 
-    def ready(self) -> bool:
-        return self.client.wait_for_services(timeout_sec=self.wait_s)
-
     def call(self, future):
         self.executor.spin_until_future_complete(future, timeout_sec=self.wait_s)
         if not future.done():
@@ -97,23 +94,20 @@ class _Client:
         self.node.destroy_node()
 
 
-def _plain(value):
-    """A parameter value as plain YAML data (arrays as lists)."""
-    from pantograph_sim.foxglove_view import ParameterMap
-
-    return ParameterMap.to_foxglove(value)
-
-
 def _run(args, client: _Client, out) -> int:
     import yaml
     from rclpy.parameter import Parameter
+
+    from pantograph_sim.foxglove_view import ParameterMap
+
+    plain = ParameterMap.to_foxglove  # a parameter value as plain YAML data (arrays as lists)
 
     if args.verb in ("list", "dump"):
         names = sorted(client.call(client.client.list_parameters()).result.names)
         if args.verb == "dump":
             from pantograph_control.nodes.parameters import nest
 
-            nested = nest({name: _plain(value) for name, value in client.values(names).items()})
+            nested = nest({name: plain(value) for name, value in client.values(names).items()})
             print(yaml.safe_dump({client.target: {"ros__parameters": nested}}, sort_keys=False), end="", file=out)
             return 0
         for d in client.call(client.client.describe_parameters(names)).descriptors:
@@ -124,7 +118,7 @@ def _run(args, client: _Client, out) -> int:
     if args.verb == "get":
         found = client.values(args.names)
         for name in args.names:
-            print(f"{name}: {_plain(found[name])}" if name in found else f"{name}: not set (unknown parameter)",
+            print(f"{name}: {plain(found[name])}" if name in found else f"{name}: not set (unknown parameter)",
                   file=out)
         return 0 if len(found) == len(args.names) else REFUSED
     if len(args.pairs) % 2:
@@ -141,9 +135,9 @@ def _run(args, client: _Client, out) -> int:
     code = 0
     for parameter, result in zip(request, results):
         if result.successful:
-            print(f"{parameter.name} = {_plain(parameter.value)}: set", file=out)
+            print(f"{parameter.name} = {plain(parameter.value)}: set", file=out)
         else:
-            print(f"{parameter.name} = {_plain(parameter.value)}: refused: {result.reason}", file=sys.stderr)
+            print(f"{parameter.name} = {plain(parameter.value)}: refused: {result.reason}", file=sys.stderr)
             code = REFUSED
     return code
 
@@ -165,7 +159,7 @@ def main(argv=None, context=None) -> int:
         rclpy.init(context=context)
     client = _Client(target, args.wait, context)
     try:
-        if not client.ready():
+        if not client.client.wait_for_services(timeout_sec=args.wait):
             print(f"pantograph_param: no node {target} answers within {args.wait:g} s (is it running, in this "
                   f"ROS_DOMAIN_ID? `--namespace` for another instance)", file=sys.stderr)
             return NO_ANSWER
