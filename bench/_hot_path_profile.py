@@ -114,6 +114,7 @@ def _run_composed(hops: _Hops, config: Path, duration_s: float, trajectory: str,
 
     from pantograph_control.core.control_loop import build_controller_config
     from pantograph_control.core.setpoint_stream import build_trajectory_config
+    from pantograph_control.core.settings import Settings
     from pantograph_control.nodes.composed import close_loop_in_process
     from pantograph_control.nodes.controller_node import ControllerNode
     from pantograph_control.nodes.plant_node import PlantNode
@@ -149,7 +150,8 @@ def _run_composed(hops: _Hops, config: Path, duration_s: float, trajectory: str,
         gc.callbacks.remove(hops.on_gc)
         executor.shutdown(timeout_sec=1.0)
         # What a parameter change builds on the executor thread (the callbacks' validation and stacks).
-        for what, node, build in (("controller stack", controller, build_controller_config),
+        stack = lambda d: build_controller_config(Settings.from_document(d))  # noqa: E731 - the node's builder
+        for what, node, build in (("controller stack", controller, stack),
                                   ("trajectory configuration", nodes[1], build_trajectory_config)):
             for _ in range(5):
                 hops.timed(f"side job: parameter change, {what} build", build)(node.params.document())

@@ -54,12 +54,13 @@ def controller_side(ticks: int) -> dict:
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.loop_health import measure_nominal_id_call_ns
     from pantograph_control.core.setpoint_stream import SetpointStream, build_trajectory_config
+    from pantograph_control.core.settings import Settings
 
     clock = time.thread_time_ns
     out = {}
     for controller, estimator in CASES:
         document = _document(controller, estimator)
-        loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
+        loop = ControlLoop(build_controller_config(Settings.from_document(document)), hold_when_uncovered=True)
         trajectory = build_trajectory_config(document)
         stream = SetpointStream(trajectory, lockstep=False)
         stream.epoch_ns = 0

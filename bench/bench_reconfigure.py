@@ -24,6 +24,7 @@ import numpy as np
 from _common import bench_parser, id_call_us, write_result
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
 from pantograph_control.core.setpoints import SetpointWindow
+from pantograph_control.core.settings import Settings
 from pantograph_control.nodes.parameters import load_defaults
 
 PERIOD_NS = 1_000_000
@@ -63,7 +64,7 @@ def measure(change: str, swaps: int, normal_per_swap: int) -> dict:
     """Normal-tick, swap-tick and build times for one kind of change."""
     document = _document()
     ticks = swaps * (normal_per_swap + 1) + 100
-    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
+    loop = ControlLoop(build_controller_config(Settings.from_document(document)), hold_when_uncovered=True)
     loop.add_window(_moving_window(ticks + 10))
     normal, swap, build = [], [], []
     k = 0
@@ -78,7 +79,7 @@ def measure(change: str, swaps: int, normal_per_swap: int) -> dict:
             k += 1
         CHANGES[change](document, i)
         t0 = time.perf_counter()
-        config = build_controller_config(document)  # the parameter callback's work
+        config = build_controller_config(Settings.from_document(document))  # the parameter callback's work
         build.append(time.perf_counter() - t0)
         loop.reconfigure(config)
         t0 = time.perf_counter()

@@ -9,6 +9,7 @@ import pytest
 
 from pantograph_control.core.composition import build_control_stack
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+from pantograph_control.core.settings import Settings
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.setpoints import SetpointWindow
 from pantograph_control.nodes.parameters import load_defaults
@@ -26,7 +27,7 @@ def _document(controller: str, payload_kg: float = 0.0) -> dict:
 
 
 def _running_loop(controller: str, ticks: int = 50) -> ControlLoop:
-    loop = ControlLoop(build_controller_config(_document(controller)), hold_when_uncovered=True)
+    loop = ControlLoop(build_controller_config(Settings.from_document(_document(controller))), hold_when_uncovered=True)
     n = 1000
     loop.add_window(SetpointWindow(np.arange(n) * PERIOD_NS, np.tile(Q0, (n, 1)), np.zeros((n, 3)),
                                    np.zeros((n, 3))))
@@ -72,7 +73,7 @@ def test_payload_change_at_run_time_reaches_every_model_in_the_loop(controller):
     loop = _running_loop(controller)
     assert [model.payload for model in _loop_models(loop)] == [0.0] * 5
     before = loop.step(50 * PERIOD_NS, Q0, np.zeros(3)).force_N
-    loop.reconfigure(build_controller_config(_document(controller, payload_kg=2.0)))
+    loop.reconfigure(build_controller_config(Settings.from_document(_document(controller, payload_kg=2.0))))
     after = loop.step(51 * PERIOD_NS, Q0, np.zeros(3)).force_N
     assert [model.payload for model in _loop_models(loop)] == [2.0] * 5
     # Bumpless: the new stack continues from the force applied last (the payload's weight then
@@ -83,7 +84,7 @@ def test_payload_change_at_run_time_reaches_every_model_in_the_loop(controller):
 def test_swapped_observer_continues_from_the_last_estimate():
     loop = _running_loop("ffopid")
     old = loop.tracking_step.estimator
-    loop.reconfigure(build_controller_config(_document("ffopid", payload_kg=1.0)))
+    loop.reconfigure(build_controller_config(Settings.from_document(_document("ffopid", payload_kg=1.0))))
     loop.step(50 * PERIOD_NS, Q0 + 1e-5, np.zeros(3))
     new = loop.tracking_step.estimator
     assert new is not old
@@ -99,7 +100,8 @@ def test_the_tick_that_swaps_the_stack_builds_nothing(monkeypatch):
     import pantograph_control.core.estimation as estimation
 
     loop = _running_loop("nric")
-    pending = build_controller_config(_document("nric", payload_kg=3.0))  # the parameter callback's work
+    # The parameter callback's work.
+    pending = build_controller_config(Settings.from_document(_document("nric", payload_kg=3.0)))
 
     def forbidden(*args, **kwargs):
         raise AssertionError("the control tick must not build a model, controller or estimator")

@@ -201,12 +201,13 @@ def test_a_schedule_is_used_only_at_the_rate_it_was_designed_for():
 
 def test_the_prebuilt_configurations_are_handed_out_by_reference():
     from pantograph_control.core.control_loop import build_controller_config
+    from pantograph_control.core.settings import Settings
 
     built = []
 
     def build(document):
         built.append(document)
-        return build_controller_config(document)
+        return build_controller_config(Settings.from_document(document))
 
     schedule = DelayGainSchedule(build, _document(), load_delay_schedule(), base=1, hold_s=5.0, period_ns=T)
     assert sorted(schedule.configs) == list(range(1, 9)) and len(built) == 8

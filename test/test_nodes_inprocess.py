@@ -133,6 +133,7 @@ def test_buffer_newer_window_supersedes_and_gaps_are_not_bridged():
 
 def test_control_loop_holds_or_waits_without_setpoints():
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.settings import Settings
     from pantograph_control.nodes.parameters import load_defaults
     from pantograph_control.core.setpoints import SetpointWindow
 
@@ -140,7 +141,7 @@ def test_control_loop_holds_or_waits_without_setpoints():
     q0 = np.array([0.1487, 0.0031, 0.0])
     window = SetpointWindow([0, 1_000_000], np.array([q0, q0]), np.zeros((2, 3)), np.zeros((2, 3)))
     for hold in (True, False):
-        loop = ControlLoop(build_controller_config(document), hold_when_uncovered=hold)
+        loop = ControlLoop(build_controller_config(Settings.from_document(document)), hold_when_uncovered=hold)
         assert loop.step(0, q0, np.zeros(3)) is None  # nothing received yet: no command
         loop.add_window(window)
         assert loop.step(1_000_000, q0, np.zeros(3)) is not None

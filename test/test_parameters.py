@@ -36,6 +36,7 @@ class Rig:
 
         from pantograph_control.nodes import conversions as cv
         from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+        from pantograph_control.core.settings import Settings
         from pantograph_control.nodes.controller_node import ControllerNode
         from pantograph_control.nodes.qos import topic_qos
         from pantograph_control.core.setpoint_stream import build_trajectory_config, window_at
@@ -65,7 +66,8 @@ class Rig:
         traj_config = build_trajectory_config(document)
         self.window = window_at(traj_config, 0, 0)
         # A reference loop with its own controller, built from the node's current parameters.
-        self.reference = ControlLoop(build_controller_config(self._document()), hold_when_uncovered=False)
+        self.reference = ControlLoop(build_controller_config(Settings.from_document(self._document())),
+                                     hold_when_uncovered=False)
         self.reference.add_window(self.window)
         self.k = 0
         self.q = self.window.q[0].copy()

@@ -215,11 +215,12 @@ def _control_loop_at_rest(payload_kg: float, enabled: bool):
     """A ControlLoop (the controller node's loop) holding HOME on the nominal plant carrying ``payload_kg``."""
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.settings import Settings
     from pantograph_control.core.setpoints import SetpointWindow
 
     document = {"controller": {"type": "ffopid", "payload_estimation": {"enabled": enabled}},
                 "estimator": {"type": "kalman"}}
-    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=False)
+    loop = ControlLoop(build_controller_config(Settings.from_document(document)), hold_when_uncovered=False)
     n = 400
     loop.add_window(SetpointWindow(np.arange(n, dtype=np.int64) * 1_000_000, np.tile(HOME, (n, 1)),
                                    np.zeros((n, 3)), np.zeros((n, 3))))
@@ -236,6 +237,7 @@ def _ticks(loop, plant, ks):
 
 def test_the_controller_loop_estimates_reports_and_keeps_the_estimate_across_a_gain_change():
     from pantograph_control.core.control_loop import build_controller_config
+    from pantograph_control.core.settings import Settings
 
     loop, plant, document = _control_loop_at_rest(2.0, enabled=True)
     # The observer's velocity (position noise 1e-9 m^2 assumed) weighs the residual down: ~0.2 s to converge.
@@ -245,7 +247,7 @@ def test_the_controller_loop_estimates_reports_and_keeps_the_estimate_across_a_g
     assert loop.payload_report() == state.diagnostic_values() and state.status in ("estimating", "converged")
     # A gain change rebuilds the stack (new model, new estimator): the learnt payload carries over.
     document["controller"]["ffopid"] = {"Kp": [80.0] * 3}
-    loop.reconfigure(build_controller_config(document))
+    loop.reconfigure(build_controller_config(Settings.from_document(document)))
     _ticks(loop, plant, [300])
     assert loop.switches == 1 and loop.tracking_step.payload_estimator is loop.config.stack.payload_estimator
     assert loop.payload_estimate().estimate_kg == pytest.approx(2.0, abs=0.05)

@@ -209,10 +209,11 @@ def test_control_loop_comes_to_rest_smoothly_when_its_setpoints_run_out_mid_moti
     The held setpoint is reached along a blend from the last one: the setpoint's velocity is continuous (no
     step to zero, which would be a force spike of the damping gain times the speed), and it comes to rest."""
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.settings import Settings
     from pantograph_control.core.setpoints import SetpointWindow
     from pantograph_control.nodes.parameters import load_defaults
 
-    loop = ControlLoop(build_controller_config(load_defaults()), hold_when_uncovered=True)
+    loop = ControlLoop(build_controller_config(Settings.from_document(load_defaults())), hold_when_uncovered=True)
     q0, v = np.array([0.1487, 0.0031, 0.0]), np.array([0.0, 0.05, 0.0])  # 0.05 m/s: sine_2's speed
     n = 200
     t = np.arange(n) * PERIOD_NS
@@ -234,12 +235,13 @@ def test_control_loop_comes_to_rest_smoothly_when_its_setpoints_run_out_mid_moti
 def test_control_loop_refuses_setpoints_outside_the_workspace_and_rejoins_without_a_jump():
     """No ROS: the loop's guards, fed windows a faulty trajectory node could send."""
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.settings import Settings
     from pantograph_control.core.setpoints import REJOIN_TIME_S, SetpointRefused
     from pantograph_control.nodes.parameters import load_defaults
     from pantograph_control.core.setpoints import SetpointWindow
 
     document = load_defaults()
-    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
+    loop = ControlLoop(build_controller_config(Settings.from_document(document)), hold_when_uncovered=True)
     q0 = np.array([0.1487, 0.0031, 0.0])
     n = 600
     times = np.arange(n) * PERIOD_NS

@@ -127,10 +127,11 @@ def test_node_configs_are_views_of_the_one_settings():
 
     document = read_parameter_file(CONFIGS[0])
     settings = Settings.from_document(document)
-    config = build_controller_config(document)
+    config = build_controller_config(settings)
     assert config.settings.controller == settings.controller and config.settings.rates == settings.rates
     assert config.settings.state_timeout_s == settings.state_timeout_s == Settings().state_timeout_s
-    assert build_controller_config({**document, "state_timeout_s": 0.2}).settings.state_timeout_s == 0.2
+    longer = Settings.from_document({**document, "state_timeout_s": 0.2})
+    assert build_controller_config(longer).settings.state_timeout_s == 0.2
     trajectory = build_trajectory_config({**document, "trajectory": {"window_s": 0.5}})
     spacing = Settings().trajectory.realtime_point_spacing_periods
     assert trajectory.window_points == round(0.5 * settings.rates.control_hz / spacing) + 1

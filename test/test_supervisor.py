@@ -7,6 +7,7 @@ import pytest
 
 from pantograph_control.core.control_loop import RELEASE_WARMUP_S, ControlLoop, ReleaseWarmup, build_controller_config
 from pantograph_control.core.setpoints import SetpointWindow
+from pantograph_control.core.settings import Settings
 from pantograph_control.core.supervisor import REPEAT, STALE, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes.parameters import load_defaults
 
@@ -21,7 +22,8 @@ def _still_window(n: int) -> SetpointWindow:
 
 
 def _supervisor(lockstep: bool, warnings=None) -> ControllerSupervisor:
-    loop = ControlLoop(build_controller_config(load_defaults()), hold_when_uncovered=not lockstep)
+    loop = ControlLoop(build_controller_config(Settings.from_document(load_defaults())),
+                       hold_when_uncovered=not lockstep)
     return ControllerSupervisor(loop, lockstep, warn=None if warnings is None else warnings.append)
 
 

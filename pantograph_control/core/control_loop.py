@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -113,14 +113,12 @@ class ControllerConfig:
         return self.settings.estimator == other.settings.estimator and self._same_model(other)
 
 
-def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
-    """Build and validate a :class:`ControllerConfig` from the nested parameters; ``ConfigError`` says what is wrong."""
+def build_controller_config(settings) -> ControllerConfig:
+    """The :class:`ControllerConfig` of validated ``settings``; ``ConfigError`` says what is wrong."""
     from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.settings import Settings
 
-    s = Settings.from_document(document, source="controller_node parameters")
-    stack = build_control_stack(s, payload_estimation=s.controller.payload_estimation)
-    config = ControllerConfig(s, stack)
+    config = ControllerConfig(settings, build_control_stack(settings,
+                                                            payload_estimation=settings.controller.payload_estimation))
     config.period_ns  # noqa: B018 - refuses a rate without a whole-ns period here, not in the node
     return config
 

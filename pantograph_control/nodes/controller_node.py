@@ -23,6 +23,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
 from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor, StampGapMonitor
+from pantograph_control.core.settings import Settings
 from pantograph_control.core.run_summary import TrackingErrorStats, phrase
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes import conversions as cv
@@ -37,6 +38,11 @@ __all__ = ["ControllerNode", "main"]
 DEFAULT_NAMESPACE = "pantograph"
 
 
+def _config(document):
+    """The controller's configuration of the node's parameter ``document`` (validated once)."""
+    return build_controller_config(Settings.from_document(document, source="controller_node parameters"))
+
+
 class ControllerNode(Node):
     """ROS shell around :class:`~pantograph_control.core.supervisor.ControllerSupervisor`; ``defaults``:
     nested parameter defaults (default: the package's YAML)."""
@@ -45,7 +51,7 @@ class ControllerNode(Node):
         kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
         super().__init__("controller_node", **kwargs)
         self.params = ParameterManager(
-            self, schema_for("controller_node", defaults), build_controller_config, self._commit
+            self, schema_for("controller_node", defaults), _config, self._commit
         )
         config, s = self.params.snapshot, self.params.settings
         self.clock_mode = s.clock_mode
@@ -123,7 +129,7 @@ class ControllerNode(Node):
             self.get_logger().warning(f"no gain schedule: {exc}")
             return None
         return DelayGainSchedule(
-            build_controller_config, self.params.document(), gains, self.design_delay_periods,
+            _config, self.params.document(), gains, self.design_delay_periods,
             s.realtime.gain_schedule_hold_s, self.period_ns,
             max_gap_periods=max(1, config.state_timeout_ns // self.period_ns))
 

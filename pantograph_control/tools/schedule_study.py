@@ -59,7 +59,7 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
     if design_delay is not None and not schedule:
         document = scheduled_document(document, gains[design_delay])
     settings = Settings.from_document(document)
-    config = build_controller_config(document)
+    config = build_controller_config(settings)
     T_ns = config.period_ns
     path = make_trajectory(trajectory, settings.trajectories, PantographKinematics(settings.geometry))
     n = int(round(duration_s * 1e9 / T_ns))
@@ -67,7 +67,8 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
     q_d, qd_d, qdd_d = path.sample_many(times_ns * 1e-9)
     loop = ControlLoop(config, hold_when_uncovered=True)
     loop.add_window(SetpointWindow(times_ns, q_d, qd_d, qdd_d))
-    scheduled = (DelayGainSchedule(build_controller_config, document, gains, settings.realtime.design_delay_periods,
+    build = lambda d: build_controller_config(Settings.from_document(d))  # noqa: E731 - a document's stack
+    scheduled = (DelayGainSchedule(build, document, gains, settings.realtime.design_delay_periods,
                                    hold_s, T_ns) if schedule else None)
     if plant == "pybullet":
         from pantograph_sim.plant import Plant

@@ -71,7 +71,7 @@ def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
 
     document = _document("composed", rate_hz)
     settings = Settings.from_document(document, source=f"composed overlay at {rate_hz:g} Hz")
-    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
+    loop = ControlLoop(build_controller_config(settings), hold_when_uncovered=True)
     stream = build_trajectory_config(document)
     period_ns = stream.period_ns
     decimation = settings.monitor_decimation
