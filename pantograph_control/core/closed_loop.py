@@ -1,10 +1,8 @@
 """In-process closed loop: controller + trajectory + plant, stepped at the control rate (paper section 7).
 
-At every sample ``t_k = k T`` the plant is measured, the tick (:class:`~pantograph_control.core.control_step.
-TrackingStep`: estimator, controller) computes the force, and the plant advances one period with it held
-(zero-order hold). A run starts at rest on the first desired point with the controller reset on the first
-measurement; an optional ``settle_s`` pre-roll (``t < 0``) is recorded but not in the metrics. The command
-line is :mod:`pantograph_control.tools.simulate`.
+At every sample ``t_k = k T`` the plant is measured, the tick (``control_step.TrackingStep``) computes the
+force and the plant advances one period with it held (zero-order hold). A run starts at rest on the first
+desired point; a ``settle_s`` pre-roll (``t < 0``) is recorded but not in the metrics.
 """
 
 from __future__ import annotations
@@ -16,7 +14,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from pantograph_control.core.schema import ConfigError, require_positive
+from pantograph_control.core.schema import ConfigError, require_int, require_positive
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.core.plant_protocol import Plant
@@ -29,14 +27,11 @@ __all__ = ["NominalSimulatedPlant", "RunMetrics", "RunResult", "compute_metrics"
 DEFAULT_START_WINDOW_S = 0.1
 
 
-# ----------------------------------------------------------------- plants
 class NominalSimulatedPlant:
     """The nominal lumped-mass model (paper section 5) integrated as a simulated robot.
 
-    ``M_N(q) qdd + C_N qd + g_N = f`` by classical RK4, ``substeps`` steps per control period of
-    ``1 / rate_hz``, the force held over the period.
-
-    ``model.payload`` is the robot's. ``position_noise_std_m`` [m]: Gaussian noise on each measured
+    ``M_N(q) qdd + C_N qd + g_N = f`` by classical RK4, ``substeps`` steps per period ``1 / rate_hz``, the
+    force held. ``model.payload`` is the robot's; ``position_noise_std_m`` [m]: Gaussian noise on each measured
     slider position (the paper: variance 1e-9 m^2), from ``seed``; velocities are measured exactly.
     """
 
@@ -44,17 +39,11 @@ class NominalSimulatedPlant:
         self.model = model
         self.rate_hz = require_positive("rate_hz", rate_hz)
         self.period_s = 1.0 / self.rate_hz
-        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
-            raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
-        self.substeps = int(substeps)
-        self.position_noise_std_m = require_positive(
-            "position_noise_std_m", position_noise_std_m, allow_zero=True
-        )
+        self.substeps = require_int("substeps", substeps, 1)
+        self.position_noise_std_m = require_positive("position_noise_std_m", position_noise_std_m, allow_zero=True)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        self._q = np.zeros(3)
-        self._qd = np.zeros(3)
-        self.time_s = 0.0
+        self._q, self._qd, self.time_s = np.zeros(3), np.zeros(3), 0.0
 
     def reset(self, q, qd=None) -> None:
         """Set the state (rest by default), restart the clock and the noise sequence."""
@@ -100,23 +89,13 @@ class NominalSimulatedPlant:
         return np.asarray(self.model.kinematics.forward(self._q), dtype=float)
 
 
-# ---------------------------------------------------------------- results
 @dataclass(frozen=True)
 class RunMetrics:
     """Figures of merit of one run over ``t >= 0``, from ``e_E = E_des - E`` [m] at the samples.
 
-    Attributes
-    ----------
-    max_error_m, rms_error_m : float
-        ``max |e_E|`` and ``sqrt(mean |e_E|^2)`` [m].
-    max_error_axis_m : numpy.ndarray, shape (3,)
-        ``max |e_E,i|`` per axis [m] (as the paper's Table 3).
-    start_max_error_m, start_rms_error_m, steady_max_error_m, steady_rms_error_m : float
-        The same over ``t < start_window_s`` and after it [m] (NaN if empty).
-    peak_force_N, rms_force_rate_N_s : numpy.ndarray, shape (3,)
-        ``max |f_i|`` [N] and the RMS of ``(f_i[k] - f_i[k-1]) / T`` [N/s] per slider.
-    saturation_fraction : float
-        Share of samples with a slider force at its limit [-].
+    ``max |e_E|``, ``sqrt(mean |e_E|^2)`` [m], ``max |e_E,i|`` per axis (the paper's Table 3), the same over
+    ``t < start_window_s`` and after it (NaN if empty); per slider ``max |f_i|`` [N] and the RMS of
+    ``(f_i[k] - f_i[k-1]) / T`` [N/s]; the share of samples with a force at its limit [-].
     """
 
     max_error_m: float
@@ -135,20 +114,17 @@ class RunMetrics:
     def summary(self) -> str:
         """Multi-line human-readable summary (mm, N)."""
         fmt = lambda v: np.array2string(np.asarray(v), precision=3, floatmode="fixed")  # noqa: E731
-        return "\n".join(
-            [
-                f"max |e_E|            {1e3 * self.max_error_m:.4f} mm (per axis {fmt(1e3 * self.max_error_axis_m)} mm)",
-                f"rms |e_E|            {1e3 * self.rms_error_m:.4f} mm",
-                f"start  [0, {self.start_window_s:g}) s   max {1e3 * self.start_max_error_m:.4f} mm, "
-                f"rms {1e3 * self.start_rms_error_m:.4f} mm",
-                f"steady               max {1e3 * self.steady_max_error_m:.4f} mm, "
-                f"rms {1e3 * self.steady_rms_error_m:.4f} mm",
-                f"peak |f|             {fmt(self.peak_force_N)} N",
-                f"rms df/dt            {fmt(self.rms_force_rate_N_s)} N/s",
-                f"in saturation        {100 * self.saturation_fraction:.2f} % of samples",
-                f"wall time            {self.wall_time_s:.3f} s",
-            ]
-        )
+        return "\n".join([
+            f"max |e_E|            {1e3 * self.max_error_m:.4f} mm (per axis {fmt(1e3 * self.max_error_axis_m)} mm)",
+            f"rms |e_E|            {1e3 * self.rms_error_m:.4f} mm",
+            f"start  [0, {self.start_window_s:g}) s   max {1e3 * self.start_max_error_m:.4f} mm, "
+            f"rms {1e3 * self.start_rms_error_m:.4f} mm",
+            f"steady               max {1e3 * self.steady_max_error_m:.4f} mm, "
+            f"rms {1e3 * self.steady_rms_error_m:.4f} mm",
+            f"peak |f|             {fmt(self.peak_force_N)} N",
+            f"rms df/dt            {fmt(self.rms_force_rate_N_s)} N/s",
+            f"in saturation        {100 * self.saturation_fraction:.2f} % of samples",
+            f"wall time            {self.wall_time_s:.3f} s"])
 
 
 def _max_rms(norms: np.ndarray) -> tuple[float, float]:
@@ -189,20 +165,12 @@ def compute_metrics(t, E, E_des, f, period_s: float, force_limit_N, start_window
 
 @dataclass(frozen=True, eq=False)
 class RunResult:
-    """Time series (rows at the sample times ``t`` [s], negative in a pre-roll) and metrics of one run.
+    """Time series, shape (n, 3), at the sample times ``t`` [s] (negative in a pre-roll), and metrics of one run.
 
-    Attributes
-    ----------
-    q, qd, q_meas, q_des, qd_des : numpy.ndarray, shape (n, 3)
-        True, seen by the controller (measured or estimated) and desired slider state [m, m/s].
-    f : numpy.ndarray, shape (n, 3)
-        Forces applied over ``[t_k, t_k + T)`` [N].
-    E, E_des : numpy.ndarray, shape (n, 3)
-        True and desired end-effector positions [m].
-    failure : str or None
-        Why the run stopped early (the series end at the last good sample), or None.
-    payload_estimate_kg : numpy.ndarray, shape (n, 2), or None
-        With a payload estimator: its estimate and the payload in the controller's model [kg].
+    ``q, qd`` true, ``q_meas`` the controller's (measured or estimated), ``q_des, qd_des`` desired [m, m/s];
+    ``f`` [N] over ``[t_k, t_k + T)``; ``E, E_des`` [m]; ``failure``: why the run stopped early (the series end
+    at the last good sample) or None; ``payload_estimate_kg`` (n, 2): a payload estimator's estimate and the
+    payload in the controller's model [kg], or None.
     """
 
     t: np.ndarray
@@ -223,11 +191,10 @@ class RunResult:
 
     @property
     def error_ee_m(self) -> np.ndarray:
-        """End-effector tracking error ``E_des - E`` [m], shape (n, 3)."""
+        """``E_des - E`` [m], shape (n, 3)."""
         return self.E_des - self.E
 
 
-# ------------------------------------------------------------------ loop
 def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, duration_s: float | None = None,
                     estimator=None, kinematics: PantographKinematics | None = None, settle_s: float = 0.0,
                     progress: Callable[[int, int], None] | None = None,
@@ -239,15 +206,14 @@ def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, durati
     defaults to the trajectory's end, ``kinematics`` (end-effector positions, start check) to its own;
     ``settle_s`` [s] is a pre-roll on the held start point; ``progress(k, n)`` is called every 100 samples;
     ``force_limit_N`` [N] (default ``controller.force_limit_N``) counts saturation in the metrics.
-
-    Raises
-    ------
-    WorkspaceError
-        If the trajectory's start point is outside the workspace.
-    ConfigError
-        For a non-positive rate or duration, or a rate mismatch with the plant.
+    A start outside the workspace raises ``WorkspaceError``; a bad rate or duration ``ConfigError``.
     """
-    rate_hz = _checked_rate(rate_hz, plant)
+    rate_hz = require_positive("rate_hz", rate_hz)
+    plant_rate = getattr(plant, "rate_hz", None)
+    if plant_rate is None and getattr(plant, "control_period_s", None):
+        plant_rate = 1.0 / plant.control_period_s
+    if plant_rate is not None and abs(float(plant_rate) - rate_hz) > 1e-9 * rate_hz:
+        raise ConfigError(f"rate_hz = {rate_hz} Hz differs from the plant's control rate {plant_rate} Hz")
     kinematics = kinematics if kinematics is not None else trajectory.kinematics
     duration_s = require_positive("duration_s", trajectory.end_time_s if duration_s is None else duration_s)
     settle_s = require_positive("settle_s", settle_s, allow_zero=True)
@@ -275,17 +241,6 @@ def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, durati
         trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
         rate_hz=rate_hz, failure=failure, payload_estimate_kg=logs.get("payload"),
     )
-
-
-def _checked_rate(rate_hz: float, plant) -> float:
-    """``rate_hz`` [Hz], checked positive and equal to the plant's own control rate if it has one."""
-    rate_hz = require_positive("rate_hz", rate_hz)
-    plant_rate = getattr(plant, "rate_hz", None)
-    if plant_rate is None and getattr(plant, "control_period_s", None):
-        plant_rate = 1.0 / plant.control_period_s
-    if plant_rate is not None and abs(float(plant_rate) - rate_hz) > 1e-9 * rate_hz:
-        raise ConfigError(f"rate_hz = {rate_hz} Hz differs from the plant's control rate {plant_rate} Hz")
-    return rate_hz
 
 
 def _run_samples(tick: TrackingStep, plant, times, period: float, desired, payload_estimator,

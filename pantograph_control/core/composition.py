@@ -1,8 +1,5 @@
-"""The composition root: the nominal model, the controller and the velocity estimator, built together.
-
-Every closed loop (``tools/simulate.py``, the study, the controller node's ``ControlLoop``) gets them from
-:func:`build_control_stack`, so they share one nominal model (eqs. 41, 45); with payload estimation it is
-a ``CorrectedModel`` the stack's payload estimator updates. A parameter change builds a whole new stack.
+"""The composition root: every closed loop gets its nominal model, controller and estimators from
+:func:`build_control_stack`, so they share one model (eqs. 41, 45). A parameter change builds a new stack.
 """
 
 from __future__ import annotations
@@ -15,11 +12,8 @@ __all__ = ["ControlStack", "build_control_stack"]
 
 @dataclass(frozen=True)
 class ControlStack:
-    """What one control loop runs, built from one settings object.
-
-    The nominal ``model`` (paper section 5), a fresh ``controller`` using it, the velocity ``estimator``
-    predicting with it and the ``payload_estimator`` setting its payload on line (either None: none).
-    """
+    """The nominal ``model`` (paper section 5), a ``controller`` using it, the velocity ``estimator`` predicting
+    with it and the ``payload_estimator`` setting its payload on line (either None: none)."""
 
     model: Any
     controller: Any
@@ -35,12 +29,11 @@ class ControlStack:
 def build_control_stack(settings, *, controller_type: str | None = None, use_estimator: bool = True,
                         estimator_type: str | None = None, model_payload_kg: float | None = None,
                         payload_estimation=None) -> ControlStack:
-    """Build the nominal model, the controller and the estimator from ``settings``.
+    """The :class:`ControlStack` of ``settings``; a bad name or value raises ``ConfigError``.
 
     ``controller_type``, ``estimator_type`` and ``model_payload_kg`` [kg] override the settings';
     ``use_estimator`` False passes the measured velocity through; ``payload_estimation`` with ``enabled``
-    makes the model a ``CorrectedModel`` that a ``PayloadEstimator`` updates. A bad name or value raises
-    ``ConfigError`` with the core's reason.
+    makes the model a ``CorrectedModel`` that a ``PayloadEstimator`` updates.
     """
     from dataclasses import replace
 
@@ -53,7 +46,7 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
         model.payload = model_payload_kg
     estimating = payload_estimation is not None and payload_estimation.enabled
     if estimating:
-        from pantograph_control.core.payload_estimation import CorrectedModel
+        from pantograph_control.core.payload_estimation import CorrectedModel, PayloadEstimator
 
         model = CorrectedModel(model)
     rate_hz = settings.rates.control_hz
@@ -65,11 +58,7 @@ def build_control_stack(settings, *, controller_type: str | None = None, use_est
         if estimator_type is not None:
             estimator_settings = replace(estimator_settings, type=estimator_type)
         estimator = make_estimator(estimator_settings, rate_hz, model=model)
-    payload_estimator = None
-    if estimating:
-        from pantograph_control.core.payload_estimation import PayloadEstimator
-
-        # Its residual's noise includes that of the estimated velocity the controller uses.
-        payload_estimator = PayloadEstimator(model, rate_hz, payload_estimation,
-                                             getattr(estimator, "velocity_increment_std_m_s", 0.0))
+    # The payload estimator's residual noise includes that of the estimated velocity the controller uses.
+    payload_estimator = PayloadEstimator(model, rate_hz, payload_estimation, getattr(
+        estimator, "velocity_increment_std_m_s", 0.0)) if estimating else None
     return ControlStack(model, controller, estimator, payload_estimator)

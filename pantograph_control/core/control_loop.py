@@ -29,10 +29,10 @@ __all__ = ["RELEASE_WARMUP_S", "ReleaseWarmup", "ControllerConfig", "build_contr
 
 
 class ReleaseWarmup:
-    """When the loop may command a braked plant (and so ask for the release): once it kept up ``duration_ns``.
+    """When the loop may command a braked plant (so ask for the release): once it kept up ``duration_ns``.
 
     Progress is the plant time [ns] between braked states at most ``max_gap_ns`` apart; a longer gap
-    or a suspension pauses it (a bursty machine would otherwise stay braked), a released plant resets it.
+    or a suspension pauses it, a released plant resets it.
     """
 
     def __init__(self, duration_ns: int):
@@ -42,8 +42,7 @@ class ReleaseWarmup:
 
     def reset(self) -> None:
         """The plant is released: the next brake needs a whole warm-up."""
-        self.progress_ns = 0
-        self._last_ns: int | None = None
+        self.progress_ns, self._last_ns = 0, None
 
     def pause(self) -> None:
         """A gap (stale states): the next braked state starts a new stretch, progress is kept."""
@@ -51,7 +50,6 @@ class ReleaseWarmup:
 
     @property
     def done(self) -> bool:
-        """True once the loop kept up for ``duration_ns``."""
         return self.progress_ns >= self.duration_ns
 
     def braked_state(self, t_ns: int, max_gap_ns: int) -> bool:
@@ -79,27 +77,22 @@ class ControllerConfig:
 
     @property
     def name(self) -> str:
-        """Name of the active controller."""
         return self.settings.controller.type
 
     @property
     def period_ns(self) -> int:
-        """Control period [ns]."""
         return control_period_ns(self.settings.rates.control_hz)
 
     @cached_property
     def state_timeout_ns(self) -> int:
-        """``state_timeout_s`` [ns]."""
         return int(self.settings.state_timeout_s * 1e9)
 
     @cached_property
     def force_limit_N(self) -> tuple:
-        """``actuators.force_limit_N`` [N], 3 floats."""
         return tuple(self.settings.actuators.force_limit_N)
 
     def _same_model(self, other: "ControllerConfig") -> bool:
-        # With payload estimation the model is the stack's own (its payload estimated on line):
-        # its parts are then always swapped with the stack.
+        # With payload estimation the model is the stack's own: its parts are always swapped with it.
         return (self.settings.payload_kg == other.settings.payload_kg
                 and self.stack.payload_estimator is None and other.stack.payload_estimator is None)
 
@@ -125,11 +118,10 @@ def build_controller_config(settings) -> ControllerConfig:
 
 @dataclass(frozen=True)
 class StepOutput:
-    """What one tick produced: the command [N], the setpoint used, the measured ``q_m`` [m] and flags.
+    """One tick's command ``force_N`` [N], setpoint ``desired``, measured ``q_m`` [m] and flags.
 
-    ``saturated``: an axis hit the force limit; ``holding``: no setpoint covered the tick (the last one
-    held at rest). ``E = magnification * q`` (eq. 9-10): ``E_m``, ``E_desired_m``, ``error_m`` [m] are
-    computed when read.
+    ``saturated``: an axis at the force limit; ``holding``: no setpoint covered the tick (the last one held
+    at rest). ``E_m``, ``E_desired_m``, ``error_m = E_desired_m - E_m`` [m] (eq. 9-10) are computed when read.
     """
 
     force_N: np.ndarray
@@ -141,17 +133,14 @@ class StepOutput:
 
     @cached_property
     def E_m(self) -> np.ndarray:
-        """Actual end-effector position [m]."""
         return self.magnification * self.q_m
 
     @cached_property
     def E_desired_m(self) -> np.ndarray:
-        """Desired end-effector position [m]."""
         return self.magnification * self.desired.q_m
 
     @cached_property
     def error_m(self) -> np.ndarray:
-        """``E_des - E`` [m]."""
         return self.E_desired_m - self.E_m
 
 
@@ -186,19 +175,16 @@ class ControlLoop:
 
     # -- inputs
     def screen(self, window: SetpointWindow) -> ScreenedWindow:
-        """The costly half of :meth:`add_window` (workspace check, lists): it may run outside the ticks' lock."""
+        """The costly half of :meth:`add_window` (workspace check, lists), which may run outside the ticks' lock."""
         reason = window_violation(self.kinematics, window)
         if reason is None:
             window.lists  # noqa: B018 - converted here, cached on the window
         return ScreenedWindow(window, reason)
 
     def add_window(self, window: SetpointWindow | ScreenedWindow) -> None:
-        """Merge a setpoint window from the trajectory node (screened here unless it is a :class:`ScreenedWindow`).
+        """Merge a setpoint window (screened here unless it is a :class:`ScreenedWindow`).
 
-        Raises
-        ------
-        SetpointRefused
-            If a point is outside the workspace; nothing is merged.
+        Raises ``SetpointRefused`` if a point is outside the workspace; nothing is merged then.
         """
         screened = window if isinstance(window, ScreenedWindow) else self.screen(window)
         if screened.refusal is not None:
@@ -231,7 +217,7 @@ class ControlLoop:
         return None if estimator is None else estimator.state()
 
     def payload_report(self) -> dict:
-        """Diagnostics of the payload estimation: estimate, uncertainty, status and fallback reason."""
+        """Diagnostics of the payload estimation (estimate, uncertainty, status, fallback reason)."""
         state = self.payload_estimate()
         return {"payload_estimation_status": "off"} if state is None else state.diagnostic_values()
 
@@ -270,16 +256,12 @@ class ControlLoop:
         end = self.setpoints.end_ns
         if self.hold_when_uncovered and end is not None and t_ns > end:
             if self._held is None or self._held[0] != end:
-                q, _, _ = self.setpoints.sample(end)
-                self._held = (end, Setpoint(q, np.zeros(3), np.zeros(3)))
+                self._held = (end, Setpoint(np.array(self.setpoints.sample_floats(end)[0]), np.zeros(3), np.zeros(3)))
             return self._held[1], True
         return None, False
 
     def step(self, t_ns: int, q, qd) -> StepOutput | None:
-        """Compute the command for the tick at ``t_ns`` from measured ``q`` [m], ``qd`` [m/s].
-
-        Returns None (and changes nothing) when no setpoint is available.
-        """
+        """The command of the tick at ``t_ns`` from measured ``q`` [m], ``qd`` [m/s]; None without a setpoint."""
         desired, holding = self.desired_at(t_ns)
         if desired is None:
             self.idle_reason = "waiting for a trajectory"

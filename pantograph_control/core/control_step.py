@@ -2,9 +2,7 @@
 
 ``measurement -> velocity estimator -> controller -> force``: ``closed_loop.run_closed_loop`` and
 ``control_loop.ControlLoop`` both call :meth:`TrackingStep.step`, so a lockstep run through the nodes
-computes bit for bit the in-process run's forces. The estimator is told the force applied over the
-last period (a model-based estimator predicts with it) and the last desired acceleration (a plain
-Kalman filter does; :mod:`pantograph_control.core.estimation`).
+computes the in-process run's forces bit for bit.
 """
 
 from __future__ import annotations
@@ -17,11 +15,7 @@ __all__ = ["StepResult", "TrackingStep"]
 
 
 class StepResult(NamedTuple):
-    """What one tick produced, arrays (3,).
-
-    ``force_N`` [N], saturated; ``q_used_m`` [m] and ``qd_used_m_s`` [m/s], the state the controller
-    used (estimated if an estimator runs).
-    """
+    """One tick's saturated ``force_N`` [N] and the state the controller used, estimated if an estimator runs."""
 
     force_N: np.ndarray
     q_used_m: np.ndarray
@@ -31,15 +25,17 @@ class StepResult(NamedTuple):
 class TrackingStep:
     """A controller with its optional velocity estimator and payload estimator, advanced one tick at a time.
 
-    ``estimator`` None passes the measured velocity through; ``payload_estimator`` updates the payload
-    of the controller's model before each controller update.
+    ``estimator`` None passes the measured velocity through; ``payload_estimator`` updates the payload of the
+    controller's model before each controller update. The estimator is told the force applied over the last
+    period and the last desired acceleration (:mod:`pantograph_control.core.estimation`). ``last_force_N``:
+    the last tick's force [N], None before the first.
     """
 
     def __init__(self, controller, estimator=None, payload_estimator=None):
         self.controller = controller
         self.estimator = estimator
         self.payload_estimator = payload_estimator
-        self._last_force = None
+        self.last_force_N = None
         self._last_desired_qdd = None
 
     def reset(self, q_m, qd_m=None) -> None:
@@ -49,7 +45,7 @@ class TrackingStep:
         if self.payload_estimator is not None:
             self.payload_estimator.reset()
         self.controller.reset(q_m, qd_m)
-        self._last_force = None
+        self.last_force_N = None
         self._last_desired_qdd = None
 
     def replace_estimator(self, estimator, q_m=None, qd_m=None) -> None:
@@ -58,28 +54,23 @@ class TrackingStep:
             estimator.reset(q_m, qd_m)
         self.estimator = estimator
 
-    @property
-    def last_force_N(self):
-        """The force of the last tick [N], or None before the first one."""
-        return self._last_force
-
     def step(self, t_s: float, q_m, qd_m, desired, on_estimate=None) -> StepResult:
         """Advance one tick at time ``t_s`` [s] toward ``desired`` (a Setpoint).
 
-        ``on_estimate(q_used, qd_used)``, if given, runs between the estimate and the controller
-        update: the controller node swaps a new configuration in there, handed over at this estimate.
+        ``on_estimate(q_used, qd_used)``, if given, runs between the estimate and the controller update:
+        the controller node swaps a new configuration in there, handed over at this estimate.
         """
         if self.estimator is None:
             q_used, qd_used = np.asarray(q_m, dtype=float), np.asarray(qd_m, dtype=float)
         else:
             q_used, qd_used = self.estimator.update(q_m, acceleration_hint=self._last_desired_qdd, qd_measured=qd_m,
-                                                    applied_force_N=self._last_force)
+                                                    applied_force_N=self.last_force_N)
         if on_estimate is not None:
             on_estimate(q_used, qd_used)
         if self.payload_estimator is not None:
-            self.payload_estimator.update(q_used, qd_used, self._last_force)
+            self.payload_estimator.update(q_used, qd_used, self.last_force_N)
         force = np.asarray(self.controller.update(t_s, q_used, qd_used, desired), dtype=float)
-        self._last_force = np.array(force, dtype=float)
+        self.last_force_N = np.array(force, dtype=float)
         self._last_desired_qdd = np.array(desired.qdd_m_s2, dtype=float)
         # tuple.__new__ skips the NamedTuple's Python-level __new__ (every tick); the estimators return arrays.
         return tuple.__new__(StepResult, (force, q_used, qd_used))
