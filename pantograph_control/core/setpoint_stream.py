@@ -1,11 +1,10 @@
-"""Which setpoint window the trajectory node publishes, and when (no ROS imports).
+"""Which setpoint window the trajectory node publishes, and when (docs/ros_interface.md).
 
-A window holds slider-space points ``(q, qd, qdd)`` of grid points ``k`` (``t = k T``, the ``t_k`` of
-``closed_loop.run_closed_loop``, stamped ``epoch + k T``) over ``trajectory.window_s`` ahead: every
-point in lockstep, every ``trajectory.realtime_point_spacing_periods``-th in real time. Real time: one
-at ``publish_hz`` from the grid point at or before now, sliced from a :class:`GridTable`; lockstep: one
-at start-up and whenever ``/clock`` passes the middle of the last. The trajectory holds its ends at rest,
-so the stream never ends (docs/ros_interface.md).
+A window holds the points ``(q, qd, qdd)`` of grid points ``k`` (``t = k T``, as ``closed_loop``'s ``t_k``,
+stamped ``epoch + k T``) over ``trajectory.window_s`` ahead: every point in lockstep, every
+``trajectory.realtime_point_spacing_periods``-th in real time. Real time: one at ``publish_hz`` from the grid
+point at or before now, sliced from a :class:`GridTable`; lockstep: one at start-up and whenever ``/clock``
+passes the middle of the last. The trajectory holds its ends at rest, so the stream never ends.
 """
 
 from __future__ import annotations
@@ -26,11 +25,10 @@ MAX_TABLE_POINTS = 100_000
 
 @dataclass(frozen=True)
 class GridTable:
-    """A trajectory sampled on the control grid over its motion, held outside it.
+    """A trajectory sampled on the control grid over its motion: ``q, qd, qdd`` (n, 3) [m, m/s, m/s^2].
 
-    Row ``i`` is grid point ``first_index + i``; the end rows are at rest before and after the motion,
-    so a point outside the table has the nearest end row's setpoint. ``q, qd, qdd`` [m, m/s, m/s^2],
-    shape (n, 3); ``inside``: each row inside the workspace, or None unchecked.
+    Row ``i`` is grid point ``first_index + i``; the end rows are at rest, so a point outside the table has
+    the nearest end row's setpoint. ``inside``: each row inside the workspace, or None unchecked.
     """
 
     first_index: int
@@ -56,22 +54,18 @@ class GridTable:
         return cls(first, q, qd, qdd, inside)
 
     def rows(self, first_index: int, count: int, spacing: int):
-        """Rows of grid points ``first_index + spacing * j``, ``j < count``: a slice, or indices of the nearest rows."""
+        """Rows of grid points ``first_index + spacing * j``, ``j < count``: a slice, or the nearest rows' indices."""
         start = first_index - self.first_index
-        stop = start + spacing * (count - 1) + 1
-        if start >= 0 and stop <= len(self.q):
-            return slice(start, stop, spacing)
+        if start >= 0 and start + spacing * (count - 1) < len(self.q):
+            return slice(start, start + spacing * (count - 1) + 1, spacing)
         return np.clip(start + spacing * np.arange(count), 0, len(self.q) - 1)
 
 
 @dataclass(frozen=True)
 class TrajectoryConfig:
-    """Validated configuration of the trajectory node.
-
-    ``period_ns``: ``T`` [ns]; real time: ``publish_hz`` [Hz] and ``start_delay_s`` [s] (``trajectory.*``);
-    ``point_spacing``: control periods between two window points (1 in lockstep); ``kinematics``: the
-    workspace check of every window; ``table``: the grid sampled in advance, or None.
-    """
+    """The trajectory node's configuration: ``period_ns`` ``T`` [ns], real time's ``publish_hz`` [Hz] and
+    ``start_delay_s`` [s], ``point_spacing`` (control periods between window points, 1 in lockstep), the
+    ``kinematics`` that check every window, ``table``: the grid sampled in advance, or None."""
 
     trajectory: Any
     rates: Rates
@@ -118,18 +112,10 @@ def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> Setp
     return SetpointWindow(epoch_ns + k * config.period_ns, q, qd, qdd)
 
 
-def _may_leave_the_workspace(config: TrajectoryConfig, first_index: int) -> bool:
-    """False when the table's screen clears every point of the window (the full check would pass)."""
-    table = config.table
-    if table is None or table.inside is None:
-        return True
-    return not table.inside[_table_rows(config, first_index)].all()
-
-
 class SetpointStream:
     """The trajectory node's epoch and window rules.
 
-    ``epoch_ns``, the stamp of ``t = 0`` [ns], is 0 in lockstep, None until :meth:`start` in real time.
+    ``epoch_ns``, the stamp of ``t = 0`` [ns], is 0 in lockstep, None until :meth:`start` in real time;
     ``windows`` and ``refused_windows`` count the windows handed out and refused (``last_refusal`` says why).
     """
 
@@ -162,16 +148,14 @@ class SetpointStream:
         return None
 
     def window(self, first_index: int) -> SetpointWindow:
-        """The window from grid point ``first_index``, counted as published.
-
-        Raises
-        ------
-        SetpointRefused
-            A point is outside the workspace (counted, with the reason); nothing is handed out.
-        """
-        window = window_at(self.config, first_index, self.epoch_ns)
-        if self.config.kinematics is not None and _may_leave_the_workspace(self.config, first_index):
-            reason = window_violation(self.config.kinematics, window)
+        """The window from grid point ``first_index``, counted; ``SetpointRefused`` (counted) if it leaves the
+        workspace."""
+        config = self.config
+        window = window_at(config, first_index, self.epoch_ns)
+        inside = None if config.table is None else config.table.inside
+        cleared = inside is not None and inside[_table_rows(config, first_index)].all()
+        if config.kinematics is not None and not cleared:  # the table's screen cleared it: the check would pass
+            reason = window_violation(config.kinematics, window)
             if reason is not None:
                 self.refused_windows += 1
                 self.last_refusal = reason

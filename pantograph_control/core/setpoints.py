@@ -1,10 +1,8 @@
-"""Time-stamped setpoint windows, their interpolation, workspace screen and rejoin (no ROS imports).
+"""Time-stamped setpoint windows, their interpolation, workspace screen and rejoin (docs/reliability.md).
 
-The controller samples the buffered windows at each tick's own time: the quintic Hermite
-interpolant between samples, a sample unchanged on its own time (so lockstep equals the
-in-process loop bit for bit). A window with a point outside the workspace is refused whole;
-:class:`Rejoin` blends a setpoint that disagrees with the robot onto the trajectory
-(docs/reliability.md).
+The controller samples the buffered windows at each tick's time: the quintic Hermite interpolant between
+samples, a sample unchanged on its own time (so lockstep equals the in-process loop bit for bit). A window
+with a point outside the workspace is refused whole; :class:`Rejoin` blends the setpoint onto the trajectory.
 """
 
 from __future__ import annotations
@@ -25,9 +23,9 @@ __all__ = ["MAX_SETPOINT_SPACING_PERIODS", "REJOIN_TIME_S", "SetpointWindow", "S
 
 #: Rejoin: longest blend set by the velocity difference [s] (a large position offset takes longer).
 REJOIN_TIME_S = 0.5
-#: Rejoin: a position disagreement above this [m] (per axis) triggers it (well above sensor noise).
+#: Rejoin: a position disagreement above this [m] (per axis, well above sensor noise) triggers it.
 REJOIN_THRESHOLD_M = 1.0e-3
-#: Rejoin: the blend of a velocity difference dv lasts at most this / |dv| [m], so it overshoots by < ~20 % of it.
+#: Rejoin: a velocity difference dv blends over at most this / |dv| [m] (an overshoot < ~20 % of it).
 REJOIN_VELOCITY_BUDGET_M = 0.01
 #: Rejoin: shortest blend [s].
 REJOIN_MIN_TIME_S = 0.02
@@ -75,12 +73,11 @@ class SetpointWindow:
 
     @property
     def start_ns(self) -> int:
-        """Time of the first sample [ns]."""
         return int(self.times_ns[0])
 
     @cached_property
     def lists(self) -> tuple[list, list, list, list]:
-        """``(times_ns, q, qd, qdd)`` as Python lists, what a buffer merges (converted once, on first use)."""
+        """``(times_ns, q, qd, qdd)`` as Python lists, what a buffer merges (converted once)."""
         return self.times_ns.tolist(), self.q.tolist(), self.qd.tolist(), self.qdd.tolist()
 
 
@@ -140,23 +137,20 @@ def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
 class SetpointBuffer:
     """The setpoints received so far, as Python lists, queried by tick time.
 
-    A new window supersedes every sample at or after its start. Two samples more than
-    ``max_gap_ns`` [ns] apart are not interpolated: the time between them is not covered.
+    A new window supersedes every sample at or after its start. Two samples more than ``max_gap_ns`` [ns]
+    apart are not interpolated: the time between them is not covered.
     """
 
     def __init__(self, max_gap_ns: int):
         self.max_gap_ns = int(max_gap_ns)
-        self._t: list[int] = []
-        self._q: list[list[float]] = []
-        self._qd: list[list[float]] = []
-        self._qdd: list[list[float]] = []
+        self._t, self._q, self._qd, self._qdd = [], [], [], []  # times [ns]; rows of 3 floats
 
     def __len__(self) -> int:
         return len(self._t)
 
     @property
     def end_ns(self) -> int | None:
-        """Time of the last buffered sample [ns], or None when empty."""
+        """Time of the last sample [ns], or None when empty."""
         return self._t[-1] if self._t else None
 
     def add(self, window: SetpointWindow) -> None:
@@ -173,31 +167,22 @@ class SetpointBuffer:
             for rows in (self._t, self._q, self._qd, self._qdd):
                 del rows[:index]
 
-    def _locate(self, t_ns: int):
-        times = self._t
-        index = bisect.bisect_right(times, t_ns) - 1
-        if index < 0:
-            return None
-        if times[index] == t_ns:
-            return index, True
-        if index + 1 >= len(times) or times[index + 1] - times[index] > self.max_gap_ns:
-            return None
-        return index, False
-
     def sample(self, t_ns: int):
         """Setpoint ``(q, qd, qdd)`` at ``t_ns`` as three arrays, or None if not covered."""
         found = self.sample_floats(t_ns)
-        return None if found is None else (np.array(found[0]), np.array(found[1]), np.array(found[2]))
+        return None if found is None else tuple(np.array(rows) for rows in found)
 
     def sample_floats(self, t_ns: int):
         """:meth:`sample` as three lists of 3 floats (new lists), or None: the tick's query."""
-        located = self._locate(t_ns)
-        if located is None:
+        times = self._t
+        i = bisect.bisect_right(times, t_ns) - 1
+        if i < 0:
             return None
-        i, exact = located
-        if exact:
+        if times[i] == t_ns:
             return self._q[i][:], self._qd[i][:], self._qdd[i][:]
-        t0 = self._t[i]
+        if i + 1 >= len(times) or times[i + 1] - times[i] > self.max_gap_ns:
+            return None
+        t0 = times[i]
         h_ns = self._t[i + 1] - t0
         weights = _hermite_weights(h_ns * 1e-9, (int(t_ns) - t0) / h_ns)  # rows q, qd, qdd; columns as `ends`
         ends = tuple(zip(self._q[i], self._q[i + 1], self._qd[i], self._qd[i + 1], self._qdd[i], self._qdd[i + 1]))
@@ -208,13 +193,10 @@ class SetpointBuffer:
 class SetpointBlend:
     """An offset from a trajectory that decays to zero along a quintic: rejoining without a jump.
 
-    At ``t0_ns`` the setpoint is ``start = (q, qd, qdd)`` [m, m/s, m/s^2]; its offset from
-    ``target`` (the trajectory's setpoint then) decays to zero in position, velocity and
-    acceleration over ``duration_s`` (docs/reliability.md).
-
-    The velocity difference ``dv`` decays over ``velocity_budget_m / |dv|`` [m] (bounding its overshoot)
-    within ``[min_time_s, max_time_s]``; the position offset no faster than the peak speed
-    ``speed_limit_m_s`` [m/s, > 0, else ValueError], over at least ``15/8 |dq| / speed_limit_m_s``.
+    At ``t0_ns`` the setpoint is ``start = (q, qd, qdd)`` [m, m/s, m/s^2]; its offset from ``target`` (the
+    trajectory's setpoint then) decays to zero over ``duration_s``: the velocity difference ``dv`` over
+    ``velocity_budget_m / |dv|`` within ``[min_time_s, max_time_s]``, the position offset no faster than
+    the peak speed ``speed_limit_m_s`` [m/s, > 0], so over at least ``15/8 |dq| / speed_limit_m_s``.
     """
 
     def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
@@ -226,11 +208,10 @@ class SetpointBlend:
         self.dqd = np.asarray(start[1], dtype=float) - target.qd_m_s
         self.dqdd = np.asarray(start[2], dtype=float) - target.qdd_m_s2
         dv = float(np.max(np.abs(self.dqd)))
-        #: How long the velocity and acceleration differences take to decay [s] (the velocity rule).
+        # [s]: the velocity and acceleration differences' decay; the whole blend, at least as long.
         self.velocity_duration_s = (max_time_s if dv == 0.0 else
                                     min(max_time_s, max(min_time_s, velocity_budget_m / dv)))
         by_offset = MIN_JERK_PEAK_SPEED * float(np.max(np.abs(self.dq))) / speed_limit_m_s
-        #: How long the whole blend lasts [s]: the position offset's part, at least the velocity rule's.
         self.duration_s = max(self.velocity_duration_s, by_offset)
 
     def finished(self, t_ns: int) -> bool:
@@ -257,10 +238,9 @@ class SetpointBlend:
 class Rejoin:
     """When the setpoint rejoins the trajectory, and the blend that does it (the ``REJOIN_*`` rules).
 
-    A rejoin starts at a cold start away from the trajectory (from the robot's state), at a new
-    window that does not continue the setpoints issued (from the last one issued), and when the
-    setpoints run out mid-motion (from the last one issued, to rest, not counted). ``count``
-    counts the rejoins, ``blend`` is the one decaying now (or None).
+    At a cold start away from the trajectory (from the robot's state), at a new window that does not
+    continue the setpoints issued, and when they run out mid-motion (from the last one issued, to rest,
+    not counted). ``count`` counts the rejoins, ``blend`` is the one decaying now (or None).
     """
 
     def __init__(self):
@@ -270,7 +250,7 @@ class Rejoin:
         self._was_holding = False  # the last tick held the end of the setpoints at rest
 
     def check_window(self, buffer: SetpointBuffer, window: SetpointWindow) -> None:
-        """Before ``window`` is merged into ``buffer``: does it continue what the buffer held (bit-identical)?"""
+        """Before ``window`` is merged into ``buffer``: note whether it departs from what the buffer held."""
         before = buffer.sample_floats(window.start_ns)
         end = buffer.end_ns
         if before is None and end is not None and window.start_ns > end:
@@ -284,7 +264,7 @@ class Rejoin:
         """Drop the blend (a suspension: the next tick is a cold start)."""
         self.blend = None
 
-    def _start(self, t_ns: int, start, target, count: bool = True) -> None:
+    def _start(self, t_ns: int, start, target, count: bool) -> None:
         self.count += count
         self.blend = SetpointBlend(t_ns, start, target, REJOIN_TIME_S, REJOIN_MIN_TIME_S, REJOIN_VELOCITY_BUDGET_M,
                                    REJOIN_SPEED_M_S)
