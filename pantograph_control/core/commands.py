@@ -1,14 +1,13 @@
 """Commands for the arm: goals and waypoint trajectories checked and turned into a plan (no ROS imports).
 
-:class:`MotionCommander` follows joint_trajectory_controller's semantics on the
-:class:`~pantograph_control.core.trajectories.commanded.CommandedTrajectory` the trajectory node streams,
-in the stream's trajectory time [s]: timing, interpolation, replacement, stop and the checks before
-acceptance are in docs/ros_interface.md, "Commanding the arm". A refused command raises
-:class:`CommandRefused` and leaves the plan unchanged.
+:class:`MotionCommander` follows joint_trajectory_controller's semantics on the ``CommandedTrajectory`` the
+trajectory node streams, in its trajectory time [s] (docs/ros_interface.md, "Commanding the arm"). A refused
+command raises :class:`CommandRefused` and leaves the plan unchanged.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -39,8 +38,6 @@ _MIN_MOVE_S = 0.01
 MAX_POINTS, MAX_MOTION_S = 10000, 3600.0
 #: Samples checked at once (bounds the memory of a long motion's check).
 _CHECK_CHUNK = 65536
-#: The kinds of accepted commands.
-COMMAND_KINDS = ("goal", "joint_trajectory", "cartesian_trajectory", "stop")
 
 
 @dataclass(frozen=True)
@@ -81,15 +78,26 @@ class MotionSettings(Section):
 
 
 class CommandRefused(ValueError):
-    """A command was not accepted; the message says why. The motion in progress continues.
+    """A command was not accepted (the message says why); the motion in progress continues.
 
-    ``kind``: ``joints`` (unknown, missing or repeated joint names), ``old_stamp`` (``header.stamp`` in the
-    past) or ``invalid``: what a ``follow_joint_trajectory`` result code distinguishes.
+    ``kind``, as a ``follow_joint_trajectory`` result code: ``joints`` (unknown, missing or repeated joint
+    names), ``old_stamp`` (``header.stamp`` in the past) or ``invalid``.
     """
 
     def __init__(self, message: str, kind: str = "invalid"):
         super().__init__(message)
         self.kind = kind
+
+
+def _counted(command):
+    """A :class:`MotionCommander` command whose refusal is counted (:meth:`MotionCommander.refuse`)."""
+    @functools.wraps(command)
+    def counted(self, *args, **kwargs):
+        try:
+            return command(self, *args, **kwargs)
+        except CommandRefused as exc:
+            raise self.refuse(str(exc), exc.kind) from None
+    return counted
 
 
 def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
@@ -115,9 +123,9 @@ def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
 class MotionCommander:
     """Validates commands and splices them into the streamed trajectory's plan.
 
-    ``trajectory`` takes commands only if it is a :class:`CommandedTrajectory`; ``joint_names`` are the
-    sliders in the plan's order. Counts ``accepted``, ``refused``; ``last_refusal`` the reason, ``kind`` the
-    last accepted command's (:data:`COMMAND_KINDS`, "" before the first), ``start_s``, ``end_s`` [s] its motion.
+    ``trajectory`` takes commands only if it is a :class:`CommandedTrajectory`; ``joint_names``: the sliders
+    in the plan's order. Counts ``accepted``, ``refused``; ``last_refusal`` the reason; the last accepted
+    command's ``kind`` ("" before the first), ``start_s``, ``end_s`` [s].
     """
 
     def __init__(self, trajectory, kinematics: PantographKinematics, limits: MotionSettings,
@@ -145,26 +153,53 @@ class MotionCommander:
         self.last_refusal = reason
         return CommandRefused(reason, kind)
 
+    @_counted
     def joint_trajectory(self, now_s: float, stamp_s: float | None, names: Sequence[str], times_s: Sequence[float],
                          positions, velocities=None, accelerations=None) -> str:
         """Follow slider-space waypoints, one sequence per point in the order of ``names`` (any order);
         returns a summary of the accepted motion or raises CommandRefused."""
-        return self._guard(self._joint_trajectory, now_s, stamp_s, names, times_s, positions, velocities,
-                           accelerations)
+        n = len(times_s)
+        order = self._order(names) if n else [0, 1, 2]  # JTC's stop: no points, no names
+        q, qd, qdd = (None if r is None else r[:, order] for r in
+                      (_vector_rows(x, what, n) for x, what in
+                       ((positions, "positions"), (velocities, "velocities"), (accelerations, "accelerations"))))
+        if n and q is None:
+            raise CommandRefused("every point needs positions")
+        return self._waypoints("joint_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
 
+    @_counted
     def cartesian_trajectory(self, now_s: float, stamp_s: float | None, times_s: Sequence[float], translations,
                              velocities=None, accelerations=None) -> str:
         """Follow end-effector waypoints [m] (velocities [m/s], accelerations [m/s^2] optional)."""
-        return self._guard(self._cartesian_trajectory, now_s, stamp_s, times_s, translations, velocities,
-                           accelerations)
+        n = len(times_s)
+        E, Ed, Edd = (_vector_rows(x, what, n) for x, what in
+                      ((translations, "translations"), (velocities, "linear velocities"),
+                       (accelerations, "linear accelerations")))
+        if n and E is None:
+            raise CommandRefused("every point needs a translation")
+        # The Jacobian is constant, so accelerations map to the sliders as velocities do.
+        q = None if E is None else self._inverse(E)
+        qd = None if Ed is None else self.kinematics.velocity_inverse(Ed)
+        qdd = None if Edd is None else self.kinematics.velocity_inverse(Edd)
+        return self._waypoints("cartesian_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
 
+    @_counted
     def goal(self, now_s: float, stamp_s: float | None, E_m) -> str:
         """Minimum-jerk move to end-effector point ``E_m`` [m] within the limits; may raise CommandRefused."""
-        return self._guard(self._goal, now_s, stamp_s, E_m)
+        E = _vector_rows([list(np.asarray(E_m, dtype=float).reshape(-1))], "goal", 1)
+        S = self._start(now_s, stamp_s)
+        p1 = self._inverse(E, "goal")[0]
+        q0, v0, a0 = self.trajectory.plan.state(S)
+        distance = float(np.linalg.norm((p1 - q0) * self._m))
+        duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
+                                                          self.limits.max_acceleration_m_s2))
+        zero = np.zeros(3)
+        return self._fit("goal", S, duration, lambda h: quintic_coefficients(q0, v0, a0, p1, zero, zero, h)[None])
 
+    @_counted
     def stop(self, now_s: float) -> str:
         """Empty command: hold where the plan is at rest, or brake to rest within the limits."""
-        return self._guard(lambda now: self._stop(self._start(now, None)), now_s)
+        return self._stop(self._start(now_s, None))
 
     # ------------------------------------------------------------------- status
     def status(self, t_s: float, actual_q=None, actual_t_s: float | None = None) -> dict:
@@ -189,46 +224,6 @@ class MotionCommander:
         return values
 
     # ---------------------------------------------------------------- internals
-    def _guard(self, command, *args) -> str:
-        try:
-            return command(*args)
-        except CommandRefused as exc:
-            raise self.refuse(str(exc), exc.kind) from None
-
-    def _joint_trajectory(self, now_s, stamp_s, names, times_s, positions, velocities, accelerations) -> str:
-        n = len(times_s)
-        order = self._order(names) if n else [0, 1, 2]  # JTC's stop: no points, no names
-        q, qd, qdd = (None if r is None else r[:, order] for r in
-                      (_vector_rows(x, what, n) for x, what in
-                       ((positions, "positions"), (velocities, "velocities"), (accelerations, "accelerations"))))
-        if n and q is None:
-            raise CommandRefused("every point needs positions")
-        return self._waypoints("joint_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
-
-    def _cartesian_trajectory(self, now_s, stamp_s, times_s, translations, velocities, accelerations) -> str:
-        n = len(times_s)
-        E, Ed, Edd = (_vector_rows(x, what, n) for x, what in
-                      ((translations, "translations"), (velocities, "linear velocities"),
-                       (accelerations, "linear accelerations")))
-        if n and E is None:
-            raise CommandRefused("every point needs a translation")
-        # The Jacobian is constant, so accelerations map to the sliders as velocities do.
-        q = None if E is None else self._inverse(E)
-        qd = None if Ed is None else self.kinematics.velocity_inverse(Ed)
-        qdd = None if Edd is None else self.kinematics.velocity_inverse(Edd)
-        return self._waypoints("cartesian_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
-
-    def _goal(self, now_s, stamp_s, E_m) -> str:
-        E = _vector_rows([list(np.asarray(E_m, dtype=float).reshape(-1))], "goal", 1)
-        S = self._start(now_s, stamp_s)
-        p1 = self._inverse(E, "goal")[0]
-        q0, v0, a0 = self.trajectory.plan.state(S)
-        distance = float(np.linalg.norm((p1 - q0) * self._m))
-        duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
-                                                          self.limits.max_acceleration_m_s2))
-        zero = np.zeros(3)
-        return self._fit("goal", S, duration, lambda h: quintic_coefficients(q0, v0, a0, p1, zero, zero, h)[None])
-
     def _stop(self, S: float) -> str:
         q0, v0, a0 = self.trajectory.plan.state(S)
         speed = float(np.linalg.norm(v0 * self._m))

@@ -1,15 +1,14 @@
 """joint_trajectory_controller's goal semantics for a ``follow_joint_trajectory`` goal (no ROS imports).
 
-The action server (:mod:`pantograph_control.nodes.follow_joint_trajectory`) converts the messages; this
-module decides, as ros2_controllers' JTC (``tolerances.hpp`` and its update loop) does: the per-slider
-tolerances (defaults from ``motion.*``, a goal's overrides by :func:`resolve_tolerance`) and the checks
-of :meth:`GoalMonitor.update`, as docs/ros_interface.md, "The follow_joint_trajectory action", lists them.
+The action server (``nodes/follow_joint_trajectory.py``) converts the messages; this module decides as JTC
+(``tolerances.hpp`` and its update loop) does: the per-slider tolerances (defaults from ``motion.*``) and the
+checks of :meth:`GoalMonitor.update` (docs/ros_interface.md, "The follow_joint_trajectory action").
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 from enum import IntEnum
 from typing import Sequence
 
@@ -43,19 +42,12 @@ class StateTolerance:
     velocity: float = 0.0
     acceleration: float = 0.0
 
-    @property
-    def bounds(self) -> tuple[float, float, float]:
-        """``(position, velocity, acceleration)``, in the order of an error sample."""
-        return self.position, self.velocity, self.acceleration
-
 
 @dataclass(frozen=True)
 class GoalTolerances:
-    """The tolerances of one goal, one :class:`StateTolerance` per slider in the plan's order.
-
-    ``path`` before the last point's time (JTC's ``state_tolerance``), ``goal`` from then on
-    (``goal_state_tolerance``); ``goal_time_s`` how long after it the goal may still be missed [s], 0: no limit.
-    """
+    """One goal's tolerances, a :class:`StateTolerance` per slider: ``path`` before the last point's time
+    (JTC's ``state_tolerance``), ``goal`` from then on (``goal_state_tolerance``); ``goal_time_s`` [s]: how
+    long after it the goal may still be missed, 0: no limit."""
 
     path: tuple
     goal: tuple
@@ -63,17 +55,14 @@ class GoalTolerances:
 
     @classmethod
     def defaults(cls, limits, n: int = 3) -> "GoalTolerances":
-        """The defaults of ``motion.*`` (:class:`~pantograph_control.core.commands.MotionSettings`) for ``n`` sliders."""
+        """The defaults of ``motion.*`` (``commands.MotionSettings``) for ``n`` sliders."""
         path = StateTolerance(position=limits.path_tolerance_m)
         goal = StateTolerance(position=limits.goal_tolerance_m, velocity=limits.stopped_velocity_tolerance_m_s)
         return cls((path,) * n, (goal,) * n, limits.goal_time_s)
 
 
 def resolve_tolerance(default: float, requested: float) -> float:
-    """A goal's tolerance value against the default: > 0 replaces it, 0 keeps it, -1 erases it (0).
-
-    Any other negative or a non-finite value raises ValueError.
-    """
+    """A goal's tolerance against the default: > 0 replaces it, 0 keeps it, -1 erases it (0), else ValueError."""
     requested = float(requested)
     if not math.isfinite(requested):
         raise ValueError(f"tolerance {requested} is not finite")
@@ -88,11 +77,10 @@ def resolve_tolerance(default: float, requested: float) -> float:
 
 def goal_tolerances(defaults: GoalTolerances, joint_names: Sequence[str], path_tolerance=(), goal_tolerance=(),
                     goal_time_tolerance_s: float = 0.0) -> tuple[GoalTolerances, str]:
-    """The tolerances of a goal: ``defaults`` with the goal's entries applied, as JTC's ``get_segment_tolerances``.
+    """``defaults`` with a goal's entries applied (JTC's ``get_segment_tolerances``), and a warning.
 
     ``path_tolerance``, ``goal_tolerance``: ``(name, position, velocity, acceleration)`` per entry
-    (control_msgs/JointTolerance). Returns the tolerances and a warning: empty, or why the goal's
-    tolerances were ignored and the defaults used (for one log line).
+    (control_msgs/JointTolerance). The warning is empty, or says why the goal's tolerances were ignored.
     """
     names = list(joint_names)
     try:
@@ -106,18 +94,16 @@ def goal_tolerances(defaults: GoalTolerances, joint_names: Sequence[str], path_t
                 return defaults, (f"joint '{name}' of goal.{field} does not exist (expected one of {names}); "
                                   "using the default tolerances")
             i = names.index(name)
-            old = resolved[field][i]
             try:
-                new = [resolve_tolerance(d, v) for d, v in zip(old.bounds, values)]
+                resolved[field][i] = StateTolerance(*map(resolve_tolerance, astuple(resolved[field][i]), values))
             except ValueError as exc:
                 return defaults, f"joint '{name}' of goal.{field}: {exc}; using the default tolerances"
-            resolved[field][i] = StateTolerance(*new)
     return GoalTolerances(tuple(resolved["path_tolerance"]), tuple(resolved["goal_tolerance"]), goal_time_s), ""
 
 
 def _exceeded(error: Sequence[float], tolerance: StateTolerance) -> list[tuple[int, float, float]]:
     """``(k, value, bound)`` of each entry of ``error`` outside its checked (> 0) bound of ``tolerance``."""
-    return [(k, value, bound) for k, (value, bound) in enumerate(zip(error, tolerance.bounds))
+    return [(k, value, bound) for k, (value, bound) in enumerate(zip(error, astuple(tolerance)))
             if bound > 0.0 and abs(value) > bound]
 
 
@@ -139,10 +125,8 @@ class GoalOutcome:
 
 
 class GoalMonitor:
-    """Checks the actual state of an accepted goal against its plan and decides its result.
-
-    ``end_s`` is the trajectory time of the goal's last point [s]; ``joint_names`` the sliders in the plan's order.
-    """
+    """Checks an accepted goal's actual state against its plan and decides its result; ``end_s`` [s]: the
+    trajectory time of its last point, ``joint_names``: the sliders in the plan's order."""
 
     def __init__(self, tolerances: GoalTolerances, end_s: float, joint_names: Sequence[str]):
         self.tolerances = tolerances
@@ -151,33 +135,29 @@ class GoalMonitor:
         self._first = True
 
     def observe(self, t_s: float, desired, q, qd) -> tuple[tuple, tuple, GoalOutcome | None]:
-        """The actual state ``q`` [m], ``qd`` [m/s] against the plan's ``desired = (q, qd, ...)`` at ``t_s`` [s].
-
-        Returns ``(actual, error, outcome)``: ``error = desired - actual`` and :meth:`update`'s outcome.
-        """
+        """``(actual, error = desired - actual, outcome of update)`` of ``q`` [m], ``qd`` [m/s] at ``t_s`` [s]."""
         actual = (np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
         error = (desired[0] - actual[0], desired[1] - actual[1])
         return actual, error, self.update(t_s, *error)
 
     def update(self, t_s: float, error_q, error_qd, error_qdd=None) -> GoalOutcome | None:
-        """Check one sample of ``desired - actual`` ([m], [m/s], [m/s^2]) at the actual state's time ``t_s`` [s].
+        """The outcome of one sample of ``desired - actual`` ([m], [m/s], [m/s^2]) at ``t_s`` [s], or None (goes on).
 
-        None: the goal goes on. An acceleration error not measured (None) counts as 0, as JTC's empty field.
+        An acceleration error not measured (None) counts as 0, as JTC's empty field.
         """
         n = len(self.joint_names)
-        errors = np.column_stack([np.asarray(error_q, dtype=float).reshape(n), np.asarray(error_qd, dtype=float).reshape(n),
-                                  np.zeros(n) if error_qdd is None else np.asarray(error_qdd, dtype=float).reshape(n)])
+        errors = np.column_stack([np.asarray(e, dtype=float).reshape(n) for e in
+                                  (error_q, error_qd, np.zeros(n) if error_qdd is None else error_qdd)])
         before_last = t_s < self.end_s
         first, self._first = self._first, False
         if before_last or first:
             for i, tolerance in enumerate(self.tolerances.path):
                 if not within_tolerance(errors[i], tolerance):
-                    return GoalOutcome(ResultCode.PATH_TOLERANCE_VIOLATED,
-                                       f"Aborted due to path tolerance violation: {self._describe(i, errors[i], tolerance)} "
-                                       f"at t = {t_s:.3f} s")
+                    return GoalOutcome(ResultCode.PATH_TOLERANCE_VIOLATED, "Aborted due to path tolerance violation: "
+                                       f"{self._describe(i, errors[i], tolerance)} at t = {t_s:.3f} s")
         if before_last:
             return None
-        outside = [i for i, tolerance in enumerate(self.tolerances.goal) if not within_tolerance(errors[i], tolerance)]
+        outside = [i for i, tol in enumerate(self.tolerances.goal) if not within_tolerance(errors[i], tol)]
         if not outside:
             return GoalOutcome(ResultCode.SUCCESSFUL, "Goal successfully reached!")
         late_s = t_s - self.end_s
@@ -196,6 +176,6 @@ class GoalMonitor:
 
 
 def refusal_code(kind: str) -> ResultCode:
-    """The result code of a refused goal from the refusal's kind (:class:`~pantograph_control.core.commands.CommandRefused`)."""
+    """The result code of a refused goal from the refusal's kind (``commands.CommandRefused.kind``)."""
     return {"joints": ResultCode.INVALID_JOINTS, "old_stamp": ResultCode.OLD_HEADER_TIMESTAMP}.get(
         kind, ResultCode.INVALID_GOAL)
