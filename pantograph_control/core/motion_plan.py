@@ -1,10 +1,9 @@
-"""Piecewise-polynomial slider-space motion plans built from waypoints (no ROS imports).
+"""Piecewise-polynomial slider-space motion plans built from waypoints.
 
-A :class:`Plan` is a list of polynomial segments (degree <= 5) with their start times, plus the point it
-ends at rest. :func:`segments_through` follows joint_trajectory_controller's interpolation from a start
-state through waypoints: quintic Hermite with positions, velocities and accelerations; cubic Hermite with
-positions and velocities; with positions only the clamped cubic spline whose first and last segments are
-quintics matching the start acceleration and ending at zero, so the plan is C2 throughout.
+:func:`segments_through` follows joint_trajectory_controller's interpolation from a start state through
+waypoints: quintic Hermite with positions, velocities and accelerations; cubic Hermite with positions and
+velocities; with positions only the clamped cubic spline whose end segments are quintics (from the start
+acceleration, to zero), so the plan is C2 throughout.
 """
 
 from __future__ import annotations
@@ -23,8 +22,8 @@ MIN_JERK_PEAK_ACCELERATION = 10.0 / math.sqrt(3.0)
 
 
 def quintic_coefficients(q0, v0, a0, q1, v1, a1, h: float) -> np.ndarray:
-    """Coefficients ``c[0..5]`` (shape (6, n)) of ``sum c_k tau^k``, ``tau`` in ``[0, h]`` [s], the quintic
-    through both end states."""
+    """Coefficients ``c[0..5]`` (6, n) of ``sum c_k tau^k``, ``tau`` in ``[0, h]`` [s]: the quintic through both
+    end states."""
     q0, v0, a0, q1, v1, a1 = (np.asarray(x, dtype=float) for x in (q0, v0, a0, q1, v1, a1))
     dq = q1 - q0
     c3 = (20.0 * dq - (8.0 * v1 + 12.0 * v0) * h - (3.0 * a0 - a1) * h * h) / (2.0 * h**3)
@@ -44,11 +43,8 @@ def cubic_coefficients(q0, v0, q1, v1, h: float) -> np.ndarray:
 
 
 def clamped_spline_knots(t, q, v_start, v_end) -> tuple[np.ndarray, np.ndarray]:
-    """Knot velocities and (continuous) accelerations, shape (n + 1, d), of the clamped cubic spline.
-
-    Through ``(t_i, q_i)``: ``t`` (n + 1,) strictly increasing [s], ``q`` (n + 1, d); ``v_start`` and
-    ``v_end`` (d,) the velocities imposed at the first and the last knot.
-    """
+    """Knot velocities and (continuous) accelerations (n + 1, d) of the clamped cubic spline through ``(t_i, q_i)``:
+    ``t`` (n + 1,) strictly increasing [s], ``q`` (n + 1, d), ``v_start``, ``v_end`` (d,) the end velocities."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     n = t.size - 1
@@ -83,10 +79,10 @@ def clamped_spline_knots(t, q, v_start, v_end) -> tuple[np.ndarray, np.ndarray]:
 
 
 def segments_through(t, q, v=None, a=None, start_velocity=None, start_acceleration=None) -> np.ndarray:
-    """Segment coefficients (shape (n, 6, d)) through knots ``0..n``, knot 0 the start state.
+    """Segment coefficients (n, 6, d) through knots ``0..n``, knot 0 the start state.
 
-    ``v``, ``a`` (shape (n + 1, d)), where given, pick the interpolation (module docstring). Positions only:
-    the spline starts with ``start_velocity`` and ``start_acceleration`` (default zero) and ends at rest.
+    ``v``, ``a`` (n + 1, d), where given, pick the interpolation (module docstring). Positions only: the spline
+    starts with ``start_velocity`` and ``start_acceleration`` (default zero) and ends at rest.
     """
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -113,11 +109,11 @@ def minimum_jerk_duration(distance_m: float, max_speed_m_s: float, max_accelerat
 
 
 class Plan:
-    """A piecewise-polynomial motion: segments from their start times, then rest at its last point.
+    """A piecewise-polynomial motion (degree <= 5): segments from their start times, then rest at its last point.
 
-    ``starts``, ``durations`` (n,) [s], segment ``i`` ending by ``starts[i + 1]``; ``coefficients`` (n, 6, d)
-    in each segment's local time; ``rest`` (d,) where a plan without segments rests. Between segments and
-    after the last the plan holds the segment's end at rest; before the first, its start state.
+    ``starts``, ``durations`` (n,) [s], segment ``i`` ending by ``starts[i + 1]``; ``coefficients`` (n, 6, d) in
+    each segment's local time; ``rest`` (d,) where a plan without segments rests. Between segments and after the
+    last it holds the segment's end at rest; before the first, its start state.
     """
 
     def __init__(self, starts, durations, coefficients, rest):
@@ -140,9 +136,7 @@ class Plan:
     @property
     def rest(self) -> np.ndarray:
         """The position the plan ends at rest at."""
-        if not self.starts.size:
-            return self._rest.copy()
-        return self.sample_many([self.end_time_s])[0][0]
+        return self.sample_many([self.end_time_s])[0][0] if self.starts.size else self._rest.copy()
 
     def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration, shape (m, d) each, at times ``t`` [s]."""
@@ -170,8 +164,8 @@ class Plan:
     def spliced(self, t_s: float, knots_t, coefficients, keep_s: float = 1.0) -> "Plan":
         """This plan until ``t_s``, then segments starting at ``knots_t[:-1]`` (the first at ``t_s``).
 
-        Segments that ended more than ``keep_s`` before ``t_s`` [s] are dropped (no window reaches back that
-        far). With no new segment the plan holds its state at ``t_s`` (which must then be at rest).
+        Segments that ended ``keep_s`` [s] before ``t_s`` go (no window reaches back that far). With no new
+        segment the plan holds its state at ``t_s`` (which must then be at rest).
         """
         knots_t = np.asarray(knots_t, dtype=float)
         ends = self.starts + self.durations
@@ -181,8 +175,6 @@ class Plan:
         old = self.coefficients[keep]
         rest = self.state(t_s)[0]
         if coefficients is None or not len(coefficients):
-            if not starts.size:
-                return Plan.hold(rest)
-            return Plan(starts, durations, old, rest)
+            return Plan(starts, durations, old, rest) if starts.size else Plan.hold(rest)
         return Plan(np.concatenate([starts, knots_t[:-1]]), np.concatenate([durations, np.diff(knots_t)]),
                     np.concatenate([old, np.asarray(coefficients, dtype=float)]), rest)

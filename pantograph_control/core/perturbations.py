@@ -1,7 +1,6 @@
 """What the studies change about a closed-loop run: a loop delay, a payload change, a faster trajectory.
 
-Wrappers around a plant (``reset``, ``step``, ``measure``, ...) or a trajectory, for
-:func:`pantograph_control.core.closed_loop.run_closed_loop`; every other attribute is the wrapped one's.
+Wrappers around a plant or a trajectory for ``closed_loop.run_closed_loop``; other attributes are the wrapped one's.
 """
 
 from __future__ import annotations
@@ -35,9 +34,8 @@ def _delay_of(value) -> int:
 class DelayedPlant(_Wrapper):
     """A plant in a loop of delay ``d``: step ``k`` applies the force computed at step ``k - (d - 1)``.
 
-    ``d >= 1`` [control periods] from the state's stamp to the end of the period its force acts over
-    (``tuning.delay_periods_from_latency``'s convention; 1 is lockstep), or ``d(k)`` at step ``k``.
-    Until the first force is due the plant gets that first force, as a drive holds its first set-point.
+    ``d >= 1`` [control periods] from the state's stamp to the end of the period its force acts over (1 is
+    lockstep), or ``d(k)`` at step ``k``. Until the first force is due the plant gets that first force.
     """
 
     def __init__(self, plant, delay_periods: int | Callable[[int], int]):
@@ -88,9 +86,7 @@ class SpeedScaledTrajectory:
             raise ValueError(f"speed_scale must be a finite number > 0, got {speed_scale!r}")
         self.base = base
         self.speed_scale = float(speed_scale)
-        self.name = base.name
-        self.kinematics = base.kinematics
-        self.start_time_s = base.start_time_s
+        self.name, self.kinematics, self.start_time_s = base.name, base.kinematics, base.start_time_s
         self.duration_s = base.duration_s / self.speed_scale
 
     @property

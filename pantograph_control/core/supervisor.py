@@ -1,8 +1,7 @@
-"""When the controller answers, and with what: the controller node's rules around a ``ControlLoop``, without ROS.
+"""When the controller node answers, and with what: its rules around a ``ControlLoop`` (docs/reliability.md).
 
-Real time: the newest joint state is kept, one older than ``state_timeout_s`` (by its arrival) suspends
-the loop (docs/reliability.md); lockstep: a state no setpoint covers waits for its window, a repeated
-state gets the cached answer. Also the node's status, counters and :func:`degraded_reason`.
+Real time: the newest joint state is kept, one older than ``state_timeout_s`` (by its arrival) suspends the
+loop; lockstep: a state no setpoint covers waits for its window, a repeated state gets the cached answer.
 """
 
 from __future__ import annotations
@@ -30,11 +29,8 @@ class Answer:
 
 
 def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
-    """Why the real-time loop is degraded over the last report window ('' if it is not).
-
-    In the diagnostics ``values``: under 90 % of the states answered, or a state-to-command p50 above
-    ``design_delay_periods`` periods of ``period_ns`` [ns] (docs/tuning.md, real time).
-    """
+    """Why the real-time loop's diagnostics ``values`` say it is degraded ('' if not): under 90 % of the states
+    answered, or a state-to-command p50 above ``design_delay_periods`` periods of ``period_ns`` [ns]."""
     reasons = []
     answered = values.get("states_answered_fraction")
     if answered is not None and answered < 0.9:
@@ -46,10 +42,10 @@ def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
 
 
 class ControllerSupervisor:
-    """The controller node's answering rules around a ``ControlLoop``: lockstep's or real time's.
+    """The controller node's answering rules around a ``ControlLoop``, lockstep's or real time's.
 
-    ``warn(text)`` is called once when the joint states become stale; ``status`` says what the loop
-    does, ``counters`` count commands, refusals and tick kinds.
+    ``warn(text)`` is called once when the joint states become stale; ``status`` says what the loop does,
+    ``counters`` count commands, refusals and tick kinds.
     """
 
     def __init__(self, loop, lockstep: bool, warn: Callable[[str], None] | None = None):
@@ -96,7 +92,6 @@ class ControllerSupervisor:
     # -- real-time ticks
     @property
     def newest_stamp_ns(self) -> int | None:
-        """Stamp of the newest state kept [ns], or None."""
         return None if self._state is None else self._state[0]
 
     def stale(self, now_wall_ns: int) -> bool:
