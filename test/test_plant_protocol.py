@@ -1,4 +1,4 @@
-"""Both simulated plants behave as the Plant protocol says (core/plant_protocol.py).
+"""Both simulated plants behave as the Plant protocol says (core/closed_loop.py).
 
 The same checks run, through the protocol's methods only, on the in-process nominal plant
 and on the PyBullet multibody plant: reset puts the state where asked, measure (noise-free)
@@ -11,10 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pantograph_control.core.closed_loop import NominalSimulatedPlant
+from pantograph_control.core.closed_loop import NominalSimulatedPlant, Plant
 from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.plant_protocol import Plant
 from pantograph_control.core.settings import load_settings
 from pantograph_control.core.trajectories import make_trajectory
 

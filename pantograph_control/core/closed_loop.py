@@ -10,21 +10,40 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
 from pantograph_control.core.schema import ConfigError, require_int, require_positive
 from pantograph_control.core.control_step import TrackingStep
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
-from pantograph_control.core.plant_protocol import Plant
 from pantograph_control.core.trajectories import Setpoint
 
-__all__ = ["NominalSimulatedPlant", "RunMetrics", "RunResult", "compute_metrics", "run_closed_loop",
+__all__ = ["Plant", "NominalSimulatedPlant", "RunMetrics", "RunResult", "compute_metrics", "run_closed_loop",
            "DEFAULT_START_WINDOW_S"]
 
 #: Default length of the start window whose errors are reported separately [s].
 DEFAULT_START_WINDOW_S = 0.1
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What a loop needs from a simulated robot (this module's nominal one, ``pantograph_sim.plant.Plant``)."""
+
+    def reset(self, q, qd=None) -> None:
+        """Put the plant at slider positions ``q`` [m] with velocities ``qd`` [m/s] (default rest)."""
+
+    def step(self, force) -> None:
+        """Advance one control period with the slider forces ``force`` [N] held."""
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the controller sees: slider positions [m] (noisy if so configured) and velocities [m/s]."""
+
+    def true_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Noise-free slider positions [m] and velocities [m/s], for evaluation only."""
+
+    def end_effector(self) -> np.ndarray:
+        """True end-effector position ``E`` [m]."""
 
 
 class NominalSimulatedPlant:
