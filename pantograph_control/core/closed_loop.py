@@ -154,11 +154,8 @@ def _max_rms(norms: np.ndarray) -> tuple[float, float]:
 
 def compute_metrics(t, E, E_des, f, period_s: float, force_limit_N, start_window_s: float = DEFAULT_START_WINDOW_S,
                     wall_time_s: float = math.nan) -> RunMetrics:
-    """:class:`RunMetrics` of the samples at times ``t`` [s] (a pre-roll, ``t < 0``, is ignored).
-
-    ``E``, ``E_des`` [m] and ``f`` [N] have shape (n, 3); ``period_s`` [s] steps the force rate;
-    ``|f_i| >= force_limit_N[i]`` [N] counts as saturated.
-    """
+    """:class:`RunMetrics` of ``E``, ``E_des`` [m], ``f`` [N] (n, 3) at times ``t`` [s] (a pre-roll, ``t < 0``,
+    ignored); ``period_s`` [s] steps the force rate; ``|f_i| >= force_limit_N[i]`` [N] is saturated."""
     t = np.asarray(t, dtype=float)
     keep = t >= 0.0
     t = t[keep]

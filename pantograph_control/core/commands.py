@@ -78,11 +78,8 @@ class MotionSettings(Section):
 
 
 class CommandRefused(ValueError):
-    """A command was not accepted (the message says why); the motion in progress continues.
-
-    ``kind``, as a ``follow_joint_trajectory`` result code: ``joints`` (unknown, missing or repeated joint
-    names), ``old_stamp`` (``header.stamp`` in the past) or ``invalid``.
-    """
+    """A command was not accepted (the message says why); the motion in progress continues. ``kind`` (for a
+    result code): ``joints`` (unknown, missing or repeated names), ``old_stamp`` (in the past) or ``invalid``."""
 
     def __init__(self, message: str, kind: str = "invalid"):
         super().__init__(message)
@@ -121,11 +118,10 @@ def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
 
 
 class MotionCommander:
-    """Validates commands and splices them into the streamed trajectory's plan.
+    """Validates commands and splices them into the plan of ``trajectory`` (if a :class:`CommandedTrajectory`).
 
-    ``trajectory`` takes commands only if it is a :class:`CommandedTrajectory`; ``joint_names``: the sliders
-    in the plan's order. Counts ``accepted``, ``refused``; ``last_refusal`` the reason; the last accepted
-    command's ``kind`` ("" before the first), ``start_s``, ``end_s`` [s].
+    ``joint_names``: the sliders in the plan's order. Counts ``accepted``, ``refused`` (``last_refusal``); the
+    last accepted command's ``kind`` ("" before the first), ``start_s``, ``end_s`` [s].
     """
 
     def __init__(self, trajectory, kinematics: PantographKinematics, limits: MotionSettings,
@@ -146,7 +142,6 @@ class MotionCommander:
         """True if the streamed trajectory takes commands."""
         return isinstance(self.trajectory, CommandedTrajectory)
 
-    # ----------------------------------------------------------------- commands
     def refuse(self, reason: str, kind: str = "invalid") -> CommandRefused:
         """Count a refusal (also one found while converting a message) and return its exception."""
         self.refused += 1
@@ -201,7 +196,6 @@ class MotionCommander:
         """Empty command: hold where the plan is at rest, or brake to rest within the limits."""
         return self._stop(self._start(now_s, None))
 
-    # ------------------------------------------------------------------- status
     def status(self, t_s: float, actual_q=None, actual_t_s: float | None = None) -> dict:
         """The motion's state at trajectory time ``t_s``: the ``motion_state`` topic's values (docs/ros_interface.md);
         ``error_m`` with the measured sliders ``actual_q`` of time ``actual_t_s``."""
@@ -211,10 +205,7 @@ class MotionCommander:
         plan = self.trajectory.plan
         span = self.end_s - self.start_s
         progress = 1.0 if span <= 0.0 else min(1.0, max(0.0, (t_s - self.start_s) / span))
-        if not self.accepted:
-            state = "waiting for the first command"
-        else:
-            state = "moving" if t_s < plan.end_time_s else "holding"
+        state = ("moving" if t_s < plan.end_time_s else "holding") if self.accepted else "waiting for the first command"
         values.update(state=state, command=self.kind, goal_m=(plan.rest * self._m).tolist(),
                       progress=progress, remaining_s=max(0.0, self.end_s - t_s),
                       start_s=self.start_s, end_s=self.end_s)
@@ -223,7 +214,6 @@ class MotionCommander:
             values["error_m"] = float(np.linalg.norm((np.asarray(actual_q, dtype=float) - q_plan) * self._m))
         return values
 
-    # ---------------------------------------------------------------- internals
     def _stop(self, S: float) -> str:
         q0, v0, a0 = self.trajectory.plan.state(S)
         speed = float(np.linalg.norm(v0 * self._m))

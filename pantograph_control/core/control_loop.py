@@ -1,10 +1,6 @@
-"""The controller node's loop as a plain class (no ROS imports).
-
-:class:`ControlLoop` keeps the setpoints (:mod:`pantograph_control.core.setpoints`) and runs the
-in-process loop's tick (:class:`~pantograph_control.core.control_step.TrackingStep`), so lockstep runs
-equal in-process ones by construction. A new :class:`ControllerConfig`, built in the parameter callback,
-is swapped in at the next tick, bumpless; a setpoint outside the workspace never reaches the model
-(docs/reliability.md).
+"""The controller node's loop: the setpoints and the in-process loop's tick (``control_step.TrackingStep``),
+so lockstep runs equal in-process ones by construction. A new :class:`ControllerConfig` is swapped in at the
+next tick, bumpless; a setpoint outside the workspace never reaches the model (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -29,11 +25,8 @@ __all__ = ["RELEASE_WARMUP_S", "ReleaseWarmup", "ControllerConfig", "build_contr
 
 
 class ReleaseWarmup:
-    """When the loop may command a braked plant (so ask for the release): once it kept up ``duration_ns``.
-
-    Progress is the plant time [ns] between braked states at most ``max_gap_ns`` apart; a longer gap
-    or a suspension pauses it, a released plant resets it.
-    """
+    """When the loop may command a braked plant (so ask for the release): once it kept up ``duration_ns`` of
+    plant time [ns] between braked states at most ``max_gap_ns`` apart (a longer gap pauses the count)."""
 
     def __init__(self, duration_ns: int):
         self.duration_ns = int(duration_ns)
@@ -148,8 +141,7 @@ class ControlLoop:
     """Setpoint buffer + the in-process loop's tick (``tracking_step``) + bumpless reconfiguration.
 
     ``hold_when_uncovered``: a tick no setpoint covers holds the last setpoint at rest (real time), else
-    returns None so the caller waits (lockstep). ``plant_braked``, set by the node from each real-time
-    state, makes every tick a cold start at the braked robot.
+    returns None (lockstep waits). ``plant_braked`` (set per real-time state) makes every tick a cold start.
     """
 
     def __init__(self, config: ControllerConfig, hold_when_uncovered: bool = True):
@@ -173,7 +165,6 @@ class ControlLoop:
         stack = config.stack
         self.tracking_step = TrackingStep(stack.controller, stack.estimator, stack.payload_estimator)
 
-    # -- inputs
     def screen(self, window: SetpointWindow) -> ScreenedWindow:
         """The costly half of :meth:`add_window` (workspace check, lists), which may run outside the ticks' lock."""
         reason = window_violation(self.kinematics, window)
@@ -182,10 +173,7 @@ class ControlLoop:
         return ScreenedWindow(window, reason)
 
     def add_window(self, window: SetpointWindow | ScreenedWindow) -> None:
-        """Merge a setpoint window (screened here unless it is a :class:`ScreenedWindow`).
-
-        Raises ``SetpointRefused`` if a point is outside the workspace; nothing is merged then.
-        """
+        """Merge a window (screened here unless a :class:`ScreenedWindow`); ``SetpointRefused`` if it is not."""
         screened = window if isinstance(window, ScreenedWindow) else self.screen(window)
         if screened.refusal is not None:
             self.refused_windows += 1
@@ -246,7 +234,6 @@ class ControlLoop:
             self.switches += 1
         self.config = pending
 
-    # -- one tick
     def desired_at(self, t_ns: int):
         """``(setpoint or None, holding)`` at ``t_ns``: a core ``Setpoint``, with the holding rule."""
         sample = self.setpoints.sample_floats(t_ns)

@@ -23,12 +23,10 @@ class StepResult(NamedTuple):
 
 
 class TrackingStep:
-    """A controller with its optional velocity estimator and payload estimator, advanced one tick at a time.
+    """A controller with its optional velocity and payload estimators, advanced one tick at a time.
 
-    ``estimator`` None passes the measured velocity through; ``payload_estimator`` updates the payload of the
-    controller's model before each controller update. The estimator is told the force applied over the last
-    period and the last desired acceleration (:mod:`pantograph_control.core.estimation`). ``last_force_N``:
-    the last tick's force [N], None before the first.
+    ``estimator`` None passes the measured velocity through; it is told the last force [N] (``last_force_N``,
+    None before the first tick) and desired acceleration. ``payload_estimator`` updates the model's payload.
     """
 
     def __init__(self, controller, estimator=None, payload_estimator=None):

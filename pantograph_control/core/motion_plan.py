@@ -109,12 +109,9 @@ def minimum_jerk_duration(distance_m: float, max_speed_m_s: float, max_accelerat
 
 
 class Plan:
-    """A piecewise-polynomial motion (degree <= 5): segments from their start times, then rest at its last point.
-
-    ``starts``, ``durations`` (n,) [s], segment ``i`` ending by ``starts[i + 1]``; ``coefficients`` (n, 6, d) in
-    each segment's local time; ``rest`` (d,) where a plan without segments rests. Between segments and after the
-    last it holds the segment's end at rest; before the first, its start state.
-    """
+    """A piecewise-polynomial motion (degree <= 5): segment ``i`` from ``starts[i]`` for ``durations[i]`` [s]
+    (``coefficients`` (n, 6, d) in local time), holding its end at rest after it (before the first: its start);
+    ``rest`` (d,) where a plan without segments rests."""
 
     def __init__(self, starts, durations, coefficients, rest):
         self.starts = np.asarray(starts, dtype=float).reshape(-1)
@@ -162,11 +159,8 @@ class Plan:
         return q[0], qd[0], qdd[0]
 
     def spliced(self, t_s: float, knots_t, coefficients, keep_s: float = 1.0) -> "Plan":
-        """This plan until ``t_s``, then segments starting at ``knots_t[:-1]`` (the first at ``t_s``).
-
-        Segments that ended ``keep_s`` [s] before ``t_s`` go (no window reaches back that far). With no new
-        segment the plan holds its state at ``t_s`` (which must then be at rest).
-        """
+        """This plan until ``t_s``, then segments starting at ``knots_t[:-1]``; none: it holds its state at ``t_s``
+        (at rest). Segments that ended ``keep_s`` [s] before ``t_s`` go (no window reaches back that far)."""
         knots_t = np.asarray(knots_t, dtype=float)
         ends = self.starts + self.durations
         keep = (self.starts < t_s) & (ends >= t_s - keep_s)

@@ -32,11 +32,8 @@ def _delay_of(value) -> int:
 
 
 class DelayedPlant(_Wrapper):
-    """A plant in a loop of delay ``d``: step ``k`` applies the force computed at step ``k - (d - 1)``.
-
-    ``d >= 1`` [control periods] from the state's stamp to the end of the period its force acts over (1 is
-    lockstep), or ``d(k)`` at step ``k``. Until the first force is due the plant gets that first force.
-    """
+    """A plant in a loop of delay ``d`` (or ``d(k)``) >= 1 [periods] from a state's stamp to the end of the period
+    its force acts over (1: lockstep): step ``k`` applies the force of step ``k - (d - 1)`` (before it: the first)."""
 
     def __init__(self, plant, delay_periods: int | Callable[[int], int]):
         self.plant = plant

@@ -113,11 +113,8 @@ def window_at(config: TrajectoryConfig, first_index: int, epoch_ns: int) -> Setp
 
 
 class SetpointStream:
-    """The trajectory node's epoch and window rules.
-
-    ``epoch_ns``, the stamp of ``t = 0`` [ns], is 0 in lockstep, None until :meth:`start` in real time;
-    ``windows`` and ``refused_windows`` count the windows handed out and refused (``last_refusal`` says why).
-    """
+    """The trajectory node's epoch (``epoch_ns``, the stamp of ``t = 0`` [ns]: 0 in lockstep, None until
+    :meth:`start` in real time) and window rules; counts ``windows`` and ``refused_windows`` (``last_refusal``)."""
 
     def __init__(self, config: TrajectoryConfig, lockstep: bool):
         self.config = config

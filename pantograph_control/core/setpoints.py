@@ -135,11 +135,8 @@ def quintic_hermite(h_s: float, s: float, p0, v0, a0, p1, v1, a1):
 
 
 class SetpointBuffer:
-    """The setpoints received so far, as Python lists, queried by tick time.
-
-    A new window supersedes every sample at or after its start. Two samples more than ``max_gap_ns`` [ns]
-    apart are not interpolated: the time between them is not covered.
-    """
+    """The setpoints received so far (Python lists), queried by tick time. A window supersedes the samples at and
+    after its start; two samples more than ``max_gap_ns`` [ns] apart are not interpolated (not covered)."""
 
     def __init__(self, max_gap_ns: int):
         self.max_gap_ns = int(max_gap_ns)
@@ -270,10 +267,8 @@ class Rejoin:
                                    REJOIN_SPEED_M_S)
 
     def cold_start(self, t_ns: int, q, qd, desired, holding: bool, count: bool = True):
-        """A cold start at the robot's ``q`` [m], ``qd`` [m/s]: the setpoint at ``t_ns`` [ns], blended if away.
-
-        ``count`` is False after a braked tick: a blend the brake interrupted is not a new rejoin.
-        """
+        """A cold start at the robot's ``q`` [m], ``qd`` [m/s]: the setpoint at ``t_ns`` [ns], blended if away;
+        ``count`` False (after a braked tick): a blend the brake interrupted is not a new rejoin."""
         self._pending = False
         had_blend, self.blend = self.blend is not None, None
         if np.max(np.abs(np.asarray(q, dtype=float) - desired.q_m)) > REJOIN_THRESHOLD_M:

@@ -42,11 +42,8 @@ def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
 
 
 class ControllerSupervisor:
-    """The controller node's answering rules around a ``ControlLoop``, lockstep's or real time's.
-
-    ``warn(text)`` is called once when the joint states become stale; ``status`` says what the loop does,
-    ``counters`` count commands, refusals and tick kinds.
-    """
+    """The controller node's answering rules around a ``ControlLoop``, lockstep's or real time's; ``warn(text)``
+    is called once when the states become stale; ``status`` says what the loop does, ``counters`` count."""
 
     def __init__(self, loop, lockstep: bool, warn: Callable[[str], None] | None = None):
         self.loop = loop
@@ -58,7 +55,6 @@ class ControllerSupervisor:
         self._state = None  # (stamp_ns, q, qd, arrival wall ns): newest (real time) or waiting (lockstep)
         self._answered_ns: int | None = None  # lockstep: stamp of the state answered last
 
-    # -- inputs
     def window(self, window) -> Answer | None:
         """Merge a setpoint window (or raise the loop's ``SetpointRefused``); in lockstep, a waiting state's answer."""
         self.loop.add_window(window)
@@ -89,7 +85,6 @@ class ControllerSupervisor:
         self._state = (stamp_ns, q, qd, 0)
         return self._lockstep_answer()
 
-    # -- real-time ticks
     @property
     def newest_stamp_ns(self) -> int | None:
         return None if self._state is None else self._state[0]
@@ -114,7 +109,6 @@ class ControllerSupervisor:
         stamp_ns, q, qd, _ = self._state
         return self._answer(stamp_ns, stamp_ns if tick_ns is None else tick_ns, q, qd)
 
-    # -- internals
     def _lockstep_answer(self) -> Answer | None:
         stamp_ns, q, qd, _ = self._state
         answer = self._answer(stamp_ns, stamp_ns, q, qd)
