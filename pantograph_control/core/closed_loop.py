@@ -1,8 +1,5 @@
-"""In-process closed loop: controller + trajectory + plant, stepped at the control rate (paper section 7).
-
-At every sample ``t_k = k T`` the plant is measured, the tick (``control_step.TrackingStep``) computes the
-force and the plant advances one period with it held (zero-order hold). A run starts at rest on the first
-desired point; a ``settle_s`` pre-roll (``t < 0``) is recorded but not in the metrics.
+"""In-process closed loop (paper section 7): at every ``t_k = k T`` the plant is measured, the tick
+(``control_step.TrackingStep``) computes the force, the plant advances one period with it held (zero-order hold).
 """
 
 from __future__ import annotations
@@ -216,13 +213,12 @@ def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, durati
                     progress: Callable[[int, int], None] | None = None,
                     start_window_s: float = DEFAULT_START_WINDOW_S,
                     force_limit_N: float | Sequence[float] | None = None, payload_estimator=None) -> RunResult:
-    """Run ``controller`` (with ``estimator``, ``payload_estimator``) on ``plant`` along ``trajectory``.
+    """Run ``controller`` (with ``estimator``, ``payload_estimator``) on ``plant`` along ``trajectory``, from rest
+    on its first point.
 
-    ``rate_hz`` [Hz] must be the plant's own rate, if it has one; ``duration_s`` [s] after ``t = 0``
-    defaults to the trajectory's end, ``kinematics`` (end-effector positions, start check) to its own;
-    ``settle_s`` [s] is a pre-roll on the held start point; ``progress(k, n)`` is called every 100 samples;
-    ``force_limit_N`` [N] (default ``controller.force_limit_N``) counts saturation in the metrics.
-    A start outside the workspace raises ``WorkspaceError``; a bad rate or duration ``ConfigError``.
+    ``rate_hz`` [Hz]: the plant's own, if it has one; ``duration_s`` [s] defaults to the trajectory's end,
+    ``kinematics`` to its own; ``settle_s`` [s]: a pre-roll (``t < 0``) on the start point, not in the metrics;
+    ``progress(k, n)`` every 100 samples; ``force_limit_N`` [N] (default the controller's) counts saturation.
     """
     rate_hz = require_positive("rate_hz", rate_hz)
     plant_rate = getattr(plant, "rate_hz", None)

@@ -1,8 +1,5 @@
-"""Commands for the arm: goals and waypoint trajectories checked and turned into a plan (no ROS imports).
-
-:class:`MotionCommander` follows joint_trajectory_controller's semantics on the ``CommandedTrajectory`` the
-trajectory node streams, in its trajectory time [s] (docs/ros_interface.md, "Commanding the arm"). A refused
-command raises :class:`CommandRefused` and leaves the plan unchanged.
+"""Commands for the arm: goals and waypoint trajectories checked and spliced into the streamed plan, with
+joint_trajectory_controller's semantics (docs/ros_interface.md, "Commanding the arm").
 """
 
 from __future__ import annotations
@@ -239,8 +236,8 @@ class MotionCommander:
             raise CommandRefused(f"header.stamp is {now_s - stamp_s:.3f} s in the past (more than "
                                  f"{PAST_STAMP_TOLERANCE_S} s); use a zero stamp to start now", "old_stamp")
         if stamp_s > now_s + FUTURE_STAMP_LIMIT_S:
-            raise CommandRefused(f"header.stamp is {stamp_s - now_s:.3f} s ahead (more than {FUTURE_STAMP_LIMIT_S:g} s: "
-                                 f"another clock?); use a zero stamp to start now")
+            raise CommandRefused(f"header.stamp is {stamp_s - now_s:.3f} s ahead (more than "
+                                 f"{FUTURE_STAMP_LIMIT_S:g} s: another clock?); use a zero stamp to start now")
         return max(float(now_s), float(stamp_s))
 
     def _order(self, names: Sequence[str]) -> list[int]:

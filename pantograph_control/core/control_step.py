@@ -1,8 +1,5 @@
-"""One control tick, shared by the in-process loop and the controller node.
-
-``measurement -> velocity estimator -> controller -> force``: ``closed_loop.run_closed_loop`` and
-``control_loop.ControlLoop`` both call :meth:`TrackingStep.step`, so a lockstep run through the nodes
-computes the in-process run's forces bit for bit.
+"""One control tick, ``measurement -> velocity estimator -> controller -> force``: the in-process loop and the
+controller node both call :meth:`TrackingStep.step`, so lockstep runs compute its forces bit for bit.
 """
 
 from __future__ import annotations

@@ -1,8 +1,5 @@
-"""joint_trajectory_controller's goal semantics for a ``follow_joint_trajectory`` goal (no ROS imports).
-
-The action server (``nodes/follow_joint_trajectory.py``) converts the messages; this module decides as JTC
-(``tolerances.hpp`` and its update loop) does: the per-slider tolerances (defaults from ``motion.*``) and the
-checks of :meth:`GoalMonitor.update` (docs/ros_interface.md, "The follow_joint_trajectory action").
+"""A ``follow_joint_trajectory`` goal's tolerances and result, decided as JTC (``tolerances.hpp``) does; the
+action server converts the messages (docs/ros_interface.md, "The follow_joint_trajectory action").
 """
 
 from __future__ import annotations

@@ -1,9 +1,6 @@
-"""Piecewise-polynomial slider-space motion plans built from waypoints.
-
-:func:`segments_through` follows joint_trajectory_controller's interpolation from a start state through
-waypoints: quintic Hermite with positions, velocities and accelerations; cubic Hermite with positions and
-velocities; with positions only the clamped cubic spline whose end segments are quintics (from the start
-acceleration, to zero), so the plan is C2 throughout.
+"""Piecewise-polynomial slider-space motion plans through waypoints, as joint_trajectory_controller interpolates:
+quintic Hermite with positions, velocities and accelerations; cubic Hermite with positions and velocities; with
+positions only the clamped cubic spline, its end segments quintics (from the start acceleration, to 0): C2.
 """
 
 from __future__ import annotations
@@ -105,7 +102,8 @@ def segments_through(t, q, v=None, a=None, start_velocity=None, start_accelerati
 def minimum_jerk_duration(distance_m: float, max_speed_m_s: float, max_acceleration_m_s2: float) -> float:
     """Shortest rest-to-rest minimum-jerk duration [s] over ``distance_m`` within both limits."""
     d = abs(float(distance_m))
-    return max(MIN_JERK_PEAK_SPEED * d / max_speed_m_s, math.sqrt(MIN_JERK_PEAK_ACCELERATION * d / max_acceleration_m_s2))
+    return max(MIN_JERK_PEAK_SPEED * d / max_speed_m_s,
+               math.sqrt(MIN_JERK_PEAK_ACCELERATION * d / max_acceleration_m_s2))
 
 
 class Plan:

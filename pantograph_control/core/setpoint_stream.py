@@ -1,10 +1,8 @@
 """Which setpoint window the trajectory node publishes, and when (docs/ros_interface.md).
 
-A window holds the points ``(q, qd, qdd)`` of grid points ``k`` (``t = k T``, as ``closed_loop``'s ``t_k``,
-stamped ``epoch + k T``) over ``trajectory.window_s`` ahead: every point in lockstep, every
-``trajectory.realtime_point_spacing_periods``-th in real time. Real time: one at ``publish_hz`` from the grid
-point at or before now, sliced from a :class:`GridTable`; lockstep: one at start-up and whenever ``/clock``
-passes the middle of the last. The trajectory holds its ends at rest, so the stream never ends.
+A window holds the points of grid points ``k`` (``t = k T``, stamped ``epoch + k T``) over ``trajectory.window_s``
+ahead: every point in lockstep (a window at start-up and whenever ``/clock`` passes the middle of the last), every
+``realtime_point_spacing_periods``-th in real time (one at ``publish_hz``, sliced from a :class:`GridTable`).
 """
 
 from __future__ import annotations

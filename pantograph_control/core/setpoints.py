@@ -1,8 +1,5 @@
-"""Time-stamped setpoint windows, their interpolation, workspace screen and rejoin (docs/reliability.md).
-
-The controller samples the buffered windows at each tick's time: the quintic Hermite interpolant between
-samples, a sample unchanged on its own time (so lockstep equals the in-process loop bit for bit). A window
-with a point outside the workspace is refused whole; :class:`Rejoin` blends the setpoint onto the trajectory.
+"""Time-stamped setpoint windows, their quintic Hermite interpolation (a sample unchanged on its own time: lockstep
+equals the in-process loop bit for bit), workspace screen and rejoin blend (docs/reliability.md).
 """
 
 from __future__ import annotations

@@ -1,7 +1,5 @@
-"""When the controller node answers, and with what: its rules around a ``ControlLoop`` (docs/reliability.md).
-
-Real time: the newest joint state is kept, one older than ``state_timeout_s`` (by its arrival) suspends the
-loop; lockstep: a state no setpoint covers waits for its window, a repeated state gets the cached answer.
+"""When the controller node answers (docs/reliability.md): real time keeps the newest state, one older than
+``state_timeout_s`` suspends the loop; lockstep waits for a covering window, a repeated state gets the cached answer.
 """
 
 from __future__ import annotations
