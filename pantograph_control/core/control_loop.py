@@ -222,8 +222,9 @@ class ControlLoop:
         pending, self._pending = self._pending, None
         step, stack = self.tracking_step, pending.stack
         if not self.config.same_estimator(pending):
-            # The new estimator (new model) continues from the estimate of this tick.
-            step.replace_estimator(stack.estimator, *(handover_at[1:3] if handover_at else ()))
+            if stack.estimator is not None and handover_at is not None:
+                stack.estimator.reset(*handover_at[1:3])  # the new estimator continues from this tick's estimate
+            step.estimator = stack.estimator
         if stack.payload_estimator is not None and step.payload_estimator is not None and handover_at is not None:
             stack.payload_estimator.continue_from(step.payload_estimator)  # the learnt payload survives
         step.payload_estimator = stack.payload_estimator

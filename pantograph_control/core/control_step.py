@@ -43,12 +43,6 @@ class TrackingStep:
         self.last_force_N = None
         self._last_desired_qdd = None
 
-    def replace_estimator(self, estimator, q_m=None, qd_m=None) -> None:
-        """Swap the estimator; it continues from the estimate ``(q_m [m], qd_m [m/s])`` if given."""
-        if estimator is not None and q_m is not None:
-            estimator.reset(q_m, qd_m)
-        self.estimator = estimator
-
     def step(self, t_s: float, q_m, qd_m, desired, on_estimate=None) -> StepResult:
         """Advance one tick at time ``t_s`` [s] toward ``desired`` (a Setpoint).
 
