@@ -18,6 +18,8 @@ import pytest
 from ros_harness import *  # noqa: F401,F403
 from ros_harness import spin_until
 
+from pantograph_control.core.settings import Settings
+
 pytestmark = pytest.mark.ros
 
 NODE = "/pantograph/controller_node"
@@ -36,7 +38,6 @@ class Rig:
 
         from pantograph_control.nodes import conversions as cv
         from pantograph_control.core.control_loop import ControlLoop, build_controller_config
-        from pantograph_control.core.settings import Settings
         from pantograph_control.nodes.controller_node import ControllerNode
         from pantograph_control.nodes.qos import topic_qos
         from pantograph_control.core.setpoint_stream import build_trajectory_config, window_at
@@ -174,7 +175,7 @@ def test_valid_gain_change_takes_effect_at_the_next_tick(rig):
     import copy
 
     shadow = copy.deepcopy(untouched)
-    rig.reference.reconfigure(rig.build(rig.node.params.document()))
+    rig.reference.reconfigure(rig.build(Settings.from_document(rig.node.params.document())))
     # Next tick: the node equals the reconfigured reference (bumpless handover), and differs
     # from what the old gains would have commanded over the following ticks.
     diverged = False
