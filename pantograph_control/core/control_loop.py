@@ -190,7 +190,7 @@ class ControlLoop:
     def suspend(self) -> None:
         """Stop: the next tick starts the controller afresh (no wind-up across a gap)."""
         self._needs_reset = True
-        self.rejoin.stop()
+        self.rejoin.blend = None  # the next tick is a cold start
         self.warmup.pause()
 
     def safety_report(self) -> dict:

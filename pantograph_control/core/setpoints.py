@@ -34,10 +34,8 @@ def control_period_ns(control_hz: float) -> int:
     """Control period in whole nanoseconds; refuses rates that do not divide 1 s exactly."""
     period = 1e9 / control_hz
     if abs(period - round(period)) > 1e-6:
-        raise ConfigError(
-            f"rates.control_hz = {control_hz} Hz gives a period of {period} ns; the nodes need a "
-            "whole number of nanoseconds (e.g. 500, 1000, 2000 Hz)"
-        )
+        raise ConfigError(f"rates.control_hz = {control_hz} Hz gives a period of {period} ns; the nodes need a "
+                          "whole number of nanoseconds (e.g. 500, 1000, 2000 Hz)")
     return int(round(period))
 
 
@@ -254,10 +252,6 @@ class Rejoin:
             if max(abs(first[k] - before[0][k]) for k in range(3)) > REJOIN_THRESHOLD_M:
                 self._pending = True
 
-    def stop(self) -> None:
-        """Drop the blend (a suspension: the next tick is a cold start)."""
-        self.blend = None
-
     def _start(self, t_ns: int, start, target, count: bool) -> None:
         self.count += count
         self.blend = SetpointBlend(t_ns, start, target, REJOIN_TIME_S, REJOIN_MIN_TIME_S, REJOIN_VELOCITY_BUDGET_M,
@@ -286,9 +280,6 @@ class Rejoin:
 
     def _apply(self, t_ns: int, desired, holding: bool):
         self._was_holding = holding
-        if self.blend is None:
-            return desired
-        if self.blend.finished(t_ns):
+        if self.blend is not None and self.blend.finished(t_ns):
             self.blend = None
-            return desired
-        return self.blend.apply(t_ns, desired)
+        return desired if self.blend is None else self.blend.apply(t_ns, desired)
