@@ -185,8 +185,7 @@ class MotionCommander:
         distance = float(np.linalg.norm((p1 - q0) * self._m))
         duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
                                                           self.limits.max_acceleration_m_s2))
-        zero = np.zeros(3)
-        return self._fit("goal", S, duration, lambda h: quintic_coefficients(q0, v0, a0, p1, zero, zero, h)[None])
+        return self._fit("goal", S, duration, lambda h: p1)
 
     @_counted
     def stop(self, now_s: float) -> str:
@@ -217,9 +216,7 @@ class MotionCommander:
         if speed == 0.0 and not np.any(a0):
             return self._accept("stop", S, [S], None)
         duration = max(_MIN_MOVE_S, 2.0 * speed / self.limits.max_acceleration_m_s2)
-        zero = np.zeros(3)
-        return self._fit("stop", S, duration,
-                         lambda h: quintic_coefficients(q0, v0, a0, q0 + 0.5 * h * v0, zero, zero, h)[None])
+        return self._fit("stop", S, duration, lambda h: q0 + 0.5 * h * v0)
 
     def _disabled_reason(self) -> str:
         return (f"trajectory.name is '{self.trajectory.name}': commands are taken only with trajectory.name "
@@ -298,11 +295,14 @@ class MotionCommander:
             raise CommandRefused(reason)
         return self._accept(kind, S, knots, segments)
 
-    def _fit(self, kind: str, S: float, duration: float, segment) -> str:
-        """Accept ``segment(h)`` over ``[S, S + h]``, lengthening ``h`` until it is within the limits."""
+    def _fit(self, kind: str, S: float, duration: float, end) -> str:
+        """Accept the quintic from the plan's state at ``S`` to rest at ``end(h)`` over ``[S, S + h]``, lengthening
+        ``h`` until it is within the limits."""
+        q0, v0, a0 = self.trajectory.plan.state(S)
+        zero = np.zeros(3)
         for _ in range(_STRETCH_TRIES):
             knots = np.array([S, S + duration])
-            coefficients = segment(duration)
+            coefficients = quintic_coefficients(q0, v0, a0, end(duration), zero, zero, duration)[None]
             reason = self._violation(S, knots, coefficients)
             if reason is None:
                 return self._accept(kind, S, knots, coefficients)
