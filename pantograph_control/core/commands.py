@@ -1,14 +1,10 @@
-"""Commands for the arm: goals and waypoint trajectories checked and turned into a plan (no ROS imports).
-
-:class:`MotionCommander` follows joint_trajectory_controller's semantics on the
-:class:`~pantograph_control.core.trajectories.commanded.CommandedTrajectory` the trajectory node streams,
-in the stream's trajectory time [s]: timing, interpolation, replacement, stop and the checks before
-acceptance are in docs/ros_interface.md, "Commanding the arm". A refused command raises
-:class:`CommandRefused` and leaves the plan unchanged.
+"""Commands for the arm: goals and waypoint trajectories checked and spliced into the streamed plan, with
+joint_trajectory_controller's semantics (docs/ros_interface.md, "Commanding the arm").
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -39,8 +35,6 @@ _MIN_MOVE_S = 0.01
 MAX_POINTS, MAX_MOTION_S = 10000, 3600.0
 #: Samples checked at once (bounds the memory of a long motion's check).
 _CHECK_CHUNK = 65536
-#: The kinds of accepted commands.
-COMMAND_KINDS = ("goal", "joint_trajectory", "cartesian_trajectory", "stop")
 
 
 @dataclass(frozen=True)
@@ -81,15 +75,23 @@ class MotionSettings(Section):
 
 
 class CommandRefused(ValueError):
-    """A command was not accepted; the message says why. The motion in progress continues.
-
-    ``kind``: ``joints`` (unknown, missing or repeated joint names), ``old_stamp`` (``header.stamp`` in the
-    past) or ``invalid``: what a ``follow_joint_trajectory`` result code distinguishes.
-    """
+    """A command was not accepted (the message says why); the motion in progress continues. ``kind`` (for a
+    result code): ``joints`` (unknown, missing or repeated names), ``old_stamp`` (in the past) or ``invalid``."""
 
     def __init__(self, message: str, kind: str = "invalid"):
         super().__init__(message)
         self.kind = kind
+
+
+def _counted(command):
+    """A :class:`MotionCommander` command whose refusal is counted (:meth:`MotionCommander.refuse`)."""
+    @functools.wraps(command)
+    def counted(self, *args, **kwargs):
+        try:
+            return command(self, *args, **kwargs)
+        except CommandRefused as exc:
+            raise self.refuse(str(exc), exc.kind) from None
+    return counted
 
 
 def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
@@ -113,11 +115,10 @@ def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
 
 
 class MotionCommander:
-    """Validates commands and splices them into the streamed trajectory's plan.
+    """Validates commands and splices them into the plan of ``trajectory`` (if a :class:`CommandedTrajectory`).
 
-    ``trajectory`` takes commands only if it is a :class:`CommandedTrajectory`; ``joint_names`` are the
-    sliders in the plan's order. Counts ``accepted``, ``refused``; ``last_refusal`` the reason, ``kind`` the
-    last accepted command's (:data:`COMMAND_KINDS`, "" before the first), ``start_s``, ``end_s`` [s] its motion.
+    ``joint_names``: the sliders in the plan's order. Counts ``accepted``, ``refused`` (``last_refusal``); the
+    last accepted command's ``kind`` ("" before the first), ``start_s``, ``end_s`` [s].
     """
 
     def __init__(self, trajectory, kinematics: PantographKinematics, limits: MotionSettings,
@@ -138,64 +139,17 @@ class MotionCommander:
         """True if the streamed trajectory takes commands."""
         return isinstance(self.trajectory, CommandedTrajectory)
 
-    # ----------------------------------------------------------------- commands
     def refuse(self, reason: str, kind: str = "invalid") -> CommandRefused:
         """Count a refusal (also one found while converting a message) and return its exception."""
         self.refused += 1
         self.last_refusal = reason
         return CommandRefused(reason, kind)
 
+    @_counted
     def joint_trajectory(self, now_s: float, stamp_s: float | None, names: Sequence[str], times_s: Sequence[float],
                          positions, velocities=None, accelerations=None) -> str:
         """Follow slider-space waypoints, one sequence per point in the order of ``names`` (any order);
         returns a summary of the accepted motion or raises CommandRefused."""
-        return self._guard(self._joint_trajectory, now_s, stamp_s, names, times_s, positions, velocities,
-                           accelerations)
-
-    def cartesian_trajectory(self, now_s: float, stamp_s: float | None, times_s: Sequence[float], translations,
-                             velocities=None, accelerations=None) -> str:
-        """Follow end-effector waypoints [m] (velocities [m/s], accelerations [m/s^2] optional)."""
-        return self._guard(self._cartesian_trajectory, now_s, stamp_s, times_s, translations, velocities,
-                           accelerations)
-
-    def goal(self, now_s: float, stamp_s: float | None, E_m) -> str:
-        """Minimum-jerk move to end-effector point ``E_m`` [m] within the limits; may raise CommandRefused."""
-        return self._guard(self._goal, now_s, stamp_s, E_m)
-
-    def stop(self, now_s: float) -> str:
-        """Empty command: hold where the plan is at rest, or brake to rest within the limits."""
-        return self._guard(lambda now: self._stop(self._start(now, None)), now_s)
-
-    # ------------------------------------------------------------------- status
-    def status(self, t_s: float, actual_q=None, actual_t_s: float | None = None) -> dict:
-        """The motion's state at trajectory time ``t_s``: the ``motion_state`` topic's values (docs/ros_interface.md);
-        ``error_m`` with the measured sliders ``actual_q`` of time ``actual_t_s``."""
-        values = {"accepted": self.accepted, "refused": self.refused, "last_refusal": self.last_refusal}
-        if not self.enabled:
-            return {"state": self._disabled_reason(), **values}
-        plan = self.trajectory.plan
-        span = self.end_s - self.start_s
-        progress = 1.0 if span <= 0.0 else min(1.0, max(0.0, (t_s - self.start_s) / span))
-        if not self.accepted:
-            state = "waiting for the first command"
-        else:
-            state = "moving" if t_s < plan.end_time_s else "holding"
-        values.update(state=state, command=self.kind, goal_m=(plan.rest * self._m).tolist(),
-                      progress=progress, remaining_s=max(0.0, self.end_s - t_s),
-                      start_s=self.start_s, end_s=self.end_s)
-        if actual_q is not None:
-            q_plan = plan.state(t_s if actual_t_s is None else actual_t_s)[0]
-            values["error_m"] = float(np.linalg.norm((np.asarray(actual_q, dtype=float) - q_plan) * self._m))
-        return values
-
-    # ---------------------------------------------------------------- internals
-    def _guard(self, command, *args) -> str:
-        try:
-            return command(*args)
-        except CommandRefused as exc:
-            raise self.refuse(str(exc), exc.kind) from None
-
-    def _joint_trajectory(self, now_s, stamp_s, names, times_s, positions, velocities, accelerations) -> str:
         n = len(times_s)
         order = self._order(names) if n else [0, 1, 2]  # JTC's stop: no points, no names
         q, qd, qdd = (None if r is None else r[:, order] for r in
@@ -205,7 +159,10 @@ class MotionCommander:
             raise CommandRefused("every point needs positions")
         return self._waypoints("joint_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
 
-    def _cartesian_trajectory(self, now_s, stamp_s, times_s, translations, velocities, accelerations) -> str:
+    @_counted
+    def cartesian_trajectory(self, now_s: float, stamp_s: float | None, times_s: Sequence[float], translations,
+                             velocities=None, accelerations=None) -> str:
+        """Follow end-effector waypoints [m] (velocities [m/s], accelerations [m/s^2] optional)."""
         n = len(times_s)
         E, Ed, Edd = (_vector_rows(x, what, n) for x, what in
                       ((translations, "translations"), (velocities, "linear velocities"),
@@ -218,7 +175,9 @@ class MotionCommander:
         qdd = None if Edd is None else self.kinematics.velocity_inverse(Edd)
         return self._waypoints("cartesian_trajectory", now_s, stamp_s, times_s, q, qd, qdd)
 
-    def _goal(self, now_s, stamp_s, E_m) -> str:
+    @_counted
+    def goal(self, now_s: float, stamp_s: float | None, E_m) -> str:
+        """Minimum-jerk move to end-effector point ``E_m`` [m] within the limits; may raise CommandRefused."""
         E = _vector_rows([list(np.asarray(E_m, dtype=float).reshape(-1))], "goal", 1)
         S = self._start(now_s, stamp_s)
         p1 = self._inverse(E, "goal")[0]
@@ -226,8 +185,30 @@ class MotionCommander:
         distance = float(np.linalg.norm((p1 - q0) * self._m))
         duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
                                                           self.limits.max_acceleration_m_s2))
-        zero = np.zeros(3)
-        return self._fit("goal", S, duration, lambda h: quintic_coefficients(q0, v0, a0, p1, zero, zero, h)[None])
+        return self._fit("goal", S, duration, lambda h: p1)
+
+    @_counted
+    def stop(self, now_s: float) -> str:
+        """Empty command: hold where the plan is at rest, or brake to rest within the limits."""
+        return self._stop(self._start(now_s, None))
+
+    def status(self, t_s: float, actual_q=None, actual_t_s: float | None = None) -> dict:
+        """The motion's state at trajectory time ``t_s``: the ``motion_state`` topic's values (docs/ros_interface.md);
+        ``error_m`` with the measured sliders ``actual_q`` of time ``actual_t_s``."""
+        values = {"accepted": self.accepted, "refused": self.refused, "last_refusal": self.last_refusal}
+        if not self.enabled:
+            return {"state": self._disabled_reason(), **values}
+        plan = self.trajectory.plan
+        span = self.end_s - self.start_s
+        progress = 1.0 if span <= 0.0 else min(1.0, max(0.0, (t_s - self.start_s) / span))
+        state = ("moving" if t_s < plan.end_time_s else "holding") if self.accepted else "waiting for the first command"
+        values.update(state=state, command=self.kind, goal_m=(plan.rest * self._m).tolist(),
+                      progress=progress, remaining_s=max(0.0, self.end_s - t_s),
+                      start_s=self.start_s, end_s=self.end_s)
+        if actual_q is not None:
+            q_plan = plan.state(t_s if actual_t_s is None else actual_t_s)[0]
+            values["error_m"] = float(np.linalg.norm((np.asarray(actual_q, dtype=float) - q_plan) * self._m))
+        return values
 
     def _stop(self, S: float) -> str:
         q0, v0, a0 = self.trajectory.plan.state(S)
@@ -235,9 +216,7 @@ class MotionCommander:
         if speed == 0.0 and not np.any(a0):
             return self._accept("stop", S, [S], None)
         duration = max(_MIN_MOVE_S, 2.0 * speed / self.limits.max_acceleration_m_s2)
-        zero = np.zeros(3)
-        return self._fit("stop", S, duration,
-                         lambda h: quintic_coefficients(q0, v0, a0, q0 + 0.5 * h * v0, zero, zero, h)[None])
+        return self._fit("stop", S, duration, lambda h: q0 + 0.5 * h * v0)
 
     def _disabled_reason(self) -> str:
         return (f"trajectory.name is '{self.trajectory.name}': commands are taken only with trajectory.name "
@@ -254,8 +233,8 @@ class MotionCommander:
             raise CommandRefused(f"header.stamp is {now_s - stamp_s:.3f} s in the past (more than "
                                  f"{PAST_STAMP_TOLERANCE_S} s); use a zero stamp to start now", "old_stamp")
         if stamp_s > now_s + FUTURE_STAMP_LIMIT_S:
-            raise CommandRefused(f"header.stamp is {stamp_s - now_s:.3f} s ahead (more than {FUTURE_STAMP_LIMIT_S:g} s: "
-                                 f"another clock?); use a zero stamp to start now")
+            raise CommandRefused(f"header.stamp is {stamp_s - now_s:.3f} s ahead (more than "
+                                 f"{FUTURE_STAMP_LIMIT_S:g} s: another clock?); use a zero stamp to start now")
         return max(float(now_s), float(stamp_s))
 
     def _order(self, names: Sequence[str]) -> list[int]:
@@ -316,11 +295,14 @@ class MotionCommander:
             raise CommandRefused(reason)
         return self._accept(kind, S, knots, segments)
 
-    def _fit(self, kind: str, S: float, duration: float, segment) -> str:
-        """Accept ``segment(h)`` over ``[S, S + h]``, lengthening ``h`` until it is within the limits."""
+    def _fit(self, kind: str, S: float, duration: float, end) -> str:
+        """Accept the quintic from the plan's state at ``S`` to rest at ``end(h)`` over ``[S, S + h]``, lengthening
+        ``h`` until it is within the limits."""
+        q0, v0, a0 = self.trajectory.plan.state(S)
+        zero = np.zeros(3)
         for _ in range(_STRETCH_TRIES):
             knots = np.array([S, S + duration])
-            coefficients = segment(duration)
+            coefficients = quintic_coefficients(q0, v0, a0, end(duration), zero, zero, duration)[None]
             reason = self._violation(S, knots, coefficients)
             if reason is None:
                 return self._accept(kind, S, knots, coefficients)
