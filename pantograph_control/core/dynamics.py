@@ -14,7 +14,7 @@ import numpy as np
 
 from pantograph_control.core.schema import ConfigError, require_positive
 from pantograph_control.core.settings import GRAVITY_M_S2, Geometry, LumpedMasses
-from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.kinematics import PantographKinematics, vector3
 
 __all__ = ["GRAVITY_M_S2", "NominalModel"]
 
@@ -41,20 +41,6 @@ def _masses_from(masses: Any) -> LumpedMasses:
         raise ConfigError(f"lumped masses {missing} are missing; expected all of {list(_MASS_KEYS)} [kg]")
     return LumpedMasses(**{f"{k}_kg": require_positive(f"masses[{k!r}]", normalised[k], allow_zero=True)
                            for k in _MASS_KEYS})
-
-
-def _finite_vector3(value: Any, name: str, unit: str) -> tuple[float, float, float]:
-    """``value`` as three finite floats, or ValueError saying what was wrong."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a 3-vector (x, y, z) of numbers [{unit}], got {value!r}") from None
-    if array.shape != (3,):
-        raise ValueError(f"{name} must be a 3-vector (x, y, z) [{unit}], got shape {array.shape}")
-    x, y, z = (float(v) for v in array)
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        raise ValueError(f"{name} must be finite [{unit}], got {[x, y, z]}")
-    return x, y, z
 
 
 def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
@@ -174,16 +160,15 @@ class NominalModel:
         return self.masses.E_kg + self._payload
 
     # -------------------------------------------------------------- checks
-    def _check_q(self, q) -> tuple[float, float, float]:
+    def _check_q(self, q) -> list[float]:
         """Slow-path position check: shape, finiteness and workspace."""
-        p = self.kinematics.check_workspace(q, name="slider position q")
-        return float(p[0]), float(p[1]), float(p[2])
+        return self.kinematics.check_workspace(q, name="slider position q").tolist()
 
     def _raise_bad_hot_input(self, q, qd, qdd) -> None:
         """Explain why the hot path rejected its input (always raises)."""
         self._check_q(q)
-        _finite_vector3(qd, "slider velocity qd", "m/s")
-        _finite_vector3(qdd, "slider acceleration qdd", "m/s^2")
+        vector3(qd, "slider velocity qd", "m/s", ValueError)
+        vector3(qdd, "slider acceleration qdd", "m/s^2", ValueError)
         raise ValueError(f"inverse_dynamics produced a non-finite force for q={q}, qd={qd}, qdd={qdd}")  # pragma: no cover
 
     # ------------------------------------------------------------ hot path
@@ -234,7 +219,7 @@ class NominalModel:
     # ------------------------------------------------------------ slow paths
     def _terms(self, q, qd=(0.0, 0.0, 0.0)):
         xa, ya, za = self._check_q(q)
-        xd, yd, zd = _finite_vector3(qd, "slider velocity qd", "m/s")
+        xd, yd, zd = vector3(qd, "slider velocity qd", "m/s", ValueError).tolist()
         return _apex_terms(self._a2, self._kappa, xa, ya, za, xd, yd, zd)
 
     def apex_position(self, q) -> np.ndarray:
@@ -264,7 +249,7 @@ class NominalModel:
 
     def forward_dynamics(self, q, qd, f) -> np.ndarray:
         """Slider accelerations ``qdd = M_N(q)^-1 (f - C_N qd - g_N)`` [m/s^2]; ``q`` [m], ``qd`` [m/s], ``f`` [N]."""
-        fx, fy, fz = _finite_vector3(f, "slider force f", "N")
+        fx, fy, fz = vector3(f, "slider force f", "N", ValueError).tolist()
         (_, _, _, Jxx, Jxy, Jxz, Jyx, Jyy, Jyz, Jzx, Jzy, Jzz, hx, hy, hz) = self._terms(q, qd)
         mD = self._mD
         m0x, m0y, m0z = self._m0
@@ -304,13 +289,13 @@ class NominalModel:
 
     def kinetic_energy(self, q, qd) -> float:
         """Kinetic energy ``T = qd^T M_N(q) qd / 2`` [J] of the five point masses (eq. 23-24)."""
-        qd = np.array(_finite_vector3(qd, "slider velocity qd", "m/s"))
+        qd = vector3(qd, "slider velocity qd", "m/s", ValueError)
         return 0.5 * float(qd @ self.mass_matrix(q) @ qd)
 
     def potential_energy(self, q) -> float:
         """Potential energy ``U = 9.81 * sum_i m_i y_i`` [J] (eq. 25-26), zero at y = 0."""
         Dy = self._terms(q)[1]
-        _, ya, _ = self._check_q(q)
+        ya = self._check_q(q)[1]
         m = self.masses
         yE = -(self.b / self.a) * ya
         return GRAVITY_M_S2 * ((m.A_kg + m.A1_kg) * ya + m.D_kg * Dy + self.end_effector_mass * yE)

@@ -17,7 +17,7 @@ import numpy as np
 
 from pantograph_control.core.settings import Geometry
 
-__all__ = ["WorkspaceError", "MechanismPoints", "PantographKinematics"]
+__all__ = ["WorkspaceError", "MechanismPoints", "PantographKinematics", "vector3"]
 
 SLIDER_JOINTS = ("slider_x", "slider_y", "slider_z")  # joint names of the sliders p = (xa, ya, za), in this order
 
@@ -40,12 +40,16 @@ class MechanismPoints:
     F: np.ndarray
 
 
-def _as_vector3(value, name: str) -> np.ndarray:
-    vector = np.asarray(value, dtype=float)
+def vector3(value, name: str, unit: str = "m", error: type = WorkspaceError) -> np.ndarray:
+    """``value`` as a float array (3,); a ValueError for a wrong shape or type, ``error`` if not finite."""
+    try:
+        vector = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a 3-vector (x, y, z) of numbers [{unit}], got {value!r}") from None
     if vector.shape != (3,):
-        raise ValueError(f"{name} must be a 3-vector [m], got shape {vector.shape}")
+        raise ValueError(f"{name} must be a 3-vector [{unit}], got shape {vector.shape}")
     if not np.isfinite(vector).all():
-        raise WorkspaceError(f"{name} must be finite, got {vector.tolist()}")
+        raise error(f"{name} must be finite [{unit}], got {vector.tolist()}")
     return vector
 
 
@@ -83,7 +87,7 @@ class PantographKinematics:
         return None
 
     def first_violation(self, points) -> tuple[int, str] | None:
-        """``(index, reason)`` of the first of the (n, 3) slider positions [m] outside the workspace, or None."""
+        """``(index, reason)`` of the first of (n, 3) slider positions [m] outside the workspace, or None."""
         q = np.asarray(points, dtype=float).reshape(-1, 3)
         inside = self.inside_many(q)
         if np.all(inside):
@@ -92,8 +96,7 @@ class PantographKinematics:
         return k, self.workspace_violation(q[k]) or "outside the workspace"
 
     def inside_many(self, points) -> np.ndarray:
-        """Per point of an (n, 3) array [m]: inside the workspace (bool, (n,)), with
-        :meth:`workspace_violation`'s limits and operation order, row by row."""
+        """Per row of an (n, 3) array [m]: inside the workspace (bool, (n,)), as :meth:`workspace_violation`."""
         q = np.asarray(points, dtype=float).reshape(-1, 3)
         xa, ya, za = q[:, 0], q[:, 1], q[:, 2]
         g = self.geometry
@@ -106,7 +109,7 @@ class PantographKinematics:
 
     def check_workspace(self, p, name: str = "slider position") -> np.ndarray:
         """Return ``p`` as an array, or raise :class:`WorkspaceError` naming the limit."""
-        p = _as_vector3(p, name)
+        p = vector3(p, name)
         reason = self.workspace_violation(p)
         if reason is not None:
             raise WorkspaceError(f"{name} {p.tolist()} is outside the workspace: {reason}")
@@ -124,7 +127,7 @@ class PantographKinematics:
 
     def inverse(self, E) -> np.ndarray:
         """Slider positions p [m] from the end-effector position E [m]."""
-        E = _as_vector3(E, "end-effector position")
+        E = vector3(E, "end-effector position")
         p = E / self.magnification
         self.check_workspace(p, name=f"slider position for E = {E.tolist()}")
         return p

@@ -1,14 +1,8 @@
 """The IPID core shared by every controller, and the controller interface.
 
-At each control sample ``k`` (period ``T = 1/rate_hz``) a controller computes::
-
-    f_k = sat( ff_k + Kd (edot_k + Kp e_k + Ki I_k) ),   Kd = K + 1/gamma^2
-
-where only the feed-forward ``ff`` and the tracking error ``(e, edot)`` differ between
-controllers (paper eq. 41-45), so they share :class:`TrackingController` and its
-:meth:`TrackingController._ipid` core. The discrete-time rules (velocity errors from velocities,
-trapezoidal integral, conditional integration and clamp, per-actuator saturation, nominal
-period) are in docs/controllers.md.
+At each sample (period ``T = 1/rate_hz``) ``f_k = sat(ff_k + Kd (edot_k + Kp e_k + Ki I_k))``,
+``Kd = K + 1/gamma^2``; only the feed-forward ``ff`` and the error ``(e, edot)`` differ between the
+controllers (paper eq. 41-45). The discrete-time rules: docs/controllers.md.
 """
 
 from __future__ import annotations
@@ -50,11 +44,10 @@ class Controller(Protocol):
 
 
 class TrackingController:
-    """Base class: the IPID core plus feed-forward supplied by a subclass.
+    """The IPID core; a subclass adds its feed-forward (:meth:`_feedforward` or :meth:`_feedforward_and_error`).
 
     ``rate_hz`` [Hz] is ``rates.control_hz`` (``T = 1/rate_hz`` integrates), ``force_limit_N`` [N] the
-    per-actuator saturation. Subclasses implement :meth:`_feedforward_and_error` (and may extend
-    :meth:`reset`, :meth:`_begin_sample`), set :attr:`needs_model` and are registered with
+    per-actuator saturation. Subclasses set :attr:`needs_model` and are registered with
     :func:`~pantograph_control.core.controllers.registry.register_controller` (which sets ``name``, ``gains_type``).
     """
 
@@ -77,9 +70,7 @@ class TrackingController:
     def set_gains(self, gains: IPIDGains) -> None:
         """Swap gains at run time, keeping ``I``: call :meth:`handover` next for a bumpless change."""
         if not isinstance(gains, self.gains_type):
-            raise ConfigError(
-                f"{self.name} needs {self.gains_type.__name__}, got {type(gains).__name__}"
-            )
+            raise ConfigError(f"{self.name} needs {self.gains_type.__name__}, got {type(gains).__name__}")
         gains.check_rate(self.rate_hz)
         self.gains = gains
         self._Kd = gains.Kd
@@ -89,9 +80,8 @@ class TrackingController:
         self._integral_max = gains.integral_limit_N / self._KdKi  # [m s]
         # The tick's per-axis constants as plain floats: the scalar core below performs the
         # array arithmetic's IEEE operations one axis at a time, several times faster.
-        self._axes = tuple(zip(np.asarray(self._Kd, dtype=float).tolist(), self._Kp.astype(float).tolist(),
-                               self._KdKi.astype(float).tolist(), self._integral_max.astype(float).tolist(),
-                               self.force_limit_N.astype(float).tolist()))
+        self._axes = tuple(zip(*(np.asarray(v, dtype=float).tolist() for v in (
+            self._Kd, self._Kp, self._KdKi, self._integral_max, self.force_limit_N))))
 
     # --------------------------------------------------------------- state
     def reset(self, q, qd=None) -> None:
@@ -107,12 +97,17 @@ class TrackingController:
         self._held = (False, False, False)  # axes whose increment was dropped or clamped
 
     # ------------------------------------------------------------ control
+    def _feedforward(self, desired):
+        """The feed-forward [N] of this sample, 3 floats (IPID: none)."""
+        return (0.0, 0.0, 0.0)
+
     def _feedforward_and_error(self, q, qd, desired):
-        """Return ``(ff [N], e [m], edot [m/s])`` for this sample, 3 floats each (``q``, ``qd``: float tuples).
+        """``(ff [N], e [m], edot [m/s])``, 3 floats each (``q``, ``qd``: float tuples), ``e = q_D - q``.
 
         Changes no state but what the next :meth:`_begin_sample` needs, so that :meth:`handover` can call it.
         """
-        raise NotImplementedError
+        return (self._feedforward(desired), difference3(floats3(desired.q_m), q),
+                difference3(floats3(desired.qd_m_s), qd))
 
     def _begin_sample(self, desired) -> None:
         """Hook called once per update before the output is computed (NRIC's model step)."""
@@ -172,11 +167,9 @@ class TrackingController:
         Returns the force the next update gives: ``force``, or the nearest the integral clamp and limits allow.
         """
         force = finite_vector3(force, "force")
-        q = finite_vector3(q, "q")
-        qd = finite_vector3(qd, "qd")
+        q, qd = finite_floats3(q, "q"), finite_floats3(qd, "qd")
         self.reset(q, qd)
-        ff, e, edot = (np.array(v, dtype=float) for v in self._feedforward_and_error(
-            tuple(q.tolist()), tuple(qd.tolist()), desired))
+        ff, e, edot = (np.array(v, dtype=float) for v in self._feedforward_and_error(q, qd, desired))
         target = np.clip(force, -self.force_limit_N, self.force_limit_N)
         integral = (target - ff - self._Kd * (edot + self._Kp * e)) / self._KdKi
         integral = np.clip(integral, -self._integral_max, self._integral_max)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pantograph_control.core.controllers.base import TrackingController, difference3, floats3
+from pantograph_control.core.controllers.base import TrackingController, floats3
 from pantograph_control.core.controllers.gains import IPIDGains
 from pantograph_control.core.controllers.registry import register_controller
 
@@ -16,8 +16,7 @@ class FFOPIDController(TrackingController):
     """``u = ID_N(q_D, qd_D, qdd_D) + (K + I/gamma^2)(edot + Kp e + Ki int e)`` (eq. 41).
 
     ``model.inverse_dynamics`` (eq. 32) is evaluated along the *desired* trajectory, never on measurements,
-    so sensor noise does not enter the feed-forward; the other parameters are
-    :class:`~pantograph_control.core.controllers.base.TrackingController`'s.
+    so sensor noise does not enter the feed-forward.
     """
 
     def __init__(self, gains: IPIDGains, model, rate_hz: float, force_limit_N):
@@ -25,7 +24,6 @@ class FFOPIDController(TrackingController):
         self._ff = np.empty(3)  # the feed-forward's buffer (inverse_dynamics(..., out=)) [N]
         super().__init__(gains, rate_hz, force_limit_N)
 
-    def _feedforward_and_error(self, q, qd, desired):
-        qD, qdD = floats3(desired.q_m), floats3(desired.qd_m_s)
-        ff = self.model.inverse_dynamics(qD, qdD, floats3(desired.qdd_m_s2), out=self._ff).tolist()
-        return ff, difference3(qD, q), difference3(qdD, qd)
+    def _feedforward(self, desired):
+        return self.model.inverse_dynamics(floats3(desired.q_m), floats3(desired.qd_m_s), floats3(desired.qdd_m_s2),
+                                           out=self._ff).tolist()

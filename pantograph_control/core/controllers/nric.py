@@ -26,9 +26,6 @@ class NRICController(TrackingController):
 
     def __init__(self, gains: NRICGains, model, rate_hz: float, force_limit_N):
         self.model = model
-        self._qN = np.zeros(3)
-        self._qdN = np.zeros(3)
-        self._pending = None
         self._sample_time_s = 0.0  # time of the sample being computed [s]
         self._tau = np.empty(3)  # the feed-forward's buffer (inverse_dynamics(..., out=)) [N]
         super().__init__(gains, rate_hz, force_limit_N)
@@ -36,11 +33,9 @@ class NRICController(TrackingController):
     def set_gains(self, gains: NRICGains) -> None:
         """As :meth:`TrackingController.set_gains`, plus the internal loop's ``k1, k2``."""
         super().set_gains(gains)
-        self._k1 = np.asarray(gains.k1)
-        self._k2 = np.asarray(gains.k2)
-        self._k12 = tuple(zip(self._k1.astype(float).tolist(), self._k2.astype(float).tolist()))
+        self._k12 = tuple(zip(map(float, gains.k1), map(float, gains.k2)))
         # Longest model step over unanswered states: h k1 <= 1, half the discrete loop's limit h k1 < 2.
-        self._max_step_periods = max(1, int(1.0 / (self.period_s * float(np.max(self._k1)))))
+        self._max_step_periods = max(1, int(1.0 / (self.period_s * max(map(float, gains.k1)))))
 
     def reset(self, q, qd=None) -> None:
         """Clear history; internal model at the measured state ``(q, qd)`` (``qd`` default 0)."""
@@ -54,10 +49,8 @@ class NRICController(TrackingController):
         self._pending = None  # no step to take before the next output
 
     def update(self, t: float, q, qd, desired) -> np.ndarray:
-        """As :meth:`TrackingController.update`; the internal model steps the whole periods to ``t`` [s].
-
-        So that a missed tick does not leave the model a period behind (docs/controllers.md, "NRIC in real time").
-        """
+        """As :meth:`TrackingController.update`; the model steps the whole periods to ``t`` [s] (a missed tick
+        does not leave it behind: docs/controllers.md, "NRIC in real time")."""
         self._sample_time_s = float(t)
         return super().update(t, q, qd, desired)
 
@@ -90,11 +83,7 @@ class NRICController(TrackingController):
         return tau, difference3(qN, q), difference3(qdN, qd)
 
     def handover(self, force, t, q, qd, desired):
-        """Bumpless transfer with the internal model on the measured state ``(q, qd)``.
-
-        See :meth:`TrackingController.handover`; the model is not stepped, so
-        ``update(t, q, qd, desired)`` right after returns ``force``.
-        """
+        """:meth:`TrackingController.handover` with the model on ``(q, qd)``, not stepped at the next update."""
         achieved = super().handover(force, t, q, qd, desired)
         self._pending = None
         return achieved
