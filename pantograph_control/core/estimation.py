@@ -1,16 +1,11 @@
 """Slider velocity estimation from noisy position measurements (the ``estimator:`` section).
 
-Types: ``measured`` (the plant's velocity, passed through), ``difference`` (backward differencing),
-``kalman`` (per-axis steady-state Kalman filter, predicting with ``qdd_D`` or, given a ``model`` and the
-applied force, the model's ``forward_dynamics``: a model-based observer) and ``kalman_disturbance``
-(:class:`DisturbanceObserver`). Why and how well: docs/controllers.md and docs/tuning.md.
+Types: ``measured`` (the plant's velocity), ``difference`` (backward differencing), ``kalman`` (per-axis
+steady-state Kalman filter predicting with ``qdd_D`` or, given a ``model`` and the applied force, its
+``forward_dynamics``) and ``kalman_disturbance`` (:class:`DisturbanceObserver`); docs/controllers.md, docs/tuning.md.
+Kalman model per axis, period ``T``, ``z = q + v``, ``v ~ N(0, r)``, gain ``L`` of :mod:`.kalman_gains`::
 
-Kalman model per axis, period ``T``: ``x = (q, qd)``, ``z = q + v``, ``v ~ N(0, r)``::
-
-    x_{k+1} = F x_k + G (a_k + w_k),  F = [[1, T], [0, 1]],  G = [T^2/2, T],  w_k ~ N(0, s_a^2)
-
-with the steady-state gain ``L = (alpha, beta/T)`` of :mod:`.kalman_gains`; predict ``x- = F x + G a``,
-correct ``x = x- + L (z - q-)``.
+    x = (q, qd),  x_{k+1} = F x_k + G (a_k + w_k),  F = [[1, T], [0, 1]],  G = [T^2/2, T],  w_k ~ N(0, s_a^2)
 """
 
 from __future__ import annotations
@@ -39,34 +34,28 @@ class EstimatorSettings(Section):
     type: str = param(
         "measured", choices=ESTIMATOR_TYPES,
         description="Velocity source of the controller: the plant's measured velocity, a backward "
-                    "difference of the measured positions, or the model-based Kalman observer.",
-    )
+                    "difference of the measured positions, or the model-based Kalman observer.")
     position_noise_variance_m2: float = param(
         1e-9, unit="m^2", gt=0.0, le=1.0,
-        description="Variance r of the position measurement noise (the paper's noisy case: 1e-9).",
-    )
+        description="Variance r of the position measurement noise (the paper's noisy case: 1e-9).")
     acceleration_noise_variance_m2_s4: float = param(
         2.0, unit="m^2/s^4", gt=0.0, le=1.0e12,
-        description="Variance of the unmodelled acceleration per sample; larger: faster, noisier filter.",
-    )
+        description="Variance of the unmodelled acceleration per sample; larger: faster, noisier filter.")
     use_acceleration_hint: bool = param(
-        True, description="Predict with the desired acceleration qdd_D (removes the lag on the trajectory).",
-    )
+        True, description="Predict with the desired acceleration qdd_D (removes the lag on the trajectory).")
     disturbance_rate_noise_variance_m2_s6: float = param(
         30.0, unit="m^2/s^6", gt=0.0, le=1.0e15,
         description="kalman_disturbance only: variance of the change per sample of the disturbance "
-                    "acceleration's rate; larger: the bias state follows faster.",
-    )
+                    "acceleration's rate; larger: the bias state follows faster.")
     cold_start_disturbance_std_m_s2: float = param(
         1.5, unit="m/s^2", ge=0.0, le=1.0e6,
         description="kalman_disturbance only: prior std of the disturbance acceleration at a reset, on top "
                     "of its steady-state one (the gain then follows the Riccati recursion from the reset "
-                    "until it is the steady-state gain); 1.5: a 4 kg payload's weight on y.",
-    )
+                    "until it is the steady-state gain); 1.5: a 4 kg payload's weight on y.")
 
 
 class MeasuredVelocity:
-    """Pass-through: positions as measured, velocity as measured by the plant."""
+    """Pass-through: positions and velocity as the plant measures them."""
 
     name = "measured"
     #: Standard deviation of the noise on ``qd_k - qd_{k-1}`` [m/s]: the plant's velocity is exact.
@@ -76,7 +65,7 @@ class MeasuredVelocity:
         """Nothing to forget."""
 
     def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
-        """Return ``(q_measured, qd_measured)``; ``qd_measured`` [m/s] is required."""
+        """``(q_measured, qd_measured)``; ``qd_measured`` [m/s] is required."""
         if qd_measured is None:
             raise ValueError("estimator type 'measured' needs qd_measured (the plant's velocity)")
         return np.array(finite_floats3(q_measured, "q_measured")), np.array(finite_floats3(qd_measured, "qd_measured"))
@@ -112,11 +101,9 @@ class FiniteDifference:
 
 
 class KalmanVelocityEstimator:
-    """Per-axis steady-state Kalman filter on the white-noise-acceleration model (module docstring).
+    """Per-axis steady-state Kalman filter of the module docstring, ``gain`` ``(L_q [-], L_qd [1/s])`` on every axis.
 
-    ``r`` [m^2] and ``s_a^2`` [m^2/s^4] the noise variances; ``use_acceleration_hint`` predicts with
-    ``model.forward_dynamics`` of the applied force, or else with the hint; ``gain`` is ``(alpha, beta/T)``
-    [-, 1/s], the same for the three axes.
+    ``use_acceleration_hint`` predicts with ``model.forward_dynamics`` of the applied force, or else with the hint.
     """
 
     name = "kalman"
@@ -147,10 +134,10 @@ class KalmanVelocityEstimator:
         self._qd = np.zeros(3) if qd is None else finite_vector3(qd, "qd").copy()
 
     def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
-        """One predict-correct step; returns ``(q_filtered [m], qd_estimate [m/s])``.
+        """One predict-correct step: ``(q_filtered [m], qd_estimate [m/s])``.
 
-        ``acceleration_hint`` [m/s^2] (e.g. ``qdd_D``) is used unless the model predicts from
-        ``applied_force_N`` [N], the force held over the last period; ``qd_measured`` is ignored.
+        ``acceleration_hint`` [m/s^2] (``qdd_D``) is used unless the model predicts from ``applied_force_N``
+        [N], the force held over the last period; ``qd_measured`` is ignored.
         """
         z = finite_vector3(q_measured, "q_measured")
         T = self.period_s
@@ -182,20 +169,16 @@ COLD_START_GAIN_RTOL = 1e-3
 
 
 class DisturbanceObserver(KalmanVelocityEstimator):
-    """Model-based Kalman observer with a disturbance acceleration ``d`` [m/s^2] and its rate per axis.
+    """Model-based Kalman observer with a disturbance acceleration ``d`` [m/s^2] and its rate ``dd`` per axis.
 
-    Per axis ``x = (q, qd, d, dd)``; ``d``, what the prediction does not explain (model error, unknown
-    payload), is an integrated random walk, so it follows a ramp and leaves no steady bias in ``qd``::
+    ``d`` (model error, unknown payload) is an integrated random walk, so it follows a ramp and leaves no
+    steady bias in ``qd``; ``x = (q, qd, d, dd)``, ``G = (T^2/2, T, 0, 0)``, ``v_k ~ N(0, s_dd^2)``::
 
-        x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k),   G = (T^2/2, T, 0, 0)
-        F = [[1, T, T^2/2, T^3/6], [0, 1, T, T^2/2], [0, 0, 1, T], [0, 0, 0, 1]]
-        w_k ~ N(0, s_a^2),  v_k ~ N(0, s_dd^2)
+        x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k),   F: :func:`~.kalman_gains.disturbance_transition`
 
-    with the steady-state gain ``L`` of :func:`disturbance_gain` (``gain``, the same for the three axes);
-    the controller sees ``(q, qd)`` only. With ``cold_start_disturbance_std_m_s2`` [m/s^2] (None: the
-    steady gain at once) the gain after a reset follows the Riccati recursion from the steady covariance,
-    the position one raw sample and this much more disturbance std, until within
-    :data:`COLD_START_GAIN_RTOL` of ``L``.
+    ``gain``: :func:`disturbance_gain`'s. With ``cold_start_disturbance_std_m_s2`` [m/s^2] (None: none) the gain
+    after a reset follows the Riccati recursion from the steady covariance, the position one raw sample and this
+    much more disturbance std, until within :data:`COLD_START_GAIN_RTOL` of the steady gain.
     """
 
     name = "kalman_disturbance"
@@ -203,20 +186,17 @@ class DisturbanceObserver(KalmanVelocityEstimator):
     def __init__(self, rate_hz: float, *args, disturbance_rate_noise_variance_m2_s6: float = 300.0,
                  cold_start_disturbance_std_m_s2: float | None = None, **kwargs):
         super().__init__(rate_hz, *args, **kwargs)
-        self.steady_gain, self.covariance = disturbance_gain(
-            self.period_s, self._acceleration_noise_variance_m2_s4, disturbance_rate_noise_variance_m2_s6,
-            self._position_noise_variance_m2,
-        )
+        T, s_a2, r = self.period_s, self._acceleration_noise_variance_m2_s4, self._position_noise_variance_m2
+        self.steady_gain, self.covariance = disturbance_gain(T, s_a2, disturbance_rate_noise_variance_m2_s6, r)
         self.gain = self.steady_gain
-        self._F = disturbance_transition(self.period_s)
-        self._G = np.array([0.5 * self.period_s**2, self.period_s, 0.0, 0.0])
-        self._Q = disturbance_process_noise(self.period_s, self._acceleration_noise_variance_m2_s4,
-                                            disturbance_rate_noise_variance_m2_s6)
+        self._F = disturbance_transition(T)
+        self._G = np.array([0.5 * T**2, T, 0.0, 0.0])
+        self._Q = disturbance_process_noise(T, s_a2, disturbance_rate_noise_variance_m2_s6)
         self._cold_start_P = None
         if cold_start_disturbance_std_m_s2 is not None:
             P = self.covariance.copy()
             P[0, :] = P[:, 0] = 0.0
-            P[0, 0] = self._position_noise_variance_m2
+            P[0, 0] = r
             P[2, 2] += cold_start_disturbance_std_m_s2**2
             self._cold_start_P = P
         self.reset(np.zeros(3))
@@ -260,20 +240,14 @@ class DisturbanceObserver(KalmanVelocityEstimator):
 
 
 def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
-    """Build the estimator named by ``settings.type`` at ``rate_hz`` [Hz]; a ``model`` (NominalModel)
-    makes the Kalman types model-based observers."""
-    if settings.type == "measured":
+    """The estimator ``settings.type`` at ``rate_hz`` [Hz]; a ``model`` makes the Kalman types model-based."""
+    s = settings
+    if s.type == "measured":
         return MeasuredVelocity()
-    if settings.type == "difference":
-        return FiniteDifference(rate_hz, settings.position_noise_variance_m2)
-    filter_settings = (rate_hz, settings.position_noise_variance_m2, settings.acceleration_noise_variance_m2_s4,
-                       settings.use_acceleration_hint)
-    if settings.type == "kalman":
-        return KalmanVelocityEstimator(*filter_settings, model=model)
-    if settings.type == "kalman_disturbance":
-        return DisturbanceObserver(
-            *filter_settings, model=model,
-            disturbance_rate_noise_variance_m2_s6=settings.disturbance_rate_noise_variance_m2_s6,
-            cold_start_disturbance_std_m_s2=settings.cold_start_disturbance_std_m_s2,
-        )
-    raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {settings.type!r}")  # pragma: no cover
+    if s.type == "difference":
+        return FiniteDifference(rate_hz, s.position_noise_variance_m2)
+    args = (rate_hz, s.position_noise_variance_m2, s.acceleration_noise_variance_m2_s4, s.use_acceleration_hint)
+    if s.type == "kalman":
+        return KalmanVelocityEstimator(*args, model=model)
+    return DisturbanceObserver(*args, model=model, cold_start_disturbance_std_m_s2=s.cold_start_disturbance_std_m_s2,
+                               disturbance_rate_noise_variance_m2_s6=s.disturbance_rate_noise_variance_m2_s6)

@@ -40,8 +40,7 @@ class PeriodMonitor:
             "loop_rate_hz": f"{rate:.1f}",
             "overruns": self.overruns,
             "overruns_total": self.total_overruns,
-            "max_interval_ms": f"{self.max_interval_ns * 1e-6:.3f}",
-        }
+            "max_interval_ms": f"{self.max_interval_ns * 1e-6:.3f}"}
         self.ticks = 0
         self.overruns = 0
         self.max_interval_ns = 0

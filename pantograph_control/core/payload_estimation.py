@@ -102,8 +102,7 @@ class PayloadEstimate:
             "inertia_error_kg": " ".join(f"{v:.3f}" for v in self.inertia_error_kg),
             "payload_estimation_status": self.status,
             "payload_estimation_reason": self.reason,
-            "inertia_excited_xyz": "".join("1" if e else "0" for e in self.inertia_excited),
-        }
+            "inertia_excited_xyz": "".join("1" if e else "0" for e in self.inertia_excited)}
 
 
 def payload_regressor(magnification, qdd) -> np.ndarray:

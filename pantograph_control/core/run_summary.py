@@ -24,8 +24,7 @@ PHRASES = {
     "goals": "{goals_accepted} command(s) accepted, {goals_refused} refused",
     "windows": "{windows_refused} window(s) refused",
     "overloaded": "OVERLOADED {overloads} time(s)",
-    "behind": "fell behind real time {real_time_losses} time(s)",
-}
+    "behind": "fell behind real time {real_time_losses} time(s)"}
 #: The bag and report line of a run without ``--record``.
 NOT_RECORDED = "not recorded (use --record DIR)"
 

@@ -23,21 +23,17 @@ WORKSPACE_CHECK_STEP_S = 1e-3
 
 
 # ------------------------------------------------------------------ setpoints
-def _frozen_vector3(value, name: str) -> np.ndarray:
-    vector = np.array(value, dtype=float)  # a copy, so the caller cannot mutate it afterwards
-    if vector.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got {vector.shape}")
-    vector.setflags(write=False)
-    return vector
-
-
 @dataclass(frozen=True, eq=False)
 class _FrozenVectors3:
     """Dataclass base whose every field becomes a read-only copy of shape (3,)."""
 
     def __post_init__(self):
         for f in fields(self):
-            object.__setattr__(self, f.name, _frozen_vector3(getattr(self, f.name), f.name))
+            vector = np.array(getattr(self, f.name), dtype=float)  # a copy: the caller cannot mutate it
+            if vector.shape != (3,):
+                raise ValueError(f"{f.name} must have shape (3,), got {vector.shape}")
+            vector.setflags(write=False)
+            object.__setattr__(self, f.name, vector)
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,9 +53,8 @@ class Setpoint(_FrozenVectors3):
         rows = np.array((q_m, qd_m_s, qdd_m_s2), dtype=float)
         rows.setflags(write=False)  # its rows are views of it: read-only too
         setpoint = object.__new__(cls)
-        object.__setattr__(setpoint, "q_m", rows[0])
-        object.__setattr__(setpoint, "qd_m_s", rows[1])
-        object.__setattr__(setpoint, "qdd_m_s2", rows[2])
+        for f, row in zip(fields(cls), rows):
+            object.__setattr__(setpoint, f.name, row)
         return setpoint
 
 
@@ -74,10 +69,7 @@ class EndEffectorSetpoint(_FrozenVectors3):
 
 # ------------------------------------------------------------- time laws
 def quintic_blend(u):
-    """Quintic rest-to-rest time law ``s(u) = 10u^3 - 15u^4 + 6u^5``, ``ds/du``, ``d2s/du2`` (eq. 46-47).
-
-    ``u`` the normalised time [-], clipped to ``[0, 1]``.
-    """
+    """Quintic rest-to-rest law ``s(u) = 10u^3 - 15u^4 + 6u^5``, ``ds/du``, ``d2s/du2`` (eq. 46-47), ``u`` in [0, 1]."""
     u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
     u2 = u * u
     s = u2 * u * (10.0 + u * (-15.0 + 6.0 * u))
@@ -110,12 +102,11 @@ REPETITIONS = dict(unit="-", ge=1, le=1000000,
 
 # ---------------------------------------------------------------- trajectories
 class Trajectory(abc.ABC):
-    """A reference trajectory in end-effector space, sampled in slider space.
+    """A reference trajectory in end-effector space, sampled in slider space, starting at ``start_time_s`` [s].
 
     Subclasses implement :meth:`_motion` over local time ``tau`` in ``[0, duration_s]`` [s] and call
-    ``super().__init__`` last, which raises WorkspaceError if a sample (every
-    :data:`WORKSPACE_CHECK_STEP_S`, both ends) leaves the workspace, naming ``settings_key``.
-    ``start_time_s`` is the global time the motion begins [s].
+    ``super().__init__`` last: WorkspaceError, naming ``settings_key``, if a sample (every
+    :data:`WORKSPACE_CHECK_STEP_S`, both ends) leaves the workspace.
     """
 
     #: The motion is known at construction (a real-time stream may sample it once into a table);
@@ -130,10 +121,7 @@ class Trajectory(abc.ABC):
         self.start_time_s = float(start_time_s)
         self._magnification = np.asarray(kinematics.magnification, dtype=float)
         self._check_workspace(settings_key or f"trajectories.{name}")
-        E0, _, _ = self._motion(np.array([0.0]))
-        E1, _, _ = self._motion(np.array([self.duration_s]))
-        self._E_start = E0[0].copy()
-        self._E_end = E1[0].copy()
+        self._E_start, self._E_end = (self._motion(np.array([tau]))[0][0].copy() for tau in (0.0, self.duration_s))
 
     # -- to implement
     @abc.abstractmethod
@@ -173,20 +161,15 @@ class Trajectory(abc.ABC):
 
     def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Slider position [m], velocity [m/s], acceleration [m/s^2] at global times ``t``, shape (n, 3) each."""
-        E, Ed, Edd = self.sample_ee_many(t)
-        m = self._magnification
-        return E / m, Ed / m, Edd / m
+        return tuple(x / self._magnification for x in self.sample_ee_many(t))
 
     def sample_ee(self, t: float) -> EndEffectorSetpoint:
         """Desired end-effector state at global time ``t`` [s]."""
-        E, Ed, Edd = self.sample_ee_many([t])
-        return EndEffectorSetpoint(E[0], Ed[0], Edd[0])
+        return EndEffectorSetpoint(*(x[0] for x in self.sample_ee_many([t])))
 
     def sample(self, t: float) -> Setpoint:
         """Desired slider-space state at global time ``t`` [s] (``p = inverse(E)``, eq. 9-10)."""
-        E, Ed, Edd = self.sample_ee_many([t])
-        m = self._magnification
-        return Setpoint(E[0] / m, Ed[0] / m, Edd[0] / m)
+        return Setpoint(*(x[0] / self._magnification for x in self.sample_ee_many([t])))
 
     # -- internals
     def _check_workspace(self, key: str) -> None:
@@ -200,8 +183,7 @@ class Trajectory(abc.ABC):
             raise WorkspaceError(
                 f"trajectory '{self.name}' leaves the workspace at t = {tau[k] + self.start_time_s:.3f} s "
                 f"(E = {np.round(E[k], 6).tolist()} m, slider p = {np.round(p[k], 6).tolist()} m): "
-                f"{reason}; change the points or amplitudes in '{key}'"
-            )
+                f"{reason}; change the points or amplitudes in '{key}'")
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, duration_s={self.duration_s}, start_time_s={self.start_time_s})"

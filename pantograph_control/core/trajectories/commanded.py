@@ -25,8 +25,7 @@ class CommandedSettings(Section):
 
     start_m: tuple[float, float, float] = param(
         (0.855, -0.0145, 0.0), **POINT_BOUNDS,
-        description="{owner}: end-effector point E (x, y, z) held at rest until the first command arrives.",
-    )
+        description="{owner}: end-effector point E (x, y, z) held at rest until the first command arrives.")
     key: str = field(default="trajectories.commanded", repr=False, compare=False)
 
 
@@ -56,6 +55,4 @@ class CommandedTrajectory(Trajectory):
 
     def sample_ee_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """As :meth:`Trajectory.sample_ee_many`, of the current plan."""
-        m = self._magnification
-        q, qd, qdd = self.plan.sample_many(t)
-        return q * m, qd * m, qdd * m
+        return tuple(x * self._magnification for x in self.plan.sample_many(t))

@@ -20,33 +20,26 @@ class MultiSineSettings(Section):
     """Three sinusoids per axis under a quintic ramp envelope; amplitudes per axis (ROS cannot nest lists)."""
 
     max_frequency_rad_s: float = param(
-        20.0, unit="rad/s", gt=0.0, le=10000.0, description="{owner}: highest frequency omega of the three components."
-    )
+        20.0, unit="rad/s", gt=0.0, le=10000.0, description="{owner}: highest frequency omega of the three components.")
     frequency_ratios: tuple[float, float, float] = param(
         (1.0, 0.5, 0.25), unit="-", gt=0.0, le=1.0, constraints="the largest equal to 1",
-        description="{owner}: component frequencies omega_k / omega.",
-    )
+        description="{owner}: component frequencies omega_k / omega.")
     center_m: tuple[float, float, float] = param(
         (0.855, -0.0145, 0.0), **POINT_BOUNDS, description="{owner}: end-effector center point E (x, y, z), start and end."
     )
     amplitude_x_m: tuple[float, float, float] = param(
         (0.03, 0.03, 0.02), unit="m", ge=-1.0, le=1.0,
-        description="{owner}: end-effector x amplitudes of the three components.",
-    )
+        description="{owner}: end-effector x amplitudes of the three components.")
     amplitude_y_m: tuple[float, float, float] = param(
         (0.03, 0.03, 0.02), unit="m", ge=-1.0, le=1.0,
-        description="{owner}: end-effector y amplitudes of the three components.",
-    )
+        description="{owner}: end-effector y amplitudes of the three components.")
     amplitude_z_m: tuple[float, float, float] = param(
         (0.04, 0.04, 0.03), unit="m", ge=-1.0, le=1.0,
-        description="{owner}: end-effector z amplitudes of the three components.",
-    )
+        description="{owner}: end-effector z amplitudes of the three components.")
     ramp_s: float = param(
-        0.25, **TIME_BOUNDS, description="{owner}: quintic envelope ramp, up at the start and down at the end."
-    )
+        0.25, **TIME_BOUNDS, description="{owner}: quintic envelope ramp, up at the start and down at the end.")
     duration_s: float = param(
-        2.0, **TIME_BOUNDS, constraints=">= 2 ramp_s", description="{owner}: total duration including both ramps."
-    )
+        2.0, **TIME_BOUNDS, constraints=">= 2 ramp_s", description="{owner}: total duration including both ramps.")
     key: str = field(default="trajectories.sine", repr=False, compare=False)
 
     def __post_init__(self):

@@ -20,22 +20,18 @@ class PickAndPlaceSettings(Section):
     """Standard pick-and-place cycle in the yz plane, section ``trajectories.pick_and_place``."""
 
     start_m: tuple[float, float, float] = param(
-        (0.855, -0.0145, -0.1525), **POINT_BOUNDS, description="{owner}: end-effector pick point E (x, y, z)."
-    )
+        (0.855, -0.0145, -0.1525), **POINT_BOUNDS, description="{owner}: end-effector pick point E (x, y, z).")
     lift_m: float = param(0.025, unit="m", gt=0.0, le=1.0, description="{owner}: height of the lift along +y.")
     stroke_m: float = param(
         0.305, unit="m", ge=-2.0, le=2.0, constraints="nonzero",
-        description="{owner}: signed horizontal travel along z.",
-    )
+        description="{owner}: signed horizontal travel along z.")
     duration_s: float = param(0.5, **TIME_BOUNDS, description="{owner}: duration of one stroke.")
     vertical_time_s: float = param(
         0.15, **TIME_BOUNDS, constraints="<= duration_s / 2",
-        description="{owner}: duration of the quintic lift and of the lowering.",
-    )
+        description="{owner}: duration of the quintic lift and of the lowering.")
     horizontal_start_s: float = param(
         0.05, unit="s", ge=0.0, le=3600.0, constraints="< duration_s / 2",
-        description="{owner}: start of the quintic move across after the stroke start (overlap rounds the corners).",
-    )
+        description="{owner}: start of the quintic move across after the stroke start (overlap rounds the corners).")
     repetitions: int = param(1, **REPETITIONS)
     key: str = field(default="trajectories.pick_and_place", repr=False, compare=False)
 
@@ -73,16 +69,8 @@ class PickAndPlaceTrajectory(BackAndForthTrajectory):
     def _stroke(self, tau):
         st = self.settings
         T, Tv, th = st.duration_s, st.vertical_time_s, st.horizontal_start_s
-        lift, liftd, liftdd = ramp_envelope(tau, T, Tv)
-        across, acrossd, acrossdd = blend_in_time(tau, th, T - 2.0 * th)
-        n = tau.size
-        E = np.tile(self._E0, (n, 1))
-        Ed = np.zeros((n, 3))
-        Edd = np.zeros((n, 3))
-        E[:, 1] += st.lift_m * lift
-        Ed[:, 1] = st.lift_m * liftd
-        Edd[:, 1] = st.lift_m * liftdd
-        E[:, 2] += st.stroke_m * across
-        Ed[:, 2] = st.stroke_m * acrossd
-        Edd[:, 2] = st.stroke_m * acrossdd
-        return E, Ed, Edd
+        lift = ramp_envelope(tau, T, Tv)
+        across = blend_in_time(tau, th, T - 2.0 * th)
+        zero = np.zeros(tau.size)
+        E, Ed, Edd = (np.column_stack((zero, st.lift_m * y, st.stroke_m * z)) for y, z in zip(lift, across))
+        return self._E0 + E, Ed, Edd

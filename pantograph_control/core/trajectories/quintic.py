@@ -20,11 +20,9 @@ class QuinticSettings(Section):
     """Quintic point-to-point move (eq. 46-47), section ``trajectories.quintic``."""
 
     start_m: tuple[float, float, float] = param(
-        (0.855, -0.0145, 0.0), **POINT_BOUNDS, description="{owner}: end-effector start point E (x, y, z)."
-    )
+        (0.855, -0.0145, 0.0), **POINT_BOUNDS, description="{owner}: end-effector start point E (x, y, z).")
     goal_m: tuple[float, float, float] = param(
-        (0.95, -0.11, 0.1), **POINT_BOUNDS, description="{owner}: end-effector goal point E (x, y, z)."
-    )
+        (0.95, -0.11, 0.1), **POINT_BOUNDS, description="{owner}: end-effector goal point E (x, y, z).")
     duration_s: float = param(0.5, **TIME_BOUNDS, description="{owner}: duration of one stroke (eq. 46-47).")
     repetitions: int = param(1, **REPETITIONS)
     key: str = field(default="trajectories.quintic", repr=False, compare=False)
