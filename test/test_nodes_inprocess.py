@@ -474,7 +474,7 @@ def test_subscribed_gate_asks_while_closed_and_rechecks_while_open():
 
 
 def test_latency_report_equals_numpys_median_and_percentile():
-    from pantograph_control.core.loop_monitors import LatencyMonitor
+    from pantograph_control.core.loop_health import LatencyMonitor
 
     rng = np.random.default_rng(2)
     monitor = LatencyMonitor(capacity=700)

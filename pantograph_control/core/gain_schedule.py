@@ -1,9 +1,8 @@
 """The gain schedule over the loop delay: gains designed for d = 1..8, switched to by the measured delay.
 
-:class:`LoopDelayMonitor` measures the delay of the controller's answers, :class:`GainScheduler` picks
-the design delay with hysteresis, :class:`DelayGainSchedule` holds one prebuilt ``ControllerConfig``
-per entry of ``config/delay_schedule.yaml`` for ``ControlLoop.reconfigure`` (docs/reliability.md,
-"Overload: loud and safe").
+:class:`LoopDelayMonitor` measures the delay, :class:`GainScheduler` picks the design delay with hysteresis,
+:class:`DelayGainSchedule` holds one prebuilt ``ControllerConfig`` per entry of ``config/delay_schedule.yaml``
+(docs/reliability.md, "Overload: loud and safe").
 """
 
 from __future__ import annotations
@@ -31,15 +30,8 @@ RECENT_ANSWERS = 4
 
 
 def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int, dict]:
-    """``{d: controller gains mapping}`` of a schedule file (default: the package's).
-
-    With ``control_hz`` [Hz] given, the file must be designed for that rate (a delay counts periods).
-
-    Raises
-    ------
-    ConfigError
-        A missing file, another ``control_hz``, no ``schedule:`` list, a bad or repeated delay, no ``controller:``.
-    """
+    """``{d: controller gains mapping}`` of a schedule file (default: the package's), designed for ``control_hz``
+    [Hz] if given (a delay counts periods); ConfigError for a missing or malformed file or another rate."""
     import yaml
 
     from pantograph_control.core.parameter_file import find_share_file
@@ -70,18 +62,15 @@ def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int,
 def scheduled_document(document: Mapping[str, Any], gains: Mapping[str, Any]) -> dict:
     """The node's parameter document with each controller's gains from a schedule entry (all else kept)."""
     out = copy.deepcopy(dict(document))
-    controller = out.setdefault("controller", {})
-    for name, section in gains.items():
-        controller[name] = copy.deepcopy(dict(section))
+    out.setdefault("controller", {}).update({name: copy.deepcopy(dict(section)) for name, section in gains.items()})
     return out
 
 
 class LoopDelayMonitor:
     """The loop delay ``d = g + n`` of a controller's answers, p90 over a sliding 1 s window [control periods].
 
-    ``g``: periods between the stamps of the previous answered state and this one; ``n``: periods
-    from the stamp to the first period the answer acts in (docs/reliability.md). A gap longer than
-    ``max_gap_periods`` (a restart) gives no sample.
+    ``g``: periods between the stamps of the previous answered state and this one; ``n``: periods from the
+    stamp to the first period the answer acts in (docs/reliability.md). A gap over ``max_gap_periods`` is no sample.
     """
 
     def __init__(self, period_ns: int, max_gap_periods: int = 50, window_ns: int = 1_000_000_000):
@@ -189,9 +178,9 @@ class GainScheduler:
 class DelayGainSchedule:
     """Prebuilt configurations per design delay, and the switch the measured delay calls for.
 
-    ``build(document) -> ControllerConfig`` builds one per entry of ``schedule`` (``{d: gains}``) from
-    the node's ``document``, whose own gains are those of ``base`` (``realtime.design_delay_periods``);
-    ``hold_s``: ``realtime.gain_schedule_hold_s`` [s]; ``max_gap_periods``: as :class:`LoopDelayMonitor`'s.
+    ``build(document) -> ControllerConfig`` builds one per entry of ``schedule`` (``{d: gains}``) from the
+    node's ``document``, whose own gains are those of ``base`` (``realtime.design_delay_periods``); ``hold_s``:
+    ``realtime.gain_schedule_hold_s`` [s].
     """
 
     def __init__(self, build: Callable[[Mapping], Any], document: Mapping, schedule: Mapping[int, Mapping],
@@ -205,10 +194,8 @@ class DelayGainSchedule:
         self.rebuild(document)
 
     def rebuild(self, document: Mapping, base_config: Any = None) -> Any:
-        """Build every configuration from ``document`` (off the tick), keeping the delay running; the one to run now.
-
-        ``base_config``: ``document``'s configuration, if built already.
-        """
+        """Build every configuration from ``document`` (off the tick; ``base_config``: its own, if built); the one
+        to run now."""
         configs = {self.base: base_config if base_config is not None else self._build(copy.deepcopy(dict(document)))}
         for d in self.scheduler.delays:
             configs[d] = self._build(scheduled_document(document, self._schedule[d]))
@@ -220,11 +207,11 @@ class DelayGainSchedule:
         d = self.current
         if d <= self.base:
             return ""
-        if controller not in self.controllers:
+        controllers = self.controllers
+        if controller not in controllers:
             return f", on its parameters' gains: {DELAY_SCHEDULE_FILE} has none for the delay measured, d = {d}"
         note = f", on its gains for the loop delay measured, d = {d} ({DELAY_SCHEDULE_FILE})"
         # The dotted names the schedule replaces above base (controller.ffopid.Kp).
-        controllers = self.controllers
         user_gains = [name for name in names
                       if (parts := name.split("."))[0] == "controller" and len(parts) > 2 and parts[1] in controllers]
         if user_gains:

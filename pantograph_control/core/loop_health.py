@@ -1,8 +1,9 @@
-"""How well a real-time loop holds its rate, without ROS: tick cost and overload (docs/reliability.md).
+"""How well a real-time loop holds its rate, without ROS (docs/reliability.md).
 
-Plain classes the nodes feed once per tick or per answered state: :func:`nominal_id_call_ns`, the
-machine's unit of cost; :class:`TickCost`, the thread CPU per tick; :class:`OverloadMonitor`, the
-overload verdict over a sliding 1 s window. The loop delay's gain schedule: :mod:`.gain_schedule`.
+Plain classes the nodes feed once per tick or per answered state: :func:`nominal_id_call_ns`, the machine's
+unit of cost; :class:`TickCost`, the thread CPU per tick; :class:`OverloadMonitor`, the overload verdict over a
+sliding 1 s window; :class:`PeriodMonitor`, :class:`LatencyMonitor` and :class:`StampGapMonitor`, the
+diagnostics' rate, latencies and skipped states. The loop delay's gain schedule: :mod:`.gain_schedule`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from functools import lru_cache
 
 __all__ = ["measure_nominal_id_call_ns", "nominal_id_call_ns", "nearest_rank", "BucketWindow", "SampleWindow",
            "TickCost", "OverloadMonitor", "OverloadEvent", "overload_message", "overload_figures", "OVERLOAD_ADVICE",
-           "DEGRADED_EXIT_CODE", "RUN_SUMMARY"]
+           "DEGRADED_EXIT_CODE", "RUN_SUMMARY", "PeriodMonitor", "LatencyMonitor", "StampGapMonitor"]
 
 #: Exit code of a node process (and of ``pantograph_launch``) whose loop was overloaded during the run
 #: (1: a configuration refused at start-up; 2: the launcher's own usage errors).
@@ -31,10 +32,8 @@ OVERLOAD_ADVICE = ("run `pantograph_launch --check`; use --composed; lower rates
 
 
 def measure_nominal_id_call_ns(calls: int = 2000, clock=time.thread_time_ns) -> float:
-    """Median time [ns] on ``clock`` of one ``NominalModel.inverse_dynamics(list, list, list, out=buf)`` here, now.
-
-    The unit of every cost in "ID calls", timed in batches of 20 calls.
-    """
+    """Median time [ns] on ``clock`` of one ``NominalModel.inverse_dynamics(list, list, list, out=buf)`` here, now
+    (timed in batches of 20): the unit of every cost in "ID calls"."""
     import numpy as np
 
     from pantograph_control.core.settings import TABLE1_MASSES
@@ -101,7 +100,7 @@ class BucketWindow:
 class SampleWindow:
     """The newest samples since the last report, at most ``capacity`` of them (O(1) per sample)."""
 
-    def __init__(self, capacity: int):
+    def __init__(self, capacity: int = 5000):
         self.capacity = int(capacity)
         self._values: collections.deque = collections.deque(maxlen=self.capacity)
 
@@ -142,11 +141,8 @@ class TickCost(SampleWindow):
 
 @dataclass(frozen=True)
 class OverloadEvent:
-    """A change of :class:`OverloadMonitor`'s verdict (``overloaded``: became so, or recovered).
-
-    With the last window's mean and p99 thread CPU of a tick [us, ID calls], the ticks per second held
-    and the shares of overruns and of unanswered states.
-    """
+    """A change of :class:`OverloadMonitor`'s verdict (``overloaded``: became so, or recovered), with the last
+    window's mean and p99 thread CPU of a tick [us, ID calls], the rate held [Hz] and the overrun and unanswered shares."""
 
     overloaded: bool
     tick_cpu_us: float
@@ -158,12 +154,11 @@ class OverloadEvent:
 
 
 class OverloadMonitor:
-    """Whether a loop holds its rate, over a sliding 1 s window, with hysteresis.
+    """Whether a loop holds its rate over a sliding 1 s window, with hysteresis (an :class:`OverloadEvent` per change).
 
-    Overloaded: over the last second, the share of ticks that overran (thread CPU or lateness above a
-    period) exceeds ``overrun_fraction``, or that of unanswered states ``unanswered_fraction``;
-    recovered: neither for ``recovery_s`` [s]. Evaluated at each closed 100 ms bucket; an
-    :class:`OverloadEvent` is returned on each change only.
+    Overloaded: over the last second, the share of ticks that overran (thread CPU or lateness above a period)
+    exceeds ``overrun_fraction``, or that of unanswered states ``unanswered_fraction``; recovered: neither for
+    ``recovery_s`` [s]. Evaluated at each closed 100 ms bucket.
     """
 
     def __init__(self, period_ns: int, id_call_ns: float, overrun_fraction: float, unanswered_fraction: float,
@@ -268,3 +263,96 @@ def overload_message(event: OverloadEvent, period_ns: int) -> str:
     if event.overloaded:
         return f"OVERLOADED, the loop cannot hold its rate: {figures}. What to do: {OVERLOAD_ADVICE}"
     return f"recovered, the loop holds its rate again: {figures}"
+
+
+class PeriodMonitor:
+    """Ticks and overruns (an interval above 1.5 periods ``period_ns`` [ns]) of a periodic callback per report."""
+
+    def __init__(self, period_ns: int):
+        self.period_ns = int(period_ns)
+        self._last: int | None = None
+        self.ticks = self.overruns = self.max_interval_ns = self.total_overruns = 0
+        self._window_start: int | None = None
+
+    def tick(self, now_ns: int) -> None:
+        """Record one callback at wall time ``now_ns``."""
+        if self._last is not None:
+            interval = now_ns - self._last
+            self.max_interval_ns = max(self.max_interval_ns, interval)
+            if 2 * interval > 3 * self.period_ns:
+                self.overruns += 1
+                self.total_overruns += 1
+        if self._window_start is None:
+            self._window_start = now_ns
+        self._last = now_ns
+        self.ticks += 1
+
+    def report(self, now_ns: int) -> dict:
+        """Rate [Hz], overruns and max interval [ms] since the previous report; resets the window."""
+        span = (now_ns - self._window_start) if self._window_start is not None else 0
+        rate = self.ticks / (span * 1e-9) if span > 0 else 0.0
+        out = {"loop_rate_hz": f"{rate:.1f}", "overruns": self.overruns, "overruns_total": self.total_overruns,
+               "max_interval_ms": f"{self.max_interval_ns * 1e-6:.3f}"}
+        self.ticks = self.overruns = self.max_interval_ns = 0
+        self._window_start = now_ns
+        return out
+
+
+class LatencyMonitor(SampleWindow):
+    """Median, p99 and maximum of a latency [ns] between two reports (the newest ``capacity`` samples)."""
+
+    def report(self, prefix: str) -> dict:
+        """``{prefix}_p50_ms``, ``{prefix}_p99_ms``, ``{prefix}_max_ms`` [ms] since the last report; resets."""
+        ordered = sorted(self.take())  # plain ints: half the time of numpy's percentiles
+        if not ordered:
+            return {}
+        return {f"{prefix}_p50_ms": round(_quantile(ordered, 0.5) * 1e-6, 3),
+                f"{prefix}_p99_ms": round(_quantile(ordered, 0.99) * 1e-6, 3),
+                f"{prefix}_max_ms": round(ordered[-1] * 1e-6, 3)}
+
+
+def _quantile(ordered: list, q: float) -> float:
+    """Quantile ``q`` of sorted values interpolated as numpy's percentile (not :func:`nearest_rank`: the
+    latencies are reported as numpy's, test_nodes_inprocess pins it)."""
+    position = (len(ordered) - 1) * q
+    low = int(position)
+    high = min(low + 1, len(ordered) - 1)
+    return ordered[low] + (ordered[high] - ordered[low]) * (position - low)
+
+
+class StampGapMonitor:
+    """States answered and skipped, from the stamps of the states answered: the plant stamps its states on the
+    control grid (``epoch + k T``, ``T = period_ns``), so a jump of ``n T`` means ``n - 1`` unanswered states."""
+
+    def __init__(self, period_ns: int):
+        self.period_ns = int(period_ns)
+        self.last_ns: int | None = None
+        self.answered = self.skipped = self.skipped_total = self.answered_total = 0
+        self.last_skipped = 0  # states skipped before the last one seen
+
+    def seen(self, stamp_ns: int) -> bool:
+        """Record a state about to be answered; True if it is not newer than the last one (ignore it)."""
+        last = self.last_ns
+        self.last_skipped = 0
+        if last is not None:
+            if stamp_ns <= last:
+                return True
+            gap = (stamp_ns - last + self.period_ns // 2) // self.period_ns - 1
+            if gap > 0:
+                self.skipped += gap
+                self.skipped_total += gap
+                self.last_skipped = gap
+        self.last_ns = stamp_ns
+        self.answered += 1
+        self.answered_total += 1
+        return False
+
+    def report(self) -> dict:
+        """States answered/skipped since the last report and the fraction answered; resets the window."""
+        total = self.answered + self.skipped
+        out = {"states_answered": self.answered, "states_skipped": self.skipped,
+               "states_skipped_total": self.skipped_total}
+        if total:
+            out["states_answered_fraction"] = round(self.answered / total, 4)
+        self.answered = self.skipped = 0
+        return out

@@ -79,11 +79,8 @@ class PayloadEstimationSettings(Section):
 
 @dataclass(frozen=True)
 class PayloadEstimate:
-    """What the estimator knows after a sample (for topics and diagnostics), masses in [kg].
-
-    ``status`` is ``off``, ``estimating``, ``converged`` or ``fallback`` (``reason`` says why);
-    ``inertia_excited`` (bool, (3,)) the axes whose filtered acceleration excites ``dM_i`` now.
-    """
+    """What the estimator knows after a sample [kg]: ``status`` ``off``, ``estimating``, ``converged`` or
+    ``fallback`` (``reason`` says why); ``inertia_excited`` (bool, (3,)): the axes whose ``dM_i`` are learnt now."""
 
     estimate_kg: float
     std_kg: float
@@ -113,17 +110,16 @@ def payload_regressor(magnification, qdd) -> np.ndarray:
 
 
 class PayloadEstimator:
-    """Estimates the payload at E and gives it, bumplessly, to a controller's nominal model.
+    """Estimates the payload at E and gives it, bumplessly, to ``model`` (its ``payload``; a
+    :class:`CorrectedModel`'s ``inertia_error_kg`` too with ``inertia_feedforward``).
 
-    It sets ``model``'s ``payload`` (and a :class:`CorrectedModel`'s ``inertia_error_kg`` with
-    ``inertia_feedforward``); the payload at construction is the nominal one, to which a fallback returns.
-    ``velocity_increment_std_m_s`` [m/s] is the noise on ``qd_k - qd_{k-1}`` of the controller's velocity.
-    :class:`~pantograph_control.core.control_step.TrackingStep` calls :meth:`reset` and :meth:`update`.
+    The payload at construction is the nominal one, to which a fallback returns; ``velocity_increment_std_m_s``
+    [m/s] is the noise on ``qd_k - qd_{k-1}`` of the controller's velocity.
     """
 
     def __init__(self, model, rate_hz: float, settings: PayloadEstimationSettings | None = None,
                  velocity_increment_std_m_s: float = 0.0):
-        self.settings = settings if settings is not None else PayloadEstimationSettings()
+        self.settings = s = settings if settings is not None else PayloadEstimationSettings()
         if not hasattr(model, "payload") or not hasattr(model, "inverse_dynamics"):
             raise ConfigError("payload estimation needs a NominalModel-like model (payload, inverse_dynamics), "
                               f"got {model!r}")
@@ -136,7 +132,6 @@ class PayloadEstimator:
         self._reference.payload = 0.0
         self._magnification = np.asarray(model.kinematics.magnification, dtype=float)
         self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
-        s = self.settings
         self._beta = 1.0 - math.exp(-s.filter_bandwidth_rad_s * self.period_s)
         n = 4 if s.inertia_correction else 1
         prior = [s.payload_prior_std_kg**2] + [s.inertia_prior_std_kg**2] * (n - 1)
@@ -151,8 +146,7 @@ class PayloadEstimator:
         """Start over at the nominal payload (clears a fallback); the model gets the nominal payload."""
         self._restart_estimate()
         self._previous = None  # (q, qd, force) of the last sample
-        self._r_f = None
-        self._phi_f = None
+        self._r_f = self._phi_f = None
         self._a_f = np.zeros(3)
         self._excited = np.zeros(3, dtype=bool)
         self._outside_s = 0.0
@@ -225,10 +219,8 @@ class PayloadEstimator:
 
     # ----------------------------------------------------------------- update
     def update(self, q, qd, applied_force_N) -> float:
-        """Learn from the last period (``applied_force_N`` [N] held over it, None at a run's first sample)
-        and return the payload now in the model [kg]."""
-        q = finite_vector3(q, "q")
-        qd = finite_vector3(qd, "qd")
+        """Learn from the last period (``applied_force_N`` [N] held over it, None at first); the model's payload [kg]."""
+        q, qd = finite_vector3(q, "q"), finite_vector3(qd, "qd")
         if not self.settings.enabled or self._fallback_reason:  # back to the nominal payload, rate-limited
             self._previous = (q, qd, None)
             self._apply(self.nominal_payload_kg, np.zeros(3))
@@ -324,8 +316,7 @@ class PayloadEstimator:
 
 
 class CorrectedModel:
-    """The nominal ``model`` plus the estimated diagonal inertia error, ``M_N(q) + diag(dM)`` (everything else
-    is the wrapped model's)."""
+    """The nominal ``model`` with the estimated diagonal inertia error, ``M_N(q) + diag(dM)``; all else is ``model``'s."""
 
     def __init__(self, model):
         self.model = model
@@ -334,14 +325,8 @@ class CorrectedModel:
     def __getattr__(self, name):
         return getattr(self.model, name)
 
-    @property
-    def payload(self) -> float:
-        """The wrapped model's payload at E [kg] (settable)."""
-        return self.model.payload
-
-    @payload.setter
-    def payload(self, value: float) -> None:
-        self.model.payload = value
+    payload = property(lambda self: self.model.payload, lambda self, value: setattr(self.model, "payload", value),
+                       doc="The wrapped model's payload at E [kg] (settable).")
 
     def inverse_dynamics(self, q, qd, qdd, out=None):
         """``ID_N(q, qd, qdd) + dM qdd`` [N]."""

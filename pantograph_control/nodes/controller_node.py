@@ -22,7 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
-from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor, StampGapMonitor
+from pantograph_control.core.loop_health import LatencyMonitor, PeriodMonitor, StampGapMonitor
 from pantograph_control.core.run_summary import TrackingErrorStats, phrase
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes import conversions as cv

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
-from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor
+from pantograph_control.core.loop_health import LatencyMonitor, PeriodMonitor
 from pantograph_control.core.run_summary import phrase
 from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.settings import Settings
