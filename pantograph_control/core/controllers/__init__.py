@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Sequence
 
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.controllers.base import Controller, TrackingController
+from pantograph_control.core.controllers.base import TrackingController
 from pantograph_control.core.controllers.gains import (ControllerSettings, IPIDGains, NRICGains, choi_gains,
                                                       closed_loop_poles)
 from pantograph_control.core.controllers.registry import CONTROLLERS, ControllerEntry, register_controller
@@ -25,7 +25,7 @@ from pantograph_control.core.controllers.nric import NRICController  # noqa: E40
 
 import_submodules(__name__, __path__)
 
-__all__ = ["CONTROLLERS", "Controller", "ControllerEntry", "ControllerSettings", "FFOPIDController", "IPIDController",
+__all__ = ["CONTROLLERS", "ControllerEntry", "ControllerSettings", "FFOPIDController", "IPIDController",
            "IPIDGains", "NRICController", "NRICGains", "TrackingController", "choi_gains", "closed_loop_poles",
            "make_controller", "register_controller"]
 

@@ -1,4 +1,4 @@
-"""The IPID core shared by every controller, and the controller interface.
+"""The IPID core shared by every controller, and the controller interface (:class:`TrackingController`).
 
 At each sample (period ``T = 1/rate_hz``) ``f_k = sat(ff_k + Kd (edot_k + Kp e_k + Ki I_k))``,
 ``Kd = K + 1/gamma^2``; only the feed-forward ``ff`` and the error ``(e, edot)`` differ between the
@@ -7,14 +7,14 @@ controllers (paper eq. 41-45). The discrete-time rules: docs/controllers.md.
 
 from __future__ import annotations
 
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Sequence
 
 import numpy as np
 
 from pantograph_control.core.schema import ConfigError, finite_floats3, finite_vector3
 from pantograph_control.core.controllers.gains import IPIDGains
 
-__all__ = ["Controller", "TrackingController", "floats3", "difference3"]
+__all__ = ["TrackingController", "floats3", "difference3"]
 
 
 def floats3(vector) -> list:
@@ -25,22 +25,6 @@ def floats3(vector) -> list:
 def difference3(a, b) -> tuple[float, float, float]:
     """``a - b`` of two sequences of 3 floats (one IEEE subtraction per axis, as the arrays')."""
     return a[0] - b[0], a[1] - b[1], a[2] - b[2]
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """What a node needs from a controller (docs/architecture.md)."""
-
-    name: str
-
-    def reset(self, q, qd=None) -> None:
-        """Forget all history; start from the measured state ``q`` [m], ``qd`` [m/s]."""
-
-    def update(self, t: float, q, qd, desired) -> np.ndarray:
-        """Slider forces [N], shape (3,), for one control sample."""
-
-    def handover(self, force, t: float, q, qd, desired) -> np.ndarray:
-        """Set the state so that ``update(t, q, qd, desired)`` returns ``force`` [N]."""
 
 
 class TrackingController:
