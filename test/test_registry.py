@@ -226,7 +226,7 @@ def test_toy_trajectory_is_one_module_plus_its_yaml_section(line):
         TrajectorySettings.from_mapping({"line": {"speed": 1.0}})
     kin = PantographKinematics(load_settings().geometry)
     trajectory = make_trajectory("line", settings, kin)
-    np.testing.assert_allclose(trajectory.sample_ee(0.3).E_m, [0.88, -0.02, 0.04], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(trajectory.sample_ee_many([0.3])[0][0], [0.88, -0.02, 0.04], rtol=0, atol=1e-12)
     base = load_settings()
     model = NominalModel.from_settings(base)
     controller = make_controller("ffopid", base.controller, model, base.rates.control_hz, base.actuators.force_limit_N)

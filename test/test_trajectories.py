@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -31,6 +32,12 @@ def kin():
 @pytest.fixture(scope="module")
 def settings():
     return TrajectorySettings()
+
+
+def sample_ee(traj, t):
+    """The end-effector state at global time ``t`` [s]: ``E_m`` [m], ``Ed_m_s`` [m/s], ``Edd_m_s2`` [m/s^2]."""
+    E, Ed, Edd = (x[0] for x in traj.sample_ee_many([t]))
+    return SimpleNamespace(E_m=E, Ed_m_s=Ed, Edd_m_s2=Edd)
 
 
 def _all(kin, settings):
@@ -75,12 +82,13 @@ def test_slider_mapping_equals_kinematics_inverse(kin, settings):
     for name, traj in _all(kin, settings).items():
         for t in np.linspace(-0.1, traj.end_time_s + 0.1, 13):
             sp = traj.sample(t)
-            ee = traj.sample_ee(t)
+            E, Ed, Edd = (x[0] for x in traj.sample_ee_many([t]))
             assert isinstance(sp, Setpoint)
-            np.testing.assert_allclose(sp.q_m, kin.inverse(ee.E_m), rtol=0, atol=1e-15, err_msg=name)
-            np.testing.assert_allclose(sp.qd_m_s, kin.velocity_inverse(ee.Ed_m_s), atol=1e-15)
-            np.testing.assert_allclose(sp.qdd_m_s2, kin.velocity_inverse(ee.Edd_m_s2), atol=1e-15)
-        np.testing.assert_allclose(traj.start.q_m, kin.inverse(traj.start_ee.E_m), atol=1e-15)
+            np.testing.assert_allclose(sp.q_m, kin.inverse(E), rtol=0, atol=1e-15, err_msg=name)
+            np.testing.assert_allclose(sp.qd_m_s, kin.velocity_inverse(Ed), atol=1e-15)
+            np.testing.assert_allclose(sp.qdd_m_s2, kin.velocity_inverse(Edd), atol=1e-15)
+        E_start = traj.sample_ee_many([traj.start_time_s - 1.0])[0][0]  # at rest at the start point
+        np.testing.assert_allclose(traj.start.q_m, kin.inverse(E_start), atol=1e-15)
 
 
 def test_setpoint_arrays_are_read_only(kin, settings):
@@ -127,16 +135,16 @@ def test_quintic_is_rest_to_rest_between_the_yaml_points(kin, settings):
     traj = make_trajectory("quintic", settings, kin)
     assert traj.duration_s == 0.5
     for t, point in [(0.0, settings.quintic.start_m), (0.5, settings.quintic.goal_m)]:
-        ee = traj.sample_ee(t)
+        ee = sample_ee(traj, t)
         np.testing.assert_allclose(ee.E_m, point, atol=1e-15)
         np.testing.assert_allclose(ee.Ed_m_s, 0.0, atol=1e-15)
         np.testing.assert_allclose(ee.Edd_m_s2, 0.0, atol=1e-15)
     # Peak speed of the quintic, 1.875 |delta| / T, at mid-stroke.
     delta = np.subtract(settings.quintic.goal_m, settings.quintic.start_m)
-    np.testing.assert_allclose(traj.sample_ee(0.25).Ed_m_s, 1.875 * delta / 0.5, rtol=1e-14)
+    np.testing.assert_allclose(sample_ee(traj, 0.25).Ed_m_s, 1.875 * delta / 0.5, rtol=1e-14)
     # Holds at rest outside the motion.
-    np.testing.assert_allclose(traj.sample_ee(-1.0).E_m, settings.quintic.start_m)
-    np.testing.assert_allclose(traj.sample_ee(7.0).E_m, settings.quintic.goal_m)
+    np.testing.assert_allclose(sample_ee(traj, -1.0).E_m, settings.quintic.start_m)
+    np.testing.assert_allclose(sample_ee(traj, 7.0).E_m, settings.quintic.goal_m)
     assert not np.any(traj.sample(7.0).qd_m_s)
 
 
@@ -152,10 +160,10 @@ def test_repetitions_go_back_and_forth(kin):
     s = TrajectorySettings.from_mapping({"quintic": {"repetitions": 3}})
     traj = make_trajectory("quintic", s, kin)
     assert traj.duration_s == pytest.approx(1.5)
-    np.testing.assert_allclose(traj.sample_ee(1.0).E_m, s.quintic.start_m, atol=1e-15)
-    np.testing.assert_allclose(traj.sample_ee(1.5).E_m, s.quintic.goal_m, atol=1e-15)
+    np.testing.assert_allclose(sample_ee(traj, 1.0).E_m, s.quintic.start_m, atol=1e-15)
+    np.testing.assert_allclose(sample_ee(traj, 1.5).E_m, s.quintic.goal_m, atol=1e-15)
     # The second stroke is the first one backwards in time.
-    a, b = traj.sample_ee(0.1), traj.sample_ee(1.0 - 0.1)
+    a, b = sample_ee(traj, 0.1), sample_ee(traj, 1.0 - 0.1)
     np.testing.assert_allclose(b.E_m, a.E_m, atol=1e-15)
     np.testing.assert_allclose(b.Ed_m_s, -a.Ed_m_s, atol=1e-15)
     np.testing.assert_allclose(b.Edd_m_s2, a.Edd_m_s2, atol=1e-15)
@@ -166,7 +174,7 @@ def test_sines_start_and_end_at_rest_on_the_center(kin, settings, name):
     traj = make_trajectory(name, settings, kin)
     center = getattr(settings, name).center_m
     for t in (0.0, traj.duration_s):
-        ee = traj.sample_ee(t)
+        ee = sample_ee(traj, t)
         np.testing.assert_allclose(ee.E_m, center, atol=1e-12)
         np.testing.assert_allclose(ee.Ed_m_s, 0.0, atol=1e-12)
         np.testing.assert_allclose(ee.Edd_m_s2, 0.0, atol=1e-12)
@@ -180,7 +188,7 @@ def test_sine_between_the_ramps_is_the_pure_sum_of_sines(kin, settings):
     traj = make_trajectory("sine_20", settings, kin)
     t = 1.0
     expected = np.array(st.center_m) + st.amplitudes_m @ np.sin(st.frequencies_rad_s * t)
-    np.testing.assert_allclose(traj.sample_ee(t).E_m, expected, atol=1e-15)
+    np.testing.assert_allclose(sample_ee(traj, t).E_m, expected, atol=1e-15)
     np.testing.assert_allclose(st.frequencies_rad_s, [20.0, 10.0, 5.0])
 
 
@@ -222,7 +230,7 @@ def test_pick_and_place_dimensions_and_continuity(kin, settings):
     dt = t[1] - t[0]
     assert np.abs(np.diff(Edd, axis=0)).max() <= jerk_bound * dt * 1.001
     assert np.abs(np.diff(Ed, axis=0)).max() <= np.abs(Edd).max() * dt * 1.001
-    for sp in (traj.sample_ee(0.0), traj.sample_ee(0.5)):
+    for sp in (sample_ee(traj, 0.0), sample_ee(traj, 0.5)):
         np.testing.assert_allclose(sp.Ed_m_s, 0.0, atol=1e-15)
         np.testing.assert_allclose(sp.Edd_m_s2, 0.0, atol=1e-15)
     # The corner is rounded: at the peak of the lift the move across is under way.
@@ -232,7 +240,7 @@ def test_pick_and_place_dimensions_and_continuity(kin, settings):
 def test_pick_and_place_return_stroke(kin):
     s = TrajectorySettings.from_mapping({"pick_and_place": {"repetitions": 2}})
     traj = make_trajectory("pick_and_place", s, kin)
-    np.testing.assert_allclose(traj.sample_ee(1.0).E_m, s.pick_and_place.start_m, atol=1e-15)
+    np.testing.assert_allclose(sample_ee(traj, 1.0).E_m, s.pick_and_place.start_m, atol=1e-15)
     E, Ed, Edd = traj.sample_ee_many(np.array([0.5 - 1e-7, 0.5 + 1e-7]))
     np.testing.assert_allclose(Ed, 0.0, atol=1e-9)
 

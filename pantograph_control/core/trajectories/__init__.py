@@ -13,7 +13,6 @@ from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.trajectories.base import (
     WORKSPACE_CHECK_STEP_S,
     BackAndForthTrajectory,
-    EndEffectorSetpoint,
     Setpoint,
     Trajectory,
     quintic_blend,
@@ -31,7 +30,7 @@ from pantograph_control.core.trajectories.settings import TrajectorySettings  # 
 
 import_submodules(__name__, __path__)
 
-__all__ = ["Setpoint", "EndEffectorSetpoint", "QuinticSettings", "MultiSineSettings", "PickAndPlaceSettings",
+__all__ = ["Setpoint", "QuinticSettings", "MultiSineSettings", "PickAndPlaceSettings",
            "TrajectorySettings", "Trajectory", "BackAndForthTrajectory", "QuinticTrajectory", "MultiSineTrajectory",
            "PickAndPlaceTrajectory", "TRAJECTORIES", "TrajectoryEntry", "WORKSPACE_CHECK_STEP_S", "make_trajectory",
            "quintic_blend", "register_trajectory"]

@@ -15,7 +15,7 @@ import numpy as np
 
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 
-__all__ = ["Setpoint", "EndEffectorSetpoint", "Trajectory", "BackAndForthTrajectory", "quintic_blend", "blend_in_time",
+__all__ = ["Setpoint", "Trajectory", "BackAndForthTrajectory", "quintic_blend", "blend_in_time",
            "ramp_envelope", "POINT_BOUNDS", "TIME_BOUNDS", "REPETITIONS", "WORKSPACE_CHECK_STEP_S"]
 
 #: Sampling step of the construction-time workspace check [s].
@@ -24,20 +24,7 @@ WORKSPACE_CHECK_STEP_S = 1e-3
 
 # ------------------------------------------------------------------ setpoints
 @dataclass(frozen=True, eq=False)
-class _FrozenVectors3:
-    """Dataclass base whose every field becomes a read-only copy of shape (3,)."""
-
-    def __post_init__(self):
-        for f in fields(self):
-            vector = np.array(getattr(self, f.name), dtype=float)  # a copy: the caller cannot mutate it
-            if vector.shape != (3,):
-                raise ValueError(f"{f.name} must have shape (3,), got {vector.shape}")
-            vector.setflags(write=False)
-            object.__setattr__(self, f.name, vector)
-
-
-@dataclass(frozen=True, eq=False)
-class Setpoint(_FrozenVectors3):
+class Setpoint:
     """Desired slider-space state at one instant (read-only arrays, shape (3,)).
 
     ``q_m`` positions ``(xa, ya, za)`` [m], ``qd_m_s`` velocities [m/s], ``qdd_m_s2`` accelerations [m/s^2].
@@ -46,6 +33,14 @@ class Setpoint(_FrozenVectors3):
     q_m: np.ndarray
     qd_m_s: np.ndarray
     qdd_m_s2: np.ndarray
+
+    def __post_init__(self):
+        for f in fields(self):
+            vector = np.array(getattr(self, f.name), dtype=float)  # a copy: the caller cannot mutate it
+            if vector.shape != (3,):
+                raise ValueError(f"{f.name} must have shape (3,), got {vector.shape}")
+            vector.setflags(write=False)
+            object.__setattr__(self, f.name, vector)
 
     @classmethod
     def from_floats(cls, q_m, qd_m_s, qdd_m_s2) -> "Setpoint":
@@ -56,15 +51,6 @@ class Setpoint(_FrozenVectors3):
         for f, row in zip(fields(cls), rows):
             object.__setattr__(setpoint, f.name, row)
         return setpoint
-
-
-@dataclass(frozen=True, eq=False)
-class EndEffectorSetpoint(_FrozenVectors3):
-    """Desired end-effector state: ``E_m`` ``(qx, qy, qz)`` [m], ``Ed_m_s`` [m/s], ``Edd_m_s2`` [m/s^2]."""
-
-    E_m: np.ndarray
-    Ed_m_s: np.ndarray
-    Edd_m_s2: np.ndarray
 
 
 # ------------------------------------------------------------- time laws
@@ -135,11 +121,6 @@ class Trajectory(abc.ABC):
         return self.start_time_s + self.duration_s
 
     @property
-    def start_ee(self) -> EndEffectorSetpoint:
-        """The start point in end-effector space, at rest."""
-        return EndEffectorSetpoint(self._E_start, np.zeros(3), np.zeros(3))
-
-    @property
     def start(self) -> Setpoint:
         """The start point in slider space, at rest (where a run begins)."""
         return Setpoint(self._E_start / self._magnification, np.zeros(3), np.zeros(3))
@@ -162,10 +143,6 @@ class Trajectory(abc.ABC):
     def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Slider position [m], velocity [m/s], acceleration [m/s^2] at global times ``t``, shape (n, 3) each."""
         return tuple(x / self._magnification for x in self.sample_ee_many(t))
-
-    def sample_ee(self, t: float) -> EndEffectorSetpoint:
-        """Desired end-effector state at global time ``t`` [s]."""
-        return EndEffectorSetpoint(*(x[0] for x in self.sample_ee_many([t])))
 
     def sample(self, t: float) -> Setpoint:
         """Desired slider-space state at global time ``t`` [s] (``p = inverse(E)``, eq. 9-10)."""
