@@ -103,11 +103,10 @@ def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
 class NominalModel:
     """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5.
 
-    ``masses``: the five lumped masses [kg], ``E`` without the payload (Table 1: ``TABLE1_MASSES``);
-    ``a = AC = BC = DF``, ``b = CD = BF = FE`` [m]; ``payload`` at E [kg]; the workspace margins as in
-    :class:`~pantograph_control.core.settings.Geometry`. A bad mass, length or margin raises ConfigError, a
-    position outside the workspace WorkspaceError, a velocity, acceleration or force that is not a finite
-    3-vector ValueError. No method returns NaN.
+    ``masses`` [kg], ``E`` without the payload (Table 1: ``TABLE1_MASSES``); ``a = AC = BC = DF``, ``b = CD =
+    BF = FE`` [m]; ``payload`` at E [kg]; the margins as in :class:`~pantograph_control.core.settings.Geometry`.
+    Bad settings raise ConfigError, a position outside the workspace WorkspaceError, another bad vector
+    ValueError. No method returns NaN.
     """
 
     def __init__(self, masses: LumpedMasses | Mapping[str, float], a: float = 0.1, b: float = 0.475,
@@ -115,8 +114,7 @@ class NominalModel:
         self.masses = _masses_from(masses)
         self.geometry = Geometry(a_m=a, b_m=b, max_reach_ratio=max_reach_ratio, min_plane_radius_m=min_plane_radius_m)
         self.kinematics = PantographKinematics(self.geometry)
-        self.a = float(a)
-        self.b = float(b)
+        self.a, self.b = float(a), float(b)
         self._a2 = self.a * self.a
         self._kappa = (self.a + self.b) / self.a
         # Hot-path workspace limits, squared so the check needs no sqrt.

@@ -133,10 +133,9 @@ class PayloadEstimator:
         self._magnification = np.asarray(model.kinematics.magnification, dtype=float)
         self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
         self._beta = 1.0 - math.exp(-s.filter_bandwidth_rad_s * self.period_s)
-        n = 4 if s.inertia_correction else 1
-        prior = [s.payload_prior_std_kg**2] + [s.inertia_prior_std_kg**2] * (n - 1)
-        self._P_max = np.array(prior)
-        self._Q = self.period_s * np.array([s.payload_process_noise_kg2_s] + [s.inertia_process_noise_kg2_s] * (n - 1))
+        inertias = 3 if s.inertia_correction else 0
+        self._P_max = np.array([s.payload_prior_std_kg**2] + [s.inertia_prior_std_kg**2] * inertias)
+        self._Q = self.period_s * np.array([s.payload_process_noise_kg2_s] + [s.inertia_process_noise_kg2_s] * inertias)
         self._velocity_increment_std = require_positive(
             "velocity_increment_std_m_s", velocity_increment_std_m_s, allow_zero=True)
         self.reset()

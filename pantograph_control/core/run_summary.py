@@ -101,12 +101,8 @@ def _sum(*values: float | None) -> float | None:
 
 def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, elapsed_s: float, lockstep: bool,
                    bag: str | None = None, report: str | None = None, prefix: str = "[pantograph_launch]") -> list[str]:
-    """The launcher's summary: a few aligned lines from the nodes' run summaries (:func:`parse_summaries`).
-
-    ``node_values``: ``{node name: {field: value}}``, a node found by the end of its name in any namespace;
-    ``what`` ran (layout, clock, controller, trajectory) for ``elapsed_s`` [s] of wall time; ``bag`` and
-    ``report``: where they are (default :data:`NOT_RECORDED`).
-    """
+    """The launcher's aligned summary lines from :func:`parse_summaries`'s ``{node name: {field: value}}`` (a node
+    found by the end of its name), ``what`` ran for ``elapsed_s`` [s] of wall time, where ``bag`` and ``report`` are."""
     def node(kind: str) -> Mapping[str, float]:
         return next((v for name, v in node_values.items() if name.endswith(kind)), {})
 
@@ -114,11 +110,9 @@ def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, el
     duration = f"{elapsed_s:.1f} s of wall time"
     if "simulated_s" in plant:
         duration += f", {plant['simulated_s']:.1f} s simulated"
-    if "max_mm" in controller:
-        tracking = (f"max {controller['max_mm']:.3f} mm, RMS {controller['rms_mm']:.3f} mm "
-                    f"(|E_des - E|, {controller['samples']:.0f} samples)")
-    else:
-        tracking = "not reported (no controller summary)"
+    no_summary = "not reported (no controller summary)"
+    tracking = (f"max {controller['max_mm']:.3f} mm, RMS {controller['rms_mm']:.3f} mm "
+                f"(|E_des - E|, {controller['samples']:.0f} samples)" if "max_mm" in controller else no_summary)
     if "unanswered" in controller:
         states = controller["states"]
         unanswered = (f"{controller['unanswered']:.0f} of {states:.0f} states"
@@ -126,7 +120,7 @@ def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, el
     elif lockstep and controller:
         unanswered = "none (lockstep answers every state)"
     else:
-        unanswered = "not reported (no controller summary)"
+        unanswered = no_summary
     brake = (f"engaged {plant['brake_engaged']:.0f} time(s), released {plant['brake_released']:.0f}"
              if "brake_engaged" in plant else "not reported (no plant summary)")
     goals = trajectory.get("goals_refused")
@@ -139,9 +133,8 @@ def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, el
                   if values.get("overloads")]
     overloaded += [f"{name} fell behind real time {values['real_time_losses']:.0f} time(s)"
                    for name, values in node_values.items() if values.get("real_time_losses")]
-    rows = [("ran", what), ("for", duration), ("tracking", tracking), ("unanswered", unanswered),
-            ("brake", brake), ("refused", refused),
-            ("overloaded", ", ".join(overloaded) if overloaded else "never"),
+    rows = [("ran", what), ("for", duration), ("tracking", tracking), ("unanswered", unanswered), ("brake", brake),
+            ("refused", refused), ("overloaded", ", ".join(overloaded) if overloaded else "never"),
             ("bag", bag or NOT_RECORDED), ("report", report or NOT_RECORDED)]
     width = max(len(key) for key, _ in rows)
     return [f"{prefix} summary:"] + [f"{prefix}   {key:<{width}}  {value}" for key, value in rows]

@@ -17,11 +17,10 @@ class NRICController(TrackingController):
     """Nonlinear robust internal-loop compensator (paper eq. 45).
 
     An internal nominal model ``(q_N, qd_N)`` follows the desired trajectory under computed torque,
-    ``tau_N = ID_N(q_N, qd_N, qdd_D + b)``, ``b = k1 edot_DN + k2 e_DN``, and the IPID term on
-    ``e_RN = q_N - q`` makes the real plant follow it: ``u = tau_N + (K + I/gamma^2)(edot_RN + Kp e_RN
-    + Ki int e_RN)``. The model is integrated exactly over the time between samples in whole periods (at
-    least one, at most ``1 / (T_c k1)``), ``b`` held and ``qdd_D`` linear: docs/controllers.md, "NRIC's
-    internal model". :meth:`reset` and :meth:`handover` put it on the measured state (``e_RN = 0``).
+    ``tau_N = ID_N(q_N, qd_N, qdd_D + b)``, ``b = k1 edot_DN + k2 e_DN``, and the IPID term on ``e_RN = q_N - q``
+    makes the real plant follow it: ``u = tau_N + (K + I/gamma^2)(edot_RN + Kp e_RN + Ki int e_RN)``. The model
+    is integrated exactly over whole periods (1 to ``1 / (T_c k1)``), ``b`` held and ``qdd_D`` linear
+    (docs/controllers.md, "NRIC's internal model"); :meth:`reset` and :meth:`handover` put it on the measured state.
     """
 
     def __init__(self, gains: NRICGains, model, rate_hz: float, force_limit_N):
@@ -77,8 +76,7 @@ class NRICController(TrackingController):
         qN, qdN = self._qN, self._qdN
         b = tuple(k1 * (qdD[k] - qdN[k]) + k2 * (qD[k] - qN[k]) for k, (k1, k2) in enumerate(self._k12))
         tau = self.model.inverse_dynamics(qN, qdN, [qddD[k] + b[k] for k in range(3)], out=self._tau).tolist()
-        # The model step is taken at the next update (_begin_sample); handover
-        # resets first, which drops it, so handover leaves the model in place.
+        # The model steps at the next update (_begin_sample); handover drops that step.
         self._pending = (b, qddD, self._sample_time_s)
         return tau, difference3(qN, q), difference3(qdN, qd)
 
