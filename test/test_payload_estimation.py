@@ -82,26 +82,26 @@ def test_on_the_move_the_estimate_converges_to_the_payload_of_the_simulated_plan
 
 def test_the_estimate_is_projected_onto_the_payload_range():
     too_heavy = hold_at_rest(PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON), MAX_PAYLOAD_KG + 0.5, 100)
-    assert too_heavy.estimate_kg == MAX_PAYLOAD_KG and too_heavy.fallback_reason == ""
+    assert too_heavy.estimate_kg == MAX_PAYLOAD_KG and too_heavy.state().reason == ""
     assert too_heavy.unprojected_estimate_kg == pytest.approx(MAX_PAYLOAD_KG + 0.5, abs=1e-3)
     # 0.5 kg lighter at E than the nominal model: a negative payload, projected onto 0.
     lighter = NominalModel({**{k: getattr(TABLE1_MASSES, f"{k}_kg") for k in ("A", "A1", "B", "D")},
                             "E": TABLE1_MASSES.E_kg - 0.5})
     est = hold_at_rest(PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON), None, 100, truth=lighter)
     assert est.estimate_kg == 0.0
-    assert est.unprojected_estimate_kg == pytest.approx(-0.5, abs=1e-3) and est.fallback_reason == ""
+    assert est.unprojected_estimate_kg == pytest.approx(-0.5, abs=1e-3) and est.state().reason == ""
 
 
 def test_a_diverging_estimate_falls_back_to_the_nominal_payload_with_the_reason():
     model = NominalModel(TABLE1_MASSES)
     s = PayloadEstimationSettings(enabled=True, max_rate_kg_s=100.0)
     est = hold_at_rest(PayloadEstimator(model, RATE, s), MAX_PAYLOAD_KG + 3.0, 150)  # 2 kg over the margin
-    assert est.fallback_reason == ""  # 0.15 s outside the range: not yet
+    assert est.state().reason == ""  # 0.15 s outside the range: not yet
     force = NominalModel(TABLE1_MASSES, payload=MAX_PAYLOAD_KG + 3.0).gravity(HOME)
     applied = [est.applied_kg] + [est.update(HOME, np.zeros(3), force) for _ in range(60)]
-    assert "diverged" in est.fallback_reason and "[0, 4] kg" in est.fallback_reason
     state = est.state()
-    assert state.status == "fallback" and state.reason == est.fallback_reason
+    assert "diverged" in state.reason and "[0, 4] kg" in state.reason
+    assert state.status == "fallback"
     values = state.diagnostic_values()
     assert values["payload_estimation_status"] == "fallback" and "diverged" in values["payload_estimation_reason"]
     assert values["payload_estimate_kg"] == "0.0000"
@@ -111,7 +111,7 @@ def test_a_diverging_estimate_falls_back_to_the_nominal_payload_with_the_reason(
     assert applied[0] == MAX_PAYLOAD_KG and np.all(np.abs(np.diff(applied)) <= 0.1 + 1e-12)
     assert applied[-1] == 0.0 and model.payload == 0.0
     est.reset()
-    assert est.fallback_reason == "" and est.state().status == "estimating"
+    assert est.state().reason == "" and est.state().status == "estimating"
 
 
 def test_a_non_finite_estimate_falls_back():
@@ -120,7 +120,7 @@ def test_a_non_finite_estimate_falls_back():
     est.update(HOME, np.zeros(3), None)
     est.update(HOME, np.zeros(3), np.full(3, 1e308))  # finite input, overflowing residual products
     est.update(HOME, np.zeros(3), np.full(3, -1e308))
-    assert "non-finite" in est.fallback_reason
+    assert "non-finite" in est.state().reason
     assert model.payload == 0.0
 
 
@@ -128,7 +128,7 @@ def test_a_pose_outside_the_workspace_falls_back_instead_of_raising():
     est = PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON)
     est.update([0.0, 0.0, 0.0], np.zeros(3), None)  # on the vertical axis: phi undefined
     est.update([0.0, 0.0, 0.0], np.zeros(3), np.zeros(3))
-    assert "the nominal model failed" in est.fallback_reason
+    assert "the nominal model failed" in est.state().reason
 
 
 def test_the_model_payload_moves_at_most_at_the_rate_limit():

@@ -17,7 +17,7 @@ import numpy as np
 
 from pantograph_control.core.kalman_gains import (disturbance_gain, disturbance_process_noise, disturbance_transition,
                                                    riccati_step, steady_state_gain)
-from pantograph_control.core.schema import ConfigError, Section, finite_floats3, finite_vector3, param, require_positive
+from pantograph_control.core.schema import ConfigError, Section, finite_floats3, finite_vector3, param
 
 __all__ = ["ESTIMATOR_TYPES", "EstimatorSettings", "MeasuredVelocity", "FiniteDifference", "KalmanVelocityEstimator",
            "DisturbanceObserver", "make_estimator"]
@@ -77,7 +77,7 @@ class FiniteDifference:
     name = "difference"
 
     def __init__(self, rate_hz: float, position_noise_variance_m2: float = 1e-9):
-        self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
+        self.period_s = 1.0 / rate_hz  # rates.control_hz, validated by the schema
         # qd_k - qd_{k-1} = (n_k - 2 n_{k-1} + n_{k-2}) / T for position noise n: variance 6 r / T^2.
         self.velocity_increment_std_m_s = math.sqrt(6.0 * position_noise_variance_m2) / self.period_s
         self.reset(np.zeros(3))
@@ -110,7 +110,7 @@ class KalmanVelocityEstimator:
 
     def __init__(self, rate_hz: float, position_noise_variance_m2: float = 1e-9,
                  acceleration_noise_variance_m2_s4: float = 10.0, use_acceleration_hint: bool = True, model=None):
-        self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
+        self.period_s = 1.0 / rate_hz  # rates.control_hz, validated by the schema
         self.gain, self.covariance = steady_state_gain(self.period_s, acceleration_noise_variance_m2_s4,
                                                        position_noise_variance_m2)
         self.use_acceleration_hint = bool(use_acceleration_hint)

@@ -131,7 +131,7 @@ class PayloadEstimator:
         self._reference = copy.deepcopy(base)
         self._reference.payload = 0.0
         self._magnification = np.asarray(model.kinematics.magnification, dtype=float)
-        self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
+        self.period_s = 1.0 / rate_hz  # rates.control_hz, validated by the schema
         self._beta = 1.0 - math.exp(-s.filter_bandwidth_rad_s * self.period_s)
         inertias = 3 if s.inertia_correction else 0
         self._P_max = np.array([s.payload_prior_std_kg**2] + [s.inertia_prior_std_kg**2] * inertias)
@@ -182,11 +182,6 @@ class PayloadEstimator:
         if self._corrected is not None:
             theirs = other._corrected
             self._corrected.inertia_error_kg = np.zeros(3) if theirs is None else theirs.inertia_error_kg.copy()
-
-    @property
-    def fallback_reason(self) -> str:
-        """Why the estimator fell back to the nominal payload; empty while it estimates."""
-        return self._fallback_reason
 
     @property
     def estimate_kg(self) -> float:
