@@ -40,15 +40,13 @@ class PayloadEstimationSettings(Section):
         20.0, unit="N", gt=0.0, le=1.0e5,
         description="sigma_r: standard deviation of the filtered residual the regression does not explain "
                     "(smaller: faster, noisier estimate).")
-    payload_process_noise_kg2_s: float = param(
-        10.0, unit="kg^2/s", gt=0.0, le=1.0e6,
-        description="q_m: how fast the payload may change, as a random walk.")
+    payload_process_noise_kg2_s: float = param(10.0, unit="kg^2/s", gt=0.0, le=1.0e6,
+                                               description="q_m: how fast the payload may change, as a random walk.")
     payload_prior_std_kg: float = param(
         MAX_PAYLOAD_KG, unit="kg", gt=0.0, le=1.0e3,
         description="Prior standard deviation of the payload around the nominal one (also its covariance bound).")
-    inertia_correction: bool = param(
-        True, description="Also estimate the nuisance diagonal masses dM (otherwise the inertia error biases "
-                          "the payload estimate).")
+    inertia_correction: bool = param(True, description="Also estimate the nuisance diagonal masses dM (otherwise the "
+                                                       "inertia error biases the payload estimate).")
     inertia_prior_std_kg: float = param(
         20.0, unit="kg", gt=0.0, le=1.0e3,
         description="Prior standard deviation of each dM_i (also its covariance bound).")
@@ -66,15 +64,13 @@ class PayloadEstimationSettings(Section):
     max_rate_kg_s: float = param(
         4000.0, unit="kg/s", gt=0.0, le=1.0e6,
         description="Fastest change of the payload given to the controller's model (bumpless update).")
-    convergence_std_kg: float = param(
-        0.3, unit="kg", gt=0.0, le=1.0e3,
-        description="Status 'converged' below this payload standard deviation.")
+    convergence_std_kg: float = param(0.3, unit="kg", gt=0.0, le=1.0e3,
+                                      description="Status 'converged' below this payload standard deviation.")
     divergence_margin_kg: float = param(
         1.0, unit="kg", gt=0.0, le=1.0e3,
         description="Fallback to the nominal payload when the unprojected estimate stays more than this outside "
                     "[0, max payload] for divergence_time_s.")
-    divergence_time_s: float = param(
-        0.2, unit="s", gt=0.0, le=60.0, description="See divergence_margin_kg.")
+    divergence_time_s: float = param(0.2, unit="s", gt=0.0, le=60.0, description="See divergence_margin_kg.")
 
 
 @dataclass(frozen=True)

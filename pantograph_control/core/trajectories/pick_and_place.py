@@ -22,13 +22,11 @@ class PickAndPlaceSettings(Section):
     start_m: tuple[float, float, float] = param(
         (0.855, -0.0145, -0.1525), **POINT_BOUNDS, description="{owner}: end-effector pick point E (x, y, z).")
     lift_m: float = param(0.025, unit="m", gt=0.0, le=1.0, description="{owner}: height of the lift along +y.")
-    stroke_m: float = param(
-        0.305, unit="m", ge=-2.0, le=2.0, constraints="nonzero",
-        description="{owner}: signed horizontal travel along z.")
+    stroke_m: float = param(0.305, unit="m", ge=-2.0, le=2.0, constraints="nonzero",
+                            description="{owner}: signed horizontal travel along z.")
     duration_s: float = param(0.5, **TIME_BOUNDS, description="{owner}: duration of one stroke.")
-    vertical_time_s: float = param(
-        0.15, **TIME_BOUNDS, constraints="<= duration_s / 2",
-        description="{owner}: duration of the quintic lift and of the lowering.")
+    vertical_time_s: float = param(0.15, **TIME_BOUNDS, constraints="<= duration_s / 2",
+                                   description="{owner}: duration of the quintic lift and of the lowering.")
     horizontal_start_s: float = param(
         0.05, unit="s", ge=0.0, le=3600.0, constraints="< duration_s / 2",
         description="{owner}: start of the quintic move across after the stroke start (overlap rounds the corners).")
