@@ -109,9 +109,7 @@ class LoopDelayMonitor:
 
     def recent_median(self) -> int | None:
         """The median ``d`` of the last :data:`RECENT_ANSWERS` answers (None before that many)."""
-        if len(self._recent) < RECENT_ANSWERS:
-            return None
-        return nearest_rank(sorted(self._recent), 0.5)
+        return nearest_rank(sorted(self._recent), 0.5) if len(self._recent) == RECENT_ANSWERS else None
 
     def _roll(self, now_ns: int) -> None:
         if not self._window.roll(now_ns):
@@ -155,23 +153,19 @@ class GainScheduler:
         if not measured:
             return None
         wanted = self._design_for(max(measured))
-        if wanted > self.current:
+        if wanted >= self.current:
             self._below_since = None
-            return self._switch(wanted)
-        if wanted == self.current:
-            self._below_since = None
-            return None
+            return self._switch(wanted) if wanted > self.current else None
         if self._below_since is None:
             self._below_since, self._below_max = now_ns, wanted
         self._below_max = max(self._below_max, wanted)
-        if now_ns - self._below_since >= self.recovery_ns:
-            self._below_since = None
-            return self._switch(self._below_max)
-        return None
+        if now_ns - self._below_since < self.recovery_ns:
+            return None
+        self._below_since = None
+        return self._switch(self._below_max)
 
     def _switch(self, d: int) -> int:
-        self.current = d
-        self.switches += 1
+        self.current, self.switches = d, self.switches + 1
         return d
 
 
@@ -197,8 +191,7 @@ class DelayGainSchedule:
         """Build every configuration from ``document`` (off the tick; ``base_config``: its own, if built); the one
         to run now."""
         configs = {self.base: base_config if base_config is not None else self._build(copy.deepcopy(dict(document)))}
-        for d in self.scheduler.delays:
-            configs[d] = self._build(scheduled_document(document, self._schedule[d]))
+        configs.update((d, self._build(scheduled_document(document, self._schedule[d]))) for d in self.scheduler.delays)
         self.configs = configs
         return configs[self.current]
 
