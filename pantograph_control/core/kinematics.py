@@ -1,11 +1,8 @@
-"""Kinematics of the 3D translational pantograph (paper section 3).
+"""Kinematics of the 3D translational pantograph (paper section 3; symbols: docs/nominal_plant.md).
 
-Symbols as in docs/nominal_plant.md: sliders ``p = (xa, ya, za)`` [m] (B at ``(xa, 0, 0)``,
-``A1 = (0, ya, 0)``, ``A = (0, ya, za)``), end-effector ``E`` [m], redundant angles
-``(theta1, theta2, phi)`` [rad] (eq. 11). Eq. 9-10: ``E = (1 + b/a) B - (b/a) A``.
-
-Assembly mode: the elbow C stands above AB, the mode of the paper's Table 2; it cannot change inside
-the workspace, which keeps away from the stretched singularity ``|AB| = 2a`` where the modes meet.
+Sliders ``p = (xa, ya, za)`` [m] (B at ``(xa, 0, 0)``, ``A1 = (0, ya, 0)``, ``A = (0, ya, za)``), end-effector
+``E = (1 + b/a) B - (b/a) A`` [m] (eq. 9-10), redundant angles ``(theta1, theta2, phi)`` [rad] (eq. 11). The
+elbow C stands above AB (Table 2's assembly mode); it cannot change, the workspace avoids ``|AB| = 2a``.
 """
 
 from __future__ import annotations

@@ -187,8 +187,7 @@ class OverloadMonitor:
         event = self._roll(now_ns)
         current = self._window.current
         current[0] += 1
-        if cpu_ns > self.period_ns or lateness_ns > self.period_ns:
-            current[1] += 1
+        current[1] += cpu_ns > self.period_ns or lateness_ns > self.period_ns  # an overrun
         current[4].append(cpu_ns)
         return event
 

@@ -1,8 +1,6 @@
-"""The end of a run in a few lines: what each node counted, and ``pantograph_launch``'s summary of it.
-
-Each node prints one run-summary line at its stop (``<node>: run summary: <phrase>; ...``); :func:`phrase`
-writes and :func:`parse_summaries` reads its phrases with the same templates (:data:`PHRASES`), so they
-cannot drift apart. :func:`launch_summary` builds the launcher's aligned lines.
+"""The end of a run in a few lines: each node's run-summary line (``<node>: run summary: <phrase>; ...``),
+written by :func:`phrase` and read by :func:`parse_summaries` with the same templates (:data:`PHRASES`), and
+``pantograph_launch``'s summary of them (:func:`launch_summary`).
 """
 
 from __future__ import annotations

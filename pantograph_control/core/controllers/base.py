@@ -69,11 +69,8 @@ class TrackingController:
 
     # --------------------------------------------------------------- state
     def reset(self, q, qd=None) -> None:
-        """Clear the integrator and history; ``q`` [m], ``qd`` [m/s] (default 0) start NRIC's model.
-
-        The first update after it integrates with ``e_{-1} = e_0`` (``I_0 = T e_0``): a rectangle
-        for the first sample, trapezoids afterwards.
-        """
+        """Clear the integrator and history (``q`` [m], ``qd`` [m/s]: NRIC's model); the first update then
+        integrates with ``e_{-1} = e_0`` (``I_0 = T e_0``), trapezoids afterwards."""
         self._fresh = False
         self._integral = [0.0, 0.0, 0.0]  # int e dt per axis [m s]
         self._e_prev: tuple | None = None
@@ -97,12 +94,8 @@ class TrackingController:
         """Hook called once per update before the output is computed (NRIC's model step)."""
 
     def update(self, t: float, q, qd, desired) -> np.ndarray:
-        """Saturated slider forces [N], a new array of shape (3,), for one control sample.
-
-        ``t`` [s] is not used (the nominal period is integrated); ``q`` [m], ``qd`` [m/s] are the
-        measured (or estimated) state; ``desired`` has ``q_m``, ``qd_m_s``, ``qdd_m_s2``. Without
-        an earlier :meth:`reset`, the first update resets to ``(q, qd)``.
-        """
+        """Saturated slider forces [N], a new array (3,), for one sample at ``t`` [s] (the nominal period is
+        integrated) from the state ``q`` [m], ``qd`` [m/s] and the ``desired`` Setpoint; a first update resets."""
         q = finite_floats3(q, "q")
         qd = finite_floats3(qd, "qd")
         if self._fresh:

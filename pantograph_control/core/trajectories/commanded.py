@@ -1,8 +1,5 @@
-"""The commanded trajectory: holds its start point until a command replaces its plan (``trajectories.commanded``).
-
-:class:`~pantograph_control.core.commands.MotionCommander` replaces its
-:class:`~pantograph_control.core.motion_plan.Plan` (docs/ros_interface.md, "Commanding the arm").
-"""
+"""The commanded trajectory (``trajectories.commanded``): holds its start point until a
+:class:`~pantograph_control.core.commands.MotionCommander` replaces its plan (docs/ros_interface.md)."""
 
 from __future__ import annotations
 
