@@ -69,7 +69,7 @@ def test_forward_inverse_round_trip_on_grid():
     E = np.array([0.6, -0.2, 0.3])
     np.testing.assert_allclose(KIN.forward(KIN.inverse(E)), E, rtol=1e-15)
     qd = np.array([0.3, -0.1, 0.2])
-    np.testing.assert_allclose(KIN.velocity_inverse(KIN.velocity_forward(qd)), qd, rtol=1e-15)
+    np.testing.assert_allclose(KIN.velocity_inverse(KIN.magnification * qd), qd, rtol=1e-15)
 
 
 def test_inverse_of_unreachable_end_effector_raises():

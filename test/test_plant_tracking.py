@@ -41,7 +41,7 @@ def test_kinematics_and_closures_hold_along_the_20_rad_s_trajectory(payload_kg):
             worst["kinematics"] = max(worst["kinematics"], np.max(np.abs(plant.end_effector() - kinematics.forward(q_true))))
             worst["closure"] = max(worst["closure"], plant.closure_error_m())
             worst["tilt"] = max(worst["tilt"], plant.end_effector_tilt_rad())
-            worst["speed"] = max(worst["speed"], np.linalg.norm(kinematics.velocity_forward(qd_true)))
+            worst["speed"] = max(worst["speed"], np.linalg.norm(kinematics.magnification * qd_true))
     assert worst["speed"] > 1.0  # the run did reach the fast part (m/s at the end-effector)
     assert worst["kinematics"] < TOLERANCE_M, worst
     assert worst["closure"] < TOLERANCE_M, worst

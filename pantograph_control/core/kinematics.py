@@ -134,10 +134,6 @@ class PantographKinematics:
         """Constant Jacobian dE/dp (3x3, diagonal) of the decoupled kinematics."""
         return np.diag(self.magnification)
 
-    def velocity_forward(self, pd) -> np.ndarray:
-        """End-effector velocity [m/s] from slider velocities [m/s]."""
-        return self.magnification * np.asarray(pd, dtype=float)
-
     def velocity_inverse(self, Ed) -> np.ndarray:
         """Slider velocities [m/s] from end-effector velocities [m/s]."""
         return np.asarray(Ed, dtype=float) / self.magnification
