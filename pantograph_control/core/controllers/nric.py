@@ -51,7 +51,9 @@ class NRICController(TrackingController):
         """As :meth:`TrackingController.update`; the model steps the whole periods to ``t`` [s] (a missed tick
         does not leave it behind: docs/controllers.md, "NRIC in real time")."""
         self._sample_time_s = float(t)
-        return super().update(t, q, qd, desired)
+        force = super().update(t, q, qd, desired)
+        self._pending = self._step  # taken at the next update (_begin_sample); handover takes none
+        return force
 
     @property
     def internal_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -76,12 +78,5 @@ class NRICController(TrackingController):
         qN, qdN = self._qN, self._qdN
         b = tuple(k1 * (qdD[k] - qdN[k]) + k2 * (qD[k] - qN[k]) for k, (k1, k2) in enumerate(self._k12))
         tau = self.model.inverse_dynamics(qN, qdN, [qddD[k] + b[k] for k in range(3)], out=self._tau).tolist()
-        # The model steps at the next update (_begin_sample); handover drops that step.
-        self._pending = (b, qddD, self._sample_time_s)
+        self._step = (b, qddD, self._sample_time_s)
         return tau, difference3(qN, q), difference3(qdN, qd)
-
-    def handover(self, force, t, q, qd, desired):
-        """:meth:`TrackingController.handover` with the model on ``(q, qd)``, not stepped at the next update."""
-        achieved = super().handover(force, t, q, qd, desired)
-        self._pending = None
-        return achieved
