@@ -72,9 +72,7 @@ def blend_in_time(t, t0: float, T: float):
 
 def ramp_envelope(t, duration: float, ramp: float):
     """Quintic ramp up over ``[0, ramp]`` and down over ``[duration - ramp, duration]``, with time derivatives."""
-    up, upd, updd = blend_in_time(t, 0.0, ramp)
-    down, downd, downdd = blend_in_time(t, duration - ramp, ramp)
-    return up - down, upd - downd, updd - downdd
+    return tuple(up - down for up, down in zip(blend_in_time(t, 0.0, ramp), blend_in_time(t, duration - ramp, ramp)))
 
 
 # ------------------------------------------------------------------ settings
