@@ -70,17 +70,14 @@ class Plant:
         gui: bool = False,
     ):
         def pick(explicit, name, default):
-            if explicit is not None:
-                return explicit
-            value = getattr(settings, name, None) if settings is not None else None
-            return value if value is not None else default()
+            value = getattr(settings, name, None) if explicit is None else explicit
+            return default() if value is None else value
 
         self.geometry: Geometry = pick(geometry, "geometry", Geometry)
         self.mechanism: MechanismSettings = pick(mechanism, "mechanism", MechanismSettings)
         self.settings: PlantSettings = pick(plant, "plant", PlantSettings)
         self.rates: Rates = pick(rates, "rates", Rates)
-        if payload_kg is None:
-            payload_kg = getattr(settings, "payload_kg", 0.0) if settings is not None else 0.0
+        payload_kg = pick(payload_kg, "payload_kg", float)
         self.kinematics = PantographKinematics(self.geometry)
         self.substeps = self.rates.physics_substeps
         self.physics_dt_s = 1.0 / self.rates.physics_hz
@@ -94,13 +91,10 @@ class Plant:
         except Exception:
             self.close()
             raise
-        self.body, self.joint_index, self.link_index, self.constraints = (
-            w.body, w.joint_index, w.link_index, w.constraints)
-        self._all_joints, self._sliders, self._platform = w.all_joints, w.sliders, w.platform
+        self.body, self.link_index, self.constraints, self._sliders = w.body, w.link_index, w.constraints, w.sliders
         self._noise_std_m = math.sqrt(self.settings.noise_variance_m2)
         self._brake_limit_N: float | None = None  # holding brake: None = released
         self.brake_force_applied_N = np.zeros(3)
-        self._payload_kg = 0.0
         self.set_payload(payload_kg)
         self.reset(self._home())
 
@@ -143,7 +137,7 @@ class Plant:
     def set_payload(self, kg: float) -> None:
         """Set the payload at E [kg], 0 to 4, from the next step: a point mass at the platform's centre of mass."""
         kg = require_payload_kg(kg)
-        self._p.changeDynamics(self.body, self._platform, mass=self.mechanism.platform_E_kg + kg)
+        self._p.changeDynamics(self.body, self._world.platform, mass=self.mechanism.platform_E_kg + kg)
         self._payload_kg = kg
 
     # ------------------------------------------------------------------ brake
@@ -190,7 +184,7 @@ class Plant:
             plus = joint_positions(self.kinematics, q + eps * qd)
             minus = joint_positions(self.kinematics, q - eps * qd)
             rates = {k: wrap(plus[k] - minus[k]) / (2.0 * eps) for k in positions}
-        for name, index in self.joint_index.items():
+        for name, index in self._world.joint_index.items():
             self._p.resetJointState(self.body, index, positions[name], rates[name])
         self.time_s = 0.0
         self._force = [0.0, 0.0, 0.0]  # held over the last period [N]
@@ -311,63 +305,47 @@ class Plant:
 
     def joint_state(self) -> dict[str, tuple[float, float]]:
         """Position and velocity of every tree joint, by name [m or rad, m/s or rad/s]."""
-        states = self._p.getJointStates(self.body, self._all_joints)
+        states = self._p.getJointStates(self.body, self._world.all_joints)
         return {name: (s[0], s[1]) for name, s in zip(JOINTS, states)}
+
+    def closure_error_m(self) -> float:
+        """Largest gap [m] between the two bodies at a point-to-point closure (C or F)."""
+        # One call for the four links (forward kinematics included: valid right after reset too).
+        states = self._p.getLinkStates(self.body, self._world.closure_links, computeForwardKinematics=1)
+        frames = dict(zip(CLOSURE_LINKS, states))
+        gaps = []
+        for _label, parent, at_parent, child, at_child in self._world.closures:
+            sp, sc = frames[parent], frames[child]
+            wp, wc = rotate(sp[5], at_parent), rotate(sc[5], at_child)
+            gaps.append(math.sqrt(sum((sp[4][i] + wp[i] - sc[4][i] - wc[i]) ** 2 for i in range(3))))
+        return max(gaps)
 
     def _link_frame(self, link: int) -> tuple[np.ndarray, tuple]:
         state = self._p.getLinkState(self.body, link, computeForwardKinematics=True)
         return np.array(state[4]), state[5]
 
-    def point_of(self, link_name: str, point_in_link) -> np.ndarray:
-        """World position [m] of a point given in a link's URDF frame [m]."""
-        origin, orientation = self._link_frame(self.link_index[link_name])
-        return origin + np.array(rotate(orientation, point_in_link))
-
-    def closure_errors_m(self) -> dict[str, float]:
-        """Gap [m] between the two bodies at each point-to-point closure (C, F)."""
-        # One call for the four links (forward kinematics included: valid right after reset too).
-        states = self._p.getLinkStates(self.body, self._world.closure_links, computeForwardKinematics=1)
-        frames = dict(zip(CLOSURE_LINKS, states))
-        gaps = {}
-        for label, parent, at_parent, child, at_child in self._world.closures:
-            sp, sc = frames[parent], frames[child]
-            wp = rotate(sp[5], at_parent)
-            wc = rotate(sc[5], at_child)
-            gaps[label] = math.sqrt(sum((sp[4][i] + wp[i] - sc[4][i] - wc[i]) ** 2 for i in range(3)))
-        return gaps
-
-    def closure_error_m(self) -> float:
-        """Largest loop-closure gap [m] (at C or F)."""
-        return max(self.closure_errors_m().values())
-
     def end_effector(self) -> np.ndarray:
-        """World position of E [m] (the platform's frame origin)."""
-        if self._end_effector is None:  # read once per control period at most
-            state = self._p.getLinkState(self.body, self._platform, computeForwardKinematics=True)
-            self._end_effector = flush_tiny(state[4])
+        """World position of E [m] (the platform's frame origin), read once per control period at most."""
+        if self._end_effector is None:
+            self._end_effector = flush_tiny(self._link_frame(self._world.platform)[0])
         return np.array(self._end_effector)
-
-    def end_effector_orientation(self) -> np.ndarray:
-        """Orientation quaternion (x, y, z, w) of the platform; identity when the mechanism holds it."""
-        return np.array(self._link_frame(self._platform)[1])
 
     def end_effector_tilt_rad(self) -> float:
         """Rotation angle [rad] of the platform away from its fixed (identity) orientation."""
-        x, y, z, w = (float(v) for v in self.end_effector_orientation())
+        x, y, z, w = (float(v) for v in self._link_frame(self._world.platform)[1])
         # atan2 of the vector part: accurate for tiny angles, where acos(w) rounds to 0.
         return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
 
     def mechanism_points(self) -> dict[str, np.ndarray]:
         """Simulated world positions [m] of A, B, C, D, E, F (from the tree's links)."""
         a, b = self.geometry.a_m, self.geometry.b_m
-        return {
-            "A": self.point_of("link_ACD", (0.0, 0.0, 0.0)),
-            "B": self.point_of("link_BC", (0.0, 0.0, 0.0)),
-            "C": self.point_of("link_ACD", (a, 0.0, 0.0)),
-            "D": self.point_of("link_ACD", (a + b, 0.0, 0.0)),
-            "F": self.point_of("link_DFE", (a, 0.0, 0.0)),
-            "E": self.end_effector(),
-        }
+
+        def point(link_name, x):
+            origin, orientation = self._link_frame(self.link_index[link_name])
+            return origin + np.array(rotate(orientation, (x, 0.0, 0.0)))
+
+        return {"A": point("link_ACD", 0.0), "B": point("link_BC", 0.0), "C": point("link_ACD", a),
+                "D": point("link_ACD", a + b), "F": point("link_DFE", a), "E": self.end_effector()}
 
     def __repr__(self) -> str:
         return (

@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any, Sequence
 
 import numpy as np
@@ -68,13 +69,12 @@ def resolve_start_point(initial_position_m, trajectory_name: str, trajectory_set
     ConfigError if it lacks 3 entries, WorkspaceError if it is outside the workspace.
     """
     from pantograph_control.core.schema import ConfigError
+    from pantograph_control.core.trajectories import make_trajectory
 
     initial = np.asarray(initial_position_m, dtype=float)
     if initial.shape != (3,):
         raise ConfigError(f"initial_position_m must have 3 entries (x, y, z), got {initial.tolist()}")
     if not np.any(initial):
-        from pantograph_control.core.trajectories import make_trajectory
-
         trajectory = make_trajectory(trajectory_name, trajectory_settings, kinematics)
         initial = trajectory.sample_many([0.0])[0][0]  # as run_closed_loop: the desired point at t_0
     return kinematics.check_workspace(initial, "initial_position_m")
@@ -109,13 +109,8 @@ _COUNTERS = ("commands", "refused_names", "refused_size", "refused_nonfinite", "
              "late_ticks", "dropped_steps", "backlog_drops", "real_time_losses")
 
 
-class _NoLogger:
-    """A logger that drops every message."""
-
-    def _drop(self, message: str, **kwargs) -> None:
-        return None
-
-    info = warning = error = _drop
+#: A logger that drops every message.
+_NO_LOGGER = SimpleNamespace(**dict.fromkeys(("info", "warning", "error"), lambda message, **kwargs: None))
 
 
 class PlantLoop:
@@ -146,7 +141,7 @@ class PlantLoop:
         self.resend_after_ns = int(resend_after_ns)
         self.max_catch_up_steps = int(max_catch_up_steps)
         self.min_real_time_factor = float(min_real_time_factor)
-        self._logger = logger if logger is not None else _NoLogger()
+        self._logger = logger if logger is not None else _NO_LOGGER
         self.steps = 0  # control periods simulated
         self.counters = dict.fromkeys(_COUNTERS, 0)
         self.last_refusal = ""

@@ -88,6 +88,12 @@ def _step_class(step_ns: int, period_ns: int) -> int:
     return 2 * half + (1 if rest else 0)
 
 
+def plant_parameters(record: dict) -> dict:
+    """The plant node's values in a parameter record ``{"at_start": {node: values}, "at_end": ...}``."""
+    nodes = record.get("at_start", {}) | record.get("at_end", {})
+    return next((values for name, values in nodes.items() if name.endswith("plant_node")), {})
+
+
 def run_clock_mode(noted: str | None, plant_clock_mode: str | None, message_counts: dict) -> str:
     """``lockstep`` or ``realtime`` (how lost samples are counted; recorder and report).
 

@@ -17,6 +17,7 @@ from pantograph_control.tools.recording.lost import (
     _GapCounter,
     _control_period_s,
     header_stamp_ns,
+    plant_parameters,
     run_clock_mode,
 )
 from pantograph_control.tools.recording.parameters import _ParameterLog, _ParameterReader
@@ -185,8 +186,7 @@ class BagRecorder:
 
     def clock_mode(self) -> str:
         """``lockstep`` or ``realtime``: the rule lost samples are counted by (:func:`.lost.run_clock_mode`)."""
-        nodes = self._parameters.at_start | self._parameters.at_end
-        plant = next((values for name, values in nodes.items() if name.endswith("plant_node")), {})
+        plant = plant_parameters(vars(self._parameters))
         with self._lock:
             counts = dict(self._counts)
         return run_clock_mode(self.custom_data.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from pantograph_control.core.settings import ActuatorLimits, Geometry, Rates, load_settings
-from pantograph_control.tools.recording.lost import own_period_ns, run_clock_mode, spacing_gaps
+from pantograph_control.tools.recording.lost import own_period_ns, plant_parameters, run_clock_mode, spacing_gaps
+from pantograph_control.tools.recording.topics import resolve_topics
 from pantograph_control.tools.report.series import (
     REQUIRED_TOPICS,
     TRUE_END_EFFECTOR_TOPIC,
@@ -15,15 +16,6 @@ from pantograph_control.tools.report.series import (
     RunSeries,
     TopicCheck,
 )
-
-
-def _resolve(namespace: str, topic: str) -> str:
-    namespace = namespace.strip("/")
-    return f"/{namespace}/{topic}" if namespace else f"/{topic}"
-
-
-def _stamp_ns(msg) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
 def _side_file(bag: Path, name: str, read):
@@ -38,13 +30,6 @@ def _yaml(path: Path):
     import yaml
 
     return yaml.safe_load(path.read_text(encoding="utf-8"))
-
-
-def _plant_parameters(path: Path) -> dict:
-    """The plant's recorded parameters in ``effective_parameters.yaml``."""
-    effective = _yaml(path) or {}
-    nodes = effective.get("at_start", {}) | effective.get("at_end", {})
-    return next((v for k, v in nodes.items() if k.endswith("plant_node")), {})
 
 
 def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
@@ -98,7 +83,7 @@ def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
     """``(wanted {key: topic}, message counts by topic, {key: [(stamp, receive time, xyz)]})`` of a bag."""
     from rosbags.highlevel import AnyReader
 
-    wanted = {name: _resolve(namespace, name) for name in REQUIRED_TOPICS}
+    wanted = dict(zip(REQUIRED_TOPICS, resolve_topics(REQUIRED_TOPICS, namespace)))
     try:
         reader = AnyReader([bag])
         reader.open()
@@ -110,7 +95,7 @@ def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
         for c in reader.connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
         _check_required(bag, namespace, wanted, found, counts)
-        true_topic = _resolve(namespace, TRUE_END_EFFECTOR_TOPIC)
+        (true_topic,) = resolve_topics([TRUE_END_EFFECTOR_TOPIC], namespace)
         if counts.get(true_topic, 0):
             wanted[TRUE_END_EFFECTOR_TOPIC] = true_topic
         topic_of = {v: k for k, v in wanted.items()}
@@ -127,7 +112,8 @@ def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
                 value = _by_name(msg.name, msg.effort, "force_command effort")
             else:
                 value = _by_name(msg.name, msg.position, "joint_states position")
-            data[key].append((_stamp_ns(msg), log_ns, value))
+            stamp = msg.header.stamp
+            data[key].append((int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), log_ns, value))
     finally:
         reader.close()
     return wanted, counts, data
@@ -208,7 +194,7 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
     custom = custom or {}
     geometry, limits, rates = (Geometry(), ActuatorLimits(), Rates()) if settings is None else (
         settings.geometry, settings.actuators, settings.rates)
-    plant = _side_file(bag, "effective_parameters.yaml", _plant_parameters) or {}
+    plant = _side_file(bag, "effective_parameters.yaml", lambda p: plant_parameters(_yaml(p) or {})) or {}
     clock_mode = run_clock_mode(custom.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)
     error_against = "controller actual_end_effector (measured sliders)"
     actual_key = "actual_end_effector"
@@ -263,12 +249,10 @@ def trim(run: RunSeries, end_s: float) -> RunSeries:
     import dataclasses
 
     keep, q_keep = run.t_s <= end_s + 1e-9, run.joint_t_s <= end_s + 1e-9
-    return dataclasses.replace(
-        run, t_s=run.t_s[keep], ee_desired_m=run.ee_desired_m[keep], ee_actual_m=run.ee_actual_m[keep],
-        ee_error_m=run.ee_error_m[keep], force_t_s=run.force_t_s[keep], force_N=run.force_N[keep],
-        joint_t_s=run.joint_t_s[q_keep], joint_q_m=run.joint_q_m[q_keep],
-        gaps_s=[g for g in run.gaps_s if g[0] <= end_s + 1e-9],
-    )
+    sampled = ("t_s", "ee_desired_m", "ee_actual_m", "ee_error_m", "force_t_s", "force_N")
+    return dataclasses.replace(run, **{name: getattr(run, name)[keep] for name in sampled},
+                               joint_t_s=run.joint_t_s[q_keep], joint_q_m=run.joint_q_m[q_keep],
+                               gaps_s=[g for g in run.gaps_s if g[0] <= end_s + 1e-9])
 
 
 def _by_name(names, values, what: str):
