@@ -7,15 +7,6 @@ import struct
 __all__ = ["cdr_stamp_ns", "CdrReader", "cdr_vector3_stamped", "cdr_joint_state"]
 
 
-def cdr_stamp_ns(raw: bytes) -> int:
-    """``header.stamp`` [ns] of a serialized message that starts with a ``std_msgs/Header``; ValueError if
-    ``raw`` is too short or not CDR."""
-    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
-        raise ValueError(f"not a CDR message with a header ({len(raw)} bytes, starting {bytes(raw[:4])!r})")
-    sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
-    return sec * 1_000_000_000 + nanosec
-
-
 class CdrReader:
     """Reads the fields of a serialized message in order (aligned to the field's size after the 4-byte
     encapsulation); ValueError if ``raw`` is not CDR or ends before a field."""
@@ -59,6 +50,11 @@ class CdrReader:
         if count is None:
             (count,) = self._take("I", 4)
         return self._take("d", 8, count) if count else ()
+
+
+def cdr_stamp_ns(raw: bytes) -> int:
+    """``header.stamp`` [ns] of a serialized message that starts with a ``std_msgs/Header`` (or a Time)."""
+    return CdrReader(raw).stamp_ns()
 
 
 def cdr_vector3_stamped(raw: bytes) -> tuple[int, tuple]:

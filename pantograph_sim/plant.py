@@ -58,17 +58,9 @@ class Plant:
     Use :meth:`close` or a ``with`` block to free the client.
     """
 
-    def __init__(
-        self,
-        settings=None,
-        *,
-        geometry: Geometry | None = None,
-        mechanism: MechanismSettings | None = None,
-        plant: PlantSettings | None = None,
-        rates: Rates | None = None,
-        payload_kg: float | None = None,
-        gui: bool = False,
-    ):
+    def __init__(self, settings=None, *, geometry: Geometry | None = None, mechanism: MechanismSettings | None = None,
+                 plant: PlantSettings | None = None, rates: Rates | None = None, payload_kg: float | None = None,
+                 gui: bool = False):
         def pick(explicit, name, default):
             value = getattr(settings, name, None) if explicit is None else explicit
             return default() if value is None else value
@@ -274,10 +266,8 @@ class Plant:
                 self._until_closure_check = CLOSURE_CHECK_PERIODS
                 error = self.closure_error_m()
             if not math.isfinite(error) or error > self.settings.max_closure_error_m:
-                reason = (
-                    f"loop-closure error {error:.3e} m exceeds plant.max_closure_error_m "
-                    f"{self.settings.max_closure_error_m:.3e} m"
-                )
+                reason = (f"loop-closure error {error:.3e} m exceeds plant.max_closure_error_m "
+                          f"{self.settings.max_closure_error_m:.3e} m")
             else:
                 violation = self.kinematics.workspace_violation(q)
                 if violation is not None:
@@ -348,7 +338,5 @@ class Plant:
                 "D": point("link_ACD", a + b), "F": point("link_DFE", a), "E": self.end_effector()}
 
     def __repr__(self) -> str:
-        return (
-            f"Plant(physics_hz={self.rates.physics_hz}, substeps={self.substeps}, "
-            f"payload_kg={self._payload_kg}, t={self.time_s:.4f} s)"
-        )
+        return (f"Plant(physics_hz={self.rates.physics_hz}, substeps={self.substeps}, "
+                f"payload_kg={self._payload_kg}, t={self.time_s:.4f} s)")

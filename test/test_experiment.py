@@ -314,7 +314,7 @@ def test_series_bag_reads_back_with_the_same_numbers(tmp_path):
     """The demo's in-process fallback: a run written as the node topics, measured from the bag."""
     pytest.importorskip("pybullet")
     from pantograph_control.tools.report import read_bag
-    from pantograph_control.tools.report.series import series_metrics
+    from pantograph_control.tools.report.bag import series_metrics
 
     output = ex.simulate_case(ex.Case("ffopid", "quintic", 4.0))
     ex.write_series_bag(tmp_path / "bag", output.series)

@@ -191,7 +191,7 @@ def test_recover_unclosed_bag(tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from pantograph_control.tools.recording.recover import recover_bag
+    from pantograph_control.tools.recording.writer import recover_bag
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     writer = Writer(tmp_path / "broken", version=9, storage_plugin=StoragePlugin.MCAP)
@@ -486,7 +486,7 @@ def test_demo_under_two_busy_loops_loses_nothing(tmp_path):
 
     from pantograph_control.tools import study as ex
     from pantograph_control.tools.report.bag import read_bag, trim
-    from pantograph_control.tools.report.series import series_metrics
+    from pantograph_control.tools.report.bag import series_metrics
 
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:

@@ -256,7 +256,7 @@ def test_magnification_follows_the_bags_geometry(tmp_path):
 def test_animation_draws_the_mechanism_frames(tmp_path):
     from PIL import Image
 
-    from pantograph_control.tools.report.animation import animate_run
+    from pantograph_control.tools.report.plots import animate_run
 
     _write_bag(tmp_path / "bag")
     path = animate_run(read_bag(tmp_path / "bag"), tmp_path / "run.gif", max_frames=8)

@@ -1,9 +1,8 @@
 """Record the pantograph's topics to a standard rosbag2 (MCAP or sqlite3), with the run's parameters.
 
 What the bag holds, its QoS, stamps, threads, lost-sample counts and recovery: docs/reproducing.md
-("The recorder"). Modules: :mod:`.topics`, :mod:`.writer`, :mod:`.lost`, :mod:`.parameters`,
-:mod:`.recorder` (``BagRecorder``), :mod:`.recover`, :mod:`.launched` (``pantograph_launch --record``),
-:mod:`.cli` (``pantograph_record``).
+("The recorder"). Modules: :mod:`.topics`, :mod:`.writer` (and recovery), :mod:`.lost`, :mod:`.parameters`,
+:mod:`.recorder` (``BagRecorder``), :mod:`.launched` (``pantograph_launch --record``), :mod:`.cli`.
 """
 
 from pantograph_control.tools.recording.cli import main

@@ -11,8 +11,8 @@ from typing import Sequence
 
 from pantograph_control.tools.recording.lost import GAP_SPACING
 from pantograph_control.tools.recording.recorder import BagRecorder
-from pantograph_control.tools.recording.recover import recover_bag
 from pantograph_control.tools.recording.topics import architecture_subscriptions, instance_topics
+from pantograph_control.tools.recording.writer import recover_bag
 
 
 def _parser() -> argparse.ArgumentParser:

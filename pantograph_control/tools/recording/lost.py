@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from pantograph_sim.cdr import cdr_stamp_ns
 
 
@@ -57,8 +59,6 @@ def missing_in_steps(steps_ns, own_ns: int):
 
     A step longer than ``GAP_SPACING * own_ns`` misses ``round(step / own_ns) - 1`` (at least 1) samples.
     """
-    import numpy as np
-
     steps = np.asarray(steps_ns, dtype=np.int64)
     missing = np.maximum(1, np.round(steps / own_ns) - 1).astype(np.int64)
     return np.where(steps > GAP_SPACING * own_ns, missing, 0)
@@ -70,8 +70,6 @@ def spacing_gaps(stamps, own_ns: int) -> tuple[list, int]:
     Returns ``[(first_ns, last_ns)]`` of each gap's missing instants (one own period inside its
     bounding stamps) and the number of samples missing in all (:func:`missing_in_steps`).
     """
-    import numpy as np
-
     stamps = np.asarray(stamps, dtype=np.int64)
     missing = missing_in_steps(np.diff(stamps), own_ns)
     where = np.flatnonzero(missing)

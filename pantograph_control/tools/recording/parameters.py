@@ -79,7 +79,8 @@ class _ParameterReader:
                 pending = [name for name in names if name not in values]
                 if not pending or self._stopped():
                     break
-                ready = [name for name in pending if self._services_ready(*clients[name])]
+                ready = [name for name in pending if self._spin_until(
+                    lambda c=clients[name]: c[0].service_is_ready() and c[1].service_is_ready())]
                 for name in set(pending) - set(ready):
                     why[name] = f"parameter services not available within {self.timeout_s:g} s ({attempt} attempts)"
                 listed = self._answers({name: clients[name][0].call_async(ListParameters.Request())
@@ -106,9 +107,10 @@ class _ParameterReader:
     def _stopped(self) -> bool:
         return self.stop is not None and self.stop.is_set()
 
-    def _services_ready(self, lister, getter) -> bool:
+    def _spin_until(self, done) -> bool:
+        """Spin until ``done()``; False after ``timeout_s`` [s] or once stopped."""
         deadline = time.monotonic() + self.timeout_s
-        while not (lister.service_is_ready() and getter.service_is_ready()):
+        while not done():
             if time.monotonic() > deadline or self._stopped():
                 return False
             self.executor.spin_once(timeout_sec=0.02)
@@ -116,11 +118,7 @@ class _ParameterReader:
 
     def _answers(self, futures: dict) -> dict:
         """Spin until every future is done (or the timeout); the results of the done ones."""
-        deadline = time.monotonic() + self.timeout_s
-        while not all(f.done() for f in futures.values()):
-            if time.monotonic() > deadline or self._stopped():
-                break
-            self.executor.spin_once(timeout_sec=0.02)
+        self._spin_until(lambda: all(f.done() for f in futures.values()))
         for future in futures.values():
             if not future.done():
                 future.cancel()

@@ -28,50 +28,21 @@ from pantograph_control.tools.recording.writer import WriterThread, _message_cla
 class BagRecorder:
     """Record topics to a rosbag2 (MCAP or sqlite3) from its own rclpy context and threads (docs/reproducing.md).
 
-    Parameters
-    ----------
-    bag_path : str or Path
-        Bag directory to create (must not exist).
-    topics : sequence of str, optional
-        Relative to ``namespace`` unless absolute (default :data:`ARCHITECTURE_TOPICS`); ``all_topics``:
-        every other discovered topic too.
-    params_file : str or Path, optional
-        Copied to ``params.yaml``; its control rate gives ``period_s``.
-    storage, stamp : str
-        ``"mcap"`` or ``"sqlite3"``; bag time ``"receive"`` or ``"header"``.
-    discovery_period_s : float
-        Graph polling period [s].
-    depth : int
-        History depth of the best-effort subscriptions (reliable ones keep all).
-    known_topics : mapping, optional
-        ``{topic: (type_name, QoSProfile)}`` subscribed at :meth:`start`, before any publisher exists.
-    custom_data : mapping, optional
-        Extra ``custom_data`` of ``metadata.yaml``; ``pantograph.clock_mode`` also sets :meth:`clock_mode`.
-    period_s : float, optional
-        Control period [s] of :data:`CONTROL_RATE_TOPICS`, to count lost samples.
-    parameter_timeout_s, parameter_attempts : float, int
-        Each node's parameter services are asked up to ``parameter_attempts`` times [s each].
+    ``topics`` are relative to ``namespace`` unless absolute (default :data:`ARCHITECTURE_TOPICS`;
+    ``all_topics``: every other discovered one too); ``params_file`` is copied to ``params.yaml`` and gives
+    ``period_s``, the control period [s] by which lost samples of :data:`CONTROL_RATE_TOPICS` are counted;
+    bag time ``stamp`` is ``"receive"`` or ``"header"``; the graph is polled every ``discovery_period_s`` [s];
+    best-effort subscriptions keep ``depth`` messages (reliable ones all); ``known_topics``
+    (``{topic: (type, QoSProfile)}``) are subscribed at :meth:`start`, before any publisher exists;
+    ``custom_data`` goes into ``metadata.yaml`` (``pantograph.clock_mode`` also sets :meth:`clock_mode`);
+    each node's parameter services are asked ``parameter_attempts`` times, ``parameter_timeout_s`` [s] each.
     """
 
-    def __init__(
-        self,
-        bag_path,
-        topics: Sequence[str] | None = None,
-        *,
-        all_topics: bool = False,
-        namespace: str = "/pantograph",
-        params_file=None,
-        storage: str = "mcap",
-        stamp: str = "receive",
-        discovery_period_s: float = 0.2,
-        domain_id: int | None = None,
-        depth: int = 1000,
-        known_topics: Mapping[str, tuple] | None = None,
-        custom_data: Mapping[str, str] | None = None,
-        period_s: float | None = None,
-        parameter_timeout_s: float = 2.0,
-        parameter_attempts: int = 3,
-    ):
+    def __init__(self, bag_path, topics: Sequence[str] | None = None, *, all_topics: bool = False,
+                 namespace: str = "/pantograph", params_file=None, storage: str = "mcap", stamp: str = "receive",
+                 discovery_period_s: float = 0.2, domain_id: int | None = None, depth: int = 1000,
+                 known_topics: Mapping[str, tuple] | None = None, custom_data: Mapping[str, str] | None = None,
+                 period_s: float | None = None, parameter_timeout_s: float = 2.0, parameter_attempts: int = 3):
         if stamp not in ("receive", "header"):
             raise ValueError(f"stamp must be 'receive' or 'header', got {stamp!r}")
         if storage not in ("mcap", "sqlite3"):
@@ -260,15 +231,10 @@ class BagRecorder:
                     "pantograph.lost_messages": json.dumps(lost, sort_keys=True),
                     "pantograph.lost_total": str(sum(lost.values()))})
             self._write_side_files()
-        missing = [t for t in self.topics if self._counts.get(t, 0) == 0]
-        self.stats = RecorderStats(
-            path=str(self.bag_path),
-            message_counts=dict(self._counts),
-            missing_topics=missing,
-            skipped_topics=dict(self._skipped),
-            lost_counts=lost,
-            clock_mode=mode if self.period_s is not None else None,
-        )
+        self.stats = RecorderStats(path=str(self.bag_path), message_counts=dict(self._counts),
+                                   missing_topics=[t for t in self.topics if self._counts.get(t, 0) == 0],
+                                   skipped_topics=dict(self._skipped), lost_counts=lost,
+                                   clock_mode=mode if self.period_s is not None else None)
         error = self._error or (self._writer.error if self._writer is not None else None)
         if error is not None:
             raise RuntimeError(f"recorder thread failed: {error!r}") from error
@@ -340,8 +306,7 @@ class BagRecorder:
 
         self._subscriptions[topic] = self._node.create_subscription(
             message_class, topic, on_message, request, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(matched=on_matched),
-        )
+            event_callbacks=SubscriptionEventCallbacks(matched=on_matched))
 
     # ------------------------------------------------------------ parameters
     def _graph_nodes(self) -> list[str]:

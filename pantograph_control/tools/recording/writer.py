@@ -1,10 +1,12 @@
-"""The rosbags bag writer: MCAP or sqlite3, with the distro and the offered QoS in the metadata."""
+"""The rosbags bag writer (MCAP or sqlite3, with the distro and the offered QoS in the metadata), its thread, and
+the recovery of an unclosed MCAP bag (a recorder killed with SIGKILL) into a complete one."""
 
 from __future__ import annotations
 
 import functools
 import importlib
 import queue
+import struct
 import threading
 from pathlib import Path
 
@@ -31,10 +33,7 @@ def _to_rosbags_qos(profile):
         return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
 
     def enum(cls, value):
-        try:
-            return cls[value.name]
-        except KeyError:
-            return cls.UNKNOWN
+        return cls.__members__.get(value.name, cls.UNKNOWN)
 
     return Qos(
         history=enum(QosHistory, profile.history),
@@ -121,9 +120,9 @@ class WriterThread:
                 writer.set_custom_data(key, value)
         except BaseException as exc:
             self.error = exc
-            self._ready.set()
             return
-        self._ready.set()
+        finally:
+            self._ready.set()
         connections = {}
         try:
             while True:
@@ -143,3 +142,36 @@ class WriterThread:
             self.error = exc
         finally:
             writer.close()
+
+
+def recover_bag(broken, output) -> int:
+    """Rewrite the complete chunks of an unclosed MCAP bag (no summary, no ``metadata.yaml``: a recorder
+    killed with SIGKILL) into a new bag, read in streaming mode; the number of messages recovered."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+    from rosbags.typesys import Stores, get_typestore
+
+    broken = Path(broken)
+    files = sorted(broken.glob("*.mcap")) if broken.is_dir() else [broken]
+    if not files:
+        raise FileNotFoundError(f"no .mcap file in {broken}")
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    count = 0
+    with bag_writer(output, "mcap") as writer:
+        connections = {}
+        for path in files:
+            with open(path, "rb") as stream:
+                # Streaming, not seeking: there is no footer/summary to seek to.
+                reader = NonSeekingReader(stream, validate_crcs=False)
+                try:
+                    for schema, channel, message in reader.iter_messages(log_time_order=False):
+                        if channel.topic not in connections:
+                            kwargs = {"typestore": typestore}
+                            if schema is not None and schema.name not in typestore.fielddefs:
+                                kwargs = {"msgdef": schema.data.decode(), "rihs01": "unknown"}
+                            connections[channel.topic] = writer.add_connection(channel.topic, schema.name, **kwargs)
+                        writer.write(connections[channel.topic], message.log_time, message.data)
+                        count += 1
+                except (McapError, EOFError, struct.error, ValueError):
+                    pass  # the truncated tail: everything before it is kept
+    return count
