@@ -65,14 +65,9 @@ def build_world(p: Client, geometry: Geometry, mechanism: MechanismSettings, set
         p.configureDebugVisualizer(pybullet.COV_ENABLE_Y_AXIS_UP, 1)
     p.setGravity(0.0, -GRAVITY_M_S2, 0.0)
     p.setPhysicsEngineParameter(
-        fixedTimeStep=physics_dt_s,
-        numSubSteps=0,
-        numSolverIterations=settings.solver_iterations,
-        numNonContactInnerIterations=settings.inner_iterations,
-        solverResidualThreshold=settings.solver_residual_threshold,
-        erp=settings.erp,
-        deterministicOverlappingPairs=1,
-    )
+        fixedTimeStep=physics_dt_s, numSubSteps=0, numSolverIterations=settings.solver_iterations,
+        numNonContactInnerIterations=settings.inner_iterations, erp=settings.erp,
+        solverResidualThreshold=settings.solver_residual_threshold, deterministicOverlappingPairs=1)
     body, joint_index, link_index = _load_tree(p, geometry, mechanism)
     all_joints = [joint_index[name] for name in JOINTS]
     # Default velocity motors lock every joint (passive ones too): switch them off.
@@ -159,20 +154,9 @@ def joint_positions(kinematics: PantographKinematics, q) -> dict[str, float]:
         return math.atan2(float(vector[1]), float(np.dot(vector, h)))
 
     pitch_de = pitch(points.E - points.D)
-    return {
-        "slider_x": float(q[0]),
-        "yaw_B": phi,
-        "pitch_BC": pitch(points.C - points.B),
-        "pitch_BF": pitch(points.F - points.B),
-        "slider_y": float(q[1]),
-        "slider_z": float(q[2]),
-        "yaw_A": phi,
-        "pitch_A": theta1,
-        "rocker_D": -theta1,
-        "pitch_D": pitch_de,
-        "pitch_E": -pitch_de,
-        "yaw_E": -phi,
-    }
+    return {"slider_x": float(q[0]), "yaw_B": phi, "pitch_BC": pitch(points.C - points.B),
+            "pitch_BF": pitch(points.F - points.B), "slider_y": float(q[1]), "slider_z": float(q[2]), "yaw_A": phi,
+            "pitch_A": theta1, "rocker_D": -theta1, "pitch_D": pitch_de, "pitch_E": -pitch_de, "yaw_E": -phi}
 
 
 def rotate(quaternion, vector) -> tuple[float, float, float]:
@@ -183,8 +167,4 @@ def rotate(quaternion, vector) -> tuple[float, float, float]:
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
-    return (
-        vx + w * tx + (y * tz - z * ty),
-        vy + w * ty + (z * tx - x * tz),
-        vz + w * tz + (x * ty - y * tx),
-    )
+    return vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx)

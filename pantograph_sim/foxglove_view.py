@@ -243,25 +243,18 @@ class SceneBuilder:
             mechanism, fm.SceneEntity(timestamp=stamp, frame_id=self.frame_id, id="trails", lines=trails)])
 
 
-@dataclass(frozen=True)
-class _Entry:
-    node: str  # the node's fully qualified name, /pantograph/controller_node
-    name: str  # the ROS parameter name, controller.ffopid.Kp
-    read_only: bool
-
-
 class ParameterMap:
     """Foxglove parameter names (``<node>/<ROS name>``, plus :data:`READ_ONLY_SUFFIX` when read-only)
     <-> the nodes' ROS parameters."""
 
     def __init__(self):
-        self._entries: dict[str, _Entry] = {}
+        self._entries: dict[str, tuple[str, str, bool]] = {}  # Foxglove name -> (node, ROS name, read-only)
         self._by_ros: dict[tuple[str, str], str] = {}
 
     def add(self, node: str, name: str, read_only: bool) -> str:
         """Register one ROS parameter; returns its Foxglove name."""
         key = f"{node.rstrip('/')}/{name}{READ_ONLY_SUFFIX if read_only else ''}"
-        self._entries[key] = _Entry(node, name, bool(read_only))
+        self._entries[key] = (node, name, bool(read_only))
         self._by_ros[(node, name)] = key
         return key
 
@@ -274,11 +267,11 @@ class ParameterMap:
 
     def nodes(self) -> list[str]:
         """The nodes with registered parameters."""
-        return list(dict.fromkeys(entry.node for entry in self._entries.values()))
+        return list(dict.fromkeys(node for node, _, _ in self._entries.values()))
 
     def ros_names(self, node: str) -> list[str]:
         """The registered ROS names of ``node``."""
-        return [entry.name for entry in self._entries.values() if entry.node == node]
+        return [name for owner, name, _ in self._entries.values() if owner == node]
 
     def foxglove_name(self, node: str, name: str) -> str | None:
         """The Foxglove name of a ROS parameter, or None if not registered."""
@@ -286,13 +279,12 @@ class ParameterMap:
 
     def resolve(self, foxglove_name: str) -> tuple[str, str]:
         """``(node, ROS name)`` of a settable Foxglove name; KeyError if unknown, PermissionError if read-only."""
-        entry = self._entries.get(foxglove_name)
-        if entry is None:
+        if foxglove_name not in self._entries:
             raise KeyError(f"unknown parameter {foxglove_name!r}: not one of the nodes' parameters")
-        if entry.read_only:
-            raise PermissionError(f"{entry.node} {entry.name} is read-only (fixed once the node runs): "
-                                  "not changed")
-        return entry.node, entry.name
+        node, name, read_only = self._entries[foxglove_name]
+        if read_only:
+            raise PermissionError(f"{node} {name} is read-only (fixed once the node runs): not changed")
+        return node, name
 
     def by_node(self, foxglove_names: list[str]) -> tuple[dict[str, list[tuple[str, str]]], list[str]]:
         """One request per node, ``{node: [(Foxglove name, ROS name), ...]}`` in the order given, and the

@@ -105,11 +105,6 @@ def load_sections(path=None) -> tuple[Geometry, MechanismSettings]:
     return settings.geometry, settings.mechanism
 
 
-def default_urdf_path() -> Path:
-    """Where the committed URDF lives in the source tree."""
-    return Path(find_share_file("config/pantograph.yaml")).parent.parent / "urdf" / "pantograph.urdf"
-
-
 def main(argv=None) -> int:
     """Command line: write the URDF generated from the YAML."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -117,7 +112,8 @@ def main(argv=None) -> int:
     parser.add_argument("--output", default=None, help="output file (default: urdf/pantograph.urdf)")
     args = parser.parse_args(argv)
     geometry, mechanism = load_sections(args.config)
-    output = Path(args.output) if args.output else default_urdf_path()
+    # Default: the committed URDF beside config/ in the source tree.
+    output = Path(args.output or Path(find_share_file("config/pantograph.yaml")).parent.parent / "urdf/pantograph.urdf")
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(generate_urdf(geometry, mechanism), encoding="utf-8")
     print(f"wrote {output}")

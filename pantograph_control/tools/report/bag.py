@@ -125,30 +125,26 @@ def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
     checks = []
     for topic, stamps in stamps_by_topic.items():
         inside = stamps[(stamps >= start) & (stamps <= end)]
-        count = int(messages.get(topic, len(stamps)))
-        if clock_mode == "lockstep":
-            grid, off_grid = _grid(inside, start, end, period_ns)
-            present = np.isin(grid, inside)
-            checks.append(TopicCheck(topic=topic, messages=count, samples=int(present.sum()), expected=len(grid),
-                                     gaps_s=_runs(grid, ~present), off_grid=off_grid))
-        else:
-            gaps, missing = spacing_gaps(inside, _own_period(inside, period_ns))
-            checks.append(TopicCheck(topic=topic, messages=count, samples=len(inside),
-                                     expected=len(inside) + missing, gaps_s=gaps))
+        samples, expected, gaps, off_grid, _ = _stream_check(inside, start, end, period_ns, clock_mode)
+        checks.append(TopicCheck(topic, int(messages.get(topic, len(stamps))), samples, expected, gaps, off_grid))
     return checks, start, end
 
 
-def _own_period(stamps: np.ndarray, period_ns: int) -> int:
-    """A stream's own period [ns] from its smallest step (the control period if it has one stamp)."""
+def _stream_check(stamps: np.ndarray, start: int, end: int, period_ns: int, clock_mode: str) -> tuple:
+    """``(samples, expected, gaps [(first_ns, last_ns)], off-grid stamps, own period [ns])`` of a stream's sorted
+    distinct ``stamps`` over ``[start, end]``: lockstep against its own period's grid, real time by spacing.
+
+    The own period: from the smallest step (the control period if there is one stamp).
+    """
     steps = np.diff(stamps)
-    return own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
-
-
-def _grid(stamps: np.ndarray, start: int, end: int, period_ns: int) -> tuple[np.ndarray, int]:
-    """The grid [ns] a stream's ``stamps`` should fill over ``[start, end]``, and how many lie off it."""
-    own = _own_period(stamps, period_ns)
+    own = own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
+    if clock_mode != "lockstep":
+        gaps, missing = spacing_gaps(stamps, own)
+        return len(stamps), len(stamps) + missing, gaps, 0, own
     first = start if own == period_ns or len(stamps) == 0 else int(stamps[0])
-    return np.arange(first, end + 1, own, dtype=np.int64), int(np.count_nonzero((stamps - first) % own))
+    grid = np.arange(first, end + 1, own, dtype=np.int64)
+    present = np.isin(grid, stamps)
+    return int(present.sum()), len(grid), _runs(grid, ~present), int(np.count_nonzero((stamps - first) % own)), own
 
 
 def _runs(grid: np.ndarray, missing: np.ndarray) -> list:
@@ -240,14 +236,9 @@ def _join(bag: Path, series: dict, wanted: dict, joined: tuple, counts: dict, ra
         common = np.intersect1d(common, series[key][0])
     common = common[(common >= first_ns) & (common <= last_ns)]
     gaps_ns, own_period_s = [], rates.control_period_s
-    if len(common) and clock_mode == "lockstep":  # the joined series' own grid (every n-th period if decimated)
-        grid, _ = _grid(common, first_ns, last_ns, period_ns)
-        gaps_ns = _runs(grid, ~np.isin(grid, common))
-        own_period_s = float(grid[1] - grid[0]) * 1e-9 if len(grid) > 1 else own_period_s
-    elif len(common):  # real time: the joined stamps' spacing against their own period
-        own_ns = _own_period(common, period_ns)
-        gaps_ns, _ = spacing_gaps(common, own_ns)
-        own_period_s = own_ns * 1e-9
+    if len(common):  # the joined series' own period (every n-th control period if decimated)
+        _, expected, gaps_ns, _, own_ns = _stream_check(common, first_ns, last_ns, period_ns, clock_mode)
+        own_period_s = own_ns * 1e-9 if expected > 1 or clock_mode != "lockstep" else own_period_s
     return checks, common, gaps_ns, own_period_s
 
 
