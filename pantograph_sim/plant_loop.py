@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from pantograph_control.core.commands import CommandRefused
 from pantograph_sim.urdf import SLIDER_JOINTS
 
 __all__ = ["MAX_CATCH_UP_STEPS", "MIN_REAL_TIME_FACTOR", "RTF_WINDOW_NS", "CommandRefused", "PlantSample",
@@ -30,19 +31,11 @@ MIN_REAL_TIME_FACTOR = 0.95
 RTF_WINDOW_NS = 1_000_000_000
 
 
-class CommandRefused(ValueError):
-    """A force command was refused; ``counter`` names the diagnostics counter it is counted in."""
-
-    def __init__(self, message: str, counter: str):
-        super().__init__(message)
-        self.counter = counter
-
-
 def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.ndarray:
     """The force [N] (x, y, z) of a command with joint ``names`` and ``effort``.
 
-    :class:`CommandRefused` (``refused_names``, ``refused_size``, ``refused_nonfinite``); reordered
-    names are refused, not reordered (``docs/reliability.md``).
+    :class:`CommandRefused` of ``kind`` the counter it is counted in (``refused_names``, ``refused_size``,
+    ``refused_nonfinite``); reordered names are refused, not reordered (``docs/reliability.md``).
     """
     if tuple(names) != SLIDER_JOINTS:
         raise CommandRefused(f"force_command names must be {list(SLIDER_JOINTS)} in this order, "
@@ -118,12 +111,11 @@ class PlantLoop:
 
     ``plant`` (a :class:`~pantograph_sim.plant.Plant` or alike, its ``braked`` the brake's one record) steps
     one period ``period_ns`` [ns] per ``step``. Lockstep: one step per command answering the newest state,
-    the state resent after ``resend_after_ns`` [ns] of silence. Real time: a command older than ``command_timeout_s`` [s], or
-    none for as long, engages the brake; ``logger``: rclpy-style (refusals throttled).
-
-    Real time: a tick integrates every period up to the newest deadline passed, the newest command
-    held; a backlog above ``max_catch_up_steps`` is dropped and the epoch moves on; below
-    ``min_real_time_factor`` over :data:`RTF_WINDOW_NS` the plant reports itself degraded.
+    the state resent after ``resend_after_ns`` [ns] of silence. Real time: a tick integrates every period up
+    to the newest deadline passed, the newest command held; a command older than ``command_timeout_s`` [s],
+    or none for as long, engages the brake; a backlog above ``max_catch_up_steps`` is dropped and the epoch
+    moves on; below ``min_real_time_factor`` over :data:`RTF_WINDOW_NS` the plant reports itself degraded.
+    ``logger``: rclpy-style (refusals throttled).
     """
 
     def __init__(self, plant, period_ns: int, *, lockstep: bool, command_timeout_s: float,
@@ -201,7 +193,7 @@ class PlantLoop:
         try:
             force = check_force_command(names, effort)
         except CommandRefused as exc:
-            self.refuse(exc.counter, str(exc))
+            self.refuse(exc.kind, str(exc))
             return NOTHING
         if self.failure is not None:
             return NOTHING
@@ -220,16 +212,15 @@ class PlantLoop:
             return self._output(self.sim_time_ns(), now_ns)
         stamp_now_ns = now_ns + self._stamp_offset_ns
         age_s = (stamp_now_ns - stamp_ns) * 1e-9
+        stale = None
         if age_s > self.command_timeout_s:
-            self.refuse("refused_stale", f"command is {age_s * 1e3:.1f} ms old (> command_timeout_s)")
-            return NOTHING
-        if stamp_ns < self._command_stamp_ns:
-            self.refuse("refused_stale", f"stamp {stamp_ns} ns is older than the command in use "
-                                          f"({self._command_stamp_ns} ns)")
-            return NOTHING
-        if self.braking and stamp_ns < self._brake_stamp_ns:
-            self.refuse("refused_stale", f"stamp {stamp_ns} ns answers a state from before the brake "
-                                          f"engaged ({self._brake_stamp_ns} ns)")
+            stale = f"command is {age_s * 1e3:.1f} ms old (> command_timeout_s)"
+        elif stamp_ns < self._command_stamp_ns:
+            stale = f"stamp {stamp_ns} ns is older than the command in use ({self._command_stamp_ns} ns)"
+        elif self.braking and stamp_ns < self._brake_stamp_ns:
+            stale = f"stamp {stamp_ns} ns answers a state from before the brake engaged ({self._brake_stamp_ns} ns)"
+        if stale is not None:
+            self.refuse("refused_stale", stale)
             return NOTHING
         self._command_stamp_ns = stamp_ns
         self.counters["commands"] += 1

@@ -26,11 +26,8 @@ def header_stamp_ns(data: bytes | memoryview) -> int | None:
 
 @dataclass
 class RecorderStats:
-    """What a recording holds: messages per topic, topics never seen or skipped, samples lost.
-
-    ``lost_counts``: control-rate samples missing between the first and last stamp, by the rule of
-    ``clock_mode`` (:meth:`_GapCounter.lost`); empty when the period is unknown.
-    """
+    """What a recording holds: messages per topic, topics never seen or skipped, and ``lost_counts``: control-rate
+    samples missing between the first and last stamp by ``clock_mode``'s rule (empty: period unknown)."""
 
     path: str
     message_counts: dict[str, int] = field(default_factory=dict)
@@ -55,21 +52,16 @@ GAP_SPACING = 1.5
 
 
 def missing_in_steps(steps_ns, own_ns: int):
-    """Samples missing in each step [ns] between stamps: the real-time spacing rule (report and recorder).
-
-    A step longer than ``GAP_SPACING * own_ns`` misses ``round(step / own_ns) - 1`` (at least 1) samples.
-    """
+    """Samples missing in each step [ns] between stamps (the real-time rule of report and recorder): a step
+    longer than ``GAP_SPACING * own_ns`` misses ``round(step / own_ns) - 1`` (at least 1) samples."""
     steps = np.asarray(steps_ns, dtype=np.int64)
     missing = np.maximum(1, np.round(steps / own_ns) - 1).astype(np.int64)
     return np.where(steps > GAP_SPACING * own_ns, missing, 0)
 
 
 def spacing_gaps(stamps, own_ns: int) -> tuple[list, int]:
-    """Gaps of a real-time stream from the spacing of its sorted, distinct ``stamps`` [ns].
-
-    Returns ``[(first_ns, last_ns)]`` of each gap's missing instants (one own period inside its
-    bounding stamps) and the number of samples missing in all (:func:`missing_in_steps`).
-    """
+    """``[(first_ns, last_ns)]`` of the missing instants of each gap in a real-time stream's sorted, distinct
+    ``stamps`` [ns] (one own period inside its bounding stamps), and the samples missing in all."""
     stamps = np.asarray(stamps, dtype=np.int64)
     missing = missing_in_steps(np.diff(stamps), own_ns)
     where = np.flatnonzero(missing)
@@ -78,10 +70,8 @@ def spacing_gaps(stamps, own_ns: int) -> tuple[list, int]:
 
 
 def _step_class(step_ns: int, period_ns: int) -> int:
-    """The half control period a step [ns] falls in, ``2 k`` if exactly ``k`` half periods.
-
-    The spacing rule's decisions change only at whole half periods: all steps of one class count alike.
-    """
+    """The half control period a step [ns] falls in, ``2 k`` if exactly ``k`` half periods (the spacing rule's
+    decisions change only at whole half periods: all steps of one class count alike)."""
     half, rest = divmod(2 * step_ns, period_ns)
     return 2 * half + (1 if rest else 0)
 
@@ -93,11 +83,8 @@ def plant_parameters(record: dict) -> dict:
 
 
 def run_clock_mode(noted: str | None, plant_clock_mode: str | None, message_counts: dict) -> str:
-    """``lockstep`` or ``realtime`` (how lost samples are counted; recorder and report).
-
-    The mode noted for the recording, else the plant's recorded ``clock_mode``, else ``lockstep`` if a
-    clock topic (``/clock``, or ``clock`` in a namespace) has messages.
-    """
+    """How lost samples are counted (recorder and report): the mode noted for the recording, else the plant's
+    recorded ``clock_mode``, else ``lockstep`` if a clock topic (``/clock``, or ``*/clock``) has messages."""
     for mode in (noted, plant_clock_mode):
         if mode in ("lockstep", "realtime"):
             return mode

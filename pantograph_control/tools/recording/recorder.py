@@ -342,8 +342,8 @@ class BagRecorder:
             shutil.copyfile(self.params_file, self.bag_path / "params.yaml")
         record = self._parameters.as_dict()
         if record:
-            with open(self.bag_path / "effective_parameters.yaml", "w", encoding="utf-8") as stream:
-                yaml.safe_dump(record, stream, sort_keys=True)
+            (self.bag_path / "effective_parameters.yaml").write_text(yaml.safe_dump(record, sort_keys=True),
+                                                                     encoding="utf-8")
 
 
 def _poll(done, timeout_s: float) -> bool:

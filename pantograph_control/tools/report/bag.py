@@ -114,12 +114,8 @@ def _yaml(path: Path):
 
 def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
                  clock_mode: str = "lockstep") -> tuple[list, int, int]:
-    """Check control-rate topics' stamps against their own period over the run's common span.
-
-    The span: the first stamp of any topic to the earliest last one. Lockstep: a stamp off the topic's
-    grid or a grid point without one is wrong; real time: the gaps are the long steps
-    (:func:`.lost.spacing_gaps`). Returns the :class:`TopicCheck` per topic and the span's ends [ns].
-    """
+    """The :class:`TopicCheck` of each control-rate topic over the run's span (the first stamp of any topic to
+    the earliest last one) and the span's ends [ns]: lockstep against the topic's grid, real time by spacing."""
     start = min(int(s.min()) for s in stamps_by_topic.values())
     end = min(int(s.max()) for s in stamps_by_topic.values())
     checks = []
@@ -132,10 +128,8 @@ def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
 
 def _stream_check(stamps: np.ndarray, start: int, end: int, period_ns: int, clock_mode: str) -> tuple:
     """``(samples, expected, gaps [(first_ns, last_ns)], off-grid stamps, own period [ns])`` of a stream's sorted
-    distinct ``stamps`` over ``[start, end]``: lockstep against its own period's grid, real time by spacing.
-
-    The own period: from the smallest step (the control period if there is one stamp).
-    """
+    distinct ``stamps`` over ``[start, end]``: lockstep against its own period's grid (the period from the
+    smallest step; the control period for one stamp), real time by spacing (:func:`.lost.spacing_gaps`)."""
     steps = np.diff(stamps)
     own = own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
     if clock_mode != "lockstep":
