@@ -203,25 +203,19 @@ class Plant:
             if held != [0.0, 0.0, 0.0]:
                 raise ValueError(f"the holding brake is engaged: no drive force, got {held} N "
                                  "(release_brake() first)")
-            self._step_braked()
-            return
-        first = held
-        previous = self._previous_force
-        if self.settings.staggered_correction and previous is not None:
-            # PyBullet's semi-implicit kick straddles the control instant: the mean of the old and
-            # new force puts the change exactly there (docs/real_plant.md).
-            first = [0.5 * (previous[i] + held[i]) for i in range(3)]
-        self._advance_one_period(first, held)
+            states = self._advance_one_period(None, None)  # drives off, the brake's velocity motors on
+            self.brake_force_applied_N = np.array([st[3] for st in states])
+            held = None
+        else:
+            first = held
+            previous = self._previous_force
+            if self.settings.staggered_correction and previous is not None:
+                # PyBullet's semi-implicit kick straddles the control instant: the mean of the old and
+                # new force puts the change exactly there (docs/real_plant.md).
+                first = [0.5 * (previous[i] + held[i]) for i in range(3)]
+            self._advance_one_period(first, held)
         self._previous_force = held
-        self._force = flush_tiny(held)
-        self._check()
-
-    def _step_braked(self) -> None:
-        """One control period with the drives off and the brake's velocity motors on."""
-        states = self._advance_one_period(None, None)
-        self._previous_force = None
-        self._force = [0.0, 0.0, 0.0]
-        self.brake_force_applied_N = np.array([st[3] for st in states])
+        self._force = [0.0, 0.0, 0.0] if held is None else flush_tiny(held)
         self._check()
 
     def _advance_one_period(self, first, held):
