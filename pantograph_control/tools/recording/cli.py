@@ -15,7 +15,25 @@ from pantograph_control.tools.recording.topics import architecture_subscriptions
 from pantograph_control.tools.recording.writer import recover_bag
 
 
-def _parser() -> argparse.ArgumentParser:
+def _print_stats(recorder: BagRecorder, stats, output: str) -> None:
+    """What the bag holds, what never came, what was lost (stderr)."""
+    for topic, count in sorted(stats.message_counts.items()):
+        print(f"  {topic}: {count} messages", file=sys.stderr)
+    if stats.missing_topics:
+        print(f"  never received: {', '.join(stats.missing_topics)}", file=sys.stderr)
+    for topic, why in stats.skipped_topics.items():
+        print(f"  skipped {topic}: {why}", file=sys.stderr)
+    if recorder.period_s is None:
+        print("  lost samples: not counted (no control rate: pass --control-hz or --params-file)", file=sys.stderr)
+    else:
+        lost = ", ".join(f"{t}: {n}" for t, n in sorted(stats.lost_counts.items()) if n) or "none"
+        rule = "on each topic's grid" if stats.clock_mode == "lockstep" else f"steps > {GAP_SPACING:g} own periods"
+        print(f"  lost samples (gaps in the header stamps, {stats.clock_mode}: {rule}): {lost}", file=sys.stderr)
+    print(f"closed {output} ({stats.total} messages)", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``pantograph_record``: record the pantograph's topics to a rosbag2 until stopped."""
     parser = argparse.ArgumentParser(prog="pantograph_record", description=main.__doc__)
     parser.add_argument("-o", "--output", help="bag directory to create (default: pantograph_<time>)")
     parser.add_argument("topics", nargs="*", help="topics (default: every topic of docs/architecture.md)")
@@ -37,29 +55,6 @@ def _parser() -> argparse.ArgumentParser:
                         help="control rate [Hz] of the 1 kHz topics, to count lost samples "
                              "(default: rates.control_hz of --params-file; without either, losses are not counted)")
     parser.add_argument("--recover", metavar="BAG", help="rewrite an unclosed MCAP bag into --output")
-    return parser
-
-
-def _print_stats(recorder: BagRecorder, stats, output: str) -> None:
-    """What the bag holds, what never came, what was lost (stderr)."""
-    for topic, count in sorted(stats.message_counts.items()):
-        print(f"  {topic}: {count} messages", file=sys.stderr)
-    if stats.missing_topics:
-        print(f"  never received: {', '.join(stats.missing_topics)}", file=sys.stderr)
-    for topic, why in stats.skipped_topics.items():
-        print(f"  skipped {topic}: {why}", file=sys.stderr)
-    if recorder.period_s is None:
-        print("  lost samples: not counted (no control rate: pass --control-hz or --params-file)", file=sys.stderr)
-    else:
-        lost = ", ".join(f"{t}: {n}" for t, n in sorted(stats.lost_counts.items()) if n) or "none"
-        rule = "on each topic's grid" if stats.clock_mode == "lockstep" else f"steps > {GAP_SPACING:g} own periods"
-        print(f"  lost samples (gaps in the header stamps, {stats.clock_mode}: {rule}): {lost}", file=sys.stderr)
-    print(f"closed {output} ({stats.total} messages)", file=sys.stderr)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``pantograph_record``: record the pantograph's topics to a rosbag2 until stopped."""
-    parser = _parser()
     args = parser.parse_args(argv)
     if args.control_hz is not None and not args.control_hz > 0:
         parser.error(f"--control-hz must be a positive rate [Hz], got {args.control_hz}")
