@@ -30,15 +30,6 @@ def _broken(t: np.ndarray, values: np.ndarray, period_s: float) -> tuple[np.ndar
     return np.insert(t.astype(float), cut, np.nan), np.insert(values.astype(float), cut, nan, axis=0)
 
 
-def _shade_gaps(ax, run: RunSeries, labelled: bool) -> bool:
-    """Shade each gap of ``run`` [s] on ``ax``; returns whether a legend entry was made."""
-    for first, last in run.gaps_s:
-        ax.axvspan(first - 0.5 * run.period_s, last + 0.5 * run.period_s, color="red", alpha=0.25, lw=0,
-                   label=None if labelled else "samples missing (not recorded)")
-        labelled = True
-    return labelled
-
-
 def plot_runs(runs: Sequence[RunSeries], out_dir, *, title: str = "") -> dict[str, Path]:
     """Write ``ee_path.png``, ``joint_error.png`` and ``forces.png``; return their paths."""
     plt = _pyplot()
@@ -91,7 +82,10 @@ def _plot_per_axis(plt, runs, series, ylabel: str, title: str, path: Path) -> Pa
         t, values = _broken(*series(run), run.period_s)
         for i, ax in enumerate(axes):
             ax.plot(t, values[:, i], lw=0.9, label=run.label)
-            labelled[i] = _shade_gaps(ax, run, labelled[i])
+            for first, last in run.gaps_s:  # shaded, one legend entry per axis
+                ax.axvspan(first - 0.5 * run.period_s, last + 0.5 * run.period_s, color="red", alpha=0.25, lw=0,
+                           label=None if labelled[i] else "samples missing (not recorded)")
+                labelled[i] = True
     for i, ax in enumerate(axes):
         ax.set_ylabel(ylabel.format(axis=AXES[i])), ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t [s]")
