@@ -11,33 +11,8 @@ from typing import Sequence
 
 from pantograph_control.tools.recording.lost import GAP_SPACING
 from pantograph_control.tools.recording.recorder import BagRecorder
-from pantograph_control.tools.recording.recover import recover_bag
 from pantograph_control.tools.recording.topics import architecture_subscriptions, instance_topics
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pantograph_record", description=main.__doc__)
-    parser.add_argument("-o", "--output", help="bag directory to create (default: pantograph_<time>)")
-    parser.add_argument("topics", nargs="*", help="topics (default: every topic of docs/architecture.md)")
-    parser.add_argument("-a", "--all", action="store_true", help="also record every discovered topic")
-    parser.add_argument("--namespace", default="/pantograph",
-                        help="namespace of relative topics; another namespace than /pantograph also holds the "
-                             "instance's clock and diagnostics (as pantograph_launch --namespace remaps them)")
-    parser.add_argument("--params-file", help="parameter file of the run, copied into the bag")
-    parser.add_argument("-s", "--storage", choices=("mcap", "sqlite3"), default="mcap")
-    parser.add_argument("--stamp", choices=("receive", "header"), default="receive",
-                        help="bag timestamp: receive time (as ros2 bag record) or header.stamp")
-    parser.add_argument("-d", "--duration", type=float, help="stop after this many seconds")
-    parser.add_argument("--clock-mode", choices=("realtime", "lockstep"),
-                        help="subscribe the architecture topics at once with the nodes' QoS of this mode, "
-                             "before their publishers exist (so a lockstep run is recorded from t = 0), and "
-                             "count lost samples by its rule; default: subscribe each topic when discovered, "
-                             "adapting to its publishers, and take the mode from the plant's parameters or /clock")
-    parser.add_argument("--control-hz", type=float,
-                        help="control rate [Hz] of the 1 kHz topics, to count lost samples "
-                             "(default: rates.control_hz of --params-file; without either, losses are not counted)")
-    parser.add_argument("--recover", metavar="BAG", help="rewrite an unclosed MCAP bag into --output")
-    return parser
+from pantograph_control.tools.recording.writer import recover_bag
 
 
 def _print_stats(recorder: BagRecorder, stats, output: str) -> None:
@@ -59,7 +34,27 @@ def _print_stats(recorder: BagRecorder, stats, output: str) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``pantograph_record``: record the pantograph's topics to a rosbag2 until stopped."""
-    parser = _parser()
+    parser = argparse.ArgumentParser(prog="pantograph_record", description=main.__doc__)
+    parser.add_argument("-o", "--output", help="bag directory to create (default: pantograph_<time>)")
+    parser.add_argument("topics", nargs="*", help="topics (default: every topic of docs/architecture.md)")
+    parser.add_argument("-a", "--all", action="store_true", help="also record every discovered topic")
+    parser.add_argument("--namespace", default="/pantograph",
+                        help="namespace of relative topics; another namespace than /pantograph also holds the "
+                             "instance's clock and diagnostics (as pantograph_launch --namespace remaps them)")
+    parser.add_argument("--params-file", help="parameter file of the run, copied into the bag")
+    parser.add_argument("-s", "--storage", choices=("mcap", "sqlite3"), default="mcap")
+    parser.add_argument("--stamp", choices=("receive", "header"), default="receive",
+                        help="bag timestamp: receive time (as ros2 bag record) or header.stamp")
+    parser.add_argument("-d", "--duration", type=float, help="stop after this many seconds")
+    parser.add_argument("--clock-mode", choices=("realtime", "lockstep"),
+                        help="subscribe the architecture topics at once with the nodes' QoS of this mode, "
+                             "before their publishers exist (so a lockstep run is recorded from t = 0), and "
+                             "count lost samples by its rule; default: subscribe each topic when discovered, "
+                             "adapting to its publishers, and take the mode from the plant's parameters or /clock")
+    parser.add_argument("--control-hz", type=float,
+                        help="control rate [Hz] of the 1 kHz topics, to count lost samples "
+                             "(default: rates.control_hz of --params-file; without either, losses are not counted)")
+    parser.add_argument("--recover", metavar="BAG", help="rewrite an unclosed MCAP bag into --output")
     args = parser.parse_args(argv)
     if args.control_hz is not None and not args.control_hz > 0:
         parser.error(f"--control-hz must be a positive rate [Hz], got {args.control_hz}")

@@ -17,6 +17,7 @@ from pantograph_control.tools.recording.lost import (
     _GapCounter,
     _control_period_s,
     header_stamp_ns,
+    plant_parameters,
     run_clock_mode,
 )
 from pantograph_control.tools.recording.parameters import _ParameterLog, _ParameterReader
@@ -27,54 +28,23 @@ from pantograph_control.tools.recording.writer import WriterThread, _message_cla
 class BagRecorder:
     """Record topics to a rosbag2 (MCAP or sqlite3) from its own rclpy context and threads (docs/reproducing.md).
 
-    Parameters
-    ----------
-    bag_path : str or Path
-        Bag directory to create (must not exist).
-    topics : sequence of str, optional
-        Relative to ``namespace`` unless absolute (default :data:`ARCHITECTURE_TOPICS`); ``all_topics``:
-        every other discovered topic too.
-    params_file : str or Path, optional
-        Copied to ``params.yaml``; its control rate gives ``period_s``.
-    storage, stamp : str
-        ``"mcap"`` or ``"sqlite3"``; bag time ``"receive"`` or ``"header"``.
-    discovery_period_s : float
-        Graph polling period [s].
-    depth : int
-        History depth of the best-effort subscriptions (reliable ones keep all).
-    known_topics : mapping, optional
-        ``{topic: (type_name, QoSProfile)}`` subscribed at :meth:`start`, before any publisher exists.
-    custom_data : mapping, optional
-        Extra ``custom_data`` of ``metadata.yaml``; ``pantograph.clock_mode`` also sets :meth:`clock_mode`.
-    period_s : float, optional
-        Control period [s] of :data:`CONTROL_RATE_TOPICS`, to count lost samples.
-    parameter_timeout_s, parameter_attempts : float, int
-        Each node's parameter services are asked up to ``parameter_attempts`` times [s each].
+    ``topics`` are relative to ``namespace`` unless absolute (default :data:`ARCHITECTURE_TOPICS`;
+    ``all_topics``: every other discovered one too); ``params_file`` is copied to ``params.yaml`` and gives
+    ``period_s``, the control period [s] by which lost samples of :data:`CONTROL_RATE_TOPICS` are counted;
+    bag time ``stamp`` is ``"receive"`` or ``"header"``; the graph is polled every ``discovery_period_s`` [s];
+    best-effort subscriptions keep ``depth`` messages (reliable ones all); ``known_topics``
+    (``{topic: (type, QoSProfile)}``) are subscribed at :meth:`start`, before any publisher exists;
+    ``custom_data`` goes into ``metadata.yaml`` (``pantograph.clock_mode`` also sets :meth:`clock_mode`);
+    each node's parameter services are asked ``parameter_attempts`` times, ``parameter_timeout_s`` [s] each.
     """
 
-    def __init__(
-        self,
-        bag_path,
-        topics: Sequence[str] | None = None,
-        *,
-        all_topics: bool = False,
-        namespace: str = "/pantograph",
-        params_file=None,
-        storage: str = "mcap",
-        stamp: str = "receive",
-        discovery_period_s: float = 0.2,
-        domain_id: int | None = None,
-        depth: int = 1000,
-        known_topics: Mapping[str, tuple] | None = None,
-        custom_data: Mapping[str, str] | None = None,
-        period_s: float | None = None,
-        parameter_timeout_s: float = 2.0,
-        parameter_attempts: int = 3,
-    ):
+    def __init__(self, bag_path, topics: Sequence[str] | None = None, *, all_topics: bool = False,
+                 namespace: str = "/pantograph", params_file=None, storage: str = "mcap", stamp: str = "receive",
+                 discovery_period_s: float = 0.2, domain_id: int | None = None, depth: int = 1000,
+                 known_topics: Mapping[str, tuple] | None = None, custom_data: Mapping[str, str] | None = None,
+                 period_s: float | None = None, parameter_timeout_s: float = 2.0, parameter_attempts: int = 3):
         if stamp not in ("receive", "header"):
             raise ValueError(f"stamp must be 'receive' or 'header', got {stamp!r}")
-        if storage not in ("mcap", "sqlite3"):
-            raise ValueError(f"storage must be 'mcap' or 'sqlite3', got {storage!r}")
         self.bag_path = Path(bag_path)
         self.topics = resolve_topics(ARCHITECTURE_TOPICS if topics is None else topics, namespace)
         self.all_topics = all_topics
@@ -86,8 +56,6 @@ class BagRecorder:
         self.depth = depth
         if period_s is None and self.params_file is not None:
             period_s = _control_period_s(self.params_file)
-        if period_s is not None and not period_s > 0:
-            raise ValueError(f"period_s must be a positive control period [s], got {period_s!r}")
         self.period_s = period_s
         self.periodic_topics = set(resolve_topics(CONTROL_RATE_TOPICS, namespace))
         self.parameter_timeout_s = float(parameter_timeout_s)
@@ -185,8 +153,7 @@ class BagRecorder:
 
     def clock_mode(self) -> str:
         """``lockstep`` or ``realtime``: the rule lost samples are counted by (:func:`.lost.run_clock_mode`)."""
-        nodes = self._parameters.at_start | self._parameters.at_end
-        plant = next((values for name, values in nodes.items() if name.endswith("plant_node")), {})
+        plant = plant_parameters(vars(self._parameters))
         with self._lock:
             counts = dict(self._counts)
         return run_clock_mode(self.custom_data.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)
@@ -260,15 +227,10 @@ class BagRecorder:
                     "pantograph.lost_messages": json.dumps(lost, sort_keys=True),
                     "pantograph.lost_total": str(sum(lost.values()))})
             self._write_side_files()
-        missing = [t for t in self.topics if self._counts.get(t, 0) == 0]
-        self.stats = RecorderStats(
-            path=str(self.bag_path),
-            message_counts=dict(self._counts),
-            missing_topics=missing,
-            skipped_topics=dict(self._skipped),
-            lost_counts=lost,
-            clock_mode=mode if self.period_s is not None else None,
-        )
+        self.stats = RecorderStats(path=str(self.bag_path), message_counts=dict(self._counts),
+                                   missing_topics=[t for t in self.topics if self._counts.get(t, 0) == 0],
+                                   skipped_topics=dict(self._skipped), lost_counts=lost,
+                                   clock_mode=mode if self.period_s is not None else None)
         error = self._error or (self._writer.error if self._writer is not None else None)
         if error is not None:
             raise RuntimeError(f"recorder thread failed: {error!r}") from error
@@ -340,8 +302,7 @@ class BagRecorder:
 
         self._subscriptions[topic] = self._node.create_subscription(
             message_class, topic, on_message, request, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(matched=on_matched),
-        )
+            event_callbacks=SubscriptionEventCallbacks(matched=on_matched))
 
     # ------------------------------------------------------------ parameters
     def _graph_nodes(self) -> list[str]:
@@ -377,8 +338,8 @@ class BagRecorder:
             shutil.copyfile(self.params_file, self.bag_path / "params.yaml")
         record = self._parameters.as_dict()
         if record:
-            with open(self.bag_path / "effective_parameters.yaml", "w", encoding="utf-8") as stream:
-                yaml.safe_dump(record, stream, sort_keys=True)
+            (self.bag_path / "effective_parameters.yaml").write_text(yaml.safe_dump(record, sort_keys=True),
+                                                                     encoding="utf-8")
 
 
 def _poll(done, timeout_s: float) -> bool:

@@ -1,29 +1,101 @@
-"""Reading a bag: samples joined on their header stamps, checked against the control period."""
+"""A recorded run as arrays (``RunSeries``): a bag's samples joined on their header stamps, checked against the
+control period, and its tracking metrics."""
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from pantograph_control.core.closed_loop import RunMetrics, compute_metrics
+from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.settings import ActuatorLimits, Geometry, Rates, load_settings
-from pantograph_control.tools.recording.lost import own_period_ns, run_clock_mode, spacing_gaps
-from pantograph_control.tools.report.series import (
-    REQUIRED_TOPICS,
-    TRUE_END_EFFECTOR_TOPIC,
-    ReportError,
-    RunSeries,
-    TopicCheck,
-)
+from pantograph_control.tools.recording.lost import own_period_ns, plant_parameters, run_clock_mode, spacing_gaps
+from pantograph_control.tools.recording.topics import resolve_topics
 
 
-def _resolve(namespace: str, topic: str) -> str:
-    namespace = namespace.strip("/")
-    return f"/{namespace}/{topic}" if namespace else f"/{topic}"
+#: Topics a bag must hold, relative to the namespace.
+REQUIRED_TOPICS = ("joint_states", "force_command", "desired_end_effector", "actual_end_effector", "tracking_error")
+#: Optional: the plant's true end-effector; the error is measured against it when recorded (as in-process
+#: runs do), else against the controller's ``actual_end_effector`` (from the measured sliders).
+TRUE_END_EFFECTOR_TOPIC = "end_effector"
+AXES = "xyz"
+DEFAULT_TRANSIENT_S = 0.1
 
 
-def _stamp_ns(msg) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+class ReportError(ValueError):
+    """A bag cannot be reported on (missing topics, no samples, gaps in lockstep); the message says why."""
+
+
+@dataclass
+class TopicCheck:
+    """A control-rate topic's ``messages`` (re-sent states included), ``samples`` (distinct stamps on the
+    own-period grid, lockstep, or in the span, real time), ``expected`` (grid points; real time: samples plus
+    those missing), ``gaps_s`` (``(start, end)`` [s] of each gap) and ``off_grid`` stamps (lockstep)."""
+
+    topic: str
+    messages: int
+    samples: int
+    expected: int
+    gaps_s: list = field(default_factory=list)
+    off_grid: int = 0
+
+    @property
+    def missing(self) -> int:
+        """Samples of the grid that are not in the bag."""
+        return self.expected - self.samples
+
+
+@dataclass
+class RunSeries:
+    """Time series of one run, in SI units, times [s] from the run's first sample.
+
+    ``t_s`` (= ``force_t_s``), desired and actual E and ``ee_error_m = E_des - E`` [m], the commanded
+    ``force_N`` [N] are sampled at the stamps present on every topic they join: a sample missing on one is
+    left out of all (never interpolated) and shows in ``gaps_s`` (``(start, end)`` [s]). ``joint_t_s``,
+    ``joint_q_m``: the measured sliders (may be empty); ``period_s``: of the joined samples (a multiple of the
+    control period if decimated); ``checks``: per topic; ``info``: free-form facts (bag, counts, parameters).
+    """
+
+    label: str
+    t_s: np.ndarray
+    ee_desired_m: np.ndarray
+    ee_actual_m: np.ndarray
+    ee_error_m: np.ndarray
+    force_t_s: np.ndarray
+    force_N: np.ndarray
+    geometry: Geometry = field(default_factory=Geometry)
+    force_limit_N: tuple = field(default_factory=lambda: tuple(ActuatorLimits().force_limit_N))
+    joint_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    joint_q_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    period_s: float = field(default_factory=lambda: Rates().control_period_s)
+    gaps_s: list = field(default_factory=list)
+    checks: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def magnification(self) -> np.ndarray:
+        """``dE/dp`` per axis: the diagonal of the kinematics' constant Jacobian (eqs. 9-10)."""
+        return np.diag(PantographKinematics(self.geometry).jacobian).copy()
+
+    @property
+    def joint_error_m(self) -> np.ndarray:
+        """Slider-space error ``q_des - q`` [m] (exact: the kinematics are linear)."""
+        return self.ee_error_m / self.magnification
+
+
+def series_metrics(run: RunSeries, transient_s: float = DEFAULT_TRANSIENT_S) -> RunMetrics:
+    """The core's :func:`~pantograph_control.core.closed_loop.compute_metrics` of a run (as in-process runs);
+    the start window is ``transient_s`` [s] from the first sample."""
+    if len(run.t_s) == 0:
+        raise ReportError(f"{run.label}: no samples to measure")
+    if len(run.force_N) != len(run.t_s):
+        raise ReportError(f"{run.label}: {len(run.force_N)} force samples for {len(run.t_s)} end-effector "
+                          "samples; the metrics need both at the same instants")
+    return compute_metrics(run.t_s - run.t_s[0], run.ee_actual_m, run.ee_desired_m, run.force_N,
+                           run.period_s, run.force_limit_N, start_window_s=transient_s)
 
 
 def _side_file(bag: Path, name: str, read):
@@ -40,50 +112,33 @@ def _yaml(path: Path):
     return yaml.safe_load(path.read_text(encoding="utf-8"))
 
 
-def _plant_parameters(path: Path) -> dict:
-    """The plant's recorded parameters in ``effective_parameters.yaml``."""
-    effective = _yaml(path) or {}
-    nodes = effective.get("at_start", {}) | effective.get("at_end", {})
-    return next((v for k, v in nodes.items() if k.endswith("plant_node")), {})
-
-
 def check_stamps(stamps_by_topic: dict, messages: dict, period_ns: int,
                  clock_mode: str = "lockstep") -> tuple[list, int, int]:
-    """Check control-rate topics' stamps against their own period over the run's common span.
-
-    The span: the first stamp of any topic to the earliest last one. Lockstep: a stamp off the topic's
-    grid or a grid point without one is wrong; real time: the gaps are the long steps
-    (:func:`.lost.spacing_gaps`). Returns the :class:`TopicCheck` per topic and the span's ends [ns].
-    """
+    """The :class:`TopicCheck` of each control-rate topic over the run's span (the first stamp of any topic to
+    the earliest last one) and the span's ends [ns]: lockstep against the topic's grid, real time by spacing."""
     start = min(int(s.min()) for s in stamps_by_topic.values())
     end = min(int(s.max()) for s in stamps_by_topic.values())
     checks = []
     for topic, stamps in stamps_by_topic.items():
         inside = stamps[(stamps >= start) & (stamps <= end)]
-        count = int(messages.get(topic, len(stamps)))
-        if clock_mode == "lockstep":
-            grid, off_grid = _grid(inside, start, end, period_ns)
-            present = np.isin(grid, inside)
-            checks.append(TopicCheck(topic=topic, messages=count, samples=int(present.sum()), expected=len(grid),
-                                     gaps_s=_runs(grid, ~present), off_grid=off_grid))
-        else:
-            gaps, missing = spacing_gaps(inside, _own_period(inside, period_ns))
-            checks.append(TopicCheck(topic=topic, messages=count, samples=len(inside),
-                                     expected=len(inside) + missing, gaps_s=gaps))
+        samples, expected, gaps, off_grid, _ = _stream_check(inside, start, end, period_ns, clock_mode)
+        checks.append(TopicCheck(topic, int(messages.get(topic, len(stamps))), samples, expected, gaps, off_grid))
     return checks, start, end
 
 
-def _own_period(stamps: np.ndarray, period_ns: int) -> int:
-    """A stream's own period [ns] from its smallest step (the control period if it has one stamp)."""
+def _stream_check(stamps: np.ndarray, start: int, end: int, period_ns: int, clock_mode: str) -> tuple:
+    """``(samples, expected, gaps [(first_ns, last_ns)], off-grid stamps, own period [ns])`` of a stream's sorted
+    distinct ``stamps`` over ``[start, end]``: lockstep against its own period's grid (the period from the
+    smallest step; the control period for one stamp), real time by spacing (:func:`.lost.spacing_gaps`)."""
     steps = np.diff(stamps)
-    return own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
-
-
-def _grid(stamps: np.ndarray, start: int, end: int, period_ns: int) -> tuple[np.ndarray, int]:
-    """The grid [ns] a stream's ``stamps`` should fill over ``[start, end]``, and how many lie off it."""
-    own = _own_period(stamps, period_ns)
+    own = own_period_ns(int(steps.min()), period_ns) if len(steps) else period_ns
+    if clock_mode != "lockstep":
+        gaps, missing = spacing_gaps(stamps, own)
+        return len(stamps), len(stamps) + missing, gaps, 0, own
     first = start if own == period_ns or len(stamps) == 0 else int(stamps[0])
-    return np.arange(first, end + 1, own, dtype=np.int64), int(np.count_nonzero((stamps - first) % own))
+    grid = np.arange(first, end + 1, own, dtype=np.int64)
+    present = np.isin(grid, stamps)
+    return int(present.sum()), len(grid), _runs(grid, ~present), int(np.count_nonzero((stamps - first) % own)), own
 
 
 def _runs(grid: np.ndarray, missing: np.ndarray) -> list:
@@ -98,7 +153,7 @@ def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
     """``(wanted {key: topic}, message counts by topic, {key: [(stamp, receive time, xyz)]})`` of a bag."""
     from rosbags.highlevel import AnyReader
 
-    wanted = {name: _resolve(namespace, name) for name in REQUIRED_TOPICS}
+    wanted = dict(zip(REQUIRED_TOPICS, resolve_topics(REQUIRED_TOPICS, namespace)))
     try:
         reader = AnyReader([bag])
         reader.open()
@@ -110,7 +165,7 @@ def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
         for c in reader.connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
         _check_required(bag, namespace, wanted, found, counts)
-        true_topic = _resolve(namespace, TRUE_END_EFFECTOR_TOPIC)
+        (true_topic,) = resolve_topics([TRUE_END_EFFECTOR_TOPIC], namespace)
         if counts.get(true_topic, 0):
             wanted[TRUE_END_EFFECTOR_TOPIC] = true_topic
         topic_of = {v: k for k, v in wanted.items()}
@@ -127,7 +182,8 @@ def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
                 value = _by_name(msg.name, msg.effort, "force_command effort")
             else:
                 value = _by_name(msg.name, msg.position, "joint_states position")
-            data[key].append((_stamp_ns(msg), log_ns, value))
+            stamp = msg.header.stamp
+            data[key].append((int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), log_ns, value))
     finally:
         reader.close()
     return wanted, counts, data
@@ -174,14 +230,9 @@ def _join(bag: Path, series: dict, wanted: dict, joined: tuple, counts: dict, ra
         common = np.intersect1d(common, series[key][0])
     common = common[(common >= first_ns) & (common <= last_ns)]
     gaps_ns, own_period_s = [], rates.control_period_s
-    if len(common) and clock_mode == "lockstep":  # the joined series' own grid (every n-th period if decimated)
-        grid, _ = _grid(common, first_ns, last_ns, period_ns)
-        gaps_ns = _runs(grid, ~np.isin(grid, common))
-        own_period_s = float(grid[1] - grid[0]) * 1e-9 if len(grid) > 1 else own_period_s
-    elif len(common):  # real time: the joined stamps' spacing against their own period
-        own_ns = _own_period(common, period_ns)
-        gaps_ns, _ = spacing_gaps(common, own_ns)
-        own_period_s = own_ns * 1e-9
+    if len(common):  # the joined series' own period (every n-th control period if decimated)
+        _, expected, gaps_ns, _, own_ns = _stream_check(common, first_ns, last_ns, period_ns, clock_mode)
+        own_period_s = own_ns * 1e-9 if expected > 1 or clock_mode != "lockstep" else own_period_s
     return checks, common, gaps_ns, own_period_s
 
 
@@ -208,7 +259,7 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
     custom = custom or {}
     geometry, limits, rates = (Geometry(), ActuatorLimits(), Rates()) if settings is None else (
         settings.geometry, settings.actuators, settings.rates)
-    plant = _side_file(bag, "effective_parameters.yaml", _plant_parameters) or {}
+    plant = _side_file(bag, "effective_parameters.yaml", lambda p: plant_parameters(_yaml(p) or {})) or {}
     clock_mode = run_clock_mode(custom.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)
     error_against = "controller actual_end_effector (measured sliders)"
     actual_key = "actual_end_effector"
@@ -260,15 +311,11 @@ def _at(series: tuple[np.ndarray, np.ndarray], stamps: np.ndarray) -> np.ndarray
 
 def trim(run: RunSeries, end_s: float) -> RunSeries:
     """The run up to ``end_s`` [s] (a recording usually goes on after the trajectory's end)."""
-    import dataclasses
-
     keep, q_keep = run.t_s <= end_s + 1e-9, run.joint_t_s <= end_s + 1e-9
-    return dataclasses.replace(
-        run, t_s=run.t_s[keep], ee_desired_m=run.ee_desired_m[keep], ee_actual_m=run.ee_actual_m[keep],
-        ee_error_m=run.ee_error_m[keep], force_t_s=run.force_t_s[keep], force_N=run.force_N[keep],
-        joint_t_s=run.joint_t_s[q_keep], joint_q_m=run.joint_q_m[q_keep],
-        gaps_s=[g for g in run.gaps_s if g[0] <= end_s + 1e-9],
-    )
+    sampled = ("t_s", "ee_desired_m", "ee_actual_m", "ee_error_m", "force_t_s", "force_N")
+    return dataclasses.replace(run, **{name: getattr(run, name)[keep] for name in sampled},
+                               joint_t_s=run.joint_t_s[q_keep], joint_q_m=run.joint_q_m[q_keep],
+                               gaps_s=[g for g in run.gaps_s if g[0] <= end_s + 1e-9])
 
 
 def _by_name(names, values, what: str):
