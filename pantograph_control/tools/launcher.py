@@ -1,18 +1,13 @@
-"""``pantograph_launch``: start the plant, controller and trajectory nodes as processes.
+"""``pantograph_launch``: the plant, controller and trajectory nodes as processes.
 
-A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` from a plain virtual environment
-(the launch file applies the same rules: :func:`node_overrides`, :func:`instance_remappings`). Each node
-runs as ``python -m <module> --ros-args ...``, its output prefixed with its name; all are stopped
-(:mod:`.processes`) on Ctrl-C, SIGTERM, when one exits or after ``--duration``. The run ends with
-``run OK``, ``DEGRADED run`` (exit 3) or ``FAILED run`` (:func:`run_report`); bad arguments exit 2
-before any node starts, a refused parameter file 1.
-
-Example::
+A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` from a plain virtual environment, by the
+launch file's rules (:func:`node_overrides`, :func:`instance_remappings`). Each node runs as ``python -m <module>
+--ros-args ...``, its output prefixed with its name; all stop (:mod:`.processes`) on Ctrl-C, SIGTERM, when one
+exits or after ``--duration``. The run ends ``run OK``, ``DEGRADED run`` (exit 3) or ``FAILED run``
+(:func:`run_report`); bad arguments exit 2 before any node starts, a refused parameter file 1. Example::
 
     pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
-    pantograph_launch --composed --namespace arm2
     pantograph_launch --check      # first, on a new machine: does 1 kHz hold here, and how to run
-    pantograph_launch --clock-mode lockstep --duration 5 --record out/run   # bag and report in out/run
 """
 
 from __future__ import annotations
@@ -33,15 +28,11 @@ __all__ = ["GLOBAL_TOPICS", "NODE_NAMES", "ManagedProcess", "composed_command", 
            "node_command", "node_overrides", "run_report", "stop_all", "view_command", "write_node_overrides"]
 
 #: The three nodes, by short name: the module run with ``python -m``.
-NODE_MODULES = {
-    "plant": "pantograph_control.nodes.plant_node",
-    "controller": "pantograph_control.nodes.controller_node",
-    "trajectory": "pantograph_control.nodes.trajectory_node",
-}
+NODE_MODULES = {name: f"pantograph_control.nodes.{name}_node" for name in ("plant", "controller", "trajectory")}
+#: ROS node name of each node (the key of node-specific parameters).
+NODE_NAMES = {name: f"{name}_node" for name in NODE_MODULES}
 #: The Foxglove live view (``--view``; docs/view.md), started after the three nodes.
 VIEW_MODULE = "pantograph_control.nodes.view_node"
-#: ROS node name of each node (the key of node-specific parameters).
-NODE_NAMES = {"plant": "plant_node", "controller": "controller_node", "trajectory": "trajectory_node"}
 #: The three nodes in one process (``pantograph_composed``).
 COMPOSED_MODULE = "pantograph_control.nodes.composed"
 #: Nodes on the plant's ``/clock`` in lockstep (``use_sim_time``); the plant publishes it.
@@ -74,8 +65,7 @@ def instance_remappings(namespace: str | None) -> list[tuple[str, str]]:
     """``(from, to)`` remappings that put :data:`GLOBAL_TOPICS` inside ``namespace`` (none if not given)."""
     if not namespace or not namespace.strip("/"):
         return []
-    prefix = "/" + namespace.strip("/")
-    return [(topic, prefix + topic) for topic in GLOBAL_TOPICS]
+    return [(topic, "/" + namespace.strip("/") + topic) for topic in GLOBAL_TOPICS]
 
 
 def write_node_overrides(path: str | os.PathLike, overrides: Mapping[str, Mapping[str, object]]) -> Path:
@@ -103,9 +93,7 @@ def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | Non
     for path in _file_list(params_file):
         arguments += ["--params-file", str(path)]
     for key, value in (parameters or {}).items():
-        if isinstance(value, bool):
-            value = "true" if value else "false"
-        arguments += ["-p", f"{key}:={value}"]
+        arguments += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
     if namespace and namespace.strip("/"):
         arguments += ["-r", f"__ns:=/{namespace.strip('/')}"]
     for source, target in instance_remappings(namespace):
@@ -122,7 +110,7 @@ def node_command(name: str, params_file=None, parameters: dict | None = None, na
 def composed_command(params_file=None, overrides_file=None, namespace: str | None = None,
                      python: str = sys.executable) -> list[str]:
     """Command line of the three nodes in one process; ``overrides_file`` (:func:`write_node_overrides`) last."""
-    files = _file_list(params_file) + ([] if overrides_file is None else [overrides_file])
+    files = _file_list(params_file) + _file_list(overrides_file)
     return [python, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
 
 
@@ -131,15 +119,12 @@ def view_command(params_file=None, namespace: str | None = None, python: str = s
     return [python, "-m", VIEW_MODULE, *_ros_arguments(params_file, None, namespace)]
 
 
-def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], what: str,
-               elapsed_s: float, *, lockstep: bool = False, bag: str | None = None,
-               report: str | None = None, own_exits: Mapping[str, int] | None = None) -> tuple[list[str], int]:
-    """The launcher's closing lines and exit code, from the nodes' exit codes and run summaries.
-
-    The summary (:func:`~pantograph_control.core.run_summary.launch_summary`), then ``run OK``,
-    ``DEGRADED run`` (DEGRADED_EXIT_CODE) or ``FAILED run`` of the first node that exited by itself
-    (``own_exits``, :func:`first_failure`).
-    """
+def run_report(processes: Sequence[ManagedProcess], codes: Mapping[str, int], what: str, elapsed_s: float, *,
+               lockstep: bool = False, bag: str | None = None, report: str | None = None,
+               own_exits: Mapping[str, int] | None = None) -> tuple[list[str], int]:
+    """The closing lines and exit code: the nodes' summaries (:func:`~.run_summary.launch_summary`), then
+    ``run OK``, ``DEGRADED run`` or ``FAILED run`` of the first of ``own_exits`` (the nodes that exited by
+    themselves) with a non-zero code, with its last output line naming a node (``node: why``)."""
     from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, OVERLOAD_ADVICE, RUN_SUMMARY
     from pantograph_control.core.run_summary import launch_summary, parse_summaries
 
@@ -153,10 +138,13 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
         because = "; ".join(reasons) or "see the nodes' diagnostics"
         lines.append(f"[pantograph_launch] DEGRADED run (exit code {code}): {', '.join(degraded)} could not hold "
                      f"the loop's rate: {because}. What to do: {OVERLOAD_ADVICE}")
-    failure = first_failure(processes, own_exits) if own_exits else None
-    if failure is not None:
-        name, code, why = failure
-        lines.append(f"[pantograph_launch] FAILED run (exit code {code}): {name} exited by itself: {why}")
+    failed = next((p for p in processes if (own_exits or {}).get(p.name)), None)
+    if failed is not None:
+        code = own_exits[failed.name]
+        said = [line.strip() for line in getattr(failed, "lines", ()) if line.strip()]
+        named = [line for line in said if line.split(":", 1)[0].strip().endswith("_node")]
+        why = (named or said or [f"no output (exit code {code})"])[-1]
+        lines.append(f"[pantograph_launch] FAILED run (exit code {code}): {failed.name} exited by itself: {why}")
     elif not degraded:
         lines.append("[pantograph_launch] run OK: every loop held its rate" if code == 0
                      else f"[pantograph_launch] FAILED run (exit code {code})")
@@ -188,21 +176,6 @@ def _namespace(text: str) -> str:
                                              "digits and '_' (not starting with a digit) separated by '/', "
                                              "e.g. arm2 or /lab/arm2") from None
     return text
-
-
-def first_failure(processes: Sequence["ManagedProcess"], own_exits: Mapping[str, int]) -> tuple | None:
-    """``(name, exit code, reason)`` of the first of ``own_exits`` with a non-zero code, or None.
-
-    The reason is the last output line naming a node (``node: why``), else the last line.
-    """
-    for process in processes:
-        code = own_exits.get(process.name)
-        if code:
-            said = [line.strip() for line in getattr(process, "lines", ()) if line.strip()]
-            named = [line for line in said if line.split(":", 1)[0].strip().endswith("_node")]
-            why = (named or said or [f"no output (exit code {code})"])[-1]
-            return process.name, code, why
-    return None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -253,24 +226,26 @@ def _parser() -> argparse.ArgumentParser:
 
 def realtime_overlay(composed: bool) -> str:
     """The real-time overlay of a layout: its gains for the loop delay that layout measured (docs/tuning.md)."""
-    return "config/realtime_composed.yaml" if composed else "config/realtime.yaml"
+    from pantograph_control.tools.tuning import overlay_path
+
+    return overlay_path("composed" if composed else "processes")
 
 
 def _parameter_files(args) -> tuple[list, str, float] | int:
     """``(parameter files, clock mode, control period [s])`` of the run, every file checked; an exit code if refused."""
+    from pantograph_control.core.parameter_file import find_share_file
     from pantograph_control.core.schema import ConfigError
     from pantograph_control.core.settings import check_parameter_file, load_settings
-    from pantograph_control.core.parameter_file import find_share_file
 
-    params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
-    for path in params_files:
-        if not path.is_file():
-            print(f"pantograph_launch: no such parameter file: {path}", file=sys.stderr)
-            return 2
+    files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
+    missing = [path for path in files if not path.is_file()]
+    if missing:
+        print(f"pantograph_launch: no such parameter file: {missing[0]}", file=sys.stderr)
+        return 2
     try:
-        for path in params_files:  # every key of every section known and valid, before any node starts
+        for path in files:  # every key of every section known and valid, before any node starts
             check_parameter_file(path)
-        settings = load_settings(*params_files)
+        settings = load_settings(*files)
     except ConfigError as exc:  # a configuration refused before any node starts: 1, as a node's refusal
         print(f"pantograph_launch: configuration refused, no node started: {exc}", file=sys.stderr)
         return 1
@@ -278,9 +253,9 @@ def _parameter_files(args) -> tuple[list, str, float] | int:
     if clock_mode == "realtime" and not args.no_realtime_gains:
         # The shipped gains assume a one-period loop delay (lockstep); real time over DDS on a
         # shared machine sees several periods, so layer the gains designed for the layout's delay.
-        params_files.append(find_share_file(realtime_overlay(args.composed)))
-        print(f"pantograph_launch: real time: adding {params_files[-1]} (--no-realtime-gains to keep the file's gains)")
-    return params_files, clock_mode, settings.rates.control_period_s
+        files.append(find_share_file(realtime_overlay(args.composed)))
+        print(f"pantograph_launch: real time: adding {files[-1]} (--no-realtime-gains to keep the file's gains)")
+    return files, clock_mode, settings.rates.control_period_s
 
 
 def _commands(args, params_files, clock_mode: str, scratch: str) -> dict[str, list[str]]:
@@ -297,22 +272,17 @@ def _commands(args, params_files, clock_mode: str, scratch: str) -> dict[str, li
     return commands
 
 
-def _environment() -> dict[str, str]:
-    """The children's environment: unbuffered output, the package importable from a source checkout too."""
+def _start(commands: Mapping[str, list[str]], args, recording, processes: list) -> None:
+    """Start each process in order (in a recorded lockstep run, each once the recorder matched the last), with
+    unbuffered output and the package importable from a source checkout too."""
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
-
-
-def _start(commands: Mapping[str, list[str]], args, recording, processes: list) -> None:
-    """Start each process in order (in a recorded lockstep run, each once the recorder matched the last)."""
-    env = _environment()
+    if args.log_dir:
+        Path(args.log_dir).mkdir(parents=True, exist_ok=True)
     for name, command in commands.items():
         log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
-        if log is not None:
-            log.parent.mkdir(parents=True, exist_ok=True)
         processes.append(ManagedProcess(name, command, env=env, log_path=log))
         if recording is not None:
             recording.wait_ready(name, processes[-1])
@@ -345,7 +315,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     # SIGTERM (e.g. from a supervisor) is handled the same way.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-
     processes: list[ManagedProcess] = []
     own_exits: dict[str, int] = {}  # the nodes that exited by themselves, before the launcher stopped any
     started = time.monotonic()
@@ -359,16 +328,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.record:
             from pantograph_control.tools.recording.launched import RunRecording
 
-            try:
-                recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what, period_s)
-            except FileExistsError as exc:
-                print(f"pantograph_launch: {exc}", file=sys.stderr)
-                return 2
+            recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what, period_s)
             recording.recorder.start()
             print(f"pantograph_launch: recording into {recording.bag}", flush=True)
         _start(commands, args, recording, processes)
         started = time.monotonic()
         own_exits, reason = _watch(processes, args.duration)
+    except FileExistsError as exc:  # --record into a directory that has a bag already
+        print(f"pantograph_launch: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         reason = "interrupted"
     finally:
@@ -378,13 +346,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if recording is not None:
             recording.snapshot_parameters()
         codes = stop_all(processes, args.grace)
-        bag = report = None
-        if recording is not None:
-            bag, report = recording.close()
+        bag, report = recording.close() if recording is not None else (None, None)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         scratch.cleanup()
-    summary = ", ".join(f"{name}: {code}" for name, code in codes.items())
-    print(f"[pantograph_launch] stopped ({reason}); exit codes {summary}", flush=True)
+    print(f"[pantograph_launch] stopped ({reason}); exit codes {', '.join(f'{n}: {c}' for n, c in codes.items())}",
+          flush=True)
     lines, code = run_report(processes, codes, what, elapsed_s, lockstep=clock_mode == "lockstep", bag=bag,
                              report=report, own_exits=own_exits)
     print("\n".join(lines), flush=True)

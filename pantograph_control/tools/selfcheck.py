@@ -15,16 +15,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from pantograph_control.tools.selfcheck_timing import (
-    LAYOUTS,
-    Echo,
-    executor_overhead_us,
-    fifo_permitted,
-    loop_publishers,
-    nominal_id_call_us,
-    ping_pong_one_way_ms,
-    time_ticks,
-)
+from pantograph_control.core.parameter_file import find_share_file
+from pantograph_control.tools import selfcheck_timing as timing
+from pantograph_control.tools.selfcheck_timing import LAYOUTS
+from pantograph_control.tools.tuning import overlay_path
 
 #: A rate holds when the median of each loop thread's CPU per tick is below this fraction of the period,
 HOLD_FRACTION = 0.5
@@ -112,8 +106,6 @@ def decide(candidates: Sequence[Candidate], core_share: float, cpu_count: int) -
 
 def launch_command(layout: str, rate_hz: float, share=None) -> str:
     """The ``pantograph_launch`` command line of ``layout`` at ``rate_hz`` (its overlay layered explicitly below 1 kHz)."""
-    from pantograph_control.tools.tuning import overlay_path
-
     composed = " --composed" if layout == "composed" else ""
     if rate_hz == 1000.0:  # pantograph_launch adds the layout's 1 kHz overlay itself
         return f"pantograph_launch{composed}"
@@ -123,8 +115,6 @@ def launch_command(layout: str, rate_hz: float, share=None) -> str:
 
 
 def _share(relative: str) -> str:
-    from pantograph_control.core.parameter_file import find_share_file
-
     return str(find_share_file(relative))
 
 
@@ -139,6 +129,7 @@ class Measurement:
     core_share: float
     cpu_count: int
     load_average: tuple
+    design_delays: dict  # (layout, rate_hz) -> d of its overlay [periods]
 
     def candidates(self) -> list[Candidate]:
         """Each layout at each rate as :func:`decide` takes it."""
@@ -151,34 +142,36 @@ class Measurement:
                 round_trip = None
                 if layout == "processes" and self.one_way_ms is not None:
                     round_trip = 2.0 * self.one_way_ms + float(np.median(threads["controller"])) * 1e-6
-                out.append(Candidate(layout, costs.rate_hz, p50, p99, round_trip, costs.design_delay_periods[layout]))
+                out.append(Candidate(layout, costs.rate_hz, p50, p99, round_trip,
+                                     self.design_delays[layout, costs.rate_hz]))
         return out
 
 
 def measure(seconds: float = 10.0) -> Measurement:
     """Time the hot path for about ``seconds`` of CPU in all."""
-    echo = Echo()
+    echo = timing.Echo()
     try:
+        settings = {(layout, rate): timing.overlay_settings(layout, rate) for rate in RATES_HZ for layout in LAYOUTS}
         id_us, ticks = [], []
-        with loop_publishers() as publishers:
+        with timing.loop_publishers() as publishers:
             for rate in RATES_HZ:  # the unit timed beside each rate's ticks: the CPU's clock may change meanwhile
-                id_us.append(nominal_id_call_us(0.015 * seconds))
-                ticks.append(time_ticks(rate, 0.18 * seconds, publishers))
-            id_us.append(nominal_id_call_us(0.015 * seconds))
-        executor_us = executor_overhead_us(0.1 * seconds)
-        one_way = ping_pong_one_way_ms(echo, 0.1 * seconds)
+                id_us.append(timing.nominal_id_call_us(0.015 * seconds))
+                ticks.append(timing.time_ticks(settings["composed", rate], 0.18 * seconds, publishers))
+            id_us.append(timing.nominal_id_call_us(0.015 * seconds))
+        executor_us = timing.executor_overhead_us(0.1 * seconds)
+        one_way = timing.ping_pong_one_way_ms(echo, 0.1 * seconds)
     finally:
         echo.stop()
     wall = sum(t.wall_ns for t in ticks)
     share = sum(t.cpu_ns for t in ticks) / wall if wall else 0.0
     return Measurement(float(np.median(id_us)), ticks, executor_us, one_way, min(share, 1.0), os.cpu_count() or 1,
-                       os.getloadavg())
+                       os.getloadavg(), {key: s.realtime.design_delay_periods for key, s in settings.items()})
 
 
 # ------------------------------------------------------------ the report
 def format_report(m: Measurement, decision: Decision) -> str:
     """The table, the verdict and the command to run."""
-    fifo = fifo_permitted()
+    fifo = timing.fifo_permitted()
     one_way = "not measured" if m.one_way_ms is None else f"{m.one_way_ms:.3f} ms"
     lines = [
         f"pantograph_launch --check: {m.cpu_count} CPUs, load {' '.join(f'{x:.2f}' for x in m.load_average)}; "
@@ -201,17 +194,15 @@ def format_report(m: Measurement, decision: Decision) -> str:
         extra = "" if c.round_trip_ms is None else f"; round trip {c.round_trip_ms:.2f} ms"
         lines.append(f"{'':22s} {'':7s} -> {'yes' if holds else 'no'}: {why}{extra}")
     lines.append("")
-    parts = m.ticks[0].parts
     lines.append("composed 1 kHz tick, p50 per part [us / ID calls]: " + ", ".join(
-        f"{name} {np.median(v) * 1e-3:.0f} / {np.median(v) * 1e-3 / m.id_call_us:.1f}" for name, v in parts.items()))
+        f"{name} {np.median(v) * 1e-3:.0f} / {np.median(v) * 1e-3 / m.id_call_us:.1f}"
+        for name, v in m.ticks[0].parts.items()))
     chosen = decision.chosen
     if chosen is None:
         lines += ["verdict: real time does not hold on this machine now, not even at 250 Hz: the loop would degrade "
                   "(brake, unanswered states). Run in lockstep, or free the machine and check again.",
                   "run: pantograph_launch --clock-mode lockstep"]
     else:
-        from pantograph_control.tools.tuning import overlay_path
-
         what = "1 kHz holds" if chosen.rate_hz == 1000.0 else "1 kHz does not hold"
         layout = "composed (one process)" if chosen.layout == "composed" else "three processes"
         lines += [f"verdict: {what}; use {layout} at {chosen.rate_hz:g} Hz, overlay "

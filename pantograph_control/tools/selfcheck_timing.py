@@ -10,7 +10,8 @@ import contextlib
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -36,7 +37,6 @@ class TickCosts:
     parts: dict = field(default_factory=dict)  # name -> ndarray [ns]
     wall_ns: int = 0
     cpu_ns: int = 0
-    design_delay_periods: dict = field(default_factory=dict)  # layout -> d
 
     def thread_costs(self, layout: str, executor_ns: float) -> dict:
         """Per-tick cost [ns] of each loop thread of ``layout``: one composed, or the plant and the controller."""
@@ -47,33 +47,28 @@ class TickCosts:
                 "controller": p["state parse"] + p["control"] + p["command messages"] + executor_ns}
 
 
-def _document(layout: str, rate_hz: float) -> dict:
+def overlay_settings(layout: str, rate_hz: float):
     """config/pantograph.yaml with the layout's real-time overlay at ``rate_hz`` over it, in real time, sine_2."""
-    from pantograph_control.core.parameter_file import find_share_file, read_parameter_files
+    from pantograph_control.core.parameter_file import find_share_file
+    from pantograph_control.core.settings import load_settings
     from pantograph_control.tools.tuning import overlay_path
 
-    document = read_parameter_files([find_share_file("config/pantograph.yaml"),
-                                     find_share_file(overlay_path(layout, rate_hz))])
-    document["clock_mode"] = "realtime"
-    document.setdefault("trajectory", {})["name"] = "sine_2"
-    return document
+    settings = load_settings(find_share_file("config/pantograph.yaml"), find_share_file(overlay_path(layout, rate_hz)))
+    return replace(settings, clock_mode="realtime", trajectory=replace(settings.trajectory, name="sine_2"))
 
 
-def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
-    """Time each part of the composed loop's tick at ``rate_hz`` for ``seconds`` of CPU (at most twice that
-    of wall time), publishing on ``publishers`` (:func:`loop_publishers`)."""
+def time_ticks(settings, seconds: float, publishers) -> TickCosts:
+    """Time each part of the composed loop's tick of ``settings`` (:func:`overlay_settings`) for ``seconds`` of
+    CPU (at most twice that of wall time), publishing on ``publishers`` (:func:`loop_publishers`)."""
     import pantograph_control.nodes.conversions as cv
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.setpoint_stream import build_trajectory_config, window_at
-    from pantograph_control.core.settings import Settings
     from pantograph_sim.plant import Plant
     from pantograph_sim.plant_loop import check_force_command
 
-    document = _document("composed", rate_hz)
-    settings = Settings.from_document(document, source=f"composed overlay at {rate_hz:g} Hz")
+    document = settings.to_mapping()
     loop = ControlLoop(build_controller_config(document), hold_when_uncovered=True)
     stream = build_trajectory_config(document)
-    period_ns = stream.period_ns
     decimation = settings.monitor_decimation
     state_writer, command_writer = cv.JointStateWriter(), cv.JointStateWriter()
     span = stream.point_spacing * (stream.window_points - 1)  # ticks per window
@@ -83,15 +78,14 @@ def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
     with Plant(settings) as plant:
         plant.reset(stream.trajectory.sample(0.0).q_m)
         force = np.zeros(3)
-        k = 0
-        next_window = 0
+        k = next_window = 0
         wall0, cpu0 = time.perf_counter_ns(), clock()
         budget_ns = seconds * 1e9  # of CPU; on a loaded machine at most twice that of wall time
         while (clock() - cpu0 < budget_ns and time.perf_counter_ns() - wall0 < 2 * budget_ns) or k < 20:
             if k >= next_window:  # the trajectory node's job, on another thread: not timed
                 loop.add_window(window_at(stream, k, 0))
                 next_window = k + span // 2
-            t_ns = (k + 1) * period_ns
+            t_ns = (k + 1) * stream.period_ns
             a = clock()
             plant.step(force)
             q, qd = plant.measure()
@@ -120,25 +114,29 @@ def time_ticks(rate_hz: float, seconds: float, publishers) -> TickCosts:
                 parts[name].append(ns)
             k += 1
         wall_ns, cpu_ns = time.perf_counter_ns() - wall0, clock() - cpu0
-    warm = len(parts["physics"]) // 10  # the first tenth: caches and the controller's start
-    delays = {layout: Settings.from_document(_document(layout, rate_hz)).realtime.design_delay_periods
-              for layout in LAYOUTS}
-    return TickCosts(rate_hz, {name: np.asarray(v[warm:], dtype=float) for name, v in parts.items()},
-                     wall_ns, cpu_ns, delays)
+    warm = k // 10  # the first tenth: caches and the controller's start
+    return TickCosts(settings.rates.control_hz, {name: np.asarray(v[warm:], dtype=float) for name, v in parts.items()},
+                     wall_ns, cpu_ns)
 
 
 @contextlib.contextmanager
-def _private_node(name: str, suffix: str, **options):
-    """A node in a context of its own, in the namespace ``pantograph_selfcheck_<suffix>``; shut down at the end."""
+def _private_node(name: str, suffix: str, executor_class=None, **options):
+    """A node in a context of its own, in the namespace ``pantograph_selfcheck_<suffix>``, with an
+    ``executor_class`` executor (None: none) on that context: ``(node, executor)``; shut down at the end."""
     import rclpy
     from rclpy.context import Context
 
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node(name, namespace=f"pantograph_selfcheck_{suffix}", context=context, **options)
+    executor = None if executor_class is None else executor_class(context=context)
     try:
-        yield node
+        if executor is not None:
+            executor.add_node(node)
+        yield node, executor
     finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
 
@@ -152,7 +150,7 @@ def loop_publishers():
     from pantograph_control.nodes.qos import topic_qos
 
     qos = topic_qos("realtime")
-    with _private_node("selfcheck", str(os.getpid()), start_parameter_services=False) as node:
+    with _private_node("selfcheck", str(os.getpid()), start_parameter_services=False) as (node, _):
         yield SimpleNamespace(
             state=node.create_publisher(JointState, "joint_states", qos.joint_states),
             ee=node.create_publisher(PointStamped, "end_effector", qos.end_effector),
@@ -169,17 +167,14 @@ def executor_overhead_us(seconds: float = 1.0) -> float:
     from sensor_msgs.msg import JointState
 
     ticks = [0]
-    with _private_node("selfcheck_overhead", str(os.getpid())) as node:
+    with _private_node("selfcheck_overhead", str(os.getpid()), EventsExecutor) as (node, executor):
         node.create_timer(0.001, lambda: ticks.__setitem__(0, ticks[0] + 1))
         for i in range(3):
             node.create_subscription(JointState, f"overhead_{i}", lambda msg: None, 1)
-        executor = EventsExecutor(context=node.context)
-        executor.add_node(node)
         cpu0, end = time.process_time_ns(), time.monotonic() + seconds
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         cpu = time.process_time_ns() - cpu0
-        executor.shutdown(timeout_sec=1.0)
     return cpu * 1e-3 / max(ticks[0], 1)
 
 
@@ -190,22 +185,16 @@ def _ping_qos():
 
 
 def run_echo(suffix: str) -> int:
-    """The echo process of :func:`ping_pong_one_way_ms`: answers each ping."""
-    import rclpy
+    """The echo process of :func:`ping_pong_one_way_ms`: answers each ping until stopped."""
+    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
-    rclpy.init()
-    node = rclpy.create_node("selfcheck_echo", namespace=f"pantograph_selfcheck_{suffix}")
-    pong = node.create_publisher(JointState, "pong", _ping_qos())
-    node.create_subscription(JointState, "ping", pong.publish, _ping_qos())
-    try:  # until the check stops us
-        while rclpy.ok():
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    with _private_node("selfcheck_echo", suffix, SingleThreadedExecutor) as (node, executor):
+        pong = node.create_publisher(JointState, "pong", _ping_qos())
+        node.create_subscription(JointState, "ping", pong.publish, _ping_qos())
+        with contextlib.suppress(KeyboardInterrupt):
+            while node.context.ok():
+                executor.spin_once(timeout_sec=0.1)
     return 0
 
 
@@ -244,47 +233,35 @@ def ping_pong_one_way_ms(echo: Echo, seconds: float = 1.0, rate_hz: float = 1000
         if start is not None:
             rtt.append(time.perf_counter_ns() - start)
 
-    with _private_node("selfcheck_ping", echo.suffix) as node:
+    with _private_node("selfcheck_ping", echo.suffix, SingleThreadedExecutor) as (node, executor):
         pub = node.create_publisher(JointState, "ping", _ping_qos())
         node.create_subscription(JointState, "pong", on_pong, _ping_qos())
-        executor = SingleThreadedExecutor(context=node.context)
-        executor.add_node(node)
-        try:
-            deadline = time.monotonic() + max(5.0, 4.0 * seconds)
-            while (pub.get_subscription_count() == 0 or node.count_publishers("pong") == 0) \
-                    and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
-            msg = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0])
-            k, warm, end = 0, 5, None
-            while time.monotonic() < deadline and (end is None or time.monotonic() < end):
-                k += 1
-                ping(pub, msg, k, sent, executor)
-                if end is None and len(rtt) >= warm:  # matched both ways: measure from here
-                    rtt.clear()
-                    end = time.monotonic() + seconds
-                time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
-        finally:
-            executor.shutdown(timeout_sec=1.0)
+        deadline = time.monotonic() + max(5.0, 4.0 * seconds)
+        while (pub.get_subscription_count() == 0 or node.count_publishers("pong") == 0) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        msg = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0])
+        k, warm, end = 0, 5, None
+        while time.monotonic() < deadline and (end is None or time.monotonic() < end):
+            k += 1
+            ping(pub, msg, k, sent, executor)
+            if end is None and len(rtt) >= warm:  # matched both ways: measure from here
+                rtt.clear()
+                end = time.monotonic() + seconds
+            time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
     return float(np.median(rtt)) * 0.5e-6 if end is not None and rtt else None
 
 
 def fifo_permitted() -> str | None:
     """None if this user may give a thread SCHED_FIFO (tried on a short-lived thread), else the reason."""
-    import threading
-
-    result: list = []
-
     def attempt():
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-            result.append(None)
         except (OSError, AttributeError) as exc:  # AttributeError: no SCHED_FIFO on this platform
-            result.append(str(exc))
+            return str(exc)
 
-    thread = threading.Thread(target=attempt, name="selfcheck fifo probe")  # ends at once: nothing keeps the policy
-    thread.start()
-    thread.join()
-    return result[0]
+    with ThreadPoolExecutor(1, thread_name_prefix="selfcheck fifo probe") as pool:  # its end drops the policy
+        return pool.submit(attempt).result()
 
 
 if __name__ == "__main__":

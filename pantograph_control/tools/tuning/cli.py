@@ -10,6 +10,9 @@ import sys
 from dataclasses import replace
 from typing import Sequence
 
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import Rates
+from pantograph_control.tools.config_args import add_config_argument, settings_from_args
 from pantograph_control.tools.tuning.overlays import (
     OVERLAYS,
     TUNING_COMMAND,
@@ -18,7 +21,7 @@ from pantograph_control.tools.tuning.overlays import (
     noise_free_overlay_yaml,
     realtime_overlay_yaml,
 )
-from pantograph_control.tools.tuning.procedure import TuningOptions, TuningReport, report_delay_margin, tune
+from pantograph_control.tools.tuning.procedure import TuningOptions, report_delay_margin, tune
 
 #: Statistic of the bench's state-to-command latency the design delay is taken from: the median, the
 #: delay of most ticks (docs/tuning.md, "Which d for real time").
@@ -51,10 +54,9 @@ def measured_latency_s(bench_path, variant: str = "composed", statistic: str = D
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=TUNING_COMMAND,
-                                     description="One documented tuning procedure for every registered controller "
-                                     "(docs/tuning.md).")
-    parser.add_argument("--config", default=None, help="parameter YAML (default: config/pantograph.yaml)")
+    parser = argparse.ArgumentParser(prog=TUNING_COMMAND, description="One documented tuning procedure for every "
+                                     "registered controller (docs/tuning.md).")
+    add_config_argument(parser)
     parser.add_argument("--write-yaml", action="store_true", help="print the controller: section instead of the report")
     parser.add_argument("--estimator-hint", default="model", choices=["desired", "model"],
                         help="Kalman prediction in the loop: model-based observer (what control_step.TrackingStep "
@@ -93,20 +95,6 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _settings(args, parser):
-    """The settings of ``--config``, at ``--control-hz`` if given."""
-    from pantograph_control.core.schema import ConfigError
-    from pantograph_control.core.settings import Rates, load_settings
-
-    settings = load_settings(args.config)
-    if args.control_hz is None:
-        return settings
-    try:  # the physics rate must stay an integer multiple of the new control rate
-        return replace(settings, rates=Rates(control_hz=args.control_hz, physics_hz=settings.rates.physics_hz))
-    except ConfigError as exc:
-        parser.error(f"--control-hz {args.control_hz:g}: {exc}")
-
-
 def _write(path: str, text: str, message: str) -> int:
     with open(path, "w", encoding="utf-8") as stream:
         stream.write(text)
@@ -114,7 +102,8 @@ def _write(path: str, text: str, message: str) -> int:
     return 0
 
 
-def _write_schedule(args, parser, settings) -> int:
+def _schedule_delays(args, parser) -> range:
+    """``--schedule-delays A-B`` as the range ``A..B``, ``1 <= A <= B``."""
     low, _, high = args.schedule_delays.partition("-")
     try:
         delays = range(int(low), int(high or low) + 1)
@@ -122,18 +111,24 @@ def _write_schedule(args, parser, settings) -> int:
         parser.error(f"--schedule-delays must be A-B (integers), got {args.schedule_delays!r}")
     if not delays or delays[0] < 1:
         parser.error(f"--schedule-delays must be 1 <= A <= B, got {args.schedule_delays!r}")
-    reports = [tune(settings, TuningOptions(loop_delay_periods=d)) for d in delays]
-    return _write(args.write_delay_schedule, delay_schedule_yaml(reports, settings.rates.control_hz),
-                  f"design delays {delays[0]}..{delays[-1]}")
+    return delays
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (``--help``)."""
     parser = _parser()
     args = parser.parse_args(argv)
-    settings = _settings(args, parser)
+    settings = settings_from_args(args, parser=parser)
+    if args.control_hz is not None:
+        try:  # the physics rate must stay an integer multiple of the new control rate
+            settings = replace(settings, rates=Rates(control_hz=args.control_hz, physics_hz=settings.rates.physics_hz))
+        except ConfigError as exc:
+            parser.error(f"--control-hz {args.control_hz:g}: {exc}")
     if args.write_delay_schedule is not None:
-        return _write_schedule(args, parser, settings)
+        delays = _schedule_delays(args, parser)
+        reports = [tune(settings, TuningOptions(loop_delay_periods=d)) for d in delays]
+        return _write(args.write_delay_schedule, delay_schedule_yaml(reports, settings.rates.control_hz),
+                      f"design delays {delays[0]}..{delays[-1]}")
     period_s = settings.rates.control_period_s
     delay, source = _loop_delay(args, parser, period_s)
     noise_free = args.noise_free or args.write_noise_free_overlay is not None
@@ -146,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _write(args.write_noise_free_overlay, noise_free_overlay_yaml(report),
                       f"noise-free design: p = {report.sliding_pole_rad_s:g} rad/s")
     if args.delay_from is not None:
-        _warn_about_the_tail(args, report, period_s)
+        _warn_about_the_tail(args, report_delay_margin(report, period_s), period_s)
     if args.write_overlay is not None:
         return _write(args.write_overlay, realtime_overlay_yaml(report, source, args.layout, args.control_hz),
                       f"design delay {delay} period(s): {source}")
@@ -157,13 +152,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _warn_about_the_tail(args, report: TuningReport, period_s: float) -> None:
-    """Warn (stderr) when the run's p99 latency is a longer delay than the gains' delay margin."""
+def _warn_about_the_tail(args, margin: int, period_s: float) -> None:
+    """Warn (stderr) when the run's p99 latency is a longer delay than the gains' delay ``margin``."""
     try:
         tail = delay_periods_from_latency(measured_latency_s(args.delay_from, args.delay_variant, "p99_ms"), period_s)
     except ValueError:
         return
-    margin = report_delay_margin(report, period_s)
     if tail > margin:
         print(f"warning: the p99 state-to-command latency of {args.delay_from} [{args.delay_variant}] is a loop "
               f"delay of {tail} periods, beyond these gains' delay margin of {margin}: under that load the loop "

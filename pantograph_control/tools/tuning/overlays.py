@@ -5,6 +5,7 @@ Each file is a comment header (what it is for, the command that regenerates it) 
 
 from __future__ import annotations
 
+import json
 import textwrap
 from typing import Sequence
 
@@ -50,17 +51,9 @@ def _comment(*paragraphs: str) -> list[str]:
             for line in textwrap.wrap(text, 104, initial_indent="# ", subsequent_indent="# ")]
 
 
-def _number(value):
-    """A gain as the YAML writes it: a float (a vector: a list of floats)."""
-    if isinstance(value, (list, tuple)):
-        return [_number(x) for x in value]
-    return value if isinstance(value, (bool, str)) else float(value)
-
-
 def controller_gains(report: TuningReport) -> dict:
     """``{controller: {gain: value}}`` of ``report`` (without the active ``type``: that stays the user's)."""
-    return {name: {key: _number(value) for key, value in gains.to_mapping().items()}
-            for name, gains in report.settings.sections.items()}
+    return {name: gains.to_mapping() for name, gains in report.settings.sections.items()}
 
 
 def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
@@ -165,19 +158,10 @@ def delay_schedule_yaml(reports: Sequence[TuningReport], control_hz: float) -> s
     ])
 
 
-def _flat(value):
-    """A value as ``-p name:=value`` writes it: floats at full precision, lists as ``[a, b, c]``."""
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(str(_flat(x)) for x in value) + "]"
-    if not isinstance(value, float):
-        return value
-    text = repr(value)
-    return text if ("." in text or "e" in text) else text + ".0"
-
-
 def overlay_parameters(path) -> dict:
     """The parameters of a ROS parameter overlay (e.g. ``config/realtime.yaml``) as flat ``-p`` overrides:
-    ``{dotted name: value}``, lists written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML)."""
+    ``{dotted name: value}``, floats at full precision, lists written ``[a, b, c]`` (``-p`` values are YAML)."""
     from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
 
-    return {name: _flat(value) for name, value in flatten_parameters(read_parameter_file(path)).items()}
+    return {name: json.dumps(value) if isinstance(value, (float, list, tuple)) else value
+            for name, value in flatten_parameters(read_parameter_file(path)).items()}
