@@ -138,7 +138,7 @@ def run_report(processes: Sequence[ManagedProcess], codes: Mapping[str, int], wh
         because = "; ".join(reasons) or "see the nodes' diagnostics"
         lines.append(f"[pantograph_launch] DEGRADED run (exit code {code}): {', '.join(degraded)} could not hold "
                      f"the loop's rate: {because}. What to do: {OVERLOAD_ADVICE}")
-    failed = next((p for p in processes if (own_exits or {}).get(p.name)), None)
+    failed = next((p for p in processes if own_exits.get(p.name)), None) if own_exits else None
     if failed is not None:
         code = own_exits[failed.name]
         said = [line.strip() for line in getattr(failed, "lines", ()) if line.strip()]
