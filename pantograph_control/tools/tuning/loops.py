@@ -8,14 +8,22 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Estimator hint modes of the linear loop: ``'measured'`` (exact velocity, raw position),
-#: ``'desired'`` (Kalman, predicting with no acceleration: none in the perturbation loop),
-#: ``'model'`` (Kalman, predicting with the nominal model's acceleration for the applied force).
+#: Estimator hints of the linear loop: exact velocity and raw position; Kalman predicting with no
+#: acceleration (none in the perturbation loop); Kalman predicting with the model's acceleration of the force.
 HINT_MODES = ("measured", "desired", "model")
 
 
-def _check_loop(hint, estimator_gain, delay_periods) -> tuple[int, np.ndarray]:
-    """``(d, L)`` of :func:`coupled_loop`'s arguments, or a ValueError saying what is wrong."""
+def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M_model=None,
+                 delay_periods=1):
+    """Discrete perturbation loop of the three axes: ``x+ = A x + B n``, ``u = C x + D n`` (``n``: position noise).
+
+    State ``(q, v, qh_{k-1}, vh_{k-1}, I_{k-1})`` (3 each), the ``d - 1`` forces in flight (newest first), then
+    the disturbance observer's ``dh, ddh``. Per sample the estimator corrects with ``q + n``, ``u = -Kd (vh + Kp
+    qh + Ki I)`` (trapezoidal integral) and ``M qdd = u`` is integrated exactly; the force of sample ``k`` acts
+    over ``[t_{k+d-1}, t_{k+d}]``. ``M`` [kg], ``Kd = K + 1/gamma^2`` [N s/m], ``Kp`` [1/s], ``Ki`` [1/s^2];
+    ``estimator_gain``: the Kalman filter's ``(alpha, beta/T)`` or the disturbance observer's ``(L_q, L_qd, L_d,
+    L_dd)`` (None: ``hint='measured'``); ``M_model``: the estimator's model of ``hint='model'`` (default ``M``).
+    """
     if hint not in HINT_MODES:
         raise ValueError(f"hint must be one of {HINT_MODES}, got {hint!r}")
     if hint != "measured" and estimator_gain is None:
@@ -26,25 +34,6 @@ def _check_loop(hint, estimator_gain, delay_periods) -> tuple[int, np.ndarray]:
     gain = np.zeros(4) if estimator_gain is None else np.asarray(estimator_gain, dtype=float)
     if gain.shape not in ((2,), (4,)):
         raise ValueError(f"estimator_gain needs 2 entries (kalman) or 4 (kalman_disturbance), got {estimator_gain!r}")
-    return d, gain
-
-
-def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M_model=None,
-                 delay_periods=1):
-    """Discrete perturbation loop of the three axes: ``x+ = A x + B n``, ``u = C x + D n``.
-
-    State ``(q, v, qh_{k-1}, vh_{k-1}, I_{k-1})`` (3 each), then the ``d - 1`` forces in flight
-    (newest first), then the disturbance observer's ``dh, ddh``; ``n`` is the position noise. Per
-    sample: the estimator corrects with ``q + n``, ``u = -Kd (vh + Kp qh + Ki I)`` with the
-    trapezoidal integral, and ``M qdd = u`` is integrated exactly over the period.
-
-    ``M`` the plant mass matrix [kg], ``Kd = K + 1/gamma^2`` [N s/m], ``Kp`` [1/s], ``Ki`` [1/s^2];
-    ``estimator_gain`` the Kalman filter's ``(alpha, beta/T)`` or the disturbance observer's
-    ``(L_q, L_qd, L_d, L_dd)`` (None: ``hint='measured'``); ``M_model`` the estimator's model for
-    ``hint='model'`` (default ``M``); the force of sample ``k`` acts over ``[t_{k+d-1}, t_{k+d}]``.
-    ``A`` is ``n x n`` with ``n = 15 + 3 (d - 1)``, plus 6 with the disturbance observer.
-    """
-    d, gain = _check_loop(hint, estimator_gain, delay_periods)
     T = float(period_s)
     Minv = np.linalg.inv(np.asarray(M, dtype=float))
     Mm_inv = Minv if M_model is None else np.linalg.inv(np.asarray(M_model, dtype=float))
@@ -84,11 +73,8 @@ def coupled_loop(M, Kd, Kp, Ki, period_s, estimator_gain=None, hint="desired", M
 
 
 def mode_loop_matrix(mu_rad_s, Kp, Ki, period_s, estimator_gain=None, hint="desired", delay_periods=1):
-    """Discrete loop of one mode ``dqdd = -mu (vh + Kp qh + Ki I)`` (square, ``4 + d`` states).
-
-    ``mu`` [rad/s] is an eigenvalue of ``M^-1 Kd``; the continuous loop is ``s^3 + mu (s^2 + Kp s + Ki)``.
-    With ``hint='model'`` the estimator's model is exact.
-    """
+    """Discrete loop of one mode ``dqdd = -mu (vh + Kp qh + Ki I)``, ``mu`` [rad/s] an eigenvalue of ``M^-1 Kd``
+    (continuous: ``s^3 + mu (s^2 + Kp s + Ki)``; ``hint='model'``: an exact model)."""
     A, _, _, _ = coupled_loop(np.eye(3), (mu_rad_s,) * 3, Kp, Ki, period_s, estimator_gain, hint,
                               delay_periods=delay_periods)
     idx = list(range(0, A.shape[0], 3))

@@ -26,12 +26,9 @@ from pantograph_control.tools.tuning.loops import (
 
 @dataclass(frozen=True)
 class TuningOptions:
-    """Design choices of the procedure (docs/tuning.md explains each).
-
-    ``estimator_hint`` is ``'model'`` or ``'desired'``; ``observer_type`` ``'kalman_disturbance'`` or
-    ``'kalman'``; ``position_noise=False`` is the noise-free design (``sigma_f = 0``). ``p`` is rounded down
-    to a multiple of ``round_pole_rad_s``, ``w`` to a tenth of it, ``m_eff`` to ``round_mass_kg`` (0: none).
-    """
+    """Design choices of the procedure (docs/tuning.md explains each); ``position_noise=False``: the noise-free
+    design (``sigma_f = 0``). ``p`` is rounded down to a multiple of ``round_pole_rad_s``, ``w`` to a tenth of
+    it, ``m_eff`` to ``round_mass_kg`` (0: none)."""
 
     error_to_sliding_ratio: float = 1.0 / 6.0  # w / p [-]
     gamma: float = 0.05  # L2 gain [sqrt(m/(N s))]; 1/gamma^2 is part of Kd
@@ -42,8 +39,8 @@ class TuningOptions:
     pose_step_s: float = 0.01  # sampling of the trajectories for poses and forces [s]
     integral_limit_N: float = 1500.0
     p_max_rad_s: float = 1000.0  # upper end of the search [rad/s]
-    estimator_hint: str = "model"
-    observer_type: str = "kalman_disturbance"
+    estimator_hint: str = "model"  # or "desired"
+    observer_type: str = "kalman_disturbance"  # or "kalman"
     position_noise: bool = True
     loop_delay_periods: int = 1  # loop delay d of bounds (b)-(d) [control periods]
     round_pole_rad_s: float = 1.0
@@ -52,11 +49,7 @@ class TuningOptions:
 
 @dataclass(frozen=True)
 class TuningReport:
-    """Result of :func:`tune`: the gains, the bounds on ``p`` and which one is active.
-
-    ``payload_mismatch_radius`` is a check, not a bound: the largest spectral radius over the poses with
-    ``max_payload_kg`` on the plant and none in the observer's model (below 1: stable).
-    """
+    """Result of :func:`tune`: the gains, the bounds on ``p`` and which one is active."""
 
     settings: ControllerSettings  # gains of every registered controller (same IPID part)
     sliding_pole_rad_s: float  # design p [rad/s], rounded down from the active bound
@@ -71,6 +64,8 @@ class TuningReport:
     noise_force_rms_N: tuple  # RMS force from position noise at the design [N]
     feedforward_peak_N: tuple  # max |f_ff| with max_payload_kg [N]
     estimator_gain: tuple  # steady-state observer gain of the bounds
+    # A check, not a bound: the largest spectral radius over the poses with max_payload_kg on the plant and none
+    # in the observer's model (below 1: stable).
     payload_mismatch_radius: float = math.nan
     options: TuningOptions = field(default_factory=TuningOptions)
 
@@ -186,23 +181,6 @@ def _rounded(value, step):
     return np.round(np.floor(np.asarray(value) / step + 1e-9) * step, 10) if step > 0.0 else np.asarray(value)
 
 
-def _design_poles(p_active: float, opt: TuningOptions) -> tuple[float, float]:
-    """``(p, w)`` [rad/s] of the active bound, rounded down (:class:`TuningOptions`)."""
-    p = float(_rounded(p_active, opt.round_pole_rad_s))
-    return p, float(_rounded(opt.error_to_sliding_ratio * p, opt.round_pole_rad_s / 10.0))
-
-
-def _payload_mismatch_radius(settings, gains, poses, Ms, worst, loop: _Loop) -> float:
-    """:attr:`TuningReport.payload_mismatch_radius`: the payload on the plant, none in the observer's model."""
-    loaded = _model(settings, loop.opt.max_payload_kg)
-    hint = loop.opt.estimator_hint if loop.opt.position_noise else "measured"
-    checked = sorted(set(range(0, len(poses), _MISMATCH_POSE_STRIDE)) | {worst})
-    return max(spectral_radius(coupled_loop(loaded.mass_matrix(poses[i]), gains.Kd, gains.Kp, gains.Ki, loop.T,
-                                            loop.L, hint, M_model=Ms[i],
-                                            delay_periods=loop.opt.loop_delay_periods)[0])
-               for i in checked)
-
-
 def tune(settings, options: TuningOptions | None = None, estimator_settings=None) -> TuningReport:
     """Run the procedure on ``settings`` (the caller's loaded settings); ``estimator_settings`` (default
     ``settings.estimator``, of type ``options.observer_type``) is the velocity estimator of bounds (b)-(d)."""
@@ -224,13 +202,19 @@ def tune(settings, options: TuningOptions | None = None, estimator_settings=None
     loop = _Loop(m_eff, Ms[worst], 1.0 / settings.rates.control_hz, L, opt)
     bounds = loop.bounds(ff_peak, limit, sigma)
     active = min(bounds, key=bounds.get)
-    p, w = _design_poles(bounds[active], opt)
+    p = float(_rounded(bounds[active], opt.round_pole_rad_s))  # the active bound, rounded down
+    w = float(_rounded(opt.error_to_sliding_ratio * p, opt.round_pole_rad_s / 10.0))
     sections = {name: entry.settings_class.from_poles(tuple(m_eff), p, w, opt.gamma,
                                                    integral_limit_N=opt.integral_limit_N, key=f"controller.{name}")
                 for name, entry in CONTROLLERS.items()}
     for gains in sections.values():
         gains.check_rate(settings.rates.control_hz)
-    mismatch = _payload_mismatch_radius(settings, sections[settings.controller.type], poses, Ms, worst, loop)
+    # TuningReport.payload_mismatch_radius: max_payload_kg on the plant, none in the observer's model
+    loaded, g = _model(settings, opt.max_payload_kg), sections[settings.controller.type]
+    hint = opt.estimator_hint if opt.position_noise else "measured"
+    mismatch = max(spectral_radius(coupled_loop(loaded.mass_matrix(poses[i]), g.Kd, g.Kp, g.Ki, loop.T, L, hint,
+                                                M_model=Ms[i], delay_periods=opt.loop_delay_periods)[0])
+                   for i in sorted(set(range(0, len(poses), _MISMATCH_POSE_STRIDE)) | {worst}))
     floats = lambda values: tuple(float(x) for x in values)  # noqa: E731
     return TuningReport(
         settings=ControllerSettings(settings.controller.type, **sections),
