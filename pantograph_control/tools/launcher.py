@@ -24,9 +24,6 @@ from typing import Mapping, Sequence
 
 from pantograph_control.tools.processes import ManagedProcess, stop_all
 
-__all__ = ["GLOBAL_TOPICS", "NODE_NAMES", "ManagedProcess", "composed_command", "instance_remappings", "main",
-           "node_command", "node_overrides", "run_report", "stop_all", "view_command", "write_node_overrides"]
-
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {name: f"pantograph_control.nodes.{name}_node" for name in ("plant", "controller", "trajectory")}
 #: ROS node name of each node (the key of node-specific parameters).
@@ -182,40 +179,32 @@ def _parser() -> argparse.ArgumentParser:
     from pantograph_control.core.controllers import CONTROLLERS
     from pantograph_control.core.trajectories import TRAJECTORIES
 
-    parser = argparse.ArgumentParser(
-        prog="pantograph_launch",
-        description="Start the plant, controller and trajectory nodes (as `ros2 launch` would) "
-                    "and stop them cleanly on Ctrl-C or after --duration.",
-    )
-    parser.add_argument("--params-file", action="append", default=None,
-                        help="ROS parameter YAML (default: the package's config/pantograph.yaml); "
-                             "repeat to layer files, later ones win")
+    parser = argparse.ArgumentParser(prog="pantograph_launch", description="Start the plant, controller and "
+                                     "trajectory nodes (as `ros2 launch` would) and stop them cleanly on Ctrl-C or "
+                                     "after --duration.")
+    parser.add_argument("--params-file", action="append", help="ROS parameter YAML (default: the package's "
+                        "config/pantograph.yaml); repeat to layer files, later ones win")
     parser.add_argument("--no-realtime-gains", action="store_true",
                         help="in real time, do not add the layout's overlay (config/realtime.yaml, with --composed "
                              "config/realtime_composed.yaml: gains for its loop delay, docs/tuning.md) after the "
                              "parameter files")
-    parser.add_argument("--duration", type=_positive_seconds, default=None,
+    parser.add_argument("--duration", type=_positive_seconds,
                         help="stop after this many seconds of wall time (default: run until Ctrl-C)")
-    parser.add_argument("--clock-mode", choices=("realtime", "lockstep"), default=None,
+    parser.add_argument("--clock-mode", choices=("realtime", "lockstep"),
                         help="clock mode of all three nodes (default: the file's or 'realtime')")
-    parser.add_argument("--controller", default=None, choices=CONTROLLERS.names(),
-                        help="controller.type (default: the file's)")
-    parser.add_argument("--trajectory", default=None, choices=TRAJECTORIES.names(),
-                        help="trajectory.name (default: the file's)")
-    parser.add_argument("--namespace", default=None, type=_namespace,
-                        help="namespace of the nodes, also of their /clock and /diagnostics "
-                             "(default: pantograph, with /clock and /diagnostics global)")
-    parser.add_argument("--composed", action="store_true",
-                        help="run the three nodes in one process on one executor (pantograph_composed) "
-                             "instead of one process each")
-    parser.add_argument("--view", action="store_true",
-                        help="also start the Foxglove live view (pantograph_view, docs/view.md): "
-                             "ws://127.0.0.1:8765 by default (the view section of the parameter file)")
+    parser.add_argument("--controller", choices=CONTROLLERS.names(), help="controller.type (default: the file's)")
+    parser.add_argument("--trajectory", choices=TRAJECTORIES.names(), help="trajectory.name (default: the file's)")
+    parser.add_argument("--namespace", type=_namespace, help="namespace of the nodes, also of their /clock and "
+                        "/diagnostics (default: pantograph, with /clock and /diagnostics global)")
+    parser.add_argument("--composed", action="store_true", help="run the three nodes in one process on one "
+                        "executor (pantograph_composed) instead of one process each")
+    parser.add_argument("--view", action="store_true", help="also start the Foxglove live view (pantograph_view, "
+                        "docs/view.md): ws://127.0.0.1:8765 by default (the view section of the parameter file)")
     parser.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT, SIGTERM and SIGKILL")
-    parser.add_argument("--log-dir", default=None, help="also write each node's raw output to <dir>/<node>.log")
-    parser.add_argument("--record", metavar="DIR", default=None,
-                        help="record the run with the package's recorder into DIR/bag (rosbag2, MCAP) and write "
-                             "its report (pantograph_report) into DIR/report; the summary says where")
+    parser.add_argument("--log-dir", help="also write each node's raw output to <dir>/<node>.log")
+    parser.add_argument("--record", metavar="DIR", help="record the run with the package's recorder into DIR/bag "
+                        "(rosbag2, MCAP) and write its report (pantograph_report) into DIR/report; the summary "
+                        "says where")
     parser.add_argument("--check", action="store_true",
                         help="start no node: time this machine's real-time hot path per layout and rate (about 10 s), "
                              "say whether 1 kHz holds and what to run (pantograph_control.tools.selfcheck); exit 0 "
@@ -302,11 +291,14 @@ def _watch(processes, duration_s: float | None) -> tuple[dict[str, int], str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pantograph_launch``; the run's exit code (:func:`run_report`)."""
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     if args.check:
-        from pantograph_control.tools.selfcheck import main as check
+        from pantograph_control.tools.selfcheck import run_check
 
-        return check(["--check-seconds", str(args.check_seconds)])
+        if not args.check_seconds > 0.0:
+            parser.error(f"--check-seconds must be > 0, got {args.check_seconds}")
+        return run_check(args.check_seconds)
     loaded = _parameter_files(args)
     if isinstance(loaded, int):
         return loaded

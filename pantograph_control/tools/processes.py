@@ -6,6 +6,7 @@ a child still alive after the grace period gets SIGTERM, then SIGKILL, on its wh
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -31,8 +32,8 @@ class ManagedProcess:
         # background jobs with SIGINT ignored, which survives exec: preexec restores the default.
         self.process = subprocess.Popen(self.command, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True,
-                                        preexec_fn=_default_sigint)
-        self.pgid = self.process.pid  # a new session's leader: pgid == pid
+                                        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        self.pid = self.pgid = self.process.pid  # a new session's leader: pgid == pid
         self._reader = threading.Thread(target=self._pump, name=f"{name}-output", daemon=True)
         self._reader.start()
 
@@ -49,11 +50,6 @@ class ManagedProcess:
                 self._output.write(f"[{self.name}] {line}\n")
                 self._output.flush()
 
-    @property
-    def pid(self) -> int:
-        """Process id."""
-        return self.process.pid
-
     def poll(self) -> int | None:
         """Exit code, or None while running."""
         return self.process.poll()
@@ -61,36 +57,28 @@ class ManagedProcess:
     def interrupt(self) -> None:
         """Send SIGINT to the process itself (not its group): the node shuts down cleanly."""
         if self.process.poll() is None:
-            try:
-                os.kill(self.process.pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signal.SIGINT)
 
     def _signal_group(self, sig: int) -> None:
-        try:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.pgid, sig)
-        except (ProcessLookupError, PermissionError):
-            pass
 
     def wait(self, timeout: float | None = None) -> int | None:
         """Wait for the exit; None on timeout."""
-        try:
+        with contextlib.suppress(subprocess.TimeoutExpired):
             return self.process.wait(timeout)
-        except subprocess.TimeoutExpired:
-            return None
+        return None
 
     def stop(self, grace_s: float = 5.0) -> int:
         """SIGINT, then SIGTERM and SIGKILL to the group after ``grace_s`` each; returns the exit code."""
         self.interrupt()
         code = self.wait(grace_s)
-        if code is None:
-            self._signal_group(signal.SIGTERM)
-            code = self.wait(grace_s)
-        if code is None:
-            self._signal_group(signal.SIGKILL)
-            code = self.wait(grace_s)
-        # Children the node may have started stay in its group: clear them too.
-        self._signal_group(signal.SIGKILL)
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            if code is None:
+                self._signal_group(sig)
+                code = self.wait(grace_s)
+        self._signal_group(signal.SIGKILL)  # children the node may have started stay in its group: clear them too
         self._reader.join(timeout=1.0)
         if self.process.stdout is not None:
             self.process.stdout.close()
@@ -105,13 +93,9 @@ class ManagedProcess:
             os.killpg(self.pgid, 0)
         except ProcessLookupError:
             return False
-        except PermissionError:
-            return True
+        except PermissionError:  # it exists, not ours to signal
+            pass
         return True
-
-
-def _default_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def stop_all(processes: Sequence[ManagedProcess], grace_s: float = 5.0) -> dict[str, int]:

@@ -19,10 +19,8 @@ class PlainProgress:
                  every_s: float = 10.0, clock=time.monotonic):
         self.total, self.desc, self.unit, self.n = int(total), desc, unit, int(initial)
         self.file = sys.stderr if file is None else file
-        self.every_s = float(every_s)
-        self._clock = clock
-        self._start = clock()
-        self._start_n = self.n
+        self.every_s, self._clock = float(every_s), clock
+        self._start, self._start_n = clock(), self.n
         self._last_line: float | None = None
         self._postfix = ""
 
@@ -59,8 +57,6 @@ def progress_bar(total: int, desc: str = "", unit: str = "it", *, disable: bool 
     from tqdm import tqdm
 
     stream = sys.stderr if file is None else file
-    terminal = bool(getattr(stream, "isatty", lambda: False)())
-    if disable or terminal:
-        return tqdm(total=total, desc=desc, unit=unit, initial=initial, disable=disable, file=stream,
-                    **tqdm_options)
+    if disable or getattr(stream, "isatty", lambda: False)():
+        return tqdm(total=total, desc=desc, unit=unit, initial=initial, disable=disable, file=stream, **tqdm_options)
     return PlainProgress(total, desc, unit, initial=initial, file=stream)

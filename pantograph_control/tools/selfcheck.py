@@ -7,7 +7,6 @@ holds is the verdict, with the command to run.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from dataclasses import dataclass
@@ -149,7 +148,7 @@ class Measurement:
 
 def measure(seconds: float = 10.0) -> Measurement:
     """Time the hot path for about ``seconds`` of CPU in all."""
-    echo = timing.Echo()
+    echo = timing.start_echo()
     try:
         settings = {(layout, rate): timing.overlay_settings(layout, rate) for rate in RATES_HZ for layout in LAYOUTS}
         id_us, ticks = [], []
@@ -159,7 +158,7 @@ def measure(seconds: float = 10.0) -> Measurement:
                 ticks.append(timing.time_ticks(settings["composed", rate], 0.18 * seconds, publishers))
             id_us.append(timing.nominal_id_call_us(0.015 * seconds))
         executor_us = timing.executor_overhead_us(0.1 * seconds)
-        one_way = timing.ping_pong_one_way_ms(echo, 0.1 * seconds)
+        one_way = timing.ping_pong_one_way_ms(0.1 * seconds)
     finally:
         echo.stop()
     wall = sum(t.wall_ns for t in ticks)
@@ -215,23 +214,14 @@ def format_report(m: Measurement, decision: Decision) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``pantograph_launch --check [--check-seconds S]``; exit 0 if some layout holds 1 kHz, 1 if none, 2 on failure."""
-    parser = argparse.ArgumentParser(prog="pantograph_launch --check", description=__doc__.split("\n")[0])
-    parser.add_argument("--check-seconds", type=float, default=10.0,
-                        help="about how long to time the hot path [s] (default 10)")
-    args = parser.parse_args(argv)
-    if not args.check_seconds > 0.0:
-        parser.error(f"--check-seconds must be > 0, got {args.check_seconds}")
+def run_check(seconds: float = 10.0) -> int:
+    """``pantograph_launch --check``: time for about ``seconds`` and print the report; exit 0 if some layout holds
+    1 kHz, 1 if none, 2 if the hot path could not be timed."""
     try:
-        m = measure(args.check_seconds)
+        m = measure(seconds)
     except Exception as exc:  # noqa: BLE001 - a check that cannot run says why and fails
         print(f"pantograph_launch --check: could not time the hot path: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     decision = decide(m.candidates(), m.core_share, m.cpu_count)
     print(format_report(m, decision), flush=True)
     return 0 if decision.holds_1khz else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -198,13 +198,10 @@ def run_echo(suffix: str) -> int:
     return 0
 
 
-class Echo(ManagedProcess):
-    """The echo process, started early: its start-up overlaps the in-process timing."""
-
-    def __init__(self):
-        self.suffix = str(os.getpid())
-        super().__init__("selfcheck echo", [sys.executable, "-m", "pantograph_control.tools.selfcheck_timing",
-                                            self.suffix], output=None)
+def start_echo() -> ManagedProcess:
+    """The echo process (:func:`run_echo`), started early: its start-up overlaps the in-process timing."""
+    return ManagedProcess("selfcheck echo", [sys.executable, "-m", "pantograph_control.tools.selfcheck_timing",
+                                             str(os.getpid())], output=None)
 
 
 def ping(pub, msg, k: int, sent: dict, executor, timeout_s: float = 0.05) -> None:
@@ -219,9 +216,9 @@ def ping(pub, msg, k: int, sent: dict, executor, timeout_s: float = 0.05) -> Non
         executor.spin_once(timeout_sec=0.01)
 
 
-def ping_pong_one_way_ms(echo: Echo, seconds: float = 1.0, rate_hz: float = 1000.0) -> float | None:
-    """Median one-way DDS latency [ms]: half the round trip of a JointState to the echo process and back
-    (None when the echo is not matched within ``max(5, 4 seconds)`` s)."""
+def ping_pong_one_way_ms(seconds: float = 1.0, rate_hz: float = 1000.0) -> float | None:
+    """Median one-way DDS latency [ms]: half the round trip of a JointState to :func:`start_echo`'s process and
+    back (None when the echo is not matched within ``max(5, 4 seconds)`` s)."""
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
@@ -233,7 +230,7 @@ def ping_pong_one_way_ms(echo: Echo, seconds: float = 1.0, rate_hz: float = 1000
         if start is not None:
             rtt.append(time.perf_counter_ns() - start)
 
-    with _private_node("selfcheck_ping", echo.suffix, SingleThreadedExecutor) as (node, executor):
+    with _private_node("selfcheck_ping", str(os.getpid()), SingleThreadedExecutor) as (node, executor):
         pub = node.create_publisher(JointState, "ping", _ping_qos())
         node.create_subscription(JointState, "pong", on_pong, _ping_qos())
         deadline = time.monotonic() + max(5.0, 4.0 * seconds)

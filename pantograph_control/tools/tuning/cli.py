@@ -61,34 +61,31 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--estimator-hint", default="model", choices=["desired", "model"],
                         help="Kalman prediction in the loop: model-based observer (what control_step.TrackingStep "
                         "feeds it: the force applied last) or the desired acceleration")
-    parser.add_argument("--noise-force-fraction", type=float, default=None, help="bound (d) fraction of the force limit")
+    parser.add_argument("--noise-force-fraction", type=float, help="bound (d) fraction of the force limit")
     parser.add_argument("--observer", default="kalman_disturbance", choices=["kalman_disturbance", "kalman"],
                         help="velocity estimator of bounds (b)-(d) (default: the disturbance observer of the noise case)")
     parser.add_argument("--noise-free", action="store_true",
                         help="the design for exact positions and the plant's velocity: bounds (c), (d) without noise")
-    parser.add_argument("--write-noise-free-overlay", default=None, metavar="PATH",
+    parser.add_argument("--write-noise-free-overlay", metavar="PATH",
                         help="write config/noise_free.yaml (implies --noise-free)")
-    parser.add_argument("--loop-delay-periods", type=int, default=1,
-                        help="loop delay d [control periods] of bounds (b)-(d): 1 = lockstep/low latency (the "
-                        "shipped config/pantograph.yaml); real time: ceil(state-to-command latency / T) "
-                        "(config/realtime.yaml)")
-    parser.add_argument("--delay-from", default=None, metavar="REALTIME_JSON",
-                        help="take the loop delay from a bench/bench_realtime.py result: "
-                        "d = max(1, ceil(latency / T)) of the run --delay-variant's --delay-statistic")
+    parser.add_argument("--loop-delay-periods", type=int, default=1, help="loop delay d [control periods] of bounds "
+                        "(b)-(d): 1 = lockstep/low latency (the shipped config/pantograph.yaml); real time: "
+                        "ceil(state-to-command latency / T) (config/realtime.yaml)")
+    parser.add_argument("--delay-from", metavar="REALTIME_JSON", help="take the loop delay from a "
+                        "bench/bench_realtime.py result: d = max(1, ceil(latency / T)) of the run --delay-variant's "
+                        "--delay-statistic")
     parser.add_argument("--delay-variant", default="composed", help="bench run to read (default: composed)")
-    parser.add_argument("--delay-statistic", default=DESIGN_LATENCY_STATISTIC,
-                        choices=["median_ms", "p99_ms", "max_ms"],
-                        help=f"state-to-command latency statistic (default {DESIGN_LATENCY_STATISTIC}: "
+    parser.add_argument("--delay-statistic", default=DESIGN_LATENCY_STATISTIC, choices=["median_ms", "p99_ms",
+                        "max_ms"], help=f"state-to-command latency statistic (default {DESIGN_LATENCY_STATISTIC}: "
                         "the delay of most ticks)")
-    parser.add_argument("--write-overlay", default=None, metavar="PATH",
+    parser.add_argument("--write-overlay", metavar="PATH",
                         help="write the whole real-time overlay of --layout for the delay")
-    parser.add_argument("--control-hz", type=float, default=None, metavar="HZ",
-                        help="design for this control rate instead of --config's rates.control_hz; with "
-                        "--write-overlay the overlay sets it (the lower-rate overlays of pantograph_launch --check)")
-    parser.add_argument("--layout", default="processes", choices=sorted(OVERLAYS),
-                        help="which deployment the overlay is for: " + "; ".join(
-                            f"{name}: {entry[0]}" for name, entry in OVERLAYS.items()))
-    parser.add_argument("--write-delay-schedule", default=None, metavar="PATH",
+    parser.add_argument("--control-hz", type=float, metavar="HZ", help="design for this control rate instead of "
+                        "--config's rates.control_hz; with --write-overlay the overlay sets it (the lower-rate "
+                        "overlays of pantograph_launch --check)")
+    parser.add_argument("--layout", default="processes", choices=sorted(OVERLAYS), help="which deployment the "
+                        "overlay is for: " + "; ".join(f"{name}: {entry[0]}" for name, entry in OVERLAYS.items()))
+    parser.add_argument("--write-delay-schedule", metavar="PATH",
                         help="write the gain schedule over the loop delay (config/delay_schedule.yaml)")
     parser.add_argument("--schedule-delays", default="1-8", metavar="A-B",
                         help="design delays of --write-delay-schedule [periods] (default 1-8)")
