@@ -40,11 +40,8 @@ GLOBAL_TOPICS = ("/clock", "/diagnostics")
 
 def node_overrides(clock_mode: str, *, clock_mode_override: str | None = None, controller: str | None = None,
                    trajectory: str | None = None) -> dict[str, dict]:
-    """``{node: {parameter: value}}`` applied after the parameter files; only what is given is overridden.
-
-    ``clock_mode`` (the mode the nodes run in) ``"lockstep"`` adds ``use_sim_time`` to :data:`SIM_TIME_NODES`;
-    ``trajectory`` reaches the plant too (it starts at the trajectory's start).
-    """
+    """``{node: {parameter: value}}`` after the parameter files, only what is given; ``clock_mode`` (the nodes'
+    mode) ``"lockstep"`` adds ``use_sim_time`` to :data:`SIM_TIME_NODES`; the plant gets ``trajectory`` too."""
     common = {"clock_mode": clock_mode_override} if clock_mode_override else {}
     overrides = {name: dict(common) for name in NODE_MODULES}
     if controller:
@@ -66,10 +63,8 @@ def instance_remappings(namespace: str | None) -> list[tuple[str, str]]:
 
 
 def write_node_overrides(path: str | os.PathLike, overrides: Mapping[str, Mapping[str, object]]) -> Path:
-    """Write per-node overrides as a ROS parameter file keyed by node name (``/**/plant_node:``); ``path``.
-
-    The composed process's way to give one node a parameter (``-p`` would reach all three).
-    """
+    """Write per-node overrides as a ROS parameter file keyed by node name (``/**/plant_node:``); ``path``
+    (the composed process's way to give one node a parameter: ``-p`` would reach all three)."""
     import yaml
 
     document = {f"/**/{NODE_NAMES[name]}": {"ros__parameters": dict(values)}
@@ -279,14 +274,12 @@ def _start(commands: Mapping[str, list[str]], args, recording, processes: list) 
 
 def _watch(processes, duration_s: float | None) -> tuple[dict[str, int], str]:
     """Wait until a process exits or ``duration_s`` elapses: ``(the processes that exited, reason)``."""
-    deadline = None if duration_s is None else time.monotonic() + duration_s
-    while True:
-        own_exits = {p.name: p.poll() for p in processes if p.poll() is not None}
-        if own_exits:
-            return own_exits, "a node exited"
-        if deadline is not None and time.monotonic() >= deadline:
+    deadline = math.inf if duration_s is None else time.monotonic() + duration_s
+    while not (own_exits := {p.name: p.poll() for p in processes if p.poll() is not None}):
+        if time.monotonic() >= deadline:
             return own_exits, f"duration of {duration_s} s elapsed"
         time.sleep(0.05)
+    return own_exits, "a node exited"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

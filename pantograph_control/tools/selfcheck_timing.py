@@ -15,6 +15,13 @@ from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 
 import numpy as np
+import rclpy
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 
 from pantograph_control.tools.processes import ManagedProcess
 
@@ -123,9 +130,6 @@ def time_ticks(settings, seconds: float, publishers) -> TickCosts:
 def _private_node(name: str, suffix: str, executor_class=None, **options):
     """A node in a context of its own, in the namespace ``pantograph_selfcheck_<suffix>``, with an
     ``executor_class`` executor (None: none) on that context: ``(node, executor)``; shut down at the end."""
-    import rclpy
-    from rclpy.context import Context
-
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node(name, namespace=f"pantograph_selfcheck_{suffix}", context=context, **options)
@@ -144,9 +148,6 @@ def _private_node(name: str, suffix: str, executor_class=None, **options):
 @contextlib.contextmanager
 def loop_publishers():
     """The loop's publishers on a private namespace (no subscriber), in their own context."""
-    from geometry_msgs.msg import PointStamped, Vector3Stamped
-    from sensor_msgs.msg import JointState
-
     from pantograph_control.nodes.qos import topic_qos
 
     qos = topic_qos("realtime")
@@ -163,9 +164,6 @@ def loop_publishers():
 def executor_overhead_us(seconds: float = 1.0) -> float:
     """Process CPU per tick [us] of an EventsExecutor serving an empty 1 kHz timer and 3 subscriptions:
     the wake-up path each node process pays per tick besides its own work (all its threads)."""
-    from rclpy.experimental import EventsExecutor
-    from sensor_msgs.msg import JointState
-
     ticks = [0]
     with _private_node("selfcheck_overhead", str(os.getpid()), EventsExecutor) as (node, executor):
         node.create_timer(0.001, lambda: ticks.__setitem__(0, ticks[0] + 1))
@@ -179,16 +177,11 @@ def executor_overhead_us(seconds: float = 1.0) -> float:
 
 
 def _ping_qos():
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def run_echo(suffix: str) -> int:
     """The echo process of :func:`ping_pong_one_way_ms`: answers each ping until stopped."""
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
-
     with _private_node("selfcheck_echo", suffix, SingleThreadedExecutor) as (node, executor):
         pong = node.create_publisher(JointState, "pong", _ping_qos())
         node.create_subscription(JointState, "ping", pong.publish, _ping_qos())
@@ -219,9 +212,6 @@ def ping(pub, msg, k: int, sent: dict, executor, timeout_s: float = 0.05) -> Non
 def ping_pong_one_way_ms(seconds: float = 1.0, rate_hz: float = 1000.0) -> float | None:
     """Median one-way DDS latency [ms]: half the round trip of a JointState to :func:`start_echo`'s process and
     back (None when the echo is not matched within ``max(5, 4 seconds)`` s)."""
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
-
     sent: dict[int, int] = {}
     rtt: list[int] = []
 

@@ -11,6 +11,7 @@ from typing import Sequence
 
 import yaml
 
+from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
 from pantograph_control.tools.tuning.procedure import TuningReport
 
 #: Real-time overlays by layout: ``--layout`` -> (the file, what it says of the loop's delay, a module it is for).
@@ -61,10 +62,9 @@ def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
     cs = report.settings
     quoted = [f'"{name}"' for name in cs.sections]
     names = " or ".join(filter(None, (", ".join(quoted[:-1]), quoted[-1])))
-    section = dump_yaml(controller_gains(report))
     pad = " " * indent
-    return "\n".join([f"{pad}controller:", f'{pad}  type: "{cs.type}"            # active controller: {names}',
-                      *(pad + "  " + line for line in section.splitlines())])
+    return (f'{pad}controller:\n{pad}  type: "{cs.type}"            # active controller: {names}\n'
+            + textwrap.indent(dump_yaml(controller_gains(report)), pad + "  ").rstrip("\n"))
 
 
 def _ros_parameters(parameters: dict) -> str:
@@ -161,7 +161,5 @@ def delay_schedule_yaml(reports: Sequence[TuningReport], control_hz: float) -> s
 def overlay_parameters(path) -> dict:
     """The parameters of a ROS parameter overlay (e.g. ``config/realtime.yaml``) as flat ``-p`` overrides:
     ``{dotted name: value}``, floats at full precision, lists written ``[a, b, c]`` (``-p`` values are YAML)."""
-    from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
-
     return {name: json.dumps(value) if isinstance(value, (float, list, tuple)) else value
             for name, value in flatten_parameters(read_parameter_file(path)).items()}

@@ -12,8 +12,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pantograph_control.core.settings import MAX_PAYLOAD_KG
 from pantograph_control.core.controllers import CONTROLLERS, ControllerSettings, IPIDGains, choi_gains
+from pantograph_control.core.dynamics import NominalModel
+from pantograph_control.core.estimation import make_estimator
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.settings import MAX_PAYLOAD_KG
+from pantograph_control.core.trajectories import TRAJECTORIES, make_trajectory
 from pantograph_control.tools.tuning.loops import (
     bisect,
     coupled_loop,
@@ -103,17 +107,12 @@ class TuningReport:
 
 def _model(settings, payload_kg):
     """The nominal model of ``settings`` carrying ``payload_kg`` [kg]."""
-    from pantograph_control.core.dynamics import NominalModel
-
     model = NominalModel.from_settings(settings)
     model.payload = payload_kg
     return model
 
 
 def _poses_and_forces(settings, step_s, payload_kg):
-    from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.trajectories import TRAJECTORIES, make_trajectory
-
     kin = PantographKinematics(settings.geometry)
     model = _model(settings, payload_kg)
     poses, ff = [], []
@@ -184,8 +183,6 @@ def _rounded(value, step):
 def tune(settings, options: TuningOptions | None = None, estimator_settings=None) -> TuningReport:
     """Run the procedure on ``settings`` (the caller's loaded settings); ``estimator_settings`` (default
     ``settings.estimator``, of type ``options.observer_type``) is the velocity estimator of bounds (b)-(d)."""
-    from pantograph_control.core.estimation import make_estimator
-
     opt = TuningOptions() if options is None else options
     if opt.observer_type not in ("kalman", "kalman_disturbance"):
         raise ValueError(f"observer_type must be 'kalman' or 'kalman_disturbance', got {opt.observer_type!r}")
