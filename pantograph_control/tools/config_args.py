@@ -1,8 +1,5 @@
-"""The ``--config`` option every tool shares: parameter files layered as repeated ``--params-file``.
-
-The one place a tool's command line turns into :class:`~pantograph_control.core.settings.Settings`
-(docs/architecture.md, "Configuration"): parse once at the edge, pass the settings down.
-"""
+"""The ``--config`` option every tool shares (repeatable, layered as ``--params-file``): the one place a tool's
+command line becomes :class:`~pantograph_control.core.settings.Settings` (docs/architecture.md, "Configuration")."""
 
 from __future__ import annotations
 

@@ -1,13 +1,10 @@
-"""``pantograph_launch``: the plant, controller and trajectory nodes as processes.
+"""``pantograph_launch``: the plant, controller and trajectory nodes as processes, by the rules of
+launch/pantograph.launch.py (:func:`node_overrides`, :func:`instance_remappings`) from a plain virtual environment.
 
-A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` from a plain virtual environment, by the
-launch file's rules (:func:`node_overrides`, :func:`instance_remappings`). Each node runs as ``python -m <module>
---ros-args ...``, its output prefixed with its name; all stop (:mod:`.processes`) on Ctrl-C, SIGTERM, when one
-exits or after ``--duration``. The run ends ``run OK``, ``DEGRADED run`` (exit 3) or ``FAILED run``
-(:func:`run_report`); bad arguments exit 2 before any node starts, a refused parameter file 1. Example::
-
-    pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
-    pantograph_launch --check      # first, on a new machine: does 1 kHz hold here, and how to run
+Each node runs as ``python -m <module> --ros-args ...``, its output prefixed with its name; all stop
+(:mod:`.processes`) on Ctrl-C, SIGTERM, when one exits or after ``--duration``. The run ends ``run OK``,
+``DEGRADED run`` (exit 3) or ``FAILED run`` (:func:`run_report`); bad arguments exit 2 before any node starts,
+a refused parameter file 1. ``pantograph_launch --check`` first, on a new machine: does 1 kHz hold here?
 """
 
 from __future__ import annotations
@@ -76,7 +73,9 @@ def write_node_overrides(path: str | os.PathLike, overrides: Mapping[str, Mappin
 
 def _file_list(params_file) -> list:
     """None, one path or a sequence of paths, as a list."""
-    return [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else list(params_file)
+    if params_file is None or isinstance(params_file, (str, os.PathLike)):
+        return [] if params_file is None else [params_file]
+    return list(params_file)
 
 
 def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | None) -> list[str]:

@@ -1,8 +1,5 @@
-"""Child processes in their own session: prefixed output, a staged stop (SIGINT, SIGTERM, SIGKILL).
-
-SIGINT on the pid lets a node finish its callback and shut rclpy down (``nodes.runtime.run_node``);
-a child still alive after the grace period gets SIGTERM, then SIGKILL, on its whole process group.
-"""
+"""Child processes in their own session, output prefixed, stopped by SIGINT on the pid (a node shuts rclpy down,
+``nodes.runtime.run_node``), then SIGTERM and SIGKILL on the whole group after each grace period."""
 
 from __future__ import annotations
 

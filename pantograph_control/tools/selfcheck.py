@@ -1,9 +1,6 @@
-"""``pantograph_launch --check``: does real time hold on this machine, in which layout, at which rate?
-
-Times the hot path (:mod:`.selfcheck_timing`) for both layouts at each of :data:`RATES_HZ` and applies
-the rule of :func:`decide` (docs/ros_interface.md, "pantograph_launch --check"); the first candidate that
-holds is the verdict, with the command to run.
-"""
+"""``pantograph_launch --check``: does real time hold on this machine, in which layout, at which rate? The hot
+path timed (:mod:`.selfcheck_timing`) for both layouts at each of :data:`RATES_HZ`, the rule of :func:`decide`
+(docs/ros_interface.md, "pantograph_launch --check"); the first candidate that holds is the verdict."""
 
 from __future__ import annotations
 
@@ -89,7 +86,8 @@ def _verdict(c: Candidate, core_share: float, cpu_count: int) -> tuple[bool, str
         if c.round_trip_ms is None:
             return False, "round trip not measured (no DDS echo)"
         if c.round_trip_ms > budget:
-            return False, f"round trip {c.round_trip_ms:.3g} ms > design delay {c.design_delay_periods} x {c.period_ms:g} ms"
+            return False, (f"round trip {c.round_trip_ms:.3g} ms > design delay {c.design_delay_periods} x "
+                           f"{c.period_ms:g} ms")
     return True, (f"median {max(c.p50_ms.values()) / c.period_ms:.0%}, p99 {max(c.p99_ms.values()) / c.period_ms:.0%}"
                   " of the period")
 
@@ -104,7 +102,7 @@ def decide(candidates: Sequence[Candidate], core_share: float, cpu_count: int) -
 
 
 def launch_command(layout: str, rate_hz: float, share=None) -> str:
-    """The ``pantograph_launch`` command line of ``layout`` at ``rate_hz`` (its overlay layered explicitly below 1 kHz)."""
+    """The ``pantograph_launch`` command of ``layout`` at ``rate_hz`` (its overlay layered explicitly below 1 kHz)."""
     composed = " --composed" if layout == "composed" else ""
     if rate_hz == 1000.0:  # pantograph_launch adds the layout's 1 kHz overlay itself
         return f"pantograph_launch{composed}"
@@ -177,7 +175,8 @@ def format_report(m: Measurement, decision: Decision) -> str:
         f"nominal ID call {m.id_call_us:.2f} us (the unit of the 'ID calls' column)",
         f"core share of the check's thread {m.core_share:.0%}; EventsExecutor per tick {m.executor_us:.0f} us; "
         f"DDS one way {one_way}",
-        f"rule: holds when each loop thread's CPU per tick has a median < {HOLD_FRACTION:.0%} and a p99 < {TAIL_FRACTION:.0%} of the period and a core is free "
+        f"rule: holds when each loop thread's CPU per tick has a median < {HOLD_FRACTION:.0%} and a p99 < "
+        f"{TAIL_FRACTION:.0%} of the period and a core is free "
         f"(>= 2 CPUs, core share >= {MIN_CORE_SHARE:.0%}); budget on a good machine: composed <= "
         f"{BUDGET_FRACTION:.0%} of the period and <= {BUDGET_ID_CALLS:g} ID calls",
         "",

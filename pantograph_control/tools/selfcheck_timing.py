@@ -1,8 +1,5 @@
-"""What ``pantograph_launch --check`` times: the hot path's parts on the thread clock, the executor, DDS.
-
-Costs are thread CPU time (another process's load does not count), latencies wall time; :mod:`.selfcheck`
-reads them.
-"""
+"""What ``pantograph_launch --check`` times: the hot path's parts on the thread clock (another process's load
+does not count), the executor's CPU, the DDS latency (wall time)."""
 
 from __future__ import annotations
 

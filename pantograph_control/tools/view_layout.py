@@ -1,7 +1,5 @@
-"""The Foxglove layout of the live view (``config/foxglove_layout.json``), built with the SDK's layout types.
-
-Panels: the 3D scene, the tracking error, the slider forces, the payload estimate, the loop's health, the
-parameters and the diagnostics log, on the topics of the default namespace.
+"""The Foxglove layout of the live view (``config/foxglove_layout.json``): the 3D scene, the tracking error, the
+slider forces, the payload estimate, the loop's health, the parameters and the diagnostics log.
 
     python -m pantograph_control.tools.view_layout           # rewrite config/foxglove_layout.json
     python -m pantograph_control.tools.view_layout --check   # exit 1 if it is stale
@@ -32,6 +30,12 @@ def _indicator(fl, title: str, path: str, rules: list[tuple[str, str, str, str]]
         fallback_color=fallback[0], fallback_label=fallback[1]))
 
 
+def _split(fl, direction: str, *items):
+    """A split container of ``items``: panels, or ``(proportion, panel)``."""
+    return fl.SplitContainer(direction=direction, items=[
+        fl.SplitItem(proportion=p, content=c) for p, c in (i if isinstance(i, tuple) else (1, i) for i in items)])
+
+
 def build_layout(namespace: str = "/pantograph"):
     """The layout (a ``foxglove.layouts.Layout``) for the view of the nodes in ``namespace``."""
     import foxglove.layouts as fl
@@ -46,24 +50,16 @@ def build_layout(namespace: str = "/pantograph"):
     payload = _plot(fl, "payload [kg]", f"{ns}/payload_estimate",
                     [("estimate_kg", "estimate"), ("model_kg", "in the model")])
     latency = _plot(fl, "loop latency [ms]", health, [("latency_p50_ms", "p50"), ("latency_max_ms", "max")])
-    indicators = [
+    indicators = _split(
+        fl, "row",
         _indicator(fl, "brake", f"{health}.braking", [("=", "1", "#d62728", "BRAKED")], ("#2ca02c", "released")),
         _indicator(fl, "unanswered states", f"{health}.unanswered_states",
                    [("<=", "0", "#2ca02c", "none"), ("<", "100", "#ff7f0e", "some")], ("#d62728", "many")),
-        _indicator(fl, "loop", f"{health}.degraded", [("=", "1", "#ff7f0e", "degraded")], ("#2ca02c", "ok")),
-    ]
-    indicators = fl.SplitContainer(direction="row", items=[fl.SplitItem(content=panel) for panel in indicators])
-    plots = fl.SplitContainer(direction="column",
-                              items=[fl.SplitItem(content=panel) for panel in (error, force, payload, latency)])
-    side = fl.SplitContainer(direction="column", items=[
-        fl.SplitItem(proportion=1, content=indicators),
-        fl.SplitItem(proportion=4, content=fl.ParametersPanel(title="parameters")),
-        fl.SplitItem(proportion=2, content=fl.LogPanel(title="diagnostics",
-                                                        config=fl.LogConfig(topic_to_render=f"{ns}/log")))])
-    return fl.Layout(content=fl.SplitContainer(direction="row", items=[
-        fl.SplitItem(proportion=3, content=fl.SplitContainer(direction="column", items=[
-            fl.SplitItem(proportion=3, content=scene), fl.SplitItem(proportion=2, content=plots)])),
-        fl.SplitItem(proportion=2, content=side)]))
+        _indicator(fl, "loop", f"{health}.degraded", [("=", "1", "#ff7f0e", "degraded")], ("#2ca02c", "ok")))
+    side = _split(fl, "column", (1, indicators), (4, fl.ParametersPanel(title="parameters")),
+                  (2, fl.LogPanel(title="diagnostics", config=fl.LogConfig(topic_to_render=f"{ns}/log"))))
+    plots = _split(fl, "column", error, force, payload, latency)
+    return fl.Layout(content=_split(fl, "row", (3, _split(fl, "column", (3, scene), (2, plots))), (2, side)))
 
 
 def layout_json(namespace: str = "/pantograph") -> str:

@@ -63,7 +63,8 @@ def _parser() -> argparse.ArgumentParser:
                         "feeds it: the force applied last) or the desired acceleration")
     parser.add_argument("--noise-force-fraction", type=float, help="bound (d) fraction of the force limit")
     parser.add_argument("--observer", default="kalman_disturbance", choices=["kalman_disturbance", "kalman"],
-                        help="velocity estimator of bounds (b)-(d) (default: the disturbance observer of the noise case)")
+                        help="velocity estimator of bounds (b)-(d) (default: the disturbance observer of the noise "
+                        "case)")
     parser.add_argument("--noise-free", action="store_true",
                         help="the design for exact positions and the plant's velocity: bounds (c), (d) without noise")
     parser.add_argument("--write-noise-free-overlay", metavar="PATH",

@@ -1,8 +1,5 @@
-"""The linear perturbation loops of the tuning procedure: stability, gain and delay margins, noise force.
-
-One loop for every controller: the coupled 3x3 nominal mass matrix, the force held over each period,
-the velocity estimator and the discrete IPID law ``u = -Kd (vh + Kp qh + Ki I)`` (docs/tuning.md).
-"""
+"""The linear perturbation loop of every controller (coupled 3x3 nominal mass matrix, force held over each
+period, velocity estimator, discrete IPID law ``u = -Kd (vh + Kp qh + Ki I)``): stability, margins, noise force."""
 
 from __future__ import annotations
 

@@ -1,7 +1,5 @@
-"""The YAML the tuning procedure writes: the ``controller:`` section, the overlays, the gain schedule.
-
-Each file is a comment header (what it is for, the command that regenerates it) and one :func:`dump_yaml`.
-"""
+"""The YAML the tuning procedure writes (the ``controller:`` section, the overlays, the gain schedule): a comment
+header (what it is for, the command that regenerates it) and one :func:`dump_yaml`."""
 
 from __future__ import annotations
 
@@ -124,7 +122,8 @@ def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "proc
 def noise_free_overlay_yaml(report: TuningReport) -> str:
     """The whole of ``config/noise_free.yaml``: the gains of the noise-free design (``position_noise=False``)."""
     if report.options.position_noise:
-        raise ValueError("noise_free_overlay_yaml needs the noise-free design: tune(..., TuningOptions(position_noise=False))")
+        raise ValueError("noise_free_overlay_yaml needs the noise-free design: "
+                         "tune(..., TuningOptions(position_noise=False))")
     b = report.bounds_rad_s
     return "\n".join([
         *_comment("Noise-free overlay: the gains of the tuning procedure for exact positions and the plant's "

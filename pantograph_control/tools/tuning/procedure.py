@@ -1,9 +1,6 @@
-"""The tuning procedure for every registered controller (docs/tuning.md).
-
-:func:`tune` places the fastest coupled mode at ``(s + p)(s + w)^2`` through effective masses, with
-``w = p * error_to_sliding_ratio`` and the largest ``p`` that meets bounds (b) sampling, (c) force limit and
-(d) sensor noise; each gains class derives its gains from ``p, w`` (``from_poles``).
-"""
+"""The tuning procedure for every registered controller (docs/tuning.md): :func:`tune` places the fastest
+coupled mode at ``(s + p)(s + w)^2`` through effective masses, ``w = p * error_to_sliding_ratio``, with the
+largest ``p`` that meets bounds (b) sampling, (c) force limit and (d) sensor noise."""
 
 from __future__ import annotations
 
@@ -82,19 +79,22 @@ class TuningReport:
                   else f"noisy positions through the {opt.observer_type} observer")
         lines = [
             f"mass shape max M_ii       {np.round(self.mass_shape_kg, 1)} kg, mode scale lam = {self.mode_scale:.4f}",
-            f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = {np.round(self.worst_pose_m, 4)} m)",
+            f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = "
+            f"{np.round(self.worst_pose_m, 4)} m)",
             f"bound (b) sampling        p <= {b['sampling']:.2f} rad/s (gain margin >= {opt.min_gain_margin:g}"
             f" with a loop delay of {opt.loop_delay_periods} period(s))",
             f"bound (c) force limit     p <= {b['force']:.2f} rad/s (max|ff| {np.round(self.feedforward_peak_N, 0)} N"
             f" + {opt.peak_factor:g} sigma_f <= limit)",
             f"bound (d) sensor noise    p <= {b['noise']:.2f} rad/s (sigma_f <= {opt.noise_force_fraction:g} limit)",
             f"design                    {design}",
-            f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, w = {self.error_pole_rad_s:.3f} rad/s",
+            f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, "
+            f"w = {self.error_pole_rad_s:.3f} rad/s",
             f"gain margin achieved      {self.gain_margin:.3f}",
             f"payload unknown to model  spectral radius {self.payload_mismatch_radius:.4f} (max over the poses, "
             f"{opt.max_payload_kg:g} kg on the plant, none in the model; < 1: stable)",
             f"noise force RMS           {np.round(self.noise_force_rms_N, 1)} N",
-            f"observer gain             {opt.observer_type} L = {np.array2string(np.asarray(self.estimator_gain), precision=4)}",
+            f"observer gain             {opt.observer_type} L = "
+            f"{np.array2string(np.asarray(self.estimator_gain), precision=4)}",
             f"gains K {np.round(g.K, 1)} N s/m, Kp {g.Kp[0]:.4f} 1/s, Ki {g.Ki[0]:.4f} 1/s^2, gamma {g.gamma:g}",
         ]
         shared = set(IPIDGains.gain_names())
@@ -229,5 +229,6 @@ def report_delay_margin(report: TuningReport, period_s: float) -> int:
     """:func:`.loops.delay_margin_periods` of the fastest mode of ``report``'s gains, with the observer and without."""
     g = next(iter(report.settings.sections.values()))
     mu = report.sliding_pole_rad_s + 2.0 * report.error_pole_rad_s
-    return min(delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, report.estimator_gain, report.options.estimator_hint),
+    hint = report.options.estimator_hint
+    return min(delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, report.estimator_gain, hint),
                delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, None, "measured"))
