@@ -241,20 +241,6 @@ def _parameter_files(args) -> tuple[list, str, float] | int:
     return files, clock_mode, settings.rates.control_period_s
 
 
-def _commands(args, params_files, clock_mode: str, scratch: str) -> dict[str, list[str]]:
-    """The command line of each process to start, by name (node-specific overrides in ``scratch``)."""
-    per_node = node_overrides(clock_mode, clock_mode_override=args.clock_mode, controller=args.controller,
-                              trajectory=args.trajectory)
-    if args.composed:
-        overrides = write_node_overrides(Path(scratch) / "node_overrides.yaml", per_node)
-        commands = {"composed": composed_command(params_files, overrides, args.namespace)}
-    else:
-        commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
-    if args.view:
-        commands["view"] = view_command(params_files, args.namespace)
-    return commands
-
-
 def _start(commands: Mapping[str, list[str]], args, recording, processes: list) -> None:
     """Start each process in order (in a recorded lockstep run, each once the recorder matched the last), with
     unbuffered output and the package importable from a source checkout too."""
@@ -303,7 +289,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     own_exits: dict[str, int] = {}  # the nodes that exited by themselves, before the launcher stopped any
     started = time.monotonic()
     scratch = tempfile.TemporaryDirectory(prefix="pantograph_launch_")
-    commands = _commands(args, params_files, clock_mode, scratch.name)
+    per_node = node_overrides(clock_mode, clock_mode_override=args.clock_mode, controller=args.controller,
+                              trajectory=args.trajectory)
+    if args.composed:  # node-specific overrides in a file: -p would reach all three nodes
+        overrides = write_node_overrides(Path(scratch.name) / "node_overrides.yaml", per_node)
+        commands = {"composed": composed_command(params_files, overrides, args.namespace)}
+    else:
+        commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
+    if args.view:
+        commands["view"] = view_command(params_files, args.namespace)
     what = (f"{'composed (one process)' if args.composed else 'three processes'}, {clock_mode}, "
             f"controller {args.controller or 'of the file'}, trajectory {args.trajectory or 'of the file'}"
             + (", live view" if args.view else ""))

@@ -100,18 +100,6 @@ def _write(path: str, text: str, message: str) -> int:
     return 0
 
 
-def _schedule_delays(args, parser) -> range:
-    """``--schedule-delays A-B`` as the range ``A..B``, ``1 <= A <= B``."""
-    low, _, high = args.schedule_delays.partition("-")
-    try:
-        delays = range(int(low), int(high or low) + 1)
-    except ValueError:
-        parser.error(f"--schedule-delays must be A-B (integers), got {args.schedule_delays!r}")
-    if not delays or delays[0] < 1:
-        parser.error(f"--schedule-delays must be 1 <= A <= B, got {args.schedule_delays!r}")
-    return delays
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (``--help``)."""
     parser = _parser()
@@ -123,7 +111,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ConfigError as exc:
             parser.error(f"--control-hz {args.control_hz:g}: {exc}")
     if args.write_delay_schedule is not None:
-        delays = _schedule_delays(args, parser)
+        low, _, high = args.schedule_delays.partition("-")
+        try:
+            delays = range(int(low), int(high or low) + 1)
+        except ValueError:
+            parser.error(f"--schedule-delays must be A-B (integers), got {args.schedule_delays!r}")
+        if not delays or delays[0] < 1:
+            parser.error(f"--schedule-delays must be 1 <= A <= B, got {args.schedule_delays!r}")
         reports = [tune(settings, TuningOptions(loop_delay_periods=d)) for d in delays]
         return _write(args.write_delay_schedule, delay_schedule_yaml(reports, settings.rates.control_hz),
                       f"design delays {delays[0]}..{delays[-1]}")
@@ -138,8 +132,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.write_noise_free_overlay is not None:
         return _write(args.write_noise_free_overlay, noise_free_overlay_yaml(report),
                       f"noise-free design: p = {report.sliding_pole_rad_s:g} rad/s")
-    if args.delay_from is not None:
-        _warn_about_the_tail(args, report_delay_margin(report, period_s), period_s)
+    if args.delay_from is not None:  # warn when the run's p99 latency is a longer delay than the gains' margin
+        try:
+            tail = delay_periods_from_latency(measured_latency_s(args.delay_from, args.delay_variant, "p99_ms"),
+                                              period_s)
+        except ValueError:
+            tail = 0
+        margin = report_delay_margin(report, period_s)
+        if tail > margin:
+            print(f"warning: the p99 state-to-command latency of {args.delay_from} [{args.delay_variant}] is a loop "
+                  f"delay of {tail} periods, beyond these gains' delay margin of {margin}: under that load the "
+                  f"loop can leave the workspace; choose a larger --loop-delay-periods", file=sys.stderr)
     if args.write_overlay is not None:
         return _write(args.write_overlay, realtime_overlay_yaml(report, source, args.layout, args.control_hz),
                       f"design delay {delay} period(s): {source}")
@@ -148,18 +151,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"delay margin              stable up to a loop delay of "
               f"{report_delay_margin(report, period_s)} period(s) ({source})")
     return 0
-
-
-def _warn_about_the_tail(args, margin: int, period_s: float) -> None:
-    """Warn (stderr) when the run's p99 latency is a longer delay than the gains' delay ``margin``."""
-    try:
-        tail = delay_periods_from_latency(measured_latency_s(args.delay_from, args.delay_variant, "p99_ms"), period_s)
-    except ValueError:
-        return
-    if tail > margin:
-        print(f"warning: the p99 state-to-command latency of {args.delay_from} [{args.delay_variant}] is a loop "
-              f"delay of {tail} periods, beyond these gains' delay margin of {margin}: under that load the loop "
-              f"can leave the workspace; choose a larger --loop-delay-periods", file=sys.stderr)
 
 
 def _loop_delay(args, parser, period_s: float) -> tuple[int, str]:

@@ -112,19 +112,6 @@ def _model(settings, payload_kg):
     return model
 
 
-def _poses_and_forces(settings, step_s, payload_kg):
-    kin = PantographKinematics(settings.geometry)
-    model = _model(settings, payload_kg)
-    poses, ff = [], []
-    for name in TRAJECTORIES:
-        traj = make_trajectory(name, settings.trajectories, kin)
-        t = np.arange(0.0, traj.end_time_s + 1e-12, step_s)
-        q, qd, qdd = traj.sample_many(t)
-        poses.append(q)
-        ff.append(np.array([model.inverse_dynamics(q[k], qd[k], qdd[k]) for k in range(len(t))]))
-    return np.concatenate(poses), np.abs(np.concatenate(ff)).max(axis=0)
-
-
 def effective_masses(mass_matrices) -> tuple[np.ndarray, float, int]:
     """``(m_eff, lam, index of the worst matrix)``: ``m_eff = m / lam``, ``m = max M_ii``,
     ``lam = max lambda_max(M^-1 diag(m))``, so that ``Kd = c m_eff`` gives ``max lambda(M^-1 Kd) = c``."""
@@ -191,7 +178,14 @@ def tune(settings, options: TuningOptions | None = None, estimator_settings=None
     sigma = math.sqrt(est.position_noise_variance_m2) if opt.position_noise else 0.0
     limit = np.broadcast_to(np.asarray(settings.actuators.force_limit_N, dtype=float), (3,))
 
-    poses, ff_peak = _poses_and_forces(settings, opt.pose_step_s, opt.max_payload_kg)
+    kin, loaded = PantographKinematics(settings.geometry), _model(settings, opt.max_payload_kg)
+    poses, ff = [], []  # every trajectory's poses and feedforward forces with max_payload_kg
+    for name in TRAJECTORIES:
+        traj = make_trajectory(name, settings.trajectories, kin)
+        q, qd, qdd = traj.sample_many(np.arange(0.0, traj.end_time_s + 1e-12, opt.pose_step_s))
+        poses.append(q)
+        ff.append(np.array([loaded.inverse_dynamics(q[k], qd[k], qdd[k]) for k in range(len(q))]))
+    poses, ff_peak = np.concatenate(poses), np.abs(np.concatenate(ff)).max(axis=0)
     model = _model(settings, 0.0)
     Ms = np.array([model.mass_matrix(q) for q in poses])
     exact_m_eff, lam, worst = effective_masses(Ms)
@@ -207,7 +201,7 @@ def tune(settings, options: TuningOptions | None = None, estimator_settings=None
     for gains in sections.values():
         gains.check_rate(settings.rates.control_hz)
     # TuningReport.payload_mismatch_radius: max_payload_kg on the plant, none in the observer's model
-    loaded, g = _model(settings, opt.max_payload_kg), sections[settings.controller.type]
+    g = sections[settings.controller.type]
     hint = opt.estimator_hint if opt.position_noise else "measured"
     mismatch = max(spectral_radius(coupled_loop(loaded.mass_matrix(poses[i]), g.Kd, g.Kp, g.Ki, loop.T, L, hint,
                                                 M_model=Ms[i], delay_periods=opt.loop_delay_periods)[0])
