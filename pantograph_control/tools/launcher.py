@@ -92,22 +92,20 @@ def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | Non
     return arguments
 
 
-def node_command(name: str, params_file=None, parameters: dict | None = None, namespace: str | None = None,
-                 python: str = sys.executable) -> list[str]:
+def node_command(name: str, params_file=None, parameters: dict | None = None, namespace: str | None = None) -> list:
     """Command line of node ``name``: the files (later ones win), then ``-p`` overrides and the namespace."""
-    return [python, "-m", NODE_MODULES[name], *_ros_arguments(params_file, parameters, namespace)]
+    return [sys.executable, "-m", NODE_MODULES[name], *_ros_arguments(params_file, parameters, namespace)]
 
 
-def composed_command(params_file=None, overrides_file=None, namespace: str | None = None,
-                     python: str = sys.executable) -> list[str]:
+def composed_command(params_file=None, overrides_file=None, namespace: str | None = None) -> list[str]:
     """Command line of the three nodes in one process; ``overrides_file`` (:func:`write_node_overrides`) last."""
     files = _file_list(params_file) + _file_list(overrides_file)
-    return [python, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
+    return [sys.executable, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
 
 
-def view_command(params_file=None, namespace: str | None = None, python: str = sys.executable) -> list[str]:
+def view_command(params_file=None, namespace: str | None = None) -> list[str]:
     """Command line of the live view (``pantograph_view``) with the nodes' files and namespace."""
-    return [python, "-m", VIEW_MODULE, *_ros_arguments(params_file, None, namespace)]
+    return [sys.executable, "-m", VIEW_MODULE, *_ros_arguments(params_file, None, namespace)]
 
 
 def run_report(processes: Sequence[ManagedProcess], codes: Mapping[str, int], what: str, elapsed_s: float, *,
