@@ -106,13 +106,9 @@ def launch_command(layout: str, rate_hz: float, share=None) -> str:
     composed = " --composed" if layout == "composed" else ""
     if rate_hz == 1000.0:  # pantograph_launch adds the layout's 1 kHz overlay itself
         return f"pantograph_launch{composed}"
-    share = share or _share
+    share = share or (lambda relative: str(find_share_file(relative)))
     return (f"pantograph_launch{composed} --no-realtime-gains --params-file {share('config/pantograph.yaml')} "
             f"--params-file {share(overlay_path(layout, rate_hz))}")
-
-
-def _share(relative: str) -> str:
-    return str(find_share_file(relative))
 
 
 @dataclass
@@ -207,7 +203,7 @@ def format_report(m: Measurement, decision: Decision) -> str:
                   f"{overlay_path(chosen.layout, chosen.rate_hz)}",
                   f"run: {launch_command(chosen.layout, chosen.rate_hz)}"]
     lines.append("real-time scheduling: " + (
-        "permitted here: add --params-file " + _share("config/realtime_scheduling.yaml")
+        "permitted here: add --params-file " + str(find_share_file("config/realtime_scheduling.yaml"))
         + " (SCHED_FIFO 50 for the loop thread, locked memory; docs/ros_interface.md)" if fifo is None
         else f"not permitted ({fifo}); normal scheduling (docs/ros_interface.md, 'Real-time scheduling')"))
     return "\n".join(lines)
