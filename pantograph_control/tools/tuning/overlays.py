@@ -80,11 +80,8 @@ def overlay_path(layout: str, control_hz: float | None = None) -> str:
 
 def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "processes",
                           control_hz: float | None = None) -> str:
-    """The whole real-time overlay of ``layout`` (:data:`OVERLAYS`) for ``report`` (tuned with ``d``).
-
-    ``source``: the command that reproduces ``d``; ``control_hz``: the rate ``report`` was tuned for
-    (None: 1 kHz, not written).
-    """
+    """The whole real-time overlay of ``layout`` (:data:`OVERLAYS`) for ``report`` tuned at ``control_hz`` (None:
+    1 kHz, not written) with the loop delay ``d`` of ``source`` (the command that reproduces it)."""
     _, delay, module = OVERLAYS[layout]
     path = overlay_path(layout, control_hz)
     d = report.options.loop_delay_periods
