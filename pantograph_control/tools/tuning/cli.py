@@ -10,6 +10,9 @@ import sys
 from dataclasses import replace
 from typing import Sequence
 
+from pantograph_control.core.schema import ConfigError
+from pantograph_control.core.settings import Rates
+from pantograph_control.tools.config_args import add_config_argument, settings_from_args
 from pantograph_control.tools.tuning.overlays import (
     OVERLAYS,
     TUNING_COMMAND,
@@ -18,7 +21,7 @@ from pantograph_control.tools.tuning.overlays import (
     noise_free_overlay_yaml,
     realtime_overlay_yaml,
 )
-from pantograph_control.tools.tuning.procedure import TuningOptions, TuningReport, report_delay_margin, tune
+from pantograph_control.tools.tuning.procedure import TuningOptions, report_delay_margin, tune
 
 #: Statistic of the bench's state-to-command latency the design delay is taken from: the median, the
 #: delay of most ticks (docs/tuning.md, "Which d for real time").
@@ -51,60 +54,43 @@ def measured_latency_s(bench_path, variant: str = "composed", statistic: str = D
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=TUNING_COMMAND,
-                                     description="One documented tuning procedure for every registered controller "
-                                     "(docs/tuning.md).")
-    parser.add_argument("--config", default=None, help="parameter YAML (default: config/pantograph.yaml)")
+    parser = argparse.ArgumentParser(prog=TUNING_COMMAND, description="One documented tuning procedure for every "
+                                     "registered controller (docs/tuning.md).")
+    add_config_argument(parser)
     parser.add_argument("--write-yaml", action="store_true", help="print the controller: section instead of the report")
     parser.add_argument("--estimator-hint", default="model", choices=["desired", "model"],
                         help="Kalman prediction in the loop: model-based observer (what control_step.TrackingStep "
                         "feeds it: the force applied last) or the desired acceleration")
-    parser.add_argument("--noise-force-fraction", type=float, default=None, help="bound (d) fraction of the force limit")
+    parser.add_argument("--noise-force-fraction", type=float, help="bound (d) fraction of the force limit")
     parser.add_argument("--observer", default="kalman_disturbance", choices=["kalman_disturbance", "kalman"],
-                        help="velocity estimator of bounds (b)-(d) (default: the disturbance observer of the noise case)")
+                        help="velocity estimator of bounds (b)-(d) (default: the disturbance observer of the noise "
+                        "case)")
     parser.add_argument("--noise-free", action="store_true",
                         help="the design for exact positions and the plant's velocity: bounds (c), (d) without noise")
-    parser.add_argument("--write-noise-free-overlay", default=None, metavar="PATH",
+    parser.add_argument("--write-noise-free-overlay", metavar="PATH",
                         help="write config/noise_free.yaml (implies --noise-free)")
-    parser.add_argument("--loop-delay-periods", type=int, default=1,
-                        help="loop delay d [control periods] of bounds (b)-(d): 1 = lockstep/low latency (the "
-                        "shipped config/pantograph.yaml); real time: ceil(state-to-command latency / T) "
-                        "(config/realtime.yaml)")
-    parser.add_argument("--delay-from", default=None, metavar="REALTIME_JSON",
-                        help="take the loop delay from a bench/bench_realtime.py result: "
-                        "d = max(1, ceil(latency / T)) of the run --delay-variant's --delay-statistic")
+    parser.add_argument("--loop-delay-periods", type=int, default=1, help="loop delay d [control periods] of bounds "
+                        "(b)-(d): 1 = lockstep/low latency (the shipped config/pantograph.yaml); real time: "
+                        "ceil(state-to-command latency / T) (config/realtime.yaml)")
+    parser.add_argument("--delay-from", metavar="REALTIME_JSON", help="take the loop delay from a "
+                        "bench/bench_realtime.py result: d = max(1, ceil(latency / T)) of the run --delay-variant's "
+                        "--delay-statistic")
     parser.add_argument("--delay-variant", default="composed", help="bench run to read (default: composed)")
-    parser.add_argument("--delay-statistic", default=DESIGN_LATENCY_STATISTIC,
-                        choices=["median_ms", "p99_ms", "max_ms"],
-                        help=f"state-to-command latency statistic (default {DESIGN_LATENCY_STATISTIC}: "
+    parser.add_argument("--delay-statistic", default=DESIGN_LATENCY_STATISTIC, choices=["median_ms", "p99_ms",
+                        "max_ms"], help=f"state-to-command latency statistic (default {DESIGN_LATENCY_STATISTIC}: "
                         "the delay of most ticks)")
-    parser.add_argument("--write-overlay", default=None, metavar="PATH",
+    parser.add_argument("--write-overlay", metavar="PATH",
                         help="write the whole real-time overlay of --layout for the delay")
-    parser.add_argument("--control-hz", type=float, default=None, metavar="HZ",
-                        help="design for this control rate instead of --config's rates.control_hz; with "
-                        "--write-overlay the overlay sets it (the lower-rate overlays of pantograph_launch --check)")
-    parser.add_argument("--layout", default="processes", choices=sorted(OVERLAYS),
-                        help="which deployment the overlay is for: " + "; ".join(
-                            f"{name}: {entry[0]}" for name, entry in OVERLAYS.items()))
-    parser.add_argument("--write-delay-schedule", default=None, metavar="PATH",
+    parser.add_argument("--control-hz", type=float, metavar="HZ", help="design for this control rate instead of "
+                        "--config's rates.control_hz; with --write-overlay the overlay sets it (the lower-rate "
+                        "overlays of pantograph_launch --check)")
+    parser.add_argument("--layout", default="processes", choices=sorted(OVERLAYS), help="which deployment the "
+                        "overlay is for: " + "; ".join(f"{name}: {entry[0]}" for name, entry in OVERLAYS.items()))
+    parser.add_argument("--write-delay-schedule", metavar="PATH",
                         help="write the gain schedule over the loop delay (config/delay_schedule.yaml)")
     parser.add_argument("--schedule-delays", default="1-8", metavar="A-B",
                         help="design delays of --write-delay-schedule [periods] (default 1-8)")
     return parser
-
-
-def _settings(args, parser):
-    """The settings of ``--config``, at ``--control-hz`` if given."""
-    from pantograph_control.core.schema import ConfigError
-    from pantograph_control.core.settings import Rates, load_settings
-
-    settings = load_settings(args.config)
-    if args.control_hz is None:
-        return settings
-    try:  # the physics rate must stay an integer multiple of the new control rate
-        return replace(settings, rates=Rates(control_hz=args.control_hz, physics_hz=settings.rates.physics_hz))
-    except ConfigError as exc:
-        parser.error(f"--control-hz {args.control_hz:g}: {exc}")
 
 
 def _write(path: str, text: str, message: str) -> int:
@@ -114,26 +100,27 @@ def _write(path: str, text: str, message: str) -> int:
     return 0
 
 
-def _write_schedule(args, parser, settings) -> int:
-    low, _, high = args.schedule_delays.partition("-")
-    try:
-        delays = range(int(low), int(high or low) + 1)
-    except ValueError:
-        parser.error(f"--schedule-delays must be A-B (integers), got {args.schedule_delays!r}")
-    if not delays or delays[0] < 1:
-        parser.error(f"--schedule-delays must be 1 <= A <= B, got {args.schedule_delays!r}")
-    reports = [tune(settings, TuningOptions(loop_delay_periods=d)) for d in delays]
-    return _write(args.write_delay_schedule, delay_schedule_yaml(reports, settings.rates.control_hz),
-                  f"design delays {delays[0]}..{delays[-1]}")
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (``--help``)."""
     parser = _parser()
     args = parser.parse_args(argv)
-    settings = _settings(args, parser)
+    settings = settings_from_args(args, parser=parser)
+    if args.control_hz is not None:
+        try:  # the physics rate must stay an integer multiple of the new control rate
+            settings = replace(settings, rates=Rates(control_hz=args.control_hz, physics_hz=settings.rates.physics_hz))
+        except ConfigError as exc:
+            parser.error(f"--control-hz {args.control_hz:g}: {exc}")
     if args.write_delay_schedule is not None:
-        return _write_schedule(args, parser, settings)
+        low, _, high = args.schedule_delays.partition("-")
+        try:
+            delays = range(int(low), int(high or low) + 1)
+        except ValueError:
+            parser.error(f"--schedule-delays must be A-B (integers), got {args.schedule_delays!r}")
+        if not delays or delays[0] < 1:
+            parser.error(f"--schedule-delays must be 1 <= A <= B, got {args.schedule_delays!r}")
+        reports = [tune(settings, TuningOptions(loop_delay_periods=d)) for d in delays]
+        return _write(args.write_delay_schedule, delay_schedule_yaml(reports, settings.rates.control_hz),
+                      f"design delays {delays[0]}..{delays[-1]}")
     period_s = settings.rates.control_period_s
     delay, source = _loop_delay(args, parser, period_s)
     noise_free = args.noise_free or args.write_noise_free_overlay is not None
@@ -145,8 +132,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.write_noise_free_overlay is not None:
         return _write(args.write_noise_free_overlay, noise_free_overlay_yaml(report),
                       f"noise-free design: p = {report.sliding_pole_rad_s:g} rad/s")
-    if args.delay_from is not None:
-        _warn_about_the_tail(args, report, period_s)
+    if args.delay_from is not None:  # warn when the run's p99 latency is a longer delay than the gains' margin
+        try:
+            tail = delay_periods_from_latency(measured_latency_s(args.delay_from, args.delay_variant, "p99_ms"),
+                                              period_s)
+        except ValueError:
+            tail = 0
+        margin = report_delay_margin(report, period_s)
+        if tail > margin:
+            print(f"warning: the p99 state-to-command latency of {args.delay_from} [{args.delay_variant}] is a loop "
+                  f"delay of {tail} periods, beyond these gains' delay margin of {margin}: under that load the "
+                  f"loop can leave the workspace; choose a larger --loop-delay-periods", file=sys.stderr)
     if args.write_overlay is not None:
         return _write(args.write_overlay, realtime_overlay_yaml(report, source, args.layout, args.control_hz),
                       f"design delay {delay} period(s): {source}")
@@ -155,19 +151,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"delay margin              stable up to a loop delay of "
               f"{report_delay_margin(report, period_s)} period(s) ({source})")
     return 0
-
-
-def _warn_about_the_tail(args, report: TuningReport, period_s: float) -> None:
-    """Warn (stderr) when the run's p99 latency is a longer delay than the gains' delay margin."""
-    try:
-        tail = delay_periods_from_latency(measured_latency_s(args.delay_from, args.delay_variant, "p99_ms"), period_s)
-    except ValueError:
-        return
-    margin = report_delay_margin(report, period_s)
-    if tail > margin:
-        print(f"warning: the p99 state-to-command latency of {args.delay_from} [{args.delay_variant}] is a loop "
-              f"delay of {tail} periods, beyond these gains' delay margin of {margin}: under that load the loop "
-              f"can leave the workspace; choose a larger --loop-delay-periods", file=sys.stderr)
 
 
 def _loop_delay(args, parser, period_s: float) -> tuple[int, str]:
