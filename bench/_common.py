@@ -8,8 +8,11 @@ puts the checkout and test/ (the ROS harness) on the path too. The unit of the f
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import json
 import os
+import platform
 import sys
 import time
 from pathlib import Path
@@ -18,6 +21,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
+CONFIG = ROOT / "config" / "pantograph.yaml"
 for _folder in (ROOT / "test", ROOT):  # run from a checkout
     if str(_folder) not in sys.path:
         sys.path.insert(0, str(_folder))
@@ -29,8 +33,31 @@ def bench_parser(doc: str, result: str | None = None, no_write: bool = False) ->
     if result is not None:
         parser.add_argument("--out", type=Path, default=RESULTS / result)
     if no_write:
-        parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
+        parser.add_argument("--no-write", action="store_const", const=None, dest="out",
+                            help="do not write the JSON file")
     return parser
+
+
+@functools.lru_cache(maxsize=None)
+def bench_settings(*overlays: str):
+    """config/pantograph.yaml with ``overlays`` (paths from the checkout) layered on it: the benches' one load."""
+    from pantograph_control.core.settings import load_settings
+
+    return load_settings(CONFIG, *(ROOT / overlay for overlay in overlays))
+
+
+def bench_trajectory(name: str, settings):
+    """Trajectory ``name`` of ``settings`` on their geometry (its ``kinematics`` too)."""
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.trajectories import make_trajectory
+
+    return make_trajectory(name, settings.trajectories, PantographKinematics(settings.geometry))
+
+
+def machine() -> dict:
+    """Python version, processor and CPU count of this machine."""
+    return {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count()}
 
 
 def command_line(script: str, argv) -> str:
@@ -78,6 +105,34 @@ def spin_for(executor, seconds: float, until=None, timeout_sec: float = 0.05) ->
         executor.spin_once(timeout_sec=timeout_sec)
 
 
+@contextlib.contextmanager
+def ros_node(name: str | None = None, make=None, executor: str = "single", args=None, **options):
+    """``(node, executor)`` in a context of their own, shut down at the end.
+
+    ``make(context=..., **options)`` builds the node (default: ``rclpy.create_node(name, ...)``);
+    ``executor``: ``"single"`` or ``"events"``; ``args``: the context's command line.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+
+    context = Context()
+    rclpy.init(context=context, args=args)
+    node = executor_ = None
+    try:
+        node = make(context=context, **options) if make else rclpy.create_node(name, context=context, **options)
+        executor_ = (EventsExecutor if executor == "events" else SingleThreadedExecutor)(context=context)
+        executor_.add_node(node)
+        yield node, executor_
+    finally:
+        if executor_ is not None:
+            executor_.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
 def process_cpu_s(pid: int) -> float:
     """CPU time of process ``pid`` so far, all its threads (user + system, ``/proc/<pid>/stat``) [s]."""
     with open(f"/proc/{pid}/stat", encoding="ascii") as stream:
@@ -85,8 +140,10 @@ def process_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
 
 
-def write_result(path: Path, result: dict, **json_options) -> None:
-    """Write ``result`` to ``path`` as indented JSON (its folder made if need be) and say so."""
+def write_result(path: Path | None, result, **json_options) -> None:
+    """Write ``result`` to ``path`` as indented JSON (its folder made if need be) and say so; None: not at all."""
+    if path is None:
+        return
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2, **json_options) + "\n", encoding="utf-8")

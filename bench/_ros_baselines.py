@@ -14,19 +14,16 @@ import time
 
 import numpy as np
 
-from _common import spin_for, summary
+from _common import ros_node, spin_for, summary
 
 __all__ = ["Hogs", "stats_ms", "period_stats", "executor_overhead", "baseline_timer", "baseline_ping_pong"]
 
-#: A busy loop for ``--hog``: pure CPU, no I/O, the normal scheduling class.
-HOG = "while True:\n    pass\n"
-
 
 class Hogs:
-    """``n`` busy-loop processes, started at once and stopped by :meth:`stop` (also on exit)."""
+    """``n`` busy-loop processes (pure CPU, the normal scheduling class), stopped by :meth:`stop` (also on exit)."""
 
     def __init__(self, n: int):
-        self.processes = [subprocess.Popen([sys.executable, "-c", HOG], start_new_session=True)
+        self.processes = [subprocess.Popen([sys.executable, "-c", "while True:\n    pass\n"], start_new_session=True)
                           for _ in range(n)]
         self.stopped_at: float | None = None if self.processes else time.monotonic()
 
@@ -44,23 +41,6 @@ class Hogs:
 
     def __exit__(self, *exc):
         self.stop()
-
-ECHO = r"""
-import sys, rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-rclpy.init()
-node = rclpy.create_node("bench_echo")
-qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-pub = node.create_publisher(JointState, "bench_pong", qos)
-node.create_subscription(JointState, "bench_ping", pub.publish, qos)
-print("ready", flush=True)
-try:
-    while rclpy.ok():
-        rclpy.spin_once(node, timeout_sec=0.1)
-except KeyboardInterrupt:
-    pass
-"""
 
 
 def stats_ms(values_ns) -> dict:
@@ -81,75 +61,49 @@ def period_stats(intervals_ns, period_ns) -> dict:
 
 def executor_overhead(duration_s: float = 2.0) -> dict:
     """CPU per tick of an empty 1 kHz timer (3 subscriptions, parameter services on/off) per executor."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
     out = {}
     for kind in ("single", "events"):
         for services in (True, False):
-            context = Context()
-            rclpy.init(context=context)
-            node = rclpy.create_node("overhead", context=context, start_parameter_services=services)
-            ticks = [0]
-            node.create_timer(0.001, lambda: ticks.__setitem__(0, ticks[0] + 1))
-            for i in range(3):
-                node.create_subscription(JointState, f"overhead_{i}", lambda m: None, 1)
-            executor = EventsExecutor(context=context) if kind == "events" else SingleThreadedExecutor(context=context)
-            executor.add_node(node)
-            c0 = os.times()
-            spin_for(executor, duration_s)
-            c1 = os.times()
+            with ros_node("overhead", executor=kind, start_parameter_services=services) as (node, executor):
+                ticks = [0]
+                node.create_timer(0.001, lambda: ticks.__setitem__(0, ticks[0] + 1))
+                for i in range(3):
+                    node.create_subscription(JointState, f"overhead_{i}", lambda m: None, 1)
+                c0 = os.times()
+                spin_for(executor, duration_s)
+                c1 = os.times()
             cpu = c1.user + c1.system - c0.user - c0.system
             out[f"{kind}, parameter services {'on' if services else 'off'}"] = {
                 "ticks_per_s": round(ticks[0] / duration_s, 1),
                 "cpu_us_per_tick": round(1e6 * cpu / max(ticks[0], 1), 1),
                 "cpu_fraction_of_a_core": round(cpu / duration_s, 3)}
-            node.destroy_node()
-            executor.shutdown(timeout_sec=1.0)
-            rclpy.try_shutdown(context=context)
     return out
 
 
 def baseline_timer(rate_hz: float, duration_s: float) -> dict:
     """Periods of a plain rclpy timer at ``rate_hz`` for ``duration_s``."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("baseline_timer", context=context)
     stamps: list[int] = []
-    node.create_timer(1.0 / rate_hz, lambda: stamps.append(time.perf_counter_ns()))
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spin_for(executor, duration_s, timeout_sec=0.1)
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    with ros_node("baseline_timer") as (node, executor):
+        node.create_timer(1.0 / rate_hz, lambda: stamps.append(time.perf_counter_ns()))
+        spin_for(executor, duration_s, timeout_sec=0.1)
     return period_stats(np.diff(stamps), int(round(1e9 / rate_hz)))
 
 
 def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0, transport: str = "default") -> dict:
-    """Round trip of a JointState to an echo process and back (reliable, depth 1), over ``transport``."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    """Round trip of a JointState to the self-check's echo process and back (reliable, depth 1), over ``transport``."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
     from pantograph_control.tools.selfcheck_timing import ping
     from ros_harness import ros_environment
 
-    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=ros_environment(transport=transport), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("bench_ping", context=context)
+    suffix = str(os.getpid())
+    echo = subprocess.Popen([sys.executable, "-m", "pantograph_control.tools.selfcheck_timing", suffix],
+                            env=ros_environment(transport=transport), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-    pub = node.create_publisher(JointState, "bench_ping", qos)
     rtt: list[int] = []
     sent: dict[int, int] = {}
 
@@ -158,29 +112,27 @@ def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0, transport: str = 
         if k in sent:
             rtt.append(time.perf_counter_ns() - sent.pop(k))
 
-    node.create_subscription(JointState, "bench_pong", on_pong, qos)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     try:
-        echo.stdout.readline()
-        deadline = time.monotonic() + 20.0
-        spin_for(executor, 20.0, lambda: pub.get_subscription_count() and node.count_publishers("bench_pong"))
-        k = 0
-        while len(rtt) < 5 and time.monotonic() < deadline:  # warm up until the echo is matched both ways
-            k += 1
-            msg = JointState()
-            msg.header.stamp.nanosec = k
-            sent[k] = time.perf_counter_ns()
-            pub.publish(msg)
-            executor.spin_once(timeout_sec=0.05)
-        rtt.clear()
-        for _ in range(n):
-            k += 1
-            ping(pub, JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0]), k, sent, executor)
-            time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
+        with ros_node("bench_ping", namespace=f"pantograph_selfcheck_{suffix}") as (node, executor):
+            pub = node.create_publisher(JointState, "ping", qos)
+            node.create_subscription(JointState, "pong", on_pong, qos)
+            deadline = time.monotonic() + 20.0
+            spin_for(executor, 20.0, lambda: pub.get_subscription_count() and node.count_publishers("pong"))
+            k = 0
+            while len(rtt) < 5 and time.monotonic() < deadline:  # warm up until the echo is matched both ways
+                k += 1
+                msg = JointState()
+                msg.header.stamp.nanosec = k
+                sent[k] = time.perf_counter_ns()
+                pub.publish(msg)
+                executor.spin_once(timeout_sec=0.05)
+            rtt.clear()
+            for _ in range(n):
+                k += 1
+                ping(pub, JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0]), k, sent,
+                     executor)
+                time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
         echo.terminate()
         try:
             echo.wait(5)

@@ -66,8 +66,7 @@ def main(argv=None) -> dict:
               "duration_s": args.duration, "runs": rows,
               "comes_and_goes": {"delay": "1, 6 over [0.5, 1.5) s, 1", "max_error_m": comes_and_goes.max_error_m,
                                  "switches": comes_and_goes.switches}}
-    if not args.no_write:
-        write_result(args.out, report)
+    write_result(args.out, report)
     return report
 
 

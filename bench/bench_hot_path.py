@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from _common import ROOT, bench_parser, command_line, ros_domain, summary, write_result
+from _common import CONFIG, bench_parser, bench_settings, command_line, ros_domain, summary, write_result
 
 CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("ffopid", "kalman"),
          ("ffopid", "kalman_disturbance"))
@@ -29,13 +29,11 @@ CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("f
 
 def _document(controller: str, estimator: str) -> dict:
     """config/pantograph.yaml + config/realtime_composed.yaml, as the composed process layers them."""
-    from pantograph_control.core.parameter_file import read_parameter_files
-
-    document = read_parameter_files([ROOT / "config" / "pantograph.yaml", ROOT / "config" / "realtime_composed.yaml"])
+    document = bench_settings("config/realtime_composed.yaml").to_mapping()
     document["controller"]["type"] = controller
     document["estimator"]["type"] = estimator
     document["clock_mode"] = "realtime"
-    document.setdefault("trajectory", {})["name"] = "sine_2"
+    document["trajectory"]["name"] = "sine_2"
     return document
 
 
@@ -118,7 +116,7 @@ def main(argv=None) -> int:
     if not args.no_ros:
         from _hot_path_profile import hot_path_profile, print_hot_path
 
-        result["hot_path_profile"] = hot_path_profile(ROOT / "config" / "pantograph.yaml", args.duration)
+        result["hot_path_profile"] = hot_path_profile(CONFIG, args.duration)
         print_hot_path(result["hot_path_profile"])
     result["load_average_after"] = os.getloadavg()
     write_result(args.out, result)

@@ -53,8 +53,7 @@ def main(argv=None) -> dict:
     result = {name: {"thread_cpu_us": ns * 1e-3, "id_calls": ns / unit} for name, ns in medians.items()}
     for name, figures in result.items():
         print(f"{name:45s} {figures['thread_cpu_us']:7.2f} us  {figures['id_calls']:6.2f} ID calls")
-    if not args.no_write:
-        write_result(args.out, result)
+    write_result(args.out, result)
     return result
 
 

@@ -84,8 +84,7 @@ def main(argv=None) -> dict:
         "paper_simulink_us": 40.0,
         "results": results,
     }
-    if not args.no_write:
-        write_result(args.out, report)
+    write_result(args.out, report)
     return report
 
 

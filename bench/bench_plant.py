@@ -20,17 +20,15 @@ import dataclasses
 import importlib.util
 import math
 import os
-import platform
 import subprocess
 import tempfile
 import time
 
 import numpy as np
 
-from _common import ROOT, bench_parser, id_call_us, write_result
-from pantograph_control.core.settings import Rates, load_settings
+from _common import ROOT, bench_parser, bench_settings, id_call_us, machine, write_result
+from pantograph_control.core.settings import Rates
 from pantograph_sim import plant as plant_module
-from pantograph_sim.urdf import load_sections
 
 CENTER_M = np.array([0.1487, 0.0031, 0.0])
 AMPLITUDE_M = np.array([0.006, 0.008, 0.012])
@@ -80,7 +78,6 @@ def bench(substeps: int, solver: tuple[int, int, float], seconds: float, module=
     Python around PyBullet is the same calls with the same forces once more, ``stepSimulation``
     made a no-op; the physics is the difference.
     """
-    geometry, mechanism = load_sections()
     iterations, inner, threshold = solver
     settings = dataclasses.replace(module.PlantSettings(), solver_iterations=iterations, inner_iterations=inner,
                                    solver_residual_threshold=threshold)
@@ -89,8 +86,8 @@ def bench(substeps: int, solver: tuple[int, int, float], seconds: float, module=
     measured = np.empty((steps, 2, 3))
     forces = np.empty((steps, 3))
     trace = np.empty((steps, 3))
-    with module.Plant(geometry=geometry, mechanism=mechanism, plant=settings, rates=rates,
-                      payload_kg=PAYLOAD_KG) as plant:
+    with module.Plant(geometry=bench_settings().geometry, mechanism=bench_settings().mechanism, plant=settings,
+                      rates=rates, payload_kg=PAYLOAD_KG) as plant:
         plant.reset(CENTER_M)
         start = time.thread_time_ns()
         for k in range(steps):
@@ -126,7 +123,7 @@ def main(argv=None) -> int:
     parser = bench_parser(__doc__, "plant.json")
     parser.add_argument("--seconds", type=float, default=1.5, help="simulated seconds per run")
     parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2], help="physics steps per 1 ms period")
-    default = load_settings().plant
+    default = bench_settings().plant
     config_solver = (default.solver_iterations, default.inner_iterations, default.solver_residual_threshold)
     parser.add_argument("--solver", type=parse_solver, nargs="+", default=None,
                         help="ITERATIONS,INNER,THRESHOLD settings; the first is the reference of the E "
@@ -156,10 +153,7 @@ def main(argv=None) -> int:
         row["max_ee_difference_m"] = float(np.abs(row["_trace"] - reference["_trace"]).max())
         for key in ("cpu", "physics", "python"):
             row[f"{key}_id_calls_per_period"] = row[f"{key}_us_per_period"] / unit
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        load = float("nan")
+    load = os.getloadavg()[0]
     print(f"nominal inverse-dynamics call: {unit:.2f} us (median of {len(id_us)} timings in this run: "
           f"{', '.join(f'{v:.2f}' for v in id_us)}); load average {load:.2f} on {os.cpu_count()} CPUs; "
           f"best of {args.repeat} by CPU time")
@@ -172,8 +166,7 @@ def main(argv=None) -> int:
               f"{r['python_us_per_period']:9.1f} {r['final_closure_error_m']:13.2e} {r['max_ee_difference_m']:9.1e}")
     write_result(args.out, {
         "benchmark": "bench/bench_plant.py",
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                    "cpus": os.cpu_count()},
+        "machine": machine(),
         "load_average_1min": load, "repeat": args.repeat, "id_call_us": unit, "id_call_us_samples": id_us,
         "control_hz": 1000.0, "payload_kg": PAYLOAD_KG, "seconds": args.seconds,
         "runs": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]})

@@ -26,7 +26,8 @@ from unittest import mock
 
 import numpy as np
 
-from _common import ROOT, bench_parser, command_line, id_call_us, process_cpu_s, ros_domain, spin_for, write_result
+from _common import (CONFIG, ROOT, bench_parser, bench_settings, bench_trajectory, command_line, id_call_us,
+                     process_cpu_s, ros_domain, ros_node, spin_for, write_result)
 from _hot_path_profile import hot_path_profile, print_hot_path
 from _ros_baselines import Hogs, baseline_ping_pong, baseline_timer, executor_overhead, period_stats, stats_ms
 
@@ -61,27 +62,19 @@ def _recovery(arrivals_ns, stop_ns: int, period_ns: int, window_s: float = 0.1) 
 
 
 class _Listener:
-    """This process's view of the loop: ``commands`` (state stamp, arrival here) [ns], ``states`` (arrival -
-    stamp) [ns], tracking ``errors``, the nodes' ``diagnostics`` and their figures while ``measuring``
-    (on the EventsExecutor, the lightest)."""
+    """This process's view of the loop on ``node``: ``commands`` (state stamp, arrival here) [ns], ``states``
+    (arrival - stamp) [ns], tracking ``errors``, the nodes' ``diagnostics`` and their figures while ``measuring``."""
 
-    def __init__(self):
-        import rclpy
+    def __init__(self, node, executor):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Vector3Stamped
-        from rclpy.context import Context
-        from rclpy.experimental import EventsExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
         from pantograph_control.nodes.conversions import time_to_ns
         from pantograph_control.nodes.qos import topic_qos
 
-        self._ns = time_to_ns
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("bench", namespace="pantograph", context=self.context)
-        self.clock = self.node.get_clock()
+        self._ns, self.executor, self.clock = time_to_ns, executor, node.get_clock()
         self.commands: list[tuple[int, int]] = []
         self.states: list[int] = []
         self.errors: list[tuple[int, list[float]]] = []
@@ -91,12 +84,10 @@ class _Listener:
         # Deeper history than the nodes' depth 1: the bench must not drop samples it measures.
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         best_effort = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.node.create_subscription(JointState, "force_command", self._on_command, reliable)
-        self.node.create_subscription(JointState, "joint_states", self._on_state, best_effort)
-        self.node.create_subscription(Vector3Stamped, "tracking_error", self._on_error, best_effort)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, topic_qos("realtime").diagnostics)
-        self.executor = EventsExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        node.create_subscription(JointState, "force_command", self._on_command, reliable)
+        node.create_subscription(JointState, "joint_states", self._on_state, best_effort)
+        node.create_subscription(Vector3Stamped, "tracking_error", self._on_error, best_effort)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, topic_qos("realtime").diagnostics)
 
     def _on_command(self, msg):
         self.commands.append((self._ns(msg.header.stamp), self.clock.now().nanoseconds))
@@ -118,13 +109,6 @@ class _Listener:
     def spin(self, seconds: float, until=None) -> None:
         """Spin for ``seconds``, or until ``until()`` holds."""
         spin_for(self.executor, seconds, until)
-
-    def close(self) -> None:
-        import rclpy
-
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def _start_nodes(group, config: Path, trajectory: str, controller: str, variant: dict, start_delay_s: float):
@@ -186,11 +170,12 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     """Run the three nodes in real time (``hog`` busy loops beside them, over ``transport``) and measure."""
     from ros_harness import NodeProcesses, domain_id
 
-    listener = _Listener()
     log_dir = Path(tempfile.mkdtemp(prefix="bench_realtime_"))  # the nodes' output, if needed
     group = NodeProcesses(domain_id(), log_dir, transport)
     start_delay_s = 1.0
-    with mock.patch.dict(os.environ, variant.get("_env", {})):
+    with ros_node("bench", namespace="pantograph", executor="events") as (node, executor), \
+            mock.patch.dict(os.environ, variant.get("_env", {})):
+        listener = _Listener(node, executor)
         hogs = Hogs(hog)
         try:
             _start_nodes(group, config, trajectory, controller, variant, start_delay_s)
@@ -198,7 +183,6 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         finally:
             hogs.stop()
             codes = group.stop()
-            listener.close()
     return _run_figures(variant, hog, run, listener, codes, group.leftovers(), log_dir)
 
 
@@ -247,29 +231,25 @@ def inprocess_delay_study(trajectory: str, extra_delays=(0, 2, 4, 6, 9, 12), dur
 
     from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.perturbations import DelayedPlant
-    from pantograph_control.core.settings import load_settings
-    from pantograph_control.core.trajectories import make_trajectory
     from pantograph_sim.plant import Plant
 
-    s = load_settings()
-    realtime = load_settings(ROOT / "config" / "pantograph.yaml", ROOT / "config" / "realtime.yaml")
+    s, realtime = bench_settings(), bench_settings("config/realtime.yaml")
     gains = {"lockstep gains (d = 1)": s.controller,
              f"real-time gains (d = {realtime.realtime.design_delay_periods})": realtime.controller}
     out: dict = {"trajectory": trajectory, "duration_s": duration_s, "max_abs_error_m": {}}
     for name, cs in gains.items():
         row = {}
-        for extra in extra_delays:
-            traj = make_trajectory(trajectory, s.trajectories, PantographKinematics(s.geometry))
+        for d in (1 + extra for extra in extra_delays):
             stack = build_control_stack(replace(s, controller=cs), controller_type="ffopid")
             with Plant(s) as plant:
                 try:
-                    r = run_closed_loop(stack.controller, traj, DelayedPlant(plant, 1 + extra), s.rates.control_hz,
-                                        duration_s=duration_s, estimator=stack.estimator)
-                    row[f"d={1 + extra}"] = float(np.abs(r.error_ee_m).max())
+                    r = run_closed_loop(stack.controller, bench_trajectory(trajectory, s),
+                                        DelayedPlant(plant, d), s.rates.control_hz, duration_s=duration_s,
+                                        estimator=stack.estimator)
+                    row[f"d={d}"] = float(np.abs(r.error_ee_m).max())
                 except Exception as exc:  # diverged: left the workspace
-                    row[f"d={1 + extra}"] = f"failed: {str(exc)[:80]}"
+                    row[f"d={d}"] = f"failed: {str(exc)[:80]}"
         out["max_abs_error_m"][name] = row
         print(name, {k: (f"{v:.2e}" if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     return out
@@ -333,7 +313,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--profile", action="store_true", help="also time each hop of the loop in this process")
     parser.add_argument("--trajectory", default="sine_2")
     parser.add_argument("--controller", default="ffopid")
-    parser.add_argument("--config", type=Path, default=ROOT / "config" / "pantograph.yaml")
+    parser.add_argument("--config", type=Path, default=CONFIG)
     parser.add_argument("--delay-study", action="store_true",
                         help="also the in-process loop with an artificial delay (about 1 min)")
     parser.add_argument("--transport", choices=("default", "udp"), default="default",

@@ -13,7 +13,6 @@ Run::
 
 from __future__ import annotations
 
-import copy
 import os
 import platform
 import sys
@@ -21,10 +20,9 @@ import time
 
 import numpy as np
 
-from _common import bench_parser, id_call_us, write_result
+from _common import bench_parser, bench_settings, id_call_us, write_result
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
 from pantograph_control.core.setpoints import SetpointWindow
-from pantograph_control.nodes.parameters import load_defaults
 
 PERIOD_NS = 1_000_000
 Q0 = np.array([0.1487, 0.0031, 0.0])
@@ -39,18 +37,18 @@ CHANGES = {
 
 
 def _document():
-    document = copy.deepcopy(load_defaults())
+    document = bench_settings().to_mapping()
     document["controller"]["type"] = "ffopid"
     document["estimator"]["type"] = "kalman"
     return document
 
 
 def _moving_window(n: int) -> SetpointWindow:
-    t = np.arange(n) * 1e-3
-    q = Q0 + 0.01 * np.sin(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
-    qd = 0.01 * 2 * np.pi * 0.5 * np.cos(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
-    qdd = -0.01 * (2 * np.pi * 0.5) ** 2 * np.sin(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
-    return SetpointWindow(np.arange(n) * PERIOD_NS, q, qd, qdd)
+    """``n`` periods of a 0.5 Hz sine of 1 cm amplitude (0.5 cm along z) about Q0."""
+    w, shape = 2 * np.pi * 0.5, 0.01 * np.array([1.0, 1.0, 0.5])
+    wt = w * np.arange(n)[:, None] * 1e-3
+    return SetpointWindow(np.arange(n) * PERIOD_NS, Q0 + shape * np.sin(wt), shape * w * np.cos(wt),
+                          -shape * w**2 * np.sin(wt))
 
 
 def _stats(samples_s) -> dict:
@@ -100,10 +98,10 @@ def main(argv=None) -> int:
     results = {}
     for change in CHANGES:
         results[change] = measure(change, args.swaps, args.normal_per_swap)
-        r = results[change]
-        print(f"{change:16s} normal tick {r['normal_tick']['median_us']:7.1f} us (p99 {r['normal_tick']['p99_us']:7.1f}), "
-              f"swap tick {r['swap_tick']['median_us']:7.1f} us (p99 {r['swap_tick']['p99_us']:7.1f}), "
-              f"ratio {r['swap_over_normal_median']:.2f}; build in the callback {r['build_in_callback']['median_us']:8.1f} us")
+        normal, swap, build = (results[change][key] for key in ("normal_tick", "swap_tick", "build_in_callback"))
+        print(f"{change:16s} normal tick {normal['median_us']:7.1f} us (p99 {normal['p99_us']:7.1f}), "
+              f"swap tick {swap['median_us']:7.1f} us (p99 {swap['p99_us']:7.1f}), "
+              f"ratio {results[change]['swap_over_normal_median']:.2f}; build in the callback {build['median_us']:8.1f} us")
     print(f"nominal ID call {id_us:.2f} us")
     write_result(args.out, {
         "python": platform.python_version(), "machine": platform.machine(), "load_average": os.getloadavg(),

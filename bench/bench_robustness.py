@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
-from _common import bench_parser, id_call_us, write_result
+from _common import bench_parser, id_call_us, machine, write_result
 from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool
 from pantograph_control.tools.robustness.localcluster import LocalDaskProcesses
 from pantograph_control.tools.robustness.sampling import controller_names
@@ -81,26 +80,21 @@ def main(argv=None) -> int:
           f"{len(controller_names())} controllers, seed {args.seed}, duration scale {args.duration_scale:g}")
     print(f"{'backend':>16} {'slots':>5} {'samples/s':>11} {'wall s':>8} {'idle %':>8} {'ms/no-op task':>13} "
           f"{'s/task':>11} {'sched. %':>10} {'CPU s/sample':>13}")
-    rows, files = [], []
+    measured = []
     with tempfile.TemporaryDirectory(prefix="bench_robustness_") as tmp:
         work = Path(tmp)
         for jobs in (1, 2):
-            row, data = _measure(f"local pool {jobs}", LocalPool(jobs), plan, work)
-            rows.append(row)
-            files.append(data)
+            measured.append(_measure(f"local pool {jobs}", LocalPool(jobs), plan, work))
         with LocalDaskProcesses(workers=1, log_dir=work) as cluster:
             backend = DaskCluster(cluster.address)
             try:
-                row, data = _measure("dask 1 worker", backend, plan, work)
-                rows.append(row)
-                files.append(data)
+                measured.append(_measure("dask 1 worker", backend, plan, work))
                 cluster.add_worker(1)
                 backend.client.wait_for_workers(2, timeout=90)
-                row, data = _measure("dask 2 workers", backend, plan, work)
-                rows.append(row)
-                files.append(data)
+                measured.append(_measure("dask 2 workers", backend, plan, work))
             finally:
                 backend.close()
+    rows, files = [row for row, _ in measured], [data for _, data in measured]
     identical = all(f == files[0] for f in files)
     efficiency = {
         "local pool": rows[1]["samples_per_s"] / (2 * rows[0]["samples_per_s"]),
@@ -115,8 +109,7 @@ def main(argv=None) -> int:
     print(f"robustness.json identical on all four: {identical}")
     load_after = os.getloadavg()[0]
     write_result(args.out, {
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                    "cpus": os.cpu_count()},
+        "machine": machine(),
         "load_average_1min": {"before": load_before, "after": load_after},
         "samples": args.samples, "seed": args.seed, "duration_scale": args.duration_scale,
         "controllers": list(controller_names()), "runs": rows, "scaling_efficiency": efficiency,

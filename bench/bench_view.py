@@ -21,17 +21,19 @@ Writes ``bench/results/view.json``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from _common import ROOT, bench_parser, id_call_us, median_thread_cpu_ns, process_cpu_s, spin_for, write_result
+from _common import CONFIG, bench_parser, id_call_us, median_thread_cpu_ns, process_cpu_s, ros_node, spin_for, write_result
 
 TARGET_CPU_SHARE = 0.05
 
@@ -76,17 +78,10 @@ class CpuSampler:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def _cpu_s(self) -> float | None:
-        try:
-            return process_cpu_s(self.pid)
-        except OSError:
-            return None
-
     def _run(self) -> None:
         while not self._stop.is_set():
-            cpu = self._cpu_s()
-            if cpu is not None:
-                self.samples.append((time.monotonic(), cpu))
+            with contextlib.suppress(OSError):  # the process has gone
+                self.samples.append((time.monotonic(), process_cpu_s(self.pid)))
             self._stop.wait(self.period_s)
 
     def __enter__(self):
@@ -108,37 +103,31 @@ class CpuSampler:
         return [(c1 - c0) / (t1 - t0) for (t0, c0), (t1, c1) in zip(inside, inside[1:]) if t1 > t0]
 
 
-def _stop(group, executor, node, context) -> dict:
-    """Stop the processes, then this process's node and context; the processes' exit codes."""
-    import rclpy
+def _view_command(command=None, config=None) -> list[str]:
+    """The view's command line (default: this tree's ``pantograph_view``) on a free port."""
+    from pantograph_control.tools.launcher import view_command
 
-    codes = group.stop()
-    executor.shutdown(timeout_sec=1.0)
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
-    return codes
-
-
-def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+        port = s.getsockname()[1]
+    return [*(command or view_command(config)), "-p", f"view.port:={port}"]
+
+
+def _node_group(prefix: str):
+    from ros_harness import NodeProcesses, domain_id
+
+    return NodeProcesses(domain_id(), Path(tempfile.mkdtemp(prefix=prefix)))
 
 
 def view_callbacks(id_us: float, seconds: float = 1.0) -> dict:
     """Thread CPU of the view node's callbacks for ``seconds`` of 1 kHz states and errors, in this process."""
-    import rclpy
-    from rclpy.context import Context
-
+    from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
 
     from pantograph_control.nodes import conversions as cv
     from pantograph_control.nodes.view_node import ViewNode
 
-    context = Context()
-    rclpy.init(context=context)
-    node = ViewNode(context=context, parameter_overrides=[rclpy.parameter.Parameter("view.port", value=0)])
-    try:
+    with ros_node(make=ViewNode, parameter_overrides=[Parameter("view.port", value=0)]) as (node, _):
         q = np.array([0.1487, 0.0031, 0.01])
         n = int(seconds * 1000)
         states = [serialize_message(cv.joint_state_msg(k * 1_000_000, q + [0.0, 1e-5 * k, 0.0], np.zeros(3),
@@ -151,56 +140,39 @@ def view_callbacks(id_us: float, seconds: float = 1.0) -> dict:
             node.offer(state, state_grid, on_state)
         cpu_s = (time.thread_time_ns() - start) * 1e-9
         scenes = node.counters["scenes"]
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
     return {"cpu_share_of_a_core_per_simulated_second": round(cpu_s / seconds, 4), "scenes": scenes,
             "per_state_us": round(cpu_s / n * 1e6, 2), "per_state_in_id_calls": round(cpu_s / n * 1e6 / id_us, 2)}
 
 
 def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
     """The view process's CPU per simulated second beside the three lockstep nodes."""
-    import tempfile
-
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
-
-    from ros_harness import NodeProcesses, domain_id
-
-    from pantograph_control.tools.launcher import view_command
 
     sim_time = {}
-    context = Context()
-    rclpy.init(context=context)
-    probe = rclpy.create_node("bench_view_probe", context=context)
 
     def on_diagnostics(msg):
         for status in msg.status:
             if status.name.endswith("plant_node"):
                 sim_time["now"] = float({kv.key: kv.value for kv in status.values}["sim_time_s"])
 
-    probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-    executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(probe)
-    group = NodeProcesses(domain_id(), Path(tempfile.mkdtemp(prefix="bench_view_")))
-    try:
-        for name in ("plant", "controller", "trajectory"):
-            group.start(name, None, {"clock_mode": "lockstep", "trajectory.name": trajectory,
-                                     "diagnostics_period_s": 0.2} | ({"use_sim_time": True} if name != "plant" else {}))
-        view = group.start_command("view", [*view_command(None), "-p", f"view.port:={_free_port()}"])
-        sampler = CpuSampler(view.pid, period_s=0.2)
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and (sim_time.get("now", 0.0) < 0.2
-                                               or "Foxglove live view on" not in group.output("view")):
-            executor.spin_once(timeout_sec=0.05)  # past every start-up, the view's imports included
-        spin_for(executor, 1.0)
-        with sampler:
-            first = (time.monotonic(), sim_time["now"])
-            spin_for(executor, wall_s)
-            last = (time.monotonic(), sim_time["now"])
-    finally:
-        codes = _stop(group, executor, probe, context)
+    group = _node_group("bench_view_")
+    with ros_node("bench_view_probe") as (probe, executor):
+        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+        try:
+            for name in ("plant", "controller", "trajectory"):
+                group.start(name, None, {"clock_mode": "lockstep", "trajectory.name": trajectory,
+                                         "diagnostics_period_s": 0.2} | ({"use_sim_time": True} if name != "plant"
+                                                                         else {}))
+            sampler = CpuSampler(group.start_command("view", _view_command()).pid, period_s=0.2)
+            spin_for(executor, 60.0, lambda: sim_time.get("now", 0.0) >= 0.2
+                     and "Foxglove live view on" in group.output("view"))  # past every start-up, the view's too
+            spin_for(executor, 1.0)
+            with sampler:
+                first = (time.monotonic(), sim_time["now"])
+                spin_for(executor, wall_s)
+                last = (time.monotonic(), sim_time["now"])
+        finally:
+            codes = group.stop()
     cpu, _ = sampler.used()
     simulated = last[1] - first[1]
     return {"simulated_s": round(simulated, 3), "wall_s": round(last[0] - first[0], 3),
@@ -212,35 +184,18 @@ def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
 
 def fed_view_cpu(seconds: float, rate_hz: float = 1000.0, error_every: int = 1, state_topic: str = "answered_state",
                  command: list | None = None) -> dict:
-    """The view process's CPU share while this process publishes its inputs for ``seconds``.
-
-    ``state_topic`` (``answered_state``; ``joint_states`` for a view that reads the plant's) at
-    ``rate_hz``, ``tracking_error`` at ``rate_hz / error_every``; ``command``: the view's command line
-    (default: this tree's ``pantograph_view``).
-    """
-    import tempfile
-
-    import rclpy
+    """The view process's CPU share while this process publishes ``state_topic`` (``answered_state``, or
+    ``joint_states`` for a view that reads the plant's) at ``rate_hz`` and ``tracking_error`` at
+    ``rate_hz / error_every``; ``command``: the view's command line (default: this tree's)."""
     from geometry_msgs.msg import Vector3Stamped
-    from rclpy.context import Context
-    from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
-    from ros_harness import NodeProcesses, domain_id
-
     from pantograph_control.nodes import conversions as cv
-    from pantograph_control.tools.launcher import view_command
 
-    context = Context()
-    rclpy.init(context=context)
-    feeder = rclpy.create_node("bench_view_feeder", namespace="pantograph", context=context)
-    pub_state = feeder.create_publisher(JointState, state_topic, 10)
-    pub_error = feeder.create_publisher(Vector3Stamped, "tracking_error", 10)
     q = np.array([0.1487, 0.0031, 0.01])
     sent = [0]
     writer = cv.JointStateWriter()
     period_ns = int(round(1e9 / rate_hz))
-
     t0_ns = time.monotonic_ns()
 
     def publish():
@@ -255,22 +210,23 @@ def fed_view_cpu(seconds: float, rate_hz: float = 1000.0, error_every: int = 1, 
                           else writer.state(stamp_ns, q_k, np.zeros(3), np.ones(3)))
         sent[0] += 1
 
-    executor = EventsExecutor(context=context)
-    executor.add_node(feeder)
-    group = NodeProcesses(domain_id(), Path(tempfile.mkdtemp(prefix="bench_view_fed_")))
-    try:
-        view = group.start_command("view", [*(command or view_command(None)), "-p", f"view.port:={_free_port()}"])
-        deadline = time.monotonic() + 60.0
-        while "Foxglove live view on" not in group.output("view") and time.monotonic() < deadline:
-            time.sleep(0.1)
-        feeder.create_timer(period_ns * 1e-9, publish)
-        spin_for(executor, 1.0)  # discovery
-        with CpuSampler(view.pid, period_s=0.5) as sampler:
-            first_sent, start = sent[0], time.monotonic()
-            spin_for(executor, seconds)
-            rate = (sent[0] - first_sent) / (time.monotonic() - start)
-    finally:
-        codes = _stop(group, executor, feeder, context)
+    group = _node_group("bench_view_fed_")
+    with ros_node("bench_view_feeder", namespace="pantograph", executor="events") as (feeder, executor):
+        pub_state = feeder.create_publisher(JointState, state_topic, 10)
+        pub_error = feeder.create_publisher(Vector3Stamped, "tracking_error", 10)
+        try:
+            view = group.start_command("view", _view_command(command))
+            deadline = time.monotonic() + 60.0
+            while "Foxglove live view on" not in group.output("view") and time.monotonic() < deadline:
+                time.sleep(0.1)
+            feeder.create_timer(period_ns * 1e-9, publish)
+            spin_for(executor, 1.0)  # discovery
+            with CpuSampler(view.pid, period_s=0.5) as sampler:
+                first_sent, start = sent[0], time.monotonic()
+                spin_for(executor, seconds)
+                rate = (sent[0] - first_sent) / (time.monotonic() - start)
+        finally:
+            codes = group.stop()
     cpu, wall = sampler.used()
     return {"state_topic": state_topic, "rate_hz": rate_hz, "error_rate_hz": rate_hz / error_every,
             "published_states_per_s": round(rate, 1), "view_cpu_share_of_a_core": round(cpu / wall, 4),
@@ -302,70 +258,62 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     from bench_realtime import VARIANTS, realtime_system
-    from ros_harness import NodeProcesses, domain_id
+    from ros_harness import domain_id
 
     # This process's probes and the node processes share one domain, localhost only (as the tests do).
     os.environ["ROS_DOMAIN_ID"] = str(domain_id())
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-    from pantograph_control.tools.launcher import view_command
-
-    config = ROOT / "config" / "pantograph.yaml"
     result = {"load_average_start": os.getloadavg(), "cpus": os.cpu_count(), "duration_s": args.duration,
               "note": "shared machine: the loop's figures vary between runs by more than the view's share"}
-    result["in_process"] = in_process_costs()
-    print("in process:", result["in_process"], flush=True)
-    result["view_callbacks"] = view_callbacks(result["in_process"]["nominal_inverse_dynamics_us"])
-    print("view callbacks:", result["view_callbacks"], flush=True)
-    result["lockstep_view_process"] = lockstep_view_cpu(args.lockstep_s, args.trajectory)
-    print("lockstep view process:", result["lockstep_view_process"], flush=True)
-    result["fed_view_process"] = fed_view_cpu(args.fed_s)
-    print("view process fed at 1 kHz:", result["fed_view_process"], flush=True)
-    result["fed_view_process_100hz"] = fed_view_cpu(args.fed_s, 100.0)
-    print("view process fed at 100 Hz (as the real-time nodes feed it):", result["fed_view_process_100hz"], flush=True)
+
+    def step(key: str, label: str, figures: dict) -> None:
+        result[key] = figures
+        print(f"{label}:", figures, flush=True)
+
+    step("in_process", "in process", in_process_costs())
+    step("view_callbacks", "view callbacks", view_callbacks(result["in_process"]["nominal_inverse_dynamics_us"]))
+    step("lockstep_view_process", "lockstep view process", lockstep_view_cpu(args.lockstep_s, args.trajectory))
+    step("fed_view_process", "view process fed at 1 kHz", fed_view_cpu(args.fed_s))
+    step("fed_view_process_100hz", "view process fed at 100 Hz (as the real-time nodes feed it)",
+         fed_view_cpu(args.fed_s, 100.0))
     if args.before is not None:
         # The file as a script: with ``python -m`` the working directory (this tree) would come first on the path.
         tree = args.before.resolve()
         command = ["env", f"PYTHONPATH={tree}", sys.executable, str(tree / "pantograph_control/nodes/view_node.py"),
                    "--ros-args"]
-        result["fed_before_as_realtime"] = fed_view_cpu(args.fed_s, 1000.0, 10, "joint_states", command)
-        result["fed_before_as_realtime"]["tree"] = str(args.before)
-        print(f"the view of {args.before} fed as the real-time nodes fed it:", result["fed_before_as_realtime"],
-              flush=True)
-    if args.skip_realtime:
-        return _write(args.out, result)
-    off = realtime_system(args.duration, config, args.trajectory, args.controller, VARIANTS["realtime"])
-    result["view_off"] = loop_figures(off)
-    print("view off:", result["view_off"], flush=True)
-    group = NodeProcesses(domain_id(), Path(off["node_logs"]))
-    view = group.start_command("view", [*view_command(config), "-p", f"view.port:={_free_port()}"])
-    try:
-        time.sleep(2.0)  # the view's start-up (imports, server) is not its running cost
-        with CpuSampler(view.pid) as sampler:
-            start = time.monotonic()
-            on = realtime_system(args.duration, config, args.trajectory, args.controller, VARIANTS["realtime"])
-            end = time.monotonic()
-    finally:
-        codes = group.stop()
-    shares = sampler.shares(start, end)
-    running = shares[len(shares) // 4: -1] or shares  # past the nodes' start-up, before their stop
-    result["view_on"] = loop_figures(on)
-    result["view_process"] = {
-        "cpu_share_of_a_core_median": round(float(np.median(running)), 4) if running else None,
-        "cpu_share_of_a_core_max": round(float(np.max(running)), 4) if running else None,
-        "cpu_share_whole_run": round(sampler.used()[0] / sampler.used()[1], 4) if len(sampler.samples) > 1 else None,
-        "target": TARGET_CPU_SHARE, "exit_code": codes.get("view"),
-        "log_tail": group.output("view").splitlines()[-3:]}
-    result["view_process"]["met"] = (None if result["view_process"]["cpu_share_of_a_core_median"] is None
-                                     else result["view_process"]["cpu_share_of_a_core_median"] <= TARGET_CPU_SHARE)
-    print("view on:", result["view_on"], flush=True)
-    print("view process:", result["view_process"], flush=True)
-    return _write(args.out, result)
+        step("fed_before_as_realtime", f"the view of {args.before} fed as the real-time nodes fed it",
+             fed_view_cpu(args.fed_s, 1000.0, 10, "joint_states", command) | {"tree": str(args.before)})
+    if not args.skip_realtime:
+        def realtime() -> dict:
+            return loop_figures(realtime_system(args.duration, CONFIG, args.trajectory, args.controller,
+                                                VARIANTS["realtime"]))
 
-
-def _write(path: Path, result: dict) -> int:
+        step("view_off", "view off", realtime())
+        group = _node_group("bench_view_on_")
+        view = group.start_command("view", _view_command(config=CONFIG))
+        try:
+            time.sleep(2.0)  # the view's start-up (imports, server) is not its running cost
+            with CpuSampler(view.pid) as sampler:
+                start = time.monotonic()
+                result["view_on"] = realtime()
+                end = time.monotonic()
+        finally:
+            codes = group.stop()
+        shares = sampler.shares(start, end)
+        running = shares[len(shares) // 4: -1] or shares  # past the nodes' start-up, before their stop
+        median = round(float(np.median(running)), 4) if running else None
+        result["view_process"] = {
+            "cpu_share_of_a_core_median": median,
+            "cpu_share_of_a_core_max": round(float(np.max(running)), 4) if running else None,
+            "cpu_share_whole_run": round(sampler.used()[0] / sampler.used()[1], 4) if len(sampler.samples) > 1
+            else None,
+            "target": TARGET_CPU_SHARE, "exit_code": codes.get("view"),
+            "log_tail": group.output("view").splitlines()[-3:],
+            "met": None if median is None else median <= TARGET_CPU_SHARE}
+        print("view on:", result["view_on"], flush=True)
+        print("view process:", result["view_process"], flush=True)
     result["load_average_end"] = os.getloadavg()
-    write_result(path, result)
+    write_result(args.out, result)
     return 0
 
 

@@ -25,9 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # test/test_plant.py loads this file on its own
+from _common import bench_parser, bench_settings, write_result  # noqa: E402
 from pantograph_control.core.settings import Geometry, Rates  # noqa: E402
 from pantograph_control.core.kinematics import PantographKinematics  # noqa: E402
 
@@ -51,46 +50,36 @@ def _bar_frame(start, end, phi):
     return np.column_stack([ex, ey, ez])
 
 
-class IndependentModel:
-    """Rigid-body slider-space dynamics of the mechanism at rest (no PyBullet).
+#: Body: (mass field of ``mechanism:``, its box size: a field, or "joint" / a bar over "a", "b" or "a+b").
+BODIES = {
+    "slider_B": ("slider_x_kg", "slider_x_size_m"), "slider_A1": ("slider_y_kg", "slider_y_size_m"),
+    "slider_A": ("slider_z_kg", "slider_z_size_m"), "yoke_A": ("yoke_A_kg", "joint"),
+    "yoke_B": ("yoke_B_kg", "joint"), "rocker_D": ("rocker_D_kg", "joint"), "hinge_E": ("hinge_E_kg", "joint"),
+    "platform_E": ("platform_E_kg", "joint"), "link_ACD": ("link_ACD_kg", "a+b"),
+    "link_DFE": ("link_DFE_kg", "a+b"), "link_BC": ("link_BC_kg", "a"), "link_BF": ("link_BF_kg", "b"),
+}
 
-    Parameters
-    ----------
-    geometry : Geometry
-    mechanism : MechanismSettings
-        Masses [kg] and box sizes [m].
-    payload_kg : float
-        Point mass at E [kg].
-    """
+
+class IndependentModel:
+    """Rigid-body slider-space dynamics of the mechanism at rest (no PyBullet): ``geometry``, the masses [kg]
+    and box sizes [m] of ``mechanism`` (MechanismSettings) and a point mass ``payload_kg`` at E [kg]."""
 
     def __init__(self, geometry: Geometry, mechanism, payload_kg: float = 0.0):
         self.kin = PantographKinematics(geometry)
         self.m = mechanism
         self.payload_kg = payload_kg
-        a, b = geometry.a_m, geometry.b_m
-        sy, sz = mechanism.bar_section_m
-        j = mechanism.joint_body_size_m
-        self.inertia = {
-            "slider_B": _box_inertia(mechanism.slider_x_kg, *mechanism.slider_x_size_m),
-            "slider_A1": _box_inertia(mechanism.slider_y_kg, *mechanism.slider_y_size_m),
-            "slider_A": _box_inertia(mechanism.slider_z_kg, *mechanism.slider_z_size_m),
-            "yoke_A": _box_inertia(mechanism.yoke_A_kg, *j),
-            "yoke_B": _box_inertia(mechanism.yoke_B_kg, *j),
-            "rocker_D": _box_inertia(mechanism.rocker_D_kg, *j),
-            "hinge_E": _box_inertia(mechanism.hinge_E_kg, *j),
-            "platform_E": _box_inertia(mechanism.platform_E_kg, *j),
-            "link_ACD": _box_inertia(mechanism.link_ACD_kg, a + b, sy, sz),
-            "link_DFE": _box_inertia(mechanism.link_DFE_kg, a + b, sy, sz),
-            "link_BC": _box_inertia(mechanism.link_BC_kg, a, sy, sz),
-            "link_BF": _box_inertia(mechanism.link_BF_kg, b, sy, sz),
-        }
-        self.mass = {
-            "slider_B": mechanism.slider_x_kg, "slider_A1": mechanism.slider_y_kg, "slider_A": mechanism.slider_z_kg,
-            "yoke_A": mechanism.yoke_A_kg, "yoke_B": mechanism.yoke_B_kg, "rocker_D": mechanism.rocker_D_kg,
-            "hinge_E": mechanism.hinge_E_kg, "platform_E": mechanism.platform_E_kg + payload_kg,
-            "link_ACD": mechanism.link_ACD_kg, "link_DFE": mechanism.link_DFE_kg,
-            "link_BC": mechanism.link_BC_kg, "link_BF": mechanism.link_BF_kg,
-        }
+        bars = {"a": geometry.a_m, "b": geometry.b_m, "a+b": geometry.a_m + geometry.b_m}
+        self.mass, self.inertia = {}, {}
+        for body, (mass, size) in BODIES.items():
+            m = getattr(mechanism, mass)
+            if size == "joint":
+                box = mechanism.joint_body_size_m
+            elif size in bars:
+                box = (bars[size], *mechanism.bar_section_m)
+            else:
+                box = getattr(mechanism, size)
+            self.inertia[body] = _box_inertia(m, *box)
+            self.mass[body] = m + (payload_kg if body == "platform_E" else 0.0)
 
     def poses(self, q) -> dict:
         """{body: (centre of mass [m], rotation matrix)} at slider configuration q."""
@@ -141,7 +130,7 @@ class IndependentModel:
 
 
 def _raw_velocity(plant) -> np.ndarray:
-    # PyBullet's own slider velocities (the plant's true_state() is only updated by Plant.step).
+    """PyBullet's own slider velocities (the plant's true_state() is only updated by Plant.step)."""
     return np.array([state[1] for state in plant._p.getJointStates(plant.body, plant._sliders)])
 
 
@@ -179,9 +168,9 @@ def drift_under_gravity(plant, q, g, steps: int = 80) -> np.ndarray:
 def compare(configurations, payloads=(0.0, 4.0), accel=(1.0, 2.0, -1.5), physics_hz=2000.0, steps=8):
     """Rows of (q, payload, qdd_expected, qdd_pybullet, relative error) for f = g + M a."""
     from pantograph_sim.plant import Plant
-    from pantograph_sim.urdf import load_sections
 
-    geometry, mechanism = load_sections()
+    settings = bench_settings()
+    geometry, mechanism = settings.geometry, settings.mechanism
     rows = []
     with Plant(geometry=geometry, mechanism=mechanism, rates=Rates(1000.0, physics_hz)) as plant:
         for payload in payloads:
@@ -212,8 +201,6 @@ CONFIGURATIONS = (
 
 
 def main(argv=None) -> int:
-    from _common import bench_parser, write_result  # here: test/test_plant.py loads this file without bench/ on the path
-
     args = bench_parser(__doc__, "plant_dynamics_check.json").parse_args(argv)
     rows = compare(CONFIGURATIONS)
     print(f"{'q [m]':>26} {'payload':>7} {'qdd expected':>22} {'qdd PyBullet':>26} {'rel err':>8} {'|qdd| under g':>13}")

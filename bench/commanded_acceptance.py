@@ -9,8 +9,7 @@ root: ``python bench/commanded_acceptance.py``.
 
 from __future__ import annotations
 
-from _common import bench_parser, id_call_us, median_thread_cpu_ns, write_result
-from pantograph_control.core.settings import load_settings
+from _common import bench_parser, bench_settings, id_call_us, median_thread_cpu_ns, write_result
 from pantograph_control.tools.study.commanded import COMMANDS, commanded_motion
 
 
@@ -21,7 +20,7 @@ def acceptance_s(settings, command: str, repeats: int = 21) -> float:
 
 def main(argv=None) -> dict:
     args = bench_parser(__doc__, "commanded_acceptance.json").parse_args(argv)
-    settings = load_settings()
+    settings = bench_settings()
     id_call_s = id_call_us(6000) * 1e-6
     report = {"nominal_id_call_us": id_call_s * 1e6,
               "limits": {"max_speed_m_s": settings.motion.max_speed_m_s,

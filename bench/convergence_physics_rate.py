@@ -16,11 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import RESULTS, ROOT, bench_parser, id_call_us, write_result
+from _common import RESULTS, bench_parser, bench_settings, bench_trajectory, id_call_us, write_result
+from pantograph_control.core.mechanism import PlantSettings
 from pantograph_control.core.settings import Rates
 from pantograph_sim.plant import Plant
-from pantograph_control.core.mechanism import PlantSettings
-from pantograph_sim.urdf import load_sections
 
 #: Slider-space reference: centre [m] (the trajectories' home), amplitudes [m] per
 #: component, components at 20, 10, 5 rad/s (the paper's "max frequency 20 rad/s").
@@ -54,7 +53,8 @@ def run(substeps: int, payload_kg: float, plant_settings: PlantSettings | None =
     from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.mechanism import lump_masses
 
-    geometry, mechanism = load_sections()
+    settings = bench_settings()
+    geometry, mechanism = settings.geometry, settings.mechanism
     nominal = NominalModel(lump_masses(mechanism, geometry), payload=payload_kg)
     rates = Rates(control_hz=1000.0, physics_hz=1000.0 * substeps)
     with Plant(geometry=geometry, mechanism=mechanism, rates=rates, plant=plant_settings, payload_kg=payload_kg) as plant:
@@ -65,67 +65,46 @@ def run(substeps: int, payload_kg: float, plant_settings: PlantSettings | None =
         closure = 0.0
         start = time.perf_counter()
         for k in range(steps):
-            t = k * 1e-3
             q, qd = plant.measure()
-            q_des, qd_des, qdd_des = reference(t)
+            q_des, qd_des, qdd_des = reference(k * 1e-3)
             model = nominal.inverse_dynamics(q_des, qd_des, qdd_des) if feedforward else nominal.gravity(q)
-            f = model + KP_N_M * (q_des - q) + KD_N_S_M * (qd_des - qd)
-            plant.step(f)
+            forces[k] = model + KP_N_M * (q_des - q) + KD_N_S_M * (qd_des - qd)
+            plant.step(forces[k])
             errors[k] = q_des - q
-            forces[k] = f
             closure = max(closure, plant.closure_error_m())
         wall = time.perf_counter() - start
-    return {
-        "substeps": substeps,
-        "physics_hz": 1000.0 * substeps,
-        "max_error_m": np.abs(errors).max(axis=0).tolist(),
-        "rms_force_N": np.sqrt((forces**2).mean(axis=0)).tolist(),
-        "max_closure_error_m": closure,
-        "wall_per_sim_s": wall / DURATION_S,
-    }
+    return {"substeps": substeps, "physics_hz": 1000.0 * substeps, "max_error_m": np.abs(errors).max(axis=0).tolist(),
+            "rms_force_N": np.sqrt((forces**2).mean(axis=0)).tolist(), "max_closure_error_m": closure,
+            "wall_per_sim_s": wall / DURATION_S}
 
 
 def run_controller(substeps: int, payload_kg: float, controller: str = "ffopid", trajectory: str = "sine_20",
                    correction: bool = True) -> dict:
-    """A closed-loop run of a project controller (``make_controller``) on the PyBullet plant.
+    """A closed-loop run of a project controller (``build_control_stack``, no estimator) on the PyBullet plant.
 
     The controller's nominal model assumes the payload of the config file (0 kg), as in the paper.
     """
     from dataclasses import replace
 
-    from pantograph_control.core.controllers import make_controller
-    from pantograph_control.core.dynamics import NominalModel
-    from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.settings import load_settings
     from pantograph_control.core.closed_loop import run_closed_loop
-    from pantograph_control.core.trajectories import make_trajectory
+    from pantograph_control.core.composition import build_control_stack
 
-    settings = load_settings(ROOT / "config" / "pantograph.yaml")
+    settings = bench_settings()
     rate = settings.rates.control_hz
     settings = replace(settings, rates=Rates(control_hz=rate, physics_hz=rate * substeps),
                        plant=replace(settings.plant or PlantSettings(), staggered_correction=correction))
-    kinematics = PantographKinematics(settings.geometry)
-    model = NominalModel.from_settings(settings)
-    ctrl = make_controller(controller, settings.controller, model, rate, settings.actuators.force_limit_N)
-    traj = make_trajectory(trajectory, settings.trajectories, kinematics)
+    stack = build_control_stack(settings, controller_type=controller, use_estimator=False)
     start = time.perf_counter()
     with Plant(settings, payload_kg=payload_kg) as plant:
-        result = run_closed_loop(ctrl, traj, plant, rate, kinematics=kinematics)
+        result = run_closed_loop(stack.controller, bench_trajectory(trajectory, settings), plant, rate)
     wall = time.perf_counter() - start
     if result.failure:
         raise RuntimeError(result.failure)
     m = result.metrics
-    f = np.asarray(result.f)
-    return {
-        "substeps": substeps,
-        "physics_hz": rate * substeps,
-        "max_error_m": np.asarray(m.max_error_axis_m).tolist(),
-        "max_ee_error_m": float(m.max_error_m),
-        "rms_force_N": np.sqrt((f**2).mean(axis=0)).tolist(),
-        "peak_force_N": np.asarray(m.peak_force_N).tolist(),
-        "max_closure_error_m": float("nan"),
-        "wall_per_sim_s": wall / float(result.t[-1] - result.t[0]),
-    }
+    return {"substeps": substeps, "physics_hz": rate * substeps, "max_error_m": np.asarray(m.max_error_axis_m).tolist(),
+            "max_ee_error_m": float(m.max_error_m), "rms_force_N": np.sqrt((np.asarray(result.f) ** 2).mean(axis=0)).tolist(),
+            "peak_force_N": np.asarray(m.peak_force_N).tolist(), "max_closure_error_m": float("nan"),
+            "wall_per_sim_s": wall / float(result.t[-1] - result.t[0])}
 
 
 def main(argv=None) -> int:

@@ -15,15 +15,12 @@ import timeit
 
 import numpy as np
 
-from _common import bench_parser, id_call_us, write_result
+from _common import bench_parser, bench_settings, bench_trajectory, id_call_us, write_result
 from pantograph_control.core.closed_loop import run_closed_loop
 from pantograph_control.core.composition import build_control_stack
 from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.estimation import EstimatorSettings, make_estimator
-from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.payload_estimation import CorrectedModel, PayloadEstimationSettings, PayloadEstimator
-from pantograph_control.core.settings import load_settings
-from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.core.perturbations import PayloadChange
 from pantograph_sim.plant import Plant
 
@@ -32,18 +29,15 @@ TOLERANCE_KG = 0.2
 
 def run(trajectory_name: str, payload_kg: float, estimate: bool, switch=None) -> dict:
     """One FFOPID run; ``switch = (t_s, payload_kg)`` changes the plant's payload mid-run."""
-    s = load_settings()
+    s = bench_settings()
     rate = s.rates.control_hz
-    kin = PantographKinematics(s.geometry)
     stack = build_control_stack(s, controller_type="ffopid", use_estimator=False,
                                 payload_estimation=PayloadEstimationSettings(enabled=True) if estimate else None)
-    controller, estimator = stack.controller, stack.payload_estimator
-    trajectory = make_trajectory(trajectory_name, s.trajectories, kin)
     with Plant(s, payload_kg=payload_kg) as pybullet_plant:
         plant = pybullet_plant if switch is None else PayloadChange(pybullet_plant, int(round(switch[0] * rate)),
                                                                     switch[1])
-        r = run_closed_loop(controller, trajectory, plant, rate, kinematics=kin,
-                            force_limit_N=s.actuators.force_limit_N, payload_estimator=estimator)
+        r = run_closed_loop(stack.controller, bench_trajectory(trajectory_name, s), plant, rate,
+                            force_limit_N=s.actuators.force_limit_N, payload_estimator=stack.payload_estimator)
     error = np.linalg.norm(r.error_ee_m, axis=1)
     t0, truth = (0.0, payload_kg) if switch is None else switch
     after = r.t >= t0
@@ -61,8 +55,7 @@ def run(trajectory_name: str, payload_kg: float, estimate: bool, switch=None) ->
 
 def cost_us() -> dict:
     """Mean wall time of one update [us], payload estimator and observers, same process and pose."""
-    s = load_settings()
-    model = CorrectedModel(NominalModel.from_settings(s))
+    model = CorrectedModel(NominalModel.from_settings(bench_settings()))
     q, qd, f = np.array([0.1487, 0.0031, 0.01]), np.array([0.01, 0.02, -0.01]), np.array([-160.0, -190.0, 1.0])
     rng = np.random.default_rng(0)
     pe = PayloadEstimator(model, 1000.0, PayloadEstimationSettings(enabled=True))

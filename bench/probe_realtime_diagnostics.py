@@ -11,20 +11,21 @@ Run (from a checkout; ``--repo`` selects the code under test)::
 
 from __future__ import annotations
 
-import argparse
 import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from _common import ROOT, bench_parser, ros_node, spin_for
+
 KEYS = ("state", "loop_rate_hz", "states_answered_fraction", "stale_ticks", "no_setpoint_ticks",
         "catch_up_steps", "dropped_steps", "braking", "commands")
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repo", type=Path, default=Path(__file__).resolve().parent.parent)
+    parser = bench_parser(__doc__)
+    parser.add_argument("--repo", type=Path, default=ROOT)
     parser.add_argument("--duration", type=float, default=6.0, help="how long to watch [s]")
     parser.add_argument("--domain", type=int, default=32, help="ROS_DOMAIN_ID (localhost-only discovery)")
     args = parser.parse_args(argv)
@@ -39,11 +40,7 @@ def main(argv=None) -> int:
              ["pantograph_control.nodes.controller_node", "--params-file", str(repo / "config" / "realtime.yaml")]]
     procs = [subprocess.Popen([sys.executable, "-m", node[0]] + params + node[1:], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for node in nodes]
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-
-    rclpy.init()
-    probe = rclpy.create_node("diagnostics_probe")
 
     def show(msg):
         for status in msg.status:
@@ -51,18 +48,15 @@ def main(argv=None) -> int:
             print(f"{time.monotonic():.2f} {status.name}: "
                   + ", ".join(f"{k}={values[k]}" for k in KEYS if k in values), flush=True)
 
-    probe.create_subscription(DiagnosticArray, "/diagnostics", show, 10)
-    end = time.monotonic() + args.duration
     try:
-        while time.monotonic() < end:
-            rclpy.spin_once(probe, timeout_sec=0.1)
+        with ros_node("diagnostics_probe") as (probe, executor):
+            probe.create_subscription(DiagnosticArray, "/diagnostics", show, 10)
+            spin_for(executor, args.duration, timeout_sec=0.1)
     finally:
         for proc in procs:
             proc.terminate()
         for proc in procs:
             proc.wait(10)
-        probe.destroy_node()
-        rclpy.shutdown()
     print(f"load average {os.getloadavg()}")
     return 0
 

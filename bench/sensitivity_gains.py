@@ -22,9 +22,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from _common import bench_parser, id_call_us, write_result
+from _common import bench_parser, bench_settings, bench_trajectory, id_call_us, write_result
 from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
-from pantograph_control.core.controllers import ControllerSettings, choi_gains, make_controller
+from pantograph_control.core.composition import build_control_stack
+from pantograph_control.core.controllers import ControllerSettings, choi_gains
 from pantograph_control.core.controllers.gains import (
     DEFAULT_ERROR_POLE_RAD_S,
     DEFAULT_GAMMA,
@@ -32,11 +33,7 @@ from pantograph_control.core.controllers.gains import (
     TUNED_EFFECTIVE_MASS_KG,
 )
 from pantograph_control.core.dynamics import NominalModel
-from pantograph_control.core.estimation import make_estimator
 from pantograph_control.core.kalman_gains import steady_state_gain
-from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.settings import load_settings
-from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.tools.tuning import coupled_loop, gain_margin, noise_force_rms, tune
 
 SCALES = (0.5, 1.0, 2.0)
@@ -83,18 +80,13 @@ def make_plant(which: str, s, payload: float, noise_std: float = 0.0, seed: int 
 
 
 def run(s, cs, controller: str, plant_name: str, payload: float, estimator_type=None, noise_std=0.0) -> dict:
-    rate = s.rates.control_hz
-    kin = PantographKinematics(s.geometry)
-    traj = make_trajectory(TRAJECTORY, s.trajectories, kin)
-    model = NominalModel.from_settings(s)
-    model.payload = 0.0  # the payload is unknown to the controllers (and to the observer)
-    ctrl = make_controller(controller, cs, model, rate, s.actuators.force_limit_N)
-    est = None
-    if estimator_type is not None:
-        est = make_estimator(replace(s.estimator, type=estimator_type), rate, model=model)
+    """One run on ``TRAJECTORY``; the payload is unknown to the controllers (and to the observer)."""
+    stack = build_control_stack(replace(s, controller=cs), controller_type=controller, model_payload_kg=0.0,
+                                use_estimator=estimator_type is not None, estimator_type=estimator_type)
     plant = make_plant(plant_name, s, payload, noise_std)
     try:
-        r = run_closed_loop(ctrl, traj, plant, rate, None, est, kin)
+        r = run_closed_loop(stack.controller, bench_trajectory(TRAJECTORY, s), plant, s.rates.control_hz, None,
+                            stack.estimator)
     finally:
         getattr(plant, "close", lambda: None)()
     m = r.metrics
@@ -118,7 +110,7 @@ def main(argv=None) -> int:
     ap.add_argument("--noise-scales", nargs="+", type=float, default=[1.0, 2.0], help="pole scales of the noise case")
     args = ap.parse_args(argv)
 
-    s = load_settings()
+    s = bench_settings()
     rep = tune(s)
     assert abs(rep.sliding_pole_rad_s - DEFAULT_SLIDING_POLE_RAD_S) < 1e-9, "code defaults differ from tune()"
     M_worst = NominalModel.from_settings(s).mass_matrix(rep.worst_pose_m)

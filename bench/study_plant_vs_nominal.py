@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from _common import ROOT, bench_parser, id_call_us, write_result
+from _common import bench_parser, bench_settings, bench_trajectory, id_call_us, write_result
 from check_plant_dynamics import IndependentModel
 from pantograph_control.core.dynamics import NominalModel
-from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.settings import load_settings, nominal_masses_from
-from pantograph_control.core.trajectories import make_trajectory
+from pantograph_control.core.settings import nominal_masses_from
 from pantograph_sim.plant import Plant
 
 KP_N_M, KD_N_S_M = 1.0e6, 2.0e4
@@ -39,13 +37,12 @@ def independent_force(model, q, qd, qdd, h=1e-6):
 
 
 def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
-    settings = load_settings(ROOT / "config" / "pantograph.yaml")
+    settings = bench_settings()
     masses = settings.nominal_masses
     if mass_source is not None:
         masses = nominal_masses_from({"mass_source": mass_source}, settings.geometry, settings.mechanism)
     nominal = NominalModel(masses, a=settings.geometry.a_m, b=settings.geometry.b_m, payload=payload_kg)
-    kinematics = PantographKinematics(settings.geometry)
-    trajectory = make_trajectory("sine_20", settings.trajectories, kinematics)
+    trajectory = bench_trajectory("sine_20", settings)
     period = settings.rates.control_period_s
     times = np.arange(0.0, trajectory.end_time_s + 0.5 * period, period)
     q_des, qd_des, qdd_des = trajectory.sample_many(times)
