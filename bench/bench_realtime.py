@@ -1,22 +1,15 @@
 """Real-time mode at 1 kHz: loop period, state-to-command latency and tracking, against two baselines.
 
-Run (from the repository root, venv active)::
-
-    python bench/bench_realtime.py --duration 10
-
-All in one run, on one machine load: a plain rclpy timer at the control rate (``--baseline`` s), a
-JointState ping-pong to an echo process (one way: half the round trip), then the three nodes in
-``clock_mode: realtime`` for ``--duration`` s of motion, once per variant of :data:`VARIANTS`
-(``--variants``). ``--hog N`` runs N busy loops beside everything, then measures ``--recovery`` s
-after they stop; ``--profile`` times each hop of the loop in this process. This process's
-subscriptions give the period, the missed ticks and the latency; ``nominal_id_call_us`` (timed at
-the start) is the unit of ``cpu_per_tick_id_calls``. docs/reliability.md reads the figures.
+``python bench/bench_realtime.py --duration 10``. In one run, on one machine load: a plain rclpy timer
+(``--baseline`` s), a JointState ping-pong to an echo process, then the three nodes in ``clock_mode:
+realtime`` for ``--duration`` s per variant of :data:`VARIANTS`. ``--hog N``: N busy loops beside
+everything, then ``--recovery`` s after they stop; ``--profile``: each hop timed in this process.
+``nominal_id_call_us`` is the unit of ``cpu_per_tick_id_calls``; docs/reliability.md reads the figures.
 Writes ``bench/results/realtime.json``.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import tempfile
@@ -28,7 +21,7 @@ import numpy as np
 
 from _common import (CONFIG, ROOT, bench_parser, bench_settings, bench_trajectory, command_line, id_call_us,
                      process_cpu_s, ros_domain, ros_node, spin_for, write_result)
-from _hot_path_profile import hot_path_profile, print_hot_path
+from bench_hot_path import hot_path_profile, print_hot_path
 from _ros_baselines import Hogs, baseline_ping_pong, baseline_timer, executor_overhead, period_stats, stats_ms
 
 SINGLE = {"PANTOGRAPH_EXECUTOR": "single"}
@@ -136,35 +129,6 @@ def _start_nodes(group, config: Path, trajectory: str, controller: str, variant:
             group.start(name, config, parameters)
 
 
-def _measure(listener: _Listener, group, hogs: Hogs, duration_s: float, recovery_s: float,
-             start_delay_s: float) -> dict:
-    """Wait for the loop to close and the motion to start, measure for ``duration_s``, then the recovery."""
-    listener.spin(60.0, until=lambda: listener.commands)
-    listener.spin(start_delay_s + 0.5)
-    warmup = len(listener.commands)
-    del listener.commands[:], listener.states[:], listener.errors[:]
-    listener.measuring = True
-    cpu_before, start = {p.name: process_cpu_s(p.pid) for p in group.processes}, time.monotonic()
-    listener.spin(duration_s)
-    ticks = (time.monotonic() - start) * 1000.0  # control periods of the measurement
-    cpu_per_tick_us = {name: round((process_cpu_s(pid) - cpu_before[name]) * 1e6 / ticks, 1)
-                       for name, pid in ((p.name, p.pid) for p in group.processes)}
-    listener.measuring = False
-    measured = list(listener.commands), list(listener.states), list(listener.errors)
-    recovery = None
-    if hogs.processes:
-        hogs.stop()
-        stop_ns = listener.clock.now().nanoseconds
-        listener.spin(recovery_s)
-        recovery = _recovery([a for _, a in listener.commands[len(measured[0]):]], stop_ns, 1_000_000)
-    listener.spin(1.5)  # one more diagnostics round from each node
-    if recovery is not None:
-        plant_now = listener.diagnostics.get("pantograph/plant_node", {})
-        recovery |= {"braking_at_end": plant_now.get("braking"),
-                     "brake_engagements": plant_now.get("brake_engagements")}
-    return {"measured": measured, "warmup": warmup, "cpu_per_tick_us": cpu_per_tick_us, "recovery": recovery}
-
-
 def realtime_system(duration_s: float, config: Path, trajectory: str, controller: str, variant: dict,
                     hog: int = 0, recovery_s: float = 2.0, transport: str = "default") -> dict:
     """Run the three nodes in real time (``hog`` busy loops beside them, over ``transport``) and measure."""
@@ -179,22 +143,36 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
         hogs = Hogs(hog)
         try:
             _start_nodes(group, config, trajectory, controller, variant, start_delay_s)
-            run = _measure(listener, group, hogs, duration_s, recovery_s, start_delay_s)
+            listener.spin(60.0, until=lambda: listener.commands)  # the loop closed, then the motion started
+            listener.spin(start_delay_s + 0.5)
+            warmup = len(listener.commands)
+            del listener.commands[:], listener.states[:], listener.errors[:]
+            listener.measuring = True
+            cpu_before, start = {p.name: process_cpu_s(p.pid) for p in group.processes}, time.monotonic()
+            listener.spin(duration_s)
+            ticks = (time.monotonic() - start) * 1000.0  # control periods of the measurement
+            cpu_per_tick_us = {p.name: round((process_cpu_s(p.pid) - cpu_before[p.name]) * 1e6 / ticks, 1)
+                               for p in group.processes}
+            listener.measuring = False
+            commands, states, errors = list(listener.commands), list(listener.states), list(listener.errors)
+            recovery = None
+            if hogs.processes:
+                hogs.stop()
+                stop_ns = listener.clock.now().nanoseconds
+                listener.spin(recovery_s)
+                recovery = _recovery([a for _, a in listener.commands[len(commands):]], stop_ns, 1_000_000)
+            listener.spin(1.5)  # one more diagnostics round from each node
         finally:
             hogs.stop()
             codes = group.stop()
-    return _run_figures(variant, hog, run, listener, codes, group.leftovers(), log_dir)
-
-
-def _run_figures(variant: dict, hog: int, run: dict, listener: _Listener, codes, leftovers, log_dir: Path) -> dict:
-    """The figures of one node run, from what :func:`_measure` took."""
-    commands, states, errors = run["measured"]
-    stamps = np.array(sorted({s for s, _ in commands}), dtype=np.int64)
-    arrivals = np.array([a for _, a in commands], dtype=np.int64)
-    err = np.abs(np.array([e for _, e in errors])) if errors else np.zeros((0, 3))
     diagnostics, windows = listener.diagnostics, listener.windows
     plant = diagnostics.get("pantograph/plant_node", {})
     ctrl_diag = diagnostics.get("pantograph/controller_node", {})
+    if recovery is not None:
+        recovery |= {"braking_at_end": plant.get("braking"), "brake_engagements": plant.get("brake_engagements")}
+    stamps = np.array(sorted({s for s, _ in commands}), dtype=np.int64)
+    arrivals = np.array([a for _, a in commands], dtype=np.int64)
+    err = np.abs(np.array([e for _, e in errors])) if errors else np.zeros((0, 3))
     return {
         "variant": variant,
         "controller_period_from_command_stamps": period_stats(np.diff(stamps), 1_000_000),
@@ -208,18 +186,18 @@ def _run_figures(variant: dict, hog: int, run: dict, listener: _Listener, codes,
         "plant_latency_p50_ms_over_run": _median_or_none(windows.get("plant_node.latency_p50_ms")),
         "design_delay_periods": ctrl_diag.get("design_delay_periods"),
         "plant_latency_p50_ms": plant.get("latency_p50_ms"),
-        "cpu_per_tick_us": run["cpu_per_tick_us"],
+        "cpu_per_tick_us": cpu_per_tick_us,
         "max_abs_tracking_error_m": round(float(err.max()), 6) if err.size else None,
         "tracking_error_samples": len(errors),
         "plant_message": plant.get("message"),
         "plant_stopped": str(plant.get("message", "")).startswith("stopped"),
         "commands_received": len(commands),
-        "warmup_commands": run["warmup"],
+        "warmup_commands": warmup,
         "hog": hog,
-        "recovery_after_hog": run["recovery"],
+        "recovery_after_hog": recovery,
         "node_diagnostics_at_end": diagnostics,
         "exit_codes": codes,
-        "leftover_processes": leftovers,
+        "leftover_processes": group.leftovers(),
         "node_logs": str(log_dir),
     }
 
@@ -290,17 +268,21 @@ def target_figures(name: str, run: dict, result: dict) -> dict:
             for key, limit in limits.items()}
 
 
-def summary_line(name: str, r: dict) -> str:
-    p = r["controller_period_from_command_stamps"]
-    lat = r["state_to_command_latency_here"]
-    return (f"{name:9s} period med {p.get('median_ms')} p99 {p.get('p99_ms')} max {p.get('max_ms')} ms, "
-            f"missed {100 * p.get('missed_fraction', float('nan')):.1f} %; latency med {lat.get('median_ms')} "
-            f"p99 {lat.get('p99_ms')} max {lat.get('max_ms')} ms; plant latency p50 {r['plant_latency_p50_ms']} ms; "
-            f"max |error| {r['max_abs_tracking_error_m']} m; plant: {r['plant_message']}"
-            + (f"; after the hogs: {r['recovery_after_hog']}" if r.get("recovery_after_hog") else ""))
+def _print_run(name: str, r: dict) -> None:
+    """The summary of one node run: the loop's figures, its CPU per tick and the targets."""
+    p, lat = r["controller_period_from_command_stamps"], r["state_to_command_latency_here"]
+    print(f"{name:9s} period med {p.get('median_ms')} p99 {p.get('p99_ms')} max {p.get('max_ms')} ms, "
+          f"missed {100 * p.get('missed_fraction', float('nan')):.1f} %; latency med {lat.get('median_ms')} "
+          f"p99 {lat.get('p99_ms')} max {lat.get('max_ms')} ms; plant latency p50 {r['plant_latency_p50_ms']} ms; "
+          f"max |error| {r['max_abs_tracking_error_m']} m; plant: {r['plant_message']}"
+          + (f"; after the hogs: {r['recovery_after_hog']}" if r.get("recovery_after_hog") else ""), flush=True)
+    print(f"{'':9s} CPU per tick: " + ", ".join(f"{process} {us} us = {r['cpu_per_tick_id_calls'][process]} ID calls"
+                                               for process, us in r["cpu_per_tick_us"].items()), flush=True)
+    print(f"{'':9s} targets: " + ", ".join(f"{k} {v['value']} (<= {v['limit']}: {v['met']})"
+                                          for k, v in r["targets"].items()), flush=True)
 
 
-def _parser() -> argparse.ArgumentParser:
+def main(argv=None) -> int:
     parser = bench_parser(__doc__, "realtime.json")
     parser.add_argument("--duration", type=float, default=10.0, help="measurement of each node run [s]")
     parser.add_argument("--baseline", type=float, default=5.0, help="plain timer measurement [s]")
@@ -319,12 +301,20 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--transport", choices=("default", "udp"), default="default",
                         help="Fast DDS transport of every process: ROS's default (shared memory and UDP) or "
                              "config/fastdds_udp_localhost.xml (docs/reliability.md, 'Transport')")
-    return parser
+    args = parser.parse_args(argv)
+    from ros_harness import transport_environment
 
-
-def _baselines(args, result: dict) -> None:
-    """The nominal ID call and the baselines, under the same load as the nodes; printed."""
-    with Hogs(args.hog):
+    ros_domain()
+    os.environ.update(transport_environment(args.transport))  # this process's contexts too (before any is made)
+    unknown = [name for name in args.variants.split(",") if name not in VARIANTS]
+    if unknown:
+        parser.error(f"unknown variant(s) {unknown}; expected a comma list of {list(VARIANTS)}")
+    if args.hog < 0:
+        parser.error(f"--hog must be >= 0 busy loops, got {args.hog}")
+    result = {"command": command_line("bench_realtime.py", argv), "transport": args.transport,
+              "cpu_count": os.cpu_count(), "load_average_before": os.getloadavg(), "rate_hz": 1000.0,
+              "hog": args.hog}
+    with Hogs(args.hog):  # the nominal ID call and the baselines, under the same load as the nodes
         result["nominal_id_call_us"] = round(id_call_us(50000), 3)
         result |= {
             "baseline_plain_timer_period": baseline_timer(1000.0, args.baseline),
@@ -340,32 +330,6 @@ def _baselines(args, result: dict) -> None:
     print("executor overhead", result["executor_overhead"], flush=True)
     if args.profile:
         print_hot_path(result["hot_path_profile"])
-
-
-def _print_run(name: str, run: dict) -> None:
-    print(summary_line(name, run), flush=True)
-    print(f"{'':9s} CPU per tick: " + ", ".join(f"{process} {us} us = {run['cpu_per_tick_id_calls'][process]} ID calls"
-                                               for process, us in run["cpu_per_tick_us"].items()), flush=True)
-    print(f"{'':9s} targets: " + ", ".join(f"{k} {v['value']} (<= {v['limit']}: {v['met']})"
-                                          for k, v in run["targets"].items()), flush=True)
-
-
-def main(argv=None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
-    from ros_harness import transport_environment
-
-    ros_domain()
-    os.environ.update(transport_environment(args.transport))  # this process's contexts too (before any is made)
-    unknown = [name for name in args.variants.split(",") if name not in VARIANTS]
-    if unknown:
-        parser.error(f"unknown variant(s) {unknown}; expected a comma list of {list(VARIANTS)}")
-    if args.hog < 0:
-        parser.error(f"--hog must be >= 0 busy loops, got {args.hog}")
-    result = {"command": command_line("bench_realtime.py", argv), "transport": args.transport,
-              "cpu_count": os.cpu_count(), "load_average_before": os.getloadavg(), "rate_hz": 1000.0,
-              "hog": args.hog}
-    _baselines(args, result)
     result["runs"] = {}
     for name in args.variants.split(","):
         run = realtime_system(args.duration, args.config, args.trajectory, args.controller, VARIANTS[name],
