@@ -1,9 +1,5 @@
-"""The baselines the real-time bench compares the loop with, and the load it runs beside.
-
-A plain rclpy timer's periods, a JointState ping-pong to an echo process (one way: half the round
-trip), the CPU per tick of an empty 1 kHz timer per executor, and :class:`Hogs` (busy loops for
-``--hog``). Used by ``bench/bench_realtime.py``; imported as ``_ros_baselines``.
-"""
+"""What bench_realtime.py compares the loop with: a plain rclpy timer, a JointState ping-pong to an echo
+process (one way: half the round trip), an empty 1 kHz timer per executor; and :class:`Hogs` (``--hog``)."""
 
 from __future__ import annotations
 

@@ -1,14 +1,8 @@
 """The delay's gain schedule in the closed loop: a loop delay that grows from 1 to d mid-run.
 
-For each d and plant (nominal, PyBullet), three runs of sine_6 through
-:func:`pantograph_control.tools.schedule_study.run_scheduled`: with the gain schedule, with the
-gains designed for d all along (the reference; target: at most 1.5x its max error) and with the
-file's gains; then a delay that comes and goes (the hysteresis of the way back). Prints a
-markdown table and writes ``bench/results/gain_schedule.json`` with the nominal-ID time of the run.
-
-Run::
-
-    python bench/bench_gain_schedule.py [--delays 2,3,4,5,6,7,8] [--plants nominal,pybullet] [--duration 1.5]
+Per d and plant, three runs of sine_6 (``schedule_study.run_scheduled``): with the schedule, with the
+gains designed for d all along (target: at most 1.5x its max error) and with the file's gains; then a
+delay that comes and goes. Prints a markdown table; writes ``bench/results/gain_schedule.json``.
 """
 
 from __future__ import annotations
@@ -17,8 +11,7 @@ import math
 import sys
 import time
 
-from _common import bench_parser, write_result
-from pantograph_control.core.loop_health import nominal_id_call_ns
+from _common import bench_parser, id_call_us, write_result
 from pantograph_control.tools.schedule_study import run_scheduled, step_delay
 
 
@@ -34,7 +27,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--duration", type=float, default=1.5, help="simulated time of each run [s]")
     parser.add_argument("--trajectory", default="sine_6")
     args = parser.parse_args(argv)
-    id_ns = nominal_id_call_ns()
+    id_us = id_call_us()
     rows, lines = [], ["| plant | delay from t | d | with the schedule [mm] | d-design [mm] | ratio | "
                        "d = 1 gains [mm] | switches |", "|---|---|---|---|---|---|---|---|"]
     cpu0 = time.process_time()
@@ -51,7 +44,8 @@ def main(argv=None) -> dict:
                                  designed_max_error_m=designed.max_error_m, ratio=ratio,
                                  lockstep_gains_max_error_m=lockstep.max_error_m, switches=scheduled.switches,
                                  lockstep_gains_failure=lockstep.failure))
-                lines.append(f"| {plant} | {at_s:g} s | {d} | {_mm(scheduled.max_error_m)} | {_mm(designed.max_error_m)} "
+                lines.append(f"| {plant} | {at_s:g} s | {d} | {_mm(scheduled.max_error_m)} | "
+                             f"{_mm(designed.max_error_m)} "
                              f"| {ratio:.2f} | {_mm(lockstep.max_error_m)} | {scheduled.switches} |")
                 print(lines[-1], flush=True)
     # A delay that comes and goes: up at once, back only after gain_schedule_hold_s (5 s) without it.
@@ -60,9 +54,9 @@ def main(argv=None) -> dict:
     print(f"\ndelay 1 -> 6 at 0.5 s -> 1 at 1.5 s (sine_2, 8 s, nominal plant): max error "
           f"{_mm(comes_and_goes.max_error_m)} mm, switches {comes_and_goes.switches}")
     cpu = time.process_time() - cpu0
-    print(f"nominal ID call here: {id_ns * 1e-3:.2f} us; {cpu:.1f} s of CPU")
+    print(f"nominal ID call here: {id_us:.2f} us; {cpu:.1f} s of CPU")
     report = {"benchmark": "bench/bench_gain_schedule.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-              "nominal_id_call_us": round(id_ns * 1e-3, 3), "cpu_s": round(cpu, 1), "trajectory": args.trajectory,
+              "nominal_id_call_us": round(id_us, 3), "cpu_s": round(cpu, 1), "trajectory": args.trajectory,
               "duration_s": args.duration, "runs": rows,
               "comes_and_goes": {"delay": "1, 6 over [0.5, 1.5) s, 1", "max_error_m": comes_and_goes.max_error_m,
                                  "switches": comes_and_goes.switches}}

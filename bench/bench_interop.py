@@ -1,13 +1,8 @@
-"""Per-message cost of the interop paths and the one-source rule, in thread CPU and nominal-ID calls.
+"""Per-message cost of the interop paths and the one-source rule, in thread CPU and nominal ID calls.
 
-Times ``ExclusiveSource.admit`` (the plant's check of every force command), ``JointMap.parse_state``
-of a four-joint joint_state_broadcaster message against ``parse_joint_state`` of the package's own,
-``JointMap.commands`` and ``NominalModel.inverse_dynamics(list, out=buf)``. Prints and writes
-``bench/results/interop.json``.
-
-Run::
-
-    python bench/bench_interop.py [--repeats 200] [--inner 50]
+``ExclusiveSource.admit`` (the plant's check of each force command), ``JointMap.parse_state`` of a
+four-joint joint_state_broadcaster message against the package's ``parse_joint_state``,
+``JointMap.commands`` and ``NominalModel.inverse_dynamics(list, out=buf)``. Writes ``bench/results/interop.json``.
 """
 
 from __future__ import annotations

@@ -1,13 +1,8 @@
 """Per-call cost of the nominal model (paper section 5: "less than 0.04 ms" in Simulink).
 
-Times ``NominalModel.inverse_dynamics`` (with and without ``out=``, list and ndarray inputs),
-``mass_matrix`` and ``forward_dynamics``: per call over batches of ``--inner`` calls, ``--repeats``
-batches over states inside the workspace; median and p99 [us] printed and written to
-``bench/results/inverse_dynamics.json``.
-
-Run::
-
-    python bench/bench_inverse_dynamics.py [--repeats 2000] [--inner 20]
+``NominalModel.inverse_dynamics`` (with and without ``out=``, list and ndarray), ``mass_matrix`` and
+``forward_dynamics``, per call over ``--repeats`` batches of ``--inner`` calls at states in the
+workspace: median and p99 [us], written to ``bench/results/inverse_dynamics.json``.
 """
 
 from __future__ import annotations

@@ -1,16 +1,11 @@
 """Cost of the PyBullet plant per control period (docs/real_plant.md, "Speed").
 
-A 1 kHz PD with gravity feed-forward holds the plant on a 20 rad/s slider sine with 4 kg; per
-period the plant does what the real-time plant loop asks (``measure``, ``step``,
-``end_effector``). For each physics rate (``--substeps``) and solver setting (``--solver``) it
-prints the thread CPU per period, split into PyBullet's stepping and the Python around it, in us
-and in nominal inverse-dynamics calls timed in the same run, the loop-closure gap at the end and
-the largest end-effector difference from the rate's first solver setting. Best of ``--repeat``
-interleaved runs; ``--baseline REV`` also times the plant of git revision REV. Writes
-bench/results/plant.json.
-
-Usage: python bench/bench_plant.py [--seconds 1.5] [--substeps 1 2] [--repeat 3]
-       [--solver 50,5,1e-9 50,5,1e-7 ...] [--baseline 041ff8f]
+A 1 kHz PD with gravity feed-forward holds the plant, carrying 4 kg, on a 20 rad/s slider sine; per
+period the plant does what the real-time plant loop asks (``measure``, ``step``, ``end_effector``). Per
+physics rate (``--substeps``) and solver setting (``--solver``): thread CPU per period, split into
+PyBullet's stepping and the Python around it, in us and in nominal ID calls of the same run, the
+closure gap and the largest E difference from the rate's first setting. Best of ``--repeat``
+interleaved runs; ``--baseline REV`` also times the plant of git revision REV. Writes bench/results/plant.json.
 """
 
 from __future__ import annotations

@@ -1,15 +1,10 @@
 """Cost of the plant node's stepping path, with and without the live view, and of a payload change.
 
-In one process, no DDS peers: a lockstep ``PlantNode`` is driven by calling its force-command
-callback with the answer to each state it published, so the figure is the node's own work per
-step (the bench's PD included, a few us). Cases run interleaved, best of ``--repeat``. The
-payload change is ``set_parameters(payload_kg)``, against the start point rebuilt from the
-trajectory in the same run. The real-time case runs the plant node alone on its timer for
-``--realtime-seconds`` at 1 and 2 kHz physics: steps taken against periods elapsed (``behind``:
-0 or 1 when the deadline clock holds) and the late-tick counters.
-
-Usage: python bench/bench_plant_node.py [--steps 3000] [--repeat 3] [--realtime-seconds 5] [--out PATH]
-Writes bench/results/plant_node.json, with the nominal inverse-dynamics call of the run.
+In one process, no DDS peers: a lockstep ``PlantNode`` driven by calling its force-command callback
+with the answer to each state (a PD of a few us included), cases interleaved, best of ``--repeat``; a
+``set_parameters(payload_kg)`` against the start point rebuilt in the same run; and the real-time plant
+node alone on its timer for ``--realtime-seconds`` at 1 and 2 kHz physics (``behind``: 0 or 1 when the
+deadline clock holds). Writes bench/results/plant_node.json, with the nominal ID call of the run.
 """
 
 from __future__ import annotations
@@ -19,7 +14,7 @@ import time
 
 import numpy as np
 
-from _common import bench_parser, id_call_us, write_result
+from _common import bench_parser, id_call_us, spin_for, write_result
 
 HOLD_N = [-164.976, -199.040, 0.0]  # static holding force at the start point [N]
 KP_N_M, KD_N_S_M = 3.0e5, 6.0e3
@@ -43,8 +38,7 @@ def step_cost(context, rate_hz: float, steps: int) -> dict:
     try:
         hold, target = np.asarray(HOLD_N), node.config.initial_q_m
         per_step = np.empty(steps)
-        cpu0 = time.process_time()
-        wall0 = time.perf_counter()
+        cpu0, wall0 = time.process_time(), time.perf_counter()
         for k in range(steps):
             q, qd = node.plant.true_state()  # a PD holds the start point (the controller's part)
             force = hold + KP_N_M * (target - q) - KD_N_S_M * qd
@@ -52,8 +46,7 @@ def step_cost(context, rate_hz: float, steps: int) -> dict:
             t0 = time.perf_counter_ns()
             node._on_command(msg)
             per_step[k] = time.perf_counter_ns() - t0
-        wall = time.perf_counter() - wall0
-        cpu = time.process_time() - cpu0
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         assert node.loop.steps == steps and node.loop.failure is None
     finally:
         node.destroy_node()
@@ -65,10 +58,8 @@ def step_cost(context, rate_hz: float, steps: int) -> dict:
 
 
 def view_cost(context, steps: int = 6000) -> dict:
-    """CPU time [us] of the live view per 1 kHz state: E recorded each state, a picture at 30 Hz.
-
-    Pictures carry full 2 s paths (the first 2 s only fill them and are not timed).
-    """
+    """CPU time [us] of the live view per 1 kHz state: E recorded each state, a picture at 30 Hz with full
+    2 s paths (the first 2 s only fill them and are not timed)."""
     node = _node(context, {"visualization.rate_hz": 30.0, "trajectory.name": "sine_20"})
     try:
         view, q = node.view, node.config.initial_q_m
@@ -138,13 +129,10 @@ def realtime_clock(context, physics_hz: float, seconds: float) -> dict:
     try:
         start_ns = node.loop._epoch_ns
         cpu0 = time.process_time()
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.01)
+        spin_for(executor, seconds, timeout_sec=0.01)
         cpu = time.process_time() - cpu0
         elapsed_periods = (time.monotonic_ns() - start_ns) // node.config.period_ns
-        counters = dict(node.loop.counters)
-        steps = node.loop.steps
+        counters, steps = dict(node.loop.counters), node.loop.steps
     finally:
         executor.remove_node(node)
         node.destroy_node()

@@ -1,14 +1,9 @@
 """Cost of a control tick that swaps in a new configuration, against a normal tick, in one run.
 
-A parameter change is built in the parameter callback (``build_controller_config``) and swapped
-in by :meth:`ControlLoop.step` at the next tick. This bench interleaves normal and swap ticks of
-a running loop (FFOPID or NRIC with the model-based Kalman observer, moving setpoint), and times
-the build itself; median and p99 [us] per kind are printed and written to
-``bench/results/reconfigure.json``, with the nominal inverse-dynamics call of the run.
-
-Run::
-
-    python bench/bench_reconfigure.py [--swaps 300] [--normal-per-swap 9]
+A parameter change is built in the parameter callback (``build_controller_config``) and swapped in by
+:meth:`ControlLoop.step` at the next tick. Normal and swap ticks of a running loop (FFOPID or NRIC,
+model-based Kalman observer, moving setpoint) interleaved, and the build itself: median and p99 [us]
+per kind, printed and written to ``bench/results/reconfigure.json`` with the nominal ID call of the run.
 """
 
 from __future__ import annotations
@@ -101,7 +96,8 @@ def main(argv=None) -> int:
         normal, swap, build = (results[change][key] for key in ("normal_tick", "swap_tick", "build_in_callback"))
         print(f"{change:16s} normal tick {normal['median_us']:7.1f} us (p99 {normal['p99_us']:7.1f}), "
               f"swap tick {swap['median_us']:7.1f} us (p99 {swap['p99_us']:7.1f}), "
-              f"ratio {results[change]['swap_over_normal_median']:.2f}; build in the callback {build['median_us']:8.1f} us")
+              f"ratio {results[change]['swap_over_normal_median']:.2f}; "
+              f"build in the callback {build['median_us']:8.1f} us")
     print(f"nominal ID call {id_us:.2f} us")
     write_result(args.out, {
         "python": platform.python_version(), "machine": platform.machine(), "load_average": os.getloadavg(),

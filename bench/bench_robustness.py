@@ -1,14 +1,9 @@
 """Throughput of the robustness study: local pool at 1 and 2 processes, Dask cluster at 1 and 2 workers.
 
-The same study (``--samples`` worlds of ``--seed``) runs on a local pool of 1 and 2 processes and
-on a Dask cluster on this host of 1, then 2 one-thread workers. Per configuration: samples/s, the
-scaling efficiency ``rate(2) / (2 rate(1))``, the share of the slots' time not in tasks, the CPU
-per sample; and the per-task scheduling overhead of no-op tasks against the mean task time (the
-< 5 % target). The four robustness.json files must be identical. Writes
-bench/results/robustness.json (``--out``) with the nominal inverse-dynamics call and the load
-average of the run.
-
-Usage: python bench/bench_robustness.py [--samples 12] [--seed 0] [--duration-scale 1.0] [--out PATH]
+The same study (``--samples`` worlds of ``--seed``) on each: samples/s, the scaling efficiency
+``rate(2) / (2 rate(1))``, the slots' idle share, CPU per sample, and the per-task scheduling overhead of
+no-op tasks against the mean task time (target < 5 %). The four robustness.json files must be identical.
+Writes bench/results/robustness.json with the nominal ID call and the load average of the run.
 """
 
 from __future__ import annotations

@@ -1,21 +1,11 @@
 """The Foxglove live view's cost: its CPU at 30 Hz, and the real-time loop with the view off and on.
 
-Run (from the repository root, venv active)::
-
-    python bench/bench_view.py --duration 10
-
-All in one run, on one machine load (saved; docs/view.md, "Cost", gives the figures):
-
-1. in this process, thread CPU of a scene (built and protobuf-encoded) and of a series sample, also
-   in nominal ``inverse_dynamics(list, out=buf)`` calls timed here;
-2. the view node's input path fed 1 s of serialized 1 kHz states and errors (``ViewNode.offer``,
-   no DDS): CPU per simulated second and ID calls per state;
-3. the view process beside the three lockstep nodes: CPU per simulated and per wall second;
-4. the view process fed by this process alone at 1 kHz and at 100 Hz (``--before DIR``: that
-   tree's view too, fed as the real-time nodes fed it there);
-5. the three real-time nodes (``bench_realtime.realtime_system``, variant ``realtime``) with the
-   view off, then on: the loop's figures both times and the view's CPU share (target <= 5 %).
-
+``python bench/bench_view.py --duration 10``, in one run (docs/view.md, "Cost"): 1. a scene (built and
+encoded) and a series sample, thread CPU in this process and in nominal ID calls; 2. the view node's
+input path fed 1 s of serialized 1 kHz states and errors (``ViewNode.offer``); 3. the view process
+beside the three lockstep nodes; 4. the view process fed by this process at 1 kHz and 100 Hz
+(``--before DIR``: that tree's view too); 5. ``bench_realtime.realtime_system`` (variant ``realtime``)
+with the view off, then on: the loop's figures and the view's CPU share (target <= 5 %).
 Writes ``bench/results/view.json``.
 """
 
@@ -33,15 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import CONFIG, bench_parser, id_call_us, median_thread_cpu_ns, process_cpu_s, ros_node, spin_for, write_result
+from _common import (CONFIG, bench_parser, id_call_us, median_thread_cpu_ns, process_cpu_s, ros_node, spin_for,
+                     write_result)
 
 TARGET_CPU_SHARE = 0.05
 
 
 def in_process_costs(repeats: int = 300) -> dict:
     """Scene and series sample against the nominal inverse dynamics, thread CPU [us] and in ID calls."""
-    from pantograph_control.core.settings import Geometry
     from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.settings import Geometry
     from pantograph_sim.foxglove_view import SceneBuilder, error_sample
     from pantograph_sim.live_view import MechanismView
 
@@ -60,13 +51,11 @@ def in_process_costs(repeats: int = 300) -> dict:
     scenes = iter(frames * 100)  # in order, as the view draws them (the trails' shared points are reused)
     scene_us = median_thread_cpu_ns(lambda: builder.scene(*next(scenes), 1.0).encode(), repeats, 10) * 1e-3
     sample_us = median_thread_cpu_ns(lambda: json.dumps(error_sample(0, (0.001, 0.002, 0.003))), repeats, 10) * 1e-3
-    return {"nominal_inverse_dynamics_us": round(id_us, 2),
-            "scene_build_and_encode_us": round(scene_us, 1),
-            "scene_in_id_calls": round(scene_us / id_us, 1),
-            "series_sample_json_us": round(sample_us, 2),
+    last = frames[-1][1]
+    return {"nominal_inverse_dynamics_us": round(id_us, 2), "scene_build_and_encode_us": round(scene_us, 1),
+            "scene_in_id_calls": round(scene_us / id_us, 1), "series_sample_json_us": round(sample_us, 2),
             "series_sample_in_id_calls": round(sample_us / id_us, 2),
-            "scene_points": int(len(frames[-1][1].segments) + len(frames[-1][1].actual_path)
-                                + len(frames[-1][1].desired_path))}
+            "scene_points": len(last.segments) + len(last.actual_path) + len(last.desired_path)}
 
 
 class CpuSampler:
@@ -175,8 +164,7 @@ def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
             codes = group.stop()
     cpu, _ = sampler.used()
     simulated = last[1] - first[1]
-    return {"simulated_s": round(simulated, 3), "wall_s": round(last[0] - first[0], 3),
-            "view_cpu_s": round(cpu, 3),
+    return {"simulated_s": round(simulated, 3), "wall_s": round(last[0] - first[0], 3), "view_cpu_s": round(cpu, 3),
             "cpu_share_of_a_core_per_simulated_second": round(cpu / simulated, 4) if simulated > 0 else None,
             "cpu_share_of_a_core_per_wall_second": round(cpu / (last[0] - first[0]), 4),
             "exit_codes": codes}

@@ -1,20 +1,14 @@
-"""Independent check of the PyBullet plant's dynamics (docs/real_plant.md).
+"""Independent check of the PyBullet plant's dynamics (docs/real_plant.md; test/test_plant.py uses it).
 
-An independent rigid-body model that shares no code with PyBullet nor with the
-URDF generator: every body's centre of mass and orientation is written from
-``PantographKinematics.points`` / ``angles`` (the mechanism's named points),
-their Jacobians taken by central finite differences in slider space, and the
-inertias re-derived from the YAML box dimensions. Then
+A rigid-body model sharing no code with PyBullet or the URDF generator: each body's centre of mass and
+orientation from ``PantographKinematics.points`` / ``angles``, Jacobians by central finite differences in
+slider space, inertias from the YAML box sizes:
 
     M(q) = sum_i m_i Jv_i^T Jv_i + Jw_i^T I_i,world Jw_i,     g(q) = sum_i m_i 9.81 dy_i/dq,
 
-and for a given force ``f`` the slider acceleration at rest is
-``qdd = M^-1 (f - g)``. PyBullet's acceleration is measured from rest: the
-plant is held by g for a few physics steps (to warm-start the solver), then f
-is applied for ``steps`` physics steps (``qdd = delta qd / (steps dt)``). Printed: the relative disagreement per
-configuration and payload. Also used by ``test/test_plant.py``.
-
-Usage: python bench/check_plant_dynamics.py [--out PATH]
+so that ``qdd = M^-1 (f - g)`` at rest. PyBullet's acceleration is measured from rest (held by g a few
+physics steps to warm-start the solver, then f for ``steps`` steps). Printed: the relative disagreement
+per configuration and payload.
 """
 
 from __future__ import annotations
@@ -66,8 +60,6 @@ class IndependentModel:
 
     def __init__(self, geometry: Geometry, mechanism, payload_kg: float = 0.0):
         self.kin = PantographKinematics(geometry)
-        self.m = mechanism
-        self.payload_kg = payload_kg
         bars = {"a": geometry.a_m, "b": geometry.b_m, "a+b": geometry.a_m + geometry.b_m}
         self.mass, self.inertia = {}, {}
         for body, (mass, size) in BODIES.items():
@@ -139,7 +131,8 @@ def _push(plant, f, steps: int) -> None:
 
     for _ in range(steps):
         # Forces are cleared after every physics step: re-apply each time.
-        plant._p.setJointMotorControlArray(plant.body, plant._sliders, pybullet.TORQUE_CONTROL, forces=list(map(float, f)))
+        plant._p.setJointMotorControlArray(plant.body, plant._sliders, pybullet.TORQUE_CONTROL,
+                                           forces=list(map(float, f)))
         plant._p.stepSimulation()
 
 
@@ -203,12 +196,14 @@ CONFIGURATIONS = (
 def main(argv=None) -> int:
     args = bench_parser(__doc__, "plant_dynamics_check.json").parse_args(argv)
     rows = compare(CONFIGURATIONS)
-    print(f"{'q [m]':>26} {'payload':>7} {'qdd expected':>22} {'qdd PyBullet':>26} {'rel err':>8} {'|qdd| under g':>13}")
+    print(f"{'q [m]':>26} {'payload':>7} {'qdd expected':>22} {'qdd PyBullet':>26} {'rel err':>8} "
+          f"{'|qdd| under g':>13}")
     for r in rows:
         q = ", ".join(f"{v:.4f}" for v in r["q_m"])
         e = ", ".join(f"{v:.3f}" for v in r["qdd_expected_m_s2"])
         m = ", ".join(f"{v:.4f}" for v in r["qdd_pybullet_m_s2"])
-        print(f"{q:>26} {r['payload_kg']:7.1f} {e:>22} {m:>26} {r['relative_error']:8.2e} {np.linalg.norm(r['qdd_under_g_m_s2']):13.2e}")
+        print(f"{q:>26} {r['payload_kg']:7.1f} {e:>22} {m:>26} {r['relative_error']:8.2e} "
+              f"{np.linalg.norm(r['qdd_under_g_m_s2']):13.2e}")
     write_result(args.out, rows)
     return 0
 

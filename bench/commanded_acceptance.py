@@ -1,10 +1,8 @@
-"""Thread CPU time of accepting the study's commanded motions: what the trajectory node's callback spends.
+"""Thread CPU of accepting the study's commanded motions: what the trajectory node's callback spends.
 
-For each command of :mod:`pantograph_control.tools.study.commanded`, the median thread CPU of
-building the ``commanded`` trajectory and accepting the command (its whole plan checked against
-the workspace and the ``motion.*`` limits), also in nominal inverse-dynamics calls timed in the
-same run. Prints and saves ``bench/results/commanded_acceptance.json``; run from the repository
-root: ``python bench/commanded_acceptance.py``.
+Per command of :mod:`pantograph_control.tools.study.commanded`: building the ``commanded`` trajectory and
+checking its whole plan against the workspace and ``motion.*``, median thread CPU and in nominal ID calls
+of the run. Writes ``bench/results/commanded_acceptance.json``.
 """
 
 from __future__ import annotations

@@ -1,12 +1,10 @@
 """Convergence of the PyBullet plant with the physics rate (docs/real_plant.md).
 
-A PD on slider positions with the lumped model's gravity as feed-forward tracks a 20 rad/s
-three-sine slider trajectory at 1 kHz, the physics at 1, 2, 4, 8, 16 steps per control period.
-Printed: max slider tracking error and RMS force per axis, the loop-closure error, wall time, the
-relative change when the physics rate doubles, and the nominal inverse-dynamics call of the run.
-Writes bench/results/convergence_physics_rate.json (``--out``).
-
-Usage: python bench/convergence_physics_rate.py [--payload 4.0] [--substeps 1 2 4 8 16]
+A PD on slider positions with the lumped model as feed-forward tracks a 20 rad/s three-sine slider
+trajectory at 1 kHz, the physics at 1, 2, 4, 8, 16 steps per period (``--controller``: a project
+controller on sine_20 instead). Printed: max tracking error and RMS force per axis, the closure error,
+wall time, the relative change when the physics rate doubles, the nominal ID call of the run. Writes
+bench/results/convergence_physics_rate[_CONTROLLER][_uncorrected].json.
 """
 
 from __future__ import annotations
@@ -48,7 +46,8 @@ def reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return CENTER_M + w * sine, w * dsine + dw * sine, w * ddsine + 2.0 * dw * dsine + ddw * sine
 
 
-def run(substeps: int, payload_kg: float, plant_settings: PlantSettings | None = None, feedforward: bool = True) -> dict:
+def run(substeps: int, payload_kg: float, plant_settings: PlantSettings | None = None,
+        feedforward: bool = True) -> dict:
     """One tracking run; ``feedforward`` adds the nominal inverse dynamics along the reference (as FFOPID does)."""
     from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.mechanism import lump_masses
@@ -57,7 +56,8 @@ def run(substeps: int, payload_kg: float, plant_settings: PlantSettings | None =
     geometry, mechanism = settings.geometry, settings.mechanism
     nominal = NominalModel(lump_masses(mechanism, geometry), payload=payload_kg)
     rates = Rates(control_hz=1000.0, physics_hz=1000.0 * substeps)
-    with Plant(geometry=geometry, mechanism=mechanism, rates=rates, plant=plant_settings, payload_kg=payload_kg) as plant:
+    with Plant(geometry=geometry, mechanism=mechanism, rates=rates, plant=plant_settings,
+               payload_kg=payload_kg) as plant:
         plant.reset(CENTER_M)
         steps = int(round(DURATION_S * 1000.0))
         errors = np.zeros((steps, 3))
@@ -101,16 +101,16 @@ def run_controller(substeps: int, payload_kg: float, controller: str = "ffopid",
     if result.failure:
         raise RuntimeError(result.failure)
     m = result.metrics
-    return {"substeps": substeps, "physics_hz": rate * substeps, "max_error_m": np.asarray(m.max_error_axis_m).tolist(),
-            "max_ee_error_m": float(m.max_error_m), "rms_force_N": np.sqrt((np.asarray(result.f) ** 2).mean(axis=0)).tolist(),
-            "peak_force_N": np.asarray(m.peak_force_N).tolist(), "max_closure_error_m": float("nan"),
+    return {"substeps": substeps, "physics_hz": rate * substeps, "max_error_m": list(map(float, m.max_error_axis_m)),
+            "max_ee_error_m": float(m.max_error_m), "rms_force_N": np.sqrt((result.f**2).mean(axis=0)).tolist(),
+            "peak_force_N": list(map(float, m.peak_force_N)), "max_closure_error_m": float("nan"),
             "wall_per_sim_s": wall / float(result.t[-1] - result.t[0])}
 
 
 def main(argv=None) -> int:
     parser = bench_parser(__doc__)
-    parser.add_argument("--out", type=Path, default=None,
-                        help="result file (default: bench/results/convergence_physics_rate[_CONTROLLER][_uncorrected].json)")
+    parser.add_argument("--out", type=Path, default=None, help="result file (default: "
+                        "bench/results/convergence_physics_rate[_CONTROLLER][_uncorrected].json)")
     parser.add_argument("--payload", type=float, nargs="+", default=[0.0, 4.0])
     parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2, 4, 8, 16])
     parser.add_argument("--no-feedforward", action="store_true", help="PD + gravity only")
@@ -124,26 +124,27 @@ def main(argv=None) -> int:
     results = []
     for payload in args.payload:
         if args.controller:
-            rows = [run_controller(n, payload, args.controller, correction=not args.no_correction) for n in args.substeps]
+            rows = [run_controller(n, payload, args.controller, correction=not args.no_correction)
+                    for n in args.substeps]
             label = f"{args.controller} (config gains, sine_20, E errors)"
         else:
             plant_settings = PlantSettings(staggered_correction=not args.no_correction)
             rows = [run(n, payload, plant_settings, feedforward=not args.no_feedforward) for n in args.substeps]
             label = "PD + gravity" if args.no_feedforward else "nominal feed-forward + PD"
         print(f"\npayload {payload} kg: {label} tracking of a 20 rad/s three-sine slider trajectory, 1 kHz control")
-        print(f"{'steps/ms':>8} {'max|e| x,y,z [um]':>28} {'RMS f x,y,z [N]':>26} {'closure [m]':>12} {'wall/sim s':>10} {'max rel change vs 2x':>20}")
-        for i, row in enumerate(rows):
+        print(f"{'steps/ms':>8} {'max|e| x,y,z [um]':>28} {'RMS f x,y,z [N]':>26} {'closure [m]':>12} "
+              f"{'wall/sim s':>10} {'max rel change vs 2x':>20}")
+        for row, nxt in zip(rows, rows[1:] + [None]):
             change = ""
-            if i + 1 < len(rows):
-                nxt = rows[i + 1]
+            if nxt is not None:
                 rel_e = max(abs(a - b) / abs(b) for a, b in zip(row["max_error_m"], nxt["max_error_m"]))
                 rel_f = max(abs(a - b) / max(abs(b), 1.0) for a, b in zip(row["rms_force_N"], nxt["rms_force_N"]))
-                row["rel_change_error_vs_double"] = rel_e
-                row["rel_change_force_vs_double"] = rel_f
+                row |= {"rel_change_error_vs_double": rel_e, "rel_change_force_vs_double": rel_f}
                 change = f"e {100 * rel_e:5.2f}% f {100 * rel_f:5.2f}%"
             e = " ".join(f"{1e6 * v:8.2f}" for v in row["max_error_m"])
             f = " ".join(f"{v:8.2f}" for v in row["rms_force_N"])
-            print(f"{row['substeps']:>8} {e:>28} {f:>26} {row['max_closure_error_m']:12.2e} {row['wall_per_sim_s']:10.3f} {change:>20}")
+            print(f"{row['substeps']:>8} {e:>28} {f:>26} {row['max_closure_error_m']:12.2e} "
+                  f"{row['wall_per_sim_s']:10.3f} {change:>20}")
             row["payload_kg"] = payload
             results.append(row)
     suffix = (f"_{args.controller}" if args.controller else "") + ("_uncorrected" if args.no_correction else "")

@@ -1,19 +1,12 @@
 """The study's noise cells over noise seeds, and the payload estimate against time (docs/controllers.md).
 
-Runs FFOPID on the noise case (``sine_20``, position noise 1e-9 m^2, velocity from the disturbance
-observer) at 0 and 4 kg, plain and with the online payload estimate, for ``plant.noise_seed``
-0..N-1, sequentially in this process. Prints the max end-effector error per seed (and, per window,
-the first 40 ms, 40-200 ms and the rest), the ``-pe`` runs' ratio to the plain run of the same seed,
-saves ``bench/results/noise_seeds.json`` and plots the estimate of the ``-pe`` runs against time
-(``docs/figures/payload_estimate_seeds.png``). For comparison, every cell again with the observer's
-steady-state gain from the first sample (its start before the cold-start gain,
-``estimator.cold_start_disturbance_std_m_s2``), and the ``-pe`` runs under the earlier weighting of the
-residual (its filtered noise variance counted as white, nominal masses only: what let the noise drag the
-estimate). Then the held-out seeds N..N+H-1 (shipped code and steady-state start), which no setting was
-chosen on.
-
-Run from the repository root: ``nice -n 5 python bench/noise_seeds.py [--seeds 10] [--holdout 10]``
-(about 12 min of CPU).
+FFOPID on the noise case (``sine_20``, position noise 1e-9 m^2, observer velocity) at 0 and 4 kg, plain
+and ``-pe`` (online payload estimate), for ``plant.noise_seed`` 0..N-1: the max E error per seed and per
+window of :data:`WINDOWS_S`, the ``-pe`` runs' ratio to the plain run of the same seed; again with the
+observer's steady-state gain from the first sample, and the ``-pe`` runs under the earlier weighting of the
+residual; then the held-out seeds N..N+H-1. Saves ``bench/results/noise_seeds.json`` and plots the
+estimates (``docs/figures/payload_estimate_seeds.png``). ``nice -n 5 python bench/noise_seeds.py`` takes
+about 12 min of CPU.
 """
 
 from __future__ import annotations

@@ -1,11 +1,8 @@
 """Online payload estimation on the PyBullet plant: convergence, a run-time payload change, cost per sample.
 
-Prints and saves ``bench/results/payload_estimation.json``: pick-and-place at 4 kg (FFOPID, plain
-and estimating: max error, time until the estimate stays within 0.2 kg; target 0.5 s); sine_2
-with the payload switched 0 -> 4 kg at t = 2 s (the error after it, the estimate's settling);
-the cost of one ``PayloadEstimator.update`` and of one observer update against the plain
-Kalman filter; the nominal inverse-dynamics call of the run.
-Run from the repository root: ``python bench/payload_estimation.py [--out PATH]``.
+Pick-and-place at 4 kg (FFOPID, plain and estimating: max error, time until the estimate stays within
+0.2 kg); sine_2 with the payload switched 0 -> 4 kg at 2 s; one ``PayloadEstimator.update`` and one
+observer update; the nominal ID call. Prints and writes ``bench/results/payload_estimation.json``.
 """
 
 from __future__ import annotations

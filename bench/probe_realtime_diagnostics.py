@@ -1,12 +1,8 @@
 """Start the plant and controller nodes in real time and print their diagnostics once a second.
 
-A quick look at what a loaded machine does to the loop before any trajectory runs: the plant's
-loop rate, catch-up and dropped steps, brake, and the controller's status, states answered and
-stale ticks (docs/reliability.md).
-
-Run (from a checkout; ``--repo`` selects the code under test)::
-
-    python bench/probe_realtime_diagnostics.py [--repo .] [--duration 6] [--domain 32]
+What a loaded machine does to the loop before any trajectory runs (docs/reliability.md): the plant's
+loop rate, catch-up and dropped steps, brake; the controller's status, states answered, stale ticks.
+``--repo`` selects the code under test.
 """
 
 from __future__ import annotations

@@ -1,16 +1,11 @@
 """Sensitivity of the tracking error to the gain level, and the noise case (docs/tuning.md).
 
-Sensitivity: max end-effector error on ``sine_20`` (1 kHz, no noise, measured velocity), 0 and 4 kg
-unknown to the model, for the shipped design with its poles scaled by ``s`` = 0.5 / 1 / 2
-(``choi_gains(TUNED_EFFECTIVE_MASS_KG, s p, s w, gamma)``), on the nominal and the PyBullet plant,
-with the tuning procedure's bound (b) margin and bound (d) noise force per scale. Noise case:
-FFOPID and IPID, ``sine_20``, 4 kg, position noise of ``estimator.position_noise_variance_m2``,
-velocity ``measured``, ``difference`` or ``kalman``: max error, saturated share, RMS df/dt. All
-through ``run_closed_loop``. Writes bench/results/sensitivity_gains.json, with the nominal
-inverse-dynamics call of the run.
-
-Usage: python bench/sensitivity_gains.py [--plants nominal pybullet] [--no-noise]
-       [--noise-scales 1 2] [--out PATH]
+Sensitivity: max E error on ``sine_20`` (1 kHz, measured velocity), 0 and 4 kg unknown to the model, for
+the shipped design with its poles scaled by ``s`` = 0.5 / 1 / 2 (``choi_gains(TUNED_EFFECTIVE_MASS_KG, s p,
+s w, gamma)``) on the nominal and the PyBullet plant, with the tuning's bound (b) margin and bound (d) noise
+force per scale. Noise case: FFOPID and IPID, 4 kg, position noise of ``estimator.position_noise_variance_m2``,
+velocity ``measured``, ``difference`` or ``kalman``: max error, saturated share, RMS df/dt. Writes
+bench/results/sensitivity_gains.json, with the nominal ID call of the run.
 """
 
 from __future__ import annotations
@@ -132,7 +127,8 @@ def main(argv=None) -> int:
     for scale in SCALES:
         cs = gains_at(scale)
         lin = linear_figures(s, cs, M_worst)
-        row = {"scale": scale, "p_rad_s": scale * DEFAULT_SLIDING_POLE_RAD_S, "w_rad_s": scale * DEFAULT_ERROR_POLE_RAD_S,
+        row = {"scale": scale, "p_rad_s": scale * DEFAULT_SLIDING_POLE_RAD_S,
+               "w_rad_s": scale * DEFAULT_ERROR_POLE_RAD_S,
                **lin, "runs": []}
         print(f"x{scale:g}: p = {row['p_rad_s']:.1f} rad/s, fastest mode {lin['fastest_mode_rad_s']:.1f} rad/s, "
               f"GM model {lin['gain_margin_model']:.2f} / desired {lin['gain_margin_desired']:.2f} / "

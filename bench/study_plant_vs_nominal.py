@@ -1,14 +1,10 @@
 """Slider forces of the PyBullet plant against the nominal lumped plant (issue 3; docs/real_plant.md).
 
-The PyBullet plant tracks ``sine_20`` driven by the nominal inverse dynamics plus a stiff PD. On
-the motion it made, the force each model needs per control period (force held: midpoint state,
-mean acceleration) is evaluated by ``nominal`` (``NominalModel.inverse_dynamics``, with the
-payload it is told) and ``independent`` (the rigid-body model of bench/check_plant_dynamics.py,
-Coriolis by finite differences, every 5th period). Printed per payload and axis: RMS and peak
-force and their differences, with the nominal inverse-dynamics call of the run. Writes
-bench/results/plant_vs_nominal.json (``--out``).
-
-Usage: python bench/study_plant_vs_nominal.py [--payload 0.0 4.0] [--mass-source table1|mechanism]
+The PyBullet plant tracks ``sine_20`` under the nominal inverse dynamics plus a stiff PD. On the motion
+it made, the force per period (midpoint state, mean acceleration) of ``nominal``
+(``NominalModel.inverse_dynamics``) and ``independent`` (check_plant_dynamics.py's model, every 5th
+period). Printed per payload and axis: RMS and peak force and their differences, with the nominal ID
+call of the run. Writes bench/results/plant_vs_nominal.json.
 """
 
 from __future__ import annotations
@@ -56,7 +52,8 @@ def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
             q[k], qd[k] = plant.true_state()
             if k == n - 1:
                 break
-            f[k] = nominal.inverse_dynamics(q_des[k], qd_des[k], qdd_des[k]) + KP_N_M * (q_des[k] - q[k]) + KD_N_S_M * (qd_des[k] - qd[k])
+            f[k] = (nominal.inverse_dynamics(q_des[k], qd_des[k], qdd_des[k]) + KP_N_M * (q_des[k] - q[k])
+                    + KD_N_S_M * (qd_des[k] - qd[k]))
             plant.step(f[k])
         closure = plant.closure_error_m()
     q_mid = 0.5 * (q[1:] + q[:-1])
@@ -98,12 +95,15 @@ def main(argv=None) -> int:
     rows = [study(p, args.mass_source) for p in args.payload]
     axes = "xyz"
     for r in rows:
-        print(f"\npayload {r['payload_kg']} kg, sine_20 ({r['samples']} periods), nominal masses {r['nominal_masses_kg']}")
+        print(f"\npayload {r['payload_kg']} kg, sine_20 ({r['samples']} periods), "
+              f"nominal masses {r['nominal_masses_kg']}")
         print(f"  max slider tracking error [um]: {', '.join(f'{1e6 * v:.1f}' for v in r['max_tracking_error_m'])}")
-        print(f"  {'axis':>4} {'RMS f':>9} {'peak f':>9} {'RMS d nom':>10} {'peak d nom':>10} {'RMS d ind':>10} {'peak d ind':>10}   [N]")
+        print(f"  {'axis':>4} {'RMS f':>9} {'peak f':>9} {'RMS d nom':>10} {'peak d nom':>10} {'RMS d ind':>10} "
+              f"{'peak d ind':>10}   [N]")
         for i, a in enumerate(axes):
             print(f"  {a:>4} {r['rms_force_N'][i]:9.2f} {r['peak_force_N'][i]:9.2f} {r['rms_diff_nominal_N'][i]:10.2f} "
-                  f"{r['peak_diff_nominal_N'][i]:10.2f} {r['rms_diff_independent_N'][i]:10.3f} {r['peak_diff_independent_N'][i]:10.3f}")
+                  f"{r['peak_diff_nominal_N'][i]:10.2f} {r['rms_diff_independent_N'][i]:10.3f} "
+                  f"{r['peak_diff_independent_N'][i]:10.3f}")
     print(f"\nnominal ID call {id_us:.2f} us")
     write_result(args.out, {"mass_source": args.mass_source or "config", "nominal_id_call_us": id_us, "runs": rows})
     return 0
