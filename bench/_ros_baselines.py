@@ -114,19 +114,13 @@ def baseline_ping_pong(n: int = 2000, rate_hz: float = 1000.0, transport: str = 
             node.create_subscription(JointState, "pong", on_pong, qos)
             deadline = time.monotonic() + 20.0
             spin_for(executor, 20.0, lambda: pub.get_subscription_count() and node.count_publishers("pong"))
-            k = 0
+            msg, k = JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0] * 3), 0
             while len(rtt) < 5 and time.monotonic() < deadline:  # warm up until the echo is matched both ways
                 k += 1
-                msg = JointState()
-                msg.header.stamp.nanosec = k
-                sent[k] = time.perf_counter_ns()
-                pub.publish(msg)
-                executor.spin_once(timeout_sec=0.05)
+                ping(pub, msg, k, sent, executor)
             rtt.clear()
-            for _ in range(n):
-                k += 1
-                ping(pub, JointState(name=["slider_x", "slider_y", "slider_z"], effort=[0.0, 0.0, 0.0]), k, sent,
-                     executor)
+            for k in range(k + 1, k + 1 + n):
+                ping(pub, msg, k, sent, executor)
                 time.sleep(max(0.0, 1.0 / rate_hz - 2e-4))
     finally:
         echo.terminate()

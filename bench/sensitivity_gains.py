@@ -38,13 +38,11 @@ TRAJECTORY = "sine_20"
 
 
 def gains_at(scale: float) -> ControllerSettings:
+    """The shipped design's gains with both poles scaled by ``scale``."""
     p, w = scale * DEFAULT_SLIDING_POLE_RAD_S, scale * DEFAULT_ERROR_POLE_RAD_S
-    common = lambda key: choi_gains(TUNED_EFFECTIVE_MASS_KG, p, w, DEFAULT_GAMMA, key=key)  # noqa: E731
-    return ControllerSettings(
-        ipid=common("controller.ipid"),
-        ffopid=common("controller.ffopid"),
-        nric=choi_gains(TUNED_EFFECTIVE_MASS_KG, p, w, DEFAULT_GAMMA, nominal_pole_rad_s=w, key="controller.nric"),
-    )
+    gains = {name: choi_gains(TUNED_EFFECTIVE_MASS_KG, p, w, DEFAULT_GAMMA, key=f"controller.{name}",
+                              **({"nominal_pole_rad_s": w} if name == "nric" else {})) for name in CONTROLLERS}
+    return ControllerSettings(**gains)
 
 
 def linear_figures(s, cs: ControllerSettings, M_worst) -> dict:
@@ -110,26 +108,16 @@ def main(argv=None) -> int:
     assert abs(rep.sliding_pole_rad_s - DEFAULT_SLIDING_POLE_RAD_S) < 1e-9, "code defaults differ from tune()"
     M_worst = NominalModel.from_settings(s).mass_matrix(rep.worst_pose_m)
     t0 = time.perf_counter()
-    results = {
-        "nominal_id_call_us": id_call_us(),
-        "trajectory": TRAJECTORY,
-        "rate_hz": s.rates.control_hz,
-        "design": {
-            "sliding_pole_rad_s": DEFAULT_SLIDING_POLE_RAD_S,
-            "error_pole_rad_s": DEFAULT_ERROR_POLE_RAD_S,
-            "gamma": DEFAULT_GAMMA,
-            "effective_mass_kg": list(TUNED_EFFECTIVE_MASS_KG),
-            "worst_pose_m": list(rep.worst_pose_m),
-        },
-        "sensitivity": [],
-        "noise": [],
-    }
+    design = {"sliding_pole_rad_s": DEFAULT_SLIDING_POLE_RAD_S, "error_pole_rad_s": DEFAULT_ERROR_POLE_RAD_S,
+              "gamma": DEFAULT_GAMMA, "effective_mass_kg": list(TUNED_EFFECTIVE_MASS_KG),
+              "worst_pose_m": list(rep.worst_pose_m)}
+    results = {"nominal_id_call_us": id_call_us(), "trajectory": TRAJECTORY, "rate_hz": s.rates.control_hz,
+               "design": design, "sensitivity": [], "noise": []}
     for scale in SCALES:
         cs = gains_at(scale)
         lin = linear_figures(s, cs, M_worst)
         row = {"scale": scale, "p_rad_s": scale * DEFAULT_SLIDING_POLE_RAD_S,
-               "w_rad_s": scale * DEFAULT_ERROR_POLE_RAD_S,
-               **lin, "runs": []}
+               "w_rad_s": scale * DEFAULT_ERROR_POLE_RAD_S, **lin, "runs": []}
         print(f"x{scale:g}: p = {row['p_rad_s']:.1f} rad/s, fastest mode {lin['fastest_mode_rad_s']:.1f} rad/s, "
               f"GM model {lin['gain_margin_model']:.2f} / desired {lin['gain_margin_desired']:.2f} / "
               f"measured {lin['gain_margin_measured']:.2f}, sigma_f {np.round(lin['noise_force_rms_N']).tolist()} N",
