@@ -12,9 +12,6 @@ import numpy as np
 
 from _common import ros_node, spin_for, summary
 
-__all__ = ["Hogs", "stats_ms", "period_stats", "executor_overhead", "baseline_timer", "baseline_ping_pong"]
-
-
 class Hogs:
     """``n`` busy-loop processes (pure CPU, the normal scheduling class), stopped by :meth:`stop` (also on exit)."""
 

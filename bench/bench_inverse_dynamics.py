@@ -30,21 +30,16 @@ def _states(model: NominalModel, count: int, seed: int = 1):
 
 
 def _time(fn, states, repeats: int, inner: int) -> dict:
+    """Wall time per call [us] of ``fn`` over ``repeats`` batches of ``inner`` calls, each batch on the next state."""
     per_call = np.empty(repeats)
-    n = len(states)
     for k in range(repeats):
-        args = states[k % n]
+        args = states[k % len(states)]
         start = time.perf_counter_ns()
         for _ in range(inner):
             fn(*args)
         per_call[k] = (time.perf_counter_ns() - start) / inner / 1000.0
-    return {
-        "median_us": float(np.median(per_call)),
-        "p99_us": float(np.percentile(per_call, 99)),
-        "min_us": float(per_call.min()),
-        "batches": repeats,
-        "calls_per_batch": inner,
-    }
+    return {"median_us": float(np.median(per_call)), "p99_us": float(np.percentile(per_call, 99)),
+            "min_us": float(per_call.min()), "batches": repeats, "calls_per_batch": inner}
 
 
 def main(argv=None) -> dict:
@@ -70,15 +65,8 @@ def main(argv=None) -> dict:
         results[name] = _time(fn, states, args.repeats, args.inner)
         r = results[name]
         print(f"{name:34s} median {r['median_us']:7.2f} us   p99 {r['p99_us']:7.2f} us")
-    report = {
-        "benchmark": "bench/bench_inverse_dynamics.py",
-        "python": sys.version.split()[0],
-        "numpy": np.__version__,
-        "machine": platform.machine(),
-        "budget_us": 20.0,
-        "paper_simulink_us": 40.0,
-        "results": results,
-    }
+    report = {"benchmark": "bench/bench_inverse_dynamics.py", "python": sys.version.split()[0], "numpy": np.__version__,
+              "machine": platform.machine(), "budget_us": 20.0, "paper_simulink_us": 40.0, "results": results}
     write_result(args.out, report)
     return report
 

@@ -75,19 +75,13 @@ class IndependentModel:
 
     def poses(self, q) -> dict:
         """{body: (centre of mass [m], rotation matrix)} at slider configuration q."""
-        P = self.kin.points(q)
-        phi = self.kin.angles(q)[2]
-        yaw = _yaw(phi)
-        eye = np.eye(3)
-        return {
-            "slider_B": (P.B, eye), "slider_A1": (P.A1, eye), "slider_A": (P.A, eye),
-            "yoke_B": (P.B, yaw), "yoke_A": (P.A, yaw), "rocker_D": (P.D, yaw), "hinge_E": (P.E, yaw),
-            "platform_E": (P.E, eye),
-            "link_ACD": (0.5 * (P.A + P.D), _bar_frame(P.A, P.D, phi)),
-            "link_DFE": (0.5 * (P.D + P.E), _bar_frame(P.D, P.E, phi)),
-            "link_BC": (0.5 * (P.B + P.C), _bar_frame(P.B, P.C, phi)),
-            "link_BF": (0.5 * (P.B + P.F), _bar_frame(P.B, P.F, phi)),
-        }
+        P, phi = self.kin.points(q), self.kin.angles(q)[2]
+        yaw, eye = _yaw(phi), np.eye(3)
+        bars = {"link_ACD": (P.A, P.D), "link_DFE": (P.D, P.E), "link_BC": (P.B, P.C), "link_BF": (P.B, P.F)}
+        return {"slider_B": (P.B, eye), "slider_A1": (P.A1, eye), "slider_A": (P.A, eye),
+                "yoke_B": (P.B, yaw), "yoke_A": (P.A, yaw), "rocker_D": (P.D, yaw), "hinge_E": (P.E, yaw),
+                "platform_E": (P.E, eye),
+                **{name: (0.5 * (a + b), _bar_frame(a, b, phi)) for name, (a, b) in bars.items()}}
 
     def potential_energy(self, q) -> float:
         """Gravitational potential energy [J] (zero at y = 0)."""
