@@ -9,6 +9,7 @@ deadline clock holds). Writes bench/results/plant_node.json, with the nominal ID
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 
@@ -20,22 +21,26 @@ HOLD_N = [-164.976, -199.040, 0.0]  # static holding force at the start point [N
 KP_N_M, KD_N_S_M = 3.0e5, 6.0e3
 
 
-def _node(context, overrides):
+@contextlib.contextmanager
+def _node(context, overrides: dict):
+    """A plant node in ``context`` with the parameter ``overrides`` (lockstep unless they say), destroyed after."""
     from rclpy.parameter import Parameter
 
     from pantograph_control.nodes.plant_node import PlantNode
 
-    params = [Parameter("clock_mode", value="lockstep")]
-    params += [Parameter(name, value=value) for name, value in overrides.items()]
-    return PlantNode(parameter_overrides=params, context=context)
+    params = [Parameter(name, value=value) for name, value in ({"clock_mode": "lockstep"} | overrides).items()]
+    node = PlantNode(parameter_overrides=params, context=context)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
 
 
 def step_cost(context, rate_hz: float, steps: int) -> dict:
     """Wall and CPU time per step [us] of the node's command callback, live view at ``rate_hz``."""
     from pantograph_control.nodes import conversions as cv
 
-    node = _node(context, {"visualization.rate_hz": rate_hz, "trajectory.name": "sine_20"})
-    try:
+    with _node(context, {"visualization.rate_hz": rate_hz, "trajectory.name": "sine_20"}) as node:
         hold, target = np.asarray(HOLD_N), node.config.initial_q_m
         per_step = np.empty(steps)
         cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -48,8 +53,6 @@ def step_cost(context, rate_hz: float, steps: int) -> dict:
             per_step[k] = time.perf_counter_ns() - t0
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         assert node.loop.steps == steps and node.loop.failure is None
-    finally:
-        node.destroy_node()
     return {"visualization_rate_hz": rate_hz, "steps": steps, "cpu_us_per_step": 1e6 * cpu / steps,
             "wall_us_per_step_mean": float(per_step.mean() * 1e-3),
             "wall_us_per_step_p50": float(np.median(per_step) * 1e-3),
@@ -60,8 +63,7 @@ def step_cost(context, rate_hz: float, steps: int) -> dict:
 def view_cost(context, steps: int = 6000) -> dict:
     """CPU time [us] of the live view per 1 kHz state: E recorded each state, a picture at 30 Hz with full
     2 s paths (the first 2 s only fill them and are not timed)."""
-    node = _node(context, {"visualization.rate_hz": 30.0, "trajectory.name": "sine_20"})
-    try:
+    with _node(context, {"visualization.rate_hz": 30.0, "trajectory.name": "sine_20"}) as node:
         view, q = node.view, node.config.initial_q_m
         path = np.array([0.855, -0.0145, 0.0]) + 0.03 * np.sin(np.arange(2000 + steps)[:, None] * [0.02, 0.01, 0.005])
         picture_ns, pictures, points = [], 0, 0
@@ -81,8 +83,6 @@ def view_cost(context, steps: int = 6000) -> dict:
                 if k >= 2000:
                     picture_ns.append(time.perf_counter_ns() - t0)
         cpu = time.process_time() - cpu0
-    finally:
-        node.destroy_node()
     return {"mean_cpu_us_per_1khz_state": 1e6 * cpu / steps, "pictures": pictures,
             "picture_wall_us_p50": float(np.median(picture_ns) * 1e-3),
             "picture_wall_us_max": float(np.max(picture_ns) * 1e-3), "points_per_picture": points}
@@ -97,8 +97,7 @@ def payload_change_cost(context, trajectory: str, duration_s: float | None, chan
     overrides = {"trajectory.name": trajectory, "visualization.rate_hz": 0.0}
     if duration_s is not None:
         overrides[f"trajectories.{trajectory}.duration_s"] = float(duration_s)
-    node = _node(context, overrides)
-    try:
+    with _node(context, overrides) as node:
         node_ms, rebuild_ms = [], []
         for k in range(changes):
             t0 = time.perf_counter()
@@ -109,8 +108,6 @@ def payload_change_cost(context, trajectory: str, duration_s: float | None, chan
             t0 = time.perf_counter()
             build_plant_config(document)  # initial_position_m all zeros: the trajectory is rebuilt
             rebuild_ms.append(1e3 * (time.perf_counter() - t0))
-    finally:
-        node.destroy_node()
     return {"trajectory": trajectory, "duration_s": duration_s, "set_parameters_ms": min(node_ms),
             "set_parameters_ms_max": max(node_ms), "baseline_rebuilding_start_point_ms": min(rebuild_ms)}
 
@@ -118,24 +115,17 @@ def payload_change_cost(context, trajectory: str, duration_s: float | None, chan
 def realtime_clock(context, physics_hz: float, seconds: float) -> dict:
     """The real-time plant alone (braked: no controller) for ``seconds``: does simulated time keep wall time?"""
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
 
-    from pantograph_control.nodes.plant_node import PlantNode
-
-    node = PlantNode(parameter_overrides=[Parameter("clock_mode", value="realtime"),
-                                          Parameter("rates.physics_hz", value=physics_hz)], context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
+    with _node(context, {"clock_mode": "realtime", "rates.physics_hz": physics_hz}) as node:
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
         start_ns = node.loop._epoch_ns
         cpu0 = time.process_time()
         spin_for(executor, seconds, timeout_sec=0.01)
         cpu = time.process_time() - cpu0
         elapsed_periods = (time.monotonic_ns() - start_ns) // node.config.period_ns
         counters, steps = dict(node.loop.counters), node.loop.steps
-    finally:
         executor.remove_node(node)
-        node.destroy_node()
     dropped = counters["dropped_steps"]
     return {"physics_hz": physics_hz, "seconds": seconds, "steps": steps, "elapsed_periods": int(elapsed_periods),
             "behind_periods": int(elapsed_periods - steps - dropped), "late_ticks": counters["late_ticks"],
