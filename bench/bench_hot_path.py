@@ -13,11 +13,13 @@ for any side job). Writes ``bench/results/hot_path.json``.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
 import sys
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -58,8 +60,8 @@ class _Hops:
             self.cpu_samples.setdefault(hop, []).append(time.thread_time_ns() - cpu_ns)
 
 
-def _patch(hops: _Hops, id_on_loop_thread: list) -> list:
-    """Wrap the loop's methods in timers; returns ``(owner, name, original)`` to restore."""
+def _patch(hops: _Hops, id_on_loop_thread: list, patches: contextlib.ExitStack) -> None:
+    """Wrap the loop's methods in timers until ``patches`` closes."""
     import pantograph_control.nodes.conversions as cv
     from pantograph_control.core.settings import TABLE1_MASSES
     from pantograph_control.core.control_loop import ControlLoop
@@ -86,8 +88,6 @@ def _patch(hops: _Hops, id_on_loop_thread: list) -> list:
     # Side jobs of the executor thread (the loop's GIL): diagnostics, and the collector's passes.
     for node_class in (ControllerNode, PlantNode, TrajectoryNode):
         patched[(node_class, "_publish_diagnostics")] = f"side job: {node_class.__name__} diagnostics"
-    saved = [(PlantNode, "_on_tick", PlantNode._on_tick)]
-    saved += [(owner, name, getattr(owner, name)) for owner, name in patched]
     on_tick = PlantNode._on_tick
     id_model = NominalModel(TABLE1_MASSES, payload=4.0)
     id_args = ([0.1, 0.02, 0.01], [0.1, 0.2, -0.1], [1.0, 2.0, 3.0], np.empty(3))
@@ -106,13 +106,13 @@ def _patch(hops: _Hops, id_on_loop_thread: list) -> list:
                     id_model.inverse_dynamics(*id_args[:3], out=id_args[3])
                 id_on_loop_thread.append((time.thread_time_ns() - start) / 10)
 
-    PlantNode._on_tick = hops.timed("plant tick (timer callback, all of it)", tick_with_lateness)
+    patches.enter_context(mock.patch.object(PlantNode, "_on_tick", hops.timed(
+        "plant tick (timer callback, all of it)", tick_with_lateness)))
     for (owner, name), hop in patched.items():
-        setattr(owner, name, hops.timed(hop, getattr(owner, name)))
-    return saved
+        patches.enter_context(mock.patch.object(owner, name, hops.timed(hop, getattr(owner, name))))
 
 
-def _run_composed(hops: _Hops, config: Path, duration_s: float, trajectory: str, saved: list) -> float:
+def _run_composed(hops: _Hops, config: Path, duration_s: float, trajectory: str) -> float:
     """The three nodes in this process in real time for ``duration_s``, then the parameter builds; CPU [s]."""
     import rclpy
     from rclpy.context import Context
@@ -159,8 +159,6 @@ def _run_composed(hops: _Hops, config: Path, duration_s: float, trajectory: str,
     finally:
         for node in reversed(nodes):  # the plant (its clock thread) first, as pantograph_composed
             node.destroy_node()
-        for owner, name, original in saved:
-            setattr(owner, name, original)
         rclpy.try_shutdown(context=context)
     return cpu.user + cpu.system
 
@@ -176,9 +174,10 @@ def hot_path_profile(config: Path, duration_s: float = 5.0, trajectory: str = "s
 
     hops = _Hops()
     id_on_loop_thread: list[float] = []  # [ns per call] on the loop's thread, between its ticks
-    saved = _patch(hops, id_on_loop_thread)
-    id_before = measure_nominal_id_call_ns(8000, time.perf_counter_ns)  # wall time, as the hops
-    cpu_s = _run_composed(hops, config, duration_s, trajectory, saved)
+    with contextlib.ExitStack() as patches:
+        _patch(hops, id_on_loop_thread, patches)
+        id_before = measure_nominal_id_call_ns(8000, time.perf_counter_ns)  # wall time, as the hops
+        cpu_s = _run_composed(hops, config, duration_s, trajectory)
     id_quiet_ns = float(np.median([id_before, measure_nominal_id_call_ns(8000, time.perf_counter_ns)]))
     # The unit: the ID call timed on the loop's thread during the run (the machine state of the hops).
     id_ns = float(np.median(id_on_loop_thread)) if id_on_loop_thread else id_quiet_ns
