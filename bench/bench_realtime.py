@@ -67,7 +67,7 @@ class _Listener:
         from pantograph_control.nodes.conversions import time_to_ns
         from pantograph_control.nodes.qos import topic_qos
 
-        self._ns, self.executor, self.clock = time_to_ns, executor, node.get_clock()
+        self.executor, self.clock = executor, node.get_clock()
         self.commands: list[tuple[int, int]] = []
         self.states: list[int] = []
         self.errors: list[tuple[int, list[float]]] = []
@@ -77,19 +77,14 @@ class _Listener:
         # Deeper history than the nodes' depth 1: the bench must not drop samples it measures.
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         best_effort = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-        node.create_subscription(JointState, "force_command", self._on_command, reliable)
-        node.create_subscription(JointState, "joint_states", self._on_state, best_effort)
-        node.create_subscription(Vector3Stamped, "tracking_error", self._on_error, best_effort)
+        ns, now = time_to_ns, lambda: self.clock.now().nanoseconds
+        node.create_subscription(JointState, "force_command",
+                                 lambda msg: self.commands.append((ns(msg.header.stamp), now())), reliable)
+        node.create_subscription(JointState, "joint_states",
+                                 lambda msg: self.states.append(now() - ns(msg.header.stamp)), best_effort)
+        node.create_subscription(Vector3Stamped, "tracking_error", lambda msg: self.errors.append(
+            (ns(msg.header.stamp), [msg.vector.x, msg.vector.y, msg.vector.z])), best_effort)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, topic_qos("realtime").diagnostics)
-
-    def _on_command(self, msg):
-        self.commands.append((self._ns(msg.header.stamp), self.clock.now().nanoseconds))
-
-    def _on_state(self, msg):
-        self.states.append(self.clock.now().nanoseconds - self._ns(msg.header.stamp))
-
-    def _on_error(self, msg):
-        self.errors.append((self._ns(msg.header.stamp), [msg.vector.x, msg.vector.y, msg.vector.z]))
 
     def _on_diag(self, msg):
         for status in msg.status:
