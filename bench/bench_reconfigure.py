@@ -1,19 +1,13 @@
 """Cost of a control tick that swaps in a new configuration, against a normal tick, in one run.
 
-A parameter change is built in the parameter callback (``build_controller_config``) and swapped
-in by :meth:`ControlLoop.step` at the next tick. This bench interleaves normal and swap ticks of
-a running loop (FFOPID or NRIC with the model-based Kalman observer, moving setpoint), and times
-the build itself; median and p99 [us] per kind are printed and written to
-``bench/results/reconfigure.json``, with the nominal inverse-dynamics call of the run.
-
-Run::
-
-    python bench/bench_reconfigure.py [--swaps 300] [--normal-per-swap 9]
+A parameter change is built in the parameter callback (``build_controller_config``) and swapped in by
+:meth:`ControlLoop.step` at the next tick. Normal and swap ticks of a running loop (FFOPID or NRIC,
+model-based Kalman observer, moving setpoint) interleaved, and the build itself: median and p99 [us]
+per kind, printed and written to ``bench/results/reconfigure.json`` with the nominal ID call of the run.
 """
 
 from __future__ import annotations
 
-import copy
 import os
 import platform
 import sys
@@ -21,11 +15,10 @@ import time
 
 import numpy as np
 
-from _common import bench_parser, id_call_us, write_result
+from _common import bench_parser, bench_settings, id_call_us, write_result
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
 from pantograph_control.core.setpoints import SetpointWindow
 from pantograph_control.core.settings import Settings
-from pantograph_control.nodes.parameters import load_defaults
 
 PERIOD_NS = 1_000_000
 Q0 = np.array([0.1487, 0.0031, 0.0])
@@ -40,18 +33,18 @@ CHANGES = {
 
 
 def _document():
-    document = copy.deepcopy(load_defaults())
+    document = bench_settings().to_mapping()
     document["controller"]["type"] = "ffopid"
     document["estimator"]["type"] = "kalman"
     return document
 
 
 def _moving_window(n: int) -> SetpointWindow:
-    t = np.arange(n) * 1e-3
-    q = Q0 + 0.01 * np.sin(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
-    qd = 0.01 * 2 * np.pi * 0.5 * np.cos(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
-    qdd = -0.01 * (2 * np.pi * 0.5) ** 2 * np.sin(2 * np.pi * 0.5 * t)[:, None] * np.array([1.0, 1.0, 0.5])
-    return SetpointWindow(np.arange(n) * PERIOD_NS, q, qd, qdd)
+    """``n`` periods of a 0.5 Hz sine of 1 cm amplitude (0.5 cm along z) about Q0."""
+    w, shape = 2 * np.pi * 0.5, 0.01 * np.array([1.0, 1.0, 0.5])
+    wt = w * np.arange(n)[:, None] * 1e-3
+    return SetpointWindow(np.arange(n) * PERIOD_NS, Q0 + shape * np.sin(wt), shape * w * np.cos(wt),
+                          -shape * w**2 * np.sin(wt))
 
 
 def _stats(samples_s) -> dict:
@@ -101,10 +94,11 @@ def main(argv=None) -> int:
     results = {}
     for change in CHANGES:
         results[change] = measure(change, args.swaps, args.normal_per_swap)
-        r = results[change]
-        print(f"{change:16s} normal tick {r['normal_tick']['median_us']:7.1f} us (p99 {r['normal_tick']['p99_us']:7.1f}), "
-              f"swap tick {r['swap_tick']['median_us']:7.1f} us (p99 {r['swap_tick']['p99_us']:7.1f}), "
-              f"ratio {r['swap_over_normal_median']:.2f}; build in the callback {r['build_in_callback']['median_us']:8.1f} us")
+        normal, swap, build = (results[change][key] for key in ("normal_tick", "swap_tick", "build_in_callback"))
+        print(f"{change:16s} normal tick {normal['median_us']:7.1f} us (p99 {normal['p99_us']:7.1f}), "
+              f"swap tick {swap['median_us']:7.1f} us (p99 {swap['p99_us']:7.1f}), "
+              f"ratio {results[change]['swap_over_normal_median']:.2f}; "
+              f"build in the callback {build['median_us']:8.1f} us")
     print(f"nominal ID call {id_us:.2f} us")
     write_result(args.out, {
         "python": platform.python_version(), "machine": platform.machine(), "load_average": os.getloadavg(),

@@ -1,16 +1,13 @@
-"""Thread CPU time of accepting the study's commanded motions: what the trajectory node's callback spends.
+"""Thread CPU of accepting the study's commanded motions: what the trajectory node's callback spends.
 
-For each command of :mod:`pantograph_control.tools.study.commanded`, the median thread CPU of
-building the ``commanded`` trajectory and accepting the command (its whole plan checked against
-the workspace and the ``motion.*`` limits), also in nominal inverse-dynamics calls timed in the
-same run. Prints and saves ``bench/results/commanded_acceptance.json``; run from the repository
-root: ``python bench/commanded_acceptance.py``.
+Per command of :mod:`pantograph_control.tools.study.commanded`: building the ``commanded`` trajectory and
+checking its whole plan against the workspace and ``motion.*``, median thread CPU and in nominal ID calls
+of the run. Writes ``bench/results/commanded_acceptance.json``.
 """
 
 from __future__ import annotations
 
-from _common import bench_parser, id_call_us, median_thread_cpu_ns, write_result
-from pantograph_control.core.settings import load_settings
+from _common import bench_parser, bench_settings, id_call_us, median_thread_cpu_ns, write_result
 from pantograph_control.tools.study.commanded import COMMANDS, commanded_motion
 
 
@@ -21,7 +18,7 @@ def acceptance_s(settings, command: str, repeats: int = 21) -> float:
 
 def main(argv=None) -> dict:
     args = bench_parser(__doc__, "commanded_acceptance.json").parse_args(argv)
-    settings = load_settings()
+    settings = bench_settings()
     id_call_s = id_call_us(6000) * 1e-6
     report = {"nominal_id_call_us": id_call_s * 1e6,
               "limits": {"max_speed_m_s": settings.motion.max_speed_m_s,

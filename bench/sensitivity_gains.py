@@ -1,16 +1,11 @@
 """Sensitivity of the tracking error to the gain level, and the noise case (docs/tuning.md).
 
-Sensitivity: max end-effector error on ``sine_20`` (1 kHz, no noise, measured velocity), 0 and 4 kg
-unknown to the model, for the shipped design with its poles scaled by ``s`` = 0.5 / 1 / 2
-(``choi_gains(TUNED_EFFECTIVE_MASS_KG, s p, s w, gamma)``), on the nominal and the PyBullet plant,
-with the tuning procedure's bound (b) margin and bound (d) noise force per scale. Noise case:
-FFOPID and IPID, ``sine_20``, 4 kg, position noise of ``estimator.position_noise_variance_m2``,
-velocity ``measured``, ``difference`` or ``kalman``: max error, saturated share, RMS df/dt. All
-through ``run_closed_loop``. Writes bench/results/sensitivity_gains.json, with the nominal
-inverse-dynamics call of the run.
-
-Usage: python bench/sensitivity_gains.py [--plants nominal pybullet] [--no-noise]
-       [--noise-scales 1 2] [--out PATH]
+Sensitivity: max E error on ``sine_20`` (1 kHz, measured velocity), 0 and 4 kg unknown to the model, for
+the shipped design with its poles scaled by ``s`` = 0.5 / 1 / 2 (``choi_gains(TUNED_EFFECTIVE_MASS_KG, s p,
+s w, gamma)``) on the nominal and the PyBullet plant, with the tuning's bound (b) margin and bound (d) noise
+force per scale. Noise case: FFOPID and IPID, 4 kg, position noise of ``estimator.position_noise_variance_m2``,
+velocity ``measured``, ``difference`` or ``kalman``: max error, saturated share, RMS df/dt. Writes
+bench/results/sensitivity_gains.json, with the nominal ID call of the run.
 """
 
 from __future__ import annotations
@@ -22,9 +17,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from _common import bench_parser, id_call_us, write_result
+from _common import bench_parser, bench_settings, bench_trajectory, id_call_us, write_result
 from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
-from pantograph_control.core.controllers import ControllerSettings, choi_gains, make_controller
+from pantograph_control.core.composition import build_control_stack
+from pantograph_control.core.controllers import ControllerSettings, choi_gains
 from pantograph_control.core.controllers.gains import (
     DEFAULT_ERROR_POLE_RAD_S,
     DEFAULT_GAMMA,
@@ -32,11 +28,7 @@ from pantograph_control.core.controllers.gains import (
     TUNED_EFFECTIVE_MASS_KG,
 )
 from pantograph_control.core.dynamics import NominalModel
-from pantograph_control.core.estimation import make_estimator
 from pantograph_control.core.kalman_gains import steady_state_gain
-from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.settings import load_settings
-from pantograph_control.core.trajectories import make_trajectory
 from pantograph_control.tools.tuning import coupled_loop, gain_margin, noise_force_rms, tune
 
 SCALES = (0.5, 1.0, 2.0)
@@ -46,13 +38,11 @@ TRAJECTORY = "sine_20"
 
 
 def gains_at(scale: float) -> ControllerSettings:
+    """The shipped design's gains with both poles scaled by ``scale``."""
     p, w = scale * DEFAULT_SLIDING_POLE_RAD_S, scale * DEFAULT_ERROR_POLE_RAD_S
-    common = lambda key: choi_gains(TUNED_EFFECTIVE_MASS_KG, p, w, DEFAULT_GAMMA, key=key)  # noqa: E731
-    return ControllerSettings(
-        ipid=common("controller.ipid"),
-        ffopid=common("controller.ffopid"),
-        nric=choi_gains(TUNED_EFFECTIVE_MASS_KG, p, w, DEFAULT_GAMMA, nominal_pole_rad_s=w, key="controller.nric"),
-    )
+    gains = {name: choi_gains(TUNED_EFFECTIVE_MASS_KG, p, w, DEFAULT_GAMMA, key=f"controller.{name}",
+                              **({"nominal_pole_rad_s": w} if name == "nric" else {})) for name in CONTROLLERS}
+    return ControllerSettings(**gains)
 
 
 def linear_figures(s, cs: ControllerSettings, M_worst) -> dict:
@@ -83,18 +73,13 @@ def make_plant(which: str, s, payload: float, noise_std: float = 0.0, seed: int 
 
 
 def run(s, cs, controller: str, plant_name: str, payload: float, estimator_type=None, noise_std=0.0) -> dict:
-    rate = s.rates.control_hz
-    kin = PantographKinematics(s.geometry)
-    traj = make_trajectory(TRAJECTORY, s.trajectories, kin)
-    model = NominalModel.from_settings(s)
-    model.payload = 0.0  # the payload is unknown to the controllers (and to the observer)
-    ctrl = make_controller(controller, cs, model, rate, s.actuators.force_limit_N)
-    est = None
-    if estimator_type is not None:
-        est = make_estimator(replace(s.estimator, type=estimator_type), rate, model=model)
+    """One run on ``TRAJECTORY``; the payload is unknown to the controllers (and to the observer)."""
+    stack = build_control_stack(replace(s, controller=cs), controller_type=controller, model_payload_kg=0.0,
+                                use_estimator=estimator_type is not None, estimator_type=estimator_type)
     plant = make_plant(plant_name, s, payload, noise_std)
     try:
-        r = run_closed_loop(ctrl, traj, plant, rate, None, est, kin)
+        r = run_closed_loop(stack.controller, bench_trajectory(TRAJECTORY, s), plant, s.rates.control_hz, None,
+                            stack.estimator)
     finally:
         getattr(plant, "close", lambda: None)()
     m = r.metrics
@@ -118,30 +103,21 @@ def main(argv=None) -> int:
     ap.add_argument("--noise-scales", nargs="+", type=float, default=[1.0, 2.0], help="pole scales of the noise case")
     args = ap.parse_args(argv)
 
-    s = load_settings()
+    s = bench_settings()
     rep = tune(s)
     assert abs(rep.sliding_pole_rad_s - DEFAULT_SLIDING_POLE_RAD_S) < 1e-9, "code defaults differ from tune()"
     M_worst = NominalModel.from_settings(s).mass_matrix(rep.worst_pose_m)
     t0 = time.perf_counter()
-    results = {
-        "nominal_id_call_us": id_call_us(),
-        "trajectory": TRAJECTORY,
-        "rate_hz": s.rates.control_hz,
-        "design": {
-            "sliding_pole_rad_s": DEFAULT_SLIDING_POLE_RAD_S,
-            "error_pole_rad_s": DEFAULT_ERROR_POLE_RAD_S,
-            "gamma": DEFAULT_GAMMA,
-            "effective_mass_kg": list(TUNED_EFFECTIVE_MASS_KG),
-            "worst_pose_m": list(rep.worst_pose_m),
-        },
-        "sensitivity": [],
-        "noise": [],
-    }
+    design = {"sliding_pole_rad_s": DEFAULT_SLIDING_POLE_RAD_S, "error_pole_rad_s": DEFAULT_ERROR_POLE_RAD_S,
+              "gamma": DEFAULT_GAMMA, "effective_mass_kg": list(TUNED_EFFECTIVE_MASS_KG),
+              "worst_pose_m": list(rep.worst_pose_m)}
+    results = {"nominal_id_call_us": id_call_us(), "trajectory": TRAJECTORY, "rate_hz": s.rates.control_hz,
+               "design": design, "sensitivity": [], "noise": []}
     for scale in SCALES:
         cs = gains_at(scale)
         lin = linear_figures(s, cs, M_worst)
-        row = {"scale": scale, "p_rad_s": scale * DEFAULT_SLIDING_POLE_RAD_S, "w_rad_s": scale * DEFAULT_ERROR_POLE_RAD_S,
-               **lin, "runs": []}
+        row = {"scale": scale, "p_rad_s": scale * DEFAULT_SLIDING_POLE_RAD_S,
+               "w_rad_s": scale * DEFAULT_ERROR_POLE_RAD_S, **lin, "runs": []}
         print(f"x{scale:g}: p = {row['p_rad_s']:.1f} rad/s, fastest mode {lin['fastest_mode_rad_s']:.1f} rad/s, "
               f"GM model {lin['gain_margin_model']:.2f} / desired {lin['gain_margin_desired']:.2f} / "
               f"measured {lin['gain_margin_measured']:.2f}, sigma_f {np.round(lin['noise_force_rms_N']).tolist()} N",

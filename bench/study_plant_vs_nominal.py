@@ -1,26 +1,20 @@
 """Slider forces of the PyBullet plant against the nominal lumped plant (issue 3; docs/real_plant.md).
 
-The PyBullet plant tracks ``sine_20`` driven by the nominal inverse dynamics plus a stiff PD. On
-the motion it made, the force each model needs per control period (force held: midpoint state,
-mean acceleration) is evaluated by ``nominal`` (``NominalModel.inverse_dynamics``, with the
-payload it is told) and ``independent`` (the rigid-body model of bench/check_plant_dynamics.py,
-Coriolis by finite differences, every 5th period). Printed per payload and axis: RMS and peak
-force and their differences, with the nominal inverse-dynamics call of the run. Writes
-bench/results/plant_vs_nominal.json (``--out``).
-
-Usage: python bench/study_plant_vs_nominal.py [--payload 0.0 4.0] [--mass-source table1|mechanism]
+The PyBullet plant tracks ``sine_20`` under the nominal inverse dynamics plus a stiff PD. On the motion
+it made, the force per period (midpoint state, mean acceleration) of ``nominal``
+(``NominalModel.inverse_dynamics``) and ``independent`` (check_plant_dynamics.py's model, every 5th
+period). Printed per payload and axis: RMS and peak force and their differences, with the nominal ID
+call of the run. Writes bench/results/plant_vs_nominal.json.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from _common import ROOT, bench_parser, id_call_us, write_result
+from _common import bench_parser, bench_settings, bench_trajectory, id_call_us, write_result
 from check_plant_dynamics import IndependentModel
 from pantograph_control.core.dynamics import NominalModel
-from pantograph_control.core.kinematics import PantographKinematics
-from pantograph_control.core.settings import load_settings, nominal_masses_from
-from pantograph_control.core.trajectories import make_trajectory
+from pantograph_control.core.settings import nominal_masses_from
 from pantograph_sim.plant import Plant
 
 KP_N_M, KD_N_S_M = 1.0e6, 2.0e4
@@ -39,13 +33,12 @@ def independent_force(model, q, qd, qdd, h=1e-6):
 
 
 def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
-    settings = load_settings(ROOT / "config" / "pantograph.yaml")
+    settings = bench_settings()
     masses = settings.nominal_masses
     if mass_source is not None:
         masses = nominal_masses_from({"mass_source": mass_source}, settings.geometry, settings.mechanism)
     nominal = NominalModel(masses, a=settings.geometry.a_m, b=settings.geometry.b_m, payload=payload_kg)
-    kinematics = PantographKinematics(settings.geometry)
-    trajectory = make_trajectory("sine_20", settings.trajectories, kinematics)
+    trajectory = bench_trajectory("sine_20", settings)
     period = settings.rates.control_period_s
     times = np.arange(0.0, trajectory.end_time_s + 0.5 * period, period)
     q_des, qd_des, qdd_des = trajectory.sample_many(times)
@@ -59,7 +52,8 @@ def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
             q[k], qd[k] = plant.true_state()
             if k == n - 1:
                 break
-            f[k] = nominal.inverse_dynamics(q_des[k], qd_des[k], qdd_des[k]) + KP_N_M * (q_des[k] - q[k]) + KD_N_S_M * (qd_des[k] - qd[k])
+            f[k] = (nominal.inverse_dynamics(q_des[k], qd_des[k], qdd_des[k]) + KP_N_M * (q_des[k] - q[k])
+                    + KD_N_S_M * (qd_des[k] - qd[k]))
             plant.step(f[k])
         closure = plant.closure_error_m()
     q_mid = 0.5 * (q[1:] + q[:-1])
@@ -101,12 +95,15 @@ def main(argv=None) -> int:
     rows = [study(p, args.mass_source) for p in args.payload]
     axes = "xyz"
     for r in rows:
-        print(f"\npayload {r['payload_kg']} kg, sine_20 ({r['samples']} periods), nominal masses {r['nominal_masses_kg']}")
+        print(f"\npayload {r['payload_kg']} kg, sine_20 ({r['samples']} periods), "
+              f"nominal masses {r['nominal_masses_kg']}")
         print(f"  max slider tracking error [um]: {', '.join(f'{1e6 * v:.1f}' for v in r['max_tracking_error_m'])}")
-        print(f"  {'axis':>4} {'RMS f':>9} {'peak f':>9} {'RMS d nom':>10} {'peak d nom':>10} {'RMS d ind':>10} {'peak d ind':>10}   [N]")
+        print(f"  {'axis':>4} {'RMS f':>9} {'peak f':>9} {'RMS d nom':>10} {'peak d nom':>10} {'RMS d ind':>10} "
+              f"{'peak d ind':>10}   [N]")
         for i, a in enumerate(axes):
             print(f"  {a:>4} {r['rms_force_N'][i]:9.2f} {r['peak_force_N'][i]:9.2f} {r['rms_diff_nominal_N'][i]:10.2f} "
-                  f"{r['peak_diff_nominal_N'][i]:10.2f} {r['rms_diff_independent_N'][i]:10.3f} {r['peak_diff_independent_N'][i]:10.3f}")
+                  f"{r['peak_diff_nominal_N'][i]:10.2f} {r['rms_diff_independent_N'][i]:10.3f} "
+                  f"{r['peak_diff_independent_N'][i]:10.3f}")
     print(f"\nnominal ID call {id_us:.2f} us")
     write_result(args.out, {"mass_source": args.mass_source or "config", "nominal_id_call_us": id_us, "runs": rows})
     return 0
