@@ -209,8 +209,8 @@ def test_the_study_reads_its_files_once(monkeypatch):
     records = ex.run_cases(ex.plan_cases(quick=True), runner=synthetic_runner, study=study, jobs=1, progress=False)
     assert len(reads) == 3 and {r.status for r in records} == {"ok"}
     noise_free, noisy = ex.Case("ffopid", "sine_2", 0.0), ex.Case("ffopid", "sine_20", 0.0, 1e-9, "kalman")
-    assert study.files(noise_free) == [study.config_file, config.find_share_file(ex.NOISE_FREE_GAINS)]
-    assert study.files(noisy) == [study.config_file]
+    assert study.files(noise_free) == [*study.config_files, config.find_share_file(ex.NOISE_FREE_GAINS)]
+    assert study.files(noisy) == [*study.config_files]
     overlay = config.read_parameter_file(config.find_share_file(ex.NOISE_FREE_GAINS))["controller"]["ffopid"]
     assert study.settings(noise_free).controller.gains("ffopid").to_mapping()["Kp"] == overlay["Kp"]
     assert study.settings(noisy) == load_settings()

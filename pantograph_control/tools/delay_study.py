@@ -18,6 +18,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, replace
+from itertools import product
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -43,21 +44,17 @@ def run_delayed(settings, controller: str, trajectory: str, payload_kg: float, d
                 duration_s: float | None = None) -> tuple[float, str]:
     """Max end-effector error [m] of ``controller`` on the PyBullet plant carrying ``payload_kg`` with a loop
     delay ``d``, the plant's velocity fed back; ``(max error, '')`` or ``(nan, reason)`` if the run failed."""
-    from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.perturbations import DelayedPlant
     from pantograph_control.core.trajectories import make_trajectory
-    from pantograph_sim.plant import Plant
+    from pantograph_control.tools.simulate import run_on_pybullet
 
-    kinematics = PantographKinematics(settings.geometry)
     stack = build_control_stack(settings, controller_type=controller, use_estimator=False)
-    path = make_trajectory(trajectory, settings.trajectories, kinematics)
+    path = make_trajectory(trajectory, settings.trajectories, PantographKinematics(settings.geometry))
     try:
-        with Plant(settings, payload_kg=payload_kg) as plant:
-            result = run_closed_loop(stack.controller, path, DelayedPlant(plant, delay_periods),
-                                     settings.rates.control_hz, duration_s, kinematics=kinematics,
-                                     force_limit_N=settings.actuators.force_limit_N)
+        result = run_on_pybullet(settings, stack, path, duration_s=duration_s, payload_kg=payload_kg,
+                                 wrap=lambda plant: DelayedPlant(plant, delay_periods))
     except Exception as exc:  # noqa: BLE001 - a diverging loop leaves the workspace: a result, not a crash
         return math.nan, f"{type(exc).__name__}: {str(exc)[:120]}"
     if result.failure:
@@ -108,15 +105,12 @@ def delay_study(settings, gain_sets: dict, controllers: Iterable[str], trajector
     runs = []
     for label, controller_settings in gain_sets.items():
         s = replace(settings, controller=controller_settings)
-        for controller in controllers:
-            for trajectory in trajectories:
-                for payload in payloads_kg:
-                    for d in delays:
-                        error, failure = run_delayed(s, controller, trajectory, payload, d, duration_s)
-                        runs.append(DelayRun(controller, trajectory, float(payload), label, int(d), error, failure))
-                        if progress is not None:
-                            progress(f"{label:24s} {controller:6s} {trajectory:8s} {payload:g} kg d={d}: "
-                                     + (f"{error * 1e3:.4f} mm" if not failure else f"failed ({failure})"))
+        for controller, trajectory, payload, d in product(controllers, trajectories, payloads_kg, delays):
+            error, failure = run_delayed(s, controller, trajectory, payload, d, duration_s)
+            runs.append(DelayRun(controller, trajectory, float(payload), label, int(d), error, failure))
+            if progress is not None:
+                progress(f"{label:24s} {controller:6s} {trajectory:8s} {payload:g} kg d={d}: "
+                         + (f"{error * 1e3:.4f} mm" if not failure else f"failed ({failure})"))
     return runs
 
 
@@ -147,12 +141,13 @@ def _int_list(text: str) -> list[int]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tools.delay_study [--overlay PATH] [--delays 1,2,3,9] [--out PATH]``."""
     from pantograph_control.core.controllers import CONTROLLERS
-    from pantograph_control.core.settings import load_settings
     from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.settings import load_settings
+    from pantograph_control.tools.config_args import add_config_argument, config_paths
 
     parser = argparse.ArgumentParser(prog="python -m pantograph_control.tools.delay_study",
                                      description=__doc__.split("\n")[0])
-    parser.add_argument("--config", default=None, help="parameter YAML with the lockstep gains (default: the package's)")
+    add_config_argument(parser, "parameter YAML with the lockstep gains")
     parser.add_argument("--overlay", default=None,
                         help="overlay with the real-time gains (default: the package's config/realtime.yaml)")
     parser.add_argument("--delays", default="1,2,3,9", help="loop delays d [periods], 1 = lockstep (comma list)")
@@ -170,29 +165,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     delays = _int_list(args.delays)
     if not delays or min(delays) < 1:
         parser.error(f"--delays must be integers >= 1 (1 = lockstep), got {args.delays!r}")
-    settings = load_settings(args.config)
+    files = config_paths(args) or (find_share_file(DEFAULT_CONFIG),)
     overlay = args.overlay or find_share_file("config/realtime.yaml")
-    layered = load_settings(args.config or find_share_file(DEFAULT_CONFIG), overlay)
+    settings, layered = load_settings(*files), load_settings(*files, overlay)  # lockstep; real-time gains
     if layered.controller == settings.controller:
         parser.error(f"--overlay {overlay} changes no controller gains (expected the real-time gains overlay)")
-    realtime, design = layered.controller, layered.realtime.design_delay_periods
-    gain_sets = {"lockstep (d = 1)": settings.controller, f"real time (d = {design})": realtime}
+    design = layered.realtime.design_delay_periods
+    gain_sets = {"lockstep (d = 1)": settings.controller, f"real time (d = {design})": layered.controller}
     for d in _int_list(args.tuned_for):
         from pantograph_control.tools.tuning import TuningOptions, tune
 
         gain_sets[f"tuned for d = {d}"] = tune(settings, TuningOptions(loop_delay_periods=d)).settings
     wall0 = time.perf_counter()
+    controllers, trajectories = args.controllers.split(","), args.trajectories.split(",")
     if args.unanswered_every is not None:
         for label, controller_settings in gain_sets.items():
-            for trajectory in args.trajectories.split(","):
+            for trajectory in trajectories:
                 row = {c: run_with_unanswered_states(replace(settings, controller=controller_settings), c, trajectory,
-                                                     args.unanswered_every, args.duration)
-                       for c in args.controllers.split(",")}
+                                                     args.unanswered_every, args.duration) for c in controllers}
                 print(f"| {label} | {trajectory} | 1 in {args.unanswered_every} unanswered | "
                       + " | ".join(f"{c.upper()} {e * 1e3:.3g} mm" for c, e in row.items()) + " |", flush=True)
         return 0
-    runs = delay_study(settings, gain_sets, args.controllers.split(","), args.trajectories.split(","),
-                       [float(x) for x in args.payloads.split(",")], delays, args.duration)
+    runs = delay_study(settings, gain_sets, controllers, trajectories, [float(x) for x in args.payloads.split(",")],
+                       delays, args.duration)
     print(markdown_table(runs))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

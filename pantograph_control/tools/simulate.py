@@ -1,18 +1,49 @@
 """Command line for the in-process closed loop (no ROS): nominal or PyBullet plant, prints the metrics.
 
 ``python -m pantograph_control.tools.simulate --controller ffopid --trajectory sine_20 --plant pybullet``
+
+:func:`run_on_pybullet` is the one PyBullet run of the tools (this CLI, the study, the robustness and delay studies).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from typing import Sequence
+from typing import Callable, Sequence
 
 from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_closed_loop
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.settings import require_payload_kg
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.tools.config_args import add_config_argument, settings_from_args
+
+__all__ = ["run_on_pybullet", "main"]
+
+
+def run_on_pybullet(settings, stack, trajectory, *, duration_s: float | None = None, payload_kg: float | None = None,
+                    noise_variance_m2: float | None = None, noise_seed: int | None = None, mechanism=None,
+                    wrap: Callable | None = None, settle_s: float = 0.0):
+    """``run_closed_loop`` of ``stack`` (a ControlStack) on the PyBullet plant built from ``settings``.
+
+    ``trajectory``: a name or a trajectory; ``payload_kg`` [kg] (default: the file's), ``noise_variance_m2``
+    [m^2], ``noise_seed`` and ``mechanism`` (the real links) override the plant's; ``wrap(plant)`` puts a
+    perturbation (delay, payload change) around it.
+    """
+    from dataclasses import replace
+
+    from pantograph_control.core.mechanism import PlantSettings
+    from pantograph_control.core.trajectories import make_trajectory
+    from pantograph_sim.plant import Plant
+
+    kinematics = PantographKinematics(settings.geometry)
+    if isinstance(trajectory, str):
+        trajectory = make_trajectory(trajectory, settings.trajectories, kinematics)
+    noise = {k: v for k, v in (("noise_variance_m2", noise_variance_m2), ("noise_seed", noise_seed)) if v is not None}
+    plant_settings = replace(settings.plant or PlantSettings(), **noise)
+    with Plant(settings, mechanism=mechanism, plant=plant_settings, payload_kg=payload_kg) as plant:
+        return run_closed_loop(stack.controller, trajectory, plant if wrap is None else wrap(plant),
+                               settings.rates.control_hz, duration_s, stack.estimator, kinematics, settle_s=settle_s,
+                               force_limit_N=settings.actuators.force_limit_N, payload_estimator=stack.payload_estimator)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -30,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="payload assumed by the controller's nominal model [kg] (default: payload_kg of the config)")
     p.add_argument("--plant", default="nominal", choices=["nominal", "pybullet"],
                    help="simulated robot: the nominal lumped-mass model (RK4) or the PyBullet multibody plant")
-    p.add_argument("--config", default=None, help="parameter YAML (default: the package's config/pantograph.yaml)")
+    add_config_argument(p)
     p.add_argument("--noise-std", type=float, default=0.0, help="measured position noise std [m] (paper: 3.16e-5)")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--estimator", nargs="?", const="config", default=None, metavar="TYPE",
@@ -45,18 +76,12 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Build everything from the config, run, print the metrics; 0, 1 if the plant failed during the run,
     2 for a configuration error (printed to stderr)."""
-    from dataclasses import replace
-
     from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.dynamics import NominalModel
-    from pantograph_control.core.settings import load_settings
     from pantograph_control.core.trajectories import make_trajectory
 
     args = _parser().parse_args(argv)
-    plant = None
     try:
-        settings = load_settings(args.config)
-        kinematics = PantographKinematics(settings.geometry)
+        settings = settings_from_args(args)
         rate = settings.rates.control_hz
         # What the controller believes: model, controller and estimator from one builder.
         stack = build_control_stack(settings, controller_type=args.controller,
@@ -64,33 +89,29 @@ def main(argv: Sequence[str] | None = None) -> int:
                                     estimator_type=None if args.estimator in (None, "config") else args.estimator,
                                     model_payload_kg=None if args.model_payload is None
                                     else require_payload_kg(args.model_payload, "--model-payload"))
-        model, estimator = stack.model, stack.estimator
-        truth = NominalModel.from_settings(settings)  # what the simulated robot carries
-        truth.payload = settings.payload_kg if args.payload is None else require_payload_kg(args.payload, "--payload")
-        trajectory = make_trajectory(args.trajectory, settings.trajectories, kinematics)
+        payload = settings.payload_kg if args.payload is None else require_payload_kg(args.payload, "--payload")
         if args.plant == "nominal":
+            from pantograph_control.core.dynamics import NominalModel
+
+            truth = NominalModel.from_settings(settings)  # what the simulated robot carries
+            truth.payload = payload
             substeps = settings.rates.physics_substeps if args.substeps is None else args.substeps
             plant = NominalSimulatedPlant(truth, rate, substeps, args.noise_std, seed=args.seed)
             plant_text = f"nominal plant ({substeps} RK4 steps per period)"
+            kinematics = PantographKinematics(settings.geometry)
+            result = run_closed_loop(stack.controller, make_trajectory(args.trajectory, settings.trajectories,
+                                                                       kinematics),
+                                     plant, rate, args.duration, stack.estimator, kinematics, settle_s=args.settle)
         else:
-            from pantograph_sim.plant import Plant
-            from pantograph_control.core.mechanism import PlantSettings
-
-            plant_settings = replace(settings.plant or PlantSettings(), noise_variance_m2=args.noise_std**2,
-                                     noise_seed=args.seed)
-            plant = Plant(settings, plant=plant_settings, payload_kg=truth.payload)
-            plant_text = f"PyBullet plant ({plant.substeps} physics steps per period)"
-        result = run_closed_loop(stack.controller, trajectory, plant, rate, args.duration, estimator, kinematics,
-                                 settle_s=args.settle)
+            plant_text = f"PyBullet plant ({settings.rates.physics_substeps} physics steps per period)"
+            result = run_on_pybullet(settings, stack, args.trajectory, duration_s=args.duration, payload_kg=payload,
+                                     noise_variance_m2=args.noise_std**2, noise_seed=args.seed, settle_s=args.settle)
     except (ConfigError, WorkspaceError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    finally:
-        if plant is not None and hasattr(plant, "close"):
-            plant.close()
-    print(f"{result.controller} on {result.trajectory}: {plant_text}, payload {truth.payload:g} kg "
-          f"(model {model.payload:g} kg), {rate:g} Hz, noise std {args.noise_std:g} m, "
-          f"estimator {getattr(estimator, 'name', 'none')}")
+    print(f"{result.controller} on {result.trajectory}: {plant_text}, payload {payload:g} kg "
+          f"(model {stack.model.payload:g} kg), {rate:g} Hz, noise std {args.noise_std:g} m, "
+          f"estimator {getattr(stack.estimator, 'name', 'none')}")
     print(result.metrics.summary())
     if result.failure:
         print(f"FAILED: {result.failure}")

@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import Sequence
 
+from pantograph_control.tools.config_args import add_config_argument, config_paths
+
 __all__ = ["main", "build_parser"]
 
 #: Exit status of an interrupted study (as a shell reports SIGINT).
@@ -22,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, help="seed S (>= 0): the same seed gives the same robustness.json")
     parser.add_argument("--out", help="study directory (new); robustness.json, robustness.md and plots/ go there")
     parser.add_argument("--resume", metavar="DIR", help="complete the interrupted study in DIR (only the missing samples)")
-    parser.add_argument("--config", help="parameter YAML (default: the package's config/pantograph.yaml)")
+    add_config_argument(parser, "parameter YAML (one file, copied into the study directory)")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="run the tasks on this Dask distributed scheduler instead of a local process pool")
     parser.add_argument("--jobs", type=int, help="local pool: worker processes (default: every core)")
@@ -45,6 +47,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if (args.out is None) == (args.resume is None):
         parser.error("give either --out DIR (a new study) or --resume DIR (complete one)")
+    if len(config_paths(args)) > 1:
+        parser.error("the robustness study takes one --config file (it is copied into the study directory)")
     plan = None
     if args.out is not None:
         if args.samples is None and not args.only:
@@ -64,7 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise StudyError(f"--batch-size must be an integer >= 1, got {args.batch_size}")
         backend = make_backend(args.scheduler, args.jobs)
         print(f"robustness: {backend.describe()}", file=sys.stderr)
-        run = run_study(args.out or args.resume, backend, plan=plan, config_path=args.config,
+        run = run_study(args.out or args.resume, backend, plan=plan, config_path=(args.config or [None])[0],
                         resume=args.resume is not None, batch_size=args.batch_size,
                         progress=not args.no_progress, plots=not args.no_plots)
     except StudyError as exc:

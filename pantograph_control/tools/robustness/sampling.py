@@ -43,11 +43,8 @@ LINK_MASS_FIELDS = tuple(f.name for f in fields(MechanismSettings) if f.name.end
 
 @dataclass(frozen=True)
 class Distribution:
-    """One drawn parameter's distribution.
-
-    ``uniform``: a float in ``[low, high)``; ``integers``: an integer in ``[low, high]``, both ends
-    included; ``choice``: one of ``values``. ``key`` names the YAML key in error messages.
-    """
+    """One drawn parameter's distribution: ``uniform``, a float in ``[low, high)``; ``integers``, an integer
+    in ``[low, high]``; ``choice``, one of ``values``. ``key`` names the YAML key in error messages."""
 
     distribution: str
     low: Any = None
@@ -56,27 +53,25 @@ class Distribution:
     key: str = field(default="robustness", repr=False, compare=False)
 
     def __post_init__(self):
-        name = self.key
-        if self.distribution not in DISTRIBUTIONS:
-            raise ConfigError(f"{name}.distribution must be one of {list(DISTRIBUTIONS)}, got {self.distribution!r}")
-        if self.distribution == "choice":
+        name, kind = self.key, self.distribution
+        if kind not in DISTRIBUTIONS:
+            raise ConfigError(f"{name}.distribution must be one of {list(DISTRIBUTIONS)}, got {kind!r}")
+        if kind == "choice":
             if self.low is not None or self.high is not None:
                 raise ConfigError(f"{name}: a 'choice' takes 'values', not 'low'/'high'")
-            values = self.values
-            if isinstance(values, (str, bytes)) or not hasattr(values, "__len__") or len(values) == 0:
-                raise ConfigError(f"{name}.values must be a non-empty list, got {values!r}")
-            object.__setattr__(self, "values", tuple(values))
+            if isinstance(self.values, (str, bytes)) or not hasattr(self.values, "__len__") or not self.values:
+                raise ConfigError(f"{name}.values must be a non-empty list, got {self.values!r}")
+            object.__setattr__(self, "values", tuple(self.values))
             return
         if self.values:
-            raise ConfigError(f"{name}: a '{self.distribution}' distribution takes 'low' and 'high', not 'values'")
+            raise ConfigError(f"{name}: a '{kind}' distribution takes 'low' and 'high', not 'values'")
         if self.low is None or self.high is None:
-            raise ConfigError(f"{name}: a '{self.distribution}' distribution needs both 'low' and 'high'")
-        if self.distribution == "integers":
+            raise ConfigError(f"{name}: a '{kind}' distribution needs both 'low' and 'high'")
+        if kind == "integers":
             low = require_int(f"{name}.low", self.low, -(2**31))
             high = require_int(f"{name}.high", self.high, low)
         else:
-            low = require_finite(f"{name}.low", self.low)
-            high = require_finite(f"{name}.high", self.high)
+            low, high = require_finite(f"{name}.low", self.low), require_finite(f"{name}.high", self.high)
             if high < low:
                 raise ConfigError(f"{name}.high must be >= low = {low}, got {high}")
         object.__setattr__(self, "low", low)
@@ -93,7 +88,7 @@ class Distribution:
         unknown = sorted(set(mapping) - {"distribution", "low", "high", "values"})
         if unknown:
             raise ConfigError(f"unknown key(s) {unknown} in '{key}'; expected distribution and low/high or values")
-        return cls(**dict(mapping), key=key)
+        return cls(**mapping, key=key)
 
     def support(self) -> tuple:
         """Every value the distribution can give (``choice``) or its bounds ``(low, high)``."""
@@ -166,17 +161,15 @@ class RobustnessSettings(Section):
 
 
 def _payload_check(value) -> None:
-    payload = require_positive("robustness.payload_kg", value, allow_zero=True)
-    if payload > MAX_PAYLOAD_KG:
-        raise ConfigError(f"robustness.payload_kg must lie in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+    if require_positive("robustness.payload_kg", value, allow_zero=True) > MAX_PAYLOAD_KG:
+        raise ConfigError(f"robustness.payload_kg must lie in [0, {MAX_PAYLOAD_KG}] kg, got {value}")
 
 
 def _trajectory_check(value) -> None:
     from pantograph_control.core.trajectories import TRAJECTORIES
 
-    known = tuple(TRAJECTORIES)
-    if value not in known:
-        raise ConfigError(f"robustness.trajectory values must be among {list(known)}, got {value!r}")
+    if value not in TRAJECTORIES:
+        raise ConfigError(f"robustness.trajectory values must be among {list(TRAJECTORIES)}, got {value!r}")
 
 
 _FLOATS = ("uniform", "choice")
@@ -196,10 +189,8 @@ DRAW_ORDER = ("trajectory", "speed_scale", "payload_kg", "noise_variance_m2", "d
 
 @dataclass(frozen=True)
 class World:
-    """One perturbed world: sample ``k``'s draws (units as in :class:`RobustnessSettings`).
-
-    ``link_mass_scale`` is ``{mechanism field: factor}``; ``noise_seed`` seeds the plant's noise.
-    """
+    """Sample ``k``'s draws (units as in :class:`RobustnessSettings`); ``link_mass_scale``: ``{mechanism field:
+    factor}``; ``noise_seed`` seeds the plant's noise."""
 
     sample: int
     trajectory: str

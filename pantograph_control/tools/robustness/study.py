@@ -22,7 +22,7 @@ from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file, read_parameter_file
 from pantograph_control.tools.robustness.backends import StudyError, batches_of, execute
 from pantograph_control.tools.robustness.outputs import markdown, write_json, write_plots
-from pantograph_control.tools.robustness.sampling import RobustnessSettings
+from pantograph_control.tools.robustness.sampling import RobustnessSettings, draw_world
 from pantograph_control.tools.robustness.tasks import StudySpec, failed_record, run_batch
 
 __all__ = ["StudyPlan", "SampleStore", "StudyRun", "load_spec", "run_study", "auto_batch_size"]
@@ -35,6 +35,10 @@ REPORT_FILE = "robustness.md"
 
 #: Largest automatic batch [samples per task]; batching only trims the task count.
 MAX_AUTO_BATCH = 4
+
+
+def _index(value, minimum: int) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int) and value >= minimum
 
 
 @dataclass(frozen=True)
@@ -50,10 +54,10 @@ class StudyPlan:
 
     def __post_init__(self):
         for name, value, minimum in (("--seed", self.seed, 0), ("--samples", self.samples, 1)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            if not _index(value, minimum):
                 raise StudyError(f"{name} must be an integer >= {minimum}, got {value!r}")
         if self.only is not None:
-            if not self.only or any(isinstance(k, bool) or not isinstance(k, int) or k < 0 for k in self.only):
+            if not self.only or not all(_index(k, 0) for k in self.only):
                 raise StudyError(f"--only must list sample indices >= 0, got {self.only!r}")
             object.__setattr__(self, "only", tuple(sorted(set(self.only))))
         if self.duration_scale is not None and not (
@@ -67,12 +71,6 @@ class StudyPlan:
         """Every sample index of the study, in order."""
         return list(self.only) if self.only is not None else list(range(self.samples))
 
-    @classmethod
-    def from_json(cls, document: dict) -> "StudyPlan":
-        only = document.get("only")
-        return cls(seed=document["seed"], samples=document["samples"], only=tuple(only) if only else None,
-                   duration_scale=document.get("duration_scale"), controllers=tuple(document["controllers"]))
-
 
 class SampleStore:
     """The study directory: its plan, its config copy and the finished samples."""
@@ -80,41 +78,37 @@ class SampleStore:
     def __init__(self, directory):
         self.directory = Path(directory)
         self.samples_path = self.directory / SAMPLES_FILE
-
-    def exists(self) -> bool:
-        """Whether the directory already holds a study."""
-        return (self.directory / STUDY_FILE).is_file()
+        self.config_path = self.directory / CONFIG_FILE
 
     def create(self, plan: StudyPlan, config_path: Path) -> None:
         """Start a new study: write the plan and copy the parameter file (refuses an existing study)."""
-        if self.exists():
+        if (self.directory / STUDY_FILE).is_file():
             raise StudyError(f"{self.directory} already holds a study; complete it with --resume {self.directory} "
                              "or choose another --out")
         self.directory.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(config_path, self.directory / CONFIG_FILE)
+        shutil.copyfile(config_path, self.config_path)
         (self.directory / STUDY_FILE).write_text(json.dumps(asdict(plan), indent=1) + "\n", encoding="utf-8")
         self.samples_path.write_text("", encoding="utf-8")
 
     def plan(self) -> StudyPlan:
         """The plan of an existing study."""
-        if not self.exists():
+        path = self.directory / STUDY_FILE
+        if not path.is_file():
             raise StudyError(f"--resume {self.directory}: no {STUDY_FILE} there (not a robustness study directory)")
         try:
-            return StudyPlan.from_json(json.loads((self.directory / STUDY_FILE).read_text(encoding="utf-8")))
+            document = json.loads(path.read_text(encoding="utf-8"))
+            return StudyPlan(seed=document["seed"], samples=document["samples"],
+                             only=tuple(document["only"]) if document.get("only") else None,
+                             duration_scale=document.get("duration_scale"), controllers=tuple(document["controllers"]))
         except (ValueError, KeyError, TypeError) as exc:
-            raise StudyError(f"{self.directory / STUDY_FILE} is damaged ({exc}); start the study again") from None
-
-    @property
-    def config_path(self) -> Path:
-        return self.directory / CONFIG_FILE
+            raise StudyError(f"{path} is damaged ({exc}); start the study again") from None
 
     def finished(self) -> dict[int, list]:
         """``{sample: records}`` of every complete line; a torn last line (a crash mid-write) is dropped."""
-        done: dict[int, list] = {}
         if not self.samples_path.is_file():
-            return done
+            return {}
+        done, good = {}, []
         text = self.samples_path.read_text(encoding="utf-8")
-        good = []
         for line in text.splitlines(keepends=True):
             try:
                 entry = json.loads(line)
@@ -131,9 +125,8 @@ class SampleStore:
 
     def append(self, sample: int, records: list) -> None:
         """Add one finished sample, on disk before this returns."""
-        line = json.dumps({"sample": sample, "records": records}, allow_nan=False) + "\n"
         with open(self.samples_path, "a", encoding="utf-8") as stream:
-            stream.write(line)
+            stream.write(json.dumps({"sample": sample, "records": records}, allow_nan=False) + "\n")
             stream.flush()
             os.fsync(stream.fileno())
 
@@ -158,7 +151,6 @@ def study_meta(spec: StudySpec, plan: StudyPlan, config_path) -> dict:
     """``meta`` of robustness.json: what the study is, nothing about where it ran."""
     import pantograph_control
 
-    settings = spec.settings
     return {
         "seed": spec.seed,
         "samples": len(plan.indices()),
@@ -167,9 +159,9 @@ def study_meta(spec: StudySpec, plan: StudyPlan, config_path) -> dict:
         "distributions": spec.robustness.distributions(),
         "velocity_source": spec.robustness.velocity_source,
         "duration_scale": spec.duration_scale,
-        "control_hz": settings.rates.control_hz,
-        "model_payload_kg": settings.payload_kg,
-        "gains": {name: settings.controller.gains(name).to_mapping() for name in spec.controllers},
+        "control_hz": spec.settings.rates.control_hz,
+        "model_payload_kg": spec.settings.payload_kg,
+        "gains": {name: spec.settings.controller.gains(name).to_mapping() for name in spec.controllers},
         "package_version": pantograph_control.__version__,
         "config_sha256": hashlib.sha256(Path(config_path).read_bytes()).hexdigest(),
     }
@@ -185,8 +177,7 @@ class StudyRun:
     """What one invocation did (for the CLI and the bench; none of it is in robustness.json).
 
     ``ran`` of ``total`` samples in ``tasks`` tasks; ``wall_s`` [s] of the tasks, ``compute_s``
-    [s] the sum of their own wall times (``1 - compute_s / (wall_s * slots)``: the slots' time
-    spent elsewhere), ``cpu_s`` [s] their CPU time; ``complete``: every sample is there.
+    [s] the sum of their own wall times, ``cpu_s`` [s] their CPU time; ``complete``: every sample is there.
     """
 
     directory: Path
@@ -200,66 +191,53 @@ class StudyRun:
     complete: bool
 
 
-def _open(store: SampleStore, plan: StudyPlan | None, config_path, resume: bool) -> tuple[StudyPlan, StudySpec]:
-    """The plan and the spec of the study in ``store``: its own to resume, else a new one (created there)."""
+def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=None, resume: bool = False,
+              batch_size: int | None = None, progress: bool = True, plots: bool = True) -> StudyRun:
+    """Run (or ``resume``) the study in ``directory`` on ``backend`` (LocalPool or DaskCluster), then write
+    its outputs. ``plan`` and ``config_path`` (default: the package's) start a new study; ``resume`` takes
+    the directory's. ``batch_size``: samples per task (default: :func:`auto_batch_size`).
+
+    Raises StudyError for bad input, before any work; KeyboardInterrupt after the finished samples are on disk.
+    """
+    from pantograph_control.tools.progress import progress_bar
+
+    store = SampleStore(directory)
     if resume:
         if plan is not None or config_path is not None:
             raise StudyError("--resume takes the plan and config of the study directory; give no --samples, "
                              "--seed, --only, --duration-scale or --config with it")
         plan = store.plan()
-        return plan, load_spec(store.config_path, plan)
-    if plan is None:
+        spec = load_spec(store.config_path, plan)
+    elif plan is None:
         raise StudyError("a new study needs a plan (--samples and --seed)")
-    source = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
-    spec = load_spec(source, plan)
-    store.create(plan, source)  # refuses a directory that already holds a study
-    return plan, spec
-
-
-def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=None, resume: bool = False,
-              batch_size: int | None = None, progress: bool = True, plots: bool = True) -> StudyRun:
-    """Run (or ``resume``) the study in ``directory`` on ``backend`` (LocalPool or DaskCluster), then
-    write its outputs.
-
-    ``plan`` and ``config_path`` (default: the package's) start a new study; ``resume`` takes the
-    directory's. ``batch_size``: samples per task (default: :func:`auto_batch_size`).
-
-    Raises
-    ------
-    StudyError
-        Bad input, found before any work starts.
-    KeyboardInterrupt
-        After the finished samples are on disk.
-    """
-    from pantograph_control.tools.progress import progress_bar
-
-    store = SampleStore(directory)
-    plan, spec = _open(store, plan, config_path, resume)
+    else:
+        source = Path(config_path) if config_path else find_share_file(DEFAULT_CONFIG)
+        spec = load_spec(source, plan)
+        store.create(plan, source)  # refuses a directory that already holds a study
     done = store.finished()
-    missing = [k for k in plan.indices() if k not in done]
+    indices = plan.indices()
+    missing = [k for k in indices if k not in done]
     slots = backend.slots()
-    size = batch_size if batch_size is not None else auto_batch_size(len(missing), slots)
-    batches = batches_of(missing, size)
+    batches = batches_of(missing, batch_size if batch_size is not None else auto_batch_size(len(missing), slots))
     compute = [0.0, 0.0]
-    bar = progress_bar(len(plan.indices()), initial=len(plan.indices()) - len(missing), unit="sample",
+    bar = progress_bar(len(indices), initial=len(indices) - len(missing), unit="sample",
                        desc=f"robustness ({backend.name})", disable=not progress, smoothing=0.1)
+
+    def finish(sample: int, records: list) -> None:
+        store.append(sample, records)
+        done[sample] = records
 
     def on_result(batch, result) -> None:
         for sample, records in result.samples:
-            store.append(sample, records)
-            done[sample] = records
+            finish(sample, records)
         compute[0] += result.compute_s
         compute[1] += result.cpu_s
         bar.update(len(batch))
 
     def on_failure(batch, reason: str) -> None:
-        from pantograph_control.tools.robustness.sampling import draw_world
-
         for sample in batch:
             world = draw_world(spec.robustness, spec.seed, sample)
-            records = [failed_record(world, name, "error", reason) for name in spec.controllers]
-            store.append(sample, records)
-            done[sample] = records
+            finish(sample, [failed_record(world, name, "error", reason) for name in spec.controllers])
         bar.update(len(batch))
 
     start = time.perf_counter()
@@ -268,14 +246,14 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     finally:
         bar.close()
     wall = time.perf_counter() - start
-    complete = all(k in done for k in plan.indices())
+    complete = all(k in done for k in indices)
     if complete:
         write_outputs(store.directory, spec, plan, done, plots=plots)
-    return StudyRun(store.directory, len(missing), len(plan.indices()), len(batches), wall, compute[0], compute[1],
+    return StudyRun(store.directory, len(missing), len(indices), len(batches), wall, compute[0], compute[1],
                     slots, complete)
 
 
-def write_outputs(directory: Path, spec: StudySpec, plan: StudyPlan, done: dict, plots: bool = True) -> dict:
+def write_outputs(directory: Path, spec: StudySpec, plan: StudyPlan, done: dict, plots: bool = True) -> None:
     """robustness.json, robustness.md and (``plots``) plots/ from the finished samples."""
     directory = Path(directory)
     meta = study_meta(spec, plan, directory / CONFIG_FILE)
@@ -284,7 +262,6 @@ def write_outputs(directory: Path, spec: StudySpec, plan: StudyPlan, done: dict,
     if plots:
         write_plots(records, spec.controllers, directory / "plots")
     (directory / REPORT_FILE).write_text(markdown(meta, records, directory, plots=plots), encoding="utf-8")
-    return {"json": directory / RESULT_FILE, "md": directory / REPORT_FILE, "plots": directory / "plots"}
 
 
 def format_run(run: StudyRun) -> str:

@@ -75,33 +75,27 @@ def failed_record(world: World, controller_name: str, status: str, reason: str) 
 
 
 def _simulate(spec: StudySpec, world: World, controller_name: str):
-    from pantograph_control.core.closed_loop import run_closed_loop
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.mechanism import MechanismSettings, PlantSettings
+    from pantograph_control.core.mechanism import MechanismSettings
     from pantograph_control.core.perturbations import DelayedPlant, SpeedScaledTrajectory
     from pantograph_control.core.trajectories import make_trajectory
-    from pantograph_sim.plant import Plant
+    from pantograph_control.tools.simulate import run_on_pybullet
 
     settings = spec.settings
     rate = settings.rates.control_hz
-    kinematics = PantographKinematics(settings.geometry)
     stack = build_control_stack(settings, controller_type=controller_name,
                                 use_estimator=spec.robustness.velocity_source == "kalman", estimator_type="kalman")
-    trajectory = SpeedScaledTrajectory(make_trajectory(world.trajectory, settings.trajectories, kinematics),
-                                       world.speed_scale)
-    nominal_links = settings.mechanism or MechanismSettings()
-    mechanism = dataclasses.replace(
-        nominal_links, **{name: getattr(nominal_links, name) * k for name, k in world.link_mass_scale.items()})
-    plant_settings = dataclasses.replace(settings.plant or PlantSettings(),
-                                         noise_variance_m2=world.noise_variance_m2, noise_seed=world.noise_seed)
+    trajectory = SpeedScaledTrajectory(make_trajectory(world.trajectory, settings.trajectories,
+                                                       PantographKinematics(settings.geometry)), world.speed_scale)
+    links = settings.mechanism or MechanismSettings()
+    mechanism = dataclasses.replace(links, **{name: getattr(links, name) * k for name, k in world.link_mass_scale.items()})
     # Whole control periods, at least one, of the share of the scaled trajectory that is run.
     duration_s = max(1, round(spec.duration_scale * trajectory.end_time_s * rate)) / rate
-    with Plant(settings, mechanism=mechanism, plant=plant_settings, payload_kg=world.payload_kg) as plant:
-        # The world's delay_periods counts the periods after the zero-order hold: a loop delay of d + 1.
-        result = run_closed_loop(stack.controller, trajectory, DelayedPlant(plant, world.delay_periods + 1), rate,
-                                 duration_s=duration_s, estimator=stack.estimator, kinematics=kinematics,
-                                 force_limit_N=settings.actuators.force_limit_N)
+    # The world's delay_periods counts the periods after the zero-order hold: a loop delay of d + 1.
+    result = run_on_pybullet(settings, stack, trajectory, duration_s=duration_s, payload_kg=world.payload_kg,
+                             noise_variance_m2=world.noise_variance_m2, noise_seed=world.noise_seed,
+                             mechanism=mechanism, wrap=lambda plant: DelayedPlant(plant, world.delay_periods + 1))
     return result.metrics, result.failure, duration_s
 
 

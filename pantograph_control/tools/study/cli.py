@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Sequence
 
 from pantograph_control.core.controllers import CONTROLLERS
+from pantograph_control.tools.config_args import add_config_argument, config_paths
 from pantograph_control.tools.study.demo import run_demo
 from pantograph_control.tools.study.outputs import write_outputs
 from pantograph_control.tools.study.plan import DEFAULT_SEEDS, plan_cases
@@ -37,7 +38,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "(`pantograph_experiment robustness --help`: the Monte-Carlo robustness study)")
     parser.add_argument("--out", default=None,
                         help="output directory (default: results/experiment, or out/demo for the demo)")
-    parser.add_argument("--config", help="parameter YAML (default: the package's config/pantograph.yaml)")
+    add_config_argument(parser)
     parser.add_argument("--through-nodes", action="store_true", help="run each case through the ROS nodes in lockstep")
     parser.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
     parser.add_argument("--quick", action="store_true", help="a small subset of the runs")
@@ -49,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.out is None:
         args.out = "out/demo" if args.mode == "demo" else "results/experiment"
-    study = load_study_settings(args.config)  # the only reading of the files
+    study = load_study_settings(*config_paths(args))  # the only reading of the files
     if args.mode == "demo":
         return run_demo(args.out, study)
 
@@ -76,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.time()
     records = run_cases(cases, runner=runner, study=study, jobs=jobs, out_dir=args.out, backend=backend)
     meta = {"backend": backend, "runs": len(records), "quick": args.quick, "noise_seeds": args.seeds,
-            "config": args.config or "package default", "wall_time_s": round(time.time() - started, 1),
+            "config": " + ".join(config_paths(args)) or "package default", "wall_time_s": round(time.time() - started, 1),
             "jobs": jobs or os.cpu_count()}
     paths = write_outputs(records, args.out, force_limit_N=study.settings().actuators.force_limit_N,
                           plots=not args.no_plots, meta=meta)

@@ -34,7 +34,7 @@ def run_demo(out_dir, study: StudySettings | None = None) -> int:
         # No rclpy, or the nodes failed: the same case in-process, written as the node topics.
         print(f"demo: the run through the nodes failed ({exc}); running in-process instead", file=sys.stderr)
         output = simulate_case(DEMO_CASE, study)
-        write_series_bag(out / "bag", output.series, study.config_file)
+        write_series_bag(out / "bag", output.series, study.config_files[0])
         how = "in-process (PyBullet plant), written to a bag of the node topics"
     r = output.record
     r.paper_max_ee_error_m = paper_value(load_paper_table(), DEMO_CASE)
