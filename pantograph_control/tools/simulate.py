@@ -43,7 +43,8 @@ def run_on_pybullet(settings, stack, trajectory, *, duration_s: float | None = N
     with Plant(settings, mechanism=mechanism, plant=plant_settings, payload_kg=payload_kg) as plant:
         return run_closed_loop(stack.controller, trajectory, plant if wrap is None else wrap(plant),
                                settings.rates.control_hz, duration_s, stack.estimator, kinematics, settle_s=settle_s,
-                               force_limit_N=settings.actuators.force_limit_N, payload_estimator=stack.payload_estimator)
+                               force_limit_N=settings.actuators.force_limit_N,
+                               payload_estimator=stack.payload_estimator)
 
 
 def _parser() -> argparse.ArgumentParser:

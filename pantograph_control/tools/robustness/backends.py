@@ -38,29 +38,24 @@ class LocalPool:
         self.jobs = jobs
 
     def slots(self) -> int:
-        """Tasks that run at once."""
         return self.jobs
 
     def executor(self) -> cf.Executor:
-        """A fresh process pool."""
         return cf.ProcessPoolExecutor(max_workers=self.jobs)
 
     def describe(self) -> str:
         return f"local process pool, {self.jobs} process(es)"
 
-    def close(self) -> None:
-        """Nothing to release (each pool is shut down by :func:`execute`)."""
+    def close(self) -> None:  # each pool is shut down by execute()
+        pass
 
 
 _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx)://[^:/\s]+(:\d+)?$")
 
 
 class DaskCluster:
-    """Tasks on a running Dask cluster at ``address`` (``tcp://HOST:PORT``).
-
-    Connects (within ``connect_timeout_s`` [s]) and awaits a first worker (``worker_timeout_s``
-    [s]) here: an unreachable scheduler or an empty cluster is an error before any work.
-    """
+    """Tasks on a running Dask cluster at ``address`` (``tcp://HOST:PORT``); connects (within ``connect_timeout_s``
+    [s]) and awaits a first worker (``worker_timeout_s`` [s]) here, so that a bad cluster fails before any work."""
 
     name = "dask"
 
@@ -94,8 +89,7 @@ class DaskCluster:
         return max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
 
     def executor(self) -> cf.Executor:
-        """An executor over the cluster (each task a fresh, impure submission)."""
-        return self.client.get_executor(pure=False)
+        return self.client.get_executor(pure=False)  # each task a fresh submission
 
     def describe(self) -> str:
         return f"Dask cluster at {self.address}, {self.slots()} worker thread(s)"
@@ -124,24 +118,15 @@ def batches_of(samples: Sequence[int], batch_size: int) -> list[tuple[int, ...]]
 
 def execute(backend, task: Callable, args: tuple, batches: Sequence[tuple], on_result: Callable,
             on_failure: Callable) -> None:
-    """Run ``task(*args, batch)`` (a module-level function) for every batch on ``backend``.
+    """Run ``task(*args, batch)`` (a module-level function) for every batch on ``backend``; ``on_result(batch,
+    result)`` is called here as each task completes, ``on_failure(batch, reason)`` for a task that raised.
 
-    ``on_result(batch, result)`` is called in this process as each task completes,
-    ``on_failure(batch, reason)`` for a task that raised.
-
-    Raises
-    ------
-    StudyError
-        If local worker processes keep dying (more than :data:`MAX_POOL_RESTARTS` new pools).
-    KeyboardInterrupt
-        Passed on after the pending tasks were cancelled.
+    StudyError if local worker processes keep dying (more than :data:`MAX_POOL_RESTARTS` new pools); a
+    KeyboardInterrupt is passed on after the pending tasks were cancelled.
     """
-    pending = list(batches)
-    restarts = 0
+    pending, restarts = list(batches), 0
     while pending:
-        executor = backend.executor()
-        broken = False
-        finished = False
+        executor, broken, finished = backend.executor(), False, False
         try:
             futures = {executor.submit(task, *args, batch): batch for batch in pending}
             for future in cf.as_completed(futures):

@@ -89,7 +89,8 @@ def _simulate(spec: StudySpec, world: World, controller_name: str):
     trajectory = SpeedScaledTrajectory(make_trajectory(world.trajectory, settings.trajectories,
                                                        PantographKinematics(settings.geometry)), world.speed_scale)
     links = settings.mechanism or MechanismSettings()
-    mechanism = dataclasses.replace(links, **{name: getattr(links, name) * k for name, k in world.link_mass_scale.items()})
+    mechanism = dataclasses.replace(links, **{name: getattr(links, name) * k
+                                              for name, k in world.link_mass_scale.items()})
     # Whole control periods, at least one, of the share of the scaled trajectory that is run.
     duration_s = max(1, round(spec.duration_scale * trajectory.end_time_s * rate)) / rate
     # The world's delay_periods counts the periods after the zero-order hold: a loop delay of d + 1.

@@ -77,7 +77,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.time()
     records = run_cases(cases, runner=runner, study=study, jobs=jobs, out_dir=args.out, backend=backend)
     meta = {"backend": backend, "runs": len(records), "quick": args.quick, "noise_seeds": args.seeds,
-            "config": " + ".join(config_paths(args)) or "package default", "wall_time_s": round(time.time() - started, 1),
+            "config": " + ".join(config_paths(args)) or "package default",
+            "wall_time_s": round(time.time() - started, 1),
             "jobs": jobs or os.cpu_count()}
     paths = write_outputs(records, args.out, force_limit_N=study.settings().actuators.force_limit_N,
                           plots=not args.no_plots, meta=meta)

@@ -67,22 +67,15 @@ def write_series_bag(bag, series: dict, params_file=None) -> None:
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     T = ts.types
-    names = list(SLIDER_JOINTS)
-    t = np.asarray(series["t_s"])
-    keep = t >= 0
-    E_des, E = np.asarray(series["ee_desired_m"])[keep], np.asarray(series["ee_actual_m"])[keep]
-    f, q = np.asarray(series["force_N"])[keep], np.asarray(series["q_m"])[keep]
-    t = t[keep]
+    keep = np.asarray(series["t_s"]) >= 0
+    t, E_des, E, f, q = (np.asarray(series[k])[keep] for k in ("t_s", "ee_desired_m", "ee_actual_m", "force_N", "q_m"))
     bag = Path(bag)
     if bag.exists():
         shutil.rmtree(bag)
-    kinds = {
-        "joint_states": "sensor_msgs/msg/JointState",
-        "force_command": "sensor_msgs/msg/JointState",
-        "desired_end_effector": "geometry_msgs/msg/PointStamped",
-        "actual_end_effector": "geometry_msgs/msg/PointStamped",
-        "tracking_error": "geometry_msgs/msg/Vector3Stamped",
-    }
+    joints, point = "sensor_msgs/msg/JointState", "geometry_msgs/msg/PointStamped"
+    vector = "geometry_msgs/msg/Vector3Stamped"
+    kinds = {"joint_states": joints, "force_command": joints, "desired_end_effector": point,
+             "actual_end_effector": point, "tracking_error": vector}
     empty = np.zeros(0)
     with bag_writer(bag, "mcap") as writer:
         conns = {k: writer.add_connection(f"/pantograph/{k}", v, typestore=ts) for k, v in kinds.items()}
@@ -91,16 +84,13 @@ def write_series_bag(bag, series: dict, params_file=None) -> None:
             header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
                                               frame_id="world")
             msgs = {
-                "joint_states": T["sensor_msgs/msg/JointState"](header=header, name=names, position=q[i],
-                                                                 velocity=empty, effort=f[i]),
-                "force_command": T["sensor_msgs/msg/JointState"](header=header, name=names, position=empty,
-                                                                  velocity=empty, effort=f[i]),
-                "desired_end_effector": T["geometry_msgs/msg/PointStamped"](
-                    header=header, point=T["geometry_msgs/msg/Point"](*E_des[i])),
-                "actual_end_effector": T["geometry_msgs/msg/PointStamped"](
-                    header=header, point=T["geometry_msgs/msg/Point"](*E[i])),
-                "tracking_error": T["geometry_msgs/msg/Vector3Stamped"](
-                    header=header, vector=T["geometry_msgs/msg/Vector3"](*(E_des[i] - E[i]))),
+                "joint_states": T[joints](header=header, name=list(SLIDER_JOINTS), position=q[i], velocity=empty,
+                                          effort=f[i]),
+                "force_command": T[joints](header=header, name=list(SLIDER_JOINTS), position=empty, velocity=empty,
+                                           effort=f[i]),
+                "desired_end_effector": T[point](header=header, point=T["geometry_msgs/msg/Point"](*E_des[i])),
+                "actual_end_effector": T[point](header=header, point=T["geometry_msgs/msg/Point"](*E[i])),
+                "tracking_error": T[vector](header=header, vector=T["geometry_msgs/msg/Vector3"](*(E_des[i] - E[i]))),
             }
             for k, v in kinds.items():
                 writer.write(conns[k], ns, ts.serialize_cdr(msgs[k], v))

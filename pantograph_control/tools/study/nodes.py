@@ -1,7 +1,5 @@
-"""Running a study case through the three nodes in lockstep, recorded to a bag and measured from it.
-
-rclpy, the launcher and the recorder are imported inside the functions only.
-"""
+"""Running a study case through the three nodes in lockstep, recorded to a bag and measured from it
+(rclpy, the launcher and the recorder are imported inside the functions only)."""
 
 from __future__ import annotations
 
@@ -53,15 +51,6 @@ def node_parameters(case: Case) -> dict[str, dict]:
     return {name: {**sim_time.get(name, {}), **values} for name, values in parameters.items()}
 
 
-def _check_case(case: Case) -> None:
-    if case.payload_change_s is not None:
-        raise ValueError(f"{case.run_id}: a run-time payload change runs in-process only "
-                         "(through the nodes: test/test_payload_estimation_nodes.py)")
-    if case.command is not None:
-        raise ValueError(f"{case.run_id}: the study's commanded motions run in-process only (this runner does not "
-                         "send commands to the trajectory node; through the nodes: test/test_commanded_nodes.py)")
-
-
 def _node_env(domain_id: int) -> dict:
     """The nodes' environment: the run's ROS domain, unbuffered output, this source tree first on the path."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
@@ -73,12 +62,9 @@ def _node_env(domain_id: int) -> dict:
 
 def _start_nodes(processes: list, recorder, commands: dict, env: dict, end_s: float, timeout_s: float,
                  output, bar) -> None:
-    """Start the plant, the controller, the trajectory node, each once the recorder matched the one before.
-
-    Lockstep runs at once, and what is published before matching is never delivered; the
-    trajectory node, started last, starts the run. The processes are appended to ``processes``
-    as they start (the caller stops them whatever happens).
-    """
+    """Start the plant, the controller, the trajectory node (which starts the run), each once the recorder
+    matched the one before: lockstep runs at once, and what is published before matching is never delivered.
+    The processes are appended to ``processes`` as they start (the caller stops them whatever happens)."""
     from pantograph_control.tools.launcher import ManagedProcess
 
     end_ns = int(round(end_s * 1e9))
@@ -177,23 +163,18 @@ def run_through_nodes(case: Case, study: StudySettings | None = None, *, bag_dir
                       timeout_s: float | None = None, output=None, progress: bool = False) -> RunOutput:
     """Run ``case`` through the three nodes in lockstep, recorded to a bag, measured from it.
 
-    The recorder subscribes first, then the nodes start in turn (:func:`_start_nodes`); the run
-    stops once the recorded ``tracking_error`` reaches the trajectory's end.
-
-    Parameters
-    ----------
-    study : StudySettings, optional
-        Default: :func:`load_study_settings`.
-    bag_dir : path, optional
-        Where the bag goes (default: a temporary directory, deleted afterwards).
-    domain_id : int, optional
-        Default: ``$ROS_DOMAIN_ID`` or one derived from the pid.
-    timeout_s : float, optional
-        Wall-clock bound of the run [s] (default: 60 s + 40x the simulated time).
-    output : file, optional
-        Where the nodes' output lines go (default: discarded).
+    The recorder subscribes first, then the nodes start in turn (:func:`_start_nodes`); the run stops once
+    the recorded ``tracking_error`` reaches the trajectory's end. Defaults: ``study``,
+    :func:`load_study_settings`; ``bag_dir``, a temporary directory (deleted afterwards); ``domain_id``,
+    ``$ROS_DOMAIN_ID`` or one derived from the pid; ``timeout_s`` (wall clock), 60 s + 40x the simulated
+    time; ``output`` (the nodes' lines), discarded.
     """
-    _check_case(case)
+    if case.payload_change_s is not None:
+        raise ValueError(f"{case.run_id}: a run-time payload change runs in-process only "
+                         "(through the nodes: test/test_payload_estimation_nodes.py)")
+    if case.command is not None:
+        raise ValueError(f"{case.run_id}: the study's commanded motions run in-process only (this runner does not "
+                         "send commands to the trajectory node; through the nodes: test/test_commanded_nodes.py)")
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.trajectories import make_trajectory
 

@@ -93,8 +93,8 @@ def table3_markdown(records: Sequence[RunRecord]) -> str:
         for payload in PAYLOADS_KG:
             if not any((trajectory, payload, c) in by_key for c in controllers):
                 continue
-            cells = [cell for c in controllers for cell in (
-                mm(table.get(trajectory, {}).get(payload, {}).get(c)), _error_cell(by_key.get((trajectory, payload, c))))]
+            cells = [cell for c in controllers for cell in (mm(table.get(trajectory, {}).get(payload, {}).get(c)),
+                                                            _error_cell(by_key.get((trajectory, payload, c))))]
             cells += [_error_cell(estimating.get((trajectory, payload, c))) for c in pe_columns]
             rows.append(f"| {trajectory} | {payload:g} kg | " + " | ".join(cells) + " |")
     header = ("| trajectory | payload | " + " | ".join(f"{c.upper()} paper | {c.upper()} ours" for c in controllers)
@@ -138,7 +138,8 @@ def runs_markdown(records: Sequence[RunRecord]) -> str:
         f"| {r.run_id} | {_gains_label(r)} | {r.status} | {mm(r.max_ee_error_m)} "
         f"| {_xyz(r.max_ee_error_axis_m, '.3f', 1e3)} | {mm(r.rms_ee_error_m)} "
         f"| {mm(r.transient['max_ee_error_m'])} | {mm(r.steady['max_ee_error_m'])} | {mm(r.steady['rms_ee_error_m'])} "
-        f"| {_xyz(r.peak_force_N, '.0f')} | {_xyz([v / 1e3 if _finite(v) else v for v in r.chatter['force_rate_rms_N_s']], '.1f')} "
+        f"| {_xyz(r.peak_force_N, '.0f')} "
+        f"| {_xyz([v / 1e3 if _finite(v) else v for v in r.chatter['force_rate_rms_N_s']], '.1f')} "
         f"| {_fmt(r.chatter['saturation_share'], '.1f', 100)} | {_fmt(r.wall_time_s, '.1f')} |" for r in records])
 
 
@@ -318,7 +319,8 @@ def _payload_change_section(records: Sequence[RunRecord]) -> list[str]:
             f"{first.trajectory}, the plant's payload {first.payload_change['before_kg']:g} -> {first.payload_kg:g} kg "
             f"at t = {first.payload_change['at_s']:g} s, unknown to the controller's model; with `-pe` the online "
             "estimate follows it (right of payload_estimate.png; per-run plots under Figures).", "",
-            "| run | gains | status | max \\|e\\| [mm] | steady max [mm] | peak f x/y/z [N] |", "|---|---|---|---|---|---|",
+            "| run | gains | status | max \\|e\\| [mm] | steady max [mm] | peak f x/y/z [N] |",
+            "|---|---|---|---|---|---|",
             *[f"| {r.run_id} | {_gains_label(r)} | {r.status} | {mm(r.max_ee_error_m)} | "
               f"{mm(r.steady['max_ee_error_m'])} | {_xyz(r.peak_force_N, '.0f')} |" for r in changed], ""]
 

@@ -64,7 +64,8 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
     """A record for a run that produced nothing (an exception)."""
     nan, nan3 = math.nan, [math.nan] * 3
     return _record(case, backend, status="error", message=message, max_ee_error_m=nan, rms_ee_error_m=nan,
-                   max_ee_error_axis_m=nan3, peak_force_N=nan3, transient={"window_s": TRANSIENT_S, "max_ee_error_m": nan},
+                   max_ee_error_axis_m=nan3, peak_force_N=nan3,
+                   transient={"window_s": TRANSIENT_S, "max_ee_error_m": nan},
                    steady={"max_ee_error_m": nan, "rms_ee_error_m": nan},
                    chatter={"force_rate_rms_N_s": nan3, "saturation_share": nan},
                    gains={}, duration_s=nan, wall_time_s=nan, gains_file="")

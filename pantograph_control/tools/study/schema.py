@@ -67,6 +67,7 @@ class RunRecord:
 
 
 def json_safe(value):
+    """``value`` with numpy scalars as Python numbers and non-finite floats as None (nested dicts and lists)."""
     if isinstance(value, dict):
         return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -79,27 +80,44 @@ def json_safe(value):
 
 
 _NUMBER = (int, float)
-_SUBFIELDS = {
+#: The checked kind of each field: ``str``, ``bool``, ``metric`` (a number >= 0; None in an ``error`` record),
+#: ``vector`` (3 metrics) or a sub-object ``{key: kind}``; ``number`` (any number) only inside one.
+_KINDS = {
+    **dict.fromkeys(("run_id", "controller", "trajectory", "velocity_source", "backend", "message", "start",
+                     "gains_file", "cell_id"), "str"),
+    **dict.fromkeys(("noise", "payload_estimation"), "bool"),
+    **dict.fromkeys(("max_ee_error_m", "rms_ee_error_m", "duration_s", "wall_time_s"), "metric"),
+    **dict.fromkeys(("max_ee_error_axis_m", "peak_force_N"), "vector"),
     "transient": {"window_s": "number", "max_ee_error_m": "metric"},
     "steady": {"max_ee_error_m": "metric", "rms_ee_error_m": "metric"},
     "chatter": {"force_rate_rms_N_s": "vector", "saturation_share": "metric"},
 }
+#: Fields checked by value whatever the status (a metric there is never None).
+_ALWAYS = {"payload_kg", "noise_variance_m2"}
+_CHOICES = {"controller": CONTROLLERS, "velocity_source": VELOCITY_SOURCES, "backend": BACKENDS,
+            "status": ("ok", "failed", "error")}
 
 
-def _check(name: str, value, kind: str, status: str) -> None:
-    if kind == "number":
-        if isinstance(value, bool) or not isinstance(value, _NUMBER):
-            raise SchemaError(f"{name} must be a number, got {value!r}")
-    elif kind == "metric":  # None only when the run produced no samples
-        if value is None and status == "error":
-            return
-        if isinstance(value, bool) or not isinstance(value, _NUMBER) or value < 0:
-            raise SchemaError(f"{name} must be a number >= 0, got {value!r}")
+def _check(name: str, value, kind, status: str) -> None:
+    if isinstance(kind, dict):
+        if not isinstance(value, dict) or set(value) != set(kind):
+            raise SchemaError(f"{name} must be an object with exactly {sorted(kind)}, got {value!r}")
+        for key, sub in kind.items():
+            _check(f"{name}.{key}", value[key], sub, status)
+    elif kind == "str" and not isinstance(value, str):
+        raise SchemaError(f"{name} must be a string, got {value!r}")
+    elif kind == "bool" and not isinstance(value, bool):
+        raise SchemaError(f"{name} must be true or false, got {value!r}")
+    elif kind == "number" and (isinstance(value, bool) or not isinstance(value, _NUMBER)):
+        raise SchemaError(f"{name} must be a number, got {value!r}")
+    elif kind == "metric" and not (value is None and status == "error") and (
+            isinstance(value, bool) or not isinstance(value, _NUMBER) or value < 0):
+        raise SchemaError(f"{name} must be a number >= 0, got {value!r}")
     elif kind == "vector":
         if not isinstance(value, list) or len(value) != 3:
             raise SchemaError(f"{name} must be a list of 3 numbers (x, y, z), got {value!r}")
-        for i, v in enumerate(value):
-            _check(f"{name}[{'xyz'[i]}]", v, "metric", status)
+        for axis, v in zip("xyz", value):
+            _check(f"{name}[{axis}]", v, "metric", status)
 
 
 def validate_record(record: dict) -> None:
@@ -108,54 +126,28 @@ def validate_record(record: dict) -> None:
     if not isinstance(record, dict):
         raise SchemaError(f"a record must be an object, got {type(record).__name__}")
     expected = {f.name for f in dataclasses.fields(RunRecord)}
-    missing = sorted(expected - set(record))
-    unknown = sorted(set(record) - expected)
-    if missing:
+    if missing := sorted(expected - set(record)):
         raise SchemaError(f"record {record.get('run_id', '?')}: missing field(s) {missing}")
-    if unknown:
+    if unknown := sorted(set(record) - expected):
         raise SchemaError(f"record {record.get('run_id')}: unknown field(s) {unknown}")
     status = record["status"]
-    if status not in ("ok", "failed", "error"):
-        raise SchemaError(f"status must be ok, failed or error, got {status!r}")
-    for name in ("run_id", "controller", "trajectory", "velocity_source", "backend", "message", "start",
-                 "gains_file"):
-        if not isinstance(record[name], str):
-            raise SchemaError(f"{name} must be a string, got {record[name]!r}")
-    if record["controller"] not in CONTROLLERS:
-        raise SchemaError(f"controller must be one of {list(CONTROLLERS)}, got {record['controller']!r}")
-    if record["velocity_source"] not in VELOCITY_SOURCES:
-        raise SchemaError(f"velocity_source must be one of {VELOCITY_SOURCES}, got {record['velocity_source']!r}")
-    if record["backend"] not in BACKENDS:
-        raise SchemaError(f"backend must be one of {BACKENDS}, got {record['backend']!r}")
-    for name in ("noise", "payload_estimation"):
-        if not isinstance(record[name], bool):
-            raise SchemaError(f"{name} must be true or false, got {record[name]!r}")
-    for name in ("payload_kg", "noise_variance_m2"):
+    for name, choices in _CHOICES.items():
+        if record[name] not in choices:
+            raise SchemaError(f"{name} must be one of {list(choices)}, got {record[name]!r}")
+    for name, kind in _KINDS.items():
+        _check(name, record[name], kind, status)
+    for name in _ALWAYS:
         _check(name, record[name], "metric", "ok")
     if record["noise"] != (record["noise_variance_m2"] > 0):
         raise SchemaError("noise must be true exactly when noise_variance_m2 > 0")
-    for name, kind in (("max_ee_error_m", "metric"), ("rms_ee_error_m", "metric"), ("duration_s", "metric"),
-                       ("wall_time_s", "metric"), ("max_ee_error_axis_m", "vector"), ("peak_force_N", "vector")):
-        _check(name, record[name], kind, status)
-    for name, sub in _SUBFIELDS.items():
-        value = record[name]
-        if not isinstance(value, dict) or set(value) != set(sub):
-            raise SchemaError(f"{name} must be an object with exactly {sorted(sub)}, got {value!r}")
-        for key, kind in sub.items():
-            _check(f"{name}.{key}", value[key], kind, status)
     if not isinstance(record["gains"], dict):
         raise SchemaError(f"gains must be an object, got {record['gains']!r}")
-    change = record["payload_change"]
-    if change is not None:
-        if not isinstance(change, dict) or set(change) != {"at_s", "before_kg"}:
-            raise SchemaError(f"payload_change must be null or an object with exactly ['at_s', 'before_kg'], "
-                              f"got {change!r}")
-        for key in ("at_s", "before_kg"):
-            _check(f"payload_change.{key}", change[key], "metric", "ok")
+    if record["payload_change"] is not None:
+        _check("payload_change", record["payload_change"], {"at_s": "metric", "before_kg": "metric"}, "ok")
     seed = record["noise_seed"]
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise SchemaError(f"noise_seed must be null or an integer >= 0, got {seed!r}")
-    if not isinstance(record["cell_id"], str) or not record["run_id"].startswith(record["cell_id"]):
+    if not record["run_id"].startswith(record["cell_id"]):
         raise SchemaError(f"cell_id must be a prefix of run_id {record['run_id']!r}, got {record['cell_id']!r}")
     command = record["command"]
     if command is not None and not (isinstance(command, str) and command):
@@ -163,9 +155,8 @@ def validate_record(record: dict) -> None:
     if (command is not None) != (record["trajectory"] == COMMANDED_TRAJECTORY):
         raise SchemaError(f"command must be set exactly when trajectory is '{COMMANDED_TRAJECTORY}', got trajectory "
                           f"{record['trajectory']!r}, command {command!r}")
-    paper = record["paper_max_ee_error_m"]
-    if paper is not None:
-        _check("paper_max_ee_error_m", paper, "metric", "ok")
+    if record["paper_max_ee_error_m"] is not None:
+        _check("paper_max_ee_error_m", record["paper_max_ee_error_m"], "metric", "ok")
     if record["schema_version"] != SCHEMA_VERSION:
         raise SchemaError(f"schema_version must be {SCHEMA_VERSION}, got {record['schema_version']!r}")
 
