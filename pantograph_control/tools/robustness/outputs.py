@@ -15,6 +15,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from pantograph_control.tools.study.outputs import mm as _mm
+
 __all__ = ["write_json", "summarize", "markdown", "worst_samples", "write_plots", "PREFERRED"]
 
 #: The controller whose paired win rate over the others is reported (the paper's claim).
@@ -55,29 +57,24 @@ def _error(record: Mapping) -> float:
 
 def summarize(records: Sequence[Mapping], controllers: Sequence[str]) -> dict:
     """Per controller: runs, failures by status, p50/p95/max error [m], share under 1 mm; FFOPID's win rates."""
-    by_controller = {c: [r for r in records if r["controller"] == c] for c in controllers}
+    errors = {c: {r["sample"]: _error(r) for r in records if r["controller"] == c} for c in controllers}
     summary: dict = {"controllers": {}, "win_rate": {}}
-    for name, runs in by_controller.items():
+    for name in controllers:
+        runs = [r for r in records if r["controller"] == name]
         ok = np.array([_error(r) for r in runs if r["status"] == "ok"])
-        failures = dict(Counter(r["status"] for r in runs if r["status"] != "ok"))
         summary["controllers"][name] = {
             "runs": len(runs),
-            "failures": failures,
-            "p50_m": float(np.percentile(ok, 50)) if ok.size else math.nan,
-            "p95_m": float(np.percentile(ok, 95)) if ok.size else math.nan,
-            "max_m": float(ok.max()) if ok.size else math.nan,
+            "failures": dict(Counter(r["status"] for r in runs if r["status"] != "ok")),
+            **{key: float(f(ok)) if ok.size else math.nan for key, f in (
+                ("p50_m", lambda a: np.percentile(a, 50)), ("p95_m", lambda a: np.percentile(a, 95)), ("max_m", np.max))},
             "under_1mm": float(np.sum(ok < UNDER_M)) / len(runs) if runs else math.nan,
         }
-    if PREFERRED in by_controller:
-        mine = {r["sample"]: _error(r) for r in by_controller[PREFERRED]}
-        for other in controllers:
-            if other == PREFERRED:
-                continue
-            theirs = {r["sample"]: _error(r) for r in by_controller[other]}
-            common = sorted(set(mine) & set(theirs))
-            # A tie (both failed, or equal) counts half.
-            wins = sum(1.0 if mine[k] < theirs[k] else 0.5 if mine[k] == theirs[k] else 0.0 for k in common)
-            summary["win_rate"][other] = wins / len(common) if common else math.nan
+    mine = errors.get(PREFERRED)
+    for other in (c for c in controllers if mine is not None and c != PREFERRED):
+        common = sorted(set(mine) & set(errors[other]))
+        # A tie (both failed, or equal) counts half.
+        wins = sum(1.0 if mine[k] < errors[other][k] else 0.5 if mine[k] == errors[other][k] else 0.0 for k in common)
+        summary["win_rate"][other] = wins / len(common) if common else math.nan
     return summary
 
 
@@ -88,10 +85,6 @@ def worst_samples(records: Sequence[Mapping], count: int = 10) -> list[list[Mapp
         by_sample.setdefault(r["sample"], []).append(r)
     ranked = sorted(by_sample.items(), key=lambda item: (-max(_error(r) for r in item[1]), item[0]))
     return [runs for _, runs in ranked[:count]]
-
-
-def _mm(value) -> str:
-    return "-" if value is None or not math.isfinite(value) else f"{1e3 * value:.3f}"
 
 
 def _rerun_command(meta: Mapping, sample: int, directory) -> str:
@@ -159,6 +152,7 @@ def markdown(meta: Mapping, records: Sequence[Mapping], directory=".", plots: bo
 
 
 def _describe(dist: Mapping) -> str:
+    """A distribution's YAML form as a short formula (``U[0, 4]``, ``one of {...}``)."""
     if dist["distribution"] == "choice":
         return "one of {" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in dist["values"]) + "}"
     kind = "U" if dist["distribution"] == "uniform" else "integers"
@@ -173,10 +167,12 @@ def _value(record: Mapping, name: str):
 
 def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir: Path) -> list[Path]:
     """``error_cdf.png`` (per controller) and ``error_vs_parameters.png`` (one panel per drawn parameter)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
     from pantograph_control.tools.report.plots import _pyplot
+    from pantograph_control.tools.study.outputs import _save
 
     plt = _pyplot()
-    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     def mm_ticks(axis) -> None:  # 0.1, 0.2, 0.5, 1, 2, 5 ... mm, plainly written
         axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
@@ -202,10 +198,8 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
     ax.set_title("Error CDF over the perturbed worlds (failed runs never reach the curve)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    paths = [out_dir / "error_cdf.png"]
-    fig.savefig(paths[0], dpi=110)
-    plt.close(fig)
+    paths = [out_dir / "error_cdf.png", out_dir / "error_vs_parameters.png"]
+    _save(plt, fig, paths[0], 110)
 
     names = list(PLOTTED_PARAMETERS)
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
@@ -229,8 +223,5 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
         ax.grid(True, which="both", alpha=0.3)
     axes.flat[0].legend(fontsize=8)
     fig.suptitle("Maximum end-effector error against each drawn parameter (completed runs)")
-    fig.tight_layout()
-    paths.append(out_dir / "error_vs_parameters.png")
-    fig.savefig(paths[1], dpi=110)
-    plt.close(fig)
+    _save(plt, fig, paths[1], 110)
     return paths
