@@ -52,17 +52,15 @@ def accepted_text(state: dict) -> str:
     as the trajectory node logs it."""
     import ast
 
-    def number(key: str) -> float | None:
+    def parsed(key: str, read):
         try:
-            return float(state[key])
-        except (KeyError, TypeError, ValueError):
+            return read(state[key])
+        except (KeyError, TypeError, ValueError, SyntaxError):
             return None
 
-    try:
-        goal = [round(float(v), 6) for v in ast.literal_eval(str(state.get("goal_m")))]
-    except (ValueError, SyntaxError, TypeError):
-        goal = state.get("goal_m")
-    remaining, end = number("remaining_s"), number("end_s")
+    goal = parsed("goal_m", lambda v: [round(float(x), 6) for x in ast.literal_eval(str(v))])
+    goal = state.get("goal_m") if goal is None else goal
+    remaining, end = parsed("remaining_s", float), parsed("end_s", float)
     when = "" if remaining is None else f", arrives in {remaining:.2f} s"
     clock = "" if end is None else f" (t = {end:.3f} s on the trajectory clock)"
     return f"accepted: {state.get('state')}, goal {goal} m{when}{clock}"

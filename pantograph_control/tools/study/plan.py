@@ -45,15 +45,12 @@ START_DESCRIPTION = (
 
 @dataclass(frozen=True)
 class Case:
-    """One run of the study.
-
-    ``payload_kg`` is the real payload at E [kg] (the model does not know it); ``noise_variance_m2``
-    [m^2] the position noise; ``velocity_source`` ``plant`` (the plant's velocity) or ``kalman``
-    (estimated from the positions, :data:`OBSERVER_TYPE`). ``payload_estimation``: the model gets
-    the online payload estimate (run id ``-pe``). ``payload_change_s`` [s]: the plant starts with
-    no payload and carries ``payload_kg`` from then on (in-process only). ``noise_seed``: the
-    plant's noise seed (None: the file's). ``command``: with :data:`COMMANDED_TRAJECTORY`, the
-    command of :data:`~pantograph_control.tools.study.commanded.COMMANDS` accepted at t = 0.
+    """One run of the study: ``payload_kg`` [kg], the real payload at E (unknown to the model);
+    ``noise_variance_m2`` [m^2], the position noise; ``velocity_source``, ``plant`` (the plant's) or ``kalman``
+    (:data:`OBSERVER_TYPE`); ``payload_estimation``, the model gets the online estimate (run id ``-pe``);
+    ``payload_change_s`` [s], the plant carries ``payload_kg`` only from then on (in-process only);
+    ``noise_seed`` (None: the file's); ``command``, with :data:`COMMANDED_TRAJECTORY`, the command of
+    :data:`~pantograph_control.tools.study.commanded.COMMANDS` accepted at t = 0.
     """
 
     controller: str
@@ -68,9 +65,8 @@ class Case:
 
     def __post_init__(self):
         if (self.trajectory == COMMANDED_TRAJECTORY) != (self.command is not None):
-            raise ValueError(f"a case of trajectory '{COMMANDED_TRAJECTORY}' needs a command of {list(COMMANDS)} "
-                             f"and no other trajectory takes one; got trajectory {self.trajectory!r}, "
-                             f"command {self.command!r}")
+            raise ValueError(f"a case of trajectory '{COMMANDED_TRAJECTORY}' needs a command of {list(COMMANDS)} and "
+                             f"no other trajectory takes one; got trajectory {self.trajectory!r}, command {self.command!r}")
         if self.command is not None and self.command not in COMMANDS:
             raise ValueError(f"unknown command {self.command!r}; expected one of {list(COMMANDS)}")
 
@@ -83,10 +79,9 @@ class Case:
     def cell_id(self) -> str:
         """The run id without the noise seed: the cell whose seeds are one statistic."""
         motion = self.trajectory if self.command is None else f"{self.trajectory}_{self.command}"
-        if self.payload_change_s is None:
-            name = f"{self.controller}-{motion}-{self.payload_kg:g}kg"
-        else:
-            name = f"{self.controller}-{motion}-0to{self.payload_kg:g}kg-at{self.payload_change_s:g}s"
+        payload = f"{self.payload_kg:g}kg" if self.payload_change_s is None else \
+            f"0to{self.payload_kg:g}kg-at{self.payload_change_s:g}s"
+        name = f"{self.controller}-{motion}-{payload}"
         if self.noise_variance_m2 > 0:
             name += "-noise"
         if self.noise_variance_m2 > 0 or self.velocity_source != "plant":
@@ -113,12 +108,9 @@ def model_based_controllers() -> list[str]:
 
 
 def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int = DEFAULT_SEEDS) -> list[Case]:
-    """Every run of the study (``quick``: a small subset with the same kinds of runs; docs/reproducing.md).
-
-    Each noisy case runs once per noise seed ``0..seeds-1``; with ``payload_estimation`` every run of
-    a model-based controller is repeated with ``-pe`` (and the full study adds :data:`PAYLOAD_CHANGE`);
-    both end with the commanded motions of every controller.
-    """
+    """Every run of the study (``quick``: a small subset of the same kinds; docs/reproducing.md): each noisy
+    case once per noise seed ``0..seeds-1``; with ``payload_estimation`` every run of a model-based controller
+    again with ``-pe`` (the full study adds :data:`PAYLOAD_CHANGE`); then the commanded motions."""
     cases = _plain_cases(quick)
     if payload_estimation:
         model_based = model_based_controllers()
@@ -136,20 +128,13 @@ def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int 
 
 def _plain_cases(quick: bool) -> list[Case]:
     """The paper's controllers as printed (no payload estimation)."""
-    cases: list[Case] = []
     if quick:
-        for trajectory in ("sine_20", "quintic"):
-            cases += [Case(c, trajectory, 0.0) for c in CONTROLLERS]
-        cases.append(Case(PAPER_CONTROLLER, "pick_and_place", 4.0))
-        cases += [Case(PAPER_CONTROLLER, "sine_20", 0.0, NOISE_VARIANCE_M2, v) for v in VELOCITY_SOURCES]
-        return cases
-    for trajectory in TABLE3_TRAJECTORIES + ("pick_and_place",):
-        for payload in PAYLOADS_KG:
-            cases += [Case(c, trajectory, payload) for c in CONTROLLERS]
-    for source in VELOCITY_SOURCES:
-        for payload in PAYLOADS_KG:
-            cases += [Case(c, "sine_20", payload, NOISE_VARIANCE_M2, source) for c in CONTROLLERS]
-    return cases
+        return [Case(c, t, 0.0) for t in ("sine_20", "quintic") for c in CONTROLLERS] + [
+            Case(PAPER_CONTROLLER, "pick_and_place", 4.0),
+            *(Case(PAPER_CONTROLLER, "sine_20", 0.0, NOISE_VARIANCE_M2, v) for v in VELOCITY_SOURCES)]
+    return [Case(c, t, p) for t in TABLE3_TRAJECTORIES + ("pick_and_place",) for p in PAYLOADS_KG
+            for c in CONTROLLERS] + [Case(c, "sine_20", p, NOISE_VARIANCE_M2, v) for v in VELOCITY_SOURCES
+                                     for p in PAYLOADS_KG for c in CONTROLLERS]
 
 
 def load_paper_table() -> dict:
