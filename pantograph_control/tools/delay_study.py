@@ -64,11 +64,8 @@ def run_delayed(settings, controller: str, trajectory: str, payload_kg: float, d
 
 def run_with_unanswered_states(settings, controller: str, trajectory: str, skip_every: int,
                                duration_s: float | None = None, substeps: int = 2) -> float:
-    """Max end-effector error [m] when the controller answers no state at every ``skip_every``-th tick.
-
-    The real-time loop's missed ticks: the nominal plant steps every period with the newest force
-    held, so one controller update in ``skip_every`` spans two periods.
-    """
+    """Max end-effector error [m] when the controller answers no state at every ``skip_every``-th tick (the
+    real-time loop's missed ticks: the nominal plant steps on with the newest force held)."""
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.dynamics import NominalModel

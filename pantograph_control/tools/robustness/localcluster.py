@@ -21,6 +21,13 @@ __all__ = ["LocalDaskProcesses"]
 PACKAGE_ROOT = Path(__file__).resolve().parents[3]
 
 
+def _signal_group(pid: int, sig: int) -> None:
+    try:
+        os.killpg(pid, sig)
+    except ProcessLookupError:
+        pass
+
+
 def _free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.bind(("127.0.0.1", 0))
@@ -28,9 +35,8 @@ def _free_port() -> int:
 
 
 class LocalDaskProcesses:
-    """``dask scheduler`` and ``workers`` one-thread ``dask worker`` processes on 127.0.0.1 (at ``address``),
-    as a context manager; their output goes to ``log_dir`` (default: a temporary directory), and each
-    may take ``start_timeout_s`` [s] to come up."""
+    """``dask scheduler`` and ``workers`` one-thread ``dask worker`` processes on 127.0.0.1 (at ``address``), a
+    context manager; output to ``log_dir`` (default: a temporary directory), ``start_timeout_s`` [s] each."""
 
     def __init__(self, workers: int = 2, log_dir=None, start_timeout_s: float = 90.0):
         self.n_workers = workers
@@ -84,22 +90,15 @@ class LocalDaskProcesses:
 
     def kill_worker(self, i: int) -> None:
         """SIGKILL worker ``i`` and its nanny (its whole process group), as a lost host."""
-        worker = self.workers[i]
-        try:
-            os.killpg(worker.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        worker.wait(timeout=10)
+        _signal_group(self.workers[i].pid, signal.SIGKILL)
+        self.workers[i].wait(timeout=10)
 
     def stop(self) -> None:
         """Stop every process (SIGTERM to each group, SIGKILL after 10 s), remove the scratch space."""
         processes = [p for p in self.workers + [self.scheduler] if p is not None]
         for p in processes:
             if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
+                _signal_group(p.pid, signal.SIGTERM)
         deadline = time.monotonic() + 10.0
         for p in processes:
             try:

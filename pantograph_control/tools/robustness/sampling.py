@@ -139,10 +139,8 @@ class RobustnessSettings(Section):
     def __post_init__(self):
         super().__post_init__()
         for name, (kinds, check) in _DRAWN.items():
-            dist = getattr(self, name)
-            if not isinstance(dist, Distribution):  # the YAML mapping (its errors name the key)
-                dist = Distribution.from_mapping(dist, f"robustness.{name}")
-                object.__setattr__(self, name, dist)
+            if not isinstance(dist := getattr(self, name), Distribution):  # the YAML mapping (errors name the key)
+                object.__setattr__(self, name, dist := Distribution.from_mapping(dist, f"robustness.{name}"))
             if dist.distribution not in kinds:
                 raise ConfigError(f"robustness.{name}.distribution must be one of {list(kinds)}, "
                                   f"got {dist.distribution!r}")

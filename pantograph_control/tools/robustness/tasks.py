@@ -22,10 +22,8 @@ __all__ = ["StudySpec", "BatchResult", "run_world", "failed_record", "run_batch"
 
 @dataclass(frozen=True)
 class StudySpec:
-    """Everything a task needs, shipped whole to the workers (no file is read there).
-
-    ``controllers`` in record order; ``duration_scale``: share of each scaled trajectory run, in (0, 1].
-    """
+    """Everything a task needs, shipped whole to the workers (no file is read there); ``controllers`` in
+    record order; ``duration_scale``: share of each scaled trajectory run, in (0, 1]."""
 
     settings: object
     robustness: RobustnessSettings

@@ -1,10 +1,4 @@
-"""The paper's simulation study (section 7, Table 3) and the demo; docs/reproducing.md says what runs and how.
-
-Modules: :mod:`.plan` (the cases, the paper's numbers), :mod:`.commanded` (the commanded motions),
-:mod:`.schema` (the ``results.json`` record), :mod:`.runners` (the settings, loaded once, and the
-in-process runs), :mod:`.nodes` (through the nodes), :mod:`.outputs` (JSON, Markdown, plots),
-:mod:`.demo` (one case, recorded and reported), :mod:`.cli` (``pantograph_experiment``).
-"""
+"""The paper's simulation study (section 7, Table 3) and the demo; docs/reproducing.md says what runs and how."""
 
 from pantograph_control.tools.study.cli import main
 from pantograph_control.tools.study.demo import DEMO_CASE, run_demo, write_series_bag

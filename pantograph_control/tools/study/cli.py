@@ -62,18 +62,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.through_nodes:
         # In-process only: the run-time payload change (its node test: test_payload_estimation_nodes) and the
         # commanded motions (the nodes runner sends no commands; their node test: test_commanded_nodes).
-        commanded = [c for c in cases if c.command is not None]
-        if commanded:
-            print(f"--through-nodes: the {len(commanded)} commanded-motion runs are in-process only "
+        if commanded := sum(c.command is not None for c in cases):
+            print(f"--through-nodes: the {commanded} commanded-motion runs are in-process only "
                   "(the nodes runner does not send commands); run them without --through-nodes")
         cases = [c for c in cases if c.payload_change_s is None and c.command is None]
     if args.only:
         cases = [c for c in cases if any(s in c.run_id for s in args.only)]
         if not cases:
             parser.error(f"--only {args.only} matches no run")
-    backend = "nodes" if args.through_nodes else "in-process"
-    runner = run_through_nodes if args.through_nodes else simulate_case
-    jobs = 1 if args.through_nodes else args.jobs
+    backend, runner, jobs = ("nodes", run_through_nodes, 1) if args.through_nodes else \
+        ("in-process", simulate_case, args.jobs)
     started = time.time()
     records = run_cases(cases, runner=runner, study=study, jobs=jobs, out_dir=args.out, backend=backend)
     meta = {"backend": backend, "runs": len(records), "quick": args.quick, "noise_seeds": args.seeds,

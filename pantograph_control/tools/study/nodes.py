@@ -52,11 +52,12 @@ def node_parameters(case: Case) -> dict[str, dict]:
 
 
 def _node_env(domain_id: int) -> dict:
-    """The nodes' environment: the run's ROS domain, unbuffered output, this source tree first on the path."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
+    """The nodes' environment: the launcher's (this source tree first on the path), the run's ROS domain,
+    unbuffered output."""
+    from pantograph_control.tools.launcher import _environment
+
+    env = dict(_environment(), ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    root = str(Path(__file__).resolve().parents[3])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return env
 
 
