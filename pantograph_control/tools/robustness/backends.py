@@ -1,10 +1,8 @@
 """Where the study's tasks run: a local process pool (the default) or a Dask distributed cluster.
 
-Both hand out a :class:`concurrent.futures.Executor`, so the study has one code path,
-:func:`execute`. Dask reruns the tasks of a lost worker (a task that kills
-``allowed-failures`` workers is recorded as ``error``); a local pool broken by a killed
-process is replaced; on Ctrl-C what is finished is already on disk. An unreachable scheduler or
-a cluster without workers raises :class:`StudyError` before any task is submitted.
+Both hand out a :class:`concurrent.futures.Executor`, so the study has one code path, :func:`execute`. Dask
+reruns the tasks of a lost worker (one that kills ``allowed-failures`` workers is recorded as ``error``); a
+local pool broken by a killed process is replaced. A bad cluster raises :class:`StudyError` before any task.
 """
 
 from __future__ import annotations

@@ -117,12 +117,11 @@ def _default(distribution: str, **kwargs):
 class RobustnessSettings(Section):
     """The YAML section ``robustness:``: what a perturbed world draws, and how long it runs.
 
-    ``link_mass_scale`` [-] scales each link mass of the real plant (one draw per link; the model
-    keeps its masses); ``payload_kg`` is the real payload, in ``[0, MAX_PAYLOAD_KG]``;
-    ``noise_variance_m2`` [m^2] the position noise; ``delay_periods`` the loop delay ``d`` >= 0
-    (the force of ``t_k`` applied over ``[t_{k+d}, t_{k+d+1})``); ``speed_scale`` [-] runs the
-    path in ``duration / speed_scale``; ``velocity_source`` is what the controllers see
-    (:data:`VELOCITY_SOURCES`); ``duration_scale`` in (0, 1] the share of each path run.
+    ``link_mass_scale`` [-] scales each link mass of the real plant (one draw per link; the model keeps its
+    masses); ``payload_kg``, the real payload in ``[0, MAX_PAYLOAD_KG]``; ``noise_variance_m2`` [m^2];
+    ``delay_periods`` ``d`` >= 0 (the force of ``t_k`` over ``[t_{k+d}, t_{k+d+1})``); ``speed_scale`` [-] runs
+    the path in ``duration / speed_scale``; ``velocity_source``, what the controllers see; ``duration_scale``
+    in (0, 1], the share of each path run.
     """
 
     key = "robustness"

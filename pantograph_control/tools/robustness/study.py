@@ -174,11 +174,9 @@ def auto_batch_size(missing: int, slots: int) -> int:
 
 @dataclass
 class StudyRun:
-    """What one invocation did (for the CLI and the bench; none of it is in robustness.json).
-
-    ``ran`` of ``total`` samples in ``tasks`` tasks; ``wall_s`` [s] of the tasks, ``compute_s``
-    [s] the sum of their own wall times, ``cpu_s`` [s] their CPU time; ``complete``: every sample is there.
-    """
+    """What one invocation did (not in robustness.json): ``ran`` of ``total`` samples in ``tasks`` tasks;
+    ``wall_s`` [s] of the tasks, ``compute_s`` [s] the sum of their own wall times, ``cpu_s`` [s] their CPU;
+    ``complete``: every sample is there."""
 
     directory: Path
     ran: int

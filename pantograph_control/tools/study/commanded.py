@@ -1,10 +1,7 @@
-"""The study's commanded motions: the commands sent to the ``commanded`` trajectory at t = 0.
-
-Each is what a client sends the trajectory node (docs/ros_interface.md, "Commanding the arm"),
-accepted by :class:`~pantograph_control.core.commands.MotionCommander` at the default ``motion.*``
-limits: ``waypoints``, 3 slider-space points, positions only; ``goal_0.1m``, a 0.1 m end-effector
-goal (minimum jerk). A run lasts the motion plus :data:`TAIL_S`.
-"""
+"""The study's commanded motions: what a client sends the trajectory node (docs/ros_interface.md, "Commanding
+the arm") at t = 0, accepted by :class:`~pantograph_control.core.commands.MotionCommander` at the default
+``motion.*`` limits: ``waypoints``, 3 slider-space points; ``goal_0.1m``, a 0.1 m end-effector goal (minimum
+jerk). A run lasts the motion plus :data:`TAIL_S`."""
 
 from __future__ import annotations
 

@@ -103,12 +103,9 @@ def table3_markdown(records: Sequence[RunRecord]) -> str:
 
 
 def noise_statistics(records: Sequence[RunRecord]) -> list[dict]:
-    """The noisy cells as statistics over their seeds, each ``-pe`` cell paired with its plain cell.
-
-    One dict per noisy cell: ``cell_id``, ``seeds``, ``max_ee_error_m`` (per seed), ``median_m``, ``p90_m``,
-    ``max_m``; a ``-pe`` cell adds ``ratio`` (per seed, over the plain controller on the same seed; NaN without
-    one), ``ratio_median``, ``ratio_max``. A run that is not ``ok`` counts as an infinite error.
-    """
+    """Per noisy cell, statistics over its seeds: ``cell_id``, ``seeds``, ``max_ee_error_m`` (per seed),
+    ``median_m``, ``p90_m``, ``max_m``; a ``-pe`` cell adds ``ratio`` (per seed, over the plain cell's same seed;
+    NaN without one), ``ratio_median``, ``ratio_max``. A run that is not ``ok`` counts as an infinite error."""
     cells: dict[str, dict[int, float]] = {}
     for r in records:
         if r.noise and r.payload_change is None:

@@ -24,12 +24,8 @@ class SchemaError(ValueError):
 
 @dataclass
 class RunRecord:
-    """One record of ``results.json``; every field carries its unit in its name.
-
-    docs/reproducing.md ("results.json") describes each field. ``status``: ``ok``; ``failed`` (the
-    plant left the workspace or diverged: the metrics cover the samples up to then); ``error`` (no
-    metrics, ``message`` says why).
-    """
+    """One record of ``results.json`` (docs/reproducing.md), units in the field names; ``status``: ``ok``,
+    ``failed`` (left the workspace or diverged: metrics up to then) or ``error`` (no metrics; ``message``)."""
 
     run_id: str
     controller: str
