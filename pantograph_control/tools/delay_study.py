@@ -48,12 +48,12 @@ def run_delayed(settings, controller: str, trajectory: str, payload_kg: float, d
     from pantograph_control.core.kinematics import PantographKinematics
     from pantograph_control.core.perturbations import DelayedPlant
     from pantograph_control.core.trajectories import make_trajectory
-    from pantograph_control.tools.simulate import run_on_pybullet
+    from pantograph_control.tools.simulate import run_stack
 
     stack = build_control_stack(settings, controller_type=controller, use_estimator=False)
     path = make_trajectory(trajectory, settings.trajectories, PantographKinematics(settings.geometry))
     try:
-        result = run_on_pybullet(settings, stack, path, duration_s=duration_s, payload_kg=payload_kg,
+        result = run_stack(settings, stack, path, duration_s=duration_s, payload_kg=payload_kg,
                                  wrap=lambda plant: DelayedPlant(plant, delay_periods))
     except Exception as exc:  # noqa: BLE001 - a diverging loop leaves the workspace: a result, not a crash
         return math.nan, f"{type(exc).__name__}: {str(exc)[:120]}"

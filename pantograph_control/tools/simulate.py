@@ -2,7 +2,7 @@
 
 ``python -m pantograph_control.tools.simulate --controller ffopid --trajectory sine_20 --plant pybullet``
 
-:func:`run_on_pybullet` is the one PyBullet run of the tools (this CLI, the study, the robustness and delay studies).
+:func:`run_stack` is the one closed-loop run of the tools (this CLI, the study, the robustness and delay studies).
 """
 
 from __future__ import annotations
@@ -17,30 +17,35 @@ from pantograph_control.core.settings import require_payload_kg
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
 from pantograph_control.tools.config_args import add_config_argument, settings_from_args
 
-__all__ = ["run_on_pybullet", "main"]
+__all__ = ["run_stack", "main"]
 
 
-def run_on_pybullet(settings, stack, trajectory, *, duration_s: float | None = None, payload_kg: float | None = None,
-                    noise_variance_m2: float | None = None, noise_seed: int | None = None, mechanism=None,
-                    wrap: Callable | None = None, settle_s: float = 0.0):
-    """``run_closed_loop`` of ``stack`` (a ControlStack) on the PyBullet plant built from ``settings``.
+def run_stack(settings, stack, trajectory, plant=None, *, duration_s: float | None = None,
+              payload_kg: float | None = None, noise_variance_m2: float | None = None, noise_seed: int | None = None,
+              mechanism=None, wrap: Callable | None = None, settle_s: float = 0.0):
+    """``run_closed_loop`` of ``stack`` (a ControlStack) on ``plant``, by default the PyBullet plant of ``settings``.
 
-    ``trajectory``: a name or a trajectory; ``payload_kg`` [kg] (default: the file's), ``noise_variance_m2``
-    [m^2], ``noise_seed`` and ``mechanism`` (the real links) override the plant's; ``wrap(plant)`` puts a
-    perturbation (delay, payload change) around it.
+    ``trajectory``: a name or a trajectory. For the PyBullet plant, ``payload_kg`` [kg] (default: the file's),
+    ``noise_variance_m2`` [m^2], ``noise_seed`` and ``mechanism`` (the real links) override the file's;
+    ``wrap(plant)`` puts a perturbation (delay, payload change) around it.
     """
+    from contextlib import nullcontext
     from dataclasses import replace
 
     from pantograph_control.core.mechanism import PlantSettings
     from pantograph_control.core.trajectories import make_trajectory
-    from pantograph_sim.plant import Plant
 
     kinematics = PantographKinematics(settings.geometry)
     if isinstance(trajectory, str):
         trajectory = make_trajectory(trajectory, settings.trajectories, kinematics)
-    noise = {k: v for k, v in (("noise_variance_m2", noise_variance_m2), ("noise_seed", noise_seed)) if v is not None}
-    plant_settings = replace(settings.plant or PlantSettings(), **noise)
-    with Plant(settings, mechanism=mechanism, plant=plant_settings, payload_kg=payload_kg) as plant:
+    if plant is None:
+        from pantograph_sim.plant import Plant
+
+        noise = {k: v for k, v in (("noise_variance_m2", noise_variance_m2), ("noise_seed", noise_seed))
+                 if v is not None}
+        plant = Plant(settings, mechanism=mechanism, plant=replace(settings.plant or PlantSettings(), **noise),
+                      payload_kg=payload_kg)
+    with plant if hasattr(plant, "__exit__") else nullcontext(plant):
         return run_closed_loop(stack.controller, trajectory, plant if wrap is None else wrap(plant),
                                settings.rates.control_hz, duration_s, stack.estimator, kinematics, settle_s=settle_s,
                                force_limit_N=settings.actuators.force_limit_N,
@@ -78,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Build everything from the config, run, print the metrics; 0, 1 if the plant failed during the run,
     2 for a configuration error (printed to stderr)."""
     from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.trajectories import make_trajectory
+    from pantograph_control.core.dynamics import NominalModel
 
     args = _parser().parse_args(argv)
     try:
@@ -91,22 +96,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                                     model_payload_kg=None if args.model_payload is None
                                     else require_payload_kg(args.model_payload, "--model-payload"))
         payload = settings.payload_kg if args.payload is None else require_payload_kg(args.payload, "--payload")
+        plant, plant_text = None, f"PyBullet plant ({settings.rates.physics_substeps} physics steps per period)"
         if args.plant == "nominal":
-            from pantograph_control.core.dynamics import NominalModel
-
             truth = NominalModel.from_settings(settings)  # what the simulated robot carries
             truth.payload = payload
             substeps = settings.rates.physics_substeps if args.substeps is None else args.substeps
             plant = NominalSimulatedPlant(truth, rate, substeps, args.noise_std, seed=args.seed)
             plant_text = f"nominal plant ({substeps} RK4 steps per period)"
-            kinematics = PantographKinematics(settings.geometry)
-            result = run_closed_loop(stack.controller, make_trajectory(args.trajectory, settings.trajectories,
-                                                                       kinematics),
-                                     plant, rate, args.duration, stack.estimator, kinematics, settle_s=args.settle)
-        else:
-            plant_text = f"PyBullet plant ({settings.rates.physics_substeps} physics steps per period)"
-            result = run_on_pybullet(settings, stack, args.trajectory, duration_s=args.duration, payload_kg=payload,
-                                     noise_variance_m2=args.noise_std**2, noise_seed=args.seed, settle_s=args.settle)
+        result = run_stack(settings, stack, args.trajectory, plant, duration_s=args.duration, payload_kg=payload,
+                           noise_variance_m2=args.noise_std**2, noise_seed=args.seed, settle_s=args.settle)
     except (ConfigError, WorkspaceError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

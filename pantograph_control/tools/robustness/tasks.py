@@ -78,7 +78,7 @@ def _simulate(spec: StudySpec, world: World, controller_name: str):
     from pantograph_control.core.mechanism import MechanismSettings
     from pantograph_control.core.perturbations import DelayedPlant, SpeedScaledTrajectory
     from pantograph_control.core.trajectories import make_trajectory
-    from pantograph_control.tools.simulate import run_on_pybullet
+    from pantograph_control.tools.simulate import run_stack
 
     settings = spec.settings
     rate = settings.rates.control_hz
@@ -92,7 +92,7 @@ def _simulate(spec: StudySpec, world: World, controller_name: str):
     # Whole control periods, at least one, of the share of the scaled trajectory that is run.
     duration_s = max(1, round(spec.duration_scale * trajectory.end_time_s * rate)) / rate
     # The world's delay_periods counts the periods after the zero-order hold: a loop delay of d + 1.
-    result = run_on_pybullet(settings, stack, trajectory, duration_s=duration_s, payload_kg=world.payload_kg,
+    result = run_stack(settings, stack, trajectory, duration_s=duration_s, payload_kg=world.payload_kg,
                              noise_variance_m2=world.noise_variance_m2, noise_seed=world.noise_seed,
                              mechanism=mechanism, wrap=lambda plant: DelayedPlant(plant, world.delay_periods + 1))
     return result.metrics, result.failure, duration_s

@@ -118,7 +118,7 @@ def simulate_case(case: Case, study: StudySettings | None = None, *, duration_s:
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.payload_estimation import PayloadEstimationSettings
     from pantograph_control.core.perturbations import PayloadChange
-    from pantograph_control.tools.simulate import run_on_pybullet
+    from pantograph_control.tools.simulate import run_stack
 
     study = study if study is not None else load_study_settings()
     settings = study.settings(case)
@@ -134,7 +134,7 @@ def simulate_case(case: Case, study: StudySettings | None = None, *, duration_s:
         duration_s = motion_s if duration_s is None else duration_s
     at = None if case.payload_change_s is None else int(round(case.payload_change_s * settings.rates.control_hz))
     wall0 = time.perf_counter()
-    result = run_on_pybullet(
+    result = run_stack(
         settings, stack, trajectory, duration_s=duration_s, noise_variance_m2=case.noise_variance_m2,
         noise_seed=case.noise_seed, payload_kg=case.payload_kg if at is None else 0.0,
         wrap=None if at is None else lambda plant: PayloadChange(plant, at, case.payload_kg))
