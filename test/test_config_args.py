@@ -30,6 +30,15 @@ def test_repeated_config_layers_later_files_over_earlier(tmp_path):
     assert settings_from_args(_parser().parse_args(["--config", str(base)])).rates.control_hz == 500.0
 
 
+def test_an_overlay_without_config_layers_over_the_package_default(tmp_path):
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text("/**:\n  ros__parameters:\n    rates:\n      control_hz: 250.0\n")
+    default = settings_from_args(_parser().parse_args([]))
+    layered = settings_from_args(_parser().parse_args([]), overlay)
+    assert layered.rates.control_hz == 250.0
+    assert layered.rates.physics_hz == default.rates.physics_hz  # the package file's, not the schema default
+
+
 def test_bad_file_raises_or_exits_with_its_message(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    rates:\n      control_hz: -1.0\n")

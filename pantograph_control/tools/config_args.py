@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.settings import Settings, load_settings
 
@@ -24,9 +25,11 @@ def config_paths(args: argparse.Namespace) -> tuple[str, ...]:
 
 def settings_from_args(args: argparse.Namespace, *overlays, parser: argparse.ArgumentParser | None = None,
                        node_name: str | None = None) -> Settings:
-    """Load ``--config`` with ``overlays`` after it; with ``parser``, a bad file exits with its message."""
+    """Load ``--config`` (default: the package's file) with ``overlays`` after it; with ``parser``, a bad file
+    exits with its message."""
     try:
-        return load_settings(*config_paths(args), *overlays, node_name=node_name)
+        base = config_paths(args) or ((find_share_file(DEFAULT_CONFIG),) if overlays else ())
+        return load_settings(*base, *overlays, node_name=node_name)
     except (ConfigError, OSError) as exc:
         if parser is None:
             raise
