@@ -269,7 +269,7 @@ def test_a_node_logs_one_error_line_for_an_overload_and_reports_it(monkeypatch):
     clock = {"now": 0}
     monkeypatch.setattr(diagnostics.time, "monotonic_ns", lambda: clock["now"])
     logger = _Logger()
-    health = diagnostics.LoopHealth("plant_node", logger, T, overrun_fraction=0.2, recovery_s=3.0)
+    health = diagnostics.LoopHealth(logger, T, overrun_fraction=0.2, recovery_s=3.0)
     for k in range(3000):
         clock["now"] = k * T
         health.lateness_ns = 2 * T if k >= 1000 else 0  # late from 1 s on
@@ -279,7 +279,7 @@ def test_a_node_logs_one_error_line_for_an_overload_and_reports_it(monkeypatch):
     values = health.report()
     assert values["overloaded"] == "yes" and values["tick_cpu_p50_us"] == 50.0 and health.overloaded
     assert health.summary().startswith("OVERLOADED 1 time(s)") and "What to do" not in health.summary()
-    assert diagnostics.LoopHealth("trajectory_node", logger, 50 * MS).summary() == ""  # cost only
+    assert diagnostics.LoopHealth(logger, 50 * MS).summary() == ""  # cost only
 
 
 def test_timed_tick_measures_the_thread_cpu_of_a_method():

@@ -18,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from pantograph_control.core.commands import CommandRefused, MotionCommander
 from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.diagnostics import status_array, status_name
+from pantograph_control.nodes.diagnostics import status_array
 
 __all__ = ["MOTION_STATE_HZ", "CommandInterface"]
 
@@ -180,9 +180,8 @@ class CommandInterface:
             self.action.publish_feedback()
         values = self.status()
         state = values.pop("state")
-        self.pub_state.publish(status_array(self.node.get_clock().now().to_msg(),
-                                            status_name(self.node.get_namespace(), "motion"),
-                                            "pantograph", "OK", state, values))
+        self.pub_state.publish(status_array(self.node.get_clock().now().to_msg(), self.node.get_namespace(), "motion",
+                                            "OK", state, values))
 
     def diagnostic_values(self) -> dict:
         """Keys added to the node's ``/diagnostics`` status (the last refusal is kept there)."""

@@ -26,7 +26,7 @@ from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor,
 from pantograph_control.core.run_summary import TrackingErrorStats, phrase
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
+from pantograph_control.nodes.diagnostics import LoopHealth, status_array, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import SubscribedGate, locked, log_at, run_node
 from pantograph_control.nodes.qos import topic_qos
@@ -34,15 +34,13 @@ from pantograph_sim.plant_loop import plant_braked
 
 __all__ = ["ControllerNode", "main"]
 
-DEFAULT_NAMESPACE = "pantograph"
-
 
 class ControllerNode(Node):
     """ROS shell around :class:`~pantograph_control.core.supervisor.ControllerSupervisor`; ``defaults``:
     nested parameter defaults (default: the package's YAML)."""
 
     def __init__(self, defaults=None, **kwargs):
-        kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        kwargs.setdefault("namespace", "pantograph")
         super().__init__("controller_node", **kwargs)
         self.params = ParameterManager(
             self, schema_for("controller_node", defaults), build_controller_config, self._commit
@@ -57,18 +55,16 @@ class ControllerNode(Node):
         self.monitor_decimation = s.monitor_decimation
         self.design_delay_periods = s.realtime.design_delay_periods
         self._monitor_count = 0
-        self._last_msg = None  # lockstep: the command published last, repeated for a repeated state
         self._apply_command = None  # composed, real time: the plant's in-process command input
         # Composed, real time: screened windows for the next tick to merge (the newest 0.4 s at 20 Hz).
         self._windows = collections.deque(maxlen=8)
         self.lock = threading.RLock()  # composed, real time: the plant's, shared with its clock thread
-        qos = topic_qos(self.clock_mode)
-        self._create_topics(qos, s.interop)
+        self._create_topics(topic_qos(self.clock_mode), s.interop)
         self._wall = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
         self.monitor = PeriodMonitor(self.period_ns)  # real time: interval between commands
         self.state_gaps = StampGapMonitor(self.period_ns)  # real time: states never answered
         self.state_age = LatencyMonitor()  # real time: state stamp -> command out (published, or handed over) [ns]
-        self.health = LoopHealth(self.get_name(), self.get_logger(), self.period_ns,
+        self.health = LoopHealth(self.get_logger(), self.period_ns,
                                  None if self.lockstep else s.overload.overrun_fraction,
                                  s.overload.unanswered_fraction, s.overload.recovery_s)
         self.schedule = None if self.lockstep or not s.realtime.gain_schedule else self._gain_schedule(config, s)
@@ -92,15 +88,14 @@ class ControllerNode(Node):
         self.pub_effort = (self.create_publisher(Float64MultiArray, interop.effort_commands_topic, 10)
                            if interop.effort_commands_topic else None)
         self._parse_state = self._joint_map.parse_state if interop.joint_states_topic else cv.parse_joint_state
-        self.pub_desired = self.create_publisher(PointStamped, "desired_end_effector", qos.monitor)
-        self.pub_actual = self.create_publisher(PointStamped, "actual_end_effector", qos.monitor)
-        self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos.monitor)
         # (publisher, reused message, real time: published only while read, StepOutput field)
-        self._monitors = [(pub, cv.PointWriter(kind), None if self.lockstep else SubscribedGate(pub), field)
-                          for pub, kind, field in ((self.pub_desired, PointStamped, "E_desired_m"),
-                                                   (self.pub_actual, PointStamped, "E_m"),
-                                                   (self.pub_error, Vector3Stamped, "error_m"))]
+        self._monitors = [(pub := self.create_publisher(kind, topic, qos.monitor), cv.PointWriter(kind),
+                           None if self.lockstep else SubscribedGate(pub), field)
+                          for topic, kind, field in (("desired_end_effector", PointStamped, "E_desired_m"),
+                                                     ("actual_end_effector", PointStamped, "E_m"),
+                                                     ("tracking_error", Vector3Stamped, "error_m"))]
         self.pub_payload = self.create_publisher(Vector3Stamped, "payload_estimate", qos.monitor)
+        self._payload_msg = cv.PointWriter(Vector3Stamped)
         # The live view's input: the answered state and its command, only while someone reads it.
         self.pub_answered = self.create_publisher(JointState, "answered_state", qos.answered_state)
         self._answered_gate = SubscribedGate(self.pub_answered)
@@ -142,17 +137,13 @@ class ControllerNode(Node):
     # -- inputs
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
-            window = cv.msg_to_window(msg)
+            self.on_window(cv.msg_to_window(msg))
         except cv.ConversionError as exc:
             self._refuse_window(exc)
-            return
-        self.on_window(window)
 
     def on_window(self, window) -> None:
-        """A setpoint window from ``trajectory`` or handed over (composed), screened before the lock.
-
-        Composed, real time: queued for the next tick (which holds the plant's lock); otherwise merged now.
-        """
+        """A setpoint window from ``trajectory`` or handed over, screened before the lock; composed in real
+        time queued for the next tick (which holds the plant's lock), otherwise merged now."""
         screened = self.loop.screen(window)
         if self._apply_command is not None:
             self._windows.append(screened)  # deque: atomic between the threads
@@ -191,7 +182,7 @@ class ControllerNode(Node):
 
     @timed_tick
     def _lockstep_state(self, stamp_ns: int, q, qd) -> None:
-        """Lockstep: answer a state (the tick of this mode)."""
+        """Lockstep: answer a state (this mode's tick)."""
         self._send(self.supervisor.lockstep_state(stamp_ns, q, qd))
 
     @timed_tick
@@ -241,8 +232,8 @@ class ControllerNode(Node):
         """Publish an :class:`~pantograph_control.core.supervisor.Answer` (None: nothing to publish)."""
         if answer is None:
             return
-        if answer is REPEAT:
-            self.pub_force.publish(self._last_msg)
+        if answer is REPEAT:  # lockstep: the last command again (the writer's message holds it)
+            self.pub_force.publish(self._command_msg.msg)
             if self.pub_effort is not None:
                 self.pub_effort.publish(self._joint_map.last_commands)
             return
@@ -250,8 +241,7 @@ class ControllerNode(Node):
         if self._apply_command is not None:  # composed: the command reaches the plant here, the topic is a copy
             self._apply_command(answer.command_stamp_ns, out.force_N)
             self._command_out(answer.command_stamp_ns)
-        msg = self._last_msg = self._command_msg.command(answer.command_stamp_ns, out.force_N)
-        self.pub_force.publish(msg)  # first: the monitoring messages must not delay the command
+        self.pub_force.publish(self._command_msg.command(answer.command_stamp_ns, out.force_N))  # first: the monitoring messages must not delay the command
         if self.pub_effort is not None:
             self.pub_effort.publish(self._joint_map.commands(out.force_N))
         if self._apply_command is None:
@@ -265,12 +255,12 @@ class ControllerNode(Node):
             self.tracking.add(out.error_m)
             if self._answered_gate.open():
                 self.pub_answered.publish(self._answered_msg.answered(answer.tick_ns, out.q_m, out.force_N))
-            if (payload := self.loop.payload_estimate()) is not None:
-                self.pub_payload.publish(cv.payload_estimate_msg(answer.tick_ns, payload))
+            if (p := self.loop.payload_estimate()) is not None:  # x, y, z: estimate, its std, the model's [kg]
+                self.pub_payload.publish(self._payload_msg.write(answer.tick_ns, (p.estimate_kg, p.std_kg,
+                                                                                  p.applied_kg)))
 
     def _command_out(self, stamp_ns: int) -> None:
-        """Real time: the command left for the plant: record its state's age [ns] and, with the gain
-        schedule, the loop delay it acts after."""
+        """Real time, a command out: its state's age [ns] and, with the gain schedule, the delay it acts after."""
         if self.lockstep:
             return
         clock = self.get_clock()  # ROS time: the system clock unless simulated time drives it
@@ -289,7 +279,8 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self) -> None:
         """Read the values under the lock; build and publish the message outside it (off the loop's path)."""
-        self.pub_diag.publish(status_array(*self._diagnostics()))
+        self.pub_diag.publish(status_array(self.get_clock().now().to_msg(), self.get_namespace(), "controller_node",
+                                           *self._diagnostics()))
 
     @locked
     def _diagnostics(self) -> tuple:
@@ -315,8 +306,7 @@ class ControllerNode(Node):
         level, message = self.health.verdict(level, status)
         if not self.health.overloaded and values.get("degraded", "no") != "no":
             message += f"; degraded loop: {values['degraded']}"
-        return (self.get_clock().now().to_msg(), status_name(self.get_namespace(), "controller_node"),
-                "pantograph", level, message, values)
+        return level, message, values
 
     def run_summary(self) -> tuple[bool, str]:
         """``(degraded during the run, one line)``: states answered, tracking error, refusals, gain switches."""

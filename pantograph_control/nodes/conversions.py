@@ -19,7 +19,7 @@ from pantograph_sim.live_view import PART_STYLES
 
 __all__ = ["WORLD_FRAME", "ConversionError", "time_to_ns", "ns_to_time", "joint_state_msg",
            "parse_joint_state", "force_command_msg", "JointStateWriter", "PointWriter",
-           "point_msg", "vector_msg", "payload_estimate_msg", "window_to_msg",
+           "point_msg", "vector_msg", "window_to_msg",
            "msg_to_window", "MechanismMarkers", "JointMap"]
 
 #: Frame of every end-effector point.
@@ -35,8 +35,8 @@ class ConversionError(ValueError):
         self.kind = kind
 
 
-def time_to_ns(stamp: Time) -> int:
-    """Return ``builtin_interfaces/Time`` as integer nanoseconds."""
+def time_to_ns(stamp: Time | Duration) -> int:
+    """Return ``builtin_interfaces/Time`` (or ``Duration``) as integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
@@ -46,13 +46,9 @@ def ns_to_time(ns: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-def _duration_to_ns(duration: Duration) -> int:
-    return int(duration.sec) * 1_000_000_000 + int(duration.nanosec)
-
-
 def duration_to_s(duration: Duration) -> float:
     """Return ``builtin_interfaces/Duration`` in seconds."""
-    return _duration_to_ns(duration) * 1e-9
+    return time_to_ns(duration) * 1e-9
 
 
 def s_to_duration(seconds: float) -> Duration:
@@ -98,10 +94,7 @@ def force_command_msg(stamp_ns: int, force) -> JointState:
 
 
 class JointStateWriter:
-    """One ``joint_states`` / ``force_command`` message, refilled for each publication (the 1 kHz topics).
-
-    ``publish`` serialises at once, so refilling afterwards is safe; one writer per topic.
-    """
+    """One ``joint_states`` / ``force_command`` message, refilled per publication (``publish`` serialises at once)."""
 
     def __init__(self):
         self.msg = JointState()
@@ -168,12 +161,6 @@ def vector_msg(stamp_ns: int, vector) -> Vector3Stamped:
     return PointWriter(Vector3Stamped).write(stamp_ns, vector)
 
 
-def payload_estimate_msg(stamp_ns: int, estimate) -> Vector3Stamped:
-    """``payload_estimate`` of a :class:`~pantograph_control.core.payload_estimation.PayloadEstimate`:
-    x = estimate [kg], y = its standard deviation [kg], z = payload in the model [kg]."""
-    return vector_msg(stamp_ns, (estimate.estimate_kg, estimate.std_kg, estimate.applied_kg))
-
-
 def window_to_msg(window: SetpointWindow) -> JointTrajectory:
     """The ``trajectory`` message of a window: stamped at its first point, ``time_from_start`` the offsets [ns]."""
     msg = JointTrajectory()
@@ -202,22 +189,18 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
     if not points:
         raise ConversionError("trajectory has no points")
     start = time_to_ns(msg.header.stamp)
-    times = np.fromiter(
-        (start + _duration_to_ns(p.time_from_start) for p in points), dtype=np.int64, count=len(points)
-    )
-    fields = {}
+    fields = []
     for name in ("positions", "velocities", "accelerations"):
         rows = [getattr(p, name) for p in points]
         bad = next((k for k, row in enumerate(rows) if len(row) != 3), None)
         if bad is not None:
             raise ConversionError(f"trajectory.points[{bad}].{name} must have 3 entries (x, y, z), got {len(rows[bad])}")
-        array = np.array(rows, dtype=float)
-        if not np.all(np.isfinite(array)):
-            bad = int(np.argwhere(~np.isfinite(array))[0][0])
-            raise ConversionError(f"trajectory.points[{bad}].{name} must be finite")
-        fields[name] = array
+        finite = np.isfinite(values := np.array(rows, dtype=float))
+        if not finite.all():
+            raise ConversionError(f"trajectory.points[{np.argwhere(~finite)[0][0]}].{name} must be finite")
+        fields.append(values)
     try:
-        return SetpointWindow(times, fields["positions"], fields["velocities"], fields["accelerations"])
+        return SetpointWindow(np.array([start + time_to_ns(p.time_from_start) for p in points], np.int64), *fields)
     except ValueError as exc:
         raise ConversionError(f"trajectory: {exc}") from None
 
@@ -231,11 +214,8 @@ def joint_map(joint_names: str, command_joints: str = "") -> "JointMap":
 
 
 class JointMap:
-    """The sliders under a robot's joint ``names``: ros2_control's topics (docs/ros_interface.md, "ros2_control").
-
-    Reads a ``JointState`` by name (any order, other joints ignored); ``command_order``: the slider
-    (0, 1, 2) each entry of a ``Float64MultiArray`` command drives.
-    """
+    """The sliders under a robot's joint ``names`` (ros2_control's topics, docs/ros_interface.md): a ``JointState``
+    read by name (any order, other joints ignored); ``command_order``: the slider each command entry drives."""
 
     def __init__(self, names: Sequence[str], command_order: Sequence[int] = (0, 1, 2)):
         if len(names) != 3 or sorted(command_order) != [0, 1, 2]:
@@ -278,8 +258,7 @@ class JointMap:
 
     def commands(self, force) -> Float64MultiArray:
         """The forces [N] as a ``Float64MultiArray`` in the effort controller's joint order (one message, refilled)."""
-        values = force.tolist() if isinstance(force, np.ndarray) else list(force)
-        self.last_commands.data = array("d", [float(values[k]) for k in self._order])
+        self.last_commands.data = array("d", [float(force[k]) for k in self._order])
         return self.last_commands
 
 

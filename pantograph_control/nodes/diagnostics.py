@@ -12,39 +12,29 @@ from pantograph_control.core.loop_health import (OverloadMonitor, TickCost, nomi
                                                   overload_message)
 from pantograph_control.core.run_summary import phrase
 
-__all__ = ["LEVELS", "status_array", "status_name", "LoopHealth", "timed_tick"]
-
-LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR,
-          "STALE": DiagnosticStatus.STALE}
+__all__ = ["status_array", "LoopHealth", "timed_tick"]
 
 
-def status_array(stamp, name: str, hardware_id: str, level: str, message: str,
+def status_array(stamp, namespace: str, name: str, level: str, message: str,
                  values: Mapping[str, object]) -> DiagnosticArray:
-    """One-status ``DiagnosticArray`` (values are stringified)."""
+    """One-status ``DiagnosticArray`` of hardware ``pantograph``, named ``<namespace>/<name>`` without outer
+    slashes; ``level``: ``OK``, ``WARN``, ``ERROR`` or ``STALE``; the values stringified."""
     status = DiagnosticStatus(
-        level=LEVELS[level], name=name, message=message, hardware_id=hardware_id,
-        values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()],
-    )
+        level=getattr(DiagnosticStatus, level), name=f"{namespace.strip('/')}/{name}".strip("/"), message=message,
+        hardware_id="pantograph", values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
     array = DiagnosticArray(status=[status])
     array.header.stamp = stamp
     return array
 
 
-def status_name(namespace: str, name: str) -> str:
-    """A status's name: ``<namespace>/<name>`` without a leading or trailing slash (``name`` at the root)."""
-    return f"{namespace.strip('/')}/{name}".strip("/")
-
-
 class LoopHealth:
-    """A node's per-tick CPU (:class:`~pantograph_control.core.loop_health.TickCost`) and, in real time,
-    its overload verdict (:class:`~pantograph_control.core.loop_health.OverloadMonitor`), logged once per
-    change (docs/reliability.md, "Overload"); ``overrun_fraction`` None: the cost only (lockstep).
-    """
+    """A node's per-tick CPU (:class:`~pantograph_control.core.loop_health.TickCost`) and, in real time, its
+    overload verdict (:class:`~pantograph_control.core.loop_health.OverloadMonitor`), logged once per change
+    (docs/reliability.md, "Overload"); ``overrun_fraction`` None: the cost only (lockstep)."""
 
-    def __init__(self, name: str, logger, period_ns: int, overrun_fraction: float | None = None,
+    def __init__(self, logger, period_ns: int, overrun_fraction: float | None = None,
                  unanswered_fraction: float = 1.0, recovery_s: float = 3.0):
         id_call_ns = nominal_id_call_ns()
-        self.name = name
         self._logger = logger
         self.period_ns = int(period_ns)
         self.cost = TickCost(period_ns, id_call_ns)
@@ -80,11 +70,6 @@ class LoopHealth:
         """The loop is overloaded now."""
         return self.overload is not None and self.overload.overloaded
 
-    @property
-    def episodes(self) -> int:
-        """Times the loop became overloaded during the run."""
-        return 0 if self.overload is None else self.overload.episodes
-
     def report(self) -> dict:
         """Diagnostics values: the tick cost since the last report and the overload verdict."""
         return {**self.cost.report(), **({} if self.overload is None else self.overload.report())}
@@ -98,16 +83,17 @@ class LoopHealth:
     def run_summary(self, parts, degraded: bool = False) -> tuple[bool, str]:
         """A node's ``run_summary()``: ``parts`` and the overload phrase; degraded if ``degraded`` or overloaded once."""
         summary = self.summary()
-        return degraded or self.episodes > 0, "; ".join([*parts, summary] if summary else parts)
+        overloaded_once = self.overload is not None and self.overload.episodes > 0
+        return degraded or overloaded_once, "; ".join([*parts, summary] if summary else parts)
 
     def summary(self) -> str:
         """The overload part of the node's run summary."""
         if self.overload is None:
             return ""
-        if not self.episodes:
+        if not self.overload.episodes:
             return "never overloaded"
-        return (f"{phrase('overloaded', overloads=self.episodes)}, {self.overload.overloaded_ns * 1e-9:.1f} s in all; "
-                f"last: {self.last_figures}")
+        return (f"{phrase('overloaded', overloads=self.overload.episodes)}, {self.overload.overloaded_ns * 1e-9:.1f} "
+                f"s in all; last: {self.last_figures}")
 
 
 def timed_tick(method: Callable) -> Callable:

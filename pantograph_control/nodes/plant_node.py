@@ -26,7 +26,7 @@ from pantograph_control.core.run_summary import phrase
 from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
+from pantograph_control.nodes.diagnostics import LoopHealth, status_array, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import DeadlineThread, SubscribedGate, locked, run_node
 from pantograph_control.nodes.qos import topic_qos
@@ -35,8 +35,6 @@ from pantograph_sim.live_view import MechanismView
 from pantograph_sim.plant_loop import LoopOutput, PlantLoop, plant_braked, resolve_start_point
 
 __all__ = ["PlantConfig", "build_plant_config", "PlantNode", "main"]
-
-DEFAULT_NAMESPACE = "pantograph"
 
 
 @dataclass(frozen=True)
@@ -63,7 +61,7 @@ class PlantNode(Node):
     def __init__(self, defaults=None, **kwargs):
         from pantograph_sim.plant import Plant  # PyBullet: loaded with the node, not with its config
 
-        kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        kwargs.setdefault("namespace", "pantograph")
         super().__init__("plant_node", **kwargs)
         self._start_point_m: np.ndarray | None = None
         self.params = ParameterManager(self, schema_for("plant_node", defaults), self._build, self._commit)
@@ -71,8 +69,8 @@ class PlantNode(Node):
         s = self.params.settings
         self._start_point_m = config.initial_q_m  # fixed (read-only inputs): a change never rebuilds it
         self.clock_mode = s.clock_mode
-        qos = topic_qos(self.clock_mode)
         self.lockstep = self.clock_mode == "lockstep"
+        qos = topic_qos(self.clock_mode)
         self.plant = Plant(config.settings)
         self.plant.reset(config.initial_q_m)
         resend_ns = int(s.lockstep_resend_s * 1e9)
@@ -81,7 +79,7 @@ class PlantNode(Node):
                               logger=self.get_logger())
         self.monitor = PeriodMonitor(config.period_ns)
         self.tick_lateness = LatencyMonitor()  # real time: deadline -> its tick running [ns]
-        self.health = LoopHealth(self.get_name(), self.get_logger(), config.period_ns,
+        self.health = LoopHealth(self.get_logger(), config.period_ns,
                                  None if self.lockstep else s.overload.overrun_fraction,
                                  recovery_s=s.overload.recovery_s)
         self.pub_state = self.create_publisher(JointState, "joint_states", qos.joint_states)
@@ -128,16 +126,14 @@ class PlantNode(Node):
             self._command_topics.append(self.resolve_topic_name(commands_topic))
         # Reliable depth 10 (ros2_control's SystemDefaultsQoS): matches a reliable or a best-effort reader.
         self.pub_interop_state = self.create_publisher(JointState, states_topic, 10) if states_topic else None
-        self.sources = (ExclusiveSource(int(command_source.release_s * 1e9), self._publishes)
+        self.sources = (ExclusiveSource(int(command_source.release_s * 1e9),
+                                        lambda node: node in self._command_publishers())
                         if command_source.exclusive else None)
 
     def _command_publishers(self) -> list[str]:
         """The nodes publishing on the command topics (the graph), fully qualified."""
         return [f"{info.node_namespace.rstrip('/')}/{info.node_name}"
                 for topic in self._command_topics for info in self.get_publishers_info_by_topic(topic)]
-
-    def _publishes(self, node: str) -> bool:
-        return node in self._command_publishers()
 
     def _admit(self, source: str) -> bool:
         """The one-source rule (:class:`~pantograph_sim.command_source.ExclusiveSource`) for a command of ``source``."""
@@ -262,8 +258,7 @@ class PlantNode(Node):
         level, message = self.health.verdict(level, message)
         # Lockstep: stamped with the simulated time this node is the clock source of (no use_sim_time).
         stamp = cv.ns_to_time(self.loop.sim_time_ns()) if self.lockstep else self.get_clock().now().to_msg()
-        return (stamp, status_name(self.get_namespace(), "plant_node"), "pantograph", level, message,
-                values)
+        return stamp, self.get_namespace(), "plant_node", level, message, values
 
     def run_summary(self) -> tuple[bool, str]:
         """``(degraded during the run, one line)``: simulated time, brake engagements, real time lost, overloads."""

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["TopicQoS", "topic_qos"]
+__all__ = ["topic_qos"]
 
 
 def _profile(reliable: bool, depth: int, transient_local: bool = False, keep_all: bool = False) -> QoSProfile:
@@ -17,27 +19,19 @@ def _profile(reliable: bool, depth: int, transient_local: bool = False, keep_all
     )
 
 
-class TopicQoS:
+def topic_qos(clock_mode: str) -> SimpleNamespace:
     """The QoS profile of every topic for one ``clock_mode`` (``monitor``: the three monitoring streams)."""
-
-    def __init__(self, clock_mode: str):
-        lockstep = clock_mode == "lockstep"
-        self.joint_states = _profile(reliable=lockstep, depth=10 if lockstep else 1, keep_all=lockstep)
-        self.force_command = _profile(reliable=True, depth=10 if lockstep else 1, keep_all=lockstep)
-        # Depth 2: the window being played and the next one.
-        self.trajectory = _profile(reliable=True, depth=2, transient_local=True)
-        self.end_effector = _profile(reliable=lockstep, depth=10 if lockstep else 1,
-                                     transient_local=lockstep, keep_all=lockstep)
-        self.monitor = _profile(reliable=lockstep, depth=10, transient_local=lockstep, keep_all=lockstep)
-        # Never holds a lockstep writer back.
-        self.answered_state = _profile(reliable=False, depth=1)
-        self.diagnostics = _profile(reliable=True, depth=10)  # as the diagnostic aggregator expects
-        self.clock = _profile(reliable=True, depth=10, keep_all=True)  # every tick counts for sim time
-        # markers reliable, as RViz and ros2 bag expect; the view's input best effort.
-        self.markers = _profile(reliable=True, depth=10)
-        self.view_input = _profile(reliable=False, depth=10)
-
-
-def topic_qos(clock_mode: str) -> TopicQoS:
-    """Return the :class:`TopicQoS` of ``clock_mode``."""
-    return TopicQoS(clock_mode)
+    lockstep = clock_mode == "lockstep"
+    stream_depth = 10 if lockstep else 1
+    return SimpleNamespace(
+        joint_states=_profile(lockstep, stream_depth, keep_all=lockstep),
+        force_command=_profile(True, stream_depth, keep_all=lockstep),
+        trajectory=_profile(True, 2, transient_local=True),  # the window being played and the next one
+        end_effector=_profile(lockstep, stream_depth, transient_local=lockstep, keep_all=lockstep),
+        monitor=_profile(lockstep, 10, transient_local=lockstep, keep_all=lockstep),
+        answered_state=_profile(False, 1),  # never holds a lockstep writer back
+        diagnostics=_profile(True, 10),  # as the diagnostic aggregator expects
+        clock=_profile(True, 10, keep_all=True),  # every tick counts for sim time
+        markers=_profile(True, 10),  # reliable, as RViz and ros2 bag expect
+        view_input=_profile(False, 10),  # the view's input: best effort
+    )

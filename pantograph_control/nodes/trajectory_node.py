@@ -19,14 +19,12 @@ from pantograph_control.core.setpoint_stream import SetpointStream, TrajectoryCo
 from pantograph_control.core.setpoints import SetpointRefused
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.commands import CommandInterface
-from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
+from pantograph_control.nodes.diagnostics import LoopHealth, status_array, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import run_node
 from pantograph_control.nodes.qos import topic_qos
 
 __all__ = ["TrajectoryNode", "main"]
-
-DEFAULT_NAMESPACE = "pantograph"
 
 
 class TrajectoryNode(Node):
@@ -34,14 +32,14 @@ class TrajectoryNode(Node):
     package's YAML), ``kwargs`` go to ``rclpy.node.Node``."""
 
     def __init__(self, defaults=None, **kwargs):
-        kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        kwargs.setdefault("namespace", "pantograph")
         super().__init__("trajectory_node", **kwargs)
         self.params = ParameterManager(self, schema_for("trajectory_node", defaults), build_trajectory_config,
                                        self._commit)
         self.clock_mode = self.params.settings.clock_mode
         self.stream = SetpointStream(self.params.snapshot, lockstep=self.clock_mode == "lockstep")
         self._window_listener = None  # composed, real time: the in-process controller's window input
-        self.health = LoopHealth(self.get_name(), self.get_logger(), int(1e9 / self.stream.config.publish_hz))
+        self.health = LoopHealth(self.get_logger(), int(1e9 / self.stream.config.publish_hz))
         self._clock_ns = 0  # lockstep: the newest /clock
         qos = topic_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, "trajectory", qos.trajectory)
@@ -66,14 +64,13 @@ class TrajectoryNode(Node):
         return self.stream.config
 
     def _commit(self, config: TrajectoryConfig, names) -> None:
-        # Settable parameters (window length, trajectory shapes) apply from the next window.
         self.commands.reconfigured(config)
         self.stream.reconfigure(config)
         self.get_logger().info(f"parameters {names} accepted; used from the next window")
 
     def hand_windows_to(self, on_window) -> None:
-        """Composed, real time: give each window to ``on_window(window)`` in the process; the ``trajectory``
-        topic is then published only while someone else subscribes (the message would hold the loop's GIL)."""
+        """Composed, real time: each window to ``on_window(window)``; the ``trajectory`` topic then only while
+        someone else subscribes (the message would hold the loop's GIL)."""
         self._window_listener = on_window
 
     def _publish_window(self, first_index: int | None) -> None:
@@ -120,12 +117,9 @@ class TrajectoryNode(Node):
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self.stream.diagnostics()
-        values["clock_mode"] = self.clock_mode
-        values.update(self.health.report())  # per window tick: CPU, in ID calls, share of the publishing period
-        values.update(self.commands.diagnostic_values())
-        self.pub_diag.publish(status_array(self.get_clock().now().to_msg(),
-                                           status_name(self.get_namespace(), "trajectory_node"),
-                                           "pantograph", level, message, values))
+        values.update(clock_mode=self.clock_mode, **self.health.report(), **self.commands.diagnostic_values())
+        self.pub_diag.publish(status_array(self.get_clock().now().to_msg(), self.get_namespace(), "trajectory_node",
+                                           level, message, values))
 
     def run_summary(self) -> tuple[bool, str]:
         """``(degraded during the run, one line)``: commands accepted and refused, windows refused, overloads."""

@@ -7,7 +7,6 @@ the viewed node's parameter services, as ``ros2 param set``. The logic: :mod:`pa
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
@@ -26,9 +25,8 @@ from sensor_msgs.msg import JointState
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.parameter_specs import parameter_specs
-from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest, parameter_value
+from pantograph_control.nodes.parameters import ParameterManager, answered_values, load_defaults, schema_for
 from pantograph_control.nodes.runtime import log_at, run_node
 from pantograph_sim.cdr import cdr_joint_state, cdr_stamp_ns, cdr_vector3_stamped
 from pantograph_sim.foxglove_view import (
@@ -46,18 +44,12 @@ from pantograph_sim.foxglove_view import (
 from pantograph_sim.live_view import MechanismView, StampGrid
 
 __all__ = ["ViewNode", "main", "VIEWED_NODES"]
-
-DEFAULT_NAMESPACE = "pantograph"
 #: The nodes whose parameters the view maps (relative to its namespace).
 VIEWED_NODES = ("plant_node", "controller_node", "trajectory_node")
 #: Every input is read best effort: a reliable keep-all writer (lockstep) never waits for the view.
 _INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: The fast inputs (answered_state, tracking_error): DDS keeps the newest sample for the next take.
 _FAST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-
-
-def _unused(msg) -> None:
-    """The callback of a subscription no executor serves (its messages are taken by a thread)."""
 
 
 def _wait(future, timeout_s: float):
@@ -77,14 +69,19 @@ class ViewNode(Node):
     events_executor = True
 
     def __init__(self, defaults=None, **kwargs):
-        kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        kwargs.setdefault("namespace", "pantograph")
         super().__init__("view_node", **kwargs)
         import foxglove
         from foxglove.channels import LogChannel, SceneUpdateChannel
         from foxglove.websocket import Capability
 
+        # Read-only: the geometry and rates (every node's, from the schema) and view.* (its own).
         document = load_defaults() if defaults is None else defaults
-        self.settings = self._declare(document)
+        specs = [spec for spec in schema_for("plant_node", document) if spec.name.startswith(("geometry.", "rates."))]
+        specs += parameter_specs(ViewSettings.from_mapping(document.get("view")), "view", read_only=True,
+                                 nodes=("view_node",))
+        self.params = ParameterManager(self, specs, lambda values: ViewSettings.from_mapping(values["view"]), None)
+        self.settings, self._view = self.params.settings, self.params.snapshot
         view = self._view
         namespace = self.get_namespace().rstrip("/")
         self._foxglove = foxglove
@@ -92,7 +89,6 @@ class ViewNode(Node):
         self.mechanism = MechanismView(PantographKinematics(self.settings.geometry), view.rate_hz,
                                        history_s=view.trail_s)
         self.period_s = control_period_ns(self.settings.rates.control_hz) * 1e-9
-        self._series_grid = {name: StampGrid(view.series_hz) for name in ("state", "error")}
         self._error_m = None  # the newest tracking error E_des - E [m]
         self._plant_payload_kg = 0.0  # the plant's payload_kg (its diagnostics)
         self._estimated_payload_kg: float | None = None  # the controller's estimate, when it runs one
@@ -110,10 +106,10 @@ class ViewNode(Node):
         # (depth 1) and a thread takes the newest sample, serialized, view.series_hz times a second.
         self._inputs = rclpy.create_node("view_node_inputs", namespace=self.get_namespace(), context=self.context)
         self._fast = [  # tracking_error first: the desired E of a state uses the newest error
-            (self._inputs.create_subscription(Vector3Stamped, "tracking_error", _unused, _FAST_QOS, raw=True),
-             self._series_grid["error"], self._on_error),
-            (self._inputs.create_subscription(JointState, "answered_state", _unused, _FAST_QOS, raw=True),
-             self._series_grid["state"], self._on_state),
+            (self._inputs.create_subscription(Vector3Stamped, "tracking_error", lambda _: None, _FAST_QOS, raw=True),
+             StampGrid(view.series_hz), self._on_error),
+            (self._inputs.create_subscription(JointState, "answered_state", lambda _: None, _FAST_QOS, raw=True),
+             StampGrid(view.series_hz), self._on_state),
         ]
         self._stop = threading.Event()
         self._taker = threading.Thread(target=self._take_loop, name="view_inputs", daemon=True)
@@ -128,17 +124,6 @@ class ViewNode(Node):
         self.get_logger().info(f"Foxglove live view on ws://{view.host}:{self.server.port} ({where}); "
                                f"scene at {view.rate_hz} Hz of stamp time, series at {view.series_hz} Hz of stamp time")
         self._taker.start()
-
-    def _declare(self, document) -> Settings:
-        """Declare the geometry, rates and ``view.*`` (read-only) from the schema; returns the settings."""
-        settings = Settings.from_document(document)
-        view = ViewSettings.from_mapping(document.get("view"))
-        specs = [spec for spec in parameter_specs(settings) if spec.name.split(".")[0] in ("geometry", "rates")]
-        specs += list(parameter_specs(view, "view", read_only=True, nodes=("view_node",)))
-        declared = self.declare_parameters("", [(spec.name, spec.default, descriptor(spec)) for spec in specs])
-        values = nest({parameter.name: parameter_value(parameter) for parameter in declared})
-        self._view = ViewSettings.from_mapping(values.pop("view"))
-        return Settings.from_document({**document, **values})
 
     def destroy_node(self):
         self._stop.set()
@@ -189,7 +174,7 @@ class ViewNode(Node):
         if tuple(names) != SLIDER_JOINTS or len(position) != 3 or len(effort) != 3:
             return
         q = np.array(position)
-        if not (np.all(np.isfinite(q)) and all(math.isfinite(f) for f in effort)):
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(effort))):
             return
         self.series["slider_force"].log(force_sample(stamp_ns, effort), log_time=stamp_ns)
         frame = self.mechanism.observe_answered(stamp_ns, q, self._error_m)
@@ -202,7 +187,7 @@ class ViewNode(Node):
     def _on_error(self, raw: bytes) -> None:
         """A serialized ``tracking_error``: the error series, and the desired E of the next states."""
         stamp_ns, error = cdr_vector3_stamped(raw)
-        if not all(math.isfinite(e) for e in error):
+        if not np.all(np.isfinite(error)):
             return
         self._error_m = np.array(error)
         self.series["tracking_error"].log(error_sample(stamp_ns, self._error_m), log_time=stamp_ns)
