@@ -16,6 +16,7 @@ from typing import Callable, Sequence
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 
 from pantograph_control.core.node_settings import SchedulingSettings
 
@@ -23,37 +24,22 @@ __all__ = ["run_node", "run_nodes", "scheduling_request", "apply_scheduling", "l
            "set_fifo", "prepare_realtime_process", "locked", "DeadlineThread", "SubscribedGate"]
 
 
-#: Real time: Python's GIL switch interval [s] (CPython's 5 ms would keep the plant's clock thread
-#: five periods behind an executor callback): a quarter of a 1 kHz period.
-REALTIME_SWITCH_INTERVAL_S = 0.00025
-
-#: Executor choices of ``PANTOGRAPH_EXECUTOR`` (:func:`_executor`).
-EXECUTORS = ("auto", "single", "events")
-
-
-def _executor(node=None):
-    """The executor chosen by ``PANTOGRAPH_EXECUTOR`` (``auto``: events for a real-time node or one with
+def _executor(node):
+    """The executor ``PANTOGRAPH_EXECUTOR`` chooses (``auto``: events for a real-time node or one with
     ``events_executor``, else single-threaded; docs/ros_interface.md, "Executor")."""
     choice = os.environ.get("PANTOGRAPH_EXECUTOR", "auto").strip() or "auto"
-    if choice not in EXECUTORS:
-        print(f"PANTOGRAPH_EXECUTOR={choice!r} is not one of {EXECUTORS}; using 'auto'", file=sys.stderr)
+    if choice not in ("auto", "single", "events"):
+        print(f"PANTOGRAPH_EXECUTOR={choice!r} is not one of ('auto', 'single', 'events'); using 'auto'",
+              file=sys.stderr)
         choice = "auto"
-    if choice == "auto":
-        wants_events = getattr(node, "clock_mode", None) == "realtime" or getattr(node, "events_executor", False)
-        choice = "events" if wants_events else "single"
-    if choice == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
-
-            return EventsExecutor()
-        except ImportError:  # older rclpy
-            pass
+    if choice == "events" or choice == "auto" and (getattr(node, "clock_mode", None) == "realtime"
+                                                   or getattr(node, "events_executor", False)):
+        return EventsExecutor()
     return SingleThreadedExecutor()
 
 
 def locked(callback):
-    """Run a node method under the node's ``lock`` (an RLock), so no callback interleaves with a
-    :class:`DeadlineThread` tick."""
+    """Run a node method under the node's ``lock`` (an RLock): no callback interleaves with a tick."""
     @functools.wraps(callback)
     def wrapper(self, *args, **kwargs):
         with self.lock:
@@ -62,8 +48,8 @@ def locked(callback):
 
 
 class SubscribedGate:
-    """Whether a best-effort monitoring publisher has a subscriber (real time: publish only then);
-    asked on every call while closed, every ``recheck`` calls while open."""
+    """Whether a monitoring publisher has a subscriber (real time: publish only then); asked on every
+    call while closed, every ``recheck`` calls while open."""
 
     def __init__(self, publisher, recheck: int = 100):
         self._publisher = publisher
@@ -82,11 +68,8 @@ class SubscribedGate:
 
 
 class DeadlineThread:
-    """Calls ``tick()`` at each deadline ``next_deadline_ns()`` (monotonic clock) on a thread of its own.
-
-    The plant's real-time clock: it sleeps until ``spin_ns`` before the deadline, then reads the clock.
-    ``tick()`` returning False ends the thread; raising stops the process with SIGTERM.
-    """
+    """The plant's real-time clock: calls ``tick()`` at each deadline ``next_deadline_ns()`` (monotonic) on a
+    thread of its own, sleeping until ``spin_ns`` before it; False ends the thread, raising stops the process."""
 
     def __init__(self, next_deadline_ns: Callable[[], int], tick: Callable[[], bool], name: str,
                  spin_ns: int = 0):
@@ -97,7 +80,6 @@ class DeadlineThread:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
-        """Start ticking."""
         _LOOP_THREADS.append(self._thread)  # before it runs: apply_scheduling may look for it at once
         self._thread.start()
 
@@ -144,11 +126,8 @@ def log_at(logger, warn: bool, text: str) -> None:
         logger.info(text)
 
 
-#: ``mlockall`` flags of <sys/mman.h> where they are the generic ones (alpha, powerpc and sparc differ).
-MCL_CURRENT, MCL_FUTURE = 1, 2
+#: Where ``mlockall``'s flags are the generic ones of <sys/mman.h> (alpha, powerpc and sparc differ).
 _GENERIC_MCL_MACHINES = ("x86_64", "amd64", "i386", "i686", "aarch64", "arm64", "armv7l", "armv6l", "riscv64")
-#: Capability bits of /proc/self/status ``CapEff`` (linux/capability.h).
-CAP_IPC_LOCK = 14
 
 
 def scheduling_request(nodes) -> SchedulingSettings | None:
@@ -164,6 +143,7 @@ def scheduling_request(nodes) -> SchedulingSettings | None:
 
 
 def _effective_capability(bit: int) -> bool:
+    """Whether capability ``bit`` (linux/capability.h) is in /proc/self/status ``CapEff``."""
     try:
         with open("/proc/self/status", encoding="ascii") as stream:
             line = next(ln for ln in stream if ln.startswith("CapEff:"))
@@ -183,11 +163,11 @@ def lock_memory() -> tuple[bool, str]:
     if not sys.platform.startswith("linux") or platform.machine().lower() not in _GENERIC_MCL_MACHINES:
         return False, f"lock_memory refused: mlockall flags not known on {sys.platform} {platform.machine()}; running unlocked"
     soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
-    if soft != resource.RLIM_INFINITY and not _effective_capability(CAP_IPC_LOCK):
+    if soft != resource.RLIM_INFINITY and not _effective_capability(14):  # CAP_IPC_LOCK
         return False, (f"lock_memory refused: RLIMIT_MEMLOCK is {soft} bytes and no CAP_IPC_LOCK (a locked process "
                        "could not grow past it; set memlock unlimited); running unlocked")
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+    if libc.mlockall(1 | 2) != 0:  # MCL_CURRENT | MCL_FUTURE
         return False, f"lock_memory refused: {os.strerror(ctypes.get_errno())}; running unlocked"
     return True, "memory locked (mlockall MCL_CURRENT | MCL_FUTURE)"
 
@@ -203,12 +183,9 @@ def set_fifo(thread: threading.Thread, priority: int) -> tuple[bool, str]:
 
 
 def apply_scheduling(request: SchedulingSettings | None, clock_modes: set, log) -> list[str]:
-    """Real time: lock the memory and give SCHED_FIFO to the loop thread only; the lines logged.
-
-    The loop thread is the plant's clock, or without one the calling (executor) thread. Called after
-    the executor is made, so the middleware's threads keep normal scheduling. ``log(line, refused)``
-    reports each outcome.
-    """
+    """Real time: lock the memory and give SCHED_FIFO to the loop thread only (the plant's clock, else the
+    calling executor thread; the middleware's threads, made before, keep normal scheduling); each outcome
+    to ``log(line, refused)``; returns the lines."""
     if request is None:
         return []
     lines: list[tuple[bool, str]] = []
@@ -230,28 +207,28 @@ def apply_scheduling(request: SchedulingSettings | None, clock_modes: set, log) 
 
 
 def prepare_realtime_process() -> None:
-    """A real-time process, once its nodes are built: short GIL switches, and the start-up objects
-    frozen out of the garbage collector (a full collection scanning them stalls the loop)."""
-    sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
+    """A real-time process, once its nodes are built: GIL switches of a quarter 1 kHz period (CPython's 5 ms
+    would keep the clock thread five periods behind a callback), the start-up objects frozen out of the
+    garbage collector (a full collection scanning them stalls the loop)."""
+    sys.setswitchinterval(0.00025)
     gc.collect()
     gc.freeze()
 
 
 def run_node(factory: Callable[[], "rclpy.node.Node"], name: str, args=None) -> int:
-    """Create the node with ``factory`` and spin it until SIGINT/SIGTERM (a flag checked between
-    ``spin_once`` calls) or shutdown; 0, 1 (configuration refused, why on stderr) or
-    :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (each ``run_summary()`` printed).
-    """
+    """Create the node with ``factory`` and spin it until SIGINT/SIGTERM or shutdown (:func:`run_nodes`)."""
     return run_nodes([factory], name, args)
 
 
 def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, args=None,
               connect: Callable[[list], None] | None = None) -> int:
-    """Create the nodes in order and spin them on one executor (a composed process, same ``clock_mode``).
-
-    Shutdown and exit codes as :func:`run_node`; ``connect(nodes)`` wires the nodes before they spin.
-    """
+    """Create the nodes in order (one ``clock_mode``), wire them with ``connect(nodes)`` and spin them on one
+    executor until SIGINT/SIGTERM (a flag checked between ``spin_once`` calls) or shutdown; 0, 1
+    (configuration refused, why on stderr), :data:`LOOP_FAILED_EXIT_CODE` or
+    :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (each ``run_summary()`` printed)."""
     from rclpy.signals import SignalHandlerOptions
+
+    from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, RUN_SUMMARY
 
     stop = threading.Event()
     code = 0
@@ -291,8 +268,15 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if executor is not None:  # the nodes ran
-            code = _print_run_summaries(nodes)
+        if executor is not None:  # the nodes ran: each summary on stderr, degraded if one says so
+            for node in nodes:
+                if hasattr(node, "run_summary"):
+                    try:
+                        bad, text = node.run_summary()
+                    except Exception as exc:  # noqa: BLE001 - a summary must not hide the shutdown
+                        bad, text = False, f"(no summary: {type(exc).__name__}: {exc})"
+                    code = DEGRADED_EXIT_CODE if bad else code
+                    print(f"{node.get_name()}: {RUN_SUMMARY} {text}", file=sys.stderr, flush=True)
             executor.shutdown(timeout_sec=1.0)
         if _FAILED_LOOPS:
             print(f"{name}: loop thread(s) {', '.join(_FAILED_LOOPS)} failed (traceback above): exit code "
@@ -303,20 +287,3 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
         rclpy.try_shutdown()
     return code
 
-
-def _print_run_summaries(nodes) -> int:
-    """Print each node's ``run_summary()`` line (stderr); DEGRADED_EXIT_CODE if one was degraded, else 0."""
-    from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, RUN_SUMMARY
-
-    degraded = False
-    for node in nodes:
-        summary = getattr(node, "run_summary", None)
-        if summary is None:
-            continue
-        try:
-            bad, text = summary()
-        except Exception as exc:  # noqa: BLE001 - a summary must not hide the shutdown
-            bad, text = False, f"(no summary: {type(exc).__name__}: {exc})"
-        degraded |= bad
-        print(f"{node.get_name()}: {RUN_SUMMARY} {text}", file=sys.stderr, flush=True)
-    return DEGRADED_EXIT_CODE if degraded else 0
