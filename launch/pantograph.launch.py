@@ -45,17 +45,10 @@ def _nodes(context, *args, **kwargs):
         files.append(arg("realtime_params_file") or str(find_share_file(realtime_overlay(composed))))
     overrides = node_overrides(effective_clock, clock_mode_override=clock_mode, controller=arg("controller"),
                                trajectory=arg("trajectory"))
-    common = dict(
-        package="pantograph_control",
-        # Empty: the nodes' own namespace (/pantograph), with /clock and /diagnostics global.
-        namespace=namespace or None,
-        remappings=instance_remappings(namespace),
-        output="screen",
-        emulate_tty=True,
-        # A node that exits (a bad parameter, a crash) ends the launch, as pantograph_launch does:
-        # a plant without its controller would only sit braked.
-        on_exit=Shutdown(reason="a pantograph node exited"),
-    )
+    # No namespace: the nodes' own (/pantograph), with /clock and /diagnostics global. A node that exits
+    # (a bad parameter, a crash) ends the launch, as pantograph_launch does: a plant alone would sit braked.
+    common = dict(package="pantograph_control", namespace=namespace or None, remappings=instance_remappings(namespace),
+                  output="screen", emulate_tty=True, on_exit=Shutdown(reason="a pantograph node exited"))
     if composed:
         # One process, three nodes: node-specific overrides go in a file keyed by node name
         # (a dict here would reach all three). No `name`: it would rename every node.
@@ -83,33 +76,30 @@ def _nodes(context, *args, **kwargs):
     return nodes
 
 
+#: The launch arguments: (name, default, description); params_file's default is the package's file.
+ARGUMENTS = (
+    ("params_file", None, "ROS parameter YAML given to all three nodes"),
+    ("namespace", "", "namespace of the nodes and of their /clock and /diagnostics "
+                      "(empty: pantograph, with /clock and /diagnostics global)"),
+    ("composed", "false", "true: the three nodes in one process on one executor (pantograph_composed)"),
+    ("clock_mode", "", "realtime or lockstep (empty: the file's value, else realtime)"),
+    ("controller", "", "controller.type: ffopid, ipid or nric (empty: the file's)"),
+    ("realtime_gains", "true", "in real time, layer realtime_params_file (delay-robust gains)"),
+    ("realtime_params_file", "", "parameter YAML layered after params_file in real time (empty: "
+                                 "config/realtime.yaml, composed: config/realtime_composed.yaml)"),
+    ("trajectory", "", "trajectory.name: quintic, sine_2, sine_6, sine_20, pick_and_place"),
+    ("record", "", "a directory: also record the instance's topics with ros2 bag record into <record>/bag "
+                   "(empty: no recording)"),
+    ("view", "false", "true: also the Foxglove live view (pantograph_view, ws://127.0.0.1:8765 by default; "
+                      "docs/view.md)"),
+)
+
+
 def generate_launch_description():
     """The launch description: arguments, then the three nodes."""
     default_params = PathJoinSubstitution([FindPackageShare("pantograph_control"), "config", "pantograph.yaml"])
     return LaunchDescription([
-        DeclareLaunchArgument("params_file", default_value=default_params,
-                              description="ROS parameter YAML given to all three nodes"),
-        DeclareLaunchArgument("namespace", default_value="",
-                              description="namespace of the nodes and of their /clock and /diagnostics "
-                                          "(empty: pantograph, with /clock and /diagnostics global)"),
-        DeclareLaunchArgument("composed", default_value="false",
-                              description="true: the three nodes in one process on one executor (pantograph_composed)"),
-        DeclareLaunchArgument("clock_mode", default_value="",
-                              description="realtime or lockstep (empty: the file's value, else realtime)"),
-        DeclareLaunchArgument("controller", default_value="",
-                              description="controller.type: ffopid, ipid or nric (empty: the file's)"),
-        DeclareLaunchArgument("realtime_gains", default_value="true",
-                              description="in real time, layer realtime_params_file (delay-robust gains)"),
-        DeclareLaunchArgument("realtime_params_file", default_value="",
-                              description="parameter YAML layered after params_file in real time (empty: "
-                                          "config/realtime.yaml, composed: config/realtime_composed.yaml)"),
-        DeclareLaunchArgument("trajectory", default_value="",
-                              description="trajectory.name: quintic, sine_2, sine_6, sine_20, pick_and_place"),
-        DeclareLaunchArgument("record", default_value="",
-                              description="a directory: also record the instance's topics with ros2 bag record "
-                                          "into <record>/bag (empty: no recording)"),
-        DeclareLaunchArgument("view", default_value="false",
-                              description="true: also the Foxglove live view (pantograph_view, ws://127.0.0.1:8765 "
-                                          "by default; docs/view.md)"),
+        *(DeclareLaunchArgument(name, default_value=default_params if default is None else default,
+                                description=description) for name, default, description in ARGUMENTS),
         OpaqueFunction(function=_nodes),
     ])

@@ -28,8 +28,8 @@ class FakeAction:
     """Stand-in for ``control_msgs.action.FollowJointTrajectory`` (the fields the server uses)."""
 
     class Result:
-        def __init__(self):
-            self.error_code, self.error_string = 0, ""
+        def __init__(self, error_code=0, error_string=""):
+            self.error_code, self.error_string = error_code, error_string
 
     class Feedback:
         def __init__(self):

@@ -19,6 +19,7 @@ from pantograph_control.core.commands import CommandRefused, MotionCommander
 from pantograph_control.core.kinematics import SLIDER_JOINTS
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.diagnostics import status_array
+from pantograph_control.nodes.follow_joint_trajectory import make_action_server
 
 __all__ = ["MOTION_STATE_HZ", "CommandInterface"]
 
@@ -52,8 +53,7 @@ def _cartesian_points(msg: MultiDOFJointTrajectory):
 
 
 class CommandInterface:
-    """Command topics, ``motion_state`` and the diagnostics keys of one ``TrajectoryNode`` (its stream,
-    clock ``now_ns``, settings, logger and ``publish_window_now``)."""
+    """Command topics, ``motion_state`` and the diagnostics keys of one ``TrajectoryNode``."""
 
     def __init__(self, node):
         self.node = node
@@ -66,15 +66,13 @@ class CommandInterface:
         node.create_subscription(MultiDOFJointTrajectory, "cartesian_trajectory", self._on_cartesian, _COMMAND_QOS)
         self.pub_state = node.create_publisher(DiagnosticArray, "motion_state", _COMMAND_QOS)
         self._state_subscription = None
-        from pantograph_control.nodes.follow_joint_trajectory import make_action_server
-
         self.action = make_action_server(self)  # None without control_msgs (one INFO line)
         # A paper trajectory only refuses: its motion_state (which says so) once a second is enough.
         node.create_timer(1.0 / MOTION_STATE_HZ if self.commander.enabled else 1.0, self.publish_state)
 
     def _watch_joint_states(self) -> None:
-        """Subscribe ``joint_states`` for the error against the plan: only with the commanded trajectory,
-        and not when composed in real time without the action (the parsing would hold the loop's GIL)."""
+        """Subscribe ``joint_states`` (the error against the plan) with the commanded trajectory, unless composed
+        in real time without the action (the parsing would hold the loop's GIL)."""
         in_process = self.node.windows_in_process and self.action is None  # the action needs the states
         if self._state_subscription is None and self.commander.enabled and not in_process:
             self._state_subscription = self.node.create_subscription(JointState, "joint_states",
@@ -98,8 +96,8 @@ class CommandInterface:
         return now_s, None if stamp_ns == 0 else (stamp_ns - epoch) * 1e-9
 
     def run(self, kind: str, command, preempt: bool = True) -> CommandRefused | None:
-        """Run ``command()`` (a summary, or :class:`CommandRefused`): log it, stream it, answer on motion_state;
-        an accepted one preempts the active action goal if ``preempt``. Returns the refusal, or None."""
+        """Run ``command()`` (its summary, or :class:`CommandRefused`): log, stream, answer on motion_state; an
+        accepted one preempts the active action goal if ``preempt``. Returns the refusal, or None."""
         counted = self.commander.refused
         try:
             summary = command()
@@ -167,11 +165,8 @@ class CommandInterface:
         if epoch is None:
             return {"state": "waiting for a controller to subscribe", "accepted": self.commander.accepted,
                     "refused": self.commander.refused, "last_refusal": self.commander.last_refusal}
-        now_s = (self.node.now_ns() - epoch) * 1e-9
-        if self._actual is None:
-            return self.commander.status(now_s)
-        stamp_ns, q = self._actual
-        return self.commander.status(now_s, q, (stamp_ns - epoch) * 1e-9)
+        actual = () if self._actual is None else (self._actual[1], (self._actual[0] - epoch) * 1e-9)
+        return self.commander.status((self.node.now_ns() - epoch) * 1e-9, *actual)
 
     def publish_state(self) -> None:
         """Publish ``motion_state``: level OK, message the state, the values of :meth:`status`."""

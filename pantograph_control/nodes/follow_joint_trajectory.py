@@ -1,9 +1,6 @@
-"""The trajectory node's ``follow_joint_trajectory`` action, served where ``control_msgs`` imports.
-
-A goal takes the ``joint_trajectory`` path (:class:`~pantograph_control.nodes.commands.CommandInterface`);
-tolerances, result codes, preemption and cancel follow joint_trajectory_controller
-(:mod:`pantograph_control.core.follow_joint_trajectory`; docs/ros_interface.md).
-"""
+"""The trajectory node's ``follow_joint_trajectory`` action, served where ``control_msgs`` imports: a goal takes
+the ``joint_trajectory`` path; tolerances, result codes, preemption and cancel follow joint_trajectory_controller
+(:mod:`pantograph_control.core.follow_joint_trajectory`; docs/ros_interface.md)."""
 
 from __future__ import annotations
 
@@ -44,8 +41,8 @@ class _Active:
 
 
 class FollowJointTrajectoryServer:
-    """Goals of ``follow_joint_trajectory`` (``action_type``, served by ``server_factory``: rclpy's
-    ``ActionServer`` or one of its signature) on the trajectory node's :class:`CommandInterface`."""
+    """Goals of ``follow_joint_trajectory`` (``action_type``, served by ``server_factory``: rclpy's ``ActionServer``
+    or one of its signature) on the trajectory node's ``CommandInterface``."""
 
     def __init__(self, interface, action_type, server_factory):
         from rclpy.action import CancelResponse, GoalResponse
@@ -83,7 +80,6 @@ class FollowJointTrajectoryServer:
         return await future
 
     def _accept(self, goal) -> str:
-        """Hand the goal's trajectory to the core (:class:`CommandRefused` if it cannot take it)."""
         multi_dof = getattr(goal, "multi_dof_trajectory", None)
         if multi_dof is not None and multi_dof.points:
             raise CommandRefused(f"multi_dof_trajectory has {len(multi_dof.points)} points: not supported (slider "
@@ -92,10 +88,8 @@ class FollowJointTrajectoryServer:
 
     def _on_cancel(self, goal_handle):
         """Cancel the active goal only (the arm brakes at the next check)."""
-        active = self.active
-        if active is None or active.handle.goal_id != goal_handle.goal_id:
-            return self._cancel_response.REJECT
-        return self._cancel_response.ACCEPT
+        accept = self.active is not None and self.active.handle.goal_id == goal_handle.goal_id
+        return self._cancel_response.ACCEPT if accept else self._cancel_response.REJECT
 
     def preempt(self) -> None:
         """A newer command replaced the active goal's trajectory: abort it with ``INVALID_GOAL``."""
@@ -153,10 +147,7 @@ class FollowJointTrajectoryServer:
         active.future.set_result(self._result(outcome))
 
     def _result(self, outcome: GoalOutcome):
-        result = self.action_type.Result()
-        result.error_code = int(outcome.code)
-        result.error_string = outcome.error_string
-        return result
+        return self.action_type.Result(error_code=int(outcome.code), error_string=outcome.error_string)
 
 
 def _tolerance(tolerance) -> tuple:

@@ -93,8 +93,7 @@ class PlantNode(Node):
         self._setup_interop(qos, s.interop, s.command_source)
         self._state_listener = None  # composed, real time: the in-process controller's state input
         steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)  # time.monotonic_ns's clock
-        rate_hz = s.visualization.rate_hz
-        self.view = MechanismView(self.plant.kinematics, rate_hz) if rate_hz > 0.0 else None
+        self.view = MechanismView(self.plant.kinematics, s.visualization.rate_hz) if s.visualization.rate_hz else None
         if self.view is not None:
             self.pub_markers = self.create_publisher(MarkerArray, "markers", qos.markers)
             self._markers = cv.MechanismMarkers()
@@ -108,8 +107,8 @@ class PlantNode(Node):
         if self.lockstep:
             self.create_timer(resend_ns * 1e-9, self._on_resend, clock=steady)
         else:  # the plant clock: its own thread, woken at each absolute deadline
-            spin_ns = int(s.clock_spin_s * 1e9)
-            self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock", spin_ns)
+            self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock",
+                                                int(s.clock_spin_s * 1e9))
             self._clock_thread.start()
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"plant at q = {np.round(config.initial_q_m, 5).tolist()} m, control "
@@ -119,13 +118,13 @@ class PlantNode(Node):
     def _setup_interop(self, qos, interop, command_source) -> None:
         """The topic_based_ros2_control topics (``interop.*``) and the one-source rule (``command_source.*``)."""
         self._joint_map = cv.JointMap(interop.names)
-        commands_topic, states_topic = interop.commands_topic, interop.states_topic
         self._command_topics = [self.resolve_topic_name("force_command")]
-        if commands_topic:
-            self.create_subscription(JointState, commands_topic, self._on_joint_command, qos.force_command)
-            self._command_topics.append(self.resolve_topic_name(commands_topic))
+        if interop.commands_topic:
+            self.create_subscription(JointState, interop.commands_topic, self._on_joint_command, qos.force_command)
+            self._command_topics.append(self.resolve_topic_name(interop.commands_topic))
         # Reliable depth 10 (ros2_control's SystemDefaultsQoS): matches a reliable or a best-effort reader.
-        self.pub_interop_state = self.create_publisher(JointState, states_topic, 10) if states_topic else None
+        self.pub_interop_state = (self.create_publisher(JointState, interop.states_topic, 10)
+                                  if interop.states_topic else None)
         self.sources = (ExclusiveSource(int(command_source.release_s * 1e9),
                                         lambda node: node in self._command_publishers())
                         if command_source.exclusive else None)
@@ -171,21 +170,17 @@ class PlantNode(Node):
     # -- inputs
     @locked
     def _on_command(self, msg: JointState) -> None:
-        if not self._admit(msg.header.frame_id):
-            return
-        self._emit(self.loop.command(cv.time_to_ns(msg.header.stamp), msg.name, msg.effort, time.monotonic_ns()))
+        if self._admit(msg.header.frame_id):
+            self._emit(self.loop.command(cv.time_to_ns(msg.header.stamp), msg.name, msg.effort, time.monotonic_ns()))
 
     @locked
     def _on_joint_command(self, msg: JointState) -> None:
         """A topic_based_ros2_control command: efforts by the robot's names, for the newest state (no stamp)."""
-        if not self._admit(msg.header.frame_id):
-            return
-        try:
-            force = self._joint_map.parse_efforts(msg)
-        except cv.ConversionError as exc:
-            self.loop.refuse(f"refused_{exc.kind}", str(exc))
-            return
-        self._emit(self.loop.command(self.loop.state_stamp_ns, SLIDER_JOINTS, force, time.monotonic_ns()))
+        if self._admit(msg.header.frame_id):
+            try:
+                self.apply_command(self.loop.state_stamp_ns, self._joint_map.parse_efforts(msg))
+            except cv.ConversionError as exc:
+                self.loop.refuse(f"refused_{exc.kind}", str(exc))
 
     @locked
     def apply_command(self, stamp_ns: int, force_N) -> None:
