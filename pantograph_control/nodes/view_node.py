@@ -84,7 +84,6 @@ class ViewNode(Node):
         self.settings, self._view = self.params.settings, self.params.snapshot
         view = self._view
         namespace = self.get_namespace().rstrip("/")
-        self._foxglove = foxglove
         self.scene_builder = SceneBuilder()
         self.mechanism = MechanismView(PantographKinematics(self.settings.geometry), view.rate_hz,
                                        history_s=view.trail_s)
@@ -100,7 +99,6 @@ class ViewNode(Node):
         self.parameter_map = ParameterMap()
         self._param_clients = {f"{namespace}/{name}": AsyncParameterClient(self, f"{namespace}/{name}")
                          for name in VIEWED_NODES}
-        self._map_lock = threading.Lock()
         self.counters = {"scenes": 0, "parameter_sets": 0, "parameter_refusals": 0}
         # The fast inputs bypass the executor: a node no executor spins holds their subscriptions
         # (depth 1) and a thread takes the newest sample, serialized, view.series_hz times a second.
@@ -127,8 +125,7 @@ class ViewNode(Node):
 
     def destroy_node(self):
         self._stop.set()
-        if self._taker.is_alive():
-            self._taker.join(timeout=1.0)
+        self._taker.join(timeout=1.0)
         self.server.stop()
         self._inputs.destroy_node()
         return super().destroy_node()
@@ -171,10 +168,8 @@ class ViewNode(Node):
     def _on_state(self, raw: bytes) -> None:
         """A serialized ``answered_state``: the force series, and the scene when one is due."""
         stamp_ns, names, position, _, effort = cdr_joint_state(raw)
-        if tuple(names) != SLIDER_JOINTS or len(position) != 3 or len(effort) != 3:
-            return
         q = np.array(position)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(effort))):
+        if tuple(names) != SLIDER_JOINTS or len(q) != 3 or len(effort) != 3 or not np.isfinite([*q, *effort]).all():
             return
         self.series["slider_force"].log(force_sample(stamp_ns, effort), log_time=stamp_ns)
         frame = self.mechanism.observe_answered(stamp_ns, q, self._error_m)
@@ -228,20 +223,13 @@ class ViewNode(Node):
         """List and describe every parameter of the viewed nodes that answer (read-only flags included)."""
         timeout = self._view.parameter_timeout_s
         fresh = ParameterMap()
-        for node, client in self._param_clients.items():
-            if not client.wait_for_services(timeout_sec=timeout):
-                continue
-            listed = _wait(client.list_parameters(), timeout)
-            if listed is None:
-                continue
-            names = sorted(listed.result.names)
-            described = _wait(client.describe_parameters(names), timeout)
-            if described is None:
-                continue
-            for d in described.descriptors:
+        for node, client in self._param_clients.items():  # a node that does not answer is left out
+            listed = _wait(client.list_parameters(), timeout) if client.wait_for_services(timeout_sec=timeout) else None
+            names = [] if listed is None else sorted(listed.result.names)
+            described = _wait(client.describe_parameters(names), timeout) if names else None
+            for d in () if described is None else described.descriptors:
                 fresh.add(node, d.name, d.read_only)
-        with self._map_lock:
-            self.parameter_map = fresh
+        self.parameter_map = fresh  # one reference swap: a reader sees the old map or the new
 
     def _values(self, node: str, names: list[str]) -> dict:
         """Current values of ``names`` on ``node`` (native Python), {} if the node does not answer."""
@@ -266,10 +254,8 @@ class ViewNode(Node):
         result = []
         for node in pmap.nodes():
             ros_names = [n for n in pmap.ros_names(node) if pmap.foxglove_name(node, n) in wanted]
-            if not ros_names:
-                continue
-            for ros_name, value in self._values(node, ros_names).items():
-                result.append(self._foxglove_parameter(pmap.foxglove_name(node, ros_name), value))
+            result += [self._foxglove_parameter(pmap.foxglove_name(node, ros_name), value)
+                       for ros_name, value in (self._values(node, ros_names) if ros_names else {}).items()]
         return result
 
     def _on_parameter_event(self, event: ParameterEvent) -> None:
