@@ -21,10 +21,9 @@ COMPOSED_NODES = (ControllerNode, TrajectoryNode, PlantNode)
 
 
 def close_loop_in_process(nodes) -> bool:
-    """Real time: wire states, commands and windows between the nodes as calls in the process; False in lockstep."""
-    controller = next(node for node in nodes if isinstance(node, ControllerNode))
-    plant = next(node for node in nodes if isinstance(node, PlantNode))
-    trajectory = next(node for node in nodes if isinstance(node, TrajectoryNode))
+    """Real time: wire states, commands and windows between the nodes (of :data:`COMPOSED_NODES`, in its order)
+    as calls in the process; False in lockstep."""
+    controller, trajectory, plant = nodes
     if plant.lockstep or controller.lockstep:
         return False
     controller.hand_commands_to(plant.apply_command, plant.lock)
