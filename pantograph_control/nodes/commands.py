@@ -1,9 +1,6 @@
-"""The trajectory node's command inputs and ``motion_state`` output (docs/ros_interface.md, "Commanding the arm").
-
-``joint_trajectory``, ``goal`` and ``cartesian_trajectory`` are converted here and handed to
-:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed at once,
-a refused one is logged, counted and leaves the motion unchanged.
-"""
+"""The trajectory node's command inputs and ``motion_state`` output (docs/ros_interface.md, "Commanding the arm"):
+``joint_trajectory``, ``goal`` and ``cartesian_trajectory`` converted for
+:class:`~pantograph_control.core.commands.MotionCommander`; an accepted command is streamed at once."""
 
 from __future__ import annotations
 
@@ -80,9 +77,8 @@ class CommandInterface:
 
     def reconfigured(self, config) -> None:
         """A new configuration replaces the stream's: carry the current plan over to its trajectory."""
-        old = self.commander.trajectory
         if self.commander.enabled and hasattr(config.trajectory, "plan"):
-            config.trajectory.plan = old.plan
+            config.trajectory.plan = self.commander.trajectory.plan
         self.commander.trajectory = config.trajectory
 
     # ------------------------------------------------------------- time
@@ -92,8 +88,7 @@ class CommandInterface:
         if epoch is None:
             raise CommandRefused("no controller has subscribed yet: the stream has not started")
         stamp_ns = 0 if stamp is None else cv.time_to_ns(stamp)
-        now_s = (self.node.now_ns() - epoch) * 1e-9
-        return now_s, None if stamp_ns == 0 else (stamp_ns - epoch) * 1e-9
+        return (self.node.now_ns() - epoch) * 1e-9, None if stamp_ns == 0 else (stamp_ns - epoch) * 1e-9
 
     def run(self, kind: str, command, preempt: bool = True) -> CommandRefused | None:
         """Run ``command()`` (its summary, or :class:`CommandRefused`): log, stream, answer on motion_state; an
@@ -126,8 +121,7 @@ class CommandInterface:
 
     def stop_command(self) -> str:
         """Brake to rest within the limits and hold (a cancelled or aborted action goal)."""
-        now_s, _ = self._times(None)
-        return self.commander.stop(now_s)
+        return self.commander.stop(self._times(None)[0])
 
     # ---------------------------------------------------------- commands
     def _on_joint_trajectory(self, msg: JointTrajectory) -> None:
