@@ -83,7 +83,7 @@ class ControllerNode(Node):
         self._command_msg = cv.JointStateWriter()
         # The source identity the plant's one-source rule reads (pantograph_sim/command_source.py).
         self._command_msg.msg.header.frame_id = f"{self.get_fully_qualified_name()}#{uuid.uuid4().hex[:8]}"
-        self._joint_map = cv.JointMap(interop.names, interop.command_order)
+        self._joint_map = cv.JointMap(interop)
         # Reliable depth 10, as the forward_command_controller's subscription (SystemDefaultsQoS).
         self.pub_effort = (self.create_publisher(Float64MultiArray, interop.effort_commands_topic, 10)
                            if interop.effort_commands_topic else None)
@@ -289,20 +289,17 @@ class ControllerNode(Node):
                   "state": status, "switches": self.loop.switches}
         level = "OK" if status in TRACKING_STATES else "WARN"
         if not self.lockstep:
-            values.update(trigger=self.trigger, design_delay_periods=self.design_delay_periods)
-            values.update(self.monitor.report(self._wall.now().nanoseconds))
-            values.update(self.state_gaps.report())
-            values.update(self.state_age.report("state_to_command"))
+            values.update({"trigger": self.trigger, "design_delay_periods": self.design_delay_periods,
+                           **self.monitor.report(self._wall.now().nanoseconds), **self.state_gaps.report(),
+                           **self.state_age.report("state_to_command")})
             values["degraded"] = degraded_reason(values, self.design_delay_periods, self.period_ns) or "no"
             level = "WARN" if values["degraded"] != "no" else level
             if self.schedule is not None:
                 values.update(self.schedule.report())
-        values.update(self.health.report())
         gains = self.loop.config.settings.controller.gains()  # the active controller's (a live retune shows here)
-        values.update(K=list(gains.K), Kp=list(gains.Kp), Ki=list(gains.Ki))
-        values.update(self.supervisor.counters)
-        values.update(self.loop.safety_report())  # clamped setpoints, rejoins, last refusal
-        values.update(self.loop.payload_report())  # estimate, uncertainty, status, fallback reason
+        # Then the counters, the safety (clamped setpoints, rejoins, last refusal) and payload estimate reports.
+        values.update({**self.health.report(), "K": list(gains.K), "Kp": list(gains.Kp), "Ki": list(gains.Ki),
+                       **self.supervisor.counters, **self.loop.safety_report(), **self.loop.payload_report()})
         level, message = self.health.verdict(level, status)
         if not self.health.overloaded and values.get("degraded", "no") != "no":
             message += f"; degraded loop: {values['degraded']}"

@@ -163,21 +163,15 @@ def vector_msg(stamp_ns: int, vector) -> Vector3Stamped:
 
 def window_to_msg(window: SetpointWindow) -> JointTrajectory:
     """The ``trajectory`` message of a window: stamped at its first point, ``time_from_start`` the offsets [ns]."""
-    msg = JointTrajectory()
     start = int(window.times_ns[0])
+    msg = JointTrajectory(joint_names=list(SLIDER_JOINTS))
     msg.header.stamp = ns_to_time(start)
     msg.header.frame_id = WORLD_FRAME
-    msg.joint_names = list(SLIDER_JOINTS)
     # Bulk conversion (tolist once per field): this runs at the window rate with ~200 points.
-    offsets = (window.times_ns - start).tolist()
-    q, qd, qdd = window.q.tolist(), window.qd.tolist(), window.qdd.tolist()
-    points = []
-    for k, offset in enumerate(offsets):
-        sec, nanosec = divmod(offset, 1_000_000_000)
-        points.append(JointTrajectoryPoint(
-            positions=q[k], velocities=qd[k], accelerations=qdd[k],
-            time_from_start=Duration(sec=sec, nanosec=nanosec)))
-    msg.points = points
+    msg.points = [JointTrajectoryPoint(positions=q, velocities=qd, accelerations=qdd,
+                                       time_from_start=Duration(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000))
+                  for t, q, qd, qdd in zip((window.times_ns - start).tolist(), window.q.tolist(), window.qd.tolist(),
+                                           window.qdd.tolist())]
     return msg
 
 
@@ -209,20 +203,17 @@ def joint_map(joint_names: str, command_joints: str = "") -> "JointMap":
     """The :class:`JointMap` of ``interop.joint_names`` / ``interop.command_joints`` (ConfigError if invalid)."""
     from pantograph_control.core.node_settings import InteropSettings
 
-    interop = InteropSettings(joint_names=joint_names, command_joints=command_joints)
-    return JointMap(interop.names, interop.command_order)
+    return JointMap(InteropSettings(joint_names=joint_names, command_joints=command_joints))
 
 
 class JointMap:
-    """The sliders under a robot's joint ``names`` (ros2_control's topics, docs/ros_interface.md): a ``JointState``
-    read by name (any order, other joints ignored); ``command_order``: the slider each command entry drives."""
+    """The sliders under a robot's joint names (validated ``interop`` settings; ros2_control's topics,
+    docs/ros_interface.md): a ``JointState`` read by name (any order, other joints ignored), a command
+    ``Float64MultiArray`` in ``interop.command_order``."""
 
-    def __init__(self, names: Sequence[str], command_order: Sequence[int] = (0, 1, 2)):
-        if len(names) != 3 or sorted(command_order) != [0, 1, 2]:
-            raise ValueError(f"need 3 joint names and an order of (0, 1, 2), got {list(names)}, "
-                             f"{list(command_order)}")
-        self.names = tuple(names)
-        self._order = list(command_order)
+    def __init__(self, interop):
+        self.names = tuple(interop.names)
+        self._order = list(interop.command_order)
         self._cache: tuple[tuple, list[int]] = ((), [])
         self._state = JointStateWriter()
         self._state.msg.name = list(self.names)

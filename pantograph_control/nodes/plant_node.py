@@ -117,7 +117,7 @@ class PlantNode(Node):
 
     def _setup_interop(self, qos, interop, command_source) -> None:
         """The topic_based_ros2_control topics (``interop.*``) and the one-source rule (``command_source.*``)."""
-        self._joint_map = cv.JointMap(interop.names)
+        self._joint_map = cv.JointMap(interop)
         self._command_topics = [self.resolve_topic_name("force_command")]
         if interop.commands_topic:
             self.create_subscription(JointState, interop.commands_topic, self._on_joint_command, qos.force_command)

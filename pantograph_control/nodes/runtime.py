@@ -17,7 +17,9 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.signals import SignalHandlerOptions
 
+from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, RUN_SUMMARY
 from pantograph_control.core.node_settings import SchedulingSettings
 
 __all__ = ["run_node", "run_nodes", "scheduling_request", "apply_scheduling", "lock_memory",
@@ -226,20 +228,11 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     executor until SIGINT/SIGTERM (a flag checked between ``spin_once`` calls) or shutdown; 0, 1
     (configuration refused, why on stderr), :data:`LOOP_FAILED_EXIT_CODE` or
     :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (each ``run_summary()`` printed)."""
-    from rclpy.signals import SignalHandlerOptions
-
-    from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, RUN_SUMMARY
-
     stop = threading.Event()
     code = 0
-
-    def request_stop(signum, frame):
-        stop.set()
-
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    # Also when a non-interactive shell started us with SIGINT ignored: a node must stop on it.
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
+    for signum in (signal.SIGINT, signal.SIGTERM):  # SIGINT also when a non-interactive shell ignored it
+        signal.signal(signum, lambda *_: stop.set())
     nodes = []
     executor = None
     try:
