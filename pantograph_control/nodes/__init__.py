@@ -1,5 +1,2 @@
-"""The ROS shell: the plant, controller and trajectory nodes and their shared ROS helpers.
-
-A node converts messages, keeps time and handles parameters; the logic it runs lives in
-``pantograph_control.core`` (control, trajectories) and ``pantograph_sim`` (the plant).
-"""
+"""The ROS shell: the nodes convert messages, keep time and handle parameters; the logic they run lives in
+``pantograph_control.core`` (control, trajectories) and ``pantograph_sim`` (the plant)."""

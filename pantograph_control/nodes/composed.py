@@ -1,8 +1,5 @@
-"""``pantograph_composed``: the plant, controller and trajectory nodes in one process.
-
-rclpy's counterpart of a component container (docs/ros_interface.md, "Deployments"): the three nodes
-unchanged on one executor; in real time the loop is closed in the process (:func:`close_loop_in_process`).
-"""
+"""``pantograph_composed``: the plant, controller and trajectory nodes unchanged on one executor, rclpy's component
+container (docs/ros_interface.md, "Deployments"); in real time the loop is closed in the process."""
 
 from __future__ import annotations
 

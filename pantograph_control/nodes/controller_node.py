@@ -1,9 +1,5 @@
-"""The controller node: runs the selected controller on the measured joint states.
-
-Topics and the ``realtime.trigger`` modes: docs/ros_interface.md; the answering rules are
-:class:`~pantograph_control.core.supervisor.ControllerSupervisor`'s, the loop
-:class:`~pantograph_control.core.control_loop.ControlLoop`. The command carries the state's stamp.
-"""
+"""The controller node: the selected controller on the measured joint states (topics, ``realtime.trigger``:
+docs/ros_interface.md; the rules: :class:`~pantograph_control.core.supervisor.ControllerSupervisor`)."""
 
 from __future__ import annotations
 
@@ -241,7 +237,8 @@ class ControllerNode(Node):
         if self._apply_command is not None:  # composed: the command reaches the plant here, the topic is a copy
             self._apply_command(answer.command_stamp_ns, out.force_N)
             self._command_out(answer.command_stamp_ns)
-        self.pub_force.publish(self._command_msg.command(answer.command_stamp_ns, out.force_N))  # first: the monitoring messages must not delay the command
+        # First: the monitoring messages must not delay the command.
+        self.pub_force.publish(self._command_msg.command(answer.command_stamp_ns, out.force_N))
         if self.pub_effort is not None:
             self.pub_effort.publish(self._joint_map.commands(out.force_N))
         if self._apply_command is None:
@@ -317,8 +314,8 @@ class ControllerNode(Node):
         parts.append(phrase("windows", windows_refused=self.supervisor.counters["rejected_windows"]))
         if self.schedule is not None:
             largest = self.schedule.delay.max_d
-            parts.append(f"gains switched {self.schedule.switches} time(s) ("
-                         + (f"largest loop delay measured {largest} periods)" if largest else "no loop delay measured)"))
+            measured = f"largest loop delay measured {largest} periods" if largest else "no loop delay measured"
+            parts.append(f"gains switched {self.schedule.switches} time(s) ({measured})")
         return self.health.run_summary(parts)
 
 

@@ -1,4 +1,4 @@
-"""Message <-> numpy conversions of the pantograph topics (times: integer nanoseconds, so grid ticks compare exactly)."""
+"""Message <-> numpy conversions of the pantograph topics (times in integer ns, so grid ticks compare exactly)."""
 
 from __future__ import annotations
 
@@ -136,7 +136,7 @@ def _set_stamp(stamp: Time, stamp_ns: int) -> None:
 
 
 class PointWriter:
-    """One ``PointStamped`` or ``Vector3Stamped`` (``message_type``) in the ``world`` frame, refilled per publication."""
+    """One ``PointStamped`` or ``Vector3Stamped`` (``message_type``) in frame ``world``, refilled per publication."""
 
     def __init__(self, message_type=PointStamped):
         self.msg = message_type()
@@ -188,7 +188,8 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
         rows = [getattr(p, name) for p in points]
         bad = next((k for k, row in enumerate(rows) if len(row) != 3), None)
         if bad is not None:
-            raise ConversionError(f"trajectory.points[{bad}].{name} must have 3 entries (x, y, z), got {len(rows[bad])}")
+            raise ConversionError(f"trajectory.points[{bad}].{name} must have 3 entries (x, y, z), "
+                                  f"got {len(rows[bad])}")
         finite = np.isfinite(values := np.array(rows, dtype=float))
         if not finite.all():
             raise ConversionError(f"trajectory.points[{np.argwhere(~finite)[0][0]}].{name} must be finite")

@@ -81,7 +81,7 @@ class LoopHealth:
         return level, message
 
     def run_summary(self, parts, degraded: bool = False) -> tuple[bool, str]:
-        """A node's ``run_summary()``: ``parts`` and the overload phrase; degraded if ``degraded`` or overloaded once."""
+        """A node's ``run_summary()``: ``parts`` and the overload phrase; degraded if asked or ever overloaded."""
         summary = self.summary()
         overloaded_once = self.overload is not None and self.overload.episodes > 0
         return degraded or overloaded_once, "; ".join([*parts, summary] if summary else parts)

@@ -1,7 +1,5 @@
-"""The plant node: the PyBullet pantograph on ROS topics; the rules are :class:`~pantograph_sim.plant_loop.PlantLoop`'s.
-
-Topics, the ``interop.*`` and ``command_source.*`` options: docs/ros_interface.md, docs/reliability.md.
-"""
+"""The plant node: the PyBullet pantograph on ROS topics by the rules of :class:`~pantograph_sim.plant_loop.PlantLoop`
+(topics, ``interop.*``, ``command_source.*``: docs/ros_interface.md, docs/reliability.md)."""
 
 from __future__ import annotations
 
@@ -259,7 +257,8 @@ class PlantNode(Node):
         """``(degraded during the run, one line)``: simulated time, brake engagements, real time lost, overloads."""
         counters = self.loop.counters
         parts = [phrase("simulated", simulated_s=f"{self.loop.sim_time_ns() * 1e-9:.1f}"),
-                 phrase("brake", brake_engaged=counters["brake_engagements"], brake_released=counters["brake_releases"])]
+                 phrase("brake", brake_engaged=counters["brake_engagements"],
+                        brake_released=counters["brake_releases"])]
         if self.sources is not None:
             parts.append(phrase("second_source", second_source_refused=self.sources.refused_total))
         if counters["real_time_losses"]:

@@ -163,7 +163,8 @@ def lock_memory() -> tuple[bool, str]:
     import resource
 
     if not sys.platform.startswith("linux") or platform.machine().lower() not in _GENERIC_MCL_MACHINES:
-        return False, f"lock_memory refused: mlockall flags not known on {sys.platform} {platform.machine()}; running unlocked"
+        return False, (f"lock_memory refused: mlockall flags not known on {sys.platform} {platform.machine()}; "
+                       "running unlocked")
     soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
     if soft != resource.RLIM_INFINITY and not _effective_capability(14):  # CAP_IPC_LOCK
         return False, (f"lock_memory refused: RLIMIT_MEMLOCK is {soft} bytes and no CAP_IPC_LOCK (a locked process "
@@ -180,7 +181,8 @@ def set_fifo(thread: threading.Thread, priority: int) -> tuple[bool, str]:
         os.sched_setscheduler(thread.native_id, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError, TypeError) as exc:  # not permitted; no SCHED_FIFO or native ids here
         reason = getattr(exc, "strerror", None) or str(exc)
-        return False, f"SCHED_FIFO {priority} refused for thread '{thread.name}': {reason}; running with normal scheduling"
+        return False, (f"SCHED_FIFO {priority} refused for thread '{thread.name}': {reason}; "
+                       "running with normal scheduling")
     return True, f"SCHED_FIFO {priority} granted to thread '{thread.name}'"
 
 
@@ -196,7 +198,8 @@ def apply_scheduling(request: SchedulingSettings | None, clock_modes: set, log) 
             lines.append((True, "normal scheduling (scheduling.thread_priority 0, scheduling.lock_memory false; "
                                 "config/realtime_scheduling.yaml asks for SCHED_FIFO and locked memory)"))
     elif clock_modes != {"realtime"}:
-        lines.append((True, "lockstep: scheduling.thread_priority and scheduling.lock_memory not applied (no deadline)"))
+        lines.append((True, "lockstep: scheduling.thread_priority and scheduling.lock_memory not applied "
+                            "(no deadline)"))
     else:
         if request.lock_memory:
             lines.append(lock_memory())

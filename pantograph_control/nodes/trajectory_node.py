@@ -1,9 +1,5 @@
-"""The trajectory node: streams time-stamped setpoint windows (``JointTrajectory``) of one trajectory.
-
-When a window is due and what it holds is :class:`~pantograph_control.core.setpoint_stream.SetpointStream`'s
-rule; refusals: docs/reliability.md. With ``trajectory.name: commanded`` it takes goals and waypoints
-(:mod:`pantograph_control.nodes.commands`).
-"""
+"""The trajectory node: streams the setpoint windows (``JointTrajectory``) of one trajectory by the rules of
+:class:`~pantograph_control.core.setpoint_stream.SetpointStream`; commands: :mod:`pantograph_control.nodes.commands`."""
 
 from __future__ import annotations
 

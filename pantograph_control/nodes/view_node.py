@@ -1,9 +1,6 @@
-"""The Foxglove live view node (``pantograph_view``): the package's topics over a Foxglove WebSocket server.
-
-It reads best effort ``answered_state``, ``tracking_error``, ``payload_estimate`` and ``/diagnostics``
-and serves the scene, JSON series and a log (docs/view.md). A Foxglove parameter get or set goes to
-the viewed node's parameter services, as ``ros2 param set``. The logic: :mod:`pantograph_sim.foxglove_view`.
-"""
+"""The Foxglove live view node (``pantograph_view``): ``answered_state``, ``tracking_error``, ``payload_estimate``
+and ``/diagnostics`` (best effort) served as a scene, JSON series and a log (docs/view.md); a Foxglove parameter
+get or set goes to the viewed node's parameter services. The logic: :mod:`pantograph_sim.foxglove_view`."""
 
 from __future__ import annotations
 
