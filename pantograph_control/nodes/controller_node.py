@@ -18,8 +18,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
 from pantograph_control.core.loop_monitors import LatencyMonitor, PeriodMonitor, StampGapMonitor
 from pantograph_control.core.run_summary import TrackingErrorStats, phrase
+from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.diagnostics import LoopHealth, status_array, timed_tick
@@ -105,9 +107,6 @@ class ControllerNode(Node):
 
     def _gain_schedule(self, config, s):
         """Real time, ``realtime.gain_schedule``: the stacks per measured loop delay, or None (logged)."""
-        from pantograph_control.core.schema import ConfigError
-        from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
-
         try:
             gains = load_delay_schedule(control_hz=config.settings.rates.control_hz)
         except ConfigError as exc:  # e.g. a lower rate's overlay: no schedule designed for it

@@ -6,6 +6,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.task import Future
+
 from pantograph_control.core.commands import CommandRefused
 from pantograph_control.core.follow_joint_trajectory import (GoalMonitor, GoalOutcome, GoalTolerances, ResultCode,
                                                              goal_tolerances, refusal_code)
@@ -27,8 +31,6 @@ def make_action_server(interface):
             f"{ACTION_NAME} action not served: control_msgs cannot be imported ({exc}); the pip install has no "
             "control_msgs (ROS from apt has it). The joint_trajectory topic takes the same trajectories.")
         return None
-    from rclpy.action import ActionServer
-
     return FollowJointTrajectoryServer(interface, FollowJointTrajectory, ActionServer)
 
 
@@ -45,13 +47,9 @@ class FollowJointTrajectoryServer:
     or one of its signature) on the trajectory node's ``CommandInterface``."""
 
     def __init__(self, interface, action_type, server_factory):
-        from rclpy.action import CancelResponse, GoalResponse
-        from rclpy.callback_groups import ReentrantCallbackGroup
-
         self.interface = interface
         self.node = interface.node
         self.action_type = action_type
-        self._cancel_response = CancelResponse
         self.defaults = GoalTolerances.defaults(interface.commander.limits)
         self.active: _Active | None = None
         # Its own group: an executing goal awaits its result without blocking the node's other callbacks.
@@ -62,8 +60,6 @@ class FollowJointTrajectoryServer:
     # ------------------------------------------------------------------ goals
     async def _execute(self, goal_handle):
         """Accept or refuse the goal's trajectory, then await its end (:meth:`check`, :meth:`preempt`)."""
-        from rclpy.task import Future
-
         goal = goal_handle.request
         refusal = self.interface.run(ACTION_NAME, lambda: self._accept(goal))
         if refusal is not None:
@@ -89,7 +85,7 @@ class FollowJointTrajectoryServer:
     def _on_cancel(self, goal_handle):
         """Cancel the active goal only (the arm brakes at the next check)."""
         accept = self.active is not None and self.active.handle.goal_id == goal_handle.goal_id
-        return self._cancel_response.ACCEPT if accept else self._cancel_response.REJECT
+        return CancelResponse.ACCEPT if accept else CancelResponse.REJECT
 
     def preempt(self) -> None:
         """A newer command replaced the active goal's trajectory: abort it with ``INVALID_GOAL``."""

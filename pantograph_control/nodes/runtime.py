@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import gc
 import os
 import platform
+import resource
 import signal
 import sys
 import threading
@@ -159,9 +161,6 @@ def lock_memory() -> tuple[bool, str]:
 
     Refused up front under a bounded ``RLIMIT_MEMLOCK`` without ``CAP_IPC_LOCK`` (the process could not grow).
     """
-    import ctypes
-    import resource
-
     if not sys.platform.startswith("linux") or platform.machine().lower() not in _GENERIC_MCL_MACHINES:
         return False, (f"lock_memory refused: mlockall flags not known on {sys.platform} {platform.machine()}; "
                        "running unlocked")
