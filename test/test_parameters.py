@@ -18,6 +18,8 @@ import pytest
 from ros_harness import *  # noqa: F401,F403
 from ros_harness import spin_until
 
+from pantograph_control.core.settings import Settings
+
 pytestmark = pytest.mark.ros
 
 NODE = "/pantograph/controller_node"
@@ -65,7 +67,8 @@ class Rig:
         traj_config = build_trajectory_config(document)
         self.window = window_at(traj_config, 0, 0)
         # A reference loop with its own controller, built from the node's current parameters.
-        self.reference = ControlLoop(build_controller_config(self._document()), hold_when_uncovered=False)
+        self.reference = ControlLoop(build_controller_config(Settings.from_document(self._document())),
+                                     hold_when_uncovered=False)
         self.reference.add_window(self.window)
         self.k = 0
         self.q = self.window.q[0].copy()
@@ -172,7 +175,7 @@ def test_valid_gain_change_takes_effect_at_the_next_tick(rig):
     import copy
 
     shadow = copy.deepcopy(untouched)
-    rig.reference.reconfigure(rig.build(rig.node.params.document()))
+    rig.reference.reconfigure(rig.build(Settings.from_document(rig.node.params.document())))
     # Next tick: the node equals the reconfigured reference (bumpless handover), and differs
     # from what the old gains would have commanded over the following ticks.
     diverged = False

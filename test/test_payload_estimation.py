@@ -82,26 +82,26 @@ def test_on_the_move_the_estimate_converges_to_the_payload_of_the_simulated_plan
 
 def test_the_estimate_is_projected_onto_the_payload_range():
     too_heavy = hold_at_rest(PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON), MAX_PAYLOAD_KG + 0.5, 100)
-    assert too_heavy.estimate_kg == MAX_PAYLOAD_KG and too_heavy.fallback_reason == ""
+    assert too_heavy.estimate_kg == MAX_PAYLOAD_KG and too_heavy.state().reason == ""
     assert too_heavy.unprojected_estimate_kg == pytest.approx(MAX_PAYLOAD_KG + 0.5, abs=1e-3)
     # 0.5 kg lighter at E than the nominal model: a negative payload, projected onto 0.
     lighter = NominalModel({**{k: getattr(TABLE1_MASSES, f"{k}_kg") for k in ("A", "A1", "B", "D")},
                             "E": TABLE1_MASSES.E_kg - 0.5})
     est = hold_at_rest(PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON), None, 100, truth=lighter)
     assert est.estimate_kg == 0.0
-    assert est.unprojected_estimate_kg == pytest.approx(-0.5, abs=1e-3) and est.fallback_reason == ""
+    assert est.unprojected_estimate_kg == pytest.approx(-0.5, abs=1e-3) and est.state().reason == ""
 
 
 def test_a_diverging_estimate_falls_back_to_the_nominal_payload_with_the_reason():
     model = NominalModel(TABLE1_MASSES)
     s = PayloadEstimationSettings(enabled=True, max_rate_kg_s=100.0)
     est = hold_at_rest(PayloadEstimator(model, RATE, s), MAX_PAYLOAD_KG + 3.0, 150)  # 2 kg over the margin
-    assert est.fallback_reason == ""  # 0.15 s outside the range: not yet
+    assert est.state().reason == ""  # 0.15 s outside the range: not yet
     force = NominalModel(TABLE1_MASSES, payload=MAX_PAYLOAD_KG + 3.0).gravity(HOME)
     applied = [est.applied_kg] + [est.update(HOME, np.zeros(3), force) for _ in range(60)]
-    assert "diverged" in est.fallback_reason and "[0, 4] kg" in est.fallback_reason
     state = est.state()
-    assert state.status == "fallback" and state.reason == est.fallback_reason
+    assert "diverged" in state.reason and "[0, 4] kg" in state.reason
+    assert state.status == "fallback"
     values = state.diagnostic_values()
     assert values["payload_estimation_status"] == "fallback" and "diverged" in values["payload_estimation_reason"]
     assert values["payload_estimate_kg"] == "0.0000"
@@ -111,7 +111,7 @@ def test_a_diverging_estimate_falls_back_to_the_nominal_payload_with_the_reason(
     assert applied[0] == MAX_PAYLOAD_KG and np.all(np.abs(np.diff(applied)) <= 0.1 + 1e-12)
     assert applied[-1] == 0.0 and model.payload == 0.0
     est.reset()
-    assert est.fallback_reason == "" and est.state().status == "estimating"
+    assert est.state().reason == "" and est.state().status == "estimating"
 
 
 def test_a_non_finite_estimate_falls_back():
@@ -120,7 +120,7 @@ def test_a_non_finite_estimate_falls_back():
     est.update(HOME, np.zeros(3), None)
     est.update(HOME, np.zeros(3), np.full(3, 1e308))  # finite input, overflowing residual products
     est.update(HOME, np.zeros(3), np.full(3, -1e308))
-    assert "non-finite" in est.fallback_reason
+    assert "non-finite" in est.state().reason
     assert model.payload == 0.0
 
 
@@ -128,7 +128,7 @@ def test_a_pose_outside_the_workspace_falls_back_instead_of_raising():
     est = PayloadEstimator(NominalModel(TABLE1_MASSES), RATE, ON)
     est.update([0.0, 0.0, 0.0], np.zeros(3), None)  # on the vertical axis: phi undefined
     est.update([0.0, 0.0, 0.0], np.zeros(3), np.zeros(3))
-    assert "the nominal model failed" in est.fallback_reason
+    assert "the nominal model failed" in est.state().reason
 
 
 def test_the_model_payload_moves_at_most_at_the_rate_limit():
@@ -215,11 +215,12 @@ def _control_loop_at_rest(payload_kg: float, enabled: bool):
     """A ControlLoop (the controller node's loop) holding HOME on the nominal plant carrying ``payload_kg``."""
     from pantograph_control.core.closed_loop import NominalSimulatedPlant
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
+    from pantograph_control.core.settings import Settings
     from pantograph_control.core.setpoints import SetpointWindow
 
     document = {"controller": {"type": "ffopid", "payload_estimation": {"enabled": enabled}},
                 "estimator": {"type": "kalman"}}
-    loop = ControlLoop(build_controller_config(document), hold_when_uncovered=False)
+    loop = ControlLoop(build_controller_config(Settings.from_document(document)), hold_when_uncovered=False)
     n = 400
     loop.add_window(SetpointWindow(np.arange(n, dtype=np.int64) * 1_000_000, np.tile(HOME, (n, 1)),
                                    np.zeros((n, 3)), np.zeros((n, 3))))
@@ -236,6 +237,7 @@ def _ticks(loop, plant, ks):
 
 def test_the_controller_loop_estimates_reports_and_keeps_the_estimate_across_a_gain_change():
     from pantograph_control.core.control_loop import build_controller_config
+    from pantograph_control.core.settings import Settings
 
     loop, plant, document = _control_loop_at_rest(2.0, enabled=True)
     # The observer's velocity (position noise 1e-9 m^2 assumed) weighs the residual down: ~0.2 s to converge.
@@ -245,7 +247,7 @@ def test_the_controller_loop_estimates_reports_and_keeps_the_estimate_across_a_g
     assert loop.payload_report() == state.diagnostic_values() and state.status in ("estimating", "converged")
     # A gain change rebuilds the stack (new model, new estimator): the learnt payload carries over.
     document["controller"]["ffopid"] = {"Kp": [80.0] * 3}
-    loop.reconfigure(build_controller_config(document))
+    loop.reconfigure(build_controller_config(Settings.from_document(document)))
     _ticks(loop, plant, [300])
     assert loop.switches == 1 and loop.tracking_step.payload_estimator is loop.config.stack.payload_estimator
     assert loop.payload_estimate().estimate_kg == pytest.approx(2.0, abs=0.05)

@@ -161,6 +161,7 @@ class _ParameterHost:
 def test_toy_controller_passes_the_controller_nodes_parameter_validation(toy_config):
     pytest.importorskip("rclpy")
     from pantograph_control.core.control_loop import build_controller_config
+    from pantograph_control.core.settings import Settings
     from pantograph_control.nodes.parameters import ParameterManager, schema_for
 
     document = toy_config[1]
@@ -169,7 +170,8 @@ def test_toy_controller_passes_the_controller_nodes_parameter_validation(toy_con
     assert {f"controller.toy.{key}" for key in TOY_SECTION} <= {spec.name for spec in specs}
     committed = []
     host = _ParameterHost()
-    manager = ParameterManager(host, specs, build_controller_config, lambda config, names: committed.append(config))
+    manager = ParameterManager(host, specs, lambda d: build_controller_config(Settings.from_document(d)),
+                               lambda config, names: committed.append(config))
     assert manager.snapshot.stack.controller.name == "ffopid"
 
     assert host.set("controller.type", "toy").successful
@@ -226,7 +228,7 @@ def test_toy_trajectory_is_one_module_plus_its_yaml_section(line):
         TrajectorySettings.from_mapping({"line": {"speed": 1.0}})
     kin = PantographKinematics(load_settings().geometry)
     trajectory = make_trajectory("line", settings, kin)
-    np.testing.assert_allclose(trajectory.sample_ee(0.3).E_m, [0.88, -0.02, 0.04], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(trajectory.sample_ee_many([0.3])[0][0], [0.88, -0.02, 0.04], rtol=0, atol=1e-12)
     base = load_settings()
     model = NominalModel.from_settings(base)
     controller = make_controller("ffopid", base.controller, model, base.rates.control_hz, base.actuators.force_limit_N)

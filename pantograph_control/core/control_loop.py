@@ -1,17 +1,13 @@
-"""The controller node's loop as a plain class (no ROS imports).
-
-:class:`ControlLoop` keeps the setpoints (:mod:`pantograph_control.core.setpoints`) and runs the
-in-process loop's tick (:class:`~pantograph_control.core.control_step.TrackingStep`), so lockstep runs
-equal in-process ones by construction. A new :class:`ControllerConfig`, built in the parameter callback,
-is swapped in at the next tick, bumpless; a setpoint outside the workspace never reaches the model
-(docs/reliability.md).
+"""The controller node's loop: the setpoints and the in-process loop's tick (``control_step.TrackingStep``),
+so lockstep runs equal in-process ones by construction. A new :class:`ControllerConfig` is swapped in at the
+next tick, bumpless; a setpoint outside the workspace never reaches the model (docs/reliability.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -29,11 +25,8 @@ __all__ = ["RELEASE_WARMUP_S", "ReleaseWarmup", "ControllerConfig", "build_contr
 
 
 class ReleaseWarmup:
-    """When the loop may command a braked plant (and so ask for the release): once it kept up ``duration_ns``.
-
-    Progress is the plant time [ns] between braked states at most ``max_gap_ns`` apart; a longer gap
-    or a suspension pauses it (a bursty machine would otherwise stay braked), a released plant resets it.
-    """
+    """When the loop may command a braked plant (so ask for the release): once it kept up ``duration_ns`` of
+    plant time [ns] between braked states at most ``max_gap_ns`` apart (a longer gap pauses the count)."""
 
     def __init__(self, duration_ns: int):
         self.duration_ns = int(duration_ns)
@@ -42,8 +35,7 @@ class ReleaseWarmup:
 
     def reset(self) -> None:
         """The plant is released: the next brake needs a whole warm-up."""
-        self.progress_ns = 0
-        self._last_ns: int | None = None
+        self.progress_ns, self._last_ns = 0, None
 
     def pause(self) -> None:
         """A gap (stale states): the next braked state starts a new stretch, progress is kept."""
@@ -51,7 +43,6 @@ class ReleaseWarmup:
 
     @property
     def done(self) -> bool:
-        """True once the loop kept up for ``duration_ns``."""
         return self.progress_ns >= self.duration_ns
 
     def braked_state(self, t_ns: int, max_gap_ns: int) -> bool:
@@ -79,27 +70,22 @@ class ControllerConfig:
 
     @property
     def name(self) -> str:
-        """Name of the active controller."""
         return self.settings.controller.type
 
     @property
     def period_ns(self) -> int:
-        """Control period [ns]."""
         return control_period_ns(self.settings.rates.control_hz)
 
     @cached_property
     def state_timeout_ns(self) -> int:
-        """``state_timeout_s`` [ns]."""
         return int(self.settings.state_timeout_s * 1e9)
 
     @cached_property
     def force_limit_N(self) -> tuple:
-        """``actuators.force_limit_N`` [N], 3 floats."""
         return tuple(self.settings.actuators.force_limit_N)
 
     def _same_model(self, other: "ControllerConfig") -> bool:
-        # With payload estimation the model is the stack's own (its payload estimated on line):
-        # its parts are then always swapped with the stack.
+        # With payload estimation the model is the stack's own: its parts are always swapped with it.
         return (self.settings.payload_kg == other.settings.payload_kg
                 and self.stack.payload_estimator is None and other.stack.payload_estimator is None)
 
@@ -113,25 +99,22 @@ class ControllerConfig:
         return self.settings.estimator == other.settings.estimator and self._same_model(other)
 
 
-def build_controller_config(document: Mapping[str, Any]) -> ControllerConfig:
-    """Build and validate a :class:`ControllerConfig` from the nested parameters; ``ConfigError`` says what is wrong."""
+def build_controller_config(settings) -> ControllerConfig:
+    """The :class:`ControllerConfig` of validated ``settings``; ``ConfigError`` says what is wrong."""
     from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.settings import Settings
 
-    s = Settings.from_document(document, source="controller_node parameters")
-    stack = build_control_stack(s, payload_estimation=s.controller.payload_estimation)
-    config = ControllerConfig(s, stack)
+    config = ControllerConfig(settings, build_control_stack(settings,
+                                                            payload_estimation=settings.controller.payload_estimation))
     config.period_ns  # noqa: B018 - refuses a rate without a whole-ns period here, not in the node
     return config
 
 
 @dataclass(frozen=True)
 class StepOutput:
-    """What one tick produced: the command [N], the setpoint used, the measured ``q_m`` [m] and flags.
+    """One tick's command ``force_N`` [N], setpoint ``desired``, measured ``q_m`` [m] and flags.
 
-    ``saturated``: an axis hit the force limit; ``holding``: no setpoint covered the tick (the last one
-    held at rest). ``E = magnification * q`` (eq. 9-10): ``E_m``, ``E_desired_m``, ``error_m`` [m] are
-    computed when read.
+    ``saturated``: an axis at the force limit; ``holding``: no setpoint covered the tick (the last one held
+    at rest). ``E_m``, ``E_desired_m``, ``error_m = E_desired_m - E_m`` [m] (eq. 9-10) are computed when read.
     """
 
     force_N: np.ndarray
@@ -143,17 +126,14 @@ class StepOutput:
 
     @cached_property
     def E_m(self) -> np.ndarray:
-        """Actual end-effector position [m]."""
         return self.magnification * self.q_m
 
     @cached_property
     def E_desired_m(self) -> np.ndarray:
-        """Desired end-effector position [m]."""
         return self.magnification * self.desired.q_m
 
     @cached_property
     def error_m(self) -> np.ndarray:
-        """``E_des - E`` [m]."""
         return self.E_desired_m - self.E_m
 
 
@@ -161,8 +141,7 @@ class ControlLoop:
     """Setpoint buffer + the in-process loop's tick (``tracking_step``) + bumpless reconfiguration.
 
     ``hold_when_uncovered``: a tick no setpoint covers holds the last setpoint at rest (real time), else
-    returns None so the caller waits (lockstep). ``plant_braked``, set by the node from each real-time
-    state, makes every tick a cold start at the braked robot.
+    returns None (lockstep waits). ``plant_braked`` (set per real-time state) makes every tick a cold start.
     """
 
     def __init__(self, config: ControllerConfig, hold_when_uncovered: bool = True):
@@ -186,22 +165,15 @@ class ControlLoop:
         stack = config.stack
         self.tracking_step = TrackingStep(stack.controller, stack.estimator, stack.payload_estimator)
 
-    # -- inputs
     def screen(self, window: SetpointWindow) -> ScreenedWindow:
-        """The costly half of :meth:`add_window` (workspace check, lists): it may run outside the ticks' lock."""
+        """The costly half of :meth:`add_window` (workspace check, lists), which may run outside the ticks' lock."""
         reason = window_violation(self.kinematics, window)
         if reason is None:
             window.lists  # noqa: B018 - converted here, cached on the window
         return ScreenedWindow(window, reason)
 
     def add_window(self, window: SetpointWindow | ScreenedWindow) -> None:
-        """Merge a setpoint window from the trajectory node (screened here unless it is a :class:`ScreenedWindow`).
-
-        Raises
-        ------
-        SetpointRefused
-            If a point is outside the workspace; nothing is merged.
-        """
+        """Merge a window (screened here unless a :class:`ScreenedWindow`); ``SetpointRefused`` if it is not."""
         screened = window if isinstance(window, ScreenedWindow) else self.screen(window)
         if screened.refusal is not None:
             self.refused_windows += 1
@@ -218,7 +190,7 @@ class ControlLoop:
     def suspend(self) -> None:
         """Stop: the next tick starts the controller afresh (no wind-up across a gap)."""
         self._needs_reset = True
-        self.rejoin.stop()
+        self.rejoin.blend = None  # the next tick is a cold start
         self.warmup.pause()
 
     def safety_report(self) -> dict:
@@ -233,7 +205,7 @@ class ControlLoop:
         return None if estimator is None else estimator.state()
 
     def payload_report(self) -> dict:
-        """Diagnostics of the payload estimation: estimate, uncertainty, status and fallback reason."""
+        """Diagnostics of the payload estimation (estimate, uncertainty, status, fallback reason)."""
         state = self.payload_estimate()
         return {"payload_estimation_status": "off"} if state is None else state.diagnostic_values()
 
@@ -250,8 +222,9 @@ class ControlLoop:
         pending, self._pending = self._pending, None
         step, stack = self.tracking_step, pending.stack
         if not self.config.same_estimator(pending):
-            # The new estimator (new model) continues from the estimate of this tick.
-            step.replace_estimator(stack.estimator, *(handover_at[1:3] if handover_at else ()))
+            if stack.estimator is not None and handover_at is not None:
+                stack.estimator.reset(*handover_at[1:3])  # the new estimator continues from this tick's estimate
+            step.estimator = stack.estimator
         if stack.payload_estimator is not None and step.payload_estimator is not None and handover_at is not None:
             stack.payload_estimator.continue_from(step.payload_estimator)  # the learnt payload survives
         step.payload_estimator = stack.payload_estimator
@@ -262,7 +235,6 @@ class ControlLoop:
             self.switches += 1
         self.config = pending
 
-    # -- one tick
     def desired_at(self, t_ns: int):
         """``(setpoint or None, holding)`` at ``t_ns``: a core ``Setpoint``, with the holding rule."""
         sample = self.setpoints.sample_floats(t_ns)
@@ -272,16 +244,12 @@ class ControlLoop:
         end = self.setpoints.end_ns
         if self.hold_when_uncovered and end is not None and t_ns > end:
             if self._held is None or self._held[0] != end:
-                q, _, _ = self.setpoints.sample(end)
-                self._held = (end, Setpoint(q, np.zeros(3), np.zeros(3)))
+                self._held = (end, Setpoint(np.array(self.setpoints.sample_floats(end)[0]), np.zeros(3), np.zeros(3)))
             return self._held[1], True
         return None, False
 
     def step(self, t_ns: int, q, qd) -> StepOutput | None:
-        """Compute the command for the tick at ``t_ns`` from measured ``q`` [m], ``qd`` [m/s].
-
-        Returns None (and changes nothing) when no setpoint is available.
-        """
+        """The command of the tick at ``t_ns`` from measured ``q`` [m], ``qd`` [m/s]; None without a setpoint."""
         desired, holding = self.desired_at(t_ns)
         if desired is None:
             self.idle_reason = "waiting for a trajectory"

@@ -28,10 +28,8 @@ def _body_size(default: tuple, what: str):
 
 @dataclass(frozen=True)
 class MechanismSettings(Section):
-    """Masses [kg] and box dimensions [m] of every body of the real plant (``mechanism:``).
-
-    Boxes are ``(x, y, z)`` in the body's frame (sliders: world axes; bars: x along, y in-plane, z normal).
-    """
+    """Masses [kg] and box dimensions [m] of every body of the real plant (``mechanism:``); boxes are
+    ``(x, y, z)`` in the body's frame (sliders: world axes; bars: x along, y in-plane, z normal)."""
 
     key = "mechanism"  # every body of a PyBullet multibody needs a positive mass: the bounds say > 0
 
@@ -55,11 +53,7 @@ class MechanismSettings(Section):
 
     def mass_of(self, body: str) -> float:
         """Mass [kg] of the named body (one of :data:`BODY_NAMES`)."""
-        key = {
-            "slider_B": "slider_x_kg",
-            "slider_A1": "slider_y_kg",
-            "slider_A": "slider_z_kg",
-        }.get(body, f"{body}_kg")
+        key = {"slider_B": "slider_x_kg", "slider_A1": "slider_y_kg", "slider_A": "slider_z_kg"}.get(body, f"{body}_kg")
         return float(getattr(self, key))
 
     @property
@@ -69,10 +63,8 @@ class MechanismSettings(Section):
 
 
 def lump_masses(mechanism: MechanismSettings, geometry: Geometry) -> LumpedMasses:
-    """The body masses [kg] lumped onto A, A1, B, D, E by the paper's section-5 rule (levers from ``a``, ``b``).
-
-    The five point masses sum to ``mechanism.total_kg``.
-    """
+    """The body masses [kg] lumped onto A, A1, B, D, E by the paper's section-5 rule (levers from ``a``, ``b``);
+    they sum to ``mechanism.total_kg``."""
     a, b = geometry.a_m, geometry.b_m
     near_a = b / (a + b)  # share of a point at distance a from the A (or D) end kept there
     near_far = a / (a + b)
@@ -105,24 +97,18 @@ def _box(mass: float, size, com=(0.0, 0.0, 0.0)) -> BodyInertia:
 
 
 def body_inertias(mechanism: MechanismSettings, geometry: Geometry) -> dict[str, BodyInertia]:
-    """Mass properties of every body, keyed by :data:`BODY_NAMES`.
-
-    Bars run from their joint at the frame origin along local +x (centre of mass at mid-length); the
-    other bodies are boxes centred on their frame origin.
-    """
+    """Mass properties of every body, keyed by :data:`BODY_NAMES`: bars run from their joint at the frame
+    origin along local +x (centre of mass at mid-length), the other bodies are boxes centred on the origin."""
     a, b = geometry.a_m, geometry.b_m
     m = mechanism
-    sy, sz = m.bar_section_m
     bars = {"link_ACD": a + b, "link_DFE": a + b, "link_BC": a, "link_BF": b}
     sizes = {"slider_B": m.slider_x_size_m, "slider_A1": m.slider_y_size_m, "slider_A": m.slider_z_size_m}
     out = {}
     for name in BODY_NAMES:
-        mass = m.mass_of(name)
         if name in bars:
-            length = bars[name]
-            out[name] = _box(mass, (length, sy, sz), com=(0.5 * length, 0.0, 0.0))
+            out[name] = _box(m.mass_of(name), (bars[name], *m.bar_section_m), com=(0.5 * bars[name], 0.0, 0.0))
         else:
-            out[name] = _box(mass, sizes.get(name, m.joint_body_size_m))
+            out[name] = _box(m.mass_of(name), sizes.get(name, m.joint_body_size_m))
     return out
 
 
@@ -133,36 +119,25 @@ class PlantSettings(Section):
     key = "plant"
 
     solver_iterations: int = param(
-        50, unit="-", ge=1, le=10000, description="PyBullet numSolverIterations (outer solver iterations)."
-    )
-    inner_iterations: int = param(
-        5, unit="-", ge=1, le=10000, description="PyBullet numNonContactInnerIterations."
-    )
+        50, unit="-", ge=1, le=10000, description="PyBullet numSolverIterations (outer solver iterations).")
+    inner_iterations: int = param(5, unit="-", ge=1, le=10000, description="PyBullet numNonContactInnerIterations.")
     solver_residual_threshold: float = param(
         1.0e-9, unit="-", gt=0.0, le=1.0,
-        description="PyBullet solverResidualThreshold; its default 1e-7 stops too early (docs/real_plant.md).",
-    )
+        description="PyBullet solverResidualThreshold; its default 1e-7 stops too early (docs/real_plant.md).")
     erp: float = param(
-        0.9, unit="-", gt=0.0, le=1.0, description="Error-reduction parameter of the loop-closure constraints."
-    )
+        0.9, unit="-", gt=0.0, le=1.0, description="Error-reduction parameter of the loop-closure constraints.")
     constraint_max_force_N: float = param(
         1.0e7, unit="N", gt=0.0, le=1.0e12,
-        description="maxForce of every closure constraint (N m for gears), far above any force the mechanism needs.",
-    )
+        description="maxForce of every closure constraint (N m for gears), far above any force the mechanism needs.")
     max_closure_error_m: float = param(
-        1.0e-4, unit="m", gt=0.0, le=1.0, description="A loop-closure gap above this declares the run diverged."
-    )
+        1.0e-4, unit="m", gt=0.0, le=1.0, description="A loop-closure gap above this declares the run diverged.")
     noise_variance_m2: float = param(
         0.0, unit="m^2", ge=0.0, le=1.0,
-        description="Variance of the Gaussian noise on the measured slider positions (0: none; the paper: 1e-9).",
-    )
+        description="Variance of the Gaussian noise on the measured slider positions (0: none; the paper: 1e-9).")
     noise_seed: int = param(
-        0, unit="-", ge=0, le=2**31 - 1, description="Seed of the measurement noise, re-seeded at every reset."
-    )
+        0, unit="-", ge=0, le=2**31 - 1, description="Seed of the measurement noise, re-seeded at every reset.")
     staggered_correction: bool = param(
-        True, description="Second-order force hold and velocity timing of the physics step (docs/real_plant.md).",
-    )
+        True, description="Second-order force hold and velocity timing of the physics step (docs/real_plant.md).")
     brake_force_N: float = param(
         2000.0, unit="N", gt=0.0, le=1.0e6,
-        description="Largest force of the holding brake on each slider (above the 4 kg holding force, about 530 N).",
-    )
+        description="Largest force of the holding brake on each slider (above the 4 kg holding force, about 530 N).")

@@ -40,15 +40,13 @@ class PayloadEstimationSettings(Section):
         20.0, unit="N", gt=0.0, le=1.0e5,
         description="sigma_r: standard deviation of the filtered residual the regression does not explain "
                     "(smaller: faster, noisier estimate).")
-    payload_process_noise_kg2_s: float = param(
-        10.0, unit="kg^2/s", gt=0.0, le=1.0e6,
-        description="q_m: how fast the payload may change, as a random walk.")
+    payload_process_noise_kg2_s: float = param(10.0, unit="kg^2/s", gt=0.0, le=1.0e6,
+                                               description="q_m: how fast the payload may change, as a random walk.")
     payload_prior_std_kg: float = param(
         MAX_PAYLOAD_KG, unit="kg", gt=0.0, le=1.0e3,
         description="Prior standard deviation of the payload around the nominal one (also its covariance bound).")
-    inertia_correction: bool = param(
-        True, description="Also estimate the nuisance diagonal masses dM (otherwise the inertia error biases "
-                          "the payload estimate).")
+    inertia_correction: bool = param(True, description="Also estimate the nuisance diagonal masses dM (otherwise the "
+                                                       "inertia error biases the payload estimate).")
     inertia_prior_std_kg: float = param(
         20.0, unit="kg", gt=0.0, le=1.0e3,
         description="Prior standard deviation of each dM_i (also its covariance bound).")
@@ -66,24 +64,19 @@ class PayloadEstimationSettings(Section):
     max_rate_kg_s: float = param(
         4000.0, unit="kg/s", gt=0.0, le=1.0e6,
         description="Fastest change of the payload given to the controller's model (bumpless update).")
-    convergence_std_kg: float = param(
-        0.3, unit="kg", gt=0.0, le=1.0e3,
-        description="Status 'converged' below this payload standard deviation.")
+    convergence_std_kg: float = param(0.3, unit="kg", gt=0.0, le=1.0e3,
+                                      description="Status 'converged' below this payload standard deviation.")
     divergence_margin_kg: float = param(
         1.0, unit="kg", gt=0.0, le=1.0e3,
         description="Fallback to the nominal payload when the unprojected estimate stays more than this outside "
                     "[0, max payload] for divergence_time_s.")
-    divergence_time_s: float = param(
-        0.2, unit="s", gt=0.0, le=60.0, description="See divergence_margin_kg.")
+    divergence_time_s: float = param(0.2, unit="s", gt=0.0, le=60.0, description="See divergence_margin_kg.")
 
 
 @dataclass(frozen=True)
 class PayloadEstimate:
-    """What the estimator knows after a sample (for topics and diagnostics), masses in [kg].
-
-    ``status`` is ``off``, ``estimating``, ``converged`` or ``fallback`` (``reason`` says why);
-    ``inertia_excited`` (bool, (3,)) the axes whose filtered acceleration excites ``dM_i`` now.
-    """
+    """What the estimator knows after a sample [kg]: ``status`` ``off``, ``estimating``, ``converged`` or
+    ``fallback`` (``reason`` says why); ``inertia_excited`` (bool, (3,)): the axes whose ``dM_i`` are learnt now."""
 
     estimate_kg: float
     std_kg: float
@@ -102,8 +95,7 @@ class PayloadEstimate:
             "inertia_error_kg": " ".join(f"{v:.3f}" for v in self.inertia_error_kg),
             "payload_estimation_status": self.status,
             "payload_estimation_reason": self.reason,
-            "inertia_excited_xyz": "".join("1" if e else "0" for e in self.inertia_excited),
-        }
+            "inertia_excited_xyz": "".join("1" if e else "0" for e in self.inertia_excited)}
 
 
 def payload_regressor(magnification, qdd) -> np.ndarray:
@@ -114,17 +106,16 @@ def payload_regressor(magnification, qdd) -> np.ndarray:
 
 
 class PayloadEstimator:
-    """Estimates the payload at E and gives it, bumplessly, to a controller's nominal model.
+    """Estimates the payload at E and gives it, bumplessly, to ``model`` (its ``payload``; a
+    :class:`CorrectedModel`'s ``inertia_error_kg`` too with ``inertia_feedforward``).
 
-    It sets ``model``'s ``payload`` (and a :class:`CorrectedModel`'s ``inertia_error_kg`` with
-    ``inertia_feedforward``); the payload at construction is the nominal one, to which a fallback returns.
-    ``velocity_increment_std_m_s`` [m/s] is the noise on ``qd_k - qd_{k-1}`` of the controller's velocity.
-    :class:`~pantograph_control.core.control_step.TrackingStep` calls :meth:`reset` and :meth:`update`.
+    The payload at construction is the nominal one, to which a fallback returns; ``velocity_increment_std_m_s``
+    [m/s] is the noise on ``qd_k - qd_{k-1}`` of the controller's velocity.
     """
 
     def __init__(self, model, rate_hz: float, settings: PayloadEstimationSettings | None = None,
                  velocity_increment_std_m_s: float = 0.0):
-        self.settings = settings if settings is not None else PayloadEstimationSettings()
+        self.settings = s = settings if settings is not None else PayloadEstimationSettings()
         if not hasattr(model, "payload") or not hasattr(model, "inverse_dynamics"):
             raise ConfigError("payload estimation needs a NominalModel-like model (payload, inverse_dynamics), "
                               f"got {model!r}")
@@ -136,13 +127,11 @@ class PayloadEstimator:
         self._reference = copy.deepcopy(base)
         self._reference.payload = 0.0
         self._magnification = np.asarray(model.kinematics.magnification, dtype=float)
-        self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
-        s = self.settings
+        self.period_s = 1.0 / rate_hz  # rates.control_hz, validated by the schema
         self._beta = 1.0 - math.exp(-s.filter_bandwidth_rad_s * self.period_s)
-        n = 4 if s.inertia_correction else 1
-        prior = [s.payload_prior_std_kg**2] + [s.inertia_prior_std_kg**2] * (n - 1)
-        self._P_max = np.array(prior)
-        self._Q = self.period_s * np.array([s.payload_process_noise_kg2_s] + [s.inertia_process_noise_kg2_s] * (n - 1))
+        inertias = 3 if s.inertia_correction else 0
+        self._P_max = np.array([s.payload_prior_std_kg**2] + [s.inertia_prior_std_kg**2] * inertias)
+        self._Q = self.period_s * np.array([s.payload_process_noise_kg2_s] + [s.inertia_process_noise_kg2_s] * inertias)
         self._velocity_increment_std = require_positive(
             "velocity_increment_std_m_s", velocity_increment_std_m_s, allow_zero=True)
         self.reset()
@@ -152,8 +141,7 @@ class PayloadEstimator:
         """Start over at the nominal payload (clears a fallback); the model gets the nominal payload."""
         self._restart_estimate()
         self._previous = None  # (q, qd, force) of the last sample
-        self._r_f = None
-        self._phi_f = None
+        self._r_f = self._phi_f = None
         self._a_f = np.zeros(3)
         self._excited = np.zeros(3, dtype=bool)
         self._outside_s = 0.0
@@ -192,11 +180,6 @@ class PayloadEstimator:
             self._corrected.inertia_error_kg = np.zeros(3) if theirs is None else theirs.inertia_error_kg.copy()
 
     @property
-    def fallback_reason(self) -> str:
-        """Why the estimator fell back to the nominal payload; empty while it estimates."""
-        return self._fallback_reason
-
-    @property
     def estimate_kg(self) -> float:
         """Payload estimate, projected onto ``[0, MAX_PAYLOAD_KG]`` [kg] (what the model is given)."""
         return float(self._theta[0])
@@ -226,10 +209,8 @@ class PayloadEstimator:
 
     # ----------------------------------------------------------------- update
     def update(self, q, qd, applied_force_N) -> float:
-        """Learn from the last period (``applied_force_N`` [N] held over it, None at a run's first sample)
-        and return the payload now in the model [kg]."""
-        q = finite_vector3(q, "q")
-        qd = finite_vector3(qd, "qd")
+        """Learn from the last period (``applied_force_N`` [N] held over it, None at first); the model's payload [kg]."""
+        q, qd = finite_vector3(q, "q"), finite_vector3(qd, "qd")
         if not self.settings.enabled or self._fallback_reason:  # back to the nominal payload, rate-limited
             self._previous = (q, qd, None)
             self._apply(self.nominal_payload_kg, np.zeros(3))
@@ -325,8 +306,7 @@ class PayloadEstimator:
 
 
 class CorrectedModel:
-    """The nominal ``model`` plus the estimated diagonal inertia error, ``M_N(q) + diag(dM)`` (everything else
-    is the wrapped model's)."""
+    """The nominal ``model`` with the estimated diagonal inertia error, ``M_N(q) + diag(dM)``; all else is ``model``'s."""
 
     def __init__(self, model):
         self.model = model
@@ -335,14 +315,8 @@ class CorrectedModel:
     def __getattr__(self, name):
         return getattr(self.model, name)
 
-    @property
-    def payload(self) -> float:
-        """The wrapped model's payload at E [kg] (settable)."""
-        return self.model.payload
-
-    @payload.setter
-    def payload(self, value: float) -> None:
-        self.model.payload = value
+    payload = property(lambda self: self.model.payload, lambda self, value: setattr(self.model, "payload", value),
+                       doc="The wrapped model's payload at E [kg] (settable).")
 
     def inverse_dynamics(self, q, qd, qdd, out=None):
         """``ID_N(q, qd, qdd) + dM qdd`` [N]."""

@@ -1,8 +1,6 @@
-"""The end of a run in a few lines: what each node counted, and ``pantograph_launch``'s summary of it.
-
-Each node prints one run-summary line at its stop (``<node>: run summary: <phrase>; ...``); :func:`phrase`
-writes and :func:`parse_summaries` reads its phrases with the same templates (:data:`PHRASES`), so they
-cannot drift apart. :func:`launch_summary` builds the launcher's aligned lines.
+"""The end of a run in a few lines: each node's run-summary line (``<node>: run summary: <phrase>; ...``),
+written by :func:`phrase` and read by :func:`parse_summaries` with the same templates (:data:`PHRASES`), and
+``pantograph_launch``'s summary of them (:func:`launch_summary`).
 """
 
 from __future__ import annotations
@@ -24,8 +22,7 @@ PHRASES = {
     "goals": "{goals_accepted} command(s) accepted, {goals_refused} refused",
     "windows": "{windows_refused} window(s) refused",
     "overloaded": "OVERLOADED {overloads} time(s)",
-    "behind": "fell behind real time {real_time_losses} time(s)",
-}
+    "behind": "fell behind real time {real_time_losses} time(s)"}
 #: The bag and report line of a run without ``--record``.
 NOT_RECORDED = "not recorded (use --record DIR)"
 
@@ -102,12 +99,8 @@ def _sum(*values: float | None) -> float | None:
 
 def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, elapsed_s: float, lockstep: bool,
                    bag: str | None = None, report: str | None = None, prefix: str = "[pantograph_launch]") -> list[str]:
-    """The launcher's summary: a few aligned lines from the nodes' run summaries (:func:`parse_summaries`).
-
-    ``node_values``: ``{node name: {field: value}}``, a node found by the end of its name in any namespace;
-    ``what`` ran (layout, clock, controller, trajectory) for ``elapsed_s`` [s] of wall time; ``bag`` and
-    ``report``: where they are (default :data:`NOT_RECORDED`).
-    """
+    """The launcher's aligned summary lines from :func:`parse_summaries`'s ``{node name: {field: value}}`` (a node
+    found by the end of its name), ``what`` ran for ``elapsed_s`` [s] of wall time, where ``bag`` and ``report`` are."""
     def node(kind: str) -> Mapping[str, float]:
         return next((v for name, v in node_values.items() if name.endswith(kind)), {})
 
@@ -115,11 +108,9 @@ def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, el
     duration = f"{elapsed_s:.1f} s of wall time"
     if "simulated_s" in plant:
         duration += f", {plant['simulated_s']:.1f} s simulated"
-    if "max_mm" in controller:
-        tracking = (f"max {controller['max_mm']:.3f} mm, RMS {controller['rms_mm']:.3f} mm "
-                    f"(|E_des - E|, {controller['samples']:.0f} samples)")
-    else:
-        tracking = "not reported (no controller summary)"
+    no_summary = "not reported (no controller summary)"
+    tracking = (f"max {controller['max_mm']:.3f} mm, RMS {controller['rms_mm']:.3f} mm "
+                f"(|E_des - E|, {controller['samples']:.0f} samples)" if "max_mm" in controller else no_summary)
     if "unanswered" in controller:
         states = controller["states"]
         unanswered = (f"{controller['unanswered']:.0f} of {states:.0f} states"
@@ -127,7 +118,7 @@ def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, el
     elif lockstep and controller:
         unanswered = "none (lockstep answers every state)"
     else:
-        unanswered = "not reported (no controller summary)"
+        unanswered = no_summary
     brake = (f"engaged {plant['brake_engaged']:.0f} time(s), released {plant['brake_released']:.0f}"
              if "brake_engaged" in plant else "not reported (no plant summary)")
     goals = trajectory.get("goals_refused")
@@ -140,9 +131,8 @@ def launch_summary(node_values: Mapping[str, Mapping[str, float]], what: str, el
                   if values.get("overloads")]
     overloaded += [f"{name} fell behind real time {values['real_time_losses']:.0f} time(s)"
                    for name, values in node_values.items() if values.get("real_time_losses")]
-    rows = [("ran", what), ("for", duration), ("tracking", tracking), ("unanswered", unanswered),
-            ("brake", brake), ("refused", refused),
-            ("overloaded", ", ".join(overloaded) if overloaded else "never"),
+    rows = [("ran", what), ("for", duration), ("tracking", tracking), ("unanswered", unanswered), ("brake", brake),
+            ("refused", refused), ("overloaded", ", ".join(overloaded) if overloaded else "never"),
             ("bag", bag or NOT_RECORDED), ("report", report or NOT_RECORDED)]
     width = max(len(key) for key, _ in rows)
     return [f"{prefix} summary:"] + [f"{prefix}   {key:<{width}}  {value}" for key, value in rows]

@@ -1,9 +1,5 @@
-"""The loaded configuration: the whole parameter document as one validated :class:`Settings`.
-
-``config/pantograph.yaml`` is the ROS 2 parameter file the nodes get with ``--params-file``;
-:meth:`Settings.from_document` validates any nested document (a file, or one node's parameters) against
-the schema, missing keys taking the defaults. Sections of other modules are imported when first used,
-so every module may import this one.
+"""The loaded configuration: the parameter document (``config/pantograph.yaml``, a ROS 2 ``--params-file``) as one
+validated :class:`Settings`. Sections of other modules are imported when first used: any module may import this.
 """
 
 from __future__ import annotations
@@ -20,8 +16,8 @@ from pantograph_control.core.node_settings import (CommandSourceSettings, Intero
                                                    RealtimeSettings, SchedulingSettings, TrajectoryStreamSettings,
                                                    VisualizationSettings)
 from pantograph_control.core.schema import (ALL_NODES, CONTROLLER_NODE, PLANT_NODE, TRAJECTORY_NODE, ConfigError,
-                                            Section, field_param, mapping_to_dataclass, param, section)
-from pantograph_control.core.parameter_specs import parameter_specs
+                                            Section, mapping_to_dataclass, param, param_info, parameter_specs,
+                                            section)
 
 if TYPE_CHECKING:  # their modules import this one: schema.section imports them when first used
     from pantograph_control.core.commands import MotionSettings
@@ -66,21 +62,17 @@ class Geometry(Section):
     b_m: float = param(0.475, unit="m", gt=0.0, le=10.0, description="Long link length b = CD = BF = FE.")
     max_reach_ratio: float = param(
         0.95, unit="-", gt=0.0, lt=1.0,
-        description="Workspace limit |AB| <= ratio * 2a, margin from the stretched singularity at |AB| = 2a.",
-    )
+        description="Workspace limit |AB| <= ratio * 2a, margin from the stretched singularity at |AB| = 2a.")
     min_plane_radius_m: float = param(
         0.02, unit="m", gt=0.0, le=10.0, constraints="< 2 a max_reach_ratio",
-        description="Workspace limit sqrt(xa^2 + za^2) >= this, margin from the plane angle phi undefined at 0.",
-    )
+        description="Workspace limit sqrt(xa^2 + za^2) >= this, margin from the plane angle phi undefined at 0.")
 
     def __post_init__(self):
         super().__post_init__()
         ratio, radius = self.max_reach_ratio, self.min_plane_radius_m
         if radius >= 2.0 * ratio * self.a_m:
-            raise ConfigError(
-                f"geometry.min_plane_radius_m = {radius} m leaves no workspace below the reach "
-                f"limit {2.0 * ratio * self.a_m} m"
-            )
+            raise ConfigError(f"geometry.min_plane_radius_m = {radius} m leaves no workspace below the reach "
+                              f"limit {2.0 * ratio * self.a_m} m")
 
 
 def _lumped_mass(point: str):
@@ -117,22 +109,18 @@ class Rates(Section):
 
     control_hz: float = param(
         1000.0, unit="Hz", gt=0.0, le=100000.0,
-        description="Control rate: controller tick and plant step in both clock modes.",
-    )
+        description="Control rate: controller tick and plant step in both clock modes.")
     physics_hz: float = param(
         8000.0, unit="Hz", gt=0.0, le=1000000.0, constraints="integer multiple of rates.control_hz",
-        description="Physics rate of the PyBullet plant.",
-    )
+        description="Physics rate of the PyBullet plant.")
 
     def __post_init__(self):
         super().__post_init__()
         control, physics = self.control_hz, self.physics_hz
         ratio = physics / control
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ConfigError(
-                f"rates.physics_hz ({physics}) must be an integer multiple of rates.control_hz "
-                f"({control}); the ratio is {ratio}"
-            )
+            raise ConfigError(f"rates.physics_hz ({physics}) must be an integer multiple of rates.control_hz "
+                              f"({control}); the ratio is {ratio}")
 
     @property
     def control_period_s(self) -> float:
@@ -153,8 +141,7 @@ class ActuatorLimits(Section):
 
     force_limit_N: tuple[float, float, float] = param(
         (1500.0, 1500.0, 1500.0), unit="N", gt=0.0, le=1.0e6,
-        description="Per-slider force saturation |f_i| <= limit (x, y, z).",
-    )
+        description="Per-slider force saturation |f_i| <= limit (x, y, z).")
 
 
 @dataclass(frozen=True)
@@ -165,9 +152,8 @@ class NominalSettings(Section):
 
     mass_source: str = param(
         "table1", choices=MASS_SOURCES,
-        description="Nominal masses: the paper's Table 1 (nominal.table1) or lumped from the real plant's "
-                    "links (mechanism.*) with the section-5 rule.",
-    )
+        description="Nominal masses: the paper's Table 1 (nominal.table1) or lumped from the real plant's links "
+                    "(mechanism.*) with the section-5 rule.")
     table1: LumpedMasses = section(lambda: TABLE1_MASSES)
 
 
@@ -198,9 +184,8 @@ class Settings(Section):
     nominal: NominalSettings = section(NominalSettings, read_only=True, nodes=_CONTROLLER)
     payload_kg: float = param(
         0.0, unit="kg", ge=0.0, le=MAX_PAYLOAD_KG, read_only=False, nodes=(PLANT_NODE, CONTROLLER_NODE),
-        description="Payload at the end-effector. Plant node: the real payload; controller node: the payload "
-                    "the nominal model assumes. Settable at run time.",
-    )
+        description="Payload at the end-effector. Plant node: the real payload; controller node: the payload the "
+                    "nominal model assumes. Settable at run time.")
     rates: Rates = section(Rates, read_only=True, nodes=_ALL)
     actuators: ActuatorLimits = section(ActuatorLimits, read_only=True, nodes=_CONTROLLER)
     controller: ControllerSettings = section(_CORE + "controllers:ControllerSettings", read_only=False,
@@ -216,46 +201,38 @@ class Settings(Section):
     # ---- node-level keys
     clock_mode: str = param(
         "realtime", choices=CLOCK_MODES, read_only=True, nodes=_ALL,
-        description="'realtime': wall-clock timers at the control rate; 'lockstep': the plant publishes /clock "
-                    "and advances one control period per received command (deterministic, may run faster "
-                    "than real time). Same value on all three nodes.",
-    )
+        description="'realtime': wall-clock timers at the control rate; 'lockstep': the plant publishes /clock and "
+                    "advances one control period per received command (deterministic, may run faster than real time). "
+                    "Same value on all three nodes.")
     diagnostics_period_s: float = param(
-        1.0, unit="s", ge=0.1, le=60.0, read_only=True, nodes=_ALL, description="Period of the /diagnostics status.",
-    )
+        1.0, unit="s", ge=0.1, le=60.0, read_only=True, nodes=_ALL, description="Period of the /diagnostics status.")
     command_timeout_s: float = param(
         0.05, unit="s", ge=0.001, le=10.0, read_only=False, nodes=_PLANT,
-        description="Real time only: a force command older than this (or none at all) engages the holding "
-                    "brake (sliders held where they are) until commands resume.",
-    )
+        description="Real time only: a force command older than this (or none at all) engages the holding brake "
+                    "(sliders held where they are) until commands resume.")
     clock_spin_s: float = param(
         0.0, unit="s", ge=0.0, le=0.0009, read_only=True, nodes=_PLANT,
-        description="Real time only: the plant's clock thread sleeps until this long before each deadline, "
-                    "then reads the clock until it is reached (a hybrid sleep: the ~0.1 ms wake-up leaves "
-                    "the state's lateness, for at most this much CPU per period; 0: sleep only). Worth it "
-                    "where a core is free for it: config/realtime_composed.yaml sets 0.00015.",
-    )
+        description="Real time only: the plant's clock thread sleeps until this long before each deadline, then reads "
+                    "the clock until it is reached (a hybrid sleep: the ~0.1 ms wake-up leaves the state's lateness, "
+                    "for at most this much CPU per period; 0: sleep only). Worth it where a core is free for it: "
+                    "config/realtime_composed.yaml sets 0.00015.")
     initial_position_m: tuple = param(
         (0.0, 0.0, 0.0), unit="m", ge=-1.0, le=1.0, read_only=True, nodes=_PLANT,
-        description="Initial slider positions (xa, ya, za); all zeros: the start point of trajectory "
-                    "trajectory.name (as the in-process loop does).",
-    )
+        description="Initial slider positions (xa, ya, za); all zeros: the start point of trajectory trajectory.name "
+                    "(as the in-process loop does).")
     lockstep_resend_s: float = param(
         0.2, unit="s", ge=0.01, le=10.0, read_only=True, nodes=_PLANT,
-        description="Lockstep only: wall time after which the current state is published again if no command "
-                    "for it arrived (start-up discovery; the controller answers a repeated state with its "
-                    "cached command, so the run stays deterministic).",
-    )
+        description="Lockstep only: wall time after which the current state is published again if no command for it "
+                    "arrived (start-up discovery; the controller answers a repeated state with its cached command, so "
+                    "the run stays deterministic).")
     state_timeout_s: float = param(
         0.05, unit="s", ge=0.001, le=10.0, read_only=False, nodes=_CONTROLLER,
         description="Real time only: joint states older than this stop the commanding (no force is published, "
-                    "integrators are frozen) until fresh states arrive.",
-    )
+                    "integrators are frozen) until fresh states arrive.")
     monitor_decimation: int = param(
         1, unit="-", ge=1, le=1000, read_only=True, nodes=_CONTROLLER,
-        description="Publish desired_end_effector, actual_end_effector and tracking_error with every N-th "
-                    "command only (1: every command; lockstep runs use 1 so that runs compare sample by sample).",
-    )
+        description="Publish desired_end_effector, actual_end_effector and tracking_error with every N-th command only "
+                    "(1: every command; lockstep runs use 1 so that runs compare sample by sample).")
     realtime: RealtimeSettings = section(RealtimeSettings, read_only=True, nodes=_CONTROLLER)
     overload: OverloadSettings = section(OverloadSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
     scheduling: SchedulingSettings = section(SchedulingSettings, read_only=True, nodes=(PLANT_NODE, CONTROLLER_NODE))
@@ -274,11 +251,8 @@ class Settings(Section):
 
     @classmethod
     def from_document(cls, document: Mapping[str, Any], source: str = "document") -> "Settings":
-        """Validate a nested parameter document; missing keys take the schema's defaults.
-
-        ROS's keys (:data:`ROS_KEYS`) and the tools' sections (:data:`TOOL_SECTIONS`) are passed
-        over; any other unknown key is a ConfigError (a typo must not fall back to a default).
-        """
+        """Validate a nested parameter document, missing keys taking the defaults; ROS's keys and the tools'
+        sections are passed over, any other unknown key is a ConfigError (a typo must not fall back to a default)."""
         if not isinstance(document, Mapping):
             raise ConfigError(f"a parameter document must be a mapping, got {type(document).__name__}")
         known = [f.name for f in fields(cls) if f.compare]
@@ -290,37 +264,28 @@ class Settings(Section):
 
 
 #: The ``payload_kg`` key's declaration, the one payload check (:func:`require_payload_kg`).
-_PAYLOAD_KG = field_param(next(f for f in fields(Settings) if f.name == "payload_kg").metadata)
+_PAYLOAD_KG = param_info(Settings, "payload_kg")
 
 
 def load_settings(*paths: str | os.PathLike | None, node_name: str | None = None) -> Settings:
-    """Load and validate parameter files layered as repeated ``--params-file`` (later ones win key by key).
-
-    No path (or ``None``) is the package's ``config/pantograph.yaml``; with ``node_name``
-    every section that applies to that node is merged in too.
-    """
+    """Load and validate parameter files layered as repeated ``--params-file`` (later ones win key by key; none:
+    the package's ``config/pantograph.yaml``); with ``node_name`` the sections that apply to it are merged in."""
     paths = tuple(p for p in paths if p is not None)
-    if not paths:
-        return Settings.from_document(read_parameter_file(None, node_name=node_name), source="package default")
-    document = read_parameter_files(paths, node_name=node_name)
-    return Settings.from_document(document, source=" + ".join(str(p) for p in paths))
+    return Settings.from_document(read_parameter_files(paths or [None], node_name=node_name),
+                                  source=" + ".join(map(str, paths)) or "package default")
 
 
 def check_parameter_file(path: str | os.PathLike) -> None:
-    """Validate every section of a parameter file as each node it applies to will read it.
-
-    A key a node's section gives but the node does not declare is refused (ROS would drop it silently);
-    another package's node is left to it unless its name is a near miss of ours.
-    """
+    """Validate every section of a parameter file as each node it applies to will read it; a key the node does not
+    declare is refused (ROS would drop it), another package's node left alone unless a near miss of ours."""
     sections = read_parameter_sections(path)
-    settings = Settings.from_document(sections.get(ALL_NODES_SECTION, {}),
-                                      source=f"{path} (section '{ALL_NODES_SECTION}')")
-    kinds = {spec.name: spec.info.kind for spec in parameter_specs(settings)}
+    specs = {spec.name: spec for spec in parameter_specs(Settings.from_document(
+        sections.get(ALL_NODES_SECTION, {}), source=f"{path} (section '{ALL_NODES_SECTION}')"))}
     for key, params in sections.items():
-        _check_ros_types(params, kinds, f"{path} (section '{key}')")
+        _check_ros_types(params, specs, f"{path} (section '{key}')")
+        nodes = [node for node in ALL_NODES if section_applies(key, node)]
         if key == ALL_NODES_SECTION:
             continue
-        nodes = [node for node in ALL_NODES if section_applies(key, node)]
         if not nodes:
             near = difflib.get_close_matches(key.rstrip("/").rsplit("/", 1)[-1], ALL_NODES, n=1, cutoff=0.8)
             if near:
@@ -329,13 +294,12 @@ def check_parameter_file(path: str | os.PathLike) -> None:
             continue
         where = f"{path} (section '{key}', over '{ALL_NODES_SECTION}')"
         for node in nodes:
-            settings = Settings.from_document(read_parameter_file(path, node_name=node), source=where)
-        declared = {spec.name for spec in parameter_specs(settings) if set(spec.nodes) & set(nodes)}
+            Settings.from_document(read_parameter_file(path, node_name=node), source=where)
         ours = {k: v for k, v in params.items() if k not in ROS_KEYS | TOOL_SECTIONS}
-        stray = sorted(set(flatten_parameters(ours)) - declared)
+        stray = [f"{name} (declared by {'/'.join(specs[name].nodes)})" for name in sorted(flatten_parameters(ours))
+                 if not set(specs[name].nodes) & set(nodes)]
         if stray:
-            owners = {spec.name: "/".join(spec.nodes) for spec in parameter_specs(settings)}
-            raise ConfigError(f"{where}: {', '.join(f'{n} (declared by {owners[n]})' for n in stray)} "
+            raise ConfigError(f"{where}: {', '.join(stray)} "
                               f"not declared by {' or '.join(nodes)}, which would ignore it; expected it under "
                               f"'{ALL_NODES_SECTION}' or the section of a node that declares it")
 
@@ -345,11 +309,11 @@ def _whole(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _check_ros_types(params: Mapping, kinds: Mapping[str, str], where: str) -> None:
+def _check_ros_types(params: Mapping, specs: Mapping, where: str) -> None:
     """Refuse a whole number where a node declares a double (``payload_kg: 4``): rcl types it an
     integer and the node would refuse it at start-up."""
     for name, value in flatten_parameters({k: v for k, v in params.items() if k not in TOOL_SECTIONS}).items():
-        kind = kinds.get(name)
+        kind = specs[name].info.kind if name in specs else None
         if (kind == "float" and _whole(value)) or (kind == "float_array" and isinstance(value, list)
                                                    and value and all(_whole(v) for v in value)):
             written = f"{float(value)!r}" if kind == "float" else str([float(v) for v in value])

@@ -1,8 +1,5 @@
-"""When the controller answers, and with what: the controller node's rules around a ``ControlLoop``, without ROS.
-
-Real time: the newest joint state is kept, one older than ``state_timeout_s`` (by its arrival) suspends
-the loop (docs/reliability.md); lockstep: a state no setpoint covers waits for its window, a repeated
-state gets the cached answer. Also the node's status, counters and :func:`degraded_reason`.
+"""When the controller node answers (docs/reliability.md): real time keeps the newest state, one older than
+``state_timeout_s`` suspends the loop; lockstep waits for a covering window, a repeated state gets the cached answer.
 """
 
 from __future__ import annotations
@@ -30,11 +27,8 @@ class Answer:
 
 
 def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
-    """Why the real-time loop is degraded over the last report window ('' if it is not).
-
-    In the diagnostics ``values``: under 90 % of the states answered, or a state-to-command p50 above
-    ``design_delay_periods`` periods of ``period_ns`` [ns] (docs/tuning.md, real time).
-    """
+    """Why the real-time loop's diagnostics ``values`` say it is degraded ('' if not): under 90 % of the states
+    answered, or a state-to-command p50 above ``design_delay_periods`` periods of ``period_ns`` [ns]."""
     reasons = []
     answered = values.get("states_answered_fraction")
     if answered is not None and answered < 0.9:
@@ -46,11 +40,8 @@ def degraded_reason(values, design_delay_periods: int, period_ns: int) -> str:
 
 
 class ControllerSupervisor:
-    """The controller node's answering rules around a ``ControlLoop``: lockstep's or real time's.
-
-    ``warn(text)`` is called once when the joint states become stale; ``status`` says what the loop
-    does, ``counters`` count commands, refusals and tick kinds.
-    """
+    """The controller node's answering rules around a ``ControlLoop``, lockstep's or real time's; ``warn(text)``
+    is called once when the states become stale; ``status`` says what the loop does, ``counters`` count."""
 
     def __init__(self, loop, lockstep: bool, warn: Callable[[str], None] | None = None):
         self.loop = loop
@@ -62,7 +53,6 @@ class ControllerSupervisor:
         self._state = None  # (stamp_ns, q, qd, arrival wall ns): newest (real time) or waiting (lockstep)
         self._answered_ns: int | None = None  # lockstep: stamp of the state answered last
 
-    # -- inputs
     def window(self, window) -> Answer | None:
         """Merge a setpoint window (or raise the loop's ``SetpointRefused``); in lockstep, a waiting state's answer."""
         self.loop.add_window(window)
@@ -93,10 +83,8 @@ class ControllerSupervisor:
         self._state = (stamp_ns, q, qd, 0)
         return self._lockstep_answer()
 
-    # -- real-time ticks
     @property
     def newest_stamp_ns(self) -> int | None:
-        """Stamp of the newest state kept [ns], or None."""
         return None if self._state is None else self._state[0]
 
     def stale(self, now_wall_ns: int) -> bool:
@@ -119,7 +107,6 @@ class ControllerSupervisor:
         stamp_ns, q, qd, _ = self._state
         return self._answer(stamp_ns, stamp_ns if tick_ns is None else tick_ns, q, qd)
 
-    # -- internals
     def _lockstep_answer(self) -> Answer | None:
         stamp_ns, q, qd, _ = self._state
         answer = self._answer(stamp_ns, stamp_ns, q, qd)

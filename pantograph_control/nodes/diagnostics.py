@@ -1,4 +1,4 @@
-"""The nodes' ``/diagnostics`` messages and loop health (the statistics: ``core/loop_monitors.py``)."""
+"""The nodes' ``/diagnostics`` messages and loop health (the statistics: ``core/loop_health.py``)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,6 @@
-"""The nodes' parameters from the one schema (:mod:`pantograph_control.core.schema`): declaration,
-descriptors, validate and commit; the defaults are ``config/pantograph.yaml``'s (or a test's document).
-
-:class:`ParameterManager` builds the node's complete new configuration from the current values plus all
-the requested changes, so one atomic set is checked as a whole (Choi's condition sees ``Kp`` and ``Ki``
-together); a refusal leaves the loop untouched. docs/ros_interface.md, "Parameters".
+"""The nodes' parameters from the schema: declaration, descriptors, validate and commit (docs/ros_interface.md,
+"Parameters"). A change is checked as the node's complete new configuration, so one atomic set is checked as a
+whole (Choi's condition sees ``Kp`` and ``Ki`` together); a refusal leaves the loop untouched.
 """
 
 from __future__ import annotations
@@ -12,36 +9,29 @@ import array
 import copy
 from typing import Any, Callable, Iterable, Mapping
 
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.exceptions import ParameterNotDeclaredException
-from rclpy.parameter import Parameter
+from rclpy.parameter import Parameter, parameter_value_to_python
 
-from pantograph_control.core.schema import ALL_NODES, ConfigError
-from pantograph_control.core.parameter_specs import ParameterSpec, parameter_specs
+from pantograph_control.core.schema import ALL_NODES, ConfigError, ParameterSpec, parameter_specs
 from pantograph_control.core.settings import ROS_KEYS, TOOL_SECTIONS, Settings
-from pantograph_control.core.parameter_file import find_share_file, read_parameter_file
+from pantograph_control.core.parameter_file import nest, read_parameter_file
 
 __all__ = ["schema_for", "descriptor", "load_defaults", "nest", "unknown_overrides", "ParameterManager"]
 
 
 def load_defaults(path=None) -> dict:
-    """The nested YAML document used as the defaults of every node."""
-    return read_parameter_file(path if path is not None else find_share_file("config/pantograph.yaml"))
+    """The nested YAML document used as the defaults of every node (None: the package's)."""
+    return read_parameter_file(path)
 
 
 def schema_for(node_kind: str, defaults: Mapping | None = None) -> list[ParameterSpec]:
-    """Every :class:`~pantograph_control.core.parameter_specs.ParameterSpec` node ``node_kind`` declares, its defaults
-    the values of ``defaults`` (a nested document, validated; default: the package's ``config/pantograph.yaml``)."""
+    """The parameters node ``node_kind`` declares, their defaults those of the nested document ``defaults``
+    (validated; None: the package's ``config/pantograph.yaml``)."""
     if node_kind not in ALL_NODES:
         raise ValueError(f"unknown node {node_kind!r}; expected one of {list(ALL_NODES)}")
-    document = load_defaults() if defaults is None else defaults
-    settings = Settings.from_document(document)
+    settings = Settings.from_document(load_defaults() if defaults is None else defaults)
     return [spec for spec in parameter_specs(settings) if node_kind in spec.nodes]
 
 
@@ -78,23 +68,8 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     return result
 
 
-def nest(flat: Mapping[str, Any]) -> dict:
-    """Dotted names -> nested mapping."""
-    nested: dict = {}
-    for name, value in flat.items():
-        parts = name.split(".")
-        node = nested
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = value
-    return nested
-
-
 def answered_values(names: Iterable[str], answer) -> dict:
     """A ``GetParameters`` answer as ``{name: native value}``, the names the node does not have left out."""
-    from rcl_interfaces.msg import ParameterType
-    from rclpy.parameter import parameter_value_to_python
-
     return {name: parameter_value_to_python(value) for name, value in zip(names, answer.values)
             if value.type != ParameterType.PARAMETER_NOT_SET}
 
@@ -104,18 +79,13 @@ def parameter_value(parameter: Parameter) -> Any:
     value = parameter.value
     if isinstance(value, (array.array, tuple)):
         return list(value)
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    return value
+    return value.tolist() if hasattr(value, "tolist") else value
 
 
 class ParameterManager:
-    """Declares a node's parameters (``specs`` of :func:`schema_for`) and runs its validate/commit cycle.
-
-    ``build(document) -> snapshot`` validates the node's complete configuration (ConfigError/ValueError);
-    ``commit(snapshot, changed_names)`` swaps it in. ``settings``: the start-up values, where the node
-    reads its read-only keys; ``snapshot``: the configuration built at start-up.
-    """
+    """Declares a node's parameters (``specs`` of :func:`schema_for`) and runs its validate/commit cycle:
+    ``build(document) -> snapshot`` validates the complete configuration, ``commit(snapshot, changed_names)`` swaps
+    it in. ``settings``: the start-up values (the read-only keys); ``snapshot``: the start-up configuration."""
 
     def __init__(self, node, specs: Iterable[ParameterSpec], build: Callable[[dict], Any],
                  commit: Callable[[Any, list[str]], None]):
@@ -144,10 +114,7 @@ class ParameterManager:
 
     def document(self, changes: Mapping[str, Any] | None = None) -> dict:
         """Nested document of the current values, with ``changes`` applied."""
-        flat = self.values()
-        if changes:
-            flat.update(changes)
-        return nest(copy.deepcopy(flat))
+        return nest(copy.deepcopy({**self.values(), **(changes or {})}))
 
     # -- callbacks
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:

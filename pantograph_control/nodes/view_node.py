@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.setpoints import control_period_ns
-from pantograph_control.core.parameter_specs import parameter_specs
+from pantograph_control.core.schema import parameter_specs
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.parameters import ParameterManager, answered_values, load_defaults, schema_for
 from pantograph_control.nodes.runtime import log_at, run_node

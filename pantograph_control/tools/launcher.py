@@ -1,18 +1,10 @@
-"""``pantograph_launch``: start the plant, controller and trajectory nodes as processes.
+"""``pantograph_launch``: the plant, controller and trajectory nodes as processes, by the rules of
+launch/pantograph.launch.py (:func:`node_overrides`, :func:`instance_remappings`) from a plain virtual environment.
 
-A stand-in for ``ros2 launch pantograph_control pantograph.launch.py`` from a plain virtual environment
-(the launch file applies the same rules: :func:`node_overrides`, :func:`instance_remappings`). Each node
-runs as ``python -m <module> --ros-args ...``, its output prefixed with its name; all are stopped
-(:mod:`.processes`) on Ctrl-C, SIGTERM, when one exits or after ``--duration``. The run ends with
-``run OK``, ``DEGRADED run`` (exit 3) or ``FAILED run`` (:func:`run_report`); bad arguments exit 2
-before any node starts, a refused parameter file 1.
-
-Example::
-
-    pantograph_launch --clock-mode lockstep --controller ffopid --trajectory sine_20 --duration 5
-    pantograph_launch --composed --namespace arm2
-    pantograph_launch --check      # first, on a new machine: does 1 kHz hold here, and how to run
-    pantograph_launch --clock-mode lockstep --duration 5 --record out/run   # bag and report in out/run
+Each node runs as ``python -m <module> --ros-args ...``, its output prefixed with its name; all stop
+(:mod:`.processes`) on Ctrl-C, SIGTERM, when one exits or after ``--duration``. The run ends ``run OK``,
+``DEGRADED run`` (exit 3) or ``FAILED run`` (:func:`run_report`); bad arguments exit 2 before any node starts,
+a refused parameter file 1. ``pantograph_launch --check`` first, on a new machine: does 1 kHz hold here?
 """
 
 from __future__ import annotations
@@ -29,19 +21,12 @@ from typing import Mapping, Sequence
 
 from pantograph_control.tools.processes import ManagedProcess, stop_all
 
-__all__ = ["GLOBAL_TOPICS", "NODE_NAMES", "ManagedProcess", "composed_command", "instance_remappings", "main",
-           "node_command", "node_overrides", "run_report", "stop_all", "view_command", "write_node_overrides"]
-
 #: The three nodes, by short name: the module run with ``python -m``.
-NODE_MODULES = {
-    "plant": "pantograph_control.nodes.plant_node",
-    "controller": "pantograph_control.nodes.controller_node",
-    "trajectory": "pantograph_control.nodes.trajectory_node",
-}
+NODE_MODULES = {name: f"pantograph_control.nodes.{name}_node" for name in ("plant", "controller", "trajectory")}
+#: ROS node name of each node (the key of node-specific parameters).
+NODE_NAMES = {name: f"{name}_node" for name in NODE_MODULES}
 #: The Foxglove live view (``--view``; docs/view.md), started after the three nodes.
 VIEW_MODULE = "pantograph_control.nodes.view_node"
-#: ROS node name of each node (the key of node-specific parameters).
-NODE_NAMES = {"plant": "plant_node", "controller": "controller_node", "trajectory": "trajectory_node"}
 #: The three nodes in one process (``pantograph_composed``).
 COMPOSED_MODULE = "pantograph_control.nodes.composed"
 #: Nodes on the plant's ``/clock`` in lockstep (``use_sim_time``); the plant publishes it.
@@ -52,11 +37,8 @@ GLOBAL_TOPICS = ("/clock", "/diagnostics")
 
 def node_overrides(clock_mode: str, *, clock_mode_override: str | None = None, controller: str | None = None,
                    trajectory: str | None = None) -> dict[str, dict]:
-    """``{node: {parameter: value}}`` applied after the parameter files; only what is given is overridden.
-
-    ``clock_mode`` (the mode the nodes run in) ``"lockstep"`` adds ``use_sim_time`` to :data:`SIM_TIME_NODES`;
-    ``trajectory`` reaches the plant too (it starts at the trajectory's start).
-    """
+    """``{node: {parameter: value}}`` after the parameter files, only what is given; ``clock_mode`` (the nodes'
+    mode) ``"lockstep"`` adds ``use_sim_time`` to :data:`SIM_TIME_NODES`; the plant gets ``trajectory`` too."""
     common = {"clock_mode": clock_mode_override} if clock_mode_override else {}
     overrides = {name: dict(common) for name in NODE_MODULES}
     if controller:
@@ -74,15 +56,12 @@ def instance_remappings(namespace: str | None) -> list[tuple[str, str]]:
     """``(from, to)`` remappings that put :data:`GLOBAL_TOPICS` inside ``namespace`` (none if not given)."""
     if not namespace or not namespace.strip("/"):
         return []
-    prefix = "/" + namespace.strip("/")
-    return [(topic, prefix + topic) for topic in GLOBAL_TOPICS]
+    return [(topic, "/" + namespace.strip("/") + topic) for topic in GLOBAL_TOPICS]
 
 
 def write_node_overrides(path: str | os.PathLike, overrides: Mapping[str, Mapping[str, object]]) -> Path:
-    """Write per-node overrides as a ROS parameter file keyed by node name (``/**/plant_node:``); ``path``.
-
-    The composed process's way to give one node a parameter (``-p`` would reach all three).
-    """
+    """Write per-node overrides as a ROS parameter file keyed by node name (``/**/plant_node:``); ``path``
+    (the composed process's way to give one node a parameter: ``-p`` would reach all three)."""
     import yaml
 
     document = {f"/**/{NODE_NAMES[name]}": {"ros__parameters": dict(values)}
@@ -94,7 +73,9 @@ def write_node_overrides(path: str | os.PathLike, overrides: Mapping[str, Mappin
 
 def _file_list(params_file) -> list:
     """None, one path or a sequence of paths, as a list."""
-    return [] if params_file is None else [params_file] if isinstance(params_file, (str, os.PathLike)) else list(params_file)
+    if params_file is None or isinstance(params_file, (str, os.PathLike)):
+        return [] if params_file is None else [params_file]
+    return list(params_file)
 
 
 def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | None) -> list[str]:
@@ -103,9 +84,7 @@ def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | Non
     for path in _file_list(params_file):
         arguments += ["--params-file", str(path)]
     for key, value in (parameters or {}).items():
-        if isinstance(value, bool):
-            value = "true" if value else "false"
-        arguments += ["-p", f"{key}:={value}"]
+        arguments += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
     if namespace and namespace.strip("/"):
         arguments += ["-r", f"__ns:=/{namespace.strip('/')}"]
     for source, target in instance_remappings(namespace):
@@ -113,33 +92,28 @@ def _ros_arguments(params_file, parameters: Mapping | None, namespace: str | Non
     return arguments
 
 
-def node_command(name: str, params_file=None, parameters: dict | None = None, namespace: str | None = None,
-                 python: str = sys.executable) -> list[str]:
+def node_command(name: str, params_file=None, parameters: dict | None = None, namespace: str | None = None) -> list:
     """Command line of node ``name``: the files (later ones win), then ``-p`` overrides and the namespace."""
-    return [python, "-m", NODE_MODULES[name], *_ros_arguments(params_file, parameters, namespace)]
+    return [sys.executable, "-m", NODE_MODULES[name], *_ros_arguments(params_file, parameters, namespace)]
 
 
-def composed_command(params_file=None, overrides_file=None, namespace: str | None = None,
-                     python: str = sys.executable) -> list[str]:
+def composed_command(params_file=None, overrides_file=None, namespace: str | None = None) -> list[str]:
     """Command line of the three nodes in one process; ``overrides_file`` (:func:`write_node_overrides`) last."""
-    files = _file_list(params_file) + ([] if overrides_file is None else [overrides_file])
-    return [python, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
+    files = _file_list(params_file) + _file_list(overrides_file)
+    return [sys.executable, "-m", COMPOSED_MODULE, *_ros_arguments(files, None, namespace)]
 
 
-def view_command(params_file=None, namespace: str | None = None, python: str = sys.executable) -> list[str]:
+def view_command(params_file=None, namespace: str | None = None) -> list[str]:
     """Command line of the live view (``pantograph_view``) with the nodes' files and namespace."""
-    return [python, "-m", VIEW_MODULE, *_ros_arguments(params_file, None, namespace)]
+    return [sys.executable, "-m", VIEW_MODULE, *_ros_arguments(params_file, None, namespace)]
 
 
-def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], what: str,
-               elapsed_s: float, *, lockstep: bool = False, bag: str | None = None,
-               report: str | None = None, own_exits: Mapping[str, int] | None = None) -> tuple[list[str], int]:
-    """The launcher's closing lines and exit code, from the nodes' exit codes and run summaries.
-
-    The summary (:func:`~pantograph_control.core.run_summary.launch_summary`), then ``run OK``,
-    ``DEGRADED run`` (DEGRADED_EXIT_CODE) or ``FAILED run`` of the first node that exited by itself
-    (``own_exits``, :func:`first_failure`).
-    """
+def run_report(processes: Sequence[ManagedProcess], codes: Mapping[str, int], what: str, elapsed_s: float, *,
+               lockstep: bool = False, bag: str | None = None, report: str | None = None,
+               own_exits: Mapping[str, int] | None = None) -> tuple[list[str], int]:
+    """The closing lines and exit code: the nodes' summaries (:func:`~.run_summary.launch_summary`), then
+    ``run OK``, ``DEGRADED run`` or ``FAILED run`` of the first of ``own_exits`` (the nodes that exited by
+    themselves) with a non-zero code, with its last output line naming a node (``node: why``)."""
     from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, OVERLOAD_ADVICE, RUN_SUMMARY
     from pantograph_control.core.run_summary import launch_summary, parse_summaries
 
@@ -153,10 +127,13 @@ def run_report(processes: Sequence["ManagedProcess"], codes: Mapping[str, int], 
         because = "; ".join(reasons) or "see the nodes' diagnostics"
         lines.append(f"[pantograph_launch] DEGRADED run (exit code {code}): {', '.join(degraded)} could not hold "
                      f"the loop's rate: {because}. What to do: {OVERLOAD_ADVICE}")
-    failure = first_failure(processes, own_exits) if own_exits else None
-    if failure is not None:
-        name, code, why = failure
-        lines.append(f"[pantograph_launch] FAILED run (exit code {code}): {name} exited by itself: {why}")
+    failed = next((p for p in processes if own_exits.get(p.name)), None) if own_exits else None
+    if failed is not None:
+        code = own_exits[failed.name]
+        said = [line.strip() for line in getattr(failed, "lines", ()) if line.strip()]
+        named = [line for line in said if line.split(":", 1)[0].strip().endswith("_node")]
+        why = (named or said or [f"no output (exit code {code})"])[-1]
+        lines.append(f"[pantograph_launch] FAILED run (exit code {code}): {failed.name} exited by itself: {why}")
     elif not degraded:
         lines.append("[pantograph_launch] run OK: every loop held its rate" if code == 0
                      else f"[pantograph_launch] FAILED run (exit code {code})")
@@ -190,59 +167,36 @@ def _namespace(text: str) -> str:
     return text
 
 
-def first_failure(processes: Sequence["ManagedProcess"], own_exits: Mapping[str, int]) -> tuple | None:
-    """``(name, exit code, reason)`` of the first of ``own_exits`` with a non-zero code, or None.
-
-    The reason is the last output line naming a node (``node: why``), else the last line.
-    """
-    for process in processes:
-        code = own_exits.get(process.name)
-        if code:
-            said = [line.strip() for line in getattr(process, "lines", ()) if line.strip()]
-            named = [line for line in said if line.split(":", 1)[0].strip().endswith("_node")]
-            why = (named or said or [f"no output (exit code {code})"])[-1]
-            return process.name, code, why
-    return None
-
-
 def _parser() -> argparse.ArgumentParser:
     from pantograph_control.core.controllers import CONTROLLERS
     from pantograph_control.core.trajectories import TRAJECTORIES
 
-    parser = argparse.ArgumentParser(
-        prog="pantograph_launch",
-        description="Start the plant, controller and trajectory nodes (as `ros2 launch` would) "
-                    "and stop them cleanly on Ctrl-C or after --duration.",
-    )
-    parser.add_argument("--params-file", action="append", default=None,
-                        help="ROS parameter YAML (default: the package's config/pantograph.yaml); "
-                             "repeat to layer files, later ones win")
+    parser = argparse.ArgumentParser(prog="pantograph_launch", description="Start the plant, controller and "
+                                     "trajectory nodes (as `ros2 launch` would) and stop them cleanly on Ctrl-C or "
+                                     "after --duration.")
+    parser.add_argument("--params-file", action="append", help="ROS parameter YAML (default: the package's "
+                        "config/pantograph.yaml); repeat to layer files, later ones win")
     parser.add_argument("--no-realtime-gains", action="store_true",
                         help="in real time, do not add the layout's overlay (config/realtime.yaml, with --composed "
                              "config/realtime_composed.yaml: gains for its loop delay, docs/tuning.md) after the "
                              "parameter files")
-    parser.add_argument("--duration", type=_positive_seconds, default=None,
+    parser.add_argument("--duration", type=_positive_seconds,
                         help="stop after this many seconds of wall time (default: run until Ctrl-C)")
-    parser.add_argument("--clock-mode", choices=("realtime", "lockstep"), default=None,
+    parser.add_argument("--clock-mode", choices=("realtime", "lockstep"),
                         help="clock mode of all three nodes (default: the file's or 'realtime')")
-    parser.add_argument("--controller", default=None, choices=CONTROLLERS.names(),
-                        help="controller.type (default: the file's)")
-    parser.add_argument("--trajectory", default=None, choices=TRAJECTORIES.names(),
-                        help="trajectory.name (default: the file's)")
-    parser.add_argument("--namespace", default=None, type=_namespace,
-                        help="namespace of the nodes, also of their /clock and /diagnostics "
-                             "(default: pantograph, with /clock and /diagnostics global)")
-    parser.add_argument("--composed", action="store_true",
-                        help="run the three nodes in one process on one executor (pantograph_composed) "
-                             "instead of one process each")
-    parser.add_argument("--view", action="store_true",
-                        help="also start the Foxglove live view (pantograph_view, docs/view.md): "
-                             "ws://127.0.0.1:8765 by default (the view section of the parameter file)")
+    parser.add_argument("--controller", choices=CONTROLLERS.names(), help="controller.type (default: the file's)")
+    parser.add_argument("--trajectory", choices=TRAJECTORIES.names(), help="trajectory.name (default: the file's)")
+    parser.add_argument("--namespace", type=_namespace, help="namespace of the nodes, also of their /clock and "
+                        "/diagnostics (default: pantograph, with /clock and /diagnostics global)")
+    parser.add_argument("--composed", action="store_true", help="run the three nodes in one process on one "
+                        "executor (pantograph_composed) instead of one process each")
+    parser.add_argument("--view", action="store_true", help="also start the Foxglove live view (pantograph_view, "
+                        "docs/view.md): ws://127.0.0.1:8765 by default (the view section of the parameter file)")
     parser.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT, SIGTERM and SIGKILL")
-    parser.add_argument("--log-dir", default=None, help="also write each node's raw output to <dir>/<node>.log")
-    parser.add_argument("--record", metavar="DIR", default=None,
-                        help="record the run with the package's recorder into DIR/bag (rosbag2, MCAP) and write "
-                             "its report (pantograph_report) into DIR/report; the summary says where")
+    parser.add_argument("--log-dir", help="also write each node's raw output to <dir>/<node>.log")
+    parser.add_argument("--record", metavar="DIR", help="record the run with the package's recorder into DIR/bag "
+                        "(rosbag2, MCAP) and write its report (pantograph_report) into DIR/report; the summary "
+                        "says where")
     parser.add_argument("--check", action="store_true",
                         help="start no node: time this machine's real-time hot path per layout and rate (about 10 s), "
                              "say whether 1 kHz holds and what to run (pantograph_control.tools.selfcheck); exit 0 "
@@ -253,24 +207,26 @@ def _parser() -> argparse.ArgumentParser:
 
 def realtime_overlay(composed: bool) -> str:
     """The real-time overlay of a layout: its gains for the loop delay that layout measured (docs/tuning.md)."""
-    return "config/realtime_composed.yaml" if composed else "config/realtime.yaml"
+    from pantograph_control.tools.tuning import overlay_path
+
+    return overlay_path("composed" if composed else "processes")
 
 
 def _parameter_files(args) -> tuple[list, str, float] | int:
     """``(parameter files, clock mode, control period [s])`` of the run, every file checked; an exit code if refused."""
+    from pantograph_control.core.parameter_file import find_share_file
     from pantograph_control.core.schema import ConfigError
     from pantograph_control.core.settings import check_parameter_file, load_settings
-    from pantograph_control.core.parameter_file import find_share_file
 
-    params_files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
-    for path in params_files:
-        if not path.is_file():
-            print(f"pantograph_launch: no such parameter file: {path}", file=sys.stderr)
-            return 2
+    files = [Path(f) for f in args.params_file] if args.params_file else [find_share_file("config/pantograph.yaml")]
+    missing = [path for path in files if not path.is_file()]
+    if missing:
+        print(f"pantograph_launch: no such parameter file: {missing[0]}", file=sys.stderr)
+        return 2
     try:
-        for path in params_files:  # every key of every section known and valid, before any node starts
+        for path in files:  # every key of every section known and valid, before any node starts
             check_parameter_file(path)
-        settings = load_settings(*params_files)
+        settings = load_settings(*files)
     except ConfigError as exc:  # a configuration refused before any node starts: 1, as a node's refusal
         print(f"pantograph_launch: configuration refused, no node started: {exc}", file=sys.stderr)
         return 1
@@ -278,41 +234,22 @@ def _parameter_files(args) -> tuple[list, str, float] | int:
     if clock_mode == "realtime" and not args.no_realtime_gains:
         # The shipped gains assume a one-period loop delay (lockstep); real time over DDS on a
         # shared machine sees several periods, so layer the gains designed for the layout's delay.
-        params_files.append(find_share_file(realtime_overlay(args.composed)))
-        print(f"pantograph_launch: real time: adding {params_files[-1]} (--no-realtime-gains to keep the file's gains)")
-    return params_files, clock_mode, settings.rates.control_period_s
+        files.append(find_share_file(realtime_overlay(args.composed)))
+        print(f"pantograph_launch: real time: adding {files[-1]} (--no-realtime-gains to keep the file's gains)")
+    return files, clock_mode, settings.rates.control_period_s
 
 
-def _commands(args, params_files, clock_mode: str, scratch: str) -> dict[str, list[str]]:
-    """The command line of each process to start, by name (node-specific overrides in ``scratch``)."""
-    per_node = node_overrides(clock_mode, clock_mode_override=args.clock_mode, controller=args.controller,
-                              trajectory=args.trajectory)
-    if args.composed:
-        overrides = write_node_overrides(Path(scratch) / "node_overrides.yaml", per_node)
-        commands = {"composed": composed_command(params_files, overrides, args.namespace)}
-    else:
-        commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
-    if args.view:
-        commands["view"] = view_command(params_files, args.namespace)
-    return commands
-
-
-def _environment() -> dict[str, str]:
-    """The children's environment: unbuffered output, the package importable from a source checkout too."""
+def _start(commands: Mapping[str, list[str]], args, recording, processes: list) -> None:
+    """Start each process in order (in a recorded lockstep run, each once the recorder matched the last), with
+    unbuffered output and the package importable from a source checkout too."""
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
-
-
-def _start(commands: Mapping[str, list[str]], args, recording, processes: list) -> None:
-    """Start each process in order (in a recorded lockstep run, each once the recorder matched the last)."""
-    env = _environment()
+    if args.log_dir:
+        Path(args.log_dir).mkdir(parents=True, exist_ok=True)
     for name, command in commands.items():
         log = Path(args.log_dir) / f"{name}.log" if args.log_dir else None
-        if log is not None:
-            log.parent.mkdir(parents=True, exist_ok=True)
         processes.append(ManagedProcess(name, command, env=env, log_path=log))
         if recording is not None:
             recording.wait_ready(name, processes[-1])
@@ -320,23 +257,24 @@ def _start(commands: Mapping[str, list[str]], args, recording, processes: list) 
 
 def _watch(processes, duration_s: float | None) -> tuple[dict[str, int], str]:
     """Wait until a process exits or ``duration_s`` elapses: ``(the processes that exited, reason)``."""
-    deadline = None if duration_s is None else time.monotonic() + duration_s
-    while True:
-        own_exits = {p.name: p.poll() for p in processes if p.poll() is not None}
-        if own_exits:
-            return own_exits, "a node exited"
-        if deadline is not None and time.monotonic() >= deadline:
+    deadline = math.inf if duration_s is None else time.monotonic() + duration_s
+    while not (own_exits := {p.name: p.poll() for p in processes if p.poll() is not None}):
+        if time.monotonic() >= deadline:
             return own_exits, f"duration of {duration_s} s elapsed"
         time.sleep(0.05)
+    return own_exits, "a node exited"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pantograph_launch``; the run's exit code (:func:`run_report`)."""
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     if args.check:
-        from pantograph_control.tools.selfcheck import main as check
+        from pantograph_control.tools.selfcheck import run_check
 
-        return check(["--check-seconds", str(args.check_seconds)])
+        if not args.check_seconds > 0.0:
+            parser.error(f"--check-seconds must be > 0, got {args.check_seconds}")
+        return run_check(args.check_seconds)
     loaded = _parameter_files(args)
     if isinstance(loaded, int):
         return loaded
@@ -345,12 +283,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     # SIGTERM (e.g. from a supervisor) is handled the same way.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-
     processes: list[ManagedProcess] = []
     own_exits: dict[str, int] = {}  # the nodes that exited by themselves, before the launcher stopped any
     started = time.monotonic()
     scratch = tempfile.TemporaryDirectory(prefix="pantograph_launch_")
-    commands = _commands(args, params_files, clock_mode, scratch.name)
+    per_node = node_overrides(clock_mode, clock_mode_override=args.clock_mode, controller=args.controller,
+                              trajectory=args.trajectory)
+    if args.composed:  # node-specific overrides in a file: -p would reach all three nodes
+        overrides = write_node_overrides(Path(scratch.name) / "node_overrides.yaml", per_node)
+        commands = {"composed": composed_command(params_files, overrides, args.namespace)}
+    else:
+        commands = {name: node_command(name, params_files, per_node[name], args.namespace) for name in NODE_MODULES}
+    if args.view:
+        commands["view"] = view_command(params_files, args.namespace)
     what = (f"{'composed (one process)' if args.composed else 'three processes'}, {clock_mode}, "
             f"controller {args.controller or 'of the file'}, trajectory {args.trajectory or 'of the file'}"
             + (", live view" if args.view else ""))
@@ -359,16 +304,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.record:
             from pantograph_control.tools.recording.launched import RunRecording
 
-            try:
-                recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what, period_s)
-            except FileExistsError as exc:
-                print(f"pantograph_launch: {exc}", file=sys.stderr)
-                return 2
+            recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what, period_s)
             recording.recorder.start()
             print(f"pantograph_launch: recording into {recording.bag}", flush=True)
         _start(commands, args, recording, processes)
         started = time.monotonic()
         own_exits, reason = _watch(processes, args.duration)
+    except FileExistsError as exc:  # --record into a directory that has a bag already
+        print(f"pantograph_launch: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         reason = "interrupted"
     finally:
@@ -378,13 +322,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if recording is not None:
             recording.snapshot_parameters()
         codes = stop_all(processes, args.grace)
-        bag = report = None
-        if recording is not None:
-            bag, report = recording.close()
+        bag, report = recording.close() if recording is not None else (None, None)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         scratch.cleanup()
-    summary = ", ".join(f"{name}: {code}" for name, code in codes.items())
-    print(f"[pantograph_launch] stopped ({reason}); exit codes {summary}", flush=True)
+    print(f"[pantograph_launch] stopped ({reason}); exit codes {', '.join(f'{n}: {c}' for n, c in codes.items())}",
+          flush=True)
     lines, code = run_report(processes, codes, what, elapsed_s, lockstep=clock_mode == "lockstep", bag=bag,
                              report=report, own_exits=own_exits)
     print("\n".join(lines), flush=True)

@@ -1,13 +1,9 @@
-"""``pantograph_launch --check``: does real time hold on this machine, in which layout, at which rate?
-
-Times the hot path (:mod:`.selfcheck_timing`) for both layouts at each of :data:`RATES_HZ` and applies
-the rule of :func:`decide` (docs/ros_interface.md, "pantograph_launch --check"); the first candidate that
-holds is the verdict, with the command to run.
-"""
+"""``pantograph_launch --check``: does real time hold on this machine, in which layout, at which rate? The hot
+path timed (:mod:`.selfcheck_timing`) for both layouts at each of :data:`RATES_HZ`, the rule of :func:`decide`
+(docs/ros_interface.md, "pantograph_launch --check"); the first candidate that holds is the verdict."""
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from dataclasses import dataclass
@@ -15,16 +11,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from pantograph_control.tools.selfcheck_timing import (
-    LAYOUTS,
-    Echo,
-    executor_overhead_us,
-    fifo_permitted,
-    loop_publishers,
-    nominal_id_call_us,
-    ping_pong_one_way_ms,
-    time_ticks,
-)
+from pantograph_control.core.parameter_file import find_share_file
+from pantograph_control.tools import selfcheck_timing as timing
+from pantograph_control.tools.selfcheck_timing import LAYOUTS
+from pantograph_control.tools.tuning import overlay_path
 
 #: A rate holds when the median of each loop thread's CPU per tick is below this fraction of the period,
 HOLD_FRACTION = 0.5
@@ -96,7 +86,8 @@ def _verdict(c: Candidate, core_share: float, cpu_count: int) -> tuple[bool, str
         if c.round_trip_ms is None:
             return False, "round trip not measured (no DDS echo)"
         if c.round_trip_ms > budget:
-            return False, f"round trip {c.round_trip_ms:.3g} ms > design delay {c.design_delay_periods} x {c.period_ms:g} ms"
+            return False, (f"round trip {c.round_trip_ms:.3g} ms > design delay {c.design_delay_periods} x "
+                           f"{c.period_ms:g} ms")
     return True, (f"median {max(c.p50_ms.values()) / c.period_ms:.0%}, p99 {max(c.p99_ms.values()) / c.period_ms:.0%}"
                   " of the period")
 
@@ -111,21 +102,13 @@ def decide(candidates: Sequence[Candidate], core_share: float, cpu_count: int) -
 
 
 def launch_command(layout: str, rate_hz: float, share=None) -> str:
-    """The ``pantograph_launch`` command line of ``layout`` at ``rate_hz`` (its overlay layered explicitly below 1 kHz)."""
-    from pantograph_control.tools.tuning import overlay_path
-
+    """The ``pantograph_launch`` command of ``layout`` at ``rate_hz`` (its overlay layered explicitly below 1 kHz)."""
     composed = " --composed" if layout == "composed" else ""
     if rate_hz == 1000.0:  # pantograph_launch adds the layout's 1 kHz overlay itself
         return f"pantograph_launch{composed}"
-    share = share or _share
+    share = share or (lambda relative: str(find_share_file(relative)))
     return (f"pantograph_launch{composed} --no-realtime-gains --params-file {share('config/pantograph.yaml')} "
             f"--params-file {share(overlay_path(layout, rate_hz))}")
-
-
-def _share(relative: str) -> str:
-    from pantograph_control.core.parameter_file import find_share_file
-
-    return str(find_share_file(relative))
 
 
 @dataclass
@@ -139,6 +122,7 @@ class Measurement:
     core_share: float
     cpu_count: int
     load_average: tuple
+    design_delays: dict  # (layout, rate_hz) -> d of its overlay [periods]
 
     def candidates(self) -> list[Candidate]:
         """Each layout at each rate as :func:`decide` takes it."""
@@ -151,41 +135,44 @@ class Measurement:
                 round_trip = None
                 if layout == "processes" and self.one_way_ms is not None:
                     round_trip = 2.0 * self.one_way_ms + float(np.median(threads["controller"])) * 1e-6
-                out.append(Candidate(layout, costs.rate_hz, p50, p99, round_trip, costs.design_delay_periods[layout]))
+                out.append(Candidate(layout, costs.rate_hz, p50, p99, round_trip,
+                                     self.design_delays[layout, costs.rate_hz]))
         return out
 
 
 def measure(seconds: float = 10.0) -> Measurement:
     """Time the hot path for about ``seconds`` of CPU in all."""
-    echo = Echo()
+    echo = timing.start_echo()
     try:
+        settings = {(layout, rate): timing.overlay_settings(layout, rate) for rate in RATES_HZ for layout in LAYOUTS}
         id_us, ticks = [], []
-        with loop_publishers() as publishers:
+        with timing.loop_publishers() as publishers:
             for rate in RATES_HZ:  # the unit timed beside each rate's ticks: the CPU's clock may change meanwhile
-                id_us.append(nominal_id_call_us(0.015 * seconds))
-                ticks.append(time_ticks(rate, 0.18 * seconds, publishers))
-            id_us.append(nominal_id_call_us(0.015 * seconds))
-        executor_us = executor_overhead_us(0.1 * seconds)
-        one_way = ping_pong_one_way_ms(echo, 0.1 * seconds)
+                id_us.append(timing.nominal_id_call_us(0.015 * seconds))
+                ticks.append(timing.time_ticks(settings["composed", rate], 0.18 * seconds, publishers))
+            id_us.append(timing.nominal_id_call_us(0.015 * seconds))
+        executor_us = timing.executor_overhead_us(0.1 * seconds)
+        one_way = timing.ping_pong_one_way_ms(0.1 * seconds)
     finally:
         echo.stop()
     wall = sum(t.wall_ns for t in ticks)
     share = sum(t.cpu_ns for t in ticks) / wall if wall else 0.0
     return Measurement(float(np.median(id_us)), ticks, executor_us, one_way, min(share, 1.0), os.cpu_count() or 1,
-                       os.getloadavg())
+                       os.getloadavg(), {key: s.realtime.design_delay_periods for key, s in settings.items()})
 
 
 # ------------------------------------------------------------ the report
 def format_report(m: Measurement, decision: Decision) -> str:
     """The table, the verdict and the command to run."""
-    fifo = fifo_permitted()
+    fifo = timing.fifo_permitted()
     one_way = "not measured" if m.one_way_ms is None else f"{m.one_way_ms:.3f} ms"
     lines = [
         f"pantograph_launch --check: {m.cpu_count} CPUs, load {' '.join(f'{x:.2f}' for x in m.load_average)}; "
         f"nominal ID call {m.id_call_us:.2f} us (the unit of the 'ID calls' column)",
         f"core share of the check's thread {m.core_share:.0%}; EventsExecutor per tick {m.executor_us:.0f} us; "
         f"DDS one way {one_way}",
-        f"rule: holds when each loop thread's CPU per tick has a median < {HOLD_FRACTION:.0%} and a p99 < {TAIL_FRACTION:.0%} of the period and a core is free "
+        f"rule: holds when each loop thread's CPU per tick has a median < {HOLD_FRACTION:.0%} and a p99 < "
+        f"{TAIL_FRACTION:.0%} of the period and a core is free "
         f"(>= 2 CPUs, core share >= {MIN_CORE_SHARE:.0%}); budget on a good machine: composed <= "
         f"{BUDGET_FRACTION:.0%} of the period and <= {BUDGET_ID_CALLS:g} ID calls",
         "",
@@ -201,46 +188,35 @@ def format_report(m: Measurement, decision: Decision) -> str:
         extra = "" if c.round_trip_ms is None else f"; round trip {c.round_trip_ms:.2f} ms"
         lines.append(f"{'':22s} {'':7s} -> {'yes' if holds else 'no'}: {why}{extra}")
     lines.append("")
-    parts = m.ticks[0].parts
     lines.append("composed 1 kHz tick, p50 per part [us / ID calls]: " + ", ".join(
-        f"{name} {np.median(v) * 1e-3:.0f} / {np.median(v) * 1e-3 / m.id_call_us:.1f}" for name, v in parts.items()))
+        f"{name} {np.median(v) * 1e-3:.0f} / {np.median(v) * 1e-3 / m.id_call_us:.1f}"
+        for name, v in m.ticks[0].parts.items()))
     chosen = decision.chosen
     if chosen is None:
         lines += ["verdict: real time does not hold on this machine now, not even at 250 Hz: the loop would degrade "
                   "(brake, unanswered states). Run in lockstep, or free the machine and check again.",
                   "run: pantograph_launch --clock-mode lockstep"]
     else:
-        from pantograph_control.tools.tuning import overlay_path
-
         what = "1 kHz holds" if chosen.rate_hz == 1000.0 else "1 kHz does not hold"
         layout = "composed (one process)" if chosen.layout == "composed" else "three processes"
         lines += [f"verdict: {what}; use {layout} at {chosen.rate_hz:g} Hz, overlay "
                   f"{overlay_path(chosen.layout, chosen.rate_hz)}",
                   f"run: {launch_command(chosen.layout, chosen.rate_hz)}"]
     lines.append("real-time scheduling: " + (
-        "permitted here: add --params-file " + _share("config/realtime_scheduling.yaml")
+        "permitted here: add --params-file " + str(find_share_file("config/realtime_scheduling.yaml"))
         + " (SCHED_FIFO 50 for the loop thread, locked memory; docs/ros_interface.md)" if fifo is None
         else f"not permitted ({fifo}); normal scheduling (docs/ros_interface.md, 'Real-time scheduling')"))
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``pantograph_launch --check [--check-seconds S]``; exit 0 if some layout holds 1 kHz, 1 if none, 2 on failure."""
-    parser = argparse.ArgumentParser(prog="pantograph_launch --check", description=__doc__.split("\n")[0])
-    parser.add_argument("--check-seconds", type=float, default=10.0,
-                        help="about how long to time the hot path [s] (default 10)")
-    args = parser.parse_args(argv)
-    if not args.check_seconds > 0.0:
-        parser.error(f"--check-seconds must be > 0, got {args.check_seconds}")
+def run_check(seconds: float = 10.0) -> int:
+    """``pantograph_launch --check``: time for about ``seconds`` and print the report; exit 0 if some layout holds
+    1 kHz, 1 if none, 2 if the hot path could not be timed."""
     try:
-        m = measure(args.check_seconds)
+        m = measure(seconds)
     except Exception as exc:  # noqa: BLE001 - a check that cannot run says why and fails
         print(f"pantograph_launch --check: could not time the hot path: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     decision = decide(m.candidates(), m.core_share, m.cpu_count)
     print(format_report(m, decision), flush=True)
     return 0 if decision.holds_1khz else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -17,18 +17,14 @@ class NRICController(TrackingController):
     """Nonlinear robust internal-loop compensator (paper eq. 45).
 
     An internal nominal model ``(q_N, qd_N)`` follows the desired trajectory under computed torque,
-    ``tau_N = ID_N(q_N, qd_N, qdd_D + b)``, ``b = k1 edot_DN + k2 e_DN``, and the IPID term on
-    ``e_RN = q_N - q`` makes the real plant follow it: ``u = tau_N + (K + I/gamma^2)(edot_RN + Kp e_RN
-    + Ki int e_RN)``. The model is integrated exactly over the time between samples in whole periods (at
-    least one, at most ``1 / (T_c k1)``), ``b`` held and ``qdd_D`` linear: docs/controllers.md, "NRIC's
-    internal model". :meth:`reset` and :meth:`handover` put it on the measured state (``e_RN = 0``).
+    ``tau_N = ID_N(q_N, qd_N, qdd_D + b)``, ``b = k1 edot_DN + k2 e_DN``, and the IPID term on ``e_RN = q_N - q``
+    makes the real plant follow it: ``u = tau_N + (K + I/gamma^2)(edot_RN + Kp e_RN + Ki int e_RN)``. The model
+    is integrated exactly over whole periods (1 to ``1 / (T_c k1)``), ``b`` held and ``qdd_D`` linear
+    (docs/controllers.md, "NRIC's internal model"); :meth:`reset` and :meth:`handover` put it on the measured state.
     """
 
     def __init__(self, gains: NRICGains, model, rate_hz: float, force_limit_N):
         self.model = model
-        self._qN = np.zeros(3)
-        self._qdN = np.zeros(3)
-        self._pending = None
         self._sample_time_s = 0.0  # time of the sample being computed [s]
         self._tau = np.empty(3)  # the feed-forward's buffer (inverse_dynamics(..., out=)) [N]
         super().__init__(gains, rate_hz, force_limit_N)
@@ -36,11 +32,9 @@ class NRICController(TrackingController):
     def set_gains(self, gains: NRICGains) -> None:
         """As :meth:`TrackingController.set_gains`, plus the internal loop's ``k1, k2``."""
         super().set_gains(gains)
-        self._k1 = np.asarray(gains.k1)
-        self._k2 = np.asarray(gains.k2)
-        self._k12 = tuple(zip(self._k1.astype(float).tolist(), self._k2.astype(float).tolist()))
+        self._k12 = tuple(zip(map(float, gains.k1), map(float, gains.k2)))
         # Longest model step over unanswered states: h k1 <= 1, half the discrete loop's limit h k1 < 2.
-        self._max_step_periods = max(1, int(1.0 / (self.period_s * float(np.max(self._k1)))))
+        self._max_step_periods = max(1, int(1.0 / (self.period_s * max(map(float, gains.k1)))))
 
     def reset(self, q, qd=None) -> None:
         """Clear history; internal model at the measured state ``(q, qd)`` (``qd`` default 0)."""
@@ -54,12 +48,12 @@ class NRICController(TrackingController):
         self._pending = None  # no step to take before the next output
 
     def update(self, t: float, q, qd, desired) -> np.ndarray:
-        """As :meth:`TrackingController.update`; the internal model steps the whole periods to ``t`` [s].
-
-        So that a missed tick does not leave the model a period behind (docs/controllers.md, "NRIC in real time").
-        """
+        """As :meth:`TrackingController.update`; the model steps the whole periods to ``t`` [s] (a missed tick
+        does not leave it behind: docs/controllers.md, "NRIC in real time")."""
         self._sample_time_s = float(t)
-        return super().update(t, q, qd, desired)
+        force = super().update(t, q, qd, desired)
+        self._pending = self._step  # taken at the next update (_begin_sample); handover takes none
+        return force
 
     @property
     def internal_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -84,17 +78,5 @@ class NRICController(TrackingController):
         qN, qdN = self._qN, self._qdN
         b = tuple(k1 * (qdD[k] - qdN[k]) + k2 * (qD[k] - qN[k]) for k, (k1, k2) in enumerate(self._k12))
         tau = self.model.inverse_dynamics(qN, qdN, [qddD[k] + b[k] for k in range(3)], out=self._tau).tolist()
-        # The model step is taken at the next update (_begin_sample); handover
-        # resets first, which drops it, so handover leaves the model in place.
-        self._pending = (b, qddD, self._sample_time_s)
+        self._step = (b, qddD, self._sample_time_s)
         return tau, difference3(qN, q), difference3(qdN, qd)
-
-    def handover(self, force, t, q, qd, desired):
-        """Bumpless transfer with the internal model on the measured state ``(q, qd)``.
-
-        See :meth:`TrackingController.handover`; the model is not stepped, so
-        ``update(t, q, qd, desired)`` right after returns ``force``.
-        """
-        achieved = super().handover(force, t, q, qd, desired)
-        self._pending = None
-        return achieved

@@ -1,15 +1,15 @@
-"""The YAML the tuning procedure writes: the ``controller:`` section, the overlays, the gain schedule.
-
-Each file is a comment header (what it is for, the command that regenerates it) and one :func:`dump_yaml`.
-"""
+"""The YAML the tuning procedure writes (the ``controller:`` section, the overlays, the gain schedule): a comment
+header (what it is for, the command that regenerates it) and one :func:`dump_yaml`."""
 
 from __future__ import annotations
 
+import json
 import textwrap
 from typing import Sequence
 
 import yaml
 
+from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
 from pantograph_control.tools.tuning.procedure import TuningReport
 
 #: Real-time overlays by layout: ``--layout`` -> (the file, what it says of the loop's delay, a module it is for).
@@ -50,17 +50,9 @@ def _comment(*paragraphs: str) -> list[str]:
             for line in textwrap.wrap(text, 104, initial_indent="# ", subsequent_indent="# ")]
 
 
-def _number(value):
-    """A gain as the YAML writes it: a float (a vector: a list of floats)."""
-    if isinstance(value, (list, tuple)):
-        return [_number(x) for x in value]
-    return value if isinstance(value, (bool, str)) else float(value)
-
-
 def controller_gains(report: TuningReport) -> dict:
     """``{controller: {gain: value}}`` of ``report`` (without the active ``type``: that stays the user's)."""
-    return {name: {key: _number(value) for key, value in gains.to_mapping().items()}
-            for name, gains in report.settings.sections.items()}
+    return {name: gains.to_mapping() for name, gains in report.settings.sections.items()}
 
 
 def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
@@ -68,10 +60,9 @@ def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
     cs = report.settings
     quoted = [f'"{name}"' for name in cs.sections]
     names = " or ".join(filter(None, (", ".join(quoted[:-1]), quoted[-1])))
-    section = dump_yaml(controller_gains(report))
     pad = " " * indent
-    return "\n".join([f"{pad}controller:", f'{pad}  type: "{cs.type}"            # active controller: {names}',
-                      *(pad + "  " + line for line in section.splitlines())])
+    return (f'{pad}controller:\n{pad}  type: "{cs.type}"            # active controller: {names}\n'
+            + textwrap.indent(dump_yaml(controller_gains(report)), pad + "  ").rstrip("\n"))
 
 
 def _ros_parameters(parameters: dict) -> str:
@@ -89,11 +80,8 @@ def overlay_path(layout: str, control_hz: float | None = None) -> str:
 
 def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "processes",
                           control_hz: float | None = None) -> str:
-    """The whole real-time overlay of ``layout`` (:data:`OVERLAYS`) for ``report`` (tuned with ``d``).
-
-    ``source``: the command that reproduces ``d``; ``control_hz``: the rate ``report`` was tuned for
-    (None: 1 kHz, not written).
-    """
+    """The whole real-time overlay of ``layout`` (:data:`OVERLAYS`) for ``report`` tuned at ``control_hz`` (None:
+    1 kHz, not written) with the loop delay ``d`` of ``source`` (the command that reproduces it)."""
     _, delay, module = OVERLAYS[layout]
     path = overlay_path(layout, control_hz)
     d = report.options.loop_delay_periods
@@ -131,7 +119,8 @@ def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "proc
 def noise_free_overlay_yaml(report: TuningReport) -> str:
     """The whole of ``config/noise_free.yaml``: the gains of the noise-free design (``position_noise=False``)."""
     if report.options.position_noise:
-        raise ValueError("noise_free_overlay_yaml needs the noise-free design: tune(..., TuningOptions(position_noise=False))")
+        raise ValueError("noise_free_overlay_yaml needs the noise-free design: "
+                         "tune(..., TuningOptions(position_noise=False))")
     b = report.bounds_rad_s
     return "\n".join([
         *_comment("Noise-free overlay: the gains of the tuning procedure for exact positions and the plant's "
@@ -165,19 +154,8 @@ def delay_schedule_yaml(reports: Sequence[TuningReport], control_hz: float) -> s
     ])
 
 
-def _flat(value):
-    """A value as ``-p name:=value`` writes it: floats at full precision, lists as ``[a, b, c]``."""
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(str(_flat(x)) for x in value) + "]"
-    if not isinstance(value, float):
-        return value
-    text = repr(value)
-    return text if ("." in text or "e" in text) else text + ".0"
-
-
 def overlay_parameters(path) -> dict:
     """The parameters of a ROS parameter overlay (e.g. ``config/realtime.yaml``) as flat ``-p`` overrides:
-    ``{dotted name: value}``, lists written ``[a, b, c]`` (ROS parses ``-p name:=[...]`` as YAML)."""
-    from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
-
-    return {name: _flat(value) for name, value in flatten_parameters(read_parameter_file(path)).items()}
+    ``{dotted name: value}``, floats at full precision, lists written ``[a, b, c]`` (``-p`` values are YAML)."""
+    return {name: json.dumps(value) if isinstance(value, (float, list, tuple)) else value
+            for name, value in flatten_parameters(read_parameter_file(path)).items()}

@@ -1,9 +1,6 @@
-"""The tuning procedure for every registered controller (docs/tuning.md).
-
-:func:`tune` places the fastest coupled mode at ``(s + p)(s + w)^2`` through effective masses, with
-``w = p * error_to_sliding_ratio`` and the largest ``p`` that meets bounds (b) sampling, (c) force limit and
-(d) sensor noise; each gains class derives its gains from ``p, w`` (``from_poles``).
-"""
+"""The tuning procedure for every registered controller (docs/tuning.md): :func:`tune` places the fastest
+coupled mode at ``(s + p)(s + w)^2`` through effective masses, ``w = p * error_to_sliding_ratio``, with the
+largest ``p`` that meets bounds (b) sampling, (c) force limit and (d) sensor noise."""
 
 from __future__ import annotations
 
@@ -12,8 +9,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pantograph_control.core.settings import MAX_PAYLOAD_KG
 from pantograph_control.core.controllers import CONTROLLERS, ControllerSettings, IPIDGains, choi_gains
+from pantograph_control.core.dynamics import NominalModel
+from pantograph_control.core.estimation import make_estimator
+from pantograph_control.core.kinematics import PantographKinematics
+from pantograph_control.core.settings import MAX_PAYLOAD_KG
+from pantograph_control.core.trajectories import TRAJECTORIES, make_trajectory
 from pantograph_control.tools.tuning.loops import (
     bisect,
     coupled_loop,
@@ -26,12 +27,9 @@ from pantograph_control.tools.tuning.loops import (
 
 @dataclass(frozen=True)
 class TuningOptions:
-    """Design choices of the procedure (docs/tuning.md explains each).
-
-    ``estimator_hint`` is ``'model'`` or ``'desired'``; ``observer_type`` ``'kalman_disturbance'`` or
-    ``'kalman'``; ``position_noise=False`` is the noise-free design (``sigma_f = 0``). ``p`` is rounded down
-    to a multiple of ``round_pole_rad_s``, ``w`` to a tenth of it, ``m_eff`` to ``round_mass_kg`` (0: none).
-    """
+    """Design choices of the procedure (docs/tuning.md explains each); ``position_noise=False``: the noise-free
+    design (``sigma_f = 0``). ``p`` is rounded down to a multiple of ``round_pole_rad_s``, ``w`` to a tenth of
+    it, ``m_eff`` to ``round_mass_kg`` (0: none)."""
 
     error_to_sliding_ratio: float = 1.0 / 6.0  # w / p [-]
     gamma: float = 0.05  # L2 gain [sqrt(m/(N s))]; 1/gamma^2 is part of Kd
@@ -42,8 +40,8 @@ class TuningOptions:
     pose_step_s: float = 0.01  # sampling of the trajectories for poses and forces [s]
     integral_limit_N: float = 1500.0
     p_max_rad_s: float = 1000.0  # upper end of the search [rad/s]
-    estimator_hint: str = "model"
-    observer_type: str = "kalman_disturbance"
+    estimator_hint: str = "model"  # or "desired"
+    observer_type: str = "kalman_disturbance"  # or "kalman"
     position_noise: bool = True
     loop_delay_periods: int = 1  # loop delay d of bounds (b)-(d) [control periods]
     round_pole_rad_s: float = 1.0
@@ -52,11 +50,7 @@ class TuningOptions:
 
 @dataclass(frozen=True)
 class TuningReport:
-    """Result of :func:`tune`: the gains, the bounds on ``p`` and which one is active.
-
-    ``payload_mismatch_radius`` is a check, not a bound: the largest spectral radius over the poses with
-    ``max_payload_kg`` on the plant and none in the observer's model (below 1: stable).
-    """
+    """Result of :func:`tune`: the gains, the bounds on ``p`` and which one is active."""
 
     settings: ControllerSettings  # gains of every registered controller (same IPID part)
     sliding_pole_rad_s: float  # design p [rad/s], rounded down from the active bound
@@ -71,6 +65,8 @@ class TuningReport:
     noise_force_rms_N: tuple  # RMS force from position noise at the design [N]
     feedforward_peak_N: tuple  # max |f_ff| with max_payload_kg [N]
     estimator_gain: tuple  # steady-state observer gain of the bounds
+    # A check, not a bound: the largest spectral radius over the poses with max_payload_kg on the plant and none
+    # in the observer's model (below 1: stable).
     payload_mismatch_radius: float = math.nan
     options: TuningOptions = field(default_factory=TuningOptions)
 
@@ -83,19 +79,22 @@ class TuningReport:
                   else f"noisy positions through the {opt.observer_type} observer")
         lines = [
             f"mass shape max M_ii       {np.round(self.mass_shape_kg, 1)} kg, mode scale lam = {self.mode_scale:.4f}",
-            f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = {np.round(self.worst_pose_m, 4)} m)",
+            f"effective masses m_eff    {np.round(self.effective_mass_kg, 2)} kg (fastest mode at p = "
+            f"{np.round(self.worst_pose_m, 4)} m)",
             f"bound (b) sampling        p <= {b['sampling']:.2f} rad/s (gain margin >= {opt.min_gain_margin:g}"
             f" with a loop delay of {opt.loop_delay_periods} period(s))",
             f"bound (c) force limit     p <= {b['force']:.2f} rad/s (max|ff| {np.round(self.feedforward_peak_N, 0)} N"
             f" + {opt.peak_factor:g} sigma_f <= limit)",
             f"bound (d) sensor noise    p <= {b['noise']:.2f} rad/s (sigma_f <= {opt.noise_force_fraction:g} limit)",
             f"design                    {design}",
-            f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, w = {self.error_pole_rad_s:.3f} rad/s",
+            f"active                    {self.active}: p = {self.sliding_pole_rad_s:.3f} rad/s, "
+            f"w = {self.error_pole_rad_s:.3f} rad/s",
             f"gain margin achieved      {self.gain_margin:.3f}",
             f"payload unknown to model  spectral radius {self.payload_mismatch_radius:.4f} (max over the poses, "
             f"{opt.max_payload_kg:g} kg on the plant, none in the model; < 1: stable)",
             f"noise force RMS           {np.round(self.noise_force_rms_N, 1)} N",
-            f"observer gain             {opt.observer_type} L = {np.array2string(np.asarray(self.estimator_gain), precision=4)}",
+            f"observer gain             {opt.observer_type} L = "
+            f"{np.array2string(np.asarray(self.estimator_gain), precision=4)}",
             f"gains K {np.round(g.K, 1)} N s/m, Kp {g.Kp[0]:.4f} 1/s, Ki {g.Ki[0]:.4f} 1/s^2, gamma {g.gamma:g}",
         ]
         shared = set(IPIDGains.gain_names())
@@ -108,27 +107,9 @@ class TuningReport:
 
 def _model(settings, payload_kg):
     """The nominal model of ``settings`` carrying ``payload_kg`` [kg]."""
-    from pantograph_control.core.dynamics import NominalModel
-
     model = NominalModel.from_settings(settings)
     model.payload = payload_kg
     return model
-
-
-def _poses_and_forces(settings, step_s, payload_kg):
-    from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.trajectories import TRAJECTORIES, make_trajectory
-
-    kin = PantographKinematics(settings.geometry)
-    model = _model(settings, payload_kg)
-    poses, ff = [], []
-    for name in TRAJECTORIES:
-        traj = make_trajectory(name, settings.trajectories, kin)
-        t = np.arange(0.0, traj.end_time_s + 1e-12, step_s)
-        q, qd, qdd = traj.sample_many(t)
-        poses.append(q)
-        ff.append(np.array([model.inverse_dynamics(q[k], qd[k], qdd[k]) for k in range(len(t))]))
-    return np.concatenate(poses), np.abs(np.concatenate(ff)).max(axis=0)
 
 
 def effective_masses(mass_matrices) -> tuple[np.ndarray, float, int]:
@@ -186,28 +167,9 @@ def _rounded(value, step):
     return np.round(np.floor(np.asarray(value) / step + 1e-9) * step, 10) if step > 0.0 else np.asarray(value)
 
 
-def _design_poles(p_active: float, opt: TuningOptions) -> tuple[float, float]:
-    """``(p, w)`` [rad/s] of the active bound, rounded down (:class:`TuningOptions`)."""
-    p = float(_rounded(p_active, opt.round_pole_rad_s))
-    return p, float(_rounded(opt.error_to_sliding_ratio * p, opt.round_pole_rad_s / 10.0))
-
-
-def _payload_mismatch_radius(settings, gains, poses, Ms, worst, loop: _Loop) -> float:
-    """:attr:`TuningReport.payload_mismatch_radius`: the payload on the plant, none in the observer's model."""
-    loaded = _model(settings, loop.opt.max_payload_kg)
-    hint = loop.opt.estimator_hint if loop.opt.position_noise else "measured"
-    checked = sorted(set(range(0, len(poses), _MISMATCH_POSE_STRIDE)) | {worst})
-    return max(spectral_radius(coupled_loop(loaded.mass_matrix(poses[i]), gains.Kd, gains.Kp, gains.Ki, loop.T,
-                                            loop.L, hint, M_model=Ms[i],
-                                            delay_periods=loop.opt.loop_delay_periods)[0])
-               for i in checked)
-
-
 def tune(settings, options: TuningOptions | None = None, estimator_settings=None) -> TuningReport:
     """Run the procedure on ``settings`` (the caller's loaded settings); ``estimator_settings`` (default
     ``settings.estimator``, of type ``options.observer_type``) is the velocity estimator of bounds (b)-(d)."""
-    from pantograph_control.core.estimation import make_estimator
-
     opt = TuningOptions() if options is None else options
     if opt.observer_type not in ("kalman", "kalman_disturbance"):
         raise ValueError(f"observer_type must be 'kalman' or 'kalman_disturbance', got {opt.observer_type!r}")
@@ -216,7 +178,14 @@ def tune(settings, options: TuningOptions | None = None, estimator_settings=None
     sigma = math.sqrt(est.position_noise_variance_m2) if opt.position_noise else 0.0
     limit = np.broadcast_to(np.asarray(settings.actuators.force_limit_N, dtype=float), (3,))
 
-    poses, ff_peak = _poses_and_forces(settings, opt.pose_step_s, opt.max_payload_kg)
+    kin, loaded = PantographKinematics(settings.geometry), _model(settings, opt.max_payload_kg)
+    poses, ff = [], []  # every trajectory's poses and feedforward forces with max_payload_kg
+    for name in TRAJECTORIES:
+        traj = make_trajectory(name, settings.trajectories, kin)
+        q, qd, qdd = traj.sample_many(np.arange(0.0, traj.end_time_s + 1e-12, opt.pose_step_s))
+        poses.append(q)
+        ff.append(np.array([loaded.inverse_dynamics(q[k], qd[k], qdd[k]) for k in range(len(q))]))
+    poses, ff_peak = np.concatenate(poses), np.abs(np.concatenate(ff)).max(axis=0)
     model = _model(settings, 0.0)
     Ms = np.array([model.mass_matrix(q) for q in poses])
     exact_m_eff, lam, worst = effective_masses(Ms)
@@ -224,13 +193,19 @@ def tune(settings, options: TuningOptions | None = None, estimator_settings=None
     loop = _Loop(m_eff, Ms[worst], 1.0 / settings.rates.control_hz, L, opt)
     bounds = loop.bounds(ff_peak, limit, sigma)
     active = min(bounds, key=bounds.get)
-    p, w = _design_poles(bounds[active], opt)
+    p = float(_rounded(bounds[active], opt.round_pole_rad_s))  # the active bound, rounded down
+    w = float(_rounded(opt.error_to_sliding_ratio * p, opt.round_pole_rad_s / 10.0))
     sections = {name: entry.settings_class.from_poles(tuple(m_eff), p, w, opt.gamma,
                                                    integral_limit_N=opt.integral_limit_N, key=f"controller.{name}")
                 for name, entry in CONTROLLERS.items()}
     for gains in sections.values():
         gains.check_rate(settings.rates.control_hz)
-    mismatch = _payload_mismatch_radius(settings, sections[settings.controller.type], poses, Ms, worst, loop)
+    # TuningReport.payload_mismatch_radius: max_payload_kg on the plant, none in the observer's model
+    g = sections[settings.controller.type]
+    hint = opt.estimator_hint if opt.position_noise else "measured"
+    mismatch = max(spectral_radius(coupled_loop(loaded.mass_matrix(poses[i]), g.Kd, g.Kp, g.Ki, loop.T, L, hint,
+                                                M_model=Ms[i], delay_periods=opt.loop_delay_periods)[0])
+                   for i in sorted(set(range(0, len(poses), _MISMATCH_POSE_STRIDE)) | {worst}))
     floats = lambda values: tuple(float(x) for x in values)  # noqa: E731
     return TuningReport(
         settings=ControllerSettings(settings.controller.type, **sections),
@@ -248,5 +223,6 @@ def report_delay_margin(report: TuningReport, period_s: float) -> int:
     """:func:`.loops.delay_margin_periods` of the fastest mode of ``report``'s gains, with the observer and without."""
     g = next(iter(report.settings.sections.values()))
     mu = report.sliding_pole_rad_s + 2.0 * report.error_pole_rad_s
-    return min(delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, report.estimator_gain, report.options.estimator_hint),
+    hint = report.options.estimator_hint
+    return min(delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, report.estimator_gain, hint),
                delay_margin_periods(mu, g.Kp[0], g.Ki[0], period_s, None, "measured"))
