@@ -81,7 +81,6 @@ class CommandInterface:
             config.trajectory.plan = self.commander.trajectory.plan
         self.commander.trajectory = config.trajectory
 
-    # ------------------------------------------------------------- time
     def _times(self, stamp) -> tuple[float, float | None]:
         """Trajectory time now and of ``stamp`` (None for a zero stamp or none) [s]."""
         epoch = self.node.stream.epoch_ns
@@ -123,7 +122,6 @@ class CommandInterface:
         """Brake to rest within the limits and hold (a cancelled or aborted action goal)."""
         return self.commander.stop(self._times(None)[0])
 
-    # ---------------------------------------------------------- commands
     def _on_joint_trajectory(self, msg: JointTrajectory) -> None:
         self.run("joint_trajectory", lambda: self.joint_trajectory_command(msg))
 
@@ -142,7 +140,6 @@ class CommandInterface:
             return self.commander.cartesian_trajectory(now_s, stamp_s, times, E, V, A)
         self.run("cartesian_trajectory", command)
 
-    # ------------------------------------------------------------ state
     def _on_joint_state(self, msg: JointState) -> None:
         try:
             stamp_ns, q, qd = cv.parse_joint_state(msg)

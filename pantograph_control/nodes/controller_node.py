@@ -123,7 +123,6 @@ class ControllerNode(Node):
             s.realtime.gain_schedule_hold_s, self.period_ns,
             max_gap_periods=max(1, config.state_timeout_ns // self.period_ns))
 
-    # -- parameters
     @locked
     def _commit(self, config, names) -> None:
         """Hand a validated configuration (its stack built) to the loop for the next tick; with the gain
@@ -135,7 +134,6 @@ class ControllerNode(Node):
         self.loop.reconfigure(config)
         self.get_logger().info(text)
 
-    # -- inputs
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
             self.on_window(cv.msg_to_window(msg))
@@ -212,7 +210,6 @@ class ControllerNode(Node):
         self.destroy_subscription(self._state_subscription)
         self.destroy_subscription(self._trajectory_subscription)
 
-    # -- ticks
     @locked
     def _on_watchdog(self) -> None:
         """Trigger 'state': the watchdog only detects stale (or missing) joint states."""

@@ -57,7 +57,6 @@ class FollowJointTrajectoryServer:
                                      goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                      cancel_callback=self._on_cancel, callback_group=ReentrantCallbackGroup())
 
-    # ------------------------------------------------------------------ goals
     async def _execute(self, goal_handle):
         """Accept or refuse the goal's trajectory, then await its end (:meth:`check`, :meth:`preempt`)."""
         goal = goal_handle.request
@@ -91,7 +90,6 @@ class FollowJointTrajectoryServer:
         """A newer command replaced the active goal's trajectory: abort it with ``INVALID_GOAL``."""
         self._finish(GoalOutcome(ResultCode.INVALID_GOAL, PREEMPTED), aborted=True)
 
-    # ------------------------------------------------------------- checks
     def check(self, t_s: float, q, qd) -> None:
         """One actual state (trajectory time ``t_s`` [s], ``q`` [m], ``qd`` [m/s]) against the active goal."""
         active = self.active
@@ -124,7 +122,6 @@ class FollowJointTrajectoryServer:
             point.time_from_start = cv.s_to_duration(t_s - self.interface.commander.start_s)
         active.handle.publish_feedback(feedback)
 
-    # ------------------------------------------------------------ internals
     def _cancelled(self, active: _Active) -> bool:
         """Handle a cancel request of ``active``: brake to rest, hold, end the goal canceled (True)."""
         if not active.handle.is_cancel_requested:

@@ -150,7 +150,6 @@ class PlantNode(Node):
                 "until it goes away (command_source.release_s)")
         return False
 
-    # -- parameters
     def _build(self, document: dict) -> PlantConfig:
         if self._start_point_m is not None:
             document["initial_position_m"] = self._start_point_m.tolist()  # no trajectory rebuild
@@ -165,7 +164,6 @@ class PlantNode(Node):
         self.config = config
         self.get_logger().info(f"parameters {names} accepted (payload {payload_kg} kg)")
 
-    # -- inputs
     @locked
     def _on_command(self, msg: JointState) -> None:
         if self._admit(msg.header.frame_id):

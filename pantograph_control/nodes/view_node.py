@@ -161,7 +161,6 @@ class ViewNode(Node):
         while not self._stop.wait(wait_s):
             wait_s = pacer.next_wait(time.monotonic(), self.take_inputs())
 
-    # ------------------------------------------------------------------ topics
     def _on_state(self, raw: bytes) -> None:
         """A serialized ``answered_state``: the force series, and the scene when one is due."""
         stamp_ns, names, position, _, effort = cdr_joint_state(raw)
@@ -215,7 +214,6 @@ class ViewNode(Node):
         self.log_channel.log(Log(level=getattr(LogLevel, level), message=message, name="view_node"))
         log_at(self.get_logger(), level != "Info", message)
 
-    # -------------------------------------------------------------- parameters
     def _refresh_map(self) -> None:
         """List and describe every parameter of the viewed nodes that answer (read-only flags included)."""
         timeout = self._view.parameter_timeout_s
