@@ -1,13 +1,14 @@
-"""The trajectory node's ``follow_joint_trajectory`` action, served where ``control_msgs`` imports.
-
-A goal takes the ``joint_trajectory`` path (:class:`~pantograph_control.nodes.commands.CommandInterface`);
-tolerances, result codes, preemption and cancel follow joint_trajectory_controller
-(:mod:`pantograph_control.core.follow_joint_trajectory`; docs/ros_interface.md).
-"""
+"""The trajectory node's ``follow_joint_trajectory`` action, served where ``control_msgs`` imports: a goal takes
+the ``joint_trajectory`` path; tolerances, result codes, preemption and cancel follow joint_trajectory_controller
+(:mod:`pantograph_control.core.follow_joint_trajectory`; docs/ros_interface.md)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.task import Future
 
 from pantograph_control.core.commands import CommandRefused
 from pantograph_control.core.follow_joint_trajectory import (GoalMonitor, GoalOutcome, GoalTolerances, ResultCode,
@@ -30,8 +31,6 @@ def make_action_server(interface):
             f"{ACTION_NAME} action not served: control_msgs cannot be imported ({exc}); the pip install has no "
             "control_msgs (ROS from apt has it). The joint_trajectory topic takes the same trajectories.")
         return None
-    from rclpy.action import ActionServer
-
     return FollowJointTrajectoryServer(interface, FollowJointTrajectory, ActionServer)
 
 
@@ -44,17 +43,13 @@ class _Active:
 
 
 class FollowJointTrajectoryServer:
-    """Goals of ``follow_joint_trajectory`` (``action_type``, served by ``server_factory``: rclpy's
-    ``ActionServer`` or one of its signature) on the trajectory node's :class:`CommandInterface`."""
+    """Goals of ``follow_joint_trajectory`` (``action_type``, served by ``server_factory``: rclpy's ``ActionServer``
+    or one of its signature) on the trajectory node's ``CommandInterface``."""
 
     def __init__(self, interface, action_type, server_factory):
-        from rclpy.action import CancelResponse, GoalResponse
-        from rclpy.callback_groups import ReentrantCallbackGroup
-
         self.interface = interface
         self.node = interface.node
         self.action_type = action_type
-        self._cancel_response = CancelResponse
         self.defaults = GoalTolerances.defaults(interface.commander.limits)
         self.active: _Active | None = None
         # Its own group: an executing goal awaits its result without blocking the node's other callbacks.
@@ -62,11 +57,8 @@ class FollowJointTrajectoryServer:
                                      goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                      cancel_callback=self._on_cancel, callback_group=ReentrantCallbackGroup())
 
-    # ------------------------------------------------------------------ goals
     async def _execute(self, goal_handle):
         """Accept or refuse the goal's trajectory, then await its end (:meth:`check`, :meth:`preempt`)."""
-        from rclpy.task import Future
-
         goal = goal_handle.request
         refusal = self.interface.run(ACTION_NAME, lambda: self._accept(goal))
         if refusal is not None:
@@ -83,7 +75,6 @@ class FollowJointTrajectoryServer:
         return await future
 
     def _accept(self, goal) -> str:
-        """Hand the goal's trajectory to the core (:class:`CommandRefused` if it cannot take it)."""
         multi_dof = getattr(goal, "multi_dof_trajectory", None)
         if multi_dof is not None and multi_dof.points:
             raise CommandRefused(f"multi_dof_trajectory has {len(multi_dof.points)} points: not supported (slider "
@@ -92,16 +83,13 @@ class FollowJointTrajectoryServer:
 
     def _on_cancel(self, goal_handle):
         """Cancel the active goal only (the arm brakes at the next check)."""
-        active = self.active
-        if active is None or active.handle.goal_id != goal_handle.goal_id:
-            return self._cancel_response.REJECT
-        return self._cancel_response.ACCEPT
+        accept = self.active is not None and self.active.handle.goal_id == goal_handle.goal_id
+        return CancelResponse.ACCEPT if accept else CancelResponse.REJECT
 
     def preempt(self) -> None:
         """A newer command replaced the active goal's trajectory: abort it with ``INVALID_GOAL``."""
         self._finish(GoalOutcome(ResultCode.INVALID_GOAL, PREEMPTED), aborted=True)
 
-    # ------------------------------------------------------------- checks
     def check(self, t_s: float, q, qd) -> None:
         """One actual state (trajectory time ``t_s`` [s], ``q`` [m], ``qd`` [m/s]) against the active goal."""
         active = self.active
@@ -134,7 +122,6 @@ class FollowJointTrajectoryServer:
             point.time_from_start = cv.s_to_duration(t_s - self.interface.commander.start_s)
         active.handle.publish_feedback(feedback)
 
-    # ------------------------------------------------------------ internals
     def _cancelled(self, active: _Active) -> bool:
         """Handle a cancel request of ``active``: brake to rest, hold, end the goal canceled (True)."""
         if not active.handle.is_cancel_requested:
@@ -153,10 +140,7 @@ class FollowJointTrajectoryServer:
         active.future.set_result(self._result(outcome))
 
     def _result(self, outcome: GoalOutcome):
-        result = self.action_type.Result()
-        result.error_code = int(outcome.code)
-        result.error_string = outcome.error_string
-        return result
+        return self.action_type.Result(error_code=int(outcome.code), error_string=outcome.error_string)
 
 
 def _tolerance(tolerance) -> tuple:

@@ -1,7 +1,5 @@
-"""The plant node: the PyBullet pantograph on ROS topics; the rules are :class:`~pantograph_sim.plant_loop.PlantLoop`'s.
-
-Topics, the ``interop.*`` and ``command_source.*`` options: docs/ros_interface.md, docs/reliability.md.
-"""
+"""The plant node: the PyBullet pantograph on ROS topics by the rules of :class:`~pantograph_sim.plant_loop.PlantLoop`
+(topics, ``interop.*``, ``command_source.*``: docs/ros_interface.md, docs/reliability.md)."""
 
 from __future__ import annotations
 
@@ -26,7 +24,7 @@ from pantograph_control.core.run_summary import phrase
 from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.diagnostics import LoopHealth, status_array, status_name, timed_tick
+from pantograph_control.nodes.diagnostics import LoopHealth, status_array, timed_tick
 from pantograph_control.nodes.parameters import ParameterManager, schema_for
 from pantograph_control.nodes.runtime import DeadlineThread, SubscribedGate, locked, run_node
 from pantograph_control.nodes.qos import topic_qos
@@ -35,8 +33,6 @@ from pantograph_sim.live_view import MechanismView
 from pantograph_sim.plant_loop import LoopOutput, PlantLoop, plant_braked, resolve_start_point
 
 __all__ = ["PlantConfig", "build_plant_config", "PlantNode", "main"]
-
-DEFAULT_NAMESPACE = "pantograph"
 
 
 @dataclass(frozen=True)
@@ -63,7 +59,7 @@ class PlantNode(Node):
     def __init__(self, defaults=None, **kwargs):
         from pantograph_sim.plant import Plant  # PyBullet: loaded with the node, not with its config
 
-        kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        kwargs.setdefault("namespace", "pantograph")
         super().__init__("plant_node", **kwargs)
         self._start_point_m: np.ndarray | None = None
         self.params = ParameterManager(self, schema_for("plant_node", defaults), self._build, self._commit)
@@ -71,8 +67,8 @@ class PlantNode(Node):
         s = self.params.settings
         self._start_point_m = config.initial_q_m  # fixed (read-only inputs): a change never rebuilds it
         self.clock_mode = s.clock_mode
-        qos = topic_qos(self.clock_mode)
         self.lockstep = self.clock_mode == "lockstep"
+        qos = topic_qos(self.clock_mode)
         self.plant = Plant(config.settings)
         self.plant.reset(config.initial_q_m)
         resend_ns = int(s.lockstep_resend_s * 1e9)
@@ -81,7 +77,7 @@ class PlantNode(Node):
                               logger=self.get_logger())
         self.monitor = PeriodMonitor(config.period_ns)
         self.tick_lateness = LatencyMonitor()  # real time: deadline -> its tick running [ns]
-        self.health = LoopHealth(self.get_name(), self.get_logger(), config.period_ns,
+        self.health = LoopHealth(self.get_logger(), config.period_ns,
                                  None if self.lockstep else s.overload.overrun_fraction,
                                  recovery_s=s.overload.recovery_s)
         self.pub_state = self.create_publisher(JointState, "joint_states", qos.joint_states)
@@ -95,8 +91,7 @@ class PlantNode(Node):
         self._setup_interop(qos, s.interop, s.command_source)
         self._state_listener = None  # composed, real time: the in-process controller's state input
         steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)  # time.monotonic_ns's clock
-        rate_hz = s.visualization.rate_hz
-        self.view = MechanismView(self.plant.kinematics, rate_hz) if rate_hz > 0.0 else None
+        self.view = MechanismView(self.plant.kinematics, s.visualization.rate_hz) if s.visualization.rate_hz else None
         if self.view is not None:
             self.pub_markers = self.create_publisher(MarkerArray, "markers", qos.markers)
             self._markers = cv.MechanismMarkers()
@@ -110,8 +105,8 @@ class PlantNode(Node):
         if self.lockstep:
             self.create_timer(resend_ns * 1e-9, self._on_resend, clock=steady)
         else:  # the plant clock: its own thread, woken at each absolute deadline
-            spin_ns = int(s.clock_spin_s * 1e9)
-            self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock", spin_ns)
+            self._clock_thread = DeadlineThread(self.loop.next_deadline_ns, self._on_tick, "plant clock",
+                                                int(s.clock_spin_s * 1e9))
             self._clock_thread.start()
         self.create_timer(s.diagnostics_period_s, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"plant at q = {np.round(config.initial_q_m, 5).tolist()} m, control "
@@ -120,24 +115,22 @@ class PlantNode(Node):
 
     def _setup_interop(self, qos, interop, command_source) -> None:
         """The topic_based_ros2_control topics (``interop.*``) and the one-source rule (``command_source.*``)."""
-        self._joint_map = cv.JointMap(interop.names)
-        commands_topic, states_topic = interop.commands_topic, interop.states_topic
+        self._joint_map = cv.JointMap(interop)
         self._command_topics = [self.resolve_topic_name("force_command")]
-        if commands_topic:
-            self.create_subscription(JointState, commands_topic, self._on_joint_command, qos.force_command)
-            self._command_topics.append(self.resolve_topic_name(commands_topic))
+        if interop.commands_topic:
+            self.create_subscription(JointState, interop.commands_topic, self._on_joint_command, qos.force_command)
+            self._command_topics.append(self.resolve_topic_name(interop.commands_topic))
         # Reliable depth 10 (ros2_control's SystemDefaultsQoS): matches a reliable or a best-effort reader.
-        self.pub_interop_state = self.create_publisher(JointState, states_topic, 10) if states_topic else None
-        self.sources = (ExclusiveSource(int(command_source.release_s * 1e9), self._publishes)
+        self.pub_interop_state = (self.create_publisher(JointState, interop.states_topic, 10)
+                                  if interop.states_topic else None)
+        self.sources = (ExclusiveSource(int(command_source.release_s * 1e9),
+                                        lambda node: node in self._command_publishers())
                         if command_source.exclusive else None)
 
     def _command_publishers(self) -> list[str]:
         """The nodes publishing on the command topics (the graph), fully qualified."""
         return [f"{info.node_namespace.rstrip('/')}/{info.node_name}"
                 for topic in self._command_topics for info in self.get_publishers_info_by_topic(topic)]
-
-    def _publishes(self, node: str) -> bool:
-        return node in self._command_publishers()
 
     def _admit(self, source: str) -> bool:
         """The one-source rule (:class:`~pantograph_sim.command_source.ExclusiveSource`) for a command of ``source``."""
@@ -157,7 +150,6 @@ class PlantNode(Node):
                 "until it goes away (command_source.release_s)")
         return False
 
-    # -- parameters
     def _build(self, document: dict) -> PlantConfig:
         if self._start_point_m is not None:
             document["initial_position_m"] = self._start_point_m.tolist()  # no trajectory rebuild
@@ -172,24 +164,19 @@ class PlantNode(Node):
         self.config = config
         self.get_logger().info(f"parameters {names} accepted (payload {payload_kg} kg)")
 
-    # -- inputs
     @locked
     def _on_command(self, msg: JointState) -> None:
-        if not self._admit(msg.header.frame_id):
-            return
-        self._emit(self.loop.command(cv.time_to_ns(msg.header.stamp), msg.name, msg.effort, time.monotonic_ns()))
+        if self._admit(msg.header.frame_id):
+            self._emit(self.loop.command(cv.time_to_ns(msg.header.stamp), msg.name, msg.effort, time.monotonic_ns()))
 
     @locked
     def _on_joint_command(self, msg: JointState) -> None:
         """A topic_based_ros2_control command: efforts by the robot's names, for the newest state (no stamp)."""
-        if not self._admit(msg.header.frame_id):
-            return
-        try:
-            force = self._joint_map.parse_efforts(msg)
-        except cv.ConversionError as exc:
-            self.loop.refuse(f"refused_{exc.kind}", str(exc))
-            return
-        self._emit(self.loop.command(self.loop.state_stamp_ns, SLIDER_JOINTS, force, time.monotonic_ns()))
+        if self._admit(msg.header.frame_id):
+            try:
+                self.apply_command(self.loop.state_stamp_ns, self._joint_map.parse_efforts(msg))
+            except cv.ConversionError as exc:
+                self.loop.refuse(f"refused_{exc.kind}", str(exc))
 
     @locked
     def apply_command(self, stamp_ns: int, force_N) -> None:
@@ -262,14 +249,14 @@ class PlantNode(Node):
         level, message = self.health.verdict(level, message)
         # Lockstep: stamped with the simulated time this node is the clock source of (no use_sim_time).
         stamp = cv.ns_to_time(self.loop.sim_time_ns()) if self.lockstep else self.get_clock().now().to_msg()
-        return (stamp, status_name(self.get_namespace(), "plant_node"), "pantograph", level, message,
-                values)
+        return stamp, self.get_namespace(), "plant_node", level, message, values
 
     def run_summary(self) -> tuple[bool, str]:
         """``(degraded during the run, one line)``: simulated time, brake engagements, real time lost, overloads."""
         counters = self.loop.counters
         parts = [phrase("simulated", simulated_s=f"{self.loop.sim_time_ns() * 1e-9:.1f}"),
-                 phrase("brake", brake_engaged=counters["brake_engagements"], brake_released=counters["brake_releases"])]
+                 phrase("brake", brake_engaged=counters["brake_engagements"],
+                        brake_released=counters["brake_releases"])]
         if self.sources is not None:
             parts.append(phrase("second_source", second_source_refused=self.sources.refused_total))
         if counters["real_time_losses"]:

@@ -1,13 +1,9 @@
-"""The Foxglove live view node (``pantograph_view``): the package's topics over a Foxglove WebSocket server.
-
-It reads best effort ``answered_state``, ``tracking_error``, ``payload_estimate`` and ``/diagnostics``
-and serves the scene, JSON series and a log (docs/view.md). A Foxglove parameter get or set goes to
-the viewed node's parameter services, as ``ros2 param set``. The logic: :mod:`pantograph_sim.foxglove_view`.
-"""
+"""The Foxglove live view node (``pantograph_view``): ``answered_state``, ``tracking_error``, ``payload_estimate``
+and ``/diagnostics`` (best effort) served as a scene, JSON series and a log (docs/view.md); a Foxglove parameter
+get or set goes to the viewed node's parameter services. The logic: :mod:`pantograph_sim.foxglove_view`."""
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
@@ -26,9 +22,8 @@ from sensor_msgs.msg import JointState
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
 from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.schema import parameter_specs
-from pantograph_control.core.settings import Settings
 from pantograph_control.nodes import conversions as cv
-from pantograph_control.nodes.parameters import answered_values, descriptor, load_defaults, nest, parameter_value
+from pantograph_control.nodes.parameters import ParameterManager, answered_values, load_defaults, schema_for
 from pantograph_control.nodes.runtime import log_at, run_node
 from pantograph_sim.cdr import cdr_joint_state, cdr_stamp_ns, cdr_vector3_stamped
 from pantograph_sim.foxglove_view import (
@@ -46,18 +41,12 @@ from pantograph_sim.foxglove_view import (
 from pantograph_sim.live_view import MechanismView, StampGrid
 
 __all__ = ["ViewNode", "main", "VIEWED_NODES"]
-
-DEFAULT_NAMESPACE = "pantograph"
 #: The nodes whose parameters the view maps (relative to its namespace).
 VIEWED_NODES = ("plant_node", "controller_node", "trajectory_node")
 #: Every input is read best effort: a reliable keep-all writer (lockstep) never waits for the view.
 _INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: The fast inputs (answered_state, tracking_error): DDS keeps the newest sample for the next take.
 _FAST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-
-
-def _unused(msg) -> None:
-    """The callback of a subscription no executor serves (its messages are taken by a thread)."""
 
 
 def _wait(future, timeout_s: float):
@@ -77,22 +66,25 @@ class ViewNode(Node):
     events_executor = True
 
     def __init__(self, defaults=None, **kwargs):
-        kwargs.setdefault("namespace", DEFAULT_NAMESPACE)
+        kwargs.setdefault("namespace", "pantograph")
         super().__init__("view_node", **kwargs)
         import foxglove
         from foxglove.channels import LogChannel, SceneUpdateChannel
         from foxglove.websocket import Capability
 
+        # Read-only: the geometry and rates (every node's, from the schema) and view.* (its own).
         document = load_defaults() if defaults is None else defaults
-        self.settings = self._declare(document)
+        specs = [spec for spec in schema_for("plant_node", document) if spec.name.startswith(("geometry.", "rates."))]
+        specs += parameter_specs(ViewSettings.from_mapping(document.get("view")), "view", read_only=True,
+                                 nodes=("view_node",))
+        self.params = ParameterManager(self, specs, lambda values: ViewSettings.from_mapping(values["view"]), None)
+        self.settings, self._view = self.params.settings, self.params.snapshot
         view = self._view
         namespace = self.get_namespace().rstrip("/")
-        self._foxglove = foxglove
         self.scene_builder = SceneBuilder()
         self.mechanism = MechanismView(PantographKinematics(self.settings.geometry), view.rate_hz,
                                        history_s=view.trail_s)
         self.period_s = control_period_ns(self.settings.rates.control_hz) * 1e-9
-        self._series_grid = {name: StampGrid(view.series_hz) for name in ("state", "error")}
         self._error_m = None  # the newest tracking error E_des - E [m]
         self._plant_payload_kg = 0.0  # the plant's payload_kg (its diagnostics)
         self._estimated_payload_kg: float | None = None  # the controller's estimate, when it runs one
@@ -104,16 +96,15 @@ class ViewNode(Node):
         self.parameter_map = ParameterMap()
         self._param_clients = {f"{namespace}/{name}": AsyncParameterClient(self, f"{namespace}/{name}")
                          for name in VIEWED_NODES}
-        self._map_lock = threading.Lock()
         self.counters = {"scenes": 0, "parameter_sets": 0, "parameter_refusals": 0}
         # The fast inputs bypass the executor: a node no executor spins holds their subscriptions
         # (depth 1) and a thread takes the newest sample, serialized, view.series_hz times a second.
         self._inputs = rclpy.create_node("view_node_inputs", namespace=self.get_namespace(), context=self.context)
         self._fast = [  # tracking_error first: the desired E of a state uses the newest error
-            (self._inputs.create_subscription(Vector3Stamped, "tracking_error", _unused, _FAST_QOS, raw=True),
-             self._series_grid["error"], self._on_error),
-            (self._inputs.create_subscription(JointState, "answered_state", _unused, _FAST_QOS, raw=True),
-             self._series_grid["state"], self._on_state),
+            (self._inputs.create_subscription(Vector3Stamped, "tracking_error", lambda _: None, _FAST_QOS, raw=True),
+             StampGrid(view.series_hz), self._on_error),
+            (self._inputs.create_subscription(JointState, "answered_state", lambda _: None, _FAST_QOS, raw=True),
+             StampGrid(view.series_hz), self._on_state),
         ]
         self._stop = threading.Event()
         self._taker = threading.Thread(target=self._take_loop, name="view_inputs", daemon=True)
@@ -129,21 +120,9 @@ class ViewNode(Node):
                                f"scene at {view.rate_hz} Hz of stamp time, series at {view.series_hz} Hz of stamp time")
         self._taker.start()
 
-    def _declare(self, document) -> Settings:
-        """Declare the geometry, rates and ``view.*`` (read-only) from the schema; returns the settings."""
-        settings = Settings.from_document(document)
-        view = ViewSettings.from_mapping(document.get("view"))
-        specs = [spec for spec in parameter_specs(settings) if spec.name.split(".")[0] in ("geometry", "rates")]
-        specs += list(parameter_specs(view, "view", read_only=True, nodes=("view_node",)))
-        declared = self.declare_parameters("", [(spec.name, spec.default, descriptor(spec)) for spec in specs])
-        values = nest({parameter.name: parameter_value(parameter) for parameter in declared})
-        self._view = ViewSettings.from_mapping(values.pop("view"))
-        return Settings.from_document({**document, **values})
-
     def destroy_node(self):
         self._stop.set()
-        if self._taker.is_alive():
-            self._taker.join(timeout=1.0)
+        self._taker.join(timeout=1.0)
         self.server.stop()
         self._inputs.destroy_node()
         return super().destroy_node()
@@ -182,14 +161,11 @@ class ViewNode(Node):
         while not self._stop.wait(wait_s):
             wait_s = pacer.next_wait(time.monotonic(), self.take_inputs())
 
-    # ------------------------------------------------------------------ topics
     def _on_state(self, raw: bytes) -> None:
         """A serialized ``answered_state``: the force series, and the scene when one is due."""
         stamp_ns, names, position, _, effort = cdr_joint_state(raw)
-        if tuple(names) != SLIDER_JOINTS or len(position) != 3 or len(effort) != 3:
-            return
         q = np.array(position)
-        if not (np.all(np.isfinite(q)) and all(math.isfinite(f) for f in effort)):
+        if tuple(names) != SLIDER_JOINTS or len(q) != 3 or len(effort) != 3 or not np.isfinite([*q, *effort]).all():
             return
         self.series["slider_force"].log(force_sample(stamp_ns, effort), log_time=stamp_ns)
         frame = self.mechanism.observe_answered(stamp_ns, q, self._error_m)
@@ -202,7 +178,7 @@ class ViewNode(Node):
     def _on_error(self, raw: bytes) -> None:
         """A serialized ``tracking_error``: the error series, and the desired E of the next states."""
         stamp_ns, error = cdr_vector3_stamped(raw)
-        if not all(math.isfinite(e) for e in error):
+        if not np.all(np.isfinite(error)):
             return
         self._error_m = np.array(error)
         self.series["tracking_error"].log(error_sample(stamp_ns, self._error_m), log_time=stamp_ns)
@@ -238,25 +214,17 @@ class ViewNode(Node):
         self.log_channel.log(Log(level=getattr(LogLevel, level), message=message, name="view_node"))
         log_at(self.get_logger(), level != "Info", message)
 
-    # -------------------------------------------------------------- parameters
     def _refresh_map(self) -> None:
         """List and describe every parameter of the viewed nodes that answer (read-only flags included)."""
         timeout = self._view.parameter_timeout_s
         fresh = ParameterMap()
-        for node, client in self._param_clients.items():
-            if not client.wait_for_services(timeout_sec=timeout):
-                continue
-            listed = _wait(client.list_parameters(), timeout)
-            if listed is None:
-                continue
-            names = sorted(listed.result.names)
-            described = _wait(client.describe_parameters(names), timeout)
-            if described is None:
-                continue
-            for d in described.descriptors:
+        for node, client in self._param_clients.items():  # a node that does not answer is left out
+            listed = _wait(client.list_parameters(), timeout) if client.wait_for_services(timeout_sec=timeout) else None
+            names = [] if listed is None else sorted(listed.result.names)
+            described = _wait(client.describe_parameters(names), timeout) if names else None
+            for d in () if described is None else described.descriptors:
                 fresh.add(node, d.name, d.read_only)
-        with self._map_lock:
-            self.parameter_map = fresh
+        self.parameter_map = fresh  # one reference swap: a reader sees the old map or the new
 
     def _values(self, node: str, names: list[str]) -> dict:
         """Current values of ``names`` on ``node`` (native Python), {} if the node does not answer."""
@@ -281,10 +249,8 @@ class ViewNode(Node):
         result = []
         for node in pmap.nodes():
             ros_names = [n for n in pmap.ros_names(node) if pmap.foxglove_name(node, n) in wanted]
-            if not ros_names:
-                continue
-            for ros_name, value in self._values(node, ros_names).items():
-                result.append(self._foxglove_parameter(pmap.foxglove_name(node, ros_name), value))
+            result += [self._foxglove_parameter(pmap.foxglove_name(node, ros_name), value)
+                       for ros_name, value in (self._values(node, ros_names) if ros_names else {}).items()]
         return result
 
     def _on_parameter_event(self, event: ParameterEvent) -> None:
