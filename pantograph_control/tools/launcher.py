@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from pantograph_control.tools.processes import ManagedProcess, stop_all
+from pantograph_control.tools.processes import ManagedProcess, child_environment, stop_all
 
 #: The three nodes, by short name: the module run with ``python -m``.
 NODE_MODULES = {name: f"pantograph_control.nodes.{name}_node" for name in ("plant", "controller", "trajectory")}
@@ -242,10 +242,7 @@ def _parameter_files(args) -> tuple[list, str, float] | int:
 def _start(commands: Mapping[str, list[str]], args, recording, processes: list) -> None:
     """Start each process in order (in a recorded lockstep run, each once the recorder matched the last), with
     unbuffered output and the package importable from a source checkout too."""
-    env = dict(os.environ)
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env = child_environment()
     if args.log_dir:
         Path(args.log_dir).mkdir(parents=True, exist_ok=True)
     for name, command in commands.items():

@@ -10,7 +10,19 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import IO, Sequence
+
+
+
+def child_environment() -> dict[str, str]:
+    """This process's environment for a child node: unbuffered output, and this source tree first on
+    ``PYTHONPATH`` so that a checkout runs without an install."""
+    env = dict(os.environ)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
 
 
 class ManagedProcess:

@@ -54,9 +54,9 @@ def node_parameters(case: Case) -> dict[str, dict]:
 def _node_env(domain_id: int) -> dict:
     """The nodes' environment: the launcher's (this source tree first on the path), the run's ROS domain,
     unbuffered output."""
-    from pantograph_control.tools.launcher import _environment
+    from pantograph_control.tools.processes import child_environment
 
-    env = dict(_environment(), ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
+    env = dict(child_environment(), ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return env
 
