@@ -27,14 +27,23 @@ for _folder in (ROOT / "test", ROOT):  # run from a checkout
         sys.path.insert(0, str(_folder))
 
 
+class _BenchParser(argparse.ArgumentParser):
+    """``--no-write`` wins over ``--out``, in either order: ``args.out`` is then None."""
+
+    def parse_args(self, args=None, namespace=None):
+        parsed = super().parse_args(args, namespace)
+        if getattr(parsed, "no_write", False):
+            parsed.out = None
+        return parsed
+
+
 def bench_parser(doc: str, result: str | None = None, no_write: bool = False) -> argparse.ArgumentParser:
     """A parser described by ``doc``'s first line, with ``--out`` (default ``bench/results/<result>``)."""
-    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    parser = _BenchParser(description=doc.split("\n\n")[0])
     if result is not None:
         parser.add_argument("--out", type=Path, default=RESULTS / result)
     if no_write:
-        parser.add_argument("--no-write", action="store_const", const=None, dest="out",
-                            help="do not write the JSON file")
+        parser.add_argument("--no-write", action="store_true", help="do not write the JSON file")
     return parser
 
 

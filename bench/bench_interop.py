@@ -13,6 +13,7 @@ from _common import bench_parser, median_thread_cpu_ns, write_result
 from pantograph_control.core.settings import TABLE1_MASSES
 from pantograph_control.core.dynamics import NominalModel
 from pantograph_control.core.loop_health import measure_nominal_id_call_ns
+from pantograph_control.core.node_settings import InteropSettings
 
 
 def main(argv=None) -> dict:
@@ -31,7 +32,7 @@ def main(argv=None) -> dict:
     rule = ExclusiveSource(500_000_000)
     owner = "/pantograph/controller_node#0123abcd"
     rule.admit(owner, 0)
-    names = cv.joint_map("rail_x, rail_y, rail_z", "rail_z, rail_x, rail_y")
+    names = cv.JointMap(InteropSettings(joint_names="rail_x, rail_y, rail_z", command_joints="rail_z, rail_x, rail_y"))
     broadcast = JointState(name=["gripper", "rail_z", "rail_y", "rail_x"], position=[0.0, 0.0, 0.0, 0.15],
                            velocity=[0.0, 0.3, 0.2, 0.1], effort=[0.0] * 4)
     own = cv.joint_state_msg(0, q, qd, [0.0] * 3)

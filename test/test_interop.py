@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from pantograph_control.core.node_settings import InteropSettings
 from pantograph_control.core.schema import ConfigError
 from pantograph_sim.command_source import ExclusiveSource, source_node
 
@@ -84,7 +85,7 @@ def _state(names, position, velocity, effort=()):
 def test_a_joint_state_is_read_by_name_in_any_order_and_other_joints_are_ignored():
     from pantograph_control.nodes import conversions as cv
 
-    names = cv.joint_map("rail_x, rail_y, rail_z")
+    names = cv.JointMap(InteropSettings(joint_names="rail_x, rail_y, rail_z"))
     msg = _state(["gripper", "rail_z", "rail_x", "rail_y"], [9.0, 0.3, 0.1, 0.2], [9.0, 3.0, 1.0, 2.0])
     stamp, q, qd = names.parse_state(msg)
     assert stamp == 2_000_000_005
@@ -103,14 +104,15 @@ def test_a_joint_state_that_does_not_carry_the_sliders_is_refused_with_its_kind(
     from pantograph_control.nodes import conversions as cv
 
     with pytest.raises(cv.ConversionError) as refused:
-        cv.joint_map("rail_x, rail_y, rail_z").parse_state(_state(names, position, velocity))
+        cv.JointMap(InteropSettings(joint_names="rail_x, rail_y, rail_z")).parse_state(
+            _state(names, position, velocity))
     assert refused.value.kind == kind
 
 
 def test_effort_commands_follow_the_effort_controllers_joint_order():
     from pantograph_control.nodes import conversions as cv
 
-    names = cv.joint_map("rail_x, rail_y, rail_z", "rail_z, rail_x, rail_y")
+    names = cv.JointMap(InteropSettings(joint_names="rail_x, rail_y, rail_z", command_joints="rail_z, rail_x, rail_y"))
     assert list(names.commands(np.array([1.0, 2.0, 3.0])).data) == [3.0, 1.0, 2.0]
     state = names.state(7, [0.1, 0.2, 0.3], [0.0] * 3, [1.0, 2.0, 3.0])
     assert list(state.name) == ["rail_x", "rail_y", "rail_z"] and list(state.effort) == [1.0, 2.0, 3.0]
@@ -126,4 +128,4 @@ def test_bad_interop_names_are_refused_with_the_key(joint_names, command_joints,
     from pantograph_control.nodes import conversions as cv
 
     with pytest.raises(ConfigError, match=match):
-        cv.joint_map(joint_names, command_joints)
+        cv.JointMap(InteropSettings(joint_names=joint_names, command_joints=command_joints))

@@ -14,7 +14,6 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pantograph_control.core.kinematics import SLIDER_JOINTS
-from pantograph_control.core.node_settings import InteropSettings
 from pantograph_control.core.setpoints import SetpointWindow
 from pantograph_sim.live_view import PART_STYLES
 
@@ -199,11 +198,6 @@ def msg_to_window(msg: JointTrajectory) -> SetpointWindow:
         return SetpointWindow(np.array([start + time_to_ns(p.time_from_start) for p in points], np.int64), *fields)
     except ValueError as exc:
         raise ConversionError(f"trajectory: {exc}") from None
-
-
-def joint_map(joint_names: str, command_joints: str = "") -> "JointMap":
-    """The :class:`JointMap` of ``interop.joint_names`` / ``interop.command_joints`` (ConfigError if invalid)."""
-    return JointMap(InteropSettings(joint_names=joint_names, command_joints=command_joints))
 
 
 class JointMap:
