@@ -18,16 +18,13 @@ class Hogs:
     def __init__(self, n: int):
         self.processes = [subprocess.Popen([sys.executable, "-c", "while True:\n    pass\n"], start_new_session=True)
                           for _ in range(n)]
-        self.stopped_at: float | None = None if self.processes else time.monotonic()
 
     def stop(self) -> None:
-        """Kill the hogs (once) and note when, on ``time.monotonic()``."""
+        """Kill the hogs (again: a no-op)."""
         for process in self.processes:
             if process.poll() is None:
                 process.kill()
             process.wait()
-        if self.stopped_at is None:
-            self.stopped_at = time.monotonic()
 
     def __enter__(self):
         return self

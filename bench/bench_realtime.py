@@ -105,16 +105,14 @@ def _start_nodes(group, config: Path, trajectory: str, controller: str, variant:
 
     common = {"clock_mode": "realtime", "trajectory.name": trajectory}
     ctrl = {k: v for k, v in variant.items() if not k.startswith("_")} | {"controller.type": controller}
-    params_files = [config]
-    if "_gains" in variant and variant.get("_composed"):
-        params_files.append(ROOT / variant["_gains"])  # layered after the file, as pantograph_launch does
-    elif "_gains" in variant:
-        ctrl |= overlay_parameters(ROOT / variant["_gains"])
-    scheduling = {}  # scheduling.thread_priority and lock_memory: the plant's and the controller's
-    if "_scheduling" in variant and variant.get("_composed"):
-        params_files.append(ROOT / variant["_scheduling"])
-    elif "_scheduling" in variant:
-        scheduling = overlay_parameters(ROOT / variant["_scheduling"])
+    params_files, overlays = [config], {}
+    for key in ("_gains", "_scheduling"):  # composed: layered after the file, as pantograph_launch does
+        if key in variant and variant.get("_composed"):
+            params_files.append(ROOT / variant[key])
+        elif key in variant:
+            overlays[key] = overlay_parameters(ROOT / variant[key])
+    ctrl |= overlays.get("_gains", {})
+    scheduling = overlays.get("_scheduling", {})  # scheduling.thread_priority and lock_memory: plant and controller
     per_node = {"plant": common | scheduling, "controller": common | ctrl | scheduling,
                 "trajectory": common | {"trajectory.start_delay_s": start_delay_s}}
     if variant.get("_composed"):
@@ -180,19 +178,12 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
             windows.get("controller_node.state_to_command_p50_ms")),
         "plant_latency_p50_ms_over_run": _median_or_none(windows.get("plant_node.latency_p50_ms")),
         "design_delay_periods": ctrl_diag.get("design_delay_periods"),
-        "plant_latency_p50_ms": plant.get("latency_p50_ms"),
-        "cpu_per_tick_us": cpu_per_tick_us,
+        "plant_latency_p50_ms": plant.get("latency_p50_ms"), "cpu_per_tick_us": cpu_per_tick_us,
         "max_abs_tracking_error_m": round(float(err.max()), 6) if err.size else None,
         "tracking_error_samples": len(errors),
-        "plant_message": plant.get("message"),
-        "plant_stopped": str(plant.get("message", "")).startswith("stopped"),
-        "commands_received": len(commands),
-        "warmup_commands": warmup,
-        "hog": hog,
-        "recovery_after_hog": recovery,
-        "node_diagnostics_at_end": diagnostics,
-        "exit_codes": codes,
-        "leftover_processes": group.leftovers(),
+        "plant_message": plant.get("message"), "plant_stopped": str(plant.get("message", "")).startswith("stopped"),
+        "commands_received": len(commands), "warmup_commands": warmup, "hog": hog, "recovery_after_hog": recovery,
+        "node_diagnostics_at_end": diagnostics, "exit_codes": codes, "leftover_processes": group.leftovers(),
         "node_logs": str(log_dir),
     }
 

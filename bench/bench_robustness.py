@@ -47,13 +47,10 @@ def _measure(label: str, backend, plan: StudyPlan, work: Path) -> tuple[dict, by
     run = run_study(out, backend, plan=plan, progress=False, plots=False)
     assert run.complete
     mean_task_s = run.compute_s / run.tasks
-    row = {
-        "backend": label, "slots": run.slots, "samples": run.ran, "tasks": run.tasks, "wall_s": run.wall_s,
-        "samples_per_s": run.ran / run.wall_s, "compute_s": run.compute_s, "cpu_s_per_sample": run.cpu_s / run.ran,
-        "idle_share": 1.0 - run.compute_s / (run.wall_s * run.slots),
-        "per_task_overhead_s": overhead, "mean_task_s": mean_task_s,
-        "scheduling_overhead_share": overhead / mean_task_s,
-    }
+    row = {"backend": label, "slots": run.slots, "samples": run.ran, "tasks": run.tasks, "wall_s": run.wall_s,
+           "samples_per_s": run.ran / run.wall_s, "compute_s": run.compute_s, "cpu_s_per_sample": run.cpu_s / run.ran,
+           "idle_share": 1.0 - run.compute_s / (run.wall_s * run.slots), "per_task_overhead_s": overhead,
+           "mean_task_s": mean_task_s, "scheduling_overhead_share": overhead / mean_task_s}
     print(f"{label:>16} {run.slots:5d} {row['samples_per_s']:11.3f} {run.wall_s:8.1f} {100 * row['idle_share']:8.1f} "
           f"{1e3 * overhead:13.2f} {mean_task_s:11.2f} {100 * row['scheduling_overhead_share']:10.2f} "
           f"{row['cpu_s_per_sample']:13.2f}", flush=True)
@@ -71,8 +68,8 @@ def main(argv=None) -> int:
     load_before = os.getloadavg()[0]
     id_us = id_call_us()
     print(f"nominal ID call {id_us:.2f} us; load average (1 min): {load_before:.2f} on {os.cpu_count()} CPUs; "
-          f"{args.samples} samples x "
-          f"{len(controller_names())} controllers, seed {args.seed}, duration scale {args.duration_scale:g}")
+          f"{args.samples} samples x {len(controller_names())} controllers, seed {args.seed}, "
+          f"duration scale {args.duration_scale:g}")
     print(f"{'backend':>16} {'slots':>5} {'samples/s':>11} {'wall s':>8} {'idle %':>8} {'ms/no-op task':>13} "
           f"{'s/task':>11} {'sched. %':>10} {'CPU s/sample':>13}")
     measured = []
@@ -91,10 +88,8 @@ def main(argv=None) -> int:
                 backend.close()
     rows, files = [row for row, _ in measured], [data for _, data in measured]
     identical = all(f == files[0] for f in files)
-    efficiency = {
-        "local pool": rows[1]["samples_per_s"] / (2 * rows[0]["samples_per_s"]),
-        "dask": rows[3]["samples_per_s"] / (2 * rows[2]["samples_per_s"]),
-    }
+    efficiency = {"local pool": rows[1]["samples_per_s"] / (2 * rows[0]["samples_per_s"]),
+                  "dask": rows[3]["samples_per_s"] / (2 * rows[2]["samples_per_s"])}
     # The cost on one core: CPU time per sample of the 1-process pool (the load of others does not count).
     per_core_s = rows[0]["cpu_s_per_sample"]
     print(f"scaling efficiency 1 -> 2: local pool {100 * efficiency['local pool']:.0f} %, "

@@ -204,9 +204,7 @@ def fed_view_cpu(seconds: float, rate_hz: float = 1000.0, error_every: int = 1, 
         pub_error = feeder.create_publisher(Vector3Stamped, "tracking_error", 10)
         try:
             view = group.start_command("view", _view_command(command))
-            deadline = time.monotonic() + 60.0
-            while "Foxglove live view on" not in group.output("view") and time.monotonic() < deadline:
-                time.sleep(0.1)
+            spin_for(executor, 60.0, lambda: "Foxglove live view on" in group.output("view"))
             feeder.create_timer(period_ns * 1e-9, publish)
             spin_for(executor, 1.0)  # discovery
             with CpuSampler(view.pid, period_s=0.5) as sampler:

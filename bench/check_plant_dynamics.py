@@ -89,9 +89,8 @@ class IndependentModel:
 
     def kinetic_energy(self, q, qd) -> float:
         """Kinetic energy [J] at slider velocity qd [m/s]: qd^T M(q) qd / 2."""
-        M, _g = self.mass_matrix_and_gravity(q)
         qd = np.asarray(qd, dtype=float)
-        return 0.5 * float(qd @ M @ qd)
+        return 0.5 * float(qd @ self.mass_matrix_and_gravity(q)[0] @ qd)
 
     def mass_matrix_and_gravity(self, q, h: float = 1e-6):
         """(M(q) [kg], g(q) [N]): slider-space inertia and the force holding the plant at rest."""
@@ -99,8 +98,7 @@ class IndependentModel:
         base = self.poses(q)
         plus = [self.poses(q + h * e) for e in np.eye(3)]
         minus = [self.poses(q - h * e) for e in np.eye(3)]
-        M = np.zeros((3, 3))
-        g = np.zeros(3)
+        M, g = np.zeros((3, 3)), np.zeros(3)
         for name, (_com, R) in base.items():
             m = self.mass[name]
             Jv = np.column_stack([(plus[k][name][0] - minus[k][name][0]) / (2 * h) for k in range(3)])
@@ -131,13 +129,9 @@ def _push(plant, f, steps: int) -> None:
 
 
 def pybullet_acceleration(plant, q, f, f_hold, steps: int = 8, warmup: int = 20) -> np.ndarray:
-    """Slider acceleration [m/s^2] PyBullet gives at rest at q under force f.
-
-    The plant is reset at q and held still by ``f_hold`` for ``warmup`` physics steps
-    (the constraint solver warm-starts from the previous step's impulses; right after
-    a reset it has none and its first steps lose a little impulse), then ``f`` is
-    applied for ``steps`` steps: ``qdd = (qd_end - qd_start) / (steps dt)``.
-    """
+    """Slider acceleration [m/s^2] PyBullet gives at rest at q under force f: ``qdd = (qd_end - qd_start) / (steps
+    dt)`` over ``steps`` physics steps, after ``warmup`` steps held by ``f_hold`` (the solver warm-starts from the
+    previous step's impulses; right after a reset it has none)."""
     plant.reset(q)
     _push(plant, f_hold, warmup)
     start = _raw_velocity(plant)
@@ -169,22 +163,15 @@ def compare(configurations, payloads=(0.0, 4.0), accel=(1.0, 2.0, -1.5), physics
                 f = g + M @ a
                 measured = pybullet_acceleration(plant, q, f, g, steps)
                 still = drift_under_gravity(plant, q, g)  # holding force: qdd should be ~0
-                rows.append({
-                    "q_m": list(map(float, q)), "payload_kg": payload,
-                    "M_kg": M.tolist(), "g_N": g.tolist(), "f_N": f.tolist(),
-                    "qdd_expected_m_s2": a.tolist(), "qdd_pybullet_m_s2": measured.tolist(),
-                    "relative_error": float(np.linalg.norm(measured - a) / np.linalg.norm(a)),
-                    "qdd_under_g_m_s2": still.tolist(),
-                })
+                rows.append({"q_m": list(map(float, q)), "payload_kg": payload, "M_kg": M.tolist(), "g_N": g.tolist(),
+                             "f_N": f.tolist(), "qdd_expected_m_s2": a.tolist(),
+                             "qdd_pybullet_m_s2": measured.tolist(),
+                             "relative_error": float(np.linalg.norm(measured - a) / np.linalg.norm(a)),
+                             "qdd_under_g_m_s2": still.tolist()})
     return rows
 
 
-CONFIGURATIONS = (
-    (0.1487, 0.0031, 0.0),
-    (0.12, -0.04, 0.05),
-    (0.09, 0.06, -0.08),
-    (0.05, -0.1, 0.1),
-)
+CONFIGURATIONS = ((0.1487, 0.0031, 0.0), (0.12, -0.04, 0.05), (0.09, 0.06, -0.08), (0.05, -0.1, 0.1))
 
 
 def main(argv=None) -> int:

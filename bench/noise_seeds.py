@@ -11,6 +11,7 @@ about 12 min of CPU.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from pathlib import Path
@@ -76,11 +77,8 @@ def run_table(seeds, variants=VARIANTS, show_windows: bool = True) -> tuple[dict
         for case in cases():
             if case.payload_estimation not in with_pe:
                 continue
-            if patch is None:
+            with contextlib.nullcontext() if patch is None else mock.patch.object(*patch):
                 cell, trace = run_cell(case, seeds)
-            else:
-                with mock.patch.object(*patch):
-                    cell, trace = run_cell(case, seeds)
             name = case.run_id + label
             if case.payload_estimation:
                 plain = table.get(case.plain.run_id + label, table[case.plain.run_id])  # same code, else shipped

@@ -83,17 +83,10 @@ def run(s, cs, controller: str, plant_name: str, payload: float, estimator_type=
     finally:
         getattr(plant, "close", lambda: None)()
     m = r.metrics
-    return {
-        "controller": controller,
-        "plant": plant_name,
-        "payload_kg": payload,
-        "estimator": estimator_type or "none (true velocity)",
-        "max_error_mm": 1e3 * m.max_error_m,
-        "saturation_fraction": m.saturation_fraction,
-        "peak_force_N": [float(x) for x in m.peak_force_N],
-        "rms_force_rate_N_s": [float(x) for x in m.rms_force_rate_N_s],
-        "failure": r.failure,
-    }
+    return {"controller": controller, "plant": plant_name, "payload_kg": payload,
+            "estimator": estimator_type or "none (true velocity)", "max_error_mm": 1e3 * m.max_error_m,
+            "saturation_fraction": m.saturation_fraction, "peak_force_N": [float(x) for x in m.peak_force_N],
+            "rms_force_rate_N_s": [float(x) for x in m.rms_force_rate_N_s], "failure": r.failure}
 
 
 def main(argv=None) -> int:

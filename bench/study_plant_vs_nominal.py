@@ -23,13 +23,10 @@ KP_N_M, KD_N_S_M = 1.0e6, 2.0e4
 def independent_force(model, q, qd, qdd, h=1e-6):
     """f = M qdd + (Mdot qd - 1/2 d(qd^T M qd)/dq) + g from the independent model [N]."""
     M, g = model.mass_matrix_and_gravity(q)
-    Mdot = (model.mass_matrix_and_gravity(q + h * qd)[0] - model.mass_matrix_and_gravity(q - h * qd)[0]) / (2 * h)
-    grad = np.zeros(3)
-    for i, e in enumerate(np.eye(3)):
-        Mp = model.mass_matrix_and_gravity(q + h * e)[0]
-        Mm = model.mass_matrix_and_gravity(q - h * e)[0]
-        grad[i] = 0.5 * qd @ ((Mp - Mm) / (2 * h)) @ qd
-    return M @ qdd + Mdot @ qd - grad + g
+    # dM/dt = dM along qd, then dM/dq_i along each axis (central differences)
+    Mdot, *dM = [(model.mass_matrix_and_gravity(q + h * d)[0] - model.mass_matrix_and_gravity(q - h * d)[0]) / (2 * h)
+                 for d in (qd, *np.eye(3))]
+    return M @ qdd + Mdot @ qd - np.array([0.5 * qd @ dMi @ qd for dMi in dM]) + g
 
 
 def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
@@ -43,9 +40,7 @@ def study(payload_kg: float, mass_source: str | None, stride: int = 5) -> dict:
     times = np.arange(0.0, trajectory.end_time_s + 0.5 * period, period)
     q_des, qd_des, qdd_des = trajectory.sample_many(times)
     n = len(times)
-    q = np.zeros((n, 3))
-    qd = np.zeros((n, 3))
-    f = np.zeros((n, 3))
+    q, qd, f = np.zeros((3, n, 3))
     with Plant(settings, payload_kg=payload_kg) as plant:
         plant.reset(q_des[0])
         for k in range(n):

@@ -116,10 +116,7 @@ class JointStateWriter:
 
     def answered(self, stamp_ns: int, q, force) -> JointState:
         """The controller's ``answered_state``: the measured sliders [m] and the command answering them [N]."""
-        msg = self._stamped(stamp_ns)
-        msg.position = _doubles(q)
-        msg.effort = _doubles(force)
-        return msg
+        return self.state(stamp_ns, q, (), force)
 
     def _stamped(self, stamp_ns: int) -> JointState:
         _set_stamp(self.msg.header.stamp, stamp_ns)

@@ -16,7 +16,6 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from pantograph_control.core.kinematics import SLIDER_JOINTS, PantographKinematics
@@ -24,6 +23,7 @@ from pantograph_control.core.setpoints import control_period_ns
 from pantograph_control.core.schema import parameter_specs
 from pantograph_control.nodes import conversions as cv
 from pantograph_control.nodes.parameters import ParameterManager, answered_values, load_defaults, schema_for
+from pantograph_control.nodes.qos import topic_qos
 from pantograph_control.nodes.runtime import log_at, run_node
 from pantograph_sim.cdr import cdr_joint_state, cdr_stamp_ns, cdr_vector3_stamped
 from pantograph_sim.foxglove_view import (
@@ -43,10 +43,9 @@ from pantograph_sim.live_view import MechanismView, StampGrid
 __all__ = ["ViewNode", "main", "VIEWED_NODES"]
 #: The nodes whose parameters the view maps (relative to its namespace).
 VIEWED_NODES = ("plant_node", "controller_node", "trajectory_node")
-#: Every input is read best effort: a reliable keep-all writer (lockstep) never waits for the view.
-_INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-#: The fast inputs (answered_state, tracking_error): DDS keeps the newest sample for the next take.
-_FAST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: Every input best effort (a reliable keep-all writer never waits for the view); the fast ones (answered_state,
+#: tracking_error) depth 1: DDS keeps the newest sample for the next take. The same in either clock mode.
+_QOS = topic_qos("realtime")
 
 
 def _wait(future, timeout_s: float):
@@ -101,15 +100,15 @@ class ViewNode(Node):
         # (depth 1) and a thread takes the newest sample, serialized, view.series_hz times a second.
         self._inputs = rclpy.create_node("view_node_inputs", namespace=self.get_namespace(), context=self.context)
         self._fast = [  # tracking_error first: the desired E of a state uses the newest error
-            (self._inputs.create_subscription(Vector3Stamped, "tracking_error", lambda _: None, _FAST_QOS, raw=True),
-             StampGrid(view.series_hz), self._on_error),
-            (self._inputs.create_subscription(JointState, "answered_state", lambda _: None, _FAST_QOS, raw=True),
-             StampGrid(view.series_hz), self._on_state),
+            (self._inputs.create_subscription(Vector3Stamped, "tracking_error", lambda _: None, _QOS.answered_state,
+                                             raw=True), StampGrid(view.series_hz), self._on_error),
+            (self._inputs.create_subscription(JointState, "answered_state", lambda _: None, _QOS.answered_state,
+                                             raw=True), StampGrid(view.series_hz), self._on_state),
         ]
         self._stop = threading.Event()
         self._taker = threading.Thread(target=self._take_loop, name="view_inputs", daemon=True)
-        self.create_subscription(Vector3Stamped, "payload_estimate", self._on_payload, _INPUT_QOS)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, _INPUT_QOS)
+        self.create_subscription(Vector3Stamped, "payload_estimate", self._on_payload, _QOS.view_input)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, _QOS.view_input)
         # A change made elsewhere (ros2 param set, a parameter file load) reaches the panel too.
         self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, 10)
         self.server = foxglove.start_server(
