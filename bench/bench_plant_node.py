@@ -9,38 +9,32 @@ deadline clock holds). Writes bench/results/plant_node.json, with the nominal ID
 
 from __future__ import annotations
 
-import contextlib
 import os
 import time
 
 import numpy as np
 
-from _common import bench_parser, id_call_us, spin_for, write_result
+from _common import bench_parser, id_call_us, ros_domain, ros_node, spin_for, write_result
 
 HOLD_N = [-164.976, -199.040, 0.0]  # static holding force at the start point [N]
 KP_N_M, KD_N_S_M = 3.0e5, 6.0e3
 
 
-@contextlib.contextmanager
-def _node(context, overrides: dict):
-    """A plant node in ``context`` with the parameter ``overrides`` (lockstep unless they say), destroyed after."""
+def _node(overrides: dict):
+    """``(plant node, executor)`` with the parameter ``overrides`` (lockstep unless they say), as :func:`ros_node`."""
     from rclpy.parameter import Parameter
 
     from pantograph_control.nodes.plant_node import PlantNode
 
     params = [Parameter(name, value=value) for name, value in ({"clock_mode": "lockstep"} | overrides).items()]
-    node = PlantNode(parameter_overrides=params, context=context)
-    try:
-        yield node
-    finally:
-        node.destroy_node()
+    return ros_node(make=PlantNode, parameter_overrides=params)
 
 
-def step_cost(context, rate_hz: float, steps: int) -> dict:
+def step_cost(rate_hz: float, steps: int) -> dict:
     """Wall and CPU time per step [us] of the node's command callback, live view at ``rate_hz``."""
     from pantograph_control.nodes import conversions as cv
 
-    with _node(context, {"visualization.rate_hz": rate_hz, "trajectory.name": "sine_20"}) as node:
+    with _node({"visualization.rate_hz": rate_hz, "trajectory.name": "sine_20"}) as (node, _):
         hold, target = np.asarray(HOLD_N), node.config.initial_q_m
         per_step = np.empty(steps)
         cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -60,10 +54,10 @@ def step_cost(context, rate_hz: float, steps: int) -> dict:
             "wall_us_per_step_max": float(per_step.max() * 1e-3), "loop_wall_s": wall}
 
 
-def view_cost(context, steps: int = 6000) -> dict:
+def view_cost(steps: int = 6000) -> dict:
     """CPU time [us] of the live view per 1 kHz state: E recorded each state, a picture at 30 Hz with full
     2 s paths (the first 2 s only fill them and are not timed)."""
-    with _node(context, {"visualization.rate_hz": 30.0, "trajectory.name": "sine_20"}) as node:
+    with _node({"visualization.rate_hz": 30.0, "trajectory.name": "sine_20"}) as (node, _):
         view, q = node.view, node.config.initial_q_m
         path = np.array([0.855, -0.0145, 0.0]) + 0.03 * np.sin(np.arange(2000 + steps)[:, None] * [0.02, 0.01, 0.005])
         picture_ns, pictures, points = [], 0, 0
@@ -88,7 +82,7 @@ def view_cost(context, steps: int = 6000) -> dict:
             "picture_wall_us_max": float(np.max(picture_ns) * 1e-3), "points_per_picture": points}
 
 
-def payload_change_cost(context, trajectory: str, duration_s: float | None, changes: int = 5) -> dict:
+def payload_change_cost(trajectory: str, duration_s: float | None, changes: int = 5) -> dict:
     """Time [ms] of a payload change in the node, and of the same validation rebuilding the start point."""
     from rclpy.parameter import Parameter
 
@@ -97,7 +91,7 @@ def payload_change_cost(context, trajectory: str, duration_s: float | None, chan
     overrides = {"trajectory.name": trajectory, "visualization.rate_hz": 0.0}
     if duration_s is not None:
         overrides[f"trajectories.{trajectory}.duration_s"] = float(duration_s)
-    with _node(context, overrides) as node:
+    with _node(overrides) as (node, _):
         node_ms, rebuild_ms = [], []
         for k in range(changes):
             t0 = time.perf_counter()
@@ -112,20 +106,15 @@ def payload_change_cost(context, trajectory: str, duration_s: float | None, chan
             "set_parameters_ms_max": max(node_ms), "baseline_rebuilding_start_point_ms": min(rebuild_ms)}
 
 
-def realtime_clock(context, physics_hz: float, seconds: float) -> dict:
+def realtime_clock(physics_hz: float, seconds: float) -> dict:
     """The real-time plant alone (braked: no controller) for ``seconds``: does simulated time keep wall time?"""
-    from rclpy.executors import SingleThreadedExecutor
-
-    with _node(context, {"clock_mode": "realtime", "rates.physics_hz": physics_hz}) as node:
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+    with _node({"clock_mode": "realtime", "rates.physics_hz": physics_hz}) as (node, executor):
         start_ns = node.loop._epoch_ns
         cpu0 = time.process_time()
         spin_for(executor, seconds, timeout_sec=0.01)
         cpu = time.process_time() - cpu0
         elapsed_periods = (time.monotonic_ns() - start_ns) // node.config.period_ns
         counters, steps = dict(node.loop.counters), node.loop.steps
-        executor.remove_node(node)
     dropped = counters["dropped_steps"]
     return {"physics_hz": physics_hz, "seconds": seconds, "steps": steps, "elapsed_periods": int(elapsed_periods),
             "behind_periods": int(elapsed_periods - steps - dropped), "late_ticks": counters["late_ticks"],
@@ -141,24 +130,15 @@ def main(argv=None) -> int:
                         help="wall time of each real-time clock run (1 and 2 kHz physics; 0: skip)")
     args = parser.parse_args(argv)
     id_us = id_call_us()
-
-    import rclpy
-    from rclpy.context import Context
-
-    context = Context()
-    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "99")))
-    try:
-        runs = {0.0: [], 30.0: []}
-        for _ in range(args.repeat):  # interleaved, so that a load change hits both cases alike
-            for rate in runs:
-                runs[rate].append(step_cost(context, rate, args.steps))
-        steps = [min(rows, key=lambda r: r["cpu_us_per_step"]) for rows in runs.values()]
-        payload = [payload_change_cost(context, "sine_20", None), payload_change_cost(context, "sine_6", 300.0)]
-        view = min((view_cost(context) for _ in range(args.repeat)), key=lambda r: r["mean_cpu_us_per_1khz_state"])
-        clock = [realtime_clock(context, hz, args.realtime_seconds) for hz in (1000.0, 2000.0)] \
-            if args.realtime_seconds > 0 else []
-    finally:
-        rclpy.shutdown(context=context)
+    ros_domain()
+    runs = {0.0: [], 30.0: []}
+    for _ in range(args.repeat):  # interleaved, so that a load change hits both cases alike
+        for rate in runs:
+            runs[rate].append(step_cost(rate, args.steps))
+    steps = [min(rows, key=lambda r: r["cpu_us_per_step"]) for rows in runs.values()]
+    payload = [payload_change_cost("sine_20", None), payload_change_cost("sine_6", 300.0)]
+    view = min((view_cost() for _ in range(args.repeat)), key=lambda r: r["mean_cpu_us_per_1khz_state"])
+    clock = [realtime_clock(hz, args.realtime_seconds) for hz in (1000.0, 2000.0)] if args.realtime_seconds > 0 else []
 
     load = os.getloadavg()[0]
     print(f"load average (1 min): {load:.2f} on {os.cpu_count()} CPUs; best of {args.repeat} by CPU time; "

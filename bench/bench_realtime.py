@@ -58,7 +58,7 @@ class _Listener:
     """This process's view of the loop on ``node``: ``commands`` (state stamp, arrival here) [ns], ``states``
     (arrival - stamp) [ns], tracking ``errors``, the nodes' ``diagnostics`` and their figures while ``measuring``."""
 
-    def __init__(self, node, executor):
+    def __init__(self, node):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Vector3Stamped
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -67,7 +67,7 @@ class _Listener:
         from pantograph_control.nodes.conversions import time_to_ns
         from pantograph_control.nodes.qos import topic_qos
 
-        self.executor, self.clock = executor, node.get_clock()
+        self.clock = node.get_clock()
         self.commands: list[tuple[int, int]] = []
         self.states: list[int] = []
         self.errors: list[tuple[int, list[float]]] = []
@@ -93,11 +93,6 @@ class _Listener:
             for key in ("state_to_command_p50_ms", "latency_p50_ms"):
                 if self.measuring and key in values:
                     self.windows.setdefault(f"{status.name.rsplit('/', 1)[-1]}.{key}", []).append(float(values[key]))
-
-    def spin(self, seconds: float, until=None) -> None:
-        """Spin for ``seconds``, or until ``until()`` holds."""
-        spin_for(self.executor, seconds, until)
-
 
 def _start_nodes(group, config: Path, trajectory: str, controller: str, variant: dict, start_delay_s: float):
     """Start the nodes of ``variant`` (separate processes, or one composed) in ``clock_mode: realtime``."""
@@ -132,17 +127,17 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
     start_delay_s = 1.0
     with ros_node("bench", namespace="pantograph", executor="events") as (node, executor), \
             mock.patch.dict(os.environ, variant.get("_env", {})):
-        listener = _Listener(node, executor)
+        listener = _Listener(node)
         hogs = Hogs(hog)
         try:
             _start_nodes(group, config, trajectory, controller, variant, start_delay_s)
-            listener.spin(60.0, until=lambda: listener.commands)  # the loop closed, then the motion started
-            listener.spin(start_delay_s + 0.5)
+            spin_for(executor, 60.0, lambda: listener.commands)  # the loop closed, then the motion started
+            spin_for(executor, start_delay_s + 0.5)
             warmup = len(listener.commands)
             del listener.commands[:], listener.states[:], listener.errors[:]
             listener.measuring = True
             cpu_before, start = {p.name: process_cpu_s(p.pid) for p in group.processes}, time.monotonic()
-            listener.spin(duration_s)
+            spin_for(executor, duration_s)
             ticks = (time.monotonic() - start) * 1000.0  # control periods of the measurement
             cpu_per_tick_us = {p.name: round((process_cpu_s(p.pid) - cpu_before[p.name]) * 1e6 / ticks, 1)
                                for p in group.processes}
@@ -152,9 +147,9 @@ def realtime_system(duration_s: float, config: Path, trajectory: str, controller
             if hogs.processes:
                 hogs.stop()
                 stop_ns = listener.clock.now().nanoseconds
-                listener.spin(recovery_s)
+                spin_for(executor, recovery_s)
                 recovery = _recovery([a for _, a in listener.commands[len(commands):]], stop_ns, 1_000_000)
-            listener.spin(1.5)  # one more diagnostics round from each node
+            spin_for(executor, 1.5)  # one more diagnostics round from each node
         finally:
             hogs.stop()
             codes = group.stop()
