@@ -148,10 +148,9 @@ def lockstep_view_cpu(wall_s: float, trajectory: str) -> dict:
     with ros_node("bench_view_probe") as (probe, executor):
         probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
         try:
+            common = {"clock_mode": "lockstep", "trajectory.name": trajectory, "diagnostics_period_s": 0.2}
             for name in ("plant", "controller", "trajectory"):
-                group.start(name, None, {"clock_mode": "lockstep", "trajectory.name": trajectory,
-                                         "diagnostics_period_s": 0.2} | ({"use_sim_time": True} if name != "plant"
-                                                                         else {}))
+                group.start(name, None, common | ({} if name == "plant" else {"use_sim_time": True}))
             sampler = CpuSampler(group.start_command("view", _view_command()).pid, period_s=0.2)
             spin_for(executor, 60.0, lambda: sim_time.get("now", 0.0) >= 0.2
                      and "Foxglove live view on" in group.output("view"))  # past every start-up, the view's too
