@@ -79,11 +79,11 @@ def ros_domain() -> None:
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
 
-def id_call_us(calls: int = 2000, clock=time.thread_time_ns) -> float:
-    """The nominal inverse-dynamics call [us] (on ``clock``), timed now: the unit of the ID-call figures."""
+def id_call_us(calls: int = 2000) -> float:
+    """The nominal inverse-dynamics call [us] (thread CPU), timed now: the unit of the ID-call figures."""
     from pantograph_control.core.loop_health import measure_nominal_id_call_ns
 
-    return measure_nominal_id_call_ns(calls, clock) * 1e-3
+    return measure_nominal_id_call_ns(calls) * 1e-3
 
 
 def median_thread_cpu_ns(fn, repeats: int, inner: int = 1) -> float:
@@ -115,11 +115,11 @@ def spin_for(executor, seconds: float, until=None, timeout_sec: float = 0.05) ->
 
 
 @contextlib.contextmanager
-def ros_node(name: str | None = None, make=None, executor: str = "single", args=None, **options):
+def ros_node(name: str | None = None, make=None, executor: str = "single", **options):
     """``(node, executor)`` in a context of their own, shut down at the end.
 
     ``make(context=..., **options)`` builds the node (default: ``rclpy.create_node(name, ...)``);
-    ``executor``: ``"single"`` or ``"events"``; ``args``: the context's command line.
+    ``executor``: ``"single"`` or ``"events"``.
     """
     import rclpy
     from rclpy.context import Context
@@ -127,7 +127,7 @@ def ros_node(name: str | None = None, make=None, executor: str = "single", args=
     from rclpy.experimental import EventsExecutor
 
     context = Context()
-    rclpy.init(context=context, args=args)
+    rclpy.init(context=context)
     node = executor_ = None
     try:
         node = make(context=context, **options) if make else rclpy.create_node(name, context=context, **options)
