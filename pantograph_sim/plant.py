@@ -98,7 +98,6 @@ class Plant:
         g = self.geometry
         return np.array([0.5 * (g.min_plane_radius_m + 2.0 * g.max_reach_ratio * g.a_m), 0.0, 0.0])
 
-    # --------------------------------------------------------------- lifetime
     def close(self) -> None:
         """Disconnect the physics client (idempotent)."""
         if not self._closed:
@@ -120,7 +119,6 @@ class Plant:
         except Exception:
             pass
 
-    # ---------------------------------------------------------------- payload
     @property
     def payload_kg(self) -> float:
         """Payload carried by the platform at E [kg]."""
@@ -132,7 +130,6 @@ class Plant:
         self._p.changeDynamics(self.body, self._world.platform, mass=self.mechanism.platform_E_kg + kg)
         self._payload_kg = kg
 
-    # ------------------------------------------------------------------ brake
     @property
     def braked(self) -> bool:
         """True while the holding brake is engaged (:meth:`engage_brake`)."""
@@ -157,7 +154,6 @@ class Plant:
         self._previous_force = None
         self.brake_force_applied_N = np.zeros(3)
 
-    # ------------------------------------------------------------------ state
     def reset(self, q, qd=None) -> None:
         """Put the mechanism at slider positions ``q`` [m] and velocities ``qd`` [m/s], the loops closed.
 

@@ -155,7 +155,6 @@ class PlantLoop:
         self.degraded: str | None = None  # real time: why the plant cannot keep real time, or None
         self._window = (0, 0, 0, None)  # real time: (monotonic ns, steps, dropped, (thread, its CPU ns)) at its start
 
-    # ----------------------------------------------------------------- start
     def start(self, now_ns: int, stamp_now_ns: int = 0) -> LoopOutput:
         """Start the clock at monotonic ``now_ns`` (stamp clock: ``stamp_now_ns``); lockstep: the state at 0.
 
@@ -187,7 +186,6 @@ class PlantLoop:
         """Simulated time [ns]: steps times the period."""
         return self.steps * self.period_ns
 
-    # ---------------------------------------------------------------- inputs
     def command(self, stamp_ns: int, names: Sequence[str], effort: Sequence[float], now_ns: int) -> LoopOutput:
         """A force command arrived at monotonic ``now_ns``, stamped with the state it answers."""
         try:
@@ -334,7 +332,6 @@ class PlantLoop:
             return LoopOutput(state=self._last_sample, repeat=True)
         return NOTHING
 
-    # --------------------------------------------------------------- outputs
     def status(self) -> tuple[str, str, dict[str, Any]]:
         """``(level, message, values)`` of the plant's diagnostics (level OK, WARN or ERROR)."""
         plant = self.plant

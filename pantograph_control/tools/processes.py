@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import IO, Sequence
 
 
-
 def child_environment() -> dict[str, str]:
     """This process's environment for a child node: unbuffered output, and this source tree first on
     ``PYTHONPATH`` so that a checkout runs without an install."""

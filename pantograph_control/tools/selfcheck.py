@@ -29,7 +29,6 @@ BUDGET_ID_CALLS = 35.0
 RATES_HZ = (1000.0, 500.0, 250.0)
 
 
-# ------------------------------------------------------------ the decision
 @dataclass(frozen=True)
 class Candidate:
     """One layout at one rate, as measured: medians and p99 of each loop thread's CPU per tick [ms]
@@ -161,7 +160,6 @@ def measure(seconds: float = 10.0) -> Measurement:
                        os.getloadavg(), {key: s.realtime.design_delay_periods for key, s in settings.items()})
 
 
-# ------------------------------------------------------------ the report
 def format_report(m: Measurement, decision: Decision) -> str:
     """The table, the verdict and the command to run."""
     fifo = timing.fifo_permitted()

@@ -7,6 +7,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
+from pantograph_sim.foxglove_view import ParameterMap
+
 
 @dataclass
 class _ParameterLog:
@@ -93,7 +95,7 @@ class _ParameterReader:
                 for name in set(requested) - set(got):
                     why[name] = f"no answer from get_parameters within {self.timeout_s:g} s ({attempt} attempts)"
                 for name, result in got.items():
-                    values[name] = {n: _plain(parameter_value_to_python(v))
+                    values[name] = {n: ParameterMap.to_foxglove(parameter_value_to_python(v))
                                     for n, v in zip(requested[name], result.values)}
         finally:
             for lister, getter in clients.values():
@@ -123,12 +125,3 @@ class _ParameterReader:
             if not future.done():
                 future.cancel()
         return {name: f.result() for name, f in futures.items() if f.done() and f.result() is not None}
-
-
-def _plain(value):
-    """Parameter values as plain YAML-able Python (arrays become lists)."""
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value

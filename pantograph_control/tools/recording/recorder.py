@@ -78,7 +78,6 @@ class BagRecorder:
         self.custom_data = dict(custom_data or {})
         self.stats: RecorderStats | None = None
 
-    # ------------------------------------------------------------- lifecycle
     def start(self) -> "BagRecorder":
         """Open the bag, create the node and start recording in background threads."""
         import rclpy
@@ -236,13 +235,6 @@ class BagRecorder:
             raise RuntimeError(f"recorder thread failed: {error!r}") from error
         return self.stats
 
-    def __enter__(self) -> "BagRecorder":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    # ------------------------------------------------------------- discovery
     def _discover(self) -> None:
         if self._stop.is_set():
             return
@@ -304,7 +296,6 @@ class BagRecorder:
             message_class, topic, on_message, request, raw=True,
             event_callbacks=SubscriptionEventCallbacks(matched=on_matched))
 
-    # ------------------------------------------------------------ parameters
     def _graph_nodes(self) -> list[str]:
         """Full names of the nodes in the graph, except the recorder's own."""
         return [f"{namespace.rstrip('/')}/{name}" for name, namespace in self._node.get_node_names_and_namespaces()

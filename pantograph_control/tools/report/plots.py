@@ -108,13 +108,8 @@ def animate_run(run: RunSeries, path, *, max_frames: int = 40) -> Path:
     kinematics = PantographKinematics(run.geometry)
     frames = np.unique(np.linspace(0, len(run.joint_t_s) - 1, min(max_frames, len(run.joint_t_s))).astype(int))
     links = (("A", "C"), ("C", "D"), ("B", "C"), ("D", "F"), ("F", "E"), ("B", "F"), ("A1", "A"))
-    points = []
-    for k in frames:
-        try:
-            p = kinematics.points(run.joint_q_m[k])
-        except ValueError:  # a recorded pose outside the workspace: drawn as a missing frame
-            p = None
-        points.append(p)
+    # A recorded pose outside the workspace is drawn as a missing frame.
+    points = [kinematics.points(q) if kinematics.in_workspace(q) else None for q in run.joint_q_m[frames]]
     drawn = [p for p in points if p is not None]
     if not drawn:
         raise ReportError(f"{run.label}: no recorded pose lies in the workspace")
