@@ -76,6 +76,11 @@ class _ParameterReader:
                           self.node.create_client(GetParameters, f"{name}/get_parameters")) for name in names}
         values: dict = {}
         why = {name: "no attempt" for name in names}
+
+        def missed(asked, answered, what: str) -> None:
+            why.update({name: f"{what} within {self.timeout_s:g} s ({attempt} attempts)"
+                        for name in set(asked) - set(answered)})
+
         try:
             for attempt in range(1, self.attempts + 1):
                 pending = [name for name in names if name not in values]
@@ -83,17 +88,14 @@ class _ParameterReader:
                     break
                 ready = [name for name in pending if self._spin_until(
                     lambda c=clients[name]: c[0].service_is_ready() and c[1].service_is_ready())]
-                for name in set(pending) - set(ready):
-                    why[name] = f"parameter services not available within {self.timeout_s:g} s ({attempt} attempts)"
+                missed(pending, ready, "parameter services not available")
                 listed = self._answers({name: clients[name][0].call_async(ListParameters.Request())
                                         for name in ready})
-                for name in set(ready) - set(listed):
-                    why[name] = f"no answer from list_parameters within {self.timeout_s:g} s ({attempt} attempts)"
+                missed(ready, listed, "no answer from list_parameters")
                 requested = {name: list(result.result.names) for name, result in listed.items()}
                 got = self._answers({name: clients[name][1].call_async(GetParameters.Request(names=wanted))
                                      for name, wanted in requested.items()})
-                for name in set(requested) - set(got):
-                    why[name] = f"no answer from get_parameters within {self.timeout_s:g} s ({attempt} attempts)"
+                missed(requested, got, "no answer from get_parameters")
                 for name, result in got.items():
                     values[name] = {n: ParameterMap.to_foxglove(parameter_value_to_python(v))
                                     for n, v in zip(requested[name], result.values)}

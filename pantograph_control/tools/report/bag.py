@@ -138,15 +138,9 @@ def _stream_check(stamps: np.ndarray, start: int, end: int, period_ns: int, cloc
     first = start if own == period_ns or len(stamps) == 0 else int(stamps[0])
     grid = np.arange(first, end + 1, own, dtype=np.int64)
     present = np.isin(grid, stamps)
-    return int(present.sum()), len(grid), _runs(grid, ~present), int(np.count_nonzero((stamps - first) % own)), own
-
-
-def _runs(grid: np.ndarray, missing: np.ndarray) -> list:
-    """``[(first_ns, last_ns)]`` of each run of consecutive missing grid points."""
-    if not missing.any():
-        return []
-    edges = np.diff(np.concatenate([[0], missing.astype(np.int8), [0]]))
-    return [(int(grid[a]), int(grid[b - 1])) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
+    edges = np.diff(np.concatenate([[0], (~present).astype(np.int8), [0]]))  # +1, -1 where a run of misses starts, ends
+    gaps = [(int(grid[a]), int(grid[b - 1])) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
+    return int(present.sum()), len(grid), gaps, int(np.count_nonzero((stamps - first) % own)), own
 
 
 def _read_messages(bag: Path, namespace: str) -> tuple[dict, dict, dict]:
@@ -205,17 +199,6 @@ def _check_required(bag: Path, namespace: str, wanted: dict, found: dict, counts
     )
 
 
-def _refuse_gaps(bag: Path, faulty: list, period_ns: int, first_ns: int) -> None:
-    raise ReportError(
-        f"{bag}: a lockstep bag must hold every control period, but "
-        + "; ".join(f"{c.topic} misses {c.missing} of {c.expected} samples"
-                    + (f" and has {c.off_grid} stamps off the {period_ns} ns grid" if c.off_grid else "")
-                    + (f" (first gap at t = {(c.gaps_s[0][0] - first_ns) * 1e-9:.4f} s)" if c.gaps_s else "")
-                    for c in faulty)
-        + ". The recording lost messages: record again (pantograph_record --clock-mode lockstep subscribes "
-          "before the nodes start); --allow-gaps reports it anyway with the gaps flagged.")
-
-
 def _join(bag: Path, series: dict, wanted: dict, joined: tuple, counts: dict, rates: Rates, clock_mode: str,
           allow_gaps: bool | None) -> tuple[list, np.ndarray, list, float]:
     """``(checks, the stamps present on every joined topic, gaps [ns], own period [s])`` of header-stamped series."""
@@ -224,7 +207,14 @@ def _join(bag: Path, series: dict, wanted: dict, joined: tuple, counts: dict, ra
                                              clock_mode)
     faulty = [c for c in checks if c.missing or c.off_grid]
     if faulty and not (clock_mode != "lockstep" if allow_gaps is None else allow_gaps):
-        _refuse_gaps(bag, faulty, period_ns, first_ns)
+        raise ReportError(
+            f"{bag}: a lockstep bag must hold every control period, but "
+            + "; ".join(f"{c.topic} misses {c.missing} of {c.expected} samples"
+                        + (f" and has {c.off_grid} stamps off the {period_ns} ns grid" if c.off_grid else "")
+                        + (f" (first gap at t = {(c.gaps_s[0][0] - first_ns) * 1e-9:.4f} s)" if c.gaps_s else "")
+                        for c in faulty)
+            + ". The recording lost messages: record again (pantograph_record --clock-mode lockstep subscribes "
+              "before the nodes start); --allow-gaps reports it anyway with the gaps flagged.")
     common = series[joined[0]][0]
     for key in joined[1:]:
         common = np.intersect1d(common, series[key][0])
