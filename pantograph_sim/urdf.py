@@ -15,7 +15,7 @@ from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, bod
 from pantograph_control.core.settings import Geometry, load_settings
 from pantograph_control.core.parameter_file import find_share_file
 
-__all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "load_sections", "main"]
+__all__ = ["JOINTS", "SLIDER_JOINTS", "generate_urdf", "main"]
 
 
 def _joints(geometry: Geometry):
@@ -99,23 +99,17 @@ def generate_urdf(geometry: Geometry, mechanism: MechanismSettings) -> str:
     return "\n".join(lines) + "\n"
 
 
-def load_sections(path=None) -> tuple[Geometry, MechanismSettings]:
-    """``geometry:`` and ``mechanism:`` of a project YAML (default: the package's)."""
-    settings = load_settings(path)
-    return settings.geometry, settings.mechanism
-
-
 def main(argv=None) -> int:
     """Command line: write the URDF generated from the YAML."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=None, help="project YAML (default: the package's)")
     parser.add_argument("--output", default=None, help="output file (default: urdf/pantograph.urdf)")
     args = parser.parse_args(argv)
-    geometry, mechanism = load_sections(args.config)
+    settings = load_settings(args.config)
     # Default: the committed URDF beside config/ in the source tree.
     output = Path(args.output or Path(find_share_file("config/pantograph.yaml")).parent.parent / "urdf/pantograph.urdf")
     output.parent.mkdir(parents=True, exist_ok=True)
-    output.write_text(generate_urdf(geometry, mechanism), encoding="utf-8")
+    output.write_text(generate_urdf(settings.geometry, settings.mechanism), encoding="utf-8")
     print(f"wrote {output}")
     return 0
 

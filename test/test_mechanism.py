@@ -9,15 +9,16 @@ from pathlib import Path
 import pytest
 
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.core.settings import TABLE1_MASSES, Geometry
+from pantograph_control.core.settings import TABLE1_MASSES, Geometry, load_settings
 from pantograph_control.core.mechanism import BODY_NAMES, MechanismSettings, body_inertias, lump_masses
-from pantograph_sim.urdf import JOINTS, generate_urdf, load_sections
+from pantograph_sim.urdf import JOINTS, generate_urdf
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_yaml_mechanism_lumps_back_to_table1():
-    geometry, mechanism = load_sections(ROOT / "config" / "pantograph.yaml")
+    settings = load_settings(ROOT / "config" / "pantograph.yaml")
+    geometry, mechanism = settings.geometry, settings.mechanism
     lumped = lump_masses(mechanism, geometry)
     for name in ("A_kg", "A1_kg", "B_kg", "D_kg", "E_kg"):
         assert getattr(lumped, name) == pytest.approx(getattr(TABLE1_MASSES, name), abs=1e-4), name
@@ -65,7 +66,8 @@ def test_body_inertias_are_boxes():
 
 
 def test_committed_urdf_equals_a_fresh_generation():
-    geometry, mechanism = load_sections(ROOT / "config" / "pantograph.yaml")
+    settings = load_settings(ROOT / "config" / "pantograph.yaml")
+    geometry, mechanism = settings.geometry, settings.mechanism
     committed = (ROOT / "urdf" / "pantograph.urdf").read_text(encoding="utf-8")
     assert committed == generate_urdf(geometry, mechanism), "run `python -m pantograph_sim.urdf`"
 
