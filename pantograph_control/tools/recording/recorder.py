@@ -235,6 +235,12 @@ class BagRecorder:
             raise RuntimeError(f"recorder thread failed: {error!r}") from error
         return self.stats
 
+    def __enter__(self) -> "BagRecorder":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
     def _discover(self) -> None:
         if self._stop.is_set():
             return
