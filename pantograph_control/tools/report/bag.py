@@ -251,11 +251,10 @@ def read_bag(bag, *, namespace: str = "/pantograph", label: str | None = None,
         settings.geometry, settings.actuators, settings.rates)
     plant = _side_file(bag, "effective_parameters.yaml", lambda p: plant_parameters(_yaml(p) or {})) or {}
     clock_mode = run_clock_mode(custom.get("pantograph.clock_mode"), plant.get("clock_mode"), counts)
-    error_against = "controller actual_end_effector (measured sliders)"
-    actual_key = "actual_end_effector"
-    if TRUE_END_EFFECTOR_TOPIC in series:
-        actual_key = TRUE_END_EFFECTOR_TOPIC
-        error_against = f"plant {TRUE_END_EFFECTOR_TOPIC} (simulated, noise-free)"
+    measured = TRUE_END_EFFECTOR_TOPIC not in series
+    actual_key = "actual_end_effector" if measured else TRUE_END_EFFECTOR_TOPIC
+    error_against = ("controller actual_end_effector (measured sliders)" if measured
+                     else f"plant {TRUE_END_EFFECTOR_TOPIC} (simulated, noise-free)")
     joined = ("desired_end_effector", actual_key, "force_command")
     if use_header:
         checks, common, gaps_ns, own_period_s = _join(bag, series, wanted, joined, counts, rates, clock_mode,

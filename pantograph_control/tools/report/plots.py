@@ -10,6 +10,7 @@ import numpy as np
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.tools.recording.lost import GAP_SPACING
 from pantograph_control.tools.report.bag import AXES, ReportError, RunSeries
+from pantograph_sim.live_view import LINK_SEGMENTS
 
 
 def _pyplot():
@@ -107,7 +108,7 @@ def animate_run(run: RunSeries, path, *, max_frames: int = 40) -> Path:
         raise ReportError(f"{run.label}: no joint_states samples to animate")
     kinematics = PantographKinematics(run.geometry)
     frames = np.unique(np.linspace(0, len(run.joint_t_s) - 1, min(max_frames, len(run.joint_t_s))).astype(int))
-    links = (("A", "C"), ("C", "D"), ("B", "C"), ("D", "F"), ("F", "E"), ("B", "F"), ("A1", "A"))
+    links = (*LINK_SEGMENTS, ("A1", "A"))
     # A recorded pose outside the workspace is drawn as a missing frame.
     points = [kinematics.points(q) if kinematics.in_workspace(q) else None for q in run.joint_q_m[frames]]
     drawn = [p for p in points if p is not None]
