@@ -8,6 +8,7 @@ import json
 import math
 import sys
 from dataclasses import replace
+from pathlib import Path
 from typing import Sequence
 
 from pantograph_control.core.schema import ConfigError
@@ -40,8 +41,7 @@ def delay_periods_from_latency(latency_s: float, period_s: float) -> int:
 def measured_latency_s(bench_path, variant: str = "composed", statistic: str = DESIGN_LATENCY_STATISTIC) -> float:
     """``runs[variant].state_to_command_latency_here[statistic]`` [s] of a bench_realtime.py result."""
     try:
-        with open(bench_path, encoding="utf-8") as stream:
-            runs = json.load(stream)["runs"]
+        runs = json.loads(Path(bench_path).read_text(encoding="utf-8"))["runs"]
     except (OSError, ValueError, KeyError) as exc:
         raise ValueError(f"{bench_path}: expected a bench/bench_realtime.py result with 'runs' ({exc})") from exc
     if variant not in runs:
@@ -94,8 +94,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _write(path: str, text: str, message: str) -> int:
-    with open(path, "w", encoding="utf-8") as stream:
-        stream.write(text)
+    Path(path).write_text(text, encoding="utf-8")
     print(f"written {path} ({message})")
     return 0
 
