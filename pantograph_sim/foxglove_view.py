@@ -103,9 +103,7 @@ def payload_sample(stamp_ns: int, estimate_kg: float, std_kg: float, model_kg: f
 
 
 def _number(text: Any) -> float | None:
-    if isinstance(text, bool):
-        return float(text)
-    try:
+    try:  # a bool too: True is 1.0
         value = float(text)
     except (TypeError, ValueError):
         return {"true": 1.0, "false": 0.0}.get(str(text).strip().lower())

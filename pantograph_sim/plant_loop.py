@@ -114,25 +114,21 @@ class PlantLoop:
     the state resent after ``resend_after_ns`` [ns] of silence. Real time: a tick integrates every period up
     to the newest deadline passed, the newest command held; a command older than ``command_timeout_s`` [s],
     or none for as long, engages the brake; a backlog above ``max_catch_up_steps`` is dropped and the epoch
-    moves on; below ``min_real_time_factor`` over :data:`RTF_WINDOW_NS` the plant reports itself degraded.
+    moves on; below :data:`MIN_REAL_TIME_FACTOR` over :data:`RTF_WINDOW_NS` the plant reports itself degraded.
     ``logger``: rclpy-style (refusals throttled).
     """
 
     def __init__(self, plant, period_ns: int, *, lockstep: bool, command_timeout_s: float,
-                 resend_after_ns: int = 200_000_000, max_catch_up_steps: int = MAX_CATCH_UP_STEPS,
-                 min_real_time_factor: float = MIN_REAL_TIME_FACTOR, logger=None):
+                 resend_after_ns: int = 200_000_000, max_catch_up_steps: int = MAX_CATCH_UP_STEPS, logger=None):
         if int(period_ns) <= 0 or int(max_catch_up_steps) < 1:
             raise ValueError(f"period_ns must be > 0 and max_catch_up_steps >= 1, got {period_ns}, "
                              f"{max_catch_up_steps}")
-        if not 0.0 < float(min_real_time_factor) <= 1.0:
-            raise ValueError(f"min_real_time_factor must be in (0, 1], got {min_real_time_factor}")
         self.plant = plant
         self.period_ns = int(period_ns)
         self.lockstep = bool(lockstep)
         self.command_timeout_s = float(command_timeout_s)
         self.resend_after_ns = int(resend_after_ns)
         self.max_catch_up_steps = int(max_catch_up_steps)
-        self.min_real_time_factor = float(min_real_time_factor)
         self._logger = logger if logger is not None else _NO_LOGGER
         self.steps = 0  # control periods simulated
         self.counters = dict.fromkeys(_COUNTERS, 0)
@@ -280,7 +276,7 @@ class PlantLoop:
         self._window = (int(now_ns), self.steps, self.counters["dropped_steps"], cpu)
         rtf = self.real_time_factor = steps * self.period_ns / wall_ns
         was = self.degraded
-        if rtf < self.min_real_time_factor:
+        if rtf < MIN_REAL_TIME_FACTOR:
             self.degraded = (
                 f"the plant cannot keep real time: {rtf:.2f} x real time over the last {wall_ns * 1e-9:.1f} s "
                 f"({dropped} of {steps + dropped} periods dropped; the loop's thread used {cost} of CPU per "

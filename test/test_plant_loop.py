@@ -530,8 +530,6 @@ def test_bad_construction_is_refused():
         PlantLoop(FakePlant(), 0, lockstep=False, command_timeout_s=TIMEOUT_S)
     with pytest.raises(ValueError, match="max_catch_up_steps"):
         PlantLoop(FakePlant(), T, lockstep=False, command_timeout_s=TIMEOUT_S, max_catch_up_steps=0)
-    with pytest.raises(ValueError, match="min_real_time_factor"):
-        PlantLoop(FakePlant(), T, lockstep=False, command_timeout_s=TIMEOUT_S, min_real_time_factor=0.0)
 
 
 # ------------------------------------------------------------------ start point
