@@ -62,8 +62,6 @@ class TakePacer:
     divided by the run's speed (stamp per wall time), within [``min_wait_s``, period]."""
 
     def __init__(self, series_hz: float, min_wait_s: float = 0.001):
-        if not series_hz > 0.0:
-            raise ValueError(f"series_hz must be > 0 [Hz], got {series_hz}")
         self.period_s = 1.0 / series_hz
         self.min_wait_s = min(min_wait_s, self.period_s)
         self._last: tuple[float, int] | None = None  # (wall [s], stamp [ns]) of the previous take
@@ -105,9 +103,7 @@ def payload_sample(stamp_ns: int, estimate_kg: float, std_kg: float, model_kg: f
 
 
 def _number(text: Any) -> float | None:
-    if isinstance(text, bool):
-        return float(text)
-    try:
+    try:  # a bool too: True is 1.0
         value = float(text)
     except (TypeError, ValueError):
         return {"true": 1.0, "false": 0.0}.get(str(text).strip().lower())

@@ -7,6 +7,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
+from pantograph_sim.foxglove_view import ParameterMap
+
 
 @dataclass
 class _ParameterLog:
@@ -74,6 +76,11 @@ class _ParameterReader:
                           self.node.create_client(GetParameters, f"{name}/get_parameters")) for name in names}
         values: dict = {}
         why = {name: "no attempt" for name in names}
+
+        def missed(asked, answered, what: str) -> None:
+            why.update({name: f"{what} within {self.timeout_s:g} s ({attempt} attempts)"
+                        for name in set(asked) - set(answered)})
+
         try:
             for attempt in range(1, self.attempts + 1):
                 pending = [name for name in names if name not in values]
@@ -81,19 +88,16 @@ class _ParameterReader:
                     break
                 ready = [name for name in pending if self._spin_until(
                     lambda c=clients[name]: c[0].service_is_ready() and c[1].service_is_ready())]
-                for name in set(pending) - set(ready):
-                    why[name] = f"parameter services not available within {self.timeout_s:g} s ({attempt} attempts)"
+                missed(pending, ready, "parameter services not available")
                 listed = self._answers({name: clients[name][0].call_async(ListParameters.Request())
                                         for name in ready})
-                for name in set(ready) - set(listed):
-                    why[name] = f"no answer from list_parameters within {self.timeout_s:g} s ({attempt} attempts)"
+                missed(ready, listed, "no answer from list_parameters")
                 requested = {name: list(result.result.names) for name, result in listed.items()}
                 got = self._answers({name: clients[name][1].call_async(GetParameters.Request(names=wanted))
                                      for name, wanted in requested.items()})
-                for name in set(requested) - set(got):
-                    why[name] = f"no answer from get_parameters within {self.timeout_s:g} s ({attempt} attempts)"
+                missed(requested, got, "no answer from get_parameters")
                 for name, result in got.items():
-                    values[name] = {n: _plain(parameter_value_to_python(v))
+                    values[name] = {n: ParameterMap.to_foxglove(parameter_value_to_python(v))
                                     for n, v in zip(requested[name], result.values)}
         finally:
             for lister, getter in clients.values():
@@ -123,12 +127,3 @@ class _ParameterReader:
             if not future.done():
                 future.cancel()
         return {name: f.result() for name, f in futures.items() if f.done() and f.result() is not None}
-
-
-def _plain(value):
-    """Parameter values as plain YAML-able Python (arrays become lists)."""
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
