@@ -13,7 +13,7 @@ import re
 from concurrent.futures.process import BrokenProcessPool
 from typing import Callable, Sequence
 
-__all__ = ["StudyError", "LocalPool", "DaskCluster", "make_backend", "execute", "batches_of"]
+__all__ = ["StudyError", "LocalPool", "DaskCluster", "execute", "batches_of"]
 
 #: New pools a study may start after a local worker process died, before it gives up.
 MAX_POOL_RESTARTS = 3
@@ -95,15 +95,6 @@ class DaskCluster:
     def close(self) -> None:
         """Disconnect from the scheduler (the cluster keeps running)."""
         self.client.close()
-
-
-def make_backend(scheduler: str | None, jobs: int | None):
-    """:class:`DaskCluster` for a scheduler address, else :class:`LocalPool`."""
-    if scheduler:
-        if jobs is not None:
-            raise StudyError("--jobs is for the local pool; a Dask cluster runs as many tasks as its workers have threads")
-        return DaskCluster(scheduler)
-    return LocalPool(jobs)
 
 
 def batches_of(samples: Sequence[int], batch_size: int) -> list[tuple[int, ...]]:

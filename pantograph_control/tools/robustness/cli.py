@@ -8,13 +8,18 @@ from typing import Sequence
 
 from pantograph_control.tools.config_args import add_config_argument, config_paths
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main"]
 
 #: Exit status of an interrupted study (as a shell reports SIGINT).
 INTERRUPTED = 130
 
 
-def build_parser() -> argparse.ArgumentParser:
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run or resume a robustness study; 0 when complete, 2 on bad input, 130 when interrupted."""
+    from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool, StudyError
+    from pantograph_control.tools.robustness.sampling import controller_names
+    from pantograph_control.tools.robustness.study import StudyPlan, format_run, run_study
+
     parser = argparse.ArgumentParser(
         prog="pantograph_experiment robustness",
         description="Monte-Carlo robustness study: every controller on the same perturbed worlds "
@@ -34,16 +39,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--only", type=int, nargs="+", metavar="K", help="run just these samples of the seed (reruns)")
     parser.add_argument("--no-plots", action="store_true", help="skip the plots")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run or resume a robustness study; 0 when complete, 2 on bad input, 130 when interrupted."""
-    from pantograph_control.tools.robustness.backends import StudyError, make_backend
-    from pantograph_control.tools.robustness.sampling import controller_names
-    from pantograph_control.tools.robustness.study import StudyPlan, format_run, run_study
-
-    parser = build_parser()
     args = parser.parse_args(argv)
     if (args.out is None) == (args.resume is None):
         parser.error("give either --out DIR (a new study) or --resume DIR (complete one)")
@@ -66,7 +61,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                              duration_scale=args.duration_scale, controllers=controller_names())
         if args.batch_size is not None and args.batch_size < 1:
             raise StudyError(f"--batch-size must be an integer >= 1, got {args.batch_size}")
-        backend = make_backend(args.scheduler, args.jobs)
+        if args.scheduler and args.jobs is not None:
+            raise StudyError("--jobs is for the local pool; a Dask cluster runs as many tasks as its workers have threads")
+        backend = DaskCluster(args.scheduler) if args.scheduler else LocalPool(args.jobs)
         print(f"robustness: {backend.describe()}", file=sys.stderr)
         run = run_study(args.out or args.resume, backend, plan=plan, config_path=(args.config or [None])[0],
                         resume=args.resume is not None, batch_size=args.batch_size,

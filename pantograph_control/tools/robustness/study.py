@@ -200,10 +200,7 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     from pantograph_control.tools.progress import progress_bar
 
     store = SampleStore(directory)
-    if resume:
-        if plan is not None or config_path is not None:
-            raise StudyError("--resume takes the plan and config of the study directory; give no --samples, "
-                             "--seed, --only, --duration-scale or --config with it")
+    if resume:  # the plan and config of the directory (the command line refuses others)
         plan = store.plan()
         spec = load_spec(store.config_path, plan)
     elif plan is None:

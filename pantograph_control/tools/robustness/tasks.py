@@ -49,12 +49,34 @@ def _number(value) -> float | None:
 
 def run_world(spec: StudySpec, world: World, controller_name: str) -> dict:
     """Run ``controller_name`` on ``world``; one record (never raises: an exception is an ``error``)."""
+    from pantograph_control.core.composition import build_control_stack
+    from pantograph_control.core.kinematics import PantographKinematics
+    from pantograph_control.core.mechanism import MechanismSettings
+    from pantograph_control.core.perturbations import DelayedPlant, SpeedScaledTrajectory
+    from pantograph_control.core.trajectories import make_trajectory
+    from pantograph_control.tools.simulate import run_stack
+
+    settings = spec.settings
+    rate = settings.rates.control_hz
     try:
-        metrics, failure, duration_s = _simulate(spec, world, controller_name)
+        stack = build_control_stack(settings, controller_type=controller_name,
+                                    use_estimator=spec.robustness.velocity_source == "kalman", estimator_type="kalman")
+        trajectory = SpeedScaledTrajectory(make_trajectory(world.trajectory, settings.trajectories,
+                                                           PantographKinematics(settings.geometry)), world.speed_scale)
+        links = settings.mechanism or MechanismSettings()
+        mechanism = dataclasses.replace(links, **{name: getattr(links, name) * k
+                                                  for name, k in world.link_mass_scale.items()})
+        # Whole control periods, at least one, of the share of the scaled trajectory that is run.
+        duration_s = max(1, round(spec.duration_scale * trajectory.end_time_s * rate)) / rate
+        # The world's delay_periods counts the periods after the zero-order hold: a loop delay of d + 1.
+        result = run_stack(settings, stack, trajectory, duration_s=duration_s, payload_kg=world.payload_kg,
+                           noise_variance_m2=world.noise_variance_m2, noise_seed=world.noise_seed,
+                           mechanism=mechanism, wrap=lambda plant: DelayedPlant(plant, world.delay_periods + 1))
     except Exception as exc:  # noqa: BLE001 - one bad world must not lose the others
         reason = traceback.format_exception_only(type(exc), exc)[-1].strip()
         return failed_record(world, controller_name, "workspace_left" if "WorkspaceError" in reason else "error",
                              reason)
+    failure, metrics = result.failure, result.metrics
     status = ("workspace_left" if "workspace" in failure.lower() else "diverged") if failure else "ok"
     return failed_record(world, controller_name, status, failure or "") | {
         "max_ee_error_m": _number(metrics.max_error_m),
@@ -70,32 +92,6 @@ def failed_record(world: World, controller_name: str, status: str, reason: str) 
     return {"sample": world.sample, "controller": controller_name, **world.parameters(), "status": status,
             "reason": reason, "max_ee_error_m": None, "rms_ee_error_m": None, "peak_force_N": None,
             "saturated_fraction": None, "duration_s": None}
-
-
-def _simulate(spec: StudySpec, world: World, controller_name: str):
-    from pantograph_control.core.composition import build_control_stack
-    from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.mechanism import MechanismSettings
-    from pantograph_control.core.perturbations import DelayedPlant, SpeedScaledTrajectory
-    from pantograph_control.core.trajectories import make_trajectory
-    from pantograph_control.tools.simulate import run_stack
-
-    settings = spec.settings
-    rate = settings.rates.control_hz
-    stack = build_control_stack(settings, controller_type=controller_name,
-                                use_estimator=spec.robustness.velocity_source == "kalman", estimator_type="kalman")
-    trajectory = SpeedScaledTrajectory(make_trajectory(world.trajectory, settings.trajectories,
-                                                       PantographKinematics(settings.geometry)), world.speed_scale)
-    links = settings.mechanism or MechanismSettings()
-    mechanism = dataclasses.replace(links, **{name: getattr(links, name) * k
-                                              for name, k in world.link_mass_scale.items()})
-    # Whole control periods, at least one, of the share of the scaled trajectory that is run.
-    duration_s = max(1, round(spec.duration_scale * trajectory.end_time_s * rate)) / rate
-    # The world's delay_periods counts the periods after the zero-order hold: a loop delay of d + 1.
-    result = run_stack(settings, stack, trajectory, duration_s=duration_s, payload_kg=world.payload_kg,
-                             noise_variance_m2=world.noise_variance_m2, noise_seed=world.noise_seed,
-                             mechanism=mechanism, wrap=lambda plant: DelayedPlant(plant, world.delay_periods + 1))
-    return result.metrics, result.failure, duration_s
 
 
 def run_batch(spec: StudySpec, samples: Sequence[int]) -> BatchResult:

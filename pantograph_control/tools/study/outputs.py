@@ -322,9 +322,14 @@ def _payload_change_section(records: Sequence[RunRecord]) -> list[str]:
               f"{mm(r.steady['max_ee_error_m'])} | {_xyz(r.peak_force_N, '.0f')} |" for r in changed], ""]
 
 
-def commanded_markdown(records: Sequence[RunRecord]) -> str:
-    """The commanded motions' max and RMS end-effector error [mm]: a row per command, a column per controller."""
+def _commanded_section(records: Sequence[RunRecord]) -> list[str]:
+    """The commanded motions, as lines of results.md: max and RMS end-effector error [mm], a row per command,
+    a column per controller; none if not run."""
     commanded = [r for r in records if r.command is not None]
+    if not commanded:
+        return []
+    from pantograph_control.tools.study.commanded import GOAL_OFFSET_M, TAIL_S, WAYPOINT_TIMES_S
+
     by_key = {(r.command, r.controller): r for r in commanded}
     controllers = [c for c in paper_order(load_paper_table()) if any(k[1] == c for k in by_key)]
     rows = []
@@ -337,15 +342,6 @@ def commanded_markdown(records: Sequence[RunRecord]) -> str:
         rows.append(f"| {command} | {_fmt(first.duration_s, '.3f')} | {_gains_label(first)} | "
                     + " | ".join(cells) + " |")
     header = "| command | motion + tail [s] | gains | " + " | ".join(f"{c.upper()} max / RMS [mm]" for c in controllers)
-    return _table(header + " |", 3 + len(controllers), rows)
-
-
-def _commanded_section(records: Sequence[RunRecord]) -> list[str]:
-    """The commanded motions, as lines of results.md; none if not run."""
-    if not any(r.command is not None for r in records):
-        return []
-    from pantograph_control.tools.study.commanded import GOAL_OFFSET_M, TAIL_S, WAYPOINT_TIMES_S
-
     return ["## Commanded motions", "",
             "The `commanded` trajectory with one command accepted at t = 0 by the trajectory node's core "
             "(`MotionCommander`, default `motion.*` limits; `pantograph_control/tools/study/commanded.py`): "
@@ -353,7 +349,8 @@ def _commanded_section(records: Sequence[RunRecord]) -> list[str]:
             f"`goal_0.1m`, an end-effector goal {list(GOAL_OFFSET_M)} m from the start (minimum jerk). "
             f"Error over the motion plus {TAIL_S:g} s, in lockstep in process (the nodes runner does not send "
             "commands), with the parameter file's gains (what a client commanding the nodes gets). "
-            "Goal: FFOPID max <= 0.05 mm on `goal_0.1m`.", "", commanded_markdown(records), ""]
+            "Goal: FFOPID max <= 0.05 mm on `goal_0.1m`.", "",
+            _table(header + " |", 3 + len(controllers), rows), ""]
 
 
 def gains_markdown(records: Sequence[RunRecord]) -> str:

@@ -12,7 +12,7 @@ from pantograph_control.tools.study.commanded import COMMANDS
 __all__ = [
     "TABLE3_TRAJECTORIES", "PAYLOADS_KG", "NOISE_VARIANCE_M2", "VELOCITY_SOURCES", "OBSERVER_TYPE", "TRANSIENT_S",
     "DEFAULT_SEEDS", "START_DESCRIPTION", "NOISE_FREE_GAINS", "PAYLOAD_CHANGE", "COMMANDED_TRAJECTORY", "Case",
-    "gains_file", "plan_cases", "model_based_controllers", "load_paper_table", "paper_value", "paper_order"
+    "gains_file", "plan_cases", "load_paper_table", "paper_value", "paper_order"
 ]
 
 #: The paper's Table 3 trajectories; the study adds ``pick_and_place`` (section 7, Fig. 25).
@@ -102,18 +102,13 @@ def gains_file(case: Case) -> str | None:
     return None if case.noise_variance_m2 > 0 or case.command is not None else NOISE_FREE_GAINS
 
 
-def model_based_controllers() -> list[str]:
-    """The registered controllers with a nominal model, which the payload estimate can correct."""
-    return [name for name in CONTROLLERS if CONTROLLERS.entry(name).controller_class.needs_model]
-
-
 def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int = DEFAULT_SEEDS) -> list[Case]:
     """Every run of the study (``quick``: a small subset of the same kinds; docs/reproducing.md): each noisy
     case once per noise seed ``0..seeds-1``; with ``payload_estimation`` every run of a model-based controller
     again with ``-pe`` (the full study adds :data:`PAYLOAD_CHANGE`); then the commanded motions."""
     cases = _plain_cases(quick)
-    if payload_estimation:
-        model_based = model_based_controllers()
+    if payload_estimation:  # the controllers with a nominal model, which the estimate corrects
+        model_based = [name for name in CONTROLLERS if CONTROLLERS.entry(name).controller_class.needs_model]
         cases += [dataclasses.replace(c, payload_estimation=True) for c in cases if c.controller in model_based]
         if not quick:
             trajectory, at_s, payload_kg = PAYLOAD_CHANGE
