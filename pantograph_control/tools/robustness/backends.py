@@ -29,8 +29,7 @@ class LocalPool:
     name = "local"
 
     def __init__(self, jobs: int | None = None):
-        if jobs is None:
-            jobs = os.cpu_count() or 1
+        jobs = (os.cpu_count() or 1) if jobs is None else jobs
         if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
             raise StudyError(f"--jobs must be an integer >= 1, got {jobs!r}")
         self.jobs = jobs
@@ -98,9 +97,7 @@ class DaskCluster:
 
 
 def batches_of(samples: Sequence[int], batch_size: int) -> list[tuple[int, ...]]:
-    """``samples`` cut into consecutive tasks of ``batch_size`` samples (the last may be shorter)."""
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-        raise StudyError(f"batch size must be an integer >= 1, got {batch_size!r}")
+    """``samples`` cut into consecutive tasks of ``batch_size`` >= 1 samples (the last may be shorter)."""
     samples = list(samples)
     return [tuple(samples[i:i + batch_size]) for i in range(0, len(samples), batch_size)]
 

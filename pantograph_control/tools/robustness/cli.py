@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Sequence
 
@@ -18,7 +19,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run or resume a robustness study; 0 when complete, 2 on bad input, 130 when interrupted."""
     from pantograph_control.tools.robustness.backends import DaskCluster, LocalPool, StudyError
     from pantograph_control.tools.robustness.sampling import controller_names
-    from pantograph_control.tools.robustness.study import StudyPlan, format_run, run_study
+    from pantograph_control.tools.robustness.study import StudyPlan, run_study
 
     parser = argparse.ArgumentParser(
         prog="pantograph_experiment robustness",
@@ -62,7 +63,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.batch_size is not None and args.batch_size < 1:
             raise StudyError(f"--batch-size must be an integer >= 1, got {args.batch_size}")
         if args.scheduler and args.jobs is not None:
-            raise StudyError("--jobs is for the local pool; a Dask cluster runs as many tasks as its workers have threads")
+            raise StudyError("--jobs is for the local pool; a Dask cluster runs as many tasks as its workers "
+                             "have threads")
         backend = DaskCluster(args.scheduler) if args.scheduler else LocalPool(args.jobs)
         print(f"robustness: {backend.describe()}", file=sys.stderr)
         run = run_study(args.out or args.resume, backend, plan=plan, config_path=(args.config or [None])[0],
@@ -79,7 +81,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if backend is not None:
             backend.close()
-    print(f"robustness: {format_run(run)}")
+    rate = run.ran / run.wall_s if run.wall_s > 0 else math.nan
+    print(f"robustness: {run.ran} of {run.total} samples run in {run.wall_s:.1f} s ({rate:.2f} samples/s, "
+          f"{run.tasks} tasks on {run.slots} slot(s))")
     print(f"records: {run.directory / 'robustness.json'}")
     print(f"table:   {run.directory / 'robustness.md'}")
     if not args.no_plots:

@@ -19,6 +19,8 @@ __all__ = ["LocalDaskProcesses"]
 
 #: The tree this copy of the package is imported from, put first on the workers' PYTHONPATH.
 PACKAGE_ROOT = Path(__file__).resolve().parents[3]
+#: How long the scheduler and each worker may take to start [s].
+START_TIMEOUT_S = 90.0
 
 
 def _signal_group(pid: int, sig: int) -> None:
@@ -28,27 +30,22 @@ def _signal_group(pid: int, sig: int) -> None:
         pass
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 class LocalDaskProcesses:
     """``dask scheduler`` and ``workers`` one-thread ``dask worker`` processes on 127.0.0.1 (at ``address``), a
-    context manager; output to ``log_dir`` (default: a temporary directory), ``start_timeout_s`` [s] each."""
+    context manager; output to ``log_dir`` (default: a temporary directory)."""
 
-    def __init__(self, workers: int = 2, log_dir=None, start_timeout_s: float = 90.0):
+    def __init__(self, workers: int = 2, log_dir=None):
         self.n_workers = workers
-        self.start_timeout_s = start_timeout_s
         self._tmp = tempfile.TemporaryDirectory(prefix="pantograph_dask_")
         self.log_dir = Path(log_dir) if log_dir is not None else Path(self._tmp.name)
-        self.port = _free_port()
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:  # a free port
+            probe.bind(("127.0.0.1", 0))
+            self.port = probe.getsockname()[1]
         self.address = f"tcp://127.0.0.1:{self.port}"
         self.scheduler: subprocess.Popen | None = None
         self.workers: list[subprocess.Popen] = []
-        self.env = dict(os.environ)
-        self.env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PACKAGE_ROOT), os.environ.get("PYTHONPATH")) if p)
+        self.env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            p for p in (str(PACKAGE_ROOT), os.environ.get("PYTHONPATH")) if p))
 
     def _spawn(self, name: str, args: list[str]) -> subprocess.Popen:
         log = open(self.log_dir / f"{name}.log", "wb")
@@ -72,8 +69,8 @@ class LocalDaskProcesses:
         try:
             for i in range(self.n_workers):
                 self.add_worker(i)
-            with Client(self.address, timeout=f"{self.start_timeout_s}s", set_as_default=False) as client:
-                client.wait_for_workers(self.n_workers, timeout=self.start_timeout_s)
+            with Client(self.address, timeout=f"{START_TIMEOUT_S}s", set_as_default=False) as client:
+                client.wait_for_workers(self.n_workers, timeout=START_TIMEOUT_S)
         except BaseException:
             self.stop()
             raise
@@ -104,7 +101,7 @@ class LocalDaskProcesses:
             try:
                 p.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+                _signal_group(p.pid, signal.SIGKILL)
                 p.wait(timeout=10)
         self._tmp.cleanup()
 

@@ -87,15 +87,6 @@ def worst_samples(records: Sequence[Mapping], count: int = 10) -> list[list[Mapp
     return [runs for _, runs in ranked[:count]]
 
 
-def _rerun_command(meta: Mapping, sample: int, directory) -> str:
-    """The command that reruns one sample's world (same seed, same config) into ``DIR/rerun-K``."""
-    command = (f"pantograph_experiment robustness --seed {meta['seed']} --only {sample} "
-               f"--config {directory}/config.yaml --out {directory}/rerun-{sample}")
-    if meta["duration_scale"] != 1.0:
-        command += f" --duration-scale {meta['duration_scale']!r}"
-    return command
-
-
 def markdown(meta: Mapping, records: Sequence[Mapping], directory=".", plots: bool = True) -> str:
     """The study as a Markdown report: the per-controller table, win rates, worst samples."""
     controllers = list(meta["controllers"])
@@ -130,6 +121,8 @@ def markdown(meta: Mapping, records: Sequence[Mapping], directory=".", plots: bo
               "| sample | " + " | ".join(f"{c} [mm]" for c in controllers)
               + " | trajectory | speed | payload [kg] | noise [m^2] | delay | link-mass factors min/mean/max | rerun |",
               "|---|" + "---|" * len(controllers) + "---|---|---|---|---|---|---|"]
+    # The command that reruns a sample's world (same seed, same config) into DIR/rerun-K.
+    scale = "" if meta["duration_scale"] == 1.0 else f" --duration-scale {meta['duration_scale']!r}"
     for runs in worst_samples(records):
         r = runs[0]
         by_name = {x["controller"]: x for x in runs}
@@ -140,7 +133,8 @@ def markdown(meta: Mapping, records: Sequence[Mapping], directory=".", plots: bo
             f"| {r['sample']} | " + " | ".join(cells) + f" | {r['trajectory']} | {r['speed_scale']:.3f} "
             f"| {r['payload_kg']:.3f} | {r['noise_variance_m2']:g} | {r['delay_periods']} "
             f"| {min(factors):.3f} / {np.mean(factors):.3f} / {max(factors):.3f} "
-            f"| `{_rerun_command(meta, r['sample'], directory)}` |")
+            f"| `pantograph_experiment robustness --seed {meta['seed']} --only {r['sample']} "
+            f"--config {directory}/config.yaml --out {directory}/rerun-{r['sample']}{scale}` |")
     failed = [r for r in records if r["status"] != "ok"]
     if failed:
         lines += ["", "## Failed runs", ""]

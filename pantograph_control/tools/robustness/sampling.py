@@ -90,10 +90,6 @@ class Distribution:
             raise ConfigError(f"unknown key(s) {unknown} in '{key}'; expected distribution and low/high or values")
         return cls(**mapping, key=key)
 
-    def support(self) -> tuple:
-        """Every value the distribution can give (``choice``) or its bounds ``(low, high)``."""
-        return self.values if self.distribution == "choice" else (self.low, self.high)
-
     def draw(self, rng: np.random.Generator):
         """One draw from ``rng`` (a Python float, int or the chosen value)."""
         if self.distribution == "uniform":
@@ -143,7 +139,7 @@ class RobustnessSettings(Section):
             if dist.distribution not in kinds:
                 raise ConfigError(f"robustness.{name}.distribution must be one of {list(kinds)}, "
                                   f"got {dist.distribution!r}")
-            for value in dist.support():
+            for value in dist.values if dist.distribution == "choice" else (dist.low, dist.high):
                 check(value)
         if self.velocity_source not in VELOCITY_SOURCES:
             raise ConfigError(f"robustness.velocity_source must be one of {list(VELOCITY_SOURCES)}, "

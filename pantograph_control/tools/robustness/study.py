@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import shutil
 import time
@@ -147,26 +146,6 @@ def load_spec(config_path, plan: StudyPlan) -> StudySpec:
     return StudySpec(settings, robustness, plan.seed, plan.controllers, float(scale))
 
 
-def study_meta(spec: StudySpec, plan: StudyPlan, config_path) -> dict:
-    """``meta`` of robustness.json: what the study is, nothing about where it ran."""
-    import pantograph_control
-
-    return {
-        "seed": spec.seed,
-        "samples": len(plan.indices()),
-        "only": list(plan.only) if plan.only is not None else None,
-        "controllers": list(spec.controllers),
-        "distributions": spec.robustness.distributions(),
-        "velocity_source": spec.robustness.velocity_source,
-        "duration_scale": spec.duration_scale,
-        "control_hz": spec.settings.rates.control_hz,
-        "model_payload_kg": spec.settings.payload_kg,
-        "gains": {name: spec.settings.controller.gains(name).to_mapping() for name in spec.controllers},
-        "package_version": pantograph_control.__version__,
-        "config_sha256": hashlib.sha256(Path(config_path).read_bytes()).hexdigest(),
-    }
-
-
 def auto_batch_size(missing: int, slots: int) -> int:
     """Samples per task: at least 4 tasks per slot (load balance, progress), at most :data:`MAX_AUTO_BATCH`."""
     return max(1, min(MAX_AUTO_BATCH, missing // (4 * max(1, slots))))
@@ -249,18 +228,27 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
 
 
 def write_outputs(directory: Path, spec: StudySpec, plan: StudyPlan, done: dict, plots: bool = True) -> None:
-    """robustness.json, robustness.md and (``plots``) plots/ from the finished samples."""
+    """robustness.json, robustness.md and (``plots``) plots/ from the finished samples; the ``meta`` of
+    robustness.json says what the study is, nothing about where it ran."""
+    import pantograph_control
+
     directory = Path(directory)
-    meta = study_meta(spec, plan, directory / CONFIG_FILE)
+    meta = {
+        "seed": spec.seed,
+        "samples": len(plan.indices()),
+        "only": list(plan.only) if plan.only is not None else None,
+        "controllers": list(spec.controllers),
+        "distributions": spec.robustness.distributions(),
+        "velocity_source": spec.robustness.velocity_source,
+        "duration_scale": spec.duration_scale,
+        "control_hz": spec.settings.rates.control_hz,
+        "model_payload_kg": spec.settings.payload_kg,
+        "gains": {name: spec.settings.controller.gains(name).to_mapping() for name in spec.controllers},
+        "package_version": pantograph_control.__version__,
+        "config_sha256": hashlib.sha256((directory / CONFIG_FILE).read_bytes()).hexdigest(),
+    }
     records = [record for k in plan.indices() for record in done[k]]
     write_json(directory / RESULT_FILE, meta, records)
     if plots:
         write_plots(records, spec.controllers, directory / "plots")
     (directory / REPORT_FILE).write_text(markdown(meta, records, directory, plots=plots), encoding="utf-8")
-
-
-def format_run(run: StudyRun) -> str:
-    """One line on what the run did, with its throughput."""
-    rate = run.ran / run.wall_s if run.wall_s > 0 else math.nan
-    return (f"{run.ran} of {run.total} samples run in {run.wall_s:.1f} s ({rate:.2f} samples/s, {run.tasks} tasks "
-            f"on {run.slots} slot(s))")
