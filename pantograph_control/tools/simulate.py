@@ -1,9 +1,6 @@
-"""Command line for the in-process closed loop (no ROS): nominal or PyBullet plant, prints the metrics.
-
-``python -m pantograph_control.tools.simulate --controller ffopid --trajectory sine_20 --plant pybullet``
-
-:func:`run_stack` is the one closed-loop run of the tools (this CLI, the study, the robustness and delay studies).
-"""
+"""``python -m pantograph_control.tools.simulate --controller ffopid --trajectory sine_20 --plant pybullet``: the
+closed loop without ROS, on the nominal or PyBullet plant; prints the metrics. :func:`run_stack` is the one
+closed-loop run of the tools (this CLI, the study, the robustness and delay studies)."""
 
 from __future__ import annotations
 
@@ -23,12 +20,9 @@ __all__ = ["run_stack", "main"]
 def run_stack(settings, stack, trajectory, plant=None, *, duration_s: float | None = None,
               payload_kg: float | None = None, noise_variance_m2: float | None = None, noise_seed: int | None = None,
               mechanism=None, wrap: Callable | None = None, settle_s: float = 0.0):
-    """``run_closed_loop`` of ``stack`` (a ControlStack) on ``plant``, by default the PyBullet plant of ``settings``.
-
-    ``trajectory``: a name or a trajectory. For the PyBullet plant, ``payload_kg`` [kg] (default: the file's),
-    ``noise_variance_m2`` [m^2], ``noise_seed`` and ``mechanism`` (the real links) override the file's;
-    ``wrap(plant)`` puts a perturbation (delay, payload change) around it.
-    """
+    """``run_closed_loop`` of ``stack`` (a ControlStack) on ``plant`` (default: the PyBullet plant of ``settings``,
+    with ``payload_kg`` [kg], ``noise_variance_m2`` [m^2], ``noise_seed`` and ``mechanism`` overriding the file's);
+    ``trajectory``: a name or a trajectory; ``wrap(plant)`` puts a perturbation (delay, payload change) around it."""
     from contextlib import nullcontext
     from dataclasses import replace
 

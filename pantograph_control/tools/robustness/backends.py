@@ -1,9 +1,6 @@
-"""Where the study's tasks run: a local process pool (the default) or a Dask distributed cluster.
-
-Both hand out a :class:`concurrent.futures.Executor`, so the study has one code path, :func:`execute`. Dask
-reruns the tasks of a lost worker (one that kills ``allowed-failures`` workers is recorded as ``error``); a
-local pool broken by a killed process is replaced. A bad cluster raises :class:`StudyError` before any task.
-"""
+"""Where the study's tasks run: a local process pool (the default) or a Dask distributed cluster, both as a
+:class:`concurrent.futures.Executor`, so :func:`execute` is the one code path (it reruns or records the tasks of
+lost workers). A bad cluster raises :class:`StudyError` before any task."""
 
 from __future__ import annotations
 
@@ -104,12 +101,9 @@ def batches_of(samples: Sequence[int], batch_size: int) -> list[tuple[int, ...]]
 
 def execute(backend, task: Callable, args: tuple, batches: Sequence[tuple], on_result: Callable,
             on_failure: Callable) -> None:
-    """Run ``task(*args, batch)`` (a module-level function) for every batch on ``backend``; ``on_result(batch,
-    result)`` is called here as each task completes, ``on_failure(batch, reason)`` for a task that raised.
-
-    StudyError if local worker processes keep dying (more than :data:`MAX_POOL_RESTARTS` new pools); a
-    KeyboardInterrupt is passed on after the pending tasks were cancelled.
-    """
+    """Run ``task(*args, batch)`` (a module-level function) for every batch on ``backend``, calling here
+    ``on_result(batch, result)`` or, if it raised, ``on_failure(batch, reason)``. StudyError after
+    :data:`MAX_POOL_RESTARTS` new local pools; a KeyboardInterrupt cancels the pending tasks and is passed on."""
     pending, restarts = list(batches), 0
     while pending:
         executor, broken, finished = backend.executor(), False, False

@@ -1,8 +1,5 @@
-"""A real Dask cluster on this host, for the tests and the bench: ``dask scheduler`` + ``dask worker`` processes.
-
-The same command-line processes as on the hosts of a real cluster (docs/reproducing.md), not an
-in-process ``LocalCluster``; each worker in its own process group, to be killed like a lost host.
-"""
+"""A real Dask cluster on this host for the tests and the bench: ``dask scheduler`` + ``dask worker`` processes
+as on a real cluster's hosts (docs/reproducing.md), each worker in its own process group, killed like a lost host."""
 
 from __future__ import annotations
 

@@ -1,9 +1,5 @@
-"""The study's results: robustness.json, robustness.md and the plots.
-
-``robustness.json`` is ``{"meta": ..., "samples": [...]}``, one record per sample and controller,
-in that order, with nothing about where or how fast the study ran. In :func:`summarize` a failed
-run counts as an infinite error: never "under 1 mm", it loses every paired comparison.
-"""
+"""The study's results: robustness.json (``{"meta", "samples"}``, a record per sample and controller, nothing
+about where or how fast it ran), robustness.md and the plots; a failed run counts as an infinite error."""
 
 from __future__ import annotations
 

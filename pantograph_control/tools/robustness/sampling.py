@@ -1,9 +1,6 @@
-"""The perturbed worlds of the robustness study: distributions, their YAML section, the draws.
-
-Sample ``k`` of a study with seed ``S`` draws from ``numpy.random.default_rng([S, k])``: its world
-depends on ``(S, k)`` only, so ``--resume`` and ``--only`` rerun the same worlds on any backend
-(docs/robustness.md). No PyBullet, no rclpy.
-"""
+"""The perturbed worlds of the robustness study: distributions, their YAML section, the draws. Sample ``k`` of
+seed ``S`` draws from ``numpy.random.default_rng([S, k])``: its world depends on ``(S, k)`` only, so ``--resume``
+and ``--only`` rerun the same worlds on any backend. No PyBullet, no rclpy."""
 
 from __future__ import annotations
 

@@ -1,11 +1,6 @@
-"""A robustness study on disk: plan, samples as they finish, resume, final outputs.
-
-The directory holds ``study.json`` (the plan), ``config.yaml`` (a copy of the parameter file),
-``samples.jsonl`` (one line per finished sample, flushed as each task completes, so ``--resume``
-runs only the others) and, once every sample is there, ``robustness.json``, ``robustness.md`` and
-``plots/``. Worlds depend on ``(seed, sample)`` only and the final file is sorted and free of
-timings: a resumed study ends with the same ``robustness.json`` (docs/robustness.md).
-"""
+"""A robustness study on disk: ``study.json`` (the plan), ``config.yaml``, ``samples.jsonl`` (flushed as each
+sample finishes, so ``--resume`` runs only the others), then robustness.json, robustness.md and plots/ (the
+same whether resumed or not); docs/reproducing.md."""
 
 from __future__ import annotations
 
@@ -170,12 +165,9 @@ class StudyRun:
 
 def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=None, resume: bool = False,
               batch_size: int | None = None, progress: bool = True, plots: bool = True) -> StudyRun:
-    """Run (or ``resume``) the study in ``directory`` on ``backend`` (LocalPool or DaskCluster), then write
-    its outputs. ``plan`` and ``config_path`` (default: the package's) start a new study; ``resume`` takes
-    the directory's. ``batch_size``: samples per task (default: :func:`auto_batch_size`).
-
-    Raises StudyError for bad input, before any work; KeyboardInterrupt after the finished samples are on disk.
-    """
+    """Run (or ``resume``) the study in ``directory`` on ``backend``, then write its outputs. ``plan`` and
+    ``config_path`` (default: the package's) start a new study; ``batch_size``: samples per task (default:
+    :func:`auto_batch_size`). StudyError for bad input before any work; Ctrl-C keeps the finished samples."""
     from pantograph_control.tools.progress import progress_bar
 
     store = SampleStore(directory)

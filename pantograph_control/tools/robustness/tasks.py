@@ -1,10 +1,6 @@
-"""One perturbed world run by every controller: the unit of work of the robustness study.
-
-A task is a batch of samples (:func:`run_batch`); each sample runs every controller on the same
-world (paired comparison) through ``build_control_stack`` and ``run_closed_loop``, on a PyBullet
-plant with the world's link masses, payload, noise and delay: the controllers keep the file's
-nominal model. A task is a pure function of its inputs, bit for bit in any process.
-"""
+"""One perturbed world run by every controller (paired comparison), the study's unit of work: the PyBullet plant
+with the world's link masses, payload, noise and delay, the controllers with the file's nominal model; a pure
+function of its inputs, bit for bit in any process."""
 
 from __future__ import annotations
 

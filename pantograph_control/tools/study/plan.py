@@ -106,7 +106,14 @@ def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int 
     """Every run of the study (``quick``: a small subset of the same kinds; docs/reproducing.md): each noisy
     case once per noise seed ``0..seeds-1``; with ``payload_estimation`` every run of a model-based controller
     again with ``-pe`` (the full study adds :data:`PAYLOAD_CHANGE`); then the commanded motions."""
-    cases = _plain_cases(quick)
+    if quick:  # first the paper's controllers as printed (no payload estimation)
+        cases = [Case(c, t, 0.0) for t in ("sine_20", "quintic") for c in CONTROLLERS] + [
+            Case(PAPER_CONTROLLER, "pick_and_place", 4.0),
+            *(Case(PAPER_CONTROLLER, "sine_20", 0.0, NOISE_VARIANCE_M2, v) for v in VELOCITY_SOURCES)]
+    else:
+        cases = [Case(c, t, p) for t in TABLE3_TRAJECTORIES + ("pick_and_place",) for p in PAYLOADS_KG
+                 for c in CONTROLLERS] + [Case(c, "sine_20", p, NOISE_VARIANCE_M2, v) for v in VELOCITY_SOURCES
+                                          for p in PAYLOADS_KG for c in CONTROLLERS]
     if payload_estimation:  # the controllers with a nominal model, which the estimate corrects
         model_based = [name for name in CONTROLLERS if CONTROLLERS.entry(name).controller_class.needs_model]
         cases += [dataclasses.replace(c, payload_estimation=True) for c in cases if c.controller in model_based]
@@ -119,17 +126,6 @@ def plan_cases(quick: bool = False, payload_estimation: bool = True, seeds: int 
         raise ValueError(f"seeds must be at least 1, got {seeds}")
     return [dataclasses.replace(c, noise_seed=seed) if c.noise_variance_m2 > 0 else c
             for c in cases for seed in (range(seeds) if c.noise_variance_m2 > 0 else (None,))]
-
-
-def _plain_cases(quick: bool) -> list[Case]:
-    """The paper's controllers as printed (no payload estimation)."""
-    if quick:
-        return [Case(c, t, 0.0) for t in ("sine_20", "quintic") for c in CONTROLLERS] + [
-            Case(PAPER_CONTROLLER, "pick_and_place", 4.0),
-            *(Case(PAPER_CONTROLLER, "sine_20", 0.0, NOISE_VARIANCE_M2, v) for v in VELOCITY_SOURCES)]
-    return [Case(c, t, p) for t in TABLE3_TRAJECTORIES + ("pick_and_place",) for p in PAYLOADS_KG
-            for c in CONTROLLERS] + [Case(c, "sine_20", p, NOISE_VARIANCE_M2, v) for v in VELOCITY_SOURCES
-                                     for p in PAYLOADS_KG for c in CONTROLLERS]
 
 
 def load_paper_table() -> dict:

@@ -73,12 +73,9 @@ def error_record(case: Case, message: str, backend: str) -> RunRecord:
 
 @dataclass(frozen=True)
 class StudySettings:
-    """The study's parameter files, loaded once: alone, and with each gains overlay after them.
-
-    Picklable (it goes to the workers whole). ``config_files`` go to the nodes and beside a bag, never
-    read again; ``label`` names them in ``results.json``; ``layered`` is ``{gains_file(case): Settings}``
-    (key None: the files alone), ``overlay_files`` the overlays' paths.
-    """
+    """The study's parameter files, loaded once, alone and under each gains overlay; picklable (it goes to the
+    workers whole). ``config_files`` go to the nodes and beside a bag, never read again; ``label`` names them in
+    ``results.json``; ``layered``: ``{gains_file(case): Settings}`` (None: the files alone)."""
 
     config_files: tuple
     label: str
