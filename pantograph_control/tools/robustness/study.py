@@ -19,7 +19,7 @@ from pantograph_control.tools.robustness.outputs import markdown, write_json, wr
 from pantograph_control.tools.robustness.sampling import RobustnessSettings, draw_world
 from pantograph_control.tools.robustness.tasks import StudySpec, failed_record, run_batch
 
-__all__ = ["StudyPlan", "SampleStore", "StudyRun", "load_spec", "run_study", "auto_batch_size"]
+__all__ = ["StudyPlan", "SampleStore", "StudyRun", "load_spec", "run_study"]
 
 STUDY_FILE = "study.json"
 CONFIG_FILE = "config.yaml"
@@ -141,11 +141,6 @@ def load_spec(config_path, plan: StudyPlan) -> StudySpec:
     return StudySpec(settings, robustness, plan.seed, plan.controllers, float(scale))
 
 
-def auto_batch_size(missing: int, slots: int) -> int:
-    """Samples per task: at least 4 tasks per slot (load balance, progress), at most :data:`MAX_AUTO_BATCH`."""
-    return max(1, min(MAX_AUTO_BATCH, missing // (4 * max(1, slots))))
-
-
 @dataclass
 class StudyRun:
     """What one invocation did (not in robustness.json): ``ran`` of ``total`` samples in ``tasks`` tasks;
@@ -166,8 +161,9 @@ class StudyRun:
 def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=None, resume: bool = False,
               batch_size: int | None = None, progress: bool = True, plots: bool = True) -> StudyRun:
     """Run (or ``resume``) the study in ``directory`` on ``backend``, then write its outputs. ``plan`` and
-    ``config_path`` (default: the package's) start a new study; ``batch_size``: samples per task (default:
-    :func:`auto_batch_size`). StudyError for bad input before any work; Ctrl-C keeps the finished samples."""
+    ``config_path`` (default: the package's) start a new study; ``batch_size``: samples per task (default: at
+    least 4 tasks per slot, at most :data:`MAX_AUTO_BATCH`). StudyError for bad input before any work; Ctrl-C
+    keeps the finished samples."""
     from pantograph_control.tools.progress import progress_bar
 
     store = SampleStore(directory)
@@ -184,7 +180,8 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     indices = plan.indices()
     missing = [k for k in indices if k not in done]
     slots = backend.slots()
-    batches = batches_of(missing, batch_size if batch_size is not None else auto_batch_size(len(missing), slots))
+    auto = max(1, min(MAX_AUTO_BATCH, len(missing) // (4 * max(1, slots))))  # load balance, progress
+    batches = batches_of(missing, batch_size if batch_size is not None else auto)
     compute = [0.0, 0.0]
     bar = progress_bar(len(indices), initial=len(indices) - len(missing), unit="sample",
                        desc=f"robustness ({backend.name})", disable=not progress, smoothing=0.1)

@@ -10,10 +10,3 @@ from pantograph_control.tools.study.plan import (
 )
 from pantograph_control.tools.study.runners import RunOutput, load_study_settings, run_cases, simulate_case
 from pantograph_control.tools.study.schema import SchemaError, validate_record, validate_results
-
-__all__ = [
-    "DEFAULT_SEEDS", "DEMO_CASE", "NOISE_FREE_GAINS", "OBSERVER_TYPE", "PAYLOAD_CHANGE", "TABLE3_TRAJECTORIES",
-    "TRANSIENT_S", "Case", "RunOutput", "SchemaError", "gains_file", "load_paper_table", "load_study_settings",
-    "main", "node_parameters", "paper_value", "plan_cases", "run_cases", "run_demo", "run_through_nodes",
-    "simulate_case", "validate_record", "validate_results", "write_outputs", "write_series_bag",
-]
