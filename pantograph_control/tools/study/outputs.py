@@ -199,10 +199,10 @@ def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Pa
     run-time change), the true payload dotted, from ``out_dir/series``; False if none."""
     from pantograph_control.tools.report.plots import _pyplot
 
-    chosen = [r for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER and _drawn(r)
+    series = [(r, d) for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER and _drawn(r)
               and (r.trajectory in ("pick_and_place", "sine_20") or r.payload_change is not None)
-              and (out_dir / "series" / f"{r.run_id}.npz").is_file()]
-    series = [(r, d) for r in chosen if "payload_estimate_kg" in (d := np.load(out_dir / "series" / f"{r.run_id}.npz"))]
+              and (npz := out_dir / "series" / f"{r.run_id}.npz").is_file()
+              and "payload_estimate_kg" in (d := np.load(npz))]
     if not series:
         return False
     plt = _pyplot()
@@ -255,9 +255,8 @@ def write_outputs(records: Sequence[RunRecord], out_dir, *, force_limit_N=None, 
     validate_results(document)
     paths = {"results_json": out / "results.json", "results_md": out / "results.md"}
     paths["results_json"].write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
-    figures: list[str] = []
+    figures = _plot_cases(records, out, force_limit_N) if plots else []
     if plots:
-        figures = _plot_cases(records, out, force_limit_N)
         plot_table3(records, out / "table3.png")
         paths["table3_png"] = out / "table3.png"
         if plot_payload_estimates(records, out, out / "payload_estimate.png"):
