@@ -77,7 +77,8 @@ def json_safe(value):
 
 _NUMBER = (int, float)
 #: The checked kind of each field: ``str``, ``bool``, ``metric`` (a number >= 0; None in an ``error`` record),
-#: ``vector`` (3 metrics) or a sub-object ``{key: kind}``; ``number`` (any number) only inside one.
+#: ``amount`` (a number >= 0, whatever the status), ``vector`` (3 metrics) or a sub-object ``{key: kind}``;
+#: ``number`` (any number) only inside one.
 _KINDS = {
     **dict.fromkeys(("run_id", "controller", "trajectory", "velocity_source", "backend", "message", "start",
                      "gains_file", "cell_id"), "str"),
@@ -87,9 +88,8 @@ _KINDS = {
     "transient": {"window_s": "number", "max_ee_error_m": "metric"},
     "steady": {"max_ee_error_m": "metric", "rms_ee_error_m": "metric"},
     "chatter": {"force_rate_rms_N_s": "vector", "saturation_share": "metric"},
+    **dict.fromkeys(("payload_kg", "noise_variance_m2"), "amount"),
 }
-#: Fields checked by value whatever the status (a metric there is never None).
-_ALWAYS = {"payload_kg", "noise_variance_m2"}
 _CHOICES = {"controller": CONTROLLERS, "velocity_source": VELOCITY_SOURCES, "backend": BACKENDS,
             "status": ("ok", "failed", "error")}
 
@@ -106,7 +106,7 @@ def _check(name: str, value, kind, status: str) -> None:
         raise SchemaError(f"{name} must be true or false, got {value!r}")
     elif kind == "number" and (isinstance(value, bool) or not isinstance(value, _NUMBER)):
         raise SchemaError(f"{name} must be a number, got {value!r}")
-    elif kind == "metric" and not (value is None and status == "error") and (
+    elif kind in ("metric", "amount") and not (value is None and status == "error" and kind == "metric") and (
             isinstance(value, bool) or not isinstance(value, _NUMBER) or value < 0):
         raise SchemaError(f"{name} must be a number >= 0, got {value!r}")
     elif kind == "vector":
@@ -132,8 +132,6 @@ def validate_record(record: dict) -> None:
             raise SchemaError(f"{name} must be one of {list(choices)}, got {record[name]!r}")
     for name, kind in _KINDS.items():
         _check(name, record[name], kind, status)
-    for name in _ALWAYS:
-        _check(name, record[name], "metric", "ok")
     if record["noise"] != (record["noise_variance_m2"] > 0):
         raise SchemaError("noise must be true exactly when noise_variance_m2 > 0")
     if not isinstance(record["gains"], dict):
