@@ -1,9 +1,6 @@
-"""Where the study's tasks run: a local process pool (the default) or a Dask distributed cluster.
-
-Both hand out a :class:`concurrent.futures.Executor`, so the study has one code path, :func:`execute`. Dask
-reruns the tasks of a lost worker (one that kills ``allowed-failures`` workers is recorded as ``error``); a
-local pool broken by a killed process is replaced. A bad cluster raises :class:`StudyError` before any task.
-"""
+"""Where the study's tasks run: a local process pool (the default) or a Dask distributed cluster, both as a
+:class:`concurrent.futures.Executor`, so :func:`execute` is the one code path (it reruns or records the tasks of
+lost workers). A bad cluster raises :class:`StudyError` before any task."""
 
 from __future__ import annotations
 
@@ -13,7 +10,7 @@ import re
 from concurrent.futures.process import BrokenProcessPool
 from typing import Callable, Sequence
 
-__all__ = ["StudyError", "LocalPool", "DaskCluster", "make_backend", "execute", "batches_of"]
+__all__ = ["StudyError", "LocalPool", "DaskCluster", "execute", "batches_of"]
 
 #: New pools a study may start after a local worker process died, before it gives up.
 MAX_POOL_RESTARTS = 3
@@ -29,8 +26,7 @@ class LocalPool:
     name = "local"
 
     def __init__(self, jobs: int | None = None):
-        if jobs is None:
-            jobs = os.cpu_count() or 1
+        jobs = (os.cpu_count() or 1) if jobs is None else jobs
         if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
             raise StudyError(f"--jobs must be an integer >= 1, got {jobs!r}")
         self.jobs = jobs
@@ -97,31 +93,17 @@ class DaskCluster:
         self.client.close()
 
 
-def make_backend(scheduler: str | None, jobs: int | None):
-    """:class:`DaskCluster` for a scheduler address, else :class:`LocalPool`."""
-    if scheduler:
-        if jobs is not None:
-            raise StudyError("--jobs is for the local pool; a Dask cluster runs as many tasks as its workers have threads")
-        return DaskCluster(scheduler)
-    return LocalPool(jobs)
-
-
 def batches_of(samples: Sequence[int], batch_size: int) -> list[tuple[int, ...]]:
-    """``samples`` cut into consecutive tasks of ``batch_size`` samples (the last may be shorter)."""
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-        raise StudyError(f"batch size must be an integer >= 1, got {batch_size!r}")
+    """``samples`` cut into consecutive tasks of ``batch_size`` >= 1 samples (the last may be shorter)."""
     samples = list(samples)
     return [tuple(samples[i:i + batch_size]) for i in range(0, len(samples), batch_size)]
 
 
 def execute(backend, task: Callable, args: tuple, batches: Sequence[tuple], on_result: Callable,
             on_failure: Callable) -> None:
-    """Run ``task(*args, batch)`` (a module-level function) for every batch on ``backend``; ``on_result(batch,
-    result)`` is called here as each task completes, ``on_failure(batch, reason)`` for a task that raised.
-
-    StudyError if local worker processes keep dying (more than :data:`MAX_POOL_RESTARTS` new pools); a
-    KeyboardInterrupt is passed on after the pending tasks were cancelled.
-    """
+    """Run ``task(*args, batch)`` (a module-level function) for every batch on ``backend``, calling here
+    ``on_result(batch, result)`` or, if it raised, ``on_failure(batch, reason)``. StudyError after
+    :data:`MAX_POOL_RESTARTS` new local pools; a KeyboardInterrupt cancels the pending tasks and is passed on."""
     pending, restarts = list(batches), 0
     while pending:
         executor, broken, finished = backend.executor(), False, False

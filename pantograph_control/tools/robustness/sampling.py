@@ -1,9 +1,6 @@
-"""The perturbed worlds of the robustness study: distributions, their YAML section, the draws.
-
-Sample ``k`` of a study with seed ``S`` draws from ``numpy.random.default_rng([S, k])``: its world
-depends on ``(S, k)`` only, so ``--resume`` and ``--only`` rerun the same worlds on any backend
-(docs/robustness.md). No PyBullet, no rclpy.
-"""
+"""The perturbed worlds of the robustness study: distributions, their YAML section, the draws. Sample ``k`` of
+seed ``S`` draws from ``numpy.random.default_rng([S, k])``: its world depends on ``(S, k)`` only, so ``--resume``
+and ``--only`` rerun the same worlds on any backend. No PyBullet, no rclpy."""
 
 from __future__ import annotations
 
@@ -90,10 +87,6 @@ class Distribution:
             raise ConfigError(f"unknown key(s) {unknown} in '{key}'; expected distribution and low/high or values")
         return cls(**mapping, key=key)
 
-    def support(self) -> tuple:
-        """Every value the distribution can give (``choice``) or its bounds ``(low, high)``."""
-        return self.values if self.distribution == "choice" else (self.low, self.high)
-
     def draw(self, rng: np.random.Generator):
         """One draw from ``rng`` (a Python float, int or the chosen value)."""
         if self.distribution == "uniform":
@@ -143,7 +136,7 @@ class RobustnessSettings(Section):
             if dist.distribution not in kinds:
                 raise ConfigError(f"robustness.{name}.distribution must be one of {list(kinds)}, "
                                   f"got {dist.distribution!r}")
-            for value in dist.support():
+            for value in dist.values if dist.distribution == "choice" else (dist.low, dist.high):
                 check(value)
         if self.velocity_source not in VELOCITY_SOURCES:
             raise ConfigError(f"robustness.velocity_source must be one of {list(VELOCITY_SOURCES)}, "

@@ -1,17 +1,11 @@
-"""A robustness study on disk: plan, samples as they finish, resume, final outputs.
-
-The directory holds ``study.json`` (the plan), ``config.yaml`` (a copy of the parameter file),
-``samples.jsonl`` (one line per finished sample, flushed as each task completes, so ``--resume``
-runs only the others) and, once every sample is there, ``robustness.json``, ``robustness.md`` and
-``plots/``. Worlds depend on ``(seed, sample)`` only and the final file is sorted and free of
-timings: a resumed study ends with the same ``robustness.json`` (docs/robustness.md).
-"""
+"""A robustness study on disk: ``study.json`` (the plan), ``config.yaml``, ``samples.jsonl`` (flushed as each
+sample finishes, so ``--resume`` runs only the others), then robustness.json, robustness.md and plots/ (the
+same whether resumed or not); docs/reproducing.md."""
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import shutil
 import time
@@ -25,7 +19,7 @@ from pantograph_control.tools.robustness.outputs import markdown, write_json, wr
 from pantograph_control.tools.robustness.sampling import RobustnessSettings, draw_world
 from pantograph_control.tools.robustness.tasks import StudySpec, failed_record, run_batch
 
-__all__ = ["StudyPlan", "SampleStore", "StudyRun", "load_spec", "run_study", "auto_batch_size"]
+__all__ = ["StudyPlan", "SampleStore", "StudyRun", "load_spec", "run_study"]
 
 STUDY_FILE = "study.json"
 CONFIG_FILE = "config.yaml"
@@ -147,31 +141,6 @@ def load_spec(config_path, plan: StudyPlan) -> StudySpec:
     return StudySpec(settings, robustness, plan.seed, plan.controllers, float(scale))
 
 
-def study_meta(spec: StudySpec, plan: StudyPlan, config_path) -> dict:
-    """``meta`` of robustness.json: what the study is, nothing about where it ran."""
-    import pantograph_control
-
-    return {
-        "seed": spec.seed,
-        "samples": len(plan.indices()),
-        "only": list(plan.only) if plan.only is not None else None,
-        "controllers": list(spec.controllers),
-        "distributions": spec.robustness.distributions(),
-        "velocity_source": spec.robustness.velocity_source,
-        "duration_scale": spec.duration_scale,
-        "control_hz": spec.settings.rates.control_hz,
-        "model_payload_kg": spec.settings.payload_kg,
-        "gains": {name: spec.settings.controller.gains(name).to_mapping() for name in spec.controllers},
-        "package_version": pantograph_control.__version__,
-        "config_sha256": hashlib.sha256(Path(config_path).read_bytes()).hexdigest(),
-    }
-
-
-def auto_batch_size(missing: int, slots: int) -> int:
-    """Samples per task: at least 4 tasks per slot (load balance, progress), at most :data:`MAX_AUTO_BATCH`."""
-    return max(1, min(MAX_AUTO_BATCH, missing // (4 * max(1, slots))))
-
-
 @dataclass
 class StudyRun:
     """What one invocation did (not in robustness.json): ``ran`` of ``total`` samples in ``tasks`` tasks;
@@ -191,19 +160,14 @@ class StudyRun:
 
 def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=None, resume: bool = False,
               batch_size: int | None = None, progress: bool = True, plots: bool = True) -> StudyRun:
-    """Run (or ``resume``) the study in ``directory`` on ``backend`` (LocalPool or DaskCluster), then write
-    its outputs. ``plan`` and ``config_path`` (default: the package's) start a new study; ``resume`` takes
-    the directory's. ``batch_size``: samples per task (default: :func:`auto_batch_size`).
-
-    Raises StudyError for bad input, before any work; KeyboardInterrupt after the finished samples are on disk.
-    """
+    """Run (or ``resume``) the study in ``directory`` on ``backend``, then write its outputs. ``plan`` and
+    ``config_path`` (default: the package's) start a new study; ``batch_size``: samples per task (default: at
+    least 4 tasks per slot, at most :data:`MAX_AUTO_BATCH`). StudyError for bad input before any work; Ctrl-C
+    keeps the finished samples."""
     from pantograph_control.tools.progress import progress_bar
 
     store = SampleStore(directory)
-    if resume:
-        if plan is not None or config_path is not None:
-            raise StudyError("--resume takes the plan and config of the study directory; give no --samples, "
-                             "--seed, --only, --duration-scale or --config with it")
+    if resume:  # the plan and config of the directory (the command line refuses others)
         plan = store.plan()
         spec = load_spec(store.config_path, plan)
     elif plan is None:
@@ -216,7 +180,8 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     indices = plan.indices()
     missing = [k for k in indices if k not in done]
     slots = backend.slots()
-    batches = batches_of(missing, batch_size if batch_size is not None else auto_batch_size(len(missing), slots))
+    auto = max(1, min(MAX_AUTO_BATCH, len(missing) // (4 * max(1, slots))))  # load balance, progress
+    batches = batches_of(missing, batch_size if batch_size is not None else auto)
     compute = [0.0, 0.0]
     bar = progress_bar(len(indices), initial=len(indices) - len(missing), unit="sample",
                        desc=f"robustness ({backend.name})", disable=not progress, smoothing=0.1)
@@ -252,18 +217,27 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
 
 
 def write_outputs(directory: Path, spec: StudySpec, plan: StudyPlan, done: dict, plots: bool = True) -> None:
-    """robustness.json, robustness.md and (``plots``) plots/ from the finished samples."""
+    """robustness.json, robustness.md and (``plots``) plots/ from the finished samples; the ``meta`` of
+    robustness.json says what the study is, nothing about where it ran."""
+    import pantograph_control
+
     directory = Path(directory)
-    meta = study_meta(spec, plan, directory / CONFIG_FILE)
+    meta = {
+        "seed": spec.seed,
+        "samples": len(plan.indices()),
+        "only": list(plan.only) if plan.only is not None else None,
+        "controllers": list(spec.controllers),
+        "distributions": spec.robustness.distributions(),
+        "velocity_source": spec.robustness.velocity_source,
+        "duration_scale": spec.duration_scale,
+        "control_hz": spec.settings.rates.control_hz,
+        "model_payload_kg": spec.settings.payload_kg,
+        "gains": {name: spec.settings.controller.gains(name).to_mapping() for name in spec.controllers},
+        "package_version": pantograph_control.__version__,
+        "config_sha256": hashlib.sha256((directory / CONFIG_FILE).read_bytes()).hexdigest(),
+    }
     records = [record for k in plan.indices() for record in done[k]]
     write_json(directory / RESULT_FILE, meta, records)
     if plots:
         write_plots(records, spec.controllers, directory / "plots")
     (directory / REPORT_FILE).write_text(markdown(meta, records, directory, plots=plots), encoding="utf-8")
-
-
-def format_run(run: StudyRun) -> str:
-    """One line on what the run did, with its throughput."""
-    rate = run.ran / run.wall_s if run.wall_s > 0 else math.nan
-    return (f"{run.ran} of {run.total} samples run in {run.wall_s:.1f} s ({rate:.2f} samples/s, {run.tasks} tasks "
-            f"on {run.slots} slot(s))")
