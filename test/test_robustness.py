@@ -325,3 +325,23 @@ def test_the_experiment_cli_dispatches_the_subcommand(capsys):
         main(["robustness", "--help"])
     assert info.value.code == 0
     assert "--scheduler" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("batch_size", [0, -2, 1.5, True])
+def test_a_bad_batch_size_is_refused_not_turned_into_no_batches(batch_size):
+    with pytest.raises(StudyError, match="batch size must be an integer >= 1"):
+        batches_of(range(10), batch_size)
+
+
+def test_resume_with_a_new_plan_is_refused_before_any_work(tmp_path):
+    with pytest.raises(StudyError, match="resume takes the plan and config of the study directory"):
+        run_study(tmp_path, LocalPool(1), config_path="config/pantograph.yaml", resume=True)
+    assert not any(tmp_path.iterdir())
+
+
+def test_an_unknown_commanded_motion_is_refused_naming_the_known_ones():
+    from pantograph_control.tools.study.commanded import COMMANDS, commanded_motion
+
+    with pytest.raises(ValueError, match="unknown commanded motion 'spin'; expected one of") as refused:
+        commanded_motion(load_settings(), "spin")
+    assert all(name in str(refused.value) for name in COMMANDS)

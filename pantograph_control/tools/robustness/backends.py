@@ -95,6 +95,8 @@ class DaskCluster:
 
 def batches_of(samples: Sequence[int], batch_size: int) -> list[tuple[int, ...]]:
     """``samples`` cut into consecutive tasks of ``batch_size`` >= 1 samples (the last may be shorter)."""
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise StudyError(f"batch size must be an integer >= 1, got {batch_size!r}")
     samples = list(samples)
     return [tuple(samples[i:i + batch_size]) for i in range(0, len(samples), batch_size)]
 

@@ -167,7 +167,10 @@ def run_study(directory, backend, *, plan: StudyPlan | None = None, config_path=
     from pantograph_control.tools.progress import progress_bar
 
     store = SampleStore(directory)
-    if resume:  # the plan and config of the directory (the command line refuses others)
+    if resume:
+        if plan is not None or config_path is not None:
+            raise StudyError("resume takes the plan and config of the study directory; give no plan or config_path "
+                             "with it")
         plan = store.plan()
         spec = load_spec(store.config_path, plan)
     elif plan is None:

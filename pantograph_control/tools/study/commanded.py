@@ -28,6 +28,8 @@ def commanded_motion(settings, command: str):
     from pantograph_control.core.commands import MotionCommander
     from pantograph_control.core.trajectories import make_trajectory
 
+    if command not in COMMANDS:
+        raise ValueError(f"unknown commanded motion {command!r}; expected one of {list(COMMANDS)}")
     kinematics = PantographKinematics(settings.geometry)
     trajectory = make_trajectory("commanded", settings.trajectories, kinematics)
     commander = MotionCommander(trajectory, kinematics, settings.motion, SLIDER_JOINTS)
