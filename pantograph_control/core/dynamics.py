@@ -131,7 +131,6 @@ class NominalModel:
         return cls(settings.nominal_masses, a=g.a_m, b=g.b_m, payload=settings.payload_kg,
                    max_reach_ratio=g.max_reach_ratio, min_plane_radius_m=g.min_plane_radius_m)
 
-    # ---------------------------------------------------------------- payload
     @property
     def payload(self) -> float:
         """Payload lumped at the end-effector E [kg], finite and >= 0 (settable)."""
@@ -157,7 +156,6 @@ class NominalModel:
         """Mass lumped at E including the payload [kg]."""
         return self.masses.E_kg + self._payload
 
-    # -------------------------------------------------------------- checks
     def _check_q(self, q) -> list[float]:
         """Slow-path position check: shape, finiteness and workspace."""
         return self.kinematics.check_workspace(q, name="slider position q").tolist()
@@ -169,7 +167,6 @@ class NominalModel:
         vector3(qdd, "slider acceleration qdd", "m/s^2", ValueError)
         raise ValueError(f"inverse_dynamics produced a non-finite force for q={q}, qd={qd}, qdd={qdd}")  # pragma: no cover
 
-    # ------------------------------------------------------------ hot path
     def inverse_dynamics(self, q, qd, qdd, out=None):
         """Slider forces ``f = ID_N(q, qd, qdd)`` [N] (eq. 16-20), the hot path of the feed-forward (eq. 41).
 
@@ -214,7 +211,6 @@ class NominalModel:
         out[2] = fz
         return out
 
-    # ------------------------------------------------------------ slow paths
     def _terms(self, q, qd=(0.0, 0.0, 0.0)):
         xa, ya, za = self._check_q(q)
         xd, yd, zd = vector3(qd, "slider velocity qd", "m/s", ValueError).tolist()

@@ -59,7 +59,6 @@ class PantographKinematics:
         #: Magnification factors of eq. (9)-(10): E = gains * p.
         self.magnification = np.array([1.0 + b / a, -b / a, -b / a])
 
-    # ------------------------------------------------------------------ checks
     def workspace_violation(self, p) -> str | None:
         """Why ``p`` is outside the workspace, or None.
 
@@ -116,7 +115,6 @@ class PantographKinematics:
         """True if ``p`` satisfies every workspace limit."""
         return self.workspace_violation(p) is None
 
-    # -------------------------------------------------------------- kinematics
     def forward(self, p) -> np.ndarray:
         """End-effector position E [m] from slider positions p [m] (eq. 9-10)."""
         p = self.check_workspace(p)
@@ -138,7 +136,6 @@ class PantographKinematics:
         """Slider velocities [m/s] from end-effector velocities [m/s]."""
         return np.asarray(Ed, dtype=float) / self.magnification
 
-    # --------------------------------------------------------- redundant angles
     def angles(self, p) -> tuple[float, float, float]:
         """Redundant angles ``(theta1, theta2, phi)`` [rad] (eq. 11-12).
 
@@ -161,7 +158,6 @@ class PantographKinematics:
         phi = math.atan2(za, xa)
         return theta1, theta2, phi
 
-    # ------------------------------------------------------------------ points
     def points(self, p) -> MechanismPoints:
         """World positions [m] of every named point of the mechanism at ``p``."""
         p = self.check_workspace(p)

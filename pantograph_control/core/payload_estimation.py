@@ -136,7 +136,6 @@ class PayloadEstimator:
             "velocity_increment_std_m_s", velocity_increment_std_m_s, allow_zero=True)
         self.reset()
 
-    # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Start over at the nominal payload (clears a fallback); the model gets the nominal payload."""
         self._restart_estimate()
@@ -207,7 +206,6 @@ class PayloadEstimator:
         return PayloadEstimate(self.estimate_kg, std, self._applied, inertia, status, self._fallback_reason,
                                self._excited.copy())
 
-    # ----------------------------------------------------------------- update
     def update(self, q, qd, applied_force_N) -> float:
         """Learn from the last period (``applied_force_N`` [N] held over it, None at first); the model's payload [kg]."""
         q, qd = finite_vector3(q, "q"), finite_vector3(qd, "qd")

@@ -50,7 +50,6 @@ class TrackingController:
         # Until reset() is called, the first update resets to its measured state.
         self._fresh = True
 
-    # -------------------------------------------------------------- gains
     def set_gains(self, gains: IPIDGains) -> None:
         """Swap gains at run time, keeping ``I``: call :meth:`handover` next for a bumpless change."""
         if not isinstance(gains, self.gains_type):
@@ -67,7 +66,6 @@ class TrackingController:
         self._axes = tuple(zip(*(np.asarray(v, dtype=float).tolist() for v in (
             self._Kd, self._Kp, self._KdKi, self._integral_max, self.force_limit_N))))
 
-    # --------------------------------------------------------------- state
     def reset(self, q, qd=None) -> None:
         """Clear the integrator and history (``q`` [m], ``qd`` [m/s]: NRIC's model); the first update then
         integrates with ``e_{-1} = e_0`` (``I_0 = T e_0``), trapezoids afterwards."""
@@ -77,7 +75,6 @@ class TrackingController:
         self._saturated = (False, False, False)  # axes clipped at the last sample
         self._held = (False, False, False)  # axes whose increment was dropped or clamped
 
-    # ------------------------------------------------------------ control
     def _feedforward(self, desired):
         """The feed-forward [N] of this sample, 3 floats (IPID: none)."""
         return (0.0, 0.0, 0.0)
@@ -133,7 +130,6 @@ class TrackingController:
         self._saturated = tuple(saturated)
         return np.array(u)
 
-    # ----------------------------------------------------------- handover
     def handover(self, force, t: float, q, qd, desired) -> np.ndarray:
         """Bumpless transfer: set ``I`` so that ``update(t, q, qd, desired)`` returns ``force`` [N].
 

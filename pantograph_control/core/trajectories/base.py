@@ -22,7 +22,6 @@ __all__ = ["Setpoint", "Trajectory", "BackAndForthTrajectory", "quintic_blend", 
 WORKSPACE_CHECK_STEP_S = 1e-3
 
 
-# ------------------------------------------------------------------ setpoints
 @dataclass(frozen=True, eq=False)
 class Setpoint:
     """Desired slider-space state at one instant (read-only arrays, shape (3,)).
@@ -53,7 +52,6 @@ class Setpoint:
         return setpoint
 
 
-# ------------------------------------------------------------- time laws
 def quintic_blend(u):
     """Quintic rest-to-rest law ``s(u) = 10u^3 - 15u^4 + 6u^5``, ``ds/du``, ``d2s/du2`` (eq. 46-47), ``u`` in [0, 1]."""
     u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
@@ -75,7 +73,6 @@ def ramp_envelope(t, duration: float, ramp: float):
     return tuple(up - down for up, down in zip(blend_in_time(t, 0.0, ramp), blend_in_time(t, duration - ramp, ramp)))
 
 
-# ------------------------------------------------------------------ settings
 #: Bounds shared by the trajectory keys: end-effector points [m], times [s], strokes [-].
 POINT_BOUNDS = dict(unit="m", ge=-2.0, le=2.0)
 TIME_BOUNDS = dict(unit="s", gt=0.0, le=3600.0)
@@ -84,7 +81,6 @@ REPETITIONS = dict(unit="-", ge=1, le=1000000,
                                "retrace the path to the start).")
 
 
-# ---------------------------------------------------------------- trajectories
 class Trajectory(abc.ABC):
     """A reference trajectory in end-effector space, sampled in slider space, starting at ``start_time_s`` [s].
 
@@ -107,12 +103,10 @@ class Trajectory(abc.ABC):
         self._check_workspace(settings_key or f"trajectories.{name}")
         self._E_start, self._E_end = (self._motion(np.array([tau]))[0][0].copy() for tau in (0.0, self.duration_s))
 
-    # -- to implement
     @abc.abstractmethod
     def _motion(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """End-effector ``(E, Ed, Edd)``, each of shape (n, 3), at local times ``tau`` in [0, duration_s]."""
 
-    # -- public API
     @property
     def end_time_s(self) -> float:
         """Global time at which the motion ends [s]."""
@@ -146,7 +140,6 @@ class Trajectory(abc.ABC):
         """Desired slider-space state at global time ``t`` [s] (``p = inverse(E)``, eq. 9-10)."""
         return Setpoint(*(x[0] / self._magnification for x in self.sample_ee_many([t])))
 
-    # -- internals
     def _check_workspace(self, key: str) -> None:
         n = int(math.ceil(self.duration_s / WORKSPACE_CHECK_STEP_S))
         tau = np.linspace(0.0, self.duration_s, n + 1)
