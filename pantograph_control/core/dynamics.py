@@ -1,8 +1,6 @@
-"""The nominal model: five lumped masses at A, A1, B, D, E (paper section 5, Fig. 4, Table 1).
-
-Slider forces ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` along +x, +y, +z [N], ``J_i = dp_i/dq``,
-``g = (0, -9.81, 0) m/s^2`` (eq. 18-27). Only the apex D moves nonlinearly; its terms are in closed
-form in scalar ``math`` (derivation: docs/nominal_plant.md).
+"""The nominal model: five lumped masses at A, A1, B, D, E (paper section 5, Fig. 4, Table 1): slider forces
+``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` [N], ``J_i = dp_i/dq``, ``g = (0, -9.81, 0) m/s^2`` (eq. 18-27);
+the apex D's terms in closed form in scalar ``math`` (derivation: docs/nominal_plant.md).
 """
 
 from __future__ import annotations
@@ -44,10 +42,9 @@ def _masses_from(masses: Any) -> LumpedMasses:
 
 
 def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
-    """Apex ``D`` (3) [m], row-major ``dD/dq`` (9) [-] and ``Jdot_D qd`` (3) [m/s^2] in closed form.
+    """Apex ``D`` (3) [m], row-major ``dD/dq`` (9) [-] and ``Jdot_D qd`` (3) [m/s^2] in closed form;
+    ``a2 = a^2`` [m^2], ``kappa = (a + b) / a``, positions [m] inside the workspace, velocities [m/s]."""
 
-    ``a2 = a^2`` [m^2], ``kappa = (a + b) / a``; positions [m] inside the workspace, velocities [m/s].
-    """
     L2 = xa * xa + ya * ya + za * za
     r2 = xa * xa + za * za
     # t = w / (L r) with t^2 = n / d: every nonlinear term of D is a product of t
@@ -103,10 +100,9 @@ def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
 class NominalModel:
     """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5.
 
-    ``masses`` [kg], ``E`` without the payload (Table 1: ``TABLE1_MASSES``); ``a = AC = BC = DF``, ``b = CD =
-    BF = FE`` [m]; ``payload`` at E [kg]; the margins as in :class:`~pantograph_control.core.settings.Geometry`.
-    Bad settings raise ConfigError, a position outside the workspace WorkspaceError, another bad vector
-    ValueError. No method returns NaN.
+    ``masses`` [kg], E's without the payload (Table 1); ``a = AC = BC = DF``, ``b = CD = BF = FE`` [m];
+    ``payload`` at E [kg]; the margins as in ``Geometry``. Bad settings raise ConfigError, a position outside
+    the workspace WorkspaceError, another bad vector ValueError; no method returns NaN.
     """
 
     def __init__(self, masses: LumpedMasses | Mapping[str, float], a: float = 0.1, b: float = 0.475,
@@ -121,7 +117,6 @@ class NominalModel:
         reach = max_reach_ratio * 2.0 * self.a
         self._reach2 = reach * reach
         self._radius2 = min_plane_radius_m * min_plane_radius_m
-        self._payload = 0.0
         self.payload = payload  # validates and computes the constant terms
 
     @classmethod
@@ -168,11 +163,8 @@ class NominalModel:
         raise ValueError(f"inverse_dynamics produced a non-finite force for q={q}, qd={qd}, qdd={qdd}")  # pragma: no cover
 
     def inverse_dynamics(self, q, qd, qdd, out=None):
-        """Slider forces ``f = ID_N(q, qd, qdd)`` [N] (eq. 16-20), the hot path of the feed-forward (eq. 41).
-
-        ``q`` [m], ``qd`` [m/s], ``qdd`` [m/s^2]: 3 floats each. ``out`` (ndarray (3,)), if given,
-        receives the forces and is returned (no allocation).
-        """
+        """Slider forces ``f = ID_N(q, qd, qdd)`` [N] (eq. 16-20), the feed-forward's hot path (eq. 41); ``q`` [m],
+        ``qd`` [m/s], ``qdd`` [m/s^2] 3 floats each; ``out`` (ndarray (3,)), if given, receives the forces."""
         try:
             # float() makes numpy scalars plain floats (3x faster arithmetic) and
             # rejects nested sequences; unpacking rejects wrong lengths.

@@ -1,9 +1,7 @@
-"""Slider velocity estimation from noisy position measurements (the ``estimator:`` section).
-
-Types: ``measured`` (the plant's velocity), ``difference`` (backward differencing), ``kalman`` (per-axis
-steady-state Kalman filter predicting with ``qdd_D`` or, given a ``model`` and the applied force, its
-``forward_dynamics``) and ``kalman_disturbance`` (:class:`DisturbanceObserver`); docs/controllers.md, docs/tuning.md.
-Kalman model per axis, period ``T``, ``z = q + v``, ``v ~ N(0, r)``, gain ``L`` of :mod:`.kalman_gains`::
+"""Slider velocity estimation from noisy positions (the ``estimator:`` section; docs/controllers.md, docs/tuning.md):
+the plant's velocity, backward differencing, or a per-axis steady-state Kalman filter predicting with ``qdd_D`` or
+the model's ``forward_dynamics``, without or with a disturbance state. Kalman model per axis, period ``T``,
+``z = q + v``, ``v ~ N(0, r)``, gain ``L`` of :mod:`.kalman_gains`::
 
     x = (q, qd),  x_{k+1} = F x_k + G (a_k + w_k),  F = [[1, T], [0, 1]],  G = [T^2/2, T],  w_k ~ N(0, s_a^2)
 """
@@ -134,11 +132,8 @@ class KalmanVelocityEstimator:
         self._qd = np.zeros(3) if qd is None else finite_vector3(qd, "qd").copy()
 
     def update(self, q_measured, acceleration_hint=None, qd_measured=None, applied_force_N=None):
-        """One predict-correct step: ``(q_filtered [m], qd_estimate [m/s])``.
-
-        ``acceleration_hint`` [m/s^2] (``qdd_D``) is used unless the model predicts from ``applied_force_N``
-        [N], the force held over the last period; ``qd_measured`` is ignored.
-        """
+        """One predict-correct step: ``(q [m], qd [m/s])``, predicted with the model of ``applied_force_N`` [N]
+        (held over the last period), else ``acceleration_hint`` [m/s^2]; ``qd_measured`` is ignored."""
         z = finite_vector3(q_measured, "q_measured")
         T = self.period_s
         q_pred = self._q + T * self._qd
@@ -159,9 +154,8 @@ class KalmanVelocityEstimator:
         if self.model is not None and applied_force_N is not None:
             f = finite_vector3(applied_force_N, "applied_force_N")
             return np.asarray(self.model.forward_dynamics(self._q, self._qd, f), dtype=float)
-        if acceleration_hint is not None:
-            return finite_vector3(acceleration_hint, "acceleration_hint")
-        return None
+        return None if acceleration_hint is None else finite_vector3(acceleration_hint, "acceleration_hint")
+
 
 
 #: A cold start's gain is the steady-state one once every entry is within this relative difference.
@@ -171,14 +165,11 @@ COLD_START_GAIN_RTOL = 1e-3
 class DisturbanceObserver(KalmanVelocityEstimator):
     """Model-based Kalman observer with a disturbance acceleration ``d`` [m/s^2] and its rate ``dd`` per axis.
 
-    ``d`` (model error, unknown payload) is an integrated random walk, so it follows a ramp and leaves no
-    steady bias in ``qd``; ``x = (q, qd, d, dd)``, ``G = (T^2/2, T, 0, 0)``, ``v_k ~ N(0, s_dd^2)``::
-
-        x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k),   F: :func:`~.kalman_gains.disturbance_transition`
-
-    ``gain``: :func:`disturbance_gain`'s. With ``cold_start_disturbance_std_m_s2`` [m/s^2] (None: none) the gain
-    after a reset follows the Riccati recursion from the steady covariance, the position one raw sample and this
-    much more disturbance std, until within :data:`COLD_START_GAIN_RTOL` of the steady gain.
+    ``d`` (model error, payload), an integrated random walk, follows a ramp with no steady bias in ``qd``:
+    ``x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k)``, ``x = (q, qd, d, dd)``, ``G = (T^2/2, T, 0, 0)``,
+    ``v_k ~ N(0, s_dd^2)``. After a reset with ``cold_start_disturbance_std_m_s2`` [m/s^2] the gain follows the
+    Riccati recursion (position: one raw sample; this much more disturbance std) until within
+    :data:`COLD_START_GAIN_RTOL` of the steady gain.
     """
 
     name = "kalman_disturbance"

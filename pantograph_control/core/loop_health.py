@@ -1,9 +1,5 @@
-"""How well a real-time loop holds its rate, without ROS (docs/reliability.md).
-
-Plain classes the nodes feed once per tick or per answered state: :func:`nominal_id_call_ns`, the machine's
-unit of cost; :class:`TickCost`, the thread CPU per tick; :class:`OverloadMonitor`, the overload verdict over a
-sliding 1 s window; :class:`PeriodMonitor`, :class:`LatencyMonitor` and :class:`StampGapMonitor`, the
-diagnostics' rate, latencies and skipped states. The loop delay's gain schedule: :mod:`.gain_schedule`.
+"""How well a real-time loop holds its rate, without ROS (docs/reliability.md): the cost unit, the tick cost, the
+overload verdict over a sliding 1 s window, and the diagnostics' rate, latencies and skipped states.
 """
 
 from __future__ import annotations
@@ -200,9 +196,10 @@ class OverloadMonitor:
         return event
 
     def _roll(self, now_ns: int) -> OverloadEvent | None:
-        return self._evaluate(self._window.closed_ns) if self._window.roll(now_ns) else None
-
-    def _evaluate(self, now_ns: int) -> OverloadEvent | None:
+        """Close the buckets before ``now_ns``; the verdict's change, if the full window moved."""
+        if not self._window.roll(now_ns):
+            return None
+        now_ns = self._window.closed_ns
         buckets = self._window.buckets
         ticks, overruns, answered, unanswered = (sum(column) for column in zip(*(b[:4] for b in buckets)))
         cpu = sorted(v for b in buckets for v in b[4])
@@ -221,7 +218,8 @@ class OverloadMonitor:
         if over and not self.overloaded:
             self.overloaded, self._below_since_ns = True, None
             self.episodes += 1
-            return self._event(True)
+            self.last = replace(self.last, overloaded=True)
+            return self.last
         if self.overloaded:
             self.overloaded_ns += self._window.bucket_ns
             if over:
@@ -230,12 +228,9 @@ class OverloadMonitor:
                 self._below_since_ns = now_ns
             if self._below_since_ns is not None and now_ns - self._below_since_ns >= self.recovery_ns:
                 self.overloaded, self._below_since_ns = False, None
-                return self._event(False)
+                self.last = replace(self.last, overloaded=False)
+                return self.last
         return None
-
-    def _event(self, overloaded: bool) -> OverloadEvent:
-        self.last = replace(self.last, overloaded=overloaded)
-        return self.last
 
     def report(self) -> dict:
         """Diagnostics: the verdict, its episodes and time, and the last window's figures."""
@@ -311,8 +306,7 @@ class LatencyMonitor(SampleWindow):
 
 
 def _quantile(ordered: list, q: float) -> float:
-    """Quantile ``q`` of sorted values interpolated as numpy's percentile (not :func:`nearest_rank`: the
-    latencies are reported as numpy's, test_nodes_inprocess pins it)."""
+    """Quantile ``q`` of sorted values, interpolated as numpy's percentile (test_nodes_inprocess pins it)."""
     position = (len(ordered) - 1) * q
     low = int(position)
     high = min(low + 1, len(ordered) - 1)

@@ -106,12 +106,9 @@ def payload_regressor(magnification, qdd) -> np.ndarray:
 
 
 class PayloadEstimator:
-    """Estimates the payload at E and gives it, bumplessly, to ``model`` (its ``payload``; a
-    :class:`CorrectedModel`'s ``inertia_error_kg`` too with ``inertia_feedforward``).
-
-    The payload at construction is the nominal one, to which a fallback returns; ``velocity_increment_std_m_s``
-    [m/s] is the noise on ``qd_k - qd_{k-1}`` of the controller's velocity.
-    """
+    """Estimates the payload at E and gives it, bumplessly, to ``model`` (a :class:`CorrectedModel`'s
+    ``inertia_error_kg`` too, with ``inertia_feedforward``); a fallback returns to the payload at construction.
+    ``velocity_increment_std_m_s`` [m/s]: the noise on ``qd_k - qd_{k-1}`` of the controller's velocity."""
 
     def __init__(self, model, rate_hz: float, settings: PayloadEstimationSettings | None = None,
                  velocity_increment_std_m_s: float = 0.0):
@@ -148,6 +145,7 @@ class PayloadEstimator:
         self._applied = self.nominal_payload_kg
         self.model.payload = self._applied
         self._inertia_bound = None  # [kg], set on the first pose
+
         if self._corrected is not None:
             self._corrected.inertia_error_kg = np.zeros(3)
 
@@ -216,8 +214,9 @@ class PayloadEstimator:
         previous, self._previous = self._previous, (q, qd, None if applied_force_N is None
                                                     else finite_vector3(applied_force_N, "applied_force_N"))
         try:
-            if self._inertia_bound is None:  # on the first pose of the run
-                self._first_pose(q)
+            if self._inertia_bound is None:  # the residual's masses and the bounds at the run's first pose
+                self._masses = np.diag(self._reference.mass_matrix(q))
+                self._inertia_bound = self.settings.max_inertia_fraction * self._masses
             if previous is not None and self._previous[2] is not None:
                 with np.errstate(over="ignore", invalid="ignore"):  # a non-finite result is checked
                     self._learn(previous[0], previous[1], qd, self._previous[2])
@@ -228,11 +227,6 @@ class PayloadEstimator:
             self._apply(self.estimate_kg, self._theta[1:] if len(self._theta) > 1 else np.zeros(3))
         return self._applied
 
-    def _first_pose(self, q) -> None:
-        """Inertia bounds and the residual's masses from the nominal model at the run's first pose."""
-        masses = np.diag(self._reference.mass_matrix(q))
-        self._inertia_bound = self.settings.max_inertia_fraction * masses
-        self._masses = masses
 
     def _learn(self, q0, qd0, qd1, force) -> None:
         """One filtered regression and Kalman update from the period [q0, qd0] -> qd1 under ``force``."""
