@@ -44,12 +44,9 @@ class Plant(Protocol):
 
 
 class NominalSimulatedPlant:
-    """The nominal lumped-mass model (paper section 5) integrated as a simulated robot.
-
-    ``M_N(q) qdd + C_N qd + g_N = f`` by classical RK4, ``substeps`` steps per period ``1 / rate_hz``, the
-    force held. ``model.payload`` is the robot's; ``position_noise_std_m`` [m]: Gaussian noise on each measured
-    slider position (the paper: variance 1e-9 m^2), from ``seed``; velocities are measured exactly.
-    """
+    """The nominal model (paper section 5) as a simulated robot: ``M_N(q) qdd + C_N qd + g_N = f`` by RK4,
+    ``substeps`` steps per period ``1 / rate_hz``, the force held; ``model.payload`` is the robot's. Measured
+    positions get Gaussian noise ``position_noise_std_m`` [m] (the paper: variance 1e-9 m^2) from ``seed``."""
 
     def __init__(self, model, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
         self.model = model
@@ -178,12 +175,11 @@ def compute_metrics(t, E, E_des, f, period_s: float, force_limit_N, start_window
 
 @dataclass(frozen=True, eq=False)
 class RunResult:
-    """Time series, shape (n, 3), at the sample times ``t`` [s] (negative in a pre-roll), and metrics of one run.
+    """Time series (n, 3) at the sample times ``t`` [s] (negative in a pre-roll) and metrics of one run.
 
-    ``q, qd`` true, ``q_meas`` the controller's (measured or estimated), ``q_des, qd_des`` desired [m, m/s];
-    ``f`` [N] over ``[t_k, t_k + T)``; ``E, E_des`` [m]; ``failure``: why the run stopped early (the series end
-    at the last good sample) or None; ``payload_estimate_kg`` (n, 2): a payload estimator's estimate and the
-    payload in the controller's model [kg], or None.
+    ``q, qd`` true, ``q_meas`` the controller's, ``q_des, qd_des`` desired [m, m/s]; ``f`` [N] over
+    ``[t_k, t_k + T)``; ``E, E_des`` [m]; ``failure``: why the run stopped early (the series end at the last good
+    sample) or None; ``payload_estimate_kg`` (n, 2): the estimate and the model's payload [kg], or None.
     """
 
     t: np.ndarray

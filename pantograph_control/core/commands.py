@@ -115,11 +115,9 @@ def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
 
 
 class MotionCommander:
-    """Validates commands and splices them into the plan of ``trajectory`` (if a :class:`CommandedTrajectory`).
-
+    """Validates commands and splices them into the plan of ``trajectory`` (if a :class:`CommandedTrajectory`);
     ``joint_names``: the sliders in the plan's order. Counts ``accepted``, ``refused`` (``last_refusal``); the
-    last accepted command's ``kind`` ("" before the first), ``start_s``, ``end_s`` [s].
-    """
+    last accepted command's ``kind`` ("" before the first), ``start_s``, ``end_s`` [s]."""
 
     def __init__(self, trajectory, kinematics: PantographKinematics, limits: MotionSettings,
                  joint_names: Sequence[str]):
@@ -181,8 +179,7 @@ class MotionCommander:
         E = _vector_rows([list(np.asarray(E_m, dtype=float).reshape(-1))], "goal", 1)
         S = self._start(now_s, stamp_s)
         p1 = self._inverse(E, "goal")[0]
-        q0, v0, a0 = self.trajectory.plan.state(S)
-        distance = float(np.linalg.norm((p1 - q0) * self._m))
+        distance = float(np.linalg.norm((p1 - self.trajectory.plan.state(S)[0]) * self._m))
         duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
                                                           self.limits.max_acceleration_m_s2))
         return self._fit("goal", S, duration, lambda h: p1)
@@ -193,8 +190,8 @@ class MotionCommander:
         return self._stop(self._start(now_s, None))
 
     def status(self, t_s: float, actual_q=None, actual_t_s: float | None = None) -> dict:
-        """The motion's state at trajectory time ``t_s``: the ``motion_state`` topic's values (docs/ros_interface.md);
-        ``error_m`` with the measured sliders ``actual_q`` of time ``actual_t_s``."""
+        """The ``motion_state`` topic's values at trajectory time ``t_s`` (docs/ros_interface.md); ``error_m`` with
+        the measured sliders ``actual_q`` of time ``actual_t_s``."""
         values = {"accepted": self.accepted, "refused": self.refused, "last_refusal": self.last_refusal}
         if not self.enabled:
             return {"state": self._disabled_reason(), **values}

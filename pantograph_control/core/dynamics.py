@@ -44,7 +44,6 @@ def _masses_from(masses: Any) -> LumpedMasses:
 def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
     """Apex ``D`` (3) [m], row-major ``dD/dq`` (9) [-] and ``Jdot_D qd`` (3) [m/s^2] in closed form;
     ``a2 = a^2`` [m^2], ``kappa = (a + b) / a``, positions [m] inside the workspace, velocities [m/s]."""
-
     L2 = xa * xa + ya * ya + za * za
     r2 = xa * xa + za * za
     # t = w / (L r) with t^2 = n / d: every nonlinear term of D is a product of t
@@ -138,8 +137,7 @@ class NominalModel:
         kx = 1.0 + self.b / self.a
         ky = self.b / self.a
         mE = m.E_kg + payload
-        # Constant (non-D) parts: sum over A, A1, B, E of m_i J_i^T J_i (diagonal)
-        # and of -m_i J_i^T g (y only).
+        # Constant (non-D) parts: sum over A, A1, B, E of m_i J_i^T J_i (diagonal) and of -m_i J_i^T g (y only).
         self._m0 = (m.B_kg + mE * kx * kx, m.A_kg + m.A1_kg + mE * ky * ky, m.A_kg + mE * ky * ky)
         self._g0y = GRAVITY_M_S2 * (m.A_kg + m.A1_kg - mE * ky)
         self._mD = m.D_kg
@@ -178,9 +176,8 @@ class NominalModel:
             r2 = xa * xa + za * za
         except (TypeError, ValueError):
             self._raise_bad_hot_input(q, qd, qdd)
-        # The same limits as workspace_violation, squared. NaN fails every
-        # comparison, so it lands here too; the slow check then names the limit
-        # (or lets a point that only rounding put outside pass).
+        # The same limits as workspace_violation, squared. NaN fails every comparison, so it lands here too; the slow
+        # check then names the limit (or lets a point that only rounding put outside pass).
         if not (L2 <= self._reach2 and r2 >= self._radius2 and xa > 0.0):
             self._check_q(q)
         _, _, _, Jxx, Jxy, Jxz, Jyx, Jyy, Jyz, Jzx, Jzy, Jzz, hx, hy, hz = _apex_terms(self._a2, self._kappa,

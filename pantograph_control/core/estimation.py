@@ -157,7 +157,6 @@ class KalmanVelocityEstimator:
         return None if acceleration_hint is None else finite_vector3(acceleration_hint, "acceleration_hint")
 
 
-
 #: A cold start's gain is the steady-state one once every entry is within this relative difference.
 COLD_START_GAIN_RTOL = 1e-3
 

@@ -51,11 +51,11 @@ class GoalTolerances:
     goal_time_s: float = 0.0
 
     @classmethod
-    def defaults(cls, limits, n: int = 3) -> "GoalTolerances":
-        """The defaults of ``motion.*`` (``commands.MotionSettings``) for ``n`` sliders."""
+    def defaults(cls, limits) -> "GoalTolerances":
+        """The defaults of ``motion.*`` (``commands.MotionSettings``) for the 3 sliders."""
         path = StateTolerance(position=limits.path_tolerance_m)
         goal = StateTolerance(position=limits.goal_tolerance_m, velocity=limits.stopped_velocity_tolerance_m_s)
-        return cls((path,) * n, (goal,) * n, limits.goal_time_s)
+        return cls((path,) * 3, (goal,) * 3, limits.goal_time_s)
 
 
 def resolve_tolerance(default: float, requested: float) -> float:
@@ -74,11 +74,8 @@ def resolve_tolerance(default: float, requested: float) -> float:
 
 def goal_tolerances(defaults: GoalTolerances, joint_names: Sequence[str], path_tolerance=(), goal_tolerance=(),
                     goal_time_tolerance_s: float = 0.0) -> tuple[GoalTolerances, str]:
-    """``defaults`` with a goal's entries applied (JTC's ``get_segment_tolerances``), and a warning.
-
-    ``path_tolerance``, ``goal_tolerance``: ``(name, position, velocity, acceleration)`` per entry
-    (control_msgs/JointTolerance). The warning is empty, or says why the goal's tolerances were ignored.
-    """
+    """``defaults`` with a goal's entries ``(name, position, velocity, acceleration)`` (control_msgs/JointTolerance)
+    applied as JTC's ``get_segment_tolerances``, and a warning: empty, or why the goal's tolerances were ignored."""
     names = list(joint_names)
     try:
         goal_time_s = resolve_tolerance(defaults.goal_time_s, goal_time_tolerance_s)
@@ -138,10 +135,9 @@ class GoalMonitor:
         return actual, error, self.update(t_s, *error)
 
     def update(self, t_s: float, error_q, error_qd, error_qdd=None) -> GoalOutcome | None:
-        """The outcome of one sample of ``desired - actual`` ([m], [m/s], [m/s^2]) at ``t_s`` [s], or None (goes on).
+        """The outcome of one sample of ``desired - actual`` ([m], [m/s], [m/s^2]) at ``t_s`` [s], or None (goes on);
+        an acceleration error not measured (None) counts as 0, as JTC's empty field."""
 
-        An acceleration error not measured (None) counts as 0, as JTC's empty field.
-        """
         n = len(self.joint_names)
         errors = np.column_stack([np.asarray(e, dtype=float).reshape(n) for e in
                                   (error_q, error_qd, np.zeros(n) if error_qdd is None else error_qdd)])

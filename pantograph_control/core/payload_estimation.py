@@ -145,7 +145,6 @@ class PayloadEstimator:
         self._applied = self.nominal_payload_kg
         self.model.payload = self._applied
         self._inertia_bound = None  # [kg], set on the first pose
-
         if self._corrected is not None:
             self._corrected.inertia_error_kg = np.zeros(3)
 

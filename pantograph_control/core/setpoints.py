@@ -183,12 +183,11 @@ class SetpointBuffer:
 
 
 class SetpointBlend:
-    """An offset from a trajectory that decays to zero along a quintic: rejoining without a jump.
+    """An offset from a trajectory decaying to zero along a quintic: rejoining without a jump.
 
-    At ``t0_ns`` the setpoint is ``start = (q, qd, qdd)`` [m, m/s, m/s^2]; its offset from ``target`` (the
-    trajectory's setpoint then) decays to zero over ``duration_s``: the velocity difference ``dv`` over
-    ``velocity_budget_m / |dv|`` within ``[min_time_s, max_time_s]``, the position offset no faster than
-    the peak speed ``speed_limit_m_s`` [m/s, > 0], so over at least ``15/8 |dq| / speed_limit_m_s``.
+    The offset of ``start = (q, qd, qdd)`` [m, m/s, m/s^2] at ``t0_ns`` from ``target`` (the trajectory's setpoint
+    then) decays over ``duration_s``: a velocity difference ``dv`` over ``velocity_budget_m / |dv|`` within
+    ``[min_time_s, max_time_s]``, the position offset over at least ``15/8 |dq| / speed_limit_m_s`` [m/s, > 0].
     """
 
     def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
@@ -228,12 +227,9 @@ class SetpointBlend:
 
 
 class Rejoin:
-    """When the setpoint rejoins the trajectory, and the blend that does it (the ``REJOIN_*`` rules).
-
-    At a cold start away from the trajectory (from the robot's state), at a new window that does not
-    continue the setpoints issued, and when they run out mid-motion (from the last one issued, to rest,
-    not counted). ``count`` counts the rejoins, ``blend`` is the one decaying now (or None).
-    """
+    """When the setpoint rejoins the trajectory, and the blend that does it (the ``REJOIN_*`` rules): at a cold
+    start away from it (from the robot's state), at a new window that does not continue the setpoints issued, and
+    when they run out mid-motion (to rest, not counted). ``count``: rejoins; ``blend``: the one decaying, or None."""
 
     def __init__(self):
         self.count = 0

@@ -28,12 +28,9 @@ def difference3(a, b) -> tuple[float, float, float]:
 
 
 class TrackingController:
-    """The IPID core; a subclass adds its feed-forward (:meth:`_feedforward` or :meth:`_feedforward_and_error`).
-
-    ``rate_hz`` [Hz] is ``rates.control_hz`` (``T = 1/rate_hz`` integrates), ``force_limit_N`` [N] the
-    per-actuator saturation. Subclasses set :attr:`needs_model` and are registered with
-    :func:`~pantograph_control.core.controllers.registry.register_controller` (which sets ``name``, ``gains_type``).
-    """
+    """The IPID core; a subclass adds its feed-forward (:meth:`_feedforward` or :meth:`_feedforward_and_error`),
+    sets :attr:`needs_model` and is registered with ``register_controller`` (which sets ``name``, ``gains_type``).
+    ``rate_hz`` [Hz]: ``rates.control_hz`` (``T = 1/rate_hz`` integrates); ``force_limit_N`` [N] per actuator."""
 
     name = "base"
     gains_type: type = IPIDGains
@@ -80,10 +77,9 @@ class TrackingController:
         return (0.0, 0.0, 0.0)
 
     def _feedforward_and_error(self, q, qd, desired):
-        """``(ff [N], e [m], edot [m/s])``, 3 floats each (``q``, ``qd``: float tuples), ``e = q_D - q``.
+        """``(ff [N], e [m], edot [m/s])``, 3 floats each (``q``, ``qd``: float tuples), ``e = q_D - q``; changes
+        no state but what the next :meth:`_begin_sample` needs (:meth:`handover` calls it)."""
 
-        Changes no state but what the next :meth:`_begin_sample` needs, so that :meth:`handover` can call it.
-        """
         return (self._feedforward(desired), difference3(floats3(desired.q_m), q),
                 difference3(floats3(desired.qd_m_s), qd))
 
