@@ -1,6 +1,5 @@
 """In-process closed loop (paper section 7): at every ``t_k = k T`` the plant is measured, the tick
-(``control_step.TrackingStep``) computes the force, the plant advances one period with it held (zero-order hold).
-"""
+(``control_step.TrackingStep``) computes the force, the plant advances one period with it held (zero-order hold)."""
 
 from __future__ import annotations
 
@@ -104,12 +103,10 @@ class NominalSimulatedPlant:
 
 @dataclass(frozen=True)
 class RunMetrics:
-    """Figures of merit of one run over ``t >= 0``, from ``e_E = E_des - E`` [m] at the samples.
-
-    ``max |e_E|``, ``sqrt(mean |e_E|^2)`` [m], ``max |e_E,i|`` per axis (the paper's Table 3), the same over
-    ``t < start_window_s`` and after it (NaN if empty); per slider ``max |f_i|`` [N] and the RMS of
-    ``(f_i[k] - f_i[k-1]) / T`` [N/s]; the share of samples with a force at its limit [-].
-    """
+    """Figures of merit of one run over ``t >= 0``, from ``e_E = E_des - E`` [m] at the samples. ``max |e_E|``,
+    ``sqrt(mean |e_E|^2)`` [m], ``max |e_E,i|`` per axis (the paper's Table 3), the same over ``t < start_window_s``
+    and after it (NaN if empty); per slider ``max |f_i|`` [N] and the RMS of ``(f_i[k] - f_i[k-1]) / T`` [N/s]; the
+    share of samples with a force at its limit [-]."""
 
     max_error_m: float
     rms_error_m: float
@@ -175,12 +172,10 @@ def compute_metrics(t, E, E_des, f, period_s: float, force_limit_N, start_window
 
 @dataclass(frozen=True, eq=False)
 class RunResult:
-    """Time series (n, 3) at the sample times ``t`` [s] (negative in a pre-roll) and metrics of one run.
-
-    ``q, qd`` true, ``q_meas`` the controller's, ``q_des, qd_des`` desired [m, m/s]; ``f`` [N] over
-    ``[t_k, t_k + T)``; ``E, E_des`` [m]; ``failure``: why the run stopped early (the series end at the last good
-    sample) or None; ``payload_estimate_kg`` (n, 2): the estimate and the model's payload [kg], or None.
-    """
+    """Time series (n, 3) at the sample times ``t`` [s] (negative in a pre-roll) and metrics of one run. ``q, qd``
+    true, ``q_meas`` the controller's, ``q_des, qd_des`` desired [m, m/s]; ``f`` [N] over ``[t_k, t_k + T)``;
+    ``E, E_des`` [m]; ``failure``: why the run stopped early (the series end at the last good sample) or None;
+    ``payload_estimate_kg`` (n, 2): the estimate and the model's payload [kg], or None."""
 
     t: np.ndarray
     q: np.ndarray
@@ -209,13 +204,11 @@ def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, durati
                     progress: Callable[[int, int], None] | None = None,
                     start_window_s: float = DEFAULT_START_WINDOW_S,
                     force_limit_N: float | Sequence[float] | None = None, payload_estimator=None) -> RunResult:
-    """Run ``controller`` (with ``estimator``, ``payload_estimator``) on ``plant`` along ``trajectory``, from rest
-    on its first point.
-
-    ``rate_hz`` [Hz]: the plant's own, if it has one; ``duration_s`` [s] defaults to the trajectory's end,
-    ``kinematics`` to its own; ``settle_s`` [s]: a pre-roll (``t < 0``) on the start point, not in the metrics;
-    ``progress(k, n)`` every 100 samples; ``force_limit_N`` [N] (default the controller's) counts saturation.
-    """
+    """Run ``controller`` (with ``estimator``, ``payload_estimator``) on ``plant`` along ``trajectory``, from rest on
+    its first point. ``rate_hz`` [Hz]: the plant's own, if it has one; ``duration_s`` [s] defaults to the
+    trajectory's end, ``kinematics`` to its own; ``settle_s`` [s]: a pre-roll (``t < 0``) on the start point, not in
+    the metrics; ``progress(k, n)`` every 100 samples; ``force_limit_N`` [N] (default the controller's) counts
+    saturation."""
     rate_hz = require_positive("rate_hz", rate_hz)
     plant_rate = getattr(plant, "rate_hz", None)
     if plant_rate is None and getattr(plant, "control_period_s", None):

@@ -1,6 +1,5 @@
 """Commands for the arm: goals and waypoint trajectories checked and spliced into the streamed plan, with
-joint_trajectory_controller's semantics (docs/ros_interface.md, "Commanding the arm").
-"""
+joint_trajectory_controller's semantics (docs/ros_interface.md, "Commanding the arm")."""
 
 from __future__ import annotations
 

@@ -1,6 +1,5 @@
 """The composition root: every closed loop gets its nominal model, controller and estimators from
-:func:`build_control_stack`, so they share one model (eqs. 41, 45). A parameter change builds a new stack.
-"""
+:func:`build_control_stack`, so they share one model (eqs. 41, 45). A parameter change builds a new stack."""
 
 from __future__ import annotations
 
@@ -29,12 +28,10 @@ class ControlStack:
 def build_control_stack(settings, *, controller_type: str | None = None, use_estimator: bool = True,
                         estimator_type: str | None = None, model_payload_kg: float | None = None,
                         payload_estimation=None) -> ControlStack:
-    """The :class:`ControlStack` of ``settings``; a bad name or value raises ``ConfigError``.
-
-    ``controller_type``, ``estimator_type`` and ``model_payload_kg`` [kg] override the settings';
-    ``use_estimator`` False passes the measured velocity through; ``payload_estimation`` with ``enabled``
-    makes the model a ``CorrectedModel`` that a ``PayloadEstimator`` updates.
-    """
+    """The :class:`ControlStack` of ``settings``; a bad name or value raises ``ConfigError``. ``controller_type``,
+    ``estimator_type`` and ``model_payload_kg`` [kg] override the settings'; ``use_estimator`` False passes the
+    measured velocity through; ``payload_estimation`` with ``enabled`` makes the model a ``CorrectedModel`` that a
+    ``PayloadEstimator`` updates."""
     from dataclasses import replace
 
     from pantograph_control.core.controllers import make_controller

@@ -1,6 +1,5 @@
 """One control tick, ``measurement -> velocity estimator -> controller -> force``: the in-process loop and the
-controller node both call :meth:`TrackingStep.step`, so lockstep runs compute its forces bit for bit.
-"""
+controller node both call :meth:`TrackingStep.step`, so lockstep runs compute its forces bit for bit."""
 
 from __future__ import annotations
 
@@ -20,11 +19,9 @@ class StepResult(NamedTuple):
 
 
 class TrackingStep:
-    """A controller with its optional velocity and payload estimators, advanced one tick at a time.
-
-    ``estimator`` None passes the measured velocity through; it is told the last force [N] (``last_force_N``,
-    None before the first tick) and desired acceleration. ``payload_estimator`` updates the model's payload.
-    """
+    """A controller with its optional velocity and payload estimators, advanced one tick at a time. ``estimator``
+    None passes the measured velocity through; it is told the last force [N] (``last_force_N``, None before the first
+    tick) and desired acceleration. ``payload_estimator`` updates the model's payload."""
 
     def __init__(self, controller, estimator=None, payload_estimator=None):
         self.controller = controller
@@ -44,11 +41,9 @@ class TrackingStep:
         self._last_desired_qdd = None
 
     def step(self, t_s: float, q_m, qd_m, desired, on_estimate=None) -> StepResult:
-        """Advance one tick at time ``t_s`` [s] toward ``desired`` (a Setpoint).
-
-        ``on_estimate(q_used, qd_used)``, if given, runs between the estimate and the controller update:
-        the controller node swaps a new configuration in there, handed over at this estimate.
-        """
+        """Advance one tick at time ``t_s`` [s] toward ``desired`` (a Setpoint). ``on_estimate(q_used, qd_used)``, if
+        given, runs between the estimate and the controller update: the controller node swaps a new configuration in
+        there, handed over at this estimate."""
         if self.estimator is None:
             q_used, qd_used = np.asarray(q_m, dtype=float), np.asarray(qd_m, dtype=float)
         else:

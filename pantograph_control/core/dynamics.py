@@ -1,7 +1,6 @@
 """The nominal model: five lumped masses at A, A1, B, D, E (paper section 5, Fig. 4, Table 1): slider forces
 ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` [N], ``J_i = dp_i/dq``, ``g = (0, -9.81, 0) m/s^2`` (eq. 18-27);
-the apex D's terms in closed form in scalar ``math`` (derivation: docs/nominal_plant.md).
-"""
+the apex D's terms in closed form in scalar ``math`` (derivation: docs/nominal_plant.md)."""
 
 from __future__ import annotations
 
@@ -97,12 +96,10 @@ def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
 
 
 class NominalModel:
-    """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5.
-
-    ``masses`` [kg], E's without the payload (Table 1); ``a = AC = BC = DF``, ``b = CD = BF = FE`` [m];
-    ``payload`` at E [kg]; the margins as in ``Geometry``. Bad settings raise ConfigError, a position outside
-    the workspace WorkspaceError, another bad vector ValueError; no method returns NaN.
-    """
+    """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5. ``masses`` [kg], E's without the
+    payload (Table 1); ``a = AC = BC = DF``, ``b = CD = BF = FE`` [m]; ``payload`` at E [kg]; the margins as in
+    ``Geometry``. Bad settings raise ConfigError, a position outside the workspace WorkspaceError, another bad vector
+    ValueError; no method returns NaN."""
 
     def __init__(self, masses: LumpedMasses | Mapping[str, float], a: float = 0.1, b: float = 0.475,
                  payload: float = 0.0, *, max_reach_ratio: float = 0.95, min_plane_radius_m: float = 0.02):

@@ -100,9 +100,7 @@ class FiniteDifference:
 
 class KalmanVelocityEstimator:
     """Per-axis steady-state Kalman filter of the module docstring, ``gain`` ``(L_q [-], L_qd [1/s])`` on every axis.
-
-    ``use_acceleration_hint`` predicts with ``model.forward_dynamics`` of the applied force, or else with the hint.
-    """
+    ``use_acceleration_hint`` predicts with ``model.forward_dynamics`` of the applied force, or else with the hint."""
 
     name = "kalman"
 
@@ -162,14 +160,12 @@ COLD_START_GAIN_RTOL = 1e-3
 
 
 class DisturbanceObserver(KalmanVelocityEstimator):
-    """Model-based Kalman observer with a disturbance acceleration ``d`` [m/s^2] and its rate ``dd`` per axis.
-
-    ``d`` (model error, payload), an integrated random walk, follows a ramp with no steady bias in ``qd``:
+    """Model-based Kalman observer with a disturbance acceleration ``d`` [m/s^2] and its rate ``dd`` per axis. ``d``
+    (model error, payload), an integrated random walk, follows a ramp with no steady bias in ``qd``:
     ``x_{k+1} = F x_k + G (a_k + w_k) + (0, 0, 0, v_k)``, ``x = (q, qd, d, dd)``, ``G = (T^2/2, T, 0, 0)``,
     ``v_k ~ N(0, s_dd^2)``. After a reset with ``cold_start_disturbance_std_m_s2`` [m/s^2] the gain follows the
     Riccati recursion (position: one raw sample; this much more disturbance std) until within
-    :data:`COLD_START_GAIN_RTOL` of the steady gain.
-    """
+    :data:`COLD_START_GAIN_RTOL` of the steady gain."""
 
     name = "kalman_disturbance"
 

@@ -1,6 +1,5 @@
-"""A ``follow_joint_trajectory`` goal's tolerances and result, decided as JTC (``tolerances.hpp``) does; the
-action server converts the messages (docs/ros_interface.md, "The follow_joint_trajectory action").
-"""
+"""A ``follow_joint_trajectory`` goal's tolerances and result, decided as JTC (``tolerances.hpp``) does; the action
+server converts the messages (docs/ros_interface.md, "The follow_joint_trajectory action")."""
 
 from __future__ import annotations
 

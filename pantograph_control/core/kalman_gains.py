@@ -1,8 +1,6 @@
-"""Steady-state gains of the velocity estimators' Kalman filters (:mod:`pantograph_control.core.estimation`).
-
-Every filter here measures the first state (``z = x[0] + v``, ``v ~ N(0, r)``); its gain is found by
-iterating the discrete Riccati recursion (no scipy).
-"""
+"""Steady-state gains of the velocity estimators' Kalman filters (:mod:`pantograph_control.core.estimation`). Every
+filter here measures the first state (``z = x[0] + v``, ``v ~ N(0, r)``); its gain is found by iterating the discrete
+Riccati recursion (no scipy)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,7 @@
-"""Kinematics of the 3D translational pantograph (paper section 3; symbols: docs/nominal_plant.md).
-
-Sliders ``p = (xa, ya, za)`` [m] (B at ``(xa, 0, 0)``, ``A1 = (0, ya, 0)``, ``A = (0, ya, za)``), end-effector
-``E = (1 + b/a) B - (b/a) A`` [m] (eq. 9-10), redundant angles ``(theta1, theta2, phi)`` [rad] (eq. 11). The
-elbow C stands above AB (Table 2's assembly mode); it cannot change, the workspace avoids ``|AB| = 2a``.
-"""
+"""Kinematics of the 3D translational pantograph (paper section 3; symbols: docs/nominal_plant.md). Sliders
+``p = (xa, ya, za)`` [m] (B at ``(xa, 0, 0)``, ``A1 = (0, ya, 0)``, ``A = (0, ya, za)``), end-effector
+``E = (1 + b/a) B - (b/a) A`` [m] (eq. 9-10), redundant angles ``(theta1, theta2, phi)`` [rad] (eq. 11). The elbow C
+stands above AB (Table 2's assembly mode); it cannot change, the workspace avoids ``|AB| = 2a``."""
 
 from __future__ import annotations
 
@@ -60,11 +58,9 @@ class PantographKinematics:
         self.magnification = np.array([1.0 + b / a, -b / a, -b / a])
 
     def workspace_violation(self, p) -> str | None:
-        """Why ``p`` is outside the workspace, or None.
-
-        Limits: ``|AB| <= max_reach_ratio * 2a`` (stretched singularity), ``sqrt(xa^2 + za^2) >=
-        min_plane_radius_m`` (undefined plane angle) and ``xa > 0`` (the assembly mode's side).
-        """
+        """Why ``p`` is outside the workspace, or None. Limits: ``|AB| <= max_reach_ratio * 2a`` (stretched
+        singularity), ``sqrt(xa^2 + za^2) >= min_plane_radius_m`` (undefined plane angle) and ``xa > 0`` (the
+        assembly mode's side)."""
         xa, ya, za = map(float, p)  # called several times per tick: no generator, no temporaries
         if not (math.isfinite(xa) and math.isfinite(ya) and math.isfinite(za)):
             return f"slider position is not finite: {(xa, ya, za)}"
@@ -137,11 +133,9 @@ class PantographKinematics:
         return np.asarray(Ed, dtype=float) / self.magnification
 
     def angles(self, p) -> tuple[float, float, float]:
-        """Redundant angles ``(theta1, theta2, phi)`` [rad] (eq. 11-12).
-
-        ``u1 = (cos theta1, sin theta1)``, the direction A->D, and ``u2``, E->D, in the in-plane frame
-        ``(h, y)``, ``h = (cos phi, 0, -sin phi)``, satisfy ``a (u1 - u2) = (r, -ya)``, ``r = sqrt(xa^2 + za^2)``.
-        """
+        """Redundant angles ``(theta1, theta2, phi)`` [rad] (eq. 11-12). ``u1 = (cos theta1, sin theta1)``, the
+        direction A->D, and ``u2``, E->D, in the in-plane frame ``(h, y)``, ``h = (cos phi, 0, -sin phi)``, satisfy
+        ``a (u1 - u2) = (r, -ya)``, ``r = sqrt(xa^2 + za^2)``."""
         p = self.check_workspace(p)
         xa, ya, za = p
         a = self.a

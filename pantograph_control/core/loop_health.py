@@ -1,6 +1,5 @@
 """How well a real-time loop holds its rate, without ROS (docs/reliability.md): the cost unit, the tick cost, the
-overload verdict over a sliding 1 s window, and the diagnostics' rate, latencies and skipped states.
-"""
+overload verdict over a sliding 1 s window, and the diagnostics' rate, latencies and skipped states."""
 
 from __future__ import annotations
 
@@ -150,12 +149,10 @@ class OverloadEvent:
 
 
 class OverloadMonitor:
-    """Whether a loop holds its rate over a sliding 1 s window, with hysteresis (an :class:`OverloadEvent` per change).
-
-    Overloaded: over the last second, the share of ticks that overran (thread CPU or lateness above a period)
-    exceeds ``overrun_fraction``, or that of unanswered states ``unanswered_fraction``; recovered: neither for
-    ``recovery_s`` [s]. Evaluated at each closed 100 ms bucket.
-    """
+    """Whether a loop holds its rate over a sliding 1 s window, with hysteresis (an :class:`OverloadEvent` per
+    change). Overloaded: over the last second, the share of ticks that overran (thread CPU or lateness above a
+    period) exceeds ``overrun_fraction``, or that of unanswered states ``unanswered_fraction``; recovered: neither
+    for ``recovery_s`` [s]. Evaluated at each closed 100 ms bucket."""
 
     def __init__(self, period_ns: int, id_call_ns: float, overrun_fraction: float, unanswered_fraction: float,
                  recovery_s: float, window_ns: int = 1_000_000_000):

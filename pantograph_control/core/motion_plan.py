@@ -1,7 +1,6 @@
 """Piecewise-polynomial slider-space motion plans through waypoints, as joint_trajectory_controller interpolates:
 quintic Hermite with positions, velocities and accelerations; cubic Hermite with positions and velocities; with
-positions only the clamped cubic spline, its end segments quintics (from the start acceleration, to 0): C2.
-"""
+positions only the clamped cubic spline, its end segments quintics (from the start acceleration, to 0): C2."""
 
 from __future__ import annotations
 
@@ -76,11 +75,9 @@ def clamped_spline_knots(t, q, v_start, v_end) -> tuple[np.ndarray, np.ndarray]:
 
 
 def segments_through(t, q, v=None, a=None, start_velocity=None, start_acceleration=None) -> np.ndarray:
-    """Segment coefficients (n, 6, d) through knots ``0..n``, knot 0 the start state.
-
-    ``v``, ``a`` (n + 1, d), where given, pick the interpolation (module docstring). Positions only: the spline
-    starts with ``start_velocity`` and ``start_acceleration`` (default zero) and ends at rest.
-    """
+    """Segment coefficients (n, 6, d) through knots ``0..n``, knot 0 the start state. ``v``, ``a`` (n + 1, d), where
+    given, pick the interpolation (module docstring). Positions only: the spline starts with ``start_velocity`` and
+    ``start_acceleration`` (default zero) and ends at rest."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     h = np.diff(t)

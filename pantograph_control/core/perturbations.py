@@ -1,7 +1,5 @@
-"""What the studies change about a closed-loop run: a loop delay, a payload change, a faster trajectory.
-
-Wrappers around a plant or a trajectory for ``closed_loop.run_closed_loop``; other attributes are the wrapped one's.
-"""
+"""What the studies change about a closed-loop run: a loop delay, a payload change, a faster trajectory. Wrappers
+around a plant or a trajectory for ``closed_loop.run_closed_loop``; other attributes are the wrapped one's."""
 
 from __future__ import annotations
 
@@ -74,9 +72,7 @@ class PayloadChange(_Wrapper):
 
 class SpeedScaledTrajectory:
     """A trajectory run ``speed_scale`` (``s > 0``) times faster: the same path, ``q_s(t) = q(t0 + s (t - t0))``.
-
-    ``qd_s = s qd``, ``qdd_s = s^2 qdd``; the path, and so ``base``'s workspace check, is unchanged.
-    """
+    ``qd_s = s qd``, ``qdd_s = s^2 qdd``; the path, and so ``base``'s workspace check, is unchanged."""
 
     def __init__(self, base, speed_scale: float):
         if not (isinstance(speed_scale, (int, float)) and math.isfinite(speed_scale) and speed_scale > 0):

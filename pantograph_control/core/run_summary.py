@@ -1,7 +1,6 @@
-"""The end of a run in a few lines: each node's run-summary line (``<node>: run summary: <phrase>; ...``),
-written by :func:`phrase` and read by :func:`parse_summaries` with the same templates (:data:`PHRASES`), and
-``pantograph_launch``'s summary of them (:func:`launch_summary`).
-"""
+"""The end of a run in a few lines: each node's run-summary line (``<node>: run summary: <phrase>; ...``), written by
+:func:`phrase` and read by :func:`parse_summaries` with the same templates (:data:`PHRASES`), and
+``pantograph_launch``'s summary of them (:func:`launch_summary`)."""
 
 from __future__ import annotations
 

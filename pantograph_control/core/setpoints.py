@@ -1,6 +1,5 @@
 """Time-stamped setpoint windows, their quintic Hermite interpolation (a sample unchanged on its own time: lockstep
-equals the in-process loop bit for bit), workspace screen and rejoin blend (docs/reliability.md).
-"""
+equals the in-process loop bit for bit), workspace screen and rejoin blend (docs/reliability.md)."""
 
 from __future__ import annotations
 
@@ -183,12 +182,10 @@ class SetpointBuffer:
 
 
 class SetpointBlend:
-    """An offset from a trajectory decaying to zero along a quintic: rejoining without a jump.
-
-    The offset of ``start = (q, qd, qdd)`` [m, m/s, m/s^2] at ``t0_ns`` from ``target`` (the trajectory's setpoint
-    then) decays over ``duration_s``: a velocity difference ``dv`` over ``velocity_budget_m / |dv|`` within
-    ``[min_time_s, max_time_s]``, the position offset over at least ``15/8 |dq| / speed_limit_m_s`` [m/s, > 0].
-    """
+    """An offset from a trajectory decaying to zero along a quintic: rejoining without a jump. The offset of
+    ``start = (q, qd, qdd)`` [m, m/s, m/s^2] at ``t0_ns`` from ``target`` (the trajectory's setpoint then) decays
+    over ``duration_s``: a velocity difference ``dv`` over ``velocity_budget_m / |dv|`` within
+    ``[min_time_s, max_time_s]``, the position offset over at least ``15/8 |dq| / speed_limit_m_s`` [m/s, > 0]."""
 
     def __init__(self, t0_ns: int, start, target, max_time_s: float, min_time_s: float,
                  velocity_budget_m: float, speed_limit_m_s: float = np.inf):

@@ -1,6 +1,5 @@
 """When the controller node answers (docs/reliability.md): real time keeps the newest state, one older than
-``state_timeout_s`` suspends the loop; lockstep waits for a covering window, a repeated state gets the cached answer.
-"""
+``state_timeout_s`` suspends the loop; lockstep waits for a covering window, a repeated state gets the cached answer."""
 
 from __future__ import annotations
 

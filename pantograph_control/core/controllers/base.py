@@ -1,9 +1,7 @@
-"""The IPID core shared by every controller, and the controller interface (:class:`TrackingController`).
-
-At each sample (period ``T = 1/rate_hz``) ``f_k = sat(ff_k + Kd (edot_k + Kp e_k + Ki I_k))``,
-``Kd = K + 1/gamma^2``; only the feed-forward ``ff`` and the error ``(e, edot)`` differ between the
-controllers (paper eq. 41-45). The discrete-time rules: docs/controllers.md.
-"""
+"""The IPID core shared by every controller, and the controller interface (:class:`TrackingController`). At each
+sample (period ``T = 1/rate_hz``) ``f_k = sat(ff_k + Kd (edot_k + Kp e_k + Ki I_k))``, ``Kd = K + 1/gamma^2``; only
+the feed-forward ``ff`` and the error ``(e, edot)`` differ between the controllers (paper eq. 41-45). The
+discrete-time rules: docs/controllers.md."""
 
 from __future__ import annotations
 

@@ -13,11 +13,9 @@ __all__ = ["FFOPIDController"]
 
 @register_controller("ffopid", IPIDGains)
 class FFOPIDController(TrackingController):
-    """``u = ID_N(q_D, qd_D, qdd_D) + (K + I/gamma^2)(edot + Kp e + Ki int e)`` (eq. 41).
-
-    ``model.inverse_dynamics`` (eq. 32) is evaluated along the *desired* trajectory, never on measurements,
-    so sensor noise does not enter the feed-forward.
-    """
+    """``u = ID_N(q_D, qd_D, qdd_D) + (K + I/gamma^2)(edot + Kp e + Ki int e)`` (eq. 41). ``model.inverse_dynamics``
+    (eq. 32) is evaluated along the *desired* trajectory, never on measurements, so sensor noise does not enter the
+    feed-forward."""
 
     def __init__(self, gains: IPIDGains, model, rate_hz: float, force_limit_N):
         self.model = model

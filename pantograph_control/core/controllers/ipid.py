@@ -11,10 +11,7 @@ __all__ = ["IPIDController"]
 
 @register_controller("ipid", IPIDGains)
 class IPIDController(TrackingController):
-    """Inverse-optimal PID ``u = (K + I/gamma^2)(edot + Kp e + Ki int e)``, ``e = q_D - q``.
-
-    Gravity (about 200 N static) is carried by the integral action alone, so ``integral_limit_N`` must
-    exceed the static forces.
-    """
+    """Inverse-optimal PID ``u = (K + I/gamma^2)(edot + Kp e + Ki int e)``, ``e = q_D - q``. Gravity (about 200 N
+    static) is carried by the integral action alone, so ``integral_limit_N`` must exceed the static forces."""
 
     needs_model = False

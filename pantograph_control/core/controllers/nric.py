@@ -14,14 +14,12 @@ __all__ = ["NRICController"]
 
 @register_controller("nric", NRICGains)
 class NRICController(TrackingController):
-    """Nonlinear robust internal-loop compensator (paper eq. 45).
-
-    An internal nominal model ``(q_N, qd_N)`` follows the desired trajectory under computed torque,
-    ``tau_N = ID_N(q_N, qd_N, qdd_D + b)``, ``b = k1 edot_DN + k2 e_DN``, and the IPID term on ``e_RN = q_N - q``
-    makes the real plant follow it: ``u = tau_N + (K + I/gamma^2)(edot_RN + Kp e_RN + Ki int e_RN)``. The model
-    is integrated exactly over whole periods (1 to ``1 / (T_c k1)``), ``b`` held and ``qdd_D`` linear
-    (docs/controllers.md, "NRIC's internal model"); :meth:`reset` and :meth:`handover` put it on the measured state.
-    """
+    """Nonlinear robust internal-loop compensator (paper eq. 45). An internal nominal model ``(q_N, qd_N)`` follows
+    the desired trajectory under computed torque, ``tau_N = ID_N(q_N, qd_N, qdd_D + b)``,
+    ``b = k1 edot_DN + k2 e_DN``, and the IPID term on ``e_RN = q_N - q`` makes the real plant follow it:
+    ``u = tau_N + (K + I/gamma^2)(edot_RN + Kp e_RN + Ki int e_RN)``. The model is integrated exactly over whole
+    periods (1 to ``1 / (T_c k1)``), ``b`` held and ``qdd_D`` linear (docs/controllers.md, "NRIC's internal model");
+    :meth:`reset` and :meth:`handover` put it on the measured state."""
 
     def __init__(self, gains: NRICGains, model, rate_hz: float, force_limit_N):
         self.model = model

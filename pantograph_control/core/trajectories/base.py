@@ -1,9 +1,7 @@
-"""What every trajectory shares: setpoints, the quintic time law, the base class.
-
-A trajectory is defined in end-effector space ``E`` [m] with analytic derivatives and sampled in
-slider space, ``p = E / magnification`` (eq. 9-10); it rests at its start before ``start_time_s`` and
-at its end after. Construction checks the whole motion against the workspace (docs/trajectories.md).
-"""
+"""What every trajectory shares: setpoints, the quintic time law, the base class. A trajectory is defined in
+end-effector space ``E`` [m] with analytic derivatives and sampled in slider space, ``p = E / magnification``
+(eq. 9-10); it rests at its start before ``start_time_s`` and at its end after. Construction checks the whole motion
+against the workspace (docs/trajectories.md)."""
 
 from __future__ import annotations
 
@@ -24,10 +22,8 @@ WORKSPACE_CHECK_STEP_S = 1e-3
 
 @dataclass(frozen=True, eq=False)
 class Setpoint:
-    """Desired slider-space state at one instant (read-only arrays, shape (3,)).
-
-    ``q_m`` positions ``(xa, ya, za)`` [m], ``qd_m_s`` velocities [m/s], ``qdd_m_s2`` accelerations [m/s^2].
-    """
+    """Desired slider-space state at one instant (read-only arrays, shape (3,)). ``q_m`` positions ``(xa, ya, za)``
+    [m], ``qd_m_s`` velocities [m/s], ``qdd_m_s2`` accelerations [m/s^2]."""
 
     q_m: np.ndarray
     qd_m_s: np.ndarray
@@ -83,11 +79,9 @@ REPETITIONS = dict(unit="-", ge=1, le=1000000,
 
 class Trajectory(abc.ABC):
     """A reference trajectory in end-effector space, sampled in slider space, starting at ``start_time_s`` [s].
-
     Subclasses implement :meth:`_motion` over local time ``tau`` in ``[0, duration_s]`` [s] and call
     ``super().__init__`` last: WorkspaceError, naming ``settings_key``, if a sample (every
-    :data:`WORKSPACE_CHECK_STEP_S`, both ends) leaves the workspace.
-    """
+    :data:`WORKSPACE_CHECK_STEP_S`, both ends) leaves the workspace."""
 
     #: The motion is known at construction (a real-time stream may sample it once into a table);
     #: False for one replaced at run time (:class:`~pantograph_control.core.trajectories.commanded.CommandedTrajectory`).

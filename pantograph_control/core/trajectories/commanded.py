@@ -28,10 +28,8 @@ class CommandedSettings(Section):
 
 @register_trajectory("commanded", CommandedSettings)
 class CommandedTrajectory(Trajectory):
-    """A trajectory whose slider-space :attr:`plan` is replaced at run time (``duration_s`` 0).
-
-    Sampling evaluates the current plan, so a window built after a replacement holds the new motion.
-    """
+    """A trajectory whose slider-space :attr:`plan` is replaced at run time (``duration_s`` 0). Sampling evaluates
+    the current plan, so a window built after a replacement holds the new motion."""
 
     fixed_motion = False  # never sampled into a table: each window evaluates the plan of its time
 

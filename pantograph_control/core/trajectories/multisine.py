@@ -65,11 +65,9 @@ class MultiSineSettings(Section):
 
 
 class MultiSineTrajectory(Trajectory):
-    """Three sinusoids per axis under a smooth ramp envelope.
-
-    ``E(t) = c + w(t) S(t)``, ``S_i(t) = sum_k A_ik sin(omega_k t)``, with the envelope
-    ``w(t) = s(t / T_r) - s((t - T + T_r) / T_r)`` (:func:`ramp_envelope`): at rest at the center at both ends.
-    """
+    """Three sinusoids per axis under a smooth ramp envelope. ``E(t) = c + w(t) S(t)``,
+    ``S_i(t) = sum_k A_ik sin(omega_k t)``, with the envelope ``w(t) = s(t / T_r) - s((t - T + T_r) / T_r)``
+    (:func:`ramp_envelope`): at rest at the center at both ends."""
 
     def __init__(self, settings: MultiSineSettings, kinematics: PantographKinematics, start_time_s=0.0, name="sine"):
         self.settings = settings

@@ -48,11 +48,10 @@ class PickAndPlaceSettings(Section):
 @register_trajectory("pick_and_place", PickAndPlaceSettings)
 class PickAndPlaceTrajectory(BackAndForthTrajectory):
     """Standard pick-and-place stroke in the yz plane with overlapping quintic blends, relative to the pick point:
-
-    ``y(tau) = h [s(tau / T_v) - s((tau - T + T_v) / T_v)]`` (lift, hold, lower), ``z(tau) = L s((tau - t_h) /
-    (T - 2 t_h))`` (across), ``h = lift_m``, ``L = stroke_m``, ``T_v = vertical_time_s``, ``t_h =
-    horizontal_start_s``, ``s`` :func:`quintic_blend`; ``t_h < T_v`` overlaps them, rounding the corners.
-    """
+    ``y(tau) = h [s(tau / T_v) - s((tau - T + T_v) / T_v)]`` (lift, hold, lower),
+    ``z(tau) = L s((tau - t_h) / (T - 2 t_h))`` (across), ``h = lift_m``, ``L = stroke_m``,
+    ``T_v = vertical_time_s``, ``t_h = horizontal_start_s``, ``s`` :func:`quintic_blend`; ``t_h < T_v`` overlaps
+    them, rounding the corners."""
 
     def __init__(self, settings: PickAndPlaceSettings, kinematics: PantographKinematics, start_time_s=0.0,
                  name="pick_and_place"):

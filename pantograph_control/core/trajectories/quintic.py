@@ -30,10 +30,8 @@ class QuinticSettings(Section):
 
 @register_trajectory("quintic", QuinticSettings)
 class QuinticTrajectory(BackAndForthTrajectory):
-    """Rest-to-rest quintic move between two end-effector points (eq. 46-47).
-
-    ``E(tau) = E0 + (E1 - E0) s(tau / T)`` with :func:`quintic_blend`: peak speed ``1.875 |E1 - E0| / T``.
-    """
+    """Rest-to-rest quintic move between two end-effector points (eq. 46-47). ``E(tau) = E0 + (E1 - E0) s(tau / T)``
+    with :func:`quintic_blend`: peak speed ``1.875 |E1 - E0| / T``."""
 
     def __init__(self, settings: QuinticSettings, kinematics: PantographKinematics, start_time_s=0.0, name="quintic"):
         self.settings = settings
