@@ -45,32 +45,26 @@ class MotionSettings(Section):
     max_speed_m_s: float = param(
         0.5, unit="m/s", gt=0.0, le=10.0,
         description="Commanded motions: end-effector speed limit |Ed|. A goal's minimum-jerk duration is the "
-                    "shortest within this and motion.max_acceleration_m_s2; waypoints faster are refused.",
-    )
+                    "shortest within this and motion.max_acceleration_m_s2; waypoints faster are refused.")
     max_acceleration_m_s2: float = param(
         5.0, unit="m/s^2", gt=0.0, le=1000.0,
-        description="Commanded motions: end-effector acceleration limit |Edd| (goals, waypoints, braking).",
-    )
+        description="Commanded motions: end-effector acceleration limit |Edd| (goals, waypoints, braking).")
     path_tolerance_m: float = param(
         0.0, unit="m", ge=0.0, le=1.0,
         description="follow_joint_trajectory goals: default path tolerance |q_des - q| of every slider until the "
-                    "last point (JTC constraints.<joint>.trajectory); 0: not checked.",
-    )
+                    "last point (JTC constraints.<joint>.trajectory); 0: not checked.")
     goal_tolerance_m: float = param(
         0.0, unit="m", ge=0.0, le=1.0,
         description="follow_joint_trajectory goals: default goal tolerance |q_des - q| of every slider from the "
-                    "last point on (JTC constraints.<joint>.goal); 0: not checked.",
-    )
+                    "last point on (JTC constraints.<joint>.goal); 0: not checked.")
     stopped_velocity_tolerance_m_s: float = param(
         0.01, unit="m/s", ge=0.0, le=10.0,
         description="follow_joint_trajectory goals: default goal tolerance on each slider's velocity error "
-                    "(JTC constraints.stopped_velocity_tolerance); 0: not checked.",
-    )
+                    "(JTC constraints.stopped_velocity_tolerance); 0: not checked.")
     goal_time_s: float = param(
         0.0, unit="s", ge=0.0, le=3600.0,
         description="follow_joint_trajectory goals: default time after the last point within which the goal "
-                    "tolerance must be met (JTC constraints.goal_time); 0: wait without limit.",
-    )
+                    "tolerance must be met (JTC constraints.goal_time); 0: wait without limit.")
 
 
 class CommandRefused(ValueError):

@@ -96,5 +96,4 @@ class SpeedScaledTrajectory:
 
     def sample(self, t: float) -> Setpoint:
         """Desired slider-space state at time ``t`` [s]."""
-        q, qd, qdd = self.sample_many([t])
-        return Setpoint(q[0], qd[0], qdd[0])
+        return Setpoint(*(x[0] for x in self.sample_many([t])))

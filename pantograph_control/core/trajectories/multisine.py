@@ -25,8 +25,8 @@ class MultiSineSettings(Section):
         (1.0, 0.5, 0.25), unit="-", gt=0.0, le=1.0, constraints="the largest equal to 1",
         description="{owner}: component frequencies omega_k / omega.")
     center_m: tuple[float, float, float] = param(
-        (0.855, -0.0145, 0.0), **POINT_BOUNDS, description="{owner}: end-effector center point E (x, y, z), start and end."
-    )
+        (0.855, -0.0145, 0.0), **POINT_BOUNDS,
+        description="{owner}: end-effector center point E (x, y, z), start and end.")
     amplitude_x_m: tuple[float, float, float] = param(
         (0.03, 0.03, 0.02), unit="m", ge=-1.0, le=1.0,
         description="{owner}: end-effector x amplitudes of the three components.")
