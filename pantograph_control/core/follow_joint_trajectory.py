@@ -136,7 +136,6 @@ class GoalMonitor:
     def update(self, t_s: float, error_q, error_qd, error_qdd=None) -> GoalOutcome | None:
         """The outcome of one sample of ``desired - actual`` ([m], [m/s], [m/s^2]) at ``t_s`` [s], or None (goes on);
         an acceleration error not measured (None) counts as 0, as JTC's empty field."""
-
         n = len(self.joint_names)
         errors = np.column_stack([np.asarray(e, dtype=float).reshape(n) for e in
                                   (error_q, error_qd, np.zeros(n) if error_qdd is None else error_qdd)])

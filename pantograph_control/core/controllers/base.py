@@ -77,7 +77,6 @@ class TrackingController:
     def _feedforward_and_error(self, q, qd, desired):
         """``(ff [N], e [m], edot [m/s])``, 3 floats each (``q``, ``qd``: float tuples), ``e = q_D - q``; changes
         no state but what the next :meth:`_begin_sample` needs (:meth:`handover` calls it)."""
-
         return (self._feedforward(desired), difference3(floats3(desired.q_m), q),
                 difference3(floats3(desired.qd_m_s), qd))
 
