@@ -228,27 +228,6 @@ def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, durati
     kinematics.check_workspace(q_des[0], f"start of trajectory '{trajectory.name}'")
     tick = TrackingStep(controller, estimator, payload_estimator)
     wall0 = time.perf_counter()
-    logs, failure = _run_samples(tick, plant, times, period, (q_des, qd_des, qdd_des), payload_estimator, progress)
-    wall = time.perf_counter() - wall0
-    last = len(logs["q"])
-    E = logs["q"] * np.asarray(kinematics.magnification)
-    E_des = q_des[:last] * np.asarray(kinematics.magnification)
-    metrics = compute_metrics(times[:last], E, E_des, logs["f"], period, force_limit_N,
-                              start_window_s=start_window_s, wall_time_s=wall)
-    return RunResult(
-        t=times[:last], q=logs["q"], qd=logs["qd"], q_meas=logs["q_c"], q_des=q_des[:last], qd_des=qd_des[:last],
-        f=logs["f"], E=E, E_des=E_des, metrics=metrics,
-        controller=str(getattr(controller, "name", type(controller).__name__)),
-        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
-        rate_hz=rate_hz, failure=failure, payload_estimate_kg=logs.get("payload"),
-    )
-
-
-def _run_samples(tick: TrackingStep, plant, times, period: float, desired, payload_estimator,
-                 progress) -> tuple[dict, str | None]:
-    """Measure, tick and step the plant at every sample: the logs to the last good sample, and a failure or None."""
-    q_des, qd_des, qdd_des = desired
-    n = len(times)
     names = ("q", "qd", "q_c", "f") + (() if payload_estimator is None else ("payload",))
     logs = {name: np.full((n, 2 if name == "payload" else 3), np.nan) for name in names}
     plant.reset(q_des[0], np.zeros(3))
@@ -275,4 +254,16 @@ def _run_samples(tick: TrackingStep, plant, times, period: float, desired, paylo
             progress(k, n)
     if progress is not None:
         progress(n, n)
-    return {name: log[:last] for name, log in logs.items()}, failure
+    wall = time.perf_counter() - wall0
+    logs = {name: log[:last] for name, log in logs.items()}
+    E = logs["q"] * np.asarray(kinematics.magnification)
+    E_des = q_des[:last] * np.asarray(kinematics.magnification)
+    metrics = compute_metrics(times[:last], E, E_des, logs["f"], period, force_limit_N,
+                              start_window_s=start_window_s, wall_time_s=wall)
+    return RunResult(
+        t=times[:last], q=logs["q"], qd=logs["qd"], q_meas=logs["q_c"], q_des=q_des[:last], qd_des=qd_des[:last],
+        f=logs["f"], E=E, E_des=E_des, metrics=metrics,
+        controller=str(getattr(controller, "name", type(controller).__name__)),
+        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
+        rate_hz=rate_hz, failure=failure, payload_estimate_kg=logs.get("payload"),
+    )

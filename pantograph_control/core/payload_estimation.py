@@ -142,8 +142,8 @@ class PayloadEstimator:
         self._excited = np.zeros(3, dtype=bool)
         self._outside_s = 0.0
         self._fallback_reason = ""
-        self._applied = self.nominal_payload_kg
-        self.model.payload = self._applied
+        self.applied_kg = self.nominal_payload_kg  # the payload now in the controller's model [kg]
+        self.model.payload = self.applied_kg
         self._inertia_bound = None  # [kg], set on the first pose
         if self._corrected is not None:
             self._corrected.inertia_error_kg = np.zeros(3)
@@ -169,8 +169,8 @@ class PayloadEstimator:
         self._inertia_bound = other._inertia_bound
         if self._inertia_bound is not None:
             self._masses = other._masses
-        self._applied = other._applied
-        self.model.payload = self._applied
+        self.applied_kg = other.applied_kg
+        self.model.payload = self.applied_kg
         if self._corrected is not None:
             theirs = other._corrected
             self._corrected.inertia_error_kg = np.zeros(3) if theirs is None else theirs.inertia_error_kg.copy()
@@ -185,11 +185,6 @@ class PayloadEstimator:
         """The same filter's estimate without the projection [kg] (watched for divergence)."""
         return float(self._theta_free[0])
 
-    @property
-    def applied_kg(self) -> float:
-        """Payload now in the controller's model [kg]."""
-        return self._applied
-
     def state(self) -> PayloadEstimate:
         """Snapshot for topics and diagnostics (:class:`PayloadEstimate`)."""
         std = math.sqrt(self._P[0, 0]) if math.isfinite(self._P[0, 0]) else math.nan
@@ -200,7 +195,7 @@ class PayloadEstimator:
         else:
             status = "converged" if std < self.settings.convergence_std_kg else "estimating"
         inertia = np.zeros(3) if len(self._theta) == 1 else self._theta[1:].copy()
-        return PayloadEstimate(self.estimate_kg, std, self._applied, inertia, status, self._fallback_reason,
+        return PayloadEstimate(self.estimate_kg, std, self.applied_kg, inertia, status, self._fallback_reason,
                                self._excited.copy())
 
     def update(self, q, qd, applied_force_N) -> float:
@@ -209,7 +204,7 @@ class PayloadEstimator:
         if not self.settings.enabled or self._fallback_reason:  # back to the nominal payload, rate-limited
             self._previous = (q, qd, None)
             self._apply(self.nominal_payload_kg, np.zeros(3))
-            return self._applied
+            return self.applied_kg
         previous, self._previous = self._previous, (q, qd, None if applied_force_N is None
                                                     else finite_vector3(applied_force_N, "applied_force_N"))
         try:
@@ -221,11 +216,10 @@ class PayloadEstimator:
                     self._learn(previous[0], previous[1], qd, self._previous[2])
         except (ValueError, ArithmeticError) as exc:  # WorkspaceError is a ValueError
             self._fall_back(f"the nominal model failed: {exc}")
-            return self._applied
+            return self.applied_kg
         if not self._fallback_reason:
             self._apply(self.estimate_kg, self._theta[1:] if len(self._theta) > 1 else np.zeros(3))
-        return self._applied
-
+        return self.applied_kg
 
     def _learn(self, q0, qd0, qd1, force) -> None:
         """One filtered regression and Kalman update from the period [q0, qd0] -> qd1 under ``force``."""
@@ -281,8 +275,8 @@ class PayloadEstimator:
     def _apply(self, target_kg: float, inertia_kg) -> None:
         """Move the model's payload (and inertia correction) toward the targets at most ``max_rate_kg_s``."""
         step = self.settings.max_rate_kg_s * self.period_s
-        self._applied = self._applied + min(max(target_kg - self._applied, -step), step)
-        self.model.payload = self._applied
+        self.applied_kg = self.applied_kg + min(max(target_kg - self.applied_kg, -step), step)
+        self.model.payload = self.applied_kg
         if self._corrected is not None:
             bound = np.zeros(3) if self._inertia_bound is None else self._inertia_bound
             current = self._corrected.inertia_error_kg
