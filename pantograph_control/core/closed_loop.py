@@ -1,6 +1,5 @@
 """In-process closed loop (paper section 7): at every ``t_k = k T`` the plant is measured, the tick
-(``control_step.TrackingStep``) computes the force, the plant advances one period with it held (zero-order hold).
-"""
+(``control_step.TrackingStep``) computes the force, the plant advances one period with it held (zero-order hold)."""
 
 from __future__ import annotations
 
@@ -44,12 +43,9 @@ class Plant(Protocol):
 
 
 class NominalSimulatedPlant:
-    """The nominal lumped-mass model (paper section 5) integrated as a simulated robot.
-
-    ``M_N(q) qdd + C_N qd + g_N = f`` by classical RK4, ``substeps`` steps per period ``1 / rate_hz``, the
-    force held. ``model.payload`` is the robot's; ``position_noise_std_m`` [m]: Gaussian noise on each measured
-    slider position (the paper: variance 1e-9 m^2), from ``seed``; velocities are measured exactly.
-    """
+    """The nominal model (paper section 5) as a simulated robot: ``M_N(q) qdd + C_N qd + g_N = f`` by RK4,
+    ``substeps`` steps per period ``1 / rate_hz``, the force held; ``model.payload`` is the robot's. Measured
+    positions get Gaussian noise ``position_noise_std_m`` [m] (the paper: variance 1e-9 m^2) from ``seed``."""
 
     def __init__(self, model, rate_hz: float, substeps: int = 8, position_noise_std_m: float = 0.0, seed=None):
         self.model = model
@@ -107,12 +103,10 @@ class NominalSimulatedPlant:
 
 @dataclass(frozen=True)
 class RunMetrics:
-    """Figures of merit of one run over ``t >= 0``, from ``e_E = E_des - E`` [m] at the samples.
-
-    ``max |e_E|``, ``sqrt(mean |e_E|^2)`` [m], ``max |e_E,i|`` per axis (the paper's Table 3), the same over
-    ``t < start_window_s`` and after it (NaN if empty); per slider ``max |f_i|`` [N] and the RMS of
-    ``(f_i[k] - f_i[k-1]) / T`` [N/s]; the share of samples with a force at its limit [-].
-    """
+    """Figures of merit of one run over ``t >= 0``, from ``e_E = E_des - E`` [m] at the samples. ``max |e_E|``,
+    ``sqrt(mean |e_E|^2)`` [m], ``max |e_E,i|`` per axis (the paper's Table 3), the same over ``t < start_window_s``
+    and after it (NaN if empty); per slider ``max |f_i|`` [N] and the RMS of ``(f_i[k] - f_i[k-1]) / T`` [N/s]; the
+    share of samples with a force at its limit [-]."""
 
     max_error_m: float
     rms_error_m: float
@@ -178,13 +172,10 @@ def compute_metrics(t, E, E_des, f, period_s: float, force_limit_N, start_window
 
 @dataclass(frozen=True, eq=False)
 class RunResult:
-    """Time series, shape (n, 3), at the sample times ``t`` [s] (negative in a pre-roll), and metrics of one run.
-
-    ``q, qd`` true, ``q_meas`` the controller's (measured or estimated), ``q_des, qd_des`` desired [m, m/s];
-    ``f`` [N] over ``[t_k, t_k + T)``; ``E, E_des`` [m]; ``failure``: why the run stopped early (the series end
-    at the last good sample) or None; ``payload_estimate_kg`` (n, 2): a payload estimator's estimate and the
-    payload in the controller's model [kg], or None.
-    """
+    """Time series (n, 3) at the sample times ``t`` [s] (negative in a pre-roll) and metrics of one run. ``q, qd``
+    true, ``q_meas`` the controller's, ``q_des, qd_des`` desired [m, m/s]; ``f`` [N] over ``[t_k, t_k + T)``;
+    ``E, E_des`` [m]; ``failure``: why the run stopped early (the series end at the last good sample) or None;
+    ``payload_estimate_kg`` (n, 2): the estimate and the model's payload [kg], or None."""
 
     t: np.ndarray
     q: np.ndarray
@@ -213,13 +204,11 @@ def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, durati
                     progress: Callable[[int, int], None] | None = None,
                     start_window_s: float = DEFAULT_START_WINDOW_S,
                     force_limit_N: float | Sequence[float] | None = None, payload_estimator=None) -> RunResult:
-    """Run ``controller`` (with ``estimator``, ``payload_estimator``) on ``plant`` along ``trajectory``, from rest
-    on its first point.
-
-    ``rate_hz`` [Hz]: the plant's own, if it has one; ``duration_s`` [s] defaults to the trajectory's end,
-    ``kinematics`` to its own; ``settle_s`` [s]: a pre-roll (``t < 0``) on the start point, not in the metrics;
-    ``progress(k, n)`` every 100 samples; ``force_limit_N`` [N] (default the controller's) counts saturation.
-    """
+    """Run ``controller`` (with ``estimator``, ``payload_estimator``) on ``plant`` along ``trajectory``, from rest on
+    its first point. ``rate_hz`` [Hz]: the plant's own, if it has one; ``duration_s`` [s] defaults to the
+    trajectory's end, ``kinematics`` to its own; ``settle_s`` [s]: a pre-roll (``t < 0``) on the start point, not in
+    the metrics; ``progress(k, n)`` every 100 samples; ``force_limit_N`` [N] (default the controller's) counts
+    saturation."""
     rate_hz = require_positive("rate_hz", rate_hz)
     plant_rate = getattr(plant, "rate_hz", None)
     if plant_rate is None and getattr(plant, "control_period_s", None):
@@ -239,27 +228,6 @@ def run_closed_loop(controller, trajectory, plant: Plant, rate_hz: float, durati
     kinematics.check_workspace(q_des[0], f"start of trajectory '{trajectory.name}'")
     tick = TrackingStep(controller, estimator, payload_estimator)
     wall0 = time.perf_counter()
-    logs, failure = _run_samples(tick, plant, times, period, (q_des, qd_des, qdd_des), payload_estimator, progress)
-    wall = time.perf_counter() - wall0
-    last = len(logs["q"])
-    E = logs["q"] * np.asarray(kinematics.magnification)
-    E_des = q_des[:last] * np.asarray(kinematics.magnification)
-    metrics = compute_metrics(times[:last], E, E_des, logs["f"], period, force_limit_N,
-                              start_window_s=start_window_s, wall_time_s=wall)
-    return RunResult(
-        t=times[:last], q=logs["q"], qd=logs["qd"], q_meas=logs["q_c"], q_des=q_des[:last], qd_des=qd_des[:last],
-        f=logs["f"], E=E, E_des=E_des, metrics=metrics,
-        controller=str(getattr(controller, "name", type(controller).__name__)),
-        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
-        rate_hz=rate_hz, failure=failure, payload_estimate_kg=logs.get("payload"),
-    )
-
-
-def _run_samples(tick: TrackingStep, plant, times, period: float, desired, payload_estimator,
-                 progress) -> tuple[dict, str | None]:
-    """Measure, tick and step the plant at every sample: the logs to the last good sample, and a failure or None."""
-    q_des, qd_des, qdd_des = desired
-    n = len(times)
     names = ("q", "qd", "q_c", "f") + (() if payload_estimator is None else ("payload",))
     logs = {name: np.full((n, 2 if name == "payload" else 3), np.nan) for name in names}
     plant.reset(q_des[0], np.zeros(3))
@@ -286,4 +254,16 @@ def _run_samples(tick: TrackingStep, plant, times, period: float, desired, paylo
             progress(k, n)
     if progress is not None:
         progress(n, n)
-    return {name: log[:last] for name, log in logs.items()}, failure
+    wall = time.perf_counter() - wall0
+    logs = {name: log[:last] for name, log in logs.items()}
+    E = logs["q"] * np.asarray(kinematics.magnification)
+    E_des = q_des[:last] * np.asarray(kinematics.magnification)
+    metrics = compute_metrics(times[:last], E, E_des, logs["f"], period, force_limit_N,
+                              start_window_s=start_window_s, wall_time_s=wall)
+    return RunResult(
+        t=times[:last], q=logs["q"], qd=logs["qd"], q_meas=logs["q_c"], q_des=q_des[:last], qd_des=qd_des[:last],
+        f=logs["f"], E=E, E_des=E_des, metrics=metrics,
+        controller=str(getattr(controller, "name", type(controller).__name__)),
+        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
+        rate_hz=rate_hz, failure=failure, payload_estimate_kg=logs.get("payload"),
+    )

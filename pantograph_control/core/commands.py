@@ -1,6 +1,5 @@
 """Commands for the arm: goals and waypoint trajectories checked and spliced into the streamed plan, with
-joint_trajectory_controller's semantics (docs/ros_interface.md, "Commanding the arm").
-"""
+joint_trajectory_controller's semantics (docs/ros_interface.md, "Commanding the arm")."""
 
 from __future__ import annotations
 
@@ -46,32 +45,26 @@ class MotionSettings(Section):
     max_speed_m_s: float = param(
         0.5, unit="m/s", gt=0.0, le=10.0,
         description="Commanded motions: end-effector speed limit |Ed|. A goal's minimum-jerk duration is the "
-                    "shortest within this and motion.max_acceleration_m_s2; waypoints faster are refused.",
-    )
+                    "shortest within this and motion.max_acceleration_m_s2; waypoints faster are refused.")
     max_acceleration_m_s2: float = param(
         5.0, unit="m/s^2", gt=0.0, le=1000.0,
-        description="Commanded motions: end-effector acceleration limit |Edd| (goals, waypoints, braking).",
-    )
+        description="Commanded motions: end-effector acceleration limit |Edd| (goals, waypoints, braking).")
     path_tolerance_m: float = param(
         0.0, unit="m", ge=0.0, le=1.0,
         description="follow_joint_trajectory goals: default path tolerance |q_des - q| of every slider until the "
-                    "last point (JTC constraints.<joint>.trajectory); 0: not checked.",
-    )
+                    "last point (JTC constraints.<joint>.trajectory); 0: not checked.")
     goal_tolerance_m: float = param(
         0.0, unit="m", ge=0.0, le=1.0,
         description="follow_joint_trajectory goals: default goal tolerance |q_des - q| of every slider from the "
-                    "last point on (JTC constraints.<joint>.goal); 0: not checked.",
-    )
+                    "last point on (JTC constraints.<joint>.goal); 0: not checked.")
     stopped_velocity_tolerance_m_s: float = param(
         0.01, unit="m/s", ge=0.0, le=10.0,
         description="follow_joint_trajectory goals: default goal tolerance on each slider's velocity error "
-                    "(JTC constraints.stopped_velocity_tolerance); 0: not checked.",
-    )
+                    "(JTC constraints.stopped_velocity_tolerance); 0: not checked.")
     goal_time_s: float = param(
         0.0, unit="s", ge=0.0, le=3600.0,
         description="follow_joint_trajectory goals: default time after the last point within which the goal "
-                    "tolerance must be met (JTC constraints.goal_time); 0: wait without limit.",
-    )
+                    "tolerance must be met (JTC constraints.goal_time); 0: wait without limit.")
 
 
 class CommandRefused(ValueError):
@@ -115,11 +108,9 @@ def _vector_rows(rows, what: str, n: int) -> np.ndarray | None:
 
 
 class MotionCommander:
-    """Validates commands and splices them into the plan of ``trajectory`` (if a :class:`CommandedTrajectory`).
-
+    """Validates commands and splices them into the plan of ``trajectory`` (if a :class:`CommandedTrajectory`);
     ``joint_names``: the sliders in the plan's order. Counts ``accepted``, ``refused`` (``last_refusal``); the
-    last accepted command's ``kind`` ("" before the first), ``start_s``, ``end_s`` [s].
-    """
+    last accepted command's ``kind`` ("" before the first), ``start_s``, ``end_s`` [s]."""
 
     def __init__(self, trajectory, kinematics: PantographKinematics, limits: MotionSettings,
                  joint_names: Sequence[str]):
@@ -181,8 +172,7 @@ class MotionCommander:
         E = _vector_rows([list(np.asarray(E_m, dtype=float).reshape(-1))], "goal", 1)
         S = self._start(now_s, stamp_s)
         p1 = self._inverse(E, "goal")[0]
-        q0, v0, a0 = self.trajectory.plan.state(S)
-        distance = float(np.linalg.norm((p1 - q0) * self._m))
+        distance = float(np.linalg.norm((p1 - self.trajectory.plan.state(S)[0]) * self._m))
         duration = max(_MIN_MOVE_S, minimum_jerk_duration(distance, self.limits.max_speed_m_s,
                                                           self.limits.max_acceleration_m_s2))
         return self._fit("goal", S, duration, lambda h: p1)
@@ -193,8 +183,8 @@ class MotionCommander:
         return self._stop(self._start(now_s, None))
 
     def status(self, t_s: float, actual_q=None, actual_t_s: float | None = None) -> dict:
-        """The motion's state at trajectory time ``t_s``: the ``motion_state`` topic's values (docs/ros_interface.md);
-        ``error_m`` with the measured sliders ``actual_q`` of time ``actual_t_s``."""
+        """The ``motion_state`` topic's values at trajectory time ``t_s`` (docs/ros_interface.md); ``error_m`` with
+        the measured sliders ``actual_q`` of time ``actual_t_s``."""
         values = {"accepted": self.accepted, "refused": self.refused, "last_refusal": self.last_refusal}
         if not self.enabled:
             return {"state": self._disabled_reason(), **values}

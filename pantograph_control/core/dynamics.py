@@ -1,9 +1,6 @@
-"""The nominal model: five lumped masses at A, A1, B, D, E (paper section 5, Fig. 4, Table 1).
-
-Slider forces ``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` along +x, +y, +z [N], ``J_i = dp_i/dq``,
-``g = (0, -9.81, 0) m/s^2`` (eq. 18-27). Only the apex D moves nonlinearly; its terms are in closed
-form in scalar ``math`` (derivation: docs/nominal_plant.md).
-"""
+"""The nominal model: five lumped masses at A, A1, B, D, E (paper section 5, Fig. 4, Table 1): slider forces
+``f = sum_i m_i J_i^T (J_i qdd + Jdot_i qd - g)`` [N], ``J_i = dp_i/dq``, ``g = (0, -9.81, 0) m/s^2`` (eq. 18-27);
+the apex D's terms in closed form in scalar ``math`` (derivation: docs/nominal_plant.md)."""
 
 from __future__ import annotations
 
@@ -44,10 +41,8 @@ def _masses_from(masses: Any) -> LumpedMasses:
 
 
 def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
-    """Apex ``D`` (3) [m], row-major ``dD/dq`` (9) [-] and ``Jdot_D qd`` (3) [m/s^2] in closed form.
-
-    ``a2 = a^2`` [m^2], ``kappa = (a + b) / a``; positions [m] inside the workspace, velocities [m/s].
-    """
+    """Apex ``D`` (3) [m], row-major ``dD/dq`` (9) [-] and ``Jdot_D qd`` (3) [m/s^2] in closed form;
+    ``a2 = a^2`` [m^2], ``kappa = (a + b) / a``, positions [m] inside the workspace, velocities [m/s]."""
     L2 = xa * xa + ya * ya + za * za
     r2 = xa * xa + za * za
     # t = w / (L r) with t^2 = n / d: every nonlinear term of D is a product of t
@@ -101,13 +96,10 @@ def _apex_terms(a2: float, kappa: float, xa, ya, za, xd, yd, zd):
 
 
 class NominalModel:
-    """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5.
-
-    ``masses`` [kg], ``E`` without the payload (Table 1: ``TABLE1_MASSES``); ``a = AC = BC = DF``, ``b = CD =
-    BF = FE`` [m]; ``payload`` at E [kg]; the margins as in :class:`~pantograph_control.core.settings.Geometry`.
-    Bad settings raise ConfigError, a position outside the workspace WorkspaceError, another bad vector
-    ValueError. No method returns NaN.
-    """
+    """Lumped-mass nominal model ``f = ID_N(q, qd, qdd)`` of paper section 5. ``masses`` [kg], E's without the
+    payload (Table 1); ``a = AC = BC = DF``, ``b = CD = BF = FE`` [m]; ``payload`` at E [kg]; the margins as in
+    ``Geometry``. Bad settings raise ConfigError, a position outside the workspace WorkspaceError, another bad vector
+    ValueError; no method returns NaN."""
 
     def __init__(self, masses: LumpedMasses | Mapping[str, float], a: float = 0.1, b: float = 0.475,
                  payload: float = 0.0, *, max_reach_ratio: float = 0.95, min_plane_radius_m: float = 0.02):
@@ -121,7 +113,6 @@ class NominalModel:
         reach = max_reach_ratio * 2.0 * self.a
         self._reach2 = reach * reach
         self._radius2 = min_plane_radius_m * min_plane_radius_m
-        self._payload = 0.0
         self.payload = payload  # validates and computes the constant terms
 
     @classmethod
@@ -131,7 +122,6 @@ class NominalModel:
         return cls(settings.nominal_masses, a=g.a_m, b=g.b_m, payload=settings.payload_kg,
                    max_reach_ratio=g.max_reach_ratio, min_plane_radius_m=g.min_plane_radius_m)
 
-    # ---------------------------------------------------------------- payload
     @property
     def payload(self) -> float:
         """Payload lumped at the end-effector E [kg], finite and >= 0 (settable)."""
@@ -144,8 +134,7 @@ class NominalModel:
         kx = 1.0 + self.b / self.a
         ky = self.b / self.a
         mE = m.E_kg + payload
-        # Constant (non-D) parts: sum over A, A1, B, E of m_i J_i^T J_i (diagonal)
-        # and of -m_i J_i^T g (y only).
+        # Constant (non-D) parts: sum over A, A1, B, E of m_i J_i^T J_i (diagonal) and of -m_i J_i^T g (y only).
         self._m0 = (m.B_kg + mE * kx * kx, m.A_kg + m.A1_kg + mE * ky * ky, m.A_kg + mE * ky * ky)
         self._g0y = GRAVITY_M_S2 * (m.A_kg + m.A1_kg - mE * ky)
         self._mD = m.D_kg
@@ -157,7 +146,6 @@ class NominalModel:
         """Mass lumped at E including the payload [kg]."""
         return self.masses.E_kg + self._payload
 
-    # -------------------------------------------------------------- checks
     def _check_q(self, q) -> list[float]:
         """Slow-path position check: shape, finiteness and workspace."""
         return self.kinematics.check_workspace(q, name="slider position q").tolist()
@@ -169,13 +157,9 @@ class NominalModel:
         vector3(qdd, "slider acceleration qdd", "m/s^2", ValueError)
         raise ValueError(f"inverse_dynamics produced a non-finite force for q={q}, qd={qd}, qdd={qdd}")  # pragma: no cover
 
-    # ------------------------------------------------------------ hot path
     def inverse_dynamics(self, q, qd, qdd, out=None):
-        """Slider forces ``f = ID_N(q, qd, qdd)`` [N] (eq. 16-20), the hot path of the feed-forward (eq. 41).
-
-        ``q`` [m], ``qd`` [m/s], ``qdd`` [m/s^2]: 3 floats each. ``out`` (ndarray (3,)), if given,
-        receives the forces and is returned (no allocation).
-        """
+        """Slider forces ``f = ID_N(q, qd, qdd)`` [N] (eq. 16-20), the feed-forward's hot path (eq. 41); ``q`` [m],
+        ``qd`` [m/s], ``qdd`` [m/s^2] 3 floats each; ``out`` (ndarray (3,)), if given, receives the forces."""
         try:
             # float() makes numpy scalars plain floats (3x faster arithmetic) and
             # rejects nested sequences; unpacking rejects wrong lengths.
@@ -189,9 +173,8 @@ class NominalModel:
             r2 = xa * xa + za * za
         except (TypeError, ValueError):
             self._raise_bad_hot_input(q, qd, qdd)
-        # The same limits as workspace_violation, squared. NaN fails every
-        # comparison, so it lands here too; the slow check then names the limit
-        # (or lets a point that only rounding put outside pass).
+        # The same limits as workspace_violation, squared. NaN fails every comparison, so it lands here too; the slow
+        # check then names the limit (or lets a point that only rounding put outside pass).
         if not (L2 <= self._reach2 and r2 >= self._radius2 and xa > 0.0):
             self._check_q(q)
         _, _, _, Jxx, Jxy, Jxz, Jyx, Jyy, Jyz, Jzx, Jzy, Jzz, hx, hy, hz = _apex_terms(self._a2, self._kappa,
@@ -214,7 +197,6 @@ class NominalModel:
         out[2] = fz
         return out
 
-    # ------------------------------------------------------------ slow paths
     def _terms(self, q, qd=(0.0, 0.0, 0.0)):
         xa, ya, za = self._check_q(q)
         xd, yd, zd = vector3(qd, "slider velocity qd", "m/s", ValueError).tolist()

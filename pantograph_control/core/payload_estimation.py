@@ -106,12 +106,9 @@ def payload_regressor(magnification, qdd) -> np.ndarray:
 
 
 class PayloadEstimator:
-    """Estimates the payload at E and gives it, bumplessly, to ``model`` (its ``payload``; a
-    :class:`CorrectedModel`'s ``inertia_error_kg`` too with ``inertia_feedforward``).
-
-    The payload at construction is the nominal one, to which a fallback returns; ``velocity_increment_std_m_s``
-    [m/s] is the noise on ``qd_k - qd_{k-1}`` of the controller's velocity.
-    """
+    """Estimates the payload at E and gives it, bumplessly, to ``model`` (a :class:`CorrectedModel`'s
+    ``inertia_error_kg`` too, with ``inertia_feedforward``); a fallback returns to the payload at construction.
+    ``velocity_increment_std_m_s`` [m/s]: the noise on ``qd_k - qd_{k-1}`` of the controller's velocity."""
 
     def __init__(self, model, rate_hz: float, settings: PayloadEstimationSettings | None = None,
                  velocity_increment_std_m_s: float = 0.0):
@@ -136,7 +133,6 @@ class PayloadEstimator:
             "velocity_increment_std_m_s", velocity_increment_std_m_s, allow_zero=True)
         self.reset()
 
-    # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Start over at the nominal payload (clears a fallback); the model gets the nominal payload."""
         self._restart_estimate()
@@ -146,8 +142,8 @@ class PayloadEstimator:
         self._excited = np.zeros(3, dtype=bool)
         self._outside_s = 0.0
         self._fallback_reason = ""
-        self._applied = self.nominal_payload_kg
-        self.model.payload = self._applied
+        self.applied_kg = self.nominal_payload_kg  # the payload now in the controller's model [kg]
+        self.model.payload = self.applied_kg
         self._inertia_bound = None  # [kg], set on the first pose
         if self._corrected is not None:
             self._corrected.inertia_error_kg = np.zeros(3)
@@ -173,8 +169,8 @@ class PayloadEstimator:
         self._inertia_bound = other._inertia_bound
         if self._inertia_bound is not None:
             self._masses = other._masses
-        self._applied = other._applied
-        self.model.payload = self._applied
+        self.applied_kg = other.applied_kg
+        self.model.payload = self.applied_kg
         if self._corrected is not None:
             theirs = other._corrected
             self._corrected.inertia_error_kg = np.zeros(3) if theirs is None else theirs.inertia_error_kg.copy()
@@ -189,11 +185,6 @@ class PayloadEstimator:
         """The same filter's estimate without the projection [kg] (watched for divergence)."""
         return float(self._theta_free[0])
 
-    @property
-    def applied_kg(self) -> float:
-        """Payload now in the controller's model [kg]."""
-        return self._applied
-
     def state(self) -> PayloadEstimate:
         """Snapshot for topics and diagnostics (:class:`PayloadEstimate`)."""
         std = math.sqrt(self._P[0, 0]) if math.isfinite(self._P[0, 0]) else math.nan
@@ -204,37 +195,31 @@ class PayloadEstimator:
         else:
             status = "converged" if std < self.settings.convergence_std_kg else "estimating"
         inertia = np.zeros(3) if len(self._theta) == 1 else self._theta[1:].copy()
-        return PayloadEstimate(self.estimate_kg, std, self._applied, inertia, status, self._fallback_reason,
+        return PayloadEstimate(self.estimate_kg, std, self.applied_kg, inertia, status, self._fallback_reason,
                                self._excited.copy())
 
-    # ----------------------------------------------------------------- update
     def update(self, q, qd, applied_force_N) -> float:
         """Learn from the last period (``applied_force_N`` [N] held over it, None at first); the model's payload [kg]."""
         q, qd = finite_vector3(q, "q"), finite_vector3(qd, "qd")
         if not self.settings.enabled or self._fallback_reason:  # back to the nominal payload, rate-limited
             self._previous = (q, qd, None)
             self._apply(self.nominal_payload_kg, np.zeros(3))
-            return self._applied
+            return self.applied_kg
         previous, self._previous = self._previous, (q, qd, None if applied_force_N is None
                                                     else finite_vector3(applied_force_N, "applied_force_N"))
         try:
-            if self._inertia_bound is None:  # on the first pose of the run
-                self._first_pose(q)
+            if self._inertia_bound is None:  # the residual's masses and the bounds at the run's first pose
+                self._masses = np.diag(self._reference.mass_matrix(q))
+                self._inertia_bound = self.settings.max_inertia_fraction * self._masses
             if previous is not None and self._previous[2] is not None:
                 with np.errstate(over="ignore", invalid="ignore"):  # a non-finite result is checked
                     self._learn(previous[0], previous[1], qd, self._previous[2])
         except (ValueError, ArithmeticError) as exc:  # WorkspaceError is a ValueError
             self._fall_back(f"the nominal model failed: {exc}")
-            return self._applied
+            return self.applied_kg
         if not self._fallback_reason:
             self._apply(self.estimate_kg, self._theta[1:] if len(self._theta) > 1 else np.zeros(3))
-        return self._applied
-
-    def _first_pose(self, q) -> None:
-        """Inertia bounds and the residual's masses from the nominal model at the run's first pose."""
-        masses = np.diag(self._reference.mass_matrix(q))
-        self._inertia_bound = self.settings.max_inertia_fraction * masses
-        self._masses = masses
+        return self.applied_kg
 
     def _learn(self, q0, qd0, qd1, force) -> None:
         """One filtered regression and Kalman update from the period [q0, qd0] -> qd1 under ``force``."""
@@ -290,8 +275,8 @@ class PayloadEstimator:
     def _apply(self, target_kg: float, inertia_kg) -> None:
         """Move the model's payload (and inertia correction) toward the targets at most ``max_rate_kg_s``."""
         step = self.settings.max_rate_kg_s * self.period_s
-        self._applied = self._applied + min(max(target_kg - self._applied, -step), step)
-        self.model.payload = self._applied
+        self.applied_kg = self.applied_kg + min(max(target_kg - self.applied_kg, -step), step)
+        self.model.payload = self.applied_kg
         if self._corrected is not None:
             bound = np.zeros(3) if self._inertia_bound is None else self._inertia_bound
             current = self._corrected.inertia_error_kg

@@ -1,9 +1,7 @@
-"""The IPID core shared by every controller, and the controller interface (:class:`TrackingController`).
-
-At each sample (period ``T = 1/rate_hz``) ``f_k = sat(ff_k + Kd (edot_k + Kp e_k + Ki I_k))``,
-``Kd = K + 1/gamma^2``; only the feed-forward ``ff`` and the error ``(e, edot)`` differ between the
-controllers (paper eq. 41-45). The discrete-time rules: docs/controllers.md.
-"""
+"""The IPID core shared by every controller, and the controller interface (:class:`TrackingController`). At each
+sample (period ``T = 1/rate_hz``) ``f_k = sat(ff_k + Kd (edot_k + Kp e_k + Ki I_k))``, ``Kd = K + 1/gamma^2``; only
+the feed-forward ``ff`` and the error ``(e, edot)`` differ between the controllers (paper eq. 41-45). The
+discrete-time rules: docs/controllers.md."""
 
 from __future__ import annotations
 
@@ -28,12 +26,9 @@ def difference3(a, b) -> tuple[float, float, float]:
 
 
 class TrackingController:
-    """The IPID core; a subclass adds its feed-forward (:meth:`_feedforward` or :meth:`_feedforward_and_error`).
-
-    ``rate_hz`` [Hz] is ``rates.control_hz`` (``T = 1/rate_hz`` integrates), ``force_limit_N`` [N] the
-    per-actuator saturation. Subclasses set :attr:`needs_model` and are registered with
-    :func:`~pantograph_control.core.controllers.registry.register_controller` (which sets ``name``, ``gains_type``).
-    """
+    """The IPID core; a subclass adds its feed-forward (:meth:`_feedforward` or :meth:`_feedforward_and_error`),
+    sets :attr:`needs_model` and is registered with ``register_controller`` (which sets ``name``, ``gains_type``).
+    ``rate_hz`` [Hz]: ``rates.control_hz`` (``T = 1/rate_hz`` integrates); ``force_limit_N`` [N] per actuator."""
 
     name = "base"
     gains_type: type = IPIDGains
@@ -50,7 +45,6 @@ class TrackingController:
         # Until reset() is called, the first update resets to its measured state.
         self._fresh = True
 
-    # -------------------------------------------------------------- gains
     def set_gains(self, gains: IPIDGains) -> None:
         """Swap gains at run time, keeping ``I``: call :meth:`handover` next for a bumpless change."""
         if not isinstance(gains, self.gains_type):
@@ -67,7 +61,6 @@ class TrackingController:
         self._axes = tuple(zip(*(np.asarray(v, dtype=float).tolist() for v in (
             self._Kd, self._Kp, self._KdKi, self._integral_max, self.force_limit_N))))
 
-    # --------------------------------------------------------------- state
     def reset(self, q, qd=None) -> None:
         """Clear the integrator and history (``q`` [m], ``qd`` [m/s]: NRIC's model); the first update then
         integrates with ``e_{-1} = e_0`` (``I_0 = T e_0``), trapezoids afterwards."""
@@ -77,16 +70,13 @@ class TrackingController:
         self._saturated = (False, False, False)  # axes clipped at the last sample
         self._held = (False, False, False)  # axes whose increment was dropped or clamped
 
-    # ------------------------------------------------------------ control
     def _feedforward(self, desired):
         """The feed-forward [N] of this sample, 3 floats (IPID: none)."""
         return (0.0, 0.0, 0.0)
 
     def _feedforward_and_error(self, q, qd, desired):
-        """``(ff [N], e [m], edot [m/s])``, 3 floats each (``q``, ``qd``: float tuples), ``e = q_D - q``.
-
-        Changes no state but what the next :meth:`_begin_sample` needs, so that :meth:`handover` can call it.
-        """
+        """``(ff [N], e [m], edot [m/s])``, 3 floats each (``q``, ``qd``: float tuples), ``e = q_D - q``; changes
+        no state but what the next :meth:`_begin_sample` needs (:meth:`handover` calls it)."""
         return (self._feedforward(desired), difference3(floats3(desired.q_m), q),
                 difference3(floats3(desired.qd_m_s), qd))
 
@@ -133,7 +123,6 @@ class TrackingController:
         self._saturated = tuple(saturated)
         return np.array(u)
 
-    # ----------------------------------------------------------- handover
     def handover(self, force, t: float, q, qd, desired) -> np.ndarray:
         """Bumpless transfer: set ``I`` so that ``update(t, q, qd, desired)`` returns ``force`` [N].
 

@@ -25,8 +25,8 @@ class MultiSineSettings(Section):
         (1.0, 0.5, 0.25), unit="-", gt=0.0, le=1.0, constraints="the largest equal to 1",
         description="{owner}: component frequencies omega_k / omega.")
     center_m: tuple[float, float, float] = param(
-        (0.855, -0.0145, 0.0), **POINT_BOUNDS, description="{owner}: end-effector center point E (x, y, z), start and end."
-    )
+        (0.855, -0.0145, 0.0), **POINT_BOUNDS,
+        description="{owner}: end-effector center point E (x, y, z), start and end.")
     amplitude_x_m: tuple[float, float, float] = param(
         (0.03, 0.03, 0.02), unit="m", ge=-1.0, le=1.0,
         description="{owner}: end-effector x amplitudes of the three components.")
@@ -65,11 +65,9 @@ class MultiSineSettings(Section):
 
 
 class MultiSineTrajectory(Trajectory):
-    """Three sinusoids per axis under a smooth ramp envelope.
-
-    ``E(t) = c + w(t) S(t)``, ``S_i(t) = sum_k A_ik sin(omega_k t)``, with the envelope
-    ``w(t) = s(t / T_r) - s((t - T + T_r) / T_r)`` (:func:`ramp_envelope`): at rest at the center at both ends.
-    """
+    """Three sinusoids per axis under a smooth ramp envelope. ``E(t) = c + w(t) S(t)``,
+    ``S_i(t) = sum_k A_ik sin(omega_k t)``, with the envelope ``w(t) = s(t / T_r) - s((t - T + T_r) / T_r)``
+    (:func:`ramp_envelope`): at rest at the center at both ends."""
 
     def __init__(self, settings: MultiSineSettings, kinematics: PantographKinematics, start_time_s=0.0, name="sine"):
         self.settings = settings
