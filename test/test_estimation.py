@@ -491,3 +491,19 @@ def test_make_estimator_passes_the_cold_start_prior():
     assert est._cold_start_P is not None and est._cold_start_P[0, 0] == EstimatorSettings().position_noise_variance_m2
     with pytest.raises(ConfigError, match="cold_start_disturbance_std_m_s2"):
         EstimatorSettings(cold_start_disturbance_std_m_s2=-1.0)
+
+
+@pytest.mark.parametrize("estimator", [FiniteDifference, KalmanVelocityEstimator, DisturbanceObserver])
+@pytest.mark.parametrize("rate_hz, message", [(0, "rate_hz must be > 0, got 0.0"),
+                                              (-1000.0, "rate_hz must be > 0, got -1000.0"),
+                                              (float("nan"), "rate_hz must be finite")])
+def test_a_bad_rate_is_refused_with_a_config_error(estimator, rate_hz, message):
+    with pytest.raises(ConfigError, match=message):
+        estimator(rate_hz)
+
+
+def test_make_estimator_refuses_an_unknown_type():
+    settings = EstimatorSettings()
+    object.__setattr__(settings, "type", "kalman_disturbnce")  # past the schema, as a hand-built settings object
+    with pytest.raises(ConfigError, match=r"estimator.type must be one of \['measured', .*got 'kalman_disturbnce'"):
+        make_estimator(settings, RATE)

@@ -259,3 +259,9 @@ def test_the_controller_loop_estimates_reports_and_keeps_the_estimate_across_a_g
     _ticks(off, plant_off, range(20))
     assert off.payload_estimate() is None and off.payload_report() == {"payload_estimation_status": "off"}
     assert off.config.stack.model.payload == 0.0
+
+
+@pytest.mark.parametrize("rate_hz", [0, -1000.0, float("nan")])
+def test_a_bad_rate_is_refused_with_a_config_error(rate_hz):
+    with pytest.raises(ConfigError, match="rate_hz must be"):
+        PayloadEstimator(NominalModel(TABLE1_MASSES), rate_hz, ON)

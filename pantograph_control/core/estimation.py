@@ -15,7 +15,7 @@ import numpy as np
 
 from pantograph_control.core.kalman_gains import (disturbance_gain, disturbance_process_noise, disturbance_transition,
                                                    riccati_step, steady_state_gain)
-from pantograph_control.core.schema import ConfigError, Section, finite_floats3, finite_vector3, param
+from pantograph_control.core.schema import ConfigError, Section, finite_floats3, finite_vector3, param, require_positive
 
 __all__ = ["ESTIMATOR_TYPES", "EstimatorSettings", "MeasuredVelocity", "FiniteDifference", "KalmanVelocityEstimator",
            "DisturbanceObserver", "make_estimator"]
@@ -75,7 +75,7 @@ class FiniteDifference:
     name = "difference"
 
     def __init__(self, rate_hz: float, position_noise_variance_m2: float = 1e-9):
-        self.period_s = 1.0 / rate_hz  # rates.control_hz, validated by the schema
+        self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
         # qd_k - qd_{k-1} = (n_k - 2 n_{k-1} + n_{k-2}) / T for position noise n: variance 6 r / T^2.
         self.velocity_increment_std_m_s = math.sqrt(6.0 * position_noise_variance_m2) / self.period_s
         self.reset(np.zeros(3))
@@ -106,7 +106,7 @@ class KalmanVelocityEstimator:
 
     def __init__(self, rate_hz: float, position_noise_variance_m2: float = 1e-9,
                  acceleration_noise_variance_m2_s4: float = 10.0, use_acceleration_hint: bool = True, model=None):
-        self.period_s = 1.0 / rate_hz  # rates.control_hz, validated by the schema
+        self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
         self.gain, self.covariance = steady_state_gain(self.period_s, acceleration_noise_variance_m2_s4,
                                                        position_noise_variance_m2)
         self.use_acceleration_hint = bool(use_acceleration_hint)
@@ -235,5 +235,8 @@ def make_estimator(settings: EstimatorSettings, rate_hz: float, model=None):
     args = (rate_hz, s.position_noise_variance_m2, s.acceleration_noise_variance_m2_s4, s.use_acceleration_hint)
     if s.type == "kalman":
         return KalmanVelocityEstimator(*args, model=model)
-    return DisturbanceObserver(*args, model=model, cold_start_disturbance_std_m_s2=s.cold_start_disturbance_std_m_s2,
-                               disturbance_rate_noise_variance_m2_s6=s.disturbance_rate_noise_variance_m2_s6)
+    if s.type == "kalman_disturbance":
+        return DisturbanceObserver(*args, model=model,
+                                   cold_start_disturbance_std_m_s2=s.cold_start_disturbance_std_m_s2,
+                                   disturbance_rate_noise_variance_m2_s6=s.disturbance_rate_noise_variance_m2_s6)
+    raise ConfigError(f"estimator.type must be one of {list(ESTIMATOR_TYPES)}, got {s.type!r}")

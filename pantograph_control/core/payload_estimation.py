@@ -124,7 +124,7 @@ class PayloadEstimator:
         self._reference = copy.deepcopy(base)
         self._reference.payload = 0.0
         self._magnification = np.asarray(model.kinematics.magnification, dtype=float)
-        self.period_s = 1.0 / rate_hz  # rates.control_hz, validated by the schema
+        self.period_s = 1.0 / require_positive("rate_hz", rate_hz)
         self._beta = 1.0 - math.exp(-s.filter_bandwidth_rad_s * self.period_s)
         inertias = 3 if s.inertia_correction else 0
         self._P_max = np.array([s.payload_prior_std_kg**2] + [s.inertia_prior_std_kg**2] * inertias)
