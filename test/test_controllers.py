@@ -12,6 +12,7 @@ from pantograph_control.core.controllers import (
     IPIDController,
     IPIDGains,
     NRICController,
+    TrackingController,
     choi_gains,
     make_controller,
 )
@@ -170,6 +171,16 @@ def test_update_rejects_bad_measurements():
     ctrl = IPIDController(SETTINGS.ipid, RATE, LIMIT)
     with pytest.raises(ValueError, match="q must be 3 finite numbers"):
         ctrl.update(0.0, [np.nan, 0.0, 0.0], np.zeros(3), rest())
+
+
+
+def test_a_controller_without_a_feedforward_is_refused_not_run_as_ipid():
+    class Forgetful(TrackingController):
+        needs_model = False
+
+    with pytest.raises(NotImplementedError):
+        Forgetful(SETTINGS.ipid, RATE, LIMIT).update(0.0, HOME, np.zeros(3), rest())
+    assert IPIDController(SETTINGS.ipid, RATE, LIMIT)._feedforward(rest()) == (0.0, 0.0, 0.0)
 
 
 # ------------------------------------------------------ linear closed loop

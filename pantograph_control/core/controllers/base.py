@@ -71,8 +71,8 @@ class TrackingController:
         self._held = (False, False, False)  # axes whose increment was dropped or clamped
 
     def _feedforward(self, desired):
-        """The feed-forward [N] of this sample, 3 floats (IPID: none)."""
-        return (0.0, 0.0, 0.0)
+        """The feed-forward [N] of this sample, 3 floats; every subclass gives its own (IPID: zero)."""
+        raise NotImplementedError
 
     def _feedforward_and_error(self, q, qd, desired):
         """``(ff [N], e [m], edot [m/s])``, 3 floats each (``q``, ``qd``: float tuples), ``e = q_D - q``; changes

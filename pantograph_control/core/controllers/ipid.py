@@ -15,3 +15,6 @@ class IPIDController(TrackingController):
     static) is carried by the integral action alone, so ``integral_limit_N`` must exceed the static forces."""
 
     needs_model = False
+
+    def _feedforward(self, desired):
+        return (0.0, 0.0, 0.0)
