@@ -79,6 +79,11 @@ def nest(mapping: Mapping, where: str = "the parameters") -> dict:
         parts = str(key).split(".") if isinstance(key, str) else [key]
         if "" in parts:
             raise ConfigError(f"parameter name {key!r} in {where} has an empty level; expected names like a.b.c")
+        node = result
+        for part in parts[:-1]:  # a dotted name must not run through a value
+            node = node.get(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"{key!r} in {where}: {part!r} is a value, not a section")
         value = nest(value, where) if isinstance(value, Mapping) else value
         for part in reversed(parts[1:]):
             value = {part: value}
