@@ -43,8 +43,9 @@ class Setpoint:
         rows = np.array((q_m, qd_m_s, qdd_m_s2), dtype=float)
         rows.setflags(write=False)  # its rows are views of it: read-only too
         setpoint = object.__new__(cls)
-        for f, row in zip(fields(cls), rows):
-            object.__setattr__(setpoint, f.name, row)
+        object.__setattr__(setpoint, "q_m", rows[0])
+        object.__setattr__(setpoint, "qd_m_s", rows[1])
+        object.__setattr__(setpoint, "qdd_m_s2", rows[2])
         return setpoint
 
 
