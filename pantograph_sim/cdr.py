@@ -53,8 +53,12 @@ class CdrReader:
 
 
 def cdr_stamp_ns(raw: bytes) -> int:
-    """``header.stamp`` [ns] of a serialized message that starts with a ``std_msgs/Header`` (or a Time)."""
-    return CdrReader(raw).stamp_ns()
+    """``header.stamp`` [ns] of a serialized message that starts with a ``std_msgs/Header`` (or a Time); ValueError
+    if ``raw`` is too short or not CDR (read in place: the per-message cost of the view's queues)."""
+    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
+        raise ValueError(f"not a CDR message with a header ({len(raw)} bytes, starting {bytes(raw[:4])!r})")
+    sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def cdr_vector3_stamped(raw: bytes) -> tuple[int, tuple]:

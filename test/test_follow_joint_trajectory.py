@@ -68,6 +68,7 @@ def test_within_tolerance_checks_only_the_nonzero_bounds():
     assert not within_tolerance((0.0, 0.02, 0.0), StateTolerance(0.0, 0.01))
     assert not within_tolerance((0.0, 0.0, -0.4), StateTolerance(0.0, 0.0, 0.3))
     assert within_tolerance((1.0, 1.0, 1.0), StateTolerance())
+    assert StateTolerance(0.1, 0.2, 0.3).bounds == (0.1, 0.2, 0.3)  # the order of an error sample
 
 
 def _monitor(**kwargs):

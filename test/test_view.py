@@ -194,6 +194,8 @@ def test_stamp_read_from_the_serialized_header_equals_the_messages():
     assert cdr_stamp_ns(big_endian) == 5_000_000_007
     with pytest.raises(ValueError, match="not a CDR message"):
         cdr_stamp_ns(b"\x00\x01\x00")
+    with pytest.raises(ValueError, match="not a CDR message with a header"):  # the encapsulation, no stamp
+        cdr_stamp_ns(b"\x00\x01\x00\x00" + bytes(4))
 
 
 def test_take_pacer_takes_once_per_series_period_of_stamp_time():

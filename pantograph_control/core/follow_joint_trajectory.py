@@ -4,7 +4,7 @@ server converts the messages (docs/ros_interface.md, "The follow_joint_trajector
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import Sequence
 
@@ -37,6 +37,11 @@ class StateTolerance:
     position: float = 0.0
     velocity: float = 0.0
     acceleration: float = 0.0
+
+    @property
+    def bounds(self) -> tuple[float, float, float]:
+        """``(position, velocity, acceleration)``, in the order of an error sample."""
+        return self.position, self.velocity, self.acceleration
 
 
 @dataclass(frozen=True)
@@ -88,7 +93,7 @@ def goal_tolerances(defaults: GoalTolerances, joint_names: Sequence[str], path_t
                                   "using the default tolerances")
             i = names.index(name)
             try:
-                resolved[field][i] = StateTolerance(*map(resolve_tolerance, astuple(resolved[field][i]), values))
+                resolved[field][i] = StateTolerance(*map(resolve_tolerance, resolved[field][i].bounds, values))
             except ValueError as exc:
                 return defaults, f"joint '{name}' of goal.{field}: {exc}; using the default tolerances"
     return GoalTolerances(tuple(resolved["path_tolerance"]), tuple(resolved["goal_tolerance"]), goal_time_s), ""
@@ -96,7 +101,7 @@ def goal_tolerances(defaults: GoalTolerances, joint_names: Sequence[str], path_t
 
 def _exceeded(error: Sequence[float], tolerance: StateTolerance) -> list[tuple[int, float, float]]:
     """``(k, value, bound)`` of each entry of ``error`` outside its checked (> 0) bound of ``tolerance``."""
-    return [(k, value, bound) for k, (value, bound) in enumerate(zip(error, astuple(tolerance)))
+    return [(k, value, bound) for k, (value, bound) in enumerate(zip(error, tolerance.bounds))
             if bound > 0.0 and abs(value) > bound]
 
 
