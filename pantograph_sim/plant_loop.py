@@ -15,10 +15,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from pantograph_control.core.commands import CommandRefused
 from pantograph_sim.urdf import SLIDER_JOINTS
 
-__all__ = ["MAX_CATCH_UP_STEPS", "MIN_REAL_TIME_FACTOR", "RTF_WINDOW_NS", "CommandRefused", "PlantSample",
+__all__ = ["MAX_CATCH_UP_STEPS", "MIN_REAL_TIME_FACTOR", "RTF_WINDOW_NS", "ForceCommandRefused", "PlantSample",
            "LoopOutput", "NOTHING", "check_force_command", "plant_braked", "resolve_start_point", "PlantLoop"]
 
 #: Real time: at most this many control periods are stepped in one tick; a longer backlog is dropped [-].
@@ -31,21 +30,29 @@ MIN_REAL_TIME_FACTOR = 0.95
 RTF_WINDOW_NS = 1_000_000_000
 
 
+class ForceCommandRefused(ValueError):
+    """A force command was refused; ``counter`` names the diagnostics counter it is counted in."""
+
+    def __init__(self, message: str, counter: str):
+        super().__init__(message)
+        self.counter = counter
+
+
 def check_force_command(names: Sequence[str], effort: Sequence[float]) -> np.ndarray:
     """The force [N] (x, y, z) of a command with joint ``names`` and ``effort``.
 
-    :class:`CommandRefused` of ``kind`` the counter it is counted in (``refused_names``, ``refused_size``,
-    ``refused_nonfinite``); reordered names are refused, not reordered (``docs/reliability.md``).
+    :class:`ForceCommandRefused` (``refused_names``, ``refused_size``, ``refused_nonfinite``); reordered names
+    are refused, not reordered (``docs/reliability.md``).
     """
     if tuple(names) != SLIDER_JOINTS:
-        raise CommandRefused(f"force_command names must be {list(SLIDER_JOINTS)} in this order, "
-                             f"got {list(names)}", "refused_names")
+        raise ForceCommandRefused(f"force_command names must be {list(SLIDER_JOINTS)} in this order, "
+                                  f"got {list(names)}", "refused_names")
     force = np.array(effort, dtype=float)
     if force.shape != (3,):
-        raise CommandRefused(f"force_command.effort must have 3 entries (x, y, z), got {force.size}",
-                             "refused_size")
+        raise ForceCommandRefused(f"force_command.effort must have 3 entries (x, y, z), got {force.size}",
+                                  "refused_size")
     if not np.isfinite(force).all():
-        raise CommandRefused(f"force_command.effort must be finite, got {force.tolist()}", "refused_nonfinite")
+        raise ForceCommandRefused(f"force_command.effort must be finite, got {force.tolist()}", "refused_nonfinite")
     return force
 
 
@@ -186,8 +193,8 @@ class PlantLoop:
         """A force command arrived at monotonic ``now_ns``, stamped with the state it answers."""
         try:
             force = check_force_command(names, effort)
-        except CommandRefused as exc:
-            self.refuse(exc.kind, str(exc))
+        except ForceCommandRefused as exc:
+            self.refuse(exc.counter, str(exc))
             return NOTHING
         if self.failure is not None:
             return NOTHING

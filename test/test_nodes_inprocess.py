@@ -26,7 +26,7 @@ pytestmark = pytest.mark.ros
 # ------------------------------------------------------------------ conversions
 def test_joint_state_round_trip_and_refusals():
     from pantograph_control.nodes import conversions as cv
-    from pantograph_sim.plant_loop import CommandRefused, plant_braked
+    from pantograph_sim.plant_loop import ForceCommandRefused, plant_braked
 
     msg = cv.joint_state_msg(1_234_567_890_123, [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
     stamp, q, qd = cv.parse_joint_state(msg)
@@ -44,7 +44,7 @@ def test_joint_state_round_trip_and_refusals():
         (["slider_x", "slider_y", "slider_z"], [0.0, float("nan"), 0.0], "finite"),
     ]:
         command.name, command.effort = names, effort
-        with pytest.raises(CommandRefused, match=reason):
+        with pytest.raises(ForceCommandRefused, match=reason):
             _plant_reads(command)
 
 

@@ -12,8 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_sim.plant_loop import (MAX_CATCH_UP_STEPS, NOTHING, PlantLoop, check_force_command,
-                                      resolve_start_point)
+from pantograph_control.core.commands import CommandRefused
+from pantograph_sim.plant_loop import (MAX_CATCH_UP_STEPS, NOTHING, ForceCommandRefused, PlantLoop,
+                                      check_force_command, resolve_start_point)
 
 T = 1_000_000  # control period [ns]
 TIMEOUT_S = 0.05
@@ -140,6 +141,14 @@ def test_malformed_commands_are_refused_with_the_reason_and_counted(lockstep, co
         loop.tick(at(2))
     assert loop.steps == (steps if lockstep else 2) and all(f is None or not np.any(f) for f in loop.plant.forces)
     assert ("warning", f"refused force command: {loop.last_refusal}") in loop._logger.lines
+
+
+def test_a_force_command_refusal_names_its_counter():
+    with pytest.raises(ForceCommandRefused) as refusal:
+        check_force_command(list(NAMES), [1.0, 2.0])
+    assert refusal.value.counter == "refused_size" and not isinstance(refusal.value, CommandRefused)
+    with pytest.raises(TypeError):
+        ForceCommandRefused("a refusal counted nowhere")  # no default a diagnostics counter could lack
 
 
 def test_check_force_command_returns_a_float_copy():
