@@ -300,3 +300,10 @@ def test_loop_drives_the_pybullet_plant_too(kin):
     assert result.failure is None and len(result.t) == 51
     np.testing.assert_allclose(result.q[0], _traj("quintic", kin).start.q_m, atol=1e-9)
     assert result.metrics.max_error_m < 1e-3
+
+
+def test_substeps_are_a_whole_count_which_a_float_may_hold():
+    assert _plant(substeps=2.0).substeps == 2 and isinstance(_plant(substeps=2.0).substeps, int)
+    for bad in (2.5, 0, True, float("nan")):
+        with pytest.raises(ConfigError, match=r"substeps must be an integer >= 1, got"):
+            _plant(substeps=bad)

@@ -51,7 +51,8 @@ class NominalSimulatedPlant:
         self.model = model
         self.rate_hz = require_positive("rate_hz", rate_hz)
         self.period_s = 1.0 / self.rate_hz
-        self.substeps = require_int("substeps", substeps, 1)
+        whole = isinstance(substeps, float) and substeps.is_integer()  # 2.0 is 2 (a YAML or computed count)
+        self.substeps = require_int("substeps", int(substeps) if whole else substeps, 1)
         self.position_noise_std_m = require_positive("position_noise_std_m", position_noise_std_m, allow_zero=True)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
