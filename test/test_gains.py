@@ -137,6 +137,8 @@ def test_from_poles_is_choi_gains_per_controller():
     assert ipid == choi_gains((100.0, 60.0, 40.0), 250.0, 40.0, 0.05) and type(ipid) is IPIDGains
     nric = NRICGains.from_poles((100.0, 60.0, 40.0), 250.0, 40.0, 0.05)
     assert nric.K == ipid.K and nric.k1 == (80.0,) * 3 and nric.k2 == (1600.0,) * 3
+    assert nric == choi_gains((100.0, 60.0, 40.0), 250.0, 40.0, 0.05, nominal_pole_rad_s=40.0)
+    assert nric.key == "controller.nric" and "from_poles" in vars(NRICGains)  # the override docs/architecture.md cites
 
 
 # ------------------------------------------------- NRIC discrete stability

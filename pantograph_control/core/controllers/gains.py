@@ -7,7 +7,7 @@ Gains are diagonal, per axis of slider space ``(x, y, z)`` (paper section 6; Cho
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -96,11 +96,11 @@ class IPIDGains(Section):
     @classmethod
     def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
                    integral_limit_N: float = 1500.0, key: str | None = None):
-        """The tuning's gains of this class: :func:`choi_gains`, NRIC's internal loop critically damped at the
-        error pole ``w`` (``k1 = 2 w``, ``k2 = w^2``); keys a subclass adds keep their defaults."""
+        """The tuning's gains of this class: the IPID part by :func:`choi_gains`; keys a subclass adds keep their
+        defaults unless it overrides this method."""
         key = key or cls.__dataclass_fields__["key"].default
         base = choi_gains(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma, integral_limit_N=integral_limit_N,
-                          nominal_pole_rad_s=error_pole_rad_s if issubclass(cls, NRICGains) else None, key=key)
+                          key=key)
         return base if type(base) is cls else cls(**{name: getattr(base, name) for name in base.gain_names()}, key=key)
 
     def check_rate(self, rate_hz: float) -> None:
@@ -120,6 +120,16 @@ class NRICGains(IPIDGains):
         constraints="k2 < 2 k1 rates.control_hz (discrete stability)",
         description="{OWNER} internal loop position gain k2 per axis (x, y, z) (eq. 45).")
     key: str = field(default="controller.nric", repr=False, compare=False)
+
+    @classmethod
+    def from_poles(cls, mass_kg, sliding_pole_rad_s: float, error_pole_rad_s: float, gamma: float, *,
+                   integral_limit_N: float = 1500.0, key: str | None = None):
+        """IPID part as :meth:`IPIDGains.from_poles`, internal loop critically damped at the error pole ``w``:
+        ``k1 = 2 w``, ``k2 = w^2``."""
+        ipid = super().from_poles(mass_kg, sliding_pole_rad_s, error_pole_rad_s, gamma,
+                                  integral_limit_N=integral_limit_N, key=key)
+        w = require_positive("nominal_pole_rad_s", error_pole_rad_s)
+        return replace(ipid, k1=(2.0 * w,) * 3, k2=(w * w,) * 3)
 
     def check_rate(self, rate_hz: float) -> None:
         """Raise ConfigError unless the internal model's discrete loop is stable at ``rate_hz``: integrated exactly
