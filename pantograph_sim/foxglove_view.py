@@ -62,6 +62,8 @@ class TakePacer:
     divided by the run's speed (stamp per wall time), within [``min_wait_s``, period]."""
 
     def __init__(self, series_hz: float, min_wait_s: float = 0.001):
+        if not series_hz > 0.0:
+            raise ValueError(f"series_hz must be > 0 [Hz], got {series_hz}")
         self.period_s = 1.0 / series_hz
         self.min_wait_s = min(min_wait_s, self.period_s)
         self._last: tuple[float, int] | None = None  # (wall [s], stamp [ns]) of the previous take

@@ -209,6 +209,9 @@ def test_take_pacer_takes_once_per_series_period_of_stamp_time():
     assert pacer.next_wait(0.03, 540 * MS) == pytest.approx(0.001)  # never below 1 ms
     assert pacer.next_wait(1.03, 550 * MS) == pytest.approx(0.01)  # slower than real time: the period
     assert pacer.next_wait(1.04, 0) == pytest.approx(0.01)  # a restarted run
+    for bad in (0.0, -5.0, float("nan")):
+        with pytest.raises(ValueError, match=r"series_hz must be > 0 \[Hz\], got"):
+            TakePacer(bad)
 
 
 def test_docs_list_every_view_setting_with_its_default():
