@@ -137,7 +137,8 @@ class TickCost(SampleWindow):
 @dataclass(frozen=True)
 class OverloadEvent:
     """A change of :class:`OverloadMonitor`'s verdict (``overloaded``: became so, or recovered), with the last
-    window's mean and p99 thread CPU of a tick [us, ID calls], the rate held [Hz] and the overrun and unanswered shares."""
+    window's mean and p99 thread CPU of a tick [us, ID calls], the rate held [Hz] and the overrun and unanswered
+    shares."""
 
     overloaded: bool
     tick_cpu_us: float

@@ -199,7 +199,8 @@ class PayloadEstimator:
                                self._excited.copy())
 
     def update(self, q, qd, applied_force_N) -> float:
-        """Learn from the last period (``applied_force_N`` [N] held over it, None at first); the model's payload [kg]."""
+        """Learn from the last period (``applied_force_N`` [N] held over it, None at first); the model's payload
+        [kg]."""
         q, qd = finite_vector3(q, "q"), finite_vector3(qd, "qd")
         if not self.settings.enabled or self._fallback_reason:  # back to the nominal payload, rate-limited
             self._previous = (q, qd, None)
@@ -291,7 +292,8 @@ class PayloadEstimator:
 
 
 class CorrectedModel:
-    """The nominal ``model`` with the estimated diagonal inertia error, ``M_N(q) + diag(dM)``; all else is ``model``'s."""
+    """The nominal ``model`` with the estimated diagonal inertia error, ``M_N(q) + diag(dM)``; all else is
+    ``model``'s."""
 
     def __init__(self, model):
         self.model = model
