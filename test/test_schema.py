@@ -383,11 +383,10 @@ def test_load_settings_layers_files_as_repeated_params_file(tmp_path):
     assert layered.source == f"{CONFIGS[0]} + {overlay}"
 
 
-def test_a_dotted_name_through_a_value_and_a_parameter_given_twice_are_told_apart(tmp_path):
-    through = _params_file(tmp_path, "/**:\n  ros__parameters:\n    payload_kg: 1.0\n    payload_kg.mass: 2.0\n")
-    with pytest.raises(ConfigError, match=r"'payload_kg.mass' in .*: 'payload_kg' is a value, not a section"):
-        load_settings(through)
-    twice = _params_file(tmp_path, "/**:\n  ros__parameters:\n    controller.type: nric\n"
-                                   "    controller: {type: ipid}\n")
-    with pytest.raises(ConfigError, match=r"'controller.type' in .* is given twice \(a dotted and a nested"):
-        load_settings(twice)
+@pytest.mark.parametrize("body, message", [
+    ("payload_kg: 1.0\n    payload_kg.mass: 2.0", r"'payload_kg.mass' in .*: 'payload_kg' is a value, not a section"),
+    ("controller.type: nric\n    controller: {type: ipid}", r"'controller.type' in .* is given twice \(a dotted"),
+])
+def test_a_dotted_name_through_a_value_and_a_parameter_given_twice_are_told_apart(tmp_path, body, message):
+    with pytest.raises(ConfigError, match=message):
+        load_settings(_params_file(tmp_path, f"/**:\n  ros__parameters:\n    {body}\n"))
