@@ -55,7 +55,10 @@ def require_finite(name: str, value: Any) -> float:
 
 def require_positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     """Return ``value`` as a float, or raise ConfigError unless it is > 0 (>= 0)."""
-    return ParamInfo("float", name, **{"ge" if allow_zero else "gt": 0.0}).check(name, value)
+    number = require_finite(name, value)  # plain floats: the payload setter calls this on every tick
+    if number < 0.0 or (number == 0.0 and not allow_zero):
+        raise ConfigError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {number!r}")
+    return number
 
 
 def finite_vector3(value: Any, name: str) -> np.ndarray:
