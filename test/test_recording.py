@@ -184,6 +184,15 @@ def test_header_stamp_is_read_from_cdr():
     assert header_stamp_ns(b"\x00") is None
 
 
+@pytest.mark.parametrize("kwargs, message", [({"storage": "zip"}, "storage must be 'mcap' or 'sqlite3'"),
+                                             ({"period_s": 0.0}, "period_s must be a positive")])
+def test_recorder_refuses_an_unknown_storage_and_a_non_positive_period(tmp_path, kwargs, message):
+    from pantograph_control.tools.recording.recorder import BagRecorder
+
+    with pytest.raises(ValueError, match=message):
+        BagRecorder(tmp_path / "bag", **kwargs)
+
+
 def test_recover_unclosed_bag(tmp_path):
     """A bag whose writer never closed (SIGKILL) is rewritten from its complete chunks."""
     from rclpy.serialization import serialize_message

@@ -45,6 +45,8 @@ class BagRecorder:
                  period_s: float | None = None, parameter_timeout_s: float = 2.0, parameter_attempts: int = 3):
         if stamp not in ("receive", "header"):
             raise ValueError(f"stamp must be 'receive' or 'header', got {stamp!r}")
+        if storage not in ("mcap", "sqlite3"):
+            raise ValueError(f"storage must be 'mcap' or 'sqlite3', got {storage!r}")
         self.bag_path = Path(bag_path)
         self.topics = resolve_topics(ARCHITECTURE_TOPICS if topics is None else topics, namespace)
         self.all_topics = all_topics
@@ -56,6 +58,8 @@ class BagRecorder:
         self.depth = depth
         if period_s is None and self.params_file is not None:
             period_s = _control_period_s(self.params_file)
+        if period_s is not None and not period_s > 0:
+            raise ValueError(f"period_s must be a positive control period [s], got {period_s!r}")
         self.period_s = period_s
         self.periodic_topics = set(resolve_topics(CONTROL_RATE_TOPICS, namespace))
         self.parameter_timeout_s = float(parameter_timeout_s)
