@@ -327,6 +327,19 @@ def test_the_experiment_cli_dispatches_the_subcommand(capsys):
     assert "--scheduler" in capsys.readouterr().out
 
 
+def test_the_help_offers_one_config_file_and_a_second_is_refused(tmp_path, capsys, config_file):
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    assert "repeat to layer" not in capsys.readouterr().out
+    out = tmp_path / "study"
+    with pytest.raises(SystemExit) as info:
+        cli.main(["--samples", "1", "--seed", "1", "--config", str(config_file), "--config", str(config_file),
+                  "--out", str(out)])
+    assert info.value.code == 2
+    assert "takes one --config file" in capsys.readouterr().err
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("batch_size", [0, -2, 1.5, True])
 def test_a_bad_batch_size_is_refused_not_turned_into_no_batches(batch_size):
     with pytest.raises(StudyError, match="batch size must be an integer >= 1"):

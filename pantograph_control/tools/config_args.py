@@ -12,10 +12,12 @@ from pantograph_control.core.settings import Settings, load_settings
 __all__ = ["add_config_argument", "config_paths", "settings_from_args"]
 
 
-def add_config_argument(parser: argparse.ArgumentParser, what: str = "parameter file") -> None:
-    """Add ``--config YAML`` (repeatable: later files win key by key, as repeated ``--params-file``)."""
+def add_config_argument(parser: argparse.ArgumentParser, what: str = "parameter file", repeatable: bool = True) -> None:
+    """Add ``--config YAML`` (``repeatable``: later files win key by key, as repeated ``--params-file``; else the
+    tool refuses a second file)."""
+    layer = "; repeat to layer overlays" if repeatable else ""
     parser.add_argument("--config", action="append", default=None, metavar="YAML",
-                        help=f"{what}; repeat to layer overlays (default: the package's config/pantograph.yaml)")
+                        help=f"{what}{layer} (default: the package's config/pantograph.yaml)")
 
 
 def config_paths(args: argparse.Namespace) -> tuple[str, ...]:

@@ -30,7 +30,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, help="seed S (>= 0): the same seed gives the same robustness.json")
     parser.add_argument("--out", help="study directory (new); robustness.json, robustness.md and plots/ go there")
     parser.add_argument("--resume", metavar="DIR", help="complete the interrupted study in DIR (only the missing samples)")
-    add_config_argument(parser, "parameter YAML (one file, copied into the study directory)")
+    add_config_argument(parser, "parameter YAML (one file, copied into the study directory)", repeatable=False)
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="run the tasks on this Dask distributed scheduler instead of a local process pool")
     parser.add_argument("--jobs", type=int, help="local pool: worker processes (default: every core)")
