@@ -324,6 +324,19 @@ def test_series_bag_reads_back_with_the_same_numbers(tmp_path):
     assert metrics.peak_force_N.tolist() == pytest.approx(output.record.peak_force_N, rel=1e-12)
 
 
+def test_series_bag_params_are_the_layered_files_the_run_used(tmp_path):
+    from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.settings import load_settings
+
+    base, overlay = tmp_path / "base.yaml", tmp_path / "overlay.yaml"
+    base.write_text(open(find_share_file(DEFAULT_CONFIG)).read())
+    overlay.write_text("/**:\n  ros__parameters:\n    rates:\n      control_hz: 500.0\n")
+    series = {k: [] for k in ("t_s", "ee_desired_m", "ee_actual_m", "force_N", "q_m")}
+    ex.write_series_bag(tmp_path / "bag", series, (base, overlay))
+    assert load_settings(tmp_path / "bag" / "params.yaml") == load_settings(base, overlay)
+    assert load_settings(tmp_path / "bag" / "params.yaml").rates.control_hz == 500.0
+
+
 def test_demo_falls_back_to_in_process(tmp_path, monkeypatch, capsys):
     pytest.importorskip("pybullet")
 

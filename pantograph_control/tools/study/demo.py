@@ -34,7 +34,7 @@ def run_demo(out_dir, study: StudySettings | None = None) -> int:
         # No rclpy, or the nodes failed: the same case in-process, written as the node topics.
         print(f"demo: the run through the nodes failed ({exc}); running in-process instead", file=sys.stderr)
         output = simulate_case(DEMO_CASE, study)
-        write_series_bag(out / "bag", output.series, study.config_files[0])
+        write_series_bag(out / "bag", output.series, study.config_files)
         how = "in-process (PyBullet plant), written to a bag of the node topics"
     r = output.record
     r.paper_max_ee_error_m = paper_value(load_paper_table(), DEMO_CASE)
@@ -54,15 +54,17 @@ def run_demo(out_dir, study: StudySettings | None = None) -> int:
     return 0
 
 
-def write_series_bag(bag, series: dict, params_file=None) -> None:
+def write_series_bag(bag, series: dict, params_files=()) -> None:
     """Write a run's time series as the node topics would carry them (rosbag2, MCAP), stamped with the
-    simulated times as a lockstep bag is; ``params_file`` (default: the package's) is copied beside it."""
+    simulated times as a lockstep bag is; ``params_files`` (layered; none: the package's) are written beside it as
+    ``params.yaml``, one document of the parameters the run used."""
     import shutil
 
+    import yaml
     from rosbags.typesys import Stores, get_typestore
 
     from pantograph_control.core.kinematics import SLIDER_JOINTS
-    from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.parameter_file import read_parameter_files
     from pantograph_control.tools.recording import bag_writer
 
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -94,4 +96,5 @@ def write_series_bag(bag, series: dict, params_file=None) -> None:
             }
             for k, v in kinds.items():
                 writer.write(conns[k], ns, ts.serialize_cdr(msgs[k], v))
-    shutil.copyfile(params_file or find_share_file(DEFAULT_CONFIG), bag / "params.yaml")
+    merged = read_parameter_files(list(params_files) or [None])
+    (bag / "params.yaml").write_text(yaml.safe_dump({"/**": {"ros__parameters": merged}}, sort_keys=False))
