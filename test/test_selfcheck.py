@@ -97,6 +97,12 @@ def test_the_real_check_prints_a_row_per_layout_and_rate_a_verdict_and_a_command
     assert re.search(r"^real-time scheduling: (permitted|not permitted)", out, re.M)
 
 
+def test_the_module_runs_the_check_through_the_launcher():
+    result = subprocess.run([sys.executable, "-m", "pantograph_control.tools.selfcheck", "--check-seconds", "0"],
+                            capture_output=True, text=True, timeout=120, env=dict(os.environ))
+    assert result.returncode == 2 and "--check-seconds must be > 0" in result.stderr, result
+
+
 def test_bad_check_or_rate_options_are_refused():
     from pantograph_control.tools import launcher, tuning
 

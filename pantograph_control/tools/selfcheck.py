@@ -218,3 +218,9 @@ def run_check(seconds: float = 10.0) -> int:
     decision = decide(m.candidates(), m.core_share, m.cpu_count)
     print(format_report(m, decision), flush=True)
     return 0 if decision.holds_1khz else 1
+
+
+if __name__ == "__main__":
+    from pantograph_control.tools import launcher
+
+    sys.exit(launcher.main(["--check", *sys.argv[1:]]))
