@@ -337,6 +337,14 @@ def test_series_bag_params_are_the_layered_files_the_run_used(tmp_path):
     assert load_settings(tmp_path / "bag" / "params.yaml").rates.control_hz == 500.0
 
 
+def test_a_missing_config_exits_2_naming_the_file(tmp_path, capsys):
+    missing = tmp_path / "missing.yaml"
+    with pytest.raises(SystemExit) as stop:
+        ex.main(["--config", str(missing), "--out", str(tmp_path / "out")])
+    assert stop.value.code == 2
+    assert f"error: [Errno 2] No such file or directory: '{missing}'" in capsys.readouterr().err
+
+
 def test_demo_falls_back_to_in_process(tmp_path, monkeypatch, capsys):
     pytest.importorskip("pybullet")
 

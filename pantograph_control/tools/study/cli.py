@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Sequence
 
 from pantograph_control.core.controllers import CONTROLLERS
+from pantograph_control.core.schema import ConfigError
 from pantograph_control.tools.config_args import add_config_argument, config_paths
 from pantograph_control.tools.study.demo import run_demo
 from pantograph_control.tools.study.outputs import write_outputs
@@ -50,7 +51,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.out is None:
         args.out = "out/demo" if args.mode == "demo" else "results/experiment"
-    study = load_study_settings(*config_paths(args))  # the only reading of the files
+    try:
+        study = load_study_settings(*config_paths(args))  # the only reading of the files
+    except (ConfigError, OSError) as exc:
+        parser.error(str(exc))
     if args.mode == "demo":
         return run_demo(args.out, study)
 
