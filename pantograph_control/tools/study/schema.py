@@ -136,8 +136,11 @@ def validate_record(record: dict) -> None:
         raise SchemaError("noise must be true exactly when noise_variance_m2 > 0")
     if not isinstance(record["gains"], dict):
         raise SchemaError(f"gains must be an object, got {record['gains']!r}")
-    if record["payload_change"] is not None:
-        _check("payload_change", record["payload_change"], {"at_s": "metric", "before_kg": "metric"}, "ok")
+    if (change := record["payload_change"]) is not None:
+        if not isinstance(change, dict) or set(change) != {"at_s", "before_kg"}:
+            raise SchemaError(f"payload_change must be null or an object with exactly ['at_s', 'before_kg'], "
+                              f"got {change!r}")
+        _check("payload_change", change, {"at_s": "metric", "before_kg": "metric"}, "ok")
     seed = record["noise_seed"]
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise SchemaError(f"noise_seed must be null or an integer >= 0, got {seed!r}")
