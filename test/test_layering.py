@@ -192,10 +192,45 @@ def test_setup_cfg_installs_scripts_where_ros2_run_looks():
     assert cfg["install"]["install_scripts"] == "$base/lib/pantograph_control"
 
 
+def _module_map() -> str:
+    text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
+    return text.split("## Modules", 1)[1].split("\n## ", 1)[0]
+
+
+#: The folder of each tier line (``- **core, ...**:``) of the map.
+TIER_FOLDERS = {"core": "pantograph_control/core", "sim": "pantograph_sim", "shell": "pantograph_control/nodes",
+                "tools": "pantograph_control/tools"}
+
+
+def _mapped_modules():
+    """(folder, name) of each module the map's tier lines name: outside parentheses, and inside the parentheses
+    right after a package (``pkg/`` (``a``, ``b``)); the rest in parentheses is description."""
+    for tier, body in re.findall(r"^- \*\*(\w+)[^*]*\*\*:(.*?)(?=^- |\Z)", _module_map(), re.M | re.S):
+        depth, package = 0, None
+        for token in re.findall(r"[()]|`[^`]+`", body):
+            depth += {"(": 1, ")": -1}.get(token, 0)
+            name = token.strip("`")
+            if token in "()" or not re.fullmatch(r"[a-z_]+/?", name):
+                package = package if depth else None
+            elif depth == 0:
+                package = name if name.endswith("/") else None
+                yield Path(TIER_FOLDERS[tier]), name
+            elif depth == 1 and package:
+                yield Path(TIER_FOLDERS[tier]) / package, name
+
+
+def test_every_module_the_architecture_doc_names_exists():
+    """The other direction: a module removed or merged cannot stay in the map."""
+    mapped = list(_mapped_modules())
+    assert len(mapped) > 100  # the parser found the tier lines
+    gone = [str(folder / name) for folder, name in mapped
+            if not ((ROOT / folder / name / "__init__.py").exists() or (ROOT / folder / f"{name}.py").exists())]
+    assert not gone, f"docs/architecture.md 'Modules' names modules that do not exist: {gone}"
+
+
 def test_every_module_is_named_in_the_architecture_doc():
     """docs/architecture.md "Modules" names each module once, so the map cannot fall behind the code."""
-    text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
-    modules = text.split("## Modules", 1)[1].split("\n## ", 1)[0]
+    modules = _module_map()
     named = set(re.findall(r"`([a-z_]+)/?`", modules))
     missing = sorted(str(rel) for rel in FILES
                      if rel.stem not in ("__init__", "__main__") and rel.stem not in named)
