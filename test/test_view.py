@@ -179,6 +179,16 @@ def test_shipped_layout_is_current_and_shows_every_channel_of_the_view():
         assert f'"panelType": "{panel}"' in text, panel
 
 
+def test_layout_help_describes_in_the_docstrings_whole_first_paragraph(capsys):
+    from pantograph_control.tools import view_layout
+
+    with pytest.raises(SystemExit):
+        view_layout.main(["--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert " ".join(view_layout.__doc__.split("\n\n")[0].split()) in help_text
+    assert "and the diagnostics log." in help_text
+
+
 @pytest.mark.ros
 def test_stamp_read_from_the_serialized_header_equals_the_messages():
     from rclpy.serialization import serialize_message

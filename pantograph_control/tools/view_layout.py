@@ -68,7 +68,7 @@ def layout_json(namespace: str = "/pantograph") -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=LAYOUT_FILE, help="the layout file (default: %(default)s)")
     parser.add_argument("--namespace", default="/pantograph", help="namespace of the nodes (default: %(default)s)")
     parser.add_argument("--check", action="store_true", help="exit 1 if the file is not current")
