@@ -235,3 +235,15 @@ def test_every_module_is_named_in_the_architecture_doc():
     missing = sorted(str(rel) for rel in FILES
                      if rel.stem not in ("__init__", "__main__") and rel.stem not in named)
     assert not missing, f"modules not named in docs/architecture.md 'Modules': {missing}"
+
+
+def test_no_module_imports_a_private_name_from_another_folder():
+    """A helper shared across folders is public (``report.plots.save_figure``, not ``study.outputs._save``)."""
+    offending = []
+    for rel in FILES:
+        for node in ast.walk(_parse(rel)):
+            if isinstance(node, ast.ImportFrom) and node.module and not node.level and \
+                    node.module.startswith(PACKAGES) and node.module.split(".")[:-1] != list(rel.parts[:-1]):
+                offending += [f"{rel}:{node.lineno}: {node.module}.{a.name}" for a in node.names
+                              if a.name.startswith("_") and not a.name.startswith("__")]
+    assert not offending, "private names imported from another folder:\n" + "\n".join(offending)

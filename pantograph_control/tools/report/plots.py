@@ -13,13 +13,21 @@ from pantograph_control.tools.report.bag import AXES, ReportError, RunSeries
 from pantograph_sim.live_view import LINK_SEGMENTS
 
 
-def _pyplot():
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend (files only)."""
     import matplotlib
 
     matplotlib.use("Agg")  # files only, no display needed
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig, path, dpi: int) -> None:
+    """Lay ``fig`` out tightly, write it to ``path`` at ``dpi`` [dots per inch] and close it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
 
 
 def _broken(t: np.ndarray, values: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -33,7 +41,7 @@ def _broken(t: np.ndarray, values: np.ndarray, period_s: float) -> tuple[np.ndar
 
 def plot_runs(runs: Sequence[RunSeries], out_dir, *, title: str = "") -> dict[str, Path]:
     """Write ``ee_path.png``, ``joint_error.png`` and ``forces.png``; return their paths."""
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
@@ -103,7 +111,7 @@ def animate_run(run: RunSeries, path, *, max_frames: int = 40) -> Path:
     and the desired and actual end-effector paths; at most ``max_frames`` frames, at about the run's speed."""
     from matplotlib.animation import PillowWriter
 
-    plt = _pyplot()
+    plt = pyplot()
     if len(run.joint_t_s) == 0:
         raise ReportError(f"{run.label}: no joint_states samples to animate")
     kinematics = PantographKinematics(run.geometry)

@@ -159,10 +159,9 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
     """``error_cdf.png`` (per controller) and ``error_vs_parameters.png`` (one panel per drawn parameter)."""
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-    from pantograph_control.tools.report.plots import _pyplot
-    from pantograph_control.tools.study.outputs import _save
+    from pantograph_control.tools.report.plots import pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
 
     def mm_ticks(axis) -> None:  # 0.1, 0.2, 0.5, 1, 2, 5 ... mm, plainly written
         axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
@@ -189,7 +188,7 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     paths = [out_dir / "error_cdf.png", out_dir / "error_vs_parameters.png"]
-    _save(plt, fig, paths[0], 110)
+    save_figure(fig, paths[0], 110)
 
     names = list(PLOTTED_PARAMETERS)
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
@@ -213,5 +212,5 @@ def write_plots(records: Sequence[Mapping], controllers: Sequence[str], out_dir:
         ax.grid(True, which="both", alpha=0.3)
     axes.flat[0].legend(fontsize=8)
     fig.suptitle("Maximum end-effector error against each drawn parameter (completed runs)")
-    _save(plt, fig, paths[1], 110)
+    save_figure(fig, paths[1], 110)
     return paths

@@ -153,15 +153,9 @@ def _series_of(record: RunRecord, out_dir: Path, force_limit_N) -> RunSeries | N
                      force_t_s=data["t_s"][keep], force_N=data["force_N"][keep], force_limit_N=tuple(force_limit_N))
 
 
-def _save(plt, fig, path: Path, dpi: int) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-
-
 def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
     """Grouped bars of max end-effector error, ours (solid) vs the paper (hatched), log scale (plain runs)."""
-    from pantograph_control.tools.report.plots import _pyplot
+    from pantograph_control.tools.report.plots import pyplot, save_figure
 
     table = load_paper_table()
     plain = {(r.trajectory, r.payload_kg, r.controller): r for r in reversed(records)
@@ -171,7 +165,7 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
                      for r in records)]
     if not groups:
         return
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(max(8, 1.3 * len(groups)), 4.5))
     width = 0.13
     controllers = paper_order(table)
@@ -191,13 +185,13 @@ def plot_table3(records: Sequence[RunRecord], path: Path) -> None:
     ax.set_title("Maximum end-effector tracking error: this reproduction vs the paper's Table 3")
     ax.grid(True, axis="y", alpha=0.3, which="both")
     ax.legend(fontsize=7, ncol=3)
-    _save(plt, fig, path, 110)
+    save_figure(fig, path, 110)
 
 
 def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Path) -> bool:
     """The payload estimate over time of the FFOPID ``-pe`` runs (left: constant payloads, right: the
     run-time change), the true payload dotted, from ``out_dir/series``; False if none."""
-    from pantograph_control.tools.report.plots import _pyplot
+    from pantograph_control.tools.report.plots import pyplot, save_figure
 
     series = [(r, d) for r in records if r.payload_estimation and r.controller == PAPER_CONTROLLER and _drawn(r)
               and (r.trajectory in ("pick_and_place", "sine_20") or r.payload_change is not None)
@@ -205,7 +199,7 @@ def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Pa
               and "payload_estimate_kg" in (d := np.load(npz))]
     if not series:
         return False
-    plt = _pyplot()
+    plt = pyplot()
     changing = any(r.payload_change is not None for r, _ in series)
     fig, axes = plt.subplots(1, 2 if changing else 1, figsize=(13 if changing else 8, 4.5), squeeze=False)
     for record, data in series:
@@ -221,7 +215,7 @@ def plot_payload_estimates(records: Sequence[RunRecord], out_dir: Path, path: Pa
         ax.set_title(f"Online payload estimate ({PAPER_CONTROLLER.upper()}, -pe): {title}", fontsize=9)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    _save(plt, fig, path, 120)
+    save_figure(fig, path, 120)
     return True
 
 
