@@ -12,6 +12,7 @@ import numpy as np
 
 from _common import ros_node, spin_for, summary
 
+
 class Hogs:
     """``n`` busy-loop processes (pure CPU, the normal scheduling class), stopped by :meth:`stop` (also on exit)."""
 

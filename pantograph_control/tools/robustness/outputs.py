@@ -62,7 +62,8 @@ def summarize(records: Sequence[Mapping], controllers: Sequence[str]) -> dict:
             "runs": len(runs),
             "failures": dict(Counter(r["status"] for r in runs if r["status"] != "ok")),
             **{key: float(f(ok)) if ok.size else math.nan for key, f in (
-                ("p50_m", lambda a: np.percentile(a, 50)), ("p95_m", lambda a: np.percentile(a, 95)), ("max_m", np.max))},
+                ("p50_m", lambda a: np.percentile(a, 50)), ("p95_m", lambda a: np.percentile(a, 95)),
+                ("max_m", np.max))},
             "under_1mm": float(np.sum(ok < UNDER_M)) / len(runs) if runs else math.nan,
         }
     mine = errors.get(PREFERRED)

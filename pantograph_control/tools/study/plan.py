@@ -66,7 +66,8 @@ class Case:
     def __post_init__(self):
         if (self.trajectory == COMMANDED_TRAJECTORY) != (self.command is not None):
             raise ValueError(f"a case of trajectory '{COMMANDED_TRAJECTORY}' needs a command of {list(COMMANDS)} and "
-                             f"no other trajectory takes one; got trajectory {self.trajectory!r}, command {self.command!r}")
+                             f"no other trajectory takes one; got trajectory {self.trajectory!r}, "
+                             f"command {self.command!r}")
         if self.command is not None and self.command not in COMMANDS:
             raise ValueError(f"unknown command {self.command!r}; expected one of {list(COMMANDS)}")
 
