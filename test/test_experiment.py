@@ -231,7 +231,8 @@ def test_validator_names_the_bad_field():
         (lambda d: d.update(payload_estimation="yes"), "payload_estimation"),
         (lambda d: d.update(max_ee_error_m=None), "max_ee_error_m"),
         (lambda d: d.update(gains_file=None), "gains_file"),
-        (lambda d: d.update(payload_change={"at_s": 2.0}), "payload_change"),
+        (lambda d: d.update(payload_change={"at_s": 2.0}), "payload_change must be null or an object with exactly"),
+        (lambda d: d.update(payload_change=3), "payload_change must be null or an object"),
         (lambda d: d.update(payload_change={"at_s": -1.0, "before_kg": 0.0}), "payload_change.at_s"),
         (lambda d: d.update(noise_seed=-1), "noise_seed"),
         (lambda d: d.update(noise_seed=1.5), "noise_seed"),
@@ -322,6 +323,27 @@ def test_series_bag_reads_back_with_the_same_numbers(tmp_path):
     assert metrics.max_error_m == pytest.approx(output.record.max_ee_error_m, rel=1e-12)
     assert metrics.rms_error_m == pytest.approx(output.record.rms_ee_error_m, rel=1e-12)
     assert metrics.peak_force_N.tolist() == pytest.approx(output.record.peak_force_N, rel=1e-12)
+
+
+def test_series_bag_params_are_the_layered_files_the_run_used(tmp_path):
+    from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file
+    from pantograph_control.core.settings import load_settings
+
+    base, overlay = tmp_path / "base.yaml", tmp_path / "overlay.yaml"
+    base.write_text(open(find_share_file(DEFAULT_CONFIG)).read())
+    overlay.write_text("/**:\n  ros__parameters:\n    rates:\n      control_hz: 500.0\n")
+    series = {k: [] for k in ("t_s", "ee_desired_m", "ee_actual_m", "force_N", "q_m")}
+    ex.write_series_bag(tmp_path / "bag", series, (base, overlay))
+    assert load_settings(tmp_path / "bag" / "params.yaml") == load_settings(base, overlay)
+    assert load_settings(tmp_path / "bag" / "params.yaml").rates.control_hz == 500.0
+
+
+def test_a_missing_config_exits_2_naming_the_file(tmp_path, capsys):
+    missing = tmp_path / "missing.yaml"
+    with pytest.raises(SystemExit) as stop:
+        ex.main(["--config", str(missing), "--out", str(tmp_path / "out")])
+    assert stop.value.code == 2
+    assert f"error: [Errno 2] No such file or directory: '{missing}'" in capsys.readouterr().err
 
 
 def test_demo_falls_back_to_in_process(tmp_path, monkeypatch, capsys):
