@@ -11,7 +11,7 @@ import math
 import sys
 import time
 
-from _common import bench_parser, id_call_us, write_result
+from _common import bench_parser, bench_settings, id_call_us, write_result
 from pantograph_control.tools.schedule_study import run_scheduled, step_delay
 
 
@@ -28,6 +28,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--trajectory", default="sine_6")
     args = parser.parse_args(argv)
     id_us = id_call_us()
+    settings = bench_settings()
     rows, lines = [], ["| plant | delay from t | d | with the schedule [mm] | d-design [mm] | ratio | "
                        "d = 1 gains [mm] | switches |", "|---|---|---|---|---|---|---|---|"]
     cpu0 = time.process_time()
@@ -36,9 +37,9 @@ def main(argv=None) -> dict:
             for d in (int(x) for x in args.delays.split(",")):
                 delay = step_delay(1, d, int(round(at_s * 1000)))
                 common = dict(trajectory=args.trajectory, plant=plant)
-                scheduled = run_scheduled(delay, args.duration, **common)
-                designed = run_scheduled(delay, args.duration, schedule=False, design_delay=d, **common)
-                lockstep = run_scheduled(delay, args.duration, schedule=False, **common)
+                scheduled = run_scheduled(settings, delay, args.duration, **common)
+                designed = run_scheduled(settings, delay, args.duration, schedule=False, design_delay=d, **common)
+                lockstep = run_scheduled(settings, delay, args.duration, schedule=False, **common)
                 ratio = scheduled.max_error_m / designed.max_error_m
                 rows.append(dict(plant=plant, delay_from_s=at_s, d=d, scheduled_max_error_m=scheduled.max_error_m,
                                  designed_max_error_m=designed.max_error_m, ratio=ratio,
@@ -49,7 +50,7 @@ def main(argv=None) -> dict:
                              f"| {ratio:.2f} | {_mm(lockstep.max_error_m)} | {scheduled.switches} |")
                 print(lines[-1], flush=True)
     # A delay that comes and goes: up at once, back only after gain_schedule_hold_s (5 s) without it.
-    comes_and_goes = run_scheduled(lambda k: 6 if 500 <= k < 1500 else 1, 8.0, trajectory="sine_2")
+    comes_and_goes = run_scheduled(settings, lambda k: 6 if 500 <= k < 1500 else 1, 8.0, trajectory="sine_2")
     print("\n".join(["", *lines]))
     print(f"\ndelay 1 -> 6 at 0.5 s -> 1 at 1.5 s (sine_2, 8 s, nominal plant): max error "
           f"{_mm(comes_and_goes.max_error_m)} mm, switches {comes_and_goes.switches}")

@@ -18,6 +18,7 @@ import gc
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from unittest import mock
 
@@ -118,9 +119,6 @@ def _run_composed(hops: _Hops, config: Path, duration_s: float, trajectory: str)
     from rclpy.context import Context
     from rclpy.experimental import EventsExecutor
 
-    from pantograph_control.core.control_loop import build_controller_config
-    from pantograph_control.core.setpoint_stream import build_trajectory_config
-    from pantograph_control.core.settings import Settings
     from pantograph_control.nodes.composed import close_loop_in_process
     from pantograph_control.nodes.controller_node import ControllerNode
     from pantograph_control.nodes.plant_node import PlantNode
@@ -153,11 +151,9 @@ def _run_composed(hops: _Hops, config: Path, duration_s: float, trajectory: str)
         gc.callbacks.remove(hops.on_gc)
         executor.shutdown(timeout_sec=1.0)
         # What a parameter change builds on the executor thread (the callbacks' validation and stacks).
-        stack = lambda d: build_controller_config(Settings.from_document(d))  # noqa: E731 - the node's builder
-        for what, node, build in (("controller stack", controller, stack),
-                                  ("trajectory configuration", nodes[1], build_trajectory_config)):
+        for what, node in (("controller stack", controller), ("trajectory configuration", nodes[1])):
             for _ in range(5):
-                hops.timed(f"side job: parameter change, {what} build", build)(node.params.document())
+                hops.timed(f"side job: parameter change, {what} build", node.params.build)()
     finally:
         for node in reversed(nodes):  # the plant (its clock thread) first, as pantograph_composed
             node.destroy_node()
@@ -218,14 +214,11 @@ CASES = (("ffopid", "measured"), ("ipid", "measured"), ("nric", "measured"), ("f
          ("ffopid", "kalman_disturbance"))
 
 
-def _document(controller: str, estimator: str) -> dict:
+def _settings(controller: str, estimator: str):
     """config/pantograph.yaml + config/realtime_composed.yaml, as the composed process layers them."""
-    document = bench_settings("config/realtime_composed.yaml").to_mapping()
-    document["controller"]["type"] = controller
-    document["estimator"]["type"] = estimator
-    document["clock_mode"] = "realtime"
-    document["trajectory"]["name"] = "sine_2"
-    return document
+    s = bench_settings("config/realtime_composed.yaml")
+    return replace(s, controller=replace(s.controller, type=controller), estimator=replace(s.estimator, type=estimator),
+                   clock_mode="realtime", trajectory=replace(s.trajectory, name="sine_2"))
 
 
 def _stats(ns, id_ns: float) -> dict:
@@ -243,14 +236,13 @@ def controller_side(ticks: int) -> dict:
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.loop_health import measure_nominal_id_call_ns
     from pantograph_control.core.setpoint_stream import SetpointStream, build_trajectory_config
-    from pantograph_control.core.settings import Settings
 
     clock = time.thread_time_ns
     out = {}
     for controller, estimator in CASES:
-        document = _document(controller, estimator)
-        loop = ControlLoop(build_controller_config(Settings.from_document(document)), hold_when_uncovered=True)
-        trajectory = build_trajectory_config(document)
+        settings = _settings(controller, estimator)
+        loop = ControlLoop(build_controller_config(settings), hold_when_uncovered=True)
+        trajectory = build_trajectory_config(settings)
         stream = SetpointStream(trajectory, lockstep=False)
         stream.epoch_ns = 0
         every = int(round(1000.0 / trajectory.publish_hz))

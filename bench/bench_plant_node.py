@@ -86,6 +86,7 @@ def payload_change_cost(trajectory: str, duration_s: float | None, changes: int 
     """Time [ms] of a payload change in the node, and of the same validation rebuilding the start point."""
     from rclpy.parameter import Parameter
 
+    from pantograph_control.core.settings import Settings
     from pantograph_control.nodes.plant_node import build_plant_config
 
     overrides = {"trajectory.name": trajectory, "visualization.rate_hz": 0.0}
@@ -100,7 +101,7 @@ def payload_change_cost(trajectory: str, duration_s: float | None, changes: int 
             assert result.successful, result.reason
             document = node.params.document({"payload_kg": 2.0})
             t0 = time.perf_counter()
-            build_plant_config(document)  # initial_position_m all zeros: the trajectory is rebuilt
+            build_plant_config(Settings.from_document(document))  # initial_position_m all zeros: trajectory rebuilt
             rebuild_ms.append(1e3 * (time.perf_counter() - t0))
     return {"trajectory": trajectory, "duration_s": duration_s, "set_parameters_ms": min(node_ms),
             "set_parameters_ms_max": max(node_ms), "baseline_rebuilding_start_point_ms": min(rebuild_ms)}

@@ -11,8 +11,9 @@ from pantograph_control.core.gain_schedule import (
     DelayGainSchedule,
     GainScheduler,
     LoopDelayMonitor,
+    gain_sections,
     load_delay_schedule,
-    scheduled_document,
+    scheduled_settings,
 )
 from pantograph_control.core.loop_health import (
     OVERLOAD_ADVICE,
@@ -167,13 +168,15 @@ def test_the_shipped_schedule_has_a_design_for_each_delay_and_slower_gains_for_l
     assert schedule[1]["ffopid"] == _document()["controller"]["ffopid"]  # d = 1: the file's own design
 
 
-def test_a_schedule_document_keeps_the_type_and_the_payload_estimation():
-    document = _document()
+def test_scheduled_settings_keep_the_type_and_the_payload_estimation():
+    from pantograph_control.core.settings import Settings
+
+    settings = Settings.from_document(_document())
     gains = load_delay_schedule()[4]
-    scheduled = scheduled_document(document, gains)
-    assert scheduled["controller"]["type"] == document["controller"]["type"]
-    assert scheduled["controller"]["payload_estimation"] == document["controller"]["payload_estimation"]
-    assert scheduled["controller"]["nric"] == gains["nric"] and document["controller"]["nric"] != gains["nric"]
+    scheduled = scheduled_settings(settings, gain_sections(gains)).controller
+    assert scheduled.type == settings.controller.type
+    assert scheduled.payload_estimation == settings.controller.payload_estimation
+    assert scheduled.nric.to_mapping() == gains["nric"] and settings.controller.nric.to_mapping() != gains["nric"]
 
 
 @pytest.mark.parametrize("text, match", [
@@ -205,11 +208,12 @@ def test_the_prebuilt_configurations_are_handed_out_by_reference():
 
     built = []
 
-    def build(document):
-        built.append(document)
-        return build_controller_config(Settings.from_document(document))
+    def build(settings):
+        built.append(settings)
+        return build_controller_config(settings)
 
-    schedule = DelayGainSchedule(build, _document(), load_delay_schedule(), base=1, hold_s=5.0, period_ns=T)
+    settings = Settings.from_document(_document())
+    schedule = DelayGainSchedule(build, settings, load_delay_schedule(), base=1, hold_s=5.0, period_ns=T)
     assert sorted(schedule.configs) == list(range(1, 9)) and len(built) == 8
     switch = None
     for k in range(20):
@@ -218,9 +222,9 @@ def test_the_prebuilt_configurations_are_handed_out_by_reference():
     assert d == 6 and config is schedule.configs[6] and len(built) == 8  # nothing built in a tick
     assert config.settings.controller.gains("ffopid").Kp[0] < schedule.configs[1].settings.controller.gains("ffopid").Kp[0]
     assert schedule.report()["gain_schedule_delay_periods"] == 6
-    again = schedule.rebuild(_document())  # a parameter change: rebuilt outside the tick, the delay kept
+    again = schedule.rebuild(settings)  # a parameter change: rebuilt outside the tick, the delay kept
     assert schedule.current == 6 and again is schedule.configs[6] and len(built) == 16
-    assert schedule.rebuild(_document(), base_config=schedule.configs[1]) is schedule.configs[6] and len(built) == 23
+    assert schedule.rebuild(settings, base_config=schedule.configs[1]) is schedule.configs[6] and len(built) == 23
 
 
 # --------------------------------------------------- regenerating the schedule
@@ -241,12 +245,13 @@ def test_the_shipped_schedule_is_regenerated_by_the_command_in_its_header(tmp_pa
 @pytest.mark.parametrize("d", [6, 8])
 def test_with_the_schedule_a_growing_delay_tracks_within_1_5x_of_its_design_and_without_it_far_worse(d):
     """The loop delay jumps from 1 to ``d`` at 0.3 s (sine_6, the nominal plant, ControlLoop's handover)."""
+    from pantograph_control.core.settings import load_settings
     from pantograph_control.tools.schedule_study import run_scheduled, step_delay
 
-    delay = step_delay(1, d, 300)
-    designed = run_scheduled(delay, 0.6, schedule=False, design_delay=d).max_error_m
-    scheduled = run_scheduled(delay, 0.6)
-    lockstep_gains = run_scheduled(delay, 0.6, schedule=False).max_error_m
+    settings, delay = load_settings(), step_delay(1, d, 300)
+    designed = run_scheduled(settings, delay, 0.6, schedule=False, design_delay=d).max_error_m
+    scheduled = run_scheduled(settings, delay, 0.6)
+    lockstep_gains = run_scheduled(settings, delay, 0.6, schedule=False).max_error_m
     assert scheduled.switches and scheduled.switches[0][1] == d and scheduled.switches[0][0] <= 0.31
     assert scheduled.max_error_m <= 1.5 * designed
     assert lockstep_gains > 3.0 * designed

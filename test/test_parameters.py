@@ -64,7 +64,7 @@ class Rig:
 
         document = dict(self.defaults)
         document["trajectory"] = {"name": "sine_20", "window_s": 1.0}
-        traj_config = build_trajectory_config(document)
+        traj_config = build_trajectory_config(Settings.from_document(document))
         self.window = window_at(traj_config, 0, 0)
         # A reference loop with its own controller, built from the node's current parameters.
         self.reference = ControlLoop(build_controller_config(Settings.from_document(self._document())),
@@ -231,7 +231,7 @@ def test_trajectory_outside_the_workspace_is_refused_with_the_reason():
     document["trajectory"] = {"name": "sine_20"}
     document["trajectories"]["sine_20"]["amplitude_x_m"] = [0.5, 0.3, 0.2]
     with pytest.raises(WorkspaceError, match="leaves the workspace"):
-        build_trajectory_config(document)
+        build_trajectory_config(Settings.from_document(document))
 
 
 def _gains(node):

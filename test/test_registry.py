@@ -146,6 +146,9 @@ class _ParameterHost:
     def get_logger(self):
         return logging.getLogger("toy_controller_node")
 
+    def get_name(self):
+        return "toy_controller_node"
+
     def set(self, name, value):
         from rclpy.parameter import Parameter
 
@@ -161,7 +164,6 @@ class _ParameterHost:
 def test_toy_controller_passes_the_controller_nodes_parameter_validation(toy_config):
     pytest.importorskip("rclpy")
     from pantograph_control.core.control_loop import build_controller_config
-    from pantograph_control.core.settings import Settings
     from pantograph_control.nodes.parameters import ParameterManager, schema_for
 
     document = toy_config[1]
@@ -170,8 +172,7 @@ def test_toy_controller_passes_the_controller_nodes_parameter_validation(toy_con
     assert {f"controller.toy.{key}" for key in TOY_SECTION} <= {spec.name for spec in specs}
     committed = []
     host = _ParameterHost()
-    manager = ParameterManager(host, specs, lambda d: build_controller_config(Settings.from_document(d)),
-                               lambda config, names: committed.append(config))
+    manager = ParameterManager(host, specs, build_controller_config, lambda config, names: committed.append(config))
     assert manager.snapshot.stack.controller.name == "ffopid"
 
     assert host.set("controller.type", "toy").successful

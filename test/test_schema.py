@@ -132,10 +132,11 @@ def test_node_configs_are_views_of_the_one_settings():
     assert config.settings.state_timeout_s == settings.state_timeout_s == Settings().state_timeout_s
     longer = Settings.from_document({**document, "state_timeout_s": 0.2})
     assert build_controller_config(longer).settings.state_timeout_s == 0.2
-    trajectory = build_trajectory_config({**document, "trajectory": {"window_s": 0.5}})
+    trajectory = build_trajectory_config(Settings.from_document({**document, "trajectory": {"window_s": 0.5}}))
     spacing = Settings().trajectory.realtime_point_spacing_periods
     assert trajectory.window_points == round(0.5 * settings.rates.control_hz / spacing) + 1
-    lockstep = build_trajectory_config({**document, "clock_mode": "lockstep", "trajectory": {"window_s": 0.5}})
+    lockstep = build_trajectory_config(Settings.from_document({**document, "clock_mode": "lockstep",
+                                                               "trajectory": {"window_s": 0.5}}))
     assert lockstep.window_points == round(0.5 * settings.rates.control_hz) + 1
     assert trajectory.publish_hz == Settings().trajectory.publish_hz
 

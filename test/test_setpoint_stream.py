@@ -8,6 +8,7 @@ import pytest
 from pantograph_control.core.kinematics import PantographKinematics
 from pantograph_control.core.setpoint_stream import SetpointStream, TrajectoryConfig, build_trajectory_config
 from pantograph_control.core.setpoints import SetpointRefused
+from pantograph_control.core.settings import Settings
 from pantograph_control.nodes.parameters import load_defaults
 
 MS = 1_000_000  # ns
@@ -17,7 +18,7 @@ def _config(clock_mode_lockstep: bool = False, **trajectory) -> TrajectoryConfig
     document = load_defaults()
     document["trajectory"] = dict(document.get("trajectory", {}), **{"name": "sine_20", **trajectory})
     document["clock_mode"] = "lockstep" if clock_mode_lockstep else "realtime"
-    return build_trajectory_config(document)
+    return build_trajectory_config(Settings.from_document(document))
 
 
 def _geometry():

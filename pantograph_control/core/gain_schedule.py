@@ -9,16 +9,17 @@ from __future__ import annotations
 
 import bisect
 import collections
-import copy
 import itertools
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.loop_health import BUCKETS, BucketWindow, nearest_rank
 
-__all__ = ["DELAY_SCHEDULE_FILE", "MAX_SCHEDULED_DELAY", "load_delay_schedule", "scheduled_document",
+__all__ = ["DELAY_SCHEDULE_FILE", "MAX_SCHEDULED_DELAY", "load_delay_schedule", "gain_sections",
+           "scheduled_settings",
            "LoopDelayMonitor", "GainScheduler", "DelayGainSchedule"]
 
 #: The package's schedule (share-relative path).
@@ -59,11 +60,18 @@ def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int,
     return schedule
 
 
-def scheduled_document(document: Mapping[str, Any], gains: Mapping[str, Any]) -> dict:
-    """The node's parameter document with each controller's gains from a schedule entry (all else kept)."""
-    out = copy.deepcopy(dict(document))
-    out.setdefault("controller", {}).update({name: copy.deepcopy(dict(section)) for name, section in gains.items()})
-    return out
+def gain_sections(gains: Mapping[str, Mapping]) -> dict:
+    """A schedule entry's ``{controller: gains mapping}`` as validated gains sections (each over its preset)."""
+    from pantograph_control.core.controllers.gains import ControllerSettings
+
+    sections = ControllerSettings.from_mapping(gains).sections
+    return {name: sections[name] for name in gains}
+
+
+def scheduled_settings(settings, gains: Mapping[str, Any]):
+    """``settings`` with the controllers' gains of :func:`gain_sections` ``gains``, all else kept."""
+    controller = settings.controller
+    return replace(settings, controller=replace(controller, sections={**controller.sections, **gains}))
 
 
 class LoopDelayMonitor:
@@ -172,26 +180,26 @@ class GainScheduler:
 class DelayGainSchedule:
     """Prebuilt configurations per design delay, and the switch the measured delay calls for.
 
-    ``build(document) -> ControllerConfig`` builds one per entry of ``schedule`` (``{d: gains}``) from the
-    node's ``document``, whose own gains are those of ``base`` (``realtime.design_delay_periods``); ``hold_s``:
+    ``build(settings) -> ControllerConfig`` builds one per entry of ``schedule`` (``{d: gains}``) from the
+    node's ``settings``, whose own gains are those of ``base`` (``realtime.design_delay_periods``); ``hold_s``:
     ``realtime.gain_schedule_hold_s`` [s].
     """
 
-    def __init__(self, build: Callable[[Mapping], Any], document: Mapping, schedule: Mapping[int, Mapping],
+    def __init__(self, build: Callable[[Any], Any], settings, schedule: Mapping[int, Mapping],
                  base: int, hold_s: float, period_ns: int, max_gap_periods: int = 50):
         self._build = build
-        self._schedule = dict(schedule)
+        self._schedule = {d: gain_sections(gains) for d, gains in schedule.items()}
         self.base = int(base)
         self.delay = LoopDelayMonitor(period_ns, max_gap_periods)
         self.scheduler = GainScheduler(self.base, self._schedule, hold_s)
         self.configs: dict[int, Any] = {}
-        self.rebuild(document)
+        self.rebuild(settings)
 
-    def rebuild(self, document: Mapping, base_config: Any = None) -> Any:
-        """Build every configuration from ``document`` (off the tick; ``base_config``: its own, if built); the one
+    def rebuild(self, settings, base_config: Any = None) -> Any:
+        """Build every configuration from ``settings`` (off the tick; ``base_config``: its own, if built); the one
         to run now."""
-        configs = {self.base: base_config if base_config is not None else self._build(copy.deepcopy(dict(document)))}
-        configs.update((d, self._build(scheduled_document(document, self._schedule[d]))) for d in self.scheduler.delays)
+        configs = {self.base: base_config if base_config is not None else self._build(settings)}
+        configs.update((d, self._build(scheduled_settings(settings, self._schedule[d]))) for d in self.scheduler.delays)
         self.configs = configs
         return configs[self.current]
 

@@ -8,7 +8,7 @@ ahead: every point in lockstep (a window at start-up and whenever ``/clock`` pas
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -76,13 +76,12 @@ class TrajectoryConfig:
     table: Any = None
 
 
-def build_trajectory_config(document: Mapping[str, Any]) -> TrajectoryConfig:
-    """Build the trajectory and the window layout; ``ConfigError`` or ``WorkspaceError`` with the core's reason."""
+def build_trajectory_config(s) -> TrajectoryConfig:
+    """The trajectory and the window layout of validated settings ``s``; ``ConfigError`` or ``WorkspaceError``
+    with the core's reason."""
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.settings import Settings
     from pantograph_control.core.trajectories import make_trajectory
 
-    s = Settings.from_document(document, source="trajectory_node parameters")
     kinematics = PantographKinematics(s.geometry)
     trajectory = make_trajectory(s.trajectory.name, s.trajectories, kinematics)
     period_ns = control_period_ns(s.rates.control_hz)

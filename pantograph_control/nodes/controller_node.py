@@ -20,7 +20,6 @@ from std_msgs.msg import Float64MultiArray
 from pantograph_control.core.control_loop import ControlLoop, build_controller_config
 from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule
 from pantograph_control.core.loop_health import LatencyMonitor, PeriodMonitor, StampGapMonitor
-from pantograph_control.core.settings import Settings
 from pantograph_control.core.run_summary import TrackingErrorStats, phrase
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.supervisor import REPEAT, TRACKING_STATES, ControllerSupervisor, degraded_reason
@@ -34,11 +33,6 @@ from pantograph_sim.plant_loop import plant_braked
 __all__ = ["ControllerNode", "main"]
 
 
-def _config(document):
-    """The controller's configuration of the node's parameter ``document`` (validated once)."""
-    return build_controller_config(Settings.from_document(document, source="controller_node parameters"))
-
-
 class ControllerNode(Node):
     """ROS shell around :class:`~pantograph_control.core.supervisor.ControllerSupervisor`; ``defaults``:
     nested parameter defaults (default: the package's YAML)."""
@@ -46,9 +40,8 @@ class ControllerNode(Node):
     def __init__(self, defaults=None, **kwargs):
         kwargs.setdefault("namespace", "pantograph")
         super().__init__("controller_node", **kwargs)
-        self.params = ParameterManager(
-            self, schema_for("controller_node", defaults), _config, self._commit
-        )
+        self.params = ParameterManager(self, schema_for("controller_node", defaults), build_controller_config,
+                                       self._commit)
         config, s = self.params.snapshot, self.params.settings
         self.clock_mode = s.clock_mode
         self.lockstep = self.clock_mode == "lockstep"
@@ -119,7 +112,7 @@ class ControllerNode(Node):
             self.get_logger().warning(f"no gain schedule: {exc}")
             return None
         return DelayGainSchedule(
-            _config, self.params.document(), gains, self.design_delay_periods,
+            build_controller_config, s, gains, self.design_delay_periods,
             s.realtime.gain_schedule_hold_s, self.period_ns,
             max_gap_periods=max(1, config.state_timeout_ns // self.period_ns))
 
@@ -129,7 +122,7 @@ class ControllerNode(Node):
         schedule, its stacks are rebuilt from the new values (docs/reliability.md)."""
         text = f"parameters {names} accepted; controller '{config.name}' from the next tick"
         if self.schedule is not None:
-            config = self.schedule.rebuild(self.params.document(), base_config=config)
+            config = self.schedule.rebuild(config.settings, base_config=config)
             text += self.schedule.gains_note(config.name, names)
         self.loop.reconfigure(config)
         self.get_logger().info(text)

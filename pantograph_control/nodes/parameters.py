@@ -83,15 +83,17 @@ def parameter_value(parameter: Parameter) -> Any:
 
 
 class ParameterManager:
-    """Declares a node's parameters (``specs`` of :func:`schema_for`) and runs its validate/commit cycle:
-    ``build(document) -> snapshot`` validates the complete configuration, ``commit(snapshot, changed_names)`` swaps
-    it in. ``settings``: the start-up values (the read-only keys); ``snapshot``: the start-up configuration."""
+    """Declares a node's parameters (``specs`` of :func:`schema_for`) and runs its validate/commit cycle: the
+    complete configuration is validated once into ``Settings``, ``build(settings) -> snapshot`` adds the cross-field
+    rules (None: the snapshot is the settings), ``commit(snapshot, changed_names)`` swaps it in. ``settings``: the
+    start-up values (the read-only keys); ``snapshot``: the start-up configuration."""
 
-    def __init__(self, node, specs: Iterable[ParameterSpec], build: Callable[[dict], Any],
-                 commit: Callable[[Any, list[str]], None]):
+    def __init__(self, node, specs: Iterable[ParameterSpec], build: Callable[[Settings], Any] | None,
+                 commit: Callable[[Any, list[str]], None] | None):
         self._node = node
         self._specs = {spec.name: spec for spec in specs}
-        self._build = build
+        self._build = build or (lambda settings: settings)
+        self._source = f"{node.get_name()} parameters"
         self._commit = commit
         self._pending: Any = None
         node.declare_parameters("", [(spec.name, spec.default, descriptor(spec)) for spec in self._specs.values()])
@@ -100,8 +102,8 @@ class ParameterManager:
         if overrides:
             unknown_overrides(node.get_name(), overrides, [*self._specs, *filter(node.has_parameter, overrides)])
         # Before the callbacks exist: a bad --params-file fails the start-up.
-        self.snapshot = build(self.document())
-        self.settings = Settings.from_document(self.document(), source="the node's parameters")
+        self.settings = Settings.from_document(self.document(), source=self._source)
+        self.snapshot = self._build(self.settings)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._commit_pending)
         for service in getattr(node, "services", ()):  # a node started without parameter services has none
@@ -116,6 +118,11 @@ class ParameterManager:
         """Nested document of the current values, with ``changes`` applied."""
         return nest(copy.deepcopy({**self.values(), **(changes or {})}))
 
+    def build(self, changes: Mapping[str, Any] | None = None) -> Any:
+        """The configuration of the current values with ``changes``: every value validated once by the schema,
+        then the build's cross-field rules (ConfigError, ValueError)."""
+        return self._build(Settings.from_document(self.document(changes), source=self._source))
+
     # -- callbacks
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         changes = {}
@@ -128,8 +135,8 @@ class ParameterManager:
         if not changes:
             self._pending = None
             return SetParametersResult(successful=True)
-        try:  # the build validates every value with the schema, then the cross-field rules
-            candidate = self._build(self.document(changes))
+        try:
+            candidate = self.build(changes)
         except (ConfigError, ValueError, TypeError) as exc:
             reason = str(exc) or type(exc).__name__
             self._node.get_logger().warning(f"refused parameter change {sorted(changes)}: {reason}")

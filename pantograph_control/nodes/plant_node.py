@@ -6,8 +6,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from dataclasses import dataclass
-from typing import Any, Mapping
+from dataclasses import dataclass, replace
 
 import numpy as np
 import rclpy
@@ -44,10 +43,9 @@ class PlantConfig:
     period_ns: int
 
 
-def build_plant_config(document: Mapping[str, Any]) -> PlantConfig:
-    """Validate the plant node's parameters (ConfigError, WorkspaceError); the start point by
+def build_plant_config(s: Settings) -> PlantConfig:
+    """The plant node's configuration of validated settings ``s`` (WorkspaceError); the start point by
     :func:`~pantograph_sim.plant_loop.resolve_start_point`."""
-    s = Settings.from_document(document, source="plant_node parameters")
     initial = resolve_start_point(s.initial_position_m, s.trajectory.name, s.trajectories,
                                   PantographKinematics(s.geometry))
     return PlantConfig(s, initial, control_period_ns(s.rates.control_hz))
@@ -150,10 +148,10 @@ class PlantNode(Node):
                 "until it goes away (command_source.release_s)")
         return False
 
-    def _build(self, document: dict) -> PlantConfig:
-        if self._start_point_m is not None:
-            document["initial_position_m"] = self._start_point_m.tolist()  # no trajectory rebuild
-        return build_plant_config(document)
+    def _build(self, settings: Settings) -> PlantConfig:
+        if self._start_point_m is not None:  # no trajectory rebuild
+            settings = replace(settings, initial_position_m=tuple(self._start_point_m.tolist()))
+        return build_plant_config(settings)
 
     @locked
     def _commit(self, config: PlantConfig, names) -> None:

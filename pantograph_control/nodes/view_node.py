@@ -76,8 +76,8 @@ class ViewNode(Node):
         specs = [spec for spec in schema_for("plant_node", document) if spec.name.startswith(("geometry.", "rates."))]
         specs += parameter_specs(ViewSettings.from_mapping(document.get("view")), "view", read_only=True,
                                  nodes=("view_node",))
-        self.params = ParameterManager(self, specs, lambda values: ViewSettings.from_mapping(values["view"]), None)
-        self.settings, self._view = self.params.settings, self.params.snapshot
+        self.params = ParameterManager(self, specs, None, None)
+        self.settings, self._view = self.params.settings, ViewSettings.from_mapping(self.params.document()["view"])
         view = self._view
         namespace = self.get_namespace().rstrip("/")
         self.scene_builder = SceneBuilder()

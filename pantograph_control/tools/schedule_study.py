@@ -10,7 +10,7 @@ through ``ControlLoop.reconfigure``. ``bench/bench_gain_schedule.py`` prints the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -32,10 +32,10 @@ class ScheduleRun:
     failure: str = ""
 
 
-def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: bool = True,
+def run_scheduled(settings, delay: Callable[[int], int], duration_s: float, *, schedule: bool = True,
                   design_delay: int | None = None, trajectory: str = "sine_6", hold_s: float = 5.0,
                   substeps: int = 2, skip_s: float = 0.05, plant: str = "nominal") -> ScheduleRun:
-    """Track ``trajectory`` on the nominal (or PyBullet) plant with the loop delay ``delay(k)``.
+    """Track ``trajectory`` on the nominal (or PyBullet) plant of ``settings`` with the loop delay ``delay(k)``.
 
     ``delay(k)`` [control periods] at period ``k``; ``schedule``: run the gain schedule of
     ``config/delay_schedule.yaml``; else ``design_delay`` runs that design's gains all along (default:
@@ -47,18 +47,15 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_document
+    from pantograph_control.core.gain_schedule import (DelayGainSchedule, gain_sections, load_delay_schedule,
+                                                       scheduled_settings)
     from pantograph_control.core.setpoints import SetpointWindow
-    from pantograph_control.core.settings import Settings
-    from pantograph_control.core.parameter_file import read_parameter_file
     from pantograph_control.core.trajectories import make_trajectory
 
-    document = read_parameter_file()  # the package's config/pantograph.yaml
-    document.setdefault("trajectory", {})["name"] = trajectory
+    settings = replace(settings, trajectory=replace(settings.trajectory, name=trajectory))
     gains = load_delay_schedule()
     if design_delay is not None and not schedule:
-        document = scheduled_document(document, gains[design_delay])
-    settings = Settings.from_document(document)
+        settings = scheduled_settings(settings, gain_sections(gains[design_delay]))
     config = build_controller_config(settings)
     T_ns = config.period_ns
     path = make_trajectory(trajectory, settings.trajectories, PantographKinematics(settings.geometry))
@@ -67,8 +64,7 @@ def run_scheduled(delay: Callable[[int], int], duration_s: float, *, schedule: b
     q_d, qd_d, qdd_d = path.sample_many(times_ns * 1e-9)
     loop = ControlLoop(config, hold_when_uncovered=True)
     loop.add_window(SetpointWindow(times_ns, q_d, qd_d, qdd_d))
-    build = lambda d: build_controller_config(Settings.from_document(d))  # noqa: E731 - a document's stack
-    scheduled = (DelayGainSchedule(build, document, gains, settings.realtime.design_delay_periods,
+    scheduled = (DelayGainSchedule(build_controller_config, settings, gains, settings.realtime.design_delay_periods,
                                    hold_s, T_ns) if schedule else None)
     if plant == "pybullet":
         from pantograph_sim.plant import Plant

@@ -70,9 +70,8 @@ def time_ticks(settings, seconds: float, publishers) -> TickCosts:
     from pantograph_sim.plant import Plant
     from pantograph_sim.plant_loop import check_force_command
 
-    document = settings.to_mapping()
     loop = ControlLoop(build_controller_config(settings), hold_when_uncovered=True)
-    stream = build_trajectory_config(document)
+    stream = build_trajectory_config(settings)
     decimation = settings.monitor_decimation
     state_writer, command_writer = cv.JointStateWriter(), cv.JointStateWriter()
     span = stream.point_spacing * (stream.window_points - 1)  # ticks per window
