@@ -138,9 +138,8 @@ def _int_list(text: str) -> list[int]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pantograph_control.tools.delay_study [--overlay PATH] [--delays 1,2,3,9] [--out PATH]``."""
     from pantograph_control.core.controllers import CONTROLLERS
-    from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_file
-    from pantograph_control.core.settings import load_settings
-    from pantograph_control.tools.config_args import add_config_argument, config_paths
+    from pantograph_control.core.parameter_file import find_share_file
+    from pantograph_control.tools.config_args import add_config_argument, settings_from_args
 
     parser = argparse.ArgumentParser(prog="python -m pantograph_control.tools.delay_study",
                                      description=__doc__.split("\n")[0])
@@ -162,9 +161,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     delays = _int_list(args.delays)
     if not delays or min(delays) < 1:
         parser.error(f"--delays must be integers >= 1 (1 = lockstep), got {args.delays!r}")
-    files = config_paths(args) or (find_share_file(DEFAULT_CONFIG),)
     overlay = args.overlay or find_share_file("config/realtime.yaml")
-    settings, layered = load_settings(*files), load_settings(*files, overlay)  # lockstep; real-time gains
+    settings, layered = settings_from_args(args), settings_from_args(args, overlay)  # lockstep; real-time gains
     if layered.controller == settings.controller:
         parser.error(f"--overlay {overlay} changes no controller gains (expected the real-time gains overlay)")
     design = layered.realtime.design_delay_periods

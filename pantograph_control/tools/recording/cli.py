@@ -32,6 +32,16 @@ def _print_stats(recorder: BagRecorder, stats, output: str) -> None:
     print(f"closed {output} ({stats.total} messages)", file=sys.stderr)
 
 
+def _period_s(params_file) -> float | None:
+    """The control period [s] the nodes run with under ``params_file``, or None (none, or it does not load)."""
+    from pantograph_control.core.settings import load_settings
+
+    try:
+        return load_settings(params_file).rates.control_period_s if params_file else None
+    except Exception:  # an unreadable file is reported when it is copied, not here
+        return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``pantograph_record``: record the pantograph's topics to a rosbag2 until stopped."""
     parser = argparse.ArgumentParser(prog="pantograph_record", description=main.__doc__)
@@ -73,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     recorder = BagRecorder(output, topics, all_topics=args.all, namespace=args.namespace, params_file=args.params_file,
                            storage=args.storage, stamp=args.stamp, known_topics=known,
                            custom_data={"pantograph.clock_mode": args.clock_mode} if args.clock_mode else None,
-                           period_s=1.0 / args.control_hz if args.control_hz else None)
+                           period_s=1.0 / args.control_hz if args.control_hz else _period_s(args.params_file))
     done = threading.Event()
     # Signals only set a flag: closing the bag happens in the main thread, never inside a handler.
     signal.signal(signal.SIGINT, lambda *_: done.set())

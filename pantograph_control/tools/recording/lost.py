@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -141,13 +140,3 @@ class _GapCounter:
     def lost(self, clock_mode: str) -> int:
         """:attr:`grid_lost` in lockstep, else :attr:`spacing_lost`."""
         return self.grid_lost if clock_mode == "lockstep" else self.spacing_lost
-
-
-def _control_period_s(params_file: Path) -> float | None:
-    """The control period [s] the nodes run with under ``params_file``, or None if it does not load."""
-    from pantograph_control.core.settings import load_settings
-
-    try:
-        return load_settings(params_file).rates.control_period_s
-    except Exception:  # an unreadable file is reported when it is copied, not here
-        return None

@@ -15,7 +15,6 @@ from pantograph_control.tools.recording.lost import (
     _STAMP_FIRST_TYPES,
     RecorderStats,
     _GapCounter,
-    _control_period_s,
     header_stamp_ns,
     plant_parameters,
     run_clock_mode,
@@ -29,8 +28,8 @@ class BagRecorder:
     """Record topics to a rosbag2 (MCAP or sqlite3) from its own rclpy context and threads (docs/reproducing.md).
 
     ``topics`` are relative to ``namespace`` unless absolute (default :data:`ARCHITECTURE_TOPICS`;
-    ``all_topics``: every other discovered one too); ``params_file`` is copied to ``params.yaml`` and gives
-    ``period_s``, the control period [s] by which lost samples of :data:`CONTROL_RATE_TOPICS` are counted;
+    ``all_topics``: every other discovered one too); ``params_file`` is copied to ``params.yaml``; ``period_s``:
+    the control period [s] by which lost samples of :data:`CONTROL_RATE_TOPICS` are counted (None: not counted);
     bag time ``stamp`` is ``"receive"`` or ``"header"``; the graph is polled every ``discovery_period_s`` [s];
     best-effort subscriptions keep ``depth`` messages (reliable ones all); ``known_topics``
     (``{topic: (type, QoSProfile)}``) are subscribed at :meth:`start`, before any publisher exists;
@@ -56,8 +55,6 @@ class BagRecorder:
         self.discovery_period_s = discovery_period_s
         self.domain_id = domain_id
         self.depth = depth
-        if period_s is None and self.params_file is not None:
-            period_s = _control_period_s(self.params_file)
         if period_s is not None and not period_s > 0:
             raise ValueError(f"period_s must be a positive control period [s], got {period_s!r}")
         self.period_s = period_s

@@ -111,6 +111,7 @@ def _run_recorded(case: Case, study: StudySettings, bag: Path, end_s: float, dom
     commands = {name: node_command(name, files, parameters[name]) for name in parameters}
     # Receive time as bag time (as ros2 bag record); the report reads the header stamps (sim time).
     recorder = BagRecorder(bag, ARCHITECTURE_TOPICS, params_file=files[0], stamp="receive", domain_id=domain_id,
+                           period_s=study.settings(case).rates.control_period_s,
                            known_topics=architecture_subscriptions("lockstep"),
                            custom_data={"pantograph.run_id": case.run_id, "pantograph.clock_mode": "lockstep"})
     bar = tqdm(total=round(end_s, 3), unit="sim s", desc=case.run_id, disable=not progress, mininterval=1.0,
