@@ -7,11 +7,11 @@ import pytest
 from ros_harness import ros_context, ros_domain  # noqa: F401 - fixtures of the node test below
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.parameter_file import find_share_file
+from pantograph_control.core.settings import Settings
 from pantograph_control.core.gain_schedule import (
     DelayGainSchedule,
     GainScheduler,
     LoopDelayMonitor,
-    gain_sections,
     load_delay_schedule,
     scheduled_settings,
 )
@@ -163,20 +163,18 @@ def _document():
 def test_the_shipped_schedule_has_a_design_for_each_delay_and_slower_gains_for_longer_ones():
     schedule = load_delay_schedule()
     assert sorted(schedule) == list(range(1, 9))
-    kp = [schedule[d]["ffopid"]["Kp"][0] for d in range(1, 9)]
+    kp = [schedule[d]["ffopid"].Kp[0] for d in range(1, 9)]
     assert kp == sorted(kp, reverse=True)
-    assert schedule[1]["ffopid"] == _document()["controller"]["ffopid"]  # d = 1: the file's own design
+    assert schedule[1]["ffopid"] == Settings.from_document(_document()).controller.ffopid  # d = 1: the file's own
 
 
 def test_scheduled_settings_keep_the_type_and_the_payload_estimation():
-    from pantograph_control.core.settings import Settings
-
     settings = Settings.from_document(_document())
     gains = load_delay_schedule()[4]
-    scheduled = scheduled_settings(settings, gain_sections(gains)).controller
+    scheduled = scheduled_settings(settings, gains).controller
     assert scheduled.type == settings.controller.type
     assert scheduled.payload_estimation == settings.controller.payload_estimation
-    assert scheduled.nric.to_mapping() == gains["nric"] and settings.controller.nric.to_mapping() != gains["nric"]
+    assert scheduled.nric == gains["nric"] and settings.controller.nric != gains["nric"]
 
 
 @pytest.mark.parametrize("text, match", [
@@ -185,6 +183,8 @@ def test_scheduled_settings_keep_the_type_and_the_payload_estimation():
     ("schedule:\n  - loop_delay_periods: 2\n    controller: {}\n  - loop_delay_periods: 2\n    controller: {}\n",
      "new integer"),
     ("schedule:\n  - loop_delay_periods: 2\n", "no controller"),
+    ("schedule:\n  - loop_delay_periods: 2\n    controller: {nric: {k9: 1.0}}\n",
+     r"entry 0 \(d = 2\): unknown key\(s\) \['k9'\] in section 'controller.nric'"),
 ])
 def test_a_bad_schedule_file_is_refused_with_its_reason(tmp_path, text, match):
     path = tmp_path / "schedule.yaml"
@@ -204,7 +204,6 @@ def test_a_schedule_is_used_only_at_the_rate_it_was_designed_for():
 
 def test_the_prebuilt_configurations_are_handed_out_by_reference():
     from pantograph_control.core.control_loop import build_controller_config
-    from pantograph_control.core.settings import Settings
 
     built = []
 
@@ -395,7 +394,7 @@ def test_a_controller_switch_under_a_measured_delay_keeps_it_and_runs_the_new_co
         assert schedule.current == 3 and new is schedule.configs[3] and new.name == "nric"
         designed = load_delay_schedule()[3]["nric"]
         gains = new.settings.controller.gains()
-        assert list(gains.Kp) == designed["Kp"] and list(gains.k1) == designed["k1"]
+        assert list(gains.Kp) == list(designed.Kp) and list(gains.k1) == list(designed.k1)
         assert list(gains.Kp) != list(schedule.configs[1].settings.controller.gains().Kp)
         assert "d = 3" in infos[-1] and "are the gains for" not in infos[-1]
         switches = node.loop.switches
@@ -406,7 +405,7 @@ def test_a_controller_switch_under_a_measured_delay_keeps_it_and_runs_the_new_co
         k1 = [90.0, 90.0, 90.0]  # the user's gain: the design delay's (d = 1)
         assert node.set_parameters([Parameter("controller.nric.k1", value=k1)])[0].successful
         assert node.loop._pending is schedule.configs[3] and list(schedule.configs[1].settings.controller.gains().k1) == k1
-        assert list(node.loop._pending.settings.controller.gains().k1) == designed["k1"]
+        assert list(node.loop._pending.settings.controller.gains().k1) == list(designed.k1)
         assert "['controller.nric.k1'] are the gains for d = 1" in infos[-1] and "d = 3" in infos[-1]
     finally:
         node.destroy_node()

@@ -18,8 +18,7 @@ from typing import Any, Callable, Mapping
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.loop_health import BUCKETS, BucketWindow, nearest_rank
 
-__all__ = ["DELAY_SCHEDULE_FILE", "MAX_SCHEDULED_DELAY", "load_delay_schedule", "gain_sections",
-           "scheduled_settings",
+__all__ = ["DELAY_SCHEDULE_FILE", "MAX_SCHEDULED_DELAY", "load_delay_schedule", "scheduled_settings",
            "LoopDelayMonitor", "GainScheduler", "DelayGainSchedule"]
 
 #: The package's schedule (share-relative path).
@@ -31,10 +30,12 @@ RECENT_ANSWERS = 4
 
 
 def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int, dict]:
-    """``{d: controller gains mapping}`` of a schedule file (default: the package's), designed for ``control_hz``
-    [Hz] if given (a delay counts periods); ConfigError for a missing or malformed file or another rate."""
+    """``{d: {controller: gains section}}`` of a schedule file (default: the package's; each section validated
+    over its controller's preset), designed for ``control_hz`` [Hz] if given (a delay counts periods);
+    ConfigError for a missing or malformed file or another rate."""
     import yaml
 
+    from pantograph_control.core.controllers.gains import ControllerSettings
     from pantograph_control.core.parameter_file import find_share_file
 
     path = Path(path) if path is not None else Path(find_share_file(DELAY_SCHEDULE_FILE))
@@ -56,20 +57,16 @@ def load_delay_schedule(path=None, control_hz: float | None = None) -> dict[int,
             raise ConfigError(f"gain schedule {path}: entry {k} needs a new integer loop_delay_periods >= 1, got {d!r}")
         if not isinstance(entry.get("controller"), Mapping):
             raise ConfigError(f"gain schedule {path}: entry {k} (d = {d}) has no controller: gains")
-        schedule[d] = dict(entry["controller"])
+        try:
+            sections = ControllerSettings.from_mapping(entry["controller"]).sections
+        except ConfigError as exc:
+            raise ConfigError(f"gain schedule {path}: entry {k} (d = {d}): {exc}") from None
+        schedule[d] = {name: sections[name] for name in entry["controller"]}
     return schedule
 
 
-def gain_sections(gains: Mapping[str, Mapping]) -> dict:
-    """A schedule entry's ``{controller: gains mapping}`` as validated gains sections (each over its preset)."""
-    from pantograph_control.core.controllers.gains import ControllerSettings
-
-    sections = ControllerSettings.from_mapping(gains).sections
-    return {name: sections[name] for name in gains}
-
-
 def scheduled_settings(settings, gains: Mapping[str, Any]):
-    """``settings`` with the controllers' gains of :func:`gain_sections` ``gains``, all else kept."""
+    """``settings`` with the controllers' gains of a schedule entry (:func:`load_delay_schedule`), all else kept."""
     controller = settings.controller
     return replace(settings, controller=replace(controller, sections={**controller.sections, **gains}))
 
@@ -188,7 +185,7 @@ class DelayGainSchedule:
     def __init__(self, build: Callable[[Any], Any], settings, schedule: Mapping[int, Mapping],
                  base: int, hold_s: float, period_ns: int, max_gap_periods: int = 50):
         self._build = build
-        self._schedule = {d: gain_sections(gains) for d, gains in schedule.items()}
+        self._schedule = dict(schedule)
         self.base = int(base)
         self.delay = LoopDelayMonitor(period_ns, max_gap_periods)
         self.scheduler = GainScheduler(self.base, self._schedule, hold_s)

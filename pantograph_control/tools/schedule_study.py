@@ -47,15 +47,14 @@ def run_scheduled(settings, delay: Callable[[int], int], duration_s: float, *, s
     from pantograph_control.core.control_loop import ControlLoop, build_controller_config
     from pantograph_control.core.dynamics import NominalModel
     from pantograph_control.core.kinematics import PantographKinematics
-    from pantograph_control.core.gain_schedule import (DelayGainSchedule, gain_sections, load_delay_schedule,
-                                                       scheduled_settings)
+    from pantograph_control.core.gain_schedule import DelayGainSchedule, load_delay_schedule, scheduled_settings
     from pantograph_control.core.setpoints import SetpointWindow
     from pantograph_control.core.trajectories import make_trajectory
 
     settings = replace(settings, trajectory=replace(settings.trajectory, name=trajectory))
     gains = load_delay_schedule()
     if design_delay is not None and not schedule:
-        settings = scheduled_settings(settings, gain_sections(gains[design_delay]))
+        settings = scheduled_settings(settings, gains[design_delay])
     config = build_controller_config(settings)
     T_ns = config.period_ns
     path = make_trajectory(trajectory, settings.trajectories, PantographKinematics(settings.geometry))
