@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 import threading
 import time
 from typing import Sequence
 
+from pantograph_control.core.settings import load_settings
 from pantograph_control.tools.recording.lost import GAP_SPACING
 from pantograph_control.tools.recording.recorder import BagRecorder
 from pantograph_control.tools.recording.topics import architecture_subscriptions, instance_topics
@@ -30,16 +32,6 @@ def _print_stats(recorder: BagRecorder, stats, output: str) -> None:
         rule = "on each topic's grid" if stats.clock_mode == "lockstep" else f"steps > {GAP_SPACING:g} own periods"
         print(f"  lost samples (gaps in the header stamps, {stats.clock_mode}: {rule}): {lost}", file=sys.stderr)
     print(f"closed {output} ({stats.total} messages)", file=sys.stderr)
-
-
-def _period_s(params_file) -> float | None:
-    """The control period [s] the nodes run with under ``params_file``, or None (none, or it does not load)."""
-    from pantograph_control.core.settings import load_settings
-
-    try:
-        return load_settings(params_file).rates.control_period_s if params_file else None
-    except Exception:  # an unreadable file is reported when it is copied, not here
-        return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -80,10 +72,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     topics = args.topics or None
     if topics is None:
         topics, known = instance_topics(args.namespace, known)
+    period_s = 1.0 / args.control_hz if args.control_hz else None
+    if period_s is None and args.params_file:
+        with contextlib.suppress(Exception):  # an unreadable file is reported when it is copied, not here
+            period_s = load_settings(args.params_file).rates.control_period_s
     recorder = BagRecorder(output, topics, all_topics=args.all, namespace=args.namespace, params_file=args.params_file,
                            storage=args.storage, stamp=args.stamp, known_topics=known,
                            custom_data={"pantograph.clock_mode": args.clock_mode} if args.clock_mode else None,
-                           period_s=1.0 / args.control_hz if args.control_hz else _period_s(args.params_file))
+                           period_s=period_s)
     done = threading.Event()
     # Signals only set a flag: closing the bag happens in the main thread, never inside a handler.
     signal.signal(signal.SIGINT, lambda *_: done.set())
