@@ -207,7 +207,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def realtime_overlay(composed: bool) -> str:
     """The real-time overlay of a layout: its gains for the loop delay that layout measured (docs/tuning.md)."""
-    from pantograph_control.tools.tuning import overlay_path
+    from pantograph_control.tools.realtime_overlays import overlay_path
 
     return overlay_path("composed" if composed else "processes")
 

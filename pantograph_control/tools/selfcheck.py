@@ -14,7 +14,7 @@ import numpy as np
 from pantograph_control.core.parameter_file import find_share_file
 from pantograph_control.tools import selfcheck_timing as timing
 from pantograph_control.tools.selfcheck_timing import LAYOUTS
-from pantograph_control.tools.tuning import overlay_path
+from pantograph_control.tools.realtime_overlays import overlay_path
 
 #: A rate holds when the median of each loop thread's CPU per tick is below this fraction of the period,
 HOLD_FRACTION = 0.5

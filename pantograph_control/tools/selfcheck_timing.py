@@ -55,7 +55,7 @@ def overlay_settings(layout: str, rate_hz: float):
     """config/pantograph.yaml with the layout's real-time overlay at ``rate_hz`` over it, in real time, sine_2."""
     from pantograph_control.core.parameter_file import find_share_file
     from pantograph_control.core.settings import load_settings
-    from pantograph_control.tools.tuning import overlay_path
+    from pantograph_control.tools.realtime_overlays import overlay_path
 
     settings = load_settings(find_share_file("config/pantograph.yaml"), find_share_file(overlay_path(layout, rate_hz)))
     return replace(settings, clock_mode="realtime", trajectory=replace(settings.trajectory, name="sine_2"))

@@ -10,17 +10,9 @@ from typing import Sequence
 import yaml
 
 from pantograph_control.core.parameter_file import flatten_parameters, read_parameter_file
+from pantograph_control.tools.realtime_overlays import OVERLAYS, overlay_path
 from pantograph_control.tools.tuning.procedure import TuningReport
 
-#: Real-time overlays by layout: ``--layout`` -> (the file, what it says of the loop's delay, a module it is for).
-OVERLAYS = {
-    "processes": ("config/realtime.yaml",
-                  "three processes: a command acts from the first plant tick after it arrived over DDS",
-                  "pantograph_control.nodes.controller_node"),
-    "composed": ("config/realtime_composed.yaml",
-                 "pantograph_composed: the loop closed in the process, each period integrated after the "
-                 "controller answered its state (one period, as lockstep)", "pantograph_control.nodes.composed"),
-}
 
 #: How the tuning is run, and the commands that write config/noise_free.yaml and config/delay_schedule.yaml.
 TUNING_COMMAND = "python -m pantograph_control.tools.tuning"
@@ -68,14 +60,6 @@ def controller_section_yaml(report: TuningReport, indent: int = 4) -> str:
 def _ros_parameters(parameters: dict) -> str:
     """A ROS parameter file of ``parameters`` for every node."""
     return dump_yaml({"/**": {"ros__parameters": parameters}})
-
-
-def overlay_path(layout: str, control_hz: float | None = None) -> str:
-    """The shipped overlay of ``layout`` at ``control_hz`` (None or 1000 Hz: :data:`OVERLAYS`; else ``_<rate>hz``)."""
-    path = OVERLAYS[layout][0]
-    if control_hz is None or control_hz == 1000.0:
-        return path
-    return path.replace(".yaml", f"_{control_hz:g}hz.yaml")
 
 
 def realtime_overlay_yaml(report: TuningReport, source: str, layout: str = "processes",
