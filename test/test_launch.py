@@ -337,6 +337,22 @@ def test_launcher_refuses_bad_arguments_before_any_node_starts(monkeypatch, caps
     assert re.search(message, capsys.readouterr().err)
 
 
+def test_a_log_dir_that_is_a_file_and_a_record_dir_with_a_bag_are_refused_before_any_node(monkeypatch, capsys,
+                                                                                         tmp_path):
+    import pantograph_control.tools.launcher as launcher
+
+    monkeypatch.setattr(launcher, "ManagedProcess", lambda *a, **k: pytest.fail("a node was started"))
+    a_file = tmp_path / "afile"
+    a_file.write_text("")
+    with pytest.raises(SystemExit) as info:
+        launcher.main(["--clock-mode", "lockstep", "--log-dir", str(a_file)])
+    assert info.value.code == 2
+    assert f"--log-dir {a_file} is not a directory" in capsys.readouterr().err
+    (tmp_path / "run" / "bag").mkdir(parents=True)
+    assert launcher.main(["--clock-mode", "lockstep", "--record", str(tmp_path / "run")]) == 2
+    assert "--record: " in capsys.readouterr().err
+
+
 def test_launcher_choices_are_the_registries():
     """A new controller or trajectory is one file: the launcher's choices follow the registries."""
     from pantograph_control.core.controllers import CONTROLLERS

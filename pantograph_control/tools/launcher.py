@@ -272,6 +272,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.check_seconds > 0.0:
             parser.error(f"--check-seconds must be > 0, got {args.check_seconds}")
         return run_check(args.check_seconds)
+    if args.log_dir and Path(args.log_dir).exists() and not Path(args.log_dir).is_dir():
+        parser.error(f"--log-dir {args.log_dir} is not a directory (expected a directory for <node>.log files)")
     loaded = _parameter_files(args)
     if isinstance(loaded, int):
         return loaded
@@ -301,15 +303,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.record:
             from pantograph_control.tools.recording.launched import RunRecording
 
-            recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what, period_s)
+            try:
+                recording = RunRecording(args.record, clock_mode, args.namespace, params_files[0], what, period_s)
+            except FileExistsError as exc:  # --record into a directory that has a bag already
+                print(f"pantograph_launch: --record: {exc}", file=sys.stderr)
+                return 2
             recording.recorder.start()
             print(f"pantograph_launch: recording into {recording.bag}", flush=True)
         _start(commands, args, recording, processes)
         started = time.monotonic()
         own_exits, reason = _watch(processes, args.duration)
-    except FileExistsError as exc:  # --record into a directory that has a bag already
-        print(f"pantograph_launch: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         reason = "interrupted"
     finally:
