@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -330,7 +331,7 @@ def test_series_bag_params_are_the_layered_files_the_run_used(tmp_path):
     from pantograph_control.core.settings import load_settings
 
     base, overlay = tmp_path / "base.yaml", tmp_path / "overlay.yaml"
-    base.write_text(open(find_share_file(DEFAULT_CONFIG)).read())
+    base.write_text(Path(find_share_file(DEFAULT_CONFIG)).read_text(encoding="utf-8"))
     overlay.write_text("/**:\n  ros__parameters:\n    rates:\n      control_hz: 500.0\n")
     series = {k: [] for k in ("t_s", "ee_desired_m", "ee_actual_m", "force_N", "q_m")}
     ex.write_series_bag(tmp_path / "bag", series, (base, overlay))
