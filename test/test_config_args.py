@@ -49,3 +49,11 @@ def test_bad_file_raises_or_exits_with_its_message(tmp_path, capsys):
     with pytest.raises(SystemExit):
         settings_from_args(args, parser=parser)
     assert "control_hz" in capsys.readouterr().err
+
+
+def test_a_missing_file_exits_naming_the_option_and_the_file(tmp_path, capsys):
+    parser = _parser()
+    missing = tmp_path / "nope.yaml"
+    with pytest.raises(SystemExit):
+        settings_from_args(parser.parse_args(["--config", str(missing)]), parser=parser)
+    assert f"--config {missing}: cannot read it (No such file or directory)" in capsys.readouterr().err

@@ -344,7 +344,8 @@ def test_a_missing_config_exits_2_naming_the_file(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         ex.main(["--config", str(missing), "--out", str(tmp_path / "out")])
     assert stop.value.code == 2
-    assert f"error: [Errno 2] No such file or directory: '{missing}'" in capsys.readouterr().err
+    assert f"error: --config {missing}: cannot read it (No such file or directory); expected a ROS 2 parameter" \
+        in capsys.readouterr().err
 
 
 def test_demo_falls_back_to_in_process(tmp_path, monkeypatch, capsys):

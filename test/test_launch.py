@@ -321,6 +321,7 @@ def test_node_specific_overrides_reach_only_their_node(tmp_path, ros_domain):
     (["--duration", "-5"], r"--duration: -5 s: expected a duration > 0 s"),
     (["--duration", "0"], r"--duration: 0 s: expected a duration > 0 s"),
     (["--duration", "soon"], r"--duration: 'soon' is not a number of seconds"),
+    (["--grace", "-1"], r"--grace: -1 s: expected a duration > 0 s$"),
     (["--namespace", "bad ns"], r"--namespace: 'bad ns' is not a ROS namespace: namespace must not contain "
                                 r"characters other than alphanumerics"),
     (["--namespace", "arm/2x"], r"not a ROS namespace: namespace must not have a token that starts with a number"),
@@ -397,3 +398,15 @@ def test_the_first_node_that_fails_gives_the_exit_code_and_the_last_line(monkeyp
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last == ("[pantograph_launch] FAILED run (exit code 1): controller exited by itself: "
                     "controller_node: controller.ffopid.Ki[x] = 5000.0 violates Choi's condition")
+
+
+@pytest.mark.parametrize("ros_args", [["--params-file", "/nonexistent/pantograph.yaml"], ["-p", "controller.type"]])
+def test_a_node_given_bad_ros_args_says_why_in_one_line_not_a_traceback(ros_args):
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-m", "pantograph_control.nodes.controller_node", "--ros-args", *ros_args],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2
+    assert "controller_node: cannot start: " in run.stderr and "--ros-args" in run.stderr
+    assert "Traceback" not in run.stderr

@@ -19,6 +19,7 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
 from pantograph_control.core.loop_health import DEGRADED_EXIT_CODE, RUN_SUMMARY
@@ -232,7 +233,12 @@ def run_nodes(factories: Sequence[Callable[[], "rclpy.node.Node"]], name: str, a
     :data:`~pantograph_control.core.loop_health.DEGRADED_EXIT_CODE` (each ``run_summary()`` printed)."""
     stop = threading.Event()
     code = 0
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except _rclpy.RCLError as exc:  # a --params-file that is missing or not YAML, a malformed -p: rcl's own words
+        print(f"{name}: cannot start: {exc} (check the --ros-args: --params-file FILE, -p name:=value)",
+              file=sys.stderr, flush=True)
+        return 2
     for signum in (signal.SIGINT, signal.SIGTERM):  # SIGINT also when a non-interactive shell ignored it
         signal.signal(signum, lambda *_: stop.set())
     nodes = []

@@ -9,7 +9,7 @@ from pantograph_control.core.parameter_file import DEFAULT_CONFIG, find_share_fi
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.settings import Settings, load_settings
 
-__all__ = ["add_config_argument", "config_paths", "settings_from_args"]
+__all__ = ["add_config_argument", "config_paths", "config_error_text", "settings_from_args"]
 
 
 def add_config_argument(parser: argparse.ArgumentParser, what: str = "parameter file", repeatable: bool = True) -> None:
@@ -35,4 +35,11 @@ def settings_from_args(args: argparse.Namespace, *overlays, parser: argparse.Arg
     except (ConfigError, OSError) as exc:
         if parser is None:
             raise
-        parser.error(str(exc))
+        parser.error(config_error_text(exc))
+
+
+def config_error_text(exc: Exception) -> str:
+    """What was wrong with a ``--config`` file, for ``parser.error``: its name and why it cannot be read."""
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return f"--config {exc.filename}: cannot read it ({exc.strerror}); expected a ROS 2 parameter YAML file"
+    return f"--config: {exc}"

@@ -140,15 +140,20 @@ def run_report(processes: Sequence[ManagedProcess], codes: Mapping[str, int], wh
     return lines, code
 
 
-def _positive_seconds(text: str) -> float:
-    """``--duration``: a finite number of seconds > 0."""
+def _seconds(text: str, hint: str = "") -> float:
+    """``--grace`` (and ``--duration``): a finite number of seconds > 0."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds; expected e.g. 12 or 0.5") from None
     if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text} s: expected a duration > 0 s (leave it out to run until Ctrl-C)")
+        raise argparse.ArgumentTypeError(f"{text} s: expected a duration > 0 s{hint}")
     return value
+
+
+def _positive_seconds(text: str) -> float:
+    """``--duration``: :func:`_seconds`, whose refusal says how to run without one."""
+    return _seconds(text, " (leave it out to run until Ctrl-C)")
 
 
 def _namespace(text: str) -> str:
@@ -192,7 +197,8 @@ def _parser() -> argparse.ArgumentParser:
                         "executor (pantograph_composed) instead of one process each")
     parser.add_argument("--view", action="store_true", help="also start the Foxglove live view (pantograph_view, "
                         "docs/view.md): ws://127.0.0.1:8765 by default (the view section of the parameter file)")
-    parser.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT, SIGTERM and SIGKILL")
+    parser.add_argument("--grace", type=_seconds, default=5.0,
+                        help="seconds between SIGINT, SIGTERM and SIGKILL (default: 5)")
     parser.add_argument("--log-dir", help="also write each node's raw output to <dir>/<node>.log")
     parser.add_argument("--record", metavar="DIR", help="record the run with the package's recorder into DIR/bag "
                         "(rosbag2, MCAP) and write its report (pantograph_report) into DIR/report; the summary "

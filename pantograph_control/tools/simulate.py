@@ -79,9 +79,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from pantograph_control.core.composition import build_control_stack
     from pantograph_control.core.dynamics import NominalModel
 
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    settings = settings_from_args(args, parser=parser)  # a bad --config exits 2 naming the file
     try:
-        settings = settings_from_args(args)
         rate = settings.rates.control_hz
         # What the controller believes: model, controller and estimator from one builder.
         stack = build_control_stack(settings, controller_type=args.controller,

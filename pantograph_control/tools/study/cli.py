@@ -11,7 +11,7 @@ from typing import Sequence
 
 from pantograph_control.core.controllers import CONTROLLERS
 from pantograph_control.core.schema import ConfigError
-from pantograph_control.tools.config_args import add_config_argument, config_paths
+from pantograph_control.tools.config_args import add_config_argument, config_error_text, config_paths
 from pantograph_control.tools.study.demo import run_demo
 from pantograph_control.tools.study.outputs import write_outputs
 from pantograph_control.tools.study.plan import DEFAULT_SEEDS, plan_cases
@@ -54,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         study = load_study_settings(*config_paths(args))  # the only reading of the files
     except (ConfigError, OSError) as exc:
-        parser.error(str(exc))
+        parser.error(config_error_text(exc))
     if args.mode == "demo":
         return run_demo(args.out, study)
 
