@@ -57,3 +57,22 @@ def test_a_missing_file_exits_naming_the_option_and_the_file(tmp_path, capsys):
     with pytest.raises(SystemExit):
         settings_from_args(parser.parse_args(["--config", str(missing)]), parser=parser)
     assert f"--config {missing}: cannot read it (No such file or directory)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("module, argv, message", [
+    ("pantograph_control.tools.simulate", ["--duration", "-1"], "--duration: -1: expected a value > 0 s"),
+    ("pantograph_control.tools.simulate", ["--noise-std", "-1"], "--noise-std: -1: expected a value >= 0 m"),
+    ("pantograph_control.tools.simulate", ["--settle", "nan"], "--settle: nan: expected a value >= 0 s"),
+    ("pantograph_control.tools.simulate", ["--substeps", "0"], "--substeps: 0: expected a value >= 1"),
+    ("pantograph_control.tools.simulate", ["--substeps", "2.5"], "--substeps: '2.5' is not an integer"),
+    ("pantograph_control.tools.report.cli", ["x", "--out", "y", "--transient-s", "-1"],
+     "--transient-s: -1: expected a value >= 0 s"),
+    ("pantograph_control.tools.report.cli", ["x", "--out", "y", "--end-s", "0"], "--end-s: 0: expected a value > 0 s"),
+])
+def test_out_of_range_numbers_are_refused_naming_the_flag(module, argv, message, capsys):
+    import importlib
+
+    with pytest.raises(SystemExit) as stop:
+        importlib.import_module(module).main(argv)
+    assert stop.value.code == 2
+    assert message in capsys.readouterr().err

@@ -361,3 +361,10 @@ def test_demo_falls_back_to_in_process(tmp_path, monkeypatch, capsys):
     assert f"table:  {tmp_path / 'report' / 'report.md'}" in out.out
     for name in ("ee_path.png", "joint_error.png", "forces.png", "report.md"):
         assert (tmp_path / "report" / name).is_file()
+
+
+def test_robustness_after_other_options_is_refused_saying_where_it_goes(capsys):
+    with pytest.raises(SystemExit) as stop:
+        ex.main(["--quick", "robustness"])
+    assert stop.value.code == 2
+    assert "robustness takes its own options: put it first" in capsys.readouterr().err

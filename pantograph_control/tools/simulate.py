@@ -12,6 +12,7 @@ from pantograph_control.core.closed_loop import NominalSimulatedPlant, run_close
 from pantograph_control.core.schema import ConfigError
 from pantograph_control.core.settings import require_payload_kg
 from pantograph_control.core.kinematics import PantographKinematics, WorkspaceError
+from pantograph_control.tools.arg_types import number
 from pantograph_control.tools.config_args import add_config_argument, settings_from_args
 
 __all__ = ["run_stack", "main"]
@@ -62,14 +63,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", default="nominal", choices=["nominal", "pybullet"],
                    help="simulated robot: the nominal lumped-mass model (RK4) or the PyBullet multibody plant")
     add_config_argument(p)
-    p.add_argument("--noise-std", type=float, default=0.0, help="measured position noise std [m] (paper: 3.16e-5)")
+    p.add_argument("--noise-std", type=number(0.0, inclusive=True, unit="m"), default=0.0,
+                   help="measured position noise std [m] (paper: 3.16e-5)")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--estimator", nargs="?", const="config", default=None, metavar="TYPE",
                    help="feed the controller from a velocity estimator: measured, difference, kalman or "
                         "kalman_disturbance (no TYPE: estimator.type of the config)")
-    p.add_argument("--settle", type=float, default=0.0, help="pre-roll on the start point [s]")
-    p.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: the trajectory's)")
-    p.add_argument("--substeps", type=int, default=None, help="RK4 steps per control period of the nominal plant (default: rates)")
+    p.add_argument("--settle", type=number(0.0, inclusive=True, unit="s"), default=0.0,
+                   help="pre-roll on the start point [s]")
+    p.add_argument("--duration", type=number(0.0, unit="s"), default=None,
+                   help="simulated time [s] (default: the trajectory's)")
+    p.add_argument("--substeps", type=number(1, inclusive=True, kind=int), default=None,
+                   help="RK4 steps per control period of the nominal plant (default: rates)")
     return p
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Sequence
 
 from pantograph_control.core.closed_loop import RunMetrics
+from pantograph_control.tools.arg_types import number
 from pantograph_control.tools.progress import progress_bar
 from pantograph_control.tools.report.bag import (DEFAULT_TRANSIENT_S, ReportError, RunSeries, read_bag,
                                                  series_metrics, trim)
@@ -99,10 +100,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--labels", nargs="*", help="one label per bag (default: bag names)")
     parser.add_argument("--namespace", default="/pantograph",
                         help="namespace the nodes ran in, as given to the launcher (default: /pantograph)")
-    parser.add_argument("--transient-s", type=float, default=DEFAULT_TRANSIENT_S,
+    parser.add_argument("--transient-s", type=number(0.0, inclusive=True, unit="s"), default=DEFAULT_TRANSIENT_S,
                         help="length of the start transient [s] (default %(default)s)")
     parser.add_argument("--title", default="")
-    parser.add_argument("--end-s", type=float, default=None,
+    parser.add_argument("--end-s", type=number(0.0, unit="s"), default=None,
                         help="ignore samples after this time [s] (e.g. the trajectory's end)")
     parser.add_argument("--allow-gaps", action="store_true",
                         help="report a lockstep bag with missing samples (flagged) instead of refusing it")

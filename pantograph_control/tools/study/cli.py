@@ -34,7 +34,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="pantograph_experiment", description=main.__doc__,
         epilog=f"Every registered controller runs every case: {', '.join(CONTROLLERS)}.")
-    parser.add_argument("mode", nargs="?", choices=("run", "demo"), default="run",
+    parser.add_argument("mode", nargs="?", choices=("run", "demo", "robustness"), default="run",
                         help="run: the study (default); demo: one case through the nodes, recorded and reported "
                              "(`pantograph_experiment robustness --help`: the Monte-Carlo robustness study)")
     parser.add_argument("--out", default=None,
@@ -49,6 +49,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              f"{QUICK_SEEDS} with --quick); the noise-free cells run once")
     parser.add_argument("--no-plots", action="store_true")
     args = parser.parse_args(argv)
+    if args.mode == "robustness":  # reached only when other options came first
+        parser.error("robustness takes its own options: put it first (pantograph_experiment robustness --help)")
     if args.out is None:
         args.out = "out/demo" if args.mode == "demo" else "results/experiment"
     try:

@@ -68,7 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--noise-free", action="store_true",
                         help="the design for exact positions and the plant's velocity: bounds (c), (d) without noise")
     parser.add_argument("--write-noise-free-overlay", metavar="PATH",
-                        help="write config/noise_free.yaml (implies --noise-free)")
+                        help="write the noise-free gains overlay to PATH (the shipped one: config/noise_free.yaml; "
+                        "implies --noise-free)")
     parser.add_argument("--loop-delay-periods", type=int, default=1, help="loop delay d [control periods] of bounds "
                         "(b)-(d): 1 = lockstep/low latency (the shipped config/pantograph.yaml); real time: "
                         "ceil(state-to-command latency / T) (config/realtime.yaml)")
